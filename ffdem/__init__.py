@@ -1,0 +1,34 @@
+"""ffdem: the face-to-face distinct element method as a quasi-static implicit solver.
+
+Rigid blocks with 6 DOF are joined by distributed normal and shear springs over
+their shared faces (Guo & Li 2002, after Dowding et al. 1983). The static
+answer comes from one sparse solve (elastic joints) instead of dynamic relaxation.
+"""
+
+from . import analytic
+from .analyses import Result, solve
+from .errors import ConvergenceError, InputError, MechanismError, SolverError
+from .geometry import BlockSystem, box_grid, from_meshio
+from .io import write_vtu
+from .laws import Elastic, MohrCoulomb, NoTension
+from .model import Model
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BlockSystem",
+    "ConvergenceError",
+    "Elastic",
+    "InputError",
+    "MechanismError",
+    "Model",
+    "MohrCoulomb",
+    "NoTension",
+    "Result",
+    "SolverError",
+    "analytic",
+    "box_grid",
+    "from_meshio",
+    "solve",
+    "write_vtu",
+]

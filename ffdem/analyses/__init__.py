@@ -1,0 +1,7 @@
+"""Analyses: the static solve, its result and the treatment of supports."""
+
+from .result import Result
+from .static import solve
+from .supports import plan_supports, remove_mean_rigid_motion, rigid_modes
+
+__all__ = ["Result", "plan_supports", "remove_mean_rigid_motion", "rigid_modes", "solve"]

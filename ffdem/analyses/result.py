@@ -1,0 +1,61 @@
+"""The result of a solve."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..geometry.faces import FloatArray, IntArray
+
+
+@dataclass
+class Result:
+    """Fields and run information of a solve.
+
+    Attributes
+    ----------
+    displacement : (N, 3) float, m
+        Block translations (of the centroids).
+    rotation : (N, 3) float, rad
+        Block small rotations.
+    stress : (N, 3, 3) float, Pa
+        Block-average (Love–Weber) Cauchy stress, tension positive.
+    contact_normal_stress : (M,) float, Pa
+        Mean normal traction of each contact, tension positive.
+    contact_shear_stress : (M,) float, Pa
+        Magnitude of the mean shear traction.
+    contact_state : (M,) int
+        0 stick, 1 slip at any point, 2 open at any point.
+    load_factor : float
+        λ reached (1 for a completed solve).
+    converged : bool
+    iterations : int
+        Newton iterations (1 for a linear solve) or CG / explicit steps.
+    history : list of dict
+        One dict per load step.
+    timings : dict of str to float, s
+        ``build`` (pattern and constraint set-up), ``assemble``, ``factor``,
+        ``solve`` and ``post`` (stress recovery), plus ``total``.
+    info : dict
+        Solver details (method, backend, BLAS, DOF counts, ...).
+    """
+
+    displacement: FloatArray
+    rotation: FloatArray
+    stress: FloatArray
+    contact_normal_stress: FloatArray
+    contact_shear_stress: FloatArray
+    contact_state: IntArray
+    load_factor: float = 1.0
+    converged: bool = True
+    iterations: int = 1
+    history: list[dict[str, Any]] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dofs(self) -> FloatArray:
+        """(N, 6) block DOFs ``(ux, uy, uz, rx, ry, rz)``."""
+        return np.hstack([self.displacement, self.rotation])

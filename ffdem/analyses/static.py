@@ -1,0 +1,182 @@
+"""Quasi-static solve of a block model: ``K u = F`` with constraints condensed.
+
+An elastic model needs one linear solve (no Newton): assemble K in the
+system's fixed pattern, condense the constrained DOFs (fixed, prescribed, or
+the pinned block of a floating model), factorise, solve, and recover block
+stresses and contact tractions from the same kinematics.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+
+from ..assembly import (
+    block_stress,
+    contact_mean_tractions,
+    contact_stiffness,
+    elastic_tractions,
+    face_frame_D,
+    stiffness_pattern,
+)
+from ..errors import InputError, SolverError
+from ..model import Model
+from ..solvers.base import LinearSolver
+from ..solvers.direct import direct_solver
+from .result import Result
+from .supports import plan_supports, project_out_rigid, remove_mean_rigid_motion
+
+log = logging.getLogger(__name__)
+
+METHODS = ("auto", "direct", "amg", "explicit")
+
+
+def solve(
+    model: Model,
+    method: str = "auto",
+    steps: int = 1,
+    tol: float = 1e-8,
+    **options: Any,
+) -> Result:
+    """Solve a model for its static equilibrium.
+
+    Parameters
+    ----------
+    model : Model
+    method : {"auto", "direct", "amg", "explicit"}
+        ``"auto"`` picks the direct solver (CHOLMOD when installed).
+    steps : int
+        Load increments of a nonlinear solve (an elastic model needs one).
+    tol : float
+        Relative residual accepted from the linear solve.
+    **options
+        ``solver``: a :class:`~ffdem.solvers.base.LinearSolver` to use (its
+        symbolic analysis is reused across solves); ``backend``: ``"auto"``,
+        ``"cholmod"`` or ``"superlu"``; ``ordering``: CHOLMOD ordering;
+        ``equilibrium_tol``: relative imbalance accepted on a floating model
+        (default 1e-6).
+
+    Returns
+    -------
+    Result
+
+    Raises
+    ------
+    InputError
+        Bad arguments, or unbalanced loads on a floating model.
+    MechanismError
+        Unsupported blocks or a mechanism.
+    SolverError
+        A solve whose residual exceeds ``tol``.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; use one of {METHODS}")
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise InputError(f"steps must be a positive integer, got {steps!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be positive, got {tol!r}")
+    unknown = set(options) - {"solver", "backend", "ordering", "equilibrium_tol"}
+    if unknown:
+        raise InputError(f"unknown solve options {sorted(unknown)}")
+    if not model.is_elastic:
+        raise NotImplementedError(
+            "nonlinear joint laws (MohrCoulomb, NoTension) need the incremental Newton "
+            "solve, which is not implemented yet; use Elastic laws"
+        )
+    if method in ("amg", "explicit"):
+        raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
+
+    system = model.system
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    plan = plan_supports(model, options.get("equilibrium_tol", 1e-6))
+    pattern = stiffness_pattern(system)
+    free_mask = ~plan.constrained.ravel()
+    reduced = pattern.reduced(free_mask)
+    timings["build"] = time.perf_counter() - t0
+
+    t = time.perf_counter()
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(system.contacts.normals, kn, ks)
+    K = pattern.to_csr(pattern.fill(contact_stiffness(system, D)))
+    K_ff = reduced.matrix(K)
+    timings["assemble"] = time.perf_counter() - t
+
+    loads = project_out_rigid(system, model.loads) if plan.floating else model.loads
+    q = np.where(model.prescribed, model.prescribed_values, 0.0).ravel()
+    rhs = loads.ravel()[reduced.free] - (K @ q)[reduced.free]
+
+    solver = options.get("solver")
+    if solver is None:
+        key = f"direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
+        solver = model._cache.get(key)
+        if solver is None:
+            backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
+            solver = direct_solver(options.get("backend", "auto"), **backend_opts)
+            model._cache[key] = solver
+    if not isinstance(solver, LinearSolver):
+        raise InputError(f"solver must be a LinearSolver, got {type(solver).__name__}")
+    t = time.perf_counter()
+    solver.factorize(K_ff)
+    timings["factor"] = time.perf_counter() - t
+    t = time.perf_counter()
+    x = solver.solve(rhs)
+    timings["solve"] = time.perf_counter() - t
+
+    res = K_ff @ x - rhs
+    scale = max(float(np.linalg.norm(rhs)), 1e-300)
+    rel_res = float(np.linalg.norm(res)) / scale
+    if rel_res > tol and np.linalg.norm(rhs) > 0:
+        raise SolverError(
+            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "
+            "the stiffness is ill-conditioned"
+        )
+    q[reduced.free] = x
+    dofs = q.reshape(-1, 6)
+    if plan.floating:
+        dofs = remove_mean_rigid_motion(system, dofs)
+
+    t = time.perf_counter()
+    tau = elastic_tractions(system, dofs, D)
+    stress = block_stress(system, tau, model.load_dyads)
+    sn, ss = contact_mean_tractions(system, tau)
+    reactions = (K @ dofs.ravel()).reshape(-1, 6) - loads
+    reactions[~plan.constrained] = 0.0
+    timings["post"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+
+    info = dict(solver.info)
+    info.update(
+        method="direct",
+        backend=solver.name,
+        n_dofs=system.n_dofs,
+        n_free=int(len(reduced.free)),
+        floating=plan.floating,
+        residual=rel_res,
+        reactions=reactions,
+    )
+    log.info(
+        "solved %d free DOFs with %s: assemble %.3fs, factor %.3fs, solve %.3fs",
+        len(reduced.free),
+        solver.name,
+        timings["assemble"],
+        timings["factor"],
+        timings["solve"],
+    )
+    return Result(
+        displacement=dofs[:, :3].copy(),
+        rotation=dofs[:, 3:].copy(),
+        stress=stress,
+        contact_normal_stress=sn,
+        contact_shear_stress=ss,
+        contact_state=np.zeros(system.contacts.n_contacts, dtype=np.int64),
+        load_factor=1.0,
+        converged=True,
+        iterations=1,
+        history=[{"step": 1, "load_factor": 1.0, "iterations": 1, "residual": rel_res}],
+        timings=timings,
+        info=info,
+    )

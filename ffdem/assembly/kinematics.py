@@ -1,0 +1,116 @@
+"""Face-to-face kinematics and the matrix-free internal force.
+
+Block b has centroid x_b and DOFs q_b = (u_b, θ_b). At a point p of the
+contact face between a = pairs[:, 0] and b = pairs[:, 1], the relative
+displacement (DESIGN §2) is
+
+    δ(p) = (u_b + θ_b × (p − x_b)) − (u_a + θ_a × (p − x_a)) = B(p) [q_a; q_b],
+
+    B(p) = [−I, [r_a]×, I, −[r_b]×],   r = p − x,
+
+with ``[r]× θ = r × θ``. The spring traction τ = D δ (tension positive along
+n) acts on block a as +τ and on block b as −τ. The internal force is
+``F_int = Σ_p w_p Bᵀ τ``, which equals ``K u`` for an elastic law.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray
+
+
+def skew(r: FloatArray) -> FloatArray:
+    """``[r]×`` for an array of vectors: (..., 3) → (..., 3, 3), with ``[r]× v = r × v``."""
+    z = np.zeros(r.shape[:-1])
+    return np.stack(
+        [
+            np.stack([z, -r[..., 2], r[..., 1]], axis=-1),
+            np.stack([r[..., 2], z, -r[..., 0]], axis=-1),
+            np.stack([-r[..., 1], r[..., 0], z], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def point_B(system: BlockSystem, start: int = 0, stop: int | None = None) -> FloatArray:
+    """B(p) at the contact quadrature points ``start:stop``, shape (q, 3, 12)."""
+    c = system.contacts
+    sel = slice(start, stop)
+    pair = c.pairs[c.qp_face[sel]]
+    p = c.qp_points[sel]
+    ra = p - system.centroids[pair[:, 0]]
+    rb = p - system.centroids[pair[:, 1]]
+    eye = np.broadcast_to(np.eye(3), (len(ra), 3, 3))
+    return np.concatenate([-eye, skew(ra), eye, -skew(rb)], axis=2)
+
+
+def relative_displacement(system: BlockSystem, q: FloatArray) -> FloatArray:
+    """δ at every contact quadrature point, global frame, shape (Q, 3), m.
+
+    Parameters
+    ----------
+    q : (N, 6) float
+        Block DOFs ``(ux, uy, uz, rx, ry, rz)`` in m and rad.
+    """
+    c = system.contacts
+    pair = c.pairs[c.qp_face]
+    a, b = pair[:, 0], pair[:, 1]
+    p = c.qp_points
+    ua = q[a, :3] + np.cross(q[a, 3:], p - system.centroids[a])
+    ub = q[b, :3] + np.cross(q[b, 3:], p - system.centroids[b])
+    return ub - ua
+
+
+def face_frame_D(normals: FloatArray, kn: FloatArray, ks: FloatArray) -> FloatArray:
+    """Spring matrices ``D = k_n n nᵀ + k_s (I − n nᵀ)``, shape (k, 3, 3), Pa/m."""
+    nn = normals[:, :, None] * normals[:, None, :]
+    return ks[:, None, None] * np.eye(3) + (kn - ks)[:, None, None] * nn
+
+
+def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
+    """Block forces and moments ``Σ_p w_p Bᵀ τ(p)`` from point tractions.
+
+    Parameters
+    ----------
+    tau : (Q, 3) float, Pa
+        Traction of the spring at each contact quadrature point (acting on
+        block a; block b receives −τ).
+
+    Returns
+    -------
+    (N, 6) float
+        Internal force (N) and moment (N·m) per block.
+    """
+    c = system.contacts
+    n = system.n_blocks
+    pair = c.pairs[c.qp_face]
+    a, b = pair[:, 0], pair[:, 1]
+    f = c.qp_weights[:, None] * tau
+    ma = np.cross(c.qp_points - system.centroids[a], f)
+    mb = np.cross(c.qp_points - system.centroids[b], f)
+    out = np.empty((n, 6))
+    for d in range(3):
+        out[:, d] = np.bincount(b, f[:, d], n) - np.bincount(a, f[:, d], n)
+        out[:, 3 + d] = np.bincount(b, mb[:, d], n) - np.bincount(a, ma[:, d], n)
+    return out
+
+
+def elastic_tractions(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
+    """τ = D δ at every contact point for per-contact spring matrices D (M, 3, 3)."""
+    delta = relative_displacement(system, q)
+    return np.einsum("qij,qj->qi", D[system.contacts.qp_face], delta)
+
+
+def internal_force(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
+    """Matrix-free elastic internal force ``F_int(q) = K q``, shape (N, 6).
+
+    Parameters
+    ----------
+    q : (N, 6) float
+        Block DOFs.
+    D : (M, 3, 3) float, Pa/m
+        Per-contact spring matrices (see :func:`face_frame_D`).
+    """
+    return gather_point_forces(system, elastic_tractions(system, q, D))

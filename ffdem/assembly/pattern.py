@@ -1,0 +1,153 @@
+"""The sparsity pattern of the global stiffness, built once per block system.
+
+Contacts never change, so the block structure of K is fixed: a 6 × 6 block on
+the diagonal of every block and one pair of off-diagonal blocks per contact.
+:class:`StiffnessPattern` computes that structure once and a scatter matrix
+that sums the four 6 × 6 blocks of every contact into it; refilling K for
+new stiffness values is then one sparse-times-dense product. Every K of a
+system shares the same index arrays (explicit zeros included), which is what
+lets a CHOLMOD symbolic analysis be reused safely (DESIGN §6).
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray, IntArray
+
+_CACHE: weakref.WeakKeyDictionary[BlockSystem, StiffnessPattern] = weakref.WeakKeyDictionary()
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedPattern:
+    """Scalar CSR pattern of K restricted to the free DOFs.
+
+    Attributes
+    ----------
+    free : (n,) int
+        Global DOF numbers of the free DOFs, ascending.
+    take : (nnz,) int
+        Positions in the full scalar CSR data of the reduced entries.
+    indptr, indices : int arrays
+        The reduced CSR structure (sorted; shared by every refill).
+    """
+
+    free: IntArray
+    take: IntArray
+    indptr: NDArray[np.int32] | IntArray
+    indices: NDArray[np.int32] | IntArray
+
+    def matrix(self, K_csr: sp.csr_matrix) -> sp.csr_matrix:
+        """K_ff with the fixed structure, from the full CSR K of the same system."""
+        n = len(self.free)
+        return sp.csr_matrix((K_csr.data[self.take], self.indices, self.indptr), shape=(n, n))
+
+
+class StiffnessPattern:
+    """Block (6 × 6) sparsity pattern of the stiffness of one block system.
+
+    Parameters
+    ----------
+    system : BlockSystem
+    """
+
+    def __init__(self, system: BlockSystem) -> None:
+        n = system.n_blocks
+        pairs = system.contacts.pairs
+        m = len(pairs)
+        rows = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
+        cols = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
+        key = rows * n + cols
+        uniq, inv = np.unique(key, return_inverse=True)
+        self.n_blocks = n
+        self.indices = (uniq % n).astype(np.int32 if n < 2**31 else np.int64)
+        self.indptr = np.zeros(n + 1, dtype=self.indices.dtype)
+        np.cumsum(np.bincount(uniq // n, minlength=n), out=self.indptr[1:])
+        self.nnzb = len(uniq)
+        slot_ab = inv[n : n + m]
+        slot_ba = inv[n + m :]
+        slot_aa = inv[pairs[:, 0]]
+        slot_bb = inv[pairs[:, 1]]
+        # Scatter matrix: (nnzb × 4M) of ones; column j is contact block j in the
+        # order [aa, ab, ba, bb] of every contact.
+        slots = np.concatenate([slot_aa, slot_ab, slot_ba, slot_bb])
+        self._scatter = sp.csr_matrix(
+            (np.ones(4 * m), (slots, np.arange(4 * m))), shape=(self.nnzb, 4 * m)
+        )
+        self._reduced: dict[bytes, ReducedPattern] = {}
+        self._csr_structure: tuple[np.ndarray, np.ndarray] | None = None
+
+    def fill(self, K_contacts: FloatArray) -> sp.bsr_matrix:
+        """Global K (6N × 6N, BSR with 6 × 6 blocks) from contact matrices (M, 12, 12)."""
+        m = K_contacts.shape[0]
+        blocks = np.concatenate(
+            [
+                K_contacts[:, :6, :6],
+                K_contacts[:, :6, 6:],
+                K_contacts[:, 6:, :6],
+                K_contacts[:, 6:, 6:],
+            ]
+        ).reshape(4 * m, 36)
+        data = np.asarray(self._scatter @ blocks).reshape(self.nnzb, 6, 6)
+        n6 = 6 * self.n_blocks
+        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(n6, n6))
+
+    def to_csr(self, K: sp.bsr_matrix) -> sp.csr_matrix:
+        """Scalar CSR of a K from :meth:`fill`, keeping every stored entry.
+
+        All results share one pair of index arrays, so a factorisation's
+        analysis can be reused across refills.
+        """
+        csr = K.tocsr()
+        if self._csr_structure is None:
+            self._csr_structure = (csr.indptr, csr.indices)
+        indptr, indices = self._csr_structure
+        return sp.csr_matrix((csr.data, indices, indptr), shape=csr.shape)
+
+    def reduced(self, free_mask: NDArray[np.bool_]) -> ReducedPattern:
+        """Pattern of K restricted to the DOFs where ``free_mask`` (6N,) is True (cached)."""
+        key = np.packbits(free_mask).tobytes()
+        hit = self._reduced.get(key)
+        if hit is not None:
+            return hit
+        n6 = 6 * self.n_blocks
+        if self._csr_structure is None:
+            dummy = sp.bsr_matrix(
+                (np.zeros((self.nnzb, 6, 6)), self.indices, self.indptr), shape=(n6, n6)
+            )
+            self.to_csr(dummy)
+        assert self._csr_structure is not None
+        indptr, indices = self._csr_structure
+        row = np.repeat(np.arange(n6), np.diff(indptr))
+        keep = free_mask[row] & free_mask[indices]
+        take = np.flatnonzero(keep)
+        new_id = np.cumsum(free_mask) - 1
+        free = np.flatnonzero(free_mask)
+        r_rows = new_id[row[take]]
+        r_indptr = np.zeros(len(free) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(r_rows, minlength=len(free)), out=r_indptr[1:])
+        r_indices = new_id[indices[take]]
+        itype = np.int32 if len(take) < 2**31 else np.int64
+        red = ReducedPattern(
+            free=free,
+            take=take,
+            indptr=r_indptr.astype(itype),
+            indices=r_indices.astype(itype),
+        )
+        self._reduced[key] = red
+        return red
+
+
+def stiffness_pattern(system: BlockSystem) -> StiffnessPattern:
+    """The (cached) :class:`StiffnessPattern` of ``system``."""
+    pat = _CACHE.get(system)
+    if pat is None:
+        pat = StiffnessPattern(system)
+        _CACHE[system] = pat
+    return pat

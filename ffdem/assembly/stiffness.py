@@ -1,0 +1,118 @@
+"""Contact stiffness matrices and the global sparse K.
+
+The 12 × 12 stiffness of a contact is ``K_c = ∫_face Bᵀ D B dA``. Two
+vectorised evaluations are provided:
+
+- :func:`contact_stiffness_points` sums ``w Bᵀ D_p B`` over the quadrature
+  points, with a spring matrix per point (what a nonlinear tangent needs);
+- :func:`contact_stiffness` is the fast path for a spring matrix that is
+  constant over the face. Because B is affine in p, the quadrature enters only
+  through the face's zeroth, first and second moments, which the same
+  quadrature computes exactly. Both give the same matrix (a test checks it).
+
+The global K is stored as 6 × 6 blocks in a :class:`~ffdem.assembly.pattern.StiffnessPattern`
+computed once per block system; :func:`assemble` only refills the values.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray
+from .kinematics import point_B, skew
+from .pattern import stiffness_pattern
+
+_CHUNK = 1 << 16
+
+
+def contact_stiffness(system: BlockSystem, D: FloatArray) -> FloatArray:
+    """12 × 12 contact stiffnesses for face-constant spring matrices.
+
+    Parameters
+    ----------
+    D : (M, 3, 3) float, Pa/m
+        Spring matrix of each contact.
+
+    Returns
+    -------
+    (M, 12, 12) float
+        Rows and columns ordered ``(u_a, θ_a, u_b, θ_b)``; N/m, N and N·m.
+    """
+    c = system.contacts
+    A = c.areas
+    J = c.second_moments()
+    da = c.centroids - system.centroids[c.pairs[:, 0]]
+    db = c.centroids - system.centroids[c.pairs[:, 1]]
+    Sa, Sb = skew(da), skew(db)
+    DA = D * A[:, None, None]
+    # Σ_p w [ρ]×ᵀ D [ρ]× with ρ = p − c, from the second moments J.
+    E = skew(np.eye(3))  # E[m] = [e_m]×
+    inertia = np.einsum("cmn,mki,ckl,nlj->cij", J, E, D, E, optimize=True)
+
+    def rot(Si: FloatArray, Sj: FloatArray) -> FloatArray:
+        return np.einsum("cki,ckl,clj->cij", Si, DA, Sj) + inertia
+
+    K = np.empty((len(A), 12, 12))
+    K[:, 0:3, 0:3] = DA
+    K[:, 0:3, 6:9] = -DA
+    K[:, 6:9, 0:3] = -DA
+    K[:, 6:9, 6:9] = DA
+    K[:, 0:3, 3:6] = -DA @ Sa
+    K[:, 0:3, 9:12] = DA @ Sb
+    K[:, 6:9, 3:6] = DA @ Sa
+    K[:, 6:9, 9:12] = -DA @ Sb
+    K[:, 3:6, 3:6] = rot(Sa, Sa)
+    K[:, 3:6, 9:12] = -rot(Sa, Sb)
+    K[:, 9:12, 9:12] = rot(Sb, Sb)
+    K[:, 3:6, 0:3] = np.swapaxes(K[:, 0:3, 3:6], 1, 2)
+    K[:, 9:12, 0:3] = np.swapaxes(K[:, 0:3, 9:12], 1, 2)
+    K[:, 3:6, 6:9] = np.swapaxes(K[:, 6:9, 3:6], 1, 2)
+    K[:, 9:12, 6:9] = np.swapaxes(K[:, 6:9, 9:12], 1, 2)
+    K[:, 9:12, 3:6] = np.swapaxes(K[:, 3:6, 9:12], 1, 2)
+    return K
+
+
+def contact_stiffness_points(system: BlockSystem, D_points: FloatArray) -> FloatArray:
+    """12 × 12 contact stiffnesses by quadrature with a spring matrix per point.
+
+    Parameters
+    ----------
+    D_points : (Q, 3, 3) float, Pa/m
+        Spring (tangent) matrix at each contact quadrature point; need not be symmetric.
+
+    Returns
+    -------
+    (M, 12, 12) float
+    """
+    c = system.contacts
+    out = np.empty((c.n_contacts, 12, 12))
+    per_face = int(np.diff(c.qp_offsets).max(initial=1))
+    step = max(1, _CHUNK // per_face)
+    for f0 in range(0, c.n_contacts, step):
+        f1 = min(f0 + step, c.n_contacts)
+        start, stop = int(c.qp_offsets[f0]), int(c.qp_offsets[f1])
+        B = point_B(system, start, stop)
+        wDB = c.qp_weights[start:stop, None, None] * (D_points[start:stop] @ B)
+        contrib = np.swapaxes(B, 1, 2) @ wDB
+        out[f0:f1] = np.add.reduceat(contrib, c.qp_offsets[f0:f1] - start, axis=0)
+    return out
+
+
+def assemble(system: BlockSystem, K_contacts: FloatArray) -> sp.bsr_matrix:
+    """Global stiffness from contact stiffnesses, in the system's fixed pattern.
+
+    Parameters
+    ----------
+    K_contacts : (M, 12, 12) float
+        From :func:`contact_stiffness` or :func:`contact_stiffness_points`.
+
+    Returns
+    -------
+    scipy.sparse.bsr_matrix, shape (6N, 6N), blocksize (6, 6)
+        Its structure (indices, indptr) is shared by every call for this
+        system, including explicit zeros, so factorisations can be reused.
+    """
+    pattern = stiffness_pattern(system)
+    return pattern.fill(K_contacts)

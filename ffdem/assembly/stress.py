@@ -1,0 +1,66 @@
+"""Block-average stress (Love–Weber) and mean contact tractions.
+
+For block b (DESIGN §4),
+
+    σ_b = (1/V_b) Σ_faces Σ_points (p − x_b) ⊗ t(p) w_p,
+
+where t is the traction acting **on** block b: −τ from a contact where b is
+the second block, +τ where it is the first, and applied boundary tractions
+and point loads (``(p − x_b) ⊗ F``). The symmetric part is returned, tension
+positive. For a block in equilibrium under tractions only, this is the exact
+volume average of the stress of any continuum filling the block.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray
+
+
+def block_stress(
+    system: BlockSystem, tau: FloatArray, load_dyads: FloatArray | None = None
+) -> FloatArray:
+    """Love–Weber block stress, shape (N, 3, 3), Pa, tension positive.
+
+    Parameters
+    ----------
+    tau : (Q, 3) float, Pa
+        Spring traction at each contact quadrature point (acting on block a).
+    load_dyads : (N, 3, 3) float, N·m, optional
+        ``Σ (p − x_b) ⊗ F`` of the external surface loads on each block.
+    """
+    c = system.contacts
+    n = system.n_blocks
+    pair = c.pairs[c.qp_face]
+    a, b = pair[:, 0], pair[:, 1]
+    f = c.qp_weights[:, None] * tau
+    da = np.einsum("qi,qj->qij", c.qp_points - system.centroids[a], f).reshape(-1, 9)
+    db = np.einsum("qi,qj->qij", c.qp_points - system.centroids[b], f).reshape(-1, 9)
+    s = np.empty((n, 9))
+    for k in range(9):
+        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
+    sig = s.reshape(n, 3, 3)
+    if load_dyads is not None:
+        sig = sig + load_dyads
+    sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
+    return sig / system.volumes[:, None, None]
+
+
+def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Mean normal traction (tension positive) and magnitude of the mean shear traction.
+
+    Returns
+    -------
+    normal : (M,) float, Pa
+    shear : (M,) float, Pa
+    """
+    c = system.contacts
+    m = c.n_contacts
+    f = c.qp_weights[:, None] * tau
+    mean = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    mean /= c.areas[:, None]
+    normal = np.einsum("cd,cd->c", mean, c.normals)
+    shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
+    return normal, shear

@@ -1,0 +1,46 @@
+"""Exceptions raised by ffdem.
+
+Bad input is an :class:`InputError` (a :class:`ValueError`) whose message names
+the offending item. Trouble inside a solver is a :class:`SolverError` (a
+:class:`RuntimeError`); where a solve had converged states, ``.result`` keeps
+the last of them so that no converged work is lost.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class InputError(ValueError):
+    """Invalid input: the message names the offending item."""
+
+
+class SolverError(RuntimeError):
+    """A solver could not deliver a trustworthy answer.
+
+    Parameters
+    ----------
+    message
+        What happened.
+    result
+        The last converged :class:`ffdem.Result`, or ``None`` when there is none.
+    """
+
+    def __init__(self, message: str, result: Any = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+class MechanismError(SolverError):
+    """The model (or part of it) can move without deforming any spring.
+
+    ``.blocks`` holds the indices of the blocks involved, where known.
+    """
+
+    def __init__(self, message: str, blocks: Any = None, result: Any = None) -> None:
+        super().__init__(message, result)
+        self.blocks = blocks
+
+
+class ConvergenceError(SolverError):
+    """An iterative or incremental solve stopped before reaching its target."""

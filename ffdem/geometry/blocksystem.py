@@ -1,0 +1,155 @@
+"""The immutable geometry of a rigid-block assembly.
+
+A :class:`BlockSystem` holds blocks (centroid, volume, the cells that draw
+them), contact faces between pairs of blocks and boundary faces of single
+blocks. It never changes after construction: state (displacements, joint
+history) lives in :class:`ffdem.Model` and :class:`ffdem.Result`, and derived
+data that depends only on the geometry (the stiffness sparsity pattern, the
+connected components) is computed once and cached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .faces import FaceSet, FloatArray, IntArray
+
+
+@dataclass(frozen=True, eq=False)
+class Contacts(FaceSet):
+    """Contact faces; each is shared by two blocks.
+
+    Attributes
+    ----------
+    pairs : (M, 2) int
+        ``pairs[c] = (a, b)``; ``normals[c]`` points from block ``a`` to block ``b``
+        (it is the outward normal of the face of ``a``).
+    """
+
+    pairs: IntArray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+
+    @property
+    def n_contacts(self) -> int:
+        return self.n_faces
+
+
+@dataclass(frozen=True, eq=False)
+class Boundary(FaceSet):
+    """Boundary faces; each belongs to one block.
+
+    Attributes
+    ----------
+    blocks : (F,) int
+        The block that owns each face; ``normals`` point out of that block.
+    """
+
+    blocks: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+
+@dataclass(frozen=True, eq=False)
+class BlockSystem:
+    """Rigid blocks joined by face contacts (immutable).
+
+    Build one with :func:`ffdem.box_grid` or :func:`ffdem.from_meshio`.
+
+    Attributes
+    ----------
+    centroids : (N, 3) float, m
+        Block centroids; the rotation DOFs of a block act about this point.
+    volumes : (N,) float, m³
+    contacts : Contacts
+    boundary : Boundary
+    mesh_points : (P, 3) float, m
+        Vertices of the cells that draw the blocks (for output).
+    mesh_cells : tuple of (str, (k, nv) int)
+        meshio cell blocks; concatenated in order they give blocks 0 … N-1.
+    cell_data : dict of str to (N,) arrays
+        Data carried over from the input mesh, usable as groups.
+    cell_sets : dict of str to int arrays
+        Named groups of block indices.
+    """
+
+    centroids: FloatArray
+    volumes: FloatArray
+    contacts: Contacts
+    boundary: Boundary
+    mesh_points: FloatArray
+    mesh_cells: tuple[tuple[str, IntArray], ...]
+    cell_data: dict[str, np.ndarray] = field(default_factory=dict)
+    cell_sets: dict[str, IntArray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for a in (self.centroids, self.volumes, self.mesh_points, self.contacts.pairs):
+            a.setflags(write=False)
+        self.boundary.blocks.setflags(write=False)
+
+    @property
+    def n_blocks(self) -> int:
+        return int(self.centroids.shape[0])
+
+    @property
+    def n_dofs(self) -> int:
+        """Six per block: ``ux uy uz rx ry rz``."""
+        return 6 * self.n_blocks
+
+    @cached_property
+    def length_scale(self) -> float:
+        """Diagonal of the bounding box of the centroids (m); at least the largest block size."""
+        span = float(np.linalg.norm(np.ptp(self.mesh_points, axis=0)))
+        return span if span > 0 else 1.0
+
+    @cached_property
+    def components(self) -> tuple[int, IntArray]:
+        """Connected components of the contact graph: ``(count, label per block)``."""
+        n = self.n_blocks
+        p = self.contacts.pairs
+        g = coo_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(n, n))
+        count, labels = connected_components(g, directed=False)
+        labels = labels.astype(np.int64)
+        labels.setflags(write=False)
+        return int(count), labels
+
+    def __repr__(self) -> str:
+        return (
+            f"BlockSystem(n_blocks={self.n_blocks}, n_contacts={self.contacts.n_contacts}, "
+            f"n_boundary_faces={self.boundary.n_faces})"
+        )
+
+
+def make_block_system(
+    centroids: FloatArray,
+    volumes: FloatArray,
+    contact_faces: FaceSet,
+    pairs: IntArray,
+    boundary_faces: FaceSet,
+    boundary_blocks: IntArray,
+    mesh_points: FloatArray,
+    mesh_cells: tuple[tuple[str, IntArray], ...],
+    cell_data: dict[str, Any] | None = None,
+    cell_sets: dict[str, IntArray] | None = None,
+) -> BlockSystem:
+    """Assemble a :class:`BlockSystem` from its computed parts."""
+    contacts = Contacts(**_fields(contact_faces), pairs=np.asarray(pairs, dtype=np.int64))
+    boundary = Boundary(
+        **_fields(boundary_faces), blocks=np.asarray(boundary_blocks, dtype=np.int64)
+    )
+    return BlockSystem(
+        centroids=np.asarray(centroids, dtype=np.float64),
+        volumes=np.asarray(volumes, dtype=np.float64),
+        contacts=contacts,
+        boundary=boundary,
+        mesh_points=np.asarray(mesh_points, dtype=np.float64),
+        mesh_cells=mesh_cells,
+        cell_data=dict(cell_data or {}),
+        cell_sets=dict(cell_sets or {}),
+    )
+
+
+def _fields(f: FaceSet) -> dict[str, Any]:
+    return {k: getattr(f, k) for k in FaceSet.__dataclass_fields__}

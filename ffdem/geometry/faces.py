@@ -1,0 +1,258 @@
+"""Planar polygon faces: area, centroid, normal, in-plane frame and quadrature.
+
+Every contact and boundary face of a block system is a planar polygon. The
+face-spring integrand of DESIGN §2 is a polynomial of degree 2 in the point
+``p``, so each face carries a quadrature rule exact for degree 2:
+
+- triangles: the 3-point interior rule (barycentric 2/3, 1/6, 1/6), exact for
+  degree 2;
+- convex quadrilaterals: 2 × 2 Gauss through the bilinear map. For a planar
+  quadrilateral the Jacobian is linear in (ξ, η), so a degree-2 polynomial of
+  the physical point times the Jacobian has degree ≤ 3 in each of ξ and η,
+  which 2 × 2 Gauss integrates exactly;
+- anything else (pentagons and up, non-convex quadrilaterals): a fan of
+  triangles about the vertex mean, each with the 3-point rule.
+
+All functions are vectorised over faces; faces are grouped by vertex count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_G = 1.0 / np.sqrt(3.0)
+_GAUSS_2x2 = np.array([[-_G, -_G], [_G, -_G], [_G, _G], [-_G, _G]])
+_TRI_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+
+
+def _readonly(*arrays: np.ndarray) -> None:
+    for a in arrays:
+        a.setflags(write=False)
+
+
+@dataclass(frozen=True, eq=False)
+class FaceSet:
+    """A set of planar polygon faces with their quadrature.
+
+    Attributes
+    ----------
+    vertex_offsets : (F + 1,) int
+        Face ``f`` has the vertices ``vertex_coords[vertex_offsets[f]:vertex_offsets[f + 1]]``.
+    vertex_coords : (V, 3) float, m
+        Polygon vertices, counter-clockwise about the normal.
+    areas : (F,) float, m²
+    centroids : (F, 3) float, m
+    normals : (F, 3) float
+        Unit normals (right-hand rule on the vertex order).
+    tangents, bitangents : (F, 3) float
+        In-plane unit vectors ``s`` and ``t = n × s``; ``(n, s, t)`` is right-handed.
+    qp_offsets : (F + 1,) int
+        Face ``f`` has the quadrature points ``qp_offsets[f]:qp_offsets[f + 1]``.
+    qp_points : (Q, 3) float, m
+    qp_weights : (Q,) float, m²
+        They sum to the face area and integrate degree-2 polynomials exactly.
+    qp_face : (Q,) int
+        The face each point belongs to.
+    """
+
+    vertex_offsets: IntArray
+    vertex_coords: FloatArray
+    areas: FloatArray
+    centroids: FloatArray
+    normals: FloatArray
+    tangents: FloatArray
+    bitangents: FloatArray
+    qp_offsets: IntArray
+    qp_points: FloatArray
+    qp_weights: FloatArray
+    qp_face: IntArray
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.areas.shape[0])
+
+    def second_moments(self) -> FloatArray:
+        """Central second moments ``∫ (p - c)(p - c)ᵀ dA``, shape (F, 3, 3), m⁴."""
+        d = self.qp_points - self.centroids[self.qp_face]
+        prod = self.qp_weights[:, None, None] * d[:, :, None] * d[:, None, :]
+        return np.add.reduceat(prod, self.qp_offsets[:-1], axis=0)
+
+
+def ranges(offsets: IntArray, idx: IntArray) -> IntArray:
+    """Concatenation of ``arange(offsets[i], offsets[i + 1])`` for ``i`` in ``idx``."""
+    idx = np.asarray(idx, dtype=np.int64)
+    cnt = offsets[idx + 1] - offsets[idx]
+    starts = np.repeat(offsets[idx] - np.cumsum(cnt) + cnt, cnt)
+    return (starts + np.arange(int(cnt.sum()))).astype(np.int64)
+
+
+def _fan_rule(P: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """3-point rule on the fan of triangles about the vertex mean; P is (F, nv, 3)."""
+    m = P.mean(axis=1, keepdims=True)
+    a = P
+    b = np.roll(P, -1, axis=1)
+    mm = np.broadcast_to(m, P.shape)
+    tri = np.stack([mm, a, b], axis=2)  # (F, nv, 3 vertices, 3)
+    pts = np.einsum("qk,fnkd->fnqd", _TRI_BARY, tri)
+    area_vec = 0.5 * np.cross(a - mm, b - mm)
+    # Signed areas: a non-convex fan still integrates exactly when signs are kept.
+    total = area_vec.sum(axis=1)
+    nrm = total / np.linalg.norm(total, axis=1, keepdims=True)
+    tri_area = np.einsum("fnd,fd->fn", area_vec, nrm)
+    w = np.repeat(tri_area[:, :, None] / 3.0, 3, axis=2)
+    nf, nv = P.shape[:2]
+    return pts.reshape(nf, 3 * nv, 3), w.reshape(nf, 3 * nv)
+
+
+def _gauss_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """2 × 2 Gauss on the bilinear map of planar quadrilaterals; P is (F, 4, 3)."""
+    xi, eta = _GAUSS_2x2[:, 0], _GAUSS_2x2[:, 1]
+    N = 0.25 * np.stack(
+        [(1 - xi) * (1 - eta), (1 + xi) * (1 - eta), (1 + xi) * (1 + eta), (1 - xi) * (1 + eta)],
+        axis=1,
+    )  # (4 points, 4 nodes)
+    dxi = 0.25 * np.stack([-(1 - eta), (1 - eta), (1 + eta), -(1 + eta)], axis=1)
+    deta = 0.25 * np.stack([-(1 - xi), -(1 + xi), (1 + xi), (1 - xi)], axis=1)
+    pts = np.einsum("qn,fnd->fqd", N, P)
+    j_xi = np.einsum("qn,fnd->fqd", dxi, P)
+    j_eta = np.einsum("qn,fnd->fqd", deta, P)
+    jac = np.einsum("fqd,fd->fq", np.cross(j_xi, j_eta), normal)
+    return pts, jac
+
+
+def build_faces(
+    vertex_offsets: IntArray,
+    vertex_coords: FloatArray,
+    *,
+    planarity_tol: float = 1e-6,
+    labels: Callable[[int], str] | None = None,
+) -> FaceSet:
+    """Compute geometry and quadrature of planar polygons.
+
+    Parameters
+    ----------
+    vertex_offsets : (F + 1,) int
+    vertex_coords : (V, 3) float, m
+        Vertices of each polygon in order (counter-clockwise about the wanted normal).
+    planarity_tol : float
+        Largest allowed distance of a vertex from the face plane, relative to
+        the square root of the face area.
+    labels : callable, optional
+        ``labels(f)`` describes face ``f``; used to name it in error messages.
+
+    Raises
+    ------
+    InputError
+        For non-finite coordinates, polygons with fewer than 3 vertices, zero
+        area, or vertices off the face plane beyond ``planarity_tol``.
+    """
+    offsets = np.asarray(vertex_offsets, dtype=np.int64)
+    coords = np.asarray(vertex_coords, dtype=np.float64)
+    nf = offsets.shape[0] - 1
+    counts = np.diff(offsets)
+
+    def name(f: int) -> str:
+        return labels(f) if labels is not None else f"face {f}"
+
+    if not np.all(np.isfinite(coords)):
+        bad = int(np.flatnonzero(~np.isfinite(coords).all(axis=1))[0])
+        f = int(np.searchsorted(offsets, bad, side="right") - 1)
+        raise InputError(f"{name(f)} has a non-finite vertex coordinate: {coords[bad]}")
+    if nf and counts.min() < 3:
+        f = int(np.argmin(counts))
+        raise InputError(f"{name(f)} has {counts[f]} vertices; a face needs at least 3")
+
+    areas = np.empty(nf)
+    centroids = np.empty((nf, 3))
+    normals = np.empty((nf, 3))
+    tangents = np.empty((nf, 3))
+    n_qp = np.empty(nf, dtype=np.int64)
+    rules: list[tuple[IntArray, FloatArray, FloatArray]] = []
+
+    for nv in np.unique(counts):
+        idx = np.flatnonzero(counts == nv)
+        P = coords[offsets[idx][:, None] + np.arange(nv)]  # (Fg, nv, 3)
+        nxt = np.roll(P, -1, axis=1)
+        area_vec = 0.5 * np.cross(P, nxt).sum(axis=1)  # Newell
+        area = np.linalg.norm(area_vec, axis=1)
+        scale = np.ptp(P, axis=1).max(axis=1)
+        tiny = area <= 1e-12 * np.maximum(scale, np.finfo(float).tiny) ** 2
+        if np.any(tiny):
+            f = int(idx[np.flatnonzero(tiny)[0]])
+            raise InputError(f"{name(f)} has zero area (degenerate polygon)")
+        n = area_vec / area[:, None]
+        m = P.mean(axis=1)
+        tri_vec = 0.5 * np.cross(P - m[:, None], nxt - m[:, None])
+        tri_area = np.einsum("fnd,fd->fn", tri_vec, n)
+        tri_cent = (m[:, None] + P + nxt) / 3.0
+        c = np.einsum("fn,fnd->fd", tri_area, tri_cent) / tri_area.sum(axis=1)[:, None]
+        dev = np.abs(np.einsum("fnd,fd->fn", P - c[:, None], n)).max(axis=1)
+        warped = dev > planarity_tol * np.sqrt(area)
+        if np.any(warped):
+            k = int(np.flatnonzero(warped)[0])
+            raise InputError(
+                f"{name(int(idx[k]))} is not planar: a vertex lies {dev[k]:.3g} m off its "
+                f"plane (tolerance {planarity_tol:g} × sqrt(area))"
+            )
+        s = P[:, 1] - P[:, 0]
+        s -= np.einsum("fd,fd->f", s, n)[:, None] * n
+        s /= np.linalg.norm(s, axis=1, keepdims=True)
+        areas[idx], centroids[idx], normals[idx], tangents[idx] = area, c, n, s
+
+        if nv == 3:
+            pts = np.einsum("qk,fkd->fqd", _TRI_BARY, P)
+            w = np.repeat(area[:, None] / 3.0, 3, axis=1)
+            rules.append((idx, pts, w))
+            n_qp[idx] = 3
+            continue
+        if nv == 4:
+            pts, w = _gauss_quad_rule(P, n)
+            convex = np.all(w > 0, axis=1)
+            if np.all(convex):
+                rules.append((idx, pts, w))
+                n_qp[idx] = 4
+                continue
+            rules.append((idx[convex], pts[convex], w[convex]))
+            n_qp[idx[convex]] = 4
+            idx, P = idx[~convex], P[~convex]
+        pts, w = _fan_rule(P)
+        rules.append((idx, pts, w))
+        n_qp[idx] = pts.shape[1]
+
+    qp_offsets = np.zeros(nf + 1, dtype=np.int64)
+    np.cumsum(n_qp, out=qp_offsets[1:])
+    nq = int(qp_offsets[-1])
+    qp_points = np.empty((nq, 3))
+    qp_weights = np.empty(nq)
+    for idx, pts, w in rules:
+        if idx.size == 0:
+            continue
+        pos = qp_offsets[idx][:, None] + np.arange(pts.shape[1])
+        qp_points[pos] = pts
+        qp_weights[pos] = w
+    qp_face = np.repeat(np.arange(nf, dtype=np.int64), n_qp)
+    bitangents = np.cross(normals, tangents)
+    _readonly(offsets, coords, areas, centroids, normals, tangents, bitangents)
+    _readonly(qp_offsets, qp_points, qp_weights, qp_face)
+    return FaceSet(
+        vertex_offsets=offsets,
+        vertex_coords=coords,
+        areas=areas,
+        centroids=centroids,
+        normals=normals,
+        tangents=tangents,
+        bitangents=bitangents,
+        qp_offsets=qp_offsets,
+        qp_points=qp_points,
+        qp_weights=qp_weights,
+        qp_face=qp_face,
+    )

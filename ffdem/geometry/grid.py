@@ -1,0 +1,124 @@
+"""Regular grids of axis-aligned box blocks."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import InputError
+from .blocksystem import BlockSystem, make_block_system
+from .faces import build_faces
+
+# Corners of the face of a unit box normal to +axis, counter-clockwise about +axis,
+# as offsets (di, dj, dk) from the lower node of the face.
+_FACE_CORNERS = {
+    0: np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]]),
+    1: np.array([[0, 0, 0], [0, 0, 1], [1, 0, 1], [1, 0, 0]]),
+    2: np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]),
+}
+# VTK hexahedron node order as (di, dj, dk) offsets.
+_HEX = np.array(
+    [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]
+)
+
+
+def box_grid(
+    shape: Sequence[int],
+    spacing: float | Sequence[float],
+    origin: Sequence[float] = (0.0, 0.0, 0.0),
+) -> BlockSystem:
+    """Axis-aligned box blocks on a regular grid.
+
+    Parameters
+    ----------
+    shape : (nx, ny, nz) ints
+        Number of blocks along each axis.
+    spacing : float or (hx, hy, hz), m
+        Block size.
+    origin : (3,) float, m
+        Lower corner of the grid.
+
+    Returns
+    -------
+    BlockSystem
+        Block ``(i, j, k)`` has index ``i + nx * (j + ny * k)`` (x fastest, as
+        VTK). Contacts are the faces between neighbours: first those normal to
+        x, then y, then z; their normals point along +axis. Each face carries
+        2 × 2 Gauss points.
+    """
+    try:
+        nx, ny, nz = (int(s) for s in shape)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"shape must be three integers, got {shape!r}") from exc
+    if min(nx, ny, nz) < 1:
+        raise InputError(f"shape must be positive, got {(nx, ny, nz)}")
+    h = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (3,)).copy()
+    o = np.asarray(origin, dtype=np.float64)
+    if o.shape != (3,) or not np.all(np.isfinite(o)):
+        raise InputError(f"origin must be 3 finite numbers, got {origin!r}")
+    if not np.all(np.isfinite(h)) or np.any(h <= 0):
+        raise InputError(f"spacing must be positive and finite, got {spacing!r}")
+    n = np.array([nx, ny, nz])
+
+    def block_id(i: np.ndarray, j: np.ndarray, k: np.ndarray) -> np.ndarray:
+        return i + nx * (j + ny * k)
+
+    def node_xyz(ijk: np.ndarray) -> np.ndarray:
+        return o + ijk * h
+
+    ii, jj, kk = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    # Order blocks x fastest.
+    lower = np.stack([ii, jj, kk], axis=-1).transpose(2, 1, 0, 3).reshape(-1, 3)
+    centroids = node_xyz(lower + 0.5)
+    volumes = np.full(len(lower), float(np.prod(h)))
+
+    pairs, verts, bpairs, bverts, blabels = [], [], [], [], []
+    for axis in range(3):
+        corners = _FACE_CORNERS[axis]
+        e = np.zeros(3, dtype=np.int64)
+        e[axis] = 1
+        # Interior faces: between block at lower (with lower[axis] < n-1) and lower + e.
+        inner = lower[lower[:, axis] < n[axis] - 1]
+        a = block_id(*inner.T)
+        b = block_id(*(inner + e).T)
+        pairs.append(np.stack([a, b], axis=1))
+        verts.append(node_xyz(inner[:, None, :] + e + corners))
+        # Boundary faces on the low side (normal −axis: reversed corner order) and high side.
+        lo = lower[lower[:, axis] == 0]
+        bpairs.append(block_id(*lo.T))
+        bverts.append(node_xyz(lo[:, None, :] + corners[::-1]))
+        blabels.append(np.full(len(lo), f"-{'xyz'[axis]}"))
+        hi = lower[lower[:, axis] == n[axis] - 1]
+        bpairs.append(block_id(*hi.T))
+        bverts.append(node_xyz(hi[:, None, :] + e + corners))
+        blabels.append(np.full(len(hi), f"+{'xyz'[axis]}"))
+
+    cverts = np.concatenate(verts).reshape(-1, 3)
+    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts)
+    bv = np.concatenate(bverts).reshape(-1, 3)
+    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv)
+
+    node_index = np.arange((nx + 1) * (ny + 1) * (nz + 1)).reshape(nz + 1, ny + 1, nx + 1)
+    nodes = np.stack(
+        np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), np.arange(nz + 1), indexing="ij"),
+        axis=-1,
+    )
+    mesh_points = node_xyz(nodes.transpose(2, 1, 0, 3).reshape(-1, 3))
+    hex_nodes = lower[:, None, :] + _HEX
+    hexes = node_index[hex_nodes[..., 2], hex_nodes[..., 1], hex_nodes[..., 0]]
+    side = np.concatenate(blabels)
+    cell_sets = {}
+    for s in ("-x", "+x", "-y", "+y", "-z", "+z"):
+        cell_sets[f"boundary{s}"] = np.unique(np.concatenate(bpairs)[side == s])
+    return make_block_system(
+        centroids=centroids,
+        volumes=volumes,
+        contact_faces=cfaces,
+        pairs=np.concatenate(pairs),
+        boundary_faces=bfaces,
+        boundary_blocks=np.concatenate(bpairs),
+        mesh_points=mesh_points,
+        mesh_cells=(("hexahedron", hexes.astype(np.int64)),),
+        cell_sets=cell_sets,
+    )

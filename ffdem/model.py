@@ -1,0 +1,266 @@
+"""A model: a block system with joint laws, supports and loads.
+
+The geometry (:class:`~ffdem.geometry.BlockSystem`) is shared and never
+changes; a :class:`Model` adds what varies between analyses: the law of each
+contact, constrained DOFs and the external load vector. Loads are stored as
+block forces and moments about the centroids, plus the Love–Weber dyads
+``Σ (p − x_b) ⊗ F`` of the surface loads, which the block stress needs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .geometry import BlockSystem
+from .geometry.faces import FloatArray, IntArray, ranges
+from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
+
+DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
+_DOF_GROUPS = {"all": range(6), "translation": range(3), "rotation": range(3, 6)}
+
+
+def as_index(sel: Any, n: int, what: str) -> IntArray:
+    """Indices from a boolean mask of length ``n`` or an integer index array.
+
+    Raises
+    ------
+    InputError
+        For a mask of the wrong length, non-integer indices or indices out of range.
+    """
+    arr = np.asarray(sel)
+    if arr.dtype == bool:
+        if arr.shape != (n,):
+            raise InputError(
+                f"{what} mask has shape {arr.shape}; it must be a boolean array of length {n}"
+            )
+        return np.flatnonzero(arr)
+    arr = np.atleast_1d(arr)
+    if arr.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(f"{what} must be a boolean mask of length {n} or integer indices")
+    bad = (arr < -n) | (arr >= n)
+    if np.any(bad):
+        raise InputError(f"{what} index {int(arr[bad][0])} is out of range for {n} {what}s")
+    return np.unique(np.where(arr < 0, arr + n, arr)).astype(np.int64)
+
+
+def dof_columns(dofs: str | Sequence[str]) -> list[int]:
+    """DOF columns for ``"all"``, ``"translation"``, ``"rotation"`` or a list of names."""
+    if isinstance(dofs, str):
+        if dofs in _DOF_GROUPS:
+            return list(_DOF_GROUPS[dofs])
+        dofs = [dofs]
+    cols = []
+    for d in dofs:
+        if d not in DOF_NAMES:
+            raise InputError(
+                f"unknown DOF name {d!r}; use 'all', 'translation', 'rotation' or {DOF_NAMES}"
+            )
+        cols.append(DOF_NAMES.index(d))
+    return sorted(set(cols))
+
+
+def _rows(values: Any, k: int, what: str, points: FloatArray | None = None) -> FloatArray:
+    """A (3,) or (k, 3) array, or a callable of points (k, 3), as finite (k, 3)."""
+    if callable(values):
+        if points is None:
+            raise InputError(f"{what} cannot be a callable here")
+        values = values(points)
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape == (3,):
+        arr = np.broadcast_to(arr, (k, 3))
+    if arr.shape != (k, 3):
+        raise InputError(f"{what} must have shape (3,) or ({k}, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} has non-finite values")
+    return np.array(arr)
+
+
+class Model:
+    """A block system with joint laws, supports and loads.
+
+    Parameters
+    ----------
+    blocks : BlockSystem
+    law : Elastic, NoTension or MohrCoulomb
+        The law of every contact; change it for joint sets with :meth:`set_law`.
+    """
+
+    def __init__(self, blocks: BlockSystem, law: JointLaw) -> None:
+        if not isinstance(blocks, BlockSystem):
+            raise InputError(f"blocks must be a BlockSystem, got {type(blocks).__name__}")
+        self.system = blocks
+        self.laws: list[JointLaw] = []
+        self.law_index = np.zeros(blocks.contacts.n_contacts, dtype=np.int64)
+        self.laws.append(self._check_law(law))
+        n = blocks.n_blocks
+        self.fixed = np.zeros((n, 6), dtype=bool)
+        self.prescribed = np.zeros((n, 6), dtype=bool)
+        self.prescribed_values = np.zeros((n, 6))
+        self.loads = np.zeros((n, 6))
+        self.load_dyads = np.zeros((n, 3, 3))
+        self._cache: dict[str, Any] = {}
+
+    @property
+    def blocks(self) -> BlockSystem:
+        """The block system (alias of ``system``)."""
+        return self.system
+
+    @staticmethod
+    def _check_law(law: Any) -> JointLaw:
+        if not isinstance(law, (Elastic, NoTension, MohrCoulomb)):
+            raise InputError(
+                f"law must be Elastic, NoTension or MohrCoulomb, got {type(law).__name__}"
+            )
+        return law
+
+    # -- laws ---------------------------------------------------------------
+    def set_law(self, contacts: Any, law: JointLaw) -> None:
+        """Give the selected contacts (mask or index over contacts) the law ``law``."""
+        idx = as_index(contacts, self.system.contacts.n_contacts, "contact")
+        self.laws.append(self._check_law(law))
+        self.law_index[idx] = len(self.laws) - 1
+
+    @property
+    def is_elastic(self) -> bool:
+        """True when every contact in use has an elastic law (one linear solve suffices)."""
+        used = np.unique(self.law_index)
+        return all(self.laws[i].is_elastic for i in used)
+
+    def spring_stiffness(self) -> tuple[FloatArray, FloatArray]:
+        """Per-contact ``(kn, ks)`` arrays (M,), Pa/m, of the elastic (initial) springs."""
+        kn = np.array([law.kn for law in self.laws])[self.law_index]
+        ks = np.array([law.ks for law in self.laws])[self.law_index]
+        return kn, ks
+
+    # -- supports -----------------------------------------------------------
+    def fix(self, blocks: Any, dofs: str | Sequence[str] = "all") -> None:
+        """Fix DOFs of the selected blocks at zero.
+
+        Parameters
+        ----------
+        blocks : mask (N,) or int indices
+        dofs : ``"all"``, ``"translation"``, ``"rotation"`` or names from
+            ``"ux" "uy" "uz" "rx" "ry" "rz"``
+        """
+        idx = as_index(blocks, self.system.n_blocks, "block")
+        cols = dof_columns(dofs)
+        clash = self.prescribed[np.ix_(idx, cols)]
+        if np.any(clash):
+            i, j = np.argwhere(clash)[0]
+            raise InputError(
+                f"block {idx[i]} DOF {DOF_NAMES[cols[j]]} is already prescribed; "
+                "it cannot also be fixed"
+            )
+        self.fixed[np.ix_(idx, cols)] = True
+
+    def prescribe(
+        self,
+        blocks: Any,
+        displacement: Any,
+        rotation: Any = None,
+    ) -> None:
+        """Prescribe translations (and, if given, rotations) of the selected blocks.
+
+        Parameters
+        ----------
+        blocks : mask (N,) or int indices
+        displacement : (3,) or (k, 3) array, or callable ``f(centroids (k, 3)) -> (k, 3)``, m
+        rotation : same forms, rad, optional
+            Rotations stay free unless given.
+        """
+        idx = as_index(blocks, self.system.n_blocks, "block")
+        x = self.system.centroids[idx]
+        parts = [(slice(0, 3), _rows(displacement, len(idx), "displacement", x))]
+        if rotation is not None:
+            parts.append((slice(3, 6), _rows(rotation, len(idx), "rotation", x)))
+        for cols, val in parts:
+            clash = self.fixed[idx, cols]
+            if np.any(clash):
+                i, j = np.argwhere(clash)[0]
+                raise InputError(
+                    f"block {idx[i]} DOF {DOF_NAMES[cols.start + j]} is fixed; "
+                    "it cannot also be prescribed"
+                )
+            self.prescribed[idx, cols] = True
+            self.prescribed_values[idx, cols] = val
+
+    @property
+    def constrained(self) -> np.ndarray:
+        """(N, 6) bool: fixed or prescribed DOFs."""
+        return self.fixed | self.prescribed
+
+    # -- loads ----------------------------------------------------------------
+    def add_force(self, blocks: Any, force: Any, point: Any = None) -> None:
+        """Add forces (N) to the selected blocks, applied at ``point`` (default: centroid).
+
+        Parameters
+        ----------
+        blocks : mask (N,) or int indices
+        force : (3,) or (k, 3), N
+        point : (3,) or (k, 3), m, optional
+            A point away from the centroid adds the moment ``(point − x_b) × F``.
+        """
+        idx = as_index(blocks, self.system.n_blocks, "block")
+        F = _rows(force, len(idx), "force")
+        x = self.system.centroids[idx]
+        p = x if point is None else _rows(point, len(idx), "point")
+        self._accumulate(idx, F, p - x)
+
+    def _accumulate(self, idx: IntArray, F: FloatArray, r: FloatArray) -> None:
+        n = self.system.n_blocks
+        M = np.cross(r, F)
+        dyad = (r[:, :, None] * F[:, None, :]).reshape(-1, 9)
+        for d in range(3):
+            self.loads[:, d] += np.bincount(idx, F[:, d], n)
+            self.loads[:, 3 + d] += np.bincount(idx, M[:, d], n)
+        for k in range(9):
+            self.load_dyads.reshape(n, 9)[:, k] += np.bincount(idx, dyad[:, k], n)
+
+    def add_traction(
+        self, faces: Any, traction: FloatArray | Callable[[FloatArray], FloatArray]
+    ) -> None:
+        """Add a surface traction (Pa) on selected boundary faces.
+
+        Parameters
+        ----------
+        faces : mask (F,) or int indices over ``system.boundary``
+        traction : (3,) array or callable ``f(points (q, 3)) -> (q, 3)``, Pa
+            Integrated with the face quadrature (exact for tractions linear
+            in position), giving forces and moments about the block centroids.
+        """
+        bnd = self.system.boundary
+        idx = as_index(faces, bnd.n_faces, "boundary face")
+        q = ranges(bnd.qp_offsets, idx)
+        pts = bnd.qp_points[q]
+        t = _rows(traction, len(q), "traction", pts)
+        blk = bnd.blocks[bnd.qp_face[q]]
+        self._accumulate(blk, t * bnd.qp_weights[q, None], pts - self.system.centroids[blk])
+
+    def add_gravity(self, density: Any, g: Sequence[float] = (0.0, 0.0, -9.81)) -> None:
+        """Add the weight of the blocks: ``ρ V g`` at every centroid.
+
+        Parameters
+        ----------
+        density : float or (N,) array, kg/m³
+        g : (3,) float, m/s²
+        """
+        n = self.system.n_blocks
+        rho = np.broadcast_to(np.asarray(density, dtype=np.float64), (n,))
+        if not np.all(np.isfinite(rho)) or np.any(rho < 0):
+            bad = int(np.flatnonzero(~np.isfinite(rho) | (rho < 0))[0])
+            raise InputError(f"density of block {bad} must be finite and >= 0, got {rho[bad]}")
+        gv = np.asarray(g, dtype=np.float64)
+        if gv.shape != (3,) or not np.all(np.isfinite(gv)):
+            raise InputError(f"g must be 3 finite numbers, got {g!r}")
+        self.loads[:, :3] += (rho * self.system.volumes)[:, None] * gv
+
+    def clear_loads(self) -> None:
+        """Remove every load."""
+        self.loads[:] = 0.0
+        self.load_dyads[:] = 0.0

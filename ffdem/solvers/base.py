@@ -1,0 +1,34 @@
+"""The linear-solver interface shared by direct, AMG, explicit and PETSc back ends.
+
+A solver is a small object: :meth:`LinearSolver.factorize` takes a symmetric
+positive definite matrix (scalar CSR, whose structure may be shared between
+calls so that symbolic work can be reused), :meth:`LinearSolver.solve` returns
+``A⁻¹ b``. ``info`` collects what the back end wants to report (ordering,
+fill, iterations).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+
+class LinearSolver(ABC):
+    """Solve ``A x = b`` for a symmetric positive definite sparse A."""
+
+    #: Short name used in logs and results.
+    name: str = "linear"
+
+    def __init__(self) -> None:
+        self.info: dict[str, Any] = {}
+
+    @abstractmethod
+    def factorize(self, A: sp.csr_matrix) -> None:
+        """Prepare to solve with A (factorise, or build a preconditioner)."""
+
+    @abstractmethod
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``A⁻¹ b`` for the last matrix given to :meth:`factorize`; b is (n,) or (n, k)."""

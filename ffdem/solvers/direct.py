@@ -1,0 +1,183 @@
+"""Direct sparse solvers: CHOLMOD (scikit-sparse) and a SciPy fallback.
+
+CHOLMOD choices follow DESIGN §6:
+
+- the symbolic analysis is done once per sparsity pattern and reused for new
+  values (ffdem keeps one pattern per model, explicit zeros included);
+- supernodal mode, so that a matrix that is not positive definite raises
+  instead of being LDLᵀ-factored silently;
+- nested-dissection ordering (``nesdis``; metis is as good, AMD worse);
+- 64-bit indices when the factor may exceed 2³¹ entries;
+- a warning when the BLAS under CHOLMOD is the reference BLAS.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import MechanismError, SolverError
+from .base import LinearSolver
+from .blas import system_blas_kind
+
+log = logging.getLogger(__name__)
+
+try:
+    from sksparse import cholmod as _cholmod
+
+    HAVE_CHOLMOD = True
+except ImportError:  # pragma: no cover - depends on the machine
+    _cholmod = None
+    HAVE_CHOLMOD = False
+
+_warned: set[str] = set()
+
+#: nnz(L) of a supernodal nesdis factor of a block-lattice K grows about as n^1.4
+#: (DESIGN §6); this coefficient, fitted on 3-D grids, predicts it from n (DOFs)
+#: and the number of stored entries. Above 2³¹/2 predicted entries use 64-bit indices.
+_LONG_THRESHOLD = 2**30
+
+
+def _warn_once(key: str, message: str, category: type[Warning] = RuntimeWarning) -> None:
+    if key in _warned:
+        return
+    _warned.add(key)
+    log.warning(message)
+    warnings.warn(message, category, stacklevel=3)
+
+
+def _needs_long(A: sp.csr_matrix) -> bool:
+    n = A.shape[0]
+    # For 3-D lattices nnz(L) ≈ 7 · nnz(A)^(0.4) · n: conservative fit of grids
+    # from 10³ to 35³ blocks; overestimating only costs memory for indices.
+    est = 7.0 * n * max(A.nnz, 1) ** 0.4
+    return bool(est > _LONG_THRESHOLD)
+
+
+class CholmodSolver(LinearSolver):
+    """Supernodal Cholesky through CHOLMOD, reusing the analysis per pattern.
+
+    Parameters
+    ----------
+    ordering : str
+        CHOLMOD ordering method: ``"nesdis"`` (default), ``"metis"``, ``"amd"``, ...
+    use_long : bool or None
+        Force 64-bit indices; ``None`` decides from the estimated fill.
+    """
+
+    name = "cholmod"
+
+    def __init__(self, ordering: str = "nesdis", use_long: bool | None = None) -> None:
+        super().__init__()
+        if not HAVE_CHOLMOD:
+            raise SolverError("scikit-sparse (CHOLMOD) is not installed")
+        self.ordering = ordering
+        self.use_long = use_long
+        self._factor: object | None = None
+        self._structure: tuple[np.ndarray, np.ndarray] | None = None
+        self.n_analyses = 0
+        kind = system_blas_kind()
+        self.info["blas"] = kind
+        if kind == "reference":
+            _warn_once(
+                "refblas",
+                "CHOLMOD is running on the reference BLAS (libblas.so.3 from Debian's "
+                "'libblas3'); factorisation is ~20x slower than with OpenBLAS. Install "
+                "libopenblas0-pthread (or libopenblas-dev).",
+            )
+
+    def _same_structure(self, A: sp.csr_matrix) -> bool:
+        if self._structure is None:
+            return False
+        indptr, indices = self._structure
+        if A.indptr is indptr and A.indices is indices:
+            return True
+        return bool(np.array_equal(A.indptr, indptr) and np.array_equal(A.indices, indices))
+
+    def factorize(self, A: sp.csr_matrix) -> None:
+        # A is symmetric, so its CSR arrays are also the CSC arrays of A.
+        csc = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape)
+        long = self.use_long if self.use_long is not None else _needs_long(A)
+        if long:
+            csc = sp.csc_matrix(
+                (csc.data, csc.indices.astype(np.int64), csc.indptr.astype(np.int64)),
+                shape=csc.shape,
+            )
+        assert _cholmod is not None
+        if self._factor is None or not self._same_structure(A):
+            self._factor = _cholmod.analyze(
+                csc, mode="supernodal", ordering_method=self.ordering, use_long=long
+            )
+            self._structure = (A.indptr, A.indices)
+            self.n_analyses += 1
+        try:
+            self._factor.cholesky_inplace(csc)  # type: ignore[attr-defined]
+        except _cholmod.CholmodNotPositiveDefiniteError as exc:
+            raise MechanismError(
+                f"the stiffness matrix is not positive definite ({exc}); the model has a "
+                "mechanism or an unsupported part"
+            ) from exc
+        self.info.update(ordering=self.ordering, use_long=long, n=A.shape[0], nnz_A=A.nnz)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._factor is None:
+            raise SolverError("factorize() must be called before solve()")
+        return np.asarray(self._factor(b))  # type: ignore[operator]
+
+
+class ScipyDirectSolver(LinearSolver):
+    """SuperLU fallback (no CHOLMOD): much slower (DESIGN §6) but always available."""
+
+    name = "superlu"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._lu: spla.SuperLU | None = None
+
+    def factorize(self, A: sp.csr_matrix) -> None:
+        csc = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape)
+        try:
+            self._lu = spla.splu(
+                csc,
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )
+        except RuntimeError as exc:  # "Factor is exactly singular"
+            raise MechanismError(f"the stiffness matrix is singular ({exc})") from exc
+        self.info.update(n=A.shape[0], nnz_A=A.nnz, nnz_LU=self._lu.L.nnz + self._lu.U.nnz)
+        d = self._lu.U.diagonal()
+        if np.any(d <= 0):
+            raise MechanismError(
+                "the stiffness matrix is not positive definite (non-positive pivot); the "
+                "model has a mechanism or an unsupported part"
+            )
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._lu is None:
+            raise SolverError("factorize() must be called before solve()")
+        return np.asarray(self._lu.solve(b))
+
+
+def direct_solver(backend: str = "auto", **options: object) -> LinearSolver:
+    """A direct solver: ``"cholmod"``, ``"superlu"`` or ``"auto"`` (CHOLMOD when installed)."""
+    if backend == "auto":
+        if HAVE_CHOLMOD:
+            return CholmodSolver(**options)  # type: ignore[arg-type]
+        _warn_once(
+            "nocholmod",
+            "scikit-sparse (CHOLMOD) is not installed; using SciPy's SuperLU, which is "
+            "20-40x slower. pip install 'ffdem[cholmod]' after apt-get install "
+            "libsuitesparse-dev.",
+            category=UserWarning,
+        )
+        return ScipyDirectSolver()
+    if backend == "cholmod":
+        return CholmodSolver(**options)  # type: ignore[arg-type]
+    if backend in ("superlu", "scipy"):
+        return ScipyDirectSolver()
+    raise SolverError(f"unknown direct backend {backend!r}; use 'auto', 'cholmod' or 'superlu'")
