@@ -46,7 +46,8 @@ def as_index(sel: Any, n: int, what: str) -> IntArray:
     bad = (arr < -n) | (arr >= n)
     if np.any(bad):
         raise InputError(f"{what} index {int(arr[bad][0])} is out of range for {n} {what}s")
-    return np.unique(np.where(arr < 0, arr + n, arr)).astype(np.int64)
+    # Order is kept: per-row values (k, 3) follow the indices as given.
+    return np.where(arr < 0, arr + n, arr).astype(np.int64)
 
 
 def dof_columns(dofs: str | Sequence[str]) -> list[int]:
@@ -149,7 +150,7 @@ class Model:
             ``"ux" "uy" "uz" "rx" "ry" "rz"``
         """
         idx = as_index(blocks, self.system.n_blocks, "block")
-        cols = dof_columns(dofs)
+        cols = np.array(dof_columns(dofs), dtype=np.int64)
         clash = self.prescribed[np.ix_(idx, cols)]
         if np.any(clash):
             i, j = np.argwhere(clash)[0]

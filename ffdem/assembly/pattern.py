@@ -24,6 +24,15 @@ from ..geometry.faces import FloatArray, IntArray
 _CACHE: weakref.WeakKeyDictionary[BlockSystem, StiffnessPattern] = weakref.WeakKeyDictionary()
 
 
+def csr_with_structure(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int
+) -> sp.csr_matrix:
+    """An n × n CSR matrix that shares (does not copy or recast) the given index arrays."""
+    A = sp.csr_matrix((n, n))
+    A.data, A.indices, A.indptr = data, indices, indptr
+    return A
+
+
 @dataclass(frozen=True, eq=False)
 class ReducedPattern:
     """Scalar CSR pattern of K restricted to the free DOFs.
@@ -45,8 +54,7 @@ class ReducedPattern:
 
     def matrix(self, K_csr: sp.csr_matrix) -> sp.csr_matrix:
         """K_ff with the fixed structure, from the full CSR K of the same system."""
-        n = len(self.free)
-        return sp.csr_matrix((K_csr.data[self.take], self.indices, self.indptr), shape=(n, n))
+        return csr_with_structure(K_csr.data[self.take], self.indices, self.indptr, len(self.free))
 
 
 class StiffnessPattern:
@@ -108,7 +116,7 @@ class StiffnessPattern:
         if self._csr_structure is None:
             self._csr_structure = (csr.indptr, csr.indices)
         indptr, indices = self._csr_structure
-        return sp.csr_matrix((csr.data, indices, indptr), shape=csr.shape)
+        return csr_with_structure(csr.data, indices, indptr, csr.shape[0])
 
     def reduced(self, free_mask: NDArray[np.bool_]) -> ReducedPattern:
         """Pattern of K restricted to the DOFs where ``free_mask`` (6N,) is True (cached)."""

@@ -59,8 +59,8 @@ def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatA
     c = system.contacts
     m = c.n_contacts
     f = c.qp_weights[:, None] * tau
-    mean = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
-    mean /= c.areas[:, None]
+    total = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    mean = total / c.areas[:, None]
     normal = np.einsum("cd,cd->c", mean, c.normals)
     shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
     return normal, shear

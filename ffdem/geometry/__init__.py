@@ -5,4 +5,12 @@ from .faces import FaceSet, build_faces
 from .grid import box_grid
 from .meshio_import import from_meshio
 
-__all__ = ["BlockSystem", "Boundary", "Contacts", "FaceSet", "box_grid", "build_faces", "from_meshio"]
+__all__ = [
+    "BlockSystem",
+    "Boundary",
+    "Contacts",
+    "FaceSet",
+    "box_grid",
+    "build_faces",
+    "from_meshio",
+]

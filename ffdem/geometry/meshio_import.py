@@ -159,6 +159,9 @@ def from_meshio(mesh_or_path: Any, *, planarity_tol: float = 1e-6) -> BlockSyste
     owner = starts[shared]
     other = order[np.flatnonzero(first)[shared] + 1]
     single = starts[~shared]
+    # Canonical orientation: the lower-numbered cell owns the face (pairs[:, 0] < pairs[:, 1]).
+    swap = all_cell[owner] > all_cell[other]
+    owner[swap], other[swap] = other[swap], owner[swap]
 
     lengths = np.concatenate([np.full(len(f), f.shape[1]) for f in face_nodes])
     flat_off = np.zeros(len(lengths) + 1, dtype=np.int64)

@@ -153,9 +153,7 @@ class MohrCoulomb:
     def __post_init__(self) -> None:
         object.__setattr__(self, "kn", _positive("kn", self.kn))
         object.__setattr__(self, "ks", _positive("ks", self.ks))
-        object.__setattr__(
-            self, "friction_angle", _angle("friction_angle", self.friction_angle)
-        )
+        object.__setattr__(self, "friction_angle", _angle("friction_angle", self.friction_angle))
         object.__setattr__(self, "dilation_angle", _angle("dilation_angle", self.dilation_angle))
         for name in ("cohesion", "tensile_strength", "residual_cohesion"):
             object.__setattr__(self, name, _non_negative(name, getattr(self, name)))
@@ -175,8 +173,7 @@ class MohrCoulomb:
             )
         if self.dilation_angle > self.friction_angle:
             raise InputError(
-                f"dilation_angle {self.dilation_angle} exceeds friction_angle "
-                f"{self.friction_angle}"
+                f"dilation_angle {self.dilation_angle} exceeds friction_angle {self.friction_angle}"
             )
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import warnings
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -58,6 +59,19 @@ def _needs_long(A: sp.csr_matrix) -> bool:
     return bool(est > _LONG_THRESHOLD)
 
 
+def _as_csc(A: sp.csr_matrix, index_dtype: type) -> sp.csc_matrix:
+    """The CSC view of a symmetric CSR matrix (same arrays), with the wanted index type.
+
+    The attributes are set directly because SciPy's constructor may recast the
+    index arrays to the smallest type that fits, which defeats ``use_long``.
+    """
+    csc = sp.csc_matrix(A.shape)
+    csc.data = A.data
+    csc.indices = A.indices.astype(index_dtype, copy=False)
+    csc.indptr = A.indptr.astype(index_dtype, copy=False)
+    return csc
+
+
 class CholmodSolver(LinearSolver):
     """Supernodal Cholesky through CHOLMOD, reusing the analysis per pattern.
 
@@ -77,7 +91,7 @@ class CholmodSolver(LinearSolver):
             raise SolverError("scikit-sparse (CHOLMOD) is not installed")
         self.ordering = ordering
         self.use_long = use_long
-        self._factor: object | None = None
+        self._factor: Any = None
         self._structure: tuple[np.ndarray, np.ndarray] | None = None
         self.n_analyses = 0
         kind = system_blas_kind()
@@ -99,14 +113,8 @@ class CholmodSolver(LinearSolver):
         return bool(np.array_equal(A.indptr, indptr) and np.array_equal(A.indices, indices))
 
     def factorize(self, A: sp.csr_matrix) -> None:
-        # A is symmetric, so its CSR arrays are also the CSC arrays of A.
-        csc = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape)
         long = self.use_long if self.use_long is not None else _needs_long(A)
-        if long:
-            csc = sp.csc_matrix(
-                (csc.data, csc.indices.astype(np.int64), csc.indptr.astype(np.int64)),
-                shape=csc.shape,
-            )
+        csc = _as_csc(A, np.int64 if long else np.int32)
         assert _cholmod is not None
         if self._factor is None or not self._same_structure(A):
             self._factor = _cholmod.analyze(
@@ -115,7 +123,7 @@ class CholmodSolver(LinearSolver):
             self._structure = (A.indptr, A.indices)
             self.n_analyses += 1
         try:
-            self._factor.cholesky_inplace(csc)  # type: ignore[attr-defined]
+            self._factor.cholesky_inplace(csc)
         except _cholmod.CholmodNotPositiveDefiniteError as exc:
             raise MechanismError(
                 f"the stiffness matrix is not positive definite ({exc}); the model has a "
@@ -126,7 +134,7 @@ class CholmodSolver(LinearSolver):
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self._factor is None:
             raise SolverError("factorize() must be called before solve()")
-        return np.asarray(self._factor(b))  # type: ignore[operator]
+        return np.asarray(self._factor(b))
 
 
 class ScipyDirectSolver(LinearSolver):
@@ -139,7 +147,7 @@ class ScipyDirectSolver(LinearSolver):
         self._lu: spla.SuperLU | None = None
 
     def factorize(self, A: sp.csr_matrix) -> None:
-        csc = sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape)
+        csc = _as_csc(A, A.indices.dtype.type)
         try:
             self._lu = spla.splu(
                 csc,

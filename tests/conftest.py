@@ -1,0 +1,35 @@
+"""Shared fixtures and helpers for the ffdem tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ffdem
+from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
+
+
+def global_K(model: ffdem.Model):
+    """Full scalar CSR stiffness of a model (no constraints applied)."""
+    system = model.system
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(system.contacts.normals, kn, ks)
+    pattern = stiffness_pattern(system)
+    return pattern.to_csr(pattern.fill(contact_stiffness(system, D))), D
+
+
+def hex_to_tets(points: np.ndarray, hexes: np.ndarray) -> np.ndarray:
+    """Split VTK hexahedra into 6 positively oriented tetrahedra each (conforming)."""
+    # Kuhn (Freudenthal) split along the 0-6 diagonal; conforming on a structured grid.
+    local = [(0, 1, 2, 6), (0, 2, 3, 6), (0, 3, 7, 6), (0, 7, 4, 6), (0, 4, 5, 6), (0, 5, 1, 6)]
+    tets = np.concatenate([hexes[:, list(t)] for t in local])
+    a, b, c, d = (points[tets[:, i]] for i in range(4))
+    vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+    flip = vol < 0
+    tets[flip] = tets[flip][:, [0, 2, 1, 3]]
+    return tets
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)

@@ -1,0 +1,134 @@
+"""Direct solvers: sparse against dense, CHOLMOD against SuperLU, reuse, failures."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import ffdem
+from ffdem import MechanismError
+from ffdem.solvers import HAVE_CHOLMOD, CholmodSolver, ScipyDirectSolver, system_blas_kind
+
+needs_cholmod = pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse not installed")
+
+
+def _loaded_model(shape=(4, 3, 3)) -> ffdem.Model:
+    s = ffdem.box_grid(shape, (1.0, 1.2, 0.9))
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
+    m.fix(s.centroids[:, 2] < s.centroids[:, 2].min() + 1e-9)
+    rng = np.random.default_rng(3)
+    m.add_force(np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 1e4)
+    return m
+
+
+def _dense_reference(m: ffdem.Model) -> np.ndarray:
+    from conftest import global_K
+
+    K, _ = global_K(m)
+    free = ~m.constrained.ravel()
+    A = K.toarray()[np.ix_(free, free)]
+    q = np.zeros(m.system.n_dofs)
+    q[free] = np.linalg.solve(A, m.loads.ravel()[free])
+    return q.reshape(-1, 6)
+
+
+@pytest.mark.parametrize("backend", ["superlu", pytest.param("cholmod", marks=needs_cholmod)])
+def test_sparse_solution_matches_dense(backend: str) -> None:
+    """Condensation + sparse factorisation reproduce numpy.linalg.solve of the dense system."""
+    m = _loaded_model()
+    r = ffdem.solve(m, backend=backend)
+    ref = _dense_reference(m)
+    np.testing.assert_allclose(r.dofs, ref, rtol=1e-9, atol=1e-9 * abs(ref).max())
+    assert r.info["backend"] == backend
+    for key in ("build", "assemble", "factor", "solve"):
+        assert r.timings[key] >= 0.0
+
+
+@needs_cholmod
+def test_cholmod_matches_superlu_with_prescribed_displacement() -> None:
+    """Both back ends give the same answer, including the K_fc u_c term of prescribed DOFs."""
+    m = _loaded_model()
+    top = m.system.centroids[:, 2] > m.system.centroids[:, 2].max() - 1e-9
+    m.prescribe(top, (1e-4, 0.0, -2e-4))
+    a = ffdem.solve(m, backend="cholmod")
+    b = ffdem.solve(m, backend="superlu")
+    np.testing.assert_allclose(a.dofs, b.dofs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        a.displacement[top], np.broadcast_to([1e-4, 0, -2e-4], (top.sum(), 3))
+    )
+
+
+@needs_cholmod
+def test_cholmod_analysis_reused_for_new_values() -> None:
+    """A new stiffness in the same pattern refactors without a new symbolic analysis."""
+    m = _loaded_model()
+    solver = CholmodSolver()
+    r1 = ffdem.solve(m, solver=solver)
+    m.set_law(np.arange(m.system.contacts.n_contacts // 2), ffdem.Elastic(5e9, 1e9))
+    r2 = ffdem.solve(m, solver=solver)
+    assert solver.n_analyses == 1
+    assert not np.allclose(r1.dofs, r2.dofs)
+    np.testing.assert_allclose(
+        r2.dofs, _dense_reference(m), rtol=1e-9, atol=1e-9 * abs(r2.dofs).max()
+    )
+
+
+@needs_cholmod
+def test_cholmod_reports_indefinite_matrix() -> None:
+    """Supernodal mode raises on an indefinite matrix (simplicial LDLᵀ would not)."""
+    A = sp.csr_matrix(np.array([[2.0, 1.0, 0.0], [1.0, -3.0, 0.5], [0.0, 0.5, 4.0]]))
+    with pytest.raises(MechanismError, match="not positive definite"):
+        CholmodSolver().factorize(A)
+
+
+def test_superlu_reports_indefinite_matrix() -> None:
+    """The fallback also refuses an indefinite matrix instead of solving it."""
+    A = sp.csr_matrix(np.array([[2.0, 1.0, 0.0], [1.0, -3.0, 0.5], [0.0, 0.5, 4.0]]))
+    with pytest.raises(MechanismError, match="not positive definite"):
+        ScipyDirectSolver().factorize(A)
+
+
+@needs_cholmod
+def test_cholmod_long_indices_give_same_answer() -> None:
+    """64-bit index mode (needed above ~2³¹ factor entries) gives the same solution."""
+    m = _loaded_model((3, 3, 3))
+    a = ffdem.solve(m, solver=CholmodSolver(use_long=False))
+    b = ffdem.solve(m, solver=CholmodSolver(use_long=True))
+    np.testing.assert_allclose(a.dofs, b.dofs, rtol=1e-12, atol=1e-15)
+
+
+@needs_cholmod
+def test_blas_under_cholmod_is_not_reference() -> None:
+    """The project's set-up installs OpenBLAS, so CHOLMOD must not be on the reference BLAS."""
+    CholmodSolver()
+    assert system_blas_kind() != "reference"
+
+
+def test_fallback_without_scikit_sparse() -> None:
+    """Without scikit-sparse ffdem imports, says so once in the log, and solves with SuperLU."""
+    code = textwrap.dedent(
+        """
+        import logging, sys, warnings
+        sys.modules["sksparse"] = None  # make 'import sksparse' fail
+        logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format="%(message)s")
+        warnings.simplefilter("ignore")
+        import numpy as np, ffdem
+        s = ffdem.box_grid((2, 2, 2), 1.0)
+        for _ in range(2):
+            m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+            m.fix([0, 1, 2, 3])
+            m.add_force([7], (0, 0, -1e3))
+            r = ffdem.solve(m)
+        print("BACKEND", r.info["backend"], float(r.displacement[7, 2]))
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.count("scikit-sparse (CHOLMOD) is not installed") == 1
+    assert "BACKEND superlu" in out.stdout
+    uz = float(out.stdout.split()[-1])
+    assert uz < 0
