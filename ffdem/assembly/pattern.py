@@ -132,14 +132,16 @@ class StiffnessPattern:
             self.to_csr(dummy)
         assert self._csr_structure is not None
         indptr, indices = self._csr_structure
-        row = np.repeat(np.arange(n6), np.diff(indptr))
-        keep = free_mask[row] & free_mask[indices]
+        keep = np.repeat(free_mask, np.diff(indptr))
+        keep &= free_mask[indices]
         take = np.flatnonzero(keep)
         new_id = np.cumsum(free_mask) - 1
         free = np.flatnonzero(free_mask)
-        r_rows = new_id[row[take]]
-        r_indptr = np.zeros(len(free) + 1, dtype=np.int64)
-        np.cumsum(np.bincount(r_rows, minlength=len(free)), out=r_indptr[1:])
+        # Entries kept per row from a running count sampled at the row starts.
+        kept_before = np.zeros(len(keep) + 1, dtype=np.int64)
+        np.cumsum(keep, out=kept_before[1:])
+        r_indptr = kept_before[indptr[np.r_[free, free[-1] + 1]]] if len(free) else np.zeros(1)
+        r_indptr = r_indptr - r_indptr[0]
         r_indices = new_id[indices[take]]
         itype = np.int32 if len(take) < 2**31 else np.int64
         red = ReducedPattern(

@@ -47,12 +47,14 @@ def contact_stiffness(system: BlockSystem, D: FloatArray) -> FloatArray:
     db = c.centroids - system.centroids[c.pairs[:, 1]]
     Sa, Sb = skew(da), skew(db)
     DA = D * A[:, None, None]
-    # Σ_p w [ρ]×ᵀ D [ρ]× with ρ = p − c, from the second moments J.
-    E = skew(np.eye(3))  # E[m] = [e_m]×
-    inertia = np.einsum("cmn,mki,ckl,nlj->cij", J, E, D, E, optimize=True)
+    # Σ_p w [ρ]×ᵀ D [ρ]× with ρ = p − c, from the second moments J:
+    # Σ_mn J_mn E_mᵀ D E_n with E_m = [e_m]×, as Pᵀ (J ⊗ D) P with P_(mk),i = (E_m)_ki.
+    P = skew(np.eye(3)).reshape(9, 3)
+    JD = (J[:, :, None, :, None] * D[:, None, :, None, :]).reshape(-1, 9, 9)
+    inertia = P.T @ JD @ P
 
     def rot(Si: FloatArray, Sj: FloatArray) -> FloatArray:
-        return np.einsum("cki,ckl,clj->cij", Si, DA, Sj) + inertia
+        return np.swapaxes(Si, 1, 2) @ DA @ Sj + inertia
 
     K = np.empty((len(A), 12, 12))
     K[:, 0:3, 0:3] = DA

@@ -37,10 +37,11 @@ except ImportError:  # pragma: no cover - depends on the machine
 
 _warned: set[str] = set()
 
-#: nnz(L) of a supernodal nesdis factor of a block-lattice K grows about as n^1.4
-#: (DESIGN §6); this coefficient, fitted on 3-D grids, predicts it from n (DOFs)
-#: and the number of stored entries. Above 2³¹/2 predicted entries use 64-bit indices.
-_LONG_THRESHOLD = 2**30
+#: DOF count above which 64-bit indices are used. DESIGN §6 measured nnz(L) of
+#: block lattices passing 2³¹ between 125k and 216k blocks (750k–1.3M DOFs); this
+#: threshold stays below that with margin. A 32-bit analysis that CHOLMOD still
+#: finds too large is retried with 64-bit indices.
+LONG_INDEX_DOFS = 600_000
 
 
 def _warn_once(key: str, message: str, category: type[Warning] = RuntimeWarning) -> None:
@@ -52,11 +53,7 @@ def _warn_once(key: str, message: str, category: type[Warning] = RuntimeWarning)
 
 
 def _needs_long(A: sp.csr_matrix) -> bool:
-    n = A.shape[0]
-    # For 3-D lattices nnz(L) ≈ 7 · nnz(A)^(0.4) · n: conservative fit of grids
-    # from 10³ to 35³ blocks; overestimating only costs memory for indices.
-    est = 7.0 * n * max(A.nnz, 1) ** 0.4
-    return bool(est > _LONG_THRESHOLD)
+    return bool(A.shape[0] > LONG_INDEX_DOFS)
 
 
 def _as_csc(A: sp.csr_matrix, index_dtype: type) -> sp.csc_matrix:
@@ -93,6 +90,7 @@ class CholmodSolver(LinearSolver):
         self.use_long = use_long
         self._factor: Any = None
         self._structure: tuple[np.ndarray, np.ndarray] | None = None
+        self._long = False
         self.n_analyses = 0
         kind = system_blas_kind()
         self.info["blas"] = kind
@@ -117,11 +115,24 @@ class CholmodSolver(LinearSolver):
         csc = _as_csc(A, np.int64 if long else np.int32)
         assert _cholmod is not None
         if self._factor is None or not self._same_structure(A):
-            self._factor = _cholmod.analyze(
-                csc, mode="supernodal", ordering_method=self.ordering, use_long=long
-            )
+            try:
+                self._factor = _cholmod.analyze(
+                    csc, mode="supernodal", ordering_method=self.ordering, use_long=long
+                )
+            except _cholmod.CholmodTooLargeError:
+                if long:
+                    raise
+                long = True
+                csc = _as_csc(A, np.int64)
+                self._factor = _cholmod.analyze(
+                    csc, mode="supernodal", ordering_method=self.ordering, use_long=True
+                )
             self._structure = (A.indptr, A.indices)
+            self._long = long
             self.n_analyses += 1
+        elif self._long != long:
+            long = self._long
+            csc = _as_csc(A, np.int64 if long else np.int32)
         try:
             self._factor.cholesky_inplace(csc)
         except _cholmod.CholmodNotPositiveDefiniteError as exc:
