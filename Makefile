@@ -17,7 +17,7 @@ test: setup lint typecheck
 	$(PY) -m pytest -q
 
 validate: setup
-	$(PY) -m validation.boussinesq
+	$(PY) -m validation.boussinesq --compare-nu0
 
 bench: setup
 	$(PY) -m benchmarks.bench_direct

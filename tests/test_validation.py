@@ -25,22 +25,11 @@ def test_nu03_shows_the_missing_poisson_effect() -> None:
     """ν = 0.3 (the paper's case): w stays close but the outward motion of the compressed zone
     under the load is nearly absent, the rigid-block lattice having ν_eff = 0 (the seed's
     finding; DESIGN at 15³: w 6.0 %, 24 % for the whole displacement)."""
-    case = bq.Case(n=15, nu=0.3)
-    model, result, err = bq.run(case)
+    _, _, err = bq.run(bq.Case(n=15, nu=0.3))
     assert 0.03 < err["w"] < 0.09
     assert err["displacement"] > 0.15
-    x = model.system.centroids
-    d = x - case.load_point
-    depth, r = -d[:, 2], np.hypot(d[:, 0], d[:, 1])
-    inner = np.linalg.norm(d, axis=1) > 5 * case.h
-    zone = (depth[inner] > 12) & (depth[inner] < 25) & (r[inner] > 4) & (r[inner] < 20)
-    u_a, _ = bq.boussinesq(x[inner], case.load_point, case.P, case.G, case.nu)
-    u = bq.rigid_fit(x[inner], result.displacement[inner], u_a)
-    rhat = d[inner][:, :2] / np.maximum(r[inner], 1e-9)[:, None]
-    outward_a = np.mean(np.sum(u_a[zone, :2] * rhat[zone], axis=1))
-    outward = np.mean(np.sum(u[zone, :2] * rhat[zone], axis=1))
-    assert outward_a > 0
-    assert abs(outward) < 0.2 * outward_a
+    assert err["outward_analytic"] > 0
+    assert abs(err["outward"]) < 0.2 * err["outward_analytic"]
 
 
 def test_displacement_error_converges_with_refinement() -> None:
