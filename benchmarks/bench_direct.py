@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-import ffdem
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
 from ffdem.solvers import CholmodSolver, ScipyDirectSolver, system_blas_kind
 from validation.boussinesq import Case, build_model

@@ -36,6 +36,7 @@ POLYGONS = {
     "triangle": np.array([[0.0, 0.0], [2.0, 0.3], [0.4, 1.7]]),
     "skew quad": np.array([[0.0, 0.0], [2.0, 0.2], [2.5, 1.8], [-0.3, 1.2]]),
     "non-convex quad": np.array([[0.0, 0.0], [2.0, 0.0], [0.6, 0.5], [0.0, 2.0]]),
+    "non-convex quad, reflex first": np.array([[0.6, 0.5], [0.0, 2.0], [0.0, 0.0], [2.0, 0.0]]),
     "pentagon": np.array([[0.0, 0.0], [2.0, 0.0], [2.6, 1.0], [1.0, 2.0], [-0.4, 1.0]]),
     "hexagon": np.array([[np.cos(t), np.sin(t)] for t in np.linspace(0, 2 * np.pi, 7)[:-1]]),
 }
@@ -60,12 +61,14 @@ def test_quadrature_exact_for_degree_two(name: str, rng: np.random.Generator) ->
 
 
 def test_quad_uses_four_points_and_nonconvex_falls_back() -> None:
-    """Convex quads use 2 × 2 Gauss (4 points); a non-convex quad needs the fan rule."""
+    """Convex quads use 2 × 2 Gauss (4 points); a non-convex quad is split into two triangles
+    so that all weights stay positive."""
     polys = [POLYGONS["skew quad"], POLYGONS["non-convex quad"]]
     coords = np.concatenate([np.c_[p, np.zeros(len(p))] for p in polys])
     f = build_faces(np.array([0, 4, 8]), coords)
-    assert list(np.diff(f.qp_offsets)) == [4, 12]
-    assert np.all(f.qp_face == np.repeat([0, 1], [4, 12]))
+    assert list(np.diff(f.qp_offsets)) == [4, 6]
+    assert np.all(f.qp_face == np.repeat([0, 1], [4, 6]))
+    assert np.all(f.qp_weights > 0)
 
 
 def test_non_planar_face_rejected() -> None:

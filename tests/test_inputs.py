@@ -120,10 +120,13 @@ def test_isolated_block_is_a_mechanism() -> None:
 def test_partial_support_mechanism_names_modes(model) -> None:
     """Supports that leave rigid modes free are reported with the modes."""
     model.fix(np.arange(12), dofs=["uz"])
-    with pytest.raises(MechanismError, match="translation along x.*translation along y") as exc:
+    with pytest.raises(MechanismError, match="translation along x, y and rotation about z") as exc:
         ffdem.solve(model)
     assert len(exc.value.blocks) == 12
-    assert "rotation about z" in str(exc.value)
+    fresh = ffdem.Model(model.system, ffdem.Elastic(1e9, 1e9))
+    fresh.fix([0, 11], dofs="translation")  # a hinge axis through two block centroids
+    with pytest.raises(MechanismError, match=r"rotation about the axis direction\(s\) \[-?0\.816"):
+        ffdem.solve(fresh)
 
 
 def test_solve_arguments(model) -> None:

@@ -25,7 +25,7 @@ from ..assembly import (
 from ..errors import InputError, SolverError
 from ..model import Model
 from ..solvers.base import LinearSolver
-from ..solvers.direct import direct_solver
+from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
 from .result import Result
 from .supports import plan_supports, project_out_rigid, remove_mean_rigid_motion
 
@@ -74,13 +74,19 @@ def solve(
     """
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
-    if not isinstance(steps, (int, np.integer)) or steps < 1:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)):
+        raise InputError(f"tol must be a positive number, got {tol!r}")
     if not (np.isfinite(tol) and tol > 0):
         raise InputError(f"tol must be positive, got {tol!r}")
     unknown = set(options) - {"solver", "backend", "ordering", "equilibrium_tol"}
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")
+    if options.get("backend", "auto") not in BACKENDS:
+        raise InputError(f"unknown backend {options['backend']!r}; use one of {BACKENDS}")
+    if options.get("ordering", "nesdis") not in ORDERINGS:
+        raise InputError(f"unknown ordering {options['ordering']!r}; use one of {ORDERINGS}")
     if not model.is_elastic:
         raise NotImplementedError(
             "nonlinear joint laws (MohrCoulomb, NoTension) need the incremental Newton "

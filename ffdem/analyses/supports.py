@@ -20,15 +20,6 @@ from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 
-_MODE_NAMES = (
-    "translation along x",
-    "translation along y",
-    "translation along z",
-    "rotation about x",
-    "rotation about y",
-    "rotation about z",
-)
-
 
 def rigid_modes(system: BlockSystem, blocks: IntArray | None = None) -> FloatArray:
     """The 6 rigid-body modes as columns, (6k, 6), scaled to be dimensionless.
@@ -53,11 +44,35 @@ def rigid_modes(system: BlockSystem, blocks: IntArray | None = None) -> FloatArr
 
 
 def _describe(null: FloatArray) -> str:
+    """Name the free rigid motions spanned by the null vectors (6, k) of the mode matrix."""
+    axes = "xyz"
+    # Rotation axes: the span of the rotational parts.
+    rot = null[3:]
+    u, sv, _ = np.linalg.svd(rot, full_matrices=False)
+    r = int(np.sum(sv > 1e-8))
     parts = []
-    for v in null.T:
-        j = int(np.argmax(np.abs(v)))
-        parts.append(_MODE_NAMES[j] if abs(v[j]) > 0.999 else "a combined rigid motion")
-    return ", ".join(sorted(set(parts)))
+    if r:
+        basis = u[:, :r]
+        named = [axes[j] for j in range(3) if np.linalg.norm(basis.T[:, j]) > 1 - 1e-8]
+        if len(named) == r:
+            parts.append("rotation about " + ", ".join(named))
+        else:
+            dirs = "; ".join(np.array2string(v, precision=3) for v in basis.T)
+            parts.append(f"rotation about the axis direction(s) {dirs}")
+    # Pure translations: null vectors with no rotational part.
+    k = null.shape[1]
+    if k > r:
+        _, _, vt = np.linalg.svd(rot)
+        trans = (null @ vt[r:].T)[:3]
+        ut, st, _ = np.linalg.svd(trans, full_matrices=False)
+        basis = ut[:, : int(np.sum(st > 1e-8))]
+        named = [axes[j] for j in range(3) if np.linalg.norm(basis.T[:, j]) > 1 - 1e-8]
+        if len(named) == basis.shape[1]:
+            parts.insert(0, "translation along " + ", ".join(named))
+        else:
+            dirs = "; ".join(np.array2string(v, precision=3) for v in basis.T)
+            parts.insert(0, f"translation along {dirs}")
+    return " and ".join(parts)
 
 
 @dataclass(frozen=True)

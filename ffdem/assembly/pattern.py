@@ -116,6 +116,8 @@ class StiffnessPattern:
         if self._csr_structure is None:
             self._csr_structure = (csr.indptr, csr.indices)
         indptr, indices = self._csr_structure
+        if csr.indices.shape != indices.shape:
+            raise RuntimeError("BSR to CSR conversion dropped entries; the pattern would change")
         return csr_with_structure(csr.data, indices, indptr, csr.shape[0])
 
     def reduced(self, free_mask: NDArray[np.bool_]) -> ReducedPattern:

@@ -100,7 +100,7 @@ class BlockSystem:
 
     @cached_property
     def length_scale(self) -> float:
-        """Diagonal of the bounding box of the centroids (m); at least the largest block size."""
+        """Diagonal of the bounding box of the mesh vertices (m); 1 if that is zero."""
         span = float(np.linalg.norm(np.ptp(self.mesh_points, axis=0)))
         return span if span > 0 else 1.0
 

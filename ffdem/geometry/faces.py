@@ -6,12 +6,16 @@ face-spring integrand of DESIGN §2 is a polynomial of degree 2 in the point
 
 - triangles: the 3-point interior rule (barycentric 2/3, 1/6, 1/6), exact for
   degree 2;
-- convex quadrilaterals: 2 × 2 Gauss through the bilinear map. For a planar
+- quadrilaterals whose bilinear Jacobian is positive at the Gauss points
+  (convex ones): 2 × 2 Gauss through the bilinear map. For a planar
   quadrilateral the Jacobian is linear in (ξ, η), so a degree-2 polynomial of
   the physical point times the Jacobian has degree ≤ 3 in each of ξ and η,
   which 2 × 2 Gauss integrates exactly;
-- anything else (pentagons and up, non-convex quadrilaterals): a fan of
-  triangles about the vertex mean, each with the 3-point rule.
+- non-convex quadrilaterals: two triangles split at the reflex vertex, 3
+  points each, so that every weight is positive (Mohr–Coulomb is evaluated
+  at these points);
+- pentagons and up: a fan of triangles about the vertex mean, each with the
+  3-point rule.
 
 All functions are vectorised over faces; faces are grouped by vertex count.
 """
@@ -129,6 +133,26 @@ def _gauss_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, Flo
     return pts, jac
 
 
+def _split_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Non-convex planar quads: split at the reflex vertex into two triangles, 3 points each.
+
+    Both triangles have positive area, so every weight is positive (the bilinear
+    Gauss rule and a fan about the vertex mean would give negative weights).
+    """
+    prev, nxt = np.roll(P, 1, axis=1), np.roll(P, -1, axis=1)
+    turn = np.einsum("fnd,fd->fn", np.cross(P - prev, nxt - P), normal)
+    r = np.argmin(turn, axis=1)
+    order = (r[:, None] + np.arange(4)) % 4
+    Q = np.take_along_axis(P, order[:, :, None], axis=1)
+    tris = np.stack([Q[:, [0, 1, 2]], Q[:, [0, 2, 3]]], axis=1)  # (F, 2, 3, 3)
+    pts = np.einsum("qk,ftkd->ftqd", _TRI_BARY, tris).reshape(len(P), 6, 3)
+    area = 0.5 * np.einsum(
+        "ftd,fd->ft", np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0]), normal
+    )
+    w = np.repeat(area / 3.0, 3, axis=1)
+    return pts, w
+
+
 def build_faces(
     vertex_offsets: IntArray,
     vertex_coords: FloatArray,
@@ -223,7 +247,11 @@ def build_faces(
                 continue
             rules.append((idx[convex], pts[convex], w[convex]))
             n_qp[idx[convex]] = 4
-            idx, P = idx[~convex], P[~convex]
+            bad = ~convex
+            pts, w = _split_quad_rule(P[bad], n[bad])
+            rules.append((idx[bad], pts, w))
+            n_qp[idx[bad]] = 6
+            continue
         pts, w = _fan_rule(P)
         rules.append((idx, pts, w))
         n_qp[idx] = pts.shape[1]

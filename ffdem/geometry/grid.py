@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 
 import numpy as np
@@ -48,9 +49,12 @@ def box_grid(
         2 × 2 Gauss points.
     """
     try:
-        nx, ny, nz = (int(s) for s in shape)
-    except (TypeError, ValueError) as exc:
+        dims = [operator.index(s) for s in shape]
+    except TypeError as exc:
         raise InputError(f"shape must be three integers, got {shape!r}") from exc
+    if len(dims) != 3:
+        raise InputError(f"shape must be three integers, got {shape!r}")
+    nx, ny, nz = dims
     if min(nx, ny, nz) < 1:
         raise InputError(f"shape must be positive, got {(nx, ny, nz)}")
     h = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (3,)).copy()

@@ -35,7 +35,8 @@ def write_vtu(
     Parameters
     ----------
     path : path-like
-        File for the blocks; the contacts go to ``<stem>_contacts.vtu``.
+        File for the blocks (``.vtu`` is appended when missing); the contacts
+        go to ``<stem>_contacts.vtu``.
     model : Model
     result : Result, optional
         Adds the fields of a solve.
@@ -68,6 +69,8 @@ def write_vtu(
         cell_data={k: _split(np.asarray(v), sizes) for k, v in cell_data.items()},
     )
     out = Path(path)
+    if out.suffix != ".vtu":
+        out = out.with_name(out.name + ".vtu")
     meshio.write(out, mesh, file_format="vtu")
 
     c = system.contacts

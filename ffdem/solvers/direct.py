@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import MechanismError, SolverError
+from ..errors import InputError, MechanismError, SolverError
 from .base import LinearSolver
 from .blas import system_blas_kind
 
@@ -36,6 +36,11 @@ except ImportError:  # pragma: no cover - depends on the machine
     HAVE_CHOLMOD = False
 
 _warned: set[str] = set()
+
+#: Direct back ends accepted by :func:`direct_solver` and ``solve(backend=...)``.
+BACKENDS = ("auto", "cholmod", "superlu", "scipy")
+#: CHOLMOD fill-reducing orderings.
+ORDERINGS = ("nesdis", "metis", "amd", "colamd", "natural", "default", "best")
 
 #: DOF count above which 64-bit indices are used. DESIGN §6 measured nnz(L) of
 #: block lattices passing 2³¹ between 125k and 216k blocks (750k–1.3M DOFs); this
@@ -86,6 +91,8 @@ class CholmodSolver(LinearSolver):
         super().__init__()
         if not HAVE_CHOLMOD:
             raise SolverError("scikit-sparse (CHOLMOD) is not installed")
+        if ordering not in ORDERINGS:
+            raise InputError(f"unknown CHOLMOD ordering {ordering!r}; use one of {ORDERINGS}")
         self.ordering = ordering
         self.use_long = use_long
         self._factor: Any = None
@@ -199,4 +206,4 @@ def direct_solver(backend: str = "auto", **options: object) -> LinearSolver:
         return CholmodSolver(**options)  # type: ignore[arg-type]
     if backend in ("superlu", "scipy"):
         return ScipyDirectSolver()
-    raise SolverError(f"unknown direct backend {backend!r}; use 'auto', 'cholmod' or 'superlu'")
+    raise InputError(f"unknown direct backend {backend!r}; use one of {BACKENDS}")
