@@ -108,9 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['solve']:.3f} |"
         )
     print()
-    print(
-        f"SuperLU / CHOLMOD factor time at {n0}³ blocks: {lu['factor'] / chol0['factor']:.1f}x"
-    )
+    print(f"SuperLU / CHOLMOD factor time at {n0}³ blocks: {lu['factor'] / chol0['factor']:.1f}x")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_direct.json").write_text(json.dumps(rows, indent=2))
     try:

@@ -136,6 +136,14 @@ def test_solve_arguments(model) -> None:
         ffdem.solve(model, method="magic")
     with pytest.raises(InputError, match="unknown solve options \\['colour'\\]"):
         ffdem.solve(model, colour="red")
+    with pytest.raises(InputError, match="unknown backend 'mumps'"):
+        ffdem.solve(model, backend="mumps")
+    with pytest.raises(InputError, match="unknown ordering 'bogus'"):
+        ffdem.solve(model, ordering="bogus")
+    with pytest.raises(InputError, match="tol"):
+        ffdem.solve(model, tol="x")
+    with pytest.raises(InputError, match="steps"):
+        ffdem.solve(model, steps=True)
 
 
 def test_box_grid_arguments() -> None:
@@ -144,5 +152,7 @@ def test_box_grid_arguments() -> None:
         ffdem.box_grid((2, 2, 2), 0.0)
     with pytest.raises(InputError, match="shape"):
         ffdem.box_grid((2, 0, 2), 1.0)
+    with pytest.raises(InputError, match="shape must be three integers"):
+        ffdem.box_grid((2.7, 1, 1), 1.0)
     with pytest.raises(InputError, match="origin"):
         ffdem.box_grid((2, 2, 2), 1.0, origin=(0, np.nan, 0))
