@@ -161,3 +161,59 @@ def test_from_meshio_rejects_unsupported_cells() -> None:
     pts = np.zeros((10, 3))
     with pytest.raises(InputError, match="tetra10"):
         ffdem.from_meshio(meshio.Mesh(pts, [("tetra10", np.arange(10)[None])]))
+
+
+def test_from_meshio_keeps_cell_sets_across_cell_blocks() -> None:
+    """meshio cell sets (per cell block) become block-index groups of the system."""
+    g = ffdem.box_grid((2, 1, 1), 1.0)
+    pts, hexes = g.mesh_points, g.mesh_cells[0][1]
+    t0, t1 = hex_to_tets(pts, hexes[:1]), hex_to_tets(pts, hexes[1:])
+    mesh = meshio.Mesh(
+        pts,
+        [("tetra", t0), ("tetra", t1)],
+        cell_sets={"soft": [np.array([0]), np.array([2, 3])]},
+        cell_data={"mat": [np.full(6, 7), np.full(6, 9)]},
+    )
+    s = ffdem.from_meshio(mesh)
+    assert s.n_blocks == 12
+    np.testing.assert_array_equal(s.cell_sets["soft"], [0, 8, 9])
+    np.testing.assert_array_equal(s.cell_data["mat"], [7] * 6 + [9] * 6)
+    # The Kuhn split is conforming across the two hexes: the shared square gives contacts.
+    assert 2 * s.contacts.n_contacts + s.boundary.n_faces == 48
+    np.testing.assert_allclose(s.boundary.areas.sum(), 10.0)
+
+
+def test_from_meshio_non_conforming_interface_is_unmatched_faces() -> None:
+    """A hex face against two tet triangles matches no face: InputError, naming the cells."""
+    g = ffdem.box_grid((2, 1, 1), 1.0)
+    pts, hexes = g.mesh_points, g.mesh_cells[0][1]
+    mesh = meshio.Mesh(pts, [("hexahedron", hexes[:1]), ("tetra", hex_to_tets(pts, hexes[1:]))])
+    with pytest.raises(InputError, match=r"unmatched faces: boundary face of cell 0 overlaps"):
+        ffdem.from_meshio(mesh)
+
+
+def test_from_meshio_merges_duplicated_nodes_into_contacts() -> None:
+    """Blocks with their own copies of the nodes (joints as coincident faces) get contacts
+    through coincident-point merging; without merging, the overlap is reported."""
+    g = ffdem.box_grid((3, 2, 1), 1.0)
+    pts, hexes = g.mesh_points, g.mesh_cells[0][1]
+    own_pts = pts[hexes.ravel()]
+    own_cells = np.arange(len(own_pts)).reshape(hexes.shape)
+    s = ffdem.from_meshio(meshio.Mesh(own_pts, [("hexahedron", own_cells)]))
+    assert s.contacts.n_contacts == g.contacts.n_contacts
+    np.testing.assert_array_equal(
+        np.sort(s.contacts.pairs, axis=0), np.sort(g.contacts.pairs, axis=0)
+    )
+    with pytest.raises(InputError, match="unmatched faces"):
+        ffdem.from_meshio(meshio.Mesh(own_pts, [("hexahedron", own_cells)]), merge_tol=0.0)
+
+
+def test_from_meshio_rejects_cells_with_coincident_vertices() -> None:
+    """Merging must not collapse a cell: coincident vertices of one cell are an error."""
+    pts, hexes = _cube_hex()
+    v6 = hexes[0, 6]
+    pts = np.vstack([pts, pts[v6] + 1e-12])  # a distinct point 1e-12 m from node v6
+    hexes[0, 6] = len(pts) - 1
+    hexes[0, 7] = v6
+    with pytest.raises(InputError, match="coincident vertices"):
+        ffdem.from_meshio(meshio.Mesh(pts, [("hexahedron", hexes)]))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import warnings
 
 import numpy as np
 import pytest
@@ -132,3 +133,41 @@ def test_fallback_without_scikit_sparse() -> None:
     assert "BACKEND superlu" in out.stdout
     uz = float(out.stdout.split()[-1])
     assert uz < 0
+
+
+@pytest.mark.parametrize(
+    ("paths", "kind"),
+    [
+        (["/usr/lib/x86_64-linux-gnu/blas/libblas.so.3.11.0"], "reference"),
+        (["/usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3"], "openblas"),
+        (
+            [
+                "/x/site-packages/numpy.libs/libscipy_openblas64_-ff651d7f.so",
+                "/usr/lib/x86_64-linux-gnu/blas/libblas.so.3.11.0",
+            ],
+            "reference",
+        ),
+        ([], "unknown"),
+    ],
+)
+def test_blas_kind_from_mapped_libraries(monkeypatch, paths, kind) -> None:
+    """The system BLAS is told from the mapped files; wheels' private OpenBLAS is ignored."""
+    import ffdem.solvers.blas as blas
+
+    monkeypatch.setattr(blas, "loaded_blas_libraries", lambda: paths)
+    assert blas.system_blas_kind() == kind
+
+
+@needs_cholmod
+def test_reference_blas_warns_once(monkeypatch, caplog) -> None:
+    """On the reference BLAS, CholmodSolver warns (log and RuntimeWarning), once per process."""
+    import ffdem.solvers.direct as direct
+
+    monkeypatch.setattr(direct, "system_blas_kind", lambda: "reference")
+    monkeypatch.setattr(direct, "_warned", set())
+    with pytest.warns(RuntimeWarning, match="reference BLAS"):
+        CholmodSolver()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        CholmodSolver()  # no second warning
+    assert sum("reference BLAS" in r.message for r in caplog.records) == 1

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from .blocksystem import BlockSystem, make_block_system
+from .conformity import find_overlapping_faces, merge_coincident_points
 from .faces import FloatArray, IntArray, build_faces, ranges
 
 CELL_FACES: dict[str, list[tuple[int, ...]]] = {
@@ -60,7 +61,9 @@ def _volume_centroid(
     return vol, mom / np.where(vol == 0, 1.0, vol)[:, None]
 
 
-def from_meshio(mesh_or_path: Any, *, planarity_tol: float = 1e-6) -> BlockSystem:
+def from_meshio(
+    mesh_or_path: Any, *, planarity_tol: float = 1e-6, merge_tol: float = 1e-9
+) -> BlockSystem:
     """Build a :class:`BlockSystem` from a meshio mesh or a mesh file.
 
     Parameters
@@ -71,6 +74,10 @@ def from_meshio(mesh_or_path: Any, *, planarity_tol: float = 1e-6) -> BlockSyste
         the order of the 3-D cell blocks.
     planarity_tol : float
         Largest vertex distance from a face's plane, relative to sqrt(face area).
+    merge_tol : float
+        Points closer than ``merge_tol`` times the mesh size count as one when
+        faces are matched, so meshes that give each block its own nodes get
+        their contacts. 0 matches by point index only.
 
     Returns
     -------
@@ -81,8 +88,10 @@ def from_meshio(mesh_or_path: Any, *, planarity_tol: float = 1e-6) -> BlockSyste
     ------
     InputError
         For non-finite coordinates, an unsupported 3-D cell type, cells of zero
-        or negative volume (degenerate or inverted), non-planar faces, faces
-        shared by more than two cells, and meshes with no 3-D cells.
+        or negative volume (degenerate or inverted), cells with coincident
+        vertices, non-planar faces, faces shared by more than two cells,
+        unmatched faces (a boundary face overlapping another one with the
+        opposite normal: a non-conforming interface) and meshes with no 3-D cells.
     """
     import meshio
 
@@ -131,11 +140,22 @@ def from_meshio(mesh_or_path: Any, *, planarity_tol: float = 1e-6) -> BlockSyste
             f"cell {c} has non-positive volume {vol[c]:.3g} m³ (degenerate or inverted node order)"
         )
 
-    # Match faces across cells by their sorted vertex sets, padded to 4 with -1.
+    rep = merge_coincident_points(points, used, merge_tol * scale)
+    for ctype, conn, _ in blocks_cells:
+        srt = np.sort(rep[conn], axis=1)
+        dup = np.any(srt[:, 1:] == srt[:, :-1], axis=1)
+        if np.any(dup):
+            c = int(np.flatnonzero(dup)[0])
+            raise InputError(
+                f"{ctype} cell {c} of its block has coincident vertices {conn[c].tolist()} "
+                f"(within merge_tol × mesh size = {merge_tol * scale:.3g} m)"
+            )
+
+    # Match faces across cells by their sorted (merged) vertex sets, padded with -1.
     width = max(f.shape[1] for f in face_nodes)
     keys = np.concatenate(
         [
-            np.pad(np.sort(f, axis=1), ((0, 0), (0, width - f.shape[1])), constant_values=-1)
+            np.pad(np.sort(rep[f], axis=1), ((0, 0), (0, width - f.shape[1])), constant_values=-1)
             for f in face_nodes
         ]
     )
@@ -182,6 +202,15 @@ def from_meshio(mesh_or_path: Any, *, planarity_tol: float = 1e-6) -> BlockSyste
 
     cfaces = faceset(owner, "contact")
     bfaces = faceset(single, "boundary")
+    overlaps = find_overlapping_faces(bfaces)
+    if overlaps:
+        a, b = overlaps[0]
+        raise InputError(
+            f"unmatched faces: boundary face of cell {all_cell[single[a]]} overlaps boundary "
+            f"face of cell {all_cell[single[b]]} with the opposite normal ({len(overlaps)} such "
+            "pair(s)); the mesh is non-conforming there (hanging nodes or split faces), so the "
+            "cells would not be connected. Make the interface conforming."
+        )
     pairs = np.stack([all_cell[owner], all_cell[other]], axis=1)
 
     cell_data: dict[str, np.ndarray] = {}
