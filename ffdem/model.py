@@ -46,6 +46,12 @@ def as_index(sel: Any, n: int, what: str) -> IntArray:
     bad = (arr < -n) | (arr >= n)
     if np.any(bad):
         raise InputError(f"{what} index {int(arr[bad][0])} is out of range for {n} {what}s")
+    if n > 2 and arr.shape == (n,) and np.isin(arr, (0, 1)).all():
+        # n indices drawn from {0, 1} repeat themselves: almost surely an int 0/1 mask.
+        raise InputError(
+            f"{what} selection is an integer array of 0s and 1s of length {n}; pass a boolean "
+            "mask (e.g. mask.astype(bool)) or the indices (np.flatnonzero(mask))"
+        )
     # Order is kept: per-row values (k, 3) follow the indices as given.
     return np.where(arr < 0, arr + n, arr).astype(np.int64)
 
@@ -252,7 +258,10 @@ class Model:
         g : (3,) float, m/s²
         """
         n = self.system.n_blocks
-        rho = np.broadcast_to(np.asarray(density, dtype=np.float64), (n,))
+        rho = np.asarray(density, dtype=np.float64)
+        if rho.shape not in ((), (n,)):
+            raise InputError(f"density must be a scalar or have shape ({n},), got {rho.shape}")
+        rho = np.broadcast_to(rho, (n,))
         if not np.all(np.isfinite(rho)) or np.any(rho < 0):
             bad = int(np.flatnonzero(~np.isfinite(rho) | (rho < 0))[0])
             raise InputError(f"density of block {bad} must be finite and >= 0, got {rho[bad]}")

@@ -33,3 +33,30 @@ def hex_to_tets(points: np.ndarray, hexes: np.ndarray) -> np.ndarray:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def mixed_mesh():
+    """A conforming 2×2×1 mesh of pyramids, wedges and a hexahedron.
+
+    Hex (0,0) is split into 6 pyramids about an added centre point, hexes (1,0) and
+    (1,1) into 2 wedges each and hex (0,1) is kept. The wedges split only faces
+    normal to z, and nothing lies above or below them, so the mesh is conforming.
+    (Tetrahedra would split side faces and are tested on their own.)
+    """
+    import meshio
+
+    from ffdem import box_grid
+    from ffdem.geometry.meshio_import import CELL_FACES
+
+    g = box_grid((2, 2, 1), 1.0)
+    pts = np.array(g.mesh_points)
+    hexes = np.array(g.mesh_cells[0][1])
+    centre = len(pts)
+    pts = np.vstack([pts, pts[hexes[0]].mean(axis=0)])
+    pyramids = np.array([list(reversed(f)) + [centre] for f in CELL_FACES["hexahedron"]])
+    pyramids = np.array([hexes[0][list(p[:4])].tolist() + [centre] for p in pyramids])
+    wedges = np.array(
+        [h[w] for h in hexes[[1, 3]] for w in ([0, 2, 1, 4, 6, 5], [0, 3, 2, 4, 7, 6])]
+    )
+    cells = [("pyramid", pyramids), ("wedge", wedges), ("hexahedron", hexes[2:3])]
+    return meshio.Mesh(pts, cells)

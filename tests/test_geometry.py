@@ -152,7 +152,7 @@ def test_from_meshio_rejects_face_shared_by_three_cells() -> None:
     """A duplicated cell makes a face shared by more than two cells."""
     pts, hexes = _cube_hex()
     cells = np.vstack([hexes, hexes[1:]])
-    with pytest.raises(InputError, match="is shared by 3 cells"):
+    with pytest.raises(InputError, match=r"is shared by 3 cells \[\d, \d, \d\]"):
         ffdem.from_meshio(meshio.Mesh(pts, [("hexahedron", cells)]))
 
 
@@ -217,3 +217,65 @@ def test_from_meshio_rejects_cells_with_coincident_vertices() -> None:
     hexes[0, 7] = v6
     with pytest.raises(InputError, match="coincident vertices"):
         ffdem.from_meshio(meshio.Mesh(pts, [("hexahedron", hexes)]))
+
+
+def _closure_and_outward(s: ffdem.BlockSystem) -> None:
+    tot = np.zeros((s.n_blocks, 3))
+    a, b = s.contacts.pairs.T
+    av = s.contacts.normals * s.contacts.areas[:, None]
+    np.add.at(tot, a, av)
+    np.add.at(tot, b, -av)
+    np.add.at(tot, s.boundary.blocks, s.boundary.normals * s.boundary.areas[:, None])
+    np.testing.assert_allclose(tot, 0.0, atol=1e-12)
+    d = s.centroids[b] - s.centroids[a]
+    assert np.all(np.einsum("ij,ij->i", d, s.contacts.normals) > 0)
+    out = s.boundary.centroids - s.centroids[s.boundary.blocks]
+    assert np.all(np.einsum("ij,ij->i", out, s.boundary.normals) > 0)
+
+
+def test_mixed_cell_mesh_geometry() -> None:
+    """Pyramids, wedges and a hex (and a tet mesh): closed block surfaces, normals from a
+    to b and outward, volumes summing to the box."""
+    from conftest import mixed_mesh
+
+    s = ffdem.from_meshio(mixed_mesh())
+    assert s.n_blocks == 6 + 4 + 1
+    np.testing.assert_allclose(s.volumes.sum(), 4.0, rtol=1e-12)
+    np.testing.assert_allclose(s.boundary.areas.sum(), 16.0, rtol=1e-12)
+    _closure_and_outward(s)
+    g = ffdem.box_grid((2, 2, 2), 1.0)
+    tets = hex_to_tets(g.mesh_points, g.mesh_cells[0][1])
+    _closure_and_outward(ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("tetra", tets)])))
+
+
+def test_from_meshio_rejects_infinite_coordinates_and_overlapping_cells() -> None:
+    """inf is as bad as NaN; a duplicated cell shares all its faces on the same side."""
+    pts, hexes = _cube_hex()
+    bad = pts.copy()
+    bad[5, 0] = np.inf
+    with pytest.raises(InputError, match="mesh point 5 has a non-finite"):
+        ffdem.from_meshio(meshio.Mesh(bad, [("hexahedron", hexes)]))
+    with pytest.raises(InputError, match="cells 0 and 1 share the face .* same side"):
+        ffdem.from_meshio(meshio.Mesh(pts, [("hexahedron", np.vstack([hexes[:1], hexes[:1]]))]))
+
+
+def test_small_cells_next_to_large_ones_are_valid() -> None:
+    """Degeneracy is judged per cell: a 1 cm cube is valid in a mesh 1 km across."""
+    g = ffdem.box_grid((2, 1, 1), 0.01)
+    far = ffdem.box_grid((1, 1, 1), 10.0, origin=(1000.0, 0, 0))
+    pts = np.vstack([g.mesh_points, far.mesh_points])
+    cells = np.vstack([g.mesh_cells[0][1], far.mesh_cells[0][1] + len(g.mesh_points)])
+    s = ffdem.from_meshio(meshio.Mesh(pts, [("hexahedron", cells)]))
+    np.testing.assert_allclose(s.volumes, [1e-6, 1e-6, 1000.0])
+
+
+def test_caller_arrays_are_not_frozen_and_system_is() -> None:
+    """The system copies its inputs: the user's mesh stays writable, the system's groups not."""
+    g = ffdem.box_grid((2, 1, 1), 1.0)
+    mesh = meshio.Mesh(np.array(g.mesh_points), [("hexahedron", np.array(g.mesh_cells[0][1]))])
+    s = ffdem.from_meshio(mesh)
+    assert mesh.points.flags.writeable and mesh.cells[0].data.flags.writeable
+    with pytest.raises(ValueError):
+        s.mesh_cells[0][1][0, 0] = 3
+    with pytest.raises(TypeError):
+        s.cell_sets["x"] = np.array([0])  # type: ignore[index]

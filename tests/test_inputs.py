@@ -62,6 +62,30 @@ def test_index_out_of_range(model) -> None:
         model.fix([0.5])
 
 
+def test_integer_zero_one_array_is_not_taken_as_indices(model) -> None:
+    """An int 0/1 array of length N is a mask given with the wrong dtype: refuse it."""
+    mask = (model.system.centroids[:, 2] > 1.0).astype(int)
+    with pytest.raises(InputError, match="integer array of 0s and 1s"):
+        model.fix(mask)
+    model.fix(mask.astype(bool))  # the boolean mask is fine
+
+
+def test_shape_errors_are_input_errors(model) -> None:
+    """Wrong-length density or spacing arrays are named, not numpy broadcast errors."""
+    with pytest.raises(InputError, match="density must be a scalar or have shape \\(12,\\)"):
+        model.add_gravity(np.ones(5))
+    with pytest.raises(InputError, match="spacing must be a number or 3 numbers"):
+        ffdem.box_grid((2, 2, 2), (1.0, 2.0))
+
+
+def test_overflowing_loads_are_refused(model) -> None:
+    """Loads that overflow to inf are reported instead of returning NaN fields."""
+    model.fix([0])
+    model.add_force([5, 5], np.array([[1e308, 0, 0], [1e308, 0, 0]]))
+    with pytest.raises(InputError, match="load on block 5 is not finite"):
+        ffdem.solve(model)
+
+
 def test_unknown_dof_name(model) -> None:
     """DOF names are ux uy uz rx ry rz (or the groups); others are named in the error."""
     with pytest.raises(InputError, match="unknown DOF name 'uw'"):

@@ -74,11 +74,16 @@ def test_traction_integrates_force_and_moment() -> None:
     np.testing.assert_allclose(m.loads[0, 4], 1.0 / 12.0)
 
 
-def test_tetra_mesh_equilibrium() -> None:
-    """A tetra model: internal forces balance the loads block by block, reactions the total."""
+@pytest.mark.parametrize("kind", ["tetra", "mixed"])
+def test_unstructured_mesh_equilibrium(kind: str) -> None:
+    """Tetra and pyramid/wedge/hex models: internal forces balance the loads block by block,
+    reactions the total."""
+    from conftest import mixed_mesh
+
     g = ffdem.box_grid((2, 2, 2), 1.0)
     tets = hex_to_tets(g.mesh_points, g.mesh_cells[0][1])
-    s = ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("tetra", tets)]))
+    mesh = meshio.Mesh(g.mesh_points, [("tetra", tets)]) if kind == "tetra" else mixed_mesh()
+    s = ffdem.from_meshio(mesh)
     m = ffdem.Model(s, ffdem.Elastic.from_continuum(1e9, 0.25, 0.5))
     bottom = s.boundary.blocks[s.boundary.normals[:, 2] < -0.5]
     m.fix(np.unique(bottom))
@@ -95,7 +100,8 @@ def test_tetra_mesh_equilibrium() -> None:
     np.testing.assert_allclose(
         r.info["reactions"][:, :3].sum(axis=0), -total, rtol=1e-9, atol=1e-9 * 2e4
     )
-    np.testing.assert_allclose(total, [4e3, 0, -2e4])
+    top_area = s.boundary.areas[top].sum()
+    np.testing.assert_allclose(total, [1e3 * top_area, 0, -5e3 * top_area])
     assert r.displacement[:, 2].min() < 0
 
 
@@ -112,10 +118,18 @@ def test_write_vtu_round_trip(tmp_path) -> None:
     np.testing.assert_allclose(back.points, s.mesh_points)
     np.testing.assert_allclose(back.cell_data["displacement"][0], r.displacement)
     np.testing.assert_allclose(back.cell_data["stress"][0].reshape(-1, 3, 3), r.stress)
+    np.testing.assert_allclose(back.cell_data["rotation"][0], r.rotation)
+    np.testing.assert_array_equal(back.cell_data["fixed_dofs"][0], m.constrained.sum(axis=1))
     c = meshio.read(contacts_file)
     assert c.cells[0].type == "quad"
     ids = c.cell_data["contact_id"][0]
     np.testing.assert_allclose(c.cell_data["normal_stress"][0], r.contact_normal_stress[ids])
+    np.testing.assert_allclose(c.cell_data["shear_stress"][0], r.contact_shear_stress[ids])
+    np.testing.assert_array_equal(c.cell_data["state"][0], r.contact_state[ids])
+    np.testing.assert_array_equal(np.sort(ids), np.arange(s.contacts.n_contacts))
+    # The polygons are the contact faces.
+    cells = c.cells[0].data
+    np.testing.assert_allclose(c.points[cells].mean(axis=1), s.contacts.centroids[ids])
     np.testing.assert_array_equal(c.cell_data["block_a"][0], s.contacts.pairs[ids, 0])
 
 

@@ -24,11 +24,15 @@ def _rigid_q(system: ffdem.BlockSystem, rng: np.random.Generator) -> np.ndarray:
     )
 
 
-@pytest.mark.parametrize("kind", ["grid", "tetra"])
+@pytest.mark.parametrize("kind", ["grid", "tetra", "mixed"])
 def test_rigid_motion_gives_zero_internal_force(kind: str, rng: np.random.Generator) -> None:
     """A rigid motion strains no spring, so F_int = 0 (relative 1e-12): kinematics check."""
     if kind == "grid":
         s = ffdem.box_grid((4, 3, 3), (1.0, 0.7, 1.3))
+    elif kind == "mixed":
+        from conftest import mixed_mesh
+
+        s = ffdem.from_meshio(mixed_mesh())
     else:
         g = ffdem.box_grid((2, 2, 2), 1.0)
         s = ffdem.from_meshio(
@@ -59,9 +63,13 @@ def test_K_symmetric_psd_with_six_zero_eigenvalues() -> None:
     assert w[6] > 1e-6 * w.max()
 
 
-def test_internal_force_equals_K_u(rng: np.random.Generator) -> None:
-    """Matrix-free F_int(u) and the assembled K u come from the same kinematics."""
-    s = ffdem.box_grid((3, 3, 2), 1.0)
+@pytest.mark.parametrize("kind", ["grid", "mixed"])
+def test_internal_force_equals_K_u(kind: str, rng: np.random.Generator) -> None:
+    """Matrix-free F_int(u) and the assembled K u come from the same kinematics (the mixed
+    mesh has faces with 3, 4 and 6 points, the general traction path)."""
+    from conftest import mixed_mesh
+
+    s = ffdem.box_grid((3, 3, 2), 1.0) if kind == "grid" else ffdem.from_meshio(mixed_mesh())
     K, D = global_K(ffdem.Model(s, ffdem.Elastic(1e9, 3e8)))
     q = rng.normal(size=(s.n_blocks, 6))
     np.testing.assert_allclose(

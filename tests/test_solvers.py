@@ -171,3 +171,25 @@ def test_reference_blas_warns_once(monkeypatch, caplog) -> None:
         warnings.simplefilter("error")
         CholmodSolver()  # no second warning
     assert sum("reference BLAS" in r.message for r in caplog.records) == 1
+
+
+@needs_cholmod
+def test_long_indices_chosen_above_threshold(monkeypatch) -> None:
+    """Above LONG_INDEX_DOFS the analysis uses 64-bit indices by itself, same answer."""
+    import ffdem.solvers.direct as direct
+
+    m = _loaded_model((3, 3, 3))
+    a = ffdem.solve(m, solver=CholmodSolver())
+    assert a.info["use_long"] is False
+    monkeypatch.setattr(direct, "LONG_INDEX_DOFS", 0)
+    b = ffdem.solve(m, solver=CholmodSolver())
+    assert b.info["use_long"] is True
+    np.testing.assert_allclose(a.dofs, b.dofs, rtol=1e-12, atol=1e-15)
+
+
+def test_timings_cover_the_stages() -> None:
+    """The stage timings are positive and add up to no more than the total."""
+    r = ffdem.solve(_loaded_model())
+    stages = [r.timings[k] for k in ("build", "assemble", "factor", "solve", "post")]
+    assert all(t > 0 for t in stages)
+    assert sum(stages) <= r.timings["total"] * (1 + 1e-9)

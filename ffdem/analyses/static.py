@@ -111,6 +111,9 @@ def solve(
     K_ff = reduced.matrix(K)
     timings["assemble"] = time.perf_counter() - t
 
+    if not np.all(np.isfinite(model.loads)):
+        bad = int(np.flatnonzero(~np.isfinite(model.loads).all(axis=1))[0])
+        raise InputError(f"the load on block {bad} is not finite: {model.loads[bad]}")
     loads = project_out_rigid(system, model.loads) if plan.floating else model.loads
     q = np.where(model.prescribed, model.prescribed_values, 0.0).ravel()
     rhs = loads.ravel()[reduced.free] - (K @ q)[reduced.free]
@@ -135,6 +138,8 @@ def solve(
     res = K_ff @ x - rhs
     scale = max(float(np.linalg.norm(rhs)), 1e-300)
     rel_res = float(np.linalg.norm(res)) / scale
+    if not np.all(np.isfinite(x)):
+        raise SolverError(f"the linear solve ({solver.name}) returned non-finite values")
     if rel_res > tol and np.linalg.norm(rhs) > 0:
         raise SolverError(
             f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "

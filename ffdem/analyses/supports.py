@@ -146,7 +146,9 @@ def plan_supports(model: Model, equilibrium_tol: float = 1e-6) -> SupportPlan:
 def _rank_and_null(B: FloatArray) -> tuple[int, FloatArray]:
     if B.shape[0] == 0:
         return 0, np.eye(6)
-    _, s, vt = np.linalg.svd(B, full_matrices=True)
+    # Only the 6 × 6 right factor is needed; full_matrices=True on a rows × 6
+    # matrix would also build a rows × rows left factor.
+    _, s, vt = np.linalg.svd(B, full_matrices=B.shape[0] < 6)
     tol = 1e-9 * max(1.0, float(np.sqrt(B.shape[0])))
     rank = int(np.sum(s > tol))
     return rank, vt[rank:].T

@@ -99,8 +99,15 @@ def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
 
 def elastic_tractions(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
     """τ = D δ at every contact point for per-contact spring matrices D (M, 3, 3)."""
+    c = system.contacts
     delta = relative_displacement(system, q)
-    return np.einsum("qij,qj->qi", D[system.contacts.qp_face], delta)
+    per_face = np.diff(c.qp_offsets)
+    if len(per_face) and np.all(per_face == per_face[0]):
+        # Same number of points on every face: no (Q, 3, 3) copy of D per point.
+        k = int(per_face[0])
+        d = delta.reshape(-1, k, 3)
+        return np.einsum("mij,mpj->mpi", D, d).reshape(-1, 3)
+    return np.einsum("qij,qj->qi", D[c.qp_face], delta)
 
 
 def internal_force(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:

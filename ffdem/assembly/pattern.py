@@ -21,6 +21,9 @@ from numpy.typing import NDArray
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 
+#: Reduced patterns kept per system (each holds an nnz-sized index array).
+_MAX_REDUCED = 4
+
 _CACHE: weakref.WeakKeyDictionary[BlockSystem, StiffnessPattern] = weakref.WeakKeyDictionary()
 
 
@@ -123,8 +126,9 @@ class StiffnessPattern:
     def reduced(self, free_mask: NDArray[np.bool_]) -> ReducedPattern:
         """Pattern of K restricted to the DOFs where ``free_mask`` (6N,) is True (cached)."""
         key = np.packbits(free_mask).tobytes()
-        hit = self._reduced.get(key)
+        hit = self._reduced.pop(key, None)
         if hit is not None:
+            self._reduced[key] = hit  # most recently used last
             return hit
         n6 = 6 * self.n_blocks
         if self._csr_structure is None:
@@ -153,6 +157,8 @@ class StiffnessPattern:
             indices=r_indices.astype(itype),
         )
         self._reduced[key] = red
+        while len(self._reduced) > _MAX_REDUCED:
+            self._reduced.pop(next(iter(self._reduced)))
         return red
 
 

@@ -10,8 +10,10 @@ connected components) is computed once and cached.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -69,9 +71,9 @@ class BlockSystem:
         Vertices of the cells that draw the blocks (for output).
     mesh_cells : tuple of (str, (k, nv) int)
         meshio cell blocks; concatenated in order they give blocks 0 … N-1.
-    cell_data : dict of str to (N,) arrays
+    cell_data : read-only mapping of str to (N,) arrays
         Data carried over from the input mesh, usable as groups.
-    cell_sets : dict of str to int arrays
+    cell_sets : read-only mapping of str to int arrays
         Named groups of block indices.
     """
 
@@ -81,13 +83,20 @@ class BlockSystem:
     boundary: Boundary
     mesh_points: FloatArray
     mesh_cells: tuple[tuple[str, IntArray], ...]
-    cell_data: dict[str, np.ndarray] = field(default_factory=dict)
-    cell_sets: dict[str, IntArray] = field(default_factory=dict)
+    cell_data: Mapping[str, np.ndarray] = field(default_factory=dict)
+    cell_sets: Mapping[str, IntArray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for a in (self.centroids, self.volumes, self.mesh_points, self.contacts.pairs):
             a.setflags(write=False)
         self.boundary.blocks.setflags(write=False)
+        for _, conn in self.mesh_cells:
+            conn.setflags(write=False)
+        for group in (self.cell_data, self.cell_sets):
+            for arr in group.values():
+                arr.setflags(write=False)
+        object.__setattr__(self, "cell_data", MappingProxyType(dict(self.cell_data)))
+        object.__setattr__(self, "cell_sets", MappingProxyType(dict(self.cell_sets)))
 
     @property
     def n_blocks(self) -> int:
@@ -135,19 +144,18 @@ def make_block_system(
     cell_sets: dict[str, IntArray] | None = None,
 ) -> BlockSystem:
     """Assemble a :class:`BlockSystem` from its computed parts."""
-    contacts = Contacts(**_fields(contact_faces), pairs=np.asarray(pairs, dtype=np.int64))
-    boundary = Boundary(
-        **_fields(boundary_faces), blocks=np.asarray(boundary_blocks, dtype=np.int64)
-    )
+    # Everything is copied: the system freezes its arrays, never the caller's.
+    contacts = Contacts(**_fields(contact_faces), pairs=np.array(pairs, dtype=np.int64))
+    boundary = Boundary(**_fields(boundary_faces), blocks=np.array(boundary_blocks, dtype=np.int64))
     return BlockSystem(
-        centroids=np.asarray(centroids, dtype=np.float64),
-        volumes=np.asarray(volumes, dtype=np.float64),
+        centroids=np.array(centroids, dtype=np.float64),
+        volumes=np.array(volumes, dtype=np.float64),
         contacts=contacts,
         boundary=boundary,
-        mesh_points=np.asarray(mesh_points, dtype=np.float64),
-        mesh_cells=mesh_cells,
-        cell_data=dict(cell_data or {}),
-        cell_sets=dict(cell_sets or {}),
+        mesh_points=np.array(mesh_points, dtype=np.float64),
+        mesh_cells=tuple((t, np.array(c, dtype=np.int64)) for t, c in mesh_cells),
+        cell_data={k: np.array(v) for k, v in (cell_data or {}).items()},
+        cell_sets={k: np.array(v, dtype=np.int64) for k, v in (cell_sets or {}).items()},
     )
 
 

@@ -63,9 +63,16 @@ def find_overlapping_faces(faces: FaceSet, rel_tol: float = 1e-6) -> list[tuple[
         idx = np.flatnonzero(counts == nv)
         V = faces.vertex_coords[faces.vertex_offsets[idx][:, None] + np.arange(nv)]
         diam[idx] = np.linalg.norm(V - c[idx][:, None], axis=2).max(axis=1)
-    pairs = cKDTree(c).query_pairs(2 * diam.max(), output_type="ndarray")
-    if len(pairs) == 0:
+    # Each face looks within its own size: a pair closer than diam_i + diam_j is
+    # found from the larger face, and one large face does not make all pairs candidates.
+    hits = cKDTree(c).query_ball_point(c, r=2 * diam)
+    lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=nf)
+    if lens.sum() == 0:
         return []
+    i = np.repeat(np.arange(nf), lens)
+    j = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])
+    pairs = np.unique(np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1), axis=0)
+    pairs = pairs[pairs[:, 0] < pairs[:, 1]]
     i, j = pairs[:, 0], pairs[:, 1]
     n = faces.normals
     opposite = np.einsum("kd,kd->k", n[i], n[j]) < -1 + 1e-6

@@ -179,8 +179,9 @@ def build_faces(
         For non-finite coordinates, polygons with fewer than 3 vertices, zero
         area, or vertices off the face plane beyond ``planarity_tol``.
     """
-    offsets = np.asarray(vertex_offsets, dtype=np.int64)
-    coords = np.asarray(vertex_coords, dtype=np.float64)
+    # Copies: the results are frozen and must not freeze the caller's arrays.
+    offsets = np.array(vertex_offsets, dtype=np.int64)
+    coords = np.array(vertex_coords, dtype=np.float64)
     nf = offsets.shape[0] - 1
     counts = np.diff(offsets)
 

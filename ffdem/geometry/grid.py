@@ -57,7 +57,10 @@ def box_grid(
     nx, ny, nz = dims
     if min(nx, ny, nz) < 1:
         raise InputError(f"shape must be positive, got {(nx, ny, nz)}")
-    h = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (3,)).copy()
+    h = np.asarray(spacing, dtype=np.float64)
+    if h.shape not in ((), (3,)):
+        raise InputError(f"spacing must be a number or 3 numbers, got {spacing!r}")
+    h = np.broadcast_to(h, (3,)).copy()
     o = np.asarray(origin, dtype=np.float64)
     if o.shape != (3,) or not np.all(np.isfinite(o)):
         raise InputError(f"origin must be 3 finite numbers, got {origin!r}")

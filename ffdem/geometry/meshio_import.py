@@ -61,6 +61,15 @@ def _volume_centroid(
     return vol, mom / np.where(vol == 0, 1.0, vol)[:, None]
 
 
+def _area_vectors(points: FloatArray, face_nodes: list[IntArray]) -> FloatArray:
+    """Newell area vectors of all local faces, in the concatenated order, (n_faces, 3)."""
+    out = []
+    for nodes in face_nodes:
+        P = points[nodes]
+        out.append(0.5 * np.cross(P, np.roll(P, -1, axis=1)).sum(axis=1))
+    return np.concatenate(out)
+
+
 def from_meshio(
     mesh_or_path: Any, *, planarity_tol: float = 1e-6, merge_tol: float = 1e-9
 ) -> BlockSystem:
@@ -133,7 +142,11 @@ def from_meshio(
             face_cell.append(cid)
     vol, cen = _volume_centroid(points, face_nodes, face_cell, n_cells)
     scale = np.ptp(points[used], axis=0).max()
-    bad = vol <= 1e-12 * scale**3
+    # Degeneracy is judged against each cell's own size, not the mesh's.
+    cell_size = np.concatenate(
+        [np.ptp(points[conn], axis=1).max(axis=1) for _, conn, _ in blocks_cells]
+    )
+    bad = vol <= 1e-12 * cell_size**3
     if np.any(bad):
         c = int(np.flatnonzero(bad)[0])
         raise InputError(
@@ -179,6 +192,16 @@ def from_meshio(
     owner = starts[shared]
     other = order[np.flatnonzero(first)[shared] + 1]
     single = starts[~shared]
+    # The two cells must lie on opposite sides of a shared face (else cells overlap).
+    av = _area_vectors(points, face_nodes)
+    same_side = np.einsum("kd,kd->k", av[owner], av[other]) >= 0
+    if np.any(same_side):
+        k = int(np.flatnonzero(same_side)[0])
+        raise InputError(
+            f"cells {all_cell[owner[k]]} and {all_cell[other[k]]} share the face with vertices "
+            f"{np.sort(keys[owner[k]][keys[owner[k]] >= 0]).tolist()} but lie on the same side "
+            "of it: the cells overlap (duplicated or folded cells)"
+        )
     # Canonical orientation: the lower-numbered cell owns the face (pairs[:, 0] < pairs[:, 1]).
     swap = all_cell[owner] > all_cell[other]
     owner[swap], other[swap] = other[swap], owner[swap]

@@ -82,7 +82,8 @@ class CholmodSolver(LinearSolver):
     ordering : str
         CHOLMOD ordering method: ``"nesdis"`` (default), ``"metis"``, ``"amd"``, ...
     use_long : bool or None
-        Force 64-bit indices; ``None`` decides from the estimated fill.
+        Force 64-bit indices; ``None`` uses them above ``LONG_INDEX_DOFS`` DOFs,
+        or when a 32-bit analysis is reported too large.
     """
 
     name = "cholmod"
