@@ -139,7 +139,9 @@ def errors(case: Case, system: ffdem.BlockSystem, result: ffdem.Result) -> dict[
     R = np.linalg.norm(x - case.load_point, axis=1)
     inner = R > 5 * case.h
     u_a, s_a = boussinesq(x[inner], case.load_point, case.P, case.G, case.nu)
-    u = rigid_fit(x[inner], result.displacement[inner], u_a)
+    # One rigid fit on the interior, applied to every block.
+    u_all = rigid_fit(x[inner], result.displacement[inner], u_a, x, result.displacement)
+    u = u_all[inner]
     s = result.stress[inner]
     # The compressed zone under the load (depth 12–25 m, radius 4–20 m of the 70 m cube),
     # where the continuum moves outwards through Poisson's effect; same rigid fit.
@@ -149,7 +151,7 @@ def errors(case: Case, system: ffdem.BlockSystem, result: ffdem.Result) -> dict[
     zone = (-d[:, 2] > 12 * scale) & (-d[:, 2] < 25 * scale) & (r > 4 * scale) & (r < 20 * scale)
     rhat = d[zone, :2] / r[zone, None]
     uz_a, _ = boussinesq(x[zone], case.load_point, case.P, case.G, case.nu)
-    uz = rigid_fit(x[inner], result.displacement[inner], u_a, x[zone], result.displacement[zone])
+    uz = u_all[zone]
     return {
         "displacement": _rel(u, u_a),
         "w": _rel(u[:, 2], u_a[:, 2]),
@@ -189,39 +191,47 @@ def _figures(case: Case, model: ffdem.Model, result: ffdem.Result, out: Path) ->
     w = result.displacement[axis, 2] - result.displacement[axis, 2][base]
     w_a = u_a[:, 2] - u_a[base, 2]
     names = []
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].plot(depth, -w_a * 1e3, "k-", label="Boussinesq")
-    ax[0].plot(depth, -w * 1e3, "o", ms=3, label="ffdem")
-    ax[0].set(xlabel="depth below load (m)", ylabel="settlement rel. to z=0 (mm)")
-    ax[0].legend()
-    ax[1].semilogy(depth, -s_a[:, 2, 2], "k-", label="Boussinesq")
-    ax[1].semilogy(depth, -result.stress[axis, 2, 2], "o", ms=3, label="ffdem")
-    ax[1].set(xlabel="depth below load (m)", ylabel="−σ_z (Pa)")
-    ax[1].legend()
-    fig.suptitle(f"Vertical axis under the load, {case.n}³ blocks, ν = {case.nu}")
-    fig.tight_layout()
-    fig.savefig(out / "axis.png", dpi=120)
-    plt.close(fig)
-    names.append("axis.png")
 
+    def two_panels(
+        xs: np.ndarray, left: tuple, right: tuple, labels: list, title: str, name: str
+    ) -> None:
+        """Analytic lines and ffdem dots: left and right are (analytic, ffdem) pairs."""
+        fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+        for a, (ana, num), (xl, yl, log) in zip(ax, (left, right), labels, strict=True):
+            plot = a.semilogy if log else a.plot
+            plot(xs, ana, "k-", label="Boussinesq")
+            plot(xs, num, "o", ms=3, label="ffdem")
+            a.set(xlabel=xl, ylabel=yl)
+            a.legend()
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=120)
+        plt.close(fig)
+        names.append(name)
+
+    two_panels(
+        depth,
+        (-w_a * 1e3, -w * 1e3),
+        (-s_a[:, 2, 2], -result.stress[axis, 2, 2]),
+        [
+            ("depth below load (m)", "settlement rel. to z=0 (mm)", False),
+            ("depth below load (m)", "−σ_z (Pa)", True),
+        ],
+        f"Vertical axis under the load, {case.n}³ blocks, ν = {case.nu}",
+        "axis.png",
+    )
     z_mid = x[:, 2].max() - 5 * case.h
     row = (np.abs(x[:, 1] - case.load_point[1]) < case.h / 2) & (np.abs(x[:, 2] - z_mid) < 1e-9)
     xr = x[row]
     u_a, s_a = boussinesq(xr, case.load_point, case.P, case.G, case.nu)
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].plot(xr[:, 0], u_a[:, 0] * 1e3, "k-", label="Boussinesq u_x")
-    ax[0].plot(xr[:, 0], result.displacement[row, 0] * 1e3, "o", ms=3, label="ffdem u_x")
-    ax[0].set(xlabel="x (m)", ylabel="u_x (mm)")
-    ax[0].legend()
-    ax[1].plot(xr[:, 0], -s_a[:, 2, 2], "k-", label="Boussinesq")
-    ax[1].plot(xr[:, 0], -result.stress[row, 2, 2], "o", ms=3, label="ffdem")
-    ax[1].set(xlabel="x (m)", ylabel="−σ_z (Pa)")
-    ax[1].legend()
-    fig.suptitle(f"Horizontal line at depth {case.size - z_mid:.0f} m through the load axis")
-    fig.tight_layout()
-    fig.savefig(out / "line.png", dpi=120)
-    plt.close(fig)
-    names.append("line.png")
+    two_panels(
+        xr[:, 0],
+        (u_a[:, 0] * 1e3, result.displacement[row, 0] * 1e3),
+        (-s_a[:, 2, 2], -result.stress[row, 2, 2]),
+        [("x (m)", "u_x (mm)", False), ("x (m)", "−σ_z (Pa)", False)],
+        f"Horizontal line at depth {case.size - z_mid:.0f} m through the load axis",
+        "line.png",
+    )
     return names
 
 

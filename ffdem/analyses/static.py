@@ -95,6 +95,10 @@ def solve(
     if method in ("amg", "explicit"):
         raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
 
+    if not np.all(np.isfinite(model.loads)):
+        bad = int(np.flatnonzero(~np.isfinite(model.loads).all(axis=1))[0])
+        raise InputError(f"the load on block {bad} is not finite: {model.loads[bad]}")
+
     system = model.system
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -111,9 +115,6 @@ def solve(
     K_ff = reduced.matrix(K)
     timings["assemble"] = time.perf_counter() - t
 
-    if not np.all(np.isfinite(model.loads)):
-        bad = int(np.flatnonzero(~np.isfinite(model.loads).all(axis=1))[0])
-        raise InputError(f"the load on block {bad} is not finite: {model.loads[bad]}")
     loads = project_out_rigid(system, model.loads) if plan.floating else model.loads
     q = np.where(model.prescribed, model.prescribed_values, 0.0).ravel()
     rhs = loads.ravel()[reduced.free] - (K @ q)[reduced.free]

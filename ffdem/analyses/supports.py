@@ -43,35 +43,28 @@ def rigid_modes(system: BlockSystem, blocks: IntArray | None = None) -> FloatArr
     return B.reshape(6 * k, 6)
 
 
+def _name_span(vectors: FloatArray, what: str) -> str:
+    """Name the span of 3-vectors (3, k): by axis letters when it is spanned by axes."""
+    u, sv, _ = np.linalg.svd(vectors, full_matrices=False)
+    basis = u[:, : int(np.sum(sv > 1e-8))]
+    named = ["xyz"[j] for j in range(3) if np.linalg.norm(basis[j]) > 1 - 1e-8]
+    if len(named) == basis.shape[1]:
+        return f"{what} " + ", ".join(named)
+    dirs = "; ".join(np.array2string(v, precision=3) for v in basis.T)
+    return f"{what} the axis direction(s) {dirs}"
+
+
 def _describe(null: FloatArray) -> str:
     """Name the free rigid motions spanned by the null vectors (6, k) of the mode matrix."""
-    axes = "xyz"
-    # Rotation axes: the span of the rotational parts.
     rot = null[3:]
-    u, sv, _ = np.linalg.svd(rot, full_matrices=False)
+    _, sv, vt = np.linalg.svd(rot)
     r = int(np.sum(sv > 1e-8))
     parts = []
+    # Pure translations: combinations of null vectors with no rotational part.
+    if null.shape[1] > r:
+        parts.append(_name_span((null @ vt[r:].T)[:3], "translation along"))
     if r:
-        basis = u[:, :r]
-        named = [axes[j] for j in range(3) if np.linalg.norm(basis.T[:, j]) > 1 - 1e-8]
-        if len(named) == r:
-            parts.append("rotation about " + ", ".join(named))
-        else:
-            dirs = "; ".join(np.array2string(v, precision=3) for v in basis.T)
-            parts.append(f"rotation about the axis direction(s) {dirs}")
-    # Pure translations: null vectors with no rotational part.
-    k = null.shape[1]
-    if k > r:
-        _, _, vt = np.linalg.svd(rot)
-        trans = (null @ vt[r:].T)[:3]
-        ut, st, _ = np.linalg.svd(trans, full_matrices=False)
-        basis = ut[:, : int(np.sum(st > 1e-8))]
-        named = [axes[j] for j in range(3) if np.linalg.norm(basis.T[:, j]) > 1 - 1e-8]
-        if len(named) == basis.shape[1]:
-            parts.insert(0, "translation along " + ", ".join(named))
-        else:
-            dirs = "; ".join(np.array2string(v, precision=3) for v in basis.T)
-            parts.insert(0, f"translation along {dirs}")
+        parts.append(_name_span(rot, "rotation about"))
     return " and ".join(parts)
 
 

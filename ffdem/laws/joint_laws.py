@@ -15,24 +15,23 @@ from dataclasses import dataclass
 from ..errors import InputError
 
 
-def _positive(name: str, value: float) -> float:
+def _number(name: str, value: float, *, allow_zero: bool) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(v) or v <= 0:
-        raise InputError(f"{name} must be positive and finite, got {value!r}")
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        kind = "non-negative" if allow_zero else "positive"
+        raise InputError(f"{name} must be {kind} and finite, got {value!r}")
     return v
+
+
+def _positive(name: str, value: float) -> float:
+    return _number(name, value, allow_zero=False)
 
 
 def _non_negative(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(v) or v < 0:
-        raise InputError(f"{name} must be non-negative and finite, got {value!r}")
-    return v
+    return _number(name, value, allow_zero=True)
 
 
 def _angle(name: str, value: float, upper: float = 90.0) -> float:
