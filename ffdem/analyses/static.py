@@ -14,20 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import (
-    block_stress,
-    contact_mean_tractions,
-    contact_stiffness,
-    elastic_tractions,
-    face_frame_D,
-    stiffness_pattern,
-)
+from ..assembly import contact_stiffness, elastic_tractions, face_frame_D, stiffness_pattern
 from ..errors import InputError, SolverError
 from ..model import Model
 from ..solvers.base import LinearSolver
 from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
+from .common import Setup, check_common_args, finish, prepare
 from .result import Result
-from .supports import plan_supports, project_out_rigid, remove_mean_rigid_motion
 
 log = logging.getLogger(__name__)
 
@@ -74,12 +67,7 @@ def solve(
     """
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise InputError(f"steps must be a positive integer, got {steps!r}")
-    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)):
-        raise InputError(f"tol must be a positive number, got {tol!r}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise InputError(f"tol must be positive, got {tol!r}")
+    check_common_args(steps, tol)
     unknown = set(options) - {"solver", "backend", "ordering", "equilibrium_tol"}
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")
@@ -95,17 +83,18 @@ def solve(
     if method in ("amg", "explicit"):
         raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
 
-    if not np.all(np.isfinite(model.loads)):
-        bad = int(np.flatnonzero(~np.isfinite(model.loads).all(axis=1))[0])
-        raise InputError(f"the load on block {bad} is not finite: {model.loads[bad]}")
+    t0 = time.perf_counter()
+    setup = prepare(model, options.get("equilibrium_tol", 1e-6))
+    return _solve_linear_direct(setup, tol, options, t0)
 
+
+def _solve_linear_direct(setup: Setup, tol: float, options: dict[str, Any], t0: float) -> Result:
+    """One direct solve of the condensed elastic system."""
+    model = setup.model
     system = model.system
     timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    plan = plan_supports(model, options.get("equilibrium_tol", 1e-6))
     pattern = stiffness_pattern(system)
-    free_mask = ~plan.constrained.ravel()
-    reduced = pattern.reduced(free_mask)
+    reduced = pattern.reduced(setup.free_mask)
     timings["build"] = time.perf_counter() - t0
 
     t = time.perf_counter()
@@ -115,9 +104,8 @@ def solve(
     K_ff = reduced.matrix(K)
     timings["assemble"] = time.perf_counter() - t
 
-    loads = project_out_rigid(system, model.loads) if plan.floating else model.loads
-    q = np.where(model.prescribed, model.prescribed_values, 0.0).ravel()
-    rhs = loads.ravel()[reduced.free] - (K @ q)[reduced.free]
+    q = setup.prescribed.ravel().copy()
+    rhs = setup.loads.ravel()[reduced.free] - (K @ q)[reduced.free]
 
     solver = options.get("solver")
     if solver is None:
@@ -148,28 +136,10 @@ def solve(
         )
     q[reduced.free] = x
     dofs = q.reshape(-1, 6)
-    if plan.floating:
-        dofs = remove_mean_rigid_motion(system, dofs)
-
-    t = time.perf_counter()
     tau = elastic_tractions(system, dofs, D)
-    stress = block_stress(system, tau, model.load_dyads)
-    sn, ss = contact_mean_tractions(system, tau)
-    reactions = (K @ dofs.ravel()).reshape(-1, 6) - loads
-    reactions[~plan.constrained] = 0.0
-    timings["post"] = time.perf_counter() - t
-    timings["total"] = time.perf_counter() - t0
 
     info = dict(solver.info)
-    info.update(
-        method="direct",
-        backend=solver.name,
-        n_dofs=system.n_dofs,
-        n_free=int(len(reduced.free)),
-        floating=plan.floating,
-        residual=rel_res,
-        reactions=reactions,
-    )
+    info.update(method="direct", backend=solver.name, residual=rel_res)
     log.info(
         "solved %d free DOFs with %s: assemble %.3fs, factor %.3fs, solve %.3fs",
         len(reduced.free),
@@ -178,17 +148,12 @@ def solve(
         timings["factor"],
         timings["solve"],
     )
-    return Result(
-        displacement=dofs[:, :3].copy(),
-        rotation=dofs[:, 3:].copy(),
-        stress=stress,
-        contact_normal_stress=sn,
-        contact_shear_stress=ss,
-        contact_state=np.zeros(system.contacts.n_contacts, dtype=np.int64),
-        load_factor=1.0,
-        converged=True,
-        iterations=1,
+    return finish(
+        setup,
+        dofs,
+        tau,
         history=[{"step": 1, "load_factor": 1.0, "iterations": 1, "residual": rel_res}],
         timings=timings,
         info=info,
+        t_start=t0,
     )

@@ -1,0 +1,156 @@
+"""Steps shared by every solve method: argument checks, supports, and the result.
+
+Direct, AMG, explicit, Newton and PETSc solves all start from the same
+:class:`Setup` (the constraint plan, the balanced loads and the prescribed
+DOF values) and end in :func:`finish`, which recovers block stresses, contact
+tractions and reactions from the point tractions, so every method reports the
+same fields computed the same way.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..assembly import block_stress, contact_mean_tractions, gather_point_forces
+from ..errors import InputError
+from ..geometry.faces import FloatArray, IntArray
+from ..model import Model
+from .result import Result
+from .supports import SupportPlan, plan_supports, project_out_rigid, remove_mean_rigid_motion
+
+
+def check_common_args(steps: Any, tol: Any) -> None:
+    """Validate ``steps`` and ``tol`` of :func:`ffdem.solve`."""
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise InputError(f"steps must be a positive integer, got {steps!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)):
+        raise InputError(f"tol must be a positive number, got {tol!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be positive, got {tol!r}")
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every solve method needs before it starts.
+
+    Attributes
+    ----------
+    model : Model
+    plan : SupportPlan
+        Constrained DOFs, and how a floating model is pinned.
+    loads : (N, 6) float, N and N·m
+        External loads at λ = 1; projected onto the balanced subspace for a
+        floating model.
+    prescribed : (N, 6) float
+        Prescribed DOF values at λ = 1 (0 on free and fixed DOFs).
+    free_mask : (6N,) bool
+        DOFs that the solve determines.
+    """
+
+    model: Model
+    plan: SupportPlan
+    loads: FloatArray
+    prescribed: FloatArray
+    free_mask: np.ndarray
+
+    @property
+    def free(self) -> IntArray:
+        """Global numbers of the free DOFs, ascending."""
+        return np.flatnonzero(self.free_mask)
+
+
+def prepare(model: Model, equilibrium_tol: float = 1e-6) -> Setup:
+    """Check loads and supports of ``model`` and return its :class:`Setup`.
+
+    Raises
+    ------
+    InputError
+        Non-finite loads, or unbalanced loads on a floating model.
+    MechanismError
+        Unsupported blocks or a rigid mechanism.
+    """
+    if not np.all(np.isfinite(model.loads)):
+        bad = int(np.flatnonzero(~np.isfinite(model.loads).all(axis=1))[0])
+        raise InputError(f"the load on block {bad} is not finite: {model.loads[bad]}")
+    plan = plan_supports(model, equilibrium_tol)
+    system = model.system
+    loads = project_out_rigid(system, model.loads) if plan.floating else model.loads.copy()
+    prescribed = np.where(model.prescribed, model.prescribed_values, 0.0)
+    return Setup(
+        model=model,
+        plan=plan,
+        loads=loads,
+        prescribed=prescribed,
+        free_mask=~plan.constrained.ravel(),
+    )
+
+
+def finish(
+    setup: Setup,
+    dofs: FloatArray,
+    tau: FloatArray,
+    *,
+    load_factor: float = 1.0,
+    contact_state: IntArray | None = None,
+    converged: bool = True,
+    iterations: int = 1,
+    history: list[dict[str, Any]] | None = None,
+    timings: dict[str, float] | None = None,
+    info: dict[str, Any] | None = None,
+    t_start: float | None = None,
+) -> Result:
+    """Build the :class:`Result` of a solve from its DOFs and point tractions.
+
+    Parameters
+    ----------
+    setup : Setup
+    dofs : (N, 6) float
+        Block DOFs at the end of the solve.
+    tau : (Q, 3) float, Pa
+        Traction at every contact quadrature point (acting on ``pairs[:, 0]``),
+        global frame, consistent with ``dofs``.
+    load_factor : float
+        λ the state belongs to; loads are scaled by it.
+    contact_state : (M,) int, optional
+        0 stick, 1 slip, 2 open (default: all 0).
+    t_start : float, optional
+        ``time.perf_counter()`` at the start of the solve, for ``timings["total"]``.
+    """
+    model = setup.model
+    system = model.system
+    timings = dict(timings or {})
+    info = dict(info or {})
+    t = time.perf_counter()
+    if setup.plan.floating:
+        dofs = remove_mean_rigid_motion(system, dofs)
+    stress = block_stress(system, tau, load_factor * model.load_dyads)
+    sn, ss = contact_mean_tractions(system, tau)
+    reactions = gather_point_forces(system, tau) - load_factor * setup.loads
+    reactions[~setup.plan.constrained] = 0.0
+    timings["post"] = timings.get("post", 0.0) + time.perf_counter() - t
+    if t_start is not None:
+        timings["total"] = time.perf_counter() - t_start
+    info.setdefault("n_dofs", system.n_dofs)
+    info.setdefault("n_free", int(setup.free_mask.sum()))
+    info.setdefault("floating", setup.plan.floating)
+    info["reactions"] = reactions
+    if contact_state is None:
+        contact_state = np.zeros(system.contacts.n_contacts, dtype=np.int64)
+    return Result(
+        displacement=dofs[:, :3].copy(),
+        rotation=dofs[:, 3:].copy(),
+        stress=stress,
+        contact_normal_stress=sn,
+        contact_shear_stress=ss,
+        contact_state=np.asarray(contact_state, dtype=np.int64),
+        load_factor=float(load_factor),
+        converged=converged,
+        iterations=iterations,
+        history=list(history or []),
+        timings=timings,
+        info=info,
+    )
