@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import BlockSystem
-from ..geometry.faces import FloatArray
+from ..geometry.faces import FloatArray, IntArray
 
 
 def skew(r: FloatArray) -> FloatArray:
@@ -34,10 +34,12 @@ def skew(r: FloatArray) -> FloatArray:
     )
 
 
-def point_B(system: BlockSystem, start: int = 0, stop: int | None = None) -> FloatArray:
-    """B(p) at the contact quadrature points ``start:stop``, shape (q, 3, 12)."""
+def point_B(
+    system: BlockSystem, start: int = 0, stop: int | None = None, points: IntArray | None = None
+) -> FloatArray:
+    """B(p) at the contact quadrature points ``start:stop`` (or ``points``), (q, 3, 12)."""
     c = system.contacts
-    sel = slice(start, stop)
+    sel: slice | IntArray = slice(start, stop) if points is None else points
     pair = c.pairs[c.qp_face[sel]]
     p = c.qp_points[sel]
     ra = p - system.centroids[pair[:, 0]]

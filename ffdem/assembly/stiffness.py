@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..geometry import BlockSystem
-from ..geometry.faces import FloatArray
+from ..geometry.faces import FloatArray, IntArray
 from .kinematics import point_B, skew
 from .pattern import stiffness_pattern
 
@@ -76,29 +76,38 @@ def contact_stiffness(system: BlockSystem, D: FloatArray) -> FloatArray:
     return K
 
 
-def contact_stiffness_points(system: BlockSystem, D_points: FloatArray) -> FloatArray:
+def contact_stiffness_points(
+    system: BlockSystem, D_points: FloatArray, contacts: IntArray | None = None
+) -> FloatArray:
     """12 × 12 contact stiffnesses by quadrature with a spring matrix per point.
 
     Parameters
     ----------
     D_points : (Q, 3, 3) float, Pa/m
         Spring (tangent) matrix at each contact quadrature point; need not be symmetric.
+    contacts : (k,) int, optional
+        Only these contacts (ascending); default all.
 
     Returns
     -------
-    (M, 12, 12) float
+    (M, 12, 12) or (k, 12, 12) float
     """
     c = system.contacts
-    out = np.empty((c.n_contacts, 12, 12))
-    per_face = int(np.diff(c.qp_offsets).max(initial=1))
+    faces = np.arange(c.n_contacts) if contacts is None else np.asarray(contacts)
+    out = np.empty((len(faces), 12, 12))
+    counts = np.diff(c.qp_offsets)
+    per_face = int(counts.max(initial=1))
     step = max(1, _CHUNK // per_face)
-    for f0 in range(0, c.n_contacts, step):
-        f1 = min(f0 + step, c.n_contacts)
-        start, stop = int(c.qp_offsets[f0]), int(c.qp_offsets[f1])
-        B = point_B(system, start, stop)
-        wDB = c.qp_weights[start:stop, None, None] * (D_points[start:stop] @ B)
+    for f0 in range(0, len(faces), step):
+        sel = faces[f0 : f0 + step]
+        n_pts = counts[sel]
+        local_start = np.zeros(len(sel), dtype=np.int64)
+        np.cumsum(n_pts[:-1], out=local_start[1:])
+        pts = np.repeat(c.qp_offsets[sel] - local_start, n_pts) + np.arange(n_pts.sum())
+        B = point_B(system, points=pts)
+        wDB = c.qp_weights[pts, None, None] * (D_points[pts] @ B)
         contrib = np.swapaxes(B, 1, 2) @ wDB
-        out[f0:f1] = np.add.reduceat(contrib, c.qp_offsets[f0:f1] - start, axis=0)
+        out[f0 : f0 + len(sel)] = np.add.reduceat(contrib, local_start, axis=0)
     return out
 
 

@@ -1,0 +1,82 @@
+"""Nonlinear joints in assembly terms: block DOFs → point tractions, forces, tangent.
+
+These glue the face-frame constitutive function
+(:func:`ffdem.laws.constitutive.evaluate`) to the block kinematics, for the
+Newton solve and for dynamic relaxation alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray
+from ..laws.constitutive import (
+    History,
+    PointLaw,
+    Response,
+    evaluate,
+    face_rotations,
+    tangent_to_global,
+    to_global,
+    to_local,
+)
+from .kinematics import face_frame_D, relative_displacement
+from .stiffness import contact_stiffness, contact_stiffness_points
+
+
+@dataclass(frozen=True)
+class JointResponse:
+    """Point tractions of a block state and the constitutive response behind them.
+
+    Attributes
+    ----------
+    tau : (Q, 3) float, Pa
+        Global-frame traction at every contact point (acting on ``pairs[:, 0]``),
+        as :func:`~ffdem.assembly.kinematics.gather_point_forces` expects.
+    local : Response
+        Face-frame tractions, tangents, history and point states.
+    """
+
+    tau: FloatArray
+    local: Response
+
+
+def joint_response(
+    system: BlockSystem,
+    law: PointLaw,
+    dofs: FloatArray,
+    history: History,
+    R: FloatArray | None = None,
+) -> JointResponse:
+    """Evaluate the joints for block DOFs ``dofs`` (N, 6) from a committed ``history``."""
+    R = face_rotations(system) if R is None else R
+    delta = to_local(system, relative_displacement(system, dofs), R)
+    resp = evaluate(law, delta, history)
+    return JointResponse(tau=to_global(system, resp.traction, R), local=resp)
+
+
+def tangent_contact_stiffness(
+    system: BlockSystem,
+    law: PointLaw,
+    response: Response,
+    R: FloatArray | None = None,
+) -> FloatArray:
+    """12 × 12 tangent stiffness of every contact, (M, 12, 12).
+
+    Contacts whose points all stick keep the face-constant elastic fast path;
+    only contacts with a slipping or open point are integrated point by point.
+    """
+    c = system.contacts
+    R = face_rotations(system) if R is None else R
+    kn_face = np.asarray(law.kn[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
+    ks_face = np.asarray(law.ks[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
+    K = contact_stiffness(system, face_frame_D(c.normals, kn_face, ks_face))
+    inelastic = np.bincount(c.qp_face, response.state != 0, c.n_contacts) > 0
+    if inelastic.any():
+        C = tangent_to_global(system, response.tangent, R)
+        idx = np.flatnonzero(inelastic)
+        K[idx] = contact_stiffness_points(system, C, idx)
+    return K

@@ -1,0 +1,286 @@
+"""The joint constitutive function, evaluated at every contact quadrature point.
+
+One vectorised function, :func:`evaluate`, maps the relative displacement of
+every point (in its face frame) and the point's committed history to the
+traction, the consistent tangent and the updated history. The implicit Newton
+solve and the explicit dynamic relaxation both call it, so both follow the
+same law.
+
+Face frame and signs: components are ``(n, s, t)`` with n the contact normal
+from ``pairs[:, 0]`` to ``pairs[:, 1]``. ``δ_n > 0`` is opening, and the normal
+traction ``σ_n`` is tension positive (the API convention). The spring is
+
+    σ = k (δ − g),     k = diag(k_n, k_s, k_s),
+
+with g the plastic displacement of the point (dilation in g_n, slip in g_s, g_t).
+
+Return mapping (3DEC's Mohr–Coulomb joint, DESIGN §8), with the strengths of
+the point (peak until it first fails, residual after):
+
+1. tension: a trial ``σ_n > T`` opens the point: zero traction and tangent.
+   Its shear spring is reset (g_s := δ_s), so that a closing point starts
+   unstressed in shear from where it closes; g_n is kept, so a point re-closes
+   where it opened.
+2. shear: a trial ``‖τ‖ > c − σ_n tan φ`` slides. The point fails, its
+   strengths drop to the residual values, and the traction returns radially
+   onto the residual surface. With dilation ψ the plastic multiplier is
+
+       Δγ = (‖τ_tr‖ + σ_n,tr tan φ − c_r) / (k_s + k_n tan φ tan ψ),
+
+   ``g_s += Δγ m`` (m the trial shear direction) and ``g_n += Δγ tan ψ``.
+
+The tangent is the exact derivative of this map, including the dτ_lim/dσ_n
+term that GEOS once missed; it is nonsymmetric whenever ψ ≠ φ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray
+from .joint_laws import Elastic, JointLaw, MohrCoulomb, NoTension
+
+#: Point states reported by :func:`evaluate`.
+STICK, SLIP, OPEN = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class PointLaw:
+    """Law parameters at every contact quadrature point, arrays of shape (Q,).
+
+    Attributes
+    ----------
+    kn, ks : Pa/m
+    tan_phi, tan_psi : friction and dilation, as tangents
+    cohesion, tensile : Pa, peak strengths
+    res_cohesion, res_tensile : Pa, strengths after first failure
+    shear_limited : bool
+        The point has a Mohr–Coulomb shear limit.
+    tension_limited : bool
+        The point has a tensile limit (MohrCoulomb or NoTension).
+    """
+
+    kn: FloatArray
+    ks: FloatArray
+    tan_phi: FloatArray
+    tan_psi: FloatArray
+    cohesion: FloatArray
+    tensile: FloatArray
+    res_cohesion: FloatArray
+    res_tensile: FloatArray
+    shear_limited: np.ndarray
+    tension_limited: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return len(self.kn)
+
+
+@dataclass(frozen=True)
+class History:
+    """Committed history of every point.
+
+    Attributes
+    ----------
+    failed : (Q,) bool
+        The point has failed in tension or shear (residual strengths apply).
+    plastic : (Q, 3) float, m
+        Plastic displacement ``(g_n, g_s, g_t)`` in the face frame.
+    """
+
+    failed: np.ndarray
+    plastic: FloatArray
+
+    @classmethod
+    def initial(cls, n_points: int) -> History:
+        """Unfailed points with no plastic displacement."""
+        return cls(failed=np.zeros(n_points, dtype=bool), plastic=np.zeros((n_points, 3)))
+
+    @property
+    def slip(self) -> FloatArray:
+        """(Q, 2) accumulated plastic slip, m."""
+        return self.plastic[:, 1:]
+
+
+@dataclass(frozen=True)
+class Response:
+    """What :func:`evaluate` returns.
+
+    Attributes
+    ----------
+    traction : (Q, 3) float, Pa
+        ``(σ_n, τ_s, τ_t)``, tension positive.
+    tangent : (Q, 3, 3) float, Pa/m
+        ``∂traction/∂δ`` in the face frame.
+    history : History
+        History after this evaluation (commit it once the step converges).
+    state : (Q,) int
+        :data:`STICK`, :data:`SLIP` or :data:`OPEN`.
+    opening : (Q,) float, m
+        ``δ_n − g_n`` of open points, 0 elsewhere.
+    """
+
+    traction: FloatArray
+    tangent: FloatArray
+    history: History
+    state: np.ndarray
+    opening: FloatArray
+
+
+def _law_arrays(law: JointLaw) -> tuple[float, ...]:
+    if isinstance(law, Elastic):
+        return (law.kn, law.ks, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if isinstance(law, NoTension):
+        return (law.kn, law.ks, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    if isinstance(law, MohrCoulomb):
+        return (
+            law.kn,
+            law.ks,
+            float(np.tan(np.radians(law.friction_angle))),
+            float(np.tan(np.radians(law.dilation_angle))),
+            law.cohesion,
+            law.tensile_strength,
+            law.residual_cohesion,
+            law.residual_tensile_strength,
+            1.0,
+            1.0,
+        )
+    raise TypeError(f"unknown law {type(law).__name__}")  # pragma: no cover - Model checks
+
+
+def point_laws(laws: list[JointLaw], law_index: np.ndarray, system: BlockSystem) -> PointLaw:
+    """Per-point parameters from a model's laws and its per-contact law index (M,)."""
+    table = np.array([_law_arrays(law) for law in laws])
+    rows = table[law_index[system.contacts.qp_face]]
+    return PointLaw(
+        kn=rows[:, 0].copy(),
+        ks=rows[:, 1].copy(),
+        tan_phi=rows[:, 2].copy(),
+        tan_psi=rows[:, 3].copy(),
+        cohesion=rows[:, 4].copy(),
+        tensile=rows[:, 5].copy(),
+        res_cohesion=rows[:, 6].copy(),
+        res_tensile=rows[:, 7].copy(),
+        shear_limited=rows[:, 8] > 0,
+        tension_limited=rows[:, 9] > 0,
+    )
+
+
+def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
+    """Tractions, consistent tangent and new history at every point.
+
+    Parameters
+    ----------
+    law : PointLaw
+    delta : (Q, 3) float, m
+        Total relative displacement ``(δ_n, δ_s, δ_t)`` in the face frame.
+    history : History
+        Committed history (of the last converged state).
+
+    Returns
+    -------
+    Response
+    """
+    q = len(delta)
+    kn, ks = law.kn, law.ks
+    g = history.plastic
+    failed = history.failed
+    c = np.where(failed, law.res_cohesion, law.cohesion)
+    T = np.where(failed, law.res_tensile, law.tensile)
+    sn_tr = kn * (delta[:, 0] - g[:, 0])
+    ts_tr = ks[:, None] * (delta[:, 1:] - g[:, 1:])
+    qn = np.linalg.norm(ts_tr, axis=1)
+
+    open_ = law.tension_limited & (sn_tr > T)
+    f_peak = qn + sn_tr * law.tan_phi - c
+    # A point returned onto the surface must read as elastic when re-evaluated.
+    f_tol = 1e-12 * (qn + np.abs(sn_tr) * law.tan_phi + c)
+    slide = law.shear_limited & ~open_ & (f_peak > f_tol)
+    # A point failing in shear takes its residual tensile strength at once.
+    open_ |= slide & law.tension_limited & (sn_tr > law.res_tensile)
+    slide &= ~open_
+
+    traction = np.empty((q, 3))
+    traction[:, 0] = sn_tr
+    traction[:, 1:] = ts_tr
+    tangent = np.zeros((q, 3, 3))
+    tangent[:, 0, 0] = kn
+    tangent[:, 1, 1] = ks
+    tangent[:, 2, 2] = ks
+    new_plastic = g.copy()
+    new_failed = failed | open_ | slide
+    state = np.zeros(q, dtype=np.int64)
+
+    if open_.any():
+        traction[open_] = 0.0
+        tangent[open_] = 0.0
+        new_plastic[open_, 1:] = delta[open_, 1:]
+        state[open_] = OPEN
+
+    if slide.any():
+        i = np.flatnonzero(slide)
+        tphi, tpsi = law.tan_phi[i], law.tan_psi[i]
+        kni, ksi = kn[i], ks[i]
+        qi = qn[i]
+        m = ts_tr[i] / qi[:, None]
+        H = ksi + kni * tphi * tpsi
+        dgamma = (qi + sn_tr[i] * tphi - law.res_cohesion[i]) / H
+        sn = sn_tr[i] - kni * tpsi * dgamma
+        tlim = law.res_cohesion[i] - sn * tphi
+        traction[i, 0] = sn
+        traction[i, 1:] = tlim[:, None] * m
+        new_plastic[i, 0] += dgamma * tpsi
+        new_plastic[i, 1:] += dgamma[:, None] * m
+        # Derivatives (see the module docstring): σ_n depends on δ_n and, through
+        # Δγ, on δ_s; the limit follows σ_n; the direction m turns with δ_s.
+        dsn_dn = kni - kni * tpsi * kni * tphi / H
+        dsn_ds = -(kni * tpsi * ksi / H)[:, None] * m
+        C = np.zeros((len(i), 3, 3))
+        C[:, 0, 0] = dsn_dn
+        C[:, 0, 1:] = dsn_ds
+        C[:, 1:, 0] = m * (-tphi * dsn_dn)[:, None]
+        proj = np.eye(2) - m[:, :, None] * m[:, None, :]
+        C[:, 1:, 1:] = m[:, :, None] * (-tphi[:, None] * dsn_ds)[:, None, :] + (
+            (tlim * ksi / qi)[:, None, None] * proj
+        )
+        tangent[i] = C
+        state[i] = SLIP
+
+    opening = np.where(open_, delta[:, 0] - g[:, 0], 0.0)
+    return Response(
+        traction=traction,
+        tangent=tangent,
+        history=replace(history, failed=new_failed, plastic=new_plastic),
+        state=state,
+        opening=opening,
+    )
+
+
+def face_rotations(system: BlockSystem) -> FloatArray:
+    """(M, 3, 3) rotation of every contact, rows ``(n, s, t)``: local = R @ global."""
+    c = system.contacts
+    return np.stack([c.normals, c.tangents, c.bitangents], axis=1)
+
+
+def to_local(system: BlockSystem, vectors: FloatArray, R: FloatArray | None = None) -> FloatArray:
+    """Point vectors (Q, 3) from the global frame to each point's face frame."""
+    R = face_rotations(system) if R is None else R
+    return np.einsum("qij,qj->qi", R[system.contacts.qp_face], vectors)
+
+
+def to_global(system: BlockSystem, vectors: FloatArray, R: FloatArray | None = None) -> FloatArray:
+    """Point vectors (Q, 3) from each point's face frame to the global frame."""
+    R = face_rotations(system) if R is None else R
+    return np.einsum("qji,qj->qi", R[system.contacts.qp_face], vectors)
+
+
+def tangent_to_global(
+    system: BlockSystem, C: FloatArray, R: FloatArray | None = None
+) -> FloatArray:
+    """Point tangents (Q, 3, 3) from the face frame to the global frame: Rᵀ C R."""
+    R = face_rotations(system) if R is None else R
+    Rq = R[system.contacts.qp_face]
+    return np.swapaxes(Rq, 1, 2) @ C @ Rq

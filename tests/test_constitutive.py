@@ -1,0 +1,143 @@
+"""The joint return mapping and its consistent tangent.
+
+Why these must hold: the Newton solve converges quadratically only with the
+exact derivative of the return map (checked by central differences), and the
+explicit solver shares this function, so its yield surface, dilation and
+residual strengths are checked directly here.
+"""
+
+import numpy as np
+import pytest
+
+import ffdem
+from ffdem.laws.constitutive import OPEN, SLIP, STICK, History, evaluate, point_laws
+
+
+def _law(n_points, law):
+    sysm = ffdem.box_grid((2, 1, 1), 1.0)
+    pl = point_laws([law], np.zeros(1, dtype=np.int64), sysm)
+    # Repeat the single contact's points to the requested count.
+    take = np.resize(np.arange(pl.n_points), n_points)
+    return type(pl)(**{k: getattr(pl, k)[take] for k in pl.__dataclass_fields__})
+
+
+MC = ffdem.MohrCoulomb(
+    kn=2e9,
+    ks=8e8,
+    friction_angle=30.0,
+    cohesion=1e5,
+    tensile_strength=5e4,
+    dilation_angle=10.0,
+    residual_cohesion=2e4,
+    residual_tensile_strength=0.0,
+)
+
+
+def _fd_tangent(law, delta, hist, h=1e-9):
+    q = len(delta)
+    C = np.zeros((q, 3, 3))
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = h
+        tp = evaluate(law, delta + e, hist).traction
+        tm = evaluate(law, delta - e, hist).traction
+        C[:, :, j] = (tp - tm) / (2 * h)
+    return C
+
+
+def test_states_and_yield_surface():
+    law = _law(4, MC)
+    hist = History.initial(4)
+    delta = np.array(
+        [
+            [-1e-5, 1e-6, 0.0],  # compressed, small shear: stick
+            [-1e-5, 5e-4, 2e-4],  # compressed, large shear: slip
+            [1e-4, 1e-6, 0.0],  # σ_n = 2e5 > T = 5e4: open
+            [1e-5, 0.0, 0.0],  # σ_n = 2e4 < T, no shear: stick in tension
+        ]
+    )
+    r = evaluate(law, delta, hist)
+    assert list(r.state) == [STICK, SLIP, OPEN, STICK]
+    np.testing.assert_allclose(r.traction[0], [2e9 * -1e-5, 8e8 * 1e-6, 0.0])
+    # Slip: on the residual surface, in the trial direction.
+    sn, ts = r.traction[1, 0], r.traction[1, 1:]
+    assert sn < 0
+    assert np.linalg.norm(ts) == pytest.approx(2e4 - sn * np.tan(np.radians(30)), rel=1e-12)
+    trial = np.array([5e4 * 8e3, 2e4 * 8e3])
+    np.testing.assert_allclose(ts / np.linalg.norm(ts), trial / np.linalg.norm(trial))
+    # Dilation makes σ_n more compressive than the trial value.
+    assert sn < 2e9 * -1e-5
+    np.testing.assert_array_equal(r.traction[2], 0.0)
+    np.testing.assert_array_equal(r.tangent[2], 0.0)
+    assert list(r.history.failed) == [False, True, True, False]
+    assert r.opening[2] == pytest.approx(1e-4)
+
+
+def test_residual_strength_after_failure():
+    law = _law(1, MC)
+    fresh = History.initial(1)
+    delta = np.array([[-1e-5, 1.3e-4, 0.0]])  # τ_tr = 1.04e5 < c + 2e4·tanφ = 1.115e5
+    assert evaluate(law, delta, fresh).state[0] == STICK
+    failed = History(failed=np.array([True]), plastic=np.zeros((1, 3)))
+    r = evaluate(law, delta, failed)
+    assert r.state[0] == SLIP
+    assert abs(r.traction[0, 1]) == pytest.approx(2e4 - r.traction[0, 0] * np.tan(np.radians(30)))
+
+
+def test_dilation_and_slip_history():
+    law = _law(1, MC)
+    r = evaluate(law, np.array([[-1e-5, 1e-3, 0.0]]), History.initial(1))
+    g = r.history.plastic[0]
+    assert g[1] > 0 and g[2] == 0
+    assert g[0] == pytest.approx(g[1] * np.tan(np.radians(10.0)), rel=1e-12)
+    # Reloading by the same δ from the new history is elastic at the same traction.
+    again = evaluate(law, np.array([[-1e-5, 1e-3, 0.0]]), r.history)
+    assert again.state[0] == STICK
+    np.testing.assert_allclose(again.traction, r.traction, rtol=1e-10)
+
+
+@pytest.mark.parametrize("psi", [0.0, 10.0, 30.0])
+def test_consistent_tangent_matches_finite_differences(psi):
+    law = _law(
+        3,
+        ffdem.MohrCoulomb(
+            kn=2e9,
+            ks=8e8,
+            friction_angle=30.0,
+            cohesion=1e5,
+            dilation_angle=psi,
+            residual_cohesion=3e4,
+            tensile_strength=1e5,
+        ),
+    )
+    rng = np.random.default_rng(1)
+    delta = np.column_stack(
+        [
+            -np.abs(rng.uniform(1e-5, 3e-5, 3)),
+            rng.uniform(2e-4, 6e-4, 3),
+            rng.uniform(-4e-4, 4e-4, 3),
+        ]
+    )
+    hist = History(failed=np.array([False, True, True]), plastic=rng.uniform(-1e-5, 1e-5, (3, 3)))
+    r = evaluate(law, delta, hist)
+    assert np.all(r.state == SLIP)
+    C_fd = _fd_tangent(law, delta, hist)
+    scale = np.abs(C_fd).max()
+    np.testing.assert_allclose(r.tangent, C_fd, atol=1e-6 * scale)
+    asym = np.abs(r.tangent - np.swapaxes(r.tangent, 1, 2)).max()
+    if psi == 30.0:
+        assert asym < 1e-9 * scale  # associated flow: symmetric
+    else:
+        assert asym > 1e-3 * scale
+
+
+def test_no_tension_and_elastic_points():
+    law = _law(3, ffdem.NoTension(kn=1e9, ks=5e8))
+    delta = np.array([[1e-6, 1e-2, 0.0], [-1e-6, 1e-2, 0.0], [0.0, 0.0, 0.0]])
+    r = evaluate(law, delta, History.initial(3))
+    assert list(r.state) == [OPEN, STICK, STICK]  # no shear limit while closed
+    np.testing.assert_allclose(r.traction[1], [-1e3, 5e6, 0.0])
+    el = _law(1, ffdem.Elastic(kn=1e9, ks=5e8))
+    r = evaluate(el, np.array([[1.0, 2.0, 3.0]]), History.initial(1))
+    np.testing.assert_allclose(r.traction[0], [1e9, 1e9, 1.5e9])
+    assert r.state[0] == STICK
