@@ -111,7 +111,8 @@ def test_blas_under_cholmod_is_not_reference() -> None:
 
 
 def test_fallback_without_scikit_sparse() -> None:
-    """Without scikit-sparse ffdem imports, says so once in the log, and solves with SuperLU."""
+    """Without scikit-sparse ffdem imports, says so once in the log, and solves with SuperLU;
+    ``auto`` then prefers AMG, which beats SuperLU (DESIGN §6)."""
     code = textwrap.dedent(
         """
         import logging, sys, warnings
@@ -124,13 +125,16 @@ def test_fallback_without_scikit_sparse() -> None:
             m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
             m.fix([0, 1, 2, 3])
             m.add_force([7], (0, 0, -1e3))
-            r = ffdem.solve(m)
+            r = ffdem.solve(m, method="direct")
+        a = ffdem.solve(m)
+        print("AUTO", a.info["method"], "CHOLMOD" in a.info["auto"]["reason"])
         print("BACKEND", r.info["backend"], float(r.displacement[7, 2]))
         """
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.count("scikit-sparse (CHOLMOD) is not installed") == 1
     assert "BACKEND superlu" in out.stdout
+    assert "AUTO amg True" in out.stdout
     uz = float(out.stdout.split()[-1])
     assert uz < 0
 

@@ -2,8 +2,10 @@
 
 An elastic model needs one linear solve (no Newton): assemble K in the
 system's fixed pattern, condense the constrained DOFs (fixed, prescribed, or
-the pinned block of a floating model), factorise, solve, and recover block
-stresses and contact tractions from the same kinematics.
+the pinned block of a floating model), factorise or build the AMG hierarchy,
+solve, and recover block stresses and contact tractions from the same
+kinematics. ``method="auto"`` estimates the direct factor's cost and picks
+direct or AMG (:mod:`ffdem.solvers.choice`).
 """
 
 from __future__ import annotations
@@ -13,18 +15,26 @@ import time
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..assembly import contact_stiffness, elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly.pattern import BlockReducedPattern, StiffnessPattern
 from ..errors import InputError, SolverError
 from ..model import Model
+from ..solvers.amg import AMGSolver
 from ..solvers.base import LinearSolver
+from ..solvers.choice import Choice, choose_method
 from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
 from .common import Setup, check_common_args, finish, prepare
 from .result import Result
+from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
 METHODS = ("auto", "direct", "amg", "explicit")
+
+
+LINEAR_OPTIONS = {"solver", "backend", "ordering", "equilibrium_tol", "amg", "maxiter"}
 
 
 def solve(
@@ -40,17 +50,21 @@ def solve(
     ----------
     model : Model
     method : {"auto", "direct", "amg", "explicit"}
-        ``"auto"`` picks the direct solver (CHOLMOD when installed).
+        ``"auto"`` estimates the cost of a direct factor and uses it where it
+        is cheap and fits in memory, AMG otherwise; the choice and its reason
+        are in ``result.info["auto"]``.
     steps : int
         Load increments of a nonlinear solve (an elastic model needs one).
     tol : float
-        Relative residual accepted from the linear solve.
+        Relative residual ``‖F − K u‖ / ‖F‖`` accepted from the linear solve
+        (AMG iterates to it; a direct solve is checked against it).
     **options
         ``solver``: a :class:`~ffdem.solvers.base.LinearSolver` to use (its
-        symbolic analysis is reused across solves); ``backend``: ``"auto"``,
-        ``"cholmod"`` or ``"superlu"``; ``ordering``: CHOLMOD ordering;
-        ``equilibrium_tol``: relative imbalance accepted on a floating model
-        (default 1e-6).
+        symbolic analysis or AMG aggregates are reused across solves);
+        ``backend``: ``"auto"``, ``"cholmod"`` or ``"superlu"``; ``ordering``:
+        CHOLMOD ordering; ``amg``: dict of :class:`~ffdem.solvers.amg.AMGSolver`
+        options; ``maxiter``: AMG-CG iteration cap; ``equilibrium_tol``:
+        relative imbalance accepted on a floating model (default 1e-6).
 
     Returns
     -------
@@ -68,7 +82,7 @@ def solve(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
     check_common_args(steps, tol)
-    unknown = set(options) - {"solver", "backend", "ordering", "equilibrium_tol"}
+    unknown = set(options) - LINEAR_OPTIONS
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")
     if options.get("backend", "auto") not in BACKENDS:
@@ -80,45 +94,108 @@ def solve(
             "nonlinear joint laws (MohrCoulomb, NoTension) need the incremental Newton "
             "solve, which is not implemented yet; use Elastic laws"
         )
-    if method in ("amg", "explicit"):
+    if method == "explicit":
         raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
 
     t0 = time.perf_counter()
     setup = prepare(model, options.get("equilibrium_tol", 1e-6))
-    return _solve_linear_direct(setup, tol, options, t0)
+    return _solve_linear(setup, method, tol, options, t0)
 
 
-def _solve_linear_direct(setup: Setup, tol: float, options: dict[str, Any], t0: float) -> Result:
-    """One direct solve of the condensed elastic system."""
+def _auto_choice(setup: Setup, pattern: StiffnessPattern, reduced: BlockReducedPattern) -> Choice:
+    k = len(reduced.blocks)
+    graph = None
+    if k <= 150_000:
+        ones = np.ones(len(reduced.indices))
+        graph = sp.csr_matrix((ones, reduced.indices, reduced.indptr), shape=(k, k))
+    choice = choose_method(graph, k)
+    log.info("method='auto' chose %s: %s", choice.method, choice.reason)
+    return choice
+
+
+def _linear_solver(model: Model, method: str, tol: float, options: dict[str, Any]) -> LinearSolver:
+    solver = options.get("solver")
+    if solver is not None:
+        if not isinstance(solver, LinearSolver):
+            raise InputError(f"solver must be a LinearSolver, got {type(solver).__name__}")
+        return solver
+    if method == "amg":
+        amg_opts = dict(options.get("amg", {}))
+        key = f"amg:{tol}:{sorted(amg_opts.items())!r}:{options.get('maxiter')}"
+        if key not in model._cache:
+            maxiter = int(options.get("maxiter", 500))
+            model._cache[key] = AMGSolver(tol=tol, maxiter=maxiter, **amg_opts)
+        return model._cache[key]
+    key = f"direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
+    if key not in model._cache:
+        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
+        model._cache[key] = direct_solver(options.get("backend", "auto"), **backend_opts)
+    return model._cache[key]
+
+
+def block_near_nullspace(setup: Setup, reduced: BlockReducedPattern) -> np.ndarray:
+    """Rigid-body modes (6k, 6) of the active blocks, zero on their constrained DOFs."""
+    B = rigid_modes(setup.model.system, reduced.blocks)
+    B[~reduced.keep.ravel()] = 0.0
+    return B
+
+
+def _solve_linear(
+    setup: Setup, method: str, tol: float, options: dict[str, Any], t0: float
+) -> Result:
+    """One linear solve of the condensed elastic system, direct or AMG."""
     model = setup.model
     system = model.system
     timings: dict[str, float] = {}
     pattern = stiffness_pattern(system)
-    reduced = pattern.reduced(setup.free_mask)
+    blocks_red = pattern.reduced_blocks(setup.free_mask)
+    info: dict[str, Any] = {}
+    if method == "auto":
+        t = time.perf_counter()
+        if isinstance(options.get("solver"), AMGSolver):
+            choice = Choice("amg", "an AMGSolver was passed")
+        elif isinstance(options.get("solver"), LinearSolver):
+            choice = Choice("direct", "a direct LinearSolver was passed")
+        else:
+            choice = _auto_choice(setup, pattern, blocks_red)
+        method = choice.method
+        info["auto"] = {"method": choice.method, "reason": choice.reason}
+        if choice.estimate is not None:
+            info["auto"].update(
+                nnz_L=choice.estimate.nnz_L,
+                flops=choice.estimate.flops,
+                memory=choice.estimate.memory,
+            )
+        timings["choose"] = time.perf_counter() - t
+    iterative = method == "amg"
+    reduced = None if iterative else pattern.reduced(setup.free_mask)
     timings["build"] = time.perf_counter() - t0
 
     t = time.perf_counter()
     kn, ks = model.spring_stiffness()
     D = face_frame_D(system.contacts.normals, kn, ks)
-    K = pattern.to_csr(pattern.fill(contact_stiffness(system, D)))
-    K_ff = reduced.matrix(K)
+    K_bsr = pattern.fill(contact_stiffness(system, D))
+    if iterative:
+        rows = blocks_red.dofs
+        K_ff = blocks_red.matrix(K_bsr)
+        keep = blocks_red.keep.ravel()
+        K_full = K_bsr
+    else:
+        assert reduced is not None
+        rows = reduced.free
+        K_full = pattern.to_csr(K_bsr)
+        K_ff = reduced.matrix(K_full)
     timings["assemble"] = time.perf_counter() - t
 
     q = setup.prescribed.ravel().copy()
-    rhs = setup.loads.ravel()[reduced.free] - (K @ q)[reduced.free]
+    rhs = setup.loads.ravel()[rows] - (K_full @ q)[rows]
+    if iterative:
+        rhs[~keep] = 0.0
 
-    solver = options.get("solver")
-    if solver is None:
-        key = f"direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
-        solver = model._cache.get(key)
-        if solver is None:
-            backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
-            solver = direct_solver(options.get("backend", "auto"), **backend_opts)
-            model._cache[key] = solver
-    if not isinstance(solver, LinearSolver):
-        raise InputError(f"solver must be a LinearSolver, got {type(solver).__name__}")
+    solver = _linear_solver(model, method, tol, options)
     t = time.perf_counter()
-    solver.factorize(K_ff)
+    B = block_near_nullspace(setup, blocks_red) if iterative else None
+    solver.factorize(K_ff, near_nullspace=B)
     timings["factor"] = time.perf_counter() - t
     t = time.perf_counter()
     x = solver.solve(rhs)
@@ -134,25 +211,38 @@ def _solve_linear_direct(setup: Setup, tol: float, options: dict[str, Any], t0: 
             f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "
             "the stiffness is ill-conditioned"
         )
-    q[reduced.free] = x
+    if iterative:
+        x = np.where(keep, x, q[rows])
+    q[rows] = x
     dofs = q.reshape(-1, 6)
     tau = elastic_tractions(system, dofs, D)
 
-    info = dict(solver.info)
-    info.update(method="direct", backend=solver.name, residual=rel_res)
+    info.update(solver.info)
+    info.update(method=method, backend=solver.name, residual=rel_res)
+    iterations = int(solver.info.get("iterations", 1))
     log.info(
-        "solved %d free DOFs with %s: assemble %.3fs, factor %.3fs, solve %.3fs",
-        len(reduced.free),
+        "solved %d free DOFs with %s: assemble %.3fs, factor/setup %.3fs, solve %.3fs%s",
+        int(setup.free_mask.sum()),
         solver.name,
         timings["assemble"],
         timings["factor"],
         timings["solve"],
+        f", {iterations} iterations" if iterative else "",
     )
+    step: dict[str, Any] = {
+        "step": 1,
+        "load_factor": 1.0,
+        "iterations": iterations,
+        "residual": rel_res,
+    }
+    if iterative:
+        step["residuals"] = list(solver.info.get("residuals", []))
     return finish(
         setup,
         dofs,
         tau,
-        history=[{"step": 1, "load_factor": 1.0, "iterations": 1, "residual": rel_res}],
+        iterations=iterations,
+        history=[step],
         timings=timings,
         info=info,
         t_start=t0,

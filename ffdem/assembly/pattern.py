@@ -60,6 +60,57 @@ class ReducedPattern:
         return csr_with_structure(K_csr.data[self.take], self.indices, self.indptr, len(self.free))
 
 
+@dataclass(frozen=True, eq=False)
+class BlockReducedPattern:
+    """6 × 6 block pattern of K restricted to the blocks that have a free DOF.
+
+    Block structure is kept (AMG aggregates whole blocks, PETSc's BAIJ needs
+    it): a constrained DOF of a partly free block keeps its row and column,
+    zeroed, with a unit-scaled diagonal, so it solves to 0 and decouples.
+    Fully constrained blocks are left out, so they cost nothing.
+
+    Attributes
+    ----------
+    blocks : (k,) int
+        Block numbers of the active blocks, ascending.
+    take : (nnzb,) int
+        Positions in the full BSR data of the kept 6 × 6 blocks.
+    indptr, indices : int arrays
+        The reduced block-CSR structure.
+    keep : (k, 6) bool
+        Free DOFs of the active blocks.
+    diag : (k,) int
+        Position of each active block's diagonal block in the reduced data.
+    """
+
+    blocks: IntArray
+    take: IntArray
+    indptr: IntArray
+    indices: IntArray
+    keep: NDArray[np.bool_]
+    diag: IntArray
+
+    @property
+    def dofs(self) -> IntArray:
+        """Global DOF numbers of the rows, (6k,)."""
+        return (6 * self.blocks[:, None] + np.arange(6)).ravel()
+
+    def matrix(self, K_bsr: sp.bsr_matrix) -> sp.bsr_matrix:
+        """The reduced block matrix, from the full BSR K of the same system."""
+        data = K_bsr.data[self.take]
+        k = len(self.blocks)
+        if not self.keep.all():
+            rows = np.repeat(np.arange(k), np.diff(self.indptr))
+            w = self.keep.astype(float)
+            data = data * (w[rows][:, :, None] * w[self.indices][:, None, :])
+            dd = data[self.diag]
+            scale = np.abs(np.einsum("kii->ki", dd)).max(axis=1)
+            scale = np.where(scale > 0, scale, 1.0)
+            i_blk, i_dof = np.nonzero(~self.keep)
+            data[self.diag[i_blk], i_dof, i_dof] = scale[i_blk]
+        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(6 * k, 6 * k))
+
+
 class StiffnessPattern:
     """Block (6 × 6) sparsity pattern of the stiffness of one block system.
 
@@ -92,6 +143,7 @@ class StiffnessPattern:
             (np.ones(4 * m), (slots, np.arange(4 * m))), shape=(self.nnzb, 4 * m)
         )
         self._reduced: dict[bytes, ReducedPattern] = {}
+        self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
         self._csr_structure: tuple[np.ndarray, np.ndarray] | None = None
 
     def fill(self, K_contacts: FloatArray) -> sp.bsr_matrix:
@@ -122,6 +174,17 @@ class StiffnessPattern:
         if csr.indices.shape != indices.shape:
             raise RuntimeError("BSR to CSR conversion dropped entries; the pattern would change")
         return csr_with_structure(csr.data, indices, indptr, csr.shape[0])
+
+    def reduced_blocks(self, free_mask: NDArray[np.bool_]) -> BlockReducedPattern:
+        """Block pattern of the blocks with a free DOF in ``free_mask`` (6N,) (cached)."""
+        key = np.packbits(free_mask).tobytes()
+        hit = self._reduced_blocks.pop(key, None)
+        if hit is None:
+            hit = _reduced_blocks(self, free_mask)
+        self._reduced_blocks[key] = hit
+        while len(self._reduced_blocks) > _MAX_REDUCED:
+            self._reduced_blocks.pop(next(iter(self._reduced_blocks)))
+        return hit
 
     def reduced(self, free_mask: NDArray[np.bool_]) -> ReducedPattern:
         """Pattern of K restricted to the DOFs where ``free_mask`` (6N,) is True (cached)."""
@@ -160,6 +223,29 @@ class StiffnessPattern:
         while len(self._reduced) > _MAX_REDUCED:
             self._reduced.pop(next(iter(self._reduced)))
         return red
+
+
+def _reduced_blocks(pat: StiffnessPattern, free_mask: NDArray[np.bool_]) -> BlockReducedPattern:
+    keep = free_mask.reshape(-1, 6)
+    active: NDArray[np.bool_] = np.asarray(keep.any(axis=1))
+    blocks = np.flatnonzero(active)
+    new_id = np.cumsum(active) - 1
+    rows = np.repeat(np.arange(pat.n_blocks), np.diff(pat.indptr))
+    sel = active[rows] & active[pat.indices]
+    take = np.flatnonzero(sel)
+    r_rows = new_id[rows[take]]
+    r_cols = new_id[pat.indices[take]]
+    indptr = np.zeros(len(blocks) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(r_rows, minlength=len(blocks)), out=indptr[1:])
+    itype = np.int32 if len(take) < 2**31 else np.int64
+    return BlockReducedPattern(
+        blocks=blocks,
+        take=take,
+        indptr=indptr.astype(itype),
+        indices=r_cols.astype(itype),
+        keep=keep[blocks].copy(),
+        diag=np.flatnonzero(r_rows == r_cols),
+    )
 
 
 def stiffness_pattern(system: BlockSystem) -> StiffnessPattern:

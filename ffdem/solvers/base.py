@@ -26,8 +26,12 @@ class LinearSolver(ABC):
         self.info: dict[str, Any] = {}
 
     @abstractmethod
-    def factorize(self, A: sp.csr_matrix) -> None:
-        """Prepare to solve with A (factorise, or build a preconditioner)."""
+    def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
+        """Prepare to solve with A (factorise, or build a preconditioner).
+
+        ``near_nullspace`` (n, k) carries the rigid-body modes of the rows, for
+        back ends that use them (AMG, PETSc GAMG); direct solvers ignore it.
+        """
 
     @abstractmethod
     def solve(self, b: np.ndarray) -> np.ndarray:

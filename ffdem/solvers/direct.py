@@ -118,7 +118,8 @@ class CholmodSolver(LinearSolver):
             return True
         return bool(np.array_equal(A.indptr, indptr) and np.array_equal(A.indices, indices))
 
-    def factorize(self, A: sp.csr_matrix) -> None:
+    def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
+        A = A.tocsr() if not sp.isspmatrix_csr(A) else A
         long = self.use_long if self.use_long is not None else _needs_long(A)
         csc = _as_csc(A, np.int64 if long else np.int32)
         assert _cholmod is not None
@@ -165,7 +166,8 @@ class ScipyDirectSolver(LinearSolver):
         super().__init__()
         self._lu: spla.SuperLU | None = None
 
-    def factorize(self, A: sp.csr_matrix) -> None:
+    def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
+        A = A.tocsr() if not sp.isspmatrix_csr(A) else A
         csc = _as_csc(A, A.indices.dtype.type)
         try:
             self._lu = spla.splu(

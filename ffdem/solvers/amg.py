@@ -1,0 +1,188 @@
+"""Smoothed-aggregation AMG under CG, with the rigid-body modes as near-nullspace.
+
+The operator is a block lattice: 6 × 6 blocks, one block row per rigid block,
+whose near-nullspace is the 6 rigid-body modes (DESIGN §5). pyamg's smoothed
+aggregation is given the matrix in BSR form with blocksize 6 and those modes
+as ``B``, so aggregates are whole blocks and the tentative prolongator
+reproduces rigid motions exactly. The choices below were measured on the seed
+scene (``python -m benchmarks.tune_amg`` prints the comparison):
+
+- ``strength=('symmetric', {'theta': 0.0})``: on a lattice every contact is
+  a strong connection; dropping weak ones only thinned aggregates of
+  stiffness-contrast scenes and cost iterations.
+- ``improve_candidates=None``: the rigid modes are exact for the lattice, so
+  smoothing them buys nothing; it cut setup by about 30 % with identical
+  iterations (DESIGN §6).
+- ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a ``'splu'``
+  coarse solve: the default dense
+  pseudo-inverse on a coarse level of a few thousand unknowns made one solve
+  take 57 s (DESIGN §6).
+- symmetric block Gauss–Seidel pre/post smoothing (one sweep), and Jacobi
+  prolongation smoothing with ω = 4/3 (pyamg's defaults; alternatives were
+  not faster per unit of error).
+
+``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
+true residual after CG stops, not only on CG's recurrence.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ConvergenceError, InputError
+from .base import LinearSolver
+
+log = logging.getLogger(__name__)
+
+DEFAULTS: dict[str, Any] = {
+    "strength": ("symmetric", {"theta": 0.0}),
+    "aggregate": "standard",
+    "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
+    "presmoother": ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
+    "postsmoother": ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
+    "improve_candidates": None,
+    "max_coarse": 500,
+    "max_levels": 12,
+    "coarse_solver": "splu",
+}
+
+
+class AMGSolver(LinearSolver):
+    """pyamg smoothed aggregation (BSR, rigid-mode ``B``) as a CG preconditioner.
+
+    Parameters
+    ----------
+    tol : float
+        Relative residual ``‖b − A x‖ / ‖b‖`` to reach.
+    maxiter : int
+        CG iteration cap.
+    reuse_aggregates : bool
+        Keep the aggregates of the first hierarchy and reuse them when a
+        matrix of the same shape and pattern arrives (new values only, as in a
+        Newton loop): only the Galerkin products are recomputed.
+    **amg_options
+        Overrides of :data:`DEFAULTS`, passed to
+        ``pyamg.smoothed_aggregation_solver``.
+    """
+
+    name = "amg"
+
+    def __init__(
+        self,
+        tol: float = 1e-8,
+        maxiter: int = 500,
+        reuse_aggregates: bool = True,
+        **amg_options: Any,
+    ) -> None:
+        super().__init__()
+        unknown = set(amg_options) - set(DEFAULTS)
+        if unknown:
+            raise InputError(f"unknown AMG options {sorted(unknown)}; use {sorted(DEFAULTS)}")
+        if not (tol > 0 and np.isfinite(tol)):
+            raise InputError(f"AMG tol must be positive, got {tol!r}")
+        self.tol = float(tol)
+        self.maxiter = int(maxiter)
+        self.reuse_aggregates = reuse_aggregates
+        self.options = {**DEFAULTS, **amg_options}
+        self._ml: Any = None
+        self._A: sp.spmatrix | None = None
+        self._aggs: list[Any] | None = None
+        self._pattern: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
+
+    def _same_pattern(self, A: sp.spmatrix) -> bool:
+        if self._pattern is None:
+            return False
+        shape, indptr, indices = self._pattern
+        return bool(
+            A.shape == shape
+            and np.array_equal(A.indptr, indptr)
+            and np.array_equal(A.indices, indices)
+        )
+
+    def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
+        """Build (or rebuild with reused aggregates) the hierarchy for A.
+
+        Parameters
+        ----------
+        A : (n, n) sparse, symmetric positive definite
+            BSR with 6 × 6 blocks is used as is; other formats are converted
+            with blocksize 6 when n is a multiple of 6.
+        near_nullspace : (n, k) float, optional
+            Near-nullspace candidates (the rigid-body modes of the rows).
+        """
+        import pyamg
+
+        if not sp.isspmatrix_bsr(A):
+            A = A.tobsr(blocksize=(6, 6)) if A.shape[0] % 6 == 0 else A.tocsr()
+        B = near_nullspace
+        if B is None:
+            B = np.ones((A.shape[0], 1))
+        opts = dict(self.options)
+        reused = self.reuse_aggregates and bool(self._aggs) and self._same_pattern(A)
+        if reused:
+            assert self._aggs is not None
+            opts["aggregate"] = [("predefined", {"AggOp": agg}) for agg in self._aggs]
+            opts["max_levels"] = len(self._aggs) + 1
+            opts["max_coarse"] = 1
+        ml = pyamg.smoothed_aggregation_solver(A, B=B, keep=self.reuse_aggregates, **opts)
+        if self.reuse_aggregates and not reused:
+            self._aggs = [lvl.AggOp for lvl in ml.levels[:-1]]
+            self._pattern = (A.shape, A.indptr.copy(), A.indices.copy())
+            for lvl in ml.levels:  # keep only what reuse needs
+                for attr in ("C", "T", "Cnodes"):
+                    if hasattr(lvl, attr):
+                        delattr(lvl, attr)
+        self._ml = ml
+        self._A = A
+        self.info = {
+            "levels": len(ml.levels),
+            "operator_complexity": float(ml.operator_complexity()),
+            "grid_complexity": float(ml.grid_complexity()),
+            "coarse_size": int(ml.levels[-1].A.shape[0]),
+            "aggregates_reused": bool(reused),
+        }
+
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """CG preconditioned by one V-cycle, to ``tol``; records iterations and history."""
+        if self._ml is None or self._A is None:
+            raise RuntimeError("factorize() must be called before solve()")
+        if b.ndim == 2:
+            return np.column_stack([self.solve(b[:, j]) for j in range(b.shape[1])])
+        normb = float(np.linalg.norm(b))
+        if normb == 0:
+            self.info.update(iterations=0, residuals=[0.0], residual=0.0)
+            return np.zeros_like(b)
+        residuals: list[float] = []
+        x = np.zeros_like(b) if x0 is None else x0
+        iterations = 0
+        # CG's recurrence residual can drift below the true one; restart from
+        # the iterate until the true residual meets tol (a few restarts at most).
+        true_res = 1.0
+        for _ in range(4):
+            res_k: list[float] = []
+            x = self._ml.solve(
+                b,
+                x0=x,
+                tol=self.tol,
+                maxiter=self.maxiter - iterations,
+                accel="cg",
+                residuals=res_k,
+            )
+            residuals.extend(res_k if not residuals else res_k[1:])
+            iterations += max(len(res_k) - 1, 0)
+            true_res = float(np.linalg.norm(b - self._A @ x)) / normb
+            if true_res <= self.tol or iterations >= self.maxiter or not np.all(np.isfinite(x)):
+                break
+        history = [r / normb for r in residuals]
+        self.info.update(iterations=iterations, residuals=history, residual=true_res)
+        log.debug("AMG-CG: %d iterations, residual %.2e", iterations, true_res)
+        if not np.all(np.isfinite(x)) or true_res > self.tol:
+            raise ConvergenceError(
+                f"AMG-CG did not reach tol {self.tol:g} in {iterations} iterations "
+                f"(relative residual {true_res:.2e}); the matrix may be singular or indefinite"
+            )
+        return np.asarray(x)
