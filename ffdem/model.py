@@ -171,6 +171,7 @@ class Model:
         blocks: Any,
         displacement: Any,
         rotation: Any = None,
+        dofs: str | Sequence[str] | None = None,
     ) -> None:
         """Prescribe translations (and, if given, rotations) of the selected blocks.
 
@@ -180,22 +181,34 @@ class Model:
         displacement : (3,) or (k, 3) array, or callable ``f(centroids (k, 3)) -> (k, 3)``, m
         rotation : same forms, rad, optional
             Rotations stay free unless given.
+        dofs : DOF names, optional
+            Prescribe only these components (e.g. ``["ux"]`` for a shear box
+            whose normal displacement stays free); default: all translations,
+            plus all rotations when ``rotation`` is given.
         """
         idx = as_index(blocks, self.system.n_blocks, "block")
+        only = None if dofs is None else set(dof_columns(dofs))
+        if only is not None and rotation is None and any(c >= 3 for c in only):
+            raise InputError("rotation DOFs named in dofs need a rotation value")
         x = self.system.centroids[idx]
         parts = [(slice(0, 3), _rows(displacement, len(idx), "displacement", x))]
         if rotation is not None:
             parts.append((slice(3, 6), _rows(rotation, len(idx), "rotation", x)))
-        for cols, val in parts:
-            clash = self.fixed[idx, cols]
+        for cols_all, val_all in parts:
+            keep = [j for j in range(3) if only is None or cols_all.start + j in only]
+            if not keep:
+                continue
+            cols = np.array([cols_all.start + j for j in keep])
+            val = val_all[:, keep]
+            clash = self.fixed[np.ix_(idx, cols)]
             if np.any(clash):
                 i, j = np.argwhere(clash)[0]
                 raise InputError(
-                    f"block {idx[i]} DOF {DOF_NAMES[cols.start + j]} is fixed; "
+                    f"block {idx[i]} DOF {DOF_NAMES[cols[j]]} is fixed; "
                     "it cannot also be prescribed"
                 )
-            self.prescribed[idx, cols] = True
-            self.prescribed_values[idx, cols] = val
+            self.prescribed[np.ix_(idx, cols)] = True
+            self.prescribed_values[np.ix_(idx, cols)] = val
 
     @property
     def constrained(self) -> np.ndarray:

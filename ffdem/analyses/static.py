@@ -26,6 +26,8 @@ from ..solvers.base import LinearSolver
 from ..solvers.choice import Choice, choose_method
 from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
 from .common import Setup, check_common_args, finish, prepare
+from .newton import DEFAULTS as NEWTON_DEFAULTS
+from .newton import newton_options, solve_nonlinear
 from .result import Result
 from .supports import rigid_modes
 
@@ -82,23 +84,25 @@ def solve(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
     check_common_args(steps, tol)
-    unknown = set(options) - LINEAR_OPTIONS
+    unknown = set(options) - LINEAR_OPTIONS - set(NEWTON_DEFAULTS)
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")
     if options.get("backend", "auto") not in BACKENDS:
         raise InputError(f"unknown backend {options['backend']!r}; use one of {BACKENDS}")
     if options.get("ordering", "nesdis") not in ORDERINGS:
         raise InputError(f"unknown ordering {options['ordering']!r}; use one of {ORDERINGS}")
-    if not model.is_elastic:
-        raise NotImplementedError(
-            "nonlinear joint laws (MohrCoulomb, NoTension) need the incremental Newton "
-            "solve, which is not implemented yet; use Elastic laws"
-        )
     if method == "explicit":
         raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
 
     t0 = time.perf_counter()
+    if not model.is_elastic:
+        newton_options(options)  # validate before any work
     setup = prepare(model, options.get("equilibrium_tol", 1e-6))
+    if not model.is_elastic:
+        return solve_nonlinear(setup, method, steps, tol, options, t0)
+    extra = set(options) & set(NEWTON_DEFAULTS) - {"tangent"}
+    if extra:
+        log.debug("Newton options %s ignored: the model is elastic", sorted(extra))
     return _solve_linear(setup, method, tol, options, t0)
 
 

@@ -117,9 +117,17 @@ def _fan_rule(P: FloatArray) -> tuple[FloatArray, FloatArray]:
     return pts.reshape(nf, 3 * nv, 3), w.reshape(nf, 3 * nv)
 
 
-def _gauss_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """2 × 2 Gauss on the bilinear map of planar quadrilaterals; P is (F, 4, 3)."""
-    xi, eta = _GAUSS_2x2[:, 0], _GAUSS_2x2[:, 1]
+def _gauss_quad_rule(
+    P: FloatArray, normal: FloatArray, order: int = 2
+) -> tuple[FloatArray, FloatArray]:
+    """order × order Gauss on the bilinear map of planar quadrilaterals; P is (F, 4, 3)."""
+    if order == 2:
+        xi, eta = _GAUSS_2x2[:, 0], _GAUSS_2x2[:, 1]
+        wq = np.ones(4)
+    else:
+        g, gw = np.polynomial.legendre.leggauss(order)
+        eta, xi = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        wq = np.outer(gw, gw).ravel()
     N = 0.25 * np.stack(
         [(1 - xi) * (1 - eta), (1 + xi) * (1 - eta), (1 + xi) * (1 + eta), (1 - xi) * (1 + eta)],
         axis=1,
@@ -130,7 +138,7 @@ def _gauss_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, Flo
     j_xi = np.einsum("qn,fnd->fqd", dxi, P)
     j_eta = np.einsum("qn,fnd->fqd", deta, P)
     jac = np.einsum("fqd,fd->fq", np.cross(j_xi, j_eta), normal)
-    return pts, jac
+    return pts, jac * wq
 
 
 def _split_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -159,6 +167,7 @@ def build_faces(
     *,
     planarity_tol: float = 1e-6,
     labels: Callable[[int], str] | None = None,
+    quad_order: int = 2,
 ) -> FaceSet:
     """Compute geometry and quadrature of planar polygons.
 
@@ -172,6 +181,10 @@ def build_faces(
         the square root of the face area.
     labels : callable, optional
         ``labels(f)`` describes face ``f``; used to name it in error messages.
+    quad_order : int
+        Gauss points per direction on convex quadrilaterals (2 is exact for
+        the elastic stiffness; more points resolve slip and opening fronts of
+        nonlinear joints more finely, like 3DEC sub-contacts).
 
     Raises
     ------
@@ -179,6 +192,10 @@ def build_faces(
         For non-finite coordinates, polygons with fewer than 3 vertices, zero
         area, or vertices off the face plane beyond ``planarity_tol``.
     """
+    if isinstance(quad_order, bool) or not isinstance(quad_order, (int, np.integer)):
+        raise InputError(f"quad_order must be an integer >= 2, got {quad_order!r}")
+    if quad_order < 2:
+        raise InputError(f"quad_order must be >= 2 (exact stiffness), got {quad_order}")
     # Copies: the results are frozen and must not freeze the caller's arrays.
     offsets = np.array(vertex_offsets, dtype=np.int64)
     coords = np.array(vertex_coords, dtype=np.float64)
@@ -240,14 +257,14 @@ def build_faces(
             n_qp[idx] = 3
             continue
         if nv == 4:
-            pts, w = _gauss_quad_rule(P, n)
+            pts, w = _gauss_quad_rule(P, n, quad_order)
             convex = np.all(w > 0, axis=1)
             if np.all(convex):
                 rules.append((idx, pts, w))
-                n_qp[idx] = 4
+                n_qp[idx] = quad_order**2
                 continue
             rules.append((idx[convex], pts[convex], w[convex]))
-            n_qp[idx[convex]] = 4
+            n_qp[idx[convex]] = quad_order**2
             bad = ~convex
             pts, w = _split_quad_rule(P[bad], n[bad])
             rules.append((idx[bad], pts, w))

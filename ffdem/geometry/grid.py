@@ -28,6 +28,8 @@ def box_grid(
     shape: Sequence[int],
     spacing: float | Sequence[float],
     origin: Sequence[float] = (0.0, 0.0, 0.0),
+    *,
+    face_points: int = 2,
 ) -> BlockSystem:
     """Axis-aligned box blocks on a regular grid.
 
@@ -39,6 +41,10 @@ def box_grid(
         Block size.
     origin : (3,) float, m
         Lower corner of the grid.
+    face_points : int
+        Gauss points per direction on every contact face (default 2, exact for
+        the elastic stiffness); more resolve slip and opening of nonlinear
+        joints more finely.
 
     Returns
     -------
@@ -46,7 +52,7 @@ def box_grid(
         Block ``(i, j, k)`` has index ``i + nx * (j + ny * k)`` (x fastest, as
         VTK). Contacts are the faces between neighbours: first those normal to
         x, then y, then z; their normals point along +axis. Each face carries
-        2 × 2 Gauss points.
+        ``face_points`` × ``face_points`` Gauss points (2 × 2 by default).
     """
     try:
         dims = [operator.index(s) for s in shape]
@@ -102,7 +108,7 @@ def box_grid(
         blabels.append(np.full(len(hi), f"+{'xyz'[axis]}"))
 
     cverts = np.concatenate(verts).reshape(-1, 3)
-    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts)
+    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points)
     bv = np.concatenate(bverts).reshape(-1, 3)
     bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv)
 

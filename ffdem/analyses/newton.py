@@ -1,0 +1,460 @@
+"""Incremental Newton solve for models with Mohr–Coulomb or no-tension joints.
+
+The load factor λ scales the external loads and the prescribed displacements.
+Each load step from λ_n to λ_n + Δλ is solved by Newton iterations on the
+free DOFs:
+
+    r(u) = λ F_ext − F_int(u),        K_t Δu = r,        u ← u + η Δu,
+
+with F_int and the consistent tangent K_t from the joint constitutive
+function (:mod:`ffdem.laws.constitutive`) evaluated from the history of the
+last converged step, so a step can be retried from a clean state.
+
+Convergence needs both (defaults in :data:`DEFAULTS`):
+
+- the force-residual ratio ``‖r‖ / max(‖λ F_ext‖, ‖F_int‖) ≤ tol`` (F_int over
+  all DOFs, so reactions count when the load is a prescribed displacement);
+- the energy ratio ``|Δu · r| ≤ energy_tol · |Δu₁ · r₀|`` against the first
+  iteration of the step.
+
+Tangents (option ``tangent``):
+
+- ``"full"``: the nonsymmetric consistent tangent, factored by SuperLU every
+  iteration (quadratic convergence once the set of slipping/open points is
+  fixed);
+- ``"modified"``: the same tangent solved by GMRES, preconditioned by the
+  elastic stiffness factored once (CHOLMOD) or by its AMG hierarchy: the
+  elastic factor is reused for every iteration and step, and the Krylov
+  solver supplies the acceleration;
+- ``"auto"`` (default): ``"modified"``, falling back to ``"full"`` for the
+  rest of a step when GMRES does not converge.
+
+Other options: ``max_iterations`` per step, ``energy_tol`` (default: ``tol``),
+``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``
+and ``krylov_maxiter`` (GMRES), ``checkpoint`` (a ``.npz`` path written
+atomically after every converged step), ``resume`` (a checkpoint to continue
+from), and ``callback(step, dofs (N, 6), tau (Q, 3))`` called after every
+converged step.
+
+A backtracking line search halves η while the residual norm does not
+decrease. A step that fails (iteration cap, divergence, a singular tangent)
+is cut in half and retried; an easy step (≤ 4 iterations) lets the next one
+grow by 1.5×. When Δλ falls below ``min_step`` the solve stops with
+:class:`~ffdem.errors.ConvergenceError` holding the last converged state:
+its λ brackets the collapse load factor of a mechanism to within ``min_step``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import connected_components
+
+from ..assembly import contact_stiffness, face_frame_D, gather_point_forces, stiffness_pattern
+from ..assembly.joints import JointResponse, joint_response, tangent_contact_stiffness
+from ..errors import ConvergenceError, InputError, MechanismError
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
+from ..solvers.amg import AMGSolver
+from ..solvers.base import LinearSolver
+from ..solvers.direct import direct_solver
+from .common import Setup, finish
+from .result import Result
+from .supports import rigid_modes
+
+log = logging.getLogger(__name__)
+
+DEFAULTS: dict[str, Any] = {
+    "tangent": "auto",
+    "max_iterations": 30,
+    "energy_tol": None,  # None: same as tol
+    "line_search": True,
+    "min_step": 1e-4,
+    "max_step": None,  # None: 1/steps × 4
+    "krylov_tol": 1e-10,
+    "krylov_maxiter": 60,
+    "checkpoint": None,
+    "resume": None,
+    "callback": None,
+}
+TANGENTS = ("auto", "full", "modified")
+
+
+@dataclass
+class _State:
+    lam: float
+    dofs: np.ndarray
+    history: History
+
+
+class _StepFailed(Exception):
+    def __init__(self, why: str, blocks: np.ndarray | None = None) -> None:
+        super().__init__(why)
+        self.blocks = blocks
+
+
+def newton_options(options: dict[str, Any]) -> dict[str, Any]:
+    """Validated Newton options merged with :data:`DEFAULTS`."""
+    opts = {**DEFAULTS, **{k: v for k, v in options.items() if k in DEFAULTS}}
+    if opts["tangent"] not in TANGENTS:
+        raise InputError(f"unknown tangent {opts['tangent']!r}; use one of {TANGENTS}")
+    for name in ("max_iterations", "krylov_maxiter"):
+        v = opts[name]
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"{name} must be a positive integer, got {v!r}")
+    if opts["callback"] is not None and not callable(opts["callback"]):
+        raise InputError("callback must be callable as callback(step, dofs, tau)")
+    for name in ("min_step", "krylov_tol"):
+        v = opts[name]
+        if not isinstance(v, (int, float)) or not (0 < v < 1):
+            raise InputError(f"{name} must lie in (0, 1), got {v!r}")
+    return opts
+
+
+class _Problem:
+    """Residual and tangent of one model on its block-reduced free DOFs."""
+
+    def __init__(self, setup: Setup) -> None:
+        model = setup.model
+        self.setup = setup
+        self.system = model.system
+        self.law = point_laws(model.laws, model.law_index, self.system)
+        self.R = face_rotations(self.system)
+        self.pattern = stiffness_pattern(self.system)
+        self.red = self.pattern.reduced_blocks(setup.free_mask)
+        self.rows = self.red.dofs
+        self.keep = self.red.keep.ravel()
+        self.F = setup.loads.ravel()
+        self.q = setup.prescribed.ravel()
+
+    def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
+        return joint_response(self.system, self.law, dofs.reshape(-1, 6), history, self.R)
+
+    def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
+        """Free residual (rows of the reduced system) and its force reference."""
+        f_int = gather_point_forces(self.system, resp.tau).ravel()
+        r = (lam * self.F - f_int)[self.rows]
+        r[~self.keep] = 0.0
+        ref = max(float(np.linalg.norm(lam * self.F)), float(np.linalg.norm(f_int)), 1e-300)
+        return r, ref
+
+    def tangent(self, resp: JointResponse) -> sp.bsr_matrix:
+        Kc = tangent_contact_stiffness(self.system, self.law, resp.local, self.R)
+        return self.red.matrix(self.pattern.fill(Kc))
+
+    def detached(self, resp: JointResponse) -> np.ndarray:
+        """Blocks of groups held by no closed point and no support (fully open)."""
+        c = self.system.contacts
+        n = self.system.n_blocks
+        closed = np.bincount(c.qp_face, resp.local.state != OPEN, c.n_contacts) > 0
+        pairs = c.pairs[closed]
+        g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        n_comp, labels = connected_components(g, directed=False)
+        held = np.zeros(n_comp, dtype=bool)
+        held[labels[self.setup.plan.constrained.any(axis=1)]] = True
+        if not held.any():  # a floating model: its largest group is the reference
+            held[np.bincount(labels).argmax()] = True
+        return np.flatnonzero(~held[labels])
+
+
+def _linear_solvers(
+    problem: _Problem, method: str, options: dict[str, Any]
+) -> tuple[LinearSolver, np.ndarray | None]:
+    """The elastic preconditioner (factored once) for modified Newton."""
+    model = problem.setup.model
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(problem.system.contacts.normals, kn, ks)
+    K_e = problem.red.matrix(problem.pattern.fill(contact_stiffness(problem.system, D)))
+    if method == "amg":
+        B = rigid_modes(problem.system, problem.red.blocks)
+        B[~problem.keep] = 0.0
+        solver: LinearSolver = AMGSolver(tol=1e-2, maxiter=1, **dict(options.get("amg", {})))
+        solver.factorize(K_e, near_nullspace=B)
+        return solver, B
+    solver = direct_solver(options.get("backend", "auto"))
+    solver.factorize(K_e.tocsr())
+    return solver, None
+
+
+def _precondition(solver: LinearSolver) -> spla.LinearOperator:
+    if isinstance(solver, AMGSolver):
+        return solver._ml.aspreconditioner(cycle="V")  # one V-cycle
+    n = solver.info.get("n")
+    return spla.LinearOperator((n, n), matvec=solver.solve)
+
+
+def solve_nonlinear(
+    setup: Setup, method: str, steps: int, tol: float, options: dict[str, Any], t0: float
+) -> Result:
+    """Incremental Newton solve of a model with nonlinear joints (see module docstring)."""
+    opts = newton_options(options)
+    energy_tol = tol if opts["energy_tol"] is None else float(opts["energy_tol"])
+    problem = _Problem(setup)
+    n_pts = problem.law.n_points
+    timings: dict[str, float] = {"build": time.perf_counter() - t0}
+    t = time.perf_counter()
+    precond, _ = _linear_solvers(problem, "amg" if method == "amg" else "direct", options)
+    M = _precondition(precond)
+    timings["factor"] = time.perf_counter() - t
+
+    state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
+    dlam = 1.0 / steps
+    step_no = 0
+    if opts["resume"] is not None:
+        state, dlam, step_no = _load_checkpoint(Path(opts["resume"]), n_pts, problem)
+        log.info("resumed at λ = %.6g from %s", state.lam, opts["resume"])
+    max_step = 4.0 / steps if opts["max_step"] is None else float(opts["max_step"])
+    history: list[dict[str, Any]] = []
+    total_iters = 0
+    last_resp = problem.respond(state.dofs, state.history)
+    last_failure: _StepFailed | None = None
+    timings.setdefault("solve", 0.0)
+
+    while state.lam < 1.0 - 1e-12:
+        dlam = min(dlam, 1.0 - state.lam, max_step)
+        lam = state.lam + dlam
+        ts = time.perf_counter()
+        try:
+            new_dofs, resp, record = _newton_step(problem, state, lam, tol, energy_tol, opts, M)
+        except _StepFailed as exc:
+            last_failure = exc
+            log.info("step to λ = %.6g failed (%s); cutting Δλ to %.3g", lam, exc, dlam / 2)
+            dlam /= 2
+            if dlam < opts["min_step"]:
+                break
+            continue
+        timings["solve"] += time.perf_counter() - ts
+        step_no += 1
+        total_iters += record["iterations"]
+        state = _State(lam, new_dofs, resp.local.history)
+        last_resp = resp
+        record.update(step=step_no, load_factor=lam, time=time.perf_counter() - ts)
+        history.append(record)
+        log.info(
+            "step %d: λ = %.6g in %d iterations (%d slipping, %d open points)",
+            step_no,
+            lam,
+            record["iterations"],
+            record["n_slip"],
+            record["n_open"],
+        )
+        if opts["callback"] is not None:
+            opts["callback"](record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
+        if opts["checkpoint"] is not None:
+            _save_checkpoint(Path(opts["checkpoint"]), state, dlam, step_no)
+        if record["iterations"] <= 4:
+            dlam *= 1.5
+
+    result = _result(problem, state, last_resp, history, total_iters, timings, t0, method)
+    if state.lam < 1.0 - 1e-12:
+        result.converged = False
+        why = str(last_failure) if last_failure else "no progress"
+        if last_failure is not None and last_failure.blocks is not None:
+            blocks = last_failure.blocks
+            shown = ", ".join(str(b) for b in blocks[:10]) + (" ..." if len(blocks) > 10 else "")
+            raise MechanismError(
+                f"opening joints leave {len(blocks)} block(s) without stiffness [{shown}] "
+                f"beyond λ = {state.lam:.6g}; the last converged state is in .result",
+                blocks=blocks,
+                result=result,
+            )
+        raise ConvergenceError(
+            f"the load could not be carried beyond λ = {state.lam:.6g} (step cut below "
+            f"min_step = {opts['min_step']:g}; last failure: {why}); for a mechanism this "
+            "λ is the collapse load factor. The last converged state is in .result",
+            result=result,
+        )
+    return result
+
+
+def _newton_step(
+    problem: _Problem,
+    state: _State,
+    lam: float,
+    tol: float,
+    energy_tol: float,
+    opts: dict[str, Any],
+    M: spla.LinearOperator,
+) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
+    u = state.dofs.copy()
+    pres = ~problem.setup.free_mask
+    u[pres] = lam * problem.q[pres]
+    resp = problem.respond(u, state.history)
+    r, ref = problem.residual(lam, resp)
+    residuals = [float(np.linalg.norm(r)) / ref]
+    energies: list[float] = []
+    e0 = None
+    tangent = "full" if opts["tangent"] == "full" else "modified"
+    krylov_iters = 0
+    for it in range(1, opts["max_iterations"] + 1):
+        K = problem.tangent(resp)
+        du, k_it, tangent = _solve_tangent(K, r, M, tangent, opts)
+        krylov_iters += k_it
+        energy = abs(float(du @ r))
+        e0 = energy if e0 is None else e0
+        energies.append(energy / max(e0, 1e-300))
+        eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
+        u[problem.rows] += eta * du
+        residuals.append(float(np.linalg.norm(r)) / ref)
+        if not np.isfinite(residuals[-1]):
+            raise _StepFailed("non-finite residual")
+        log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
+                  it, residuals[-1], energies[-1], eta)  # fmt: skip
+        if residuals[-1] <= tol and energies[-1] <= energy_tol:
+            st = resp.local.state
+            return (
+                u,
+                resp,
+                {
+                    "iterations": it,
+                    "residuals": residuals,
+                    "energies": energies,
+                    "tangent": tangent,
+                    "krylov_iterations": krylov_iters,
+                    "n_slip": int(np.sum(st == SLIP)),
+                    "n_open": int(np.sum(st == OPEN)),
+                },
+            )
+        if it >= 4 and residuals[-1] > 1e3 * residuals[0]:
+            break
+    detached = problem.detached(resp)
+    if len(detached):
+        raise _StepFailed("blocks detached by opening", blocks=detached)
+    raise _StepFailed(
+        f"no convergence in {opts['max_iterations']} iterations (force ratio {residuals[-1]:.2e})"
+    )
+
+
+def _solve_tangent(
+    K: sp.bsr_matrix, r: np.ndarray, M: spla.LinearOperator, tangent: str, opts: dict[str, Any]
+) -> tuple[np.ndarray, int, str]:
+    if tangent == "modified":
+        count = [0]
+
+        def cb(_: Any) -> None:
+            count[0] += 1
+
+        du, info = spla.gmres(
+            K,
+            r,
+            M=M,
+            rtol=opts["krylov_tol"],
+            restart=opts["krylov_maxiter"],
+            maxiter=1,
+            callback=cb,
+            callback_type="pr_norm",
+        )
+        if info == 0 and np.all(np.isfinite(du)):
+            return du, count[0], "modified"
+        if opts["tangent"] == "modified":
+            raise _StepFailed(f"GMRES on the tangent did not converge ({count[0]} iterations)")
+        log.debug("GMRES did not converge; full Newton for the rest of the step")
+    try:
+        lu = spla.splu(K.tocsc(), permc_spec="COLAMD")
+        with np.errstate(all="ignore"):
+            du = lu.solve(r)
+    except RuntimeError as exc:  # singular tangent
+        raise _StepFailed(f"singular tangent ({exc})") from exc
+    if not np.all(np.isfinite(du)):
+        raise _StepFailed("singular tangent (non-finite solution)")
+    return du, 0, "full"
+
+
+def _line_search(
+    problem: _Problem,
+    state: _State,
+    u: np.ndarray,
+    du: np.ndarray,
+    lam: float,
+    r0: np.ndarray,
+    enabled: bool,
+) -> tuple[float, JointResponse, np.ndarray, float]:
+    norm0 = float(np.linalg.norm(r0))
+    eta = 1.0
+    best: tuple[float, JointResponse, np.ndarray, float] | None = None
+    for _ in range(6 if enabled else 1):
+        trial = u.copy()
+        trial[problem.rows] += eta * du
+        with np.errstate(all="ignore"):  # a singular tangent's step may overflow
+            resp = problem.respond(trial, state.history)
+            r, ref = problem.residual(lam, resp)
+            norm = float(np.linalg.norm(r))
+        if best is None or norm < float(np.linalg.norm(best[2])):
+            best = (eta, resp, r, ref)
+        if norm <= (1.0 - 1e-4 * eta) * norm0:
+            break
+        eta /= 2
+    assert best is not None
+    return best
+
+
+def _result(
+    problem: _Problem,
+    state: _State,
+    resp: JointResponse,
+    history: list[dict[str, Any]],
+    iterations: int,
+    timings: dict[str, float],
+    t0: float,
+    method: str,
+) -> Result:
+    c = problem.system.contacts
+    st = resp.local.state
+    slip = np.bincount(c.qp_face, st == SLIP, c.n_contacts) > 0
+    open_ = np.bincount(c.qp_face, st == OPEN, c.n_contacts) > 0
+    contact_state = np.where(open_, 2, np.where(slip, 1, 0))
+    info = {
+        "method": method,
+        "solver": "newton",
+        "n_points": problem.law.n_points,
+        "point_state": st.copy(),
+        "point_history": state.history,
+        "opening": resp.local.opening.copy(),
+    }
+    return finish(
+        problem.setup,
+        state.dofs.reshape(-1, 6),
+        resp.tau,
+        load_factor=state.lam,
+        contact_state=contact_state,
+        converged=True,
+        iterations=iterations,
+        history=history,
+        timings=timings,
+        info=info,
+        t_start=t0,
+    )
+
+
+def _save_checkpoint(path: Path, state: _State, dlam: float, step: int) -> None:
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(
+        tmp,
+        lam=state.lam,
+        dofs=state.dofs,
+        failed=state.history.failed,
+        plastic=state.history.plastic,
+        dlam=dlam,
+        step=step,
+    )
+    tmp.replace(path)  # atomic: an interrupted write never replaces a good checkpoint
+
+
+def _load_checkpoint(path: Path, n_pts: int, problem: _Problem) -> tuple[_State, float, int]:
+    try:
+        data = np.load(path)
+    except OSError as exc:
+        raise InputError(f"cannot read checkpoint {path}: {exc}") from exc
+    if data["failed"].shape != (n_pts,) or data["dofs"].shape != (6 * problem.system.n_blocks,):
+        raise InputError(f"checkpoint {path} belongs to a different model")
+    hist = History(failed=data["failed"].astype(bool), plastic=data["plastic"])
+    return _State(float(data["lam"]), data["dofs"], hist), float(data["dlam"]), int(data["step"])
+
+
+__all__ = ["DEFAULTS", "TANGENTS", "newton_options", "solve_nonlinear"]
