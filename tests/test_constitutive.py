@@ -141,3 +141,17 @@ def test_no_tension_and_elastic_points():
     r = evaluate(el, np.array([[1.0, 2.0, 3.0]]), History.initial(1))
     np.testing.assert_allclose(r.traction[0], [1e9, 1e9, 1.5e9])
     assert r.state[0] == STICK
+
+
+def test_dilating_point_under_load_slides_rather_than_opens():
+    """Uplift from dilation makes the trial σ_n tensile; the returned σ_n is not."""
+    law = _law(1, MC)
+    # Committed g_n lags the step's dilation: trial σ_n = +2e4 (tension, < T only
+    # by luck of the numbers), returned σ_n must come out compressive and slide.
+    failed = History(failed=np.array([True]), plastic=np.zeros((1, 3)))
+    r = evaluate(law, np.array([[1e-5, 5e-3, 0.0]]), failed)
+    assert r.state[0] == SLIP
+    assert r.traction[0, 0] < 0
+    # Pulled straight off: opens.
+    r = evaluate(law, np.array([[1e-3, 0.0, 0.0]]), History.initial(1))
+    assert r.state[0] == OPEN

@@ -102,6 +102,7 @@ def finish(
     timings: dict[str, float] | None = None,
     info: dict[str, Any] | None = None,
     t_start: float | None = None,
+    applied_loads: FloatArray | None = None,
 ) -> Result:
     """Build the :class:`Result` of a solve from its DOFs and point tractions.
 
@@ -119,6 +120,8 @@ def finish(
         0 stick, 1 slip, 2 open (default: all 0).
     t_start : float, optional
         ``time.perf_counter()`` at the start of the solve, for ``timings["total"]``.
+    applied_loads : (N, 6) float, optional
+        Loads acting in this state (default ``load_factor`` × the model's).
     """
     model = setup.model
     system = model.system
@@ -129,7 +132,8 @@ def finish(
         dofs = remove_mean_rigid_motion(system, dofs)
     stress = block_stress(system, tau, load_factor * model.load_dyads)
     sn, ss = contact_mean_tractions(system, tau)
-    reactions = gather_point_forces(system, tau) - load_factor * setup.loads
+    applied = load_factor * setup.loads if applied_loads is None else applied_loads
+    reactions = gather_point_forces(system, tau) - applied
     reactions[~setup.plan.constrained] = 0.0
     timings["post"] = timings.get("post", 0.0) + time.perf_counter() - t
     if t_start is not None:

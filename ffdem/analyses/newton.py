@@ -34,7 +34,9 @@ Other options: ``max_iterations`` per step, ``energy_tol`` (default: ``tol``),
 and ``krylov_maxiter`` (GMRES), ``checkpoint`` (a ``.npz`` path written
 atomically after every converged step), ``resume`` (a checkpoint to continue
 from), and ``callback(step, dofs (N, 6), tau (Q, 3))`` called after every
-converged step.
+converged step, ``initial`` (the Result of an earlier nonlinear solve of the
+same system: its state and loads are kept and the model's loads are reached
+from them, for staged loading such as gravity first, then a surcharge).
 
 A backtracking line search halves η while the residual norm does not
 decrease. A step that fails (iteration cap, divergence, a singular tangent)
@@ -48,7 +50,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +84,7 @@ DEFAULTS: dict[str, Any] = {
     "checkpoint": None,
     "resume": None,
     "callback": None,
+    "initial": None,
 }
 TANGENTS = ("auto", "full", "modified")
 
@@ -132,6 +135,13 @@ class _Problem:
         self.keep = self.red.keep.ravel()
         self.F = setup.loads.ravel()
         self.q = setup.prescribed.ravel()
+        # A staged solve starts from an earlier state whose loads stay applied:
+        # F(λ) = F0 + λ (F − F0), and prescribed DOFs move from their values there.
+        self.F0 = np.zeros_like(self.F)
+        self.q0 = np.zeros_like(self.q)
+
+    def loads(self, lam: float) -> np.ndarray:
+        return self.F0 + lam * (self.F - self.F0)
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
         return joint_response(self.system, self.law, dofs.reshape(-1, 6), history, self.R)
@@ -139,13 +149,30 @@ class _Problem:
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
         """Free residual (rows of the reduced system) and its force reference."""
         f_int = gather_point_forces(self.system, resp.tau).ravel()
-        r = (lam * self.F - f_int)[self.rows]
+        f_ext = self.loads(lam)
+        r = (f_ext - f_int)[self.rows]
         r[~self.keep] = 0.0
-        ref = max(float(np.linalg.norm(lam * self.F)), float(np.linalg.norm(f_int)), 1e-300)
+        ref = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(f_int)), 1e-300)
         return r, ref
 
-    def tangent(self, resp: JointResponse) -> sp.bsr_matrix:
-        Kc = tangent_contact_stiffness(self.system, self.law, resp.local, self.R)
+    def tangent(self, resp: JointResponse, stabilise: bool = False) -> sp.bsr_matrix:
+        """Consistent tangent; ``stabilise`` gives open points their elastic stiffness.
+
+        Open points have a zero tangent, so a correction can swing far and
+        flip many points between open and closed (ping-pong). Their elastic
+        stiffness in the tangent only damps the correction; the residual is
+        still the true one, so the converged state is unchanged.
+        """
+        local = resp.local
+        if stabilise and np.any(local.state == OPEN):
+            C = local.tangent.copy()
+            o = local.state == OPEN
+            C[o] = 0.0
+            C[o, 0, 0] = self.law.kn[o]
+            C[o, 1, 1] = self.law.ks[o]
+            C[o, 2, 2] = self.law.ks[o]
+            local = replace(local, tangent=C)
+        Kc = tangent_contact_stiffness(self.system, self.law, local, self.R)
         return self.red.matrix(self.pattern.fill(Kc))
 
     def detached(self, resp: JointResponse) -> np.ndarray:
@@ -164,29 +191,27 @@ class _Problem:
 
 
 def _linear_solvers(
-    problem: _Problem, method: str, options: dict[str, Any]
-) -> tuple[LinearSolver, np.ndarray | None]:
-    """The elastic preconditioner (factored once) for modified Newton."""
+    problem: _Problem, method: str, options: dict[str, Any], krylov_tol: float
+) -> tuple[LinearSolver, spla.LinearOperator]:
+    """The elastic solver (factored once) and the preconditioner built from it.
+
+    While every point sticks the tangent *is* the elastic stiffness, and the
+    elastic solver gives the Newton correction directly.
+    """
     model = problem.setup.model
     kn, ks = model.spring_stiffness()
     D = face_frame_D(problem.system.contacts.normals, kn, ks)
     K_e = problem.red.matrix(problem.pattern.fill(contact_stiffness(problem.system, D)))
+    n = K_e.shape[0]
     if method == "amg":
         B = rigid_modes(problem.system, problem.red.blocks)
         B[~problem.keep] = 0.0
-        solver: LinearSolver = AMGSolver(tol=1e-2, maxiter=1, **dict(options.get("amg", {})))
-        solver.factorize(K_e, near_nullspace=B)
-        return solver, B
+        amg = AMGSolver(tol=krylov_tol, **dict(options.get("amg", {})))
+        amg.factorize(K_e, near_nullspace=B)
+        return amg, amg._ml.aspreconditioner(cycle="V")
     solver = direct_solver(options.get("backend", "auto"))
     solver.factorize(K_e.tocsr())
-    return solver, None
-
-
-def _precondition(solver: LinearSolver) -> spla.LinearOperator:
-    if isinstance(solver, AMGSolver):
-        return solver._ml.aspreconditioner(cycle="V")  # one V-cycle
-    n = solver.info.get("n")
-    return spla.LinearOperator((n, n), matvec=solver.solve)
+    return solver, spla.LinearOperator((n, n), matvec=solver.solve)
 
 
 def solve_nonlinear(
@@ -199,11 +224,14 @@ def solve_nonlinear(
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
     t = time.perf_counter()
-    precond, _ = _linear_solvers(problem, "amg" if method == "amg" else "direct", options)
-    M = _precondition(precond)
+    elastic, M = _linear_solvers(
+        problem, "amg" if method == "amg" else "direct", options, opts["krylov_tol"]
+    )
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
+    if opts["initial"] is not None:
+        state = _initial_state(problem, opts["initial"])
     dlam = 1.0 / steps
     step_no = 0
     if opts["resume"] is not None:
@@ -221,7 +249,9 @@ def solve_nonlinear(
         lam = state.lam + dlam
         ts = time.perf_counter()
         try:
-            new_dofs, resp, record = _newton_step(problem, state, lam, tol, energy_tol, opts, M)
+            new_dofs, resp, record = _newton_step(
+                problem, state, lam, tol, energy_tol, opts, M, elastic
+            )
         except _StepFailed as exc:
             last_failure = exc
             log.info("step to λ = %.6g failed (%s); cutting Δλ to %.3g", lam, exc, dlam / 2)
@@ -281,10 +311,11 @@ def _newton_step(
     energy_tol: float,
     opts: dict[str, Any],
     M: spla.LinearOperator,
+    elastic: LinearSolver,
 ) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
     u = state.dofs.copy()
     pres = ~problem.setup.free_mask
-    u[pres] = lam * problem.q[pres]
+    u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     resp = problem.respond(u, state.history)
     r, ref = problem.residual(lam, resp)
     residuals = [float(np.linalg.norm(r)) / ref]
@@ -292,12 +323,44 @@ def _newton_step(
     e0 = None
     tangent = "full" if opts["tangent"] == "full" else "modified"
     krylov_iters = 0
+    stabilise = False
+
+    def record(it: int) -> dict[str, Any]:
+        st = resp.local.state
+        return {
+            "iterations": it,
+            "residuals": residuals,
+            "energies": energies,
+            "tangent": tangent,
+            "krylov_iterations": krylov_iters,
+            "n_slip": int(np.sum(st == SLIP)),
+            "n_open": int(np.sum(st == OPEN)),
+            "stabilised": stabilise,
+        }
+
+    if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
+        return u, resp, record(0)
     for it in range(1, opts["max_iterations"] + 1):
-        K = problem.tangent(resp)
-        du, k_it, tangent = _solve_tangent(K, r, M, tangent, opts)
-        krylov_iters += k_it
+        if np.all(resp.local.state == 0):  # every point sticks: K_t = K_e
+            du = elastic.solve(r)
+            du[~problem.keep] = 0.0
+        else:
+            # After 3 iterations without halving the residual, damp open points.
+            stall = it > 3 and residuals[-1] > 0.5 * residuals[-4]
+            stabilise = stabilise or stall
+            K = problem.tangent(resp, stabilise)
+            try:
+                du, k_it, tangent = _solve_tangent(K, r, M, tangent, opts)
+            except _StepFailed:
+                detached = problem.detached(resp)
+                if len(detached):
+                    raise _StepFailed("blocks detached by opening", blocks=detached) from None
+                raise
+            krylov_iters += k_it
         energy = abs(float(du @ r))
-        e0 = energy if e0 is None else e0
+        if e0 is None:
+            # Floor: the energy of this correction against a residual at tol.
+            e0 = max(energy, tol * ref * float(np.linalg.norm(du)))
         energies.append(energy / max(e0, 1e-300))
         eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
         u[problem.rows] += eta * du
@@ -307,20 +370,7 @@ def _newton_step(
         log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
                   it, residuals[-1], energies[-1], eta)  # fmt: skip
         if residuals[-1] <= tol and energies[-1] <= energy_tol:
-            st = resp.local.state
-            return (
-                u,
-                resp,
-                {
-                    "iterations": it,
-                    "residuals": residuals,
-                    "energies": energies,
-                    "tangent": tangent,
-                    "krylov_iterations": krylov_iters,
-                    "n_slip": int(np.sum(st == SLIP)),
-                    "n_open": int(np.sum(st == OPEN)),
-                },
-            )
+            return u, resp, record(it)
         if it >= 4 and residuals[-1] > 1e3 * residuals[0]:
             break
     detached = problem.detached(resp)
@@ -377,6 +427,7 @@ def _line_search(
 ) -> tuple[float, JointResponse, np.ndarray, float]:
     norm0 = float(np.linalg.norm(r0))
     eta = 1.0
+    enabled = enabled and norm0 > 0
     best: tuple[float, JointResponse, np.ndarray, float] | None = None
     for _ in range(6 if enabled else 1):
         trial = u.copy()
@@ -416,6 +467,7 @@ def _result(
         "point_state": st.copy(),
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
+        "applied_loads": problem.loads(state.lam).reshape(-1, 6),
     }
     return finish(
         problem.setup,
@@ -429,7 +481,23 @@ def _result(
         timings=timings,
         info=info,
         t_start=t0,
+        applied_loads=info["applied_loads"],
     )
+
+
+def _initial_state(problem: _Problem, initial: Any) -> _State:
+    """The state of an earlier :class:`Result` of the same system, as λ = 0 of this solve."""
+    if not isinstance(initial, Result) or "point_history" not in initial.info:
+        raise InputError("initial must be the Result of an earlier nonlinear solve")
+    hist = initial.info["point_history"]
+    if initial.displacement.shape != (problem.system.n_blocks, 3) or len(hist.failed) != (
+        problem.law.n_points
+    ):
+        raise InputError("initial belongs to a different block system")
+    dofs = initial.dofs.ravel().copy()
+    problem.F0 = np.asarray(initial.info["applied_loads"], dtype=float).ravel().copy()
+    problem.q0 = dofs.copy()
+    return _State(0.0, dofs, hist)
 
 
 def _save_checkpoint(path: Path, state: _State, dlam: float, step: int) -> None:

@@ -17,17 +17,21 @@ with g the plastic displacement of the point (dilation in g_n, slip in g_s, g_t)
 Return mapping (3DEC's Mohr–Coulomb joint, DESIGN §8), with the strengths of
 the point (peak until it first fails, residual after):
 
-1. tension: a trial ``σ_n > T`` opens the point: zero traction and tangent.
-   Its shear spring is reset (g_s := δ_s), so that a closing point starts
-   unstressed in shear from where it closes; g_n is kept, so a point re-closes
-   where it opened.
-2. shear: a trial ``‖τ‖ > c − σ_n tan φ`` slides. The point fails, its
+1. shear: a trial ``‖τ‖ > c − σ_n tan φ`` slides. The point fails, its
    strengths drop to the residual values, and the traction returns radially
    onto the residual surface. With dilation ψ the plastic multiplier is
 
        Δγ = (‖τ_tr‖ + σ_n,tr tan φ − c_r) / (k_s + k_n tan φ tan ψ),
 
-   ``g_s += Δγ m`` (m the trial shear direction) and ``g_n += Δγ tan ψ``.
+   ``g_s += Δγ m`` (m the trial shear direction) and ``g_n += Δγ tan ψ``;
+   the returned ``σ_n = σ_n,tr − k_n tan ψ Δγ``.
+2. tension: a point opens when its σ_n exceeds T — the trial σ_n of a point
+   that does not slide, the returned σ_n (against the residual T) of one that
+   does, since dilation lowers σ_n — or when a sliding point's returned
+   shear limit is negative (beyond the cone's apex). An open point has zero
+   traction and tangent; its shear spring is reset (g_s := δ_s), so that a
+   closing point starts unstressed in shear from where it closes; g_n is
+   kept, so a point re-closes where it opened.
 
 The tangent is the exact derivative of this map, including the dτ_lim/dσ_n
 term that GEOS once missed; it is nonsymmetric whenever ψ ≠ φ.
@@ -194,13 +198,21 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
     ts_tr = ks[:, None] * (delta[:, 1:] - g[:, 1:])
     qn = np.linalg.norm(ts_tr, axis=1)
 
-    open_ = law.tension_limited & (sn_tr > T)
     f_peak = qn + sn_tr * law.tan_phi - c
     # A point returned onto the surface must read as elastic when re-evaluated.
     f_tol = 1e-12 * (qn + np.abs(sn_tr) * law.tan_phi + c)
-    slide = law.shear_limited & ~open_ & (f_peak > f_tol)
-    # A point failing in shear takes its residual tensile strength at once.
-    open_ |= slide & law.tension_limited & (sn_tr > law.res_tensile)
+    slide = law.shear_limited & (f_peak > f_tol)
+    # Sliding points return onto the residual surface; dilation lowers σ_n there,
+    # so the tension check of a sliding point uses the returned σ_n (a point
+    # that rises by dilation under a constant load must not read as open).
+    H = ks + kn * law.tan_phi * law.tan_psi
+    dgamma = np.where(slide, (qn + sn_tr * law.tan_phi - law.res_cohesion) / H, 0.0)
+    sn_ret = sn_tr - kn * law.tan_psi * dgamma
+    tlim_ret = law.res_cohesion - sn_ret * law.tan_phi
+    open_ = law.tension_limited & np.where(slide, sn_ret > law.res_tensile, sn_tr > T)
+    # A sliding point beyond the cone's apex, or pulled straight off (no shear
+    # direction to return along), opens too.
+    open_ |= slide & ((tlim_ret < 0) | (qn <= 1e-300))
     slide &= ~open_
 
     traction = np.empty((q, 3))
@@ -226,18 +238,18 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
         kni, ksi = kn[i], ks[i]
         qi = qn[i]
         m = ts_tr[i] / qi[:, None]
-        H = ksi + kni * tphi * tpsi
-        dgamma = (qi + sn_tr[i] * tphi - law.res_cohesion[i]) / H
-        sn = sn_tr[i] - kni * tpsi * dgamma
-        tlim = law.res_cohesion[i] - sn * tphi
+        Hi = H[i]
+        dg = dgamma[i]
+        sn = sn_ret[i]
+        tlim = tlim_ret[i]
         traction[i, 0] = sn
         traction[i, 1:] = tlim[:, None] * m
-        new_plastic[i, 0] += dgamma * tpsi
-        new_plastic[i, 1:] += dgamma[:, None] * m
+        new_plastic[i, 0] += dg * tpsi
+        new_plastic[i, 1:] += dg[:, None] * m
         # Derivatives (see the module docstring): σ_n depends on δ_n and, through
         # Δγ, on δ_s; the limit follows σ_n; the direction m turns with δ_s.
-        dsn_dn = kni - kni * tpsi * kni * tphi / H
-        dsn_ds = -(kni * tpsi * ksi / H)[:, None] * m
+        dsn_dn = kni - kni * tpsi * kni * tphi / Hi
+        dsn_ds = -(kni * tpsi * ksi / Hi)[:, None] * m
         C = np.zeros((len(i), 3, 3))
         C[:, 0, 0] = dsn_dn
         C[:, 0, 1:] = dsn_ds

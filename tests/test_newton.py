@@ -1,0 +1,160 @@
+"""Incremental Newton with Mohr–Coulomb and no-tension joints.
+
+Why these must hold: each case has a closed form (DESIGN §8 and the module
+docstring of validation/nonlinear.py), the consistent tangent must make
+Newton converge quadratically once the active set settles, a failed solve
+must keep its last converged state, and an interrupted run must resume from
+its checkpoint to the same answer.
+"""
+
+import numpy as np
+import pytest
+
+import ffdem
+from ffdem.assembly import gather_point_forces
+from ffdem.assembly.joints import joint_response, tangent_contact_stiffness
+from ffdem.assembly.pattern import stiffness_pattern
+from ffdem.laws.constitutive import History, face_rotations, point_laws
+from validation import nonlinear
+
+
+def test_global_tangent_matches_finite_differences_of_the_internal_force() -> None:
+    s = ffdem.box_grid((2, 2, 2), 1.0)
+    law = ffdem.MohrCoulomb(kn=1e9, ks=4e8, friction_angle=30, cohesion=1e3, dilation_angle=5)
+    m = ffdem.Model(s, law)
+    pl = point_laws(m.laws, m.law_index, s)
+    R = face_rotations(s)
+    rng = np.random.default_rng(0)
+    q = rng.normal(scale=1e-5, size=(s.n_blocks, 6))
+    q[:, 2] -= 1e-5 * s.centroids[:, 2]  # compress, so points slide rather than open
+    hist = History.initial(pl.n_points)
+    resp = joint_response(s, pl, q, hist, R)
+    assert np.any(resp.local.state == 1)  # some points slip
+    K = stiffness_pattern(s).fill(tangent_contact_stiffness(s, pl, resp.local, R)).toarray()
+    h = 1e-11
+    K_fd = np.zeros_like(K)
+    for j in range(6 * s.n_blocks):
+        e = np.zeros(6 * s.n_blocks)
+        e[j] = h
+        fp = gather_point_forces(s, joint_response(s, pl, q + e.reshape(-1, 6), hist, R).tau)
+        fm = gather_point_forces(s, joint_response(s, pl, q - e.reshape(-1, 6), hist, R).tau)
+        K_fd[:, j] = (fp - fm).ravel() / (2 * h)
+    assert np.abs(K - K_fd).max() < 1e-5 * np.abs(K).max()
+
+
+def test_incline_stable_below_friction_angle() -> None:
+    out = nonlinear.incline(25.0, 30.0, 0.0)
+    assert not out["collapsed"] and out["load_factor"] == 1.0
+
+
+def test_incline_collapse_load_factor_matches_closed_form() -> None:
+    out = nonlinear.incline(40.0, 30.0, 2e3)
+    assert out["collapsed"]
+    assert abs(out["rel_error"]) < 5e-3  # issue target: 0.5 %
+    assert out["load_factor"] <= out["collapse_exact"]  # the last *converged* state
+
+
+def test_no_tension_column_contact_length_and_rotation() -> None:
+    out = nonlinear.no_tension_column(e_over_b=0.25, face_points=12)
+    assert abs(out["contact_length"] - out["contact_length_exact"]) < out["point_spacing"]
+    assert out["rotation_rel_error"] < 0.02
+    assert 0 < out["open_points_base"] < out["points_base"]
+
+
+def test_direct_shear_peak_residual_and_dilation() -> None:
+    out = nonlinear.direct_shear(steps=20)
+    assert abs(out["peak_rel_error"]) < 5e-3
+    assert abs(out["residual_rel_error"]) < 1e-9
+    assert out["dilation_rate"] == pytest.approx(out["dilation_rate_exact"], rel=1e-6)
+
+
+def test_newton_converges_quadratically_with_full_tangent() -> None:
+    """Once the active set settles, each iteration squares the residual ratio."""
+    s = ffdem.box_grid((1, 1, 2), (2.0, 2.0, 0.5))
+    law = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=30, cohesion=2e3, dilation_angle=10,
+                            residual_cohesion=2e3, tensile_strength=1e6,
+                            residual_tensile_strength=1e6)  # fmt: skip
+    m = ffdem.Model(s, law)
+    m.fix([0])
+    t = np.radians(35)  # below collapse (λ_c = 1.6 without dilation), partial slip
+    m.add_gravity(np.array([0.0, 2500.0]), g=(9.81 * np.sin(t), 0, -9.81 * np.cos(t)))
+    r = ffdem.solve(m, steps=2, tangent="full", tol=1e-12)
+    assert r.load_factor == 1.0
+    res = [h for h in r.history if h["n_slip"] > 0][-1]["residuals"]
+    # Quadratic: log r_{k+1} / log r_k ≥ 2 once r < 1 (roundoff floors the last one).
+    j = next(k for k, x in enumerate(res) if x < 1e-12)
+    assert j >= 2, res
+    assert np.log(res[j]) / np.log(res[j - 1]) > 1.6, res
+
+
+def test_modified_newton_matches_full_newton() -> None:
+    m = _shear_box()
+    full = ffdem.solve(m, steps=5, tangent="full")
+    mod = ffdem.solve(m, steps=5, tangent="modified")
+    np.testing.assert_allclose(mod.dofs, full.dofs, rtol=1e-7, atol=1e-12)
+    assert all(h["tangent"] == "modified" for h in mod.history)
+
+
+def _shear_box() -> ffdem.Model:
+    s = ffdem.box_grid((3, 2, 2), 1.0)
+    # A tensile strength keeps points closed: this scene tests slip, not opening.
+    law = ffdem.MohrCoulomb(kn=2e9, ks=1e9, friction_angle=35, cohesion=3e4, tensile_strength=1e6)
+    m = ffdem.Model(s, law)
+    m.fix(s.cell_sets["boundary-z"])
+    top = s.cell_sets["boundary+z"]
+    m.add_force(top, (4e4, 1e4, -1e5))
+    return m
+
+
+def test_collapse_raises_with_last_converged_state() -> None:
+    m = _shear_box()
+    m.clear_loads()
+    m.add_force(m.system.cell_sets["boundary+z"], (5e5, 0.0, -1e5))
+    with pytest.raises(ffdem.ConvergenceError, match="collapse load factor") as err:
+        ffdem.solve(m, steps=4)
+    res = err.value.result
+    assert isinstance(res, ffdem.Result) and res.load_factor < 1.0 and not res.converged
+    assert len(res.history) >= 1 and np.all(np.isfinite(res.displacement))
+
+
+def test_detached_block_is_named() -> None:
+    s = ffdem.box_grid((1, 1, 3), 1.0)
+    m = ffdem.Model(s, ffdem.NoTension(kn=1e9, ks=1e9))
+    m.fix([0])
+    m.add_force([2], (0.0, 0.0, 1e4))  # pulls the top block off
+    with pytest.raises(ffdem.MechanismError, match="without stiffness") as err:
+        ffdem.solve(m, steps=2)
+    assert 2 in err.value.blocks
+    assert err.value.result is not None
+
+
+def test_checkpoint_resume_gives_the_same_answer(tmp_path) -> None:
+    ck = tmp_path / "run.npz"
+    whole = ffdem.solve(_shear_box(), steps=4, tangent="full")
+    part = ffdem.solve(_shear_box(), steps=4, tangent="full", checkpoint=ck)
+    assert ck.exists()
+    resumed = ffdem.solve(_shear_box(), steps=4, tangent="full", resume=ck)
+    assert resumed.history == [] or resumed.load_factor == 1.0
+    np.testing.assert_allclose(resumed.dofs, whole.dofs, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(part.dofs, whole.dofs, rtol=1e-12, atol=1e-15)
+    with pytest.raises(ffdem.InputError, match="different model"):
+        ffdem.solve(ffdem.Model(ffdem.box_grid((2, 2, 2), 1.0), _shear_box().laws[0]), resume=ck)
+
+
+def test_elastic_model_takes_the_single_linear_solve() -> None:
+    s = ffdem.box_grid((2, 2, 2), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    m.fix(s.cell_sets["boundary-z"])
+    m.add_force([7], (0, 0, -1e3))
+    r = ffdem.solve(m, steps=5)
+    assert r.iterations == 1 and len(r.history) == 1 and "solver" not in r.info
+
+
+def test_bad_newton_options() -> None:
+    m = _shear_box()
+    with pytest.raises(ffdem.InputError, match="unknown tangent"):
+        ffdem.solve(m, tangent="secant")
+    with pytest.raises(ffdem.InputError, match="max_iterations"):
+        ffdem.solve(m, max_iterations=0)
+    with pytest.raises(ffdem.InputError, match="callback"):
+        ffdem.solve(m, callback=3)
