@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..assembly import contact_stiffness, elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
 from ..assembly.pattern import BlockReducedPattern, StiffnessPattern
 from ..errors import InputError, SolverError
 from ..model import Model
@@ -174,7 +174,7 @@ def _solve_linear(
     t = time.perf_counter()
     kn, ks = model.spring_stiffness()
     D = face_frame_D(system.contacts.normals, kn, ks)
-    K_bsr = pattern.fill(contact_stiffness(system, D))
+    K_bsr = pattern.assemble_elastic(system, D)
     if iterative:
         rows = blocks_red.dofs
         K_ff = blocks_red.matrix(K_bsr)

@@ -10,9 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..geometry import BlockSystem
-from ..geometry.faces import FloatArray
+from ..geometry.faces import FloatArray, IntArray
 from ..laws.constitutive import (
     History,
     PointLaw,
@@ -24,6 +25,7 @@ from ..laws.constitutive import (
     to_local,
 )
 from .kinematics import face_frame_D, relative_displacement
+from .pattern import stiffness_pattern
 from .stiffness import contact_stiffness, contact_stiffness_points
 
 
@@ -74,9 +76,47 @@ def tangent_contact_stiffness(
     kn_face = np.asarray(law.kn[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
     ks_face = np.asarray(law.ks[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
     K = contact_stiffness(system, face_frame_D(c.normals, kn_face, ks_face))
-    inelastic = np.bincount(c.qp_face, response.state != 0, c.n_contacts) > 0
-    if inelastic.any():
-        C = tangent_to_global(system, response.tangent, R)
-        idx = np.flatnonzero(inelastic)
-        K[idx] = contact_stiffness_points(system, C, idx)
+    idx, K_idx = _inelastic_contacts(system, response, R)
+    if len(idx):
+        K[idx] = K_idx
     return K
+
+
+def _inelastic_contacts(
+    system: BlockSystem, response: Response, R: FloatArray
+) -> tuple[IntArray, FloatArray]:
+    """Contacts with a slipping or open point and their point-integrated 12 × 12 tangents."""
+    c = system.contacts
+    inelastic = np.bincount(c.qp_face, response.state != 0, c.n_contacts) > 0
+    idx = np.flatnonzero(inelastic)
+    if not len(idx):
+        return idx, np.zeros((0, 12, 12))
+    C = tangent_to_global(system, response.tangent, R)
+    return idx, contact_stiffness_points(system, C, idx)
+
+
+def tangent_stiffness(
+    system: BlockSystem,
+    law: PointLaw,
+    response: Response,
+    R: FloatArray | None = None,
+    *,
+    use_numba: bool | None = None,
+) -> sp.bsr_matrix:
+    """Global tangent K (6N × 6N BSR) by the lean path, in the system's fixed pattern.
+
+    Equals ``stiffness_pattern(system).fill(tangent_contact_stiffness(...))``
+    without the (M, 12, 12) array: sticking contacts go through
+    :meth:`~ffdem.assembly.pattern.StiffnessPattern.assemble_elastic`, and only
+    contacts with a slipping or open point are integrated point by point and
+    passed as its ``override``. It may be nonsymmetric (dilation ψ ≠ φ).
+    """
+    c = system.contacts
+    R = face_rotations(system) if R is None else R
+    kn_face = np.asarray(law.kn[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
+    ks_face = np.asarray(law.ks[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
+    D = face_frame_D(c.normals, kn_face, ks_face)
+    override = _inelastic_contacts(system, response, R)
+    return stiffness_pattern(system).assemble_elastic(
+        system, D, override if len(override[0]) else None, use_numba=use_numba
+    )

@@ -2,9 +2,10 @@
 
 Contacts never change, so the block structure of K is fixed: a 6 × 6 block on
 the diagonal of every block and one pair of off-diagonal blocks per contact.
-:class:`StiffnessPattern` computes that structure once and a scatter matrix
-that sums the four 6 × 6 blocks of every contact into it; refilling K for
-new stiffness values is then one sparse-times-dense product. Every K of a
+:class:`StiffnessPattern` computes that structure once with a slot table
+(the slot of each of the four 6 × 6 sub-blocks of every contact); refilling
+K for new stiffness values adds the sub-blocks into those slots, chunk by
+chunk or in one numba loop (:mod:`ffdem.assembly.lean`). Every K of a
 system shares the same index arrays (explicit zeros included), which is what
 lets a CHOLMOD symbolic analysis be reused safely (DESIGN §6).
 """
@@ -20,6 +21,7 @@ from numpy.typing import NDArray
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+from . import lean
 
 #: Reduced patterns kept per system (each holds an nnz-sized index array).
 _MAX_REDUCED = 4
@@ -132,34 +134,114 @@ class StiffnessPattern:
         self.indptr = np.zeros(n + 1, dtype=self.indices.dtype)
         np.cumsum(np.bincount(uniq // n, minlength=n), out=self.indptr[1:])
         self.nnzb = len(uniq)
-        slot_ab = inv[n : n + m]
-        slot_ba = inv[n + m :]
-        slot_aa = inv[pairs[:, 0]]
-        slot_bb = inv[pairs[:, 1]]
-        # Scatter matrix: (nnzb × 4M) of ones; column j is contact block j in the
-        # order [aa, ab, ba, bb] of every contact.
-        slots = np.concatenate([slot_aa, slot_ab, slot_ba, slot_bb])
-        self._scatter = sp.csr_matrix(
-            (np.ones(4 * m), (slots, np.arange(4 * m))), shape=(self.nnzb, 4 * m)
-        )
+        # Slots of the sub-blocks aa, ab, ba, bb of every contact, (M, 4): values are
+        # added straight into the BSR data, never through a 144-triplet COO per contact.
+        self.slots = np.empty((m, 4), dtype=np.int64)
+        self.slots[:, 0] = inv[pairs[:, 0]]
+        self.slots[:, 1] = inv[n : n + m]
+        self.slots[:, 2] = inv[n + m :]
+        self.slots[:, 3] = inv[pairs[:, 1]]
+        self.slots.setflags(write=False)
+        #: True when no two contacts share a block pair, so each off-diagonal slot
+        #: receives exactly one contact (checked once here).
+        self.offdiag_unique = len(uniq) == n + 2 * m
+        self.n_contacts = m
         self._reduced: dict[bytes, ReducedPattern] = {}
         self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
         self._csr_structure: tuple[np.ndarray, np.ndarray] | None = None
 
-    def fill(self, K_contacts: FloatArray) -> sp.bsr_matrix:
-        """Global K (6N × 6N, BSR with 6 × 6 blocks) from contact matrices (M, 12, 12)."""
-        m = K_contacts.shape[0]
-        blocks = np.concatenate(
-            [
-                K_contacts[:, :6, :6],
-                K_contacts[:, :6, 6:],
-                K_contacts[:, 6:, :6],
-                K_contacts[:, 6:, 6:],
-            ]
-        ).reshape(4 * m, 36)
-        data = np.asarray(self._scatter @ blocks).reshape(self.nnzb, 6, 6)
+    def _bsr(self, data: FloatArray) -> sp.bsr_matrix:
+        """BSR matrix on ``data`` that shares (does not copy) the pattern's index arrays."""
         n6 = 6 * self.n_blocks
-        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(n6, n6))
+        K = sp.bsr_matrix((n6, n6), blocksize=(6, 6))
+        # The constructor copies the indices; every K of the pattern shares them instead.
+        K.data, K.indices, K.indptr = data, self.indices, self.indptr
+        return K
+
+    def _check(self, system: BlockSystem) -> None:
+        if system.n_blocks != self.n_blocks or system.contacts.n_contacts != self.n_contacts:
+            raise ValueError("this StiffnessPattern belongs to another block system")
+
+    def fill(self, K_contacts: FloatArray, *, use_numba: bool | None = None) -> sp.bsr_matrix:
+        """Global K (6N × 6N, BSR with 6 × 6 blocks) from contact matrices (M, 12, 12).
+
+        Parameters
+        ----------
+        K_contacts : (M, 12, 12) float
+            Rows and columns ``(u_a, θ_a, u_b, θ_b)`` of every contact; need not be symmetric.
+        use_numba : bool, optional
+            Back end (see :mod:`ffdem.assembly.lean`); default numba when available.
+        """
+        if K_contacts.shape != (self.n_contacts, 12, 12):
+            raise ValueError(
+                f"K_contacts must be ({self.n_contacts}, 12, 12), got {K_contacts.shape}"
+            )
+        data = np.zeros((self.nnzb, 6, 6))
+        if lean.resolve_backend(use_numba):
+            lean.add_contact_matrices_numba(data, self.slots, K_contacts)
+        else:
+            lean.add_contact_matrices_numpy(data, self.slots, K_contacts)
+        return self._bsr(data)
+
+    def assemble_elastic(
+        self,
+        system: BlockSystem,
+        D: FloatArray,
+        override: tuple[IntArray, FloatArray] | None = None,
+        *,
+        use_numba: bool | None = None,
+    ) -> sp.bsr_matrix:
+        """Global K for face-constant spring matrices, without any (M, 12, 12) array.
+
+        The four 6 × 6 sub-blocks of every contact are computed from the face
+        area, centroid and second moments and added straight into the BSR
+        data, in chunks (numpy) or in one fused loop (numba); see
+        :mod:`ffdem.assembly.lean`. The result equals
+        ``fill(contact_stiffness(system, D))`` to rounding.
+
+        Parameters
+        ----------
+        system : BlockSystem
+            The system this pattern was built for.
+        D : (M, 3, 3) float, Pa/m
+            Symmetric spring matrix of every contact (:func:`~ffdem.assembly.face_frame_D`).
+        override : (idx, K_idx), optional
+            Contacts ``idx`` (k,) whose 12 × 12 matrices ``K_idx`` (k, 12, 12) replace
+            the elastic ones, e.g. point-integrated tangents of slipping or open
+            contacts (:func:`~ffdem.assembly.contact_stiffness_points`); ``idx`` unique.
+        use_numba : bool, optional
+            Back end; default numba when installed and ``FFDEM_NO_NUMBA`` is unset.
+
+        Returns
+        -------
+        scipy.sparse.bsr_matrix, shape (6N, 6N), blocksize (6, 6)
+            Same index arrays as every other K of this pattern (explicit zeros kept).
+        """
+        self._check(system)
+        if D.shape != (self.n_contacts, 3, 3):
+            raise ValueError(f"D must be ({self.n_contacts}, 3, 3), got {D.shape}")
+        fast = lean.resolve_backend(use_numba)
+        skip = None
+        if override is not None:
+            idx = np.asarray(override[0], dtype=np.int64)
+            K_idx = np.asarray(override[1], dtype=np.float64)
+            if K_idx.shape != (len(idx), 12, 12):
+                raise ValueError(f"override matrices must be ({len(idx)}, 12, 12)")
+            skip = np.zeros(self.n_contacts, dtype=bool)
+            skip[idx] = True
+            if int(skip.sum()) != len(idx):
+                raise ValueError("override contact indices must be unique")
+        data = np.zeros((self.nnzb, 6, 6))
+        if fast:
+            lean.add_elastic_numba(data, self.slots, system, D, skip)
+        else:
+            lean.add_elastic_numpy(data, self.slots, self.offdiag_unique, system, D, skip)
+        if override is not None:
+            if fast:
+                lean.add_contact_matrices_numba(data, self.slots, K_idx, idx)
+            else:
+                lean.add_contact_matrices_numpy(data, self.slots, K_idx, idx)
+        return self._bsr(data)
 
     def to_csr(self, K: sp.bsr_matrix) -> sp.csr_matrix:
         """Scalar CSR of a K from :meth:`fill`, keeping every stored entry.

@@ -1,0 +1,345 @@
+"""Lean assembly: contact stiffness values written straight into the fixed BSR pattern.
+
+The 12 × 12 matrix of a contact is never formed for all contacts at once.
+For a spring matrix D constant over the face (symmetric, Pa/m), write
+``G = A D``, ``d_x = c − x_x`` (face centroid minus the centroid of block
+x ∈ {a, b}), ``S_x = [d_x]×`` and ``H = Σ_mn J_mn [e_m]×ᵀ D [e_n]×`` with the
+central second moments J of the face. The contact's four 6 × 6 sub-blocks are
+(DESIGN §2, docs/theory.md §3)::
+
+    K_xy = s_x s_y [[G, −G S_y], [S_x G, H − S_x G S_y]],    s_a = −1, s_b = +1
+
+and, because D and J are symmetric,
+``H = (tr D tr J − tr DJ) I − tr D J − tr J D + DJ + (DJ)ᵀ``.
+
+Two interchangeable back ends compute these sub-blocks and add them into the
+BSR data of a :class:`~ffdem.assembly.pattern.StiffnessPattern`:
+
+- numpy (always available): contacts in chunks of at most :data:`_CHUNK`, so
+  the temporaries stay a small fraction of the matrix;
+- numba (optional, ``pip install ffdem[fast]``): one fused loop over the
+  contacts that reads the face quadrature and adds the 4 sub-blocks in place,
+  with no temporary at all. Set ``FFDEM_NO_NUMBA=1`` (or pass
+  ``use_numba=False``) to force the numpy path.
+
+Both give the same matrix to rounding (``tests/test_assembly.py``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray, IntArray
+from .kinematics import skew
+
+#: Contacts per numpy chunk; the temporaries are about 2 kB per contact.
+_CHUNK = 4096
+
+_I3 = np.eye(3)
+
+
+def chunk_size(n_contacts: int) -> int:
+    """Contacts per numpy chunk: at most :data:`_CHUNK` and at most 1/16 of the contacts.
+
+    The BSR data holds at least 2 × 288 bytes per contact, and a chunk's
+    temporaries about 2 kB per contact, so 1/16 keeps them well under the matrix.
+    """
+    return max(64, min(_CHUNK, n_contacts // 16))
+
+
+def numba_available() -> bool:
+    """Whether the numba kernels can be used (numba importable, ``FFDEM_NO_NUMBA`` unset)."""
+    if os.environ.get("FFDEM_NO_NUMBA", "").strip() not in ("", "0"):
+        return False
+    return _numba_kernels() is not None
+
+
+def resolve_backend(use_numba: bool | None) -> bool:
+    """``use_numba`` or, when None, :func:`numba_available`; True without numba raises."""
+    if use_numba is None:
+        return numba_available()
+    if use_numba and _numba_kernels() is None:
+        raise ImportError("use_numba=True but numba is not installed (pip install ffdem[fast])")
+    return bool(use_numba)
+
+
+# ----------------------------------------------------------------------------- numpy path
+
+
+def face_moments(system: BlockSystem, start: int, stop: int) -> FloatArray:
+    """Central second moments ``J = ∫ ρ ρᵀ dA`` of contacts ``start:stop``, (m, 3, 3), m⁴."""
+    c = system.contacts
+    q0, q1 = int(c.qp_offsets[start]), int(c.qp_offsets[stop])
+    rho = c.qp_points[q0:q1] - c.centroids[c.qp_face[q0:q1]]
+    counts = np.diff(c.qp_offsets[start : stop + 1])
+    m = stop - start
+    if m and np.all(counts == counts[0]):
+        # Same number of points on every face (grids): one batched product.
+        k = int(counts[0])
+        r = rho.reshape(m, k, 3)
+        wr = r * c.qp_weights[q0:q1].reshape(m, k, 1)
+        return np.matmul(wr.transpose(0, 2, 1), r)
+    prod = c.qp_weights[q0:q1, None, None] * rho[:, :, None] * rho[:, None, :]
+    return np.add.reduceat(prod, c.qp_offsets[start:stop] - q0, axis=0)
+
+
+def elastic_subblocks(
+    system: BlockSystem, D: FloatArray, start: int, stop: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Sub-blocks ``K_aa, K_ab, K_bb`` of contacts ``start:stop`` (``K_ba = K_abᵀ``).
+
+    Parameters
+    ----------
+    D : (M, 3, 3) float, Pa/m
+        Symmetric spring matrix of every contact (only ``start:stop`` is read).
+
+    Returns
+    -------
+    three (m, 6, 6) float arrays
+        Rows and columns ``(u, θ)`` of the blocks; N/m, N and N·m.
+    """
+    c = system.contacts
+    sl = slice(start, stop)
+    Dc = D[sl]
+    J = face_moments(system, start, stop)
+    pairs = c.pairs[sl]
+    fc = c.centroids[sl]
+    G = Dc * c.areas[sl, None, None]
+    Sa = skew(fc - system.centroids[pairs[:, 0]])
+    Sb = skew(fc - system.centroids[pairs[:, 1]])
+    GSa = G @ Sa
+    GSb = G @ Sb
+    trD = np.einsum("mii->m", Dc)
+    trJ = np.einsum("mii->m", J)
+    DJ = Dc @ J
+    H = DJ + DJ.transpose(0, 2, 1)
+    H -= trD[:, None, None] * J
+    H -= trJ[:, None, None] * Dc
+    H += (trD * trJ - np.einsum("mii->m", DJ))[:, None, None] * _I3
+    m = stop - start
+    Kaa = np.empty((m, 6, 6))
+    Kbb = np.empty((m, 6, 6))
+    Kab = np.empty((m, 6, 6))
+    # S_x G = −(G S_x)ᵀ because G is symmetric and S_x skew.
+    Kaa[:, :3, :3] = G
+    Kaa[:, :3, 3:] = -GSa
+    Kaa[:, 3:, :3] = -GSa.transpose(0, 2, 1)
+    Kaa[:, 3:, 3:] = H - Sa @ GSa
+    Kbb[:, :3, :3] = G
+    Kbb[:, :3, 3:] = -GSb
+    Kbb[:, 3:, :3] = -GSb.transpose(0, 2, 1)
+    Kbb[:, 3:, 3:] = H - Sb @ GSb
+    Kab[:, :3, :3] = -G
+    Kab[:, :3, 3:] = GSb
+    Kab[:, 3:, :3] = GSa.transpose(0, 2, 1)
+    Kab[:, 3:, 3:] = Sa @ GSb - H
+    return Kaa, Kab, Kbb
+
+
+def add_elastic_numpy(
+    data: FloatArray,
+    slots: IntArray,
+    offdiag_unique: bool,
+    system: BlockSystem,
+    D: FloatArray,
+    skip: np.ndarray | None = None,
+) -> None:
+    """Add the elastic sub-blocks of every contact (but ``skip``) into ``data`` in place.
+
+    Parameters
+    ----------
+    data : (nnzb, 6, 6) float
+        BSR data of the pattern; off-diagonal slots must be zero on entry
+        when ``offdiag_unique`` (they are then assigned, not added).
+    slots : (M, 4) int
+        Slots of the sub-blocks ``aa, ab, ba, bb`` of every contact.
+    skip : (M,) bool, optional
+        Contacts left out (their values come from elsewhere).
+    """
+    m_total = len(slots)
+    step = chunk_size(m_total)
+    for f0 in range(0, m_total, step):
+        f1 = min(m_total, f0 + step)
+        Kaa, Kab, Kbb = elastic_subblocks(system, D, f0, f1)
+        s = slots[f0:f1]
+        if skip is not None:
+            keep = ~skip[f0:f1]
+            if not keep.all():
+                s, Kaa, Kab, Kbb = s[keep], Kaa[keep], Kab[keep], Kbb[keep]
+        Kba = Kab.transpose(0, 2, 1)
+        if offdiag_unique:
+            # One contact per block pair: plain assignment, cheaper than add.at.
+            data[s[:, 1]] = Kab
+            data[s[:, 2]] = Kba
+        else:
+            np.add.at(data, s[:, 1], Kab)
+            np.add.at(data, s[:, 2], Kba)
+        np.add.at(data, s[:, 0], Kaa)
+        np.add.at(data, s[:, 3], Kbb)
+
+
+def add_contact_matrices_numpy(
+    data: FloatArray, slots: IntArray, K: FloatArray, idx: IntArray | None = None
+) -> None:
+    """Add full 12 × 12 contact matrices ``K`` (k, 12, 12) of contacts ``idx`` into ``data``."""
+    s_all = slots if idx is None else slots[idx]
+    step = chunk_size(len(slots))
+    for f0 in range(0, len(K), step):
+        f1 = min(len(K), f0 + step)
+        s, Kc = s_all[f0:f1], K[f0:f1]
+        np.add.at(data, s[:, 0], Kc[:, :6, :6])
+        np.add.at(data, s[:, 1], Kc[:, :6, 6:])
+        np.add.at(data, s[:, 2], Kc[:, 6:, :6])
+        np.add.at(data, s[:, 3], Kc[:, 6:, 6:])
+
+
+# ----------------------------------------------------------------------------- numba path
+
+
+@cache
+def _numba_kernels() -> tuple[Callable[..., None], Callable[..., None]] | None:
+    """Compile (or load from numba's on-disk cache) the two kernels; None without numba."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    njit: Any = numba.njit
+
+    @njit(cache=True, nogil=True, boundscheck=False)
+    def add_elastic(  # pragma: no cover - compiled
+        data, slots, skip, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w
+    ):
+        G = np.empty((3, 3))
+        J = np.empty((3, 3))
+        DJ = np.empty((3, 3))
+        H = np.empty((3, 3))
+        S = np.empty((2, 3, 3))
+        GS = np.empty((2, 3, 3))
+        for c in range(slots.shape[0]):
+            if skip[c]:
+                continue
+            A = areas[c]
+            for i in range(3):
+                for j in range(3):
+                    G[i, j] = A * D[c, i, j]
+                    J[i, j] = 0.0
+            for p in range(qp_off[c], qp_off[c + 1]):
+                r0 = qp_pts[p, 0] - fcent[c, 0]
+                r1 = qp_pts[p, 1] - fcent[c, 1]
+                r2 = qp_pts[p, 2] - fcent[c, 2]
+                w = qp_w[p]
+                J[0, 0] += w * r0 * r0
+                J[0, 1] += w * r0 * r1
+                J[0, 2] += w * r0 * r2
+                J[1, 1] += w * r1 * r1
+                J[1, 2] += w * r1 * r2
+                J[2, 2] += w * r2 * r2
+            J[1, 0] = J[0, 1]
+            J[2, 0] = J[0, 2]
+            J[2, 1] = J[1, 2]
+            trD = D[c, 0, 0] + D[c, 1, 1] + D[c, 2, 2]
+            trJ = J[0, 0] + J[1, 1] + J[2, 2]
+            trDJ = 0.0
+            for i in range(3):
+                for j in range(3):
+                    s = 0.0
+                    for k in range(3):
+                        s += D[c, i, k] * J[k, j]
+                    DJ[i, j] = s
+                trDJ += DJ[i, i]
+            for i in range(3):
+                for j in range(3):
+                    H[i, j] = DJ[i, j] + DJ[j, i] - trD * J[i, j] - trJ * D[c, i, j]
+                H[i, i] += trD * trJ - trDJ
+            for x in range(2):
+                blk = pairs[c, x]
+                d0 = fcent[c, 0] - bcent[blk, 0]
+                d1 = fcent[c, 1] - bcent[blk, 1]
+                d2 = fcent[c, 2] - bcent[blk, 2]
+                S[x, 0, 0] = 0.0
+                S[x, 0, 1] = -d2
+                S[x, 0, 2] = d1
+                S[x, 1, 0] = d2
+                S[x, 1, 1] = 0.0
+                S[x, 1, 2] = -d0
+                S[x, 2, 0] = -d1
+                S[x, 2, 1] = d0
+                S[x, 2, 2] = 0.0
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(3):
+                            s += G[i, k] * S[x, k, j]
+                        GS[x, i, j] = s
+            # K_xy = s_x s_y [[G, −G S_y], [S_x G, H − S_x G S_y]], S_x G = −(G S_x)ᵀ,
+            # added straight into its slot.
+            for x in range(2):
+                for y in range(2):
+                    sg = 1.0 if x == y else -1.0
+                    out = data[slots[c, 2 * x + y]]
+                    for i in range(3):
+                        for j in range(3):
+                            s = 0.0
+                            for k in range(3):
+                                s += S[x, i, k] * GS[y, k, j]
+                            out[i, j] += sg * G[i, j]
+                            out[i, 3 + j] -= sg * GS[y, i, j]
+                            out[3 + i, j] -= sg * GS[x, j, i]
+                            out[3 + i, 3 + j] += sg * (H[i, j] - s)
+
+    @njit(cache=True, nogil=True, boundscheck=False)
+    def add_matrices(data, slots, K, idx):  # pragma: no cover - compiled
+        for n in range(idx.shape[0]):
+            c = idx[n]
+            for x in range(2):
+                for y in range(2):
+                    t = slots[c, 2 * x + y]
+                    for i in range(6):
+                        for j in range(6):
+                            data[t, i, j] += K[n, 6 * x + i, 6 * y + j]
+
+    return add_elastic, add_matrices
+
+
+def add_elastic_numba(
+    data: FloatArray,
+    slots: IntArray,
+    system: BlockSystem,
+    D: FloatArray,
+    skip: np.ndarray | None = None,
+) -> None:
+    """The numba twin of :func:`add_elastic_numpy` (adds into ``data`` in place)."""
+    kernels = _numba_kernels()
+    assert kernels is not None
+    c = system.contacts
+    if skip is None:
+        skip = np.zeros(len(slots), dtype=np.bool_)
+    kernels[0](
+        data,
+        slots,
+        skip,
+        c.areas,
+        np.ascontiguousarray(D, dtype=np.float64),
+        c.centroids,
+        system.centroids,
+        c.pairs,
+        c.qp_offsets,
+        c.qp_points,
+        c.qp_weights,
+    )
+
+
+def add_contact_matrices_numba(
+    data: FloatArray, slots: IntArray, K: FloatArray, idx: IntArray | None = None
+) -> None:
+    """The numba twin of :func:`add_contact_matrices_numpy`."""
+    kernels = _numba_kernels()
+    assert kernels is not None
+    ids = np.arange(len(slots)) if idx is None else np.asarray(idx, dtype=np.int64)
+    kernels[1](data, slots, np.ascontiguousarray(K, dtype=np.float64), ids)
