@@ -30,7 +30,6 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from functools import cache
-from typing import Any
 
 import numpy as np
 
@@ -180,8 +179,18 @@ def add_elastic_numpy(
         else:
             np.add.at(data, s[:, 1], Kab)
             np.add.at(data, s[:, 2], Kba)
-        np.add.at(data, s[:, 0], Kaa)
-        np.add.at(data, s[:, 3], Kbb)
+        _add_blocks(data, s[:, 0], Kaa)
+        _add_blocks(data, s[:, 3], Kbb)
+
+
+def _add_blocks(data: FloatArray, slots: IntArray, K: FloatArray) -> None:
+    """``data[slots] += K`` for 6 × 6 blocks, correct for repeated slots too."""
+    if len(np.unique(slots)) == len(slots):
+        # Gather, add, scatter: about 4x faster than np.add.at when no slot repeats
+        # (the usual case within one chunk of contacts).
+        data[slots] += K
+    else:
+        np.add.at(data, slots, K)
 
 
 def add_contact_matrices_numpy(
@@ -204,117 +213,28 @@ def add_contact_matrices_numpy(
 
 @cache
 def _numba_kernels() -> tuple[Callable[..., None], Callable[..., None]] | None:
-    """Compile (or load from numba's on-disk cache) the two kernels; None without numba."""
+    """The two numba kernels (compiled or loaded from numba's cache); None without numba."""
     try:
-        import numba
+        from . import _numba_kernels as nk
     except ImportError:
         return None
-    njit: Any = numba.njit
-
-    @njit(cache=True, nogil=True, boundscheck=False)
-    def add_elastic(  # pragma: no cover - compiled
-        data, slots, skip, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w
-    ):
-        G = np.empty((3, 3))
-        J = np.empty((3, 3))
-        DJ = np.empty((3, 3))
-        H = np.empty((3, 3))
-        S = np.empty((2, 3, 3))
-        GS = np.empty((2, 3, 3))
-        for c in range(slots.shape[0]):
-            if skip[c]:
-                continue
-            A = areas[c]
-            for i in range(3):
-                for j in range(3):
-                    G[i, j] = A * D[c, i, j]
-                    J[i, j] = 0.0
-            for p in range(qp_off[c], qp_off[c + 1]):
-                r0 = qp_pts[p, 0] - fcent[c, 0]
-                r1 = qp_pts[p, 1] - fcent[c, 1]
-                r2 = qp_pts[p, 2] - fcent[c, 2]
-                w = qp_w[p]
-                J[0, 0] += w * r0 * r0
-                J[0, 1] += w * r0 * r1
-                J[0, 2] += w * r0 * r2
-                J[1, 1] += w * r1 * r1
-                J[1, 2] += w * r1 * r2
-                J[2, 2] += w * r2 * r2
-            J[1, 0] = J[0, 1]
-            J[2, 0] = J[0, 2]
-            J[2, 1] = J[1, 2]
-            trD = D[c, 0, 0] + D[c, 1, 1] + D[c, 2, 2]
-            trJ = J[0, 0] + J[1, 1] + J[2, 2]
-            trDJ = 0.0
-            for i in range(3):
-                for j in range(3):
-                    s = 0.0
-                    for k in range(3):
-                        s += D[c, i, k] * J[k, j]
-                    DJ[i, j] = s
-                trDJ += DJ[i, i]
-            for i in range(3):
-                for j in range(3):
-                    H[i, j] = DJ[i, j] + DJ[j, i] - trD * J[i, j] - trJ * D[c, i, j]
-                H[i, i] += trD * trJ - trDJ
-            for x in range(2):
-                blk = pairs[c, x]
-                d0 = fcent[c, 0] - bcent[blk, 0]
-                d1 = fcent[c, 1] - bcent[blk, 1]
-                d2 = fcent[c, 2] - bcent[blk, 2]
-                S[x, 0, 0] = 0.0
-                S[x, 0, 1] = -d2
-                S[x, 0, 2] = d1
-                S[x, 1, 0] = d2
-                S[x, 1, 1] = 0.0
-                S[x, 1, 2] = -d0
-                S[x, 2, 0] = -d1
-                S[x, 2, 1] = d0
-                S[x, 2, 2] = 0.0
-                for i in range(3):
-                    for j in range(3):
-                        s = 0.0
-                        for k in range(3):
-                            s += G[i, k] * S[x, k, j]
-                        GS[x, i, j] = s
-            # K_xy = s_x s_y [[G, −G S_y], [S_x G, H − S_x G S_y]], S_x G = −(G S_x)ᵀ,
-            # added straight into its slot.
-            for x in range(2):
-                for y in range(2):
-                    sg = 1.0 if x == y else -1.0
-                    out = data[slots[c, 2 * x + y]]
-                    for i in range(3):
-                        for j in range(3):
-                            s = 0.0
-                            for k in range(3):
-                                s += S[x, i, k] * GS[y, k, j]
-                            out[i, j] += sg * G[i, j]
-                            out[i, 3 + j] -= sg * GS[y, i, j]
-                            out[3 + i, j] -= sg * GS[x, j, i]
-                            out[3 + i, 3 + j] += sg * (H[i, j] - s)
-
-    @njit(cache=True, nogil=True, boundscheck=False)
-    def add_matrices(data, slots, K, idx):  # pragma: no cover - compiled
-        for n in range(idx.shape[0]):
-            c = idx[n]
-            for x in range(2):
-                for y in range(2):
-                    t = slots[c, 2 * x + y]
-                    for i in range(6):
-                        for j in range(6):
-                            data[t, i, j] += K[n, 6 * x + i, 6 * y + j]
-
-    return add_elastic, add_matrices
+    return nk.add_elastic, nk.add_matrices
 
 
 def add_elastic_numba(
     data: FloatArray,
     slots: IntArray,
+    order: IntArray,
     system: BlockSystem,
     D: FloatArray,
     skip: np.ndarray | None = None,
 ) -> None:
-    """The numba twin of :func:`add_elastic_numpy` (adds into ``data`` in place)."""
+    """The numba twin of :func:`add_elastic_numpy` (adds into ``data`` in place).
+
+    ``order`` (M,) is the order in which contacts are visited: sorted by their
+    first block, consecutive contacts write to nearby rows of ``data``, which
+    keeps the read-modify-write of the matrix in cache (the loop is memory bound).
+    """
     kernels = _numba_kernels()
     assert kernels is not None
     c = system.contacts
@@ -323,6 +243,7 @@ def add_elastic_numba(
     kernels[0](
         data,
         slots,
+        order,
         skip,
         c.areas,
         np.ascontiguousarray(D, dtype=np.float64),

@@ -146,6 +146,8 @@ class StiffnessPattern:
         #: receives exactly one contact (checked once here).
         self.offdiag_unique = len(uniq) == n + 2 * m
         self.n_contacts = m
+        # Contacts by first block: the numba kernel's visiting order (locality of writes).
+        self.order = np.argsort(pairs[:, 0], kind="stable")
         self._reduced: dict[bytes, ReducedPattern] = {}
         self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
         self._csr_structure: tuple[np.ndarray, np.ndarray] | None = None
@@ -233,7 +235,7 @@ class StiffnessPattern:
                 raise ValueError("override contact indices must be unique")
         data = np.zeros((self.nnzb, 6, 6))
         if fast:
-            lean.add_elastic_numba(data, self.slots, system, D, skip)
+            lean.add_elastic_numba(data, self.slots, self.order, system, D, skip)
         else:
             lean.add_elastic_numpy(data, self.slots, self.offdiag_unique, system, D, skip)
         if override is not None:

@@ -1,0 +1,134 @@
+"""Assembly benchmark: contacts per second and peak memory of the global stiffness.
+
+Scene: the seed's cube of 2 m blocks at n³ blocks (3 n² (n − 1) contacts,
+2 × 2 Gauss points per face), with k_n = E/h and k_s = 2G/h for G = 3e7 Pa,
+ν = 0.3. For each size and back end, ``StiffnessPattern.assemble_elastic`` is
+timed ``--repeat`` times on a built pattern (the pattern is built once per
+system, so refills are what a solve and every Newton iteration pay) and the
+median is reported, together with the old dense path
+``fill(contact_stiffness(...))`` timed in the same run. The peak ratio is the
+tracemalloc peak of one call over the bytes of the BSR data it returns (the
+matrix itself counts as 1).
+
+Run ``python -m benchmarks.bench_assembly``. Prints a markdown table and
+writes ``out/bench_assembly.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import ffdem
+from ffdem.assembly import contact_stiffness, face_frame_D, lean, stiffness_pattern
+
+
+def _median_time(f: Callable[[], Any], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def _peak_ratio(f: Callable[[], Any]) -> float:
+    tracemalloc.start()
+    try:
+        K = f()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return peak / K.data.nbytes
+
+
+def bench_size(n: int, repeat: int, backends: list[str], dense: bool) -> list[dict[str, Any]]:
+    """Rows (one per back end) for the n³-block cube."""
+    system = ffdem.box_grid((n, n, n), 2.0)
+    c = system.contacts
+    law = ffdem.Elastic.from_continuum(2 * 3e7 * 1.3, 0.3, 2.0)
+    m = c.n_contacts
+    D = face_frame_D(c.normals, np.full(m, law.kn), np.full(m, law.ks))
+    t = time.perf_counter()
+    pattern = stiffness_pattern(system)
+    t_pattern = time.perf_counter() - t
+    rows = []
+    runs: dict[str, Callable[[], Any]] = {
+        "numba": lambda: pattern.assemble_elastic(system, D, use_numba=True),
+        "numpy": lambda: pattern.assemble_elastic(system, D, use_numba=False),
+    }
+    if dense:
+        runs["dense (old)"] = lambda: pattern.fill(contact_stiffness(system, D), use_numba=False)
+    for name, f in runs.items():
+        if name in ("numba", "numpy") and name not in backends:
+            continue
+        t = time.perf_counter()
+        K = f()
+        first = time.perf_counter() - t
+        sec = _median_time(f, repeat)
+        rows.append(
+            {
+                "n_blocks": n**3,
+                "n_contacts": m,
+                "backend": name,
+                "pattern_s": t_pattern,
+                "first_call_s": first,
+                "median_s": sec,
+                "contacts_per_s": m / sec,
+                "peak_ratio": _peak_ratio(f),
+                "bsr_data_MB": K.data.nbytes / 1e6,
+                "load_avg": os.getloadavg()[0],
+            }
+        )
+        print(
+            f"n={n} {name}: {sec:.4f} s, {m / sec:,.0f} contacts/s, "
+            f"peak {rows[-1]['peak_ratio']:.2f}x",
+            flush=True,
+        )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[15, 25, 35, 60])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--no-dense", action="store_true", help="skip the old dense path")
+    parser.add_argument("--out", type=Path, default=Path("out"))
+    args = parser.parse_args(argv)
+    backends = ["numba", "numpy"] if lean.numba_available() else ["numpy"]
+    print(f"back ends: {backends}; load average at start {os.getloadavg()}")
+    rows = []
+    for n in args.sizes:
+        rows += bench_size(n, args.repeat, backends, not args.no_dense)
+    print()
+    print(f"Medians of {args.repeat} calls; load average at end {os.getloadavg()}")
+    print()
+    print("| blocks | contacts | back end | median (s) | contacts/s | peak / matrix |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['n_blocks']:,} | {r['n_contacts']:,} | {r['backend']} | "
+            f"{r['median_s']:.4f} | {r['contacts_per_s']:,.0f} | {r['peak_ratio']:.2f} |"
+        )
+    first = [r for r in rows if r["backend"] == "numba"]
+    if first:
+        print(
+            f"\nnumba first call (compile or cache load) at {first[0]['n_blocks']:,} blocks: "
+            f"{first[0]['first_call_s']:.2f} s"
+        )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench_assembly.json").write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
