@@ -273,3 +273,19 @@ def test_lean_tangent_equals_dense_tangent(use_numba: bool, rng: np.random.Gener
     np.testing.assert_allclose(
         lean_K.data, dense.data, rtol=1e-12, atol=1e-13 * abs(dense.data).max()
     )
+
+
+def test_without_numba_numpy_is_used(monkeypatch) -> None:
+    """With numba missing the default is numpy and asking for numba says how to get it."""
+    from ffdem.assembly import lean
+
+    monkeypatch.setattr(lean, "_numba_kernels", lambda: None)
+    assert not lean.numba_available()
+    assert lean.resolve_backend(None) is False
+    with pytest.raises(ImportError, match="ffdem\\[fast\\]"):
+        lean.resolve_backend(True)
+    s = ffdem.box_grid((2, 2, 1), 1.0)
+    D = face_frame_D(s.contacts.normals, np.full(4, 1e9), np.full(4, 1e8))
+    K = stiffness_pattern(s).assemble_elastic(s, D).toarray()  # default back end: numpy
+    ref = assemble(s, contact_stiffness(s, D)).toarray()
+    np.testing.assert_allclose(K, ref, rtol=1e-12, atol=1e-13 * abs(ref).max())

@@ -15,88 +15,6 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def add_elastic(data, slots, order, skip, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w):
-    G = np.empty((3, 3))
-    J = np.empty((3, 3))
-    DJ = np.empty((3, 3))
-    H = np.empty((3, 3))
-    S = np.empty((2, 3, 3))
-    GS = np.empty((2, 3, 3))
-    for n in range(order.shape[0]):
-        c = order[n]
-        if skip[c]:
-            continue
-        A = areas[c]
-        for i in range(3):
-            for j in range(3):
-                G[i, j] = A * D[c, i, j]
-                J[i, j] = 0.0
-        for p in range(qp_off[c], qp_off[c + 1]):
-            r0 = qp_pts[p, 0] - fcent[c, 0]
-            r1 = qp_pts[p, 1] - fcent[c, 1]
-            r2 = qp_pts[p, 2] - fcent[c, 2]
-            w = qp_w[p]
-            J[0, 0] += w * r0 * r0
-            J[0, 1] += w * r0 * r1
-            J[0, 2] += w * r0 * r2
-            J[1, 1] += w * r1 * r1
-            J[1, 2] += w * r1 * r2
-            J[2, 2] += w * r2 * r2
-        J[1, 0] = J[0, 1]
-        J[2, 0] = J[0, 2]
-        J[2, 1] = J[1, 2]
-        trD = D[c, 0, 0] + D[c, 1, 1] + D[c, 2, 2]
-        trJ = J[0, 0] + J[1, 1] + J[2, 2]
-        trDJ = 0.0
-        for i in range(3):
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += D[c, i, k] * J[k, j]
-                DJ[i, j] = s
-            trDJ += DJ[i, i]
-        for i in range(3):
-            for j in range(3):
-                H[i, j] = DJ[i, j] + DJ[j, i] - trD * J[i, j] - trJ * D[c, i, j]
-            H[i, i] += trD * trJ - trDJ
-        for x in range(2):
-            blk = pairs[c, x]
-            d0 = fcent[c, 0] - bcent[blk, 0]
-            d1 = fcent[c, 1] - bcent[blk, 1]
-            d2 = fcent[c, 2] - bcent[blk, 2]
-            S[x, 0, 0] = 0.0
-            S[x, 0, 1] = -d2
-            S[x, 0, 2] = d1
-            S[x, 1, 0] = d2
-            S[x, 1, 1] = 0.0
-            S[x, 1, 2] = -d0
-            S[x, 2, 0] = -d1
-            S[x, 2, 1] = d0
-            S[x, 2, 2] = 0.0
-            for i in range(3):
-                for j in range(3):
-                    s = 0.0
-                    for k in range(3):
-                        s += G[i, k] * S[x, k, j]
-                    GS[x, i, j] = s
-        # K_xy = s_x s_y [[G, −G S_y], [S_x G, H − S_x G S_y]], S_x G = −(G S_x)ᵀ,
-        # added straight into its slot.
-        for x in range(2):
-            for y in range(2):
-                sg = 1.0 if x == y else -1.0
-                out = data[slots[c, 2 * x + y]]
-                for i in range(3):
-                    for j in range(3):
-                        s = 0.0
-                        for k in range(3):
-                            s += S[x, i, k] * GS[y, k, j]
-                        out[i, j] += sg * G[i, j]
-                        out[i, 3 + j] -= sg * GS[y, i, j]
-                        out[3 + i, j] -= sg * GS[x, j, i]
-                        out[3 + i, 3 + j] += sg * (H[i, j] - s)
-
-
-@njit(cache=True, nogil=True, boundscheck=False)
 def add_matrices(data, slots, K, idx):
     for n in range(idx.shape[0]):
         c = idx[n]
@@ -106,3 +24,114 @@ def add_matrices(data, slots, K, idx):
                 for i in range(6):
                     for j in range(6):
                         data[t, i, j] += K[n, 6 * x + i, 6 * y + j]
+
+
+@njit(cache=True, nogil=True, boundscheck=False, inline="always")
+def _face(c, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w, G, J, DJ, H, S, GS):
+    """G = A D, H and, for both blocks x of contact c, S_x = [d_x]× and G S_x."""
+    A = areas[c]
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = A * D[c, i, j]
+            J[i, j] = 0.0
+    for p in range(qp_off[c], qp_off[c + 1]):
+        r0 = qp_pts[p, 0] - fcent[c, 0]
+        r1 = qp_pts[p, 1] - fcent[c, 1]
+        r2 = qp_pts[p, 2] - fcent[c, 2]
+        w = qp_w[p]
+        J[0, 0] += w * r0 * r0
+        J[0, 1] += w * r0 * r1
+        J[0, 2] += w * r0 * r2
+        J[1, 1] += w * r1 * r1
+        J[1, 2] += w * r1 * r2
+        J[2, 2] += w * r2 * r2
+    J[1, 0] = J[0, 1]
+    J[2, 0] = J[0, 2]
+    J[2, 1] = J[1, 2]
+    trD = D[c, 0, 0] + D[c, 1, 1] + D[c, 2, 2]
+    trJ = J[0, 0] + J[1, 1] + J[2, 2]
+    trDJ = 0.0
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += D[c, i, k] * J[k, j]
+            DJ[i, j] = s
+        trDJ += DJ[i, i]
+    for i in range(3):
+        for j in range(3):
+            H[i, j] = DJ[i, j] + DJ[j, i] - trD * J[i, j] - trJ * D[c, i, j]
+        H[i, i] += trD * trJ - trDJ
+    for x in range(2):
+        blk = pairs[c, x]
+        d0 = fcent[c, 0] - bcent[blk, 0]
+        d1 = fcent[c, 1] - bcent[blk, 1]
+        d2 = fcent[c, 2] - bcent[blk, 2]
+        S[x, 0, 0] = 0.0
+        S[x, 0, 1] = -d2
+        S[x, 0, 2] = d1
+        S[x, 1, 0] = d2
+        S[x, 1, 1] = 0.0
+        S[x, 1, 2] = -d0
+        S[x, 2, 0] = -d1
+        S[x, 2, 1] = d0
+        S[x, 2, 2] = 0.0
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += G[i, k] * S[x, k, j]
+                GS[x, i, j] = s
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def add_elastic(
+    data, slots, inc_ptr, inc, skip, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w
+):
+    """Row by row: block i's diagonal and off-diagonal blocks from its incident contacts.
+
+    ``inc[inc_ptr[i]:inc_ptr[i + 1]]`` holds ``2 c + x`` for every contact c in
+    which block i is side x. Every BSR row is finished before the next one, so
+    the matrix is written once, front to back (the contact-by-contact loop
+    revisits rows far apart and is bound by memory latency).
+    """
+    G = np.empty((3, 3))
+    J = np.empty((3, 3))
+    DJ = np.empty((3, 3))
+    H = np.empty((3, 3))
+    S = np.empty((2, 3, 3))
+    GS = np.empty((2, 3, 3))
+    acc = np.empty((6, 6))
+    for i_blk in range(inc_ptr.shape[0] - 1):
+        acc[:, :] = 0.0
+        diag = -1
+        for e in range(inc_ptr[i_blk], inc_ptr[i_blk + 1]):
+            c = inc[e] >> 1
+            x = inc[e] & 1
+            if skip[c]:
+                continue
+            y = 1 - x
+            diag = slots[c, 3 * x]
+            _face(c, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w, G, J, DJ, H, S, GS)
+            out = data[slots[c, 2 * x + y]]
+            # K_xx = [[G, −G S_x], [S_x G, H − S_x G S_x]], S_x G = −(G S_x)ᵀ; K_xy = −(…S_y).
+            for i in range(3):
+                for j in range(3):
+                    sxx = 0.0
+                    sxy = 0.0
+                    for k in range(3):
+                        sxx += S[x, i, k] * GS[x, k, j]
+                        sxy += S[x, i, k] * GS[y, k, j]
+                    acc[i, j] += G[i, j]
+                    acc[i, 3 + j] -= GS[x, i, j]
+                    acc[3 + i, j] -= GS[x, j, i]
+                    acc[3 + i, 3 + j] += H[i, j] - sxx
+                    out[i, j] -= G[i, j]
+                    out[i, 3 + j] += GS[y, i, j]
+                    out[3 + i, j] += GS[x, j, i]
+                    out[3 + i, 3 + j] -= H[i, j] - sxy
+        if diag >= 0:
+            out = data[diag]
+            for i in range(6):
+                for j in range(6):
+                    out[i, j] += acc[i, j]

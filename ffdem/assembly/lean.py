@@ -224,16 +224,18 @@ def _numba_kernels() -> tuple[Callable[..., None], Callable[..., None]] | None:
 def add_elastic_numba(
     data: FloatArray,
     slots: IntArray,
-    order: IntArray,
+    incidence: tuple[IntArray, IntArray],
     system: BlockSystem,
     D: FloatArray,
     skip: np.ndarray | None = None,
 ) -> None:
     """The numba twin of :func:`add_elastic_numpy` (adds into ``data`` in place).
 
-    ``order`` (M,) is the order in which contacts are visited: sorted by their
-    first block, consecutive contacts write to nearby rows of ``data``, which
-    keeps the read-modify-write of the matrix in cache (the loop is memory bound).
+    The loop runs over the BSR rows: ``incidence = (ptr, inc)`` lists, for
+    block i, ``inc[ptr[i]:ptr[i + 1]] = 2 c + x`` for every contact c in which
+    i is side x (0: a, 1: b). Each row's blocks are then written once, front to
+    back; a loop over contacts revisits rows far apart and, at 60³ blocks, was
+    2-4× slower (memory latency), although it computes each face only once.
     """
     kernels = _numba_kernels()
     assert kernels is not None
@@ -243,7 +245,8 @@ def add_elastic_numba(
     kernels[0](
         data,
         slots,
-        order,
+        incidence[0],
+        incidence[1],
         skip,
         c.areas,
         np.ascontiguousarray(D, dtype=np.float64),

@@ -146,8 +146,14 @@ class StiffnessPattern:
         #: receives exactly one contact (checked once here).
         self.offdiag_unique = len(uniq) == n + 2 * m
         self.n_contacts = m
-        # Contacts by first block: the numba kernel's visiting order (locality of writes).
-        self.order = np.argsort(pairs[:, 0], kind="stable")
+        # Contacts of every block as 2 c + side, grouped by block: the numba kernel
+        # builds K row by row from them (lean.add_elastic_numba).
+        ends = pairs.T.ravel()  # [a of every contact, then b of every contact]
+        by_block = np.argsort(ends, kind="stable")
+        self.incidence = (
+            np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))]).astype(np.int64),
+            (2 * (by_block % max(m, 1)) + by_block // max(m, 1)).astype(np.int64),
+        )
         self._reduced: dict[bytes, ReducedPattern] = {}
         self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
         self._csr_structure: tuple[np.ndarray, np.ndarray] | None = None
@@ -235,7 +241,7 @@ class StiffnessPattern:
                 raise ValueError("override contact indices must be unique")
         data = np.zeros((self.nnzb, 6, 6))
         if fast:
-            lean.add_elastic_numba(data, self.slots, self.order, system, D, skip)
+            lean.add_elastic_numba(data, self.slots, self.incidence, system, D, skip)
         else:
             lean.add_elastic_numpy(data, self.slots, self.offdiag_unique, system, D, skip)
         if override is not None:
