@@ -4,9 +4,10 @@ Scene: the seed's cube of 2 m blocks at n³ blocks (3 n² (n − 1) contacts,
 2 × 2 Gauss points per face), with k_n = E/h and k_s = 2G/h for G = 3e7 Pa,
 ν = 0.3. For each size and back end, ``StiffnessPattern.assemble_elastic`` is
 timed ``--repeat`` times on a built pattern (the pattern is built once per
-system, so refills are what a solve and every Newton iteration pay) and the
-median is reported, together with the old dense path
-``fill(contact_stiffness(...))`` timed in the same run. The peak ratio is the
+system, so refills are what a solve and every Newton iteration pay), together
+with the old dense path ``fill(contact_stiffness(...))``. The back ends take
+turns within each repeat, so all of them see the same load on a shared
+machine; the medians of wall and of process CPU time are reported. The peak ratio is the
 tracemalloc peak of one call over the bytes of the BSR data it returns (the
 matrix itself counts as 1).
 
@@ -30,15 +31,6 @@ import numpy as np
 
 import ffdem
 from ffdem.assembly import contact_stiffness, face_frame_D, lean, stiffness_pattern
-
-
-def _median_time(f: Callable[[], Any], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def _peak_ratio(f: Callable[[], Any]) -> float:
@@ -68,30 +60,44 @@ def bench_size(n: int, repeat: int, backends: list[str], dense: bool) -> list[di
     }
     if dense:
         runs["dense (old)"] = lambda: pattern.fill(contact_stiffness(system, D), use_numba=False)
+    runs = {k: f for k, f in runs.items() if k not in ("numba", "numpy") or k in backends}
+    first = {}
     for name, f in runs.items():
-        if name in ("numba", "numpy") and name not in backends:
-            continue
         t = time.perf_counter()
         K = f()
-        first = time.perf_counter() - t
-        sec = _median_time(f, repeat)
+        first[name] = time.perf_counter() - t
+    # Rounds that time every back end once, so that all of them see the same load
+    # on a shared machine; wall and process CPU time are both kept.
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(repeat):
+        for name, f in runs.items():
+            t, tc = time.perf_counter(), time.process_time()
+            f()
+            wall[name].append(time.perf_counter() - t)
+            cpu[name].append(time.process_time() - tc)
+    for name, f in runs.items():
+        sec = statistics.median(wall[name])
+        sec_cpu = statistics.median(cpu[name])
         rows.append(
             {
                 "n_blocks": n**3,
                 "n_contacts": m,
                 "backend": name,
                 "pattern_s": t_pattern,
-                "first_call_s": first,
+                "first_call_s": first[name],
                 "median_s": sec,
+                "median_cpu_s": sec_cpu,
                 "contacts_per_s": m / sec,
+                "contacts_per_cpu_s": m / sec_cpu,
                 "peak_ratio": _peak_ratio(f),
                 "bsr_data_MB": K.data.nbytes / 1e6,
                 "load_avg": os.getloadavg()[0],
             }
         )
         print(
-            f"n={n} {name}: {sec:.4f} s, {m / sec:,.0f} contacts/s, "
-            f"peak {rows[-1]['peak_ratio']:.2f}x",
+            f"n={n} {name}: {sec:.4f} s, {m / sec:,.0f} contacts/s "
+            f"({m / sec_cpu:,.0f} per CPU s), peak {rows[-1]['peak_ratio']:.2f}x",
             flush=True,
         )
     return rows
@@ -112,12 +118,16 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"Medians of {args.repeat} calls; load average at end {os.getloadavg()}")
     print()
-    print("| blocks | contacts | back end | median (s) | contacts/s | peak / matrix |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| blocks | contacts | back end | median wall (s) | contacts/s | contacts/CPU s "
+        "| peak / matrix | load avg |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['n_blocks']:,} | {r['n_contacts']:,} | {r['backend']} | "
-            f"{r['median_s']:.4f} | {r['contacts_per_s']:,.0f} | {r['peak_ratio']:.2f} |"
+            f"{r['median_s']:.4f} | {r['contacts_per_s']:,.0f} | "
+            f"{r['contacts_per_cpu_s']:,.0f} | {r['peak_ratio']:.2f} | {r['load_avg']:.1f} |"
         )
     first = [r for r in rows if r["backend"] == "numba"]
     if first:
