@@ -174,8 +174,10 @@ def add_elastic_numpy(
         Kba = Kab.transpose(0, 2, 1)
         if offdiag_unique:
             # One contact per block pair: plain assignment, cheaper than add.at.
-            data[s[:, 1]] = Kab
-            data[s[:, 2]] = Kba
+            # 6 × 6 blocks as single 288-byte items: numpy's fast 1-d fancy assignment.
+            rows = _as_items(data)
+            rows[s[:, 1]] = _as_items(Kab)
+            rows[s[:, 2]] = _as_items(np.ascontiguousarray(Kba))
         else:
             np.add.at(data, s[:, 1], Kab)
             np.add.at(data, s[:, 2], Kba)
@@ -183,12 +185,21 @@ def add_elastic_numpy(
         _add_blocks(data, s[:, 3], Kbb)
 
 
+def _as_items(blocks: FloatArray) -> np.ndarray:
+    """View of contiguous (k, 6, 6) float blocks as k items of 288 bytes."""
+    return blocks.reshape(len(blocks), 36).view(np.dtype((np.void, 288))).reshape(len(blocks))
+
+
 def _add_blocks(data: FloatArray, slots: IntArray, K: FloatArray) -> None:
     """``data[slots] += K`` for 6 × 6 blocks, correct for repeated slots too."""
-    if len(np.unique(slots)) == len(slots):
+    srt = np.sort(slots)
+    if len(srt) < 2 or np.all(srt[1:] != srt[:-1]):
         # Gather, add, scatter: about 4x faster than np.add.at when no slot repeats
         # (the usual case within one chunk of contacts).
-        data[slots] += K
+        rows = _as_items(data)
+        acc = rows[slots].view(np.float64).reshape(K.shape)
+        acc += K
+        rows[slots] = _as_items(acc)
     else:
         np.add.at(data, slots, K)
 
