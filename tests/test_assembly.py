@@ -289,3 +289,25 @@ def test_without_numba_numpy_is_used(monkeypatch) -> None:
     K = stiffness_pattern(s).assemble_elastic(s, D).toarray()  # default back end: numpy
     ref = assemble(s, contact_stiffness(s, D)).toarray()
     np.testing.assert_allclose(K, ref, rtol=1e-12, atol=1e-13 * abs(ref).max())
+
+
+@pytest.mark.parametrize("use_numba", BACKENDS)
+def test_refill_in_place(use_numba: bool, rng: np.random.Generator) -> None:
+    """out=K overwrites K's values in place with exactly a fresh assembly's."""
+    s = _lean_system("mixed")
+    p = stiffness_pattern(s)
+    D1, D2 = _random_spd(rng, s.contacts.n_contacts), _random_spd(rng, s.contacts.n_contacts)
+    K = p.assemble_elastic(s, D1, use_numba=use_numba)
+    buf = K.data
+    fresh = p.assemble_elastic(s, D2, use_numba=use_numba)
+    again = p.assemble_elastic(s, D2, use_numba=use_numba, out=K)
+    assert again is K and K.data is buf and K.indices is p.indices
+    np.testing.assert_array_equal(K.data, fresh.data)
+    with pytest.raises(ValueError, match="this pattern"):
+        p.assemble_elastic(
+            s,
+            D2,
+            out=stiffness_pattern(_lean_system("grid")).assemble_elastic(
+                _lean_system("grid"), _random_spd(rng, _lean_system("grid").contacts.n_contacts)
+            ),
+        )

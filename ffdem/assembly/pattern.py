@@ -198,6 +198,7 @@ class StiffnessPattern:
         override: tuple[IntArray, FloatArray] | None = None,
         *,
         use_numba: bool | None = None,
+        out: sp.bsr_matrix | None = None,
     ) -> sp.bsr_matrix:
         """Global K for face-constant spring matrices, without any (M, 12, 12) array.
 
@@ -219,6 +220,12 @@ class StiffnessPattern:
             contacts (:func:`~ffdem.assembly.contact_stiffness_points`); ``idx`` unique.
         use_numba : bool, optional
             Back end; default numba when installed and ``FFDEM_NO_NUMBA`` is unset.
+        out : scipy.sparse.bsr_matrix, optional
+            A K of this pattern whose values are overwritten in place and returned,
+            e.g. the previous Newton tangent once it is no longer needed. This
+            skips allocating (and the OS zeroing) a new matrix, which on a VM can
+            cost more than the assembly itself (measured: 4.6 CPU s to first-touch
+            the 2 GB of a 10⁶-block K). Do not pass a matrix a solver still uses.
 
         Returns
         -------
@@ -239,7 +246,13 @@ class StiffnessPattern:
             skip[idx] = True
             if int(skip.sum()) != len(idx):
                 raise ValueError("override contact indices must be unique")
-        data = np.zeros((self.nnzb, 6, 6))
+        if out is None:
+            data = np.zeros((self.nnzb, 6, 6))
+        else:
+            if out.indices is not self.indices or out.data.shape != (self.nnzb, 6, 6):
+                raise ValueError("out must be a K of this pattern (from fill or assemble_elastic)")
+            data = out.data
+            data.fill(0.0)
         if fast:
             lean.add_elastic_numba(data, self.slots, self.incidence, system, D, skip)
         else:
@@ -249,7 +262,7 @@ class StiffnessPattern:
                 lean.add_contact_matrices_numba(data, self.slots, K_idx, idx)
             else:
                 lean.add_contact_matrices_numpy(data, self.slots, K_idx, idx)
-        return self._bsr(data)
+        return self._bsr(data) if out is None else out
 
     def to_csr(self, K: sp.bsr_matrix) -> sp.csr_matrix:
         """Scalar CSR of a K from :meth:`fill`, keeping every stored entry.
