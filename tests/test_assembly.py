@@ -303,11 +303,7 @@ def test_refill_in_place(use_numba: bool, rng: np.random.Generator) -> None:
     again = p.assemble_elastic(s, D2, use_numba=use_numba, out=K)
     assert again is K and K.data is buf and K.indices is p.indices
     np.testing.assert_array_equal(K.data, fresh.data)
+    g = _lean_system("grid")
+    other = stiffness_pattern(g).assemble_elastic(g, _random_spd(rng, g.contacts.n_contacts))
     with pytest.raises(ValueError, match="this pattern"):
-        p.assemble_elastic(
-            s,
-            D2,
-            out=stiffness_pattern(_lean_system("grid")).assemble_elastic(
-                _lean_system("grid"), _random_spd(rng, _lean_system("grid").contacts.n_contacts)
-            ),
-        )
+        p.assemble_elastic(s, D2, out=other)
