@@ -43,7 +43,9 @@ def _peak_ratio(f: Callable[[], Any]) -> float:
     return peak / K.data.nbytes
 
 
-def bench_size(n: int, repeat: int, backends: list[str], dense: bool) -> list[dict[str, Any]]:
+def bench_size(
+    n: int, repeat: int, backends: list[str], dense: bool, refill: bool = False
+) -> list[dict[str, Any]]:
     """Rows (one per back end) for the n³-block cube."""
     system = ffdem.box_grid((n, n, n), 2.0)
     c = system.contacts
@@ -58,9 +60,19 @@ def bench_size(n: int, repeat: int, backends: list[str], dense: bool) -> list[di
         "numba": lambda: pattern.assemble_elastic(system, D, use_numba=True),
         "numpy": lambda: pattern.assemble_elastic(system, D, use_numba=False),
     }
+    if refill:
+        # Values overwritten in an existing K of the pattern (what Newton can do):
+        # no fresh matrix to allocate and fault in.
+        K_out = pattern.assemble_elastic(system, D, use_numba=False)
+        runs["numba (out=K)"] = lambda: pattern.assemble_elastic(
+            system, D, use_numba=True, out=K_out
+        )
+        runs["numpy (out=K)"] = lambda: pattern.assemble_elastic(
+            system, D, use_numba=False, out=K_out
+        )
     if dense:
         runs["dense (old)"] = lambda: pattern.fill(contact_stiffness(system, D), use_numba=False)
-    runs = {k: f for k, f in runs.items() if k not in ("numba", "numpy") or k in backends}
+    runs = {k: f for k, f in runs.items() if k.split()[0] in backends or k.startswith("dense")}
     first = {}
     for name, f in runs.items():
         t = time.perf_counter()
@@ -108,13 +120,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[15, 25, 35, 60])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--no-dense", action="store_true", help="skip the old dense path")
+    parser.add_argument("--refill", action="store_true", help="also time refills in place (out=K)")
     parser.add_argument("--out", type=Path, default=Path("out"))
     args = parser.parse_args(argv)
     backends = ["numba", "numpy"] if lean.numba_available() else ["numpy"]
     print(f"back ends: {backends}; load average at start {os.getloadavg()}")
     rows = []
     for n in args.sizes:
-        rows += bench_size(n, args.repeat, backends, not args.no_dense)
+        rows += bench_size(n, args.repeat, backends, not args.no_dense, args.refill)
     print()
     print(f"Medians of {args.repeat} calls; load average at end {os.getloadavg()}")
     print()
@@ -136,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{first[0]['first_call_s']:.2f} s"
         )
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_assembly.json").write_text(json.dumps(rows, indent=2))
+    name = "bench_assembly.json" if not args.refill else "bench_assembly_refill.json"
+    (args.out / name).write_text(json.dumps(rows, indent=2))
     return 0
 
 

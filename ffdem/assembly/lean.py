@@ -17,10 +17,10 @@ BSR data of a :class:`~ffdem.assembly.pattern.StiffnessPattern`:
 
 - numpy (always available): contacts in chunks of at most :data:`_CHUNK`, so
   the temporaries stay a small fraction of the matrix;
-- numba (optional, ``pip install ffdem[fast]``): one fused loop over the
-  contacts that reads the face quadrature and adds the 4 sub-blocks in place,
-  with no temporary at all. Set ``FFDEM_NO_NUMBA=1`` (or pass
-  ``use_numba=False``) to force the numpy path.
+- numba (optional, ``pip install ffdem[fast]``): one fused loop over the BSR
+  rows that builds each row from the contacts of its block (face quadrature
+  read in place) and writes it once, with no temporary at all. Set
+  ``FFDEM_NO_NUMBA=1`` (or pass ``use_numba=False``) to force the numpy path.
 
 Both give the same matrix to rounding (``tests/test_assembly.py``).
 """
