@@ -113,6 +113,8 @@ def _lean_system(kind: str) -> ffdem.BlockSystem:
 
     if kind == "grid":
         return ffdem.box_grid((4, 3, 3), (1.0, 0.7, 1.3), origin=(2.0, -1.0, 0.5))
+    if kind == "grid-3x3":  # 3 × 3 Gauss points per face (nonlinear joints)
+        return ffdem.box_grid((3, 2, 2), (1.0, 0.7, 1.3), face_points=3)
     if kind == "tetra":
         return _tet_system()
     return ffdem.from_meshio(mixed_mesh())
@@ -125,7 +127,7 @@ def _random_spd(rng: np.random.Generator, m: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("use_numba", BACKENDS)
-@pytest.mark.parametrize("kind", ["grid", "tetra", "mixed"])
+@pytest.mark.parametrize("kind", ["grid", "grid-3x3", "tetra", "mixed"])
 def test_lean_assembly_equals_dense_path(
     kind: str, use_numba: bool, rng: np.random.Generator
 ) -> None:
