@@ -59,8 +59,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from ..assembly import contact_stiffness, face_frame_D, gather_point_forces, stiffness_pattern
-from ..assembly.joints import JointResponse, joint_response, tangent_contact_stiffness
+from ..assembly import face_frame_D, gather_point_forces, stiffness_pattern
+from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
 from ..errors import ConvergenceError, InputError, MechanismError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
 from ..solvers.amg import AMGSolver
@@ -172,8 +172,7 @@ class _Problem:
             C[o, 1, 1] = self.law.ks[o]
             C[o, 2, 2] = self.law.ks[o]
             local = replace(local, tangent=C)
-        Kc = tangent_contact_stiffness(self.system, self.law, local, self.R)
-        return self.red.matrix(self.pattern.fill(Kc))
+        return self.red.matrix(tangent_stiffness(self.system, self.law, local, self.R))
 
     def detached(self, resp: JointResponse) -> np.ndarray:
         """Blocks of groups held by no closed point and no support (fully open)."""
@@ -201,7 +200,7 @@ def _linear_solvers(
     model = problem.setup.model
     kn, ks = model.spring_stiffness()
     D = face_frame_D(problem.system.contacts.normals, kn, ks)
-    K_e = problem.red.matrix(problem.pattern.fill(contact_stiffness(problem.system, D)))
+    K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
     n = K_e.shape[0]
     if method == "amg":
         B = rigid_modes(problem.system, problem.red.blocks)
