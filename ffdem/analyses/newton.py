@@ -14,8 +14,9 @@ Convergence needs both (defaults in :data:`DEFAULTS`):
 
 - the force-residual ratio ``‖r‖ / max(‖λ F_ext‖, ‖F_int‖) ≤ tol`` (F_int over
   all DOFs, so reactions count when the load is a prescribed displacement);
-- the energy ratio ``|Δu · r| ≤ energy_tol · |Δu₁ · r₀|`` against the first
-  iteration of the step.
+- the energy ratio ``|η Δu_k · r(u_k)| ≤ energy_tol · |Δu₁ · r₀|``: the
+  out-of-balance work left along the last correction, against the work of
+  the step's first one.
 
 Tangents (option ``tangent``):
 
@@ -356,14 +357,14 @@ def _newton_step(
                     raise _StepFailed("blocks detached by opening", blocks=detached) from None
                 raise
             krylov_iters += k_it
-        energy = abs(float(du @ r))
         if e0 is None:
             # Floor: the energy of this correction against a residual at tol.
-            e0 = max(energy, tol * ref * float(np.linalg.norm(du)))
-        energies.append(energy / max(e0, 1e-300))
+            e0 = max(abs(float(du @ r)), tol * ref * float(np.linalg.norm(du)))
         eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
         u[problem.rows] += eta * du
         residuals.append(float(np.linalg.norm(r)) / ref)
+        # Out-of-balance work left along the correction just taken.
+        energies.append(abs(float(eta * du @ r)) / max(e0, 1e-300))
         if not np.isfinite(residuals[-1]):
             raise _StepFailed("non-finite residual")
         log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
