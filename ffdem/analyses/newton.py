@@ -31,8 +31,8 @@ Tangents (option ``tangent``):
   rest of a step when GMRES does not converge.
 
 Other options: ``max_iterations`` per step, ``energy_tol`` (default: ``tol``),
-``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``
-and ``krylov_maxiter`` (GMRES), ``checkpoint`` (a ``.npz`` path written
+``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``,
+``krylov_maxiter`` and ``krylov_restart`` (GMRES), ``checkpoint`` (a ``.npz`` path written
 atomically after every converged step), ``resume`` (a checkpoint to continue
 from), and ``callback(step, dofs (N, 6), tau (Q, 3))`` called after every
 converged step, ``initial`` (the Result of an earlier nonlinear solve of the
@@ -81,7 +81,8 @@ DEFAULTS: dict[str, Any] = {
     "min_step": 1e-4,
     "max_step": None,  # None: 1/steps × 4
     "krylov_tol": 1e-10,
-    "krylov_maxiter": 60,
+    "krylov_maxiter": 200,
+    "krylov_restart": 50,
     "checkpoint": None,
     "resume": None,
     "callback": None,
@@ -108,7 +109,7 @@ def newton_options(options: dict[str, Any]) -> dict[str, Any]:
     opts = {**DEFAULTS, **{k: v for k, v in options.items() if k in DEFAULTS}}
     if opts["tangent"] not in TANGENTS:
         raise InputError(f"unknown tangent {opts['tangent']!r}; use one of {TANGENTS}")
-    for name in ("max_iterations", "krylov_maxiter"):
+    for name in ("max_iterations", "krylov_maxiter", "krylov_restart"):
         v = opts[name]
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InputError(f"{name} must be a positive integer, got {v!r}")
@@ -395,8 +396,8 @@ def _solve_tangent(
             r,
             M=M,
             rtol=opts["krylov_tol"],
-            restart=opts["krylov_maxiter"],
-            maxiter=1,
+            restart=opts["krylov_restart"],
+            maxiter=-(-opts["krylov_maxiter"] // opts["krylov_restart"]),
             callback=cb,
             callback_type="pr_norm",
         )
@@ -406,7 +407,9 @@ def _solve_tangent(
             raise _StepFailed(f"GMRES on the tangent did not converge ({count[0]} iterations)")
         log.debug("GMRES did not converge; full Newton for the rest of the step")
     try:
-        lu = spla.splu(K.tocsc(), permc_spec="COLAMD")
+        # The tangent is structurally symmetric: order on A + Aᵀ (COLAMD, for
+        # general unsymmetric matrices, gave several times the fill here).
+        lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A")
         with np.errstate(all="ignore"):
             du = lu.solve(r)
     except RuntimeError as exc:  # singular tangent
