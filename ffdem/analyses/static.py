@@ -68,6 +68,10 @@ def solve(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
     check_common_args(steps, tol)
+    if method == "explicit":
+        from .explicit import solve_explicit  # dynamic relaxation; options of its own
+
+        return solve_explicit(model, steps=steps, tol=tol, **options)
     unknown = set(options) - {"solver", "backend", "ordering", "equilibrium_tol"}
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")

@@ -88,7 +88,7 @@ def _accumulate(
         + s[:, :, None] * s[:, None, :]
     ).reshape(-1, 9) * (J / 120.0)[:, None]
     second = np.stack([np.bincount(owner, outer[:, k], n) for k in range(9)], axis=1)
-    return vol, first, second.reshape(n, 3, 3)
+    return vol.astype(np.float64), first.astype(np.float64), second.reshape(n, 3, 3).astype(np.float64)
 
 
 def mass_properties(system: BlockSystem) -> MassProperties:
