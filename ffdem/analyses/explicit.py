@@ -18,7 +18,11 @@ contact point forces ``w_p |τ_p|`` and its external load. Then
 - local ratio: ``max_b max(|F_u| / S_F, |M_u| / S_M)``;
 - mean ratio: ``max(Σ_b |F_u| / Σ_b S_F, Σ_b |M_u| / Σ_b S_M)``.
 
-A stage has converged when the chosen ratio is ≤ ``tol`` at its final load factor.
+A block that moves rigidly with a neighbour, or whose joints have all opened,
+carries no force at all; its unbalanced force is rounding error and its
+ratio would be rounding error over rounding error. An unbalanced force is
+therefore counted as zero up to ``64 ε (|K| |q|)_b`` (ε the machine epsilon),
+the rounding error of its own evaluation; elsewhere that margin is negligible.
 """
 
 from __future__ import annotations
@@ -192,7 +196,9 @@ class _Forces:
         self.system = model.system
         self.elastic = model.is_elastic
         self.D = D
-        self.K = K.tocsr() if internal == "matrix" else None
+        csr = K.tocsr()
+        self.K = csr if internal == "matrix" else None
+        self.K_abs = abs(csr)
         self.use_matrix = self.elastic and internal == "matrix"
         if not self.elastic:
             self.law = point_laws(model.laws, model.law_index, self.system)
@@ -224,6 +230,10 @@ class _Forces:
             return np.asarray(self.K @ q.ravel()).reshape(-1, 6)
         return gather_point_forces(self.system, self.tractions(q, commit))
 
+    def elastic_scale(self, q: FloatArray) -> FloatArray:
+        """``|K| |q|`` (N, 6): the force and moment scale of each block's motion."""
+        return np.asarray(self.K_abs @ np.abs(q).ravel()).reshape(-1, 6)
+
     def tractions(self, q: FloatArray, commit: bool = False) -> FloatArray:
         """Global point tractions τ (Q, 3) at q (acting on ``pairs[:, 0]``)."""
         if self.elastic:
@@ -237,8 +247,16 @@ class _Forces:
         return jr.tau
 
 
+#: Unbalanced forces below this times ``|K| |q|`` are rounding error and count as zero.
+ROUNDING = 64 * float(np.finfo(float).eps)
+
+
 def unbalanced_ratios(
-    setup: Setup, F_u: FloatArray, tau: FloatArray, lam: float
+    setup: Setup,
+    F_u: FloatArray,
+    tau: FloatArray,
+    lam: float,
+    elastic_scale: FloatArray | None = None,
 ) -> tuple[float, float]:
     """Local and mean unbalanced-force ratios (see the module docstring).
 
@@ -250,6 +268,8 @@ def unbalanced_ratios(
         Point tractions of the same state.
     lam : float
         Load factor of the external loads.
+    elastic_scale : (N, 6) float, optional
+        ``|K| |q|``; unbalanced forces below :data:`ROUNDING` times it count as zero.
     """
     system = setup.model.system
     c = system.contacts
@@ -265,6 +285,9 @@ def unbalanced_ratios(
     SM = np.bincount(a, ma, n) + np.bincount(b, mb, n) + np.linalg.norm(ext[:, 3:], axis=1)
     uF = np.linalg.norm(F_u[:, :3], axis=1)
     uM = np.linalg.norm(F_u[:, 3:], axis=1)
+    if elastic_scale is not None:
+        uF = np.maximum(uF - ROUNDING * np.linalg.norm(elastic_scale[:, :3], axis=1), 0.0)
+        uM = np.maximum(uM - ROUNDING * np.linalg.norm(elastic_scale[:, 3:], axis=1), 0.0)
 
     def ratio(u: FloatArray, s: FloatArray) -> FloatArray:
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -427,14 +450,16 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
             stage_start = state.step
             forces.new_stage()
             while True:
+                if not np.all(np.isfinite(state.dofs)):
+                    raise Diverged
                 at_target = ramped(state.step)
                 lam = load_factor(state.step)
                 set_constrained(state.dofs, state.step)
                 F = lam * setup.loads - forces.internal(state.dofs, commit=False)
                 F[constrained] = 0.0
-                ratios = unbalanced_ratios(setup, F, forces.tractions(state.dofs), lam)
-                if not np.all(np.isfinite(state.dofs)):
-                    raise Diverged
+                ratios = unbalanced_ratios(
+                    setup, F, forces.tractions(state.dofs), lam, forces.elastic_scale(state.dofs)
+                )
                 last_good = state.dofs.copy()
                 done = at_target and ratios[RATIOS.index(opts.ratio)] <= tol
                 if opts.callback is not None:

@@ -88,7 +88,11 @@ def _accumulate(
         + s[:, :, None] * s[:, None, :]
     ).reshape(-1, 9) * (J / 120.0)[:, None]
     second = np.stack([np.bincount(owner, outer[:, k], n) for k in range(9)], axis=1)
-    return vol.astype(np.float64), first.astype(np.float64), second.reshape(n, 3, 3).astype(np.float64)
+    return (
+        vol.astype(np.float64),
+        first.astype(np.float64),
+        second.reshape(n, 3, 3).astype(np.float64),
+    )
 
 
 def mass_properties(system: BlockSystem) -> MassProperties:
@@ -110,8 +114,8 @@ def mass_properties(system: BlockSystem) -> MassProperties:
     Raises
     ------
     InputError
-        When the faces of a block do not enclose a positive volume (a block
-        whose surface is incomplete or wrongly oriented).
+        When the faces of a block do not enclose its volume (a block whose
+        surface is incomplete or wrongly oriented).
     """
     n = system.n_blocks
     c, bnd = system.contacts, system.boundary
@@ -126,12 +130,14 @@ def mass_properties(system: BlockSystem) -> MassProperties:
     # Tetrahedra from the stored centroid keep the moments small and well conditioned.
     origin = np.asarray(system.centroids)
     vol, first, second = _accumulate(n, owner, sign, p0, p1, p2, origin)
-    bad = ~(vol > 0)
+    given = np.asarray(system.volumes)
+    bad = ~(vol > 0) | (np.abs(vol - given) > 1e-9 * np.maximum(np.abs(given), 1e-300))
     if np.any(bad):
         b = int(np.flatnonzero(bad)[0])
         raise InputError(
-            f"the faces of block {b} enclose a volume of {vol[b]:.3g} m³; its surface is "
-            "incomplete or wrongly oriented, so its inertia cannot be computed"
+            f"the faces of block {b} enclose a volume of {vol[b]:.6g} m³ but the block has "
+            f"{given[b]:.6g} m³; its surface is incomplete or wrongly oriented, so its "
+            "inertia cannot be computed"
         )
     shift = first / vol[:, None]  # centroid offset from the reference point
     centroids = origin + shift

@@ -237,19 +237,21 @@ def relax(
     diagonal_rot = not np.any(inv_r[:, [0, 0, 1, 1, 2, 2], [1, 2, 0, 2, 0, 1]])
     inv_r_diag = np.ascontiguousarray(inv_r[:, [0, 1, 2], [0, 1, 2]])
     F = np.zeros_like(q)
-    for _ in range(n_steps):
-        if set_constrained is not None:
-            set_constrained(q, state.step)
-        F = unbalanced(q, state.step)
-        F[constrained] = 0.0
-        Fd = F - damping * np.abs(F) * np.sign(v)
-        v[:, :3] += dt * inv_t * Fd[:, :3]
-        if diagonal_rot:
-            v[:, 3:] += dt * inv_r_diag * Fd[:, 3:]
-        else:
-            v[:, 3:] += dt * np.einsum("nij,nj->ni", inv_r, Fd[:, 3:])
-        q += dt * v
-        state.step += 1
+    # A diverging run overflows on its way to inf/nan; that is reported below, not warned.
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(n_steps):
+            if set_constrained is not None:
+                set_constrained(q, state.step)
+            F = unbalanced(q, state.step)
+            F[constrained] = 0.0
+            Fd = F - damping * np.abs(F) * np.sign(v)
+            v[:, :3] += dt * inv_t * Fd[:, :3]
+            if diagonal_rot:
+                v[:, 3:] += dt * inv_r_diag * Fd[:, 3:]
+            else:
+                v[:, 3:] += dt * np.einsum("nij,nj->ni", inv_r, Fd[:, 3:])
+            q += dt * v
+            state.step += 1
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(F))):
         raise Diverged
     return F
