@@ -457,9 +457,18 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
                 set_constrained(state.dofs, state.step)
                 F = lam * setup.loads - forces.internal(state.dofs, commit=False)
                 F[constrained] = 0.0
-                ratios = unbalanced_ratios(
-                    setup, F, forces.tractions(state.dofs), lam, forces.elastic_scale(state.dofs)
-                )
+                if not np.all(np.isfinite(F)):
+                    raise Diverged
+                with np.errstate(over="ignore", invalid="ignore"):
+                    ratios = unbalanced_ratios(
+                        setup,
+                        F,
+                        forces.tractions(state.dofs),
+                        lam,
+                        forces.elastic_scale(state.dofs),
+                    )
+                if np.isnan(ratios[0]) or np.isnan(ratios[1]):
+                    raise Diverged
                 last_good = state.dofs.copy()
                 done = at_target and ratios[RATIOS.index(opts.ratio)] <= tol
                 if opts.callback is not None:
