@@ -337,8 +337,9 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
         (``"matrix"``: ``K q`` for elastic models, or ``"points"``: gathered
         point tractions); ``progress`` (tqdm bar; default: when stderr is a
         terminal); ``callback`` (called at every check with a dict: ``step``,
-        ``time`` (s of solver time), ``dofs``, ``load_factor``,
-        ``ratio_local``, ``ratio_mean``); ``equilibrium_tol`` (floating models).
+        ``time`` (s since the call began, callbacks excluded), ``dofs``,
+        ``load_factor``, ``ratio_local``, ``ratio_mean``); ``equilibrium_tol``
+        (floating models).
 
     Returns
     -------
@@ -476,7 +477,7 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
                     opts.callback(
                         {
                             "step": state.step,
-                            "time": tc - t_solve - t_callbacks,
+                            "time": tc - t0 - t_callbacks,
                             "dofs": state.dofs,
                             "load_factor": lam,
                             "ratio_local": ratios[0],
