@@ -230,6 +230,13 @@ class _Forces:
             return np.asarray(self.K @ q.ravel()).reshape(-1, 6)
         return gather_point_forces(self.system, self.tractions(q, commit))
 
+    def check(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(F_int (N, 6), τ (Q, 3))`` at q without committing history (one evaluation)."""
+        tau = self.tractions(q)
+        if self.use_matrix:
+            return self.internal(q, commit=False), tau
+        return gather_point_forces(self.system, tau), tau
+
     def elastic_scale(self, q: FloatArray) -> FloatArray:
         """``|K| |q|`` (N, 6): the force and moment scale of each block's motion."""
         return np.asarray(self.K_abs @ np.abs(q).ravel()).reshape(-1, 6)
@@ -456,7 +463,8 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
                 at_target = ramped(state.step)
                 lam = load_factor(state.step)
                 set_constrained(state.dofs, state.step)
-                F = lam * setup.loads - forces.internal(state.dofs, commit=False)
+                F_int, tau = forces.check(state.dofs)
+                F = lam * setup.loads - F_int
                 F[constrained] = 0.0
                 if not np.all(np.isfinite(F)):
                     raise Diverged
@@ -464,7 +472,7 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
                     ratios = unbalanced_ratios(
                         setup,
                         F,
-                        forces.tractions(state.dofs),
+                        tau,
                         lam,
                         forces.elastic_scale(state.dofs),
                     )
