@@ -12,8 +12,10 @@ error ε of the exact static answer,
 
 with ``u_ref`` the direct solution (exact up to rounding; its relative
 residual is printed). The explicit error is sampled during the run (the
-sampling time is excluded), so its time to ε is an oracle stop: a real run
-that stops on the unbalanced-force ratio stops later, never earlier. AMG is
+sampling time is excluded) until it is ten times below the smallest level;
+its time to ε is the time from which the sampled error stays ≤ ε. That is an
+oracle stop: a real run that stops on the unbalanced-force ratio cannot know
+when it is there. AMG is
 run at several CG tolerances and its time to ε is the fastest run that
 reached ε. Direct reaches every ε at its one solve time.
 
@@ -132,15 +134,25 @@ def run_explicit(
 
 
 def time_to(times: list[float], errors: list[float], eps: float) -> float | None:
-    """First time at which the error is ≤ eps, or None."""
-    for t, e in zip(times, errors, strict=True):
-        if e <= eps:
-            return t
-    return None
+    """Time from which the error stays ≤ eps up to the end of the run, or None.
+
+    A damped run's error oscillates; a first dip below eps would flatter it.
+    """
+    above = [i for i, e in enumerate(errors) if e > eps]
+    i = above[-1] + 1 if above else 0
+    return times[i] if i < len(times) else None
+
+
+VARIANTS = {"physical": ("explicit", False), "scaled": ("explicit_scaled", True)}
 
 
 def run_scene(
-    name: str, model: ffdem.Model, max_steps: int, every: int, use_amg: bool
+    name: str,
+    model: ffdem.Model,
+    max_steps: int,
+    every: int,
+    use_amg: bool,
+    variants: tuple[str, ...] = tuple(VARIANTS),
 ) -> dict[str, Any]:
     system = model.system
     floating = not model.constrained.any()
@@ -165,7 +177,7 @@ def run_scene(
             dt = time.perf_counter() - t
             amg.append({"tol": tol, "time": dt, "error": rel_error(system, r.dofs, u_ref, False)})
         out["amg"] = amg
-    for key, scaled in (("explicit", False), ("explicit_scaled", True)):
+    for key, scaled in (VARIANTS[v] for v in variants):
         t = time.perf_counter()
         out[key] = run_explicit(model, u_ref, floating, scaled, max_steps, every)
         log.info(
@@ -181,7 +193,7 @@ def run_scene(
         if use_amg:
             hits = [a["time"] for a in out["amg"] if a["error"] <= eps]
             row["amg"] = min(hits) if hits else None
-        for key in ("explicit", "explicit_scaled"):
+        for key, _ in (VARIANTS[v] for v in variants):
             row[key] = time_to(out[key]["time"], out[key]["error"], eps)
         out["levels"][f"{eps:g}"] = row
     return out
@@ -202,17 +214,18 @@ def table(results: list[dict[str, Any]]) -> str:
     ]
     for res in results:
         for eps, row in res["levels"].items():
-            ex_cap = {k: res[k]["time"][-1] for k in ("explicit", "explicit_scaled")}
+            keys = [k for k in ("explicit", "explicit_scaled") if k in res]
+            ex_cap = {k: res[k]["time"][-1] for k in keys}
             implicit = [v for v in (row["direct"], row.get("amg")) if v is not None]
-            explicit = [row[k] for k in ("explicit", "explicit_scaled") if row[k] is not None]
+            explicit = [row[k] for k in keys if row[k] is not None]
             if explicit:
                 ratio = f"{min(explicit) / min(implicit):.3g}"
             else:
                 ratio = f"> {min(ex_cap.values()) / min(implicit):.3g}"
             lines.append(
                 f"| {res['scene']} | {res['blocks']} | {eps} | {_fmt(row['direct'])} | "
-                f"{_fmt(row.get('amg'))} | {_fmt(row['explicit'], ex_cap['explicit'])} | "
-                f"{_fmt(row['explicit_scaled'], ex_cap['explicit_scaled'])} | {ratio} |"
+                f"{_fmt(row.get('amg'))} | {_fmt(row.get('explicit'), ex_cap.get('explicit'))} | "
+                f"{_fmt(row.get('explicit_scaled'), ex_cap.get('explicit_scaled'))} | {ratio} |"
             )
     return "\n".join(lines)
 
@@ -226,6 +239,8 @@ def figure(results: list[dict[str, Any]], path: Path) -> None:
     fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4.2), squeeze=False)
     for ax, res in zip(axes[0], results, strict=True):
         for key, label in (("explicit", "explicit"), ("explicit_scaled", "explicit, scaled")):
+            if key not in res:
+                continue
             e = np.maximum(res[key]["error"], 1e-17)
             ax.loglog(np.maximum(res[key]["time"], 1e-4), e, label=label)
         if "amg" in res:
@@ -249,12 +264,19 @@ def figure(results: list[dict[str, Any]], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--n", type=int, default=15, help="blocks per side of the seed scene")
+    parser.add_argument("--n", type=int, default=11, help="blocks per side of the seed scene")
     parser.add_argument("--seed", action="store_true", help="add the paper's 35³ seed scene")
     parser.add_argument("--length", type=int, default=32, help="cantilever length in blocks")
     parser.add_argument("--max-steps", type=int, default=100_000, help="explicit step cap")
     parser.add_argument("--every", type=int, default=20, help="explicit steps between samples")
     parser.add_argument("--no-amg", action="store_true", help="skip method='amg'")
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        choices=sorted(VARIANTS),
+        default=sorted(VARIANTS),
+        help="explicit variants: physical masses, density scaling",
+    )
     parser.add_argument("--out", type=Path, default=Path("out/implicit_vs_explicit"))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
@@ -267,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.seed and args.n != 35:
         scenes.insert(1, ("seed 35³", lambda: build_model(Case(n=35))))
     results = [
-        run_scene(name, make(), args.max_steps, args.every, use_amg) for name, make in scenes
+        run_scene(name, make(), args.max_steps, args.every, use_amg, tuple(args.variants))
+        for name, make in scenes
     ]
     text = table(results)
     print(text)
