@@ -153,7 +153,8 @@ def test_mohr_coulomb_sliding_reaction_is_friction_times_normal_force():
     m.prescribe([2], (1e-3, 0.0, -1e-4), rotation=(0, 0, 0))
     res = ffdem.solve(m, method="explicit", tol=1e-8)
     R = res.info["reactions"][2]
-    assert abs(R[0] / (-R[2] * np.tan(np.radians(phi))) - 1) < 0.01
+    # The issue asks for 1 %; the smooth default ramp gives about 1e-5 (measured).
+    assert abs(R[0] / (-R[2] * np.tan(np.radians(phi))) - 1) < 1e-3
     assert np.isclose(-R[2], 1e9 * 1e-4 / 2, rtol=1e-6)  # two equal springs in series
     assert res.contact_state.tolist() == [1, 0]  # the frictional joint slipped
 
@@ -185,3 +186,32 @@ def test_no_tension_joint_opens_and_carries_nothing():
 def test_bad_options_name_the_option(options, match):
     with pytest.raises(ffdem.InputError, match=match):
         ffdem.solve(cantilever(), method="explicit", **options)
+
+
+@pytest.mark.parametrize("phi, slides", [(40.0, False), (20.0, True)])
+def test_block_on_an_incline(phi, slides):
+    # A flat block (1 × 1 × 0.25 m) on a fixed one, gravity tilted by β = 30°: it sticks
+    # (elastic closed form) when φ > β and has no static equilibrium when φ < β. The block
+    # is flat so that the tilting moment of the shear leaves every face point well inside
+    # the friction cone (a cube would be at the tipping limit of its Gauss points).
+    h = 0.25
+    s = ffdem.box_grid((1, 1, 2), (1.0, 1.0, h))
+    kn, ks, rho, beta = 1e9, 5e8, 2500.0, np.radians(30.0)
+    m = ffdem.Model(s, ffdem.MohrCoulomb(kn, ks, friction_angle=phi))
+    m.fix([0])
+    g = 9.81 * np.array([np.sin(beta), 0.0, -np.cos(beta)])
+    m.add_gravity(rho, g=g)
+    if slides:
+        with pytest.raises(ffdem.ConvergenceError, match="max_steps=3000") as exc:
+            ffdem.solve(m, method="explicit", tol=1e-8, max_steps=3000, ramp_steps=500)
+        assert exc.value.result.contact_state[0] == 1  # still slipping
+        return
+    res = ffdem.solve(m, method="explicit", tol=1e-10)
+    W = rho * 9.81 * h  # weight of the block on its 1 m² face
+    # The shear acts at the face, below the centroid, so the block also tilts; the
+    # face-centre displacement is the closed form u = (W sin β / ks, 0, −W cos β / kn).
+    face_u = res.displacement[1] + np.cross(res.rotation[1], [0.0, 0.0, -h / 2])
+    np.testing.assert_allclose(
+        face_u, [W * np.sin(beta) / ks, 0.0, -W * np.cos(beta) / kn], rtol=1e-6, atol=1e-15
+    )
+    assert res.contact_state[0] == 0

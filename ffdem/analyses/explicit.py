@@ -407,10 +407,14 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
         return step - stage_start + 1 >= opts.ramp_steps
 
     def load_factor(step: int) -> float:
-        # λ of the time step ``step``: linear over the stage's first ramp_steps steps.
+        # λ of the time step ``step``: a half-cosine over the stage's first ramp_steps
+        # steps. Its rate is zero at both ends: a linear ramp starts with a jerk whose
+        # transient lets points of a frictional joint slip that a quasi-static path would
+        # not (measured: 1 % error in a sliding reaction after 1000 steps, 1e-4 with this).
         if ramped(step):
             return lam_target
         frac = (step - stage_start + 1) / opts.ramp_steps
+        frac = 0.5 * (1.0 - np.cos(np.pi * frac))
         return lam_prev + (lam_target - lam_prev) * frac
 
     def set_constrained(q: FloatArray, step: int) -> None:
