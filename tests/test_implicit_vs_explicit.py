@@ -24,4 +24,4 @@ def test_time_to_error_at_tiny_sizes(tmp_path, capsys) -> None:
         for row in res["levels"].values():
             assert row["explicit"] is not None and row["explicit"] >= 0
     assert (tmp_path / "time_to_error.png").stat().st_size > 0
-    assert "best explicit / best implicit" in capsys.readouterr().out
+    assert "best explicit / direct" in capsys.readouterr().out

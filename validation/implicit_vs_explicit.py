@@ -59,6 +59,8 @@ from validation.boussinesq import Case, build_model
 log = logging.getLogger("validation.implicit_vs_explicit")
 
 LEVELS = (1e-2, 1e-4, 1e-6)
+#: Fraction of the samples at the end of a capped explicit run that must lie below ε.
+TAIL = 0.2
 AMG_TOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 
 
@@ -187,15 +189,31 @@ def run_scene(
             out[key]["steps"][-1],
             time.perf_counter() - t,
         )
-    out["levels"] = {}
+    out["levels"] = levels(out)
+    return out
+
+
+def levels(res: dict[str, Any]) -> dict[str, dict[str, float | None]]:
+    """Time to each error level of every method in a scene's results.
+
+    A capped explicit run must have stayed below ε over its last :data:`TAIL` of
+    samples for ε to count as reached: its error oscillates, and a dip at the cap is
+    not a settled answer.
+    """
+    out: dict[str, dict[str, float | None]] = {}
     for eps in LEVELS:
-        row: dict[str, float | None] = {"direct": t_direct}
-        if use_amg:
-            hits = [a["time"] for a in out["amg"] if a["error"] <= eps]
+        row: dict[str, float | None] = {"direct": res["direct"]["time"]}
+        if "amg" in res:
+            hits = [a["time"] for a in res["amg"] if a["error"] <= eps]
             row["amg"] = min(hits) if hits else None
-        for key, _ in (VARIANTS[v] for v in variants):
-            row[key] = time_to(out[key]["time"], out[key]["error"], eps)
-        out["levels"][f"{eps:g}"] = row
+        for key in ("explicit", "explicit_scaled"):
+            if key not in res:
+                continue
+            run = res[key]
+            tail = run["error"][-max(1, int(TAIL * len(run["error"]))) :]
+            settled = not run["capped"] or max(tail) <= eps
+            row[key] = time_to(run["time"], run["error"], eps) if settled else None
+        out[f"{eps:g}"] = row
     return out
 
 
@@ -206,26 +224,28 @@ def _fmt(t: float | None, capped_at: float | None = None) -> str:
 
 
 def table(results: list[dict[str, Any]]) -> str:
-    """Markdown table: times to each error level and explicit/implicit ratios."""
+    """Markdown table: times to each error level and the explicit/implicit ratios."""
     lines = [
         "| scene | blocks | error | direct (s) | AMG (s) | explicit (s) | explicit, "
-        "density-scaled (s) | best explicit / best implicit |",
-        "|---|---|---|---|---|---|---|---|",
+        "density-scaled (s) | best explicit / direct | best explicit / AMG |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for res in results:
         for eps, row in res["levels"].items():
             keys = [k for k in ("explicit", "explicit_scaled") if k in res]
             ex_cap = {k: res[k]["time"][-1] for k in keys}
-            implicit = [v for v in (row["direct"], row.get("amg")) if v is not None]
             explicit = [row[k] for k in keys if row[k] is not None]
-            if explicit:
-                ratio = f"{min(explicit) / min(implicit):.3g}"
-            else:
-                ratio = f"> {min(ex_cap.values()) / min(implicit):.3g}"
+            best = min(explicit) if explicit else min(ex_cap.values())
+            bound = "" if explicit else "> "
+
+            def ratio(implicit: float | None, best: float = best, bound: str = bound) -> str:
+                return "—" if implicit is None else f"{bound}{best / implicit:.3g}"
+
             lines.append(
                 f"| {res['scene']} | {res['blocks']} | {eps} | {_fmt(row['direct'])} | "
                 f"{_fmt(row.get('amg'))} | {_fmt(row.get('explicit'), ex_cap.get('explicit'))} | "
-                f"{_fmt(row.get('explicit_scaled'), ex_cap.get('explicit_scaled'))} | {ratio} |"
+                f"{_fmt(row.get('explicit_scaled'), ex_cap.get('explicit_scaled'))} | "
+                f"{ratio(row['direct'])} | {ratio(row.get('amg'))} |"
             )
     return "\n".join(lines)
 
@@ -278,7 +298,16 @@ def main(argv: list[str] | None = None) -> int:
         help="explicit variants: physical masses, density scaling",
     )
     parser.add_argument("--out", type=Path, default=Path("out/implicit_vs_explicit"))
+    parser.add_argument(
+        "--table-from", type=Path, help="reprint the table of a results.json and exit"
+    )
     args = parser.parse_args(argv)
+    if args.table_from is not None:
+        saved = json.loads(args.table_from.read_text())
+        for res in saved:
+            res["levels"] = levels(res)
+        print(table(saved))
+        return 0
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     log.setLevel(logging.INFO)
     use_amg = not args.no_amg
