@@ -215,3 +215,26 @@ def test_block_on_an_incline(phi, slides):
         face_u, [W * np.sin(beta) / ks, 0.0, -W * np.cos(beta) / kn], rtol=1e-6, atol=1e-15
     )
     assert res.contact_state[0] == 0
+
+
+@pytest.mark.parametrize(
+    "law, tol",
+    [
+        (ffdem.MohrCoulomb(1e9, 5e8, friction_angle=30.0), 1e-4),  # measured 8e-6
+        (ffdem.NoTension(1e9, 5e8), 1e-6),  # measured 8e-10
+    ],
+    ids=["mohr-coulomb", "no-tension"],
+)
+def test_nonlinear_explicit_matches_newton(law, tol):
+    # A 3 × 3 × 2 layer on a fixed base, pressed from above and pushed sideways at one
+    # end: the top layer's y-contacts open and three x-contacts slip under friction.
+    s = ffdem.box_grid((3, 3, 2), 1.0)
+    m = ffdem.Model(s, law)
+    bottom = s.centroids[:, 2] < 1
+    m.fix(bottom)
+    m.add_traction(s.boundary.normals[:, 2] > 0.5, (0.0, 0.0, -1e5))
+    m.add_force(~bottom & (s.centroids[:, 0] < 1), (5e4, 0, 0))
+    newton = ffdem.solve(m, steps=10)
+    res = ffdem.solve(m, method="explicit", tol=1e-9)
+    assert rel(res.displacement, newton.displacement) < tol
+    assert np.array_equal(res.contact_state > 0, newton.contact_state > 0)
