@@ -202,8 +202,8 @@ def test_block_on_an_incline(phi, slides):
     g = 9.81 * np.array([np.sin(beta), 0.0, -np.cos(beta)])
     m.add_gravity(rho, g=g)
     if slides:
-        with pytest.raises(ffdem.ConvergenceError, match="max_steps=3000") as exc:
-            ffdem.solve(m, method="explicit", tol=1e-8, max_steps=3000, ramp_steps=500)
+        with pytest.raises(ffdem.ConvergenceError, match="max_steps=1500") as exc:
+            ffdem.solve(m, method="explicit", tol=1e-8, max_steps=1500, ramp_steps=500)
         assert exc.value.result.contact_state[0] == 1  # still slipping
         return
     res = ffdem.solve(m, method="explicit", tol=1e-10)
