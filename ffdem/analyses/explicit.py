@@ -37,7 +37,6 @@ from typing import Any
 import numpy as np
 
 from ..assembly import (
-    contact_stiffness,
     elastic_tractions,
     face_frame_D,
     gather_point_forces,
@@ -371,7 +370,8 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     timings: dict[str, float] = {}
     kn, ks = model.spring_stiffness()
     D = face_frame_D(system.contacts.normals, kn, ks)
-    K = stiffness_pattern(system).fill(contact_stiffness(system, D))
+    # The same K as the direct solve (assembled straight into the block pattern).
+    K = stiffness_pattern(system).assemble_elastic(system, D)
     if opts.density_scaling:
         mass = density_scaled_mass(K, opts.damping, opts.safety)
         dt, omega = 1.0, float("nan")
