@@ -238,3 +238,38 @@ def test_nonlinear_explicit_matches_newton(law, tol):
     res = ffdem.solve(m, method="explicit", tol=1e-9)
     assert rel(res.displacement, newton.displacement) < tol
     assert np.array_equal(res.contact_state > 0, newton.contact_state > 0)
+
+
+def test_no_tension_column_under_eccentric_load():
+    # validation/nonlinear.py case 2: load P at e = b/4 on a column of 3 cubes on a
+    # no-tension base. Every joint keeps contact over a = 3 (b/2 − e) and turns by
+    # θ = 2 P / (kn b a²). With 12 × 12 points per face the discrete answer is 0.5 % off
+    # the continuous closed form (2 % at 8 × 8, 0.08 % at 16 × 16, measured).
+    b, P, kn, e = 1.0, 1e5, 1e9, 0.25
+    s = ffdem.box_grid((1, 1, 4), b, face_points=12)
+    m = ffdem.Model(s, ffdem.NoTension(kn=kn, ks=kn))
+    m.fix([0])
+    m.add_force([3], (0.0, 0.0, -P), point=s.centroids[3] + np.array([e, 0.0, b / 2]))
+    res = ffdem.solve(m, method="explicit", tol=1e-9)
+    theta = 2 * P / (kn * b * (3 * (b / 2 - e)) ** 2)
+    turn = np.abs(np.diff(res.rotation[:, 1]))
+    np.testing.assert_allclose(turn, theta, rtol=0.01)
+
+
+def test_direct_shear_residual_strength():
+    # validation/nonlinear.py case 3: a joint under σ sheared past its peak carries the
+    # residual τ_r = c_r + σ tan φ (here c_r = 0), whatever the path to it.
+    sigma, phi = 1e5, 35.0
+    s = ffdem.box_grid((1, 1, 2), 1.0)
+    law = ffdem.MohrCoulomb(
+        kn=1e10, ks=1e9, friction_angle=phi, cohesion=5e4, tensile_strength=5e4, dilation_angle=5.0
+    )
+    m = ffdem.Model(s, law)
+    m.fix([0])
+    m.fix([1], ["uy", "rx", "ry", "rz"])
+    m.add_force([1], (0.0, 0.0, -sigma))
+    m.prescribe([1], (2e-3, 0.0, 0.0), dofs=["ux"])
+    res = ffdem.solve(m, method="explicit", tol=1e-9)
+    shear = res.info["reactions"][1, 0]  # what the driving support must push
+    assert abs(shear / (sigma * np.tan(np.radians(phi))) - 1) < 0.01
+    assert res.contact_state[0] == 1
