@@ -95,8 +95,6 @@ def solve(
         raise InputError(f"unknown backend {options['backend']!r}; use one of {BACKENDS}")
     if options.get("ordering", "nesdis") not in ORDERINGS:
         raise InputError(f"unknown ordering {options['ordering']!r}; use one of {ORDERINGS}")
-    if method == "explicit":
-        raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
 
     t0 = time.perf_counter()
     if not model.is_elastic:
