@@ -209,7 +209,12 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
     dgamma = np.where(slide, (qn + sn_tr * law.tan_phi - law.res_cohesion) / H, 0.0)
     sn_ret = sn_tr - kn * law.tan_psi * dgamma
     tlim_ret = law.res_cohesion - sn_ret * law.tan_phi
-    open_ = law.tension_limited & np.where(slide, sn_ret > law.res_tensile, sn_tr > T)
+    # Roundoff-level tension must not open (and so weaken for good) a point whose
+    # stress is ~0: the margin is relative to the point's strengths and traction.
+    t_tol = 1e-9 * (law.tensile + law.cohesion) + 1e-12 * (np.abs(sn_tr) + qn)
+    open_ = law.tension_limited & np.where(
+        slide, sn_ret > law.res_tensile + t_tol, sn_tr > T + t_tol
+    )
     # A sliding point beyond the cone's apex, or pulled straight off (no shear
     # direction to return along), opens too.
     open_ |= slide & ((tlim_ret < 0) | (qn <= 1e-300))
