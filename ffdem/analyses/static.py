@@ -24,7 +24,7 @@ from .result import Result
 
 log = logging.getLogger(__name__)
 
-METHODS = ("auto", "direct", "amg", "explicit")
+METHODS = ("auto", "direct", "amg", "explicit", "petsc")
 
 
 def solve(
@@ -39,8 +39,11 @@ def solve(
     Parameters
     ----------
     model : Model
-    method : {"auto", "direct", "amg", "explicit"}
+    method : {"auto", "direct", "amg", "explicit", "petsc"}
         ``"auto"`` picks the direct solver (CHOLMOD when installed).
+        ``"petsc"`` distributes the solve over MPI ranks (docs/petsc.md); its
+        options are ``petsc_solver``, ``petsc_options``, ``partitioner``,
+        ``max_it`` and ``equilibrium_tol``.
     steps : int
         Load increments of a nonlinear solve (an elastic model needs one).
     tol : float
@@ -68,6 +71,10 @@ def solve(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
     check_common_args(steps, tol)
+    if method == "petsc":  # MPI back end; imports PETSc only when asked for
+        from .petsc_solve import solve_petsc
+
+        return solve_petsc(model, tol, options, time.perf_counter())
     unknown = set(options) - {"solver", "backend", "ordering", "equilibrium_tol"}
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")

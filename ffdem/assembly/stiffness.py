@@ -20,20 +20,25 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..geometry import BlockSystem
-from ..geometry.faces import FloatArray
+from ..geometry.faces import FloatArray, IntArray, ranges
 from .kinematics import point_B, skew
 from .pattern import stiffness_pattern
 
 _CHUNK = 1 << 16
 
 
-def contact_stiffness(system: BlockSystem, D: FloatArray) -> FloatArray:
+def contact_stiffness(
+    system: BlockSystem, D: FloatArray, contacts: IntArray | None = None
+) -> FloatArray:
     """12 × 12 contact stiffnesses for face-constant spring matrices.
 
     Parameters
     ----------
     D : (M, 3, 3) float, Pa/m
-        Spring matrix of each contact.
+        Spring matrix of each contact (of each selected contact).
+    contacts : (k,) int, optional
+        Evaluate only these contacts (a parallel rank needs those touching its
+        blocks); D is then (k, 3, 3).
 
     Returns
     -------
@@ -41,10 +46,17 @@ def contact_stiffness(system: BlockSystem, D: FloatArray) -> FloatArray:
         Rows and columns ordered ``(u_a, θ_a, u_b, θ_b)``; N/m, N and N·m.
     """
     c = system.contacts
-    A = c.areas
-    J = c.second_moments()
-    da = c.centroids - system.centroids[c.pairs[:, 0]]
-    db = c.centroids - system.centroids[c.pairs[:, 1]]
+    if contacts is None:
+        A, J, cen, pairs = c.areas, c.second_moments(), c.centroids, c.pairs
+    else:
+        A, cen, pairs = c.areas[contacts], c.centroids[contacts], c.pairs[contacts]
+        q = ranges(c.qp_offsets, contacts)
+        d = c.qp_points[q] - np.repeat(cen, np.diff(c.qp_offsets)[contacts], axis=0)
+        prod = c.qp_weights[q, None, None] * d[:, :, None] * d[:, None, :]
+        starts = np.r_[0, np.cumsum(np.diff(c.qp_offsets)[contacts])[:-1]]
+        J = np.add.reduceat(prod, starts, axis=0) if len(q) else np.zeros((0, 3, 3))
+    da = cen - system.centroids[pairs[:, 0]]
+    db = cen - system.centroids[pairs[:, 1]]
     Sa, Sb = skew(da), skew(db)
     DA = D * A[:, None, None]
     # Σ_p w [ρ]×ᵀ D [ρ]× with ρ = p − c, from the second moments J:

@@ -45,8 +45,21 @@ def write_vtu(
     -------
     (Path, Path)
         The blocks file and the contacts file.
+
+    Notes
+    -----
+    Under MPI (``mpiexec -n P``) only rank 0 writes; the other ranks return the
+    same paths without touching the files, so one script runs on any P.
     """
     import meshio
+
+    from ..parallel import is_root
+
+    out = Path(path)
+    if out.suffix != ".vtu":
+        out = out.with_name(out.name + ".vtu")
+    if not is_root():
+        return out, contacts_path(out)
 
     system = model.system
     sizes = [len(c) for _, c in system.mesh_cells]
@@ -68,9 +81,6 @@ def write_vtu(
         cells=[(t, c) for t, c in system.mesh_cells],
         cell_data={k: _split(np.asarray(v), sizes) for k, v in cell_data.items()},
     )
-    out = Path(path)
-    if out.suffix != ".vtu":
-        out = out.with_name(out.name + ".vtu")
     meshio.write(out, mesh, file_format="vtu")
 
     c = system.contacts

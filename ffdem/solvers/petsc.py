@@ -1,0 +1,594 @@
+"""PETSc back end: distributed block (BAIJ, 6 × 6) matrices solved by CG + GAMG or MUMPS.
+
+Nothing here is imported by the serial install: :func:`import_petsc` loads
+``petsc4py`` on first use, so a machine without PETSc runs every other method.
+Install with ``make petsc`` (Debian's PETSc 3.18 plus ``petsc4py==3.18.5`` and
+``mpi4py``; see docs/petsc.md).
+
+Two entry points use this module:
+
+- ``ffdem.solve(model, method="petsc")`` (:mod:`ffdem.analyses.petsc_solve`),
+  where every rank assembles only the block rows it owns;
+- :class:`PetscSolver`, a :class:`~ffdem.solvers.base.LinearSolver` for an
+  already assembled SciPy matrix (the Newton loop's tangent), which keeps its
+  GAMG hierarchy between :meth:`~PetscSolver.factorize` calls with the same
+  pattern (``-pc_gamg_reuse_interpolation``).
+
+Solver choices (DESIGN §5, §9):
+
+- ``"gamg"`` (default): KSPCG with PCGAMG (smoothed aggregation), the 6 rigid
+  body modes as near-null space (``MatSetNearNullSpace``), point-block Jacobi
+  Chebyshev smoothing so the 6 × 6 coupling of translations and rotations of a
+  block is smoothed together. CG monitors the *unpreconditioned* residual, so
+  ``tol`` means the same ``‖b − A x‖ / ‖b‖`` as for the direct solvers.
+- ``"mumps"``: a parallel sparse Cholesky (MUMPS, in Debian's PETSc build) for
+  small or ill-conditioned systems.
+
+PETSc options pass through: anything on the command line (``-ksp_monitor``,
+``-pc_gamg_threshold 0.02``, ...) or in ``PETSC_OPTIONS`` overrides ffdem's
+defaults, and so does the ``petsc_options`` argument (a dict or an option
+string), which is active only during the solve that gets it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shlex
+import sys
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError, MechanismError, SolverError
+from ..geometry.faces import FloatArray, IntArray
+from .base import LinearSolver
+
+#: Solver types of ``solve(method="petsc", petsc_solver=...)`` and :class:`PetscSolver`.
+PETSC_SOLVERS = ("gamg", "mumps")
+
+#: ffdem's defaults per solver type, as PETSc options; any of them can be
+#: overridden from the command line or ``petsc_options``.
+DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
+    "gamg": {
+        "ksp_type": "cg",
+        "ksp_norm_type": "unpreconditioned",
+        "pc_type": "gamg",
+        "pc_gamg_type": "agg",
+        "pc_gamg_agg_nsmooths": "1",
+        # Drop weak graph edges when aggregating: measured on block lattices to
+        # keep the iteration count flat with size (docs/performance.md).
+        "pc_gamg_threshold": "0.01",
+        # 6 × 6 point-block Jacobi: a block's translations and rotations are
+        # strongly coupled, a scalar Jacobi smoother misses that.
+        "mg_levels_ksp_type": "chebyshev",
+        "mg_levels_pc_type": "pbjacobi",
+    },
+    "mumps": {
+        "ksp_type": "preonly",
+        "pc_type": "cholesky",
+        "pc_factor_mat_solver_type": "mumps",
+    },
+}
+
+_PETSC: Any = None
+
+
+def petsc_available() -> bool:
+    """True when petsc4py can be imported (the ``petsc`` extra is installed)."""
+    try:
+        import petsc4py  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def import_petsc() -> Any:
+    """The ``petsc4py.PETSc`` module, initialised with this process's command line.
+
+    PETSc reads its options (``-ksp_*``, ``-pc_*``, ...) from ``sys.argv`` when
+    it is initialised here first; a script that imported ``petsc4py.PETSc``
+    itself has already chosen its arguments.
+
+    Raises
+    ------
+    SolverError
+        petsc4py is not installed.
+    """
+    global _PETSC
+    if _PETSC is not None:
+        return _PETSC
+    try:
+        import petsc4py
+    except ImportError as exc:
+        raise SolverError(
+            "method='petsc' needs petsc4py, which is not installed: run `make petsc` "
+            "(apt-get install petsc-dev libopenmpi-dev; pip install 'ffdem[petsc]'), "
+            "see docs/petsc.md"
+        ) from exc
+    if "petsc4py.PETSc" not in sys.modules:
+        petsc4py.init(sys.argv)
+    from petsc4py import PETSc
+
+    _PETSC = PETSc
+    return PETSc
+
+
+def parse_options(options: Mapping[str, Any] | str | None) -> dict[str, str]:
+    """PETSc options from a dict (``{"ksp_rtol": 1e-10}``) or a string (``"-ksp_rtol 1e-10"``).
+
+    Keys may carry the leading ``-``; ``None`` or ``True`` values are flags.
+
+    Raises
+    ------
+    InputError
+        Not a dict or a string, or a string that does not start with an option.
+    """
+    if options is None:
+        return {}
+    out: dict[str, str] = {}
+    if isinstance(options, str):
+        words = shlex.split(options)
+        key: str | None = None
+        for w in words:
+            if w.startswith("-") and not _is_number(w):
+                key = w.lstrip("-")
+                out[key] = ""
+            elif key is None:
+                raise InputError(f"petsc_options: {w!r} is not preceded by an option name")
+            else:
+                out[key] = w
+                key = None
+        return out
+    if not isinstance(options, Mapping):
+        raise InputError(
+            f"petsc_options must be a dict or an option string, got {type(options).__name__}"
+        )
+    for k, v in options.items():
+        if not isinstance(k, str) or not k.strip("-"):
+            raise InputError(f"petsc_options: bad option name {k!r}")
+        if v is None or v is True:
+            value = ""
+        elif v is False:
+            value = "false"
+        else:
+            value = str(v)
+        out[k.lstrip("-")] = value
+    return out
+
+
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def options_scope(PETSc: Any, defaults: Mapping[str, str], given: Mapping[str, str]) -> Iterator[None]:
+    """Put options into PETSc's global database for the duration of one setup.
+
+    Priority: what is already in the database (command line, ``PETSC_OPTIONS``)
+    over ``given`` (the solve's ``petsc_options``) over ``defaults`` (ffdem's).
+    Everything added here is removed again afterwards, so one solve's options
+    never leak into the next.
+    """
+    db = PETSc.Options()
+    added: list[str] = []
+    for source in (given, defaults):
+        for key, value in source.items():
+            if not db.hasName(key):
+                db.setValue(key, value)
+                added.append(key)
+    try:
+        yield
+    finally:
+        for key in added:
+            db.delValue(key)
+
+
+def reason_name(PETSc: Any, reason: int) -> str:
+    """The name of a ``KSPConvergedReason`` code, e.g. ``DIVERGED_INDEFINITE_PC``."""
+    table = PETSc.KSP.ConvergedReason
+    for name in dir(table):
+        if not name.startswith("_") and getattr(table, name) == reason:
+            return str(name)
+    return str(reason)
+
+
+def check_solver_type(kind: str) -> None:
+    """Raise :class:`InputError` unless ``kind`` is one of :data:`PETSC_SOLVERS`."""
+    if kind not in PETSC_SOLVERS:
+        raise InputError(f"unknown PETSc solver type {kind!r}; use one of {PETSC_SOLVERS}")
+
+
+def create_baij(
+    PETSc: Any,
+    comm: Any,
+    n_blocks: int,
+    indptr: IntArray,
+    indices: IntArray,
+    values: FloatArray,
+) -> Any:
+    """Distributed BAIJ matrix (block size 6) from this rank's block rows.
+
+    Parameters
+    ----------
+    PETSc : module
+    comm : petsc4py.PETSc.Comm
+    n_blocks : int
+        Global number of block rows.
+    indptr : (n_local + 1,) int
+        Block-row pointers of this rank's rows.
+    indices : (nnzb,) int
+        Global block column of each stored block, sorted within a row.
+    values : (nnzb, 6, 6) float
+        Row-major 6 × 6 blocks (PETSc's default ``MAT_ROW_ORIENTED``).
+    """
+    n_local = len(indptr) - 1
+    A = PETSc.Mat().createBAIJ(
+        size=((6 * n_local, 6 * n_blocks), (6 * n_local, 6 * n_blocks)),
+        bsize=6,
+        csr=(
+            np.asarray(indptr, dtype=PETSc.IntType),
+            np.asarray(indices, dtype=PETSc.IntType),
+            np.ascontiguousarray(values, dtype=PETSc.ScalarType).reshape(-1),
+        ),
+        comm=comm,
+    )
+    A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+    A.assemble()
+    return A
+
+
+def set_near_nullspace(PETSc: Any, A: Any, modes: FloatArray) -> None:
+    """Attach rigid-body modes as the near-null space of A, orthonormalised globally.
+
+    Parameters
+    ----------
+    modes : (n_local, k) float
+        This rank's rows of the k mode vectors, in A's row order.
+    """
+    from mpi4py import MPI
+
+    comm = A.getComm().tompi4py()
+    gram = comm.allreduce(modes.T @ modes, op=MPI.SUM)
+    # B R⁻¹ with Gram = Rᵀ R is orthonormal; PETSc requires orthonormal vectors.
+    R = np.linalg.cholesky(gram).T
+    Q = np.linalg.solve(R.T, modes.T).T
+    vecs = []
+    for j in range(Q.shape[1]):
+        v = A.createVecLeft()
+        v.setArray(np.ascontiguousarray(Q[:, j]))
+        vecs.append(v)
+    A.setNearNullSpace(PETSc.NullSpace().create(vectors=vecs, comm=A.getComm()))
+
+
+class KrylovSolve:
+    """One configured KSP on a distributed matrix; reusable for new values.
+
+    Parameters
+    ----------
+    A : petsc4py.PETSc.Mat
+    kind : {"gamg", "mumps"}
+    petsc_options : dict or str, optional
+        Extra options for this solver (see :func:`parse_options`).
+    tol : float
+        Relative residual ``‖b − A x‖ / ‖b‖`` (sets ``-ksp_rtol`` unless given).
+    max_it : int
+        Iteration limit of the Krylov method.
+    extra_defaults : dict, optional
+        More ffdem defaults (lower priority than ``petsc_options``).
+    near_null : (n_local, 6) float, optional
+        This rank's rows of the rigid-body modes, for GAMG.
+    """
+
+    def __init__(
+        self,
+        A: Any,
+        kind: str = "gamg",
+        petsc_options: Mapping[str, Any] | str | None = None,
+        tol: float = 1e-8,
+        max_it: int = 1000,
+        extra_defaults: Mapping[str, str] | None = None,
+        near_null: FloatArray | None = None,
+    ) -> None:
+        check_solver_type(kind)
+        self.near_null = near_null
+        self.PETSc = import_petsc()
+        self.kind = kind
+        self.given = parse_options(petsc_options)
+        self.defaults = dict(DEFAULT_OPTIONS[kind])
+        self.defaults.update(extra_defaults or {})
+        self.tol = tol
+        self.max_it = max_it
+        self.A = A
+        self.ksp = self._make(A)
+
+    def _operators(self, A: Any) -> tuple[Any, Any]:
+        """(Amat, Pmat): the BAIJ matrix for the products, an AIJ copy to precondition from.
+
+        PETSc 3.18's GAMG cannot build its graph from BAIJ (``MatCreateGraph``
+        is AIJ-only) and MUMPS' Cholesky takes AIJ, so the preconditioner is
+        built from an AIJ conversion (block size 6 kept). CG's products stay
+        on the BAIJ matrix, whose 6 × 6 kernels are faster; MUMPS (preonly)
+        uses the AIJ copy for both.
+        """
+        P = A.convert("aij")
+        if self.near_null is not None:
+            # GAMG reads the near-null space from the matrix it preconditions from.
+            set_near_nullspace(self.PETSc, P, self.near_null)
+        return (P if self.kind == "mumps" else A), P
+
+    def _make(self, A: Any) -> Any:
+        PETSc = self.PETSc
+        amat, pmat = self._operators(A)
+        ksp = PETSc.KSP().create(comm=A.getComm())
+        ksp.setOperators(amat, pmat)
+        ksp.setTolerances(rtol=self.tol, atol=0.0, max_it=self.max_it)
+        self._amat, self._pmat = amat, pmat
+        with options_scope(PETSc, self.defaults, self.given):
+            ksp.setFromOptions()
+            try:
+                ksp.setUp()
+            except PETSc.Error as exc:
+                raise SolverError(f"PETSc setup of the {self.kind} solver failed: {exc}") from exc
+        return ksp
+
+    def update(self, A: Any) -> None:
+        """New matrix values in the same layout: reuse the KSP (and GAMG's interpolation)."""
+        PETSc = self.PETSc
+        self.A = A
+        self._pmat.destroy()
+        amat, pmat = self._operators(A)
+        self._amat, self._pmat = amat, pmat
+        self.ksp.setOperators(amat, pmat)
+        with options_scope(PETSc, self.defaults, self.given):
+            try:
+                self.ksp.setUp()
+            except PETSc.Error as exc:
+                raise SolverError(f"PETSc setup of the {self.kind} solver failed: {exc}") from exc
+
+    def set_rtol(self, rtol: float) -> None:
+        """Change the relative tolerance (unless the user set ``-ksp_rtol``)."""
+        if "ksp_rtol" in self.given or self.PETSc.Options().hasName("ksp_rtol"):
+            return
+        self.ksp.setTolerances(rtol=rtol)
+
+    def solve(self, b: Any, x: Any) -> int:
+        """Solve into x (its content is the initial guess); returns the iterations.
+
+        Raises
+        ------
+        SolverError
+            The KSP diverged; the message names PETSc's reason code.
+        """
+        PETSc = self.PETSc
+        # A direct solve (preonly) takes no initial guess.
+        self.ksp.setInitialGuessNonzero(self.ksp.getType() != "preonly")
+        try:
+            self.ksp.solve(b, x)
+        except PETSc.Error as exc:
+            raise SolverError(f"PETSc {self.kind} solve failed: {exc}") from exc
+        reason = int(self.ksp.getConvergedReason())
+        its = int(self.ksp.getIterationNumber())
+        if reason < 0:
+            name = reason_name(PETSc, reason)
+            hint = ""
+            if name in ("DIVERGED_INDEFINITE_PC", "DIVERGED_INDEFINITE_MAT", "DIVERGED_PC_FAILED"):
+                hint = "; the stiffness may not be positive definite (a mechanism?)"
+            elif name == "DIVERGED_PCSETUP_FAILED":
+                hint = "; the factorisation failed (singular stiffness: a mechanism?)"
+            raise SolverError(
+                f"PETSc {self.kind} solve did not converge: KSP reason {name} after {its} "
+                f"iterations (residual {self.ksp.getResidualNorm():.3e}){hint}"
+            )
+        return its
+
+    def describe(self) -> dict[str, Any]:
+        """KSP and PC types actually used (after the options were applied)."""
+        pc = self.ksp.getPC()
+        out: dict[str, Any] = {"ksp_type": self.ksp.getType(), "pc_type": pc.getType()}
+        if pc.getType() in ("lu", "cholesky"):
+            out["factor_solver"] = pc.getFactorSolverType()
+        return out
+
+    def destroy(self) -> None:
+        """Free the PETSc objects."""
+        self.ksp.destroy()
+        self._pmat.destroy()
+
+
+def _embed_full(
+    A: sp.csr_matrix, free: IntArray, n_full: int, diag: FloatArray
+) -> sp.csr_matrix:
+    """A (on the free DOFs) inside an n_full × n_full matrix with ``diag`` on the others."""
+    coo = A.tocoo()
+    fixed = np.setdiff1d(np.arange(n_full), free)
+    rows = np.concatenate([free[coo.row], fixed])
+    cols = np.concatenate([free[coo.col], fixed])
+    vals = np.concatenate([coo.data, diag[fixed % 6]])
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(n_full, n_full))
+    M.sort_indices()
+    return M
+
+
+class PetscSolver(LinearSolver):
+    """PETSc CG + GAMG (or MUMPS) for an assembled SciPy matrix, in parallel under MPI.
+
+    For the Newton loop: every rank calls :meth:`factorize` with the same
+    (condensed) tangent and :meth:`solve` with the same right-hand side, and
+    gets the whole solution back. The matrix is embedded in the full 6N-DOF
+    block system (identity-scaled rows on the condensed-out DOFs) so that it
+    keeps its 6 × 6 block structure and the rigid-body modes of ``system`` are
+    its near-null space; rank r owns the block rows of the blocks a partition
+    of ``system`` gives it.
+
+    Between :meth:`factorize` calls with the same sparsity pattern (same
+    ``free`` and same ``indptr``/``indices``), the PETSc matrix, the KSP and
+    GAMG's interpolation operators are kept (``-pc_gamg_reuse_interpolation``):
+    only the values and the Galerkin coarse operators are recomputed, which
+    is what a modified/full Newton iteration needs.
+
+    Parameters
+    ----------
+    system : BlockSystem
+        The block system the matrix belongs to (for the layout and the modes).
+    free : (n,) int, optional
+        Global DOF numbers (0 .. 6N − 1) of the rows of the matrices given to
+        :meth:`factorize`; default all DOFs.
+    solver : {"gamg", "mumps"}
+    tol : float
+        Relative residual of each solve.
+    petsc_options : dict or str, optional
+        Extra PETSc options (see :func:`parse_options`).
+    partitioner : {"auto", "ptscotch", "rcb"}
+    symmetric : bool
+        False for a nonsymmetric tangent: GMRES instead of CG.
+    """
+
+    name = "petsc"
+
+    def __init__(
+        self,
+        system: Any,
+        free: IntArray | None = None,
+        solver: str = "gamg",
+        tol: float = 1e-8,
+        petsc_options: Mapping[str, Any] | str | None = None,
+        partitioner: str = "auto",
+        symmetric: bool = True,
+    ) -> None:
+        super().__init__()
+        check_solver_type(solver)
+        from ..parallel.partition import PARTITIONERS
+
+        if partitioner not in PARTITIONERS:
+            raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
+        self.system = system
+        self.free = np.arange(system.n_dofs) if free is None else np.asarray(free)
+        self.kind = solver
+        self.tol = tol
+        self.petsc_options = petsc_options
+        self.symmetric = symmetric
+        self.PETSc = import_petsc()
+        from ..analyses.petsc_solve import make_layout
+
+        self.comm = self.PETSc.COMM_WORLD
+        self.layout = make_layout(system, self.comm, partitioner)
+        lo, hi = self.layout.owned(self.comm.getRank())
+        self._lo, self._hi = lo, hi
+        # Old DOF numbers of this rank's rows, in the new (partitioned) order.
+        self._rows_old = (6 * self.layout.order[lo:hi, None] + np.arange(6)).ravel()
+        self._new_dof = (6 * self.layout.new_of_old[:, None] + np.arange(6)).ravel()
+        self._ksp: KrylovSolve | None = None
+        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
+        self._mat: Any = None
+        self._diag = np.ones(6)
+        self.n_setups = 0
+
+    def _local_csr(self, A: sp.csr_matrix) -> tuple[IntArray, IntArray, FloatArray]:
+        """This rank's block rows of the embedded, renumbered matrix."""
+        n_full = self.system.n_dofs
+        if len(self.free) == n_full:
+            M = A
+        else:
+            M = _embed_full(A, self.free, n_full, self._diag)
+        loc = M[self._rows_old]
+        loc = sp.csr_matrix((loc.data, self._new_dof[loc.indices], loc.indptr), shape=loc.shape)
+        loc.sort_indices()
+        # Scalar rows → 6 × 6 blocks: BSR conversion of the rows, columns global.
+        bsr = loc.tobsr(blocksize=(6, 6))
+        return bsr.indptr, bsr.indices, bsr.data
+
+    def factorize(self, A: sp.csr_matrix) -> None:
+        PETSc = self.PETSc
+        if A.shape != (len(self.free), len(self.free)):
+            raise InputError(
+                f"PetscSolver: matrix shape {A.shape} does not match the {len(self.free)} free DOFs"
+            )
+        d = A.diagonal()
+        if len(d) and np.any(d <= 0):
+            raise MechanismError(
+                "the stiffness matrix has a non-positive diagonal entry (DOF "
+                f"{int(self.free[np.flatnonzero(d <= 0)[0]])}); the model has a mechanism"
+            )
+        # Scale of the rows of condensed-out DOFs: the mean diagonal per DOF kind,
+        # so that they do not spoil the conditioning.
+        kinds = self.free % 6
+        self._diag = np.array(
+            [d[kinds == k].mean() if np.any(kinds == k) else 1.0 for k in range(6)]
+        )
+        same = self._pattern is not None and (
+            (A.indptr is self._pattern[0] and A.indices is self._pattern[1])
+            or (
+                np.array_equal(A.indptr, self._pattern[0])
+                and np.array_equal(A.indices, self._pattern[1])
+            )
+        )
+        indptr, indices, values = self._local_csr(A)
+        if same and self._mat is not None and self._ksp is not None:
+            self._mat.zeroEntries()
+            self._mat.setValuesBlockedCSR(
+                indptr.astype(PETSc.IntType),
+                indices.astype(PETSc.IntType),
+                np.ascontiguousarray(values).reshape(-1),
+                addv=PETSc.InsertMode.INSERT_VALUES,
+            )
+            self._mat.assemble()
+            self._ksp.update(self._mat)
+        else:
+            if self._ksp is not None:
+                self._ksp.destroy()
+            if self._mat is not None:
+                self._mat.destroy()
+            self._mat = create_baij(PETSc, self.comm, self.system.n_blocks, indptr, indices, values)
+            if not self.symmetric:
+                self._mat.setOption(PETSc.Mat.Option.SYMMETRIC, False)
+            modes = None
+            if self.kind == "gamg":
+                from ..analyses.petsc_solve import local_rigid_modes
+
+                modes = local_rigid_modes(self.system, self.layout.order[self._lo : self._hi])
+            extra = {"pc_gamg_reuse_interpolation": "true"}
+            if not self.symmetric:
+                extra["ksp_type"] = "gmres"
+            self._ksp = KrylovSolve(
+                self._mat,
+                self.kind,
+                self.petsc_options,
+                self.tol,
+                extra_defaults=extra,
+                near_null=modes,
+            )
+            self._pattern = (A.indptr, A.indices)
+            self.n_setups += 1
+        self.info.update(
+            n=A.shape[0], nnz_A=A.nnz, solver=self.kind, ranks=self.comm.getSize(),
+            partitioner=self.layout.partitioner, setups=self.n_setups, **self._ksp.describe()
+        )
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._ksp is None or self._mat is None:
+            raise SolverError("factorize() must be called before solve()")
+        b = np.asarray(b, dtype=float)
+        if b.ndim == 2:
+            return np.column_stack([self.solve(b[:, j]) for j in range(b.shape[1])])
+        PETSc = self.PETSc
+        full = np.zeros(self.system.n_dofs)
+        full[self.free] = b
+        bl = self._mat.createVecLeft()
+        bl.setArray(full[self._rows_old])
+        x = self._mat.createVecRight()
+        x.set(0.0)
+        its = self._ksp.solve(bl, x)
+        scatter, xall = PETSc.Scatter.toAll(x)
+        scatter.scatter(x, xall, PETSc.InsertMode.INSERT_VALUES, PETSc.ScatterMode.FORWARD)
+        x_new = xall.getArray().copy()
+        for obj in (scatter, xall, x, bl):
+            obj.destroy()
+        out = x_new[self._new_dof]
+        self.info["iterations"] = its
+        return out[self.free]
