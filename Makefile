@@ -1,10 +1,14 @@
 # `make test` and `make validate` each set the machine up first (idempotent).
 PY := .venv/bin/python
 
-.PHONY: setup test lint typecheck validate bench clean
+.PHONY: setup petsc test lint typecheck validate bench bench-petsc clean
 
 setup:
 	bash scripts/setup_env.sh
+
+# PETSc/MPI back end (method="petsc"): Debian's PETSc + mpi4py + petsc4py (docs/petsc.md).
+petsc: setup
+	bash scripts/setup_petsc.sh
 
 lint: setup
 	.venv/bin/ruff check ffdem tests validation benchmarks
@@ -13,7 +17,7 @@ lint: setup
 typecheck: setup
 	.venv/bin/mypy ffdem
 
-test: setup lint typecheck
+test: setup petsc lint typecheck
 	$(PY) -m pytest -q
 
 validate: setup
@@ -21,6 +25,9 @@ validate: setup
 
 bench: setup
 	$(PY) -m benchmarks.bench_direct
+
+bench-petsc: petsc
+	$(PY) -m benchmarks.bench_petsc
 
 clean:
 	rm -rf .venv build *.egg-info .pytest_cache .mypy_cache .ruff_cache

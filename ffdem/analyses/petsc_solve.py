@@ -69,7 +69,9 @@ def make_layout(system: BlockSystem, comm: Any, partitioner: str = "auto") -> La
         labels = rcb(system.centroids, size)
         name = "rcb"
     if np.bincount(labels, minlength=size).min() == 0:
-        raise SolverError(f"the {name} partition left a rank without blocks ({n} blocks, {size} ranks)")
+        raise SolverError(
+            f"the {name} partition left a rank without blocks ({n} blocks, {size} ranks)"
+        )
     return contiguous_layout(labels, size, name)
 
 
@@ -250,9 +252,7 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
     counts = mpi.allreduce(free_loc.sum(axis=0), op=MPI.SUM)
     diag = np.where(counts > 0, sums / np.maximum(counts, 1), 1.0)
     diag = np.where(diag > 0, diag, 1.0)
-    rhs = apply_constraints(
-        indptr, indices, values, lo, cons, pres, setup.loads[owned_old], diag
-    )
+    rhs = apply_constraints(indptr, indices, values, lo, cons, pres, setup.loads[owned_old], diag)
     A = create_baij(PETSc, comm, system.n_blocks, indptr, indices, values)
     modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
@@ -269,7 +269,7 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
 
     t = time.perf_counter()
     ksp = KrylovSolve(
-        A, kind, options.get("petsc_options"), rtol, max_it=max_it, near_null=modes
+        A, kind, options.get("petsc_options"), rtol, max_it=int(max_it), near_null=modes
     )
     timings["setup"] = time.perf_counter() - t
     t = time.perf_counter()

@@ -53,7 +53,6 @@ PETSC_SOLVERS = ("gamg", "mumps")
 DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
     "gamg": {
         "ksp_type": "cg",
-        "ksp_norm_type": "unpreconditioned",
         "pc_type": "gamg",
         "pc_gamg_type": "agg",
         "pc_gamg_agg_nsmooths": "1",
@@ -167,7 +166,9 @@ def _is_number(word: str) -> bool:
 
 
 @contextlib.contextmanager
-def options_scope(PETSc: Any, defaults: Mapping[str, str], given: Mapping[str, str]) -> Iterator[None]:
+def options_scope(
+    PETSc: Any, defaults: Mapping[str, str], given: Mapping[str, str]
+) -> Iterator[None]:
     """Put options into PETSc's global database for the duration of one setup.
 
     Priority: what is already in the database (command line, ``PETSC_OPTIONS``)
@@ -308,15 +309,18 @@ class KrylovSolve:
         self.ksp = self._make(A)
 
     def _operators(self, A: Any) -> tuple[Any, Any]:
-        """(Amat, Pmat): the BAIJ matrix for the products, an AIJ copy to precondition from.
+        """(Amat, Pmat) for the KSP.
 
         PETSc 3.18's GAMG cannot build its graph from BAIJ (``MatCreateGraph``
-        is AIJ-only) and MUMPS' Cholesky takes AIJ, so the preconditioner is
-        built from an AIJ conversion (block size 6 kept). CG's products stay
-        on the BAIJ matrix, whose 6 × 6 kernels are faster; MUMPS (preonly)
-        uses the AIJ copy for both.
+        is AIJ-only) and MUMPS' Cholesky takes AIJ, so a BAIJ matrix is
+        preconditioned from an AIJ conversion (block size 6 kept); CG's
+        products stay on the BAIJ matrix, whose 6 × 6 kernels are faster.
+        MUMPS (preonly) uses the AIJ copy for both. An AIJ matrix is used as is.
         """
-        P = A.convert("aij")
+        if "baij" not in A.getType():
+            P = A
+        else:
+            P = A.convert("aij")
         if self.near_null is not None:
             # GAMG reads the near-null space from the matrix it preconditions from.
             set_near_nullspace(self.PETSc, P, self.near_null)
@@ -331,20 +335,26 @@ class KrylovSolve:
         self._amat, self._pmat = amat, pmat
         with options_scope(PETSc, self.defaults, self.given):
             ksp.setFromOptions()
+            # CG on the true residual, so tol means ‖b − A x‖ / ‖b‖ as for the direct
+            # solvers (other KSP types keep their own default norm).
+            if ksp.getType() == "cg" and not PETSc.Options().hasName("ksp_norm_type"):
+                ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
             try:
                 ksp.setUp()
             except PETSc.Error as exc:
                 raise SolverError(f"PETSc setup of the {self.kind} solver failed: {exc}") from exc
         return ksp
 
-    def update(self, A: Any) -> None:
-        """New matrix values in the same layout: reuse the KSP (and GAMG's interpolation)."""
+    def refresh(self) -> None:
+        """The AIJ matrix given at construction got new values in place: set up again.
+
+        The matrix object must stay the same: GAMG's reused Galerkin products
+        (``-pc_gamg_reuse_interpolation``) keep a reference to it.
+        """
         PETSc = self.PETSc
-        self.A = A
-        self._pmat.destroy()
-        amat, pmat = self._operators(A)
-        self._amat, self._pmat = amat, pmat
-        self.ksp.setOperators(amat, pmat)
+        if self._pmat is not self.A:
+            raise SolverError("refresh() needs the AIJ matrix the solver was built on")
+        self.ksp.setOperators(self.A, self.A)
         with options_scope(PETSc, self.defaults, self.given):
             try:
                 self.ksp.setUp()
@@ -398,12 +408,11 @@ class KrylovSolve:
     def destroy(self) -> None:
         """Free the PETSc objects."""
         self.ksp.destroy()
-        self._pmat.destroy()
+        if self._pmat is not self.A:
+            self._pmat.destroy()
 
 
-def _embed_full(
-    A: sp.csr_matrix, free: IntArray, n_full: int, diag: FloatArray
-) -> sp.csr_matrix:
+def _embed_full(A: sp.csr_matrix, free: IntArray, n_full: int, diag: FloatArray) -> sp.csr_matrix:
     """A (on the free DOFs) inside an n_full × n_full matrix with ``diag`` on the others."""
     coo = A.tocoo()
     fixed = np.setdiff1d(np.arange(n_full), free)
@@ -499,9 +508,7 @@ class PetscSolver(LinearSolver):
         loc = M[self._rows_old]
         loc = sp.csr_matrix((loc.data, self._new_dof[loc.indices], loc.indptr), shape=loc.shape)
         loc.sort_indices()
-        # Scalar rows → 6 × 6 blocks: BSR conversion of the rows, columns global.
-        bsr = loc.tobsr(blocksize=(6, 6))
-        return bsr.indptr, bsr.indices, bsr.data
+        return loc.indptr, loc.indices, loc.data
 
     def factorize(self, A: sp.csr_matrix) -> None:
         PETSc = self.PETSc
@@ -529,24 +536,30 @@ class PetscSolver(LinearSolver):
             )
         )
         indptr, indices, values = self._local_csr(A)
+        csr = (
+            indptr.astype(PETSc.IntType),
+            indices.astype(PETSc.IntType),
+            np.ascontiguousarray(values, dtype=PETSc.ScalarType),
+        )
         if same and self._mat is not None and self._ksp is not None:
+            # Same pattern: new values into the same AIJ object, KSP and GAMG kept.
             self._mat.zeroEntries()
-            self._mat.setValuesBlockedCSR(
-                indptr.astype(PETSc.IntType),
-                indices.astype(PETSc.IntType),
-                np.ascontiguousarray(values).reshape(-1),
-                addv=PETSc.InsertMode.INSERT_VALUES,
-            )
+            self._mat.setValuesCSR(*csr, addv=PETSc.InsertMode.INSERT_VALUES)
             self._mat.assemble()
-            self._ksp.update(self._mat)
+            self._ksp.refresh()
         else:
             if self._ksp is not None:
                 self._ksp.destroy()
             if self._mat is not None:
                 self._mat.destroy()
-            self._mat = create_baij(PETSc, self.comm, self.system.n_blocks, indptr, indices, values)
-            if not self.symmetric:
-                self._mat.setOption(PETSc.Mat.Option.SYMMETRIC, False)
+            n_loc, n_all = len(indptr) - 1, self.system.n_dofs
+            # AIJ with block size 6 (not BAIJ): GAMG builds from AIJ, and reusing
+            # its interpolation needs the very matrix it was set up on.
+            self._mat = PETSc.Mat().createAIJ(
+                size=((n_loc, n_all), (n_loc, n_all)), bsize=6, csr=csr, comm=self.comm
+            )
+            self._mat.setOption(PETSc.Mat.Option.SYMMETRIC, self.symmetric)
+            self._mat.assemble()
             modes = None
             if self.kind == "gamg":
                 from ..analyses.petsc_solve import local_rigid_modes
@@ -566,8 +579,13 @@ class PetscSolver(LinearSolver):
             self._pattern = (A.indptr, A.indices)
             self.n_setups += 1
         self.info.update(
-            n=A.shape[0], nnz_A=A.nnz, solver=self.kind, ranks=self.comm.getSize(),
-            partitioner=self.layout.partitioner, setups=self.n_setups, **self._ksp.describe()
+            n=A.shape[0],
+            nnz_A=A.nnz,
+            solver=self.kind,
+            ranks=self.comm.getSize(),
+            partitioner=self.layout.partitioner,
+            setups=self.n_setups,
+            **self._ksp.describe(),
         )
 
     def solve(self, b: np.ndarray) -> np.ndarray:
