@@ -50,6 +50,15 @@ log = logging.getLogger(__name__)
 PETSC_SOLVE_OPTIONS = ("petsc_solver", "petsc_options", "partitioner", "equilibrium_tol", "max_it")
 
 
+def _peak_rss_gb() -> float | None:
+    """Peak resident memory of this process so far, GB (None where not measurable)."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not on Linux
+        return None
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
 def make_layout(system: BlockSystem, comm: Any, partitioner: str = "auto") -> Layout:
     """Partition the blocks of ``system`` over the ranks of ``comm`` (collective).
 
@@ -228,6 +237,7 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
     setup: Setup = prepare(model, options.get("equilibrium_tol", 1e-6))
     system = model.system
     timings: dict[str, float] = {}
+    peak_before = _peak_rss_gb()
 
     t = time.perf_counter()
     layout = make_layout(system, comm, partitioner)
@@ -275,6 +285,9 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
     t = time.perf_counter()
     its = ksp.solve(b, x)
     timings["solve"] = time.perf_counter() - t
+    # Peak memory of this rank up to the end of the Krylov solve (before the
+    # gather and the replicated post-processing), for docs/scaling.md.
+    peak_solve = _peak_rss_gb()
 
     r = A.createVecLeft()
     A.mult(x, r)
@@ -315,6 +328,8 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
         partitioner=layout.partitioner,
         owned_blocks=np.diff(layout.offsets).tolist(),
         rank=rank,
+        peak_rss_before_gb=peak_before,
+        peak_rss_solve_gb=peak_solve,
     )
     log.info(
         "PETSc %s on %d ranks (%s): %d iterations, residual %.2e, setup %.3fs, solve %.3fs",

@@ -17,9 +17,8 @@ Two entry points use this module:
 Solver choices (DESIGN §5, §9):
 
 - ``"gamg"`` (default): KSPCG with PCGAMG (smoothed aggregation), the 6 rigid
-  body modes as near-null space (``MatSetNearNullSpace``), point-block Jacobi
-  Chebyshev smoothing so the 6 × 6 coupling of translations and rotations of a
-  block is smoothed together. CG monitors the *unpreconditioned* residual, so
+  body modes as near-null space (``MatSetNearNullSpace``), Chebyshev/Jacobi
+  smoothing. CG monitors the *unpreconditioned* residual, so
   ``tol`` means the same ``‖b − A x‖ / ‖b‖`` as for the direct solvers.
 - ``"mumps"``: a parallel sparse Cholesky (MUMPS, in Debian's PETSc build) for
   small or ill-conditioned systems.
@@ -59,10 +58,12 @@ DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
         # Drop weak graph edges when aggregating: measured on block lattices to
         # keep the iteration count flat with size (docs/performance.md).
         "pc_gamg_threshold": "0.01",
-        # 6 × 6 point-block Jacobi: a block's translations and rotations are
-        # strongly coupled, a scalar Jacobi smoother misses that.
+        # Chebyshev/Jacobi smoothing, PETSc's own default: GAMG then reuses its
+        # smoothed-aggregation eigenvalue estimate for Chebyshev
+        # (-pc_gamg_use_sa_esteig, valid for Jacobi only). 6 × 6 point-block
+        # Jacobi took the same iterations on block lattices and a longer setup.
         "mg_levels_ksp_type": "chebyshev",
-        "mg_levels_pc_type": "pbjacobi",
+        "mg_levels_pc_type": "jacobi",
     },
     "mumps": {
         "ksp_type": "preonly",
