@@ -284,3 +284,25 @@ def test_write_vtu_is_a_no_op_off_rank0(tmp_path: Path, monkeypatch: pytest.Monk
     out, cout = ffdem.write_vtu(tmp_path / "x", m)
     assert out.name == "x.vtu" and cout.name == "x_contacts.vtu"
     assert not out.exists() and not cout.exists()
+
+
+def test_petsc_solver_takes_the_block_reduced_bsr_matrix(petsc: None) -> None:
+    """The AMG/Newton path's block-reduced BSR K (identity on constrained DOFs) works too."""
+    from ffdem.assembly import assemble, contact_stiffness, face_frame_D, stiffness_pattern
+    from ffdem.solvers.petsc import PetscSolver
+
+    m = _model()
+    x = m.system.centroids[:, 0]
+    m.fix(x < x.min() + 1e-9, dofs=("ux",))  # partly constrained blocks stay in the matrix
+    system = m.system
+    kn, ks = m.spring_stiffness()
+    K = assemble(system, contact_stiffness(system, face_frame_D(system.contacts.normals, kn, ks)))
+    red = stiffness_pattern(system).reduced_blocks(~m.constrained.ravel())
+    A = red.matrix(K)
+    rows = red.dofs
+    b = np.where(red.keep.ravel(), m.loads.ravel()[rows], 0.0)
+    solver = PetscSolver(system, free=rows, tol=1e-11)
+    solver.factorize(A, near_nullspace=np.ones((len(rows), 1)))
+    got = solver.solve(b)
+    ref = ffdem.solve(m, backend="superlu").dofs.ravel()[rows]
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8 * abs(ref).max())

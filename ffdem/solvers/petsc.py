@@ -511,8 +511,22 @@ class PetscSolver(LinearSolver):
         loc.sort_indices()
         return loc.indptr, loc.indices, loc.data
 
-    def factorize(self, A: sp.csr_matrix) -> None:
+    def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
+        """Set up (or, same pattern, refresh) the distributed matrix and the KSP.
+
+        Parameters
+        ----------
+        A : (n, n) sparse
+            Rows and columns are the DOFs ``free`` given at construction (CSR,
+            or BSR such as the block-reduced K whose constrained DOFs carry an
+            identity row: those DOFs are then part of ``free``).
+        near_nullspace : ignored
+            The rigid-body modes of the whole ``system`` are used instead: the
+            matrix is embedded in the full 6N-DOF system.
+        """
         PETSc = self.PETSc
+        if not sp.isspmatrix_csr(A):
+            A = sp.csr_matrix(A)
         if A.shape != (len(self.free), len(self.free)):
             raise InputError(
                 f"PetscSolver: matrix shape {A.shape} does not match the {len(self.free)} free DOFs"
