@@ -55,9 +55,14 @@ DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
         "pc_type": "gamg",
         "pc_gamg_type": "agg",
         "pc_gamg_agg_nsmooths": "1",
-        # Drop weak graph edges when aggregating: measured on block lattices to
-        # keep the iteration count flat with size (docs/performance.md).
+        # Drop weak graph edges when aggregating.
         "pc_gamg_threshold": "0.01",
+        # Square the graph on every level (aggressive coarsening), not only the
+        # finest: with 6 near-null vectors per aggregate the Galerkin products
+        # dominate the setup, and larger aggregates make them cheaper. Measured
+        # at 29³ blocks: setup 5.2 s instead of 13.7 s, 14 CG iterations
+        # instead of 13 (docs/performance.md).
+        "pc_gamg_square_graph": "10",
         # Chebyshev/Jacobi smoothing, PETSc's own default: GAMG then reuses its
         # smoothed-aggregation eigenvalue estimate for Chebyshev
         # (-pc_gamg_use_sa_esteig, valid for Jacobi only). 6 × 6 point-block
