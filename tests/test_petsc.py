@@ -306,3 +306,24 @@ def test_petsc_solver_takes_the_block_reduced_bsr_matrix(petsc: None) -> None:
     got = solver.solve(b)
     ref = ffdem.solve(m, backend="superlu").dofs.ravel()[rows]
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8 * abs(ref).max())
+
+
+def test_command_line_options_win(petsc: None, tmp_path: Path) -> None:
+    """PETSc options on the script's command line override ffdem's defaults and
+    ``petsc_options`` (PETSc is initialised from ``sys.argv``)."""
+    script = tmp_path / "cli.py"
+    script.write_text(
+        "import numpy as np, ffdem\n"
+        "s = ffdem.box_grid((3, 3, 3), 1.0)\n"
+        "m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))\n"
+        "m.fix(s.centroids[:, 2] < 1.0)\n"
+        "m.add_gravity(2000.0)\n"
+        "r = ffdem.solve(m, method='petsc', petsc_options={'ksp_type': 'bcgs'})\n"
+        "print('KSP', r.info['ksp_type'], r.info['pc_type'])\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+    env["PYTHONPATH"] = str(ROOT)
+    cmd = [sys.executable, str(script), "-ksp_type", "gmres", "-pc_type", "jacobi"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "KSP gmres jacobi" in proc.stdout
