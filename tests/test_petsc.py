@@ -149,6 +149,9 @@ def test_options_pass_through(petsc: None) -> None:
     r3 = ffdem.solve(m, method="petsc", petsc_options="-ksp_type bcgs -pc_type none")
     assert (r3.info["ksp_type"], r3.info["pc_type"]) == ("bcgs", "none")
     np.testing.assert_allclose(r3.dofs, r2.dofs, rtol=0, atol=1e-6 * abs(r2.dofs).max())
+    # -ksp_rtol replaces tol (no prescribed DOFs here: PETSc's ‖b‖ is the free rhs).
+    r4 = ffdem.solve(m, method="petsc", tol=1e-6, petsc_options={"ksp_rtol": 1e-12})
+    assert r4.info["residual"] <= 1e-12 < r2.info["residual"]
 
 
 def test_diverged_ksp_is_a_solver_error(petsc: None) -> None:

@@ -294,10 +294,12 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
     res_loc = (rhs - r.getArray().reshape(-1, 6))[free_loc]
     res_free = float(np.sqrt(mpi.allreduce(float(np.sum(res_loc**2)), op=MPI.SUM)))
     rel_res = res_free / b_free if b_free > 0 else res_free
-    user_rtol = PETSc.Options().getReal("ksp_rtol", 0.0) or parse_options(
-        options.get("petsc_options")
-    ).get("ksp_rtol")
-    check_tol = max(tol, float(user_rtol)) if user_rtol else tol
+    # A -ksp_rtol from the user replaces tol; PETSc measures it against the whole
+    # rhs (constrained rows included), so that is what the check holds it to.
+    user_rtol = PETSc.Options().getReal("ksp_rtol", 0.0) or float(
+        parse_options(options.get("petsc_options")).get("ksp_rtol", 0.0)
+    )
+    check_tol = user_rtol * b_all / b_free if user_rtol and b_free > 0 else tol
     info: dict[str, Any] = ksp.describe()
 
     scatter, xall = PETSc.Scatter.toAll(x)

@@ -367,12 +367,6 @@ class KrylovSolve:
             except PETSc.Error as exc:
                 raise SolverError(f"PETSc setup of the {self.kind} solver failed: {exc}") from exc
 
-    def set_rtol(self, rtol: float) -> None:
-        """Change the relative tolerance (unless the user set ``-ksp_rtol``)."""
-        if "ksp_rtol" in self.given or self.PETSc.Options().hasName("ksp_rtol"):
-            return
-        self.ksp.setTolerances(rtol=rtol)
-
     def solve(self, b: Any, x: Any) -> int:
         """Solve into x (its content is the initial guess); returns the iterations.
 
