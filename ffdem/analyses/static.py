@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..assembly import contact_stiffness, elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
 from ..assembly.pattern import BlockReducedPattern, StiffnessPattern
 from ..errors import InputError, SolverError
 from ..model import Model
@@ -26,6 +26,8 @@ from ..solvers.base import LinearSolver
 from ..solvers.choice import Choice, choose_method
 from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
 from .common import Setup, check_common_args, finish, prepare
+from .newton import DEFAULTS as NEWTON_DEFAULTS
+from .newton import newton_options, solve_nonlinear
 from .result import Result
 from .supports import rigid_modes
 
@@ -88,23 +90,25 @@ def solve(
         from .petsc_solve import solve_petsc
 
         return solve_petsc(model, tol, options, time.perf_counter())
-    unknown = set(options) - LINEAR_OPTIONS
+    unknown = set(options) - LINEAR_OPTIONS - set(NEWTON_DEFAULTS)
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")
     if options.get("backend", "auto") not in BACKENDS:
         raise InputError(f"unknown backend {options['backend']!r}; use one of {BACKENDS}")
     if options.get("ordering", "nesdis") not in ORDERINGS:
         raise InputError(f"unknown ordering {options['ordering']!r}; use one of {ORDERINGS}")
-    if not model.is_elastic:
-        raise NotImplementedError(
-            "nonlinear joint laws (MohrCoulomb, NoTension) need the incremental Newton "
-            "solve, which is not implemented yet; use Elastic laws"
-        )
     if method == "explicit":
         raise NotImplementedError(f"method={method!r} is not implemented yet; use 'direct'")
 
     t0 = time.perf_counter()
+    if not model.is_elastic:
+        newton_options(options)  # validate before any work
     setup = prepare(model, options.get("equilibrium_tol", 1e-6))
+    if not model.is_elastic:
+        return solve_nonlinear(setup, method, steps, tol, options, t0)
+    extra = set(options) & set(NEWTON_DEFAULTS) - {"tangent"}
+    if extra:
+        log.debug("Newton options %s ignored: the model is elastic", sorted(extra))
     return _solve_linear(setup, method, tol, options, t0)
 
 
@@ -180,7 +184,7 @@ def _solve_linear(
     t = time.perf_counter()
     kn, ks = model.spring_stiffness()
     D = face_frame_D(system.contacts.normals, kn, ks)
-    K_bsr = pattern.fill(contact_stiffness(system, D))
+    K_bsr = pattern.assemble_elastic(system, D)
     if iterative:
         rows = blocks_red.dofs
         K_ff = blocks_red.matrix(K_bsr)
