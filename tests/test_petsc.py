@@ -330,3 +330,15 @@ def test_command_line_options_win(petsc: None, tmp_path: Path) -> None:
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "KSP gmres jacobi" in proc.stdout
+
+
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_mohr_coulomb_tangent(mpi_report: dict, r: int) -> None:
+    """Newton's linear step on 2 ranks: a nonsymmetric Mohr–Coulomb tangent (slipping
+    points, ψ = 0 ≠ φ) solved by PetscSolver (GMRES + GAMG) equals SuperLU's answer,
+    and a refactorisation with the same pattern reuses the setup."""
+    got = mpi_report[r]["mohr-coulomb-tangent"]
+    assert got["slip_points"] > 0 and got["asymmetry"] > 1e-3
+    assert got["ksp_type"] == "gmres" and got["setups"] == 1
+    # Solved to a relative residual of 1e-9; the error is bounded by κ·1e-9.
+    assert got["error"] <= 1e-6 and got["error_refactor"] <= 1e-6

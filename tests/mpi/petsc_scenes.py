@@ -103,8 +103,57 @@ def serial_residual(model: ffdem.Model, dofs: np.ndarray) -> float:
     return float(np.linalg.norm(r) / np.linalg.norm(b[free]))
 
 
+def mohr_coulomb_tangent() -> dict[str, float | int | str]:
+    """A nonsymmetric Mohr–Coulomb tangent (slipping points, ψ = 0 ≠ φ) solved by
+    PetscSolver (GMRES + GAMG on all ranks) against SuperLU: the Newton loop's linear step."""
+    import scipy.sparse.linalg as spla
+
+    from ffdem.analyses.common import prepare
+    from ffdem.assembly.joints import joint_response, tangent_stiffness
+    from ffdem.laws.constitutive import SLIP, History, face_rotations, point_laws
+    from ffdem.solvers.petsc import PetscSolver
+
+    s = ffdem.box_grid((5, 4, 4), 1.0)
+    kn, ks = 1e10, 5e9
+    mc = ffdem.Model(s, ffdem.MohrCoulomb(kn, ks, friction_angle=30.0, cohesion=1e4))
+    z = s.centroids[:, 2]
+    mc.fix(z < z.min() + 1e-9)
+    mc.prescribe(z > z.max() - 1e-9, (1e-4, 5e-5, -3e-4))
+    # A trial state: the elastic answer to the same supports, far past the joints' strength.
+    el = ffdem.Model(s, ffdem.Elastic(kn, ks))
+    el.fix(z < z.min() + 1e-9)
+    el.prescribe(z > z.max() - 1e-9, (1e-4, 5e-5, -3e-4))
+    dofs = ffdem.solve(el, backend="superlu").dofs
+    law = point_laws(mc.laws, mc.law_index, s)
+    R = face_rotations(s)
+    resp = joint_response(s, law, dofs, History.initial(len(s.contacts.qp_weights)), R)
+    setup = prepare(mc)
+    red = stiffness_pattern(s).reduced_blocks(setup.free_mask)
+    K = red.matrix(tangent_stiffness(s, law, resp.local, R)).tocsr()
+    rng = np.random.default_rng(11)
+    b = rng.normal(size=K.shape[0]) * 1e3
+    b[~red.keep.ravel()] = 0.0
+    ref = spla.splu(K.tocsc()).solve(b)
+    solver = PetscSolver(s, free=red.dofs, symmetric=False, tol=1e-9)
+    solver.factorize(K)
+    x = solver.solve(b)
+    # A second factorize with the same pattern (as the next Newton iteration).
+    solver.factorize(K * 1.5)
+    x2 = solver.solve(b)
+    return {
+        "slip_points": int(np.sum(resp.local.state == SLIP)),
+        "asymmetry": float(abs(K - K.T).max() / abs(K).max()),
+        "error": float(np.abs(x - ref).max() / np.abs(ref).max()),
+        "error_refactor": float(np.abs(x2 * 1.5 - ref).max() / np.abs(ref).max()),
+        "setups": int(solver.n_setups),
+        "ksp_type": str(solver.info["ksp_type"]),
+        "iterations": int(solver.info["iterations"]),
+    }
+
+
 def main(out: Path) -> None:
     report: dict[str, dict[str, float | int | str | list[int]]] = {}
+    report["mohr-coulomb-tangent"] = dict(mohr_coulomb_tangent())
     for scene, kind, part in RUNS:
         model = SCENES[scene]()
         ref = ffdem.solve(model, backend="superlu")
