@@ -33,7 +33,7 @@ from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
-METHODS = ("auto", "direct", "amg", "explicit")
+METHODS = ("auto", "direct", "amg", "explicit", "petsc")
 
 
 LINEAR_OPTIONS = {"solver", "backend", "ordering", "equilibrium_tol", "amg", "maxiter"}
@@ -51,10 +51,12 @@ def solve(
     Parameters
     ----------
     model : Model
-    method : {"auto", "direct", "amg", "explicit"}
+    method : {"auto", "direct", "amg", "explicit", "petsc"}
         ``"auto"`` estimates the cost of a direct factor and uses it where it
         is cheap and fits in memory, AMG otherwise; the choice and its reason
-        are in ``result.info["auto"]``.
+        are in ``result.info["auto"]``. ``"petsc"`` distributes the solve over
+        MPI ranks (docs/petsc.md); its options are ``petsc_solver``,
+        ``petsc_options``, ``partitioner``, ``max_it`` and ``equilibrium_tol``.
     steps : int
         Load increments of a nonlinear solve (an elastic model needs one).
     tol : float
@@ -88,6 +90,10 @@ def solve(
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
         return solve_explicit(model, steps=steps, tol=tol, **options)
+    if method == "petsc":  # MPI back end; imports PETSc only when asked for
+        from .petsc_solve import solve_petsc
+
+        return solve_petsc(model, tol, options, time.perf_counter())
     unknown = set(options) - LINEAR_OPTIONS - set(NEWTON_DEFAULTS)
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")
