@@ -342,3 +342,14 @@ def test_mpi_mohr_coulomb_tangent(mpi_report: dict, r: int) -> None:
     assert got["ksp_type"] == "gmres" and got["setups"] == 1
     # Solved to a relative residual of 1e-9; the error is bounded by κ·1e-9.
     assert got["error"] <= 1e-6 and got["error_refactor"] <= 1e-6
+
+
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_mohr_coulomb_newton(mpi_report: dict, r: int) -> None:
+    """A whole incremental Newton solve on 2 ranks (tangent solves in PETSc) reaches
+    λ = 1 with the same slipping contacts and DOFs as the serial Newton solve; the
+    Newton tolerance (1e-8 force ratio) bounds the difference."""
+    got = mpi_report[r]["mohr-coulomb-newton"]
+    assert got["load_factor"] == 1.0
+    assert got["slipping_contacts"] == got["slipping_ref"] > 0
+    assert got["dof_error"] < 1e-6

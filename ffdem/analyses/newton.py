@@ -204,6 +204,13 @@ def _linear_solvers(
     D = face_frame_D(problem.system.contacts.normals, kn, ks)
     K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
     n = K_e.shape[0]
+    if method == "petsc":
+        from ..solvers.petsc import PetscSolver
+
+        popts = {k: options[k] for k in ("petsc_options", "partitioner") if k in options}
+        ps = PetscSolver(problem.system, free=problem.rows, tol=krylov_tol, **popts)
+        ps.factorize(K_e)
+        return ps, spla.LinearOperator((n, n), matvec=ps.solve)
     if method == "amg":
         B = rigid_modes(problem.system, problem.red.blocks)
         B[~problem.keep] = 0.0
@@ -225,9 +232,16 @@ def solve_nonlinear(
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
     t = time.perf_counter()
-    elastic, M = _linear_solvers(
-        problem, "amg" if method == "amg" else "direct", options, opts["krylov_tol"]
-    )
+    kind = method if method in ("amg", "petsc") else "direct"
+    elastic, M = _linear_solvers(problem, kind, options, opts["krylov_tol"])
+    if kind == "petsc":
+        from ..solvers.petsc import PetscSolver
+
+        popts = {k: options[k] for k in ("petsc_options", "partitioner") if k in options}
+        # The nonsymmetric tangent, by GMRES + GAMG whose interpolation is reused.
+        opts["_petsc_tangent"] = PetscSolver(
+            problem.system, free=problem.rows, tol=opts["krylov_tol"], symmetric=False, **popts
+        )
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
@@ -385,6 +399,16 @@ def _newton_step(
 def _solve_tangent(
     K: sp.bsr_matrix, r: np.ndarray, M: spla.LinearOperator, tangent: str, opts: dict[str, Any]
 ) -> tuple[np.ndarray, int, str]:
+    petsc = opts.get("_petsc_tangent")
+    if petsc is not None:
+        from ..errors import SolverError
+
+        try:
+            petsc.factorize(K)
+            du = petsc.solve(r)
+        except SolverError as exc:
+            raise _StepFailed(f"PETSc tangent solve failed ({exc})") from exc
+        return du, int(petsc.info.get("iterations", 0)), "petsc"
     if tangent == "modified":
         count = [0]
 

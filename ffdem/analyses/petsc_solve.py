@@ -206,9 +206,19 @@ def apply_constraints(
     return rhs
 
 
-def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) -> Result:
-    """The elastic solve of :func:`ffdem.solve` with ``method="petsc"`` (collective)."""
-    unknown = set(options) - set(PETSC_SOLVE_OPTIONS)
+def solve_petsc(
+    model: Model, tol: float, options: dict[str, Any], t0: float, steps: int = 1
+) -> Result:
+    """:func:`ffdem.solve` with ``method="petsc"`` (collective).
+
+    Elastic models take one distributed CG + GAMG (or MUMPS) solve; nonlinear
+    models take the Newton solve, replicated on every rank, whose tangent
+    solves are PETSc GMRES + GAMG with the interpolation reused.
+    """
+    from .newton import DEFAULTS as NEWTON_DEFAULTS
+
+    allowed = set(PETSC_SOLVE_OPTIONS) | (set() if model.is_elastic else set(NEWTON_DEFAULTS))
+    unknown = set(options) - allowed
     if unknown:
         raise InputError(
             f"unknown solve options {sorted(unknown)} for method='petsc'; "
@@ -224,10 +234,11 @@ def solve_petsc(model: Model, tol: float, options: dict[str, Any], t0: float) ->
     if isinstance(max_it, bool) or not isinstance(max_it, (int, np.integer)) or max_it < 1:
         raise InputError(f"max_it must be a positive integer, got {max_it!r}")
     if not model.is_elastic:
-        raise NotImplementedError(
-            "method='petsc' solves elastic models; nonlinear joint laws need the Newton "
-            "solve (which can use ffdem.solvers.petsc.PetscSolver for its linear steps)"
-        )
+        # Newton, replicated on every rank, with its linear steps in PETSc.
+        from .newton import solve_nonlinear
+
+        setup_nl = prepare(model, options.get("equilibrium_tol", 1e-6))
+        return solve_nonlinear(setup_nl, "petsc", steps, tol, options, t0)
     from mpi4py import MPI
 
     PETSc = import_petsc()

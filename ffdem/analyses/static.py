@@ -93,7 +93,7 @@ def solve(
     if method == "petsc":  # MPI back end; imports PETSc only when asked for
         from .petsc_solve import solve_petsc
 
-        return solve_petsc(model, tol, options, time.perf_counter())
+        return solve_petsc(model, tol, options, time.perf_counter(), steps)
     unknown = set(options) - LINEAR_OPTIONS - set(NEWTON_DEFAULTS)
     if unknown:
         raise InputError(f"unknown solve options {sorted(unknown)}")

@@ -151,9 +151,35 @@ def mohr_coulomb_tangent() -> dict[str, float | int | str]:
     }
 
 
+def mohr_coulomb_newton() -> dict[str, float | int | str]:
+    """A whole Newton solve with method='petsc' against the serial Newton solve."""
+    # Two sheared boxes side by side, pushed by different amounts under a normal load.
+    s = ffdem.box_grid((2, 1, 2), 1.0)
+    law = ffdem.MohrCoulomb(
+        kn=1e10, ks=1e9, friction_angle=35, cohesion=5e4, tensile_strength=1e6, dilation_angle=5
+    )
+    m = ffdem.Model(s, law)
+    m.fix(s.cell_sets["boundary-z"])
+    top = s.cell_sets["boundary+z"]
+    m.fix(top, ["uy", "rx", "ry", "rz"])
+    m.prescribe(top, lambda x: np.column_stack([1e-3 * x[:, 0], 0 * x[:, 0], 0 * x[:, 0]]),
+                dofs=["ux"])  # fmt: skip
+    m.add_force(top, (0.0, 0.0, -1e5))
+    ref = ffdem.solve(m, steps=5, tangent="full")
+    got = ffdem.solve(m, method="petsc", steps=5, tol=1e-8, krylov_tol=1e-11)
+    return {
+        "dof_error": float(np.abs(got.dofs - ref.dofs).max() / np.abs(ref.dofs).max()),
+        "slipping_contacts": int(np.sum(got.contact_state == 1)),
+        "slipping_ref": int(np.sum(ref.contact_state == 1)),
+        "tangent": str(got.history[-1]["tangent"]),
+        "load_factor": float(got.load_factor),
+    }
+
+
 def main(out: Path) -> None:
     report: dict[str, dict[str, float | int | str | list[int]]] = {}
     report["mohr-coulomb-tangent"] = dict(mohr_coulomb_tangent())
+    report["mohr-coulomb-newton"] = dict(mohr_coulomb_newton())
     for scene, kind, part in RUNS:
         model = SCENES[scene]()
         ref = ffdem.solve(model, backend="superlu")
