@@ -218,3 +218,27 @@ def test_surface_points_valid_and_input_error_is_value_error() -> None:
     u, s = boussinesq(LOAD + [1.0, 0.0, 0.0], LOAD, P, G, 0.5)
     assert np.all(np.isfinite(u)) and np.all(np.isfinite(s))
     assert issubclass(InputError, ValueError)
+
+
+@pytest.mark.parametrize(("radius", "nu"), [(0.05, NU), (1.0, NU), (7.0, 0.0), (2.0, 0.5)])
+def test_vertical_force_across_hemisphere(radius: float, nu: float) -> None:
+    """Fails if the traction on a hemisphere around the load does not balance P.
+
+    The material outside a hemisphere of radius a centred on the load pulls on it with
+    ∫ σ n dA over the curved surface (the flat part is the free surface), which must
+    balance the load (0, 0, -P): the integral is (0, 0, +P) for every a and ν.
+    """
+    # phi from the -z axis in [0, pi/2] (Gauss-Legendre), theta periodic (uniform rule).
+    pg, wg = np.polynomial.legendre.leggauss(80)
+    phi = 0.25 * np.pi * (pg + 1.0)
+    wphi = 0.25 * np.pi * wg
+    nth = 48
+    th = 2.0 * np.pi * (np.arange(nth) + 0.3) / nth
+    pp, tt = np.meshgrid(phi, th, indexing="ij")
+    n = np.column_stack(
+        [(np.sin(pp) * np.cos(tt)).ravel(), (np.sin(pp) * np.sin(tt)).ravel(), -np.cos(pp).ravel()]
+    )
+    w = (wphi * radius**2 * np.sin(phi))[:, None] * np.full(nth, 2.0 * np.pi / nth)[None, :]
+    _, sig = boussinesq(LOAD + radius * n, LOAD, P, G, nu)
+    force = (np.einsum("kij,kj->ki", sig, n) * w.ravel()[:, None]).sum(axis=0)
+    np.testing.assert_allclose(force, [0.0, 0.0, P], rtol=0.0, atol=1e-9 * P)

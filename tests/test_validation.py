@@ -1,4 +1,10 @@
-"""The Boussinesq validation at coarse sizes: its key numbers and convergence."""
+"""The Boussinesq validation at coarse sizes (n ≤ 11): its key numbers and convergence.
+
+The bounds are the errors these sizes measured when the report was built
+(quoted in each docstring), with a margin of about 10 %, so that a regression
+of the solver, the stress recovery or the set-up fails here. The 35³ targets of
+issue 3 are checked by ``make validate`` and by the slow test at the end.
+"""
 
 from __future__ import annotations
 
@@ -7,53 +13,164 @@ import json
 import numpy as np
 import pytest
 
+import ffdem
+from ffdem.cli import main as cli_main
 from validation import boussinesq as bq
+from validation import report
 
 
-def test_nu0_matches_boussinesq_closely() -> None:
-    """With ν = 0 the lattice represents the continuum (DESIGN §3): at 15³ blocks the interior
-    errors are discretisation only (DESIGN measured 0.60 %, 0.58 %, 1.5 %, 2.4 %)."""
-    _, result, err = bq.run(bq.Case(n=15, nu=0.0))
-    assert result.info["floating"]
-    assert err["displacement"] < 0.008
-    assert err["w"] < 0.008
-    assert err["sigma_z"] < 0.02
-    assert err["stress"] < 0.03
+def test_nu0_matches_boussinesq_at_11() -> None:
+    """ν = 0 (the lattice is exact, DESIGN §3), 11³: measured displacement 0.738 %, w 0.678 %,
+    σ_z 2.11 %, stress tensor 3.09 % (R ≥ 5h, rigid fit)."""
+    r = bq.run(bq.Case(n=11, nu=0.0))
+    e = r.metrics["errors"]
+    assert r.result.info["floating"]
+    assert e["displacement"]["l2"] < 0.0082
+    assert e["w"]["l2"] < 0.0075
+    assert e["sigma_z"]["l2"] < 0.023
+    assert e["stress"]["l2"] < 0.034
+    assert e["displacement"]["max"] < 0.022  # measured 1.95 %
+    # The paper's datum (relative to z = 0) is looser but still close (measured 2.0 %).
+    assert e["displacement_z0"]["l2"] < 0.023
+
+
+def test_displacement_error_converges() -> None:
+    """ν = 0, n = 7, 9, 11: the fitted order of the displacement error is 0.93 over R ≥ 5h
+    and 1.69 over the fixed region R ≥ 20 m (measured), and the error falls each step."""
+    runs = [bq.run(bq.Case(n=n, nu=0.0)) for n in (7, 9, 11)]
+    h = np.array([r.case.h for r in runs])
+    e5 = np.array([r.metrics["errors"]["displacement"]["l2"] for r in runs])
+    ef = np.array([r.metrics["errors_fixed"]["displacement"]["l2"] for r in runs])
+    assert np.all(np.diff(e5) < 0) and np.all(np.diff(ef) < 0)
+    assert bq.fitted_rate(h, e5) > 0.8
+    assert bq.fitted_rate(h, ef) > 1.5
 
 
 def test_nu03_shows_the_missing_poisson_effect() -> None:
-    """ν = 0.3 (the paper's case): w stays close but the outward motion of the compressed zone
-    under the load is nearly absent, the rigid-block lattice having ν_eff = 0 (the seed's
-    finding; DESIGN at 15³: w 6.0 %, 24 % for the whole displacement)."""
-    _, _, err = bq.run(bq.Case(n=15, nu=0.3))
-    assert 0.03 < err["w"] < 0.09
-    assert err["displacement"] > 0.15
-    assert err["outward_analytic"] > 0
-    assert abs(err["outward"]) < 0.2 * err["outward_analytic"]
+    """ν = 0.3 (the paper's case), 11³: w stays within 5.1 % and σ_z within 7.2 %, but the
+    displacement vector is 24 % off and the compressed zone under the load hardly moves
+    outwards; at ν = 0 the same lattice moves outwards as the continuum does."""
+    r3 = bq.run(bq.Case(n=11, nu=0.3))
+    r0 = bq.run(bq.Case(n=11, nu=0.0))
+    e = r3.metrics["errors"]
+    assert 0.045 < e["w"]["l2"] < 0.057
+    assert 0.065 < e["sigma_z"]["l2"] < 0.08
+    assert e["displacement"]["l2"] > 0.2
+    o3, o0 = r3.metrics["outward"], r0.metrics["outward"]
+    assert o3["analytic"] > 0 and o0["analytic"] > 0
+    assert abs(o3["ffdem"]) < 0.2 * o3["analytic"]
+    assert o0["ffdem"] == pytest.approx(o0["analytic"], rel=0.15)
 
 
-def test_displacement_error_converges_with_refinement() -> None:
-    """ν = 0: the interior displacement error falls as the blocks shrink (DESIGN: 0.60 % at
-    15³, 0.35 % at 25³); the observed order between 9³ and 17³ must be at least 0.7."""
-    e9 = bq.run(bq.Case(n=9, nu=0.0))[2]["displacement"]
-    e17 = bq.run(bq.Case(n=17, nu=0.0))[2]["displacement"]
-    order = np.log(e9 / e17) / np.log(17 / 9)
-    assert e17 < e9
-    assert order > 0.7
+def test_displacement_bc_variant() -> None:
+    """Prescribed analytic displacement on the five faces, ν = 0, 11³: measured displacement
+    0.58 %, σ_z 2.33 %; the prescribed blocks sit on the analytic field and are not measured."""
+    case = bq.Case(n=11, nu=0.0, bc="displacement")
+    r = bq.run(case)
+    shell = r.model.constrained.any(axis=1)
+    assert shell.sum() == 11**3 - 9 * 9 * 10  # every block but the top layer's inner ones
+    u_a, _ = bq.analytic(case, r.model.system.centroids[shell])
+    np.testing.assert_allclose(r.result.displacement[shell], u_a, rtol=1e-12)
+    assert not r.result.info["floating"]
+    assert r.metrics["n_interior"] == int((bq.interior_mask(case, r.model)).sum())
+    assert not np.any(bq.interior_mask(case, r.model) & shell)
+    e = r.metrics["errors"]
+    assert e["displacement"]["l2"] < 0.0065
+    assert e["sigma_z"]["l2"] < 0.026
 
 
-def test_main_writes_report(tmp_path) -> None:
-    """main() writes the report, figures, VTU and the error table it prints."""
-    assert bq.main(["--n", "9", "--nu", "0.3", "--compare-nu0", "--out", str(tmp_path)]) == 0
-    for name in ("report.md", "axis.png", "line.png", "blocks.vtu", "blocks_contacts.vtu"):
-        assert (tmp_path / name).is_file(), name
-    rows = json.loads((tmp_path / "errors.json").read_text())
-    assert [r["case"]["nu"] for r in rows] == [0.3, 0.0]
-    assert rows[1]["errors"]["displacement"] < rows[0]["errors"]["displacement"]
-    assert "| 9³ | 0.3 |" in (tmp_path / "report.md").read_text()
+def test_rigid_fit_and_z0_datum() -> None:
+    """rigid_fit removes an exact rigid motion; z0_datum is zero on the bottom layer and
+    removes a per-column shift."""
+    rng = np.random.default_rng(3)
+    case = bq.Case(n=5)
+    x = ffdem.box_grid((5, 5, 5), case.h).centroids
+    u = rng.normal(size=x.shape)
+    T, w = rng.normal(size=3), rng.normal(size=3)
+    moved = u + T + np.cross(w, x - x.mean(axis=0))
+    np.testing.assert_allclose(bq.rigid_fit(x, moved, u), u, atol=1e-12)
+    rel = bq.z0_datum(case, u)
+    np.testing.assert_array_equal(rel[:25], 0.0)
+    shift = np.tile(rng.normal(size=(25, 3)), (5, 1))
+    np.testing.assert_allclose(bq.z0_datum(case, u + shift), rel, atol=1e-12)
 
 
-def test_even_n_rejected() -> None:
-    """The load must act at a block-face centre, so n must be odd."""
-    with pytest.raises(bq.ffdem.InputError, match="odd"):
+def test_bad_cases_rejected() -> None:
+    """The load must act at a block-face centre (odd n); bc is traction or displacement."""
+    with pytest.raises(ffdem.InputError, match="odd"):
         bq.build_model(bq.Case(n=10))
+    with pytest.raises(ffdem.InputError, match="bc"):
+        bq.build_model(bq.Case(n=5, bc="mixed"))
+
+
+def test_progress_without_tqdm_logs(caplog: pytest.LogCaptureFixture) -> None:
+    """The fallback progress display logs one line per item."""
+    with caplog.at_level("INFO", logger="validation.boussinesq"):
+        assert list(bq._logged([1, 2], "demo")) == [1, 2]
+    assert "demo: 2/2 2" in caplog.text
+
+
+def test_cli_writes_coarse_report(tmp_path) -> None:
+    """``ffdem validate boussinesq`` on a coarse plan writes every figure, a metrics entry
+    with the required fields for every case and a report whose tables hold those numbers."""
+    out = tmp_path / "rep"
+    argv = ["validate", "boussinesq", "--n", "9", "--ladder", "7,9,11", "--out", str(out)]
+    argv += ["--ladder-solvers", "direct"]
+    assert cli_main(argv) == 0
+    for name in (
+        "report.md",
+        "metrics.json",
+        "vectors.png",
+        "w_depth.png",
+        "w_lines.png",
+        "sigma_z.png",
+        "sigma_maps.png",
+        "lateral.png",
+        "convergence.png",
+        "speed.png",
+    ):
+        assert (out / name).is_file(), name
+    data = json.loads((out / "metrics.json").read_text())
+    cases = data["cases"]
+    mains = [c for c in cases if c["role"] == "main"]
+    assert {(c["nu"], c["bc"]) for c in mains} == {
+        (0.3, "traction"),
+        (0.0, "traction"),
+        (0.3, "displacement"),
+        (0.0, "displacement"),
+    }
+    assert {(c["n"], c["nu"]) for c in cases if c["role"] == "ladder"} == {
+        (n, nu) for n in (7, 9, 11) for nu in (0.3, 0.0)
+    }
+    for c in cases:
+        for key in ("n", "nu", "bc", "solver", "wall_time"):
+            assert key in c
+        for q in ("displacement", "w", "sigma_z"):
+            assert set(c["errors"][q]) == {"l2", "max", "max_abs"}
+    assert data["rates"]["direct"]["0"]["errors"]["displacement"] > 0.8
+    text = (out / "report.md").read_text()
+    t0 = next(c for c in mains if c["nu"] == 0.0 and c["bc"] == "traction")
+    assert f"{100 * t0['errors']['displacement']['l2']:.2f} %" in text
+    assert "missing Poisson effect" in text
+    assert "ffdem validate boussinesq --n 9" in text
+
+
+def test_single_case_runs_no_ladder(tmp_path) -> None:
+    """A case option without --ladder runs that case only (the quick command)."""
+    args = ["validate", "boussinesq", "--n", "7", "--nu", "0", "--bc", "traction"]
+    assert cli_main([*args, "--out", str(tmp_path)]) == 0
+    cases = json.loads((tmp_path / "metrics.json").read_text())["cases"]
+    assert [(c["n"], c["nu"], c["bc"], c["role"]) for c in cases] == [(7, 0.0, "traction", "main")]
+
+
+def test_available_solvers_include_direct() -> None:
+    assert "direct" in report.available_solvers()
+
+
+@pytest.mark.slow
+def test_targets_at_35() -> None:
+    """Issue 3's targets, ν = 0, traction, 35³: displacement ≤ 0.3 % after the rigid fit and
+    σ_z ≤ 1.5 % over R ≥ 5h (about 30 s)."""
+    e = bq.run(bq.Case(n=35, nu=0.0)).metrics["errors"]
+    assert e["displacement"]["l2"] <= 0.003
+    assert e["sigma_z"]["l2"] <= 0.015

@@ -3,95 +3,140 @@
 Physics
 -------
 Guo & Li (2002): a 70 m × 70 m × 70 m cube of 2 m blocks (35³ = 42,875)
-with a vertical point load P = 100 kN at the centre of its free top face. On
-the other five faces the tractions ``σ·n`` of the Boussinesq half-space
-solution are applied, so the exact continuum answer inside the cube is the
-Boussinesq field. The model has no supports: it is floating, its loads are
-self-equilibrated (to quadrature accuracy) and the displacement is defined up
-to a rigid motion.
+with a vertical point load P = 100 kN at the centre of its free top face,
+G = 3·10⁷ Pa. Two boundary conditions on the other five faces
+(x = 0, x = 70, y = 0, y = 70, z = 0):
 
+- ``traction`` (the paper's): the tractions ``σ·n`` of the Boussinesq
+  half-space solution, integrated with the face quadrature. The model has no
+  supports: it floats, its loads are self-equilibrated (to quadrature
+  accuracy) and its displacement is defined up to a rigid motion.
+- ``displacement``: the Boussinesq displacement at the centroid of every
+  block touching those faces is prescribed (translations only; the block
+  rotations stay free).
+
+Either way the exact continuum answer inside the cube is the Boussinesq field.
 Springs come from ``Elastic.from_continuum(E, ν, h)``: the lattice has the
 continuum's E and G but an effective Poisson ratio of 0 (DESIGN §3). With
 ν = 0 the lattice and the continuum agree and the error is discretisation
-only; with ν = 0.3 (the paper's case) the lateral displacement is far too
-small, which is the paper's finding.
+only; with ν = 0.3 (the paper's case) the lateral displacement is wrong, the
+paper's finding.
 
-Errors are relative L2 norms over the block centroids with R > 5h from the
-load (interior), after a least-squares rigid-motion fit of the displacement:
-``displacement`` (all components), ``w`` (vertical), ``sigma_z`` and the full
-``stress`` tensor (Love–Weber block stress with boundary tractions and the
-point load included). ``outward`` is the mean outward (radial) displacement in
-the compressed zone under the load (depth 12–25 m, radius 4–20 m), where the
-continuum moves outwards through Poisson's effect and the lattice cannot.
+Errors (:func:`measure`) are taken on the block centroids against the
+analytic field at the same points, over the interior R ≥ 5h from the load
+(blocks with prescribed displacement excluded). The displacement is compared
+twice: relative to the z = 0 plane as the paper does (each vertical column
+minus the motion of its point on z = 0, numerical and analytic alike), and
+after a least-squares rigid-motion fit.
 
-Run ``python -m validation.boussinesq`` (or ``make validate``) for the
-paper's case; ``--n 15 --nu 0`` for a quick one. The report (markdown,
-figures, VTU) goes to ``out/boussinesq``.
+``ffdem validate boussinesq`` (or ``make validate``) runs the full report,
+:mod:`validation.report`; this module holds the case and its measurement.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import logging
 import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 import ffdem
 from ffdem.analytic import boussinesq
+from ffdem.solvers.base import LinearSolver
 
 log = logging.getLogger("validation.boussinesq")
 
+#: Boundary conditions on the five non-loaded faces.
+BCS = ("traction", "displacement")
 
-@dataclass
+
+@dataclass(frozen=True)
 class Case:
-    """Parameters of the seed case."""
+    """Parameters of one run of the seed case.
+
+    Attributes
+    ----------
+    n : int
+        Blocks per side (odd, so that the load sits on a block-face centre).
+    nu : float
+        Poisson's ratio of the continuum (the springs ignore it but for E).
+    bc : {"traction", "displacement"}
+        Boundary condition on the five non-loaded faces.
+    size : float
+        Cube side, m.
+    P : float
+        Point load, N (pushing down).
+    G : float
+        Shear modulus, Pa.
+    """
 
     n: int = 35
+    nu: float = 0.3
+    bc: str = "traction"
     size: float = 70.0
     P: float = 1.0e5
     G: float = 3.0e7
-    nu: float = 0.3
 
     @property
     def h(self) -> float:
+        """Block side, m."""
         return self.size / self.n
 
     @property
     def E(self) -> float:
+        """Young's modulus, Pa."""
         return 2.0 * self.G * (1.0 + self.nu)
 
     @property
     def load_point(self) -> np.ndarray:
+        """(3,) point of application of the load, m: the centre of the top face."""
         return np.array([self.size / 2, self.size / 2, self.size])
+
+    @property
+    def label(self) -> str:
+        return f"{self.n}³ ν={self.nu:g} {self.bc}"
+
+
+def analytic(case: Case, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Boussinesq displacement (k, 3), m, and stress (k, 3, 3), Pa, at points (k, 3)."""
+    return boussinesq(points, case.load_point, case.P, case.G, case.nu)
 
 
 def build_model(case: Case) -> ffdem.Model:
-    """The floating cube with Boussinesq tractions on five faces and the point load."""
+    """The cube with its five-face boundary condition and the point load.
+
+    Raises
+    ------
+    ffdem.InputError
+        For an even ``n`` or an unknown ``bc``.
+    """
     if case.n % 2 == 0:
         raise ffdem.InputError(f"n must be odd so that the load acts on a block face, got {case.n}")
+    if case.bc not in BCS:
+        raise ffdem.InputError(f"unknown bc {case.bc!r}; use one of {BCS}")
     system = ffdem.box_grid((case.n,) * 3, case.h)
     model = ffdem.Model(system, ffdem.Elastic.from_continuum(case.E, case.nu, case.h))
     bnd = system.boundary
     sides = bnd.normals[:, 2] < 0.5  # every face but the free top
 
-    def traction(points: np.ndarray) -> np.ndarray:
-        _, sig = boussinesq(points, case.load_point, case.P, case.G, case.nu)
-        # Each quadrature point belongs to one face; its outward normal is known.
-        return np.einsum("qij,qj->qi", sig, normals_at(points))
+    if case.bc == "traction":
 
-    def normals_at(points: np.ndarray) -> np.ndarray:
-        n = np.zeros_like(points)
-        lo = np.isclose(points, 0.0, atol=1e-9 * case.size)
-        hi = np.isclose(points, case.size, atol=1e-9 * case.size)
-        n[lo] = -1.0
-        n[hi] = 1.0
-        return n
+        def traction(points: np.ndarray) -> np.ndarray:
+            _, sig = analytic(case, points)
+            # Each quadrature point lies on one face plane; its outward normal is known.
+            n = np.zeros_like(points)
+            n[np.isclose(points, 0.0, atol=1e-9 * case.size)] = -1.0
+            n[np.isclose(points, case.size, atol=1e-9 * case.size)] = 1.0
+            return np.einsum("qij,qj->qi", sig, n)
 
-    model.add_traction(sides, traction)
+        model.add_traction(sides, traction)
+    else:
+        shell = np.unique(bnd.blocks[sides])
+        model.prescribe(shell, lambda x: analytic(case, x)[0])
+
     top = np.flatnonzero(
         np.all(np.abs(system.centroids[:, :2] - case.load_point[:2]) < case.h / 2, axis=1)
         & (system.centroids[:, 2] > case.size - case.h)
@@ -101,6 +146,7 @@ def build_model(case: Case) -> ffdem.Model:
 
 
 def _rigid_basis(x: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """(3k, 6) translations and small rotations about ``center`` evaluated at x (k, 3)."""
     xb = x - center
     A = np.zeros((3 * len(x), 6))
     A[:, :3] = np.tile(np.eye(3), (len(x), 1))
@@ -118,7 +164,7 @@ def rigid_fit(
     x_out: np.ndarray | None = None,
     u_out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """u plus the rigid motion T + R × (x − x̄) that best matches target (least squares).
+    """u (k, 3) plus the rigid motion T + R × (x − x̄) that best matches target (least squares).
 
     With ``x_out, u_out`` the fitted motion is applied to those points instead.
     """
@@ -129,185 +175,202 @@ def rigid_fit(
     return u_out + (_rigid_basis(x_out, center) @ coef).reshape(-1, 3)
 
 
-def _rel(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+def column_base(case: Case) -> np.ndarray:
+    """(N,) index of the bottom-layer block of each block's vertical column (box_grid order)."""
+    n = case.n
+    return np.tile(np.arange(n * n), n)
 
 
-def errors(case: Case, system: ffdem.BlockSystem, result: ffdem.Result) -> dict[str, float]:
-    """Interior relative L2 errors (R > 5h) against Boussinesq, after a rigid fit."""
-    x = system.centroids
-    R = np.linalg.norm(x - case.load_point, axis=1)
-    inner = R > 5 * case.h
-    u_a, s_a = boussinesq(x[inner], case.load_point, case.P, case.G, case.nu)
-    # One rigid fit on the interior, applied to every block.
-    u_all = rigid_fit(x[inner], result.displacement[inner], u_a, x, result.displacement)
-    u = u_all[inner]
-    s = result.stress[inner]
-    # The compressed zone under the load (depth 12–25 m, radius 4–20 m of the 70 m cube),
-    # where the continuum moves outwards through Poisson's effect; same rigid fit.
-    d = x - case.load_point
-    r = np.hypot(d[:, 0], d[:, 1])
-    scale = case.size / 70.0
-    zone = (-d[:, 2] > 12 * scale) & (-d[:, 2] < 25 * scale) & (r > 4 * scale) & (r < 20 * scale)
-    rhat = d[zone, :2] / r[zone, None]
-    uz_a, _ = boussinesq(x[zone], case.load_point, case.P, case.G, case.nu)
-    uz = u_all[zone]
+def z0_datum(case: Case, u: np.ndarray) -> np.ndarray:
+    """Displacement (N, 3) relative to the z = 0 plane, as the paper reports it, m.
+
+    Each block's displacement minus that of the bottom-layer block of its column,
+    the lattice's representative of the column's point on z = 0. Applied alike to
+    the ffdem field and to the analytic field on the centroids, so that both are
+    compared at the same points.
+    """
+    return u - u[column_base(case)]
+
+
+def _err(num: np.ndarray, ana: np.ndarray) -> dict[str, float]:
+    """Relative L2 error, and max pointwise error (absolute, SI, and relative to max |ana|)."""
+    d = (num - ana).reshape(len(num), -1)
+    a = ana.reshape(len(ana), -1)
+    max_abs = float(np.linalg.norm(d, axis=1).max())
     return {
-        "displacement": _rel(u, u_a),
-        "w": _rel(u[:, 2], u_a[:, 2]),
-        "sigma_z": _rel(s[:, 2, 2], s_a[:, 2, 2]),
-        "stress": _rel(s, s_a),
-        "lateral": _rel(u[:, :2], u_a[:, :2]),
-        "outward": float(np.mean(np.sum(uz[:, :2] * rhat, axis=1))),
-        "outward_analytic": float(np.mean(np.sum(uz_a[:, :2] * rhat, axis=1))),
+        "l2": float(np.linalg.norm(d) / np.linalg.norm(a)),
+        "max": max_abs / float(np.linalg.norm(a, axis=1).max()),
+        "max_abs": max_abs,
     }
 
 
-def run(case: Case, method: str = "auto") -> tuple[ffdem.Model, ffdem.Result, dict[str, float]]:
-    """Build, solve and measure one case."""
+#: Radius (m, for the 70 m cube; scaled with its size) of the fixed region used beside
+#: R ≥ 5h for convergence rates: 5h at n ≈ 17, mid-ladder, and the same points for every n.
+FIXED_RADIUS = 20.0
+
+
+def interior_mask(case: Case, model: ffdem.Model, radius: float | None = None) -> NDArray[np.bool_]:
+    """(N,) bool: blocks at R ≥ radius (default 5h) from the load, not prescribed."""
+    R = np.linalg.norm(model.system.centroids - case.load_point, axis=1)
+    r0 = 5 * case.h if radius is None else radius
+    return (R >= r0) & ~model.constrained.any(axis=1)
+
+
+def _region_errors(
+    case: Case, model: ffdem.Model, result: ffdem.Result, inner: NDArray[np.bool_]
+) -> tuple[dict[str, dict[str, float]], np.ndarray]:
+    """Errors over the blocks ``inner``, and the displacement (N, 3) after their rigid fit."""
+    x = model.system.centroids
+    xi = x[inner]
+    u_a, s_a = analytic(case, xi)
+    u_all = rigid_fit(xi, result.displacement[inner], u_a, x, result.displacement)
+    u = u_all[inner]
+    s = result.stress[inner]
+    u0 = z0_datum(case, result.displacement)[inner]
+    u0_a = z0_datum(case, analytic(case, x)[0])[inner]
+    errors = {
+        "displacement": _err(u, u_a),
+        "w": _err(u[:, 2], u_a[:, 2]),
+        "displacement_z0": _err(u0, u0_a),
+        "w_z0": _err(u0[:, 2], u0_a[:, 2]),
+        "lateral": _err(u[:, :2], u_a[:, :2]),
+        "sigma_z": _err(s[:, 2, 2], s_a[:, 2, 2]),
+        "stress": _err(s, s_a),
+    }
+    return errors, u_all
+
+
+def measure(case: Case, model: ffdem.Model, result: ffdem.Result) -> dict[str, Any]:
+    """Errors of a solved case against Boussinesq on the block centroids.
+
+    Returns
+    -------
+    dict
+        ``errors``, over the interior R ≥ 5h: for ``displacement`` (vector) and
+        ``w`` after the rigid fit, ``displacement_z0`` and ``w_z0`` relative to
+        the z = 0 plane, ``lateral`` (u_x, u_y after the fit), ``sigma_z`` and
+        ``stress`` (the tensor), each ``{"l2", "max", "max_abs"}``: relative L2
+        error, max pointwise error over max |analytic|, and that max in m or Pa.
+        ``errors_fixed``: the same over R ≥ :data:`FIXED_RADIUS` (scaled), a
+        region that does not move with h. ``outward``: mean outward
+        displacement (m) in the compressed zone under the load (depth 12–25 m,
+        radius 4–20 m of the 70 m cube) after the fit, ``ffdem`` and
+        ``analytic`` (None when no free block lies there); the continuum
+        moves outwards there through Poisson's effect. ``n_interior``: blocks
+        measured.
+    """
+    x = model.system.centroids
+    inner = interior_mask(case, model)
+    errors, u_all = _region_errors(case, model, result, inner)
+    k = case.size / 70.0
+    fixed, _ = _region_errors(case, model, result, interior_mask(case, model, FIXED_RADIUS * k))
+    d = x - case.load_point
+    r = np.hypot(d[:, 0], d[:, 1])
+    free = ~model.constrained.any(axis=1)
+    zone = (-d[:, 2] > 12 * k) & (-d[:, 2] < 25 * k) & (r > 4 * k) & (r < 20 * k) & free
+    rhat = d[zone, :2] / r[zone, None]
+    uz_a, _ = analytic(case, x[zone])
+    outward = {
+        "ffdem": float(np.mean(np.sum(u_all[zone, :2] * rhat, axis=1))) if zone.any() else None,
+        "analytic": float(np.mean(np.sum(uz_a[:, :2] * rhat, axis=1))) if zone.any() else None,
+    }
+    return {
+        "errors": errors,
+        "errors_fixed": fixed,
+        "outward": outward,
+        "n_interior": int(inner.sum()),
+    }
+
+
+@dataclass
+class Run:
+    """One solved case: its model, result, metrics and wall time (s)."""
+
+    case: Case
+    solver: str
+    model: ffdem.Model
+    result: ffdem.Result
+    metrics: dict[str, Any]
+    wall: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def record(self) -> dict[str, Any]:
+        """The JSON-ready metrics of this run (the ``metrics.json`` entry)."""
+        info = self.result.info
+        return {
+            "n": self.case.n,
+            "nu": self.case.nu,
+            "bc": self.case.bc,
+            "solver": self.solver,
+            "method": info.get("method"),
+            "backend": info.get("backend"),
+            "h": self.case.h,
+            "n_blocks": self.model.system.n_blocks,
+            "n_free_dofs": info.get("n_free"),
+            **self.metrics,
+            "wall_time": self.wall,
+            "timings": dict(self.timings),
+        }
+
+
+def run(
+    case: Case,
+    solver: str = "auto",
+    linear_solver: LinearSolver | None = None,
+) -> Run:
+    """Build, solve and measure one case.
+
+    Parameters
+    ----------
+    case : Case
+    solver : str
+        ``method`` of :func:`ffdem.solve` (``"auto"``, ``"direct"``, ``"amg"``, ...).
+    linear_solver : LinearSolver, optional
+        Passed as ``solver=`` so that a CHOLMOD analysis is shared between
+        cases of the same pattern (the ν variants of one n and bc).
+
+    Returns
+    -------
+    Run
+        ``wall`` counts the model build, the solve and the measurement.
+    """
     t = time.perf_counter()
     model = build_model(case)
     t_build = time.perf_counter() - t
-    result = ffdem.solve(model, method=method)
-    result.timings["scene"] = t_build
-    err = errors(case, model.system, result)
-    log.info("n=%d nu=%g: %s", case.n, case.nu, {k: f"{v:.4g}" for k, v in err.items()})
-    return model, result, err
-
-
-def _figures(case: Case, model: ffdem.Model, result: ffdem.Result, out: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    s = model.system
-    x = s.centroids
-    axis = np.all(np.abs(x[:, :2] - case.load_point[:2]) < case.h / 2, axis=1)
-    depth = case.size - x[axis, 2]
-    u_a, s_a = boussinesq(x[axis], case.load_point, case.P, case.G, case.nu)
-    # As in the paper: displacement relative to the point on the z = 0 plane.
-    base = np.argmin(x[axis, 2])
-    w = result.displacement[axis, 2] - result.displacement[axis, 2][base]
-    w_a = u_a[:, 2] - u_a[base, 2]
-    names = []
-
-    def two_panels(
-        xs: np.ndarray, left: tuple, right: tuple, labels: list, title: str, name: str
-    ) -> None:
-        """Analytic lines and ffdem dots: left and right are (analytic, ffdem) pairs."""
-        fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-        for a, (ana, num), (xl, yl, log) in zip(ax, (left, right), labels, strict=True):
-            plot = a.semilogy if log else a.plot
-            plot(xs, ana, "k-", label="Boussinesq")
-            plot(xs, num, "o", ms=3, label="ffdem")
-            a.set(xlabel=xl, ylabel=yl)
-            a.legend()
-        fig.suptitle(title)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=120)
-        plt.close(fig)
-        names.append(name)
-
-    two_panels(
-        depth,
-        (-w_a * 1e3, -w * 1e3),
-        (-s_a[:, 2, 2], -result.stress[axis, 2, 2]),
-        [
-            ("depth below load (m)", "settlement rel. to z=0 (mm)", False),
-            ("depth below load (m)", "−σ_z (Pa)", True),
-        ],
-        f"Vertical axis under the load, {case.n}³ blocks, ν = {case.nu}",
-        "axis.png",
+    opts: dict[str, Any] = {} if linear_solver is None else {"solver": linear_solver}
+    result = ffdem.solve(model, method=solver, **opts)
+    t_m = time.perf_counter()
+    metrics = measure(case, model, result)
+    wall = time.perf_counter() - t
+    timings = {"scene": t_build, **result.timings, "measure": time.perf_counter() - t_m}
+    e = metrics["errors"]
+    log.info(
+        "%s (%s): displacement %.3g %%, w %.3g %%, sigma_z %.3g %% in %.1f s",
+        case.label,
+        solver,
+        100 * e["displacement"]["l2"],
+        100 * e["w"]["l2"],
+        100 * e["sigma_z"]["l2"],
+        wall,
     )
-    z_mid = x[:, 2].max() - 5 * case.h
-    row = (np.abs(x[:, 1] - case.load_point[1]) < case.h / 2) & (np.abs(x[:, 2] - z_mid) < 1e-9)
-    xr = x[row]
-    u_a, s_a = boussinesq(xr, case.load_point, case.P, case.G, case.nu)
-    two_panels(
-        xr[:, 0],
-        (u_a[:, 0] * 1e3, result.displacement[row, 0] * 1e3),
-        (-s_a[:, 2, 2], -result.stress[row, 2, 2]),
-        [("x (m)", "u_x (mm)", False), ("x (m)", "−σ_z (Pa)", False)],
-        f"Horizontal line at depth {case.size - z_mid:.0f} m through the load axis",
-        "line.png",
-    )
-    return names
+    return Run(case, solver, model, result, metrics, wall, timings)
 
 
-def write_report(
-    case: Case,
-    model: ffdem.Model,
-    result: ffdem.Result,
-    err: dict[str, float],
-    out: Path,
-    extra: list[tuple[Case, dict[str, float]]] | None = None,
-) -> Path:
-    """Markdown report with the error table, timings, figures and VTU files."""
-    out.mkdir(parents=True, exist_ok=True)
-    figs = _figures(case, model, result, out)
-    ffdem.write_vtu(out / "blocks.vtu", model, result)
-    rows = [(case, err)] + list(extra or [])
-    lines = [
-        "# Boussinesq validation (seed case)",
-        "",
-        "Generated by `python -m validation.boussinesq`; see its docstring for the physics.",
-        "Interior relative L2 errors (R > 5h) after a least-squares rigid-motion fit.",
-        "",
-        "| blocks | ν | displacement | w | σ_z | stress tensor | lateral u "
-        "| outward u under load (ffdem / Boussinesq, m) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for c, e in rows:
-        lines.append(
-            f"| {c.n}³ | {c.nu:g} | {100 * e['displacement']:.2f} % | {100 * e['w']:.2f} % | "
-            f"{100 * e['sigma_z']:.2f} % | {100 * e['stress']:.2f} % | {100 * e['lateral']:.1f} % "
-            f"| {e['outward']:.2e} / {e['outward_analytic']:.2e} |"
-        )
-    lines += [
-        "",
-        f"Solve of the main case ({case.n}³ blocks, {model.system.n_dofs} DOFs, "
-        f"backend {result.info['backend']}, BLAS {result.info.get('blas', 'n/a')}):",
-        "",
-        "| stage | seconds |",
-        "|---|---|",
-    ]
-    for k, v in result.timings.items():
-        lines.append(f"| {k} | {v:.2f} |")
-    lines += [
-        "",
-        *[f"![{f}]({f})" for f in figs],
-        "",
-        "ParaView: `blocks.vtu`, `blocks_contacts.vtu`.",
-    ]
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    (out / "errors.json").write_text(
-        json.dumps([{"case": asdict(c), "errors": e} for c, e in rows], indent=2)
-    )
-    return path
+def progress(items: list[Any], desc: str) -> Any:
+    """Iterate with a tqdm bar when tqdm is installed, else log each item."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is in the [report] extra
+        return _logged(items, desc)
+    return tqdm(items, desc=desc, unit="case")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--n", type=int, default=35, help="blocks per side (odd)")
-    parser.add_argument("--nu", type=float, default=0.3, help="Poisson's ratio of the continuum")
-    parser.add_argument("--out", type=Path, default=Path("out/boussinesq"))
-    parser.add_argument(
-        "--compare-nu0", action="store_true", help="also run ν = 0 (lattice-exact physics)"
-    )
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    case = Case(n=args.n, nu=args.nu)
-    model, result, err = run(case)
-    extra = []
-    if args.compare_nu0 and case.nu != 0:
-        c0 = Case(n=args.n, nu=0.0)
-        extra.append((c0, run(c0)[2]))
-    path = write_report(case, model, result, err, args.out, extra)
-    print(path.read_text())
-    return 0
+def _logged(items: list[Any], desc: str) -> Any:
+    for i, item in enumerate(items):
+        log.info("%s: %d/%d %s", desc, i + 1, len(items), item)
+        yield item
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def fitted_rate(h: np.ndarray, err: np.ndarray) -> float:
+    """Least-squares slope p of log(err) = a + p log(h): the observed order."""
+    return float(np.polyfit(np.log(h), np.log(err), 1)[0])

@@ -1,0 +1,93 @@
+"""The ``ffdem`` command line.
+
+Each subcommand is one function that adds its parser to the subparsers and sets
+``func``, the callable that runs it; :data:`COMMANDS` lists them. A new
+subcommand (``ffdem bench``, say) is one more such function in that list.
+
+``ffdem validate boussinesq`` runs the validation suite of the source tree
+(the top-level ``validation`` package, which is not installed with ffdem): it
+is found on ``sys.path`` or, for an editable install, beside the ``ffdem``
+package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+Subparsers = Any  # argparse's _SubParsersAction, which is private
+
+
+def _validation_module(name: str) -> ModuleType:
+    """Import ``validation.<name>`` from sys.path or from the source tree around ffdem.
+
+    Raises
+    ------
+    SystemExit
+        When ffdem is installed without its source tree.
+    """
+    try:
+        return importlib.import_module(f"validation.{name}")
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("validation", f"validation.{name}"):
+            raise
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "validation" / "__init__.py").is_file():
+        raise SystemExit(
+            "ffdem validate needs the ffdem source tree (its validation/ directory); "
+            "run it from a checkout of the repository"
+        )
+    sys.path.insert(0, str(root))
+    return importlib.import_module(f"validation.{name}")
+
+
+def _validate(sub: Subparsers) -> None:
+    """``ffdem validate boussinesq [options]``: the seed case and its report."""
+    parser = sub.add_parser("validate", help="run a validation case and write its report")
+    cases = parser.add_subparsers(dest="case", required=True, metavar="CASE")
+    bq = cases.add_parser(
+        "boussinesq",
+        help="the seed paper's point load on a cube of blocks (Guo & Li 2002)",
+        description="The seed paper's Boussinesq case: runs the cases, writes figures, "
+        "report.md and metrics.json. Without options: the full report of `make validate`.",
+    )
+    report = _validation_module("report")
+    report.add_arguments(bq)
+
+    def run(args: argparse.Namespace) -> int:
+        command = "ffdem " + " ".join(args.argv)
+        return int(report.main_from_args(args, command))
+
+    bq.set_defaults(func=run)
+
+
+#: Subcommand registrars, in the order ``ffdem --help`` lists them.
+COMMANDS: list[Callable[[Subparsers], None]] = [_validate]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ffdem`` parser with every subcommand of :data:`COMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog="ffdem", description="Face-to-face distinct element method (ffdem)."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in COMMANDS:
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ffdem`` console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    args.argv = argv
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
