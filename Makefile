@@ -17,7 +17,7 @@ test: setup lint typecheck
 	$(PY) -m pytest -q
 
 validate: setup
-	$(PY) -m ffdem validate boussinesq --out validation/report
+	$(PY) -m ffdem validate boussinesq --budget 160 --out validation/report
 
 bench: setup
 	$(PY) -m benchmarks.bench_direct

@@ -139,15 +139,20 @@ def test_cli_writes_coarse_report(tmp_path) -> None:
         (0.3, "displacement"),
         (0.0, "displacement"),
     }
-    assert {(c["n"], c["nu"]) for c in cases if c["role"] == "ladder"} == {
-        (n, nu) for n in (7, 9, 11) for nu in (0.3, 0.0)
+    assert {c["n"] for c in cases if c["role"] == "speed"} == {7, 9, 11}
+    # ν ≠ 0 runs the ladder up to the main size only (beyond it, ν = 0 speed runs).
+    assert {(c["n"], c["nu"]) for c in cases if c["role"] == "convergence"} == {
+        (7, 0.3),
+        (9, 0.3),
     }
+    assert all(c["nu"] == 0.0 for c in cases if c["role"] == "speed")
     for c in cases:
         for key in ("n", "nu", "bc", "solver", "wall_time"):
             assert key in c
         for q in ("displacement", "w", "sigma_z"):
             assert set(c["errors"][q]) == {"l2", "max", "max_abs"}
-    assert data["rates"]["direct"]["0"]["errors"]["displacement"] > 0.8
+    assert data["rates"]["0"]["errors"]["displacement"] > 0.8  # measured 0.93 (7, 9, 11)
+    assert data["rates"]["0"]["errors_fixed"]["displacement"] > 1.5  # measured 1.69
     text = (out / "report.md").read_text()
     t0 = next(c for c in mains if c["nu"] == 0.0 and c["bc"] == "traction")
     assert f"{100 * t0['errors']['displacement']['l2']:.2f} %" in text

@@ -307,6 +307,7 @@ class Run:
             "h": self.case.h,
             "n_blocks": self.model.system.n_blocks,
             "n_free_dofs": info.get("n_free"),
+            "iterations": self.result.iterations,
             **self.metrics,
             "wall_time": self.wall,
             "timings": dict(self.timings),

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import ffdem
+from ffdem.solvers.amg import AMGSolver
 from ffdem.solvers.base import LinearSolver
 from ffdem.solvers.direct import HAVE_CHOLMOD, CholmodSolver
 
@@ -43,7 +44,7 @@ class Plan:
     n : int
         Blocks per side of the main cases (figures, error table).
     nus : tuple of float
-        Poisson's ratios (each runs at ``n`` and on the ladder).
+        Poisson's ratios of the main cases and of the convergence ladder.
     bcs : tuple of str
         Boundary conditions of the main cases; the ladder uses ``"traction"``.
     solver : str
@@ -51,10 +52,14 @@ class Plan:
     ladder : tuple of int
         Sizes of the convergence and speed runs (traction BCs).
     ladder_solvers : tuple of str
-        Methods of the ladder runs.
+        Methods of the speed table: each runs the ν = 0 ladder.
     direct_max_n : int
-        Largest ladder size run with ``"direct"``: its cost grows as about n⁶
+        Largest ladder size run with ``"direct"``: its flops grow as about n⁶
         (DESIGN §6), so the largest sizes are left to iterative solvers.
+    budget : float or None
+        Seconds: ladder sizes above ``n`` run only while their predicted time
+        (from the largest run of the same method, scaled as n³ for AMG and n⁶
+        for direct) fits in what remains; None runs them all.
     """
 
     n: int = 35
@@ -64,18 +69,31 @@ class Plan:
     ladder: tuple[int, ...] = LADDER
     ladder_solvers: tuple[str, ...] = CANDIDATE_SOLVERS
     direct_max_n: int = 35
+    budget: float | None = None
+
+    def allowed(self, method: str, n: int) -> bool:
+        return not (method == "direct" and n > self.direct_max_n)
 
     def cases(self) -> list[tuple[Case, str, str]]:
-        """(case, method, role) triples, role ``"main"`` or ``"ladder"``.
+        """(case, method, role) triples, in run order.
 
-        They are grouped so that the ν variants of one pattern follow each other.
+        Roles: ``"main"`` (every ν and bc at ``n``, method ``solver``),
+        ``"speed"`` (ν = 0 ladder, once per ladder solver) and ``"convergence"``
+        (ν ≠ 0 ladder up to ``n``, with the first ladder solver allowed; any
+        earlier run of the same case serves). The ν variants of one pattern
+        follow each other, and sizes above ``n`` come last (see ``budget``).
         """
         out = [(Case(self.n, nu, bc), self.solver, "main") for bc in self.bcs for nu in self.nus]
-        for n in self.ladder:
-            for s in self.ladder_solvers:
-                if s == "direct" and n > self.direct_max_n:
-                    continue
-                out += [(Case(n, nu, "traction"), s, "ladder") for nu in self.nus]
+        small = [n for n in self.ladder if n <= self.n]
+        large = sorted(n for n in self.ladder if n > self.n)
+        for n in small + large:
+            methods = [s for s in self.ladder_solvers if self.allowed(s, n)]
+            for s in methods:
+                for nu in self.nus:
+                    if nu == 0.0:
+                        out.append((Case(n, 0.0, "traction"), s, "speed"))
+                    elif s == methods[0] and n <= self.n:
+                        out.append((Case(n, nu, "traction"), s, "convergence"))
         return out
 
 
@@ -95,49 +113,120 @@ def available_solvers(candidates: tuple[str, ...] = CANDIDATE_SOLVERS) -> tuple[
     return tuple(ok)
 
 
-def run_suite(plan: Plan) -> list[tuple[str, Run]]:
-    """Run every case of the plan as (role, run) pairs, sharing CHOLMOD analyses.
+def _new_solver(method: str) -> LinearSolver | None:
+    """A solver to share between the ν variants of one pattern (None: let solve choose)."""
+    if method == "direct" and HAVE_CHOLMOD:
+        return CholmodSolver()
+    if method == "amg":
+        return AMGSolver()  # solve's defaults: tol 1e-8; aggregates reused per pattern
+    return None
 
-    A ladder case equal to an earlier case whose method resolved to the ladder
-    method (``"auto"`` → ``"direct"``, say) reuses that run instead of solving
-    it again; its record then carries the ladder method's name.
+
+def _used_solver(r: Run) -> LinearSolver | None:
+    """The solver that ``method="auto"`` built and cached on the run's model."""
+    name = r.result.info.get("backend")
+    cached = r.model._cache.values()  # the model's solver cache (ffdem.solve keeps one)
+    return next((s for s in cached if isinstance(s, LinearSolver) and s.name == name), None)
+
+
+@dataclass
+class Suite:
+    """The runs of a plan as (role, run) pairs, and the ladder sizes left out (with why)."""
+
+    runs: list[tuple[str, Run]]
+    skipped: list[dict[str, Any]]
+
+
+def run_suite(plan: Plan) -> Suite:
+    """Run every case of the plan, sharing solver set-up between ν variants.
+
+    The ν variants of one (n, bc) share one solver object: CHOLMOD's analysis,
+    or AMG's aggregates, is done once per pattern. A case already run with
+    the same method (``"auto"`` counts as the method it resolved to) is not
+    run again; a ``"convergence"`` case reuses a run of any method. Models
+    drop their cached solvers once measured, so that one factor at a time
+    stays in memory.
     """
     runs: list[tuple[str, Run]] = []
-    shared: dict[tuple[int, str], LinearSolver] = {}
+    skipped: list[dict[str, Any]] = []
+    shared: dict[str, LinearSolver] = {}
+    group: tuple[int, str] | None = None
+    resolved: dict[tuple[int, str], str] = {}
+    t0 = time.perf_counter()
     for case, method, role in progress(plan.cases(), "boussinesq"):
+        key = (case.n, case.bc)
+        eff = resolved.get(key, method) if method == "auto" else method
         same = [
             r
             for _, r in runs
-            if r.case == case and method in (r.solver, r.result.info.get("method"))
+            if r.case == case
+            and (role == "convergence" or eff in (r.solver, r.result.info.get("method")))
         ]
         if same:
             runs.append((role, replace(same[0], solver=method)))
             continue
-        linear = None
-        if method in ("auto", "direct") and HAVE_CHOLMOD:
-            # One analysis per pattern: the ν variants of one (n, bc) share it.
-            key = (case.n, case.bc)
-            if key not in shared:
-                shared.clear()  # one factor in memory at a time
-                shared[key] = CholmodSolver()
-            linear = shared[key]
-        runs.append((role, run(case, method, linear)))
-    return runs
+        if plan.budget is not None and case.n > plan.n:
+            prior = [r for _, r in runs if r.result.info.get("method") == eff]
+            if prior:
+                ref = max(prior, key=lambda r: r.case.n)
+                power = 6 if eff == "direct" else 3
+                predicted = ref.wall * (case.n / ref.case.n) ** power
+                left = plan.budget - (time.perf_counter() - t0)
+                if predicted > left:
+                    skipped.append(
+                        {
+                            "n": case.n,
+                            "nu": case.nu,
+                            "solver": method,
+                            "predicted_s": predicted,
+                            "left_s": left,
+                        }
+                    )
+                    log.info(
+                        "%s (%s) skipped: predicted %.0f s, %.0f s left of the budget",
+                        case.label,
+                        method,
+                        predicted,
+                        left,
+                    )
+                    continue
+        if key != group:
+            shared.clear()  # one pattern's solvers in memory at a time
+            group = key
+        linear = shared.get(eff)
+        if linear is None and eff != "auto":
+            linear = _new_solver(eff)
+            if linear is not None:
+                shared[eff] = linear
+        r = run(case, method, linear)
+        used = r.result.info.get("method")
+        if method == "auto" and isinstance(used, str):
+            resolved[key] = used
+            if linear is None:
+                found = _used_solver(r)
+                if found is not None:
+                    shared[used] = found
+        r.model._cache.clear()
+        runs.append((role, r))
+    return Suite(runs, skipped)
 
 
-def write(runs: list[tuple[str, Run]], plan: Plan, out: Path, wall: float, command: str) -> Path:
+def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Path:
     """Figures, ``metrics.json`` and ``report.md`` for the runs; returns the report path.
 
     Earlier PNGs, ``report.md`` and ``metrics.json`` in ``out`` are removed first,
-    so that the directory holds this run's report only.
+    so that the directory holds this run's report only. ``wall`` is the time of
+    the runs (s); the figures' time is added.
     """
     out.mkdir(parents=True, exist_ok=True)
     for old in [*out.glob("*.png"), out / "report.md", out / "metrics.json"]:
         old.unlink(missing_ok=True)
+    runs = suite.runs
     records = [{"role": role, **r.record()} for role, r in runs]
     mains = [r for role, r in runs if role == "main"]
     trac = [r for r in mains if r.case.bc == "traction"]
     disp = [r for r in mains if r.case.bc == "displacement"]
+    order = plan.ladder_solvers
 
     t = time.perf_counter()
     figs = []
@@ -150,11 +239,10 @@ def write(runs: list[tuple[str, Run]], plan: Plan, out: Path, wall: float, comma
             figures.sigma_maps(trac, out),
             figures.lateral(trac, out),
         ]
-    ladder_solver = _ladder_solver(records, plan)
-    lad = [r for r in records if r["role"] == "ladder" and r["solver"] == ladder_solver]
-    if len({r["n"] for r in lad}) > 1:
-        figs.append(figures.convergence(lad, out))
-    speed_rows = [r for r in records if r["role"] == "ladder" and r["nu"] == 0.0]
+    conv = [r for nu in plan.nus for r in ladder_rows(records, nu, order)]
+    if len({r["n"] for r in conv}) > 1:
+        figs.append(figures.convergence(conv, out))
+    speed_rows = [r for r in records if r["role"] == "speed"]
     if speed_rows:
         figs.append(figures.speed(speed_rows, out))
     t_fig = time.perf_counter() - t
@@ -166,49 +254,34 @@ def write(runs: list[tuple[str, Run]], plan: Plan, out: Path, wall: float, comma
         "ffdem": ffdem.__version__,
         "blas": next((r.result.info["blas"] for _, r in runs if "blas" in r.result.info), None),
         "command": command,
-        "wall_time_total": wall + t_fig,
+        "wall_time_runs": wall,
         "wall_time_figures": t_fig,
+        "wall_time_total": wall + t_fig,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
     }
     plan_d = _plan_dict(plan)
+    rate_d = {
+        f"{nu:g}": {
+            region: rates(ladder_rows(records, nu, order), region)
+            for region in ("errors", "errors_fixed")
+        }
+        for nu in plan.nus
+    }
     payload = {
         "environment": env,
         "plan": plan_d,
-        "rates": _all_rates(records, plan),
+        "rates": rate_d,
+        "skipped": suite.skipped,
         "cases": records,
     }
     (out / "metrics.json").write_text(json.dumps(payload, indent=1, allow_nan=False))
-    text = markdown(records, plan_d, figs, env, ladder_solver)
     path = out / "report.md"
-    path.write_text(text)
+    path.write_text(markdown(records, plan_d, figs, env, suite.skipped))
     return path
-
-
-def _all_rates(records: list[dict[str, Any]], plan: Plan) -> dict[str, Any]:
-    """Fitted orders ``[solver][f"{nu:g}"][region][quantity]`` of the traction ladder."""
-    out: dict[str, Any] = {}
-    for s in plan.ladder_solvers:
-        for nu in plan.nus:
-            rows = ladder_rows(records, s, nu)
-            if len(rows) > 1:
-                out.setdefault(s, {})[f"{nu:g}"] = {
-                    region: rates(rows, region) for region in ("errors", "errors_fixed")
-                }
-    return out
 
 
 def _plan_dict(plan: Plan) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in plan.__dict__.items()}
-
-
-def _ladder_solver(records: list[dict[str, Any]], plan: Plan) -> str | None:
-    """The ladder solver with the most sizes (the convergence plot's)."""
-    best, count = None, 0
-    for s in plan.ladder_solvers:
-        k = len({r["n"] for r in records if r["role"] == "ladder" and r["solver"] == s})
-        if k > count:
-            best, count = s, k
-    return best
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -252,6 +325,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="largest ladder size run with the direct solver (default: 35)",
     )
     parser.add_argument(
+        "--budget",
+        type=float,
+        default=None,
+        help="seconds: ladder sizes above --n run only while their predicted time fits "
+        "(default: no limit; make validate uses 160)",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         default=Path("validation/report"),
@@ -284,13 +364,14 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
         ladder=ladder,
         ladder_solvers=solvers,
         direct_max_n=args.direct_max_n,
+        budget=args.budget,
     )
     for case, _, _ in plan.cases():  # fail fast on bad input, before the long runs
         if case.n % 2 == 0 or case.n < 3:
             raise ffdem.InputError(f"block counts must be odd and ≥ 3, got {case.n}")
     t = time.perf_counter()
-    runs = run_suite(plan)
-    path = write(runs, plan, args.out, time.perf_counter() - t, command)
+    suite = run_suite(plan)
+    path = write(suite, plan, args.out, time.perf_counter() - t, command)
     log.info("report written to %s in %.1f s", path, time.perf_counter() - t)
     print(path)
     return 0

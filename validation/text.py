@@ -37,10 +37,20 @@ def _find(records: Sequence[Rec], **kw: Any) -> Rec | None:
     return None
 
 
-def ladder(records: Sequence[Rec], solver: str | None, nu: float) -> list[Rec]:
-    """The ladder records of one solver and ν, by increasing n."""
-    rows = [r for r in records if r["role"] == "ladder" and r["solver"] == solver and r["nu"] == nu]
-    return sorted(rows, key=lambda r: r["n"])
+def ladder(records: Sequence[Rec], nu: float, order: Sequence[str]) -> list[Rec]:
+    """One traction-ladder record per n for ν, by increasing n.
+
+    The errors do not depend on the solver (each solves to a relative residual
+    of 1e-8), so each n takes the record of the first solver in ``order``.
+    """
+    rank = {s: i for i, s in enumerate(order)}
+    best: dict[int, Rec] = {}
+    for r in records:
+        if r["role"] in ("speed", "convergence") and r["nu"] == nu:
+            old = best.get(r["n"])
+            if old is None or rank.get(r["solver"], 99) < rank.get(old["solver"], 99):
+                best[r["n"]] = r
+    return [best[n] for n in sorted(best)]
 
 
 def rates(rows: Sequence[Rec], region: str = "errors") -> dict[str, float]:
@@ -230,27 +240,27 @@ def _poisson(mains: Sequence[Rec], rows: dict[float, list[Rec]]) -> list[str]:
     return out
 
 
-def _convergence(records: Sequence[Rec], solver: str | None, nus: Sequence[float]) -> list[str]:
-    out = [f"## Convergence (traction BCs, solver {solver})", ""]
-    cols = []
-    for nu in nus:
-        rows = ladder(records, solver, nu)
-        if rows:
-            cols.append((nu, rows))
+def _convergence(rows_by_nu: dict[float, list[Rec]]) -> list[str]:
+    cols = [(nu, rows) for nu, rows in rows_by_nu.items() if rows]
     if not cols:
         return []
-    out += [
-        "Relative L2 errors against block size. *R ≥ 5h* is the interior of the targets;"
-        f" *R ≥ {FIXED_RADIUS:g} m* is one region for every n.",
+    out = [
+        "## Convergence (traction BCs)",
         "",
-        "| ν | n | h (m) | displacement R ≥ 5h | w R ≥ 5h | σ_z R ≥ 5h "
+        "Relative L2 errors against block size. *R ≥ 5h* is the interior of the targets;"
+        f" *R ≥ {FIXED_RADIUS:g} m* is one region for every n. The fitted order is the"
+        " least-squares slope of log(error) against log(h). Each row names the solver of its"
+        " run; every solve reaches a relative residual of 1e-8, far below these errors.",
+        "",
+        "| ν | n | h (m) | solver | displacement R ≥ 5h | w R ≥ 5h | σ_z R ≥ 5h "
         f"| displacement R ≥ {FIXED_RADIUS:g} m | σ_z R ≥ {FIXED_RADIUS:g} m |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for nu, rows in cols:
         for r in rows:
             out.append(
-                f"| {nu:g} | {r['n']} | {r['h']:.3g} | {_pct(_l2(r, 'displacement'))} "
+                f"| {nu:g} | {r['n']} | {r['h']:.3g} | {r['method']} "
+                f"| {_pct(_l2(r, 'displacement'))} "
                 f"| {_pct(_l2(r, 'w'))} | {_pct(_l2(r, 'sigma_z'))} "
                 f"| {_pct(_l2(r, 'displacement', 'errors_fixed'))} "
                 f"| {_pct(_l2(r, 'sigma_z', 'errors_fixed'))} |"
@@ -258,16 +268,18 @@ def _convergence(records: Sequence[Rec], solver: str | None, nus: Sequence[float
         a, b = rates(rows), rates(rows, "errors_fixed")
         if a:
             out.append(
-                f"| {nu:g} | fitted order | | {a['displacement']:.2f} | {a['w']:.2f} "
+                f"| {nu:g} | fitted order | | | {a['displacement']:.2f} | {a['w']:.2f} "
                 f"| {a['sigma_z']:.2f} | {b['displacement']:.2f} | {b['sigma_z']:.2f} |"
             )
     out += [""]
     return out
 
 
-def _speed(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]:
+def _speed(
+    records: Sequence[Rec], plan: dict[str, Any], skipped: Sequence[dict[str, Any]]
+) -> list[str]:
     rows = sorted(
-        (r for r in records if r["role"] == "ladder" and r["nu"] == 0.0),
+        (r for r in records if r["role"] == "speed"),
         key=lambda r: (r["n"], r["solver"]),
     )
     if not rows:
@@ -279,24 +291,37 @@ def _speed(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]:
         " the solve) and error measurement. The machine is shared, so times carry noise.",
         "",
         "| n | blocks | free DOFs | solver | wall (s) | factor / setup (s) | solve (s) "
-        "| displacement R ≥ 5h | σ_z R ≥ 5h |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| iterations | displacement R ≥ 5h | σ_z R ≥ 5h |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t = r["timings"]
         out.append(
             f"| {r['n']} | {r['n_blocks']} | {r['n_free_dofs']} | {r['solver']} "
             f"| {r['wall_time']:.2f} | {t.get('factor', float('nan')):.2f} "
-            f"| {t.get('solve', float('nan')):.2f} | {_pct(_l2(r, 'displacement'))} "
+            f"| {t.get('solve', float('nan')):.2f} | {r.get('iterations', '–')} "
+            f"| {_pct(_l2(r, 'displacement'))} "
             f"| {_pct(_l2(r, 'sigma_z'))} |"
         )
-    skipped = [n for n in plan["ladder"] if n > plan["direct_max_n"]]
-    if skipped and "direct" in plan["ladder_solvers"]:
+    above = [n for n in plan["ladder"] if n > plan["direct_max_n"]]
+    if above and "direct" in plan["ladder_solvers"]:
         out += [
             "",
             f"The direct solver is not run above {plan['direct_max_n']}³ (sizes "
-            f"{', '.join(map(str, skipped))}): its flops grow as about n⁶ (DESIGN §6), which"
+            f"{', '.join(map(str, above))}): its flops grow as about n⁶ (DESIGN §6), which"
             " would overrun the time budget of `make validate`.",
+        ]
+    for sk in skipped:
+        left = (
+            f"the {sk['left_s']:.0f} s left of the budget of {plan['budget']:g} s"
+            if sk["left_s"] > 0
+            else f"the budget of {plan['budget']:g} s, already spent"
+        )
+        out += [
+            "",
+            f"{sk['n']}³ with {sk['solver']} was left out: its predicted time,"
+            f" {sk['predicted_s']:.0f} s (scaled from the largest run of that solver),"
+            f" exceeded {left}.",
         ]
     out += [""]
     return out
@@ -324,20 +349,21 @@ def markdown(
     plan: dict[str, Any],
     figs: Sequence[str],
     env: dict[str, Any],
-    ladder_solver: str | None,
+    skipped: Sequence[dict[str, Any]] = (),
 ) -> str:
     """The whole ``report.md`` from the run's metrics records and environment."""
     mains = [r for r in records if r["role"] == "main"]
-    rows0 = ladder(records, ladder_solver, 0.0)
+    by_nu = {nu: ladder(records, nu, plan["ladder_solvers"]) for nu in plan["nus"]}
+    rows0 = by_nu.get(0.0, [])
     lines = _setup(plan, env)
     lines += _targets(records, rows0, plan)
     if mains:
         lines += [f"## Errors at {plan['n']}³", "", *CASE_HEAD]
         lines += [_case_row(r) for r in mains]
         lines += [""]
-    lines += _poisson(mains, {nu: ladder(records, ladder_solver, nu) for nu in plan["nus"]})
-    lines += _convergence(records, ladder_solver, plan["nus"])
-    lines += _speed(records, plan)
+    lines += _poisson(mains, by_nu)
+    lines += _convergence(by_nu)
+    lines += _speed(records, plan, skipped)
     if figs:
         lines += ["## Figures", ""]
         for f in figs:
