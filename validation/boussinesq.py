@@ -284,7 +284,11 @@ def measure(case: Case, model: ffdem.Model, result: ffdem.Result) -> dict[str, A
 
 @dataclass
 class Run:
-    """One solved case: its model, result, metrics and wall time (s)."""
+    """One solved case: its model, result, metrics, wall time and CPU time (s).
+
+    ``cpu`` is the process CPU time over the same span (all threads): on a shared
+    machine it is steadier than the wall time.
+    """
 
     case: Case
     solver: str
@@ -293,6 +297,7 @@ class Run:
     metrics: dict[str, Any]
     wall: float
     timings: dict[str, float] = field(default_factory=dict)
+    cpu: float = float("nan")
 
     def record(self) -> dict[str, Any]:
         """The JSON-ready metrics of this run (the ``metrics.json`` entry)."""
@@ -310,6 +315,7 @@ class Run:
             "iterations": self.result.iterations,
             **self.metrics,
             "wall_time": self.wall,
+            "cpu_time": self.cpu,
             "timings": dict(self.timings),
         }
 
@@ -336,6 +342,7 @@ def run(
         ``wall`` counts the model build, the solve and the measurement.
     """
     t = time.perf_counter()
+    c0 = time.process_time()
     model = build_model(case)
     t_build = time.perf_counter() - t
     opts: dict[str, Any] = {} if linear_solver is None else {"solver": linear_solver}
@@ -343,6 +350,7 @@ def run(
     t_m = time.perf_counter()
     metrics = measure(case, model, result)
     wall = time.perf_counter() - t
+    cpu = time.process_time() - c0
     timings = {"scene": t_build, **result.timings, "measure": time.perf_counter() - t_m}
     e = metrics["errors"]
     log.info(
@@ -354,7 +362,7 @@ def run(
         100 * e["sigma_z"]["l2"],
         wall,
     )
-    return Run(case, solver, model, result, metrics, wall, timings)
+    return Run(case, solver, model, result, metrics, wall, timings, cpu)
 
 
 def progress(items: list[Any], desc: str) -> Any:

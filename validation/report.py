@@ -257,6 +257,7 @@ def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Pat
         "wall_time_runs": wall,
         "wall_time_figures": t_fig,
         "wall_time_total": wall + t_fig,
+        "load_average_at_end": list(os.getloadavg()),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
     }
     plan_d = _plan_dict(plan)
