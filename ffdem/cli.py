@@ -83,10 +83,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ffdem`` console script; returns the exit status."""
+    from .errors import InputError
+
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     args.argv = argv
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except InputError as exc:  # bad options: a usage error, not a traceback
+        parser.exit(2, f"ffdem: error: {exc}\n")
 
 
 if __name__ == "__main__":

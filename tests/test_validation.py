@@ -179,3 +179,18 @@ def test_targets_at_35() -> None:
     e = bq.run(bq.Case(n=35, nu=0.0)).metrics["errors"]
     assert e["displacement"]["l2"] <= 0.003
     assert e["sigma_z"]["l2"] <= 0.015
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [(["--n", "8"], "odd"), (["--nu", "0.7"], "Poisson"), (["--solver", "foo"], "unknown solver")],
+)
+def test_cli_rejects_bad_options_before_running(
+    extra: list[str], message: str, capsys: pytest.CaptureFixture[str], tmp_path
+) -> None:
+    """Bad options end with a usage error (exit status 2) naming the problem, and no report."""
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["validate", "boussinesq", *extra, "--out", str(tmp_path / "r")])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

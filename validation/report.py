@@ -1,6 +1,6 @@
 """The Boussinesq validation report: run the cases, write figures, report.md, metrics.json.
 
-``ffdem validate boussinesq`` (and ``make validate``) call :func:`main`. Every
+``ffdem validate boussinesq`` (and ``make validate``) call :func:`main_from_args`. Every
 number and every sentence of ``report.md`` is produced here from the runs of
 that invocation; the directory is emptied of earlier report files first.
 """
@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import ffdem
+from ffdem.analyses.static import METHODS
 from ffdem.solvers.amg import AMGSolver
 from ffdem.solvers.base import LinearSolver
 from ffdem.solvers.direct import HAVE_CHOLMOD, CholmodSolver
@@ -367,9 +368,14 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
         direct_max_n=args.direct_max_n,
         budget=args.budget,
     )
-    for case, _, _ in plan.cases():  # fail fast on bad input, before the long runs
+    # Fail fast on bad input, before minutes of runs.
+    for case, method, _ in plan.cases():
         if case.n % 2 == 0 or case.n < 3:
             raise ffdem.InputError(f"block counts must be odd and ≥ 3, got {case.n}")
+        if not -1.0 < case.nu <= 0.5:
+            raise ffdem.InputError(f"Poisson's ratio must lie in (-1, 0.5], got {case.nu}")
+        if method not in METHODS:
+            raise ffdem.InputError(f"unknown solver {method!r}; use one of {METHODS}")
     t = time.perf_counter()
     suite = run_suite(plan)
     path = write(suite, plan, args.out, time.perf_counter() - t, command)
