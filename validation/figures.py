@@ -168,7 +168,8 @@ def sigma_maps(runs: Sequence[Run], out: Path) -> str:
         s_f = -run.result.stress[sec, 2, 2]
         s_a = -analytic(c, x[sec.ravel()])[1][:, 2, 2].reshape(sec.shape)
         ext = (0.0, c.size, 0.0, c.size)
-        norm = LogNorm(vmin=max(s_a.min(), 1e-3 * s_a.max()), vmax=s_a.max())
+        # The 2nd percentile: the map's colours span the section, not the load's peak alone.
+        norm = LogNorm(vmin=float(np.percentile(s_a[s_a > 0], 2)), vmax=float(s_a.max()))
         for ax, s, who in zip(row[:2], (s_f, s_a), ("ffdem", "Boussinesq"), strict=True):
             im = ax.imshow(np.clip(s, norm.vmin, None), origin="lower", extent=ext, norm=norm)
             ax.set(title=f"−σ_z (Pa), {who}, {_title(run)}", xlabel="x (m)", ylabel="z (m)")

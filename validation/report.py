@@ -164,7 +164,9 @@ def run_suite(plan: Plan) -> Suite:
             and (role == "convergence" or eff in (r.solver, r.result.info.get("method")))
         ]
         if same:
-            runs.append((role, replace(same[0], solver=method)))
+            # A speed row is named by its method; a convergence row keeps the run's own name.
+            name = same[0].solver if role == "convergence" else method
+            runs.append((role, replace(same[0], solver=name)))
             continue
         if plan.budget is not None and case.n > plan.n:
             prior = [r for _, r in runs if r.result.info.get("method") == eff]
