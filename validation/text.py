@@ -141,6 +141,16 @@ def _targets(records: Sequence[Rec], rows0: Sequence[Rec], plan: dict[str, Any])
             f" set of points (R ≥ {FIXED_RADIUS:g} m) the error falls faster than first order.",
             "",
         ]
+        first, last = rows0[0], rows0[-1]
+        out += [
+            "The largest pointwise displacement error over R ≥ 5h bears this out: it is"
+            f" {_pct(first['errors']['displacement']['max'])} at {first['n']}³ and"
+            f" {_pct(last['errors']['displacement']['max'])} at {last['n']}³, while over"
+            f" R ≥ {FIXED_RADIUS:g} m it falls from"
+            f" {_pct(first['errors_fixed']['displacement']['max'])} to"
+            f" {_pct(last['errors_fixed']['displacement']['max'])}.",
+            "",
+        ]
     return out
 
 
