@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .boussinesq import Run, analytic, fitted_rate, rigid_fit, z0_datum
+from .boussinesq import FIXED_RADIUS, Run, analytic, fitted_rate, rigid_fit, z0_datum
 
 
 def _plt() -> Any:
@@ -213,7 +213,7 @@ def convergence(records: Sequence[dict[str, Any]], out: Path) -> str:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), squeeze=False)
     nus = sorted({r["nu"] for r in records})
     for ax, region, what in zip(
-        axes[0], ("errors", "errors_fixed"), ("R ≥ 5h", "R ≥ 20 m"), strict=True
+        axes[0], ("errors", "errors_fixed"), ("R ≥ 5h", f"R ≥ {FIXED_RADIUS:g} m"), strict=True
     ):
         for nu, mk in zip(nus, ("o", "s", "^"), strict=False):
             rec = sorted((r for r in records if r["nu"] == nu), key=lambda r: r["h"])
