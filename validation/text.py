@@ -348,7 +348,8 @@ CAPTIONS = {
     "sigma_z.png": "σ_z against depth under the load, and against horizontal distance at three"
     " depths (paper Figs 6–7).",
     "sigma_maps.png": "σ_z on the section: ffdem | Boussinesq | relative error (paper Fig. 8).",
-    "lateral.png": "Horizontal displacement u_x along a line at depth 16 m after the rigid fit:"
+    "lateral.png": "Horizontal displacement u_x on the block row nearest 16 m depth, after the"
+    " fit:"
     " the missing Poisson effect at ν ≠ 0, and its absence at ν = 0.",
     "convergence.png": "Interior errors against block size with the fitted order (legend);"
     " solid ν = 0, dotted ν ≠ 0.",
