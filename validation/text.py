@@ -185,7 +185,7 @@ def _poisson(mains: Sequence[Rec], rows: dict[float, list[Rec]]) -> list[str]:
     nu = tn["nu"]
     o0, on = t0["outward"], tn["outward"]
     out = [f"## The lateral deficit at ν = {nu:g}: the missing Poisson effect", ""]
-    out.append(
+    para = (
         f"At ν = {nu:g} (the paper's case) the vertical displacement is within"
         f" {_pct(_l2(tn, 'w'))} of Boussinesq after the rigid fit ({_pct(_l2(tn, 'w_z0'))}"
         f" relative to z = 0) and σ_z within {_pct(_l2(tn, 'sigma_z'))}, but the displacement"
@@ -195,11 +195,12 @@ def _poisson(mains: Sequence[Rec], rows: dict[float, list[Rec]]) -> list[str]:
         " the horizontal part."
     )
     if _l2(tn, "lateral") > 1.0:
-        out.append(
+        para += (
             " A horizontal error above 100 % means that after the fit the lattice's horizontal"
             " field is not a scaled-down copy of the continuum's but a different one: the side"
             f" tractions of the ν = {nu:g} field act on a lattice without Poisson coupling."
         )
+    out.append(para)
     out.append("")
     if on["analytic"] is not None and o0["analytic"] is not None:
         ratio_n = on["ffdem"] / on["analytic"]
