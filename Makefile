@@ -21,7 +21,7 @@ test: setup petsc lint typecheck
 	$(PY) -m pytest -q
 
 validate: setup
-	$(PY) -m validation.boussinesq --compare-nu0
+	$(PY) -m ffdem validate boussinesq --budget 160 --out validation/report
 
 bench: setup
 	$(PY) -m benchmarks.bench_direct

@@ -1,0 +1,397 @@
+"""The Boussinesq validation report: run the cases, write figures, report.md, metrics.json.
+
+``ffdem validate boussinesq`` (and ``make validate``) call :func:`main_from_args`. Every
+number and every sentence of ``report.md`` is produced here from the runs of
+that invocation; the directory is emptied of earlier report files first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import ffdem
+from ffdem.analyses.static import METHODS
+from ffdem.solvers.amg import AMGSolver
+from ffdem.solvers.base import LinearSolver
+from ffdem.solvers.direct import HAVE_CHOLMOD, CholmodSolver
+
+from . import figures
+from .boussinesq import BCS, Case, Run, progress, run
+from .text import ladder as ladder_rows
+from .text import markdown, rates
+
+log = logging.getLogger("validation.report")
+
+#: Block counts per side of the convergence ladder.
+LADDER = (7, 11, 15, 21, 25, 35, 45)
+#: Solvers tried for the speed table (those that raise NotImplementedError are skipped).
+CANDIDATE_SOLVERS = ("direct", "amg")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one report runs.
+
+    Attributes
+    ----------
+    n : int
+        Blocks per side of the main cases (figures, error table).
+    nus : tuple of float
+        Poisson's ratios of the main cases and of the convergence ladder.
+    bcs : tuple of str
+        Boundary conditions of the main cases; the ladder uses ``"traction"``.
+    solver : str
+        ``method`` of the main cases.
+    ladder : tuple of int
+        Sizes of the convergence and speed runs (traction BCs).
+    ladder_solvers : tuple of str
+        Methods of the speed table: each runs the ν = 0 ladder.
+    direct_max_n : int
+        Largest ladder size run with ``"direct"``: its flops grow as about n⁶
+        (DESIGN §6), so the largest sizes are left to iterative solvers.
+    budget : float or None
+        Seconds: ladder sizes above ``n`` run only while their predicted time
+        (from the largest run of the same method, scaled as n³ for AMG and n⁶
+        for direct) fits in what remains; None runs them all.
+    """
+
+    n: int = 35
+    nus: tuple[float, ...] = (0.3, 0.0)
+    bcs: tuple[str, ...] = BCS
+    solver: str = "auto"
+    ladder: tuple[int, ...] = LADDER
+    ladder_solvers: tuple[str, ...] = CANDIDATE_SOLVERS
+    direct_max_n: int = 35
+    budget: float | None = None
+
+    def allowed(self, method: str, n: int) -> bool:
+        return not (method == "direct" and n > self.direct_max_n)
+
+    def cases(self) -> list[tuple[Case, str, str]]:
+        """(case, method, role) triples, in run order.
+
+        Roles: ``"main"`` (every ν and bc at ``n``, method ``solver``),
+        ``"speed"`` (ν = 0 ladder, once per ladder solver) and ``"convergence"``
+        (ν ≠ 0 ladder up to ``n``, with the first ladder solver allowed; any
+        earlier run of the same case serves). The ν variants of one pattern
+        follow each other, and sizes above ``n`` come last (see ``budget``).
+        """
+        out = [(Case(self.n, nu, bc), self.solver, "main") for bc in self.bcs for nu in self.nus]
+        small = [n for n in self.ladder if n <= self.n]
+        large = sorted(n for n in self.ladder if n > self.n)
+        for n in small + large:
+            methods = [s for s in self.ladder_solvers if self.allowed(s, n)]
+            for s in methods:
+                for nu in self.nus:
+                    if nu == 0.0:
+                        out.append((Case(n, 0.0, "traction"), s, "speed"))
+                    elif s == methods[0] and n <= self.n:
+                        out.append((Case(n, nu, "traction"), s, "convergence"))
+        return out
+
+
+def available_solvers(candidates: tuple[str, ...] = CANDIDATE_SOLVERS) -> tuple[str, ...]:
+    """The methods of :func:`ffdem.solve` that run on this installation (a tiny model each)."""
+    s = ffdem.box_grid((2, 2, 2), 1.0)
+    ok = []
+    for method in candidates:
+        m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+        m.fix(s.centroids[:, 2] < 1.0)
+        m.add_force(s.centroids[:, 2] > 1.0, (0.0, 0.0, -1.0))
+        try:
+            ffdem.solve(m, method=method)
+        except NotImplementedError:
+            continue
+        ok.append(method)
+    return tuple(ok)
+
+
+def _new_solver(method: str) -> LinearSolver | None:
+    """A solver to share between the ν variants of one pattern (None: let solve choose)."""
+    if method == "direct" and HAVE_CHOLMOD:
+        return CholmodSolver()
+    if method == "amg":
+        return AMGSolver()  # solve's defaults: tol 1e-8; aggregates reused per pattern
+    return None
+
+
+def _used_solver(r: Run) -> LinearSolver | None:
+    """The solver that ``method="auto"`` built and cached on the run's model."""
+    name = r.result.info.get("backend")
+    cached = r.model._cache.values()  # the model's solver cache (ffdem.solve keeps one)
+    return next((s for s in cached if isinstance(s, LinearSolver) and s.name == name), None)
+
+
+@dataclass
+class Suite:
+    """The runs of a plan as (role, run) pairs, and the ladder sizes left out (with why)."""
+
+    runs: list[tuple[str, Run]]
+    skipped: list[dict[str, Any]]
+
+
+def run_suite(plan: Plan) -> Suite:
+    """Run every case of the plan, sharing solver set-up between ν variants.
+
+    The ν variants of one (n, bc) share one solver object: CHOLMOD's analysis,
+    or AMG's aggregates, is done once per pattern. A case already run with
+    the same method (``"auto"`` counts as the method it resolved to) is not
+    run again; a ``"convergence"`` case reuses a run of any method. Models
+    drop their cached solvers once measured, so that one factor at a time
+    stays in memory.
+    """
+    runs: list[tuple[str, Run]] = []
+    skipped: list[dict[str, Any]] = []
+    shared: dict[str, LinearSolver] = {}
+    group: tuple[int, str] | None = None
+    resolved: dict[tuple[int, str], str] = {}
+    t0 = time.perf_counter()
+    for case, method, role in progress(plan.cases(), "boussinesq"):
+        key = (case.n, case.bc)
+        eff = resolved.get(key, method) if method == "auto" else method
+        same = [
+            r
+            for _, r in runs
+            if r.case == case
+            and (role == "convergence" or eff in (r.solver, r.result.info.get("method")))
+        ]
+        if same:
+            # A speed row is named by its method; a convergence row keeps the run's own name.
+            name = same[0].solver if role == "convergence" else method
+            runs.append((role, replace(same[0], solver=name)))
+            continue
+        if plan.budget is not None and case.n > plan.n:
+            prior = [r for _, r in runs if r.result.info.get("method") == eff]
+            if prior:
+                ref = max(prior, key=lambda r: r.case.n)
+                power = 6 if eff == "direct" else 3
+                predicted = ref.wall * (case.n / ref.case.n) ** power
+                left = plan.budget - (time.perf_counter() - t0)
+                if predicted > left:
+                    skipped.append(
+                        {
+                            "n": case.n,
+                            "nu": case.nu,
+                            "solver": method,
+                            "predicted_s": predicted,
+                            "left_s": left,
+                        }
+                    )
+                    log.info(
+                        "%s (%s) skipped: predicted %.0f s, %.0f s left of the budget",
+                        case.label,
+                        method,
+                        predicted,
+                        left,
+                    )
+                    continue
+        if key != group:
+            shared.clear()  # one pattern's solvers in memory at a time
+            group = key
+        linear = shared.get(eff)
+        if linear is None and eff != "auto":
+            linear = _new_solver(eff)
+            if linear is not None:
+                shared[eff] = linear
+        r = run(case, method, linear)
+        used = r.result.info.get("method")
+        if method == "auto" and isinstance(used, str):
+            resolved[key] = used
+            if linear is None:
+                found = _used_solver(r)
+                if found is not None:
+                    shared[used] = found
+        r.model._cache.clear()
+        runs.append((role, r))
+    return Suite(runs, skipped)
+
+
+def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Path:
+    """Figures, ``metrics.json`` and ``report.md`` for the runs; returns the report path.
+
+    Earlier PNGs, ``report.md`` and ``metrics.json`` in ``out`` are removed first,
+    so that the directory holds this run's report only. ``wall`` is the time of
+    the runs (s); the figures' time is added.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    for old in [*out.glob("*.png"), out / "report.md", out / "metrics.json"]:
+        old.unlink(missing_ok=True)
+    runs = suite.runs
+    records = [{"role": role, **r.record()} for role, r in runs]
+    mains = [r for role, r in runs if role == "main"]
+    trac = [r for r in mains if r.case.bc == "traction"]
+    disp = [r for r in mains if r.case.bc == "displacement"]
+    order = plan.ladder_solvers
+
+    t = time.perf_counter()
+    figs = []
+    if trac:
+        figs += [
+            figures.vectors(trac, out),
+            figures.w_depth(trac, out, disp),
+            figures.w_lines(trac, out),
+            figures.sigma_z(trac, out),
+            figures.sigma_maps(trac, out),
+            figures.lateral(trac, out),
+        ]
+    conv = [r for nu in plan.nus for r in ladder_rows(records, nu, order)]
+    if len({r["n"] for r in conv}) > 1:
+        figs.append(figures.convergence(conv, out))
+    speed_rows = [r for r in records if r["role"] == "speed"]
+    if speed_rows:
+        figs.append(figures.speed(speed_rows, out))
+    t_fig = time.perf_counter() - t
+
+    env = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "ffdem": ffdem.__version__,
+        "blas": next((r.result.info["blas"] for _, r in runs if "blas" in r.result.info), None),
+        "command": command,
+        "wall_time_runs": wall,
+        "wall_time_figures": t_fig,
+        "wall_time_total": wall + t_fig,
+        "load_average_at_end": list(os.getloadavg()),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    }
+    plan_d = _plan_dict(plan)
+    rate_d = {
+        f"{nu:g}": {
+            region: rates(ladder_rows(records, nu, order), region)
+            for region in ("errors", "errors_fixed")
+        }
+        for nu in plan.nus
+    }
+    payload = {
+        "environment": env,
+        "plan": plan_d,
+        "rates": rate_d,
+        "skipped": suite.skipped,
+        "cases": records,
+    }
+    (out / "metrics.json").write_text(json.dumps(payload, indent=1, allow_nan=False))
+    path = out / "report.md"
+    path.write_text(markdown(records, plan_d, figs, env, suite.skipped))
+    return path
+
+
+def _plan_dict(plan: Plan) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in plan.__dict__.items()}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``ffdem validate boussinesq``."""
+    parser.add_argument(
+        "--n", type=int, default=None, help="blocks per side of the main cases (odd; default 35)"
+    )
+    parser.add_argument(
+        "--nu",
+        type=float,
+        nargs="+",
+        default=None,
+        help="Poisson's ratios (default: 0.3, the paper's, and 0)",
+    )
+    parser.add_argument(
+        "--bc",
+        choices=BCS,
+        nargs="+",
+        default=None,
+        help="boundary conditions of the main cases (default: both)",
+    )
+    parser.add_argument(
+        "--solver", default="auto", help="ffdem.solve method of the main cases (default: auto)"
+    )
+    parser.add_argument(
+        "--ladder",
+        default=None,
+        help="comma-separated sizes of the convergence and speed runs, or 'none' (default: "
+        f"{','.join(map(str, LADDER))} when none of --n, --nu, --bc is given, else none)",
+    )
+    parser.add_argument(
+        "--ladder-solvers",
+        default=None,
+        help="comma-separated methods of the ladder runs "
+        "(default: every available one of direct, amg)",
+    )
+    parser.add_argument(
+        "--direct-max-n",
+        type=int,
+        default=35,
+        help="largest ladder size run with the direct solver (default: 35)",
+    )
+    parser.add_argument(
+        "--budget",
+        type=float,
+        default=None,
+        help="seconds: ladder sizes above --n run only while their predicted time fits "
+        "(default: no limit; make validate uses 160)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("validation/report"),
+        help="output directory (default: validation/report)",
+    )
+
+
+def main_from_args(args: argparse.Namespace, command: str) -> int:
+    """Run the plan that ``args`` describe and write the report; prints its path."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    logging.getLogger("ffdem").setLevel(logging.WARNING)  # one line per case is enough
+    single = any(v is not None for v in (args.n, args.nu, args.bc))
+    ladder: tuple[int, ...]
+    if args.ladder is None:
+        ladder = () if single else LADDER
+    elif args.ladder.strip().lower() in ("", "none"):
+        ladder = ()
+    else:
+        ladder = tuple(int(v) for v in args.ladder.split(","))
+    solvers = (
+        available_solvers()
+        if args.ladder_solvers is None
+        else tuple(s.strip() for s in args.ladder_solvers.split(",") if s.strip())
+    )
+    plan = Plan(
+        n=35 if args.n is None else args.n,
+        nus=(0.3, 0.0) if args.nu is None else tuple(args.nu),
+        bcs=BCS if args.bc is None else tuple(args.bc),
+        solver=args.solver,
+        ladder=ladder,
+        ladder_solvers=solvers,
+        direct_max_n=args.direct_max_n,
+        budget=args.budget,
+    )
+    # Fail fast on bad input, before minutes of runs.
+    for case, method, _ in plan.cases():
+        if case.n % 2 == 0 or case.n < 3:
+            raise ffdem.InputError(f"block counts must be odd and ≥ 3, got {case.n}")
+        if not -1.0 < case.nu <= 0.5:
+            raise ffdem.InputError(f"Poisson's ratio must lie in (-1, 0.5], got {case.nu}")
+        if method not in METHODS:
+            raise ffdem.InputError(f"unknown solver {method!r}; use one of {METHODS}")
+    t = time.perf_counter()
+    suite = run_suite(plan)
+    path = write(suite, plan, args.out, time.perf_counter() - t, command)
+    log.info("report written to %s in %.1f s", path, time.perf_counter() - t)
+    print(path)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m validation.report", description=__doc__)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    return main_from_args(args, "python -m validation.report " + " ".join(argv or []))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
