@@ -34,10 +34,11 @@ Other options: ``max_iterations`` per step, ``energy_tol`` (default: ``tol``),
 ``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``,
 ``krylov_maxiter`` and ``krylov_restart`` (GMRES), ``checkpoint`` (a ``.npz`` path written
 atomically after every converged step), ``resume`` (a checkpoint to continue
-from), and ``callback(step, dofs (N, 6), tau (Q, 3))`` called after every
-converged step, ``initial`` (the Result of an earlier nonlinear solve of the
-same system: its state and loads are kept and the model's loads are reached
-from them, for staged loading such as gravity first, then a surcharge).
+from), ``callback(step, dofs (N, 6), tau (Q, 3))`` called after every
+converged step with that step's history dict, and ``initial`` (the Result of
+an earlier nonlinear solve of the same system: its state and loads are kept
+and the model's loads are reached from them, for staged loading such as
+gravity first, then a surcharge).
 
 A backtracking line search halves η while the residual norm does not
 decrease. A step that fails (iteration cap, divergence, a singular tangent)
@@ -208,6 +209,8 @@ def _linear_solvers(
         from ..solvers.petsc import PetscSolver
 
         popts = {k: options[k] for k in ("petsc_options", "partitioner") if k in options}
+        if "petsc_solver" in options:
+            popts["solver"] = options["petsc_solver"]
         ps = PetscSolver(problem.system, free=problem.rows, tol=krylov_tol, **popts)
         ps.factorize(K_e)
         return ps, spla.LinearOperator((n, n), matvec=ps.solve)
@@ -217,7 +220,10 @@ def _linear_solvers(
         amg = AMGSolver(tol=krylov_tol, **dict(options.get("amg", {})))
         amg.factorize(K_e, near_nullspace=B)
         return amg, amg._ml.aspreconditioner(cycle="V")
-    solver = direct_solver(options.get("backend", "auto"))
+    solver = options.get("solver")
+    if not isinstance(solver, LinearSolver) or isinstance(solver, AMGSolver):
+        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
+        solver = direct_solver(options.get("backend", "auto"), **backend_opts)
     solver.factorize(K_e.tocsr())
     return solver, spla.LinearOperator((n, n), matvec=solver.solve)
 
@@ -372,14 +378,15 @@ def _newton_step(
                     raise _StepFailed("blocks detached by opening", blocks=detached) from None
                 raise
             krylov_iters += k_it
-        if e0 is None:
-            # Floor: the energy of this correction against a residual at tol.
-            e0 = max(abs(float(du @ r)), tol * ref * float(np.linalg.norm(du)))
-        eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
-        u[problem.rows] += eta * du
-        residuals.append(float(np.linalg.norm(r)) / ref)
-        # Out-of-balance work left along the correction just taken.
-        energies.append(abs(float(eta * du @ r)) / max(e0, 1e-300))
+        with np.errstate(all="ignore"):  # a singular tangent's correction may overflow
+            if e0 is None:
+                # Floor: the energy of this correction against a residual at tol.
+                e0 = max(abs(float(du @ r)), tol * ref * float(np.linalg.norm(du)))
+            eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
+            u[problem.rows] += eta * du
+            residuals.append(float(np.linalg.norm(r)) / ref)
+            # Out-of-balance work left along the correction just taken.
+            energies.append(abs(float(eta * du @ r)) / max(e0, 1e-300))
         if not np.isfinite(residuals[-1]):
             raise _StepFailed("non-finite residual")
         log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
@@ -488,7 +495,7 @@ def _result(
     open_ = np.bincount(c.qp_face, st == OPEN, c.n_contacts) > 0
     contact_state = np.where(open_, 2, np.where(slip, 1, 0))
     info = {
-        "method": method,
+        "method": "direct" if method == "auto" else method,
         "solver": "newton",
         "n_points": problem.law.n_points,
         "point_state": st.copy(),

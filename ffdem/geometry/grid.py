@@ -108,6 +108,10 @@ def box_grid(
         blabels.append(np.full(len(hi), f"+{'xyz'[axis]}"))
 
     cverts = np.concatenate(verts).reshape(-1, 3)
+    if isinstance(face_points, bool) or not isinstance(face_points, (int, np.integer)):
+        raise InputError(f"face_points must be an integer >= 2, got {face_points!r}")
+    if face_points < 2:
+        raise InputError(f"face_points must be >= 2 (exact stiffness), got {face_points}")
     cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points)
     bv = np.concatenate(bverts).reshape(-1, 3)
     bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv)
