@@ -208,7 +208,9 @@ def _linear_solvers(
     if method == "petsc":
         from ..solvers.petsc import PetscSolver
 
-        popts = {k: options[k] for k in ("petsc_options", "partitioner") if k in options}
+        popts: dict[str, Any] = {
+            k: options[k] for k in ("petsc_options", "partitioner") if k in options
+        }
         if "petsc_solver" in options:
             popts["solver"] = options["petsc_solver"]
         ps = PetscSolver(problem.system, free=problem.rows, tol=krylov_tol, **popts)
