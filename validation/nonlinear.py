@@ -245,7 +245,8 @@ def seed_mohr_coulomb(
         ),
     )
     t = time.perf_counter()
-    r = ffdem.solve(m, method=method, steps=steps)
+    # Exactly `steps` equal load steps (no growth), as the benchmark target states.
+    r = ffdem.solve(m, method=method, steps=steps, max_step=1.0 / steps)
     t_nl = time.perf_counter() - t
     st = r.contact_state
     key = {
