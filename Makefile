@@ -21,7 +21,8 @@ test: setup petsc lint typecheck
 	$(PY) -m pytest -q
 
 validate: setup
-	$(PY) -m ffdem validate boussinesq --budget 160 --out validation/report
+	$(PY) -m ffdem validate boussinesq --budget 130 --out validation/report
+	$(PY) -m validation.nonlinear --n 25 --out validation/report/nonlinear
 
 bench: setup
 	$(PY) -m benchmarks.bench_direct

@@ -383,6 +383,12 @@ def markdown(
         for f in figs:
             lines += [f"![{f}]({f})", "", CAPTIONS.get(f, f), ""]
     lines += [
+        "## Nonlinear joints",
+        "",
+        "`make validate` also runs `python -m validation.nonlinear`, whose closed-form "
+        "checks (friction on an incline, a no-tension column, direct shear) and the seed "
+        "cube with Mohr–Coulomb joints are in [nonlinear/nonlinear.md](nonlinear/nonlinear.md).",
+        "",
         "## Reproduce",
         "",
         "```bash",
