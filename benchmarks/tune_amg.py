@@ -54,6 +54,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
         "improve_candidates": [("block_gauss_seidel", {"sweep": "symmetric", "iterations": 4})]
     },
     # strength of connection
+    "strength=symmetric(0)": {"strength": ("symmetric", {"theta": 0.0})},
     "strength=symmetric(0.01)": {"strength": ("symmetric", {"theta": 0.01})},
     "strength=symmetric(0.1)": {"strength": ("symmetric", {"theta": 0.1})},
     "strength=symmetric(0.25)": {"strength": ("symmetric", {"theta": 0.25})},
@@ -97,10 +98,15 @@ def linear_system(model: Model) -> tuple[sp.bsr_matrix, np.ndarray, np.ndarray]:
 
 
 def run_variant(
-    A: sp.bsr_matrix, B: np.ndarray, b: np.ndarray, options: dict[str, Any], tol: float
+    A: sp.bsr_matrix,
+    B: np.ndarray,
+    b: np.ndarray,
+    options: dict[str, Any],
+    tol: float,
+    maxiter: int = 150,
 ) -> dict[str, Any]:
     """One fresh setup and solve; seconds, iterations and hierarchy data."""
-    solver = AMGSolver(tol=tol, maxiter=300, reuse_aggregates=False, **options)
+    solver = AMGSolver(tol=tol, maxiter=maxiter, reuse_aggregates=False, **options)
     t = time.perf_counter()
     solver.factorize(A, near_nullspace=B)
     t_setup = time.perf_counter() - t
@@ -124,7 +130,7 @@ def run_variant(
 
 
 def tune_scene(
-    label: str, names: list[str], tol: float, repeat: int
+    label: str, names: list[str], tol: float, repeat: int, maxiter: int = 150
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Time every variant on one scene (``"scene:size"``), interleaved over ``repeat`` rounds."""
     scene, size = label.split(":")
@@ -134,8 +140,8 @@ def tune_scene(
     runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
     for r in range(repeat):
         for name in names:
-            np.random.seed(r)  # pyamg's spectral-radius estimate starts from a random vector
-            runs[name].append(run_variant(A, B, b, VARIANTS[name], tol))
+            np.random.seed(r)  # noqa: NPY002 - pyamg's spectral-radius estimate starts from a random vector
+            runs[name].append(run_variant(A, B, b, VARIANTS[name], tol, maxiter))
             print(f"  {label} round {r + 1}: {name}: {runs[name][-1]}", flush=True)
     rows = []
     for name in names:
@@ -185,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--tol", type=float, default=1e-8)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--maxiter", type=int, default=150, help="CG cap (slow variants stop)")
     parser.add_argument("--out", type=Path, default=Path("out"))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -192,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     report = []
     tables = []
     for label in args.scene:
-        meta, rows = tune_scene(label, args.variants, args.tol, args.repeat)
+        meta, rows = tune_scene(label, args.variants, args.tol, args.repeat, args.maxiter)
         report.append({**meta, "tol": args.tol, "repeat": args.repeat, "rows": rows})
         tables.append(markdown(meta, rows, args.tol, args.repeat))
     print()

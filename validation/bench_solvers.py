@@ -200,3 +200,563 @@ def build_scene(scene: str, blocks: int) -> ffdem.Model:
         _top_pressure(m, 1e6)
         return m
     raise ffdem.InputError(f"unknown scene {scene!r}; use one of {SCENES}")
+
+
+# ---------------------------------------------------------------------- cases
+@dataclass(frozen=True)
+class CaseSpec:
+    """One benchmark case: a scene at a size, solved by one method at one tolerance."""
+
+    scene: str
+    size: str
+    method: str  # "direct", "amg" or "explicit"
+    tol: float
+
+    @property
+    def key(self) -> str:
+        """File-name-safe identifier, also the ``--case`` argument."""
+        return f"{self.scene}:{self.size}:{self.method}:{self.tol:g}"
+
+    @property
+    def filename(self) -> str:
+        return self.key.replace(":", "_").replace("^", "") + ".json"
+
+    @classmethod
+    def parse(cls, key: str) -> CaseSpec:
+        scene, size, method, tol = key.split(":")
+        return cls(scene, size, method, float(tol))
+
+
+#: Acceptance check of direct solves. Backward-stable CHOLMOD leaves a relative
+#: residual of about eps·‖K‖‖u‖/‖F‖, which is above 1e-8 on the 10⁶-contrast
+#: scene (no double-precision solve reaches 1e-8 there); the achieved
+#: residual is recorded and reported instead.
+DIRECT_ACCEPT = 1e-5
+
+
+def explicit_available() -> bool:
+    """True when ``ffdem.solve(method="explicit")`` is implemented in this checkout."""
+    s = ffdem.box_grid((2, 1, 1), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    m.fix([0])
+    m.add_force([1], (1.0, 0.0, 0.0))
+    try:
+        ffdem.solve(m, method="explicit", tol=1e-3)
+    except NotImplementedError:
+        return False
+    except ffdem.SolverError:
+        return True
+    return True
+
+
+def _solve(model: ffdem.Model, spec: CaseSpec) -> ffdem.Result:
+    if spec.method == "direct":
+        return ffdem.solve(model, method="direct", tol=max(spec.tol, DIRECT_ACCEPT))
+    if spec.method == "amg":
+        return ffdem.solve(model, method="amg", tol=spec.tol, maxiter=2000)
+    if spec.method == "explicit":
+        return ffdem.solve(
+            model, method="explicit", tol=spec.tol, density_scaling=True, max_steps=500_000
+        )
+    raise ffdem.InputError(f"unknown method {spec.method!r}")
+
+
+def _rss_now() -> int:
+    """Resident set size of this process now, bytes."""
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def thread_info() -> list[dict[str, Any]]:
+    """BLAS/OpenMP libraries loaded in this process and their thread counts (threadpoolctl)."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:  # pragma: no cover - declared dependency
+        return [{"error": "threadpoolctl is not installed"}]
+    keep = ("user_api", "internal_api", "num_threads", "version", "filepath", "threading_layer")
+    return [{k: v for k, v in lib.items() if k in keep} for lib in threadpool_info()]
+
+
+def ref_path(out: Path, scene: str, size: str) -> Path:
+    """Where the reference displacement of ``scene`` at ``size`` is kept."""
+    return out / "ref" / f"{scene}_{size.replace('^', '')}.npy"
+
+
+def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) -> dict[str, Any]:
+    """Run one case ``repeat`` times in this process and return its record.
+
+    With ``reference`` the displacement is saved as the scene's reference
+    (``out/ref/``); otherwise it is compared with that reference when it exists.
+    A solve that fails (no convergence, residual above its tolerance) ends the
+    repeats and is recorded with its message.
+    """
+    from ffdem.solvers.blas import system_blas_kind
+
+    blocks = SIZES[spec.size]
+    runs: list[dict[str, Any]] = []
+    failure = None
+    rss_model = 0
+    result = None
+    load0 = os.getloadavg()[0]
+    for _ in range(repeat):
+        t = time.perf_counter()
+        model = build_scene(spec.scene, blocks)
+        t_scene = time.perf_counter() - t
+        rss_model = max(rss_model, _rss_now())
+        try:
+            result = _solve(model, spec)
+        except ffdem.SolverError as exc:  # ConvergenceError included
+            failure = f"{type(exc).__name__}: {exc}"
+            result = None
+            break
+        tm = result.timings
+        runs.append(
+            {
+                "scene_build": t_scene,
+                "assembly": tm.get("build", 0.0) + tm.get("assemble", 0.0),
+                "solve": tm.get("factor", 0.0) + tm.get("solve", 0.0),
+                "setup": tm.get("factor", 0.0),
+                "iterate": tm.get("solve", 0.0),
+                "total": tm.get("total", float("nan")),
+                "iterations": int(result.iterations),
+                "residual": float(result.info.get("residual", float("nan"))),
+            }
+        )
+        del model
+    rec: dict[str, Any] = {
+        "case": spec.key,
+        "scene": spec.scene,
+        "size": spec.size,
+        "method": spec.method,
+        "tol": spec.tol,
+        "n_blocks": int(np.prod(scene_shape(spec.scene, blocks))),
+        "repeat": len(runs),
+        "runs": runs,
+        "failed": failure,
+        "reference": False,
+        "rss_model": rss_model,
+        "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "threads": thread_info(),
+        "blas_under_cholmod": system_blas_kind(),
+        "cpu_count": os.cpu_count(),
+        "loadavg_start": load0,
+        "loadavg_end": os.getloadavg()[0],
+        "python": platform.python_version(),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    if result is None:
+        return rec
+    for key in ("assembly", "solve", "setup", "iterate", "total", "iterations", "residual"):
+        rec[key] = statistics.median(r[key] for r in runs)
+    for key in ("levels", "operator_complexity", "coarse_size", "n_dofs", "n_free"):
+        if key in result.info:
+            rec[key] = result.info[key]
+    u = result.displacement
+    path = ref_path(out, spec.scene, spec.size)
+    if reference:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.save(path, u)
+        rec.update(reference=True, error=0.0)
+    elif path.exists():
+        u_ref = np.load(path)
+        rec["error"] = float(np.linalg.norm(u - u_ref) / np.linalg.norm(u_ref))
+    return rec
+
+
+# --------------------------------------------------------------------- driver
+@dataclass(frozen=True)
+class Planned:
+    """A case to run, how often, and whether it is the reference of its scene and size."""
+
+    spec: CaseSpec
+    repeat: int
+    reference: bool = False
+
+
+def plan_cases(
+    scenes: Sequence[str],
+    sizes: Sequence[str] | None,
+    large: bool,
+    repeat: int,
+    repeat_big: int,
+    direct_max_blocks: int,
+    explicit: bool,
+) -> list[Planned]:
+    """Every case of the suite, references first within each scene and size."""
+    cases: list[Planned] = []
+    for scene in scenes:
+        chosen = list(sizes) if sizes else list(SCENE_SIZES[scene])
+        if large and not sizes:
+            chosen += list(SCENE_LARGE[scene])
+        for size in chosen:
+            n = int(np.prod(scene_shape(scene, SIZES[size])))
+            r = repeat if n <= 150_000 else repeat_big
+            if n <= direct_max_blocks:
+                cases.append(Planned(CaseSpec(scene, size, "direct", 1e-8), r, reference=True))
+            else:
+                cases.append(Planned(CaseSpec(scene, size, "amg", REF_AMG_TOL), 1, reference=True))
+            cases += [Planned(CaseSpec(scene, size, "amg", t), r) for t in AMG_TOLS]
+            if explicit and n <= EXPLICIT_MAX_BLOCKS:
+                cases.append(Planned(CaseSpec(scene, size, "explicit", EXPLICIT_TOL), r))
+    return cases
+
+
+def _case_file(out: Path, spec: CaseSpec) -> Path:
+    return out / "cases" / spec.filename
+
+
+def run_planned(
+    p: Planned, out: Path, in_process: bool, force: bool, timeout: float
+) -> dict[str, Any]:
+    """Run (or load, when its JSON exists and not ``force``) one planned case."""
+    path = _case_file(out, p.spec)
+    if path.exists() and not force:
+        return dict(json.loads(path.read_text()))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    print(f"running {p.spec.key} x{p.repeat}{' (reference)' if p.reference else ''}", flush=True)
+    if in_process:
+        rec = run_case(p.spec, p.repeat, out, p.reference)
+        path.write_text(json.dumps(rec, indent=2))
+        return rec
+    cmd = [sys.executable, "-m", "validation.bench_solvers", "--case", p.spec.key]
+    cmd += ["--repeat", str(p.repeat), "--out", str(out)]
+    if p.reference:
+        cmd.append("--reference")
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
+    try:
+        proc = subprocess.run(cmd, env=env, timeout=timeout, capture_output=True, text=True)
+        rc, tail = proc.returncode, (proc.stderr or "")[-2000:]
+    except subprocess.TimeoutExpired:
+        rc, tail = -1, f"timed out after {timeout:g} s"
+    if rc != 0 or not path.exists():
+        rec = {
+            "case": p.spec.key,
+            "scene": p.spec.scene,
+            "size": p.spec.size,
+            "method": p.spec.method,
+            "tol": p.spec.tol,
+            "n_blocks": int(np.prod(scene_shape(p.spec.scene, SIZES[p.spec.size]))),
+            "failed": f"child process exit {rc}: {tail.strip().splitlines()[-1:] or ''}",
+            "reference": p.reference,
+            "runs": [],
+        }
+        path.write_text(json.dumps(rec, indent=2))
+        return rec
+    return dict(json.loads(path.read_text()))
+
+
+def run_suite(cases: list[Planned], out: Path, in_process: bool, force: bool, timeout: float):
+    """Run the cases in order; an AMG reference that fails is retried at a looser tol."""
+    records = []
+    for p in cases:
+        rec = run_planned(p, out, in_process, force, timeout)
+        tol = p.spec.tol
+        while p.reference and rec.get("failed") and p.spec.method == "amg" and tol < 1e-9:
+            # The AMG reference may stall above 1e-12 on the contrast scene
+            # (residual floor eps·‖K‖‖u‖/‖F‖); take the tightest tol it reaches.
+            records.append(rec)
+            tol *= 10
+            p = Planned(CaseSpec(p.spec.scene, p.spec.size, "amg", tol), 1, reference=True)
+            rec = run_planned(p, out, in_process, force, timeout)
+        records.append(rec)
+    return records
+
+
+# -------------------------------------------------------------------- summary
+def _fmt(x: Any, spec: str) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def _label(rec: dict[str, Any]) -> str:
+    m = rec["method"]
+    return m if m == "direct" else f"{m} {rec['tol']:g}"
+
+
+def fit_slope(x: Sequence[float], y: Sequence[float]) -> float:
+    """Least-squares slope of log y against log x."""
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+def markdown_table(records: list[dict[str, Any]]) -> str:
+    """One row per case; the ratio column compares with AMG 1e-8 of the same scene and size."""
+    lines = [
+        "| scene | blocks | method | runs | assembly (s) | solve (s) | total (s) "
+        "| total / AMG 1e-8 | iterations | residual | error vs ref | peak RSS (GiB) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for rec in records:
+        amg8 = next(
+            (
+                r
+                for r in records
+                if r["scene"] == rec["scene"]
+                and r["size"] == rec["size"]
+                and r["method"] == "amg"
+                and r["tol"] == 1e-8
+                and not r.get("failed")
+            ),
+            None,
+        )
+        if rec.get("failed"):
+            lines.append(
+                f"| {rec['scene']} | {rec['n_blocks']:,} | {_label(rec)} | – | – | – | – | – | – "
+                f"| – | failed: {rec['failed'][:90]} | "
+                f"{_fmt(rec.get('peak_rss', float('nan')) / 2**30, '.2f')} |"
+            )
+            continue
+        ratio = rec["total"] / amg8["total"] if amg8 else float("nan")
+        err = "reference" if rec.get("reference") else _fmt(rec.get("error"), ".1e")
+        lines.append(
+            f"| {rec['scene']} | {rec['n_blocks']:,} | {_label(rec)} | {rec['repeat']} | "
+            f"{rec['assembly']:.2f} | {rec['solve']:.2f} | {rec['total']:.2f} | "
+            f"{_fmt(ratio, '.2f')} | {rec['iterations']:g} | {rec['residual']:.1e} | {err} | "
+            f"{rec['peak_rss'] / 2**30:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def _ok(rec: dict[str, Any]) -> bool:
+    return not rec.get("failed") and "total" in rec
+
+
+def scaling_slopes(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Time and peak-RSS slopes against blocks, seed geometry, 10⁴ blocks and up, per method."""
+    out: dict[str, dict[str, float]] = {}
+    for label in sorted({_label(r) for r in records if r["scene"] == "seed"}):
+        rs = sorted(
+            (
+                r
+                for r in records
+                if r["scene"] == "seed" and _label(r) == label and _ok(r) and r["n_blocks"] >= 9000
+            ),
+            key=lambda r: r["n_blocks"],
+        )
+        if len(rs) >= 2:
+            n = [r["n_blocks"] for r in rs]
+            out[label] = {
+                "time": fit_slope(n, [r["total"] for r in rs]),
+                "memory": fit_slope(n, [r["peak_rss"] for r in rs]),
+                "from": n[0],
+                "to": n[-1],
+            }
+    return out
+
+
+def targets(records: list[dict[str, Any]], slopes: dict[str, dict[str, float]]) -> list[str]:
+    """Issue 4's targets, each with its measured value and PASS/FAIL (or not run)."""
+    lines = []
+    amg8 = [r for r in records if r["method"] == "amg" and r["tol"] == 1e-8]
+    for scene in sorted({r["scene"] for r in amg8}):
+        rs = sorted((r for r in amg8 if r["scene"] == scene), key=lambda r: r["n_blocks"])
+        its = ", ".join(
+            f"{r['n_blocks']:,}: {r['iterations']:g}" if _ok(r) else f"{r['n_blocks']:,}: failed"
+            for r in rs
+        )
+        ok = all(_ok(r) and r["iterations"] <= TARGET_ITERATIONS for r in rs)
+        lines.append(
+            f"- AMG iterations ≤ {TARGET_ITERATIONS} at 1e-8, {scene}: {its} — "
+            f"{'PASS' if ok else 'FAIL'}"
+        )
+    seed = {
+        (r["method"], r["tol"]): r for r in records if r["scene"] == "seed" and r["size"] == "35^3"
+    }
+    for (method, tol), limit, name in (
+        (("amg", 1e-8), 5.0, "AMG"),
+        (("direct", 1e-8), 15.0, "CHOLMOD"),
+    ):
+        r = seed.get((method, tol))
+        if r and _ok(r):
+            t = r["assembly"] + r["solve"]
+            lines.append(
+                f"- seed scene (35³), {name} assembly + solve ≤ {limit:g} s: {t:.1f} s — "
+                f"{'PASS' if t <= limit else 'FAIL'}"
+            )
+        else:
+            lines.append(f"- seed scene (35³), {name} assembly + solve ≤ {limit:g} s: not run")
+    big = [r for r in amg8 if r["scene"] == "seed" and r["size"] == "1e6"]
+    if big and _ok(big[0]):
+        r = big[0]
+        ok = r["total"] <= 600 and r["peak_rss"] <= 16e9
+        lines.append(
+            f"- 10⁶ blocks AMG ≤ 10 min and ≤ 16 GB: {r['total']:.0f} s, "
+            f"{r['peak_rss'] / 1e9:.1f} GB — {'PASS' if ok else 'FAIL'}"
+        )
+    else:
+        lines.append("- 10⁶ blocks AMG ≤ 10 min and ≤ 16 GB: not run (needs --large)")
+    s = slopes.get("amg 1e-08")
+    if s:
+        ok = s["time"] <= 1.15 and s["to"] >= 9e5
+        lines.append(
+            f"- AMG 1e-8 time slope {s['from']:,}→{s['to']:,} blocks ≤ 1.15: {s['time']:.2f}"
+            f"{'' if s['to'] >= 9e5 else ' (10⁶ not run)'} — "
+            f"{'PASS' if ok else ('FAIL' if s['to'] >= 9e5 else 'partial')}"
+        )
+    return lines
+
+
+def figures(records: list[dict[str, Any]], out: Path) -> list[Path]:
+    """Log–log time and memory against blocks (seed geometry), and speed against error (35³)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for label in sorted({_label(r) for r in records if r["scene"] == "seed"}):
+        rs = sorted(
+            (r for r in records if r["scene"] == "seed" and _label(r) == label and _ok(r)),
+            key=lambda r: r["n_blocks"],
+        )
+        if not rs:
+            continue
+        n = np.array([r["n_blocks"] for r in rs], dtype=float)
+        for ax, key, scale in ((axes[0], "total", 1.0), (axes[1], "peak_rss", 2.0**-30)):
+            y = np.array([r[key] for r in rs]) * scale
+            big = n >= 9000
+            tag = label
+            if big.sum() >= 2:
+                tag += f" (slope {fit_slope(n[big], y[big]):.2f})"
+            ax.loglog(n, y, "o-", label=tag)
+    axes[0].set(xlabel="blocks", ylabel="solve total, median (s)", title="Time, seed geometry")
+    axes[1].set(xlabel="blocks", ylabel="peak RSS (GiB)", title="Memory, seed geometry")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "scaling.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    seed = [r for r in records if r["scene"] == "seed" and r["size"] == "35^3" and _ok(r)]
+    if not seed:
+        size = max((r["size"] for r in records if r["scene"] == "seed"), default=None, key=str)
+        seed = [r for r in records if r["scene"] == "seed" and r["size"] == size and _ok(r)]
+    if seed:
+        fig, ax = plt.subplots(figsize=(5.5, 4.2))
+        floor = 1e-16
+        for r in seed:
+            e = max(r.get("error", float("nan")), floor)
+            ax.loglog(e, r["total"], "o")
+            name = _label(r) + (" (reference)" if r.get("reference") else "")
+            ax.annotate(name, (e, r["total"]), textcoords="offset points", xytext=(5, 3))
+        ax.set(
+            xlabel="relative displacement error vs reference",
+            ylabel="solve total, median (s)",
+            title=f"Seed scene, {seed[0]['n_blocks']:,} blocks",
+        )
+        ax.grid(True, which="both", alpha=0.3)
+        fig.tight_layout()
+        paths.append(out / "seed_speed_error.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+def environment_line(records: list[dict[str, Any]]) -> str:
+    """BLAS libraries and thread counts, as the children read them with threadpoolctl."""
+    rec = next((r for r in records if r.get("threads")), None)
+    if rec is None:
+        return "threads: not recorded"
+    libs = sorted(
+        {
+            f"{t.get('internal_api', t.get('user_api'))} {t.get('version', '')} "
+            f"({Path(str(t.get('filepath', ''))).name}): {t.get('num_threads')} threads"
+            for t in rec["threads"]
+        }
+    )
+    return (
+        f"{rec['cpu_count']} CPUs; CHOLMOD's BLAS: {rec['blas_under_cholmod']}; "
+        f"threadpoolctl: {'; '.join(libs)}"
+    )
+
+
+def summarize(records: list[dict[str, Any]], out: Path, plots: bool) -> str:
+    """Write bench_solvers.{json,md} (and the figures) and return the markdown."""
+    slopes = scaling_slopes(records)
+    loads = [r.get("loadavg_start") for r in records if r.get("loadavg_start") is not None]
+    md = [
+        "# ffdem solver benchmark",
+        "",
+        f"Environment: {environment_line(records)}.",
+        f"Load average at case starts: {min(loads, default=0):.1f}–{max(loads, default=0):.1f}.",
+        "",
+        markdown_table(records),
+        "",
+        "Targets (issue 4):",
+        "",
+        *targets(records, slopes),
+    ]
+    if slopes:
+        md += ["", "Slopes (log–log, seed geometry, ≥ 10⁴ blocks):", ""]
+        md += [
+            f"- {k}: time {v['time']:.2f}, peak RSS {v['memory']:.2f} "
+            f"({v['from']:,}→{v['to']:,} blocks)"
+            for k, v in slopes.items()
+        ]
+    if plots:
+        names = [p.name for p in figures(records, out)]
+        md += ["", "Figures: " + ", ".join(names)]
+    text = "\n".join(md) + "\n"
+    (out / "bench_solvers.md").write_text(text)
+    (out / "bench_solvers.json").write_text(
+        json.dumps({"records": records, "slopes": slopes}, indent=2)
+    )
+    return text
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line (``ffdem bench``): see the module docstring."""
+    parser = argparse.ArgumentParser(
+        prog="bench_solvers", description=(__doc__ or "").split("\n\n")[0]
+    )
+    parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
+    parser.add_argument(
+        "--sizes", nargs="+", choices=list(SIZES), help="sizes for every scene (default: per scene)"
+    )
+    parser.add_argument("--large", action="store_true", help="add 4e5 and 1e6 blocks")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per case up to 1.5e5 blocks")
+    parser.add_argument("--repeat-big", type=int, default=1, help="runs per case above that")
+    parser.add_argument(
+        "--direct-max-blocks",
+        type=int,
+        default=50_000,
+        help="largest scene solved directly (and used as the reference)",
+    )
+    parser.add_argument("--no-explicit", action="store_true", help="skip method='explicit'")
+    parser.add_argument("--out", type=Path, default=Path("out/bench"))
+    parser.add_argument("--force", action="store_true", help="rerun cases whose JSON exists")
+    parser.add_argument("--in-process", action="store_true", help="no child processes (tests)")
+    parser.add_argument("--timeout", type=float, default=3600.0, help="seconds per child")
+    parser.add_argument("--no-plots", action="store_true")
+    parser.add_argument("--case", help=argparse.SUPPRESS)  # child mode: run one case
+    parser.add_argument("--reference", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    if args.case:
+        spec = CaseSpec.parse(args.case)
+        rec = run_case(spec, args.repeat, args.out, args.reference)
+        path = _case_file(args.out, spec)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(rec, indent=2))
+        return 0
+    explicit = not args.no_explicit and explicit_available()
+    cases = plan_cases(
+        args.scenes,
+        args.sizes,
+        args.large,
+        args.repeat,
+        args.repeat_big,
+        args.direct_max_blocks,
+        explicit,
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    records = run_suite(cases, args.out, args.in_process, args.force, args.timeout)
+    print(summarize(records, args.out, not args.no_plots))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -39,7 +39,7 @@ from .base import LinearSolver
 log = logging.getLogger(__name__)
 
 DEFAULTS: dict[str, Any] = {
-    "strength": ("symmetric", {"theta": 0.0}),
+    "strength": ("symmetric", {"theta": 0.1}),
     "aggregate": "standard",
     "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
     "presmoother": ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
