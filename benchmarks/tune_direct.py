@@ -30,7 +30,6 @@ import json
 import statistics
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
