@@ -1,7 +1,7 @@
 # `make test` and `make validate` each set the machine up first (idempotent).
 PY := .venv/bin/python
 
-.PHONY: setup test lint typecheck validate bench clean
+.PHONY: setup test lint typecheck validate bench bench-solvers tune-amg clean
 
 setup:
 	bash scripts/setup_env.sh
@@ -21,6 +21,13 @@ validate: setup
 
 bench: setup
 	$(PY) -m benchmarks.bench_direct
+
+# Solver suite (docs/performance.md); resumable, add ARGS=--large for 4e5 and 1e6 blocks.
+bench-solvers: setup
+	$(PY) -m validation.bench_solvers $(ARGS)
+
+tune-amg: setup
+	$(PY) -m benchmarks.tune_amg
 
 clean:
 	rm -rf .venv build *.egg-info .pytest_cache .mypy_cache .ruff_cache

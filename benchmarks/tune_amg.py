@@ -77,6 +77,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # prolongation smoothing
     "P-smooth weighting=local": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})},
     "P-smooth weighting=block": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "block"})},
+    "P-smooth filtered": {
+        "smooth": ("jacobi", {"omega": 4.0 / 3.0, "filter_entries": True, "weighting": "local"})
+    },
+    "P-smooth energy": {"smooth": ("energy", {"krylov": "cg", "maxiter": 2, "degree": 1})},
     "P-smooth none": {"smooth": None},
 }
 

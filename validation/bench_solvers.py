@@ -253,7 +253,8 @@ def _solve(model: ffdem.Model, spec: CaseSpec) -> ffdem.Result:
     if spec.method == "direct":
         return ffdem.solve(model, method="direct", tol=max(spec.tol, DIRECT_ACCEPT))
     if spec.method == "amg":
-        return ffdem.solve(model, method="amg", tol=spec.tol, maxiter=2000)
+        # 300 CG iterations is 20× the target: a solve that needs more has failed.
+        return ffdem.solve(model, method="amg", tol=spec.tol, maxiter=300)
     if spec.method == "explicit":
         return ffdem.solve(
             model, method="explicit", tol=spec.tol, density_scaling=True, max_steps=500_000
@@ -277,6 +278,30 @@ def thread_info() -> list[dict[str, Any]]:
     return [{k: v for k, v in lib.items() if k in keep} for lib in threadpool_info()]
 
 
+def residual_floor(model: ffdem.Model, result: ffdem.Result) -> float:
+    """``eps·‖|K||u|‖ / ‖F‖`` over the free DOFs: the smallest relative residual
+    that double precision can certify for this system and solution.
+
+    Computing ``F − K u`` in floating point makes errors of about
+    ``eps·|K||u|`` row by row, whatever solver produced ``u``; where the
+    stiffness contrast makes ``‖|K||u|‖ ≫ ‖F‖`` (soft layers moving far under
+    loads that stiff rows carry), tolerances below this cannot be met.
+    """
+    from ffdem.analyses.common import prepare
+    from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
+
+    system = model.system
+    setup = prepare(model)
+    kn, ks = model.spring_stiffness()
+    pattern = stiffness_pattern(system)
+    K = pattern.fill(contact_stiffness(system, face_frame_D(system.contacts.normals, kn, ks)))
+    free = setup.free_mask
+    q = np.abs(result.dofs.ravel())
+    Ku = (abs(K) @ q)[free]
+    F = setup.loads.ravel()[free]
+    return float(np.finfo(float).eps * np.linalg.norm(Ku) / np.linalg.norm(F))
+
+
 def ref_path(out: Path, scene: str, size: str) -> Path:
     """Where the reference displacement of ``scene`` at ``size`` is kept."""
     return out / "ref" / f"{scene}_{size.replace('^', '')}.npy"
@@ -286,13 +311,24 @@ def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) ->
     """Run one case ``repeat`` times in this process and return its record.
 
     With ``reference`` the displacement is saved as the scene's reference
-    (``out/ref/``); otherwise it is compared with that reference when it exists.
-    A solve that fails (no convergence, residual above its tolerance) ends the
-    repeats and is recorded with its message.
+    (``out/ref/``) together with the residual floor (:func:`residual_floor`);
+    otherwise it is compared with that reference when it exists. An AMG
+    reference asks for ``max(tol, floor / 2)`` (direct solves reach about
+    0.4 × the floor), the floor estimated from a 1e-4 solve first, and for
+    4 times that if CG stalls first: nothing tighter can be certified. A solve that
+    fails (no convergence, residual above its tolerance) ends the repeats and
+    is recorded with its message.
     """
     from ffdem.solvers.blas import system_blas_kind
 
     blocks = SIZES[spec.size]
+    floor = None
+    if reference and spec.method == "amg":
+        model = build_scene(spec.scene, blocks)
+        rough = ffdem.solve(model, method="amg", tol=1e-4)
+        floor = residual_floor(model, rough)
+        spec = CaseSpec(spec.scene, spec.size, "amg", max(spec.tol, floor / 2))
+        del model, rough
     runs: list[dict[str, Any]] = []
     failure = None
     rss_model = 0
@@ -306,9 +342,13 @@ def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) ->
         try:
             result = _solve(model, spec)
         except ffdem.SolverError as exc:  # ConvergenceError included
-            failure = f"{type(exc).__name__}: {exc}"
-            result = None
-            break
+            if floor is not None and spec.tol < 2 * floor:  # AMG reference: the floor is rough
+                spec = CaseSpec(spec.scene, spec.size, "amg", 4 * spec.tol)
+                result = _solve(build_scene(spec.scene, blocks), spec)
+            else:
+                failure = f"{type(exc).__name__}: {exc}"
+                result = None
+                break
         tm = result.timings
         runs.append(
             {
@@ -329,6 +369,7 @@ def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) ->
         "size": spec.size,
         "method": spec.method,
         "tol": spec.tol,
+        "tol_used": spec.tol,
         "n_blocks": int(np.prod(scene_shape(spec.scene, blocks))),
         "repeat": len(runs),
         "runs": runs,
@@ -356,7 +397,9 @@ def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) ->
     if reference:
         path.parent.mkdir(parents=True, exist_ok=True)
         np.save(path, u)
-        rec.update(reference=True, error=0.0)
+        if floor is None:
+            floor = residual_floor(build_scene(spec.scene, blocks), result)
+        rec.update(reference=True, error=0.0, residual_floor=floor)
     elif path.exists():
         u_ref = np.load(path)
         rec["error"] = float(np.linalg.norm(u - u_ref) / np.linalg.norm(u_ref))
@@ -416,6 +459,7 @@ def run_planned(
     print(f"running {p.spec.key} x{p.repeat}{' (reference)' if p.reference else ''}", flush=True)
     if in_process:
         rec = run_case(p.spec, p.repeat, out, p.reference)
+        rec.update(case=p.spec.key, tol=p.spec.tol)
         path.write_text(json.dumps(rec, indent=2))
         return rec
     cmd = [sys.executable, "-m", "validation.bench_solvers", "--case", p.spec.key]
@@ -447,19 +491,38 @@ def run_planned(
     return dict(json.loads(path.read_text()))
 
 
-def run_suite(cases: list[Planned], out: Path, in_process: bool, force: bool, timeout: float):
-    """Run the cases in order; an AMG reference that fails is retried at a looser tol."""
+def run_suite(
+    cases: list[Planned], out: Path, in_process: bool, force: bool, timeout: float
+) -> list[dict[str, Any]]:
+    """Run the cases in order (references first).
+
+    An AMG case whose tolerance is below a quarter of its scene's residual
+    floor (recorded by the reference) is not run but recorded as skipped:
+    no double-precision solve can certify it (the direct solves reached about
+    0.4 × the floor estimate).
+    """
     records = []
+    floors: dict[tuple[str, str], float] = {}
     for p in cases:
-        rec = run_planned(p, out, in_process, force, timeout)
-        tol = p.spec.tol
-        while p.reference and rec.get("failed") and p.spec.method == "amg" and tol < 1e-9:
-            # The AMG reference may stall above 1e-12 on the contrast scene
-            # (residual floor eps·‖K‖‖u‖/‖F‖); take the tightest tol it reaches.
+        floor = floors.get((p.spec.scene, p.spec.size))
+        if p.spec.method == "amg" and floor is not None and p.spec.tol < 0.25 * floor:
+            rec = {
+                "case": p.spec.key,
+                "scene": p.spec.scene,
+                "size": p.spec.size,
+                "method": p.spec.method,
+                "tol": p.spec.tol,
+                "n_blocks": int(np.prod(scene_shape(p.spec.scene, SIZES[p.spec.size]))),
+                "failed": f"skipped: tol below the residual floor {floor:.1e} (eps·‖|K||u|‖/‖F‖)",
+                "skipped": True,
+                "reference": False,
+                "runs": [],
+            }
             records.append(rec)
-            tol *= 10
-            p = Planned(CaseSpec(p.spec.scene, p.spec.size, "amg", tol), 1, reference=True)
-            rec = run_planned(p, out, in_process, force, timeout)
+            continue
+        rec = run_planned(p, out, in_process, force, timeout)
+        if p.reference and rec.get("residual_floor") is not None:
+            floors[(p.spec.scene, p.spec.size)] = float(rec["residual_floor"])
         records.append(rec)
     return records
 
@@ -471,7 +534,7 @@ def _fmt(x: Any, spec: str) -> str:
 
 def _label(rec: dict[str, Any]) -> str:
     m = rec["method"]
-    return m if m == "direct" else f"{m} {rec['tol']:g}"
+    return m if m == "direct" else f"{m} {rec.get('tol_used', rec['tol']):.2g}"
 
 
 def fit_slope(x: Sequence[float], y: Sequence[float]) -> float:
@@ -547,16 +610,25 @@ def scaling_slopes(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]
 def targets(records: list[dict[str, Any]], slopes: dict[str, dict[str, float]]) -> list[str]:
     """Issue 4's targets, each with its measured value and PASS/FAIL (or not run)."""
     lines = []
-    amg8 = [r for r in records if r["method"] == "amg" and r["tol"] == 1e-8]
-    for scene in sorted({r["scene"] for r in amg8}):
-        rs = sorted((r for r in amg8 if r["scene"] == scene), key=lambda r: r["n_blocks"])
-        its = ", ".join(
-            f"{r['n_blocks']:,}: {r['iterations']:g}" if _ok(r) else f"{r['n_blocks']:,}: failed"
-            for r in rs
-        )
-        ok = all(_ok(r) and r["iterations"] <= TARGET_ITERATIONS for r in rs)
+    amg = [r for r in records if r["method"] == "amg" and not r.get("reference")]
+    amg8 = [r for r in amg if r["tol"] == 1e-8]
+    for scene in sorted({r["scene"] for r in amg}):
+        parts, ok = [], True
+        for size in sorted({r["size"] for r in amg if r["scene"] == scene}, key=SIZES.get):
+            rs = [r for r in amg if r["scene"] == scene and r["size"] == size]
+            done = sorted((r for r in rs if _ok(r)), key=lambda r: r["tol"])
+            n = rs[0]["n_blocks"]
+            if not done:
+                parts.append(f"{n:,}: failed")
+                ok = False
+                continue
+            r = done[0]  # the tightest tolerance that ran (1e-8 unless below the floor)
+            parts.append(
+                f"{n:,}: {r['iterations']:g}" + ("" if r["tol"] == 1e-8 else f" at {r['tol']:g}")
+            )
+            ok = ok and r["iterations"] <= TARGET_ITERATIONS and r["tol"] == 1e-8
         lines.append(
-            f"- AMG iterations ≤ {TARGET_ITERATIONS} at 1e-8, {scene}: {its} — "
+            f"- AMG iterations ≤ {TARGET_ITERATIONS} at 1e-8, {scene}: {', '.join(parts)} — "
             f"{'PASS' if ok else 'FAIL'}"
         )
     seed = {
@@ -738,6 +810,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.case:
         spec = CaseSpec.parse(args.case)
         rec = run_case(spec, args.repeat, args.out, args.reference)
+        rec.update(case=spec.key, tol=spec.tol)
         path = _case_file(args.out, spec)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(rec, indent=2))
