@@ -59,6 +59,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "strength=symmetric(0.1)": {"strength": ("symmetric", {"theta": 0.1})},
     "strength=symmetric(0.25)": {"strength": ("symmetric", {"theta": 0.25})},
     "strength=evolution": {"strength": "evolution"},
+    "strength=stiffness(0.02)": {"strength": ("stiffness", {"theta": 0.02})},
+    "strength=stiffness(0.1)": {"strength": ("stiffness", {"theta": 0.1})},
+    "strength=stiffness(0.2)": {"strength": ("stiffness", {"theta": 0.2})},
+    "P-filter never": {"filter_weak_fraction": 2.0},
+    "P-filter always": {"filter_weak_fraction": 0.0},
     # relaxation
     "smoother=block GS fwd/bwd": {
         "presmoother": (_BGS, {"sweep": "forward", "iterations": 1}),
@@ -77,9 +82,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # prolongation smoothing
     "P-smooth weighting=local": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})},
     "P-smooth weighting=block": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "block"})},
-    "P-smooth filtered": {
-        "smooth": ("jacobi", {"omega": 4.0 / 3.0, "filter_entries": True, "weighting": "local"})
-    },
     "P-smooth energy": {"smooth": ("energy", {"krylov": "cg", "maxiter": 2, "degree": 1})},
     "P-smooth none": {"smooth": None},
 }

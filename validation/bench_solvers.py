@@ -307,7 +307,13 @@ def ref_path(out: Path, scene: str, size: str) -> Path:
     return out / "ref" / f"{scene}_{size.replace('^', '')}.npy"
 
 
-def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) -> dict[str, Any]:
+def run_case(
+    spec: CaseSpec,
+    repeat: int,
+    out: Path,
+    reference: bool = False,
+    blas_threads: int | None = None,
+) -> dict[str, Any]:
     """Run one case ``repeat`` times in this process and return its record.
 
     With ``reference`` the displacement is saved as the scene's reference
@@ -317,8 +323,14 @@ def run_case(spec: CaseSpec, repeat: int, out: Path, reference: bool = False) ->
     0.4 × the floor), the floor estimated from a 1e-4 solve first, and for
     4 times that if CG stalls first: nothing tighter can be certified. A solve that
     fails (no convergence, residual above its tolerance) ends the repeats and
-    is recorded with its message.
+    is recorded with its message. ``blas_threads`` caps every BLAS library's
+    threads (threadpoolctl) for the whole case.
     """
+    if blas_threads:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=blas_threads):
+            return run_case(spec, repeat, out, reference)
     from ffdem.solvers.blas import system_blas_kind
 
     blocks = SIZES[spec.size]
@@ -449,7 +461,12 @@ def _case_file(out: Path, spec: CaseSpec) -> Path:
 
 
 def run_planned(
-    p: Planned, out: Path, in_process: bool, force: bool, timeout: float
+    p: Planned,
+    out: Path,
+    in_process: bool,
+    force: bool,
+    timeout: float,
+    blas_threads: int | None = None,
 ) -> dict[str, Any]:
     """Run (or load, when its JSON exists and not ``force``) one planned case."""
     path = _case_file(out, p.spec)
@@ -458,7 +475,7 @@ def run_planned(
     path.parent.mkdir(parents=True, exist_ok=True)
     print(f"running {p.spec.key} x{p.repeat}{' (reference)' if p.reference else ''}", flush=True)
     if in_process:
-        rec = run_case(p.spec, p.repeat, out, p.reference)
+        rec = run_case(p.spec, p.repeat, out, p.reference, blas_threads)
         rec.update(case=p.spec.key, tol=p.spec.tol)
         path.write_text(json.dumps(rec, indent=2))
         return rec
@@ -466,6 +483,8 @@ def run_planned(
     cmd += ["--repeat", str(p.repeat), "--out", str(out)]
     if p.reference:
         cmd.append("--reference")
+    if blas_threads:
+        cmd += ["--blas-threads", str(blas_threads)]
     root = str(Path(__file__).resolve().parents[1])
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
@@ -492,7 +511,12 @@ def run_planned(
 
 
 def run_suite(
-    cases: list[Planned], out: Path, in_process: bool, force: bool, timeout: float
+    cases: list[Planned],
+    out: Path,
+    in_process: bool,
+    force: bool,
+    timeout: float,
+    blas_threads: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run the cases in order (references first).
 
@@ -520,7 +544,7 @@ def run_suite(
             }
             records.append(rec)
             continue
-        rec = run_planned(p, out, in_process, force, timeout)
+        rec = run_planned(p, out, in_process, force, timeout, blas_threads)
         if p.reference and rec.get("residual_floor") is not None:
             floors[(p.spec.scene, p.spec.size)] = float(rec["residual_floor"])
         records.append(rec)
@@ -803,13 +827,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--in-process", action="store_true", help="no child processes (tests)")
     parser.add_argument("--timeout", type=float, default=3600.0, help="seconds per child")
     parser.add_argument("--no-plots", action="store_true")
+    parser.add_argument(
+        "--blas-threads",
+        type=int,
+        help="cap BLAS threads (threadpoolctl); on a busy machine spinning OpenBLAS "
+        "threads can slow CHOLMOD down many times",
+    )
     parser.add_argument("--case", help=argparse.SUPPRESS)  # child mode: run one case
     parser.add_argument("--reference", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     if args.case:
         spec = CaseSpec.parse(args.case)
-        rec = run_case(spec, args.repeat, args.out, args.reference)
+        rec = run_case(spec, args.repeat, args.out, args.reference, args.blas_threads)
         rec.update(case=spec.key, tol=spec.tol)
         path = _case_file(args.out, spec)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -826,7 +856,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         explicit,
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    records = run_suite(cases, args.out, args.in_process, args.force, args.timeout)
+    records = run_suite(
+        cases, args.out, args.in_process, args.force, args.timeout, args.blas_threads
+    )
     print(summarize(records, args.out, not args.no_plots))
     return 0
 

@@ -38,8 +38,16 @@ from .base import LinearSolver
 
 log = logging.getLogger(__name__)
 
+#: Fraction of weak fine-level connections from which prolongation smoothing is
+#: filtered to the strong graph (``filter_entries``): an anisotropic lattice
+#: (10:1 blocks: 2/3 weak) otherwise gets operator complexity 8 instead of 2;
+#: on isotropic or layered lattices (0 to a few % weak) filtering only cost
+#: iterations (benchmarks.tune_amg).
+FILTER_WEAK_FRACTION = 1.0 / 3.0
+
+
 DEFAULTS: dict[str, Any] = {
-    "strength": ("symmetric", {"theta": 0.1}),
+    "strength": ("stiffness", {"theta": 0.05}),
     "aggregate": "standard",
     "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
     "presmoother": ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
@@ -48,7 +56,63 @@ DEFAULTS: dict[str, Any] = {
     "max_coarse": 500,
     "max_levels": 12,
     "coarse_solver": "splu",
+    # ffdem's own (not pyamg's): with "stiffness" strength, filter prolongation
+    # smoothing when at least this fraction of fine connections is weak.
+    "filter_weak_fraction": FILTER_WEAK_FRACTION,
 }
+
+
+def contact_weights(A: sp.bsr_matrix) -> sp.csr_matrix:
+    """Block graph weighted by contact stiffness: ``w_ab = |tr K_ab[:3, :3]|``.
+
+    The translational trace of an off-diagonal 6 × 6 block is the stiffness
+    (N/m) of the springs joining two blocks, ``Σ (k_n + 2 k_s) w A`` over
+    their face, whatever the units of the rotations; the diagonal is left out.
+    """
+    A = A if sp.isspmatrix_bsr(A) and A.blocksize == (6, 6) else A.tobsr(blocksize=(6, 6))
+    nb = A.shape[0] // 6
+    w = np.abs(np.einsum("kii->k", A.data[:, :3, :3]))
+    rows = np.repeat(np.arange(nb), np.diff(A.indptr))
+    off = rows != A.indices
+    W = sp.csr_matrix((w[off], (rows[off], A.indices[off])), shape=(nb, nb))
+    W.eliminate_zeros()
+    return W
+
+
+def stiffness_aggregates(
+    W: sp.csr_matrix, theta: float, max_coarse: int, max_levels: int
+) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
+    """Aggregation operators of every level from the contact-stiffness graph.
+
+    A connection is strong when ``w_ab ≥ θ √(w_a w_b)``, where ``w_a`` is the
+    total stiffness of a node's connections; the strong graph is aggregated
+    by pyamg's standard aggregation, and the next level's graph sums the
+    weights between aggregates (``Aggᵀ W Agg``), so every level compares
+    spring stiffnesses, never 6 × 6 blocks of mixed translation and rotation
+    units (whose Frobenius norms made ``'symmetric'`` strength drop good
+    connections on coarse levels; benchmarks.tune_amg).
+    """
+    from pyamg.aggregation.aggregate import standard_aggregation
+
+    aggs: list[sp.csr_matrix] = []
+    strong_graphs: list[sp.csr_matrix] = []
+    while W.shape[0] > max_coarse and len(aggs) < max_levels - 1:
+        coo = W.tocoo()
+        total = np.asarray(W.sum(axis=1)).ravel()
+        strong = coo.data >= theta * np.sqrt(total[coo.row] * total[coo.col])
+        C = sp.csr_matrix(
+            (coo.data[strong], (coo.row[strong], coo.col[strong])), shape=W.shape
+        ) + sp.identity(W.shape[0], format="csr")
+        agg, _ = standard_aggregation(C.tocsr())
+        if agg.shape[1] == 0 or agg.shape[1] >= W.shape[0]:
+            break  # nothing to coarsen: stop here
+        agg = sp.csr_matrix(agg, dtype=np.float64)
+        aggs.append(agg)
+        strong_graphs.append(C.tocsr())
+        W = (agg.T @ W @ agg).tocsr()
+        W.setdiag(0.0)
+        W.eliminate_zeros()
+    return aggs, strong_graphs
 
 
 class AMGSolver(LinearSolver):
@@ -91,6 +155,7 @@ class AMGSolver(LinearSolver):
         self._ml: Any = None
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
+        self._strong: list[sp.csr_matrix] | None = None
         self._pattern: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
 
     def _same_pattern(self, A: sp.spmatrix) -> bool:
@@ -102,6 +167,14 @@ class AMGSolver(LinearSolver):
             and np.array_equal(A.indptr, indptr)
             and np.array_equal(A.indices, indices)
         )
+
+    def _weak_fraction(self, A: sp.bsr_matrix) -> float:
+        """Fraction of the fine level's block connections that are not strong."""
+        if not self._strong:
+            return 0.0
+        nb = A.shape[0] // 6
+        n_off = max(A.nnz // 36 - nb, 1)
+        return 1.0 - (self._strong[0].nnz - nb) / n_off
 
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
         """Build (or rebuild with reused aggregates) the hierarchy for A.
@@ -123,11 +196,31 @@ class AMGSolver(LinearSolver):
             B = np.ones((A.shape[0], 1))
         opts = dict(self.options)
         reused = self.reuse_aggregates and bool(self._aggs) and self._same_pattern(A)
-        if reused:
-            assert self._aggs is not None
-            opts["aggregate"] = [("predefined", {"AggOp": agg}) for agg in self._aggs]
-            opts["max_levels"] = len(self._aggs) + 1
+        aggs = self._aggs if reused else None
+        strength = opts["strength"]
+        if isinstance(strength, tuple) and strength[0] == "stiffness":
+            if aggs is None or self._strong is None:
+                theta = float(strength[1].get("theta", 0.05))
+                aggs, self._strong = stiffness_aggregates(
+                    contact_weights(A), theta, int(opts["max_coarse"]), int(opts["max_levels"])
+                )
+            # The strong graphs are what prolongation smoothing may filter by.
+            opts["strength"] = [("predefined", {"C": C}) for C in self._strong] or "symmetric"
+            weak = self._weak_fraction(A)
+            smooth = opts["smooth"]
+            if (
+                weak >= float(opts["filter_weak_fraction"])
+                and isinstance(smooth, tuple)
+                and smooth[0] == "jacobi"
+            ):
+                opts["smooth"] = ("jacobi", {**smooth[1], "filter_entries": True})
+        if aggs is not None and not aggs:  # small enough for the coarse solver alone
+            opts["max_levels"] = 1
+        elif aggs is not None:
+            opts["aggregate"] = [("predefined", {"AggOp": agg}) for agg in aggs]
+            opts["max_levels"] = len(aggs) + 1
             opts["max_coarse"] = 1
+        opts.pop("filter_weak_fraction")
         ml = pyamg.smoothed_aggregation_solver(A, B=B, keep=self.reuse_aggregates, **opts)
         if self.reuse_aggregates and not reused:
             self._aggs = [lvl.AggOp for lvl in ml.levels[:-1]]
@@ -144,6 +237,9 @@ class AMGSolver(LinearSolver):
             "grid_complexity": float(ml.grid_complexity()),
             "coarse_size": int(ml.levels[-1].A.shape[0]),
             "aggregates_reused": bool(reused),
+            "filtered_smoothing": bool(
+                isinstance(opts["smooth"], tuple) and opts["smooth"][1].get("filter_entries")
+            ),
         }
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
