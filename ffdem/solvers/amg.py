@@ -4,22 +4,41 @@ The operator is a block lattice: 6 × 6 blocks, one block row per rigid block,
 whose near-nullspace is the 6 rigid-body modes (DESIGN §5). pyamg's smoothed
 aggregation is given the matrix in BSR form with blocksize 6 and those modes
 as ``B``, so aggregates are whole blocks and the tentative prolongator
-reproduces rigid motions exactly. The choices below were measured on the seed
-scene (``python -m benchmarks.tune_amg`` prints the comparison):
+reproduces rigid motions exactly. The choices below were measured with
+``python -m benchmarks.tune_amg`` on the seed scene (35³ blocks) and on the
+hard scenes of ``validation.bench_solvers`` (layered 10⁶ stiffness
+contrast, 10:1 flat blocks, slender column) at 10³ and 10⁴ blocks; the
+tables are in docs/performance.md:
 
-- ``strength=('symmetric', {'theta': 0.0})``: on a lattice every contact is
-  a strong connection; dropping weak ones only thinned aggregates of
-  stiffness-contrast scenes and cost iterations.
+- ``strength=('stiffness', {'theta': 0.05})`` (ffdem's own): aggregates are
+  built by ffdem on the block graph weighted by contact stiffness
+  ``|tr K_ab[:3, :3]|``, a connection being strong when
+  ``w_ab ≥ θ √(w_a w_b)``, and passed to pyamg as predefined aggregates; each
+  coarser level sums the weights between aggregates. pyamg's ``'symmetric'``
+  strength compares Frobenius norms of 6 × 6 blocks that mix translation and
+  rotation units: with θ = 0 (all strong) the layered scene did not converge
+  in 150 iterations and the flat-block scene took 35–44; with θ = 0.1 the
+  seed scene took 46–75 iterations and the column 83 (coarse levels dropped
+  good connections), and ``'evolution'`` did not help the contrast. The
+  stiffness graph gave 9–11 iterations on all four scenes at 10⁴ blocks;
+  θ = 0.2 failed on the contrast and the column, θ = 0.1 raised the operator
+  complexity of the seed scene (1.87 against 1.61) for no fewer iterations.
+- Prolongation smoothing: Jacobi, ω = 4/3, filtered to the strong graph
+  (``filter_entries``) when at least :data:`FILTER_WEAK_FRACTION` of the fine
+  connections are weak. On the 10:1 scene (2/3 weak) the unfiltered operator
+  complexity was 8.2 (setup 18–25 s at 10⁴ blocks), filtered 2.0 with the
+  same 9 iterations; on the others filtering cost 2–3 iterations.
 - ``improve_candidates=None``: the rigid modes are exact for the lattice, so
-  smoothing them buys nothing; it cut setup by about 30 % with identical
-  iterations (DESIGN §6).
-- ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a ``'splu'``
-  coarse solve: the default dense
-  pseudo-inverse on a coarse level of a few thousand unknowns made one solve
-  take 57 s (DESIGN §6).
-- symmetric block Gauss–Seidel pre/post smoothing (one sweep), and Jacobi
-  prolongation smoothing with ω = 4/3 (pyamg's defaults; alternatives were
-  not faster per unit of error).
+  smoothing them did not change the iterations and only added setup.
+- ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a
+  ``'splu'`` coarse solve: ``'pinv'`` made solves 30–300 times slower at 10³
+  blocks (and 57 s per solve in DESIGN §6), dense ``'cholesky'`` 3–6 times;
+  ``max_coarse`` 200 or 1000 changed nothing measurable, 50 added a level
+  and iterations.
+- symmetric block Gauss–Seidel, one sweep before and after: forward/backward
+  sweeps took 15–30 % more iterations, two sweeps saved one iteration at
+  twice the smoothing cost, point Gauss–Seidel was no better, and (block)
+  Jacobi needed twice the iterations.
 
 ``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
 true residual after CG stops, not only on CG's recurrence.
