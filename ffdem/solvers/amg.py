@@ -17,28 +17,32 @@ tables are in docs/performance.md:
   coarser level sums the weights between aggregates. pyamg's ``'symmetric'``
   strength compares Frobenius norms of 6 × 6 blocks that mix translation and
   rotation units: with θ = 0 (all strong) the layered scene did not converge
-  in 150 iterations and the flat-block scene took 35–44; with θ = 0.1 the
-  seed scene took 46–75 iterations and the column 83 (coarse levels dropped
-  good connections), and ``'evolution'`` did not help the contrast. The
-  stiffness graph gave 9–11 iterations on all four scenes at 10⁴ blocks;
-  θ = 0.2 failed on the contrast and the column, θ = 0.1 raised the operator
-  complexity of the seed scene (1.87 against 1.61) for no fewer iterations.
+  in 150 iterations at 10⁴ blocks and the flat-block scene took 35–44; with
+  θ = 0.1 the seed scene took 46–75 iterations and the column 79–83 (coarse
+  levels dropped good connections), and ``'evolution'`` did not help the
+  contrast (92, as θ = 0). The stiffness graph gave 8–11 iterations on all
+  four scenes at 10⁴ blocks and on the seed scene at 35³; θ = 0.2 failed
+  (150) on the contrast, the column and the seed scene in exploratory runs,
+  θ = 0.1 raised the operator complexity (seed 1.87 against 1.61, layered
+  1.88 against 1.67) for at most one iteration fewer.
 - Prolongation smoothing: Jacobi, ω = 4/3, filtered to the strong graph
   (``filter_entries``) when at least :data:`FILTER_WEAK_FRACTION` of the fine
   connections are weak. On the 10:1 scene (2/3 weak) the unfiltered operator
   complexity was 8.2 (setup 18–25 s at 10⁴ blocks), filtered 2.0 with the
-  same 9 iterations; on the others filtering cost 2–3 iterations.
+  same 9 iterations; on the others filtering cost 1–3 iterations. ``'local'``
+  weighting (no spectral-radius estimate) cut setup 2–8 times, but took 16
+  iterations on the column and 14 on the seed scene, so it is not the default.
 - ``improve_candidates=None``: the rigid modes are exact for the lattice, so
   smoothing them did not change the iterations and only added setup.
 - ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a
   ``'splu'`` coarse solve: ``'pinv'`` made solves 30–300 times slower at 10³
-  blocks (and 57 s per solve in DESIGN §6), dense ``'cholesky'`` 3–6 times;
-  ``max_coarse`` 200 or 1000 changed nothing measurable, 50 added a level
-  and iterations.
+  blocks (and 57 s per solve in DESIGN §6), dense ``'cholesky'`` 1.3–6 times;
+  ``max_coarse`` 200 or 1000 gave the same iterations, 50 added a level and
+  1–5 iterations.
 - symmetric block Gauss–Seidel, one sweep before and after: forward/backward
-  sweeps took 15–30 % more iterations, two sweeps saved one iteration at
+  sweeps took 20–33 % more iterations, two sweeps saved 0–2 iterations at
   twice the smoothing cost, point Gauss–Seidel was no better, and (block)
-  Jacobi needed twice the iterations.
+  Jacobi needed about twice the iterations.
 
 ``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
 true residual after CG stops, not only on CG's recurrence.
