@@ -517,8 +517,9 @@ def run_suite(
     force: bool,
     timeout: float,
     blas_threads: int | None = None,
+    run: bool = True,
 ) -> list[dict[str, Any]]:
-    """Run the cases in order (references first).
+    """Run the cases in order (references first); with ``run=False`` only load them.
 
     An AMG case whose tolerance is below a quarter of its scene's residual
     floor (recorded by the reference) is not run but recorded as skipped:
@@ -544,7 +545,9 @@ def run_suite(
             }
             records.append(rec)
             continue
-        rec = run_planned(p, out, in_process, force, timeout, blas_threads)
+        if not run and not _case_file(out, p.spec).exists():
+            continue
+        rec = run_planned(p, out, in_process, force and run, timeout, blas_threads)
         if p.reference and rec.get("residual_floor") is not None:
             floors[(p.spec.scene, p.spec.size)] = float(rec["residual_floor"])
         records.append(rec)
@@ -833,6 +836,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="cap BLAS threads (threadpoolctl); on a busy machine spinning OpenBLAS "
         "threads can slow CHOLMOD down many times",
     )
+    parser.add_argument(
+        "--summary-only", action="store_true", help="summarize the cases already run, run none"
+    )
     parser.add_argument("--case", help=argparse.SUPPRESS)  # child mode: run one case
     parser.add_argument("--reference", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -857,7 +863,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     args.out.mkdir(parents=True, exist_ok=True)
     records = run_suite(
-        cases, args.out, args.in_process, args.force, args.timeout, args.blas_threads
+        cases,
+        args.out,
+        args.in_process,
+        args.force,
+        args.timeout,
+        args.blas_threads,
+        run=not args.summary_only,
     )
     print(summarize(records, args.out, not args.no_plots))
     return 0
