@@ -116,8 +116,10 @@ AMG_TOLS = (1e-4, 1e-6, 1e-8)
 REF_AMG_TOL = 1e-12
 #: Unbalanced-force ratio the explicit solver stops at (where it exists).
 EXPLICIT_TOL = 1e-5
-#: Largest scene the explicit solver is run on (its cost grows as n^(4/3)).
-EXPLICIT_MAX_BLOCKS = 20_000
+#: Largest scene the explicit solver is run on by default: its steps grow with
+#: the number of blocks across the scene (cost ~ n^(4/3)); measured at 10³
+#: blocks: 5 s for the seed scene (2,030 steps), 109 s for the column (81,820).
+EXPLICIT_MAX_BLOCKS = 2_000
 
 #: AMG iteration target of issue 4, at tol 1e-8.
 TARGET_ITERATIONS = 15
@@ -436,6 +438,7 @@ def plan_cases(
     repeat_big: int,
     direct_max_blocks: int,
     explicit: bool,
+    explicit_max_blocks: int = EXPLICIT_MAX_BLOCKS,
 ) -> list[Planned]:
     """Every case of the suite, references first within each scene and size."""
     cases: list[Planned] = []
@@ -451,8 +454,9 @@ def plan_cases(
             else:
                 cases.append(Planned(CaseSpec(scene, size, "amg", REF_AMG_TOL), 1, reference=True))
             cases += [Planned(CaseSpec(scene, size, "amg", t), r) for t in AMG_TOLS]
-            if explicit and n <= EXPLICIT_MAX_BLOCKS:
-                cases.append(Planned(CaseSpec(scene, size, "explicit", EXPLICIT_TOL), r))
+            if explicit and n <= explicit_max_blocks:
+                # One run: its step count is deterministic and it is the slow method.
+                cases.append(Planned(CaseSpec(scene, size, "explicit", EXPLICIT_TOL), 1))
     return cases
 
 
@@ -825,6 +829,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="largest scene solved directly (and used as the reference)",
     )
     parser.add_argument("--no-explicit", action="store_true", help="skip method='explicit'")
+    parser.add_argument(
+        "--explicit-max-blocks",
+        type=int,
+        default=EXPLICIT_MAX_BLOCKS,
+        help="largest scene solved explicitly (one run per case)",
+    )
     parser.add_argument("--out", type=Path, default=Path("out/bench"))
     parser.add_argument("--force", action="store_true", help="rerun cases whose JSON exists")
     parser.add_argument("--in-process", action="store_true", help="no child processes (tests)")
@@ -860,6 +870,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.repeat_big,
         args.direct_max_blocks,
         explicit,
+        args.explicit_max_blocks,
     )
     args.out.mkdir(parents=True, exist_ok=True)
     records = run_suite(
