@@ -725,8 +725,11 @@ def figures(records: list[dict[str, Any]], out: Path) -> list[Path]:
             ax.loglog(n, y, "o-", label=tag)
     axes[0].set(xlabel="blocks", ylabel="solve total, median (s)", title="Time, seed geometry")
     axes[1].set(xlabel="blocks", ylabel="peak RSS (GiB)", title="Memory, seed geometry")
+    from matplotlib.ticker import NullFormatter
+
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
+        ax.xaxis.set_minor_formatter(NullFormatter())  # the minor labels overlap
         ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(out / "scaling.png")
