@@ -221,6 +221,8 @@ class AMGSolver(LinearSolver):
         reused = self.reuse_aggregates and bool(self._aggs) and self._same_pattern(A)
         aggs = self._aggs if reused else None
         strength = opts["strength"]
+        if isinstance(strength, tuple) and strength[0] == "stiffness" and A.shape[0] % 6:
+            strength = opts["strength"] = ("symmetric", {"theta": 0.0})  # not a block lattice
         if isinstance(strength, tuple) and strength[0] == "stiffness":
             if aggs is None or self._strong is None:
                 theta = float(strength[1].get("theta", 0.05))
