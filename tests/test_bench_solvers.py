@@ -102,7 +102,7 @@ def test_child_process_case(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_amg_smoke_1e5_blocks() -> None:
-    """10⁵ blocks (47³ seed geometry) by AMG: ~30 s on a quiet 2-core machine, hence slow."""
+    """10⁵ blocks (47³ seed geometry) by AMG: 18 s at a load of 2–4, 2× the default suite."""
     model = bs.build_scene("seed", bs.SIZES["1e5"])
     r = ffdem.solve(model, method="amg", tol=1e-8)
     assert r.info["residual"] <= 1e-8
