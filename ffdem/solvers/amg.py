@@ -4,22 +4,45 @@ The operator is a block lattice: 6 × 6 blocks, one block row per rigid block,
 whose near-nullspace is the 6 rigid-body modes (DESIGN §5). pyamg's smoothed
 aggregation is given the matrix in BSR form with blocksize 6 and those modes
 as ``B``, so aggregates are whole blocks and the tentative prolongator
-reproduces rigid motions exactly. The choices below were measured on the seed
-scene (``python -m benchmarks.tune_amg`` prints the comparison):
+reproduces rigid motions exactly. The choices below were measured with
+``python -m benchmarks.tune_amg`` on the seed scene (35³ blocks) and on the
+hard scenes of ``validation.bench_solvers`` (layered 10⁶ stiffness
+contrast, 10:1 flat blocks, slender column) at 10³ and 10⁴ blocks; the
+tables are in docs/performance.md:
 
-- ``strength=('symmetric', {'theta': 0.0})``: on a lattice every contact is
-  a strong connection; dropping weak ones only thinned aggregates of
-  stiffness-contrast scenes and cost iterations.
+- ``strength=('stiffness', {'theta': 0.05})`` (ffdem's own): aggregates are
+  built by ffdem on the block graph weighted by contact stiffness
+  ``|tr K_ab[:3, :3]|``, a connection being strong when
+  ``w_ab ≥ θ √(w_a w_b)``, and passed to pyamg as predefined aggregates; each
+  coarser level sums the weights between aggregates. pyamg's ``'symmetric'``
+  strength compares Frobenius norms of 6 × 6 blocks that mix translation and
+  rotation units: with θ = 0 (all strong) the layered scene did not converge
+  in 150 iterations at 10⁴ blocks and the flat-block scene took 35–44; with
+  θ = 0.1 the seed scene took 46–75 iterations and the column 79–83 (coarse
+  levels dropped good connections), and ``'evolution'`` did not help the
+  contrast (92, as θ = 0). The stiffness graph gave 8–11 iterations on all
+  four scenes at 10⁴ blocks and on the seed scene at 35³; θ = 0.2 failed
+  (150) on the contrast, the column and the seed scene in exploratory runs,
+  θ = 0.1 raised the operator complexity (seed 1.87 against 1.61, layered
+  1.88 against 1.67) for at most one iteration fewer.
+- Prolongation smoothing: Jacobi, ω = 4/3, filtered to the strong graph
+  (``filter_entries``) when at least :data:`FILTER_WEAK_FRACTION` of the fine
+  connections are weak. On the 10:1 scene (2/3 weak) the unfiltered operator
+  complexity was 8.2 (setup 18–25 s at 10⁴ blocks), filtered 2.0 with the
+  same 9 iterations; on the others filtering cost 1–3 iterations. ``'local'``
+  weighting (no spectral-radius estimate) cut setup 2–8 times, but took 16
+  iterations on the column and 14 on the seed scene, so it is not the default.
 - ``improve_candidates=None``: the rigid modes are exact for the lattice, so
-  smoothing them buys nothing; it cut setup by about 30 % with identical
-  iterations (DESIGN §6).
-- ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a ``'splu'``
-  coarse solve: the default dense
-  pseudo-inverse on a coarse level of a few thousand unknowns made one solve
-  take 57 s (DESIGN §6).
-- symmetric block Gauss–Seidel pre/post smoothing (one sweep), and Jacobi
-  prolongation smoothing with ω = 4/3 (pyamg's defaults; alternatives were
-  not faster per unit of error).
+  smoothing them did not change the iterations and only added setup.
+- ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a
+  ``'splu'`` coarse solve: ``'pinv'`` made solves 30–300 times slower at 10³
+  blocks (and 57 s per solve in DESIGN §6), dense ``'cholesky'`` 1.3–6 times;
+  ``max_coarse`` 200 or 1000 gave the same iterations, 50 added a level and
+  1–5 iterations.
+- symmetric block Gauss–Seidel, one sweep before and after: forward/backward
+  sweeps took 20–33 % more iterations, two sweeps saved 0–2 iterations at
+  twice the smoothing cost, point Gauss–Seidel was no better, and (block)
+  Jacobi needed about twice the iterations.
 
 ``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
 true residual after CG stops, not only on CG's recurrence.
@@ -38,8 +61,16 @@ from .base import LinearSolver
 
 log = logging.getLogger(__name__)
 
+#: Fraction of weak fine-level connections from which prolongation smoothing is
+#: filtered to the strong graph (``filter_entries``): an anisotropic lattice
+#: (10:1 blocks: 2/3 weak) otherwise gets operator complexity 8 instead of 2;
+#: on isotropic or layered lattices (0 to a few % weak) filtering only cost
+#: iterations (benchmarks.tune_amg).
+FILTER_WEAK_FRACTION = 1.0 / 3.0
+
+
 DEFAULTS: dict[str, Any] = {
-    "strength": ("symmetric", {"theta": 0.0}),
+    "strength": ("stiffness", {"theta": 0.05}),
     "aggregate": "standard",
     "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
     "presmoother": ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
@@ -48,7 +79,63 @@ DEFAULTS: dict[str, Any] = {
     "max_coarse": 500,
     "max_levels": 12,
     "coarse_solver": "splu",
+    # ffdem's own (not pyamg's): with "stiffness" strength, filter prolongation
+    # smoothing when at least this fraction of fine connections is weak.
+    "filter_weak_fraction": FILTER_WEAK_FRACTION,
 }
+
+
+def contact_weights(A: sp.bsr_matrix) -> sp.csr_matrix:
+    """Block graph weighted by contact stiffness: ``w_ab = |tr K_ab[:3, :3]|``.
+
+    The translational trace of an off-diagonal 6 × 6 block is the stiffness
+    (N/m) of the springs joining two blocks, ``Σ (k_n + 2 k_s) w A`` over
+    their face, whatever the units of the rotations; the diagonal is left out.
+    """
+    A = A if sp.isspmatrix_bsr(A) and A.blocksize == (6, 6) else A.tobsr(blocksize=(6, 6))
+    nb = A.shape[0] // 6
+    w = np.abs(np.einsum("kii->k", A.data[:, :3, :3]))
+    rows = np.repeat(np.arange(nb), np.diff(A.indptr))
+    off = rows != A.indices
+    W = sp.csr_matrix((w[off], (rows[off], A.indices[off])), shape=(nb, nb))
+    W.eliminate_zeros()
+    return W
+
+
+def stiffness_aggregates(
+    W: sp.csr_matrix, theta: float, max_coarse: int, max_levels: int
+) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
+    """Aggregation operators of every level from the contact-stiffness graph.
+
+    A connection is strong when ``w_ab ≥ θ √(w_a w_b)``, where ``w_a`` is the
+    total stiffness of a node's connections; the strong graph is aggregated
+    by pyamg's standard aggregation, and the next level's graph sums the
+    weights between aggregates (``Aggᵀ W Agg``), so every level compares
+    spring stiffnesses, never 6 × 6 blocks of mixed translation and rotation
+    units (whose Frobenius norms made ``'symmetric'`` strength drop good
+    connections on coarse levels; benchmarks.tune_amg).
+    """
+    from pyamg.aggregation.aggregate import standard_aggregation
+
+    aggs: list[sp.csr_matrix] = []
+    strong_graphs: list[sp.csr_matrix] = []
+    while W.shape[0] > max_coarse and len(aggs) < max_levels - 1:
+        coo = W.tocoo()
+        total = np.asarray(W.sum(axis=1)).ravel()
+        strong = coo.data >= theta * np.sqrt(total[coo.row] * total[coo.col])
+        C = sp.csr_matrix(
+            (coo.data[strong], (coo.row[strong], coo.col[strong])), shape=W.shape
+        ) + sp.identity(W.shape[0], format="csr")
+        agg, _ = standard_aggregation(C.tocsr())
+        if agg.shape[1] == 0 or agg.shape[1] >= W.shape[0]:
+            break  # nothing to coarsen: stop here
+        agg = sp.csr_matrix(agg, dtype=np.float64)
+        aggs.append(agg)
+        strong_graphs.append(C.tocsr())
+        W = (agg.T @ W @ agg).tocsr()
+        W.setdiag(0.0)
+        W.eliminate_zeros()
+    return aggs, strong_graphs
 
 
 class AMGSolver(LinearSolver):
@@ -91,6 +178,7 @@ class AMGSolver(LinearSolver):
         self._ml: Any = None
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
+        self._strong: list[sp.csr_matrix] | None = None
         self._pattern: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
 
     def _same_pattern(self, A: sp.spmatrix) -> bool:
@@ -102,6 +190,14 @@ class AMGSolver(LinearSolver):
             and np.array_equal(A.indptr, indptr)
             and np.array_equal(A.indices, indices)
         )
+
+    def _weak_fraction(self, A: sp.bsr_matrix) -> float:
+        """Fraction of the fine level's block connections that are not strong."""
+        if not self._strong:
+            return 0.0
+        nb = A.shape[0] // 6
+        n_off = max(A.nnz // 36 - nb, 1)
+        return 1.0 - (self._strong[0].nnz - nb) / n_off
 
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
         """Build (or rebuild with reused aggregates) the hierarchy for A.
@@ -123,11 +219,33 @@ class AMGSolver(LinearSolver):
             B = np.ones((A.shape[0], 1))
         opts = dict(self.options)
         reused = self.reuse_aggregates and bool(self._aggs) and self._same_pattern(A)
-        if reused:
-            assert self._aggs is not None
-            opts["aggregate"] = [("predefined", {"AggOp": agg}) for agg in self._aggs]
-            opts["max_levels"] = len(self._aggs) + 1
+        aggs = self._aggs if reused else None
+        strength = opts["strength"]
+        if isinstance(strength, tuple) and strength[0] == "stiffness" and A.shape[0] % 6:
+            strength = opts["strength"] = ("symmetric", {"theta": 0.0})  # not a block lattice
+        if isinstance(strength, tuple) and strength[0] == "stiffness":
+            if aggs is None or self._strong is None:
+                theta = float(strength[1].get("theta", 0.05))
+                aggs, self._strong = stiffness_aggregates(
+                    contact_weights(A), theta, int(opts["max_coarse"]), int(opts["max_levels"])
+                )
+            # The strong graphs are what prolongation smoothing may filter by.
+            opts["strength"] = [("predefined", {"C": C}) for C in self._strong] or "symmetric"
+            weak = self._weak_fraction(A)
+            smooth = opts["smooth"]
+            if (
+                weak >= float(opts["filter_weak_fraction"])
+                and isinstance(smooth, tuple)
+                and smooth[0] == "jacobi"
+            ):
+                opts["smooth"] = ("jacobi", {**smooth[1], "filter_entries": True})
+        if aggs is not None and not aggs:  # small enough for the coarse solver alone
+            opts["max_levels"] = 1
+        elif aggs is not None:
+            opts["aggregate"] = [("predefined", {"AggOp": agg}) for agg in aggs]
+            opts["max_levels"] = len(aggs) + 1
             opts["max_coarse"] = 1
+        opts.pop("filter_weak_fraction")
         ml = pyamg.smoothed_aggregation_solver(A, B=B, keep=self.reuse_aggregates, **opts)
         if self.reuse_aggregates and not reused:
             self._aggs = [lvl.AggOp for lvl in ml.levels[:-1]]
@@ -144,6 +262,9 @@ class AMGSolver(LinearSolver):
             "grid_complexity": float(ml.grid_complexity()),
             "coarse_size": int(ml.levels[-1].A.shape[0]),
             "aggregates_reused": bool(reused),
+            "filtered_smoothing": bool(
+                isinstance(opts["smooth"], tuple) and opts["smooth"][1].get("filter_entries")
+            ),
         }
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
