@@ -66,8 +66,31 @@ def _validate(sub: Subparsers) -> None:
     bq.set_defaults(func=run)
 
 
+def _bench(sub: Subparsers) -> None:
+    """``ffdem bench [options]``: the solver benchmark suite (validation/bench_solvers.py).
+
+    Registered for ``ffdem --help``; :func:`main` hands its options to the suite's
+    own parser (:data:`PASSTHROUGH`).
+    """
+    parser = sub.add_parser(
+        "bench",
+        help="run the solver benchmark suite (direct, AMG, explicit) and write its tables",
+        add_help=False,  # the suite's own parser prints the options
+    )
+    del parser
+
+
+def _run_bench(argv: list[str]) -> int:
+    bench = _validation_module("bench_solvers")
+    return int(bench.main(argv))
+
+
+#: Subcommands whose options belong to the module they run (passed on untouched).
+PASSTHROUGH: dict[str, Callable[[list[str]], int]] = {"bench": _run_bench}
+
+
 #: Subcommand registrars, in the order ``ffdem --help`` lists them.
-COMMANDS: list[Callable[[Subparsers], None]] = [_validate]
+COMMANDS: list[Callable[[Subparsers], None]] = [_validate, _bench]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,6 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .errors import InputError
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in PASSTHROUGH:
+        return PASSTHROUGH[argv[0]](argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv

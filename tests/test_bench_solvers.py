@@ -107,3 +107,15 @@ def test_amg_smoke_1e5_blocks() -> None:
     r = ffdem.solve(model, method="amg", tol=1e-8)
     assert r.info["residual"] <= 1e-8
     assert r.iterations <= bs.TARGET_ITERATIONS
+
+
+def test_ffdem_bench_hands_its_options_to_the_suite(capsys) -> None:
+    """``ffdem bench --help`` reaches the suite's own parser (not ffdem's)."""
+    import pytest
+
+    from ffdem import cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["bench", "--help"])
+    assert exc.value.code == 0
+    assert "--large" in capsys.readouterr().out

@@ -816,7 +816,7 @@ def summarize(records: list[dict[str, Any]], out: Path, plots: bool) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line (``ffdem bench``): see the module docstring."""
     parser = argparse.ArgumentParser(
-        prog="bench_solvers", description=(__doc__ or "").split("\n\n")[0]
+        prog="ffdem bench", description=(__doc__ or "").split("\n\n")[0]
     )
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
     parser.add_argument(
