@@ -43,6 +43,7 @@ from ..solvers.petsc import (
 )
 from .common import Setup, finish, prepare
 from .result import Result
+from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
@@ -91,17 +92,7 @@ def local_rigid_modes(system: BlockSystem, blocks: IntArray) -> FloatArray:
     system (rotations about the centroid of *all* blocks), restricted to the
     given blocks, without building the (6N, 6) array on every rank.
     """
-    x = system.centroids
-    L = system.length_scale
-    d = (x[blocks] - x.mean(axis=0)) / L
-    B = np.zeros((len(blocks), 6, 6))
-    B[:, 0:3, 0:3] = np.eye(3)
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        B[:, 0:3, 3 + j] = np.cross(e, d)
-        B[:, 3 + j, 3 + j] = 1.0 / L
-    return B.reshape(6 * len(blocks), 6)
+    return rigid_modes(system, blocks, center=system.centroids.mean(axis=0))
 
 
 def local_block_rows(

@@ -21,17 +21,20 @@ from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 
 
-def rigid_modes(system: BlockSystem, blocks: IntArray | None = None) -> FloatArray:
+def rigid_modes(
+    system: BlockSystem, blocks: IntArray | None = None, center: FloatArray | None = None
+) -> FloatArray:
     """The 6 rigid-body modes as columns, (6k, 6), scaled to be dimensionless.
 
     Column d < 3 is the translation ``u = e_d``; column 3 + d the rotation
-    about the centroid x̄ of the selected blocks, ``u = e_d × (x − x̄) / L``,
-    ``θ = e_d / L`` with L the model size. Rows are block DOFs in order.
+    about ``center`` (default: the centroid x̄ of the selected blocks),
+    ``u = e_d × (x − x̄) / L``, ``θ = e_d / L`` with L the model size. Rows are
+    block DOFs in order.
     """
     idx = np.arange(system.n_blocks) if blocks is None else blocks
     x = system.centroids[idx]
     L = system.length_scale
-    d = (x - x.mean(axis=0)) / L
+    d = (x - (x.mean(axis=0) if center is None else center)) / L
     k = len(idx)
     B = np.zeros((k, 6, 6))
     B[:, 0:3, 0:3] = np.eye(3)
