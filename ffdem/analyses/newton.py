@@ -493,9 +493,10 @@ def _result(
 ) -> Result:
     c = problem.system.contacts
     st = resp.local.state
-    slip = np.bincount(c.qp_face, st == SLIP, c.n_contacts) > 0
-    open_ = np.bincount(c.qp_face, st == OPEN, c.n_contacts) > 0
-    contact_state = np.where(open_, 2, np.where(slip, 1, 0))
+    # OPEN > SLIP > STICK: a contact's state is the worst of its points'.
+    contact_state = (
+        np.maximum.reduceat(st, c.qp_offsets[:-1]) if c.n_contacts else np.zeros(0, np.int64)
+    )
     info = {
         "method": "direct" if method == "auto" else method,
         "solver": "newton",
