@@ -276,6 +276,7 @@ def solve_nonlinear(
                 problem, state, lam, tol, energy_tol, opts, M, elastic
             )
         except _StepFailed as exc:
+            timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
             last_failure = exc
             log.info("step to λ = %.6g failed (%s); cutting Δλ to %.3g", lam, exc, dlam / 2)
             dlam /= 2
