@@ -464,6 +464,21 @@ def _case_file(out: Path, spec: CaseSpec) -> Path:
     return out / "cases" / spec.filename
 
 
+def _failed_record(p: Any, why: str, **extra: Any) -> dict[str, Any]:
+    """The record of a planned case that produced no runs (failed or skipped)."""
+    return {
+        "case": p.spec.key,
+        "scene": p.spec.scene,
+        "size": p.spec.size,
+        "method": p.spec.method,
+        "tol": p.spec.tol,
+        "n_blocks": int(np.prod(scene_shape(p.spec.scene, SIZES[p.spec.size]))),
+        "failed": why,
+        **extra,
+        "runs": [],
+    }
+
+
 def run_planned(
     p: Planned,
     out: Path,
@@ -498,17 +513,8 @@ def run_planned(
     except subprocess.TimeoutExpired:
         rc, tail = -1, f"timed out after {timeout:g} s"
     if rc != 0 or not path.exists():
-        rec = {
-            "case": p.spec.key,
-            "scene": p.spec.scene,
-            "size": p.spec.size,
-            "method": p.spec.method,
-            "tol": p.spec.tol,
-            "n_blocks": int(np.prod(scene_shape(p.spec.scene, SIZES[p.spec.size]))),
-            "failed": f"child process exit {rc}: {tail.strip().splitlines()[-1:] or ''}",
-            "reference": p.reference,
-            "runs": [],
-        }
+        why = f"child process exit {rc}: {tail.strip().splitlines()[-1:] or ''}"
+        rec = _failed_record(p, why, reference=p.reference)
         path.write_text(json.dumps(rec, indent=2))
         return rec
     return dict(json.loads(path.read_text()))
@@ -535,18 +541,8 @@ def run_suite(
     for p in cases:
         floor = floors.get((p.spec.scene, p.spec.size))
         if p.spec.method == "amg" and floor is not None and p.spec.tol < 0.25 * floor:
-            rec = {
-                "case": p.spec.key,
-                "scene": p.spec.scene,
-                "size": p.spec.size,
-                "method": p.spec.method,
-                "tol": p.spec.tol,
-                "n_blocks": int(np.prod(scene_shape(p.spec.scene, SIZES[p.spec.size]))),
-                "failed": f"skipped: tol below the residual floor {floor:.1e} (eps·‖|K||u|‖/‖F‖)",
-                "skipped": True,
-                "reference": False,
-                "runs": [],
-            }
+            why = f"skipped: tol below the residual floor {floor:.1e} (eps·‖|K||u|‖/‖F‖)"
+            rec = _failed_record(p, why, reference=False, skipped=True)
             records.append(rec)
             continue
         if not run and not _case_file(out, p.spec).exists():
