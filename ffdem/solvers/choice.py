@@ -17,8 +17,10 @@ so AMG is chosen without it.
 
 The thresholds compare the factor with what AMG costs for the same system:
 AMG-CG is linear in the DOFs, a factor grows as n² in flops. The crossover
-in :data:`FLOPS_PER_DOF_LIMIT` was measured with ``python -m benchmarks.bench_solvers``
-on the seed geometry (the table in docs/performance.md).
+in :data:`FLOPS_PER_DOF_LIMIT` comes from ``python -m benchmarks.auto_crossover``
+on the seed geometry (2 cores, quiet): direct was faster at 15³ blocks
+(2.7·10⁵ flops per DOF; 0.28 s against 0.35 s) and AMG at 21³ (1.1·10⁶;
+1.53 s against 0.65 s), so the limit sits between them.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ log = logging.getLogger(__name__)
 #: Largest block count whose factor cost is estimated (above it, AMG).
 MAX_ESTIMATE_BLOCKS = 150_000
 #: Factor flops per DOF above which AMG is faster than a direct solve.
-FLOPS_PER_DOF_LIMIT = 2.0e5
+FLOPS_PER_DOF_LIMIT = 5.0e5
 #: Fraction of the available memory a factor may use.
 MEMORY_FRACTION = 0.5
 
