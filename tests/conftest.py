@@ -9,6 +9,16 @@ import ffdem
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
 
 
+def loaded_model(shape=(4, 3, 3), seed: int = 3) -> ffdem.Model:
+    """A box grid clamped at its base under random block forces (elastic)."""
+    s = ffdem.box_grid(shape, (1.0, 1.2, 0.9))
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
+    m.fix(s.centroids[:, 2] < s.centroids[:, 2].min() + 1e-9)
+    rng = np.random.default_rng(seed)
+    m.add_force(np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 1e4)
+    return m
+
+
 def global_K(model: ffdem.Model):
     """Full scalar CSR stiffness of a model (no constraints applied)."""
     system = model.system

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import loaded_model
 
 import ffdem
 from ffdem.parallel import contiguous_layout, is_root, rank, rcb
@@ -48,12 +49,7 @@ def petsc() -> None:
 
 
 def _model(shape=(5, 4, 3)) -> ffdem.Model:
-    s = ffdem.box_grid(shape, (1.0, 1.2, 0.9))
-    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
-    m.fix(s.centroids[:, 2] < s.centroids[:, 2].min() + 1e-9)
-    rng = np.random.default_rng(7)
-    m.add_force(np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 1e4)
-    return m
+    return loaded_model(shape, seed=7)
 
 
 # ---------------------------------------------------------------- MPI (2 ranks)

@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import loaded_model
 
 import ffdem
 from ffdem import MechanismError
@@ -19,12 +20,7 @@ needs_cholmod = pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse not i
 
 
 def _loaded_model(shape=(4, 3, 3)) -> ffdem.Model:
-    s = ffdem.box_grid(shape, (1.0, 1.2, 0.9))
-    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
-    m.fix(s.centroids[:, 2] < s.centroids[:, 2].min() + 1e-9)
-    rng = np.random.default_rng(3)
-    m.add_force(np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 1e4)
-    return m
+    return loaded_model(shape, seed=3)
 
 
 def _dense_reference(m: ffdem.Model) -> np.ndarray:
