@@ -12,9 +12,6 @@ from __future__ import annotations
 import statistics
 import time
 
-import numpy as np
-import scipy.sparse as sp
-
 import ffdem
 from ffdem.analyses.common import prepare
 from ffdem.assembly import stiffness_pattern
@@ -40,8 +37,7 @@ def main() -> int:
         m = build_model(Case(n=n, nu=0.3))
         red = stiffness_pattern(m.system).reduced_blocks(prepare(m).free_mask)
         k = len(red.blocks)
-        graph = sp.csr_matrix((np.ones(len(red.indices)), red.indices, red.indptr), shape=(k, k))
-        est = estimate_factor(graph)
+        est = estimate_factor(red.graph())
         per_dof = est.flops / est.n_dofs
         td, ta = _time(m, "direct"), _time(m, "amg")
         pick = ffdem.solve(m).info["auto"]["method"]

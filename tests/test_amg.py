@@ -102,11 +102,7 @@ def test_factor_estimate_tracks_the_real_factor() -> None:
     setup = prepare(m)
     pat = stiffness_pattern(s)
     red = pat.reduced_blocks(setup.free_mask)
-    k = len(red.blocks)
-    import scipy.sparse as sp
-
-    graph = sp.csr_matrix((np.ones(len(red.indices)), red.indices, red.indptr), shape=(k, k))
-    est = choice.estimate_factor(graph)
+    est = choice.estimate_factor(red.graph())
     kn, ks = m.spring_stiffness()
     K = pat.to_csr(pat.fill(contact_stiffness(s, face_frame_D(s.contacts.normals, kn, ks))))
     K_ff = pat.reduced(setup.free_mask).matrix(K).tocsc()

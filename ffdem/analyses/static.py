@@ -15,12 +15,12 @@ import time
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
-from ..assembly.pattern import BlockReducedPattern, StiffnessPattern
+from ..assembly.pattern import BlockReducedPattern
 from ..errors import InputError, SolverError
 from ..model import Model
+from ..solvers import choice as choice_module
 from ..solvers.amg import AMGSolver
 from ..solvers.base import LinearSolver
 from ..solvers.choice import Choice, choose_method
@@ -114,12 +114,9 @@ def solve(
     return _solve_linear(setup, method, tol, options, t0)
 
 
-def _auto_choice(setup: Setup, pattern: StiffnessPattern, reduced: BlockReducedPattern) -> Choice:
+def _auto_choice(reduced: BlockReducedPattern) -> Choice:
     k = len(reduced.blocks)
-    graph = None
-    if k <= 150_000:
-        ones = np.ones(len(reduced.indices))
-        graph = sp.csr_matrix((ones, reduced.indices, reduced.indptr), shape=(k, k))
+    graph = reduced.graph() if k <= choice_module.MAX_ESTIMATE_BLOCKS else None
     choice = choose_method(graph, k)
     log.info("method='auto' chose %s: %s", choice.method, choice.reason)
     return choice
@@ -169,7 +166,7 @@ def _solve_linear(
         elif isinstance(options.get("solver"), LinearSolver):
             choice = Choice("direct", "a direct LinearSolver was passed")
         else:
-            choice = _auto_choice(setup, pattern, blocks_red)
+            choice = _auto_choice(blocks_red)
         method = choice.method
         info["auto"] = {"method": choice.method, "reason": choice.reason}
         if choice.estimate is not None:

@@ -97,6 +97,12 @@ class BlockReducedPattern:
         """Global DOF numbers of the rows, (6k,)."""
         return (6 * self.blocks[:, None] + np.arange(6)).ravel()
 
+    def graph(self) -> sp.csr_matrix:
+        """The block graph (k, k) of the active blocks: ones where K has a block."""
+        k = len(self.blocks)
+        ones = np.ones(len(self.indices))
+        return sp.csr_matrix((ones, self.indices, self.indptr), shape=(k, k))
+
     def matrix(self, K_bsr: sp.bsr_matrix) -> sp.bsr_matrix:
         """The reduced block matrix, from the full BSR K of the same system."""
         data = K_bsr.data[self.take]
