@@ -11,8 +11,8 @@ petsc: setup
 	bash scripts/setup_petsc.sh
 
 lint: setup
-	.venv/bin/ruff check ffdem tests validation benchmarks
-	.venv/bin/ruff format --check ffdem tests validation benchmarks
+	.venv/bin/ruff check ffdem tests
+	.venv/bin/ruff format --check ffdem tests
 
 typecheck: setup
 	.venv/bin/mypy ffdem
@@ -22,20 +22,20 @@ test: setup petsc lint typecheck
 
 validate: setup
 	$(PY) -m ffdem validate boussinesq --budget 130 --out validation/report
-	$(PY) -m validation.nonlinear --n 25 --out validation/report/nonlinear
+	$(PY) -m ffdem.validation.nonlinear --n 25 --out validation/report/nonlinear
 
 bench: setup
-	$(PY) -m benchmarks.bench_direct
+	$(PY) -m ffdem.benchmarks.bench_direct
 
 # Solver suite (docs/performance.md); resumable, add ARGS=--large for 4e5 and 1e6 blocks.
 bench-solvers: setup
-	$(PY) -m validation.bench_solvers $(ARGS)
+	$(PY) -m ffdem.benchmarks.bench_solvers $(ARGS)
 
 tune-amg: setup
-	$(PY) -m benchmarks.tune_amg
+	$(PY) -m ffdem.benchmarks.tune_amg
 
 bench-petsc: petsc
-	$(PY) -m benchmarks.bench_petsc
+	$(PY) -m ffdem.benchmarks.bench_petsc
 
 clean:
 	rm -rf .venv build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -4,10 +4,9 @@ Each subcommand is one function that adds its parser to the subparsers and sets
 ``func``, the callable that runs it; :data:`COMMANDS` lists them. A new
 subcommand (``ffdem bench``, say) is one more such function in that list.
 
-``ffdem validate boussinesq`` runs the validation suite of the source tree
-(the top-level ``validation`` package, which is not installed with ffdem): it
-is found on ``sys.path`` or, for an editable install, beside the ``ffdem``
-package.
+``ffdem validate boussinesq`` runs :mod:`ffdem.validation.report` and
+``ffdem bench`` runs :mod:`ffdem.benchmarks.bench_solvers`; both ship in the
+package, so the command line works after a plain ``pip install``.
 """
 
 from __future__ import annotations
@@ -16,34 +15,15 @@ import argparse
 import importlib
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 Subparsers = Any  # argparse's _SubParsersAction, which is private
 
 
-def _validation_module(name: str) -> ModuleType:
-    """Import ``validation.<name>`` from sys.path or from the source tree around ffdem.
-
-    Raises
-    ------
-    SystemExit
-        When ffdem is installed without its source tree.
-    """
-    try:
-        return importlib.import_module(f"validation.{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("validation", f"validation.{name}"):
-            raise
-    root = Path(__file__).resolve().parents[1]
-    if not (root / "validation" / "__init__.py").is_file():
-        raise SystemExit(
-            "ffdem validate needs the ffdem source tree (its validation/ directory); "
-            "run it from a checkout of the repository"
-        )
-    sys.path.insert(0, str(root))
-    return importlib.import_module(f"validation.{name}")
+def _module(name: str) -> ModuleType:
+    """Import ``ffdem.<name>`` (the validation and benchmark code ships in the package)."""
+    return importlib.import_module(f"ffdem.{name}")
 
 
 def _validate(sub: Subparsers) -> None:
@@ -56,7 +36,7 @@ def _validate(sub: Subparsers) -> None:
         description="The seed paper's Boussinesq case: runs the cases, writes figures, "
         "report.md and metrics.json. Without options: the full report of `make validate`.",
     )
-    report = _validation_module("report")
+    report = _module("validation.report")
     report.add_arguments(bq)
 
     def run(args: argparse.Namespace) -> int:
@@ -67,7 +47,7 @@ def _validate(sub: Subparsers) -> None:
 
 
 def _bench(sub: Subparsers) -> None:
-    """``ffdem bench [options]``: the solver benchmark suite (validation/bench_solvers.py).
+    """``ffdem bench [options]``: the solver benchmark suite (ffdem/benchmarks/bench_solvers.py).
 
     Registered for ``ffdem --help``; :func:`main` hands its options to the suite's
     own parser (:data:`PASSTHROUGH`).
@@ -81,7 +61,7 @@ def _bench(sub: Subparsers) -> None:
 
 
 def _run_bench(argv: list[str]) -> int:
-    bench = _validation_module("bench_solvers")
+    bench = _module("benchmarks.bench_solvers")
     return int(bench.main(argv))
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import ffdem
-from validation import bench_solvers as bs
+from ffdem.benchmarks import bench_solvers as bs
 
 
 @pytest.fixture(scope="module")

@@ -241,7 +241,7 @@ def test_nonlinear_explicit_matches_newton(law, tol):
 
 
 def test_no_tension_column_under_eccentric_load():
-    # validation/nonlinear.py case 2: load P at e = b/4 on a column of 3 cubes on a
+    # ffdem/validation/nonlinear.py case 2: load P at e = b/4 on a column of 3 cubes on a
     # no-tension base. Every joint keeps contact over a = 3 (b/2 − e) and turns by
     # θ = 2 P / (kn b a²). With 12 × 12 points per face the discrete answer is 0.5 % off
     # the continuous closed form (2 % at 8 × 8, 0.08 % at 16 × 16, measured).
@@ -257,7 +257,7 @@ def test_no_tension_column_under_eccentric_load():
 
 
 def test_direct_shear_residual_strength():
-    # validation/nonlinear.py case 3: a joint under σ sheared past its peak carries the
+    # ffdem/validation/nonlinear.py case 3: a joint under σ sheared past its peak carries the
     # residual τ_r = c_r + σ tan φ (here c_r = 0), whatever the path to it.
     sigma, phi = 1e5, 35.0
     s = ffdem.box_grid((1, 1, 2), 1.0)

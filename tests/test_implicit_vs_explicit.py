@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from validation import implicit_vs_explicit as ive
+from ffdem.validation import implicit_vs_explicit as ive
 
 
 @pytest.mark.slow  # several seconds: explicit runs to 1e-7 on two scenes

@@ -1,7 +1,7 @@
 """Incremental Newton with Mohr–Coulomb and no-tension joints.
 
 Why these must hold: each case has a closed form (DESIGN §8 and the module
-docstring of validation/nonlinear.py), the consistent tangent must make
+docstring of ffdem/validation/nonlinear.py), the consistent tangent must make
 Newton converge quadratically once the active set settles, a failed solve
 must keep its last converged state, and an interrupted run must resume from
 its checkpoint to the same answer.
@@ -15,7 +15,7 @@ from ffdem.assembly import gather_point_forces
 from ffdem.assembly.joints import joint_response, tangent_contact_stiffness
 from ffdem.assembly.pattern import stiffness_pattern
 from ffdem.laws.constitutive import History, face_rotations, point_laws
-from validation import nonlinear
+from ffdem.validation import nonlinear
 
 
 def test_global_tangent_matches_finite_differences_of_the_internal_force() -> None:

@@ -15,8 +15,8 @@ import pytest
 
 import ffdem
 from ffdem.cli import main as cli_main
-from validation import boussinesq as bq
-from validation import report
+from ffdem.validation import boussinesq as bq
+from ffdem.validation import report
 
 
 def test_nu0_matches_boussinesq_at_11() -> None:
@@ -105,7 +105,7 @@ def test_bad_cases_rejected() -> None:
 
 def test_progress_without_tqdm_logs(caplog: pytest.LogCaptureFixture) -> None:
     """The fallback progress display logs one line per item."""
-    with caplog.at_level("INFO", logger="validation.boussinesq"):
+    with caplog.at_level("INFO", logger="ffdem.validation.boussinesq"):
         assert list(bq._logged([1, 2], "demo")) == [1, 2]
     assert "demo: 2/2 2" in caplog.text
 

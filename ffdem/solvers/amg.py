@@ -5,8 +5,8 @@ whose near-nullspace is the 6 rigid-body modes (DESIGN §5). pyamg's smoothed
 aggregation is given the matrix in BSR form with blocksize 6 and those modes
 as ``B``, so aggregates are whole blocks and the tentative prolongator
 reproduces rigid motions exactly. The choices below were measured with
-``python -m benchmarks.tune_amg`` on the seed scene (35³ blocks) and on the
-hard scenes of ``validation.bench_solvers`` (layered 10⁶ stiffness
+``python -m ffdem.benchmarks.tune_amg`` on the seed scene (35³ blocks) and on the
+hard scenes of ``ffdem.benchmarks.bench_solvers`` (layered 10⁶ stiffness
 contrast, 10:1 flat blocks, slender column) at 10³ and 10⁴ blocks; the
 tables are in docs/performance.md:
 
@@ -65,7 +65,7 @@ log = logging.getLogger(__name__)
 #: filtered to the strong graph (``filter_entries``): an anisotropic lattice
 #: (10:1 blocks: 2/3 weak) otherwise gets operator complexity 8 instead of 2;
 #: on isotropic or layered lattices (0 to a few % weak) filtering only cost
-#: iterations (benchmarks.tune_amg).
+#: iterations (ffdem.benchmarks.tune_amg).
 FILTER_WEAK_FRACTION = 1.0 / 3.0
 
 
@@ -113,7 +113,7 @@ def stiffness_aggregates(
     weights between aggregates (``Aggᵀ W Agg``), so every level compares
     spring stiffnesses, never 6 × 6 blocks of mixed translation and rotation
     units (whose Frobenius norms made ``'symmetric'`` strength drop good
-    connections on coarse levels; benchmarks.tune_amg).
+    connections on coarse levels; ffdem.benchmarks.tune_amg).
     """
     from pyamg.aggregation.aggregate import standard_aggregation
 

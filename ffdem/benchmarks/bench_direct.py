@@ -6,7 +6,7 @@ Scene: the seed's Boussinesq cube (``validation.boussinesq``) at n³ blocks,
 and the median is reported. At the smallest size CHOLMOD and SciPy's SuperLU
 fallback are timed in the same run and compared as a ratio.
 
-Run ``python -m benchmarks.bench_direct`` (``make bench``). Prints a markdown
+Run ``python -m ffdem.benchmarks.bench_direct`` (``make bench``). Prints a markdown
 table and writes ``out/bench_direct.json`` and ``out/bench_direct.png``.
 """
 
@@ -18,15 +18,16 @@ import logging
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
 from ffdem.solvers import CholmodSolver, ScipyDirectSolver, system_blas_kind
-from validation.boussinesq import Case, build_model
+from ffdem.validation.boussinesq import Case, build_model
 
 
-def time_stages(n: int, solver_cls: type, repeat: int) -> dict[str, float]:
+def time_stages(n: int, solver_cls: type, repeat: int) -> dict[str, Any]:
     """Median seconds of each stage over ``repeat`` fresh runs at n³ blocks."""
     runs: dict[str, list[float]] = {}
     for _ in range(repeat):

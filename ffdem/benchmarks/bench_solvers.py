@@ -38,7 +38,7 @@ the solvers' agreement with a tight reference.
 Measurements
 ------------
 Each case (scene, size, method) runs in a fresh child process
-(``python -m validation.bench_solvers --case ...``) so that its peak RSS
+(``python -m ffdem.benchmarks.bench_solvers --case ...``) so that its peak RSS
 (``getrusage(RUSAGE_SELF).ru_maxrss``) is its own. In the child, the case is
 solved ``--repeat`` times, each on a freshly built model (the sparsity
 pattern, the factor analysis and the AMG aggregates are really built every
@@ -52,7 +52,7 @@ displacements, where ``u_ref`` is a direct (CHOLMOD) solve up to
 The BLAS libraries and their thread counts are read in each child with
 threadpoolctl.
 
-Run ``python -m validation.bench_solvers`` (``make bench-solvers``); add
+Run ``python -m ffdem.benchmarks.bench_solvers`` (``make bench-solvers``); add
 ``--large`` for 4·10⁵ and 10⁶ blocks. Results go to ``out/bench``: one JSON per
 case under ``cases/`` (a case whose JSON exists is skipped unless ``--force``,
 so an interrupted run resumes), ``bench_solvers.json``, ``bench_solvers.md``
@@ -80,9 +80,9 @@ from typing import Any
 import numpy as np
 
 import ffdem
-from validation.boussinesq import Case, build_model
+from ffdem.validation.boussinesq import Case, build_model
 
-log = logging.getLogger("validation.bench_solvers")
+log = logging.getLogger("ffdem.benchmarks.bench_solvers")
 
 SCENES = ("seed", "column", "layered", "elongated")
 
@@ -164,7 +164,7 @@ def _top_pressure(model: ffdem.Model, pressure: float) -> None:
     if len(faces) == 0:  # tiny grids: the face nearest the centre
         faces = np.flatnonzero(top)
         faces = faces[[np.argmin(np.linalg.norm(bnd.centroids[faces, :2] - mid[:2], axis=1))]]
-    model.add_traction(faces, (0.0, 0.0, -pressure))
+    model.add_traction(faces, np.array([0.0, 0.0, -pressure]))
 
 
 def build_scene(scene: str, blocks: int) -> ffdem.Model:
@@ -498,7 +498,7 @@ def run_planned(
         rec.update(case=p.spec.key, tol=p.spec.tol)
         path.write_text(json.dumps(rec, indent=2))
         return rec
-    cmd = [sys.executable, "-m", "validation.bench_solvers", "--case", p.spec.key]
+    cmd = [sys.executable, "-m", "ffdem.benchmarks.bench_solvers", "--case", p.spec.key]
     cmd += ["--repeat", str(p.repeat), "--out", str(out)]
     if p.reference:
         cmd.append("--reference")
@@ -564,7 +564,7 @@ def _label(rec: dict[str, Any]) -> str:
     return m if m == "direct" else f"{m} {rec.get('tol_used', rec['tol']):.2g}"
 
 
-def fit_slope(x: Sequence[float], y: Sequence[float]) -> float:
+def fit_slope(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
     """Least-squares slope of log y against log x."""
     return float(np.polyfit(np.log(x), np.log(y), 1)[0])
 
@@ -641,7 +641,7 @@ def targets(records: list[dict[str, Any]], slopes: dict[str, dict[str, float]]) 
     amg8 = [r for r in amg if r["tol"] == 1e-8]
     for scene in sorted({r["scene"] for r in amg}):
         parts, ok = [], True
-        for size in sorted({r["size"] for r in amg if r["scene"] == scene}, key=SIZES.get):
+        for size in sorted({r["size"] for r in amg if r["scene"] == scene}, key=lambda s: SIZES[s]):
             rs = [r for r in amg if r["scene"] == scene and r["size"] == size]
             done = sorted((r for r in rs if _ok(r)), key=lambda r: r["tol"])
             n = rs[0]["n_blocks"]
@@ -665,8 +665,9 @@ def targets(records: list[dict[str, Any]], slopes: dict[str, dict[str, float]]) 
         (("amg", 1e-8), 5.0, "AMG"),
         (("direct", 1e-8), 15.0, "CHOLMOD"),
     ):
-        r = seed.get((method, tol))
-        if r and _ok(r):
+        found = seed.get((method, tol))
+        if found and _ok(found):
+            r = found
             t = r["assembly"] + r["solve"]
             lines.append(
                 f"- seed scene (35³), {name} assembly + solve ≤ {limit:g} s: {t:.1f} s — "
@@ -778,7 +779,7 @@ def environment_line(records: list[dict[str, Any]]) -> str:
 def summarize(records: list[dict[str, Any]], out: Path, plots: bool) -> str:
     """Write bench_solvers.{json,md} (and the figures) and return the markdown."""
     slopes = scaling_slopes(records)
-    loads = [r.get("loadavg_start") for r in records if r.get("loadavg_start") is not None]
+    loads = [float(r["loadavg_start"]) for r in records if r.get("loadavg_start") is not None]
     md = [
         "# ffdem solver benchmark",
         "",

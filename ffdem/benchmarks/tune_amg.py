@@ -12,7 +12,7 @@ Scenes come from :mod:`validation.bench_solvers`: by default the seed scene
 (35³ blocks, ν = 0.3, Boussinesq tractions, floating) and the layered scene
 with a 10⁶ joint-stiffness contrast at about 10⁴ blocks.
 
-Run ``python -m benchmarks.tune_amg`` (``--scene seed:35^3 layered:1e4``,
+Run ``python -m ffdem.benchmarks.tune_amg`` (``--scene seed:35^3 layered:1e4``,
 ``--variants baseline theta=0.25 ...``, ``--repeat 3``). Prints a markdown
 table per scene and writes ``out/tune_amg.json``.
 """
@@ -33,10 +33,10 @@ import scipy.sparse as sp
 from ffdem.analyses.common import prepare
 from ffdem.analyses.static import block_near_nullspace
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
+from ffdem.benchmarks.bench_solvers import SIZES, build_scene
 from ffdem.errors import ConvergenceError
 from ffdem.model import Model
 from ffdem.solvers.amg import DEFAULTS, AMGSolver
-from validation.bench_solvers import SIZES, build_scene
 
 _BGS = "block_gauss_seidel"
 #: One change against DEFAULTS per variant (the name says what changed).

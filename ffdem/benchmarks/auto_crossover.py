@@ -4,7 +4,7 @@ Prints, for the seed cube at n³ blocks, the factor cost that
 :func:`ffdem.solvers.choice.estimate_factor` predicts (flops per DOF) and the
 wall time of one direct and one AMG (tol 1e-8) solve, measured in the same run,
 so that :data:`ffdem.solvers.choice.FLOPS_PER_DOF_LIMIT` can be checked
-against the crossover. Run ``python -m benchmarks.auto_crossover``.
+against the crossover. Run ``python -m ffdem.benchmarks.auto_crossover``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import ffdem
 from ffdem.analyses.common import prepare
 from ffdem.assembly import stiffness_pattern
 from ffdem.solvers.choice import FLOPS_PER_DOF_LIMIT, estimate_factor
-from validation.boussinesq import Case, build_model
+from ffdem.validation.boussinesq import Case, build_model
 
 
 def _time(model: ffdem.Model, method: str, repeat: int = 3) -> float:

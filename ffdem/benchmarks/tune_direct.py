@@ -19,7 +19,7 @@ achieved rate is flops / numeric time. scikit-sparse 0.4.16 exposes
 no CHOLMOD ``Common`` parameters (supernodal relaxation ``nrelax``/``zrelax``,
 ``supernodal_switch``), so those cannot be tried from Python.
 
-Run ``python -m benchmarks.tune_direct [--n 35] [--repeat 3]``; prints a
+Run ``python -m ffdem.benchmarks.tune_direct [--n 35] [--repeat 3]``; prints a
 markdown table and writes ``out/tune_direct.json``.
 """
 
@@ -30,13 +30,14 @@ import json
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from ffdem.analyses.common import prepare
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
-from validation.boussinesq import Case, build_model
+from ffdem.validation.boussinesq import Case, build_model
 
 
 def direct_system(n: int) -> tuple[sp.csc_matrix, np.ndarray, sp.csr_matrix]:
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
                 sizes[label] = factor_flops(G, "metis" if method == "metis" else "nesdis")
             del f
             print(label, times, flush=True)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for label, _, _, _ in variants:
         med = {k: statistics.median(r[k] for r in runs[label]) for k in runs[label][0]}
         nnz, flops = sizes[label]

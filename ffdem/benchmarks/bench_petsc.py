@@ -19,7 +19,7 @@ Each worker also checks its answer: the relative residual in the serial K of
 the gathered solution, and, at sizes where CHOLMOD is quick (``--check-max``
 blocks), the difference to the direct solution.
 
-Run ``python -m benchmarks.bench_petsc`` (``make bench-petsc``): sizes 21 and 47
+Run ``python -m ffdem.benchmarks.bench_petsc`` (``make bench-petsc``): sizes 21 and 47
 on 1 and 2 ranks, plus a weak-scaling pair (37³ on one rank, 47³ on two).
 ``--big`` adds 101³ ≈ 10⁶ blocks, which needs about 20 GB per rank pair; do
 not run it on a shared small machine. Writes ``out/bench_petsc.json``.
@@ -46,7 +46,7 @@ def worker(n: int, check_max: int, out: Path, petsc_options: str) -> None:
 
     import ffdem
     from ffdem.parallel import is_root
-    from validation.boussinesq import Case, build_model
+    from ffdem.validation.boussinesq import Case, build_model
 
     t = time.perf_counter()
     model = build_model(Case(n=n))
@@ -80,7 +80,7 @@ def run(n: int, ranks: int, check_max: int, petsc_options: str, tmp: Path) -> di
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x"]
-    cmd += ["PYTHONPATH", sys.executable, "-m", "benchmarks.bench_petsc", "--worker", str(n)]
+    cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_petsc", "--worker", str(n)]
     cmd += ["--out", str(out), "--check-max", str(check_max)]
     if petsc_options:
         cmd += ["--petsc-options=" + petsc_options]

@@ -35,7 +35,7 @@ solver works on a fresh ``Model`` of a block system whose sparsity pattern
 was built by a warm-up solve, so no method pays for it and none reuses
 another's factor or hierarchy.
 
-Run ``python -m validation.implicit_vs_explicit`` (about 2 minutes on a
+Run ``python -m ffdem.validation.implicit_vs_explicit`` (about 2 minutes on a
 2-core machine); ``--seed`` adds the 35³ scene (many minutes). The table goes
 to stdout, ``out/implicit_vs_explicit/{results.json, time_to_error.png}``.
 """
@@ -54,9 +54,9 @@ import numpy as np
 
 import ffdem
 from ffdem.analyses import remove_mean_rigid_motion
-from validation.boussinesq import Case, build_model
+from ffdem.validation.boussinesq import Case, build_model
 
-log = logging.getLogger("validation.implicit_vs_explicit")
+log = logging.getLogger("ffdem.validation.implicit_vs_explicit")
 
 LEVELS = (1e-2, 1e-4, 1e-6)
 #: Fraction of the samples at the end of a capped explicit run that must lie below ε.

@@ -47,7 +47,7 @@ import ffdem
 from ffdem.analytic import boussinesq
 from ffdem.solvers.base import LinearSolver
 
-log = logging.getLogger("validation.boussinesq")
+log = logging.getLogger("ffdem.validation.boussinesq")
 
 #: Boundary conditions on the five non-loaded faces.
 BCS = ("traction", "displacement")

@@ -385,7 +385,7 @@ def markdown(
     lines += [
         "## Nonlinear joints",
         "",
-        "`make validate` also runs `python -m validation.nonlinear`, whose closed-form "
+        "`make validate` also runs `python -m ffdem.validation.nonlinear`, whose closed-form "
         "checks (friction on an incline, a no-tension column, direct shear) and the seed "
         "cube with Mohr–Coulomb joints are in [nonlinear/nonlinear.md](nonlinear/nonlinear.md).",
         "",

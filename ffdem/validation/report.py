@@ -28,7 +28,7 @@ from .boussinesq import BCS, Case, Run, progress, run
 from .text import ladder as ladder_rows
 from .text import markdown, rates
 
-log = logging.getLogger("validation.report")
+log = logging.getLogger("ffdem.validation.report")
 
 #: Block counts per side of the convergence ladder.
 LADDER = (7, 11, 15, 21, 25, 35, 45)
@@ -387,10 +387,10 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m validation.report", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m ffdem.validation.report", description=__doc__)
     add_arguments(parser)
     args = parser.parse_args(argv)
-    return main_from_args(args, "python -m validation.report " + " ".join(argv or []))
+    return main_from_args(args, "python -m ffdem.validation.report " + " ".join(argv or []))
 
 
 if __name__ == "__main__":
