@@ -111,7 +111,10 @@ class Model:
         self.prescribed_values = np.zeros((n, 6))
         self.loads = np.zeros((n, 6))
         self.load_dyads = np.zeros((n, 3, 3))
-        self._cache: dict[str, Any] = {}
+        #: Linear solvers built by :func:`ffdem.solve` for this model, kept so that
+        #: a later solve reuses the symbolic factor or the AMG aggregates; keyed by
+        #: (method, options, tol) (:meth:`ffdem.solvers.registry.Chosen.make`).
+        self.solver_cache: dict[Any, Any] = {}
 
     @property
     def blocks(self) -> BlockSystem:

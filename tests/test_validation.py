@@ -16,7 +16,6 @@ import pytest
 import ffdem
 from ffdem.cli import main as cli_main
 from ffdem.validation import boussinesq as bq
-from ffdem.validation import report
 
 
 def test_nu0_matches_boussinesq_at_11() -> None:
@@ -168,11 +167,6 @@ def test_single_case_runs_no_ladder(tmp_path) -> None:
     assert [(c["n"], c["nu"], c["bc"], c["role"]) for c in cases] == [(7, 0.0, "traction", "main")]
 
 
-def test_available_solvers_include_direct() -> None:
-    assert "direct" in report.available_solvers()
-
-
-@pytest.mark.slow
 def test_targets_at_35() -> None:
     """Issue 3's targets, ν = 0, traction, 35³: displacement ≤ 0.3 % after the rigid fit and
     σ_z ≤ 1.5 % over R ≥ 5h (about 30 s)."""

@@ -46,6 +46,7 @@ from ..assembly.joints import joint_response
 from ..errors import ConvergenceError, InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..geometry.inertia import mass_properties
+from ..keywords import suggestion
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
 from ..model import Model
 from ..solvers.explicit import (
@@ -69,7 +70,7 @@ DEFAULTS: dict[str, Any] = {
     "density_scaling": False,
     "damping": 0.8,
     "safety": 0.9,
-    "max_steps": 100_000,
+    "maxiter": 100_000,
     "check_every": 10,
     "ratio": "local",
     "ramp_steps": None,
@@ -78,6 +79,8 @@ DEFAULTS: dict[str, Any] = {
     "callback": None,
     "equilibrium_tol": 1e-6,
 }
+#: Keyword aliases: ``max_steps`` is the step cap's spelling in docs/explicit.md.
+ALIASES = {"max_steps": "maxiter"}
 RATIOS = ("local", "mean")
 INTERNAL = ("matrix", "points")
 #: Steps over which a nonlinear model's load factor rises in each stage, by default.
@@ -92,7 +95,7 @@ class Options:
     density_scaling: bool
     damping: float
     safety: float
-    max_steps: int
+    maxiter: int
     check_every: int
     ratio: str
     ramp_steps: int
@@ -121,10 +124,18 @@ def _count(name: str, value: Any, minimum: int) -> int:
 
 def parse_options(model: Model, options: dict[str, Any]) -> Options:
     """Check the options of an explicit solve; raise :class:`InputError` naming a bad one."""
-    unknown = sorted(set(options) - set(DEFAULTS))
+    options = dict(options)
+    for alias, name in ALIASES.items():
+        if alias in options:
+            if name in options:
+                raise InputError(f"give {name} or its alias {alias}, not both")
+            options[name] = options.pop(alias)
+    valid = set(DEFAULTS) | set(ALIASES)
+    unknown = sorted(set(options) - valid)
     if unknown:
         raise InputError(
-            f"unknown options {unknown} for method='explicit'; known: {sorted(DEFAULTS)}"
+            f"unknown options {unknown} for method='explicit'{suggestion(unknown[0], valid)}"
+            f"; known: {sorted(valid)}"
         )
     o = {**DEFAULTS, **options}
     n = model.system.n_blocks
@@ -162,7 +173,7 @@ def parse_options(model: Model, options: dict[str, Any]) -> Options:
         density_scaling=bool(o["density_scaling"]),
         damping=_number("damping", o["damping"], 0.0, 1.0, False, True),
         safety=_number("safety", o["safety"], 0.0, 1.0, True, False),
-        max_steps=_count("max_steps", o["max_steps"], 1),
+        maxiter=_count("max_steps (maxiter)", o["maxiter"], 1),
         check_every=_count("check_every", o["check_every"], 1),
         ratio=o["ratio"],
         ramp_steps=_count("ramp_steps", ramp, 0),
@@ -336,7 +347,7 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
         (bool, default False: per-DOF fictitious masses for the same critical
         step everywhere, dt = 1); ``damping`` (α in [0, 1), default 0.8);
         ``safety`` (fraction of the stable step, (0, 1], default 0.9);
-        ``max_steps`` (default 100000, over all stages); ``check_every``
+        ``maxiter`` (alias ``max_steps``; default 100000, over all stages); ``check_every``
         (steps between ratio checks, default 10); ``ratio`` (``"local"`` or
         ``"mean"``, default ``"local"``); ``ramp_steps`` (default 0 for
         elastic models, 2000 for nonlinear ones); ``internal``
@@ -401,7 +412,7 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     history: list[dict[str, Any]] = []
     ratios = (np.inf, np.inf)
     last_good = state.dofs.copy()
-    bar = _progress_bar(opts.progress, opts.max_steps)
+    bar = _progress_bar(opts.progress, opts.maxiter)
 
     def ramped(step: int) -> bool:
         return step - stage_start + 1 >= opts.ramp_steps
@@ -502,17 +513,17 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
                     bar.set_postfix(ratio=f"{ratios[RATIOS.index(opts.ratio)]:.2e}", lam=lam)
                 if done:
                     break
-                if state.step >= opts.max_steps:
+                if state.step >= opts.maxiter:
                     result = build_result(False, state.dofs, lam)
                     raise ConvergenceError(
-                        f"explicit solve reached max_steps={opts.max_steps} at load factor "
+                        f"explicit solve reached max_steps={opts.maxiter} (maxiter) at load factor "
                         f"{lam:.4g} with {opts.ratio} unbalanced-force ratio "
                         f"{ratios[RATIOS.index(opts.ratio)]:.3e} > tol {tol:g} "
-                        f"(local {ratios[0]:.3e}, mean {ratios[1]:.3e}); raise max_steps, "
+                        f"(local {ratios[0]:.3e}, mean {ratios[1]:.3e}); raise maxiter, "
                         "loosen tol or try density_scaling=True",
                         result=result,
                     )
-                n = min(opts.check_every, opts.max_steps - state.step)
+                n = min(opts.check_every, opts.maxiter - state.step)
                 relax(
                     state,
                     unbalanced,

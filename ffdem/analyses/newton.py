@@ -30,7 +30,8 @@ Tangents (option ``tangent``):
 - ``"auto"`` (default): ``"modified"``, falling back to ``"full"`` for the
   rest of a step when GMRES does not converge.
 
-Other options: ``max_iterations`` per step, ``energy_tol`` (default: ``tol``),
+Other options (:class:`~ffdem.analyses.options.NewtonOptions`): ``maxiter``
+(keyword alias ``max_iterations``) per step, ``energy_tol`` (default: ``tol``),
 ``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``,
 ``krylov_maxiter`` and ``krylov_restart`` (GMRES), ``checkpoint`` (a ``.npz`` path written
 atomically after every converged step), ``resume`` (a checkpoint to continue
@@ -52,7 +53,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,33 +64,23 @@ from scipy.sparse.csgraph import connected_components
 
 from ..assembly import face_frame_D, gather_point_forces, stiffness_pattern
 from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
-from ..errors import ConvergenceError, InputError, MechanismError
+from ..assembly.nullspace import near_nullspace
+from ..errors import ConvergenceError, InputError, MechanismError, SolverError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
-from ..solvers.amg import AMGSolver
 from ..solvers.base import LinearSolver
-from ..solvers.direct import direct_solver
+from ..solvers.registry import Chosen, SolverSpec
 from .common import Setup, finish
+from .options import TANGENTS, NewtonOptions
 from .result import Result
-from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
+#: Newton keywords of :func:`ffdem.solve` and their defaults (the fields of
+#: :class:`~ffdem.analyses.options.NewtonOptions`; ``max_iterations`` is the
+#: keyword alias of ``maxiter``).
 DEFAULTS: dict[str, Any] = {
-    "tangent": "auto",
-    "max_iterations": 30,
-    "energy_tol": None,  # None: same as tol
-    "line_search": True,
-    "min_step": 1e-4,
-    "max_step": None,  # None: 1/steps × 4
-    "krylov_tol": 1e-10,
-    "krylov_maxiter": 200,
-    "krylov_restart": 50,
-    "checkpoint": None,
-    "resume": None,
-    "callback": None,
-    "initial": None,
+    ("max_iterations" if f.name == "maxiter" else f.name): f.default for f in fields(NewtonOptions)
 }
-TANGENTS = ("auto", "full", "modified")
 
 
 @dataclass
@@ -103,24 +94,6 @@ class _StepFailed(Exception):
     def __init__(self, why: str, blocks: np.ndarray | None = None) -> None:
         super().__init__(why)
         self.blocks = blocks
-
-
-def newton_options(options: dict[str, Any]) -> dict[str, Any]:
-    """Validated Newton options merged with :data:`DEFAULTS`."""
-    opts = {**DEFAULTS, **{k: v for k, v in options.items() if k in DEFAULTS}}
-    if opts["tangent"] not in TANGENTS:
-        raise InputError(f"unknown tangent {opts['tangent']!r}; use one of {TANGENTS}")
-    for name in ("max_iterations", "krylov_maxiter", "krylov_restart"):
-        v = opts[name]
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InputError(f"{name} must be a positive integer, got {v!r}")
-    if opts["callback"] is not None and not callable(opts["callback"]):
-        raise InputError("callback must be callable as callback(step, dofs, tau)")
-    for name in ("min_step", "krylov_tol"):
-        v = opts[name]
-        if not isinstance(v, (int, float)) or not (0 < v < 1):
-            raise InputError(f"{name} must lie in (0, 1), got {v!r}")
-    return opts
 
 
 class _Problem:
@@ -193,7 +166,7 @@ class _Problem:
 
 
 def _linear_solvers(
-    problem: _Problem, method: str, options: dict[str, Any], krylov_tol: float
+    problem: _Problem, chosen: Chosen, krylov_tol: float
 ) -> tuple[LinearSolver, spla.LinearOperator]:
     """The elastic solver (factored once) and the preconditioner built from it.
 
@@ -204,63 +177,44 @@ def _linear_solvers(
     kn, ks = model.spring_stiffness()
     D = face_frame_D(problem.system.contacts.normals, kn, ks)
     K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
-    n = K_e.shape[0]
-    if method == "petsc":
-        from ..solvers.petsc import PetscSolver
-
-        popts: dict[str, Any] = {
-            k: options[k] for k in ("petsc_options", "partitioner") if k in options
-        }
-        if "petsc_solver" in options:
-            popts["solver"] = options["petsc_solver"]
-        ps = PetscSolver(problem.system, free=problem.rows, tol=krylov_tol, **popts)
-        ps.factorize(K_e)
-        return ps, spla.LinearOperator((n, n), matvec=ps.solve)
-    if method == "amg":
-        B = rigid_modes(problem.system, problem.red.blocks)
-        B[~problem.keep] = 0.0
-        amg = AMGSolver(tol=krylov_tol, **dict(options.get("amg", {})))
-        amg.factorize(K_e, near_nullspace=B)
-        return amg, amg._ml.aspreconditioner(cycle="V")
-    solver = options.get("solver")
-    if not isinstance(solver, LinearSolver) or isinstance(solver, AMGSolver):
-        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
-        solver = direct_solver(options.get("backend", "auto"), **backend_opts)
-    solver.factorize(K_e.tocsr())
-    return solver, spla.LinearOperator((n, n), matvec=solver.solve)
+    solver = chosen.make(krylov_tol, problem.system, problem.rows)
+    if chosen.block_rows:
+        B = near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
+        solver.factorize(K_e, near_nullspace=B)
+    else:
+        solver.factorize(K_e.tocsr())
+    return solver, solver.preconditioner(K_e.shape[0])
 
 
 def solve_nonlinear(
-    setup: Setup, method: str, steps: int, tol: float, options: dict[str, Any], t0: float
+    setup: Setup, spec: SolverSpec, steps: int, tol: float, opts: NewtonOptions, t0: float
 ) -> Result:
-    """Incremental Newton solve of a model with nonlinear joints (see module docstring)."""
-    opts = newton_options(options)
-    energy_tol = tol if opts["energy_tol"] is None else float(opts["energy_tol"])
+    """Incremental Newton solve of a model with nonlinear joints (see module docstring).
+
+    ``spec`` names the linear solver (``"auto"`` estimates the factor cost as
+    for an elastic model); its elastic factor preconditions the tangent.
+    """
+    energy_tol = tol if opts.energy_tol is None else float(opts.energy_tol)
     problem = _Problem(setup)
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
     t = time.perf_counter()
-    kind = method if method in ("amg", "petsc") else "direct"
-    elastic, M = _linear_solvers(problem, kind, options, opts["krylov_tol"])
-    if kind == "petsc":
-        from ..solvers.petsc import PetscSolver
-
-        popts = {k: options[k] for k in ("petsc_options", "partitioner") if k in options}
-        # The nonsymmetric tangent, by GMRES + GAMG whose interpolation is reused.
-        opts["_petsc_tangent"] = PetscSolver(
-            problem.system, free=problem.rows, tol=opts["krylov_tol"], symmetric=False, **popts
-        )
+    chosen = spec.choose(problem.red)
+    elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
+    # A solver of its own for the nonsymmetric tangent, where the back end has
+    # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
+    tangent_solver = chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows)
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
-    if opts["initial"] is not None:
-        state = _initial_state(problem, opts["initial"])
+    if opts.initial is not None:
+        state = _initial_state(problem, opts.initial)
     dlam = 1.0 / steps
     step_no = 0
-    if opts["resume"] is not None:
-        state, dlam, step_no = _load_checkpoint(Path(opts["resume"]), n_pts, problem)
-        log.info("resumed at λ = %.6g from %s", state.lam, opts["resume"])
-    max_step = 4.0 / steps if opts["max_step"] is None else float(opts["max_step"])
+    if opts.resume is not None:
+        state, dlam, step_no = _load_checkpoint(Path(opts.resume), n_pts, problem)
+        log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
+    max_step = 4.0 / steps if opts.max_step is None else float(opts.max_step)
     history: list[dict[str, Any]] = []
     total_iters = 0
     last_resp = problem.respond(state.dofs, state.history)
@@ -273,14 +227,14 @@ def solve_nonlinear(
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = _newton_step(
-                problem, state, lam, tol, energy_tol, opts, M, elastic
+                problem, state, lam, tol, energy_tol, opts, M, elastic, tangent_solver
             )
         except _StepFailed as exc:
             timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
             last_failure = exc
             log.info("step to λ = %.6g failed (%s); cutting Δλ to %.3g", lam, exc, dlam / 2)
             dlam /= 2
-            if dlam < opts["min_step"]:
+            if dlam < opts.min_step:
                 break
             continue
         timings["solve"] += time.perf_counter() - ts
@@ -298,16 +252,16 @@ def solve_nonlinear(
             record["n_slip"],
             record["n_open"],
         )
-        if opts["callback"] is not None:
-            opts["callback"](record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
-        if opts["checkpoint"] is not None:
-            _save_checkpoint(Path(opts["checkpoint"]), state, dlam, step_no)
+        if opts.callback is not None:
+            opts.callback(record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
+        if opts.checkpoint is not None:
+            _save_checkpoint(Path(opts.checkpoint), state, dlam, step_no)
         if record["iterations"] <= 4:
             dlam *= 1.5
 
-    result = _result(problem, state, last_resp, history, total_iters, timings, t0, method)
-    if state.lam < 1.0 - 1e-12:
-        result.converged = False
+    done = state.lam >= 1.0 - 1e-12
+    result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done)
+    if not done:
         why = str(last_failure) if last_failure else "no progress"
         if last_failure is not None and last_failure.blocks is not None:
             blocks = last_failure.blocks
@@ -320,7 +274,7 @@ def solve_nonlinear(
             )
         raise ConvergenceError(
             f"the load could not be carried beyond λ = {state.lam:.6g} (step cut below "
-            f"min_step = {opts['min_step']:g}; last failure: {why}); for a mechanism this "
+            f"min_step = {opts.min_step:g}; last failure: {why}); for a mechanism this "
             "λ is the collapse load factor. The last converged state is in .result",
             result=result,
         )
@@ -333,9 +287,10 @@ def _newton_step(
     lam: float,
     tol: float,
     energy_tol: float,
-    opts: dict[str, Any],
+    opts: NewtonOptions,
     M: spla.LinearOperator,
     elastic: LinearSolver,
+    tangent_solver: LinearSolver | None = None,
 ) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
     u = state.dofs.copy()
     pres = ~problem.setup.free_mask
@@ -345,7 +300,7 @@ def _newton_step(
     residuals = [float(np.linalg.norm(r)) / ref]
     energies: list[float] = []
     e0 = None
-    tangent = "full" if opts["tangent"] == "full" else "modified"
+    tangent = "full" if opts.tangent == "full" else "modified"
     krylov_iters = 0
     stabilise = False
 
@@ -364,7 +319,7 @@ def _newton_step(
 
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
         return u, resp, record(0)
-    for it in range(1, opts["max_iterations"] + 1):
+    for it in range(1, opts.maxiter + 1):
         if np.all(resp.local.state == 0):  # every point sticks: K_t = K_e
             du = elastic.solve(r)
             du[~problem.keep] = 0.0
@@ -374,7 +329,7 @@ def _newton_step(
             stabilise = stabilise or stall
             K = problem.tangent(resp, stabilise)
             try:
-                du, k_it, tangent = _solve_tangent(K, r, M, tangent, opts)
+                du, k_it, tangent = _solve_tangent(K, r, M, tangent, opts, tangent_solver)
             except _StepFailed:
                 detached = problem.detached(resp)
                 if len(detached):
@@ -385,7 +340,7 @@ def _newton_step(
             if e0 is None:
                 # Floor: the energy of this correction against a residual at tol.
                 e0 = max(abs(float(du @ r)), tol * ref * float(np.linalg.norm(du)))
-            eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
+            eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts.line_search)
             u[problem.rows] += eta * du
             residuals.append(float(np.linalg.norm(r)) / ref)
             # Out-of-balance work left along the correction just taken.
@@ -402,17 +357,19 @@ def _newton_step(
     if len(detached):
         raise _StepFailed("blocks detached by opening", blocks=detached)
     raise _StepFailed(
-        f"no convergence in {opts['max_iterations']} iterations (force ratio {residuals[-1]:.2e})"
+        f"no convergence in {opts.maxiter} iterations (force ratio {residuals[-1]:.2e})"
     )
 
 
 def _solve_tangent(
-    K: sp.bsr_matrix, r: np.ndarray, M: spla.LinearOperator, tangent: str, opts: dict[str, Any]
+    K: sp.bsr_matrix,
+    r: np.ndarray,
+    M: spla.LinearOperator,
+    tangent: str,
+    opts: NewtonOptions,
+    petsc: LinearSolver | None = None,
 ) -> tuple[np.ndarray, int, str]:
-    petsc = opts.get("_petsc_tangent")
     if petsc is not None:
-        from ..errors import SolverError
-
         try:
             petsc.factorize(K)
             du = petsc.solve(r)
@@ -429,15 +386,15 @@ def _solve_tangent(
             K,
             r,
             M=M,
-            rtol=opts["krylov_tol"],
-            restart=opts["krylov_restart"],
-            maxiter=-(-opts["krylov_maxiter"] // opts["krylov_restart"]),
+            rtol=opts.krylov_tol,
+            restart=opts.krylov_restart,
+            maxiter=-(-opts.krylov_maxiter // opts.krylov_restart),
             callback=cb,
             callback_type="pr_norm",
         )
         if info == 0 and np.all(np.isfinite(du)):
             return du, count[0], "modified"
-        if opts["tangent"] == "modified":
+        if opts.tangent == "modified":
             raise _StepFailed(f"GMRES on the tangent did not converge ({count[0]} iterations)")
         log.debug("GMRES did not converge; full Newton for the rest of the step")
     try:
@@ -490,7 +447,8 @@ def _result(
     iterations: int,
     timings: dict[str, float],
     t0: float,
-    method: str,
+    chosen: Chosen,
+    converged: bool,
 ) -> Result:
     c = problem.system.contacts
     st = resp.local.state
@@ -499,13 +457,14 @@ def _result(
         np.maximum.reduceat(st, c.qp_offsets[:-1]) if c.n_contacts else np.zeros(0, np.int64)
     )
     info = {
-        "method": "direct" if method == "auto" else method,
+        "method": chosen.name,
         "solver": "newton",
         "n_points": problem.law.n_points,
         "point_state": st.copy(),
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
         "applied_loads": problem.loads(state.lam).reshape(-1, 6),
+        **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
     return finish(
         problem.setup,
@@ -513,7 +472,7 @@ def _result(
         resp.tau,
         load_factor=state.lam,
         contact_state=contact_state,
-        converged=True,
+        converged=converged,
         iterations=iterations,
         history=history,
         timings=timings,
@@ -563,4 +522,4 @@ def _load_checkpoint(path: Path, n_pts: int, problem: _Problem) -> tuple[_State,
     return _State(float(data["lam"]), data["dofs"], hist), float(data["dlam"]), int(data["step"])
 
 
-__all__ = ["DEFAULTS", "TANGENTS", "newton_options", "solve_nonlinear"]
+__all__ = ["DEFAULTS", "TANGENTS", "NewtonOptions", "solve_nonlinear"]

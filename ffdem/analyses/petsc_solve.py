@@ -29,26 +29,17 @@ from typing import Any
 import numpy as np
 
 from ..assembly import contact_stiffness, elastic_tractions, face_frame_D
-from ..errors import InputError, SolverError
+from ..assembly.nullspace import near_nullspace
+from ..errors import SolverError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
-from ..model import Model
-from ..parallel.partition import PARTITIONERS, Layout, contiguous_layout, ptscotch, rcb
-from ..solvers.petsc import (
-    KrylovSolve,
-    check_solver_type,
-    create_baij,
-    import_petsc,
-    parse_options,
-)
-from .common import Setup, finish, prepare
+from ..parallel.partition import Layout, make_layout
+from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
+from ..solvers.registry import PetscOptions, SolverSpec
+from .common import Setup, finish
 from .result import Result
-from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
-
-#: ``solve(method="petsc", **options)`` keys.
-PETSC_SOLVE_OPTIONS = ("petsc_solver", "petsc_options", "partitioner", "equilibrium_tol", "max_it")
 
 
 def _peak_rss_gb() -> float | None:
@@ -60,39 +51,14 @@ def _peak_rss_gb() -> float | None:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
-def make_layout(system: BlockSystem, comm: Any, partitioner: str = "auto") -> Layout:
-    """Partition the blocks of ``system`` over the ranks of ``comm`` (collective).
-
-    ``"auto"`` is PT-Scotch on the contact graph when there are several ranks;
-    on one rank there is nothing to partition and the original order is kept.
-    """
-    if partitioner not in PARTITIONERS:
-        raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
-    size = comm.getSize()
-    n = system.n_blocks
-    if size == 1:
-        return contiguous_layout(np.zeros(n, dtype=np.int64), 1, "none (1 rank)")
-    if partitioner in ("auto", "ptscotch"):
-        labels = ptscotch(system.contacts.pairs, n, comm)
-        name = "ptscotch"
-    else:
-        labels = rcb(system.centroids, size)
-        name = "rcb"
-    if np.bincount(labels, minlength=size).min() == 0:
-        raise SolverError(
-            f"the {name} partition left a rank without blocks ({n} blocks, {size} ranks)"
-        )
-    return contiguous_layout(labels, size, name)
-
-
 def local_rigid_modes(system: BlockSystem, blocks: IntArray) -> FloatArray:
     """Rows of the 6 global rigid-body modes for ``blocks``, shape (6k, 6).
 
-    Same vectors as :func:`ffdem.analyses.supports.rigid_modes` of the whole
+    Same vectors as :func:`ffdem.assembly.nullspace.rigid_modes` of the whole
     system (rotations about the centroid of *all* blocks), restricted to the
     given blocks, without building the (6N, 6) array on every rank.
     """
-    return rigid_modes(system, blocks, center=system.centroids.mean(axis=0))
+    return near_nullspace(system, blocks, center=system.centroids.mean(axis=0))
 
 
 def local_block_rows(
@@ -197,52 +163,29 @@ def apply_constraints(
     return rhs
 
 
-def solve_petsc(
-    model: Model, tol: float, options: dict[str, Any], t0: float, steps: int = 1
-) -> Result:
-    """:func:`ffdem.solve` with ``method="petsc"`` (collective).
+def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
+    """The elastic :func:`ffdem.solve` with ``method="petsc"`` (collective).
 
-    Elastic models take one distributed CG + GAMG (or MUMPS) solve; nonlinear
-    models take the Newton solve, replicated on every rank, whose tangent
-    solves are PETSc GMRES + GAMG with the interpolation reused.
+    One distributed CG + GAMG (or MUMPS) solve. Nonlinear models take the
+    Newton solve instead (:func:`ffdem.analyses.newton.solve_nonlinear`,
+    replicated on every rank), whose linear solves are PETSc's through the
+    solver registry.
     """
-    from .newton import DEFAULTS as NEWTON_DEFAULTS
-
-    allowed = set(PETSC_SOLVE_OPTIONS) | (set() if model.is_elastic else set(NEWTON_DEFAULTS))
-    unknown = set(options) - allowed
-    if unknown:
-        raise InputError(
-            f"unknown solve options {sorted(unknown)} for method='petsc'; "
-            f"use {list(PETSC_SOLVE_OPTIONS)}"
-        )
-    kind = options.get("petsc_solver", "gamg")
-    check_solver_type(kind)
-    parse_options(options.get("petsc_options"))  # bad options fail before any work
-    partitioner = options.get("partitioner", "auto")
-    if partitioner not in PARTITIONERS:
-        raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
-    max_it = options.get("max_it", 1000)
-    if isinstance(max_it, bool) or not isinstance(max_it, (int, np.integer)) or max_it < 1:
-        raise InputError(f"max_it must be a positive integer, got {max_it!r}")
-    if not model.is_elastic:
-        # Newton, replicated on every rank, with its linear steps in PETSc.
-        from .newton import solve_nonlinear
-
-        setup_nl = prepare(model, options.get("equilibrium_tol", 1e-6))
-        return solve_nonlinear(setup_nl, "petsc", steps, tol, options, t0)
+    opts: PetscOptions = spec.options["petsc"]
+    kind = opts.solver
+    model = setup.model
     from mpi4py import MPI
 
     PETSc = import_petsc()
     comm = PETSc.COMM_WORLD
     mpi = comm.tompi4py()
     rank = comm.getRank()
-    setup: Setup = prepare(model, options.get("equilibrium_tol", 1e-6))
     system = model.system
     timings: dict[str, float] = {}
     peak_before = _peak_rss_gb()
 
     t = time.perf_counter()
-    layout = make_layout(system, comm, partitioner)
+    layout = make_layout(system, comm, opts.partitioner)
     lo, hi = layout.owned(rank)
     owned_old = layout.order[lo:hi]
     timings["partition"] = time.perf_counter() - t
@@ -280,9 +223,7 @@ def solve_petsc(
     rtol = tol * b_free / b_all if b_all > 0 and b_free > 0 else tol
 
     t = time.perf_counter()
-    ksp = KrylovSolve(
-        A, kind, options.get("petsc_options"), rtol, max_it=int(max_it), near_null=modes
-    )
+    ksp = KrylovSolve(A, kind, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=modes)
     timings["setup"] = time.perf_counter() - t
     t = time.perf_counter()
     its = ksp.solve(b, x)
@@ -299,7 +240,7 @@ def solve_petsc(
     # A -ksp_rtol from the user replaces tol; PETSc measures it against the whole
     # rhs (constrained rows included), so that is what the check holds it to.
     user_rtol = PETSc.Options().getReal("ksp_rtol", 0.0) or float(
-        parse_options(options.get("petsc_options")).get("ksp_rtol", 0.0)
+        parse_options(opts.petsc_options).get("ksp_rtol", 0.0)
     )
     check_tol = user_rtol * b_all / b_free if user_rtol and b_free > 0 else tol
     info: dict[str, Any] = ksp.describe()

@@ -17,31 +17,25 @@ from typing import Any
 import numpy as np
 
 from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly.nullspace import near_nullspace
 from ..assembly.pattern import BlockReducedPattern
-from ..errors import InputError, SolverError
+from ..errors import SolverError
 from ..model import Model
-from ..solvers import choice as choice_module
-from ..solvers.amg import AMGSolver
-from ..solvers.base import LinearSolver
-from ..solvers.choice import Choice, choose_method
-from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
+from ..solvers.registry import SolverSpec, methods, parse_method
 from .common import Setup, check_common_args, finish, prepare
-from .newton import DEFAULTS as NEWTON_DEFAULTS
-from .newton import newton_options, solve_nonlinear
+from .newton import solve_nonlinear
+from .options import parse_analysis_options
 from .result import Result
-from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
-METHODS = ("auto", "direct", "amg", "explicit", "petsc")
-
-
-LINEAR_OPTIONS = {"solver", "backend", "ordering", "equilibrium_tol", "amg", "maxiter"}
+#: Valid ``method`` names (the registry's, :mod:`ffdem.solvers.registry`).
+METHODS = methods()
 
 
 def solve(
     model: Model,
-    method: str = "auto",
+    method: Any = "auto",
     steps: int = 1,
     tol: float = 1e-8,
     **options: Any,
@@ -51,12 +45,16 @@ def solve(
     Parameters
     ----------
     model : Model
-    method : {"auto", "direct", "amg", "explicit", "petsc"}
+    method : {"auto", "direct", "amg", "explicit", "petsc"}, (name, options) or LinearSolver
         ``"auto"`` estimates the cost of a direct factor and uses it where it
-        is cheap and fits in memory, AMG otherwise; the choice and its reason
-        are in ``result.info["auto"]``. ``"petsc"`` distributes the solve over
-        MPI ranks (docs/petsc.md); its options are ``petsc_solver``,
-        ``petsc_options``, ``partitioner``, ``max_it`` and ``equilibrium_tol``.
+        is cheap and fits in memory, AMG otherwise (for elastic and nonlinear
+        models alike); the choice and its reason are in ``result.info["auto"]``.
+        ``"petsc"`` distributes the solve over MPI ranks (docs/petsc.md); its
+        options are ``petsc_solver``, ``petsc_options``, ``partitioner`` and
+        ``maxiter`` (alias ``max_it``). A ``(name, options)`` pair gives the
+        solver's options as a dict or its options dataclass
+        (:mod:`ffdem.solvers.registry`); a
+        :class:`~ffdem.solvers.base.LinearSolver` instance is used as it is.
     steps : int
         Load increments of a nonlinear solve (an elastic model needs one).
     tol : float
@@ -67,8 +65,13 @@ def solve(
         symbolic analysis or AMG aggregates are reused across solves);
         ``backend``: ``"auto"``, ``"cholmod"`` or ``"superlu"``; ``ordering``:
         CHOLMOD ordering; ``amg``: dict of :class:`~ffdem.solvers.amg.AMGSolver`
-        options; ``maxiter``: AMG-CG iteration cap; ``equilibrium_tol``:
-        relative imbalance accepted on a floating model (default 1e-6).
+        options; ``maxiter``: AMG-CG (or PETSc Krylov) iteration cap;
+        ``equilibrium_tol``: relative imbalance accepted on a floating model
+        (default 1e-6); the Newton options of
+        :class:`~ffdem.analyses.options.NewtonOptions`; for ``"explicit"``
+        the options of :func:`~ffdem.analyses.explicit.solve_explicit`.
+        Unknown keywords raise :class:`~ffdem.errors.InputError` naming the
+        closest valid one.
 
     Returns
     -------
@@ -83,100 +86,46 @@ def solve(
     SolverError
         A solve whose residual exceeds ``tol``.
     """
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; use one of {METHODS}")
+    spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
-    if method == "explicit":
+    if spec.relaxation:
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
-        return solve_explicit(model, steps=steps, tol=tol, **options)
-    if method == "petsc":  # MPI back end; imports PETSc only when asked for
-        from .petsc_solve import solve_petsc
-
-        return solve_petsc(model, tol, options, time.perf_counter(), steps)
-    unknown = set(options) - LINEAR_OPTIONS - set(NEWTON_DEFAULTS)
-    if unknown:
-        raise InputError(f"unknown solve options {sorted(unknown)}")
-    if options.get("backend", "auto") not in BACKENDS:
-        raise InputError(f"unknown backend {options['backend']!r}; use one of {BACKENDS}")
-    if options.get("ordering", "nesdis") not in ORDERINGS:
-        raise InputError(f"unknown ordering {options['ordering']!r}; use one of {ORDERINGS}")
-
+        return solve_explicit(model, steps=steps, tol=tol, **rest)
+    opts = parse_analysis_options(rest, spec.keywords)  # validated before any work
     t0 = time.perf_counter()
+    setup = prepare(model, opts.equilibrium_tol)
     if not model.is_elastic:
-        newton_options(options)  # validate before any work
-    setup = prepare(model, options.get("equilibrium_tol", 1e-6))
-    if not model.is_elastic:
-        return solve_nonlinear(setup, method, steps, tol, options, t0)
-    extra = set(options) & set(NEWTON_DEFAULTS) - {"tangent"}
+        return solve_nonlinear(setup, spec, steps, tol, opts.newton, t0)
+    extra = set(opts.newton_given) - {"tangent"}
     if extra:
         log.debug("Newton options %s ignored: the model is elastic", sorted(extra))
-    return _solve_linear(setup, method, tol, options, t0)
+    if spec.distributed:  # MPI back end; imports PETSc only when asked for
+        from .petsc_solve import solve_petsc
 
-
-def _auto_choice(reduced: BlockReducedPattern) -> Choice:
-    k = len(reduced.blocks)
-    graph = reduced.graph() if k <= choice_module.MAX_ESTIMATE_BLOCKS else None
-    choice = choose_method(graph, k)
-    log.info("method='auto' chose %s: %s", choice.method, choice.reason)
-    return choice
-
-
-def _linear_solver(model: Model, method: str, tol: float, options: dict[str, Any]) -> LinearSolver:
-    solver = options.get("solver")
-    if solver is not None:
-        if not isinstance(solver, LinearSolver):
-            raise InputError(f"solver must be a LinearSolver, got {type(solver).__name__}")
-        return solver
-    if method == "amg":
-        amg_opts = dict(options.get("amg", {}))
-        key = f"amg:{tol}:{sorted(amg_opts.items())!r}:{options.get('maxiter')}"
-        if key not in model._cache:
-            maxiter = int(options.get("maxiter", 500))
-            model._cache[key] = AMGSolver(tol=tol, maxiter=maxiter, **amg_opts)
-        return model._cache[key]
-    key = f"direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
-    if key not in model._cache:
-        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
-        model._cache[key] = direct_solver(options.get("backend", "auto"), **backend_opts)
-    return model._cache[key]
+        return solve_petsc(setup, spec, tol, t0)
+    return _solve_linear(setup, spec, tol, t0)
 
 
 def block_near_nullspace(setup: Setup, reduced: BlockReducedPattern) -> np.ndarray:
     """Rigid-body modes (6k, 6) of the active blocks, zero on their constrained DOFs."""
-    B = rigid_modes(setup.model.system, reduced.blocks)
-    B[~reduced.keep.ravel()] = 0.0
-    return B
+    return near_nullspace(setup.model.system, reduced.blocks, reduced.keep)
 
 
-def _solve_linear(
-    setup: Setup, method: str, tol: float, options: dict[str, Any], t0: float
-) -> Result:
+def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
     """One linear solve of the condensed elastic system, direct or AMG."""
     model = setup.model
     system = model.system
     timings: dict[str, float] = {}
     pattern = stiffness_pattern(system)
     blocks_red = pattern.reduced_blocks(setup.free_mask)
+    t = time.perf_counter()
+    chosen = spec.choose(blocks_red)
     info: dict[str, Any] = {}
-    if method == "auto":
-        t = time.perf_counter()
-        if isinstance(options.get("solver"), AMGSolver):
-            choice = Choice("amg", "an AMGSolver was passed")
-        elif isinstance(options.get("solver"), LinearSolver):
-            choice = Choice("direct", "a direct LinearSolver was passed")
-        else:
-            choice = _auto_choice(blocks_red)
-        method = choice.method
-        info["auto"] = {"method": choice.method, "reason": choice.reason}
-        if choice.estimate is not None:
-            info["auto"].update(
-                nnz_L=choice.estimate.nnz_L,
-                flops=choice.estimate.flops,
-                memory=choice.estimate.memory,
-            )
+    if chosen.choice is not None:
+        info["auto"] = chosen.describe()
         timings["choose"] = time.perf_counter() - t
-    iterative = method == "amg"
+    iterative = chosen.block_rows
     reduced = None if iterative else pattern.reduced(setup.free_mask)
     timings["build"] = time.perf_counter() - t0
 
@@ -201,7 +150,7 @@ def _solve_linear(
     if iterative:
         rhs[~keep] = 0.0
 
-    solver = _linear_solver(model, method, tol, options)
+    solver = chosen.make(tol, system, cache=model.solver_cache)
     t = time.perf_counter()
     B = block_near_nullspace(setup, blocks_red) if iterative else None
     solver.factorize(K_ff, near_nullspace=B)
@@ -227,7 +176,7 @@ def _solve_linear(
     tau = elastic_tractions(system, dofs, D)
 
     info.update(solver.info)
-    info.update(method=method, backend=solver.name, residual=rel_res)
+    info.update(method=chosen.name, backend=solver.name, residual=rel_res)
     iterations = int(solver.info.get("iterations", 1))
     log.info(
         "solved %d free DOFs with %s: assemble %.3fs, factor/setup %.3fs, solve %.3fs%s",

@@ -15,35 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..assembly.nullspace import rigid_modes
 from ..errors import InputError, MechanismError
 from ..geometry import BlockSystem
-from ..geometry.faces import FloatArray, IntArray
+from ..geometry.faces import FloatArray
 from ..model import Model
-
-
-def rigid_modes(
-    system: BlockSystem, blocks: IntArray | None = None, center: FloatArray | None = None
-) -> FloatArray:
-    """The 6 rigid-body modes as columns, (6k, 6), scaled to be dimensionless.
-
-    Column d < 3 is the translation ``u = e_d``; column 3 + d the rotation
-    about ``center`` (default: the centroid x̄ of the selected blocks),
-    ``u = e_d × (x − x̄) / L``, ``θ = e_d / L`` with L the model size. Rows are
-    block DOFs in order.
-    """
-    idx = np.arange(system.n_blocks) if blocks is None else blocks
-    x = system.centroids[idx]
-    L = system.length_scale
-    d = (x - (x.mean(axis=0) if center is None else center)) / L
-    k = len(idx)
-    B = np.zeros((k, 6, 6))
-    B[:, 0:3, 0:3] = np.eye(3)
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        B[:, 0:3, 3 + j] = np.cross(e, d)
-        B[:, 3 + j, 3 + j] = 1.0 / L
-    return B.reshape(6 * k, 6)
 
 
 def _name_span(vectors: FloatArray, what: str) -> str:

@@ -22,7 +22,7 @@ from ffdem.validation.boussinesq import Case, build_model
 def _time(model: ffdem.Model, method: str, repeat: int = 3) -> float:
     times = []
     for _ in range(repeat):
-        model._cache.clear()  # a fresh factor / hierarchy each time
+        model.solver_cache.clear()  # a fresh factor / hierarchy each time
         t = time.perf_counter()
         ffdem.solve(model, method=method)
         times.append(time.perf_counter() - t)

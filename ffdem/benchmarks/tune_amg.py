@@ -8,7 +8,7 @@ setup time, the solve time and the CG iterations, with the operator
 complexity. Variants are timed in the same run, interleaved round by round,
 so that load on a shared machine hits them alike.
 
-Scenes come from :mod:`validation.bench_solvers`: by default the seed scene
+Scenes come from :mod:`ffdem.benchmarks.scenes`: by default the seed scene
 (35³ blocks, ν = 0.3, Boussinesq tractions, floating) and the layered scene
 with a 10⁶ joint-stiffness contrast at about 10⁴ blocks.
 
@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from ffdem.analyses.common import prepare
 from ffdem.analyses.static import block_near_nullspace
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
-from ffdem.benchmarks.bench_solvers import SIZES, build_scene
+from ffdem.benchmarks.scenes import SIZES, build_scene
 from ffdem.errors import ConvergenceError
 from ffdem.model import Model
 from ffdem.solvers.amg import DEFAULTS, AMGSolver

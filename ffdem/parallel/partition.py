@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, SolverError
+from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 
 #: Partitioner names accepted by ``solve(method="petsc", partitioner=...)``.
@@ -165,3 +166,28 @@ def ptscotch(pairs: IntArray, n_blocks: int, comm: Any) -> IntArray:
     for obj in (iset, part, adj):
         obj.destroy()
     return labels
+
+
+def make_layout(system: BlockSystem, comm: Any, partitioner: str = "auto") -> Layout:
+    """Partition the blocks of ``system`` over the ranks of ``comm`` (collective).
+
+    ``"auto"`` is PT-Scotch on the contact graph when there are several ranks;
+    on one rank there is nothing to partition and the original order is kept.
+    """
+    if partitioner not in PARTITIONERS:
+        raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
+    size = comm.getSize()
+    n = system.n_blocks
+    if size == 1:
+        return contiguous_layout(np.zeros(n, dtype=np.int64), 1, "none (1 rank)")
+    if partitioner in ("auto", "ptscotch"):
+        labels = ptscotch(system.contacts.pairs, n, comm)
+        name = "ptscotch"
+    else:
+        labels = rcb(system.centroids, size)
+        name = "rcb"
+    if np.bincount(labels, minlength=size).min() == 0:
+        raise SolverError(
+            f"the {name} partition left a rank without blocks ({n} blocks, {size} ranks)"
+        )
+    return contiguous_layout(labels, size, name)

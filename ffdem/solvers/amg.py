@@ -55,8 +55,9 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
-from ..errors import ConvergenceError, InputError
+from ..errors import ConvergenceError, InputError, SolverError
 from .base import LinearSolver
 
 log = logging.getLogger(__name__)
@@ -157,6 +158,7 @@ class AMGSolver(LinearSolver):
     """
 
     name = "amg"
+    block_rows = True
 
     def __init__(
         self,
@@ -267,10 +269,16 @@ class AMGSolver(LinearSolver):
             ),
         }
 
+    def preconditioner(self, n: int) -> spla.LinearOperator:
+        """One V-cycle of the hierarchy (the preconditioner of the CG in :meth:`solve`)."""
+        if self._ml is None:
+            raise SolverError("factorize() must be called before preconditioner()")
+        return self._ml.aspreconditioner(cycle="V")
+
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         """CG preconditioned by one V-cycle, to ``tol``; records iterations and history."""
         if self._ml is None or self._A is None:
-            raise RuntimeError("factorize() must be called before solve()")
+            raise SolverError("factorize() must be called before solve()")
         if b.ndim == 2:
             return np.column_stack([self.solve(b[:, j]) for j in range(b.shape[1])])
         normb = float(np.linalg.norm(b))

@@ -1,4 +1,4 @@
-"""The linear-solver interface shared by direct, AMG, explicit and PETSc back ends.
+"""The linear-solver interface shared by the direct, AMG and PETSc back ends.
 
 A solver is a small object: :meth:`LinearSolver.factorize` takes a symmetric
 positive definite matrix (scalar CSR, whose structure may be shared between
@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 
 class LinearSolver(ABC):
@@ -21,6 +22,9 @@ class LinearSolver(ABC):
 
     #: Short name used in logs and results.
     name: str = "linear"
+    #: True when the solver takes the block-reduced matrix (6 × 6 blocks kept,
+    #: identity rows on constrained DOFs) and uses the rigid-body near-null space.
+    block_rows: bool = False
 
     def __init__(self) -> None:
         self.info: dict[str, Any] = {}
@@ -36,3 +40,11 @@ class LinearSolver(ABC):
     @abstractmethod
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``A⁻¹ b`` for the last matrix given to :meth:`factorize`; b is (n,) or (n, k)."""
+
+    def preconditioner(self, n: int) -> spla.LinearOperator:
+        """An approximate inverse (n × n) of the factorised matrix, for a Krylov method.
+
+        The default is the solve itself (exact for a direct factor); AMG
+        overrides it with one V-cycle.
+        """
+        return spla.LinearOperator((n, n), matvec=self.solve)

@@ -40,8 +40,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly.nullspace import near_nullspace as rigid_rows
 from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
+from ..parallel.partition import PARTITIONERS, make_layout
 from .base import LinearSolver
 
 #: Solver types of ``solve(method="petsc", petsc_solver=...)`` and :class:`PetscSolver`.
@@ -472,8 +474,6 @@ class PetscSolver(LinearSolver):
     ) -> None:
         super().__init__()
         check_solver_type(solver)
-        from ..parallel.partition import PARTITIONERS
-
         if partitioner not in PARTITIONERS:
             raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
         self.system = system
@@ -483,8 +483,6 @@ class PetscSolver(LinearSolver):
         self.petsc_options = petsc_options
         self.symmetric = symmetric
         self.PETSc = import_petsc()
-        from ..analyses.petsc_solve import make_layout
-
         self.comm = self.PETSc.COMM_WORLD
         self.layout = make_layout(system, self.comm, partitioner)
         lo, hi = self.layout.owned(self.comm.getRank())
@@ -576,9 +574,12 @@ class PetscSolver(LinearSolver):
             self._mat.assemble()
             modes = None
             if self.kind == "gamg":
-                from ..analyses.petsc_solve import local_rigid_modes
-
-                modes = local_rigid_modes(self.system, self.layout.order[self._lo : self._hi])
+                # Rows of the six global modes (rotations about the centroid of all blocks).
+                modes = rigid_rows(
+                    self.system,
+                    self.layout.order[self._lo : self._hi],
+                    center=self.system.centroids.mean(axis=0),
+                )
             extra = {"pc_gamg_reuse_interpolation": "true"}
             if not self.symmetric:
                 extra["ksp_type"] = "gmres"

@@ -18,10 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import ffdem
-from ffdem.analyses.static import METHODS
-from ffdem.solvers.amg import AMGSolver
 from ffdem.solvers.base import LinearSolver
-from ffdem.solvers.direct import HAVE_CHOLMOD, CholmodSolver
+from ffdem.solvers.registry import methods, new_solver
 
 from . import figures
 from .boussinesq import BCS, Case, Run, progress, run
@@ -32,7 +30,7 @@ log = logging.getLogger("ffdem.validation.report")
 
 #: Block counts per side of the convergence ladder.
 LADDER = (7, 11, 15, 21, 25, 35, 45)
-#: Solvers tried for the speed table (those that raise NotImplementedError are skipped).
+#: Solvers of the speed table (both ship with every installation).
 CANDIDATE_SOLVERS = ("direct", "amg")
 
 
@@ -98,35 +96,18 @@ class Plan:
         return out
 
 
-def available_solvers(candidates: tuple[str, ...] = CANDIDATE_SOLVERS) -> tuple[str, ...]:
-    """The methods of :func:`ffdem.solve` that run on this installation (a tiny model each)."""
-    s = ffdem.box_grid((2, 2, 2), 1.0)
-    ok = []
-    for method in candidates:
-        m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
-        m.fix(s.centroids[:, 2] < 1.0)
-        m.add_force(s.centroids[:, 2] > 1.0, (0.0, 0.0, -1.0))
-        try:
-            ffdem.solve(m, method=method)
-        except NotImplementedError:
-            continue
-        ok.append(method)
-    return tuple(ok)
-
-
 def _new_solver(method: str) -> LinearSolver | None:
-    """A solver to share between the ν variants of one pattern (None: let solve choose)."""
-    if method == "direct" and HAVE_CHOLMOD:
-        return CholmodSolver()
-    if method == "amg":
-        return AMGSolver()  # solve's defaults: tol 1e-8; aggregates reused per pattern
-    return None
+    """A solver to share between the ν variants of one pattern (None: let solve choose).
+
+    AMG gets solve's default tol 1e-8; its aggregates are reused per pattern.
+    """
+    return new_solver(method, tol=1e-8)
 
 
 def _used_solver(r: Run) -> LinearSolver | None:
     """The solver that ``method="auto"`` built and cached on the run's model."""
     name = r.result.info.get("backend")
-    cached = r.model._cache.values()  # the model's solver cache (ffdem.solve keeps one)
+    cached = r.model.solver_cache.values()  # the model's solver cache (ffdem.solve keeps one)
     return next((s for s in cached if isinstance(s, LinearSolver) and s.name == name), None)
 
 
@@ -209,7 +190,7 @@ def run_suite(plan: Plan) -> Suite:
                 found = _used_solver(r)
                 if found is not None:
                     shared[used] = found
-        r.model._cache.clear()
+        r.model.solver_cache.clear()
         runs.append((role, r))
     return Suite(runs, skipped)
 
@@ -356,7 +337,7 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
     else:
         ladder = tuple(int(v) for v in args.ladder.split(","))
     solvers = (
-        available_solvers()
+        CANDIDATE_SOLVERS
         if args.ladder_solvers is None
         else tuple(s.strip() for s in args.ladder_solvers.split(",") if s.strip())
     )
@@ -376,8 +357,8 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
             raise ffdem.InputError(f"block counts must be odd and ≥ 3, got {case.n}")
         if not -1.0 < case.nu <= 0.5:
             raise ffdem.InputError(f"Poisson's ratio must lie in (-1, 0.5], got {case.nu}")
-        if method not in METHODS:
-            raise ffdem.InputError(f"unknown solver {method!r}; use one of {METHODS}")
+        if method not in methods():
+            raise ffdem.InputError(f"unknown solver {method!r}; use one of {methods()}")
     t = time.perf_counter()
     suite = run_suite(plan)
     path = write(suite, plan, args.out, time.perf_counter() - t, command)

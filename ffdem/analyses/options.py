@@ -1,0 +1,146 @@
+"""Typed options of the analyses: Newton, and the keywords every solve shares.
+
+:func:`ffdem.solve` takes flat keywords for compatibility. The solver's own
+keywords are read by :func:`ffdem.solvers.registry.parse_method`; the rest
+land here in :func:`parse_analysis_options`, which fills the frozen
+:class:`NewtonOptions` and raises :class:`~ffdem.errors.InputError` for an
+unknown keyword, naming it and the closest valid one. Iteration caps are
+spelled ``maxiter`` in every options class; the keyword spellings that the
+docs promised before (``max_iterations``, ``max_it``, ``max_steps``) remain
+as aliases (docs/solving.md lists them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..keywords import check_known
+
+#: Newton tangents (:mod:`ffdem.analyses.newton`).
+TANGENTS = ("auto", "full", "modified")
+
+
+def _count(name: str, v: Any) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise InputError(f"{name} must be a positive integer, got {v!r}")
+
+
+def _fraction(name: str, v: Any) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < 1):
+        raise InputError(f"{name} must lie in (0, 1), got {v!r}")
+
+
+@dataclass(frozen=True)
+class NewtonOptions:
+    """Options of the incremental Newton solve (:mod:`ffdem.analyses.newton`).
+
+    Attributes
+    ----------
+    tangent : {"auto", "full", "modified"}
+    maxiter : int
+        Newton iterations per load step (keyword alias ``max_iterations``).
+    energy_tol : float or None
+        Energy-ratio tolerance (None: the solve's ``tol``).
+    line_search : bool
+    min_step, max_step : float
+        Bounds on Δλ (``max_step`` None: 4 / steps).
+    krylov_tol : float
+        GMRES relative tolerance in (0, 1) (modified Newton; PETSc tangents).
+    krylov_maxiter, krylov_restart : int
+        GMRES iteration cap and restart length.
+    checkpoint, resume : path or None
+        ``.npz`` written after every converged step / read to continue from.
+    callback : callable or None
+        ``callback(step, dofs (N, 6), tau (Q, 3))`` after every converged step.
+    initial : Result or None
+        The result of an earlier nonlinear solve of the same system (staged
+        loading).
+    """
+
+    tangent: str = "auto"
+    maxiter: int = 30
+    energy_tol: float | None = None
+    line_search: bool = True
+    min_step: float = 1e-4
+    max_step: float | None = None
+    krylov_tol: float = 1e-10
+    krylov_maxiter: int = 200
+    krylov_restart: int = 50
+    checkpoint: Any = None
+    resume: Any = None
+    callback: Callable[..., Any] | None = None
+    initial: Any = None
+
+    def __post_init__(self) -> None:
+        if self.tangent not in TANGENTS:
+            raise InputError(f"unknown tangent {self.tangent!r}; use one of {TANGENTS}")
+        _count("max_iterations (maxiter)", self.maxiter)
+        _count("krylov_maxiter", self.krylov_maxiter)
+        _count("krylov_restart", self.krylov_restart)
+        if self.callback is not None and not callable(self.callback):
+            raise InputError("callback must be callable as callback(step, dofs, tau)")
+        _fraction("min_step", self.min_step)
+        _fraction("krylov_tol", self.krylov_tol)
+
+    @classmethod
+    def from_keywords(cls, keywords: Mapping[str, Any]) -> NewtonOptions:
+        """From :func:`ffdem.solve` keywords (aliases resolved; names checked)."""
+        check_known(keywords, NEWTON_KEYWORDS, "Newton options")
+        return cls(**{NEWTON_KEYWORDS[k]: v for k, v in keywords.items()})
+
+
+#: Keyword of :func:`ffdem.solve` → :class:`NewtonOptions` field.
+NEWTON_KEYWORDS: dict[str, str] = {
+    **{f.name: f.name for f in fields(NewtonOptions)},
+    "max_iterations": "maxiter",  # alias: the spelling docs/nonlinear.md promised first
+}
+#: Keywords every non-explicit solve takes besides the solver's and Newton's.
+COMMON_KEYWORDS = ("equilibrium_tol",)
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    """What :func:`parse_analysis_options` read.
+
+    Attributes
+    ----------
+    equilibrium_tol : float
+        Relative imbalance accepted on a floating model.
+    newton : NewtonOptions
+        Used by nonlinear models (checked, then ignored, for elastic ones).
+    newton_given : tuple of str
+        Newton keywords that were passed (logged as ignored on elastic models).
+    """
+
+    equilibrium_tol: float = 1e-6
+    newton: NewtonOptions = NewtonOptions()
+    newton_given: tuple[str, ...] = ()
+
+
+def parse_analysis_options(
+    keywords: Mapping[str, Any], solver_keywords: frozenset[str] | set[str] = frozenset()
+) -> AnalysisOptions:
+    """Newton options and ``equilibrium_tol`` from the keywords the solver left.
+
+    Raises
+    ------
+    InputError
+        An unknown keyword (the message names it and the closest valid one,
+        among ``solver_keywords`` too) or a bad value.
+    """
+    valid = set(NEWTON_KEYWORDS) | set(COMMON_KEYWORDS) | set(solver_keywords)
+    check_known(keywords, valid, "solve options")
+    newton_kw = {k: v for k, v in keywords.items() if k in NEWTON_KEYWORDS}
+    eq = keywords.get("equilibrium_tol", 1e-6)
+    if isinstance(eq, bool) or not isinstance(eq, (int, float)) or not (eq > 0):
+        raise InputError(f"equilibrium_tol must be a positive number, got {eq!r}")
+    return AnalysisOptions(
+        equilibrium_tol=float(eq),
+        newton=NewtonOptions.from_keywords(newton_kw),
+        newton_given=tuple(sorted(newton_kw)),
+    )

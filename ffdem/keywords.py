@@ -1,0 +1,40 @@
+"""Checking keyword options by name: unknown names fail with the closest valid one.
+
+Every options dataclass of ffdem (:mod:`ffdem.solvers.registry`,
+:mod:`ffdem.analyses.options`) is filled from keywords through
+:func:`check_known`, so a misspelled option is an :class:`~ffdem.errors.InputError`
+that names it and suggests what was probably meant, instead of being ignored.
+This module sits at the bottom of the layers with :mod:`ffdem.errors`.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+from .errors import InputError
+
+
+def suggestion(name: str, valid: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for the closest valid name, or ``""`` when none is close."""
+    close = difflib.get_close_matches(name, sorted(valid), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def check_known(given: Iterable[str], valid: Iterable[str], what: str) -> None:
+    """Raise :class:`InputError` naming the keywords of ``given`` not in ``valid``.
+
+    Parameters
+    ----------
+    given : keyword names passed
+    valid : keyword names accepted
+    what : str
+        How the message names the options, e.g. ``"solve options"``.
+    """
+    valid = set(valid)
+    unknown = sorted(set(given) - valid)
+    if unknown:
+        raise InputError(
+            f"unknown {what} {unknown}{suggestion(unknown[0], valid)} "
+            f"(valid: {', '.join(sorted(valid))})"
+        )
