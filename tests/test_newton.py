@@ -1,10 +1,10 @@
 """Incremental Newton with Mohr–Coulomb and no-tension joints.
 
-Why these must hold: each case has a closed form (DESIGN §8 and the module
-docstring of ffdem/validation/nonlinear.py), the consistent tangent must make
-Newton converge quadratically once the active set settles, a failed solve
-must keep its last converged state, and an interrupted run must resume from
-its checkpoint to the same answer.
+Why these must hold: each case has a closed form (docs/theory.md §12.6,
+docs/nonlinear.md and the module docstring of ffdem/validation/nonlinear.py),
+the consistent tangent must make Newton converge quadratically once the
+active set settles, a failed solve must keep its last converged state, and an
+interrupted run must resume from its checkpoint to the same answer.
 """
 
 import numpy as np

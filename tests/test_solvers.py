@@ -108,7 +108,7 @@ def test_blas_under_cholmod_is_not_reference() -> None:
 
 def test_fallback_without_scikit_sparse() -> None:
     """Without scikit-sparse ffdem imports, says so once in the log, and solves with SuperLU;
-    ``auto`` then prefers AMG, which beats SuperLU (DESIGN §6)."""
+    ``auto`` then prefers AMG, which beats SuperLU (docs/theory.md §12.4)."""
     code = textwrap.dedent(
         """
         import logging, sys, warnings

@@ -19,8 +19,8 @@ from ffdem.validation import boussinesq as bq
 
 
 def test_nu0_matches_boussinesq_at_11() -> None:
-    """ν = 0 (the lattice is exact, DESIGN §3), 11³: measured displacement 0.738 %, w 0.678 %,
-    σ_z 2.11 %, stress tensor 3.09 % (R ≥ 5h, rigid fit)."""
+    """ν = 0 (the lattice is exact, docs/theory.md §4), 11³: measured displacement 0.738 %,
+    w 0.678 %, σ_z 2.11 %, stress tensor 3.09 % (R ≥ 5h, rigid fit)."""
     r = bq.run(bq.Case(n=11, nu=0.0))
     e = r.metrics["errors"]
     assert r.result.info["floating"]

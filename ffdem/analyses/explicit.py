@@ -1,6 +1,6 @@
 """``ffdem.solve(model, method="explicit")``: static equilibrium by dynamic relaxation.
 
-The seed's own method (DESIGN §1 and §7): the blocks are given masses and
+The seed's own method (docs/theory.md §11 and §12.5): the blocks are given masses and
 integrated in time with central differences and Cundall's local damping until
 the unbalanced force ratio drops below ``tol``. It shares everything except
 the integrator with the implicit path: :func:`~ffdem.analyses.common.prepare`

@@ -1,4 +1,4 @@
-"""Rigid-body modes, mechanism detection and floating models (DESIGN §5).
+"""Rigid-body modes, mechanism detection and floating models (docs/theory.md §7 and §12.3).
 
 Every contact face of positive area joins two blocks in all six relative
 DOFs, so an elastic model can only move rigidly part by part: a connected

@@ -2,7 +2,7 @@
 
 Block b has centroid x_b and DOFs q_b = (u_b, θ_b). At a point p of the
 contact face between a = pairs[:, 0] and b = pairs[:, 1], the relative
-displacement (DESIGN §2) is
+displacement (docs/theory.md §1) is
 
     δ(p) = (u_b + θ_b × (p − x_b)) − (u_a + θ_a × (p − x_a)) = B(p) [q_a; q_b],
 

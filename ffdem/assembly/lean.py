@@ -5,7 +5,7 @@ For a spring matrix D constant over the face (symmetric, Pa/m), write
 ``G = A D``, ``d_x = c − x_x`` (face centroid minus the centroid of block
 x ∈ {a, b}), ``S_x = [d_x]×`` and ``H = Σ_mn J_mn [e_m]×ᵀ D [e_n]×`` with the
 central second moments J of the face. The contact's four 6 × 6 sub-blocks are
-(DESIGN §2, docs/theory.md §3)::
+(docs/theory.md §1 and §3)::
 
     K_xy = s_x s_y [[G, −G S_y], [S_x G, H − S_x G S_y]],    s_a = −1, s_b = +1
 

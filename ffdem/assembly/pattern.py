@@ -7,7 +7,7 @@ the diagonal of every block and one pair of off-diagonal blocks per contact.
 K for new stiffness values adds the sub-blocks into those slots, chunk by
 chunk or in one numba loop (:mod:`ffdem.assembly.lean`). Every K of a
 system shares the same index arrays (explicit zeros included), which is what
-lets a CHOLMOD symbolic analysis be reused safely (DESIGN §6).
+lets a CHOLMOD symbolic analysis be reused safely (docs/theory.md §12.4).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Block-average stress (Love–Weber) and mean contact tractions.
 
-For block b (DESIGN §4),
+For block b (docs/theory.md §5),
 
     σ_b = (1/V_b) Σ_faces Σ_points (p − x_b) ⊗ t(p) w_p,
 

@@ -17,7 +17,7 @@ Every scene is an elastic block lattice of boxes from :func:`ffdem.box_grid`;
     at its base, under its weight (ρ = 2500 kg/m³) plus a pseudo-static
     horizontal acceleration of 0.1 g, so that it bends as well as shortens.
     Slender, bending-dominated structures are the classical hard case for
-    iterative and explicit solvers (DESIGN §7).
+    iterative and explicit solvers (docs/theory.md §12.5).
 ``layered``
     A cube of n³ unit cubes in five horizontal layers of equal thickness whose
     joints alternate stiff (E = 50 GPa) and soft (E = 50 kPa, 10⁶ times softer);

@@ -1,7 +1,7 @@
 """Planar polygon faces: area, centroid, normal, in-plane frame and quadrature.
 
 Every contact and boundary face of a block system is a planar polygon. The
-face-spring integrand of DESIGN §2 is a polynomial of degree 2 in the point
+face-spring integrand (docs/theory.md §2) is a polynomial of degree 2 in the point
 ``p``, so each face carries a quadrature rule exact for degree 2:
 
 - triangles: the 3-point interior rule (barycentric 2/3, 1/6, 1/6), exact for

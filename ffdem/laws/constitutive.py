@@ -14,7 +14,7 @@ traction ``σ_n`` is tension positive (the API convention). The spring is
 
 with g the plastic displacement of the point (dilation in g_n, slip in g_s, g_t).
 
-Return mapping (3DEC's Mohr–Coulomb joint, DESIGN §8), with the strengths of
+Return mapping (3DEC's Mohr–Coulomb joint, docs/theory.md §12.6), with the strengths of
 the point (peak until it first fails, residual after):
 
 1. shear: a trial ``‖τ‖ > c − σ_n tan φ`` slides. The point fails, its

@@ -53,7 +53,7 @@ class Elastic:
 
     Notes
     -----
-    Lattice facts (DESIGN §3). For a cubic lattice of rigid cubes of side h,
+    Lattice facts (docs/theory.md §4 and §12.2). For a cubic lattice of rigid cubes of side h,
     uniaxial strain and simple shear give
 
         E_eff = k_n h,   ν_eff = 0,   G_eff = k_s h / 2,

@@ -1,7 +1,7 @@
 """Smoothed-aggregation AMG under CG, with the rigid-body modes as near-nullspace.
 
 The operator is a block lattice: 6 × 6 blocks, one block row per rigid block,
-whose near-nullspace is the 6 rigid-body modes (DESIGN §5). pyamg's smoothed
+whose near-nullspace is the 6 rigid-body modes (docs/theory.md §12.3). pyamg's smoothed
 aggregation is given the matrix in BSR form with blocksize 6 and those modes
 as ``B``, so aggregates are whole blocks and the tentative prolongator
 reproduces rigid motions exactly. The choices below were measured with
@@ -36,7 +36,7 @@ tables are in docs/performance.md:
   smoothing them did not change the iterations and only added setup.
 - ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a
   ``'splu'`` coarse solve: ``'pinv'`` made solves 30–300 times slower at 10³
-  blocks (and 57 s per solve in DESIGN §6), dense ``'cholesky'`` 1.3–6 times;
+  blocks (and 57 s per solve in docs/theory.md §12.4), dense ``'cholesky'`` 1.3–6 times;
   ``max_coarse`` 200 or 1000 gave the same iterations, 50 added a level and
   1–5 iterations.
 - symmetric block Gauss–Seidel, one sweep before and after: forward/backward

@@ -1,7 +1,7 @@
 """Which BLAS does CHOLMOD run on?
 
 Debian's default ``libblas.so.3`` is the reference BLAS, which made the seed
-case's factorisation 18× slower than OpenBLAS (DESIGN §6). The shared objects
+case's factorisation 18× slower than OpenBLAS (docs/theory.md §12.4). The shared objects
 mapped into this process tell which implementation the dynamic linker chose.
 """
 

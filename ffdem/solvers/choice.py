@@ -12,7 +12,8 @@ so
 at 1/216 of the real factor's flops and 1/36 of its memory. A test checks the
 estimate against the real factor. Above :data:`MAX_ESTIMATE_BLOCKS` the
 estimate itself would cost seconds, and the factor is then far outside what
-a direct solve can do (nnz(L) passes 2³¹ from 125k–216k blocks, DESIGN §6),
+a direct solve can do (nnz(L) passes 2³¹ from 125k–216k blocks, docs/theory.md
+§12.4),
 so AMG is chosen without it.
 
 The thresholds compare the factor with what AMG costs for the same system:
@@ -136,7 +137,7 @@ def choose_method(
         return Choice(
             "amg",
             f"{n_blocks} blocks > {MAX_ESTIMATE_BLOCKS}: a direct factor would need "
-            "well over 2^31 entries (DESIGN §6)",
+            "well over 2^31 entries (docs/theory.md §12.4)",
         )
     est = estimate_factor(block_graph)
     budget = MEMORY_FRACTION * (available_memory() if memory is None else memory)

@@ -1,6 +1,6 @@
 """Direct sparse solvers: CHOLMOD (scikit-sparse) and a SciPy fallback.
 
-CHOLMOD choices follow DESIGN §6:
+CHOLMOD choices follow the measurements of docs/theory.md §12.4:
 
 - the symbolic analysis is done once per sparsity pattern and reused for new
   values (ffdem keeps one pattern per model, explicit zeros included);
@@ -42,7 +42,7 @@ BACKENDS = ("auto", "cholmod", "superlu", "scipy")
 #: CHOLMOD fill-reducing orderings.
 ORDERINGS = ("nesdis", "metis", "amd", "colamd", "natural", "default", "best")
 
-#: DOF count above which 64-bit indices are used. DESIGN §6 measured nnz(L) of
+#: DOF count above which 64-bit indices are used. docs/theory.md §12.4: nnz(L) of
 #: block lattices passing 2³¹ between 125k and 216k blocks (750k–1.3M DOFs); this
 #: threshold stays below that with margin. A 32-bit analysis that CHOLMOD still
 #: finds too large is retried with 64-bit indices.
@@ -158,7 +158,7 @@ class CholmodSolver(LinearSolver):
 
 
 class ScipyDirectSolver(LinearSolver):
-    """SuperLU fallback (no CHOLMOD): much slower (DESIGN §6) but always available."""
+    """SuperLU fallback (no CHOLMOD): much slower (docs/theory.md §12.4) but always available."""
 
     name = "superlu"
 

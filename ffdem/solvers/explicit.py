@@ -1,6 +1,6 @@
 """Dynamic relaxation: masses, the stable time step and the damped central-difference loop.
 
-The seed paper (DESIGN §1, eq. 1) integrates ``M q̈ + C q̇ = F_ext − F_int(q)``
+The seed paper (docs/theory.md §12.1, its eq. 1) integrates ``M q̈ + C q̇ = F_ext − F_int(q)``
 explicitly until the blocks come to rest. This module holds the pieces that
 do not depend on the joint law:
 
@@ -8,7 +8,7 @@ do not depend on the joint law:
   the full rotational inertia tensor I (physical masses), or per-DOF diagonal
   masses chosen so that every DOF has the same critical step (density
   scaling, as in 3DEC and FLAC static runs);
-- :func:`stable_step`: ``dt = safety · 2 / (ω_max √(1 + α))`` (DESIGN §7), with
+- :func:`stable_step`: ``dt = safety · 2 / (ω_max √(1 + α))`` (docs/theory.md §11), with
   ω_max bounded by the block Gershgorin theorem on ``M^{-1/2} K M^{-1/2}``;
 - :func:`relax`: the leapfrog loop with Cundall's local damping
   ``F_damp = −α |F| sign(v)`` applied per DOF component.
@@ -17,7 +17,7 @@ Local damping never adds energy: its power ``v · F_damp = −α Σ |F_i| |v_i|`
 is non-positive whatever the mass matrix. It scales the force seen by the
 integrator by at most (1 + α), which is why the stable step carries the
 factor ``1/√(1 + α)``; without it a run can diverge because of the damping
-(measured, DESIGN §7).
+(measured, docs/theory.md §12.5).
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def density_scaled_mass(K: sp.bsr_matrix, damping: float, safety: float) -> Bloc
 
 
 def stable_step(omega_max: float, damping: float, safety: float) -> float:
-    """``safety · 2 / (ω_max √(1 + α))`` in s (DESIGN §7)."""
+    """``safety · 2 / (ω_max √(1 + α))`` in s (docs/theory.md §11)."""
     return safety * 2.0 / (omega_max * np.sqrt(1.0 + damping))
 
 

@@ -14,7 +14,7 @@ Two entry points use this module:
   GAMG hierarchy between :meth:`~PetscSolver.factorize` calls with the same
   pattern (``-pc_gamg_reuse_interpolation``).
 
-Solver choices (DESIGN §5, §9):
+Solver choices (docs/theory.md §12.3 and §12.7):
 
 - ``"gamg"`` (default): KSPCG with PCGAMG (smoothed aggregation), the 6 rigid
   body modes as near-null space (``MatSetNearNullSpace``), Chebyshev/Jacobi

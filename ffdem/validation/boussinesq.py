@@ -17,7 +17,7 @@ G = 3·10⁷ Pa. Two boundary conditions on the other five faces
 
 Either way the exact continuum answer inside the cube is the Boussinesq field.
 Springs come from ``Elastic.from_continuum(E, ν, h)``: the lattice has the
-continuum's E and G but an effective Poisson ratio of 0 (DESIGN §3). With
+continuum's E and G but an effective Poisson ratio of 0 (docs/theory.md §4). With
 ν = 0 the lattice and the continuum agree and the error is discretisation
 only; with ν = 0.3 (the paper's case) the lateral displacement is wrong, the
 paper's finding.

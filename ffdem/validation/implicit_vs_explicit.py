@@ -26,7 +26,7 @@ Scenes
 - ``cantilever``: a slender beam of L/h = ``--length`` blocks with a 2 × 2
   cross-section, fixed at one end, loaded by its own weight. It bends, so its
   lowest frequency falls as (h/L)² and dynamic relaxation needs a number of
-  steps that grows as (L/h)² (DESIGN §7), while a direct solve of a few
+  steps that grows as (L/h)² (docs/theory.md §12.5), while a direct solve of a few
   hundred blocks costs milliseconds.
 
 Both explicit variants run: physical masses (ρ = 2500 kg/m³, full inertia

@@ -54,7 +54,7 @@ class Plan:
         Methods of the speed table: each runs the ν = 0 ladder.
     direct_max_n : int
         Largest ladder size run with ``"direct"``: its flops grow as about n⁶
-        (DESIGN §6), so the largest sizes are left to iterative solvers.
+        (docs/theory.md §12.4), so the largest sizes are left to iterative solvers.
     budget : float or None
         Seconds: ladder sizes above ``n`` run only while their predicted time
         (from the largest run of the same method, scaled as n³ for AMG and n⁶

@@ -80,7 +80,7 @@ def _setup(plan: dict[str, Any], env: dict[str, Any]) -> list[str]:
         "- A 70 m cube of n³ rigid blocks (h = 70 m / n; the paper: 35³ = 42,875 blocks of 2 m),"
         " free top face, P = 100 kN downwards at the centre of the top face, G = 3·10⁷ Pa.",
         "- Springs from `Elastic.from_continuum(E, ν, h)`: kn = E/h, ks = 2G/h. The lattice has"
-        " the continuum's E and G, and an effective Poisson ratio of 0 (DESIGN §3).",
+        " the continuum's E and G, and an effective Poisson ratio of 0 (docs/theory.md §12.2).",
         "- `traction` (the paper's set-up): the Boussinesq tractions σ·n on x = 0, x = 70,"
         " y = 0, y = 70 and z = 0, integrated with the face quadrature (2 × 2 Gauss). The model"
         " has no support: it floats, and the solver removes its rigid motion.",
@@ -230,7 +230,8 @@ def _poisson(mains: Sequence[Rec], rows: dict[float, list[Rec]]) -> list[str]:
         " reference field through its Poisson coupling. A block is rigid and each of its six"
         " faces is an independent set of springs, so a vertical squeeze of a block loads no"
         " spring on its side faces: the lattice's C₁₂ is 0 and its effective Poisson ratio is 0"
-        " (DESIGN §3). It can represent the ν = 0 continuum; it cannot represent the lateral"
+        " (docs/theory.md §12.2). It can represent the ν = 0 continuum; it cannot represent"
+        " the lateral"
         f" expansion of a ν = {nu:g} continuum.{trend} The deficit is a property of the"
         " rigid-block model, the one the seed paper reports, and is left in the faithful model"
         " on purpose.",
@@ -321,7 +322,8 @@ def _speed(
         out += [
             "",
             f"The direct solver is not run above {plan['direct_max_n']}³ (sizes "
-            f"{', '.join(map(str, above))}): its flops grow as about n⁶ (DESIGN §6), which"
+            f"{', '.join(map(str, above))}): its flops grow as about n⁶ (docs/theory.md §12.4),"
+            " which"
             " would overrun the time budget of `make validate`.",
         ]
     for sk in skipped:
