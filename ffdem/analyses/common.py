@@ -17,7 +17,9 @@ import numpy as np
 
 from ..assembly import block_stress, contact_mean_tractions, gather_point_forces
 from ..errors import InputError
+from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+from ..laws.constitutive import History
 from ..model import Model
 from .result import Result
 from .supports import SupportPlan, plan_supports, project_out_rigid, remove_mean_rigid_motion
@@ -95,7 +97,8 @@ def finish(
     tau: FloatArray,
     *,
     load_factor: float = 1.0,
-    contact_state: IntArray | None = None,
+    point_state: IntArray | None = None,
+    point_history: History | None = None,
     converged: bool = True,
     iterations: int = 1,
     history: list[dict[str, Any]] | None = None,
@@ -116,8 +119,11 @@ def finish(
         global frame, consistent with ``dofs``.
     load_factor : float
         λ the state belongs to; loads are scaled by it.
-    contact_state : (M,) int, optional
-        0 stick, 1 slip, 2 open (default: all 0).
+    point_state : (Q,) int, optional
+        0 stick, 1 slip, 2 open at every contact quadrature point (nonlinear
+        joints); a contact's state is the worst of its points' (default: all 0).
+    point_history : History, optional
+        Per-point history of this state (nonlinear joints).
     t_start : float, optional
         ``time.perf_counter()`` at the start of the solve, for ``timings["total"]``.
     applied_loads : (N, 6) float, optional
@@ -142,19 +148,33 @@ def finish(
     info.setdefault("n_free", int(setup.free_mask.sum()))
     info.setdefault("floating", setup.plan.floating)
     info["reactions"] = reactions
-    if contact_state is None:
-        contact_state = np.zeros(system.contacts.n_contacts, dtype=np.int64)
+    contact_state = contact_states(system, point_state)
     return Result(
         displacement=dofs[:, :3].copy(),
         rotation=dofs[:, 3:].copy(),
         stress=stress,
         contact_normal_stress=sn,
         contact_shear_stress=ss,
-        contact_state=np.asarray(contact_state, dtype=np.int64),
+        contact_state=contact_state,
         load_factor=float(load_factor),
         converged=converged,
         iterations=iterations,
         history=list(history or []),
         timings=timings,
         info=info,
+        reactions=reactions,
+        applied_loads=applied,
+        point_state=None if point_state is None else np.asarray(point_state, dtype=np.int64),
+        point_history=point_history,
     )
+
+
+def contact_states(system: BlockSystem, point_state: IntArray | None) -> IntArray:
+    """(M,) state of every contact: the worst of its points' (OPEN > SLIP > STICK).
+
+    ``point_state`` (Q,) None gives all 0 (stick), as for a linear solve.
+    """
+    c = system.contacts
+    if point_state is None or c.n_contacts == 0:
+        return np.zeros(c.n_contacts, dtype=np.int64)
+    return np.maximum.reduceat(np.asarray(point_state, dtype=np.int64), c.qp_offsets[:-1])

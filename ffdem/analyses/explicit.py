@@ -449,16 +449,12 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
             "total_mass": float(mass.translational[:, 0].sum()),
             "steps": state.step,
         }
-        cstate = None
-        pstate = forces.point_state()
-        if pstate is not None and system.contacts.n_contacts:
-            cstate = np.maximum.reduceat(pstate, system.contacts.qp_offsets[:-1])
         return finish(
             setup,
             dofs.copy(),
             tau,
             load_factor=lam_now,
-            contact_state=cstate,
+            point_state=forces.point_state(),
             converged=converged,
             iterations=state.step,
             history=history,

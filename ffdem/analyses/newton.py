@@ -450,20 +450,16 @@ def _result(
     chosen: Chosen,
     converged: bool,
 ) -> Result:
-    c = problem.system.contacts
     st = resp.local.state
-    # OPEN > SLIP > STICK: a contact's state is the worst of its points'.
-    contact_state = (
-        np.maximum.reduceat(st, c.qp_offsets[:-1]) if c.n_contacts else np.zeros(0, np.int64)
-    )
+    applied = problem.loads(state.lam).reshape(-1, 6)
     info = {
         "method": chosen.name,
         "solver": "newton",
         "n_points": problem.law.n_points,
-        "point_state": st.copy(),
+        "point_state": st.copy(),  # compatibility: the same as Result.point_state
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
-        "applied_loads": problem.loads(state.lam).reshape(-1, 6),
+        "applied_loads": applied,
         **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
     return finish(
@@ -471,28 +467,30 @@ def _result(
         state.dofs.reshape(-1, 6),
         resp.tau,
         load_factor=state.lam,
-        contact_state=contact_state,
+        point_state=info["point_state"],
+        point_history=state.history,
         converged=converged,
         iterations=iterations,
         history=history,
         timings=timings,
         info=info,
         t_start=t0,
-        applied_loads=info["applied_loads"],
+        applied_loads=applied,
     )
 
 
 def _initial_state(problem: _Problem, initial: Any) -> _State:
     """The state of an earlier :class:`Result` of the same system, as λ = 0 of this solve."""
-    if not isinstance(initial, Result) or "point_history" not in initial.info:
+    if not isinstance(initial, Result) or initial.point_history is None:
         raise InputError("initial must be the Result of an earlier nonlinear solve")
-    hist = initial.info["point_history"]
+    hist = initial.point_history
     if initial.displacement.shape != (problem.system.n_blocks, 3) or len(hist.failed) != (
         problem.law.n_points
     ):
         raise InputError("initial belongs to a different block system")
     dofs = initial.dofs.ravel().copy()
-    problem.F0 = np.asarray(initial.info["applied_loads"], dtype=float).ravel().copy()
+    assert initial.applied_loads is not None  # set by finish() for every solve
+    problem.F0 = np.asarray(initial.applied_loads, dtype=float).ravel().copy()
     problem.q0 = dofs.copy()
     return _State(0.0, dofs, hist)
 

@@ -1,4 +1,10 @@
-"""The result of a solve."""
+"""The result of a solve.
+
+A :class:`Result` is built once, by :func:`ffdem.analyses.common.finish`, and
+is frozen: no driver changes it after it is returned (its arrays belong to
+the caller). Everything a later solve needs from it (staged loading with
+``initial=``) is a typed field; ``info`` holds diagnostics only.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +14,10 @@ from typing import Any
 import numpy as np
 
 from ..geometry.faces import FloatArray, IntArray
+from ..laws.constitutive import History
 
 
-@dataclass
+@dataclass(frozen=True)
 class Result:
     """Fields and run information of a solve.
 
@@ -39,7 +46,23 @@ class Result:
         ``build`` (pattern and constraint set-up), ``assemble``, ``factor``,
         ``solve`` and ``post`` (stress recovery), plus ``total``.
     info : dict
-        Solver details (method, backend, BLAS, DOF counts, ...).
+        Solver details (method, backend, BLAS, DOF counts, ...). For
+        compatibility it also holds ``reactions`` and, after a nonlinear
+        solve, ``point_state``, ``point_history`` and ``applied_loads``: the
+        same arrays as the fields below.
+    reactions : (N, 6) float, N and N·m, or None
+        Force and moment the supports apply to each block (``K q − F`` on the
+        constrained DOFs, zero elsewhere).
+    applied_loads : (N, 6) float, N and N·m, or None
+        External loads acting in this state (λ × the model's loads, or for a
+        staged solve F₀ + λ (F − F₀)).
+    point_state : (Q,) int or None
+        State of every contact quadrature point: 0 stick, 1 slip, 2 open
+        (solves with nonlinear joints; None for a linear solve).
+    point_history : History or None
+        Per-point history (failed flags, plastic slip) of the last converged
+        state (:class:`ffdem.laws.constitutive.History`); what a staged solve
+        (``initial=``) starts from. None for a linear solve.
     """
 
     displacement: FloatArray
@@ -54,6 +77,10 @@ class Result:
     history: list[dict[str, Any]] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    reactions: FloatArray | None = None
+    applied_loads: FloatArray | None = None
+    point_state: IntArray | None = None
+    point_history: History | None = None
 
     @property
     def dofs(self) -> FloatArray:

@@ -110,7 +110,8 @@ def no_tension_column(
     a_exact = 3.0 * (b / 2 - e)
     theta_exact = 2 * P / (kn * b * a_exact**2)
     rot = r.rotation[1:, 1] - r.rotation[:-1, 1]  # per joint, about y
-    open_pts = int(np.sum(r.info["point_state"][pts] == OPEN))
+    assert r.point_state is not None  # a nonlinear solve
+    open_pts = int(np.sum(r.point_state[pts] == OPEN))
     return {
         "e_over_b": e_over_b,
         "contact_length": float(a_num),
