@@ -28,12 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import contact_stiffness, elastic_tractions, face_frame_D
+from ..assembly import elastic_tractions, face_frame_D
+from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
 from ..errors import SolverError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
-from ..parallel.partition import Layout, make_layout
+from ..parallel.partition import make_layout
+from ..parallel.rows import local_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import Setup, finish
@@ -59,108 +61,6 @@ def local_rigid_modes(system: BlockSystem, blocks: IntArray) -> FloatArray:
     given blocks, without building the (6N, 6) array on every rank.
     """
     return near_nullspace(system, blocks, center=system.centroids.mean(axis=0))
-
-
-def local_block_rows(
-    system: BlockSystem, D: FloatArray, layout: Layout, rank: int
-) -> tuple[IntArray, IntArray, FloatArray]:
-    """This rank's block rows of K in the new numbering, as block CSR.
-
-    Only the contacts touching the rank's blocks are evaluated.
-
-    Returns
-    -------
-    indptr : (k + 1,) int
-        k = blocks owned by ``rank``.
-    indices : (nnzb,) int
-        New global block column numbers, sorted within each row.
-    values : (nnzb, 6, 6) float
-    """
-    lo, hi = layout.owned(rank)
-    n = system.n_blocks
-    new = layout.new_of_old
-    pairs = system.contacts.pairs
-    na, nb = new[pairs[:, 0]], new[pairs[:, 1]]
-    own_a = (na >= lo) & (na < hi)
-    own_b = (nb >= lo) & (nb < hi)
-    touch = np.flatnonzero(own_a | own_b)
-    Kc = contact_stiffness(system, D[touch], contacts=touch)
-    sa, sb = own_a[touch], own_b[touch]
-    a, b = na[touch], nb[touch]
-    diag = np.arange(lo, hi)
-    rows = np.concatenate([diag, a[sa], a[sa], b[sb], b[sb]])
-    cols = np.concatenate([diag, a[sa], b[sa], a[sb], b[sb]])
-    vals = np.concatenate(
-        [
-            np.zeros((hi - lo, 6, 6)),
-            Kc[sa, :6, :6],
-            Kc[sa, :6, 6:],
-            Kc[sb, 6:, :6],
-            Kc[sb, 6:, 6:],
-        ]
-    ).reshape(-1, 36)
-    key = (rows - lo).astype(np.int64) * n + cols
-    srt = np.argsort(key, kind="stable")
-    key = key[srt]
-    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    summed = np.add.reduceat(vals[srt], start, axis=0).reshape(-1, 6, 6)
-    uniq = key[start]
-    indptr = np.zeros(hi - lo + 1, dtype=np.int64)
-    np.cumsum(np.bincount(uniq // n, minlength=hi - lo), out=indptr[1:])
-    return indptr, uniq % n, summed
-
-
-def apply_constraints(
-    indptr: IntArray,
-    indices: IntArray,
-    values: FloatArray,
-    lo: int,
-    constrained: np.ndarray,
-    prescribed: FloatArray,
-    loads: FloatArray,
-    diag: FloatArray,
-) -> FloatArray:
-    """Keep constrained DOFs as scaled identity rows/columns; return the local rhs.
-
-    Parameters
-    ----------
-    indptr, indices, values
-        Local block rows (modified in place: ``values``).
-    lo : int
-        First owned block (new numbering).
-    constrained : (N, 6) bool
-        In the new numbering.
-    prescribed : (N, 6) float
-        Prescribed values, new numbering (0 where not prescribed).
-    loads : (k, 6) float
-        Loads of the owned blocks.
-    diag : (6,) float
-        Diagonal given to the constrained DOFs of each kind.
-
-    Returns
-    -------
-    (k, 6) float
-        ``F − K_fc u_c`` on free rows and ``diag · u_c`` on constrained rows.
-    """
-    k = len(indptr) - 1
-    row = np.repeat(np.arange(k), np.diff(indptr))
-    row_c = constrained[lo + row]  # (nnzb, 6)
-    col_c = constrained[indices]
-    # K_fc u_c, before the columns are zeroed (the rows are zeroed below anyway).
-    uc = np.where(col_c, prescribed[indices], 0.0)
-    Ku = np.einsum("kij,kj->ki", values, uc)
-    rhs = loads.copy()
-    for d in range(6):
-        rhs[:, d] -= np.bincount(row, Ku[:, d], minlength=k)
-    values *= (~row_c)[:, :, None] & (~col_c)[:, None, :]
-    on_diag = np.flatnonzero(indices == lo + row)
-    ii = np.arange(6)
-    dvals = values[on_diag]
-    dvals[:, ii, ii] = np.where(row_c[on_diag], diag, dvals[:, ii, ii])
-    values[on_diag] = dvals
-    own_c = constrained[lo : lo + k]
-    rhs[own_c] = (diag[None, :] * prescribed[lo : lo + k])[own_c]
-    return rhs
 
 
 def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
@@ -205,9 +105,8 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     free_loc = ~cons[lo:hi]
     sums = mpi.allreduce(np.where(free_loc, dg, 0.0).sum(axis=0), op=MPI.SUM)
     counts = mpi.allreduce(free_loc.sum(axis=0), op=MPI.SUM)
-    diag = np.where(counts > 0, sums / np.maximum(counts, 1), 1.0)
-    diag = np.where(diag > 0, diag, 1.0)
-    rhs = apply_constraints(indptr, indices, values, lo, cons, pres, setup.loads[owned_old], diag)
+    diag = kind_mean(sums, counts)
+    rhs = apply_to_rows(indptr, indices, values, lo, cons, pres, setup.loads[owned_old], diag)
     A = create_baij(PETSc, comm, system.n_blocks, indptr, indices, values)
     modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t

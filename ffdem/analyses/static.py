@@ -12,14 +12,17 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly.constraints import condensed_rhs, expand
 from ..assembly.nullspace import near_nullspace
 from ..assembly.pattern import BlockReducedPattern
 from ..errors import SolverError
+from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..solvers.registry import SolverSpec, methods, parse_method
 from .common import Setup, check_common_args, finish, prepare
@@ -112,68 +115,81 @@ def block_near_nullspace(setup: Setup, reduced: BlockReducedPattern) -> np.ndarr
     return near_nullspace(setup.model.system, reduced.blocks, reduced.keep)
 
 
+@dataclass(frozen=True)
+class _LinearSystem:
+    """The condensed elastic system of one solve (see :func:`_assemble`)."""
+
+    K_ff: Any  # the matrix the solver gets: scalar CSR, or block-reduced BSR
+    K_full: Any  # K of all 6N DOFs (for K_fc u_c)
+    rows: IntArray  # global DOF numbers of the rows of K_ff
+    keep: np.ndarray | None  # (len(rows),) False on identity rows (block-reduced only)
+    D: FloatArray  # (M, 3, 3) face-frame spring matrices, Pa/m
+
+
+def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
+    """K in the system's fixed pattern, condensed (direct) or block-reduced (AMG)."""
+    system = setup.model.system
+    pattern = stiffness_pattern(system)
+    kn, ks = setup.model.spring_stiffness()
+    D = face_frame_D(system.contacts.normals, kn, ks)
+    K_bsr = pattern.assemble_elastic(system, D)
+    if block_rows:
+        red = pattern.reduced_blocks(setup.free_mask)
+        return _LinearSystem(red.matrix(K_bsr), K_bsr, red.dofs, red.keep.ravel(), D)
+    reduced = pattern.reduced(setup.free_mask)
+    K_full = pattern.to_csr(K_bsr)
+    return _LinearSystem(reduced.matrix(K_full), K_full, reduced.free, None, D)
+
+
+def _checked_residual(K: Any, x: np.ndarray, rhs: np.ndarray, tol: float, name: str) -> float:
+    """``‖K x − rhs‖ / ‖rhs‖``; :class:`SolverError` when x is not finite or it exceeds tol."""
+    rel_res = float(np.linalg.norm(K @ x - rhs)) / max(float(np.linalg.norm(rhs)), 1e-300)
+    if not np.all(np.isfinite(x)):
+        raise SolverError(f"the linear solve ({name}) returned non-finite values")
+    if rel_res > tol and np.linalg.norm(rhs) > 0:
+        raise SolverError(
+            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({name}); "
+            "the stiffness is ill-conditioned"
+        )
+    return rel_res
+
+
 def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
     """One linear solve of the condensed elastic system, direct or AMG."""
     model = setup.model
-    system = model.system
     timings: dict[str, float] = {}
-    pattern = stiffness_pattern(system)
-    blocks_red = pattern.reduced_blocks(setup.free_mask)
+    blocks_red = stiffness_pattern(model.system).reduced_blocks(setup.free_mask)
     t = time.perf_counter()
     chosen = spec.choose(blocks_red)
     info: dict[str, Any] = {}
     if chosen.choice is not None:
         info["auto"] = chosen.describe()
         timings["choose"] = time.perf_counter() - t
-    iterative = chosen.block_rows
-    reduced = None if iterative else pattern.reduced(setup.free_mask)
+    if not chosen.block_rows:
+        stiffness_pattern(model.system).reduced(setup.free_mask)  # built here: "build" time
     timings["build"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(system.contacts.normals, kn, ks)
-    K_bsr = pattern.assemble_elastic(system, D)
-    if iterative:
-        rows = blocks_red.dofs
-        K_ff = blocks_red.matrix(K_bsr)
-        keep = blocks_red.keep.ravel()
-        K_full = K_bsr
-    else:
-        assert reduced is not None
-        rows = reduced.free
-        K_full = pattern.to_csr(K_bsr)
-        K_ff = reduced.matrix(K_full)
+    ls = _assemble(setup, chosen.block_rows)
     timings["assemble"] = time.perf_counter() - t
+    q = setup.prescribed.ravel()
+    rhs = condensed_rhs(ls.K_full, setup.loads.ravel(), q, ls.rows)
+    if ls.keep is not None:
+        rhs[~ls.keep] = 0.0  # identity rows: their value is put back from q below
 
-    q = setup.prescribed.ravel().copy()
-    rhs = setup.loads.ravel()[rows] - (K_full @ q)[rows]
-    if iterative:
-        rhs[~keep] = 0.0
-
-    solver = chosen.make(tol, system, cache=model.solver_cache)
+    solver = chosen.make(tol, model.system, cache=model.solver_cache)
     t = time.perf_counter()
-    B = block_near_nullspace(setup, blocks_red) if iterative else None
-    solver.factorize(K_ff, near_nullspace=B)
+    B = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None
+    solver.factorize(ls.K_ff, near_nullspace=B)
     timings["factor"] = time.perf_counter() - t
     t = time.perf_counter()
     x = solver.solve(rhs)
     timings["solve"] = time.perf_counter() - t
-
-    res = K_ff @ x - rhs
-    scale = max(float(np.linalg.norm(rhs)), 1e-300)
-    rel_res = float(np.linalg.norm(res)) / scale
-    if not np.all(np.isfinite(x)):
-        raise SolverError(f"the linear solve ({solver.name}) returned non-finite values")
-    if rel_res > tol and np.linalg.norm(rhs) > 0:
-        raise SolverError(
-            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "
-            "the stiffness is ill-conditioned"
-        )
-    if iterative:
-        x = np.where(keep, x, q[rows])
-    q[rows] = x
-    dofs = q.reshape(-1, 6)
-    tau = elastic_tractions(system, dofs, D)
+    rel_res = _checked_residual(ls.K_ff, x, rhs, tol, solver.name)
+    if ls.keep is not None:
+        x = np.where(ls.keep, x, q[ls.rows])
+    dofs = expand(x, ls.rows, q).reshape(-1, 6)
+    tau = elastic_tractions(model.system, dofs, ls.D)
 
     info.update(solver.info)
     info.update(method=chosen.name, backend=solver.name, residual=rel_res)
@@ -185,23 +201,13 @@ def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resu
         timings["assemble"],
         timings["factor"],
         timings["solve"],
-        f", {iterations} iterations" if iterative else "",
+        f", {iterations} iterations" if chosen.block_rows else "",
     )
-    step: dict[str, Any] = {
-        "step": 1,
-        "load_factor": 1.0,
-        "iterations": iterations,
-        "residual": rel_res,
-    }
-    if iterative:
+    step: dict[str, Any] = {"step": 1, "load_factor": 1.0, "iterations": iterations}
+    step["residual"] = rel_res
+    if chosen.block_rows:
         step["residuals"] = list(solver.info.get("residuals", []))
     return finish(
-        setup,
-        dofs,
-        tau,
-        iterations=iterations,
-        history=[step],
-        timings=timings,
-        info=info,
+        setup, dofs, tau, iterations=iterations, history=[step], timings=timings, info=info,
         t_start=t0,
-    )
+    )  # fmt: skip

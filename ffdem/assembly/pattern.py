@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from . import lean
+from .constraints import identity_rows
 
 #: Reduced patterns kept per system (each holds an nnz-sized index array).
 _MAX_REDUCED = 4
@@ -107,15 +108,8 @@ class BlockReducedPattern:
         """The reduced block matrix, from the full BSR K of the same system."""
         data = K_bsr.data[self.take]
         k = len(self.blocks)
-        if not self.keep.all():
-            rows = np.repeat(np.arange(k), np.diff(self.indptr))
-            w = self.keep.astype(float)
-            data = data * (w[rows][:, :, None] * w[self.indices][:, None, :])
-            dd = data[self.diag]
-            scale = np.abs(np.einsum("kii->ki", dd)).max(axis=1)
-            scale = np.where(scale > 0, scale, 1.0)
-            i_blk, i_dof = np.nonzero(~self.keep)
-            data[self.diag[i_blk], i_dof, i_dof] = scale[i_blk]
+        if not self.keep.all():  # constrained DOFs as identity rows (constraints.py)
+            data = identity_rows(data, self.indptr, self.indices, self.diag, self.keep)
         return sp.bsr_matrix((data, self.indices, self.indptr), shape=(6 * k, 6 * k))
 
 

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly.constraints import embed, kind_mean, kind_sums
 from ..assembly.nullspace import near_nullspace as rigid_rows
 from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
@@ -414,18 +415,6 @@ class KrylovSolve:
             self._pmat.destroy()
 
 
-def _embed_full(A: sp.csr_matrix, free: IntArray, n_full: int, diag: FloatArray) -> sp.csr_matrix:
-    """A (on the free DOFs) inside an n_full × n_full matrix with ``diag`` on the others."""
-    coo = A.tocoo()
-    fixed = np.setdiff1d(np.arange(n_full), free)
-    rows = np.concatenate([free[coo.row], fixed])
-    cols = np.concatenate([free[coo.col], fixed])
-    vals = np.concatenate([coo.data, diag[fixed % 6]])
-    M = sp.csr_matrix((vals, (rows, cols)), shape=(n_full, n_full))
-    M.sort_indices()
-    return M
-
-
 class PetscSolver(LinearSolver):
     """PETSc CG + GAMG (or MUMPS) for an assembled SciPy matrix, in parallel under MPI.
 
@@ -502,7 +491,7 @@ class PetscSolver(LinearSolver):
         if len(self.free) == n_full:
             M = A
         else:
-            M = _embed_full(A, self.free, n_full, self._diag)
+            M = embed(A, self.free, n_full, self._diag)
         loc = M[self._rows_old]
         loc = sp.csr_matrix((loc.data, self._new_dof[loc.indices], loc.indptr), shape=loc.shape)
         loc.sort_indices()
@@ -535,11 +524,8 @@ class PetscSolver(LinearSolver):
                 f"{int(self.free[np.flatnonzero(d <= 0)[0]])}); the model has a mechanism"
             )
         # Scale of the rows of condensed-out DOFs: the mean diagonal per DOF kind,
-        # so that they do not spoil the conditioning.
-        kinds = self.free % 6
-        self._diag = np.array(
-            [d[kinds == k].mean() if np.any(kinds == k) else 1.0 for k in range(6)]
-        )
+        # so that they do not spoil the conditioning (constraints.kind_mean).
+        self._diag = kind_mean(*kind_sums(d, self.free % 6))
         same = self._pattern is not None and (
             (A.indptr is self._pattern[0] and A.indices is self._pattern[1])
             or (

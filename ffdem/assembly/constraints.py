@@ -1,0 +1,195 @@
+"""Constraints on a block stiffness: condensation, identity rows, and their diagonal.
+
+A constrained DOF (fixed, prescribed, or pinned on a floating model) is
+handled in one of two ways (docs/theory.md §7, §10):
+
+- **condensed out**: the scalar matrix keeps the free rows and columns only
+  (:meth:`~ffdem.assembly.pattern.StiffnessPattern.reduced`), the right-hand
+  side is ``F_f − K_fc u_c`` (:func:`condensed_rhs`) and the solution is put
+  back with the prescribed values (:func:`expand`); direct solvers use this;
+- **kept as an identity row**: the row and column are zeroed and the diagonal
+  gets a positive scale, so that 6 × 6 blocks (and the rigid-body near-null
+  space) survive; AMG, the Newton loop and PETSc use this.
+
+The scale of an identity row does not change the solution (the row is
+decoupled), only the conditioning that a preconditioner sees. Two rules exist
+and are kept, because GAMG's aggregation reads the diagonal, so changing one
+would change PETSc's iterates:
+
+- :func:`block_scale`: per block, the largest diagonal entry of its own 6 × 6
+  block (the serial block-reduced matrix);
+- :func:`kind_mean`: per DOF kind (ux … rz), the mean diagonal over the free
+  DOFs (PETSc, which needs one value per kind on every rank).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry.faces import FloatArray, IntArray
+
+
+def condensed_rhs(
+    K: Any, loads: FloatArray, prescribed: FloatArray, rows: IntArray
+) -> FloatArray:
+    """``F − K u_c`` on ``rows`` (the free rows), for K (6N × 6N) and u_c in ``prescribed``.
+
+    Parameters
+    ----------
+    K : (6N, 6N) sparse
+    loads, prescribed : (6N,) float
+        External loads; prescribed values (0 on free DOFs).
+    rows : (n,) int
+        Global DOF numbers of the rows of the solved system.
+    """
+    return np.asarray(loads[rows] - (K @ prescribed)[rows])
+
+
+def expand(x: FloatArray, rows: IntArray, prescribed: FloatArray) -> FloatArray:
+    """The full DOF vector (6N,): ``x`` on ``rows``, the prescribed values elsewhere."""
+    q = prescribed.copy()
+    q[rows] = x
+    return q
+
+
+def block_scale(diag_blocks: FloatArray) -> FloatArray:
+    """Identity-row scale per block: ``max_i |D_ii|`` of its 6 × 6 diagonal block (k,).
+
+    Parameters
+    ----------
+    diag_blocks : (k, 6, 6) float
+        The diagonal blocks (constrained rows and columns already zeroed).
+    """
+    scale = np.abs(np.einsum("kii->ki", diag_blocks)).max(axis=1)
+    return np.where(scale > 0, scale, 1.0)
+
+
+def identity_rows(
+    data: FloatArray,
+    indptr: IntArray,
+    indices: IntArray,
+    diag: IntArray,
+    keep: NDArray[np.bool_],
+) -> FloatArray:
+    """Block rows with the DOFs not in ``keep`` turned into scaled identity rows.
+
+    Parameters
+    ----------
+    data : (nnzb, 6, 6) float
+        Blocks of a block CSR matrix (not modified).
+    indptr, indices : block CSR structure, k block rows
+    diag : (k,) int
+        Position in ``data`` of each row's diagonal block.
+    keep : (k, 6) bool
+        False on constrained DOFs.
+
+    Returns
+    -------
+    (nnzb, 6, 6) float
+        Constrained rows and columns zeroed, their diagonal :func:`block_scale`.
+    """
+    k = len(indptr) - 1
+    rows = np.repeat(np.arange(k), np.diff(indptr))
+    w = keep.astype(float)
+    data = data * (w[rows][:, :, None] * w[indices][:, None, :])
+    scale = block_scale(data[diag])
+    i_blk, i_dof = np.nonzero(~keep)
+    data[diag[i_blk], i_dof, i_dof] = scale[i_blk]
+    return data
+
+
+def kind_mean(sums: FloatArray, counts: NDArray[np.integer]) -> FloatArray:
+    """Identity-row scale per DOF kind: the mean free diagonal, 1 where there is none.
+
+    Parameters
+    ----------
+    sums : (6,) float
+        Sum of the diagonal entries of the free DOFs of each kind.
+    counts : (6,) int
+        Number of free DOFs of each kind.
+    """
+    diag = np.where(counts > 0, sums / np.maximum(counts, 1), 1.0)
+    return np.where(diag > 0, diag, 1.0)
+
+
+def kind_sums(d: FloatArray, kinds: IntArray) -> tuple[FloatArray, NDArray[np.integer]]:
+    """Per-kind sums and counts of the diagonal ``d`` (n,) whose DOF kinds are ``kinds``."""
+    sums = np.array([d[kinds == k].sum() for k in range(6)])
+    counts = np.array([int(np.sum(kinds == k)) for k in range(6)])
+    return sums, counts
+
+
+def embed(A: Any, free: IntArray, n_full: int, diag: FloatArray) -> Any:
+    """A (on the DOFs ``free``) inside an ``n_full`` square matrix, ``diag[dof % 6]`` elsewhere.
+
+    Returns a sorted scalar CSR matrix.
+    """
+    import scipy.sparse as sp
+
+    coo = sp.coo_matrix(A)
+    fixed = np.setdiff1d(np.arange(n_full), free)
+    rows = np.concatenate([free[coo.row], fixed])
+    cols = np.concatenate([free[coo.col], fixed])
+    vals = np.concatenate([coo.data, diag[fixed % 6]])
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(n_full, n_full))
+    M.sort_indices()
+    return M
+
+
+def apply_to_rows(
+    indptr: IntArray,
+    indices: IntArray,
+    values: FloatArray,
+    lo: int,
+    constrained: NDArray[np.bool_],
+    prescribed: FloatArray,
+    loads: FloatArray,
+    diag: FloatArray,
+) -> FloatArray:
+    """Keep constrained DOFs as scaled identity rows/columns of local rows; return the rhs.
+
+    For the block rows a rank owns (PETSc): the same identity rows as
+    :func:`identity_rows`, scaled by ``diag`` per DOF kind (:func:`kind_mean`),
+    and ``K_fc u_c`` moved to the right-hand side.
+
+    Parameters
+    ----------
+    indptr, indices, values
+        Local block rows (modified in place: ``values``).
+    lo : int
+        First owned block (global numbering of the columns).
+    constrained : (N, 6) bool
+    prescribed : (N, 6) float
+        Prescribed values (0 where not prescribed).
+    loads : (k, 6) float
+        Loads of the owned blocks.
+    diag : (6,) float
+        Diagonal given to the constrained DOFs of each kind.
+
+    Returns
+    -------
+    (k, 6) float
+        ``F − K_fc u_c`` on free rows and ``diag · u_c`` on constrained rows.
+    """
+    k = len(indptr) - 1
+    row = np.repeat(np.arange(k), np.diff(indptr))
+    row_c = constrained[lo + row]  # (nnzb, 6)
+    col_c = constrained[indices]
+    # K_fc u_c, before the columns are zeroed (the rows are zeroed below anyway).
+    uc = np.where(col_c, prescribed[indices], 0.0)
+    Ku = np.einsum("kij,kj->ki", values, uc)
+    rhs = loads.copy()
+    for d in range(6):
+        rhs[:, d] -= np.bincount(row, Ku[:, d], minlength=k)
+    values *= (~row_c)[:, :, None] & (~col_c)[:, None, :]
+    on_diag = np.flatnonzero(indices == lo + row)
+    ii = np.arange(6)
+    dvals = values[on_diag]
+    dvals[:, ii, ii] = np.where(row_c[on_diag], diag, dvals[:, ii, ii])
+    values[on_diag] = dvals
+    own_c = constrained[lo : lo + k]
+    rhs[own_c] = (diag[None, :] * prescribed[lo : lo + k])[own_c]
+    return rhs
