@@ -377,192 +377,208 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     opts = parse_options(model, options)
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
-    system = model.system
-    timings: dict[str, float] = {}
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(system.contacts.normals, kn, ks)
-    # The same K as the direct solve (assembled straight into the block pattern).
-    K = stiffness_pattern(system).assemble_elastic(system, D)
-    if opts.density_scaling:
-        mass = density_scaled_mass(K, opts.damping, opts.safety)
-        dt, omega = 1.0, float("nan")
-    else:
-        props = mass_properties(system)
-        mass = physical_mass(opts.density, system.volumes, props.inertia)
-        omega = gershgorin_omega_max(K, mass)
-        dt = stable_step(omega, opts.damping, opts.safety)
-    constrained = setup.plan.constrained
-    inv_t, inv_r = inverse_mass(mass, constrained)
-    forces = _Forces(setup, K, D, opts.internal)
-    timings["build"] = time.perf_counter() - t0
-    log.info(
-        "explicit: %d blocks, dt = %.3e s (omega_max <= %.3e rad/s), alpha = %g, %s masses",
-        system.n_blocks,
-        dt,
-        omega,
-        opts.damping,
-        "density-scaled" if opts.density_scaling else "physical",
-    )
+    run = _Relaxation(setup, opts, tol, steps, t0)
+    try:
+        for stage in range(1, steps + 1):
+            run.run_stage(stage, steps)
+    except Diverged:
+        result = run.result(False, run.last_good, run.lam)
+        raise SolverError(
+            f"the explicit solve diverged at step {run.state.step} (non-finite state); "
+            f"dt = {run.dt:.3e} s; .result holds the last finite checked state",
+            result=result,
+        ) from None
+    finally:
+        if run.bar is not None:
+            run.bar.close()
+    return run.result(True, run.state.dofs, run.lam)
 
-    t_solve = time.perf_counter()
-    t_callbacks = 0.0
-    state = RelaxState(dofs=np.zeros((system.n_blocks, 6)), velocity=np.zeros((system.n_blocks, 6)))
-    lam_prev, lam, lam_target = 0.0, 0.0, 1.0 / steps
-    stage_start = 0
-    history: list[dict[str, Any]] = []
-    ratios = (np.inf, np.inf)
-    last_good = state.dofs.copy()
-    bar = _progress_bar(opts.progress, opts.maxiter)
 
-    def ramped(step: int) -> bool:
-        return step - stage_start + 1 >= opts.ramp_steps
+@dataclass
+class _Schedule:
+    """The load factor of every time step: stages reached over a half-cosine ramp."""
 
-    def load_factor(step: int) -> float:
+    ramp_steps: int
+    lam_prev: float = 0.0
+    lam_target: float = 0.0
+    stage_start: int = 0
+
+    def ramped(self, step: int) -> bool:
+        return step - self.stage_start + 1 >= self.ramp_steps
+
+    def load_factor(self, step: int) -> float:
         # λ of the time step ``step``: a half-cosine over the stage's first ramp_steps
         # steps. Its rate is zero at both ends: a linear ramp starts with a jerk whose
         # transient lets points of a frictional joint slip that a quasi-static path would
         # not (measured: 1 % error in a sliding reaction after 1000 steps, 1e-4 with this).
-        if ramped(step):
-            return lam_target
-        frac = (step - stage_start + 1) / opts.ramp_steps
+        if self.ramped(step):
+            return self.lam_target
+        frac = (step - self.stage_start + 1) / self.ramp_steps
         frac = 0.5 * (1.0 - np.cos(np.pi * frac))
-        return lam_prev + (lam_target - lam_prev) * frac
+        return self.lam_prev + (self.lam_target - self.lam_prev) * frac
 
-    def set_constrained(q: FloatArray, step: int) -> None:
-        q[constrained] = load_factor(step) * setup.prescribed[constrained]
 
-    def unbalanced(q: FloatArray, step: int) -> FloatArray:
-        return load_factor(step) * setup.loads - forces.internal(q, commit=True)
+class _Relaxation:
+    """The state of one dynamic-relaxation run (what used to be the loop's closures).
 
-    def build_result(converged: bool, dofs: FloatArray, lam_now: float) -> Result:
-        timings["solve"] = time.perf_counter() - t_solve - t_callbacks
-        tau = forces.tractions(dofs)
+    Holds the set-up (stiffness, masses, stable step, internal forces), the load
+    schedule, the time-stepping state and the records (ratios, history, timings).
+    """
+
+    def __init__(self, setup: Setup, opts: Options, tol: float, steps: int, t0: float) -> None:
+        model = setup.model
+        system = model.system
+        self.setup, self.opts, self.tol, self.t0 = setup, opts, tol, t0
+        self.timings: dict[str, float] = {}
+        kn, ks = model.spring_stiffness()
+        D = face_frame_D(system.contacts.normals, kn, ks)
+        # The same K as the direct solve (assembled straight into the block pattern).
+        K = stiffness_pattern(system).assemble_elastic(system, D)
+        if opts.density_scaling:
+            self.mass = density_scaled_mass(K, opts.damping, opts.safety)
+            self.dt, self.omega = 1.0, float("nan")
+        else:
+            props = mass_properties(system)
+            self.mass = physical_mass(opts.density, system.volumes, props.inertia)
+            self.omega = gershgorin_omega_max(K, self.mass)
+            self.dt = stable_step(self.omega, opts.damping, opts.safety)
+        self.constrained = setup.plan.constrained
+        self.inv_t, self.inv_r = inverse_mass(self.mass, self.constrained)
+        self.forces = _Forces(setup, K, D, opts.internal)
+        self.timings["build"] = time.perf_counter() - t0
+        log.info(
+            "explicit: %d blocks, dt = %.3e s (omega_max <= %.3e rad/s), alpha = %g, %s masses",
+            system.n_blocks,
+            self.dt,
+            self.omega,
+            opts.damping,
+            "density-scaled" if opts.density_scaling else "physical",
+        )
+        self.t_solve = time.perf_counter()
+        self.t_callbacks = 0.0
+        n = system.n_blocks
+        self.state = RelaxState(dofs=np.zeros((n, 6)), velocity=np.zeros((n, 6)))
+        self.schedule = _Schedule(opts.ramp_steps, lam_target=1.0 / steps)
+        self.lam = 0.0
+        self.history: list[dict[str, Any]] = []
+        self.ratios: tuple[float, float] = (np.inf, np.inf)
+        self.last_good = self.state.dofs.copy()
+        self.bar = _progress_bar(opts.progress, opts.maxiter)
+
+    def set_constrained(self, q: FloatArray, step: int) -> None:
+        c = self.constrained
+        q[c] = self.schedule.load_factor(step) * self.setup.prescribed[c]
+
+    def unbalanced(self, q: FloatArray, step: int) -> FloatArray:
+        lam = self.schedule.load_factor(step)
+        return lam * self.setup.loads - self.forces.internal(q, commit=True)
+
+    def result(self, converged: bool, dofs: FloatArray, lam_now: float) -> Result:
+        """The :class:`Result` of the state ``dofs`` at load factor ``lam_now``."""
+        opts = self.opts
+        self.timings["solve"] = time.perf_counter() - self.t_solve - self.t_callbacks
+        tau = self.forces.tractions(dofs)
         info = {
             "method": "explicit",
-            "dt": dt,
-            "omega_max": omega,
+            "dt": self.dt,
+            "omega_max": self.omega,
             "damping": opts.damping,
             "density_scaling": opts.density_scaling,
             "ratio": opts.ratio,
-            "ratio_local": ratios[0],
-            "ratio_mean": ratios[1],
-            "total_mass": float(mass.translational[:, 0].sum()),
-            "steps": state.step,
+            "ratio_local": self.ratios[0],
+            "ratio_mean": self.ratios[1],
+            "total_mass": float(self.mass.translational[:, 0].sum()),
+            "steps": self.state.step,
         }
         return finish(
-            setup,
+            self.setup,
             dofs.copy(),
             tau,
             load_factor=lam_now,
-            point_state=forces.point_state(),
+            point_state=self.forces.point_state(),
             converged=converged,
-            iterations=state.step,
-            history=history,
-            timings=timings,
+            iterations=self.state.step,
+            history=self.history,
+            timings=self.timings,
             info=info,
-            t_start=t0,
+            t_start=self.t0,
         )
 
-    try:
-        for stage in range(1, steps + 1):
-            lam_target = stage / steps
-            stage_start = state.step
-            forces.new_stage()
-            while True:
-                if not np.all(np.isfinite(state.dofs)):
-                    raise Diverged
-                at_target = ramped(state.step)
-                lam = load_factor(state.step)
-                set_constrained(state.dofs, state.step)
-                F_int, tau = forces.check(state.dofs)
-                F = lam * setup.loads - F_int
-                F[constrained] = 0.0
-                if not np.all(np.isfinite(F)):
-                    raise Diverged
-                with np.errstate(over="ignore", invalid="ignore"):
-                    ratios = unbalanced_ratios(
-                        setup,
-                        F,
-                        tau,
-                        lam,
-                        forces.elastic_scale(state.dofs),
-                    )
-                if np.isnan(ratios[0]) or np.isnan(ratios[1]):
-                    raise Diverged
-                last_good = state.dofs.copy()
-                done = at_target and ratios[RATIOS.index(opts.ratio)] <= tol
-                if opts.callback is not None:
-                    tc = time.perf_counter()
-                    opts.callback(
-                        {
-                            "step": state.step,
-                            "time": tc - t0 - t_callbacks,
-                            "dofs": state.dofs,
-                            "load_factor": lam,
-                            "ratio_local": ratios[0],
-                            "ratio_mean": ratios[1],
-                        }
-                    )
-                    t_callbacks += time.perf_counter() - tc
-                if bar is not None:
-                    bar.n = state.step
-                    bar.set_postfix(ratio=f"{ratios[RATIOS.index(opts.ratio)]:.2e}", lam=lam)
-                if done:
-                    break
-                if state.step >= opts.maxiter:
-                    result = build_result(False, state.dofs, lam)
-                    raise ConvergenceError(
-                        f"explicit solve reached max_steps={opts.maxiter} (maxiter) at load factor "
-                        f"{lam:.4g} with {opts.ratio} unbalanced-force ratio "
-                        f"{ratios[RATIOS.index(opts.ratio)]:.3e} > tol {tol:g} "
-                        f"(local {ratios[0]:.3e}, mean {ratios[1]:.3e}); raise maxiter, "
-                        "loosen tol or try density_scaling=True",
-                        result=result,
-                    )
-                n = min(opts.check_every, opts.maxiter - state.step)
-                relax(
-                    state,
-                    unbalanced,
-                    inv_t,
-                    inv_r,
-                    constrained,
-                    dt,
-                    opts.damping,
-                    n,
-                    set_constrained,
-                )
-                log.debug(
-                    "step %d: lambda %.4g, ratio local %.3e mean %.3e",
-                    state.step,
-                    lam,
-                    *ratios,
-                )
-            history.append(
+    def check(self) -> bool:
+        """Ratios of the current state (and the callback); True when the stage is done."""
+        opts, state = self.opts, self.state
+        if not np.all(np.isfinite(state.dofs)):
+            raise Diverged
+        at_target = self.schedule.ramped(state.step)
+        lam = self.lam = self.schedule.load_factor(state.step)
+        self.set_constrained(state.dofs, state.step)
+        F_int, tau = self.forces.check(state.dofs)
+        F = lam * self.setup.loads - F_int
+        F[self.constrained] = 0.0
+        if not np.all(np.isfinite(F)):
+            raise Diverged
+        with np.errstate(over="ignore", invalid="ignore"):
+            scale = self.forces.elastic_scale(state.dofs)
+            self.ratios = unbalanced_ratios(self.setup, F, tau, lam, scale)
+        if np.isnan(self.ratios[0]) or np.isnan(self.ratios[1]):
+            raise Diverged
+        self.last_good = state.dofs.copy()
+        ratio = self.ratios[RATIOS.index(opts.ratio)]
+        if opts.callback is not None:
+            tc = time.perf_counter()
+            opts.callback(
                 {
-                    "step": stage,
-                    "load_factor": lam_target,
-                    "iterations": state.step - stage_start,
-                    "ratio_local": ratios[0],
-                    "ratio_mean": ratios[1],
+                    "step": state.step,
+                    "time": tc - self.t0 - self.t_callbacks,
+                    "dofs": state.dofs,
+                    "load_factor": lam,
+                    "ratio_local": self.ratios[0],
+                    "ratio_mean": self.ratios[1],
                 }
             )
-            lam_prev = lam_target
-            log.info(
-                "explicit stage %d/%d: lambda %.4g after %d steps, ratio local %.3e mean %.3e",
-                stage,
-                steps,
-                lam_target,
-                state.step - stage_start,
-                *ratios,
-            )
-    except Diverged:
-        result = build_result(False, last_good, lam)
-        raise SolverError(
-            f"the explicit solve diverged at step {state.step} (non-finite state); "
-            f"dt = {dt:.3e} s; .result holds the last finite checked state",
-            result=result,
-        ) from None
-    finally:
-        if bar is not None:
-            bar.close()
-    return build_result(True, state.dofs, lam)
+            self.t_callbacks += time.perf_counter() - tc
+        if self.bar is not None:
+            self.bar.n = state.step
+            self.bar.set_postfix(ratio=f"{ratio:.2e}", lam=lam)
+        return at_target and ratio <= self.tol
+
+    def run_stage(self, stage: int, steps: int) -> None:
+        """Relax to ``tol`` at λ = stage / steps; ConvergenceError at the step cap."""
+        opts, state, sched = self.opts, self.state, self.schedule
+        sched.lam_target = stage / steps
+        sched.stage_start = state.step
+        self.forces.new_stage()
+        while not self.check():
+            if state.step >= opts.maxiter:
+                ratios, lam = self.ratios, self.lam
+                raise ConvergenceError(
+                    f"explicit solve reached max_steps={opts.maxiter} (maxiter) at load factor "
+                    f"{lam:.4g} with {opts.ratio} unbalanced-force ratio "
+                    f"{ratios[RATIOS.index(opts.ratio)]:.3e} > tol {self.tol:g} "
+                    f"(local {ratios[0]:.3e}, mean {ratios[1]:.3e}); raise maxiter, "
+                    "loosen tol or try density_scaling=True",
+                    result=self.result(False, state.dofs, lam),
+                )
+            n = min(opts.check_every, opts.maxiter - state.step)
+            relax(state, self.unbalanced, self.inv_t, self.inv_r, self.constrained, self.dt,
+                  opts.damping, n, self.set_constrained)  # fmt: skip
+            log.debug("step %d: lambda %.4g, ratio local %.3e mean %.3e",
+                      state.step, self.lam, *self.ratios)  # fmt: skip
+        self.history.append(
+            {
+                "step": stage,
+                "load_factor": sched.lam_target,
+                "iterations": state.step - sched.stage_start,
+                "ratio_local": self.ratios[0],
+                "ratio_mean": self.ratios[1],
+            }
+        )
+        sched.lam_prev = sched.lam_target
+        log.info(
+            "explicit stage %d/%d: lambda %.4g after %d steps, ratio local %.3e mean %.3e",
+            stage,
+            steps,
+            sched.lam_target,
+            state.step - sched.stage_start,
+            *self.ratios,
+        )
