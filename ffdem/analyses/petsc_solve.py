@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -74,8 +75,6 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     opts: PetscOptions = spec.options["petsc"]
     kind = opts.solver
     model = setup.model
-    from mpi4py import MPI
-
     PETSc = import_petsc()
     comm = PETSc.COMM_WORLD
     mpi = comm.tompi4py()
@@ -93,21 +92,9 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     t = time.perf_counter()
     kn, ks = model.spring_stiffness()
     D = face_frame_D(system.contacts.normals, kn, ks)
-    indptr, indices, values = local_block_rows(system, D, layout, rank)
-    order = layout.order
-    cons = setup.plan.constrained[order]
-    pres = setup.prescribed[order]
-    # Mean diagonal per DOF kind over the free DOFs of all ranks.
-    k = hi - lo
-    row = np.repeat(np.arange(k), np.diff(indptr))
-    on_diag = np.flatnonzero(indices == lo + row)
-    dg = np.diagonal(values[on_diag], axis1=1, axis2=2)  # (k, 6)
-    free_loc = ~cons[lo:hi]
-    sums = mpi.allreduce(np.where(free_loc, dg, 0.0).sum(axis=0), op=MPI.SUM)
-    counts = mpi.allreduce(free_loc.sum(axis=0), op=MPI.SUM)
-    diag = kind_mean(sums, counts)
-    rhs = apply_to_rows(indptr, indices, values, lo, cons, pres, setup.loads[owned_old], diag)
-    A = create_baij(PETSc, comm, system.n_blocks, indptr, indices, values)
+    loc = _local_system(setup, layout, rank, D, mpi)
+    order, cons, pres, free_loc, rhs = layout.order, loc.cons, loc.pres, loc.free, loc.rhs
+    A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values)
     modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
 
@@ -117,7 +104,7 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     x.setArray(np.where(cons[lo:hi], pres[lo:hi], 0.0).ravel())
     # tol is relative to the free part of the rhs (as in the serial path); the
     # constrained rows add diag·u_c to ‖b‖, so the KSP's rtol is scaled down.
-    b_free = float(np.sqrt(mpi.allreduce(float(np.sum(rhs[free_loc] ** 2)), op=MPI.SUM)))
+    b_free = float(np.sqrt(_allsum(mpi, float(np.sum(rhs[free_loc] ** 2)))))
     b_all = b.norm()
     rtol = tol * b_free / b_all if b_all > 0 and b_free > 0 else tol
 
@@ -131,11 +118,7 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     # gather and the replicated post-processing), for docs/scaling.md.
     peak_solve = _peak_rss_gb()
 
-    r = A.createVecLeft()
-    A.mult(x, r)
-    res_loc = (rhs - r.getArray().reshape(-1, 6))[free_loc]
-    res_free = float(np.sqrt(mpi.allreduce(float(np.sum(res_loc**2)), op=MPI.SUM)))
-    rel_res = res_free / b_free if b_free > 0 else res_free
+    rel_res = _free_residual(A, x, rhs, free_loc, b_free, mpi)
     # A -ksp_rtol from the user replaces tol; PETSc measures it against the whole
     # rhs (constrained rows included), so that is what the check holds it to.
     user_rtol = PETSc.Options().getReal("ksp_rtol", 0.0) or float(
@@ -143,14 +126,9 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     )
     check_tol = user_rtol * b_all / b_free if user_rtol and b_free > 0 else tol
     info: dict[str, Any] = ksp.describe()
-
-    scatter, xall = PETSc.Scatter.toAll(x)
-    scatter.scatter(x, xall, PETSc.InsertMode.INSERT_VALUES, PETSc.ScatterMode.FORWARD)
-    q_new = xall.getArray().reshape(-1, 6).copy()
-    for obj in (scatter, xall, r, x, b):
+    q_new = _gather(PETSc, x)
+    for obj in (x, b, ksp, A):
         obj.destroy()
-    ksp.destroy()
-    A.destroy()
     if not np.all(np.isfinite(q_new)):
         raise SolverError(f"the PETSc {kind} solve returned non-finite values")
     if b_free > 0 and rel_res > check_tol:
@@ -162,36 +140,75 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     dofs[order] = q_new
     tau = elastic_tractions(system, dofs, D)
 
-    info.update(
-        method="petsc",
-        backend=f"petsc-{kind}",
-        solver=kind,
-        residual=rel_res,
-        iterations=its,
-        ranks=comm.getSize(),
-        partitioner=layout.partitioner,
-        owned_blocks=np.diff(layout.offsets).tolist(),
-        rank=rank,
-        peak_rss_before_gb=peak_before,
-        peak_rss_solve_gb=peak_solve,
-    )
-    log.info(
-        "PETSc %s on %d ranks (%s): %d iterations, residual %.2e, setup %.3fs, solve %.3fs",
-        kind,
-        comm.getSize(),
-        layout.partitioner,
-        its,
-        rel_res,
-        timings["setup"],
-        timings["solve"],
-    )
+    info.update(method="petsc", backend=f"petsc-{kind}", solver=kind, residual=rel_res)
+    info.update(iterations=its, ranks=comm.getSize(), partitioner=layout.partitioner, rank=rank)
+    info.update(owned_blocks=np.diff(layout.offsets).tolist(), peak_rss_before_gb=peak_before)
+    info.update(peak_rss_solve_gb=peak_solve)
+    log.info("PETSc %s on %d ranks (%s): %d iterations, residual %.2e, setup %.3fs, solve %.3fs",
+             kind, comm.getSize(), layout.partitioner, its, rel_res, timings["setup"],
+             timings["solve"])  # fmt: skip
+    step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": rel_res}
     return finish(
-        setup,
-        dofs,
-        tau,
-        iterations=its,
-        history=[{"step": 1, "load_factor": 1.0, "iterations": its, "residual": rel_res}],
-        timings=timings,
-        info=info,
-        t_start=t0,
+        setup, dofs, tau, iterations=its, history=[step], timings=timings, info=info, t_start=t0
     )
+
+
+def _allsum(mpi: Any, value: Any) -> Any:
+    """Sum of ``value`` over the ranks."""
+    from mpi4py import MPI
+
+    return mpi.allreduce(value, op=MPI.SUM)
+
+
+@dataclass(frozen=True)
+class _Local:
+    """This rank's block rows with the constraints applied, and its right-hand side."""
+
+    indptr: IntArray
+    indices: IntArray
+    values: FloatArray
+    rhs: FloatArray  # (k, 6)
+    cons: np.ndarray  # (N, 6) bool, new numbering
+    pres: FloatArray  # (N, 6), new numbering
+    free: np.ndarray  # (k, 6) bool: free DOFs of the owned blocks
+
+
+def _local_system(setup: Setup, layout: Any, rank: int, D: FloatArray, mpi: Any) -> _Local:
+    """Local rows of K, constrained DOFs kept as identity rows scaled by the rule of
+    :func:`ffdem.assembly.constraints.kind_mean` over the free DOFs of all ranks."""
+    system = setup.model.system
+    lo, hi = layout.owned(rank)
+    indptr, indices, values = local_block_rows(system, D, layout, rank)
+    cons = setup.plan.constrained[layout.order]
+    pres = setup.prescribed[layout.order]
+    row = np.repeat(np.arange(hi - lo), np.diff(indptr))
+    on_diag = np.flatnonzero(indices == lo + row)
+    dg = np.diagonal(values[on_diag], axis1=1, axis2=2)  # (k, 6)
+    free_loc = ~cons[lo:hi]
+    sums = _allsum(mpi, np.where(free_loc, dg, 0.0).sum(axis=0))
+    counts = _allsum(mpi, free_loc.sum(axis=0))
+    loads = setup.loads[layout.order[lo:hi]]
+    rhs = apply_to_rows(indptr, indices, values, lo, cons, pres, loads, kind_mean(sums, counts))
+    return _Local(indptr, indices, values, rhs, cons, pres, free_loc)
+
+
+def _free_residual(
+    A: Any, x: Any, rhs: FloatArray, free: np.ndarray, b_free: float, mpi: Any
+) -> float:
+    """``‖b − A x‖ / ‖b‖`` over the free DOFs of all ranks."""
+    r = A.createVecLeft()
+    A.mult(x, r)
+    res_loc = (rhs - r.getArray().reshape(-1, 6))[free]
+    r.destroy()
+    res_free = float(np.sqrt(_allsum(mpi, float(np.sum(res_loc**2)))))
+    return res_free / b_free if b_free > 0 else res_free
+
+
+def _gather(PETSc: Any, x: Any) -> FloatArray:
+    """The whole distributed vector ``x`` on every rank, as (N, 6) in the new numbering."""
+    scatter, xall = PETSc.Scatter.toAll(x)
+    scatter.scatter(x, xall, PETSc.InsertMode.INSERT_VALUES, PETSc.ScatterMode.FORWARD)
+    q_new = np.asarray(xall.getArray()).reshape(-1, 6).copy()
+    scatter.destroy()
+    xall.destroy()
+    return q_new
