@@ -126,6 +126,11 @@ def contact_stiffness_points(
 def assemble(system: BlockSystem, K_contacts: FloatArray) -> sp.bsr_matrix:
     """Global stiffness from contact stiffnesses, in the system's fixed pattern.
 
+    Reference implementation: the solves assemble through the fused kernels of
+    :meth:`~ffdem.assembly.pattern.StiffnessPattern.assemble_elastic`
+    (:mod:`ffdem.assembly.lean`); this per-contact path is kept as their gold
+    reference in the tests (and for callers that already hold ``K_contacts``).
+
     Parameters
     ----------
     K_contacts : (M, 12, 12) float
