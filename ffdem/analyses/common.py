@@ -15,14 +15,29 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import block_stress, contact_mean_tractions, gather_point_forces
+from ..assembly import block_stress, contact_mean_tractions, face_frame_D, gather_point_forces
 from ..errors import InputError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
-from ..laws.constitutive import History
+from ..laws.constitutive import History, PointLaw, point_laws
 from ..model import Model
 from .result import Result
 from .supports import SupportPlan, plan_supports, project_out_rigid, remove_mean_rigid_motion
+
+
+def elastic_springs(model: Model) -> FloatArray:
+    """(M, 3, 3) global-frame spring matrices ``D`` (Pa/m) of the elastic (initial) laws.
+
+    ``D = k_n n nᵀ + k_s (I − n nᵀ)`` per contact (docs/theory.md §1), from
+    :meth:`~ffdem.model.Model.spring_stiffness`; every driver builds K from it.
+    """
+    kn, ks = model.spring_stiffness()
+    return face_frame_D(model.system.contacts.normals, kn, ks)
+
+
+def point_law(model: Model) -> PointLaw:
+    """The model's joint laws expanded to every contact quadrature point."""
+    return point_laws(model.laws, model.law_index, model.system)
 
 
 def check_common_args(steps: Any, tol: Any) -> None:

@@ -38,7 +38,6 @@ import numpy as np
 
 from ..assembly import (
     elastic_tractions,
-    face_frame_D,
     gather_point_forces,
     stiffness_pattern,
 )
@@ -47,7 +46,7 @@ from ..errors import ConvergenceError, InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..geometry.inertia import mass_properties
 from ..keywords import suggestion
-from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..model import Model
 from ..solvers.explicit import (
     Diverged,
@@ -59,7 +58,7 @@ from ..solvers.explicit import (
     relax,
     stable_step,
 )
-from .common import Setup, finish, prepare
+from .common import Setup, elastic_springs, finish, point_law, prepare
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -211,7 +210,7 @@ class _Forces:
         self.K_abs = abs(csr)
         self.use_matrix = self.elastic and internal == "matrix"
         if not self.elastic:
-            self.law = point_laws(model.laws, model.law_index, self.system)
+            self.law = point_law(model)
             self.history = History.initial(self.law.n_points)
             self.R = face_rotations(self.system)
         self.state: np.ndarray | None = None
@@ -430,8 +429,7 @@ class _Relaxation:
         system = model.system
         self.setup, self.opts, self.tol, self.t0 = setup, opts, tol, t0
         self.timings: dict[str, float] = {}
-        kn, ks = model.spring_stiffness()
-        D = face_frame_D(system.contacts.normals, kn, ks)
+        D = elastic_springs(model)
         # The same K as the direct solve (assembled straight into the block pattern).
         K = stiffness_pattern(system).assemble_elastic(system, D)
         if opts.density_scaling:

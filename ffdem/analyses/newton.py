@@ -62,14 +62,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from ..assembly import face_frame_D, gather_point_forces, stiffness_pattern
+from ..assembly import gather_point_forces, stiffness_pattern
 from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
 from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError, MechanismError, SolverError
-from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
-from .common import Setup, finish
+from .common import Setup, elastic_springs, finish, point_law
 from .options import TANGENTS, NewtonOptions
 from .result import Result
 
@@ -103,7 +103,7 @@ class _Problem:
         model = setup.model
         self.setup = setup
         self.system = model.system
-        self.law = point_laws(model.laws, model.law_index, self.system)
+        self.law = point_law(model)
         self.R = face_rotations(self.system)
         self.pattern = stiffness_pattern(self.system)
         self.red = self.pattern.reduced_blocks(setup.free_mask)
@@ -174,8 +174,7 @@ def _linear_solvers(
     elastic solver gives the Newton correction directly.
     """
     model = problem.setup.model
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(problem.system.contacts.normals, kn, ks)
+    D = elastic_springs(model)
     K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
     solver = chosen.make(krylov_tol, problem.system, problem.rows)
     if chosen.block_rows:

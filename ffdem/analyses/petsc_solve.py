@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import elastic_tractions, face_frame_D
+from ..assembly import elastic_tractions
 from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
 from ..errors import SolverError
@@ -39,7 +39,7 @@ from ..parallel.partition import make_layout
 from ..parallel.rows import local_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
 from ..solvers.registry import PetscOptions, SolverSpec
-from .common import Setup, finish
+from .common import Setup, elastic_springs, finish
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -90,8 +90,7 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     timings["partition"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(system.contacts.normals, kn, ks)
+    D = elastic_springs(model)
     loc = _local_system(setup, layout, rank, D, mpi)
     order, cons, pres, free_loc, rhs = layout.order, loc.cons, loc.pres, loc.free, loc.rhs
     A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly import elastic_tractions, stiffness_pattern
 from ..assembly.constraints import condensed_rhs, expand
 from ..assembly.nullspace import near_nullspace
 from ..assembly.pattern import BlockReducedPattern
@@ -25,7 +25,7 @@ from ..errors import SolverError
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..solvers.registry import SolverSpec, methods, parse_method
-from .common import Setup, check_common_args, finish, prepare
+from .common import Setup, check_common_args, elastic_springs, finish, prepare
 from .newton import solve_nonlinear
 from .options import parse_analysis_options
 from .result import Result
@@ -130,8 +130,7 @@ def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
     """K in the system's fixed pattern, condensed (direct) or block-reduced (AMG)."""
     system = setup.model.system
     pattern = stiffness_pattern(system)
-    kn, ks = setup.model.spring_stiffness()
-    D = face_frame_D(system.contacts.normals, kn, ks)
+    D = elastic_springs(setup.model)
     K_bsr = pattern.assemble_elastic(system, D)
     if block_rows:
         red = pattern.reduced_blocks(setup.free_mask)
