@@ -20,6 +20,11 @@ from .geometry.faces import FloatArray, IntArray, ranges
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
+
+#: Largest estimated stiffness entry ``k · A · L²`` a law may produce: the
+#: solvers square entries and norms (CG inner products, Gershgorin bounds of
+#: the explicit time step), and 1e150² stays well inside float64's range.
+MAX_STIFFNESS_ENTRY = 1e150
 _DOF_GROUPS = {"all": range(6), "translation": range(3), "rotation": range(3, 6)}
 
 
@@ -58,6 +63,11 @@ def as_index(sel: Any, n: int, what: str) -> IntArray:
 
 def dof_columns(dofs: str | Sequence[str]) -> list[int]:
     """DOF columns for ``"all"``, ``"translation"``, ``"rotation"`` or a list of names."""
+    if not isinstance(dofs, (str, Sequence, np.ndarray)):
+        raise InputError(
+            f"dofs must be 'all', 'translation', 'rotation' or a sequence of DOF names "
+            f"{DOF_NAMES}, got {dofs!r}"
+        )
     if isinstance(dofs, str):
         if dofs in _DOF_GROUPS:
             return list(_DOF_GROUPS[dofs])
@@ -72,13 +82,33 @@ def dof_columns(dofs: str | Sequence[str]) -> list[int]:
     return sorted(set(cols))
 
 
+def real_array(values: Any, what: str) -> FloatArray:
+    """``values`` as a float64 array, or an :class:`InputError` naming ``what``.
+
+    Strings, ``None``, complex numbers and ragged nested sequences are refused
+    here, with the argument's name, instead of surfacing as NumPy's
+    ``ValueError`` or ``TypeError`` deep inside a solve.
+    """
+    if isinstance(values, (str, bytes)) or values is None:
+        raise InputError(f"{what} must be numbers, got {values!r}")
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError) as exc:  # ragged nested sequences
+        raise InputError(f"{what} must be a regular array of numbers: {exc}") from exc
+    if arr.dtype.kind == "c":
+        raise InputError(f"{what} must be real, got complex values")
+    if arr.dtype.kind not in "biuf":
+        raise InputError(f"{what} must be numbers, got an array of {arr.dtype}")
+    return np.asarray(arr, dtype=np.float64)
+
+
 def _rows(values: Any, k: int, what: str, points: FloatArray | None = None) -> FloatArray:
     """A (3,) or (k, 3) array, or a callable of points (k, 3), as finite (k, 3)."""
     if callable(values):
         if points is None:
             raise InputError(f"{what} cannot be a callable here")
         values = values(points)
-    arr = np.asarray(values, dtype=np.float64)
+    arr = real_array(values, what)
     if arr.shape == (3,):
         arr = np.broadcast_to(arr, (k, 3))
     if arr.shape != (k, 3):
@@ -118,11 +148,22 @@ class Model:
         """The block system (alias of ``system``)."""
         return self.system
 
-    @staticmethod
-    def _check_law(law: Any) -> JointLaw:
+    def _check_law(self, law: Any) -> JointLaw:
         if not isinstance(law, (Elastic, NoTension, MohrCoulomb)):
             raise InputError(
                 f"law must be Elastic, NoTension or MohrCoulomb, got {type(law).__name__}"
+            )
+        # A stiffness entry is at most k · A · L² (area A, model size L). Past
+        # MAX_STIFFNESS_ENTRY the squared norms that CG, AMG and the explicit
+        # time step form overflow, so such a law is refused here, by name.
+        c = self.system.contacts
+        area = float(c.areas.max()) if c.n_contacts else 1.0
+        entry = max(law.kn, law.ks) * area * self.system.length_scale**2
+        if not entry < MAX_STIFFNESS_ENTRY:
+            raise InputError(
+                f"law {law!r}: kn/ks of {max(law.kn, law.ks):.3g} Pa/m give stiffness entries of "
+                f"about {entry:.3g} on this model (limit {MAX_STIFFNESS_ENTRY:.0e}); "
+                "use a smaller penalty stiffness"
             )
         return law
 
@@ -271,14 +312,14 @@ class Model:
         g : (3,) float, m/s²
         """
         n = self.system.n_blocks
-        rho = np.asarray(density, dtype=np.float64)
+        rho = real_array(density, "density")
         if rho.shape not in ((), (n,)):
             raise InputError(f"density must be a scalar or have shape ({n},), got {rho.shape}")
         rho = np.broadcast_to(rho, (n,))
         if not np.all(np.isfinite(rho)) or np.any(rho < 0):
             bad = int(np.flatnonzero(~np.isfinite(rho) | (rho < 0))[0])
             raise InputError(f"density of block {bad} must be finite and >= 0, got {rho[bad]}")
-        gv = np.asarray(g, dtype=np.float64)
+        gv = real_array(g, "g")
         if gv.shape != (3,) or not np.all(np.isfinite(gv)):
             raise InputError(f"g must be 3 finite numbers, got {g!r}")
         self.loads[:, :3] += (rho * self.system.volumes)[:, None] * gv

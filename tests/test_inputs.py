@@ -180,3 +180,37 @@ def test_box_grid_arguments() -> None:
         ffdem.box_grid((2.7, 1, 1), 1.0)
     with pytest.raises(InputError, match="origin"):
         ffdem.box_grid((2, 2, 2), 1.0, origin=(0, np.nan, 0))
+
+
+# Issue "Reliability" item 12: value types. Each bad value must be an InputError that
+# names the argument, not NumPy's ValueError/TypeError from deep inside the model.
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda m: m.add_force([0], "abc"), "force"),
+        (lambda m: m.add_force([0, 1], [[1, 2, 3], [1, 2]]), "force"),
+        (lambda m: m.add_force([0], [1j, 0, 0]), "force"),
+        (lambda m: m.add_force([0], [1, 0, 0], point="x"), "point"),
+        (lambda m: m.prescribe([0], "abc"), "displacement"),
+        (lambda m: m.prescribe([0], [1j, 0, 0]), "displacement"),
+        (lambda m: m.prescribe([0], [0, 0, 0], rotation="a"), "rotation"),
+        (lambda m: m.fix([0], dofs=None), "dofs"),
+        (lambda m: m.fix([0], dofs=3), "dofs"),
+        (lambda m: m.add_gravity("a"), "density"),
+        (lambda m: m.add_gravity(2000.0, g="abc"), "g"),
+        (lambda m: m.add_traction([0], "a"), "traction"),
+        (lambda m: m.add_traction([0], lambda p: "x"), "traction"),
+    ],
+)
+def test_value_types_are_input_errors_naming_the_argument(model, call, name) -> None:
+    with pytest.raises(ffdem.InputError, match=name):
+        call(model)
+
+
+def test_overflowing_penalty_stiffness_is_refused(model) -> None:
+    # kn = 1e308 was accepted and then crashed AMG and the explicit time step.
+    with pytest.raises(ffdem.InputError, match="stiffness entries"):
+        ffdem.Model(model.system, ffdem.Elastic(1e308, 1e308))
+    with pytest.raises(ffdem.InputError, match="penalty"):
+        model.set_law([0], ffdem.Elastic(1e200, 1e3))
+    ffdem.Model(model.system, ffdem.Elastic(1e16, 1e16))  # a stiff but sound penalty
