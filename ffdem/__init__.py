@@ -5,8 +5,8 @@ their shared faces (Guo & Li 2002, after Dowding et al. 1983). The static
 answer comes from one sparse solve (elastic joints) instead of dynamic relaxation.
 """
 
-from . import analytic
-from .analyses import Result, solve
+from . import analytic, masonry
+from .analyses import LimitResult, Result, limit_analysis, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, box_grid, from_meshio
 from .io import write_vtu
@@ -20,6 +20,7 @@ __all__ = [
     "ConvergenceError",
     "Elastic",
     "InputError",
+    "LimitResult",
     "MechanismError",
     "Model",
     "MohrCoulomb",
@@ -29,6 +30,8 @@ __all__ = [
     "analytic",
     "box_grid",
     "from_meshio",
+    "limit_analysis",
+    "masonry",
     "solve",
     "write_vtu",
 ]

@@ -1,7 +1,17 @@
 """Analyses: the static solve, its result and the treatment of supports."""
 
+from .limit import LimitInfeasibleError, LimitResult, limit_analysis
 from .result import Result
 from .static import solve
 from .supports import plan_supports, remove_mean_rigid_motion, rigid_modes
 
-__all__ = ["Result", "plan_supports", "remove_mean_rigid_motion", "rigid_modes", "solve"]
+__all__ = [
+    "LimitInfeasibleError",
+    "LimitResult",
+    "Result",
+    "limit_analysis",
+    "plan_supports",
+    "remove_mean_rigid_motion",
+    "rigid_modes",
+    "solve",
+]

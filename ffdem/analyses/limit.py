@@ -1,0 +1,641 @@
+"""Rigid-block limit analysis: the lower-bound linear program.
+
+The collapse load factor of an assembly of rigid blocks is the largest λ for
+which the contact forces can balance ``F_dead + λ F_live`` on every block
+without breaking any joint's strength. The unknowns are point forces at the
+vertices of every contact polygon; docs/limit_analysis.md states the
+formulation, why vertex forces are exact for polygonal contacts, and how each
+joint law is read.
+
+The friction cone ``‖t‖ ≤ μ n + c w`` is not linear. It starts as an 8-facet
+pyramid that circumscribes the cone, and cutting planes tangent to the cone
+are added where the solution leaves it, until the exact cone holds to
+``cone_tol`` (relative). The multipliers of the equilibrium rows are the block
+velocities of the collapse mechanism.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from ..errors import InputError, SolverError
+from ..geometry.faces import FloatArray, IntArray
+from ..laws import Elastic, MohrCoulomb, NoTension
+from ..model import Model
+from .result import Result
+
+FLOWS = ("associative", "non-associative")
+_LP_TOL = 1e-9  # absolute, in the scaled unknowns (10 × the HiGHS tolerances set below)
+
+
+class LimitInfeasibleError(SolverError):
+    """No contact forces carry the dead loads alone: the assembly collapses under them."""
+
+
+@dataclass
+class LimitResult:
+    """The answer of :func:`limit_analysis`.
+
+    Attributes
+    ----------
+    load_factor : float
+        Collapse multiplier λ of the live loads (``inf`` when ``unbounded``).
+    mechanism : (N, 6) float
+        Block velocities ``(vx, vy, vz, ωx, ωy, ωz)`` of the collapse
+        mechanism (translation of the centroid, then rotation), scaled so that
+        the largest centroid speed is 1 and the live loads do positive work.
+        Zero when ``unbounded``.
+    vertex_forces : (V, 3) float, N
+        Force at each contact-polygon vertex (the rows of
+        ``system.contacts.vertex_coords``) in the contact frame: normal
+        compression, then the components along ``tangents`` and ``bitangents``.
+    contact_forces : (M, 3) float, N
+        Resultant force of each contact on its second block ``pairs[c, 1]``,
+        global frame (the first block gets the opposite force).
+    unbounded : bool
+        True when the live loads can grow without bound (no collapse).
+    approximate : bool
+        True for the non-associative iteration (see :func:`limit_analysis`).
+    iterations : int
+        Linear programs solved (cutting-plane rounds times flow iterations).
+    timings : dict of str to float, s
+        ``build``, ``lp`` and ``total``.
+    info : dict
+        Sizes, cone facets, the largest cone violation and the flow rule.
+    """
+
+    load_factor: float
+    mechanism: FloatArray
+    vertex_forces: FloatArray
+    contact_forces: FloatArray
+    unbounded: bool = False
+    approximate: bool = False
+    iterations: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def fields(self) -> dict[str, FloatArray]:
+        """Per-block arrays for output: ``velocity (N, 3)``, ``angular_velocity (N, 3)``."""
+        return {"velocity": self.mechanism[:, :3], "angular_velocity": self.mechanism[:, 3:]}
+
+    def as_result(self, model: Model) -> Result:
+        """A :class:`~ffdem.Result` that :func:`ffdem.write_vtu` can write.
+
+        Its ``displacement`` and ``rotation`` are the mechanism velocities (a
+        displacement increment of unit scale), the contact stresses are the
+        mean tractions of the limit forces (tension positive) and the contact
+        state marks where the mechanism opens (2) or slides (1) a joint.
+        """
+        s = model.system
+        c = s.contacts
+        n = s.n_blocks
+        cid = np.repeat(np.arange(c.n_contacts), np.diff(c.vertex_offsets))
+        area = np.where(c.areas > 0, c.areas, 1.0)
+        normal = np.bincount(cid, self.vertex_forces[:, 0], c.n_contacts)
+        shear = np.stack(
+            [np.bincount(cid, self.vertex_forces[:, k], c.n_contacts) for k in (1, 2)], axis=1
+        )
+        state = np.zeros(c.n_contacts, dtype=np.int64)
+        if c.n_contacts and np.any(self.mechanism):
+            jump = _vertex_velocity_jump(model, self.mechanism, cid)
+            L = s.length_scale
+            vn = jump @ np.eye(3)[:, 0]
+            vt = np.linalg.norm(jump[:, 1:], axis=1)
+            tol = 1e-6 * max(1.0, L)
+            opens = np.bincount(cid, (vn > tol).astype(float), c.n_contacts) > 0
+            slips = np.bincount(cid, (vt > tol).astype(float), c.n_contacts) > 0
+            state[slips] = 1
+            state[opens] = 2
+        return Result(
+            displacement=self.mechanism[:, :3].copy(),
+            rotation=self.mechanism[:, 3:].copy(),
+            stress=np.zeros((n, 3, 3)),
+            contact_normal_stress=-normal / area,
+            contact_shear_stress=np.linalg.norm(shear, axis=1) / area,
+            contact_state=state,
+            load_factor=self.load_factor,
+            converged=not self.unbounded,
+            iterations=self.iterations,
+            timings=dict(self.timings),
+            info={"limit_analysis": dict(self.info)},
+        )
+
+
+def _vertex_velocity_jump(model: Model, v: FloatArray, cid: IntArray) -> FloatArray:
+    """Velocity of block b minus block a at every vertex, contact frame (V, 3)."""
+    s = model.system
+    c = s.contacts
+    p = c.vertex_coords
+    a, b = c.pairs[cid, 0], c.pairs[cid, 1]
+
+    def vel(j: IntArray) -> FloatArray:
+        return v[j, :3] + np.cross(v[j, 3:], p - s.centroids[j])
+
+    d = vel(b) - vel(a)
+    frame = np.stack([c.normals[cid], c.tangents[cid], c.bitangents[cid]], axis=1)
+    return np.einsum("vkd,vd->vk", frame, d)
+
+
+def vertex_areas(model: Model) -> FloatArray:
+    """Tributary area of each contact-polygon vertex (V,), m².
+
+    Each polygon is cut into triangles by diagonals between its own vertices
+    (a fan where it is convex, ear clipping where it is not) and every triangle
+    gives a third of its area to each of its corners. The areas of a polygon
+    sum to its area.
+    """
+    c = model.system.contacts
+    w = np.zeros(len(c.vertex_coords))
+    for f in range(c.n_contacts):
+        lo, hi = int(c.vertex_offsets[f]), int(c.vertex_offsets[f + 1])
+        P = c.vertex_coords[lo:hi]
+        xy = np.stack(
+            [(P - c.centroids[f]) @ c.tangents[f], (P - c.centroids[f]) @ c.bitangents[f]]
+        )
+        for tri in _triangulate(xy.T):
+            i, j, k = tri
+            e1, e2 = xy.T[j] - xy.T[i], xy.T[k] - xy.T[i]
+            area = 0.5 * abs(e1[0] * e2[1] - e1[1] * e2[0])
+            w[lo + np.array(tri)] += area / 3.0
+    return w
+
+
+def _triangulate(xy: FloatArray) -> list[tuple[int, int, int]]:
+    """Triangles of a simple counter-clockwise polygon (k, 2) by ear clipping."""
+    idx = list(range(len(xy)))
+
+    def cross(o: int, a: int, b: int) -> float:
+        return float(
+            (xy[a, 0] - xy[o, 0]) * (xy[b, 1] - xy[o, 1])
+            - (xy[a, 1] - xy[o, 1]) * (xy[b, 0] - xy[o, 0])
+        )
+
+    if all(cross(idx[i - 1], idx[i], idx[(i + 1) % len(idx)]) >= 0 for i in range(len(idx))):
+        return [(0, i, i + 1) for i in range(1, len(idx) - 1)]  # convex: a fan
+    out: list[tuple[int, int, int]] = []
+    while len(idx) > 3:
+        for i in range(len(idx)):
+            o, a, b = idx[i - 1], idx[i], idx[(i + 1) % len(idx)]
+            if cross(o, a, b) <= 0:
+                continue  # reflex corner: not an ear
+            others = [q for q in idx if q not in (o, a, b)]
+            if any(
+                cross(o, a, q) >= 0 and cross(a, b, q) >= 0 and cross(b, o, q) >= 0 for q in others
+            ):
+                continue
+            out.append((o, a, b))
+            idx.pop(i)
+            break
+        else:  # degenerate (collinear) remainder: fan it
+            break
+    out.extend((idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1))
+    return out
+
+
+@dataclass
+class _Strength:
+    """Per-vertex strength data: friction, cohesion force, tension bound, cone flag."""
+
+    mu: FloatArray  # tan φ (or tan ψ in the non-associative iteration)
+    mu_full: FloatArray  # tan φ
+    coh: FloatArray  # c w_k, N
+    n_min: FloatArray  # lower bound of the compressive normal force, N (may be -inf)
+    cone: np.ndarray  # bool: shear bounded (Mohr–Coulomb)
+    mu_dil: FloatArray  # tan ψ
+
+
+def _strengths(model: Model, cid: IntArray, w: FloatArray) -> _Strength:
+    nv = len(cid)
+    mu = np.zeros(nv)
+    mu_dil = np.zeros(nv)
+    coh = np.zeros(nv)
+    n_min = np.zeros(nv)
+    cone = np.zeros(nv, dtype=bool)
+    law_of_vertex = model.law_index[cid]
+    for li, law in enumerate(model.laws):
+        sel = law_of_vertex == li
+        if not sel.any():
+            continue
+        if isinstance(law, Elastic):
+            n_min[sel] = -np.inf  # infinite strength: a bond that carries anything
+        elif isinstance(law, NoTension):
+            n_min[sel] = 0.0  # no tension; shear unbounded (the law has no friction limit)
+        elif isinstance(law, MohrCoulomb):
+            cone[sel] = True
+            mu[sel] = np.tan(np.radians(law.friction_angle))
+            mu_dil[sel] = np.tan(np.radians(law.dilation_angle))
+            coh[sel] = law.cohesion * w[sel]
+            n_min[sel] = -law.tensile_strength * w[sel]
+    return _Strength(mu, mu.copy(), coh, n_min, cone, mu_dil)
+
+
+def _equilibrium(model: Model, cid: IntArray) -> tuple[sp.csr_matrix, IntArray]:
+    """Matrix (6N, 3V) of the vertex forces' resultants on the blocks; kept rows."""
+    s = model.system
+    c = s.contacts
+    p = c.vertex_coords
+    nv = len(cid)
+    frame = np.stack([c.normals[cid], c.tangents[cid], c.bitangents[cid]], axis=1)  # (V,3,3)
+    rows, cols, vals = [], [], []
+    col = 3 * np.arange(nv)[:, None] + np.arange(3)[None, :]  # (V, 3)
+    for side, sign in ((1, 1.0), (0, -1.0)):
+        blk = c.pairs[cid, side]
+        r = p - s.centroids[blk]
+        mom = np.cross(r[:, None, :], frame)  # (V, 3 dirs, 3)
+        for d in range(3):
+            rows.append(6 * blk[:, None] + d + 0 * col)
+            cols.append(col)
+            vals.append(sign * frame[:, :, d])
+            rows.append(6 * blk[:, None] + 3 + d + 0 * col)
+            cols.append(col)
+            vals.append(sign * mom[:, :, d])
+    A = sp.coo_matrix(
+        (
+            np.concatenate([v.ravel() for v in vals]),
+            (np.concatenate([r.ravel() for r in rows]), np.concatenate([q.ravel() for q in cols])),
+        ),
+        shape=(6 * s.n_blocks, 3 * nv),
+    ).tocsr()
+    keep = np.flatnonzero(~model.constrained.ravel())
+    return A[keep], keep
+
+
+def _cone_rows(
+    directions: list[tuple[int, float]],
+    st: _Strength,
+    frozen: FloatArray,
+    nvar: int,
+    inner: bool = False,
+) -> tuple[sp.csr_matrix, FloatArray]:
+    """Pyramid facets of the friction cones as rows ``G q ≤ h``.
+
+    Outer (default): one facet tangent to the cone per direction θ,
+    ``cos θ s + sin θ t − μ n ≤ c w + (μ_full − μ) n̄``. Inner: the chords
+    between the tangent points of neighbouring directions (mid-angle θ_m,
+    half-gap α), ``cos θ_m s + sin θ_m t ≤ cos α (μ n + c w + …)``; every point
+    of the inner pyramid lies inside the exact cone.
+    """
+    k = np.array([d[0] for d in directions], dtype=np.int64)
+    th = np.array([d[1] for d in directions])
+    fac = np.ones(len(k))
+    if inner:
+        order = np.lexsort((np.mod(th, 2 * np.pi), k))
+        k, th = k[order], np.mod(th[order], 2 * np.pi)
+        nxt = np.arange(1, len(k) + 1)
+        last = np.r_[k[1:] != k[:-1], True]  # last direction of each vertex wraps round
+        first = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        nxt[last] = first
+        gap = np.mod(th[nxt] - th, 2 * np.pi)
+        gap[gap == 0] = 2 * np.pi  # a vertex with one direction (cannot happen: ≥ 4 facets)
+        keep = gap > 1e-14
+        k, th, gap = k[keep], (th + gap / 2)[keep], gap[keep]
+        fac = np.cos(gap / 2)
+    m = len(k)
+    r = np.repeat(np.arange(m), 3)
+    cols = (3 * k[:, None] + np.arange(3)).ravel()
+    vals = np.stack([-fac * st.mu[k], np.cos(th), np.sin(th)], axis=1).ravel()
+    G = sp.csr_matrix((vals, (r, cols)), shape=(m, nvar))
+    h = st.coh[k] + (st.mu_full[k] - st.mu[k]) * frozen[k]
+    return G, fac * np.maximum(h, 0.0)
+
+
+def limit_analysis(
+    model: Model,
+    dead: Model | None = None,
+    *,
+    flow: str = "associative",
+    facets: int = 8,
+    cone_tol: float = 1e-9,
+    max_rounds: int = 60,
+    max_flow_iterations: int = 200,
+) -> LimitResult:
+    """Collapse load factor of a rigid-block model by the lower-bound LP.
+
+    Maximise λ over vertex forces ``q`` subject to block equilibrium
+    ``A q + λ F_live + F_dead = 0`` (the rows of fixed or prescribed DOFs are
+    dropped: those blocks are supports), ``n_k ≥ −T w_k`` and
+    ``‖t_k‖ ≤ μ n_k + c w_k`` at every contact-polygon vertex ``k`` with
+    tributary area ``w_k`` (see docs/limit_analysis.md).
+
+    Parameters
+    ----------
+    model : Model
+        Its loads are the live loads ``F_live`` (scaled by λ); its laws give the
+        strengths: Mohr–Coulomb (φ, c, tensile strength; peak values),
+        NoTension (no tension, unlimited shear) and Elastic (unlimited
+        strength: the contact is a rigid bond). Stiffnesses play no part.
+    dead : Model, optional
+        A model on the same :class:`BlockSystem` whose loads stay fixed.
+    flow : {"associative", "non-associative"}
+        ``"associative"`` is the exact rigid–plastic answer with dilation equal
+        to friction. ``"non-associative"`` is an **approximate** iteration for
+        Mohr–Coulomb joints with dilation ψ < φ: each LP uses the cone
+        ``‖t‖ ≤ tan ψ n + (tan φ − tan ψ) n̄ + c w`` with ``n̄`` the normal
+        force of the previous LP (under-relaxed), repeated to a fixed point.
+        It is a standard heuristic (a sequence of associative problems with a
+        frozen friction bound), not a bound theorem; the result has
+        ``approximate=True``.
+    facets : int
+        Facets of the starting pyramid (≥ 4).
+    cone_tol : float
+        Largest accepted cone violation, relative to ``μ n + c w`` (or the
+        force scale where that is zero).
+    max_rounds, max_flow_iterations : int
+        Caps on cutting-plane rounds and on non-associative iterations.
+
+    Returns
+    -------
+    LimitResult
+
+    Raises
+    ------
+    InputError
+        Bad arguments, a ``dead`` model on another block system, or no loads.
+    LimitInfeasibleError
+        The dead loads alone cannot be carried (a :class:`~ffdem.SolverError`).
+    SolverError
+        HiGHS failed, or the cutting planes did not reach ``cone_tol``.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(model, Model):
+        raise InputError(f"model must be a Model, got {type(model).__name__}")
+    if dead is not None:
+        if not isinstance(dead, Model):
+            raise InputError(f"dead must be a Model, got {type(dead).__name__}")
+        if dead.system is not model.system:
+            raise InputError("dead must be a Model on the same BlockSystem as model")
+    if flow not in FLOWS:
+        raise InputError(f"unknown flow {flow!r}; use one of {FLOWS}")
+    if int(facets) < 4:
+        raise InputError(f"facets must be at least 4, got {facets}")
+    if not (0 < cone_tol < 1e-2):
+        raise InputError(f"cone_tol must lie in (0, 1e-2), got {cone_tol}")
+    s = model.system
+    c = s.contacts
+    cid = np.repeat(np.arange(c.n_contacts), np.diff(c.vertex_offsets)).astype(np.int64)
+    w = vertex_areas(model)
+    st = _strengths(model, cid, w)
+    A, keep = _equilibrium(model, cid)
+    f_live = model.loads.ravel()[keep]
+    f_dead = np.zeros_like(f_live) if dead is None else dead.loads.ravel()[keep]
+    if not np.any(model.loads):
+        raise InputError("the model has no loads: limit analysis scales the model's loads by λ")
+    # Unknowns in units of F0 and rows scaled to O(1) (moments by the length
+    # scale too), so that HiGHS tolerances are relative.
+    F0 = float(max(np.abs(model.loads).max(), np.abs(f_dead).max(initial=0.0)))
+    L = s.length_scale
+    row_scale = np.where(keep % 6 < 3, 1.0 / F0, 1.0 / (F0 * L))
+    A_eq = sp.hstack([F0 * (sp.diags(row_scale) @ A), sp.csr_matrix((row_scale * f_live)[:, None])])
+    b_eq = -row_scale * f_dead
+    nvar = A_eq.shape[1]
+    lower = np.full(nvar, -np.inf)
+    lower[0 : 3 * len(cid) : 3] = st.n_min / F0
+    lower[-1] = 0.0
+    st_s = _Strength(st.mu, st.mu_full, st.coh / F0, st.n_min / F0, st.cone, st.mu_dil)
+    build = time.perf_counter() - t0
+    approx = flow == "non-associative" and bool(np.any(st.cone & (st.mu_dil < st.mu_full)))
+    if approx:
+        st_s.mu = np.where(st.cone, st.mu_dil, 0.0)
+    frozen = np.zeros(len(cid))
+    directions = [
+        (int(k), 2 * np.pi * j / int(facets))
+        for k in np.flatnonzero(st.cone)
+        for j in range(int(facets))
+    ]
+    n_lp = 0
+    lam_prev = np.nan
+    sol: dict[str, Any] = {}
+    for _ in range(max_flow_iterations if approx else 1):
+        sol = _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
+        n_lp += sol["rounds"]
+        if sol["unbounded"] or not approx:
+            break
+        # Plain fixed-point update (the frozen bound follows the last normal
+        # forces); the cuts found so far are kept for the next LP.
+        frozen = sol["x"][0:-1:3].copy()
+        directions = sol["directions"]
+        if abs(sol["lam"] - lam_prev) <= 1e-10 * max(1.0, abs(sol["lam"])):
+            break
+        lam_prev = sol["lam"]
+    return _package(model, sol, keep, cid, F0, row_scale, f_live, approx, n_lp, w, t0, build)
+
+
+def _solve_lp(
+    A_eq: Any, b_eq: FloatArray, lower: FloatArray, G: Any, h: FloatArray, cap: float | None
+) -> Any:
+    nvar = A_eq.shape[1]
+    cost = np.zeros(nvar)
+    cost[-1] = -1.0
+    upper = np.full(nvar, np.inf)
+    if cap is not None:
+        upper[-1] = cap
+    kw: dict[str, Any] = {
+        "A_ub": G if G.shape[0] else None,
+        "b_ub": h if G.shape[0] else None,
+        "A_eq": A_eq,
+        "b_eq": b_eq,
+        "bounds": np.stack([lower, upper], axis=1),
+    }
+    tight = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+    res = linprog(cost, method="highs", options=tight, **kw)
+    # Near a critical geometry (an arch at its minimum thickness) the simplex can
+    # report numerical trouble (status 4): retry with HiGHS's own tolerances,
+    # then with its interior-point method.
+    retries: tuple[tuple[str, dict[str, Any]], ...] = (("highs", {}), ("highs-ipm", {}))
+    for method, opts in retries:
+        if res.status != 4:
+            break
+        res = linprog(cost, method=method, options=opts, **kw)
+    return res
+
+
+def _cutting_planes(
+    A_eq: Any,
+    b_eq: FloatArray,
+    lower: FloatArray,
+    st: _Strength,
+    frozen: FloatArray,
+    directions: list[tuple[int, float]],
+    max_rounds: int,
+    tol: float,
+) -> dict[str, Any]:
+    """Solve the LP, adding cone facets tangent at the violating vertices.
+
+    Stops when the exact cone holds to ``tol`` everywhere. Where the optimum
+    is degenerate (shear forces that λ does not depend on hop between pyramid
+    corners), λ stops changing while corners still poke out of the cone; then
+    the LP over the *inner* pyramid (chords of the same directions) gives a
+    field inside the exact cone, accepted when its λ is within ``tol`` of the
+    outer one.
+    """
+    nvar = A_eq.shape[1]
+    cap: float | None = None
+    lam_hist: list[float] = []
+    base = {"rounds": 0, "x": np.zeros(nvar), "duals": np.zeros(A_eq.shape[0])}
+    for rnd in range(1, max_rounds + 1):
+        res = _solve_lp(A_eq, b_eq, lower, *_rows_or_empty(directions, st, frozen, nvar), cap)
+        if res.status == 2:
+            raise LimitInfeasibleError(
+                "limit analysis: no contact forces carry the dead loads alone (the LP is "
+                "infeasible at λ = 0): the assembly collapses under its dead loads"
+            )
+        if res.status == 3:
+            if cap is None and directions:
+                # The circumscribed pyramid is unbounded; the exact cone may not be.
+                cap = 1e6
+                continue
+            return {
+                **base,
+                "unbounded": True,
+                "rounds": rnd,
+                "lam": np.inf,
+                "violation": 0.0,
+                "facets": len(directions),
+                "directions": directions,
+                "cone": "none",
+            }
+        if res.status != 0:
+            raise SolverError(f"limit analysis: HiGHS failed ({res.message})")
+        x, lam = res.x, float(res.x[-1])
+        if cap is not None and lam >= 0.999 * cap:
+            return {
+                **base,
+                "unbounded": True,
+                "rounds": rnd,
+                "lam": np.inf,
+                "violation": 0.0,
+                "facets": len(directions),
+                "directions": directions,
+                "cone": "none",
+            }
+        k, ts, tt, viol, bad = _violations(x, st, frozen, tol)
+        done = {
+            "unbounded": False,
+            "rounds": rnd,
+            "x": x,
+            "lam": lam,
+            "duals": np.asarray(res.eqlin.marginals),
+            "facets": len(directions),
+            "directions": directions,
+            "violation": float(viol.max(initial=0.0)),
+            "cone": "outer pyramid, cut to the exact cone",
+        }
+        if not bad.any():
+            return done
+        lam_hist.append(lam)
+        stalled = len(lam_hist) >= 3 and abs(lam_hist[-1] - lam_hist[-3]) <= 1e-12 * max(1, lam)
+        if stalled or rnd == max_rounds:
+            inner = _solve_lp(
+                A_eq, b_eq, lower, *_rows_or_empty(directions, st, frozen, nvar, True), cap
+            )
+            if inner.status == 0 and inner.x[-1] >= lam - tol * max(1.0, abs(lam)):
+                _, _, _, v_in, _ = _violations(inner.x, st, frozen, tol)
+                # Forces from the inner LP (admissible); the mechanism stays the
+                # outer LP's multipliers, whose tangent facets give the flow
+                # direction (at inner-pyramid corners the multipliers are not unique).
+                return {
+                    **done,
+                    "x": inner.x,
+                    "lam": float(inner.x[-1]),
+                    "violation": float(v_in.max(initial=0.0)),
+                    "outer_lam": lam,
+                    "cone": "inner pyramid (inside the exact cone), outer λ within tol",
+                }
+        directions = directions + [
+            (int(kk), float(np.arctan2(b, a)))
+            for kk, a, b in zip(k[bad], ts[bad], tt[bad], strict=True)
+        ]
+    raise SolverError(
+        f"limit analysis: the friction cone still fails by more than {tol:g} after "
+        f"{max_rounds} cutting-plane rounds"
+    )
+
+
+def _rows_or_empty(
+    directions: list[tuple[int, float]],
+    st: _Strength,
+    frozen: FloatArray,
+    nvar: int,
+    inner: bool = False,
+) -> tuple[Any, FloatArray]:
+    if directions:
+        return _cone_rows(directions, st, frozen, nvar, inner)
+    return sp.csr_matrix((0, nvar)), np.zeros(0)
+
+
+def _violations(
+    x: FloatArray, st: _Strength, frozen: FloatArray, tol: float
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, np.ndarray]:
+    """Cone vertices, their shear components, relative violation and the bad mask."""
+    k = np.flatnonzero(st.cone)
+    n, ts, tt = x[3 * k], x[3 * k + 1], x[3 * k + 2]
+    bound = st.mu[k] * n + np.maximum(st.coh[k] + (st.mu_full[k] - st.mu[k]) * frozen[k], 0)
+    tnorm = np.hypot(ts, tt)
+    scale = np.maximum(np.abs(bound), 1e-12 * max(1.0, float(np.abs(x[:-1]).max(initial=0))))
+    viol = (tnorm - bound) / scale
+    # Relative to the local bound, or below what HiGHS itself resolves (its
+    # feasibility tolerance on the O(1)-scaled unknowns).
+    bad = (viol > tol) & (tnorm - bound > _LP_TOL)
+    return k, ts, tt, viol, bad
+
+
+def _package(
+    model: Model,
+    sol: dict[str, Any],
+    keep: IntArray,
+    cid: IntArray,
+    F0: float,
+    row_scale: FloatArray,
+    f_live: FloatArray,
+    approx: bool,
+    n_lp: int,
+    w: FloatArray,
+    t0: float,
+    build: float,
+) -> LimitResult:
+    s = model.system
+    c = s.contacts
+    vf = sol["x"][:-1].reshape(-1, 3) * F0
+    frame = np.stack([c.normals[cid], c.tangents[cid], c.bitangents[cid]], axis=1)
+    glob = np.einsum("vk,vkd->vd", vf, frame)
+    cf = np.stack([np.bincount(cid, glob[:, d], c.n_contacts) for d in range(3)], axis=1).astype(
+        np.float64
+    )
+    flat = np.zeros(6 * s.n_blocks)
+    # d(objective)/d(b_eq): in scaled rows; undo the row scaling to get velocities.
+    flat[keep] = sol["duals"] * row_scale
+    mech = flat.reshape(-1, 6)
+    speed = np.linalg.norm(mech[:, :3], axis=1).max(initial=0.0)
+    norm = speed if speed > 0 else np.linalg.norm(mech[:, 3:], axis=1).max(initial=0.0)
+    if norm > 0:
+        mech /= norm
+        if float(model.loads.ravel() @ mech.ravel()) < 0:
+            mech = -mech
+    total = time.perf_counter() - t0
+    return LimitResult(
+        load_factor=float(sol["lam"]),
+        mechanism=mech,
+        vertex_forces=vf,
+        contact_forces=cf,
+        unbounded=bool(sol["unbounded"]),
+        approximate=approx,
+        iterations=n_lp,
+        timings={"build": build, "lp": total - build, "total": total},
+        info={
+            "vertices": len(cid),
+            "equilibrium_rows": len(keep),
+            "cone_facets": sol["facets"],
+            "cone_violation": sol["violation"],
+            "cone": sol["cone"],
+            "outer_load_factor": sol.get("outer_lam", sol["lam"]),
+            "flow": "non-associative (approximate)" if approx else "associative",
+            "live_power": float(f_live @ mech.ravel()[keep]) if norm > 0 else 0.0,
+            "tributary_area_total": float(w.sum()),
+        },
+    )

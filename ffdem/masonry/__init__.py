@@ -1,0 +1,5 @@
+"""Generators of masonry block systems."""
+
+from .arches import arch
+
+__all__ = ["arch"]

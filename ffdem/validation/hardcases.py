@@ -1,0 +1,633 @@
+"""Hard cases for rigid-block collapse: limit analysis against the incremental solve.
+
+Every case is a rigid-block scene whose collapse load factor λ is known, from a
+closed form or from :func:`ffdem.limit_analysis` (the lower-bound LP with
+vertex forces, docs/limit_analysis.md). Loads are staged: dead loads first,
+then the live loads scaled by λ. The incremental solve (``ffdem.solve``) ramps
+``F_dead + λ s F_live`` from the converged dead-load state, with a scale ``s``
+somewhat above the reference so that the collapse lies inside the ramp; its λ
+is the last converged one when it raises, multiplied back by ``s``.
+
+Physics of each case:
+
+1. **Toppling block** b × h = 1 × 3 m on a fixed base, no-tension joint
+   (unlimited friction), weight W and a lateral force λ W at the centroid. It
+   rocks about the base edge when λ W h/2 = W b/2: ``λ = b/h``.
+2. **Stack of three cubes** (side b) on a fixed base under a lateral body
+   force λ g: the base joint governs (the resultant of the whole stack acts at
+   H/2 = 3b/2), ``λ = b/H = 1/3``.
+3. **Sliding block** (3 × 1 × 1 m, so that it slides before it topples) on a
+   Mohr–Coulomb base with φ = 20°, c = 0, under a lateral body force:
+   ``λ = tan φ``, with ψ = φ and with ψ = 0. The non-associative λ cannot
+   exceed the associative one; for one plane they coincide.
+4. **Tetrahedral wedge on two planes** (a V-groove whose line of intersection
+   plunges at 40°, flanks rising at 45°, φ = 20°, c = 2 kPa, no tension)
+   under a gravity multiplier λ. With ψ = φ the associative mechanism lifts
+   out of the groove at φ to both planes, ``v·n₁ = v·n₂ = sin φ``; the work
+   equation gives ``λ = Σ cᵢ Aᵢ cos φ / (W (−ẑ)·v)``. With ψ = 0 the wedge
+   slides along the line of intersection (Hoek–Bray): the normal forces
+   ``Nᵢ = λ W νᵢ`` balance the weight across the line, and
+   ``λ = c ΣAᵢ / (W (sin β − tan φ Σνᵢ))``.
+5. **Semicircular arch under self-weight**, no-tension joints with unlimited
+   friction, fixed abutments. A thrust line fits inside the arch when t/R is
+   above the minimum thickness ≈ 0.1075 (Milankovitch; the LP with many
+   voussoirs gives 0.1075); self-weight scales the thrust line, so the arch
+   stands for every multiple of its weight (λ unbounded) above the minimum,
+   and not at all below. Checked just above and just below, by the LP and by
+   the incremental solve.
+6. **The arch (16 voussoirs, t/R = 0.15) under a lateral body force λ g**
+   after its self-weight: a four-hinge sway mechanism; reference: LP.
+7. **The same arch under a vertical point load** λ W (W the weight of the
+   arch) on the extrados at quarter span, after the self-weight; reference: LP.
+8. **Stack-bond dry wall push-over**: box_grid bricks (columns not
+   interlocked) on a fixed foundation, Mohr–Coulomb joints (φ = 30°, c = 0),
+   self-weight then a lateral body force; reference: LP.
+9. **Rock block on a slope with zero-tension cross joints**: a slab on a
+   35° slope (gravity tilted), cut by cross joints into blocks; Mohr–Coulomb
+   joints φ = 40°, small cohesion, zero tensile strength, loaded after its
+   weight by a down-slope body force λ g; reference: LP.
+10. **The seed cube with Mohr–Coulomb joints** (n³ blocks, outer blocks
+    clamped, point load P on the top centre): the incremental solve must
+    carry P (λ = 1) and the LP gives the collapse multiplier of P, which must
+    exceed 1.
+
+Run ``python -m ffdem.validation.hardcases --out validation/report/hardcases``;
+it writes ``report.md``, ``metrics.json`` and the push-over figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import ffdem
+from ffdem.analyses.limit import LimitInfeasibleError, limit_analysis
+from ffdem.masonry import arch
+
+log = logging.getLogger(__name__)
+G = 9.81
+RHO = 2500.0
+#: Minimum thickness ratio of the semicircular arch (Milankovitch).
+ARCH_MIN_TR = 0.1075
+
+
+@dataclass
+class Scene:
+    """A case: live model (supports, laws, live loads) and its dead loads (or None)."""
+
+    live: ffdem.Model
+    dead: ffdem.Model | None
+    monitor: tuple[int, int]  # (block, DOF column) of the push-over curve
+
+
+def _twin(m: ffdem.Model) -> ffdem.Model:
+    """A model with the same blocks, laws and supports, and no loads."""
+    t = ffdem.Model(m.system, m.laws[0])
+    t.laws = list(m.laws)
+    t.law_index = m.law_index.copy()
+    t.fixed = m.fixed.copy()
+    t.prescribed = m.prescribed.copy()
+    t.prescribed_values = m.prescribed_values.copy()
+    return t
+
+
+def _scene(
+    s: ffdem.BlockSystem,
+    law: Any,
+    fixed: Any,
+    live: Callable[[ffdem.Model], None],
+    dead: Callable[[ffdem.Model], None] | None,
+    monitor: tuple[int, int],
+) -> Scene:
+    m = ffdem.Model(s, law)
+    m.fix(fixed)
+    live(m)
+    d = None
+    if dead is not None:
+        d = _twin(m)
+        dead(d)
+    return Scene(m, d, monitor)
+
+
+def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
+    """Dead loads, then ``F_dead + λ scale F_live`` by ``ffdem.solve`` (Newton)."""
+    t0 = time.perf_counter()
+    b, d = sc.monitor
+    curve: list[tuple[float, float]] = []
+    out: dict[str, Any] = {"scale": scale}
+    initial = None
+    iters = 0
+    if sc.dead is not None:
+        try:
+            initial = ffdem.solve(sc.dead, steps=4)
+            iters += initial.iterations
+        except ffdem.SolverError as exc:
+            r = exc.result
+            out.update(
+                load_factor=0.0,
+                status=f"dead load not carried: {type(exc).__name__}",
+                collapse=getattr(exc, "collapse", None),
+                steps=len(r.history) if r is not None else 0,
+                iterations=iters + (r.iterations if r is not None else 0),
+                time=time.perf_counter() - t0,
+                curve=[],
+            )
+            return out
+    total = _twin(sc.live)
+    total.loads = scale * sc.live.loads + (0.0 if sc.dead is None else sc.dead.loads)
+    total.load_dyads = scale * sc.live.load_dyads
+    if sc.dead is not None:
+        total.load_dyads = total.load_dyads + sc.dead.load_dyads
+
+    def record(step: dict[str, Any], dofs: np.ndarray, tau: np.ndarray) -> None:
+        curve.append((step["load_factor"] * scale, float(dofs[b, d])))
+
+    try:
+        r = ffdem.solve(total, steps=steps, callback=record, initial=initial)
+        lam, status, collapse = 1.0, "reached λ = 1", None
+    except ffdem.SolverError as exc:
+        r = exc.result
+        lam = 0.0 if r is None else r.load_factor
+        status, collapse = type(exc).__name__, getattr(exc, "collapse", None)
+    out.update(
+        load_factor=lam * scale,
+        status=status,
+        collapse=collapse,
+        steps=len(r.history) if r is not None else 0,
+        iterations=iters + (r.iterations if r is not None else 0),
+        time=time.perf_counter() - t0,
+        curve=[(0.0, 0.0), *curve],
+    )
+    return out
+
+
+def limit(sc: Scene, **kw: Any) -> dict[str, Any]:
+    """The LP answer of a scene."""
+    try:
+        r = limit_analysis(sc.live, sc.dead, **kw)
+    except LimitInfeasibleError:
+        return {"load_factor": 0.0, "unbounded": False, "infeasible": True, "time": 0.0}
+    return {
+        "load_factor": r.load_factor,
+        "unbounded": r.unbounded,
+        "infeasible": False,
+        "approximate": r.approximate,
+        "lp_solves": r.iterations,
+        "time": r.timings["total"],
+    }
+
+
+def _mc(phi: float, c: float = 0.0, psi: float | None = None, t: float = 0.0) -> ffdem.MohrCoulomb:
+    return ffdem.MohrCoulomb(
+        kn=1e9,
+        ks=1e9,
+        friction_angle=phi,
+        cohesion=c,
+        tensile_strength=t,
+        dilation_angle=phi if psi is None else psi,
+        residual_cohesion=c,
+        residual_tensile_strength=t,
+    )
+
+
+NT = ffdem.NoTension(kn=1e9, ks=1e9)
+
+
+def toppling(n_stack: int = 1) -> tuple[Scene, float]:
+    """Cases 1 and 2: a 1 × 1 × 3 m block, or a stack of three 1 m cubes."""
+    if n_stack == 1:
+        s = ffdem.box_grid((1, 1, 2), (1.0, 1.0, 3.0), origin=(0.0, 0.0, -3.0))
+    else:
+        s = ffdem.box_grid((1, 1, n_stack + 1), 1.0, origin=(0.0, 0.0, -1.0))
+    sc = _scene(
+        s,
+        NT,
+        [0],
+        lambda m: m.add_gravity(RHO, g=(G, 0.0, 0.0)),
+        lambda m: m.add_gravity(RHO),
+        (s.n_blocks - 1, 0),
+    )
+    return sc, 1.0 / 3.0
+
+
+def sliding(psi: float) -> tuple[Scene, float]:
+    """Case 3: a 3 × 1 × 1 m block on a φ = 20° base."""
+    s = ffdem.box_grid((1, 1, 2), (3.0, 1.0, 1.0), origin=(0.0, 0.0, -1.0))
+    sc = _scene(
+        s,
+        _mc(20.0, psi=psi),
+        [0],
+        lambda m: m.add_gravity(RHO, g=(G, 0.0, 0.0)),
+        lambda m: m.add_gravity(RHO),
+        (1, 0),
+    )
+    return sc, float(np.tan(np.radians(20.0)))
+
+
+def wedge_system(
+    beta: float = 40.0, flank: float = 45.0, length: float = 2.0, half_width: float = 1.0
+) -> tuple[ffdem.BlockSystem, np.ndarray, np.ndarray]:
+    """A tetrahedral wedge (block 0) in a V-groove of two fixed tetrahedra (1, 2).
+
+    The line of intersection runs from the origin up to ``(length, 0, length
+    tan β)``; each flank rises sideways at ``flank`` degrees. Returns the
+    system and the unit normals of the two planes pointing into the wedge.
+    """
+    import meshio
+
+    tb, tf = np.tan(np.radians(beta)), np.tan(np.radians(flank))
+    o0 = np.zeros(3)
+    P = np.array([length, 0.0, length * tb])
+    L = P + (0.0, -half_width, half_width * tf)
+    R = P + (0.0, half_width, half_width * tf)
+    mid = (o0 + P + L + R) / 4
+    normals = []
+    pts = [o0, P, L, R]
+    for Q in (L, R):
+        n = np.cross(P - o0, Q - o0)
+        n /= np.linalg.norm(n)
+        c = (o0 + P + Q) / 3
+        n = n if n @ (mid - c) > 0 else -n
+        normals.append(n)
+        pts.append(c - 0.7 * n)  # apex of the support tetrahedron below the plane
+    X = np.array(pts)
+
+    def orient(q: list[int]) -> list[int]:
+        a, b, c, d = X[q]
+        return q if np.cross(b - a, c - a) @ (d - a) > 0 else [q[0], q[2], q[1], q[3]]
+
+    cells = np.array([orient([0, 1, 2, 3]), orient([0, 1, 2, 4]), orient([0, 1, 3, 5])])
+    return ffdem.from_meshio(meshio.Mesh(X, [("tetra", cells)])), normals[0], normals[1]
+
+
+def wedge_closed_forms(phi: float, c: float, beta: float = 40.0) -> tuple[float, float]:
+    """(associative λ, Hoek–Bray ψ = 0 λ) of the wedge of :func:`wedge_system`."""
+    s, n1, n2 = wedge_system(beta)
+    W = RHO * G * s.volumes[0]
+    A = s.contacts.areas  # the two planes
+    sp, mu = np.sin(np.radians(phi)), np.tan(np.radians(phi))
+    v0 = np.linalg.lstsq(np.stack([n1, n2]), np.array([sp, sp]), rcond=None)[0]
+    e = np.cross(n1, n2)
+    e /= np.linalg.norm(e)
+    h = np.sqrt(1.0 - v0 @ v0)
+    v = max((v0 + h * e, v0 - h * e), key=lambda x: -x[2])  # the one going down
+    lam_assoc = float(c * A.sum() * np.cos(np.radians(phi)) / (W * -v[2]))
+    ell = e if e[2] < 0 else -e  # down the line of intersection
+    g = np.array([0.0, 0.0, -W])
+    g_perp = g - (g @ ell) * ell
+    nu = np.linalg.lstsq(np.stack([n1, n2], axis=1), -g_perp, rcond=None)[0] / W
+    lam_hb = float(c * A.sum() / (W * ((g @ ell) / W - mu * nu.sum())))
+    return lam_assoc, lam_hb
+
+
+def wedge(psi_zero: bool) -> tuple[Scene, float]:
+    """Case 4: the wedge under a gravity multiplier, φ = 20°, c = 2 kPa."""
+    s, _, _ = wedge_system()
+    sc = _scene(
+        s,
+        _mc(20.0, 2e3, psi=0.0 if psi_zero else None),
+        [1, 2],
+        lambda m: m.add_gravity(RHO),
+        None,
+        (0, 2),
+    )
+    assoc, hb = wedge_closed_forms(20.0, 2e3)
+    return sc, hb if psi_zero else assoc
+
+
+def arch_scene(n: int, tr: float, load: str, law: Any = NT) -> tuple[Scene, float]:
+    """Cases 5–7: semicircular arch of ``n`` voussoirs (R = 1 m, depth 0.5 m)."""
+    s = arch(n, 1.0, tr, 0.5, abutment_height=0.2)
+    vous = s.cell_sets["voussoirs"]
+    rho = np.zeros(s.n_blocks)
+    rho[vous] = RHO
+    W = float(RHO * G * s.volumes[vous].sum())
+    if load == "self":
+        live: Callable[[ffdem.Model], None] = lambda m: m.add_gravity(rho)  # noqa: E731
+        dead = None
+        mon = (int(vous[n // 2]), 2)
+    elif load == "lateral":
+        live = lambda m: m.add_gravity(rho, g=(G, 0.0, 0.0))  # noqa: E731
+        dead = lambda m: m.add_gravity(rho)  # noqa: E731
+        mon = (int(vous[n // 2]), 0)
+    else:  # a point load on the extrados at quarter span, x = R/2
+        x = 0.5
+        k = int(vous[np.argmin(np.abs(s.centroids[vous, 0] - x))])
+        z = float(np.sqrt((1.0 + tr / 2) ** 2 - x**2))
+        live = lambda m: m.add_force([k], (0.0, 0.0, -W), point=(x, 0.25, z))  # noqa: E731
+        dead = lambda m: m.add_gravity(rho)  # noqa: E731
+        mon = (k, 2)
+    return _scene(s, law, s.cell_sets["abutments"], live, dead, mon), np.nan
+
+
+def arch_min_thickness(n: int, lo: float = 0.09, hi: float = 0.13, tol: float = 1e-5) -> float:
+    """Smallest t/R for which the LP carries the self-weight (bisection)."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        sc, _ = arch_scene(n, mid, "self")
+        r = limit_analysis(sc.live)
+        lo, hi = (lo, mid) if r.unbounded else (mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def wall(nx: int = 4, nz: int = 4) -> tuple[Scene, float]:
+    """Case 8: stack-bond wall of 0.4 × 0.2 × 0.1 m bricks on a foundation row."""
+    s = ffdem.box_grid((nx, 1, nz + 1), (0.4, 0.2, 0.1), origin=(0.0, 0.0, -0.1))
+    base = np.flatnonzero(s.centroids[:, 2] < 0)
+    top = int(np.argmax(s.centroids[:, 2] + 1e-3 * s.centroids[:, 0]))
+    sc = _scene(
+        s,
+        _mc(30.0),
+        base,
+        lambda m: m.add_gravity(RHO, g=(G, 0.0, 0.0)),
+        lambda m: m.add_gravity(RHO),
+        (top, 0),
+    )
+    return sc, np.nan
+
+
+def slope(n: int = 3) -> tuple[Scene, float]:
+    """Case 9: a 35° slope: n × 1 blocks over a fixed base row, gravity tilted."""
+    s = ffdem.box_grid((n, 1, 2), (1.0, 1.0, 0.5), origin=(0.0, 0.0, -0.5))
+    th = np.radians(35.0)
+    down = (G * np.sin(th), 0.0, 0.0)
+    sc = _scene(
+        s,
+        _mc(40.0, 500.0),
+        np.arange(n),
+        lambda m: m.add_gravity(RHO, g=down),
+        lambda m: m.add_gravity(RHO, g=(G * np.sin(th), 0.0, -G * np.cos(th))),
+        (s.n_blocks - 1, 0),
+    )
+    return sc, np.nan
+
+
+def seed_cube(n: int = 5) -> tuple[Scene, float]:
+    """Case 10: the seed cube with Mohr–Coulomb joints (φ = 30°, c = T = 1 kPa)."""
+    from .boussinesq import Case
+
+    case = Case(n=n, nu=0.3)
+    s = ffdem.box_grid((n, n, n), case.h)
+    el = ffdem.Elastic.from_continuum(case.E, case.nu, case.h)
+    x = s.centroids
+    lo, hi = case.h, case.size - case.h
+    outer = (x[:, 0] < lo) | (x[:, 0] > hi) | (x[:, 1] < lo) | (x[:, 1] > hi) | (x[:, 2] < lo)
+    top = np.flatnonzero(
+        np.all(np.abs(x[:, :2] - case.load_point[:2]) < case.h / 2, axis=1) & (x[:, 2] > hi)
+    )
+    law = ffdem.MohrCoulomb(
+        kn=el.kn,
+        ks=el.ks,
+        friction_angle=30.0,
+        cohesion=1e3,
+        tensile_strength=1e3,
+        residual_cohesion=1e3,
+        residual_tensile_strength=1e3,
+    )
+    sc = _scene(
+        s,
+        law,
+        outer,
+        lambda m: m.add_force(top, (0.0, 0.0, -case.P), point=case.load_point),
+        None,
+        (int(top[0]), 2),
+    )
+    return sc, np.nan
+
+
+def run_all(arch_n: int = 40, seed_n: int = 5, steps: int = 10) -> dict[str, Any]:
+    """Run every case; returns the metrics (rows, curves, arch bracket)."""
+    t0 = time.perf_counter()
+    cases: list[tuple[str, str, Callable[[], tuple[Scene, float]], dict[str, Any]]] = [
+        ("toppling block, b/h = 1/3", "closed form b/h", lambda: toppling(1), {}),
+        ("stack of three cubes", "closed form b/H", lambda: toppling(3), {}),
+        ("sliding block, ψ = φ = 20°", "closed form tan φ", lambda: sliding(20.0), {}),
+        (
+            "sliding block, ψ = 0",
+            "closed form tan φ",
+            lambda: sliding(0.0),
+            {"flow": "non-associative"},
+        ),
+        ("wedge on two planes, ψ = φ", "closed form (lifting)", lambda: wedge(False), {}),
+        (
+            "wedge on two planes, ψ = 0",
+            "closed form (Hoek–Bray)",
+            lambda: wedge(True),
+            {"flow": "non-associative"},
+        ),
+        (
+            "arch 16 voussoirs, t/R = 0.15, lateral g",
+            "LP",
+            lambda: arch_scene(16, 0.15, "lateral"),
+            {},
+        ),
+        (
+            "arch 16 voussoirs, t/R = 0.15, quarter-span load",
+            "LP",
+            lambda: arch_scene(16, 0.15, "point"),
+            {},
+        ),
+        ("stack-bond dry wall 4 × 4, push-over", "LP", wall, {}),
+        ("block on a 35° slope, zero-tension cross joints", "LP", slope, {}),
+        (
+            f"seed cube n = {seed_n}, Mohr–Coulomb, point load",
+            "LP (must exceed 1)",
+            lambda: seed_cube(seed_n),
+            {},
+        ),
+    ]
+    rows = []
+    for name, ref_kind, build, kw in cases:
+        log.info("case: %s", name)
+        sc, closed = build()
+        la = limit(sc, **kw)
+        ref = closed if np.isfinite(closed) else la["load_factor"]
+        scale = 1.0 if "seed" in name else 1.25 * ref
+        inc = incremental(sc, scale, steps)
+        target = min(ref, 1.0) if "seed" in name else ref
+        rows.append(
+            {
+                "case": name,
+                "reference_kind": ref_kind,
+                "reference": float(ref),
+                "limit_analysis": la,
+                "la_error": _rel(la["load_factor"], ref),
+                "incremental": inc,
+                "incremental_error": _rel(inc["load_factor"], target),
+            }
+        )
+    bracket = arch_bracket(arch_n, steps)
+    return {
+        "rows": rows,
+        "arch_bracket": bracket,
+        "la_timing": la_timing(),
+        "wall_time": time.perf_counter() - t0,
+    }
+
+
+def _rel(x: float, ref: float) -> float:
+    """Relative error, 0 when both are infinite (no collapse either way)."""
+    if np.isinf(ref) and np.isinf(x):
+        return 0.0
+    return float(x / ref - 1.0)
+
+
+def la_timing(nx: int = 10, nz: int = 9) -> dict[str, Any]:
+    """LP time of a push-over of an nx × (nz + 1) brick wall (100 blocks by default)."""
+    sc, _ = wall(nx, nz)
+    r = limit_analysis(sc.live, sc.dead)
+    return {
+        "blocks": int(sc.live.system.n_blocks),
+        "contacts": int(sc.live.system.contacts.n_contacts),
+        "load_factor": r.load_factor,
+        "lp_solves": r.iterations,
+        "time": r.timings["total"],
+    }
+
+
+def arch_bracket(n: int, steps: int) -> dict[str, Any]:
+    """Case 5: t/R just above and below the minimum, by the LP and incrementally."""
+    tr_min = arch_min_thickness(n)
+    out: dict[str, Any] = {"n": n, "tr_min_lp": tr_min, "tr_min_reference": ARCH_MIN_TR}
+    for key, tr in (("above", ARCH_MIN_TR * 1.01), ("below", ARCH_MIN_TR * 0.99)):
+        sc, _ = arch_scene(n, tr, "self")
+        la = limit(sc)
+        inc = incremental(sc, 1.0, steps)
+        out[key] = {
+            "tr": tr,
+            "la_stands": bool(la["unbounded"]),
+            "la": la,
+            "incremental_stands": inc["status"] == "reached λ = 1",
+            "incremental": inc,
+        }
+    return out
+
+
+def curves_figure(metrics: dict[str, Any], path: Path) -> None:
+    """Push-over curves (λ against the monitored displacement), one panel per case (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in metrics["rows"] if len(r["incremental"]["curve"]) > 1]
+    k = max(len(rows), 1)
+    cols = 3
+    fig, axes = plt.subplots((k + cols - 1) // cols, cols, figsize=(12, 3.0 * ((k + 2) // 3)))
+    axes = np.atleast_1d(axes).ravel()
+    for ax, r in zip(axes, rows, strict=False):
+        lam, u = np.array(r["incremental"]["curve"]).T
+        ax.plot(1e3 * u, lam, "o-", ms=3, label="incremental")
+        ax.axhline(r["reference"], ls="--", c="k", lw=0.8, label="reference")
+        ax.set_title(r["case"], fontsize=8)
+        ax.set_xlabel("monitored displacement (mm)", fontsize=8)
+        ax.set_ylabel("λ", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes[len(rows) :]:
+        ax.axis("off")
+    if rows:
+        axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fmt(x: float) -> str:
+    return "∞" if x == np.inf else f"{x:.6g}"
+
+
+def report_markdown(metrics: dict[str, Any]) -> str:
+    """report.md from the computed numbers."""
+    lines = [
+        "# Hard cases: rigid-block collapse",
+        "",
+        "Generated by `python -m ffdem.validation.hardcases`; the physics of every case is in "
+        "that module's docstring. Reference: a closed form where one exists, otherwise "
+        "`ffdem.limit_analysis` (lower-bound LP). *Incremental*: `ffdem.solve` with default "
+        "settings, staged (dead loads, then the live ramp); when it raises, the λ of its last "
+        "converged state. Times are wall-clock seconds on the machine that ran the report.",
+        "",
+        "| case | reference | LP λ | LP error | incremental λ | incremental error | outcome "
+        "| steps | iterations | time (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in metrics["rows"]:
+        la, inc = r["limit_analysis"], r["incremental"]
+        approx = " (approx.)" if la.get("approximate") else ""
+        lines.append(
+            f"| {r['case']} | {_fmt(r['reference'])} ({r['reference_kind']}) | "
+            f"{_fmt(la['load_factor'])}{approx} | {r['la_error']:.1e} | "
+            f"{_fmt(inc['load_factor'])} | {100 * r['incremental_error']:+.2f} % | "
+            f"{inc['status']} | {inc['steps']} | {inc['iterations']} | {inc['time']:.2f} |"
+        )
+    b = metrics["arch_bracket"]
+    lines += [
+        "",
+        "The seed-cube row compares the incremental λ with min(LP λ, 1): the solve must carry "
+        "the load, and the LP says how far the load is from collapse.",
+        "",
+        f"## Semicircular arch under self-weight ({b['n']} voussoirs, no-tension joints)",
+        "",
+        f"- Minimum thickness by bisection on the LP: t/R = {b['tr_min_lp']:.5f} "
+        f"(reference {b['tr_min_reference']}, Milankovitch).",
+    ]
+    for key in ("above", "below"):
+        e = b[key]
+        lines.append(
+            f"- t/R = {e['tr']:.5f} ({key} the reference): LP "
+            f"{'stands (λ unbounded)' if e['la_stands'] else 'does not stand'}; incremental "
+            f"{'stands' if e['incremental_stands'] else 'fails'} ({e['incremental']['status']}, "
+            f"{e['incremental']['iterations']} iterations, {e['incremental']['time']:.2f} s)."
+        )
+    lines += [
+        "",
+        "![push-over curves](pushover.png)",
+        "",
+        f"LP size and time: a {metrics['la_timing']['blocks']}-block wall "
+        f"({metrics['la_timing']['contacts']} contacts) takes {metrics['la_timing']['time']:.2f} s "
+        f"in {metrics['la_timing']['lp_solves']} LP solves (λ = "
+        f"{metrics['la_timing']['load_factor']:.6g}).",
+        "",
+        f"Total wall time {metrics['wall_time']:.1f} s.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the suite and write ``report.md``, ``metrics.json`` and ``pushover.png``."""
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("validation/report/hardcases"))
+    p.add_argument("--arch-n", type=int, default=40, help="voussoirs of the minimum-thickness arch")
+    p.add_argument("--seed-n", type=int, default=5, help="blocks per side of the seed cube")
+    p.add_argument("--steps", type=int, default=10, help="initial load steps of the solves")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.getLogger("ffdem.analyses").setLevel(logging.WARNING)
+    args.out.mkdir(parents=True, exist_ok=True)
+    metrics = run_all(args.arch_n, args.seed_n, args.steps)
+    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json))
+    curves_figure(metrics, args.out / "pushover.png")
+    (args.out / "report.md").write_text(report_markdown(metrics))
+    print(report_markdown(metrics))
+    return 0
+
+
+def _json(x: Any) -> Any:
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.bool_):
+        return bool(x)
+    raise TypeError(type(x).__name__)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
