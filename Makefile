@@ -23,6 +23,7 @@ test: setup petsc lint typecheck
 validate: setup
 	$(PY) -m ffdem validate boussinesq --budget 130 --out validation/report
 	$(PY) -m ffdem.validation.nonlinear --n 25 --out validation/report/nonlinear
+	$(PY) -m ffdem.validation.hardcases --out validation/report/hardcases
 
 bench: setup
 	$(PY) -m ffdem.benchmarks.bench_direct
