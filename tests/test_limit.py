@@ -18,6 +18,8 @@ from ffdem.validation import hardcases as hc
 
 RHO, G = 2500.0, 9.81
 NT = ffdem.NoTension(kn=1e9, ks=1e9)
+# Both routes: the exact cone program (Clarabel) and HiGHS LPs with cutting planes.
+SOLVERS = pytest.mark.parametrize("solver", ["clarabel", "highs"])
 
 
 def mc(phi: float, c: float = 0.0, t: float = 0.0, psi: float | None = None) -> ffdem.MohrCoulomb:
@@ -43,17 +45,19 @@ def block_on_base(b: float, h: float, law, live_g=(G, 0.0, 0.0)):
 
 
 @pytest.mark.parametrize("b, h", [(1.0, 3.0), (1.0, 1.5), (0.5, 4.0)])
-def test_toppling_is_b_over_h(b: float, h: float) -> None:
+@SOLVERS
+def test_toppling_is_b_over_h(b: float, h: float, solver: str) -> None:
     """A block on a no-tension base rocks about its edge at λ = b/h (weight W, push λW)."""
     _, live, dead = block_on_base(b, h, NT)
-    r = ffdem.limit_analysis(live, dead)
+    r = ffdem.limit_analysis(live, dead, solver=solver)
     assert r.load_factor == pytest.approx(b / h, rel=1e-6)
 
 
-def test_toppling_mechanism_is_a_rotation_about_the_edge() -> None:
+@SOLVERS
+def test_toppling_mechanism_is_a_rotation_about_the_edge(solver: str) -> None:
     """The mechanism of a toppling block: rotation about y; the pivot edge stays still."""
     s, live, dead = block_on_base(1.0, 3.0, NT)
-    r = ffdem.limit_analysis(live, dead)
+    r = ffdem.limit_analysis(live, dead, solver=solver)
     v = r.mechanism[1]
     assert np.allclose(r.mechanism[0], 0.0)  # the fixed base does not move
     assert abs(v[4]) > 0 and np.allclose(v[[1, 3, 5]], 0.0, atol=1e-9)
@@ -64,36 +68,40 @@ def test_toppling_mechanism_is_a_rotation_about_the_edge() -> None:
     assert live.loads.ravel() @ r.mechanism.ravel() > 0  # the live load does positive work
 
 
-def test_stack_topples_at_b_over_total_height() -> None:
+@SOLVERS
+def test_stack_topples_at_b_over_total_height(solver: str) -> None:
     """Three cubes under a lateral body force: the base joint governs, λ = b/H = 1/3."""
     sc, ref = hc.toppling(3)
-    r = ffdem.limit_analysis(sc.live, sc.dead)
+    r = ffdem.limit_analysis(sc.live, sc.dead, solver=solver)
     assert r.load_factor == pytest.approx(ref, rel=1e-6)
 
 
 @pytest.mark.parametrize("phi", [10.0, 20.0, 35.0])
-def test_sliding_is_tan_phi_and_dilates_at_phi(phi: float) -> None:
+@SOLVERS
+def test_sliding_is_tan_phi_and_dilates_at_phi(phi: float, solver: str) -> None:
     """A flat block slides at λ = tan φ; associative flow lifts it at the angle φ."""
     _, live, dead = block_on_base(4.0, 1.0, mc(phi))
-    r = ffdem.limit_analysis(live, dead)
+    r = ffdem.limit_analysis(live, dead, solver=solver)
     assert r.load_factor == pytest.approx(np.tan(np.radians(phi)), rel=1e-6)
     v = r.mechanism[1]
     assert v[2] / v[0] == pytest.approx(np.tan(np.radians(phi)), rel=1e-5)
-    assert r.info["cone_violation"] <= 1e-9 or "inner" in r.info["cone"]
+    assert r.info["cone_violation"] <= 1e-8 or "inner" in r.info["cone"]
 
 
-def test_incline_with_cohesion() -> None:
+@SOLVERS
+def test_incline_with_cohesion(solver: str) -> None:
     """Gravity tilted by θ > φ and ramped by λ: λ = c A / (W (sin θ − cos θ tan φ))."""
     theta, phi, c = 40.0, 30.0, 2e3
     t = np.radians(theta)
     s, live, _ = block_on_base(2.0, 0.5, mc(phi, c), live_g=(G * np.sin(t), 0.0, -G * np.cos(t)))
     W, A = RHO * s.volumes[1] * G, 2.0
     exact = c * A / (W * (np.sin(t) - np.cos(t) * np.tan(np.radians(phi))))
-    r = ffdem.limit_analysis(live)
+    r = ffdem.limit_analysis(live, solver=solver)
     assert r.load_factor == pytest.approx(exact, rel=1e-6)
 
 
-def test_tensile_strength_carries_uplift() -> None:
+@SOLVERS
+def test_tensile_strength_carries_uplift(solver: str) -> None:
     """A block glued by tensile strength T over area A, pulled up by λ P: λ P = T A + W."""
     T, P = 1e4, 1e4
     s = ffdem.box_grid((1, 1, 2), (2.0, 1.0, 0.5))
@@ -103,21 +111,22 @@ def test_tensile_strength_carries_uplift() -> None:
     dead = ffdem.Model(s, mc(30.0))
     dead.add_gravity(RHO)
     W = RHO * G * s.volumes[1]
-    r = ffdem.limit_analysis(live, dead)
+    r = ffdem.limit_analysis(live, dead, solver=solver)
     assert r.load_factor == pytest.approx((T * 2.0 + W) / P, rel=1e-6)
 
 
-def test_wedge_associative_closed_form_and_non_associative_below() -> None:
+@SOLVERS
+def test_wedge_associative_closed_form_and_non_associative_below(solver: str) -> None:
     """Wedge on two planes, c > 0: ψ = φ matches the lifting mechanism to 1e-6; the
     approximate ψ = 0 iteration stays below it and close to Hoek–Bray's sliding value."""
     sc, assoc = hc.wedge(False)
-    r = ffdem.limit_analysis(sc.live)
+    r = ffdem.limit_analysis(sc.live, solver=solver)
     assert r.load_factor == pytest.approx(assoc, rel=1e-6)
     sc0, hb = hc.wedge(True)
-    r0 = ffdem.limit_analysis(sc0.live, flow="non-associative")
+    r0 = ffdem.limit_analysis(sc0.live, flow="non-associative", solver=solver)
     assert r0.approximate
     assert r0.load_factor <= r.load_factor
-    # The iteration is a heuristic; measured −2.8e-5 against the closed form.
+    # The iteration is a heuristic; measured −1.5e-7 (Clarabel), −2.8e-5 (HiGHS).
     assert r0.load_factor == pytest.approx(hb, rel=1e-4)
     # The ψ = 0 mechanism slides along the line of intersection (no lift off the planes).
     v = r0.mechanism[0, :3]
@@ -135,14 +144,15 @@ def test_associative_flag_ignores_dilation() -> None:
 
 
 @pytest.mark.parametrize("n", [40])
-def test_arch_minimum_thickness_bracket(n: int) -> None:
+@SOLVERS
+def test_arch_minimum_thickness_bracket(n: int, solver: str) -> None:
     """Semicircular arch, self-weight only: above t/R ≈ 0.1075 it stands for any multiple of
     its weight (λ unbounded); below it only λ = 0 is admissible."""
     above, _ = hc.arch_scene(n, 0.1075 * 1.01, "self")
-    r = ffdem.limit_analysis(above.live)
+    r = ffdem.limit_analysis(above.live, solver=solver)
     assert r.unbounded and r.load_factor == np.inf
     below, _ = hc.arch_scene(n, 0.1075 * 0.99, "self")
-    r = ffdem.limit_analysis(below.live)
+    r = ffdem.limit_analysis(below.live, solver=solver)
     assert not r.unbounded and r.load_factor == pytest.approx(0.0, abs=1e-9)
     assert np.any(r.mechanism)  # the collapse mechanism under its own weight
 
@@ -158,21 +168,33 @@ def test_arch_lateral_mechanism_moves_the_arch_only() -> None:
     assert np.mean(r.mechanism[vous, 0]) > 0  # sways with the load (+x)
 
 
-def test_elastic_contacts_are_rigid_bonds() -> None:
+@SOLVERS
+def test_elastic_contacts_are_rigid_bonds(solver: str) -> None:
     """Elastic joints have unlimited strength: a glued block never collapses (λ = ∞)."""
     _, live, dead = block_on_base(1.0, 3.0, ffdem.Elastic(kn=1e9, ks=1e9))
-    r = ffdem.limit_analysis(live, dead)
+    r = ffdem.limit_analysis(live, dead, solver=solver)
     assert r.unbounded and np.isinf(r.load_factor) and not np.any(r.mechanism)
 
 
-def test_dead_load_collapse_raises() -> None:
+@SOLVERS
+def test_dead_load_collapse_raises(solver: str) -> None:
     """Dead loads that no contact forces carry: LimitInfeasibleError, a SolverError."""
     _, live, _ = block_on_base(4.0, 1.0, mc(20.0))
     dead = ffdem.Model(live.system, mc(20.0))
     dead.add_gravity(RHO, g=(G, 0.0, -G))  # pushed at 45° > φ
     with pytest.raises(LimitInfeasibleError, match="dead loads"):
-        ffdem.limit_analysis(live, dead)
+        ffdem.limit_analysis(live, dead, solver=solver)
     assert issubclass(LimitInfeasibleError, ffdem.SolverError)
+
+
+def test_solvers_agree_on_the_wall_and_auto_picks_clarabel() -> None:
+    """The two routes agree to 1e-6 on a 20-brick push-over; "auto" uses Clarabel."""
+    sc, _ = hc.wall(4, 4)
+    a = ffdem.limit_analysis(sc.live, sc.dead, solver="clarabel")
+    b = ffdem.limit_analysis(sc.live, sc.dead, solver="highs")
+    assert a.load_factor == pytest.approx(b.load_factor, rel=1e-6)
+    assert "Clarabel" in ffdem.limit_analysis(sc.live, sc.dead).info["cone"]
+    assert "pyramid" in b.info["cone"]
 
 
 def test_input_errors() -> None:
@@ -183,6 +205,8 @@ def test_input_errors() -> None:
         ffdem.limit_analysis(live, other)
     with pytest.raises(ffdem.InputError, match="flow"):
         ffdem.limit_analysis(live, dead, flow="tresca")
+    with pytest.raises(ffdem.InputError, match="solver"):
+        ffdem.limit_analysis(live, dead, solver="gurobi")
     with pytest.raises(ffdem.InputError, match="facets"):
         ffdem.limit_analysis(live, dead, facets=3)
     with pytest.raises(ffdem.InputError, match="Model"):

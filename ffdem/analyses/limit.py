@@ -31,6 +31,7 @@ from ..model import Model
 from .result import Result
 
 FLOWS = ("associative", "non-associative")
+SOLVERS = ("auto", "clarabel", "highs")
 _LP_TOL = 1e-9  # absolute, in the scaled unknowns (10 × the HiGHS tolerances set below)
 
 
@@ -314,6 +315,7 @@ def limit_analysis(
     cone_tol: float = 1e-9,
     max_rounds: int = 60,
     max_flow_iterations: int = 200,
+    solver: str = "auto",
 ) -> LimitResult:
     """Collapse load factor of a rigid-block model by the lower-bound LP.
 
@@ -348,6 +350,13 @@ def limit_analysis(
         force scale where that is zero).
     max_rounds, max_flow_iterations : int
         Caps on cutting-plane rounds and on non-associative iterations.
+    solver : {"auto", "clarabel", "highs"}
+        ``"clarabel"`` solves the exact second-order cone program with
+        Clarabel (the ``limit`` extra) in one interior-point solve;
+        ``"highs"`` solves linear programs with HiGHS (scipy) and refines the
+        pyramid by cutting planes. ``"auto"``: Clarabel where it is installed,
+        else HiGHS. Where Clarabel gives no definite answer (at a critical
+        geometry) the HiGHS route takes over.
 
     Returns
     -------
@@ -370,6 +379,7 @@ def limit_analysis(
             raise InputError(f"dead must be a Model, got {type(dead).__name__}")
         if dead.system is not model.system:
             raise InputError("dead must be a Model on the same BlockSystem as model")
+    use = _pick_solver(solver)
     if flow not in FLOWS:
         raise InputError(f"unknown flow {flow!r}; use one of {FLOWS}")
     if int(facets) < 4:
@@ -412,14 +422,18 @@ def limit_analysis(
     lam_prev = np.nan
     sol: dict[str, Any] = {}
     for _ in range(max_flow_iterations if approx else 1):
-        sol = _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
+        conic = _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol) if use == "clarabel" else None
+        if conic is not None:
+            sol = conic
+        else:
+            sol = _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
         n_lp += sol["rounds"]
         if sol["unbounded"] or not approx:
             break
         # Plain fixed-point update (the frozen bound follows the last normal
         # forces); the cuts found so far are kept for the next LP.
         frozen = sol["x"][0:-1:3].copy()
-        directions = sol["directions"]
+        directions = sol["directions"] or directions
         if abs(sol["lam"] - lam_prev) <= 1e-10 * max(1.0, abs(sol["lam"])):
             break
         lam_prev = sol["lam"]
@@ -555,6 +569,98 @@ def _cutting_planes(
         f"limit analysis: the friction cone still fails by more than {tol:g} after "
         f"{max_rounds} cutting-plane rounds"
     )
+
+
+def _solve_socp(
+    A_eq: Any, b_eq: FloatArray, lower: FloatArray, st: _Strength, frozen: FloatArray
+) -> dict[str, Any]:
+    """The exact-cone problem as one second-order cone program (Clarabel)."""
+    import clarabel
+
+    nvar = A_eq.shape[1]
+    cost = np.zeros(nvar)
+    cost[-1] = -1.0
+    lb = np.flatnonzero(np.isfinite(lower))
+    k = np.flatnonzero(st.cone)
+    h = np.maximum(st.coh[k] + (st.mu_full[k] - st.mu[k]) * frozen[k], 0.0)
+    # Rows of each cone k: −(μ n, s, t) + slack = (h, 0, 0), slack in the 3-D Lorentz cone.
+    r = np.arange(3 * len(k))
+    cols = (3 * k[:, None] + np.arange(3)).ravel()
+    vals = np.stack([-st.mu[k], -np.ones(len(k)), -np.ones(len(k))], axis=1).ravel()
+    A_soc = sp.csr_matrix((vals, (r, cols)), shape=(3 * len(k), nvar))
+    b_soc = np.zeros(3 * len(k))
+    b_soc[0::3] = h
+    A_lb = sp.csr_matrix((-np.ones(len(lb)), (np.arange(len(lb)), lb)), shape=(len(lb), nvar))
+    A = sp.vstack([A_eq, A_lb, A_soc]).tocsc()
+    b = np.concatenate([b_eq, -lower[lb], b_soc])
+    cones = [clarabel.ZeroConeT(A_eq.shape[0]), clarabel.NonnegativeConeT(len(lb))]
+    cones += [clarabel.SecondOrderConeT(3) for _ in range(len(k))]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
+    settings.tol_feas = 1e-10
+    settings.max_iter = 200
+    solver = clarabel.DefaultSolver(sp.csc_matrix((nvar, nvar)), cost, A, b, cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    return {"status": status, "x": np.asarray(sol.x), "z": np.asarray(sol.z), "m": A_eq.shape[0]}
+
+
+def _conic(
+    A_eq: Any, b_eq: FloatArray, lower: FloatArray, st: _Strength, frozen: FloatArray, tol: float
+) -> dict[str, Any] | None:
+    """Exact-cone answer in the format of :func:`_cutting_planes`; None if not definite."""
+    o = _solve_socp(A_eq, b_eq, lower, st, frozen)
+    status = o["status"]
+    nvar = A_eq.shape[1]
+    if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
+        raise LimitInfeasibleError(
+            "limit analysis: no contact forces carry the dead loads alone (the cone "
+            "program is infeasible at λ = 0): the assembly collapses under its dead loads"
+        )
+    if status in ("DualInfeasible", "AlmostDualInfeasible"):
+        return {
+            "unbounded": True,
+            "rounds": 1,
+            "x": np.zeros(nvar),
+            "lam": np.inf,
+            "duals": np.zeros(A_eq.shape[0]),
+            "violation": 0.0,
+            "facets": 0,
+            "directions": [],
+            "cone": "exact second-order cone (Clarabel)",
+        }
+    if status != "Solved":
+        return None  # e.g. AlmostSolved or stalled at a critical geometry: use HiGHS
+    x = o["x"]
+    _, _, _, viol, _ = _violations(x, st, frozen, tol)
+    return {
+        "unbounded": False,
+        "rounds": 1,
+        "x": x,
+        "lam": float(x[-1]),
+        "duals": -o["z"][: o["m"]],
+        "violation": float(viol.max(initial=0.0)),
+        "facets": 0,
+        "directions": [],
+        "cone": "exact second-order cone (Clarabel)",
+    }
+
+
+def _pick_solver(solver: str) -> str:
+    if solver not in SOLVERS:
+        raise InputError(f"unknown solver {solver!r}; use one of {SOLVERS}")
+    if solver == "highs":
+        return solver
+    try:
+        import clarabel  # noqa: F401
+    except ImportError as exc:
+        if solver == "clarabel":
+            raise InputError(
+                "solver='clarabel' needs the clarabel package (pip install 'ffdem[limit]')"
+            ) from exc
+        return "highs"
+    return "clarabel"
 
 
 def _rows_or_empty(

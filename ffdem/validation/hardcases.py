@@ -181,6 +181,7 @@ def limit(sc: Scene, **kw: Any) -> dict[str, Any]:
         "infeasible": False,
         "approximate": r.approximate,
         "lp_solves": r.iterations,
+        "cone": r.info["cone"],
         "time": r.timings["total"],
     }
 
@@ -489,6 +490,7 @@ def la_timing(nx: int = 10, nz: int = 9) -> dict[str, Any]:
         "contacts": int(sc.live.system.contacts.n_contacts),
         "load_factor": r.load_factor,
         "lp_solves": r.iterations,
+        "cone": r.info["cone"],
         "time": r.timings["total"],
     }
 
@@ -540,6 +542,12 @@ def curves_figure(metrics: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def _flag(inc: dict[str, Any]) -> str:
+    """The solver's own collapse verdict, where its exception carries one."""
+    c = inc.get("collapse")
+    return "" if c is None else f" (collapse = {c})"
+
+
 def _fmt(x: float) -> str:
     return "∞" if x == np.inf else f"{x:.6g}"
 
@@ -555,7 +563,8 @@ def report_markdown(metrics: dict[str, Any]) -> str:
         "settings, staged (dead loads, then the live ramp); when it raises, the λ of its last "
         "converged state. Times are wall-clock seconds on the machine that ran the report.",
         "",
-        "| case | reference | LP λ | LP error | incremental λ | incremental error | outcome "
+        "| case | reference | limit analysis λ | its error | incremental λ | incremental error "
+        "| outcome "
         "| steps | iterations | time (s) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -566,7 +575,8 @@ def report_markdown(metrics: dict[str, Any]) -> str:
             f"| {r['case']} | {_fmt(r['reference'])} ({r['reference_kind']}) | "
             f"{_fmt(la['load_factor'])}{approx} | {r['la_error']:.1e} | "
             f"{_fmt(inc['load_factor'])} | {100 * r['incremental_error']:+.2f} % | "
-            f"{inc['status']} | {inc['steps']} | {inc['iterations']} | {inc['time']:.2f} |"
+            f"{inc['status']}{_flag(inc)} | {inc['steps']} | {inc['iterations']} | "
+            f"{inc['time']:.2f} |"
         )
     b = metrics["arch_bracket"]
     lines += [
@@ -591,10 +601,10 @@ def report_markdown(metrics: dict[str, Any]) -> str:
         "",
         "![push-over curves](pushover.png)",
         "",
-        f"LP size and time: a {metrics['la_timing']['blocks']}-block wall "
+        f"Limit analysis size and time: a {metrics['la_timing']['blocks']}-block wall "
         f"({metrics['la_timing']['contacts']} contacts) takes {metrics['la_timing']['time']:.2f} s "
-        f"in {metrics['la_timing']['lp_solves']} LP solves (λ = "
-        f"{metrics['la_timing']['load_factor']:.6g}).",
+        f"in {metrics['la_timing']['lp_solves']} solve(s) (λ = "
+        f"{metrics['la_timing']['load_factor']:.6g}; cone: {metrics['la_timing']['cone']}).",
         "",
         f"Total wall time {metrics['wall_time']:.1f} s.",
         "",
