@@ -284,3 +284,16 @@ def test_arch_input_errors() -> None:
         arch(8, shape="gothic")
     with pytest.raises(ffdem.InputError, match="n_voussoirs"):
         arch(1)
+
+
+def test_rectangle_corners_get_a_quarter_and_bending_with_tension() -> None:
+    """A rectangular contact gives A/4 to each corner, so a bonded joint (tension T, no
+    friction limit in compression) rocks about its edge at the rigid-plastic moment:
+    λ W h/2 = W b/2 + T A b/2 for a b × 1 × h block pushed sideways by λ W."""
+    b, h, T = 1.0, 2.0, 2e3
+    s, live, dead = block_on_base(b, h, mc(45.0, c=1e9, t=T))
+    w = vertex_areas(live)
+    assert np.allclose(w, b * 1.0 / 4)
+    W = RHO * G * s.volumes[1]
+    r = ffdem.limit_analysis(live, dead)
+    assert r.load_factor == pytest.approx((W * b / 2 + T * b * b / 2) / (W * h / 2), rel=1e-6)

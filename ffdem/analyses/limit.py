@@ -146,24 +146,30 @@ def _vertex_velocity_jump(model: Model, v: FloatArray, cid: IntArray) -> FloatAr
 def vertex_areas(model: Model) -> FloatArray:
     """Tributary area of each contact-polygon vertex (V,), m².
 
-    Each polygon is cut into triangles by diagonals between its own vertices
-    (a fan where it is convex, ear clipping where it is not) and every triangle
-    gives a third of its area to each of its corners. The areas of a polygon
-    sum to its area.
+    A convex polygon is cut into triangles about its centroid, and each
+    triangle gives half its area to each of its two polygon vertices (a
+    rectangle gives A/4 to every corner). A non-convex one is cut into
+    triangles by diagonals between its own vertices (ear clipping), each
+    giving a third of its area to each corner. The areas of a polygon sum to
+    its area.
     """
     c = model.system.contacts
     w = np.zeros(len(c.vertex_coords))
     for f in range(c.n_contacts):
         lo, hi = int(c.vertex_offsets[f]), int(c.vertex_offsets[f + 1])
-        P = c.vertex_coords[lo:hi]
-        xy = np.stack(
-            [(P - c.centroids[f]) @ c.tangents[f], (P - c.centroids[f]) @ c.bitangents[f]]
-        )
-        for tri in _triangulate(xy.T):
+        d = c.vertex_coords[lo:hi] - c.centroids[f]
+        xy = np.stack([d @ c.tangents[f], d @ c.bitangents[f]], axis=1)
+        nxt = np.roll(xy, -1, axis=0)
+        cross = xy[:, 0] * nxt[:, 1] - xy[:, 1] * nxt[:, 0]  # 2 × area of (c, v_i, v_i+1)
+        e = nxt - xy
+        turn = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+        if np.all(cross > 0) and np.all(turn >= 0):  # convex (counter-clockwise)
+            w[lo:hi] = 0.25 * (cross + np.roll(cross, 1))
+            continue
+        for tri in _triangulate(xy):
             i, j, k = tri
-            e1, e2 = xy.T[j] - xy.T[i], xy.T[k] - xy.T[i]
-            area = 0.5 * abs(e1[0] * e2[1] - e1[1] * e2[0])
-            w[lo + np.array(tri)] += area / 3.0
+            e1, e2 = xy[j] - xy[i], xy[k] - xy[i]
+            w[lo + np.array(tri)] += abs(e1[0] * e2[1] - e1[1] * e2[0]) / 6.0
     return w
 
 

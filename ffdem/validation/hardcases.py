@@ -164,7 +164,7 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
         steps=len(r.history) if r is not None else 0,
         iterations=iters + (r.iterations if r is not None else 0),
         time=time.perf_counter() - t0,
-        curve=[(0.0, 0.0), *curve],
+        curve=[(0.0, 0.0 if initial is None else float(initial.dofs[b, d])), *curve],
     )
     return out
 
