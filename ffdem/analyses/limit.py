@@ -1,4 +1,4 @@
-"""Rigid-block limit analysis: the lower-bound linear program.
+"""Rigid-block limit analysis: the lower-bound (static) program.
 
 The collapse load factor of an assembly of rigid blocks is the largest λ for
 which the contact forces can balance ``F_dead + λ F_live`` on every block
@@ -7,11 +7,12 @@ vertices of every contact polygon; docs/limit_analysis.md states the
 formulation, why vertex forces are exact for polygonal contacts, and how each
 joint law is read.
 
-The friction cone ``‖t‖ ≤ μ n + c w`` is not linear. It starts as an 8-facet
-pyramid that circumscribes the cone, and cutting planes tangent to the cone
-are added where the solution leaves it, until the exact cone holds to
-``cone_tol`` (relative). The multipliers of the equilibrium rows are the block
-velocities of the collapse mechanism.
+The friction cone ``‖t‖ ≤ μ n + c w`` is imposed either exactly, as a
+second-order cone program solved by Clarabel, or through linear programs
+(HiGHS): an 8-facet pyramid circumscribing the cone, refined by cutting
+planes tangent to the cone where the solution leaves it, until the exact cone
+holds to ``cone_tol`` (relative). The multipliers of the equilibrium rows are
+the block velocities of the collapse mechanism.
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ class LimitResult:
     timings : dict of str to float, s
         ``build``, ``lp`` and ``total``.
     info : dict
-        Sizes, cone facets, the largest cone violation and the flow rule.
+        Sizes, the cone route (``cone``) and its largest violation, the flow rule
+        and, for the non-associative iteration, ``flow_converged`` (fixed point reached).
     """
 
     load_factor: float
@@ -392,28 +394,15 @@ def limit_analysis(
         raise InputError(f"facets must be at least 4, got {facets}")
     if not (0 < cone_tol < 1e-2):
         raise InputError(f"cone_tol must lie in (0, 1e-2), got {cone_tol}")
-    s = model.system
-    c = s.contacts
-    cid = np.repeat(np.arange(c.n_contacts), np.diff(c.vertex_offsets)).astype(np.int64)
-    w = vertex_areas(model)
-    st = _strengths(model, cid, w)
-    A, keep = _equilibrium(model, cid)
-    f_live = model.loads.ravel()[keep]
-    f_dead = np.zeros_like(f_live) if dead is None else dead.loads.ravel()[keep]
-    if not np.any(model.loads):
-        raise InputError("the model has no loads: limit analysis scales the model's loads by λ")
-    # Unknowns in units of F0 and rows scaled to O(1) (moments by the length
-    # scale too), so that HiGHS tolerances are relative.
-    F0 = float(max(np.abs(model.loads).max(), np.abs(f_dead).max(initial=0.0)))
-    L = s.length_scale
-    row_scale = np.where(keep % 6 < 3, 1.0 / F0, 1.0 / (F0 * L))
-    A_eq = sp.hstack([F0 * (sp.diags(row_scale) @ A), sp.csr_matrix((row_scale * f_live)[:, None])])
-    b_eq = -row_scale * f_dead
-    nvar = A_eq.shape[1]
-    lower = np.full(nvar, -np.inf)
-    lower[0 : 3 * len(cid) : 3] = st.n_min / F0
-    lower[-1] = 0.0
-    st_s = _Strength(st.mu, st.mu_full, st.coh / F0, st.n_min / F0, st.cone, st.mu_dil)
+    prog = _program(model, dead)
+    A_eq, b_eq, lower, st, st_s = (
+        prog["A_eq"],
+        prog["b_eq"],
+        prog["lower"],
+        prog["st"],
+        prog["st_s"],
+    )
+    cid = prog["cid"]
     build = time.perf_counter() - t0
     approx = flow == "non-associative" and bool(np.any(st.cone & (st.mu_dil < st.mu_full)))
     if approx:
@@ -426,6 +415,7 @@ def limit_analysis(
     ]
     n_lp = 0
     lam_prev = np.nan
+    converged = not approx
     sol: dict[str, Any] = {}
     for _ in range(max_flow_iterations if approx else 1):
         conic = _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol) if use == "clarabel" else None
@@ -435,15 +425,55 @@ def limit_analysis(
             sol = _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
         n_lp += sol["rounds"]
         if sol["unbounded"] or not approx:
+            converged = True
             break
         # Plain fixed-point update (the frozen bound follows the last normal
         # forces); the cuts found so far are kept for the next LP.
         frozen = sol["x"][0:-1:3].copy()
         directions = sol["directions"] or directions
         if abs(sol["lam"] - lam_prev) <= 1e-10 * max(1.0, abs(sol["lam"])):
+            converged = True
             break
         lam_prev = sol["lam"]
-    return _package(model, sol, keep, cid, F0, row_scale, f_live, approx, n_lp, w, t0, build)
+    out = _package(model, sol, prog, approx, n_lp, t0, build)
+    out.info["flow_converged"] = converged
+    return out
+
+
+def _program(model: Model, dead: Model | None) -> dict[str, Any]:
+    """The scaled equilibrium rows, bounds and strengths of the static program."""
+    s = model.system
+    c = s.contacts
+    cid = np.repeat(np.arange(c.n_contacts), np.diff(c.vertex_offsets)).astype(np.int64)
+    w = vertex_areas(model)
+    st = _strengths(model, cid, w)
+    A, keep = _equilibrium(model, cid)
+    f_live = model.loads.ravel()[keep]
+    f_dead = np.zeros_like(f_live) if dead is None else dead.loads.ravel()[keep]
+    if not np.any(model.loads):
+        raise InputError("the model has no loads: limit analysis scales the model's loads by λ")
+    # Unknowns in units of F0 and rows scaled to O(1) (moments by the length
+    # scale too), so that the solvers' tolerances are relative.
+    F0 = float(max(np.abs(model.loads).max(), np.abs(f_dead).max(initial=0.0)))
+    row_scale = np.where(keep % 6 < 3, 1.0 / F0, 1.0 / (F0 * s.length_scale))
+    A_eq = sp.hstack([F0 * (sp.diags(row_scale) @ A), sp.csr_matrix((row_scale * f_live)[:, None])])
+    lower = np.full(A_eq.shape[1], -np.inf)
+    lower[0 : 3 * len(cid) : 3] = st.n_min / F0
+    lower[-1] = 0.0
+    st_s = _Strength(st.mu, st.mu_full, st.coh / F0, st.n_min / F0, st.cone, st.mu_dil)
+    return {
+        "A_eq": A_eq.tocsr(),
+        "b_eq": -row_scale * f_dead,
+        "lower": lower,
+        "st": st,
+        "st_s": st_s,
+        "cid": cid,
+        "keep": keep,
+        "F0": F0,
+        "row_scale": row_scale,
+        "f_live": f_live,
+        "w": w,
+    }
 
 
 def _solve_lp(
@@ -700,19 +730,16 @@ def _violations(
 def _package(
     model: Model,
     sol: dict[str, Any],
-    keep: IntArray,
-    cid: IntArray,
-    F0: float,
-    row_scale: FloatArray,
-    f_live: FloatArray,
+    prog: dict[str, Any],
     approx: bool,
     n_lp: int,
-    w: FloatArray,
     t0: float,
     build: float,
 ) -> LimitResult:
     s = model.system
     c = s.contacts
+    cid, keep, F0, row_scale = prog["cid"], prog["keep"], prog["F0"], prog["row_scale"]
+    f_live, w = prog["f_live"], prog["w"]
     vf = sol["x"][:-1].reshape(-1, 3) * F0
     frame = np.stack([c.normals[cid], c.tangents[cid], c.bitangents[cid]], axis=1)
     glob = np.einsum("vk,vkd->vd", vf, frame)
