@@ -621,9 +621,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=10, help="initial load steps of the solves")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    logging.getLogger("ffdem.analyses").setLevel(logging.WARNING)
     args.out.mkdir(parents=True, exist_ok=True)
-    metrics = run_all(args.arch_n, args.seed_n, args.steps)
+    # The solves' step logs would drown the case list; quiet them for this run only.
+    quiet = logging.getLogger("ffdem.analyses")
+    level = quiet.level
+    quiet.setLevel(logging.WARNING)
+    try:
+        metrics = run_all(args.arch_n, args.seed_n, args.steps)
+    finally:
+        quiet.setLevel(level)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json))
     curves_figure(metrics, args.out / "pushover.png")
     (args.out / "report.md").write_text(report_markdown(metrics))
