@@ -297,3 +297,12 @@ def test_rectangle_corners_get_a_quarter_and_bending_with_tension() -> None:
     W = RHO * G * s.volumes[1]
     r = ffdem.limit_analysis(live, dead)
     assert r.load_factor == pytest.approx((W * b / 2 + T * b * b / 2) / (W * h / 2), rel=1e-6)
+
+
+def test_arch_minimum_thickness_200_voussoirs() -> None:
+    """With 200 voussoirs the LP minimum thickness brackets 0.10747 to ±1e-4:
+    t/R = 0.1074 does not carry the self-weight, 0.1076 does (Milankovitch ≈ 0.1075)."""
+    below, _ = hc.arch_scene(200, 0.1074, "self")
+    assert ffdem.limit_analysis(below.live).load_factor == pytest.approx(0.0, abs=1e-9)
+    above, _ = hc.arch_scene(200, 0.1076, "self")
+    assert ffdem.limit_analysis(above.live).unbounded
