@@ -306,3 +306,26 @@ def test_arch_minimum_thickness_200_voussoirs() -> None:
     assert ffdem.limit_analysis(below.live).load_factor == pytest.approx(0.0, abs=1e-9)
     above, _ = hc.arch_scene(200, 0.1076, "self")
     assert ffdem.limit_analysis(above.live).unbounded
+
+
+def test_non_convex_contact_dart() -> None:
+    """A prism on a dart-shaped (non-convex) base: the areas come from ear clipping and sum
+    to the contact area, and the block topples about the base's extreme points: the
+    edge x = 0 (push along −x) and the tip vertex x = 2 (push along +x), λ = lever / z_c."""
+    import meshio
+
+    dart = [(0.0, 0.0), (2.0, 1.0), (0.0, 2.0), (0.5, 1.0)]  # reflex corner at (0.5, 1)
+    pts = np.array([(x, y, z) for z in (-1.0, 0.0, 1.5) for x, y in dart])
+    s = ffdem.from_meshio(
+        meshio.Mesh(pts, [("hexahedron", np.array([np.arange(8), np.arange(4, 12)]))])
+    )
+    dead = ffdem.Model(s, NT)
+    dead.add_gravity(RHO)
+    w = vertex_areas(dead)
+    assert w.sum() == pytest.approx(s.contacts.areas[0]) and np.all(w > 0)
+    xc, zc = s.centroids[1, 0], s.centroids[1, 2]
+    for sign, lever in ((-1.0, xc), (1.0, 2.0 - xc)):
+        live = ffdem.Model(s, NT)
+        live.fix([0])
+        live.add_gravity(RHO, g=(sign * G, 0.0, 0.0))
+        assert ffdem.limit_analysis(live, dead).load_factor == pytest.approx(lever / zc, rel=1e-6)

@@ -157,21 +157,30 @@ def vertex_areas(model: Model) -> FloatArray:
     """
     c = model.system.contacts
     w = np.zeros(len(c.vertex_coords))
-    for f in range(c.n_contacts):
-        lo, hi = int(c.vertex_offsets[f]), int(c.vertex_offsets[f + 1])
-        d = c.vertex_coords[lo:hi] - c.centroids[f]
-        xy = np.stack([d @ c.tangents[f], d @ c.bitangents[f]], axis=1)
-        nxt = np.roll(xy, -1, axis=0)
-        cross = xy[:, 0] * nxt[:, 1] - xy[:, 1] * nxt[:, 0]  # 2 × area of (c, v_i, v_i+1)
+    counts = np.diff(c.vertex_offsets)
+    for nv in np.unique(counts):
+        faces = np.flatnonzero(counts == nv)
+        idx = c.vertex_offsets[faces][:, None] + np.arange(nv)  # (F, nv)
+        d = c.vertex_coords[idx] - c.centroids[faces][:, None, :]
+        xy = np.stack(
+            [
+                np.einsum("fkd,fd->fk", d, c.tangents[faces]),
+                np.einsum("fkd,fd->fk", d, c.bitangents[faces]),
+            ],
+            axis=2,
+        )
+        nxt = np.roll(xy, -1, axis=1)
+        cross = xy[..., 0] * nxt[..., 1] - xy[..., 1] * nxt[..., 0]  # 2 × area (c, v_i, v_i+1)
         e = nxt - xy
-        turn = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
-        if np.all(cross > 0) and np.all(turn >= 0):  # convex (counter-clockwise)
-            w[lo:hi] = 0.25 * (cross + np.roll(cross, 1))
-            continue
-        for tri in _triangulate(xy):
-            i, j, k = tri
-            e1, e2 = xy[j] - xy[i], xy[k] - xy[i]
-            w[lo + np.array(tri)] += abs(e1[0] * e2[1] - e1[1] * e2[0]) / 6.0
+        e2 = np.roll(e, -1, axis=1)
+        turn = e[..., 0] * e2[..., 1] - e[..., 1] * e2[..., 0]
+        convex = np.all(cross > 0, axis=1) & np.all(turn >= 0, axis=1)
+        w[idx[convex]] = 0.25 * (cross[convex] + np.roll(cross[convex], 1, axis=1))
+        for f in np.flatnonzero(~convex):  # non-convex: ear clipping, thirds of triangles
+            for tri in _triangulate(xy[f]):
+                i, j, k = tri
+                a1, a2 = xy[f, j] - xy[f, i], xy[f, k] - xy[f, i]
+                w[idx[f, list(tri)]] += abs(a1[0] * a2[1] - a1[1] * a2[0]) / 6.0
     return w
 
 
