@@ -8,7 +8,7 @@ answer comes from one sparse solve (elastic joints) instead of dynamic relaxatio
 from . import analytic
 from .analyses import Result, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
-from .geometry import BlockSystem, box_grid, from_meshio
+from .geometry import BlockSystem, box_grid, from_meshio, from_polyhedra
 from .io import write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
@@ -29,6 +29,7 @@ __all__ = [
     "analytic",
     "box_grid",
     "from_meshio",
+    "from_polyhedra",
     "solve",
     "write_vtu",
 ]

@@ -66,7 +66,7 @@ def mixed_mesh():
     pyramids = np.array([list(reversed(f)) + [centre] for f in CELL_FACES["hexahedron"]])
     pyramids = np.array([hexes[0][list(p[:4])].tolist() + [centre] for p in pyramids])
     wedges = np.array(
-        [h[w] for h in hexes[[1, 3]] for w in ([0, 2, 1, 4, 6, 5], [0, 3, 2, 4, 7, 6])]
+        [h[w] for h in hexes[[1, 3]] for w in ([0, 1, 2, 4, 5, 6], [0, 2, 3, 4, 6, 7])]
     )
     cells = [("pyramid", pyramids), ("wedge", wedges), ("hexahedron", hexes[2:3])]
     return meshio.Mesh(pts, cells)

@@ -95,7 +95,8 @@ def test_from_meshio_tetra_wedge_pyramid_volumes(tmp_path) -> None:
         [[0, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 1], [1, 0, 1], [1, 1, 0], [1, 1, 1]],
         dtype=float,
     )
-    mesh = meshio.Mesh(wedge_pts, [("wedge", np.array([[0, 1, 2, 3, 4, 5], [2, 1, 6, 5, 4, 7]]))])
+    # meshio's wedge order: (0, 1, 2) counter-clockwise seen from (3, 4, 5).
+    mesh = meshio.Mesh(wedge_pts, [("wedge", np.array([[0, 2, 1, 3, 5, 4], [2, 6, 1, 5, 7, 4]]))])
     s = ffdem.from_meshio(mesh)
     np.testing.assert_allclose(s.volumes, [0.5, 0.5])
     assert s.contacts.n_contacts == 1
@@ -183,13 +184,20 @@ def test_from_meshio_keeps_cell_sets_across_cell_blocks() -> None:
     np.testing.assert_allclose(s.boundary.areas.sum(), 10.0)
 
 
-def test_from_meshio_non_conforming_interface_is_unmatched_faces() -> None:
-    """A hex face against two tet triangles matches no face: InputError, naming the cells."""
+def test_from_meshio_non_conforming_interface_becomes_contacts() -> None:
+    """A hex face against two tet triangles matches no face by vertices: it is now two
+    contacts over the triangles (the hex face's area split exactly), not an error, and the
+    hex face leaves no boundary remainder (it is fully covered)."""
     g = ffdem.box_grid((2, 1, 1), 1.0)
     pts, hexes = g.mesh_points, g.mesh_cells[0][1]
     mesh = meshio.Mesh(pts, [("hexahedron", hexes[:1]), ("tetra", hex_to_tets(pts, hexes[1:]))])
-    with pytest.raises(InputError, match=r"unmatched faces: boundary face of cell 0 overlaps"):
-        ffdem.from_meshio(mesh)
+    s = ffdem.from_meshio(mesh)
+    at_hex = s.contacts.pairs[:, 0] == 0
+    assert at_hex.sum() == 2
+    np.testing.assert_allclose(s.contacts.areas[at_hex], [0.5, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(s.contacts.normals[at_hex], [[1, 0, 0], [1, 0, 0]], atol=1e-14)
+    # Closed surfaces: every block's boundary + contacts enclose its volume.
+    np.testing.assert_allclose(s.boundary.areas.sum(), 10.0, rtol=1e-12)
 
 
 def test_from_meshio_merges_duplicated_nodes_into_contacts() -> None:
@@ -204,8 +212,13 @@ def test_from_meshio_merges_duplicated_nodes_into_contacts() -> None:
     np.testing.assert_array_equal(
         np.sort(s.contacts.pairs, axis=0), np.sort(g.contacts.pairs, axis=0)
     )
-    with pytest.raises(InputError, match="unmatched faces"):
-        ffdem.from_meshio(meshio.Mesh(own_pts, [("hexahedron", own_cells)]), merge_tol=0.0)
+    # Without merging, the coincident faces are found as overlapping faces: the same contacts.
+    t = ffdem.from_meshio(meshio.Mesh(own_pts, [("hexahedron", own_cells)]), merge_tol=0.0)
+    np.testing.assert_array_equal(
+        np.sort(t.contacts.pairs, axis=0), np.sort(g.contacts.pairs, axis=0)
+    )
+    np.testing.assert_allclose(t.contacts.areas, 1.0, rtol=1e-12)
+    assert t.boundary.n_faces == g.boundary.n_faces
 
 
 def test_from_meshio_rejects_cells_with_coincident_vertices() -> None:

@@ -4,6 +4,7 @@ from .blocksystem import BlockSystem, Boundary, Contacts
 from .faces import FaceSet, build_faces
 from .grid import box_grid
 from .meshio_import import from_meshio
+from .polyhedra import from_polyhedra
 
 __all__ = [
     "BlockSystem",
@@ -13,4 +14,5 @@ __all__ = [
     "box_grid",
     "build_faces",
     "from_meshio",
+    "from_polyhedra",
 ]

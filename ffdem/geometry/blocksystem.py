@@ -58,7 +58,8 @@ class Boundary(FaceSet):
 class BlockSystem:
     """Rigid blocks joined by face contacts (immutable).
 
-    Build one with :func:`ffdem.box_grid` or :func:`ffdem.from_meshio`.
+    Build one with :func:`ffdem.box_grid`, :func:`ffdem.from_meshio` or
+    :func:`ffdem.from_polyhedra`.
 
     Attributes
     ----------
@@ -69,8 +70,12 @@ class BlockSystem:
     boundary : Boundary
     mesh_points : (P, 3) float, m
         Vertices of the cells that draw the blocks (for output).
-    mesh_cells : tuple of (str, (k, nv) int)
+    mesh_cells : tuple of (str, cells)
         meshio cell blocks; concatenated in order they give blocks 0 … N-1.
+        ``cells`` is a (k, nv) int array for fixed cell types; for type
+        ``"polyhedron<n>"`` it is a tuple over cells of tuples of (m,) int face
+        arrays (outward, counter-clockwise), the form meshio writes as VTU
+        polyhedra.
     cell_data : read-only mapping of str to (N,) arrays
         Data carried over from the input mesh, usable as groups.
     cell_sets : read-only mapping of str to int arrays
@@ -82,7 +87,7 @@ class BlockSystem:
     contacts: Contacts
     boundary: Boundary
     mesh_points: FloatArray
-    mesh_cells: tuple[tuple[str, IntArray], ...]
+    mesh_cells: tuple[tuple[str, Any], ...]
     cell_data: Mapping[str, np.ndarray] = field(default_factory=dict)
     cell_sets: Mapping[str, IntArray] = field(default_factory=dict)
 
@@ -91,7 +96,9 @@ class BlockSystem:
             a.setflags(write=False)
         self.boundary.blocks.setflags(write=False)
         for _, conn in self.mesh_cells:
-            conn.setflags(write=False)
+            # Polyhedron cells are tuples of tuples of face arrays (frozen already).
+            if isinstance(conn, np.ndarray):
+                conn.setflags(write=False)
         for group in (self.cell_data, self.cell_sets):
             for arr in group.values():
                 arr.setflags(write=False)
@@ -139,7 +146,7 @@ def make_block_system(
     boundary_faces: FaceSet,
     boundary_blocks: IntArray,
     mesh_points: FloatArray,
-    mesh_cells: tuple[tuple[str, IntArray], ...],
+    mesh_cells: tuple[tuple[str, Any], ...],
     cell_data: dict[str, Any] | None = None,
     cell_sets: dict[str, IntArray] | None = None,
 ) -> BlockSystem:
@@ -153,7 +160,10 @@ def make_block_system(
         contacts=contacts,
         boundary=boundary,
         mesh_points=np.array(mesh_points, dtype=np.float64),
-        mesh_cells=tuple((t, np.array(c, dtype=np.int64)) for t, c in mesh_cells),
+        mesh_cells=tuple(
+            (t, c if t.startswith("polyhedron") else np.array(c, dtype=np.int64))
+            for t, c in mesh_cells
+        ),
         cell_data={k: np.array(v) for k, v in (cell_data or {}).items()},
         cell_sets={k: np.array(v, dtype=np.int64) for k, v in (cell_sets or {}).items()},
     )

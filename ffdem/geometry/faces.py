@@ -168,6 +168,7 @@ def build_faces(
     planarity_tol: float = 1e-6,
     labels: Callable[[int], str] | None = None,
     quad_order: int = 2,
+    origin: FloatArray | None = None,
 ) -> FaceSet:
     """Compute geometry and quadrature of planar polygons.
 
@@ -185,6 +186,19 @@ def build_faces(
         Gauss points per direction on convex quadrilaterals (2 is exact for
         the elastic stiffness; more points resolve slip and opening fronts of
         nonlinear joints more finely, like 3DEC sub-contacts).
+    origin : (3,) float, m, optional
+        When given, ``vertex_coords`` are relative to this point (model-local
+        coordinates) and the returned positions (vertices, centroids,
+        quadrature points) are ``origin +`` the local ones. Areas, normals and
+        weights never see the absolute coordinates, so a model far from the
+        global origin (georeferenced) gets the same ones as at the origin.
+
+    Notes
+    -----
+    Every face is computed relative to its own first vertex, so cross
+    products and areas are formed from differences of the face's size, not
+    from absolute coordinates (see ``docs/geometry.md``, "Georeferenced
+    coordinates").
 
     Raises
     ------
@@ -201,6 +215,9 @@ def build_faces(
     coords = np.array(vertex_coords, dtype=np.float64)
     nf = offsets.shape[0] - 1
     counts = np.diff(offsets)
+    o = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64).reshape(3)
+    if not np.all(np.isfinite(o)):
+        raise InputError(f"origin must be 3 finite numbers, got {origin!r}")
 
     def name(f: int) -> str:
         return labels(f) if labels is not None else f"face {f}"
@@ -213,6 +230,10 @@ def build_faces(
         f = int(np.argmin(counts))
         raise InputError(f"{name(f)} has {counts[f]} vertices; a face needs at least 3")
 
+    # Face-local coordinates: each face relative to its first vertex.
+    base = coords[offsets[:-1]] if nf else np.zeros((0, 3))
+    local = coords - np.repeat(base, counts, axis=0)
+
     areas = np.empty(nf)
     centroids = np.empty((nf, 3))
     normals = np.empty((nf, 3))
@@ -222,7 +243,7 @@ def build_faces(
 
     for nv in np.unique(counts):
         idx = np.flatnonzero(counts == nv)
-        P = coords[offsets[idx][:, None] + np.arange(nv)]  # (Fg, nv, 3)
+        P = local[offsets[idx][:, None] + np.arange(nv)]  # (Fg, nv, 3), face-local
         nxt = np.roll(P, -1, axis=1)
         area_vec = 0.5 * np.cross(P, nxt).sum(axis=1)  # Newell
         area = np.linalg.norm(area_vec, axis=1)
@@ -286,6 +307,13 @@ def build_faces(
         qp_points[pos] = pts
         qp_weights[pos] = w
     qp_face = np.repeat(np.arange(nf, dtype=np.int64), n_qp)
+    # Back from face-local to model coordinates (and to global ones with ``origin``).
+    centroids += base
+    qp_points += base[qp_face]
+    if origin is not None:
+        centroids += o
+        qp_points += o
+        coords = coords + o
     bitangents = np.cross(normals, tangents)
     _readonly(offsets, coords, areas, centroids, normals, tangents, bitangents)
     _readonly(qp_offsets, qp_points, qp_weights, qp_face)

@@ -14,9 +14,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .blocksystem import BlockSystem, make_block_system
-from .conformity import find_overlapping_faces, merge_coincident_points
-from .faces import FloatArray, IntArray, build_faces, ranges
+from .assemble import COPLANAR_TOL, FaceList, assemble_blocks
+from .blocksystem import BlockSystem
+from .faces import IntArray
+from .polyhedra import polyhedron_cells
 
 CELL_FACES: dict[str, list[tuple[int, ...]]] = {
     "tetra": [(0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2)],
@@ -28,50 +29,90 @@ CELL_FACES: dict[str, list[tuple[int, ...]]] = {
         (2, 3, 7, 6),
         (3, 0, 4, 7),
     ],
-    "wedge": [(0, 1, 2), (3, 5, 4), (0, 3, 4, 1), (1, 4, 5, 2), (2, 5, 3, 0)],
+    # meshio's (VTK's and Gmsh's) wedge: (0, 1, 2) is counter-clockwise seen from (3, 4, 5).
+    "wedge": [(0, 2, 1), (3, 4, 5), (0, 1, 4, 3), (1, 2, 5, 4), (2, 0, 3, 5)],
     "pyramid": [(0, 3, 2, 1), (0, 1, 4), (1, 2, 4), (2, 3, 4), (3, 0, 4)],
 }
 _IGNORED = {"vertex", "line", "line3", "triangle", "quad", "triangle6", "quad8", "quad9", "polygon"}
 
 
-def _volume_centroid(
-    points: FloatArray, face_nodes: list[IntArray], face_cell: list[IntArray], n_cells: int
-) -> tuple[FloatArray, FloatArray]:
-    """Volume and centroid of each cell from tetrahedra on its outward face fans."""
-    ref = np.zeros((n_cells, 3))
-    cnt = np.zeros(n_cells)
-    for nodes, cell in zip(face_nodes, face_cell, strict=True):
-        np.add.at(ref, cell, points[nodes].sum(axis=1))
-        np.add.at(cnt, cell, nodes.shape[1])
-    ref /= cnt[:, None]
-    vol = np.zeros(n_cells)
-    mom = np.zeros((n_cells, 3))
-    for nodes, cell in zip(face_nodes, face_cell, strict=True):
-        P = points[nodes]
-        m = P.mean(axis=1)
-        r = ref[cell]
-        for i in range(nodes.shape[1]):
-            a, b = P[:, i], P[:, (i + 1) % nodes.shape[1]]
-            v = np.einsum("fd,fd->f", np.cross(a - r, b - r), m - r) / 6.0
-            vol += np.bincount(cell, weights=v, minlength=n_cells)
-            c = (r + a + b + m) / 4.0
-            mom += np.stack(
-                [np.bincount(cell, weights=v * c[:, d], minlength=n_cells) for d in range(3)], 1
-            )
-    return vol, mom / np.where(vol == 0, 1.0, vol)[:, None]
+def _read(mesh_or_path: Any) -> Any:
+    """The meshio mesh, read from a path if one is given."""
+    if isinstance(mesh_or_path, (str, os.PathLike)):
+        import meshio
+
+        if not os.path.isfile(mesh_or_path):
+            raise InputError(f"mesh file {os.fspath(mesh_or_path)!r} does not exist")
+        try:
+            return meshio.read(mesh_or_path)
+        except Exception as exc:  # meshio raises many kinds (ReadError, KeyError, ...)
+            raise InputError(
+                f"mesh file {os.fspath(mesh_or_path)!r} cannot be read by meshio: {exc}"
+            ) from exc
+    if not (hasattr(mesh_or_path, "points") and hasattr(mesh_or_path, "cells")):
+        raise InputError(
+            "mesh_or_path must be a meshio.Mesh or a path to a mesh file, got "
+            f"{type(mesh_or_path).__name__}"
+        )
+    return mesh_or_path
 
 
-def _area_vectors(points: FloatArray, face_nodes: list[IntArray]) -> FloatArray:
-    """Newell area vectors of all local faces, in the concatenated order, (n_faces, 3)."""
-    out = []
-    for nodes in face_nodes:
-        P = points[nodes]
-        out.append(0.5 * np.cross(P, np.roll(P, -1, axis=1)).sum(axis=1))
-    return np.concatenate(out)
+def _conn(data: Any, ctype: str, bi: int) -> IntArray:
+    conn = np.asarray(data)
+    nv = max(max(f) for f in CELL_FACES[ctype]) + 1
+    if conn.ndim != 2 or conn.shape[1] != nv or not np.issubdtype(conn.dtype, np.integer):
+        raise InputError(
+            f"cell block {bi} ({ctype}) must be integer connectivity of shape (n, {nv}), "
+            f"got {conn.dtype} {conn.shape}"
+        )
+    return conn.astype(np.int64)
+
+
+def _face_list(blocks_cells: list[tuple[str, Any, int]]) -> tuple[FaceList, int, bool]:
+    """All faces of all cells: for template cells in the order cell block, local face, cell."""
+    chunks_len: list[IntArray] = []
+    chunks_nodes: list[IntArray] = []
+    chunks_cell: list[IntArray] = []
+    start = 0
+    has_poly = False
+    for ctype, conn, _ in blocks_cells:
+        cid = start + np.arange(len(conn))
+        if ctype.startswith("polyhedron"):
+            has_poly = True
+            for k, cell in enumerate(conn):
+                for f in cell:
+                    f = np.asarray(f, dtype=np.int64).ravel()
+                    chunks_len.append(np.array([len(f)]))
+                    chunks_nodes.append(f)
+                    chunks_cell.append(cid[k : k + 1])
+        else:
+            for local in CELL_FACES[ctype]:
+                chunks_len.append(np.full(len(conn), len(local)))
+                chunks_nodes.append(conn[:, list(local)].ravel())
+                chunks_cell.append(cid)
+        start += len(conn)
+    lengths = np.concatenate(chunks_len)
+    flat_off = np.zeros(len(lengths) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=flat_off[1:])
+    flat_nodes = np.concatenate(chunks_nodes)
+    face_cell = np.concatenate(chunks_cell)
+
+    def label(f: int) -> str:
+        verts = flat_nodes[flat_off[f] : flat_off[f + 1]].tolist()
+        return f"face of cell {face_cell[f]} with vertices {verts}"
+
+    if lengths.min() < 3:
+        f = int(np.argmin(lengths))
+        raise InputError(f"{label(f)} has {lengths[f]} vertices; a face needs at least 3")
+    return FaceList(flat_off, flat_nodes, face_cell, label), start, has_poly
 
 
 def from_meshio(
-    mesh_or_path: Any, *, planarity_tol: float = 1e-6, merge_tol: float = 1e-9
+    mesh_or_path: Any,
+    *,
+    planarity_tol: float = 1e-6,
+    merge_tol: float = 1e-9,
+    coplanar_tol: float = COPLANAR_TOL,
 ) -> BlockSystem:
     """Build a :class:`BlockSystem` from a meshio mesh or a mesh file.
 
@@ -87,6 +128,11 @@ def from_meshio(
         Points closer than ``merge_tol`` times the mesh size count as one when
         faces are matched, so meshes that give each block its own nodes get
         their contacts. 0 matches by point index only.
+    coplanar_tol : float
+        Faces that do not match vertex for vertex but lie in one plane (normals
+        opposite within ``coplanar_tol`` rad, offsets within ``coplanar_tol``
+        times the median block size), facing each other and overlapping,
+        become a contact over their common area (a non-conforming mesh).
 
     Returns
     -------
@@ -99,142 +145,53 @@ def from_meshio(
         For non-finite coordinates, an unsupported 3-D cell type, cells of zero
         or negative volume (degenerate or inverted), cells with coincident
         vertices, non-planar faces, faces shared by more than two cells,
-        unmatched faces (a boundary face overlapping another one with the
-        opposite normal: a non-conforming interface) and meshes with no 3-D cells.
+        cells that overlap, a cell block with no cells, an argument that is not
+        a mesh, a file that cannot be read, and meshes with no 3-D cells.
     """
-    import meshio
-
-    mesh = mesh_or_path
-    if isinstance(mesh_or_path, (str, os.PathLike)):
-        mesh = meshio.read(mesh_or_path)
+    mesh = _read(mesh_or_path)
     points = np.asarray(mesh.points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] not in (2, 3):
         raise InputError(f"mesh points must be (n, 3), got shape {points.shape}")
     if points.shape[1] == 2:
         raise InputError("mesh points are 2-D; blocks need 3-D coordinates")
 
-    blocks_cells: list[tuple[str, IntArray, int]] = []
+    blocks_cells: list[tuple[str, Any, int]] = []
     for bi, cb in enumerate(mesh.cells):
-        if cb.type in CELL_FACES:
-            blocks_cells.append((cb.type, np.asarray(cb.data, dtype=np.int64), bi))
+        if cb.type in CELL_FACES or cb.type.startswith("polyhedron"):
+            if len(cb.data) == 0:
+                raise InputError(f"cell block {bi} ({cb.type}) has no cells")
+            data = cb.data if cb.type.startswith("polyhedron") else _conn(cb.data, cb.type, bi)
+            blocks_cells.append((cb.type, data, bi))
         elif cb.type not in _IGNORED:
             raise InputError(f"cell block {bi} has unsupported cell type {cb.type!r}")
     if not blocks_cells:
-        raise InputError("the mesh has no 3-D cells (tetra, hexahedron, wedge or pyramid)")
-
-    used = np.unique(np.concatenate([c.ravel() for _, c, _ in blocks_cells]))
+        raise InputError(
+            "the mesh has no 3-D cells (tetra, hexahedron, wedge, pyramid or polyhedron)"
+        )
+    faces, n_cells, has_poly = _face_list(blocks_cells)
+    used = np.unique(faces.nodes)
     if used.min() < 0 or used.max() >= len(points):
         raise InputError("a cell refers to a point index outside the point array")
     finite = np.isfinite(points[used]).all(axis=1)
     if not finite.all():
         p = int(used[np.flatnonzero(~finite)[0]])
         raise InputError(f"mesh point {p} has a non-finite coordinate: {points[p]}")
-
-    # Every local face of every cell, grouped by vertex count.
     offsets = np.cumsum([0] + [len(c) for _, c, _ in blocks_cells])
-    n_cells = int(offsets[-1])
-    face_nodes: list[IntArray] = []
-    face_cell: list[IntArray] = []
-    for (ctype, conn, _), off in zip(blocks_cells, offsets[:-1], strict=True):
-        cid = off + np.arange(len(conn))
-        for local in CELL_FACES[ctype]:
-            face_nodes.append(conn[:, list(local)])
-            face_cell.append(cid)
-    vol, cen = _volume_centroid(points, face_nodes, face_cell, n_cells)
-    scale = np.ptp(points[used], axis=0).max()
-    # Degeneracy is judged against each cell's own size, not the mesh's.
-    cell_size = np.concatenate(
-        [np.ptp(points[conn], axis=1).max(axis=1) for _, conn, _ in blocks_cells]
-    )
-    bad = vol <= 1e-12 * cell_size**3
-    if np.any(bad):
-        c = int(np.flatnonzero(bad)[0])
-        raise InputError(
-            f"cell {c} has non-positive volume {vol[c]:.3g} m³ (degenerate or inverted node order)"
-        )
 
-    rep = merge_coincident_points(points, used, merge_tol * scale)
-    for ctype, conn, _ in blocks_cells:
-        srt = np.sort(rep[conn], axis=1)
-        dup = np.any(srt[:, 1:] == srt[:, :-1], axis=1)
-        if np.any(dup):
-            c = int(np.flatnonzero(dup)[0])
-            raise InputError(
-                f"{ctype} cell {c} of its block has coincident vertices {conn[c].tolist()} "
-                f"(within merge_tol × mesh size = {merge_tol * scale:.3g} m)"
-            )
-
-    # Match faces across cells by their sorted (merged) vertex sets, padded with -1.
-    width = max(f.shape[1] for f in face_nodes)
-    keys = np.concatenate(
-        [
-            np.pad(np.sort(rep[f], axis=1), ((0, 0), (0, width - f.shape[1])), constant_values=-1)
-            for f in face_nodes
-        ]
-    )
-    all_cell = np.concatenate(face_cell)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    if counts.max(initial=0) > 2:
-        g = int(np.flatnonzero(counts > 2)[0])
-        members = np.flatnonzero(inverse == g)
-        nodes = keys[members[0]][keys[members[0]] >= 0]
-        raise InputError(
-            f"face with vertices {nodes.tolist()} is shared by {counts[g]} cells "
-            f"{all_cell[members].tolist()}; a face may join at most two cells"
-        )
-    # Sort the local faces by group; in each shared pair the first is the owner.
-    order = np.argsort(inverse, kind="stable")
-    grp = inverse[order]
-    first = np.r_[True, grp[1:] != grp[:-1]]
-    starts = order[first]
-    shared = counts[grp[first]] == 2
-    owner = starts[shared]
-    other = order[np.flatnonzero(first)[shared] + 1]
-    single = starts[~shared]
-    # The two cells must lie on opposite sides of a shared face (else cells overlap).
-    av = _area_vectors(points, face_nodes)
-    same_side = np.einsum("kd,kd->k", av[owner], av[other]) >= 0
-    if np.any(same_side):
-        k = int(np.flatnonzero(same_side)[0])
-        raise InputError(
-            f"cells {all_cell[owner[k]]} and {all_cell[other[k]]} share the face with vertices "
-            f"{np.sort(keys[owner[k]][keys[owner[k]] >= 0]).tolist()} but lie on the same side "
-            "of it: the cells overlap (duplicated or folded cells)"
-        )
-    # Canonical orientation: the lower-numbered cell owns the face (pairs[:, 0] < pairs[:, 1]).
-    swap = all_cell[owner] > all_cell[other]
-    owner[swap], other[swap] = other[swap], owner[swap]
-
-    lengths = np.concatenate([np.full(len(f), f.shape[1]) for f in face_nodes])
-    flat_off = np.zeros(len(lengths) + 1, dtype=np.int64)
-    np.cumsum(lengths, out=flat_off[1:])
-    flat_nodes = np.concatenate([f.ravel() for f in face_nodes])
-
-    def faceset(ids: IntArray, what: str) -> Any:
-        off = np.zeros(len(ids) + 1, dtype=np.int64)
-        np.cumsum(lengths[ids], out=off[1:])
-        nodes = flat_nodes[ranges(flat_off, ids)]
-
-        def label(f: int) -> str:
-            i = ids[f]
-            verts = flat_nodes[flat_off[i] : flat_off[i + 1]].tolist()
-            return f"{what} face of cell {all_cell[i]} with vertices {verts}"
-
-        return build_faces(off, points[nodes], planarity_tol=planarity_tol, labels=label)
-
-    cfaces = faceset(owner, "contact")
-    bfaces = faceset(single, "boundary")
-    overlaps = find_overlapping_faces(bfaces)
-    if overlaps:
-        a, b = overlaps[0]
-        raise InputError(
-            f"unmatched faces: boundary face of cell {all_cell[single[a]]} overlaps boundary "
-            f"face of cell {all_cell[single[b]]} with the opposite normal ({len(overlaps)} such "
-            "pair(s)); the mesh is non-conforming there (hanging nodes or split faces), so the "
-            "cells would not be connected. Make the interface conforming."
-        )
-    pairs = np.stack([all_cell[owner], all_cell[other]], axis=1)
+    def check(rep: IntArray) -> None:
+        """Merging must not collapse a cell: coincident vertices of one cell are an error."""
+        scale = np.ptp(points[used] - points[used].min(axis=0), axis=0).max()
+        for ctype, conn, _ in blocks_cells:
+            if ctype.startswith("polyhedron"):
+                continue
+            srt = np.sort(rep[conn], axis=1)
+            dup = np.any(srt[:, 1:] == srt[:, :-1], axis=1)
+            if np.any(dup):
+                c = int(np.flatnonzero(dup)[0])
+                raise InputError(
+                    f"{ctype} cell {c} of its block has coincident vertices {conn[c].tolist()} "
+                    f"(within merge_tol × mesh size = {merge_tol * scale:.3g} m)"
+                )
 
     cell_data: dict[str, np.ndarray] = {}
     for name, arrays in getattr(mesh, "cell_data", {}).items():
@@ -251,15 +208,20 @@ def from_meshio(
         if ids:
             cell_sets[name] = np.concatenate(ids)
 
-    return make_block_system(
-        centroids=cen,
-        volumes=vol,
-        contact_faces=cfaces,
-        pairs=pairs,
-        boundary_faces=bfaces,
-        boundary_blocks=all_cell[single],
-        mesh_points=points,
-        mesh_cells=tuple((t, c) for t, c, _ in blocks_cells),
+    return assemble_blocks(
+        points,
+        faces,
+        n_cells,
+        mesh_cells=tuple(
+            (t, polyhedron_cells(c) if t.startswith("polyhedron") else c)
+            for t, c, _ in blocks_cells
+        ),
+        planarity_tol=planarity_tol,
+        merge_tol=merge_tol,
+        coplanar_tol=coplanar_tol,
+        what="cell",
+        closed=has_poly,
+        check=check,
         cell_data=cell_data,
         cell_sets=cell_sets,
     )
