@@ -253,3 +253,56 @@ def test_polyhedron_cells_round_trip_through_meshio(tmp_path) -> None:
     np.testing.assert_allclose(t.volumes[order_t], s.volumes[order_s], rtol=1e-12)
     np.testing.assert_allclose(t.contacts.areas.sum(), s.contacts.areas.sum(), rtol=1e-12)
     assert t.contacts.n_contacts == s.contacts.n_contacts
+
+
+def _nonconforming_models():
+    bounds, _ = wall_bounds(3, 4)
+    verts, faces = boxes(bounds)
+    wall = ffdem.from_polyhedra(verts, faces)
+    from conftest import hex_to_tets
+
+    g = ffdem.box_grid((2, 1, 1), 1.0)
+    pts, hexes = g.mesh_points, g.mesh_cells[0][1]
+    mixed = ffdem.from_meshio(
+        meshio.Mesh(pts, [("hexahedron", hexes[:1]), ("tetra", hex_to_tets(pts, hexes[1:]))])
+    )
+    return {"wall": wall, "hex-tets": mixed}
+
+
+def test_non_conforming_rigid_motion_gives_zero_internal_force(
+    rng: np.random.Generator,
+) -> None:
+    """Patch test: a rigid motion strains no spring of a non-conforming model (contacts over
+    overlaps), so the internal force vanishes (1e-12 of a strained one)."""
+    from ffdem.assembly import internal_force
+
+    for s in _nonconforming_models().values():
+        m = ffdem.Model(s, ffdem.Elastic(KN, KS))
+        _, D = global_K(m)
+        T, R = rng.normal(size=3), rng.normal(size=3) * 1e-2
+        q = np.hstack([T + np.cross(R, s.centroids), np.broadcast_to(R, (s.n_blocks, 3))])
+        f = internal_force(s, q, D)
+        strained = internal_force(s, q + rng.normal(size=q.shape) * 1e-3, D)
+        assert np.abs(f).max() <= 1e-12 * np.abs(strained).max()
+
+
+def test_non_conforming_wall_uniform_strain_exact_stress() -> None:
+    """Patch test: u = ε_zz z e_z prescribed on the foundation and the top course of the
+    running-bond wall: every interior brick follows the affine field exactly (bed joints
+    open uniformly by ε_zz l_z, head joints not at all) and carries σ_zz = E ε_zz with
+    kn = E / l_z, every other stress component 0."""
+    bounds, _ = wall_bounds(3, 5)
+    verts, faces = boxes(bounds)
+    s = ffdem.from_polyhedra(verts, faces)
+    E, lz, eps = 3.0e9, 0.1, -2.0e-4
+    m = ffdem.Model(s, ffdem.Elastic(E / lz, 0.4 * E / lz))
+    z = s.centroids[:, 2]
+    outer = (z < 0) | (z > 4 * lz)
+    m.prescribe(outer, lambda x: np.c_[0 * x[:, :2], eps * x[:, 2]], rotation=np.zeros(3))
+    r = ffdem.solve(m)
+    inner = ~outer
+    np.testing.assert_allclose(r.displacement[inner, 2], eps * z[inner], rtol=1e-12)
+    np.testing.assert_allclose(r.displacement[inner, :2], 0.0, atol=1e-12 * abs(eps) * lz)
+    np.testing.assert_allclose(r.stress[inner, 2, 2], E * eps, rtol=1e-10)
+    others = r.stress[inner].reshape(-1, 9)[:, [0, 1, 2, 3, 4, 5, 6, 7]]
+    assert np.abs(others).max() <= 1e-10 * abs(E * eps)

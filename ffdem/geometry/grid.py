@@ -78,12 +78,14 @@ def box_grid(
         return i + nx * (j + ny * k)
 
     def node_xyz(ijk: np.ndarray) -> np.ndarray:
-        return o + ijk * h
+        # Grid-local coordinates: face geometry is formed without the origin, so areas,
+        # normals and lever arms are those of the grid at (0, 0, 0) wherever it sits.
+        return ijk * h
 
     ii, jj, kk = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
     # Order blocks x fastest.
     lower = np.stack([ii, jj, kk], axis=-1).transpose(2, 1, 0, 3).reshape(-1, 3)
-    centroids = node_xyz(lower + 0.5)
+    centroids = o + node_xyz(lower + 0.5)
     volumes = np.full(len(lower), float(np.prod(h)))
 
     pairs, verts, bpairs, bverts, blabels = [], [], [], [], []
@@ -112,16 +114,16 @@ def box_grid(
         raise InputError(f"face_points must be an integer >= 2, got {face_points!r}")
     if face_points < 2:
         raise InputError(f"face_points must be >= 2 (exact stiffness), got {face_points}")
-    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points)
+    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points, origin=o)
     bv = np.concatenate(bverts).reshape(-1, 3)
-    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv)
+    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv, origin=o)
 
     node_index = np.arange((nx + 1) * (ny + 1) * (nz + 1)).reshape(nz + 1, ny + 1, nx + 1)
     nodes = np.stack(
         np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), np.arange(nz + 1), indexing="ij"),
         axis=-1,
     )
-    mesh_points = node_xyz(nodes.transpose(2, 1, 0, 3).reshape(-1, 3))
+    mesh_points = o + node_xyz(nodes.transpose(2, 1, 0, 3).reshape(-1, 3))
     hex_nodes = lower[:, None, :] + _HEX
     hexes = node_index[hex_nodes[..., 2], hex_nodes[..., 1], hex_nodes[..., 0]]
     side = np.concatenate(blabels)

@@ -45,7 +45,9 @@ def _read(mesh_or_path: Any) -> Any:
             raise InputError(f"mesh file {os.fspath(mesh_or_path)!r} does not exist")
         try:
             return meshio.read(mesh_or_path)
-        except Exception as exc:  # meshio raises many kinds (ReadError, KeyError, ...)
+        # meshio raises many kinds (ReadError, KeyError, ...) and its VTU reader even
+        # calls sys.exit on a corrupt file.
+        except (Exception, SystemExit) as exc:
             raise InputError(
                 f"mesh file {os.fspath(mesh_or_path)!r} cannot be read by meshio: {exc}"
             ) from exc

@@ -1,0 +1,105 @@
+"""from_meshio: meshio's wedge order from files, thin cells, bad arguments (regressions)."""
+
+from __future__ import annotations
+
+import meshio
+import numpy as np
+import pytest
+
+import ffdem
+from ffdem import InputError
+
+# A unit wedge in meshio's (VTK's and Gmsh's) order: (0, 1, 2) counter-clockwise seen from
+# the top triangle (3, 4, 5).
+WEDGE_PTS = np.array(
+    [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [0, 1, 1]], dtype=float
+)
+
+
+@pytest.mark.parametrize("fmt,ext", [("vtk", ".vtk"), ("vtu", ".vtu"), ("gmsh", ".msh")])
+def test_wedge_mesh_written_by_meshio_is_accepted(tmp_path, fmt: str, ext: str) -> None:
+    """Issue: every wedge mesh read from a file was refused as inverted. Two wedges
+    (a unit cube cut along its diagonal) written as VTK, VTU and Gmsh and read back: the
+    volumes are 1/2 each and they share the diagonal face."""
+    pts = np.vstack([WEDGE_PTS, [[1, 1, 0], [1, 1, 1]]])
+    cells = np.array([[0, 1, 2, 3, 4, 5], [1, 6, 2, 4, 7, 5]])
+    path = tmp_path / f"wedges{ext}"
+    mesh = meshio.Mesh(pts, [("wedge", cells)])
+    if fmt == "gmsh":
+        meshio.write(path, mesh, file_format="gmsh22", binary=False)
+    else:
+        meshio.write(path, mesh)
+    s = ffdem.from_meshio(path)
+    np.testing.assert_allclose(s.volumes, [0.5, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(s.contacts.areas, [np.sqrt(2.0)], rtol=1e-12)
+    np.testing.assert_allclose(s.boundary.areas.sum(), 6.0, rtol=1e-12)
+
+
+def test_wedge_in_the_other_order_is_inverted() -> None:
+    """The mirrored node order ([0, 2, 1, 3, 5, 4]) is an inverted wedge: InputError."""
+    with pytest.raises(InputError, match="cell 0 has non-positive volume"):
+        ffdem.from_meshio(meshio.Mesh(WEDGE_PTS, [("wedge", np.array([[0, 2, 1, 3, 5, 4]]))]))
+
+
+def test_thin_slab_and_flat_tetra_are_valid_cells() -> None:
+    """Issue: a 1 × 1 × 1e-7 m joint-filling slab and a tetra of height 1e-6 were refused as
+    'cell 0 overlaps cell 0' (a cell's own opposite faces looked like an unmatched pair)."""
+    g = ffdem.box_grid((1, 1, 1), (1.0, 1.0, 1e-7))
+    slab = ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("hexahedron", g.mesh_cells[0][1])]))
+    np.testing.assert_allclose(slab.volumes, [1e-7], rtol=1e-12)
+    assert slab.contacts.n_contacts == 0 and slab.boundary.n_faces == 6
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.3, 0.3, 1e-6]])
+    tet = ffdem.from_meshio(meshio.Mesh(pts, [("tetra", np.array([[0, 1, 2, 3]]))]))
+    np.testing.assert_allclose(tet.volumes, [1e-6 / 6], rtol=1e-9)
+    # Two slabs stacked: one contact, no spurious one between their outer faces.
+    g2 = ffdem.box_grid((1, 1, 2), (1.0, 1.0, 1e-7))
+    two = ffdem.from_meshio(meshio.Mesh(g2.mesh_points, [("hexahedron", g2.mesh_cells[0][1])]))
+    assert two.contacts.pairs.tolist() == [[0, 1]]
+
+
+def test_from_meshio_bad_arguments_name_the_item(tmp_path) -> None:
+    """Issue: an empty cell block gave ValueError, a non-mesh AttributeError and a missing
+    file meshio's ReadError; each is an InputError naming the item now."""
+    g = ffdem.box_grid((1, 1, 1), 1.0)
+    mesh = meshio.Mesh(
+        g.mesh_points,
+        [("hexahedron", g.mesh_cells[0][1]), ("tetra", np.zeros((0, 4), dtype=int))],
+    )
+    with pytest.raises(InputError, match=r"cell block 1 \(tetra\) has no cells"):
+        ffdem.from_meshio(mesh)
+    with pytest.raises(InputError, match="must be a meshio.Mesh or a path.*got int"):
+        ffdem.from_meshio(42)
+    with pytest.raises(InputError, match="must be a meshio.Mesh or a path.*got dict"):
+        ffdem.from_meshio({"points": g.mesh_points})
+    missing = tmp_path / "nope.vtu"
+    with pytest.raises(InputError, match="nope.vtu' does not exist"):
+        ffdem.from_meshio(missing)
+    junk = tmp_path / "junk.vtu"
+    junk.write_bytes(b"\x00garbage")
+    with pytest.raises(InputError, match="junk.vtu' cannot be read by meshio"):
+        ffdem.from_meshio(junk)
+    with pytest.raises(InputError, match=r"cell block 0 \(tetra\) must be integer"):
+        ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("tetra", np.zeros((1, 3), dtype=int))]))
+
+
+def test_polyhedron_cells_from_meshio() -> None:
+    """meshio polyhedron cells (VTK polyhedra) are blocks: a cube as one polyhedron next to
+    a hexahedron conforming with it."""
+    g = ffdem.box_grid((2, 1, 1), 1.0)
+    hexes = g.mesh_cells[0][1]
+    from ffdem.geometry.meshio_import import CELL_FACES
+
+    cube = [hexes[1][list(f)] for f in CELL_FACES["hexahedron"]]
+    mesh = meshio.Mesh(g.mesh_points, [("hexahedron", hexes[:1]), ("polyhedron8", [cube])])
+    s = ffdem.from_meshio(mesh)
+    np.testing.assert_allclose(s.volumes, [1.0, 1.0])
+    assert s.contacts.pairs.tolist() == [[0, 1]]
+    bad = [f[::-1] for f in cube]
+    with pytest.raises(InputError, match="cell 1 has non-positive volume"):
+        ffdem.from_meshio(
+            meshio.Mesh(g.mesh_points, [("hexahedron", hexes[:1]), ("polyhedron8", [bad])])
+        )
+    with pytest.raises(InputError, match="cell 1 is not closed"):
+        ffdem.from_meshio(
+            meshio.Mesh(g.mesh_points, [("hexahedron", hexes[:1]), ("polyhedron8", [cube[:5]])])
+        )
