@@ -306,3 +306,28 @@ def test_non_conforming_wall_uniform_strain_exact_stress() -> None:
     np.testing.assert_allclose(r.stress[inner, 2, 2], E * eps, rtol=1e-10)
     others = r.stress[inner].reshape(-1, 9)[:, [0, 1, 2, 3, 4, 5, 6, 7]]
     assert np.abs(others).max() <= 1e-10 * abs(E * eps)
+
+
+def test_interpenetrating_blocks_without_common_plane_are_refused() -> None:
+    """Issue: interpenetrating blocks imported without error. A box whose corner pokes into
+    another (no faces in a common plane) and a small box inside a big one: InputError."""
+    verts, faces = boxes([((0, 0, 0), (1, 1, 1)), ((0.7, 0.6, 0.8), (1.5, 1.4, 1.9))])
+    with pytest.raises(InputError, match=r"lies inside block 0"):
+        ffdem.from_polyhedra(verts, faces)
+    verts, faces = boxes([((0, 0, 0), (3, 3, 3)), ((1, 1, 1), (2, 2, 2))])
+    with pytest.raises(InputError, match=r"of block 1\) lies inside block 0"):
+        ffdem.from_polyhedra(verts, faces)
+    # Touching at a corner, an edge or a face is not overlapping.
+    verts, faces = boxes(
+        [((0, 0, 0), (1, 1, 1)), ((1, 1, 1), (2, 2, 2)), ((1, 0, 0.5), (2, 1, 0.9))]
+    )
+    s = ffdem.from_polyhedra(verts, faces)
+    assert s.contacts.pairs.tolist() == [[0, 2]]
+
+
+def test_interpenetrating_tetra_mesh_cells_are_refused() -> None:
+    """Two tetra cells, the second with a vertex inside the first (no shared face)."""
+    a = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    pts = np.vstack([a, a + 0.2])
+    with pytest.raises(InputError, match="vertex of cell 1\\) lies inside cell 0"):
+        ffdem.from_meshio(meshio.Mesh(pts, [("tetra", np.array([[0, 1, 2, 3], [4, 5, 6, 7]]))]))

@@ -25,8 +25,9 @@ import numpy as np
 from ..errors import InputError
 from .blocksystem import BlockSystem, make_block_system
 from .conformity import merge_coincident_points
-from .contact_detection import Overlaps, find_overlaps
+from .contact_detection import Overlaps, Polygons, find_overlaps
 from .faces import FaceSet, FloatArray, IntArray, build_faces, ranges
+from .interpenetration import check_interpenetration
 
 #: Default relative coplanarity tolerance for non-conforming contacts.
 COPLANAR_TOL = 1e-6
@@ -272,6 +273,9 @@ def assemble_blocks(
     ov = find_overlaps(bfaces, bblocks, origin, typical, coplanar_tol)
     if len(ov.pairs):
         cfaces, pairs, bfaces, bblocks = _merge(cfaces, pairs, bfaces, bblocks, ov, origin)
+    check_interpenetration(
+        loc, faces.offsets, faces.nodes, faces.block, rep, cen, coplanar_tol * sizes, what
+    )
     return make_block_system(
         centroids=origin + cen,
         volumes=vol,
@@ -296,11 +300,13 @@ def _area_vectors(loc: FloatArray, faces: FaceList) -> FloatArray:
     return np.stack([np.bincount(seg, cr[:, d], faces.n_faces) for d in range(3)], axis=1)
 
 
-def _polys_faceset(polys: list[FloatArray], origin: FloatArray, what: str) -> FaceSet:
-    off = np.zeros(len(polys) + 1, dtype=np.int64)
-    np.cumsum([len(p) for p in polys], out=off[1:])
-    coords = np.concatenate(polys) if polys else np.zeros((0, 3))
-    return build_faces(off, coords - origin, origin=origin, labels=lambda f: f"{what} polygon {f}")
+def _polys_faceset(polys: Polygons, origin: FloatArray, what: str) -> FaceSet:
+    return build_faces(
+        polys.offsets,
+        polys.coords - origin,
+        origin=origin,
+        labels=lambda f: f"{what} polygon {f}",
+    )
 
 
 def take_faces(fs: FaceSet, ids: IntArray) -> FaceSet:
@@ -358,8 +364,8 @@ def _merge(
     """
     contacts = concat_faces(cfaces, _polys_faceset(ov.polygons, origin, "contact"))
     new_pairs = np.concatenate([pairs, ov.pairs])
-    rem_face = np.array([f for f, _ in ov.remainder], dtype=np.int64)
-    pieces = _polys_faceset([p for _, p in ov.remainder], origin, "boundary remainder")
+    rem_face = ov.remainder_face
+    pieces = _polys_faceset(ov.remainder, origin, "boundary remainder")
     both = concat_faces(bfaces, pieces)
     # Untouched boundary faces keep their place; a touched face is replaced by its pieces.
     key = np.r_[np.arange(bfaces.n_faces), rem_face].astype(float)

@@ -43,6 +43,24 @@ AREA_FRACTION = 1e-9
 
 
 @dataclass(frozen=True)
+class Polygons:
+    """Flat polygons: polygon ``k`` has the vertices ``coords[offsets[k]:offsets[k + 1]]``.
+
+    Attributes
+    ----------
+    offsets : (K + 1,) int
+    coords : (V, 3) float, m
+    """
+
+    offsets: IntArray
+    coords: FloatArray
+
+    @property
+    def n(self) -> int:
+        return len(self.offsets) - 1
+
+
+@dataclass(frozen=True)
 class Overlaps:
     """Result of :func:`find_overlaps`.
 
@@ -50,20 +68,23 @@ class Overlaps:
     ----------
     pairs : (M, 2) int
         Blocks of each new contact, ``pairs[:, 0] < pairs[:, 1]``.
-    polygons : list of (k, 3) float arrays, m
+    polygons : Polygons
         Contact polygons, counter-clockwise about the outward normal of the
         face of ``pairs[:, 0]`` (on that face's plane).
     touched : (F,) bool
         Faces that take part in at least one new contact.
-    remainder : list of (face index, (k, 3) float array)
+    remainder_face : (R,) int
+        The face each remainder piece comes from (in increasing order).
+    remainder : Polygons
         The uncovered pieces of the touched faces, each counter-clockwise
         about its face's outward normal; a fully covered face has none.
     """
 
     pairs: IntArray
-    polygons: list[FloatArray]
+    polygons: Polygons
     touched: np.ndarray
-    remainder: list[tuple[int, FloatArray]]
+    remainder_face: IntArray
+    remainder: Polygons
 
 
 def _face_radius(faces: FaceSet) -> FloatArray:
@@ -115,36 +136,84 @@ def _frames(n: FloatArray) -> tuple[FloatArray, FloatArray]:
     return s, np.cross(n, s)
 
 
-def _polygons_2d(faces: FaceSet, ids: IntArray, base: FloatArray, s: FloatArray, t: FloatArray):
-    """Shapely polygons of faces ``ids`` in the frames (base, s, t) given per face."""
+@dataclass(frozen=True)
+class _Frames:
+    """One 2-D frame per plane group, given per face: base point, s, t and normal."""
+
+    base: FloatArray
+    s: FloatArray
+    t: FloatArray
+    n: FloatArray
+
+    def to_3d(self, uv: FloatArray, face: IntArray, faces: FaceSet) -> FloatArray:
+        """2-D points of face ``face`` (one per row) back on that face's own plane."""
+        w = np.einsum("kd,kd->k", faces.centroids[face] - self.base[face], self.n[face])
+        return (
+            self.base[face]
+            + uv[:, :1] * self.s[face]
+            + uv[:, 1:2] * self.t[face]
+            + w[:, None] * self.n[face]
+        )
+
+
+def _group_frames(faces: FaceSet, group: IntArray) -> _Frames:
+    _, first, inv = np.unique(group, return_index=True, return_inverse=True)
+    n = faces.normals[first]
+    s, t = _frames(n)
+    inv = inv.ravel()
+    return _Frames(faces.centroids[first][inv], s[inv], t[inv], n[inv])
+
+
+def _polygons_2d(faces: FaceSet, fr: _Frames) -> np.ndarray:
+    """Shapely polygons of all faces, each in its group's frame."""
     off = faces.vertex_offsets
-    cnt = off[ids + 1] - off[ids]
-    seg = np.repeat(np.arange(len(ids)), cnt)
-    starts = np.repeat(off[ids] - np.cumsum(cnt) + cnt, cnt)
-    v = faces.vertex_coords[starts + np.arange(int(cnt.sum()))] - base[seg]
-    uv = np.c_[np.einsum("kd,kd->k", v, s[seg]), np.einsum("kd,kd->k", v, t[seg])]
-    # Close each ring: linearrings needs the first point repeated per ring or closes it.
-    rings = shapely.linearrings(uv, indices=seg)
-    return shapely.polygons(rings)
+    seg = np.repeat(np.arange(faces.n_faces), np.diff(off))
+    v = faces.vertex_coords - fr.base[seg]
+    uv = np.c_[np.einsum("kd,kd->k", v, fr.s[seg]), np.einsum("kd,kd->k", v, fr.t[seg])]
+    return shapely.polygons(shapely.linearrings(uv, indices=seg))
 
 
-def _pieces(geom: object, min_area: float) -> list[np.ndarray]:
-    """Exterior rings (k, 2) of the polygonal parts of ``geom``; holes are triangulated."""
-    out = []
-    for part in shapely.get_parts(shapely.get_parts(geom)):
-        if not isinstance(part, shapely.Polygon) or part.area <= min_area:
-            continue
-        part = shapely.remove_repeated_points(part, 1e-9 * np.sqrt(part.area))
-        if len(part.interiors):
-            tris = shapely.get_parts(shapely.constrained_delaunay_triangles(part))
-            polys = [p for p in tris if p.area > min_area]
-        else:
-            polys = [part]
-        for p in polys:
-            ring = np.asarray(shapely.orient_polygons(p).exterior.coords)[:-1]
-            if len(ring) >= 3:
-                out.append(ring)
-    return out
+def _bbox_overlap(bounds: FloatArray, i: IntArray, j: IntArray) -> FloatArray:
+    """Area of the overlap of the 2-D bounding boxes of polygons i and j."""
+    ox = np.minimum(bounds[i, 2], bounds[j, 2]) - np.maximum(bounds[i, 0], bounds[j, 0])
+    oy = np.minimum(bounds[i, 3], bounds[j, 3]) - np.maximum(bounds[i, 1], bounds[j, 1])
+    return np.maximum(ox, 0.0) * np.maximum(oy, 0.0)
+
+
+def _rings(geoms: np.ndarray, min_area: FloatArray) -> tuple[IntArray, FloatArray, IntArray]:
+    """Polygonal pieces of ``geoms``: (source index, 2-D vertices, ring offsets).
+
+    Each ring is counter-clockwise in the frame, without its closing point. Pieces
+    smaller than ``min_area`` (of their source) are dropped; pieces with holes are
+    triangulated (a face of a block system is a simple polygon).
+    """
+    parts, src = shapely.get_parts(geoms, return_index=True)
+    poly = shapely.get_type_id(parts) == 3
+    parts, src = parts[poly], src[poly]
+    big = shapely.area(parts) > min_area[src]
+    parts, src = parts[big], src[big]
+    holed = shapely.get_num_interior_rings(parts) > 0
+    if np.any(holed):
+        tris, tsrc = shapely.get_parts(
+            shapely.constrained_delaunay_triangles(parts[holed]), return_index=True
+        )
+        parts = np.concatenate([parts[~holed], tris])
+        src = np.concatenate([src[~holed], src[holed][tsrc]])
+        keep = shapely.area(parts) > min_area[src]
+        parts, src = parts[keep], src[keep]
+    tol = 1e-9 * np.sqrt(shapely.area(parts))
+    parts = shapely.orient_polygons(shapely.remove_repeated_points(parts, tol))
+    xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(parts), return_index=True)
+    # Drop each ring's closing point.
+    last = np.r_[ring[1:] != ring[:-1], True] if len(ring) else np.zeros(0, bool)
+    xy, ring = xy[~last], ring[~last]
+    cnt = np.bincount(ring, minlength=len(parts))
+    ok = cnt >= 3
+    sel = ok[ring]
+    xy, ring = xy[sel], ring[sel]
+    off = np.zeros(int(ok.sum()) + 1, dtype=np.int64)
+    np.cumsum(cnt[ok], out=off[1:])
+    return src[ok], xy, off
 
 
 def find_overlaps(
@@ -174,7 +243,10 @@ def find_overlaps(
         outward normal and overlap: the two blocks then share volume.
     """
     nf = faces.n_faces
-    empty = Overlaps(np.zeros((0, 2), np.int64), [], np.zeros(nf, bool), [])
+    none = Polygons(np.zeros(1, np.int64), np.zeros((0, 3)))
+    empty = Overlaps(
+        np.zeros((0, 2), np.int64), none, np.zeros(nf, bool), np.zeros(0, np.int64), none
+    )
     if nf < 2:
         return empty
     tol_d = coplanar_tol * size
@@ -185,47 +257,71 @@ def find_overlaps(
     # Plane pair id: both sides of a plane get min(label, mirror label).
     pid = np.minimum(out, mir)
     X = np.c_[c, pid * far]
-    tree = cKDTree(X)
-    hits = tree.query_ball_point(X, r=2.0 * radius + tol_d, return_sorted=False)
+    hits = cKDTree(X).query_ball_point(X, r=2.0 * radius + tol_d, return_sorted=False)
     lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=nf)
     i = np.repeat(np.arange(nf), lens)
-    j = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]) if nf else i
+    j = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])
     keep = (i < j) & (blocks[i] != blocks[j])
     i, j = i[keep], j[keep]
     n = faces.normals
     dij = np.einsum("kd,kd->k", n[i], c[j] - c[i])
     dji = np.einsum("kd,kd->k", n[j], c[i] - c[j])
     inplane = (np.abs(dij) <= tol_d) & (np.abs(dji) <= tol_d)
-    opposite = np.linalg.norm(n[i] + n[j], axis=1) <= coplanar_tol
+    i, j = i[inplane], j[inplane]
+    fr = _group_frames(faces, pid)
+    polys = _polygons_2d(faces, fr)
+    bounds = shapely.bounds(polys)
+    min_area_f = AREA_FRACTION * faces.areas
+    min_pair = np.minimum(min_area_f[i], min_area_f[j])
+    maybe = _bbox_overlap(bounds, i, j) > min_pair
+    i, j, min_pair = i[maybe], j[maybe], min_pair[maybe]
     same = np.linalg.norm(n[i] - n[j], axis=1) <= coplanar_tol
-    _check_same_side(faces, blocks, i[inplane & same], j[inplane & same])
-    sel = inplane & opposite
-    i, j = i[sel], j[sel]
+    _check_same_side(polys, blocks, i[same], j[same], min_pair[same])
+    sel = np.linalg.norm(n[i] + n[j], axis=1) <= coplanar_tol
+    i, j, min_pair = i[sel], j[sel], min_pair[sel]
     if len(i) == 0:
         return empty
-    # A common 2-D frame per pair: that of the face i (its plane, its normal).
-    s, t = _frames(n[i])
-    base = faces.centroids[i]
-    Pi = _polygons_2d(faces, i, base, s, t)
-    Pj = _polygons_2d(faces, j, base, s, t)
-    inter = shapely.intersection(Pi, Pj)
-    area = shapely.area(inter)
-    min_area = AREA_FRACTION * np.minimum(faces.areas[i], faces.areas[j])
-    hit = area > min_area
-    i, j, inter, s, t, base, min_area = (a[hit] for a in (i, j, inter, s, t, base, min_area))
-    return _collect(faces, blocks, i, j, inter, s, t, base, min_area)
+    inter = shapely.intersection(polys[i], polys[j])
+    hit = shapely.area(inter) > min_pair
+    i, j, inter, min_pair = i[hit], j[hit], inter[hit], min_pair[hit]
+    if len(i) == 0:
+        return empty
+    # The lower-numbered block owns the contact: its face gives the plane and normal.
+    swap = blocks[i] > blocks[j]
+    own = np.where(swap, j, i)
+    src, xy, off = _rings(inter, min_pair)
+    face = own[src]
+    seg = np.repeat(np.arange(len(src)), np.diff(off))
+    coords = fr.to_3d(xy, face[seg], faces)
+    flip = np.einsum("kd,kd->k", n[face], fr.n[face]) < 0
+    coords, off = _reverse_rings(coords, off, flip)
+    pairs = np.stack([blocks[own[src]], blocks[np.where(swap, i, j)[src]]], axis=1)
+    touched = np.zeros(nf, bool)
+    touched[i] = True
+    touched[j] = True
+    rface, rpoly = _remainders(faces, fr, polys, np.r_[i, j], np.r_[inter, inter])
+    return Overlaps(pairs, Polygons(off, coords), touched, rface, rpoly)
 
 
-def _check_same_side(faces: FaceSet, blocks: IntArray, i: IntArray, j: IntArray) -> None:
+def _reverse_rings(
+    coords: FloatArray, off: IntArray, flip: np.ndarray
+) -> tuple[FloatArray, IntArray]:
+    """Reverse the vertex order of the rings where ``flip``."""
+    cnt = np.diff(off)
+    seg = np.repeat(np.arange(len(cnt)), cnt)
+    pos = np.arange(len(coords)) - off[seg]
+    new = np.where(flip[seg], off[seg] + cnt[seg] - 1 - pos, off[seg] + pos)
+    return coords[new], off
+
+
+def _check_same_side(
+    polys: np.ndarray, blocks: IntArray, i: IntArray, j: IntArray, min_area: FloatArray
+) -> None:
     """Faces of two blocks overlapping in one plane with one orientation: the blocks overlap."""
     if len(i) == 0:
         return
-    s, t = _frames(faces.normals[i])
-    base = faces.centroids[i]
-    area = shapely.area(
-        shapely.intersection(_polygons_2d(faces, i, base, s, t), _polygons_2d(faces, j, base, s, t))
-    )
-    bad = np.flatnonzero(area > AREA_FRACTION * np.minimum(faces.areas[i], faces.areas[j]))
+    area = shapely.area(shapely.intersection(polys[i], polys[j]))
+    bad = np.flatnonzero(area > min_area)
     if len(bad):
         k = int(bad[0])
         a, b = sorted((int(blocks[i[k]]), int(blocks[j[k]])))
@@ -235,95 +331,25 @@ def _check_same_side(faces: FaceSet, blocks: IntArray, i: IntArray, j: IntArray)
         )
 
 
-def _to_3d(ring: np.ndarray, base: FloatArray, s: FloatArray, t: FloatArray) -> FloatArray:
-    return base + ring[:, :1] * s + ring[:, 1:2] * t
-
-
-def _collect(
-    faces: FaceSet,
-    blocks: IntArray,
-    i: IntArray,
-    j: IntArray,
-    inter: np.ndarray,
-    s: FloatArray,
-    t: FloatArray,
-    base: FloatArray,
-    min_area: FloatArray,
-) -> Overlaps:
-    """Contact polygons of the overlapping pairs and the uncovered remainders of their faces."""
-    pairs: list[tuple[int, int]] = []
-    polygons: list[FloatArray] = []
-    for k in range(len(i)):
-        a, b = int(blocks[i[k]]), int(blocks[j[k]])
-        # The frame is face i's (counter-clockwise rings are about its outward normal);
-        # the lower-numbered block owns the contact and its outward normal is the contact's.
-        for ring in _pieces(inter[k], min_area[k]):
-            poly = _to_3d(ring, base[k], s[k], t[k])
-            if a < b:
-                pairs.append((a, b))
-                polygons.append(poly)
-            else:
-                pairs.append((b, a))
-                polygons.append(poly[::-1].copy())
-    touched = np.zeros(faces.n_faces, bool)
-    touched[i] = True
-    touched[j] = True
-    remainder = _remainders(faces, np.r_[i, j], np.r_[inter, inter])
-    return Overlaps(np.array(pairs, dtype=np.int64).reshape(-1, 2), polygons, touched, remainder)
-
-
 def _remainders(
-    faces: FaceSet, face_ids: IntArray, covers: np.ndarray
-) -> list[tuple[int, FloatArray]]:
-    """Each touched face minus the union of what covers it, in the face's own frame."""
+    faces: FaceSet, fr: _Frames, polys: np.ndarray, face_ids: IntArray, covers: np.ndarray
+) -> tuple[IntArray, Polygons]:
+    """Each touched face minus the union of what covers it (all in the group frames)."""
     uniq, inv = np.unique(face_ids, return_inverse=True)
-    s, t = _frames(faces.normals[uniq])
-    base = faces.centroids[uniq]
-    own = _polygons_2d(faces, uniq, base, s, t)
-    # The covers were formed in their pair's frame: re-project them through 3-D.
-    rest = own.copy()
+    inv = inv.ravel()
+    rest = polys[uniq].copy()
     order = np.argsort(inv, kind="stable")
-    rank = np.empty(len(inv), dtype=np.int64)
     counts = np.bincount(inv, minlength=len(uniq))
+    rank = np.empty(len(inv), dtype=np.int64)
     rank[order] = np.arange(len(inv)) - np.repeat(np.cumsum(counts) - counts, counts)
-    proj = _reproject(faces, face_ids, covers, uniq, inv, base, s, t)
     # Subtract the k-th cover of every face at once, k = 0, 1, ...
     for k in range(int(rank.max(initial=-1)) + 1):
         sel = rank == k
-        rest[inv[sel]] = shapely.difference(rest[inv[sel]], proj[sel])
-    out = []
-    for u, f in enumerate(uniq):
-        min_area = AREA_FRACTION * faces.areas[f]
-        for ring in _pieces(rest[u], min_area):
-            out.append((int(f), _to_3d(ring, base[u], s[u], t[u])))
-    return out
-
-
-def _reproject(
-    faces: FaceSet,
-    face_ids: IntArray,
-    covers: np.ndarray,
-    uniq: IntArray,
-    inv: IntArray,
-    base: FloatArray,
-    s: FloatArray,
-    t: FloatArray,
-) -> np.ndarray:
-    """The cover polygons (given in the frame of pair face i) in the frame of each face."""
-    # Covers were built in face i's frame, where i is the first of the pair: for the
-    # faces j the 2-D frame differs, so map each cover through 3-D coordinates.
-    n_pairs = len(covers) // 2
-    pair_face_i = face_ids[:n_pairs]
-    si, ti = _frames(faces.normals[pair_face_i])
-    bi = faces.centroids[pair_face_i]
-    si, ti, bi = np.r_[si, si], np.r_[ti, ti], np.r_[bi, bi]
-    out = np.empty(len(covers), dtype=object)
-    for k, geom in enumerate(covers):
-        u = inv[k]
-
-        def remap(xy: np.ndarray, k: int = k, u: int = u) -> np.ndarray:
-            p = bi[k] + xy[:, :1] * si[k] + xy[:, 1:2] * ti[k] - base[u]
-            return np.c_[p @ s[u], p @ t[u]]
-
-        out[k] = shapely.transform(geom, remap)
-    return out
+        rest[inv[sel]] = shapely.difference(rest[inv[sel]], covers[sel])
+    src, xy, off = _rings(rest, AREA_FRACTION * faces.areas[uniq])
+    face = uniq[src]
+    seg = np.repeat(np.arange(len(src)), np.diff(off))
+    coords = fr.to_3d(xy, face[seg], faces)
+    flip = np.einsum("kd,kd->k", faces.normals[face], fr.n[face]) < 0
+    coords, off = _reverse_rings(coords, off, flip)
+    return face, Polygons(off, coords)

@@ -14,7 +14,6 @@ For output, blocks are drawn as meshio ``polyhedron`` cells: see
 
 from __future__ import annotations
 
-import operator
 from collections.abc import Sequence
 from typing import Any
 
@@ -43,18 +42,31 @@ def polyhedron_cells(cells: Sequence[Sequence[Any]]) -> tuple[tuple[IntArray, ..
     return tuple(out)
 
 
-def _cell_runs(faces: list[list[IntArray]]) -> tuple[tuple[str, Any], ...]:
-    """Consecutive blocks with the same number of distinct nodes share a cell block."""
-    runs: list[tuple[str, list[list[IntArray]]]] = []
-    for blk in faces:
-        key = f"polyhedron{np.unique(np.concatenate(blk)).size}"
-        if not runs or runs[-1][0] != key:
-            runs.append((key, []))
-        runs[-1][1].append(blk)
-    return tuple((k, polyhedron_cells(c)) for k, c in runs)
+def _cell_runs(fl: Any) -> tuple[tuple[str, Any], ...]:
+    """meshio cell blocks: consecutive blocks with the same number of distinct nodes share one."""
+    n = int(fl.block.max()) + 1
+    seg = np.repeat(np.arange(fl.n_faces), np.diff(fl.offsets))
+    distinct = np.bincount(
+        np.unique(fl.block[seg] * (int(fl.nodes.max()) + 1) + fl.nodes)
+        // (int(fl.nodes.max()) + 1),
+        minlength=n,
+    )
+    starts = np.r_[0, np.flatnonzero(np.diff(distinct)) + 1, n]
+    face_off = np.r_[0, np.cumsum(np.bincount(fl.block, minlength=n))]
+    cells = []
+    for b in range(n):
+        fs = range(int(face_off[b]), int(face_off[b + 1]))
+        cells.append([fl.nodes[fl.offsets[f] : fl.offsets[f + 1]] for f in fs])
+    return tuple(
+        (f"polyhedron{distinct[a]}", polyhedron_cells(cells[a:b]))
+        for a, b in zip(starts[:-1], starts[1:], strict=True)
+    )
 
 
-def _parse_faces(faces: Any, n_points: int) -> list[list[IntArray]]:
+def _parse_faces(faces: Any, n_points: int) -> tuple[list[int], IntArray, IntArray]:
+    """Validate the nested face lists: (faces per block, face lengths, flat vertex indices)."""
+    if isinstance(faces, np.ndarray):
+        faces = faces.tolist()
     if isinstance(faces, (str, bytes)) or not isinstance(faces, Sequence):
         raise InputError(
             "faces must be a list over blocks, each a list of faces (sequences of vertex "
@@ -62,31 +74,69 @@ def _parse_faces(faces: Any, n_points: int) -> list[list[IntArray]]:
         )
     if len(faces) == 0:
         raise InputError("faces is empty: there are no blocks")
-    out: list[list[IntArray]] = []
+    per_block: list[int] = []
+    lengths: list[int] = []
+    flat: list[Any] = []
     for b, blk in enumerate(faces):
+        if isinstance(blk, np.ndarray):
+            blk = blk.tolist()
         if isinstance(blk, (str, bytes)) or not isinstance(blk, Sequence) or len(blk) < 4:
             raise InputError(f"block {b} must be a list of at least 4 faces, got {blk!r:.80}")
-        lst = []
+        per_block.append(len(blk))
         for f, face in enumerate(blk):
-            try:
-                idx = np.array([operator.index(v) for v in face], dtype=np.int64)
-            except TypeError as exc:
+            if isinstance(face, (str, bytes)) or not hasattr(face, "__len__"):
                 raise InputError(
                     f"face {f} of block {b} must be a sequence of integer vertex indices, "
                     f"got {face!r:.80}"
-                ) from exc
-            if len(idx) < 3:
-                raise InputError(f"face {f} of block {b} has {len(idx)} vertices; needs >= 3")
-            if idx.min() < 0 or idx.max() >= n_points:
-                raise InputError(
-                    f"face {f} of block {b} refers to vertex {int(idx.max())} or "
-                    f"{int(idx.min())}, outside 0 … {n_points - 1}"
                 )
-            if len(np.unique(idx)) != len(idx):
-                raise InputError(f"face {f} of block {b} repeats a vertex: {idx.tolist()}")
-            lst.append(idx)
-        out.append(lst)
-    return out
+            lengths.append(len(face))
+            flat.extend(face)
+    cnt = np.array(lengths, dtype=np.int64)
+    first = np.cumsum([0] + per_block)
+    block_of = np.repeat(np.arange(len(per_block)), per_block)
+
+    def name(k: int) -> str:
+        b = int(block_of[k])
+        return f"face {k - first[b]} of block {b}"
+
+    if cnt.min() < 3:
+        k = int(np.argmin(cnt))
+        raise InputError(f"{name(k)} has {cnt[k]} vertices; a face needs at least 3")
+    seg = np.repeat(np.arange(len(cnt)), cnt)
+    try:
+        raw = np.array(flat)
+        ok = raw.ndim == 1 and (
+            np.issubdtype(raw.dtype, np.integer)
+            or (np.issubdtype(raw.dtype, np.floating) and np.all(raw == np.round(raw)))
+        )
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        bad = next(
+            k
+            for k, v in enumerate(flat)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer))
+        )
+        raise InputError(
+            f"{name(int(seg[bad]))} must be a sequence of integer vertex indices, "
+            f"got the entry {flat[bad]!r:.40}"
+        )
+    idx = raw.astype(np.int64)
+    out = (idx < 0) | (idx >= n_points)
+    if np.any(out):
+        k = int(np.flatnonzero(out)[0])
+        raise InputError(
+            f"{name(int(seg[k]))} refers to vertex {int(idx[k])}, outside 0 … {n_points - 1}"
+        )
+    # A repeated vertex within a face: sort (face, index) keys and compare neighbours.
+    key = seg * n_points + idx
+    srt = np.sort(key)
+    rep = srt[1:] == srt[:-1]
+    if np.any(rep):
+        k = int(srt[1:][rep][0] // n_points)
+        verts = idx[seg == k].tolist()
+        raise InputError(f"{name(k)} repeats a vertex: {verts}")
+    return per_block, cnt, idx
 
 
 def from_polyhedra(
@@ -142,25 +192,22 @@ def from_polyhedra(
     if not np.all(np.isfinite(pts)):
         p = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
         raise InputError(f"vertex {p} has a non-finite coordinate: {pts[p]}")
-    blocks = _parse_faces(faces, len(pts))
-    per_block = [len(b) for b in blocks]
-    flat = [f for b in blocks for f in b]
-    lengths = np.array([len(f) for f in flat], dtype=np.int64)
-    off = np.zeros(len(flat) + 1, dtype=np.int64)
+    per_block, lengths, flat = _parse_faces(faces, len(pts))
+    off = np.zeros(len(lengths) + 1, dtype=np.int64)
     np.cumsum(lengths, out=off[1:])
-    block_of = np.repeat(np.arange(len(blocks), dtype=np.int64), per_block)
+    block_of = np.repeat(np.arange(len(per_block), dtype=np.int64), per_block)
     first = np.cumsum([0] + per_block)
 
     def label(f: int) -> str:
         b = int(block_of[f])
         return f"face {f - first[b]} of block {b}"
 
-    fl = FaceList(off, np.concatenate(flat), block_of, label)
+    fl = FaceList(off, flat, block_of, label)
     return assemble_blocks(
         pts,
         fl,
-        len(blocks),
-        mesh_cells=_cell_runs(blocks),
+        len(per_block),
+        mesh_cells=_cell_runs(fl),
         planarity_tol=planarity_tol,
         merge_tol=merge_tol,
         coplanar_tol=COPLANAR_TOL if coplanar_tol is None else float(coplanar_tol),
