@@ -331,3 +331,18 @@ def test_interpenetrating_tetra_mesh_cells_are_refused() -> None:
     pts = np.vstack([a, a + 0.2])
     with pytest.raises(InputError, match="vertex of cell 1\\) lies inside cell 0"):
         ffdem.from_meshio(meshio.Mesh(pts, [("tetra", np.array([[0, 1, 2, 3], [4, 5, 6, 7]]))]))
+
+
+def test_foundation_under_many_bricks_has_exact_remainder() -> None:
+    """A foundation top face covered by many bricks (the union path of the remainder) keeps
+    exactly the uncovered area as boundary; the contacts tile the covered part."""
+    n = 12  # more than MANY_COVERS bricks on one face
+    bounds = [((0.0, 0.0, -1.0), (n + 2.0, 1.0, 0.0))]
+    bounds += [((1.0 + i, 0.0, 0.0), (2.0 + i, 1.0, 1.0)) for i in range(n)]
+    verts, faces = boxes(bounds)
+    s = ffdem.from_polyhedra(verts, faces)
+    on_base = s.contacts.pairs[:, 0] == 0
+    assert on_base.sum() == n
+    np.testing.assert_allclose(s.contacts.areas[on_base], 1.0, rtol=1e-12)
+    up = (s.boundary.blocks == 0) & (s.boundary.normals[:, 2] > 0.5)
+    np.testing.assert_allclose(s.boundary.areas[up].sum(), 2.0, rtol=1e-12)

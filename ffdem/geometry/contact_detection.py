@@ -40,6 +40,8 @@ from .faces import FaceSet, FloatArray, IntArray
 #: Pieces of an intersection or of a remainder smaller than this fraction of
 #: the smaller face's area are dropped (slivers from edges that only touch).
 AREA_FRACTION = 1e-9
+#: Faces covered by more pieces than this subtract the union of their covers at once.
+MANY_COVERS = 8
 
 
 @dataclass(frozen=True)
@@ -342,10 +344,15 @@ def _remainders(
     counts = np.bincount(inv, minlength=len(uniq))
     rank = np.empty(len(inv), dtype=np.int64)
     rank[order] = np.arange(len(inv)) - np.repeat(np.cumsum(counts) - counts, counts)
-    # Subtract the k-th cover of every face at once, k = 0, 1, ...
-    for k in range(int(rank.max(initial=-1)) + 1):
-        sel = rank == k
+    # Subtract the k-th cover of every face at once, k = 0, 1, ...; a face with many
+    # covers (a foundation under a whole wall) subtracts their union once instead.
+    many = counts > MANY_COVERS
+    for k in range(min(int(rank.max(initial=-1)) + 1, MANY_COVERS)):
+        sel = (rank == k) & ~many[inv]
         rest[inv[sel]] = shapely.difference(rest[inv[sel]], covers[sel])
+    for u in np.flatnonzero(many):
+        mine = order[np.cumsum(counts)[u] - counts[u] : np.cumsum(counts)[u]]
+        rest[u] = shapely.difference(rest[u], shapely.union_all(covers[mine]))
     src, xy, off = _rings(rest, AREA_FRACTION * faces.areas[uniq])
     face = uniq[src]
     seg = np.repeat(np.arange(len(src)), np.diff(off))
