@@ -346,3 +346,33 @@ def test_foundation_under_many_bricks_has_exact_remainder() -> None:
     np.testing.assert_allclose(s.contacts.areas[on_base], 1.0, rtol=1e-12)
     up = (s.boundary.blocks == 0) & (s.boundary.normals[:, 2] > 0.5)
     np.testing.assert_allclose(s.boundary.areas[up].sum(), 2.0, rtol=1e-12)
+
+
+def test_non_conforming_detection_is_rotation_and_translation_invariant(
+    rng: np.random.Generator,
+) -> None:
+    """The running-bond wall turned by a random rotation (oblique planes) has the same
+    contacts: same pairs, areas to 1e-12 and normals rotated with it. Moved 1e6 m away,
+    it has the contacts of the same (rounded) points moved back exactly (1e-12): the
+    search works in model-local coordinates."""
+    bounds, _ = wall_bounds(3, 4)
+    verts, faces = boxes(bounds)
+    s = ffdem.from_polyhedra(verts, faces)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))  # a proper rotation keeps the faces' orientation
+    t = ffdem.from_polyhedra(verts @ q.T, faces)
+    key_s, key_t = np.lexsort(s.contacts.pairs.T), np.lexsort(t.contacts.pairs.T)
+    np.testing.assert_array_equal(s.contacts.pairs[key_s], t.contacts.pairs[key_t])
+    np.testing.assert_allclose(t.contacts.areas[key_t], s.contacts.areas[key_s], rtol=1e-12)
+    np.testing.assert_allclose(
+        t.contacts.normals[key_t], s.contacts.normals[key_s] @ q.T, atol=1e-12
+    )
+    np.testing.assert_allclose(t.boundary.areas.sum(), s.boundary.areas.sum(), rtol=1e-12)
+    o = np.array([1e6, -2e6, 5e5])
+    far_pts = verts @ q.T + o
+    far = ffdem.from_polyhedra(far_pts, faces)
+    back = ffdem.from_polyhedra(far_pts - o, faces)  # exact: nearby floats subtract exactly
+    np.testing.assert_array_equal(far.contacts.pairs, back.contacts.pairs)
+    np.testing.assert_allclose(far.contacts.areas, back.contacts.areas, rtol=1e-12)
+    np.testing.assert_allclose(far.contacts.normals, back.contacts.normals, atol=1e-12)
+    np.testing.assert_allclose(far.boundary.areas, back.boundary.areas, rtol=1e-12)

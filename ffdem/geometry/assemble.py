@@ -138,9 +138,7 @@ def check_closed(rep: IntArray, faces: FaceList, what: str = "block") -> None:
         )
 
 
-def _sub_faceset(
-    loc: FloatArray, faces: FaceList, ids: IntArray, origin: FloatArray, tol: float, what: str
-) -> FaceSet:
+def _sub_faceset(loc: FloatArray, faces: FaceList, ids: IntArray, tol: float, what: str) -> FaceSet:
     cnt = np.diff(faces.offsets)[ids]
     off = np.zeros(len(ids) + 1, dtype=np.int64)
     np.cumsum(cnt, out=off[1:])
@@ -149,7 +147,7 @@ def _sub_faceset(
     def label(f: int) -> str:
         return f"{what} {faces.label(int(ids[f]))}"
 
-    return build_faces(off, loc[nodes], planarity_tol=tol, labels=label, origin=origin)
+    return build_faces(off, loc[nodes], planarity_tol=tol, labels=label)
 
 
 def match_faces(
@@ -264,18 +262,20 @@ def assemble_blocks(
         )
     swap = faces.block[owner] > faces.block[other]
     owner[swap], other[swap] = other[swap], owner[swap]
-    cfaces = _sub_faceset(loc, faces, owner, origin, planarity_tol, "contact")
-    bfaces = _sub_faceset(loc, faces, single, origin, planarity_tol, "boundary")
+    cfaces = _sub_faceset(loc, faces, owner, planarity_tol, "contact")
+    bfaces = _sub_faceset(loc, faces, single, planarity_tol, "boundary")
     pairs = np.stack([faces.block[owner], faces.block[other]], axis=1)
     bblocks = faces.block[single]
     sizes = block_sizes(vol, [cfaces, bfaces], [pairs, bblocks])
     typical = float(np.median(sizes)) if n_blocks else 1.0
-    ov = find_overlaps(bfaces, bblocks, origin, typical, coplanar_tol)
+    # The search runs on model-local faces: its polygons are formed without the origin.
+    ov = find_overlaps(bfaces, bblocks, np.zeros(3), typical, coplanar_tol)
     if len(ov.pairs):
-        cfaces, pairs, bfaces, bblocks = _merge(cfaces, pairs, bfaces, bblocks, ov, origin)
+        cfaces, pairs, bfaces, bblocks = _merge(cfaces, pairs, bfaces, bblocks, ov)
     check_interpenetration(
         loc, faces.offsets, faces.nodes, faces.block, rep, cen, coplanar_tol * sizes, what
     )
+    cfaces, bfaces = translate_faces(cfaces, origin), translate_faces(bfaces, origin)
     return make_block_system(
         centroids=origin + cen,
         volumes=vol,
@@ -300,12 +300,24 @@ def _area_vectors(loc: FloatArray, faces: FaceList) -> FloatArray:
     return np.stack([np.bincount(seg, cr[:, d], faces.n_faces) for d in range(3)], axis=1)
 
 
-def _polys_faceset(polys: Polygons, origin: FloatArray, what: str) -> FaceSet:
-    return build_faces(
-        polys.offsets,
-        polys.coords - origin,
-        origin=origin,
-        labels=lambda f: f"{what} polygon {f}",
+def _polys_faceset(polys: Polygons, what: str) -> FaceSet:
+    return build_faces(polys.offsets, polys.coords, labels=lambda f: f"{what} polygon {f}")
+
+
+def translate_faces(fs: FaceSet, origin: FloatArray) -> FaceSet:
+    """The faces moved by ``origin`` (positions only; areas, normals, weights unchanged)."""
+    return FaceSet(
+        vertex_offsets=fs.vertex_offsets,
+        vertex_coords=fs.vertex_coords + origin,
+        areas=fs.areas,
+        centroids=fs.centroids + origin,
+        normals=fs.normals,
+        tangents=fs.tangents,
+        bitangents=fs.bitangents,
+        qp_offsets=fs.qp_offsets,
+        qp_points=fs.qp_points + origin,
+        qp_weights=fs.qp_weights,
+        qp_face=fs.qp_face,
     )
 
 
@@ -356,16 +368,15 @@ def _merge(
     bfaces: FaceSet,
     bblocks: IntArray,
     ov: Overlaps,
-    origin: FloatArray,
 ) -> tuple[FaceSet, IntArray, FaceSet, IntArray]:
     """Append the non-conforming contacts; replace touched boundary faces by their remainders.
 
     Conforming contacts and untouched boundary faces keep their numbers bit for bit.
     """
-    contacts = concat_faces(cfaces, _polys_faceset(ov.polygons, origin, "contact"))
+    contacts = concat_faces(cfaces, _polys_faceset(ov.polygons, "contact"))
     new_pairs = np.concatenate([pairs, ov.pairs])
     rem_face = ov.remainder_face
-    pieces = _polys_faceset(ov.remainder, origin, "boundary remainder")
+    pieces = _polys_faceset(ov.remainder, "boundary remainder")
     both = concat_faces(bfaces, pieces)
     # Untouched boundary faces keep their place; a touched face is replaced by its pieces.
     key = np.r_[np.arange(bfaces.n_faces), rem_face].astype(float)
