@@ -228,9 +228,13 @@ class Model:
         """
         idx = as_index(blocks, self.system.n_blocks, "block")
         F = _rows(force, len(idx), "force")
-        x = self.system.centroids[idx]
-        p = x if point is None else _rows(point, len(idx), "point")
-        self._accumulate(idx, F, p - x)
+        # Lever arms from model-local positions: exact wherever the model sits.
+        loc = self.system.local
+        if point is None:
+            r = np.zeros((len(idx), 3))
+        else:
+            r = (_rows(point, len(idx), "point") - loc.origin) - loc.centroids[idx]
+        self._accumulate(idx, F, r)
 
     def _accumulate(self, idx: IntArray, F: FloatArray, r: FloatArray) -> None:
         n = self.system.n_blocks
@@ -260,7 +264,9 @@ class Model:
         pts = bnd.qp_points[q]
         t = _rows(traction, len(q), "traction", pts)
         blk = bnd.blocks[bnd.qp_face[q]]
-        self._accumulate(blk, t * bnd.qp_weights[q, None], pts - self.system.centroids[blk])
+        loc = self.system.local  # model-local lever arms
+        arm = loc.boundary_qp[q] - loc.centroids[blk]
+        self._accumulate(blk, t * bnd.qp_weights[q, None], arm)
 
     def add_gravity(self, density: Any, g: Sequence[float] = (0.0, 0.0, -9.81)) -> None:
         """Add the weight of the blocks: ``ρ V g`` at every centroid.

@@ -1,12 +1,11 @@
 """Georeferenced coordinates: geometry must not depend on where the model sits.
 
 Rock-engineering models live at coordinates of 1e5 … 1e7 m. Areas, normals, volumes and
-quadrature weights are formed from model-local and face-local differences, so they are
-the same (to round-off of the local numbers) at any offset. Lever arms (point − centroid)
-are still formed by the assembly from stored global positions, whose resolution is one
-ulp of the coordinate (1.9e-9 m at 1e7 m): K and the solved displacement are invariant up
-to that resolution relative to the block size (docs/geometry.md, "Georeferenced
-coordinates"), which these tests state as their bound.
+quadrature weights are formed from model-local and face-local differences, and the lever
+arms (point − centroid) of the assembly and the loads from model-local positions
+(``BlockSystem.local``), so every result is the same at any offset (docs/geometry.md,
+"Georeferenced coordinates"). Global positions near 1e7 m only resolve 1.9e-9 m; a lever
+arm formed from them would be off by that much.
 """
 
 from __future__ import annotations
@@ -19,8 +18,6 @@ from hypothesis import strategies as st
 
 import ffdem
 
-EPS = np.finfo(float).eps
-
 
 def _column(origin, shape=(1, 1, 2), h=0.37):
     s = ffdem.box_grid(shape, h, origin=origin)
@@ -32,15 +29,16 @@ def _column(origin, shape=(1, 1, 2), h=0.37):
 
 def test_georeferenced_box_grid_contact_area_and_column_answer() -> None:
     """Issue: at origin (3.2e6, 1.05e7, 0) the contact area was 0.140625 instead of 0.1369
-    and uz 2.6 % off. Now the area is 0.1369 to 1e-12 and uz, σ_zz equal the answer at the
-    origin (F L / (E A) for the 2-block column)."""
+    and uz 2.6 % off. Now the area is 0.1369 to 1e-12 and the displacements, rotations and
+    stresses equal those at the origin (1e-12; the closed form F L / (E A) for uz)."""
     s0, _, r0 = _column((0.0, 0.0, 0.0))
     for origin in [(3.2e6, 1.05e7, 0.0), (512345.67, 4498765.43, 120.5)]:
         s, _, r = _column(origin)
         np.testing.assert_allclose(s.contacts.areas, [0.1369], rtol=1e-12)
         np.testing.assert_allclose(s.boundary.areas, s0.boundary.areas, rtol=1e-12)
-        np.testing.assert_allclose(r.displacement[:, 2], r0.displacement[:, 2], rtol=1e-12)
-        np.testing.assert_allclose(r.stress[:, 2, 2], r0.stress[:, 2, 2], rtol=1e-9)
+        np.testing.assert_allclose(r.displacement, r0.displacement, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(r.rotation, r0.rotation, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(r.stress, r0.stress, rtol=1e-12, atol=1e-9)
     # The closed form: one joint of kn = E/h under 1e5 Pa shortens by 1e5 h / E.
     np.testing.assert_allclose(r0.displacement[1, 2], -1e5 * 0.37 / 2e9, rtol=1e-12)
 
@@ -79,8 +77,8 @@ def _rel(a, b) -> float:
 )
 def test_translation_invariance_property(offset, h, nz) -> None:
     """Property: a block column under a top load at any offset up to 1e7 m has the areas,
-    normals and quadrature weights of the same column at the origin (1e-12) and K and the
-    displacement to the coordinate resolution: 1e-9 plus 16 ulp(|offset|) / h."""
+    normals and quadrature weights of the same column at the origin (1e-12), and its K,
+    displacement and stress agree to 1e-9."""
     o = np.array(offset)
     s0, m0, r0 = _column((0.0, 0.0, 0.0), (1, 2, nz), h)
     s1, m1, r1 = _column(o, (1, 2, nz), h)
@@ -88,10 +86,38 @@ def test_translation_invariance_property(offset, h, nz) -> None:
         np.testing.assert_allclose(a.areas, b.areas, rtol=1e-12)
         np.testing.assert_allclose(a.normals, b.normals, atol=1e-12)
         np.testing.assert_allclose(a.qp_weights, b.qp_weights, rtol=1e-12)
-    np.testing.assert_allclose(s1.centroids - o, s0.centroids, atol=4 * EPS * np.abs(o).max())
-    bound = 1e-9 + 16 * EPS * float(np.abs(o).max()) / h
+    np.testing.assert_allclose(s1.local.centroids, s0.local.centroids, rtol=0, atol=1e-15)
+    bound = 1e-9
     K0, _ = global_K(m0)
     K1, _ = global_K(m1)
     assert abs(K1 - K0).max() <= bound * abs(K0).max()
     assert _rel(r1.displacement, r0.displacement) <= bound
     assert _rel(r1.stress, r0.stress) <= bound
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    offset=st.tuples(*[st.floats(-1e7, 1e7, allow_nan=False)] * 3),
+    seed=st.integers(0, 2**16),
+)
+def test_translation_invariance_property_rotated_tetra_mesh(offset, seed) -> None:
+    """Property: a rotated, perturbed tetra mesh at any offset up to 1e7 m, fixed at its
+    lowest blocks and loaded by gravity and a lateral force, gives the displacement and K of
+    the same (rounded) points moved back to the origin, to 1e-9."""
+    o = np.array(offset)
+    P, tets = _rotated_tets(o, seed)
+    results = []
+    for pts in (P, P - o):  # P - o is exact: nearby floats subtract exactly
+        s = ffdem.from_meshio(meshio.Mesh(pts, [("tetra", tets)]))
+        m = ffdem.Model(s, ffdem.Elastic(1e9, 4e8))
+        z = s.centroids @ [0.3, -0.2, 0.93]
+        m.fix(z < np.sort(z)[4])
+        m.add_gravity(2500.0)
+        m.add_force(int(np.argmax(z)), (1e4, 2e3, 0.0), point=s.centroids[int(np.argmax(z))] + 0.1)
+        results.append((s, global_K(m)[0], ffdem.solve(m)))
+    (s1, K1, r1), (s0, K0, r0) = results
+    np.testing.assert_allclose(s1.contacts.areas, s0.contacts.areas, rtol=1e-12)
+    np.testing.assert_allclose(s1.contacts.normals, s0.contacts.normals, atol=1e-12)
+    assert abs(K1 - K0).max() <= 1e-9 * abs(K0).max()
+    assert _rel(r1.displacement, r0.displacement) <= 1e-9
+    assert _rel(r1.rotation, r0.rotation) <= 1e-9

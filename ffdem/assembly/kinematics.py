@@ -41,9 +41,11 @@ def point_B(
     c = system.contacts
     sel: slice | IntArray = slice(start, stop) if points is None else points
     pair = c.pairs[c.qp_face[sel]]
-    p = c.qp_points[sel]
-    ra = p - system.centroids[pair[:, 0]]
-    rb = p - system.centroids[pair[:, 1]]
+    # Lever arms from model-local positions: exact wherever the model sits.
+    loc = system.local
+    p = loc.contact_qp[sel]
+    ra = p - loc.centroids[pair[:, 0]]
+    rb = p - loc.centroids[pair[:, 1]]
     eye = np.broadcast_to(np.eye(3), (len(ra), 3, 3))
     return np.concatenate([-eye, skew(ra), eye, -skew(rb)], axis=2)
 
@@ -59,9 +61,10 @@ def relative_displacement(system: BlockSystem, q: FloatArray) -> FloatArray:
     c = system.contacts
     pair = c.pairs[c.qp_face]
     a, b = pair[:, 0], pair[:, 1]
-    p = c.qp_points
-    ua = q[a, :3] + np.cross(q[a, 3:], p - system.centroids[a])
-    ub = q[b, :3] + np.cross(q[b, 3:], p - system.centroids[b])
+    loc = system.local
+    p = loc.contact_qp
+    ua = q[a, :3] + np.cross(q[a, 3:], p - loc.centroids[a])
+    ub = q[b, :3] + np.cross(q[b, 3:], p - loc.centroids[b])
     return ub - ua
 
 
@@ -90,8 +93,9 @@ def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
     pair = c.pairs[c.qp_face]
     a, b = pair[:, 0], pair[:, 1]
     f = c.qp_weights[:, None] * tau
-    ma = np.cross(c.qp_points - system.centroids[a], f)
-    mb = np.cross(c.qp_points - system.centroids[b], f)
+    loc = system.local
+    ma = np.cross(loc.contact_qp - loc.centroids[a], f)
+    mb = np.cross(loc.contact_qp - loc.centroids[b], f)
     out = np.empty((n, 6))
     for d in range(3):
         out[:, d] = np.bincount(b, f[:, d], n) - np.bincount(a, f[:, d], n)

@@ -75,7 +75,8 @@ def face_moments(system: BlockSystem, start: int, stop: int) -> FloatArray:
     """Central second moments ``J = ∫ ρ ρᵀ dA`` of contacts ``start:stop``, (m, 3, 3), m⁴."""
     c = system.contacts
     q0, q1 = int(c.qp_offsets[start]), int(c.qp_offsets[stop])
-    rho = c.qp_points[q0:q1] - c.centroids[c.qp_face[q0:q1]]
+    loc = system.local  # model-local lever arms
+    rho = loc.contact_qp[q0:q1] - loc.contact_centroids[c.qp_face[q0:q1]]
     counts = np.diff(c.qp_offsets[start : stop + 1])
     m = stop - start
     if m and np.all(counts == counts[0]):
@@ -108,10 +109,11 @@ def elastic_subblocks(
     Dc = D[sl]
     J = face_moments(system, start, stop)
     pairs = c.pairs[sl]
-    fc = c.centroids[sl]
+    loc = system.local  # model-local lever arms
+    fc = loc.contact_centroids[sl]
     G = Dc * c.areas[sl, None, None]
-    Sa = skew(fc - system.centroids[pairs[:, 0]])
-    Sb = skew(fc - system.centroids[pairs[:, 1]])
+    Sa = skew(fc - loc.centroids[pairs[:, 0]])
+    Sb = skew(fc - loc.centroids[pairs[:, 1]])
     GSa = G @ Sa
     GSb = G @ Sb
     trD = np.einsum("mii->m", Dc)
@@ -261,11 +263,11 @@ def add_elastic_numba(
         skip,
         c.areas,
         np.ascontiguousarray(D, dtype=np.float64),
-        c.centroids,
-        system.centroids,
+        system.local.contact_centroids,  # model-local lever arms
+        system.local.centroids,
         c.pairs,
         c.qp_offsets,
-        c.qp_points,
+        system.local.contact_qp,
         c.qp_weights,
     )
 

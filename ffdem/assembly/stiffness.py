@@ -46,17 +46,20 @@ def contact_stiffness(
         Rows and columns ordered ``(u_a, θ_a, u_b, θ_b)``; N/m, N and N·m.
     """
     c = system.contacts
+    # Lever arms from model-local positions: exact wherever the model sits.
+    loc = system.local
     if contacts is None:
-        A, J, cen, pairs = c.areas, c.second_moments(), c.centroids, c.pairs
+        A, cen, pairs = c.areas, loc.contact_centroids, c.pairs
+        J = loc.contact_second_moments(c)
     else:
-        A, cen, pairs = c.areas[contacts], c.centroids[contacts], c.pairs[contacts]
+        A, cen, pairs = c.areas[contacts], loc.contact_centroids[contacts], c.pairs[contacts]
         q = ranges(c.qp_offsets, contacts)
-        d = c.qp_points[q] - np.repeat(cen, np.diff(c.qp_offsets)[contacts], axis=0)
+        d = loc.contact_qp[q] - np.repeat(cen, np.diff(c.qp_offsets)[contacts], axis=0)
         prod = c.qp_weights[q, None, None] * d[:, :, None] * d[:, None, :]
         starts = np.r_[0, np.cumsum(np.diff(c.qp_offsets)[contacts])[:-1]]
         J = np.add.reduceat(prod, starts, axis=0) if len(q) else np.zeros((0, 3, 3))
-    da = cen - system.centroids[pairs[:, 0]]
-    db = cen - system.centroids[pairs[:, 1]]
+    da = cen - loc.centroids[pairs[:, 0]]
+    db = cen - loc.centroids[pairs[:, 1]]
     Sa, Sb = skew(da), skew(db)
     DA = D * A[:, None, None]
     # Σ_p w [ρ]×ᵀ D [ρ]× with ρ = p − c, from the second moments J:

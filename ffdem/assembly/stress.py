@@ -36,8 +36,9 @@ def block_stress(
     pair = c.pairs[c.qp_face]
     a, b = pair[:, 0], pair[:, 1]
     f = c.qp_weights[:, None] * tau
-    da = np.einsum("qi,qj->qij", c.qp_points - system.centroids[a], f).reshape(-1, 9)
-    db = np.einsum("qi,qj->qij", c.qp_points - system.centroids[b], f).reshape(-1, 9)
+    loc = system.local  # model-local lever arms
+    da = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[a], f).reshape(-1, 9)
+    db = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[b], f).reshape(-1, 9)
     s = np.empty((n, 9))
     for k in range(9):
         s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)

@@ -275,9 +275,8 @@ def assemble_blocks(
     check_interpenetration(
         loc, faces.offsets, faces.nodes, faces.block, rep, cen, coplanar_tol * sizes, what
     )
-    cfaces, bfaces = translate_faces(cfaces, origin), translate_faces(bfaces, origin)
     return make_block_system(
-        centroids=origin + cen,
+        centroids=cen,
         volumes=vol,
         contact_faces=cfaces,
         pairs=pairs,
@@ -287,6 +286,7 @@ def assemble_blocks(
         mesh_cells=mesh_cells,
         cell_data=cell_data,
         cell_sets=cell_sets,
+        origin=origin,
     )
 
 
@@ -302,23 +302,6 @@ def _area_vectors(loc: FloatArray, faces: FaceList) -> FloatArray:
 
 def _polys_faceset(polys: Polygons, what: str) -> FaceSet:
     return build_faces(polys.offsets, polys.coords, labels=lambda f: f"{what} polygon {f}")
-
-
-def translate_faces(fs: FaceSet, origin: FloatArray) -> FaceSet:
-    """The faces moved by ``origin`` (positions only; areas, normals, weights unchanged)."""
-    return FaceSet(
-        vertex_offsets=fs.vertex_offsets,
-        vertex_coords=fs.vertex_coords + origin,
-        areas=fs.areas,
-        centroids=fs.centroids + origin,
-        normals=fs.normals,
-        tangents=fs.tangents,
-        bitangents=fs.bitangents,
-        qp_offsets=fs.qp_offsets,
-        qp_points=fs.qp_points + origin,
-        qp_weights=fs.qp_weights,
-        qp_face=fs.qp_face,
-    )
 
 
 def take_faces(fs: FaceSet, ids: IntArray) -> FaceSet:

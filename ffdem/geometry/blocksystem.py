@@ -55,6 +55,48 @@ class Boundary(FaceSet):
 
 
 @dataclass(frozen=True, eq=False)
+class LocalGeometry:
+    """Positions relative to the model-local origin, for lever arms.
+
+    A lever arm ``p − x`` formed from global coordinates near 1e7 m carries
+    their resolution (1.9e-9 m); formed from these model-local positions it is
+    the same wherever the model sits (see ``docs/geometry.md``,
+    "Georeferenced coordinates"). ``global = origin + local``.
+
+    Attributes
+    ----------
+    origin : (3,) float, m
+    centroids : (N, 3) float, m
+        Block centroids.
+    contact_centroids : (M, 3) float, m
+    contact_qp : (Q, 3) float, m
+        Contact quadrature points.
+    boundary_qp : (Qb, 3) float, m
+        Boundary quadrature points.
+    """
+
+    origin: FloatArray
+    centroids: FloatArray
+    contact_centroids: FloatArray
+    contact_qp: FloatArray
+    boundary_qp: FloatArray
+
+    def __post_init__(self) -> None:
+        for a in (self.origin, self.centroids, self.contact_centroids):
+            a.setflags(write=False)
+        for a in (self.contact_qp, self.boundary_qp):
+            a.setflags(write=False)
+
+    def contact_second_moments(self, contacts: Contacts) -> FloatArray:
+        """``∫ (p − c)(p − c)ᵀ dA`` of every contact from local positions, (M, 3, 3), m⁴."""
+        d = self.contact_qp - self.contact_centroids[contacts.qp_face]
+        prod = contacts.qp_weights[:, None, None] * d[:, :, None] * d[:, None, :]
+        if contacts.n_faces == 0:
+            return np.zeros((0, 3, 3))
+        return np.add.reduceat(prod, contacts.qp_offsets[:-1], axis=0)
+
+
+@dataclass(frozen=True, eq=False)
 class BlockSystem:
     """Rigid blocks joined by face contacts (immutable).
 
@@ -80,6 +122,8 @@ class BlockSystem:
         Data carried over from the input mesh, usable as groups.
     cell_sets : read-only mapping of str to int arrays
         Named groups of block indices.
+    local : LocalGeometry
+        The same positions relative to a model-local origin (lever arms).
     """
 
     centroids: FloatArray
@@ -90,6 +134,7 @@ class BlockSystem:
     mesh_cells: tuple[tuple[str, Any], ...]
     cell_data: Mapping[str, np.ndarray] = field(default_factory=dict)
     cell_sets: Mapping[str, IntArray] = field(default_factory=dict)
+    local_geometry: LocalGeometry | None = None
 
     def __post_init__(self) -> None:
         for a in (self.centroids, self.volumes, self.mesh_points, self.contacts.pairs):
@@ -104,6 +149,19 @@ class BlockSystem:
                 arr.setflags(write=False)
         object.__setattr__(self, "cell_data", MappingProxyType(dict(self.cell_data)))
         object.__setattr__(self, "cell_sets", MappingProxyType(dict(self.cell_sets)))
+
+    @cached_property
+    def local(self) -> LocalGeometry:
+        """Model-local positions (given at construction, else the global ones about 0)."""
+        if self.local_geometry is not None:
+            return self.local_geometry
+        return LocalGeometry(
+            np.zeros(3),
+            self.centroids,
+            self.contacts.centroids,
+            self.contacts.qp_points,
+            self.boundary.qp_points,
+        )
 
     @property
     def n_blocks(self) -> int:
@@ -149,12 +207,32 @@ def make_block_system(
     mesh_cells: tuple[tuple[str, Any], ...],
     cell_data: dict[str, Any] | None = None,
     cell_sets: dict[str, IntArray] | None = None,
+    origin: FloatArray | None = None,
 ) -> BlockSystem:
-    """Assemble a :class:`BlockSystem` from its computed parts."""
+    """Assemble a :class:`BlockSystem` from its computed parts.
+
+    With ``origin``, ``centroids`` and the faces are model-local (relative to
+    ``origin``); the system stores them as :attr:`BlockSystem.local` and their
+    global positions ``origin + local``. ``mesh_points`` are always global.
+    """
+    local = None
+    if origin is not None:
+        o = np.array(origin, dtype=np.float64).reshape(3)
+        local = LocalGeometry(
+            o,
+            np.array(centroids, dtype=np.float64),
+            np.array(contact_faces.centroids, dtype=np.float64),
+            np.array(contact_faces.qp_points, dtype=np.float64),
+            np.array(boundary_faces.qp_points, dtype=np.float64),
+        )
+        centroids = o + local.centroids
+        contact_faces = translate_faces(contact_faces, o)
+        boundary_faces = translate_faces(boundary_faces, o)
     # Everything is copied: the system freezes its arrays, never the caller's.
     contacts = Contacts(**_fields(contact_faces), pairs=np.array(pairs, dtype=np.int64))
     boundary = Boundary(**_fields(boundary_faces), blocks=np.array(boundary_blocks, dtype=np.int64))
     return BlockSystem(
+        local_geometry=local,
         centroids=np.array(centroids, dtype=np.float64),
         volumes=np.array(volumes, dtype=np.float64),
         contacts=contacts,
@@ -166,6 +244,23 @@ def make_block_system(
         ),
         cell_data={k: np.array(v) for k, v in (cell_data or {}).items()},
         cell_sets={k: np.array(v, dtype=np.int64) for k, v in (cell_sets or {}).items()},
+    )
+
+
+def translate_faces(fs: FaceSet, origin: FloatArray) -> FaceSet:
+    """The faces moved by ``origin`` (positions only; areas, normals, weights unchanged)."""
+    return FaceSet(
+        vertex_offsets=fs.vertex_offsets,
+        vertex_coords=fs.vertex_coords + origin,
+        areas=fs.areas,
+        centroids=fs.centroids + origin,
+        normals=fs.normals,
+        tangents=fs.tangents,
+        bitangents=fs.bitangents,
+        qp_offsets=fs.qp_offsets,
+        qp_points=fs.qp_points + origin,
+        qp_weights=fs.qp_weights,
+        qp_face=fs.qp_face,
     )
 
 

@@ -85,7 +85,7 @@ def box_grid(
     ii, jj, kk = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
     # Order blocks x fastest.
     lower = np.stack([ii, jj, kk], axis=-1).transpose(2, 1, 0, 3).reshape(-1, 3)
-    centroids = o + node_xyz(lower + 0.5)
+    centroids = node_xyz(lower + 0.5)
     volumes = np.full(len(lower), float(np.prod(h)))
 
     pairs, verts, bpairs, bverts, blabels = [], [], [], [], []
@@ -114,9 +114,9 @@ def box_grid(
         raise InputError(f"face_points must be an integer >= 2, got {face_points!r}")
     if face_points < 2:
         raise InputError(f"face_points must be >= 2 (exact stiffness), got {face_points}")
-    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points, origin=o)
+    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points)
     bv = np.concatenate(bverts).reshape(-1, 3)
-    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv, origin=o)
+    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv)
 
     node_index = np.arange((nx + 1) * (ny + 1) * (nz + 1)).reshape(nz + 1, ny + 1, nx + 1)
     nodes = np.stack(
@@ -140,4 +140,5 @@ def box_grid(
         mesh_points=mesh_points,
         mesh_cells=(("hexahedron", hexes.astype(np.int64)),),
         cell_sets=cell_sets,
+        origin=o,
     )
