@@ -376,3 +376,16 @@ def test_non_conforming_detection_is_rotation_and_translation_invariant(
     np.testing.assert_allclose(far.contacts.areas, back.contacts.areas, rtol=1e-12)
     np.testing.assert_allclose(far.contacts.normals, back.contacts.normals, atol=1e-12)
     np.testing.assert_allclose(far.boundary.areas, back.boundary.areas, rtol=1e-12)
+
+
+def test_bad_tolerances_are_input_errors() -> None:
+    """Tolerances must be finite numbers (coplanar_tol > 0): InputError naming them."""
+    verts, faces = _cube()
+    for kw, val in [
+        ("coplanar_tol", 0.0),
+        ("coplanar_tol", np.nan),
+        ("merge_tol", -1.0),
+        ("planarity_tol", "x"),
+    ]:
+        with pytest.raises(InputError, match=kw):
+            ffdem.from_polyhedra(verts, faces, **{kw: val})

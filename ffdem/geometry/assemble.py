@@ -225,6 +225,17 @@ def assemble_blocks(
         ``check(rep)`` runs after the volume check with the merged point
         numbering ``rep`` (P,), to refuse e.g. cells with coincident vertices.
     """
+    for name, val in (
+        ("planarity_tol", planarity_tol),
+        ("merge_tol", merge_tol),
+        ("coplanar_tol", coplanar_tol),
+    ):
+        if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)):
+            raise InputError(f"{name} must be a number, got {val!r}")
+        low = 0.0 if name != "coplanar_tol" else np.nextafter(0.0, 1.0)
+        if not (np.isfinite(val) and val >= low):
+            bound = "> 0" if name == "coplanar_tol" else ">= 0"
+            raise InputError(f"{name} must be finite and {bound}, got {val!r}")
     used = np.unique(faces.nodes)
     # Model-local coordinates: differences of nearby points are exact (Sterbenz), so the
     # local geometry is the same wherever the model sits.

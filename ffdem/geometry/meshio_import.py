@@ -62,7 +62,10 @@ def _read(mesh_or_path: Any) -> Any:
 def _conn(data: Any, ctype: str, bi: int) -> IntArray:
     conn = np.asarray(data)
     nv = max(max(f) for f in CELL_FACES[ctype]) + 1
-    if conn.ndim != 2 or conn.shape[1] != nv or not np.issubdtype(conn.dtype, np.integer):
+    integral = np.issubdtype(conn.dtype, np.integer) or (
+        np.issubdtype(conn.dtype, np.floating) and np.all(conn == np.round(conn))
+    )
+    if conn.ndim != 2 or conn.shape[1] != nv or not integral:
         raise InputError(
             f"cell block {bi} ({ctype}) must be integer connectivity of shape (n, {nv}), "
             f"got {conn.dtype} {conn.shape}"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from .assemble import COPLANAR_TOL, FaceList, assemble_blocks
 from .blocksystem import BlockSystem
 from .faces import IntArray
 
@@ -145,7 +146,7 @@ def from_polyhedra(
     *,
     planarity_tol: float = 1e-6,
     merge_tol: float = 1e-9,
-    coplanar_tol: float | None = None,
+    coplanar_tol: float = COPLANAR_TOL,
 ) -> BlockSystem:
     """Build a :class:`BlockSystem` from polyhedral blocks.
 
@@ -160,10 +161,10 @@ def from_polyhedra(
     merge_tol : float
         Points closer than ``merge_tol`` times the model size count as one
         when faces are matched and surfaces are checked for closure.
-    coplanar_tol : float, optional
-        Relative tolerance for faces that overlap without matching (default
-        ``1e-6``): normals opposite within ``coplanar_tol`` rad, offsets within
-        ``coplanar_tol`` times the median block size.
+    coplanar_tol : float
+        Relative tolerance for faces that overlap without matching: normals
+        opposite within ``coplanar_tol`` rad, offsets within ``coplanar_tol``
+        times the median block size.
 
     Returns
     -------
@@ -181,8 +182,6 @@ def from_polyhedra(
         outside (negative volume) or of zero volume, a face shared by more than
         two blocks, and blocks that overlap.
     """
-    from .assemble import COPLANAR_TOL, FaceList, assemble_blocks
-
     try:
         pts = np.array(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -210,7 +209,7 @@ def from_polyhedra(
         mesh_cells=_cell_runs(fl),
         planarity_tol=planarity_tol,
         merge_tol=merge_tol,
-        coplanar_tol=COPLANAR_TOL if coplanar_tol is None else float(coplanar_tol),
+        coplanar_tol=coplanar_tol,
         what="block",
         closed=True,
     )
