@@ -27,6 +27,7 @@ The search is O(F log F) in the number of faces F:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 import shapely
@@ -262,7 +263,7 @@ def find_overlaps(
     hits = cKDTree(X).query_ball_point(X, r=2.0 * radius + tol_d, return_sorted=False)
     lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=nf)
     i = np.repeat(np.arange(nf), lens)
-    j = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])
+    j = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(lens.sum()))
     keep = (i < j) & (blocks[i] != blocks[j])
     i, j = i[keep], j[keep]
     n = faces.normals
