@@ -389,3 +389,23 @@ def test_bad_tolerances_are_input_errors() -> None:
     ]:
         with pytest.raises(InputError, match=kw):
             ffdem.from_polyhedra(verts, faces, **{kw: val})
+
+
+def test_rotated_wall_far_away_has_no_false_overlap_and_keeps_areas(
+    rng: np.random.Generator,
+) -> None:
+    """Regression: rounding of rotated coordinates near 1e7 m makes faces that only share
+    an edge overlap by slivers 1e-9 m wide. They are neither contacts nor an
+    'overlap' error (they are far thinner than the coplanarity distance), and the
+    contact areas keep the accuracy of the rounded input (1e-8)."""
+    bounds, _ = wall_bounds(4, 5)
+    verts, faces = boxes(bounds)
+    s = ffdem.from_polyhedra(verts, faces)
+    for _ in range(3):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        q *= np.sign(np.linalg.det(q))
+        t = ffdem.from_polyhedra(verts @ q.T + [1e7, -1e7, 3e6], faces)
+        assert t.contacts.n_contacts == s.contacts.n_contacts
+        assert t.boundary.n_faces == s.boundary.n_faces
+        np.testing.assert_allclose(t.contacts.areas.sum(), s.contacts.areas.sum(), rtol=1e-8)
+        np.testing.assert_allclose(t.boundary.areas.sum(), s.boundary.areas.sum(), rtol=1e-8)

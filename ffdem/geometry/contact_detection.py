@@ -41,6 +41,9 @@ from .faces import FaceSet, FloatArray, IntArray
 #: Pieces of an intersection or of a remainder smaller than this fraction of
 #: the smaller face's area are dropped (slivers from edges that only touch).
 AREA_FRACTION = 1e-9
+#: Vertices closer than this fraction of a piece's size to the line through their
+#: neighbours are dropped from contact and remainder polygons.
+COLLINEAR_TOL = 1e-9
 #: Faces covered by more pieces than this subtract the union of their covers at once.
 MANY_COVERS = 8
 
@@ -183,7 +186,20 @@ def _bbox_overlap(bounds: FloatArray, i: IntArray, j: IntArray) -> FloatArray:
     return np.maximum(ox, 0.0) * np.maximum(oy, 0.0)
 
 
-def _rings(geoms: np.ndarray, min_area: FloatArray) -> tuple[IntArray, FloatArray, IntArray]:
+def _significant(geoms: np.ndarray, min_area: FloatArray, min_width: float) -> np.ndarray:
+    """Pieces that count: area above ``min_area`` and mean width ``2 A / P`` above ``min_width``.
+
+    Slivers along an edge that two faces only share (their width is the rounding of
+    the coordinates, far below the coplanarity tolerance) do not count.
+    """
+    area = shapely.area(geoms)
+    length = shapely.length(geoms)
+    return (area > min_area) & (2.0 * area > min_width * np.maximum(length, 1e-300))
+
+
+def _rings(
+    geoms: np.ndarray, min_area: FloatArray, min_width: float
+) -> tuple[IntArray, FloatArray, IntArray]:
     """Polygonal pieces of ``geoms``: (source index, 2-D vertices, ring offsets).
 
     Each ring is counter-clockwise in the frame, without its closing point. Pieces
@@ -193,7 +209,7 @@ def _rings(geoms: np.ndarray, min_area: FloatArray) -> tuple[IntArray, FloatArra
     parts, src = shapely.get_parts(geoms, return_index=True)
     poly = shapely.get_type_id(parts) == 3
     parts, src = parts[poly], src[poly]
-    big = shapely.area(parts) > min_area[src]
+    big = _significant(parts, min_area[src], min_width)
     parts, src = parts[big], src[big]
     holed = shapely.get_num_interior_rings(parts) > 0
     if np.any(holed):
@@ -202,10 +218,13 @@ def _rings(geoms: np.ndarray, min_area: FloatArray) -> tuple[IntArray, FloatArra
         )
         parts = np.concatenate([parts[~holed], tris])
         src = np.concatenate([src[~holed], src[holed][tsrc]])
-        keep = shapely.area(parts) > min_area[src]
+        keep = _significant(parts, min_area[src], 0.0)
         parts, src = parts[keep], src[keep]
-    tol = 1e-9 * np.sqrt(shapely.area(parts))
-    parts = shapely.orient_polygons(shapely.remove_repeated_points(parts, tol))
+    # Drop repeated and collinear vertices (within 1e-9 of the piece's size of the line
+    # through their neighbours) that clipping leaves, so that a rectangle overlap is a
+    # quadrilateral (2 × 2 Gauss). A larger tolerance would cost area accuracy.
+    tol = COLLINEAR_TOL * np.sqrt(shapely.area(parts))
+    parts = shapely.orient_polygons(shapely.simplify(parts, tol))
     xy, ring = shapely.get_coordinates(shapely.get_exterior_ring(parts), return_index=True)
     # Drop each ring's closing point.
     last = np.r_[ring[1:] != ring[:-1], True] if len(ring) else np.zeros(0, bool)
@@ -279,20 +298,20 @@ def find_overlaps(
     maybe = _bbox_overlap(bounds, i, j) > min_pair
     i, j, min_pair = i[maybe], j[maybe], min_pair[maybe]
     same = np.linalg.norm(n[i] - n[j], axis=1) <= coplanar_tol
-    _check_same_side(polys, blocks, i[same], j[same], min_pair[same])
+    _check_same_side(polys, blocks, i[same], j[same], min_pair[same], tol_d)
     sel = np.linalg.norm(n[i] + n[j], axis=1) <= coplanar_tol
     i, j, min_pair = i[sel], j[sel], min_pair[sel]
     if len(i) == 0:
         return empty
     inter = shapely.intersection(polys[i], polys[j])
-    hit = shapely.area(inter) > min_pair
+    hit = _significant(inter, min_pair, tol_d)
     i, j, inter, min_pair = i[hit], j[hit], inter[hit], min_pair[hit]
     if len(i) == 0:
         return empty
     # The lower-numbered block owns the contact: its face gives the plane and normal.
     swap = blocks[i] > blocks[j]
     own = np.where(swap, j, i)
-    src, xy, off = _rings(inter, min_pair)
+    src, xy, off = _rings(inter, min_pair, tol_d)
     face = own[src]
     seg = np.repeat(np.arange(len(src)), np.diff(off))
     coords = fr.to_3d(xy, face[seg], faces)
@@ -302,7 +321,7 @@ def find_overlaps(
     touched = np.zeros(nf, bool)
     touched[i] = True
     touched[j] = True
-    rface, rpoly = _remainders(faces, fr, polys, np.r_[i, j], np.r_[inter, inter])
+    rface, rpoly = _remainders(faces, fr, polys, np.r_[i, j], np.r_[inter, inter], tol_d)
     return Overlaps(pairs, Polygons(off, coords), touched, rface, rpoly)
 
 
@@ -318,13 +337,19 @@ def _reverse_rings(
 
 
 def _check_same_side(
-    polys: np.ndarray, blocks: IntArray, i: IntArray, j: IntArray, min_area: FloatArray
+    polys: np.ndarray,
+    blocks: IntArray,
+    i: IntArray,
+    j: IntArray,
+    min_area: FloatArray,
+    min_width: float,
 ) -> None:
     """Faces of two blocks overlapping in one plane with one orientation: the blocks overlap."""
     if len(i) == 0:
         return
-    area = shapely.area(shapely.intersection(polys[i], polys[j]))
-    bad = np.flatnonzero(area > min_area)
+    inter = shapely.intersection(polys[i], polys[j])
+    area = shapely.area(inter)
+    bad = np.flatnonzero(_significant(inter, min_area, min_width))
     if len(bad):
         k = int(bad[0])
         a, b = sorted((int(blocks[i[k]]), int(blocks[j[k]])))
@@ -335,7 +360,12 @@ def _check_same_side(
 
 
 def _remainders(
-    faces: FaceSet, fr: _Frames, polys: np.ndarray, face_ids: IntArray, covers: np.ndarray
+    faces: FaceSet,
+    fr: _Frames,
+    polys: np.ndarray,
+    face_ids: IntArray,
+    covers: np.ndarray,
+    tol_d: float,
 ) -> tuple[IntArray, Polygons]:
     """Each touched face minus the union of what covers it (all in the group frames)."""
     uniq, inv = np.unique(face_ids, return_inverse=True)
@@ -354,7 +384,7 @@ def _remainders(
     for u in np.flatnonzero(many):
         mine = order[np.cumsum(counts)[u] - counts[u] : np.cumsum(counts)[u]]
         rest[u] = shapely.difference(rest[u], shapely.union_all(covers[mine]))
-    src, xy, off = _rings(rest, AREA_FRACTION * faces.areas[uniq])
+    src, xy, off = _rings(rest, AREA_FRACTION * faces.areas[uniq], tol_d)
     face = uniq[src]
     seg = np.repeat(np.arange(len(src)), np.diff(off))
     coords = fr.to_3d(xy, face[seg], faces)
