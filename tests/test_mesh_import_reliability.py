@@ -103,3 +103,27 @@ def test_polyhedron_cells_from_meshio() -> None:
         ffdem.from_meshio(
             meshio.Mesh(g.mesh_points, [("hexahedron", hexes[:1]), ("polyhedron8", [cube[:5]])])
         )
+
+
+def test_hanging_nodes_two_to_one_hex_refinement() -> None:
+    """A coarse hexahedron against four fine ones (hanging nodes on the shared face):
+    four contacts of a quarter of the face each, none left as boundary, and a rigid
+    motion strains none of them."""
+    from ffdem.assembly import face_frame_D, internal_force
+
+    coarse = ffdem.box_grid((1, 1, 1), 1.0)
+    fine = ffdem.box_grid((1, 2, 2), (0.5, 0.5, 0.5), origin=(1.0, 0.0, 0.0))
+    pts = np.vstack([coarse.mesh_points, fine.mesh_points])
+    cells = np.vstack([coarse.mesh_cells[0][1], fine.mesh_cells[0][1] + len(coarse.mesh_points)])
+    s = ffdem.from_meshio(meshio.Mesh(pts, [("hexahedron", cells)]))
+    to_coarse = s.contacts.pairs[:, 0] == 0
+    assert to_coarse.sum() == 4
+    np.testing.assert_allclose(s.contacts.areas[to_coarse], 0.25, rtol=1e-12)
+    at_x1 = np.isclose(s.boundary.centroids[:, 0], 1.0) & (np.abs(s.boundary.normals[:, 0]) > 0.5)
+    assert not at_x1.any()
+    D = face_frame_D(
+        s.contacts.normals, np.full(s.contacts.n_contacts, 1e9), np.full(s.contacts.n_contacts, 4e8)
+    )
+    R = np.array([0.01, -0.02, 0.03])
+    q = np.hstack([[1.0, 2.0, 3.0] + np.cross(R, s.centroids), np.broadcast_to(R, (s.n_blocks, 3))])
+    assert np.abs(internal_force(s, q, D)).max() <= 1e-12 * 1e9 * 0.25 * np.abs(q).max()
