@@ -375,11 +375,17 @@ def _remainders(
     counts = np.bincount(inv, minlength=len(uniq))
     rank = np.empty(len(inv), dtype=np.int64)
     rank[order] = np.arange(len(inv)) - np.repeat(np.cumsum(counts) - counts, counts)
-    # Subtract the k-th cover of every face at once, k = 0, 1, ...; a face with many
-    # covers (a foundation under a whole wall) subtracts their union once instead.
-    many = counts > MANY_COVERS
+    # A face whose covers add up to its area is fully covered: the covers of one face
+    # cannot overlap each other (their blocks would overlap), so nothing remains.
+    covered = np.bincount(inv, shapely.area(covers), len(uniq))
+    full = covered >= (1.0 - AREA_FRACTION) * faces.areas[uniq]
+    rest[full] = shapely.from_wkt("POLYGON EMPTY")
+    # Subtract the k-th cover of every other face at once, k = 0, 1, ...; a face with
+    # many covers (a foundation under a whole wall) subtracts their union once instead.
+    many = (counts > MANY_COVERS) & ~full
+    todo = ~full & ~many
     for k in range(min(int(rank.max(initial=-1)) + 1, MANY_COVERS)):
-        sel = (rank == k) & ~many[inv]
+        sel = (rank == k) & todo[inv]
         rest[inv[sel]] = shapely.difference(rest[inv[sel]], covers[sel])
     for u in np.flatnonzero(many):
         mine = order[np.cumsum(counts)[u] - counts[u] : np.cumsum(counts)[u]]
