@@ -78,7 +78,9 @@ def box_grid(
         return i + nx * (j + ny * k)
 
     def node_xyz(ijk: np.ndarray) -> np.ndarray:
-        return o + ijk * h
+        # Grid-local coordinates: face geometry is formed without the origin, so areas,
+        # normals and lever arms are those of the grid at (0, 0, 0) wherever it sits.
+        return ijk * h
 
     ii, jj, kk = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
     # Order blocks x fastest.
@@ -121,7 +123,7 @@ def box_grid(
         np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), np.arange(nz + 1), indexing="ij"),
         axis=-1,
     )
-    mesh_points = node_xyz(nodes.transpose(2, 1, 0, 3).reshape(-1, 3))
+    mesh_points = o + node_xyz(nodes.transpose(2, 1, 0, 3).reshape(-1, 3))
     hex_nodes = lower[:, None, :] + _HEX
     hexes = node_index[hex_nodes[..., 2], hex_nodes[..., 1], hex_nodes[..., 0]]
     side = np.concatenate(blabels)
@@ -138,4 +140,5 @@ def box_grid(
         mesh_points=mesh_points,
         mesh_cells=(("hexahedron", hexes.astype(np.int64)),),
         cell_sets=cell_sets,
+        origin=o,
     )
