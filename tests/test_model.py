@@ -115,7 +115,8 @@ def test_write_vtu_round_trip(tmp_path) -> None:
     blocks_file, contacts_file = ffdem.write_vtu(tmp_path / "out.vtu", m, r)
     assert contacts_file == contacts_path(tmp_path / "out.vtu")
     back = meshio.read(blocks_file)
-    np.testing.assert_allclose(back.points, s.mesh_points)
+    # Each block has its own copy of its vertices (so Warp By Vector can rotate it).
+    np.testing.assert_allclose(back.points, s.mesh_points[s.mesh_cells[0][1].ravel()])
     np.testing.assert_allclose(back.cell_data["displacement"][0], r.displacement)
     np.testing.assert_allclose(back.cell_data["stress"][0].reshape(-1, 3, 3), r.stress)
     np.testing.assert_allclose(back.cell_data["rotation"][0], r.rotation)

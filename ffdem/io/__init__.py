@@ -1,5 +1,5 @@
-"""Output: VTU files for ParaView."""
+"""Output: VTU files and PVD time series for ParaView (docs/output.md)."""
 
-from .vtu import contacts_path, write_vtu
+from .vtu import contacts_path, points_path, write_vtu
 
-__all__ = ["contacts_path", "write_vtu"]
+__all__ = ["contacts_path", "points_path", "write_vtu"]

@@ -1,8 +1,20 @@
-"""VTU output for ParaView, through meshio.
+"""VTU output for ParaView, through meshio (docs/output.md).
 
-Blocks are written as their cells with cell data (displacement, rotation,
-stress, volume). Contacts go to a companion file ``<stem>_contacts.vtu`` as
-polygons with their mean tractions, state and block pair.
+Three VTK XML unstructured-grid files per call:
+
+- ``<stem>.vtu``: the blocks, each cell with its own copy of its vertices
+  (:mod:`ffdem.io.cells`), point data ``displacement = u + θ × (x − x_c)`` so
+  that **Warp By Vector** shows blocks translating *and* rotating, and one
+  value per block as cell data;
+- ``<stem>_contacts.vtu``: one polygon per contact face, point data with the
+  mean motion of the two faces (so the contacts warp with the blocks), cell
+  data with mean tractions, state and the stick/slip/open fractions;
+- ``<stem>_points.vtu``: the contact quadrature points as vertex cells, with
+  the state and traction of every point.
+
+Field names are plain (``displacement``, ``normal_stress``); every file lists
+the unit of each of its fields in an XML comment at its top (``name: unit``),
+and docs/output.md has the same table.
 """
 
 from __future__ import annotations
@@ -14,7 +26,38 @@ from typing import Any
 import numpy as np
 
 from ..analyses.result import Result
+from ..errors import InputError
 from ..model import Model
+from .cells import block_cells
+from .fields import point_results, rigid_motion
+
+#: Unit of every field written, by name (point and cell data alike).
+UNITS: dict[str, str] = {
+    "block_id": "1",
+    "volume": "m^3",
+    "fixed_dofs": "1",
+    "displacement": "m",
+    "rotation": "rad",
+    "stress": "Pa (tension positive)",
+    "stress_zz": "Pa (tension positive)",
+    "contact_id": "1",
+    "block_a": "1",
+    "block_b": "1",
+    "area": "m^2",
+    "normal": "1",
+    "law": "1",
+    "normal_stress": "Pa (tension positive)",
+    "shear_stress": "Pa",
+    "state": "0 stick, 1 slip, 2 open",
+    "stick_fraction": "1 (of the face area)",
+    "slip_fraction": "1 (of the face area)",
+    "open_fraction": "1 (of the face area)",
+    "jump": "m (block_b minus block_a)",
+    "weight": "m^2",
+    "traction": "Pa (on block_a, global frame)",
+    "normal_traction": "Pa (tension positive)",
+    "shear_traction": "Pa",
+}
 
 
 def contacts_path(path: str | os.PathLike[str]) -> Path:
@@ -23,67 +66,132 @@ def contacts_path(path: str | os.PathLike[str]) -> Path:
     return p.with_name(p.stem + "_contacts" + p.suffix)
 
 
-def _split(values: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
-    return list(np.split(values, np.cumsum(sizes)[:-1]))
+def points_path(path: str | os.PathLike[str]) -> Path:
+    """Companion file of ``path`` for the contact quadrature points."""
+    p = Path(path)
+    return p.with_name(p.stem + "_points" + p.suffix)
+
+
+def output_path(path: Any, name: str = "path") -> Path:
+    """``path`` as a ``.vtu`` file that can be written, or :class:`InputError` naming ``name``."""
+    if not isinstance(path, str | os.PathLike):
+        raise InputError(f"{name} must be a str or path-like, got {type(path).__name__}")
+    out = Path(path)
+    if out.suffix != ".vtu":
+        out = out.with_name(out.name + ".vtu")
+    if out.is_dir() or Path(path).is_dir():
+        raise InputError(f"{name} {str(path)!r} is a directory; give a file name")
+    parent = out.parent
+    if not parent.is_dir():
+        what = "does not exist" if not parent.exists() else "is not a directory"
+        raise InputError(f"{name} {str(path)!r}: its directory {str(parent)!r} {what}")
+    return out
+
+
+def check_result(model: Any, result: Any, name: str = "result") -> None:
+    """:class:`InputError` unless ``model`` is a Model and ``result`` (if given) one of its."""
+    if not isinstance(model, Model):
+        raise InputError(f"model must be an ffdem.Model, got {type(model).__name__}")
+    if result is None:
+        return
+    if not isinstance(result, Result):
+        raise InputError(f"{name} must be an ffdem.Result or None, got {type(result).__name__}")
+    n, m = model.system.n_blocks, model.system.contacts.n_contacts
+    got = (len(result.displacement), len(result.contact_normal_stress))
+    if got != (n, m):
+        raise InputError(
+            f"{name} belongs to another model: it has {got[0]} blocks and {got[1]} contacts, "
+            f"the model {n} and {m}"
+        )
 
 
 def write_vtu(
     path: str | os.PathLike[str], model: Model, result: Result | None = None
 ) -> tuple[Path, Path]:
-    """Write blocks (and, next to them, contacts) as VTU files.
+    """Write blocks, contacts and contact points as VTU files for ParaView.
 
     Parameters
     ----------
-    path : path-like
-        File for the blocks (``.vtu`` is appended when missing); the contacts
-        go to ``<stem>_contacts.vtu``.
+    path : str or path-like
+        File for the blocks (``.vtu`` is appended when missing). The contacts go
+        to ``<stem>_contacts.vtu`` (:func:`contacts_path`) and the contact
+        quadrature points to ``<stem>_points.vtu`` (:func:`points_path`).
     model : Model
     result : Result, optional
-        Adds the fields of a solve.
+        Adds the fields of a solve of ``model``.
 
     Returns
     -------
     (Path, Path)
         The blocks file and the contacts file.
 
+    Raises
+    ------
+    InputError
+        ``path`` is not a str or path-like, is a directory or lies in a
+        directory that does not exist; ``model`` is not a Model; ``result`` is
+        not a Result of this model.
+
     Notes
     -----
     Under MPI (``mpiexec -n P``) only rank 0 writes; the other ranks return the
     same paths without touching the files, so one script runs on any P.
     """
-    import meshio
-
     from ..parallel import is_root
 
-    out = Path(path)
-    if out.suffix != ".vtu":
-        out = out.with_name(out.name + ".vtu")
+    out = output_path(path)
+    check_result(model, result)
     if not is_root():
         return out, contacts_path(out)
+    _write(out, _blocks_mesh(model, result))
+    _write(contacts_path(out), _contacts_mesh(model, result))
+    _write(points_path(out), _points_mesh(model, result))
+    return out, contacts_path(out)
+
+
+def _split(values: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
+    return list(np.split(values, np.cumsum(sizes)[:-1]))
+
+
+def _blocks_mesh(model: Model, result: Result | None) -> Any:
+    import meshio
 
     system = model.system
-    sizes = [len(c) for _, c in system.mesh_cells]
+    cells = block_cells(system.mesh_points, system.mesh_cells)
+    sizes = [len(c) for _, c in cells.cells]
     cell_data: dict[str, Any] = {
         "block_id": np.arange(system.n_blocks),
         "volume": system.volumes,
         "fixed_dofs": model.constrained.sum(axis=1),
     }
+    point_data: dict[str, Any] = {"block_id": cells.point_block}
     if result is not None:
         cell_data["displacement"] = result.displacement
         cell_data["rotation"] = result.rotation
         cell_data["stress"] = result.stress.reshape(-1, 9)
         cell_data["stress_zz"] = result.stress[:, 2, 2]
+        point_data["displacement"] = rigid_motion(
+            result, system.centroids, cells.point_block, cells.points
+        )
     for name, arr in system.cell_data.items():
         if np.asarray(arr).dtype.kind in "biuf":
             cell_data.setdefault(name, np.asarray(arr))
-    mesh = meshio.Mesh(
-        points=system.mesh_points,
-        cells=[(t, c) for t, c in system.mesh_cells],
+    return meshio.Mesh(
+        points=cells.points,
+        cells=cells.cells,
+        point_data=point_data,
         cell_data={k: _split(np.asarray(v), sizes) for k, v in cell_data.items()},
     )
-    meshio.write(out, mesh, file_format="vtu")
 
+
+def _contacts_mesh(model: Model, result: Result | None) -> Any:
+    import meshio
+
+    system = model.system
     c = system.contacts
+    points = np.asarray(c.vertex_coords)
+    if c.n_contacts == 0:  # a valid, empty file: nothing to colour, nothing to fail on
+        return meshio.Mesh(points=np.zeros((0, 3)), cells=[])
     counts = np.diff(c.vertex_offsets)
     cells = []
     order = []
@@ -93,7 +201,7 @@ def write_vtu(
         ctype = {3: "triangle", 4: "quad"}.get(int(nv), "polygon")
         cells.append((ctype, conn))
         order.append(ids)
-    perm = np.concatenate(order) if order else np.zeros(0, dtype=np.int64)
+    perm = np.concatenate(order)
     csizes = [len(o) for o in order]
     cdata: dict[str, Any] = {
         "contact_id": perm,
@@ -103,15 +211,78 @@ def write_vtu(
         "normal": c.normals[perm],
         "law": model.law_index[perm],
     }
+    pdata: dict[str, Any] = {"contact_id": np.repeat(np.arange(c.n_contacts), counts)}
     if result is not None:
         cdata["normal_stress"] = result.contact_normal_stress[perm]
         cdata["shear_stress"] = result.contact_shear_stress[perm]
         cdata["state"] = result.contact_state[perm]
-    cmesh = meshio.Mesh(
-        points=np.asarray(c.vertex_coords),
+        state = point_results(model, result).state
+        if state is not None:
+            w = np.asarray(c.qp_weights)
+            face_w = np.bincount(c.qp_face, w, c.n_contacts)  # = areas, to rounding
+            for value, label in enumerate(("stick", "slip", "open")):
+                area = np.bincount(c.qp_face, w * (state == value), c.n_contacts)
+                cdata[f"{label}_fraction"] = (area / face_w)[perm]
+        face = pdata["contact_id"]
+        ua = rigid_motion(result, system.centroids, c.pairs[face, 0], points)
+        ub = rigid_motion(result, system.centroids, c.pairs[face, 1], points)
+        pdata["displacement"] = 0.5 * (ua + ub)
+        pdata["jump"] = ub - ua
+    return meshio.Mesh(
+        points=points,
         cells=cells,
+        point_data=pdata,
         cell_data={k: _split(np.asarray(v), csizes) for k, v in cdata.items()},
     )
-    cout = contacts_path(out)
-    meshio.write(cout, cmesh, file_format="vtu")
-    return out, cout
+
+
+def _points_mesh(model: Model, result: Result | None) -> Any:
+    import meshio
+
+    system = model.system
+    c = system.contacts
+    q = len(c.qp_weights)
+    if q == 0:
+        return meshio.Mesh(points=np.zeros((0, 3)), cells=[])
+    points = np.asarray(c.qp_points)
+    face = np.asarray(c.qp_face)
+    pdata: dict[str, Any] = {"contact_id": face, "weight": np.asarray(c.qp_weights)}
+    if result is not None:
+        ua = rigid_motion(result, system.centroids, c.pairs[face, 0], points)
+        ub = rigid_motion(result, system.centroids, c.pairs[face, 1], points)
+        pdata["displacement"] = 0.5 * (ua + ub)
+        pdata["jump"] = ub - ua
+        pr = point_results(model, result)
+        if pr.state is not None:
+            pdata["state"] = pr.state
+        if pr.traction is not None:
+            n = c.normals[face]
+            sn = np.einsum("qd,qd->q", pr.traction, n)
+            pdata["traction"] = pr.traction
+            pdata["normal_traction"] = sn
+            pdata["shear_traction"] = np.linalg.norm(pr.traction - sn[:, None] * n, axis=1)
+    return meshio.Mesh(
+        points=points, cells=[("vertex", np.arange(q)[:, None])], point_data=pdata
+    )
+
+
+def _units_comment(names: list[str]) -> str:
+    """An XML comment with the unit of every field, one ``name: unit`` per line."""
+    lines = "\n".join(f"  {n}: {UNITS[n]}" for n in names if n in UNITS)
+    return f"<!--units (SI)\n{lines}\n-->\n"
+
+
+def _write(path: Path, mesh: Any) -> None:
+    """meshio's VTU writer, plus the units of the mesh's fields in an XML comment.
+
+    A comment, not a ``FieldData`` string array: meshio's own reader refuses
+    VTK string arrays, and the files must read back with meshio as well as VTK.
+    """
+    import meshio
+
+    meshio.write(path, mesh, file_format="vtu")
+    names = sorted(set(mesh.point_data) | set(mesh.cell_data))
+    text = path.read_text()
+    tag = "<UnstructuredGrid>\n"
+    if names and tag in text:  # meshio writes base64 inline: inserting text is safe
+        path.write_text(text.replace(tag, _units_comment(names) + tag, 1))

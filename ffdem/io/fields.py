@@ -1,0 +1,91 @@
+"""Fields at points for output: rigid-block motion and contact-point results.
+
+Output is the only place that needs results at vertices and face points, so
+the two small pieces that give them live here:
+
+- :func:`rigid_motion`: the displacement ``u + θ × (x − x_c)`` of points that
+  move with a block (small rotations, as in the solve);
+- :func:`point_results`: the per-point contact state and traction of a
+  :class:`~ffdem.Result`. It is the one place that knows where a result keeps
+  them, so a change of that storage is a change here only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..analyses.result import Result
+from ..assembly.joints import joint_response
+from ..assembly.stress import contact_mean_tractions
+from ..geometry.faces import FloatArray, IntArray
+from ..laws.constitutive import History, point_laws
+from ..model import Model
+
+
+def rigid_motion(
+    result: Result, centroids: FloatArray, blocks: IntArray, points: FloatArray
+) -> FloatArray:
+    """Displacement of ``points`` (k, 3) that move with ``blocks`` (k,), m.
+
+    ``u_b + θ_b × (x − c_b)``: the small-rotation kinematics of the solve.
+    """
+    r = points - centroids[blocks]
+    return result.displacement[blocks] + np.cross(result.rotation[blocks], r)
+
+
+@dataclass(frozen=True)
+class PointResults:
+    """Contact-point results of a solve (``None`` where the solve did not give them).
+
+    Attributes
+    ----------
+    state : (Q,) int or None
+        0 stick, 1 slip, 2 open at every contact quadrature point.
+    traction : (Q, 3) float or None, Pa
+        Global-frame traction on ``pairs[:, 0]`` at every point (tension positive
+        along the contact normal).
+    """
+
+    state: np.ndarray | None
+    traction: FloatArray | None
+
+
+def _stored_state(result: Result) -> np.ndarray | None:
+    """Per-point states as the solve stored them (one line to change when they move)."""
+    state = result.info.get("point_state")
+    return None if state is None else np.asarray(state, dtype=np.int64)
+
+
+def point_results(model: Model, result: Result) -> PointResults:
+    """The per-point contact state and traction of ``result``.
+
+    States are read as the solve stored them; an elastic solve has every point
+    stuck. Tractions are re-evaluated from the block DOFs and the committed
+    point history (elastic when there is none) and kept only when their
+    face means reproduce ``result.contact_normal_stress`` and
+    ``contact_shear_stress`` to 1e-6 of the largest traction: a result whose
+    point history is not stored (explicit dynamic relaxation of nonlinear
+    joints) gets ``traction=None`` rather than a wrong field.
+    """
+    system = model.system
+    n_points = len(system.contacts.qp_weights)
+    state = _stored_state(result)
+    if state is None and model.is_elastic:
+        state = np.zeros(n_points, dtype=np.int64)
+    if state is not None and state.shape != (n_points,):
+        state = None
+    history = result.info.get("point_history")
+    if not isinstance(history, History) or len(history.failed) != n_points:
+        history = History.initial(n_points)
+        if not model.is_elastic:
+            return PointResults(state=state, traction=None)
+    law = point_laws(model.laws, model.law_index, system)
+    tau = joint_response(system, law, result.dofs, history).tau
+    sn, ss = contact_mean_tractions(system, tau)
+    scale = max(float(np.abs(result.contact_normal_stress).max(initial=0.0)), 1e-300)
+    ok = np.allclose(sn, result.contact_normal_stress, rtol=0, atol=1e-6 * scale) and np.allclose(
+        ss, result.contact_shear_stress, rtol=0, atol=1e-6 * scale
+    )
+    return PointResults(state=state, traction=tau if ok else None)
