@@ -5,11 +5,11 @@ their shared faces (Guo & Li 2002, after Dowding et al. 1983). The static
 answer comes from one sparse solve (elastic joints) instead of dynamic relaxation.
 """
 
-from . import analytic
+from . import analytic, plot
 from .analyses import Result, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, box_grid, from_meshio
-from .io import write_vtu
+from .io import write_pvd, write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
 
@@ -30,5 +30,7 @@ __all__ = [
     "box_grid",
     "from_meshio",
     "solve",
+    "plot",
+    "write_pvd",
     "write_vtu",
 ]

@@ -13,12 +13,11 @@ from pathlib import Path
 import meshio
 import numpy as np
 import pytest
+from conftest import mixed_mesh
 
 import ffdem
 from ffdem.io import points_path
 from ffdem.io.cells import block_cells, vtk_order
-
-from conftest import mixed_mesh
 
 vtk = pytest.importorskip("vtk")
 from vtk.util.numpy_support import vtk_to_numpy  # noqa: E402
@@ -33,7 +32,8 @@ def read(path: Path):
 
 def arrays(data) -> dict[str, np.ndarray]:
     return {
-        data.GetArrayName(i): vtk_to_numpy(data.GetArray(i)) for i in range(data.GetNumberOfArrays())
+        data.GetArrayName(i): vtk_to_numpy(data.GetArray(i))
+        for i in range(data.GetNumberOfArrays())
     }
 
 
@@ -152,7 +152,9 @@ def test_point_cloud_has_the_states_and_tractions_of_every_face_point(law, tmp_p
     w = c.qp_weights
     sn = np.bincount(c.qp_face, w * pd["normal_traction"]) / c.areas
     np.testing.assert_allclose(sn, r.contact_normal_stress, rtol=1e-9)
-    np.testing.assert_allclose(pd["normal_traction"], np.einsum("qd,qd->q", pd["traction"], c.normals[c.qp_face]))
+    np.testing.assert_allclose(
+        pd["normal_traction"], np.einsum("qd,qd->q", pd["traction"], c.normals[c.qp_face])
+    )
     assert np.all(pd["normal_traction"][state == 2] == 0)  # open points carry nothing
     # Per-contact fractions: the area share of each state, and they add up to 1.
     cd = arrays(read(contacts_file).GetCellData())
@@ -184,7 +186,16 @@ def test_vtk_order_flips_mirrored_cells_only(cell_type) -> None:
         "tetra": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
         "pyramid": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1]],
         "wedge": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [0, 1, 1]],
-        "hexahedron": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]],
+        "hexahedron": [
+            [0, 0, 0],
+            [1, 0, 0],
+            [1, 1, 0],
+            [0, 1, 0],
+            [0, 0, 1],
+            [1, 0, 1],
+            [1, 1, 1],
+            [0, 1, 1],
+        ],
     }[cell_type]
     pts = np.array(unit, dtype=float)
     good = np.arange(len(pts))[None, :]
@@ -246,3 +257,73 @@ def test_write_vtu_bad_arguments_raise_input_error_naming_them(pushed, tmp_path)
         ffdem.write_vtu(tmp_path / "x.vtu", r, r)  # type: ignore[arg-type]
     with pytest.raises(ffdem.InputError, match="result must be an ffdem.Result"):
         ffdem.write_vtu(tmp_path / "x.vtu", m, "r")  # type: ignore[arg-type]
+
+
+def test_step_recorder_keeps_every_newton_step_as_the_solve_had_it(tmp_path) -> None:
+    # Why: a time series must show each step's real state (the callback gives no states).
+    m = rocking_wall(
+        ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=30, cohesion=3e3, tensile_strength=5e3)
+    )
+    steps = ffdem.io.StepRecorder(m)
+    r = ffdem.solve(m, steps=4, max_step=0.25, callback=steps)
+    assert len(steps.results) == len(r.history) >= 4
+    last = steps.results[-1]
+    np.testing.assert_array_equal(last.info["point_state"], r.info["point_state"])
+    np.testing.assert_allclose(last.displacement, r.displacement, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(last.contact_normal_stress, r.contact_normal_stress, rtol=1e-12)
+    np.testing.assert_array_equal(last.contact_state, r.contact_state)
+    lam = [s.load_factor for s in steps.results]
+    assert lam == [h["load_factor"] for h in r.history]
+    # Each step's states come from the replay, and the states change along the path.
+    assert len({tuple(s.info["point_state"]) for s in steps.results}) > 1
+
+
+def test_write_pvd_lists_every_step_with_its_load_factor(tmp_path) -> None:
+    # Why: ParaView's time slider over the load steps of a nonlinear solve.
+    import xml.etree.ElementTree as ET
+
+    m = rocking_wall(ffdem.NoTension(1e9, 1e9))
+    steps = ffdem.io.StepRecorder(m)
+    ffdem.solve(m, steps=4, max_step=0.25, callback=steps)
+    blocks_pvd, contacts_pvd = ffdem.write_pvd(tmp_path / "rock", m, steps.results)
+    assert blocks_pvd.name == "rock.pvd" and contacts_pvd.name == "rock_contacts.pvd"
+    for pvd, kind in [
+        (blocks_pvd, ""),
+        (contacts_pvd, "_contacts"),
+        (tmp_path / "rock_points.pvd", "_points"),
+    ]:
+        sets = ET.parse(pvd).getroot().find("Collection").findall("DataSet")
+        assert [float(d.get("timestep")) for d in sets] == [s.load_factor for s in steps.results]
+        for d, res in zip(sets, steps.results, strict=True):
+            f = tmp_path / d.get("file")
+            assert f.name.endswith(kind + ".vtu")
+            g = read(f)
+            assert g.GetNumberOfPoints() > 0
+            if kind == "":
+                np.testing.assert_allclose(
+                    arrays(g.GetCellData())["displacement"], res.displacement
+                )
+            if kind == "_points":
+                np.testing.assert_array_equal(
+                    arrays(g.GetPointData())["state"], res.info["point_state"]
+                )
+
+
+def test_write_pvd_bad_arguments(pushed, tmp_path) -> None:
+    # Why: times must increase for ParaView; staged results all end at λ = 1.
+    m, r = pushed
+    with pytest.raises(ffdem.InputError, match="must be finite and increasing"):
+        ffdem.write_pvd(tmp_path / "s.pvd", m, [r, r])
+    out, _ = ffdem.write_pvd(tmp_path / "s.pvd", m, [r, r], times=[0, 1])
+    assert out.exists()
+    with pytest.raises(ffdem.InputError, match="non-empty sequence"):
+        ffdem.write_pvd(tmp_path / "s.pvd", m, [])
+    with pytest.raises(ffdem.InputError, match="non-empty sequence"):
+        ffdem.write_pvd(tmp_path / "s.pvd", m, r)  # type: ignore[arg-type]
+    with pytest.raises(ffdem.InputError, match=r"times has 1 values for 2 results"):
+        ffdem.write_pvd(tmp_path / "s.pvd", m, [r, r], times=[0])
+    other = ffdem.Model(ffdem.box_grid((1, 1, 2), 1.0), ffdem.Elastic(1e9, 1e9))
+    with pytest.raises(ffdem.InputError, match=r"results\[0\] belongs to another model"):
+        ffdem.write_pvd(tmp_path / "s.pvd", other, [r])
+    with pytest.raises(ffdem.InputError, match="does not exist"):
+        ffdem.write_pvd(tmp_path / "no" / "s.pvd", m, [r])

@@ -113,7 +113,9 @@ def _polyhedra(cells: Any, start: int) -> tuple[Any, IntArray]:
     sources = []
     n = start
     for faces in cells:
-        used, inverse = np.unique(np.concatenate([np.asarray(f) for f in faces]), return_inverse=True)
+        used, inverse = np.unique(
+            np.concatenate([np.asarray(f) for f in faces]), return_inverse=True
+        )
         sizes = np.cumsum([len(f) for f in faces])[:-1]
         new_cells.append([n + f for f in np.split(inverse, sizes)])
         sources.append(used)
@@ -161,8 +163,12 @@ def block_cells(
             per_cell = np.full(len(new), np.shape(new)[1], dtype=np.int64)
         owners.append(np.repeat(np.arange(block, block + len(new)), per_cell))
         if poly:
-            out_cells.append(("polyhedron", new if cell_type.startswith("polyhedron")
-                              else _as_polyhedra(cell_type, new)))
+            out_cells.append(
+                (
+                    "polyhedron",
+                    new if cell_type.startswith("polyhedron") else _as_polyhedra(cell_type, new),
+                )
+            )
         else:
             out_cells.append((cell_type, new))
         sources.append(src)

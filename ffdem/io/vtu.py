@@ -261,9 +261,7 @@ def _points_mesh(model: Model, result: Result | None) -> Any:
             pdata["traction"] = pr.traction
             pdata["normal_traction"] = sn
             pdata["shear_traction"] = np.linalg.norm(pr.traction - sn[:, None] * n, axis=1)
-    return meshio.Mesh(
-        points=points, cells=[("vertex", np.arange(q)[:, None])], point_data=pdata
-    )
+    return meshio.Mesh(points=points, cells=[("vertex", np.arange(q)[:, None])], point_data=pdata)
 
 
 def _units_comment(names: list[str]) -> str:
