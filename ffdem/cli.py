@@ -6,19 +6,30 @@ subcommand (``ffdem bench``, say) is one more such function in that list.
 
 ``ffdem validate boussinesq`` runs :mod:`ffdem.validation.report` and
 ``ffdem bench`` runs :mod:`ffdem.benchmarks.bench_solvers`; both ship in the
-package, so the command line works after a plain ``pip install``.
+package, so the command line works after a plain ``pip install``
+(``scripts/check_wheel.sh`` checks that on a wheel installed away from the
+source tree).
+
+Exit status: 0 on success, 2 for a usage error (an unknown option, a bad
+value, an :class:`~ffdem.InputError` from the run), as argparse does.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
 
 Subparsers = Any  # argparse's _SubParsersAction, which is private
+
+#: What a command that draws figures says when matplotlib is not installed.
+MISSING_MATPLOTLIB = (
+    "{what} draws figures with matplotlib, which is not installed: pip install 'ffdem[report]'\n"
+)
 
 
 def _module(name: str) -> ModuleType:
@@ -40,6 +51,8 @@ def _validate(sub: Subparsers) -> None:
     report.add_arguments(bq)
 
     def run(args: argparse.Namespace) -> int:
+        if importlib.util.find_spec("matplotlib") is None:  # say so before the cases run
+            bq.exit(1, MISSING_MATPLOTLIB.format(what="ffdem validate"))
         command = "ffdem " + " ".join(args.argv)
         return int(report.main_from_args(args, command))
 
@@ -75,9 +88,12 @@ COMMANDS: list[Callable[[Subparsers], None]] = [_validate, _bench]
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``ffdem`` parser with every subcommand of :data:`COMMANDS`."""
+    from . import __version__
+
     parser = argparse.ArgumentParser(
         prog="ffdem", description="Face-to-face distinct element method (ffdem)."
     )
+    parser.add_argument("--version", action="version", version=f"ffdem {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for register in COMMANDS:
         register(sub)

@@ -20,7 +20,8 @@ from ffdem.benchmarks import bench_solvers as bs
 @pytest.fixture(scope="module")
 def coarse_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("bench")
-    args = ["--sizes", "1e3", "--repeat", "1", "--in-process", "--no-explicit"]
+    # No --explicit: the explicit cases run only when asked for (they take minutes).
+    args = ["--sizes", "1e3", "--repeat", "1", "--in-process"]
     assert bs.main([*args, "--out", str(out)]) == 0
     data = json.loads((out / "bench_solvers.json").read_text())
     data["out"] = out
@@ -119,3 +120,22 @@ def test_ffdem_bench_hands_its_options_to_the_suite(capsys) -> None:
         cli.main(["bench", "--help"])
     assert exc.value.code == 0
     assert "--large" in capsys.readouterr().out
+
+
+def test_explicit_cases_run_only_on_request(coarse_run: dict) -> None:
+    # Why: a "tiny" `ffdem bench` took minutes because explicit ran by default.
+    assert coarse_run["records"]
+    assert all(r["method"] != "explicit" for r in coarse_run["records"])
+
+
+def test_no_empty_figures_and_no_warnings(coarse_run: dict, tmp_path) -> None:
+    # Why: without the seed scene, scaling.png was written empty and matplotlib warned.
+    import warnings
+
+    records = [r for r in coarse_run["records"] if r["scene"] == "column"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert bs.figures(records, tmp_path) == []
+        seed = [r for r in coarse_run["records"] if r["scene"] == "seed"]
+        names = [p.name for p in bs.figures(seed, tmp_path)]
+    assert names == ["scaling.png", "seed_speed_error.png"]

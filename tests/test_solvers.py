@@ -107,32 +107,57 @@ def test_blas_under_cholmod_is_not_reference() -> None:
 
 
 def test_fallback_without_scikit_sparse() -> None:
-    """Without scikit-sparse ffdem imports, says so once in the log, and solves with SuperLU;
-    ``auto`` then prefers AMG, which beats SuperLU (DESIGN §6)."""
+    """Without scikit-sparse ffdem imports, warns once at the user's line (no log line too),
+    and solves with SuperLU; ``auto`` then prefers AMG, which beats SuperLU (DESIGN §6)."""
     code = textwrap.dedent(
         """
         import logging, sys, warnings
         sys.modules["sksparse"] = None  # make 'import sksparse' fail
-        logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format="%(message)s")
-        warnings.simplefilter("ignore")
+        logging.basicConfig(level=logging.INFO, stream=sys.stdout, format="LOG %(message)s")
         import numpy as np, ffdem
         s = ffdem.box_grid((2, 2, 2), 1.0)
-        for _ in range(2):
-            m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
-            m.fix([0, 1, 2, 3])
-            m.add_force([7], (0, 0, -1e3))
-            r = ffdem.solve(m, method="direct")
-        a = ffdem.solve(m)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            for _ in range(2):
+                m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+                m.fix([0, 1, 2, 3])
+                m.add_force([7], (0, 0, -1e3))
+                r = ffdem.solve(m, method="direct")  # the user's line
+            a = ffdem.solve(m)
+        for w in caught:
+            print("WARNING", w.category.__name__, w.filename, w.lineno, w.message)
         print("AUTO", a.info["method"], "CHOLMOD" in a.info["auto"]["reason"])
         print("BACKEND", r.info["backend"], float(r.displacement[7, 2]))
         """
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.count("scikit-sparse (CHOLMOD) is not installed") == 1
+    line = next(i for i, t in enumerate(code.splitlines(), 1) if "the user's line" in t)
+    assert f"WARNING UserWarning <string> {line} scikit-sparse (CHOLMOD)" in out.stdout
+    assert "LOG scikit-sparse" not in out.stdout  # one message, not a log line as well
     assert "BACKEND superlu" in out.stdout
     assert "AUTO amg True" in out.stdout
     uz = float(out.stdout.split()[-1])
     assert uz < 0
+
+
+def test_auto_without_cholmod_warns_once_at_the_callers_line(monkeypatch) -> None:
+    """``auto`` switching to AMG for want of CHOLMOD says so, once, at the ``solve`` call."""
+    import ffdem.solvers.choice as choice
+    import ffdem.solvers.direct as direct
+
+    monkeypatch.setattr(choice, "HAVE_CHOLMOD", False)
+    monkeypatch.setattr(direct, "_warned", set())
+    monkeypatch.delenv("FFDEM_AUTO_METHOD", raising=False)
+    m = _loaded_model((3, 3, 3))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        line = sys._getframe().f_lineno + 1
+        r = ffdem.solve(m)
+        ffdem.solve(m)
+    assert [(w.filename, w.lineno) for w in caught] == [(__file__, line)]
+    assert "method='auto' uses AMG" in str(caught[0].message)
+    assert r.info["method"] == "amg" and "CHOLMOD is not installed" in r.info["auto"]["reason"]
 
 
 @pytest.mark.parametrize(
@@ -160,7 +185,7 @@ def test_blas_kind_from_mapped_libraries(monkeypatch, paths, kind) -> None:
 
 @needs_cholmod
 def test_reference_blas_warns_once(monkeypatch, caplog) -> None:
-    """On the reference BLAS, CholmodSolver warns (log and RuntimeWarning), once per process."""
+    """On the reference BLAS, CholmodSolver warns (a RuntimeWarning only), once per process."""
     import ffdem.solvers.direct as direct
 
     monkeypatch.setattr(direct, "system_blas_kind", lambda: "reference")
@@ -170,7 +195,8 @@ def test_reference_blas_warns_once(monkeypatch, caplog) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         CholmodSolver()  # no second warning
-    assert sum("reference BLAS" in r.message for r in caplog.records) == 1
+    # One message, not two: no log line at WARNING besides the warning itself.
+    assert not [r for r in caplog.records if r.levelno >= 30 and "reference BLAS" in r.message]
 
 
 @needs_cholmod

@@ -62,6 +62,7 @@ and the figures ``scaling.png`` and ``seed_speed_error.png``.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 import math
@@ -696,22 +697,13 @@ def targets(records: list[dict[str, Any]], slopes: dict[str, dict[str, float]]) 
     return lines
 
 
-def figures(records: list[dict[str, Any]], out: Path) -> list[Path]:
-    """Log–log time and memory against blocks (seed geometry), and speed against error (35³)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _scaling_figure(series: dict[str, list[dict[str, Any]]], out: Path) -> Path:
+    """Log–log time and memory against blocks, one line per method (seed geometry)."""
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
-    paths = []
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for label in sorted({_label(r) for r in records if r["scene"] == "seed"}):
-        rs = sorted(
-            (r for r in records if r["scene"] == "seed" and _label(r) == label and _ok(r)),
-            key=lambda r: r["n_blocks"],
-        )
-        if not rs:
-            continue
+    for label, rs in series.items():
         n = np.array([r["n_blocks"] for r in rs], dtype=float)
         for ax, key, scale in ((axes[0], "total", 1.0), (axes[1], "peak_rss", 2.0**-30)):
             y = np.array([r[key] for r in rs]) * scale
@@ -722,16 +714,39 @@ def figures(records: list[dict[str, Any]], out: Path) -> list[Path]:
             ax.loglog(n, y, "o-", label=tag)
     axes[0].set(xlabel="blocks", ylabel="solve total, median (s)", title="Time, seed geometry")
     axes[1].set(xlabel="blocks", ylabel="peak RSS (GiB)", title="Memory, seed geometry")
-    from matplotlib.ticker import NullFormatter
-
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
         ax.xaxis.set_minor_formatter(NullFormatter())  # the minor labels overlap
         ax.legend(fontsize=8)
     fig.tight_layout()
-    paths.append(out / "scaling.png")
-    fig.savefig(paths[-1], dpi=110)
+    path = out / "scaling.png"
+    fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
+
+
+def figures(records: list[dict[str, Any]], out: Path) -> list[Path]:
+    """Log–log time and memory against blocks (seed geometry), and speed against error (35³).
+
+    A figure is written only when it has data: without a seed-scene run there
+    is no ``scaling.png`` (an empty figure would also make matplotlib warn).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths: list[Path] = []
+    series = {
+        label: sorted(
+            (r for r in records if r["scene"] == "seed" and _label(r) == label and _ok(r)),
+            key=lambda r: r["n_blocks"],
+        )
+        for label in sorted({_label(r) for r in records if r["scene"] == "seed"})
+    }
+    series = {k: v for k, v in series.items() if v}
+    if series:
+        paths.append(_scaling_figure(series, out))
 
     seed = [r for r in records if r["scene"] == "seed" and r["size"] == "35^3" and _ok(r)]
     if not seed:
@@ -828,7 +843,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=50_000,
         help="largest scene solved directly (and used as the reference)",
     )
-    parser.add_argument("--no-explicit", action="store_true", help="skip method='explicit'")
+    parser.add_argument(
+        "--explicit",
+        action="store_true",
+        help="also run method='explicit' (dynamic relaxation; minutes even on small scenes)",
+    )
+    # Kept so older scripts still run: explicit cases are off unless --explicit.
+    parser.add_argument("--no-explicit", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument(
         "--explicit-max-blocks",
         type=int,
@@ -861,7 +882,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(rec, indent=2))
         return 0
-    explicit = not args.no_explicit and explicit_available()
+    if not args.no_plots and importlib.util.find_spec("matplotlib") is None:
+        parser.exit(1, "ffdem bench draws figures with matplotlib, which is not installed: "
+                    "pip install 'ffdem[report]', or pass --no-plots\n")  # fmt: skip
+    explicit = args.explicit and not args.no_explicit and explicit_available()
     cases = plan_cases(
         args.scenes,
         args.sizes,

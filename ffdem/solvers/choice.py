@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .direct import HAVE_CHOLMOD
+from .direct import HAVE_CHOLMOD, NO_CHOLMOD, _warn_once
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +131,7 @@ def choose_method(
         m = os.environ["FFDEM_AUTO_METHOD"]
         return Choice(m, f"FFDEM_AUTO_METHOD={m} in the environment")
     if not HAVE_CHOLMOD:
+        _warn_once("nocholmod", NO_CHOLMOD, category=UserWarning)
         return Choice("amg", "CHOLMOD is not installed (SuperLU is 20-40x slower than AMG)")
     if n_blocks > MAX_ESTIMATE_BLOCKS or block_graph is None:
         return Choice(

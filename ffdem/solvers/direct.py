@@ -14,7 +14,10 @@ CHOLMOD choices follow DESIGN §6:
 from __future__ import annotations
 
 import logging
+import os
+import sys
 import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -49,12 +52,40 @@ ORDERINGS = ("nesdis", "metis", "amd", "colamd", "natural", "default", "best")
 LONG_INDEX_DOFS = 600_000
 
 
+#: Message of the one warning a process gets when CHOLMOD would have been used.
+NO_CHOLMOD = (
+    "scikit-sparse (CHOLMOD) is not installed: method='auto' uses AMG and "
+    "method='direct' SciPy's SuperLU, which is 20-40x slower than CHOLMOD. "
+    "pip install 'ffdem[cholmod]' after apt-get install libsuitesparse-dev."
+)
+
+_PACKAGE_DIR = str(Path(__file__).resolve().parents[1]) + os.sep
+
+
+def _user_stacklevel() -> int:
+    """``stacklevel`` of the first frame outside ffdem, seen from :func:`_warn_once`.
+
+    The depth from ``ffdem.solve`` to here differs between the linear, Newton
+    and auto paths, so it is counted instead of fixed: the warning then points
+    at the user's own line (the call of ``ffdem.solve``).
+    """
+    frame = sys._getframe(1)  # _warn_once
+    level = 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(
+        _PACKAGE_DIR
+    ):
+        frame = frame.f_back  # type: ignore[assignment]
+        level += 1
+    return level
+
+
 def _warn_once(key: str, message: str, category: type[Warning] = RuntimeWarning) -> None:
+    """One warning per ``key`` and process, at the user's line (not also a log line)."""
     if key in _warned:
         return
     _warned.add(key)
-    log.warning(message)
-    warnings.warn(message, category, stacklevel=3)
+    log.debug(message)
+    warnings.warn(message, category, stacklevel=_user_stacklevel())
 
 
 def _needs_long(A: sp.csr_matrix) -> bool:
@@ -197,13 +228,7 @@ def direct_solver(backend: str = "auto", **options: object) -> LinearSolver:
     if backend == "auto":
         if HAVE_CHOLMOD:
             return CholmodSolver(**options)  # type: ignore[arg-type]
-        _warn_once(
-            "nocholmod",
-            "scikit-sparse (CHOLMOD) is not installed; using SciPy's SuperLU, which is "
-            "20-40x slower. pip install 'ffdem[cholmod]' after apt-get install "
-            "libsuitesparse-dev.",
-            category=UserWarning,
-        )
+        _warn_once("nocholmod", NO_CHOLMOD, category=UserWarning)
         return ScipyDirectSolver()
     if backend == "cholmod":
         return CholmodSolver(**options)  # type: ignore[arg-type]

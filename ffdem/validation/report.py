@@ -288,6 +288,23 @@ def _plan_dict(plan: Plan) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in plan.__dict__.items()}
 
 
+def ladder_arg(text: str) -> str:
+    """``--ladder``: comma-separated odd sizes ≥ 3, or 'none' (argparse type: exit 2 on error)."""
+    if text.strip().lower() in ("", "none"):
+        return text
+    for v in text.split(","):
+        try:
+            n = int(v)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{v.strip()!r} in {text!r} is not a block count; give comma-separated odd "
+                "integers such as 7,11,15, or 'none'"
+            ) from None
+        if n < 3 or n % 2 == 0:
+            raise argparse.ArgumentTypeError(f"block counts must be odd and ≥ 3, got {n}")
+    return text
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``ffdem validate boussinesq``."""
     parser.add_argument(
@@ -312,6 +329,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--ladder",
+        type=ladder_arg,
         default=None,
         help="comma-separated sizes of the convergence and speed runs, or 'none' (default: "
         f"{','.join(map(str, LADDER))} when none of --n, --nu, --bc is given, else none)",
@@ -333,7 +351,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         help="seconds: ladder sizes above --n run only while their predicted time fits "
-        "(default: no limit; make validate uses 160)",
+        "(default: no limit; make validate uses 130)",
     )
     parser.add_argument(
         "--out",

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The package stands alone: build the wheel, install it (with its dependencies,
+# from the configured package index) into a fresh venv in a temporary directory
+# away from the source tree, and run there what a new user runs first: the
+# command line's help and version, a bad argument (exit status 2), the README
+# example and `ffdem validate boussinesq --n 7`.
+#
+# Usage: bash scripts/check_wheel.sh      (PY=... picks the building Python;
+#        default .venv/bin/python). About a minute, most of it pip install.
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+PY=${PY:-$ROOT/.venv/bin/python}
+WORK=$(mktemp -d "${TMPDIR:-/tmp}/ffdem-wheel.XXXXXX")
+trap 'rm -rf "$WORK"' EXIT
+
+echo "check_wheel: building the wheel"
+"$PY" -m pip wheel -q --no-deps --no-build-isolation -w "$WORK/dist" "$ROOT"
+WHEEL=$(ls "$WORK"/dist/ffdem-*.whl)
+echo "check_wheel: installing $(basename "$WHEEL") into a fresh venv"
+"$PY" -m venv "$WORK/venv"
+"$WORK/venv/bin/pip" install -q "$WHEEL[report]" 2> >(grep -v "is ignored: it is neither" >&2)
+
+V="$WORK/venv/bin"
+cd "$WORK"  # nowhere near the source tree
+unset PYTHONPATH
+
+# ffdem is the installed wheel (with py.typed), not the source tree.
+"$V/python" - "$WORK" <<'PYEOF'
+import pathlib, sys
+import ffdem
+where = pathlib.Path(ffdem.__file__).resolve()
+assert str(where).startswith(sys.argv[1] + "/venv/"), where
+assert (where.parent / "py.typed").is_file(), "py.typed is missing from the wheel"
+print(f"check_wheel: ffdem {ffdem.__version__} from {where.parent}")
+PYEOF
+
+test "$("$V/ffdem" --version)" = "ffdem $("$V/python" -c 'import ffdem; print(ffdem.__version__)')"
+"$V/ffdem" --help > /dev/null
+"$V/ffdem" bench --help > /dev/null
+"$V/ffdem" validate boussinesq --help > /dev/null
+set +e
+"$V/ffdem" validate boussinesq --ladder 7,x 2> bad.txt
+rc=$?
+set -e
+if [ "$rc" -ne 2 ] || ! grep -q "is not a block count" bad.txt; then
+    echo "check_wheel: a bad --ladder gave exit status $rc:"; cat bad.txt; exit 1
+fi
+
+echo "check_wheel: the README example"
+"$V/python" - "$ROOT/README.md" <<'PYEOF'
+import re, sys
+text = open(sys.argv[1]).read()
+example = text[text.index("## Example"):]
+code = re.search(r"```python\n(.*?)```", example, re.S).group(1)
+exec(compile(code, "README.md example", "exec"), {"__name__": "__main__"})
+PYEOF
+test -s column.vtu
+
+echo "check_wheel: ffdem validate boussinesq --n 7"
+"$V/ffdem" validate boussinesq --n 7 --out report > /dev/null
+test -s report/report.md && test -s report/metrics.json
+echo "check_wheel: OK"
