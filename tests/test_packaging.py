@@ -9,7 +9,6 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -17,6 +16,7 @@ import pytest
 import ffdem
 from ffdem import cli
 
+tomllib = pytest.importorskip("tomllib")  # Python ≥ 3.11
 ROOT = Path(__file__).resolve().parents[1]
 
 
