@@ -14,8 +14,20 @@ WORK=$(mktemp -d "${TMPDIR:-/tmp}/ffdem-wheel.XXXXXX")
 trap 'rm -rf "$WORK"' EXIT
 
 echo "check_wheel: building the wheel"
-"$PY" -m pip wheel -q --no-deps --no-build-isolation -w "$WORK/dist" "$ROOT"
+# Build from a copy of the files git knows (tracked and not ignored), so that no
+# build/ or egg-info lands in the checkout and no stale build/lib gets packaged.
+mkdir "$WORK/src"
+git -C "$ROOT" ls-files -z --cached --others --exclude-standard \
+    | (cd "$ROOT" && tar --null --ignore-failed-read -T - -cf -) | tar -C "$WORK/src" -xf -
+"$PY" -m pip wheel -q --no-deps --no-build-isolation -w "$WORK/dist" "$WORK/src" \
+    2> >(grep -v -e "Warning" -e "warn(" >&2)
 WHEEL=$(ls "$WORK"/dist/ffdem-*.whl)
+# The README points at docs/: the source distribution must carry it.
+(cd "$WORK/src" && "$PY" -c "from setuptools import build_meta as b; b.build_sdist('$WORK/sdist')") \
+    > /dev/null 2>&1
+tar tzf "$WORK"/sdist/ffdem-*.tar.gz > "$WORK/sdist.txt"  # (grep -q in a pipe trips pipefail)
+grep -q "/docs/output.md$" "$WORK/sdist.txt" \
+    || { echo "check_wheel: docs/ is missing from the sdist"; exit 1; }
 echo "check_wheel: installing $(basename "$WHEEL") into a fresh venv"
 "$PY" -m venv "$WORK/venv"
 "$WORK/venv/bin/pip" install -q "$WHEEL[report]" 2> >(grep -v "is ignored: it is neither" >&2)

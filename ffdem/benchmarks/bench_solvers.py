@@ -816,7 +816,7 @@ def summarize(records: list[dict[str, Any]], out: Path, plots: bool) -> str:
         ]
     if plots:
         names = [p.name for p in figures(records, out)]
-        md += ["", "Figures: " + ", ".join(names)]
+        md += ["", "Figures: " + (", ".join(names) or "none (they plot the seed scene, not run)")]
     text = "\n".join(md) + "\n"
     (out / "bench_solvers.md").write_text(text)
     (out / "bench_solvers.json").write_text(
