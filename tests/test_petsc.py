@@ -114,7 +114,12 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str, r: int) -> None:
 
 
 def test_mpi_only_rank0_writes(mpi_report: dict) -> None:
-    assert mpi_report["files"] == ["scene_rank0.vtu", "scene_rank0_contacts.vtu"]
+    # rank 0 writes its three files (blocks, contacts, contact points); other ranks none
+    assert mpi_report["files"] == [
+        "scene_rank0.vtu",
+        "scene_rank0_contacts.vtu",
+        "scene_rank0_points.vtu",
+    ]
 
 
 # ---------------------------------------------------------------- in-process (1 rank)

@@ -84,7 +84,11 @@ def point_results(model: Model, result: Result) -> PointResults:
     law = point_laws(model.laws, model.law_index, system)
     tau = joint_response(system, law, result.dofs, history).tau
     sn, ss = contact_mean_tractions(system, tau)
-    scale = max(float(np.abs(result.contact_normal_stress).max(initial=0.0)), 1e-300)
+    scale = max(
+        float(np.abs(result.contact_normal_stress).max(initial=0.0)),
+        float(np.abs(result.contact_shear_stress).max(initial=0.0)),
+        1e-300,
+    )
     ok = np.allclose(sn, result.contact_normal_stress, rtol=0, atol=1e-6 * scale) and np.allclose(
         ss, result.contact_shear_stress, rtol=0, atol=1e-6 * scale
     )

@@ -36,6 +36,12 @@ class StepRecorder:
         The ``initial=`` result of a staged solve; its point history and
         applied loads are the starting point, as in the solve.
 
+    Notes
+    -----
+    A solve continued with ``resume=`` starts from a checkpoint's history the
+    recorder does not see: the check at the first step then fails and raises
+    ``RuntimeError`` instead of recording wrong states.
+
     Attributes
     ----------
     results : list of Result

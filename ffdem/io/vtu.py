@@ -29,7 +29,7 @@ from ..analyses.result import Result
 from ..errors import InputError
 from ..model import Model
 from .cells import block_cells
-from .fields import point_results, rigid_motion
+from .fields import PointResults, point_results, rigid_motion
 
 #: Unit of every field written, by name (point and cell data alike).
 UNITS: dict[str, str] = {
@@ -143,9 +143,10 @@ def write_vtu(
     check_result(model, result)
     if not is_root():
         return out, contacts_path(out)
+    points = None if result is None else point_results(model, result)
     _write(out, _blocks_mesh(model, result))
-    _write(contacts_path(out), _contacts_mesh(model, result))
-    _write(points_path(out), _points_mesh(model, result))
+    _write(contacts_path(out), _contacts_mesh(model, result, points))
+    _write(points_path(out), _points_mesh(model, result, points))
     return out, contacts_path(out)
 
 
@@ -184,7 +185,7 @@ def _blocks_mesh(model: Model, result: Result | None) -> Any:
     )
 
 
-def _contacts_mesh(model: Model, result: Result | None) -> Any:
+def _contacts_mesh(model: Model, result: Result | None, pr: PointResults | None) -> Any:
     import meshio
 
     system = model.system
@@ -216,7 +217,7 @@ def _contacts_mesh(model: Model, result: Result | None) -> Any:
         cdata["normal_stress"] = result.contact_normal_stress[perm]
         cdata["shear_stress"] = result.contact_shear_stress[perm]
         cdata["state"] = result.contact_state[perm]
-        state = point_results(model, result).state
+        state = None if pr is None else pr.state
         if state is not None:
             w = np.asarray(c.qp_weights)
             face_w = np.bincount(c.qp_face, w, c.n_contacts)  # = areas, to rounding
@@ -236,7 +237,7 @@ def _contacts_mesh(model: Model, result: Result | None) -> Any:
     )
 
 
-def _points_mesh(model: Model, result: Result | None) -> Any:
+def _points_mesh(model: Model, result: Result | None, pr: PointResults | None) -> Any:
     import meshio
 
     system = model.system
@@ -252,10 +253,9 @@ def _points_mesh(model: Model, result: Result | None) -> Any:
         ub = rigid_motion(result, system.centroids, c.pairs[face, 1], points)
         pdata["displacement"] = 0.5 * (ua + ub)
         pdata["jump"] = ub - ua
-        pr = point_results(model, result)
-        if pr.state is not None:
+        if pr is not None and pr.state is not None:
             pdata["state"] = pr.state
-        if pr.traction is not None:
+        if pr is not None and pr.traction is not None:
             n = c.normals[face]
             sn = np.einsum("qd,qd->q", pr.traction, n)
             pdata["traction"] = pr.traction
