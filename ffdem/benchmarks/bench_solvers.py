@@ -62,6 +62,7 @@ and the figures ``scaling.png`` and ``seed_speed_error.png``.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 from collections.abc import Sequence
@@ -120,7 +121,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=50_000,
         help="largest scene solved directly (and used as the reference)",
     )
-    parser.add_argument("--no-explicit", action="store_true", help="skip method='explicit'")
+    parser.add_argument(
+        "--explicit",
+        action="store_true",
+        help="also run method='explicit' (dynamic relaxation; minutes even on small scenes)",
+    )
+    # Kept so older scripts still run: explicit cases are off unless --explicit.
+    parser.add_argument("--no-explicit", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument(
         "--explicit-max-blocks",
         type=int,
@@ -153,7 +160,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(rec, indent=2))
         return 0
-    explicit = not args.no_explicit
+    if not args.no_plots and importlib.util.find_spec("matplotlib") is None:
+        parser.exit(1, "ffdem bench draws figures with matplotlib, which is not installed: "
+                    "pip install 'ffdem[report]', or pass --no-plots\n")  # fmt: skip
+    explicit = args.explicit and not args.no_explicit
     cases = plan_cases(
         args.scenes,
         args.sizes,
