@@ -146,7 +146,7 @@ def test_point_cloud_has_the_states_and_tractions_of_every_face_point(law, tmp_p
     assert g.GetNumberOfCells() == len(c.qp_points)  # vertex cells
     np.testing.assert_allclose(vtk_to_numpy(g.GetPoints().GetData()), c.qp_points)
     state = pd["state"]
-    np.testing.assert_array_equal(state, r.info["point_state"])
+    np.testing.assert_array_equal(state, r.point_state)
     assert len(np.unique(state)) > 1  # the scene really mixes states
     # The tractions written reproduce the solve's own face means (computed independently).
     w = c.qp_weights
@@ -268,14 +268,14 @@ def test_step_recorder_keeps_every_newton_step_as_the_solve_had_it(tmp_path) -> 
     r = ffdem.solve(m, steps=4, max_step=0.25, callback=steps)
     assert len(steps.results) == len(r.history) >= 4
     last = steps.results[-1]
-    np.testing.assert_array_equal(last.info["point_state"], r.info["point_state"])
+    np.testing.assert_array_equal(last.point_state, r.point_state)
     np.testing.assert_allclose(last.displacement, r.displacement, rtol=0, atol=1e-15)
     np.testing.assert_allclose(last.contact_normal_stress, r.contact_normal_stress, rtol=1e-12)
     np.testing.assert_array_equal(last.contact_state, r.contact_state)
     lam = [s.load_factor for s in steps.results]
     assert lam == [h["load_factor"] for h in r.history]
     # Each step's states come from the replay, and the states change along the path.
-    assert len({tuple(s.info["point_state"]) for s in steps.results}) > 1
+    assert len({tuple(s.point_state) for s in steps.results}) > 1
 
 
 def test_write_pvd_lists_every_step_with_its_load_factor(tmp_path) -> None:
@@ -304,9 +304,7 @@ def test_write_pvd_lists_every_step_with_its_load_factor(tmp_path) -> None:
                     arrays(g.GetCellData())["displacement"], res.displacement
                 )
             if kind == "_points":
-                np.testing.assert_array_equal(
-                    arrays(g.GetPointData())["state"], res.info["point_state"]
-                )
+                np.testing.assert_array_equal(arrays(g.GetPointData())["state"], res.point_state)
 
 
 def test_write_pvd_bad_arguments(pushed, tmp_path) -> None:

@@ -101,12 +101,14 @@ def test_validate_without_matplotlib_says_what_to_install(monkeypatch, capsys) -
 
 def test_every_solve_option_is_documented() -> None:
     # Why: help(ffdem.solve) and docs/solving.md must list every option of every method.
-    from ffdem.analyses import explicit, newton, static
-    from ffdem.analyses.petsc_solve import PETSC_SOLVE_OPTIONS
+    from ffdem.analyses import explicit
+    from ffdem.analyses.options import COMMON_KEYWORDS, NEWTON_KEYWORDS
+    from ffdem.solvers.registry import REGISTRY
 
     text = (ROOT / "docs" / "solving.md").read_text()
     table = text[text.index("## Every option, by method") : text.index("## The `Result`")]
-    names = set(static.LINEAR_OPTIONS) | set(newton.DEFAULTS) | set(explicit.DEFAULTS)
-    names |= set(PETSC_SOLVE_OPTIONS)
+    names = set(COMMON_KEYWORDS) | set(NEWTON_KEYWORDS) | set(explicit.DEFAULTS)
+    for entry in REGISTRY.values():
+        names |= set(entry.keywords)
     missing = sorted(n for n in names if f"`{n}`" not in table and f"`{n}(" not in table)
     assert not missing, f"options missing from docs/solving.md: {missing}"

@@ -46,7 +46,7 @@ def test_section_pieces_carry_the_point_states(rocking) -> None:
     seg = plot.section_segments(m, r, origin=(0.5, 0.5, 0.0), normal=(0, 1, 0), pieces=6)
     assert set(seg["contacts"]) == {0, 1}  # both horizontal joints cut by y = 0.5
     st = seg["state"].reshape(-1, 6)
-    ps = r.info["point_state"]
+    ps = r.point_state
     for k, f in enumerate(seg["contacts"]):
         face = ps[m.system.contacts.qp_offsets[f] : m.system.contacts.qp_offsets[f + 1]]
         assert set(st[k]) <= set(face)

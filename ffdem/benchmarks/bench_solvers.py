@@ -80,7 +80,7 @@ from .scenes import (
     build_scene,
     scene_shape,
 )
-from .tables import markdown_table, summarize
+from .tables import figures, markdown_table, summarize
 
 __all__ = [
     "AMG_TOLS",
@@ -90,6 +90,7 @@ __all__ = [
     "CaseSpec",
     "Planned",
     "build_scene",
+    "figures",
     "main",
     "markdown_table",
     "plan_cases",

@@ -46,8 +46,8 @@ class StepRecorder:
     ----------
     results : list of Result
         One per converged step, in order, with ``load_factor`` the step's λ,
-        ``history`` the step's record, ``info["point_state"]`` and
-        ``info["point_history"]`` as a full solve gives them.
+        ``history`` the step's record, ``point_state`` and
+        ``point_history`` as a full solve gives them.
 
     Examples
     --------
@@ -67,7 +67,7 @@ class StepRecorder:
         self._history = History.initial(n_points)
         self._F0 = np.zeros((model.system.n_blocks, 6))
         if initial is not None:
-            hist = initial.info.get("point_history") if isinstance(initial, Result) else None
+            hist = initial.point_history if isinstance(initial, Result) else None
             if not isinstance(hist, History) or len(hist.failed) != n_points:
                 raise InputError("initial must be the Result of a nonlinear solve of this model")
             self._history = hist
