@@ -57,9 +57,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ConvergenceError, InputError
+from . import amg_setup
+from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
 
 log = logging.getLogger(__name__)
+
+__all__ = ["DEFAULTS", "FILTER_WEAK_FRACTION", "AMGSolver", "contact_weights", "stiffness_aggregates"]
+
+#: Set-up paths: ffdem's lean BSR set-up (:mod:`ffdem.solvers.amg_setup`) or
+#: pyamg's ``smoothed_aggregation_solver``, its reference.
+SETUPS = ("fast", "pyamg")
 
 #: Fraction of weak fine-level connections from which prolongation smoothing is
 #: filtered to the strong graph (``filter_entries``): an anisotropic lattice
@@ -85,59 +93,6 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-def contact_weights(A: sp.bsr_matrix) -> sp.csr_matrix:
-    """Block graph weighted by contact stiffness: ``w_ab = |tr K_ab[:3, :3]|``.
-
-    The translational trace of an off-diagonal 6 × 6 block is the stiffness
-    (N/m) of the springs joining two blocks, ``Σ (k_n + 2 k_s) w A`` over
-    their face, whatever the units of the rotations; the diagonal is left out.
-    """
-    A = A if sp.isspmatrix_bsr(A) and A.blocksize == (6, 6) else A.tobsr(blocksize=(6, 6))
-    nb = A.shape[0] // 6
-    w = np.abs(np.einsum("kii->k", A.data[:, :3, :3]))
-    rows = np.repeat(np.arange(nb), np.diff(A.indptr))
-    off = rows != A.indices
-    W = sp.csr_matrix((w[off], (rows[off], A.indices[off])), shape=(nb, nb))
-    W.eliminate_zeros()
-    return W
-
-
-def stiffness_aggregates(
-    W: sp.csr_matrix, theta: float, max_coarse: int, max_levels: int
-) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
-    """Aggregation operators of every level from the contact-stiffness graph.
-
-    A connection is strong when ``w_ab ≥ θ √(w_a w_b)``, where ``w_a`` is the
-    total stiffness of a node's connections; the strong graph is aggregated
-    by pyamg's standard aggregation, and the next level's graph sums the
-    weights between aggregates (``Aggᵀ W Agg``), so every level compares
-    spring stiffnesses, never 6 × 6 blocks of mixed translation and rotation
-    units (whose Frobenius norms made ``'symmetric'`` strength drop good
-    connections on coarse levels; ffdem.benchmarks.tune_amg).
-    """
-    from pyamg.aggregation.aggregate import standard_aggregation
-
-    aggs: list[sp.csr_matrix] = []
-    strong_graphs: list[sp.csr_matrix] = []
-    while W.shape[0] > max_coarse and len(aggs) < max_levels - 1:
-        coo = W.tocoo()
-        total = np.asarray(W.sum(axis=1)).ravel()
-        strong = coo.data >= theta * np.sqrt(total[coo.row] * total[coo.col])
-        C = sp.csr_matrix(
-            (coo.data[strong], (coo.row[strong], coo.col[strong])), shape=W.shape
-        ) + sp.identity(W.shape[0], format="csr")
-        agg, _ = standard_aggregation(C.tocsr())
-        if agg.shape[1] == 0 or agg.shape[1] >= W.shape[0]:
-            break  # nothing to coarsen: stop here
-        agg = sp.csr_matrix(agg, dtype=np.float64)
-        aggs.append(agg)
-        strong_graphs.append(C.tocsr())
-        W = (agg.T @ W @ agg).tocsr()
-        W.setdiag(0.0)
-        W.eliminate_zeros()
-    return aggs, strong_graphs
-
-
 class AMGSolver(LinearSolver):
     """pyamg smoothed aggregation (BSR, rigid-mode ``B``) as a CG preconditioner.
 
@@ -151,6 +106,19 @@ class AMGSolver(LinearSolver):
         Keep the aggregates of the first hierarchy and reuse them when a
         matrix of the same shape and pattern arrives (new values only, as in a
         Newton loop): only the Galerkin products are recomputed.
+    setup : {'fast', 'pyamg'}
+        ``'fast'``: ffdem's lean set-up on BSR blocks
+        (:func:`ffdem.solvers.amg_setup.build_hierarchy`); ``'pyamg'``:
+        ``pyamg.smoothed_aggregation_solver``, the reference path. Options the
+        lean set-up does not implement (another strength, aggregation or
+        prolongation smoother, ``improve_candidates``, a matrix that is not a
+        6 × 6 block lattice) use the pyamg path.
+    hierarchy_dtype : {'float64', 'float32'}
+        Precision of the coarse operators and of P, R (fast path only); the
+        fine operator and CG stay float64.
+    use_numba : bool or None
+        numba kernels in the fast path (None: when available; scipy's BSR
+        kernels otherwise).
     **amg_options
         Overrides of :data:`DEFAULTS`, passed to
         ``pyamg.smoothed_aggregation_solver``.
@@ -163,6 +131,9 @@ class AMGSolver(LinearSolver):
         tol: float = 1e-8,
         maxiter: int = 500,
         reuse_aggregates: bool = True,
+        setup: str = "fast",
+        hierarchy_dtype: str = "float64",
+        use_numba: bool | None = None,
         **amg_options: Any,
     ) -> None:
         super().__init__()
@@ -174,6 +145,13 @@ class AMGSolver(LinearSolver):
         self.tol = float(tol)
         self.maxiter = int(maxiter)
         self.reuse_aggregates = reuse_aggregates
+        if setup not in SETUPS:
+            raise InputError(f"unknown AMG setup {setup!r}; use one of {SETUPS}")
+        if hierarchy_dtype not in ("float64", "float32"):
+            raise InputError(f"AMG hierarchy_dtype must be 'float64' or 'float32', got {hierarchy_dtype!r}")
+        self.setup = setup
+        self.hierarchy_dtype = np.dtype(hierarchy_dtype)
+        self.use_numba = use_numba
         self.options = {**DEFAULTS, **amg_options}
         self._ml: Any = None
         self._A: sp.spmatrix | None = None
@@ -199,6 +177,24 @@ class AMGSolver(LinearSolver):
         n_off = max(A.nnz // 36 - nb, 1)
         return 1.0 - (self._strong[0].nnz - nb) / n_off
 
+    def _fast_applicable(self, A: sp.spmatrix, B: np.ndarray, opts: dict[str, Any]) -> bool:
+        """Whether the lean set-up implements these options for this matrix."""
+        smooth = opts["smooth"]
+        return bool(
+            self.setup == "fast"
+            and sp.isspmatrix_bsr(A)
+            and A.blocksize == (6, 6)
+            and B.shape[1] == 6
+            and isinstance(opts["strength"], tuple)
+            and opts["strength"][0] == "stiffness"
+            and opts["aggregate"] == "standard"
+            and opts["improve_candidates"] is None
+            and isinstance(smooth, tuple)
+            and smooth[0] == "jacobi"
+            and set(smooth[1]) <= {"omega", "weighting"}
+            and smooth[1].get("weighting", "diagonal") in ("diagonal", "block")
+        )
+
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
         """Build (or rebuild with reused aggregates) the hierarchy for A.
 
@@ -210,35 +206,79 @@ class AMGSolver(LinearSolver):
         near_nullspace : (n, k) float, optional
             Near-nullspace candidates (the rigid-body modes of the rows).
         """
-        import pyamg
-
         if not sp.isspmatrix_bsr(A):
             A = A.tobsr(blocksize=(6, 6)) if A.shape[0] % 6 == 0 else A.tocsr()
+        if sp.isspmatrix_bsr(A) and not A.has_sorted_indices:
+            A = A.sorted_indices()
         B = near_nullspace
         if B is None:
             B = np.ones((A.shape[0], 1))
         opts = dict(self.options)
-        reused = self.reuse_aggregates and bool(self._aggs) and self._same_pattern(A)
+        if isinstance(opts["strength"], tuple) and opts["strength"][0] == "stiffness":
+            if A.shape[0] % 6:
+                opts["strength"] = ("symmetric", {"theta": 0.0})  # not a block lattice
+        fast = self._fast_applicable(A, B, opts)
+        kernels = self.use_numba if fast else False  # the reference path stays numpy
+        reused = self.reuse_aggregates and self._aggs is not None and self._same_pattern(A)
         aggs = self._aggs if reused else None
         strength = opts["strength"]
-        if isinstance(strength, tuple) and strength[0] == "stiffness" and A.shape[0] % 6:
-            strength = opts["strength"] = ("symmetric", {"theta": 0.0})  # not a block lattice
+        filtered = False
         if isinstance(strength, tuple) and strength[0] == "stiffness":
             if aggs is None or self._strong is None:
                 theta = float(strength[1].get("theta", 0.05))
+                W = contact_weights(A, use_numba=kernels)
                 aggs, self._strong = stiffness_aggregates(
-                    contact_weights(A), theta, int(opts["max_coarse"]), int(opts["max_levels"])
+                    W, theta, int(opts["max_coarse"]), int(opts["max_levels"]), use_numba=kernels
                 )
-            # The strong graphs are what prolongation smoothing may filter by.
-            opts["strength"] = [("predefined", {"C": C}) for C in self._strong] or "symmetric"
-            weak = self._weak_fraction(A)
+                del W
             smooth = opts["smooth"]
-            if (
-                weak >= float(opts["filter_weak_fraction"])
+            filtered = (
+                self._weak_fraction(A) >= float(opts["filter_weak_fraction"])
                 and isinstance(smooth, tuple)
                 and smooth[0] == "jacobi"
-            ):
-                opts["smooth"] = ("jacobi", {**smooth[1], "filter_entries": True})
+            )
+        if fast:
+            assert aggs is not None and self._strong is not None
+            ml = amg_setup.build_hierarchy(
+                A, B, aggs, self._strong, opts, filtered, self.use_numba, self.hierarchy_dtype
+            )
+        else:
+            ml = self._pyamg_hierarchy(A, B, opts, aggs, filtered)
+            if aggs is None:
+                aggs = [lvl.AggOp for lvl in ml.levels[:-1]]
+        if self.reuse_aggregates and not reused:
+            self._aggs = aggs
+            self._pattern = (A.shape, A.indptr.copy(), A.indices.copy())
+        self._ml = ml
+        self._A = A
+        self.info = {
+            "setup": "fast" if fast else "pyamg",
+            "levels": len(ml.levels),
+            "operator_complexity": float(ml.operator_complexity()),
+            "grid_complexity": float(ml.grid_complexity()),
+            "coarse_size": int(ml.levels[-1].A.shape[0]),
+            "aggregates_reused": bool(reused),
+            "filtered_smoothing": bool(filtered),
+            "hierarchy_dtype": str(ml.levels[-1].A.dtype),
+            "hierarchy_bytes": amg_setup.hierarchy_bytes(ml),
+        }
+
+    def _pyamg_hierarchy(
+        self,
+        A: sp.spmatrix,
+        B: np.ndarray,
+        opts: dict[str, Any],
+        aggs: list[Any] | None,
+        filtered: bool,
+    ) -> Any:
+        """The reference path: ``pyamg.smoothed_aggregation_solver`` with these options."""
+        import pyamg
+
+        if isinstance(opts["strength"], tuple) and opts["strength"][0] == "stiffness":
+            # The strong graphs are what prolongation smoothing may filter by.
+            opts["strength"] = [("predefined", {"C": C}) for C in self._strong or []] or "symmetric"
+            if filtered:
+                opts["smooth"] = ("jacobi", {**opts["smooth"][1], "filter_entries": True})
         if aggs is not None and not aggs:  # small enough for the coarse solver alone
             opts["max_levels"] = 1
         elif aggs is not None:
@@ -246,26 +286,12 @@ class AMGSolver(LinearSolver):
             opts["max_levels"] = len(aggs) + 1
             opts["max_coarse"] = 1
         opts.pop("filter_weak_fraction")
-        ml = pyamg.smoothed_aggregation_solver(A, B=B, keep=self.reuse_aggregates, **opts)
-        if self.reuse_aggregates and not reused:
-            self._aggs = [lvl.AggOp for lvl in ml.levels[:-1]]
-            self._pattern = (A.shape, A.indptr.copy(), A.indices.copy())
-            for lvl in ml.levels:  # keep only what reuse needs
-                for attr in ("C", "T", "Cnodes"):
-                    if hasattr(lvl, attr):
-                        delattr(lvl, attr)
-        self._ml = ml
-        self._A = A
-        self.info = {
-            "levels": len(ml.levels),
-            "operator_complexity": float(ml.operator_complexity()),
-            "grid_complexity": float(ml.grid_complexity()),
-            "coarse_size": int(ml.levels[-1].A.shape[0]),
-            "aggregates_reused": bool(reused),
-            "filtered_smoothing": bool(
-                isinstance(opts["smooth"], tuple) and opts["smooth"][1].get("filter_entries")
-            ),
-        }
+        ml = pyamg.smoothed_aggregation_solver(A, B=B, keep=aggs is None, **opts)
+        for lvl in ml.levels:  # keep only what reuse needs (AggOp)
+            for attr in ("C", "T", "Cnodes"):
+                if hasattr(lvl, attr):
+                    delattr(lvl, attr)
+        return ml
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         """CG preconditioned by one V-cycle, to ``tol``; records iterations and history."""

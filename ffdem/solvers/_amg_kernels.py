@@ -1,0 +1,251 @@
+"""numba kernels of the lean AMG set-up (imported only when numba is installed).
+
+See :mod:`ffdem.solvers.amg_setup` for what each loop computes and for the
+numpy/scipy twins they are tested against. Block sparse matrices are passed
+as their BSR arrays ``(indptr, indices, data)``; ``data`` is
+``(nnzb, r, c)``. Every output has sorted column indices within each row
+(the canonical form scipy and pyamg produce), so that order-dependent steps
+(standard aggregation) see the same graph as the reference path.
+"""
+
+# mypy: ignore-errors
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def contact_weights(indptr, indices, data):
+    """CSR arrays of ``w_ab = |tr A_ab[:3, :3]|`` over off-diagonal, nonzero blocks."""
+    nb = indptr.shape[0] - 1
+    wp = np.zeros(nb + 1, dtype=indptr.dtype)
+    for i in range(nb):
+        n = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            w = abs(data[p, 0, 0] + data[p, 1, 1] + data[p, 2, 2])
+            if indices[p] != i and w != 0.0:
+                n += 1
+        wp[i + 1] = wp[i] + n
+    wj = np.empty(wp[nb], dtype=indices.dtype)
+    wx = np.empty(wp[nb], dtype=data.dtype)
+    for i in range(nb):
+        q = wp[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            w = abs(data[p, 0, 0] + data[p, 1, 1] + data[p, 2, 2])
+            if indices[p] != i and w != 0.0:
+                wj[q] = indices[p]
+                wx[q] = w
+                q += 1
+        order = np.argsort(wj[wp[i] : q], kind="mergesort")
+        wj[wp[i] : q] = wj[wp[i] : q][order]
+        wx[wp[i] : q] = wx[wp[i] : q][order]
+    return wp, wj, wx
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def strong_graph(wp, wj, wx, theta):
+    """Strong connections ``w_ab ≥ θ √(w_a w_b)`` plus a unit diagonal, sorted CSR."""
+    n = wp.shape[0] - 1
+    total = np.zeros(n)
+    for i in range(n):
+        for p in range(wp[i], wp[i + 1]):
+            total[i] += wx[p]
+    cp = np.zeros(n + 1, dtype=wp.dtype)
+    keep = np.zeros(wj.shape[0], dtype=np.bool_)
+    for i in range(n):
+        m = 1  # the diagonal
+        for p in range(wp[i], wp[i + 1]):
+            if wx[p] >= theta * np.sqrt(total[i] * total[wj[p]]):
+                keep[p] = True
+                m += 1
+        cp[i + 1] = cp[i] + m
+    cj = np.empty(cp[n], dtype=wj.dtype)
+    cx = np.empty(cp[n])
+    for i in range(n):
+        q = cp[i]
+        diag_done = False
+        for p in range(wp[i], wp[i + 1]):
+            if not diag_done and wj[p] > i:
+                cj[q] = i
+                cx[q] = 1.0
+                q += 1
+                diag_done = True
+            if keep[p]:
+                cj[q] = wj[p]
+                cx[q] = wx[p]
+                q += 1
+        if not diag_done:
+            cj[q] = i
+            cx[q] = 1.0
+    return cp, cj, cx
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def coarse_graph(wp, wj, wx, agg, n_agg):
+    """``Aggᵀ W Agg`` without its diagonal: weights summed between aggregates, sorted CSR."""
+    n = wp.shape[0] - 1
+    # nodes of each aggregate (counting sort)
+    start = np.zeros(n_agg + 1, dtype=np.int64)
+    for i in range(n):
+        if agg[i] >= 0:
+            start[agg[i] + 1] += 1
+    for a in range(n_agg):
+        start[a + 1] += start[a]
+    members = np.empty(n, dtype=np.int64)
+    fill = start[:-1].copy()
+    for i in range(n):
+        if agg[i] >= 0:
+            members[fill[agg[i]]] = i
+            fill[agg[i]] += 1
+    marker = np.full(n_agg, -1, dtype=np.int64)
+    acc = np.zeros(n_agg)
+    cp = np.zeros(n_agg + 1, dtype=wp.dtype)
+    cols = np.empty(wj.shape[0], dtype=wj.dtype)
+    vals = np.empty(wj.shape[0])
+    q = 0
+    for a in range(n_agg):
+        row0 = q
+        for m in range(start[a], start[a + 1]):
+            i = members[m]
+            for p in range(wp[i], wp[i + 1]):
+                b = agg[wj[p]]
+                if b < 0 or b == a:
+                    continue
+                if marker[b] != a:
+                    marker[b] = a
+                    acc[b] = 0.0
+                    cols[q] = b
+                    q += 1
+                acc[b] += wx[p]
+        row = cols[row0:q]
+        row.sort()
+        for k in range(row0, q):
+            vals[k] = acc[cols[k]]
+        cp[a + 1] = q
+    return cp, cols[:q].copy(), vals[:q].copy()
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def bsr_spgemm_pattern(ap, aj, bp, bj, n_cols):
+    """Block pattern of ``A B`` (sorted within rows)."""
+    n = ap.shape[0] - 1
+    marker = np.full(n_cols, -1, dtype=np.int64)
+    cp = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        m = 0
+        for a in range(ap[i], ap[i + 1]):
+            k = aj[a]
+            for b in range(bp[k], bp[k + 1]):
+                j = bj[b]
+                if marker[j] != i:
+                    marker[j] = i
+                    m += 1
+        cp[i + 1] = cp[i] + m
+    cj = np.empty(cp[n], dtype=np.int64)
+    marker[:] = -1
+    for i in range(n):
+        q = cp[i]
+        for a in range(ap[i], ap[i + 1]):
+            k = aj[a]
+            for b in range(bp[k], bp[k + 1]):
+                j = bj[b]
+                if marker[j] != i:
+                    marker[j] = i
+                    cj[q] = j
+                    q += 1
+        cj[cp[i] : cp[i + 1]].sort()
+    return cp, cj
+
+
+@njit(cache=True, nogil=True, boundscheck=False, inline="always")
+def _block_madd(cx, q, ax, a, bx, b):
+    """``C[q] += A[a] B[b]`` for 6 × 6 blocks (constant bounds: numba unrolls them)."""
+    for x in range(6):
+        for z in range(6):
+            v = ax[a, x, z]
+            for y in range(6):
+                cx[q, x, y] += v * bx[b, z, y]
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def bsr_spgemm_values(ap, aj, ax, bp, bj, bx, cp, cj, n_cols):
+    """Blocks of ``C = A B`` on the pattern ``(cp, cj)``: ``C_ij = Σ_k A_ik B_kj``."""
+    n = ap.shape[0] - 1
+    r = ax.shape[1]
+    kk = ax.shape[2]
+    c = bx.shape[2]
+    six = r == 6 and kk == 6 and c == 6
+    cx = np.zeros((cj.shape[0], r, c), dtype=ax.dtype)
+    pos = np.full(n_cols, -1, dtype=np.int64)
+    for i in range(n):
+        for q in range(cp[i], cp[i + 1]):
+            pos[cj[q]] = q
+        for a in range(ap[i], ap[i + 1]):
+            k = aj[a]
+            for b in range(bp[k], bp[k + 1]):
+                q = pos[bj[b]]
+                if six:
+                    _block_madd(cx, q, ax, a, bx, b)
+                else:
+                    for x in range(r):
+                        for z in range(kk):
+                            v = ax[a, x, z]
+                            for y in range(c):
+                                cx[q, x, y] += v * bx[b, z, y]
+    return cx
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def scale_block_rows(cp, cx, dinv, scale):
+    """``C_ij ← scale · Dinv_i C_ij`` in place (``dinv`` is (n, r, r))."""
+    n = cp.shape[0] - 1
+    r = cx.shape[1]
+    c = cx.shape[2]
+    tmp = np.empty((r, c), dtype=cx.dtype)
+    for i in range(n):
+        for q in range(cp[i], cp[i + 1]):
+            for x in range(r):
+                for y in range(c):
+                    s = 0.0
+                    for z in range(r):
+                        s += dinv[i, x, z] * cx[q, z, y]
+                    tmp[x, y] = scale * s
+            for x in range(r):
+                for y in range(c):
+                    cx[q, x, y] = tmp[x, y]
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def subtract_from(tp, tj, tx, up, uj, ux):
+    """``U ← T − U`` in place, where the pattern of T lies inside that of U."""
+    n = tp.shape[0] - 1
+    for i in range(n):
+        for q in range(up[i], up[i + 1]):
+            ux[q] = -ux[q]
+        for t in range(tp[i], tp[i + 1]):
+            for q in range(up[i], up[i + 1]):
+                if uj[q] == tj[t]:
+                    ux[q] += tx[t]
+                    break
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def filter_blocks(ap, aj, ax, cp, cj):
+    """Blocks of A whose block position is in the (sorted) graph C; A sorted too."""
+    n = ap.shape[0] - 1
+    keep = np.zeros(aj.shape[0], dtype=np.bool_)
+    fp = np.zeros(n + 1, dtype=ap.dtype)
+    for i in range(n):
+        q = cp[i]
+        m = 0
+        for a in range(ap[i], ap[i + 1]):
+            while q < cp[i + 1] and cj[q] < aj[a]:
+                q += 1
+            if q < cp[i + 1] and cj[q] == aj[a]:
+                keep[a] = True
+                m += 1
+        fp[i + 1] = fp[i] + m
+    idx = np.nonzero(keep)[0]
+    return fp, aj[idx], ax[idx]

@@ -1,0 +1,429 @@
+"""Lean smoothed-aggregation set-up on 6 × 6 BSR blocks, and its reference.
+
+:class:`~ffdem.solvers.amg.AMGSolver` builds its hierarchy here by default
+(``setup="fast"``); pyamg's ``smoothed_aggregation_solver`` with the same
+options is the reference path (``setup="pyamg"``). Both compute the same
+operators (docs/solvers.md, "AMG set-up"):
+
+- **aggregates** from the contact-stiffness graph ``w_ab = |tr K_ab[:3, :3]|``
+  (:func:`contact_weights`, :func:`stiffness_aggregates`);
+- the **tentative prolongator** ``T`` and coarse modes ``B_c`` with
+  ``T B_c = B``, one QR per aggregate (pyamg's C++ ``fit_candidates``);
+- the **smoothed prolongator** ``P = T − (ω/ρ) D⁻¹ S T``, ``S = A`` or ``A``
+  filtered to the strong graph, in which case the update is projected so that
+  it leaves ``B_c`` alone (pyamg's ``satisfy_constraints``); ``ρ`` is pyamg's
+  Arnoldi estimate of the spectral radius of ``D⁻¹ S``;
+- the **Galerkin operator** ``A_c = Pᵀ (A P)``.
+
+The fast path never leaves BSR: the products are block Gustavson loops in
+numba (:mod:`ffdem.solvers._amg_kernels`) or, without numba, scipy's
+``bsr_matmat``; ``D⁻¹ S`` is never stored (``ρ`` is estimated through a
+linear operator, the scaling is applied to ``S T`` in place), and each
+product's temporary is released as soon as it is used. Each fast kernel has
+its twin here (``use_numba=False``) and is tested against it and against
+the pyamg path (tests/test_amg_setup.py).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import LinearOperator
+
+from ..assembly.lean import numba_available
+
+BSR = sp.bsr_matrix
+
+
+@functools.cache
+def _kernels() -> Any:
+    from . import _amg_kernels
+
+    return _amg_kernels
+
+
+def use_numba_default(use_numba: bool | None) -> bool:
+    """``use_numba`` or, when None, whether numba is importable and not disabled."""
+    return numba_available() if use_numba is None else bool(use_numba)
+
+
+def as_bsr6(A: sp.spmatrix) -> sp.bsr_matrix:
+    """A as BSR with 6 × 6 blocks, sorted (no copy when it already is)."""
+    if not (sp.issparse(A) and A.format == "bsr" and A.blocksize == (6, 6)):
+        A = sp.bsr_matrix(A, blocksize=(6, 6))
+    if not A.has_sorted_indices:
+        A.sort_indices()
+    return A
+
+
+# ----------------------------------------------------------------- aggregation
+def contact_weights(A: sp.spmatrix, use_numba: bool | None = False) -> sp.csr_matrix:
+    """Block graph weighted by contact stiffness: ``w_ab = |tr K_ab[:3, :3]|``.
+
+    The translational trace of an off-diagonal 6 × 6 block is the stiffness
+    (N/m) of the springs joining two blocks, ``Σ (k_n + 2 k_s) w A`` over
+    their face, whatever the units of the rotations; the diagonal is left out.
+
+    Parameters
+    ----------
+    A : (6 nb, 6 nb) sparse
+        The block lattice operator.
+    use_numba : bool or None
+        The numba kernel (None: when available) or the numpy reference.
+
+    Returns
+    -------
+    (nb, nb) csr_matrix with sorted indices and no stored zeros.
+    """
+    A = as_bsr6(A)
+    nb = A.shape[0] // 6
+    if use_numba_default(use_numba):
+        wp, wj, wx = _kernels().contact_weights(A.indptr, A.indices, A.data)
+        return sp.csr_matrix((wx, wj, wp), shape=(nb, nb))
+    w = np.abs(np.einsum("kii->k", A.data[:, :3, :3]))
+    rows = np.repeat(np.arange(nb), np.diff(A.indptr))
+    off = rows != A.indices
+    W = sp.csr_matrix((w[off], (rows[off], A.indices[off])), shape=(nb, nb))
+    W.eliminate_zeros()
+    return W
+
+
+def _strong(W: sp.csr_matrix, theta: float, use_numba: bool) -> sp.csr_matrix:
+    """Strong graph ``w_ab ≥ θ √(w_a w_b)`` plus the identity (w_a: row sums)."""
+    if use_numba:
+        cp, cj, cx = _kernels().strong_graph(W.indptr, W.indices, W.data, theta)
+        return sp.csr_matrix((cx, cj, cp), shape=W.shape)
+    coo = W.tocoo()
+    total = np.asarray(W.sum(axis=1)).ravel()
+    strong = coo.data >= theta * np.sqrt(total[coo.row] * total[coo.col])
+    C = sp.csr_matrix(
+        (coo.data[strong], (coo.row[strong], coo.col[strong])), shape=W.shape
+    ) + sp.identity(W.shape[0], format="csr")
+    return C.tocsr()
+
+
+def _coarse(W: sp.csr_matrix, agg: sp.csr_matrix, use_numba: bool) -> sp.csr_matrix:
+    """``Aggᵀ W Agg`` without its diagonal: weights summed between aggregates."""
+    n_agg = agg.shape[1]
+    if use_numba:
+        node_agg = np.full(W.shape[0], -1, dtype=np.int64)
+        rows = np.repeat(np.arange(W.shape[0]), np.diff(agg.indptr))
+        node_agg[rows] = agg.indices
+        cp, cj, cx = _kernels().coarse_graph(W.indptr, W.indices, W.data, node_agg, n_agg)
+        return sp.csr_matrix((cx, cj, cp), shape=(n_agg, n_agg))
+    Wc = (agg.T @ W @ agg).tocsr()
+    Wc.setdiag(0.0)
+    Wc.eliminate_zeros()
+    return Wc
+
+
+def stiffness_aggregates(
+    W: sp.csr_matrix,
+    theta: float,
+    max_coarse: int,
+    max_levels: int,
+    use_numba: bool | None = False,
+) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
+    """Aggregation operators of every level from the contact-stiffness graph.
+
+    A connection is strong when ``w_ab ≥ θ √(w_a w_b)``, where ``w_a`` is the
+    total stiffness of a node's connections; the strong graph is aggregated
+    by pyamg's standard aggregation (C++), and the next level's graph sums the
+    weights between aggregates (``Aggᵀ W Agg``), so every level compares
+    spring stiffnesses, never 6 × 6 blocks of mixed translation and rotation
+    units (whose Frobenius norms made ``'symmetric'`` strength drop good
+    connections on coarse levels; ffdem.benchmarks.tune_amg).
+
+    Parameters
+    ----------
+    W : (nb, nb) csr_matrix
+        :func:`contact_weights` of the fine operator.
+    theta : float
+        Strength threshold θ.
+    max_coarse, max_levels : int
+        Stop when a level has at most ``max_coarse`` nodes or at
+        ``max_levels`` levels.
+    use_numba : bool or None
+        numba kernels for the strong and coarse graphs (None: when
+        available) or the scipy reference.
+
+    Returns
+    -------
+    aggs : list of (n_l, n_{l+1}) csr_matrix
+        Aggregation operators, finest first.
+    strong : list of (n_l, n_l) csr_matrix
+        The strong graph (with unit diagonal) that each level aggregated.
+    """
+    from pyamg.aggregation.aggregate import standard_aggregation
+
+    fast = use_numba_default(use_numba)
+    aggs: list[sp.csr_matrix] = []
+    strong_graphs: list[sp.csr_matrix] = []
+    while W.shape[0] > max_coarse and len(aggs) < max_levels - 1:
+        C = _strong(W, theta, fast)
+        agg, _ = standard_aggregation(C)
+        if agg.shape[1] == 0 or agg.shape[1] >= W.shape[0]:
+            break  # nothing to coarsen: stop here
+        agg = sp.csr_matrix(agg, dtype=np.float64)
+        aggs.append(agg)
+        strong_graphs.append(C)
+        W = _coarse(W, agg, fast)
+    return aggs, strong_graphs
+
+
+# ------------------------------------------------------------ block products
+def bsr_matmat(A: sp.bsr_matrix, B: sp.bsr_matrix, use_numba: bool) -> sp.bsr_matrix:
+    """``A B`` on BSR blocks, sorted; numba Gustavson loops or scipy's ``bsr_matmat``."""
+    if not use_numba:
+        C = A @ B
+        C = C if C.format == "bsr" else sp.bsr_matrix(C, blocksize=(A.blocksize[0], B.blocksize[1]))
+        C.sort_indices()
+        return C
+    k = _kernels()
+    n_cols = B.shape[1] // B.blocksize[1]
+    cp, cj = k.bsr_spgemm_pattern(A.indptr, A.indices, B.indptr, B.indices, n_cols)
+    cx = k.bsr_spgemm_values(
+        A.indptr, A.indices, A.data, B.indptr, B.indices, B.data, cp, cj, n_cols
+    )
+    idx = np.int32 if cj.shape[0] < 2**31 - 1 and n_cols < 2**31 - 1 else np.int64
+    return sp.bsr_matrix(
+        (cx, cj.astype(idx), cp.astype(idx)), shape=(A.shape[0], B.shape[1]), copy=False
+    )
+
+
+def block_diagonal_inverse(S: sp.bsr_matrix, weighting: str) -> np.ndarray:
+    """``D⁻¹`` per block row, (nb, 6, 6): the point diagonal or the 6 × 6 blocks inverted.
+
+    Zero diagonal entries (or singular blocks) give zero rows, as pyamg's
+    ``get_diagonal(inv=True)`` does, so decoupled rows stay untouched.
+    """
+    nb = S.shape[0] // 6
+    rows = np.repeat(np.arange(nb), np.diff(S.indptr))
+    at = np.flatnonzero(rows == S.indices)
+    blocks = np.zeros((nb, 6, 6), dtype=S.dtype)
+    blocks[rows[at]] = S.data[at]
+    if weighting == "block":
+        return np.linalg.pinv(blocks)
+    d = np.einsum("kii->ki", blocks)
+    dinv = np.zeros_like(d)
+    nz = d != 0
+    dinv[nz] = 1.0 / d[nz]
+    out = np.zeros_like(blocks)
+    np.einsum("kii->ki", out)[...] = dinv
+    return out
+
+
+def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray) -> float:
+    """pyamg's Arnoldi estimate of ``ρ(D⁻¹ S)``, without storing ``D⁻¹ S``.
+
+    The initial vector is drawn from numpy's global generator as in pyamg's
+    own call, so a seeded reference run draws the same one.
+    """
+    from pyamg.util.linalg import approximate_spectral_radius
+
+    nb = dinv.shape[0]
+    d = np.einsum("kii->ki", dinv).reshape(-1)
+    diagonal = bool(np.array_equal(np.einsum("kii->k", np.abs(dinv)), np.abs(dinv).sum(axis=(1, 2))))
+
+    def matvec(x: np.ndarray) -> np.ndarray:
+        y = S @ x.reshape(-1)
+        if diagonal:
+            return (d * y).reshape(x.shape)
+        return np.einsum("kij,kj->ki", dinv, y.reshape(nb, 6)).reshape(x.shape)
+
+    op = LinearOperator(S.shape, matvec=matvec, dtype=S.dtype)
+    return float(approximate_spectral_radius(op))
+
+
+def smoothed_prolongator(
+    A: sp.bsr_matrix,
+    T: sp.bsr_matrix,
+    C: sp.csr_matrix,
+    Bc: np.ndarray,
+    omega: float,
+    filter_entries: bool,
+    weighting: str,
+    use_numba: bool,
+) -> sp.bsr_matrix:
+    """Jacobi-smoothed prolongator ``P = T − (ω/ρ) D⁻¹ S T`` on BSR blocks.
+
+    Parameters
+    ----------
+    A : (n, n) bsr_matrix, 6 × 6 blocks, sorted
+    T : (n, m) bsr_matrix, 6 × k blocks
+        Tentative prolongator.
+    C : (nb, nb) csr_matrix
+        Strong graph (with diagonal); with ``filter_entries`` ``S`` keeps only
+        A's blocks on it and the update ``U`` is projected so that ``U B_c = 0``.
+    Bc : (m, k) array
+        Coarse near-nullspace.
+    omega : float
+        Jacobi weight ω.
+    weighting : {'diagonal', 'block'}
+        ``D``: the point diagonal (pyamg's default) or the 6 × 6 diagonal blocks.
+    use_numba : bool
+        Block loops in numba or scipy's BSR kernels.
+    """
+    S = A
+    if filter_entries:
+        C = C.copy()
+        C.sort_indices()
+        if use_numba:
+            fp, fj, fx = _kernels().filter_blocks(A.indptr, A.indices, A.data, C.indptr, C.indices)
+            S = sp.bsr_matrix((fx, fj, fp), shape=A.shape)
+        else:
+            ones = sp.bsr_matrix(
+                (np.ones((C.nnz, 6, 6)), C.indices, C.indptr), shape=A.shape
+            )
+            S = sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6))
+            S.sort_indices()
+    dinv = block_diagonal_inverse(S, weighting)
+    scale = omega / spectral_radius(S, dinv)
+    U = bsr_matmat(S, T, use_numba)
+    del S
+    if use_numba:
+        _kernels().scale_block_rows(U.indptr, U.data, dinv, scale)
+    else:
+        U.data[...] = scale * np.einsum("kij,kjl->kil", dinv[np.repeat(
+            np.arange(dinv.shape[0]), np.diff(U.indptr))], U.data)
+    if filter_entries:
+        from pyamg.aggregation.smooth import satisfy_constraints
+        from pyamg.util.utils import compute_BtBinv
+
+        satisfy_constraints(U, Bc, compute_BtBinv(Bc, U))
+    if use_numba:
+        T = T.copy()
+        T.sort_indices()
+        _kernels().subtract_from(T.indptr, T.indices, T.data, U.indptr, U.indices, U.data)
+        return U
+    P = T - U
+    return P if P.format == "bsr" else sp.bsr_matrix(P, blocksize=T.blocksize)
+
+
+# ----------------------------------------------------------------- hierarchy
+def galerkin(A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix, use_numba: bool) -> sp.bsr_matrix:
+    """``A_c = R (A P)`` on BSR blocks; the ``A P`` temporary is dropped on return."""
+    return bsr_matmat(R, bsr_matmat(A, P, use_numba), use_numba)
+
+
+def _transpose(P: sp.bsr_matrix) -> sp.bsr_matrix:
+    R = P.T.tobsr()
+    R.sort_indices()
+    return R
+
+
+def build_hierarchy(
+    A: sp.bsr_matrix,
+    B: np.ndarray,
+    aggs: list[sp.csr_matrix],
+    strong: list[sp.csr_matrix],
+    options: dict[str, Any],
+    filter_entries: bool,
+    use_numba: bool | None = None,
+    dtype: Any = np.float64,
+) -> Any:
+    """A pyamg ``MultilevelSolver`` from predefined aggregates, built on BSR blocks.
+
+    Parameters
+    ----------
+    A : (n, n) bsr_matrix, 6 × 6 blocks
+        Fine operator (kept as level 0, in its own precision).
+    B : (n, k) array
+        Near-nullspace (rigid-body modes).
+    aggs, strong : lists of csr_matrix
+        :func:`stiffness_aggregates` output (may be empty: one level).
+    options : dict
+        ``smooth`` (``('jacobi', {'omega', 'weighting'})``), ``presmoother``,
+        ``postsmoother``, ``coarse_solver`` as for pyamg.
+    filter_entries : bool
+        Filter prolongation smoothing to the strong graph.
+    use_numba : bool or None
+        numba block loops (None: when available) or scipy's BSR kernels.
+    dtype : numpy dtype
+        Precision of the coarse operators, P and R (float32 halves their
+        memory; the fine operator and the CG vectors stay float64).
+    """
+    from pyamg.multilevel import MultilevelSolver
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    fast = use_numba_default(use_numba)
+    smooth = options["smooth"]
+    name, kw = smooth if isinstance(smooth, tuple) else (smooth, {})
+    if name != "jacobi":
+        raise ValueError(f"the lean set-up smooths with 'jacobi' only, not {smooth!r}")
+    omega = float(kw.get("omega", 4.0 / 3.0))
+    weighting = str(kw.get("weighting", "diagonal"))
+    A.symmetry = "hermitian"
+    levels = [MultilevelSolver.Level()]
+    levels[0].A, levels[0].B = A, B
+    from pyamg.aggregation.tentative import fit_candidates
+
+    Al = A
+    for agg, C in zip(aggs, strong, strict=True):
+        T, Bc = fit_candidates(agg, levels[-1].B)
+        P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast)
+        del T
+        R = _transpose(P)
+        Ac = galerkin(Al, P, R, fast)
+        if dtype != Al.dtype:
+            P, R = P.astype(dtype), R.astype(dtype)
+        levels[-1].P, levels[-1].R = P, R
+        Al = Ac  # coarse products run in float64; only what is stored is cast
+        Ac = Ac.astype(dtype) if dtype != Ac.dtype else Ac
+        Ac.symmetry = "hermitian"
+        levels.append(MultilevelSolver.Level())
+        levels[-1].A, levels[-1].B = Ac, Bc
+    del Al
+    if len(levels) > 1 and levels[0].R.dtype != A.dtype:
+        levels[0].R = CastingRestriction(levels[0].R)
+    ml = MultilevelSolver(levels, coarse_solver=options["coarse_solver"])
+    change_smoothers(ml, options["presmoother"], options["postsmoother"])
+    return ml
+
+
+class CastingRestriction:
+    """``R v`` with v first cast to R's precision: the float64 → float32 step of the V-cycle.
+
+    pyamg's smoothers need a level's matrix and vectors in one dtype; with the
+    fine residual cast once here, every coarser level runs in float32, and
+    ``x += P e`` upcasts the correction back into the float64 iterate.
+    """
+
+    def __init__(self, R: sp.bsr_matrix) -> None:
+        self.R = R
+        self.shape = R.shape
+        self.dtype = R.dtype
+
+    def __matmul__(self, v: np.ndarray) -> np.ndarray:
+        return np.asarray(self.R @ np.asarray(v, dtype=self.dtype))
+
+
+def _nbytes(x: Any) -> int:
+    if isinstance(x, CastingRestriction):
+        x = x.R
+    if isinstance(x, np.ndarray):
+        return int(x.nbytes)
+    if sp.issparse(x):
+        return sum(int(getattr(x, a).nbytes) for a in ("data", "indices", "indptr") if hasattr(x, a))
+    return 0
+
+
+def hierarchy_bytes(ml: Any) -> int:
+    """Bytes the hierarchy holds beyond the fine operator: coarse A, P, R, B and smoother data.
+
+    The fine matrix is the caller's and is not counted; block inverses that
+    the smoothers cache on each level's matrix (``block_D_inv``) are.
+    """
+    total = 0
+    for i, lvl in enumerate(ml.levels):
+        for attr in ("P", "R", "B"):
+            total += _nbytes(getattr(lvl, attr, None))
+        A = lvl.A
+        if i > 0:
+            total += _nbytes(A)
+        for attr in ("block_D_inv", "block_D", "D_inv", "diag"):
+            total += _nbytes(getattr(A, attr, None))
+    return total

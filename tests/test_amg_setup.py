@@ -1,0 +1,174 @@
+"""The lean AMG set-up against its references: pyamg's path and the numpy twins.
+
+Why these must hold: the fast set-up (``AMGSolver(setup="fast")``, the
+default) is only a faster route to the hierarchy pyamg's
+``smoothed_aggregation_solver`` builds from the same aggregates, so its
+aggregates must be identical, its tentative prolongator must reproduce the
+rigid-body modes exactly (``T B_c = B``, what makes smoothed aggregation
+scalable), its P and coarse operators must equal pyamg's to round-off, and
+CG must take the same number of iterations. Each numba kernel has a numpy
+twin that it must match. The scenes are the benchmark's (seed cube, 10⁶
+stiffness contrast, 10:1 flat blocks with filtered smoothing, slender
+column) at a few hundred blocks, with a small ``max_coarse`` so that every
+scene has three to five levels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from ffdem.benchmarks.bench_solvers import build_scene
+from ffdem.benchmarks.tune_amg import linear_system
+from ffdem.solvers import amg_setup
+from ffdem.solvers.amg import AMGSolver
+
+SCENES = ["seed", "layered", "elongated", "column"]
+MAX_COARSE = 10
+numba_or_skip = pytest.mark.skipif(
+    not amg_setup.use_numba_default(None), reason="numba is not installed"
+)
+
+
+@pytest.fixture(scope="module", params=SCENES)
+def system(request):
+    A, B, b = linear_system(build_scene(request.param, 300))
+    return request.param, amg_setup.as_bsr6(A), B, b
+
+
+def _norm(X) -> float:
+    return float(sp.linalg.norm(sp.csr_matrix(X)))
+
+
+def _rel(X, Y) -> float:
+    return _norm(X - Y) / _norm(Y)
+
+
+@numba_or_skip
+def test_aggregates_equal_the_reference(system) -> None:
+    """numba weights, strong graphs and coarse graphs give the reference's aggregates."""
+    _, A, _, _ = system
+    W_ref = amg_setup.contact_weights(A, use_numba=False)
+    W = amg_setup.contact_weights(A, use_numba=True)
+    assert np.array_equal(W.indptr, W_ref.indptr) and np.array_equal(W.indices, W_ref.indices)
+    np.testing.assert_allclose(W.data, W_ref.data, rtol=1e-14)
+    ref = amg_setup.stiffness_aggregates(W_ref, 0.05, MAX_COARSE, 12, use_numba=False)
+    fast = amg_setup.stiffness_aggregates(W, 0.05, MAX_COARSE, 12, use_numba=True)
+    assert len(ref[0]) >= 2 and len(fast[0]) == len(ref[0])
+    for agg, C, agg_ref, C_ref in zip(*fast, *ref, strict=True):
+        assert agg.shape == agg_ref.shape and (agg != agg_ref).nnz == 0
+        assert np.array_equal(C.indptr, C_ref.indptr)
+        assert np.array_equal(C.indices, C_ref.indices)
+
+
+def test_tentative_prolongator_reproduces_the_modes(system) -> None:
+    """On every level ``T B_c = B`` to round-off: rigid motions are coarse-grid exact."""
+    from pyamg.aggregation.tentative import fit_candidates
+
+    _, A, B, _ = system
+    aggs, _ = amg_setup.stiffness_aggregates(
+        amg_setup.contact_weights(A), 0.05, MAX_COARSE, 12
+    )
+    Bl = B
+    for agg in aggs:
+        T, Bc = fit_candidates(agg, Bl)
+        assert T.blocksize == (6, 6)
+        assert np.abs(T @ Bc - Bl).max() <= 1e-12 * np.abs(Bl).max()
+        Bl = Bc
+
+
+@pytest.mark.parametrize("use_numba", [True, False])
+def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
+    """P and every coarse A equal pyamg's to 1e-12 (same seed for the ρ estimate).
+
+    P is compared relative to its norm. A coarse operator ``A_c = R A P`` is
+    a sum of terms of size ``‖R‖ ‖A‖ ‖P‖``; on the 10⁶-contrast scene the
+    rigid modes cancel so much that the coarsest ``‖A_c‖`` is about 2·10⁶
+    times smaller than that (measured), and two summation orders (scaling
+    ``S T`` instead of ``S``) differ there by 7.5e-11 relative to ``‖A_c‖``
+    while agreeing to 4e-17 of the terms' size. So ``A_c`` is held to 1e-12 of
+    ``max(‖A_c‖, 10⁻⁶ ‖R‖ ‖A‖ ‖P‖)``: plain relative agreement unless the
+    product cancels by more than six digits.
+    """
+    if use_numba and not amg_setup.use_numba_default(None):
+        pytest.skip("numba is not installed")
+    scene, A, B, _ = system
+    mls = {}
+    for setup in ("pyamg", "fast"):
+        np.random.seed(7)  # pyamg's spectral-radius estimate starts from a random vector
+        s = AMGSolver(reuse_aggregates=False, setup=setup, use_numba=use_numba, max_coarse=MAX_COARSE)
+        s.factorize(A, near_nullspace=B)
+        assert s.info["setup"] == setup
+        mls[setup] = s._ml
+    assert s.info["filtered_smoothing"] == (scene == "elongated")
+    ref, fast = mls["pyamg"], mls["fast"]
+    assert len(fast.levels) == len(ref.levels) >= 3
+    scale = 0.0
+    for lf, lr in zip(fast.levels, ref.levels, strict=True):
+        nA = _norm(lr.A)
+        assert _norm(lf.A - lr.A) <= 1e-12 * max(nA, 1e-6 * scale)
+        if hasattr(lr, "P"):
+            scale = _norm(lr.R) * nA * _norm(lr.P)
+            assert _rel(lf.P, lr.P) <= 1e-12
+            assert _rel(lf.R, lr.R) <= 1e-12
+
+
+def test_iterations_equal_pyamg_and_float32_holds(system) -> None:
+    """CG takes the same iterations on the fast path; a float32 hierarchy at most one more."""
+    scene, A, B, b = system
+    its = {}
+    for key, kw in {
+        "pyamg": {"setup": "pyamg"},
+        "fast": {},
+        "fast32": {"hierarchy_dtype": "float32"},
+    }.items():
+        s = AMGSolver(tol=1e-8, reuse_aggregates=False, max_coarse=MAX_COARSE, **kw)
+        s.factorize(A, near_nullspace=B)
+        x = s.solve(b)
+        assert np.linalg.norm(b - A @ x) <= 1e-8 * np.linalg.norm(b)
+        its[key] = (s.info["iterations"], s.info["hierarchy_bytes"])
+    assert its["fast"][0] <= its["pyamg"][0], its
+    assert its["fast32"][0] <= its["fast"][0] + 1, its
+    assert its["fast32"][1] < 0.75 * its["fast"][1], its  # P, R and coarse A halved
+
+
+@numba_or_skip
+def test_block_kernels_match_their_twins() -> None:
+    """numba BSR products, filtering and smoothing equal scipy's on random 6 × 6 blocks."""
+    rng = np.random.default_rng(1)
+    A = sp.random(40, 40, density=0.15, random_state=2, format="csr") + sp.identity(40)
+    A = amg_setup.as_bsr6(sp.kron(A, np.ones((6, 6))).tobsr(blocksize=(6, 6)))
+    A.data[...] = rng.normal(size=A.data.shape)
+    Bm = sp.random(40, 9, density=0.2, random_state=3, format="csr")
+    Bm = sp.kron(Bm, np.ones((6, 6))).tobsr(blocksize=(6, 6))
+    Bm.data[...] = rng.normal(size=Bm.data.shape)
+    C_fast = amg_setup.bsr_matmat(A, Bm, use_numba=True)
+    C_ref = amg_setup.bsr_matmat(A, Bm, use_numba=False)
+    assert _rel(C_fast, C_ref) <= 1e-14
+    assert C_fast.has_sorted_indices
+    G = sp.csr_matrix((np.ones(A.nnz // 36), A.indices, A.indptr), shape=(40, 40))
+    G = sp.csr_matrix(G.multiply(sp.random(40, 40, density=0.5, random_state=4) > 0)) + sp.identity(40)
+    G = sp.csr_matrix(G)
+    G.sort_indices()
+    Bc = rng.normal(size=(Bm.shape[1], 6))
+    for filt in (False, True):
+        for weighting in ("diagonal", "block"):
+            np.random.seed(5)
+            P1 = amg_setup.smoothed_prolongator(A, Bm, G, Bc, 4 / 3, filt, weighting, True)
+            np.random.seed(5)
+            P2 = amg_setup.smoothed_prolongator(A, Bm, G, Bc, 4 / 3, filt, weighting, False)
+            assert _rel(P1, P2) <= 1e-12, (filt, weighting)
+
+
+def test_reuse_and_memory_report() -> None:
+    """Reused aggregates give the same hierarchy; info reports bytes and dtype."""
+    A, B, b = linear_system(build_scene("seed", 300))
+    s = AMGSolver(max_coarse=MAX_COARSE)
+    s.factorize(A, near_nullspace=B)
+    x1 = s.solve(b)
+    assert not s.info["aggregates_reused"] and s.info["hierarchy_bytes"] > 0
+    s.factorize(2.0 * A, near_nullspace=B)
+    assert s.info["aggregates_reused"] and s.info["hierarchy_dtype"] == "float64"
+    x2 = s.solve(b)  # both solves meet tol 1e-8, so they agree to about that, norm-wise
+    assert np.linalg.norm(x2 - x1 / 2) <= 1e-6 * np.linalg.norm(x1 / 2)
