@@ -87,9 +87,10 @@ def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
     rigid modes cancel so much that the coarsest ``‖A_c‖`` is about 2·10⁶
     times smaller than that (measured), and two summation orders (scaling
     ``S T`` instead of ``S``) differ there by 7.5e-11 relative to ``‖A_c‖``
-    while agreeing to 4e-17 of the terms' size. So ``A_c`` is held to 1e-12 of
-    ``max(‖A_c‖, 10⁻⁶ ‖R‖ ‖A‖ ‖P‖)``: plain relative agreement unless the
-    product cancels by more than six digits.
+    while agreeing to 4e-17 of the terms' size. So ``A_c`` is held to
+    ``max(1e-12 ‖A_c‖, 1e-15 ‖R‖ ‖A‖ ‖P‖)``: 1e-12 relative, or a few
+    round-offs of the summed terms where the product cancels by more than
+    three digits (only that coarsest level of the contrast scene).
     """
     if use_numba and not amg_setup.use_numba_default(None):
         pytest.skip("numba is not installed")
@@ -107,7 +108,7 @@ def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
     scale = 0.0
     for lf, lr in zip(fast.levels, ref.levels, strict=True):
         nA = _norm(lr.A)
-        assert _norm(lf.A - lr.A) <= 1e-12 * max(nA, 1e-6 * scale)
+        assert _norm(lf.A - lr.A) <= max(1e-12 * nA, 1e-15 * scale)
         if hasattr(lr, "P"):
             scale = _norm(lr.R) * nA * _norm(lr.P)
             assert _rel(lf.P, lr.P) <= 1e-12
