@@ -67,9 +67,7 @@ def test_tentative_prolongator_reproduces_the_modes(system) -> None:
     from pyamg.aggregation.tentative import fit_candidates
 
     _, A, B, _ = system
-    aggs, _ = amg_setup.stiffness_aggregates(
-        amg_setup.contact_weights(A), 0.05, MAX_COARSE, 12
-    )
+    aggs, _ = amg_setup.stiffness_aggregates(amg_setup.contact_weights(A), 0.05, MAX_COARSE, 12)
     Bl = B
     for agg in aggs:
         T, Bc = fit_candidates(agg, Bl)
@@ -97,8 +95,12 @@ def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
     scene, A, B, _ = system
     mls = {}
     for setup in ("pyamg", "fast"):
-        np.random.seed(7)  # pyamg's spectral-radius estimate starts from a random vector
-        s = AMGSolver(reuse_aggregates=False, setup=setup, use_numba=use_numba, max_coarse=MAX_COARSE)
+        amg_setup.seed_spectral_estimate(
+            7
+        )  # pyamg's spectral-radius estimate starts from a random vector
+        s = AMGSolver(
+            reuse_aggregates=False, setup=setup, use_numba=use_numba, max_coarse=MAX_COARSE
+        )
         s.factorize(A, near_nullspace=B)
         assert s.info["setup"] == setup
         mls[setup] = s._ml
@@ -149,15 +151,17 @@ def test_block_kernels_match_their_twins() -> None:
     assert _rel(C_fast, C_ref) <= 1e-14
     assert C_fast.has_sorted_indices
     G = sp.csr_matrix((np.ones(A.nnz // 36), A.indices, A.indptr), shape=(40, 40))
-    G = sp.csr_matrix(G.multiply(sp.random(40, 40, density=0.5, random_state=4) > 0)) + sp.identity(40)
+    G = sp.csr_matrix(G.multiply(sp.random(40, 40, density=0.5, random_state=4) > 0)) + sp.identity(
+        40
+    )
     G = sp.csr_matrix(G)
     G.sort_indices()
     Bc = rng.normal(size=(Bm.shape[1], 6))
     for filt in (False, True):
         for weighting in ("diagonal", "block"):
-            np.random.seed(5)
+            amg_setup.seed_spectral_estimate(5)
             P1 = amg_setup.smoothed_prolongator(A, Bm, G, Bc, 4 / 3, filt, weighting, True)
-            np.random.seed(5)
+            amg_setup.seed_spectral_estimate(5)
             P2 = amg_setup.smoothed_prolongator(A, Bm, G, Bc, 4 / 3, filt, weighting, False)
             assert _rel(P1, P2) <= 1e-12, (filt, weighting)
 

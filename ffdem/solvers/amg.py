@@ -63,7 +63,13 @@ from .base import LinearSolver
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULTS", "FILTER_WEAK_FRACTION", "AMGSolver", "contact_weights", "stiffness_aggregates"]
+__all__ = [
+    "DEFAULTS",
+    "FILTER_WEAK_FRACTION",
+    "AMGSolver",
+    "contact_weights",
+    "stiffness_aggregates",
+]
 
 #: Set-up paths: ffdem's lean BSR set-up (:mod:`ffdem.solvers.amg_setup`) or
 #: pyamg's ``smoothed_aggregation_solver``, its reference.
@@ -148,7 +154,9 @@ class AMGSolver(LinearSolver):
         if setup not in SETUPS:
             raise InputError(f"unknown AMG setup {setup!r}; use one of {SETUPS}")
         if hierarchy_dtype not in ("float64", "float32"):
-            raise InputError(f"AMG hierarchy_dtype must be 'float64' or 'float32', got {hierarchy_dtype!r}")
+            raise InputError(
+                f"AMG hierarchy_dtype must be 'float64' or 'float32', got {hierarchy_dtype!r}"
+            )
         self.setup = setup
         self.hierarchy_dtype = np.dtype(hierarchy_dtype)
         self.use_numba = use_numba

@@ -3,7 +3,7 @@
 :class:`~ffdem.solvers.amg.AMGSolver` builds its hierarchy here by default
 (``setup="fast"``); pyamg's ``smoothed_aggregation_solver`` with the same
 options is the reference path (``setup="pyamg"``). Both compute the same
-operators (docs/solvers.md, "AMG set-up"):
+operators (docs/theory.md §10, "Hierarchy set-up"):
 
 - **aggregates** from the contact-stiffness graph ``w_ab = |tr K_ab[:3, :3]|``
   (:func:`contact_weights`, :func:`stiffness_aggregates`);
@@ -216,6 +216,15 @@ def block_diagonal_inverse(S: sp.bsr_matrix, weighting: str) -> np.ndarray:
     return out
 
 
+def seed_spectral_estimate(seed: int) -> None:
+    """Seed the start vector of the ρ estimate on both paths (reproducible hierarchies).
+
+    pyamg draws it from numpy's legacy global generator, so that is what is
+    seeded; :func:`spectral_radius` draws from the same one.
+    """
+    np.random.seed(seed)  # noqa: NPY002 - pyamg reads the legacy global state
+
+
 def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray) -> float:
     """pyamg's Arnoldi estimate of ``ρ(D⁻¹ S)``, without storing ``D⁻¹ S``.
 
@@ -226,7 +235,9 @@ def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray) -> float:
 
     nb = dinv.shape[0]
     d = np.einsum("kii->ki", dinv).reshape(-1)
-    diagonal = bool(np.array_equal(np.einsum("kii->k", np.abs(dinv)), np.abs(dinv).sum(axis=(1, 2))))
+    diagonal = bool(
+        np.array_equal(np.einsum("kii->k", np.abs(dinv)), np.abs(dinv).sum(axis=(1, 2)))
+    )
 
     def matvec(x: np.ndarray) -> np.ndarray:
         y = S @ x.reshape(-1)
@@ -275,9 +286,7 @@ def smoothed_prolongator(
             fp, fj, fx = _kernels().filter_blocks(A.indptr, A.indices, A.data, C.indptr, C.indices)
             S = sp.bsr_matrix((fx, fj, fp), shape=A.shape)
         else:
-            ones = sp.bsr_matrix(
-                (np.ones((C.nnz, 6, 6)), C.indices, C.indptr), shape=A.shape
-            )
+            ones = sp.bsr_matrix((np.ones((C.nnz, 6, 6)), C.indices, C.indptr), shape=A.shape)
             S = sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6))
             S.sort_indices()
     dinv = block_diagonal_inverse(S, weighting)
@@ -287,8 +296,9 @@ def smoothed_prolongator(
     if use_numba:
         _kernels().scale_block_rows(U.indptr, U.data, dinv, scale)
     else:
-        U.data[...] = scale * np.einsum("kij,kjl->kil", dinv[np.repeat(
-            np.arange(dinv.shape[0]), np.diff(U.indptr))], U.data)
+        U.data[...] = scale * np.einsum(
+            "kij,kjl->kil", dinv[np.repeat(np.arange(dinv.shape[0]), np.diff(U.indptr))], U.data
+        )
     if filter_entries:
         from pyamg.aggregation.smooth import satisfy_constraints
         from pyamg.util.utils import compute_BtBinv
@@ -304,7 +314,9 @@ def smoothed_prolongator(
 
 
 # ----------------------------------------------------------------- hierarchy
-def galerkin(A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix, use_numba: bool) -> sp.bsr_matrix:
+def galerkin(
+    A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix, use_numba: bool
+) -> sp.bsr_matrix:
     """``A_c = R (A P)`` on BSR blocks; the ``A P`` temporary is dropped on return."""
     return bsr_matmat(R, bsr_matmat(A, P, use_numba), use_numba)
 
@@ -407,7 +419,9 @@ def _nbytes(x: Any) -> int:
     if isinstance(x, np.ndarray):
         return int(x.nbytes)
     if sp.issparse(x):
-        return sum(int(getattr(x, a).nbytes) for a in ("data", "indices", "indptr") if hasattr(x, a))
+        return sum(
+            int(getattr(x, a).nbytes) for a in ("data", "indices", "indptr") if hasattr(x, a)
+        )
     return 0
 
 
