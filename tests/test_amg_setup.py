@@ -150,6 +150,11 @@ def test_block_kernels_match_their_twins() -> None:
     C_ref = amg_setup.bsr_matmat(A, Bm, use_numba=False)
     assert _rel(C_fast, C_ref) <= 1e-14
     assert C_fast.has_sorted_indices
+    Bm.sort_indices()
+    R = Bm.T.tobsr()
+    R.sort_indices()
+    G_fast = amg_setup.galerkin(A, Bm, R, use_numba=True)  # fused, no A P stored
+    assert _rel(G_fast, amg_setup.galerkin(A, Bm, R, use_numba=False)) <= 1e-14
     G = sp.csr_matrix((np.ones(A.nnz // 36), A.indices, A.indptr), shape=(40, 40))
     G = sp.csr_matrix(G.multiply(sp.random(40, 40, density=0.5, random_state=4) > 0)) + sp.identity(
         40

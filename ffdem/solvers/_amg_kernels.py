@@ -249,3 +249,72 @@ def filter_blocks(ap, aj, ax, cp, cj):
         fp[i + 1] = fp[i] + m
     idx = np.nonzero(keep)[0]
     return fp, aj[idx], ax[idx]
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def galerkin_pattern(rp, rj, ap, aj, pp, pj, n_coarse):
+    """Block pattern of ``R A P`` by coarse rows (R = Pᵀ given by its own arrays), sorted."""
+    marker = np.full(n_coarse, -1, dtype=np.int64)
+    cp = np.zeros(n_coarse + 1, dtype=np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            cj = np.empty(cp[n_coarse], dtype=np.int64)
+            marker[:] = -1
+        for c in range(n_coarse):
+            q = cp[c]
+            m = 0
+            for r in range(rp[c], rp[c + 1]):
+                i = rj[r]
+                for a in range(ap[i], ap[i + 1]):
+                    k = aj[a]
+                    for b in range(pp[k], pp[k + 1]):
+                        j = pj[b]
+                        if marker[j] != c:
+                            marker[j] = c
+                            if sweep == 1:
+                                cj[q + m] = j
+                            m += 1
+            if sweep == 0:
+                cp[c + 1] = cp[c] + m
+            else:
+                cj[q : q + m].sort()
+    return cp, cj
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def galerkin_values(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
+    """Blocks of ``A_c = Pᵀ A P`` without storing ``A P``: one fine row of ``A P`` at a time.
+
+    Row i of ``A P`` is accumulated in a coarse-sized block buffer, then
+    ``A_c[I, J] += P_iIᵀ (A P)_iJ`` for the coarse columns I of row i of P.
+    """
+    n = ap.shape[0] - 1
+    acc = np.zeros((n_coarse, 6, 6), dtype=ax.dtype)
+    mark = np.full(n_coarse, -1, dtype=np.int64)
+    touched = np.empty(n_coarse, dtype=np.int64)
+    cx = np.zeros((cj.shape[0], 6, 6), dtype=ax.dtype)
+    for i in range(n):
+        nt = 0
+        for a in range(ap[i], ap[i + 1]):
+            k = aj[a]
+            for b in range(pp[k], pp[k + 1]):
+                j = pj[b]
+                if mark[j] != i:
+                    mark[j] = i
+                    acc[j] = 0.0
+                    touched[nt] = j
+                    nt += 1
+                _block_madd(acc, j, ax, a, px, b)
+        for p in range(pp[i], pp[i + 1]):
+            c = pj[p]
+            lo = cp[c]
+            hi = cp[c + 1]
+            for t in range(nt):
+                j = touched[t]
+                q = lo + np.searchsorted(cj[lo:hi], j)
+                for x in range(6):
+                    for z in range(6):
+                        v = px[p, z, x]  # (P_ic)ᵀ[x, z]
+                        for y in range(6):
+                            cx[q, x, y] += v * acc[j, z, y]
+    return cx

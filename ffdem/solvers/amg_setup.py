@@ -317,8 +317,22 @@ def smoothed_prolongator(
 def galerkin(
     A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix, use_numba: bool
 ) -> sp.bsr_matrix:
-    """``A_c = R (A P)`` on BSR blocks; the ``A P`` temporary is dropped on return."""
-    return bsr_matmat(R, bsr_matmat(A, P, use_numba), use_numba)
+    """``A_c = R A P`` (R = Pᵀ) on BSR blocks.
+
+    numba: a fused triple product that never stores ``A P`` (the largest
+    temporary of the set-up, nnz(A P) ≈ nnz(P) · the row length of A);
+    scipy: ``R (A P)``, the ``A P`` temporary dropped on return.
+    """
+    if not use_numba or P.blocksize != (6, 6):
+        return bsr_matmat(R, bsr_matmat(A, P, use_numba), use_numba)
+    k = _kernels()
+    nc = P.shape[1] // 6
+    cp, cj = k.galerkin_pattern(R.indptr, R.indices, A.indptr, A.indices, P.indptr, P.indices, nc)
+    cx = k.galerkin_values(
+        A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc
+    )
+    idx = np.int32 if cj.shape[0] < 2**31 - 1 else np.int64
+    return sp.bsr_matrix((cx, cj.astype(idx), cp.astype(idx)), shape=(nc * 6, nc * 6), copy=False)
 
 
 def _transpose(P: sp.bsr_matrix) -> sp.bsr_matrix:
