@@ -182,3 +182,16 @@ def test_reuse_and_memory_report() -> None:
     assert s.info["aggregates_reused"] and s.info["hierarchy_dtype"] == "float64"
     x2 = s.solve(b)  # both solves meet tol 1e-8, so they agree to about that, norm-wise
     assert np.linalg.norm(x2 - x1 / 2) <= 1e-6 * np.linalg.norm(x1 / 2)
+
+
+def test_bench_amg_setup_case_runs() -> None:
+    """The benchmark's child measurement runs and reports what it measured."""
+    from ffdem.benchmarks import bench_amg_setup as bench
+
+    recs = {p: bench.run_case("seed", 1000, p, repeat=1) for p in ("pyamg", "fast32")}
+    for rec in recs.values():
+        assert rec["residual"] <= 1e-8 and rec["setup_s"] > 0 and rec["peak_rss_per_dof"] > 0
+    assert recs["fast32"]["iterations"] <= recs["pyamg"]["iterations"] + 1
+    assert recs["fast32"]["hierarchy_bytes"] < recs["pyamg"]["hierarchy_bytes"]
+    table = bench.markdown([])
+    assert table.startswith("| scene |")

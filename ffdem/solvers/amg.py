@@ -44,6 +44,18 @@ tables are in docs/performance.md:
   twice the smoothing cost, point Gauss–Seidel was no better, and (block)
   Jacobi needed about twice the iterations.
 
+The hierarchy is built by :mod:`ffdem.solvers.amg_setup` (``setup="fast"``,
+the default): the same aggregates, tentative and smoothed prolongators and
+Galerkin products as pyamg's ``smoothed_aggregation_solver``
+(``setup="pyamg"``, kept as the reference), computed on 6 × 6 blocks by numba
+loops without CSR conversions or a stored ``D⁻¹ A`` or ``A P``; the two give
+the same operators to round-off and the same CG iterations on the benchmark
+scenes (tests/test_amg_setup.py, ``python -m ffdem.benchmarks.bench_amg_setup``).
+``hierarchy_dtype="float32"`` stores the coarse levels in single precision:
+it halved the hierarchy's bytes with the same iterations on the seed, flat-block
+and column scenes at 10³ and 10⁴ blocks and on the layered scene at 10³
+(docs/performance.md), but is not the default.
+
 ``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
 true residual after CG stops, not only on CG's recurrence.
 """
