@@ -142,9 +142,7 @@ class StiffnessPattern:
         self.nnzb = len(uniq)
         # Slots of the sub-blocks aa, ab, ba, bb of every contact, (M, 4): values are
         # added straight into the BSR data, never through a 144-triplet COO per contact.
-        # int32 while the slots fit (half the memory of int64; numba compiles either).
-        slot_t = np.int32 if max(len(uniq), 2 * m + 1) < 2**31 else np.int64
-        self.slots = np.empty((m, 4), dtype=slot_t)
+        self.slots = np.empty((m, 4), dtype=np.int64)
         self.slots[:, 0] = inv[pairs[:, 0]]
         self.slots[:, 1] = inv[n : n + m]
         self.slots[:, 2] = inv[n + m :]
@@ -159,8 +157,8 @@ class StiffnessPattern:
         ends = pairs.T.ravel()  # [a of every contact, then b of every contact]
         by_block = np.argsort(ends, kind="stable")
         self.incidence = (
-            np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))]).astype(slot_t),
-            (2 * (by_block % max(m, 1)) + by_block // max(m, 1)).astype(slot_t),
+            np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))]).astype(np.int64),
+            (2 * (by_block % max(m, 1)) + by_block // max(m, 1)).astype(np.int64),
         )
         self._reduced: dict[bytes, ReducedPattern] = {}
         self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
