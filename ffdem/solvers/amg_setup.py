@@ -328,9 +328,7 @@ def galerkin(
     k = _kernels()
     nc = P.shape[1] // 6
     cp, cj = k.galerkin_pattern(R.indptr, R.indices, A.indptr, A.indices, P.indptr, P.indices, nc)
-    cx = k.galerkin_values(
-        A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc
-    )
+    cx = k.galerkin_values(A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc)
     idx = np.int32 if cj.shape[0] < 2**31 - 1 else np.int64
     return sp.bsr_matrix((cx, cj.astype(idx), cp.astype(idx)), shape=(nc * 6, nc * 6), copy=False)
 
