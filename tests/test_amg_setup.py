@@ -190,7 +190,7 @@ def test_bench_amg_setup_case_runs() -> None:
 
     recs = {p: bench.run_case("seed", 1000, p, repeat=1) for p in ("pyamg", "fast32")}
     for rec in recs.values():
-        assert rec["residual"] <= 1e-8 and rec["setup_s"] > 0 and rec["peak_rss_per_dof"] > 0
+        assert rec["residual"] <= rec["tol"] and rec["setup_s"] > 0 and rec["peak_rss_per_dof"] > 0
     assert recs["fast32"]["iterations"] <= recs["pyamg"]["iterations"] + 1
     assert recs["fast32"]["hierarchy_bytes"] < recs["pyamg"]["hierarchy_bytes"]
     table = bench.markdown([])

@@ -19,9 +19,9 @@ reuse off, so aggregation is timed too) are compared:
 Each case (scene, size, path, round) runs in a fresh child process, so that
 its peak RSS (``ru_maxrss``) is its own; the child first sets up a tiny
 scene on the same path (numba's cache load and pyamg's imports are not
-timed), then times ``--repeat`` set-ups and solves once to 1e-8. Rounds are
-interleaved (pyamg, fast, fast32, pyamg, …) so that load on a shared machine
-hits the paths alike; the set-up ratio ``fast / pyamg`` is taken per round
+timed), then times ``--repeat`` set-ups and solves once to the scene's
+tolerance (:data:`SCENE_TOL`). Rounds are interleaved (pyamg, fast,
+fast32, pyamg, …) so that load on a shared machine hits the paths alike; the set-up ratio ``fast / pyamg`` is taken per round
 and its median reported. Iteration counts are deterministic up to pyamg's
 random start of the spectral-radius estimate (seeded here), so they can be
 measured on a loaded machine; times cannot: quote them only as ratios of one
@@ -55,6 +55,10 @@ PATHS: dict[str, dict[str, Any]] = {
     "fast32": {"setup": "fast", "hierarchy_dtype": "float32"},
 }
 SCENES = ("seed", "layered", "elongated", "column")
+#: CG tolerance per scene: 1e-8, except the layered scene, whose residual floor
+#: ``eps ‖|K| |u|‖ / ‖F‖`` is 6e-8 at 10⁴ blocks and 2.8e-7 at 10⁵
+#: (ffdem.benchmarks.bench_solvers), so 1e-8 cannot be reached there.
+SCENE_TOL = {"seed": 1e-8, "layered": 1e-6, "elongated": 1e-8, "column": 1e-8}
 
 
 def run_case(scene: str, blocks: int, path: str, repeat: int) -> dict[str, Any]:
@@ -76,12 +80,13 @@ def run_case(scene: str, blocks: int, path: str, repeat: int) -> dict[str, Any]:
     A, B, b = linear_system(build_scene(scene, blocks))
     rss_system = _rss_now()
     times = []
-    solver = AMGSolver(tol=1e-8, maxiter=300, reuse_aggregates=False, **kw)
+    tol = SCENE_TOL[scene]
+    solver = AMGSolver(tol=tol, maxiter=300, reuse_aggregates=False, **kw)
     for _ in range(repeat):
         amg_setup.seed_spectral_estimate(
             0
         )  # pyamg's spectral-radius estimate starts from a random vector
-        solver = AMGSolver(tol=1e-8, maxiter=300, reuse_aggregates=False, **kw)
+        solver = AMGSolver(tol=tol, maxiter=300, reuse_aggregates=False, **kw)
         t = time.perf_counter()
         solver.factorize(A, near_nullspace=B)
         times.append(time.perf_counter() - t)
@@ -95,6 +100,7 @@ def run_case(scene: str, blocks: int, path: str, repeat: int) -> dict[str, Any]:
         "blocks": n // 6,
         "dofs": n,
         "path": path,
+        "tol": tol,
         "setup_s": statistics.median(times),
         "solve_s": t_solve,
         "iterations": int(solver.info["iterations"]),
@@ -158,22 +164,25 @@ def run_suite(
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The table: iterations, set-up ratio and memory per path."""
     head = (
-        "| scene | blocks | iterations pyamg / fast / fast32 | set-up fast/pyamg | "
+        "| scene | blocks | tol | iterations pyamg / fast / fast32 | set-up fast/pyamg | "
         "fast32/pyamg | hierarchy MB pyamg / fast / fast32 | peak RSS B/DOF pyamg / fast / fast32 "
         "| RSS growth in set-up+solve B/DOF pyamg / fast / fast32 |\n"
-        "|---|---:|---|---:|---:|---|---|---|\n"
+        "|---|---:|---:|---|---:|---:|---|---|---|\n"
     )
     lines = []
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['scene']} | {r['size']} | failed: {r['error'][-80:]!r} | | | | | |")
+            lines.append(
+                f"| {r['scene']} | {r['size']} | failed: {r['error'][-80:]!r} | | | | | | |"
+            )
             continue
         its = " / ".join(str(r[f"{p}_iterations"]) for p in PATHS)
         mb = " / ".join(f"{r[f'{p}_hierarchy_bytes'] / 1e6:.1f}" for p in PATHS)
         rss = " / ".join(f"{r[f'{p}_peak_rss_per_dof']:.0f}" for p in PATHS)
         grow = " / ".join(f"{r[f'{p}_rss_growth_per_dof']:.0f}" for p in PATHS)
         lines.append(
-            f"| {r['scene']} | {r['blocks']} | {its} | {r['fast_setup_ratio']:.2f} | "
+            f"| {r['scene']} | {r['blocks']} | {SCENE_TOL[r['scene']]:g} | {its} | "
+            f"{r['fast_setup_ratio']:.2f} | "
             f"{r['fast32_setup_ratio']:.2f} | {mb} | {rss} | {grow} |"
         )
     return head + "\n".join(lines) + "\n"
