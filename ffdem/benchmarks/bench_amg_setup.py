@@ -21,8 +21,8 @@ its peak RSS (``ru_maxrss``) is its own; the child first sets up a tiny
 scene on the same path (numba's cache load and pyamg's imports are not
 timed), then times ``--repeat`` set-ups and solves once to the scene's
 tolerance (:data:`SCENE_TOL`). Rounds are interleaved (pyamg, fast,
-fast32, pyamg, …) so that load on a shared machine hits the paths alike; the set-up ratio ``fast / pyamg`` is taken per round
-and its median reported. Iteration counts are deterministic up to pyamg's
+fast32, pyamg, …) so that load on a shared machine hits the paths alike;
+the set-up ratio ``fast / pyamg`` is taken per round and its median reported. Iteration counts are deterministic up to pyamg's
 random start of the spectral-radius estimate (seeded here), so they can be
 measured on a loaded machine; times cannot: quote them only as ratios of one
 run, with the load stated.
