@@ -17,15 +17,16 @@ reuse off, so aggregation is timed too) are compared:
     operators, P and R stored in float32 under a float64 CG.
 
 Each case (scene, size, path, round) runs in a fresh child process, so that
-its peak RSS (``ru_maxrss``) is its own; the child first sets up a tiny
+its peak RSS (``ru_maxrss``) is its own; the child first sets up a small
 scene on the same path (numba's cache load and pyamg's imports are not
 timed), then times ``--repeat`` set-ups and solves once to the scene's
-tolerance (:data:`SCENE_TOL`). Rounds are interleaved (pyamg, fast,
-fast32, pyamg, …) so that load on a shared machine hits the paths alike;
-the set-up ratio ``fast / pyamg`` is taken per round and its median reported. Iteration counts are deterministic up to pyamg's
-random start of the spectral-radius estimate (seeded here), so they can be
-measured on a loaded machine; times cannot: quote them only as ratios of one
-run, with the load stated.
+tolerance (:data:`SCENE_TOL`). Rounds are interleaved (pyamg, fast, fast32,
+pyamg, ...) so that load on a shared machine hits the paths alike; the
+set-up ratio ``fast / pyamg`` is taken per round and its median reported.
+Iteration counts are deterministic up to pyamg's random start of the
+spectral-radius estimate (seeded here), so they can be measured on a loaded
+machine; times cannot: quote them only as ratios of one run, with the load
+stated (the JSON records the load average).
 
 Run ``python -m ffdem.benchmarks.bench_amg_setup`` (``--scenes seed layered``,
 ``--sizes 1e3 1e4``, ``--rounds 3``, ``--repeat 1``). Prints a markdown table
