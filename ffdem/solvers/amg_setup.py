@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator
 
-from ..assembly.lean import numba_available
+from ..assembly.lean import resolve_backend
 
 BSR = sp.bsr_matrix
 
@@ -46,8 +46,11 @@ def _kernels() -> Any:
 
 
 def use_numba_default(use_numba: bool | None) -> bool:
-    """``use_numba`` or, when None, whether numba is importable and not disabled."""
-    return numba_available() if use_numba is None else bool(use_numba)
+    """``use_numba`` or, when None, whether numba is importable and ``FFDEM_NO_NUMBA`` unset.
+
+    ``True`` without numba raises ImportError (as the assembly does).
+    """
+    return resolve_backend(use_numba)
 
 
 def as_bsr6(A: sp.spmatrix) -> sp.bsr_matrix:
