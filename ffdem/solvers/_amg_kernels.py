@@ -293,6 +293,7 @@ def galerkin_values(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
     mark = np.full(n_coarse, -1, dtype=np.int64)
     touched = np.empty(n_coarse, dtype=np.int64)
     cx = np.zeros((cj.shape[0], 6, 6), dtype=ax.dtype)
+    pt = np.empty((6, 6), dtype=ax.dtype)
     for i in range(n):
         nt = 0
         for a in range(ap[i], ap[i + 1]):
@@ -305,16 +306,21 @@ def galerkin_values(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
                     touched[nt] = j
                     nt += 1
                 _block_madd(acc, j, ax, a, px, b)
+        tj = touched[:nt]
+        tj.sort()
         for p in range(pp[i], pp[i + 1]):
             c = pj[p]
-            lo = cp[c]
-            hi = cp[c + 1]
+            for x in range(6):
+                for z in range(6):
+                    pt[x, z] = px[p, z, x]  # (P_ic)ᵀ
+            q = cp[c]
             for t in range(nt):
-                j = touched[t]
-                q = lo + np.searchsorted(cj[lo:hi], j)
+                j = tj[t]
+                while cj[q] != j:  # both sorted, and row c of A_c holds every j
+                    q += 1
                 for x in range(6):
                     for z in range(6):
-                        v = px[p, z, x]  # (P_ic)ᵀ[x, z]
+                        v = pt[x, z]
                         for y in range(6):
                             cx[q, x, y] += v * acc[j, z, y]
     return cx

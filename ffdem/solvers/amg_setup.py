@@ -228,19 +228,17 @@ def seed_spectral_estimate(seed: int) -> None:
     np.random.seed(seed)  # noqa: NPY002 - pyamg reads the legacy global state
 
 
-def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray) -> float:
+def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool) -> float:
     """pyamg's Arnoldi estimate of ``ρ(D⁻¹ S)``, without storing ``D⁻¹ S``.
 
-    The initial vector is drawn from numpy's global generator as in pyamg's
-    own call, so a seeded reference run draws the same one.
+    ``diagonal``: ``dinv`` holds only its diagonal (point Jacobi), applied as a
+    vector. The initial vector is drawn from numpy's global generator as in
+    pyamg's own call, so a seeded reference run draws the same one.
     """
     from pyamg.util.linalg import approximate_spectral_radius
 
     nb = dinv.shape[0]
-    d = np.einsum("kii->ki", dinv).reshape(-1)
-    diagonal = bool(
-        np.array_equal(np.einsum("kii->k", np.abs(dinv)), np.abs(dinv).sum(axis=(1, 2)))
-    )
+    d = np.einsum("kii->ki", dinv).reshape(-1).copy()
 
     def matvec(x: np.ndarray) -> np.ndarray:
         y = S @ x.reshape(-1)
@@ -293,7 +291,7 @@ def smoothed_prolongator(
             S = sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6))
             S.sort_indices()
     dinv = block_diagonal_inverse(S, weighting)
-    scale = omega / spectral_radius(S, dinv)
+    scale = omega / spectral_radius(S, dinv, weighting != "block")
     U = bsr_matmat(S, T, use_numba)
     del S
     if use_numba:
