@@ -52,9 +52,10 @@ loops without CSR conversions or a stored ``D⁻¹ A`` or ``A P``; the two give
 the same operators to round-off and the same CG iterations on the benchmark
 scenes (tests/test_amg_setup.py, ``python -m ffdem.benchmarks.bench_amg_setup``).
 ``hierarchy_dtype="float32"`` stores the coarse levels in single precision:
-it halved the hierarchy's bytes with the same iterations on the seed, flat-block
-and column scenes at 10³ and 10⁴ blocks and on the layered scene at 10³
-(docs/performance.md), but is not the default.
+it cut the hierarchy's bytes by 40–45 % with the same iterations on the seed,
+flat-block and column scenes at 10³ and 10⁴ blocks and on the layered scene
+at 10⁴, but took one more on the layered scene at 10³ (tol 1e-6;
+docs/performance.md), so it is not the default.
 
 ``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
 true residual after CG stops, not only on CG's recurrence.
