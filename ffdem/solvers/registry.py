@@ -28,6 +28,7 @@ from ..geometry.faces import IntArray
 from ..keywords import check_known, suggestion
 from . import choice as choice_module
 from .amg import DEFAULTS as AMG_DEFAULTS
+from .amg import SETUP_KEYWORDS as AMG_SETUP_KEYWORDS
 from .amg import AMGSolver
 from .base import LinearSolver
 from .choice import Choice, choose_method
@@ -88,7 +89,8 @@ class AMGOptions:
         _positive_int("maxiter", self.maxiter)
         if not isinstance(self.amg, Mapping):
             raise InputError(f"amg must be a dict of AMG options, got {type(self.amg).__name__}")
-        check_known(self.amg, AMG_DEFAULTS, "AMG options")
+        # pyamg's options plus AMGSolver's own hierarchy keywords.
+        check_known(self.amg, {*AMG_DEFAULTS, *AMG_SETUP_KEYWORDS}, "AMG options")
 
 
 @dataclass(frozen=True)
