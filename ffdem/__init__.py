@@ -5,10 +5,10 @@ their shared faces (Guo & Li 2002, after Dowding et al. 1983). The static
 answer comes from one sparse solve (elastic joints) instead of dynamic relaxation.
 """
 
-from . import analytic
+from . import analytic, masonry
 from .analyses import Result, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
-from .geometry import BlockSystem, box_grid, from_meshio
+from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio
 from .io import write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
@@ -20,6 +20,7 @@ __all__ = [
     "ConvergenceError",
     "Elastic",
     "InputError",
+    "JointSet",
     "MechanismError",
     "Model",
     "MohrCoulomb",
@@ -27,7 +28,9 @@ __all__ = [
     "Result",
     "SolverError",
     "analytic",
+    "masonry",
     "box_grid",
+    "cut_blocks",
     "from_meshio",
     "solve",
     "write_vtu",

@@ -75,6 +75,10 @@ class BlockSystem:
         Data carried over from the input mesh, usable as groups.
     cell_sets : read-only mapping of str to int arrays
         Named groups of block indices.
+    contact_data : read-only mapping of str to (M,) arrays
+        Per-contact data, usable as groups for ``Model.set_law``; e.g.
+        ``contact_data["joint_set"]`` from :func:`ffdem.cut_blocks` (the joint
+        set each contact lies on, -1 for none).
     """
 
     centroids: FloatArray
@@ -85,6 +89,7 @@ class BlockSystem:
     mesh_cells: tuple[tuple[str, IntArray], ...]
     cell_data: Mapping[str, np.ndarray] = field(default_factory=dict)
     cell_sets: Mapping[str, IntArray] = field(default_factory=dict)
+    contact_data: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for a in (self.centroids, self.volumes, self.mesh_points, self.contacts.pairs):
@@ -92,11 +97,12 @@ class BlockSystem:
         self.boundary.blocks.setflags(write=False)
         for _, conn in self.mesh_cells:
             conn.setflags(write=False)
-        for group in (self.cell_data, self.cell_sets):
+        for group in (self.cell_data, self.cell_sets, self.contact_data):
             for arr in group.values():
                 arr.setflags(write=False)
         object.__setattr__(self, "cell_data", MappingProxyType(dict(self.cell_data)))
         object.__setattr__(self, "cell_sets", MappingProxyType(dict(self.cell_sets)))
+        object.__setattr__(self, "contact_data", MappingProxyType(dict(self.contact_data)))
 
     @property
     def n_blocks(self) -> int:
