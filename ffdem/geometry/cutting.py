@@ -213,7 +213,12 @@ def _check_polyhedron(vertices: Any, faces: Any) -> tuple[FloatArray, list[list[
 
 
 def split_block(
-    block: _Block, n: FloatArray, d: float, eps: float, tag: int
+    block: _Block,
+    n: FloatArray,
+    d: float,
+    eps: float,
+    tag: int,
+    frame: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[_Block, _Block] | None:
     """Split a convex block by the plane ``n·x = d`` into (below, above); None if it does not cut.
 
@@ -222,6 +227,8 @@ def split_block(
     edge points are computed once per edge, so the faces of a block share
     their vertices exactly. The cut section closes both pieces with a face
     tagged ``tag``: outward normal +n for the piece below, −n above.
+    ``frame`` is an in-plane orthonormal pair ``(e1, e2)`` with ``e1 × e2 = n``
+    (computed when omitted).
     """
     V, faces, tags = block
     s = V @ n - d
@@ -278,9 +285,7 @@ def split_block(
     on = [i for i in range(nv) if sl[i] == 0.0] + list(range(nv, len(W)))
     P = W[on]
     c = P.mean(axis=0)
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = plane_frame(n) if frame is None else frame
     ang = np.arctan2((P - c) @ e2, (P - c) @ e1)
     cap = [on[i] for i in np.argsort(ang)]  # counter-clockwise about +n
     lo_f.append(cap)
@@ -288,6 +293,13 @@ def split_block(
     hi_f.append(cap[::-1])
     hi_t.append(tag)
     return _compact(W, lo_f, lo_t), _compact(W, hi_f, hi_t)
+
+
+def plane_frame(n: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """In-plane unit vectors ``(e1, e2)`` with ``e1 × e2 = n`` for a unit normal ``n``."""
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
 
 
 def _compact(W: FloatArray, faces: list[list[int]], tags: list[int]) -> _Block:
@@ -306,8 +318,9 @@ def _split_by_set(
     k_hi = math.floor((float(p.max()) - eps - d0) / h)
     out = []
     rest = block
+    frame = plane_frame(n)
     for k in range(k_lo, k_hi + 1):
-        parts = split_block(rest, n, d0 + k * h, eps, tag)
+        parts = split_block(rest, n, d0 + k * h, eps, tag, frame)
         if parts is None:
             continue
         out.append(parts[0])
