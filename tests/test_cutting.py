@@ -255,3 +255,30 @@ def test_bad_region_and_items_are_refused():
         ffdem.cut_blocks(((0, 0, 0), (1, 1, 1)), [js[0], (30, 0, 1)])
     with pytest.raises(ffdem.InputError, match="region must be"):
         ffdem.cut_blocks(5, js)
+
+
+def test_rigid_motion_of_nonconforming_cut_model_strains_no_joint():
+    """Patch test on a non-conforming cut model (dipping sets, one limited to part of the
+    region): a rigid motion of the whole assembly opens or slides no joint, so the
+    internal force vanishes (relative 1e-12 of a deformed state's), and K annihilates
+    the rigid modes. Fails if a contact polygon, centroid or normal is misplaced."""
+    from ffdem.analyses import rigid_modes
+    from ffdem.assembly import internal_force
+
+    sets = [
+        DIPPING[0],
+        DIPPING[1],
+        ffdem.JointSet(80, 20, 0.2, extent=((0.0, 0.0, 0.0), (0.6, 1.0, 0.8))),
+    ]
+    s = ffdem.cut_blocks(((0.0, 0.0, 0.0), (1.2, 1.0, 0.8)), sets)
+    model = ffdem.Model(s, ffdem.Elastic(1e9, 4e8))
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(s.contacts.normals, kn, ks)
+    rng = np.random.default_rng(7)
+    T, R, x0 = rng.normal(size=3), rng.normal(size=3) * 1e-2, rng.normal(size=3)
+    q = np.hstack([T + np.cross(R, s.centroids - x0), np.broadcast_to(R, (s.n_blocks, 3))])
+    scale = np.abs(internal_force(s, q + rng.normal(size=q.shape) * 1e-3, D)).max()
+    assert np.abs(internal_force(s, q, D)).max() <= 1e-12 * scale
+    pattern = stiffness_pattern(s)
+    K = pattern.to_csr(pattern.assemble_elastic(s, D))
+    assert np.abs(K @ rigid_modes(s)).max() <= 1e-12 * abs(K).max()
