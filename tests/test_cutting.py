@@ -282,3 +282,28 @@ def test_rigid_motion_of_nonconforming_cut_model_strains_no_joint():
     pattern = stiffness_pattern(s)
     K = pattern.to_csr(pattern.assemble_elastic(s, D))
     assert np.abs(K @ rigid_modes(s)).max() <= 1e-12 * abs(K).max()
+
+
+def test_plane_grazing_a_vertex_leaves_the_block_whole():
+    """A plane passing 1e-10 L from a corner (not through it) would cut off a chip of no
+    mechanical meaning with vertices closer than from_polyhedra merges them: the block
+    is left whole. One through the corner exactly does not cut either; one 1e-3 L off
+    cuts a small corner tetrahedron of the right volume."""
+    from ffdem.geometry.cutting import box_region
+
+    V, F = box_region((0, 0, 0), (1, 1, 1))
+    block = (V, F, [-1] * 6)
+    n = np.ones(3) / np.sqrt(3.0)
+    size = np.sqrt(3.0)
+    for gap in (1e-10, 0.0):
+        assert split_block(block, n, n.sum() - gap, 1e-12 * size, 0, graze=1e-8 * size) is None
+    gap = 1e-3
+    parts = split_block(block, n, n.sum() - gap, 1e-12 * size, 0, graze=1e-8 * size)
+    assert parts is not None
+    leg = gap * np.sqrt(3.0)  # the plane cuts the three edges at the corner this far in
+    np.testing.assert_allclose(volume_centroid(parts[1][0], parts[1][1])[0], leg**3 / 6, rtol=1e-9)
+    # Through cut_blocks: the grazing set leaves the volume tiled and the corner whole.
+    js = ffdem.JointSet(54.735610317245346, 45.0, 10.0, origin=(1 - 1e-10, 1.0, 1.0))
+    s = ffdem.cut_blocks(((0, 0, 0), (1, 1, 1)), [ffdem.JointSet(90, 90, 0.5), js])
+    np.testing.assert_allclose(s.volumes.sum(), 1.0, rtol=1e-12)
+    assert s.n_blocks == 2

@@ -39,9 +39,15 @@ from .faces import FloatArray, IntArray
 # joint set that made it, -1 for the region's own faces).
 _Block = tuple[FloatArray, list[list[int]], list[int]]
 
-# Planes nearer than this (relative to the region's diagonal) to a block's
-# vertex count as passing through it: no sliver blocks thinner than this.
-_REL_TOL = 1e-9
+# Tolerances relative to the region's diagonal L. A vertex within _ON_PLANE·L
+# of a plane lies on it (round-off of computed vertices is ~1e-16·L). A plane
+# that passes within _GRAZE·L of a vertex without passing through it does not
+# cut that block: the cut would make vertices closer than the merge distance of
+# from_polyhedra (1e-9·L) and slivers; the block stays whole, the neighbours
+# that the plane does cut meet it over non-conforming faces, and the blocks
+# still tile the region exactly.
+_ON_PLANE = 1e-12
+_GRAZE = 1e-8
 
 
 def _sin_cos_deg(angle: float) -> tuple[float, float]:
@@ -219,10 +225,13 @@ def split_block(
     eps: float,
     tag: int,
     frame: tuple[FloatArray, FloatArray] | None = None,
+    graze: float = 0.0,
 ) -> tuple[_Block, _Block] | None:
     """Split a convex block by the plane ``n·x = d`` into (below, above); None if it does not cut.
 
-    Vertices within ``eps`` (m) of the plane count as on it. Each face is
+    Vertices within ``eps`` (m) of the plane count as on it; if some vertex
+    lies off the plane but within ``graze`` (m), the block is not cut (None).
+    Each face is
     clipped on both sides (Sutherland–Hodgman against one plane); the new
     edge points are computed once per edge, so the faces of a block share
     their vertices exactly. The cut section closes both pieces with a face
@@ -232,8 +241,9 @@ def split_block(
     """
     V, faces, tags = block
     s = V @ n - d
-    s[np.abs(s) <= eps] = 0.0
-    if s.max() <= 0.0 or s.min() >= 0.0:
+    a = np.abs(s)
+    s[a <= eps] = 0.0
+    if s.max() <= 0.0 or s.min() >= 0.0 or np.any((a > eps) & (a < graze)):
         return None
     sl = s.tolist()
     nv = len(V)
@@ -310,9 +320,10 @@ def _compact(W: FloatArray, faces: list[list[int]], tags: list[int]) -> _Block:
 
 
 def _split_by_set(
-    block: _Block, n: FloatArray, d0: float, h: float, eps: float, tag: int
+    block: _Block, n: FloatArray, d0: float, h: float, size: float, tag: int
 ) -> list[_Block]:
     """All pieces of a block cut by the planes ``n·x = d0 + k h`` that cross it, bottom to top."""
+    eps, graze = _ON_PLANE * size, _GRAZE * size
     p = block[0] @ n
     k_lo = math.ceil((float(p.min()) + eps - d0) / h)
     k_hi = math.floor((float(p.max()) - eps - d0) / h)
@@ -320,7 +331,7 @@ def _split_by_set(
     rest = block
     frame = plane_frame(n)
     for k in range(k_lo, k_hi + 1):
-        parts = split_block(rest, n, d0 + k * h, eps, tag, frame)
+        parts = split_block(rest, n, d0 + k * h, eps, tag, frame, graze)
         if parts is None:
             continue
         out.append(parts[0])
@@ -347,7 +358,6 @@ def cut_region(region: Any, joint_sets: Sequence[JointSet]) -> tuple[list[_Block
         if not isinstance(js, JointSet):
             raise InputError(f"joint_sets[{k}] must be an ffdem.JointSet, got {js!r}")
     size = float(np.linalg.norm(np.ptp(V, axis=0)))
-    eps = _REL_TOL * size
     blocks: list[_Block] = [(V, F, [-1] * len(F))]
     for k, js in enumerate(sets):
         n, d0, h = js.normal, js.offset(), float(js.spacing)
@@ -356,7 +366,7 @@ def cut_region(region: Any, joint_sets: Sequence[JointSet]) -> tuple[list[_Block
             if js.extent is not None and not _in_box(volume_centroid(b[0], b[1])[1], js.extent):
                 nxt.append(b)
                 continue
-            nxt.extend(_split_by_set(b, n, d0, h, eps, k))
+            nxt.extend(_split_by_set(b, n, d0, h, size, k))
         blocks = nxt
     return blocks, size
 
