@@ -8,7 +8,7 @@ answer comes from one sparse solve (elastic joints) instead of dynamic relaxatio
 from . import analytic, masonry
 from .analyses import Result, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
-from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio
+from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
 from .io import write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
@@ -28,10 +28,11 @@ __all__ = [
     "Result",
     "SolverError",
     "analytic",
-    "masonry",
     "box_grid",
     "cut_blocks",
     "from_meshio",
+    "from_polyhedra",
+    "masonry",
     "solve",
     "write_vtu",
 ]

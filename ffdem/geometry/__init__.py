@@ -5,6 +5,7 @@ from .cutting import JointSet, cut_blocks
 from .faces import FaceSet, build_faces
 from .grid import box_grid
 from .meshio_import import from_meshio
+from .polyhedra import from_polyhedra
 
 __all__ = [
     "BlockSystem",
@@ -16,4 +17,5 @@ __all__ = [
     "build_faces",
     "cut_blocks",
     "from_meshio",
+    "from_polyhedra",
 ]
