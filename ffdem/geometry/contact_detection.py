@@ -190,8 +190,12 @@ def find_overlaps(
     lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=nf)
     i = np.repeat(np.arange(nf), lens)
     j = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]) if nf else i
-    keep = (i < j) & (blocks[i] != blocks[j])
-    i, j = i[keep], j[keep]
+    # Faces i, j can overlap only if |c_i − c_j| <= r_i + r_j <= 2 max(r_i, r_j): the
+    # query of the larger face finds the pair, which may come out as (big, small) with
+    # big > small; so keep both orders and make each pair unique.
+    keep = (i != j) & (blocks[i] != blocks[j])
+    ij = np.unique(np.sort(np.c_[i[keep], j[keep]], axis=1), axis=0)
+    i, j = ij[:, 0], ij[:, 1]
     n = faces.normals
     dij = np.einsum("kd,kd->k", n[i], c[j] - c[i])
     dji = np.einsum("kd,kd->k", n[j], c[i] - c[j])
