@@ -415,18 +415,21 @@ def _face_planes(blocks: Sequence[_Block]) -> tuple[IntArray, FloatArray, FloatA
     counts = np.array([len(b[1]) for b in blocks], dtype=np.int64)
     offsets = np.zeros(len(blocks) + 1, dtype=np.int64)
     np.cumsum(counts, out=offsets[1:])
-    normals = np.empty((int(offsets[-1]), 3))
-    dist = np.empty(int(offsets[-1]))
-    tags = np.empty(int(offsets[-1]), dtype=np.int64)
-    row = 0
-    for V, faces, tg in blocks:
-        for f, t in zip(faces, tg, strict=True):
-            P = V[f]
-            a = 0.5 * np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
-            normals[row] = a / np.linalg.norm(a)
-            dist[row] = normals[row] @ P.mean(axis=0)
-            tags[row] = t
-            row += 1
+    verts, faces, _ = blocks_to_polyhedra(blocks)
+    flat = [f for b in faces for f in b]
+    nv = np.array([len(f) for f in flat], dtype=np.int64)
+    idx = np.fromiter((i for f in flat for i in f), dtype=np.int64, count=int(nv.sum()))
+    starts = np.zeros(len(flat), dtype=np.int64)
+    np.cumsum(nv[:-1], out=starts[1:])
+    # Next vertex of each face corner (wrapping at the face's end), for Newell's rule.
+    nxt = np.arange(len(idx)) + 1
+    nxt[starts + nv - 1] = starts
+    P, Q = verts[idx], verts[idx[nxt]]
+    area_vec = np.add.reduceat(np.cross(P, Q), starts, axis=0)
+    normals = area_vec / np.linalg.norm(area_vec, axis=1, keepdims=True)
+    mean = np.add.reduceat(P, starts, axis=0) / nv[:, None]
+    dist = np.einsum("fd,fd->f", normals, mean)
+    tags = np.fromiter((t for b in blocks for t in b[2]), dtype=np.int64, count=len(flat))
     return offsets, normals, dist, tags
 
 
