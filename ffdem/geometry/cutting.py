@@ -107,9 +107,14 @@ class JointSet:
             raise bad(f"dip must be within [0, 90] degrees, got {self.dip}")
         if float(self.spacing) <= 0.0:
             raise bad(f"spacing must be positive, got {self.spacing}")
-        o = np.asarray(self.origin, dtype=np.float64)
+        try:
+            o = np.asarray(self.origin, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise bad(f"origin must be 3 finite numbers, got {self.origin!r}") from exc
         if o.shape != (3,) or not np.all(np.isfinite(o)):
             raise bad(f"origin must be 3 finite numbers, got {self.origin!r}")
+        # Plain tuples: the set stays hashable and comparable whatever was passed.
+        object.__setattr__(self, "origin", tuple(float(v) for v in o))
         if self.extent is not None:
             try:
                 lo, hi = (np.asarray(c, dtype=np.float64) for c in self.extent)
@@ -119,6 +124,7 @@ class JointSet:
                 raise bad(f"extent must be (lower (3,), upper (3,)), got {self.extent!r}")
             if np.any(hi <= lo):
                 raise bad(f"extent box is empty: upper {hi.tolist()} <= lower {lo.tolist()}")
+            object.__setattr__(self, "extent", (tuple(lo.tolist()), tuple(hi.tolist())))
 
     @property
     def normal(self) -> FloatArray:
