@@ -26,13 +26,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
-from .faces import FloatArray, IntArray
+from .blocksystem import BlockSystem
+from .faces import FloatArray, IntArray, ranges
+from .polyhedra import from_polyhedra
 
 # A convex block while it is being cut: its vertices, its faces (vertex index
 # lists, counter-clockwise seen from outside) and the tag of each face (the
@@ -439,7 +441,7 @@ def _face_planes(blocks: Sequence[_Block]) -> tuple[IntArray, FloatArray, FloatA
     return offsets, normals, dist, tags
 
 
-def contact_tags(system: Any, blocks: Sequence[_Block], tol: float) -> IntArray:
+def contact_tags(system: BlockSystem, blocks: Sequence[_Block], tol: float) -> IntArray:
     """The tag of the face of ``pairs[:, 0]`` that each contact lies on, shape (M,).
 
     A contact lies in the plane of one face of its first block (the face whose
@@ -451,8 +453,6 @@ def contact_tags(system: Any, blocks: Sequence[_Block], tol: float) -> IntArray:
     RuntimeError
         If some contact matches no face (an internal inconsistency).
     """
-    from .faces import ranges
-
     c = system.contacts
     if c.n_contacts == 0:
         return np.zeros(0, dtype=np.int64)
@@ -471,7 +471,7 @@ def contact_tags(system: Any, blocks: Sequence[_Block], tol: float) -> IntArray:
     return out
 
 
-def cut_blocks(region: Any, joint_sets: Sequence[JointSet] | JointSet) -> Any:
+def cut_blocks(region: Any, joint_sets: Sequence[JointSet] | JointSet) -> BlockSystem:
     """Cut a box or a convex polyhedron into blocks by joint sets.
 
     Parameters
@@ -508,10 +508,6 @@ def cut_blocks(region: Any, joint_sets: Sequence[JointSet] | JointSet) -> Any:
         :class:`JointSet` (bad dips and spacings are refused when the
         :class:`JointSet` is made, naming the set).
     """
-    from dataclasses import replace
-
-    from . import from_polyhedra
-
     if isinstance(joint_sets, JointSet):
         joint_sets = [joint_sets]
     sets = list(joint_sets)

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import BlockSystem
+from ..geometry import BlockSystem, from_polyhedra
 from ..geometry.cutting import box_region
 
 _BONDS = ("running", "stack")
@@ -169,8 +170,6 @@ def wall(
     if base:
         boxes.append((o + [0.0, 0.0, -hb], o + [L, t, 0.0]))
         course.append(-1)
-    from ..geometry import from_polyhedra
-
     verts, faces = [], []
     for i, (lo, hi) in enumerate(boxes):
         v, f = box_region(lo, hi)
@@ -186,6 +185,4 @@ def wall(
         cell_sets["base"] = np.array([len(boxes) - 1])
     cell_data = dict(system.cell_data)
     cell_data["course"] = course_arr
-    from dataclasses import replace
-
     return replace(system, cell_data=cell_data, cell_sets=cell_sets)
