@@ -116,6 +116,10 @@ def test_stack_bond_and_running_bond_layout():
     assert pts[:, 0].min() == 0.0 and np.isclose(pts[:, 0].max(), nb * lb, rtol=1e-15)
     half = (course == 1) & np.isclose(rb.volumes, np.prod(BRICK) / 2, rtol=1e-12)
     assert half.sum() == 2
+    # Head joints: nb - 1 per even course, nb per odd one; all the others are bed joints.
+    bed = rb.contact_data["bed_joint"]
+    assert (~bed).sum() == sum(nb - 1 if c % 2 == 0 else nb for c in range(nc))
+    np.testing.assert_allclose(np.abs(rb.contacts.normals[bed, 2]), 1.0)
     assert course[rb.cell_sets["base"][0]] == -1
 
 

@@ -130,6 +130,9 @@ def wall(
         ``cell_data["course"]`` is each block's course (-1 for the base);
         ``cell_sets["base"]`` (if any), ``cell_sets["top"]`` (the blocks of
         the top course) and ``cell_sets["bricks"]`` (all but the base).
+        ``contact_data["bed_joint"]`` is True for bed joints (horizontal,
+        the base joint included) and False for head joints (vertical), so the
+        two can get their own laws.
 
     Raises
     ------
@@ -185,4 +188,7 @@ def wall(
         cell_sets["base"] = np.array([len(boxes) - 1])
     cell_data = dict(system.cell_data)
     cell_data["course"] = course_arr
-    return replace(system, cell_data=cell_data, cell_sets=cell_sets)
+    # Bricks are axis-aligned boxes: a contact is a bed joint iff its normal is vertical.
+    contact_data = dict(system.contact_data)
+    contact_data["bed_joint"] = np.abs(system.contacts.normals[:, 2]) > 0.5
+    return replace(system, cell_data=cell_data, cell_sets=cell_sets, contact_data=contact_data)
