@@ -138,9 +138,7 @@ def check_closed(rep: IntArray, faces: FaceList, what: str = "block") -> None:
         )
 
 
-def _sub_faceset(
-    loc: FloatArray, faces: FaceList, ids: IntArray, origin: FloatArray, tol: float, what: str
-) -> FaceSet:
+def _sub_faceset(loc: FloatArray, faces: FaceList, ids: IntArray, tol: float, what: str) -> FaceSet:
     cnt = np.diff(faces.offsets)[ids]
     off = np.zeros(len(ids) + 1, dtype=np.int64)
     np.cumsum(cnt, out=off[1:])
@@ -149,7 +147,7 @@ def _sub_faceset(
     def label(f: int) -> str:
         return f"{what} {faces.label(int(ids[f]))}"
 
-    return build_faces(off, loc[nodes], planarity_tol=tol, labels=label, origin=origin)
+    return build_faces(off, loc[nodes], planarity_tol=tol, labels=label)
 
 
 def match_faces(
@@ -227,6 +225,17 @@ def assemble_blocks(
         ``check(rep)`` runs after the volume check with the merged point
         numbering ``rep`` (P,), to refuse e.g. cells with coincident vertices.
     """
+    for name, val in (
+        ("planarity_tol", planarity_tol),
+        ("merge_tol", merge_tol),
+        ("coplanar_tol", coplanar_tol),
+    ):
+        if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)):
+            raise InputError(f"{name} must be a number, got {val!r}")
+        low = 0.0 if name != "coplanar_tol" else np.nextafter(0.0, 1.0)
+        if not (np.isfinite(val) and val >= low):
+            bound = "> 0" if name == "coplanar_tol" else ">= 0"
+            raise InputError(f"{name} must be finite and {bound}, got {val!r}")
     used = np.unique(faces.nodes)
     # Model-local coordinates: differences of nearby points are exact (Sterbenz), so the
     # local geometry is the same wherever the model sits.
@@ -264,20 +273,21 @@ def assemble_blocks(
         )
     swap = faces.block[owner] > faces.block[other]
     owner[swap], other[swap] = other[swap], owner[swap]
-    cfaces = _sub_faceset(loc, faces, owner, origin, planarity_tol, "contact")
-    bfaces = _sub_faceset(loc, faces, single, origin, planarity_tol, "boundary")
+    cfaces = _sub_faceset(loc, faces, owner, planarity_tol, "contact")
+    bfaces = _sub_faceset(loc, faces, single, planarity_tol, "boundary")
     pairs = np.stack([faces.block[owner], faces.block[other]], axis=1)
     bblocks = faces.block[single]
     sizes = block_sizes(vol, [cfaces, bfaces], [pairs, bblocks])
     typical = float(np.median(sizes)) if n_blocks else 1.0
-    ov = find_overlaps(bfaces, bblocks, origin, typical, coplanar_tol)
+    # The search runs on model-local faces: its polygons are formed without the origin.
+    ov = find_overlaps(bfaces, bblocks, np.zeros(3), typical, coplanar_tol)
     if len(ov.pairs):
-        cfaces, pairs, bfaces, bblocks = _merge(cfaces, pairs, bfaces, bblocks, ov, origin)
+        cfaces, pairs, bfaces, bblocks = _merge(cfaces, pairs, bfaces, bblocks, ov)
     check_interpenetration(
         loc, faces.offsets, faces.nodes, faces.block, rep, cen, coplanar_tol * sizes, what
     )
     return make_block_system(
-        centroids=origin + cen,
+        centroids=cen,
         volumes=vol,
         contact_faces=cfaces,
         pairs=pairs,
@@ -287,6 +297,7 @@ def assemble_blocks(
         mesh_cells=mesh_cells,
         cell_data=cell_data,
         cell_sets=cell_sets,
+        origin=origin,
     )
 
 
@@ -300,13 +311,8 @@ def _area_vectors(loc: FloatArray, faces: FaceList) -> FloatArray:
     return np.stack([np.bincount(seg, cr[:, d], faces.n_faces) for d in range(3)], axis=1)
 
 
-def _polys_faceset(polys: Polygons, origin: FloatArray, what: str) -> FaceSet:
-    return build_faces(
-        polys.offsets,
-        polys.coords - origin,
-        origin=origin,
-        labels=lambda f: f"{what} polygon {f}",
-    )
+def _polys_faceset(polys: Polygons, what: str) -> FaceSet:
+    return build_faces(polys.offsets, polys.coords, labels=lambda f: f"{what} polygon {f}")
 
 
 def take_faces(fs: FaceSet, ids: IntArray) -> FaceSet:
@@ -356,16 +362,15 @@ def _merge(
     bfaces: FaceSet,
     bblocks: IntArray,
     ov: Overlaps,
-    origin: FloatArray,
 ) -> tuple[FaceSet, IntArray, FaceSet, IntArray]:
     """Append the non-conforming contacts; replace touched boundary faces by their remainders.
 
     Conforming contacts and untouched boundary faces keep their numbers bit for bit.
     """
-    contacts = concat_faces(cfaces, _polys_faceset(ov.polygons, origin, "contact"))
+    contacts = concat_faces(cfaces, _polys_faceset(ov.polygons, "contact"))
     new_pairs = np.concatenate([pairs, ov.pairs])
     rem_face = ov.remainder_face
-    pieces = _polys_faceset(ov.remainder, origin, "boundary remainder")
+    pieces = _polys_faceset(ov.remainder, "boundary remainder")
     both = concat_faces(bfaces, pieces)
     # Untouched boundary faces keep their place; a touched face is replaced by its pieces.
     key = np.r_[np.arange(bfaces.n_faces), rem_face].astype(float)

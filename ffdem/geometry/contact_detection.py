@@ -27,6 +27,7 @@ The search is O(F log F) in the number of faces F:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 import shapely
@@ -40,6 +41,8 @@ from .faces import FaceSet, FloatArray, IntArray
 #: Pieces of an intersection or of a remainder smaller than this fraction of
 #: the smaller face's area are dropped (slivers from edges that only touch).
 AREA_FRACTION = 1e-9
+#: Faces covered by more pieces than this subtract the union of their covers at once.
+MANY_COVERS = 8
 
 
 @dataclass(frozen=True)
@@ -260,7 +263,7 @@ def find_overlaps(
     hits = cKDTree(X).query_ball_point(X, r=2.0 * radius + tol_d, return_sorted=False)
     lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=nf)
     i = np.repeat(np.arange(nf), lens)
-    j = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits])
+    j = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(lens.sum()))
     # Faces i, j can overlap only if |c_i − c_j| <= r_i + r_j <= 2 max(r_i, r_j): the
     # query of the larger face finds the pair, which may come out as (big, small) with
     # big > small; so keep both orders and make each pair unique.
@@ -346,10 +349,15 @@ def _remainders(
     counts = np.bincount(inv, minlength=len(uniq))
     rank = np.empty(len(inv), dtype=np.int64)
     rank[order] = np.arange(len(inv)) - np.repeat(np.cumsum(counts) - counts, counts)
-    # Subtract the k-th cover of every face at once, k = 0, 1, ...
-    for k in range(int(rank.max(initial=-1)) + 1):
-        sel = rank == k
+    # Subtract the k-th cover of every face at once, k = 0, 1, ...; a face with many
+    # covers (a foundation under a whole wall) subtracts their union once instead.
+    many = counts > MANY_COVERS
+    for k in range(min(int(rank.max(initial=-1)) + 1, MANY_COVERS)):
+        sel = (rank == k) & ~many[inv]
         rest[inv[sel]] = shapely.difference(rest[inv[sel]], covers[sel])
+    for u in np.flatnonzero(many):
+        mine = order[np.cumsum(counts)[u] - counts[u] : np.cumsum(counts)[u]]
+        rest[u] = shapely.difference(rest[u], shapely.union_all(covers[mine]))
     src, xy, off = _rings(rest, AREA_FRACTION * faces.areas[uniq])
     face = uniq[src]
     seg = np.repeat(np.arange(len(src)), np.diff(off))
