@@ -8,7 +8,7 @@ answer comes from one sparse solve (elastic joints) instead of dynamic relaxatio
 from . import analytic, masonry, plot
 from .analyses import LimitResult, Result, limit_analysis, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
-from .geometry import BlockSystem, box_grid, from_meshio, from_polyhedra
+from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
 from .io import write_pvd, write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
@@ -20,6 +20,7 @@ __all__ = [
     "ConvergenceError",
     "Elastic",
     "InputError",
+    "JointSet",
     "LimitResult",
     "MechanismError",
     "Model",
@@ -29,12 +30,13 @@ __all__ = [
     "SolverError",
     "analytic",
     "box_grid",
+    "cut_blocks",
     "from_meshio",
     "from_polyhedra",
     "limit_analysis",
     "masonry",
-    "solve",
     "plot",
+    "solve",
     "write_pvd",
     "write_vtu",
 ]

@@ -122,6 +122,10 @@ class BlockSystem:
         Data carried over from the input mesh, usable as groups.
     cell_sets : read-only mapping of str to int arrays
         Named groups of block indices.
+    contact_data : read-only mapping of str to (M,) arrays
+        Per-contact data, usable as groups for ``Model.set_law``; e.g.
+        ``contact_data["joint_set"]`` from :func:`ffdem.cut_blocks` (the joint
+        set each contact lies on, -1 for none).
     local : LocalGeometry
         The same positions relative to a model-local origin (lever arms).
     """
@@ -134,6 +138,7 @@ class BlockSystem:
     mesh_cells: tuple[tuple[str, Any], ...]
     cell_data: Mapping[str, np.ndarray] = field(default_factory=dict)
     cell_sets: Mapping[str, IntArray] = field(default_factory=dict)
+    contact_data: Mapping[str, np.ndarray] = field(default_factory=dict)
     local_geometry: LocalGeometry | None = None
 
     def __post_init__(self) -> None:
@@ -144,11 +149,12 @@ class BlockSystem:
             # Polyhedron cells are tuples of tuples of face arrays (frozen already).
             if isinstance(conn, np.ndarray):
                 conn.setflags(write=False)
-        for group in (self.cell_data, self.cell_sets):
+        for group in (self.cell_data, self.cell_sets, self.contact_data):
             for arr in group.values():
                 arr.setflags(write=False)
         object.__setattr__(self, "cell_data", MappingProxyType(dict(self.cell_data)))
         object.__setattr__(self, "cell_sets", MappingProxyType(dict(self.cell_sets)))
+        object.__setattr__(self, "contact_data", MappingProxyType(dict(self.contact_data)))
 
     @cached_property
     def local(self) -> LocalGeometry:

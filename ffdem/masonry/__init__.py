@@ -1,5 +1,6 @@
-"""Generators of masonry block systems."""
+"""Generators of masonry block systems: arches and walls."""
 
 from .arches import arch
+from .walls import wall
 
-__all__ = ["arch"]
+__all__ = ["arch", "wall"]
