@@ -107,13 +107,17 @@ def test_translation_invariance_property_rotated_tetra_mesh(offset, seed) -> Non
     o = np.array(offset)
     P, tets = _rotated_tets(o, seed)
     results = []
-    for pts in (P, P - o):  # P - o is exact: nearby floats subtract exactly
-        s = ffdem.from_meshio(meshio.Mesh(pts, [("tetra", tets)]))
+    systems = [ffdem.from_meshio(meshio.Mesh(pts, [("tetra", tets)])) for pts in (P, P - o)]
+    z = systems[1].centroids @ [0.3, -0.2, 0.93]
+    top = int(np.argmax(z))
+    # The load point is an input: at 4e6 m it is rounded to ~5e-10 m, which alone moves the
+    # rotation by ~3e-9. Both models get the same rounded point (p - o is exact, as P - o).
+    point = systems[0].centroids[top] + 0.1
+    for s, shift in zip(systems, (np.zeros(3), o), strict=True):
         m = ffdem.Model(s, ffdem.Elastic(1e9, 4e8))
-        z = s.centroids @ [0.3, -0.2, 0.93]
         m.fix(z < np.sort(z)[4])
         m.add_gravity(2500.0)
-        m.add_force(int(np.argmax(z)), (1e4, 2e3, 0.0), point=s.centroids[int(np.argmax(z))] + 0.1)
+        m.add_force(top, (1e4, 2e3, 0.0), point=point - shift)
         results.append((s, global_K(m)[0], ffdem.solve(m)))
     (s1, K1, r1), (s0, K0, r0) = results
     np.testing.assert_allclose(s1.contacts.areas, s0.contacts.areas, rtol=1e-12)
