@@ -20,6 +20,8 @@ from .geometry.faces import FloatArray, IntArray, ranges
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
+#: Strain DOFs of deformable blocks (Voigt order, engineering shears), for :meth:`Model.fix`.
+STRAIN_NAMES = ("exx", "eyy", "ezz", "gyz", "gxz", "gxy")
 _DOF_GROUPS = {"all": range(6), "translation": range(3), "rotation": range(3, 6)}
 
 
@@ -111,6 +113,11 @@ class Model:
         self.prescribed_values = np.zeros((n, 6))
         self.loads = np.zeros((n, 6))
         self.load_dyads = np.zeros((n, 3, 3))
+        #: Deformable (constant-strain) blocks and their (E, ν); see :meth:`set_deformable`.
+        self.deformable = np.zeros(n, dtype=bool)
+        self.block_moduli = np.zeros((n, 2))
+        #: Strain DOFs held at zero, (N, 6), Voigt order of :data:`STRAIN_NAMES`.
+        self.strain_fixed = np.zeros((n, 6), dtype=bool)
         self._cache: dict[str, Any] = {}
 
     @property
@@ -145,6 +152,75 @@ class Model:
         ks = np.array([law.ks for law in self.laws])[self.law_index]
         return kn, ks
 
+    # -- deformable blocks -----------------------------------------------------
+    @property
+    def has_deformable(self) -> bool:
+        """True when at least one block is deformable (the 12-DOF path is used)."""
+        return bool(self.deformable.any())
+
+    def set_deformable(
+        self, blocks: Any = None, E: Any = None, nu: Any = None, *, alpha: Any = None
+    ) -> None:
+        """Make the selected blocks constant-strain blocks (6 more DOFs each).
+
+        Parameters
+        ----------
+        blocks : mask (N,) or int indices, optional
+            Default: every block.
+        E, nu : float, optional
+            Young's modulus (Pa) and Poisson's ratio of the blocks. Omitted
+            (both), the law of every contact must come from
+            :meth:`Elastic.from_continuum(E, ν, h) <ffdem.Elastic.from_continuum>`
+            with one (E, ν, h): the blocks then take ``E_b = E α/(α − 1)``,
+            ``ν_b = ν E_b/E`` and the contacts between two deformable blocks
+            become bonding springs ``k_n = α E/h`` with ``k_s`` matched to G,
+            so that the model represents that continuum (docs/theory.md).
+        alpha : float, optional
+            Bonding factor α (> 1) of the continuum calibration; default
+            :func:`ffdem.laws.continuum.default_alpha` (5 % above the smallest
+            α that keeps ν_b < 0.5). Only without E, nu.
+
+        Raises
+        ------
+        InputError
+            Only one of E and nu, invalid moduli, or no continuum law to calibrate from.
+        """
+        from .laws.continuum import bonding_calibration, check_moduli
+
+        n = self.system.n_blocks
+        idx = np.arange(n) if blocks is None else as_index(blocks, n, "block")
+        if (E is None) != (nu is None):
+            raise InputError("set_deformable needs both E and nu, or neither (continuum law)")
+        if E is not None:
+            if alpha is not None:
+                raise InputError("alpha applies only to the continuum calibration (E, nu omitted)")
+            self.block_moduli[idx] = check_moduli(E, nu)
+            self.deformable[idx] = True
+            return
+        used = np.unique(self.law_index)
+        cont = {getattr(self.laws[i], "continuum", None) for i in used}
+        if len(cont) != 1 or None in cont:
+            raise InputError(
+                "set_deformable without E and nu needs every contact law to come from "
+                "Elastic.from_continuum(E, nu, h) with one (E, nu, h); give E and nu instead"
+            )
+        E_c, nu_c, h = next(iter(cont))  # type: ignore[misc]
+        cal = bonding_calibration(E_c, nu_c, h, alpha)
+        self.deformable[idx] = True
+        self.block_moduli[idx] = (cal.E_b, cal.nu_b)
+        pairs = self.system.contacts.pairs
+        both = self.deformable[pairs[:, 0]] & self.deformable[pairs[:, 1]]
+        if both.any():
+            self.set_law(both, Elastic(cal.kn, cal.ks))
+        self.calibration = cal
+
+    def set_initial_stress(self, sigma: Any) -> None:
+        """In-situ stress (not implemented yet): raises :class:`InputError`."""
+        raise InputError(
+            "set_initial_stress is not implemented yet in this version of ffdem; "
+            "apply the in-situ state as loads instead"
+        )
+
     # -- supports -----------------------------------------------------------
     def fix(self, blocks: Any, dofs: str | Sequence[str] = "all") -> None:
         """Fix DOFs of the selected blocks at zero.
@@ -153,9 +229,19 @@ class Model:
         ----------
         blocks : mask (N,) or int indices
         dofs : ``"all"``, ``"translation"``, ``"rotation"`` or names from
-            ``"ux" "uy" "uz" "rx" "ry" "rz"``
+            ``"ux" "uy" "uz" "rx" "ry" "rz"``; for deformable blocks also
+            ``"strain"`` or names from ``"exx" "eyy" "ezz" "gyz" "gxz" "gxy"``
+            (strain components held at zero, e.g. lateral confinement).
         """
         idx = as_index(blocks, self.system.n_blocks, "block")
+        names = [dofs] if isinstance(dofs, str) else list(dofs)
+        strain = [d for d in names if d == "strain" or d in STRAIN_NAMES]
+        if strain:
+            cols_e = range(6) if "strain" in strain else [STRAIN_NAMES.index(d) for d in strain]
+            self.strain_fixed[np.ix_(idx, np.array(list(cols_e), dtype=np.int64))] = True
+            dofs = [d for d in names if d not in strain]
+            if not dofs:
+                return
         cols = np.array(dof_columns(dofs), dtype=np.int64)
         clash = self.prescribed[np.ix_(idx, cols)]
         if np.any(clash):

@@ -40,6 +40,11 @@ class Result:
         ``solve`` and ``post`` (stress recovery), plus ``total``.
     info : dict
         Solver details (method, backend, BLAS, DOF counts, ...).
+    strain : (N, 3, 3) float or None
+        Constant strain of each block (tensor components, not engineering
+        shears) for a model with deformable blocks, zero for its rigid blocks;
+        None for a rigid-block model. The stress of a deformable block is
+        ``C : strain``.
     """
 
     displacement: FloatArray
@@ -54,6 +59,7 @@ class Result:
     history: list[dict[str, Any]] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    strain: FloatArray | None = None
 
     @property
     def dofs(self) -> FloatArray:

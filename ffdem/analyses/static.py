@@ -86,6 +86,8 @@ def solve(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
     check_common_args(steps, tol)
+    if model.has_deformable:  # 12-DOF blocks: their own solve (docs/models.md)
+        return _solve_deformable(model, method, steps, tol, options)
     if method == "explicit":
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
@@ -112,6 +114,20 @@ def solve(
     if extra:
         log.debug("Newton options %s ignored: the model is elastic", sorted(extra))
     return _solve_linear(setup, method, tol, options, t0)
+
+
+def _solve_deformable(
+    model: Model, method: str, steps: int, tol: float, options: dict[str, Any]
+) -> Result:
+    from .deformable import check_supported, solve_deformable
+
+    check_supported(model, method)
+    unknown = set(options) - LINEAR_OPTIONS
+    if unknown:
+        raise InputError(f"unknown solve options {sorted(unknown)} for a deformable model")
+    t0 = time.perf_counter()
+    setup = prepare(model, options.get("equilibrium_tol", 1e-6))
+    return solve_deformable(setup, method, tol, options, t0)
 
 
 def _auto_choice(reduced: BlockReducedPattern) -> Choice:

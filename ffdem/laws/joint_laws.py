@@ -10,7 +10,7 @@ traction is tension positive: ``δ_n > 0`` opens the joint.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..errors import InputError
 
@@ -66,6 +66,9 @@ class Elastic:
 
     kn: float
     ks: float
+    #: ``(E, ν, h)`` when made by :meth:`from_continuum`, else None; deformable
+    #: blocks read it to represent that continuum (docs/theory.md).
+    continuum: tuple[float, float, float] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kn", _positive("kn", self.kn))
@@ -102,7 +105,7 @@ class Elastic:
         if not (-1.0 < nu_f < 0.5):
             raise InputError(f"nu must lie in (-1, 0.5), got {nu!r}")
         G = E / (2.0 * (1.0 + nu_f))
-        return cls(kn=E / h, ks=2.0 * G / h)
+        return cls(kn=E / h, ks=2.0 * G / h, continuum=(E, nu_f, h))
 
 
 @dataclass(frozen=True)

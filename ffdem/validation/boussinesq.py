@@ -71,6 +71,12 @@ class Case:
         Point load, N (pushing down).
     G : float
         Shear modulus, Pa.
+    deformable : bool
+        Constant-strain blocks calibrated to the continuum
+        (``model.set_deformable()``: blocks and bonding springs that represent
+        (E, ν) on the regular grid); default rigid blocks.
+    alpha : float, optional
+        Bonding factor α of that calibration (default: the library's).
     """
 
     n: int = 35
@@ -79,6 +85,8 @@ class Case:
     size: float = 70.0
     P: float = 1.0e5
     G: float = 3.0e7
+    deformable: bool = False
+    alpha: float | None = None
 
     @property
     def h(self) -> float:
@@ -97,7 +105,8 @@ class Case:
 
     @property
     def label(self) -> str:
-        return f"{self.n}³ ν={self.nu:g} {self.bc}"
+        kind = " deformable" if self.deformable else ""
+        return f"{self.n}³ ν={self.nu:g} {self.bc}{kind}"
 
 
 def analytic(case: Case, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,6 +151,8 @@ def build_model(case: Case) -> ffdem.Model:
         & (system.centroids[:, 2] > case.size - case.h)
     )
     model.add_force(top, (0.0, 0.0, -case.P), point=case.load_point)
+    if case.deformable:
+        model.set_deformable(alpha=case.alpha)
     return model
 
 
@@ -302,7 +313,9 @@ class Run:
     def record(self) -> dict[str, Any]:
         """The JSON-ready metrics of this run (the ``metrics.json`` entry)."""
         info = self.result.info
+        extra = {"deformable": True, "alpha": self.case.alpha} if self.case.deformable else {}
         return {
+            **extra,
             "n": self.case.n,
             "nu": self.case.nu,
             "bc": self.case.bc,

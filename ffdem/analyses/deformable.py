@@ -1,0 +1,214 @@
+"""Linear static solve of a model with deformable (constant-strain) blocks.
+
+Every block of such a model has 12 DOFs (:mod:`ffdem.assembly.deformable`);
+rigid blocks keep their strain DOFs at zero. The constraint plan, load checks
+and result fields are those of the rigid path (:mod:`ffdem.analyses.common`):
+the rigid-body modes, and so mechanism detection and the floating-model pin,
+involve only the six rigid DOFs of each block, because a rigid motion strains
+nothing. Supported methods: ``"direct"``, ``"amg"`` and ``"auto"`` (direct
+up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
+measured crossover). Explicit, PETSc and nonlinear solves of deformable
+models raise :class:`~ffdem.InputError`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..assembly import deformable as dfm
+from ..assembly import face_frame_D
+from ..errors import InputError, SolverError
+from ..geometry.faces import FloatArray
+from ..laws.continuum import isotropic_C, voigt_to_tensor
+from ..model import Model
+from ..solvers.amg import AMGSolver
+from ..solvers.amg_deformable import DeformableAMGSolver
+from ..solvers.base import LinearSolver
+from ..solvers.direct import direct_solver
+from .common import Setup, finish
+from .result import Result
+from .supports import rigid_modes
+
+log = logging.getLogger(__name__)
+
+#: ``method="auto"`` factorises directly up to this many blocks, else AMG.
+AUTO_DIRECT_BLOCKS = 8000
+
+NDOF = dfm.NDOF
+
+
+def check_supported(model: Model, method: str) -> None:
+    """Raise :class:`InputError` for solve paths that do not handle deformable blocks yet."""
+    if method in ("explicit", "petsc"):
+        raise InputError(
+            f"method {method!r} does not support deformable blocks yet; "
+            "use method='direct', 'amg' or 'auto'"
+        )
+    if not model.is_elastic:
+        raise InputError(
+            "nonlinear joint laws (MohrCoulomb, NoTension) are not supported on models with "
+            "deformable blocks yet; use Elastic laws or rigid blocks"
+        )
+
+
+def block_elasticity(model: Model) -> FloatArray:
+    """Elasticity matrices (N, 6, 6), Pa: isotropic C of deformable blocks, 0 for rigid."""
+    n = model.system.n_blocks
+    C = np.zeros((n, 6, 6))
+    for i in np.flatnonzero(model.deformable):
+        C[i] = isotropic_C(*model.block_moduli[i])
+    return C
+
+
+def _constrained(setup: Setup) -> np.ndarray:
+    """(N, 12) bool: constrained rigid DOFs, plus strain DOFs of rigid blocks and fixed strains."""
+    model = setup.model
+    cons = np.zeros((model.system.n_blocks, NDOF), dtype=bool)
+    cons[:, :6] = setup.plan.constrained
+    cons[:, 6:] = model.strain_fixed | ~model.deformable[:, None]
+    return cons
+
+
+def _amg_system(
+    setup: Setup, K: sp.bsr_matrix, cons: np.ndarray
+) -> tuple[np.ndarray, sp.bsr_matrix, np.ndarray, np.ndarray]:
+    """Block rows of the active blocks, constrained DOFs zeroed with a unit-scaled diagonal."""
+    active = np.flatnonzero(~cons.all(axis=1))
+    rows = (NDOF * active[:, None] + np.arange(NDOF)).ravel()
+    Kc = K.tocsr()[rows][:, rows]
+    keep = (~cons[active]).ravel()
+    w = sp.diags(keep.astype(float))
+    diag = np.abs(Kc.diagonal()).reshape(-1, NDOF)
+    scale = np.repeat(np.where(diag.max(axis=1) > 0, diag.max(axis=1), 1.0), NDOF)
+    A = (w @ Kc @ w + sp.diags(np.where(keep, 0.0, scale))).tocsr()
+    A = sp.bsr_matrix(A, blocksize=(NDOF, NDOF))
+    modes = np.zeros((len(active), NDOF, 6))
+    modes[:, :6, :] = rigid_modes(setup.model.system, active).reshape(-1, 6, 6)
+    B = modes.reshape(-1, 6)
+    B[~keep] = 0.0
+    return rows, A, keep, B
+
+
+def _solver(model: Model, method: str, tol: float, options: dict[str, Any]) -> LinearSolver:
+    given = options.get("solver")
+    if method == "amg":
+        amg_opts = dict(options.get("amg", {}))
+        key = f"deformable-amg:{tol}:{sorted(amg_opts.items())!r}:{options.get('maxiter')}"
+        if key not in model._cache:
+            maxiter = int(options.get("maxiter", 500))
+            model._cache[key] = DeformableAMGSolver(tol=tol, maxiter=maxiter, **amg_opts)
+        return model._cache[key]
+    if given is not None:
+        if not isinstance(given, LinearSolver):
+            raise InputError(f"solver must be a LinearSolver, got {type(given).__name__}")
+        return given
+    key = f"deformable-direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
+    if key not in model._cache:
+        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
+        model._cache[key] = direct_solver(options.get("backend", "auto"), **backend_opts)
+    return model._cache[key]
+
+
+def solve_deformable(
+    setup: Setup, method: str, tol: float, options: dict[str, Any], t0: float
+) -> Result:
+    """One linear solve of an elastic model with deformable blocks (direct or AMG).
+
+    Returns
+    -------
+    Result
+        With ``strain`` (N, 3, 3) filled (zero for rigid blocks) and
+        ``stress = C : ε`` for deformable blocks (Love–Weber for rigid ones).
+    """
+    model = setup.model
+    system = model.system
+    n = system.n_blocks
+    timings: dict[str, float] = {}
+    info: dict[str, Any] = {}
+    if method == "auto":
+        given = options.get("solver")
+        if isinstance(given, AMGSolver):
+            method = "amg"
+        elif given is not None or n <= AUTO_DIRECT_BLOCKS:
+            method = "direct"
+        else:
+            method = "amg"
+        info["auto"] = {"method": method, "reason": f"deformable model, {n} blocks"}
+    t = time.perf_counter()
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(system.contacts.normals, kn, ks)
+    K = dfm.assemble(system, D, block_elasticity(model))
+    timings["assemble"] = time.perf_counter() - t
+
+    cons = _constrained(setup)
+    q0 = np.zeros((n, NDOF))
+    q0[:, :6] = setup.prescribed
+    loads = np.zeros((n, NDOF))
+    loads[:, :6] = setup.loads
+    loads[:, 6:] = dfm.strain_loads(model.load_dyads)
+    q = q0.ravel()
+    f = loads.ravel() - K @ q
+    solver = _solver(model, method, tol, options)
+    t = time.perf_counter()
+    if method == "amg":
+        rows, A, keep, B = _amg_system(setup, K, cons)
+        rhs = np.where(keep, f[rows], 0.0)
+        solver.factorize(A, near_nullspace=B)
+    else:
+        rows = np.flatnonzero(~cons.ravel())
+        Kc = K.tocsr()
+        A = Kc[rows][:, rows].tocsr()
+        rhs = f[rows]
+        solver.factorize(A)
+    timings["factor"] = time.perf_counter() - t
+    t = time.perf_counter()
+    x = solver.solve(rhs)
+    timings["solve"] = time.perf_counter() - t
+    if not np.all(np.isfinite(x)):
+        raise SolverError(f"the linear solve ({solver.name}) returned non-finite values")
+    norm = float(np.linalg.norm(rhs))
+    rel_res = float(np.linalg.norm(A @ x - rhs)) / max(norm, 1e-300)
+    if rel_res > tol and norm > 0:
+        raise SolverError(
+            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "
+            "the stiffness is ill-conditioned"
+        )
+    if method == "amg":
+        x = np.where(keep, x, q[rows])
+    q[rows] = x
+    dofs = q.reshape(n, NDOF)
+    tau = dfm.elastic_tractions(system, dofs, D)
+    info.update(solver.info)
+    info.update(method=method, backend=solver.name, residual=rel_res, n_dofs=NDOF * n)
+    info["n_free"] = int((~cons).sum())
+    iterations = int(solver.info.get("iterations", 1))
+    step: dict[str, Any] = {"step": 1, "load_factor": 1.0, "iterations": iterations}
+    step["residual"] = rel_res
+    if method == "amg":
+        step["residuals"] = list(solver.info.get("residuals", []))
+    res = finish(
+        setup,
+        dofs[:, :6],
+        tau,
+        iterations=iterations,
+        history=[step],
+        timings=timings,
+        info=info,
+        t_start=t0,
+    )
+    return with_strain(model, res, dofs[:, 6:])
+
+
+def with_strain(model: Model, res: Result, e: FloatArray) -> Result:
+    """Attach the strain field and put ``C : ε`` into the stress of deformable blocks."""
+    sig_v = np.einsum("nij,nj->ni", block_elasticity(model), e)
+    d = model.deformable
+    res.stress[d] = voigt_to_tensor(sig_v[d], engineering=False)
+    res.strain = voigt_to_tensor(e, engineering=True)
+    res.strain[~d] = 0.0
+    return res

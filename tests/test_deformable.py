@@ -1,0 +1,288 @@
+"""Deformable (constant-strain) blocks: patch tests, closed forms and the solve paths.
+
+Each test states why it would fail if the 12-DOF kinematics, the strain
+stiffness, the bonding calibration or a solve path were wrong.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import ffdem
+from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
+from ffdem.assembly import deformable as dfm
+from ffdem.assembly.stress import block_stress
+from ffdem.laws.continuum import bonding_calibration, isotropic_C
+
+E, NU, H = 3.0e10, 0.25, 1.0
+
+
+def _uniaxial(model: ffdem.Model, sigma: float) -> None:
+    """Traction σ along x on both x faces (a floating, self-equilibrated model)."""
+    b = model.system.boundary
+    model.add_traction(b.normals[:, 0] < -0.5, [-sigma, 0.0, 0.0])
+    model.add_traction(b.normals[:, 0] > 0.5, [sigma, 0.0, 0.0])
+
+
+def _gradient(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Least-squares displacement gradient (3, 3) of centroid displacements."""
+    A = np.c_[x, np.ones(len(x))]
+    return np.linalg.lstsq(A, u, rcond=None)[0][:3].T
+
+
+@pytest.mark.parametrize("method", ["direct", "amg"])
+def test_uniaxial_patch_block_strain(method):
+    """Blocks with their own (E, ν) under uniaxial stress strain exactly as the continuum.
+
+    The strain DOFs see only the face tractions of the block; C must be the
+    isotropic matrix with engineering shears, and the strain loads of the
+    boundary tractions must enter, or the lateral strain −νσ/E is missed.
+    """
+    s = ffdem.box_grid((4, 3, 3), H)
+    m = ffdem.Model(s, ffdem.Elastic(1e11, 1e11))
+    m.set_deformable(E=E, nu=NU)
+    sig = -2.0e6
+    _uniaxial(m, sig)
+    r = ffdem.solve(m, method=method, tol=1e-12)
+    assert r.strain is not None
+    np.testing.assert_allclose(r.strain[:, 0, 0], sig / E, rtol=1e-10)
+    np.testing.assert_allclose(r.strain[:, 1, 1], -NU * sig / E, rtol=1e-10)
+    np.testing.assert_allclose(r.strain[:, 2, 2], -NU * sig / E, rtol=1e-10)
+    np.testing.assert_allclose(r.stress[:, 0, 0], sig, rtol=1e-10)
+    assert np.abs(r.stress[:, 1:, 1:]).max() < 1e-9 * abs(sig)
+
+
+@pytest.mark.parametrize("method", ["direct", "amg"])
+def test_uniaxial_patch_continuum_calibration(method):
+    """Blocks and bonding springs from from_continuum represent (E, ν) exactly on a grid.
+
+    The centroid displacements (blocks and joints in series) must give
+    ε_xx = σ/E and the lateral strain −νσ/E to 1e-10: a wrong E_b, ν_b or
+    k_n in the calibration changes one of them.
+    """
+    s = ffdem.box_grid((5, 3, 4), H)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(E, NU, H))
+    m.set_deformable()
+    sig = -1.0e6
+    _uniaxial(m, sig)
+    r = ffdem.solve(m, method=method, tol=1e-13)
+    G = _gradient(s.centroids, r.displacement)
+    np.testing.assert_allclose(G[0, 0], sig / E, rtol=1e-10)
+    np.testing.assert_allclose([G[1, 1], G[2, 2]], -NU * sig / E, rtol=1e-10)
+
+
+def test_simple_shear_continuum_calibration():
+    """Simple shear of the calibrated lattice gives G = E / (2(1 + ν)) (the k_s formula).
+
+    Shear tractions τ on the x and y faces; γ_xy from the centroid
+    displacements must be τ/G, which holds only with
+    1/G = 1/G_b + 2/(k_s h).
+    """
+    s = ffdem.box_grid((4, 4, 3), H)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(E, NU, H))
+    m.set_deformable()
+    tau = 1.0e6
+    b = s.boundary
+    for axis, along in ((0, 1), (1, 0)):
+        for sign in (-1.0, 1.0):
+            t = np.zeros(3)
+            t[along] = sign * tau
+            m.add_traction(sign * b.normals[:, axis] > 0.5, t)
+    r = ffdem.solve(m, method="direct", tol=1e-13)
+    Gr = _gradient(s.centroids, r.displacement)
+    G = E / (2 * (1 + NU))
+    np.testing.assert_allclose(Gr[0, 1] + Gr[1, 0], tau / G, rtol=1e-10)
+
+
+def test_confined_column_under_gravity():
+    """A laterally confined column under its weight has σ_h/σ_v = ν/(1 − ν).
+
+    Confinement holds every block's lateral translation, rotations and
+    lateral strains (εxx, εyy, γxy) at zero; the vertical strain then makes
+    σ_h = λ ε_zz and σ_v = (λ + 2μ) ε_zz: the ratio tests the Poisson
+    coupling C₁₂ of the blocks, and σ_v the weight carried through the joints.
+    """
+    nz, rho, g = 8, 2500.0, 9.81
+    s = ffdem.box_grid((3, 3, nz), H)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(E, 0.0, H))
+    m.set_deformable(E=E, nu=NU)
+    allb = np.arange(s.n_blocks)
+    m.fix(allb, ["ux", "uy", "rx", "ry", "rz", "exx", "eyy", "gxy"])
+    m.fix(s.centroids[:, 2] < H, ["uz"])
+    m.add_gravity(rho, (0.0, 0.0, -g))
+    r = ffdem.solve(m, method="direct", tol=1e-12)
+    sv = r.stress[:, 2, 2]
+    upper = s.centroids[:, 2] > H  # the fixed bottom layer carries its reaction at the centroid
+    ratio = r.stress[upper, 0, 0] / sv[upper]
+    np.testing.assert_allclose(ratio, NU / (1 - NU), rtol=1e-8)
+    np.testing.assert_allclose(r.stress[upper, 1, 1] / sv[upper], NU / (1 - NU), rtol=1e-8)
+    # Joints carry the weight above: a block's mean σ_v is that at its centroid depth.
+    depth = nz * H - s.centroids[upper, 2]
+    np.testing.assert_allclose(sv[upper], -rho * g * depth, rtol=1e-8)
+
+
+def _mixed_model() -> ffdem.Model:
+    s = ffdem.box_grid((4, 3, 3), (1.0, 1.2, 0.9))
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
+    m.set_deformable(s.centroids[:, 0] > 1.5, E=2e9, nu=0.3)
+    return m
+
+
+def test_rigid_motion_of_mixed_model_is_force_free():
+    """A rigid motion of a mixed rigid/deformable model gives zero force.
+
+    The rigid mode u = a + ω × (x − x₀), θ = ω, e = 0 must be in the null space
+    of K (the E(r) block must not couple rotation into strain, and the sign of
+    −[r]× must match the rigid kinematics), both through the assembled K and
+    through the matrix-free point tractions.
+    """
+    m = _mixed_model()
+    s = m.system
+    rng = np.random.default_rng(0)
+    a, w = rng.normal(size=3) * 1e-3, rng.normal(size=3) * 1e-3
+    q = np.zeros((s.n_blocks, 12))
+    q[:, :3] = a + np.cross(w, s.centroids - 1.3)
+    q[:, 3:6] = w
+    kn, ks = m.spring_stiffness()
+    D = face_frame_D(s.contacts.normals, kn, ks)
+    from ffdem.analyses.deformable import block_elasticity
+
+    K = dfm.assemble(s, D, block_elasticity(m))
+    Kq = K @ q.ravel()
+    scale = abs(K).max() * np.abs(q).max()
+    assert np.abs(Kq).max() < 1e-12 * scale
+    f = dfm.gather_point_forces(s, dfm.elastic_tractions(s, q, D))
+    assert np.abs(f).max() < 1e-12 * scale
+
+
+def test_deformable_K_restricted_to_rigid_dofs_is_rigid_K():
+    """The 12-DOF stiffness restricted to (u, θ) equals the rigid-block K (gold reference).
+
+    The rigid path's fast, moment-based contact stiffness and the deformable
+    path's point quadrature must agree on the rigid DOFs, and a strain
+    perturbation of one block must cost ½ V eᵀ C e plus joint energy.
+    """
+    m = _mixed_model()
+    s = m.system
+    kn, ks = m.spring_stiffness()
+    D = face_frame_D(s.contacts.normals, kn, ks)
+    from ffdem.analyses.deformable import block_elasticity
+
+    K12 = dfm.assemble(s, D, block_elasticity(m)).toarray()
+    pat = stiffness_pattern(s)
+    K6 = pat.fill(contact_stiffness(s, D)).toarray()
+    rig = (12 * np.arange(s.n_blocks)[:, None] + np.arange(6)).ravel()
+    np.testing.assert_allclose(K12[np.ix_(rig, rig)], K6, atol=1e-9 * np.abs(K6).max())
+    # Block strain stiffness without joints: V C on the strain DOFs.
+    Kb = dfm.assemble(s, np.zeros_like(D), block_elasticity(m)).toarray()
+    i = int(np.flatnonzero(m.deformable)[0])
+    e = slice(12 * i + 6, 12 * i + 12)
+    np.testing.assert_allclose(Kb[e, e], s.volumes[i] * isotropic_C(2e9, 0.3), rtol=1e-14)
+
+
+def test_amg_matches_direct_on_mixed_model_and_stress_is_love_weber():
+    """AMG and direct agree on a supported mixed model; C:ε equals Love–Weber.
+
+    At equilibrium the strain equations say V C e = Σ sym(r ⊗ t) of the block's
+    tractions, so the deformable blocks' C:ε must equal their Love–Weber
+    stress; a wrong strain load or traction gather breaks that.
+    """
+    m = _mixed_model()
+    s = m.system
+    m.fix(s.centroids[:, 2] < 0.5)
+    rng = np.random.default_rng(1)
+    m.add_force(
+        np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 1e4, point=s.centroids + 0.2
+    )
+    rd = ffdem.solve(m, method="direct", tol=1e-12)
+    ra = ffdem.solve(m, method="amg", tol=1e-12)
+    scale = np.abs(rd.displacement).max()
+    np.testing.assert_allclose(ra.displacement, rd.displacement, atol=1e-9 * scale)
+    np.testing.assert_allclose(ra.strain, rd.strain, atol=1e-9 * np.abs(rd.strain).max())
+    kn, ks = m.spring_stiffness()
+    D = face_frame_D(s.contacts.normals, kn, ks)
+    q = np.zeros((s.n_blocks, 12))
+    q[:, :3], q[:, 3:6] = rd.displacement, rd.rotation
+    from ffdem.laws.continuum import tensor_to_voigt
+
+    ev = tensor_to_voigt(rd.strain)
+    ev[:, 3:] *= 2.0
+    q[:, 6:] = ev
+    lw = block_stress(s, dfm.elastic_tractions(s, q, D), m.load_dyads)
+    d = m.deformable
+    np.testing.assert_allclose(rd.stress[d], lw[d], atol=1e-8 * np.abs(lw[d]).max())
+    assert np.abs(rd.strain[~d]).max() == 0.0
+
+
+def test_seed_case_amg_iterations():
+    """AMG-CG on the deformable seed case (15³, traction BCs) converges to 1e-8 in ≤ 20.
+
+    Iteration counts are deterministic; the near-nullspace is the 6 rigid
+    modes per block with zero strain components.
+    """
+    from ffdem.validation import boussinesq as bq
+
+    case = bq.Case(n=15, nu=0.3, deformable=True)
+    m = bq.build_model(case)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = ffdem.solve(m, method="amg", tol=1e-8)
+    rd = ffdem.solve(m, method="direct", tol=1e-8)
+    assert r.iterations <= 20
+    scale = np.abs(rd.displacement).max()
+    np.testing.assert_allclose(r.displacement, rd.displacement, atol=1e-6 * scale)
+
+
+def test_rigid_model_has_no_strain():
+    """A model without set_deformable keeps the 6-DOF path: no strain field."""
+    s = ffdem.box_grid((2, 2, 2), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    m.fix(s.centroids[:, 2] < 0.6)
+    m.add_gravity(2000.0)
+    r = ffdem.solve(m, method="direct")
+    assert r.strain is None
+    assert r.info["n_dofs"] == 6 * s.n_blocks
+
+
+def test_calibration_formulas():
+    """E_b, ν_b, k_s from the series relations; α ≤ 1/(1 − 2ν) is refused."""
+    cal = bonding_calibration(E, NU, 2.0, alpha=4.0)
+    assert cal.kn == pytest.approx(4.0 * E / 2.0)
+    assert 1 / E == pytest.approx(1 / cal.E_b + 1 / (cal.kn * 2.0))
+    assert NU / E == pytest.approx(cal.nu_b / cal.E_b)
+    G, Gb = E / (2 * (1 + NU)), cal.E_b / (2 * (1 + cal.nu_b))
+    assert 1 / G == pytest.approx(1 / Gb + 2 / (cal.ks * 2.0))
+    with pytest.raises(ffdem.InputError, match="alpha"):
+        bonding_calibration(E, 0.3, 1.0, alpha=2.0)
+
+
+@pytest.mark.parametrize("method", ["explicit", "petsc"])
+def test_unsupported_paths_raise(method):
+    """Paths that do not handle strain DOFs yet say so instead of solving rigidly."""
+    m = _mixed_model()
+    m.fix(m.system.centroids[:, 2] < 0.5)
+    m.add_gravity(2000.0)
+    with pytest.raises(ffdem.InputError, match="deformable"):
+        ffdem.solve(m, method=method)
+
+
+def test_nonlinear_deformable_raises_and_bad_inputs():
+    """Nonlinear joints on deformable models, half-given moduli, in-situ stress: InputError."""
+    s = ffdem.box_grid((2, 2, 2), 1.0)
+    m = ffdem.Model(s, ffdem.MohrCoulomb(1e9, 1e9, 30.0))
+    m.set_deformable(E=1e9, nu=0.2)
+    m.fix(s.centroids[:, 2] < 0.6)
+    m.add_gravity(2000.0)
+    with pytest.raises(ffdem.InputError, match="nonlinear"):
+        ffdem.solve(m)
+    with pytest.raises(ffdem.InputError, match="both E and nu"):
+        m.set_deformable(E=1e9)
+    with pytest.raises(ffdem.InputError, match="from_continuum"):
+        m.set_deformable()
+    with pytest.raises(ffdem.InputError, match="nu"):
+        m.set_deformable(E=1e9, nu=0.5)
+    with pytest.raises(ffdem.InputError, match="not implemented"):
+        m.set_initial_stress(np.eye(3))
