@@ -286,3 +286,21 @@ def test_nonlinear_deformable_raises_and_bad_inputs():
         m.set_deformable(E=1e9, nu=0.5)
     with pytest.raises(ffdem.InputError, match="not implemented"):
         m.set_initial_stress(np.eye(3))
+
+
+def test_validation_script_coarse():
+    """The deformable seed ladder runs at coarse size and converges over the fixed region.
+
+    At ν = 0.3 its displacement error must also be far below the rigid lattice's at
+    the same size (the rigid lattice has no Poisson effect: ≈ 24 % at any size).
+    """
+    from ffdem.validation import boussinesq as bq
+    from ffdem.validation import deformable
+
+    out = deformable.ladder([7, 9], nu=0.3, method="direct")
+    fixed = [r["fixed_displacement"] for r in out["rows"]]
+    assert fixed[1] < fixed[0]
+    assert out["order"]["displacement"] > 0.8
+    rigid = bq.run(bq.Case(n=9, nu=0.3), solver="direct").metrics["errors"]["displacement"]["l2"]
+    assert out["rows"][1]["displacement"] < 100 * rigid / 5
+    assert deformable.main(["--n", "7"]) == 0

@@ -1,0 +1,108 @@
+"""The seed case with deformable (constant-strain) blocks: errors and observed order.
+
+Physics
+-------
+The Boussinesq cube of :mod:`ffdem.validation.boussinesq` (70 m, point load
+100 kN on the free top face, G = 3·10⁷ Pa, traction boundary conditions from
+the half-space solution on the five other faces, no supports: a floating,
+self-equilibrated model). The law is ``Elastic.from_continuum(E, ν, h)`` and
+``model.set_deformable()`` turns every block into a constant-strain block with
+the continuum calibration: blocks ``(E_b, ν_b)`` and bonding springs
+``k_n = α E/h`` that together have the continuum's full compliance on the
+regular grid (docs/theory.md, "Deformable blocks"). Unlike rigid blocks
+(effective ν = 0) the model has Poisson's effect, so at ν = 0.3 its error
+should fall with h instead of stalling at the rigid lattice's 24 %.
+
+Errors are the boussinesq module's: relative L2 over the block centroids at
+R ≥ 5h after a least-squares rigid fit, and over the fixed region
+R ≥ 20 m, where the observed order is fitted (log error against log h).
+Block stress is ``C : ε``.
+
+Run ``python -m ffdem.validation.deformable --n 11 15 21 [--nu 0.3] [--method direct]``;
+it prints one row per size and the fitted orders, and writes ``deformable.json``
+into ``--out`` when given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .boussinesq import Case, fitted_rate, run
+
+
+def ladder(
+    sizes: list[int], nu: float = 0.3, method: str = "direct", alpha: float | None = None
+) -> dict[str, Any]:
+    """Solve the deformable seed case at each size; errors (%) and fitted orders.
+
+    Returns
+    -------
+    dict
+        ``rows``: one dict per size (``n``, ``h``, ``iterations``, errors in %
+        at R ≥ 5h and over the fixed region, ``wall`` in s on this machine);
+        ``order``: fitted orders of the fixed-region displacement and σ_z
+        errors (None with fewer than two sizes).
+    """
+    rows = []
+    for n in sizes:
+        case = Case(n=n, nu=nu, deformable=True, alpha=alpha)
+        t = time.perf_counter()
+        r = run(case, solver=method)
+        e, f = r.metrics["errors"], r.metrics["errors_fixed"]
+        rows.append(
+            {
+                "n": n,
+                "h": case.h,
+                "method": r.result.info.get("method"),
+                "iterations": r.result.iterations,
+                "displacement": 100 * e["displacement"]["l2"],
+                "w": 100 * e["w"]["l2"],
+                "sigma_z": 100 * e["sigma_z"]["l2"],
+                "stress": 100 * e["stress"]["l2"],
+                "fixed_displacement": 100 * f["displacement"]["l2"],
+                "fixed_sigma_z": 100 * f["sigma_z"]["l2"],
+                "wall": time.perf_counter() - t,
+            }
+        )
+    order = None
+    if len(rows) >= 2:
+        h = np.array([r["h"] for r in rows])
+        order = {
+            k: fitted_rate(h, np.array([r[f"fixed_{k}"] for r in rows]))
+            for k in ("displacement", "sigma_z")
+        }
+    return {"nu": nu, "alpha": alpha, "rows": rows, "order": order}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ladder and print its table."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, nargs="+", default=[11, 15, 21])
+    p.add_argument("--nu", type=float, default=0.3)
+    p.add_argument("--alpha", type=float, default=None)
+    p.add_argument("--method", default="direct", choices=("direct", "amg", "auto"))
+    p.add_argument("--out", type=Path, default=None)
+    args = p.parse_args(argv)
+    out = ladder(args.n, args.nu, args.method, args.alpha)
+    print("n  iterations  displacement %  w %  sigma_z %  | R>=20m: displacement %  sigma_z %")
+    for r in out["rows"]:
+        print(
+            f"{r['n']:3d} {r['iterations']:4d} {r['displacement']:8.3f} {r['w']:7.3f} "
+            f"{r['sigma_z']:7.3f} | {r['fixed_displacement']:7.3f} {r['fixed_sigma_z']:7.3f}"
+        )
+    if out["order"]:
+        print("observed order (R >= 20 m):", {k: round(v, 2) for k, v in out["order"].items()})
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "deformable.json").write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
