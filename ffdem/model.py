@@ -118,6 +118,8 @@ class Model:
         self.block_moduli = np.zeros((n, 2))
         #: Strain DOFs held at zero, (N, 6), Voigt order of :data:`STRAIN_NAMES`.
         self.strain_fixed = np.zeros((n, 6), dtype=bool)
+        #: In-situ state ``(τ₀ (Q, 3), σ₀ (N, 3, 3))`` from :meth:`set_initial_stress`.
+        self.initial_stress: tuple[FloatArray, FloatArray] | None = None
         self._cache: dict[str, Any] = {}
 
     @property
@@ -189,6 +191,8 @@ class Model:
 
         n = self.system.n_blocks
         idx = np.arange(n) if blocks is None else as_index(blocks, n, "block")
+        if self.has_initial_stress:
+            raise InputError("call set_deformable before set_initial_stress")
         if (E is None) != (nu is None):
             raise InputError("set_deformable needs both E and nu, or neither (continuum law)")
         if E is not None:
@@ -214,12 +218,49 @@ class Model:
             self.set_law(both, Elastic(cal.kn, cal.ks))
         self.calibration = cal
 
-    def set_initial_stress(self, sigma: Any) -> None:
-        """In-situ stress (not implemented yet): raises :class:`InputError`."""
-        raise InputError(
-            "set_initial_stress is not implemented yet in this version of ffdem; "
-            "apply the in-situ state as loads instead"
+    def set_initial_stress(self, sigma: Any, tol: float = 1e-6) -> None:
+        """Give the model an in-situ stress state, checked for equilibrium.
+
+        Call it after the supports, ``set_deformable`` and the loads that the
+        in-situ state carries (gravity, boundary tractions); loads added later
+        (a push) are what a solve then applies on top of that state.
+
+        Parameters
+        ----------
+        sigma : (3, 3) array or callable ``f(points (q, 3)) -> (q, 3, 3)``, Pa
+            Tension positive, symmetric; e.g. ``σ_zz = ρ g (z − z_top)`` and
+            ``σ_xx = σ_yy = K0 σ_zz``.
+        tol : float
+            Accepted imbalance on the free DOFs, relative to the largest
+            block load or initial force.
+
+        Raises
+        ------
+        InputError
+            A bad tensor, or a state not balanced by the loads and supports:
+            the message gives the net unbalanced force and the worst block.
+        """
+        from .assembly.insitu import (
+            check_initial_equilibrium,
+            external_forces,
+            initial_forces,
+            initial_state,
         )
+
+        tau0, sig0 = initial_state(self.system, sigma)
+        F0 = initial_forces(self.system, tau0, sig0, self.deformable)
+        F = external_forces(self.loads, self.load_dyads)
+        free = np.zeros_like(F0, dtype=bool)
+        free[:, :6] = ~self.constrained
+        free[:, 6:] = self.deformable[:, None] & ~self.strain_fixed
+        scale = max(float(np.abs(F).max(initial=0.0)), float(np.abs(F0).max(initial=0.0)))
+        check_initial_equilibrium(F - F0, free, scale, tol)
+        self.initial_stress = (tau0, sig0)
+
+    @property
+    def has_initial_stress(self) -> bool:
+        """True after :meth:`set_initial_stress`."""
+        return self.initial_stress is not None
 
     # -- supports -----------------------------------------------------------
     def fix(self, blocks: Any, dofs: str | Sequence[str] = "all") -> None:

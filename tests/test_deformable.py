@@ -270,7 +270,7 @@ def test_unsupported_paths_raise(method):
 
 
 def test_nonlinear_deformable_raises_and_bad_inputs():
-    """Nonlinear joints on deformable models, half-given moduli, in-situ stress: InputError."""
+    """Nonlinear joints on deformable models and half-given moduli: InputError."""
     s = ffdem.box_grid((2, 2, 2), 1.0)
     m = ffdem.Model(s, ffdem.MohrCoulomb(1e9, 1e9, 30.0))
     m.set_deformable(E=1e9, nu=0.2)
@@ -284,8 +284,6 @@ def test_nonlinear_deformable_raises_and_bad_inputs():
         m.set_deformable()
     with pytest.raises(ffdem.InputError, match="nu"):
         m.set_deformable(E=1e9, nu=0.5)
-    with pytest.raises(ffdem.InputError, match="not implemented"):
-        m.set_initial_stress(np.eye(3))
 
 
 def test_validation_script_coarse():
@@ -304,3 +302,107 @@ def test_validation_script_coarse():
     rigid = bq.run(bq.Case(n=9, nu=0.3), solver="direct").metrics["errors"]["displacement"]["l2"]
     assert out["rows"][1]["displacement"] < 100 * rigid / 5
     assert deformable.main(["--n", "7"]) == 0
+
+
+def _insitu_column(deform: bool = True):
+    """3 × 3 × 6 column: a fixed rigid base layer, confined blocks above, under gravity."""
+    nz, rho, g = 6, 2500.0, 9.81
+    s = ffdem.box_grid((3, 3, nz), H)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(E, NU, H))
+    x = s.centroids
+    upper = x[:, 2] > H
+    if deform:
+        m.set_deformable(upper, E=E, nu=NU)
+    m.fix(~upper)
+    # Walls at the centroids: lateral strains and shears held (a side face with σ_h(z)
+    # would otherwise load γyz, γxz that no wall traction balances).
+    lateral = ["ux", "uy", "rx", "ry", "rz"] + (
+        ["exx", "eyy", "gxy", "gyz", "gxz"] if deform else []
+    )
+    m.fix(upper, lateral)
+    m.add_gravity(rho, (0.0, 0.0, -g))
+    k0 = NU / (1 - NU)
+
+    def sigma(p, scale=1.0):
+        sz = scale * rho * g * (p[:, 2] - nz * H)
+        out = np.zeros((len(p), 3, 3))
+        out[:, 2, 2] = sz
+        out[:, 0, 0] = out[:, 1, 1] = k0 * sz
+        return out
+
+    return m, sigma, upper
+
+
+def test_initial_stress_in_equilibrium_needs_no_displacement():
+    """A balanced in-situ state (σ_v = ρ g z, σ_h = K0 σ_v) gives zero displacement.
+
+    Its joint tractions σ·n and the deformable blocks' σ₀ balance gravity
+    exactly (linear σ, exact face quadrature), so the solve from that state
+    must move nothing and report σ₀ as block stress and σ_n on the joints.
+    """
+    m, sigma, upper = _insitu_column()
+    m.set_initial_stress(sigma)
+    r = ffdem.solve(m, method="direct", tol=1e-12)
+    assert np.abs(r.displacement).max() < 1e-15
+    s0 = sigma(m.system.centroids)
+    np.testing.assert_allclose(r.stress[upper], s0[upper], atol=1e-8 * np.abs(s0).max())
+    c = m.system.contacts
+    vertical = np.abs(c.normals[:, 2]) > 0.5
+    expect = sigma(c.centroids)[vertical, 2, 2]
+    np.testing.assert_allclose(r.contact_normal_stress[vertical], expect, rtol=1e-12)
+
+
+def test_initial_stress_then_push_superposes():
+    """A push from the in-situ state equals the push alone added to that state.
+
+    The solve from the state is K Δq = F − F₀; with F₀ balancing gravity, the
+    displacement must equal a push-only solve and the stress σ₀ + Δσ.
+    """
+    m, sigma, upper = _insitu_column()
+    m.set_initial_stress(sigma)
+    top = int(np.argmax(m.system.centroids[:, 2]))
+    m.add_force([top], (0.0, 0.0, -1e5), point=m.system.centroids[top] + [0.2, 0.1, 0.5])
+    r = ffdem.solve(m, method="direct", tol=1e-12)
+    p, _, _ = _insitu_column()
+    p.clear_loads()
+    p.add_force([top], (0.0, 0.0, -1e5), point=p.system.centroids[top] + [0.2, 0.1, 0.5])
+    rp = ffdem.solve(p, method="direct", tol=1e-12)
+    np.testing.assert_allclose(
+        r.displacement, rp.displacement, atol=1e-9 * np.abs(rp.displacement).max()
+    )
+    s0 = sigma(m.system.centroids)
+    np.testing.assert_allclose(
+        r.stress[upper], s0[upper] + rp.stress[upper], atol=1e-8 * np.abs(s0).max()
+    )
+    ra = ffdem.solve(m, method="amg", tol=1e-12)
+    np.testing.assert_allclose(
+        ra.displacement, r.displacement, atol=1e-8 * np.abs(r.displacement).max()
+    )
+
+
+def test_unbalanced_initial_stress_raises_with_net_force():
+    """An in-situ σ_v of the wrong density does not balance gravity: InputError, net force."""
+    m, sigma, _ = _insitu_column()
+    with pytest.raises(ffdem.InputError, match="net unbalanced force"):
+        m.set_initial_stress(lambda p: sigma(p, scale=2.0))
+    with pytest.raises(ffdem.InputError, match="symmetric"):
+        m.set_initial_stress(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    with pytest.raises(ffdem.InputError, match=r"\(3, 3\)"):
+        m.set_initial_stress(np.zeros(3))
+
+
+def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
+    """Rigid blocks take the in-situ joint tractions too; explicit/PETSc/Newton refuse it."""
+    m, sigma, _ = _insitu_column(deform=False)
+    m.set_initial_stress(sigma)
+    r = ffdem.solve(m, method="direct", tol=1e-12)
+    assert np.abs(r.displacement).max() < 1e-15
+    c = m.system.contacts
+    vertical = np.abs(c.normals[:, 2]) > 0.5
+    np.testing.assert_allclose(
+        r.contact_normal_stress[vertical], sigma(c.centroids)[vertical, 2, 2], rtol=1e-12
+    )
+    with pytest.raises(ffdem.InputError, match="initial stress"):
+        ffdem.solve(m, method="explicit")
+    with pytest.raises(ffdem.InputError, match="before set_initial_stress"):
+        m.set_deformable(E=E, nu=NU)

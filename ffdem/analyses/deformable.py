@@ -8,7 +8,9 @@ involve only the six rigid DOFs of each block, because a rigid motion strains
 nothing. Supported methods: ``"direct"``, ``"amg"`` and ``"auto"`` (direct
 up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
 measured crossover). Explicit, PETSc and nonlinear solves of deformable
-models raise :class:`~ffdem.InputError`.
+models raise :class:`~ffdem.InputError`. A model with an in-situ stress
+(:mod:`ffdem.assembly.insitu`) also solves here, rigid blocks included, as
+``K Δq = F − F₀`` from that state.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import scipy.sparse as sp
 
 from ..assembly import deformable as dfm
 from ..assembly import face_frame_D
+from ..assembly.insitu import initial_forces
 from ..errors import InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..laws.continuum import isotropic_C, voigt_to_tensor
@@ -43,16 +46,17 @@ NDOF = dfm.NDOF
 
 
 def check_supported(model: Model, method: str) -> None:
-    """Raise :class:`InputError` for solve paths that do not handle deformable blocks yet."""
+    """Raise :class:`InputError` for solve paths that do not handle this model yet."""
+    what = "deformable blocks" if model.has_deformable else "an initial stress"
     if method in ("explicit", "petsc"):
         raise InputError(
-            f"method {method!r} does not support deformable blocks yet; "
+            f"method {method!r} does not support models with {what} yet; "
             "use method='direct', 'amg' or 'auto'"
         )
     if not model.is_elastic:
         raise InputError(
             "nonlinear joint laws (MohrCoulomb, NoTension) are not supported on models with "
-            "deformable blocks yet; use Elastic laws or rigid blocks"
+            f"{what} yet; use Elastic laws"
         )
 
 
@@ -151,6 +155,9 @@ def solve_deformable(
     loads = np.zeros((n, NDOF))
     loads[:, :6] = setup.loads
     loads[:, 6:] = dfm.strain_loads(model.load_dyads)
+    if model.initial_stress is not None:  # start from the in-situ state: K Δq = F − F₀
+        tau0, sig0 = model.initial_stress
+        loads -= initial_forces(system, tau0, sig0, model.deformable)
     q = q0.ravel()
     f = loads.ravel() - K @ q
     solver = _solver(model, method, tol, options)
@@ -183,6 +190,8 @@ def solve_deformable(
     q[rows] = x
     dofs = q.reshape(n, NDOF)
     tau = dfm.elastic_tractions(system, dofs, D)
+    if model.initial_stress is not None:
+        tau = tau + model.initial_stress[0]
     info.update(solver.info)
     info.update(method=method, backend=solver.name, residual=rel_res, n_dofs=NDOF * n)
     info["n_free"] = int((~cons).sum())
@@ -205,10 +214,12 @@ def solve_deformable(
 
 
 def with_strain(model: Model, res: Result, e: FloatArray) -> Result:
-    """Attach the strain field and put ``C : ε`` into the stress of deformable blocks."""
+    """Attach the strain field and put ``σ₀ + C : ε`` into the stress of deformable blocks."""
     sig_v = np.einsum("nij,nj->ni", block_elasticity(model), e)
     d = model.deformable
     res.stress[d] = voigt_to_tensor(sig_v[d], engineering=False)
+    if model.initial_stress is not None:
+        res.stress[d] += model.initial_stress[1][d]
     res.strain = voigt_to_tensor(e, engineering=True)
     res.strain[~d] = 0.0
     return res

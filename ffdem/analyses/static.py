@@ -86,7 +86,7 @@ def solve(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {METHODS}")
     check_common_args(steps, tol)
-    if model.has_deformable:  # 12-DOF blocks: their own solve (docs/models.md)
+    if model.has_deformable or model.has_initial_stress:  # 12-DOF path (docs/models.md)
         return _solve_deformable(model, method, steps, tol, options)
     if method == "explicit":
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
