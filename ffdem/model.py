@@ -118,9 +118,12 @@ class Model:
         self.block_moduli = np.zeros((n, 2))
         #: Strain DOFs held at zero, (N, 6), Voigt order of :data:`STRAIN_NAMES`.
         self.strain_fixed = np.zeros((n, 6), dtype=bool)
-        #: In-situ state ``(τ₀ (Q, 3), σ₀ (N, 3, 3))`` from :meth:`set_initial_stress`.
-        self.initial_stress: tuple[FloatArray, FloatArray] | None = None
-        self._cache: dict[str, Any] = {}
+        #: In-situ state from :meth:`set_initial_stress` (``ffdem.laws.insitu.InitialState``).
+        self.initial_stress: Any = None
+        #: Linear solvers built by :func:`ffdem.solve` for this model, kept so that
+        #: a later solve reuses the symbolic factor or the AMG aggregates; keyed by
+        #: (method, options, tol) (:meth:`ffdem.solvers.registry.Chosen.make`).
+        self.solver_cache: dict[Any, Any] = {}
 
     @property
     def blocks(self) -> BlockSystem:
@@ -221,9 +224,11 @@ class Model:
     def set_initial_stress(self, sigma: Any, tol: float = 1e-6) -> None:
         """Give the model an in-situ stress state, checked for equilibrium.
 
-        Call it after the supports, ``set_deformable`` and the loads that the
-        in-situ state carries (gravity, boundary tractions); loads added later
-        (a push) are what a solve then applies on top of that state.
+        Call it after ``set_deformable`` and the loads that the in-situ state
+        carries (gravity, boundary tractions): those loads are recorded with
+        the state, and loads added later (a push) are what a solve applies on
+        top of it. The solve checks that the state balances the recorded loads
+        on every DOF that its supports leave free.
 
         Parameters
         ----------
@@ -237,25 +242,20 @@ class Model:
         Raises
         ------
         InputError
-            A bad tensor, or a state not balanced by the loads and supports:
-            the message gives the net unbalanced force and the worst block.
+            A bad tensor here; a state not balanced by its loads and supports
+            at the solve (the message gives the net unbalanced force and the
+            worst block).
         """
-        from .assembly.insitu import (
-            check_initial_equilibrium,
-            external_forces,
-            initial_forces,
-            initial_state,
-        )
+        from .laws.insitu import InitialState, initial_state
 
         tau0, sig0 = initial_state(self.system, sigma)
-        F0 = initial_forces(self.system, tau0, sig0, self.deformable)
-        F = external_forces(self.loads, self.load_dyads)
-        free = np.zeros_like(F0, dtype=bool)
-        free[:, :6] = ~self.constrained
-        free[:, 6:] = self.deformable[:, None] & ~self.strain_fixed
-        scale = max(float(np.abs(F).max(initial=0.0)), float(np.abs(F0).max(initial=0.0)))
-        check_initial_equilibrium(F - F0, free, scale, tol)
-        self.initial_stress = (tau0, sig0)
+        self.initial_stress = InitialState(
+            tractions=tau0,
+            block_stress=sig0,
+            loads=self.loads.copy(),
+            load_dyads=self.load_dyads.copy(),
+            tol=float(tol),
+        )
 
     @property
     def has_initial_stress(self) -> bool:

@@ -383,8 +383,10 @@ def test_initial_stress_then_push_superposes():
 def test_unbalanced_initial_stress_raises_with_net_force():
     """An in-situ σ_v of the wrong density does not balance gravity: InputError, net force."""
     m, sigma, _ = _insitu_column()
+    m.set_initial_stress(lambda p: sigma(p, scale=2.0))
     with pytest.raises(ffdem.InputError, match="net unbalanced force"):
-        m.set_initial_stress(lambda p: sigma(p, scale=2.0))
+        ffdem.solve(m, method="direct")
+    m, sigma, _ = _insitu_column()
     with pytest.raises(ffdem.InputError, match="symmetric"):
         m.set_initial_stress(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
     with pytest.raises(ffdem.InputError, match=r"\(3, 3\)"):

@@ -16,12 +16,11 @@ import pytest
 import ffdem
 from ffdem.cli import main as cli_main
 from ffdem.validation import boussinesq as bq
-from ffdem.validation import report
 
 
 def test_nu0_matches_boussinesq_at_11() -> None:
-    """ν = 0 (the lattice is exact, DESIGN §3), 11³: measured displacement 0.738 %, w 0.678 %,
-    σ_z 2.11 %, stress tensor 3.09 % (R ≥ 5h, rigid fit)."""
+    """ν = 0 (the lattice is exact, docs/theory.md §4), 11³: measured displacement 0.738 %,
+    w 0.678 %, σ_z 2.11 %, stress tensor 3.09 % (R ≥ 5h, rigid fit)."""
     r = bq.run(bq.Case(n=11, nu=0.0))
     e = r.metrics["errors"]
     assert r.result.info["floating"]
@@ -168,11 +167,6 @@ def test_single_case_runs_no_ladder(tmp_path) -> None:
     assert [(c["n"], c["nu"], c["bc"], c["role"]) for c in cases] == [(7, 0.0, "traction", "main")]
 
 
-def test_available_solvers_include_direct() -> None:
-    assert "direct" in report.available_solvers()
-
-
-@pytest.mark.slow
 def test_targets_at_35() -> None:
     """Issue 3's targets, ν = 0, traction, 35³: displacement ≤ 0.3 % after the rigid fit and
     σ_z ≤ 1.5 % over R ≥ 5h (about 30 s)."""

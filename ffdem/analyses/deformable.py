@@ -24,7 +24,8 @@ import scipy.sparse as sp
 
 from ..assembly import deformable as dfm
 from ..assembly import face_frame_D
-from ..assembly.insitu import initial_forces
+from ..assembly.insitu import check_initial_equilibrium, external_forces, initial_forces
+from ..assembly.nullspace import rigid_modes
 from ..errors import InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..laws.continuum import isotropic_C, voigt_to_tensor
@@ -32,10 +33,9 @@ from ..model import Model
 from ..solvers.amg import AMGSolver
 from ..solvers.amg_deformable import DeformableAMGSolver
 from ..solvers.base import LinearSolver
-from ..solvers.direct import direct_solver
+from ..solvers.registry import REGISTRY, Chosen, SolverSpec
 from .common import Setup, finish
 from .result import Result
-from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
@@ -45,12 +45,12 @@ AUTO_DIRECT_BLOCKS = 8000
 NDOF = dfm.NDOF
 
 
-def check_supported(model: Model, method: str) -> None:
+def check_supported(model: Model, spec: SolverSpec) -> None:
     """Raise :class:`InputError` for solve paths that do not handle this model yet."""
     what = "deformable blocks" if model.has_deformable else "an initial stress"
-    if method in ("explicit", "petsc"):
+    if spec.relaxation or spec.distributed:
         raise InputError(
-            f"method {method!r} does not support models with {what} yet; "
+            f"method {spec.name!r} does not support models with {what} yet; "
             "use method='direct', 'amg' or 'auto'"
         )
     if not model.is_elastic:
@@ -98,29 +98,49 @@ def _amg_system(
     return rows, A, keep, B
 
 
-def _solver(model: Model, method: str, tol: float, options: dict[str, Any]) -> LinearSolver:
-    given = options.get("solver")
+def _solver(model: Model, spec: SolverSpec, method: str, tol: float) -> LinearSolver:
+    """The linear solver: the one passed, or a cached direct / 12 × 12-block AMG solver."""
+    inst = spec.instance
     if method == "amg":
-        amg_opts = dict(options.get("amg", {}))
-        key = f"deformable-amg:{tol}:{sorted(amg_opts.items())!r}:{options.get('maxiter')}"
-        if key not in model._cache:
-            maxiter = int(options.get("maxiter", 500))
-            model._cache[key] = DeformableAMGSolver(tol=tol, maxiter=maxiter, **amg_opts)
-        return model._cache[key]
-    if given is not None:
-        if not isinstance(given, LinearSolver):
-            raise InputError(f"solver must be a LinearSolver, got {type(given).__name__}")
-        return given
-    key = f"deformable-direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
-    if key not in model._cache:
-        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
-        model._cache[key] = direct_solver(options.get("backend", "auto"), **backend_opts)
-    return model._cache[key]
+        if isinstance(inst, DeformableAMGSolver):
+            return inst
+        if isinstance(inst, AMGSolver):  # a rigid-block AMG: same options, 12-DOF blocks
+            return DeformableAMGSolver(tol=inst.tol, maxiter=inst.maxiter, **inst.options)
+        opts = spec.options.get("amg")
+        maxiter = 500 if opts is None else opts.maxiter
+        amg = {} if opts is None else dict(opts.amg)
+        key = ("deformable-amg", repr(opts), tol)
+        if key not in model.solver_cache:
+            model.solver_cache[key] = DeformableAMGSolver(tol=tol, maxiter=maxiter, **amg)
+        return model.solver_cache[key]
+    if inst is not None:
+        return inst
+    chosen = Chosen(REGISTRY["direct"], spec.options["direct"])
+    return chosen.make(tol, model.system, cache=model.solver_cache)
 
 
-def solve_deformable(
-    setup: Setup, method: str, tol: float, options: dict[str, Any], t0: float
-) -> Result:
+def insitu_forces(setup: Setup, cons: np.ndarray) -> FloatArray:
+    """Internal force F₀ (N, 12) of the model's in-situ state, checked for equilibrium.
+
+    The state must balance the loads the model had when ``set_initial_stress``
+    was called on every DOF that is not constrained (``cons``, (N, 12)).
+
+    Raises
+    ------
+    InputError
+        An unbalanced state, naming the net force and the worst block.
+    """
+    model = setup.model
+    st = model.initial_stress
+    assert st is not None
+    F0 = initial_forces(model.system, st.tractions, st.block_stress, model.deformable)
+    F = external_forces(st.loads, st.load_dyads)
+    scale = max(float(np.abs(F).max(initial=0.0)), float(np.abs(F0).max(initial=0.0)))
+    check_initial_equilibrium(F - F0, ~cons, scale, st.tol)
+    return F0
+
+
+def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
     """One linear solve of an elastic model with deformable blocks (direct or AMG).
 
     Returns
@@ -134,15 +154,18 @@ def solve_deformable(
     n = system.n_blocks
     timings: dict[str, float] = {}
     info: dict[str, Any] = {}
+    method = spec.name
     if method == "auto":
-        given = options.get("solver")
+        given = spec.instance
         if isinstance(given, AMGSolver):
-            method = "amg"
-        elif given is not None or n <= AUTO_DIRECT_BLOCKS:
-            method = "direct"
+            method, why = "amg", "an AMGSolver was passed"
+        elif given is not None:
+            method, why = "direct", "a direct LinearSolver was passed"
+        elif n <= AUTO_DIRECT_BLOCKS:
+            method, why = "direct", f"deformable model of {n} <= {AUTO_DIRECT_BLOCKS} blocks"
         else:
-            method = "amg"
-        info["auto"] = {"method": method, "reason": f"deformable model, {n} blocks"}
+            method, why = "amg", f"deformable model of {n} > {AUTO_DIRECT_BLOCKS} blocks"
+        info["auto"] = {"method": method, "reason": why}
     t = time.perf_counter()
     kn, ks = model.spring_stiffness()
     D = face_frame_D(system.contacts.normals, kn, ks)
@@ -156,11 +179,10 @@ def solve_deformable(
     loads[:, :6] = setup.loads
     loads[:, 6:] = dfm.strain_loads(model.load_dyads)
     if model.initial_stress is not None:  # start from the in-situ state: K Δq = F − F₀
-        tau0, sig0 = model.initial_stress
-        loads -= initial_forces(system, tau0, sig0, model.deformable)
+        loads -= insitu_forces(setup, cons)
     q = q0.ravel()
     f = loads.ravel() - K @ q
-    solver = _solver(model, method, tol, options)
+    solver = _solver(model, spec, method, tol)
     t = time.perf_counter()
     if method == "amg":
         rows, A, keep, B = _amg_system(setup, K, cons)
@@ -191,7 +213,7 @@ def solve_deformable(
     dofs = q.reshape(n, NDOF)
     tau = dfm.elastic_tractions(system, dofs, D)
     if model.initial_stress is not None:
-        tau = tau + model.initial_stress[0]
+        tau = tau + model.initial_stress.tractions
     info.update(solver.info)
     info.update(method=method, backend=solver.name, residual=rel_res, n_dofs=NDOF * n)
     info["n_free"] = int((~cons).sum())
@@ -219,7 +241,7 @@ def with_strain(model: Model, res: Result, e: FloatArray) -> Result:
     d = model.deformable
     res.stress[d] = voigt_to_tensor(sig_v[d], engineering=False)
     if model.initial_stress is not None:
-        res.stress[d] += model.initial_stress[1][d]
+        res.stress[d] += model.initial_stress.block_stress[d]
     res.strain = voigt_to_tensor(e, engineering=True)
     res.strain[~d] = 0.0
     return res

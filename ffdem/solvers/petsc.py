@@ -14,7 +14,7 @@ Two entry points use this module:
   GAMG hierarchy between :meth:`~PetscSolver.factorize` calls with the same
   pattern (``-pc_gamg_reuse_interpolation``).
 
-Solver choices (DESIGN §5, §9):
+Solver choices (docs/theory.md §12.3 and §12.7):
 
 - ``"gamg"`` (default): KSPCG with PCGAMG (smoothed aggregation), the 6 rigid
   body modes as near-null space (``MatSetNearNullSpace``), Chebyshev/Jacobi
@@ -40,8 +40,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly.nullspace import near_nullspace as rigid_rows
 from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
+from ..parallel.partition import PARTITIONERS, make_layout
 from .base import LinearSolver
 
 #: Solver types of ``solve(method="petsc", petsc_solver=...)`` and :class:`PetscSolver`.
@@ -472,8 +474,6 @@ class PetscSolver(LinearSolver):
     ) -> None:
         super().__init__()
         check_solver_type(solver)
-        from ..parallel.partition import PARTITIONERS
-
         if partitioner not in PARTITIONERS:
             raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
         self.system = system
@@ -483,8 +483,6 @@ class PetscSolver(LinearSolver):
         self.petsc_options = petsc_options
         self.symmetric = symmetric
         self.PETSc = import_petsc()
-        from ..analyses.petsc_solve import make_layout
-
         self.comm = self.PETSc.COMM_WORLD
         self.layout = make_layout(system, self.comm, partitioner)
         lo, hi = self.layout.owned(self.comm.getRank())
@@ -576,9 +574,12 @@ class PetscSolver(LinearSolver):
             self._mat.assemble()
             modes = None
             if self.kind == "gamg":
-                from ..analyses.petsc_solve import local_rigid_modes
-
-                modes = local_rigid_modes(self.system, self.layout.order[self._lo : self._hi])
+                # Rows of the six global modes (rotations about the centroid of all blocks).
+                modes = rigid_rows(
+                    self.system,
+                    self.layout.order[self._lo : self._hi],
+                    center=self.system.centroids.mean(axis=0),
+                )
             extra = {"pc_gamg_reuse_interpolation": "true"}
             if not self.symmetric:
                 extra["ksp_type"] = "gmres"
