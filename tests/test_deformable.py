@@ -408,3 +408,25 @@ def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
         ffdem.solve(m, method="explicit")
     with pytest.raises(ffdem.InputError, match="before set_initial_stress"):
         m.set_deformable(E=E, nu=NU)
+
+
+def test_direct_explicit_call_and_method_pairs():
+    """solve_explicit called directly refuses deformable models; typed solver options reach
+    the deformable AMG (an iteration cap of 1 must fail) and a passed solver is used."""
+    from ffdem.analyses.explicit import solve_explicit
+    from ffdem.solvers.amg_deformable import DeformableAMGSolver
+
+    m = _mixed_model()
+    m.fix(m.system.centroids[:, 2] < 0.5)
+    m.add_gravity(2000.0)
+    with pytest.raises(ffdem.InputError, match="deformable"):
+        solve_explicit(m)
+    with pytest.raises(ffdem.ConvergenceError):
+        ffdem.solve(m, method=("amg", {"maxiter": 1, "amg": {"max_coarse": 4}}), tol=1e-12)
+    solver = DeformableAMGSolver(tol=1e-10, max_coarse=4)
+    r = ffdem.solve(m, method="auto", solver=solver, tol=1e-10)
+    assert r.info["method"] == "amg" and r.iterations > 1
+    rd = ffdem.solve(m, method="direct", tol=1e-10)
+    np.testing.assert_allclose(
+        r.displacement, rd.displacement, atol=1e-7 * np.abs(rd.displacement).max()
+    )

@@ -374,6 +374,11 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     SolverError
         The run diverged (non-finite state); ``.result`` holds the last finite checked state.
     """
+    if model.has_deformable or model.has_initial_stress:  # no strain masses yet
+        raise InputError(
+            "dynamic relaxation does not support deformable blocks or an initial stress yet; "
+            "use method='direct', 'amg' or 'auto'"
+        )
     opts = parse_options(model, options)
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
