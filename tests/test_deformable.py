@@ -430,3 +430,25 @@ def test_direct_explicit_call_and_method_pairs():
     np.testing.assert_allclose(
         r.displacement, rd.displacement, atol=1e-7 * np.abs(rd.displacement).max()
     )
+
+
+def test_assembled_K_matches_matrix_free_tractions():
+    """K q equals the matrix-free internal force for random 12-DOF states (gold reference).
+
+    The assembled 24 × 24 contact matrices (B built per point, reduced per face,
+    added into the 12 × 12 block slots) and the point tractions D δ gathered
+    through Bᵀ are two independent evaluations; V C e adds on the strain rows.
+    """
+    m = _mixed_model()
+    s = m.system
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(s.n_blocks, 12))
+    kn, ks = m.spring_stiffness()
+    D = face_frame_D(s.contacts.normals, kn, ks)
+    from ffdem.analyses.deformable import block_elasticity
+
+    C = block_elasticity(m)
+    Kq = (dfm.assemble(s, D, C) @ q.ravel()).reshape(-1, 12)
+    f = dfm.gather_point_forces(s, dfm.elastic_tractions(s, q, D))
+    f[:, 6:] += s.volumes[:, None] * np.einsum("nij,nj->ni", C, q[:, 6:])
+    np.testing.assert_allclose(Kq, f, atol=1e-10 * np.abs(f).max())
