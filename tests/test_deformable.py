@@ -302,6 +302,9 @@ def test_validation_script_coarse():
     rigid = bq.run(bq.Case(n=9, nu=0.3), solver="direct").metrics["errors"]["displacement"]["l2"]
     assert out["rows"][1]["displacement"] < 100 * rigid / 5
     assert deformable.main(["--n", "7"]) == 0
+    assert deformable.main(["--n", "7", "--alphas", "3"]) == 0
+    # Conditioning worsens towards the incompressible block limit α → α_min = 2.5.
+    assert deformable.condition_number(5, alpha=2.51) > deformable.condition_number(5, alpha=3.0)
 
 
 def _insitu_column(deform: bool = True):

@@ -20,7 +20,10 @@ Block stress is ``C : ε``.
 
 Run ``python -m ffdem.validation.deformable --n 11 15 21 [--nu 0.3] [--method direct]``;
 it prints one row per size and the fitted orders, and writes ``deformable.json``
-into ``--out`` when given.
+into ``--out`` when given. ``--alphas 2.52 2.625 3 4 10`` runs every size once per
+bonding factor α instead (the error/iteration trade-off of docs/theory.md), and
+``--cond`` adds the condition number of the Jacobi-scaled free stiffness (dense
+eigenvalues: small n only).
 """
 
 from __future__ import annotations
@@ -33,7 +36,32 @@ from typing import Any
 
 import numpy as np
 
-from .boussinesq import Case, fitted_rate, run
+from .boussinesq import Case, build_model, fitted_rate, run
+
+
+def condition_number(n: int, nu: float = 0.3, alpha: float | None = None) -> float:
+    """Condition number of the Jacobi-scaled free stiffness of the deformable seed case.
+
+    Dense eigenvalues of ``D^-1/2 K_ff D^-1/2`` with the DOFs the solve keeps
+    (the pinned block of the floating model and rigid strains removed); for n ≲ 9.
+    """
+    import scipy.linalg as la
+
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.deformable import _constrained, block_elasticity
+    from ffdem.assembly import deformable as dfm
+    from ffdem.assembly import face_frame_D
+
+    model = build_model(Case(n=n, nu=nu, deformable=True, alpha=alpha))
+    setup = prepare(model, equilibrium_tol=1.0)  # K only: the loads' balance is irrelevant
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(model.system.contacts.normals, kn, ks)
+    K = dfm.assemble(model.system, D, block_elasticity(model)).tocsr()
+    free = np.flatnonzero(~_constrained(setup).ravel())
+    A = K[free][:, free].toarray()
+    d = 1.0 / np.sqrt(np.diag(A))
+    w = la.eigvalsh(A * d[:, None] * d[None, :])
+    return float(w[-1] / w[0])
 
 
 def ladder(
@@ -88,7 +116,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--alpha", type=float, default=None)
     p.add_argument("--method", default="direct", choices=("direct", "amg", "auto"))
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--alphas", type=float, nargs="+", default=None)
+    p.add_argument("--cond", action="store_true", help="condition numbers (small n only)")
     args = p.parse_args(argv)
+    if args.alphas:
+        print("n  alpha  iterations  displacement %  sigma_z %  [cond]")
+        for n in args.n:
+            for a in args.alphas:
+                r = ladder([n], args.nu, args.method, a)["rows"][0]
+                cond = f"  {condition_number(n, args.nu, a):.3e}" if args.cond else ""
+                print(
+                    f"{n:3d} {a:6.3f} {r['iterations']:4d} {r['displacement']:8.3f} "
+                    f"{r['sigma_z']:7.3f}{cond}"
+                )
+        return 0
     out = ladder(args.n, args.nu, args.method, args.alpha)
     print("n  iterations  displacement %  w %  sigma_z %  | R>=20m: displacement %  sigma_z %")
     for r in out["rows"]:
