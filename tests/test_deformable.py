@@ -455,3 +455,13 @@ def test_assembled_K_matches_matrix_free_tractions():
     f = dfm.gather_point_forces(s, dfm.elastic_tractions(s, q, D))
     f[:, 6:] += s.volumes[:, None] * np.einsum("nij,nj->ni", C, q[:, 6:])
     np.testing.assert_allclose(Kq, f, atol=1e-10 * np.abs(f).max())
+
+
+def test_staged_initial_refused_for_deformable():
+    """``initial=`` (staged loading) is not silently ignored on the deformable path."""
+    m = _mixed_model()
+    m.fix(m.system.centroids[:, 2] < 0.5)
+    m.add_gravity(2000.0)
+    r = ffdem.solve(m, method="direct")
+    with pytest.raises(ffdem.InputError, match="initial="):
+        ffdem.solve(m, method="direct", initial=r)

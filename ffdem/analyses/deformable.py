@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -236,12 +237,13 @@ def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> R
 
 
 def with_strain(model: Model, res: Result, e: FloatArray) -> Result:
-    """Attach the strain field and put ``σ₀ + C : ε`` into the stress of deformable blocks."""
+    """The result with its strain field, and ``σ₀ + C : ε`` as stress of deformable blocks."""
     sig_v = np.einsum("nij,nj->ni", block_elasticity(model), e)
     d = model.deformable
-    res.stress[d] = voigt_to_tensor(sig_v[d], engineering=False)
+    stress = res.stress.copy()
+    stress[d] = voigt_to_tensor(sig_v[d], engineering=False)
     if model.initial_stress is not None:
-        res.stress[d] += model.initial_stress.block_stress[d]
-    res.strain = voigt_to_tensor(e, engineering=True)
-    res.strain[~d] = 0.0
-    return res
+        stress[d] += model.initial_stress.block_stress[d]
+    strain = voigt_to_tensor(e, engineering=True)
+    strain[~d] = 0.0
+    return replace(res, stress=stress, strain=strain)

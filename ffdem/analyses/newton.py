@@ -62,14 +62,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from ..assembly import face_frame_D, gather_point_forces, stiffness_pattern
+from ..assembly import gather_point_forces, stiffness_pattern
 from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
 from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError, MechanismError, SolverError
-from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
-from .common import Setup, finish
+from .common import Setup, elastic_springs, finish, point_law
 from .options import TANGENTS, NewtonOptions
 from .result import Result
 
@@ -103,7 +103,7 @@ class _Problem:
         model = setup.model
         self.setup = setup
         self.system = model.system
-        self.law = point_laws(model.laws, model.law_index, self.system)
+        self.law = point_law(model)
         self.R = face_rotations(self.system)
         self.pattern = stiffness_pattern(self.system)
         self.red = self.pattern.reduced_blocks(setup.free_mask)
@@ -174,8 +174,7 @@ def _linear_solvers(
     elastic solver gives the Newton correction directly.
     """
     model = problem.setup.model
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(problem.system.contacts.normals, kn, ks)
+    D = elastic_springs(model)
     K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
     solver = chosen.make(krylov_tol, problem.system, problem.rows)
     if chosen.block_rows:
@@ -450,20 +449,16 @@ def _result(
     chosen: Chosen,
     converged: bool,
 ) -> Result:
-    c = problem.system.contacts
     st = resp.local.state
-    # OPEN > SLIP > STICK: a contact's state is the worst of its points'.
-    contact_state = (
-        np.maximum.reduceat(st, c.qp_offsets[:-1]) if c.n_contacts else np.zeros(0, np.int64)
-    )
+    applied = problem.loads(state.lam).reshape(-1, 6)
     info = {
         "method": chosen.name,
         "solver": "newton",
         "n_points": problem.law.n_points,
-        "point_state": st.copy(),
+        "point_state": st.copy(),  # compatibility: the same as Result.point_state
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
-        "applied_loads": problem.loads(state.lam).reshape(-1, 6),
+        "applied_loads": applied,
         **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
     return finish(
@@ -471,28 +466,30 @@ def _result(
         state.dofs.reshape(-1, 6),
         resp.tau,
         load_factor=state.lam,
-        contact_state=contact_state,
+        point_state=info["point_state"],
+        point_history=state.history,
         converged=converged,
         iterations=iterations,
         history=history,
         timings=timings,
         info=info,
         t_start=t0,
-        applied_loads=info["applied_loads"],
+        applied_loads=applied,
     )
 
 
 def _initial_state(problem: _Problem, initial: Any) -> _State:
     """The state of an earlier :class:`Result` of the same system, as λ = 0 of this solve."""
-    if not isinstance(initial, Result) or "point_history" not in initial.info:
+    if not isinstance(initial, Result) or initial.point_history is None:
         raise InputError("initial must be the Result of an earlier nonlinear solve")
-    hist = initial.info["point_history"]
+    hist = initial.point_history
     if initial.displacement.shape != (problem.system.n_blocks, 3) or len(hist.failed) != (
         problem.law.n_points
     ):
         raise InputError("initial belongs to a different block system")
     dofs = initial.dofs.ravel().copy()
-    problem.F0 = np.asarray(initial.info["applied_loads"], dtype=float).ravel().copy()
+    assert initial.applied_loads is not None  # set by finish() for every solve
+    problem.F0 = np.asarray(initial.applied_loads, dtype=float).ravel().copy()
     problem.q0 = dofs.copy()
     return _State(0.0, dofs, hist)
 
