@@ -141,58 +141,49 @@ def insitu_forces(setup: Setup, cons: np.ndarray) -> FloatArray:
     return F0
 
 
-def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
-    """One linear solve of an elastic model with deformable blocks (direct or AMG).
+def _auto_method(spec: SolverSpec, n: int) -> tuple[str, dict[str, Any]]:
+    """The method to run and ``info["auto"]`` (empty when the method was named)."""
+    if spec.name != "auto":
+        return spec.name, {}
+    given = spec.instance
+    if isinstance(given, AMGSolver):
+        method, why = "amg", "an AMGSolver was passed"
+    elif given is not None:
+        method, why = "direct", "a direct LinearSolver was passed"
+    elif n <= AUTO_DIRECT_BLOCKS:
+        method, why = "direct", f"deformable model of {n} <= {AUTO_DIRECT_BLOCKS} blocks"
+    else:
+        method, why = "amg", f"deformable model of {n} > {AUTO_DIRECT_BLOCKS} blocks"
+    return method, {"auto": {"method": method, "reason": why}}
 
-    Returns
-    -------
-    Result
-        With ``strain`` (N, 3, 3) filled (zero for rigid blocks) and
-        ``stress = C : ε`` for deformable blocks (Love–Weber for rigid ones).
-    """
+
+def _load_vector(setup: Setup, cons: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Prescribed DOF values q (12N,) and the loads (12N,), less F₀ of an in-situ state."""
     model = setup.model
-    system = model.system
-    n = system.n_blocks
-    timings: dict[str, float] = {}
-    info: dict[str, Any] = {}
-    method = spec.name
-    if method == "auto":
-        given = spec.instance
-        if isinstance(given, AMGSolver):
-            method, why = "amg", "an AMGSolver was passed"
-        elif given is not None:
-            method, why = "direct", "a direct LinearSolver was passed"
-        elif n <= AUTO_DIRECT_BLOCKS:
-            method, why = "direct", f"deformable model of {n} <= {AUTO_DIRECT_BLOCKS} blocks"
-        else:
-            method, why = "amg", f"deformable model of {n} > {AUTO_DIRECT_BLOCKS} blocks"
-        info["auto"] = {"method": method, "reason": why}
-    t = time.perf_counter()
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(system.contacts.normals, kn, ks)
-    K = dfm.assemble(system, D, block_elasticity(model))
-    timings["assemble"] = time.perf_counter() - t
-
-    cons = _constrained(setup)
-    q0 = np.zeros((n, NDOF))
-    q0[:, :6] = setup.prescribed
+    n = model.system.n_blocks
+    q = np.zeros((n, NDOF))
+    q[:, :6] = setup.prescribed
     loads = np.zeros((n, NDOF))
     loads[:, :6] = setup.loads
     loads[:, 6:] = dfm.strain_loads(model.load_dyads)
     if model.initial_stress is not None:  # start from the in-situ state: K Δq = F − F₀
         loads -= insitu_forces(setup, cons)
-    q = q0.ravel()
-    f = loads.ravel() - K @ q
-    solver = _solver(model, spec, method, tol)
+    return q.ravel(), loads.ravel()
+
+
+def _linear_solve(
+    setup: Setup, K: sp.bsr_matrix, cons: np.ndarray, f: FloatArray, solver: LinearSolver,
+    iterative: bool, tol: float, timings: dict[str, float],
+) -> tuple[np.ndarray, FloatArray, float]:  # fmt: skip
+    """Free DOF numbers, their solution and the relative residual of ``K_ff x = f_f``."""
     t = time.perf_counter()
-    if method == "amg":
+    if iterative:
         rows, A, keep, B = _amg_system(setup, K, cons)
         rhs = np.where(keep, f[rows], 0.0)
         solver.factorize(A, near_nullspace=B)
     else:
         rows = np.flatnonzero(~cons.ravel())
-        Kc = K.tocsr()
-        A = Kc[rows][:, rows].tocsr()
+        A = K.tocsr()[rows][:, rows].tocsr()
         rhs = f[rows]
         solver.factorize(A)
     timings["factor"] = time.perf_counter() - t
@@ -208,8 +199,37 @@ def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> R
             f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "
             "the stiffness is ill-conditioned"
         )
-    if method == "amg":
-        x = np.where(keep, x, q[rows])
+    if iterative:  # constrained rows of active blocks solve to 0; keep only free ones
+        free = ~cons.ravel()[rows]
+        rows, x = rows[free], x[free]
+    return rows, x, rel_res
+
+
+def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
+    """One linear solve of an elastic model with deformable blocks (direct or AMG).
+
+    Returns
+    -------
+    Result
+        With ``strain`` (N, 3, 3) filled (zero for rigid blocks) and
+        ``stress = C : ε`` for deformable blocks (Love–Weber for rigid ones).
+    """
+    model = setup.model
+    system = model.system
+    n = system.n_blocks
+    timings: dict[str, float] = {}
+    method, info = _auto_method(spec, n)
+    t = time.perf_counter()
+    kn, ks = model.spring_stiffness()
+    D = face_frame_D(system.contacts.normals, kn, ks)
+    K = dfm.assemble(system, D, block_elasticity(model))
+    timings["assemble"] = time.perf_counter() - t
+    cons = _constrained(setup)
+    q, loads = _load_vector(setup, cons)
+    solver = _solver(model, spec, method, tol)
+    rows, x, rel_res = _linear_solve(
+        setup, K, cons, loads - K @ q, solver, method == "amg", tol, timings
+    )
     q[rows] = x
     dofs = q.reshape(n, NDOF)
     tau = dfm.elastic_tractions(system, dofs, D)
