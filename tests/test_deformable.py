@@ -259,7 +259,7 @@ def test_calibration_formulas():
         bonding_calibration(E, 0.3, 1.0, alpha=2.0)
 
 
-@pytest.mark.parametrize("method", ["explicit", "petsc"])
+@pytest.mark.parametrize("method", ["petsc"])
 def test_unsupported_paths_raise(method):
     """Paths that do not handle strain DOFs yet say so instead of solving rigidly."""
     m = _mixed_model()
@@ -408,7 +408,7 @@ def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
         r.contact_normal_stress[vertical], sigma(c.centroids)[vertical, 2, 2], rtol=1e-12
     )
     with pytest.raises(ffdem.InputError, match="initial stress"):
-        ffdem.solve(m, method="explicit")
+        ffdem.solve(m, method="petsc")
     with pytest.raises(ffdem.InputError, match="before set_initial_stress"):
         m.set_deformable(E=E, nu=NU)
 
@@ -422,8 +422,11 @@ def test_direct_explicit_call_and_method_pairs():
     m = _mixed_model()
     m.fix(m.system.centroids[:, 2] < 0.5)
     m.add_gravity(2000.0)
-    with pytest.raises(ffdem.InputError, match="deformable"):
-        solve_explicit(m)
+    rx = solve_explicit(m, tol=1e-9)  # routed to the deformable relaxation
+    rd0 = ffdem.solve(m, method="direct", tol=1e-12)
+    np.testing.assert_allclose(
+        rx.displacement, rd0.displacement, atol=1e-6 * np.abs(rd0.displacement).max()
+    )
     with pytest.raises(ffdem.ConvergenceError):
         ffdem.solve(m, method=("amg", {"maxiter": 1, "amg": {"max_coarse": 4}}), tol=1e-12)
     solver = DeformableAMGSolver(tol=1e-10, max_coarse=4)
@@ -465,3 +468,34 @@ def test_staged_initial_refused_for_deformable():
     r = ffdem.solve(m, method="direct")
     with pytest.raises(ffdem.InputError, match="initial="):
         ffdem.solve(m, method="direct", initial=r)
+
+
+def test_explicit_matches_direct_on_deformable_models():
+    """Dynamic relaxation with density-scaled strain masses reaches the direct answer.
+
+    The masses are fictitious, so the static state must be the direct solve's
+    (to the relaxation tolerance), strains included; a wrong strain mass or an
+    unstable step would diverge or stall (ConvergenceError with the last state).
+    """
+    m = _mixed_model()
+    s = m.system
+    m.fix(s.centroids[:, 2] < 0.5)
+    rng = np.random.default_rng(2)
+    m.add_force(np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 1e4,
+                point=s.centroids + 0.2)  # fmt: skip
+    rd = ffdem.solve(m, method="direct", tol=1e-12)
+    rx = ffdem.solve(m, method="explicit", tol=1e-10)
+    assert rx.converged and rx.iterations > 10
+    scale = np.abs(rd.displacement).max()
+    np.testing.assert_allclose(rx.displacement, rd.displacement, atol=1e-7 * scale)
+    np.testing.assert_allclose(rx.strain, rd.strain, atol=1e-7 * np.abs(rd.strain).max())
+    with pytest.raises(ffdem.ConvergenceError) as err:
+        ffdem.solve(m, method="explicit", tol=1e-10, max_steps=20)
+    assert err.value.result is not None and not err.value.result.converged
+    with pytest.raises(ffdem.InputError, match="density"):
+        ffdem.solve(m, method="explicit", density=2000.0)
+    # The in-situ column: relaxation from a balanced state moves nothing.
+    c, sigma, _ = _insitu_column()
+    c.set_initial_stress(sigma)
+    rc = ffdem.solve(c, method="explicit", tol=1e-10)
+    assert np.abs(rc.displacement).max() < 1e-15

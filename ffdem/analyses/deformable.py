@@ -7,9 +7,9 @@ the rigid-body modes, and so mechanism detection and the floating-model pin,
 involve only the six rigid DOFs of each block, because a rigid motion strains
 nothing. Supported methods: ``"direct"``, ``"amg"`` and ``"auto"`` (direct
 up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
-measured crossover). Explicit, PETSc and nonlinear solves of deformable
-models raise :class:`~ffdem.InputError`. A model with an in-situ stress
-(:mod:`ffdem.assembly.insitu`) also solves here, rigid blocks included, as
+measured crossover), and ``"explicit"`` (:mod:`ffdem.analyses.deformable_explicit`).
+PETSc and nonlinear solves of deformable models raise :class:`~ffdem.InputError`.
+A model with an in-situ stress (:mod:`ffdem.assembly.insitu`) also solves here, rigid blocks included, as
 ``K Δq = F − F₀`` from that state.
 """
 
@@ -49,10 +49,10 @@ NDOF = dfm.NDOF
 def check_supported(model: Model, spec: SolverSpec) -> None:
     """Raise :class:`InputError` for solve paths that do not handle this model yet."""
     what = "deformable blocks" if model.has_deformable else "an initial stress"
-    if spec.relaxation or spec.distributed:
+    if spec.distributed:
         raise InputError(
             f"method {spec.name!r} does not support models with {what} yet; "
-            "use method='direct', 'amg' or 'auto'"
+            "use method='direct', 'amg', 'explicit' or 'auto'"
         )
     if not model.is_elastic:
         raise InputError(

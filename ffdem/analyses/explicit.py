@@ -58,7 +58,7 @@ from ..solvers.explicit import (
     relax,
     stable_step,
 )
-from .common import Setup, elastic_springs, finish, point_law, prepare
+from .common import Setup, check_common_args, elastic_springs, finish, point_law, prepare
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -373,11 +373,11 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     SolverError
         The run diverged (non-finite state); ``.result`` holds the last finite checked state.
     """
-    if model.has_deformable or model.has_initial_stress:  # no strain masses yet
-        raise InputError(
-            "dynamic relaxation does not support deformable blocks or an initial stress yet; "
-            "use method='direct', 'amg' or 'auto'"
-        )
+    if model.has_deformable or model.has_initial_stress:  # 12 DOFs, strain masses
+        from .deformable_explicit import solve_deformable_explicit
+
+        check_common_args(steps, tol)
+        return solve_deformable_explicit(model, tol, options)
     opts = parse_options(model, options)
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)

@@ -116,6 +116,10 @@ def _solve_deformable(model: Model, spec: SolverSpec, rest: dict[str, Any], tol:
     from .deformable import check_supported, solve_deformable
 
     check_supported(model, spec)
+    if spec.relaxation:  # dynamic relaxation with density-scaled strain masses
+        from .deformable_explicit import solve_deformable_explicit
+
+        return solve_deformable_explicit(model, tol, rest)
     opts = parse_analysis_options(rest, spec.keywords)
     if opts.newton.initial is not None:
         raise InputError(
