@@ -9,8 +9,8 @@ nothing. Supported methods: ``"direct"``, ``"amg"`` and ``"auto"`` (direct
 up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
 measured crossover), and ``"explicit"`` (:mod:`ffdem.analyses.deformable_explicit`).
 PETSc and nonlinear solves of deformable models raise :class:`~ffdem.InputError`.
-A model with an in-situ stress (:mod:`ffdem.assembly.insitu`) also solves here, rigid blocks included, as
-``K Δq = F − F₀`` from that state.
+A model with an in-situ stress (:mod:`ffdem.assembly.insitu`) also solves here,
+rigid blocks included, as ``K Δq = F − F₀`` from that state.
 """
 
 from __future__ import annotations
