@@ -270,14 +270,16 @@ def test_unsupported_paths_raise(method):
 
 
 def test_nonlinear_deformable_raises_and_bad_inputs():
-    """Nonlinear joints on deformable models and half-given moduli: InputError."""
+    """Nonlinear joints solve by Newton (not by relaxation yet); half-given moduli: InputError."""
     s = ffdem.box_grid((2, 2, 2), 1.0)
     m = ffdem.Model(s, ffdem.MohrCoulomb(1e9, 1e9, 30.0))
     m.set_deformable(E=1e9, nu=0.2)
     m.fix(s.centroids[:, 2] < 0.6)
     m.add_gravity(2000.0)
+    r = ffdem.solve(m)  # Mohr–Coulomb joints on deformable blocks: the Newton path
+    assert r.converged and r.strain is not None
     with pytest.raises(ffdem.InputError, match="nonlinear"):
-        ffdem.solve(m)
+        ffdem.solve(m, method="explicit")
     with pytest.raises(ffdem.InputError, match="both E and nu"):
         m.set_deformable(E=1e9)
     with pytest.raises(ffdem.InputError, match="from_continuum"):
@@ -499,3 +501,57 @@ def test_explicit_matches_direct_on_deformable_models():
     c.set_initial_stress(sigma)
     rc = ffdem.solve(c, method="explicit", tol=1e-10)
     assert np.abs(rc.displacement).max() < 1e-15
+
+
+def _incline(theta: float, deform: bool, c: float = 2e3, phi: float = 30.0):
+    """A 2 × 2 × 0.5 m block on a fixed base under gravity tilted by θ (Mohr–Coulomb joint)."""
+    s = ffdem.box_grid((1, 1, 2), (2.0, 2.0, 0.5))
+    law = ffdem.MohrCoulomb(1e9, 1e9, phi, cohesion=c, tensile_strength=1e6,
+                            residual_cohesion=c, residual_tensile_strength=1e6)  # fmt: skip
+    m = ffdem.Model(s, law)
+    if deform:
+        m.set_deformable([1], E=1e9, nu=0.3)
+    m.fix([0])
+    t = np.radians(theta)
+    m.add_gravity(np.array([0.0, 2500.0]), g=(9.81 * np.sin(t), 0.0, -9.81 * np.cos(t)))
+    W = 2500.0 * s.volumes[1] * 9.81
+    drive = np.sin(t) - np.cos(t) * np.tan(np.radians(phi))
+    return m, c * 4.0 / (W * drive) if drive > 0 else np.inf
+
+
+def test_newton_deformable_block_on_incline():
+    """Mohr–Coulomb joint under a deformable block: Newton reaches the closed-form collapse.
+
+    Below the friction angle the block holds (λ = 1) and the deformable
+    result equals the rigid one in displacement of the centroid to the
+    blocks' own compliance; above it the block slides at
+    λ_c = c A / (W (sin θ − cos θ tan φ)), and the last converged λ must
+    bracket λ_c from below within the step resolution.
+    """
+    m, _ = _incline(20.0, True)
+    r = ffdem.solve(m, steps=2)
+    assert r.load_factor == 1.0 and r.converged and r.strain is not None
+    m, lam_c = _incline(40.0, True)
+    with pytest.raises(ffdem.ConvergenceError) as err:
+        ffdem.solve(m, steps=4, min_step=1e-4)
+    lam = err.value.result.load_factor
+    assert lam <= lam_c + 1e-9 and lam > lam_c - 2e-3 * 4, (lam, lam_c)
+    # Elastic-regime agreement with the linear deformable solve.
+    m, _ = _incline(10.0, True, c=1e6)
+    rn = ffdem.solve(m, steps=1)
+    m2 = ffdem.Model(m.system, ffdem.Elastic(1e9, 1e9))
+    m2.set_deformable([1], E=1e9, nu=0.3)
+    m2.fix([0])
+    m2.loads[:] = m.loads
+    rl = ffdem.solve(m2, method="direct", tol=1e-12)
+    np.testing.assert_allclose(rn.displacement, rl.displacement, rtol=1e-8, atol=1e-15)
+
+
+def test_nonlinear_with_initial_stress_refused():
+    """Nonlinear joints with an in-situ stress are refused (the yield check would miss τ₀)."""
+    s = ffdem.box_grid((1, 1, 2), 1.0)
+    m = ffdem.Model(s, ffdem.MohrCoulomb(1e9, 1e9, 30.0))
+    m.fix([0])
+    m.set_initial_stress(np.zeros((3, 3)))
+    with pytest.raises(ffdem.InputError, match="initial stress"):
+        ffdem.solve(m)

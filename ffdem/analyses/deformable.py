@@ -54,10 +54,10 @@ def check_supported(model: Model, spec: SolverSpec) -> None:
             f"method {spec.name!r} does not support models with {what} yet; "
             "use method='direct', 'amg', 'explicit' or 'auto'"
         )
-    if not model.is_elastic:
+    if not model.is_elastic and model.has_initial_stress:
         raise InputError(
-            "nonlinear joint laws (MohrCoulomb, NoTension) are not supported on models with "
-            f"{what} yet; use Elastic laws"
+            "nonlinear joint laws (MohrCoulomb, NoTension) with an initial stress are not "
+            "supported yet; use Elastic laws or no initial stress"
         )
 
 

@@ -92,7 +92,7 @@ def solve(
     spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
     if model.has_deformable or model.has_initial_stress:  # 12-DOF path (docs/models.md)
-        return _solve_deformable(model, spec, rest, tol)
+        return _solve_deformable(model, spec, rest, steps, tol)
     if spec.relaxation:
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
@@ -112,7 +112,9 @@ def solve(
     return _solve_linear(setup, spec, tol, t0)
 
 
-def _solve_deformable(model: Model, spec: SolverSpec, rest: dict[str, Any], tol: float) -> Result:
+def _solve_deformable(
+    model: Model, spec: SolverSpec, rest: dict[str, Any], steps: int, tol: float
+) -> Result:
     from .deformable import check_supported, solve_deformable
 
     check_supported(model, spec)
@@ -128,6 +130,10 @@ def _solve_deformable(model: Model, spec: SolverSpec, rest: dict[str, Any], tol:
         )
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
+    if not model.is_elastic:  # nonlinear joints: incremental Newton, direct tangent solves
+        from .deformable_newton import solve_deformable_newton
+
+        return solve_deformable_newton(setup, steps, tol, opts.newton, t0)
     return solve_deformable(setup, spec, tol, t0)
 
 

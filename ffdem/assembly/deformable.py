@@ -110,8 +110,13 @@ def strain_loads(load_dyads: FloatArray) -> FloatArray:
     )
 
 
-def _contact_matrices(system: BlockSystem, D: FloatArray, sel: np.ndarray) -> FloatArray:
-    """24 × 24 contact stiffnesses ``Σ_p w Bᵀ D B`` of contacts ``sel`` (ascending)."""
+def _contact_matrices(
+    system: BlockSystem, D: FloatArray, sel: np.ndarray, per_point: bool = False
+) -> FloatArray:
+    """24 × 24 contact stiffnesses ``Σ_p w Bᵀ D B`` of contacts ``sel`` (ascending).
+
+    ``D`` is (M, 3, 3) per contact, or (Q, 3, 3) per point with ``per_point``.
+    """
     c = system.contacts
     counts = np.diff(c.qp_offsets)[sel]
     starts = np.zeros(len(sel), dtype=np.int64)
@@ -123,17 +128,20 @@ def _contact_matrices(system: BlockSystem, D: FloatArray, sel: np.ndarray) -> Fl
     B = np.concatenate(
         [-block_B(p - x[c.pairs[face, 0]]), block_B(p - x[c.pairs[face, 1]])], axis=2
     )
-    wDB = c.qp_weights[pts, None, None] * (D[face] @ B)
+    wDB = c.qp_weights[pts, None, None] * ((D[pts] if per_point else D[face]) @ B)
     return np.add.reduceat(np.swapaxes(B, 1, 2) @ wDB, starts, axis=0)
 
 
-def assemble(system: BlockSystem, D: FloatArray, block_C: FloatArray) -> sp.bsr_matrix:
+def assemble(
+    system: BlockSystem, D: FloatArray, block_C: FloatArray, per_point: bool = False
+) -> sp.bsr_matrix:
     """Global stiffness of a deformable model, BSR (12N × 12N) with 12 × 12 blocks.
 
     Parameters
     ----------
     D : (M, 3, 3) float, Pa/m
-        Spring matrix of every contact.
+        Spring matrix of every contact; with ``per_point`` a (Q, 3, 3) tangent
+        per contact point (need not be symmetric).
     block_C : (N, 6, 6) float, Pa
         Elasticity matrix of every block (zeros for rigid blocks; their strain
         DOFs are constrained).
@@ -149,7 +157,7 @@ def assemble(system: BlockSystem, D: FloatArray, block_C: FloatArray) -> sp.bsr_
     data = np.zeros((pat.nnzb, NDOF, NDOF))
     for c0 in range(0, m, _CHUNK):
         sel = np.arange(c0, min(c0 + _CHUNK, m))
-        Kc = _contact_matrices(system, D, sel)
+        Kc = _contact_matrices(system, D, sel, per_point)
         s = pat.slots[sel]
         for k, (i, j) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
             np.add.at(data, s[:, k], Kc[:, 12 * i : 12 * i + 12, 12 * j : 12 * j + 12])
