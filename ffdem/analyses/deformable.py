@@ -8,7 +8,8 @@ involve only the six rigid DOFs of each block, because a rigid motion strains
 nothing. Supported methods: ``"direct"``, ``"amg"`` and ``"auto"`` (direct
 up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
 measured crossover), and ``"explicit"`` (:mod:`ffdem.analyses.deformable_explicit`).
-PETSc and nonlinear solves of deformable models raise :class:`~ffdem.InputError`.
+Nonlinear joints go to :mod:`ffdem.analyses.deformable_newton`; PETSc raises
+:class:`~ffdem.InputError`.
 A model with an in-situ stress (:mod:`ffdem.assembly.insitu`) also solves here,
 rigid blocks included, as ``K Δq = F − F₀`` from that state.
 """
