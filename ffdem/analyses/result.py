@@ -63,6 +63,11 @@ class Result:
         Per-point history (failed flags, plastic slip) of the last converged
         state (:class:`ffdem.laws.constitutive.History`); what a staged solve
         (``initial=``) starts from. None for a linear solve.
+    strain : (N, 3, 3) float or None
+        Constant strain of each block (tensor components, not engineering
+        shears) for a model with deformable blocks, zero for its rigid blocks;
+        None for a rigid-block model. The stress of a deformable block is
+        ``C : strain`` (plus its initial stress, if any).
     """
 
     displacement: FloatArray
@@ -81,6 +86,7 @@ class Result:
     applied_loads: FloatArray | None = None
     point_state: IntArray | None = None
     point_history: History | None = None
+    strain: FloatArray | None = None
 
     @property
     def dofs(self) -> FloatArray:

@@ -21,7 +21,7 @@ from ..assembly import elastic_tractions, stiffness_pattern
 from ..assembly.constraints import condensed_rhs, expand
 from ..assembly.nullspace import near_nullspace
 from ..assembly.pattern import BlockReducedPattern
-from ..errors import SolverError
+from ..errors import InputError, SolverError
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..solvers.registry import SolverSpec, methods, parse_method
@@ -91,6 +91,8 @@ def solve(
     """
     spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
+    if model.has_deformable or model.has_initial_stress:  # 12-DOF path (docs/models.md)
+        return _solve_deformable(model, spec, rest, steps, tol)
     if spec.relaxation:
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
@@ -108,6 +110,31 @@ def solve(
 
         return solve_petsc(setup, spec, tol, t0)
     return _solve_linear(setup, spec, tol, t0)
+
+
+def _solve_deformable(
+    model: Model, spec: SolverSpec, rest: dict[str, Any], steps: int, tol: float
+) -> Result:
+    from .deformable import check_supported, solve_deformable
+
+    check_supported(model, spec)
+    if spec.relaxation:  # dynamic relaxation with density-scaled strain masses
+        from .deformable_explicit import solve_deformable_explicit
+
+        return solve_deformable_explicit(model, tol, rest)
+    opts = parse_analysis_options(rest, spec.keywords)
+    if opts.newton.initial is not None:
+        raise InputError(
+            "staged loading (initial=) is not supported for models with deformable blocks or "
+            "an initial stress yet; use set_initial_stress for a stressed starting state"
+        )
+    t0 = time.perf_counter()
+    setup = prepare(model, opts.equilibrium_tol)
+    if not model.is_elastic:  # nonlinear joints: incremental Newton, direct tangent solves
+        from .deformable_newton import solve_deformable_newton
+
+        return solve_deformable_newton(setup, steps, tol, opts.newton, t0)
+    return solve_deformable(setup, spec, tol, t0)
 
 
 def block_near_nullspace(setup: Setup, reduced: BlockReducedPattern) -> np.ndarray:
