@@ -28,6 +28,7 @@ from ..solvers.registry import SolverSpec, methods, parse_method
 from .common import Setup, check_common_args, elastic_springs, finish, prepare
 from .newton import solve_nonlinear
 from .options import parse_analysis_options
+from .petsc_distributed import check_distributed, solve_distributed
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -92,11 +93,14 @@ def solve(
     spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
     if spec.relaxation:
+        check_distributed(model, spec)  # refuses one rank's piece of a distributed model
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
         return solve_explicit(model, steps=steps, tol=tol, **rest)
     opts = parse_analysis_options(rest, spec.keywords)  # validated before any work
     t0 = time.perf_counter()
+    if check_distributed(model, spec):  # a rank's piece of a distributed model
+        return solve_distributed(model, spec, tol, opts.equilibrium_tol, t0)
     setup = prepare(model, opts.equilibrium_tol)
     if not model.is_elastic:
         return solve_nonlinear(setup, spec, steps, tol, opts.newton, t0)

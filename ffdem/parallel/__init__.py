@@ -1,7 +1,9 @@
 """Running one user script on several MPI processes.
 
 Every rank of ``mpiexec -n P python script.py`` builds the same model from the
-same script; only the linear solve (``method="petsc"``) is distributed. These
+same script; only the linear solve (``method="petsc"``) is distributed, unless
+the model is built by :func:`distributed_box_grid`, which gives each rank only
+its own blocks plus one halo layer (:mod:`ffdem.parallel.distributed`). These
 helpers tell a rank who it is **without importing MPI**, so the serial install
 (no mpi4py, no PETSc) uses them too: the rank comes from mpi4py when it is
 already imported and initialised, otherwise from the environment variables that
@@ -13,6 +15,7 @@ from __future__ import annotations
 import os
 import sys
 
+from .distributed import DistributedBlockSystem, distributed_box_grid, gather_owned
 from .partition import contiguous_layout, rcb
 
 #: Environment variables that MPI launchers set to the rank of a process.
@@ -53,4 +56,13 @@ def is_root() -> bool:
     return rank() == 0
 
 
-__all__ = ["contiguous_layout", "is_root", "rank", "rcb", "size"]
+__all__ = [
+    "DistributedBlockSystem",
+    "contiguous_layout",
+    "distributed_box_grid",
+    "gather_owned",
+    "is_root",
+    "rank",
+    "rcb",
+    "size",
+]

@@ -33,8 +33,34 @@ def local_block_rows(
     values : (nnzb, 6, 6) float
     """
     lo, hi = layout.owned(rank)
-    n = system.n_blocks
-    new = layout.new_of_old
+    return block_rows(system, D, layout.new_of_old, lo, hi, system.n_blocks)
+
+
+def block_rows(
+    system: BlockSystem, D: FloatArray, numbers: IntArray, lo: int, hi: int, n_cols: int
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """Block rows ``lo .. hi - 1`` of K, in the numbering ``numbers``, as block CSR.
+
+    ``system`` may be the whole model (``numbers`` a permutation, as for
+    :func:`local_block_rows`) or a rank's piece of a distributed model
+    (:class:`~ffdem.parallel.distributed.DistributedBlockSystem`: ``numbers``
+    its ``global_ids``). Every block numbered ``lo .. hi - 1`` must be in
+    ``system`` with all its contacts, which one halo layer ensures.
+
+    Parameters
+    ----------
+    system : BlockSystem
+    D : (M, 3, 3) float, Pa/m
+        Spring matrices of the contacts of ``system``.
+    numbers : (n,) int
+        Global number of each block of ``system``.
+    lo, hi : int
+        The rows to build (global numbers).
+    n_cols : int
+        Global number of blocks (an upper bound of ``numbers``).
+    """
+    n = max(int(n_cols), system.n_blocks)
+    new = numbers
     pairs = system.contacts.pairs
     na, nb = new[pairs[:, 0]], new[pairs[:, 1]]
     own_a = (na >= lo) & (na < hi)

@@ -1,0 +1,358 @@
+"""``solve(model, method="petsc")`` on a distributed model: every rank holds only its piece.
+
+The model is built on a :class:`~ffdem.parallel.distributed.DistributedBlockSystem`
+(:func:`ffdem.parallel.distributed_box_grid`): rank r has its own blocks plus
+one halo layer, and nothing of the whole model. The solve (docs/petsc.md,
+"A distributed model"):
+
+1. **Supports and loads** are read from the owned blocks only (what the user
+   gave halo blocks is ignored; their owners apply it). The checks that need
+   the whole model are reductions: the rank of the rigid-body modes on the
+   constrained DOFs (a mechanism is refused), and for a floating model the
+   balance of the loads, the rigid-mode projection of the loads and the
+   pinned block.
+2. **Rows**: each rank builds its own block rows from the contacts of its
+   piece (:func:`ffdem.parallel.rows.block_rows`), the constraints kept as
+   identity rows (:func:`ffdem.assembly.constraints.apply_to_rows`, the halo's
+   constraint flags and prescribed values taken from their owners), into a
+   BAIJ (block size 6) matrix; CG + GAMG with the rigid-body modes of the
+   whole grid as near-null space, or MUMPS, as for the replicated model.
+3. **Post-processing** per rank: the DOFs of the owned and halo blocks (one
+   ghost scatter), the tractions of every local contact, the stress and the
+   reactions of the owned blocks. The :class:`~ffdem.analyses.result.Result`
+   covers the local blocks and contacts of ``model.system``; stress and
+   reactions of halo blocks are NaN (their contacts are not all local).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ..assembly import block_stress, contact_mean_tractions, elastic_tractions, gather_point_forces
+from ..assembly.constraints import apply_to_rows, kind_mean
+from ..assembly.nullspace import near_nullspace
+from ..errors import InputError, MechanismError, SolverError
+from ..geometry.faces import FloatArray, IntArray
+from ..model import Model
+from ..parallel.distributed import DistributedBlockSystem
+from ..parallel.rows import block_rows
+from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
+from ..solvers.registry import PetscOptions, SolverSpec
+from .common import elastic_springs
+from .petsc_solve import _allsum, _free_residual, _peak_rss_gb
+from .result import Result
+
+
+def check_distributed(model: Model, spec: SolverSpec) -> bool:
+    """True when ``model`` is distributed and goes to :func:`solve_distributed`.
+
+    Raises
+    ------
+    InputError
+        A distributed model cut for several ranks with a method other than
+        ``"petsc"`` (a serial solver would solve one rank's piece alone), or
+        with nonlinear joints (the Newton loop is not distributed yet).
+    """
+    system = model.system
+    if not isinstance(system, DistributedBlockSystem):
+        return False
+    if not spec.distributed:
+        if system.size == 1:
+            return False  # the piece of one rank is the whole grid: any solver will do
+        raise InputError(
+            f"this model is distributed over {system.size} ranks; solve it with "
+            "method='petsc' (a serial method would solve this rank's piece alone)"
+        )
+    if not model.is_elastic:
+        raise InputError(
+            "nonlinear joints on a distributed model are not supported yet: build the "
+            "model with ffdem.box_grid (replicated) for a Newton solve with method='petsc'"
+        )
+    return True
+
+
+def modes(system: DistributedBlockSystem, blocks: IntArray) -> FloatArray:
+    """Rows (6k, 6) of the whole grid's rigid-body modes for the local ``blocks``.
+
+    :func:`~ffdem.assembly.nullspace.near_nullspace` scales rotations by the
+    piece's own length; every rank's rows must belong to the same six global
+    vectors, so they are rescaled to the whole grid's length scale.
+    """
+    B = near_nullspace(system, blocks, center=system.global_center)
+    B[:, 3:] *= system.length_scale / system.global_length_scale
+    return B
+
+
+class _Comm:
+    """The PETSc and mpi4py views of ``COMM_WORLD``, and the ghost scatter of a piece."""
+
+    def __init__(self, system: DistributedBlockSystem) -> None:
+        self.PETSc = PETSc = import_petsc()
+        self.comm = PETSc.COMM_WORLD
+        self.mpi = self.comm.tompi4py()
+        if (self.comm.getRank(), self.comm.getSize()) != (system.rank, system.size):
+            raise InputError(
+                f"the model was cut for rank {system.rank} of {system.size}, but this process "
+                f"is rank {self.comm.getRank()} of {self.comm.getSize()}"
+            )
+        lo, hi = system.owned_range
+        self.n_owned = hi - lo
+        self.x = PETSc.Vec().createMPI((6 * self.n_owned, 6 * system.n_global), comm=self.comm)
+        self.local = PETSc.Vec().createSeq(6 * system.n_blocks, comm=PETSc.COMM_SELF)
+        ids = np.asarray(system.global_ids, dtype=PETSc.IntType)
+        iset = PETSc.IS().createBlock(6, ids, comm=PETSc.COMM_SELF)
+        self.scatter = PETSc.Scatter().create(self.x, iset, self.local, None)
+        iset.destroy()
+
+    def ghost(self, owned_rows: FloatArray) -> FloatArray:
+        """(n_local, 6) values of every local block from the owners' rows (k, 6)."""
+        self.x.setArray(np.ascontiguousarray(owned_rows, dtype=float).ravel())
+        return self.from_vec(self.x)
+
+    def from_vec(self, x: Any) -> FloatArray:
+        """(n_local, 6) values of a distributed vector (owned layout) at the local blocks."""
+        P = self.PETSc
+        self.scatter.scatter(x, self.local, P.InsertMode.INSERT_VALUES, P.ScatterMode.FORWARD)
+        return np.asarray(self.local.getArray()).reshape(-1, 6).copy()
+
+    def sum(self, value: Any) -> Any:
+        return _allsum(self.mpi, value)
+
+    def destroy(self) -> None:
+        for obj in (self.scatter, self.local, self.x):
+            obj.destroy()
+
+
+def _supports(system: DistributedBlockSystem, own: IntArray, cons: np.ndarray, c: _Comm) -> bool:
+    """Check the supports of the whole model by reductions; True when it floats.
+
+    A box grid is connected, so it is supported exactly when the rigid-body
+    modes restricted to its constrained DOFs have rank 6 (as
+    :func:`ffdem.analyses.supports.plan_supports` checks per component).
+    """
+    rows = cons[own].ravel()
+    n_cons = int(c.sum(int(rows.sum())))
+    if n_cons == 0:
+        return system.n_global > 1
+    B = modes(system, own).reshape(-1, 6, 6)
+    B[:, 3:, :] *= system.global_length_scale  # rotation rows as dimensionless as translations
+    B = B.reshape(-1, 6)[rows]
+    G = c.sum(B.T @ B)
+    s = np.sqrt(np.clip(np.linalg.eigvalsh(G), 0.0, None))
+    if int(np.sum(s > 1e-9 * max(1.0, np.sqrt(n_cons)))) < 6:
+        raise MechanismError(
+            f"the distributed model has too few supports ({n_cons} constrained DOFs "
+            "leave a rigid-body mode free); fix or prescribe more DOFs"
+        )
+    return False
+
+
+def _floating(
+    system: DistributedBlockSystem, own: IntArray, loads: FloatArray, tol: float, c: _Comm
+) -> tuple[FloatArray, int]:
+    """Balanced loads of the owned blocks and the pinned block's distributed number.
+
+    The reductions of :func:`~ffdem.analyses.supports.check_equilibrium` and
+    :func:`~ffdem.analyses.supports.project_out_rigid` over all ranks; the pin
+    is the block nearest to the centre of the grid (lowest grid index on ties).
+    """
+    x, L, xbar = system.centroids[own], system.global_length_scale, system.global_center
+    F, M = loads[:, :3], loads[:, 3:]
+    net_f = c.sum(F.sum(axis=0))
+    net_m = c.sum((M + np.cross(x - xbar, F)).sum(axis=0))
+    scale = c.sum(np.linalg.norm(F, axis=1).sum() + np.linalg.norm(M, axis=1).sum() / L)
+    err = max(np.linalg.norm(net_f), np.linalg.norm(net_m) / L) / scale if scale > 0 else 0.0
+    if err > tol:
+        raise InputError(
+            "the model has no supports (floating) but its loads are not self-equilibrated: "
+            f"net force {np.array2string(net_f, precision=4)} N, net moment "
+            f"{np.array2string(net_m, precision=4)} N·m (relative {err:.2e} > {tol:g}); "
+            "add supports or balance the loads"
+        )
+    B = modes(system, own)
+    f = loads.ravel()
+    coef = np.linalg.solve(c.sum(B.T @ B), c.sum(B.T @ f))
+    balanced = (f - B @ coef).reshape(loads.shape)
+    d = np.linalg.norm(x - xbar, axis=1)
+    i = int(np.lexsort((system.grid_ids[own], d))[0]) if len(own) else 0
+    cand = (float(d[i]), int(system.grid_ids[own][i]), int(system.global_ids[own][i]))
+    best = min(c.mpi.allgather(cand if len(own) else (np.inf, 0, -1)))
+    return balanced, best[2]
+
+
+def _remove_mean_rigid_motion(
+    system: DistributedBlockSystem, own: IntArray, q: FloatArray, c: _Comm
+) -> FloatArray:
+    """:func:`~ffdem.analyses.supports.remove_mean_rigid_motion` with sums over all ranks.
+
+    ``q`` (n_local, 6) covers the local blocks; the means are over the owned ones.
+    """
+    v, x = system.volumes, system.centroids
+    vol = c.sum(float(v[own].sum()))
+    xbar = c.sum(v[own] @ x[own]) / vol
+    rot = c.sum(v[own] @ q[own, 3:]) / vol
+    u = q[:, :3] - np.cross(rot, x - xbar)
+    u = u - c.sum(v[own] @ u[own]) / vol
+    return np.hstack([u, q[:, 3:] - rot])
+
+
+def solve_distributed(
+    model: Model, spec: SolverSpec, tol: float, equilibrium_tol: float, t0: float
+) -> Result:
+    """The elastic :func:`ffdem.solve` of a distributed model, ``method="petsc"`` (collective)."""
+    system = model.system
+    assert isinstance(system, DistributedBlockSystem)
+    opts: PetscOptions = spec.options["petsc"]
+    timings: dict[str, float] = {}
+    peak_before = _peak_rss_gb()
+    c = _Comm(system)
+    t = time.perf_counter()
+    own = system.owned_blocks
+    loads = np.asarray(model.loads[own])
+    if not np.all(np.isfinite(loads)):
+        bad = int(system.grid_ids[own][np.flatnonzero(~np.isfinite(loads).all(axis=1))[0]])
+        raise InputError(f"the load on block {bad} (grid index) is not finite")
+    cons_own = model.constrained[own].astype(float)
+    pres_own = np.where(model.prescribed[own], model.prescribed_values[own], 0.0)
+    floating = _supports(system, own, model.constrained, c)
+    if floating:
+        loads, pin = _floating(system, own, loads, equilibrium_tol, c)
+        lo = system.owned_range[0]
+        if lo <= pin < lo + len(own):
+            cons_own[pin - lo] = 1.0
+    cons = c.ghost(cons_own) > 0.5  # the owners' flags, halo included
+    pres = c.ghost(pres_own)
+    D = elastic_springs(model)
+    sol = _assemble_and_solve(system, D, cons, pres, loads, opts, tol, c, timings)
+    q = c.ghost(sol["x_owned"])
+    t = time.perf_counter()
+    tau = elastic_tractions(system, q, D)
+    if floating:
+        q = _remove_mean_rigid_motion(system, own, q, c)
+    result = _result(model, q, tau, cons, loads, own, sol, floating)
+    timings["post"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    result.timings.update(timings)
+    result.info.update(peak_rss_before_gb=peak_before)
+    c.destroy()
+    return result
+
+
+def _assemble_and_solve(
+    system: DistributedBlockSystem,
+    D: FloatArray,
+    cons: np.ndarray,
+    pres: FloatArray,
+    loads: FloatArray,
+    opts: PetscOptions,
+    tol: float,
+    c: _Comm,
+    timings: dict[str, float],
+) -> dict[str, Any]:
+    """This rank's rows into a BAIJ matrix, the constraints as identity rows, and the KSP."""
+    PETSc = c.PETSc
+    t = time.perf_counter()
+    lo, hi = system.owned_range
+    indptr, indices, values = block_rows(system, D, system.global_ids, lo, hi, system.n_global)
+    # apply_to_rows indexes constraint arrays by column; in the local blocks sorted by
+    # distributed number the owned ones are contiguous from lo_pos.
+    srt = np.argsort(system.global_ids, kind="stable")
+    gs = system.global_ids[srt]
+    cpos, lo_pos = np.searchsorted(gs, indices), int(np.searchsorted(gs, lo))
+    free_own = ~cons[srt[lo_pos : lo_pos + hi - lo]]
+    row = np.repeat(np.arange(hi - lo), np.diff(indptr))
+    dg = np.diagonal(values[np.flatnonzero(indices == lo + row)], axis1=1, axis2=2)
+    scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
+    rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
+    A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values)
+    near = modes(system, system.owned_blocks) if opts.solver == "gamg" else None
+    timings["assemble"] = time.perf_counter() - t
+    b, x = A.createVecLeft(), A.createVecRight()
+    b.setArray(rhs.ravel())
+    x.setArray(np.where(~free_own, pres[srt[lo_pos : lo_pos + hi - lo]], 0.0).ravel())
+    b_free = float(np.sqrt(c.sum(float(np.sum(rhs[free_own] ** 2)))))
+    b_all = b.norm()
+    rtol = tol * b_free / b_all if b_all > 0 and b_free > 0 else tol
+    t = time.perf_counter()
+    ksp = KrylovSolve(A, opts.solver, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=near)
+    timings["setup"] = time.perf_counter() - t
+    t = time.perf_counter()
+    its = ksp.solve(b, x)
+    timings["solve"] = time.perf_counter() - t
+    peak_solve = _peak_rss_gb()
+    rel_res = _free_residual(A, x, rhs, free_own, b_free, c.mpi)
+    info: dict[str, Any] = ksp.describe()
+    info["solver"] = opts.solver
+    x_owned = np.asarray(x.getArray()).reshape(-1, 6).copy()
+    for obj in (x, b, ksp, A):
+        obj.destroy()
+    if not bool(c.mpi.allreduce(bool(np.all(np.isfinite(x_owned))), op=_land())):
+        raise SolverError(f"the PETSc {opts.solver} solve returned non-finite values")
+    if b_free > 0 and rel_res > tol:
+        raise SolverError(
+            f"PETSc {opts.solver} solve residual {rel_res:.2e} exceeds tol {tol:g} "
+            f"after {its} iterations"
+        )
+    return {"x_owned": x_owned, "iterations": its, "residual": rel_res, "info": info,
+            "peak_rss_solve_gb": peak_solve}  # fmt: skip
+
+
+def _land() -> Any:
+    from mpi4py import MPI
+
+    return MPI.LAND
+
+
+def _result(
+    model: Model,
+    q: FloatArray,
+    tau: FloatArray,
+    cons: np.ndarray,
+    loads_own: FloatArray,
+    own: IntArray,
+    sol: dict[str, Any],
+    floating: bool,
+) -> Result:
+    """The :class:`Result` over the local blocks (halo stress and reactions NaN)."""
+    system = model.system
+    assert isinstance(system, DistributedBlockSystem)
+    halo = ~system.owned
+    stress = block_stress(system, tau, model.load_dyads)
+    stress[halo] = np.nan
+    sn, ss = contact_mean_tractions(system, tau)
+    applied = np.asarray(model.loads, dtype=float).copy()
+    applied[own] = loads_own
+    reactions = gather_point_forces(system, tau) - applied
+    reactions[~cons] = 0.0
+    reactions[halo] = np.nan
+    its = int(sol["iterations"])
+    info = dict(sol["info"])
+    part = system.partition
+    assert part is not None
+    info.update(
+        method="petsc", backend=f"petsc-{info.get('solver', 'gamg')}", residual=sol["residual"]
+    )
+    info.update(iterations=its, ranks=system.size, rank=system.rank, distributed=True)
+    info.update(
+        partitioner=f"grid bricks {part.ranks}", owned_blocks=np.diff(part.offsets).tolist()
+    )
+    info.update(local_blocks=system.n_blocks, halo_blocks=int(halo.sum()), floating=floating)
+    info.update(n_dofs=6 * system.n_global, reactions=reactions)
+    info.update(peak_rss_solve_gb=sol["peak_rss_solve_gb"])
+    step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": sol["residual"]}
+    return Result(
+        displacement=q[:, :3].copy(),
+        rotation=q[:, 3:].copy(),
+        stress=stress,
+        contact_normal_stress=sn,
+        contact_shear_stress=ss,
+        contact_state=np.zeros(system.contacts.n_contacts, dtype=np.int64),
+        iterations=its,
+        history=[step],
+        info=info,
+        reactions=reactions,
+        applied_loads=applied,
+    )
