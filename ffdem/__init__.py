@@ -9,7 +9,7 @@ from . import analytic, masonry, plot
 from .analyses import LimitResult, Result, limit_analysis, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, box_grid, from_meshio, from_polyhedra
-from .io import write_pvd, write_vtu
+from .io import write_pvd, write_pvtu, write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
 
@@ -36,5 +36,6 @@ __all__ = [
     "solve",
     "plot",
     "write_pvd",
+    "write_pvtu",
     "write_vtu",
 ]

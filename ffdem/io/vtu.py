@@ -141,6 +141,11 @@ def write_vtu(
 
     out = output_path(path)
     check_result(model, result)
+    if getattr(model.system, "size", 1) > 1:  # a DistributedBlockSystem: one rank's piece
+        raise InputError(
+            "this model is distributed: no rank holds all its blocks; write it with "
+            "ffdem.write_pvtu (one piece per rank)"
+        )
     if not is_root():
         return out, contacts_path(out)
     points = None if result is None else point_results(model, result)

@@ -1,0 +1,176 @@
+"""Parallel VTU output: every rank writes its own blocks, rank 0 writes the ``.pvtu``.
+
+For a distributed model (:func:`ffdem.parallel.distributed_box_grid`) no rank
+holds the whole model, so no rank can write one ``.vtu`` of it. VTK's
+parallel unstructured-grid format splits the output instead:
+
+- ``<stem>_<r>.vtu`` (one *piece* per rank r, written by rank r through
+  meshio): the blocks that rank r owns (not its halo), with the same block
+  fields as :func:`ffdem.write_vtu` (cell data ``displacement``, ``rotation``,
+  ``stress``, ``stress_zz``, ``volume``, ``fixed_dofs``, point data
+  ``displacement`` for Warp By Vector), plus ``block_id`` (the block's index
+  in the serial :func:`ffdem.box_grid`) and ``rank``;
+- ``<stem>.pvtu`` (rank 0): an XML index naming the pieces and the type and
+  component count of every array, written by hand (the format is a few lines,
+  https://vtk.org/Wiki/VTK_XML_Formats). ParaView and ``vtkXMLPUnstructuredGridReader``
+  open it as one grid.
+
+A replicated (serial) model is written as one piece by rank 0.
+Contacts and contact points are not written per piece yet (use
+:func:`ffdem.write_vtu` on a replicated model for those).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from ..analyses.result import Result
+from ..errors import InputError
+from ..model import Model
+from ..parallel import rank as env_rank
+from ..parallel import size as env_size
+from ..parallel.distributed import DistributedBlockSystem
+from .cells import block_cells
+from .fields import rigid_motion
+from .vtu import _write, check_result
+
+_VTK_TYPES = {"f": "Float64", "i": "Int64", "u": "Int64", "b": "Int64"}
+
+
+def piece_path(path: Path, r: int) -> Path:
+    """File of rank ``r``'s piece of ``<stem>.pvtu``: ``<stem>_<r>.vtu`` beside it."""
+    return path.with_name(f"{path.stem}_{r}.vtu")
+
+
+def _pvtu_path(path: Any) -> Path:
+    if not isinstance(path, str | os.PathLike):
+        raise InputError(f"path must be a str or path-like, got {type(path).__name__}")
+    out = Path(path)
+    if out.suffix != ".pvtu":
+        out = out.with_name(out.name + ".pvtu")
+    if out.is_dir() or not out.parent.is_dir():
+        raise InputError(f"path {str(path)!r}: give a file in an existing directory")
+    return out
+
+
+def _select(mesh_cells: tuple[tuple[str, Any], ...], blocks: np.ndarray) -> list[tuple[str, Any]]:
+    """The cell blocks of ``blocks`` (ascending local indices), in that order."""
+    out, start = [], 0
+    for cell_type, cells in mesh_cells:
+        k = len(cells)
+        sel = blocks[(blocks >= start) & (blocks < start + k)] - start
+        if len(sel):
+            picked = cells[sel] if isinstance(cells, np.ndarray) else [cells[i] for i in sel]
+            out.append((cell_type, picked))
+        start += k
+    return out
+
+
+def _piece(model: Model, result: Result | None, blocks: np.ndarray, ids: np.ndarray) -> Any:
+    """meshio Mesh of the ``blocks`` (local indices), with ``ids`` as ``block_id``."""
+    import meshio
+
+    system = model.system
+    cells = block_cells(system.mesh_points, _select(system.mesh_cells, blocks))
+    sizes = [len(c) for _, c in cells.cells]
+    local = blocks[cells.point_block]  # local block of every written point
+    r = env_rank()
+    cell_data: dict[str, np.ndarray] = {
+        "block_id": ids.astype(np.int64),
+        "rank": np.full(len(blocks), r, dtype=np.int64),
+        "volume": system.volumes[blocks].astype(np.float64),
+        "fixed_dofs": model.constrained[blocks].sum(axis=1).astype(np.int64),
+    }
+    point_data: dict[str, np.ndarray] = {"block_id": ids[cells.point_block].astype(np.int64)}
+    if result is not None:
+        cell_data["displacement"] = result.displacement[blocks]
+        cell_data["rotation"] = result.rotation[blocks]
+        cell_data["stress"] = result.stress[blocks].reshape(-1, 9)
+        cell_data["stress_zz"] = result.stress[blocks, 2, 2]
+        point_data["displacement"] = rigid_motion(result, system.centroids, local, cells.points)
+    split = np.cumsum(sizes)[:-1]
+    return meshio.Mesh(
+        points=cells.points,
+        cells=cells.cells,
+        point_data=point_data,
+        cell_data={k: list(np.split(np.asarray(v), split)) for k, v in cell_data.items()},
+    )
+
+
+def _array_tags(data: dict[str, Any], split: bool) -> str:
+    lines = []
+    for name, arr in data.items():
+        a = np.concatenate(arr) if split else np.asarray(arr)
+        comps = 1 if a.ndim == 1 else int(np.prod(a.shape[1:]))
+        kind = _VTK_TYPES[a.dtype.kind]
+        lines.append(
+            f'      <PDataArray type="{kind}" Name={quoteattr(name)} NumberOfComponents="{comps}"/>'
+        )
+    return "\n".join(lines)
+
+
+def _index(mesh: Any, pieces: list[Path]) -> str:
+    """The ``.pvtu`` XML naming ``pieces``, with the arrays of ``mesh`` (rank 0's piece)."""
+    src = "\n".join(f"    <Piece Source={quoteattr(p.name)}/>" for p in pieces)
+    return (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="PUnstructuredGrid" version="1.0" byte_order="LittleEndian" '
+        'header_type="UInt64">\n'
+        '  <PUnstructuredGrid GhostLevel="0">\n'
+        f"    <PPointData>\n{_array_tags(mesh.point_data, False)}\n    </PPointData>\n"
+        f"    <PCellData>\n{_array_tags(mesh.cell_data, True)}\n    </PCellData>\n"
+        '    <PPoints>\n      <PDataArray type="Float64" NumberOfComponents="3"/>\n'
+        "    </PPoints>\n"
+        f"{src}\n  </PUnstructuredGrid>\n</VTKFile>\n"
+    )
+
+
+def write_pvtu(path: str | os.PathLike[str], model: Model, result: Result | None = None) -> Path:
+    """Write the blocks as a parallel VTU: one piece per rank and a ``.pvtu`` index (collective).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The index file (``.pvtu`` is appended when missing); piece r goes to
+        ``<stem>_<r>.vtu`` beside it (:func:`piece_path`).
+    model : Model
+        On a distributed model, this rank's piece: it writes its owned blocks.
+        On a replicated model, rank 0 writes all blocks as the one piece.
+    result : Result, optional
+        This rank's :func:`ffdem.solve` result of ``model``.
+
+    Returns
+    -------
+    Path
+        The ``.pvtu`` file (on every rank; only rank 0 writes it).
+
+    Raises
+    ------
+    InputError
+        A bad path, or ``result`` not of ``model``.
+    """
+    out = _pvtu_path(path)
+    check_result(model, result)
+    system = model.system
+    if isinstance(system, DistributedBlockSystem):
+        r, p = system.rank, system.size
+        blocks = np.flatnonzero(system.owned)
+        ids = np.asarray(system.grid_ids)[blocks]
+    else:
+        r, p = env_rank(), 1
+        blocks = np.arange(system.n_blocks)
+        ids = blocks
+        if r != 0:
+            return out
+    if p > 1 and env_size() != p:
+        raise InputError(f"the model was cut for {p} ranks; run it on {p} (now {env_size()})")
+    mesh = _piece(model, result, blocks, ids)
+    _write(piece_path(out, r), mesh)
+    if r == 0:
+        out.write_text(_index(mesh, [piece_path(out, k) for k in range(p)]))
+    return out

@@ -1,0 +1,147 @@
+"""Run under ``mpiexec -n P``: solve scenes on a distributed model (each rank its piece)
+and write what rank r found to ``<out>/rank<r>.json``.
+
+Used by tests/test_distributed.py. The script defines each model by position only
+(masks of centroids and boundary faces), so the same lines build the serial model
+on rank 0 for the reference; every rank compares its own blocks and contacts with
+that reference after a broadcast, and rank 0 reads back the ``.pvtu`` with VTK.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+import ffdem
+from ffdem.parallel import distributed_box_grid, gather_owned
+
+SHAPE = (6, 5, 8)
+SPACING = (1.0, 1.2, 0.9)
+TOL = 1e-10
+
+
+def supported(system: ffdem.BlockSystem) -> ffdem.Model:
+    """Bottom fixed, top prescribed, gravity, position-dependent forces, a side traction."""
+    m = ffdem.Model(system, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
+    z = system.centroids[:, 2]
+    m.fix(z < 0.5)
+    m.prescribe(z > 6.7, (1e-4, 0.0, -2e-4))
+    m.add_gravity(2500.0)
+    x = system.centroids
+    m.add_force(
+        np.ones(system.n_blocks, bool), 1e4 * np.c_[np.sin(x[:, 0]), np.cos(x[:, 1]), x[:, 2]]
+    )
+    b = system.boundary
+    m.add_traction(
+        b.normals[:, 0] > 0.5, lambda p: np.c_[-1e5 * (1 + p[:, 2]), 0 * p[:, 1], 0 * p[:, 2]]
+    )
+    return m
+
+
+def floating(system: ffdem.BlockSystem) -> ffdem.Model:
+    """No supports: squeezed along x and pulled along z by balanced tractions."""
+    m = ffdem.Model(system, ffdem.Elastic(4e10, 1.5e10))
+    n = system.boundary.normals
+    for axis, p in ((0, -2e5), (2, 1e5)):
+        for sign in (1, -1):
+            m.add_traction(sign * n[:, axis] > 0.5, np.eye(3)[axis] * sign * p)
+    return m
+
+
+def contact_keys(system: ffdem.BlockSystem, grid_ids: np.ndarray) -> np.ndarray:
+    """A key per contact from the grid indices of its two blocks (same on any P)."""
+    p = grid_ids[system.contacts.pairs]
+    return p[:, 0] * 10**6 + p[:, 1]
+
+
+def compare(name, build, solver, comm, out, report) -> None:
+    piece = distributed_box_grid(SHAPE, SPACING, comm=comm)
+    model = build(piece)
+    res = ffdem.solve(model, method="petsc", petsc_solver=solver, tol=TOL)
+    ref = None
+    if comm.rank == 0:
+        serial = ffdem.box_grid(SHAPE, SPACING)
+        r = ffdem.solve(build(serial), method="direct")
+        ref = {
+            "dofs": r.dofs, "stress": r.stress, "reactions": r.reactions,
+            "sn": r.contact_normal_stress, "applied": r.applied_loads,
+            "keys": contact_keys(serial, np.arange(serial.n_blocks)),
+        }  # fmt: skip
+    ref = comm.bcast(ref, root=0)
+    own = piece.owned_blocks
+    g = piece.grid_ids[own]
+    scale = np.abs(ref["dofs"]).max()
+    err = {
+        "dofs": float(np.abs(res.dofs[own] - ref["dofs"][g]).max() / scale),
+        "halo_dofs": float(np.abs(res.dofs - ref["dofs"][piece.grid_ids]).max() / scale),
+        "stress": float(np.abs(res.stress[own] - ref["stress"][g]).max()
+                        / np.abs(ref["stress"]).max()),
+        # Relative to the larger of the reactions and the loads: a floating model's
+        # only reaction (its pinned block) is zero up to rounding.
+        "reactions": float(np.abs(res.reactions[own] - ref["reactions"][g]).max()
+                           / max(np.abs(ref["reactions"]).max(), np.abs(ref["applied"]).max())),
+    }  # fmt: skip
+    keys = contact_keys(piece, piece.grid_ids)
+    order = np.argsort(ref["keys"])
+    pos = order[np.minimum(np.searchsorted(ref["keys"][order], keys), len(order) - 1)]
+    assert np.array_equal(ref["keys"][pos], keys), "a local contact is not in the serial model"
+    err["contacts"] = float(
+        np.abs(res.contact_normal_stress - ref["sn"][pos]).max() / np.abs(ref["sn"]).max()
+    )
+    report[f"{name}-{solver}"] = {
+        **err, "iterations": res.iterations, "residual": res.info["residual"],
+        "floating": res.info["floating"], "local_blocks": piece.n_blocks,
+        "owned": int(piece.owned.sum()), "model_rows": len(model.loads),
+        "n_global": piece.n_global, "halo_nan": bool(np.isnan(res.stress[~piece.owned]).all()),
+    }  # fmt: skip
+    if name == "supported" and solver == "mumps":
+        path = ffdem.write_pvtu(out / "supported", model, res)
+        u = gather_owned(piece, res.displacement, comm)
+        if comm.rank == 0:
+            report["pvtu"] = read_pvtu(path, u)
+
+
+def read_pvtu(path: Path, u: np.ndarray) -> dict:
+    """Read the .pvtu back with VTK: cell count, block ids and displacements."""
+    import vtk
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkXMLPUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    grid = reader.GetOutput()
+    cd = grid.GetCellData()
+    ids = vtk_to_numpy(cd.GetArray("block_id"))
+    disp = vtk_to_numpy(cd.GetArray("displacement"))
+    ranks = vtk_to_numpy(cd.GetArray("rank"))
+    return {
+        "cells": int(grid.GetNumberOfCells()),
+        "ids_sorted": bool(np.array_equal(np.sort(ids), np.arange(len(u)))),
+        "disp_err": float(np.abs(disp - u[ids]).max() / np.abs(u).max()),
+        "ranks": sorted(set(int(r) for r in ranks)),
+    }
+
+
+def main() -> None:
+    out = Path(sys.argv[1])
+    comm = MPI.COMM_WORLD
+    report: dict = {"rank": comm.rank, "size": comm.size}
+    for name, build in (("supported", supported), ("floating", floating)):
+        for solver in ("mumps", "gamg"):
+            compare(name, build, solver, comm, out, report)
+    # Bad input is refused with InputError, by name.
+    piece = distributed_box_grid(SHAPE, SPACING, comm=comm)
+    try:
+        ffdem.solve(supported(piece), method="direct")
+        report["direct_refused"] = comm.size == 1
+    except ffdem.InputError as exc:
+        report["direct_refused"] = "method='petsc'" in str(exc)
+    (out / f"rank{comm.rank}.json").write_text(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()

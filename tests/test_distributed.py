@@ -1,0 +1,243 @@
+"""The distributed model: pieces of a box grid, their rows of K, and the 2-rank solve.
+
+Without MPI: every rank's piece (built here for a given ``rank`` and ``size``)
+must own its brick exactly once, hold one halo layer and nothing more, number
+its blocks contiguously by rank, and give the rows of the serial K (the gold
+reference) for its blocks. Under ``mpiexec -n 2`` (tests/mpi/distributed_scenes.py):
+the distributed solve must equal the serial direct solve, each rank must hold
+about N / P blocks, and the ``.pvtu`` must read back with VTK. The MPI part is
+skipped without petsc4py/mpiexec, except with ``FFDEM_REQUIRE_PETSC=1`` (CI).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import ffdem
+from ffdem.analyses.common import elastic_springs
+from ffdem.parallel import distributed_box_grid
+from ffdem.parallel.distributed import GridPartition, rank_grid
+from ffdem.parallel.rows import block_rows
+from ffdem.solvers.petsc import petsc_available
+
+ROOT = Path(__file__).resolve().parents[1]
+REQUIRED = os.environ.get("FFDEM_REQUIRE_PETSC") == "1"
+LAW = ffdem.Elastic.from_continuum(3e9, 0.3, 1.0)
+SHAPE, SPACING = (5, 4, 7), (1.0, 1.2, 0.9)
+
+#: Both sides direct (MUMPS against SuperLU): only rounding separates them.
+DIRECT_AGREEMENT = 1e-10
+#: GAMG solved to a relative residual of 1e-10: the error is bounded by κ · 1e-10
+#: (κ of these small scenes is < 1e3), as in tests/test_petsc.py.
+ITERATIVE_AGREEMENT = 1e-7
+
+
+def _missing() -> str | None:
+    if not petsc_available():
+        return "petsc4py is not installed (run `make petsc`)"
+    try:
+        import mpi4py  # noqa: F401
+    except ImportError:
+        return "mpi4py is not installed (run `make petsc`)"
+    if shutil.which("mpiexec") is None:
+        return "mpiexec is not on PATH (apt-get install libopenmpi-dev)"
+    return None
+
+
+@pytest.fixture(scope="module")
+def petsc() -> None:
+    why = _missing()
+    if why is not None:
+        if REQUIRED:
+            pytest.fail(f"FFDEM_REQUIRE_PETSC=1 but {why}")
+        pytest.skip(why)
+
+
+# ---------------------------------------------------------------- pieces, no MPI
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 4, 6])
+def test_pieces_own_each_block_once_with_one_halo_layer(size: int) -> None:
+    """Owned bricks tile the grid; the halo is exactly the blocks within one layer."""
+    serial = ffdem.box_grid(SHAPE, SPACING)
+    n = serial.n_blocks
+    pieces = [distributed_box_grid(SHAPE, SPACING, rank=r, size=size) for r in range(size)]
+    owned = np.concatenate([p.grid_ids[p.owned] for p in pieces])
+    assert np.array_equal(np.sort(owned), np.arange(n))
+    numbers = np.empty(n, dtype=np.int64)
+    ijk = np.stack(np.unravel_index(np.arange(n), SHAPE[::-1])[::-1], axis=1)  # (i, j, k)
+    for p in pieces:
+        lo, hi = p.owned_range
+        assert np.array_equal(np.sort(p.global_ids[p.owned]), np.arange(lo, hi))
+        numbers[p.grid_ids] = p.global_ids  # halo numbers must agree with their owners'
+        # Same centroids as the serial grid, block for block.
+        np.testing.assert_allclose(p.centroids, serial.centroids[p.grid_ids], atol=1e-12)
+        # Halo = blocks within one index step (box distance 1) of an owned block.
+        o = ijk[p.grid_ids[p.owned]]
+        d = np.abs(ijk[:, None, :] - o[None, :, :]).max(axis=2).min(axis=1)
+        assert np.array_equal(np.sort(p.grid_ids), np.flatnonzero(d <= 1))
+        # Memory per rank: about N / P owned blocks (bricks differ by one layer at most).
+        assert int(p.owned.sum()) <= -(-n // size) + n // min(SHAPE)
+    own_of = np.concatenate([p.grid_ids[p.owned] for p in pieces])
+    assert np.array_equal(np.sort(numbers[own_of]), np.arange(n))
+
+
+def test_rank_grid_cuts_the_longest_axis() -> None:
+    assert rank_grid((10, 10, 40), 2) == (1, 1, 2)
+    assert rank_grid((10, 10, 40), 8) == (1, 2, 4) or rank_grid((10, 10, 40), 8) == (2, 1, 4)
+    part = GridPartition.create((10, 10, 40), 8)
+    assert part.size == 8 and part.offsets[-1] == 4000
+    assert np.all(np.diff(part.offsets) == 500)
+
+
+@pytest.mark.parametrize("size", [2, 6])
+def test_piece_rows_equal_serial_K(size: int) -> None:
+    """Each rank's block rows (from its piece alone) are the serial K's rows, renumbered."""
+    serial = ffdem.box_grid(SHAPE, SPACING)
+    n = serial.n_blocks
+    ip, ix, v = block_rows(serial, elastic_springs(ffdem.Model(serial, LAW)), np.arange(n), 0, n, n)
+    K = sp.bsr_matrix((v, ix, ip), shape=(6 * n, 6 * n)).toarray()
+    pieces = [distributed_box_grid(SHAPE, SPACING, rank=r, size=size) for r in range(size)]
+    numbers = np.empty(n, dtype=np.int64)
+    for p in pieces:
+        numbers[p.grid_ids] = p.global_ids
+    dof = (np.argsort(numbers)[:, None] * 6 + np.arange(6)).ravel()
+    K_new = K[np.ix_(dof, dof)]
+    for p in pieces:
+        lo, hi = p.owned_range
+        D = elastic_springs(ffdem.Model(p, LAW))
+        ip, ix, v = block_rows(p, D, p.global_ids, lo, hi, n)
+        Kp = sp.bsr_matrix((v, ix, ip), shape=(6 * (hi - lo), 6 * n)).toarray()
+        err = np.abs(Kp - K_new[6 * lo : 6 * hi]).max() / np.abs(K).max()
+        assert err < 1e-14, (p.rank, err)
+
+
+def test_distributed_input_errors(tmp_path: Path) -> None:
+    with pytest.raises(ffdem.InputError, match="rank"):
+        distributed_box_grid(SHAPE, SPACING, rank=2, size=2)
+    with pytest.raises(ffdem.InputError, match="cannot be cut"):
+        distributed_box_grid((1, 1, 2), 1.0, rank=0, size=3)
+    with pytest.raises(ffdem.InputError, match="shape"):
+        distributed_box_grid((2, 2), 1.0, rank=0, size=1)
+    piece = distributed_box_grid(SHAPE, SPACING, rank=0, size=2)
+    model = ffdem.Model(piece, LAW)
+    model.fix(piece.centroids[:, 2] < 0.5)
+    # A serial method would solve rank 0's piece alone: refused, by name.
+    for method in ("direct", "amg", "explicit"):
+        with pytest.raises(ffdem.InputError, match="method='petsc'"):
+            ffdem.solve(model, method=method)
+    with pytest.raises(ffdem.InputError, match="write_pvtu"):
+        ffdem.write_vtu(tmp_path / "x", model)
+
+
+def test_one_rank_piece_is_the_serial_grid() -> None:
+    """On one rank the piece is the whole grid, and any serial method solves it."""
+    piece = distributed_box_grid(SHAPE, SPACING)
+    serial = ffdem.box_grid(SHAPE, SPACING)
+    assert piece.n_blocks == serial.n_blocks and piece.owned.all()
+    assert np.array_equal(piece.grid_ids, np.arange(serial.n_blocks))
+    assert piece.global_length_scale == pytest.approx(serial.length_scale, rel=1e-14)
+    for name, arr in serial.cell_sets.items():
+        assert np.array_equal(piece.cell_sets[name], arr), name
+
+
+# ---------------------------------------------------------------- PETSc, one rank
+
+
+def test_single_rank_distributed_matches_direct(petsc: None, tmp_path: Path) -> None:
+    piece = distributed_box_grid(SHAPE, SPACING)
+    serial = ffdem.box_grid(SHAPE, SPACING)
+    res = []
+    for system, method in ((piece, "petsc"), (serial, "direct")):
+        m = ffdem.Model(system, LAW)
+        z = system.centroids[:, 2]
+        m.fix(z < 0.5)
+        m.prescribe(z > z.max() - 0.1, (1e-4, 0.0, -2e-4))
+        m.add_gravity(2500.0)
+        opts = {"petsc_solver": "mumps"} if method == "petsc" else {}
+        res.append(ffdem.solve(m, method=method, tol=1e-10, **opts))
+    got, ref = res
+    assert got.info["distributed"] and got.info["ranks"] == 1
+    np.testing.assert_allclose(
+        got.dofs, ref.dofs, rtol=0, atol=DIRECT_AGREEMENT * abs(ref.dofs).max()
+    )
+    np.testing.assert_allclose(
+        got.stress, ref.stress, rtol=0, atol=DIRECT_AGREEMENT * abs(ref.stress).max()
+    )
+    path = ffdem.write_pvtu(tmp_path / "one", m, ref)  # a replicated model: one piece
+    assert path.name == "one.pvtu" and (tmp_path / "one_0.vtu").exists()
+
+
+def test_single_rank_refuses_a_piece_cut_for_two(petsc: None) -> None:
+    piece = distributed_box_grid(SHAPE, SPACING, rank=0, size=2)
+    model = ffdem.Model(piece, LAW)
+    model.fix(piece.centroids[:, 2] < 0.5)
+    with pytest.raises(ffdem.InputError, match="cut for rank 0 of 2"):
+        ffdem.solve(model, method="petsc")
+
+
+def test_mechanism_refused(petsc: None) -> None:
+    """Supports that leave a rigid mode free (one roller) are a MechanismError."""
+    piece = distributed_box_grid(SHAPE, SPACING)
+    model = ffdem.Model(piece, LAW)
+    model.fix(np.arange(1), dofs=["uz"])
+    model.add_gravity(2500.0)
+    with pytest.raises(ffdem.MechanismError, match="too few supports"):
+        ffdem.solve(model, method="petsc")
+
+
+# ---------------------------------------------------------------- MPI (2 ranks)
+
+
+@pytest.fixture(scope="module")
+def mpi_report(petsc: None, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    out = tmp_path_factory.mktemp("dist")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    script = ROOT / "tests" / "mpi" / "distributed_scenes.py"
+    cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", "2", "-x", "PYTHONPATH",
+           sys.executable, str(script), str(out)]  # fmt: skip
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"mpiexec failed:\n{proc.stdout}\n{proc.stderr}"
+    return {r: json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)}
+
+
+RUNS = ["supported-mumps", "supported-gamg", "floating-mumps", "floating-gamg"]
+
+
+@pytest.mark.parametrize("run", RUNS)
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_distributed_matches_serial(mpi_report: dict, run: str, r: int) -> None:
+    """Each rank's blocks and contacts equal the serial direct solve's."""
+    got = mpi_report[r][run]
+    assert got["floating"] == run.startswith("floating")
+    assert got["residual"] <= 1e-10
+    bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
+    for key in ("dofs", "halo_dofs", "stress", "reactions", "contacts"):
+        assert got[key] <= bound, (key, got[key])
+    assert got["halo_nan"]  # halo stress is not claimed
+
+
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_each_rank_holds_half_plus_halo(mpi_report: dict, r: int) -> None:
+    """Counts, not bytes: 6 × 5 × 8 on 2 ranks is cut along z into 6 × 5 × 4 bricks."""
+    got = mpi_report[r]["supported-mumps"]
+    assert got["n_global"] == 240 and got["owned"] == 120
+    assert got["local_blocks"] == 120 + 30  # one 6 × 5 halo layer
+    assert got["model_rows"] == got["local_blocks"]  # the Model's arrays are local too
+
+
+def test_mpi_pvtu_reads_back(mpi_report: dict) -> None:
+    pv = mpi_report[0]["pvtu"]
+    assert pv["cells"] == 240 and pv["ids_sorted"] and pv["ranks"] == [0, 1]
+    assert pv["disp_err"] == 0.0  # the pieces carry the solved values exactly
+    assert mpi_report[0]["direct_refused"] and mpi_report[1]["direct_refused"]
