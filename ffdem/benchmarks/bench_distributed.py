@@ -1,0 +1,203 @@
+"""Distributed model against replicated model: per-rank memory and wall time, P = 1 and 2.
+
+Scene: an n × n × n box grid of unit blocks, bottom layer fixed, under its own
+weight (ρ = 2500 kg/m³), elastic joints of a 3 GPa, ν = 0.25 continuum,
+solved with ``method="petsc"`` (CG + GAMG to ``tol=1e-8``). Two ways to build it:
+
+- ``distributed``: :func:`ffdem.parallel.distributed_box_grid`: each rank builds
+  its brick plus one halo layer (docs/petsc.md, "A distributed model");
+- ``replicated``: :func:`ffdem.box_grid`: every rank builds the whole model and
+  only the linear algebra is distributed.
+
+The driver (run it without mpiexec) launches one ``mpiexec -n P`` worker per
+(mode, P) and prints one row per rank:
+
+- ``local``/``owned``: the blocks the rank holds and owns;
+- ``model bytes/block``: the bytes of the rank's ``BlockSystem`` and ``Model``
+  arrays, **counted** (``nbytes`` of every array), per local block;
+- ``RSS build``/``RSS end``: the rank's peak resident memory after the model is
+  built and at the end (``ru_maxrss``; it includes Python, NumPy and PETSc);
+- ``build``, ``assemble``, ``setup``, ``solve``, ``total``: seconds.
+
+``python -m ffdem.benchmarks.bench_distributed --n 12`` checks that it works
+in seconds; the figures of docs/scaling.md come from the counted bytes, not
+from timings of a shared machine. Writes ``out/bench_distributed.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def counted_bytes(obj: Any, seen: set[int] | None = None) -> int:
+    """Bytes of the NumPy arrays reachable from ``obj`` (dataclasses, mappings, sequences).
+
+    Each array is counted once (views count as their own ``nbytes``); what
+    Python objects around them weigh is left out, so this is a lower bound of
+    what the model takes, and the part that grows with the blocks.
+    """
+    seen = set() if seen is None else seen
+    if id(obj) in seen:
+        return 0
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return sum(counted_bytes(getattr(obj, f.name), seen) for f in dataclasses.fields(obj))
+    if isinstance(obj, dict) or hasattr(obj, "items"):
+        try:
+            return sum(counted_bytes(v, seen) for v in obj.values())
+        except (AttributeError, TypeError):
+            return 0
+    if isinstance(obj, (list, tuple)):
+        return sum(counted_bytes(v, seen) for v in obj)
+    return 0
+
+
+def model_bytes(model: Any) -> int:
+    """Counted bytes of a model: its block system and its own arrays (supports, loads, laws)."""
+    seen: set[int] = set()
+    total = counted_bytes(model.system, seen)
+    for name in ("law_index", "fixed", "prescribed", "prescribed_values", "loads", "load_dyads"):
+        total += counted_bytes(getattr(model, name), seen)
+    return total
+
+
+def _peak_gb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def build(n: int, mode: str, comm: Any) -> Any:
+    """The scene's model on this rank."""
+    import ffdem
+    from ffdem.parallel import distributed_box_grid
+
+    if mode == "distributed":
+        system: Any = distributed_box_grid((n, n, n), 1.0, comm=comm)
+    else:
+        system = ffdem.box_grid((n, n, n), 1.0)
+    model = ffdem.Model(system, ffdem.Elastic.from_continuum(3e9, 0.25, 1.0))
+    model.fix(system.centroids[:, 2] < 1.0)
+    model.add_gravity(2500.0)
+    return model
+
+
+def worker(n: int, mode: str, out: Path) -> None:
+    """Run under mpiexec: build and solve; rank 0 writes every rank's row as JSON."""
+    from mpi4py import MPI
+
+    import ffdem
+
+    comm = MPI.COMM_WORLD
+    t = time.perf_counter()
+    model = build(n, mode, comm)
+    t_build = time.perf_counter() - t
+    rss_build = _peak_gb()
+    counted = model_bytes(model)
+    r = ffdem.solve(model, method="petsc", tol=1e-8)
+    system = model.system
+    owned = int(system.owned.sum()) if mode == "distributed" else system.n_blocks // comm.size
+    row = {
+        "mode": mode,
+        "n_blocks": n**3,
+        "ranks": comm.size,
+        "rank": comm.rank,
+        "local": system.n_blocks,
+        "owned": owned,
+        "model_bytes": counted,
+        "bytes_per_block": counted / system.n_blocks,
+        "iterations": int(r.iterations),
+        "residual": float(r.info["residual"]),
+        "build": t_build,
+        **{k: float(v) for k, v in r.timings.items()},
+        "rss_build_gb": rss_build,
+        "rss_end_gb": _peak_gb(),
+    }
+    rows = comm.gather(row, root=0)
+    if comm.rank == 0:
+        out.write_text(json.dumps(rows))
+
+
+def run(n: int, mode: str, ranks: int, tmp: Path) -> list[dict]:
+    """Launch one worker; every rank's row."""
+    out = tmp / f"distributed_{mode}_{n}_{ranks}.json"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x"]
+    cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_distributed"]
+    cmd += ["--worker", str(n), "--mode", mode, "--out", str(out)]
+    t = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
+    rows: list[dict] = json.loads(out.read_text())
+    for row in rows:
+        row["wall"] = time.perf_counter() - t
+    return rows
+
+
+COLUMNS = [
+    ("mode", "model", "{}"),
+    ("n_blocks", "blocks", "{:,}"),
+    ("ranks", "P", "{}"),
+    ("rank", "rank", "{}"),
+    ("local", "local", "{:,}"),
+    ("owned", "owned", "{:,}"),
+    ("bytes_per_block", "model bytes/block", "{:,.0f}"),
+    ("iterations", "CG its", "{}"),
+    ("build", "build (s)", "{:.2f}"),
+    ("assemble", "assemble (s)", "{:.2f}"),
+    ("setup", "setup (s)", "{:.2f}"),
+    ("solve", "solve (s)", "{:.2f}"),
+    ("total", "solve total (s)", "{:.2f}"),
+    ("rss_build_gb", "RSS build (GB)", "{:.3f}"),
+    ("rss_end_gb", "RSS end (GB)", "{:.3f}"),
+]
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown table of the rows."""
+    lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for r in rows:
+        cells = [fmt.format(r[k]) if r.get(k) is not None else "–" for k, _, fmt in COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--mode", default="distributed", help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--n", type=int, default=30, help="n³ blocks (default 30)")
+    parser.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--modes", nargs="+", default=["distributed", "replicated"])
+    args = parser.parse_args(argv)
+    if args.worker:
+        worker(args.worker, args.mode, args.out)
+        return 0
+    tmp = ROOT / "out"
+    tmp.mkdir(exist_ok=True)
+    rows: list[dict] = []
+    for mode in args.modes:
+        for p in args.ranks:
+            rows += run(args.n, mode, p, tmp)
+    print(table(rows))
+    (tmp / "bench_distributed.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
