@@ -3,8 +3,10 @@
 Each rank evaluates only the contacts that touch the blocks it owns (in the
 numbering of a :class:`~ffdem.parallel.partition.Layout`) and builds its
 block rows of K as 6 × 6 blocks (block CSR), ready for a distributed PETSc
-BAIJ matrix (:mod:`ffdem.analyses.petsc_solve`). ``tests/test_petsc.py``
-checks them against the serial K without MPI.
+BAIJ matrix (:mod:`ffdem.analyses.petsc_solve`). :func:`block_rows` does the
+same for a rank's piece of a distributed model (its own blocks plus one halo
+layer; :mod:`ffdem.analyses.petsc_distributed`). ``tests/test_parallel_rows.py``
+and ``tests/test_distributed.py`` check them against the serial K without MPI.
 """
 
 from __future__ import annotations
