@@ -241,3 +241,23 @@ def test_mpi_pvtu_reads_back(mpi_report: dict) -> None:
     assert pv["cells"] == 240 and pv["ids_sorted"] and pv["ranks"] == [0, 1]
     assert pv["disp_err"] == 0.0  # the pieces carry the solved values exactly
     assert mpi_report[0]["direct_refused"] and mpi_report[1]["direct_refused"]
+
+
+def test_bench_distributed_counts(petsc: None, tmp_path: Path) -> None:
+    """The benchmark runs on 2 ranks and reports per-rank counts: the distributed
+    model holds its half plus a halo layer, the replicated one every block."""
+    from ffdem.benchmarks import bench_distributed as bd
+
+    assert bd.main(["--n", "6", "--ranks", "2", "--dir", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "bench_distributed.json").read_text())
+    got = {(r["mode"], r["rank"]): r for r in rows}
+    for r in (0, 1):
+        dist, rep = got["distributed", r], got["replicated", r]
+        assert dist["owned"] == 108 and dist["local"] == 108 + 36  # 6 × 6 × 3 + a 6 × 6 layer
+        assert rep["local"] == 216
+        # Both converge (their iteration counts differ: bricks and PT-Scotch give
+        # GAMG different aggregates).
+        assert dist["residual"] <= 1e-8 and rep["residual"] <= 1e-8
+        # Counted bytes scale with the local blocks: the piece holds 144/216 of the grid's.
+        assert dist["model_bytes"] < 0.75 * rep["model_bytes"]
+        assert dist["rss_end_gb"] > 0

@@ -184,11 +184,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", type=int, default=30, help="n³ blocks (default 30)")
     parser.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--modes", nargs="+", default=["distributed", "replicated"])
+    parser.add_argument("--dir", type=Path, default=ROOT / "out", help="output folder")
     args = parser.parse_args(argv)
     if args.worker:
         worker(args.worker, args.mode, args.out)
         return 0
-    tmp = ROOT / "out"
+    tmp = args.dir
     tmp.mkdir(exist_ok=True)
     rows: list[dict] = []
     for mode in args.modes:
