@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 import ffdem
 from ffdem.analyses.common import elastic_springs
-from ffdem.parallel import distributed_box_grid
+from ffdem.parallel import distribute_system, distributed_box_grid
 from ffdem.parallel.distributed import GridPartition, rank_grid
 from ffdem.parallel.rows import block_rows
 from ffdem.solvers.petsc import petsc_available
@@ -71,23 +71,23 @@ def test_pieces_own_each_block_once_with_one_halo_layer(size: int) -> None:
     serial = ffdem.box_grid(SHAPE, SPACING)
     n = serial.n_blocks
     pieces = [distributed_box_grid(SHAPE, SPACING, rank=r, size=size) for r in range(size)]
-    owned = np.concatenate([p.grid_ids[p.owned] for p in pieces])
+    owned = np.concatenate([p.serial_ids[p.owned] for p in pieces])
     assert np.array_equal(np.sort(owned), np.arange(n))
     numbers = np.empty(n, dtype=np.int64)
     ijk = np.stack(np.unravel_index(np.arange(n), SHAPE[::-1])[::-1], axis=1)  # (i, j, k)
     for p in pieces:
         lo, hi = p.owned_range
         assert np.array_equal(np.sort(p.global_ids[p.owned]), np.arange(lo, hi))
-        numbers[p.grid_ids] = p.global_ids  # halo numbers must agree with their owners'
+        numbers[p.serial_ids] = p.global_ids  # halo numbers must agree with their owners'
         # Same centroids as the serial grid, block for block.
-        np.testing.assert_allclose(p.centroids, serial.centroids[p.grid_ids], atol=1e-12)
+        np.testing.assert_allclose(p.centroids, serial.centroids[p.serial_ids], atol=1e-12)
         # Halo = blocks within one index step (box distance 1) of an owned block.
-        o = ijk[p.grid_ids[p.owned]]
+        o = ijk[p.serial_ids[p.owned]]
         d = np.abs(ijk[:, None, :] - o[None, :, :]).max(axis=2).min(axis=1)
-        assert np.array_equal(np.sort(p.grid_ids), np.flatnonzero(d <= 1))
+        assert np.array_equal(np.sort(p.serial_ids), np.flatnonzero(d <= 1))
         # Memory per rank: about N / P owned blocks (bricks differ by one layer at most).
         assert int(p.owned.sum()) <= -(-n // size) + n // min(SHAPE)
-    own_of = np.concatenate([p.grid_ids[p.owned] for p in pieces])
+    own_of = np.concatenate([p.serial_ids[p.owned] for p in pieces])
     assert np.array_equal(np.sort(numbers[own_of]), np.arange(n))
 
 
@@ -109,7 +109,7 @@ def test_piece_rows_equal_serial_K(size: int) -> None:
     pieces = [distributed_box_grid(SHAPE, SPACING, rank=r, size=size) for r in range(size)]
     numbers = np.empty(n, dtype=np.int64)
     for p in pieces:
-        numbers[p.grid_ids] = p.global_ids
+        numbers[p.serial_ids] = p.global_ids
     dof = (np.argsort(numbers)[:, None] * 6 + np.arange(6)).ravel()
     K_new = K[np.ix_(dof, dof)]
     for p in pieces:
@@ -121,6 +121,43 @@ def test_piece_rows_equal_serial_K(size: int) -> None:
         assert err < 1e-14, (p.rank, err)
 
 
+@pytest.mark.parametrize("geometry", ["arch", "grid"])
+@pytest.mark.parametrize("size", [2, 3])
+def test_distribute_system_pieces(geometry: str, size: int) -> None:
+    """A partitioned serial geometry: owned parts tile it, the halo is exactly the contact
+    neighbours, and each rank's rows (from its piece alone) are the serial K's rows."""
+    serial = ffdem.masonry.arch(24) if geometry == "arch" else ffdem.box_grid(SHAPE, SPACING)
+    n = serial.n_blocks
+    pairs = serial.contacts.pairs
+    ip, ix, v = block_rows(serial, elastic_springs(ffdem.Model(serial, LAW)), np.arange(n), 0, n, n)
+    K = sp.bsr_matrix((v, ix, ip), shape=(6 * n, 6 * n)).toarray()
+    pieces = [distribute_system(serial, rank=r, size=size) for r in range(size)]
+    owned = np.concatenate([p.serial_ids[p.owned] for p in pieces])
+    assert np.array_equal(np.sort(owned), np.arange(n))
+    numbers = np.empty(n, dtype=np.int64)
+    for p in pieces:
+        numbers[p.serial_ids] = p.global_ids
+    dof = (np.argsort(numbers)[:, None] * 6 + np.arange(6)).ravel()
+    K_new = K[np.ix_(dof, dof)]
+    for p in pieces:
+        mine = np.zeros(n, dtype=bool)
+        mine[p.serial_ids[p.owned]] = True
+        touch = mine[pairs[:, 0]] | mine[pairs[:, 1]]
+        expect = np.union1d(np.flatnonzero(mine), pairs[touch].ravel())
+        assert np.array_equal(p.serial_ids, expect)  # owned + their neighbours, nothing else
+        np.testing.assert_array_equal(p.centroids, serial.centroids[p.serial_ids])
+        # Only the vertices the local cells use are kept.
+        assert len(p.mesh_points) < len(serial.mesh_points)
+        lo, hi = p.owned_range
+        ip, ix, v = block_rows(p, elastic_springs(ffdem.Model(p, LAW)), p.global_ids, lo, hi, n)
+        Kp = sp.bsr_matrix((v, ix, ip), shape=(6 * (hi - lo), 6 * n)).toarray()
+        assert np.abs(Kp - K_new[6 * lo : 6 * hi]).max() <= 1e-14 * np.abs(K).max()
+        for name, arr in serial.cell_sets.items():
+            assert np.array_equal(
+                p.serial_ids[p.cell_sets[name]], np.intersect1d(arr, p.serial_ids)
+            )
+
+
 def test_distributed_input_errors(tmp_path: Path) -> None:
     with pytest.raises(ffdem.InputError, match="rank"):
         distributed_box_grid(SHAPE, SPACING, rank=2, size=2)
@@ -128,6 +165,10 @@ def test_distributed_input_errors(tmp_path: Path) -> None:
         distributed_box_grid((1, 1, 2), 1.0, rank=0, size=3)
     with pytest.raises(ffdem.InputError, match="shape"):
         distributed_box_grid((2, 2), 1.0, rank=0, size=1)
+    with pytest.raises(ffdem.InputError, match="cannot be cut"):
+        distribute_system(ffdem.box_grid((2, 1, 1), 1.0), rank=0, size=3)
+    with pytest.raises(ffdem.InputError, match="BlockSystem"):
+        distribute_system("mesh.vtu", rank=0, size=2)
     piece = distributed_box_grid(SHAPE, SPACING, rank=0, size=2)
     model = ffdem.Model(piece, LAW)
     model.fix(piece.centroids[:, 2] < 0.5)
@@ -144,7 +185,7 @@ def test_one_rank_piece_is_the_serial_grid() -> None:
     piece = distributed_box_grid(SHAPE, SPACING)
     serial = ffdem.box_grid(SHAPE, SPACING)
     assert piece.n_blocks == serial.n_blocks and piece.owned.all()
-    assert np.array_equal(piece.grid_ids, np.arange(serial.n_blocks))
+    assert np.array_equal(piece.serial_ids, np.arange(serial.n_blocks))
     assert piece.global_length_scale == pytest.approx(serial.length_scale, rel=1e-14)
     for name, arr in serial.cell_sets.items():
         assert np.array_equal(piece.cell_sets[name], arr), name
@@ -211,7 +252,11 @@ def mpi_report(petsc: None, tmp_path_factory: pytest.TempPathFactory) -> dict:
     return {r: json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)}
 
 
-RUNS = ["supported-mumps", "supported-gamg", "floating-mumps", "floating-gamg"]
+RUNS = [
+    f"{scene}-{solver}"
+    for scene in ("supported", "floating", "arch")
+    for solver in ("mumps", "gamg")
+]
 
 
 @pytest.mark.parametrize("run", RUNS)

@@ -1,8 +1,9 @@
 """``solve(model, method="petsc")`` on a distributed model: every rank holds only its piece.
 
 The model is built on a :class:`~ffdem.parallel.distributed.DistributedBlockSystem`
-(:func:`ffdem.parallel.distributed_box_grid`): rank r has its own blocks plus
-one halo layer, and nothing of the whole model. The solve (docs/petsc.md,
+(:func:`ffdem.parallel.distributed_box_grid`, or
+:func:`ffdem.parallel.distribute_system` of a serial geometry): rank r has its
+own blocks plus one halo layer, and nothing else of the whole model. The solve (docs/petsc.md,
 "A distributed model"):
 
 1. **Supports and loads** are read from the owned blocks only (what the user
@@ -16,7 +17,7 @@ one halo layer, and nothing of the whole model. The solve (docs/petsc.md,
    identity rows (:func:`ffdem.assembly.constraints.apply_to_rows`, the halo's
    constraint flags and prescribed values taken from their owners), into a
    BAIJ (block size 6) matrix; CG + GAMG with the rigid-body modes of the
-   whole grid as near-null space, or MUMPS, as for the replicated model.
+   whole model as near-null space, or MUMPS, as for the replicated model.
 3. **Post-processing** per rank: the DOFs of the owned and halo blocks (one
    ghost scatter), the tractions of every local contact, the stress and the
    reactions of the owned blocks. The :class:`~ffdem.analyses.result.Result`
@@ -61,7 +62,7 @@ def check_distributed(model: Model, spec: SolverSpec) -> bool:
         return False
     if not spec.distributed:
         if system.size == 1:
-            return False  # the piece of one rank is the whole grid: any solver will do
+            return False  # the piece of one rank is the whole model: any solver will do
         raise InputError(
             f"this model is distributed over {system.size} ranks; solve it with "
             "method='petsc' (a serial method would solve this rank's piece alone)"
@@ -75,11 +76,11 @@ def check_distributed(model: Model, spec: SolverSpec) -> bool:
 
 
 def modes(system: DistributedBlockSystem, blocks: IntArray) -> FloatArray:
-    """Rows (6k, 6) of the whole grid's rigid-body modes for the local ``blocks``.
+    """Rows (6k, 6) of the whole model's rigid-body modes for the local ``blocks``.
 
     :func:`~ffdem.assembly.nullspace.near_nullspace` scales rotations by the
     piece's own length; every rank's rows must belong to the same six global
-    vectors, so they are rescaled to the whole grid's length scale.
+    vectors, so they are rescaled to the whole model's length scale.
     """
     B = near_nullspace(system, blocks, center=system.global_center)
     B[:, 3:] *= system.length_scale / system.global_length_scale
@@ -129,24 +130,31 @@ class _Comm:
 def _supports(system: DistributedBlockSystem, own: IntArray, cons: np.ndarray, c: _Comm) -> bool:
     """Check the supports of the whole model by reductions; True when it floats.
 
-    A box grid is connected, so it is supported exactly when the rigid-body
-    modes restricted to its constrained DOFs have rank 6 (as
-    :func:`ffdem.analyses.supports.plan_supports` checks per component).
+    A connected component is supported exactly when the rigid-body modes
+    restricted to its constrained DOFs have rank 6 (as
+    :func:`ffdem.analyses.supports.plan_supports` checks); here the 6 × 6 Gram
+    matrix of those rows is summed per component over the ranks. A model with
+    no constraint at all and one component floats.
     """
-    rows = cons[own].ravel()
+    rows = cons[own]  # (k, 6)
     n_cons = int(c.sum(int(rows.sum())))
-    if n_cons == 0:
+    if n_cons == 0 and system.n_components == 1:
         return system.n_global > 1
     B = modes(system, own).reshape(-1, 6, 6)
     B[:, 3:, :] *= system.global_length_scale  # rotation rows as dimensionless as translations
-    B = B.reshape(-1, 6)[rows]
-    G = c.sum(B.T @ B)
-    s = np.sqrt(np.clip(np.linalg.eigvalsh(G), 0.0, None))
-    if int(np.sum(s > 1e-9 * max(1.0, np.sqrt(n_cons)))) < 6:
-        raise MechanismError(
-            f"the distributed model has too few supports ({n_cons} constrained DOFs "
-            "leave a rigid-body mode free); fix or prescribe more DOFs"
-        )
+    B = B * rows[:, :, None]
+    G = np.zeros((system.n_components, 6, 6))
+    np.add.at(G, system.component[own], np.einsum("kij,kil->kjl", B, B))
+    counts = np.bincount(system.component[own], rows.sum(axis=1), system.n_components)
+    G, counts = c.sum(G), c.sum(counts)
+    for comp in range(system.n_components):
+        s = np.sqrt(np.clip(np.linalg.eigvalsh(G[comp]), 0.0, None))
+        if int(np.sum(s > 1e-9 * max(1.0, np.sqrt(counts[comp])))) < 6:
+            where = "the model" if system.n_components == 1 else f"connected component {comp}"
+            raise MechanismError(
+                f"{where} has too few supports ({int(counts[comp])} constrained DOFs leave "
+                "a rigid-body mode free); fix or prescribe more DOFs"
+            )
     return False
 
 
@@ -157,7 +165,7 @@ def _floating(
 
     The reductions of :func:`~ffdem.analyses.supports.check_equilibrium` and
     :func:`~ffdem.analyses.supports.project_out_rigid` over all ranks; the pin
-    is the block nearest to the centre of the grid (lowest grid index on ties).
+    is the block nearest to the centroid of all blocks (lowest serial index on ties).
     """
     x, L, xbar = system.centroids[own], system.global_length_scale, system.global_center
     F, M = loads[:, :3], loads[:, 3:]
@@ -177,8 +185,8 @@ def _floating(
     coef = np.linalg.solve(c.sum(B.T @ B), c.sum(B.T @ f))
     balanced = (f - B @ coef).reshape(loads.shape)
     d = np.linalg.norm(x - xbar, axis=1)
-    i = int(np.lexsort((system.grid_ids[own], d))[0]) if len(own) else 0
-    cand = (float(d[i]), int(system.grid_ids[own][i]), int(system.global_ids[own][i]))
+    i = int(np.lexsort((system.serial_ids[own], d))[0]) if len(own) else 0
+    cand = (float(d[i]), int(system.serial_ids[own][i]), int(system.global_ids[own][i]))
     best = min(c.mpi.allgather(cand if len(own) else (np.inf, 0, -1)))
     return balanced, best[2]
 
@@ -213,8 +221,8 @@ def solve_distributed(
     own = system.owned_blocks
     loads = np.asarray(model.loads[own])
     if not np.all(np.isfinite(loads)):
-        bad = int(system.grid_ids[own][np.flatnonzero(~np.isfinite(loads).all(axis=1))[0]])
-        raise InputError(f"the load on block {bad} (grid index) is not finite")
+        bad = int(system.serial_ids[own][np.flatnonzero(~np.isfinite(loads).all(axis=1))[0]])
+        raise InputError(f"the load on block {bad} (serial index) is not finite")
     cons_own = model.constrained[own].astype(float)
     pres_own = np.where(model.prescribed[own], model.prescribed_values[own], 0.0)
     floating = _supports(system, own, model.constrained, c)
@@ -330,15 +338,11 @@ def _result(
     reactions[halo] = np.nan
     its = int(sol["iterations"])
     info = dict(sol["info"])
-    part = system.partition
-    assert part is not None
     info.update(
         method="petsc", backend=f"petsc-{info.get('solver', 'gamg')}", residual=sol["residual"]
     )
     info.update(iterations=its, ranks=system.size, rank=system.rank, distributed=True)
-    info.update(
-        partitioner=f"grid bricks {part.ranks}", owned_blocks=np.diff(part.offsets).tolist()
-    )
+    info.update(partitioner=system.partitioner, owned_blocks=np.diff(system.offsets).tolist())
     info.update(local_blocks=system.n_blocks, halo_blocks=int(halo.sum()), floating=floating)
     info.update(n_dofs=6 * system.n_global, reactions=reactions)
     info.update(peak_rss_solve_gb=sol["peak_rss_solve_gb"])

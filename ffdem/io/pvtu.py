@@ -160,7 +160,7 @@ def write_pvtu(path: str | os.PathLike[str], model: Model, result: Result | None
     if isinstance(system, DistributedBlockSystem):
         r, p = system.rank, system.size
         blocks = np.flatnonzero(system.owned)
-        ids = np.asarray(system.grid_ids)[blocks]
+        ids = np.asarray(system.serial_ids)[blocks]
     else:
         r, p = env_rank(), 1
         blocks = np.arange(system.n_blocks)

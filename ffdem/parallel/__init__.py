@@ -15,7 +15,12 @@ from __future__ import annotations
 import os
 import sys
 
-from .distributed import DistributedBlockSystem, distributed_box_grid, gather_owned
+from .distributed import (
+    DistributedBlockSystem,
+    distribute_system,
+    distributed_box_grid,
+    gather_owned,
+)
 from .partition import contiguous_layout, rcb
 
 #: Environment variables that MPI launchers set to the rank of a process.
@@ -59,6 +64,7 @@ def is_root() -> bool:
 __all__ = [
     "DistributedBlockSystem",
     "contiguous_layout",
+    "distribute_system",
     "distributed_box_grid",
     "gather_owned",
     "is_root",

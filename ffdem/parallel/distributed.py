@@ -13,7 +13,7 @@ The piece is a :class:`DistributedBlockSystem`: an ordinary
 ``add_traction``, ``add_gravity`` work on it unchanged, with masks over the
 local blocks or callables of position) that also knows, for each local block,
 
-- ``grid_ids``: its index in the serial ``box_grid(shape, ...)``
+- ``serial_ids``: its index in the serial ``box_grid(shape, ...)``
   (``i + nx (j + ny k)``), to compare with or to gather into the serial order;
 - ``global_ids``: its number in the distributed numbering, in which rank r
   owns the contiguous range ``offsets[r] .. offsets[r + 1] - 1`` (what PETSc's
@@ -143,44 +143,59 @@ class DistributedBlockSystem(BlockSystem):
 
     Attributes
     ----------
-    grid_ids : (n,) int
-        Index of each local block in the serial :func:`ffdem.box_grid`.
+    serial_ids : (n,) int
+        Index of each local block in the serial system (``box_grid(shape, ...)``
+        for :func:`distributed_box_grid`, the partitioned system for
+        :func:`distribute_system`).
     global_ids : (n,) int
         Distributed number of each local block (rank r owns ``offsets[r] ..``).
     owned : (n,) bool
         Blocks this rank owns; the others are its halo.
     rank, size : int
         This rank and the number of ranks the model was cut for.
-    partition : GridPartition
-    spacing, origin : (3,) float, m
-        Of the whole grid.
+    offsets : (size + 1,) int
+        Rank r owns the distributed numbers ``offsets[r] .. offsets[r + 1] - 1``.
+    center : (3,) float, m
+        Centroid of all blocks of the whole model.
+    length : float, m
+        ``length_scale`` of the whole model.
+    component : (n,) int
+        Connected component (of the whole model's contact graph) of each local block.
+    n_components : int
+        Components of the whole model.
+    partition : GridPartition or None
+        The bricks, for :func:`distributed_box_grid`.
+    partitioner : str
+        What cut the model: ``"bricks (px, py, pz)"`` or ``"rcb"``.
     """
 
-    grid_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    serial_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     global_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     owned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     rank: int = 0
     size: int = 1
+    offsets: IntArray = field(default_factory=lambda: np.zeros(2, dtype=np.int64))
+    center: FloatArray = field(default_factory=lambda: np.zeros(3))
+    length: float = 1.0
+    component: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    n_components: int = 1
     partition: GridPartition | None = None
-    spacing: FloatArray = field(default_factory=lambda: np.ones(3))
-    origin: FloatArray = field(default_factory=lambda: np.zeros(3))
+    partitioner: str = "bricks"
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for a in (self.grid_ids, self.global_ids, self.owned):
+        for a in (self.serial_ids, self.global_ids, self.owned, self.offsets, self.component):
             a.setflags(write=False)
 
     @property
     def n_global(self) -> int:
         """Blocks of the whole model."""
-        assert self.partition is not None
-        return int(self.partition.offsets[-1])
+        return int(self.offsets[-1])
 
     @property
     def owned_range(self) -> tuple[int, int]:
         """First and one-past-last distributed number owned by this rank."""
-        assert self.partition is not None
-        return int(self.partition.offsets[self.rank]), int(self.partition.offsets[self.rank + 1])
+        return int(self.offsets[self.rank]), int(self.offsets[self.rank + 1])
 
     @property
     def owned_blocks(self) -> IntArray:
@@ -190,15 +205,13 @@ class DistributedBlockSystem(BlockSystem):
 
     @property
     def global_center(self) -> FloatArray:
-        """Centre of the whole grid (m): the centroid of all its blocks."""
-        assert self.partition is not None
-        return self.origin + 0.5 * np.asarray(self.partition.shape) * self.spacing
+        """Centroid of all blocks of the whole model (m)."""
+        return self.center
 
     @property
     def global_length_scale(self) -> float:
-        """``length_scale`` of the whole grid (the diagonal of its bounding box), m."""
-        assert self.partition is not None
-        return float(np.linalg.norm(np.asarray(self.partition.shape) * self.spacing))
+        """``length_scale`` of the whole model (the diagonal of its bounding box), m."""
+        return float(self.length)
 
     def __repr__(self) -> str:
         return (
@@ -251,18 +264,7 @@ def distributed_box_grid(
         Bad shape or spacing (as :func:`ffdem.box_grid`), more bricks along an
         axis than blocks, or a ``rank`` outside ``0 .. size - 1``.
     """
-    if rank is None or size is None:
-        if comm is None:
-            from . import rank as env_rank
-            from . import size as env_size
-
-            r, p = env_rank(), env_size()
-        else:
-            r, p = comm_rank_size(comm)
-        rank = r if rank is None else rank
-        size = p if size is None else size
-    if not (isinstance(size, (int, np.integer)) and size >= 1 and 0 <= rank < size):
-        raise InputError(f"rank {rank!r} must lie in 0 .. size - 1 for size {size!r}")
+    rank, size = _rank_size(comm, rank, size)
     try:
         dims = tuple(int(s) for s in shape)
     except TypeError as exc:
@@ -279,7 +281,7 @@ def distributed_box_grid(
     ext = hi_h - lo_h
     ii, jj, kk = np.meshgrid(*(np.arange(e) for e in ext), indexing="ij")
     ijk = np.stack([ii, jj, kk], axis=-1).transpose(2, 1, 0, 3).reshape(-1, 3) + lo_h
-    grid_ids = ijk[:, 0] + n[0] * (ijk[:, 1] + n[1] * ijk[:, 2])
+    serial_ids = ijk[:, 0] + n[0] * (ijk[:, 1] + n[1] * ijk[:, 2])
     owned = np.all((ijk >= lo) & (ijk < hi), axis=1)
     # The sub-grid's boundary sets would include the faces cut by the partition;
     # these are the sets of the whole grid, restricted to the local blocks.
@@ -291,15 +293,102 @@ def distributed_box_grid(
     base["cell_sets"] = sets
     return DistributedBlockSystem(
         **base,
-        grid_ids=grid_ids,
+        serial_ids=serial_ids,
         global_ids=part.global_number(ijk),
         owned=owned,
         rank=int(rank),
         size=int(size),
+        offsets=part.offsets,
+        center=o + 0.5 * n * h,
+        length=float(np.linalg.norm(n * h)),
+        component=np.zeros(len(ijk), dtype=np.int64),
+        n_components=1,
         partition=part,
-        spacing=h,
-        origin=o,
+        partitioner=f"bricks {part.ranks}",
     )
+
+
+def distribute_system(
+    system: BlockSystem,
+    *,
+    comm: Any = None,
+    rank: int | None = None,
+    size: int | None = None,
+) -> DistributedBlockSystem:
+    """This rank's piece of an existing (serial) block system: its part plus one halo layer.
+
+    For geometries that are not box grids (:func:`ffdem.from_meshio`,
+    :func:`ffdem.from_polyhedra`, :mod:`ffdem.masonry`). Every rank partitions
+    the same ``system`` by recursive coordinate bisection of the centroids
+    (:func:`ffdem.parallel.rcb`, deterministic, so all ranks agree without
+    communication) and keeps its own blocks and their contact neighbours.
+    The serial system is still read whole on every rank, so the read is not
+    distributed; drop it after this call, and the model, the assembly, the
+    solve and the output hold only the piece.
+
+    Parameters
+    ----------
+    system : BlockSystem
+        The whole geometry, the same on every rank.
+    comm, rank, size
+        As for :func:`distributed_box_grid`.
+
+    Returns
+    -------
+    DistributedBlockSystem
+        Local blocks in the serial order; ``serial_ids`` maps them to ``system``.
+    """
+    from .partition import contiguous_layout, rcb
+
+    if not isinstance(system, BlockSystem):
+        raise InputError(f"system must be a BlockSystem, got {type(system).__name__}")
+    rank, size = _rank_size(comm, rank, size)
+    n = system.n_blocks
+    if size > n:
+        raise InputError(f"{n} blocks cannot be cut into {size} parts")
+    layout = contiguous_layout(rcb(system.centroids, size), size, "rcb")
+    lo, hi = layout.owned(rank)
+    mine = np.zeros(n, dtype=bool)
+    mine[layout.order[lo:hi]] = True
+    p = system.contacts.pairs
+    halo = np.zeros(n, dtype=bool)
+    halo[p[mine[p[:, 0]], 1]] = True
+    halo[p[mine[p[:, 1]], 0]] = True
+    keep = np.flatnonzero(mine | halo)
+    from .subsystem import subsystem_fields
+
+    count, labels = system.components
+    return DistributedBlockSystem(
+        **subsystem_fields(system, keep),
+        serial_ids=keep,
+        global_ids=layout.new_of_old[keep],
+        owned=mine[keep],
+        rank=rank,
+        size=size,
+        offsets=layout.offsets,
+        center=system.centroids.mean(axis=0),
+        length=system.length_scale,
+        component=labels[keep],
+        n_components=count,
+        partitioner="rcb",
+    )
+
+
+def _rank_size(comm: Any, rank: int | None, size: int | None) -> tuple[int, int]:
+    """``(rank, size)`` from the arguments, the communicator or the MPI environment."""
+    if rank is None or size is None:
+        if comm is None:
+            from . import rank as env_rank
+            from . import size as env_size
+
+            r, p = env_rank(), env_size()
+        else:
+            r, p = comm_rank_size(comm)
+        rank = r if rank is None else rank
+        size = p if size is None else size
+    if not (isinstance(size, (int, np.integer)) and size >= 1 and 0 <= rank < size):
+        raise InputError(f"rank {rank!r} must lie in 0 .. size - 1 for size {size!r}")
+    return int(rank), int(size)
 
 
 def is_distributed(system: Any) -> bool:
@@ -316,7 +405,7 @@ def gather_owned(system: DistributedBlockSystem, values: Any, comm: Any) -> Floa
     """
     values = np.asarray(values)
     own = system.owned_blocks
-    got = comm.gather((system.grid_ids[own], values[own]), root=0)
+    got = comm.gather((system.serial_ids[own], values[own]), root=0)
     if got is None:
         return None
     ids = np.concatenate([g for g, _ in got])
@@ -329,6 +418,7 @@ __all__ = [
     "DistributedBlockSystem",
     "GridPartition",
     "comm_rank_size",
+    "distribute_system",
     "distributed_box_grid",
     "gather_owned",
     "is_distributed",

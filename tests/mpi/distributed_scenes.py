@@ -17,7 +17,7 @@ import numpy as np
 from mpi4py import MPI
 
 import ffdem
-from ffdem.parallel import distributed_box_grid, gather_owned
+from ffdem.parallel import distribute_system, distributed_box_grid, gather_owned
 
 SHAPE = (6, 5, 8)
 SPACING = (1.0, 1.2, 0.9)
@@ -52,19 +52,40 @@ def floating(system: ffdem.BlockSystem) -> ffdem.Model:
     return m
 
 
-def contact_keys(system: ffdem.BlockSystem, grid_ids: np.ndarray) -> np.ndarray:
+def arch(system: ffdem.BlockSystem) -> ffdem.Model:
+    """A masonry arch (not a grid): springings fixed, own weight and a push on one side."""
+    m = ffdem.Model(system, ffdem.Elastic(5e9, 2e9))
+    m.fix(system.cell_sets["springings"])
+    m.add_gravity(2000.0)
+    m.add_force(system.centroids[:, 0] > 0.3, (-2e3, 0.0, 0.0))
+    return m
+
+
+#: name: (model builder, this rank's piece, the serial system)
+SCENES = {
+    "supported": (supported, lambda comm: distributed_box_grid(SHAPE, SPACING, comm=comm),
+                  lambda: ffdem.box_grid(SHAPE, SPACING)),
+    "floating": (floating, lambda comm: distributed_box_grid(SHAPE, SPACING, comm=comm),
+                 lambda: ffdem.box_grid(SHAPE, SPACING)),
+    "arch": (arch, lambda comm: distribute_system(ffdem.masonry.arch(24), comm=comm),
+             lambda: ffdem.masonry.arch(24)),
+}  # fmt: skip
+
+
+def contact_keys(system: ffdem.BlockSystem, serial_ids: np.ndarray) -> np.ndarray:
     """A key per contact from the grid indices of its two blocks (same on any P)."""
-    p = grid_ids[system.contacts.pairs]
+    p = serial_ids[system.contacts.pairs]
     return p[:, 0] * 10**6 + p[:, 1]
 
 
-def compare(name, build, solver, comm, out, report) -> None:
-    piece = distributed_box_grid(SHAPE, SPACING, comm=comm)
+def compare(name, solver, comm, out, report) -> None:
+    build, make_piece, make_serial = SCENES[name]
+    piece = make_piece(comm)
     model = build(piece)
     res = ffdem.solve(model, method="petsc", petsc_solver=solver, tol=TOL)
     ref = None
     if comm.rank == 0:
-        serial = ffdem.box_grid(SHAPE, SPACING)
+        serial = make_serial()
         r = ffdem.solve(build(serial), method="direct")
         ref = {
             "dofs": r.dofs, "stress": r.stress, "reactions": r.reactions,
@@ -73,11 +94,11 @@ def compare(name, build, solver, comm, out, report) -> None:
         }  # fmt: skip
     ref = comm.bcast(ref, root=0)
     own = piece.owned_blocks
-    g = piece.grid_ids[own]
+    g = piece.serial_ids[own]
     scale = np.abs(ref["dofs"]).max()
     err = {
         "dofs": float(np.abs(res.dofs[own] - ref["dofs"][g]).max() / scale),
-        "halo_dofs": float(np.abs(res.dofs - ref["dofs"][piece.grid_ids]).max() / scale),
+        "halo_dofs": float(np.abs(res.dofs - ref["dofs"][piece.serial_ids]).max() / scale),
         "stress": float(np.abs(res.stress[own] - ref["stress"][g]).max()
                         / np.abs(ref["stress"]).max()),
         # Relative to the larger of the reactions and the loads: a floating model's
@@ -85,7 +106,7 @@ def compare(name, build, solver, comm, out, report) -> None:
         "reactions": float(np.abs(res.reactions[own] - ref["reactions"][g]).max()
                            / max(np.abs(ref["reactions"]).max(), np.abs(ref["applied"]).max())),
     }  # fmt: skip
-    keys = contact_keys(piece, piece.grid_ids)
+    keys = contact_keys(piece, piece.serial_ids)
     order = np.argsort(ref["keys"])
     pos = order[np.minimum(np.searchsorted(ref["keys"][order], keys), len(order) - 1)]
     assert np.array_equal(ref["keys"][pos], keys), "a local contact is not in the serial model"
@@ -130,9 +151,9 @@ def main() -> None:
     out = Path(sys.argv[1])
     comm = MPI.COMM_WORLD
     report: dict = {"rank": comm.rank, "size": comm.size}
-    for name, build in (("supported", supported), ("floating", floating)):
+    for name in SCENES:
         for solver in ("mumps", "gamg"):
-            compare(name, build, solver, comm, out, report)
+            compare(name, solver, comm, out, report)
     # Bad input is refused with InputError, by name.
     piece = distributed_box_grid(SHAPE, SPACING, comm=comm)
     try:
