@@ -63,7 +63,7 @@ def _cells(system: BlockSystem, keep: IntArray) -> tuple[Any, tuple[tuple[str, A
     used = np.unique(np.concatenate(used_parts)) if used_parts else np.zeros(0, dtype=np.int64)
     new = np.full(len(system.mesh_points), -1, dtype=np.int64)
     new[used] = np.arange(len(used))
-    out = []
+    out: list[tuple[str, Any]] = []
     for cell_type, c in picked:
         if isinstance(c, np.ndarray):
             out.append((cell_type, new[c]))
