@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from polyhedra_helpers import boxes, wall_bounds
 
 import ffdem
 from ffdem.analyses.common import elastic_springs
@@ -121,12 +122,21 @@ def test_piece_rows_equal_serial_K(size: int) -> None:
         assert err < 1e-14, (p.rank, err)
 
 
-@pytest.mark.parametrize("geometry", ["arch", "grid"])
+def _geometry(name: str) -> ffdem.BlockSystem:
+    if name == "arch":
+        return ffdem.masonry.arch(24)
+    if name == "wall":  # polyhedron cells and non-conforming (running-bond) contacts
+        bounds, _ = wall_bounds(4, 4)
+        return ffdem.from_polyhedra(*boxes(bounds))
+    return ffdem.box_grid(SHAPE, SPACING)
+
+
+@pytest.mark.parametrize("geometry", ["arch", "wall", "grid"])
 @pytest.mark.parametrize("size", [2, 3])
 def test_distribute_system_pieces(geometry: str, size: int) -> None:
     """A partitioned serial geometry: owned parts tile it, the halo is exactly the contact
     neighbours, and each rank's rows (from its piece alone) are the serial K's rows."""
-    serial = ffdem.masonry.arch(24) if geometry == "arch" else ffdem.box_grid(SHAPE, SPACING)
+    serial = _geometry(geometry)
     n = serial.n_blocks
     pairs = serial.contacts.pairs
     ip, ix, v = block_rows(serial, elastic_springs(ffdem.Model(serial, LAW)), np.arange(n), 0, n, n)
