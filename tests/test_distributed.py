@@ -168,6 +168,26 @@ def test_distribute_system_pieces(geometry: str, size: int) -> None:
             )
 
 
+def test_pvtu_of_a_polyhedron_piece(tmp_path: Path) -> None:
+    """A 1-rank piece of a polyhedron wall writes a .pvtu that VTK reads back whole."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    serial = _geometry("wall")
+    piece = distribute_system(serial, rank=0, size=1)
+    model = ffdem.Model(piece, LAW)
+    path = ffdem.write_pvtu(tmp_path / "wall", model)
+    reader = vtk.vtkXMLPUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    grid = reader.GetOutput()
+    assert grid.GetNumberOfCells() == serial.n_blocks
+    ids = vtk_to_numpy(grid.GetCellData().GetArray("block_id"))
+    assert np.array_equal(np.sort(ids), np.arange(serial.n_blocks))
+    vol = vtk_to_numpy(grid.GetCellData().GetArray("volume"))
+    np.testing.assert_allclose(vol, serial.volumes[ids])
+
+
 def test_distributed_input_errors(tmp_path: Path) -> None:
     with pytest.raises(ffdem.InputError, match="rank"):
         distributed_box_grid(SHAPE, SPACING, rank=2, size=2)
@@ -188,6 +208,8 @@ def test_distributed_input_errors(tmp_path: Path) -> None:
             ffdem.solve(model, method=method)
     with pytest.raises(ffdem.InputError, match="write_pvtu"):
         ffdem.write_vtu(tmp_path / "x", model)
+    with pytest.raises(ffdem.InputError, match="cut for 2 ranks"):
+        ffdem.write_pvtu(tmp_path / "x", model)  # this process is one rank
 
 
 def test_one_rank_piece_is_the_serial_grid() -> None:
