@@ -320,6 +320,13 @@ def test_mpi_pvtu_reads_back(mpi_report: dict) -> None:
     assert mpi_report[0]["direct_refused"] and mpi_report[1]["direct_refused"]
 
 
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_refusals_reach_every_rank(mpi_report: dict, r: int) -> None:
+    """A non-finite load on rank 1's block and a mechanism fixed on rank 0's block are
+    refused on both ranks (a refusal on one rank alone would hang the other)."""
+    assert mpi_report[r]["nan_refused"] and mpi_report[r]["mechanism_refused"]
+
+
 def test_bench_distributed_counts(petsc: None, tmp_path: Path) -> None:
     """The benchmark runs on 2 ranks and reports per-rank counts: the distributed
     model holds its half plus a halo layer, the replicated one every block."""

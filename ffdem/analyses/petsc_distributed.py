@@ -217,11 +217,33 @@ def solve_distributed(
     timings: dict[str, float] = {}
     peak_before = _peak_rss_gb()
     c = _Comm(system)
-    t = time.perf_counter()
+    try:
+        result = _solve(model, system, opts, tol, equilibrium_tol, c, timings)
+    finally:
+        c.destroy()
+    timings["total"] = time.perf_counter() - t0
+    result.timings.update(timings)
+    result.info.update(peak_rss_before_gb=peak_before)
+    return result
+
+
+def _solve(
+    model: Model,
+    system: DistributedBlockSystem,
+    opts: PetscOptions,
+    tol: float,
+    equilibrium_tol: float,
+    c: _Comm,
+    timings: dict[str, float],
+) -> Result:
+    """Supports, rows, solve and post-processing; every check is decided alike on all ranks."""
     own = system.owned_blocks
     loads = np.asarray(model.loads[own])
-    if not np.all(np.isfinite(loads)):
-        bad = int(system.serial_ids[own][np.flatnonzero(~np.isfinite(loads).all(axis=1))[0]])
+    bad_rows = np.flatnonzero(~np.isfinite(loads).all(axis=1))
+    # A collective decision: a rank that raised alone would leave the others waiting.
+    bad = int(c.mpi.allreduce(int(system.serial_ids[own][bad_rows[0]]) if len(bad_rows) else -1,
+                              op=_max()))  # fmt: skip
+    if bad >= 0:
         raise InputError(f"the load on block {bad} (serial index) is not finite")
     cons_own = model.constrained[own].astype(float)
     pres_own = np.where(model.prescribed[own], model.prescribed_values[own], 0.0)
@@ -242,10 +264,6 @@ def solve_distributed(
         q = _remove_mean_rigid_motion(system, own, q, c)
     result = _result(model, q, tau, cons, loads, own, sol, floating)
     timings["post"] = time.perf_counter() - t
-    timings["total"] = time.perf_counter() - t0
-    result.timings.update(timings)
-    result.info.update(peak_rss_before_gb=peak_before)
-    c.destroy()
     return result
 
 
@@ -312,6 +330,12 @@ def _land() -> Any:
     from mpi4py import MPI
 
     return MPI.LAND
+
+
+def _max() -> Any:
+    from mpi4py import MPI
+
+    return MPI.MAX
 
 
 def _result(

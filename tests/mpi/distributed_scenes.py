@@ -161,6 +161,22 @@ def main() -> None:
         report["direct_refused"] = comm.size == 1
     except ffdem.InputError as exc:
         report["direct_refused"] = "method='petsc'" in str(exc)
+    # Refusals decided on one rank's blocks must reach every rank (or the others hang).
+    bad = supported(piece)
+    bad.loads[piece.serial_ids == 239, 0] = np.nan  # block 239 is rank 1's (add_force checks)
+    try:
+        ffdem.solve(bad, method="petsc")
+        report["nan_refused"] = False
+    except ffdem.InputError as exc:
+        report["nan_refused"] = "block 239" in str(exc)
+    roller = ffdem.Model(piece, ffdem.Elastic(1e9, 1e9))
+    roller.fix(piece.serial_ids == 0, dofs=["uz"])  # block 0 is rank 0's
+    roller.add_gravity(1000.0)
+    try:
+        ffdem.solve(roller, method="petsc")
+        report["mechanism_refused"] = False
+    except ffdem.MechanismError as exc:
+        report["mechanism_refused"] = "too few supports" in str(exc)
     (out / f"rank{comm.rank}.json").write_text(json.dumps(report))
 
 
