@@ -2,8 +2,9 @@
 
 Every rank of ``mpiexec -n P python script.py`` builds the same model from the
 same script; only the linear solve (``method="petsc"``) is distributed, unless
-the model is built by :func:`distributed_box_grid`, which gives each rank only
-its own blocks plus one halo layer (:mod:`ffdem.parallel.distributed`). These
+the model is built by :func:`distributed_box_grid` (or cut from a serial
+geometry by :func:`distribute_system`), which gives each rank only its own
+blocks plus one halo layer (:mod:`ffdem.parallel.distributed`). These
 helpers tell a rank who it is **without importing MPI**, so the serial install
 (no mpi4py, no PETSc) uses them too: the rank comes from mpi4py when it is
 already imported and initialised, otherwise from the environment variables that
