@@ -43,4 +43,33 @@ class MechanismError(SolverError):
 
 
 class ConvergenceError(SolverError):
-    """An iterative or incremental solve stopped before reaching its target."""
+    """An iterative or incremental solve stopped before reaching its target.
+
+    Attributes
+    ----------
+    collapse : bool
+        True only when the load factor of ``.result`` is a confirmed collapse:
+        the solve found a mechanism (its incremental potential unbounded below
+        at the upper end of ``.bracket``). False when the solver failed there
+        for any other reason: the load factor is then no statement about the
+        strength of the model. See ``docs/nonlinear.md``.
+    bracket : (float, float) or None
+        ``(last converged λ, smallest λ that failed)``; for a collapse, the
+        collapse load factor lies in this interval.
+    blocks : array of int or None
+        Blocks left without stiffness by opening joints, where found.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        result: Any = None,
+        *,
+        collapse: bool = False,
+        bracket: tuple[float, float] | None = None,
+        blocks: Any = None,
+    ) -> None:
+        super().__init__(message, result)
+        self.collapse = bool(collapse)
+        self.bracket = bracket
+        self.blocks = blocks

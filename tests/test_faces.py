@@ -42,11 +42,13 @@ POLYGONS = {
 }
 
 
+@pytest.mark.parametrize("rule", ["lobatto", "gauss"])
 @pytest.mark.parametrize("name", list(POLYGONS))
-def test_quadrature_exact_for_degree_two(name: str, rng: np.random.Generator) -> None:
-    """Each rule integrates 1, x and x xᵀ exactly: the face-spring integrand is quadratic."""
+def test_quadrature_exact_for_degree_two(name: str, rule: str, rng: np.random.Generator) -> None:
+    """Each rule integrates 1, x and x xᵀ exactly: the face-spring integrand is quadratic,
+    so both rules give the same elastic stiffness."""
     poly = _random_plane(rng, POLYGONS[name])
-    f = build_faces(np.array([0, len(poly)]), poly)
+    f = build_faces(np.array([0, len(poly)]), poly, rule=rule)
     A, S1, S2 = _exact_moments(poly)
     w, p = f.qp_weights, f.qp_points
     assert np.isclose(w.sum(), A, rtol=1e-13)
@@ -60,15 +62,46 @@ def test_quadrature_exact_for_degree_two(name: str, rng: np.random.Generator) ->
     assert np.dot(np.cross(poly[1] - poly[0], poly[2] - poly[1]), n) > 0
 
 
-def test_quad_uses_four_points_and_nonconvex_falls_back() -> None:
-    """Convex quads use 2 × 2 Gauss (4 points); a non-convex quad is split into two triangles
-    so that all weights stay positive."""
+@pytest.mark.parametrize(("rule", "counts"), [("gauss", [4, 6]), ("lobatto", [9, 14])])
+def test_quad_point_counts_and_nonconvex_falls_back(rule: str, counts: list[int]) -> None:
+    """Convex quads use 2 × 2 Gauss or 3 × 3 Gauss–Lobatto points; a non-convex quad is
+    split into two triangles (3 or 7 points each) so that all weights stay positive."""
     polys = [POLYGONS["skew quad"], POLYGONS["non-convex quad"]]
     coords = np.concatenate([np.c_[p, np.zeros(len(p))] for p in polys])
-    f = build_faces(np.array([0, 4, 8]), coords)
-    assert list(np.diff(f.qp_offsets)) == [4, 6]
-    assert np.all(f.qp_face == np.repeat([0, 1], [4, 6]))
+    f = build_faces(np.array([0, 4, 8]), coords, rule=rule)
+    assert list(np.diff(f.qp_offsets)) == counts
+    assert np.all(f.qp_face == np.repeat([0, 1], counts))
     assert np.all(f.qp_weights > 0)
+
+
+@pytest.mark.parametrize("name", list(POLYGONS))
+def test_lobatto_rule_has_every_vertex(name: str) -> None:
+    """A hinge forms at an edge only if the resultant of the compressed points can reach it:
+    the default rule must carry a point with positive weight at every polygon vertex
+    (the convex hull of its points is then the whole face)."""
+    poly = np.c_[POLYGONS[name], np.zeros(len(POLYGONS[name]))]
+    f = build_faces(np.array([0, len(poly)]), poly)
+    for v in poly:
+        at = np.linalg.norm(f.qp_points - v, axis=1) < 1e-12
+        assert at.any() and f.qp_weights[at].sum() > 0, v
+
+
+def test_lobatto_quad_is_exact_for_cubics(rng: np.random.Generator) -> None:
+    """3 × 3 Gauss–Lobatto is exact for degree 3 per direction: x³ and x²y on a rectangle."""
+    rect = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 1.5, 0.0], [0.0, 1.5, 0.0]])
+    f = build_faces(np.array([0, 4]), rect)
+    x, y = f.qp_points[:, 0], f.qp_points[:, 1]
+    assert np.isclose(f.qp_weights @ x**3, 2.0**4 / 4 * 1.5, rtol=1e-13)
+    assert np.isclose(f.qp_weights @ (x**2 * y), 8 / 3 * 1.5**2 / 2, rtol=1e-13)
+
+
+def test_bad_rule_rejected() -> None:
+    """Unknown rules and too few points (inexact stiffness) are InputErrors."""
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=float)
+    with pytest.raises(InputError, match="unknown face rule"):
+        build_faces(np.array([0, 3]), tri, rule="newton-cotes")
+    with pytest.raises(InputError, match=">= 3 for the 'lobatto' rule"):
+        build_faces(np.array([0, 3]), tri, quad_order=2)
 
 
 def test_non_planar_face_rejected() -> None:

@@ -106,24 +106,33 @@ def _shear_box() -> ffdem.Model:
     return m
 
 
-def test_collapse_raises_with_last_converged_state() -> None:
+def test_failure_raises_with_last_converged_state() -> None:
+    """A softening, non-associative (ψ = 0 < φ) scene that cannot reach λ = 1: the error keeps
+    the last converged state, and since such a law has no potential to certify a mechanism
+    with, it must not call the stop a collapse."""
     m = _shear_box()
     m.clear_loads()
     m.add_force(m.system.cell_sets["boundary+z"], (5e5, 0.0, -1e5))
-    with pytest.raises(ffdem.ConvergenceError, match="collapse load factor") as err:
+    with pytest.raises(ffdem.ConvergenceError, match="not a confirmed collapse") as err:
         ffdem.solve(m, steps=4)
+    assert err.value.collapse is False
+    lo, hi = err.value.bracket
     res = err.value.result
     assert isinstance(res, ffdem.Result) and res.load_factor < 1.0 and not res.converged
+    assert lo == res.load_factor < hi
     assert len(res.history) >= 1 and np.all(np.isfinite(res.displacement))
 
 
 def test_detached_block_is_named() -> None:
+    """Pulling the top block off no-tension joints is a mechanism from λ = 0: a certified
+    collapse (the potential falls without bound as the block lifts), naming the block."""
     s = ffdem.box_grid((1, 1, 3), 1.0)
     m = ffdem.Model(s, ffdem.NoTension(kn=1e9, ks=1e9))
     m.fix([0])
     m.add_force([2], (0.0, 0.0, 1e4))  # pulls the top block off
-    with pytest.raises(ffdem.MechanismError, match="without stiffness") as err:
+    with pytest.raises(ffdem.ConvergenceError, match="without stiffness") as err:
         ffdem.solve(m, steps=2)
+    assert err.value.collapse is True
     assert 2 in err.value.blocks
     assert err.value.result is not None
 

@@ -63,11 +63,12 @@ from scipy.sparse.csgraph import connected_components
 
 from ..assembly import face_frame_D, gather_point_forces, stiffness_pattern
 from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
-from ..errors import ConvergenceError, InputError, MechanismError
+from ..errors import ConvergenceError, InputError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
 from ..solvers.amg import AMGSolver
 from ..solvers.base import LinearSolver
 from ..solvers.direct import direct_solver
+from . import potential
 from .common import Setup, finish
 from .result import Result
 from .supports import rigid_modes
@@ -100,9 +101,12 @@ class _State:
 
 
 class _StepFailed(Exception):
-    def __init__(self, why: str, blocks: np.ndarray | None = None) -> None:
+    """A load step that did not converge; ``directions`` are where its iterates went."""
+
+    def __init__(self, why: str, blocks: np.ndarray | None = None, directions: tuple = ()) -> None:
         super().__init__(why)
         self.blocks = blocks
+        self.directions = [d for d in directions if d is not None]
 
 
 def newton_options(options: dict[str, Any]) -> dict[str, Any]:
@@ -142,6 +146,8 @@ class _Problem:
         # F(λ) = F0 + λ (F − F0), and prescribed DOFs move from their values there.
         self.F0 = np.zeros_like(self.F)
         self.q0 = np.zeros_like(self.q)
+        # ψ = φ everywhere: the step has a convex potential to search on.
+        self.associative = potential.is_associative(self.law)
 
     def loads(self, lam: float) -> np.ndarray:
         return self.F0 + lam * (self.F - self.F0)
@@ -158,7 +164,9 @@ class _Problem:
         ref = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(f_int)), 1e-300)
         return r, ref
 
-    def tangent(self, resp: JointResponse, stabilise: bool = False) -> sp.bsr_matrix:
+    def tangent(
+        self, resp: JointResponse, stabilise: bool = False, scale: float = 1.0
+    ) -> sp.bsr_matrix:
         """Consistent tangent; ``stabilise`` gives open points their elastic stiffness.
 
         Open points have a zero tangent, so a correction can swing far and
@@ -171,9 +179,9 @@ class _Problem:
             C = local.tangent.copy()
             o = local.state == OPEN
             C[o] = 0.0
-            C[o, 0, 0] = self.law.kn[o]
-            C[o, 1, 1] = self.law.ks[o]
-            C[o, 2, 2] = self.law.ks[o]
+            C[o, 0, 0] = scale * self.law.kn[o]
+            C[o, 1, 1] = scale * self.law.ks[o]
+            C[o, 2, 2] = scale * self.law.ks[o]
             local = replace(local, tangent=C)
         return self.red.matrix(tangent_stiffness(self.system, self.law, local, self.R))
 
@@ -190,6 +198,22 @@ class _Problem:
         if not held.any():  # a floating model: its largest group is the reference
             held[np.bincount(labels).argmax()] = True
         return np.flatnonzero(~held[labels])
+
+    def mechanism_candidate(self, resp: JointResponse, r: np.ndarray) -> np.ndarray | None:
+        """A direction dominated by the null space of the consistent tangent.
+
+        Open points get 10⁻⁶ of their elastic stiffness, so the correction
+        ``(K_t + ε K_open)⁻¹ r`` is large along any motion the closed and
+        sliding points do not resist (a hinge rotation): the collapse
+        mechanism, when the step failed because the load exceeds collapse.
+        """
+        try:
+            lu = spla.splu(self.tangent(resp, True, 1e-6).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            with np.errstate(all="ignore"):
+                d = lu.solve(r)
+        except RuntimeError:
+            return None
+        return d if np.all(np.isfinite(d)) else None
 
 
 def _linear_solvers(
@@ -264,12 +288,11 @@ def solve_nonlinear(
     history: list[dict[str, Any]] = []
     total_iters = 0
     last_resp = problem.respond(state.dofs, state.history)
-    last_failure: _StepFailed | None = None
     timings.setdefault("solve", 0.0)
 
+    control = _StepControl(dlam, max_step, opts["min_step"])
     while state.lam < 1.0 - 1e-12:
-        dlam = min(dlam, 1.0 - state.lam, max_step)
-        lam = state.lam + dlam
+        lam = state.lam + control.next(state.lam)
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = _newton_step(
@@ -277,10 +300,9 @@ def solve_nonlinear(
             )
         except _StepFailed as exc:
             timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
-            last_failure = exc
-            log.info("step to λ = %.6g failed (%s); cutting Δλ to %.3g", lam, exc, dlam / 2)
-            dlam /= 2
-            if dlam < opts["min_step"]:
+            certified = _certify(problem, state, lam, exc)
+            log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
+            if not control.failed(state.lam, lam, exc, certified):
                 break
             continue
         timings["solve"] += time.perf_counter() - ts
@@ -301,30 +323,106 @@ def solve_nonlinear(
         if opts["callback"] is not None:
             opts["callback"](record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
         if opts["checkpoint"] is not None:
-            _save_checkpoint(Path(opts["checkpoint"]), state, dlam, step_no)
-        if record["iterations"] <= 4:
-            dlam *= 1.5
+            _save_checkpoint(Path(opts["checkpoint"]), state, control.dlam, step_no)
+        control.converged(record["iterations"])
 
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, method)
     if state.lam < 1.0 - 1e-12:
         result.converged = False
-        why = str(last_failure) if last_failure else "no progress"
-        if last_failure is not None and last_failure.blocks is not None:
-            blocks = last_failure.blocks
-            shown = ", ".join(str(b) for b in blocks[:10]) + (" ..." if len(blocks) > 10 else "")
-            raise MechanismError(
-                f"opening joints leave {len(blocks)} block(s) without stiffness [{shown}] "
-                f"beyond λ = {state.lam:.6g}; the last converged state is in .result",
-                blocks=blocks,
-                result=result,
-            )
-        raise ConvergenceError(
-            f"the load could not be carried beyond λ = {state.lam:.6g} (step cut below "
-            f"min_step = {opts['min_step']:g}; last failure: {why}); for a mechanism this "
-            "λ is the collapse load factor. The last converged state is in .result",
-            result=result,
-        )
+        raise control.error(state.lam, result)
     return result
+
+
+class _StepControl:
+    """Load-step size control that brackets the collapse load factor.
+
+    A failed step from λ_n to λ is retried with half the increment until the
+    increment falls below ``min_step``; an easy step (≤ 4 iterations) lets the
+    next one grow by 1.5×, up to ``max_step``. The smallest λ that failed
+    after the last converged one is the upper end of the bracket; a failed
+    step whose potential was found unbounded below certifies a collapse at
+    or below its λ.
+    """
+
+    def __init__(self, dlam: float, max_step: float, min_step: float) -> None:
+        self.dlam = dlam
+        self.max_step = max_step
+        self.min_step = min_step
+        self.lowest_failed = np.inf
+        self.lowest_certified = np.inf
+        self.last: _StepFailed | None = None
+        self.last_certified: _StepFailed | None = None
+
+    def next(self, lam: float) -> float:
+        # Above a certified collapse every λ collapses too: bisect below it.
+        if lam + self.dlam >= self.lowest_certified:
+            self.dlam = (self.lowest_certified - lam) / 2
+        self.dlam = min(self.dlam, 1.0 - lam, self.max_step)
+        return self.dlam
+
+    def converged(self, iterations: int) -> None:
+        self.lowest_failed = np.inf  # the bracket is measured from the last converged state
+        if iterations <= 4:
+            self.dlam *= 1.5
+
+    def failed(self, lam_n: float, lam: float, exc: _StepFailed, certified: bool) -> bool:
+        """Record a failure; False when the increment fell below ``min_step``."""
+        self.lowest_failed = min(self.lowest_failed, lam)
+        self.last = exc
+        if certified and lam < self.lowest_certified:
+            self.lowest_certified = lam
+            self.last_certified = exc
+        self.dlam = (lam - lam_n) / 2
+        return self.dlam >= self.min_step
+
+    def error(self, lam: float, result: Result) -> ConvergenceError:
+        """The exception for a solve stopped at the last converged ``lam``."""
+        collapse = bool(np.isfinite(self.lowest_certified))
+        hi = self.lowest_certified if collapse else self.lowest_failed
+        bracket = (lam, float(hi))
+        exc = self.last_certified if collapse else self.last
+        why = str(exc) if exc is not None else "no progress"
+        blocks = exc.blocks if exc is not None and exc.blocks is not None else None
+        blocks = blocks if blocks is not None and len(blocks) else None
+        detail = ""
+        if blocks is not None:
+            shown = ", ".join(str(b) for b in blocks[:10]) + (" ..." if len(blocks) > 10 else "")
+            detail = f"; opening joints leave {len(blocks)} block(s) without stiffness [{shown}]"
+        if collapse:
+            msg = (
+                f"collapse: the load is carried up to λ = {lam:.6g}, and at λ = {hi:.6g} the "
+                f"incremental potential is unbounded below (a mechanism){detail}; the collapse "
+                f"load factor lies in [{lam:.6g}, {hi:.6g}]"
+            )
+        else:
+            msg = (
+                f"solver failure, not a confirmed collapse: the load could not be carried "
+                f"beyond λ = {lam:.6g} (steps to λ = {hi:.6g} failed, step cut below min_step"
+                f" = {self.min_step:g}; last failure: {why}){detail}"
+            )
+        return ConvergenceError(
+            msg + ". The last converged state is in .result",
+            result=result,
+            collapse=collapse,
+            bracket=bracket,
+            blocks=blocks,
+        )
+
+
+def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> bool:
+    """True when the failed step's potential is unbounded below along its direction."""
+    if not problem.associative:
+        return False
+    u = state.dofs.copy()
+    pres = ~problem.setup.free_mask
+    u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
+    length = problem.system.length_scale
+    return any(
+        potential.unbounded_along(
+            problem, state.history, lam, u, np.where(problem.keep, d, 0.0), length, True
+        )
+        for d in exc.directions
+    )
 
 
 def _newton_step(
@@ -337,20 +435,22 @@ def _newton_step(
     M: spla.LinearOperator,
     elastic: LinearSolver,
 ) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
+    """Newton iterations from ``state`` to load factor ``lam`` (see the module docstring)."""
     u = state.dofs.copy()
     pres = ~problem.setup.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
-    resp = problem.respond(u, state.history)
-    r, ref = problem.residual(lam, resp)
-    residuals = [float(np.linalg.norm(r)) / ref]
+    use_pot = problem.associative
+    cur = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
+    start = cur
+    residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
     energies: list[float] = []
     e0 = None
     tangent = "full" if opts["tangent"] == "full" else "modified"
     krylov_iters = 0
-    stabilise = False
+    n_stabilised = 0
 
     def record(it: int) -> dict[str, Any]:
-        st = resp.local.state
+        st = cur.resp.local.state
         return {
             "iterations": it,
             "residuals": residuals,
@@ -359,51 +459,87 @@ def _newton_step(
             "krylov_iterations": krylov_iters,
             "n_slip": int(np.sum(st == SLIP)),
             "n_open": int(np.sum(st == OPEN)),
-            "stabilised": stabilise,
+            "stabilised": n_stabilised,
         }
 
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
-        return u, resp, record(0)
+        return u, cur.resp, record(0)
+    du = np.zeros(len(problem.rows))
     for it in range(1, opts["max_iterations"] + 1):
-        if np.all(resp.local.state == 0):  # every point sticks: K_t = K_e
-            du = elastic.solve(r)
-            du[~problem.keep] = 0.0
-        else:
-            # After 3 iterations without halving the residual, damp open points.
-            stall = it > 3 and residuals[-1] > 0.5 * residuals[-4]
-            stabilise = stabilise or stall
-            K = problem.tangent(resp, stabilise)
-            try:
-                du, k_it, tangent = _solve_tangent(K, r, M, tangent, opts)
-            except _StepFailed:
-                detached = problem.detached(resp)
-                if len(detached):
-                    raise _StepFailed("blocks detached by opening", blocks=detached) from None
-                raise
-            krylov_iters += k_it
+        du, k_it, tangent, stab = _direction(problem, cur, M, elastic, tangent, opts)
+        krylov_iters += k_it
+        n_stabilised += stab
         with np.errstate(all="ignore"):  # a singular tangent's correction may overflow
             if e0 is None:
                 # Floor: the energy of this correction against a residual at tol.
-                e0 = max(abs(float(du @ r)), tol * ref * float(np.linalg.norm(du)))
-            eta, resp, r, ref = _line_search(problem, state, u, du, lam, r, opts["line_search"])
-            u[problem.rows] += eta * du
-            residuals.append(float(np.linalg.norm(r)) / ref)
+                e0 = max(abs(float(du @ cur.r)), tol * cur.ref * float(np.linalg.norm(du)))
+        nxt = _line_search(problem, state, cur, du, lam, opts["line_search"])
+        if nxt is None and not stab:
+            # The consistent direction does not lower the merit: damp open points once.
+            du, k_it, tangent, _ = _direction(problem, cur, M, elastic, tangent, opts, True)
+            krylov_iters += k_it
+            n_stabilised += 1
+            nxt = _line_search(problem, state, cur, du, lam, opts["line_search"])
+        if nxt is None:
+            raise _StepFailed(
+                "the line search found no decrease of the merit",
+                directions=(du, problem.mechanism_candidate(cur.resp, cur.r)),
+            )
+        with np.errstate(all="ignore"):
             # Out-of-balance work left along the correction just taken.
-            energies.append(abs(float(eta * du @ r)) / max(e0, 1e-300))
+            energies.append(abs(float(nxt.eta * du @ nxt.r)) / max(e0, 1e-300))
+        cur = nxt
+        residuals.append(float(np.linalg.norm(cur.r)) / cur.ref)
         if not np.isfinite(residuals[-1]):
             raise _StepFailed("non-finite residual")
         log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
-                  it, residuals[-1], energies[-1], eta)  # fmt: skip
+                  it, residuals[-1], energies[-1], cur.eta)  # fmt: skip
         if residuals[-1] <= tol and energies[-1] <= energy_tol:
-            return u, resp, record(it)
-        if it >= 4 and residuals[-1] > 1e3 * residuals[0]:
+            return cur.dofs, cur.resp, record(it)
+        if not use_pot and it >= 4 and residuals[-1] > 1e3 * residuals[0]:
             break
-    detached = problem.detached(resp)
-    if len(detached):
-        raise _StepFailed("blocks detached by opening", blocks=detached)
     raise _StepFailed(
-        f"no convergence in {opts['max_iterations']} iterations (force ratio {residuals[-1]:.2e})"
+        f"no convergence in {opts['max_iterations']} iterations (force ratio {residuals[-1]:.2e})",
+        # The last correction (iterates running away along a mechanism are
+        # dominated by it) and the whole motion of the step.
+        directions=(
+            du,
+            cur.dofs[problem.rows] - start.dofs[problem.rows],
+            problem.mechanism_candidate(cur.resp, cur.r),
+        ),
+        blocks=problem.detached(cur.resp),
     )
+
+
+def _direction(
+    problem: _Problem,
+    cur: potential.Trial,
+    M: spla.LinearOperator,
+    elastic: LinearSolver,
+    tangent: str,
+    opts: dict[str, Any],
+    stabilise: bool = False,
+) -> tuple[np.ndarray, int, str, bool]:
+    """Newton correction (free rows), Krylov iterations, tangent used, stabilised or not.
+
+    A singular consistent tangent (points open around a hinge line leave a
+    rotation free) is retried with open points at their elastic stiffness for
+    this one iteration only: the direction is then still a descent direction
+    of the potential, and the next iteration is consistent again.
+    """
+    if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
+        du = elastic.solve(cur.r)
+        du[~problem.keep] = 0.0
+        return du, 0, tangent, False
+    K = problem.tangent(cur.resp, stabilise)
+    try:
+        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts)
+    except _StepFailed:
+        if stabilise:
+            raise
+        du, k_it, tangent = _solve_tangent(problem.tangent(cur.resp, True), cur.r, M, tangent, opts)
+        return du, k_it, tangent, True
+    return du, k_it, tangent, stabilise
 
 
 def _solve_tangent(
@@ -456,30 +592,17 @@ def _solve_tangent(
 def _line_search(
     problem: _Problem,
     state: _State,
-    u: np.ndarray,
+    cur: potential.Trial,
     du: np.ndarray,
     lam: float,
-    r0: np.ndarray,
     enabled: bool,
-) -> tuple[float, JointResponse, np.ndarray, float]:
-    norm0 = float(np.linalg.norm(r0))
-    eta = 1.0
-    enabled = enabled and norm0 > 0
-    best: tuple[float, JointResponse, np.ndarray, float] | None = None
-    for _ in range(6 if enabled else 1):
-        trial = u.copy()
-        trial[problem.rows] += eta * du
-        with np.errstate(all="ignore"):  # a singular tangent's step may overflow
-            resp = problem.respond(trial, state.history)
-            r, ref = problem.residual(lam, resp)
-            norm = float(np.linalg.norm(r))
-        if best is None or norm < float(np.linalg.norm(best[2])):
-            best = (eta, resp, r, ref)
-        if norm <= (1.0 - 1e-4 * eta) * norm0:
-            break
-        eta /= 2
-    assert best is not None
-    return best
+) -> potential.Trial | None:
+    """The next iterate along ``du``: Armijo on the merit, or the full step when disabled."""
+    if not enabled:
+        dofs = cur.dofs.copy()
+        dofs[problem.rows] += du
+        return potential.evaluate(problem, dofs, state.history, lam, 1.0, problem.associative)
+    return potential.line_search(problem, state.history, lam, cur, du, problem.associative)
 
 
 def _result(

@@ -1,21 +1,27 @@
 """Planar polygon faces: area, centroid, normal, in-plane frame and quadrature.
 
 Every contact and boundary face of a block system is a planar polygon. The
-face-spring integrand of DESIGN §2 is a polynomial of degree 2 in the point
-``p``, so each face carries a quadrature rule exact for degree 2:
+face-spring integrand (docs/theory.md) is a polynomial of degree 2 in the
+point ``p``, so each face carries a quadrature rule exact for degree 2. Two
+families (argument ``rule``):
 
-- triangles: the 3-point interior rule (barycentric 2/3, 1/6, 1/6), exact for
-  degree 2;
-- quadrilaterals whose bilinear Jacobian is positive at the Gauss points
-  (convex ones): 2 × 2 Gauss through the bilinear map. For a planar
-  quadrilateral the Jacobian is linear in (ξ, η), so a degree-2 polynomial of
-  the physical point times the Jacobian has degree ≤ 3 in each of ξ and η,
-  which 2 × 2 Gauss integrates exactly;
-- non-convex quadrilaterals: two triangles split at the reflex vertex, 3
-  points each, so that every weight is positive (Mohr–Coulomb is evaluated
-  at these points);
-- pentagons and up: a fan of triangles about the vertex mean, each with the
-  3-point rule.
+- ``"lobatto"`` (default): points on the vertices and edges of the face, so
+  that the resultant of a compressive traction can reach the edge and a hinge
+  forms there (docs/nonlinear.md). Convex quadrilaterals: 3 × 3 Gauss–Lobatto
+  through the bilinear map (exact for degree 3 per direction); triangles: 7
+  points at the vertices (weight A/20), mid-edges (2A/15) and centroid
+  (9A/20), exact for degree 3; non-convex quadrilaterals: two triangles split
+  at the reflex vertex; pentagons and up: the fan of triangles about the
+  vertex mean, each with the 7-point rule.
+- ``"gauss"``: interior points only: 2 × 2 Gauss on convex quadrilaterals,
+  the 3-point rule (barycentric 2/3, 1/6, 1/6) on triangles, split
+  quadrilaterals and fan triangles.
+
+For a planar quadrilateral the Jacobian of the bilinear map is linear in
+(ξ, η), so a degree-2 polynomial of the physical point times the Jacobian has
+degree ≤ 3 in each of ξ and η, which both quadrilateral rules integrate
+exactly. Either rule therefore gives the same elastic stiffness; they differ
+only where a nonlinear joint is evaluated point by point.
 
 All functions are vectorised over faces; faces are grouped by vertex count.
 """
@@ -36,6 +42,22 @@ IntArray = NDArray[np.int64]
 _G = 1.0 / np.sqrt(3.0)
 _GAUSS_2x2 = np.array([[-_G, -_G], [_G, -_G], [_G, _G], [-_G, _G]])
 _TRI_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+# 7-point rule on a triangle: vertices, mid-edges and centroid (exact for degree 3).
+_TRI7_BARY = np.array(
+    [
+        [1, 0, 0],
+        [0, 1, 0],
+        [0, 0, 1],
+        [0.5, 0.5, 0],
+        [0, 0.5, 0.5],
+        [0.5, 0, 0.5],
+        [1 / 3, 1 / 3, 1 / 3],
+    ]
+)
+_TRI7_W = np.array([1 / 20, 1 / 20, 1 / 20, 2 / 15, 2 / 15, 2 / 15, 9 / 20])
+#: Face rules: ``"lobatto"`` has points on the polygon's vertices and edges
+#: (hinges can form at the edge), ``"gauss"`` only interior points.
+RULES = ("lobatto", "gauss")
 
 
 def _readonly(*arrays: np.ndarray) -> None:
@@ -99,33 +121,56 @@ def ranges(offsets: IntArray, idx: IntArray) -> IntArray:
     return (starts + np.arange(int(cnt.sum()))).astype(np.int64)
 
 
-def _fan_rule(P: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """3-point rule on the fan of triangles about the vertex mean; P is (F, nv, 3)."""
+def _tri_rule(tris: FloatArray, area: FloatArray, rule: str) -> tuple[FloatArray, FloatArray]:
+    """Points and weights on triangles ``tris`` (F, T, 3, 3) of signed areas (F, T).
+
+    ``"gauss"``: the 3 interior points (exact for degree 2); ``"lobatto"``: the
+    7 points at vertices, mid-edges and centroid (exact for degree 3).
+    """
+    bary, wb = (_TRI_BARY, np.full(3, 1 / 3)) if rule == "gauss" else (_TRI7_BARY, _TRI7_W)
+    pts = np.einsum("qk,ftkd->ftqd", bary, tris)
+    w = area[:, :, None] * wb
+    nf = tris.shape[0]
+    return pts.reshape(nf, -1, 3), w.reshape(nf, -1)
+
+
+def _fan_rule(P: FloatArray, rule: str = "gauss") -> tuple[FloatArray, FloatArray]:
+    """Triangle rule on the fan of triangles about the vertex mean; P is (F, nv, 3).
+
+    With ``"lobatto"`` the vertex mean, shared vertices and spoke midpoints
+    appear once per triangle (the same point twice has the same law response,
+    so this only costs evaluations).
+    """
     m = P.mean(axis=1, keepdims=True)
     a = P
     b = np.roll(P, -1, axis=1)
     mm = np.broadcast_to(m, P.shape)
     tri = np.stack([mm, a, b], axis=2)  # (F, nv, 3 vertices, 3)
-    pts = np.einsum("qk,fnkd->fnqd", _TRI_BARY, tri)
     area_vec = 0.5 * np.cross(a - mm, b - mm)
     # Signed areas: a non-convex fan still integrates exactly when signs are kept.
     total = area_vec.sum(axis=1)
     nrm = total / np.linalg.norm(total, axis=1, keepdims=True)
     tri_area = np.einsum("fnd,fd->fn", area_vec, nrm)
-    w = np.repeat(tri_area[:, :, None] / 3.0, 3, axis=2)
-    nf, nv = P.shape[:2]
-    return pts.reshape(nf, 3 * nv, 3), w.reshape(nf, 3 * nv)
+    return _tri_rule(tri, tri_area, rule)
+
+
+def _lobatto_1d(order: int) -> tuple[FloatArray, FloatArray]:
+    """Gauss–Lobatto nodes and weights on [-1, 1] (ends included), exact for degree 2n − 3."""
+    leg = np.polynomial.legendre.Legendre.basis(order - 1)
+    x = np.concatenate([[-1.0], np.sort(leg.deriv().roots().real), [1.0]])
+    w = 2.0 / (order * (order - 1) * leg(x) ** 2)
+    return x, w
 
 
 def _gauss_quad_rule(
-    P: FloatArray, normal: FloatArray, order: int = 2
+    P: FloatArray, normal: FloatArray, order: int = 2, rule: str = "gauss"
 ) -> tuple[FloatArray, FloatArray]:
-    """order × order Gauss on the bilinear map of planar quadrilaterals; P is (F, 4, 3)."""
-    if order == 2:
+    """order × order Gauss (or Gauss–Lobatto) points on planar quads (F, 4, 3), bilinear map."""
+    if order == 2 and rule == "gauss":
         xi, eta = _GAUSS_2x2[:, 0], _GAUSS_2x2[:, 1]
         wq = np.ones(4)
     else:
-        g, gw = np.polynomial.legendre.leggauss(order)
+        g, gw = np.polynomial.legendre.leggauss(order) if rule == "gauss" else _lobatto_1d(order)
         eta, xi = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
         wq = np.outer(gw, gw).ravel()
     N = 0.25 * np.stack(
@@ -141,8 +186,10 @@ def _gauss_quad_rule(
     return pts, jac * wq
 
 
-def _split_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Non-convex planar quads: split at the reflex vertex into two triangles, 3 points each.
+def _split_quad_rule(
+    P: FloatArray, normal: FloatArray, rule: str = "gauss"
+) -> tuple[FloatArray, FloatArray]:
+    """Non-convex planar quads: split at the reflex vertex into two triangles.
 
     Both triangles have positive area, so every weight is positive (the bilinear
     Gauss rule and a fan about the vertex mean would give negative weights).
@@ -153,12 +200,34 @@ def _split_quad_rule(P: FloatArray, normal: FloatArray) -> tuple[FloatArray, Flo
     order = (r[:, None] + np.arange(4)) % 4
     Q = np.take_along_axis(P, order[:, :, None], axis=1)
     tris = np.stack([Q[:, [0, 1, 2]], Q[:, [0, 2, 3]]], axis=1)  # (F, 2, 3, 3)
-    pts = np.einsum("qk,ftkd->ftqd", _TRI_BARY, tris).reshape(len(P), 6, 3)
     area = 0.5 * np.einsum(
         "ftd,fd->ft", np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0]), normal
     )
-    w = np.repeat(area / 3.0, 3, axis=1)
-    return pts, w
+    return _tri_rule(tris, area, rule)
+
+
+def check_rule(rule: str, quad_order: int | None) -> int:
+    """Validated points per direction on quadrilaterals for ``rule`` (default when None).
+
+    Raises
+    ------
+    InputError
+        For an unknown rule, or fewer points than give the elastic stiffness
+        exactly (2 Gauss, 3 Gauss–Lobatto points per direction).
+    """
+    if rule not in RULES:
+        raise InputError(f"unknown face rule {rule!r}; use one of {RULES}")
+    least = 3 if rule == "lobatto" else 2
+    if quad_order is None:
+        return least
+    if isinstance(quad_order, bool) or not isinstance(quad_order, (int, np.integer)):
+        raise InputError(f"face points must be an integer >= {least}, got {quad_order!r}")
+    if quad_order < least:
+        raise InputError(
+            f"face points must be >= {least} for the {rule!r} rule (exact stiffness), "
+            f"got {quad_order}"
+        )
+    return int(quad_order)
 
 
 def build_faces(
@@ -167,7 +236,8 @@ def build_faces(
     *,
     planarity_tol: float = 1e-6,
     labels: Callable[[int], str] | None = None,
-    quad_order: int = 2,
+    quad_order: int | None = None,
+    rule: str = "lobatto",
 ) -> FaceSet:
     """Compute geometry and quadrature of planar polygons.
 
@@ -181,10 +251,18 @@ def build_faces(
         the square root of the face area.
     labels : callable, optional
         ``labels(f)`` describes face ``f``; used to name it in error messages.
-    quad_order : int
-        Gauss points per direction on convex quadrilaterals (2 is exact for
-        the elastic stiffness; more points resolve slip and opening fronts of
+    quad_order : int, optional
+        Points per direction on convex quadrilaterals (default 3 for
+        ``"lobatto"``, 2 for ``"gauss"``: the fewest that give the elastic
+        stiffness exactly; more points resolve slip and opening fronts of
         nonlinear joints more finely, like 3DEC sub-contacts).
+    rule : {"lobatto", "gauss"}
+        ``"lobatto"`` (default) puts points on the vertices and edges of every
+        face (Gauss–Lobatto on quadrilaterals, vertices + mid-edges + centroid
+        on triangles and fan triangles), so that the resultant of a
+        compressive traction can reach the face's edge and a hinge forms
+        there; ``"gauss"`` keeps interior points only (the resultant stays
+        inside their hull: a block topples early). See ``docs/nonlinear.md``.
 
     Raises
     ------
@@ -192,10 +270,7 @@ def build_faces(
         For non-finite coordinates, polygons with fewer than 3 vertices, zero
         area, or vertices off the face plane beyond ``planarity_tol``.
     """
-    if isinstance(quad_order, bool) or not isinstance(quad_order, (int, np.integer)):
-        raise InputError(f"quad_order must be an integer >= 2, got {quad_order!r}")
-    if quad_order < 2:
-        raise InputError(f"quad_order must be >= 2 (exact stiffness), got {quad_order}")
+    quad_order = check_rule(rule, quad_order)
     # Copies: the results are frozen and must not freeze the caller's arrays.
     offsets = np.array(vertex_offsets, dtype=np.int64)
     coords = np.array(vertex_coords, dtype=np.float64)
@@ -251,13 +326,12 @@ def build_faces(
         areas[idx], centroids[idx], normals[idx], tangents[idx] = area, c, n, s
 
         if nv == 3:
-            pts = np.einsum("qk,fkd->fqd", _TRI_BARY, P)
-            w = np.repeat(area[:, None] / 3.0, 3, axis=1)
+            pts, w = _tri_rule(P[:, None], area[:, None], rule)
             rules.append((idx, pts, w))
-            n_qp[idx] = 3
+            n_qp[idx] = pts.shape[1]
             continue
         if nv == 4:
-            pts, w = _gauss_quad_rule(P, n, quad_order)
+            pts, w = _gauss_quad_rule(P, n, quad_order, rule)
             convex = np.all(w > 0, axis=1)
             if np.all(convex):
                 rules.append((idx, pts, w))
@@ -266,11 +340,11 @@ def build_faces(
             rules.append((idx[convex], pts[convex], w[convex]))
             n_qp[idx[convex]] = quad_order**2
             bad = ~convex
-            pts, w = _split_quad_rule(P[bad], n[bad])
+            pts, w = _split_quad_rule(P[bad], n[bad], rule)
             rules.append((idx[bad], pts, w))
-            n_qp[idx[bad]] = 6
+            n_qp[idx[bad]] = pts.shape[1]
             continue
-        pts, w = _fan_rule(P)
+        pts, w = _fan_rule(P, rule)
         rules.append((idx, pts, w))
         n_qp[idx] = pts.shape[1]
 

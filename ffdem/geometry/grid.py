@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import InputError
 from .blocksystem import BlockSystem, make_block_system
-from .faces import build_faces
+from .faces import build_faces, check_rule
 
 # Corners of the face of a unit box normal to +axis, counter-clockwise about +axis,
 # as offsets (di, dj, dk) from the lower node of the face.
@@ -29,7 +29,8 @@ def box_grid(
     spacing: float | Sequence[float],
     origin: Sequence[float] = (0.0, 0.0, 0.0),
     *,
-    face_points: int = 2,
+    face_points: int | None = None,
+    face_rule: str = "lobatto",
 ) -> BlockSystem:
     """Axis-aligned box blocks on a regular grid.
 
@@ -41,10 +42,15 @@ def box_grid(
         Block size.
     origin : (3,) float, m
         Lower corner of the grid.
-    face_points : int
-        Gauss points per direction on every contact face (default 2, exact for
-        the elastic stiffness); more resolve slip and opening of nonlinear
-        joints more finely.
+    face_points : int, optional
+        Quadrature points per direction on every contact face (default: the
+        fewest that give the elastic stiffness exactly, 3 for ``"lobatto"``,
+        2 for ``"gauss"``); more resolve slip and opening of nonlinear joints
+        more finely.
+    face_rule : {"lobatto", "gauss"}
+        ``"lobatto"`` (default) includes the face's corners and edge midpoints,
+        so a hinge can form at the edge of a contact; ``"gauss"`` uses interior
+        Gauss points only (see :func:`~ffdem.geometry.build_faces`).
 
     Returns
     -------
@@ -52,7 +58,7 @@ def box_grid(
         Block ``(i, j, k)`` has index ``i + nx * (j + ny * k)`` (x fastest, as
         VTK). Contacts are the faces between neighbours: first those normal to
         x, then y, then z; their normals point along +axis. Each face carries
-        ``face_points`` × ``face_points`` Gauss points (2 × 2 by default).
+        ``face_points`` × ``face_points`` points (3 × 3 Gauss–Lobatto by default).
     """
     try:
         dims = [operator.index(s) for s in shape]
@@ -108,13 +114,14 @@ def box_grid(
         blabels.append(np.full(len(hi), f"+{'xyz'[axis]}"))
 
     cverts = np.concatenate(verts).reshape(-1, 3)
-    if isinstance(face_points, bool) or not isinstance(face_points, (int, np.integer)):
-        raise InputError(f"face_points must be an integer >= 2, got {face_points!r}")
-    if face_points < 2:
-        raise InputError(f"face_points must be >= 2 (exact stiffness), got {face_points}")
-    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=face_points)
+    try:
+        order = check_rule(face_rule, face_points)
+    except InputError as exc:
+        raise InputError(f"face_points/face_rule: {exc}") from None
+    cfaces = build_faces(np.arange(0, len(cverts) + 1, 4), cverts, quad_order=order, rule=face_rule)
     bv = np.concatenate(bverts).reshape(-1, 3)
-    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv)
+    # Boundary faces carry only traction loads: interior Gauss points, as before.
+    bfaces = build_faces(np.arange(0, len(bv) + 1, 4), bv, rule="gauss")
 
     node_index = np.arange((nx + 1) * (ny + 1) * (nz + 1)).reshape(nz + 1, ny + 1, nx + 1)
     nodes = np.stack(

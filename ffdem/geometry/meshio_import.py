@@ -211,7 +211,7 @@ def from_meshio(
     np.cumsum(lengths, out=flat_off[1:])
     flat_nodes = np.concatenate([f.ravel() for f in face_nodes])
 
-    def faceset(ids: IntArray, what: str) -> Any:
+    def faceset(ids: IntArray, what: str, rule: str) -> Any:
         off = np.zeros(len(ids) + 1, dtype=np.int64)
         np.cumsum(lengths[ids], out=off[1:])
         nodes = flat_nodes[ranges(flat_off, ids)]
@@ -221,10 +221,12 @@ def from_meshio(
             verts = flat_nodes[flat_off[i] : flat_off[i + 1]].tolist()
             return f"{what} face of cell {all_cell[i]} with vertices {verts}"
 
-        return build_faces(off, points[nodes], planarity_tol=planarity_tol, labels=label)
+        return build_faces(off, points[nodes], planarity_tol=planarity_tol, labels=label, rule=rule)
 
-    cfaces = faceset(owner, "contact")
-    bfaces = faceset(single, "boundary")
+    # Contacts get edge points (hinges can form there); boundary faces carry only
+    # traction loads, integrated at interior points as before.
+    cfaces = faceset(owner, "contact", "lobatto")
+    bfaces = faceset(single, "boundary", "gauss")
     overlaps = find_overlapping_faces(bfaces)
     if overlaps:
         a, b = overlaps[0]
