@@ -172,10 +172,18 @@ class _Problem:
         Open points have a zero tangent, so a correction can swing far and
         flip many points between open and closed (ping-pong). Their elastic
         stiffness in the tangent only damps the correction; the residual is
-        still the true one, so the converged state is unchanged.
+        still the true one, so the converged state is unchanged. With
+        ``scale < 1`` every point gets ``scale`` × its elastic stiffness added
+        instead (a regularised tangent, for :meth:`mechanism_candidate`).
         """
         local = resp.local
-        if stabilise and np.any(local.state == OPEN):
+        if stabilise and scale < 1.0:
+            C = local.tangent.copy()
+            C[:, 0, 0] += scale * self.law.kn
+            C[:, 1, 1] += scale * self.law.ks
+            C[:, 2, 2] += scale * self.law.ks
+            local = replace(local, tangent=C)
+        elif stabilise and np.any(local.state == OPEN):
             C = local.tangent.copy()
             o = local.state == OPEN
             C[o] = 0.0
@@ -202,9 +210,9 @@ class _Problem:
     def mechanism_candidate(self, resp: JointResponse, r: np.ndarray) -> np.ndarray | None:
         """A direction dominated by the null space of the consistent tangent.
 
-        Open points get 10⁻⁶ of their elastic stiffness, so the correction
-        ``(K_t + ε K_open)⁻¹ r`` is large along any motion the closed and
-        sliding points do not resist (a hinge rotation): the collapse
+        Every point gets 10⁻⁶ of its elastic stiffness added, so the correction
+        ``(K_t + ε K_e)⁻¹ r`` is large along any motion the closed and sliding
+        points do not resist (a hinge rotation, a dilating slip): the collapse
         mechanism, when the step failed because the load exceeds collapse.
         """
         try:

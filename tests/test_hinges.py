@@ -1,0 +1,180 @@
+"""Hinges, arches and certified collapse of rigid-block scenes at default settings.
+
+Why these must hold (docs/nonlinear.md, docs/theory.md §2 and §9):
+
+- A rigid block of width b and height h on a no-tension (or frictional, zero
+  tension) base topples at λ = b/h under a lateral body force λ g: the
+  resultant of the base traction must be able to reach the base's edge. The
+  default vertex-inclusive face rule allows it; interior Gauss points cannot
+  (λ = b/(√3 h)), which the tests also show, so they can fail.
+- A stack of blocks topples as one about the base edge at λ = b/H.
+- A semicircular arch of 16 voussoirs with t/R = 0.15 carries its self-weight and
+  collapses under a lateral body force at λ ≈ 0.150 (rigid-block limit analysis,
+  the lower-bound linear program with contact-vertex forces, reported in the
+  issue that introduced these tests).
+- The collapse load factor is a property of the model, not of the solver: it must
+  agree between linear backends and tolerances to 1e-3, and one scene must raise
+  one exception type.
+- A block sliding on a φ = 20° base under a lateral body force slides at
+  λ = tan 20° = 0.36397, with ψ = φ (certified) and ψ = 0 (not certifiable).
+
+Run ``python tests/test_hinges.py`` to print the table of docs/nonlinear.md.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import meshio
+import numpy as np
+import pytest
+
+import ffdem
+
+G = 9.81
+
+
+def _staged(system: ffdem.BlockSystem, law: Any, rho: np.ndarray, fixed: list[int], **kw: Any):
+    """Self-weight first, then a lateral body force λ g on top: (error, last result)."""
+    dead = ffdem.Model(system, law)
+    dead.fix(fixed)
+    dead.add_gravity(rho)
+    settled = ffdem.solve(dead, **kw)
+    live = ffdem.Model(system, law)
+    live.fix(fixed)
+    live.add_gravity(rho, g=(G, 0.0, -G))
+    with pytest.raises(ffdem.ConvergenceError) as err:
+        ffdem.solve(live, steps=10, initial=settled, **kw)
+    return err.value
+
+
+def _column(n: int, rule: str = "lobatto") -> ffdem.BlockSystem:
+    """n blocks of 1 m × 1 m × (3/n) m stacked on a fixed base block: b/H = 1/3."""
+    return ffdem.box_grid((1, 1, n + 1), (1.0, 1.0, 3.0 / n), face_rule=rule)
+
+
+def _topple(n: int = 1, rule: str = "lobatto", **kw: Any) -> ffdem.ConvergenceError:
+    rho = np.r_[0.0, np.full(n, 2000.0)]
+    return _staged(_column(n, rule), ffdem.NoTension(kn=1e9, ks=1e9), rho, [0], **kw)
+
+
+def arch_blocks(n: int = 16, t_over_r: float = 0.15, radius: float = 1.0) -> ffdem.BlockSystem:
+    """A semicircular arch of n hexahedral voussoirs on two abutment blocks (the last two).
+
+    Test helper only: the voussoir joints are radial planes, 0.5 m deep.
+    """
+    ri, ro = radius * (1 - t_over_r / 2), radius * (1 + t_over_r / 2)
+    th = np.linspace(0.0, np.pi, n + 1)
+    pts = [[r * np.cos(a), y, r * np.sin(a)] for a in th for r in (ri, ro) for y in (0.0, 0.5)]
+
+    def v(k: int, r: int, y: int) -> int:
+        return 4 * k + 2 * r + y
+
+    cells = [
+        [v(k, 0, 1), v(k, 1, 1), v(k + 1, 1, 1), v(k + 1, 0, 1)]
+        + [v(k, 0, 0), v(k, 1, 0), v(k + 1, 1, 0), v(k + 1, 0, 0)]
+        for k in range(n)
+    ]
+    base = len(pts)
+    for xs in ((ri, ro), (-ro, -ri)):
+        pts += [[x, y, z] for z in (-0.3, 0.0) for y in (0.0, 0.5) for x in xs]
+    for i in range(2):
+        b = base + 8 * i
+        cells.append([b, b + 1, b + 3, b + 2, b + 4, b + 5, b + 7, b + 6])
+    return ffdem.from_meshio(meshio.Mesh(np.array(pts), [("hexahedron", np.array(cells))]))
+
+
+def _arch(**kw: Any) -> ffdem.ConvergenceError:
+    s = arch_blocks()
+    rho = np.full(s.n_blocks, 2000.0)
+    rho[-2:] = 0.0
+    fixed = [s.n_blocks - 2, s.n_blocks - 1]
+    return _staged(s, ffdem.NoTension(kn=1e10, ks=1e10), rho, fixed, **kw)
+
+
+def _slide(psi: float) -> ffdem.ConvergenceError:
+    s = ffdem.box_grid((1, 1, 2), (2.0, 2.0, 0.5))
+    law = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=20, dilation_angle=psi)
+    return _staged(s, law, np.array([0.0, 2500.0]), [0])
+
+
+def test_block_topples_at_b_over_h_and_it_is_certified() -> None:
+    err = _topple()
+    lam = err.result.load_factor
+    assert abs(lam - 1 / 3) / (1 / 3) < 5e-3  # issue target: 0.5 %
+    assert err.collapse and "collapse" in str(err) and err.bracket[0] == lam
+    assert err.bracket[0] <= 1 / 3 <= err.bracket[1]
+
+
+def test_interior_gauss_points_cannot_hinge() -> None:
+    """The old default, for contrast: the resultant stops at the outer Gauss row."""
+    lam = _topple(rule="gauss").result.load_factor
+    assert abs(lam - 1 / np.sqrt(27)) < 1e-3
+
+
+def test_stack_of_three_topples_as_one() -> None:
+    err = _topple(3)
+    assert abs(err.result.load_factor - 1 / 3) / (1 / 3) < 5e-3
+    assert err.collapse and err.bracket[0] <= 1 / 3 <= err.bracket[1]
+
+
+def test_arch_carries_its_weight_and_collapses_at_the_limit_load() -> None:
+    err = _arch()
+    assert err.result.load_factor > 0.0  # the self-weight stage converged (else no error here)
+    assert abs(err.result.load_factor - 0.150) / 0.150 < 1e-2  # issue target: 1 %
+    assert err.collapse
+
+
+@pytest.mark.parametrize("backend", ["superlu", "cholmod"])
+def test_arch_collapse_is_backend_independent(backend: str) -> None:
+    """Direct backends and AMG give the same collapse load (1e-3), and the same exception."""
+    pytest.importorskip("sksparse") if backend == "cholmod" else None
+    ref = _arch(method="amg")
+    err = _arch(backend=backend)
+    assert abs(err.result.load_factor - ref.result.load_factor) < 1e-3 * ref.result.load_factor
+    assert type(err) is type(ref) and err.collapse == ref.collapse
+
+
+@pytest.mark.parametrize("tol", [1e-6, 1e-10])
+def test_collapse_does_not_depend_on_tol(tol: float) -> None:
+    ref = _topple(3)
+    err = _topple(3, tol=tol)
+    assert abs(err.result.load_factor - ref.result.load_factor) < 1e-3 * ref.result.load_factor
+    assert type(err) is type(ref) and err.collapse == ref.collapse
+
+
+def test_sliding_at_tan_phi_associative_and_not() -> None:
+    """ψ = φ: certified collapse at tan φ; ψ = 0: the same λ here (no normal coupling on a
+    flat base), but a stop that cannot be certified and says so."""
+    exact = np.tan(np.radians(20))
+    assoc = _slide(20.0)
+    assert abs(assoc.result.load_factor - exact) / exact < 1e-3 and assoc.collapse
+    nonassoc = _slide(0.0)
+    assert abs(nonassoc.result.load_factor - exact) / exact < 1e-3
+    assert nonassoc.collapse is False and "not a confirmed collapse" in str(nonassoc)
+    assert nonassoc.result.load_factor <= assoc.bracket[1]
+
+
+def main() -> None:
+    """Print the table of docs/nonlinear.md ("Measured on hard scenes")."""
+    rows = [
+        ("no-tension block b/h = 1/3", 1 / 3, _topple),
+        ("stack of three, b/H = 1/3", 1 / 3, lambda: _topple(3)),
+        ("arch 16 voussoirs t/R = 0.15, lateral", 0.150, _arch),
+        ("sliding tan 20°, ψ = φ", np.tan(np.radians(20)), lambda: _slide(20.0)),
+        ("sliding tan 20°, ψ = 0", np.tan(np.radians(20)), lambda: _slide(0.0)),
+    ]
+    for name, ref, run in rows:
+        err = run()
+        r = err.result
+        its = sum(h["iterations"] for h in r.history)
+        lam = r.load_factor
+        print(
+            f"| {name} | {ref:.6g} | {lam:.6g} | {100 * (lam - ref) / ref:+.3f} % | "
+            f"[{err.bracket[0]:.6g}, {err.bracket[1]:.6g}] | {err.collapse} | "
+            f"{len(r.history)} | {its} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
