@@ -15,6 +15,12 @@ Why these must hold (docs/nonlinear.md, docs/theory.md §2 and §9):
 - The collapse load factor is a property of the model, not of the solver: it must
   agree between linear backends and tolerances to 1e-3, and one scene must raise
   one exception type.
+- A stack-bond dry wall (4 × 5 blocks, φ = ψ = 35°, no tension or cohesion) and a
+  2 × 2 × 2 tower with frictional cross joints at σ_n ≈ 0 collapse at the
+  rigid-block limit-analysis load factor; the references below were computed
+  by ``ffdem.limit_analysis`` (lower-bound LP with contact-vertex forces) on
+  the same blocks: wall in-plane 0.546959, out-of-plane 0.24 (= t/H), cross
+  joints 0.581522, the arch 0.149969.
 - A block sliding on a φ = 20° base under a lateral body force slides at
   λ = tan 20° = 0.36397, with ψ = φ (certified) and ψ = 0 (not certifiable).
 
@@ -34,15 +40,22 @@ import ffdem
 G = 9.81
 
 
-def _staged(system: ffdem.BlockSystem, law: Any, rho: np.ndarray, fixed: list[int], **kw: Any):
-    """Self-weight first, then a lateral body force λ g on top: (error, last result)."""
+def _staged(
+    system: ffdem.BlockSystem,
+    law: Any,
+    rho: np.ndarray,
+    fixed: list[int],
+    g: tuple[float, float, float] = (G, 0.0, 0.0),
+    **kw: Any,
+) -> ffdem.ConvergenceError:
+    """Self-weight first, then a lateral body force λ g on top; the collapse it raises."""
     dead = ffdem.Model(system, law)
     dead.fix(fixed)
     dead.add_gravity(rho)
     settled = ffdem.solve(dead, **kw)
     live = ffdem.Model(system, law)
     live.fix(fixed)
-    live.add_gravity(rho, g=(G, 0.0, -G))
+    live.add_gravity(rho, g=(g[0], g[1], g[2] - G))  # dead + live: F(λ) = F0 + λ (F − F0)
     with pytest.raises(ffdem.ConvergenceError) as err:
         ffdem.solve(live, steps=10, initial=settled, **kw)
     return err.value
@@ -92,6 +105,27 @@ def _arch(**kw: Any) -> ffdem.ConvergenceError:
     return _staged(s, ffdem.NoTension(kn=1e10, ks=1e10), rho, fixed, **kw)
 
 
+#: Limit-analysis load factors of these scenes (see the module docstring).
+LP_WALL_IN_PLANE, LP_WALL_OUT_OF_PLANE, LP_CROSS, LP_ARCH = 0.546959, 0.24, 0.581522, 0.149969
+_FRICTION = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=35, dilation_angle=35)
+
+
+def _wall(direction: tuple[float, float, float]) -> ffdem.ConvergenceError:
+    """4 columns × 5 courses of 0.5 × 0.3 × 0.25 m blocks on a fixed footing course."""
+    s = ffdem.box_grid((4, 1, 6), (0.5, 0.3, 0.25))
+    rho = np.full(s.n_blocks, 2000.0)
+    rho[:4] = 0.0
+    return _staged(s, _FRICTION, rho, [0, 1, 2, 3], g=direction)
+
+
+def _cross() -> ffdem.ConvergenceError:
+    """A 2 × 2 × 2 tower of 1 m cubes on fixed footings: vertical cross joints at σ_n ≈ 0."""
+    s = ffdem.box_grid((2, 2, 3), 1.0)
+    rho = np.full(s.n_blocks, 2500.0)
+    rho[:4] = 0.0
+    return _staged(s, _FRICTION, rho, [0, 1, 2, 3])
+
+
 def _slide(psi: float) -> ffdem.ConvergenceError:
     s = ffdem.box_grid((1, 1, 2), (2.0, 2.0, 0.5))
     law = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=20, dilation_angle=psi)
@@ -121,8 +155,24 @@ def test_stack_of_three_topples_as_one() -> None:
 def test_arch_carries_its_weight_and_collapses_at_the_limit_load() -> None:
     err = _arch()
     assert err.result.load_factor > 0.0  # the self-weight stage converged (else no error here)
-    assert abs(err.result.load_factor - 0.150) / 0.150 < 1e-2  # issue target: 1 %
+    assert abs(err.result.load_factor - LP_ARCH) / LP_ARCH < 1e-2  # issue target: 1 %
     assert err.collapse
+
+
+@pytest.mark.parametrize(
+    ("direction", "ref"),
+    [((G, 0.0, 0.0), LP_WALL_IN_PLANE), ((0.0, G, 0.0), LP_WALL_OUT_OF_PLANE)],
+    ids=["in-plane", "out-of-plane"],
+)
+def test_dry_wall_collapses_at_the_limit_load(direction, ref: float) -> None:
+    err = _wall(direction)
+    assert abs(err.result.load_factor - ref) / ref < 1e-2 and err.collapse
+
+
+def test_cross_joints_at_zero_normal_stress() -> None:
+    """Vertical joints start at σ_n ≈ 0 with zero tension: Newton must not stall there."""
+    err = _cross()
+    assert abs(err.result.load_factor - LP_CROSS) / LP_CROSS < 1e-2 and err.collapse
 
 
 @pytest.mark.parametrize("backend", ["superlu", "cholmod"])
@@ -160,7 +210,10 @@ def main() -> None:
     rows = [
         ("no-tension block b/h = 1/3", 1 / 3, _topple),
         ("stack of three, b/H = 1/3", 1 / 3, lambda: _topple(3)),
-        ("arch 16 voussoirs t/R = 0.15, lateral", 0.150, _arch),
+        ("arch 16 voussoirs t/R = 0.15, lateral", LP_ARCH, _arch),
+        ("stack-bond wall, in-plane", LP_WALL_IN_PLANE, lambda: _wall((G, 0.0, 0.0))),
+        ("stack-bond wall, out-of-plane", LP_WALL_OUT_OF_PLANE, lambda: _wall((0.0, G, 0.0))),
+        ("cross joints at σ_n ≈ 0 (2 × 2 × 2 tower)", LP_CROSS, _cross),
         ("sliding tan 20°, ψ = φ", np.tan(np.radians(20)), lambda: _slide(20.0)),
         ("sliding tan 20°, ψ = 0", np.tan(np.radians(20)), lambda: _slide(0.0)),
     ]
