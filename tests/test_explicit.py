@@ -136,11 +136,12 @@ def test_callback_stages_and_history():
     assert rel(res.displacement, ffdem.solve(model).displacement) < 1e-5
 
 
-def three_stack(bottom_law) -> ffdem.Model:
-    """Blocks 0, 1, 2 stacked in z: 0 fixed, 2 prescribed; ``bottom_law`` between 0 and 1."""
-    s = ffdem.box_grid((1, 1, 3), 1.0)
+def three_stack(bottom_law, h: float = 1.0) -> ffdem.Model:
+    """Blocks 0, 1, 2 (1 × 1 × h m) stacked in z: 0 fixed, 2 prescribed; ``bottom_law``
+    between 0 and 1."""
+    s = ffdem.box_grid((1, 1, 3), (1.0, 1.0, h))
     m = ffdem.Model(s, ffdem.Elastic(1e9, 5e8))
-    m.set_law(np.flatnonzero(s.contacts.centroids[:, 2] < 1.5), bottom_law)
+    m.set_law(np.flatnonzero(s.contacts.centroids[:, 2] < 1.5 * h), bottom_law)
     m.fix([0])
     return m
 
@@ -148,8 +149,11 @@ def three_stack(bottom_law) -> ffdem.Model:
 def test_mohr_coulomb_sliding_reaction_is_friction_times_normal_force():
     # Block 2 is pushed down by w and sideways by d ≫ the elastic slip limit, so the
     # frictional joint under block 1 slides at every point: Rx = tan φ · |Rz| exactly.
+    # The blocks are flat (h = 0.25 m) so that the couple of the two shear forces
+    # (Rx h) keeps the resultant within the middle third of the joint: no point of
+    # it opens (with cubes the heel opens, and the springs are no longer in series).
     phi = 30.0
-    m = three_stack(ffdem.MohrCoulomb(1e9, 5e8, friction_angle=phi))
+    m = three_stack(ffdem.MohrCoulomb(1e9, 5e8, friction_angle=phi), h=0.25)
     m.prescribe([2], (1e-3, 0.0, -1e-4), rotation=(0, 0, 0))
     res = ffdem.solve(m, method="explicit", tol=1e-8)
     R = res.info["reactions"][2]
@@ -192,9 +196,12 @@ def test_bad_options_name_the_option(options, match):
 def test_block_on_an_incline(phi, slides):
     # A flat block (1 × 1 × 0.25 m) on a fixed one, gravity tilted by β = 30°: it sticks
     # (elastic closed form) when φ > β and has no static equilibrium when φ < β. The block
-    # is flat so that the tilting moment of the shear leaves every face point well inside
-    # the friction cone (a cube would be at the tipping limit of its Gauss points).
-    h = 0.25
+    # is flat so that the tilting moment of the shear leaves every face point, the
+    # edge points of the face rule included, inside the friction cone: the normal
+    # traction at the edge is σ0 (1 − 3 tan β h / b) = 0.83 σ0 for h = 0.1 m, and
+    # tan β / 0.83 = 0.70 < tan 40° = 0.84 (at h = 0.25 m: 0.57 σ0 and 1.02, so the
+    # edge points would slip locally and the elastic closed form would not hold).
+    h = 0.1
     s = ffdem.box_grid((1, 1, 2), (1.0, 1.0, h))
     kn, ks, rho, beta = 1e9, 5e8, 2500.0, np.radians(30.0)
     m = ffdem.Model(s, ffdem.MohrCoulomb(kn, ks, friction_angle=phi))

@@ -210,13 +210,13 @@ class _Problem:
     def mechanism_candidate(self, resp: JointResponse, r: np.ndarray) -> np.ndarray | None:
         """A direction dominated by the null space of the consistent tangent.
 
-        Every point gets 10⁻⁶ of its elastic stiffness added, so the correction
+        Every point gets 10⁻⁸ of its elastic stiffness added, so the correction
         ``(K_t + ε K_e)⁻¹ r`` is large along any motion the closed and sliding
         points do not resist (a hinge rotation, a dilating slip): the collapse
         mechanism, when the step failed because the load exceeds collapse.
         """
         try:
-            lu = spla.splu(self.tangent(resp, True, 1e-6).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            lu = spla.splu(self.tangent(resp, True, 1e-8).tocsc(), permc_spec="MMD_AT_PLUS_A")
             with np.errstate(all="ignore"):
                 d = lu.solve(r)
         except RuntimeError:
@@ -470,11 +470,32 @@ def _newton_step(
             "stabilised": n_stabilised,
         }
 
+    def failure(why: str, du: np.ndarray | None = None) -> _StepFailed:
+        # Where the step went, for the collapse certificate: the last correction
+        # and the step's whole motion (iterates running away along a mechanism
+        # are dominated by it), and the regularised-tangent directions at the
+        # last iterate and at the step's start (see mechanism_candidate).
+        # Non-associative joints have no potential to certify with: skip the factorisations.
+        tests = problem.associative
+        return _StepFailed(
+            why,
+            blocks=problem.detached(cur.resp),
+            directions=(
+                du,
+                cur.dofs[problem.rows] - start.dofs[problem.rows],
+                problem.mechanism_candidate(cur.resp, cur.r) if tests else None,
+                problem.mechanism_candidate(start.resp, start.r) if tests else None,
+            ),
+        )
+
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
         return u, cur.resp, record(0)
     du = np.zeros(len(problem.rows))
     for it in range(1, opts["max_iterations"] + 1):
-        du, k_it, tangent, stab = _direction(problem, cur, M, elastic, tangent, opts)
+        try:
+            du, k_it, tangent, stab = _direction(problem, cur, M, elastic, tangent, opts)
+        except _StepFailed as exc:  # no usable tangent: still test where the step went
+            raise failure(str(exc)) from exc
         krylov_iters += k_it
         n_stabilised += stab
         with np.errstate(all="ignore"):  # a singular tangent's correction may overflow
@@ -484,15 +505,15 @@ def _newton_step(
         nxt = _line_search(problem, state, cur, du, lam, opts["line_search"])
         if nxt is None and not stab:
             # The consistent direction does not lower the merit: damp open points once.
-            du, k_it, tangent, _ = _direction(problem, cur, M, elastic, tangent, opts, True)
+            try:
+                du, k_it, tangent, _ = _direction(problem, cur, M, elastic, tangent, opts, True)
+            except _StepFailed as exc:
+                raise failure(str(exc), du) from exc
             krylov_iters += k_it
             n_stabilised += 1
             nxt = _line_search(problem, state, cur, du, lam, opts["line_search"])
         if nxt is None:
-            raise _StepFailed(
-                "the line search found no decrease of the merit",
-                directions=(du, problem.mechanism_candidate(cur.resp, cur.r)),
-            )
+            raise failure("the line search found no decrease of the merit", du)
         with np.errstate(all="ignore"):
             # Out-of-balance work left along the correction just taken.
             energies.append(abs(float(nxt.eta * du @ nxt.r)) / max(e0, 1e-300))
@@ -506,16 +527,9 @@ def _newton_step(
             return cur.dofs, cur.resp, record(it)
         if not use_pot and it >= 4 and residuals[-1] > 1e3 * residuals[0]:
             break
-    raise _StepFailed(
+    raise failure(
         f"no convergence in {opts['max_iterations']} iterations (force ratio {residuals[-1]:.2e})",
-        # The last correction (iterates running away along a mechanism are
-        # dominated by it) and the whole motion of the step.
-        directions=(
-            du,
-            cur.dofs[problem.rows] - start.dofs[problem.rows],
-            problem.mechanism_candidate(cur.resp, cur.r),
-        ),
-        blocks=problem.detached(cur.resp),
+        du,
     )
 
 

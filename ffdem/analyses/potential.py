@@ -158,7 +158,8 @@ def unbounded_along(
     """True when Π decreases without bound along the ray ``dofs + s d`` (free rows).
 
     Π is convex, so its slope along a ray grows with s; a slope that is still
-    negative at s where the motion is 10⁶ model lengths means Π → −∞ along d:
+    negative at s where the motion is 10³ model lengths (far beyond any
+    elastic displacement, so every point is in its asymptotic state) means Π → −∞ along d:
     a mechanism on which the loads do more work than the joints can dissipate.
     The slope is measured between s₁ and 2 s₁ against the work rate of the
     loads, with a margin far above roundoff.
@@ -168,7 +169,7 @@ def unbounded_along(
     size = float(np.max(np.abs(d))) if d.size else 0.0
     if not np.isfinite(size) or size == 0.0:
         return False
-    s1 = 1e6 * length / size
+    s1 = 1e3 * length / size
     vals = []
     for s in (s1, 2 * s1):
         u = dofs.copy()
