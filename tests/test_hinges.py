@@ -175,14 +175,21 @@ def test_cross_joints_at_zero_normal_stress() -> None:
     assert abs(err.result.load_factor - LP_CROSS) / LP_CROSS < 1e-2 and err.collapse
 
 
-@pytest.mark.parametrize("backend", ["superlu", "cholmod"])
-def test_arch_collapse_is_backend_independent(backend: str) -> None:
-    """Direct backends and AMG give the same collapse load (1e-3), and the same exception."""
-    pytest.importorskip("sksparse") if backend == "cholmod" else None
+@pytest.mark.parametrize(
+    ("needs", "kw"),
+    [(None, {"backend": "superlu"}), ("sksparse", {"backend": "cholmod"}),
+     ("petsc4py", {"method": "petsc"})],
+    ids=["superlu", "cholmod", "petsc"],
+)  # fmt: skip
+def test_arch_collapse_is_backend_independent(needs: str | None, kw: dict[str, Any]) -> None:
+    """Direct backends, PETSc and AMG give the same collapse load (1e-3), the same exception
+    type and the same collapse flag."""
+    if needs is not None:
+        pytest.importorskip(needs)
     ref = _arch(method="amg")
-    err = _arch(backend=backend)
+    err = _arch(**kw)
     assert abs(err.result.load_factor - ref.result.load_factor) < 1e-3 * ref.result.load_factor
-    assert type(err) is type(ref) and err.collapse == ref.collapse
+    assert type(err) is type(ref) and err.collapse == ref.collapse is True
 
 
 @pytest.mark.parametrize("tol", [1e-6, 1e-10])
