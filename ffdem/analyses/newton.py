@@ -40,12 +40,17 @@ an earlier nonlinear solve of the same system: its state and loads are kept
 and the model's loads are reached from them, for staged loading such as
 gravity first, then a surcharge).
 
-A backtracking line search halves η while the residual norm does not
-decrease. A step that fails (iteration cap, divergence, a singular tangent)
-is cut in half and retried; an easy step (≤ 4 iterations) lets the next one
-grow by 1.5×. When Δλ falls below ``min_step`` the solve stops with
-:class:`~ffdem.errors.ConvergenceError` holding the last converged state:
-its λ brackets the collapse load factor of a mechanism to within ``min_step``.
+The line search is Armijo backtracking on the step's merit: the convex
+incremental potential Π when every joint is associative, else ½‖r‖²
+(:mod:`.potential`, docs/theory.md §9); a trial whose merit rose is never
+accepted. A correction that lowers neither, or a singular consistent tangent,
+is retried once with open points at their elastic stiffness (that iteration
+only). A step that fails is cut in half and retried; an easy step (≤ 4
+iterations) lets the next one grow by 1.5× (:class:`_StepControl`). When Δλ
+falls below ``min_step`` the solve raises
+:class:`~ffdem.errors.ConvergenceError` holding the last converged state and
+the bracket ``(λ_lo, λ_hi)``; ``collapse`` is True only when a failed step's
+potential was found unbounded below (a mechanism), see docs/nonlinear.md.
 """
 
 from __future__ import annotations
