@@ -20,7 +20,7 @@ Why these must hold (docs/nonlinear.md, docs/theory.md §2 and §9):
   rigid-block limit-analysis load factor; the references below were computed
   by ``ffdem.limit_analysis`` (lower-bound LP with contact-vertex forces) on
   the same blocks: wall in-plane 0.546959, out-of-plane 0.24 (= t/H), cross
-  joints 0.581522, the arch 0.149969.
+  joints 0.581522, the arch 0.149969 (0.162614 with 8 voussoirs, 0.144609 with 40).
 - A block sliding on a φ = 20° base under a lateral body force slides at
   λ = tan 20° = 0.36397, with ψ = φ (certified) and ψ = 0 (not certifiable).
 
@@ -97,8 +97,8 @@ def arch_blocks(n: int = 16, t_over_r: float = 0.15, radius: float = 1.0) -> ffd
     return ffdem.from_meshio(meshio.Mesh(np.array(pts), [("hexahedron", np.array(cells))]))
 
 
-def _arch(**kw: Any) -> ffdem.ConvergenceError:
-    s = arch_blocks()
+def _arch(n: int = 16, **kw: Any) -> ffdem.ConvergenceError:
+    s = arch_blocks(n)
     rho = np.full(s.n_blocks, 2000.0)
     rho[-2:] = 0.0
     fixed = [s.n_blocks - 2, s.n_blocks - 1]
@@ -157,6 +157,13 @@ def test_arch_carries_its_weight_and_collapses_at_the_limit_load() -> None:
     assert err.result.load_factor > 0.0  # the self-weight stage converged (else no error here)
     assert abs(err.result.load_factor - LP_ARCH) / LP_ARCH < 1e-2  # issue target: 1 %
     assert err.collapse
+
+
+@pytest.mark.parametrize(("n", "ref"), [(8, 0.162614), (40, 0.144609)])
+def test_arch_of_8_to_40_voussoirs(n: int, ref: float) -> None:
+    """Fewer and more voussoirs: still carried, still collapsing at the limit load."""
+    err = _arch(n)
+    assert abs(err.result.load_factor - ref) / ref < 1e-2 and err.collapse
 
 
 @pytest.mark.parametrize(
@@ -218,6 +225,8 @@ def main() -> None:
         ("no-tension block b/h = 1/3", 1 / 3, _topple),
         ("stack of three, b/H = 1/3", 1 / 3, lambda: _topple(3)),
         ("arch 16 voussoirs t/R = 0.15, lateral", LP_ARCH, _arch),
+        ("arch 8 voussoirs", 0.162614, lambda: _arch(8)),
+        ("arch 40 voussoirs", 0.144609, lambda: _arch(40)),
         ("stack-bond wall, in-plane", LP_WALL_IN_PLANE, lambda: _wall((G, 0.0, 0.0))),
         ("stack-bond wall, out-of-plane", LP_WALL_OUT_OF_PLANE, lambda: _wall((0.0, G, 0.0))),
         ("cross joints at σ_n ≈ 0 (2 × 2 × 2 tower)", LP_CROSS, _cross),
