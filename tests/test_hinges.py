@@ -247,3 +247,46 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def test_potential_gradient_is_minus_the_residual() -> None:
+    """The line search relies on ∇Π = −r for associative joints (docs/theory.md §9): check it
+    by central differences at a state where points slip, with the history of a committed
+    earlier state (so that plastic displacements are non-zero)."""
+    from ffdem.analyses import potential
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.newton import _Problem
+
+    s = ffdem.box_grid((2, 1, 2), 1.0)
+    law = ffdem.MohrCoulomb(kn=1e9, ks=5e8, friction_angle=30, dilation_angle=30, cohesion=1e3)
+    m = ffdem.Model(s, law)
+    m.fix([0, 1])
+    m.add_force([2, 3], (3e4, 1e3, -5e4))
+    problem = _Problem(prepare(m))
+    assert potential.is_associative(problem.law)
+    rng = np.random.default_rng(1)
+    u = np.zeros(6 * s.n_blocks)
+    u[12:] = rng.normal(scale=2e-5, size=12)
+    u[14], u[20] = -5e-5, -5e-5  # compress, so points slide rather than open
+    hist = problem.respond(
+        0.5 * u, problem.respond(np.zeros_like(u), _initial(problem)).local.history
+    ).local.history
+    resp = problem.respond(u, hist)
+    assert np.any(resp.local.state == 1)
+    r, _ = problem.residual(1.0, resp)
+    h = 1e-10
+    grad = np.zeros(len(problem.rows))
+    for j, row in enumerate(problem.rows):
+        e = np.zeros_like(u)
+        e[row] = h
+        up = potential.potential(problem, u + e, problem.respond(u + e, hist), hist, 1.0)[0]
+        um = potential.potential(problem, u - e, problem.respond(u - e, hist), hist, 1.0)[0]
+        grad[j] = (up - um) / (2 * h)
+    grad[~problem.keep] = 0.0
+    np.testing.assert_allclose(grad, -r, atol=1e-5 * np.abs(r).max())
+
+
+def _initial(problem: Any) -> Any:
+    from ffdem.laws.constitutive import History
+
+    return History.initial(problem.law.n_points)
