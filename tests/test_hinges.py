@@ -290,3 +290,24 @@ def _initial(problem: Any) -> Any:
     from ffdem.laws.constitutive import History
 
     return History.initial(problem.law.n_points)
+
+
+def test_line_search_never_accepts_a_rise() -> None:
+    """The measured pitfall of the old line search: a trial whose merit rose was kept. Along an
+    overshooting descent direction the search must return a shorter step with a lower merit,
+    and along an ascent direction it must return nothing (the step then fails honestly)."""
+    from ffdem.analyses import potential
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.newton import _Problem
+
+    s = ffdem.box_grid((1, 1, 2), 1.0)
+    m = ffdem.Model(s, ffdem.NoTension(kn=1e9, ks=1e9))
+    m.fix([0])
+    m.add_force([1], (1e3, 0.0, -1e5))
+    problem = _Problem(prepare(m))
+    hist = _initial(problem)
+    start = potential.evaluate(problem, np.zeros(12), hist, 1.0, 1.0, True)
+    r = start.r
+    overshoot = potential.line_search(problem, hist, 1.0, start, 1e-7 * r, True)  # ~100× K⁻¹ r
+    assert overshoot is not None and overshoot.eta < 1.0 and overshoot.merit < start.merit
+    assert potential.line_search(problem, hist, 1.0, start, -1e-9 * r, True) is None
