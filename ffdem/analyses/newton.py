@@ -30,7 +30,8 @@ Tangents (option ``tangent``):
 - ``"auto"`` (default): ``"modified"``, falling back to ``"full"`` for the
   rest of a step when GMRES does not converge.
 
-Other options: ``max_iterations`` per step, ``energy_tol`` (default: ``tol``),
+Other options (:class:`~ffdem.analyses.options.NewtonOptions`): ``maxiter``
+(keyword alias ``max_iterations``) per step, ``energy_tol`` (default: ``tol``),
 ``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``,
 ``krylov_maxiter`` and ``krylov_restart`` (GMRES), ``checkpoint`` (a ``.npz`` path written
 atomically after every converged step), ``resume`` (a checkpoint to continue
@@ -57,7 +58,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -66,36 +67,26 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from ..assembly import face_frame_D, gather_point_forces, stiffness_pattern
+from ..assembly import gather_point_forces, stiffness_pattern
 from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
-from ..errors import ConvergenceError, InputError
-from ..laws.constitutive import OPEN, SLIP, History, face_rotations, point_laws
-from ..solvers.amg import AMGSolver
+from ..assembly.nullspace import near_nullspace
+from ..errors import ConvergenceError, InputError, SolverError
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
-from ..solvers.direct import direct_solver
+from ..solvers.registry import Chosen, SolverSpec
 from . import potential
-from .common import Setup, finish
+from .common import Setup, elastic_springs, finish, point_law
+from .options import TANGENTS, NewtonOptions
 from .result import Result
-from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
+#: Newton keywords of :func:`ffdem.solve` and their defaults (the fields of
+#: :class:`~ffdem.analyses.options.NewtonOptions`; ``max_iterations`` is the
+#: keyword alias of ``maxiter``).
 DEFAULTS: dict[str, Any] = {
-    "tangent": "auto",
-    "max_iterations": 30,
-    "energy_tol": None,  # None: same as tol
-    "line_search": True,
-    "min_step": 1e-4,
-    "max_step": None,  # None: 1/steps × 4
-    "krylov_tol": 1e-10,
-    "krylov_maxiter": 200,
-    "krylov_restart": 50,
-    "checkpoint": None,
-    "resume": None,
-    "callback": None,
-    "initial": None,
+    ("max_iterations" if f.name == "maxiter" else f.name): f.default for f in fields(NewtonOptions)
 }
-TANGENTS = ("auto", "full", "modified")
 
 
 @dataclass
@@ -114,24 +105,6 @@ class _StepFailed(Exception):
         self.directions = [d for d in directions if d is not None]
 
 
-def newton_options(options: dict[str, Any]) -> dict[str, Any]:
-    """Validated Newton options merged with :data:`DEFAULTS`."""
-    opts = {**DEFAULTS, **{k: v for k, v in options.items() if k in DEFAULTS}}
-    if opts["tangent"] not in TANGENTS:
-        raise InputError(f"unknown tangent {opts['tangent']!r}; use one of {TANGENTS}")
-    for name in ("max_iterations", "krylov_maxiter", "krylov_restart"):
-        v = opts[name]
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InputError(f"{name} must be a positive integer, got {v!r}")
-    if opts["callback"] is not None and not callable(opts["callback"]):
-        raise InputError("callback must be callable as callback(step, dofs, tau)")
-    for name in ("min_step", "krylov_tol"):
-        v = opts[name]
-        if not isinstance(v, (int, float)) or not (0 < v < 1):
-            raise InputError(f"{name} must lie in (0, 1), got {v!r}")
-    return opts
-
-
 class _Problem:
     """Residual and tangent of one model on its block-reduced free DOFs."""
 
@@ -139,7 +112,7 @@ class _Problem:
         model = setup.model
         self.setup = setup
         self.system = model.system
-        self.law = point_laws(model.laws, model.law_index, self.system)
+        self.law = point_law(model)
         self.R = face_rotations(self.system)
         self.pattern = stiffness_pattern(self.system)
         self.red = self.pattern.reduced_blocks(setup.free_mask)
@@ -230,7 +203,7 @@ class _Problem:
 
 
 def _linear_solvers(
-    problem: _Problem, method: str, options: dict[str, Any], krylov_tol: float
+    problem: _Problem, chosen: Chosen, krylov_tol: float
 ) -> tuple[LinearSolver, spla.LinearOperator]:
     """The elastic solver (factored once) and the preconditioner built from it.
 
@@ -238,78 +211,58 @@ def _linear_solvers(
     elastic solver gives the Newton correction directly.
     """
     model = problem.setup.model
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(problem.system.contacts.normals, kn, ks)
+    D = elastic_springs(model)
     K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
-    n = K_e.shape[0]
-    if method == "petsc":
-        from ..solvers.petsc import PetscSolver
-
-        popts: dict[str, Any] = {
-            k: options[k] for k in ("petsc_options", "partitioner") if k in options
-        }
-        if "petsc_solver" in options:
-            popts["solver"] = options["petsc_solver"]
-        ps = PetscSolver(problem.system, free=problem.rows, tol=krylov_tol, **popts)
-        ps.factorize(K_e)
-        return ps, spla.LinearOperator((n, n), matvec=ps.solve)
-    if method == "amg":
-        B = rigid_modes(problem.system, problem.red.blocks)
-        B[~problem.keep] = 0.0
-        amg = AMGSolver(tol=krylov_tol, **dict(options.get("amg", {})))
-        amg.factorize(K_e, near_nullspace=B)
-        return amg, amg._ml.aspreconditioner(cycle="V")
-    solver = options.get("solver")
-    if not isinstance(solver, LinearSolver) or isinstance(solver, AMGSolver):
-        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
-        solver = direct_solver(options.get("backend", "auto"), **backend_opts)
-    solver.factorize(K_e.tocsr())
-    return solver, spla.LinearOperator((n, n), matvec=solver.solve)
+    solver = chosen.make(krylov_tol, problem.system, problem.rows)
+    if chosen.block_rows:
+        B = near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
+        solver.factorize(K_e, near_nullspace=B)
+    else:
+        solver.factorize(K_e.tocsr())
+    return solver, solver.preconditioner(K_e.shape[0])
 
 
 def solve_nonlinear(
-    setup: Setup, method: str, steps: int, tol: float, options: dict[str, Any], t0: float
+    setup: Setup, spec: SolverSpec, steps: int, tol: float, opts: NewtonOptions, t0: float
 ) -> Result:
-    """Incremental Newton solve of a model with nonlinear joints (see module docstring)."""
-    opts = newton_options(options)
-    energy_tol = tol if opts["energy_tol"] is None else float(opts["energy_tol"])
+    """Incremental Newton solve of a model with nonlinear joints (see module docstring).
+
+    ``spec`` names the linear solver (``"auto"`` estimates the factor cost as
+    for an elastic model); its elastic factor preconditions the tangent.
+    """
+    energy_tol = tol if opts.energy_tol is None else float(opts.energy_tol)
     problem = _Problem(setup)
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
     t = time.perf_counter()
-    kind = method if method in ("amg", "petsc") else "direct"
-    elastic, M = _linear_solvers(problem, kind, options, opts["krylov_tol"])
-    if kind == "petsc":
-        from ..solvers.petsc import PetscSolver
-
-        popts = {k: options[k] for k in ("petsc_options", "partitioner") if k in options}
-        # The nonsymmetric tangent, by GMRES + GAMG whose interpolation is reused.
-        opts["_petsc_tangent"] = PetscSolver(
-            problem.system, free=problem.rows, tol=opts["krylov_tol"], symmetric=False, **popts
-        )
+    chosen = spec.choose(problem.red)
+    elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
+    # A solver of its own for the nonsymmetric tangent, where the back end has
+    # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
+    tangent_solver = chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows)
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
-    if opts["initial"] is not None:
-        state = _initial_state(problem, opts["initial"])
+    if opts.initial is not None:
+        state = _initial_state(problem, opts.initial)
     dlam = 1.0 / steps
     step_no = 0
-    if opts["resume"] is not None:
-        state, dlam, step_no = _load_checkpoint(Path(opts["resume"]), n_pts, problem)
-        log.info("resumed at λ = %.6g from %s", state.lam, opts["resume"])
-    max_step = 4.0 / steps if opts["max_step"] is None else float(opts["max_step"])
+    if opts.resume is not None:
+        state, dlam, step_no = _load_checkpoint(Path(opts.resume), n_pts, problem)
+        log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
+    max_step = 4.0 / steps if opts.max_step is None else float(opts.max_step)
     history: list[dict[str, Any]] = []
     total_iters = 0
     last_resp = problem.respond(state.dofs, state.history)
     timings.setdefault("solve", 0.0)
 
-    control = _StepControl(dlam, max_step, opts["min_step"])
+    control = _StepControl(dlam, max_step, opts.min_step)
     while state.lam < 1.0 - 1e-12:
         lam = state.lam + control.next(state.lam)
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = _newton_step(
-                problem, state, lam, tol, energy_tol, opts, M, elastic
+                problem, state, lam, tol, energy_tol, opts, M, elastic, tangent_solver
             )
         except _StepFailed as exc:
             timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
@@ -333,15 +286,15 @@ def solve_nonlinear(
             record["n_slip"],
             record["n_open"],
         )
-        if opts["callback"] is not None:
-            opts["callback"](record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
-        if opts["checkpoint"] is not None:
-            _save_checkpoint(Path(opts["checkpoint"]), state, control.dlam, step_no)
+        if opts.callback is not None:
+            opts.callback(record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
+        if opts.checkpoint is not None:
+            _save_checkpoint(Path(opts.checkpoint), state, control.dlam, step_no)
         control.converged(record["iterations"])
 
-    result = _result(problem, state, last_resp, history, total_iters, timings, t0, method)
-    if state.lam < 1.0 - 1e-12:
-        result.converged = False
+    done = state.lam >= 1.0 - 1e-12
+    result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done)
+    if not done:
         raise control.error(state.lam, result)
     return result
 
@@ -444,9 +397,10 @@ def _newton_step(
     lam: float,
     tol: float,
     energy_tol: float,
-    opts: dict[str, Any],
+    opts: NewtonOptions,
     M: spla.LinearOperator,
     elastic: LinearSolver,
+    tangent_solver: LinearSolver | None = None,
 ) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
     """Newton iterations from ``state`` to load factor ``lam`` (see the module docstring)."""
     u = state.dofs.copy()
@@ -458,7 +412,7 @@ def _newton_step(
     residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
     energies: list[float] = []
     e0 = None
-    tangent = "full" if opts["tangent"] == "full" else "modified"
+    tangent = "full" if opts.tangent == "full" else "modified"
     krylov_iters = 0
     n_stabilised = 0
 
@@ -493,12 +447,15 @@ def _newton_step(
             ),
         )
 
+    def direction(stabilise: bool) -> tuple[np.ndarray, int, str, bool]:
+        return _direction(problem, cur, M, elastic, tangent, opts, tangent_solver, stabilise)
+
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
         return u, cur.resp, record(0)
     du = np.zeros(len(problem.rows))
-    for it in range(1, opts["max_iterations"] + 1):
+    for it in range(1, opts.maxiter + 1):
         try:
-            du, k_it, tangent, stab = _direction(problem, cur, M, elastic, tangent, opts)
+            du, k_it, tangent, stab = direction(False)
         except _StepFailed as exc:  # no usable tangent: still test where the step went
             raise failure(str(exc)) from exc
         krylov_iters += k_it
@@ -507,16 +464,16 @@ def _newton_step(
             if e0 is None:
                 # Floor: the energy of this correction against a residual at tol.
                 e0 = max(abs(float(du @ cur.r)), tol * cur.ref * float(np.linalg.norm(du)))
-        nxt = _line_search(problem, state, cur, du, lam, opts["line_search"])
+        nxt = _line_search(problem, state, cur, du, lam, opts.line_search)
         if nxt is None and not stab:
             # The consistent direction does not lower the merit: damp open points once.
             try:
-                du, k_it, tangent, _ = _direction(problem, cur, M, elastic, tangent, opts, True)
+                du, k_it, tangent, _ = direction(True)
             except _StepFailed as exc:
                 raise failure(str(exc), du) from exc
             krylov_iters += k_it
             n_stabilised += 1
-            nxt = _line_search(problem, state, cur, du, lam, opts["line_search"])
+            nxt = _line_search(problem, state, cur, du, lam, opts.line_search)
         if nxt is None:
             raise failure("the line search found no decrease of the merit", du)
         with np.errstate(all="ignore"):
@@ -533,7 +490,7 @@ def _newton_step(
         if not use_pot and it >= 4 and residuals[-1] > 1e3 * residuals[0]:
             break
     raise failure(
-        f"no convergence in {opts['max_iterations']} iterations (force ratio {residuals[-1]:.2e})",
+        f"no convergence in {opts.maxiter} iterations (force ratio {residuals[-1]:.2e})",
         du,
     )
 
@@ -544,7 +501,8 @@ def _direction(
     M: spla.LinearOperator,
     elastic: LinearSolver,
     tangent: str,
-    opts: dict[str, Any],
+    opts: NewtonOptions,
+    tangent_solver: LinearSolver | None = None,
     stabilise: bool = False,
 ) -> tuple[np.ndarray, int, str, bool]:
     """Newton correction (free rows), Krylov iterations, tangent used, stabilised or not.
@@ -560,22 +518,25 @@ def _direction(
         return du, 0, tangent, False
     K = problem.tangent(cur.resp, stabilise)
     try:
-        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts)
+        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver)
     except _StepFailed:
         if stabilise:
             raise
-        du, k_it, tangent = _solve_tangent(problem.tangent(cur.resp, True), cur.r, M, tangent, opts)
+        K = problem.tangent(cur.resp, True)
+        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver)
         return du, k_it, tangent, True
     return du, k_it, tangent, stabilise
 
 
 def _solve_tangent(
-    K: sp.bsr_matrix, r: np.ndarray, M: spla.LinearOperator, tangent: str, opts: dict[str, Any]
+    K: sp.bsr_matrix,
+    r: np.ndarray,
+    M: spla.LinearOperator,
+    tangent: str,
+    opts: NewtonOptions,
+    petsc: LinearSolver | None = None,
 ) -> tuple[np.ndarray, int, str]:
-    petsc = opts.get("_petsc_tangent")
     if petsc is not None:
-        from ..errors import SolverError
-
         try:
             petsc.factorize(K)
             du = petsc.solve(r)
@@ -592,15 +553,15 @@ def _solve_tangent(
             K,
             r,
             M=M,
-            rtol=opts["krylov_tol"],
-            restart=opts["krylov_restart"],
-            maxiter=-(-opts["krylov_maxiter"] // opts["krylov_restart"]),
+            rtol=opts.krylov_tol,
+            restart=opts.krylov_restart,
+            maxiter=-(-opts.krylov_maxiter // opts.krylov_restart),
             callback=cb,
             callback_type="pr_norm",
         )
         if info == 0 and np.all(np.isfinite(du)):
             return du, count[0], "modified"
-        if opts["tangent"] == "modified":
+        if opts.tangent == "modified":
             raise _StepFailed(f"GMRES on the tangent did not converge ({count[0]} iterations)")
         log.debug("GMRES did not converge; full Newton for the rest of the step")
     try:
@@ -640,50 +601,50 @@ def _result(
     iterations: int,
     timings: dict[str, float],
     t0: float,
-    method: str,
+    chosen: Chosen,
+    converged: bool,
 ) -> Result:
-    c = problem.system.contacts
     st = resp.local.state
-    # OPEN > SLIP > STICK: a contact's state is the worst of its points'.
-    contact_state = (
-        np.maximum.reduceat(st, c.qp_offsets[:-1]) if c.n_contacts else np.zeros(0, np.int64)
-    )
+    applied = problem.loads(state.lam).reshape(-1, 6)
     info = {
-        "method": "direct" if method == "auto" else method,
+        "method": chosen.name,
         "solver": "newton",
         "n_points": problem.law.n_points,
-        "point_state": st.copy(),
+        "point_state": st.copy(),  # compatibility: the same as Result.point_state
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
-        "applied_loads": problem.loads(state.lam).reshape(-1, 6),
+        "applied_loads": applied,
+        **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
     return finish(
         problem.setup,
         state.dofs.reshape(-1, 6),
         resp.tau,
         load_factor=state.lam,
-        contact_state=contact_state,
-        converged=True,
+        point_state=info["point_state"],
+        point_history=state.history,
+        converged=converged,
         iterations=iterations,
         history=history,
         timings=timings,
         info=info,
         t_start=t0,
-        applied_loads=info["applied_loads"],
+        applied_loads=applied,
     )
 
 
 def _initial_state(problem: _Problem, initial: Any) -> _State:
     """The state of an earlier :class:`Result` of the same system, as λ = 0 of this solve."""
-    if not isinstance(initial, Result) or "point_history" not in initial.info:
+    if not isinstance(initial, Result) or initial.point_history is None:
         raise InputError("initial must be the Result of an earlier nonlinear solve")
-    hist = initial.info["point_history"]
+    hist = initial.point_history
     if initial.displacement.shape != (problem.system.n_blocks, 3) or len(hist.failed) != (
         problem.law.n_points
     ):
         raise InputError("initial belongs to a different block system")
     dofs = initial.dofs.ravel().copy()
-    problem.F0 = np.asarray(initial.info["applied_loads"], dtype=float).ravel().copy()
+    assert initial.applied_loads is not None  # set by finish() for every solve
+    problem.F0 = np.asarray(initial.applied_loads, dtype=float).ravel().copy()
     problem.q0 = dofs.copy()
     return _State(0.0, dofs, hist)
 
@@ -713,4 +674,4 @@ def _load_checkpoint(path: Path, n_pts: int, problem: _Problem) -> tuple[_State,
     return _State(float(data["lam"]), data["dofs"], hist), float(data["dlam"]), int(data["step"])
 
 
-__all__ = ["DEFAULTS", "TANGENTS", "newton_options", "solve_nonlinear"]
+__all__ = ["DEFAULTS", "TANGENTS", "NewtonOptions", "solve_nonlinear"]

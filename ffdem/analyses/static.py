@@ -12,36 +12,33 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..assembly import elastic_tractions, face_frame_D, stiffness_pattern
+from ..assembly import elastic_tractions, stiffness_pattern
+from ..assembly.constraints import condensed_rhs, expand
+from ..assembly.nullspace import near_nullspace
 from ..assembly.pattern import BlockReducedPattern
-from ..errors import InputError, SolverError
+from ..errors import SolverError
+from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
-from ..solvers import choice as choice_module
-from ..solvers.amg import AMGSolver
-from ..solvers.base import LinearSolver
-from ..solvers.choice import Choice, choose_method
-from ..solvers.direct import BACKENDS, ORDERINGS, direct_solver
-from .common import Setup, check_common_args, finish, prepare
-from .newton import DEFAULTS as NEWTON_DEFAULTS
-from .newton import newton_options, solve_nonlinear
+from ..solvers.registry import SolverSpec, methods, parse_method
+from .common import Setup, check_common_args, elastic_springs, finish, prepare
+from .newton import solve_nonlinear
+from .options import parse_analysis_options
 from .result import Result
-from .supports import rigid_modes
 
 log = logging.getLogger(__name__)
 
-METHODS = ("auto", "direct", "amg", "explicit", "petsc")
-
-
-LINEAR_OPTIONS = {"solver", "backend", "ordering", "equilibrium_tol", "amg", "maxiter"}
+#: Valid ``method`` names (the registry's, :mod:`ffdem.solvers.registry`).
+METHODS = methods()
 
 
 def solve(
     model: Model,
-    method: str = "auto",
+    method: Any = "auto",
     steps: int = 1,
     tol: float = 1e-8,
     **options: Any,
@@ -51,12 +48,16 @@ def solve(
     Parameters
     ----------
     model : Model
-    method : {"auto", "direct", "amg", "explicit", "petsc"}
+    method : {"auto", "direct", "amg", "explicit", "petsc"}, (name, options) or LinearSolver
         ``"auto"`` estimates the cost of a direct factor and uses it where it
-        is cheap and fits in memory, AMG otherwise; the choice and its reason
-        are in ``result.info["auto"]``. ``"petsc"`` distributes the solve over
-        MPI ranks (docs/petsc.md); its options are ``petsc_solver``,
-        ``petsc_options``, ``partitioner``, ``max_it`` and ``equilibrium_tol``.
+        is cheap and fits in memory, AMG otherwise (for elastic and nonlinear
+        models alike); the choice and its reason are in ``result.info["auto"]``.
+        ``"petsc"`` distributes the solve over MPI ranks (docs/petsc.md); its
+        options are ``petsc_solver``, ``petsc_options``, ``partitioner`` and
+        ``maxiter`` (alias ``max_it``). A ``(name, options)`` pair gives the
+        solver's options as a dict or its options dataclass
+        (:mod:`ffdem.solvers.registry`); a
+        :class:`~ffdem.solvers.base.LinearSolver` instance is used as it is.
     steps : int
         Load increments of a nonlinear solve (an elastic model needs one).
     tol : float
@@ -67,8 +68,13 @@ def solve(
         symbolic analysis or AMG aggregates are reused across solves);
         ``backend``: ``"auto"``, ``"cholmod"`` or ``"superlu"``; ``ordering``:
         CHOLMOD ordering; ``amg``: dict of :class:`~ffdem.solvers.amg.AMGSolver`
-        options; ``maxiter``: AMG-CG iteration cap; ``equilibrium_tol``:
-        relative imbalance accepted on a floating model (default 1e-6).
+        options; ``maxiter``: AMG-CG (or PETSc Krylov) iteration cap;
+        ``equilibrium_tol``: relative imbalance accepted on a floating model
+        (default 1e-6); the Newton options of
+        :class:`~ffdem.analyses.options.NewtonOptions`; for ``"explicit"``
+        the options of :func:`~ffdem.analyses.explicit.solve_explicit`.
+        Unknown keywords raise :class:`~ffdem.errors.InputError` naming the
+        closest valid one.
 
     Returns
     -------
@@ -83,151 +89,109 @@ def solve(
     SolverError
         A solve whose residual exceeds ``tol``.
     """
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; use one of {METHODS}")
+    spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
-    if method == "explicit":
+    if spec.relaxation:
         from .explicit import solve_explicit  # dynamic relaxation; options of its own
 
-        return solve_explicit(model, steps=steps, tol=tol, **options)
-    if method == "petsc":  # MPI back end; imports PETSc only when asked for
-        from .petsc_solve import solve_petsc
-
-        return solve_petsc(model, tol, options, time.perf_counter(), steps)
-    unknown = set(options) - LINEAR_OPTIONS - set(NEWTON_DEFAULTS)
-    if unknown:
-        raise InputError(f"unknown solve options {sorted(unknown)}")
-    if options.get("backend", "auto") not in BACKENDS:
-        raise InputError(f"unknown backend {options['backend']!r}; use one of {BACKENDS}")
-    if options.get("ordering", "nesdis") not in ORDERINGS:
-        raise InputError(f"unknown ordering {options['ordering']!r}; use one of {ORDERINGS}")
-
+        return solve_explicit(model, steps=steps, tol=tol, **rest)
+    opts = parse_analysis_options(rest, spec.keywords)  # validated before any work
     t0 = time.perf_counter()
+    setup = prepare(model, opts.equilibrium_tol)
     if not model.is_elastic:
-        newton_options(options)  # validate before any work
-    setup = prepare(model, options.get("equilibrium_tol", 1e-6))
-    if not model.is_elastic:
-        return solve_nonlinear(setup, method, steps, tol, options, t0)
-    extra = set(options) & set(NEWTON_DEFAULTS) - {"tangent"}
+        return solve_nonlinear(setup, spec, steps, tol, opts.newton, t0)
+    extra = set(opts.newton_given) - {"tangent"}
     if extra:
         log.debug("Newton options %s ignored: the model is elastic", sorted(extra))
-    return _solve_linear(setup, method, tol, options, t0)
+    if spec.distributed:  # MPI back end; imports PETSc only when asked for
+        from .petsc_solve import solve_petsc
 
-
-def _auto_choice(reduced: BlockReducedPattern) -> Choice:
-    k = len(reduced.blocks)
-    graph = reduced.graph() if k <= choice_module.MAX_ESTIMATE_BLOCKS else None
-    choice = choose_method(graph, k)
-    log.info("method='auto' chose %s: %s", choice.method, choice.reason)
-    return choice
-
-
-def _linear_solver(model: Model, method: str, tol: float, options: dict[str, Any]) -> LinearSolver:
-    solver = options.get("solver")
-    if solver is not None:
-        if not isinstance(solver, LinearSolver):
-            raise InputError(f"solver must be a LinearSolver, got {type(solver).__name__}")
-        return solver
-    if method == "amg":
-        amg_opts = dict(options.get("amg", {}))
-        key = f"amg:{tol}:{sorted(amg_opts.items())!r}:{options.get('maxiter')}"
-        if key not in model._cache:
-            maxiter = int(options.get("maxiter", 500))
-            model._cache[key] = AMGSolver(tol=tol, maxiter=maxiter, **amg_opts)
-        return model._cache[key]
-    key = f"direct:{options.get('backend', 'auto')}:{options.get('ordering', 'nesdis')}"
-    if key not in model._cache:
-        backend_opts = {"ordering": options["ordering"]} if "ordering" in options else {}
-        model._cache[key] = direct_solver(options.get("backend", "auto"), **backend_opts)
-    return model._cache[key]
+        return solve_petsc(setup, spec, tol, t0)
+    return _solve_linear(setup, spec, tol, t0)
 
 
 def block_near_nullspace(setup: Setup, reduced: BlockReducedPattern) -> np.ndarray:
     """Rigid-body modes (6k, 6) of the active blocks, zero on their constrained DOFs."""
-    B = rigid_modes(setup.model.system, reduced.blocks)
-    B[~reduced.keep.ravel()] = 0.0
-    return B
+    return near_nullspace(setup.model.system, reduced.blocks, reduced.keep)
 
 
-def _solve_linear(
-    setup: Setup, method: str, tol: float, options: dict[str, Any], t0: float
-) -> Result:
+@dataclass(frozen=True)
+class _LinearSystem:
+    """The condensed elastic system of one solve (see :func:`_assemble`)."""
+
+    K_ff: Any  # the matrix the solver gets: scalar CSR, or block-reduced BSR
+    K_full: Any  # K of all 6N DOFs (for K_fc u_c)
+    rows: IntArray  # global DOF numbers of the rows of K_ff
+    keep: np.ndarray | None  # (len(rows),) False on identity rows (block-reduced only)
+    D: FloatArray  # (M, 3, 3) face-frame spring matrices, Pa/m
+
+
+def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
+    """K in the system's fixed pattern, condensed (direct) or block-reduced (AMG)."""
+    system = setup.model.system
+    pattern = stiffness_pattern(system)
+    D = elastic_springs(setup.model)
+    K_bsr = pattern.assemble_elastic(system, D)
+    if block_rows:
+        red = pattern.reduced_blocks(setup.free_mask)
+        return _LinearSystem(red.matrix(K_bsr), K_bsr, red.dofs, red.keep.ravel(), D)
+    reduced = pattern.reduced(setup.free_mask)
+    K_full = pattern.to_csr(K_bsr)
+    return _LinearSystem(reduced.matrix(K_full), K_full, reduced.free, None, D)
+
+
+def _checked_residual(K: Any, x: np.ndarray, rhs: np.ndarray, tol: float, name: str) -> float:
+    """``‖K x − rhs‖ / ‖rhs‖``; :class:`SolverError` when x is not finite or it exceeds tol."""
+    rel_res = float(np.linalg.norm(K @ x - rhs)) / max(float(np.linalg.norm(rhs)), 1e-300)
+    if not np.all(np.isfinite(x)):
+        raise SolverError(f"the linear solve ({name}) returned non-finite values")
+    if rel_res > tol and np.linalg.norm(rhs) > 0:
+        raise SolverError(
+            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({name}); "
+            "the stiffness is ill-conditioned"
+        )
+    return rel_res
+
+
+def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
     """One linear solve of the condensed elastic system, direct or AMG."""
     model = setup.model
-    system = model.system
     timings: dict[str, float] = {}
-    pattern = stiffness_pattern(system)
-    blocks_red = pattern.reduced_blocks(setup.free_mask)
+    blocks_red = stiffness_pattern(model.system).reduced_blocks(setup.free_mask)
+    t = time.perf_counter()
+    chosen = spec.choose(blocks_red)
     info: dict[str, Any] = {}
-    if method == "auto":
-        t = time.perf_counter()
-        if isinstance(options.get("solver"), AMGSolver):
-            choice = Choice("amg", "an AMGSolver was passed")
-        elif isinstance(options.get("solver"), LinearSolver):
-            choice = Choice("direct", "a direct LinearSolver was passed")
-        else:
-            choice = _auto_choice(blocks_red)
-        method = choice.method
-        info["auto"] = {"method": choice.method, "reason": choice.reason}
-        if choice.estimate is not None:
-            info["auto"].update(
-                nnz_L=choice.estimate.nnz_L,
-                flops=choice.estimate.flops,
-                memory=choice.estimate.memory,
-            )
+    if chosen.choice is not None:
+        info["auto"] = chosen.describe()
         timings["choose"] = time.perf_counter() - t
-    iterative = method == "amg"
-    reduced = None if iterative else pattern.reduced(setup.free_mask)
+    if not chosen.block_rows:
+        stiffness_pattern(model.system).reduced(setup.free_mask)  # built here: "build" time
     timings["build"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(system.contacts.normals, kn, ks)
-    K_bsr = pattern.assemble_elastic(system, D)
-    if iterative:
-        rows = blocks_red.dofs
-        K_ff = blocks_red.matrix(K_bsr)
-        keep = blocks_red.keep.ravel()
-        K_full = K_bsr
-    else:
-        assert reduced is not None
-        rows = reduced.free
-        K_full = pattern.to_csr(K_bsr)
-        K_ff = reduced.matrix(K_full)
+    ls = _assemble(setup, chosen.block_rows)
     timings["assemble"] = time.perf_counter() - t
+    q = setup.prescribed.ravel()
+    rhs = condensed_rhs(ls.K_full, setup.loads.ravel(), q, ls.rows)
+    if ls.keep is not None:
+        rhs[~ls.keep] = 0.0  # identity rows: their value is put back from q below
 
-    q = setup.prescribed.ravel().copy()
-    rhs = setup.loads.ravel()[rows] - (K_full @ q)[rows]
-    if iterative:
-        rhs[~keep] = 0.0
-
-    solver = _linear_solver(model, method, tol, options)
+    solver = chosen.make(tol, model.system, cache=model.solver_cache)
     t = time.perf_counter()
-    B = block_near_nullspace(setup, blocks_red) if iterative else None
-    solver.factorize(K_ff, near_nullspace=B)
+    B = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None
+    solver.factorize(ls.K_ff, near_nullspace=B)
     timings["factor"] = time.perf_counter() - t
     t = time.perf_counter()
     x = solver.solve(rhs)
     timings["solve"] = time.perf_counter() - t
-
-    res = K_ff @ x - rhs
-    scale = max(float(np.linalg.norm(rhs)), 1e-300)
-    rel_res = float(np.linalg.norm(res)) / scale
-    if not np.all(np.isfinite(x)):
-        raise SolverError(f"the linear solve ({solver.name}) returned non-finite values")
-    if rel_res > tol and np.linalg.norm(rhs) > 0:
-        raise SolverError(
-            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({solver.name}); "
-            "the stiffness is ill-conditioned"
-        )
-    if iterative:
-        x = np.where(keep, x, q[rows])
-    q[rows] = x
-    dofs = q.reshape(-1, 6)
-    tau = elastic_tractions(system, dofs, D)
+    rel_res = _checked_residual(ls.K_ff, x, rhs, tol, solver.name)
+    if ls.keep is not None:
+        x = np.where(ls.keep, x, q[ls.rows])
+    dofs = expand(x, ls.rows, q).reshape(-1, 6)
+    tau = elastic_tractions(model.system, dofs, ls.D)
 
     info.update(solver.info)
-    info.update(method=method, backend=solver.name, residual=rel_res)
+    info.update(method=chosen.name, backend=solver.name, residual=rel_res)
     iterations = int(solver.info.get("iterations", 1))
     log.info(
         "solved %d free DOFs with %s: assemble %.3fs, factor/setup %.3fs, solve %.3fs%s",
@@ -236,23 +200,13 @@ def _solve_linear(
         timings["assemble"],
         timings["factor"],
         timings["solve"],
-        f", {iterations} iterations" if iterative else "",
+        f", {iterations} iterations" if chosen.block_rows else "",
     )
-    step: dict[str, Any] = {
-        "step": 1,
-        "load_factor": 1.0,
-        "iterations": iterations,
-        "residual": rel_res,
-    }
-    if iterative:
+    step: dict[str, Any] = {"step": 1, "load_factor": 1.0, "iterations": iterations}
+    step["residual"] = rel_res
+    if chosen.block_rows:
         step["residuals"] = list(solver.info.get("residuals", []))
     return finish(
-        setup,
-        dofs,
-        tau,
-        iterations=iterations,
-        history=[step],
-        timings=timings,
-        info=info,
+        setup, dofs, tau, iterations=iterations, history=[step], timings=timings, info=info,
         t_start=t0,
-    )
+    )  # fmt: skip

@@ -14,7 +14,7 @@ Two entry points use this module:
   GAMG hierarchy between :meth:`~PetscSolver.factorize` calls with the same
   pattern (``-pc_gamg_reuse_interpolation``).
 
-Solver choices (DESIGN §5, §9):
+Solver choices (docs/theory.md §12.3 and §12.7):
 
 - ``"gamg"`` (default): KSPCG with PCGAMG (smoothed aggregation), the 6 rigid
   body modes as near-null space (``MatSetNearNullSpace``), Chebyshev/Jacobi
@@ -40,8 +40,11 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly.constraints import embed, kind_mean, kind_sums
+from ..assembly.nullspace import near_nullspace as rigid_rows
 from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
+from ..parallel.partition import PARTITIONERS, make_layout
 from .base import LinearSolver
 
 #: Solver types of ``solve(method="petsc", petsc_solver=...)`` and :class:`PetscSolver`.
@@ -412,18 +415,6 @@ class KrylovSolve:
             self._pmat.destroy()
 
 
-def _embed_full(A: sp.csr_matrix, free: IntArray, n_full: int, diag: FloatArray) -> sp.csr_matrix:
-    """A (on the free DOFs) inside an n_full × n_full matrix with ``diag`` on the others."""
-    coo = A.tocoo()
-    fixed = np.setdiff1d(np.arange(n_full), free)
-    rows = np.concatenate([free[coo.row], fixed])
-    cols = np.concatenate([free[coo.col], fixed])
-    vals = np.concatenate([coo.data, diag[fixed % 6]])
-    M = sp.csr_matrix((vals, (rows, cols)), shape=(n_full, n_full))
-    M.sort_indices()
-    return M
-
-
 class PetscSolver(LinearSolver):
     """PETSc CG + GAMG (or MUMPS) for an assembled SciPy matrix, in parallel under MPI.
 
@@ -472,8 +463,6 @@ class PetscSolver(LinearSolver):
     ) -> None:
         super().__init__()
         check_solver_type(solver)
-        from ..parallel.partition import PARTITIONERS
-
         if partitioner not in PARTITIONERS:
             raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
         self.system = system
@@ -483,8 +472,6 @@ class PetscSolver(LinearSolver):
         self.petsc_options = petsc_options
         self.symmetric = symmetric
         self.PETSc = import_petsc()
-        from ..analyses.petsc_solve import make_layout
-
         self.comm = self.PETSc.COMM_WORLD
         self.layout = make_layout(system, self.comm, partitioner)
         lo, hi = self.layout.owned(self.comm.getRank())
@@ -504,7 +491,7 @@ class PetscSolver(LinearSolver):
         if len(self.free) == n_full:
             M = A
         else:
-            M = _embed_full(A, self.free, n_full, self._diag)
+            M = embed(A, self.free, n_full, self._diag)
         loc = M[self._rows_old]
         loc = sp.csr_matrix((loc.data, self._new_dof[loc.indices], loc.indptr), shape=loc.shape)
         loc.sort_indices()
@@ -537,11 +524,8 @@ class PetscSolver(LinearSolver):
                 f"{int(self.free[np.flatnonzero(d <= 0)[0]])}); the model has a mechanism"
             )
         # Scale of the rows of condensed-out DOFs: the mean diagonal per DOF kind,
-        # so that they do not spoil the conditioning.
-        kinds = self.free % 6
-        self._diag = np.array(
-            [d[kinds == k].mean() if np.any(kinds == k) else 1.0 for k in range(6)]
-        )
+        # so that they do not spoil the conditioning (constraints.kind_mean).
+        self._diag = kind_mean(*kind_sums(d, self.free % 6))
         same = self._pattern is not None and (
             (A.indptr is self._pattern[0] and A.indices is self._pattern[1])
             or (
@@ -576,9 +560,12 @@ class PetscSolver(LinearSolver):
             self._mat.assemble()
             modes = None
             if self.kind == "gamg":
-                from ..analyses.petsc_solve import local_rigid_modes
-
-                modes = local_rigid_modes(self.system, self.layout.order[self._lo : self._hi])
+                # Rows of the six global modes (rotations about the centroid of all blocks).
+                modes = rigid_rows(
+                    self.system,
+                    self.layout.order[self._lo : self._hi],
+                    center=self.system.centroids.mean(axis=0),
+                )
             extra = {"pc_gamg_reuse_interpolation": "true"}
             if not self.symmetric:
                 extra["ksp_type"] = "gmres"
