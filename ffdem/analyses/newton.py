@@ -89,6 +89,12 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
+#: Largest number of free DOFs for which a failed step factors the regularised
+#: tangent (twice) to look for a collapse mechanism; above it only the step's
+#: own directions are tested (docs/nonlinear.md, "Known limits").
+MAX_CANDIDATE_DOFS = 60_000
+
+
 @dataclass
 class _State:
     lam: float
@@ -434,8 +440,9 @@ def _newton_step(
         # and the step's whole motion (iterates running away along a mechanism
         # are dominated by it), and the regularised-tangent directions at the
         # last iterate and at the step's start (see mechanism_candidate).
-        # Non-associative joints have no potential to certify with: skip the factorisations.
-        tests = problem.associative
+        # Non-associative joints have no potential to certify with, and on large
+        # models two sparse LUs per failed step cost more than the solve: skip them.
+        tests = problem.associative and len(problem.rows) <= MAX_CANDIDATE_DOFS
         return _StepFailed(
             why,
             blocks=problem.detached(cur.resp),
