@@ -592,12 +592,22 @@ def _line_search(
     lam: float,
     enabled: bool,
 ) -> potential.Trial | None:
-    """The next iterate along ``du``: Armijo on the merit, or the full step when disabled."""
-    if not enabled:
-        dofs = cur.dofs.copy()
-        dofs[problem.rows] += du
-        return potential.evaluate(problem, dofs, state.history, lam, 1.0, problem.associative)
-    return potential.line_search(problem, state.history, lam, cur, du, problem.associative)
+    """The next iterate along ``du``: Armijo on the merit, or the full step when disabled.
+
+    Only the potential of an associative model is a merit the Newton direction
+    must decrease. For non-associative joints ½‖r‖² is not: a semismooth Newton
+    step that changes the set of slipping and open points may raise it and still
+    converge (measured: a softening Mohr–Coulomb column reaches λ = 1 with full
+    steps, and stalls at 0.82 when a rise is refused). There a full step is taken
+    when no backtracked one lowers ½‖r‖²; the iteration cap still bounds the step.
+    """
+    if enabled:
+        t = potential.line_search(problem, state.history, lam, cur, du, problem.associative)
+        if t is not None or problem.associative:
+            return t
+    dofs = cur.dofs.copy()
+    dofs[problem.rows] += du
+    return potential.evaluate(problem, dofs, state.history, lam, 1.0, problem.associative)
 
 
 def _result(

@@ -16,7 +16,8 @@ below along the mechanism: :func:`unbounded_along` tests that and so
 certifies a collapse.
 
 Non-associative joints (ψ < φ) have no such potential; their merit is
-½ ‖r‖², with the same rule that a trial whose merit rose is never accepted.
+½ ‖r‖², and the Newton driver takes the full step when no backtracked step
+lowers it (see :func:`ffdem.analyses.newton._line_search`).
 """
 
 from __future__ import annotations
