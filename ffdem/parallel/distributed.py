@@ -239,13 +239,14 @@ def distributed_box_grid(
     comm: Any = None,
     rank: int | None = None,
     size: int | None = None,
-    face_points: int = 2,
+    face_points: int | None = None,
+    face_rule: str = "lobatto",
 ) -> DistributedBlockSystem:
     """This rank's piece of ``box_grid(shape, spacing, origin)``: its brick plus one halo layer.
 
     Parameters
     ----------
-    shape, spacing, origin, face_points
+    shape, spacing, origin, face_points, face_rule
         As for :func:`ffdem.box_grid` (the whole grid).
     comm : mpi4py or petsc4py communicator, optional
         Gives ``rank`` and ``size``. Default: ``MPI_COMM_WORLD`` when mpi4py is
@@ -277,7 +278,9 @@ def distributed_box_grid(
     lo, hi = part.brick(int(rank))
     n = np.asarray(dims)
     lo_h, hi_h = np.maximum(lo - 1, 0), np.minimum(hi + 1, n)
-    sub = box_grid(tuple(hi_h - lo_h), h, o + lo_h * h, face_points=face_points)
+    sub = box_grid(
+        tuple(hi_h - lo_h), h, o + lo_h * h, face_points=face_points, face_rule=face_rule
+    )
     ext = hi_h - lo_h
     ii, jj, kk = np.meshgrid(*(np.arange(e) for e in ext), indexing="ij")
     ijk = np.stack([ii, jj, kk], axis=-1).transpose(2, 1, 0, 3).reshape(-1, 3) + lo_h
