@@ -222,22 +222,28 @@ FIXED_RADIUS = 20.0
 
 def interior_mask(case: Case, model: ffdem.Model, radius: float | None = None) -> NDArray[np.bool_]:
     """(N,) bool: blocks at R ≥ radius (default 5h) from the load, not prescribed."""
-    R = np.linalg.norm(model.system.centroids - case.load_point, axis=1)
+    return _interior(case, model.system.centroids, model.constrained.any(axis=1), radius)
+
+
+def _interior(
+    case: Case, x: np.ndarray, held: NDArray[np.bool_], radius: float | None = None
+) -> NDArray[np.bool_]:
+    """(N,) bool: points x (N, 3) at R ≥ radius (default 5h) from the load, not ``held``."""
+    R = np.linalg.norm(x - case.load_point, axis=1)
     r0 = 5 * case.h if radius is None else radius
-    return (R >= r0) & ~model.constrained.any(axis=1)
+    return (R >= r0) & ~held
 
 
 def _region_errors(
-    case: Case, model: ffdem.Model, result: ffdem.Result, inner: NDArray[np.bool_]
+    case: Case, x: np.ndarray, disp: np.ndarray, stress: np.ndarray, inner: NDArray[np.bool_]
 ) -> tuple[dict[str, dict[str, float]], np.ndarray]:
-    """Errors over the blocks ``inner``, and the displacement (N, 3) after their rigid fit."""
-    x = model.system.centroids
+    """Errors over the points ``inner``, and the displacement (N, 3) after their rigid fit."""
     xi = x[inner]
     u_a, s_a = analytic(case, xi)
-    u_all = rigid_fit(xi, result.displacement[inner], u_a, x, result.displacement)
+    u_all = rigid_fit(xi, disp[inner], u_a, x, disp)
     u = u_all[inner]
-    s = result.stress[inner]
-    u0 = z0_datum(case, result.displacement)[inner]
+    s = stress[inner]
+    u0 = z0_datum(case, disp)[inner]
     u0_a = z0_datum(case, analytic(case, x)[0])[inner]
     errors = {
         "displacement": _err(u, u_a),
@@ -270,14 +276,50 @@ def measure(case: Case, model: ffdem.Model, result: ffdem.Result) -> dict[str, A
         moves outwards there through Poisson's effect. ``n_interior``: blocks
         measured.
     """
-    x = model.system.centroids
-    inner = interior_mask(case, model)
-    errors, u_all = _region_errors(case, model, result, inner)
+    held = model.constrained.any(axis=1)
+    return measure_fields(
+        case, model.system.centroids, result.displacement, result.stress, held
+    )
+
+
+def measure_fields(
+    case: Case,
+    x: np.ndarray,
+    disp: np.ndarray,
+    stress: np.ndarray,
+    held: NDArray[np.bool_] | None = None,
+) -> dict[str, Any]:
+    """:func:`measure` on fields given at points: the metric shared by every model family.
+
+    Parameters
+    ----------
+    case : Case
+        Its n sets the z = 0 datum (``x`` must be the n³ block centroids in
+        ``box_grid`` order) and h the region R ≥ 5h.
+    x : (N, 3) float
+        Evaluation points, m.
+    disp : (N, 3) float
+        Displacement there, m, with the model's own rigid-motion convention
+        (the *z0* errors see it; the *fit* errors do not).
+    stress : (N, 3, 3) float
+        Stress there, Pa.
+    held : (N,) bool, optional
+        Points left out (prescribed blocks); default none.
+
+    Returns
+    -------
+    dict
+        As :func:`measure`.
+    """
+    if held is None:
+        held = np.zeros(len(x), dtype=bool)
+    inner = _interior(case, x, held)
+    errors, u_all = _region_errors(case, x, disp, stress, inner)
     k = case.size / 70.0
-    fixed, _ = _region_errors(case, model, result, interior_mask(case, model, FIXED_RADIUS * k))
+    fixed, _ = _region_errors(case, x, disp, stress, _interior(case, x, held, FIXED_RADIUS * k))
     d = x - case.load_point
     r = np.hypot(d[:, 0], d[:, 1])
-    free = ~model.constrained.any(axis=1)
+    free = ~held
     zone = (-d[:, 2] > 12 * k) & (-d[:, 2] < 25 * k) & (r > 4 * k) & (r < 20 * k) & free
     rhat = d[zone, :2] / r[zone, None]
     uz_a, _ = analytic(case, x[zone])
