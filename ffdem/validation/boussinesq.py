@@ -222,7 +222,8 @@ FIXED_RADIUS = 20.0
 
 def interior_mask(case: Case, model: ffdem.Model, radius: float | None = None) -> NDArray[np.bool_]:
     """(N,) bool: blocks at R ≥ radius (default 5h) from the load, not prescribed."""
-    return _interior(case, model.system.centroids, model.constrained.any(axis=1), radius)
+    held = np.asarray(model.constrained.any(axis=1), dtype=bool)
+    return _interior(case, model.system.centroids, held, radius)
 
 
 def _interior(
@@ -276,10 +277,8 @@ def measure(case: Case, model: ffdem.Model, result: ffdem.Result) -> dict[str, A
         moves outwards there through Poisson's effect. ``n_interior``: blocks
         measured.
     """
-    held = model.constrained.any(axis=1)
-    return measure_fields(
-        case, model.system.centroids, result.displacement, result.stress, held
-    )
+    held = np.asarray(model.constrained.any(axis=1), dtype=bool)
+    return measure_fields(case, model.system.centroids, result.displacement, result.stress, held)
 
 
 def measure_fields(

@@ -141,7 +141,7 @@ def _form(fc: FECase) -> Any:
 
 
 def reference_stiffness(fc: FECase, basis: Any) -> sp.csr_matrix:
-    """scikit-fem's own assembly of the stiffness (3M, 3M): the gold reference of :func:`stiffness`."""
+    """scikit-fem's own assembly of the stiffness (3M, 3M): gold reference of :func:`stiffness`."""
     return _form(fc).assemble(basis).tocsr()
 
 
@@ -372,7 +372,9 @@ def run(fc: FECase) -> FERun:
     t_meas = time.perf_counter() - t
     timings = {"scene": t_build, "solve": t_solve, "measure": t_meas}
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return FERun(fc, metrics, basis.N, len(free), x, disp, stress, wall, cpu, timings, imbalance)
+    return FERun(
+        fc, metrics, int(basis.N), int(len(free)), x, disp, stress, wall, cpu, timings, imbalance
+    )
 
 
 def ladder(sizes: list[int], nu: float = 0.3, element: str = "hex1") -> dict[str, Any]:
@@ -413,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--element", choices=ELEMENTS, default="hex1")
     args = p.parse_args(argv)
     out = ladder(args.n, args.nu, args.element)
-    print("n  free DOFs  displacement %  displacement z0 %  sigma_z %  | R>=20m: displ. %  sigma_z %")
+    print("n  free DOFs  displacement %  z0 %  sigma_z %  | R>=20m: displ. %  sigma_z %")
     for r in out["rows"]:
         print(
             f"{r['n']:3d} {r['n_free']:8d} {r['displacement']:8.3f} {r['displacement_z0']:8.3f} "

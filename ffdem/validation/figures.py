@@ -235,18 +235,34 @@ def convergence(records: Sequence[dict[str, Any]], out: Path) -> str:
 
 
 def speed(records: Sequence[dict[str, Any]], out: Path) -> str:
-    """Interior displacement error against wall time, one line per solver (ν = 0 ladder)."""
+    """Interior displacement error against wall time, one panel per ν, one line per family.
+
+    ``records`` are all ``metrics.json`` entries: rigid blocks per solver (the
+    ``speed`` rows, and the ``convergence`` rows at ν ≠ 0), deformable blocks
+    and the FE peer (their ``family``).
+    """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for solver in sorted({r["solver"] for r in records}):
-        rec = sorted((r for r in records if r["solver"] == solver), key=lambda r: r["n"])
-        t = [r["wall_time"] for r in rec]
-        e = [r["errors"]["displacement"]["l2"] for r in rec]
-        ax.loglog(t, e, "o-", label=solver)
-        for r, ti, ei in zip(rec, t, e, strict=True):
-            ax.annotate(
-                f"{r['n']}³", (ti, ei), fontsize=7, xytext=(3, 3), textcoords="offset points"
-            )
-    ax.set(xlabel="wall time (s)", ylabel="displacement error (R ≥ 5h)")
-    ax.legend()
+    nus = sorted({r["nu"] for r in records if r["role"] in ("speed", "convergence")})
+    fig, axes = plt.subplots(1, len(nus), figsize=(6 * len(nus), 4.5), squeeze=False)
+    for ax, nu in zip(axes[0], nus, strict=True):
+        series: dict[str, list[dict[str, Any]]] = {}
+        for r in records:
+            if r["nu"] != nu:
+                continue
+            if r["role"] in ("speed", "convergence"):
+                series.setdefault(f"rigid, {r['solver']}", []).append(r)
+            elif "family" in r:
+                series.setdefault(r["family"], []).append(r)
+        for label in sorted(series):
+            rec = sorted(series[label], key=lambda r: r["n"])
+            t = [r["wall_time"] for r in rec]
+            e = [r["errors"]["displacement"]["l2"] for r in rec]
+            style = "o-" if label.startswith("rigid") else ("s--" if "deform" in label else "^:")
+            ax.loglog(t, e, style, label=label)
+            for r, ti, ei in zip(rec, t, e, strict=True):
+                ax.annotate(
+                    f"{r['n']}³", (ti, ei), fontsize=7, xytext=(3, 3), textcoords="offset points"
+                )
+        ax.set(xlabel="wall time (s)", ylabel="displacement error (R ≥ 5h)", title=f"ν = {nu:g}")
+        ax.legend(fontsize=8)
     return _save(fig, out, "speed.png")

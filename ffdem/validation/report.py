@@ -13,7 +13,7 @@ import logging
 import os
 import platform
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +23,9 @@ from ffdem.solvers.registry import methods, new_solver
 
 from . import figures
 from .boussinesq import BCS, Case, Run, progress, run
+from .fe_peer import FECase, FERun
+from .text import family_rates, markdown, rates
 from .text import ladder as ladder_rows
-from .text import markdown, rates
 
 log = logging.getLogger("ffdem.validation.report")
 
@@ -32,6 +33,9 @@ log = logging.getLogger("ffdem.validation.report")
 LADDER = (7, 11, 15, 21, 25, 35, 45)
 #: Solvers of the speed table (both ship with every installation).
 CANDIDATE_SOLVERS = ("direct", "amg")
+#: Model families of the report beside the faithful rigid blocks: constant-strain
+#: (deformable) blocks and the finite-element peer (docs/validation.md).
+FAMILIES = ("deformable", "fe")
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,18 @@ class Plan:
         Seconds: ladder sizes above ``n`` run only while their predicted time
         (from the largest run of the same method, scaled as n³ for AMG and n⁶
         for direct) fits in what remains; None runs them all.
+    families : tuple of str
+        Families run beside the rigid blocks on the traction ladder, for every
+        ν: ``"deformable"`` (constant-strain blocks, sizes up to ``n``) and
+        ``"fe"`` (the scikit-fem peer, every ladder size; skipped with a note
+        when scikit-fem is missing). Nothing runs for them without a ladder.
+    fe_elements : tuple of str
+        Elements of the FE peer (``"hex1"``, ``"tet1"``).
+    family_budget : float or None
+        Seconds for those families, counted from their first run: a size runs
+        only while its predicted time (from the family's largest run so far,
+        scaled as n³ for the FE peer and n⁴ for deformable blocks) fits in what
+        remains; None runs them all.
     """
 
     n: int = 35
@@ -69,6 +85,9 @@ class Plan:
     ladder_solvers: tuple[str, ...] = CANDIDATE_SOLVERS
     direct_max_n: int = 35
     budget: float | None = None
+    families: tuple[str, ...] = FAMILIES
+    fe_elements: tuple[str, ...] = ("hex1",)
+    family_budget: float | None = None
 
     def allowed(self, method: str, n: int) -> bool:
         return not (method == "direct" and n > self.direct_max_n)
@@ -95,6 +114,20 @@ class Plan:
                         out.append((Case(n, nu, "traction"), s, "convergence"))
         return out
 
+    def family_cases(self) -> list[tuple[str, int, float]]:
+        """(family, n, ν) of the deformable and FE runs, by increasing n (see ``families``).
+
+        ``family`` is ``"deformable"`` or ``"fe-<element>"``.
+        """
+        out = []
+        for n in sorted(self.ladder):
+            for nu in self.nus:
+                if "deformable" in self.families and n <= self.n:
+                    out.append(("deformable", n, nu))
+                if "fe" in self.families:
+                    out += [(f"fe-{el}", n, nu) for el in self.fe_elements]
+        return out
+
 
 def _new_solver(method: str) -> LinearSolver | None:
     """A solver to share between the ν variants of one pattern (None: let solve choose).
@@ -113,10 +146,16 @@ def _used_solver(r: Run) -> LinearSolver | None:
 
 @dataclass
 class Suite:
-    """The runs of a plan as (role, run) pairs, and the ladder sizes left out (with why)."""
+    """The runs of a plan as (role, run) pairs, and the ladder sizes left out (with why).
+
+    Deformable-block runs have the role ``"deformable"``; the FE peer's runs
+    are in ``fe``, and the family runs left out in ``skipped_families``.
+    """
 
     runs: list[tuple[str, Run]]
     skipped: list[dict[str, Any]]
+    fe: list[FERun] = field(default_factory=list)
+    skipped_families: list[dict[str, Any]] = field(default_factory=list)
 
 
 def run_suite(plan: Plan) -> Suite:
@@ -192,7 +231,60 @@ def run_suite(plan: Plan) -> Suite:
                     shared[used] = found
         r.model.solver_cache.clear()
         runs.append((role, r))
-    return Suite(runs, skipped)
+    suite = Suite(runs, skipped)
+    run_families(plan, suite)
+    return suite
+
+
+def _have_skfem() -> bool:
+    try:
+        import skfem  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_families(plan: Plan, suite: Suite) -> None:
+    """Run the deformable-block and FE-peer cases of the plan into ``suite``.
+
+    Every deformable case builds its own solver in its own model's
+    ``solver_cache`` (keyed by method, options and tol): no rigid-block
+    factor or AMG hierarchy, whose matrices have another size and pattern, is
+    handed to it, and each cache is dropped once the case is measured. The
+    FE peer factorises its own matrix.
+    """
+    t0 = time.perf_counter()
+    todo = plan.family_cases()
+    if any(f.startswith("fe-") for f, _, _ in todo) and not _have_skfem():
+        suite.skipped_families.append({"family": "fe", "reason": "scikit-fem is not installed"})
+        log.info("FE peer skipped: scikit-fem is not installed (pip install 'ffdem[validation]')")
+        todo = [c for c in todo if not c[0].startswith("fe-")]
+    walls: dict[str, tuple[int, float]] = {}  # family: (largest n run, its wall time)
+    for family, n, nu in progress(todo, "families"):
+        if plan.family_budget is not None and family in walls:
+            n_ref, wall = walls[family]
+            predicted = wall * (n / n_ref) ** (3 if family.startswith("fe-") else 4)
+            left = plan.family_budget - (time.perf_counter() - t0)
+            if predicted > left:
+                suite.skipped_families.append(
+                    {"family": family, "n": n, "nu": nu, "predicted_s": predicted, "left_s": left}
+                )
+                log.info("%s %d³ ν=%g skipped: predicted %.0f s, %.0f s left", family, n, nu,
+                         predicted, left)  # fmt: skip
+                continue
+        if family == "deformable":
+            r = run(Case(n, nu, "traction", deformable=True), "auto")
+            r.model.solver_cache.clear()
+            suite.runs.append(("deformable", r))
+            wall = r.wall
+        else:
+            from .fe_peer import run as fe_run
+
+            fr = fe_run(FECase(n=n, nu=nu, element=family[3:]))
+            suite.fe.append(fr)
+            wall = fr.wall
+        if family not in walls or n >= walls[family][0]:
+            walls[family] = (n, wall)
 
 
 def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Path:
@@ -206,7 +298,8 @@ def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Pat
     for old in [*out.glob("*.png"), out / "report.md", out / "metrics.json"]:
         old.unlink(missing_ok=True)
     runs = suite.runs
-    records = [{"role": role, **r.record()} for role, r in runs]
+    records = [_record(role, r) for role, r in runs]
+    records += [{"role": "fe", **f.record()} for f in suite.fe]
     mains = [r for role, r in runs if role == "main"]
     trac = [r for r in mains if r.case.bc == "traction"]
     disp = [r for r in mains if r.case.bc == "displacement"]
@@ -226,9 +319,8 @@ def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Pat
     conv = [r for nu in plan.nus for r in ladder_rows(records, nu, order)]
     if len({r["n"] for r in conv}) > 1:
         figs.append(figures.convergence(conv, out))
-    speed_rows = [r for r in records if r["role"] == "speed"]
-    if speed_rows:
-        figs.append(figures.speed(speed_rows, out))
+    if any(r["role"] == "speed" for r in records):
+        figs.append(figures.speed(records, out))
     t_fig = time.perf_counter() - t
 
     env = {
@@ -259,10 +351,23 @@ def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Pat
         "skipped": suite.skipped,
         "cases": records,
     }
+    fam = family_rates(records, plan.nus)
+    if fam:
+        payload["family_rates"] = fam
+    if suite.skipped_families:
+        payload["skipped_families"] = suite.skipped_families
     (out / "metrics.json").write_text(json.dumps(payload, indent=1, allow_nan=False))
     path = out / "report.md"
-    path.write_text(markdown(records, plan_d, figs, env, suite.skipped))
+    path.write_text(markdown(records, plan_d, figs, env, suite.skipped, suite.skipped_families))
     return path
+
+
+def _record(role: str, r: Run) -> dict[str, Any]:
+    """The metrics entry of a block run; deformable ones name their family."""
+    rec = {"role": role, **r.record()}
+    if role == "deformable":
+        rec["family"] = "deformable"
+    return rec
 
 
 def _plan_dict(plan: Plan) -> dict[str, Any]:
@@ -335,11 +440,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: no limit; make validate uses 130)",
     )
     parser.add_argument(
+        "--families",
+        default=",".join(FAMILIES),
+        help="comma-separated families run on the traction ladder beside the rigid blocks, "
+        f"or 'none' (default: {','.join(FAMILIES)}; fe needs scikit-fem)",
+    )
+    parser.add_argument(
+        "--fe-elements",
+        default="hex1",
+        help="comma-separated elements of the FE peer: hex1, tet1 (default: hex1)",
+    )
+    parser.add_argument(
+        "--family-budget",
+        type=float,
+        default=None,
+        help="seconds for the deformable and FE runs: a size runs only while its predicted "
+        "time fits (default: no limit)",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         default=Path("validation/report"),
         help="output directory (default: validation/report)",
     )
+
+
+def _families(text: str) -> tuple[str, ...]:
+    """``--families``: names from :data:`FAMILIES`, or 'none'."""
+    if text.strip().lower() in ("", "none"):
+        return ()
+    out = tuple(f.strip() for f in text.split(",") if f.strip())
+    for f in out:
+        if f not in FAMILIES:
+            raise ffdem.InputError(f"unknown family {f!r}; use some of {FAMILIES} or 'none'")
+    return out
 
 
 def main_from_args(args: argparse.Namespace, command: str) -> int:
@@ -368,6 +502,9 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
         ladder_solvers=solvers,
         direct_max_n=args.direct_max_n,
         budget=args.budget,
+        families=_families(args.families),
+        fe_elements=tuple(e.strip() for e in args.fe_elements.split(",") if e.strip()),
+        family_budget=args.family_budget,
     )
     # Fail fast on bad input, before minutes of runs.
     for case, method, _ in plan.cases():
@@ -377,6 +514,9 @@ def main_from_args(args: argparse.Namespace, command: str) -> int:
             raise ffdem.InputError(f"Poisson's ratio must lie in (-1, 0.5], got {case.nu}")
         if method not in methods():
             raise ffdem.InputError(f"unknown solver {method!r}; use one of {methods()}")
+    for family, n, nu in plan.family_cases():
+        if family.startswith("fe-"):
+            FECase(n=n, nu=nu, element=family[3:]).check()
     t = time.perf_counter()
     suite = run_suite(plan)
     path = write(suite, plan, args.out, time.perf_counter() - t, command)

@@ -64,6 +64,122 @@ def rates(rows: Sequence[Rec], region: str = "errors") -> dict[str, float]:
     }
 
 
+def family_rows(records: Sequence[Rec], family: str, nu: float) -> list[Rec]:
+    """Traction-ladder records of one family for ν, by increasing n.
+
+    ``family`` is ``"rigid"`` (the rigid ladder, :func:`ladder`, first solver of
+    the run), ``"deformable"`` or ``"fe-<element>"``.
+    """
+    if family == "rigid":
+        solvers = sorted({r["solver"] for r in records if r["role"] in ("speed", "convergence")})
+        order = [s for s in ("direct", "amg") if s in solvers] + solvers
+        return ladder(records, nu, order)
+    rows = [r for r in records if r.get("family") == family and r["nu"] == nu]
+    return sorted(rows, key=lambda r: r["n"])
+
+
+def families(records: Sequence[Rec]) -> list[str]:
+    """The families present: rigid first, then deformable, then the FE elements."""
+    out = ["rigid"] if any(r["role"] in ("speed", "convergence") for r in records) else []
+    fam = sorted({r["family"] for r in records if "family" in r})
+    return out + [f for f in fam if f == "deformable"] + [f for f in fam if f != "deformable"]
+
+
+def family_rates(records: Sequence[Rec], nus: Sequence[float]) -> dict[str, dict[str, Any]]:
+    """Fitted orders per non-rigid family and ν (``metrics.json``'s ``family_rates``)."""
+    out: dict[str, dict[str, Any]] = {}
+    for fam in families(records):
+        if fam == "rigid":
+            continue
+        out[fam] = {
+            f"{nu:g}": {
+                region: rates(family_rows(records, fam, nu), region)
+                for region in ("errors", "errors_fixed")
+            }
+            for nu in nus
+        }
+    return out
+
+
+def _dofs(r: Rec) -> Any:
+    return r.get("n_free_dofs", "–")
+
+
+def _families_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]:
+    """Rigid blocks, deformable blocks and the FE peer side by side, with judged sentences."""
+    fams = families(records)
+    if len(fams) < 2:
+        return []
+    out = [
+        "## Three model families: rigid blocks, deformable blocks, finite elements",
+        "",
+        "The same cube, loads (traction BCs), evaluation points (the n³ block centroids) and"
+        " metric for every family: *rigid* is the faithful rigid-block model above;"
+        " *deformable* gives every block six strain DOFs, with the continuum calibration of"
+        " `model.set_deformable()`; *fe-hex1* / *fe-tet1* is the scikit-fem peer"
+        " (`ffdem/validation/fe_peer.py`: n³ trilinear hexahedra, or six linear tetrahedra"
+        " per cube, CHOLMOD), its displacement taken at the cube centres and its stress"
+        " averaged over each cube. DOFs are the free unknowns of the solve. Wall time covers"
+        " build, solve and measurement of that run.",
+        "",
+        "| family | ν | n | DOFs | displacement R ≥ 5h | σ_z R ≥ 5h "
+        f"| displacement R ≥ {FIXED_RADIUS:g} m | σ_z R ≥ {FIXED_RADIUS:g} m | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for nu in plan["nus"]:
+        for fam in fams:
+            rows = family_rows(records, fam, nu)
+            for r in rows:
+                out.append(
+                    f"| {fam} | {nu:g} | {r['n']} | {_dofs(r)} | {_pct(_l2(r, 'displacement'))} "
+                    f"| {_pct(_l2(r, 'sigma_z'))} "
+                    f"| {_pct(_l2(r, 'displacement', 'errors_fixed'))} "
+                    f"| {_pct(_l2(r, 'sigma_z', 'errors_fixed'))} | {r['wall_time']:.1f} |"
+                )
+            b = rates(rows, "errors_fixed")
+            if b:
+                out.append(
+                    f"| {fam} | {nu:g} | fitted order | | {rates(rows)['displacement']:.2f} "
+                    f"| {rates(rows)['sigma_z']:.2f} | {b['displacement']:.2f} "
+                    f"| {b['sigma_z']:.2f} | |"
+                )
+    out += [""]
+    out += _families_judged(records, plan, fams)
+    return out
+
+
+def _families_judged(records: Sequence[Rec], plan: dict[str, Any], fams: list[str]) -> list[str]:
+    """Sentences comparing the families at the largest size all of them ran, per ν."""
+    out = []
+    for nu in plan["nus"]:
+        by = {f: {r["n"]: r for r in family_rows(records, f, nu)} for f in fams}
+        common = set.intersection(*(set(v) for v in by.values())) if by else set()
+        if not common:
+            continue
+        n = max(common)
+        parts = [
+            f"{f} {_pct(_l2(by[f][n], 'displacement'))} (σ_z {_pct(_l2(by[f][n], 'sigma_z'))},"
+            f" {_dofs(by[f][n])} DOFs)"
+            for f in fams
+        ]
+        best = min(fams, key=lambda f: _l2(by[f][n], "displacement"))
+        para = (
+            f"At ν = {nu:g} and {n}³ the displacement error over R ≥ 5h is "
+            + ", ".join(parts)
+            + f"; the smallest is {best}'s."
+        )
+        if "rigid" in by and "deformable" in by:
+            r, d = by["rigid"][n], by["deformable"][n]
+            ratio = _l2(r, "displacement") / max(_l2(d, "displacement"), 1e-300)
+            word = "smaller" if ratio > 1 else "larger"
+            para += (
+                f" The deformable blocks' error is {max(ratio, 1 / ratio):.1f} times {word}"
+                " than the rigid blocks'."
+            )
+        out += [para, ""]
+    return out
+
+
 def _setup(plan: dict[str, Any], env: dict[str, Any]) -> list[str]:
     return [
         "# Boussinesq validation: the seed case of Guo & Li (2002)",
@@ -356,7 +472,9 @@ CAPTIONS = {
     " the missing Poisson effect at ν ≠ 0, and its absence at ν = 0.",
     "convergence.png": "Interior errors against block size with the fitted order (legend);"
     " solid ν = 0, dotted ν ≠ 0.",
-    "speed.png": "Displacement error against wall time per solver, ν = 0.",
+    "speed.png": "Displacement error (R ≥ 5h) against wall time for every family and solver:"
+    " rigid blocks (direct, AMG), deformable blocks and the FE peer, one panel per ν; the"
+    " labels give n.",
 }
 
 
@@ -366,6 +484,7 @@ def markdown(
     figs: Sequence[str],
     env: dict[str, Any],
     skipped: Sequence[dict[str, Any]] = (),
+    skipped_families: Sequence[dict[str, Any]] = (),
 ) -> str:
     """The whole ``report.md`` from the run's metrics records and environment."""
     mains = [r for r in records if r["role"] == "main"]
@@ -380,6 +499,17 @@ def markdown(
     lines += _poisson(mains, by_nu)
     lines += _convergence(by_nu)
     lines += _speed(records, plan, skipped)
+    lines += _families_section(records, plan)
+    for sk in skipped_families:
+        if "reason" in sk:
+            lines += [f"The {sk['family']} family was not run: {sk['reason']}.", ""]
+        else:
+            lines += [
+                f"{sk['family']} at {sk['n']}³ ν = {sk['nu']:g} was left out: its predicted"
+                f" time, {sk['predicted_s']:.0f} s, exceeded the {max(sk['left_s'], 0):.0f} s"
+                " left of the family budget.",
+                "",
+            ]
     if figs:
         lines += ["## Figures", ""]
         for f in figs:
