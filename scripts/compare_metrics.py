@@ -2,8 +2,10 @@
 
 Usage: ``python scripts/compare_metrics.py OLD.json NEW.json [--rtol 1e-10]``.
 Prints each leaf whose relative difference exceeds ``rtol`` and the worst one;
-exits 1 when any does. Timing, memory and environment keys are skipped (they
-are measurements of the machine, not of the method).
+exits 1 when any does, or when a leaf of OLD is missing from NEW. Leaves only in
+NEW (new cases appended to ``cases``, new keys) are listed separately as
+additions and do not fail the comparison. Timing, memory and environment keys
+are skipped (they are measurements of the machine, not of the method).
 """
 
 from __future__ import annotations
@@ -39,11 +41,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     a = dict(leaves(json.load(open(args.old))))
     b = dict(leaves(json.load(open(args.new))))
-    if set(a) != set(b):
-        print("keys differ:", sorted(set(a) ^ set(b)))
-        return 1
-    n, worst, bad = 0, 0.0, 0
-    for k in sorted(a):
+    removed = sorted(set(a) - set(b))
+    added = sorted(set(b) - set(a))
+    if added:
+        print(f"{len(added)} leaves added in {args.new} (not compared), e.g.:", added[:5])
+    if removed:
+        print(f"{len(removed)} leaves of {args.old} missing from {args.new}:", removed[:20])
+    n, worst, bad = 0, 0.0, len(removed)
+    for k in sorted(set(a) & set(b)):
         parts = [
             q for q in k.replace("[", ".").replace("]", "").split(".") if q and not q.isdigit()
         ]

@@ -116,16 +116,22 @@ class FECase:
 
 
 def make_basis(fc: FECase) -> Any:
-    """The scikit-fem vector basis on the n³ grid (hexahedra or tetrahedra)."""
+    """The scikit-fem vector basis on the n³ grid (hexahedra or tetrahedra).
+
+    Its quadrature serves the read-out (:func:`cube_fields`) only: one point at
+    the centre of each hexahedron, where the gradient of a trilinear field on a
+    box equals its element mean (the stiffness has its own, exact, rule).
+    """
     fc.check()
     skfem = _skfem()
     x = np.linspace(0.0, fc.size, fc.n + 1)
     if fc.element == "hex1":
         mesh = skfem.MeshHex.init_tensor(x, x, x)
         elem = skfem.ElementVector(skfem.ElementHex1())
-    else:
-        mesh = skfem.MeshTet.init_tensor(x, x, x)
-        elem = skfem.ElementVector(skfem.ElementTetP1())
+        centre = (np.full((3, 1), 0.5), np.ones(1))  # reference cube [0, 1]³
+        return skfem.Basis(mesh, elem, quadrature=centre)
+    mesh = skfem.MeshTet.init_tensor(x, x, x)
+    elem = skfem.ElementVector(skfem.ElementTetP1())
     return skfem.Basis(mesh, elem, intorder=INTORDER)
 
 
@@ -142,7 +148,9 @@ def _form(fc: FECase) -> Any:
 
 def reference_stiffness(fc: FECase, basis: Any) -> sp.csr_matrix:
     """scikit-fem's own assembly of the stiffness (3M, 3M): gold reference of :func:`stiffness`."""
-    return _form(fc).assemble(basis).tocsr()
+    skfem = _skfem()
+    full = skfem.Basis(basis.mesh, basis.elem, intorder=INTORDER)
+    return _form(fc).assemble(full).tocsr()
 
 
 def stiffness(fc: FECase, basis: Any) -> sp.csr_matrix:
@@ -206,11 +214,13 @@ def traction_load(fc: FECase, basis: Any) -> np.ndarray:
 
 def point_load(fc: FECase, basis: Any) -> np.ndarray:
     """(3M,) nodal forces, N, of P downwards at the top centre, through the basis functions."""
-    skfem = _skfem()
-    scalar = skfem.Basis(basis.mesh, basis.elem.elem)
-    phi = scalar.probes(fc.case.load_point[:, None]).toarray().ravel()  # (M,)
+    mesh = basis.mesh
+    h = fc.size / fc.n
+    x0 = fc.case.load_point
+    near = np.flatnonzero(np.all(np.abs(mesh.p[:, mesh.t].mean(axis=1).T - x0) < h, axis=1))
+    P = _probe(basis, x0[None, :], near, np.zeros(len(near), dtype=int))
     f = np.zeros(basis.N)
-    f[basis.nodal_dofs[2]] = -fc.P * phi
+    f[basis.nodal_dofs[2]] = -fc.P * P.toarray().ravel()
     return f
 
 
@@ -249,41 +259,43 @@ def _cube_of_elements(fc: FECase, mesh: Any) -> np.ndarray:
     return np.asarray(ijk[0] + n * ijk[1] + n * n * ijk[2])
 
 
-def _probe(scalar: Any, x: np.ndarray, cube: np.ndarray) -> sp.csr_matrix:
-    """(k, M) scalar basis values at the cube centres x (k, 3): scikit-fem's ``probes``
-    with the element of each point taken from its cube (its element search is quadratic
-    in memory on hexahedra)."""
-    mapping = scalar.mapping
-    X = mapping.invF(x[cube].T[:, :, None], tind=np.arange(len(cube)))[:, :, 0]  # (3, elements)
+def _probe(basis: Any, x: np.ndarray, cand: np.ndarray, owner: np.ndarray) -> sp.csr_matrix:
+    """(k, M) nodal basis values at the points x (k, 3): scikit-fem's ``probes`` with the
+    elements searched among the candidates ``cand`` (c,), each a candidate for point
+    ``owner`` (c,) (scikit-fem's own element search is quadratic in memory on hexahedra).
+    The lowest-numbered candidate holding a point is used (the field is continuous)."""
+    mesh, mapping = basis.mesh, basis.mapping
+    X = mapping.invF(x[owner].T[:, :, None], tind=cand)[:, :, 0]  # (3, c) reference coords
     tol = 1e-9
-    if scalar.mesh.t.shape[0] == 4:  # tetrahedra: barycentric coordinates
+    if mesh.t.shape[0] == 4:  # tetrahedra: barycentric coordinates
         inside = np.all(X >= -tol, axis=0) & (X.sum(axis=0) <= 1 + tol)
     else:
         inside = np.all((X >= -tol) & (X <= 1 + tol), axis=0)
-    elems = np.flatnonzero(inside)
-    first = np.full(len(x), -1)
-    first[cube[elems[::-1]]] = elems[::-1]  # the lowest-numbered element holding each point
-    if np.any(first < 0):
-        raise ffdem.SolverError("a cube centre lies in none of its cube's elements")
-    pts = X[:, first][:, :, None]
-    phis = np.array(
-        [scalar.elem.gbasis(mapping, pts, k, tind=first)[0] for k in range(scalar.Nbfun)]
-    )  # (local, k, 1)
-    rows = np.tile(np.arange(len(x)), scalar.Nbfun)
-    cols = scalar.element_dofs[:, first].ravel()
-    return sp.coo_matrix((phis.ravel(), (rows, cols)), shape=(len(x), scalar.N)).tocsr()
+    good = np.flatnonzero(inside)
+    pick = np.full(len(x), -1)
+    order = good[np.argsort(-cand[good], kind="stable")]
+    pick[owner[order]] = order  # assigned last: the lowest-numbered candidate
+    if np.any(pick < 0):
+        raise ffdem.SolverError("a probe point lies in none of its candidate elements")
+    tind = cand[pick]
+    pts = X[:, pick][:, :, None]
+    scalar = basis.elem.elem
+    nloc = mesh.t.shape[0]  # nodal elements: one basis function per element node
+    phis = np.array([scalar.gbasis(mapping, pts, k, tind=tind)[0] for k in range(nloc)])
+    rows = np.tile(np.arange(len(x)), nloc)
+    cols = mesh.t[:, tind].ravel()
+    return sp.coo_matrix((phis.ravel(), (rows, cols)), shape=(len(x), mesh.p.shape[1])).tocsr()
 
 
 def cube_fields(fc: FECase, basis: Any, u: np.ndarray) -> tuple[np.ndarray, ...]:
     """Per cube of the grid, in ``box_grid`` order: centre x (n³, 3), displacement there
     (n³, 3), mean stress (n³, 3, 3) and mean rotation vector ½ curl u (n³, 3)."""
-    skfem = _skfem()
     n, h = fc.n, fc.size / fc.n
     c = (np.arange(n) + 0.5) * h
     zz, yy, xx = np.meshgrid(c, c, c, indexing="ij")  # box_grid order: x fastest, z slowest
     x = np.column_stack([xx.ravel(), yy.ravel(), zz.ravel()])
     cube = _cube_of_elements(fc, basis.mesh)
-    P = _probe(skfem.Basis(basis.mesh, basis.elem.elem), x, cube)
+    P = _probe(basis, x, np.arange(len(cube)), cube)
     nd = basis.nodal_dofs
     disp = np.column_stack([P @ u[nd[i]] for i in range(3)])
     grad = np.asarray(basis.interpolate(u).grad)  # (3, 3, elements, points): ∂u_i/∂x_j
