@@ -126,3 +126,26 @@ def test_report_families_beside_rigid_rows(tmp_path) -> None:
     d9 = by[("deformable", 9, 0.3)]
     assert f"{100 * d9['errors']['displacement']['l2']:.2f} %" in text
     assert (tmp_path / "b" / "speed.png").is_file()
+
+
+def test_family_budget_skips_predicted_overruns() -> None:
+    """With no family budget left, a family's first size runs (nothing to predict from)
+    and the larger ones are left out with their predicted time, named in the suite."""
+    from ffdem.validation.report import Plan, Suite, run_families
+
+    plan = Plan(n=9, nus=(0.3,), ladder=(7, 9), families=("fe",), family_budget=0.0)
+    suite = Suite([], [])
+    run_families(plan, suite)
+    assert [(f.fe.n, f.fe.element) for f in suite.fe] == [(7, "hex1")]
+    (sk,) = suite.skipped_families
+    assert (sk["family"], sk["n"], sk["nu"]) == ("fe-hex1", 9, 0.3)
+    assert sk["predicted_s"] > sk["left_s"]
+
+
+def test_cli_rejects_unknown_family(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    """--families names deformable and fe only: anything else is a usage error, no report."""
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["validate", "boussinesq", "--families", "fem", "--out", str(tmp_path / "r")])
+    assert exc.value.code == 2
+    assert "unknown family" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

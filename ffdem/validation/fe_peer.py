@@ -217,7 +217,10 @@ def point_load(fc: FECase, basis: Any) -> np.ndarray:
     mesh = basis.mesh
     h = fc.size / fc.n
     x0 = fc.case.load_point
-    near = np.flatnonzero(np.all(np.abs(mesh.p[:, mesh.t].mean(axis=1).T - x0) < h, axis=1))
+    pe = mesh.p[:, mesh.t]  # (3, nodes, elements)
+    tol = 1e-9 * h  # elements whose bounding box holds the point (invF clips to the element)
+    lo, hi = pe.min(axis=1).T, pe.max(axis=1).T
+    near = np.flatnonzero(np.all((lo <= x0 + tol) & (hi >= x0 - tol), axis=1))
     P = _probe(basis, x0[None, :], near, np.zeros(len(near), dtype=int))
     f = np.zeros(basis.N)
     f[basis.nodal_dofs[2]] = -fc.P * P.toarray().ravel()
@@ -263,6 +266,8 @@ def _probe(basis: Any, x: np.ndarray, cand: np.ndarray, owner: np.ndarray) -> sp
     """(k, M) nodal basis values at the points x (k, 3): scikit-fem's ``probes`` with the
     elements searched among the candidates ``cand`` (c,), each a candidate for point
     ``owner`` (c,) (scikit-fem's own element search is quadratic in memory on hexahedra).
+    Candidates must hold their point on hexahedra: scikit-fem's inverse map clips to the
+    element and does not converge for a point outside it.
     The lowest-numbered candidate holding a point is used (the field is continuous)."""
     mesh, mapping = basis.mesh, basis.mapping
     X = mapping.invF(x[owner].T[:, :, None], tind=cand)[:, :, 0]  # (3, c) reference coords

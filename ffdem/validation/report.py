@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import ffdem
+from ffdem.analyses.deformable import AUTO_DIRECT_BLOCKS
 from ffdem.solvers.base import LinearSolver
 from ffdem.solvers.registry import methods, new_solver
 
@@ -72,9 +73,9 @@ class Plan:
         Elements of the FE peer (``"hex1"``, ``"tet1"``).
     family_budget : float or None
         Seconds for those families, counted from their first run: a size runs
-        only while its predicted time (from the family's largest run so far,
-        scaled as n³ for the FE peer and n⁴ for deformable blocks) fits in what
-        remains; None runs them all.
+        only while its predicted time (from the family's largest run so far with
+        the same linear solver, scaled as n³ for AMG and n⁶ for direct
+        factorisations) fits in what remains; None runs them all.
     """
 
     n: int = 35
@@ -259,11 +260,12 @@ def run_families(plan: Plan, suite: Suite) -> None:
         suite.skipped_families.append({"family": "fe", "reason": "scikit-fem is not installed"})
         log.info("FE peer skipped: scikit-fem is not installed (pip install 'ffdem[validation]')")
         todo = [c for c in todo if not c[0].startswith("fe-")]
-    walls: dict[str, tuple[int, float]] = {}  # family: (largest n run, its wall time)
+    walls: dict[tuple[str, str], tuple[int, float]] = {}  # (family, method): largest n, wall
     for family, n, nu in progress(todo, "families"):
-        if plan.family_budget is not None and family in walls:
-            n_ref, wall = walls[family]
-            predicted = wall * (n / n_ref) ** (3 if family.startswith("fe-") else 4)
+        key = (family, _family_method(family, n))
+        if plan.family_budget is not None and key in walls:
+            n_ref, wall = walls[key]
+            predicted = wall * (n / n_ref) ** (3 if key[1] == "amg" else 6)
             left = plan.family_budget - (time.perf_counter() - t0)
             if predicted > left:
                 suite.skipped_families.append(
@@ -283,8 +285,15 @@ def run_families(plan: Plan, suite: Suite) -> None:
             fr = fe_run(FECase(n=n, nu=nu, element=family[3:]))
             suite.fe.append(fr)
             wall = fr.wall
-        if family not in walls or n >= walls[family][0]:
-            walls[family] = (n, wall)
+        if key not in walls or n >= walls[key][0]:
+            walls[key] = (n, wall)
+
+
+def _family_method(family: str, n: int) -> str:
+    """The linear solver a family's run at n uses: AMG for large deformable models."""
+    if family == "deformable" and n**3 > AUTO_DIRECT_BLOCKS:
+        return "amg"
+    return "direct"
 
 
 def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Path:
