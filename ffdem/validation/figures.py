@@ -237,7 +237,7 @@ def convergence(records: Sequence[dict[str, Any]], out: Path) -> str:
 def speed(records: Sequence[dict[str, Any]], out: Path) -> str:
     """Interior displacement error against wall time, one panel per ν, one line per family.
 
-    ``records`` are all ``metrics.json`` entries: rigid blocks per solver (the
+    ``records`` are all ``metrics.json`` entries: rigid blocks per method (the
     ``speed`` rows, and the ``convergence`` rows at ν ≠ 0), deformable blocks
     and the FE peer (their ``family``).
     """
@@ -250,7 +250,7 @@ def speed(records: Sequence[dict[str, Any]], out: Path) -> str:
             if r["nu"] != nu:
                 continue
             if r["role"] in ("speed", "convergence"):
-                series.setdefault(f"rigid, {r['solver']}", []).append(r)
+                series.setdefault(f"rigid, {r['method']}", []).append(r)
             elif "family" in r:
                 series.setdefault(r["family"], []).append(r)
         for label in sorted(series):
