@@ -64,15 +64,15 @@ def rates(rows: Sequence[Rec], region: str = "errors") -> dict[str, float]:
     }
 
 
-def family_rows(records: Sequence[Rec], family: str, nu: float) -> list[Rec]:
+def family_rows(
+    records: Sequence[Rec], family: str, nu: float, order: Sequence[str] = ("direct", "amg")
+) -> list[Rec]:
     """Traction-ladder records of one family for ν, by increasing n.
 
-    ``family`` is ``"rigid"`` (the rigid ladder, :func:`ladder`, first solver of
-    the run), ``"deformable"`` or ``"fe-<element>"``.
+    ``family`` is ``"rigid"`` (the rigid ladder, :func:`ladder`, with the solver
+    ``order`` of the plan), ``"deformable"`` or ``"fe-<element>"``.
     """
     if family == "rigid":
-        solvers = sorted({r["solver"] for r in records if r["role"] in ("speed", "convergence")})
-        order = [s for s in ("direct", "amg") if s in solvers] + solvers
         return ladder(records, nu, order)
     rows = [r for r in records if r.get("family") == family and r["nu"] == nu]
     return sorted(rows, key=lambda r: r["n"])
@@ -128,7 +128,7 @@ def _families_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]
     ]
     for nu in plan["nus"]:
         for fam in fams:
-            rows = family_rows(records, fam, nu)
+            rows = family_rows(records, fam, nu, plan["ladder_solvers"])
             for r in rows:
                 out.append(
                     f"| {fam} | {nu:g} | {r['n']} | {_dofs(r)} | {_pct(_l2(r, 'displacement'))} "
@@ -152,7 +152,8 @@ def _families_judged(records: Sequence[Rec], plan: dict[str, Any], fams: list[st
     """Sentences comparing the families at the largest size all of them ran, per ν."""
     out = []
     for nu in plan["nus"]:
-        by = {f: {r["n"]: r for r in family_rows(records, f, nu)} for f in fams}
+        order = plan["ladder_solvers"]
+        by = {f: {r["n"]: r for r in family_rows(records, f, nu, order)} for f in fams}
         common = set.intersection(*(set(v) for v in by.values())) if by else set()
         if not common:
             continue
