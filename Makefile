@@ -21,7 +21,7 @@ test: setup petsc lint typecheck
 	$(PY) -m pytest -q
 
 validate: setup
-	$(PY) -m ffdem validate boussinesq --budget 130 --family-budget 240 --out validation/report
+	$(PY) -m ffdem validate boussinesq --budget 130 --family-budget 360 --out validation/report
 	$(PY) -m ffdem.validation.nonlinear --n 25 --out validation/report/nonlinear
 	$(PY) -m ffdem.validation.hardcases --out validation/report/hardcases
 

@@ -149,3 +149,20 @@ def test_cli_rejects_unknown_family(capsys: pytest.CaptureFixture[str], tmp_path
     assert exc.value.code == 2
     assert "unknown family" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_family_cases_plan() -> None:
+    """Deformable blocks run the ladder up to n, the FE peer (a direct solve) up to
+    direct_max_n, each for every ν, by increasing n; nothing without a ladder."""
+    from ffdem.validation.report import Plan
+
+    plan = Plan(n=21, nus=(0.3, 0.0), ladder=(7, 21, 35, 45), direct_max_n=35)
+    cases = plan.family_cases()
+    assert {(f, n) for f, n, _ in cases if f == "deformable"} == {
+        ("deformable", 7),
+        ("deformable", 21),
+    }
+    assert {n for f, n, _ in cases if f == "fe-hex1"} == {7, 21, 35}
+    assert [n for _, n, _ in cases] == sorted(n for _, n, _ in cases)
+    assert {nu for _, _, nu in cases} == {0.3, 0.0}
+    assert Plan(ladder=()).family_cases() == []

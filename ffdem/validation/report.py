@@ -67,8 +67,8 @@ class Plan:
     families : tuple of str
         Families run beside the rigid blocks on the traction ladder, for every
         ν: ``"deformable"`` (constant-strain blocks, sizes up to ``n``) and
-        ``"fe"`` (the scikit-fem peer, every ladder size; skipped with a note
-        when scikit-fem is missing). Nothing runs for them without a ladder.
+        ``"fe"`` (the scikit-fem peer, a direct solve: ladder sizes up to
+        ``direct_max_n``; skipped with a note when scikit-fem is missing). Nothing runs for them without a ladder.
     fe_elements : tuple of str
         Elements of the FE peer (``"hex1"``, ``"tet1"``).
     family_budget : float or None
@@ -125,7 +125,7 @@ class Plan:
             for nu in self.nus:
                 if "deformable" in self.families and n <= self.n:
                     out.append(("deformable", n, nu))
-                if "fe" in self.families:
+                if "fe" in self.families and self.allowed("direct", n):  # a direct solve
                     out += [(f"fe-{el}", n, nu) for el in self.fe_elements]
         return out
 
