@@ -68,7 +68,8 @@ class Plan:
         Families run beside the rigid blocks on the traction ladder, for every
         ν: ``"deformable"`` (constant-strain blocks, sizes up to ``n``) and
         ``"fe"`` (the scikit-fem peer, a direct solve: ladder sizes up to
-        ``direct_max_n``; skipped with a note when scikit-fem is missing). Nothing runs for them without a ladder.
+        ``direct_max_n``; skipped with a note when scikit-fem is missing).
+        Nothing runs for them without a ladder.
     fe_elements : tuple of str
         Elements of the FE peer (``"hex1"``, ``"tet1"``).
     family_budget : float or None
