@@ -9,7 +9,7 @@ from . import analytic, masonry, plot
 from .analyses import LimitResult, Result, limit_analysis, solve
 from .errors import ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
-from .io import write_pvd, write_vtu
+from .io import write_pvd, write_pvtu, write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
 from .model import Model
 
@@ -38,5 +38,6 @@ __all__ = [
     "plot",
     "solve",
     "write_pvd",
+    "write_pvtu",
     "write_vtu",
 ]

@@ -105,16 +105,20 @@ def _top_pressure(model: ffdem.Model, pressure: float) -> None:
 def build_scene(scene: str, blocks: int) -> ffdem.Model:
     """The elastic model of ``scene`` (see the module docstring) at about ``blocks`` blocks."""
     shape = scene_shape(scene, blocks)
+    # Elastic scenes: the face rule leaves K unchanged (to rounding), and interior
+    # Gauss points (4 per face instead of the contacts' default 9) keep the
+    # assembly cost and the matrices of the measured benchmark baselines.
+    rule = "gauss"
     if scene == "seed":
         return build_model(Case(n=shape[0], nu=0.3))
     if scene == "column":
-        s = ffdem.box_grid(shape, 1.0)
+        s = ffdem.box_grid(shape, 1.0, face_rule=rule)
         m = ffdem.Model(s, ffdem.Elastic.from_continuum(1e10, 0.25, 1.0))
         m.fix(s.cell_sets["boundary-z"])
         m.add_gravity(2500.0, g=(0.981, 0.0, -9.81))
         return m
     if scene == "layered":
-        s = ffdem.box_grid(shape, 1.0)
+        s = ffdem.box_grid(shape, 1.0, face_rule=rule)
         stiff = ffdem.Elastic.from_continuum(5e10, 0.25, 1.0)
         soft = ffdem.Elastic.from_continuum(5e4, 0.25, 1.0)
         m = ffdem.Model(s, stiff)
@@ -127,7 +131,7 @@ def build_scene(scene: str, blocks: int) -> ffdem.Model:
         return m
     if scene == "elongated":
         h = (1.0, 1.0, 0.1)
-        s = ffdem.box_grid(shape, h)
+        s = ffdem.box_grid(shape, h, face_rule=rule)
         E = 1e9
         m = ffdem.Model(s, ffdem.Elastic.from_continuum(E, 0.0, 1.0))
         vertical = np.abs(s.contacts.normals[:, 2]) > 0.5
