@@ -311,3 +311,23 @@ def test_line_search_never_accepts_a_rise() -> None:
     overshoot = potential.line_search(problem, hist, 1.0, start, 1e-7 * r, True)  # ~100× K⁻¹ r
     assert overshoot is not None and overshoot.eta < 1.0 and overshoot.merit < start.merit
     assert potential.line_search(problem, hist, 1.0, start, -1e-9 * r, True) is None
+
+
+def test_steps_below_a_certified_collapse_end() -> None:
+    """Why: after a certified collapse at λ_c, converged steps bisected towards λ_c
+    without end (λ_n → λ_c geometrically; a hard-case wedge ran a million steps).
+    The step control must stop once the bracket is narrower than min_step."""
+    from ffdem.analyses.newton import _StepControl
+
+    control = _StepControl(dlam=0.2, max_step=0.8, min_step=1e-4)
+    control.lowest_certified = 0.5
+    lam, steps = 0.0, 0
+    while True:
+        inc = control.next(lam)
+        if inc <= 0.0:
+            break
+        lam += inc
+        control.converged(1)
+        steps += 1
+        assert steps < 100
+    assert 0.5 - 1e-4 <= lam < 0.5

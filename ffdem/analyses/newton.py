@@ -264,7 +264,10 @@ def solve_nonlinear(
 
     control = _StepControl(dlam, max_step, opts.min_step)
     while state.lam < 1.0 - 1e-12:
-        lam = state.lam + control.next(state.lam)
+        increment = control.next(state.lam)
+        if increment <= 0.0:  # the collapse is bracketed to min_step
+            break
+        lam = state.lam + increment
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = _newton_step(
@@ -326,8 +329,13 @@ class _StepControl:
         self.last_certified: _StepFailed | None = None
 
     def next(self, lam: float) -> float:
-        # Above a certified collapse every λ collapses too: bisect below it.
+        """The next increment from the converged ``lam``; 0 when the solve must stop."""
+        # Above a certified collapse every λ collapses too: bisect below it, until
+        # the bracket is narrower than min_step (without that stop the converged
+        # steps approach the certified λ geometrically and never end).
         if lam + self.dlam >= self.lowest_certified:
+            if self.lowest_certified - lam < self.min_step:
+                return 0.0
             self.dlam = (self.lowest_certified - lam) / 2
         self.dlam = min(self.dlam, 1.0 - lam, self.max_step)
         return self.dlam
