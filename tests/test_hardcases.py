@@ -1,9 +1,12 @@
 """The hard-case suite runs at a coarse size and writes its report from computed numbers.
 
-The limit-analysis references are checked against the closed forms; the
-incremental λ is asserted only where today's Newton solve is known to be right
-(marked below): the other rows are reported as they come, which is the point
-of the suite.
+The limit-analysis references are checked against the closed forms, and the
+incremental λ of every row against its reference, to the accuracy measured
+with the hinge-capable contact rules and the robust Newton solve
+(docs/nonlinear.md). What is still wrong is asserted as a strict xfail, so
+that a fix shows up: the slope row's certified collapse lies 2.9 % below the
+LP, and the 40-voussoir arch just above its minimum thickness does not carry
+its own weight incrementally.
 """
 
 from __future__ import annotations
@@ -19,7 +22,10 @@ from ffdem.validation import hardcases
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("hardcases")
-    assert hardcases.main(["--out", str(out), "--seed-n", "3", "--steps", "5"]) == 0
+    assert (
+        hardcases.main(["--out", str(out), "--seed-n", "3", "--steps", "5", "--wall", "10", "2"])
+        == 0
+    )
     return out, json.loads((out / "metrics.json").read_text())
 
 
@@ -55,18 +61,86 @@ def test_arch_bracket(report) -> None:
     assert b["below"]["tr"] < b["tr_min_lp"] < b["above"]["tr"]
 
 
-def test_incremental_where_it_is_right(report) -> None:
-    """Rows where today's solver is right (sliding and the wedge: each point fails at
-    once, no hinge). The others (toppling, arches) are reported, not asserted."""
+#: Rows and the measured accuracy of their incremental λ (relative; measured at the
+#: report size, 10 steps, and at the coarse size here, 5 steps: toppling −0.003 %,
+#: arches ≤ 0.013 %, stack-bond wall −0.007 %, running-bond wall −0.33 % / −0.65 %).
+ACCURACY = {
+    "toppling block, b/h = 1/3": 1e-3,
+    "stack of three cubes": 1e-3,
+    "sliding block, ψ = φ = 20°": 1e-3,
+    "sliding block, ψ = 0": 1e-3,
+    "wedge on two planes, ψ = φ": 1e-3,
+    "wedge on two planes, ψ = 0": 1e-3,
+    "arch 16 voussoirs, t/R = 0.15, lateral g": 1e-3,
+    "arch 16 voussoirs, t/R = 0.15, quarter-span load": 1e-3,
+    "stack-bond dry wall 4 × 4, push-over": 1e-3,
+    # Issue target: within 1 % of the limit analysis (non-conforming bed joints).
+    "running-bond dry wall 10 × 2 (non-conforming), push-over": 1e-2,
+}
+SLOPE = "block on a 35° slope, zero-tension cross joints"
+
+
+def test_incremental_matches_the_reference(report) -> None:
+    """Every hinge, sliding and wedge row: the incremental λ (last converged) is within the
+    measured accuracy of the reference, from below (a lower bound of collapse)."""
     _, metrics = report
     by = rows(metrics)
+    for name, tol in ACCURACY.items():
+        err = by[name]["incremental_error"]
+        assert -tol < err <= 1e-9, (name, err)
+
+
+def test_certified_collapses_bracket_the_reference(report) -> None:
+    """Where the solver certifies a collapse (ConvergenceError.collapse, shown in the row's
+    outcome), the reference lies in the reported bracket; associative rows are certified."""
+    out, metrics = report
+    text = (out / "report.md").read_text()
+    by = rows(metrics)
+    for name in ACCURACY:
+        inc = by[name]["incremental"]
+        assert f"{inc['status']} (collapse = {inc['collapse']})" in text  # the row shows it
+        if inc["collapse"]:
+            lo, hi = inc["bracket"]
+            # 1e-5: the certificate's resolution (a step at the exact collapse λ may be the
+            # one found unbounded; the wedge's upper end measured 1e-6 below its closed form).
+            ref = by[name]["reference"]
+            assert lo <= ref * (1 + 1e-5) and ref <= hi * (1 + 1e-5), (name, lo, hi, ref)
     for name in (
+        "toppling block, b/h = 1/3",
         "sliding block, ψ = φ = 20°",
-        "sliding block, ψ = 0",
         "wedge on two planes, ψ = φ",
-        "wedge on two planes, ψ = 0",
+        "arch 16 voussoirs, t/R = 0.15, lateral g",
     ):
-        assert abs(by[name]["incremental_error"]) < 0.01, name
+        assert by[name]["incremental"]["collapse"] is True, name
+
+
+@pytest.mark.xfail(strict=True, reason="known: the slope's certified collapse is 2.9 % below LP")
+def test_slope_incremental_matches_lp(report) -> None:
+    """Zero-tension cross joints with cohesion on the slope: measured −2.9 % with
+    collapse = True, so the bracket misses the LP λ. Kept as a strict xfail."""
+    _, metrics = report
+    assert abs(rows(metrics)[SLOPE]["incremental_error"]) < 0.01
+
+
+@pytest.mark.xfail(strict=True, reason="known: incremental arch at 1.01 × t/R_min fails at λ = 0")
+def test_arch_just_above_minimum_thickness_stands_incrementally(report) -> None:
+    """The LP arch (40 voussoirs) stands at t/R = 1.01 × 0.1075; the incremental solve
+    fails at its first step (ConvergenceError, collapse = False)."""
+    _, metrics = report
+    assert metrics["arch_bracket"]["above"]["incremental_stands"]
+
+
+def test_incremental_arch_below_minimum_does_not_stand(report) -> None:
+    """Below the minimum thickness no solve may report the arch standing, and the failure
+    is not called a certified collapse at a positive λ."""
+    _, metrics = report
+    below = metrics["arch_bracket"]["below"]
+    assert not below["incremental_stands"]
+    assert below["incremental"]["load_factor"] < 1e-3
+
+
+def test_incremental_seed_cube(report) -> None:
+    _, metrics = report
     seed = next(r for r in metrics["rows"] if r["case"].startswith("seed"))
     assert seed["incremental"]["load_factor"] == pytest.approx(1.0)
     assert seed["limit_analysis"]["load_factor"] > 1.0

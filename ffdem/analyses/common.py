@@ -121,6 +121,7 @@ def finish(
     info: dict[str, Any] | None = None,
     t_start: float | None = None,
     applied_loads: FloatArray | None = None,
+    steps: tuple[Result, ...] = (),
 ) -> Result:
     """Build the :class:`Result` of a solve from its DOFs and point tractions.
 
@@ -143,6 +144,8 @@ def finish(
         ``time.perf_counter()`` at the start of the solve, for ``timings["total"]``.
     applied_loads : (N, 6) float, optional
         Loads acting in this state (default ``load_factor`` × the model's).
+    steps : tuple of Result, optional
+        Results of the converged load steps (``keep_steps=True``).
     """
     model = setup.model
     system = model.system
@@ -181,6 +184,7 @@ def finish(
         applied_loads=applied,
         point_state=None if point_state is None else np.asarray(point_state, dtype=np.int64),
         point_history=point_history,
+        steps=tuple(steps),
     )
 
 

@@ -77,6 +77,7 @@ from ..solvers.registry import Chosen, SolverSpec
 from . import potential
 from .common import Setup, elastic_springs, finish, point_law
 from .options import TANGENTS, NewtonOptions
+from .progress import StepProgress
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -263,7 +264,14 @@ def solve_nonlinear(
     timings.setdefault("solve", 0.0)
 
     control = _StepControl(dlam, max_step, opts.min_step)
+    progress = StepProgress(log, opts.progress, state.lam)
+    kept: list[Result] = []  # keep_steps=True: the Result of every converged step
+    backend = {"backend": elastic.name}
+    if tangent_solver is not None:
+        backend["tangent_backend"] = tangent_solver.name
     while state.lam < 1.0 - 1e-12:
+        if control.bracketed(state.lam):
+            break  # a certified collapse within min_step above: bisecting on cannot end
         lam = state.lam + control.next(state.lam)
         ts = time.perf_counter()
         try:
@@ -284,22 +292,20 @@ def solve_nonlinear(
         last_resp = resp
         record.update(step=step_no, load_factor=lam, time=time.perf_counter() - ts)
         history.append(record)
-        log.info(
-            "step %d: λ = %.6g in %d iterations (%d slipping, %d open points)",
-            step_no,
-            lam,
-            record["iterations"],
-            record["n_slip"],
-            record["n_open"],
-        )
+        progress.step(step_no, lam, record)
+        if opts.keep_steps:
+            kept.append(_result(problem, state, resp, list(history), total_iters, dict(timings),
+                                t0, chosen, True, backend))  # fmt: skip
         if opts.callback is not None:
             opts.callback(record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
         if opts.checkpoint is not None:
             _save_checkpoint(Path(opts.checkpoint), state, control.dlam, step_no)
         control.converged(record["iterations"])
 
+    progress.close()
     done = state.lam >= 1.0 - 1e-12
-    result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done)
+    result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
+                     backend, tuple(kept))  # fmt: skip
     if not done:
         raise control.error(state.lam, result)
     return result
@@ -331,6 +337,15 @@ class _StepControl:
             self.dlam = (self.lowest_certified - lam) / 2
         self.dlam = min(self.dlam, 1.0 - lam, self.max_step)
         return self.dlam
+
+    def bracketed(self, lam: float) -> bool:
+        """True when a certified collapse lies less than ``min_step`` above ``lam``.
+
+        Steps below a certified λ may all converge, each halving the gap; without
+        this test the bisection would go on for ever (the increment never fails,
+        so ``min_step`` is never reached by :meth:`failed`).
+        """
+        return bool(self.lowest_certified - lam < self.min_step)
 
     def converged(self, iterations: int) -> None:
         self.lowest_failed = np.inf  # the bracket is measured from the last converged state
@@ -620,6 +635,8 @@ def _result(
     t0: float,
     chosen: Chosen,
     converged: bool,
+    backend: dict[str, str],
+    steps: tuple[Result, ...] = (),
 ) -> Result:
     st = resp.local.state
     applied = problem.loads(state.lam).reshape(-1, 6)
@@ -631,6 +648,7 @@ def _result(
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
         "applied_loads": applied,
+        **backend,  # the linear solver(s) that ran: "cholmod", "superlu", "amg", "petsc", ...
         **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
     return finish(
@@ -647,6 +665,7 @@ def _result(
         info=info,
         t_start=t0,
         applied_loads=applied,
+        steps=steps,
     )
 
 

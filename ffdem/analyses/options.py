@@ -60,6 +60,12 @@ class NewtonOptions:
     initial : Result or None
         The result of an earlier nonlinear solve of the same system (staged
         loading).
+    progress : bool
+        Show a tqdm bar over λ (default False). Every converged step is
+        logged at INFO either way (logger ``ffdem.analyses.newton``).
+    keep_steps : bool
+        Keep the Result of every converged step in ``result.steps`` (default
+        False), e.g. for ``ffdem.write_pvd(path, model, result.steps)``.
     """
 
     tangent: str = "auto"
@@ -75,6 +81,8 @@ class NewtonOptions:
     resume: Any = None
     callback: Callable[..., Any] | None = None
     initial: Any = None
+    progress: bool = False
+    keep_steps: bool = False
 
     def __post_init__(self) -> None:
         if self.tangent not in TANGENTS:
@@ -86,6 +94,9 @@ class NewtonOptions:
             raise InputError("callback must be callable as callback(step, dofs, tau)")
         _fraction("min_step", self.min_step)
         _fraction("krylov_tol", self.krylov_tol)
+        for name in ("progress", "keep_steps"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise InputError(f"{name} must be True or False, got {getattr(self, name)!r}")
 
     @classmethod
     def from_keywords(cls, keywords: Mapping[str, Any]) -> NewtonOptions:

@@ -68,6 +68,11 @@ class Result:
         shears) for a model with deformable blocks, zero for its rigid blocks;
         None for a rigid-block model. The stress of a deformable block is
         ``C : strain`` (plus its initial stress, if any).
+    steps : tuple of Result
+        The state of every converged load step of a Newton solve run with
+        ``keep_steps=True``, in order (each built like the final result; the
+        last one is the final state); empty otherwise. Pass it to
+        ``ffdem.write_pvd(path, model, result.steps)`` for a time series.
     """
 
     displacement: FloatArray
@@ -87,6 +92,7 @@ class Result:
     point_state: IntArray | None = None
     point_history: History | None = None
     strain: FloatArray | None = None
+    steps: tuple[Result, ...] = ()
 
     @property
     def dofs(self) -> FloatArray:

@@ -46,7 +46,11 @@ Physics of each case:
    35° slope (gravity tilted), cut by cross joints into blocks; Mohr–Coulomb
    joints φ = 40°, small cohesion, zero tensile strength, loaded after its
    weight by a down-slope body force λ g; reference: LP.
-10. **The seed cube with Mohr–Coulomb joints** (n³ blocks, outer blocks
+10. **Running-bond dry wall push-over** (``ffdem.masonry.wall``, bond
+    "running"): the bed joints are non-conforming contacts (each brick on two
+    below), φ = 37°, c = 0, fixed base block, self-weight then an in-plane
+    lateral body force λ g; reference: LP on the same blocks.
+11. **The seed cube with Mohr–Coulomb joints** (n³ blocks, outer blocks
     clamped, point load P on the top centre): the incremental solve must
     carry P (λ = 1) and the LP gives the collapse multiplier of P, which must
     exceed 1.
@@ -71,6 +75,7 @@ import numpy as np
 import ffdem
 from ffdem.analyses.limit import LimitInfeasibleError, limit_analysis
 from ffdem.masonry import arch
+from ffdem.masonry import wall as masonry_wall
 
 log = logging.getLogger(__name__)
 G = 9.81
@@ -157,6 +162,9 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
         r = exc.result
         lam = 0.0 if r is None else r.load_factor
         status, collapse = type(exc).__name__, getattr(exc, "collapse", None)
+        br = getattr(exc, "bracket", None)
+        if br is not None:  # in the units of the reference, like the load factor
+            out["bracket"] = [float(br[0]) * scale, float(br[1]) * scale]
     out.update(
         load_factor=lam * scale,
         status=status,
@@ -355,6 +363,35 @@ def wall(nx: int = 4, nz: int = 4) -> tuple[Scene, float]:
     return sc, np.nan
 
 
+def running_wall(n_courses: int = 10, n_bricks: int = 2, phi: float = 37.0) -> tuple[Scene, float]:
+    """Case 10: running-bond wall (``ffdem.masonry.wall``) on a fixed base block.
+
+    Every second course is offset by half a brick, so each brick rests on two
+    bricks below: the bed joints are non-conforming contacts (the overlap of
+    two faces). Mohr–Coulomb joints (φ = 37°, c = 0), self-weight as dead load,
+    then an in-plane lateral body force λ g; reference: LP on the same blocks.
+    The default 10 × 2 wall (1.0 m high, 0.8 m long) collapses by a mixed
+    rocking–sliding mechanism of the interlocked bricks below both simple
+    bounds, rocking as one piece (L/H = 0.8) and sliding on the base
+    (tan φ = 0.754).
+    """
+    s = masonry_wall(n_courses, n_bricks, (0.4, 0.2, 0.1), bond="running")
+    bricks = s.cell_sets["bricks"]
+    top = s.cell_sets["top"]
+    mon = int(top[np.argmax(s.centroids[top, 0])])
+    rho = np.zeros(s.n_blocks)
+    rho[bricks] = RHO
+    sc = _scene(
+        s,
+        _mc(phi),
+        s.cell_sets["base"],
+        lambda m: m.add_gravity(rho, g=(G, 0.0, 0.0)),
+        lambda m: m.add_gravity(rho),
+        (mon, 0),
+    )
+    return sc, np.nan
+
+
 def slope(n: int = 3) -> tuple[Scene, float]:
     """Case 9: a 35° slope: n × 1 blocks over a fixed base row, gravity tilted."""
     s = ffdem.box_grid((n, 1, 2), (1.0, 1.0, 0.5), origin=(0.0, 0.0, -0.5))
@@ -372,7 +409,7 @@ def slope(n: int = 3) -> tuple[Scene, float]:
 
 
 def seed_cube(n: int = 5) -> tuple[Scene, float]:
-    """Case 10: the seed cube with Mohr–Coulomb joints (φ = 30°, c = T = 1 kPa)."""
+    """Case 11: the seed cube with Mohr–Coulomb joints (φ = 30°, c = T = 1 kPa)."""
     from .boussinesq import Case
 
     case = Case(n=n, nu=0.3)
@@ -404,7 +441,13 @@ def seed_cube(n: int = 5) -> tuple[Scene, float]:
     return sc, np.nan
 
 
-def run_all(arch_n: int = 40, seed_n: int = 5, steps: int = 10) -> dict[str, Any]:
+def run_all(
+    arch_n: int = 40,
+    seed_n: int = 5,
+    steps: int = 10,
+    wall_courses: int = 10,
+    wall_bricks: int = 2,
+) -> dict[str, Any]:
     """Run every case; returns the metrics (rows, curves, arch bracket)."""
     t0 = time.perf_counter()
     cases: list[tuple[str, str, Callable[[], tuple[Scene, float]], dict[str, Any]]] = [
@@ -437,6 +480,12 @@ def run_all(arch_n: int = 40, seed_n: int = 5, steps: int = 10) -> dict[str, Any
             {},
         ),
         ("stack-bond dry wall 4 × 4, push-over", "LP", wall, {}),
+        (
+            f"running-bond dry wall {wall_courses} × {wall_bricks} (non-conforming), push-over",
+            "LP",
+            lambda: running_wall(wall_courses, wall_bricks),
+            {},
+        ),
         ("block on a 35° slope, zero-tension cross joints", "LP", slope, {}),
         (
             f"seed cube n = {seed_n}, Mohr–Coulomb, point load",
@@ -619,6 +668,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arch-n", type=int, default=40, help="voussoirs of the minimum-thickness arch")
     p.add_argument("--seed-n", type=int, default=5, help="blocks per side of the seed cube")
     p.add_argument("--steps", type=int, default=10, help="initial load steps of the solves")
+    p.add_argument(
+        "--wall",
+        type=int,
+        nargs=2,
+        default=(10, 2),
+        metavar=("COURSES", "BRICKS"),
+        help="size of the running-bond wall",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -627,7 +684,7 @@ def main(argv: list[str] | None = None) -> int:
     level = quiet.level
     quiet.setLevel(logging.WARNING)
     try:
-        metrics = run_all(args.arch_n, args.seed_n, args.steps)
+        metrics = run_all(args.arch_n, args.seed_n, args.steps, *args.wall)
     finally:
         quiet.setLevel(level)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json))
