@@ -112,3 +112,22 @@ def test_every_solve_option_is_documented() -> None:
         names |= set(entry.keywords)
     missing = sorted(n for n in names if f"`{n}`" not in table and f"`{n}(" not in table)
     assert not missing, f"options missing from docs/solving.md: {missing}"
+
+
+def test_every_solve_option_is_in_help() -> None:
+    # Why: help(ffdem.solve) lists every option of every method and the errors it raises,
+    # in step with docs/solving.md (the test above).
+    import ffdem
+    from ffdem.analyses import explicit
+    from ffdem.analyses.options import COMMON_KEYWORDS, NEWTON_KEYWORDS
+    from ffdem.solvers.registry import REGISTRY
+
+    doc = ffdem.solve.__doc__ or ""
+    names = set(COMMON_KEYWORDS) | set(NEWTON_KEYWORDS) | set(explicit.DEFAULTS)
+    names |= set(explicit.ALIASES)
+    for entry in REGISTRY.values():
+        names |= set(entry.keywords)
+    missing = sorted(n for n in names if f"``{n}``" not in doc and f"``{n}(" not in doc)
+    assert not missing, f"options missing from ffdem.solve.__doc__: {missing}"
+    for err in ("InputError", "MechanismError", "ConvergenceError", "SolverError"):
+        assert err in doc

@@ -66,30 +66,59 @@ def solve(
         Relative residual ``‖F − K u‖ / ‖F‖`` accepted from the linear solve
         (AMG iterates to it; a direct solve is checked against it).
     **options
-        ``solver``: a :class:`~ffdem.solvers.base.LinearSolver` to use (its
-        symbolic analysis or AMG aggregates are reused across solves);
-        ``backend``: ``"auto"``, ``"cholmod"`` or ``"superlu"``; ``ordering``:
-        CHOLMOD ordering; ``amg``: dict of :class:`~ffdem.solvers.amg.AMGSolver`
-        options; ``maxiter``: AMG-CG (or PETSc Krylov) iteration cap;
-        ``equilibrium_tol``: relative imbalance accepted on a floating model
-        (default 1e-6); the Newton options of
-        :class:`~ffdem.analyses.options.NewtonOptions`; for ``"explicit"``
-        the options of :func:`~ffdem.analyses.explicit.solve_explicit`.
+        Every option, by method (docs/solving.md, "Every option, by method"):
+
+        - any method but explicit: ``solver`` (a
+          :class:`~ffdem.solvers.base.LinearSolver` to use; its symbolic
+          analysis or AMG aggregates are reused), ``equilibrium_tol`` (relative
+          imbalance accepted on a floating model, default 1e-6).
+        - ``"direct"``: ``backend`` (``"auto"``, ``"cholmod"``, ``"superlu"``),
+          ``ordering`` (CHOLMOD ordering).
+        - ``"amg"``: ``amg`` (dict of :class:`~ffdem.solvers.amg.AMGSolver`
+          options), ``maxiter`` (AMG-CG iteration cap).
+        - ``"petsc"``: ``petsc_solver`` (default ``"gamg"``), ``petsc_options``,
+          ``partitioner`` (``"auto"``), ``maxiter`` (alias ``max_it``, 1000).
+        - nonlinear models (Newton, any implicit method;
+          :class:`~ffdem.analyses.options.NewtonOptions`): ``tangent``
+          (``"auto"``, ``"full"``, ``"modified"``), ``maxiter`` per step (alias
+          ``max_iterations``, 30), ``energy_tol`` (default ``tol``),
+          ``line_search`` (True), ``min_step`` (1e-4), ``max_step``
+          (4 / ``steps``), ``krylov_tol`` (1e-10), ``krylov_maxiter`` (200),
+          ``krylov_restart`` (50), ``checkpoint`` and ``resume`` (``.npz``
+          paths), ``callback(step, dofs, tau)``, ``initial`` (a Result: staged
+          loading), ``progress`` (False: a tqdm bar; every converged step is
+          logged at INFO anyway), ``keep_steps`` (False: keep every converged
+          step's Result in ``result.steps``).
+        - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
+          ``density`` (2500 kg/m³), ``density_scaling`` (False), ``damping``
+          (0.8), ``safety`` (0.9), ``maxiter`` (alias ``max_steps``, 100000),
+          ``check_every`` (10), ``ratio`` (``"local"``, ``"mean"``),
+          ``ramp_steps``, ``internal`` (``"matrix"``, ``"points"``),
+          ``progress`` (default: when stderr is a terminal),
+          ``callback(dict)``, ``equilibrium_tol``.
+
         Unknown keywords raise :class:`~ffdem.errors.InputError` naming the
         closest valid one.
 
     Returns
     -------
     Result
+        ``result.info["backend"]`` names the linear solver that ran.
 
     Raises
     ------
     InputError
-        Bad arguments, or unbalanced loads on a floating model.
+        Bad arguments or option values, or unbalanced loads on a floating model.
     MechanismError
-        Unsupported blocks or a mechanism.
+        Unsupported blocks, or a mechanism (blocks without stiffness).
+    ConvergenceError
+        A nonlinear or explicit solve stopped before λ = 1: ``.result`` holds
+        the last converged state, ``.bracket`` the λ interval of the failure,
+        and ``.collapse`` says whether it is a certified collapse (True) or a
+        solver failure (False); docs/nonlinear.md.
     SolverError
-        A solve whose residual exceeds ``tol``.
+        A solve whose residual exceeds ``tol``, or a diverged explicit solve
+        (the base class of the two above).
     """
     spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
