@@ -322,11 +322,8 @@ def test_steps_below_a_certified_collapse_end() -> None:
     control = _StepControl(dlam=0.2, max_step=0.8, min_step=1e-4)
     control.lowest_certified = 0.5
     lam, steps = 0.0, 0
-    while True:
-        inc = control.next(lam)
-        if inc <= 0.0:
-            break
-        lam += inc
+    while not control.bracketed(lam):
+        lam += control.next(lam)
         control.converged(1)
         steps += 1
         assert steps < 100
