@@ -12,6 +12,7 @@ as aliases (docs/solving.md lists them).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
@@ -30,9 +31,27 @@ def _count(name: str, v: Any) -> None:
         raise InputError(f"{name} must be a positive integer, got {v!r}")
 
 
+def _real(v: Any) -> bool:
+    """A real number (numpy scalars too), not a bool, a string or a complex."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
+        v, (bool, np.bool_)
+    )
+
+
 def _fraction(name: str, v: Any) -> None:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < 1):
+    if not _real(v) or not (0 < v < 1):
         raise InputError(f"{name} must lie in (0, 1), got {v!r}")
+
+
+def _positive(name: str, v: Any) -> None:
+    """A finite positive real (NaN, inf, strings and bools refused)."""
+    if not _real(v) or not (np.isfinite(v) and v > 0):
+        raise InputError(f"{name} must be a finite positive number, got {v!r}")
+
+
+def _path_or_none(name: str, v: Any) -> None:
+    if v is not None and not isinstance(v, (str, os.PathLike)):
+        raise InputError(f"{name} must be a file path (str or os.PathLike), got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -86,6 +105,20 @@ class NewtonOptions:
             raise InputError("callback must be callable as callback(step, dofs, tau)")
         _fraction("min_step", self.min_step)
         _fraction("krylov_tol", self.krylov_tol)
+        if self.energy_tol is not None:
+            _positive("energy_tol", self.energy_tol)
+        if self.max_step is not None:
+            # max_step ≤ 0 or NaN never advances λ (the step loop would not end).
+            _positive("max_step", self.max_step)
+            if self.max_step < self.min_step:
+                raise InputError(
+                    f"max_step = {self.max_step!r} is below min_step = {self.min_step!r}; "
+                    "every step would be cut below min_step"
+                )
+        if not isinstance(self.line_search, (bool, np.bool_)):
+            raise InputError(f"line_search must be True or False, got {self.line_search!r}")
+        _path_or_none("checkpoint", self.checkpoint)
+        _path_or_none("resume", self.resume)
 
     @classmethod
     def from_keywords(cls, keywords: Mapping[str, Any]) -> NewtonOptions:
@@ -137,8 +170,7 @@ def parse_analysis_options(
     check_known(keywords, valid, "solve options")
     newton_kw = {k: v for k, v in keywords.items() if k in NEWTON_KEYWORDS}
     eq = keywords.get("equilibrium_tol", 1e-6)
-    if isinstance(eq, bool) or not isinstance(eq, (int, float)) or not (eq > 0):
-        raise InputError(f"equilibrium_tol must be a positive number, got {eq!r}")
+    _positive("equilibrium_tol", eq)
     return AnalysisOptions(
         equilibrium_tol=float(eq),
         newton=NewtonOptions.from_keywords(newton_kw),

@@ -21,11 +21,11 @@ from ..assembly import elastic_tractions, stiffness_pattern
 from ..assembly.constraints import condensed_rhs, expand
 from ..assembly.nullspace import near_nullspace
 from ..assembly.pattern import BlockReducedPattern
-from ..errors import SolverError
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..solvers.registry import SolverSpec, methods, parse_method
 from .common import Setup, check_common_args, elastic_springs, finish, prepare
+from .linear_checks import checked_solve
 from .newton import solve_nonlinear
 from .options import parse_analysis_options
 from .result import Result
@@ -140,19 +140,6 @@ def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
     return _LinearSystem(reduced.matrix(K_full), K_full, reduced.free, None, D)
 
 
-def _checked_residual(K: Any, x: np.ndarray, rhs: np.ndarray, tol: float, name: str) -> float:
-    """``‖K x − rhs‖ / ‖rhs‖``; :class:`SolverError` when x is not finite or it exceeds tol."""
-    rel_res = float(np.linalg.norm(K @ x - rhs)) / max(float(np.linalg.norm(rhs)), 1e-300)
-    if not np.all(np.isfinite(x)):
-        raise SolverError(f"the linear solve ({name}) returned non-finite values")
-    if rel_res > tol and np.linalg.norm(rhs) > 0:
-        raise SolverError(
-            f"linear solve residual {rel_res:.2e} exceeds tol {tol:g} ({name}); "
-            "the stiffness is ill-conditioned"
-        )
-    return rel_res
-
-
 def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
     """One linear solve of the condensed elastic system, direct or AMG."""
     model = setup.model
@@ -177,14 +164,12 @@ def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resu
         rhs[~ls.keep] = 0.0  # identity rows: their value is put back from q below
 
     solver = chosen.make(tol, model.system, cache=model.solver_cache)
-    t = time.perf_counter()
     B = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None
-    solver.factorize(ls.K_ff, near_nullspace=B)
-    timings["factor"] = time.perf_counter() - t
-    t = time.perf_counter()
-    x = solver.solve(rhs)
-    timings["solve"] = time.perf_counter() - t
-    rel_res = _checked_residual(ls.K_ff, x, rhs, tol, solver.name)
+    # Factor, solve and residual check against the attainable floor (linear_checks.py).
+    solved = checked_solve(solver, ls.K_ff, rhs, tol, B, chosen.block_rows)
+    timings["factor"], timings["solve"] = solved.factor_time, solved.solve_time
+    x, rel_res = solved.x, solved.residual
+    info.update(residual_floor=solved.floor, pivot_shift=solved.shifted, refined=solved.refined)
     if ls.keep is not None:
         x = np.where(ls.keep, x, q[ls.rows])
     dofs = expand(x, ls.rows, q).reshape(-1, 6)

@@ -48,20 +48,20 @@ def _face(c, areas, D, fcent, bcent, pairs, qp_off, qp_pts, qp_w, G, J, DJ, H, S
     J[1, 0] = J[0, 1]
     J[2, 0] = J[0, 2]
     J[2, 1] = J[1, 2]
-    trD = D[c, 0, 0] + D[c, 1, 1] + D[c, 2, 2]
-    trJ = J[0, 0] + J[1, 1] + J[2, 2]
-    trDJ = 0.0
+    # H = Σ_mn J_mn [e_m]×ᵀ D [e_n]×, term by term (see lean.rotation_block): the
+    # trace identity cancels k_n-sized terms and loses a k_s below ε·k_n.
     for i in range(3):
+        ai = (i + 1) % 3
+        bi = (i + 2) % 3
         for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s += D[c, i, k] * J[k, j]
-            DJ[i, j] = s
-        trDJ += DJ[i, i]
-    for i in range(3):
-        for j in range(3):
-            H[i, j] = DJ[i, j] + DJ[j, i] - trD * J[i, j] - trJ * D[c, i, j]
-        H[i, i] += trD * trJ - trDJ
+            aj = (j + 1) % 3
+            bj = (j + 2) % 3
+            H[i, j] = (
+                D[c, ai, aj] * J[bi, bj]
+                - D[c, ai, bj] * J[bi, aj]
+                - D[c, bi, aj] * J[ai, bj]
+                + D[c, bi, bj] * J[ai, aj]
+            )
     for x in range(2):
         blk = pairs[c, x]
         d0 = fcent[c, 0] - bcent[blk, 0]

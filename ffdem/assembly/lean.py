@@ -40,8 +40,6 @@ from .kinematics import skew
 #: Contacts per numpy chunk; the temporaries are about 2 kB per contact.
 _CHUNK = 4096
 
-_I3 = np.eye(3)
-
 
 def chunk_size(n_contacts: int) -> int:
     """Contacts per numpy chunk: at most :data:`_CHUNK` and at most 1/16 of the contacts.
@@ -89,6 +87,38 @@ def face_moments(system: BlockSystem, start: int, stop: int) -> FloatArray:
     return np.add.reduceat(prod, c.qp_offsets[start:stop] - q0, axis=0)
 
 
+#: ``[e_i]× = Σ ε_(a_i b_i i) ...``: the two index pairs (a_i, b_i), (b_i, a_i) with
+#: ε_(k m i) = +1 and −1 for each i.
+_A = np.array([1, 2, 0])
+_B = np.array([2, 0, 1])
+
+
+def rotation_block(D: FloatArray, J: FloatArray) -> FloatArray:
+    """``H = ∫ [ρ]×ᵀ D [ρ]× dA = Σ_mn J_mn [e_m]×ᵀ D [e_n]×``, (m, 3, 3), N·m.
+
+    Each entry is the four products ``D_kl J_mn`` that the Levi-Civita symbols
+    leave, so H of a face-frame ``D = k_n n nᵀ + k_s (I − n nᵀ)`` keeps its
+    k_s part whatever k_s / k_n: the identity through traces
+    (``DJ + JDᵀ − tr D·J − tr J·D + (tr D tr J − tr DJ) I``) subtracts
+    k_n-sized terms and lost torsion with k_s < ε k_n (issue: a supported
+    column with k_s / k_n = 1e-16 factored as singular).
+
+    Parameters
+    ----------
+    D : (m, 3, 3) float, Pa/m
+    J : (m, 3, 3) float, m⁴
+        Central second moments of the faces.
+    """
+    a, b = _A, _B
+    ai, aj, bi, bj = a[:, None], a[None, :], b[:, None], b[None, :]
+    return (
+        D[:, ai, aj] * J[:, bi, bj]
+        - D[:, ai, bj] * J[:, bi, aj]
+        - D[:, bi, aj] * J[:, ai, bj]
+        + D[:, bi, bj] * J[:, ai, aj]
+    )
+
+
 def elastic_subblocks(
     system: BlockSystem, D: FloatArray, start: int, stop: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -116,13 +146,7 @@ def elastic_subblocks(
     Sb = skew(fc - loc.centroids[pairs[:, 1]])
     GSa = G @ Sa
     GSb = G @ Sb
-    trD = np.einsum("mii->m", Dc)
-    trJ = np.einsum("mii->m", J)
-    DJ = Dc @ J
-    H = DJ + DJ.transpose(0, 2, 1)
-    H -= trD[:, None, None] * J
-    H -= trJ[:, None, None] * Dc
-    H += (trD * trJ - np.einsum("mii->m", DJ))[:, None, None] * _I3
+    H = rotation_block(Dc, J)
     m = stop - start
     Kaa = np.empty((m, 6, 6))
     Kbb = np.empty((m, 6, 6))

@@ -61,6 +61,8 @@ def near_nullspace(
         PETSc path passes the centroid of all blocks so that every rank's rows
         belong to the same six global vectors.
     """
+    if len(blocks) == 0:  # no free block: no rows (and no centroid to rotate about)
+        return np.zeros((0, 6))
     B = rigid_modes(system, blocks, center=center)
     if keep is not None:
         B[~np.asarray(keep).ravel()] = 0.0

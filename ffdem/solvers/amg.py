@@ -64,6 +64,7 @@ true residual after CG stops, not only on CG's recurrence.
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -72,6 +73,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import ConvergenceError, InputError, SolverError
 from . import amg_setup
+from .accuracy import attainable, residual_floor
 from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
 
@@ -115,6 +117,76 @@ DEFAULTS: dict[str, Any] = {
 
 #: AMGSolver's own keywords (not pyamg's) that ``solve(..., amg={...})`` may set.
 SETUP_KEYWORDS = ("reuse_aggregates", "setup", "hierarchy_dtype", "use_numba")
+
+#: Method names accepted per option (pyamg's, plus ffdem's ``"stiffness"``
+#: strength); ``None`` is pyamg's "none" for each. An option may also be a
+#: ``(name, {parameters})`` pair or a list of those, one per level.
+NAMES: dict[str, tuple[Any, ...]] = {
+    "strength": ("stiffness", "symmetric", "classical", "distance", "ode", "evolution",
+                 "energy_based", "algebraic_distance", "affinity", "predefined", None),
+    "aggregate": ("standard", "naive", "lloyd", "balanced lloyd", "metis", "pairwise",
+                  "predefined"),
+    "smooth": ("jacobi", "richardson", "energy", None),
+    "presmoother": ("gauss_seidel", "block_gauss_seidel", "jacobi", "block_jacobi",
+                    "richardson", "sor", "chebyshev", "jacobi_ne", "gauss_seidel_nr",
+                    "gauss_seidel_ne", "schwarz", "strength_based_schwarz", "cg", "gmres",
+                    "cgnr", "cgne", None),
+    "coarse_solver": ("splu", "lu", "cholesky", "pinv", "pinv2", "pinvh", "lstsq", "cg",
+                      "gmres", "bicgstab", "minres", "gauss_seidel", "jacobi",
+                      "block_gauss_seidel", "schwarz", "strength_based_schwarz", "sor"),
+}  # fmt: skip
+NAMES["postsmoother"] = NAMES["presmoother"]
+
+
+def _check_named(key: str, value: Any) -> None:
+    """One method option: a name, a (name, dict) pair, or a per-level list of those."""
+    if isinstance(value, list):
+        if not value:
+            raise InputError(f"AMG option {key!r} is an empty list")
+        for v in value:
+            _check_named(key, v)
+        return
+    name, params = value if isinstance(value, tuple) and len(value) == 2 else (value, {})
+    valid = NAMES[key]
+    if not isinstance(params, dict):
+        raise InputError(f"AMG option {key!r}: the parameters of {name!r} must be a dict")
+    if callable(name) and key == "coarse_solver":
+        return
+    if not (name is None or isinstance(name, str)) or name not in valid:
+        shown = ", ".join(repr(v) for v in valid)
+        raise InputError(f"AMG option {key!r} = {value!r} is not one of {shown}")
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    """Raise :class:`InputError` for a bad name, type or range among AMG options.
+
+    ``options`` are overrides of :data:`DEFAULTS` and :data:`SETUP_KEYWORDS`
+    as ``solve(..., amg={...})`` takes them; names were checked before.
+    """
+    for key, value in options.items():
+        if key in NAMES:
+            _check_named(key, value)
+        elif key in ("max_coarse", "max_levels"):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise InputError(f"AMG option {key!r} must be a positive integer, got {value!r}")
+        elif key == "filter_weak_fraction":
+            ok = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
+            if not (ok and 0.0 <= value <= 1.0):
+                raise InputError(f"AMG option {key!r} must lie in [0, 1], got {value!r}")
+        elif key == "reuse_aggregates" and not isinstance(value, (bool, np.bool_)):
+            raise InputError(f"AMG option 'reuse_aggregates' must be True or False, got {value!r}")
+        elif key == "use_numba" and not (value is None or isinstance(value, (bool, np.bool_))):
+            raise InputError(f"AMG option 'use_numba' must be None, True or False, got {value!r}")
+        elif key == "setup" and value not in SETUPS:
+            raise InputError(f"AMG option 'setup' must be one of {SETUPS}, got {value!r}")
+        elif key == "hierarchy_dtype" and value not in ("float64", "float32"):
+            raise InputError(
+                f"AMG option 'hierarchy_dtype' must be 'float64' or 'float32', got {value!r}"
+            )
+
+
+#: Stands for the hierarchy of a 0 × 0 matrix (a model with no free DOF).
+_EMPTY: Any = object()
 
 
 class AMGSolver(LinearSolver):
@@ -233,6 +305,10 @@ class AMGSolver(LinearSolver):
         near_nullspace : (n, k) float, optional
             Near-nullspace candidates (the rigid-body modes of the rows).
         """
+        if A.shape[0] == 0:  # nothing free (every DOF fixed or prescribed): x = []
+            self._ml, self._A = _EMPTY, A
+            self.info = {"setup": "none", "levels": 0, "coarse_size": 0}
+            return
         if not sp.isspmatrix_bsr(A):
             A = A.tobsr(blocksize=(6, 6)) if A.shape[0] % 6 == 0 else A.tocsr()
         if sp.isspmatrix_bsr(A) and not A.has_sorted_indices:
@@ -324,6 +400,8 @@ class AMGSolver(LinearSolver):
         """One V-cycle of the hierarchy (the preconditioner of the CG in :meth:`solve`)."""
         if self._ml is None:
             raise SolverError("factorize() must be called before preconditioner()")
+        if self._ml is _EMPTY:
+            return spla.aslinearoperator(sp.csr_matrix((0, 0)))
         return self._ml.aspreconditioner(cycle="V")
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
@@ -333,36 +411,49 @@ class AMGSolver(LinearSolver):
         if b.ndim == 2:
             return np.column_stack([self.solve(b[:, j]) for j in range(b.shape[1])])
         normb = float(np.linalg.norm(b))
-        if normb == 0:
+        if normb == 0 or self._ml is _EMPTY:
             self.info.update(iterations=0, residuals=[0.0], residual=0.0)
             return np.zeros_like(b)
         residuals: list[float] = []
         x = np.zeros_like(b) if x0 is None else x0
         iterations = 0
         # CG's recurrence residual can drift below the true one; restart from
-        # the iterate until the true residual meets tol (a few restarts at most).
-        true_res = 1.0
+        # the iterate until the true residual meets what is attainable: tol, or
+        # FLOOR_FACTOR × the residual floor ε‖|A||x|‖/‖b‖ when tol lies below it
+        # (ffdem.solvers.accuracy). The best iterate is kept: a restart below
+        # the floor may only add rounding, or overflow.
+        best, best_res, floor = x, np.inf, 0.0
         for _ in range(4):
             res_k: list[float] = []
-            x = self._ml.solve(
-                b,
-                x0=x,
-                tol=self.tol,
-                maxiter=self.maxiter - iterations,
-                accel="cg",
-                residuals=res_k,
-            )
+            with np.errstate(all="ignore"):
+                x = self._ml.solve(
+                    b,
+                    x0=best if np.isfinite(best_res) else x,
+                    tol=self.tol,
+                    maxiter=self.maxiter - iterations,
+                    accel="cg",
+                    residuals=res_k,
+                )
             residuals.extend(res_k if not residuals else res_k[1:])
             iterations += max(len(res_k) - 1, 0)
-            true_res = float(np.linalg.norm(b - self._A @ x)) / normb
-            if true_res <= self.tol or iterations >= self.maxiter or not np.all(np.isfinite(x)):
+            finite = bool(np.all(np.isfinite(x)))
+            true_res = float(np.linalg.norm(b - self._A @ x)) / normb if finite else np.inf
+            if not true_res < best_res:
+                break  # no progress (or not finite): keep the best iterate
+            best, best_res = x, true_res
+            floor = residual_floor(self._A, best, b)
+            if best_res <= attainable(self.tol, floor) or iterations >= self.maxiter:
                 break
+        x, true_res = best, best_res
         history = [r / normb for r in residuals]
-        self.info.update(iterations=iterations, residuals=history, residual=true_res)
+        self.info.update(
+            iterations=iterations, residuals=history, residual=true_res, residual_floor=floor
+        )
         log.debug("AMG-CG: %d iterations, residual %.2e", iterations, true_res)
-        if not np.all(np.isfinite(x)) or true_res > self.tol:
+        if not np.all(np.isfinite(x)) or not true_res <= attainable(self.tol, floor):
             raise ConvergenceError(
                 f"AMG-CG did not reach tol {self.tol:g} in {iterations} iterations "
-                f"(relative residual {true_res:.2e}); the matrix may be singular or indefinite"
+                f"(relative residual {true_res:.2e}, attainable floor {floor:.2e}); the "
+                "matrix may be singular or indefinite"
             )
         return np.asarray(x)

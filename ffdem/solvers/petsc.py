@@ -343,7 +343,12 @@ class KrylovSolve:
         ksp.setTolerances(rtol=self.tol, atol=0.0, max_it=self.max_it)
         self._amat, self._pmat = amat, pmat
         with options_scope(PETSc, self.defaults, self.given):
-            ksp.setFromOptions()
+            try:
+                ksp.setFromOptions()
+            except PETSc.Error as exc:  # a bad value among the user's options
+                lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+                why = lines[0] + (f" ({lines[-1]})" if len(lines) > 1 else "")
+                raise InputError(f"petsc_options {self.given} were refused by PETSc: {why}") from exc
             # CG on the true residual, so tol means ‖b − A x‖ / ‖b‖ as for the direct
             # solvers (other KSP types keep their own default norm).
             if ksp.getType() == "cg" and not PETSc.Options().hasName("ksp_norm_type"):

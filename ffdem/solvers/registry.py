@@ -30,6 +30,7 @@ from . import choice as choice_module
 from .amg import DEFAULTS as AMG_DEFAULTS
 from .amg import SETUP_KEYWORDS as AMG_SETUP_KEYWORDS
 from .amg import AMGSolver
+from .amg import check_options as check_amg_options
 from .base import LinearSolver
 from .choice import Choice, choose_method
 from .direct import BACKENDS, HAVE_CHOLMOD, ORDERINGS, direct_solver
@@ -91,6 +92,7 @@ class AMGOptions:
             raise InputError(f"amg must be a dict of AMG options, got {type(self.amg).__name__}")
         # pyamg's options plus AMGSolver's own hierarchy keywords.
         check_known(self.amg, {*AMG_DEFAULTS, *AMG_SETUP_KEYWORDS}, "AMG options")
+        check_amg_options(self.amg)  # values too: a bogus strength would pass silently
 
 
 @dataclass(frozen=True)
