@@ -348,7 +348,8 @@ class KrylovSolve:
             except PETSc.Error as exc:  # a bad value among the user's options
                 lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
                 why = lines[0] + (f" ({lines[-1]})" if len(lines) > 1 else "")
-                raise InputError(f"petsc_options {self.given} were refused by PETSc: {why}") from exc
+                msg = f"petsc_options {self.given} were refused by PETSc: {why}"
+                raise InputError(msg) from exc
             # CG on the true residual, so tol means ‖b − A x‖ / ‖b‖ as for the direct
             # solvers (other KSP types keep their own default norm).
             if ksp.getType() == "cg" and not PETSc.Options().hasName("ksp_norm_type"):
