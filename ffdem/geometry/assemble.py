@@ -147,7 +147,7 @@ def _sub_faceset(loc: FloatArray, faces: FaceList, ids: IntArray, tol: float, wh
     def label(f: int) -> str:
         return f"{what} {faces.label(int(ids[f]))}"
 
-    return build_faces(off, loc[nodes], planarity_tol=tol, labels=label)
+    return build_faces(off, loc[nodes], planarity_tol=tol, labels=label, rule=_rule(what))
 
 
 def match_faces(
@@ -312,7 +312,15 @@ def _area_vectors(loc: FloatArray, faces: FaceList) -> FloatArray:
 
 
 def _polys_faceset(polys: Polygons, what: str) -> FaceSet:
-    return build_faces(polys.offsets, polys.coords, labels=lambda f: f"{what} polygon {f}")
+    return build_faces(
+        polys.offsets, polys.coords, labels=lambda f: f"{what} polygon {f}", rule=_rule(what)
+    )
+
+
+def _rule(what: str) -> str:
+    """Contacts get edge points (hinges can form there, docs/nonlinear.md); boundary faces
+    carry only traction loads and keep interior Gauss points."""
+    return "lobatto" if what == "contact" else "gauss"
 
 
 def take_faces(fs: FaceSet, ids: IntArray) -> FaceSet:
