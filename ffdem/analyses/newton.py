@@ -59,7 +59,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, fields, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -74,7 +73,7 @@ from ..errors import ConvergenceError, InputError, SolverError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
-from . import potential
+from . import checkpoint, potential
 from .common import Setup, elastic_springs, finish, point_law
 from .options import TANGENTS, NewtonOptions
 from .result import Result
@@ -237,6 +236,8 @@ def solve_nonlinear(
     for an elastic model); its elastic factor preconditions the tangent.
     """
     energy_tol = tol if opts.energy_tol is None else float(opts.energy_tol)
+    # A bad checkpoint path fails now, not after the first converged step.
+    ck_path = None if opts.checkpoint is None else checkpoint.check_path(opts.checkpoint)
     problem = _Problem(setup)
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
@@ -253,8 +254,12 @@ def solve_nonlinear(
         state = _initial_state(problem, opts.initial)
     dlam = 1.0 / steps
     step_no = 0
-    if opts.resume is not None:
-        state, dlam, step_no = _load_checkpoint(Path(opts.resume), n_pts, problem)
+    lowest_certified = np.inf
+    fp = checkpoint.fingerprint(setup.model, setup.loads, (problem.F0, problem.q0))
+    if opts.resume is not None:  # validated against this model (analyses/checkpoint.py)
+        cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts)
+        state = _State(cp.lam, cp.dofs, History(failed=cp.failed, plastic=cp.plastic))
+        dlam, step_no, lowest_certified = cp.dlam, cp.step, cp.lowest_certified
         log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
     max_step = 4.0 / steps if opts.max_step is None else float(opts.max_step)
     history: list[dict[str, Any]] = []
@@ -263,6 +268,7 @@ def solve_nonlinear(
     timings.setdefault("solve", 0.0)
 
     control = _StepControl(dlam, max_step, opts.min_step)
+    control.lowest_certified = lowest_certified
     while state.lam < 1.0 - 1e-12:
         lam = state.lam + control.next(state.lam)
         ts = time.perf_counter()
@@ -294,9 +300,12 @@ def solve_nonlinear(
         )
         if opts.callback is not None:
             opts.callback(record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
-        if opts.checkpoint is not None:
-            _save_checkpoint(Path(opts.checkpoint), state, control.dlam, step_no)
         control.converged(record["iterations"])
+        if ck_path is not None:  # after the growth: the Δλ the next step will use
+            cp = checkpoint.Checkpoint(state.lam, state.dofs, state.history.failed,
+                                       state.history.plastic, control.dlam, step_no,
+                                       control.lowest_certified)  # fmt: skip
+            checkpoint.save(ck_path, cp, fp)
 
     done = state.lam >= 1.0 - 1e-12
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done)
@@ -664,31 +673,6 @@ def _initial_state(problem: _Problem, initial: Any) -> _State:
     problem.F0 = np.asarray(initial.applied_loads, dtype=float).ravel().copy()
     problem.q0 = dofs.copy()
     return _State(0.0, dofs, hist)
-
-
-def _save_checkpoint(path: Path, state: _State, dlam: float, step: int) -> None:
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(
-        tmp,
-        lam=state.lam,
-        dofs=state.dofs,
-        failed=state.history.failed,
-        plastic=state.history.plastic,
-        dlam=dlam,
-        step=step,
-    )
-    tmp.replace(path)  # atomic: an interrupted write never replaces a good checkpoint
-
-
-def _load_checkpoint(path: Path, n_pts: int, problem: _Problem) -> tuple[_State, float, int]:
-    try:
-        data = np.load(path)
-    except OSError as exc:
-        raise InputError(f"cannot read checkpoint {path}: {exc}") from exc
-    if data["failed"].shape != (n_pts,) or data["dofs"].shape != (6 * problem.system.n_blocks,):
-        raise InputError(f"checkpoint {path} belongs to a different model")
-    hist = History(failed=data["failed"].astype(bool), plastic=data["plastic"])
-    return _State(float(data["lam"]), data["dofs"], hist), float(data["dlam"]), int(data["step"])
 
 
 __all__ = ["DEFAULTS", "TANGENTS", "NewtonOptions", "solve_nonlinear"]

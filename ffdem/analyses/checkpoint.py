@@ -1,0 +1,232 @@
+"""Checkpoints of an incremental Newton solve: atomic writes, validated reads.
+
+A checkpoint is a ``.npz`` file written after every converged load step
+(``solve(..., checkpoint=path)``) and read by ``solve(..., resume=path)``
+(docs/reliability.md). What it promises:
+
+- **atomic**: it is written to a temporary file in the same folder, flushed to
+  disk and renamed over the old one, so a process killed at any instant leaves
+  either the previous checkpoint or the new one, never a torn file;
+- **the run goes on as if never interrupted**: it holds the converged state
+  (λ, DOFs, point history) and the step control as the *next* step will use
+  it (Δλ after its growth, the certified-collapse bound), so a resumed run
+  takes the same steps as the uninterrupted one (tests/test_checkpoint.py);
+- **it belongs to its model**: it carries :data:`FORMAT_VERSION` and a
+  fingerprint of the model in four parts (geometry, laws, supports, loads);
+  reading it checks the version, each part, every shape, that the DOFs and
+  history are finite, that 0 ≤ λ ≤ 1, 0 < Δλ ≤ 1 and the step count is a
+  non-negative integer, and raises :class:`~ffdem.errors.InputError` naming
+  what does not match. A file that is not a checkpoint (empty, truncated,
+  random bytes, missing keys) is an InputError too.
+
+:func:`check_path` checks a ``checkpoint=`` path before the first step: an
+existing folder, writable, the path itself not a folder.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import Model
+
+#: Version of the file layout; a file of another version is refused.
+FORMAT_VERSION = 2
+#: The parts of the model fingerprint, in the order they are reported.
+PARTS = ("geometry", "laws", "supports", "loads")
+_KEYS = ("version", "lam", "dofs", "failed", "plastic", "dlam", "step", "lowest_certified",
+         *(f"fp_{p}" for p in PARTS))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """The state a checkpoint holds.
+
+    Attributes
+    ----------
+    lam : float
+        Load factor of the converged state.
+    dofs : (6N,) float
+        Block DOFs (m, rad).
+    failed : (Q,) bool
+    plastic : (Q, 3) float, m
+        Point history (:class:`~ffdem.laws.constitutive.History`).
+    dlam : float
+        Δλ the next step starts with (after the growth of an easy step).
+    step : int
+        Converged steps so far.
+    lowest_certified : float
+        Smallest λ at which a collapse was certified (inf: none).
+    """
+
+    lam: float
+    dofs: np.ndarray
+    failed: np.ndarray
+    plastic: np.ndarray
+    dlam: float
+    step: int
+    lowest_certified: float = np.inf
+
+
+def _digest(*arrays: Any) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        if isinstance(a, str):
+            h.update(a.encode())
+        else:
+            a = np.ascontiguousarray(a)
+            h.update(str((a.dtype.str, a.shape)).encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def fingerprint(
+    model: Model, loads: np.ndarray, extra: tuple[np.ndarray, ...] = ()
+) -> dict[str, str]:
+    """SHA-256 of each part of the model a checkpoint belongs to.
+
+    Parameters
+    ----------
+    model : Model
+    loads : (N, 6) float
+        The loads the solve applies (after balancing a floating model).
+    extra : arrays
+        More load data (the starting loads and DOFs of a staged solve).
+    """
+    s = model.system
+    c = s.contacts
+    geometry = _digest(s.centroids, s.volumes, c.pairs, c.areas, c.normals, c.qp_offsets,
+                       c.qp_weights, s.local.contact_qp)  # fmt: skip
+    laws = _digest(model.law_index, repr([repr(law) for law in model.laws]))
+    supports = _digest(model.constrained, model.prescribed, model.prescribed_values)
+    return {
+        "geometry": geometry,
+        "laws": laws,
+        "supports": supports,
+        "loads": _digest(loads, model.load_dyads, *extra),
+    }
+
+
+def check_path(path: Any) -> Path:
+    """The checkpoint path, checked before any step is taken.
+
+    Raises
+    ------
+    InputError
+        Not a path, a folder, in a folder that does not exist (or is a file),
+        or in a folder that cannot be written.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"checkpoint must be a file path, got {path!r}")
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"checkpoint {p} is a directory; give a file path")
+    parent = p.parent if str(p.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"checkpoint {p}: its parent {parent} is a file, not a directory")
+    if not parent.is_dir():
+        raise InputError(f"checkpoint {p}: the directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"checkpoint {p}: the directory {parent} is not writable")
+    return p
+
+
+def save(path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
+    """Write ``cp`` atomically (temporary file, fsync, rename over ``path``)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(
+                f,
+                version=FORMAT_VERSION,
+                lam=cp.lam,
+                dofs=cp.dofs,
+                failed=cp.failed,
+                plastic=cp.plastic,
+                dlam=cp.dlam,
+                step=cp.step,
+                lowest_certified=cp.lowest_certified,
+                **{f"fp_{k}": np.str_(v) for k, v in fp.items()},
+            )
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)  # atomic: a kill never leaves a torn checkpoint
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise InputError(f"resume: checkpoint {path} does not exist or is not a file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in _KEYS if k not in data.files]
+            if missing:
+                raise InputError(f"resume: {path} is not an ffdem checkpoint (missing {missing})")
+            return {k: np.asarray(data[k]) for k in _KEYS}
+    except InputError:
+        raise
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise InputError(
+            f"resume: cannot read checkpoint {path} (empty, truncated or not a checkpoint: "
+            f"{type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoint:
+    """Read and validate a checkpoint for the model whose fingerprint is ``fp``.
+
+    Raises
+    ------
+    InputError
+        The file is unreadable or not a checkpoint, of another format version,
+        of another model (naming the parts that differ), or its values are out
+        of range (naming them).
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"resume must be a file path, got {path!r}")
+    p = Path(path)
+    d = _read(p)
+    version = d["version"]
+    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
+        raise InputError(f"resume: {p} has format version {version!r}; this ffdem reads "
+                         f"version {FORMAT_VERSION}")  # fmt: skip
+    differ = [k for k in PARTS if str(d[f"fp_{k}"]) != fp[k]]
+    if differ:
+        raise InputError(f"resume: checkpoint {p} belongs to a different model: its "
+                         f"{', '.join(differ)} differ from this model's")  # fmt: skip
+    shapes = {"dofs": (n_dofs,), "failed": (n_points,), "plastic": (n_points, 3)}
+    for k, shape in shapes.items():
+        if d[k].shape != shape:
+            raise InputError(f"resume: {p}: {k} has shape {d[k].shape}, expected {shape}")
+    for k in ("lam", "dlam", "step", "lowest_certified"):
+        if d[k].shape != () or d[k].dtype.kind not in "iuf":
+            raise InputError(f"resume: {p}: {k} must be a number, got {d[k]!r}")
+    if d["failed"].dtype != bool:
+        raise InputError(f"resume: {p}: failed must be boolean, got {d['failed'].dtype}")
+    for k in ("dofs", "plastic"):
+        if d[k].dtype.kind != "f" or not np.all(np.isfinite(d[k])):
+            raise InputError(f"resume: {p}: {k} holds non-finite or non-float values")
+    lam, dlam, step = float(d["lam"]), float(d["dlam"]), d["step"]
+    if not (0.0 <= lam <= 1.0):
+        raise InputError(f"resume: {p}: load factor lam = {lam!r} is outside [0, 1]")
+    if not (0.0 < dlam <= 1.0):
+        raise InputError(f"resume: {p}: step size dlam = {dlam!r} is outside (0, 1]")
+    if step.dtype.kind not in "iu" or int(step) < 0:
+        raise InputError(f"resume: {p}: step count {step!r} is not a non-negative integer")
+    low = float(d["lowest_certified"])
+    if np.isnan(low) or low <= lam:
+        raise InputError(f"resume: {p}: lowest_certified = {low!r} must exceed lam = {lam!r}")
+    return Checkpoint(lam, d["dofs"].astype(float), d["failed"], d["plastic"], dlam, int(step), low)
+
+
+__all__ = ["FORMAT_VERSION", "PARTS", "Checkpoint", "check_path", "fingerprint", "load", "save"]
