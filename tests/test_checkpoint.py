@@ -78,7 +78,7 @@ def _tampered(tmp_path: Path, **changes) -> Path:
         if v is None:
             data.pop(k)
         else:
-            data[k] = v
+            data[k] = v(data[k]) if callable(v) else v
     bad = tmp_path / "bad.npz"
     np.savez(bad, **data)
     return bad
@@ -89,8 +89,8 @@ def _tampered(tmp_path: Path, **changes) -> Path:
     [
         ({"lam": 1.5}, "lam"),  # came back as converged at λ = 1.5
         ({"lam": -0.1}, "lam"),
-        ({"dofs": np.full(72, np.nan)}, "dofs"),  # gave a NaN result
-        ({"plastic": np.full((192, 3), np.inf)}, "plastic"),
+        ({"dofs": lambda d: np.full_like(d, np.nan)}, "dofs"),  # gave a NaN result
+        ({"plastic": lambda p: np.full_like(p, np.inf)}, "plastic"),
         ({"dlam": 0.0}, "dlam"),  # looped forever
         ({"dlam": np.nan}, "dlam"),
         ({"step": -1}, "step"),
@@ -98,7 +98,7 @@ def _tampered(tmp_path: Path, **changes) -> Path:
         ({"version": 1}, "version"),
         ({"fp_loads": np.str_("0" * 64)}, "loads"),
         ({"dofs": np.zeros(12)}, "dofs"),
-        ({"failed": np.zeros(192)}, "failed"),
+        ({"failed": lambda f: f.astype(float)}, "failed"),
         ({"lam": None}, "missing"),
         ({"fp_geometry": None}, "missing"),
     ],
@@ -185,7 +185,7 @@ def test_checkpoint_write_is_atomic_and_leaves_no_temporary(tmp_path) -> None:
     m = ckpt_run.layer()
     zeros = np.zeros(72)  # the starting loads and DOFs of a solve that is not staged
     fp = checkpoint.fingerprint(m, m.loads, (zeros, zeros))
-    cp = checkpoint.load(ck, fp, 72, 192)
+    cp = checkpoint.load(ck, fp, 72, len(m.system.contacts.qp_weights))
     assert cp.lam == 1.0 and cp.step == 6
 
 
