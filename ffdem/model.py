@@ -72,7 +72,11 @@ def dof_names(dofs: Any) -> list[str]:
             f"dofs must be 'all', 'translation', 'rotation' or a sequence of DOF names "
             f"{DOF_NAMES}, got {dofs!r}"
         )
-    return list(dofs)
+    names = list(dofs)
+    bad = [d for d in names if not isinstance(d, str)]
+    if bad:
+        raise InputError(f"dofs must be DOF names (strings) such as {DOF_NAMES}, got {bad[0]!r}")
+    return names
 
 
 def dof_columns(dofs: str | Sequence[str]) -> list[int]:
@@ -82,7 +86,7 @@ def dof_columns(dofs: str | Sequence[str]) -> list[int]:
         return list(_DOF_GROUPS[names[0]])
     cols = []
     for d in names:
-        if d not in DOF_NAMES:
+        if not isinstance(d, str) or d not in DOF_NAMES:
             raise InputError(
                 f"unknown DOF name {d!r}; use 'all', 'translation', 'rotation' or {DOF_NAMES}"
             )

@@ -150,7 +150,7 @@ def parse_options(model: Model, options: dict[str, Any]) -> Options:
     if np.any(bad):
         b = int(np.flatnonzero(bad)[0])
         raise InputError(f"option density of block {b} must be positive and finite, got {rho[b]}")
-    if o["ratio"] not in RATIOS:
+    if not isinstance(o["ratio"], str) or o["ratio"] not in RATIOS:
         raise InputError(f"option ratio must be one of {RATIOS}, got {o['ratio']!r}")
     if o["internal"] not in INTERNAL:
         raise InputError(f"option internal must be one of {INTERNAL}, got {o['internal']!r}")

@@ -275,6 +275,18 @@ def _equilibrium(model: Model, cid: IntArray) -> tuple[sp.csr_matrix, IntArray]:
     return A[keep], keep
 
 
+#: Most friction-cone facets accepted (each facet is a constraint row per vertex;
+#: an absurd count would only exhaust memory).
+MAX_FACETS = 1024
+
+
+def _check_int(name: str, value: Any, low: int, high: int) -> None:
+    """An integer in [low, high] (numpy integers too), else InputError naming it."""
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not (ok and low <= value <= high):
+        raise InputError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+
+
 def limit_analysis(
     model: Model,
     dead: Model | None = None,
@@ -349,12 +361,16 @@ def limit_analysis(
         if dead.system is not model.system:
             raise InputError("dead must be a Model on the same BlockSystem as model")
     use = _pick_solver(solver)
-    if flow not in FLOWS:
+    if not isinstance(flow, str) or flow not in FLOWS:
         raise InputError(f"unknown flow {flow!r}; use one of {FLOWS}")
-    if int(facets) < 4:
-        raise InputError(f"facets must be at least 4, got {facets}")
-    if not (0 < cone_tol < 1e-2):
-        raise InputError(f"cone_tol must lie in (0, 1e-2), got {cone_tol}")
+    _check_int("facets", facets, 4, MAX_FACETS)
+    _check_int("max_rounds", max_rounds, 1, 10**6)
+    _check_int("max_flow_iterations", max_flow_iterations, 1, 10**6)
+    real = isinstance(cone_tol, (int, float, np.integer, np.floating)) and not isinstance(
+        cone_tol, (bool, np.bool_)
+    )
+    if not (real and 0 < cone_tol < 1e-2):
+        raise InputError(f"cone_tol must lie in (0, 1e-2), got {cone_tol!r}")
     prog = _program(model, dead)
     A_eq, b_eq, lower, st, st_s = (
         prog["A_eq"],

@@ -287,7 +287,7 @@ def _conic(
 
 
 def _pick_solver(solver: str) -> str:
-    if solver not in SOLVERS:
+    if not isinstance(solver, str) or solver not in SOLVERS:
         raise InputError(f"unknown solver {solver!r}; use one of {SOLVERS}")
     if solver == "highs":
         return solver

@@ -96,7 +96,7 @@ class NewtonOptions:
     initial: Any = None
 
     def __post_init__(self) -> None:
-        if self.tangent not in TANGENTS:
+        if not isinstance(self.tangent, str) or self.tangent not in TANGENTS:
             raise InputError(f"unknown tangent {self.tangent!r}; use one of {TANGENTS}")
         _count("max_iterations (maxiter)", self.maxiter)
         _count("krylov_maxiter", self.krylov_maxiter)

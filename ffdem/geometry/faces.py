@@ -206,6 +206,10 @@ def _split_quad_rule(
     return _tri_rule(tris, area, rule)
 
 
+#: Most points per direction a face rule takes.
+MAX_FACE_POINTS = 64
+
+
 def check_rule(rule: str, quad_order: int | None) -> int:
     """Validated points per direction on quadrilaterals for ``rule`` (default when None).
 
@@ -215,7 +219,7 @@ def check_rule(rule: str, quad_order: int | None) -> int:
         For an unknown rule, or fewer points than give the elastic stiffness
         exactly (2 Gauss, 3 Gauss–Lobatto points per direction).
     """
-    if rule not in RULES:
+    if not isinstance(rule, str) or rule not in RULES:
         raise InputError(f"unknown face rule {rule!r}; use one of {RULES}")
     least = 3 if rule == "lobatto" else 2
     if quad_order is None:
@@ -227,6 +231,8 @@ def check_rule(rule: str, quad_order: int | None) -> int:
             f"face points must be >= {least} for the {rule!r} rule (exact stiffness), "
             f"got {quad_order}"
         )
+    if quad_order > MAX_FACE_POINTS:  # n² points per face: beyond this only memory runs out
+        raise InputError(f"face points must be <= {MAX_FACE_POINTS}, got {quad_order}")
     return int(quad_order)
 
 

@@ -24,6 +24,18 @@ _HEX = np.array(
 )
 
 
+def _floats(value: object, name: str) -> np.ndarray:
+    """``value`` as a float array; InputError (not numpy's TypeError) for non-numbers."""
+    try:
+        with np.errstate(all="ignore"):
+            out = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InputError(f"{name} must be numbers, got {value!r}") from exc
+    if np.iscomplexobj(value) or isinstance(value, (str, bytes)):
+        raise InputError(f"{name} must be real numbers, got {value!r}")
+    return out
+
+
 def box_grid(
     shape: Sequence[int],
     spacing: float | Sequence[float],
@@ -69,11 +81,11 @@ def box_grid(
     nx, ny, nz = dims
     if min(nx, ny, nz) < 1:
         raise InputError(f"shape must be positive, got {(nx, ny, nz)}")
-    h = np.asarray(spacing, dtype=np.float64)
+    h = _floats(spacing, "spacing")
     if h.shape not in ((), (3,)):
         raise InputError(f"spacing must be a number or 3 numbers, got {spacing!r}")
     h = np.broadcast_to(h, (3,)).copy()
-    o = np.asarray(origin, dtype=np.float64)
+    o = _floats(origin, "origin")
     if o.shape != (3,) or not np.all(np.isfinite(o)):
         raise InputError(f"origin must be 3 finite numbers, got {origin!r}")
     if not np.all(np.isfinite(h)) or np.any(h <= 0):

@@ -177,9 +177,11 @@ def check_options(options: Mapping[str, Any]) -> None:
             raise InputError(f"AMG option 'reuse_aggregates' must be True or False, got {value!r}")
         elif key == "use_numba" and not (value is None or isinstance(value, (bool, np.bool_))):
             raise InputError(f"AMG option 'use_numba' must be None, True or False, got {value!r}")
-        elif key == "setup" and value not in SETUPS:
+        elif key == "setup" and (not isinstance(value, str) or value not in SETUPS):
             raise InputError(f"AMG option 'setup' must be one of {SETUPS}, got {value!r}")
-        elif key == "hierarchy_dtype" and value not in ("float64", "float32"):
+        elif key == "hierarchy_dtype" and (
+            not isinstance(value, str) or value not in ("float64", "float32")
+        ):
             raise InputError(
                 f"AMG option 'hierarchy_dtype' must be 'float64' or 'float32', got {value!r}"
             )

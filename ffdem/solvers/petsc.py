@@ -210,7 +210,7 @@ def reason_name(PETSc: Any, reason: int) -> str:
 
 def check_solver_type(kind: str) -> None:
     """Raise :class:`InputError` unless ``kind`` is one of :data:`PETSC_SOLVERS`."""
-    if kind not in PETSC_SOLVERS:
+    if not isinstance(kind, str) or kind not in PETSC_SOLVERS:
         raise InputError(f"unknown PETSc solver type {kind!r}; use one of {PETSC_SOLVERS}")
 
 

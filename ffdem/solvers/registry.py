@@ -65,9 +65,9 @@ class DirectOptions:
     ordering: str = "nesdis"
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
+        if not isinstance(self.backend, str) or self.backend not in BACKENDS:
             raise InputError(f"unknown backend {self.backend!r}; use one of {BACKENDS}")
-        if self.ordering not in ORDERINGS:
+        if not isinstance(self.ordering, str) or self.ordering not in ORDERINGS:
             raise InputError(f"unknown ordering {self.ordering!r}; use one of {ORDERINGS}")
 
 
@@ -121,7 +121,7 @@ class PetscOptions:
 
         check_solver_type(self.solver)
         parse_options(self.petsc_options)  # bad options fail before any work
-        if self.partitioner not in PARTITIONERS:
+        if not isinstance(self.partitioner, str) or self.partitioner not in PARTITIONERS:
             raise InputError(f"unknown partitioner {self.partitioner!r}; use one of {PARTITIONERS}")
         try:
             _positive_int("maxiter", self.maxiter)
