@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,7 @@ _HEX = np.array(
 )
 
 
-def _floats(value: object, name: str) -> np.ndarray:
+def _floats(value: Any, name: str) -> np.ndarray:
     """``value`` as a float array; InputError (not numpy's TypeError) for non-numbers."""
     try:
         with np.errstate(all="ignore"):
