@@ -30,6 +30,7 @@ from . import choice as choice_module
 from .amg import DEFAULTS as AMG_DEFAULTS
 from .amg import SETUP_KEYWORDS as AMG_SETUP_KEYWORDS
 from .amg import AMGSolver
+from .amg import check_options as check_amg_options
 from .base import LinearSolver
 from .choice import Choice, choose_method
 from .direct import BACKENDS, HAVE_CHOLMOD, ORDERINGS, direct_solver
@@ -64,9 +65,9 @@ class DirectOptions:
     ordering: str = "nesdis"
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
+        if not isinstance(self.backend, str) or self.backend not in BACKENDS:
             raise InputError(f"unknown backend {self.backend!r}; use one of {BACKENDS}")
-        if self.ordering not in ORDERINGS:
+        if not isinstance(self.ordering, str) or self.ordering not in ORDERINGS:
             raise InputError(f"unknown ordering {self.ordering!r}; use one of {ORDERINGS}")
 
 
@@ -91,6 +92,7 @@ class AMGOptions:
             raise InputError(f"amg must be a dict of AMG options, got {type(self.amg).__name__}")
         # pyamg's options plus AMGSolver's own hierarchy keywords.
         check_known(self.amg, {*AMG_DEFAULTS, *AMG_SETUP_KEYWORDS}, "AMG options")
+        check_amg_options(self.amg)  # values too: a bogus strength would pass silently
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,7 @@ class PetscOptions:
 
         check_solver_type(self.solver)
         parse_options(self.petsc_options)  # bad options fail before any work
-        if self.partitioner not in PARTITIONERS:
+        if not isinstance(self.partitioner, str) or self.partitioner not in PARTITIONERS:
             raise InputError(f"unknown partitioner {self.partitioner!r}; use one of {PARTITIONERS}")
         try:
             _positive_int("maxiter", self.maxiter)
