@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Idempotent install of the PETSc (MPI) back end into .venv (DESIGN §9, docs/petsc.md):
+# Idempotent install of the PETSc (MPI) back end into .venv (docs/petsc.md):
 # - petsc-dev: Debian's PETSc 3.18 (built with MUMPS, PT-Scotch, hypre, SuperLU_DIST);
 # - libopenmpi-dev: Open MPI, its mpicc and mpiexec;
 # - mpi4py, then petsc4py 3.18.5 compiled against Debian's real-scalar PETSc. petsc4py's
@@ -33,7 +33,9 @@ if [ "$need_apt" = 1 ]; then
 fi
 
 # The real-scalar PETSc 3.18 directory (its lib/petsc/conf/petscvariables marks it).
-conf=$(dpkg -L libpetsc-real3.18-dev | grep -m1 '/lib/petsc/conf/petscvariables$')
+# awk reads the whole listing: `grep -m1` would stop early, dpkg would then die of
+# SIGPIPE and, under pipefail, fail the script (exit 141) whenever the listing is long.
+conf=$(dpkg -L libpetsc-real3.18-dev | awk '/\/lib\/petsc\/conf\/petscvariables$/ && !f {print; f = 1}')
 PETSC_DIR=${conf%/lib/petsc/conf/petscvariables}
 echo "setup_petsc: building petsc4py 3.18.5 against $PETSC_DIR (about 2.5 min)" >&2
 .venv/bin/pip install -q "mpi4py>=3.1" wheel "setuptools>=64" numpy
