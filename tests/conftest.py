@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+
 import numpy as np
 import pytest
 
@@ -70,3 +73,33 @@ def mixed_mesh():
     )
     cells = [("pyramid", pyramids), ("wedge", wedges), ("hexahedron", hexes[2:3])]
     return meshio.Mesh(pts, cells)
+
+
+#: CI installs PETSc (make test runs make petsc) and sets this, so MPI tests fail there
+#: instead of skipping when the back end is missing.
+REQUIRE_PETSC = os.environ.get("FFDEM_REQUIRE_PETSC") == "1"
+
+
+def petsc_missing() -> str | None:
+    """Why the PETSc/MPI tests cannot run here, or None."""
+    from ffdem.solvers.petsc import petsc_available
+
+    if not petsc_available():
+        return "petsc4py is not installed (run `make petsc`)"
+    try:
+        import mpi4py  # noqa: F401
+    except ImportError:
+        return "mpi4py is not installed (run `make petsc`)"
+    if shutil.which("mpiexec") is None:
+        return "mpiexec is not on PATH (apt-get install libopenmpi-dev)"
+    return None
+
+
+@pytest.fixture(scope="module")
+def petsc() -> None:
+    """Skip (or, under FFDEM_REQUIRE_PETSC=1, fail) when PETSc or MPI is missing."""
+    why = petsc_missing()
+    if why is not None:
+        if REQUIRE_PETSC:
+            pytest.fail(f"FFDEM_REQUIRE_PETSC=1 but {why}")
+        pytest.skip(why)

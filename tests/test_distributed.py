@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -28,10 +27,8 @@ from ffdem.analyses.common import elastic_springs
 from ffdem.parallel import distribute_system, distributed_box_grid
 from ffdem.parallel.distributed import GridPartition, rank_grid
 from ffdem.parallel.rows import block_rows
-from ffdem.solvers.petsc import petsc_available
 
 ROOT = Path(__file__).resolve().parents[1]
-REQUIRED = os.environ.get("FFDEM_REQUIRE_PETSC") == "1"
 LAW = ffdem.Elastic.from_continuum(3e9, 0.3, 1.0)
 SHAPE, SPACING = (5, 4, 7), (1.0, 1.2, 0.9)
 
@@ -40,27 +37,6 @@ DIRECT_AGREEMENT = 1e-10
 #: GAMG solved to a relative residual of 1e-10: the error is bounded by κ · 1e-10
 #: (κ of these small scenes is < 1e3), as in tests/test_petsc.py.
 ITERATIVE_AGREEMENT = 1e-7
-
-
-def _missing() -> str | None:
-    if not petsc_available():
-        return "petsc4py is not installed (run `make petsc`)"
-    try:
-        import mpi4py  # noqa: F401
-    except ImportError:
-        return "mpi4py is not installed (run `make petsc`)"
-    if shutil.which("mpiexec") is None:
-        return "mpiexec is not on PATH (apt-get install libopenmpi-dev)"
-    return None
-
-
-@pytest.fixture(scope="module")
-def petsc() -> None:
-    why = _missing()
-    if why is not None:
-        if REQUIRED:
-            pytest.fail(f"FFDEM_REQUIRE_PETSC=1 but {why}")
-        pytest.skip(why)
 
 
 # ---------------------------------------------------------------- pieces, no MPI

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,31 +20,9 @@ from conftest import loaded_model
 
 import ffdem
 from ffdem.parallel import contiguous_layout, is_root, rank, rcb
-from ffdem.solvers.petsc import PETSC_SOLVERS, parse_options, petsc_available
+from ffdem.solvers.petsc import PETSC_SOLVERS, parse_options
 
 ROOT = Path(__file__).resolve().parents[1]
-REQUIRED = os.environ.get("FFDEM_REQUIRE_PETSC") == "1"
-
-
-def _missing() -> str | None:
-    if not petsc_available():
-        return "petsc4py is not installed (run `make petsc`)"
-    try:
-        import mpi4py  # noqa: F401
-    except ImportError:
-        return "mpi4py is not installed (run `make petsc`)"
-    if shutil.which("mpiexec") is None:
-        return "mpiexec is not on PATH (apt-get install libopenmpi-dev)"
-    return None
-
-
-@pytest.fixture(scope="module")
-def petsc() -> None:
-    why = _missing()
-    if why is not None:
-        if REQUIRED:
-            pytest.fail(f"FFDEM_REQUIRE_PETSC=1 but {why}")
-        pytest.skip(why)
 
 
 def _model(shape=(5, 4, 3)) -> ffdem.Model:
