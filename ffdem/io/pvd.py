@@ -20,20 +20,7 @@ import numpy as np
 from ..analyses.result import Result
 from ..errors import InputError
 from ..model import Model
-from .vtu import check_result, contacts_path, points_path, write_vtu
-
-
-def _pvd_path(path: object) -> Path:
-    if not isinstance(path, str | os.PathLike):
-        raise InputError(f"path must be a str or path-like, got {type(path).__name__}")
-    out = Path(path)
-    if out.suffix != ".pvd":
-        out = out.with_name(out.name + ".pvd")
-    if out.is_dir() or Path(path).is_dir():
-        raise InputError(f"path {str(path)!r} is a directory; give a file name")
-    if not out.parent.is_dir():
-        raise InputError(f"path {str(path)!r}: its directory {str(out.parent)!r} does not exist")
-    return out
+from .vtu import check_result, contacts_path, output_path, points_path, write_vtu
 
 
 def _times(results: Sequence[Result], times: Sequence[float] | None) -> list[float]:
@@ -102,7 +89,7 @@ def write_pvd(
     """
     from ..parallel import is_root
 
-    out = _pvd_path(path)
+    out = output_path(path, suffix=".pvd")
     if isinstance(results, Result) or not isinstance(results, Sequence) or not results:
         raise InputError("results must be a non-empty sequence of ffdem.Result")
     for i, r in enumerate(results):

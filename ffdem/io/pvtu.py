@@ -37,7 +37,7 @@ from ..parallel import size as env_size
 from ..parallel.distributed import DistributedBlockSystem
 from .cells import block_cells
 from .fields import rigid_motion
-from .vtu import _write, check_result
+from .vtu import _write, check_result, output_path
 
 _VTK_TYPES = {"f": "Float64", "i": "Int64", "u": "Int64", "b": "Int64"}
 
@@ -45,17 +45,6 @@ _VTK_TYPES = {"f": "Float64", "i": "Int64", "u": "Int64", "b": "Int64"}
 def piece_path(path: Path, r: int) -> Path:
     """File of rank ``r``'s piece of ``<stem>.pvtu``: ``<stem>_<r>.vtu`` beside it."""
     return path.with_name(f"{path.stem}_{r}.vtu")
-
-
-def _pvtu_path(path: Any) -> Path:
-    if not isinstance(path, str | os.PathLike):
-        raise InputError(f"path must be a str or path-like, got {type(path).__name__}")
-    out = Path(path)
-    if out.suffix != ".pvtu":
-        out = out.with_name(out.name + ".pvtu")
-    if out.is_dir() or not out.parent.is_dir():
-        raise InputError(f"path {str(path)!r}: give a file in an existing directory")
-    return out
 
 
 def _select(mesh_cells: tuple[tuple[str, Any], ...], blocks: np.ndarray) -> list[tuple[str, Any]]:
@@ -154,7 +143,7 @@ def write_pvtu(path: str | os.PathLike[str], model: Model, result: Result | None
     InputError
         A bad path, or ``result`` not of ``model``.
     """
-    out = _pvtu_path(path)
+    out = output_path(path, suffix=".pvtu")
     check_result(model, result)
     system = model.system
     if isinstance(system, DistributedBlockSystem):

@@ -72,13 +72,16 @@ def points_path(path: str | os.PathLike[str]) -> Path:
     return p.with_name(p.stem + "_points" + p.suffix)
 
 
-def output_path(path: Any, name: str = "path") -> Path:
-    """``path`` as a ``.vtu`` file that can be written, or :class:`InputError` naming ``name``."""
+def output_path(path: Any, name: str = "path", suffix: str = ".vtu") -> Path:
+    """``path`` as a ``suffix`` file that can be written, or :class:`InputError` naming ``name``.
+
+    ``suffix`` is appended when missing (``.vtu``, ``.pvd``, ``.pvtu``).
+    """
     if not isinstance(path, str | os.PathLike):
         raise InputError(f"{name} must be a str or path-like, got {type(path).__name__}")
     out = Path(path)
-    if out.suffix != ".vtu":
-        out = out.with_name(out.name + ".vtu")
+    if out.suffix != suffix:
+        out = out.with_name(out.name + suffix)
     if out.is_dir() or Path(path).is_dir():
         raise InputError(f"{name} {str(path)!r} is a directory; give a file name")
     parent = out.parent
