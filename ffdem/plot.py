@@ -23,7 +23,7 @@ import numpy as np
 from .analyses.result import Result
 from .errors import InputError
 from .geometry.faces import FaceSet, FloatArray
-from .io.fields import point_results, rigid_motion
+from .io.fields import block_motion, point_results
 from .model import Model
 
 #: Colours of the point states 0 stick, 1 slip, 2 open.
@@ -67,7 +67,8 @@ def pushover_curve(
         of that point's displacement.
     point : (3,) float, optional, m
         A point that moves with ``block`` (needs ``model``, for the centroid):
-        its displacement ``u + θ × (p − x_c)``.
+        its displacement ``u + θ × (p − x_c)`` (plus ``ε (p − x_c)`` for a
+        deformable block).
     model : Model, optional
     origin : bool
         Start the curve at (0, 0), the unloaded state.
@@ -91,7 +92,7 @@ def pushover_curve(
         p = np.asarray(point, dtype=float).reshape(1, 3)
         idx = np.array([b])
         value = [
-            rigid_motion(r, model.system.centroids, idx, p)[0, DOFS.index(dof)] for r in results
+            block_motion(r, model.system.centroids, idx, p)[0, DOFS.index(dof)] for r in results
         ]
     else:
         value = [float(r.dofs[b, DOFS.index(dof)]) for r in results]

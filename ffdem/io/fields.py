@@ -1,10 +1,14 @@
-"""Fields at points for output: rigid-block motion and contact-point results.
+"""Fields at points for output: block motion and contact-point results.
 
 Output is the only place that needs results at vertices and face points, so
-the two small pieces that give them live here:
+the pieces that give them live here:
 
-- :func:`rigid_motion`: the displacement ``u + θ × (x − x_c)`` of points that
-  move with a block (small rotations, as in the solve);
+- :func:`block_motion`: the displacement of points that move with a block,
+  the field the solve used: ``u + θ × (x − x_c)`` for a rigid block and the
+  affine ``u + θ × (x − x_c) + ε (x − x_c)`` for a deformable one
+  (:func:`ffdem.assembly.deformable.point_displacement`; docs/theory.md,
+  "Deformable blocks");
+- :func:`rigid_motion`: its rigid part alone (small rotations, as in the solve);
 - :func:`point_results`: the per-point contact state and traction of a
   :class:`~ffdem.Result`. It is the one place that knows where a result keeps
   them, so a change of that storage is a change here only.
@@ -17,10 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..analyses.result import Result
+from ..assembly import deformable as dfm
 from ..assembly.joints import joint_response
 from ..assembly.stress import contact_mean_tractions
 from ..geometry.faces import FloatArray, IntArray
-from ..laws.constitutive import History, point_laws
+from ..laws.constitutive import History, evaluate, face_rotations, point_laws, to_global, to_local
+from ..laws.continuum import tensor_to_voigt
 from ..model import Model
 
 
@@ -33,6 +39,48 @@ def rigid_motion(
     """
     r = points - centroids[blocks]
     return result.displacement[blocks] + np.cross(result.rotation[blocks], r)
+
+
+def block_dofs(result: Result) -> FloatArray:
+    """The block DOFs of ``result``: (N, 6) for a rigid-block model, (N, 12) with strains.
+
+    The strain columns are Voigt with engineering shears, the layout of
+    :mod:`ffdem.assembly.deformable` (zero for the rigid blocks of a mixed model).
+    """
+    if result.strain is None:
+        return result.dofs
+    e = tensor_to_voigt(result.strain)
+    e[:, 3:] *= 2.0  # engineering shears γ = 2ε
+    return np.hstack([result.displacement, result.rotation, e])
+
+
+def block_motion(
+    result: Result, centroids: FloatArray, blocks: IntArray, points: FloatArray
+) -> FloatArray:
+    """Displacement of ``points`` (k, 3) that move with ``blocks`` (k,), m.
+
+    A result without strains (a rigid-block model) gives :func:`rigid_motion`,
+    bit for bit; one with strains the affine field of the solve,
+    ``u_b + θ_b × r + ε_b r`` with ``r = x − c_b``, for every block (the strain
+    of a rigid block is zero).
+    """
+    if result.strain is None:
+        return rigid_motion(result, centroids, blocks, points)
+    q = block_dofs(result)[blocks]
+    return dfm.point_displacement(centroids[blocks], points, q)
+
+
+def _point_tractions(model: Model, result: Result, history: History) -> FloatArray:
+    """Joint tractions (Q, 3), Pa, at the contact points for the DOFs of ``result``."""
+    system = model.system
+    law = point_laws(model.laws, model.law_index, system)
+    if result.strain is None:
+        return joint_response(system, law, result.dofs, history).tau
+    R = face_rotations(system)
+    delta = dfm.relative_displacement(system, block_dofs(result))
+    tau = to_global(system, evaluate(law, to_local(system, delta, R), history).traction, R)
+    st = model.initial_stress
+    return tau if st is None else tau + st.tractions
 
 
 @dataclass(frozen=True)
@@ -67,7 +115,9 @@ def point_results(model: Model, result: Result) -> PointResults:
     face means reproduce ``result.contact_normal_stress`` and
     ``contact_shear_stress`` to 1e-6 of the largest traction: a result whose
     point history is not stored (explicit dynamic relaxation of nonlinear
-    joints) gets ``traction=None`` rather than a wrong field.
+    joints) gets ``traction=None`` rather than a wrong field. A result with
+    strains is evaluated with the deformable-block kinematics, and with the
+    model's in-situ tractions added when it has them (as its solve did).
     """
     system = model.system
     n_points = len(system.contacts.qp_weights)
@@ -81,8 +131,7 @@ def point_results(model: Model, result: Result) -> PointResults:
         history = History.initial(n_points)
         if not model.is_elastic:
             return PointResults(state=state, traction=None)
-    law = point_laws(model.laws, model.law_index, system)
-    tau = joint_response(system, law, result.dofs, history).tau
+    tau = _point_tractions(model, result, history)
     sn, ss = contact_mean_tractions(system, tau)
     scale = max(
         float(np.abs(result.contact_normal_stress).max(initial=0.0)),

@@ -7,8 +7,9 @@ parallel unstructured-grid format splits the output instead:
 - ``<stem>_<r>.vtu`` (one *piece* per rank r, written by rank r through
   meshio): the blocks that rank r owns (not its halo), with the same block
   fields as :func:`ffdem.write_vtu` (cell data ``displacement``, ``rotation``,
-  ``stress``, ``stress_zz``, ``volume``, ``fixed_dofs``, point data
-  ``displacement`` for Warp By Vector), plus ``block_id`` (the block's index
+  ``stress``, ``stress_zz``, ``volume``, ``fixed_dofs``, ``strain`` with
+  deformable blocks, point data ``displacement`` for Warp By Vector: the
+  affine field of a deformable block), plus ``block_id`` (the block's index
   in the serial :func:`ffdem.box_grid`) and ``rank``;
 - ``<stem>.pvtu`` (rank 0): an XML index naming the pieces and the type and
   component count of every array, written by hand (the format is a few lines,
@@ -36,7 +37,7 @@ from ..parallel import rank as env_rank
 from ..parallel import size as env_size
 from ..parallel.distributed import DistributedBlockSystem
 from .cells import block_cells
-from .fields import rigid_motion
+from .fields import block_motion
 from .vtu import _write, check_result, output_path
 
 _VTK_TYPES = {"f": "Float64", "i": "Int64", "u": "Int64", "b": "Int64"}
@@ -81,7 +82,9 @@ def _piece(model: Model, result: Result | None, blocks: np.ndarray, ids: np.ndar
         cell_data["rotation"] = result.rotation[blocks]
         cell_data["stress"] = result.stress[blocks].reshape(-1, 9)
         cell_data["stress_zz"] = result.stress[blocks, 2, 2]
-        point_data["displacement"] = rigid_motion(result, system.centroids, local, cells.points)
+        if result.strain is not None:  # deformable blocks: their strain, as write_vtu
+            cell_data["strain"] = result.strain[blocks].reshape(-1, 9)
+        point_data["displacement"] = block_motion(result, system.centroids, local, cells.points)
     split = np.cumsum(sizes)[:-1]
     return meshio.Mesh(
         points=cells.points,

@@ -5,12 +5,17 @@ Three VTK XML unstructured-grid files per call:
 - ``<stem>.vtu``: the blocks, each cell with its own copy of its vertices
   (:mod:`ffdem.io.cells`), point data ``displacement = u + θ × (x − x_c)`` so
   that **Warp By Vector** shows blocks translating *and* rotating, and one
-  value per block as cell data;
+  value per block as cell data; a deformable block's vertices get its affine
+  field ``u + θ × (x − x_c) + ε (x − x_c)``, so they show it strained too
+  (:func:`~ffdem.io.fields.block_motion`);
 - ``<stem>_contacts.vtu``: one polygon per contact face, point data with the
   mean motion of the two faces (so the contacts warp with the blocks), cell
   data with mean tractions, state and the stick/slip/open fractions;
 - ``<stem>_points.vtu``: the contact quadrature points as vertex cells, with
   the state and traction of every point.
+
+Every motion at a point (vertices, contact vertices, contact points, and the
+jump across a contact) is the same field, :func:`~ffdem.io.fields.block_motion`.
 
 Field names are plain (``displacement``, ``normal_stress``); every file lists
 the unit of each of its fields in an XML comment at its top (``name: unit``),
@@ -29,7 +34,7 @@ from ..analyses.result import Result
 from ..errors import InputError
 from ..model import Model
 from .cells import block_cells
-from .fields import PointResults, point_results, rigid_motion
+from .fields import PointResults, block_motion, point_results
 
 #: Unit of every field written, by name (point and cell data alike).
 UNITS: dict[str, str] = {
@@ -40,6 +45,7 @@ UNITS: dict[str, str] = {
     "rotation": "rad",
     "stress": "Pa (tension positive)",
     "stress_zz": "Pa (tension positive)",
+    "strain": "1 (tensor components, extension positive)",
     "contact_id": "1",
     "block_a": "1",
     "block_b": "1",
@@ -179,7 +185,9 @@ def _blocks_mesh(model: Model, result: Result | None) -> Any:
         cell_data["rotation"] = result.rotation
         cell_data["stress"] = result.stress.reshape(-1, 9)
         cell_data["stress_zz"] = result.stress[:, 2, 2]
-        point_data["displacement"] = rigid_motion(
+        if result.strain is not None:  # a model with deformable blocks (0 for rigid ones)
+            cell_data["strain"] = result.strain.reshape(-1, 9)
+        point_data["displacement"] = block_motion(
             result, system.centroids, cells.point_block, cells.points
         )
     for name, arr in system.cell_data.items():
@@ -233,8 +241,8 @@ def _contacts_mesh(model: Model, result: Result | None, pr: PointResults | None)
                 area = np.bincount(c.qp_face, w * (state == value), c.n_contacts)
                 cdata[f"{label}_fraction"] = (area / face_w)[perm]
         face = pdata["contact_id"]
-        ua = rigid_motion(result, system.centroids, c.pairs[face, 0], points)
-        ub = rigid_motion(result, system.centroids, c.pairs[face, 1], points)
+        ua = block_motion(result, system.centroids, c.pairs[face, 0], points)
+        ub = block_motion(result, system.centroids, c.pairs[face, 1], points)
         pdata["displacement"] = 0.5 * (ua + ub)
         pdata["jump"] = ub - ua
     return meshio.Mesh(
@@ -257,8 +265,8 @@ def _points_mesh(model: Model, result: Result | None, pr: PointResults | None) -
     face = np.asarray(c.qp_face)
     pdata: dict[str, Any] = {"contact_id": face, "weight": np.asarray(c.qp_weights)}
     if result is not None:
-        ua = rigid_motion(result, system.centroids, c.pairs[face, 0], points)
-        ub = rigid_motion(result, system.centroids, c.pairs[face, 1], points)
+        ua = block_motion(result, system.centroids, c.pairs[face, 0], points)
+        ub = block_motion(result, system.centroids, c.pairs[face, 1], points)
         pdata["displacement"] = 0.5 * (ua + ub)
         pdata["jump"] = ub - ua
         if pr is not None and pr.state is not None:
