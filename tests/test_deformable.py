@@ -259,16 +259,6 @@ def test_calibration_formulas():
         bonding_calibration(E, 0.3, 1.0, alpha=2.0)
 
 
-@pytest.mark.parametrize("method", ["petsc"])
-def test_unsupported_paths_raise(method):
-    """Paths that do not handle strain DOFs yet say so instead of solving rigidly."""
-    m = _mixed_model()
-    m.fix(m.system.centroids[:, 2] < 0.5)
-    m.add_gravity(2000.0)
-    with pytest.raises(ffdem.InputError, match="deformable"):
-        ffdem.solve(m, method=method)
-
-
 def test_nonlinear_deformable_raises_and_bad_inputs():
     """Nonlinear joints solve by Newton (not by relaxation yet); half-given moduli: InputError."""
     s = ffdem.box_grid((2, 2, 2), 1.0)
@@ -399,7 +389,10 @@ def test_unbalanced_initial_stress_raises_with_net_force():
 
 
 def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
-    """Rigid blocks take the in-situ joint tractions too; explicit/PETSc/Newton refuse it."""
+    """Rigid blocks take the in-situ joint tractions too; explicit/Newton refuse it.
+
+    (PETSc solves it: tests/test_petsc_deformable.py.)
+    """
     m, sigma, _ = _insitu_column(deform=False)
     m.set_initial_stress(sigma)
     r = ffdem.solve(m, method="direct", tol=1e-12)
@@ -409,8 +402,6 @@ def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
     np.testing.assert_allclose(
         r.contact_normal_stress[vertical], sigma(c.centroids)[vertical, 2, 2], rtol=1e-12
     )
-    with pytest.raises(ffdem.InputError, match="initial stress"):
-        ffdem.solve(m, method="petsc")
     with pytest.raises(ffdem.InputError, match="before set_initial_stress"):
         m.set_deformable(E=E, nu=NU)
 

@@ -7,9 +7,10 @@ the rigid-body modes, and so mechanism detection and the floating-model pin,
 involve only the six rigid DOFs of each block, because a rigid motion strains
 nothing. Supported methods: ``"direct"``, ``"amg"`` and ``"auto"`` (direct
 up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
-measured crossover), and ``"explicit"`` (:mod:`ffdem.analyses.deformable_explicit`).
-Nonlinear joints go to :mod:`ffdem.analyses.deformable_newton`; PETSc raises
-:class:`~ffdem.InputError`.
+measured crossover), ``"explicit"`` (:mod:`ffdem.analyses.deformable_explicit`)
+and ``"petsc"`` (:mod:`ffdem.analyses.petsc_deformable`: block size 12 over
+MPI ranks, on a model every rank holds whole). Nonlinear joints go to
+:mod:`ffdem.analyses.deformable_newton`, whatever the method.
 A model with an in-situ stress (:mod:`ffdem.assembly.insitu`) also solves here,
 rigid blocks included, as ``K Δq = F − F₀`` from that state.
 """
@@ -49,12 +50,6 @@ NDOF = dfm.NDOF
 
 def check_supported(model: Model, spec: SolverSpec) -> None:
     """Raise :class:`InputError` for solve paths that do not handle this model yet."""
-    what = "deformable blocks" if model.has_deformable else "an initial stress"
-    if spec.distributed:
-        raise InputError(
-            f"method {spec.name!r} does not support models with {what} yet; "
-            "use method='direct', 'amg', 'explicit' or 'auto'"
-        )
     if not model.is_elastic and model.has_initial_stress:
         raise InputError(
             "nonlinear joint laws (MohrCoulomb, NoTension) with an initial stress are not "
@@ -207,7 +202,7 @@ def _linear_solve(
 
 
 def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
-    """One linear solve of an elastic model with deformable blocks (direct or AMG).
+    """One linear solve of an elastic model with deformable blocks (direct, AMG or PETSc).
 
     Returns
     -------
@@ -215,6 +210,10 @@ def solve_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> R
         With ``strain`` (N, 3, 3) filled (zero for rigid blocks) and
         ``stress = C : ε`` for deformable blocks (Love–Weber for rigid ones).
     """
+    if spec.distributed:  # method="petsc": the same system, assembled and solved over MPI ranks
+        from .petsc_deformable import solve_petsc_deformable
+
+        return solve_petsc_deformable(setup, spec, tol, t0)
     model = setup.model
     system = model.system
     n = system.n_blocks

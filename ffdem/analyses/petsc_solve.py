@@ -92,15 +92,67 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     t = time.perf_counter()
     D = elastic_springs(model)
     loc = _local_system(setup, layout, rank, D, mpi)
-    order, cons, pres, free_loc, rhs = layout.order, loc.cons, loc.pres, loc.free, loc.rhs
     A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values)
     modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
 
+    q_new, its, rel_res, info = krylov_solve(PETSc, A, loc, lo, hi, opts, tol, modes, timings)
+    dofs = np.empty_like(q_new)
+    dofs[layout.order] = q_new
+    tau = elastic_tractions(system, dofs, D)
+    describe_run(info, kind, comm, layout, its, rel_res, timings, peak_before)
+    step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": rel_res}
+    return finish(
+        setup, dofs, tau, iterations=its, history=[step], timings=timings, info=info, t_start=t0
+    )
+
+
+def describe_run(
+    info: dict[str, Any], kind: str, comm: Any, layout: Any, its: int, rel_res: float,
+    timings: dict[str, float], peak_before: float | None,
+) -> None:  # fmt: skip
+    """Add the run's method, ranks, partition and memory to ``info``, and log them."""
+    info.update(method="petsc", backend=f"petsc-{kind}", solver=kind, residual=rel_res)
+    info.update(iterations=its, ranks=comm.getSize(), partitioner=layout.partitioner)
+    info.update(rank=comm.getRank(), owned_blocks=np.diff(layout.offsets).tolist())
+    info.update(peak_rss_before_gb=peak_before)
+    log.info("PETSc %s on %d ranks (%s): %d iterations, residual %.2e, setup %.3fs, solve %.3fs",
+             kind, comm.getSize(), layout.partitioner, its, rel_res, timings["setup"],
+             timings["solve"])  # fmt: skip
+
+
+def krylov_solve(
+    PETSc: Any, A: Any, loc: _Local, lo: int, hi: int, opts: PetscOptions, tol: float,
+    modes: FloatArray | None, timings: dict[str, float],
+) -> tuple[FloatArray, int, float, dict[str, Any]]:  # fmt: skip
+    """Solve the distributed ``A x = b`` of :func:`_local_system`'s rows (collective).
+
+    The block size d (6, or 12 with deformable blocks) is that of ``loc.rhs``
+    (k, d). ``tol`` is relative to the free part of the right-hand side, as in
+    the serial path; ``A`` is destroyed on the way out.
+
+    Returns
+    -------
+    q_new : (N, d) float
+        The whole solution on every rank, in the layout's (new) numbering.
+    its : int
+    rel_res : float
+        ``‖b − A x‖ / ‖b‖`` over the free DOFs of all ranks.
+    info : dict
+        KSP and PC types (:meth:`KrylovSolve.describe`) and ``peak_rss_solve_gb``.
+
+    Raises
+    ------
+    SolverError
+        Non-finite values, or a residual above ``tol`` (or the user's ``-ksp_rtol``).
+    """
+    kind = opts.solver
+    mpi = A.getComm().tompi4py()
+    rhs, free_loc, nd = loc.rhs, loc.free, loc.rhs.shape[1]
     b = A.createVecLeft()
     b.setArray(rhs.ravel())
     x = A.createVecRight()
-    x.setArray(np.where(cons[lo:hi], pres[lo:hi], 0.0).ravel())
+    x.setArray(np.where(loc.cons[lo:hi], loc.pres[lo:hi], 0.0).ravel())
     # tol is relative to the free part of the rhs (as in the serial path); the
     # constrained rows add diag·u_c to ‖b‖, so the KSP's rtol is scaled down.
     b_free = float(np.sqrt(_allsum(mpi, float(np.sum(rhs[free_loc] ** 2)))))
@@ -115,7 +167,7 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     timings["solve"] = time.perf_counter() - t
     # Peak memory of this rank up to the end of the Krylov solve (before the
     # gather and the replicated post-processing), for docs/scaling.md.
-    peak_solve = _peak_rss_gb()
+    info: dict[str, Any] = {"peak_rss_solve_gb": _peak_rss_gb()}
 
     rel_res = _free_residual(A, x, rhs, free_loc, b_free, mpi)
     # A -ksp_rtol from the user replaces tol; PETSc measures it against the whole
@@ -124,8 +176,8 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
         parse_options(opts.petsc_options).get("ksp_rtol", 0.0)
     )
     check_tol = user_rtol * b_all / b_free if user_rtol and b_free > 0 else tol
-    info: dict[str, Any] = ksp.describe()
-    q_new = _gather(PETSc, x)
+    info.update(ksp.describe())
+    q_new = _gather(PETSc, x, nd)
     for obj in (x, b, ksp, A):
         obj.destroy()
     if not np.all(np.isfinite(q_new)):
@@ -135,21 +187,7 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
             f"PETSc {kind} solve residual {rel_res:.2e} exceeds tol {check_tol:g} "
             f"after {its} iterations"
         )
-    dofs = np.empty_like(q_new)
-    dofs[order] = q_new
-    tau = elastic_tractions(system, dofs, D)
-
-    info.update(method="petsc", backend=f"petsc-{kind}", solver=kind, residual=rel_res)
-    info.update(iterations=its, ranks=comm.getSize(), partitioner=layout.partitioner, rank=rank)
-    info.update(owned_blocks=np.diff(layout.offsets).tolist(), peak_rss_before_gb=peak_before)
-    info.update(peak_rss_solve_gb=peak_solve)
-    log.info("PETSc %s on %d ranks (%s): %d iterations, residual %.2e, setup %.3fs, solve %.3fs",
-             kind, comm.getSize(), layout.partitioner, its, rel_res, timings["setup"],
-             timings["solve"])  # fmt: skip
-    step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": rel_res}
-    return finish(
-        setup, dofs, tau, iterations=its, history=[step], timings=timings, info=info, t_start=t0
-    )
+    return q_new, its, rel_res, info
 
 
 def _allsum(mpi: Any, value: Any) -> Any:
@@ -166,27 +204,41 @@ class _Local:
     indptr: IntArray
     indices: IntArray
     values: FloatArray
-    rhs: FloatArray  # (k, 6)
-    cons: np.ndarray  # (N, 6) bool, new numbering
-    pres: FloatArray  # (N, 6), new numbering
-    free: np.ndarray  # (k, 6) bool: free DOFs of the owned blocks
+    rhs: FloatArray  # (k, d): d = 6, or 12 with deformable blocks
+    cons: np.ndarray  # (N, d) bool, new numbering
+    pres: FloatArray  # (N, d), new numbering
+    free: np.ndarray  # (k, d) bool: free DOFs of the owned blocks
 
 
 def _local_system(setup: Setup, layout: Any, rank: int, D: FloatArray, mpi: Any) -> _Local:
-    """Local rows of K, constrained DOFs kept as identity rows scaled by the rule of
-    :func:`ffdem.assembly.constraints.kind_mean` over the free DOFs of all ranks."""
+    """Local rows of K, constrained DOFs kept as identity rows (:func:`constrained_rows`)."""
     system = setup.model.system
     lo, hi = layout.owned(rank)
     indptr, indices, values = local_block_rows(system, D, layout, rank)
     cons = setup.plan.constrained[layout.order]
     pres = setup.prescribed[layout.order]
+    loads = setup.loads[layout.order[lo:hi]]
+    return constrained_rows(indptr, indices, values, lo, hi, cons, pres, loads, mpi)
+
+
+def constrained_rows(
+    indptr: IntArray, indices: IntArray, values: FloatArray, lo: int, hi: int,
+    cons: np.ndarray, pres: FloatArray, loads: FloatArray, mpi: Any,
+) -> _Local:  # fmt: skip
+    """This rank's block rows (nnzb, d, d) with the constraints kept as identity rows.
+
+    The identity rows are scaled by the rule of
+    :func:`ffdem.assembly.constraints.kind_mean` over the free DOFs of all
+    ranks (one value per DOF kind, d kinds); ``cons`` and ``pres`` (N, d) are
+    in the layout's numbering, ``loads`` (k, d) those of the owned blocks.
+    ``values`` is modified in place.
+    """
     row = np.repeat(np.arange(hi - lo), np.diff(indptr))
     on_diag = np.flatnonzero(indices == lo + row)
-    dg = np.diagonal(values[on_diag], axis1=1, axis2=2)  # (k, 6)
+    dg = np.diagonal(values[on_diag], axis1=1, axis2=2)  # (k, d)
     free_loc = ~cons[lo:hi]
     sums = _allsum(mpi, np.where(free_loc, dg, 0.0).sum(axis=0))
     counts = _allsum(mpi, free_loc.sum(axis=0))
-    loads = setup.loads[layout.order[lo:hi]]
     rhs = apply_to_rows(indptr, indices, values, lo, cons, pres, loads, kind_mean(sums, counts))
     return _Local(indptr, indices, values, rhs, cons, pres, free_loc)
 
@@ -197,17 +249,17 @@ def _free_residual(
     """``‖b − A x‖ / ‖b‖`` over the free DOFs of all ranks."""
     r = A.createVecLeft()
     A.mult(x, r)
-    res_loc = (rhs - r.getArray().reshape(-1, 6))[free]
+    res_loc = (rhs - r.getArray().reshape(rhs.shape))[free]
     r.destroy()
     res_free = float(np.sqrt(_allsum(mpi, float(np.sum(res_loc**2)))))
     return res_free / b_free if b_free > 0 else res_free
 
 
-def _gather(PETSc: Any, x: Any) -> FloatArray:
-    """The whole distributed vector ``x`` on every rank, as (N, 6) in the new numbering."""
+def _gather(PETSc: Any, x: Any, nd: int = 6) -> FloatArray:
+    """The whole distributed vector ``x`` on every rank, as (N, nd) in the new numbering."""
     scatter, xall = PETSc.Scatter.toAll(x)
     scatter.scatter(x, xall, PETSc.InsertMode.INSERT_VALUES, PETSc.ScatterMode.FORWARD)
-    q_new = np.asarray(xall.getArray()).reshape(-1, 6).copy()
+    q_new = np.asarray(xall.getArray()).reshape(-1, nd).copy()
     scatter.destroy()
     xall.destroy()
     return q_new

@@ -146,35 +146,37 @@ def apply_to_rows(
     Parameters
     ----------
     indptr, indices, values
-        Local block rows (modified in place: ``values``).
+        Local block rows (modified in place: ``values``, (nnzb, d, d) with
+        d = 6 DOFs per block, or 12 with the strains of deformable blocks).
     lo : int
         First owned block (global numbering of the columns).
-    constrained : (N, 6) bool
-    prescribed : (N, 6) float
+    constrained : (N, d) bool
+    prescribed : (N, d) float
         Prescribed values (0 where not prescribed).
-    loads : (k, 6) float
+    loads : (k, d) float
         Loads of the owned blocks.
-    diag : (6,) float
+    diag : (d,) float
         Diagonal given to the constrained DOFs of each kind.
 
     Returns
     -------
-    (k, 6) float
+    (k, d) float
         ``F − K_fc u_c`` on free rows and ``diag · u_c`` on constrained rows.
     """
     k = len(indptr) - 1
+    nd = values.shape[-1]
     row = np.repeat(np.arange(k), np.diff(indptr))
-    row_c = constrained[lo + row]  # (nnzb, 6)
+    row_c = constrained[lo + row]  # (nnzb, d)
     col_c = constrained[indices]
     # K_fc u_c, before the columns are zeroed (the rows are zeroed below anyway).
     uc = np.where(col_c, prescribed[indices], 0.0)
     Ku = np.einsum("kij,kj->ki", values, uc)
     rhs = loads.copy()
-    for d in range(6):
+    for d in range(nd):
         rhs[:, d] -= np.bincount(row, Ku[:, d], minlength=k)
     values *= (~row_c)[:, :, None] & (~col_c)[:, None, :]
     on_diag = np.flatnonzero(indices == lo + row)
-    ii = np.arange(6)
+    ii = np.arange(nd)
     dvals = values[on_diag]
     dvals[:, ii, ii] = np.where(row_c[on_diag], diag, dvals[:, ii, ii])
     values[on_diag] = dvals

@@ -132,6 +132,22 @@ def _contact_matrices(
     return np.add.reduceat(np.swapaxes(B, 1, 2) @ wDB, starts, axis=0)
 
 
+def contact_matrices(system: BlockSystem, D: FloatArray, contacts: np.ndarray) -> FloatArray:
+    """24 × 24 stiffness ``Σ_p w Bᵀ D B`` of each contact in ``contacts``, (k, 24, 24).
+
+    Rows and columns: the 12 DOFs of ``pairs[:, 0]``, then those of ``pairs[:, 1]``.
+    ``contacts`` are ascending contact indices, ``D`` (M, 3, 3) the springs of
+    all contacts; worked in chunks of :data:`_CHUNK` contacts (for a rank's own
+    rows, :mod:`ffdem.analyses.petsc_deformable`).
+    """
+    sel = np.asarray(contacts, dtype=np.int64)
+    out = np.empty((len(sel), 2 * NDOF, 2 * NDOF))
+    for c0 in range(0, len(sel), _CHUNK):
+        part = sel[c0 : c0 + _CHUNK]
+        out[c0 : c0 + len(part)] = _contact_matrices(system, D, part)
+    return out
+
+
 def assemble(
     system: BlockSystem, D: FloatArray, block_C: FloatArray, per_point: bool = False
 ) -> sp.bsr_matrix:

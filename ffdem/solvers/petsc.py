@@ -221,8 +221,9 @@ def create_baij(
     indptr: IntArray,
     indices: IntArray,
     values: FloatArray,
+    bsize: int = 6,
 ) -> Any:
-    """Distributed BAIJ matrix (block size 6) from this rank's block rows.
+    """Distributed BAIJ matrix (block size ``bsize``) from this rank's block rows.
 
     Parameters
     ----------
@@ -234,13 +235,16 @@ def create_baij(
         Block-row pointers of this rank's rows.
     indices : (nnzb,) int
         Global block column of each stored block, sorted within a row.
-    values : (nnzb, 6, 6) float
-        Row-major 6 × 6 blocks (PETSc's default ``MAT_ROW_ORIENTED``).
+    values : (nnzb, bsize, bsize) float
+        Row-major blocks (PETSc's default ``MAT_ROW_ORIENTED``).
+    bsize : int
+        DOFs per block: 6 for rigid blocks, 12 for a model with deformable
+        blocks (:mod:`ffdem.assembly.deformable`).
     """
     n_local = len(indptr) - 1
     A = PETSc.Mat().createBAIJ(
-        size=((6 * n_local, 6 * n_blocks), (6 * n_local, 6 * n_blocks)),
-        bsize=6,
+        size=((bsize * n_local, bsize * n_blocks), (bsize * n_local, bsize * n_blocks)),
+        bsize=bsize,
         csr=(
             np.asarray(indptr, dtype=PETSc.IntType),
             np.asarray(indices, dtype=PETSc.IntType),

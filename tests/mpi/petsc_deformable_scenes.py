@@ -1,0 +1,162 @@
+"""Run under ``mpiexec -n P``: deformable-block scenes solved with method="petsc" and with
+the serial direct solver on every rank; what rank r found goes to ``<out>/rank<r>.json``.
+
+Used by tests/test_petsc_deformable.py. Every rank checks its own (gathered)
+Result against its own serial direct solve, and the residual of the PETSc
+solution in the serial 12-DOF matrix.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import ffdem
+from ffdem.parallel import rank
+
+TOL = 1e-10
+
+
+def mixed_scene() -> ffdem.Model:
+    """Rigid (x < 1.5) and deformable blocks: base fixed, top prescribed, random forces."""
+    s = ffdem.box_grid((6, 4, 4), (1.0, 1.2, 0.9))
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
+    m.set_deformable(s.centroids[:, 0] > 1.5, E=2e9, nu=0.3)
+    z = s.centroids[:, 2]
+    m.fix(z < z.min() + 1e-9)
+    m.prescribe(z > z.max() - 1e-9, (1e-4, 0.0, -2e-4))
+    rng = np.random.default_rng(5)
+    m.add_force(np.arange(s.n_blocks), rng.normal(size=(s.n_blocks, 3)) * 2e5)
+    m.add_gravity(2500.0)
+    return m
+
+
+def floating_scene() -> ffdem.Model:
+    """Calibrated deformable blocks, no supports, self-equilibrated x and z tractions."""
+    s = ffdem.box_grid((5, 4, 4), 0.5)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e10, 0.25, 0.5))
+    m.set_deformable(s.centroids[:, 2] > 0.9)  # the top half deformable, the rest rigid
+    b = s.boundary
+    for axis, p in ((0, -2e6), (2, 1e6)):
+        for sign in (-1.0, 1.0):
+            faces = sign * b.normals[:, axis] > 0.5
+            m.add_traction(faces, np.eye(3)[axis] * p * sign)
+    return m
+
+
+def confined_scene() -> ffdem.Model:
+    """A laterally confined column under gravity: fixed strain components, partial supports."""
+    s = ffdem.box_grid((2, 2, 6), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e10, 0.0, 1.0))
+    m.set_deformable(E=3e10, nu=0.25)
+    m.fix(np.arange(s.n_blocks), ["ux", "uy", "rx", "ry", "rz", "exx", "eyy", "gxy"])
+    m.fix(s.centroids[:, 2] < 1.0, ["uz"])
+    m.add_gravity(2500.0)
+    return m
+
+
+def insitu_scene() -> ffdem.Model:
+    """A deformable layer on a fixed rigid base with an in-situ stress, then a push."""
+    s = ffdem.box_grid((3, 3, 5), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic.from_continuum(3e10, 0.25, 1.0))
+    upper = s.centroids[:, 2] > 1.0
+    m.set_deformable(upper, E=3e10, nu=0.25)
+    m.fix(~upper)
+    m.fix(upper, ["ux", "uy", "rx", "ry", "rz", "exx", "eyy", "gxy", "gyz", "gxz"])
+    m.add_gravity(2500.0)
+    k0 = 0.25 / 0.75
+
+    def insitu(p: np.ndarray) -> np.ndarray:
+        sv = 2500.0 * 9.81 * (p[:, 2] - 5.0)
+        return np.einsum("q,ij->qij", sv, np.diag([k0, k0, 1.0]))
+
+    m.set_initial_stress(insitu)
+    m.add_force([s.n_blocks - 1], (0.0, 0.0, -1e5))
+    return m
+
+
+SCENES = {
+    "mixed": mixed_scene,
+    "floating": floating_scene,
+    "confined": confined_scene,
+    "insitu": insitu_scene,
+}
+RUNS = [
+    ("mixed", "mumps", "auto"),
+    ("mixed", "gamg", "auto"),
+    ("mixed", "gamg", "rcb"),
+    ("floating", "gamg", "auto"),
+    ("floating", "mumps", "rcb"),
+    ("confined", "mumps", "auto"),
+    ("confined", "gamg", "auto"),
+    ("insitu", "gamg", "auto"),
+]
+
+
+def serial_residual(model: ffdem.Model, r: ffdem.Result) -> float:
+    """‖K_ff q_f − (F − K_fc q_c)_f‖ / ‖(F − K_fc q_c)_f‖ of a result, in the serial 12-DOF K."""
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.deformable import _constrained, _load_vector, block_elasticity
+    from ffdem.assembly import deformable as dfm
+    from ffdem.assembly import face_frame_D
+    from ffdem.io.fields import block_dofs
+
+    setup = prepare(model)
+    system = model.system
+    kn, ks = model.spring_stiffness()
+    K = dfm.assemble(system, face_frame_D(system.contacts.normals, kn, ks), block_elasticity(model))
+    cons = _constrained(setup)
+    qc, F = _load_vector(setup, cons)
+    q = block_dofs(r).ravel().copy()
+    if setup.plan.floating:  # compare in the gauge of the solve: subtract the pinned motion
+        from ffdem.analyses.supports import rigid_modes
+
+        B = np.zeros((system.n_blocks, 12, 6))
+        B[:, :6] = rigid_modes(system).reshape(-1, 6, 6)
+        B = B.reshape(-1, 6)
+        pin = setup.plan.pinned_block
+        rows = slice(12 * pin, 12 * pin + 6)
+        q = q - B @ np.linalg.solve(B[rows], q[rows])
+    free = ~cons.ravel()
+    b = (F - K @ np.where(free, 0.0, q))[free]
+    res = (K @ q - F)[free]
+    return float(np.linalg.norm(res) / np.linalg.norm(b))
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+def main(out: Path) -> None:
+    report: dict[str, dict[str, float | int | str | list[int]]] = {}
+    refs: dict[str, ffdem.Result] = {}
+    for scene, kind, part in RUNS:
+        model = SCENES[scene]()
+        if scene not in refs:
+            refs[scene] = ffdem.solve(model, method="direct", tol=1e-12)
+        ref = refs[scene]
+        r = ffdem.solve(model, method="petsc", tol=TOL, petsc_solver=kind, partitioner=part)
+        report[f"{scene}-{kind}-{part}"] = {
+            "dof_error": _rel(r.dofs, ref.dofs),
+            "strain_error": _rel(r.strain, ref.strain),
+            "stress_error": _rel(r.stress, ref.stress),
+            "normal_error": _rel(r.contact_normal_stress, ref.contact_normal_stress),
+            "serial_residual": serial_residual(model, r),
+            "petsc_residual": float(r.info["residual"]),
+            "iterations": int(r.iterations),
+            "ranks": int(r.info["ranks"]),
+            "partitioner": str(r.info["partitioner"]),
+            "owned_blocks": list(r.info["owned_blocks"]),
+            "pc_type": str(r.info["pc_type"]),
+            "n_blocks": int(model.system.n_blocks),
+            "n_deformable": int(model.deformable.sum()),
+            "rigid_strain_max": float(np.abs(r.strain[~model.deformable]).max(initial=0.0)),
+        }
+    (out / f"rank{rank()}.json").write_text(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]))
