@@ -102,13 +102,24 @@ def test_near_nullspace_is_the_rigid_modes_with_zero_strain() -> None:
     assert np.abs(KB).max() < 1e-10 * abs(K).max() * np.abs(B).max()
 
 
-def test_distributed_piece_with_deformable_blocks_is_refused_for_petsc() -> None:
-    """A rank's piece of a distributed model cannot take deformable blocks yet: InputError."""
+def test_distributed_piece_with_deformable_blocks_needs_petsc() -> None:
+    """A deformable rank's piece solved by a serial method is refused (it would be alone)."""
     piece = distributed_box_grid((4, 3, 3), 1.0, rank=0, size=2)
     model = ffdem.Model(piece, ffdem.Elastic.from_continuum(1e9, 0.25, 1.0))
     model.fix(piece.centroids[:, 2] < 0.5)
     model.set_deformable()
-    with pytest.raises(ffdem.InputError, match="distributed"):
+    for method in ("direct", "amg", "explicit"):
+        with pytest.raises(ffdem.InputError, match="method='petsc'"):
+            ffdem.solve(model, method=method)
+
+
+def test_distributed_piece_with_initial_stress_is_refused(petsc: None) -> None:
+    """An in-situ stress on a distributed model is not supported yet: InputError, by name."""
+    piece = distributed_box_grid((2, 2, 3), 1.0)
+    model = ffdem.Model(piece, ffdem.Elastic.from_continuum(1e9, 0.25, 1.0))
+    model.fix(piece.centroids[:, 2] < 1.0)
+    model.set_initial_stress(np.zeros((3, 3)))
+    with pytest.raises(ffdem.InputError, match="in-situ stress"):
         ffdem.solve(model, method="petsc")
 
 
@@ -201,3 +212,34 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str) -> None:
             assert got["pc_type"] == "gamg" and 1 <= got["iterations"] <= 40
         else:
             assert got["pc_type"] == "cholesky"
+
+
+DISTRIBUTED_RUNS = [
+    f"distributed-{scene}-{solver}"
+    for scene in ("mixed", "floating")
+    for solver in ("mumps", "gamg")
+]
+
+
+@pytest.mark.parametrize("run", DISTRIBUTED_RUNS)
+def test_mpi_distributed_model_matches_serial_direct(mpi_report: dict, run: str) -> None:
+    """A distributed model (each rank holds its piece) with deformable blocks.
+
+    Every rank's owned and halo blocks equal the serial direct solve of the
+    whole grid; halo stress is NaN (not claimed). In the mixed scene rank 0's
+    piece has no deformable block at all on two ranks: it must still build
+    12-DOF rows, or the ranks disagree on the matrix.
+    """
+    ranks = mpi_report["ranks"]
+    for r, report in mpi_report["reports"].items():
+        got = report[run]
+        assert got["distributed"] and got["ranks"] == ranks, r
+        assert got["n_dofs"] == 12 * got["n_global"]
+        assert got["residual"] <= 1e-10
+        assert got["halo_nan"] or ranks == 1
+        bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
+        for key in ("dof_error", "halo_dof_error", "strain_error", "stress_error"):
+            assert got[key] <= bound, (r, key, got[key])
+    if ranks == 2 and run.startswith("distributed-mixed"):
+        assert mpi_report["reports"][0][run]["local_deformable"] == 0
+        assert mpi_report["reports"][1][run]["local_deformable"] > 0

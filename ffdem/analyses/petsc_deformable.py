@@ -57,21 +57,34 @@ from .result import Result
 
 
 def deformable_block_rows(
-    system: BlockSystem, D: FloatArray, block_C: FloatArray, numbers: IntArray, lo: int, hi: int
+    system: BlockSystem,
+    D: FloatArray,
+    block_C: FloatArray,
+    numbers: IntArray,
+    lo: int,
+    hi: int,
+    n_cols: int | None = None,
 ) -> tuple[IntArray, IntArray, FloatArray]:
     """Block rows ``lo .. hi - 1`` of the 12-DOF stiffness, in the numbering ``numbers``.
+
+    As :func:`ffdem.parallel.rows.block_rows` does for 6 DOFs: ``system`` is the
+    whole model (``numbers`` a permutation) or a rank's piece of a distributed
+    model (``numbers`` its ``global_ids``; one halo layer gives every owned
+    block all its contacts).
 
     Parameters
     ----------
     system : BlockSystem
     D : (M, 3, 3) float, Pa/m
-        Spring matrices of all contacts.
+        Spring matrices of all contacts of ``system``.
     block_C : (N, 6, 6) float, Pa
-        Elasticity of every block (zero for rigid blocks).
+        Elasticity of every block of ``system`` (zero for rigid blocks).
     numbers : (N,) int
-        New number of each block (``Layout.new_of_old``).
+        Global number of each block (``Layout.new_of_old``, or ``global_ids``).
     lo, hi : int
-        The rows to build (new numbers).
+        The rows to build (global numbers); each must be the number of a block of ``system``.
+    n_cols : int, optional
+        Global number of blocks (default: the blocks of ``system``).
 
     Returns
     -------
@@ -81,7 +94,7 @@ def deformable_block_rows(
     values : (nnzb, 12, 12) float
         The same blocks as :func:`ffdem.assembly.deformable.assemble` renumbered.
     """
-    n = system.n_blocks
+    n = max(system.n_blocks, system.n_blocks if n_cols is None else int(n_cols))
     pairs = system.contacts.pairs
     na, nb = numbers[pairs[:, 0]], numbers[pairs[:, 1]]
     own_a = (na >= lo) & (na < hi)
@@ -91,10 +104,11 @@ def deformable_block_rows(
     sa, sb = own_a[touch], own_b[touch]
     a, b = na[touch], nb[touch]
     diag = np.arange(lo, hi)
-    old = np.empty(n, dtype=np.int64)
-    old[numbers] = np.arange(n)
+    mine = np.flatnonzero((numbers >= lo) & (numbers < hi))
+    local = np.empty(hi - lo, dtype=np.int64)  # the block of system numbered lo + i
+    local[numbers[mine] - lo] = mine
     own_C = np.zeros((hi - lo, NDOF, NDOF))
-    own_C[:, 6:, 6:] = system.volumes[old[diag], None, None] * block_C[old[diag]]
+    own_C[:, 6:, 6:] = system.volumes[local, None, None] * block_C[local]
     p, q = slice(0, NDOF), slice(NDOF, 2 * NDOF)
     rows = np.concatenate([diag, a[sa], a[sa], b[sb], b[sb]])
     cols = np.concatenate([diag, a[sa], b[sa], a[sb], b[sb]])

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..assembly import block_stress, contact_mean_tractions, elastic_tractions, gather_point_forces
+from ..assembly import deformable as dfm
 from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
 from ..errors import InputError, MechanismError, SolverError
@@ -43,6 +44,8 @@ from ..parallel.rows import block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
+from .deformable import NDOF, block_elasticity, with_strain
+from .petsc_deformable import deformable_block_rows
 from .petsc_solve import _allsum, _free_residual, _peak_rss_gb
 from .result import Result
 
@@ -88,9 +91,13 @@ def modes(system: DistributedBlockSystem, blocks: IntArray) -> FloatArray:
 
 
 class _Comm:
-    """The PETSc and mpi4py views of ``COMM_WORLD``, and the ghost scatter of a piece."""
+    """The PETSc and mpi4py views of ``COMM_WORLD``, and the ghost scatter of a piece.
 
-    def __init__(self, system: DistributedBlockSystem) -> None:
+    ``nd`` is the DOFs per block of the scattered rows: 6, or 12 with deformable blocks.
+    """
+
+    def __init__(self, system: DistributedBlockSystem, nd: int = 6) -> None:
+        self.nd = nd
         self.PETSc = PETSc = import_petsc()
         self.comm = PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
@@ -101,23 +108,23 @@ class _Comm:
             )
         lo, hi = system.owned_range
         self.n_owned = hi - lo
-        self.x = PETSc.Vec().createMPI((6 * self.n_owned, 6 * system.n_global), comm=self.comm)
-        self.local = PETSc.Vec().createSeq(6 * system.n_blocks, comm=PETSc.COMM_SELF)
+        self.x = PETSc.Vec().createMPI((nd * self.n_owned, nd * system.n_global), comm=self.comm)
+        self.local = PETSc.Vec().createSeq(nd * system.n_blocks, comm=PETSc.COMM_SELF)
         ids = np.asarray(system.global_ids, dtype=PETSc.IntType)
-        iset = PETSc.IS().createBlock(6, ids, comm=PETSc.COMM_SELF)
+        iset = PETSc.IS().createBlock(nd, ids, comm=PETSc.COMM_SELF)
         self.scatter = PETSc.Scatter().create(self.x, iset, self.local, None)
         iset.destroy()
 
     def ghost(self, owned_rows: FloatArray) -> FloatArray:
-        """(n_local, 6) values of every local block from the owners' rows (k, 6)."""
+        """(n_local, nd) values of every local block from the owners' rows (k, nd)."""
         self.x.setArray(np.ascontiguousarray(owned_rows, dtype=float).ravel())
         return self.from_vec(self.x)
 
     def from_vec(self, x: Any) -> FloatArray:
-        """(n_local, 6) values of a distributed vector (owned layout) at the local blocks."""
+        """(n_local, nd) values of a distributed vector (owned layout) at the local blocks."""
         P = self.PETSc
         self.scatter.scatter(x, self.local, P.InsertMode.INSERT_VALUES, P.ScatterMode.FORWARD)
-        return np.asarray(self.local.getArray()).reshape(-1, 6).copy()
+        return np.asarray(self.local.getArray()).reshape(-1, self.nd).copy()
 
     def sum(self, value: Any) -> Any:
         return _allsum(self.mpi, value)
@@ -216,7 +223,8 @@ def solve_distributed(
     opts: PetscOptions = spec.options["petsc"]
     timings: dict[str, float] = {}
     peak_before = _peak_rss_gb()
-    c = _Comm(system)
+    deformable = _any_deformable(model)
+    c = _Comm(system, NDOF if deformable else 6)
     try:
         result = _solve(model, system, opts, tol, equilibrium_tol, c, timings)
     finally:
@@ -225,6 +233,29 @@ def solve_distributed(
     result.timings.update(timings)
     result.info.update(peak_rss_before_gb=peak_before)
     return result
+
+
+def _any_deformable(model: Model) -> bool:
+    """True when a block of any rank's piece is deformable (a collective decision).
+
+    A piece without deformable blocks must still take the 12-DOF layout when
+    another rank's piece has some, or the ranks would build different matrices.
+
+    Raises
+    ------
+    InputError
+        On every rank, when any rank's model has an initial stress (not distributed yet).
+    """
+    from mpi4py import MPI
+
+    mpi = import_petsc().COMM_WORLD.tompi4py()
+    deformable = bool(mpi.allreduce(bool(model.has_deformable), op=MPI.LOR))
+    if mpi.allreduce(bool(model.has_initial_stress), op=MPI.LOR):
+        raise InputError(
+            "an in-situ stress (set_initial_stress) is not supported on a distributed model "
+            "yet: build the model whole (ffdem.box_grid) for it"
+        )
+    return deformable
 
 
 def _solve(
@@ -253,18 +284,43 @@ def _solve(
         lo = system.owned_range[0]
         if lo <= pin < lo + len(own):
             cons_own[pin - lo] = 1.0
+    C = None
+    if c.nd == NDOF:  # deformable blocks on some rank: 12 DOFs per block (docs/petsc.md)
+        C = block_elasticity(model)
+        cons_own, pres_own, loads = _with_strains(model, own, cons_own, pres_own, loads)
     cons = c.ghost(cons_own) > 0.5  # the owners' flags, halo included
     pres = c.ghost(pres_own)
     D = elastic_springs(model)
-    sol = _assemble_and_solve(system, D, cons, pres, loads, opts, tol, c, timings)
+    sol = _assemble_and_solve(system, D, cons, pres, loads, opts, tol, c, timings, C)
     q = c.ghost(sol["x_owned"])
     t = time.perf_counter()
-    tau = elastic_tractions(system, q, D)
+    tau = elastic_tractions(system, q, D) if C is None else dfm.elastic_tractions(system, q, D)
     if floating:
-        q = _remove_mean_rigid_motion(system, own, q, c)
-    result = _result(model, q, tau, cons, loads, own, sol, floating)
+        q[:, :6] = _remove_mean_rigid_motion(system, own, q[:, :6], c)
+    result = _result(model, q[:, :6], tau, cons[:, :6], loads[:, :6], own, sol, floating)
+    if C is not None:  # strains, and C : ε as the stress of the deformable blocks
+        result = with_strain(model, result, q[:, 6:])
+        result.stress[~system.owned] = np.nan
+        result.info["n_dofs"] = NDOF * system.n_global
     timings["post"] = time.perf_counter() - t
     return result
+
+
+def _with_strains(
+    model: Model, own: IntArray, cons: FloatArray, pres: FloatArray, loads: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The owned rows (k, 6) of constraints, prescribed values and loads as (k, 12).
+
+    As the serial deformable path (:func:`ffdem.analyses.deformable._constrained`):
+    the strain DOFs of rigid blocks and the fixed strains are constrained at zero,
+    and the strain loads are those of the load dyads.
+    """
+    k = len(own)
+    cons12, pres12, loads12 = np.zeros((k, NDOF)), np.zeros((k, NDOF)), np.zeros((k, NDOF))
+    cons12[:, :6], pres12[:, :6], loads12[:, :6] = cons, pres, loads
+    cons12[:, 6:] = model.strain_fixed[own] | ~model.deformable[own, None]
+    loads12[:, 6:] = dfm.strain_loads(np.asarray(model.load_dyads)[own])
+    return cons12, pres12, loads12
 
 
 def _assemble_and_solve(
@@ -277,12 +333,23 @@ def _assemble_and_solve(
     tol: float,
     c: _Comm,
     timings: dict[str, float],
+    C: FloatArray | None = None,
 ) -> dict[str, Any]:
-    """This rank's rows into a BAIJ matrix, the constraints as identity rows, and the KSP."""
+    """This rank's rows into a BAIJ matrix, the constraints as identity rows, and the KSP.
+
+    With ``C`` (N, 6, 6), the block elasticities of a model with deformable
+    blocks, the rows are 12 × 12 blocks (:func:`deformable_block_rows`).
+    """
     PETSc = c.PETSc
     t = time.perf_counter()
     lo, hi = system.owned_range
-    indptr, indices, values = block_rows(system, D, system.global_ids, lo, hi, system.n_global)
+    nd = c.nd
+    if C is None:
+        indptr, indices, values = block_rows(system, D, system.global_ids, lo, hi, system.n_global)
+    else:
+        indptr, indices, values = deformable_block_rows(
+            system, D, C, system.global_ids, lo, hi, system.n_global
+        )
     # apply_to_rows indexes constraint arrays by column; in the local blocks sorted by
     # distributed number the owned ones are contiguous from lo_pos.
     srt = np.argsort(system.global_ids, kind="stable")
@@ -293,8 +360,12 @@ def _assemble_and_solve(
     dg = np.diagonal(values[np.flatnonzero(indices == lo + row)], axis1=1, axis2=2)
     scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
     rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
-    A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values)
-    near = modes(system, system.owned_blocks) if opts.solver == "gamg" else None
+    A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values, bsize=nd)
+    near = None
+    if opts.solver == "gamg":  # rigid modes; zero strain components with 12 DOFs
+        rows_of = np.zeros((hi - lo, nd, 6))
+        rows_of[:, :6] = modes(system, system.owned_blocks).reshape(-1, 6, 6)
+        near = rows_of.reshape(-1, 6)
     timings["assemble"] = time.perf_counter() - t
     b, x = A.createVecLeft(), A.createVecRight()
     b.setArray(rhs.ravel())
@@ -312,7 +383,7 @@ def _assemble_and_solve(
     rel_res = _free_residual(A, x, rhs, free_own, b_free, c.mpi)
     info: dict[str, Any] = ksp.describe()
     info["solver"] = opts.solver
-    x_owned = np.asarray(x.getArray()).reshape(-1, 6).copy()
+    x_owned = np.asarray(x.getArray()).reshape(-1, nd).copy()
     for obj in (x, b, ksp, A):
         obj.destroy()
     if not bool(c.mpi.allreduce(bool(np.all(np.isfinite(x_owned))), op=_land())):

@@ -123,13 +123,13 @@ def solve(
     """
     spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
-    if model.has_deformable or model.has_initial_stress:  # 12-DOF path (docs/models.md)
-        if isinstance(model.system, DistributedBlockSystem) and model.system.size > 1:
-            raise InputError(
-                "deformable blocks and in-situ stress are not supported on a distributed "
-                "model yet: build the model whole (ffdem.box_grid) for them"
-            )
-        return _solve_deformable(model, spec, rest, steps, tol)
+    piece = isinstance(model.system, DistributedBlockSystem) and (
+        model.system.size > 1 or spec.distributed
+    )
+    if (model.has_deformable or model.has_initial_stress) and not piece:  # 12-DOF path
+        return _solve_deformable(model, spec, rest, steps, tol)  # (docs/models.md)
+    # A rank's piece of a distributed model goes to the distributed path as the rigid
+    # one does, deformable blocks included (method="petsc" only; petsc_distributed.py).
     if spec.relaxation:
         check_distributed(model, spec)  # refuses one rank's piece of a distributed model
         from .explicit import solve_explicit  # dynamic relaxation; options of its own

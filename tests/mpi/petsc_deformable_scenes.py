@@ -126,6 +126,76 @@ def serial_residual(model: ffdem.Model, r: ffdem.Result) -> float:
     return float(np.linalg.norm(res) / np.linalg.norm(b))
 
 
+DIST_SHAPE = (8, 3, 4)
+DIST_SPACING = (1.0, 1.2, 0.9)
+
+
+def distributed_scene(system: ffdem.BlockSystem) -> ffdem.Model:
+    """Defined by position only, so that a piece and the serial grid get the same model.
+
+    Deformable blocks at x > 4.5 only: with two ranks (cut along x) rank 0's piece,
+    halo included, holds rigid blocks alone and must still take the 12-DOF layout.
+    """
+    m = ffdem.Model(system, ffdem.Elastic.from_continuum(3e9, 0.3, 1.0))
+    x = system.centroids
+    m.set_deformable(x[:, 0] > 4.5, E=2e9, nu=0.3)
+    m.fix(x[:, 2] < 0.5)
+    m.prescribe(x[:, 2] > 3.0, (1e-4, 0.0, -2e-4))
+    m.add_gravity(2500.0)
+    m.add_force(
+        np.ones(system.n_blocks, bool), 1e4 * np.c_[np.sin(x[:, 0]), np.cos(x[:, 1]), x[:, 2]]
+    )
+    b = system.boundary
+    m.add_traction(
+        b.normals[:, 0] > 0.5, lambda p: np.c_[-1e5 * (1 + p[:, 2]), 0 * p[:, 1], 0 * p[:, 2]]
+    )
+    return m
+
+
+def distributed_floating(system: ffdem.BlockSystem) -> ffdem.Model:
+    """No supports, calibrated deformable blocks everywhere, balanced x and z tractions."""
+    m = ffdem.Model(system, ffdem.Elastic.from_continuum(3e10, 0.25, 1.0))
+    m.set_deformable()
+    n = system.boundary.normals
+    for axis, p in ((0, -2e5), (2, 1e5)):
+        for sign in (1, -1):
+            m.add_traction(sign * n[:, axis] > 0.5, np.eye(3)[axis] * sign * p)
+    return m
+
+
+def compare_distributed(name: str, build, solver: str) -> dict:
+    """Each rank solves its piece; its owned and halo blocks against the serial direct solve."""
+    from mpi4py import MPI
+
+    from ffdem.parallel import distributed_box_grid
+
+    comm = MPI.COMM_WORLD
+    piece = distributed_box_grid(DIST_SHAPE, DIST_SPACING, comm=comm)
+    model = build(piece)
+    res = ffdem.solve(model, method="petsc", petsc_solver=solver, tol=TOL)
+    ref = None
+    if comm.rank == 0:
+        r = ffdem.solve(build(ffdem.box_grid(DIST_SHAPE, DIST_SPACING)), method="direct", tol=1e-12)
+        ref = {"dofs": r.dofs, "strain": r.strain, "stress": r.stress}
+    ref = comm.bcast(ref, root=0)
+    own = piece.owned_blocks
+    g = piece.serial_ids[own]
+    return {
+        "dof_error": _rel(res.dofs[own], ref["dofs"][g]),
+        "halo_dof_error": _rel(res.dofs, ref["dofs"][piece.serial_ids]),
+        "strain_error": _rel(res.strain[own], ref["strain"][g]),
+        "stress_error": _rel(res.stress[own], ref["stress"][g]),
+        "halo_nan": bool(np.isnan(res.stress[~piece.owned]).all()),
+        "residual": float(res.info["residual"]),
+        "iterations": int(res.iterations),
+        "distributed": bool(res.info.get("distributed", False)),
+        "ranks": int(res.info["ranks"]),
+        "local_deformable": int(model.deformable.sum()),
+        "n_dofs": int(res.info["n_dofs"]),
+        "n_global": int(piece.n_global),
+    }
+
+
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
 
@@ -155,6 +225,9 @@ def main(out: Path) -> None:
             "n_deformable": int(model.deformable.sum()),
             "rigid_strain_max": float(np.abs(r.strain[~model.deformable]).max(initial=0.0)),
         }
+    for name, build in (("mixed", distributed_scene), ("floating", distributed_floating)):
+        for solver in ("mumps", "gamg"):
+            report[f"distributed-{name}-{solver}"] = compare_distributed(name, build, solver)
     (out / f"rank{rank()}.json").write_text(json.dumps(report))
 
 
