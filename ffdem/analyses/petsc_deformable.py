@@ -25,9 +25,10 @@ The rigid path (:mod:`ffdem.analyses.petsc_solve`) with the 12-DOF layout of
    (:func:`~ffdem.analyses.deformable.with_strain`).
 
 Nonlinear joints on a deformable model take the serial incremental Newton
-solve on every rank (:mod:`ffdem.analyses.deformable_newton`); a distributed
-model (:func:`ffdem.parallel.distributed_box_grid`) with deformable blocks is
-refused by :func:`ffdem.solve`.
+solve on every rank (:mod:`ffdem.analyses.deformable_newton`). A distributed
+model (:func:`ffdem.parallel.distributed_box_grid`) with deformable blocks
+uses :func:`deformable_block_rows` from its piece
+(:mod:`ffdem.analyses.petsc_distributed`).
 """
 
 from __future__ import annotations

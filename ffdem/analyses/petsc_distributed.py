@@ -23,6 +23,12 @@ own blocks plus one halo layer, and nothing else of the whole model. The solve (
    reactions of the owned blocks. The :class:`~ffdem.analyses.result.Result`
    covers the local blocks and contacts of ``model.system``; stress and
    reactions of halo blocks are NaN (their contacts are not all local).
+
+With deformable blocks on any rank's piece, every rank takes the 12-DOF
+layout of :mod:`ffdem.analyses.petsc_deformable` (rows of 12 × 12 blocks,
+strain constraints and loads, near-null space with zero strains, a 12-DOF
+ghost scatter) and the result carries the strains. An in-situ stress is
+refused on every rank.
 """
 
 from __future__ import annotations

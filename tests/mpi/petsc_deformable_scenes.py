@@ -163,7 +163,34 @@ def distributed_floating(system: ffdem.BlockSystem) -> ffdem.Model:
     return m
 
 
-def compare_distributed(name: str, build, solver: str) -> dict:
+def pvtu_motion_error(path: Path, ref: dict) -> float:
+    """Relative error of the .pvtu's vertex displacements against the serial affine field.
+
+    Read back with VTK's own parallel reader on rank 0; ``block_id`` is the
+    serial index, so the expected motion is ``u + θ × r + ε r`` of the serial
+    solve at each written vertex.
+    """
+    import vtk
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkXMLPUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    grid = reader.GetOutput()
+    x = vtk_to_numpy(grid.GetPoints().GetData())
+    pd = grid.GetPointData()
+    b = vtk_to_numpy(pd.GetArray("block_id"))
+    u = vtk_to_numpy(pd.GetArray("displacement"))
+    rel = x - ref["centroids"][b]
+    dofs = ref["dofs"][b]
+    expected = (
+        dofs[:, :3] + np.cross(dofs[:, 3:], rel) + np.einsum("kij,kj->ki", ref["strain"][b], rel)
+    )
+    assert len(np.unique(b)) == len(ref["dofs"])  # every block written once
+    return float(np.abs(u - expected).max() / np.abs(expected).max())
+
+
+def compare_distributed(name: str, build, solver: str, out: Path) -> dict:
     """Each rank solves its piece; its owned and halo blocks against the serial direct solve."""
     from mpi4py import MPI
 
@@ -175,9 +202,21 @@ def compare_distributed(name: str, build, solver: str) -> dict:
     res = ffdem.solve(model, method="petsc", petsc_solver=solver, tol=TOL)
     ref = None
     if comm.rank == 0:
-        r = ffdem.solve(build(ffdem.box_grid(DIST_SHAPE, DIST_SPACING)), method="direct", tol=1e-12)
-        ref = {"dofs": r.dofs, "strain": r.strain, "stress": r.stress}
+        serial = ffdem.box_grid(DIST_SHAPE, DIST_SPACING)
+        r = ffdem.solve(build(serial), method="direct", tol=1e-12)
+        ref = {
+            "dofs": r.dofs,
+            "strain": r.strain,
+            "stress": r.stress,
+            "centroids": serial.centroids,
+        }
     ref = comm.bcast(ref, root=0)
+    pvtu = -1.0
+    if solver == "mumps":  # the parallel output of the pieces shows the deformed blocks
+        path = ffdem.write_pvtu(out / f"dist-{name}", model, res)
+        comm.barrier()
+        if comm.rank == 0:
+            pvtu = pvtu_motion_error(path, ref)
     own = piece.owned_blocks
     g = piece.serial_ids[own]
     return {
@@ -193,6 +232,7 @@ def compare_distributed(name: str, build, solver: str) -> dict:
         "local_deformable": int(model.deformable.sum()),
         "n_dofs": int(res.info["n_dofs"]),
         "n_global": int(piece.n_global),
+        "pvtu_error": pvtu,
     }
 
 
@@ -227,7 +267,7 @@ def main(out: Path) -> None:
         }
     for name, build in (("mixed", distributed_scene), ("floating", distributed_floating)):
         for solver in ("mumps", "gamg"):
-            report[f"distributed-{name}-{solver}"] = compare_distributed(name, build, solver)
+            report[f"distributed-{name}-{solver}"] = compare_distributed(name, build, solver, out)
     (out / f"rank{rank()}.json").write_text(json.dumps(report))
 
 
