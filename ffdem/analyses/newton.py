@@ -44,10 +44,13 @@ gravity first, then a surcharge).
 The line search is Armijo backtracking on the step's merit: the convex
 incremental potential Π when every joint is associative, else ½‖r‖²
 (:mod:`.potential`, docs/theory.md §9); a trial whose merit rose is never
-accepted. A correction that lowers neither, or a singular consistent tangent,
-is retried once with open points at their elastic stiffness (that iteration
-only). A step that fails is cut in half and retried; an easy step (≤ 4
-iterations) lets the next one grow by 1.5× (:class:`_StepControl`). When Δλ
+accepted. A consistent correction that the search rejects, or a singular
+consistent tangent, is replaced for that iteration by corrections with the
+open points at μ = 10⁻⁶, 10⁻⁴, 10⁻², 1 × their elastic stiffness, until one
+is accepted (:class:`_Corrector`); a no-tension point open at an accepted
+iterate restarts its shear spring there. A step that fails is cut in half and
+retried; an easy step (≤ 4 iterations) lets the next one grow by 1.5×
+(:class:`_StepControl`). When Δλ
 falls below ``min_step`` the solve raises
 :class:`~ffdem.errors.ConvergenceError` holding the last converged state and
 the bracket ``(λ_lo, λ_hi)``; ``collapse`` is True only when a failed step's
@@ -94,6 +97,12 @@ DEFAULTS: dict[str, Any] = {
 #: own directions are tested (docs/nonlinear.md, "Known limits").
 MAX_CANDIDATE_DOFS = 60_000
 
+#: Shares μ of their elastic stiffness given to the open points when the
+#: consistent correction is rejected (:class:`_Corrector`), least damped first.
+#: Successive μ differ by 100×, well inside the 2¹² range of step lengths the
+#: line search tries along each, so no length along a near-mechanism is skipped.
+LADDER = (1e-6, 1e-4, 1e-2, 1.0)
+
 
 @dataclass
 class _State:
@@ -132,6 +141,8 @@ class _Problem:
         self.q0 = np.zeros_like(self.q)
         # ψ = φ everywhere: the step has a convex potential to search on.
         self.associative = potential.is_associative(self.law)
+        # No-tension points: unlimited friction while closed, none once open.
+        self.shear_restarts = self.law.tension_limited & ~self.law.shear_limited
 
     def loads(self, lam: float) -> np.ndarray:
         return self.F0 + lam * (self.F - self.F0)
@@ -149,31 +160,37 @@ class _Problem:
         return r, ref
 
     def tangent(
-        self, resp: JointResponse, stabilise: bool = False, scale: float = 1.0
+        self, resp: JointResponse, mu: float = 0.0, regularise: float = 0.0
     ) -> sp.bsr_matrix:
-        """Consistent tangent; ``stabilise`` gives open points their elastic stiffness.
+        """Consistent tangent, optionally with elastic stiffness put back.
 
-        Open points have a zero tangent, so a correction can swing far and
-        flip many points between open and closed (ping-pong). Their elastic
-        stiffness in the tangent only damps the correction; the residual is
-        still the true one, so the converged state is unchanged. With
-        ``scale < 1`` every point gets ``scale`` × its elastic stiffness added
-        instead (a regularised tangent, for :meth:`mechanism_candidate`).
+        Parameters
+        ----------
+        resp : JointResponse
+        mu : float
+            Share of their elastic stiffness given to the open points, which
+            have none in the consistent tangent (``0``: the consistent tangent;
+            see :class:`_Corrector`).
+        regularise : float
+            When positive, every point gets this share of its elastic stiffness
+            added instead (for :meth:`mechanism_candidate`).
+
+        Only the tangent changes; the residual stays the true one, so the
+        converged state does not depend on these choices.
         """
         local = resp.local
-        if stabilise and scale < 1.0:
+        k = np.stack([self.law.kn, self.law.ks, self.law.ks], axis=1)
+        diag = (slice(None), [0, 1, 2], [0, 1, 2])
+        if regularise > 0.0:
             C = local.tangent.copy()
-            C[:, 0, 0] += scale * self.law.kn
-            C[:, 1, 1] += scale * self.law.ks
-            C[:, 2, 2] += scale * self.law.ks
+            C[diag] += regularise * k
             local = replace(local, tangent=C)
-        elif stabilise and np.any(local.state == OPEN):
-            C = local.tangent.copy()
+        elif mu > 0.0 and np.any(local.state == OPEN):
             o = local.state == OPEN
-            C[o] = 0.0
-            C[o, 0, 0] = scale * self.law.kn[o]
-            C[o, 1, 1] = scale * self.law.ks[o]
-            C[o, 2, 2] = scale * self.law.ks[o]
+            D = np.zeros((int(o.sum()), 3, 3))
+            D[diag] = mu * k[o]
+            C = local.tangent.copy()
+            C[o] = D
             local = replace(local, tangent=C)
         return self.red.matrix(tangent_stiffness(self.system, self.law, local, self.R))
 
@@ -200,7 +217,7 @@ class _Problem:
         mechanism, when the step failed because the load exceeds collapse.
         """
         try:
-            lu = spla.splu(self.tangent(resp, True, 1e-8).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            lu = spla.splu(self.tangent(resp, regularise=1e-8).tocsc(), permc_spec="MMD_AT_PLUS_A")
             with np.errstate(all="ignore"):
                 d = lu.solve(r)
         except RuntimeError:
@@ -443,9 +460,7 @@ def _newton_step(
     residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
     energies: list[float] = []
     e0 = None
-    tangent = "full" if opts.tangent == "full" else "modified"
-    krylov_iters = 0
-    n_stabilised = 0
+    corr = _Corrector(problem, state, lam, opts, M, elastic, tangent_solver)
 
     def record(it: int) -> dict[str, Any]:
         st = cur.resp.local.state
@@ -453,11 +468,11 @@ def _newton_step(
             "iterations": it,
             "residuals": residuals,
             "energies": energies,
-            "tangent": tangent,
-            "krylov_iterations": krylov_iters,
+            "tangent": corr.mode,
+            "krylov_iterations": corr.krylov_iterations,
             "n_slip": int(np.sum(st == SLIP)),
             "n_open": int(np.sum(st == OPEN)),
-            "stabilised": n_stabilised,
+            "stabilised": corr.rescued,
         }
 
     def failure(why: str, du: np.ndarray | None = None) -> _StepFailed:
@@ -479,39 +494,22 @@ def _newton_step(
             ),
         )
 
-    def direction(stabilise: bool) -> tuple[np.ndarray, int, str, bool]:
-        return _direction(problem, cur, M, elastic, tangent, opts, tangent_solver, stabilise)
-
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
         return u, cur.resp, record(0)
-    du = np.zeros(len(problem.rows))
+    du: np.ndarray | None = None
     for it in range(1, opts.maxiter + 1):
-        try:
-            du, k_it, tangent, stab = direction(False)
-        except _StepFailed as exc:  # no usable tangent: still test where the step went
-            raise failure(str(exc)) from exc
-        krylov_iters += k_it
-        n_stabilised += stab
-        with np.errstate(all="ignore"):  # a singular tangent's correction may overflow
+        du, nxt, why = corr.next(cur)
+        if nxt is None:
+            raise failure(why, du)
+        assert du is not None  # a trial always comes with its correction
+        with np.errstate(all="ignore"):  # a near-singular tangent's correction may be huge
             if e0 is None:
                 # Floor: the energy of this correction against a residual at tol.
                 e0 = max(abs(float(du @ cur.r)), tol * cur.ref * float(np.linalg.norm(du)))
-        nxt = _line_search(problem, state, cur, du, lam, opts.line_search)
-        if nxt is None and not stab:
-            # The consistent direction does not lower the merit: damp open points once.
-            try:
-                du, k_it, tangent, _ = direction(True)
-            except _StepFailed as exc:
-                raise failure(str(exc), du) from exc
-            krylov_iters += k_it
-            n_stabilised += 1
-            nxt = _line_search(problem, state, cur, du, lam, opts.line_search)
-        if nxt is None:
-            raise failure("the line search found no decrease of the merit", du)
-        with np.errstate(all="ignore"):
             # Out-of-balance work left along the correction just taken.
             energies.append(abs(float(nxt.eta * du @ nxt.r)) / max(e0, 1e-300))
         cur = nxt
+        corr.reopen(cur)
         residuals.append(float(np.linalg.norm(cur.r)) / cur.ref)
         if not np.isfinite(residuals[-1]):
             raise _StepFailed("non-finite residual")
@@ -527,37 +525,103 @@ def _newton_step(
     )
 
 
-def _direction(
-    problem: _Problem,
-    cur: potential.Trial,
-    M: spla.LinearOperator,
-    elastic: LinearSolver,
-    tangent: str,
-    opts: NewtonOptions,
-    tangent_solver: LinearSolver | None = None,
-    stabilise: bool = False,
-) -> tuple[np.ndarray, int, str, bool]:
-    """Newton correction (free rows), Krylov iterations, tangent used, stabilised or not.
+class _Corrector:
+    """The corrections of one load step: consistent Newton first, then a damped ladder.
 
-    A singular consistent tangent (points open around a hinge line leave a
-    rotation free) is retried with open points at their elastic stiffness for
-    this one iteration only: the direction is then still a descent direction
-    of the potential, and the next iteration is consistent again.
+    A consistent correction that the line search rejects, or a singular
+    consistent tangent, is replaced by the correction with the open points at
+    ``μ`` × their elastic stiffness, for ``μ`` in :data:`LADDER` until the line
+    search accepts one (a Levenberg–Marquardt ladder on the hinges). Where the
+    closed points leave a mechanism (an arch near its minimum thickness, hinges
+    at many joints) the consistent tangent is singular or nearly so and its
+    correction runs far along the mechanism; the damping bounds that run, and
+    ``μ = 1`` (every open point at its elastic stiffness) is the most damped
+    rung. Every rung is a descent direction of the potential (its tangent is
+    the consistent one plus a positive semidefinite term); only the tangent
+    changes and the residual is the true one, so which rung was taken does
+    not change the equilibrium that is accepted (docs/nonlinear.md, "How a
+    load step is solved").
+
+    The corrector also holds the step's history: a no-tension point found
+    open at an accepted iterate restarts its shear spring there
+    (:meth:`reopen`).
     """
-    if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
-        du = elastic.solve(cur.r)
-        du[~problem.keep] = 0.0
-        return du, 0, tangent, False
-    K = problem.tangent(cur.resp, stabilise)
-    try:
-        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver)
-    except _StepFailed:
-        if stabilise:
-            raise
-        K = problem.tangent(cur.resp, True)
-        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver)
-        return du, k_it, tangent, True
-    return du, k_it, tangent, stabilise
+
+    def __init__(
+        self,
+        problem: _Problem,
+        state: _State,
+        lam: float,
+        opts: NewtonOptions,
+        M: spla.LinearOperator,
+        elastic: LinearSolver,
+        tangent_solver: LinearSolver | None,
+    ) -> None:
+        self.problem, self.lam, self.opts = problem, lam, opts
+        self.history = state.history
+        self.M, self.elastic, self.tangent_solver = M, elastic, tangent_solver
+        self.mode = "full" if opts.tangent == "full" else "modified"
+        self.krylov_iterations = 0
+        self.rescued = 0  # iterations that took a damped correction
+
+    def reopen(self, cur: potential.Trial) -> None:
+        """Restart the shear spring of the no-tension points open at the iterate ``cur``.
+
+        A no-tension law has unlimited friction while closed and drops its
+        shear traction when it opens, so re-closing a point that moved
+        tangentially while open puts back ``½ ks |Δδ_s|²`` at once: a step up
+        in the potential that no short enough line-search step avoids, and the
+        iterates stall at its edge (measured on the 8-voussoir arch near its
+        lateral collapse, docs/nonlinear.md). The law says that an open
+        point's shear spring restarts from where it re-closes; here the
+        restart is applied at every accepted iterate instead of only at the
+        converged state. An open point carries nothing either way, so the
+        residual and the potential at ``cur`` do not change, the potential
+        only loses that step, and the merit still falls monotonically. The
+        price: the shear traction of a point that re-closes within the step
+        is measured from an iterate, not from the step's start, so the
+        elastic shear state (not the statics of collapse) depends on the path
+        of the iterates there.
+        """
+        o = self.problem.shear_restarts & (cur.resp.local.state == OPEN)
+        if o.any():
+            g = self.history.plastic.copy()
+            g[o, 1:] = cur.resp.local.history.plastic[o, 1:]  # δ_s at cur (the law's reset)
+            self.history = replace(self.history, plastic=g)
+
+    def solve(self, cur: potential.Trial, mu: float = 0.0) -> np.ndarray:
+        """The correction (free rows) of the tangent at ``cur``; raises _StepFailed if singular."""
+        problem = self.problem
+        if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
+            du = self.elastic.solve(cur.r)
+            du[~problem.keep] = 0.0
+            return du
+        K = problem.tangent(cur.resp, mu)
+        du, k_it, self.mode = _solve_tangent(
+            K, cur.r, self.M, self.mode, self.opts, self.tangent_solver
+        )
+        self.krylov_iterations += k_it
+        return du
+
+    def next(self, cur: potential.Trial) -> tuple[np.ndarray | None, potential.Trial | None, str]:
+        """(correction, accepted trial, why not): the trial is None when every rung failed."""
+        du: np.ndarray | None = None
+        why = "the line search found no decrease of the merit"
+        for k, mu in enumerate((0.0, *LADDER)):
+            if k == 1:
+                self.rescued += 1
+            try:
+                du = self.solve(cur, mu)
+            except _StepFailed as exc:  # singular tangent: the next rung is damped
+                why = str(exc)
+                continue
+            nxt = _line_search(self.problem, self.history, cur, du, self.lam, self.opts.line_search)
+            if nxt is not None:
+                if k:
+                    log.debug("   damped correction: open points at μ = %g", mu)
+                return du, nxt, why
+            why = "the line search found no decrease of the merit"
+        return du, None, why
 
 
 def _solve_tangent(
@@ -611,7 +675,7 @@ def _solve_tangent(
 
 def _line_search(
     problem: _Problem,
-    state: _State,
+    history: History,
     cur: potential.Trial,
     du: np.ndarray,
     lam: float,
@@ -627,12 +691,12 @@ def _line_search(
     when no backtracked one lowers ½‖r‖²; the iteration cap still bounds the step.
     """
     if enabled:
-        t = potential.line_search(problem, state.history, lam, cur, du, problem.associative)
+        t = potential.line_search(problem, history, lam, cur, du, problem.associative)
         if t is not None or problem.associative:
             return t
     dofs = cur.dofs.copy()
     dofs[problem.rows] += du
-    return potential.evaluate(problem, dofs, state.history, lam, 1.0, problem.associative)
+    return potential.evaluate(problem, dofs, history, lam, 1.0, problem.associative)
 
 
 def _result(
