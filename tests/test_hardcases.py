@@ -5,8 +5,7 @@ incremental λ of every row against its reference, to the accuracy measured
 with the hinge-capable contact rules and the robust Newton solve
 (docs/nonlinear.md). What is still wrong is asserted as a strict xfail, so
 that a fix shows up: the slope row's certified collapse lies 2.9 % below the
-LP, and the 40-voussoir arch just above its minimum thickness does not carry
-its own weight incrementally.
+LP.
 """
 
 from __future__ import annotations
@@ -122,10 +121,10 @@ def test_slope_incremental_matches_lp(report) -> None:
     assert abs(rows(metrics)[SLOPE]["incremental_error"]) < 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="known: incremental arch at 1.01 × t/R_min fails at λ = 0")
 def test_arch_just_above_minimum_thickness_stands_incrementally(report) -> None:
-    """The LP arch (40 voussoirs) stands at t/R = 1.01 × 0.1075; the incremental solve
-    fails at its first step (ConvergenceError, collapse = False)."""
+    """The LP arch (40 voussoirs) stands at t/R = 1.01 × 0.1075, and so must the
+    incremental solve (it failed at its first step before the damped corrections of
+    docs/nonlinear.md; more counts and thicknesses in tests/test_arches.py)."""
     _, metrics = report
     assert metrics["arch_bracket"]["above"]["incremental_stands"]
 
