@@ -64,8 +64,9 @@ def test_thin_arch_reaches_its_lateral_collapse(n: int, factor: float) -> None:
 @pytest.mark.parametrize(
     ("needs", "kw"),
     [(None, {"backend": "superlu"}), ("sksparse", {"backend": "cholmod"}),
-     (None, {"method": "amg"}), (None, {"tol": 1e-6}), (None, {"tol": 1e-10})],
-    ids=["superlu", "cholmod", "amg", "tol1e-6", "tol1e-10"],
+     (None, {"method": "amg"}), ("petsc4py", {"method": "petsc"}), (None, {"tol": 1e-6}),
+     (None, {"tol": 1e-10})],
+    ids=["superlu", "cholmod", "amg", "petsc", "tol1e-6", "tol1e-10"],
 )  # fmt: skip
 def test_thin_arch_does_not_depend_on_backend_or_tol(needs: str | None, kw: dict[str, Any]) -> None:
     """40 voussoirs at 1.02 × the minimum: the same standing self-weight and the same

@@ -78,6 +78,7 @@ def lateral(sc: Scene, la: float, steps: int = 10, **kw: Any) -> dict[str, Any]:
         it = 0
     except ffdem.ConvergenceError as exc:
         r = exc.result
+        assert exc.bracket is not None  # the Newton solve always reports one
         lo, hi = exc.bracket
         out = {"load_factor": s * r.load_factor, "collapse": exc.collapse,
                "bracket": (s * lo, s * hi), "steps": len(r.history)}  # fmt: skip
