@@ -50,8 +50,7 @@ open points at μ = 10⁻⁶, 10⁻⁴, 10⁻², 1 × their elastic stiffness, u
 is accepted (:class:`_Corrector`); a no-tension point open at an accepted
 iterate restarts its shear spring there. A step that fails is cut in half and
 retried; an easy step (≤ 4 iterations) lets the next one grow by 1.5×
-(:class:`_StepControl`). When Δλ
-falls below ``min_step`` the solve raises
+(:class:`_StepControl`). When Δλ falls below ``min_step`` the solve raises
 :class:`~ffdem.errors.ConvergenceError` holding the last converged state and
 the bracket ``(λ_lo, λ_hi)``; ``collapse`` is True only when a failed step's
 potential was found unbounded below (a mechanism), see docs/nonlinear.md.
