@@ -24,7 +24,7 @@ validate: setup
 	$(PY) -m ffdem validate boussinesq --budget 130 --family-budget 360 --out validation/report
 	$(PY) -m ffdem.validation.nonlinear --n 25 --out validation/report/nonlinear
 	$(PY) -m ffdem.validation.hardcases --out validation/report/hardcases
-	$(PY) -m ffdem.validation.arches --json validation/report/hardcases/arches.json | tee validation/report/hardcases/arches.txt
+	$(PY) -m ffdem.validation.arches --json validation/report/hardcases/arches.json > validation/report/hardcases/arches.txt && cat validation/report/hardcases/arches.txt
 
 bench: setup
 	$(PY) -m ffdem.benchmarks.bench_direct
