@@ -153,6 +153,10 @@ class Model:
         self.prescribed_values = np.zeros((n, 6))
         self.loads = np.zeros((n, 6))
         self.load_dyads = np.zeros((n, 3, 3))
+        #: Part of ``load_dyads`` from distributed tractions about their own face
+        #: centroids, ``Σ (p − x_f) ⊗ t w`` (N, 3, 3), N·m; the face-traction stress
+        #: read-out (``Result.recovered_stress``) removes it.
+        self.load_couples = np.zeros((n, 3, 3))
         #: Deformable (constant-strain) blocks and their (E, ν); see :meth:`set_deformable`.
         self.deformable = np.zeros(n, dtype=bool)
         self.block_moduli = np.zeros((n, 2))
@@ -444,7 +448,17 @@ class Model:
         blk = bnd.blocks[bnd.qp_face[q]]
         loc = self.system.local  # model-local lever arms
         arm = loc.boundary_qp[q] - loc.centroids[blk]
-        self._accumulate(blk, t * bnd.qp_weights[q, None], arm)
+        F = t * bnd.qp_weights[q, None]
+        self._accumulate(blk, F, arm)
+        # p − x_f, with the face centroids from model-local points (lever-arm precision)
+        wp = bnd.qp_weights[:, None] * loc.boundary_qp
+        nf = bnd.n_faces
+        xf = np.stack([np.bincount(bnd.qp_face, wp[:, d], nf) for d in range(3)], axis=1)
+        off = loc.boundary_qp[q] - xf[bnd.qp_face[q]] / bnd.areas[bnd.qp_face[q], None]
+        couple = (off[:, :, None] * F[:, None, :]).reshape(-1, 9)
+        n = self.system.n_blocks
+        for k in range(9):
+            self.load_couples.reshape(n, 9)[:, k] += np.bincount(blk, couple[:, k], n)
 
     def add_gravity(self, density: Any, g: Sequence[float] = (0.0, 0.0, -9.81)) -> None:
         """Add the weight of the blocks: ``ρ V g`` at every centroid.
@@ -471,3 +485,4 @@ class Model:
         """Remove every load."""
         self.loads[:] = 0.0
         self.load_dyads[:] = 0.0
+        self.load_couples[:] = 0.0

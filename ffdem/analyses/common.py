@@ -15,7 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import block_stress, contact_mean_tractions, face_frame_D, gather_point_forces
+from ..assembly import (
+    block_stress,
+    contact_mean_tractions,
+    face_frame_D,
+    face_traction_stress,
+    gather_point_forces,
+)
 from ..errors import InputError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
@@ -155,6 +161,9 @@ def finish(
     if setup.plan.floating:
         dofs = remove_mean_rigid_motion(system, dofs)
     stress = block_stress(system, tau, load_factor * model.load_dyads)
+    recovered = face_traction_stress(
+        system, tau, load_factor * model.load_dyads, load_factor * model.load_couples
+    )
     sn, ss = contact_mean_tractions(system, tau)
     applied = load_factor * setup.loads if applied_loads is None else applied_loads
     reactions = gather_point_forces(system, tau) - applied
@@ -185,6 +194,7 @@ def finish(
         point_state=None if point_state is None else np.asarray(point_state, dtype=np.int64),
         point_history=point_history,
         steps=tuple(steps),
+        recovered_stress=recovered,
     )
 
 

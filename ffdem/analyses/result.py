@@ -73,6 +73,15 @@ class Result:
         ``keep_steps=True``, in order (each built like the final result; the
         last one is the final state); empty otherwise. Pass it to
         ``ffdem.write_pvd(path, model, result.steps)`` for a time series.
+    recovered_stress : (N, 3, 3) float, Pa, or None
+        Face-traction stress read-out (``ffdem.assembly.stress.face_traction_stress``):
+        the Love–Weber average with every face's traction replaced by its
+        resultant at the face centroid. Exact for uniform stress, and for linear
+        stress on box-shaped blocks; for constant-strain blocks it leaves out the
+        couples of the bonding springs' penalty on the strain jumps, and is the
+        better estimate of the stress at the block centroid (docs/theory.md §13,
+        "Stress recovery"). ``stress`` stays the raw block average (``C : ε`` for
+        deformable blocks). None from the distributed PETSc path.
     """
 
     displacement: FloatArray
@@ -93,6 +102,7 @@ class Result:
     point_history: History | None = None
     strain: FloatArray | None = None
     steps: tuple[Result, ...] = ()
+    recovered_stress: FloatArray | None = None
 
     @property
     def dofs(self) -> FloatArray:

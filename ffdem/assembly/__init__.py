@@ -10,7 +10,7 @@ from .kinematics import (
 )
 from .pattern import StiffnessPattern, stiffness_pattern
 from .stiffness import assemble, contact_stiffness, contact_stiffness_points
-from .stress import block_stress, contact_mean_tractions
+from .stress import block_stress, contact_mean_tractions, face_traction_stress
 
 __all__ = [
     "StiffnessPattern",
@@ -21,6 +21,7 @@ __all__ = [
     "contact_stiffness_points",
     "elastic_tractions",
     "face_frame_D",
+    "face_traction_stress",
     "gather_point_forces",
     "internal_force",
     "point_B",

@@ -1,4 +1,4 @@
-"""Block-average stress (Love–Weber) and mean contact tractions.
+"""Block-average stress (Love–Weber), its face-traction read-out, and mean contact tractions.
 
 For block b (docs/theory.md §5),
 
@@ -9,6 +9,12 @@ the second block, +τ where it is the first, and applied boundary tractions
 and point loads (``(p − x_b) ⊗ F``). The symmetric part is returned, tension
 positive. For a block in equilibrium under tractions only, this is the exact
 volume average of the stress of any continuum filling the block.
+
+:func:`face_traction_stress` is the same average with every face's traction
+replaced by its resultant acting at the face centroid (docs/theory.md §13,
+"Stress recovery"): it drops the couples that the traction's variation across
+each face adds, which for constant-strain blocks are mostly the bonding
+springs' penalty on the strain jumps between neighbours, not stress.
 """
 
 from __future__ import annotations
@@ -45,6 +51,60 @@ def block_stress(
     sig = s.reshape(n, 3, 3)
     if load_dyads is not None:
         sig = sig + load_dyads
+    sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
+    return sig / system.volumes[:, None, None]
+
+
+def face_traction_stress(
+    system: BlockSystem,
+    tau: FloatArray,
+    load_dyads: FloatArray | None = None,
+    load_couples: FloatArray | None = None,
+) -> FloatArray:
+    """Face-traction (couple-free) Love–Weber stress, shape (N, 3, 3), Pa, tension positive.
+
+    For block b, with ``F_f = Σ_p w_p t(p)`` the resultant of the traction on
+    each of its faces and ``x_f`` the face centroid,
+
+        σ_b = (1/V_b) sym[ Σ_f (x_f − x_b) ⊗ F_f + Σ_loads (x_f − x_b) ⊗ F ],
+
+    the Love–Weber formula of particle mechanics with one force per contact
+    at the contact's centroid. Exact for a uniform stress on any block, and
+    for a stress field linear in position on blocks whose faces come in
+    opposite, parallel, congruent pairs (boxes, parallelepipeds): their face
+    second moments cancel pairwise. On other polyhedra it differs from the
+    centroid value by O(h |∇σ|).
+
+    Parameters
+    ----------
+    tau : (Q, 3) float, Pa
+        Traction at each contact quadrature point (acting on block a).
+    load_dyads : (N, 3, 3) float, N·m, optional
+        ``Σ (p − x_b) ⊗ F`` of the external surface loads on each block
+        (``Model.load_dyads``).
+    load_couples : (N, 3, 3) float, N·m, optional
+        ``Σ (p − x_f) ⊗ F`` of the distributed boundary tractions in those
+        dyads about their own face centroids (``Model.load_couples``); they
+        are subtracted, so that the loads also act at their face centroids.
+    """
+    c = system.contacts
+    n = system.n_blocks
+    loc = system.local
+    m = c.n_contacts
+    f = c.qp_weights[:, None] * tau
+    F = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    a, b = c.pairs[:, 0], c.pairs[:, 1]
+    xf = loc.contact_centroids
+    da = np.einsum("ci,cj->cij", xf - loc.centroids[a], F).reshape(-1, 9)
+    db = np.einsum("ci,cj->cij", xf - loc.centroids[b], F).reshape(-1, 9)
+    s = np.empty((n, 9))
+    for k in range(9):
+        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
+    sig = s.reshape(n, 3, 3)
+    if load_dyads is not None:
+        sig = sig + load_dyads
+    if load_couples is not None:
+        sig = sig - load_couples
     sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
     return sig / system.volumes[:, None, None]
 

@@ -275,10 +275,19 @@ def measure(case: Case, model: ffdem.Model, result: ffdem.Result) -> dict[str, A
         radius 4–20 m of the 70 m cube) after the fit, ``ffdem`` and
         ``analytic`` (None when no free block lies there); the continuum
         moves outwards there through Poisson's effect. ``n_interior``: blocks
-        measured.
+        measured. For a model with deformable blocks also ``errors_recovered``
+        and ``errors_fixed_recovered``: ``sigma_z`` and ``stress`` of the
+        face-traction read-out ``result.recovered_stress`` over the same regions.
     """
     held = np.asarray(model.constrained.any(axis=1), dtype=bool)
-    return measure_fields(case, model.system.centroids, result.displacement, result.stress, held)
+    x = model.system.centroids
+    out = measure_fields(case, x, result.displacement, result.stress, held)
+    if model.has_deformable and result.recovered_stress is not None:
+        # The face-traction stress read-out beside the raw C : ε (docs/theory.md §13).
+        rec = measure_fields(case, x, result.displacement, result.recovered_stress, held)
+        for region in ("errors", "errors_fixed"):
+            out[f"{region}_recovered"] = {k: rec[region][k] for k in ("sigma_z", "stress")}
+    return out
 
 
 def measure_fields(

@@ -16,7 +16,10 @@ should fall with h instead of stalling at the rigid lattice's 24 %.
 Errors are the boussinesq module's: relative L2 over the block centroids at
 R ≥ 5h after a least-squares rigid fit, and over the fixed region
 R ≥ 20 m, where the observed order is fitted (log error against log h).
-Block stress is ``C : ε``.
+Block stress is ``C : ε`` (the raw block average); the ``recovered`` columns
+measure the face-traction read-out ``Result.recovered_stress`` (every face's
+traction as its resultant at the face centroid, docs/theory.md §13, "Stress
+recovery") with the same metric.
 
 Run ``python -m ffdem.validation.deformable --n 11 15 21 [--nu 0.3] [--method direct]``;
 it prints one row per size and the fitted orders, and writes ``deformable.json``
@@ -73,9 +76,9 @@ def ladder(
     -------
     dict
         ``rows``: one dict per size (``n``, ``h``, ``iterations``, errors in %
-        at R ≥ 5h and over the fixed region, ``wall`` in s on this machine);
-        ``order``: fitted orders of the fixed-region displacement and σ_z
-        errors (None with fewer than two sizes).
+        at R ≥ 5h and over the fixed region, raw and ``*_recovered``, ``wall``
+        in s on this machine); ``order``: fitted orders of the fixed-region
+        displacement, σ_z and recovered σ_z errors (None with fewer than two sizes).
     """
     rows = []
     for n in sizes:
@@ -83,6 +86,7 @@ def ladder(
         t = time.perf_counter()
         r = run(case, solver=method)
         e, f = r.metrics["errors"], r.metrics["errors_fixed"]
+        er, fr = r.metrics["errors_recovered"], r.metrics["errors_fixed_recovered"]
         rows.append(
             {
                 "n": n,
@@ -95,6 +99,9 @@ def ladder(
                 "stress": 100 * e["stress"]["l2"],
                 "fixed_displacement": 100 * f["displacement"]["l2"],
                 "fixed_sigma_z": 100 * f["sigma_z"]["l2"],
+                "sigma_z_recovered": 100 * er["sigma_z"]["l2"],
+                "stress_recovered": 100 * er["stress"]["l2"],
+                "fixed_sigma_z_recovered": 100 * fr["sigma_z"]["l2"],
                 "wall": time.perf_counter() - t,
             }
         )
@@ -103,7 +110,7 @@ def ladder(
         h = np.array([r["h"] for r in rows])
         order = {
             k: fitted_rate(h, np.array([r[f"fixed_{k}"] for r in rows]))
-            for k in ("displacement", "sigma_z")
+            for k in ("displacement", "sigma_z", "sigma_z_recovered")
         }
     return {"nu": nu, "alpha": alpha, "rows": rows, "order": order}
 
@@ -120,22 +127,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cond", action="store_true", help="condition numbers (small n only)")
     args = p.parse_args(argv)
     if args.alphas:
-        print("n  alpha  iterations  displacement %  sigma_z %  [cond]")
+        print("n  alpha  iterations  displacement %  sigma_z %  recovered %  [cond]")
         for n in args.n:
             for a in args.alphas:
                 r = ladder([n], args.nu, args.method, a)["rows"][0]
                 cond = f"  {condition_number(n, args.nu, a):.3e}" if args.cond else ""
                 print(
                     f"{n:3d} {a:6.3f} {r['iterations']:4d} {r['displacement']:8.3f} "
-                    f"{r['sigma_z']:7.3f}{cond}"
+                    f"{r['sigma_z']:7.3f} {r['sigma_z_recovered']:7.3f}{cond}"
                 )
         return 0
     out = ladder(args.n, args.nu, args.method, args.alpha)
-    print("n  iterations  displacement %  w %  sigma_z %  | R>=20m: displacement %  sigma_z %")
+    print(
+        "n  iterations  displacement %  w %  sigma_z %  recovered %  "
+        "| R>=20m: displacement %  sigma_z %  recovered %  | wall s"
+    )
     for r in out["rows"]:
         print(
             f"{r['n']:3d} {r['iterations']:4d} {r['displacement']:8.3f} {r['w']:7.3f} "
-            f"{r['sigma_z']:7.3f} | {r['fixed_displacement']:7.3f} {r['fixed_sigma_z']:7.3f}"
+            f"{r['sigma_z']:7.3f} {r['sigma_z_recovered']:7.3f} "
+            f"| {r['fixed_displacement']:7.3f} {r['fixed_sigma_z']:7.3f} "
+            f"{r['fixed_sigma_z_recovered']:7.3f} | {r['wall']:.1f}"
         )
     if out["order"]:
         print("observed order (R >= 20 m):", {k: round(v, 2) for k, v in out["order"].items()})

@@ -38,6 +38,12 @@ library's direct solver (CHOLMOD, SuperLU without it).
 Run ``python -m ffdem.validation.fe_peer --n 11 15 21 [--nu 0.3] [--element hex1]``;
 it prints one row per size and the fitted orders over R ≥ 20 m. Needs the
 ``validation`` extra (``pip install 'ffdem[validation]'``: scikit-fem).
+
+``--compare --block-n 11 15 21 35`` also runs the deformable-block ladder
+(:func:`ffdem.validation.deformable.ladder`, ``method="auto"``: AMG above
+8000 blocks) in the same process and prints, for every block size, the FE wall
+time interpolated at the block model's displacement and σ_z errors and the
+ratio ``time_blocks / time_FE`` (:mod:`ffdem.validation.equal_error`).
 """
 
 from __future__ import annotations
@@ -430,8 +436,44 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, nargs="+", default=[11, 15, 21])
     p.add_argument("--nu", type=float, default=0.3)
     p.add_argument("--element", choices=ELEMENTS, default="hex1")
+    p.add_argument("--compare", action="store_true", help="deformable blocks at equal error")
+    p.add_argument("--block-n", type=int, nargs="+", default=[11, 15, 21])
     args = p.parse_args(argv)
     out = ladder(args.n, args.nu, args.element)
+    _print(out)
+    if args.compare:
+        compare_blocks(out, args.block_n, args.nu)
+    return 0
+
+
+def compare_blocks(fe: dict[str, Any], sizes: list[int], nu: float) -> list[str]:
+    """Run the deformable ladder now and print the wall-time ratios at equal error.
+
+    Returns the printed lines (markdown table rows under :data:`equal_error.HEAD`).
+    """
+    from . import equal_error
+    from .deformable import ladder as block_ladder
+
+    blocks = block_ladder(sizes, nu, "auto")["rows"]
+    print("deformable blocks: n  method  displacement %  sigma_z %  recovered %  wall s")
+    for r in blocks:
+        print(
+            f"{r['n']:3d} {r['method']:>6} {r['displacement']:8.3f} {r['sigma_z']:7.3f} "
+            f"{r['sigma_z_recovered']:7.3f} {r['wall']:8.2f}"
+        )
+    lines = list(equal_error.HEAD)
+    for key, fe_key, what in (
+        ("displacement", "displacement", "displacement"),
+        ("sigma_z", "sigma_z", "σ_z (raw C : ε)"),
+        ("sigma_z_recovered", "sigma_z", "σ_z (recovered)"),
+    ):
+        lines += equal_error.table(equal_error.compare(blocks, fe["rows"], key, fe_key), what)
+    print("\n".join(lines))
+    print(equal_error.NOTE)
+    return lines
+
+
+def _print(out: dict[str, Any]) -> None:
     print("n  free DOFs  displacement %  z0 %  sigma_z %  | R>=20m: displ. %  sigma_z %")
     for r in out["rows"]:
         print(
@@ -441,7 +483,6 @@ def main(argv: list[str] | None = None) -> int:
         )
     if out["order"]:
         print("observed order (R >= 20 m):", {k: round(v, 2) for k, v in out["order"].items()})
-    return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

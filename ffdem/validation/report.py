@@ -25,7 +25,7 @@ from ffdem.solvers.registry import methods, new_solver
 from . import figures
 from .boussinesq import BCS, Case, Run, progress, run
 from .fe_peer import FECase, FERun
-from .text import family_rates, markdown, rates
+from .text import equal_error_data, family_rates, markdown, rates
 from .text import ladder as ladder_rows
 
 log = logging.getLogger("ffdem.validation.report")
@@ -364,6 +364,9 @@ def write(suite: Suite, plan: Plan, out: Path, wall: float, command: str) -> Pat
     fam = family_rates(records, plan.nus)
     if fam:
         payload["family_rates"] = fam
+    eq = equal_error_data(records, plan.nus)
+    if eq:
+        payload["equal_error"] = eq
     if suite.skipped_families:
         payload["skipped_families"] = suite.skipped_families
     (out / "metrics.json").write_text(json.dumps(payload, indent=1, allow_nan=False))

@@ -13,6 +13,9 @@ from typing import Any
 
 import numpy as np
 
+import ffdem
+
+from . import equal_error
 from .boussinesq import FIXED_RADIUS, fitted_rate
 
 #: Targets of issue 3 for ν = 0, traction BCs, at 35³ (fractions; order in h).
@@ -122,9 +125,10 @@ def _families_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]
         " averaged over each cube. DOFs are the free unknowns of the solve. Wall time covers"
         " build, solve and measurement of that run.",
         "",
-        "| family | ν | n | DOFs | displacement R ≥ 5h | σ_z R ≥ 5h "
-        f"| displacement R ≥ {FIXED_RADIUS:g} m | σ_z R ≥ {FIXED_RADIUS:g} m | wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| family | ν | n | DOFs | displacement R ≥ 5h | σ_z R ≥ 5h | σ_z recovered R ≥ 5h "
+        f"| displacement R ≥ {FIXED_RADIUS:g} m | σ_z R ≥ {FIXED_RADIUS:g} m "
+        f"| σ_z recovered R ≥ {FIXED_RADIUS:g} m | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for nu in plan["nus"]:
         for fam in fams:
@@ -132,20 +136,128 @@ def _families_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]
             for r in rows:
                 out.append(
                     f"| {fam} | {nu:g} | {r['n']} | {_dofs(r)} | {_pct(_l2(r, 'displacement'))} "
-                    f"| {_pct(_l2(r, 'sigma_z'))} "
+                    f"| {_pct(_l2(r, 'sigma_z'))} | {_recovered(r, 'errors_recovered')} "
                     f"| {_pct(_l2(r, 'displacement', 'errors_fixed'))} "
-                    f"| {_pct(_l2(r, 'sigma_z', 'errors_fixed'))} | {r['wall_time']:.1f} |"
+                    f"| {_pct(_l2(r, 'sigma_z', 'errors_fixed'))} "
+                    f"| {_recovered(r, 'errors_fixed_recovered')} | {r['wall_time']:.1f} |"
                 )
             b = rates(rows, "errors_fixed")
             if b:
+                rr = _recovered_rates(rows)
                 out.append(
                     f"| {fam} | {nu:g} | fitted order | | {rates(rows)['displacement']:.2f} "
-                    f"| {rates(rows)['sigma_z']:.2f} | {b['displacement']:.2f} "
-                    f"| {b['sigma_z']:.2f} | |"
+                    f"| {rates(rows)['sigma_z']:.2f} | {rr[0]} | {b['displacement']:.2f} "
+                    f"| {b['sigma_z']:.2f} | {rr[1]} | |"
                 )
-    out += [""]
+    out += [
+        "",
+        "*σ_z recovered* is `Result.recovered_stress`, the face-traction read-out of the"
+        " deformable blocks (each face's traction as its resultant at the face centroid;"
+        ' docs/theory.md §13, "Stress recovery"); *σ_z* is the raw block average C : ε.',
+        "",
+    ]
     out += _families_judged(records, plan, fams)
+    out += _equal_error_section(records, plan)
     return out
+
+
+def _recovered(r: Rec, region: str) -> str:
+    return _pct(r[region]["sigma_z"]["l2"]) if region in r else "–"
+
+
+def _recovered_rates(rows: Sequence[Rec]) -> tuple[str, str]:
+    """Fitted orders of the recovered σ_z (R ≥ 5h, fixed region), or dashes."""
+    if len(rows) < 2 or any("errors_recovered" not in r for r in rows):
+        return "–", "–"
+    h = np.array([r["h"] for r in rows])
+    return tuple(  # type: ignore[return-value]
+        f"{fitted_rate(h, np.array([r[reg]['sigma_z']['l2'] for r in rows])):.2f}"
+        for reg in ("errors_recovered", "errors_fixed_recovered")
+    )
+
+
+def _ladder_rows(records: Sequence[Rec], family: str, nu: float) -> list[dict[str, float]]:
+    """Rows (n, wall s, errors %) of one family at ν for :mod:`equal_error`."""
+    rows = []
+    for r in sorted(
+        (r for r in records if r.get("family") == family and r["nu"] == nu), key=lambda r: r["n"]
+    ):
+        row = {
+            "n": r["n"],
+            "wall": r["wall_time"],
+            "displacement": 100 * _l2(r, "displacement"),
+            "sigma_z": 100 * _l2(r, "sigma_z"),
+        }
+        if "errors_recovered" in r:
+            row["sigma_z_recovered"] = 100 * r["errors_recovered"]["sigma_z"]["l2"]
+        rows.append(row)
+    return rows
+
+
+def equal_error_data(records: Sequence[Rec], nus: Sequence[float]) -> list[dict[str, Any]]:
+    """Deformable-block against FE-hex1 wall time at equal error, per ν (``metrics.json``).
+
+    One entry per ν, error measure and deformable size: ``nu``, ``measure``
+    (``"displacement"``, ``"sigma_z"`` raw C : ε, ``"sigma_z_recovered"``),
+    and the fields of :class:`equal_error.EqualError`. Empty without both ladders.
+    """
+    out: list[dict[str, Any]] = []
+    for nu in nus:
+        blocks = _ladder_rows(records, "deformable", nu)
+        fe = _ladder_rows(records, "fe-hex1", nu)
+        if not blocks or len(fe) < 2:
+            continue
+        for key, fe_key in (
+            ("displacement", "displacement"),
+            ("sigma_z", "sigma_z"),
+            ("sigma_z_recovered", "sigma_z"),
+        ):
+            rows = [r for r in blocks if key in r]
+            try:
+                res = equal_error.compare(rows, fe, key, fe_key)
+            except ffdem.InputError:  # fewer than two FE rows whose error falls
+                continue
+            out += [{"nu": nu, "measure": key, **e.__dict__} for e in res]
+    return out
+
+
+_WHAT = {
+    "displacement": "displacement",
+    "sigma_z": "σ_z (raw C : ε)",
+    "sigma_z_recovered": "σ_z (recovered)",
+}
+
+
+def _equal_error_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]:
+    """The table of wall-time ratios at equal error, deformable blocks against FE hex1."""
+    data = equal_error_data(records, plan["nus"])
+    if not data:
+        return []
+    out = [
+        "### Deformable blocks against the FE peer at equal error",
+        "",
+        "For every deformable-block size, the FE-hex1 wall time at the same error (R ≥ 5h),"
+        " interpolated along the FE ladder of this run, and the ratio of the two wall times"
+        " (the issue's target: within 2×). " + equal_error.NOTE,
+        "",
+    ]
+    for nu in plan["nus"]:
+        rows = [d for d in data if d["nu"] == nu]
+        if not rows:
+            continue
+        out += [f"ν = {nu:g}:", "", *equal_error.HEAD]
+        for key, what in _WHAT.items():
+            res = [
+                equal_error.EqualError(**{k: d[k] for k in _EQ_FIELDS})
+                for d in rows
+                if d["measure"] == key
+            ]
+            out += equal_error.table(res, what)
+        out += [""]
+    return out
+
+
+_EQ_FIELDS = ("n", "error", "wall", "fe_wall", "ratio", "extrapolated")
 
 
 def _families_judged(records: Sequence[Rec], plan: dict[str, Any], fams: list[str]) -> list[str]:
