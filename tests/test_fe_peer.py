@@ -126,6 +126,14 @@ def test_report_families_beside_rigid_rows(tmp_path) -> None:
     d9 = by[("deformable", 9, 0.3)]
     assert f"{100 * d9['errors']['displacement']['l2']:.2f} %" in text
     assert (tmp_path / "b" / "speed.png").is_file()
+    # The wall-time ratio at equal error, deformable blocks against FE hex1, from this run.
+    eq = b["equal_error"]
+    assert {d["measure"] for d in eq} == {"displacement", "sigma_z", "sigma_z_recovered"}
+    for d in eq:
+        blk = by[("deformable", d["n"], d["nu"])]
+        assert d["wall"] == blk["wall_time"] and d["ratio"] == d["wall"] / d["fe_wall"]
+    assert "Deformable blocks against the FE peer at equal error" in text
+    assert "errors_recovered" in d9 and "errors_recovered" not in by[("rigid", 9, 0.3)]
 
 
 def test_family_budget_skips_predicted_overruns() -> None:

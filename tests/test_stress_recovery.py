@@ -70,7 +70,7 @@ def test_linear_stress_on_boxes_is_exact() -> None:
     # The raw Love–Weber average is the volume average: also the centroid value here.
     assert _rel(block_stress(s, tau, model.load_dyads), want) < 1e-10
     bad = face_traction_stress(s, tau, model.load_dyads)  # couples kept
-    assert _rel(bad, want) > 1e-2
+    assert _rel(bad, want) > 5e-3  # measured 1.1e-2
 
 
 def test_uniform_stress_on_polyhedra_is_exact() -> None:

@@ -15,7 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from ffdem.errors import InputError
+
 from .boussinesq import FIXED_RADIUS, Run, analytic, fitted_rate, rigid_fit, z0_datum
+from .equal_error import fe_time_at
 
 
 def _plt() -> Any:
@@ -263,6 +266,33 @@ def speed(records: Sequence[dict[str, Any]], out: Path) -> str:
                 ax.annotate(
                     f"{r['n']}³", (ti, ei), fontsize=7, xytext=(3, 3), textcoords="offset points"
                 )
+        _equal_error_mark(ax, series)
         ax.set(xlabel="wall time (s)", ylabel="displacement error (R ≥ 5h)", title=f"ν = {nu:g}")
         ax.legend(fontsize=8)
     return _save(fig, out, "speed.png")
+
+
+def _equal_error_mark(ax: Any, series: dict[str, list[dict[str, Any]]]) -> None:
+    """Mark the FE-hex1 time at the largest deformable run's error (log–log interpolated)."""
+    blocks, fe = series.get("deformable"), series.get("fe-hex1")
+    if not blocks or not fe or len(fe) < 2:
+        return
+    b = max(blocks, key=lambda r: r["n"])
+    e = b["errors"]["displacement"]["l2"]
+    try:
+        t_fe, extra = fe_time_at(
+            e, [r["errors"]["displacement"]["l2"] for r in fe], [r["wall_time"] for r in fe]
+        )
+    except InputError:
+        return
+    ratio = b["wall_time"] / t_fe
+    ax.plot([t_fe, b["wall_time"]], [e, e], "k:", lw=0.8)
+    ax.plot([t_fe], [e], "kx")
+    note = ", extrapolated" if extra else ""
+    ax.annotate(
+        f"FE at equal error (log–log interp.{note}): blocks/FE = {ratio:.1f}×",
+        (t_fe, e),
+        fontsize=7,
+        xytext=(3, -10),
+        textcoords="offset points",
+    )

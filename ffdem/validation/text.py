@@ -587,7 +587,8 @@ CAPTIONS = {
     " solid ν = 0, dotted ν ≠ 0.",
     "speed.png": "Displacement error (R ≥ 5h) against wall time for every family and solver:"
     " rigid blocks (direct, AMG), deformable blocks and the FE peer, one panel per ν; the"
-    " labels give n.",
+    " labels give n; a cross marks the FE time at the largest deformable run's error"
+    " (log–log interpolation along the FE ladder of the same run) with the time ratio.",
 }
 
 
