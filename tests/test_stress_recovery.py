@@ -142,10 +142,11 @@ def test_seed_case_read_out_converges_over_the_fixed_region() -> None:
 def test_equal_error_interpolation_is_exact_on_a_power_law() -> None:
     """FE rows on t = 2 e^-3 exactly: the interpolated FE time at any error inside the
     ladder is the power law's, outside it is extrapolated along it and flagged; a row whose
-    error does not fall is left out; one usable row is an InputError."""
+    error does not fall with n is left out, whatever its time; one usable row is an
+    InputError."""
     e = np.array([4.0, 2.0, 1.0, 0.5])
     fe = [{"n": k, "wall": 2 * x**-3, "displacement": x} for k, x in enumerate(e)]
-    fe.insert(2, {"n": 9, "wall": 20.0, "displacement": 3.0})  # slower and worse: dropped
+    fe.insert(2, {"n": 1.5, "wall": 20.0, "displacement": 3.0})  # worse than n = 1: dropped
     blocks = [
         {"n": 1, "wall": 10.0, "displacement": 1.5},
         {"n": 2, "wall": 40.0, "displacement": 0.25},
@@ -156,3 +157,10 @@ def test_equal_error_interpolation_is_exact_on_a_power_law() -> None:
     assert b.fe_wall == pytest.approx(2 * 0.25**-3, rel=1e-12) and b.extrapolated
     with pytest.raises(ffdem.InputError):
         equal_error.fe_time_at(1.0, [1.0, 2.0], [1.0, 2.0])  # error rises with time
+
+
+def test_equal_error_tolerates_noisy_times() -> None:
+    """On a loaded machine a larger FE size may run faster than a smaller one: the rows
+    still bracket the error (ladder order), and the interpolated time lies between theirs."""
+    t, extra = equal_error.fe_time_at(3.0, [4.0, 2.0, 1.0], [1.0, 0.5, 3.0])
+    assert not extra and 0.5 < t < 1.0

@@ -8,9 +8,10 @@ error (%) and the wall time (s) of one run. For every block row the FE wall
 time at the block row's error is interpolated along the FE ladder, linearly
 in log error against log time between the two FE rows that bracket it (the
 two nearest ends when none does: then it is *extrapolated* and flagged), and
-the ratio ``time_blocks / time_FE`` at equal error is reported. Errors that do
-not fall with n along the FE ladder are left out of the interpolation (the
-ladder is made monotone first).
+the ratio ``time_blocks / time_FE`` at equal error is reported. The FE ladder
+is taken in order of n; a row whose error is not below that of every smaller
+n is left out, so that the error falls along it (the wall times may carry a
+loaded machine's noise and are not required to grow).
 
 Only ratios from one run mean anything on a shared machine: both ladders
 must be measured in the same process, back to back (``python -m
@@ -56,20 +57,20 @@ class EqualError:
 
 
 def _monotone(err: np.ndarray, wall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """FE rows (by increasing wall) whose error is below every cheaper row's."""
-    order = np.argsort(wall)
-    e, t = err[order], wall[order]
+    """The rows (in ladder order) whose error is below that of every earlier row."""
     keep = [0]
-    for i in range(1, len(e)):
-        if e[i] < e[keep[-1]] and t[i] > t[keep[-1]]:
+    for i in range(1, len(err)):
+        if err[i] < err[keep[-1]]:
             keep.append(i)
-    return e[keep], t[keep]
+    return err[keep], wall[keep]
 
 
 def fe_time_at(
     error: float, fe_errors: Sequence[float], fe_walls: Sequence[float]
 ) -> tuple[float, bool]:
     """FE wall time (s) at ``error`` (%), and whether it was extrapolated.
+
+    ``fe_errors`` and ``fe_walls`` are the FE ladder's rows in order of increasing n.
 
     Raises
     ------
@@ -83,7 +84,7 @@ def fe_time_at(
         raise ffdem.InputError("errors and wall times must be positive for a log–log interpolation")
     e, t = _monotone(err, wall)
     if len(e) < 2:
-        raise ffdem.InputError("the FE ladder needs two rows whose error falls with time")
+        raise ffdem.InputError("the FE ladder needs two rows whose error falls with n")
     le, lt = np.log(e), np.log(t)  # le decreasing
     inside = e[-1] <= error <= e[0]
     if inside:
@@ -112,6 +113,7 @@ def compare(
         The FE rows' error (default ``key``).
     """
     fk = key if fe_key is None else fe_key
+    fe_rows = sorted(fe_rows, key=lambda r: r["n"])
     fe_e = [r[fk] for r in fe_rows]
     fe_t = [r["wall"] for r in fe_rows]
     out = []

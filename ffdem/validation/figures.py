@@ -278,6 +278,7 @@ def _equal_error_mark(ax: Any, series: dict[str, list[dict[str, Any]]]) -> None:
     if not blocks or not fe or len(fe) < 2:
         return
     b = max(blocks, key=lambda r: r["n"])
+    fe = sorted(fe, key=lambda r: r["n"])
     e = b["errors"]["displacement"]["l2"]
     try:
         t_fe, extra = fe_time_at(
