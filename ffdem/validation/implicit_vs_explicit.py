@@ -87,6 +87,7 @@ def fresh(model: ffdem.Model) -> ffdem.Model:
     m.prescribed_values = model.prescribed_values.copy()
     m.loads = model.loads.copy()
     m.load_dyads = model.load_dyads.copy()
+    m.load_couples = model.load_couples.copy()
     return m
 
 
