@@ -289,9 +289,9 @@ def _equal_error_mark(ax: Any, series: dict[str, list[dict[str, Any]]]) -> None:
     ratio = b["wall_time"] / t_fe
     ax.plot([t_fe, b["wall_time"]], [e, e], "k:", lw=0.8)
     ax.plot([t_fe], [e], "kx")
-    note = ", extrapolated" if extra else ""
+    note = " (extrap.)" if extra else ""
     ax.annotate(
-        f"FE at equal error (log–log interp.{note}): blocks/FE = {ratio:.1f}×",
+        f"FE, equal error{note}: ratio {ratio:.1f}",
         (t_fe, e),
         fontsize=7,
         xytext=(3, -10),

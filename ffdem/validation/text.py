@@ -588,7 +588,8 @@ CAPTIONS = {
     "speed.png": "Displacement error (R ≥ 5h) against wall time for every family and solver:"
     " rigid blocks (direct, AMG), deformable blocks and the FE peer, one panel per ν; the"
     " labels give n; a cross marks the FE time at the largest deformable run's error"
-    " (log–log interpolation along the FE ladder of the same run) with the time ratio.",
+    " (log–log interpolation along the FE ladder of the same run), labelled with the ratio"
+    " of the deformable run's wall time to it.",
 }
 
 
