@@ -133,6 +133,9 @@ def test_mixed_model_block_vertices(mixed, tmp_path) -> None:
     np.testing.assert_allclose(warp(g, "displacement"), x + u, rtol=0, atol=1e-12 * abs(u).max())
     cd = arrays(g.GetCellData())
     np.testing.assert_allclose(cd["strain"].reshape(-1, 3, 3), r.strain)
+    # the face-traction stress read-out goes beside the raw C:ε
+    assert r.recovered_stress is not None
+    np.testing.assert_allclose(cd["recovered_stress"].reshape(-1, 3, 3), r.recovered_stress)
 
 
 def test_mixed_model_contacts_mean_motion_and_jump(mixed, tmp_path) -> None:

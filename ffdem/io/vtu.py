@@ -46,6 +46,7 @@ UNITS: dict[str, str] = {
     "stress": "Pa (tension positive)",
     "stress_zz": "Pa (tension positive)",
     "strain": "1 (tensor components, extension positive)",
+    "recovered_stress": "Pa (tension positive)",
     "contact_id": "1",
     "block_a": "1",
     "block_b": "1",
@@ -187,6 +188,10 @@ def _blocks_mesh(model: Model, result: Result | None) -> Any:
         cell_data["stress_zz"] = result.stress[:, 2, 2]
         if result.strain is not None:  # a model with deformable blocks (0 for rigid ones)
             cell_data["strain"] = result.strain.reshape(-1, 9)
+            if result.recovered_stress is not None:
+                # the face-traction read-out, the better stress of a strain gradient
+                # on brick grids (docs/theory.md §13); raw C:ε stays in "stress"
+                cell_data["recovered_stress"] = result.recovered_stress.reshape(-1, 9)
         point_data["displacement"] = block_motion(
             result, system.centroids, cells.point_block, cells.points
         )
