@@ -67,8 +67,10 @@ def test_states_and_yield_surface():
     np.testing.assert_allclose(ts / np.linalg.norm(ts), trial / np.linalg.norm(trial))
     # Dilation makes σ_n more compressive than the trial value.
     assert sn < 2e9 * -1e-5
-    np.testing.assert_array_equal(r.traction[2], 0.0)
-    np.testing.assert_array_equal(r.tangent[2], 0.0)
+    # Open: on the cut-off of the residual surface (T_r = 0, c_r = 2e4): σ_n = 0 and
+    # the trial shear (800 Pa < c_r) is carried by the shear spring.
+    np.testing.assert_allclose(r.traction[2], [0.0, 8e8 * 1e-6, 0.0])
+    np.testing.assert_allclose(r.tangent[2], np.diag([0.0, 8e8, 8e8]))
     assert list(r.history.failed) == [False, True, True, False]
     assert r.opening[2] == pytest.approx(1e-4)
 
@@ -155,3 +157,63 @@ def test_dilating_point_under_load_slides_rather_than_opens():
     # Pulled straight off: opens.
     r = evaluate(law, np.array([[1e-3, 0.0, 0.0]]), History.initial(1))
     assert r.state[0] == OPEN
+
+
+@pytest.mark.parametrize("tensile", [0.0, 1e4, 1e9])
+def test_open_points_return_onto_the_cut_off_of_the_residual_surface(tensile):
+    """An open Mohr–Coulomb point is the closest point of the (convex) residual yield set
+    ``σ_n ≤ T_r, ‖τ‖ ≤ c_r − σ_n tan φ`` to its trial traction: σ_n = T* = min(T_r,
+    c_r/tan φ), and the shear is the trial one up to c_r − T* tan φ (the corner beyond).
+    This is what makes the step's potential convex with cohesion and a tension cut-off,
+    the model the limit analysis uses (docs/nonlinear.md, "Cohesion at the tension
+    cut-off"). Checked against a brute-force minimisation of the distance to the set,
+    and the tangent against central differences, on both the face and the corner."""
+    from scipy.optimize import minimize
+
+    kn, ks = 2e9, 8e8
+    mc = ffdem.MohrCoulomb(
+        kn=kn, ks=ks, friction_angle=30.0, cohesion=1e5, tensile_strength=max(tensile, 5e4),
+        dilation_angle=30.0, residual_cohesion=2e4, residual_tensile_strength=tensile,
+    )  # fmt: skip
+    law = _law(4, mc)
+    hist = History(failed=np.ones(4, dtype=bool), plastic=np.zeros((4, 3)))
+    delta = np.array(
+        [
+            [1e-4, 1e-6, 0.0],  # on the cut-off face, shear below the cap
+            [1e-4, 4e-5, 3e-5],  # beyond the corner: shear at the cap
+            [1e-3, 0.0, 0.0],  # pulled straight off
+            [3e-5, 6e-5, 0.0],  # grazing: the cone's return would lie beyond the cut-off
+        ]
+    )
+    r = evaluate(law, delta, hist)
+    # (with T_r beyond the apex, the grazing point lands on the cone itself: it slides)
+    assert list(r.state) == [OPEN, OPEN, OPEN, SLIP if tensile > 1e5 else OPEN]
+    mu = np.tan(np.radians(30.0))
+    t_star = min(tensile, 2e4 / mu)
+    cap = 2e4 - t_star * mu
+    one = _law(1, mc)
+    for p in range(4):
+        h1 = History(failed=np.ones(1, dtype=bool), plastic=np.zeros((1, 3)))
+        tr = np.array([kn, ks, ks]) * delta[p]
+        w = 1.0 / np.array([kn, ks, ks])
+
+        def dist(x, tr=tr, w=w):
+            return float(((x - tr) ** 2 * w).sum())
+
+        cons = [
+            {"type": "ineq", "fun": lambda x: t_star - x[0]},
+            {"type": "ineq", "fun": lambda x: 2e4 - x[0] * mu - np.hypot(x[1], x[2])},
+        ]
+        x0 = np.array([min(t_star, 0.0) - 1.0, 0.0, 0.0])
+        opt = minimize(dist, x0, constraints=cons, method="SLSQP", options={"ftol": 1e-16})
+        np.testing.assert_allclose(r.traction[p], opt.x, atol=1e-3 * 2e4)
+        assert evaluate(one, delta[p : p + 1], h1).state[0] == r.state[p]
+    o = r.state == OPEN
+    np.testing.assert_allclose(r.traction[o, 0], t_star)
+    assert np.all(np.linalg.norm(r.traction[o, 1:], axis=1) <= cap * (1 + 1e-12))
+    C_fd = _fd_tangent(law, delta, hist, h=1e-10)
+    np.testing.assert_allclose(r.tangent, C_fd, atol=1e-6 * ks)
+    # The slip of a point at the corner is plastic: reloading by the same δ from the new
+    # history gives the same traction (it stays on the cut-off face).
+    again = evaluate(law, delta, r.history)
+    np.testing.assert_allclose(again.traction, r.traction, atol=1e-9 * 2e4)

@@ -4,9 +4,8 @@ The limit-analysis references are checked against the closed forms, and the
 incremental λ of every row against its reference, to the accuracy measured
 with the hinge-capable contact rules and the robust Newton solve
 (docs/nonlinear.md). What is still wrong is asserted as a strict xfail, so
-that a fix shows up: the slope row's certified collapse lies 2.9 % below the
-LP, and the 40-voussoir arch just above its minimum thickness does not carry
-its own weight incrementally.
+that a fix shows up: the 40-voussoir arch just above its minimum thickness
+does not carry its own weight incrementally.
 """
 
 from __future__ import annotations
@@ -114,12 +113,20 @@ def test_certified_collapses_bracket_the_reference(report) -> None:
         assert by[name]["incremental"]["collapse"] is True, name
 
 
-@pytest.mark.xfail(strict=True, reason="known: the slope's certified collapse is 2.9 % below LP")
 def test_slope_incremental_matches_lp(report) -> None:
-    """Zero-tension cross joints with cohesion on the slope: measured −2.9 % with
-    collapse = True, so the bracket misses the LP λ. Kept as a strict xfail."""
+    """Zero-tension cross joints with cohesion on the slope. Open points keep their
+    residual cohesion on the tension cut-off (the convex Mohr–Coulomb set the LP uses),
+    so the incremental λ matches the LP and the certified bracket holds it; with the
+    earlier law (an open point carried nothing) λ was −2.9 % and the certificate, of a
+    potential that was not convex there, missed the LP (docs/nonlinear.md, "Cohesion at
+    the tension cut-off")."""
     _, metrics = report
-    assert abs(rows(metrics)[SLOPE]["incremental_error"]) < 0.01
+    inc = rows(metrics)[SLOPE]["incremental"]
+    ref = rows(metrics)[SLOPE]["reference"]
+    assert -1e-3 < rows(metrics)[SLOPE]["incremental_error"] <= 1e-9
+    assert inc["collapse"] is True
+    lo, hi = inc["bracket"]
+    assert lo <= ref * (1 + 1e-5) and ref <= hi * (1 + 1e-5), (lo, hi, ref)
 
 
 @pytest.mark.xfail(strict=True, reason="known: incremental arch at 1.01 × t/R_min fails at λ = 0")

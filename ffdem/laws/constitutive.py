@@ -28,10 +28,17 @@ the point (peak until it first fails, residual after):
 2. tension: a point opens when its σ_n exceeds T — the trial σ_n of a point
    that does not slide, the returned σ_n (against the residual T) of one that
    does, since dilation lowers σ_n — or when a sliding point's returned
-   shear limit is negative (beyond the cone's apex). An open point has zero
-   traction and tangent; its shear spring is reset (g_s := δ_s), so that a
-   closing point starts unstressed in shear from where it closes; g_n is
-   kept, so a point re-closes where it opened.
+   shear limit is negative (beyond the cone's apex). An open point returns
+   onto the tension cut-off of its residual surface, the closest point of the
+   convex set ``σ_n ≤ T_r, ‖τ‖ ≤ c_r − σ_n tan φ``: ``σ_n = T* = min(T_r,
+   c_r / tan φ)`` and the shear of the trial, capped at ``c_r − T* tan φ``
+   (radial return, plastic slip). With the default residual strengths (0), and
+   at every NoTension point, that is zero traction and tangent with the shear
+   spring reset (g_s := δ_s), so that a closing point starts unstressed in
+   shear from where it closes; g_n is kept, so a point re-closes where it
+   opened. The cut-off return keeps the step's potential convex when cohesion
+   outlives the tension cut-off (docs/nonlinear.md, "Cohesion at the tension
+   cut-off").
 
 The tangent is the exact derivative of this map, including the dτ_lim/dσ_n
 term that GEOS once missed; it is nonsymmetric whenever ψ ≠ φ.
@@ -232,10 +239,11 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
     state = np.zeros(q, dtype=np.int64)
 
     if open_.any():
-        traction[open_] = 0.0
-        tangent[open_] = 0.0
-        new_plastic[open_, 1:] = delta[open_, 1:]
-        state[open_] = OPEN
+        i = np.flatnonzero(open_)
+        traction[i], tangent[i], new_plastic[i, 1:] = _cutoff(
+            law, i, ts_tr[i], qn[i], g[i, 1:], delta[i, 1:]
+        )
+        state[i] = OPEN
 
     if slide.any():
         i = np.flatnonzero(slide)
@@ -274,6 +282,59 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
         state=state,
         opening=opening,
     )
+
+
+def _cutoff(
+    law: PointLaw,
+    i: np.ndarray,
+    ts_tr: FloatArray,
+    qn: FloatArray,
+    slip: FloatArray,
+    delta_s: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Return of the open points ``i`` onto the tension cut-off of the residual surface.
+
+    The residual yield set of a Mohr–Coulomb point is ``σ_n ≤ T_r``,
+    ``‖τ‖ ≤ c_r − σ_n tan φ``; its cut-off face is ``σ_n = T*`` with
+    ``T* = min(T_r, c_r / tan φ)`` (the apex where the cone closes first), on
+    which the shear may reach ``cap = c_r − T* tan φ``. The closest point of
+    that convex set to a trial beyond the cut-off is ``(T*, τ_tr)`` when
+    ``‖τ_tr‖ ≤ cap`` and the corner ``(T*, cap m)`` otherwise
+    (docs/nonlinear.md, "Cohesion at the tension cut-off"). With no residual
+    strength (the defaults, and every NoTension point) this is zero traction.
+    The shear slip is plastic (radial return onto ``cap``); ``g_n`` is left to
+    the caller, so that an opening is a gap that re-closes where it opened.
+
+    Returns the tractions (k, 3), tangents (k, 3, 3) and new plastic slips (k, 2).
+    """
+    mc = law.shear_limited[i]
+    tphi, cr, tr = law.tan_phi[i], law.res_cohesion[i], law.res_tensile[i]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        apex = np.where(tphi > 0, cr / tphi, np.inf)
+    t_star = np.where(mc, np.minimum(tr, apex), 0.0)
+    cap = np.where(mc, np.maximum(cr - t_star * tphi, 0.0), 0.0)
+    ks = law.ks[i]
+    k = len(i)
+    traction = np.zeros((k, 3))
+    tangent = np.zeros((k, 3, 3))
+    traction[:, 0] = t_star
+    # Inside the cut-off face the shear spring carries the trial; with no cap (the
+    # apex at the origin) nothing is carried and the shear spring restarts (g_s := δ_s).
+    stick = (qn <= cap) & (cap > 0)
+    traction[stick, 1:] = ts_tr[stick]
+    tangent[stick, 1, 1] = tangent[stick, 2, 2] = ks[stick]
+    new_slip = slip.copy()
+    free = ~stick & (cap <= 0)
+    new_slip[free] = delta_s[free]
+    corner = ~stick & (cap > 0)
+    if corner.any():
+        m = ts_tr[corner] / qn[corner, None]
+        cc, kc, qc = cap[corner], ks[corner], qn[corner]
+        traction[corner, 1:] = cc[:, None] * m
+        proj = np.eye(2) - m[:, :, None] * m[:, None, :]
+        tangent[corner, 1:, 1:] = (cc * kc / qc)[:, None, None] * proj
+        new_slip[corner] += ((qc - cc) / kc)[:, None] * m
+    return traction, tangent, new_slip
 
 
 def face_rotations(system: BlockSystem) -> FloatArray:
