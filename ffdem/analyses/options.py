@@ -24,6 +24,8 @@ from ..keywords import check_known
 
 #: Newton tangents (:mod:`ffdem.analyses.newton`).
 TANGENTS = ("auto", "full", "modified")
+#: Schemes for joints with dilation ψ ≠ φ (:mod:`ffdem.analyses.nonassociative`).
+NON_ASSOCIATIVE = ("frozen", "residual")
 
 
 def _count(name: str, v: Any) -> None:
@@ -85,6 +87,11 @@ class NewtonOptions:
     keep_steps : bool
         Keep the Result of every converged step in ``result.steps`` (default
         False), e.g. for ``ffdem.write_pvd(path, model, result.steps)``.
+    non_associative : {"frozen", "residual"}
+        Joints with dilation ψ ≠ φ: ``"frozen"`` (default) solves every step as a
+        sequence of associative problems with the normal bound frozen
+        (:mod:`ffdem.analyses.nonassociative`); ``"residual"`` runs Newton on the
+        true law with ½‖r‖² as merit (never certifies a collapse).
     """
 
     tangent: str = "auto"
@@ -102,10 +109,17 @@ class NewtonOptions:
     initial: Any = None
     progress: bool = False
     keep_steps: bool = False
+    non_associative: str = "frozen"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tangent, str) or self.tangent not in TANGENTS:
             raise InputError(f"unknown tangent {self.tangent!r}; use one of {TANGENTS}")
+        if not isinstance(self.non_associative, str) or self.non_associative not in (
+            NON_ASSOCIATIVE
+        ):
+            raise InputError(
+                f"unknown non_associative {self.non_associative!r}; use one of {NON_ASSOCIATIVE}"
+            )
         _count("max_iterations (maxiter)", self.maxiter)
         _count("krylov_maxiter", self.krylov_maxiter)
         _count("krylov_restart", self.krylov_restart)

@@ -1,0 +1,286 @@
+"""Non-associative Mohr–Coulomb joints as a sequence of associative problems.
+
+A joint with dilation ψ < φ has no incremental potential: its return mapping
+is not a projection, the Newton residual is the only merit, and a failed step
+cannot be told apart from a collapse. The standard remedy (the "Tresca-like"
+or fixed-normal-bound iteration, the same idea as the non-associative
+iteration of :func:`ffdem.limit_analysis`) freezes the normal traction σ̄_n of
+every non-associative point and replaces its yield surface by
+
+    ‖τ‖ + σ_n tan ψ ≤ c + (tan φ − tan ψ)(−σ̄_n),
+
+an associative Mohr–Coulomb surface with friction tan ψ (so normality gives
+dilation ψ) whose cohesion absorbs the friction that ψ leaves out, evaluated
+at the frozen normal traction. For ψ = 0 it is a Tresca surface with the
+friction bound ``c − σ̄_n tan φ`` frozen. Where σ_n = σ̄_n the frozen surface
+and the true one coincide and so do their flow directions, so a state in
+equilibrium with σ_n = σ̄_n at every point is the solution of the
+non-associative step.
+
+Within a load step (:func:`frozen_step`):
+
+1. σ̄_n from an elastic predictor: the committed state plus the elastic
+   correction of the step's out-of-balance force, evaluated by the true law;
+2. the frozen problem (convex) is solved by the associative Newton solve of
+   :mod:`.newton` (line search on its potential, collapse certificate);
+3. the true law is evaluated at that solution; if its force ratio is within
+   ``tol`` the step has converged (the true law's history is committed),
+   else σ̄_n takes the solution's normal tractions and 2. is repeated, warm
+   started, up to :data:`MAX_FIXED_POINT` times.
+
+A failed frozen solve fails the step. Its certificate (the frozen potential
+unbounded below along the step's motion) is a certificate **of the
+frozen-bound problem**: with the normal tractions held at σ̄_n the loads at
+that λ exceed what the joints can dissipate. That proves the true joints
+collapse only where the normal tractions on the mechanism are fixed by
+equilibrium (one sliding plane, a wedge on two planes: the Hoek–Bray case);
+elsewhere it is the standard fixed-point argument, not a bound theorem, and
+the error message and ``result.info["certificate"]`` say so
+(docs/nonlinear.md, "Non-associative joints").
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ConvergenceError
+from ..laws.constitutive import PointLaw
+from .options import NON_ASSOCIATIVE
+
+if TYPE_CHECKING:  # pragma: no cover - types only (newton imports this module lazily)
+    import scipy.sparse.linalg as spla
+
+    from ..solvers.base import LinearSolver
+    from .newton import _Problem, _State
+    from .options import NewtonOptions
+
+#: Frozen-bound solves per load step before the step is cut.
+MAX_FIXED_POINT = 40
+#: Pairs kept by the Anderson acceleration of the fixed point.
+ANDERSON_DEPTH = 5
+#: Largest change of the normal bounds (relative to the largest) between a failed
+#: frozen solve's bounds and its last iterate for the failure to count as consistent.
+CONSISTENT = 1e-6
+#: What a certified collapse of this scheme certifies (message and result.info).
+CERTIFICATE = "frozen normal bounds (sequence of associative problems)"
+
+
+def non_associative_points(law: PointLaw) -> np.ndarray:
+    """(Q,) bool: Mohr–Coulomb points with dilation different from friction."""
+    return law.shear_limited & ~np.isclose(law.tan_phi, law.tan_psi, rtol=1e-12, atol=0.0)
+
+
+def frozen_law(law: PointLaw, sigma_bar: np.ndarray) -> PointLaw:
+    """The associative law with the normal bound frozen at ``sigma_bar`` (Q,), Pa.
+
+    Non-associative points get friction tan ψ and cohesions (peak and
+    residual) raised by ``(tan φ − tan ψ)(−σ̄_n)``, floored at 0; every
+    other point is unchanged.
+    """
+    na = non_associative_points(law)
+    shift = np.where(na, (law.tan_phi - law.tan_psi) * -np.asarray(sigma_bar, dtype=float), 0.0)
+    return replace(
+        law,
+        tan_phi=np.where(na, law.tan_psi, law.tan_phi),
+        cohesion=np.where(na, np.maximum(law.cohesion + shift, 0.0), law.cohesion),
+        res_cohesion=np.where(na, np.maximum(law.res_cohesion + shift, 0.0), law.res_cohesion),
+    )
+
+
+def _frozen_problem(problem: _Problem, sigma_bar: np.ndarray) -> _Problem:
+    """The step's problem with the frozen law; it keeps the normal tractions (Q,) of
+    the last state it evaluated in ``last_normal`` (a failed solve's last iterate)."""
+    fp = copy.copy(problem)
+    fp.law = frozen_law(problem.law, sigma_bar)
+    fp.associative = True
+    respond = fp.respond
+
+    def remembering(dofs: np.ndarray, history: Any) -> Any:
+        resp = respond(dofs, history)
+        fp.last_normal = np.asarray(resp.local.traction[:, 0], dtype=float).copy()  # type: ignore[attr-defined]
+        return resp
+
+    fp.respond = remembering  # type: ignore[method-assign]
+    return fp
+
+
+def _predictor(problem: _Problem, state: _State, lam: float, elastic: LinearSolver) -> np.ndarray:
+    """σ_n (Q,) of the committed state plus the elastic correction to ``lam`` (true law)."""
+    u = state.dofs.copy()
+    pres = ~problem.setup.free_mask
+    u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
+    resp = problem.respond(u, state.history)
+    r, _ = problem.residual(lam, resp)
+    with np.errstate(all="ignore"):
+        du = elastic.solve(r)
+    du[~problem.keep] = 0.0
+    if np.all(np.isfinite(du)):
+        u[problem.rows] += du
+        resp = problem.respond(u, state.history)
+    return np.asarray(resp.local.traction[:, 0], dtype=float).copy()
+
+
+def _anderson(xs: list[np.ndarray], gs: list[np.ndarray]) -> np.ndarray:
+    """Next frozen bound by Anderson mixing of the last :data:`ANDERSON_DEPTH` updates.
+
+    The plain update σ̄ ← σ_n(σ̄) converges linearly, and slowly where sliding
+    redistributes the normal tractions within a face (measured on the wedge:
+    about 40 solves per step to a force ratio of 1e-8). Anderson's
+    extrapolation from the last few (σ̄, σ_n(σ̄) − σ̄) pairs is the standard
+    accelerator of such fixed points.
+    """
+    x, g = xs[-1], gs[-1]
+    if len(gs) < 2:
+        return x + g
+    X = np.array(xs[-ANDERSON_DEPTH - 1 :])
+    G = np.array(gs[-ANDERSON_DEPTH - 1 :])
+    dX, dG = np.diff(X, axis=0).T, np.diff(G, axis=0).T
+    gamma = np.linalg.lstsq(dG, g, rcond=None)[0]
+    out = x + g - (dX + dG) @ gamma
+    return out if np.all(np.isfinite(out)) else x + g
+
+
+def frozen_step(
+    problem: _Problem,
+    state: _State,
+    lam: float,
+    tol: float,
+    energy_tol: float,
+    opts: NewtonOptions,
+    M: spla.LinearOperator,
+    elastic: LinearSolver,
+    tangent_solver: LinearSolver | None = None,
+) -> tuple[np.ndarray, Any, dict[str, Any]]:
+    """One load step of a non-associative model by frozen-bound associative solves.
+
+    Same arguments and return value as :func:`ffdem.analyses.newton._newton_step`:
+    the new DOFs (6N,), the true law's response there (its history is the one
+    to commit) and the step's record, with ``fixed_point_iterations`` and
+    ``true_residual`` (force ratio of the true law) added.
+
+    Where the frozen iteration fails, the step is solved once more by Newton
+    on the true law (``record["fallback"] = "residual"``).
+
+    Raises
+    ------
+    _StepFailed
+        Both failed. ``.problem`` is the frozen problem where a frozen solve
+        failed with self-consistent bounds (the certificate's potential).
+    """
+    from .newton import _newton_step, _StepFailed
+
+    args = (tol, energy_tol, opts, M, elastic, tangent_solver)
+    out, iters = _fixed_point(problem, state, lam, args)
+    if isinstance(out, tuple):
+        return out
+    # The frozen scheme failed (a frozen collapse, or no fixed point). Newton on the
+    # true law's own residual from the same state decides: the frozen bounds can lag
+    # behind normal tractions that the true joints would build up, so a frozen
+    # collapse is kept only where the true law finds no equilibrium either.
+    try:
+        dofs, true, record = _newton_step(problem, state, lam, *args)
+    except _StepFailed:
+        raise out from None
+    record.update(iterations=iters + record["iterations"], fallback="residual")
+    return dofs, true, record
+
+
+def _fixed_point(
+    problem: _Problem, state: _State, lam: float, args: tuple[Any, ...]
+) -> tuple[Any, int]:
+    """The frozen-bound iteration of one step: ``((dofs, response, record), iterations)``
+    on convergence, else ``(_StepFailed, iterations)``, with ``.problem`` set where a
+    frozen problem failed with self-consistent bounds (the certificate's potential)."""
+    from .newton import _newton_step, _State, _StepFailed
+
+    sigma = _predictor(problem, state, lam, args[4])
+    na = non_associative_points(problem.law)
+    xs: list[np.ndarray] = []  # frozen bounds tried (non-associative points)
+    gs: list[np.ndarray] = []  # their fixed-point residuals σ_n(σ̄) − σ̄
+    start = state
+    iters = 0
+    ratio = np.inf
+    plain = True  # σ̄ is the predictor or a frozen solution's σ_n (not extrapolated)
+    for k in range(1, MAX_FIXED_POINT + 1):
+        fp = _frozen_problem(problem, sigma)
+        try:
+            dofs, resp, record = _newton_step(fp, start, lam, *args)
+        except _StepFailed as exc:
+            if not plain and gs:
+                # An extrapolated bound failed: fall back to the plain update, whose
+                # bound is the last frozen solution's.
+                sigma = sigma.copy()
+                sigma[na] = xs[-1] + gs[-1]
+                xs, gs, plain = [], [], True
+                continue
+            # The frozen problem has no equilibrium at these bounds. That says something
+            # about the true joints only if the bounds are those of the state the solve
+            # ran to: sliding aligns the shear with the motion, and the normal tractions
+            # must then grow to carry what the in-plane shear carried before (measured on
+            # the wedge: bounds frozen at the last converged state certified a collapse
+            # 12 % below Hoek–Bray). Take the failed iterate's normals and solve again;
+            # certify only once they reproduce the bounds (a self-consistent failure).
+            last = getattr(fp, "last_normal", None)
+            if last is not None and k < MAX_FIXED_POINT:
+                scale = max(float(np.abs(sigma[na]).max(initial=0.0)), 1e-300)
+                if float(np.abs(last[na] - sigma[na]).max(initial=0.0)) > CONSISTENT * scale:
+                    sigma = last.copy()
+                    xs, gs, plain = [], [], True
+                    continue
+            exc.problem = fp  # type: ignore[attr-defined]
+            return exc, iters
+        iters += record["iterations"]
+        true = problem.respond(dofs, state.history)
+        r, ref = problem.residual(lam, true)
+        ratio = float(np.linalg.norm(r)) / ref
+        if ratio <= args[0]:
+            record.update(iterations=iters, fixed_point_iterations=k, true_residual=ratio)
+            return (dofs, true, record), iters
+        new = np.asarray(resp.local.traction[:, 0], dtype=float)
+        xs.append(sigma[na].copy())
+        gs.append(new[na] - sigma[na])
+        sigma = new.copy()
+        sigma[na] = _anderson(xs, gs)
+        plain = len(gs) < 2
+        # Warm start: the frozen law is path-independent within the step (the
+        # history is the committed one), so the last solution is a fine iterate.
+        start = _State(state.lam, dofs, state.history)
+    fail = _StepFailed(
+        f"the frozen-normal-bound iteration reached no fixed point in {MAX_FIXED_POINT} "
+        f"associative solves (true-law force ratio {ratio:.2e})"
+    )
+    return fail, iters
+
+
+def label(err: ConvergenceError) -> ConvergenceError:
+    """The solve's error, saying what a certified collapse of this scheme means."""
+    if err.result is not None:
+        err.result.info["certificate"] = CERTIFICATE if err.collapse else None
+    if not err.collapse:
+        return err
+    msg = str(err).replace(
+        "collapse:",
+        "collapse of the frozen-normal-bound problem (non-associative joints solved as a "
+        "sequence of associative problems; with the normal tractions held at their last "
+        "values no equilibrium exists, which proves the collapse of the true joints only "
+        "where equilibrium fixes those tractions, see docs/nonlinear.md):",
+        1,
+    )
+    return ConvergenceError(
+        msg, result=err.result, collapse=True, bracket=err.bracket, blocks=err.blocks
+    )
+
+
+__all__ = [
+    "CERTIFICATE",
+    "MAX_FIXED_POINT",
+    "NON_ASSOCIATIVE",
+    "frozen_law",
+    "frozen_step",
+    "label",
+    "non_associative_points",
+]
