@@ -275,18 +275,24 @@ def solve_nonlinear(
     backend = {"backend": elastic.name}
     if tangent_solver is not None:
         backend["tangent_backend"] = tangent_solver.name
+    step_fn = _newton_step
+    if not problem.associative and opts.non_associative == "frozen":
+        from . import nonassociative  # ψ ≠ φ: a sequence of associative problems
+
+        step_fn = nonassociative.frozen_step
     while state.lam < 1.0 - 1e-12:
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
         lam = state.lam + control.next(state.lam)
         ts = time.perf_counter()
         try:
-            new_dofs, resp, record = _newton_step(
+            new_dofs, resp, record = step_fn(
                 problem, state, lam, tol, energy_tol, opts, M, elastic, tangent_solver
             )
         except _StepFailed as exc:
             timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
-            certified = _certify(problem, state, lam, exc)
+            # A frozen-bound step fails on its own (associative) problem: certify that one.
+            certified = _certify(getattr(exc, "problem", problem), state, lam, exc)
             log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
             if not control.failed(state.lam, lam, exc, certified):
                 break
@@ -316,7 +322,10 @@ def solve_nonlinear(
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
                      backend, tuple(kept))  # fmt: skip
     if not done:
-        raise control.error(state.lam, result)
+        err = control.error(state.lam, result)
+        if step_fn is not _newton_step:
+            err = nonassociative.label(err)
+        raise err
     return result
 
 
