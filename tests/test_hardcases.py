@@ -109,6 +109,10 @@ def test_certified_collapses_bracket_the_reference(report) -> None:
         "sliding block, ψ = φ = 20°",
         "wedge on two planes, ψ = φ",
         "arch 16 voussoirs, t/R = 0.15, lateral g",
+        # ψ = 0: certified as the collapse of the frozen-normal-bound problem (the normal
+        # tractions on these mechanisms are fixed by equilibrium, docs/nonlinear.md).
+        "sliding block, ψ = 0",
+        "wedge on two planes, ψ = 0",
     ):
         assert by[name]["incremental"]["collapse"] is True, name
 
@@ -163,3 +167,7 @@ def test_non_associative_not_above_associative(report) -> None:
         la_a, la_n = by[a]["limit_analysis"]["load_factor"], by[n]["limit_analysis"]["load_factor"]
         assert la_n <= la_a * (1 + 1e-9)
         assert np.isfinite(la_n)
+        # Incrementally too: the non-associative λ reached lies below the associative
+        # bracket's upper end (for the flat block both collapse at tan φ).
+        inc_a, inc_n = by[a]["incremental"], by[n]["incremental"]
+        assert inc_n["load_factor"] <= inc_a["bracket"][1] * (1 + 1e-9), (a, n)
