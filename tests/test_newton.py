@@ -78,7 +78,9 @@ def test_newton_converges_quadratically_with_full_tangent() -> None:
     m.fix([0])
     t = np.radians(35)  # below collapse (λ_c = 1.6 without dilation), partial slip
     m.add_gravity(np.array([0.0, 2500.0]), g=(9.81 * np.sin(t), 0, -9.81 * np.cos(t)))
-    r = ffdem.solve(m, steps=2, tangent="full", tol=1e-12)
+    # ψ ≠ φ: Newton on the true law, whose nonsymmetric consistent tangent this tests
+    # (the default frozen-bound scheme solves symmetric associative problems instead).
+    r = ffdem.solve(m, steps=2, tangent="full", tol=1e-12, non_associative="residual")
     assert r.load_factor == 1.0
     res = [h for h in r.history if h["n_slip"] > 0][-1]["residuals"]
     # Quadratic: log r_{k+1} / log r_k ≥ 2 once r < 1 (roundoff floors the last one).
@@ -108,14 +110,23 @@ def _shear_box() -> ffdem.Model:
 
 def test_failure_raises_with_last_converged_state() -> None:
     """A softening, non-associative (ψ = 0 < φ) scene that cannot reach λ = 1: the error keeps
-    the last converged state, and since such a law has no potential to certify a mechanism
-    with, it must not call the stop a collapse."""
+    the last converged state. Newton on the true law (``non_associative="residual"``) has no
+    potential to certify a mechanism with, so it must not call the stop a collapse; the
+    default frozen-bound scheme stops at the same λ and labels its certificate as that of
+    the frozen-normal-bound problem (docs/nonlinear.md, "Non-associative joints")."""
     m = _shear_box()
     m.clear_loads()
     m.add_force(m.system.cell_sets["boundary+z"], (5e5, 0.0, -1e5))
-    with pytest.raises(ffdem.ConvergenceError, match="not a confirmed collapse") as err:
+    with pytest.raises(ffdem.ConvergenceError) as frozen:
         ffdem.solve(m, steps=4)
+    if frozen.value.collapse:
+        assert str(frozen.value).startswith("collapse of the frozen-normal-bound problem")
+    else:
+        assert "not a confirmed collapse" in str(frozen.value)
+    with pytest.raises(ffdem.ConvergenceError, match="not a confirmed collapse") as err:
+        ffdem.solve(m, steps=4, non_associative="residual")
     assert err.value.collapse is False
+    assert frozen.value.result.load_factor == pytest.approx(err.value.result.load_factor, rel=1e-3)
     lo, hi = err.value.bracket
     res = err.value.result
     assert isinstance(res, ffdem.Result) and res.load_factor < 1.0 and not res.converged
