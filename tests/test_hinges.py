@@ -126,10 +126,10 @@ def _cross() -> ffdem.ConvergenceError:
     return _staged(s, _FRICTION, rho, [0, 1, 2, 3])
 
 
-def _slide(psi: float) -> ffdem.ConvergenceError:
+def _slide(psi: float, **kw: Any) -> ffdem.ConvergenceError:
     s = ffdem.box_grid((1, 1, 2), (2.0, 2.0, 0.5))
     law = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=20, dilation_angle=psi)
-    return _staged(s, law, np.array([0.0, 2500.0]), [0])
+    return _staged(s, law, np.array([0.0, 2500.0]), [0], **kw)
 
 
 def test_block_topples_at_b_over_h_and_it_is_certified() -> None:
@@ -209,14 +209,20 @@ def test_collapse_does_not_depend_on_tol(tol: float) -> None:
 
 def test_sliding_at_tan_phi_associative_and_not() -> None:
     """ψ = φ: certified collapse at tan φ; ψ = 0: the same λ here (no normal coupling on a
-    flat base), but a stop that cannot be certified and says so."""
+    flat base). The default frozen-bound scheme certifies it as the collapse of the
+    frozen-normal-bound problem (a proof here: equilibrium fixes the normal tractions)
+    and says so; Newton on the true law's residual cannot certify it and says that."""
     exact = np.tan(np.radians(20))
     assoc = _slide(20.0)
     assert abs(assoc.result.load_factor - exact) / exact < 1e-3 and assoc.collapse
     nonassoc = _slide(0.0)
     assert abs(nonassoc.result.load_factor - exact) / exact < 1e-3
-    assert nonassoc.collapse is False and "not a confirmed collapse" in str(nonassoc)
+    assert nonassoc.collapse is True and "frozen-normal-bound" in str(nonassoc)
+    assert nonassoc.bracket[0] <= exact <= nonassoc.bracket[1]
     assert nonassoc.result.load_factor <= assoc.bracket[1]
+    residual = _slide(0.0, non_associative="residual")
+    assert abs(residual.result.load_factor - exact) / exact < 1e-3
+    assert residual.collapse is False and "not a confirmed collapse" in str(residual)
 
 
 def main() -> None:
