@@ -89,7 +89,10 @@ def solve(
           paths), ``callback(step, dofs, tau)``, ``initial`` (a Result: staged
           loading), ``progress`` (False: a tqdm bar; every converged step is
           logged at INFO anyway), ``keep_steps`` (False: keep every converged
-          step's Result in ``result.steps``).
+          step's Result in ``result.steps``), ``non_associative``
+          (``"frozen"``: joints with ψ ≠ φ solved as a sequence of associative
+          problems with frozen normal bounds; ``"residual"``: Newton on the
+          true law, never certified; docs/nonlinear.md).
         - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
           ``density`` (2500 kg/m³), ``density_scaling`` (False), ``damping``
           (0.8), ``safety`` (0.9), ``maxiter`` (alias ``max_steps``, 100000),
