@@ -187,24 +187,36 @@ class _LinearSystem:
     """The condensed elastic system of one solve (see :func:`_assemble`)."""
 
     K_ff: Any  # the matrix the solver gets: scalar CSR, or block-reduced BSR
-    K_full: Any  # K of all 6N DOFs (for K_fc u_c)
+    rhs: FloatArray  # F_f − K_fc u_c on the rows (0 on identity rows)
     rows: IntArray  # global DOF numbers of the rows of K_ff
     keep: np.ndarray | None  # (len(rows),) False on identity rows (block-reduced only)
     D: FloatArray  # (M, 3, 3) face-frame spring matrices, Pa/m
 
 
 def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
-    """K in the system's fixed pattern, condensed (direct) or block-reduced (AMG)."""
+    """K in the system's fixed pattern, condensed (direct) or block-reduced (AMG).
+
+    Only one matrix of the size of K outlives this: the full K serves the
+    right-hand side ``F − K_fc u_c`` and is then dropped (block rows: its
+    storage becomes K_ff's, :meth:`BlockReducedPattern.matrix` with
+    ``overwrite``), so the solver's set-up starts with K held once.
+    """
     system = setup.model.system
     pattern = stiffness_pattern(system)
     D = elastic_springs(setup.model)
     K_bsr = pattern.assemble_elastic(system, D)
+    q = setup.prescribed.ravel()
     if block_rows:
         red = pattern.reduced_blocks(setup.free_mask)
-        return _LinearSystem(red.matrix(K_bsr), K_bsr, red.dofs, red.keep.ravel(), D)
+        rows, keep = red.dofs, red.keep.ravel()
+        rhs = condensed_rhs(K_bsr, setup.loads.ravel(), q, rows)
+        rhs[~keep] = 0.0  # identity rows: their value is put back from q after the solve
+        return _LinearSystem(red.matrix(K_bsr, overwrite=True), rhs, rows, keep, D)
     reduced = pattern.reduced(setup.free_mask)
     K_full = pattern.to_csr(K_bsr)
-    return _LinearSystem(reduced.matrix(K_full), K_full, reduced.free, None, D)
+    del K_bsr
+    rhs = condensed_rhs(K_full, setup.loads.ravel(), q, reduced.free)
+    return _LinearSystem(reduced.matrix(K_full), rhs, reduced.free, None, D)
 
 
 def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
@@ -226,9 +238,7 @@ def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resu
     ls = _assemble(setup, chosen.block_rows)
     timings["assemble"] = time.perf_counter() - t
     q = setup.prescribed.ravel()
-    rhs = condensed_rhs(ls.K_full, setup.loads.ravel(), q, ls.rows)
-    if ls.keep is not None:
-        rhs[~ls.keep] = 0.0  # identity rows: their value is put back from q below
+    rhs = ls.rhs
 
     solver = chosen.make(tol, model.system, cache=model.solver_cache)
     B = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None

@@ -41,6 +41,8 @@ def condensed_rhs(K: Any, loads: FloatArray, prescribed: FloatArray, rows: IntAr
     rows : (n,) int
         Global DOF numbers of the rows of the solved system.
     """
+    if not np.any(prescribed):  # nothing prescribed: K u_c = 0 (skips a product with K)
+        return np.array(loads[rows], dtype=float)
     return np.asarray(loads[rows] - (K @ prescribed)[rows])
 
 
@@ -57,18 +59,25 @@ def identity_rows(
     indices: IntArray,
     diag: IntArray,
     keep: NDArray[np.bool_],
+    *,
+    overwrite: bool = False,
 ) -> FloatArray:
     """Block rows with the DOFs not in ``keep`` turned into scaled identity rows.
+
+    Only the blocks in a row or column of a block with a constrained DOF
+    change, so only those are touched: no temporary of the size of ``data``.
 
     Parameters
     ----------
     data : (nnzb, 6, 6) float
-        Blocks of a block CSR matrix (not modified).
+        Blocks of a block CSR matrix (not modified unless ``overwrite``).
     indptr, indices : block CSR structure, k block rows
     diag : (k,) int
         Position in ``data`` of each row's diagonal block.
     keep : (k, 6) bool
         False on constrained DOFs.
+    overwrite : bool
+        Change ``data`` in place and return it (else a copy is changed).
 
     Returns
     -------
@@ -77,15 +86,21 @@ def identity_rows(
         the free DOFs' diagonal.
     """
     k = len(indptr) - 1
-    rows = np.repeat(np.arange(k), np.diff(indptr))
-    w = keep.astype(float)
-    data = data * (w[rows][:, :, None] * w[indices][:, None, :])
-    dg = np.einsum("kii->ki", data[diag])
+    out = data if overwrite else data.copy()
+    partial: NDArray[np.bool_] = ~np.asarray(keep.all(axis=1))
+    if partial.any():
+        rows = np.repeat(np.arange(k, dtype=indices.dtype), np.diff(indptr))
+        hit = np.flatnonzero(partial[rows] | partial[indices])
+        w = keep.astype(float)
+        out[hit] *= w[rows[hit]][:, :, None] * w[indices[hit]][:, None, :]
+        del rows
+    # The diagonals of the diagonal blocks, (k, 6), gathered without a (k, 6, 6) copy.
+    dg = out.reshape(len(out), 36)[diag[:, None], np.arange(0, 36, 7)]
     sums = np.where(keep, dg, 0.0).sum(axis=0)
     scale6 = kind_mean(sums, keep.sum(axis=0))
     i_blk, i_dof = np.nonzero(~keep)
-    data[diag[i_blk], i_dof, i_dof] = scale6[i_dof]
-    return data
+    out[diag[i_blk], i_dof, i_dof] = scale6[i_dof]
+    return out
 
 
 def kind_mean(sums: FloatArray, counts: NDArray[np.integer]) -> FloatArray:

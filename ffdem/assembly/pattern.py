@@ -26,8 +26,38 @@ from .constraints import identity_rows
 
 #: Reduced patterns kept per system (each holds an nnz-sized index array).
 _MAX_REDUCED = 4
+#: Blocks moved per step when a reduced K is compacted in place (about 19 MB).
+_COMPACT_CHUNK = 1 << 16
+
+
+def index_dtype(largest: int) -> type[np.signedinteger]:
+    """int32 when every index up to ``largest`` fits in it, else int64.
+
+    Index arrays of the size of the matrix (slots, ``take``, CSR indices) are
+    half as large in int32; scipy and the numba kernels take either.
+    """
+    return np.int32 if largest < 2**31 - 1 else np.int64
+
 
 _CACHE: weakref.WeakKeyDictionary[BlockSystem, StiffnessPattern] = weakref.WeakKeyDictionary()
+
+
+def _is_prefix(take: np.ndarray) -> bool:
+    """Whether the ascending positions ``take`` are ``0, 1, …, len(take) − 1``."""
+    return len(take) == 0 or int(take[-1]) == len(take) - 1
+
+
+def _bsr_with_structure(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int
+) -> sp.bsr_matrix:
+    """An n × n BSR matrix (6 × 6 blocks) on ``data`` that shares the given index arrays.
+
+    scipy's constructor copies (and may recast) the indices; every K of a
+    pattern shares one pair instead, and ``data`` is not copied either.
+    """
+    K = sp.bsr_matrix((n, n), blocksize=(6, 6))
+    K.data, K.indices, K.indptr = data, indices, indptr
+    return K
 
 
 def csr_with_structure(
@@ -104,13 +134,41 @@ class BlockReducedPattern:
         ones = np.ones(len(self.indices))
         return sp.csr_matrix((ones, self.indices, self.indptr), shape=(k, k))
 
-    def matrix(self, K_bsr: sp.bsr_matrix) -> sp.bsr_matrix:
-        """The reduced block matrix, from the full BSR K of the same system."""
-        data = K_bsr.data[self.take]
+    def matrix(self, K_bsr: sp.bsr_matrix, *, overwrite: bool = False) -> sp.bsr_matrix:
+        """The reduced block matrix, from the full BSR K of the same system.
+
+        Parameters
+        ----------
+        K_bsr : scipy.sparse.bsr_matrix, (6N, 6N)
+            A K of this system's pattern.
+        overwrite : bool
+            Build the result in K_bsr's own data instead of a copy: the kept
+            blocks are moved to its front (``take`` ascends, so a forward
+            copy in chunks never overwrites a block still to be read) and the
+            result views that storage. K_bsr is garbage afterwards; this
+            keeps one matrix alive instead of two (the full K is no longer
+            needed once the right-hand side ``F − K_fc u_c`` is formed).
+
+        Returns
+        -------
+        scipy.sparse.bsr_matrix, (6k, 6k)
+            Shares this pattern's index arrays.
+        """
         k = len(self.blocks)
+        if overwrite:
+            data = K_bsr.data
+            if not _is_prefix(self.take):
+                for i0 in range(0, len(self.take), _COMPACT_CHUNK):
+                    i1 = min(len(self.take), i0 + _COMPACT_CHUNK)
+                    data[i0:i1] = data[self.take[i0:i1]]  # gathers into a temporary first
+            data = data[: len(self.take)]
+        else:
+            data = K_bsr.data[self.take]
         if not self.keep.all():  # constrained DOFs as identity rows (constraints.py)
-            data = identity_rows(data, self.indptr, self.indices, self.diag, self.keep)
-        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(6 * k, 6 * k))
+            data = identity_rows(
+                data, self.indptr, self.indices, self.diag, self.keep, overwrite=True
+            )
+        return _bsr_with_structure(data, self.indices, self.indptr, 6 * k)
 
 
 class StiffnessPattern:
@@ -130,29 +188,33 @@ class StiffnessPattern:
         key = rows * n + cols
         uniq, inv = np.unique(key, return_inverse=True)
         self.n_blocks = n
-        self.indices = (uniq % n).astype(np.int32 if n < 2**31 else np.int64)
-        self.indptr = np.zeros(n + 1, dtype=self.indices.dtype)
-        np.cumsum(np.bincount(uniq // n, minlength=n), out=self.indptr[1:])
         self.nnzb = len(uniq)
+        itype = index_dtype(max(n, self.nnzb))
+        self.indices = (uniq % n).astype(itype)
+        self.indptr = np.zeros(n + 1, dtype=itype)
+        np.cumsum(np.bincount(uniq // n, minlength=n), out=self.indptr[1:])
+        del rows, cols, key, uniq
         # Slots of the sub-blocks aa, ab, ba, bb of every contact, (M, 4): values are
         # added straight into the BSR data, never through a 144-triplet COO per contact.
-        self.slots = np.empty((m, 4), dtype=np.int64)
+        self.slots = np.empty((m, 4), dtype=itype)
         self.slots[:, 0] = inv[pairs[:, 0]]
         self.slots[:, 1] = inv[n : n + m]
         self.slots[:, 2] = inv[n + m :]
         self.slots[:, 3] = inv[pairs[:, 1]]
         self.slots.setflags(write=False)
+        del inv
         #: True when no two contacts share a block pair, so each off-diagonal slot
         #: receives exactly one contact (checked once here).
-        self.offdiag_unique = len(uniq) == n + 2 * m
+        self.offdiag_unique = self.nnzb == n + 2 * m
         self.n_contacts = m
         # Contacts of every block as 2 c + side, grouped by block: the numba kernel
         # builds K row by row from them (lean.add_elastic_numba).
         ends = pairs.T.ravel()  # [a of every contact, then b of every contact]
         by_block = np.argsort(ends, kind="stable")
+        etype = index_dtype(2 * m)
         self.incidence = (
-            np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))]).astype(np.int64),
-            (2 * (by_block % max(m, 1)) + by_block // max(m, 1)).astype(np.int64),
+            np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))]).astype(etype),
+            (2 * (by_block % max(m, 1)) + by_block // max(m, 1)).astype(etype),
         )
         self._reduced: dict[bytes, ReducedPattern] = {}
         self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
@@ -160,11 +222,7 @@ class StiffnessPattern:
 
     def _bsr(self, data: FloatArray) -> sp.bsr_matrix:
         """BSR matrix on ``data`` that shares (does not copy) the pattern's index arrays."""
-        n6 = 6 * self.n_blocks
-        K = sp.bsr_matrix((n6, n6), blocksize=(6, 6))
-        # The constructor copies the indices; every K of the pattern shares them instead.
-        K.data, K.indices, K.indptr = data, self.indices, self.indptr
-        return K
+        return _bsr_with_structure(data, self.indices, self.indptr, 6 * self.n_blocks)
 
     def _check(self, system: BlockSystem) -> None:
         if system.n_blocks != self.n_blocks or system.contacts.n_contacts != self.n_contacts:
@@ -315,10 +373,10 @@ class StiffnessPattern:
         r_indptr = kept_before[indptr[np.r_[free, free[-1] + 1]]] if len(free) else np.zeros(1)
         r_indptr = r_indptr - r_indptr[0]
         r_indices = new_id[indices[take]]
-        itype = np.int32 if len(take) < 2**31 else np.int64
+        itype = index_dtype(len(take))
         red = ReducedPattern(
             free=free,
-            take=take,
+            take=take.astype(index_dtype(len(keep))),
             indptr=r_indptr.astype(itype),
             indices=r_indices.astype(itype),
         )
@@ -333,17 +391,18 @@ def _reduced_blocks(pat: StiffnessPattern, free_mask: NDArray[np.bool_]) -> Bloc
     active: NDArray[np.bool_] = np.asarray(keep.any(axis=1))
     blocks = np.flatnonzero(active)
     new_id = np.cumsum(active) - 1
-    rows = np.repeat(np.arange(pat.n_blocks), np.diff(pat.indptr))
+    rows = np.repeat(np.arange(pat.n_blocks, dtype=pat.indices.dtype), np.diff(pat.indptr))
     sel = active[rows] & active[pat.indices]
     take = np.flatnonzero(sel)
     r_rows = new_id[rows[take]]
+    del rows, sel
     r_cols = new_id[pat.indices[take]]
     indptr = np.zeros(len(blocks) + 1, dtype=np.int64)
     np.cumsum(np.bincount(r_rows, minlength=len(blocks)), out=indptr[1:])
-    itype = np.int32 if len(take) < 2**31 else np.int64
+    itype = index_dtype(max(len(take), len(blocks)))
     return BlockReducedPattern(
         blocks=blocks,
-        take=take,
+        take=take.astype(index_dtype(pat.nnzb)),
         indptr=indptr.astype(itype),
         indices=r_cols.astype(itype),
         keep=keep[blocks].copy(),
