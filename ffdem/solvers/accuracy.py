@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 #: A residual within this multiple of the floor is as good as double precision certifies.
 FLOOR_FACTOR = 4.0
@@ -38,7 +39,42 @@ def residual_floor(A: Any, x: np.ndarray, b: np.ndarray) -> float:
     nb = float(np.linalg.norm(b))
     if nb == 0 or not np.all(np.isfinite(x)):
         return 0.0
-    return EPS * float(np.linalg.norm(abs(A) @ np.abs(x))) / nb
+    return EPS * float(np.linalg.norm(abs_matvec(A, np.abs(x)))) / nb
+
+
+#: Rows of A per slice in :func:`abs_matvec` (BSR: block rows).
+_ROWS_PER_SLICE = 1 << 13
+
+
+def abs_matvec(A: Any, y: np.ndarray) -> np.ndarray:
+    """``|A| y`` for a CSR or BSR matrix, one slice of rows at a time.
+
+    ``abs(A)`` would copy all of A's values (as large as the matrix itself,
+    at the end of a solve when the preconditioner is also alive); a slice of
+    rows at a time gives the same rows, summed in the same order, with a
+    temporary of a few MB.
+
+    Parameters
+    ----------
+    A : (n, m) sparse matrix; other types fall back to ``abs(A) @ y``
+    y : (m,) float
+    """
+    if not (sp.isspmatrix_csr(A) or sp.isspmatrix_bsr(A)):
+        return np.asarray(abs(A) @ y)
+    br = A.blocksize[0] if sp.isspmatrix_bsr(A) else 1
+    n_rows = len(A.indptr) - 1
+    out = np.empty(A.shape[0], dtype=np.result_type(A.dtype, y.dtype))
+    for r0 in range(0, n_rows, _ROWS_PER_SLICE):
+        r1 = min(n_rows, r0 + _ROWS_PER_SLICE)
+        p0, p1 = int(A.indptr[r0]), int(A.indptr[r1])
+        parts = (np.abs(A.data[p0:p1]), A.indices[p0:p1], A.indptr[r0 : r1 + 1] - p0)
+        shape = (br * (r1 - r0), A.shape[1])
+        if br > 1 or sp.isspmatrix_bsr(A):
+            S: Any = sp.bsr_matrix(parts, shape=shape, blocksize=A.blocksize)
+        else:
+            S = sp.csr_matrix(parts, shape=shape)
+        out[br * r0 : br * r1] = S @ y
+    return out
 
 
 def attainable(tol: float, floor: float) -> float:
@@ -46,4 +82,4 @@ def attainable(tol: float, floor: float) -> float:
     return max(float(tol), FLOOR_FACTOR * float(floor))
 
 
-__all__ = ["EPS", "FLOOR_FACTOR", "attainable", "residual_floor"]
+__all__ = ["EPS", "FLOOR_FACTOR", "abs_matvec", "attainable", "residual_floor"]
