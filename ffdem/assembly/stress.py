@@ -17,6 +17,7 @@ import numpy as np
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray
+from .kinematics import point_chunks
 
 
 def block_stress(
@@ -33,15 +34,17 @@ def block_stress(
     """
     c = system.contacts
     n = system.n_blocks
-    pair = c.pairs[c.qp_face]
-    a, b = pair[:, 0], pair[:, 1]
-    f = c.qp_weights[:, None] * tau
     loc = system.local  # model-local lever arms
-    da = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[a], f).reshape(-1, 9)
-    db = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[b], f).reshape(-1, 9)
-    s = np.empty((n, 9))
-    for k in range(9):
-        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
+    s = np.zeros((n, 9))
+    for p0, p1 in point_chunks(system):  # chunk temporaries, not (Q, 9) ones
+        pair = c.pairs[c.qp_face[p0:p1]]
+        a, b = pair[:, 0], pair[:, 1]
+        f = c.qp_weights[p0:p1, None] * tau[p0:p1]
+        p = loc.contact_qp[p0:p1]
+        da = np.einsum("qi,qj->qij", p - loc.centroids[a], f).reshape(-1, 9)
+        db = np.einsum("qi,qj->qij", p - loc.centroids[b], f).reshape(-1, 9)
+        for k in range(9):
+            s[:, k] += np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
     sig = s.reshape(n, 3, 3)
     if load_dyads is not None:
         sig = sig + load_dyads
@@ -59,8 +62,11 @@ def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatA
     """
     c = system.contacts
     m = c.n_contacts
-    f = c.qp_weights[:, None] * tau
-    total = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    total = np.zeros((m, 3))
+    for p0, p1 in point_chunks(system):
+        f = c.qp_weights[p0:p1, None] * tau[p0:p1]
+        for d in range(3):
+            total[:, d] += np.bincount(c.qp_face[p0:p1], f[:, d], m)
     mean = total / c.areas[:, None]
     normal = np.einsum("cd,cd->c", mean, c.normals)
     shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
