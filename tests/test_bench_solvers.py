@@ -99,6 +99,12 @@ def test_child_process_case(tmp_path) -> None:
     assert not rec["failed"], rec["failed"]
     assert rec["peak_rss"] > rec["rss_model"] > 0
     assert any(t.get("num_threads") for t in rec["threads"])
+    # Issue 17: the peak per DOF of every size, from this child's own peak.
+    assert rec["n_dofs_total"] == 6 * rec["n_blocks"]
+    assert rec["peak_rss_per_dof"] == pytest.approx(rec["peak_rss"] / rec["n_dofs_total"])
+    table = bs.markdown_table([rec])
+    assert "peak RSS per DOF (B)" in table
+    assert f"{rec['peak_rss_per_dof']:,.0f}" in table
 
 
 @pytest.mark.slow

@@ -217,6 +217,7 @@ def run_case(
         "reference": False,
         "rss_model": rss_model,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "n_dofs_total": 6 * int(np.prod(scene_shape(spec.scene, blocks))),
         "threads": thread_info(),
         "blas_under_cholmod": system_blas_kind(),
         "cpu_count": os.cpu_count(),
@@ -225,6 +226,9 @@ def run_case(
         "python": platform.python_version(),
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+    # Peak memory per DOF of the model (6 per block): this child ran one case only.
+    rec["peak_rss_per_dof"] = rec["peak_rss"] / rec["n_dofs_total"]
+    rec["rss_model_per_dof"] = rss_model / rec["n_dofs_total"]
     if result is None:
         return rec
     for key in ("assembly", "solve", "setup", "iterate", "total", "iterations", "residual"):

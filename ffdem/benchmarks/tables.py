@@ -34,8 +34,9 @@ def markdown_table(records: list[dict[str, Any]]) -> str:
     """One row per case; the ratio column compares with AMG 1e-8 of the same scene and size."""
     lines = [
         "| scene | blocks | method | runs | assembly (s) | solve (s) | total (s) "
-        "| total / AMG 1e-8 | iterations | residual | error vs ref | peak RSS (GiB) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| total / AMG 1e-8 | iterations | residual | error vs ref | peak RSS (GiB) "
+        "| peak RSS per DOF (B) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for rec in records:
         amg8 = next(
@@ -54,7 +55,8 @@ def markdown_table(records: list[dict[str, Any]]) -> str:
             lines.append(
                 f"| {rec['scene']} | {rec['n_blocks']:,} | {_label(rec)} | – | – | – | – | – | – "
                 f"| – | failed: {rec['failed'][:90]} | "
-                f"{_fmt(rec.get('peak_rss', float('nan')) / 2**30, '.2f')} |"
+                f"{_fmt(rec.get('peak_rss', float('nan')) / 2**30, '.2f')} | "
+                f"{_fmt(peak_per_dof(rec), ',.0f')} |"
             )
             continue
         ratio = rec["total"] / amg8["total"] if amg8 else float("nan")
@@ -63,9 +65,20 @@ def markdown_table(records: list[dict[str, Any]]) -> str:
             f"| {rec['scene']} | {rec['n_blocks']:,} | {_label(rec)} | {rec['repeat']} | "
             f"{rec['assembly']:.2f} | {rec['solve']:.2f} | {rec['total']:.2f} | "
             f"{_fmt(ratio, '.2f')} | {rec['iterations']:g} | {rec['residual']:.1e} | {err} | "
-            f"{rec['peak_rss'] / 2**30:.2f} |"
+            f"{rec['peak_rss'] / 2**30:.2f} | {_fmt(peak_per_dof(rec), ',.0f')} |"
         )
     return "\n".join(lines)
+
+
+def peak_per_dof(rec: dict[str, Any]) -> float:
+    """Peak RSS of a case's child process per DOF of its model (6 per block), bytes.
+
+    Records written before the field existed are computed from ``n_blocks``.
+    """
+    if rec.get("peak_rss_per_dof") is not None:
+        return float(rec["peak_rss_per_dof"])
+    peak = rec.get("peak_rss")
+    return float(peak) / (6 * rec["n_blocks"]) if peak and rec.get("n_blocks") else float("nan")
 
 
 def _ok(rec: dict[str, Any]) -> bool:
@@ -143,6 +156,11 @@ def targets(records: list[dict[str, Any]], slopes: dict[str, dict[str, float]]) 
         lines.append(
             f"- 10⁶ blocks AMG ≤ 10 min and ≤ 16 GB: {r['total']:.0f} s, "
             f"{r['peak_rss'] / 1e9:.1f} GB — {'PASS' if ok else 'FAIL'}"
+        )
+        ok8 = r["peak_rss"] <= 8e9
+        lines.append(
+            f"- 10⁶ blocks AMG peak RSS ≤ 8 GB (issue 17): {r['peak_rss'] / 1e9:.1f} GB, "
+            f"{peak_per_dof(r):,.0f} B per DOF — {'PASS' if ok8 else 'FAIL'}"
         )
     else:
         lines.append("- 10⁶ blocks AMG ≤ 10 min and ≤ 16 GB: not run (needs --large)")
