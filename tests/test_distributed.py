@@ -26,7 +26,7 @@ import ffdem
 from ffdem.analyses.common import elastic_springs
 from ffdem.parallel import distribute_system, distributed_box_grid
 from ffdem.parallel.distributed import GridPartition, rank_grid
-from ffdem.parallel.rows import block_rows
+from ffdem.parallel.rows import block_rows, lean_block_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LAW = ffdem.Elastic.from_continuum(3e9, 0.3, 1.0)
@@ -96,6 +96,12 @@ def test_piece_rows_equal_serial_K(size: int) -> None:
         Kp = sp.bsr_matrix((v, ix, ip), shape=(6 * (hi - lo), 6 * n)).toarray()
         err = np.abs(Kp - K_new[6 * lo : 6 * hi]).max() / np.abs(K).max()
         assert err < 1e-14, (p.rank, err)
+        # The lean rows (what petsc_distributed assembles) against block_rows, the gold
+        # reference: the same structure, columns ascending, values to rounding.
+        lp, lx, lv = lean_block_rows(p, D, p.global_ids, lo, hi)
+        np.testing.assert_array_equal(lp, ip)
+        np.testing.assert_array_equal(lx, ix)
+        np.testing.assert_allclose(lv, v, rtol=0, atol=1e-13 * np.abs(v).max())
 
 
 def _geometry(name: str) -> ffdem.BlockSystem:
@@ -138,6 +144,10 @@ def test_distribute_system_pieces(geometry: str, size: int) -> None:
         ip, ix, v = block_rows(p, elastic_springs(ffdem.Model(p, LAW)), p.global_ids, lo, hi, n)
         Kp = sp.bsr_matrix((v, ix, ip), shape=(6 * (hi - lo), 6 * n)).toarray()
         assert np.abs(Kp - K_new[6 * lo : 6 * hi]).max() <= 1e-14 * np.abs(K).max()
+        # Lean rows (polyhedra, non-conforming contacts) against the gold block_rows.
+        lp, lx, lv = lean_block_rows(p, elastic_springs(ffdem.Model(p, LAW)), p.global_ids, lo, hi)
+        np.testing.assert_array_equal(lx, ix)
+        np.testing.assert_allclose(lv, v, rtol=0, atol=1e-13 * np.abs(v).max())
         for name, arr in serial.cell_sets.items():
             assert np.array_equal(
                 p.serial_ids[p.cell_sets[name]], np.intersect1d(arr, p.serial_ids)
@@ -339,3 +349,17 @@ def test_bench_distributed_counts(petsc: None, tmp_path: Path) -> None:
         # Counted bytes scale with the local blocks: the piece holds 144/216 of the grid's.
         assert dist["model_bytes"] < 0.75 * rep["model_bytes"]
         assert dist["rss_end_gb"] > 0
+
+
+def test_bench_distributed_ratios() -> None:
+    """The P = 2 / P = 1 line takes the largest rank's peak and the wall times."""
+    from ffdem.benchmarks import bench_distributed as bd
+
+    row = {"mode": "distributed", "n_blocks": 1000, "ranks": 1, "rss_end_gb": 2.0}
+    rows = [
+        {**row, "total": 10.0, "wall": 20.0},
+        {**row, "ranks": 2, "rank": 0, "rss_end_gb": 1.1, "total": 6.0, "wall": 12.0},
+        {**row, "ranks": 2, "rank": 1, "rss_end_gb": 1.3, "total": 7.0, "wall": 12.0},
+    ]
+    (line,) = bd.ratios(rows)
+    assert "peak RSS 0.65×" in line and "ffdem.solve 0.70×" in line and "wall 0.60×" in line

@@ -13,7 +13,8 @@ own blocks plus one halo layer, and nothing else of the whole model. The solve (
    balance of the loads, the rigid-mode projection of the loads and the
    pinned block.
 2. **Rows**: each rank builds its own block rows from the contacts of its
-   piece (:func:`ffdem.parallel.rows.block_rows`), the constraints kept as
+   piece with the lean assembly (:func:`ffdem.parallel.rows.lean_block_rows`,
+   gold reference :func:`~ffdem.parallel.rows.block_rows`), the constraints kept as
    identity rows (:func:`ffdem.assembly.constraints.apply_to_rows`, the halo's
    constraint flags and prescribed values taken from their owners), into a
    BAIJ (block size 6) matrix; CG + GAMG with the rigid-body modes of the
@@ -39,7 +40,7 @@ from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..parallel.distributed import DistributedBlockSystem
-from ..parallel.rows import block_rows
+from ..parallel.rows import lean_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
@@ -282,7 +283,7 @@ def _assemble_and_solve(
     PETSc = c.PETSc
     t = time.perf_counter()
     lo, hi = system.owned_range
-    indptr, indices, values = block_rows(system, D, system.global_ids, lo, hi, system.n_global)
+    indptr, indices, values = lean_block_rows(system, D, system.global_ids, lo, hi)
     # apply_to_rows indexes constraint arrays by column; in the local blocks sorted by
     # distributed number the owned ones are contiguous from lo_pos.
     srt = np.argsort(system.global_ids, kind="stable")
@@ -294,6 +295,9 @@ def _assemble_and_solve(
     scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
     rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
     A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values)
+    # PETSc holds its own copy now: the NumPy rows would double K during the solve.
+    del indptr, indices, values, row, cpos, dg
+    peak_assemble = _peak_rss_gb()
     near = modes(system, system.owned_blocks) if opts.solver == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
     b, x = A.createVecLeft(), A.createVecRight()
@@ -305,6 +309,7 @@ def _assemble_and_solve(
     t = time.perf_counter()
     ksp = KrylovSolve(A, opts.solver, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=near)
     timings["setup"] = time.perf_counter() - t
+    peak_setup = _peak_rss_gb()
     t = time.perf_counter()
     its = ksp.solve(b, x)
     timings["solve"] = time.perf_counter() - t
@@ -323,7 +328,8 @@ def _assemble_and_solve(
             f"after {its} iterations"
         )
     return {"x_owned": x_owned, "iterations": its, "residual": rel_res, "info": info,
-            "peak_rss_solve_gb": peak_solve}  # fmt: skip
+            "peak_rss_solve_gb": peak_solve, "peak_rss_assemble_gb": peak_assemble,
+            "peak_rss_setup_gb": peak_setup}  # fmt: skip
 
 
 def _land() -> Any:
@@ -369,7 +375,9 @@ def _result(
     info.update(partitioner=system.partitioner, owned_blocks=np.diff(system.offsets).tolist())
     info.update(local_blocks=system.n_blocks, halo_blocks=int(halo.sum()), floating=floating)
     info.update(n_dofs=6 * system.n_global, reactions=reactions)
-    info.update(peak_rss_solve_gb=sol["peak_rss_solve_gb"])
+    # This rank's peak RSS up to each stage (GiB; ru_maxrss, so never falling).
+    for key in ("peak_rss_assemble_gb", "peak_rss_setup_gb", "peak_rss_solve_gb"):
+        info[key] = sol[key]
     step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": sol["residual"]}
     return Result(
         displacement=q[:, :3].copy(),

@@ -5,7 +5,12 @@ numbering of a :class:`~ffdem.parallel.partition.Layout`) and builds its
 block rows of K as 6 × 6 blocks (block CSR), ready for a distributed PETSc
 BAIJ matrix (:mod:`ffdem.analyses.petsc_solve`). :func:`block_rows` does the
 same for a rank's piece of a distributed model (its own blocks plus one halo
-layer; :mod:`ffdem.analyses.petsc_distributed`). ``tests/test_parallel_rows.py``
+layer), and :func:`lean_block_rows` gives the same rows with the lean serial
+assembly (:mod:`ffdem.assembly.lean`), which is what
+:mod:`ffdem.analyses.petsc_distributed` uses: :func:`block_rows` forms every
+touching contact's 12 × 12 matrix and sorts all of their sub-blocks, about
+4–5 times the memory of the rows it returns; :func:`block_rows` stays the
+gold reference. ``tests/test_parallel_rows.py``
 and ``tests/test_distributed.py`` check them against the serial K without MPI.
 """
 
@@ -14,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..assembly import contact_stiffness
+from ..assembly.pattern import StiffnessPattern, index_dtype
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from .partition import Layout
@@ -92,3 +98,54 @@ def block_rows(
     indptr = np.zeros(hi - lo + 1, dtype=np.int64)
     np.cumsum(np.bincount(uniq // n, minlength=hi - lo), out=indptr[1:])
     return indptr, uniq % n, summed
+
+
+def lean_block_rows(
+    system: BlockSystem, D: FloatArray, numbers: IntArray, lo: int, hi: int
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """The rows of :func:`block_rows` from the lean assembly of the whole piece.
+
+    The piece's K (owned and halo rows) is assembled into its fixed BSR
+    pattern with no per-contact temporaries (peak about the matrix itself);
+    the owned rows are then gathered once, with their columns renumbered and
+    sorted by global number. The halo rows are computed and dropped: a halo
+    layer is a few per cent of a piece. The values equal :func:`block_rows`'
+    to rounding (the sums run in another order).
+
+    Parameters
+    ----------
+    system, D, numbers, lo, hi
+        As :func:`block_rows`; the blocks numbered ``lo .. hi - 1`` must all be
+        in ``system`` with all their contacts.
+
+    Returns
+    -------
+    indptr : (hi − lo + 1,) int
+    indices : (nnzb,) int
+        Global block columns, ascending within each row.
+    values : (nnzb, 6, 6) float
+    """
+    pattern = StiffnessPattern(system)  # not cached: freed with the piece's K
+    K = pattern.assemble_elastic(system, D)
+    numbers = np.asarray(numbers)
+    own = np.flatnonzero((numbers >= lo) & (numbers < hi))
+    own = own[np.argsort(numbers[own], kind="stable")]
+    if len(own) != hi - lo or not np.array_equal(numbers[own], np.arange(lo, hi)):
+        raise ValueError(f"the piece does not hold every block numbered {lo} .. {hi - 1}")
+    counts = np.diff(pattern.indptr)[own].astype(np.int64)
+    indptr = np.zeros(hi - lo + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    itype = index_dtype(max(int(indptr[-1]), pattern.nnzb))
+    # Positions in K.data of the owned rows' blocks, row after row.
+    pos = np.repeat(pattern.indptr[own].astype(np.int64) - indptr[:-1], counts)
+    pos += np.arange(indptr[-1])
+    cols = numbers[pattern.indices[pos]].astype(np.int64)
+    # Columns ascending by global number within each row (PETSc's CSR input).
+    order = np.argsort(
+        np.repeat(np.arange(hi - lo, dtype=np.int64), counts) * (cols.max(initial=0) + 1) + cols,
+        kind="stable",
+    )
+    pos, cols = pos[order].astype(itype), cols[order]
+    del order
+    values = K.data[pos]
+    return indptr, cols, values
