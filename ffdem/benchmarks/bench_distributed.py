@@ -15,9 +15,14 @@ The driver (run it without mpiexec) launches one ``mpiexec -n P`` worker per
 - ``local``/``owned``: the blocks the rank holds and owns;
 - ``model bytes/block``: the bytes of the rank's ``BlockSystem`` and ``Model``
   arrays, **counted** (``nbytes`` of every array), per local block;
-- ``RSS build``/``RSS end``: the rank's peak resident memory after the model is
-  built and at the end (``ru_maxrss``; it includes Python, NumPy and PETSc);
-- ``build``, ``assemble``, ``setup``, ``solve``, ``total``: seconds.
+- ``RSS build``/``assemble``/``setup``/``solve``/``end``: the rank's peak
+  resident memory up to the end of each stage (``ru_maxrss``; it includes
+  Python, NumPy and PETSc), so the stage whose figure jumps holds the peak;
+- ``build``, ``assemble``, ``setup``, ``solve``, ``total``: seconds, and the
+  wall time of the whole ``mpiexec`` run.
+
+After the table, one line per mode compares P = 2 with P = 1: the largest
+rank's peak and the wall times (issue 17: ≤ 0.6× and ≤ 0.7× at 10⁶ blocks).
 
 ``python -m ffdem.benchmarks.bench_distributed --n 12`` checks that it works
 in seconds; the figures of docs/scaling.md come from the counted bytes, not
@@ -125,6 +130,7 @@ def worker(n: int, mode: str, out: Path) -> None:
         "build": t_build,
         **{k: float(v) for k, v in r.timings.items()},
         "rss_build_gb": rss_build,
+        **{f"rss_{k}_gb": r.info.get(f"peak_rss_{k}_gb") for k in ("assemble", "setup", "solve")},
         "rss_end_gb": _peak_gb(),
     }
     rows = comm.gather(row, root=0)
@@ -163,8 +169,42 @@ COLUMNS = [
     ("solve", "solve (s)", "{:.2f}"),
     ("total", "solve total (s)", "{:.2f}"),
     ("rss_build_gb", "RSS build (GB)", "{:.3f}"),
+    ("rss_assemble_gb", "RSS assemble (GB)", "{:.3f}"),
+    ("rss_setup_gb", "RSS setup (GB)", "{:.3f}"),
+    ("rss_solve_gb", "RSS solve (GB)", "{:.3f}"),
     ("rss_end_gb", "RSS end (GB)", "{:.3f}"),
+    ("wall", "mpiexec wall (s)", "{:.1f}"),
 ]
+
+
+def ratios(rows: list[dict]) -> list[str]:
+    """Per mode, P > 1 against P = 1: the largest rank's peak RSS and the wall times.
+
+    Issue 17's targets at 10⁶ blocks are a per-rank peak ≤ 0.6× and a wall
+    time ≤ 0.7× of P = 1. The peak is ``ru_maxrss`` (load does not change it);
+    the times are only meaningful on a quiet machine with a core per rank.
+    """
+    lines = []
+    for mode in dict.fromkeys(r["mode"] for r in rows):
+        by_p: dict[int, list[dict]] = {}
+        for r in rows:
+            if r["mode"] == mode:
+                by_p.setdefault(int(r["ranks"]), []).append(r)
+        if 1 not in by_p:
+            continue
+        one = by_p[1][0]
+        for p, rs in sorted(by_p.items()):
+            if p == 1:
+                continue
+            peak = max(r["rss_end_gb"] for r in rs) / one["rss_end_gb"]
+            total = max(r.get("total", float("nan")) for r in rs) / one.get("total", float("nan"))
+            wall = rs[0]["wall"] / one["wall"]
+            lines.append(
+                f"- {mode}, {one['n_blocks']:,} blocks, P = {p} / P = 1: largest rank's peak RSS "
+                f"{peak:.2f}× (target ≤ 0.6), ffdem.solve {total:.2f}×, mpiexec wall "
+                f"{wall:.2f}× (target ≤ 0.7; times need a quiet machine)"
+            )
+    return lines
 
 
 def table(rows: list[dict]) -> str:
@@ -196,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         for p in args.ranks:
             rows += run(args.n, mode, p, tmp)
     print(table(rows))
+    print("\n".join(["", *ratios(rows)]))
     (tmp / "bench_distributed.json").write_text(json.dumps(rows, indent=1))
     return 0
 
