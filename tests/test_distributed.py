@@ -26,7 +26,7 @@ import ffdem
 from ffdem.analyses.common import elastic_springs
 from ffdem.parallel import distribute_system, distributed_box_grid
 from ffdem.parallel.distributed import GridPartition, rank_grid
-from ffdem.parallel.rows import block_rows, lean_block_rows
+from ffdem.parallel.rows import block_rows, lean_block_rows, touching_block_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LAW = ffdem.Elastic.from_continuum(3e9, 0.3, 1.0)
@@ -96,8 +96,9 @@ def test_piece_rows_equal_serial_K(size: int) -> None:
         Kp = sp.bsr_matrix((v, ix, ip), shape=(6 * (hi - lo), 6 * n)).toarray()
         err = np.abs(Kp - K_new[6 * lo : 6 * hi]).max() / np.abs(K).max()
         assert err < 1e-14, (p.rank, err)
-        # The lean rows (what petsc_distributed assembles) against block_rows, the gold
-        # reference: the same structure, columns ascending, values to rounding.
+        # The lean rows (block_rows' route for a piece) against the touching contacts'
+        # rows, the gold reference: the same structure, columns ascending, values to rounding.
+        ip, ix, v = touching_block_rows(p, D, p.global_ids, lo, hi, n)
         lp, lx, lv = lean_block_rows(p, D, p.global_ids, lo, hi)
         np.testing.assert_array_equal(lp, ip)
         np.testing.assert_array_equal(lx, ix)
@@ -145,7 +146,9 @@ def test_distribute_system_pieces(geometry: str, size: int) -> None:
         Kp = sp.bsr_matrix((v, ix, ip), shape=(6 * (hi - lo), 6 * n)).toarray()
         assert np.abs(Kp - K_new[6 * lo : 6 * hi]).max() <= 1e-14 * np.abs(K).max()
         # Lean rows (polyhedra, non-conforming contacts) against the gold block_rows.
-        lp, lx, lv = lean_block_rows(p, elastic_springs(ffdem.Model(p, LAW)), p.global_ids, lo, hi)
+        Dp = elastic_springs(ffdem.Model(p, LAW))
+        ip, ix, v = touching_block_rows(p, Dp, p.global_ids, lo, hi, n)
+        lp, lx, lv = lean_block_rows(p, Dp, p.global_ids, lo, hi)
         np.testing.assert_array_equal(lx, ix)
         np.testing.assert_allclose(lv, v, rtol=0, atol=1e-13 * np.abs(v).max())
         for name, arr in serial.cell_sets.items():

@@ -114,20 +114,18 @@ def test_abs_matvec_equals_abs_product(monkeypatch) -> None:
 
 
 def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
-    """Tractions, forces, stress and mean tractions over many point chunks equal the
-    one-pass values (to rounding: sums are split at the chunk ends)."""
+    """Tractions, stress and mean tractions over many point chunks equal the one-pass
+    values (tractions exactly; sums to rounding, as they are split at the chunk ends)."""
     s = ffdem.box_grid((6, 5, 4), 1.0)
     rng = np.random.default_rng(1)
     q = rng.normal(size=(s.n_blocks, 6)) * 1e-4
     m = s.contacts.n_contacts
     D = face_frame_D(s.contacts.normals, rng.uniform(1e9, 2e9, m), rng.uniform(3e8, 6e8, m))
     assert len(kin.point_chunks(s)) == 1
-    one = (
-        kin.relative_displacement(s, q),
-        kin.elastic_tractions(s, q, D),
-    )
-    tau = one[1]
-    sums = (kin.gather_point_forces(s, tau), block_stress(s, tau), *contact_mean_tractions(s, tau))
+    tau = kin.elastic_tractions(s, q, D)
+    gold = np.einsum("qij,qj->qi", D[s.contacts.qp_face], kin.relative_displacement(s, q))
+    np.testing.assert_allclose(tau, gold, rtol=1e-14, atol=1e-14 * np.abs(gold).max())
+    sums = (block_stress(s, tau), *contact_mean_tractions(s, tau))
     monkeypatch.setattr(kin, "POINT_CHUNK", 37)
     chunks = kin.point_chunks(s)
     assert len(chunks) > 10
@@ -135,9 +133,8 @@ def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
     assert chunks[0][0] == 0 and chunks[-1][1] == len(s.contacts.qp_face)
     assert all(b == c for (_, b), (c, _) in zip(chunks[:-1], chunks[1:], strict=True))
     assert set(np.array(chunks).ravel()) <= set(s.contacts.qp_offsets.tolist())
-    np.testing.assert_array_equal(kin.relative_displacement(s, q), one[0])
-    np.testing.assert_array_equal(kin.elastic_tractions(s, q, D), one[1])
-    again = (kin.gather_point_forces(s, tau), block_stress(s, tau), *contact_mean_tractions(s, tau))
+    np.testing.assert_array_equal(kin.elastic_tractions(s, q, D), tau)
+    again = (block_stress(s, tau), *contact_mean_tractions(s, tau))
     for a, b in zip(again, sums, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
 

@@ -13,8 +13,7 @@ own blocks plus one halo layer, and nothing else of the whole model. The solve (
    balance of the loads, the rigid-mode projection of the loads and the
    pinned block.
 2. **Rows**: each rank builds its own block rows from the contacts of its
-   piece with the lean assembly (:func:`ffdem.parallel.rows.lean_block_rows`,
-   gold reference :func:`~ffdem.parallel.rows.block_rows`), the constraints kept as
+   piece (:func:`ffdem.parallel.rows.block_rows`), the constraints kept as
    identity rows (:func:`ffdem.assembly.constraints.apply_to_rows`, the halo's
    constraint flags and prescribed values taken from their owners), into a
    BAIJ (block size 6) matrix; CG + GAMG with the rigid-body modes of the
@@ -40,7 +39,7 @@ from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..parallel.distributed import DistributedBlockSystem
-from ..parallel.rows import lean_block_rows
+from ..parallel.rows import block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
@@ -283,7 +282,7 @@ def _assemble_and_solve(
     PETSc = c.PETSc
     t = time.perf_counter()
     lo, hi = system.owned_range
-    indptr, indices, values = lean_block_rows(system, D, system.global_ids, lo, hi)
+    indptr, indices, values = block_rows(system, D, system.global_ids, lo, hi, system.n_global)
     # apply_to_rows indexes constraint arrays by column; in the local blocks sorted by
     # distributed number the owned ones are contiguous from lo_pos.
     srt = np.argsort(system.global_ids, kind="stable")
@@ -295,11 +294,11 @@ def _assemble_and_solve(
     scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
     rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
     A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values)
+    near = modes(system, system.owned_blocks) if opts.solver == "gamg" else None
+    timings["assemble"] = time.perf_counter() - t
     # PETSc holds its own copy now: the NumPy rows would double K during the solve.
     del indptr, indices, values, row, cpos, dg
     peak_assemble = _peak_rss_gb()
-    near = modes(system, system.owned_blocks) if opts.solver == "gamg" else None
-    timings["assemble"] = time.perf_counter() - t
     b, x = A.createVecLeft(), A.createVecRight()
     b.setArray(rhs.ravel())
     x.setArray(np.where(~free_own, pres[srt[lo_pos : lo_pos + hi - lo]], 0.0).ravel())

@@ -50,59 +50,19 @@ def point_B(
     return np.concatenate([-eye, skew(ra), eye, -skew(rb)], axis=2)
 
 
-#: Fewest contact points per post-processing chunk (see :func:`point_chunks`).
-POINT_CHUNK = 1 << 18
-
-
-def point_chunks(system: BlockSystem) -> list[tuple[int, int]]:
-    """Ranges of contact points, ``[(start, stop), ...]``, that the post-processing walks.
-
-    A pass over all Q points at once makes several (Q, 3) temporaries (gathered
-    positions, lever arms, products): about 0.5 kB per DOF at the end of a
-    solve, when K and the preconditioner are still alive. Chunks of
-    ``max(2¹⁸, 2 N)`` points bound them by about 0.1 kB per block, and
-    contacts are never split (``elastic_tractions`` needs whole faces). A
-    model with fewer points is one chunk, computed exactly as in one pass.
-    """
-    c = system.contacts
-    offsets = c.qp_offsets
-    total = int(offsets[-1]) if len(offsets) else 0
-    step = max(POINT_CHUNK, 2 * system.n_blocks)
-    if total <= step:
-        return [(0, total)]
-    # Chunk ends at the face boundaries nearest below multiples of ``step``.
-    ends = np.searchsorted(offsets, np.arange(step, total, step), side="right") - 1
-    cuts = np.unique(np.concatenate([[0], offsets[ends], [total]]))
-    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
-
-
-def relative_displacement(
-    system: BlockSystem, q: FloatArray, start: int = 0, stop: int | None = None
-) -> FloatArray:
-    """δ at the contact quadrature points ``start:stop`` (all by default), global frame, m.
+def relative_displacement(system: BlockSystem, q: FloatArray) -> FloatArray:
+    """δ at every contact quadrature point, global frame, shape (Q, 3), m.
 
     Parameters
     ----------
     q : (N, 6) float
         Block DOFs ``(ux, uy, uz, rx, ry, rz)`` in m and rad.
-
-    Returns
-    -------
-    (Q, 3) float, or (stop − start, 3)
     """
     c = system.contacts
-    if stop is None and start == 0:
-        chunks = point_chunks(system)
-        if len(chunks) > 1:
-            out = np.empty((len(c.qp_face), 3))
-            for p0, p1 in chunks:
-                out[p0:p1] = relative_displacement(system, q, p0, p1)
-            return out
-    sel = slice(start, stop)
-    pair = c.pairs[c.qp_face[sel]]
+    pair = c.pairs[c.qp_face]
     a, b = pair[:, 0], pair[:, 1]
     loc = system.local
-    p = loc.contact_qp[sel]
+    p = loc.contact_qp
     ua = q[a, :3] + np.cross(q[a, 3:], p - loc.centroids[a])
     ub = q[b, :3] + np.cross(q[b, 3:], p - loc.centroids[b])
     return ub - ua
@@ -126,24 +86,60 @@ def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
     Returns
     -------
     (N, 6) float
-        Internal force (N) and moment (N·m) per block. Summed over
-        :func:`point_chunks` (one chunk: the sums of one pass exactly).
+        Internal force (N) and moment (N·m) per block.
     """
     c = system.contacts
     n = system.n_blocks
+    pair = c.pairs[c.qp_face]
+    a, b = pair[:, 0], pair[:, 1]
+    f = c.qp_weights[:, None] * tau
     loc = system.local
-    out = np.zeros((n, 6))
-    for p0, p1 in point_chunks(system):
-        pair = c.pairs[c.qp_face[p0:p1]]
-        a, b = pair[:, 0], pair[:, 1]
-        f = c.qp_weights[p0:p1, None] * tau[p0:p1]
-        p = loc.contact_qp[p0:p1]
-        ma = np.cross(p - loc.centroids[a], f)
-        mb = np.cross(p - loc.centroids[b], f)
-        for d in range(3):
-            out[:, d] += np.bincount(b, f[:, d], n) - np.bincount(a, f[:, d], n)
-            out[:, 3 + d] += np.bincount(b, mb[:, d], n) - np.bincount(a, ma[:, d], n)
+    ma = np.cross(loc.contact_qp - loc.centroids[a], f)
+    mb = np.cross(loc.contact_qp - loc.centroids[b], f)
+    out = np.empty((n, 6))
+    for d in range(3):
+        out[:, d] = np.bincount(b, f[:, d], n) - np.bincount(a, f[:, d], n)
+        out[:, 3 + d] = np.bincount(b, mb[:, d], n) - np.bincount(a, ma[:, d], n)
     return out
+
+
+#: Fewest contact points per post-processing chunk (see :func:`point_chunks`).
+POINT_CHUNK = 1 << 18
+
+
+def point_chunks(system: BlockSystem) -> list[tuple[int, int]]:
+    """Ranges of contact points, ``[(start, stop), ...]``, that the post-processing walks.
+
+    A pass over all Q points at once makes several (Q, 3) temporaries (gathered
+    positions, lever arms, products): about 0.5 kB per DOF at the end of a
+    solve, when K and the preconditioner are still alive. Chunks of
+    ``max(2¹⁸, 2 N)`` points bound them by about 0.1 kB per block, and
+    contacts are never split (``elastic_tractions`` needs whole faces). A
+    model with fewer points is one chunk, computed exactly as in one pass.
+    """
+    offsets = system.contacts.qp_offsets
+    total = int(offsets[-1]) if len(offsets) else 0
+    step = max(POINT_CHUNK, 2 * system.n_blocks)
+    if total <= step:
+        return [(0, total)]
+    # Chunk ends at the face boundaries nearest below multiples of ``step``.
+    ends = np.searchsorted(offsets, np.arange(step, total, step), side="right") - 1
+    cuts = np.unique(np.concatenate([[0], offsets[ends], [total]]))
+    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+
+
+def _relative_displacement_range(
+    system: BlockSystem, q: FloatArray, start: int, stop: int
+) -> FloatArray:
+    """:func:`relative_displacement` at the points ``start:stop`` only, (stop − start, 3)."""
+    c = system.contacts
+    pair = c.pairs[c.qp_face[start:stop]]
+    a, b = pair[:, 0], pair[:, 1]
+    loc = system.local
+    p = loc.contact_qp[start:stop]
+    ua = q[a, :3] + np.cross(q[a, 3:], p - loc.centroids[a])
+    ub = q[b, :3] + np.cross(q[b, 3:], p - loc.centroids[b])
+    return ub - ua
 
 
 def elastic_tractions(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
@@ -157,13 +153,12 @@ def elastic_tractions(system: BlockSystem, q: FloatArray, D: FloatArray) -> Floa
     tau = np.empty((len(c.qp_face), 3))
     uniform = bool(len(per_face)) and bool(np.all(per_face == per_face[0]))
     for p0, p1 in point_chunks(system):
-        delta = relative_displacement(system, q, p0, p1)
+        delta = _relative_displacement_range(system, q, p0, p1)
         if uniform:
             # Same number of points on every face: no (Q, 3, 3) copy of D per point.
             k = int(per_face[0])
             d = delta.reshape(-1, k, 3)
-            Dc = D[p0 // k : p1 // k]
-            tau[p0:p1] = np.einsum("mij,mpj->mpi", Dc, d).reshape(-1, 3)
+            tau[p0:p1] = np.einsum("mij,mpj->mpi", D[p0 // k : p1 // k], d).reshape(-1, 3)
         else:
             tau[p0:p1] = np.einsum("qij,qj->qi", D[c.qp_face[p0:p1]], delta)
     return tau

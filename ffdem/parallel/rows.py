@@ -5,12 +5,12 @@ numbering of a :class:`~ffdem.parallel.partition.Layout`) and builds its
 block rows of K as 6 × 6 blocks (block CSR), ready for a distributed PETSc
 BAIJ matrix (:mod:`ffdem.analyses.petsc_solve`). :func:`block_rows` does the
 same for a rank's piece of a distributed model (its own blocks plus one halo
-layer), and :func:`lean_block_rows` gives the same rows with the lean serial
-assembly (:mod:`ffdem.assembly.lean`), which is what
-:mod:`ffdem.analyses.petsc_distributed` uses: :func:`block_rows` forms every
-touching contact's 12 × 12 matrix and sorts all of their sub-blocks, about
-4–5 times the memory of the rows it returns; :func:`block_rows` stays the
-gold reference. ``tests/test_parallel_rows.py``
+layer; :mod:`ffdem.analyses.petsc_distributed`). It takes one of two routes:
+:func:`touching_block_rows` forms every touching contact's 12 × 12 matrix and
+sorts all of their sub-blocks (about 4–5 times the memory of the rows it
+returns; the gold reference), :func:`lean_block_rows` assembles the whole
+system with the lean serial assembly (:mod:`ffdem.assembly.lean`) and keeps
+the rows, the smaller route where the rows are most of the system. ``tests/test_parallel_rows.py``
 and ``tests/test_distributed.py`` check them against the serial K without MPI.
 """
 
@@ -48,6 +48,25 @@ def block_rows(
     system: BlockSystem, D: FloatArray, numbers: IntArray, lo: int, hi: int, n_cols: int
 ) -> tuple[IntArray, IntArray, FloatArray]:
     """Block rows ``lo .. hi - 1`` of K, in the numbering ``numbers``, as block CSR.
+
+    Where the rows are at least half of ``system``'s blocks (a rank's piece of
+    a distributed model, or a whole model on one or two ranks), the lean
+    assembly of the whole system is the smaller route
+    (:func:`lean_block_rows`, about 2 × the rows' bytes at its peak);
+    otherwise only the contacts touching the rows are evaluated
+    (:func:`touching_block_rows`, the gold reference, about 4–5 × the rows'
+    bytes). Both give the same structure and the same values to rounding;
+    the parameters and returns are :func:`touching_block_rows`'.
+    """
+    if 2 * (hi - lo) >= system.n_blocks:
+        return lean_block_rows(system, D, numbers, lo, hi)
+    return touching_block_rows(system, D, numbers, lo, hi, n_cols)
+
+
+def touching_block_rows(
+    system: BlockSystem, D: FloatArray, numbers: IntArray, lo: int, hi: int, n_cols: int
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """Block rows ``lo .. hi - 1`` of K from the 12 × 12 matrices of the touching contacts.
 
     ``system`` may be the whole model (``numbers`` a permutation, as for
     :func:`local_block_rows`) or a rank's piece of a distributed model
