@@ -294,6 +294,10 @@ def distributed_box_grid(
         sets[f"boundary+{'xyz'[a]}"] = np.flatnonzero(ijk[:, a] == n[a] - 1)
     base = {f.name: getattr(sub, f.name) for f in dataclasses.fields(BlockSystem)}
     base["cell_sets"] = sets
+    if not np.any(o):
+        # A grid at the zero origin forms its lever arms from global positions, as the
+        # serial box_grid does: no second (model-local) copy of the piece's positions.
+        base["local_geometry"] = None
     return DistributedBlockSystem(
         **base,
         serial_ids=serial_ids,

@@ -84,13 +84,15 @@ def subsystem_fields(system: BlockSystem, keep: IntArray) -> dict[str, Any]:
     ci = np.flatnonzero((pos[c.pairs[:, 0]] >= 0) & (pos[c.pairs[:, 1]] >= 0))
     bi = np.flatnonzero(pos[b.blocks] >= 0)
     loc = system.local
-    local = LocalGeometry(
-        loc.origin.copy(),
-        loc.centroids[keep],
-        loc.contact_centroids[ci],
-        loc.contact_qp[ranges(c.qp_offsets, ci)],
-        loc.boundary_qp[ranges(b.qp_offsets, bi)],
-    )
+    local: LocalGeometry | None = None
+    if system.local_geometry is not None:  # else the piece's local positions are its global ones
+        local = LocalGeometry(
+            loc.origin.copy(),
+            loc.centroids[keep],
+            loc.contact_centroids[ci],
+            loc.contact_qp[ranges(c.qp_offsets, ci)],
+            loc.boundary_qp[ranges(b.qp_offsets, bi)],
+        )
     points, cells = _cells(system, keep)
     sets = {}
     for name, arr in system.cell_sets.items():
