@@ -114,7 +114,7 @@ def test_abs_matvec_equals_abs_product(monkeypatch) -> None:
 
 
 def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
-    """Tractions, stress and mean tractions over many point chunks equal the one-pass
+    """Tractions, forces, stress and mean tractions over many point chunks equal the one-pass
     values (tractions exactly; sums to rounding, as they are split at the chunk ends)."""
     s = ffdem.box_grid((6, 5, 4), 1.0)
     rng = np.random.default_rng(1)
@@ -125,7 +125,7 @@ def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
     tau = kin.elastic_tractions(s, q, D)
     gold = np.einsum("qij,qj->qi", D[s.contacts.qp_face], kin.relative_displacement(s, q))
     np.testing.assert_allclose(tau, gold, rtol=1e-14, atol=1e-14 * np.abs(gold).max())
-    sums = (block_stress(s, tau), *contact_mean_tractions(s, tau))
+    sums = (kin.gather_point_forces(s, tau), block_stress(s, tau), *contact_mean_tractions(s, tau))
     monkeypatch.setattr(kin, "POINT_CHUNK", 37)
     chunks = kin.point_chunks(s)
     assert len(chunks) > 10
@@ -134,7 +134,7 @@ def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
     assert all(b == c for (_, b), (c, _) in zip(chunks[:-1], chunks[1:], strict=True))
     assert set(np.array(chunks).ravel()) <= set(s.contacts.qp_offsets.tolist())
     np.testing.assert_array_equal(kin.elastic_tractions(s, q, D), tau)
-    again = (block_stress(s, tau), *contact_mean_tractions(s, tau))
+    again = (kin.gather_point_forces(s, tau), block_stress(s, tau), *contact_mean_tractions(s, tau))
     for a, b in zip(again, sums, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
 

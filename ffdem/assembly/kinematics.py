@@ -90,16 +90,19 @@ def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
     """
     c = system.contacts
     n = system.n_blocks
-    pair = c.pairs[c.qp_face]
-    a, b = pair[:, 0], pair[:, 1]
-    f = c.qp_weights[:, None] * tau
     loc = system.local
-    ma = np.cross(loc.contact_qp - loc.centroids[a], f)
-    mb = np.cross(loc.contact_qp - loc.centroids[b], f)
-    out = np.empty((n, 6))
-    for d in range(3):
-        out[:, d] = np.bincount(b, f[:, d], n) - np.bincount(a, f[:, d], n)
-        out[:, 3 + d] = np.bincount(b, mb[:, d], n) - np.bincount(a, ma[:, d], n)
+    out = np.zeros((n, 6))
+    # Over point_chunks: (chunk, 3) temporaries, not (Q, 3) ones (one chunk: one pass).
+    for p0, p1 in point_chunks(system):
+        pair = c.pairs[c.qp_face[p0:p1]]
+        a, b = pair[:, 0], pair[:, 1]
+        f = c.qp_weights[p0:p1, None] * tau[p0:p1]
+        p = loc.contact_qp[p0:p1]
+        ma = np.cross(p - loc.centroids[a], f)
+        mb = np.cross(p - loc.centroids[b], f)
+        for d in range(3):
+            out[:, d] += np.bincount(b, f[:, d], n) - np.bincount(a, f[:, d], n)
+            out[:, 3 + d] += np.bincount(b, mb[:, d], n) - np.bincount(a, ma[:, d], n)
     return out
 
 
