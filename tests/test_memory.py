@@ -18,7 +18,7 @@ import ffdem
 from ffdem.assembly import face_frame_D, stiffness_pattern
 from ffdem.assembly import kinematics as kin
 from ffdem.assembly.constraints import identity_rows
-from ffdem.assembly.stress import block_stress, contact_mean_tractions
+from ffdem.assembly.stress import block_stress, contact_mean_tractions, face_traction_stress
 from ffdem.solvers import accuracy
 
 
@@ -125,7 +125,12 @@ def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
     tau = kin.elastic_tractions(s, q, D)
     gold = np.einsum("qij,qj->qi", D[s.contacts.qp_face], kin.relative_displacement(s, q))
     np.testing.assert_allclose(tau, gold, rtol=1e-14, atol=1e-14 * np.abs(gold).max())
-    sums = (kin.gather_point_forces(s, tau), block_stress(s, tau), *contact_mean_tractions(s, tau))
+    sums = (
+        kin.gather_point_forces(s, tau),
+        block_stress(s, tau),
+        face_traction_stress(s, tau),
+        *contact_mean_tractions(s, tau),
+    )
     monkeypatch.setattr(kin, "POINT_CHUNK", 37)
     chunks = kin.point_chunks(s)
     assert len(chunks) > 10
@@ -134,7 +139,12 @@ def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
     assert all(b == c for (_, b), (c, _) in zip(chunks[:-1], chunks[1:], strict=True))
     assert set(np.array(chunks).ravel()) <= set(s.contacts.qp_offsets.tolist())
     np.testing.assert_array_equal(kin.elastic_tractions(s, q, D), tau)
-    again = (kin.gather_point_forces(s, tau), block_stress(s, tau), *contact_mean_tractions(s, tau))
+    again = (
+        kin.gather_point_forces(s, tau),
+        block_stress(s, tau),
+        face_traction_stress(s, tau),
+        *contact_mean_tractions(s, tau),
+    )
     for a, b in zip(again, sums, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
 

@@ -93,9 +93,7 @@ def face_traction_stress(
     c = system.contacts
     n = system.n_blocks
     loc = system.local
-    m = c.n_contacts
-    f = c.qp_weights[:, None] * tau
-    F = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    F = face_resultants(system, tau)
     a, b = c.pairs[:, 0], c.pairs[:, 1]
     xf = loc.contact_centroids
     da = np.einsum("ci,cj->cij", xf - loc.centroids[a], F).reshape(-1, 9)
@@ -121,13 +119,23 @@ def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatA
     shear : (M,) float, Pa
     """
     c = system.contacts
+    mean = face_resultants(system, tau) / c.areas[:, None]
+    normal = np.einsum("cd,cd->c", mean, c.normals)
+    shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
+    return normal, shear
+
+
+def face_resultants(system: BlockSystem, tau: FloatArray) -> FloatArray:
+    """Resultant ``Σ_p w_p τ(p)`` of the traction on every contact face, (M, 3), N.
+
+    Summed over :func:`~ffdem.assembly.kinematics.point_chunks`, so that no
+    (Q, 3) temporary is made (one chunk: the sums of one pass exactly).
+    """
+    c = system.contacts
     m = c.n_contacts
     total = np.zeros((m, 3))
     for p0, p1 in point_chunks(system):
         f = c.qp_weights[p0:p1, None] * tau[p0:p1]
         for d in range(3):
             total[:, d] += np.bincount(c.qp_face[p0:p1], f[:, d], m)
-    mean = total / c.areas[:, None]
-    normal = np.einsum("cd,cd->c", mean, c.normals)
-    shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
-    return normal, shear
+    return total
