@@ -23,6 +23,7 @@ import numpy as np
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray
+from .kinematics import point_chunks
 
 
 def block_stress(
@@ -39,15 +40,17 @@ def block_stress(
     """
     c = system.contacts
     n = system.n_blocks
-    pair = c.pairs[c.qp_face]
-    a, b = pair[:, 0], pair[:, 1]
-    f = c.qp_weights[:, None] * tau
     loc = system.local  # model-local lever arms
-    da = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[a], f).reshape(-1, 9)
-    db = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[b], f).reshape(-1, 9)
-    s = np.empty((n, 9))
-    for k in range(9):
-        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
+    s = np.zeros((n, 9))
+    for p0, p1 in point_chunks(system):  # chunk temporaries, not (Q, 9) ones
+        pair = c.pairs[c.qp_face[p0:p1]]
+        a, b = pair[:, 0], pair[:, 1]
+        f = c.qp_weights[p0:p1, None] * tau[p0:p1]
+        p = loc.contact_qp[p0:p1]
+        da = np.einsum("qi,qj->qij", p - loc.centroids[a], f).reshape(-1, 9)
+        db = np.einsum("qi,qj->qij", p - loc.centroids[b], f).reshape(-1, 9)
+        for k in range(9):
+            s[:, k] += np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
     sig = s.reshape(n, 3, 3)
     if load_dyads is not None:
         sig = sig + load_dyads
@@ -90,9 +93,7 @@ def face_traction_stress(
     c = system.contacts
     n = system.n_blocks
     loc = system.local
-    m = c.n_contacts
-    f = c.qp_weights[:, None] * tau
-    F = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    F = face_resultants(system, tau)
     a, b = c.pairs[:, 0], c.pairs[:, 1]
     xf = loc.contact_centroids
     da = np.einsum("ci,cj->cij", xf - loc.centroids[a], F).reshape(-1, 9)
@@ -118,10 +119,23 @@ def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatA
     shear : (M,) float, Pa
     """
     c = system.contacts
-    m = c.n_contacts
-    f = c.qp_weights[:, None] * tau
-    total = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
-    mean = total / c.areas[:, None]
+    mean = face_resultants(system, tau) / c.areas[:, None]
     normal = np.einsum("cd,cd->c", mean, c.normals)
     shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
     return normal, shear
+
+
+def face_resultants(system: BlockSystem, tau: FloatArray) -> FloatArray:
+    """Resultant ``Σ_p w_p τ(p)`` of the traction on every contact face, (M, 3), N.
+
+    Summed over :func:`~ffdem.assembly.kinematics.point_chunks`, so that no
+    (Q, 3) temporary is made (one chunk: the sums of one pass exactly).
+    """
+    c = system.contacts
+    m = c.n_contacts
+    total = np.zeros((m, 3))
+    for p0, p1 in point_chunks(system):
+        f = c.qp_weights[p0:p1, None] * tau[p0:p1]
+        for d in range(3):
+            total[:, d] += np.bincount(c.qp_face[p0:p1], f[:, d], m)
+    return total
