@@ -78,7 +78,11 @@ def test_tentative_prolongator_reproduces_the_modes(system) -> None:
 
 @pytest.mark.parametrize("use_numba", [True, False])
 def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
-    """P and every coarse A equal pyamg's to 1e-12 (same seed for the ρ estimate).
+    """P and every coarse A equal pyamg's to 1e-12 (same seed and estimator for ρ).
+
+    The fast path is run with pyamg's Arnoldi ρ estimate (``rho_estimate``),
+    so that both paths smooth with the same ρ; the default Lanczos estimate
+    is held to the exact ρ in :func:`test_lanczos_rho_matches_the_exact_radius`.
 
     P is compared relative to its norm. A coarse operator ``A_c = R A P`` is
     a sum of terms of size ``‖R‖ ‖A‖ ‖P‖``; on the 10⁶-contrast scene the
@@ -99,7 +103,11 @@ def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
             7
         )  # pyamg's spectral-radius estimate starts from a random vector
         s = AMGSolver(
-            reuse_aggregates=False, setup=setup, use_numba=use_numba, max_coarse=MAX_COARSE
+            reuse_aggregates=False,
+            setup=setup,
+            use_numba=use_numba,
+            max_coarse=MAX_COARSE,
+            rho_estimate="arnoldi",
         )
         s.factorize(A, near_nullspace=B)
         assert s.info["setup"] == setup
@@ -164,11 +172,37 @@ def test_block_kernels_match_their_twins() -> None:
     Bc = rng.normal(size=(Bm.shape[1], 6))
     for filt in (False, True):
         for weighting in ("diagonal", "block"):
-            amg_setup.seed_spectral_estimate(5)
             P1 = amg_setup.smoothed_prolongator(A, Bm, G, Bc, 4 / 3, filt, weighting, True)
-            amg_setup.seed_spectral_estimate(5)
             P2 = amg_setup.smoothed_prolongator(A, Bm, G, Bc, 4 / 3, filt, weighting, False)
             assert _rel(P1, P2) <= 1e-12, (filt, weighting)
+
+
+@pytest.mark.parametrize("weighting", ["diagonal", "block"])
+def test_lanczos_rho_matches_the_exact_radius(system, weighting: str) -> None:
+    """The Lanczos ρ(D⁻¹ S) is a Ritz value: at most the exact ρ and within 2 % of it.
+
+    Why: ρ scales the Jacobi step of P (ω/ρ); a value above ρ would weaken
+    the smoothing, one far below it would overshoot and amplify the highest
+    modes. The exact ρ is the largest eigenvalue of the dense ``D⁻¹ S``
+    (a few hundred blocks), on the fine operator and on the filtered one.
+    pyamg's Arnoldi estimate (the reference path's) is held to the same band.
+    """
+    scene, A, _, _ = system
+    W = amg_setup.contact_weights(A)
+    _, strong = amg_setup.stiffness_aggregates(W, 0.05, MAX_COARSE, 12)
+    C = strong[0].copy()
+    C.sort_indices()
+    ones = sp.bsr_matrix((np.ones((C.nnz, 6, 6)), C.indices, C.indptr), shape=A.shape)
+    for S in (A, amg_setup.as_bsr6(sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6)))):
+        dinv = amg_setup.block_diagonal_inverse(S, weighting)
+        Dinv = sp.block_diag(list(dinv)).toarray()
+        exact = float(np.max(np.abs(np.linalg.eigvals(Dinv @ S.toarray()))))
+        diagonal = weighting == "diagonal"
+        lanczos = amg_setup.spectral_radius(S, dinv, diagonal, "lanczos")
+        assert exact * 0.98 <= lanczos <= exact * (1 + 1e-10), (scene, lanczos, exact)
+        amg_setup.seed_spectral_estimate(3)
+        arnoldi = amg_setup.spectral_radius(S, dinv, diagonal, "arnoldi")
+        assert exact * 0.98 <= arnoldi <= exact * (1 + 1e-10), (scene, arnoldi, exact)
 
 
 def test_reuse_and_memory_report() -> None:

@@ -116,7 +116,7 @@ DEFAULTS: dict[str, Any] = {
 
 
 #: AMGSolver's own keywords (not pyamg's) that ``solve(..., amg={...})`` may set.
-SETUP_KEYWORDS = ("reuse_aggregates", "setup", "hierarchy_dtype", "use_numba")
+SETUP_KEYWORDS = ("reuse_aggregates", "setup", "hierarchy_dtype", "use_numba", "rho_estimate")
 
 #: Method names accepted per option (pyamg's, plus ffdem's ``"stiffness"``
 #: strength); ``None`` is pyamg's "none" for each. An option may also be a
@@ -179,6 +179,12 @@ def check_options(options: Mapping[str, Any]) -> None:
             raise InputError(f"AMG option 'use_numba' must be None, True or False, got {value!r}")
         elif key == "setup" and (not isinstance(value, str) or value not in SETUPS):
             raise InputError(f"AMG option 'setup' must be one of {SETUPS}, got {value!r}")
+        elif key == "rho_estimate" and (
+            not isinstance(value, str) or value not in amg_setup.RHO_ESTIMATES
+        ):
+            raise InputError(
+                f"AMG option 'rho_estimate' must be one of {amg_setup.RHO_ESTIMATES}, got {value!r}"
+            )
         elif key == "hierarchy_dtype" and (
             not isinstance(value, str) or value not in ("float64", "float32")
         ):
@@ -217,6 +223,12 @@ class AMGSolver(LinearSolver):
     use_numba : bool or None
         numba kernels in the fast path (None: when available; scipy's BSR
         kernels otherwise).
+    rho_estimate : {'lanczos', 'arnoldi'}
+        Spectral-radius estimate of the Jacobi prolongation smoother in the
+        fast path: ffdem's Lanczos (the default, about half the products of
+        pyamg's and no stored basis) or pyamg's restarted Arnoldi (with a
+        seeded generator the fast path then equals the pyamg path to
+        round-off).
     **amg_options
         Overrides of :data:`DEFAULTS`, passed to
         ``pyamg.smoothed_aggregation_solver``.
@@ -233,6 +245,7 @@ class AMGSolver(LinearSolver):
         setup: str = "fast",
         hierarchy_dtype: str = "float64",
         use_numba: bool | None = None,
+        rho_estimate: str = "lanczos",
         **amg_options: Any,
     ) -> None:
         super().__init__()
@@ -253,6 +266,11 @@ class AMGSolver(LinearSolver):
         self.setup = setup
         self.hierarchy_dtype = np.dtype(hierarchy_dtype)
         self.use_numba = use_numba
+        if rho_estimate not in amg_setup.RHO_ESTIMATES:
+            raise InputError(
+                f"AMG rho_estimate must be one of {amg_setup.RHO_ESTIMATES}, got {rho_estimate!r}"
+            )
+        self.rho_estimate = rho_estimate
         self.options = {**DEFAULTS, **amg_options}
         self._ml: Any = None
         self._A: sp.spmatrix | None = None
@@ -345,7 +363,15 @@ class AMGSolver(LinearSolver):
         if fast:
             assert aggs is not None and self._strong is not None
             ml = amg_setup.build_hierarchy(
-                A, B, aggs, self._strong, opts, filtered, self.use_numba, self.hierarchy_dtype
+                A,
+                B,
+                aggs,
+                self._strong,
+                opts,
+                filtered,
+                self.use_numba,
+                self.hierarchy_dtype,
+                self.rho_estimate,
             )
         else:
             ml = self._pyamg_hierarchy(A, B, opts, aggs, filtered)

@@ -228,8 +228,8 @@ def seed_spectral_estimate(seed: int) -> None:
     np.random.seed(seed)  # noqa: NPY002 - pyamg reads the legacy global state
 
 
-def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool) -> float:
-    """pyamg's Arnoldi estimate of ``ρ(D⁻¹ S)``, without storing ``D⁻¹ S``.
+def spectral_radius_arnoldi(S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool) -> float:
+    """pyamg's Arnoldi estimate of ``ρ(D⁻¹ S)``, without storing ``D⁻¹ S`` (the reference).
 
     ``diagonal``: ``dinv`` holds only its diagonal (point Jacobi), applied as a
     vector. The initial vector is drawn from numpy's global generator as in
@@ -250,6 +250,89 @@ def spectral_radius(S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool) -> float
     return float(approximate_spectral_radius(op))
 
 
+#: Lanczos steps and relative tolerance of the ρ estimate (pyamg's Arnoldi uses
+#: 15 steps per restart and the same 1 % on its error estimate).
+LANCZOS_STEPS = 15
+LANCZOS_TOL = 0.01
+
+
+def _inverse_sqrt(dinv: np.ndarray, diagonal: bool) -> np.ndarray:
+    """``D^{-1/2}`` from ``D⁻¹`` (nb, 6, 6): per entry, or per block by eigh (pinv-sqrt)."""
+    if diagonal:
+        return np.sqrt(np.maximum(np.einsum("kii->ki", dinv).reshape(-1), 0.0))
+    w, V = np.linalg.eigh(0.5 * (dinv + dinv.transpose(0, 2, 1)))
+    return np.einsum("kij,kj,klj->kil", V, np.sqrt(np.maximum(w, 0.0)), V)
+
+
+def spectral_radius_lanczos(
+    S: sp.bsr_matrix,
+    dinv: np.ndarray,
+    diagonal: bool,
+    steps: int = LANCZOS_STEPS,
+    tol: float = LANCZOS_TOL,
+) -> float:
+    """``ρ(D⁻¹ S)`` by symmetric Lanczos on ``G S G``, ``G = D^{-1/2}`` (docs/theory.md §10).
+
+    S and D are symmetric positive (semi)definite, so ``D⁻¹ S`` is similar to
+    the symmetric ``G S G`` and its eigenvalues are real and non-negative.
+    Lanczos keeps three vectors (pyamg's Arnoldi keeps the whole basis, does
+    a full orthogonalisation and restarts, about twice the products); the
+    largest Ritz value θ is a lower bound of ρ that converges from below. It
+    stops when the residual bound ``β_k |s_k|`` of θ's Ritz pair is below
+    ``tol θ``, or after ``steps`` products. The start vector is fixed (numpy
+    generator seeded with 0), so hierarchies are reproducible without
+    touching the global generator.
+    """
+    from scipy.linalg import eigh_tridiagonal
+
+    n = S.shape[0]
+    nb = n // 6
+    G = _inverse_sqrt(dinv, diagonal)
+
+    def apply_g(x: np.ndarray) -> np.ndarray:
+        if diagonal:
+            return G * x
+        return np.einsum("kij,kj->ki", G, x.reshape(nb, 6)).reshape(-1)
+
+    v = np.random.default_rng(0).random(n)
+    v /= np.linalg.norm(v)
+    v_prev = np.zeros(n)
+    alphas: list[float] = []
+    betas: list[float] = []
+    beta = 0.0
+    theta = 0.0
+    for _ in range(min(steps, n)):
+        w = apply_g(S @ apply_g(v))
+        alpha = float(v @ w)
+        w -= alpha * v
+        if beta:
+            w -= beta * v_prev
+        alphas.append(alpha)
+        beta = float(np.linalg.norm(w))
+        ev, vec = eigh_tridiagonal(np.array(alphas), np.array(betas))
+        theta = float(ev[-1])
+        if beta <= 1e-14 * max(abs(theta), 1e-300) or beta * abs(vec[-1, -1]) <= tol * theta:
+            break  # invariant subspace, or the Ritz value is converged
+        betas.append(beta)
+        v_prev, v = v, w / beta
+    return abs(theta)
+
+
+#: ρ estimators of :func:`smoothed_prolongator`: ffdem's Lanczos (default) or
+#: pyamg's Arnoldi (the reference; with the same seed, the fast path then
+#: builds pyamg's operators to round-off).
+RHO_ESTIMATES = ("lanczos", "arnoldi")
+
+
+def spectral_radius(
+    S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool, method: str = "lanczos"
+) -> float:
+    """``ρ(D⁻¹ S)``: :func:`spectral_radius_lanczos` or :func:`spectral_radius_arnoldi`."""
+    if method == "arnoldi":
+        return spectral_radius_arnoldi(S, dinv, diagonal)
+    return spectral_radius_lanczos(S, dinv, diagonal)
+
+
 def smoothed_prolongator(
     A: sp.bsr_matrix,
     T: sp.bsr_matrix,
@@ -259,6 +342,7 @@ def smoothed_prolongator(
     filter_entries: bool,
     weighting: str,
     use_numba: bool,
+    rho_estimate: str = "lanczos",
 ) -> sp.bsr_matrix:
     """Jacobi-smoothed prolongator ``P = T − (ω/ρ) D⁻¹ S T`` on BSR blocks.
 
@@ -278,6 +362,8 @@ def smoothed_prolongator(
         ``D``: the point diagonal (pyamg's default) or the 6 × 6 diagonal blocks.
     use_numba : bool
         Block loops in numba or scipy's BSR kernels.
+    rho_estimate : {'lanczos', 'arnoldi'}
+        :func:`spectral_radius` method for ``ρ(D⁻¹ S)``.
     """
     S = A
     if filter_entries:
@@ -291,7 +377,7 @@ def smoothed_prolongator(
             S = sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6))
             S.sort_indices()
     dinv = block_diagonal_inverse(S, weighting)
-    scale = omega / spectral_radius(S, dinv, weighting != "block")
+    scale = omega / spectral_radius(S, dinv, weighting != "block", rho_estimate)
     U = bsr_matmat(S, T, use_numba)
     del S
     if use_numba:
@@ -349,6 +435,7 @@ def build_hierarchy(
     filter_entries: bool,
     use_numba: bool | None = None,
     dtype: Any = np.float64,
+    rho_estimate: str = "lanczos",
 ) -> Any:
     """A pyamg ``MultilevelSolver`` from predefined aggregates, built on BSR blocks.
 
@@ -370,6 +457,9 @@ def build_hierarchy(
     dtype : numpy dtype
         Precision of the coarse operators, P and R (float32 halves their
         memory; the fine operator and the CG vectors stay float64).
+    rho_estimate : {'lanczos', 'arnoldi'}
+        Spectral-radius estimate of the prolongation smoother
+        (:func:`spectral_radius`).
     """
     from pyamg.multilevel import MultilevelSolver
     from pyamg.relaxation.smoothing import change_smoothers
@@ -389,7 +479,7 @@ def build_hierarchy(
     Al = A
     for agg, C in zip(aggs, strong, strict=True):
         T, Bc = fit_candidates(agg, levels[-1].B)
-        P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast)
+        P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast, rho_estimate)
         del T
         R = _transpose(P)
         Ac = galerkin(Al, P, R, fast)
