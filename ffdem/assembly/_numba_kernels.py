@@ -135,3 +135,63 @@ def add_elastic(
             for i in range(6):
                 for j in range(6):
                     out[i, j] += acc[i, j]
+
+
+# ------------------------------------------------------------ point kinematics
+@njit(cache=True, nogil=True, boundscheck=False)
+def relative_displacement(pairs, qp_face, qp, cent, q):
+    """δ = (u_b + θ_b × (p − x_b)) − (u_a + θ_a × (p − x_a)) per point (kinematics.py)."""
+    n = qp.shape[0]
+    out = np.empty((n, 3))
+    for p in range(n):
+        f = qp_face[p]
+        a = pairs[f, 0]
+        b = pairs[f, 1]
+        ra0 = qp[p, 0] - cent[a, 0]
+        ra1 = qp[p, 1] - cent[a, 1]
+        ra2 = qp[p, 2] - cent[a, 2]
+        rb0 = qp[p, 0] - cent[b, 0]
+        rb1 = qp[p, 1] - cent[b, 1]
+        rb2 = qp[p, 2] - cent[b, 2]
+        out[p, 0] = (q[b, 0] + q[b, 4] * rb2 - q[b, 5] * rb1) - (
+            q[a, 0] + q[a, 4] * ra2 - q[a, 5] * ra1
+        )
+        out[p, 1] = (q[b, 1] + q[b, 5] * rb0 - q[b, 3] * rb2) - (
+            q[a, 1] + q[a, 5] * ra0 - q[a, 3] * ra2
+        )
+        out[p, 2] = (q[b, 2] + q[b, 3] * rb1 - q[b, 4] * rb0) - (
+            q[a, 2] + q[a, 3] * ra1 - q[a, 4] * ra0
+        )
+    return out
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def gather_point_forces(pairs, qp_face, qp, cent, w, tau, n_blocks):
+    """Σ_p w_p Bᵀ τ(p): +(f, r_b × f) on b, −(f, r_a × f) on a (kinematics.py)."""
+    out = np.zeros((n_blocks, 6))
+    for p in range(qp.shape[0]):
+        fc = qp_face[p]
+        a = pairs[fc, 0]
+        b = pairs[fc, 1]
+        f0 = w[p] * tau[p, 0]
+        f1 = w[p] * tau[p, 1]
+        f2 = w[p] * tau[p, 2]
+        ra0 = qp[p, 0] - cent[a, 0]
+        ra1 = qp[p, 1] - cent[a, 1]
+        ra2 = qp[p, 2] - cent[a, 2]
+        rb0 = qp[p, 0] - cent[b, 0]
+        rb1 = qp[p, 1] - cent[b, 1]
+        rb2 = qp[p, 2] - cent[b, 2]
+        out[b, 0] += f0
+        out[b, 1] += f1
+        out[b, 2] += f2
+        out[a, 0] -= f0
+        out[a, 1] -= f1
+        out[a, 2] -= f2
+        out[b, 3] += rb1 * f2 - rb2 * f1
+        out[b, 4] += rb2 * f0 - rb0 * f2
+        out[b, 5] += rb0 * f1 - rb1 * f0
+        out[a, 3] -= ra1 * f2 - ra2 * f1
+        out[a, 4] -= ra2 * f0 - ra0 * f2
+        out[a, 5] -= ra0 * f1 - ra1 * f0
+    return out

@@ -50,15 +50,38 @@ def point_B(
     return np.concatenate([-eye, skew(ra), eye, -skew(rb)], axis=2)
 
 
-def relative_displacement(system: BlockSystem, q: FloatArray) -> FloatArray:
+def _kernels(use_numba: bool | None) -> object | None:
+    """The numba point kernels (:mod:`._numba_kernels`) when in use, else None."""
+    from .lean import resolve_backend
+
+    if not resolve_backend(use_numba):
+        return None
+    from . import _numba_kernels
+
+    return _numba_kernels
+
+
+def relative_displacement(
+    system: BlockSystem, q: FloatArray, use_numba: bool | None = None
+) -> FloatArray:
     """δ at every contact quadrature point, global frame, shape (Q, 3), m.
 
     Parameters
     ----------
     q : (N, 6) float
         Block DOFs ``(ux, uy, uz, rx, ry, rz)`` in m and rad.
+    use_numba : bool or None
+        One fused loop over the points in numba (None: when available; the
+        Newton residual calls this at every trial) or the numpy expression
+        below, its reference (tests/test_assembly.py).
     """
     c = system.contacts
+    nk = _kernels(use_numba)
+    if nk is not None:
+        loc = system.local
+        return nk.relative_displacement(  # type: ignore[attr-defined]
+            c.pairs, c.qp_face, loc.contact_qp, loc.centroids, np.ascontiguousarray(q, float)
+        )
     pair = c.pairs[c.qp_face]
     a, b = pair[:, 0], pair[:, 1]
     loc = system.local
@@ -74,7 +97,9 @@ def face_frame_D(normals: FloatArray, kn: FloatArray, ks: FloatArray) -> FloatAr
     return ks[:, None, None] * np.eye(3) + (kn - ks)[:, None, None] * nn
 
 
-def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
+def gather_point_forces(
+    system: BlockSystem, tau: FloatArray, use_numba: bool | None = None
+) -> FloatArray:
     """Block forces and moments ``Σ_p w_p Bᵀ τ(p)`` from point tractions.
 
     Parameters
@@ -82,6 +107,9 @@ def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
     tau : (Q, 3) float, Pa
         Traction of the spring at each contact quadrature point (acting on
         block a; block b receives −τ).
+    use_numba : bool or None
+        One scatter loop over the points in numba (None: when available) or
+        the numpy ``bincount`` reference below.
 
     Returns
     -------
@@ -90,6 +118,18 @@ def gather_point_forces(system: BlockSystem, tau: FloatArray) -> FloatArray:
     """
     c = system.contacts
     n = system.n_blocks
+    nk = _kernels(use_numba)
+    if nk is not None:
+        loc = system.local
+        return nk.gather_point_forces(  # type: ignore[attr-defined]
+            c.pairs,
+            c.qp_face,
+            loc.contact_qp,
+            loc.centroids,
+            np.ascontiguousarray(c.qp_weights, float),
+            np.ascontiguousarray(tau, float),
+            n,
+        )
     pair = c.pairs[c.qp_face]
     a, b = pair[:, 0], pair[:, 1]
     f = c.qp_weights[:, None] * tau

@@ -40,6 +40,7 @@ term that GEOS once missed; it is nonsymmetric whenever ψ ≠ φ.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -282,22 +283,61 @@ def face_rotations(system: BlockSystem) -> FloatArray:
     return np.stack([c.normals, c.tangents, c.bitangents], axis=1)
 
 
-def to_local(system: BlockSystem, vectors: FloatArray, R: FloatArray | None = None) -> FloatArray:
-    """Point vectors (Q, 3) from the global frame to each point's face frame."""
+def _frame_kernels() -> Any:
+    """The numba rotation loops, or None (numba missing or ``FFDEM_NO_NUMBA`` set)."""
+    import os
+
+    if os.environ.get("FFDEM_NO_NUMBA", "").strip() not in ("", "0"):
+        return None
+    try:
+        from . import _frame_kernels as fk
+    except ImportError:
+        return None
+    return fk
+
+
+def to_local(
+    system: BlockSystem,
+    vectors: FloatArray,
+    R: FloatArray | None = None,
+    use_numba: bool | None = None,
+) -> FloatArray:
+    """Point vectors (Q, 3) from the global frame to each point's face frame.
+
+    ``use_numba`` (None: when available): one loop reading each face's
+    rotation in place; False: the numpy expression, its reference.
+    """
     R = face_rotations(system) if R is None else R
+    fk = _frame_kernels() if use_numba is not False else None
+    if fk is not None:
+        return fk.rotate(R, system.contacts.qp_face, np.ascontiguousarray(vectors, float), False)
     return np.einsum("qij,qj->qi", R[system.contacts.qp_face], vectors)
 
 
-def to_global(system: BlockSystem, vectors: FloatArray, R: FloatArray | None = None) -> FloatArray:
-    """Point vectors (Q, 3) from each point's face frame to the global frame."""
+def to_global(
+    system: BlockSystem,
+    vectors: FloatArray,
+    R: FloatArray | None = None,
+    use_numba: bool | None = None,
+) -> FloatArray:
+    """Point vectors (Q, 3) from each point's face frame to the global frame (:func:`to_local`)."""
     R = face_rotations(system) if R is None else R
+    fk = _frame_kernels() if use_numba is not False else None
+    if fk is not None:
+        return fk.rotate(R, system.contacts.qp_face, np.ascontiguousarray(vectors, float), True)
     return np.einsum("qji,qj->qi", R[system.contacts.qp_face], vectors)
 
 
 def tangent_to_global(
-    system: BlockSystem, C: FloatArray, R: FloatArray | None = None
+    system: BlockSystem,
+    C: FloatArray,
+    R: FloatArray | None = None,
+    use_numba: bool | None = None,
 ) -> FloatArray:
     """Point tangents (Q, 3, 3) from the face frame to the global frame: Rᵀ C R."""
     R = face_rotations(system) if R is None else R
+    fk = _frame_kernels() if use_numba is not False else None
+    if fk is not None:
+        return fk.congruence(R, system.contacts.qp_face, np.ascontiguousarray(C, float))
     Rq = R[system.contacts.qp_face]
     return np.swapaxes(Rq, 1, 2) @ C @ Rq
