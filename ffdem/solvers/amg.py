@@ -76,6 +76,7 @@ from . import amg_setup
 from .accuracy import attainable, residual_floor
 from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
+from .krylov import SolutionSpace
 
 log = logging.getLogger(__name__)
 
@@ -277,6 +278,20 @@ class AMGSolver(LinearSolver):
         self._aggs: list[Any] | None = None
         self._strong: list[sp.csr_matrix] | None = None
         self._pattern: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
+        #: Earlier solutions for the Galerkin initial guess (enable_recycling; off by default).
+        self.space: SolutionSpace | None = None
+        self._recycle = 0
+
+    def enable_recycling(self, size: int) -> None:
+        """Start each solve from the Galerkin guess on the ``size`` latest solutions.
+
+        For a sequence of solves with one matrix and nearly parallel right-hand
+        sides (the load steps of a Newton solve); the space is emptied when a
+        new matrix is factorised (:class:`~ffdem.solvers.krylov.SolutionSpace`).
+        """
+        self._recycle = int(size)
+        if self._A is not None and self._ml is not _EMPTY and size > 0:
+            self.space = SolutionSpace(self._A, size)
 
     def _same_pattern(self, A: sp.spmatrix) -> bool:
         if self._pattern is None:
@@ -326,7 +341,7 @@ class AMGSolver(LinearSolver):
             Near-nullspace candidates (the rigid-body modes of the rows).
         """
         if A.shape[0] == 0:  # nothing free (every DOF fixed or prescribed): x = []
-            self._ml, self._A = _EMPTY, A
+            self._ml, self._A, self.space = _EMPTY, A, None
             self.info = {"setup": "none", "levels": 0, "coarse_size": 0}
             return
         if not sp.isspmatrix_bsr(A):
@@ -382,6 +397,7 @@ class AMGSolver(LinearSolver):
             self._pattern = (A.shape, A.indptr.copy(), A.indices.copy())
         self._ml = ml
         self._A = A
+        self.space = SolutionSpace(A, self._recycle) if self._recycle > 0 else None
         self.info = {
             "setup": "fast" if fast else "pyamg",
             "levels": len(ml.levels),
@@ -432,12 +448,32 @@ class AMGSolver(LinearSolver):
             return spla.aslinearoperator(sp.csr_matrix((0, 0)))
         return self._ml.aspreconditioner(cycle="V")
 
-    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
-        """CG preconditioned by one V-cycle, to ``tol``; records iterations and history."""
+    def solve_to(self, b: np.ndarray, rtol: float) -> np.ndarray:
+        """:meth:`solve` to relative residual ``rtol`` instead of ``tol``."""
+        return self.solve(b, tol=rtol)
+
+    def solve(
+        self, b: np.ndarray, x0: np.ndarray | None = None, tol: float | None = None
+    ) -> np.ndarray:
+        """CG preconditioned by one V-cycle, to ``tol``; records iterations and history.
+
+        ``tol`` overrides the solver's own for this solve; without ``x0`` the
+        start is the recycled guess when :meth:`enable_recycling` is on, else 0.
+        """
         if self._ml is None or self._A is None:
             raise SolverError("factorize() must be called before solve()")
         if b.ndim == 2:
-            return np.column_stack([self.solve(b[:, j]) for j in range(b.shape[1])])
+            return np.column_stack([self.solve(b[:, j], tol=tol) for j in range(b.shape[1])])
+        if x0 is None and self.space is not None:
+            x0 = self.space.guess(b)
+        x = self._cg(b, x0, self.tol if tol is None else float(tol))
+        if self.space is not None:
+            self.space.add(x)
+        return x
+
+    def _cg(self, b: np.ndarray, x0: np.ndarray | None, tol: float) -> np.ndarray:
+        """The CG loop of :meth:`solve` (true-residual restarts, best iterate kept)."""
+        assert self._A is not None
         normb = float(np.linalg.norm(b))
         if normb == 0 or self._ml is _EMPTY:
             self.info.update(iterations=0, residuals=[0.0], residual=0.0)
@@ -457,7 +493,7 @@ class AMGSolver(LinearSolver):
                 x = self._ml.solve(
                     b,
                     x0=best if np.isfinite(best_res) else x,
-                    tol=self.tol,
+                    tol=tol,
                     maxiter=self.maxiter - iterations,
                     accel="cg",
                     residuals=res_k,
@@ -470,7 +506,7 @@ class AMGSolver(LinearSolver):
                 break  # no progress (or not finite): keep the best iterate
             best, best_res = x, true_res
             floor = residual_floor(self._A, best, b)
-            if best_res <= attainable(self.tol, floor) or iterations >= self.maxiter:
+            if best_res <= attainable(tol, floor) or iterations >= self.maxiter:
                 break
         x, true_res = best, best_res
         history = [r / normb for r in residuals]
@@ -478,9 +514,9 @@ class AMGSolver(LinearSolver):
             iterations=iterations, residuals=history, residual=true_res, residual_floor=floor
         )
         log.debug("AMG-CG: %d iterations, residual %.2e", iterations, true_res)
-        if not np.all(np.isfinite(x)) or not true_res <= attainable(self.tol, floor):
+        if not np.all(np.isfinite(x)) or not true_res <= attainable(tol, floor):
             raise ConvergenceError(
-                f"AMG-CG did not reach tol {self.tol:g} in {iterations} iterations "
+                f"AMG-CG did not reach tol {tol:g} in {iterations} iterations "
                 f"(relative residual {true_res:.2e}, attainable floor {floor:.2e}); the "
                 "matrix may be singular or indefinite"
             )

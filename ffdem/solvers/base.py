@@ -41,6 +41,15 @@ class LinearSolver(ABC):
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``A⁻¹ b`` for the last matrix given to :meth:`factorize`; b is (n,) or (n, k)."""
 
+    def solve_to(self, b: np.ndarray, rtol: float) -> np.ndarray:
+        """``A⁻¹ b`` to relative residual ``rtol`` where the back end is iterative.
+
+        A Newton solve passes its forcing term here
+        (:func:`ffdem.solvers.krylov.forcing_term`); a direct factor solves
+        exactly and ignores ``rtol`` (this default).
+        """
+        return self.solve(b)
+
     def preconditioner(self, n: int) -> spla.LinearOperator:
         """An approximate inverse (n × n) of the factorised matrix, for a Krylov method.
 

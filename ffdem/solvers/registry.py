@@ -133,6 +133,11 @@ class PetscOptions:
 
 #: ``factory(options, tol, system, rows) -> LinearSolver``.
 Factory = Callable[[Any, float, BlockSystem | None, IntArray | None], LinearSolver]
+#: ``tangent_factory(options, tol, system, rows, elastic) -> LinearSolver or None``;
+#: ``elastic`` is the factorised elastic solver of the same Newton solve.
+TangentFactory = Callable[
+    [Any, float, BlockSystem | None, IntArray | None, LinearSolver | None], LinearSolver | None
+]
 
 
 @dataclass(frozen=True)
@@ -161,8 +166,9 @@ class SolverEntry:
         The solver's result depends on ``tol`` (an iterative solver); a direct
         factor is cached and reused whatever ``tol``.
     tangent_factory : callable, optional
-        Same signature as ``factory``: a solver for the nonsymmetric Newton
-        tangent, for back ends that solve it themselves (else SciPy does).
+        ``factory``'s arguments plus the factorised elastic solver: a solver
+        for the nonsymmetric Newton tangent, for back ends that solve it
+        themselves (else SciPy's GMRES, preconditioned by the elastic solver).
     """
 
     name: str
@@ -172,7 +178,7 @@ class SolverEntry:
     block_rows: bool = False
     distributed: bool = False
     uses_tol: bool = True
-    tangent_factory: Factory | None = None
+    tangent_factory: TangentFactory | None = None
 
 
 REGISTRY: dict[str, SolverEntry] = {}
@@ -199,7 +205,26 @@ def _amg(opts: AMGOptions, tol: float, system: Any, rows: Any) -> LinearSolver:
     return AMGSolver(tol=tol, maxiter=opts.maxiter, **dict(opts.amg))
 
 
-def _petsc_tangent(opts: PetscOptions, tol: float, system: Any, rows: Any) -> LinearSolver:
+def _amg_tangent(
+    opts: AMGOptions, tol: float, system: Any, rows: Any, elastic: LinearSolver | None
+) -> LinearSolver | None:
+    # GMRES preconditioned by the elastic hierarchy (kept, rebuilt when the
+    # iterations grow), each solve started from the recycled solutions.
+    from .krylov import AMGTangent
+
+    if not isinstance(elastic, AMGSolver):
+        return None  # a user's solver instance: SciPy's GMRES preconditioned by it
+    elastic.enable_recycling(RECYCLED_SOLUTIONS)
+    return AMGTangent(elastic, tol, maxiter=opts.maxiter)
+
+
+#: Earlier solutions kept for the initial guesses of Newton's AMG solves.
+RECYCLED_SOLUTIONS = 8
+
+
+def _petsc_tangent(
+    opts: PetscOptions, tol: float, system: Any, rows: Any, elastic: LinearSolver | None = None
+) -> LinearSolver:
     from .petsc import PetscSolver
 
     # GMRES + GAMG for the nonsymmetric tangent (always GAMG: MUMPS would refactor).
@@ -238,7 +263,14 @@ register(
     )
 )
 register(
-    SolverEntry("amg", AMGOptions, {"amg": "amg", "maxiter": "maxiter"}, _amg, block_rows=True)
+    SolverEntry(
+        "amg",
+        AMGOptions,
+        {"amg": "amg", "maxiter": "maxiter"},
+        _amg,
+        block_rows=True,
+        tangent_factory=_amg_tangent,
+    )
 )
 register(
     SolverEntry(
@@ -325,11 +357,19 @@ class Chosen:
         return cache[key]
 
     def make_tangent(
-        self, tol: float, system: BlockSystem | None = None, rows: IntArray | None = None
+        self,
+        tol: float,
+        system: BlockSystem | None = None,
+        rows: IntArray | None = None,
+        elastic: LinearSolver | None = None,
     ) -> LinearSolver | None:
-        """A solver for the nonsymmetric Newton tangent, or None (SciPy solves it)."""
+        """A solver for the nonsymmetric Newton tangent, or None (SciPy solves it).
+
+        ``elastic`` is the factorised elastic solver of the same solve; the AMG
+        tangent keeps its hierarchy (:class:`~ffdem.solvers.krylov.AMGTangent`).
+        """
         f = self.entry.tangent_factory
-        return None if f is None else f(self.options, tol, system, rows)
+        return None if f is None else f(self.options, tol, system, rows, elastic)
 
     def describe(self) -> dict[str, Any]:
         """``result.info["auto"]``: the method picked, the reason and the estimate."""
