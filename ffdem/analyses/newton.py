@@ -72,6 +72,7 @@ from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError, SolverError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
+from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .common import Setup, elastic_springs, finish, point_law
@@ -247,7 +248,9 @@ def solve_nonlinear(
     elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
     # A solver of its own for the nonsymmetric tangent, where the back end has
     # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
-    tangent_solver = chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows)
+    tangent_solver = chosen.make_tangent(
+        opts.krylov_tol, problem.system, problem.rows, elastic=elastic
+    )
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
@@ -445,6 +448,7 @@ def _newton_step(
     e0 = None
     tangent = "full" if opts.tangent == "full" else "modified"
     krylov_iters = 0
+    rtol: float | None = None  # the forcing term of the linear solves (inexact Newton)
     n_stabilised = 0
 
     def record(it: int) -> dict[str, Any]:
@@ -480,12 +484,14 @@ def _newton_step(
         )
 
     def direction(stabilise: bool) -> tuple[np.ndarray, int, str, bool]:
-        return _direction(problem, cur, M, elastic, tangent, opts, tangent_solver, stabilise)
+        assert rtol is not None
+        return _direction(problem, cur, M, elastic, tangent, opts, tangent_solver, stabilise, rtol)
 
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
         return u, cur.resp, record(0)
     du = np.zeros(len(problem.rows))
     for it in range(1, opts.maxiter + 1):
+        rtol = forcing_term(residuals, rtol, tol, opts.krylov_tol)
         try:
             du, k_it, tangent, stab = direction(False)
         except _StepFailed as exc:  # no usable tangent: still test where the step went
@@ -536,26 +542,30 @@ def _direction(
     opts: NewtonOptions,
     tangent_solver: LinearSolver | None = None,
     stabilise: bool = False,
+    rtol: float | None = None,
 ) -> tuple[np.ndarray, int, str, bool]:
     """Newton correction (free rows), Krylov iterations, tangent used, stabilised or not.
 
     A singular consistent tangent (points open around a hinge line leave a
     rotation free) is retried with open points at their elastic stiffness for
     this one iteration only: the direction is then still a descent direction
-    of the potential, and the next iteration is consistent again.
+    of the potential, and the next iteration is consistent again. ``rtol`` is
+    the relative tolerance of the linear solve (the forcing term; None:
+    ``krylov_tol``); a direct elastic factor solves exactly.
     """
+    rtol = opts.krylov_tol if rtol is None else rtol
     if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
-        du = elastic.solve(cur.r)
+        du = elastic.solve_to(cur.r, rtol)
         du[~problem.keep] = 0.0
         return du, 0, tangent, False
     K = problem.tangent(cur.resp, stabilise)
     try:
-        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver)
+        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver, rtol)
     except _StepFailed:
         if stabilise:
             raise
         K = problem.tangent(cur.resp, True)
-        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver)
+        du, k_it, tangent = _solve_tangent(K, cur.r, M, tangent, opts, tangent_solver, rtol)
         return du, k_it, tangent, True
     return du, k_it, tangent, stabilise
 
@@ -566,15 +576,17 @@ def _solve_tangent(
     M: spla.LinearOperator,
     tangent: str,
     opts: NewtonOptions,
-    petsc: LinearSolver | None = None,
+    own: LinearSolver | None = None,
+    rtol: float | None = None,
 ) -> tuple[np.ndarray, int, str]:
-    if petsc is not None:
+    rtol = opts.krylov_tol if rtol is None else rtol
+    if own is not None:  # the back end's own tangent solver (PETSc, AMG)
         try:
-            petsc.factorize(K)
-            du = petsc.solve(r)
+            own.factorize(K)
+            du = own.solve_to(r, rtol)
         except SolverError as exc:
-            raise _StepFailed(f"PETSc tangent solve failed ({exc})") from exc
-        return du, int(petsc.info.get("iterations", 0)), "petsc"
+            raise _StepFailed(f"{own.name} tangent solve failed ({exc})") from exc
+        return du, int(own.info.get("iterations", 0)), own.name
     if tangent == "modified":
         count = [0]
 
@@ -585,7 +597,7 @@ def _solve_tangent(
             K,
             r,
             M=M,
-            rtol=opts.krylov_tol,
+            rtol=rtol,
             restart=opts.krylov_restart,
             maxiter=-(-opts.krylov_maxiter // opts.krylov_restart),
             callback=cb,
