@@ -198,6 +198,30 @@ def check_options(options: Mapping[str, Any]) -> None:
 _EMPTY: Any = object()
 
 
+def v_cycle(ml: Any) -> spla.LinearOperator:
+    """One V-cycle of a pyamg hierarchy from a zero guess, as a linear operator.
+
+    The same operator as ``ml.aspreconditioner(cycle="V")``, without what
+    that wraps around the cycle: ``ml.solve(b, maxiter=1)`` forms
+    ``‖b − A x‖`` before and after it for its own stopping test, two
+    products with the fine matrix per application (about a fifth of a
+    V-cycle on the seed cube) whose results a preconditioner never uses.
+    """
+    levels = ml.levels
+    A = levels[0].A
+    cycle = getattr(ml, "_MultilevelSolver__solve", None)
+
+    def matvec(b: np.ndarray) -> np.ndarray:
+        b = np.ravel(b)
+        if len(levels) == 1 or cycle is None:
+            return np.asarray(ml.solve(b, maxiter=1, cycle="V", tol=1e-12))
+        x = np.zeros(b.shape, dtype=np.result_type(b.dtype, A.dtype))
+        cycle(0, x, b, "V", 1)
+        return x
+
+    return spla.LinearOperator(A.shape, matvec, dtype=A.dtype)
+
+
 class AMGSolver(LinearSolver):
     """pyamg smoothed aggregation (BSR, rigid-mode ``B``) as a CG preconditioner.
 
@@ -274,6 +298,7 @@ class AMGSolver(LinearSolver):
         self.rho_estimate = rho_estimate
         self.options = {**DEFAULTS, **amg_options}
         self._ml: Any = None
+        self._M: spla.LinearOperator | None = None
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
         self._strong: list[sp.csr_matrix] | None = None
@@ -342,6 +367,7 @@ class AMGSolver(LinearSolver):
         """
         if A.shape[0] == 0:  # nothing free (every DOF fixed or prescribed): x = []
             self._ml, self._A, self.space = _EMPTY, A, None
+            self._M = None
             self.info = {"setup": "none", "levels": 0, "coarse_size": 0}
             return
         if not sp.isspmatrix_bsr(A):
@@ -398,6 +424,7 @@ class AMGSolver(LinearSolver):
         self._ml = ml
         self._A = A
         self.space = SolutionSpace(A, self._recycle) if self._recycle > 0 else None
+        self._M = v_cycle(ml)
         self.info = {
             "setup": "fast" if fast else "pyamg",
             "levels": len(ml.levels),
@@ -446,7 +473,7 @@ class AMGSolver(LinearSolver):
             raise SolverError("factorize() must be called before preconditioner()")
         if self._ml is _EMPTY:
             return spla.aslinearoperator(sp.csr_matrix((0, 0)))
-        return self._ml.aspreconditioner(cycle="V")
+        return v_cycle(self._ml)
 
     def solve_to(self, b: np.ndarray, rtol: float) -> np.ndarray:
         """:meth:`solve` to relative residual ``rtol`` instead of ``tol``."""
@@ -486,16 +513,19 @@ class AMGSolver(LinearSolver):
         # FLOOR_FACTOR × the residual floor ε‖|A||x|‖/‖b‖ when tol lies below it
         # (ffdem.solvers.accuracy). The best iterate is kept: a restart below
         # the floor may only add rounding, or overflow.
+        from pyamg.krylov import cg as pyamg_cg
+
         best, best_res, floor = x, np.inf, 0.0
         for _ in range(4):
             res_k: list[float] = []
             with np.errstate(all="ignore"):
-                x = self._ml.solve(
+                x, _ = pyamg_cg(
+                    self._A,
                     b,
                     x0=best if np.isfinite(best_res) else x,
                     tol=tol,
                     maxiter=self.maxiter - iterations,
-                    accel="cg",
+                    M=self._M,
                     residuals=res_k,
                 )
             residuals.extend(res_k if not residuals else res_k[1:])
