@@ -141,7 +141,7 @@ def test_newton_with_amg_tangents_matches_direct() -> None:
     """The seed cube with Mohr–Coulomb joints: AMG tangents give the direct solve's answer."""
     out = {}
     for method in ("direct", "amg"):
-        key, _, r = nonlinear.seed_mohr_coulomb(9, c=100.0, method=method)
+        key, _, r = nonlinear.seed_mohr_coulomb(9, c=100.0, method=method, warm_up=False)
         out[method] = (key, r)
     (kd, rd), (ka, ra) = out["direct"], out["amg"]
     assert kd["slipping_contacts"] > 0 and ka["slipping_contacts"] == kd["slipping_contacts"]

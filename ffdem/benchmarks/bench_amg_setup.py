@@ -146,6 +146,7 @@ def run_suite(
             for path, rs in recs.items():
                 row[f"{path}_iterations"] = rs[0]["iterations"]
                 row[f"{path}_setup_s"] = statistics.median(r["setup_s"] for r in rs)
+                row[f"{path}_solve_s"] = statistics.median(r["solve_s"] for r in rs)
                 row[f"{path}_hierarchy_bytes"] = rs[0]["hierarchy_bytes"]
                 row[f"{path}_peak_rss_per_dof"] = max(r["peak_rss_per_dof"] for r in rs)
                 row[f"{path}_rss_growth_per_dof"] = max(r["rss_growth_per_dof"] for r in rs)
@@ -167,25 +168,27 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     """The table: iterations, set-up ratio and memory per path."""
     head = (
         "| scene | blocks | tol | iterations pyamg / fast / fast32 | set-up fast/pyamg | "
-        "fast32/pyamg | hierarchy MB pyamg / fast / fast32 | peak RSS B/DOF pyamg / fast / fast32 "
+        "fast32/pyamg | set-up + solve s (medians) pyamg / fast / fast32 | "
+        "hierarchy MB pyamg / fast / fast32 | peak RSS B/DOF pyamg / fast / fast32 "
         "| RSS growth in set-up+solve B/DOF pyamg / fast / fast32 |\n"
-        "|---|---:|---:|---|---:|---:|---|---|---|\n"
+        "|---|---:|---:|---|---:|---:|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
         if "error" in r:
             lines.append(
-                f"| {r['scene']} | {r['size']} | failed: {r['error'][-80:]!r} | | | | | | |"
+                f"| {r['scene']} | {r['size']} | failed: {r['error'][-80:]!r} | | | | | | | |"
             )
             continue
         its = " / ".join(str(r[f"{p}_iterations"]) for p in PATHS)
         mb = " / ".join(f"{r[f'{p}_hierarchy_bytes'] / 1e6:.1f}" for p in PATHS)
         rss = " / ".join(f"{r[f'{p}_peak_rss_per_dof']:.0f}" for p in PATHS)
         grow = " / ".join(f"{r[f'{p}_rss_growth_per_dof']:.0f}" for p in PATHS)
+        secs = " / ".join(f"{r[f'{p}_setup_s']:.2f} + {r[f'{p}_solve_s']:.2f}" for p in PATHS)
         lines.append(
             f"| {r['scene']} | {r['blocks']} | {SCENE_TOL[r['scene']]:g} | {its} | "
             f"{r['fast_setup_ratio']:.2f} | "
-            f"{r['fast32_setup_ratio']:.2f} | {mb} | {rss} | {grow} |"
+            f"{r['fast32_setup_ratio']:.2f} | {secs} | {mb} | {rss} | {grow} |"
         )
     return head + "\n".join(lines) + "\n"
 

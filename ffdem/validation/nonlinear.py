@@ -208,15 +208,27 @@ def seed_mohr_coulomb(
     phi: float = 30.0,
     c: float = 1e3,
     steps: int = 10,
-    method: str = "direct",
+    method: str = "auto",
+    warm_up: bool = True,
 ) -> tuple[dict[str, Any], ffdem.Model, ffdem.Result]:
     """Case 4: the seed cube (n³ blocks, P at the top centre), outer blocks clamped.
 
     Joints are Mohr–Coulomb with the seed's elastic stiffness (ν = 0.3,
     G = 3e7 Pa), friction ``phi``, cohesion and tensile strength ``c`` (kept
     after failure). Returns the key numbers, the model and the result.
+
+    Timings: the elastic solve with ``method``, the elastic solve with
+    ``method="amg"`` (the reference of the Newton-time target), and the
+    Newton solve, one after the other in this process; ``warm_up`` first
+    solves a 5³ model both ways so that numba's compilation or cache load is
+    in none of them. ``time_ratio_amg`` is Newton time over the elastic AMG
+    time (the issue's target: ≤ 2 at 35³).
     """
     from .boussinesq import Case
+
+    if warm_up:
+        seed_mohr_coulomb(5, phi, c, 2, method, warm_up=False)
+        seed_mohr_coulomb(5, phi, c, 2, "amg", warm_up=False)
 
     case = Case(n=n, nu=0.3)
     s = ffdem.box_grid((n, n, n), case.h)
@@ -233,6 +245,9 @@ def seed_mohr_coulomb(
     t = time.perf_counter()
     elastic = ffdem.solve(m, method=method)
     t_el = time.perf_counter() - t
+    t = time.perf_counter()
+    ffdem.solve(m, method="amg")
+    t_el_amg = time.perf_counter() - t
     m.set_law(
         np.arange(s.contacts.n_contacts),
         ffdem.MohrCoulomb(
@@ -263,6 +278,11 @@ def seed_mohr_coulomb(
         "time_elastic": t_el,
         "time_newton": t_nl,
         "time_ratio": t_nl / t_el,
+        "time_elastic_amg": t_el_amg,
+        "time_ratio_amg": t_nl / t_el_amg,
+        "method": str(r.info.get("auto", {}).get("method", method)),
+        "tangent_backend": str(r.info.get("tangent_backend", "scipy")),
+        "krylov_iterations": int(sum(h.get("krylov_iterations", 0) for h in r.history)),
         "residuals_per_step": [h["residuals"] for h in r.history],
     }
     return key, m, r
@@ -390,7 +410,11 @@ def report_markdown(out: dict[str, Any]) -> str:
         f"- settlement under the load: {1e3 * seed['max_settlement']:.4g} mm "
         f"(elastic {1e3 * seed['max_settlement_elastic']:.4g} mm).",
         f"- wall time {seed['time_newton']:.3g} s against {seed['time_elastic']:.3g} s for the "
-        f"elastic solve of the same scene: {seed['time_ratio']:.2f}×.",
+        f"elastic solve of the same scene: {seed['time_ratio']:.2f}× (method "
+        f"{seed['method']!r}, tangent solver {seed['tangent_backend']!r}, "
+        f"{seed['krylov_iterations']} Krylov iterations); against the elastic AMG solve "
+        f"({seed['time_elastic_amg']:.3g} s): {seed['time_ratio_amg']:.2f}× (target ≤ 2 at 35³; "
+        "timings of one run, numba warmed up).",
         "- Newton residual ratios per step (the force ratio before and after each iteration):",
         "",
         *["  - " + ", ".join(f"{x:.1e}" for x in res) for res in seed["residuals_per_step"]],
