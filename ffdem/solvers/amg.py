@@ -298,7 +298,7 @@ class AMGSolver(LinearSolver):
         self.rho_estimate = rho_estimate
         self.options = {**DEFAULTS, **amg_options}
         self._ml: Any = None
-        self._M: spla.LinearOperator | None = None
+        self._M: tuple[Any, spla.LinearOperator] | None = None  # (hierarchy, its V-cycle)
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
         self._strong: list[sp.csr_matrix] | None = None
@@ -367,7 +367,6 @@ class AMGSolver(LinearSolver):
         """
         if A.shape[0] == 0:  # nothing free (every DOF fixed or prescribed): x = []
             self._ml, self._A, self.space = _EMPTY, A, None
-            self._M = None
             self.info = {"setup": "none", "levels": 0, "coarse_size": 0}
             return
         if not sp.isspmatrix_bsr(A):
@@ -424,7 +423,6 @@ class AMGSolver(LinearSolver):
         self._ml = ml
         self._A = A
         self.space = SolutionSpace(A, self._recycle) if self._recycle > 0 else None
-        self._M = v_cycle(ml)
         self.info = {
             "setup": "fast" if fast else "pyamg",
             "levels": len(ml.levels),
@@ -515,6 +513,9 @@ class AMGSolver(LinearSolver):
         # the floor may only add rounding, or overflow.
         from pyamg.krylov import cg as pyamg_cg
 
+        if self._M is None or self._M[0] is not self._ml:  # subclasses set _ml themselves
+            self._M = (self._ml, v_cycle(self._ml))
+        M = self._M[1]
         best, best_res, floor = x, np.inf, 0.0
         for _ in range(4):
             res_k: list[float] = []
@@ -525,7 +526,7 @@ class AMGSolver(LinearSolver):
                     x0=best if np.isfinite(best_res) else x,
                     tol=tol,
                     maxiter=self.maxiter - iterations,
-                    M=self._M,
+                    M=M,
                     residuals=res_k,
                 )
             residuals.extend(res_k if not residuals else res_k[1:])
