@@ -69,7 +69,8 @@ class NewtonOptions:
     min_step, max_step : float
         Bounds on Δλ (``max_step`` None: 4 / steps).
     krylov_tol : float
-        GMRES relative tolerance in (0, 1) (modified Newton; PETSc tangents).
+        Tightest relative tolerance of a Newton linear solve, in (0, 1): each
+        solve uses the forcing term (ffdem.solvers.krylov), never below this.
     krylov_maxiter, krylov_restart : int
         GMRES iteration cap and restart length.
     checkpoint, resume : path or None
