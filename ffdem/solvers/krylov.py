@@ -166,6 +166,10 @@ class AMGTangent(LinearSolver):
 
     name = "amg"
     block_rows = True
+    #: Newton falls back to an LU of the tangent for the rest of a step when
+    #: this solver fails (``tangent="auto"``), and uses that LU outright with
+    #: ``tangent="full"``, as it does for the SciPy GMRES it replaces.
+    lu_fallback = True
 
     def __init__(self, elastic: Any, tol: float, maxiter: int = 200, restart: int = 50) -> None:
         super().__init__()
