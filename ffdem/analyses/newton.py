@@ -580,13 +580,20 @@ def _solve_tangent(
     rtol: float | None = None,
 ) -> tuple[np.ndarray, int, str]:
     rtol = opts.krylov_tol if rtol is None else rtol
-    if own is not None:  # the back end's own tangent solver (PETSc, AMG)
+    # The back end's own tangent solver (PETSc: always; AMG: in place of the
+    # modified tangent, with the same fall-back to LU when it fails).
+    lu_fallback = bool(getattr(own, "lu_fallback", False))
+    if own is not None and not (lu_fallback and tangent == "full"):
         try:
             own.factorize(K)
             du = own.solve_to(r, rtol)
+            return du, int(own.info.get("iterations", 0)), own.name
         except SolverError as exc:
-            raise _StepFailed(f"{own.name} tangent solve failed ({exc})") from exc
-        return du, int(own.info.get("iterations", 0)), own.name
+            if not lu_fallback or opts.tangent == "modified":
+                raise _StepFailed(f"{own.name} tangent solve failed ({exc})") from exc
+            log.debug("%s tangent solve failed (%s); full Newton for the rest of the step",
+                      own.name, exc)  # fmt: skip
+            tangent = "full"
     if tangent == "modified":
         count = [0]
 
