@@ -74,6 +74,7 @@ from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError, SolverError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
+from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .common import Setup, elastic_springs, finish, point_law
@@ -263,7 +264,9 @@ def solve_nonlinear(
     elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
     # A solver of its own for the nonsymmetric tangent, where the back end has
     # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
-    tangent_solver = chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows)
+    tangent_solver = chosen.make_tangent(
+        opts.krylov_tol, problem.system, problem.rows, elastic=elastic
+    )
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
@@ -506,6 +509,7 @@ def _newton_step(
         return u, cur.resp, record(0)
     du: np.ndarray | None = None
     for it in range(1, opts.maxiter + 1):
+        corr.rtol = forcing_term(residuals, corr.rtol, tol, opts.krylov_tol)
         du, nxt, why = corr.next(cur)
         if nxt is None:
             raise failure(why, du)
@@ -571,6 +575,9 @@ class _Corrector:
         self.mode = "full" if opts.tangent == "full" else "modified"
         self.krylov_iterations = 0
         self.rescued = 0  # iterations that took a damped correction
+        #: Relative tolerance of the linear solves of this iteration (the
+        #: forcing term, set by the Newton loop; None: ``krylov_tol``).
+        self.rtol: float | None = None
 
     def reopen(self, cur: potential.Trial) -> None:
         """Restart the shear spring of the no-tension points open at the iterate ``cur``.
@@ -600,13 +607,14 @@ class _Corrector:
     def solve(self, cur: potential.Trial, mu: float = 0.0) -> np.ndarray:
         """The correction (free rows) of the tangent at ``cur``; raises _StepFailed if singular."""
         problem = self.problem
+        rtol = self.opts.krylov_tol if self.rtol is None else self.rtol
         if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
-            du = self.elastic.solve(cur.r)
+            du = self.elastic.solve_to(cur.r, rtol)  # a direct factor ignores rtol
             du[~problem.keep] = 0.0
             return du
         K = problem.tangent(cur.resp, mu)
         du, k_it, self.mode = _solve_tangent(
-            K, cur.r, self.M, self.mode, self.opts, self.tangent_solver
+            K, cur.r, self.M, self.mode, self.opts, self.tangent_solver, rtol
         )
         self.krylov_iterations += k_it
         return du
@@ -638,15 +646,24 @@ def _solve_tangent(
     M: spla.LinearOperator,
     tangent: str,
     opts: NewtonOptions,
-    petsc: LinearSolver | None = None,
+    own: LinearSolver | None = None,
+    rtol: float | None = None,
 ) -> tuple[np.ndarray, int, str]:
-    if petsc is not None:
+    rtol = opts.krylov_tol if rtol is None else rtol
+    # The back end's own tangent solver (PETSc: always; AMG: in place of the
+    # modified tangent, with the same fall-back to LU when it fails).
+    lu_fallback = bool(getattr(own, "lu_fallback", False))
+    if own is not None and not (lu_fallback and tangent == "full"):
         try:
-            petsc.factorize(K)
-            du = petsc.solve(r)
+            own.factorize(K)
+            du = own.solve_to(r, rtol)
+            return du, int(own.info.get("iterations", 0)), own.name
         except SolverError as exc:
-            raise _StepFailed(f"PETSc tangent solve failed ({exc})") from exc
-        return du, int(petsc.info.get("iterations", 0)), "petsc"
+            if not lu_fallback or opts.tangent == "modified":
+                raise _StepFailed(f"{own.name} tangent solve failed ({exc})") from exc
+            log.debug("%s tangent solve failed (%s); full Newton for the rest of the step",
+                      own.name, exc)  # fmt: skip
+            tangent = "full"
     if tangent == "modified":
         count = [0]
 
@@ -657,7 +674,7 @@ def _solve_tangent(
             K,
             r,
             M=M,
-            rtol=opts.krylov_tol,
+            rtol=rtol,
             restart=opts.krylov_restart,
             maxiter=-(-opts.krylov_maxiter // opts.krylov_restart),
             callback=cb,
