@@ -419,14 +419,13 @@ class Model:
         self._accumulate(idx, F, r)
 
     def _accumulate(self, idx: IntArray, F: FloatArray, r: FloatArray) -> None:
+        """Add forces F (k, 3), N, with lever arms r (k, 3), m, to blocks ``idx``."""
         n = self.system.n_blocks
         M = np.cross(r, F)
-        dyad = (r[:, :, None] * F[:, None, :]).reshape(-1, 9)
         for d in range(3):
             self.loads[:, d] += np.bincount(idx, F[:, d], n)
             self.loads[:, 3 + d] += np.bincount(idx, M[:, d], n)
-        for k in range(9):
-            self.load_dyads.reshape(n, 9)[:, k] += np.bincount(idx, dyad[:, k], n)
+        _add_dyads(self.load_dyads, idx, r, F)
 
     def add_traction(
         self, faces: Any, traction: FloatArray | Callable[[FloatArray], FloatArray]
@@ -455,10 +454,7 @@ class Model:
         nf = bnd.n_faces
         xf = np.stack([np.bincount(bnd.qp_face, wp[:, d], nf) for d in range(3)], axis=1)
         off = loc.boundary_qp[q] - xf[bnd.qp_face[q]] / bnd.areas[bnd.qp_face[q], None]
-        couple = (off[:, :, None] * F[:, None, :]).reshape(-1, 9)
-        n = self.system.n_blocks
-        for k in range(9):
-            self.load_couples.reshape(n, 9)[:, k] += np.bincount(blk, couple[:, k], n)
+        _add_dyads(self.load_couples, blk, off, F)
 
     def add_gravity(self, density: Any, g: Sequence[float] = (0.0, 0.0, -9.81)) -> None:
         """Add the weight of the blocks: ``ρ V g`` at every centroid.
@@ -483,6 +479,55 @@ class Model:
 
     def clear_loads(self) -> None:
         """Remove every load."""
-        self.loads[:] = 0.0
-        self.load_dyads[:] = 0.0
-        self.load_couples[:] = 0.0
+        for name in LOAD_FIELDS:
+            getattr(self, name)[:] = 0.0
+
+    def add_loads_from(self, other: Model, factor: float = 1.0) -> None:
+        """Add ``factor`` times another model's loads to this model's.
+
+        Every load array (:data:`LOAD_FIELDS`: forces and moments, their
+        dyads, the traction couples) goes together, so that a combined model,
+        e.g. dead plus scaled live loads on a twin of the same blocks, keeps
+        the stress read-outs (``Result.stress``, ``Result.recovered_stress``)
+        consistent with its loads.
+
+        Parameters
+        ----------
+        other : Model
+            A model on a block system with as many blocks as this one
+            (normally the same system).
+        factor : float
+            Scale of ``other``'s loads (dimensionless).
+
+        Raises
+        ------
+        InputError
+            ``other`` has a different number of blocks, or ``factor`` is not
+            a finite number.
+        """
+        if other.system.n_blocks != self.system.n_blocks:
+            raise InputError(
+                f"add_loads_from: the other model has {other.system.n_blocks} blocks, "
+                f"this one has {self.system.n_blocks}"
+            )
+        f = float(factor)
+        if not np.isfinite(f):
+            raise InputError(f"add_loads_from: factor must be finite, got {factor!r}")
+        for name in LOAD_FIELDS:
+            getattr(self, name)[:] += f * getattr(other, name)
+
+
+#: The load arrays of a :class:`Model`, (N, 6) forces and moments, (N, 3, 3)
+#: dyads and (N, 3, 3) traction couples; whatever copies or resets loads goes
+#: through this list (``Model.clear_loads``, ``Model.add_loads_from``), so a
+#: new load field cannot be forgotten by one of them.
+LOAD_FIELDS = ("loads", "load_dyads", "load_couples")
+
+
+def _add_dyads(target: FloatArray, idx: IntArray, r: FloatArray, F: FloatArray) -> None:
+    """``target[b] += Σ r ⊗ F`` over the rows of block b in ``idx``; target (N, 3, 3), N·m."""
+    n = target.shape[0]
+    dyad = (r[:, :, None] * F[:, None, :]).reshape(-1, 9)
+    flat = target.reshape(n, 9)  # a view: the sums land in target
+    for k in range(9):
+        flat[:, k] += np.bincount(idx, dyad[:, k], n)

@@ -533,7 +533,7 @@ def test_newton_deformable_block_on_incline():
     m2 = ffdem.Model(m.system, ffdem.Elastic(1e9, 1e9))
     m2.set_deformable([1], E=1e9, nu=0.3)
     m2.fix([0])
-    m2.loads[:] = m.loads
+    m2.add_loads_from(m)
     rl = ffdem.solve(m2, method="direct", tol=1e-12)
     np.testing.assert_allclose(rn.displacement, rl.displacement, rtol=1e-8, atol=1e-15)
 

@@ -74,6 +74,35 @@ def test_traction_integrates_force_and_moment() -> None:
     np.testing.assert_allclose(m.loads[0, 4], 1.0 / 12.0)
 
 
+def test_load_copies_keep_every_load_field() -> None:
+    """add_loads_from and clear_loads carry every load array, the traction couples included.
+
+    Why: the stress read-outs need the dyads and the couples of the same loads
+    as the forces; a combined model (dead + λ live on a twin, as in the
+    validation scenes) that copied only ``loads`` would solve right and report
+    a wrong ``recovered_stress``. The attribute scan fails if a new ``load*``
+    array is added to Model without joining ``LOAD_FIELDS``.
+    """
+    from ffdem.model import LOAD_FIELDS
+
+    s = ffdem.box_grid((2, 1, 2), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    m.add_traction(s.boundary.normals[:, 0] > 0.5, lambda p: np.c_[1e3 * p[:, 2], 0 * p[:, :2]])
+    m.add_force([0], (0.0, 0.0, -5.0), point=(0.2, 0.3, 0.9))
+    arrays = {k for k, v in vars(m).items() if k.startswith("load") and isinstance(v, np.ndarray)}
+    assert arrays == set(LOAD_FIELDS)
+    assert all(np.abs(getattr(m, k)).max() > 0 for k in LOAD_FIELDS)
+    twin = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    twin.add_loads_from(m, 2.0)
+    twin.add_loads_from(m, -0.5)
+    for k in LOAD_FIELDS:
+        np.testing.assert_array_equal(getattr(twin, k), 1.5 * getattr(m, k))
+    twin.clear_loads()
+    assert all(not getattr(twin, k).any() for k in LOAD_FIELDS)
+    with pytest.raises(ffdem.InputError, match="4 blocks, this one has 3"):
+        ffdem.Model(ffdem.box_grid((3, 1, 1), 1.0), ffdem.Elastic(1e9, 1e9)).add_loads_from(m)
+
+
 @pytest.mark.parametrize("kind", ["tetra", "mixed"])
 def test_unstructured_mesh_equilibrium(kind: str) -> None:
     """Tetra and pyramid/wedge/hex models: internal forces balance the loads block by block,

@@ -69,8 +69,8 @@ def lateral(sc: Scene, la: float, steps: int = 10, **kw: Any) -> dict[str, Any]:
     assert sc.dead is not None
     dead = ffdem.solve(sc.dead, steps=4, **kw)
     total = _twin(sc.live)  # same blocks, laws and supports
-    total.loads = RAMP * la * sc.live.loads + sc.dead.loads
-    total.load_dyads = RAMP * la * sc.live.load_dyads + sc.dead.load_dyads
+    total.add_loads_from(sc.live, RAMP * la)
+    total.add_loads_from(sc.dead)
     s = RAMP * la
     try:
         ffdem.solve(total, steps=steps, initial=dead, **kw)

@@ -147,12 +147,9 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
             )
             return out
     total = _twin(sc.live)
-    total.loads = scale * sc.live.loads + (0.0 if sc.dead is None else sc.dead.loads)
-    total.load_dyads = scale * sc.live.load_dyads
-    total.load_couples = scale * sc.live.load_couples
+    total.add_loads_from(sc.live, scale)
     if sc.dead is not None:
-        total.load_dyads = total.load_dyads + sc.dead.load_dyads
-        total.load_couples = total.load_couples + sc.dead.load_couples
+        total.add_loads_from(sc.dead)
 
     def record(step: dict[str, Any], dofs: np.ndarray, tau: np.ndarray) -> None:
         curve.append((step["load_factor"] * scale, float(dofs[b, d])))

@@ -55,6 +55,7 @@ import numpy as np
 import ffdem
 from ffdem.analyses import remove_mean_rigid_motion
 from ffdem.validation.boussinesq import Case, build_model
+from ffdem.validation.hardcases import _twin
 
 log = logging.getLogger("ffdem.validation.implicit_vs_explicit")
 
@@ -79,15 +80,8 @@ def cantilever(length: int, h: float = 1.0) -> ffdem.Model:
 
 def fresh(model: ffdem.Model) -> ffdem.Model:
     """A copy of the model's laws, supports and loads on the same block system."""
-    m = ffdem.Model(model.system, model.laws[0])
-    m.laws = list(model.laws)
-    m.law_index = model.law_index.copy()
-    m.fixed = model.fixed.copy()
-    m.prescribed = model.prescribed.copy()
-    m.prescribed_values = model.prescribed_values.copy()
-    m.loads = model.loads.copy()
-    m.load_dyads = model.load_dyads.copy()
-    m.load_couples = model.load_couples.copy()
+    m = _twin(model)
+    m.add_loads_from(model)
     return m
 
 
