@@ -21,7 +21,8 @@ ffdem.validation.fe_peer --compare``, or the families of ``make validate``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -120,6 +121,88 @@ def compare(
     for r in block_rows:
         t_fe, extra = fe_time_at(r[key], fe_e, fe_t)
         out.append(EqualError(int(r["n"]), r[key], r["wall"], t_fe, r["wall"] / t_fe, extra))
+    return out
+
+
+#: The compared errors: (block key, FE key, label). The FE peer has one σ_z, so
+#: both block read-outs of σ_z (raw ``C : ε`` and ``Result.recovered_stress``)
+#: are set against it.
+MEASURES = (
+    ("displacement", "displacement", "displacement"),
+    ("sigma_z", "sigma_z", "σ_z (raw C : ε)"),
+    ("sigma_z_recovered", "sigma_z", "σ_z (recovered)"),
+)
+
+
+def ladder_rows(
+    records: Sequence[dict[str, Any]], family: str, nu: float
+) -> list[dict[str, float]]:
+    """One family's rows at ν from ``make validate`` records, in order of n.
+
+    Each row has ``n``, ``wall`` (s) and the errors (%, L2 over R ≥ 5h) under
+    the block keys of :data:`MEASURES` that the record has.
+    """
+    rows = []
+    mine = (r for r in records if r.get("family") == family and r["nu"] == nu)
+    for r in sorted(mine, key=lambda r: r["n"]):
+        row = {
+            "n": r["n"],
+            "wall": r["wall_time"],
+            "displacement": 100 * float(r["errors"]["displacement"]["l2"]),
+            "sigma_z": 100 * float(r["errors"]["sigma_z"]["l2"]),
+        }
+        if "errors_recovered" in r:
+            row["sigma_z_recovered"] = 100 * float(r["errors_recovered"]["sigma_z"]["l2"])
+        rows.append(row)
+    return rows
+
+
+def report_data(records: Sequence[dict[str, Any]], nus: Sequence[float]) -> list[dict[str, Any]]:
+    """Deformable-block against FE-hex1 wall time at equal error, per ν (``metrics.json``).
+
+    One entry per ν, error measure and deformable size: ``nu``, ``measure``
+    (a block key of :data:`MEASURES`) and the fields of :class:`EqualError`.
+    Empty without both ladders.
+    """
+    out: list[dict[str, Any]] = []
+    for nu in nus:
+        blocks = ladder_rows(records, "deformable", nu)
+        fe = ladder_rows(records, "fe-hex1", nu)
+        if not blocks or len(fe) < 2:
+            continue
+        for key, fe_key, _ in MEASURES:
+            rows = [r for r in blocks if key in r]
+            try:
+                res = compare(rows, fe, key, fe_key)
+            except ffdem.InputError:  # fewer than two FE rows whose error falls
+                continue
+            out += [{"nu": nu, "measure": key, **asdict(e)} for e in res]
+    return out
+
+
+def section(records: Sequence[dict[str, Any]], nus: Sequence[float]) -> list[str]:
+    """Markdown of the wall-time ratios at equal error, deformable blocks against FE hex1."""
+    data = report_data(records, nus)
+    if not data:
+        return []
+    out = [
+        "### Deformable blocks against the FE peer at equal error",
+        "",
+        "For every deformable-block size, the FE-hex1 wall time at the same error (R ≥ 5h),"
+        " interpolated along the FE ladder of this run, and the ratio of the two wall times"
+        " (the issue's target: within 2×). " + NOTE,
+        "",
+    ]
+    names = [f.name for f in fields(EqualError)]
+    for nu in nus:
+        rows = [d for d in data if d["nu"] == nu]
+        if not rows:
+            continue
+        out += [f"ν = {nu:g}:", "", *HEAD]
+        for key, _, what in MEASURES:
+            res = [EqualError(**{k: d[k] for k in names}) for d in rows if d["measure"] == key]
+            out += table(res, what)
+        out += [""]
     return out
 
 

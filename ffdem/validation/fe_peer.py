@@ -462,11 +462,7 @@ def compare_blocks(fe: dict[str, Any], sizes: list[int], nu: float) -> list[str]
             f"{r['sigma_z_recovered']:7.3f} {r['wall']:8.2f}"
         )
     lines = list(equal_error.HEAD)
-    for key, fe_key, what in (
-        ("displacement", "displacement", "displacement"),
-        ("sigma_z", "sigma_z", "σ_z (raw C : ε)"),
-        ("sigma_z_recovered", "sigma_z", "σ_z (recovered)"),
-    ):
+    for key, fe_key, what in equal_error.MEASURES:
         lines += equal_error.table(equal_error.compare(blocks, fe["rows"], key, fe_key), what)
     print("\n".join(lines))
     print(equal_error.NOTE)

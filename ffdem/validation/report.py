@@ -24,8 +24,9 @@ from ffdem.solvers.registry import methods, new_solver
 
 from . import figures
 from .boussinesq import BCS, Case, Run, progress, run
+from .equal_error import report_data as equal_error_data
 from .fe_peer import FECase, FERun
-from .text import equal_error_data, family_rates, markdown, rates
+from .text import family_rates, markdown, rates
 from .text import ladder as ladder_rows
 
 log = logging.getLogger("ffdem.validation.report")

@@ -13,8 +13,6 @@ from typing import Any
 
 import numpy as np
 
-import ffdem
-
 from . import equal_error
 from .boussinesq import FIXED_RADIUS, fitted_rate
 
@@ -157,7 +155,7 @@ def _families_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]
         "",
     ]
     out += _families_judged(records, plan, fams)
-    out += _equal_error_section(records, plan)
+    out += equal_error.section(records, plan["nus"])
     return out
 
 
@@ -174,90 +172,6 @@ def _recovered_rates(rows: Sequence[Rec]) -> tuple[str, str]:
         f"{fitted_rate(h, np.array([r[reg]['sigma_z']['l2'] for r in rows])):.2f}"
         for reg in ("errors_recovered", "errors_fixed_recovered")
     )
-
-
-def _ladder_rows(records: Sequence[Rec], family: str, nu: float) -> list[dict[str, float]]:
-    """Rows (n, wall s, errors %) of one family at ν for :mod:`equal_error`."""
-    rows = []
-    for r in sorted(
-        (r for r in records if r.get("family") == family and r["nu"] == nu), key=lambda r: r["n"]
-    ):
-        row = {
-            "n": r["n"],
-            "wall": r["wall_time"],
-            "displacement": 100 * _l2(r, "displacement"),
-            "sigma_z": 100 * _l2(r, "sigma_z"),
-        }
-        if "errors_recovered" in r:
-            row["sigma_z_recovered"] = 100 * r["errors_recovered"]["sigma_z"]["l2"]
-        rows.append(row)
-    return rows
-
-
-def equal_error_data(records: Sequence[Rec], nus: Sequence[float]) -> list[dict[str, Any]]:
-    """Deformable-block against FE-hex1 wall time at equal error, per ν (``metrics.json``).
-
-    One entry per ν, error measure and deformable size: ``nu``, ``measure``
-    (``"displacement"``, ``"sigma_z"`` raw C : ε, ``"sigma_z_recovered"``),
-    and the fields of :class:`equal_error.EqualError`. Empty without both ladders.
-    """
-    out: list[dict[str, Any]] = []
-    for nu in nus:
-        blocks = _ladder_rows(records, "deformable", nu)
-        fe = _ladder_rows(records, "fe-hex1", nu)
-        if not blocks or len(fe) < 2:
-            continue
-        for key, fe_key in (
-            ("displacement", "displacement"),
-            ("sigma_z", "sigma_z"),
-            ("sigma_z_recovered", "sigma_z"),
-        ):
-            rows = [r for r in blocks if key in r]
-            try:
-                res = equal_error.compare(rows, fe, key, fe_key)
-            except ffdem.InputError:  # fewer than two FE rows whose error falls
-                continue
-            out += [{"nu": nu, "measure": key, **e.__dict__} for e in res]
-    return out
-
-
-_WHAT = {
-    "displacement": "displacement",
-    "sigma_z": "σ_z (raw C : ε)",
-    "sigma_z_recovered": "σ_z (recovered)",
-}
-
-
-def _equal_error_section(records: Sequence[Rec], plan: dict[str, Any]) -> list[str]:
-    """The table of wall-time ratios at equal error, deformable blocks against FE hex1."""
-    data = equal_error_data(records, plan["nus"])
-    if not data:
-        return []
-    out = [
-        "### Deformable blocks against the FE peer at equal error",
-        "",
-        "For every deformable-block size, the FE-hex1 wall time at the same error (R ≥ 5h),"
-        " interpolated along the FE ladder of this run, and the ratio of the two wall times"
-        " (the issue's target: within 2×). " + equal_error.NOTE,
-        "",
-    ]
-    for nu in plan["nus"]:
-        rows = [d for d in data if d["nu"] == nu]
-        if not rows:
-            continue
-        out += [f"ν = {nu:g}:", "", *equal_error.HEAD]
-        for key, what in _WHAT.items():
-            res = [
-                equal_error.EqualError(**{k: d[k] for k in _EQ_FIELDS})
-                for d in rows
-                if d["measure"] == key
-            ]
-            out += equal_error.table(res, what)
-        out += [""]
-    return out
-
-
-_EQ_FIELDS = ("n", "error", "wall", "fe_wall", "ratio", "extrapolated")
 
 
 def _families_judged(records: Sequence[Rec], plan: dict[str, Any], fams: list[str]) -> list[str]:
