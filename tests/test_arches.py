@@ -37,8 +37,9 @@ def test_arch_just_above_its_minimum_thickness_carries_its_weight(n: int, factor
 
 @pytest.mark.parametrize("n", [8, 16, 24, 40])
 def test_arch_below_its_minimum_thickness_is_not_reported_standing(n: int) -> None:
-    """No thrust line fits: no fraction of the weight is carried (the LP is infeasible),
-    and the certificate finds the potential unbounded below at the first step."""
+    """No thrust line fits: the LP does not carry the weight (not unbounded: self-weight
+    scales with λ, so an arch that carries it carries every multiple, the criterion of
+    ``arch_min_thickness``), and the Newton solve stops at once with a certified collapse."""
     sc, _ = arch_scene(n, 0.98 * t_min(n), "self")
     assert not limit(sc)["unbounded"]  # the LP carries no multiple of the weight either
     out = arches.self_weight(sc)

@@ -119,7 +119,7 @@ def test_rigid_result_carries_the_read_out_and_keeps_its_stress() -> None:
 def test_seed_case_read_out_beats_raw_block_stress(n: int) -> None:
     """Seed case, ν = 0.3, deformable blocks: the read-out's σ_z error (R ≥ 5h) is at least
     20 % below the raw C : ε's (measured 5.66 % against 7.54 % at 11³, 4.86 % against
-    6.36 % at 15³), the displacement is untouched, and the raw field is still ``stress``."""
+    6.36 % at 15³), and the read-out is a field of its own beside ``stress`` (not a copy)."""
     r = run(Case(n=n, nu=0.3, deformable=True), "direct")
     raw = r.metrics["errors"]["sigma_z"]["l2"]
     rec = r.metrics["errors_recovered"]["sigma_z"]["l2"]
