@@ -128,7 +128,8 @@ def test_distributed_piece_with_initial_stress_is_refused(petsc: None) -> None:
 
 @pytest.mark.parametrize("kind", ["mumps", "gamg"])
 def test_single_rank_matches_direct(petsc: None, kind: str) -> None:
-    """One rank, in this process: PETSc's result is the serial direct one (strains too)."""
+    """One rank, in this process: PETSc's result is the serial direct one (strains and the
+    face-traction read-out too: the replicated path builds its result like the serial one)."""
     m = _mixed()
     ref = ffdem.solve(m, method="direct", tol=1e-12)
     r = ffdem.solve(m, method="petsc", tol=1e-10, petsc_solver=kind)
@@ -136,6 +137,9 @@ def test_single_rank_matches_direct(petsc: None, kind: str) -> None:
     np.testing.assert_allclose(r.dofs, ref.dofs, rtol=0, atol=bound * abs(ref.dofs).max())
     np.testing.assert_allclose(r.strain, ref.strain, rtol=0, atol=bound * abs(ref.strain).max())
     np.testing.assert_allclose(r.stress, ref.stress, rtol=0, atol=bound * abs(ref.stress).max())
+    assert r.recovered_stress is not None and ref.recovered_stress is not None
+    atol = bound * abs(ref.recovered_stress).max()
+    np.testing.assert_allclose(r.recovered_stress, ref.recovered_stress, rtol=0, atol=atol)
     assert r.info["method"] == "petsc" and r.info["ranks"] == 1
     assert r.info["n_dofs"] == 12 * m.system.n_blocks
     assert r.info["residual"] <= 1e-10

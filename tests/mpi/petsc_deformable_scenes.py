@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scene_gauge import in_solve_gauge  # tests/mpi/scene_gauge.py, beside this script
 
 import ffdem
 from ffdem.parallel import rank
@@ -116,10 +117,7 @@ def serial_residual(model: ffdem.Model, r: ffdem.Result) -> float:
 
         B = np.zeros((system.n_blocks, 12, 6))
         B[:, :6] = rigid_modes(system).reshape(-1, 6, 6)
-        B = B.reshape(-1, 6)
-        pin = setup.plan.pinned_block
-        rows = slice(12 * pin, 12 * pin + 6)
-        q = q - B @ np.linalg.solve(B[rows], q[rows])
+        q = in_solve_gauge(q, B.reshape(-1, 6), setup.plan.pinned_block, 12)
     free = ~cons.ravel()
     b = (F - K @ np.where(free, 0.0, q))[free]
     res = (K @ q - F)[free]

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse.linalg  # noqa: F401  (the serial reference below)
+from scene_gauge import in_solve_gauge  # tests/mpi/scene_gauge.py, beside this script
 
 import ffdem
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
@@ -93,11 +94,7 @@ def serial_residual(model: ffdem.Model, dofs: np.ndarray) -> float:
         # there, so compare in the gauge of the solve: subtract the pinned motion.
         from ffdem.analyses.supports import rigid_modes
 
-        B = rigid_modes(system)
-        pin = setup.plan.pinned_block
-        rows = slice(6 * pin, 6 * pin + 6)
-        coef = np.linalg.solve(B[rows], q[rows])
-        q = q - B @ coef
+        q = in_solve_gauge(q, rigid_modes(system), setup.plan.pinned_block, 6)
     b = setup.loads.ravel() - K @ np.where(free, 0.0, q)
     r = (K @ q - setup.loads.ravel())[free]
     return float(np.linalg.norm(r) / np.linalg.norm(b[free]))
