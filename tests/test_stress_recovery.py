@@ -142,8 +142,8 @@ def test_seed_case_read_out_converges_over_the_fixed_region() -> None:
 def test_equal_error_interpolation_is_exact_on_a_power_law() -> None:
     """FE rows on t = 2 e^-3 exactly: the interpolated FE time at any error inside the
     ladder is the power law's, outside it is extrapolated along it and flagged; a row whose
-    error does not fall with n is left out, whatever its time; one usable row is an
-    InputError."""
+    error does not fall with n is left out, whatever its time; one usable row, or a
+    row that cannot be put on a log scale, is an InputError naming it."""
     e = np.array([4.0, 2.0, 1.0, 0.5])
     fe = [{"n": k, "wall": 2 * x**-3, "displacement": x} for k, x in enumerate(e)]
     fe.insert(2, {"n": 1.5, "wall": 20.0, "displacement": 3.0})  # worse than n = 1: dropped
@@ -155,8 +155,10 @@ def test_equal_error_interpolation_is_exact_on_a_power_law() -> None:
     assert a.fe_wall == pytest.approx(2 * 1.5**-3, rel=1e-12) and not a.extrapolated
     assert a.ratio == pytest.approx(10.0 / (2 * 1.5**-3), rel=1e-12)
     assert b.fe_wall == pytest.approx(2 * 0.25**-3, rel=1e-12) and b.extrapolated
-    with pytest.raises(ffdem.InputError):
-        equal_error.fe_time_at(1.0, [1.0, 2.0], [1.0, 2.0])  # error rises with time
+    with pytest.raises(ffdem.InputError, match="of 2 rows .* only 1 do"):
+        equal_error.fe_time_at(1.0, [1.0, 2.0], [1.0, 2.0])  # the error rises with n
+    with pytest.raises(ffdem.InputError, match="FE row 1 has wall time 0.0"):
+        equal_error.fe_time_at(1.0, [2.0, 0.5], [1.0, 0.0])
 
 
 def test_equal_error_tolerates_noisy_times() -> None:

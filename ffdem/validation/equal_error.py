@@ -80,12 +80,25 @@ def fe_time_at(
     """
     err, wall = np.asarray(fe_errors, dtype=float), np.asarray(fe_walls, dtype=float)
     if err.shape != wall.shape or err.ndim != 1:
-        raise ffdem.InputError("FE errors and wall times must be two 1-D sequences of one length")
-    if not (error > 0 and np.all(err > 0) and np.all(wall > 0)):
-        raise ffdem.InputError("errors and wall times must be positive for a log–log interpolation")
+        raise ffdem.InputError(
+            "FE errors and wall times must be two 1-D sequences of one length, "
+            f"got shapes {err.shape} and {wall.shape}"
+        )
+    if not error > 0:
+        raise ffdem.InputError(f"the block error must be positive (log–log), got {error!r}")
+    for what, arr in (("error", err), ("wall time", wall)):
+        bad = np.flatnonzero(~(arr > 0))
+        if len(bad):
+            i = int(bad[0])
+            raise ffdem.InputError(
+                f"FE row {i} has {what} {float(arr[i])!r}: it must be positive (log–log)"
+            )
     e, t = _monotone(err, wall)
     if len(e) < 2:
-        raise ffdem.InputError("the FE ladder needs two rows whose error falls with n")
+        raise ffdem.InputError(
+            f"the FE ladder needs two rows whose error falls with n; of {len(err)} rows "
+            f"(errors {err.tolist()} %) only {len(e)} do"
+        )
     le, lt = np.log(e), np.log(t)  # le decreasing
     inside = e[-1] <= error <= e[0]
     if inside:
