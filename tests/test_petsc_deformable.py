@@ -198,7 +198,8 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str) -> None:
 
     Mixed rigid/deformable (supports and prescribed motion), floating with
     calibrated bonding springs, a confined column (fixed strain components)
-    and an in-situ state with a push; MUMPS and GAMG, both partitioners.
+    and an in-situ state with a push; MUMPS and GAMG, both partitioners. The
+    fields compared include ``recovered_stress`` (built as on the serial path).
     """
     ranks = mpi_report["ranks"]
     for r, report in mpi_report["reports"].items():
@@ -209,7 +210,7 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str) -> None:
             assert got["partitioner"] == ("rcb" if run.endswith("rcb") else "ptscotch")
         assert got["serial_residual"] <= 1e-10  # the tolerance, in the serial 12-DOF matrix
         bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
-        for key in ("dof_error", "strain_error", "stress_error", "normal_error"):
+        for key in ("dof_error", "strain_error", "stress_error", "recovered_error", "normal_error"):
             assert got[key] <= bound, (r, key, got[key])
         assert got["rigid_strain_max"] == 0.0  # rigid blocks keep zero strain
         if "gamg" in run:

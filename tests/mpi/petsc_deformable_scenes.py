@@ -251,6 +251,7 @@ def main(out: Path) -> None:
             "dof_error": _rel(r.dofs, ref.dofs),
             "strain_error": _rel(r.strain, ref.strain),
             "stress_error": _rel(r.stress, ref.stress),
+            "recovered_error": _rel(r.recovered_stress, ref.recovered_stress),
             "normal_error": _rel(r.contact_normal_stress, ref.contact_normal_stress),
             "serial_residual": serial_residual(model, r),
             "petsc_residual": float(r.info["residual"]),
