@@ -288,14 +288,15 @@ RUNS = [
 @pytest.mark.parametrize("run", RUNS)
 @pytest.mark.parametrize("r", [0, 1])
 def test_mpi_distributed_matches_serial(mpi_report: dict, run: str, r: int) -> None:
-    """Each rank's blocks and contacts equal the serial direct solve's."""
+    """Each rank's blocks (recovered_stress included) and contacts equal the serial direct
+    solve's."""
     got = mpi_report[r][run]
     assert got["floating"] == run.startswith("floating")
     assert got["residual"] <= 1e-10
     bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
-    for key in ("dofs", "halo_dofs", "stress", "reactions", "contacts"):
+    for key in ("dofs", "halo_dofs", "stress", "recovered", "reactions", "contacts"):
         assert got[key] <= bound, (key, got[key])
-    assert got["halo_nan"]  # halo stress is not claimed
+    assert got["halo_nan"]  # halo stresses (raw and recovered) are not claimed
 
 
 @pytest.mark.parametrize("r", [0, 1])

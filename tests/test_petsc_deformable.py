@@ -231,8 +231,9 @@ def test_mpi_distributed_model_matches_serial_direct(mpi_report: dict, run: str)
     """A distributed model (each rank holds its piece) with deformable blocks.
 
     Every rank's owned and halo blocks equal the serial direct solve of the
-    whole grid; halo stress is NaN (not claimed); the ``.pvtu`` of the pieces
-    warps every vertex by the serial solve's affine field u + θ × r + ε r.
+    whole grid (``recovered_stress`` included); halo stresses are NaN (not
+    claimed); the ``.pvtu`` of the pieces warps every vertex by the serial
+    solve's affine field u + θ × r + ε r.
     In the mixed scene rank 0's piece has no deformable block at all on two
     ranks: it must still build 12-DOF rows, or the ranks disagree on the matrix.
     """
@@ -244,7 +245,13 @@ def test_mpi_distributed_model_matches_serial_direct(mpi_report: dict, run: str)
         assert got["residual"] <= 1e-10
         assert got["halo_nan"] or ranks == 1
         bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
-        for key in ("dof_error", "halo_dof_error", "strain_error", "stress_error"):
+        for key in (
+            "dof_error",
+            "halo_dof_error",
+            "strain_error",
+            "stress_error",
+            "recovered_error",
+        ):
             assert got[key] <= bound, (r, key, got[key])
     if "mumps" in run:  # rank 0 read the .pvtu of the pieces back with VTK
         assert 0.0 <= mpi_report["reports"][0][run]["pvtu_error"] <= 1e-12

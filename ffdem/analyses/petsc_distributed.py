@@ -38,7 +38,13 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import block_stress, contact_mean_tractions, elastic_tractions, gather_point_forces
+from ..assembly import (
+    block_stress,
+    contact_mean_tractions,
+    elastic_tractions,
+    face_traction_stress,
+    gather_point_forces,
+)
 from ..assembly import deformable as dfm
 from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
@@ -425,12 +431,19 @@ def _result(
     sol: dict[str, Any],
     floating: bool,
 ) -> Result:
-    """The :class:`Result` over the local blocks (halo stress and reactions NaN)."""
+    """The :class:`Result` over the local blocks (halo stresses and reactions NaN).
+
+    A halo block lacks the contacts beyond the halo, so its stresses are not
+    claimed; an owned block has all its contacts here (one halo layer), so its
+    ``stress`` and ``recovered_stress`` are those of the whole model.
+    """
     system = model.system
     assert isinstance(system, DistributedBlockSystem)
     halo = ~system.owned
     stress = block_stress(system, tau, model.load_dyads)
     stress[halo] = np.nan
+    recovered = face_traction_stress(system, tau, model.load_dyads, model.load_couples)
+    recovered[halo] = np.nan
     sn, ss = contact_mean_tractions(system, tau)
     applied = np.asarray(model.loads, dtype=float).copy()
     applied[own] = loads_own
@@ -460,4 +473,5 @@ def _result(
         info=info,
         reactions=reactions,
         applied_loads=applied,
+        recovered_stress=recovered,
     )

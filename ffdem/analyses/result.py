@@ -81,7 +81,7 @@ class Result:
         couples of the bonding springs' penalty on the strain jumps, and is the
         better estimate of the stress at the block centroid (docs/theory.md §13,
         "Stress recovery"). ``stress`` stays the raw block average (``C : ε`` for
-        deformable blocks). None from the distributed PETSc path.
+        deformable blocks). NaN on the halo blocks of a distributed model's piece.
     """
 
     displacement: FloatArray

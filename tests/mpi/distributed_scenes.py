@@ -78,6 +78,12 @@ def contact_keys(system: ffdem.BlockSystem, serial_ids: np.ndarray) -> np.ndarra
     return p[:, 0] * 10**6 + p[:, 1]
 
 
+def _halo_nan(res: ffdem.Result, piece) -> bool:
+    """Both stresses of every halo block are NaN (not claimed)."""
+    halo = ~piece.owned
+    return bool(np.isnan(res.stress[halo]).all() and np.isnan(res.recovered_stress[halo]).all())
+
+
 def compare(name, solver, comm, out, report) -> None:
     build, make_piece, make_serial = SCENES[name]
     piece = make_piece(comm)
@@ -88,7 +94,8 @@ def compare(name, solver, comm, out, report) -> None:
         serial = make_serial()
         r = ffdem.solve(build(serial), method="direct")
         ref = {
-            "dofs": r.dofs, "stress": r.stress, "reactions": r.reactions,
+            "dofs": r.dofs, "stress": r.stress, "recovered": r.recovered_stress,
+            "reactions": r.reactions,
             "sn": r.contact_normal_stress, "applied": r.applied_loads,
             "keys": contact_keys(serial, np.arange(serial.n_blocks)),
         }  # fmt: skip
@@ -101,6 +108,8 @@ def compare(name, solver, comm, out, report) -> None:
         "halo_dofs": float(np.abs(res.dofs - ref["dofs"][piece.serial_ids]).max() / scale),
         "stress": float(np.abs(res.stress[own] - ref["stress"][g]).max()
                         / np.abs(ref["stress"]).max()),
+        "recovered": float(np.abs(res.recovered_stress[own] - ref["recovered"][g]).max()
+                           / np.abs(ref["recovered"]).max()),
         # Relative to the larger of the reactions and the loads: a floating model's
         # only reaction (its pinned block) is zero up to rounding.
         "reactions": float(np.abs(res.reactions[own] - ref["reactions"][g]).max()
@@ -117,7 +126,7 @@ def compare(name, solver, comm, out, report) -> None:
         **err, "iterations": res.iterations, "residual": res.info["residual"],
         "floating": res.info["floating"], "local_blocks": piece.n_blocks,
         "owned": int(piece.owned.sum()), "model_rows": len(model.loads),
-        "n_global": piece.n_global, "halo_nan": bool(np.isnan(res.stress[~piece.owned]).all()),
+        "n_global": piece.n_global, "halo_nan": _halo_nan(res, piece),
     }  # fmt: skip
     if name == "supported" and solver == "mumps":
         path = ffdem.write_pvtu(out / "supported", model, res)

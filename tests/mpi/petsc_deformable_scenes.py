@@ -206,6 +206,7 @@ def compare_distributed(name: str, build, solver: str, out: Path) -> dict:
             "dofs": r.dofs,
             "strain": r.strain,
             "stress": r.stress,
+            "recovered": r.recovered_stress,
             "centroids": serial.centroids,
         }
     ref = comm.bcast(ref, root=0)
@@ -222,7 +223,11 @@ def compare_distributed(name: str, build, solver: str, out: Path) -> dict:
         "halo_dof_error": _rel(res.dofs, ref["dofs"][piece.serial_ids]),
         "strain_error": _rel(res.strain[own], ref["strain"][g]),
         "stress_error": _rel(res.stress[own], ref["stress"][g]),
-        "halo_nan": bool(np.isnan(res.stress[~piece.owned]).all()),
+        "recovered_error": _rel(res.recovered_stress[own], ref["recovered"][g]),
+        "halo_nan": bool(
+            np.isnan(res.stress[~piece.owned]).all()
+            and np.isnan(res.recovered_stress[~piece.owned]).all()
+        ),
         "residual": float(res.info["residual"]),
         "iterations": int(res.iterations),
         "distributed": bool(res.info.get("distributed", False)),
