@@ -206,7 +206,8 @@ def test_rigid_results_are_written_bit_for_bit_as_before(tmp_path) -> None:
 
 
 def test_pvtu_piece_of_a_deformable_model(mixed, tmp_path) -> None:
-    """write_pvtu of a replicated deformable model writes the same affine vertex field."""
+    """write_pvtu of a replicated deformable model writes the same affine vertex field,
+    strain and recovered stress as write_vtu."""
     m, r = mixed
     s = m.system
     path = ffdem.write_pvtu(tmp_path / "mixed", m, r)
@@ -219,3 +220,6 @@ def test_pvtu_piece_of_a_deformable_model(mixed, tmp_path) -> None:
     u = _affine(r, s.centroids, b, x)
     np.testing.assert_allclose(warp(g, "displacement"), x + u, rtol=0, atol=1e-12 * abs(u).max())
     np.testing.assert_allclose(arrays(g.GetCellData())["strain"].reshape(-1, 3, 3), r.strain)
+    assert r.recovered_stress is not None
+    rec = arrays(g.GetCellData())["recovered_stress"].reshape(-1, 3, 3)
+    np.testing.assert_allclose(rec, r.recovered_stress)

@@ -7,8 +7,8 @@ parallel unstructured-grid format splits the output instead:
 - ``<stem>_<r>.vtu`` (one *piece* per rank r, written by rank r through
   meshio): the blocks that rank r owns (not its halo), with the same block
   fields as :func:`ffdem.write_vtu` (cell data ``displacement``, ``rotation``,
-  ``stress``, ``stress_zz``, ``volume``, ``fixed_dofs``, ``strain`` with
-  deformable blocks, point data ``displacement`` for Warp By Vector: the
+  ``stress``, ``stress_zz``, ``volume``, ``fixed_dofs``, ``strain`` and
+  ``recovered_stress`` with deformable blocks, point data ``displacement`` for Warp By Vector: the
   affine field of a deformable block), plus ``block_id`` (the block's index
   in the serial :func:`ffdem.box_grid`) and ``rank``;
 - ``<stem>.pvtu`` (rank 0): an XML index naming the pieces and the type and
@@ -84,6 +84,8 @@ def _piece(model: Model, result: Result | None, blocks: np.ndarray, ids: np.ndar
         cell_data["stress_zz"] = result.stress[blocks, 2, 2]
         if result.strain is not None:  # deformable blocks: their strain, as write_vtu
             cell_data["strain"] = result.strain[blocks].reshape(-1, 9)
+            if result.recovered_stress is not None:  # and the face-traction read-out
+                cell_data["recovered_stress"] = result.recovered_stress[blocks].reshape(-1, 9)
         point_data["displacement"] = block_motion(result, system.centroids, local, cells.points)
     split = np.cumsum(sizes)[:-1]
     return meshio.Mesh(
