@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import BlockSystem, Contacts
-from ..geometry.faces import FloatArray, IntArray
+from ..geometry import BlockSystem
+from ..geometry.faces import FloatArray
 
 
 def block_stress(
@@ -38,38 +38,19 @@ def block_stress(
         ``Σ (p − x_b) ⊗ F`` of the external surface loads on each block.
     """
     c = system.contacts
-    f = c.qp_weights[:, None] * tau
-    dyads = _contact_dyads(system, c.pairs[c.qp_face], system.local.contact_qp, f)
-    return _average(system, dyads, load_dyads)
-
-
-def _contact_dyads(
-    system: BlockSystem, pairs: IntArray, points: FloatArray, forces: FloatArray
-) -> FloatArray:
-    """``Σ (p − x_b) ⊗ F`` on every block of forces F at points p, shape (N, 3, 3), N·m.
-
-    ``pairs`` (k, 2) names the blocks (a, b) of each force (k, 3), which acts
-    on a and, reversed, on b. Lever arms are taken from model-local
-    coordinates (``system.local``) so that they keep their precision far from
-    the origin.
-    """
     n = system.n_blocks
-    loc = system.local
-    a, b = pairs[:, 0], pairs[:, 1]
-    da = np.einsum("qi,qj->qij", points - loc.centroids[a], forces).reshape(-1, 9)
-    db = np.einsum("qi,qj->qij", points - loc.centroids[b], forces).reshape(-1, 9)
+    pair = c.pairs[c.qp_face]
+    a, b = pair[:, 0], pair[:, 1]
+    f = c.qp_weights[:, None] * tau
+    loc = system.local  # model-local lever arms
+    da = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[a], f).reshape(-1, 9)
+    db = np.einsum("qi,qj->qij", loc.contact_qp - loc.centroids[b], f).reshape(-1, 9)
     s = np.empty((n, 9))
     for k in range(9):
         s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
-    return s.reshape(n, 3, 3)
-
-
-def _average(system: BlockSystem, dyads: FloatArray, *loads: FloatArray | None) -> FloatArray:
-    """Symmetric part of the summed dyads (plus the non-None ``loads``) over each volume, Pa."""
-    sig = dyads
-    for extra in loads:
-        if extra is not None:
-            sig = sig + extra
+    sig = s.reshape(n, 3, 3)
+    if load_dyads is not None:
+        sig = sig + load_dyads
     sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
     return sig / system.volumes[:, None, None]
 
@@ -107,10 +88,25 @@ def face_traction_stress(
         are subtracted, so that the loads also act at their face centroids.
     """
     c = system.contacts
-    dyads = _contact_dyads(
-        system, c.pairs, system.local.contact_centroids, _face_resultants(c, tau)
-    )
-    return _average(system, dyads, load_dyads, None if load_couples is None else -load_couples)
+    n = system.n_blocks
+    loc = system.local
+    m = c.n_contacts
+    f = c.qp_weights[:, None] * tau
+    F = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    a, b = c.pairs[:, 0], c.pairs[:, 1]
+    xf = loc.contact_centroids
+    da = np.einsum("ci,cj->cij", xf - loc.centroids[a], F).reshape(-1, 9)
+    db = np.einsum("ci,cj->cij", xf - loc.centroids[b], F).reshape(-1, 9)
+    s = np.empty((n, 9))
+    for k in range(9):
+        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
+    sig = s.reshape(n, 3, 3)
+    if load_dyads is not None:
+        sig = sig + load_dyads
+    if load_couples is not None:
+        sig = sig - load_couples
+    sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
+    return sig / system.volumes[:, None, None]
 
 
 def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -122,14 +118,10 @@ def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatA
     shear : (M,) float, Pa
     """
     c = system.contacts
-    mean = _face_resultants(c, tau) / c.areas[:, None]
+    m = c.n_contacts
+    f = c.qp_weights[:, None] * tau
+    total = np.stack([np.bincount(c.qp_face, f[:, d], m) for d in range(3)], axis=1)
+    mean = total / c.areas[:, None]
     normal = np.einsum("cd,cd->c", mean, c.normals)
     shear = np.linalg.norm(mean - normal[:, None] * c.normals, axis=1)
     return normal, shear
-
-
-def _face_resultants(contacts: Contacts, tau: FloatArray) -> FloatArray:
-    """Resultant ``Σ_p w_p τ(p)`` of the traction on each contact face, shape (M, 3), N."""
-    f = contacts.qp_weights[:, None] * tau
-    m = contacts.n_contacts
-    return np.stack([np.bincount(contacts.qp_face, f[:, d], m) for d in range(3)], axis=1)
