@@ -119,7 +119,7 @@ def test_rigid_result_carries_the_read_out_and_keeps_its_stress() -> None:
 def test_seed_case_read_out_beats_raw_block_stress(n: int) -> None:
     """Seed case, ν = 0.3, deformable blocks: the read-out's σ_z error (R ≥ 5h) is at least
     20 % below the raw C : ε's (measured 5.66 % against 7.54 % at 11³, 4.86 % against
-    6.36 % at 15³), the displacement is untouched, and the raw field is still ``stress``."""
+    6.36 % at 15³), and the read-out is a field of its own beside ``stress`` (not a copy)."""
     r = run(Case(n=n, nu=0.3, deformable=True), "direct")
     raw = r.metrics["errors"]["sigma_z"]["l2"]
     rec = r.metrics["errors_recovered"]["sigma_z"]["l2"]
@@ -142,8 +142,8 @@ def test_seed_case_read_out_converges_over_the_fixed_region() -> None:
 def test_equal_error_interpolation_is_exact_on_a_power_law() -> None:
     """FE rows on t = 2 e^-3 exactly: the interpolated FE time at any error inside the
     ladder is the power law's, outside it is extrapolated along it and flagged; a row whose
-    error does not fall with n is left out, whatever its time; one usable row is an
-    InputError."""
+    error does not fall with n is left out, whatever its time; one usable row, or a
+    row that cannot be put on a log scale, is an InputError naming it."""
     e = np.array([4.0, 2.0, 1.0, 0.5])
     fe = [{"n": k, "wall": 2 * x**-3, "displacement": x} for k, x in enumerate(e)]
     fe.insert(2, {"n": 1.5, "wall": 20.0, "displacement": 3.0})  # worse than n = 1: dropped
@@ -155,8 +155,10 @@ def test_equal_error_interpolation_is_exact_on_a_power_law() -> None:
     assert a.fe_wall == pytest.approx(2 * 1.5**-3, rel=1e-12) and not a.extrapolated
     assert a.ratio == pytest.approx(10.0 / (2 * 1.5**-3), rel=1e-12)
     assert b.fe_wall == pytest.approx(2 * 0.25**-3, rel=1e-12) and b.extrapolated
-    with pytest.raises(ffdem.InputError):
-        equal_error.fe_time_at(1.0, [1.0, 2.0], [1.0, 2.0])  # error rises with time
+    with pytest.raises(ffdem.InputError, match="of 2 rows .* only 1 do"):
+        equal_error.fe_time_at(1.0, [1.0, 2.0], [1.0, 2.0])  # the error rises with n
+    with pytest.raises(ffdem.InputError, match="FE row 1 has wall time 0.0"):
+        equal_error.fe_time_at(1.0, [2.0, 0.5], [1.0, 0.0])
 
 
 def test_equal_error_tolerates_noisy_times() -> None:

@@ -21,7 +21,8 @@ ffdem.validation.fe_peer --compare``, or the families of ``make validate``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -79,12 +80,25 @@ def fe_time_at(
     """
     err, wall = np.asarray(fe_errors, dtype=float), np.asarray(fe_walls, dtype=float)
     if err.shape != wall.shape or err.ndim != 1:
-        raise ffdem.InputError("FE errors and wall times must be two 1-D sequences of one length")
-    if not (error > 0 and np.all(err > 0) and np.all(wall > 0)):
-        raise ffdem.InputError("errors and wall times must be positive for a log–log interpolation")
+        raise ffdem.InputError(
+            "FE errors and wall times must be two 1-D sequences of one length, "
+            f"got shapes {err.shape} and {wall.shape}"
+        )
+    if not error > 0:
+        raise ffdem.InputError(f"the block error must be positive (log–log), got {error!r}")
+    for what, arr in (("error", err), ("wall time", wall)):
+        bad = np.flatnonzero(~(arr > 0))
+        if len(bad):
+            i = int(bad[0])
+            raise ffdem.InputError(
+                f"FE row {i} has {what} {float(arr[i])!r}: it must be positive (log–log)"
+            )
     e, t = _monotone(err, wall)
     if len(e) < 2:
-        raise ffdem.InputError("the FE ladder needs two rows whose error falls with n")
+        raise ffdem.InputError(
+            f"the FE ladder needs two rows whose error falls with n; of {len(err)} rows "
+            f"(errors {err.tolist()} %) only {len(e)} do"
+        )
     le, lt = np.log(e), np.log(t)  # le decreasing
     inside = e[-1] <= error <= e[0]
     if inside:
@@ -120,6 +134,88 @@ def compare(
     for r in block_rows:
         t_fe, extra = fe_time_at(r[key], fe_e, fe_t)
         out.append(EqualError(int(r["n"]), r[key], r["wall"], t_fe, r["wall"] / t_fe, extra))
+    return out
+
+
+#: The compared errors: (block key, FE key, label). The FE peer has one σ_z, so
+#: both block read-outs of σ_z (raw ``C : ε`` and ``Result.recovered_stress``)
+#: are set against it.
+MEASURES = (
+    ("displacement", "displacement", "displacement"),
+    ("sigma_z", "sigma_z", "σ_z (raw C : ε)"),
+    ("sigma_z_recovered", "sigma_z", "σ_z (recovered)"),
+)
+
+
+def ladder_rows(
+    records: Sequence[dict[str, Any]], family: str, nu: float
+) -> list[dict[str, float]]:
+    """One family's rows at ν from ``make validate`` records, in order of n.
+
+    Each row has ``n``, ``wall`` (s) and the errors (%, L2 over R ≥ 5h) under
+    the block keys of :data:`MEASURES` that the record has.
+    """
+    rows = []
+    mine = (r for r in records if r.get("family") == family and r["nu"] == nu)
+    for r in sorted(mine, key=lambda r: r["n"]):
+        row = {
+            "n": r["n"],
+            "wall": r["wall_time"],
+            "displacement": 100 * float(r["errors"]["displacement"]["l2"]),
+            "sigma_z": 100 * float(r["errors"]["sigma_z"]["l2"]),
+        }
+        if "errors_recovered" in r:
+            row["sigma_z_recovered"] = 100 * float(r["errors_recovered"]["sigma_z"]["l2"])
+        rows.append(row)
+    return rows
+
+
+def report_data(records: Sequence[dict[str, Any]], nus: Sequence[float]) -> list[dict[str, Any]]:
+    """Deformable-block against FE-hex1 wall time at equal error, per ν (``metrics.json``).
+
+    One entry per ν, error measure and deformable size: ``nu``, ``measure``
+    (a block key of :data:`MEASURES`) and the fields of :class:`EqualError`.
+    Empty without both ladders.
+    """
+    out: list[dict[str, Any]] = []
+    for nu in nus:
+        blocks = ladder_rows(records, "deformable", nu)
+        fe = ladder_rows(records, "fe-hex1", nu)
+        if not blocks or len(fe) < 2:
+            continue
+        for key, fe_key, _ in MEASURES:
+            rows = [r for r in blocks if key in r]
+            try:
+                res = compare(rows, fe, key, fe_key)
+            except ffdem.InputError:  # fewer than two FE rows whose error falls
+                continue
+            out += [{"nu": nu, "measure": key, **asdict(e)} for e in res]
+    return out
+
+
+def section(records: Sequence[dict[str, Any]], nus: Sequence[float]) -> list[str]:
+    """Markdown of the wall-time ratios at equal error, deformable blocks against FE hex1."""
+    data = report_data(records, nus)
+    if not data:
+        return []
+    out = [
+        "### Deformable blocks against the FE peer at equal error",
+        "",
+        "For every deformable-block size, the FE-hex1 wall time at the same error (R ≥ 5h),"
+        " interpolated along the FE ladder of this run, and the ratio of the two wall times"
+        " (the issue's target: within 2×). " + NOTE,
+        "",
+    ]
+    names = [f.name for f in fields(EqualError)]
+    for nu in nus:
+        rows = [d for d in data if d["nu"] == nu]
+        if not rows:
+            continue
+        out += [f"ν = {nu:g}:", "", *HEAD]
+        for key, _, what in MEASURES:
+            res = [EqualError(**{k: d[k] for k in names}) for d in rows if d["measure"] == key]
+            out += table(res, what)
+        out += [""]
     return out
 
 
