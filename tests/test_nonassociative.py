@@ -66,7 +66,9 @@ def _run(non_associative):
     dead = ffdem.solve(sc.dead, steps=4)
     total = hardcases._twin(sc.live)
     scale = 1.25 * ref
-    total.loads = scale * sc.live.loads + sc.dead.loads
+    total.clear_loads()
+    total.add_loads_from(sc.live, scale)
+    total.add_loads_from(sc.dead)
     with pytest.raises(ffdem.ConvergenceError) as err:
         ffdem.solve(total, steps=10, initial=dead, non_associative=non_associative)
     return err.value, scale, ref

@@ -111,7 +111,7 @@ def fingerprint(
         "geometry": geometry,
         "laws": laws,
         "supports": supports,
-        "loads": _digest(loads, model.load_dyads, *extra),
+        "loads": _digest(loads, model.load_dyads, model.load_couples, *extra),
     }
 
 
