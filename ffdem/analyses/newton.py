@@ -295,10 +295,14 @@ def solve_nonlinear(
     if tangent_solver is not None:
         backend["tangent_backend"] = tangent_solver.name
     step_fn = _newton_step
-    if not problem.associative and opts.non_associative == "frozen":
+    if not problem.associative and opts.non_associative != "residual":
         from . import nonassociative  # ψ ≠ φ: a sequence of associative problems
 
-        step_fn = nonassociative.frozen_step
+        step_fn = (
+            nonassociative.frozen_step
+            if opts.non_associative == "frozen"
+            else nonassociative.true_first_step
+        )
     while state.lam < 1.0 - 1e-12:
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end

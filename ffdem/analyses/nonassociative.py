@@ -189,6 +189,46 @@ def frozen_step(
     return dofs, true, record
 
 
+def true_first_step(
+    problem: _Problem,
+    state: _State,
+    lam: float,
+    tol: float,
+    energy_tol: float,
+    opts: NewtonOptions,
+    M: spla.LinearOperator,
+    elastic: LinearSolver,
+    tangent_solver: LinearSolver | None = None,
+) -> tuple[np.ndarray, Any, dict[str, Any]]:
+    """One load step by Newton on the true law first, the frozen-bound sequence on failure.
+
+    The default scheme (``non_associative="auto"``). Where the true-law Newton
+    step converges (most steps: nothing slides, or sliding that its merit
+    handles) it is the answer and costs no more than ``"residual"``; the
+    frozen-bound sequence runs only for the steps it fails, to solve them or
+    to certify the collapse of the frozen problem. On the Mohr–Coulomb seed
+    cube at 25³ (φ = 30°, ψ = 0) the frozen-first scheme took 3.3× the time of
+    the true-law Newton for the same answer (docs/nonlinear.md).
+
+    Same arguments, return value and exceptions as :func:`frozen_step`;
+    ``record["fallback"] = "frozen"`` marks a step that the frozen sequence solved.
+    """
+    from .newton import _newton_step, _StepFailed
+
+    args = (tol, energy_tol, opts, M, elastic, tangent_solver)
+    try:
+        return _newton_step(problem, state, lam, *args)
+    except _StepFailed as first:
+        out, iters = _fixed_point(problem, state, lam, args)
+        if isinstance(out, tuple):
+            dofs, resp, record = out
+            record.update(iterations=iters, fallback="frozen")
+            return dofs, resp, record
+        if getattr(out, "problem", None) is None:
+            raise first from None  # no self-consistent frozen problem to certify
+        raise out from None
+
+
 def _fixed_point(
     problem: _Problem, state: _State, lam: float, args: tuple[Any, ...]
 ) -> tuple[Any, int]:

@@ -25,7 +25,7 @@ from ..keywords import check_known
 #: Newton tangents (:mod:`ffdem.analyses.newton`).
 TANGENTS = ("auto", "full", "modified")
 #: Schemes for joints with dilation ψ ≠ φ (:mod:`ffdem.analyses.nonassociative`).
-NON_ASSOCIATIVE = ("frozen", "residual")
+NON_ASSOCIATIVE = ("auto", "frozen", "residual")
 
 
 def _count(name: str, v: Any) -> None:
@@ -88,11 +88,14 @@ class NewtonOptions:
     keep_steps : bool
         Keep the Result of every converged step in ``result.steps`` (default
         False), e.g. for ``ffdem.write_pvd(path, model, result.steps)``.
-    non_associative : {"frozen", "residual"}
-        Joints with dilation ψ ≠ φ: ``"frozen"`` (default) solves every step as a
-        sequence of associative problems with the normal bound frozen
-        (:mod:`ffdem.analyses.nonassociative`); ``"residual"`` runs Newton on the
-        true law with ½‖r‖² as merit (never certifies a collapse).
+    non_associative : {"auto", "frozen", "residual"}
+        Joints with dilation ψ ≠ φ: ``"auto"`` (default) runs Newton on the true
+        law and, for a step where that fails, the sequence of associative
+        problems with the normal bound frozen, which solves the step or
+        certifies the frozen problem's collapse; ``"frozen"`` solves every step
+        by that sequence (:mod:`ffdem.analyses.nonassociative`); ``"residual"``
+        runs Newton on the true law with ½‖r‖² as merit only (never certifies a
+        collapse).
     """
 
     tangent: str = "auto"
@@ -110,7 +113,7 @@ class NewtonOptions:
     initial: Any = None
     progress: bool = False
     keep_steps: bool = False
-    non_associative: str = "frozen"
+    non_associative: str = "auto"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tangent, str) or self.tangent not in TANGENTS:
