@@ -98,6 +98,11 @@ SETUPS = ("fast", "pyamg")
 #: iterations (ffdem.benchmarks.tune_amg).
 FILTER_WEAK_FRACTION = 1.0 / 3.0
 
+#: Options that replace the defaults on an anisotropic lattice (at least
+#: :data:`FILTER_WEAK_FRACTION` of the fine connections weak), where the
+#: aggregates are built again with them. ``"anisotropic"`` may name only these.
+ANISOTROPIC_KEYS = ("strength", "max_coarse", "presmoother", "postsmoother", "coarse_solver")
+ANISOTROPIC: dict[str, Any] = {"strength": ("stiffness", {"theta": 0.02}), "max_coarse": 2000}
 
 DEFAULTS: dict[str, Any] = {
     "strength": ("stiffness", {"theta": 0.05}),
@@ -112,6 +117,9 @@ DEFAULTS: dict[str, Any] = {
     # ffdem's own (not pyamg's): with "stiffness" strength, filter prolongation
     # smoothing when at least this fraction of fine connections is weak.
     "filter_weak_fraction": FILTER_WEAK_FRACTION,
+    # ffdem's own: overrides applied on those anisotropic lattices (the fine
+    # level aggregated again with them); see ANISOTROPIC.
+    "anisotropic": ANISOTROPIC,
 }
 
 
@@ -173,6 +181,8 @@ def check_options(options: Mapping[str, Any]) -> None:
             ok = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
             if not (ok and 0.0 <= value <= 1.0):
                 raise InputError(f"AMG option {key!r} must lie in [0, 1], got {value!r}")
+        elif key == "anisotropic":
+            _check_anisotropic(value)
         elif key == "reuse_aggregates" and not isinstance(value, (bool, np.bool_)):
             raise InputError(f"AMG option 'reuse_aggregates' must be True or False, got {value!r}")
         elif key == "use_numba" and not (value is None or isinstance(value, (bool, np.bool_))):
@@ -185,6 +195,23 @@ def check_options(options: Mapping[str, Any]) -> None:
             raise InputError(
                 f"AMG option 'hierarchy_dtype' must be 'float64' or 'float32', got {value!r}"
             )
+
+
+def _check_anisotropic(value: Any) -> None:
+    """The ``"anisotropic"`` overrides: a dict of :data:`ANISOTROPIC_KEYS`, stiffness strength."""
+    if not isinstance(value, Mapping):
+        raise InputError(f"AMG option 'anisotropic' must be a dict of options, got {value!r}")
+    bad = sorted(set(value) - set(ANISOTROPIC_KEYS))
+    if bad:
+        raise InputError(
+            f"AMG option 'anisotropic' cannot set {bad}; it may set {list(ANISOTROPIC_KEYS)}"
+        )
+    strength = value.get("strength", ("stiffness", {}))
+    if not (isinstance(strength, tuple) and len(strength) == 2 and strength[0] == "stiffness"):
+        raise InputError(
+            f"AMG option 'anisotropic': strength must be ('stiffness', {{...}}), got {strength!r}"
+        )
+    check_options(value)
 
 
 #: Stands for the hierarchy of a 0 × 0 matrix (a model with no free DOF).
@@ -254,10 +281,14 @@ class AMGSolver(LinearSolver):
         self.hierarchy_dtype = np.dtype(hierarchy_dtype)
         self.use_numba = use_numba
         self.options = {**DEFAULTS, **amg_options}
+        # Options the caller set win over the anisotropic overrides.
+        self._explicit = set(amg_options)
         self._ml: Any = None
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
         self._strong: list[sp.csr_matrix] | None = None
+        self._anisotropic = False
+        self._weak = 0.0  # fine weak fraction at the default strength
         self._pattern: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
 
     def _same_pattern(self, A: sp.spmatrix) -> bool:
@@ -330,18 +361,17 @@ class AMGSolver(LinearSolver):
         filtered = False
         if isinstance(strength, tuple) and strength[0] == "stiffness":
             if aggs is None or self._strong is None:
-                theta = float(strength[1].get("theta", 0.05))
-                W = contact_weights(A, use_numba=kernels)
-                aggs, self._strong = stiffness_aggregates(
-                    W, theta, int(opts["max_coarse"]), int(opts["max_levels"]), use_numba=kernels
-                )
-                del W
+                aggs, self._strong = self._aggregate(A, opts, kernels)
+                self._weak = self._weak_fraction(A)
+                self._anisotropic = self._weak >= float(opts["filter_weak_fraction"])
+                overrides = self._overrides(opts) if self._anisotropic else {}
+                opts.update(overrides)
+                if {"strength", "max_coarse"} & set(overrides):  # aggregate again with them
+                    aggs, self._strong = self._aggregate(A, opts, kernels)
+            elif self._anisotropic:  # reused aggregates were built with the overrides
+                opts.update(self._overrides(opts))
             smooth = opts["smooth"]
-            filtered = (
-                self._weak_fraction(A) >= float(opts["filter_weak_fraction"])
-                and isinstance(smooth, tuple)
-                and smooth[0] == "jacobi"
-            )
+            filtered = self._anisotropic and isinstance(smooth, tuple) and smooth[0] == "jacobi"
         if fast:
             assert aggs is not None and self._strong is not None
             ml = amg_setup.build_hierarchy(
@@ -364,9 +394,25 @@ class AMGSolver(LinearSolver):
             "coarse_size": int(ml.levels[-1].A.shape[0]),
             "aggregates_reused": bool(reused),
             "filtered_smoothing": bool(filtered),
+            "anisotropic": bool(self._anisotropic),
+            "weak_fraction": float(self._weak),
             "hierarchy_dtype": str(ml.levels[-1].A.dtype),
             "hierarchy_bytes": amg_setup.hierarchy_bytes(ml),
         }
+
+    def _overrides(self, opts: dict[str, Any]) -> dict[str, Any]:
+        """The ``"anisotropic"`` options that the caller did not set explicitly."""
+        return {k: v for k, v in opts["anisotropic"].items() if k not in self._explicit}
+
+    def _aggregate(
+        self, A: sp.bsr_matrix, opts: dict[str, Any], kernels: bool | None
+    ) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
+        """Stiffness-graph aggregates and strong graphs of every level for these options."""
+        theta = float(opts["strength"][1].get("theta", 0.05))
+        W = contact_weights(A, use_numba=kernels)
+        return stiffness_aggregates(
+            W, theta, int(opts["max_coarse"]), int(opts["max_levels"]), use_numba=kernels
+        )
 
     def _pyamg_hierarchy(
         self,
@@ -391,6 +437,7 @@ class AMGSolver(LinearSolver):
             opts["max_levels"] = len(aggs) + 1
             opts["max_coarse"] = 1
         opts.pop("filter_weak_fraction")
+        opts.pop("anisotropic")
         ml = pyamg.smoothed_aggregation_solver(A, B=B, keep=aggs is None, **opts)
         for lvl in ml.levels:  # keep only what reuse needs (AggOp)
             for attr in ("C", "T", "Cnodes"):

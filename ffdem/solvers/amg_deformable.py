@@ -52,6 +52,7 @@ class DeformableAMGSolver(AMGSolver):
         opts: dict[str, Any] = dict(self.options)
         strength = opts.pop("strength")
         opts.pop("filter_weak_fraction")
+        opts.pop("anisotropic")
         theta = float(strength[1].get("theta", 0.05)) if isinstance(strength, tuple) else 0.05
         aggs, strong = stiffness_aggregates(
             block_weights(A), theta, int(opts["max_coarse"]), int(opts["max_levels"])
