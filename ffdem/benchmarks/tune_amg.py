@@ -12,6 +12,11 @@ Scenes come from :mod:`ffdem.benchmarks.scenes`: by default the seed scene
 (35³ blocks, ν = 0.3, Boussinesq tractions, floating) and the layered scene
 with a 10⁶ joint-stiffness contrast at about 10⁴ blocks.
 
+An option that a variant sets explicitly is not replaced by the
+anisotropic-lattice rule (``DEFAULTS["anisotropic"]``); the rule's other
+options still apply on the 10:1 flat-block scene (``anisotropic off`` turns
+it off).
+
 Run ``python -m ffdem.benchmarks.tune_amg`` (``--scene seed:35^3 layered:1e4``,
 ``--variants baseline theta=0.25 ...``, ``--repeat 3``). Prints a markdown
 table per scene and writes ``out/tune_amg.json``.
@@ -62,6 +67,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "strength=stiffness(0.02)": {"strength": ("stiffness", {"theta": 0.02})},
     "strength=stiffness(0.1)": {"strength": ("stiffness", {"theta": 0.1})},
     "strength=stiffness(0.2)": {"strength": ("stiffness", {"theta": 0.2})},
+    # the anisotropic-lattice rule (ffdem.solvers.amg.ANISOTROPIC) off, and its parts
+    "anisotropic off": {"anisotropic": {}},
+    "anisotropic theta only": {"anisotropic": {"strength": ("stiffness", {"theta": 0.02})}},
+    "anisotropic max_coarse only": {"anisotropic": {"max_coarse": 2000}},
     "P-filter never": {"filter_weak_fraction": 2.0},
     "P-filter always": {"filter_weak_fraction": 0.0},
     # relaxation
@@ -73,6 +82,49 @@ VARIANTS: dict[str, dict[str, Any]] = {
         "presmoother": (_BGS, {"sweep": "symmetric", "iterations": 2}),
         "postsmoother": (_BGS, {"sweep": "symmetric", "iterations": 2}),
     },
+    "smoother=block GS x2 finest": {
+        "presmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 2}),
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+        ],
+        "postsmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 2}),
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+        ],
+    },
+    "smoother=block GS x2 pre finest": {
+        "presmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 2}),
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+        ],
+    },
+    "smoother=block GS x3 finest": {
+        "presmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 3}),
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+        ],
+        "postsmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 3}),
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+        ],
+    },
+    "smoother=block GS x2 coarse": {
+        "presmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+            (_BGS, {"sweep": "symmetric", "iterations": 2}),
+        ],
+        "postsmoother": [
+            (_BGS, {"sweep": "symmetric", "iterations": 1}),
+            (_BGS, {"sweep": "symmetric", "iterations": 2}),
+        ],
+    },
+    "smoother=chebyshev": {
+        "presmoother": ("chebyshev", {"degree": 3}),
+        "postsmoother": ("chebyshev", {"degree": 3}),
+    },
+    "P-smooth omega=1": {"smooth": ("jacobi", {"omega": 1.0})},
+    "P-smooth omega=1.6": {"smooth": ("jacobi", {"omega": 1.6})},
+    "P-smooth weighting=block": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "block"})},
     "smoother=point GS": {
         "presmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
         "postsmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
@@ -81,7 +133,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "smoother=block jacobi": {"presmoother": "block_jacobi", "postsmoother": "block_jacobi"},
     # prolongation smoothing
     "P-smooth weighting=local": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})},
-    "P-smooth weighting=block": {"smooth": ("jacobi", {"omega": 4.0 / 3.0, "weighting": "block"})},
     "P-smooth energy": {"smooth": ("energy", {"krylov": "cg", "maxiter": 2, "degree": 1})},
     "P-smooth none": {"smooth": None},
 }
