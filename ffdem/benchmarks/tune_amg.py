@@ -15,7 +15,8 @@ with a 10⁶ joint-stiffness contrast at about 10⁴ blocks.
 An option that a variant sets explicitly is not replaced by the
 anisotropic-lattice rule (``DEFAULTS["anisotropic"]``); the rule's other
 options still apply on the 10:1 flat-block scene (``anisotropic off`` turns
-it off).
+it off; ``--no-anisotropic`` adds ``anisotropic={}`` to every variant that
+does not set it, which measures each variant against the options of before).
 
 Run ``python -m ffdem.benchmarks.tune_amg`` (``--scene seed:35^3 layered:1e4``,
 ``--variants baseline theta=0.25 ...``, ``--repeat 3``). Prints a markdown
@@ -71,6 +72,13 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "anisotropic off": {"anisotropic": {}},
     "anisotropic theta only": {"anisotropic": {"strength": ("stiffness", {"theta": 0.02})}},
     "anisotropic max_coarse only": {"anisotropic": {"max_coarse": 2000}},
+    "anisotropic theta + block GS x2 finest": {
+        "anisotropic": {
+            "strength": ("stiffness", {"theta": 0.02}),
+            "presmoother": [(_BGS, {"sweep": "symmetric", "iterations": 2}), _BGS],
+            "postsmoother": [(_BGS, {"sweep": "symmetric", "iterations": 2}), _BGS],
+        }
+    },
     "P-filter never": {"filter_weak_fraction": 2.0},
     "P-filter always": {"filter_weak_fraction": 0.0},
     # relaxation
@@ -250,7 +258,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--maxiter", type=int, default=150, help="CG cap (slow variants stop)")
     parser.add_argument("--out", type=Path, default=Path("out"))
+    parser.add_argument(
+        "--no-anisotropic", action="store_true", help="anisotropic={} in every variant"
+    )
     args = parser.parse_args(argv)
+    if args.no_anisotropic:
+        for options in VARIANTS.values():
+            options.setdefault("anisotropic", {})
     logging.basicConfig(level=logging.WARNING)
     print(f"DEFAULTS: {DEFAULTS}")
     report = []

@@ -32,6 +32,20 @@ tables are in docs/performance.md:
   same 9 iterations; on the others filtering cost 1–3 iterations. ``'local'``
   weighting (no spectral-radius estimate) cut setup 2–8 times, but took 16
   iterations on the column and 14 on the seed scene, so it is not the default.
+- Anisotropic lattices (at least :data:`FILTER_WEAK_FRACTION` of the fine
+  connections weak, measured at the default θ): the options in
+  :data:`ANISOTROPIC` replace the defaults, θ = 0.02 and ``max_coarse=2000``,
+  and the lattice is aggregated again with them. On the 10:1 flat-block
+  scene this took 16 → 10 iterations at 10⁵ blocks, 9 → 8 at 10⁴ and 6 → 1
+  at 10³ (one level: the coarse LU is the whole solve), at the same operator
+  complexity (2.01 against 2.04 at 10⁵) with a coarse LU of 0.8 times the
+  fine nonzeros; θ = 0.02 alone took 14 at 10⁵ but 10 at 10⁴, ``max_coarse``
+  alone 16 at 10⁵, two sweeps on every level 15 (about 1.8 times the
+  smoothing), two on the finest level only 16, Chebyshev 19, energy
+  prolongation 17, block-diagonal P weighting 16, ω = 1.6 16 (ω = 1: 20),
+  θ = 0.1 33. The rule leaves every other benchmark scene's hierarchy as it
+  was (docs/performance.md, "Anisotropic lattices"); ``anisotropic={}`` turns
+  it off and options a caller sets are not replaced.
 - ``improve_candidates=None``: the rigid modes are exact for the lattice, so
   smoothing them did not change the iterations and only added setup.
 - ``max_coarse=500`` (pyamg counts block rows: up to 3000 DOFs) with a
