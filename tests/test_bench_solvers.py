@@ -53,7 +53,10 @@ def test_amg_iterations_and_error(coarse_run: dict, scene: str) -> None:
         errors.append(r["error"])
     # Tighter tolerances help until the reference's own accuracy is reached
     # (the layered scene's direct reference carries its residual floor, ~1e-9).
-    assert errors[-1] < errors[0]
+    # On the flat-block scene at 10³ blocks the anisotropic rule's coarse level
+    # (max_coarse=2000) holds the whole system, so every tolerance gets the
+    # direct answer in one iteration: its error is round-off from the start.
+    assert errors[-1] < errors[0] or errors[0] <= 1e-12
 
 
 def test_summary_files(coarse_run: dict) -> None:
