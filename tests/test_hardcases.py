@@ -4,8 +4,7 @@ The limit-analysis references are checked against the closed forms, and the
 incremental λ of every row against its reference, to the accuracy measured
 with the hinge-capable contact rules and the robust Newton solve
 (docs/nonlinear.md). What is still wrong is asserted as a strict xfail, so
-that a fix shows up: the slope row's certified collapse lies 2.9 % below the
-LP.
+that a fix shows up; none is left (the slope and the thin arch now pass).
 """
 
 from __future__ import annotations
@@ -109,16 +108,28 @@ def test_certified_collapses_bracket_the_reference(report) -> None:
         "sliding block, ψ = φ = 20°",
         "wedge on two planes, ψ = φ",
         "arch 16 voussoirs, t/R = 0.15, lateral g",
+        # ψ = 0: certified as the collapse of the frozen-normal-bound problem (the normal
+        # tractions on these mechanisms are fixed by equilibrium, docs/nonlinear.md).
+        "sliding block, ψ = 0",
+        "wedge on two planes, ψ = 0",
     ):
         assert by[name]["incremental"]["collapse"] is True, name
 
 
-@pytest.mark.xfail(strict=True, reason="known: the slope's certified collapse is 2.9 % below LP")
 def test_slope_incremental_matches_lp(report) -> None:
-    """Zero-tension cross joints with cohesion on the slope: measured −2.9 % with
-    collapse = True, so the bracket misses the LP λ. Kept as a strict xfail."""
+    """Zero-tension cross joints with cohesion on the slope. Open points keep their
+    residual cohesion on the tension cut-off (the convex Mohr–Coulomb set the LP uses),
+    so the incremental λ matches the LP and the certified bracket holds it; with the
+    earlier law (an open point carried nothing) λ was −2.9 % and the certificate, of a
+    potential that was not convex there, missed the LP (docs/nonlinear.md, "Cohesion at
+    the tension cut-off")."""
     _, metrics = report
-    assert abs(rows(metrics)[SLOPE]["incremental_error"]) < 0.01
+    inc = rows(metrics)[SLOPE]["incremental"]
+    ref = rows(metrics)[SLOPE]["reference"]
+    assert -1e-3 < rows(metrics)[SLOPE]["incremental_error"] <= 1e-9
+    assert inc["collapse"] is True
+    lo, hi = inc["bracket"]
+    assert lo <= ref * (1 + 1e-5) and ref <= hi * (1 + 1e-5), (lo, hi, ref)
 
 
 def test_arch_just_above_minimum_thickness_stands_incrementally(report) -> None:
@@ -155,3 +166,7 @@ def test_non_associative_not_above_associative(report) -> None:
         la_a, la_n = by[a]["limit_analysis"]["load_factor"], by[n]["limit_analysis"]["load_factor"]
         assert la_n <= la_a * (1 + 1e-9)
         assert np.isfinite(la_n)
+        # Incrementally too: the non-associative λ reached lies below the associative
+        # bracket's upper end (for the flat block both collapse at tan φ).
+        inc_a, inc_n = by[a]["incremental"], by[n]["incremental"]
+        assert inc_n["load_factor"] <= inc_a["bracket"][1] * (1 + 1e-9), (a, n)

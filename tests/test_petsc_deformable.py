@@ -128,7 +128,8 @@ def test_distributed_piece_with_initial_stress_is_refused(petsc: None) -> None:
 
 @pytest.mark.parametrize("kind", ["mumps", "gamg"])
 def test_single_rank_matches_direct(petsc: None, kind: str) -> None:
-    """One rank, in this process: PETSc's result is the serial direct one (strains too)."""
+    """One rank, in this process: PETSc's result is the serial direct one (strains and the
+    face-traction read-out too: the replicated path builds its result like the serial one)."""
     m = _mixed()
     ref = ffdem.solve(m, method="direct", tol=1e-12)
     r = ffdem.solve(m, method="petsc", tol=1e-10, petsc_solver=kind)
@@ -136,6 +137,9 @@ def test_single_rank_matches_direct(petsc: None, kind: str) -> None:
     np.testing.assert_allclose(r.dofs, ref.dofs, rtol=0, atol=bound * abs(ref.dofs).max())
     np.testing.assert_allclose(r.strain, ref.strain, rtol=0, atol=bound * abs(ref.strain).max())
     np.testing.assert_allclose(r.stress, ref.stress, rtol=0, atol=bound * abs(ref.stress).max())
+    assert r.recovered_stress is not None and ref.recovered_stress is not None
+    atol = bound * abs(ref.recovered_stress).max()
+    np.testing.assert_allclose(r.recovered_stress, ref.recovered_stress, rtol=0, atol=atol)
     assert r.info["method"] == "petsc" and r.info["ranks"] == 1
     assert r.info["n_dofs"] == 12 * m.system.n_blocks
     assert r.info["residual"] <= 1e-10
@@ -194,7 +198,8 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str) -> None:
 
     Mixed rigid/deformable (supports and prescribed motion), floating with
     calibrated bonding springs, a confined column (fixed strain components)
-    and an in-situ state with a push; MUMPS and GAMG, both partitioners.
+    and an in-situ state with a push; MUMPS and GAMG, both partitioners. The
+    fields compared include ``recovered_stress`` (built as on the serial path).
     """
     ranks = mpi_report["ranks"]
     for r, report in mpi_report["reports"].items():
@@ -205,7 +210,7 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str) -> None:
             assert got["partitioner"] == ("rcb" if run.endswith("rcb") else "ptscotch")
         assert got["serial_residual"] <= 1e-10  # the tolerance, in the serial 12-DOF matrix
         bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
-        for key in ("dof_error", "strain_error", "stress_error", "normal_error"):
+        for key in ("dof_error", "strain_error", "stress_error", "recovered_error", "normal_error"):
             assert got[key] <= bound, (r, key, got[key])
         assert got["rigid_strain_max"] == 0.0  # rigid blocks keep zero strain
         if "gamg" in run:
@@ -226,8 +231,9 @@ def test_mpi_distributed_model_matches_serial_direct(mpi_report: dict, run: str)
     """A distributed model (each rank holds its piece) with deformable blocks.
 
     Every rank's owned and halo blocks equal the serial direct solve of the
-    whole grid; halo stress is NaN (not claimed); the ``.pvtu`` of the pieces
-    warps every vertex by the serial solve's affine field u + θ × r + ε r.
+    whole grid (``recovered_stress`` included); halo stresses are NaN (not
+    claimed); the ``.pvtu`` of the pieces warps every vertex by the serial
+    solve's affine field u + θ × r + ε r.
     In the mixed scene rank 0's piece has no deformable block at all on two
     ranks: it must still build 12-DOF rows, or the ranks disagree on the matrix.
     """
@@ -239,7 +245,13 @@ def test_mpi_distributed_model_matches_serial_direct(mpi_report: dict, run: str)
         assert got["residual"] <= 1e-10
         assert got["halo_nan"] or ranks == 1
         bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
-        for key in ("dof_error", "halo_dof_error", "strain_error", "stress_error"):
+        for key in (
+            "dof_error",
+            "halo_dof_error",
+            "strain_error",
+            "stress_error",
+            "recovered_error",
+        ):
             assert got[key] <= bound, (r, key, got[key])
     if "mumps" in run:  # rank 0 read the .pvtu of the pieces back with VTK
         assert 0.0 <= mpi_report["reports"][0][run]["pvtu_error"] <= 1e-12

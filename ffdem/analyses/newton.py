@@ -74,6 +74,7 @@ from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError, SolverError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
+from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .common import Setup, elastic_springs, finish, point_law
@@ -263,7 +264,9 @@ def solve_nonlinear(
     elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
     # A solver of its own for the nonsymmetric tangent, where the back end has
     # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
-    tangent_solver = chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows)
+    tangent_solver = chosen.make_tangent(
+        opts.krylov_tol, problem.system, problem.rows, elastic=elastic
+    )
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
@@ -291,18 +294,24 @@ def solve_nonlinear(
     backend = {"backend": elastic.name}
     if tangent_solver is not None:
         backend["tangent_backend"] = tangent_solver.name
+    step_fn = _newton_step
+    if not problem.associative and opts.non_associative == "frozen":
+        from . import nonassociative  # ψ ≠ φ: a sequence of associative problems
+
+        step_fn = nonassociative.frozen_step
     while state.lam < 1.0 - 1e-12:
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
         lam = state.lam + control.next(state.lam)
         ts = time.perf_counter()
         try:
-            new_dofs, resp, record = _newton_step(
+            new_dofs, resp, record = step_fn(
                 problem, state, lam, tol, energy_tol, opts, M, elastic, tangent_solver
             )
         except _StepFailed as exc:
             timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
-            certified = _certify(problem, state, lam, exc)
+            # A frozen-bound step fails on its own (associative) problem: certify that one.
+            certified = _certify(getattr(exc, "problem", problem), state, lam, exc)
             log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
             if not control.failed(state.lam, lam, exc, certified):
                 break
@@ -332,7 +341,10 @@ def solve_nonlinear(
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
                      backend, tuple(kept))  # fmt: skip
     if not done:
-        raise control.error(state.lam, result)
+        err = control.error(state.lam, result)
+        if step_fn is not _newton_step:
+            err = nonassociative.label(err)
+        raise err
     return result
 
 
@@ -497,6 +509,7 @@ def _newton_step(
         return u, cur.resp, record(0)
     du: np.ndarray | None = None
     for it in range(1, opts.maxiter + 1):
+        corr.rtol = forcing_term(residuals, corr.rtol, tol, opts.krylov_tol)
         du, nxt, why = corr.next(cur)
         if nxt is None:
             raise failure(why, du)
@@ -562,6 +575,9 @@ class _Corrector:
         self.mode = "full" if opts.tangent == "full" else "modified"
         self.krylov_iterations = 0
         self.rescued = 0  # iterations that took a damped correction
+        #: Relative tolerance of the linear solves of this iteration (the
+        #: forcing term, set by the Newton loop; None: ``krylov_tol``).
+        self.rtol: float | None = None
 
     def reopen(self, cur: potential.Trial) -> None:
         """Restart the shear spring of the no-tension points open at the iterate ``cur``.
@@ -591,13 +607,14 @@ class _Corrector:
     def solve(self, cur: potential.Trial, mu: float = 0.0) -> np.ndarray:
         """The correction (free rows) of the tangent at ``cur``; raises _StepFailed if singular."""
         problem = self.problem
+        rtol = self.opts.krylov_tol if self.rtol is None else self.rtol
         if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
-            du = self.elastic.solve(cur.r)
+            du = self.elastic.solve_to(cur.r, rtol)  # a direct factor ignores rtol
             du[~problem.keep] = 0.0
             return du
         K = problem.tangent(cur.resp, mu)
         du, k_it, self.mode = _solve_tangent(
-            K, cur.r, self.M, self.mode, self.opts, self.tangent_solver
+            K, cur.r, self.M, self.mode, self.opts, self.tangent_solver, rtol
         )
         self.krylov_iterations += k_it
         return du
@@ -629,15 +646,24 @@ def _solve_tangent(
     M: spla.LinearOperator,
     tangent: str,
     opts: NewtonOptions,
-    petsc: LinearSolver | None = None,
+    own: LinearSolver | None = None,
+    rtol: float | None = None,
 ) -> tuple[np.ndarray, int, str]:
-    if petsc is not None:
+    rtol = opts.krylov_tol if rtol is None else rtol
+    # The back end's own tangent solver (PETSc: always; AMG: in place of the
+    # modified tangent, with the same fall-back to LU when it fails).
+    lu_fallback = bool(getattr(own, "lu_fallback", False))
+    if own is not None and not (lu_fallback and tangent == "full"):
         try:
-            petsc.factorize(K)
-            du = petsc.solve(r)
+            own.factorize(K)
+            du = own.solve_to(r, rtol)
+            return du, int(own.info.get("iterations", 0)), own.name
         except SolverError as exc:
-            raise _StepFailed(f"PETSc tangent solve failed ({exc})") from exc
-        return du, int(petsc.info.get("iterations", 0)), "petsc"
+            if not lu_fallback or opts.tangent == "modified":
+                raise _StepFailed(f"{own.name} tangent solve failed ({exc})") from exc
+            log.debug("%s tangent solve failed (%s); full Newton for the rest of the step",
+                      own.name, exc)  # fmt: skip
+            tangent = "full"
     if tangent == "modified":
         count = [0]
 
@@ -648,7 +674,7 @@ def _solve_tangent(
             K,
             r,
             M=M,
-            rtol=opts.krylov_tol,
+            rtol=rtol,
             restart=opts.krylov_restart,
             maxiter=-(-opts.krylov_maxiter // opts.krylov_restart),
             callback=cb,

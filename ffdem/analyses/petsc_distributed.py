@@ -38,7 +38,13 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import block_stress, contact_mean_tractions, elastic_tractions, gather_point_forces
+from ..assembly import (
+    block_stress,
+    contact_mean_tractions,
+    elastic_tractions,
+    face_traction_stress,
+    gather_point_forces,
+)
 from ..assembly import deformable as dfm
 from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
@@ -373,6 +379,9 @@ def _assemble_and_solve(
         rows_of[:, :6] = modes(system, system.owned_blocks).reshape(-1, 6, 6)
         near = rows_of.reshape(-1, 6)
     timings["assemble"] = time.perf_counter() - t
+    # PETSc holds its own copy now: the NumPy rows would double K during the solve.
+    del indptr, indices, values, row, cpos, dg
+    peak_assemble = _peak_rss_gb()
     b, x = A.createVecLeft(), A.createVecRight()
     b.setArray(rhs.ravel())
     x.setArray(np.where(~free_own, pres[srt[lo_pos : lo_pos + hi - lo]], 0.0).ravel())
@@ -382,6 +391,7 @@ def _assemble_and_solve(
     t = time.perf_counter()
     ksp = KrylovSolve(A, opts.solver, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=near)
     timings["setup"] = time.perf_counter() - t
+    peak_setup = _peak_rss_gb()
     t = time.perf_counter()
     its = ksp.solve(b, x)
     timings["solve"] = time.perf_counter() - t
@@ -400,7 +410,8 @@ def _assemble_and_solve(
             f"after {its} iterations"
         )
     return {"x_owned": x_owned, "iterations": its, "residual": rel_res, "info": info,
-            "peak_rss_solve_gb": peak_solve}  # fmt: skip
+            "peak_rss_solve_gb": peak_solve, "peak_rss_assemble_gb": peak_assemble,
+            "peak_rss_setup_gb": peak_setup}  # fmt: skip
 
 
 def _land() -> Any:
@@ -425,12 +436,19 @@ def _result(
     sol: dict[str, Any],
     floating: bool,
 ) -> Result:
-    """The :class:`Result` over the local blocks (halo stress and reactions NaN)."""
+    """The :class:`Result` over the local blocks (halo stresses and reactions NaN).
+
+    A halo block lacks the contacts beyond the halo, so its stresses are not
+    claimed; an owned block has all its contacts here (one halo layer), so its
+    ``stress`` and ``recovered_stress`` are those of the whole model.
+    """
     system = model.system
     assert isinstance(system, DistributedBlockSystem)
     halo = ~system.owned
     stress = block_stress(system, tau, model.load_dyads)
     stress[halo] = np.nan
+    recovered = face_traction_stress(system, tau, model.load_dyads, model.load_couples)
+    recovered[halo] = np.nan
     sn, ss = contact_mean_tractions(system, tau)
     applied = np.asarray(model.loads, dtype=float).copy()
     applied[own] = loads_own
@@ -446,7 +464,9 @@ def _result(
     info.update(partitioner=system.partitioner, owned_blocks=np.diff(system.offsets).tolist())
     info.update(local_blocks=system.n_blocks, halo_blocks=int(halo.sum()), floating=floating)
     info.update(n_dofs=6 * system.n_global, reactions=reactions)
-    info.update(peak_rss_solve_gb=sol["peak_rss_solve_gb"])
+    # This rank's peak RSS up to each stage (GiB; ru_maxrss, so never falling).
+    for key in ("peak_rss_assemble_gb", "peak_rss_setup_gb", "peak_rss_solve_gb"):
+        info[key] = sol[key]
     step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": sol["residual"]}
     return Result(
         displacement=q[:, :3].copy(),
@@ -460,4 +480,5 @@ def _result(
         info=info,
         reactions=reactions,
         applied_loads=applied,
+        recovered_stress=recovered,
     )

@@ -90,6 +90,7 @@ from . import amg_setup
 from .accuracy import attainable, residual_floor
 from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
+from .krylov import SolutionSpace
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +139,7 @@ DEFAULTS: dict[str, Any] = {
 
 
 #: AMGSolver's own keywords (not pyamg's) that ``solve(..., amg={...})`` may set.
-SETUP_KEYWORDS = ("reuse_aggregates", "setup", "hierarchy_dtype", "use_numba")
+SETUP_KEYWORDS = ("reuse_aggregates", "setup", "hierarchy_dtype", "use_numba", "rho_estimate")
 
 #: Method names accepted per option (pyamg's, plus ffdem's ``"stiffness"``
 #: strength); ``None`` is pyamg's "none" for each. An option may also be a
@@ -203,6 +204,12 @@ def check_options(options: Mapping[str, Any]) -> None:
             raise InputError(f"AMG option 'use_numba' must be None, True or False, got {value!r}")
         elif key == "setup" and (not isinstance(value, str) or value not in SETUPS):
             raise InputError(f"AMG option 'setup' must be one of {SETUPS}, got {value!r}")
+        elif key == "rho_estimate" and (
+            not isinstance(value, str) or value not in amg_setup.RHO_ESTIMATES
+        ):
+            raise InputError(
+                f"AMG option 'rho_estimate' must be one of {amg_setup.RHO_ESTIMATES}, got {value!r}"
+            )
         elif key == "hierarchy_dtype" and (
             not isinstance(value, str) or value not in ("float64", "float32")
         ):
@@ -232,6 +239,30 @@ def _check_anisotropic(value: Any) -> None:
 _EMPTY: Any = object()
 
 
+def v_cycle(ml: Any) -> spla.LinearOperator:
+    """One V-cycle of a pyamg hierarchy from a zero guess, as a linear operator.
+
+    The same operator as ``ml.aspreconditioner(cycle="V")``, without what
+    that wraps around the cycle: ``ml.solve(b, maxiter=1)`` forms
+    ``‖b − A x‖`` before and after it for its own stopping test, two
+    products with the fine matrix per application (about a fifth of a
+    V-cycle on the seed cube) whose results a preconditioner never uses.
+    """
+    levels = ml.levels
+    A = levels[0].A
+    cycle = getattr(ml, "_MultilevelSolver__solve", None)
+
+    def matvec(b: np.ndarray) -> np.ndarray:
+        b = np.ravel(b)
+        if len(levels) == 1 or cycle is None:
+            return np.asarray(ml.solve(b, maxiter=1, cycle="V", tol=1e-12))
+        x = np.zeros(b.shape, dtype=np.result_type(b.dtype, A.dtype))
+        cycle(0, x, b, "V", 1)
+        return x
+
+    return spla.LinearOperator(A.shape, matvec, dtype=A.dtype)
+
+
 class AMGSolver(LinearSolver):
     """pyamg smoothed aggregation (BSR, rigid-mode ``B``) as a CG preconditioner.
 
@@ -258,6 +289,12 @@ class AMGSolver(LinearSolver):
     use_numba : bool or None
         numba kernels in the fast path (None: when available; scipy's BSR
         kernels otherwise).
+    rho_estimate : {'lanczos', 'arnoldi'}
+        Spectral-radius estimate of the Jacobi prolongation smoother in the
+        fast path: ffdem's Lanczos (the default, about half the products of
+        pyamg's and no stored basis) or pyamg's restarted Arnoldi (with a
+        seeded generator the fast path then equals the pyamg path to
+        round-off).
     **amg_options
         Overrides of :data:`DEFAULTS`, passed to
         ``pyamg.smoothed_aggregation_solver``.
@@ -274,6 +311,7 @@ class AMGSolver(LinearSolver):
         setup: str = "fast",
         hierarchy_dtype: str = "float64",
         use_numba: bool | None = None,
+        rho_estimate: str = "lanczos",
         **amg_options: Any,
     ) -> None:
         super().__init__()
@@ -294,16 +332,36 @@ class AMGSolver(LinearSolver):
         self.setup = setup
         self.hierarchy_dtype = np.dtype(hierarchy_dtype)
         self.use_numba = use_numba
+        if rho_estimate not in amg_setup.RHO_ESTIMATES:
+            raise InputError(
+                f"AMG rho_estimate must be one of {amg_setup.RHO_ESTIMATES}, got {rho_estimate!r}"
+            )
+        self.rho_estimate = rho_estimate
         self.options = {**DEFAULTS, **amg_options}
         # Options the caller set win over the anisotropic overrides.
         self._explicit = set(amg_options)
         self._ml: Any = None
+        self._M: tuple[Any, spla.LinearOperator] | None = None  # (hierarchy, its V-cycle)
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
         self._strong: list[sp.csr_matrix] | None = None
         self._anisotropic = False
         self._weak = 0.0  # fine weak fraction at the default strength
         self._pattern: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
+        #: Earlier solutions for the Galerkin initial guess (enable_recycling; off by default).
+        self.space: SolutionSpace | None = None
+        self._recycle = 0
+
+    def enable_recycling(self, size: int) -> None:
+        """Start each solve from the Galerkin guess on the ``size`` latest solutions.
+
+        For a sequence of solves with one matrix and nearly parallel right-hand
+        sides (the load steps of a Newton solve); the space is emptied when a
+        new matrix is factorised (:class:`~ffdem.solvers.krylov.SolutionSpace`).
+        """
+        self._recycle = int(size)
+        if self._A is not None and self._ml is not _EMPTY and size > 0:
+            self.space = SolutionSpace(self._A, size)
 
     def _same_pattern(self, A: sp.spmatrix) -> bool:
         if self._pattern is None:
@@ -353,7 +411,7 @@ class AMGSolver(LinearSolver):
             Near-nullspace candidates (the rigid-body modes of the rows).
         """
         if A.shape[0] == 0:  # nothing free (every DOF fixed or prescribed): x = []
-            self._ml, self._A = _EMPTY, A
+            self._ml, self._A, self.space = _EMPTY, A, None
             self.info = {"setup": "none", "levels": 0, "coarse_size": 0}
             return
         if not sp.isspmatrix_bsr(A):
@@ -389,7 +447,15 @@ class AMGSolver(LinearSolver):
         if fast:
             assert aggs is not None and self._strong is not None
             ml = amg_setup.build_hierarchy(
-                A, B, aggs, self._strong, opts, filtered, self.use_numba, self.hierarchy_dtype
+                A,
+                B,
+                aggs,
+                self._strong,
+                opts,
+                filtered,
+                self.use_numba,
+                self.hierarchy_dtype,
+                self.rho_estimate,
             )
         else:
             ml = self._pyamg_hierarchy(A, B, opts, aggs, filtered)
@@ -400,6 +466,7 @@ class AMGSolver(LinearSolver):
             self._pattern = (A.shape, A.indptr.copy(), A.indices.copy())
         self._ml = ml
         self._A = A
+        self.space = SolutionSpace(A, self._recycle) if self._recycle > 0 else None
         self.info = {
             "setup": "fast" if fast else "pyamg",
             "levels": len(ml.levels),
@@ -465,14 +532,34 @@ class AMGSolver(LinearSolver):
             raise SolverError("factorize() must be called before preconditioner()")
         if self._ml is _EMPTY:
             return spla.aslinearoperator(sp.csr_matrix((0, 0)))
-        return self._ml.aspreconditioner(cycle="V")
+        return v_cycle(self._ml)
 
-    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
-        """CG preconditioned by one V-cycle, to ``tol``; records iterations and history."""
+    def solve_to(self, b: np.ndarray, rtol: float) -> np.ndarray:
+        """:meth:`solve` to relative residual ``rtol`` instead of ``tol``."""
+        return self.solve(b, tol=rtol)
+
+    def solve(
+        self, b: np.ndarray, x0: np.ndarray | None = None, tol: float | None = None
+    ) -> np.ndarray:
+        """CG preconditioned by one V-cycle, to ``tol``; records iterations and history.
+
+        ``tol`` overrides the solver's own for this solve; without ``x0`` the
+        start is the recycled guess when :meth:`enable_recycling` is on, else 0.
+        """
         if self._ml is None or self._A is None:
             raise SolverError("factorize() must be called before solve()")
         if b.ndim == 2:
-            return np.column_stack([self.solve(b[:, j]) for j in range(b.shape[1])])
+            return np.column_stack([self.solve(b[:, j], tol=tol) for j in range(b.shape[1])])
+        if x0 is None and self.space is not None:
+            x0 = self.space.guess(b)
+        x = self._cg(b, x0, self.tol if tol is None else float(tol))
+        if self.space is not None:
+            self.space.add(x)
+        return x
+
+    def _cg(self, b: np.ndarray, x0: np.ndarray | None, tol: float) -> np.ndarray:
+        """The CG loop of :meth:`solve` (true-residual restarts, best iterate kept)."""
+        assert self._A is not None
         normb = float(np.linalg.norm(b))
         if normb == 0 or self._ml is _EMPTY:
             self.info.update(iterations=0, residuals=[0.0], residual=0.0)
@@ -485,16 +572,22 @@ class AMGSolver(LinearSolver):
         # FLOOR_FACTOR × the residual floor ε‖|A||x|‖/‖b‖ when tol lies below it
         # (ffdem.solvers.accuracy). The best iterate is kept: a restart below
         # the floor may only add rounding, or overflow.
+        from pyamg.krylov import cg as pyamg_cg
+
+        if self._M is None or self._M[0] is not self._ml:  # subclasses set _ml themselves
+            self._M = (self._ml, v_cycle(self._ml))
+        M = self._M[1]
         best, best_res, floor = x, np.inf, 0.0
         for _ in range(4):
             res_k: list[float] = []
             with np.errstate(all="ignore"):
-                x = self._ml.solve(
+                x, _ = pyamg_cg(
+                    self._A,
                     b,
                     x0=best if np.isfinite(best_res) else x,
-                    tol=self.tol,
+                    tol=tol,
                     maxiter=self.maxiter - iterations,
-                    accel="cg",
+                    M=M,
                     residuals=res_k,
                 )
             residuals.extend(res_k if not residuals else res_k[1:])
@@ -505,7 +598,7 @@ class AMGSolver(LinearSolver):
                 break  # no progress (or not finite): keep the best iterate
             best, best_res = x, true_res
             floor = residual_floor(self._A, best, b)
-            if best_res <= attainable(self.tol, floor) or iterations >= self.maxiter:
+            if best_res <= attainable(tol, floor) or iterations >= self.maxiter:
                 break
         x, true_res = best, best_res
         history = [r / normb for r in residuals]
@@ -513,9 +606,9 @@ class AMGSolver(LinearSolver):
             iterations=iterations, residuals=history, residual=true_res, residual_floor=floor
         )
         log.debug("AMG-CG: %d iterations, residual %.2e", iterations, true_res)
-        if not np.all(np.isfinite(x)) or not true_res <= attainable(self.tol, floor):
+        if not np.all(np.isfinite(x)) or not true_res <= attainable(tol, floor):
             raise ConvergenceError(
-                f"AMG-CG did not reach tol {self.tol:g} in {iterations} iterations "
+                f"AMG-CG did not reach tol {tol:g} in {iterations} iterations "
                 f"(relative residual {true_res:.2e}, attainable floor {floor:.2e}); the "
                 "matrix may be singular or indefinite"
             )

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scene_gauge import in_solve_gauge  # tests/mpi/scene_gauge.py, beside this script
 
 import ffdem
 from ffdem.parallel import rank
@@ -116,10 +117,7 @@ def serial_residual(model: ffdem.Model, r: ffdem.Result) -> float:
 
         B = np.zeros((system.n_blocks, 12, 6))
         B[:, :6] = rigid_modes(system).reshape(-1, 6, 6)
-        B = B.reshape(-1, 6)
-        pin = setup.plan.pinned_block
-        rows = slice(12 * pin, 12 * pin + 6)
-        q = q - B @ np.linalg.solve(B[rows], q[rows])
+        q = in_solve_gauge(q, B.reshape(-1, 6), setup.plan.pinned_block, 12)
     free = ~cons.ravel()
     b = (F - K @ np.where(free, 0.0, q))[free]
     res = (K @ q - F)[free]
@@ -208,6 +206,7 @@ def compare_distributed(name: str, build, solver: str, out: Path) -> dict:
             "dofs": r.dofs,
             "strain": r.strain,
             "stress": r.stress,
+            "recovered": r.recovered_stress,
             "centroids": serial.centroids,
         }
     ref = comm.bcast(ref, root=0)
@@ -224,7 +223,11 @@ def compare_distributed(name: str, build, solver: str, out: Path) -> dict:
         "halo_dof_error": _rel(res.dofs, ref["dofs"][piece.serial_ids]),
         "strain_error": _rel(res.strain[own], ref["strain"][g]),
         "stress_error": _rel(res.stress[own], ref["stress"][g]),
-        "halo_nan": bool(np.isnan(res.stress[~piece.owned]).all()),
+        "recovered_error": _rel(res.recovered_stress[own], ref["recovered"][g]),
+        "halo_nan": bool(
+            np.isnan(res.stress[~piece.owned]).all()
+            and np.isnan(res.recovered_stress[~piece.owned]).all()
+        ),
         "residual": float(res.info["residual"]),
         "iterations": int(res.iterations),
         "distributed": bool(res.info.get("distributed", False)),
@@ -253,6 +256,7 @@ def main(out: Path) -> None:
             "dof_error": _rel(r.dofs, ref.dofs),
             "strain_error": _rel(r.strain, ref.strain),
             "stress_error": _rel(r.stress, ref.stress),
+            "recovered_error": _rel(r.recovered_stress, ref.recovered_stress),
             "normal_error": _rel(r.contact_normal_stress, ref.contact_normal_stress),
             "serial_residual": serial_residual(model, r),
             "petsc_residual": float(r.info["residual"]),
