@@ -128,6 +128,8 @@ def finish(
     t_start: float | None = None,
     applied_loads: FloatArray | None = None,
     steps: tuple[Result, ...] = (),
+    applied_dyads: FloatArray | None = None,
+    applied_couples: FloatArray | None = None,
 ) -> Result:
     """Build the :class:`Result` of a solve from its DOFs and point tractions.
 
@@ -152,6 +154,10 @@ def finish(
         Loads acting in this state (default ``load_factor`` × the model's).
     steps : tuple of Result, optional
         Results of the converged load steps (``keep_steps=True``).
+    applied_dyads, applied_couples : (N, 3, 3) float, N·m, optional
+        Load dyads and traction couples acting in this state (default
+        ``load_factor`` × the model's); a staged solve passes
+        ``D₀ + λ (D − D₀)``, so the stress read-outs match its loads.
     """
     model = setup.model
     system = model.system
@@ -160,10 +166,10 @@ def finish(
     t = time.perf_counter()
     if setup.plan.floating:
         dofs = remove_mean_rigid_motion(system, dofs)
-    stress = block_stress(system, tau, load_factor * model.load_dyads)
-    recovered = face_traction_stress(
-        system, tau, load_factor * model.load_dyads, load_factor * model.load_couples
-    )
+    dyads = load_factor * model.load_dyads if applied_dyads is None else applied_dyads
+    couples = load_factor * model.load_couples if applied_couples is None else applied_couples
+    stress = block_stress(system, tau, dyads)
+    recovered = face_traction_stress(system, tau, dyads, couples)
     sn, ss = contact_mean_tractions(system, tau)
     applied = load_factor * setup.loads if applied_loads is None else applied_loads
     reactions = gather_point_forces(system, tau) - applied
@@ -195,6 +201,8 @@ def finish(
         point_history=point_history,
         steps=tuple(steps),
         recovered_stress=recovered,
+        applied_dyads=dyads,
+        applied_couples=couples,
     )
 
 

@@ -139,6 +139,11 @@ class _Problem:
         # F(λ) = F0 + λ (F − F0), and prescribed DOFs move from their values there.
         self.F0 = np.zeros_like(self.F)
         self.q0 = np.zeros_like(self.q)
+        # ... and so do its load dyads and traction couples (the stress read-outs).
+        self.D = model.load_dyads
+        self.C = model.load_couples
+        self.D0 = np.zeros_like(self.D)
+        self.C0 = np.zeros_like(self.C)
         # ψ = φ everywhere: the step has a convex potential to search on.
         self.associative = potential.is_associative(self.law)
         # No-tension points: unlimited friction while closed, none once open.
@@ -769,6 +774,8 @@ def _result(
         t_start=t0,
         applied_loads=applied,
         steps=steps,
+        applied_dyads=problem.D0 + state.lam * (problem.D - problem.D0),
+        applied_couples=problem.C0 + state.lam * (problem.C - problem.C0),
     )
 
 
@@ -785,6 +792,10 @@ def _initial_state(problem: _Problem, initial: Any) -> _State:
     assert initial.applied_loads is not None  # set by finish() for every solve
     problem.F0 = np.asarray(initial.applied_loads, dtype=float).ravel().copy()
     problem.q0 = dofs.copy()
+    if initial.applied_dyads is not None:
+        problem.D0 = np.asarray(initial.applied_dyads, dtype=float).copy()
+    if initial.applied_couples is not None:
+        problem.C0 = np.asarray(initial.applied_couples, dtype=float).copy()
     return _State(0.0, dofs, hist)
 
 

@@ -82,6 +82,12 @@ class Result:
         better estimate of the stress at the block centroid (docs/theory.md §13,
         "Stress recovery"). ``stress`` stays the raw block average (``C : ε`` for
         deformable blocks). NaN on the halo blocks of a distributed model's piece.
+    applied_dyads, applied_couples : (N, 3, 3) float, N·m, or None
+        The load dyads (Σ r ⊗ F of the loads about each centroid) and traction
+        couples acting in this state, from which ``stress`` and
+        ``recovered_stress`` were read out: λ × the model's for a plain solve,
+        ``D₀ + λ (D − D₀)`` for a staged one (``initial=``), so that a
+        later solve staged on this state continues from the right loads.
     """
 
     displacement: FloatArray
@@ -103,6 +109,8 @@ class Result:
     strain: FloatArray | None = None
     steps: tuple[Result, ...] = ()
     recovered_stress: FloatArray | None = None
+    applied_dyads: FloatArray | None = None
+    applied_couples: FloatArray | None = None
 
     @property
     def dofs(self) -> FloatArray:
