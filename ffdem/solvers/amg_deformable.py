@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .amg import AMGSolver, stiffness_aggregates
+from .amg_setup import trace_weights
 
 #: DOFs per block row.
 BLOCK = 12
@@ -25,13 +26,7 @@ BLOCK = 12
 
 def block_weights(A: sp.bsr_matrix) -> sp.csr_matrix:
     """Block graph (k, k) weighted by ``|tr A_ab[:3, :3]|`` (diagonal left out)."""
-    nb = A.shape[0] // BLOCK
-    w = np.abs(np.einsum("kii->k", A.data[:, :3, :3]))
-    rows = np.repeat(np.arange(nb), np.diff(A.indptr))
-    off = rows != A.indices
-    W = sp.csr_matrix((w[off], (rows[off], A.indices[off])), shape=(nb, nb))
-    W.eliminate_zeros()
-    return W
+    return trace_weights(A)
 
 
 class DeformableAMGSolver(AMGSolver):

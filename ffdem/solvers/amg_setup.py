@@ -86,6 +86,17 @@ def contact_weights(A: sp.spmatrix, use_numba: bool | None = False) -> sp.csr_ma
     if use_numba_default(use_numba):
         wp, wj, wx = _kernels().contact_weights(A.indptr, A.indices, A.data)
         return sp.csr_matrix((wx, wj, wp), shape=(nb, nb))
+    return trace_weights(A)
+
+
+def trace_weights(A: sp.bsr_matrix) -> sp.csr_matrix:
+    """Block graph (nb, nb) weighted by ``|tr A_ab[:3, :3]|``, diagonal left out.
+
+    The numpy reference of :func:`contact_weights`, for any square block size
+    whose first three DOFs are the translations (6 for rigid blocks, 12 for
+    deformable ones: :mod:`ffdem.solvers.amg_deformable`).
+    """
+    nb = A.indptr.size - 1
     w = np.abs(np.einsum("kii->k", A.data[:, :3, :3]))
     rows = np.repeat(np.arange(nb), np.diff(A.indptr))
     off = rows != A.indices
