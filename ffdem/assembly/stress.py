@@ -46,14 +46,38 @@ def block_stress(
         pair = c.pairs[c.qp_face[p0:p1]]
         a, b = pair[:, 0], pair[:, 1]
         f = c.qp_weights[p0:p1, None] * tau[p0:p1]
-        p = loc.contact_qp[p0:p1]
-        da = np.einsum("qi,qj->qij", p - loc.centroids[a], f).reshape(-1, 9)
-        db = np.einsum("qi,qj->qij", p - loc.centroids[b], f).reshape(-1, 9)
-        for k in range(9):
-            s[:, k] += np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
-    sig = s.reshape(n, 3, 3)
+        s += _pair_dyads(a, b, loc.contact_qp[p0:p1], f, loc.centroids)
+    return _mean_stress(system, s, load_dyads)
+
+
+def _pair_dyads(
+    a: np.ndarray, b: np.ndarray, x: FloatArray, f: FloatArray, centroids: FloatArray
+) -> FloatArray:
+    """``Σ (x − x_a) ⊗ f`` on block a minus ``Σ (x − x_b) ⊗ f`` on block b, shape (N, 9).
+
+    Forces ``f`` (k, 3) act at ``x`` (k, 3) on ``a`` and, reversed, on ``b``.
+    """
+    n = len(centroids)
+    da = np.einsum("qi,qj->qij", x - centroids[a], f).reshape(-1, 9)
+    db = np.einsum("qi,qj->qij", x - centroids[b], f).reshape(-1, 9)
+    s = np.empty((n, 9))
+    for k in range(9):
+        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
+    return s
+
+
+def _mean_stress(
+    system: BlockSystem,
+    s: FloatArray,
+    load_dyads: FloatArray | None,
+    load_couples: FloatArray | None = None,
+) -> FloatArray:
+    """Symmetric ``(Σ dyads + load dyads − load couples) / V`` per block, (N, 3, 3), Pa."""
+    sig = s.reshape(-1, 3, 3)
     if load_dyads is not None:
         sig = sig + load_dyads
+    if load_couples is not None:
+        sig = sig - load_couples
     sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
     return sig / system.volumes[:, None, None]
 
@@ -91,23 +115,10 @@ def face_traction_stress(
         are subtracted, so that the loads also act at their face centroids.
     """
     c = system.contacts
-    n = system.n_blocks
     loc = system.local
     F = face_resultants(system, tau)
-    a, b = c.pairs[:, 0], c.pairs[:, 1]
-    xf = loc.contact_centroids
-    da = np.einsum("ci,cj->cij", xf - loc.centroids[a], F).reshape(-1, 9)
-    db = np.einsum("ci,cj->cij", xf - loc.centroids[b], F).reshape(-1, 9)
-    s = np.empty((n, 9))
-    for k in range(9):
-        s[:, k] = np.bincount(a, da[:, k], n) - np.bincount(b, db[:, k], n)
-    sig = s.reshape(n, 3, 3)
-    if load_dyads is not None:
-        sig = sig + load_dyads
-    if load_couples is not None:
-        sig = sig - load_couples
-    sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
-    return sig / system.volumes[:, None, None]
+    s = _pair_dyads(c.pairs[:, 0], c.pairs[:, 1], loc.contact_centroids, F, loc.centroids)
+    return _mean_stress(system, s, load_dyads, load_couples)
 
 
 def contact_mean_tractions(system: BlockSystem, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
