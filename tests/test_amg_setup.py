@@ -122,7 +122,15 @@ def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
         if hasattr(lr, "P"):
             scale = _norm(lr.R) * nA * _norm(lr.P)
             assert _rel(lf.P, lr.P) <= 1e-12
-            assert _rel(lf.R, lr.R) <= 1e-12
+            if use_numba:  # no stored R: Pᵀ applied from P's blocks
+                assert isinstance(lf.R, amg_setup.Restriction)
+                v = np.random.default_rng(5).normal(size=lf.P.shape[0])
+                np.testing.assert_allclose(
+                    lf.R @ v, lr.R @ v, rtol=0, atol=1e-12 * _norm(lr.R) * np.linalg.norm(v)
+                )
+                assert _rel(lf.R.tobsr(), lr.R) <= 1e-12
+            else:
+                assert _rel(lf.R, lr.R) <= 1e-12
 
 
 def test_iterations_equal_pyamg_and_float32_holds(system) -> None:
@@ -161,8 +169,21 @@ def test_block_kernels_match_their_twins() -> None:
     Bm.sort_indices()
     R = Bm.T.tobsr()
     R.sort_indices()
-    G_fast = amg_setup.galerkin(A, Bm, R, use_numba=True)  # fused, no A P stored
-    assert _rel(G_fast, amg_setup.galerkin(A, Bm, R, use_numba=False)) <= 1e-14
+    # The fused kernel sums only the upper blocks of Pᵀ A P and mirrors them,
+    # which needs A symmetric (as every AMG level is): A + Aᵀ here.
+    As = amg_setup.as_bsr6(sp.bsr_matrix(A + A.T, blocksize=(6, 6)))
+    G_ref = amg_setup.galerkin(As, Bm, R, use_numba=False)
+    for given in (R, None):  # R is used only by the reference; the fused kernel needs none
+        G_fast = amg_setup.galerkin(As, Bm, given, use_numba=True)  # no A P, no R stored
+        assert _rel(G_fast, G_ref) <= 1e-14
+        assert G_fast.has_sorted_indices and _rel(G_fast, G_fast.T) <= 1e-15
+        np.testing.assert_array_equal(G_fast.indptr, G_ref.indptr)
+        np.testing.assert_array_equal(G_fast.indices, G_ref.indices)
+    Rp = amg_setup.Restriction(Bm)  # Pᵀ v from P's blocks against the stored transpose
+    v = rng.normal(size=Bm.shape[0])
+    np.testing.assert_allclose(Rp @ v, R @ v, rtol=1e-13, atol=1e-13 * np.abs(R @ v).max())
+    V = rng.normal(size=(Bm.shape[0], 2))
+    np.testing.assert_allclose(Rp @ V, R @ V, rtol=1e-13, atol=1e-13 * np.abs(R @ V).max())
     G = sp.csr_matrix((np.ones(A.nnz // 36), A.indices, A.indptr), shape=(40, 40))
     G = sp.csr_matrix(G.multiply(sp.random(40, 40, density=0.5, random_state=4) > 0)) + sp.identity(
         40

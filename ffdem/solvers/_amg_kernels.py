@@ -143,7 +143,7 @@ def bsr_spgemm_pattern(ap, aj, bp, bj, n_cols):
                     marker[j] = i
                     m += 1
         cp[i + 1] = cp[i] + m
-    cj = np.empty(cp[n], dtype=np.int64)
+    cj = np.empty(cp[n], dtype=bj.dtype)  # B's index type (int32 while it fits)
     marker[:] = -1
     for i in range(n):
         q = cp[i]
@@ -161,12 +161,59 @@ def bsr_spgemm_pattern(ap, aj, bp, bj, n_cols):
 
 @njit(cache=True, nogil=True, boundscheck=False, inline="always")
 def _block_madd(cx, q, ax, a, bx, b):
-    """``C[q] += A[a] B[b]`` for 6 × 6 blocks (constant bounds: numba unrolls them)."""
+    """``C[q] += A[a] B[b]`` for 6 × 6 blocks.
+
+    Each row of ``C[q]`` is held in six scalars over the inner sum: numba
+    cannot prove that C, A and B do not overlap, so a plain ``cx[q, x, y] +=``
+    would load and store C on every multiply-add.
+    """
     for x in range(6):
+        c0 = cx[q, x, 0]
+        c1 = cx[q, x, 1]
+        c2 = cx[q, x, 2]
+        c3 = cx[q, x, 3]
+        c4 = cx[q, x, 4]
+        c5 = cx[q, x, 5]
         for z in range(6):
             v = ax[a, x, z]
-            for y in range(6):
-                cx[q, x, y] += v * bx[b, z, y]
+            c0 += v * bx[b, z, 0]
+            c1 += v * bx[b, z, 1]
+            c2 += v * bx[b, z, 2]
+            c3 += v * bx[b, z, 3]
+            c4 += v * bx[b, z, 4]
+            c5 += v * bx[b, z, 5]
+        cx[q, x, 0] = c0
+        cx[q, x, 1] = c1
+        cx[q, x, 2] = c2
+        cx[q, x, 3] = c3
+        cx[q, x, 4] = c4
+        cx[q, x, 5] = c5
+
+
+@njit(cache=True, nogil=True, boundscheck=False, inline="always")
+def _block_madd_tn(cx, q, px, p, bx, b):
+    """``C[q] += P[p]ᵀ B[b]`` for 6 × 6 blocks (rows of C in scalars, as :func:`_block_madd`)."""
+    for x in range(6):
+        c0 = cx[q, x, 0]
+        c1 = cx[q, x, 1]
+        c2 = cx[q, x, 2]
+        c3 = cx[q, x, 3]
+        c4 = cx[q, x, 4]
+        c5 = cx[q, x, 5]
+        for z in range(6):
+            v = px[p, z, x]
+            c0 += v * bx[b, z, 0]
+            c1 += v * bx[b, z, 1]
+            c2 += v * bx[b, z, 2]
+            c3 += v * bx[b, z, 3]
+            c4 += v * bx[b, z, 4]
+            c5 += v * bx[b, z, 5]
+        cx[q, x, 0] = c0
+        cx[q, x, 1] = c1
+        cx[q, x, 2] = c2
+        cx[q, x, 3] = c3
+        cx[q, x, 4] = c4
+        cx[q, x, 5] = c5
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
@@ -252,48 +299,75 @@ def filter_blocks(ap, aj, ax, cp, cj):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def galerkin_pattern(rp, rj, ap, aj, pp, pj, n_coarse):
-    """Block pattern of ``R A P`` by coarse rows (R = Pᵀ given by its own arrays), sorted."""
-    marker = np.full(n_coarse, -1, dtype=np.int64)
-    cp = np.zeros(n_coarse + 1, dtype=np.int64)
-    for sweep in range(2):
-        if sweep == 1:
-            cj = np.empty(cp[n_coarse], dtype=np.int64)
-            marker[:] = -1
-        for c in range(n_coarse):
-            q = cp[c]
-            m = 0
-            for r in range(rp[c], rp[c + 1]):
-                i = rj[r]
-                for a in range(ap[i], ap[i + 1]):
-                    k = aj[a]
-                    for b in range(pp[k], pp[k + 1]):
-                        j = pj[b]
-                        if marker[j] != c:
-                            marker[j] = c
-                            if sweep == 1:
-                                cj[q + m] = j
-                            m += 1
-            if sweep == 0:
-                cp[c + 1] = cp[c] + m
-            else:
-                cj[q : q + m].sort()
-    return cp, cj
+def transpose_pattern(pp, pj, n_cols):
+    """CSR pattern of Pᵀ (rows sorted, as a counting sort leaves them) and, per entry, P's slot."""
+    n = pp.shape[0] - 1
+    tp = np.zeros(n_cols + 1, dtype=np.int64)
+    for q in range(pp[n]):
+        tp[pj[q] + 1] += 1
+    for c in range(n_cols):
+        tp[c + 1] += tp[c]
+    fill = tp[:-1].copy()
+    ti = np.empty(pp[n], dtype=pj.dtype)
+    slot = np.empty(pp[n], dtype=np.int64)
+    for i in range(n):
+        for q in range(pp[i], pp[i + 1]):
+            c = pj[q]
+            ti[fill[c]] = i
+            slot[fill[c]] = q
+            fill[c] += 1
+    return tp, ti, slot
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def galerkin_values(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
-    """Blocks of ``A_c = Pᵀ A P`` without storing ``A P``: one fine row of ``A P`` at a time.
+def bsr_rmatvec(pp, pj, px, x, n_cols):
+    """``y = Pᵀ x`` from P's own 6 × 6 blocks (no stored transpose): ``y_c += P_icᵀ x_i``.
 
-    Row i of ``A P`` is accumulated in a coarse-sized block buffer, then
-    ``A_c[I, J] += P_iIᵀ (A P)_iJ`` for the coarse columns I of row i of P.
+    ``x`` is (n_rows · 6,), ``px`` (nnzb, 6, 6); ``y`` (n_cols · 6,) in x's
+    dtype (the caller casts x to P's precision first). P's blocks are read in
+    storage order; ``x_i`` is held in six scalars over row i and each
+    ``P_icᵀ x_i`` is summed in six more before it is added to y.
+    """
+    n = pp.shape[0] - 1
+    y = np.zeros(n_cols * 6, dtype=x.dtype)
+    for i in range(n):
+        x0 = x[6 * i]
+        x1 = x[6 * i + 1]
+        x2 = x[6 * i + 2]
+        x3 = x[6 * i + 3]
+        x4 = x[6 * i + 4]
+        x5 = x[6 * i + 5]
+        for q in range(pp[i], pp[i + 1]):
+            c = 6 * pj[q]
+            for z in range(6):
+                y[c + z] += (
+                    px[q, 0, z] * x0
+                    + px[q, 1, z] * x1
+                    + px[q, 2, z] * x2
+                    + px[q, 3, z] * x3
+                    + px[q, 4, z] * x4
+                    + px[q, 5, z] * x5
+                )
+    return y
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
+    """Blocks of the symmetric ``A_c = Pᵀ A P`` with only the upper blocks ``J ≥ I`` summed.
+
+    As :func:`galerkin_values` (one fine row of ``A P`` at a time, in a
+    coarse-sized buffer), but ``P_iIᵀ (A P)_iJ`` is added only for ``J ≥ I``;
+    the lower blocks are then the transposes of their mirrors, ``(A_c)_JI =
+    (A_c)_IJᵀ``. A is symmetric, so this is ``Pᵀ A P`` up to the rounding of
+    summation order, for about 3/4 of the multiply-adds. The products
+    accumulate, and the blocks are stored, in A's precision.
     """
     n = ap.shape[0] - 1
-    acc = np.zeros((n_coarse, 6, 6), dtype=ax.dtype)
+    dt = ax.dtype
+    acc = np.zeros((n_coarse, 6, 6), dtype=dt)
     mark = np.full(n_coarse, -1, dtype=np.int64)
     touched = np.empty(n_coarse, dtype=np.int64)
-    cx = np.zeros((cj.shape[0], 6, 6), dtype=ax.dtype)
-    pt = np.empty((6, 6), dtype=ax.dtype)
+    cx = np.zeros((cj.shape[0], 6, 6), dtype=dt)
     for i in range(n):
         nt = 0
         for a in range(ap[i], ap[i + 1]):
@@ -310,17 +384,20 @@ def galerkin_values(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
         tj.sort()
         for p in range(pp[i], pp[i + 1]):
             c = pj[p]
-            for x in range(6):
-                for z in range(6):
-                    pt[x, z] = px[p, z, x]  # (P_ic)ᵀ
             q = cp[c]
-            for t in range(nt):
+            t0 = np.searchsorted(tj, c)  # only J ≥ I
+            for t in range(t0, nt):
                 j = tj[t]
                 while cj[q] != j:  # both sorted, and row c of A_c holds every j
                     q += 1
+                _block_madd_tn(cx, q, px, p, acc, j)
+    # the lower blocks from their mirrors, in place (they were never summed into)
+    for c in range(n_coarse):
+        for q in range(cp[c], cp[c + 1]):
+            j = cj[q]
+            if j > c:  # block (c, j) is upper; its mirror (j, c) lies in row j
+                m = cp[j] + np.searchsorted(cj[cp[j] : cp[j + 1]], c)
                 for x in range(6):
-                    for z in range(6):
-                        v = pt[x, z]
-                        for y in range(6):
-                            cx[q, x, y] += v * acc[j, z, y]
+                    for y in range(6):
+                        cx[m, y, x] = cx[q, x, y]
     return cx

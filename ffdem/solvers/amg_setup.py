@@ -412,29 +412,89 @@ def smoothed_prolongator(
 
 
 # ----------------------------------------------------------------- hierarchy
-def galerkin(
-    A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix, use_numba: bool
-) -> sp.bsr_matrix:
-    """``A_c = R A P`` (R = Pᵀ) on BSR blocks.
+def galerkin_pattern(A: sp.bsr_matrix, P: sp.bsr_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """Block pattern ``(indptr, indices)`` of ``Pᵀ A P``, sorted, as ``Pᵀ · pattern(A P)``.
 
-    numba: a fused triple product that never stores ``A P`` (the largest
-    temporary of the set-up, nnz(A P) ≈ nnz(P) · the row length of A);
-    scipy: ``R (A P)``, the ``A P`` temporary dropped on return.
+    The pattern of ``A P`` (indices only, no values) is formed once and the
+    transposed pattern of P multiplies it: ``nnz(A) |P_i| + nnz(P) |(A P)_i|``
+    index visits, where a coarse-row walk through R, A and P costs
+    ``nnz(P) |A_i| |P_i|``, 10–20 times more on the dense coarse levels.
+    """
+    k = _kernels()
+    nc = P.shape[1] // P.blocksize[1]
+    qp, qj = k.bsr_spgemm_pattern(A.indptr, A.indices, P.indptr, P.indices, nc)
+    tp, ti, _ = k.transpose_pattern(P.indptr, P.indices, nc)
+    cp, cj = k.bsr_spgemm_pattern(tp, ti, qp, qj, nc)
+    return cp, cj
+
+
+def galerkin(
+    A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix | None, use_numba: bool
+) -> sp.bsr_matrix:
+    """``A_c = Pᵀ A P`` on BSR blocks, in A's precision (A symmetric).
+
+    numba (6 × 6 blocks of P): the symmetric fused triple product
+    (:func:`ffdem.solvers._amg_kernels.galerkin_values_sym`), which never
+    stores ``A P`` (the largest temporary of the set-up) nor R, and sums only
+    the blocks on and above the diagonal, the others being their mirrors'
+    transposes; scipy (the reference): ``R (A P)`` with ``R = Pᵀ`` (formed
+    here when not given), the ``A P`` temporary dropped on return.
     """
     if not use_numba or P.blocksize != (6, 6):
+        if R is None:
+            R = _transpose(P)
         return bsr_matmat(R, bsr_matmat(A, P, use_numba), use_numba)
     k = _kernels()
     nc = P.shape[1] // 6
-    cp, cj = k.galerkin_pattern(R.indptr, R.indices, A.indptr, A.indices, P.indptr, P.indices, nc)
-    cx = k.galerkin_values(A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc)
+    cp, cj = galerkin_pattern(A, P)
+    cx = k.galerkin_values_sym(A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc)
     idx = np.int32 if cj.shape[0] < 2**31 - 1 else np.int64
-    return sp.bsr_matrix((cx, cj.astype(idx), cp.astype(idx)), shape=(nc * 6, nc * 6), copy=False)
+    return sp.bsr_matrix(
+        (cx, cj.astype(idx, copy=False), cp.astype(idx)), shape=(nc * 6, nc * 6), copy=False
+    )
 
 
 def _transpose(P: sp.bsr_matrix) -> sp.bsr_matrix:
     R = P.T.tobsr()
     R.sort_indices()
     return R
+
+
+class Restriction:
+    """``R = Pᵀ`` applied from P's own blocks: the V-cycle's restriction without a stored R.
+
+    pyamg's cycle needs only ``R @ residual``; this object gives it
+    ``y_c = Σ_i P_icᵀ r_i`` by one numba pass over P
+    (:func:`ffdem.solvers._amg_kernels.bsr_rmatvec`), so the hierarchy holds
+    no transposed copy of P (a quarter of its bytes). The residual is first
+    cast to P's precision: with a float32 hierarchy this is the float64 →
+    float32 step of the cycle, and ``x += P e`` upcasts the correction back.
+
+    Parameters
+    ----------
+    P : (n, m) bsr_matrix
+        The level's prolongator, sorted.
+    """
+
+    def __init__(self, P: sp.bsr_matrix) -> None:
+        self.P = P
+        self.shape = (P.shape[1], P.shape[0])
+        self.dtype = P.dtype
+        self.blocksize = (P.blocksize[1], P.blocksize[0])
+
+    def __matmul__(self, v: np.ndarray) -> np.ndarray:
+        v = np.asarray(v, dtype=self.dtype)
+        if v.ndim == 2:
+            return np.column_stack([self @ v[:, j] for j in range(v.shape[1])])
+        P = self.P
+        nc = P.shape[1] // P.blocksize[1]
+        return np.asarray(
+            _kernels().bsr_rmatvec(P.indptr, P.indices, P.data, np.ascontiguousarray(v), nc)
+        )
+
+    def tobsr(self) -> sp.bsr_matrix:
+        """The stored transpose (for tests and for callers that want a matrix)."""
+        return _transpose(self.P)
 
 
 def build_hierarchy(
@@ -492,18 +552,29 @@ def build_hierarchy(
         T, Bc = fit_candidates(agg, levels[-1].B)
         P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast, rho_estimate)
         del T
-        R = _transpose(P)
-        Ac = galerkin(Al, P, R, fast)
-        if dtype != Al.dtype:
-            P, R = P.astype(dtype), R.astype(dtype)
+        R = None if fast else _transpose(P)
+        Ac = galerkin(Al, P, R, fast)  # in Al's precision: float64 from the fine level
+        P = P.astype(dtype) if dtype != P.dtype else P
+        if fast and P.blocksize[0] == 6:
+            R = Restriction(P)  # Pᵀ from P's blocks: no stored transpose
+        elif R is None or R.dtype != dtype:
+            R = _transpose(P)
         levels[-1].P, levels[-1].R = P, R
-        Al = Ac  # coarse products run in float64; only what is stored is cast
+        # The next level's products run on the float64 Ac; only what is stored
+        # is rounded. Products in float32 from the rounded Ac took 16 CG
+        # iterations against 14 on the 10⁶-contrast scene (its coarse entries
+        # cancel by several digits; docs/performance.md).
+        Al = Ac
         Ac = Ac.astype(dtype) if dtype != Ac.dtype else Ac
         Ac.symmetry = "hermitian"
         levels.append(MultilevelSolver.Level())
         levels[-1].A, levels[-1].B = Ac, Bc
     del Al
-    if len(levels) > 1 and levels[0].R.dtype != A.dtype:
+    if (
+        len(levels) > 1
+        and levels[0].R.dtype != A.dtype
+        and not isinstance(levels[0].R, Restriction)
+    ):
         levels[0].R = CastingRestriction(levels[0].R)
     ml = MultilevelSolver(levels, coarse_solver=options["coarse_solver"])
     change_smoothers(ml, options["presmoother"], options["postsmoother"])
