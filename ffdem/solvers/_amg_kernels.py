@@ -300,7 +300,7 @@ def filter_blocks(ap, aj, ax, cp, cj):
 
 @njit(cache=True, nogil=True, boundscheck=False)
 def transpose_pattern(pp, pj, n_cols):
-    """CSR pattern of Pᵀ (rows sorted, as a counting sort leaves them) and, per entry, P's slot."""
+    """CSR pattern ``(indptr, indices)`` of Pᵀ, rows sorted (as a counting sort leaves them)."""
     n = pp.shape[0] - 1
     tp = np.zeros(n_cols + 1, dtype=np.int64)
     for q in range(pp[n]):
@@ -309,14 +309,12 @@ def transpose_pattern(pp, pj, n_cols):
         tp[c + 1] += tp[c]
     fill = tp[:-1].copy()
     ti = np.empty(pp[n], dtype=pj.dtype)
-    slot = np.empty(pp[n], dtype=np.int64)
     for i in range(n):
         for q in range(pp[i], pp[i + 1]):
             c = pj[q]
             ti[fill[c]] = i
-            slot[fill[c]] = q
             fill[c] += 1
-    return tp, ti, slot
+    return tp, ti
 
 
 @njit(cache=True, nogil=True, boundscheck=False)

@@ -284,8 +284,9 @@ class AMGSolver(LinearSolver):
         prolongation smoother, ``improve_candidates``, a matrix that is not a
         6 × 6 block lattice) use the pyamg path.
     hierarchy_dtype : {'float64', 'float32'}
-        Precision of the coarse operators and of P, R (fast path only); the
-        fine operator and CG stay float64.
+        Precision of the coarse operators and of P (fast path only; R is
+        not stored there, Pᵀ is applied from P's blocks); the fine operator
+        and CG stay float64.
     use_numba : bool or None
         numba kernels in the fast path (None: when available; scipy's BSR
         kernels otherwise).

@@ -19,7 +19,10 @@ The fast path never leaves BSR: the products are block Gustavson loops in
 numba (:mod:`ffdem.solvers._amg_kernels`) or, without numba, scipy's
 ``bsr_matmat``; ``D⁻¹ S`` is never stored (``ρ`` is estimated through a
 linear operator, the scaling is applied to ``S T`` in place), and each
-product's temporary is released as soon as it is used. Each fast kernel has
+product's temporary is released as soon as it is used. With numba, the
+Galerkin product is one symmetric fused pass that stores neither ``A P``
+nor R (:func:`galerkin`), and the V-cycle applies ``Pᵀ`` from P's blocks
+(:class:`Restriction`) instead of a stored transpose. Each fast kernel has
 its twin here (``use_numba=False``) and is tested against it and against
 the pyamg path (tests/test_amg_setup.py).
 """
@@ -423,7 +426,7 @@ def galerkin_pattern(A: sp.bsr_matrix, P: sp.bsr_matrix) -> tuple[np.ndarray, np
     k = _kernels()
     nc = P.shape[1] // P.blocksize[1]
     qp, qj = k.bsr_spgemm_pattern(A.indptr, A.indices, P.indptr, P.indices, nc)
-    tp, ti, _ = k.transpose_pattern(P.indptr, P.indices, nc)
+    tp, ti = k.transpose_pattern(P.indptr, P.indices, nc)
     cp, cj = k.bsr_spgemm_pattern(tp, ti, qp, qj, nc)
     return cp, cj
 
@@ -526,8 +529,9 @@ def build_hierarchy(
     use_numba : bool or None
         numba block loops (None: when available) or scipy's BSR kernels.
     dtype : numpy dtype
-        Precision of the coarse operators, P and R (float32 halves their
-        memory; the fine operator and the CG vectors stay float64).
+        Precision of the coarse operators and P (and R where it is stored);
+        float32 halves their memory; the fine operator and the CG vectors
+        stay float64, and every product runs in float64 before it is rounded.
     rho_estimate : {'lanczos', 'arnoldi'}
         Spectral-radius estimate of the prolongation smoother
         (:func:`spectral_radius`).
