@@ -250,3 +250,21 @@ def test_bench_amg_setup_case_runs() -> None:
     assert recs["fast32"]["hierarchy_bytes"] < recs["pyamg"]["hierarchy_bytes"]
     table = bench.markdown([])
     assert table.startswith("| scene |")
+
+
+@numba_or_skip
+def test_bench_amg_levels_reports_every_level() -> None:
+    """The per-level profile runs, and its two Galerkin paths agree to round-off.
+
+    Why: the profile is how issue 17's superlinear set-up was traced (docs/
+    performance.md); the fused Galerkin pass it times must equal scipy's
+    ``R (A P)`` on every level of a real hierarchy, not only on random blocks.
+    """
+    from ffdem.benchmarks import bench_amg_levels
+
+    rows = bench_amg_levels.profile("column", 2000)
+    assert len(rows) >= 2 and rows[0]["iterations"] > 0
+    for r in rows[:-1]:
+        assert r["galerkin_rel_diff"] <= 1e-14
+        assert r["galerkin_s"] > 0 and r["rho_s"] > 0 and r["restrict_from_P_ms"] > 0
+    assert bench_amg_levels.markdown(rows).startswith("| level |")
