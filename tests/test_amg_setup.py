@@ -268,3 +268,18 @@ def test_bench_amg_levels_reports_every_level() -> None:
         assert r["galerkin_rel_diff"] <= 1e-14
         assert r["galerkin_s"] > 0 and r["rho_s"] > 0 and r["restrict_from_P_ms"] > 0
     assert bench_amg_levels.markdown(rows).startswith("| level |")
+
+
+@numba_or_skip
+def test_symmetric_galerkin_refuses_an_unsymmetric_pattern() -> None:
+    """The fused pass mirrors upper blocks, so a lower block missing its mirror must raise.
+
+    Why: writing a mirror into whichever block ``searchsorted`` lands on would
+    return a wrong coarse operator silently; AMG levels are symmetric, but a
+    caller's matrix need not be.
+    """
+    A = sp.bsr_matrix(sp.kron(sp.csr_matrix(np.triu(np.ones((3, 3)))), np.eye(6)), blocksize=(6, 6))
+    A = amg_setup.as_bsr6(A)
+    P = amg_setup.as_bsr6(sp.bsr_matrix(sp.identity(18), blocksize=(6, 6)))
+    with pytest.raises(ValueError, match="not symmetric"):
+        amg_setup.galerkin(A, P, None, use_numba=True)

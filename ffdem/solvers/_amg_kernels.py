@@ -395,6 +395,8 @@ def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
             j = cj[q]
             if j > c:  # block (c, j) is upper; its mirror (j, c) lies in row j
                 m = cp[j] + np.searchsorted(cj[cp[j] : cp[j + 1]], c)
+                if m >= cp[j + 1] or cj[m] != c:
+                    raise ValueError("galerkin_values_sym: the pattern of Pᵀ A P is not symmetric")
                 for x in range(6):
                     for y in range(6):
                         cx[m, y, x] = cx[q, x, y]
