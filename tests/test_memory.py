@@ -103,34 +103,52 @@ def test_abs_matvec_equals_abs_product(monkeypatch) -> None:
     y = np.random.default_rng(0).normal(size=K.shape[0])
     for A in (K, K.tocsr()):
         ref = abs(A) @ y
-        np.testing.assert_allclose(accuracy.abs_matvec(A, y), ref, rtol=1e-14, atol=0)
+        got = accuracy.abs_matvec(A, y, use_numba=False)  # numba: tests/test_post_kernels.py
+        np.testing.assert_allclose(got, ref, rtol=1e-14, atol=0)
     tracemalloc.start()
     try:
-        accuracy.abs_matvec(K, y)
+        accuracy.abs_matvec(K, y, use_numba=False)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     assert peak < 0.5 * K.data.nbytes
 
 
-def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
+def _has_numba() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize(
+    "nb",
+    [False, pytest.param(True, marks=pytest.mark.skipif(not _has_numba(), reason="no numba"))],
+)
+def test_post_processing_chunks_equal_one_pass(monkeypatch, nb: bool) -> None:
     """Tractions, forces, stress and mean tractions over many point chunks equal the one-pass
-    values (tractions exactly; sums to rounding, as they are split at the chunk ends)."""
+    values (tractions exactly; sums to rounding, as they are split at the chunk ends), on
+    both back ends."""
     s = ffdem.box_grid((6, 5, 4), 1.0)
     rng = np.random.default_rng(1)
     q = rng.normal(size=(s.n_blocks, 6)) * 1e-4
     m = s.contacts.n_contacts
     D = face_frame_D(s.contacts.normals, rng.uniform(1e9, 2e9, m), rng.uniform(3e8, 6e8, m))
     assert len(kin.point_chunks(s)) == 1
-    tau = kin.elastic_tractions(s, q, D)
+    tau = kin.elastic_tractions(s, q, D, use_numba=nb)
     gold = np.einsum("qij,qj->qi", D[s.contacts.qp_face], kin.relative_displacement(s, q))
     np.testing.assert_allclose(tau, gold, rtol=1e-14, atol=1e-14 * np.abs(gold).max())
-    sums = (
-        kin.gather_point_forces(s, tau),
-        block_stress(s, tau),
-        face_traction_stress(s, tau),
-        *contact_mean_tractions(s, tau),
-    )
+
+    def sums() -> tuple[np.ndarray, ...]:
+        return (
+            kin.gather_point_forces(s, tau, use_numba=nb),
+            block_stress(s, tau, use_numba=nb),
+            face_traction_stress(s, tau, use_numba=nb),
+            *contact_mean_tractions(s, tau, use_numba=nb),
+        )
+
+    one = sums()
     monkeypatch.setattr(kin, "POINT_CHUNK", 37)
     chunks = kin.point_chunks(s)
     assert len(chunks) > 10
@@ -138,14 +156,8 @@ def test_post_processing_chunks_equal_one_pass(monkeypatch) -> None:
     assert chunks[0][0] == 0 and chunks[-1][1] == len(s.contacts.qp_face)
     assert all(b == c for (_, b), (c, _) in zip(chunks[:-1], chunks[1:], strict=True))
     assert set(np.array(chunks).ravel()) <= set(s.contacts.qp_offsets.tolist())
-    np.testing.assert_array_equal(kin.elastic_tractions(s, q, D), tau)
-    again = (
-        kin.gather_point_forces(s, tau),
-        block_stress(s, tau),
-        face_traction_stress(s, tau),
-        *contact_mean_tractions(s, tau),
-    )
-    for a, b in zip(again, sums, strict=True):
+    np.testing.assert_array_equal(kin.elastic_tractions(s, q, D, use_numba=nb), tau)
+    for a, b in zip(sums(), one, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
 
 

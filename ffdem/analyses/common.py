@@ -15,13 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import (
-    block_stress,
-    contact_mean_tractions,
-    face_frame_D,
-    face_traction_stress,
-    gather_point_forces,
-)
+from ..assembly import face_frame_D
+from ..assembly.stress import read_out
 from ..errors import InputError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
@@ -168,11 +163,11 @@ def finish(
         dofs = remove_mean_rigid_motion(system, dofs)
     dyads = load_factor * model.load_dyads if applied_dyads is None else applied_dyads
     couples = load_factor * model.load_couples if applied_couples is None else applied_couples
-    stress = block_stress(system, tau, dyads)
-    recovered = face_traction_stress(system, tau, dyads, couples)
-    sn, ss = contact_mean_tractions(system, tau)
+    # Block and face-traction stresses, mean tractions and block forces in one pass.
+    out = read_out(system, tau, dyads, couples)
+    stress, recovered, sn, ss = out.stress, out.recovered, out.normal, out.shear
     applied = load_factor * setup.loads if applied_loads is None else applied_loads
-    reactions = gather_point_forces(system, tau) - applied
+    reactions = out.forces - applied
     reactions[~setup.plan.constrained] = 0.0
     timings["post"] = timings.get("post", 0.0) + time.perf_counter() - t
     if t_start is not None:

@@ -185,13 +185,38 @@ def _relative_displacement_range(
     return ub - ua
 
 
-def elastic_tractions(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
+def elastic_tractions(
+    system: BlockSystem, q: FloatArray, D: FloatArray, use_numba: bool | None = None
+) -> FloatArray:
     """τ = D δ at every contact point for per-contact spring matrices D (M, 3, 3).
 
-    Computed over :func:`point_chunks`, whole faces at a time: the same
-    values as one pass, with temporaries of the size of a chunk.
+    Parameters
+    ----------
+    q : (N, 6) float
+        Block DOFs.
+    D : (M, 3, 3) float, Pa/m
+        Per-contact spring matrices.
+    use_numba : bool or None
+        One fused loop over the points in numba (None: when available;
+        :mod:`._numba_stress`) or the numpy reference below, computed over
+        :func:`point_chunks`, whole faces at a time: the same values as one
+        pass, with temporaries of the size of a chunk.
     """
+    from .lean import resolve_backend
+
     c = system.contacts
+    if resolve_backend(use_numba):
+        from . import _numba_stress
+
+        loc = system.local
+        return _numba_stress.elastic_tractions(
+            c.pairs,
+            c.qp_face,
+            loc.contact_qp,
+            loc.centroids,
+            np.ascontiguousarray(q, float),
+            np.ascontiguousarray(D, float),
+        )
     per_face = np.diff(c.qp_offsets)
     tau = np.empty((len(c.qp_face), 3))
     uniform = bool(len(per_face)) and bool(np.all(per_face == per_face[0]))

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly.lean import resolve_backend
+
 #: A residual within this multiple of the floor is as good as double precision certifies.
 FLOOR_FACTOR = 4.0
 
@@ -46,22 +48,33 @@ def residual_floor(A: Any, x: np.ndarray, b: np.ndarray) -> float:
 _ROWS_PER_SLICE = 1 << 13
 
 
-def abs_matvec(A: Any, y: np.ndarray) -> np.ndarray:
-    """``|A| y`` for a CSR or BSR matrix, one slice of rows at a time.
+def abs_matvec(A: Any, y: np.ndarray, use_numba: bool | None = None) -> np.ndarray:
+    """``|A| y`` for a CSR or BSR matrix, without a copy of A's values.
 
     ``abs(A)`` would copy all of A's values (as large as the matrix itself,
-    at the end of a solve when the preconditioner is also alive); a slice of
-    rows at a time gives the same rows, summed in the same order, with a
-    temporary of a few MB.
+    at the end of a solve when the preconditioner is also alive). With numba
+    (:mod:`._numba_accuracy`; None: when available) one loop reads A's arrays
+    in place; the numpy path takes a slice of rows at a time, with a
+    temporary of a few MB. Both sum every row in scipy's order: the values
+    of ``abs(A) @ y``.
 
     Parameters
     ----------
     A : (n, m) sparse matrix; other types fall back to ``abs(A) @ y``
     y : (m,) float
+    use_numba : bool or None
     """
     if not (sp.isspmatrix_csr(A) or sp.isspmatrix_bsr(A)):
         return np.asarray(abs(A) @ y)
-    br = A.blocksize[0] if sp.isspmatrix_bsr(A) else 1
+    bsr = sp.isspmatrix_bsr(A)
+    if A.dtype == np.float64 and np.asarray(y).dtype == np.float64 and resolve_backend(use_numba):
+        from . import _numba_accuracy
+
+        data = A.data if bsr else A.data.reshape(-1, 1, 1)
+        return _numba_accuracy.abs_bsr_matvec(
+            A.indptr, A.indices, data, np.ascontiguousarray(y), A.shape[0]
+        )
+    br = A.blocksize[0] if bsr else 1
     n_rows = len(A.indptr) - 1
     out = np.empty(A.shape[0], dtype=np.result_type(A.dtype, y.dtype))
     for r0 in range(0, n_rows, _ROWS_PER_SLICE):
@@ -69,7 +82,7 @@ def abs_matvec(A: Any, y: np.ndarray) -> np.ndarray:
         p0, p1 = int(A.indptr[r0]), int(A.indptr[r1])
         parts = (np.abs(A.data[p0:p1]), A.indices[p0:p1], A.indptr[r0 : r1 + 1] - p0)
         shape = (br * (r1 - r0), A.shape[1])
-        if br > 1 or sp.isspmatrix_bsr(A):
+        if bsr:
             S: Any = sp.bsr_matrix(parts, shape=shape, blocksize=A.blocksize)
         else:
             S = sp.csr_matrix(parts, shape=shape)
