@@ -70,67 +70,139 @@ def face_resultants(qp_face, w, tau, n_contacts):
     return out
 
 
-@njit(cache=True, nogil=True, boundscheck=False, inline="always")
-def _dyad(S, blk, r0, r1, r2, f0, f1, f2):
-    """``S[blk] += r ⊗ f`` (row-major 3 × 3 in 9 columns)."""
-    S[blk, 0] += r0 * f0
-    S[blk, 1] += r0 * f1
-    S[blk, 2] += r0 * f2
-    S[blk, 3] += r1 * f0
-    S[blk, 4] += r1 * f1
-    S[blk, 5] += r1 * f2
-    S[blk, 6] += r2 * f0
-    S[blk, 7] += r2 * f1
-    S[blk, 8] += r2 * f2
-
-
 @njit(cache=True, nogil=True, boundscheck=False)
-def point_sums(pairs, qp_face, qp, cent, w, tau, cuts, n_blocks, n_contacts):
+def point_sums(pairs, qp_off, qp, cent, w, tau, fcuts, n_blocks):
     """One pass over the points: dyad sums (N, 9), block forces (N, 6), face resultants (M, 3).
 
     ``S_b = Σ (p − x_a) ⊗ f`` on a minus ``Σ (p − x_b) ⊗ f`` on b with
-    ``f = w τ`` (stress.block_stress), summed chunk by chunk of ``cuts``;
-    forces ``+(f, r_b × f)`` on b and ``−(f, r_a × f)`` on a
-    (kinematics.gather_point_forces).
+    ``f = w τ`` (stress.block_stress), summed chunk by chunk of the contact
+    ranges ``fcuts``; forces ``+(f, r_b × f)`` on b and ``−(f, r_a × f)`` on a
+    (kinematics.gather_point_forces). The points of a face are contiguous and
+    share their blocks: the running sums of blocks a and b are held in
+    locals over the face and written back once (the same additions, in the
+    same order, as adding point by point into the arrays).
     """
+    m = pairs.shape[0]
     S = np.zeros((n_blocks, 9))
     Sa = np.zeros((n_blocks, 9))
     Sb = np.zeros((n_blocks, 9))
     out = np.zeros((n_blocks, 6))
-    F = np.zeros((n_contacts, 3))
-    for k in range(cuts.shape[0] - 1):
+    F = np.zeros((m, 3))
+    for k in range(fcuts.shape[0] - 1):
         Sa[:, :] = 0.0
         Sb[:, :] = 0.0
-        for p in range(cuts[k], cuts[k + 1]):
-            fc = qp_face[p]
+        for fc in range(fcuts[k], fcuts[k + 1]):
             a = pairs[fc, 0]
             b = pairs[fc, 1]
-            f0 = w[p] * tau[p, 0]
-            f1 = w[p] * tau[p, 1]
-            f2 = w[p] * tau[p, 2]
-            F[fc, 0] += f0
-            F[fc, 1] += f1
-            F[fc, 2] += f2
-            ra0 = qp[p, 0] - cent[a, 0]
-            ra1 = qp[p, 1] - cent[a, 1]
-            ra2 = qp[p, 2] - cent[a, 2]
-            rb0 = qp[p, 0] - cent[b, 0]
-            rb1 = qp[p, 1] - cent[b, 1]
-            rb2 = qp[p, 2] - cent[b, 2]
-            _dyad(Sa, a, ra0, ra1, ra2, f0, f1, f2)
-            _dyad(Sb, b, rb0, rb1, rb2, f0, f1, f2)
-            out[b, 0] += f0
-            out[b, 1] += f1
-            out[b, 2] += f2
-            out[a, 0] -= f0
-            out[a, 1] -= f1
-            out[a, 2] -= f2
-            out[b, 3] += rb1 * f2 - rb2 * f1
-            out[b, 4] += rb2 * f0 - rb0 * f2
-            out[b, 5] += rb0 * f1 - rb1 * f0
-            out[a, 3] -= ra1 * f2 - ra2 * f1
-            out[a, 4] -= ra2 * f0 - ra0 * f2
-            out[a, 5] -= ra0 * f1 - ra1 * f0
+            a0 = Sa[a, 0]
+            a1 = Sa[a, 1]
+            a2 = Sa[a, 2]
+            a3 = Sa[a, 3]
+            a4 = Sa[a, 4]
+            a5 = Sa[a, 5]
+            a6 = Sa[a, 6]
+            a7 = Sa[a, 7]
+            a8 = Sa[a, 8]
+            b0 = Sb[b, 0]
+            b1 = Sb[b, 1]
+            b2 = Sb[b, 2]
+            b3 = Sb[b, 3]
+            b4 = Sb[b, 4]
+            b5 = Sb[b, 5]
+            b6 = Sb[b, 6]
+            b7 = Sb[b, 7]
+            b8 = Sb[b, 8]
+            oa0 = out[a, 0]
+            oa1 = out[a, 1]
+            oa2 = out[a, 2]
+            oa3 = out[a, 3]
+            oa4 = out[a, 4]
+            oa5 = out[a, 5]
+            ob0 = out[b, 0]
+            ob1 = out[b, 1]
+            ob2 = out[b, 2]
+            ob3 = out[b, 3]
+            ob4 = out[b, 4]
+            ob5 = out[b, 5]
+            F0 = 0.0
+            F1 = 0.0
+            F2 = 0.0
+            for p in range(qp_off[fc], qp_off[fc + 1]):
+                f0 = w[p] * tau[p, 0]
+                f1 = w[p] * tau[p, 1]
+                f2 = w[p] * tau[p, 2]
+                F0 += f0
+                F1 += f1
+                F2 += f2
+                ra0 = qp[p, 0] - cent[a, 0]
+                ra1 = qp[p, 1] - cent[a, 1]
+                ra2 = qp[p, 2] - cent[a, 2]
+                rb0 = qp[p, 0] - cent[b, 0]
+                rb1 = qp[p, 1] - cent[b, 1]
+                rb2 = qp[p, 2] - cent[b, 2]
+                a0 += ra0 * f0
+                a1 += ra0 * f1
+                a2 += ra0 * f2
+                a3 += ra1 * f0
+                a4 += ra1 * f1
+                a5 += ra1 * f2
+                a6 += ra2 * f0
+                a7 += ra2 * f1
+                a8 += ra2 * f2
+                b0 += rb0 * f0
+                b1 += rb0 * f1
+                b2 += rb0 * f2
+                b3 += rb1 * f0
+                b4 += rb1 * f1
+                b5 += rb1 * f2
+                b6 += rb2 * f0
+                b7 += rb2 * f1
+                b8 += rb2 * f2
+                ob0 += f0
+                ob1 += f1
+                ob2 += f2
+                oa0 -= f0
+                oa1 -= f1
+                oa2 -= f2
+                ob3 += rb1 * f2 - rb2 * f1
+                ob4 += rb2 * f0 - rb0 * f2
+                ob5 += rb0 * f1 - rb1 * f0
+                oa3 -= ra1 * f2 - ra2 * f1
+                oa4 -= ra2 * f0 - ra0 * f2
+                oa5 -= ra0 * f1 - ra1 * f0
+            F[fc, 0] = F0
+            F[fc, 1] = F1
+            F[fc, 2] = F2
+            Sa[a, 0] = a0
+            Sa[a, 1] = a1
+            Sa[a, 2] = a2
+            Sa[a, 3] = a3
+            Sa[a, 4] = a4
+            Sa[a, 5] = a5
+            Sa[a, 6] = a6
+            Sa[a, 7] = a7
+            Sa[a, 8] = a8
+            Sb[b, 0] = b0
+            Sb[b, 1] = b1
+            Sb[b, 2] = b2
+            Sb[b, 3] = b3
+            Sb[b, 4] = b4
+            Sb[b, 5] = b5
+            Sb[b, 6] = b6
+            Sb[b, 7] = b7
+            Sb[b, 8] = b8
+            out[a, 0] = oa0
+            out[a, 1] = oa1
+            out[a, 2] = oa2
+            out[a, 3] = oa3
+            out[a, 4] = oa4
+            out[a, 5] = oa5
+            out[b, 0] = ob0
+            out[b, 1] = ob1
+            out[b, 2] = ob2
+            out[b, 3] = ob3
+            out[b, 4] = ob4
+            out[b, 5] = ob5
         for blk in range(n_blocks):
             for i in range(9):
                 S[blk, i] += Sa[blk, i] - Sb[blk, i]

@@ -52,17 +52,19 @@ def _point_sums_numba(
     """Block dyad sums (N, 9), block forces (N, 6) and face resultants (M, 3), one pass."""
     c = system.contacts
     loc = system.local
-    cuts = np.array([p0 for p0, _ in point_chunks(system)] + [len(c.qp_face)], dtype=np.int64)
+    # Chunk ends are face boundaries: as contact ranges for the face-by-face loop.
+    ends = [p0 for p0, _ in point_chunks(system)] + [len(c.qp_face)]
+    fcuts = np.searchsorted(c.qp_offsets, np.asarray(ends, dtype=np.int64))
+    fcuts[-1] = c.n_contacts  # trailing faces without points, if any, are visited too
     S, forces, F = nk.point_sums(
         c.pairs,
-        c.qp_face,
+        c.qp_offsets,
         loc.contact_qp,
         loc.centroids,
         np.ascontiguousarray(c.qp_weights, float),
         np.ascontiguousarray(tau, float),
-        cuts,
+        fcuts.astype(np.int64),
         system.n_blocks,
-        c.n_contacts,
     )
     return S, forces, F
 

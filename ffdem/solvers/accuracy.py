@@ -71,9 +71,9 @@ def abs_matvec(A: Any, y: np.ndarray, use_numba: bool | None = None) -> np.ndarr
         from . import _numba_accuracy
 
         data = A.data if bsr else A.data.reshape(-1, 1, 1)
-        return _numba_accuracy.abs_bsr_matvec(
-            A.indptr, A.indices, data, np.ascontiguousarray(y), A.shape[0]
-        )
+        six = data.shape[1:] == (6, 6)
+        kernel = _numba_accuracy.abs_bsr6_matvec if six else _numba_accuracy.abs_bsr_matvec
+        return kernel(A.indptr, A.indices, data, np.ascontiguousarray(y), A.shape[0])
     br = A.blocksize[0] if bsr else 1
     n_rows = len(A.indptr) - 1
     out = np.empty(A.shape[0], dtype=np.result_type(A.dtype, y.dtype))
