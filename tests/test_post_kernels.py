@@ -180,9 +180,9 @@ def test_bench_post_runs_at_coarse_size(tmp_path) -> None:
     from ffdem.benchmarks import bench_post
 
     assert (
-        bench_post.main(["--n", "5", "--rounds", "1", "--repeat", "1", "--out", str(tmp_path)]) == 0
+        bench_post.main(["--n", "9", "--rounds", "1", "--repeat", "1", "--out", str(tmp_path)]) == 0
     )
     (row,) = json.loads((tmp_path / "bench_post.json").read_text())
-    assert row["n_blocks"] == 125
+    assert row["n_blocks"] == 729
     assert row["max_rel_diff"] <= 1e-13
     assert row["old_s"] > 0 and row["new_s"] > 0
