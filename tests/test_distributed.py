@@ -353,6 +353,9 @@ def test_bench_distributed_counts(petsc: None, tmp_path: Path) -> None:
         # Counted bytes scale with the local blocks: the piece holds 144/216 of the grid's.
         assert dist["model_bytes"] < 0.75 * rep["model_bytes"]
         assert dist["rss_end_gb"] > 0
+        # The per-process floor (Python, NumPy, PETSc loaded) is below every stage's peak.
+        assert 0 < dist["rss_floor_gb"] <= dist["rss_build_gb"] <= dist["rss_end_gb"]
+    assert (tmp_path / "bench_distributed_6.json").exists()  # the per-size copy
 
 
 def test_bench_distributed_ratios() -> None:
@@ -367,3 +370,6 @@ def test_bench_distributed_ratios() -> None:
     ]
     (line,) = bd.ratios(rows)
     assert "peak RSS 0.65×" in line and "ffdem.solve 0.70×" in line and "wall 0.60×" in line
+    # With a floor of 0.5 GB per process: (1.3 − 0.5) / (2.0 − 0.5) = 0.53 above it.
+    (line,) = bd.ratios([{**r, "rss_floor_gb": 0.5} for r in rows])
+    assert "peak RSS 0.65× raw, 0.53× above the per-process floor" in line

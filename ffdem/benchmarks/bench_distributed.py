@@ -15,18 +15,25 @@ The driver (run it without mpiexec) launches one ``mpiexec -n P`` worker per
 - ``local``/``owned``: the blocks the rank holds and owns;
 - ``model bytes/block``: the bytes of the rank's ``BlockSystem`` and ``Model``
   arrays, **counted** (``nbytes`` of every array), per local block;
+- ``RSS floor``: the rank's peak resident memory once Python, NumPy, SciPy,
+  ffdem, mpi4py and PETSc are loaded and PETSc has made one vector, before
+  any model exists: a fixed cost of every process, whatever its share;
 - ``RSS build``/``assemble``/``setup``/``solve``/``end``: the rank's peak
   resident memory up to the end of each stage (``ru_maxrss``; it includes
-  Python, NumPy and PETSc), so the stage whose figure jumps holds the peak;
+  the floor), so the stage whose figure jumps holds the peak;
 - ``build``, ``assemble``, ``setup``, ``solve``, ``total``: seconds, and the
   wall time of the whole ``mpiexec`` run.
 
 After the table, one line per mode compares P = 2 with P = 1: the largest
-rank's peak and the wall times (issue 17: ≤ 0.6× and ≤ 0.7× at 10⁶ blocks).
+rank's peak, raw and with each process's floor taken off, and the wall times
+(issue 17: ≤ 0.6× and ≤ 0.7× at 10⁶ blocks). ``--petsc-options`` passes
+PETSc options to the solve (e.g. ``--petsc-options="-matptap_via allatonce_merged"``).
 
 ``python -m ffdem.benchmarks.bench_distributed --n 12`` checks that it works
 in seconds; the figures of docs/scaling.md come from the counted bytes, not
-from timings of a shared machine. Writes ``out/bench_distributed.json``.
+from timings of a shared machine. Writes ``out/bench_distributed.json`` and a
+copy named by the size, ``out/bench_distributed_<n>.json``, which
+:mod:`ffdem.benchmarks.scaling_model` reads.
 """
 
 from __future__ import annotations
@@ -101,25 +108,47 @@ def build(n: int, mode: str, comm: Any) -> Any:
     return model
 
 
-def worker(n: int, mode: str, out: Path) -> None:
+def floor_gb() -> float:
+    """Peak RSS (GiB) of this process with ffdem, mpi4py and PETSc loaded and one PETSc vector.
+
+    What every rank costs before it holds any part of a model; the benchmark
+    reports it so that ratios can be quoted with and without it.
+    """
+    import ffdem.analyses.petsc_distributed  # noqa: F401  (the modules a solve loads)
+    import ffdem.parallel  # noqa: F401
+    from ffdem.solvers.petsc import import_petsc
+
+    PETSc = import_petsc()
+    v = PETSc.Vec().createMPI(12, comm=PETSc.COMM_WORLD)
+    v.set(1.0)
+    v.norm()
+    v.destroy()
+    return _peak_gb()
+
+
+def worker(n: int, mode: str, out: Path, petsc_options: str | None = None) -> None:
     """Run under mpiexec: build and solve; rank 0 writes every rank's row as JSON."""
     from mpi4py import MPI
 
     import ffdem
 
     comm = MPI.COMM_WORLD
+    load = os.getloadavg()[0]  # the machine's load as the run starts: times depend on it
+    rss_floor = floor_gb()
     t = time.perf_counter()
     model = build(n, mode, comm)
     t_build = time.perf_counter() - t
     rss_build = _peak_gb()
     counted = model_bytes(model)
-    r = ffdem.solve(model, method="petsc", tol=1e-8)
+    r = ffdem.solve(model, method="petsc", tol=1e-8, petsc_options=petsc_options or None)
     system = model.system
     owned = int(system.owned.sum()) if mode == "distributed" else system.n_blocks // comm.size
     row = {
         "mode": mode,
         "n_blocks": n**3,
         "ranks": comm.size,
+        "petsc_options": petsc_options or "",
+        "load_avg": load,
         "rank": comm.rank,
         "local": system.n_blocks,
         "owned": owned,
@@ -128,6 +157,7 @@ def worker(n: int, mode: str, out: Path) -> None:
         "iterations": int(r.iterations),
         "residual": float(r.info["residual"]),
         "build": t_build,
+        "rss_floor_gb": rss_floor,
         **{k: float(v) for k, v in r.timings.items()},
         "rss_build_gb": rss_build,
         **{f"rss_{k}_gb": r.info.get(f"peak_rss_{k}_gb") for k in ("assemble", "setup", "solve")},
@@ -138,7 +168,7 @@ def worker(n: int, mode: str, out: Path) -> None:
         out.write_text(json.dumps(rows))
 
 
-def run(n: int, mode: str, ranks: int, tmp: Path) -> list[dict]:
+def run(n: int, mode: str, ranks: int, tmp: Path, petsc_options: str = "") -> list[dict]:
     """Launch one worker; every rank's row."""
     out = tmp / f"distributed_{mode}_{n}_{ranks}.json"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
@@ -146,6 +176,8 @@ def run(n: int, mode: str, ranks: int, tmp: Path) -> list[dict]:
     cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x"]
     cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_distributed"]
     cmd += ["--worker", str(n), "--mode", mode, "--out", str(out)]
+    if petsc_options:
+        cmd += [f"--petsc-options={petsc_options}"]
     t = time.perf_counter()
     subprocess.run(cmd, env=env, check=True, cwd=ROOT)
     rows: list[dict] = json.loads(out.read_text())
@@ -168,6 +200,7 @@ COLUMNS = [
     ("setup", "setup (s)", "{:.2f}"),
     ("solve", "solve (s)", "{:.2f}"),
     ("total", "solve total (s)", "{:.2f}"),
+    ("rss_floor_gb", "RSS floor (GB)", "{:.3f}"),
     ("rss_build_gb", "RSS build (GB)", "{:.3f}"),
     ("rss_assemble_gb", "RSS assemble (GB)", "{:.3f}"),
     ("rss_setup_gb", "RSS setup (GB)", "{:.3f}"),
@@ -183,6 +216,8 @@ def ratios(rows: list[dict]) -> list[str]:
     Issue 17's targets at 10⁶ blocks are a per-rank peak ≤ 0.6× and a wall
     time ≤ 0.7× of P = 1. The peak is ``ru_maxrss`` (load does not change it);
     the times are only meaningful on a quiet machine with a core per rank.
+    The peak ratio is given raw and with each process's ``rss_floor_gb``
+    (Python, NumPy, PETSc loaded) taken off both sides, where the rows have it.
     """
     lines = []
     for mode in dict.fromkeys(r["mode"] for r in rows):
@@ -196,12 +231,19 @@ def ratios(rows: list[dict]) -> list[str]:
         for p, rs in sorted(by_p.items()):
             if p == 1:
                 continue
-            peak = max(r["rss_end_gb"] for r in rs) / one["rss_end_gb"]
+            big = max(rs, key=lambda r: r["rss_end_gb"])
+            peak = big["rss_end_gb"] / one["rss_end_gb"]
+            net = ""
+            if "rss_floor_gb" in big and "rss_floor_gb" in one:
+                above = (big["rss_end_gb"] - big["rss_floor_gb"]) / (
+                    one["rss_end_gb"] - one["rss_floor_gb"]
+                )
+                net = f" raw, {above:.2f}× above the per-process floor"
             total = max(r.get("total", float("nan")) for r in rs) / one.get("total", float("nan"))
             wall = rs[0]["wall"] / one["wall"]
             lines.append(
                 f"- {mode}, {one['n_blocks']:,} blocks, P = {p} / P = 1: largest rank's peak RSS "
-                f"{peak:.2f}× (target ≤ 0.6), ffdem.solve {total:.2f}×, mpiexec wall "
+                f"{peak:.2f}×{net} (target ≤ 0.6), ffdem.solve {total:.2f}×, mpiexec wall "
                 f"{wall:.2f}× (target ≤ 0.7; times need a quiet machine)"
             )
     return lines
@@ -225,19 +267,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--modes", nargs="+", default=["distributed", "replicated"])
     parser.add_argument("--dir", type=Path, default=ROOT / "out", help="output folder")
+    parser.add_argument(
+        "--petsc-options", default="", help='PETSc options of the solve, e.g. "-ksp_monitor"'
+    )
     args = parser.parse_args(argv)
     if args.worker:
-        worker(args.worker, args.mode, args.out)
+        worker(args.worker, args.mode, args.out, args.petsc_options)
         return 0
     tmp = args.dir
     tmp.mkdir(exist_ok=True)
     rows: list[dict] = []
     for mode in args.modes:
         for p in args.ranks:
-            rows += run(args.n, mode, p, tmp)
+            rows += run(args.n, mode, p, tmp, args.petsc_options)
     print(table(rows))
     print("\n".join(["", *ratios(rows)]))
-    (tmp / "bench_distributed.json").write_text(json.dumps(rows, indent=1))
+    text = json.dumps(rows, indent=1)
+    (tmp / "bench_distributed.json").write_text(text)
+    (tmp / f"bench_distributed_{args.n}.json").write_text(text)
     return 0
 
 
