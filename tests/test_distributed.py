@@ -295,7 +295,7 @@ RUNS = [
     f"{scene}-{solver}"
     for scene in ("supported", "floating", "arch")
     for solver in ("mumps", "gamg")
-]
+] + ["supported-gamg-lean"]
 
 
 @pytest.mark.parametrize("run", RUNS)

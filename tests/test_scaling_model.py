@@ -77,3 +77,11 @@ def test_main_prints_the_tables(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert sm.main([str(path), "--scale", "1e7:128"]) == 0
     out = capsys.readouterr().out
     assert "| 1,000 |" in out and "| 1e+07 | 128 |" in out and "0.75" in out
+
+
+def test_pair_at_a_million() -> None:
+    """The 10⁶-block pair: P = 1 at 10 kB per block, P = 2 at 15 kB per owned block."""
+    c = sm.costs_at(_rows(10**5, 20), 10**5)
+    one, two = sm.pair_at(c, 10**6)
+    assert one == pytest.approx(0.1 + 1e10 / GIB, rel=1e-6)
+    assert two == pytest.approx(0.1 + 7.5e9 / GIB, rel=1e-6)

@@ -27,13 +27,17 @@ The driver (run it without mpiexec) launches one ``mpiexec -n P`` worker per
 After the table, one line per mode compares P = 2 with P = 1: the largest
 rank's peak, raw and with each process's floor taken off, and the wall times
 (issue 17: ≤ 0.6× and ≤ 0.7× at 10⁶ blocks). ``--petsc-options`` passes
-PETSc options to the solve (e.g. ``--petsc-options="-matptap_via allatonce_merged"``).
+PETSc options to every solve, ``--parallel-options`` to those on P > 1 only
+(e.g. ``--parallel-options="-matptap_via allatonce_merged"``, GAMG's
+memory-lean parallel Galerkin product, which one rank's matrices refuse).
 
 ``python -m ffdem.benchmarks.bench_distributed --n 12`` checks that it works
-in seconds; the figures of docs/scaling.md come from the counted bytes, not
-from timings of a shared machine. Writes ``out/bench_distributed.json`` and a
-copy named by the size, ``out/bench_distributed_<n>.json``, which
-:mod:`ffdem.benchmarks.scaling_model` reads.
+in seconds. Writes ``out/bench_distributed.json`` and a copy named by the
+size, ``out/bench_distributed_<n>.json``, which
+:mod:`ffdem.benchmarks.scaling_model` reads to extrapolate the per-rank
+costs to 10⁷ and 10⁸ blocks (docs/scaling.md). Its peaks (RSS) do not
+depend on the machine's load; its times do, so each row carries the load
+average at its start.
 """
 
 from __future__ import annotations
@@ -270,6 +274,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--petsc-options", default="", help='PETSc options of the solve, e.g. "-ksp_monitor"'
     )
+    parser.add_argument(
+        "--parallel-options",
+        default="",
+        help="PETSc options added on P > 1 only, e.g. -matptap_via allatonce_merged "
+        "(an algorithm of parallel matrices that one rank's matrices refuse)",
+    )
     args = parser.parse_args(argv)
     if args.worker:
         worker(args.worker, args.mode, args.out, args.petsc_options)
@@ -279,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     for mode in args.modes:
         for p in args.ranks:
-            rows += run(args.n, mode, p, tmp, args.petsc_options)
+            opts = " ".join(o for o in (args.petsc_options, args.parallel_options * (p > 1)) if o)
+            rows += run(args.n, mode, p, tmp, opts)
     print(table(rows))
     print("\n".join(["", *ratios(rows)]))
     text = json.dumps(rows, indent=1)

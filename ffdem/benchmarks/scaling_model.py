@@ -179,6 +179,17 @@ def extrapolate(c: Costs, fit: tuple[float, float], n_blocks: int, ranks: int) -
     }
 
 
+def pair_at(c: Costs, n_blocks: int) -> tuple[float, float]:
+    """Peak per rank (GiB) of P = 1 and of P = 2 at ``n_blocks``, from the per-block costs.
+
+    P = 1 at its own bytes per block, P = 2 at its bytes per owned block
+    (halo as measured): the issue's 10⁶-block pair, without running it.
+    """
+    one = c.floor_gb + c.bytes_owned_p1 * n_blocks / GIB
+    two = c.floor_gb + c.bytes_owned * n_blocks / 2 / GIB
+    return one, two
+
+
 def measured_table(rows: list[dict[str, Any]]) -> str:
     """Markdown: the measured per-rank costs of every size (P = 2 against P = 1)."""
     head = (
@@ -257,6 +268,11 @@ def main(argv: list[str] | None = None) -> int:
     print(measured_table(rows))
     print(f"\nP = 2 rank by stage at {c.n_blocks:,} blocks:\n")
     print(stage_table(c))
+    one, two = pair_at(c, 10**6)
+    print(
+        f"\nAt 10⁶ blocks from these costs: P = 1 {one:.1f} GiB, P = 2 {two:.1f} GiB per rank "
+        f"({two / one:.2f}×)"
+    )
     print(f"\nCG iterations: {fit[0]:.1f} + {fit[1]:.2f} log10(N) (fit over {len(sizes)} sizes)\n")
     print(scale_table(c, fit, args.scale or list(SCALES)))
     return 0

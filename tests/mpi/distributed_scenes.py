@@ -22,6 +22,7 @@ from ffdem.parallel import distribute_system, distributed_box_grid, gather_owned
 SHAPE = (6, 5, 8)
 SPACING = (1.0, 1.2, 0.9)
 TOL = 1e-10
+LEAN = "-matptap_via allatonce_merged"  # parallel (MPIAIJ) matrices only: run with P > 1
 
 
 def supported(system: ffdem.BlockSystem) -> ffdem.Model:
@@ -88,7 +89,12 @@ def compare(name, solver, comm, out, report) -> None:
     build, make_piece, make_serial = SCENES[name]
     piece = make_piece(comm)
     model = build(piece)
-    res = ffdem.solve(model, method="petsc", petsc_solver=solver, tol=TOL)
+    # "gamg-lean": GAMG with the memory-lean parallel Galerkin product (docs/petsc.md,
+    # Options), which must give the same answers within the solver tolerance.
+    opts = LEAN if solver == "gamg-lean" else None
+    res = ffdem.solve(
+        model, method="petsc", petsc_solver=solver.split("-")[0], tol=TOL, petsc_options=opts
+    )
     ref = None
     if comm.rank == 0:
         serial = make_serial()
@@ -163,6 +169,8 @@ def main() -> None:
     for name in SCENES:
         for solver in ("mumps", "gamg"):
             compare(name, solver, comm, out, report)
+    if comm.size > 1:
+        compare("supported", "gamg-lean", comm, out, report)
     # Bad input is refused with InputError, by name.
     piece = distributed_box_grid(SHAPE, SPACING, comm=comm)
     try:
