@@ -214,31 +214,68 @@ def make_block_system(
     cell_data: dict[str, Any] | None = None,
     cell_sets: dict[str, IntArray] | None = None,
     origin: FloatArray | None = None,
+    *,
+    copy: bool = True,
 ) -> BlockSystem:
     """Assemble a :class:`BlockSystem` from its computed parts.
 
     With ``origin``, ``centroids`` and the faces are model-local (relative to
     ``origin``); the system stores them as :attr:`BlockSystem.local` and their
     global positions ``origin + local``. ``mesh_points`` are always global.
+
+    Parameters
+    ----------
+    copy : bool
+        True (default): every array is copied, so that the system freezes its
+        own arrays, never the caller's. False: the caller hands its freshly
+        built arrays over (float64 positions, int64 indices); they are frozen
+        and kept as they are, and at a zero origin the positions are made
+        global in place (``x += 0``, the same bits as ``0 + x``). This is how
+        :func:`ffdem.box_grid` avoids a second copy of its quadrature (about
+        1.8 GB at 10⁶ blocks).
     """
     local = None
     if origin is not None:
         o = np.array(origin, dtype=np.float64).reshape(3)
-        local = LocalGeometry(
-            o,
-            np.array(centroids, dtype=np.float64),
-            np.array(contact_faces.centroids, dtype=np.float64),
-            np.array(contact_faces.qp_points, dtype=np.float64),
-            np.array(boundary_faces.qp_points, dtype=np.float64),
+        if np.any(o):
+            own = np.array if copy else np.asarray
+            local = LocalGeometry(
+                o,
+                own(centroids, dtype=np.float64),
+                own(contact_faces.centroids, dtype=np.float64),
+                own(contact_faces.qp_points, dtype=np.float64),
+                own(boundary_faces.qp_points, dtype=np.float64),
+            )
+            centroids = o + local.centroids
+            contact_faces = translate_faces(contact_faces, o)
+            boundary_faces = translate_faces(boundary_faces, o)
+        else:
+            # At a zero origin the global positions are the local ones (0 + x = x, bit for
+            # bit but for -0 → +0): BlockSystem.local then views the global arrays instead
+            # of a second copy (about a quarter of a box grid's bytes).
+            centroids = _shifted(centroids, o, in_place=not copy)
+            contact_faces = translate_faces(contact_faces, o, in_place=not copy)
+            boundary_faces = translate_faces(boundary_faces, o, in_place=not copy)
+    if not copy:
+        for fs in (contact_faces, boundary_faces):
+            for k in FaceSet.__dataclass_fields__:
+                getattr(fs, k).setflags(write=False)
+        return BlockSystem(
+            local_geometry=local,
+            centroids=np.asarray(centroids, dtype=np.float64),
+            volumes=np.asarray(volumes, dtype=np.float64),
+            contacts=Contacts(**_fields(contact_faces), pairs=np.asarray(pairs, dtype=np.int64)),
+            boundary=Boundary(
+                **_fields(boundary_faces), blocks=np.asarray(boundary_blocks, dtype=np.int64)
+            ),
+            mesh_points=np.asarray(mesh_points, dtype=np.float64),
+            mesh_cells=tuple(
+                (t, c if t.startswith("polyhedron") else np.asarray(c, dtype=np.int64))
+                for t, c in mesh_cells
+            ),
+            cell_data=dict(cell_data or {}),
+            cell_sets={k: np.asarray(v, dtype=np.int64) for k, v in (cell_sets or {}).items()},
         )
-        centroids = o + local.centroids
-        contact_faces = translate_faces(contact_faces, o)
-        boundary_faces = translate_faces(boundary_faces, o)
-        if not np.any(o):
-            # At a zero origin the global positions are the local ones (0 + x = x):
-            # BlockSystem.local then views the global arrays instead of a second copy
-            # (about a quarter of a box grid's bytes: 0.7 of 2.9 kB per block).
-            local = None
     # Everything is copied: the system freezes its arrays, never the caller's.
     contacts = Contacts(**_fields(contact_faces), pairs=np.array(pairs, dtype=np.int64))
     boundary = Boundary(**_fields(boundary_faces), blocks=np.array(boundary_blocks, dtype=np.int64))
@@ -258,18 +295,29 @@ def make_block_system(
     )
 
 
-def translate_faces(fs: FaceSet, origin: FloatArray) -> FaceSet:
-    """The faces moved by ``origin`` (positions only; areas, normals, weights unchanged)."""
+def _shifted(a: FloatArray, origin: FloatArray, in_place: bool) -> FloatArray:
+    """``a + origin``; in ``a`` itself when ``in_place`` and ``a`` is writable."""
+    if in_place and a.flags.writeable and a.dtype == np.float64:
+        a += origin
+        return a
+    return a + origin
+
+
+def translate_faces(fs: FaceSet, origin: FloatArray, *, in_place: bool = False) -> FaceSet:
+    """The faces moved by ``origin`` (positions only; areas, normals, weights unchanged).
+
+    With ``in_place`` the writable position arrays of ``fs`` are moved themselves.
+    """
     return FaceSet(
         vertex_offsets=fs.vertex_offsets,
-        vertex_coords=fs.vertex_coords + origin,
+        vertex_coords=_shifted(fs.vertex_coords, origin, in_place),
         areas=fs.areas,
-        centroids=fs.centroids + origin,
+        centroids=_shifted(fs.centroids, origin, in_place),
         normals=fs.normals,
         tangents=fs.tangents,
         bitangents=fs.bitangents,
         qp_offsets=fs.qp_offsets,
-        qp_points=fs.qp_points + origin,
+        qp_points=_shifted(fs.qp_points, origin, in_place),
         qp_weights=fs.qp_weights,
         qp_face=fs.qp_face,
     )
