@@ -2,8 +2,9 @@
 
 ``box_grid_ref`` is the whole-array :func:`ffdem.box_grid` of before the
 lean build (one ``build_faces`` call on every contact at once, the block
-system assembled by copying), kept verbatim with the ``make_block_system``
-and ``translate_faces`` of that time. ``tests/test_grid_lean.py`` checks that
+system assembled by copying), kept verbatim with the ``make_block_system``,
+``translate_faces`` and quadrilateral rule (``_gauss_quad_rule``, three
+einsums) of that time. ``tests/test_grid_lean.py`` checks that
 the lean builder gives the same geometry bit for bit.
 """
 
@@ -44,7 +45,7 @@ def _floats(value: Any, name: str) -> np.ndarray:
     return out
 
 
-def box_grid_ref(
+def _box_grid_ref(
     shape: Sequence[int],
     spacing: float | Sequence[float],
     origin: Sequence[float] = (0.0, 0.0, 0.0),
@@ -246,3 +247,41 @@ def translate_faces_ref(fs: FaceSet, origin: FloatArray) -> FaceSet:
 
 def _fields(f: FaceSet) -> dict[str, Any]:
     return {k: getattr(f, k) for k in FaceSet.__dataclass_fields__}
+
+
+def box_grid_ref(*args: Any, **kwargs: Any) -> BlockSystem:
+    """The old box_grid, with the old quadrilateral rule of build_faces swapped in."""
+    from ffdem.geometry import faces
+
+    saved = faces._gauss_quad_rule
+    faces._gauss_quad_rule = _gauss_quad_rule_ref
+    try:
+        return _box_grid_ref(*args, **kwargs)
+    finally:
+        faces._gauss_quad_rule = saved
+
+
+def _gauss_quad_rule_ref(
+    P: FloatArray, normal: FloatArray, order: int = 2, rule: str = "gauss"
+) -> tuple[FloatArray, FloatArray]:
+    """The quadrilateral rule of ``ffdem.geometry.faces`` as it was (three einsums)."""
+    from ffdem.geometry.faces import _GAUSS_2x2, _lobatto_1d
+
+    if order == 2 and rule == "gauss":
+        xi, eta = _GAUSS_2x2[:, 0], _GAUSS_2x2[:, 1]
+        wq = np.ones(4)
+    else:
+        g, gw = np.polynomial.legendre.leggauss(order) if rule == "gauss" else _lobatto_1d(order)
+        eta, xi = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        wq = np.outer(gw, gw).ravel()
+    N = 0.25 * np.stack(
+        [(1 - xi) * (1 - eta), (1 + xi) * (1 - eta), (1 + xi) * (1 + eta), (1 - xi) * (1 + eta)],
+        axis=1,
+    )  # (4 points, 4 nodes)
+    dxi = 0.25 * np.stack([-(1 - eta), (1 - eta), (1 + eta), -(1 + eta)], axis=1)
+    deta = 0.25 * np.stack([-(1 - xi), -(1 + xi), (1 + xi), (1 - xi)], axis=1)
+    pts = np.einsum("qn,fnd->fqd", N, P)
+    j_xi = np.einsum("qn,fnd->fqd", dxi, P)
+    j_eta = np.einsum("qn,fnd->fqd", deta, P)
+    jac = np.einsum("fqd,fd->fq", np.cross(j_xi, j_eta), normal)
+    return pts, jac * wq

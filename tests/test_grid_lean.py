@@ -124,3 +124,44 @@ def test_box_grid_arrays_frozen() -> None:
     assert not s.mesh_cells[0][1].flags.writeable
     for v in s.cell_sets.values():
         assert not v.flags.writeable
+
+
+def test_combine_bitwise_as_einsum() -> None:
+    """The quadrilateral rule's node combinations equal the einsum they replace, bit for bit.
+
+    Random nodes over ten decades with +0 and -0 entries, and random weights
+    with zeros: the sum order (from 0, node 0 first) must be einsum's.
+    """
+    from ffdem.geometry.faces import _combine
+
+    rng = np.random.default_rng(7)
+    for nf in (1, 2, 3, 17, 5000):
+        P = rng.normal(size=(nf, 4, 3)) * 10.0 ** rng.integers(-5, 5, size=(nf, 1, 1))
+        P[rng.random(P.shape) < 0.2] = 0.0
+        P[rng.random(P.shape) < 0.1] = -0.0
+        N = rng.normal(size=(9, 4))
+        N[rng.random(N.shape) < 0.2] = 0.0
+        _same(_combine(N, P), np.einsum("qn,fnd->fqd", N, P), f"{nf} faces")
+
+
+@pytest.mark.parametrize(("rule", "order"), [("lobatto", None), ("gauss", None), ("gauss", 5)])
+def test_build_faces_quads_bitwise_as_reference(monkeypatch, rule, order) -> None:
+    """Random planar quadrilaterals (convex and not) away from the origin: the same bits
+    with the new quadrilateral rule as with the old one (``grid_ref._gauss_quad_rule_ref``)."""
+    from grid_ref import _gauss_quad_rule_ref
+
+    from ffdem.geometry import faces
+
+    rng = np.random.default_rng(11)
+    nf = 300
+    uv = rng.random((nf, 4, 2)) * 3.0
+    ang = np.sort(rng.random((nf, 4)) * 2 * np.pi, axis=1)
+    uv += np.stack([np.cos(ang), np.sin(ang)], axis=-1) * 5.0  # mostly convex, some not
+    frame = np.linalg.qr(rng.normal(size=(nf, 3, 3)))[0]
+    xyz = np.einsum("fkd,fed->fke", np.concatenate([uv, np.zeros((nf, 4, 1))], -1), frame)
+    xyz += rng.normal(size=(nf, 1, 3)) * 1e4
+    args = (np.arange(0, 4 * nf + 1, 4), xyz.reshape(-1, 3))
+    new = faces.build_faces(*args, rule=rule, quad_order=order)
+    monkeypatch.setattr(faces, "_gauss_quad_rule", _gauss_quad_rule_ref)
+    old = faces.build_faces(*args, rule=rule, quad_order=order)
+    _faces(new, old, "faces")
