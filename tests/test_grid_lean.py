@@ -165,3 +165,18 @@ def test_build_faces_quads_bitwise_as_reference(monkeypatch, rule, order) -> Non
     monkeypatch.setattr(faces, "_gauss_quad_rule", _gauss_quad_rule_ref)
     old = faces.build_faces(*args, rule=rule, quad_order=order)
     _faces(new, old, "faces")
+
+
+def test_box_grid_error_names_the_grid_face(monkeypatch) -> None:
+    """A face that overflows is named by its number in the grid, not in its piece.
+
+    Spacing 1e308: the far faces' vertices overflow to inf, and both builders
+    refuse the same face with the same message (pieces of 2 faces here).
+    """
+    monkeypatch.setattr(grid, "_FACE_CHUNK", 2)
+    with pytest.raises(ffdem.InputError) as ref:
+        box_grid_ref((5, 1, 1), 1e308)
+    with pytest.raises(ffdem.InputError) as new:
+        ffdem.box_grid((5, 1, 1), 1e308)
+    assert str(new.value) == str(ref.value)
+    assert "face 1 " in str(new.value)  # the second x face: its vertices at x = 2e308

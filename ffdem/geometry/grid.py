@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import operator
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -228,7 +228,7 @@ def _contact_faces(n: IntArray, h: FloatArray, order: int, rule: str) -> tuple[F
             verts,
             quad_order=order,
             rule=rule,
-            labels=lambda f, lo=lo: f"face {lo + f}",
+            labels=_label_from(lo),
         )
         if len(fs.qp_weights) != q * (hi - lo):  # a rectangle is convex: never
             raise RuntimeError("box_grid: a grid face got a non-rectangle quadrature")
@@ -238,6 +238,11 @@ def _contact_faces(n: IntArray, h: FloatArray, order: int, rule: str) -> tuple[F
         for name in ("areas", "centroids", "normals", "tangents", "bitangents"):
             getattr(out, name)[lo:hi] = getattr(fs, name)
     return out, pairs
+
+
+def _label_from(first: int) -> Callable[[int], str]:
+    """Names face ``f`` of a piece as face ``first + f`` of the grid (the old messages)."""
+    return lambda f: f"face {first + f}"
 
 
 def _boundary_faces(
