@@ -91,10 +91,31 @@ def relative_displacement(
     return ub - ua
 
 
+#: Contacts per step of :func:`face_frame_D` (its temporaries: 3 × 72 B per contact).
+_D_CHUNK = 1 << 16
+
+
 def face_frame_D(normals: FloatArray, kn: FloatArray, ks: FloatArray) -> FloatArray:
-    """Spring matrices ``D = k_n n nᵀ + k_s (I − n nᵀ)``, shape (k, 3, 3), Pa/m."""
-    nn = normals[:, :, None] * normals[:, None, :]
-    return ks[:, None, None] * np.eye(3) + (kn - ks)[:, None, None] * nn
+    """Spring matrices ``D = k_n n nᵀ + k_s (I − n nᵀ)``, shape (k, 3, 3), Pa/m.
+
+    Formed in steps of :data:`_D_CHUNK` contacts into the result: the formula
+    is elementwise, so the bits are those of one pass, without its three
+    (k, 3, 3) temporaries (0.66 GB at 10⁶ blocks).
+    """
+    normals = np.asarray(normals)
+    kn = np.broadcast_to(np.asarray(kn, dtype=np.float64), normals.shape[:1])
+    ks = np.broadcast_to(np.asarray(ks, dtype=np.float64), normals.shape[:1])
+    out = np.empty((len(normals), 3, 3), dtype=np.result_type(normals, kn, ks, np.float64))
+    eye = np.eye(3)
+    for a in range(0, len(normals), _D_CHUNK):
+        b = min(len(normals), a + _D_CHUNK)
+        n = normals[a:b]
+        np.add(
+            ks[a:b, None, None] * eye,
+            (kn[a:b] - ks[a:b])[:, None, None] * (n[:, :, None] * n[:, None, :]),
+            out=out[a:b],
+        )
+    return out
 
 
 def gather_point_forces(

@@ -180,3 +180,22 @@ def test_box_grid_error_names_the_grid_face(monkeypatch) -> None:
         ffdem.box_grid((5, 1, 1), 1e308)
     assert str(new.value) == str(ref.value)
     assert "face 1 " in str(new.value)  # the second x face: its vertices at x = 2e308
+
+
+def test_face_frame_D_pieces_bitwise_as_one_pass(monkeypatch) -> None:
+    """``face_frame_D`` in steps of contacts gives the bits of the one-pass formula.
+
+    The formula is elementwise, so steps (here 7 contacts, 1,000 contacts
+    with mixed stiffnesses) must not change a single bit.
+    """
+    from ffdem.assembly import kinematics
+
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(1000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[::10] = (0.0, 0.0, -1.0)  # axis-aligned normals: products of 0 and -0
+    kn, ks = rng.uniform(1e9, 2e9, 1000), rng.uniform(0.0, 6e8, 1000)
+    ks[::7] = 0.0
+    ref = ks[:, None, None] * np.eye(3) + (kn - ks)[:, None, None] * (n[:, :, None] * n[:, None, :])
+    monkeypatch.setattr(kinematics, "_D_CHUNK", 7)
+    _same(kinematics.face_frame_D(n, kn, ks), ref, "D")
