@@ -14,8 +14,8 @@ stage before it is what that stage adds.
 
 Run ``python -m ffdem.benchmarks.bench_memory --scene seed --blocks 1e5``
 (``--method amg``, ``--amg '{"hierarchy_dtype": "float32"}'``, ``--json
-out.json``). Run one size per process: ``ru_maxrss``, printed last, is this
-process's peak. RSS does not depend on the machine's load; the times printed
+out.json``; ``--scene-only`` builds the scene and stops). Run one size per
+process: ``ru_maxrss``, printed last, is this process's peak. RSS does not depend on the machine's load; the times printed
 do.
 """
 
@@ -182,6 +182,34 @@ def measure(
     }
 
 
+def measure_scene(scene: str, blocks: int) -> dict[str, Any]:
+    """Build one scene only: peak RSS of the build and of the built model, and its time."""
+    from .scenes import build_scene
+
+    with StageSampler() as sampler:
+        sampler.enter("scene build")
+        t = time.perf_counter()
+        model = build_scene(scene, blocks)
+        t_scene = time.perf_counter() - t
+        sampler.enter("model built")
+        time.sleep(0.02)
+    n = model.system.n_dofs
+    peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, *sampler.peaks.values())
+    return {
+        "scene": scene,
+        "blocks": model.system.n_blocks,
+        "dofs": n,
+        "stages": [
+            {"stage": s, "peak_rss": sampler.peaks[s], "per_dof": sampler.peaks[s] / n}
+            for s in ("scene build", "model built")
+        ],
+        "peak_rss": peak,
+        "peak_rss_per_dof": peak / n,
+        "scene_s": t_scene,
+        "loadavg": os.getloadavg()[0],
+    }
+
+
 def table(rec: dict[str, Any]) -> str:
     """Markdown table of one measurement."""
     lines = ["| stage | peak RSS (GiB) | per DOF (B) |", "|---|---:|---:|"]
@@ -205,7 +233,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--amg", type=json.loads, help='AMG options as JSON, e.g. {"hierarchy_dtype": "float32"}'
     )
     parser.add_argument("--json", type=Path, help="write the record here")
+    parser.add_argument("--scene-only", action="store_true", help="build the scene, no solve")
     args = parser.parse_args(argv)
+    if args.scene_only:
+        rec = measure_scene(args.scene, int(float(args.blocks)))
+        print(
+            f"{rec['scene']}, {rec['blocks']:,} blocks ({rec['dofs']:,} DOFs): scene build "
+            f"{rec['scene_s']:.1f} s at load {rec['loadavg']:.1f}"
+        )
+        print(table(rec))
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(rec, indent=1))
+        return 0
     options = {"amg": args.amg} if args.amg else {}
     rec = measure(args.scene, int(float(args.blocks)), args.method, args.tol, **options)
     print(
