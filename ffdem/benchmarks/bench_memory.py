@@ -15,8 +15,8 @@ stage before it is what that stage adds.
 Run ``python -m ffdem.benchmarks.bench_memory --scene seed --blocks 1e5``
 (``--method amg``, ``--amg '{"hierarchy_dtype": "float32"}'``, ``--json
 out.json``; ``--scene-only`` builds the scene and stops). Run one size per
-process: ``ru_maxrss``, printed last, is this process's peak. RSS does not depend on the machine's load; the times printed
-do.
+process: ``ru_maxrss``, printed last, is this process's peak. RSS does not
+depend on the machine's load; the times printed do.
 """
 
 from __future__ import annotations
