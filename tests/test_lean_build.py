@@ -212,3 +212,22 @@ def test_bench_memory_scene_only(capsys) -> None:
     rec = bench_memory.measure_scene("seed", 1000)
     assert rec["blocks"] == 11**3
     assert all(0 < s["peak_rss"] <= rec["peak_rss"] for s in rec["stages"])
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 1), (4, 3, 2), (9, 7, 5)])
+def test_stiffness_pattern_as_row_col_reference(shape) -> None:
+    """The pattern's keys formed in place give the index arrays and slots of the old
+    ``rows · n + cols`` formula (a gold reference computed here)."""
+    from ffdem.assembly.pattern import StiffnessPattern
+
+    s = ffdem.box_grid(shape, 1.0)
+    n, pairs = s.n_blocks, s.contacts.pairs
+    m = len(pairs)
+    rows = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
+    cols = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
+    uniq, inv = np.unique(rows * n + cols, return_inverse=True)
+    pat = StiffnessPattern(s)
+    assert np.array_equal(pat.indices, uniq % n)
+    assert np.array_equal(pat.indptr[1:], np.cumsum(np.bincount(uniq // n, minlength=n)))
+    slots = np.stack([inv[pairs[:, 0]], inv[n : n + m], inv[n + m :], inv[pairs[:, 1]]], axis=1)
+    assert np.array_equal(pat.slots, slots.reshape(m, 4))

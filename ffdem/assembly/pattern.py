@@ -183,17 +183,22 @@ class StiffnessPattern:
         n = system.n_blocks
         pairs = system.contacts.pairs
         m = len(pairs)
-        rows = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
-        cols = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
-        key = rows * n + cols
+        # key = row · n + col of every block entry (diagonal, then ab, then ba), formed
+        # in place so that only it is alive when np.unique sorts (3 fewer (N + 2M) arrays).
+        key = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
+        key *= n
+        key[:n] += np.arange(n)
+        key[n : n + m] += pairs[:, 1]
+        key[n + m :] += pairs[:, 0]
         uniq, inv = np.unique(key, return_inverse=True)
+        del key
         self.n_blocks = n
         self.nnzb = len(uniq)
         itype = index_dtype(max(n, self.nnzb))
         self.indices = (uniq % n).astype(itype)
         self.indptr = np.zeros(n + 1, dtype=itype)
         np.cumsum(np.bincount(uniq // n, minlength=n), out=self.indptr[1:])
-        del rows, cols, key, uniq
+        del uniq
         # Slots of the sub-blocks aa, ab, ba, bb of every contact, (M, 4): values are
         # added straight into the BSR data, never through a 144-triplet COO per contact.
         self.slots = np.empty((m, 4), dtype=itype)
