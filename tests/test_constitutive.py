@@ -197,16 +197,25 @@ def test_open_points_return_onto_the_cut_off_of_the_residual_surface(tensile):
         tr = np.array([kn, ks, ks]) * delta[p]
         w = 1.0 / np.array([kn, ks, ks])
 
-        def dist(x, tr=tr, w=w):
-            return float(((x - tr) ** 2 * w).sum())
+        # SLSQP in the variables y = x √w (unit curvature in every direction): on x
+        # itself, with weights ~1e-9 and the normal term dominating the distance,
+        # its result depended on the floating-point path (the shear came out 9 %
+        # off at the cut-off face with some BLAS set-ups).
+        sw = np.sqrt(w)
+
+        def dist(y, tr=tr, sw=sw):
+            return float(((y - tr * sw) ** 2).sum())
 
         cons = [
-            {"type": "ineq", "fun": lambda x: t_star - x[0]},
-            {"type": "ineq", "fun": lambda x: 2e4 - x[0] * mu - np.hypot(x[1], x[2])},
+            {"type": "ineq", "fun": lambda y, sw=sw: t_star - y[0] / sw[0]},
+            {
+                "type": "ineq",
+                "fun": lambda y, sw=sw: 2e4 - y[0] / sw[0] * mu - np.hypot(*(y[1:] / sw[1:])),
+            },
         ]
-        x0 = np.array([min(t_star, 0.0) - 1.0, 0.0, 0.0])
+        x0 = np.array([min(t_star, 0.0) - 1.0, 0.0, 0.0]) * sw
         opt = minimize(dist, x0, constraints=cons, method="SLSQP", options={"ftol": 1e-16})
-        np.testing.assert_allclose(r.traction[p], opt.x, atol=1e-3 * 2e4)
+        np.testing.assert_allclose(r.traction[p], opt.x / sw, atol=1e-3 * 2e4)
         assert evaluate(one, delta[p : p + 1], h1).state[0] == r.state[p]
     o = r.state == OPEN
     np.testing.assert_allclose(r.traction[o, 0], t_star)
