@@ -217,3 +217,63 @@ def test_open_points_return_onto_the_cut_off_of_the_residual_surface(tensile):
     # history gives the same traction (it stays on the cut-off face).
     again = evaluate(law, delta, r.history)
     np.testing.assert_allclose(again.traction, r.traction, atol=1e-9 * 2e4)
+
+
+def _mixed_law(n_each):
+    """Points of every law kind: dilatant MC with softening, MC with residual cohesion
+    and tension (the cut-off face and corner), ψ = 0 MC, NoTension and Elastic."""
+    laws = [
+        MC,
+        ffdem.MohrCoulomb(kn=2e9, ks=8e8, friction_angle=30.0, cohesion=1e5,
+                          tensile_strength=5e4, dilation_angle=30.0, residual_cohesion=2e4,
+                          residual_tensile_strength=1e4),  # fmt: skip
+        ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=35.0, cohesion=0.0,
+                          tensile_strength=0.0),  # fmt: skip
+        ffdem.NoTension(kn=2e9, ks=8e8),
+        ffdem.Elastic(kn=2e9, ks=8e8),
+    ]
+    parts = [_law(n_each, law) for law in laws]
+    return type(parts[0])(
+        **{k: np.concatenate([getattr(p, k) for p in parts]) for k in parts[0].__dataclass_fields__}
+    )
+
+
+@pytest.mark.skipif(
+    __import__("importlib").util.find_spec("numba") is None, reason="numba not installed"
+)
+def test_numba_return_mapping_matches_the_numpy_reference():
+    """The numba law (ffdem/laws/_numba_law.py) is a fast path of evaluate(): it must give
+    the numpy reference's tractions, tangents, history, states and openings to the last
+    bits, at random points of every state (stick, slip with dilation, softening from
+    peak to residual, open with the shear spring reset, the cut-off face and corner),
+    from fresh and from random committed histories."""
+    rng = np.random.default_rng(7)
+    n_each = 4000
+    law = _mixed_law(n_each)
+    q = law.n_points
+    scale = np.array([1e-4, 3e-4, 3e-4])
+    for fresh in (True, False):
+        delta = rng.uniform(-1, 1, (q, 3)) * scale
+        delta[::7, 1:] = 0.0  # pulled straight off / pure compression
+        if fresh:
+            hist = History.initial(q)
+        else:
+            hist = History(failed=rng.random(q) < 0.5, plastic=rng.uniform(-1, 1, (q, 3)) * scale)
+        ref = evaluate(law, delta, hist, use_numba=False)
+        fast = evaluate(law, delta, hist, use_numba=True)
+        counts = np.bincount(ref.state, minlength=3)
+        assert np.all(counts > q // 20), counts  # every state is well represented
+        np.testing.assert_array_equal(fast.state, ref.state)
+        np.testing.assert_array_equal(fast.history.failed, ref.history.failed)
+        for a, b in (
+            (fast.traction, ref.traction),
+            (fast.tangent, ref.tangent),
+            (fast.history.plastic, ref.history.plastic),
+            (fast.opening, ref.opening),
+        ):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-300)
+    # The cut-off corner and face are both hit (the MC law with residual strengths).
+    two = slice(n_each, 2 * n_each)
+    o = ref.state[two] == OPEN
+    tang = ref.tangent[two][o]
+    assert np.any(tang[:, 1, 1] == law.ks[two][o]) and np.any(np.abs(tang[:, 1, 2]) > 0)

@@ -181,7 +181,9 @@ def point_laws(laws: list[JointLaw], law_index: np.ndarray, system: BlockSystem)
     )
 
 
-def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
+def evaluate(
+    law: PointLaw, delta: FloatArray, history: History, use_numba: bool | None = None
+) -> Response:
     """Tractions, consistent tangent and new history at every point.
 
     Parameters
@@ -191,11 +193,17 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
         Total relative displacement ``(δ_n, δ_s, δ_t)`` in the face frame.
     history : History
         Committed history (of the last converged state).
+    use_numba : bool or None
+        One loop over the points in numba (:mod:`._numba_law`; None: when
+        available) or, with False, these numpy expressions, its reference.
 
     Returns
     -------
     Response
     """
+    nl = _law_kernel() if use_numba is not False else None
+    if nl is not None:
+        return _evaluate_numba(nl, law, delta, history)
     q = len(delta)
     kn, ks = law.kn, law.ks
     g = history.plastic
@@ -283,6 +291,37 @@ def evaluate(law: PointLaw, delta: FloatArray, history: History) -> Response:
         state=state,
         opening=opening,
     )
+
+
+def _evaluate_numba(nl: Any, law: PointLaw, delta: FloatArray, history: History) -> Response:
+    """:func:`evaluate` by the numba twin of its return mapping."""
+    f = np.ascontiguousarray
+    traction, tangent, plastic, failed, state, opening = nl.return_mapping(
+        f(law.kn, float), f(law.ks, float), f(law.tan_phi, float), f(law.tan_psi, float),
+        f(law.cohesion, float), f(law.tensile, float), f(law.res_cohesion, float),
+        f(law.res_tensile, float), f(law.shear_limited, bool), f(law.tension_limited, bool),
+        f(delta, float), f(history.plastic, float), f(history.failed, bool),
+    )  # fmt: skip
+    return Response(
+        traction=traction,
+        tangent=tangent,
+        history=replace(history, failed=failed, plastic=plastic),
+        state=state,
+        opening=opening,
+    )
+
+
+def _law_kernel() -> Any:
+    """The numba return mapping, or None (numba missing or ``FFDEM_NO_NUMBA`` set)."""
+    import os
+
+    if os.environ.get("FFDEM_NO_NUMBA", "").strip() not in ("", "0"):
+        return None
+    try:
+        from . import _numba_law
+    except ImportError:
+        return None
+    return _numba_law
 
 
 def _cutoff(
