@@ -224,11 +224,19 @@ def _mixed_law(n_each):
     and tension (the cut-off face and corner), ψ = 0 MC, NoTension and Elastic."""
     laws = [
         MC,
-        ffdem.MohrCoulomb(kn=2e9, ks=8e8, friction_angle=30.0, cohesion=1e5,
-                          tensile_strength=5e4, dilation_angle=30.0, residual_cohesion=2e4,
-                          residual_tensile_strength=1e4),  # fmt: skip
-        ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=35.0, cohesion=0.0,
-                          tensile_strength=0.0),  # fmt: skip
+        ffdem.MohrCoulomb(
+            kn=2e9,
+            ks=8e8,
+            friction_angle=30.0,
+            cohesion=1e5,
+            tensile_strength=5e4,
+            dilation_angle=30.0,
+            residual_cohesion=2e4,
+            residual_tensile_strength=1e4,
+        ),  # fmt: skip
+        ffdem.MohrCoulomb(
+            kn=1e9, ks=1e9, friction_angle=35.0, cohesion=0.0, tensile_strength=0.0
+        ),  # fmt: skip
         ffdem.NoTension(kn=2e9, ks=8e8),
         ffdem.Elastic(kn=2e9, ks=8e8),
     ]

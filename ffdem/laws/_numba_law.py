@@ -28,7 +28,7 @@ def return_mapping(
     kn, ks, tan_phi, tan_psi, cohesion, tensile, res_c, res_t, shear_lim, tension_lim,
     delta, plastic, failed,
 ):  # fmt: skip
-    """Tractions (Q, 3), tangents (Q, 3, 3), plastic (Q, 3), failed (Q,), state (Q,), opening (Q,)."""
+    """Traction (Q, 3), tangent (Q, 3, 3), plastic (Q, 3), failed, state, opening (Q,)."""
     q = delta.shape[0]
     traction = np.empty((q, 3))
     tangent = np.zeros((q, 3, 3))
