@@ -44,6 +44,8 @@ FORMAT_VERSION = 2
 PARTS = ("geometry", "laws", "supports", "loads")
 _KEYS = ("version", "lam", "dofs", "failed", "plastic", "dlam", "step", "lowest_certified",
          *(f"fp_{p}" for p in PARTS))  # fmt: skip
+#: Keys a checkpoint may lack (the previous converged state, for the secant predictor).
+_OPTIONAL = ("prev_lam", "prev_dofs")
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,13 @@ class Checkpoint:
         Converged steps so far.
     lowest_certified : float
         Smallest λ at which a collapse was certified (inf: none).
+    prev_lam : float
+        Load factor of the converged state before this one (NaN: none).
+    prev_dofs : (6N,) float or None
+        Its DOFs: with them the resumed run's first step starts from the same
+        secant prediction as the uninterrupted run (:func:`~.newton._secant`).
+        A file without them (written before they were kept) resumes with a
+        plain start.
     """
 
     lam: float
@@ -74,6 +83,8 @@ class Checkpoint:
     dlam: float
     step: int
     lowest_certified: float = np.inf
+    prev_lam: float = np.nan
+    prev_dofs: np.ndarray | None = None
 
 
 def _digest(*arrays: Any) -> str:
@@ -141,6 +152,9 @@ def check_path(path: Any) -> Path:
 
 def save(path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
     """Write ``cp`` atomically (temporary file, fsync, rename over ``path``)."""
+    prev: dict[str, Any] = {}
+    if cp.prev_dofs is not None:
+        prev = {"prev_lam": cp.prev_lam, "prev_dofs": cp.prev_dofs}
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -154,6 +168,7 @@ def save(path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
                 dlam=cp.dlam,
                 step=cp.step,
                 lowest_certified=cp.lowest_certified,
+                **prev,
                 **{f"fp_{k}": np.str_(v) for k, v in fp.items()},
             )
             f.flush()
@@ -172,7 +187,7 @@ def _read(path: Path) -> dict[str, np.ndarray]:
             missing = [k for k in _KEYS if k not in data.files]
             if missing:
                 raise InputError(f"resume: {path} is not an ffdem checkpoint (missing {missing})")
-            return {k: np.asarray(data[k]) for k in _KEYS}
+            return {k: np.asarray(data[k]) for k in (*_KEYS, *_OPTIONAL) if k in data.files}
     except InputError:
         raise
     except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as exc:
@@ -226,7 +241,25 @@ def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoin
     low = float(d["lowest_certified"])
     if np.isnan(low) or low <= lam:
         raise InputError(f"resume: {p}: lowest_certified = {low!r} must exceed lam = {lam!r}")
-    return Checkpoint(lam, d["dofs"].astype(float), d["failed"], d["plastic"], dlam, int(step), low)
+    prev_lam, prev_dofs = _previous(p, d, n_dofs, lam)
+    return Checkpoint(lam, d["dofs"].astype(float), d["failed"], d["plastic"], dlam, int(step),
+                      low, prev_lam, prev_dofs)  # fmt: skip
+
+
+def _previous(
+    p: Path, d: dict[str, np.ndarray], n_dofs: int, lam: float
+) -> tuple[float, np.ndarray | None]:
+    """The previous converged state of a checkpoint, validated; (NaN, None) when absent."""
+    if "prev_dofs" not in d and "prev_lam" not in d:
+        return np.nan, None
+    if "prev_dofs" not in d or "prev_lam" not in d:
+        raise InputError(f"resume: {p}: prev_lam and prev_dofs must come together")
+    prev, pl = d["prev_dofs"], d["prev_lam"]
+    if prev.shape != (n_dofs,) or prev.dtype.kind != "f" or not np.all(np.isfinite(prev)):
+        raise InputError(f"resume: {p}: prev_dofs must be {n_dofs} finite floats")
+    if pl.shape != () or pl.dtype.kind not in "iuf" or not (0.0 <= float(pl) < lam):
+        raise InputError(f"resume: {p}: prev_lam = {pl!r} must lie in [0, lam = {lam!r})")
+    return float(pl), prev.astype(float)
 
 
 __all__ = ["FORMAT_VERSION", "PARTS", "Checkpoint", "check_path", "fingerprint", "load", "save"]

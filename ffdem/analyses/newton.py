@@ -47,7 +47,7 @@ incremental potential Π when every joint is associative, else ½‖r‖²
 accepted. A consistent correction that the search rejects, or a singular
 consistent tangent, is replaced for that iteration by corrections with the
 open points at μ = 10⁻⁶, 10⁻⁴, 10⁻², 1 × their elastic stiffness, until one
-is accepted (:class:`_Corrector`); a no-tension point open at an accepted
+is accepted (:class:`~.corrector._Corrector`); a no-tension point open at an accepted
 iterate restarts its shear spring there. A step that fails is cut in half and
 retried; an easy step (≤ 4 iterations) lets the next one grow by 1.5×
 (:class:`_StepControl`). When Δλ falls below ``min_step`` the solve raises
@@ -71,13 +71,14 @@ from scipy.sparse.csgraph import connected_components
 from ..assembly import gather_point_forces, stiffness_pattern
 from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
 from ..assembly.nullspace import near_nullspace
-from ..errors import ConvergenceError, InputError, SolverError
+from ..errors import ConvergenceError, InputError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .common import Setup, elastic_springs, finish, point_law
+from .corrector import LADDER, _Corrector, _StepFailed
 from .options import TANGENTS, NewtonOptions
 from .progress import StepProgress
 from .result import Result
@@ -97,27 +98,15 @@ DEFAULTS: dict[str, Any] = {
 #: own directions are tested (docs/nonlinear.md, "Known limits").
 MAX_CANDIDATE_DOFS = 60_000
 
-#: Shares μ of their elastic stiffness given to the open points when the
-#: consistent correction is rejected (:class:`_Corrector`), least damped first.
-#: Successive μ differ by 100×, well inside the 2¹² range of step lengths the
-#: line search tries along each, so no length along a near-mechanism is skipped.
-LADDER = (1e-6, 1e-4, 1e-2, 1.0)
-
 
 @dataclass
 class _State:
     lam: float
     dofs: np.ndarray
     history: History
-
-
-class _StepFailed(Exception):
-    """A load step that did not converge; ``directions`` are where its iterates went."""
-
-    def __init__(self, why: str, blocks: np.ndarray | None = None, directions: tuple = ()) -> None:
-        super().__init__(why)
-        self.blocks = blocks
-        self.directions = [d for d in directions if d is not None]
+    #: Predicted DOFs (6N,) at the step's λ to start Newton from, or None: the
+    #: start is ``dofs`` with the prescribed DOFs moved (see :func:`_secant`).
+    guess: np.ndarray | None = None
 
 
 class _Problem:
@@ -175,7 +164,7 @@ class _Problem:
         mu : float
             Share of their elastic stiffness given to the open points, which
             have none in the consistent tangent (``0``: the consistent tangent;
-            see :class:`_Corrector`).
+            see :class:`~.corrector._Corrector`).
         regularise : float
             When positive, every point gets this share of its elastic stiffness
             added instead (for :meth:`mechanism_candidate`).
@@ -277,6 +266,9 @@ def solve_nonlinear(
     state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
     if opts.initial is not None:
         state = _initial_state(problem, opts.initial)
+    # The converged state before `state` (λ, DOFs), for the secant predictor; None
+    # at the start, after a resume from a checkpoint without it, and after a failure.
+    prev: tuple[float, np.ndarray] | None = None
     dlam = 1.0 / steps
     step_no = 0
     lowest_certified = np.inf
@@ -285,6 +277,7 @@ def solve_nonlinear(
         cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts)
         state = _State(cp.lam, cp.dofs, History(failed=cp.failed, plastic=cp.plastic))
         dlam, step_no, lowest_certified = cp.dlam, cp.step, cp.lowest_certified
+        prev = None if cp.prev_dofs is None else (cp.prev_lam, cp.prev_dofs)
         log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
     max_step = 4.0 / steps if opts.max_step is None else float(opts.max_step)
     history: list[dict[str, Any]] = []
@@ -315,8 +308,10 @@ def solve_nonlinear(
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = step_fn(
-                problem, state, lam, tol, energy_tol, opts, M, elastic, tangent_solver
-            )
+                problem,
+                replace(state, guess=_secant(problem, prev, state, lam)),
+                lam, tol, energy_tol, opts, M, elastic, tangent_solver,
+            )  # fmt: skip
         except _StepFailed as exc:
             timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
             # A frozen-bound step fails on its own (associative) problem: certify that one.
@@ -324,10 +319,12 @@ def solve_nonlinear(
             log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
             if not control.failed(state.lam, lam, exc, certified):
                 break
+            prev = None  # the retry starts plainly: the secant led to a failure
             continue
         timings["solve"] += time.perf_counter() - ts
         step_no += 1
         total_iters += record["iterations"]
+        prev = (state.lam, state.dofs)
         state = _State(lam, new_dofs, resp.local.history)
         last_resp = resp
         record.update(step=step_no, load_factor=lam, time=time.perf_counter() - ts)
@@ -342,7 +339,7 @@ def solve_nonlinear(
         if ck_path is not None:  # after the growth: the Δλ the next step will use
             cp = checkpoint.Checkpoint(state.lam, state.dofs, state.history.failed,
                                        state.history.plastic, control.dlam, step_no,
-                                       control.lowest_certified)  # fmt: skip
+                                       control.lowest_certified, *prev)  # fmt: skip
             checkpoint.save(ck_path, cp, fp)
 
     progress.close()
@@ -443,6 +440,28 @@ class _StepControl:
         )
 
 
+def _secant(
+    problem: _Problem, prev: tuple[float, np.ndarray] | None, state: _State, lam: float
+) -> np.ndarray | None:
+    """The secant prediction of the DOFs at ``lam`` from the last two converged states.
+
+    ``u₀ = u_n + (Δλ / Δλ_prev)(u_n − u_{n−1})`` on the free rows (the
+    prescribed DOFs are set from λ by the step). Where the joints do not
+    change state between the steps the response is linear in λ and the
+    prediction is the answer to within the last solves' accuracy, so the
+    step takes no linear solve; where they do, it starts Newton near the
+    answer. The step keeps the plain start when the prediction's merit is not
+    lower (:func:`_newton_step`); None: no earlier converged step to use.
+    """
+    if prev is None or not state.lam > prev[0]:
+        return None
+    a = (lam - state.lam) / (state.lam - prev[0])
+    rows = problem.rows[problem.keep]
+    u = state.dofs.copy()
+    u[rows] += a * (state.dofs[rows] - prev[1][rows])
+    return u if np.all(np.isfinite(u)) else None
+
+
 def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> bool:
     """True when the failed step's potential is unbounded below along its direction."""
     if not problem.associative:
@@ -459,6 +478,25 @@ def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> 
     )
 
 
+def _start(problem: _Problem, state: _State, lam: float) -> tuple[potential.Trial, potential.Trial]:
+    """(plain start, start): the committed DOFs with the prescribed ones at ``lam``,
+    and the secant prediction ``state.guess`` instead where its merit is lower."""
+    u = state.dofs.copy()
+    pres = ~problem.setup.free_mask
+    u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
+    use_pot = problem.associative
+    plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
+    if state.guess is None:
+        return plain, plain
+    g = state.guess.copy()
+    g[pres] = u[pres]
+    pred = potential.evaluate(problem, g, state.history, lam, 1.0, use_pot)
+    better = np.isfinite(pred.merit) and pred.merit < plain.merit
+    log.debug("  secant predictor %s (merit %.3e vs %.3e)", "taken" if better else "refused",
+              pred.merit, plain.merit)  # fmt: skip
+    return plain, (pred if better else plain)
+
+
 def _newton_step(
     problem: _Problem,
     state: _State,
@@ -471,16 +509,17 @@ def _newton_step(
     tangent_solver: LinearSolver | None = None,
 ) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
     """Newton iterations from ``state`` to load factor ``lam`` (see the module docstring)."""
-    u = state.dofs.copy()
-    pres = ~problem.setup.free_mask
-    u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     use_pot = problem.associative
-    cur = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
-    start = cur
+    start, cur = _start(problem, state, lam)
     residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
+    # The divergence test below measures from the plain start (a predicted start's
+    # residual may be orders of magnitude lower than what the step has to remove).
+    r_plain = float(np.linalg.norm(start.r)) / start.ref
     energies: list[float] = []
     e0 = None
-    corr = _Corrector(problem, state, lam, opts, M, elastic, tangent_solver)
+    corr = _Corrector(problem, state.history, lam, opts, M, elastic, tangent_solver)
+    if cur is not start:
+        corr.reopen(cur)  # the predicted start is an accepted iterate too
 
     def record(it: int) -> dict[str, Any]:
         st = cur.resp.local.state
@@ -515,7 +554,7 @@ def _newton_step(
         )
 
     if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
-        return u, cur.resp, record(0)
+        return cur.dofs, cur.resp, record(0)
     du: np.ndarray | None = None
     for it in range(1, opts.maxiter + 1):
         corr.rtol = forcing_term(residuals, corr.rtol, tol, opts.krylov_tol)
@@ -538,199 +577,12 @@ def _newton_step(
                   it, residuals[-1], energies[-1], cur.eta)  # fmt: skip
         if residuals[-1] <= tol and energies[-1] <= energy_tol:
             return cur.dofs, cur.resp, record(it)
-        if not use_pot and it >= 4 and residuals[-1] > 1e3 * residuals[0]:
+        if not use_pot and it >= 4 and residuals[-1] > 1e3 * max(residuals[0], r_plain):
             break
     raise failure(
         f"no convergence in {opts.maxiter} iterations (force ratio {residuals[-1]:.2e})",
         du,
     )
-
-
-class _Corrector:
-    """The corrections of one load step: consistent Newton first, then a damped ladder.
-
-    A consistent correction that the line search rejects, or a singular
-    consistent tangent, is replaced by the correction with the open points at
-    ``μ`` × their elastic stiffness, for ``μ`` in :data:`LADDER` until the line
-    search accepts one (a Levenberg–Marquardt ladder on the hinges). Where the
-    closed points leave a mechanism (an arch near its minimum thickness, hinges
-    at many joints) the consistent tangent is singular or nearly so and its
-    correction runs far along the mechanism; the damping bounds that run, and
-    ``μ = 1`` (every open point at its elastic stiffness) is the most damped
-    rung. Every rung is a descent direction of the potential (its tangent is
-    the consistent one plus a positive semidefinite term); only the tangent
-    changes and the residual is the true one, so which rung was taken does
-    not change the equilibrium that is accepted (docs/nonlinear.md, "How a
-    load step is solved").
-
-    The corrector also holds the step's history: a no-tension point found
-    open at an accepted iterate restarts its shear spring there
-    (:meth:`reopen`).
-    """
-
-    def __init__(
-        self,
-        problem: _Problem,
-        state: _State,
-        lam: float,
-        opts: NewtonOptions,
-        M: spla.LinearOperator,
-        elastic: LinearSolver,
-        tangent_solver: LinearSolver | None,
-    ) -> None:
-        self.problem, self.lam, self.opts = problem, lam, opts
-        self.history = state.history
-        self.M, self.elastic, self.tangent_solver = M, elastic, tangent_solver
-        self.mode = "full" if opts.tangent == "full" else "modified"
-        self.krylov_iterations = 0
-        self.rescued = 0  # iterations that took a damped correction
-        #: Relative tolerance of the linear solves of this iteration (the
-        #: forcing term, set by the Newton loop; None: ``krylov_tol``).
-        self.rtol: float | None = None
-
-    def reopen(self, cur: potential.Trial) -> None:
-        """Restart the shear spring of the no-tension points open at the iterate ``cur``.
-
-        A no-tension law has unlimited friction while closed and drops its
-        shear traction when it opens, so re-closing a point that moved
-        tangentially while open puts back ``½ ks |Δδ_s|²`` at once: a step up
-        in the potential that no short enough line-search step avoids, and the
-        iterates stall at its edge (measured on the 8-voussoir arch near its
-        lateral collapse, docs/nonlinear.md). The law says that an open
-        point's shear spring restarts from where it re-closes; here the
-        restart is applied at every accepted iterate instead of only at the
-        converged state. An open point carries nothing either way, so the
-        residual and the potential at ``cur`` do not change, the potential
-        only loses that step, and the merit still falls monotonically. The
-        price: the shear traction of a point that re-closes within the step
-        is measured from an iterate, not from the step's start, so the
-        elastic shear state (not the statics of collapse) depends on the path
-        of the iterates there.
-        """
-        o = self.problem.shear_restarts & (cur.resp.local.state == OPEN)
-        if o.any():
-            g = self.history.plastic.copy()
-            g[o, 1:] = cur.resp.local.history.plastic[o, 1:]  # δ_s at cur (the law's reset)
-            self.history = replace(self.history, plastic=g)
-
-    def solve(self, cur: potential.Trial, mu: float = 0.0) -> np.ndarray:
-        """The correction (free rows) of the tangent at ``cur``; raises _StepFailed if singular."""
-        problem = self.problem
-        rtol = self.opts.krylov_tol if self.rtol is None else self.rtol
-        if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
-            du = self.elastic.solve_to(cur.r, rtol)  # a direct factor ignores rtol
-            du[~problem.keep] = 0.0
-            return du
-        K = problem.tangent(cur.resp, mu)
-        du, k_it, self.mode = _solve_tangent(
-            K, cur.r, self.M, self.mode, self.opts, self.tangent_solver, rtol
-        )
-        self.krylov_iterations += k_it
-        return du
-
-    def next(self, cur: potential.Trial) -> tuple[np.ndarray | None, potential.Trial | None, str]:
-        """(correction, accepted trial, why not): the trial is None when every rung failed."""
-        du: np.ndarray | None = None
-        why = "the line search found no decrease of the merit"
-        for k, mu in enumerate((0.0, *LADDER)):
-            if k == 1:
-                self.rescued += 1
-            try:
-                du = self.solve(cur, mu)
-            except _StepFailed as exc:  # singular tangent: the next rung is damped
-                why = str(exc)
-                continue
-            nxt = _line_search(self.problem, self.history, cur, du, self.lam, self.opts.line_search)
-            if nxt is not None:
-                if k:
-                    log.debug("   damped correction: open points at μ = %g", mu)
-                return du, nxt, why
-            why = "the line search found no decrease of the merit"
-        return du, None, why
-
-
-def _solve_tangent(
-    K: sp.bsr_matrix,
-    r: np.ndarray,
-    M: spla.LinearOperator,
-    tangent: str,
-    opts: NewtonOptions,
-    own: LinearSolver | None = None,
-    rtol: float | None = None,
-) -> tuple[np.ndarray, int, str]:
-    rtol = opts.krylov_tol if rtol is None else rtol
-    # The back end's own tangent solver (PETSc: always; AMG: in place of the
-    # modified tangent, with the same fall-back to LU when it fails).
-    lu_fallback = bool(getattr(own, "lu_fallback", False))
-    if own is not None and not (lu_fallback and tangent == "full"):
-        try:
-            own.factorize(K)
-            du = own.solve_to(r, rtol)
-            return du, int(own.info.get("iterations", 0)), own.name
-        except SolverError as exc:
-            if not lu_fallback or opts.tangent == "modified":
-                raise _StepFailed(f"{own.name} tangent solve failed ({exc})") from exc
-            log.debug("%s tangent solve failed (%s); full Newton for the rest of the step",
-                      own.name, exc)  # fmt: skip
-            tangent = "full"
-    if tangent == "modified":
-        count = [0]
-
-        def cb(_: Any) -> None:
-            count[0] += 1
-
-        du, info = spla.gmres(
-            K,
-            r,
-            M=M,
-            rtol=rtol,
-            restart=opts.krylov_restart,
-            maxiter=-(-opts.krylov_maxiter // opts.krylov_restart),
-            callback=cb,
-            callback_type="pr_norm",
-        )
-        if info == 0 and np.all(np.isfinite(du)):
-            return du, count[0], "modified"
-        if opts.tangent == "modified":
-            raise _StepFailed(f"GMRES on the tangent did not converge ({count[0]} iterations)")
-        log.debug("GMRES did not converge; full Newton for the rest of the step")
-    try:
-        # The tangent is structurally symmetric: order on A + Aᵀ (COLAMD, for
-        # general unsymmetric matrices, gave several times the fill here).
-        lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A")
-        with np.errstate(all="ignore"):
-            du = lu.solve(r)
-    except RuntimeError as exc:  # singular tangent
-        raise _StepFailed(f"singular tangent ({exc})") from exc
-    if not np.all(np.isfinite(du)):
-        raise _StepFailed("singular tangent (non-finite solution)")
-    return du, 0, "full"
-
-
-def _line_search(
-    problem: _Problem,
-    history: History,
-    cur: potential.Trial,
-    du: np.ndarray,
-    lam: float,
-    enabled: bool,
-) -> potential.Trial | None:
-    """The next iterate along ``du``: Armijo on the merit, or the full step when disabled.
-
-    Only the potential of an associative model is a merit the Newton direction
-    must decrease. For non-associative joints ½‖r‖² is not: a semismooth Newton
-    step that changes the set of slipping and open points may raise it and still
-    converge (measured: a softening Mohr–Coulomb column reaches λ = 1 with full
-    steps, and stalls at 0.82 when a rise is refused). There a full step is taken
-    when no backtracked one lowers ½‖r‖²; the iteration cap still bounds the step.
-    """
-    if enabled:
-        t = potential.line_search(problem, history, lam, cur, du, problem.associative)
-        if t is not None or problem.associative:
-            return t
-    dofs = cur.dofs.copy()
-    dofs[problem.rows] += du
-    return potential.evaluate(problem, dofs, history, lam, 1.0, problem.associative)
 
 
 def _result(
@@ -799,4 +651,4 @@ def _initial_state(problem: _Problem, initial: Any) -> _State:
     return _State(0.0, dofs, hist)
 
 
-__all__ = ["DEFAULTS", "TANGENTS", "NewtonOptions", "solve_nonlinear"]
+__all__ = ["DEFAULTS", "LADDER", "TANGENTS", "NewtonOptions", "solve_nonlinear"]

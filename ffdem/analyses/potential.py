@@ -17,7 +17,7 @@ certifies a collapse.
 
 Non-associative joints (ψ < φ) have no such potential; their merit is
 ½ ‖r‖², and the Newton driver takes the full step when no backtracked step
-lowers it (see :func:`ffdem.analyses.newton._line_search`).
+lowers it (see :func:`ffdem.analyses.corrector._line_search`).
 """
 
 from __future__ import annotations

@@ -134,6 +134,202 @@ class SolutionSpace:
             self.KV.pop(0)
 
 
+#: Largest share of the rows, and largest number of 6-DOF blocks, that the
+#: local correction of :class:`LocalPatch` covers; beyond either the AMG tangent
+#: is preconditioned by the V-cycle alone.
+PATCH_SHARE = 0.1
+PATCH_MAX_BLOCKS = 2000
+
+
+class LocalPatch:
+    """Exact solve of a tangent on the blocks where it differs from the hierarchy's matrix.
+
+    The Newton tangent equals the elastic stiffness except at the blocks of
+    sliding and opening contacts, where a sliding point has no stiffness along
+    its slip: a few near-singular local modes that a V-cycle of K_e barely
+    sees, and that GMRES otherwise resolves one Krylov iteration each (measured
+    on the Mohr–Coulomb seed cube at 25³: 11–14 iterations for 7 decades, one
+    per decade with this correction). The preconditioner is the symmetric
+    multiplicative Schwarz sweep ``x = K_PP⁻¹ b_P``, ``x += V(b − K x)``,
+    ``x += K_PP⁻¹ (b − K x)_P`` on the patch P (the blocks of the differing
+    6 × 6 blocks, factored by sparse LU) around the V-cycle V, so that the
+    preconditioned tangent is close to that of K_e under V alone. Only the
+    rows of P and of their neighbours are touched outside the V-cycle.
+
+    Parameters
+    ----------
+    A : (n, n) BSR, 6 × 6 blocks
+        The tangent.
+    blocks : (p,) int
+        Block rows of the patch.
+    """
+
+    def __init__(self, A: sp.bsr_matrix, blocks: np.ndarray) -> None:
+        nb = A.shape[0] // 6
+        brow = np.repeat(np.arange(nb), np.diff(A.indptr))
+        in_patch = np.zeros(nb, dtype=bool)
+        in_patch[blocks] = True
+        # Rows that a vector supported on P reaches through A (P and its neighbours).
+        near = np.union1d(blocks, brow[in_patch[A.indices]])
+        self.P = _dofs(blocks)
+        self.R = _dofs(near)
+        A_R = _block_rows(A, near)  # (6 |near|, n) CSR
+        self.A_RP = A_R[:, self.P].tocsr()
+        self.A_P = _block_rows(A, blocks)
+        self.lu = spla.splu(self.A_P[:, self.P].tocsc(), permc_spec="MMD_AT_PLUS_A")
+
+    @classmethod
+    def build(cls, A: sp.spmatrix, ref: sp.spmatrix) -> LocalPatch | None:
+        """The patch of ``A`` against ``ref`` (same BSR pattern), or None.
+
+        None when the patterns differ, nothing differs, the patch is too large
+        (:data:`PATCH_SHARE`, :data:`PATCH_MAX_BLOCKS`) or its matrix is singular.
+        """
+        if not (sp.isspmatrix_bsr(A) and sp.isspmatrix_bsr(ref)) or A.blocksize != (6, 6):
+            return None
+        if ref.blocksize != (6, 6) or A.shape != ref.shape or A.data.shape != ref.data.shape:
+            return None
+        if not (np.array_equal(A.indptr, ref.indptr) and np.array_equal(A.indices, ref.indices)):
+            return None
+        differ = np.any(A.data != ref.data, axis=(1, 2))
+        if not differ.any():
+            return None
+        nb = A.shape[0] // 6
+        brow = np.repeat(np.arange(nb), np.diff(A.indptr))
+        blocks = np.union1d(brow[differ], A.indices[differ])
+        if len(blocks) > min(PATCH_MAX_BLOCKS, PATCH_SHARE * nb):
+            return None
+        try:
+            patch = cls(A, blocks)
+        except RuntimeError:  # a singular patch (a block with no stiffness left)
+            return None
+        return patch
+
+    def solve(self, r: np.ndarray) -> np.ndarray:
+        """``K_PP⁻¹ r_P`` (the patch rows only)."""
+        with np.errstate(all="ignore"):
+            return np.asarray(self.lu.solve(r))
+
+    def wrap(self, V: spla.LinearOperator) -> spla.LinearOperator:
+        """The Schwarz sweep patch – V-cycle – patch around the V-cycle ``V``."""
+        P, R, A_RP, A_P = self.P, self.R, self.A_RP, self.A_P
+
+        def matvec(b: np.ndarray) -> np.ndarray:
+            b = np.ravel(b)
+            xP = self.solve(b[P])
+            res = np.array(b, dtype=float)
+            res[R] -= A_RP @ xP
+            x = np.asarray(V @ res, dtype=float)
+            x[P] += xP
+            x[P] += self.solve(b[P] - A_P @ x)
+            return x
+
+        return spla.LinearOperator(V.shape, matvec, dtype=float)
+
+
+def _dofs(blocks: np.ndarray) -> np.ndarray:
+    return (6 * np.asarray(blocks)[:, None] + np.arange(6)).ravel()
+
+
+def _block_rows(A: sp.bsr_matrix, blocks: np.ndarray) -> sp.csr_matrix:
+    """The rows of the 6-DOF ``blocks`` of a BSR matrix, as CSR (6 len(blocks), n)."""
+    starts, stops = A.indptr[blocks], A.indptr[np.asarray(blocks) + 1]
+    counts = stops - starts
+    take = np.repeat(stops - np.cumsum(counts), counts) + np.arange(int(counts.sum()))
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    sub = sp.bsr_matrix(
+        (A.data[take], A.indices[take], indptr), shape=(6 * len(blocks), A.shape[1])
+    )
+    return sub.tocsr()
+
+
+def right_gmres(
+    A: Any,
+    b: np.ndarray,
+    M: Any,
+    x0: np.ndarray | None,
+    rtol: float,
+    restart: int,
+    maxiter: int,
+) -> tuple[np.ndarray, int, float]:
+    """Restarted right-preconditioned (flexible) GMRES on ``A x = b``.
+
+    Minimises the true residual ``‖b − A x‖`` over ``x₀ + M K_k``, keeping the
+    preconditioned vectors ``z_j = M v_j`` so that the iterate costs no
+    further application of M: one V-cycle per iteration and none besides
+    (SciPy's GMRES applies M to the initial residual and once more to form
+    its solution, two V-cycles per call on top of its iterations). Each
+    restart, and the end, recomputes the true residual.
+
+    Parameters
+    ----------
+    A, M : operators with ``@`` (the matrix, the preconditioner)
+    b : (n,) float
+    x0 : (n,) float or None
+    rtol : float
+        Stop once ``‖b − A x‖ ≤ rtol ‖b‖``.
+    restart, maxiter : int
+        Krylov vectors per cycle; total iterations.
+
+    Returns
+    -------
+    x : (n,) float
+    iterations : int
+        Applications of M.
+    residual : float
+        ``‖b − A x‖`` (absolute; inf when not finite).
+    """
+    n = len(b)
+    target = rtol * float(np.linalg.norm(b))
+    x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
+    r = np.array(b, dtype=float) if x0 is None else b - A @ x
+    beta = float(np.linalg.norm(r))
+    its = 0
+    while beta > target and its < maxiter and np.isfinite(beta):
+        m = min(restart, maxiter - its)
+        V = np.empty((m + 1, n))
+        Z = np.empty((m, n))
+        H = np.zeros((m + 1, m))
+        cs, sn = np.zeros(m), np.zeros(m)
+        g = np.zeros(m + 1)
+        g[0] = beta
+        V[0] = r / beta
+        k = 0
+        for j in range(m):
+            Z[j] = np.ravel(M @ V[j])
+            w = np.ravel(A @ Z[j])
+            h = V[: j + 1] @ w  # classical Gram–Schmidt, twice (round-off)
+            w -= h @ V[: j + 1]
+            h2 = V[: j + 1] @ w
+            w -= h2 @ V[: j + 1]
+            col = np.append(h + h2, np.linalg.norm(w))
+            for i in range(j):  # the earlier Givens rotations
+                col[i], col[i + 1] = (
+                    cs[i] * col[i] + sn[i] * col[i + 1],
+                    (-sn[i] * col[i] + cs[i] * col[i + 1]),
+                )
+            its, k = its + 1, j + 1
+            d = float(np.hypot(col[j], col[j + 1]))
+            if not d > 0 or not np.isfinite(d):
+                k = j  # breakdown on a singular operator: keep what came before
+                break
+            cs[j], sn[j] = col[j] / d, col[j + 1] / d
+            H[: j + 1, j] = col[: j + 1]
+            H[j, j] = d
+            g[j], g[j + 1] = cs[j] * g[j], -sn[j] * g[j]
+            if abs(g[j + 1]) <= target or col[j + 1] == 0:
+                break
+            V[j + 1] = w / col[j + 1]
+        if k == 0:
+            break
+        y = np.linalg.solve(np.triu(H[:k, :k]), g[:k])
+        x += y @ Z[:k]
+        r = b - A @ x
+        beta = float(np.linalg.norm(r))
+    res = beta if np.all(np.isfinite(x)) else np.inf
+    return x, its, res
+
+
 #: A tangent solve whose GMRES iterations per decade of residual exceed this
 #: multiple of those of the first solve on the current hierarchy rebuilds it.
 REBUILD_GROWTH = 2.0
@@ -152,6 +348,8 @@ class AMGTangent(LinearSolver):
     :data:`REBUILD_MIN_ITERATIONS`), the next solve rebuilds it from the
     symmetric part of the current tangent, with the aggregates of K_e.
     Initial guesses come from the elastic solver's :class:`SolutionSpace`.
+    Around the V-cycle, the blocks where the tangent differs from the
+    hierarchy's matrix are solved exactly (:class:`LocalPatch`).
 
     Parameters
     ----------
@@ -181,7 +379,8 @@ class AMGTangent(LinearSolver):
         self._own: Any = None  # an AMGSolver built from a tangent, once rebuilt
         self._per_decade: float | None = None
         self._rebuild = False
-        self.info = {"rebuilds": 0, "iterations": 0}
+        self._patch: LocalPatch | None = None
+        self.info = {"rebuilds": 0, "iterations": 0, "patch_blocks": 0}
 
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
         """Take the tangent A; the hierarchy is kept (or rebuilt when flagged)."""
@@ -209,10 +408,14 @@ class AMGTangent(LinearSolver):
             self._own, self._rebuild, self._per_decade = own, False, None
             self.info["rebuilds"] = int(self.info["rebuilds"]) + 1
             log.info("AMG tangent: hierarchy rebuilt from the current tangent")
+        src = self._own if self._own is not None else self.elastic
+        self._patch = LocalPatch.build(A, getattr(src, "_A", None))
+        self.info["patch_blocks"] = 0 if self._patch is None else len(self._patch.P) // 6
 
     def _preconditioner(self) -> spla.LinearOperator:
         src = self._own if self._own is not None else self.elastic
-        return src.preconditioner(self._K.shape[0] if self._K is not None else 0)
+        V = src.preconditioner(self._K.shape[0] if self._K is not None else 0)
+        return V if self._patch is None else self._patch.wrap(V)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``K_t⁻¹ b`` to the default tolerance."""
@@ -232,32 +435,18 @@ class AMGTangent(LinearSolver):
         if x0 is not None and not np.linalg.norm(b - K @ x0) < normb:
             x0 = None  # a guess that raises the residual is no help
         r0 = normb if x0 is None else float(np.linalg.norm(b - K @ x0))
-        count = [0]
-
-        def cb(_: Any) -> None:
-            count[0] += 1
-
         with np.errstate(all="ignore"):
-            x, flag = spla.gmres(
-                K,
-                b,
-                x0=x0,
-                rtol=rtol,
-                atol=0.0,
-                restart=self.restart,
-                maxiter=-(-self.maxiter // self.restart),
-                M=self._preconditioner(),
-                callback=cb,
-                callback_type="pr_norm",
+            x, its, res = right_gmres(
+                K, b, self._preconditioner(), x0, rtol, self.restart, self.maxiter
             )
-        res = float(np.linalg.norm(b - K @ x)) / normb if np.all(np.isfinite(x)) else np.inf
-        self.info.update(iterations=count[0], residual=res, rtol=rtol)
-        if flag != 0 or not res <= 10.0 * rtol:
+        res /= normb
+        self.info.update(iterations=its, residual=res, rtol=rtol)
+        if not res <= rtol:
             raise ConvergenceError(
-                f"GMRES on the tangent did not reach {rtol:.1e} in {count[0]} iterations "
+                f"GMRES on the tangent did not reach {rtol:.1e} in {its} iterations "
                 f"(relative residual {res:.2e})"
             )
-        self._watch(count[0], r0 / normb, res)
+        self._watch(its, r0 / normb, res)
         if space is not None:
             space.add(x)
         return np.asarray(x)
@@ -274,4 +463,4 @@ class AMGTangent(LinearSolver):
             self._rebuild = True
 
 
-__all__ = ["ETA_MAX", "AMGTangent", "SolutionSpace", "forcing_term"]
+__all__ = ["ETA_MAX", "AMGTangent", "LocalPatch", "SolutionSpace", "forcing_term", "right_gmres"]
