@@ -217,3 +217,46 @@ def test_sigkill_at_random_points_then_resume_matches_uninterrupted(tmp_path, wh
         assert r.returncode == 0
         assert np.abs(np.load(out) - whole.dofs).max() <= 1e-12 * scale
     assert killed >= 1  # at least one run was really killed mid-way
+
+
+@pytest.mark.parametrize("after", [1, 3])
+def test_resume_with_the_secant_predictor_takes_the_uninterrupted_steps(tmp_path, after) -> None:
+    """With predictor="secant" a step starts from the last two converged states: the
+    checkpoint keeps the one before (prev_lam, prev_dofs), so the resumed run starts its
+    first step from the same prediction and repeats the uninterrupted run's iterations,
+    λ sequence and DOFs (to 1e-12); a file without them resumes from a plain start and
+    still ends at the same equilibrium (to the solve's tolerance), and a tampered
+    previous state is an InputError naming it."""
+    kw = {"steps": ckpt_run.STEPS, "tangent": "auto", "predictor": "secant"}
+    whole = ffdem.solve(ckpt_run.layer(), **kw)
+    ck = tmp_path / "run.npz"
+
+    def stop(record, *_):
+        if record["step"] == after + 1:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        ffdem.solve(ckpt_run.layer(), checkpoint=ck, callback=stop, **kw)
+    with np.load(ck) as d:
+        assert "prev_dofs" in d.files and float(d["prev_lam"]) < float(d["lam"])
+    resumed = ffdem.solve(ckpt_run.layer(), resume=ck, **kw)
+    its = [h["iterations"] for h in whole.history]
+    assert [h["iterations"] for h in resumed.history] == its[after:]
+    lam_whole = [h["load_factor"] for h in whole.history]
+    np.testing.assert_allclose([h["load_factor"] for h in resumed.history], lam_whole[after:],
+                               rtol=1e-14)  # fmt: skip
+    scale = np.abs(whole.dofs).max()
+    assert np.abs(resumed.dofs - whole.dofs).max() <= 1e-12 * scale
+    # Without the previous state (a file written before it was kept): a plain start.
+    with np.load(ck) as d:
+        data = {k: d[k] for k in d.files if not k.startswith("prev_")}
+    old = tmp_path / "old.npz"
+    np.savez(old, **data)
+    plain = ffdem.solve(ckpt_run.layer(), resume=old, **kw)
+    assert plain.load_factor == 1.0
+    assert np.abs(plain.dofs - whole.dofs).max() <= 1e-6 * scale
+    for bad, match in (({"prev_lam": 2.0}, "prev_lam"), ({"prev_dofs": np.zeros(3)}, "prev_dofs")):
+        t = tmp_path / "bad.npz"
+        np.savez(t, **{**data, "prev_lam": 0.0, "prev_dofs": whole.dofs.ravel() * 0, **bad})
+        with pytest.raises(InputError, match=match):
+            ffdem.solve(ckpt_run.layer(), resume=t, **kw)

@@ -69,7 +69,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from ..assembly import gather_point_forces, stiffness_pattern
-from ..assembly.joints import JointResponse, joint_response, tangent_stiffness
+from ..assembly.joints import JointResponse, elastic_face_D, joint_response, tangent_stiffness
 from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
@@ -137,6 +137,7 @@ class _Problem:
         self.associative = potential.is_associative(self.law)
         # No-tension points: unlimited friction while closed, none once open.
         self.shear_restarts = self.law.tension_limited & ~self.law.shear_limited
+        self._D: np.ndarray | None = None
 
     def loads(self, lam: float) -> np.ndarray:
         return self.F0 + lam * (self.F - self.F0)
@@ -186,7 +187,10 @@ class _Problem:
             C = local.tangent.copy()
             C[o] = D
             local = replace(local, tangent=C)
-        return self.red.matrix(tangent_stiffness(self.system, self.law, local, self.R))
+        if self._D is None:  # the elastic springs, kept across tangents
+            self._D = elastic_face_D(self.system, self.law)
+        K = tangent_stiffness(self.system, self.law, local, self.R, D=self._D)
+        return self.red.matrix(K)
 
     def detached(self, resp: JointResponse) -> np.ndarray:
         """Blocks of groups held by no closed point and no support (fully open)."""
@@ -309,7 +313,7 @@ def solve_nonlinear(
         try:
             new_dofs, resp, record = step_fn(
                 problem,
-                replace(state, guess=_secant(problem, prev, state, lam)),
+                replace(state, guess=_secant(problem, prev, state, lam) if opts.secant else None),
                 lam, tol, energy_tol, opts, M, elastic, tangent_solver,
             )  # fmt: skip
         except _StepFailed as exc:

@@ -26,6 +26,8 @@ from ..keywords import check_known
 TANGENTS = ("auto", "full", "modified")
 #: Schemes for joints with dilation ψ ≠ φ (:mod:`ffdem.analyses.nonassociative`).
 NON_ASSOCIATIVE = ("auto", "frozen", "residual")
+#: Starts of a load step (:func:`ffdem.analyses.newton._secant`).
+PREDICTORS = ("auto", "secant", "none")
 
 
 def _count(name: str, v: Any) -> None:
@@ -96,6 +98,13 @@ class NewtonOptions:
         by that sequence (:mod:`ffdem.analyses.nonassociative`); ``"residual"``
         runs Newton on the true law with ½‖r‖² as merit only (never certifies a
         collapse).
+    predictor : {"auto", "secant", "none"}
+        Start of each load step: ``"secant"`` extrapolates the last two
+        converged states to the step's λ (kept only where its merit is lower
+        than the plain start's); ``"none"`` starts from the last converged
+        state; ``"auto"`` (default) is ``"secant"`` except with
+        ``tangent="full"``, which keeps the textbook Newton iteration from the
+        converged state (docs/nonlinear.md, "Linear solves inside Newton").
     """
 
     tangent: str = "auto"
@@ -114,6 +123,7 @@ class NewtonOptions:
     progress: bool = False
     keep_steps: bool = False
     non_associative: str = "auto"
+    predictor: str = "auto"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tangent, str) or self.tangent not in TANGENTS:
@@ -124,6 +134,8 @@ class NewtonOptions:
             raise InputError(
                 f"unknown non_associative {self.non_associative!r}; use one of {NON_ASSOCIATIVE}"
             )
+        if not isinstance(self.predictor, str) or self.predictor not in PREDICTORS:
+            raise InputError(f"unknown predictor {self.predictor!r}; use one of {PREDICTORS}")
         _count("max_iterations (maxiter)", self.maxiter)
         _count("krylov_maxiter", self.krylov_maxiter)
         _count("krylov_restart", self.krylov_restart)
@@ -148,6 +160,13 @@ class NewtonOptions:
         for name in ("progress", "keep_steps"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"{name} must be True or False, got {getattr(self, name)!r}")
+
+    @property
+    def secant(self) -> bool:
+        """Whether load steps start from the secant prediction (``predictor``)."""
+        if self.predictor == "auto":
+            return self.tangent != "full"
+        return self.predictor == "secant"
 
     @classmethod
     def from_keywords(cls, keywords: Mapping[str, Any]) -> NewtonOptions:

@@ -92,7 +92,10 @@ def solve(
           step's Result in ``result.steps``), ``non_associative``
           (``"frozen"``: joints with ψ ≠ φ solved as a sequence of associative
           problems with frozen normal bounds; ``"residual"``: Newton on the
-          true law, never certified; docs/nonlinear.md).
+          true law, never certified; docs/nonlinear.md), ``predictor``
+          (``"auto"``: each load step starts from the secant extrapolation of
+          the last two converged states, except with ``tangent="full"``;
+          ``"secant"``; ``"none"``).
         - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
           ``density`` (2500 kg/m³), ``density_scaling`` (False), ``damping``
           (0.8), ``safety`` (0.9), ``maxiter`` (alias ``max_steps``, 100000),

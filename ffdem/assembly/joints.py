@@ -20,7 +20,6 @@ from ..laws.constitutive import (
     Response,
     evaluate,
     face_rotations,
-    tangent_to_global,
     to_global,
     to_local,
 )
@@ -91,8 +90,24 @@ def _inelastic_contacts(
     idx = np.flatnonzero(inelastic)
     if not len(idx):
         return idx, np.zeros((0, 12, 12))
-    C = tangent_to_global(system, response.tangent, R)
+    # Only the points of these contacts are read: rotate just those (a Newton
+    # tangent has a few inelastic contacts among many).
+    n_pts = np.diff(c.qp_offsets)[idx]
+    start = np.zeros(len(idx), dtype=np.int64)
+    np.cumsum(n_pts[:-1], out=start[1:])
+    pts = np.repeat(c.qp_offsets[idx] - start, n_pts) + np.arange(int(n_pts.sum()))
+    Rq = R[c.qp_face[pts]]
+    C = np.empty_like(response.tangent)
+    C[pts] = np.swapaxes(Rq, 1, 2) @ response.tangent[pts] @ Rq
     return idx, contact_stiffness_points(system, C, idx)
+
+
+def elastic_face_D(system: BlockSystem, law: PointLaw) -> FloatArray:
+    """(M, 3, 3) elastic spring matrix of every contact from its first point's kn, ks."""
+    c = system.contacts
+    kn_face = np.asarray(law.kn[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
+    ks_face = np.asarray(law.ks[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
+    return face_frame_D(c.normals, kn_face, ks_face)
 
 
 def tangent_stiffness(
@@ -102,6 +117,7 @@ def tangent_stiffness(
     R: FloatArray | None = None,
     *,
     use_numba: bool | None = None,
+    D: FloatArray | None = None,
 ) -> sp.bsr_matrix:
     """Global tangent K (6N × 6N BSR) by the lean path, in the system's fixed pattern.
 
@@ -110,12 +126,11 @@ def tangent_stiffness(
     :meth:`~ffdem.assembly.pattern.StiffnessPattern.assemble_elastic`, and only
     contacts with a slipping or open point are integrated point by point and
     passed as its ``override``. It may be nonsymmetric (dilation ψ ≠ φ).
+    ``D`` (M, 3, 3), Pa/m: the elastic face-frame spring matrices
+    (:func:`elastic_face_D`), when the caller keeps them across tangents.
     """
-    c = system.contacts
     R = face_rotations(system) if R is None else R
-    kn_face = np.asarray(law.kn[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
-    ks_face = np.asarray(law.ks[c.qp_offsets[:-1]]) if c.n_contacts else np.zeros(0)
-    D = face_frame_D(c.normals, kn_face, ks_face)
+    D = elastic_face_D(system, law) if D is None else D
     override = _inelastic_contacts(system, response, R)
     return stiffness_pattern(system).assemble_elastic(
         system, D, override if len(override[0]) else None, use_numba=use_numba
