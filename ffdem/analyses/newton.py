@@ -286,7 +286,7 @@ def solve_nonlinear(
     max_step = 4.0 / steps if opts.max_step is None else float(opts.max_step)
     history: list[dict[str, Any]] = []
     total_iters = 0
-    last_resp = problem.respond(state.dofs, state.history)
+    last_resp: JointResponse | None = None  # that of `state` (evaluated at the end if none)
     timings.setdefault("solve", 0.0)
 
     control = _StepControl(dlam, max_step, opts.min_step)
@@ -348,6 +348,8 @@ def solve_nonlinear(
 
     progress.close()
     done = state.lam >= 1.0 - 1e-12
+    if last_resp is None:  # no step converged: the response of the starting state
+        last_resp = problem.respond(state.dofs, state.history)
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
                      backend, tuple(kept))  # fmt: skip
     if not done:
@@ -482,19 +484,30 @@ def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> 
     )
 
 
-def _start(problem: _Problem, state: _State, lam: float) -> tuple[potential.Trial, potential.Trial]:
+def _start(
+    problem: _Problem, state: _State, lam: float, tol: float
+) -> tuple[potential.Trial, potential.Trial]:
     """(plain start, start): the committed DOFs with the prescribed ones at ``lam``,
-    and the secant prediction ``state.guess`` instead where its merit is lower."""
+    and the secant prediction ``state.guess`` instead where its merit is lower.
+
+    A prediction whose force ratio is already within ``tol`` ends the step at
+    once (no iterate could improve on it), and the plain start is not evaluated.
+    """
     u = state.dofs.copy()
     pres = ~problem.setup.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     use_pot = problem.associative
+    pred = None
+    if state.guess is not None:
+        g = state.guess.copy()
+        g[pres] = u[pres]
+        pred = potential.evaluate(problem, g, state.history, lam, 1.0, use_pot)
+        if float(np.linalg.norm(pred.r)) <= tol * pred.ref:
+            log.debug("  secant predictor taken (force ratio within tol)")
+            return pred, pred
     plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
-    if state.guess is None:
+    if pred is None:
         return plain, plain
-    g = state.guess.copy()
-    g[pres] = u[pres]
-    pred = potential.evaluate(problem, g, state.history, lam, 1.0, use_pot)
     better = np.isfinite(pred.merit) and pred.merit < plain.merit
     log.debug("  secant predictor %s (merit %.3e vs %.3e)", "taken" if better else "refused",
               pred.merit, plain.merit)  # fmt: skip
@@ -514,7 +527,7 @@ def _newton_step(
 ) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
     """Newton iterations from ``state`` to load factor ``lam`` (see the module docstring)."""
     use_pot = problem.associative
-    start, cur = _start(problem, state, lam)
+    start, cur = _start(problem, state, lam, tol)
     residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
     # The divergence test below measures from the plain start (a predicted start's
     # residual may be orders of magnitude lower than what the step has to remove).
