@@ -30,6 +30,12 @@ Tangents (option ``tangent``):
 - ``"auto"`` (default): ``"modified"``, falling back to ``"full"`` for the
   rest of a step when GMRES does not converge.
 
+Start of a step (option ``predictor``): the secant extrapolation of the last
+two converged states to the step's λ (:func:`_secant`), kept where its merit
+is lower than that of the plain start (the last converged state with the
+prescribed DOFs moved); a step on which no joint changes state then needs no
+linear solve. ``"auto"`` (default) uses it except with ``tangent="full"``.
+
 Other options (:class:`~ffdem.analyses.options.NewtonOptions`): ``maxiter``
 (keyword alias ``max_iterations``) per step, ``energy_tol`` (default: ``tol``),
 ``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``,

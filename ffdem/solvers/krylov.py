@@ -1,6 +1,6 @@
 """Inexact Newton linear solves: the forcing term, recycled initial guesses, AMG tangents.
 
-Three pieces that make the linear solves of an incremental Newton solve cheap
+The pieces that make the linear solves of an incremental Newton solve cheap
 on large models (docs/nonlinear.md, "Linear solves inside Newton"):
 
 - :func:`forcing_term`, the Eisenstat–Walker (1996, choice 2) relative
@@ -13,7 +13,10 @@ on large models (docs/nonlinear.md, "Linear solves inside Newton"):
 - :class:`AMGTangent`, GMRES on the nonsymmetric Newton tangent preconditioned
   by one V-cycle of an AMG hierarchy that is kept across tangents (that of the
   elastic K, whose tangent differs only at sliding and opening points) and
-  rebuilt from the current tangent when the iterations grow.
+  rebuilt from the current tangent when the iterations grow; around the
+  V-cycle, an exact solve on the blocks where the tangent differs
+  (:class:`LocalPatch`), and the GMRES in its right-preconditioned form
+  (:func:`right_gmres`), one V-cycle per iteration and none besides.
 """
 
 from __future__ import annotations
