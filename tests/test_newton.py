@@ -178,3 +178,47 @@ def test_bad_newton_options() -> None:
         ffdem.solve(m, max_iterations=0)
     with pytest.raises(ffdem.InputError, match="callback"):
         ffdem.solve(m, callback=3)
+
+
+def test_tangent_from_the_elastic_matrix_equals_the_assembled_one() -> None:
+    """A Newton tangent is formed as the reduced elastic K plus the change at the contacts
+    with a slipping or open point (analyses/newton.py, _Problem._updated); the gold
+    reference is the tangent assembled over every contact and reduced. They must agree
+    to rounding at states with slipping and open points, with partly constrained blocks
+    (identity rows kept), for the consistent tangent, the damped one (μ) and the
+    regularised one."""
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.newton import _linear_solvers, _Problem
+    from ffdem.assembly.joints import tangent_stiffness
+    from ffdem.laws.constitutive import OPEN, SLIP, History
+    from ffdem.solvers.registry import parse_method
+
+    s = ffdem.box_grid((3, 2, 3), 1.0)
+    law = ffdem.MohrCoulomb(kn=2e9, ks=8e8, friction_angle=30, cohesion=1e3,
+                            tensile_strength=1e3, dilation_angle=10)  # fmt: skip
+    m = ffdem.Model(s, law)
+    m.fix(s.cell_sets["boundary-z"])
+    m.fix([int(s.cell_sets["boundary+z"][0])], ["ux", "rz"])  # a partly constrained block
+    m.add_force(s.cell_sets["boundary+z"], (3e4, 1e3, -5e4))
+    problem = _Problem(prepare(m))
+    spec = parse_method("direct", {})[0]
+    _linear_solvers(problem, spec.choose(problem.red), 1e-10)
+    assert problem.K_e is not None
+    rng = np.random.default_rng(3)
+    u = rng.normal(scale=3e-6, size=6 * s.n_blocks)
+    u[~problem.setup.free_mask] = 0.0
+    resp = problem.respond(u, History.initial(problem.law.n_points))
+    st = resp.local.state
+    assert np.any(st == SLIP) and np.any(st == OPEN) and np.any(st == 0)
+    for kw in ({}, {"mu": 1e-2}, {"regularise": 1e-8}):
+        fast = problem.tangent(resp, **kw)
+        K_e, problem.K_e = problem.K_e, None  # the assembled path
+        ref = problem.tangent(resp, **kw)
+        problem.K_e = K_e
+        scale = np.abs(ref.data).max()
+        assert np.array_equal(fast.indices, ref.indices)
+        assert np.abs(fast.toarray() - ref.toarray()).max() <= 1e-12 * scale, kw
+        # ... and the assembled path is the full tangent (no contact left out).
+        full = problem.red.matrix(tangent_stiffness(problem.system, problem.law, resp.local))
+        if not kw:
+            assert np.abs(full.toarray() - ref.toarray()).max() <= 1e-12 * scale

@@ -75,7 +75,14 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from ..assembly import gather_point_forces, stiffness_pattern
-from ..assembly.joints import JointResponse, elastic_face_D, joint_response, tangent_stiffness
+from ..assembly.constraints import identity_rows
+from ..assembly.joints import (
+    JointResponse,
+    elastic_face_D,
+    joint_response,
+    tangent_stiffness,
+    tangent_update,
+)
 from ..assembly.nullspace import near_nullspace
 from ..errors import ConvergenceError, InputError
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
@@ -144,6 +151,10 @@ class _Problem:
         # No-tension points: unlimited friction while closed, none once open.
         self.shear_restarts = self.law.tension_limited & ~self.law.shear_limited
         self._D: np.ndarray | None = None
+        #: The reduced elastic K of the linear solvers (set by :func:`_linear_solvers`):
+        #: tangents are formed from it (:meth:`_updated`); None: assembled in full.
+        self.K_e: sp.bsr_matrix | None = None
+        self._slot_map: np.ndarray | None = None
 
     def loads(self, lam: float) -> np.ndarray:
         return self.F0 + lam * (self.F - self.F0)
@@ -195,8 +206,36 @@ class _Problem:
             local = replace(local, tangent=C)
         if self._D is None:  # the elastic springs, kept across tangents
             self._D = elastic_face_D(self.system, self.law)
+        if self.K_e is not None:  # K_e plus the change at the inelastic contacts
+            return self._updated(*tangent_update(self.system, self.law, local, self.R, self._D))
         K = tangent_stiffness(self.system, self.law, local, self.R, D=self._D)
         return self.red.matrix(K)
+
+    def _updated(self, idx: np.ndarray, dK: np.ndarray) -> sp.bsr_matrix:
+        """The reduced elastic K with the contact matrices ``dK`` (k, 12, 12) added.
+
+        Equals ``red.matrix`` of the assembled tangent to rounding: the sticking
+        contacts' blocks are K_e's, and the rows and columns of constrained DOFs
+        are made identity rows again as :meth:`red.matrix` does. Assembling every contact of a
+        tangent cost more than its GMRES solve's V-cycles on the seed cube at 35³.
+        """
+        assert self.K_e is not None
+        data = self.K_e.data.copy()
+        if len(idx):
+            red = self.red
+            if self._slot_map is None:  # full-pattern block → reduced block (−1: dropped)
+                self._slot_map = np.full(self.pattern.nnzb, -1, dtype=np.int64)
+                self._slot_map[red.take] = np.arange(len(red.take))
+            slots = self.pattern.slots[idx]
+            for x in range(2):
+                for y in range(2):
+                    at = self._slot_map[slots[:, 2 * x + y]]
+                    ok = at >= 0
+                    np.add.at(data, at[ok], dK[ok, 6 * x : 6 * x + 6, 6 * y : 6 * y + 6])
+            if not red.keep.all():  # constrained DOFs: identity rows, as red.matrix makes
+                data = identity_rows(data, red.indptr, red.indices, red.diag, red.keep,
+                                     overwrite=True)  # fmt: skip
+        return self.red.with_data(data)
 
     def detached(self, resp: JointResponse) -> np.ndarray:
         """Blocks of groups held by no closed point and no support (fully open)."""
@@ -240,6 +279,7 @@ def _linear_solvers(
     model = problem.setup.model
     D = elastic_springs(model)
     K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
+    problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
     solver = chosen.make(krylov_tol, problem.system, problem.rows)
     if chosen.block_rows:
         B = near_nullspace(problem.system, problem.red.blocks, problem.red.keep)

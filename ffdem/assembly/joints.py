@@ -110,6 +110,31 @@ def elastic_face_D(system: BlockSystem, law: PointLaw) -> FloatArray:
     return face_frame_D(c.normals, kn_face, ks_face)
 
 
+def tangent_update(
+    system: BlockSystem,
+    law: PointLaw,
+    response: Response,
+    R: FloatArray | None = None,
+    D: FloatArray | None = None,
+) -> tuple[IntArray, FloatArray]:
+    """Contacts with a slipping or open point and their tangent minus elastic 12 × 12.
+
+    Adding these into the elastic K gives :func:`tangent_stiffness` (to
+    rounding) without assembling the sticking contacts again.
+
+    Returns
+    -------
+    idx : (k,) int
+    dK : (k, 12, 12) float
+    """
+    R = face_rotations(system) if R is None else R
+    D = elastic_face_D(system, law) if D is None else D
+    idx, K_idx = _inelastic_contacts(system, response, R)
+    if len(idx):
+        K_idx -= contact_stiffness(system, D[idx], idx)
+    return idx, K_idx
+
+
 def tangent_stiffness(
     system: BlockSystem,
     law: PointLaw,

@@ -170,6 +170,10 @@ class BlockReducedPattern:
             )
         return _bsr_with_structure(data, self.indices, self.indptr, 6 * k)
 
+    def with_data(self, data: np.ndarray) -> sp.bsr_matrix:
+        """The reduced matrix on the blocks ``data`` (len(take), 6, 6), not copied."""
+        return _bsr_with_structure(data, self.indices, self.indptr, 6 * len(self.blocks))
+
 
 class StiffnessPattern:
     """Block (6 × 6) sparsity pattern of the stiffness of one block system.
