@@ -216,8 +216,8 @@ class _Problem:
 
         Equals ``red.matrix`` of the assembled tangent to rounding: the sticking
         contacts' blocks are K_e's, and the rows and columns of constrained DOFs
-        are made identity rows again as :meth:`red.matrix` does. Assembling every contact of a
-        tangent cost more than its GMRES solve's V-cycles on the seed cube at 35³.
+        are made identity rows again, as ``red.matrix`` does. Assembling every
+        contact again cost about a V-cycle per tangent on the seed cube at 35³.
         """
         assert self.K_e is not None
         data = self.K_e.data.copy()
