@@ -197,16 +197,25 @@ def test_open_points_return_onto_the_cut_off_of_the_residual_surface(tensile):
         tr = np.array([kn, ks, ks]) * delta[p]
         w = 1.0 / np.array([kn, ks, ks])
 
-        def dist(x, tr=tr, w=w):
-            return float(((x - tr) ** 2 * w).sum())
+        # SLSQP in the variables y = x √w (unit curvature in every direction): on x
+        # itself, with weights ~1e-9 and the normal term dominating the distance,
+        # its result depended on the floating-point path (the shear came out 9 %
+        # off at the cut-off face with some BLAS set-ups).
+        sw = np.sqrt(w)
+
+        def dist(y, tr=tr, sw=sw):
+            return float(((y - tr * sw) ** 2).sum())
 
         cons = [
-            {"type": "ineq", "fun": lambda x: t_star - x[0]},
-            {"type": "ineq", "fun": lambda x: 2e4 - x[0] * mu - np.hypot(x[1], x[2])},
+            {"type": "ineq", "fun": lambda y, sw=sw: t_star - y[0] / sw[0]},
+            {
+                "type": "ineq",
+                "fun": lambda y, sw=sw: 2e4 - y[0] / sw[0] * mu - np.hypot(*(y[1:] / sw[1:])),
+            },
         ]
-        x0 = np.array([min(t_star, 0.0) - 1.0, 0.0, 0.0])
+        x0 = np.array([min(t_star, 0.0) - 1.0, 0.0, 0.0]) * sw
         opt = minimize(dist, x0, constraints=cons, method="SLSQP", options={"ftol": 1e-16})
-        np.testing.assert_allclose(r.traction[p], opt.x, atol=1e-3 * 2e4)
+        np.testing.assert_allclose(r.traction[p], opt.x / sw, atol=1e-3 * 2e4)
         assert evaluate(one, delta[p : p + 1], h1).state[0] == r.state[p]
     o = r.state == OPEN
     np.testing.assert_allclose(r.traction[o, 0], t_star)
@@ -217,3 +226,71 @@ def test_open_points_return_onto_the_cut_off_of_the_residual_surface(tensile):
     # history gives the same traction (it stays on the cut-off face).
     again = evaluate(law, delta, r.history)
     np.testing.assert_allclose(again.traction, r.traction, atol=1e-9 * 2e4)
+
+
+def _mixed_law(n_each):
+    """Points of every law kind: dilatant MC with softening, MC with residual cohesion
+    and tension (the cut-off face and corner), ψ = 0 MC, NoTension and Elastic."""
+    laws = [
+        MC,
+        ffdem.MohrCoulomb(
+            kn=2e9,
+            ks=8e8,
+            friction_angle=30.0,
+            cohesion=1e5,
+            tensile_strength=5e4,
+            dilation_angle=30.0,
+            residual_cohesion=2e4,
+            residual_tensile_strength=1e4,
+        ),  # fmt: skip
+        ffdem.MohrCoulomb(
+            kn=1e9, ks=1e9, friction_angle=35.0, cohesion=0.0, tensile_strength=0.0
+        ),  # fmt: skip
+        ffdem.NoTension(kn=2e9, ks=8e8),
+        ffdem.Elastic(kn=2e9, ks=8e8),
+    ]
+    parts = [_law(n_each, law) for law in laws]
+    return type(parts[0])(
+        **{k: np.concatenate([getattr(p, k) for p in parts]) for k in parts[0].__dataclass_fields__}
+    )
+
+
+@pytest.mark.skipif(
+    __import__("importlib").util.find_spec("numba") is None, reason="numba not installed"
+)
+def test_numba_return_mapping_matches_the_numpy_reference():
+    """The numba law (ffdem/laws/_numba_law.py) is a fast path of evaluate(): it must give
+    the numpy reference's tractions, tangents, history, states and openings to the last
+    bits, at random points of every state (stick, slip with dilation, softening from
+    peak to residual, open with the shear spring reset, the cut-off face and corner),
+    from fresh and from random committed histories."""
+    rng = np.random.default_rng(7)
+    n_each = 4000
+    law = _mixed_law(n_each)
+    q = law.n_points
+    scale = np.array([1e-4, 3e-4, 3e-4])
+    for fresh in (True, False):
+        delta = rng.uniform(-1, 1, (q, 3)) * scale
+        delta[::7, 1:] = 0.0  # pulled straight off / pure compression
+        if fresh:
+            hist = History.initial(q)
+        else:
+            hist = History(failed=rng.random(q) < 0.5, plastic=rng.uniform(-1, 1, (q, 3)) * scale)
+        ref = evaluate(law, delta, hist, use_numba=False)
+        fast = evaluate(law, delta, hist, use_numba=True)
+        counts = np.bincount(ref.state, minlength=3)
+        assert np.all(counts > q // 20), counts  # every state is well represented
+        np.testing.assert_array_equal(fast.state, ref.state)
+        np.testing.assert_array_equal(fast.history.failed, ref.history.failed)
+        for a, b in (
+            (fast.traction, ref.traction),
+            (fast.tangent, ref.tangent),
+            (fast.history.plastic, ref.history.plastic),
+            (fast.opening, ref.opening),
+        ):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-300)
+    # The cut-off corner and face are both hit (the MC law with residual strengths).
+    two = slice(n_each, 2 * n_each)
+    o = ref.state[two] == OPEN
+    tang = ref.tangent[two][o]
+    assert np.any(tang[:, 1, 1] == law.ks[two][o]) and np.any(np.abs(tang[:, 1, 2]) > 0)

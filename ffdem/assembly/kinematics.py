@@ -91,10 +91,31 @@ def relative_displacement(
     return ub - ua
 
 
+#: Contacts per step of :func:`face_frame_D` (its temporaries: 3 × 72 B per contact).
+_D_CHUNK = 1 << 16
+
+
 def face_frame_D(normals: FloatArray, kn: FloatArray, ks: FloatArray) -> FloatArray:
-    """Spring matrices ``D = k_n n nᵀ + k_s (I − n nᵀ)``, shape (k, 3, 3), Pa/m."""
-    nn = normals[:, :, None] * normals[:, None, :]
-    return ks[:, None, None] * np.eye(3) + (kn - ks)[:, None, None] * nn
+    """Spring matrices ``D = k_n n nᵀ + k_s (I − n nᵀ)``, shape (k, 3, 3), Pa/m.
+
+    Formed in steps of :data:`_D_CHUNK` contacts into the result: the formula
+    is elementwise, so the bits are those of one pass, without its three
+    (k, 3, 3) temporaries (0.66 GB at 10⁶ blocks).
+    """
+    normals = np.asarray(normals)
+    kn = np.broadcast_to(np.asarray(kn, dtype=np.float64), normals.shape[:1])
+    ks = np.broadcast_to(np.asarray(ks, dtype=np.float64), normals.shape[:1])
+    out = np.empty((len(normals), 3, 3), dtype=np.result_type(normals, kn, ks, np.float64))
+    eye = np.eye(3)
+    for a in range(0, len(normals), _D_CHUNK):
+        b = min(len(normals), a + _D_CHUNK)
+        n = normals[a:b]
+        np.add(
+            ks[a:b, None, None] * eye,
+            (kn[a:b] - ks[a:b])[:, None, None] * (n[:, :, None] * n[:, None, :]),
+            out=out[a:b],
+        )
+    return out
 
 
 def gather_point_forces(
@@ -185,13 +206,38 @@ def _relative_displacement_range(
     return ub - ua
 
 
-def elastic_tractions(system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
+def elastic_tractions(
+    system: BlockSystem, q: FloatArray, D: FloatArray, use_numba: bool | None = None
+) -> FloatArray:
     """τ = D δ at every contact point for per-contact spring matrices D (M, 3, 3).
 
-    Computed over :func:`point_chunks`, whole faces at a time: the same
-    values as one pass, with temporaries of the size of a chunk.
+    Parameters
+    ----------
+    q : (N, 6) float
+        Block DOFs.
+    D : (M, 3, 3) float, Pa/m
+        Per-contact spring matrices.
+    use_numba : bool or None
+        One fused loop over the points in numba (None: when available;
+        :mod:`._numba_stress`) or the numpy reference below, computed over
+        :func:`point_chunks`, whole faces at a time: the same values as one
+        pass, with temporaries of the size of a chunk.
     """
+    from .lean import resolve_backend
+
     c = system.contacts
+    if resolve_backend(use_numba):
+        from . import _numba_stress
+
+        loc = system.local
+        return _numba_stress.elastic_tractions(
+            c.pairs,
+            c.qp_face,
+            loc.contact_qp,
+            loc.centroids,
+            np.ascontiguousarray(q, float),
+            np.ascontiguousarray(D, float),
+        )
     per_face = np.diff(c.qp_offsets)
     tau = np.empty((len(c.qp_face), 3))
     uniform = bool(len(per_face)) and bool(np.all(per_face == per_face[0]))
