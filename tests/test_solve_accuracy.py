@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import ffdem
 from ffdem import MechanismError, SolverError
@@ -144,3 +145,33 @@ def test_amg_below_its_floor_keeps_the_best_iterate() -> None:
     assert r.info["residual"] <= FLOOR_FACTOR * r.info["residual_floor"]
     ref = ffdem.solve(m, "direct", tol=1e-12)
     assert np.allclose(r.dofs, ref.dofs, rtol=0, atol=1e-10 * np.abs(ref.dofs).max())
+
+
+def test_amg_known_residual_is_the_checked_residual() -> None:
+    """The checked solve takes AMG's own true residual and floor (known_residual) instead
+    of forming K x and |K||x| again: they must be the numbers that the check would
+    compute for that x, and none are known for any other array."""
+    from ffdem.analyses.linear_checks import _rel, checked_solve
+    from ffdem.solvers.accuracy import residual_floor
+    from ffdem.solvers.amg import AMGSolver
+
+    m = ffdem.Model(ffdem.box_grid((10, 10, 6), 1.0), ffdem.Elastic(1e9, 4e8))
+    m.fix(m.system.centroids[:, 2] < 1)
+    m.add_force(m.system.centroids[:, 2] > 5, (1e3, 0.0, -1e4))
+    pattern = stiffness_pattern(m.system)
+    K = pattern.to_csr(pattern.assemble_elastic(m.system, elastic_springs(m))).tocsr()
+    keep = np.repeat(~np.asarray(m.constrained.any(axis=1)), 6)
+    K = sp.bsr_matrix(K[keep][:, keep], blocksize=(6, 6))
+    rhs = np.random.default_rng(1).standard_normal(K.shape[0])
+    solver = AMGSolver(tol=1e-10, max_coarse=50)
+    from ffdem.assembly.nullspace import near_nullspace
+
+    free = np.flatnonzero(~np.asarray(m.constrained.any(axis=1)))
+    B = near_nullspace(m.system, free)
+    solved = checked_solve(solver, K, rhs, 1e-10, B, block_rows=True)
+    assert solver.info["setup"] == "fast" and solver.info["levels"] >= 2
+    assert solved.residual == pytest.approx(_rel(K, solved.x, rhs), rel=1e-6)
+    assert solved.floor == pytest.approx(residual_floor(K, solved.x, rhs), rel=1e-12)
+    assert solver.known_residual(solved.x) == (solved.residual, solved.floor)
+    assert solver.known_residual(solved.x.copy()) is None
+    assert ScipyDirectSolver().known_residual(solved.x) is None

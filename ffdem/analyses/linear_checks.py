@@ -114,8 +114,9 @@ def checked_solve(
     t_solve = time.perf_counter() - t
     if not np.all(np.isfinite(x)):
         raise SolverError(f"the linear solve ({solver.name}) returned non-finite values")
-    res = _rel(K, x, rhs)
-    floor = residual_floor(K, x, rhs)
+    # An iterative solver has just measured both on the same K and x.
+    known = solver.known_residual(x) if block_rows else None
+    res, floor = known if known is not None else (_rel(K, x, rhs), residual_floor(K, x, rhs))
     refined = 0
     while res > attainable(tol, floor) and refined < REFINE_STEPS and not block_rows:
         x_new = x + solver.solve(rhs - K @ x)

@@ -78,6 +78,7 @@ true residual after CG stops, not only on CG's recurrence.
 from __future__ import annotations
 
 import logging
+import weakref
 from collections.abc import Mapping
 from typing import Any
 
@@ -558,6 +559,13 @@ class AMGSolver(LinearSolver):
             self.space.add(x)
         return x
 
+    def known_residual(self, x: np.ndarray) -> tuple[float, float] | None:
+        """The true residual and floor that :meth:`solve`'s CG computed for ``x``."""
+        last = getattr(self, "_last", None)
+        if last is None or last[0]() is not x:
+            return None
+        return float(last[1]), float(last[2])
+
     def _cg(self, b: np.ndarray, x0: np.ndarray | None, tol: float) -> np.ndarray:
         """The CG loop of :meth:`solve` (true-residual restarts, best iterate kept)."""
         assert self._A is not None
@@ -606,6 +614,8 @@ class AMGSolver(LinearSolver):
         self.info.update(
             iterations=iterations, residuals=history, residual=true_res, residual_floor=floor
         )
+        # For known_residual(): the checked solve of the caller reuses these two.
+        self._last = (weakref.ref(x), true_res, floor) if np.all(np.isfinite(x)) else None
         log.debug("AMG-CG: %d iterations, residual %.2e", iterations, true_res)
         if not np.all(np.isfinite(x)) or not true_res <= attainable(tol, floor):
             raise ConvergenceError(

@@ -50,6 +50,18 @@ class LinearSolver(ABC):
         """
         return self.solve(b)
 
+    def known_residual(self, x: np.ndarray) -> tuple[float, float] | None:
+        """``(‖b − A x‖ / ‖b‖, residual floor)`` of the last solve, if it returned ``x``.
+
+        An iterative solver checks its true residual and the floor
+        ``ε‖|A||x|‖ / ‖b‖`` (:mod:`ffdem.solvers.accuracy`) before it returns;
+        this hands those two numbers to the caller's check so that it does
+        not form ``A x`` and ``|A||x|`` again. ``None`` (the default) when the
+        solver did not compute them or ``x`` is not the array its last
+        solve returned.
+        """
+        return None
+
     def preconditioner(self, n: int) -> spla.LinearOperator:
         """An approximate inverse (n × n) of the factorised matrix, for a Krylov method.
 
