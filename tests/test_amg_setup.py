@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+import ffdem
 from ffdem.benchmarks.bench_solvers import build_scene
 from ffdem.benchmarks.tune_amg import linear_system
 from ffdem.solvers import amg_setup
@@ -237,6 +238,31 @@ def test_reuse_and_memory_report() -> None:
     assert s.info["aggregates_reused"] and s.info["hierarchy_dtype"] == "float64"
     x2 = s.solve(b)  # both solves meet tol 1e-8, so they agree to about that, norm-wise
     assert np.linalg.norm(x2 - x1 / 2) <= 1e-6 * np.linalg.norm(x1 / 2)
+
+
+def test_auto_hierarchy_dtype_follows_the_size(monkeypatch: pytest.MonkeyPatch) -> None:
+    """hierarchy_dtype="auto" (the default) is float64 below AUTO_FLOAT32_DOFS rows and
+    float32 from there on; an explicit dtype is kept at every size, and the answer of
+    the float32 hierarchy still meets tol (CG is float64 on the fine operator)."""
+    from ffdem.solvers import amg as amg_module
+
+    A, B, b = linear_system(build_scene("seed", 300))
+    s = AMGSolver(max_coarse=MAX_COARSE)
+    s.factorize(A, near_nullspace=B)
+    assert s.info["hierarchy_dtype"] == "float64"
+    x64 = s.solve(b)
+    monkeypatch.setattr(amg_module, "AUTO_FLOAT32_DOFS", A.shape[0])
+    s = AMGSolver(max_coarse=MAX_COARSE)
+    s.factorize(A, near_nullspace=B)
+    assert s.info["hierarchy_dtype"] == "float32" and s.hierarchy_dtype == np.float32
+    x32 = s.solve(b)
+    assert np.linalg.norm(A @ x32 - b) <= 1e-8 * np.linalg.norm(b)
+    assert np.linalg.norm(x32 - x64) <= 1e-6 * np.linalg.norm(x64)
+    explicit = AMGSolver(max_coarse=MAX_COARSE, hierarchy_dtype="float64")
+    explicit.factorize(A, near_nullspace=B)
+    assert explicit.info["hierarchy_dtype"] == "float64"
+    with pytest.raises(ffdem.InputError, match="hierarchy_dtype"):
+        AMGSolver(hierarchy_dtype="float16")
 
 
 def test_bench_amg_setup_case_runs() -> None:

@@ -67,9 +67,13 @@ the same operators to round-off and the same CG iterations on the benchmark
 scenes (tests/test_amg_setup.py, ``python -m ffdem.benchmarks.bench_amg_setup``).
 ``hierarchy_dtype="float32"`` stores the coarse levels in single precision:
 it cut the hierarchy's bytes by 40–45 % with the same iterations on the seed,
-flat-block and column scenes at 10³ and 10⁴ blocks and on the layered scene
-at 10⁴, but took one more on the layered scene at 10³ (tol 1e-6;
-docs/performance.md), so it is not the default.
+flat-block and column scenes at 10³ and 10⁴ blocks, on the seed, layered and
+flat-block scenes at 10⁵ and on the seed cube at 10⁶, but took one more on
+the layered scene at 10³ (tol 1e-6; docs/performance.md). The default,
+``"auto"``, therefore takes float32 only for matrices of at least
+:data:`AUTO_FLOAT32_DOFS` rows, where the hierarchy's memory is what limits
+the model size (at 10⁶ blocks it lowered the peak from 11.2 to 9.4 GB), and
+float64 below, where it saves little.
 
 ``tol`` is a relative residual ``‖b − A x‖₂ / ‖b‖₂``; it is checked on the
 true residual after CG stops, not only on CG's recurrence.
@@ -140,6 +144,13 @@ DEFAULTS: dict[str, Any] = {
 
 
 #: AMGSolver's own keywords (not pyamg's) that ``solve(..., amg={...})`` may set.
+#: Values of ``hierarchy_dtype``.
+HIERARCHY_DTYPES = ("auto", "float64", "float32")
+#: ``hierarchy_dtype="auto"`` stores the hierarchy in float32 from this many
+#: matrix rows (DOFs) on: about 1.7 × 10⁵ rigid blocks, well above the one
+#: scene where float32 cost an iteration (the layered lattice at 10³ blocks),
+#: and where the hierarchy's gigabytes start to bound the model size.
+AUTO_FLOAT32_DOFS = 1_000_000
 SETUP_KEYWORDS = ("reuse_aggregates", "setup", "hierarchy_dtype", "use_numba", "rho_estimate")
 
 #: Method names accepted per option (pyamg's, plus ffdem's ``"stiffness"``
@@ -212,10 +223,10 @@ def check_options(options: Mapping[str, Any]) -> None:
                 f"AMG option 'rho_estimate' must be one of {amg_setup.RHO_ESTIMATES}, got {value!r}"
             )
         elif key == "hierarchy_dtype" and (
-            not isinstance(value, str) or value not in ("float64", "float32")
+            not isinstance(value, str) or value not in HIERARCHY_DTYPES
         ):
             raise InputError(
-                f"AMG option 'hierarchy_dtype' must be 'float64' or 'float32', got {value!r}"
+                f"AMG option 'hierarchy_dtype' must be one of {HIERARCHY_DTYPES}, got {value!r}"
             )
 
 
@@ -284,10 +295,12 @@ class AMGSolver(LinearSolver):
         lean set-up does not implement (another strength, aggregation or
         prolongation smoother, ``improve_candidates``, a matrix that is not a
         6 × 6 block lattice) use the pyamg path.
-    hierarchy_dtype : {'float64', 'float32'}
+    hierarchy_dtype : {'auto', 'float64', 'float32'}
         Precision of the coarse operators and of P (fast path only; R is
         not stored there, Pᵀ is applied from P's blocks); the fine operator
-        and CG stay float64.
+        and CG stay float64. ``"auto"``: float32 for matrices of at least
+        :data:`AUTO_FLOAT32_DOFS` rows, float64 below (decided at each
+        :meth:`factorize`; ``self.hierarchy_dtype`` then holds the choice).
     use_numba : bool or None
         numba kernels in the fast path (None: when available; scipy's BSR
         kernels otherwise).
@@ -311,7 +324,7 @@ class AMGSolver(LinearSolver):
         maxiter: int = 500,
         reuse_aggregates: bool = True,
         setup: str = "fast",
-        hierarchy_dtype: str = "float64",
+        hierarchy_dtype: str = "auto",
         use_numba: bool | None = None,
         rho_estimate: str = "lanczos",
         **amg_options: Any,
@@ -327,12 +340,13 @@ class AMGSolver(LinearSolver):
         self.reuse_aggregates = reuse_aggregates
         if setup not in SETUPS:
             raise InputError(f"unknown AMG setup {setup!r}; use one of {SETUPS}")
-        if hierarchy_dtype not in ("float64", "float32"):
+        if hierarchy_dtype not in HIERARCHY_DTYPES:
             raise InputError(
-                f"AMG hierarchy_dtype must be 'float64' or 'float32', got {hierarchy_dtype!r}"
+                f"AMG hierarchy_dtype must be one of {HIERARCHY_DTYPES}, got {hierarchy_dtype!r}"
             )
         self.setup = setup
-        self.hierarchy_dtype = np.dtype(hierarchy_dtype)
+        self._dtype_option = hierarchy_dtype
+        self.hierarchy_dtype = np.dtype("float64" if hierarchy_dtype == "auto" else hierarchy_dtype)
         self.use_numba = use_numba
         if rho_estimate not in amg_setup.RHO_ESTIMATES:
             raise InputError(
@@ -446,6 +460,9 @@ class AMGSolver(LinearSolver):
                 opts.update(self._overrides(opts))
             smooth = opts["smooth"]
             filtered = self._anisotropic and isinstance(smooth, tuple) and smooth[0] == "jacobi"
+        if self._dtype_option == "auto":
+            big = A.shape[0] >= AUTO_FLOAT32_DOFS
+            self.hierarchy_dtype = np.dtype("float32" if big else "float64")
         if fast:
             assert aggs is not None and self._strong is not None
             ml = amg_setup.build_hierarchy(
