@@ -280,7 +280,9 @@ def right_gmres(
     iterations : int
         Applications of M.
     residual : float
-        ``‖b − A x‖`` (absolute; inf when not finite).
+        ``‖b − A x‖`` (absolute; inf when not finite). A restart cycle that
+        does not lower it is discarded and ends the solve, so the residual
+        is never above that of ``x₀``.
     """
     n = len(b)
     target = rtol * float(np.linalg.norm(b))
@@ -326,9 +328,15 @@ def right_gmres(
         if k == 0:
             break
         y = np.linalg.solve(np.triu(H[:k, :k]), g[:k])
-        x += y @ Z[:k]
-        r = b - A @ x
-        beta = float(np.linalg.norm(r))
+        x_new = x + y @ Z[:k]
+        r_new = b - A @ x_new
+        beta_new = float(np.linalg.norm(r_new))
+        if not beta_new < beta:
+            # A cycle that did not lower the true residual (a near-breakdown on a
+            # singular or indefinite operator: the triangular solve amplifies
+            # round-off): keep the better iterate, and stop.
+            break
+        x, r, beta = x_new, r_new, beta_new
     res = beta if np.all(np.isfinite(x)) else np.inf
     return x, its, res
 
