@@ -96,6 +96,7 @@ from .accuracy import attainable, residual_floor
 from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
 from .krylov import SolutionSpace
+from .vcycle import v_cycle
 
 log = logging.getLogger(__name__)
 
@@ -249,30 +250,6 @@ def _check_anisotropic(value: Any) -> None:
 
 #: Stands for the hierarchy of a 0 × 0 matrix (a model with no free DOF).
 _EMPTY: Any = object()
-
-
-def v_cycle(ml: Any) -> spla.LinearOperator:
-    """One V-cycle of a pyamg hierarchy from a zero guess, as a linear operator.
-
-    The same operator as ``ml.aspreconditioner(cycle="V")``, without what
-    that wraps around the cycle: ``ml.solve(b, maxiter=1)`` forms
-    ``‖b − A x‖`` before and after it for its own stopping test, two
-    products with the fine matrix per application (about a fifth of a
-    V-cycle on the seed cube) whose results a preconditioner never uses.
-    """
-    levels = ml.levels
-    A = levels[0].A
-    cycle = getattr(ml, "_MultilevelSolver__solve", None)
-
-    def matvec(b: np.ndarray) -> np.ndarray:
-        b = np.ravel(b)
-        if len(levels) == 1 or cycle is None:
-            return np.asarray(ml.solve(b, maxiter=1, cycle="V", tol=1e-12))
-        x = np.zeros(b.shape, dtype=np.result_type(b.dtype, A.dtype))
-        cycle(0, x, b, "V", 1)
-        return x
-
-    return spla.LinearOperator(A.shape, matvec, dtype=A.dtype)
 
 
 class AMGSolver(LinearSolver):
@@ -551,7 +528,7 @@ class AMGSolver(LinearSolver):
             raise SolverError("factorize() must be called before preconditioner()")
         if self._ml is _EMPTY:
             return spla.aslinearoperator(sp.csr_matrix((0, 0)))
-        return v_cycle(self._ml)
+        return v_cycle(self._ml, self.use_numba)
 
     def solve_to(self, b: np.ndarray, rtol: float) -> np.ndarray:
         """:meth:`solve` to relative residual ``rtol`` instead of ``tol``."""
@@ -601,7 +578,7 @@ class AMGSolver(LinearSolver):
         from pyamg.krylov import cg as pyamg_cg
 
         if self._M is None or self._M[0] is not self._ml:  # subclasses set _ml themselves
-            self._M = (self._ml, v_cycle(self._ml))
+            self._M = (self._ml, v_cycle(self._ml, self.use_numba))
         M = self._M[1]
         best, best_res, floor = x, np.inf, 0.0
         for _ in range(4):
