@@ -309,3 +309,89 @@ def test_symmetric_galerkin_refuses_an_unsymmetric_pattern() -> None:
     P = amg_setup.as_bsr6(sp.bsr_matrix(sp.identity(18), blocksize=(6, 6)))
     with pytest.raises(ValueError, match="not symmetric"):
         amg_setup.galerkin(A, P, None, use_numba=True)
+
+
+def test_narrow_in_place_equals_astype_and_frees_half() -> None:
+    """The float32 copy of a coarse operator is made in its own float64 buffer.
+
+    Why: at 10⁶ blocks a coarse level is about 1 GiB in float64; holding its
+    float32 copy beside it set the set-up's peak. The in-place narrowing must
+    give exactly ``astype(float32)`` and leave a buffer of half the bytes.
+    """
+    rng = np.random.default_rng(5)
+    for nb in (1, 3, 40_000):  # below and above the first chunk of 2¹⁶ values
+        data = rng.standard_normal((nb, 6, 6))
+        M = sp.bsr_matrix(
+            (data, np.arange(nb, dtype=np.int32), np.arange(nb + 1, dtype=np.int32)),
+            shape=(6 * nb, 6 * nb),
+            copy=False,
+        )
+        ref = M.astype(np.float32)
+        out = amg_setup.narrow_in_place(M)
+        assert out is M and out.dtype == np.float32
+        assert np.array_equal(out.data, ref.data) and out.data.shape == (nb, 6, 6)
+        owner = out.data.base
+        while owner is not None and not owner.flags.owndata:
+            owner = owner.base
+        assert owner is not None and owner.nbytes == (nb * 36 + 1) // 2 * 8
+
+
+def test_float32_levels_are_galerkin_of_the_stored_prolongators(system) -> None:
+    """A float32 hierarchy's coarse operators are P̃ᵀ A P̃ of the P̃ it stores.
+
+    Why: P is rounded before the triple product (float64 arithmetic), so the
+    stored operators stay Galerkin for the stored prolongators; the level
+    above is rounded only after the level below is built, in place.
+    """
+    scene, A, B, b = system
+    s = AMGSolver(
+        tol=1e-8, reuse_aggregates=False, max_coarse=MAX_COARSE, hierarchy_dtype="float32"
+    )
+    s.factorize(A, near_nullspace=B)
+    levels = s._ml.levels
+    P0 = levels[0].P.astype(np.float64)
+    ref = (P0.T @ A @ P0).astype(np.float32)
+    assert levels[1].A.dtype == np.float32 and levels[0].P.dtype == np.float32
+    assert _rel(levels[1].A.astype(np.float64), ref.astype(np.float64)) < 1e-6
+
+
+def test_disposable_modes_leave_the_hierarchy(system) -> None:
+    """Handed over as DisposableModes, the rigid modes are not kept in the hierarchy.
+
+    Why: ``ffdem.solve`` frees them (0.28 GiB at 10⁶ blocks) before the coarse
+    set-up; the hierarchy, and so the V-cycle, must be the same bits as with
+    the plain array, which Newton passes (it rebuilds from ``levels[0].B``).
+    """
+    from ffdem.solvers.vcycle import v_cycle
+
+    scene, A, B, b = system
+    kept = AMGSolver(tol=1e-8, reuse_aggregates=False, max_coarse=MAX_COARSE)
+    kept.factorize(A, near_nullspace=B)
+    assert kept._ml.levels[0].B is B
+    modes = amg_setup.DisposableModes(B.copy())
+    lean = AMGSolver(tol=1e-8, reuse_aggregates=False, max_coarse=MAX_COARSE)
+    lean.factorize(A, near_nullspace=modes)
+    assert lean._ml.levels[0].B is None
+    with pytest.raises(ValueError, match="already taken"):
+        modes.take()
+    assert np.array_equal(v_cycle(lean._ml) @ b, v_cycle(kept._ml) @ b)
+
+
+def test_solve_releases_its_hierarchy_and_reuses_the_aggregates() -> None:
+    """After ``ffdem.solve`` the cached AMG solver holds no hierarchy, and a new solve reuses
+    its aggregates with the same answer.
+
+    Why: the hierarchy and K are freed before the post-processing (at 10⁶
+    blocks the post-processing's peak fell from 8.7 to 4.1 GiB); the model's
+    solver cache is kept for the aggregates only.
+    """
+    model = build_scene("seed", 300)
+    r1 = ffdem.solve(model, method="amg")
+    (solver,) = model.solver_cache.values()
+    assert solver._ml is None and solver._A is None and solver._aggs is not None
+    r2 = ffdem.solve(model, method="amg")
+    assert r2.info["aggregates_reused"] and not r1.info["aggregates_reused"]
+    assert np.array_equal(r1.dofs, r2.dofs)
+    mine = AMGSolver(tol=1e-8)  # a caller's instance is left as it is
+    ffdem.solve(model, method=mine)
+    assert mine._ml is not None

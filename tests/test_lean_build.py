@@ -31,7 +31,14 @@ def _same(a: np.ndarray, b: np.ndarray, what: str) -> None:
 
 def _faces(new, old, what: str) -> None:
     for k in FaceSet.__dataclass_fields__:
-        _same(getattr(new, k), getattr(old, k), f"{what}.{k}")
+        a, b = getattr(new, k), getattr(old, k)
+        if what == "contacts" and k == "qp_face":
+            # The one deliberate change since the reference: the grid's contact
+            # faces number their points in int32 (0.1 GB at 10⁶ blocks,
+            # docs/performance.md); the numbers themselves must be the same.
+            assert a.dtype == np.int32, f"{what}.{k}: dtype {a.dtype}"
+            a = a.astype(b.dtype)
+        _same(a, b, f"{what}.{k}")
 
 
 def assert_identical(new: ffdem.BlockSystem, old: ffdem.BlockSystem) -> None:

@@ -25,6 +25,8 @@ from ..errors import InputError
 from ..geometry.faces import FloatArray, IntArray
 from ..model import Model
 from ..parallel import DistributedBlockSystem
+from ..solvers.amg import AMGSolver
+from ..solvers.amg_setup import DisposableModes
 from ..solvers.registry import SolverSpec, methods, parse_method
 from .common import Setup, check_common_args, elastic_springs, finish, prepare
 from .linear_checks import checked_solve
@@ -196,7 +198,6 @@ class _LinearSystem:
     rhs: FloatArray  # F_f − K_fc u_c on the rows (0 on identity rows)
     rows: IntArray  # global DOF numbers of the rows of K_ff
     keep: np.ndarray | None  # (len(rows),) False on identity rows (block-reduced only)
-    D: FloatArray  # (M, 3, 3) face-frame spring matrices, Pa/m
 
 
 def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
@@ -205,24 +206,26 @@ def _assemble(setup: Setup, block_rows: bool) -> _LinearSystem:
     Only one matrix of the size of K outlives this: the full K serves the
     right-hand side ``F − K_fc u_c`` and is then dropped (block rows: its
     storage becomes K_ff's, :meth:`BlockReducedPattern.matrix` with
-    ``overwrite``), so the solver's set-up starts with K held once.
+    ``overwrite``), so the solver's set-up starts with K held once. The
+    spring matrices D (M × 3 × 3) are dropped too: the tractions form them
+    again after the solve (at 10⁶ blocks they are 0.2 GiB of the set-up's
+    peak, and cost a fraction of a second to form).
     """
     system = setup.model.system
     pattern = stiffness_pattern(system)
-    D = elastic_springs(setup.model)
-    K_bsr = pattern.assemble_elastic(system, D)
+    K_bsr = pattern.assemble_elastic(system, elastic_springs(setup.model))
     q = setup.prescribed.ravel()
     if block_rows:
         red = pattern.reduced_blocks(setup.free_mask)
         rows, keep = red.dofs, red.keep.ravel()
         rhs = condensed_rhs(K_bsr, setup.loads.ravel(), q, rows)
         rhs[~keep] = 0.0  # identity rows: their value is put back from q after the solve
-        return _LinearSystem(red.matrix(K_bsr, overwrite=True), rhs, rows, keep, D)
+        return _LinearSystem(red.matrix(K_bsr, overwrite=True), rhs, rows, keep)
     reduced = pattern.reduced(setup.free_mask)
     K_full = pattern.to_csr(K_bsr)
     del K_bsr
     rhs = condensed_rhs(K_full, setup.loads.ravel(), q, reduced.free)
-    return _LinearSystem(reduced.matrix(K_full), rhs, reduced.free, None, D)
+    return _LinearSystem(reduced.matrix(K_full), rhs, reduced.free, None)
 
 
 def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
@@ -247,18 +250,27 @@ def _solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resu
     rhs = ls.rhs
 
     solver = chosen.make(tol, model.system, cache=model.solver_cache)
-    B = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None
+    B: Any = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None
+    if isinstance(solver, AMGSolver) and chosen.instance is None:
+        B = DisposableModes(B)  # ffdem's own AMG may drop them after the fine level
     # Factor, solve and residual check against the attainable floor (linear_checks.py).
     solved = checked_solve(solver, ls.K_ff, rhs, tol, B, chosen.block_rows)
+    del B
     timings["factor"], timings["solve"] = solved.factor_time, solved.solve_time
+    info.update(solver.info)
+    if chosen.instance is None:
+        # ffdem made this solver (the model's cache keeps it for its aggregates or
+        # symbolic factor): its hierarchy goes before the post-processing, and K with it.
+        solver.release()
     x, rel_res = solved.x, solved.residual
     info.update(residual_floor=solved.floor, pivot_shift=solved.shifted, refined=solved.refined)
-    if ls.keep is not None:
-        x = np.where(ls.keep, x, q[ls.rows])
-    dofs = expand(x, ls.rows, q).reshape(-1, 6)
-    tau = elastic_tractions(model.system, dofs, ls.D)
+    rows, keep = ls.rows, ls.keep
+    del ls, rhs, solved
+    if keep is not None:
+        x = np.where(keep, x, q[rows])
+    dofs = expand(x, rows, q).reshape(-1, 6)
+    tau = elastic_tractions(model.system, dofs, elastic_springs(model))
 
-    info.update(solver.info)
     info.update(method=chosen.name, backend=solver.name, residual=rel_res)
     iterations = int(solver.info.get("iterations", 1))
     log.info(

@@ -213,7 +213,8 @@ def _contact_faces(n: IntArray, h: FloatArray, order: int, rule: str) -> tuple[F
         qp_offsets=np.arange(0, q * m + 1, q, dtype=np.int64),
         qp_points=np.empty((q * m, 3)),
         qp_weights=np.empty(q * m),
-        qp_face=np.repeat(np.arange(m, dtype=np.int64), q),
+        # int32 while face numbers fit: 4 bytes a point (0.1 GB at 10⁶ blocks).
+        qp_face=np.repeat(np.arange(m, dtype=np.int32 if m < 2**31 else np.int64), q),
     )
     pairs = np.empty((m, 2), dtype=np.int64)
     corners = np.stack([_FACE_CORNERS[a] + np.eye(3, dtype=np.int64)[a] for a in range(3)])

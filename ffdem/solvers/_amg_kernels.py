@@ -350,7 +350,7 @@ def bsr_rmatvec(pp, pj, px, x, n_cols):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
+def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
     """Blocks of the symmetric ``A_c = Pᵀ A P`` with only the upper blocks ``J ≥ I`` summed.
 
     As :func:`galerkin_values` (one fine row of ``A P`` at a time, in a
@@ -358,14 +358,14 @@ def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse):
     the lower blocks are then the transposes of their mirrors, ``(A_c)_JI =
     (A_c)_IJᵀ``. A is symmetric, so this is ``Pᵀ A P`` up to the rounding of
     summation order, for about 3/4 of the multiply-adds. The products
-    accumulate, and the blocks are stored, in A's precision.
+    accumulate in A's precision (P may be float32) into ``cx`` (nnzb_c, 6, 6),
+    zeros on entry, of the caller's allocation (so that numpy owns it).
     """
     n = ap.shape[0] - 1
     dt = ax.dtype
     acc = np.zeros((n_coarse, 6, 6), dtype=dt)
     mark = np.full(n_coarse, -1, dtype=np.int64)
     touched = np.empty(n_coarse, dtype=np.int64)
-    cx = np.zeros((cj.shape[0], 6, 6), dtype=dt)
     for i in range(n):
         nt = 0
         for a in range(ap[i], ap[i + 1]):

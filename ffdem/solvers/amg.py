@@ -335,6 +335,8 @@ class AMGSolver(LinearSolver):
         self._explicit = set(amg_options)
         self._ml: Any = None
         self._M: tuple[Any, spla.LinearOperator] | None = None  # (hierarchy, its V-cycle)
+        # (weakref to the x of the last solve, its true residual, its floor): known_residual()
+        self._last: tuple[Any, float, float] | None = None
         self._A: sp.spmatrix | None = None
         self._aggs: list[Any] | None = None
         self._strong: list[sp.csr_matrix] | None = None
@@ -400,8 +402,11 @@ class AMGSolver(LinearSolver):
         A : (n, n) sparse, symmetric positive definite
             BSR with 6 × 6 blocks is used as is; other formats are converted
             with blocksize 6 when n is a multiple of 6.
-        near_nullspace : (n, k) float, optional
-            Near-nullspace candidates (the rigid-body modes of the rows).
+        near_nullspace : (n, k) float or DisposableModes, optional
+            Near-nullspace candidates (the rigid-body modes of the rows);
+            handed over as :class:`~ffdem.solvers.amg_setup.DisposableModes`,
+            the lean set-up drops them after the fine level instead of
+            keeping them in the hierarchy.
         """
         if A.shape[0] == 0:  # nothing free (every DOF fixed or prescribed): x = []
             self._ml, self._A, self.space = _EMPTY, A, None
@@ -411,7 +416,8 @@ class AMGSolver(LinearSolver):
             A = A.tobsr(blocksize=(6, 6)) if A.shape[0] % 6 == 0 else A.tocsr()
         if sp.isspmatrix_bsr(A) and not A.has_sorted_indices:
             A = A.sorted_indices()
-        B = near_nullspace
+        modes = near_nullspace if isinstance(near_nullspace, amg_setup.DisposableModes) else None
+        B = modes.take() if modes is not None else near_nullspace
         if B is None:
             B = np.ones((A.shape[0], 1))
         opts = dict(self.options)
@@ -442,9 +448,11 @@ class AMGSolver(LinearSolver):
             self.hierarchy_dtype = np.dtype("float32" if big else "float64")
         if fast:
             assert aggs is not None and self._strong is not None
+            handed: Any = amg_setup.DisposableModes(B) if modes is not None else B
+            del B  # the hierarchy holds the only reference (dropped after level 0 if handed)
             ml = amg_setup.build_hierarchy(
                 A,
-                B,
+                handed,
                 aggs,
                 self._strong,
                 opts,
@@ -476,6 +484,17 @@ class AMGSolver(LinearSolver):
             "hierarchy_dtype": str(ml.levels[-1].A.dtype),
             "hierarchy_bytes": amg_setup.hierarchy_bytes(ml),
         }
+
+    def release(self) -> None:
+        """Drop the hierarchy, the matrix and the solve's cached vectors; keep the aggregates.
+
+        A later :meth:`factorize` of the same pattern reuses the aggregates
+        (``reuse_aggregates``) and builds the operators again, as it does
+        anyway; ``self.info`` keeps the description of the hierarchy that was.
+        """
+        self._ml, self._A, self._M = None, None, None
+        self._last = None
+        self.space = None
 
     def _overrides(self, opts: dict[str, Any]) -> dict[str, Any]:
         """The ``"anisotropic"`` options that the caller did not set explicitly."""

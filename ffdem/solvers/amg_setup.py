@@ -450,7 +450,8 @@ def galerkin(
     k = _kernels()
     nc = P.shape[1] // 6
     cp, cj = galerkin_pattern(A, P)
-    cx = k.galerkin_values_sym(A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc)
+    cx = np.zeros((cj.shape[0], 6, 6), dtype=A.dtype)  # numpy's: narrow_in_place may shrink it
+    k.galerkin_values_sym(A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, cp, cj, nc, cx)
     idx = np.int32 if cj.shape[0] < 2**31 - 1 else np.int64
     return sp.bsr_matrix(
         (cx, cj.astype(idx, copy=False), cp.astype(idx)), shape=(nc * 6, nc * 6), copy=False
@@ -500,9 +501,75 @@ class Restriction:
         return _transpose(self.P)
 
 
+class DisposableModes:
+    """Near-nullspace candidates that the hierarchy may drop once the fine level is built.
+
+    ``AMGSolver.factorize(A, near_nullspace=DisposableModes(B))`` takes the
+    array out of this holder (the caller keeps no reference of its own) and
+    :func:`build_hierarchy` lets it go after the fine level's tentative
+    prolongator, instead of keeping it as ``levels[0].B``. ``ffdem.solve``
+    hands over the rigid-body modes of an elastic solve this way: at 10⁶
+    blocks they are 0.28 GiB (6 float64 per DOF) that would otherwise stay
+    through the coarse levels' set-up, where the peak is, and the CG. A
+    Newton solve passes the plain array: its tangent hierarchy is rebuilt
+    from ``levels[0].B``.
+    """
+
+    def __init__(self, B: np.ndarray) -> None:
+        self._B: np.ndarray | None = B
+        self.shape = B.shape
+
+    def take(self) -> np.ndarray:
+        """The array, once (the holder keeps no reference)."""
+        if self._B is None:
+            raise ValueError("DisposableModes.take(): the modes were already taken")
+        B, self._B = self._B, None
+        return B
+
+
+def narrow_in_place(M: sp.bsr_matrix) -> sp.bsr_matrix:
+    """M in float32, in the memory of its float64 values: never both copies at once.
+
+    Float32 value k is written at byte 4k of the buffer while float64 value k
+    is read from byte 8k; in chunks no longer than the offset already done,
+    no write reaches a value not yet read. The buffer is then shrunk to its
+    first half (``ndarray.resize``: a ``realloc``, which returns the tail of
+    a large allocation to the system). Values equal ``M.astype(np.float32)``
+    bit for bit. M itself is converted and returned (its old values are gone);
+    a matrix whose values numpy does not own is copied by ``astype`` instead.
+    """
+    data = M.data
+    owner = data if data.flags.owndata else data.base  # scipy may hold a reshaped view
+    if (
+        data.dtype != np.float64
+        or not isinstance(owner, np.ndarray)
+        or not owner.flags.owndata
+        or not (owner.flags.c_contiguous and data.flags.c_contiguous)
+        or owner.nbytes != data.nbytes
+    ):
+        out = M.astype(np.float32)
+        out.symmetry = getattr(M, "symmetry", None)
+        return out
+    shape, flat = data.shape, owner.reshape(-1)
+    n = flat.shape[0]
+    half = flat.view(np.float32)  # 2n float32 slots over the same bytes
+    head = min(n, 1 << 16)
+    half[:head] = flat[:head].copy()  # the first chunk overlaps its own source
+    done = head
+    while done < n:
+        step = min(done, n - done)  # target [4·done, 4·(done+step)) lies below 8·done
+        np.copyto(half[done : done + step], flat[done : done + step], casting="same_kind")
+        done += step
+    del flat, half, data  # views of the old buffer: realloc may move it
+    owner.resize(((n + 1) // 2,), refcheck=False)  # realloc: keep the float32 half only
+    # M itself takes the float32 values, so that no view of the old buffer survives.
+    M.data = owner.view(np.float32)[:n].reshape(shape)
+    return M
+
+
 def build_hierarchy(
     A: sp.bsr_matrix,
-    B: np.ndarray,
+    B: np.ndarray | DisposableModes,
     aggs: list[sp.csr_matrix],
     strong: list[sp.csr_matrix],
     options: dict[str, Any],
@@ -517,8 +584,10 @@ def build_hierarchy(
     ----------
     A : (n, n) bsr_matrix, 6 × 6 blocks
         Fine operator (kept as level 0, in its own precision).
-    B : (n, k) array
-        Near-nullspace (rigid-body modes).
+    B : (n, k) array or DisposableModes
+        Near-nullspace (rigid-body modes); kept as ``levels[0].B``, unless
+        handed over as :class:`DisposableModes` (then dropped once the fine
+        level's tentative prolongator is formed).
     aggs, strong : lists of csr_matrix
         :func:`stiffness_aggregates` output (may be empty: one level).
     options : dict
@@ -548,14 +617,24 @@ def build_hierarchy(
     weighting = str(kw.get("weighting", "diagonal"))
     A.symmetry = "hermitian"
     levels = [MultilevelSolver.Level()]
-    levels[0].A, levels[0].B = A, B
+    keep_modes = not isinstance(B, DisposableModes)
+    levels[0].A, levels[0].B = A, (B.take() if isinstance(B, DisposableModes) else B)
+    del B
     from pyamg.aggregation.tentative import fit_candidates
 
-    Al = A
+    narrow = np.dtype(dtype) == np.float32
     for agg, C in zip(aggs, strong, strict=True):
+        Al = levels[-1].A  # float64 until the level below it is built
         T, Bc = fit_candidates(agg, levels[-1].B)
+        if not keep_modes and len(levels) == 1:
+            levels[0].B = None  # the fine modes' last use (DisposableModes)
         P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast, rho_estimate)
         del T
+        if narrow:
+            # P is stored rounded, so A_c = P̃ᵀ A P̃ is formed from that P̃ (in
+            # float64 arithmetic): the stored operators stay Galerkin, and the
+            # float64 P is never held beside A_c.
+            P = P.astype(dtype)
         R = None if fast else _transpose(P)
         Ac = galerkin(Al, P, R, fast)  # in Al's precision: float64 from the fine level
         P = P.astype(dtype) if dtype != P.dtype else P
@@ -565,15 +644,21 @@ def build_hierarchy(
             R = _transpose(P)
         levels[-1].P, levels[-1].R = P, R
         # The next level's products run on the float64 Ac; only what is stored
-        # is rounded. Products in float32 from the rounded Ac took 16 CG
-        # iterations against 14 on the 10⁶-contrast scene (its coarse entries
-        # cancel by several digits; docs/performance.md).
-        Al = Ac
-        Ac = Ac.astype(dtype) if dtype != Ac.dtype else Ac
+        # is rounded, and only once the level below is built. Products in
+        # float32 from the rounded Ac took 16 CG iterations against 14 on the
+        # 10⁶-contrast scene (its coarse entries cancel by several digits;
+        # docs/performance.md).
+        if narrow and len(levels) > 1:
+            levels[-1].A = narrow_in_place(Al)
+        del Al
         Ac.symmetry = "hermitian"
         levels.append(MultilevelSolver.Level())
         levels[-1].A, levels[-1].B = Ac, Bc
-    del Al
+    if narrow and len(levels) > 1:
+        levels[-1].A = narrow_in_place(levels[-1].A)
+    elif len(levels) > 1 and levels[-1].A.dtype != dtype:
+        levels[-1].A = levels[-1].A.astype(dtype)
+        levels[-1].A.symmetry = "hermitian"
     if (
         len(levels) > 1
         and levels[0].R.dtype != A.dtype

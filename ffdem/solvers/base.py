@@ -62,6 +62,19 @@ class LinearSolver(ABC):
         """
         return None
 
+    def release(self) -> None:
+        """Free the numbers of the last :meth:`factorize`, keeping what a refactorisation reuses.
+
+        ``ffdem.solve`` calls it on the solvers it made itself once the
+        solution is in hand, before the post-processing, so that the
+        preconditioner's memory is not held beside the stress recovery. This
+        default keeps everything (a direct factor's symbolic analysis and its
+        numbers live in one object, and :meth:`solve` still works); AMG drops
+        its hierarchy and matrix and keeps its aggregates, so that its
+        :meth:`solve` needs a new :meth:`factorize`.
+        """
+        return None
+
     def preconditioner(self, n: int) -> spla.LinearOperator:
         """An approximate inverse (n × n) of the factorised matrix, for a Krylov method.
 

@@ -186,5 +186,5 @@ def v_cycle(ml: Any, use_numba: bool | None = None) -> spla.LinearOperator:
         return cycle(np.ravel(b))
 
     op = spla.LinearOperator(A.shape, matvec, dtype=A.dtype)
-    op.cycle = cycle  # type: ignore[attr-defined]
+    op.cycle = cycle
     return op
