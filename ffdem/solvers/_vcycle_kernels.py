@@ -8,10 +8,10 @@ matrix with 6 × 6 blocks, in the same arithmetic order as pyamg's C++
 ``amg_core.block_gauss_seidel`` (each off-diagonal block product summed from
 zero over the columns in order, added to the row sum block by block, then
 ``x_i = D_i⁻¹ (b_i − Σ)`` summed the same way), so that the two agree bit for
-bit (tests/test_smoothers.py). What differs is only the code: the 6 × 6
+bit (tests/test_vcycle.py). What differs is only the code: the 6 × 6
 products are unrolled with the six entries of ``x_j`` held in registers,
 where the generic C++ loop re-reads them through a blocksize-generic
-``gemm`` (docs/performance.md, "The smoother").
+``gemm`` (docs/performance.md, "The V-cycle").
 """
 
 # mypy: ignore-errors
