@@ -217,14 +217,17 @@ def _block_madd_tn(cx, q, px, p, bx, b):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def bsr_spgemm_values(ap, aj, ax, bp, bj, bx, cp, cj, n_cols):
-    """Blocks of ``C = A B`` on the pattern ``(cp, cj)``: ``C_ij = Σ_k A_ik B_kj``."""
+def bsr_spgemm_values(ap, aj, ax, bp, bj, bx, cp, cj, n_cols, cx):
+    """Blocks of ``C = A B`` on the pattern ``(cp, cj)``: ``C_ij = Σ_k A_ik B_kj``.
+
+    ``cx`` (nnzb, r, c), zeros on entry, is the caller's (numpy owns it, so
+    that a float32 hierarchy can narrow it in place).
+    """
     n = ap.shape[0] - 1
     r = ax.shape[1]
     kk = ax.shape[2]
     c = bx.shape[2]
     six = r == 6 and kk == 6 and c == 6
-    cx = np.zeros((cj.shape[0], r, c), dtype=ax.dtype)
     pos = np.full(n_cols, -1, dtype=np.int64)
     for i in range(n):
         for q in range(cp[i], cp[i + 1]):
@@ -241,7 +244,6 @@ def bsr_spgemm_values(ap, aj, ax, bp, bj, bx, cp, cj, n_cols):
                             v = ax[a, x, z]
                             for y in range(c):
                                 cx[q, x, y] += v * bx[b, z, y]
-    return cx
 
 
 @njit(cache=True, nogil=True, boundscheck=False)

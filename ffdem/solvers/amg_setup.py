@@ -202,8 +202,9 @@ def bsr_matmat(A: sp.bsr_matrix, B: sp.bsr_matrix, use_numba: bool) -> sp.bsr_ma
     k = _kernels()
     n_cols = B.shape[1] // B.blocksize[1]
     cp, cj = k.bsr_spgemm_pattern(A.indptr, A.indices, B.indptr, B.indices, n_cols)
-    cx = k.bsr_spgemm_values(
-        A.indptr, A.indices, A.data, B.indptr, B.indices, B.data, cp, cj, n_cols
+    cx = np.zeros((cj.shape[0], A.blocksize[0], B.blocksize[1]), dtype=A.dtype)
+    k.bsr_spgemm_values(
+        A.indptr, A.indices, A.data, B.indptr, B.indices, B.data, cp, cj, n_cols, cx
     )
     idx = np.int32 if cj.shape[0] < 2**31 - 1 and n_cols < 2**31 - 1 else np.int64
     return sp.bsr_matrix(
@@ -527,6 +528,16 @@ class DisposableModes:
         return B
 
 
+def round_to_float32(values: np.ndarray, chunk: int = 1 << 20) -> None:
+    """Round float64 ``values`` to the nearest float32, in place, a chunk at a time."""
+    if not values.flags.c_contiguous:  # reshape would copy: round the whole array
+        values[...] = values.astype(np.float32)
+        return
+    flat = values.reshape(-1)
+    for lo in range(0, flat.shape[0], chunk):
+        flat[lo : lo + chunk] = flat[lo : lo + chunk].astype(np.float32)
+
+
 def narrow_in_place(M: sp.bsr_matrix) -> sp.bsr_matrix:
     """M in float32, in the memory of its float64 values: never both copies at once.
 
@@ -631,12 +642,15 @@ def build_hierarchy(
         P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast, rho_estimate)
         del T
         if narrow:
-            # P is stored rounded, so A_c = P̃ᵀ A P̃ is formed from that P̃ (in
-            # float64 arithmetic): the stored operators stay Galerkin, and the
-            # float64 P is never held beside A_c.
-            P = P.astype(dtype)
+            # P is stored rounded, so A_c = P̃ᵀ A P̃ is formed from that P̃: its
+            # values are rounded to float32 in place first, and the product
+            # runs in float64 (P̃ is exact there; a float32 P in the kernel made
+            # it 1.4-2× slower), then P is narrowed in its own buffer.
+            round_to_float32(P.data)
         R = None if fast else _transpose(P)
         Ac = galerkin(Al, P, R, fast)  # in Al's precision: float64 from the fine level
+        if narrow:
+            P = narrow_in_place(P)
         P = P.astype(dtype) if dtype != P.dtype else P
         if fast and P.blocksize[0] == 6:
             R = Restriction(P)  # Pᵀ from P's blocks: no stored transpose
