@@ -135,6 +135,12 @@ def ref_path(out: Path, scene: str, size: str) -> Path:
     return out / "ref" / f"{scene}_{size.replace('^', '')}.npy"
 
 
+def _cpu_since(before: Any) -> dict[str, float]:
+    """User and system CPU seconds of this process since ``before`` (a ``getrusage``)."""
+    now = resource.getrusage(resource.RUSAGE_SELF)
+    return {"user_s": now.ru_utime - before.ru_utime, "system_s": now.ru_stime - before.ru_stime}
+
+
 def run_case(
     spec: CaseSpec,
     repeat: int,
@@ -179,6 +185,7 @@ def run_case(
         model = build_scene(spec.scene, blocks)
         t_scene = time.perf_counter() - t
         rss_model = max(rss_model, _rss_now())
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         try:
             result = _solve(model, spec)
         except ffdem.SolverError as exc:  # ConvergenceError included
@@ -200,6 +207,9 @@ def run_case(
                 "total": tm.get("total", float("nan")),
                 "iterations": int(result.iterations),
                 "residual": float(result.info.get("residual", float("nan"))),
+                # CPU seconds of the solve in user and kernel mode: on a virtual
+                # machine the kernel's share is mostly first touches of new memory.
+                **_cpu_since(cpu0),
             }
         )
         del model
@@ -232,6 +242,8 @@ def run_case(
     if result is None:
         return rec
     for key in ("assembly", "solve", "setup", "iterate", "total", "iterations", "residual"):
+        rec[key] = statistics.median(r[key] for r in runs)
+    for key in ("user_s", "system_s"):
         rec[key] = statistics.median(r[key] for r in runs)
     for key in ("levels", "operator_complexity", "coarse_size", "n_dofs", "n_free"):
         if key in result.info:
