@@ -546,3 +546,26 @@ def test_nonlinear_with_initial_stress_refused():
     m.set_initial_stress(np.zeros((3, 3)))
     with pytest.raises(ffdem.InputError, match="initial stress"):
         ffdem.solve(m)
+
+
+def test_amg_hierarchy_is_reproducible_and_leaves_the_global_rng():
+    """Two AMG solves of one deformable model give the same bits; numpy's global state is kept.
+
+    Why: pyamg draws its spectral-radius start from numpy's legacy global
+    generator. Unseeded, two runs of the 35³ validation case differed by 4e-11
+    (and the report's error metrics by 4e-8 between runs). The solver seeds it
+    for the set-up and puts the caller's state back.
+    """
+    from ffdem.validation import boussinesq as bq
+
+    np.random.seed(123)  # noqa: NPY002 - the caller's legacy global state
+    expected = np.random.random(3)  # noqa: NPY002
+    np.random.seed(123)  # noqa: NPY002
+    case = bq.Case(n=9, nu=0.3, deformable=True)
+    runs = []
+    for _ in range(2):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            runs.append(ffdem.solve(bq.build_model(case), method="amg", tol=1e-8).displacement)
+    assert np.array_equal(runs[0], runs[1])
+    assert np.array_equal(np.random.random(3), expected)  # noqa: NPY002

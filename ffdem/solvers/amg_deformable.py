@@ -60,11 +60,21 @@ class DeformableAMGSolver(AMGSolver):
         else:
             opts["max_levels"] = 1
         B = np.ones((A.shape[0], 1)) if near_nullspace is None else near_nullspace
-        with warnings.catch_warnings():
-            # 6 candidates for 12-DOF blocks is deliberate: the rigid modes are the
-            # near-nullspace, strains cost energy (pyamg warns about fewer B than blocksize).
-            warnings.filterwarnings("ignore", message="Having less target vectors")
-            ml = pyamg.smoothed_aggregation_solver(A, B=B, **opts)
+        # pyamg starts its spectral-radius estimate from numpy's legacy global
+        # generator: seeded here (and the caller's state put back) so that a
+        # model's hierarchy, and so its answer, is the same from run to run
+        # (unseeded, two runs of the 35³ validation case differed by 4e-11).
+        state = np.random.get_state()  # noqa: NPY002 - pyamg reads the legacy global state
+        np.random.seed(0)  # noqa: NPY002
+        try:
+            with warnings.catch_warnings():
+                # 6 candidates for 12-DOF blocks is deliberate: the rigid modes are the
+                # near-nullspace, strains cost energy (pyamg warns about fewer B than
+                # blocksize).
+                warnings.filterwarnings("ignore", message="Having less target vectors")
+                ml = pyamg.smoothed_aggregation_solver(A, B=B, **opts)
+        finally:
+            np.random.set_state(state)  # noqa: NPY002
         self._ml = ml
         self._A = A
         self.info = {
