@@ -83,53 +83,42 @@ def symmetric_sweeps(ap, aj, ax, x, b, dinv, iterations, zero_start):
             _row(ap, aj, ax, x, b, dinv, i, False)
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
-def residual(ap, aj, ax, x, b):
-    """``b − A x`` on 6 × 6 blocks, A x summed as scipy's ``bsr_matvec`` does.
+@njit(inline="always")
+def _row_product(ap, aj, ax, x, i):
+    """Block row i of ``A x`` (six values, in A's precision) as scipy's ``bsr_matvec`` sums it.
 
     scipy adds every product of a block row into one running sum per entry,
     from zero, blocks in storage order; the same chain here gives its bits.
     """
-    nb = ap.shape[0] - 1
+    y0 = y1 = y2 = y3 = y4 = y5 = ax.dtype.type(0.0)
+    for p in range(ap[i], ap[i + 1]):
+        a = ax[p]
+        q = 6 * aj[p]
+        x0, x1, x2, x3, x4, x5 = x[q], x[q + 1], x[q + 2], x[q + 3], x[q + 4], x[q + 5]
+        y0 = _chain(y0, a, 0, x0, x1, x2, x3, x4, x5)
+        y1 = _chain(y1, a, 1, x0, x1, x2, x3, x4, x5)
+        y2 = _chain(y2, a, 2, x0, x1, x2, x3, x4, x5)
+        y3 = _chain(y3, a, 3, x0, x1, x2, x3, x4, x5)
+        y4 = _chain(y4, a, 4, x0, x1, x2, x3, x4, x5)
+        y5 = _chain(y5, a, 5, x0, x1, x2, x3, x4, x5)
+    return y0, y1, y2, y3, y4, y5
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def residual(ap, aj, ax, x, b):
+    """``b − A x`` on 6 × 6 blocks, ``A x`` summed as scipy's ``bsr_matvec`` does."""
     r = np.empty(b.shape[0], dtype=b.dtype)
-    for i in range(nb):
-        y0 = y1 = y2 = y3 = y4 = y5 = ax.dtype.type(0.0)
-        for p in range(ap[i], ap[i + 1]):
-            a = ax[p]
-            q = 6 * aj[p]
-            x0, x1, x2, x3, x4, x5 = x[q], x[q + 1], x[q + 2], x[q + 3], x[q + 4], x[q + 5]
-            y0 = _chain(y0, a, 0, x0, x1, x2, x3, x4, x5)
-            y1 = _chain(y1, a, 1, x0, x1, x2, x3, x4, x5)
-            y2 = _chain(y2, a, 2, x0, x1, x2, x3, x4, x5)
-            y3 = _chain(y3, a, 3, x0, x1, x2, x3, x4, x5)
-            y4 = _chain(y4, a, 4, x0, x1, x2, x3, x4, x5)
-            y5 = _chain(y5, a, 5, x0, x1, x2, x3, x4, x5)
-        q = 6 * i
-        r[q], r[q + 1], r[q + 2] = b[q] - y0, b[q + 1] - y1, b[q + 2] - y2
-        r[q + 3], r[q + 4], r[q + 5] = b[q + 3] - y3, b[q + 4] - y4, b[q + 5] - y5
+    for i in range(ap.shape[0] - 1):
+        y = _row_product(ap, aj, ax, x, i)
+        for k in range(6):
+            r[6 * i + k] = b[6 * i + k] - y[k]
     return r
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
 def add_prolonged(pp, pj, px, e, x):
     """``x += P e`` in place, ``P e`` formed in P's precision as scipy's matvec does."""
-    n = pp.shape[0] - 1
-    for i in range(n):
-        y0 = y1 = y2 = y3 = y4 = y5 = px.dtype.type(0.0)
-        for p in range(pp[i], pp[i + 1]):
-            a = px[p]
-            q = 6 * pj[p]
-            e0, e1, e2, e3, e4, e5 = e[q], e[q + 1], e[q + 2], e[q + 3], e[q + 4], e[q + 5]
-            y0 = _chain(y0, a, 0, e0, e1, e2, e3, e4, e5)
-            y1 = _chain(y1, a, 1, e0, e1, e2, e3, e4, e5)
-            y2 = _chain(y2, a, 2, e0, e1, e2, e3, e4, e5)
-            y3 = _chain(y3, a, 3, e0, e1, e2, e3, e4, e5)
-            y4 = _chain(y4, a, 4, e0, e1, e2, e3, e4, e5)
-            y5 = _chain(y5, a, 5, e0, e1, e2, e3, e4, e5)
-        q = 6 * i
-        x[q] += y0
-        x[q + 1] += y1
-        x[q + 2] += y2
-        x[q + 3] += y3
-        x[q + 4] += y4
-        x[q + 5] += y5
+    for i in range(pp.shape[0] - 1):
+        y = _row_product(pp, pj, px, e, i)
+        for k in range(6):
+            x[6 * i + k] += y[k]
