@@ -18,7 +18,6 @@ where the generic C++ loop re-reads them through a blocksize-generic
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 
@@ -105,14 +104,16 @@ def _row_product(ap, aj, ax, x, i):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def residual(ap, aj, ax, x, b):
-    """``b − A x`` on 6 × 6 blocks, ``A x`` summed as scipy's ``bsr_matvec`` does."""
-    r = np.empty(b.shape[0], dtype=b.dtype)
+def residual(ap, aj, ax, x, b, r):
+    """``r = b − A x`` on 6 × 6 blocks, ``A x`` summed as scipy's ``bsr_matvec`` does.
+
+    ``r`` is the caller's (the V-cycle keeps one per level: a fresh array of
+    the fine size each cycle is a fresh mmap, paid in page faults).
+    """
     for i in range(ap.shape[0] - 1):
         y = _row_product(ap, aj, ax, x, i)
         for k in range(6):
             r[6 * i + k] = b[6 * i + k] - y[k]
-    return r
 
 
 @njit(cache=True, nogil=True, boundscheck=False)

@@ -122,6 +122,15 @@ class VCycle:
         self.levels = [_level(lvl, use_numba) for lvl in ml.levels[:-1]]
         self.coarse = ml.levels[-1].A
         self.fast_levels = sum(lvl.dinv is not None for lvl in self.levels)
+        # One residual array per level, reused by every cycle: at 10⁶ blocks the
+        # fine one is 49 MB, which a fresh allocation gets as new pages each time.
+        self._r: list[np.ndarray | None] = [None] * len(self.levels)
+
+    def _buffer(self, i: int, b: np.ndarray) -> np.ndarray:
+        r = self._r[i]
+        if r is None or r.shape != b.shape or r.dtype != b.dtype:
+            r = self._r[i] = np.empty_like(b)
+        return r
 
     def __call__(self, b: np.ndarray) -> np.ndarray:
         x = np.zeros(b.shape, dtype=np.result_type(b.dtype, self.levels[0].A.dtype))
@@ -134,7 +143,8 @@ class VCycle:
         A = L.A
         if k is not None and x.dtype == A.dtype and b.dtype == A.dtype:
             k.symmetric_sweeps(A.indptr, A.indices, A.data, x, b, L.dinv, L.pre_iterations, True)
-            r = k.residual(A.indptr, A.indices, A.data, x, b)
+            r = self._buffer(i, b)
+            k.residual(A.indptr, A.indices, A.data, x, b, r)
         else:
             k = None
             L.presmoother(A, x, b)
