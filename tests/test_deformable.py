@@ -552,7 +552,7 @@ def test_amg_hierarchy_is_reproducible_and_leaves_the_global_rng():
     """Two AMG solves of one deformable model give the same bits; numpy's global state is kept.
 
     Why: pyamg draws its spectral-radius start from numpy's legacy global
-    generator. Unseeded, two runs of the 35³ validation case differed by 4e-11
+    generator. Unseeded, two runs of the 35³ validation case differed by 4e-11 in a session check
     (and the report's error metrics by 4e-8 between runs). The solver seeds it
     for the set-up and puts the caller's state back.
     """

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from .scenes import SIZES
+
 
 def _median_time(f: Callable[[], Any], repeat: int) -> float:
     times = []
@@ -76,22 +78,15 @@ def measure(blocks: int, dtype: str = "float64", repeat: int = 5) -> dict[str, A
     return rec
 
 
-def _blocks(text: str) -> int:
-    if "^" in text:
-        base, exp = text.split("^")
-        return int(base) ** int(exp)
-    return int(float(text))
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: see the module docstring."""
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    parser.add_argument("--blocks", default="35^3", help="about this many blocks (35^3, 1e5)")
+    parser.add_argument("--blocks", default="35^3", choices=list(SIZES), help="scene size")
     parser.add_argument("--dtype", default="float64", choices=("float64", "float32"))
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    rec = measure(_blocks(args.blocks), args.dtype, args.repeat)
+    rec = measure(SIZES[args.blocks], args.dtype, args.repeat)
     print(
         f"seed, {rec['blocks']:,} blocks, {rec['dtype']} hierarchy, {rec['levels']} levels "
         f"({rec['fast_levels']} on the numba path), same bits: {rec['same_bits']}\n"

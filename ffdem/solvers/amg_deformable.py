@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .amg import AMGSolver, stiffness_aggregates
-from .amg_setup import trace_weights
+from .amg_setup import DisposableModes, trace_weights
 
 #: DOFs per block row.
 BLOCK = 12
@@ -59,11 +59,13 @@ class DeformableAMGSolver(AMGSolver):
             opts["max_coarse"] = 1
         else:
             opts["max_levels"] = 1
+        if isinstance(near_nullspace, DisposableModes):  # as AMGSolver takes them
+            near_nullspace = near_nullspace.take()
         B = np.ones((A.shape[0], 1)) if near_nullspace is None else near_nullspace
         # pyamg starts its spectral-radius estimate from numpy's legacy global
         # generator: seeded here (and the caller's state put back) so that a
         # model's hierarchy, and so its answer, is the same from run to run
-        # (unseeded, two runs of the 35³ validation case differed by 4e-11).
+        # (unseeded, two runs of the 35³ validation case differed by 4e-11 in a session check).
         state = np.random.get_state()  # noqa: NPY002 - pyamg reads the legacy global state
         np.random.seed(0)  # noqa: NPY002
         try:

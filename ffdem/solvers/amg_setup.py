@@ -633,6 +633,8 @@ def build_hierarchy(
     del B
     from pyamg.aggregation.tentative import fit_candidates
 
+    if np.dtype(dtype) not in (np.float64, np.float32):
+        raise ValueError(f"build_hierarchy: dtype must be float64 or float32, got {dtype!r}")
     narrow = np.dtype(dtype) == np.float32
     for agg, C in zip(aggs, strong, strict=True):
         Al = levels[-1].A  # float64 until the level below it is built
@@ -645,13 +647,13 @@ def build_hierarchy(
             # P is stored rounded, so A_c = P̃ᵀ A P̃ is formed from that P̃: its
             # values are rounded to float32 in place first, and the product
             # runs in float64 (P̃ is exact there; a float32 P in the kernel made
-            # it 1.4-2× slower), then P is narrowed in its own buffer.
+            # the product slower, in a session timing: docs/performance.md),
+            # then P is narrowed in its own buffer.
             round_to_float32(P.data)
         R = None if fast else _transpose(P)
         Ac = galerkin(Al, P, R, fast)  # in Al's precision: float64 from the fine level
         if narrow:
             P = narrow_in_place(P)
-        P = P.astype(dtype) if dtype != P.dtype else P
         if fast and P.blocksize[0] == 6:
             R = Restriction(P)  # Pᵀ from P's blocks: no stored transpose
         elif R is None or R.dtype != dtype:
@@ -670,9 +672,6 @@ def build_hierarchy(
         levels[-1].A, levels[-1].B = Ac, Bc
     if narrow and len(levels) > 1:
         levels[-1].A = narrow_in_place(levels[-1].A)
-    elif len(levels) > 1 and levels[-1].A.dtype != dtype:
-        levels[-1].A = levels[-1].A.astype(dtype)
-        levels[-1].A.symmetry = "hermitian"
     if (
         len(levels) > 1
         and levels[0].R.dtype != A.dtype
