@@ -77,6 +77,57 @@ def test_tentative_prolongator_reproduces_the_modes(system) -> None:
         Bl = Bc
 
 
+@numba_or_skip
+def test_numba_tentative_prolongator_gives_pyamgs_bits(system) -> None:
+    """The numba ``fit_candidates`` equals pyamg's C++ one bit for bit on every level.
+
+    Same Gram–Schmidt, same order of every sum: T's pattern and blocks and
+    the coarse modes must be identical, not merely close, so that the fast
+    set-up's hierarchy does not move.
+    """
+    from pyamg.aggregation.tentative import fit_candidates
+
+    _, A, B, _ = system
+    aggs, _ = amg_setup.stiffness_aggregates(amg_setup.contact_weights(A), 0.05, MAX_COARSE, 12)
+    Bl = B
+    for agg in aggs:
+        T_ref, Bc_ref = fit_candidates(agg, Bl)
+        T, Bc = amg_setup.tentative_prolongator(agg, Bl, use_numba=True)
+        assert T.shape == T_ref.shape and T.blocksize == T_ref.blocksize
+        assert np.array_equal(T.indptr, T_ref.indptr)
+        assert np.array_equal(T.indices, T_ref.indices)
+        assert np.array_equal(T.data, T_ref.data) and np.array_equal(Bc, Bc_ref)
+        Bl = Bc
+
+
+@numba_or_skip
+def test_numba_tentative_prolongator_edge_cases() -> None:
+    """Unaggregated nodes, one-node aggregates and dependent modes: pyamg's bits.
+
+    A random aggregation of 40 nodes into 7 aggregates leaves 5 nodes out
+    (empty rows of T); the modes have 4 columns, the fourth equal to the
+    first on every node, so it is dropped (zeroed, zero on R's diagonal) in
+    each aggregate, and the third is zero on some nodes.
+    """
+    from pyamg.aggregation.tentative import fit_candidates
+
+    rng = np.random.default_rng(3)
+    n, m, k1 = 40, 7, 3
+    owner = rng.integers(0, m, n)
+    owner[[2, 9, 17, 30, 31]] = -1  # unaggregated
+    owner[5], owner[6] = 6, 5  # aggregates 5 and 6 get at least one node
+    rows = np.flatnonzero(owner >= 0)
+    agg = sp.csr_matrix((np.ones(rows.size), (rows, owner[rows])), shape=(n, m))
+    B = rng.standard_normal((n * k1, 4))
+    B[:, 3] = B[:, 0]
+    B[: 4 * k1, 2] = 0.0
+    T_ref, Bc_ref = fit_candidates(agg, B)
+    T, Bc = amg_setup.tentative_prolongator(agg, B, use_numba=True)
+    assert np.array_equal(T.indptr, T_ref.indptr) and np.array_equal(T.indices, T_ref.indices)
+    assert np.array_equal(T.data, T_ref.data) and np.array_equal(Bc, Bc_ref)
+    assert np.all(Bc.reshape(m, 4, 4)[:, 3, 3] == 0.0)  # the dependent mode is dropped
+
+
 @pytest.mark.parametrize("use_numba", [True, False])
 def test_hierarchy_equals_pyamg(system, use_numba: bool) -> None:
     """P and every coarse A equal pyamg's to 1e-12 (same seed and estimator for ρ).
@@ -222,6 +273,10 @@ def test_lanczos_rho_matches_the_exact_radius(system, weighting: str) -> None:
         diagonal = weighting == "diagonal"
         lanczos = amg_setup.spectral_radius(S, dinv, diagonal, "lanczos")
         assert exact * 0.98 <= lanczos <= exact * (1 + 1e-10), (scene, lanczos, exact)
+        if amg_setup.use_numba_default(None):
+            # the numba products have scipy's bits: the same ρ to the last bit
+            fast = amg_setup.spectral_radius(S, dinv, diagonal, "lanczos", use_numba=True)
+            assert fast == lanczos, (scene, fast, lanczos)
         amg_setup.seed_spectral_estimate(3)
         arnoldi = amg_setup.spectral_radius(S, dinv, diagonal, "arnoldi")
         assert exact * 0.98 <= arnoldi <= exact * (1 + 1e-10), (scene, arnoldi, exact)

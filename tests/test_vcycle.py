@@ -149,3 +149,16 @@ def test_bench_vcycle_runs_and_checks_the_bits(tmp_path) -> None:
     rec = json.loads(out.read_text())
     assert rec["same_bits"] and rec["cg_numba_iterations"] == rec["cg_plain_iterations"]
     assert rec["vcycle_numba_s"] > 0 and rec["levels"] >= 2
+
+
+@numba_or_skip
+def test_matvec_kernel_gives_scipys_bits() -> None:
+    """``matvec`` (the ρ estimate's product) equals scipy's BSR product bit for bit."""
+    from ffdem.solvers import _vcycle_kernels as vk
+
+    A, _, _ = linear_system(build_scene("seed", 300))
+    A = amg_setup.as_bsr6(A)
+    x = np.random.default_rng(1).standard_normal(A.shape[0])
+    y = np.empty_like(x)
+    vk.matvec(A.indptr, A.indices, A.data, x, y)
+    assert np.array_equal(y, A @ x)

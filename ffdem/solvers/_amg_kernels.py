@@ -403,3 +403,69 @@ def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
                     for y in range(6):
                         cx[m, y, x] = cx[q, x, y]
     return cx
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def fit_candidates(ap, aj, B, tol, tx, R):
+    """Tentative prolongator blocks and coarse modes, in pyamg's order of arithmetic.
+
+    ``(ap, aj)``: the aggregation (n_fine × n_coarse CSR, one entry per
+    aggregated node); ``B``: (n_fine·K1, K2) near-nullspace; ``tx``: (nnz, K1,
+    K2) output, the block of CSR entry p (fine row i, aggregate aj[p]) in CSR
+    order, so that ``(tx, aj, ap)`` is T in BSR; ``R``: (n_coarse·K2, K2)
+    output. Per aggregate, its members' B blocks stacked in increasing fine
+    order (pyamg's CSC order) get a modified Gram–Schmidt, column by column,
+    each sum taken in the same order as pyamg's C++ ``fit_candidates``
+    (so the bits agree); a column whose norm after orthogonalisation is at
+    most ``tol`` times its norm before is zeroed, with a zero on R's diagonal.
+    """
+    n_fine = ap.shape[0] - 1
+    k1 = B.shape[0] // n_fine
+    k2 = B.shape[1]
+    n_coarse = R.shape[0] // k2
+    start = np.zeros(n_coarse + 1, dtype=np.int64)
+    for p in range(ap[n_fine]):
+        start[aj[p] + 1] += 1
+    for j in range(n_coarse):
+        start[j + 1] += start[j]
+    fill = start[:-1].copy()
+    pos = np.empty(ap[n_fine], dtype=np.int64)  # CSR positions, aggregate by aggregate
+    for i in range(n_fine):
+        for p in range(ap[i], ap[i + 1]):
+            j = aj[p]
+            pos[fill[j]] = p
+            fill[j] += 1
+            for r in range(k1):
+                for c in range(k2):
+                    tx[p, r, c] = B[i * k1 + r, c]
+    R[...] = 0.0
+    for j in range(n_coarse):
+        for bj in range(k2):
+            norm = 0.0
+            for m in range(start[j], start[j + 1]):
+                for r in range(k1):
+                    v = tx[pos[m], r, bj]
+                    norm += v * v
+            threshold = tol * np.sqrt(norm)
+            for bi in range(bj):
+                dot = 0.0
+                for m in range(start[j], start[j + 1]):
+                    for r in range(k1):
+                        dot += tx[pos[m], r, bi] * tx[pos[m], r, bj]
+                for m in range(start[j], start[j + 1]):
+                    for r in range(k1):
+                        tx[pos[m], r, bj] -= dot * tx[pos[m], r, bi]
+                R[j * k2 + bi, bj] = dot
+            norm = 0.0
+            for m in range(start[j], start[j + 1]):
+                for r in range(k1):
+                    v = tx[pos[m], r, bj]
+                    norm += v * v
+            norm = np.sqrt(norm)
+            scale = 0.0
+            if norm > threshold:
+                scale = 1.0 / norm
+                R[j * k2 + bj, bj] = norm
+            for m in range(start[j], start[j + 1]):
+                for r in range(k1):
+                    tx[pos[m], r, bj] *= scale

@@ -123,3 +123,12 @@ def add_prolonged(pp, pj, px, e, x):
         y = _row_product(pp, pj, px, e, i)
         for k in range(6):
             x[6 * i + k] += y[k]
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def matvec(ap, aj, ax, x, y):
+    """``y = A x`` on 6 × 6 blocks, with the bits of scipy's ``bsr_matvec``."""
+    for i in range(ap.shape[0] - 1):
+        v = _row_product(ap, aj, ax, x, i)
+        for k in range(6):
+            y[6 * i + k] = v[k]

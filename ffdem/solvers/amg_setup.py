@@ -8,7 +8,8 @@ operators (docs/theory.md §10, "Hierarchy set-up"):
 - **aggregates** from the contact-stiffness graph ``w_ab = |tr K_ab[:3, :3]|``
   (:func:`contact_weights`, :func:`stiffness_aggregates`);
 - the **tentative prolongator** ``T`` and coarse modes ``B_c`` with
-  ``T B_c = B``, one QR per aggregate (pyamg's C++ ``fit_candidates``);
+  ``T B_c = B``, one QR per aggregate (pyamg's C++ ``fit_candidates``, or
+  its numba twin :func:`tentative_prolongator`, which gives the same bits);
 - the **smoothed prolongator** ``P = T − (ω/ρ) D⁻¹ S T``, ``S = A`` or ``A``
   filtered to the strong graph, in which case the update is projected so that
   it leaves ``B_c`` alone (pyamg's ``satisfy_constraints``); ``ρ`` is pyamg's
@@ -192,6 +193,51 @@ def stiffness_aggregates(
 
 
 # ------------------------------------------------------------ block products
+def tentative_prolongator(
+    agg: sp.csr_matrix, B: np.ndarray, use_numba: bool, tol: float = 1e-10
+) -> tuple[sp.bsr_matrix, np.ndarray]:
+    """Tentative prolongator T and coarse modes ``B_c``, with ``T B_c = B`` per aggregate.
+
+    Parameters
+    ----------
+    agg : (n_fine, n_coarse) csr_matrix
+        Aggregation, one entry per aggregated node.
+    B : (n_fine·K1, K2) array
+        Near-nullspace of the level.
+    use_numba : bool
+        The numba kernel (float64 B) or pyamg's ``fit_candidates`` (the
+        reference, any dtype).
+    tol : float
+        pyamg's drop tolerance for locally dependent modes.
+
+    Returns
+    -------
+    T : (n_fine·K1, n_coarse·K2) bsr_matrix, K1 × K2 blocks, one per aggregated row
+    B_c : (n_coarse·K2, K2) array
+
+    The kernel (:func:`ffdem.solvers._amg_kernels.fit_candidates`) runs the
+    same Gram–Schmidt in the same order of sums as pyamg's C++ loop and gives
+    its bits, but writes T's blocks straight in row order: pyamg's wrapper
+    fills them per aggregate, then makes two more copies of them (a block
+    transpose and a BSR transpose), 0.3 GB each at 10⁶ blocks.
+    """
+    B = np.asarray(B)
+    n_fine, n_coarse = agg.shape
+    if not use_numba or B.dtype != np.float64 or B.ndim != 2 or B.shape[0] % n_fine:
+        from pyamg.aggregation.tentative import fit_candidates
+
+        return fit_candidates(agg, B, tol)
+    k1, k2 = B.shape[0] // n_fine, B.shape[1]
+    agg = agg if agg.format == "csr" else agg.tocsr()
+    tx = np.empty((agg.nnz, k1, k2))
+    Bc = np.empty((n_coarse * k2, k2))
+    _kernels().fit_candidates(agg.indptr, agg.indices, np.ascontiguousarray(B), tol, tx, Bc)
+    T = sp.bsr_matrix(
+        (tx, agg.indices.copy(), agg.indptr.copy()), shape=(n_fine * k1, n_coarse * k2)
+    )
+    return T, Bc
+
+
 def bsr_matmat(A: sp.bsr_matrix, B: sp.bsr_matrix, use_numba: bool) -> sp.bsr_matrix:
     """``A B`` on BSR blocks, sorted; numba Gustavson loops or scipy's ``bsr_matmat``."""
     if not use_numba:
@@ -279,12 +325,28 @@ def _inverse_sqrt(dinv: np.ndarray, diagonal: bool) -> np.ndarray:
     return np.einsum("kij,kj,klj->kil", V, np.sqrt(np.maximum(w, 0.0)), V)
 
 
+def _product(S: sp.bsr_matrix, use_numba: bool) -> Any:
+    """``x ↦ S x``: scipy's, or the numba kernel with scipy's bits into one reused vector."""
+    if not (use_numba and S.blocksize == (6, 6) and S.dtype == np.float64):
+        return lambda x: S @ x
+    from ._vcycle_kernels import matvec
+
+    y = np.empty(S.shape[0])
+
+    def apply(x: np.ndarray) -> np.ndarray:
+        matvec(S.indptr, S.indices, S.data, x, y)
+        return y
+
+    return apply
+
+
 def spectral_radius_lanczos(
     S: sp.bsr_matrix,
     dinv: np.ndarray,
     diagonal: bool,
     steps: int = LANCZOS_STEPS,
     tol: float = LANCZOS_TOL,
+    use_numba: bool = False,
 ) -> float:
     """``ρ(D⁻¹ S)`` by symmetric Lanczos on ``G S G``, ``G = D^{-1/2}`` (docs/theory.md §10).
 
@@ -296,7 +358,9 @@ def spectral_radius_lanczos(
     stops when the residual bound ``β_k |s_k|`` of θ's Ritz pair is below
     ``tol θ``, or after ``steps`` products. The start vector is fixed (numpy
     generator seeded with 0), so hierarchies are reproducible without
-    touching the global generator.
+    touching the global generator. ``use_numba``: the products ``S x`` by
+    the V-cycle's numba kernel into one reused vector (float64 6 × 6 BSR;
+    scipy's bits, so the same ρ).
     """
     from scipy.linalg import eigh_tridiagonal
 
@@ -309,6 +373,7 @@ def spectral_radius_lanczos(
             return G * x
         return np.einsum("kij,kj->ki", G, x.reshape(nb, 6)).reshape(-1)
 
+    product = _product(S, use_numba)
     v = np.random.default_rng(0).random(n)
     v /= np.linalg.norm(v)
     v_prev = np.zeros(n)
@@ -317,7 +382,7 @@ def spectral_radius_lanczos(
     beta = 0.0
     theta = 0.0
     for _ in range(min(steps, n)):
-        w = apply_g(S @ apply_g(v))
+        w = apply_g(product(apply_g(v)))
         alpha = float(v @ w)
         w -= alpha * v
         if beta:
@@ -340,12 +405,16 @@ RHO_ESTIMATES = ("lanczos", "arnoldi")
 
 
 def spectral_radius(
-    S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool, method: str = "lanczos"
+    S: sp.bsr_matrix,
+    dinv: np.ndarray,
+    diagonal: bool,
+    method: str = "lanczos",
+    use_numba: bool = False,
 ) -> float:
     """``ρ(D⁻¹ S)``: :func:`spectral_radius_lanczos` or :func:`spectral_radius_arnoldi`."""
     if method == "arnoldi":
         return spectral_radius_arnoldi(S, dinv, diagonal)
-    return spectral_radius_lanczos(S, dinv, diagonal)
+    return spectral_radius_lanczos(S, dinv, diagonal, use_numba=use_numba)
 
 
 def smoothed_prolongator(
@@ -392,7 +461,7 @@ def smoothed_prolongator(
             S = sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6))
             S.sort_indices()
     dinv = block_diagonal_inverse(S, weighting)
-    scale = omega / spectral_radius(S, dinv, weighting != "block", rho_estimate)
+    scale = omega / spectral_radius(S, dinv, weighting != "block", rho_estimate, use_numba)
     U = bsr_matmat(S, T, use_numba)
     del S
     if use_numba:
@@ -407,8 +476,9 @@ def smoothed_prolongator(
 
         satisfy_constraints(U, Bc, compute_BtBinv(Bc, U))
     if use_numba:
-        T = T.copy()
-        T.sort_indices()
+        if not T.has_sorted_indices:  # a copy: the caller's T is left as it was
+            T = T.copy()
+            T.sort_indices()
         _kernels().subtract_from(T.indptr, T.indices, T.data, U.indptr, U.indices, U.data)
         return U
     P = T - U
@@ -631,14 +701,12 @@ def build_hierarchy(
     keep_modes = not isinstance(B, DisposableModes)
     levels[0].A, levels[0].B = A, (B.take() if isinstance(B, DisposableModes) else B)
     del B
-    from pyamg.aggregation.tentative import fit_candidates
-
     if np.dtype(dtype) not in (np.float64, np.float32):
         raise ValueError(f"build_hierarchy: dtype must be float64 or float32, got {dtype!r}")
     narrow = np.dtype(dtype) == np.float32
     for agg, C in zip(aggs, strong, strict=True):
         Al = levels[-1].A  # float64 until the level below it is built
-        T, Bc = fit_candidates(agg, levels[-1].B)
+        T, Bc = tentative_prolongator(agg, levels[-1].B, fast)
         if not keep_modes and len(levels) == 1:
             levels[0].B = None  # the fine modes' last use (DisposableModes)
         P = smoothed_prolongator(Al, T, C, Bc, omega, filter_entries, weighting, fast, rho_estimate)
