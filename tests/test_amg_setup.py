@@ -450,3 +450,27 @@ def test_solve_releases_its_hierarchy_and_reuses_the_aggregates() -> None:
     mine = AMGSolver(tol=1e-8)  # a caller's instance is left as it is
     ffdem.solve(model, method=mine)
     assert mine._ml is not None
+
+
+@numba_or_skip
+def test_diagonal_jacobi_kernels_equal_the_block_ones(system) -> None:
+    """The point-diagonal D⁻¹ kernels give the values of the (nb, 6, 6) block path.
+
+    Why: with pyamg's default point-diagonal weighting the lean set-up keeps
+    D⁻¹ as its (nb, 6) diagonal and scales ``S T`` by it directly; that must
+    be the same D⁻¹ (zeros where the diagonal is zero) and the same scaled
+    blocks as the general 6 × 6 product, whose off-diagonal terms are zeros.
+    """
+    _, A, _, _ = system
+    k = amg_setup._kernels()
+    full = amg_setup.block_diagonal_inverse(A, "diagonal")
+    d = k.diagonal_inverse(A.indptr, A.indices, A.data)
+    assert np.array_equal(d, np.einsum("kii->ki", full))
+    assert np.count_nonzero(full) == np.count_nonzero(d)  # nothing off the diagonal
+    Z = A.copy()
+    Z.data[np.flatnonzero(np.repeat(np.arange(A.shape[0] // 6), np.diff(A.indptr)) == 0)] = 0.0
+    assert np.all(k.diagonal_inverse(Z.indptr, Z.indices, Z.data)[0] == 0.0)  # zero diagonal
+    U1, U2 = A.data.copy(), A.data.copy()
+    k.scale_block_rows(A.indptr, U1, full, 0.37)
+    k.scale_block_rows_diagonal(A.indptr, U2, d, 0.37)
+    assert np.array_equal(U1, U2)

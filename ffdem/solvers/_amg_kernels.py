@@ -469,3 +469,36 @@ def fit_candidates(ap, aj, B, tol, tx, R):
             for m in range(start[j], start[j + 1]):
                 for r in range(k1):
                     tx[pos[m], r, bj] *= scale
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def diagonal_inverse(ap, aj, ax):
+    """``1 / A_ii`` of each point (nb, r), zero where ``A_ii`` is zero (pyamg's rule)."""
+    n = ap.shape[0] - 1
+    r = ax.shape[1]
+    d = np.zeros((n, r), dtype=ax.dtype)
+    for i in range(n):
+        for p in range(ap[i], ap[i + 1]):
+            if aj[p] == i:
+                for x in range(r):
+                    if ax[p, x, x] != 0.0:
+                        d[i, x] = 1.0 / ax[p, x, x]
+                break
+    return d
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def scale_block_rows_diagonal(cp, cx, d, scale):
+    """``C_ij ← scale · diag(d_i) C_ij`` in place: :func:`scale_block_rows` for a diagonal D⁻¹.
+
+    Same values as the full 6 × 6 product with zeros off the diagonal (the
+    zero terms add nothing), in a sixth of the multiplications.
+    """
+    n = cp.shape[0] - 1
+    r = cx.shape[1]
+    c = cx.shape[2]
+    for i in range(n):
+        for q in range(cp[i], cp[i + 1]):
+            for x in range(r):
+                for y in range(c):
+                    cx[q, x, y] = scale * (d[i, x] * cx[q, x, y])

@@ -280,6 +280,11 @@ def block_diagonal_inverse(S: sp.bsr_matrix, weighting: str) -> np.ndarray:
     return out
 
 
+def _diagonal(dinv: np.ndarray) -> np.ndarray:
+    """The (nb, 6) diagonal of ``D⁻¹``, given as (nb, 6, 6) blocks or as that diagonal."""
+    return dinv if dinv.ndim == 2 else np.einsum("kii->ki", dinv)
+
+
 def seed_spectral_estimate(seed: int) -> None:
     """Seed the start vector of the ρ estimate on both paths (reproducible hierarchies).
 
@@ -299,7 +304,7 @@ def spectral_radius_arnoldi(S: sp.bsr_matrix, dinv: np.ndarray, diagonal: bool) 
     from pyamg.util.linalg import approximate_spectral_radius
 
     nb = dinv.shape[0]
-    d = np.einsum("kii->ki", dinv).reshape(-1).copy()
+    d = _diagonal(dinv).reshape(-1).copy()
 
     def matvec(x: np.ndarray) -> np.ndarray:
         y = S @ x.reshape(-1)
@@ -320,7 +325,7 @@ LANCZOS_TOL = 0.01
 def _inverse_sqrt(dinv: np.ndarray, diagonal: bool) -> np.ndarray:
     """``D^{-1/2}`` from ``D⁻¹`` (nb, 6, 6): per entry, or per block by eigh (pinv-sqrt)."""
     if diagonal:
-        return np.sqrt(np.maximum(np.einsum("kii->ki", dinv).reshape(-1), 0.0))
+        return np.sqrt(np.maximum(_diagonal(dinv).reshape(-1), 0.0))
     w, V = np.linalg.eigh(0.5 * (dinv + dinv.transpose(0, 2, 1)))
     return np.einsum("kij,kj,klj->kil", V, np.sqrt(np.maximum(w, 0.0)), V)
 
@@ -460,11 +465,16 @@ def smoothed_prolongator(
             ones = sp.bsr_matrix((np.ones((C.nnz, 6, 6)), C.indices, C.indptr), shape=A.shape)
             S = sp.bsr_matrix(A.multiply(ones), blocksize=(6, 6))
             S.sort_indices()
-    dinv = block_diagonal_inverse(S, weighting)
+    if use_numba and weighting != "block":  # D⁻¹ as its (nb, 6) diagonal only
+        dinv = _kernels().diagonal_inverse(S.indptr, S.indices, S.data)
+    else:
+        dinv = block_diagonal_inverse(S, weighting)
     scale = omega / spectral_radius(S, dinv, weighting != "block", rho_estimate, use_numba)
     U = bsr_matmat(S, T, use_numba)
     del S
-    if use_numba:
+    if use_numba and dinv.ndim == 2:
+        _kernels().scale_block_rows_diagonal(U.indptr, U.data, dinv, scale)
+    elif use_numba:
         _kernels().scale_block_rows(U.indptr, U.data, dinv, scale)
     else:
         U.data[...] = scale * np.einsum(
