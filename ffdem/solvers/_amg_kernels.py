@@ -15,8 +15,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._slp import njit_slp
 
-@njit(cache=True, nogil=True, boundscheck=False)
+
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def contact_weights(indptr, indices, data):
     """CSR arrays of ``w_ab = |tr A_ab[:3, :3]|`` over off-diagonal, nonzero blocks."""
     nb = indptr.shape[0] - 1
@@ -44,7 +46,7 @@ def contact_weights(indptr, indices, data):
     return wp, wj, wx
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def strong_graph(wp, wj, wx, theta):
     """Strong connections ``w_ab ≥ θ √(w_a w_b)`` plus a unit diagonal, sorted CSR."""
     n = wp.shape[0] - 1
@@ -82,7 +84,7 @@ def strong_graph(wp, wj, wx, theta):
     return cp, cj, cx
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def coarse_graph(wp, wj, wx, agg, n_agg):
     """``Aggᵀ W Agg`` without its diagonal: weights summed between aggregates, sorted CSR."""
     n = wp.shape[0] - 1
@@ -127,7 +129,7 @@ def coarse_graph(wp, wj, wx, agg, n_agg):
     return cp, cols[:q].copy(), vals[:q].copy()
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def bsr_spgemm_pattern(ap, aj, bp, bj, n_cols):
     """Block pattern of ``A B`` (sorted within rows)."""
     n = ap.shape[0] - 1
@@ -216,7 +218,7 @@ def _block_madd_tn(cx, q, px, p, bx, b):
         cx[q, x, 5] = c5
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def bsr_spgemm_values(ap, aj, ax, bp, bj, bx, cp, cj, n_cols, cx):
     """Blocks of ``C = A B`` on the pattern ``(cp, cj)``: ``C_ij = Σ_k A_ik B_kj``.
 
@@ -246,7 +248,7 @@ def bsr_spgemm_values(ap, aj, ax, bp, bj, bx, cp, cj, n_cols, cx):
                                 cx[q, x, y] += v * bx[b, z, y]
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def scale_block_rows(cp, cx, dinv, scale):
     """``C_ij ← scale · Dinv_i C_ij`` in place (``dinv`` is (n, r, r))."""
     n = cp.shape[0] - 1
@@ -266,7 +268,7 @@ def scale_block_rows(cp, cx, dinv, scale):
                     cx[q, x, y] = tmp[x, y]
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def subtract_from(tp, tj, tx, up, uj, ux):
     """``U ← T − U`` in place, where the pattern of T lies inside that of U."""
     n = tp.shape[0] - 1
@@ -280,7 +282,7 @@ def subtract_from(tp, tj, tx, up, uj, ux):
                     break
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def filter_blocks(ap, aj, ax, cp, cj):
     """Blocks of A whose block position is in the (sorted) graph C; A sorted too."""
     n = ap.shape[0] - 1
@@ -300,7 +302,7 @@ def filter_blocks(ap, aj, ax, cp, cj):
     return fp, aj[idx], ax[idx]
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def transpose_pattern(pp, pj, n_cols):
     """CSR pattern ``(indptr, indices)`` of Pᵀ, rows sorted (as a counting sort leaves them)."""
     n = pp.shape[0] - 1
@@ -319,7 +321,7 @@ def transpose_pattern(pp, pj, n_cols):
     return tp, ti
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def bsr_rmatvec(pp, pj, px, x, n_cols):
     """``y = Pᵀ x`` from P's own 6 × 6 blocks (no stored transpose): ``y_c += P_icᵀ x_i``.
 
@@ -351,7 +353,7 @@ def bsr_rmatvec(pp, pj, px, x, n_cols):
     return y
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
     """Blocks of the symmetric ``A_c = Pᵀ A P`` with only the upper blocks ``J ≥ I`` summed.
 
@@ -405,7 +407,7 @@ def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
     return cx
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def fit_candidates(ap, aj, B, tol, tx, R):
     """Tentative prolongator blocks and coarse modes, in pyamg's order of arithmetic.
 
@@ -471,7 +473,7 @@ def fit_candidates(ap, aj, B, tol, tx, R):
                     tx[pos[m], r, bj] *= scale
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def diagonal_inverse(ap, aj, ax):
     """``1 / A_ii`` of each point (nb, r), zero where ``A_ii`` is zero (pyamg's rule)."""
     n = ap.shape[0] - 1
@@ -487,7 +489,7 @@ def diagonal_inverse(ap, aj, ax):
     return d
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def scale_block_rows_diagonal(cp, cx, d, scale):
     """``C_ij ← scale · diag(d_i) C_ij`` in place: :func:`scale_block_rows` for a diagonal D⁻¹.
 

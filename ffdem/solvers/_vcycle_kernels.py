@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from numba import njit
 
+from ._slp import njit_slp
+
 
 @njit(inline="always")
 def _dot(a, k, x0, x1, x2, x3, x4, x5):
@@ -34,7 +36,7 @@ def _chain(y, a, k, x0, x1, x2, x3, x4, x5):
     return y + a[k, 3] * x3 + a[k, 4] * x4 + a[k, 5] * x5
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def _row(ap, aj, ax, x, b, dinv, i, lower):
     """Relax block row ``i`` in place (one step of the sweep).
 
@@ -66,7 +68,7 @@ def _row(ap, aj, ax, x, b, dinv, i, lower):
         x[q + k] = _dot(d, k, v0, v1, v2, v3, v4, v5)
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def symmetric_sweeps(ap, aj, ax, x, b, dinv, iterations, zero_start):
     """``iterations`` × (forward sweep, backward sweep) over the block rows, in place.
 
@@ -103,7 +105,7 @@ def _row_product(ap, aj, ax, x, i):
     return y0, y1, y2, y3, y4, y5
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def residual(ap, aj, ax, x, b, r):
     """``r = b − A x`` on 6 × 6 blocks, ``A x`` summed as scipy's ``bsr_matvec`` does.
 
@@ -116,7 +118,7 @@ def residual(ap, aj, ax, x, b, r):
             r[6 * i + k] = b[6 * i + k] - y[k]
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def add_prolonged(pp, pj, px, e, x):
     """``x += P e`` in place, ``P e`` formed in P's precision as scipy's matvec does."""
     for i in range(pp.shape[0] - 1):
@@ -125,7 +127,7 @@ def add_prolonged(pp, pj, px, e, x):
             x[6 * i + k] += y[k]
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def matvec(ap, aj, ax, x, y):
     """``y = A x`` on 6 × 6 blocks, with the bits of scipy's ``bsr_matvec``."""
     for i in range(ap.shape[0] - 1):

@@ -1,0 +1,76 @@
+"""ffdem's block kernels are compiled with LLVM's SLP vectoriser, and only they are.
+
+Why: the vectoriser is what makes the 6 × 6 block loops of the set-up and
+the V-cycle about 1.3–2× faster (docs/performance.md, "SLP vectorisation");
+numba keeps it off by default, so ffdem switches it on around the
+compilation of its own kernels only, and must put numba's switch back.
+The kernels' results under it are checked bit for bit against their twins
+in tests/test_amg_setup.py and tests/test_vcycle.py.
+"""
+
+from __future__ import annotations
+
+import platform
+
+import numpy as np
+import pytest
+
+numba = pytest.importorskip("numba")
+
+from numba.core import config  # noqa: E402
+
+from ffdem.solvers import _slp  # noqa: E402
+
+
+def _four_lanes(a, b, c):
+    # c[i] += a[i] @ b with the row of c in four scalars: the block kernels' pattern
+    for i in range(a.shape[0]):
+        c0, c1, c2, c3 = c[i, 0], c[i, 1], c[i, 2], c[i, 3]
+        for z in range(4):
+            v = a[i, z]
+            c0 += v * b[z, 0]
+            c1 += v * b[z, 1]
+            c2 += v * b[z, 2]
+            c3 += v * b[z, 3]
+        c[i, 0], c[i, 1], c[i, 2], c[i, 3] = c0, c1, c2, c3
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="checks x86 packed instructions")
+def test_njit_slp_packs_and_restores_numbas_switch(monkeypatch) -> None:
+    monkeypatch.delenv("FFDEM_NUMBA_SLP", raising=False)
+    before = config.SLP_VECTORIZE
+    packed = _slp.njit_slp()(_four_lanes)
+    plain = numba.njit(_four_lanes)
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((9, 4)), rng.standard_normal((4, 4))
+    c1, c2 = np.zeros((9, 4)), np.zeros((9, 4))
+    packed(a, b, c1)
+    plain(a, b, c2)
+    assert np.array_equal(c1, c2)  # the same bits either way
+    assert config.SLP_VECTORIZE == before  # numba's default is back
+    asm_packed = packed.inspect_asm(packed.signatures[0])
+    asm_plain = plain.inspect_asm(plain.signatures[0])
+    assert "mulpd" in asm_packed  # packed doubles (vmulpd with AVX)
+    if before == 0:
+        assert "mulpd" not in asm_plain  # numba's default does not pack this loop
+
+
+def test_ffdem_numba_slp_0_gives_numbas_own_njit(monkeypatch) -> None:
+    monkeypatch.setenv("FFDEM_NUMBA_SLP", "0")
+    assert not _slp.slp_enabled()
+    d = _slp.njit_slp()(_four_lanes)
+    assert "compile" not in vars(d)  # the dispatcher is left as numba made it
+    monkeypatch.setenv("FFDEM_NUMBA_SLP", "1")
+    assert _slp.slp_enabled()
+
+
+def test_bench_slp_runs_and_checks_the_bits(tmp_path) -> None:
+    """The SLP benchmark runs at 10³ blocks and its two copies give the same bits."""
+    from ffdem.benchmarks import bench_slp
+
+    out = tmp_path / "slp.json"
+    result = bench_slp.main(["--blocks", "1e3", "--repeat", "2", "--json", str(out)])
+    assert out.exists() and result["kernels"]
+    for name, r in result["kernels"].items():
+        assert r["same_bits"], name
+        assert r["slp"] > 0 and r["plain"] > 0
