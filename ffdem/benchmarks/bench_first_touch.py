@@ -15,7 +15,10 @@ a virtual machine").
 Three measurements, each of ``--gib`` GiB in arrays of ``--chunk-mib`` MiB
 filled with ones, in one fresh interpreter per repeat:
 
-1. **fresh**: memory the process never had;
+1. **fresh**: memory the process never had, after ``--pause`` seconds of
+   sleep at the start (so that it is not memory that the previous
+   interpreter, or another process, freed a moment ago: the kernel hands
+   such pages out again, and they are cheap, phase 2);
 2. **recycled at once**: the same amount again, right after freeing the first;
 3. **recycled after a pause**: freed, ``--pause`` seconds of sleep, then the
    same amount again (the host may have taken the freed pages back by then).
@@ -61,7 +64,7 @@ def measure(gib: float, chunk_mib: int, pause: float) -> dict[str, Any]:
     actual = max(1, round(gib * 1024 / chunk_mib)) * chunk_mib / 1024
     rec: dict[str, Any] = {"gib": actual, "chunk_mib": chunk_mib, "pause_s": pause}
     for phase in PHASES:
-        if phase == "recycled_after_pause":
+        if phase != "recycled_at_once":
             time.sleep(pause)
         arrays, wall, system = _fill(gib, chunk_mib)
         rec[phase] = {"wall_s_per_gib": wall / actual, "system_s_per_gib": system / actual}
