@@ -302,15 +302,22 @@ def filter_blocks(ap, aj, ax, cp, cj):
     return fp, aj[idx], ax[idx]
 
 
+@njit(inline="always")
+def _column_starts(pj, nnz, n_cols):
+    """Where each column's entries start in a column-by-column order (a counting sort's prefix)."""
+    tp = np.zeros(n_cols + 1, dtype=np.int64)
+    for q in range(nnz):
+        tp[pj[q] + 1] += 1
+    for c in range(n_cols):
+        tp[c + 1] += tp[c]
+    return tp
+
+
 @njit_slp(cache=True, nogil=True, boundscheck=False)
 def transpose_pattern(pp, pj, n_cols):
     """CSR pattern ``(indptr, indices)`` of Pᵀ, rows sorted (as a counting sort leaves them)."""
     n = pp.shape[0] - 1
-    tp = np.zeros(n_cols + 1, dtype=np.int64)
-    for q in range(pp[n]):
-        tp[pj[q] + 1] += 1
-    for c in range(n_cols):
-        tp[c + 1] += tp[c]
+    tp = _column_starts(pj, pp[n], n_cols)
     fill = tp[:-1].copy()
     ti = np.empty(pp[n], dtype=pj.dtype)
     for i in range(n):
@@ -425,11 +432,7 @@ def fit_candidates(ap, aj, B, tol, tx, R):
     k1 = B.shape[0] // n_fine
     k2 = B.shape[1]
     n_coarse = R.shape[0] // k2
-    start = np.zeros(n_coarse + 1, dtype=np.int64)
-    for p in range(ap[n_fine]):
-        start[aj[p] + 1] += 1
-    for j in range(n_coarse):
-        start[j + 1] += start[j]
+    start = _column_starts(aj, ap[n_fine], n_coarse)
     fill = start[:-1].copy()
     pos = np.empty(ap[n_fine], dtype=np.int64)  # CSR positions, aggregate by aggregate
     for i in range(n_fine):
