@@ -331,3 +331,25 @@ def test_mpi_mohr_coulomb_newton(mpi_report: dict, r: int) -> None:
     assert got["load_factor"] == 1.0
     assert got["slipping_contacts"] == got["slipping_ref"] > 0
     assert got["dof_error"] < 1e-6
+
+
+def test_baij_matrix_is_converted_in_place_not_copied(petsc: None) -> None:
+    """A BAIJ matrix becomes the one AIJ matrix of both CG and GAMG: no copy is held.
+
+    Why: docs/scaling.md counts one matrix per rank during GAMG's set-up and
+    CG; a second (BAIJ) copy would be 2 kB per owned block more, and the
+    per-rank memory figures would no longer hold.
+    """
+    from petsc4py import PETSc
+
+    from ffdem.solvers.petsc import KrylovSolve, create_baij
+
+    n = 4
+    indptr = np.arange(n + 1)
+    values = np.stack([np.eye(6) * (i + 2.0) for i in range(n)])
+    A = create_baij(PETSc, PETSc.COMM_SELF, n, indptr, np.arange(n), values)
+    assert "baij" in A.getType()
+    ksp = KrylovSolve(A, "gamg", {}, 1e-10, near_null=np.tile(np.eye(6), (n, 1)))
+    amat, pmat = ksp.ksp.getOperators()
+    assert "baij" not in A.getType() and A.getType().endswith("aij")
+    assert amat.handle == pmat.handle == A.handle

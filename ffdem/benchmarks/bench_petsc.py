@@ -11,7 +11,7 @@ The driver (run it without mpiexec) launches one ``mpiexec -n P`` worker per
   model from the same script, so this does not shrink with P);
 - ``partition``: PT-Scotch on the contact graph (0 on one rank);
 - ``assemble``: this rank's contact stiffnesses and block rows into BAIJ;
-- ``setup``: the AIJ copy for GAMG and GAMG's hierarchy;
+- ``setup``: the in-place BAIJ → AIJ conversion for GAMG and GAMG's hierarchy;
 - ``solve``: the CG iterations; ``total``: ``ffdem.solve`` end to end, with
   the gather and the post-processing on every rank.
 

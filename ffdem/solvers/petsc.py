@@ -180,22 +180,24 @@ class KrylovSolve:
         self.ksp = self._make(A)
 
     def _operators(self, A: Any) -> tuple[Any, Any]:
-        """(Amat, Pmat) for the KSP.
+        """(Amat, Pmat) for the KSP: one AIJ matrix for both.
 
         PETSc 3.18's GAMG cannot build its graph from BAIJ (``MatCreateGraph``
         is AIJ-only) and MUMPS' Cholesky takes AIJ, so a BAIJ matrix is
-        preconditioned from an AIJ conversion (block size 6 kept); CG's
-        products stay on the BAIJ matrix, whose 6 × 6 kernels are faster.
-        MUMPS (preonly) uses the AIJ copy for both. An AIJ matrix is used as is.
+        converted to AIJ (block size kept) **in place**: petsc4py's
+        ``convert`` without ``out`` replaces the matrix itself, so the
+        caller's ``A`` is AIJ from here on and no second copy is held (a BAIJ
+        copy for CG's products would cost 2 kB per owned block more, during
+        GAMG's set-up too). CG multiplies with the same AIJ matrix that GAMG
+        preconditions from. An AIJ matrix is used as is.
         """
-        if "baij" not in A.getType():
-            P = A
-        else:
-            P = A.convert("aij")
+        P = A
+        if "baij" in A.getType():
+            A.convert("aij")  # in place (out=None means A itself): A is P
         if self.near_null is not None:
             # GAMG reads the near-null space from the matrix it preconditions from.
             set_near_nullspace(self.PETSc, P, self.near_null)
-        return (P if self.kind == "mumps" else A), P
+        return P, P
 
     def _make(self, A: Any) -> Any:
         PETSc = self.PETSc
