@@ -1,11 +1,12 @@
 """ffdem's block kernels are compiled with LLVM's SLP vectoriser, and only they are.
 
-Why: the vectoriser is what makes the 6 × 6 block loops of the set-up and
-the V-cycle about 1.3–2× faster (docs/performance.md, "SLP vectorisation");
+Why: the vectoriser is what makes the Galerkin products of the set-up
+1.4–1.7× faster (docs/performance.md, "SLP vectorisation and leaner set-up kernels");
 numba keeps it off by default, so ffdem switches it on around the
 compilation of its own kernels only, and must put numba's switch back.
-The kernels' results under it are checked bit for bit against their twins
-in tests/test_amg_setup.py and tests/test_vcycle.py.
+The kernels' results under it are checked against their twins (bit for
+bit, or to round-off where a twin sums in another order) in
+tests/test_amg_setup.py and tests/test_vcycle.py.
 """
 
 from __future__ import annotations
