@@ -44,6 +44,9 @@ def slp_enabled() -> bool:
 
 @contextlib.contextmanager
 def _slp_on() -> Iterator[None]:
+    if not hasattr(config, "SLP_VECTORIZE"):  # a numba without the switch: its default
+        yield
+        return
     old = config.SLP_VECTORIZE
     config.SLP_VECTORIZE = 1
     try:
