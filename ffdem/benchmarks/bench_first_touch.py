@@ -2,11 +2,13 @@
 
 A process that fills memory it has never used makes the kernel supply and
 zero each page at its first touch; that time shows up as the process's
-*system* CPU time. On a physical machine it costs about a tenth of a second
-per GiB (the zeroing). On a virtual machine whose host takes the guest's
-free pages back (a virtio balloon with free-page reporting, as on the
-machines this project runs on), a page is also supplied again by the host at
-its next first touch, and that can cost 10–50 times more. It is then the
+*system* CPU time. The zeroing alone is about 0.15 s per GiB (what memory
+recycled at once costs, phase 2 below). On a virtual machine whose host
+takes the guest's free pages back (what a virtio balloon with free-page
+reporting does; the machines this project runs on are KVM guests with a
+virtio balloon driver), a page is also supplied again by the host at its
+next first touch; on these machines that cost 25–60 times more (3.7–9 s per
+GiB, phases 1 and 3, in one session of 2026-12-17). It is then the
 largest part of a 10⁶-block solve's system time: the solve touches its peak
 memory (7.3 GiB) at least once, and memory freed and reused seconds later
 may have been handed back in between (docs/performance.md, "First touches on
