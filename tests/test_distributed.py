@@ -294,8 +294,8 @@ def mpi_report(petsc: None, tmp_path_factory: pytest.TempPathFactory) -> dict:
 RUNS = [
     f"{scene}-{solver}"
     for scene in ("supported", "floating", "arch")
-    for solver in ("mumps", "gamg")
-] + ["supported-gamg-lean"]
+    for solver in ("mumps", "gamg", "sa")
+] + ["supported-gamg-lean", "supported-sa-lu"]
 
 
 @pytest.mark.parametrize("run", RUNS)
@@ -310,6 +310,29 @@ def test_mpi_distributed_matches_serial(mpi_report: dict, run: str, r: int) -> N
     for key in ("dofs", "halo_dofs", "stress", "recovered", "reactions", "contacts"):
         assert got[key] <= bound, (key, got[key])
     assert got["halo_nan"]  # halo stresses (raw and recovered) are not claimed
+
+
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_sa_builds_its_levels(mpi_report: dict, r: int) -> None:
+    """``petsc_solver="sa"`` really went through ffdem's levels (down to 10 block rows
+    here), and a model within the coarsest size is solved by the coarse LU alone."""
+    rep = mpi_report[r]
+    assert rep["supported-sa"]["levels"][0] == 240 and len(rep["supported-sa"]["levels"]) >= 3
+    assert rep["arch-sa"]["levels"][0] == 24 and len(rep["arch-sa"]["levels"]) >= 2
+    assert rep["supported-sa-lu"]["levels"] == [240] and rep["supported-sa-lu"]["iterations"] == 1
+
+
+@pytest.mark.parametrize("r", [0, 1])
+def test_mpi_sa_products_equal_the_serial_ones(mpi_report: dict, r: int) -> None:
+    """The gold reference of the distributed set-up: on every level, the prolongator and
+    the Galerkin operator that the two ranks built with halo exchanges equal scipy's
+    ``T − (ω/ρ) D⁻¹ A T`` and ``Pᵀ A P`` of the gathered rows to rounding, and the
+    Lanczos ρ (the same on both ranks) is within 2 % below the largest eigenvalue."""
+    levels = mpi_report[r]["sa_products"]
+    assert len(levels) >= 2
+    for lev in levels:
+        assert lev["P"] < 1e-13 and lev["C"] < 1e-13, lev
+        assert lev["same_rho"] and 0.98 < lev["rho_over_lambda"] <= 1.0 + 1e-12, lev
 
 
 @pytest.mark.parametrize("r", [0, 1])

@@ -70,6 +70,8 @@ RUNS = [
     "floating-gamg-auto",
     "partial-gamg-auto",
     "partial-mumps-rcb",
+    "fixed-sa-auto",
+    "partial-sa-rcb",
 ]
 
 
@@ -88,6 +90,9 @@ def test_mpi_matches_serial_direct(mpi_report: dict, run: str, r: int) -> None:
         assert got[key] <= bound, (key, got[key])
     if "gamg" in run:
         assert got["pc_type"] == "gamg" and 1 <= got["iterations"] <= 20
+    if "-sa-" in run:  # ffdem's own levels, down to 10 block rows (petsc_scenes.SA_LEVELS)
+        assert got["pc_type"] == "mg" and 1 <= got["iterations"] <= 20
+        assert got["levels"][0] == got["n_blocks"] and len(got["levels"]) >= 2
 
 
 def test_mpi_only_rank0_writes(mpi_report: dict) -> None:

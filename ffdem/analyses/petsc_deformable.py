@@ -40,10 +40,12 @@ import numpy as np
 
 from ..assembly import deformable as dfm
 from ..assembly import face_frame_D
+from ..errors import InputError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from ..parallel.partition import make_layout
 from ..solvers.petsc import create_baij, import_petsc
+from ..solvers.petsc_mg import RIGID_ONLY
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import Setup, finish
 from .deformable import NDOF, _constrained, _load_vector, block_elasticity, with_strain
@@ -157,6 +159,8 @@ def solve_petsc_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float
     timings: dict[str, float] = {}
     peak_before = _peak_rss_gb()
 
+    if opts.solver == "sa":  # ffdem's levels take 6 × 6 blocks
+        raise InputError(RIGID_ONLY)
     t = time.perf_counter()
     layout = make_layout(system, comm, opts.partitioner)
     lo, hi = layout.owned(comm.getRank())

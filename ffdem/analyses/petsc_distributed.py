@@ -54,6 +54,7 @@ from ..model import Model
 from ..parallel.distributed import DistributedBlockSystem
 from ..parallel.rows import block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
+from ..solvers.petsc_mg import hierarchy_for
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
 from .deformable import NDOF, block_elasticity, with_strain
@@ -372,13 +373,15 @@ def _assemble_and_solve(
     dg = np.diagonal(values[np.flatnonzero(indices == lo + row)], axis1=1, axis2=2)
     scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
     rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
-    A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values, bsize=nd)
-    near = None
-    if opts.solver == "gamg":  # rigid modes; zero strain components with 12 DOFs
-        rows_of = np.zeros((hi - lo, nd, 6))
-        rows_of[:, :6] = modes(system, system.owned_blocks).reshape(-1, 6, 6)
-        near = rows_of.reshape(-1, 6)
+    near = _near(system, nd) if opts.solver == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
+    hierarchy = None
+    if opts.solver == "sa":  # ffdem's levels from the same rows, before PETSc copies them
+        t = time.perf_counter()
+        hierarchy = hierarchy_for(PETSc, c.comm, (indptr, indices, values), system.offsets,
+                                  _near(system, nd), opts.petsc_options)  # fmt: skip
+        timings["sa_setup"] = time.perf_counter() - t
+    A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values, bsize=nd)
     # PETSc holds its own copy now: the NumPy rows would double K during the solve.
     del indptr, indices, values, row, cpos, dg
     peak_assemble = _peak_rss_gb()
@@ -389,8 +392,9 @@ def _assemble_and_solve(
     b_all = b.norm()
     rtol = tol * b_free / b_all if b_all > 0 and b_free > 0 else tol
     t = time.perf_counter()
-    ksp = KrylovSolve(A, opts.solver, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=near)
-    timings["setup"] = time.perf_counter() - t
+    ksp = KrylovSolve(A, opts.solver, opts.petsc_options, rtol, max_it=opts.maxiter,
+                      near_null=near, hierarchy=hierarchy)  # fmt: skip
+    timings["setup"] = time.perf_counter() - t + timings.pop("sa_setup", 0.0)
     peak_setup = _peak_rss_gb()
     t = time.perf_counter()
     its = ksp.solve(b, x)
@@ -412,6 +416,13 @@ def _assemble_and_solve(
     return {"x_owned": x_owned, "iterations": its, "residual": rel_res, "info": info,
             "peak_rss_solve_gb": peak_solve, "peak_rss_assemble_gb": peak_assemble,
             "peak_rss_setup_gb": peak_setup}  # fmt: skip
+
+
+def _near(system: DistributedBlockSystem, nd: int) -> FloatArray:
+    """(k nd, 6) rigid-mode rows of the owned blocks; zero strain components with 12 DOFs."""
+    rows_of = np.zeros((len(system.owned_blocks), nd, 6))
+    rows_of[:, :6] = modes(system, system.owned_blocks).reshape(-1, 6, 6)
+    return rows_of.reshape(-1, 6)
 
 
 def _land() -> Any:

@@ -38,6 +38,7 @@ from ..geometry.faces import FloatArray, IntArray
 from ..parallel.partition import make_layout
 from ..parallel.rows import local_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
+from ..solvers.petsc_mg import hierarchy_for
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import Setup, elastic_springs, finish
 from .result import Result
@@ -95,8 +96,17 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values)
     modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
+    levels = None
+    if kind == "sa":  # ffdem's own levels from the same rows (docs/petsc.md)
+        t = time.perf_counter()
+        rows = (loc.indptr, loc.indices, loc.values)
+        near = local_rigid_modes(system, owned_old)
+        levels = hierarchy_for(PETSc, comm, rows, layout.offsets, near, opts.petsc_options)
+        timings["sa_setup"] = time.perf_counter() - t
 
-    q_new, its, rel_res, info = krylov_solve(PETSc, A, loc, lo, hi, opts, tol, modes, timings)
+    q_new, its, rel_res, info = krylov_solve(
+        PETSc, A, loc, lo, hi, opts, tol, modes, timings, hierarchy=levels
+    )
     dofs = np.empty_like(q_new)
     dofs[layout.order] = q_new
     tau = elastic_tractions(system, dofs, D)
@@ -123,9 +133,12 @@ def describe_run(
 
 def krylov_solve(
     PETSc: Any, A: Any, loc: _Local, lo: int, hi: int, opts: PetscOptions, tol: float,
-    modes: FloatArray | None, timings: dict[str, float],
+    modes: FloatArray | None, timings: dict[str, float], hierarchy: Any = None,
 ) -> tuple[FloatArray, int, float, dict[str, Any]]:  # fmt: skip
     """Solve the distributed ``A x = b`` of :func:`_local_system`'s rows (collective).
+
+    ``hierarchy``: ffdem's levels for ``petsc_solver="sa"``
+    (:func:`ffdem.solvers.petsc_mg.hierarchy_for`), or None.
 
     The block size d (6, or 12 with deformable blocks) is that of ``loc.rhs``
     (k, d). ``tol`` is relative to the free part of the right-hand side, as in
@@ -160,8 +173,9 @@ def krylov_solve(
     rtol = tol * b_free / b_all if b_all > 0 and b_free > 0 else tol
 
     t = time.perf_counter()
-    ksp = KrylovSolve(A, kind, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=modes)
-    timings["setup"] = time.perf_counter() - t
+    ksp = KrylovSolve(A, kind, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=modes,
+                      hierarchy=hierarchy)  # fmt: skip
+    timings["setup"] = time.perf_counter() - t + timings.pop("sa_setup", 0.0)
     t = time.perf_counter()
     its = ksp.solve(b, x)
     timings["solve"] = time.perf_counter() - t

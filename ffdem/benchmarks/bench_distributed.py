@@ -130,7 +130,9 @@ def floor_gb() -> float:
     return _peak_gb()
 
 
-def worker(n: int, mode: str, out: Path, petsc_options: str | None = None) -> None:
+def worker(
+    n: int, mode: str, out: Path, petsc_options: str | None = None, solver: str = "gamg"
+) -> None:
     """Run under mpiexec: build and solve; rank 0 writes every rank's row as JSON."""
     from mpi4py import MPI
 
@@ -144,7 +146,9 @@ def worker(n: int, mode: str, out: Path, petsc_options: str | None = None) -> No
     t_build = time.perf_counter() - t
     rss_build = _peak_gb()
     counted = model_bytes(model)
-    r = ffdem.solve(model, method="petsc", tol=1e-8, petsc_options=petsc_options or None)
+    r = ffdem.solve(
+        model, method="petsc", tol=1e-8, petsc_options=petsc_options or None, petsc_solver=solver
+    )
     system = model.system
     owned = int(system.owned.sum()) if mode == "distributed" else system.n_blocks // comm.size
     row = {
@@ -152,6 +156,8 @@ def worker(n: int, mode: str, out: Path, petsc_options: str | None = None) -> No
         "n_blocks": n**3,
         "ranks": comm.size,
         "petsc_options": petsc_options or "",
+        "solver": solver,
+        "levels": (r.info.get("hierarchy") or {}).get("block_rows"),
         "load_avg": load,
         "rank": comm.rank,
         "local": system.n_blocks,
@@ -172,14 +178,16 @@ def worker(n: int, mode: str, out: Path, petsc_options: str | None = None) -> No
         out.write_text(json.dumps(rows))
 
 
-def run(n: int, mode: str, ranks: int, tmp: Path, petsc_options: str = "") -> list[dict]:
+def run(
+    n: int, mode: str, ranks: int, tmp: Path, petsc_options: str = "", solver: str = "gamg"
+) -> list[dict]:
     """Launch one worker; every rank's row."""
-    out = tmp / f"distributed_{mode}_{n}_{ranks}.json"
+    out = tmp / f"distributed_{mode}_{n}_{ranks}_{solver}.json"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x"]
     cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_distributed"]
-    cmd += ["--worker", str(n), "--mode", mode, "--out", str(out)]
+    cmd += ["--worker", str(n), "--mode", mode, "--out", str(out), "--solver", solver]
     if petsc_options:
         cmd += [f"--petsc-options={petsc_options}"]
     t = time.perf_counter()
@@ -198,6 +206,7 @@ COLUMNS = [
     ("local", "local", "{:,}"),
     ("owned", "owned", "{:,}"),
     ("bytes_per_block", "model bytes/block", "{:,.0f}"),
+    ("solver", "solver", "{}"),
     ("iterations", "CG its", "{}"),
     ("build", "build (s)", "{:.2f}"),
     ("assemble", "assemble (s)", "{:.2f}"),
@@ -280,9 +289,15 @@ def main(argv: list[str] | None = None) -> int:
         help="PETSc options added on P > 1 only, e.g. -matptap_via allatonce_merged "
         "(an algorithm of parallel matrices that one rank's matrices refuse)",
     )
+    parser.add_argument(
+        "--solver",
+        default="gamg",
+        choices=("gamg", "sa"),
+        help="petsc_solver: PETSc's GAMG (default) or ffdem's distributed smoothed aggregation",
+    )
     args = parser.parse_args(argv)
     if args.worker:
-        worker(args.worker, args.mode, args.out, args.petsc_options)
+        worker(args.worker, args.mode, args.out, args.petsc_options, args.solver)
         return 0
     tmp = args.dir
     tmp.mkdir(exist_ok=True)
@@ -290,12 +305,13 @@ def main(argv: list[str] | None = None) -> int:
     for mode in args.modes:
         for p in args.ranks:
             opts = " ".join(o for o in (args.petsc_options, args.parallel_options * (p > 1)) if o)
-            rows += run(args.n, mode, p, tmp, opts)
+            rows += run(args.n, mode, p, tmp, opts, args.solver)
     print(table(rows))
     print("\n".join(["", *ratios(rows)]))
     text = json.dumps(rows, indent=1)
     (tmp / "bench_distributed.json").write_text(text)
-    (tmp / f"bench_distributed_{args.n}.json").write_text(text)
+    suffix = "" if args.solver == "gamg" else f"_{args.solver}"
+    (tmp / f"bench_distributed_{args.n}{suffix}.json").write_text(text)
     return 0
 
 

@@ -415,6 +415,46 @@ def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
 
 
 @njit_slp(cache=True, nogil=True, boundscheck=False)
+def galerkin_values(ap, aj, ax, pp, pj, px, rp, rj, rx, cp, cj, n_coarse, cx):
+    """Blocks of ``C = Rᵀ A P`` on the pattern ``(cp, cj)``, without storing ``A P``.
+
+    One fine row of ``A P`` at a time in a coarse-sized buffer, then
+    ``C_IJ += R_iIᵀ (A P)_iJ`` for every block of row i of R. A may be
+    rectangular (a rank's owned rows with its halo columns: the rows of P
+    follow A's columns, those of R A's rows), so no symmetry is used
+    (:func:`galerkin_values_sym` is the square, symmetric case). ``cx``
+    (nnzb_c, 6, 6), zeros on entry, is the caller's.
+    """
+    n = ap.shape[0] - 1
+    acc = np.zeros((n_coarse, 6, 6), dtype=ax.dtype)
+    mark = np.full(n_coarse, -1, dtype=np.int64)
+    touched = np.empty(n_coarse, dtype=np.int64)
+    for i in range(n):
+        nt = 0
+        for a in range(ap[i], ap[i + 1]):
+            k = aj[a]
+            for b in range(pp[k], pp[k + 1]):
+                j = pj[b]
+                if mark[j] != i:
+                    mark[j] = i
+                    acc[j] = 0.0
+                    touched[nt] = j
+                    nt += 1
+                _block_madd(acc, j, ax, a, px, b)
+        tj = touched[:nt]
+        tj.sort()
+        for p in range(rp[i], rp[i + 1]):
+            c = rj[p]
+            q = cp[c]
+            for t in range(nt):
+                j = tj[t]
+                while cj[q] != j:  # both sorted, and row c of C holds every j
+                    q += 1
+                _block_madd_tn(cx, q, rx, p, acc, j)
+    return cx
+
+
+@njit_slp(cache=True, nogil=True, boundscheck=False)
 def fit_candidates(ap, aj, B, tol, tx, R):
     """Tentative prolongator blocks and coarse modes, in pyamg's order of arithmetic.
 

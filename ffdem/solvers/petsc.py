@@ -155,6 +155,9 @@ class KrylovSolve:
         More ffdem defaults (lower priority than ``petsc_options``).
     near_null : (n_local, 6) float, optional
         This rank's rows of the rigid-body modes, for GAMG.
+    hierarchy : ffdem.solvers.petsc_mg.Hierarchy, optional
+        ffdem's own levels below ``A`` (required by ``kind="sa"``): the KSP's
+        preconditioner is PCMG over them.
     """
 
     def __init__(
@@ -166,9 +169,13 @@ class KrylovSolve:
         max_it: int = 1000,
         extra_defaults: Mapping[str, str] | None = None,
         near_null: FloatArray | None = None,
+        hierarchy: Any = None,
     ) -> None:
         check_solver_type(kind)
+        if (kind == "sa") != (hierarchy is not None):
+            raise InputError("KrylovSolve: kind='sa' takes a hierarchy, and only it does")
         self.near_null = near_null
+        self.hierarchy = hierarchy
         self.PETSc = import_petsc()
         self.kind = kind
         self.given = parse_options(petsc_options)
@@ -192,6 +199,8 @@ class KrylovSolve:
         preconditions from. An AIJ matrix is used as is.
         """
         P = A
+        if self.hierarchy is not None:
+            return P, P  # PCMG's Chebyshev/Jacobi smoothers work on BAIJ itself
         if "baij" in A.getType():
             A.convert("aij")  # in place (out=None means A itself): A is P
         if self.near_null is not None:
@@ -206,6 +215,10 @@ class KrylovSolve:
         ksp.setOperators(amat, pmat)
         ksp.setTolerances(rtol=self.tol, atol=0.0, max_it=self.max_it)
         self._amat, self._pmat = amat, pmat
+        if self.hierarchy is not None:
+            from .petsc_mg import configure_pc
+
+            configure_pc(PETSc, ksp.getPC(), self.hierarchy)
         with options_scope(PETSc, self.defaults, self.given):
             try:
                 ksp.setFromOptions()
@@ -274,6 +287,8 @@ class KrylovSolve:
         """KSP and PC types actually used (after the options were applied)."""
         pc = self.ksp.getPC()
         out: dict[str, Any] = {"ksp_type": self.ksp.getType(), "pc_type": pc.getType()}
+        if self.hierarchy is not None:
+            out["hierarchy"] = dict(self.hierarchy.info)
         if pc.getType() in ("lu", "cholesky"):
             out["factor_solver"] = pc.getFactorSolverType()
         return out
@@ -281,6 +296,8 @@ class KrylovSolve:
     def destroy(self) -> None:
         """Free the PETSc objects."""
         self.ksp.destroy()
+        if self.hierarchy is not None:
+            self.hierarchy.destroy()
         if self._pmat is not self.A:
             self._pmat.destroy()
 
@@ -310,6 +327,7 @@ class PetscSolver(LinearSolver):
         Global DOF numbers (0 .. 6N − 1) of the rows of the matrices given to
         :meth:`factorize`; default all DOFs.
     solver : {"gamg", "mumps"}
+        (``"sa"``, ffdem's own hierarchy, is refused: it is for elastic solves.)
     tol : float
         Relative residual of each solve.
     petsc_options : dict or str, optional
@@ -333,6 +351,11 @@ class PetscSolver(LinearSolver):
     ) -> None:
         super().__init__()
         check_solver_type(solver)
+        if solver == "sa":
+            raise InputError(
+                "petsc_solver='sa' (ffdem's distributed hierarchy) is for elastic solves; "
+                "the Newton tangents of a nonlinear model take petsc_solver='gamg' or 'mumps'"
+            )
         if partitioner not in PARTITIONERS:
             raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
         self.system = system

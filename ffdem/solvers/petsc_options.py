@@ -23,7 +23,7 @@ from typing import Any
 from ..errors import InputError, SolverError
 
 #: Solver types of ``solve(method="petsc", petsc_solver=...)`` and :class:`PetscSolver`.
-PETSC_SOLVERS = ("gamg", "mumps")
+PETSC_SOLVERS = ("gamg", "mumps", "sa")
 
 #: ffdem's defaults per solver type, as PETSc options; any of them can be
 #: overridden from the command line or ``petsc_options``.
@@ -47,6 +47,19 @@ DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
         # Jacobi took the same iterations on block lattices and a longer setup.
         "mg_levels_ksp_type": "chebyshev",
         "mg_levels_pc_type": "jacobi",
+    },
+    # ffdem's own distributed smoothed aggregation (solvers/petsc_mg.py) in
+    # PCMG: the smoothers GAMG uses (Chebyshev/Jacobi, its eigenvalue bounds
+    # estimated by 10 CG steps per level) and a redundant LU on the coarsest
+    # level (at most MAX_COARSE block rows).
+    "sa": {
+        "ksp_type": "cg",
+        "mg_levels_ksp_type": "chebyshev",
+        "mg_levels_pc_type": "jacobi",
+        "mg_levels_ksp_chebyshev_esteig": "0,0.1,0,1.1",
+        "mg_coarse_ksp_type": "preonly",
+        "mg_coarse_pc_type": "redundant",
+        "mg_coarse_redundant_pc_type": "lu",
     },
     "mumps": {
         "ksp_type": "preonly",

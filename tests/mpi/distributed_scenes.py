@@ -23,6 +23,9 @@ SHAPE = (6, 5, 8)
 SPACING = (1.0, 1.2, 0.9)
 TOL = 1e-10
 LEAN = "-matptap_via allatonce_merged"  # parallel (MPIAIJ) matrices only: run with P > 1
+#: ffdem's own levels down to 10 block rows, so that the small scenes have two or three
+#: ("sa-lu": the default 500, where these scenes are solved by the coarse LU alone).
+SA_LEVELS = "-ffdem_sa_max_coarse 10"
 
 
 def supported(system: ffdem.BlockSystem) -> ffdem.Model:
@@ -91,7 +94,7 @@ def compare(name, solver, comm, out, report) -> None:
     model = build(piece)
     # "gamg-lean": GAMG with the memory-lean parallel Galerkin product (docs/petsc.md,
     # Options), which must give the same answers within the solver tolerance.
-    opts = LEAN if solver == "gamg-lean" else None
+    opts = {"gamg-lean": LEAN, "sa": SA_LEVELS}.get(solver)
     res = ffdem.solve(
         model, method="petsc", petsc_solver=solver.split("-")[0], tol=TOL, petsc_options=opts
     )
@@ -133,12 +136,81 @@ def compare(name, solver, comm, out, report) -> None:
         "floating": res.info["floating"], "local_blocks": piece.n_blocks,
         "owned": int(piece.owned.sum()), "model_rows": len(model.loads),
         "n_global": piece.n_global, "halo_nan": _halo_nan(res, piece),
+        "levels": (res.info.get("hierarchy") or {}).get("block_rows"),
     }  # fmt: skip
     if name == "supported" and solver == "mumps":
         path = ffdem.write_pvtu(out / "supported", model, res)
         u = gather_owned(piece, res.displacement, comm)
         if comm.rank == 0:
             report["pvtu"] = read_pvtu(path, u)
+
+
+def _whole(rs, n_cols):
+    """The BSR matrix of the ranks' rows (ffdem.solvers.petsc_mg.Rows), in rank order."""
+    import scipy.sparse as sp
+
+    counts = np.concatenate([np.diff(r.indptr) for r in rs])
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    values = np.concatenate([r.values for r in rs])
+    cols = np.concatenate([r.cols for r in rs])
+    return sp.bsr_matrix((values, cols, ptr), shape=(6 * (len(ptr) - 1), 6 * n_cols))
+
+
+def sa_products(comm, report) -> None:
+    """ffdem's distributed smoothed aggregation against the serial products of the gathered pieces.
+
+    On each level: the prolongator ``P = T − (ω/ρ) D⁻¹ A T`` (T rebuilt on rank 0
+    from the gathered aggregates and modes) and the coarse operator ``Pᵀ A P``,
+    formed by scipy from the gathered rows, against what the ranks built with
+    halo exchanges; and ρ against the largest eigenvalue of ``D⁻¹ A``.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import eigsh
+
+    from ffdem.analyses.common import elastic_springs
+    from ffdem.analyses.petsc_distributed import modes
+    from ffdem.parallel.rows import block_rows
+    from ffdem.solvers.amg_setup import tentative_prolongator
+    from ffdem.solvers.petsc_mg import Rows, aggregations, coarsen
+
+    piece = distributed_box_grid(SHAPE, SPACING, comm=comm)
+    model = supported(piece)
+    lo, hi = piece.owned_range
+    ip, ij, iv = block_rows(piece, elastic_springs(model), piece.global_ids, lo, hi, piece.n_global)
+    rows = Rows(ip, ij.astype(np.int64), iv, np.asarray(piece.offsets, np.int64), piece.n_global)
+    B = modes(piece, piece.owned_blocks)
+    errs = []
+    for agg in aggregations(comm, rows, 0.05, 10, 10):
+        level = coarsen(comm, rows, B, agg)
+        c0 = comm.exscan(int(agg.shape[1]))  # the first global number of this rank's aggregates
+        c0 = 0 if comm.rank == 0 else c0
+        node_agg = np.full(rows.n_rows(), -1, dtype=np.int64)
+        node_agg[np.repeat(np.arange(rows.n_rows()), np.diff(agg.indptr))] = agg.indices + c0
+        parts = comm.gather((rows, level.P, level.coarse, node_agg, B, level.rho), root=0)
+        if comm.rank == 0:
+            A = _whole([p[0] for p in parts], parts[0][0].n_cols)
+            P = _whole([p[1] for p in parts], parts[0][1].n_cols)
+            C = _whole([p[2] for p in parts], parts[0][2].n_cols)
+            na = np.concatenate([p[3] for p in parts])
+            keep = na >= 0
+            G = sp.csr_matrix(
+                (np.ones(keep.sum()), (np.flatnonzero(keep), na[keep])),
+                shape=(len(na), P.shape[1] // 6),
+            )
+            T, _ = tentative_prolongator(G, np.concatenate([p[4] for p in parts]), False)
+            rho = parts[0][5]
+            d = 1.0 / A.diagonal()
+            P_ref = T - (4.0 / 3.0 / rho) * sp.diags(d) @ (A @ T)
+            C_ref = P_ref.T @ A @ P_ref
+            lam = eigsh(sp.diags(np.sqrt(d)) @ A @ sp.diags(np.sqrt(d)), k=1, which="LA")[0][0]
+            errs.append({
+                "P": float(abs(P - P_ref).max() / abs(P_ref).max()),
+                "C": float(abs(C - C_ref).max() / abs(C_ref).max()),
+                "rho_over_lambda": float(rho / lam),
+                "same_rho": bool(all(p[5] == rho for p in parts)),
+            })  # fmt: skip
+        rows, B = level.coarse, level.B
+    report["sa_products"] = comm.bcast(errs, root=0)
 
 
 def read_pvtu(path: Path, u: np.ndarray) -> dict:
@@ -167,8 +239,10 @@ def main() -> None:
     comm = MPI.COMM_WORLD
     report: dict = {"rank": comm.rank, "size": comm.size}
     for name in SCENES:
-        for solver in ("mumps", "gamg"):
+        for solver in ("mumps", "gamg", "sa"):
             compare(name, solver, comm, out, report)
+    compare("supported", "sa-lu", comm, out, report)
+    sa_products(comm, report)
     if comm.size > 1:
         compare("supported", "gamg-lean", comm, out, report)
     # Bad input is refused with InputError, by name.

@@ -74,7 +74,12 @@ RUNS = [
     ("floating", "gamg", "auto"),
     ("partial", "gamg", "auto"),
     ("partial", "mumps", "rcb"),
+    ("fixed", "sa", "auto"),
+    ("partial", "sa", "rcb"),
 ]
+#: ffdem's own levels (petsc_solver="sa") down to 10 block rows, so that these small
+#: scenes have two or three of them.
+SA_LEVELS = "-ffdem_sa_max_coarse 10"
 
 
 def serial_residual(model: ffdem.Model, dofs: np.ndarray) -> float:
@@ -180,7 +185,9 @@ def main(out: Path) -> None:
     for scene, kind, part in RUNS:
         model = SCENES[scene]()
         ref = ffdem.solve(model, backend="superlu")
-        r = ffdem.solve(model, method="petsc", tol=TOL, petsc_solver=kind, partitioner=part)
+        opts = SA_LEVELS if kind == "sa" else None
+        r = ffdem.solve(model, method="petsc", tol=TOL, petsc_solver=kind, partitioner=part,
+                        petsc_options=opts)  # fmt: skip
         scale = float(np.abs(ref.dofs).max())
         sscale = float(np.abs(ref.stress).max())
         report[f"{scene}-{kind}-{part}"] = {
@@ -197,6 +204,7 @@ def main(out: Path) -> None:
             "owned_blocks": list(r.info["owned_blocks"]),
             "pc_type": str(r.info["pc_type"]),
             "n_blocks": int(model.system.n_blocks),
+            "levels": (r.info.get("hierarchy") or {}).get("block_rows"),
         }
     # Output: every rank asks for a file of its own name; only rank 0's may appear.
     ffdem.write_vtu(out / f"scene_rank{rank()}.vtu", model, r)
