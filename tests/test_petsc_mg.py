@@ -89,7 +89,7 @@ def test_one_rank_level_equals_the_serial_formulas() -> None:
 
     comm = OneRank()
     rows, B = _rows()
-    aggs = petsc_mg.aggregations(comm, rows, 0.05, 10, 10)
+    aggs, _ = petsc_mg.aggregations(comm, rows, 0.05, 10, 10)
     assert len(aggs) >= 2  # 210 blocks down to 10: two levels at least
     level = petsc_mg.coarsen(comm, rows, B, aggs[0])
     A = _bsr(rows)
@@ -107,16 +107,55 @@ def test_one_rank_level_equals_the_serial_formulas() -> None:
     assert 0.98 * lam < level.rho <= lam * (1 + 1e-12)
 
 
+def _elongated() -> tuple[petsc_mg.Rows, np.ndarray]:
+    """10:1 flat blocks (the benchmark's "elongated" scene): 2/3 of the connections weak."""
+    h = (1.0, 1.0, 0.1)
+    system = ffdem.box_grid((7, 6, 5), h)
+    E = 1e9
+    model = ffdem.Model(system, ffdem.Elastic.from_continuum(E, 0.0, 1.0))
+    model.set_law(np.abs(system.contacts.normals[:, 2]) > 0.5,
+                  ffdem.Elastic.from_continuum(E, 0.0, h[2]))  # fmt: skip
+    n = system.n_blocks
+    ip, ij, iv = block_rows(system, elastic_springs(model), np.arange(n), 0, n, n)
+    return petsc_mg.Rows(ip, ij.astype(np.int64), iv, np.array([0, n]), n), near_nullspace(
+        system, np.arange(n)
+    )
+
+
+def test_filtered_level_equals_the_serial_filtered_prolongator(monkeypatch) -> None:
+    """On an anisotropic lattice the smoothing is filtered to the strong graph with
+    ``U B_c = 0``, as the serial AMG's ``filter_entries`` (pyamg's reference path of
+    ``smoothed_prolongator``, given the same ρ); the weak fraction is the serial one."""
+    from ffdem.solvers import amg_setup
+
+    comm = OneRank()
+    rows, B = _elongated()
+    weak = petsc_mg.weak_fraction(comm, rows, petsc_mg.THETA)
+    assert weak >= 1.0 / 3.0
+    aggs, strong = petsc_mg.aggregations(comm, rows, petsc_mg.ANISOTROPIC_THETA, 10, 10)
+    level = petsc_mg.coarsen(comm, rows, B, aggs[0], strong=strong[0])
+    A = _bsr(rows)
+    A.sort_indices()
+    T, Bc = tentative_prolongator(aggs[0], B, False)
+    monkeypatch.setattr(amg_setup, "spectral_radius", lambda *a, **k: level.rho)
+    P_ref = amg_setup.smoothed_prolongator(A, T, strong[0], Bc, petsc_mg.OMEGA, True,
+                                           "diagonal", False)  # fmt: skip
+    P = _bsr(level.P)
+    assert abs(P - P_ref).max() <= 1e-13 * abs(P_ref).max()
+    assert np.abs(P @ Bc - B).max() <= 1e-9 * np.abs(B).max()  # the modes are interpolated
+
+
 def test_aggregations_stop_at_the_coarsest_size() -> None:
     """A model within ``max_coarse`` block rows has no levels (the coarse LU alone); the
     levels stop at the first one within it."""
     comm = OneRank()
     rows, _ = _rows()
-    assert petsc_mg.aggregations(comm, rows, 0.05, 500, 10) == []
-    aggs = petsc_mg.aggregations(comm, rows, 0.05, 50, 10)
+    assert petsc_mg.aggregations(comm, rows, 0.05, 500, 10) == ([], [])
+    aggs, strong = petsc_mg.aggregations(comm, rows, 0.05, 50, 10)
     sizes = [a.shape[1] for a in aggs]
     assert sizes and sizes[-1] <= 50 and all(s > 50 for s in sizes[:-1])
-    assert len(petsc_mg.aggregations(comm, rows, 0.05, 10, 2)) == 1  # max_levels counts the fine
+    assert [g.shape[0] for g in strong] == [rows.n_rows(), *sizes[:-1]]
+    assert len(petsc_mg.aggregations(comm, rows, 0.05, 10, 2)[0]) == 1  # max_levels counts the fine
 
 
 def test_bad_parameters_are_refused() -> None:
@@ -126,7 +165,8 @@ def test_bad_parameters_are_refused() -> None:
     with pytest.raises(InputError, match="ffdem_sa_omega"):
         petsc_mg.parameters(petsc, {"ffdem_sa_omega": "2.5"})
     got = petsc_mg.parameters(petsc, {"ffdem_sa_theta": "0.1"})
-    assert got == {"theta": 0.1, "omega": petsc_mg.OMEGA, "max_coarse": 500, "max_levels": 10}
+    # max_coarse None: build_hierarchy's default (500, or 2000 on an anisotropic lattice)
+    assert got == {"theta": 0.1, "omega": petsc_mg.OMEGA, "max_coarse": None, "max_levels": 10}
 
 
 # ------------------------------------------------- through ffdem.solve, one rank
@@ -169,3 +209,30 @@ def test_sa_refuses_deformable_blocks_and_newton_tangents(petsc: None) -> None:
         ffdem.solve(m, method="petsc", petsc_solver="sa")
     with pytest.raises(InputError, match="is for elastic solves"):
         PetscSolver(system, solver="sa")
+
+
+@pytest.mark.parametrize("solver", ["gamg", "sa"])
+@pytest.mark.parametrize("distributed", [True, False])
+def test_petsc_solve_judged_against_its_floor(petsc: None, solver: str, distributed: bool) -> None:
+    """The 200-block chain at tol = 1e-14, below its residual floor ε‖|K||u|‖/‖F‖ ≈ 1e-12
+    (tests/test_solve_accuracy.py): the PETSc paths restart CG, then accept the answer
+    within FLOOR_FACTOR × the floor (they refused it before, as they refused the layered
+    benchmark scene at 1e-8), and it meets the closed form; one iteration is still
+    refused, by name."""
+    from ffdem.parallel import distributed_box_grid
+    from ffdem.solvers.accuracy import FLOOR_FACTOR
+
+    n = 200
+    system = distributed_box_grid((1, 1, n), 1.0) if distributed else ffdem.box_grid((1, 1, n), 1.0)
+    m = ffdem.Model(system, ffdem.Elastic(1e9, 1e9))
+    m.fix([0])
+    m.add_force([n - 1], (0.0, 0.0, -1e4))
+    opts = "-ffdem_sa_max_coarse 10" if solver == "sa" else None
+    r = ffdem.solve(m, method="petsc", petsc_solver=solver, tol=1e-14, petsc_options=opts)
+    floor = r.info["residual_floor"]
+    assert floor > 1e-14 and r.info["residual"] <= FLOOR_FACTOR * floor
+    expected = -1e4 * np.arange(n) / 1e9
+    assert np.allclose(r.displacement[:, 2], expected, rtol=1e-9, atol=0)
+    with pytest.raises(ffdem.SolverError, match="did not converge"):
+        ffdem.solve(m, method="petsc", petsc_solver=solver, tol=1e-14, petsc_options=opts,
+                    maxiter=1)  # fmt: skip

@@ -59,7 +59,7 @@ from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
 from .deformable import NDOF, block_elasticity, with_strain
 from .petsc_deformable import deformable_block_rows
-from .petsc_solve import _allsum, _free_residual, _peak_rss_gb
+from .petsc_solve import _allsum, _peak_rss_gb, accepted_tol, solve_checked
 from .result import Result
 
 
@@ -397,12 +397,12 @@ def _assemble_and_solve(
     timings["setup"] = time.perf_counter() - t + timings.pop("sa_setup", 0.0)
     peak_setup = _peak_rss_gb()
     t = time.perf_counter()
-    its = ksp.solve(b, x)
+    its, rel_res, restarts, floor = solve_checked(ksp, A, b, x, rhs, free_own, b_free, c.mpi, tol)
     timings["solve"] = time.perf_counter() - t
     peak_solve = _peak_rss_gb()
-    rel_res = _free_residual(A, x, rhs, free_own, b_free, c.mpi)
     info: dict[str, Any] = ksp.describe()
-    info["solver"] = opts.solver
+    info.update(solver=opts.solver, restarts=restarts, residual_floor=floor)
+    tol = accepted_tol(tol, floor)
     x_owned = np.asarray(x.getArray()).reshape(-1, nd).copy()
     for obj in (x, b, ksp, A):
         obj.destroy()
@@ -411,7 +411,7 @@ def _assemble_and_solve(
     if b_free > 0 and rel_res > tol:
         raise SolverError(
             f"PETSc {opts.solver} solve residual {rel_res:.2e} exceeds tol {tol:g} "
-            f"after {its} iterations"
+            f"(residual floor {floor:.1e}) after {its} iterations"
         )
     return {"x_owned": x_owned, "iterations": its, "residual": rel_res, "info": info,
             "peak_rss_solve_gb": peak_solve, "peak_rss_assemble_gb": peak_assemble,

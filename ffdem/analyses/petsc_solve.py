@@ -176,20 +176,22 @@ def krylov_solve(
     ksp = KrylovSolve(A, kind, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=modes,
                       hierarchy=hierarchy)  # fmt: skip
     timings["setup"] = time.perf_counter() - t + timings.pop("sa_setup", 0.0)
-    t = time.perf_counter()
-    its = ksp.solve(b, x)
-    timings["solve"] = time.perf_counter() - t
-    # Peak memory of this rank up to the end of the Krylov solve (before the
-    # gather and the replicated post-processing), for docs/scaling.md.
-    info: dict[str, Any] = {"peak_rss_solve_gb": _peak_rss_gb()}
-
-    rel_res = _free_residual(A, x, rhs, free_loc, b_free, mpi)
     # A -ksp_rtol from the user replaces tol; PETSc measures it against the whole
     # rhs (constrained rows included), so that is what the check holds it to.
     user_rtol = PETSc.Options().getReal("ksp_rtol", 0.0) or float(
         parse_options(opts.petsc_options).get("ksp_rtol", 0.0)
     )
     check_tol = user_rtol * b_all / b_free if user_rtol and b_free > 0 else tol
+    t = time.perf_counter()
+    its, rel_res, restarts, floor = solve_checked(
+        ksp, A, b, x, rhs, free_loc, b_free, mpi, check_tol
+    )
+    timings["solve"] = time.perf_counter() - t
+    # Peak memory of this rank up to the end of the Krylov solve (before the
+    # gather and the replicated post-processing), for docs/scaling.md.
+    info: dict[str, Any] = {"peak_rss_solve_gb": _peak_rss_gb(), "restarts": restarts}
+    info["residual_floor"] = floor
+    check_tol = accepted_tol(check_tol, floor)
     info.update(ksp.describe())
     q_new = _gather(PETSc, x, nd)
     for obj in (x, b, ksp, A):
@@ -199,7 +201,7 @@ def krylov_solve(
     if b_free > 0 and rel_res > check_tol:
         raise SolverError(
             f"PETSc {kind} solve residual {rel_res:.2e} exceeds tol {check_tol:g} "
-            f"after {its} iterations"
+            f"(residual floor {floor:.1e}) after {its} iterations"
         )
     return q_new, its, rel_res, info
 
@@ -255,6 +257,75 @@ def constrained_rows(
     counts = _allsum(mpi, free_loc.sum(axis=0))
     rhs = apply_to_rows(indptr, indices, values, lo, cons, pres, loads, kind_mean(sums, counts))
     return _Local(indptr, indices, values, rhs, cons, pres, free_loc)
+
+
+#: How many times the Krylov solve starts again from its last iterate when the
+#: true residual on the free DOFs misses ``tol``: CG stops on its recursively
+#: updated residual, which can drift from the true one (as in the serial AMG's
+#: CG, ``ffdem.solvers.amg``).
+RESTARTS = 3
+
+
+def solve_checked(
+    ksp: Any, A: Any, b: Any, x: Any, rhs: FloatArray, free: np.ndarray, b_free: float,
+    mpi: Any, tol: float,
+) -> tuple[int, float, int, float]:  # fmt: skip
+    """``ksp.solve(b, x)`` held to ``tol`` on the free DOFs, or to what double precision allows.
+
+    While the true residual ``‖b − A x‖ / ‖b‖`` over the free DOFs exceeds
+    ``tol``, CG starts again from x (at most :data:`RESTARTS` times; never a
+    direct solve). If it still does, the residual floor ``ε ‖|A| |x|‖ / ‖b‖``
+    (docs/reliability.md, as ``ffdem.solvers.accuracy.residual_floor``) is
+    computed: a residual within ``FLOOR_FACTOR`` of it is as good as double
+    precision certifies, and the caller accepts it. Collective.
+
+    Returns
+    -------
+    its : int
+        Iterations of all the runs.
+    rel_res : float
+    restarts : int
+    floor : float
+        The residual floor, or 0 where ``tol`` was met (not computed).
+    """
+    its = ksp.solve(b, x)
+    rel_res = _free_residual(A, x, rhs, free, b_free, mpi)
+    restarts = 0
+    if b_free == 0:
+        return its, rel_res, restarts, 0.0
+    while rel_res > tol and restarts < RESTARTS and ksp.ksp.getType() != "preonly":
+        its += ksp.solve(b, x)  # x is the initial guess: CG starts from b − A x
+        rel_res = _free_residual(A, x, rhs, free, b_free, mpi)
+        restarts += 1
+    floor = _residual_floor(A, x, rhs.shape, free, b_free, mpi) if rel_res > tol else 0.0
+    return its, rel_res, restarts, floor
+
+
+def accepted_tol(tol: float, floor: float) -> float:
+    """The residual a PETSc solve is held to: ``tol``, or ``FLOOR_FACTOR`` × the floor above it."""
+    from ..solvers.accuracy import FLOOR_FACTOR
+
+    return max(tol, FLOOR_FACTOR * floor)
+
+
+def _residual_floor(
+    A: Any, x: Any, shape: tuple[int, ...], free: np.ndarray, b_free: float, mpi: Any
+) -> float:
+    """``ε ‖(|A| |x|)_free‖ / ‖b_free‖`` of the distributed matrix (a copy of A, transient)."""
+    absA = A.duplicate(copy=True)
+    ai, aj, av = absA.getValuesCSR()
+    absA.zeroEntries()
+    absA.setValuesCSR(ai, aj, np.abs(av))
+    absA.assemble()
+    ax, y = x.duplicate(), A.createVecLeft()
+    x.copy(ax)
+    ax.abs()
+    absA.mult(ax, y)
+    local = np.asarray(y.getArray()).reshape(shape)[free]
+    for obj in (absA, ax, y):
+        obj.destroy()
+    norm = float(np.sqrt(_allsum(mpi, float(np.sum(local**2)))))
+    return float(np.finfo(float).eps) * norm / b_free
 
 
 def _free_residual(

@@ -44,6 +44,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..geometry.faces import FloatArray, IntArray
+from .amg import ANISOTROPIC, FILTER_WEAK_FRACTION
 from .amg_setup import (
     _kernels,
     bsr_matmat,
@@ -60,6 +61,9 @@ THETA = 0.05
 OMEGA = 4.0 / 3.0
 MAX_COARSE = 500
 MAX_LEVELS = 10
+#: The serial AMG's values on an anisotropic lattice (solvers/amg.py ``ANISOTROPIC``).
+ANISOTROPIC_THETA = float(ANISOTROPIC["strength"][1]["theta"])
+ANISOTROPIC_MAX_COARSE = int(ANISOTROPIC["max_coarse"])
 
 #: Why a model with deformable blocks (12 × 12 block rows) is refused.
 RIGID_ONLY = (
@@ -69,10 +73,11 @@ RIGID_ONLY = (
 
 #: The set-up's parameters as options of PETSc's database (command line,
 #: ``PETSC_OPTIONS`` or the solve's ``petsc_options``), with their defaults.
-PARAMETERS: dict[str, tuple[type, float]] = {
-    "ffdem_sa_theta": (float, THETA),
+#: (None: the default of :func:`build_hierarchy`, which depends on the anisotropy.)
+PARAMETERS: dict[str, tuple[type, float | None]] = {
+    "ffdem_sa_theta": (float, None),
     "ffdem_sa_omega": (float, OMEGA),
-    "ffdem_sa_max_coarse": (int, MAX_COARSE),
+    "ffdem_sa_max_coarse": (int, None),
     "ffdem_sa_max_levels": (int, MAX_LEVELS),
 }
 
@@ -93,14 +98,14 @@ def parameters(PETSc: Any, given: dict[str, str]) -> dict[str, Any]:
         for name, (kind, default) in PARAMETERS.items():
             text = db.getString(name) if db.hasName(name) else None
             try:
-                value = kind(default) if text is None else kind(text)
+                value = default if text is None else kind(text)
             except ValueError:
                 what = "an integer" if kind is int else "a number"
                 raise InputError(f"PETSc option -{name} must be {what}, got {text!r}") from None
             out[name.removeprefix("ffdem_sa_")] = value
-    if not 0.0 <= out["theta"] < 1.0 or not 0.0 < out["omega"] < 2.0:
+    if not 0.0 <= (out["theta"] or 0.0) < 1.0 or not 0.0 < out["omega"] < 2.0:
         raise InputError(f"-ffdem_sa_theta must lie in [0, 1) and -ffdem_sa_omega in (0, 2): {out}")
-    if out["max_coarse"] < 1 or out["max_levels"] < 1:
+    if (out["max_coarse"] or 1) < 1 or out["max_levels"] < 1:
         raise InputError(f"-ffdem_sa_max_coarse and -ffdem_sa_max_levels must be ≥ 1: {out}")
     return out
 
@@ -320,6 +325,45 @@ def local_galerkin(A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix) -> sp.b
     return sp.bsr_matrix((cx, cj, cp), shape=(6 * nc, 6 * nc), copy=False)
 
 
+def _filtered(local: LocalMatrix, strong: sp.csr_matrix) -> LocalMatrix:
+    """A's owned blocks on the strong graph (diagonal included) and all its halo blocks."""
+    A = local.A
+    k = A.shape[0] // 6
+    row = np.repeat(np.arange(k), np.diff(A.indptr)).astype(np.int64)
+    col = A.indices.astype(np.int64)
+    C = strong.tocoo()
+    graph = np.sort(C.row.astype(np.int64) * k + C.col)
+    own = col < k
+    key = row * k + np.where(own, col, 0)
+    pos = np.minimum(np.searchsorted(graph, key), max(len(graph) - 1, 0))
+    keep = ~own | ((graph[pos] == key) if len(graph) else np.zeros(len(key), bool))
+    indptr = np.zeros(k + 1, dtype=np.int64)
+    np.cumsum(np.bincount(row[keep], minlength=k), out=indptr[1:])
+    S = sp.bsr_matrix((A.data[keep], A.indices[keep], indptr), shape=A.shape)
+    return LocalMatrix(S, local.halo)
+
+
+def _satisfy_constraints(
+    mpi: Any, U: sp.bsr_matrix, tcols: IntArray, Bc: FloatArray, coffsets: IntArray, c0: int
+) -> None:
+    """Project U's block rows in place so that ``U B_c = 0`` (pyamg's ``satisfy_constraints``).
+
+    U's columns are the global aggregates ``tcols``; the coarse modes of those
+    that other ranks own are fetched from them.
+    """
+    from pyamg.aggregation.smooth import satisfy_constraints
+    from pyamg.util.utils import compute_BtBinv
+
+    m = Bc.shape[0] // 6
+    own = (tcols >= c0) & (tcols < c0 + m)
+    Bt = np.empty((len(tcols), 6, 6))
+    Bt[own] = Bc.reshape(m, 6, 6)[tcols[own] - c0]
+    halo = fetch_values(mpi, coffsets, c0, Bc.reshape(m, 36), tcols[~own])
+    Bt[~own] = halo.reshape(-1, 6, 6)
+    Bt = Bt.reshape(-1, 6)
+    satisfy_constraints(U, Bt, compute_BtBinv(Bt, U))
+
+
 def _distribute(mpi: Any, C: sp.bsr_matrix, gids: IntArray, offsets: IntArray, n_cols: int) -> Rows:
     """Sum the coarse rows ``C`` (rows and columns numbered ``gids``) on the ranks that own them.
 
@@ -376,7 +420,14 @@ class Level:
     rho: float
 
 
-def coarsen(mpi: Any, rows: Rows, B: FloatArray, agg: sp.csr_matrix, omega: float = OMEGA) -> Level:
+def coarsen(
+    mpi: Any,
+    rows: Rows,
+    B: FloatArray,
+    agg: sp.csr_matrix,
+    omega: float = OMEGA,
+    strong: sp.csr_matrix | None = None,
+) -> Level:
     """Smoothed prolongator and Galerkin operator of one level (collective).
 
     Parameters
@@ -387,6 +438,15 @@ def coarsen(mpi: Any, rows: Rows, B: FloatArray, agg: sp.csr_matrix, omega: floa
         Near-null rows of the owned nodes.
     agg : (k, m) csr_matrix
         Aggregation of the owned nodes into this rank's m aggregates.
+    omega : float
+        Jacobi weight ω.
+    strong : (k, k) csr_matrix, optional
+        The strong graph the level aggregated. Given, the smoothing is
+        filtered as the serial AMG's ``filter_entries``: ``S`` keeps A's
+        owned blocks on the graph (and every halo block: the graph does not
+        reach across ranks), and the update is projected so that
+        ``U B_c = 0`` (pyamg's ``satisfy_constraints``, with the halo
+        aggregates' coarse modes fetched).
     """
     k = _kernels()
     rank = mpi.Get_rank()
@@ -401,15 +461,20 @@ def coarsen(mpi: Any, rows: Rows, B: FloatArray, agg: sp.csr_matrix, omega: floa
     T_rows = Rows(T.indptr.astype(np.int64), t_cols, T.data, rows.offsets, n_coarse)
     halo_t = fetch_rows(mpi, T_rows, lo, local.halo)
     T_ext, tcols = _stack(T_rows.indptr, T.data, t_cols, halo_t)
-    dinv = k.diagonal_inverse(A.indptr, A.indices, A.data)
-    rho = spectral_radius(mpi, local, dinv, rows, lo)
-    U = bsr_matmat(A, T_ext, True)  # (6k, 6 |tcols|): A T, then P = T − (ω/ρ) D⁻¹ A T
-    del T_ext
+    S = local if strong is None else _filtered(local, strong)
+    dinv = k.diagonal_inverse(S.A.indptr, S.A.indices, S.A.data)
+    rho = spectral_radius(mpi, S, dinv, rows, lo)
+    U = bsr_matmat(S.A, T_ext, True)  # (6k, 6 |tcols|): S T, then P = T − (ω/ρ) D⁻¹ S T
+    del T_ext, S
     k.scale_block_rows_diagonal(U.indptr, U.data, dinv, omega / rho)
+    if strong is not None:
+        _satisfy_constraints(mpi, U, tcols, Bc, coffsets, c0)
     k.subtract_from(T.indptr, np.searchsorted(tcols, t_cols), T.data, U.indptr, U.indices, U.data)
     P = Rows(U.indptr.astype(np.int64), tcols[U.indices], U.data, rows.offsets, n_coarse)
     del T, T_rows, U
     P_ext, pcols = _stack(P.indptr, P.values, P.cols, fetch_rows(mpi, P, lo, local.halo))
+    # P's own blocks are the first ones of P_ext: keep those, not a second copy of them.
+    P.values = P_ext.data[: len(P.cols)]
     R = sp.bsr_matrix((P.values, np.searchsorted(pcols, P.cols), P.indptr),
                       shape=(6 * rows.n_rows(), 6 * len(pcols)))  # fmt: skip
     C = local_galerkin(A, P_ext, R)
@@ -424,8 +489,9 @@ def _identity_aggregation(n: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(n), np.arange(n), np.arange(n + 1)), shape=(n, n))
 
 
-def aggregations(mpi: Any, fine: Rows, theta: float, max_coarse: int,
-                 max_levels: int) -> list[sp.csr_matrix]:  # fmt: skip
+def aggregations(
+    mpi: Any, fine: Rows, theta: float, max_coarse: int, max_levels: int
+) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
     """Every level's aggregation of the owned nodes, the same number of levels on all ranks.
 
     Each rank aggregates its own nodes on the contact-stiffness graph of its
@@ -436,23 +502,51 @@ def aggregations(mpi: Any, fine: Rows, theta: float, max_coarse: int,
     all ranks, at ``max_levels``, or where no rank coarsens any more; a rank
     whose own graph stops coarsening earlier keeps its nodes as one-node
     aggregates on the remaining levels.
+
+    Returns
+    -------
+    aggs : list of (k_l, k_{l+1}) csr_matrix
+    strong : list of (k_l, k_l) csr_matrix
+        The strong graph (owned nodes, unit diagonal) each level aggregated;
+        the identity on the levels a rank only pads.
     """
     lo = int(fine.offsets[mpi.Get_rank()])
     W = LocalMatrix.of(fine, lo).owned_weights()
-    aggs, _ = stiffness_aggregates(W, theta, max_coarse=0, max_levels=max_levels, use_numba=True)
+    aggs, strong = stiffness_aggregates(W, theta, 0, max_levels, use_numba=True)
     depth = int(mpi.allreduce(len(aggs), op=_max()))
-    out: list[sp.csr_matrix] = []
+    out: tuple[list[sp.csr_matrix], list[sp.csr_matrix]] = ([], [])
     n_local, n_global = fine.n_rows(), int(fine.offsets[-1])
     for level in range(depth):
         if n_global <= max_coarse:
             break
-        agg = aggs[level] if level < len(aggs) else _identity_aggregation(n_local)
+        pad = level >= len(aggs)
+        agg = _identity_aggregation(n_local) if pad else aggs[level]
         n_next = int(_allsum(mpi, int(agg.shape[1])))
         if n_next >= n_global:
             break  # no rank coarsened
-        out.append(agg)
+        out[0].append(agg)
+        out[1].append(_identity_aggregation(n_local) if pad else strong[level])
         n_local, n_global = int(agg.shape[1]), n_next
     return out
+
+
+def weak_fraction(mpi: Any, fine: Rows, theta: float) -> float:
+    """Fraction of the fine level's owned off-diagonal blocks (all ranks) that are not strong.
+
+    The strength rule of the aggregation (``w_ab ≥ θ √(w_a w_b)`` on the
+    contact weights of the owned rows and columns); the serial AMG's
+    measure (:data:`ffdem.solvers.amg.FILTER_WEAK_FRACTION` decides from it).
+    """
+    from .amg_setup import _strong
+
+    lo = int(fine.offsets[mpi.Get_rank()])
+    local = LocalMatrix.of(fine, lo)
+    k = fine.n_rows()
+    row = np.repeat(np.arange(k), np.diff(local.A.indptr))
+    n_off = int(((local.A.indices != row) & (local.A.indices < k)).sum())  # owned columns
+    n_strong = int(_strong(local.owned_weights(), theta, True).nnz - k)
+    n_off, n_strong = _allsum(mpi, n_off), _allsum(mpi, n_strong)
+    return 1.0 - n_strong / max(n_off, 1)
 
 
 def _max() -> Any:
@@ -501,9 +595,9 @@ def build_hierarchy(
     comm: Any,
     fine: Rows,
     B: FloatArray,
-    theta: float = THETA,
+    theta: float | None = None,
     omega: float = OMEGA,
-    max_coarse: int = MAX_COARSE,
+    max_coarse: int | None = None,
     max_levels: int = MAX_LEVELS,
 ) -> Hierarchy:
     """ffdem's smoothed-aggregation levels below the distributed operator ``fine`` (collective).
@@ -519,7 +613,11 @@ def build_hierarchy(
         This rank's rows of the near-null space (the rigid-body modes).
     theta, omega, max_coarse, max_levels
         Strength threshold, Jacobi weight, coarsest size (block rows over all
-        ranks) and level cap, as ffdem's serial AMG.
+        ranks) and level cap, as ffdem's serial AMG. ``theta`` and
+        ``max_coarse`` None: the serial defaults, or, where at least
+        :data:`~ffdem.solvers.amg.FILTER_WEAK_FRACTION` of the fine
+        connections are weak (an anisotropic lattice), the serial AMG's
+        anisotropic ones with the smoothing filtered to the strong graph.
 
     Returns
     -------
@@ -533,12 +631,18 @@ def build_hierarchy(
         raise InputError("petsc_solver='sa' needs numba (pip install 'ffdem[petsc]')") from None
     if fine.values.shape[1:] != (6, 6) or B.shape != (6 * fine.n_rows(), 6):
         raise InputError("petsc_solver='sa' needs 6 × 6 blocks and 6 near-null modes per block")
-    aggs = aggregations(mpi, fine, theta, max_coarse, max_levels)
+    weak = weak_fraction(mpi, fine, THETA if theta is None else theta)
+    anisotropic = weak >= FILTER_WEAK_FRACTION
+    # The serial AMG's anisotropic defaults (solvers/amg.py), where the user set none.
+    theta = (ANISOTROPIC_THETA if anisotropic else THETA) if theta is None else theta
+    if max_coarse is None:
+        max_coarse = ANISOTROPIC_MAX_COARSE if anisotropic else MAX_COARSE
+    aggs, strong = aggregations(mpi, fine, theta, max_coarse, max_levels)
     interp, ops = [], []
     sizes, rhos = [int(fine.offsets[-1])], []
     rows = fine
-    for agg in aggs:
-        level = coarsen(mpi, rows, B, agg, omega)
+    for agg, graph in zip(aggs, strong, strict=True):
+        level = coarsen(mpi, rows, B, agg, omega, graph if anisotropic else None)
         interp.append(_baij(PETSc, comm, level.P, int(agg.shape[1])))
         ops.append(_baij(PETSc, comm, level.coarse, int(agg.shape[1])))
         ops[-1].setOption(PETSc.Mat.Option.SYMMETRIC, True)
@@ -547,7 +651,8 @@ def build_hierarchy(
         rhos.append(level.rho)
         log.debug("sa level %d: %d block rows, rho %.4g", len(sizes) - 1, sizes[-1], level.rho)
         del level  # PETSc holds the prolongator's copy: the next level's set-up runs without it
-    info = {"levels": len(sizes), "block_rows": sizes, "rho": rhos}
+    info = {"levels": len(sizes), "block_rows": sizes, "rho": rhos, "weak_fraction": weak,
+            "filtered": anisotropic, "theta": theta, "max_coarse": max_coarse}  # fmt: skip
     return Hierarchy(interp, ops, info)
 
 

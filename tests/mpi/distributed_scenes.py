@@ -180,7 +180,7 @@ def sa_products(comm, report) -> None:
     rows = Rows(ip, ij.astype(np.int64), iv, np.asarray(piece.offsets, np.int64), piece.n_global)
     B = modes(piece, piece.owned_blocks)
     errs = []
-    for agg in aggregations(comm, rows, 0.05, 10, 10):
+    for agg in aggregations(comm, rows, 0.05, 10, 10)[0]:
         level = coarsen(comm, rows, B, agg)
         c0 = comm.exscan(int(agg.shape[1]))  # the first global number of this rank's aggregates
         c0 = 0 if comm.rank == 0 else c0
