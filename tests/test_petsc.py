@@ -127,8 +127,12 @@ def test_options_pass_through(petsc: None) -> None:
     m = _model()
     r = ffdem.solve(m, method="petsc", petsc_options={"ksp_type": "gmres", "pc_type": "jacobi"})
     assert (r.info["ksp_type"], r.info["pc_type"]) == ("gmres", "jacobi")
-    r2 = ffdem.solve(m, method="petsc")
+    r2 = ffdem.solve(m, method="petsc", petsc_solver="gamg")
     assert (r2.info["ksp_type"], r2.info["pc_type"]) == ("cg", "gamg")
+    # The default ("auto") on rigid blocks is ffdem's own hierarchy; this model is within
+    # its coarsest size, so the PC is the coarse LU itself.
+    r4 = ffdem.solve(m, method="petsc")
+    assert (r4.info["ksp_type"], r4.info["pc_type"]) == ("cg", "redundant")
     r3 = ffdem.solve(m, method="petsc", petsc_options="-ksp_type bcgs -pc_type none")
     assert (r3.info["ksp_type"], r3.info["pc_type"]) == ("bcgs", "none")
     np.testing.assert_allclose(r3.dofs, r2.dofs, rtol=0, atol=1e-6 * abs(r2.dofs).max())

@@ -33,6 +33,7 @@ uses :func:`deformable_block_rows` from its piece
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
@@ -46,6 +47,7 @@ from ..geometry.faces import FloatArray, IntArray
 from ..parallel.partition import make_layout
 from ..solvers.petsc import create_baij, import_petsc
 from ..solvers.petsc_mg import RIGID_ONLY
+from ..solvers.petsc_options import resolve_solver
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import Setup, finish
 from .deformable import NDOF, _constrained, _load_vector, block_elasticity, with_strain
@@ -151,6 +153,7 @@ def solve_petsc_deformable(setup: Setup, spec: SolverSpec, tol: float, t0: float
         PETSc run's ``info`` (``ranks``, ``partitioner``, ``pc_type``, ...).
     """
     opts: PetscOptions = spec.options["petsc"]
+    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, rigid_elastic=False))
     model = setup.model
     system = model.system
     n = system.n_blocks

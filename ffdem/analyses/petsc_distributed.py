@@ -33,6 +33,7 @@ refused on every rank.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
@@ -55,6 +56,7 @@ from ..parallel.distributed import DistributedBlockSystem
 from ..parallel.rows import block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
 from ..solvers.petsc_mg import hierarchy_for
+from ..solvers.petsc_options import resolve_solver
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
 from .deformable import NDOF, block_elasticity, with_strain
@@ -237,6 +239,7 @@ def solve_distributed(
     timings: dict[str, float] = {}
     peak_before = _peak_rss_gb()
     deformable = _any_deformable(model)
+    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, not deformable))
     c = _Comm(system, NDOF if deformable else 6)
     try:
         result = _solve(model, system, opts, tol, equilibrium_tol, c, timings)

@@ -22,6 +22,7 @@ What is distributed is the work and the memory of the linear algebra:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ from ..parallel.partition import make_layout
 from ..parallel.rows import local_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
 from ..solvers.petsc_mg import hierarchy_for
+from ..solvers.petsc_options import resolve_solver
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import Setup, elastic_springs, finish
 from .result import Result
@@ -74,6 +76,7 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     solver registry.
     """
     opts: PetscOptions = spec.options["petsc"]
+    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, rigid_elastic=True))
     kind = opts.solver
     model = setup.model
     PETSc = import_petsc()

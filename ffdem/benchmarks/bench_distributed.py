@@ -2,7 +2,8 @@
 
 Scene: an n × n × n box grid of unit blocks, bottom layer fixed, under its own
 weight (ρ = 2500 kg/m³), elastic joints of a 3 GPa, ν = 0.25 continuum,
-solved with ``method="petsc"`` (CG + GAMG to ``tol=1e-8``). Two ways to build it:
+solved with ``method="petsc"`` to ``tol=1e-8``: CG + GAMG, or with ``--solver sa``
+CG + ffdem's own distributed smoothed aggregation (docs/petsc.md). Two ways to build it:
 
 - ``distributed``: :func:`ffdem.parallel.distributed_box_grid`: each rank builds
   its brick plus one halo layer (docs/petsc.md, "A distributed model");
@@ -292,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--solver",
         default="gamg",
-        choices=("gamg", "sa"),
-        help="petsc_solver: PETSc's GAMG (default) or ffdem's distributed smoothed aggregation",
+        choices=("gamg", "sa", "auto"),
+        help="petsc_solver: PETSc's GAMG (default here: the tables of docs/scaling.md are "
+        "its), ffdem's distributed smoothed aggregation, or ffdem.solve's default",
     )
     args = parser.parse_args(argv)
     if args.worker:

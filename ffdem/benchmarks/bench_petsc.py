@@ -51,7 +51,11 @@ def worker(n: int, check_max: int, out: Path, petsc_options: str) -> None:
     t = time.perf_counter()
     model = build_model(Case(n=n))
     t_build = time.perf_counter() - t
-    r = ffdem.solve(model, method="petsc", tol=1e-8, petsc_options=petsc_options or None)
+    # GAMG by name: the tables of docs/petsc.md are its; bench_distributed --solver
+    # compares it with ffdem's own hierarchy (the default "auto" on rigid blocks).
+    r = ffdem.solve(
+        model, method="petsc", tol=1e-8, petsc_options=petsc_options or None, petsc_solver="gamg"
+    )
     row: dict[str, float | int | str | None] = {
         "n_blocks": n**3,
         "n_dofs": 6 * n**3,

@@ -172,6 +172,10 @@ class KrylovSolve:
         hierarchy: Any = None,
     ) -> None:
         check_solver_type(kind)
+        if kind == "auto":
+            raise InputError(
+                "KrylovSolve needs a resolved solver type (resolve_solver), not 'auto'"
+            )
         if (kind == "sa") != (hierarchy is not None):
             raise InputError("KrylovSolve: kind='sa' takes a hierarchy, and only it does")
         self.near_null = near_null
@@ -326,8 +330,9 @@ class PetscSolver(LinearSolver):
     free : (n,) int, optional
         Global DOF numbers (0 .. 6N − 1) of the rows of the matrices given to
         :meth:`factorize`; default all DOFs.
-    solver : {"gamg", "mumps"}
-        (``"sa"``, ffdem's own hierarchy, is refused: it is for elastic solves.)
+    solver : {"auto", "gamg", "mumps"}
+        ``"auto"`` is ``"gamg"`` here. (``"sa"``, ffdem's own hierarchy, is
+        refused: it is for elastic solves.)
     tol : float
         Relative residual of each solve.
     petsc_options : dict or str, optional
@@ -343,7 +348,7 @@ class PetscSolver(LinearSolver):
         self,
         system: Any,
         free: IntArray | None = None,
-        solver: str = "gamg",
+        solver: str = "auto",
         tol: float = 1e-8,
         petsc_options: Mapping[str, Any] | str | None = None,
         partitioner: str = "auto",
@@ -360,7 +365,7 @@ class PetscSolver(LinearSolver):
             raise InputError(f"unknown partitioner {partitioner!r}; use one of {PARTITIONERS}")
         self.system = system
         self.free = np.arange(system.n_dofs) if free is None else np.asarray(free)
-        self.kind = solver
+        self.kind = "gamg" if solver == "auto" else solver
         self.tol = tol
         self.petsc_options = petsc_options
         self.symmetric = symmetric

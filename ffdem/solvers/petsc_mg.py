@@ -360,8 +360,8 @@ def _satisfy_constraints(
     Bt[own] = Bc.reshape(m, 6, 6)[tcols[own] - c0]
     halo = fetch_values(mpi, coffsets, c0, Bc.reshape(m, 36), tcols[~own])
     Bt[~own] = halo.reshape(-1, 6, 6)
-    Bt = Bt.reshape(-1, 6)
-    satisfy_constraints(U, Bt, compute_BtBinv(Bt, U))
+    flat = Bt.reshape(-1, 6)
+    satisfy_constraints(U, flat, compute_BtBinv(flat, U))
 
 
 def _distribute(mpi: Any, C: sp.bsr_matrix, gids: IntArray, offsets: IntArray, n_cols: int) -> Rows:

@@ -23,7 +23,7 @@ from typing import Any
 from ..errors import InputError, SolverError
 
 #: Solver types of ``solve(method="petsc", petsc_solver=...)`` and :class:`PetscSolver`.
-PETSC_SOLVERS = ("gamg", "mumps", "sa")
+PETSC_SOLVERS = ("auto", "gamg", "mumps", "sa")
 
 #: ffdem's defaults per solver type, as PETSc options; any of them can be
 #: overridden from the command line or ``petsc_options``.
@@ -194,6 +194,22 @@ def reason_name(PETSc: Any, reason: int) -> str:
         if not name.startswith("_") and getattr(table, name) == reason:
             return str(name)
     return str(reason)
+
+
+def resolve_solver(kind: str, rigid_elastic: bool) -> str:
+    """The PETSc solver that ``kind`` names for a solve.
+
+    ``"auto"`` (the default) is ``"sa"``, ffdem's own distributed smoothed
+    aggregation (:mod:`ffdem.solvers.petsc_mg`), for the elastic solve of a
+    model of rigid blocks, where it took fewer CG iterations and less time
+    than GAMG on every benchmark scene, and less memory per rank on two ranks
+    (docs/petsc.md, "ffdem's own distributed hierarchy"); ``"gamg"``
+    otherwise (deformable blocks, the Newton loop's tangents). Other names
+    are returned as they are.
+    """
+    if kind != "auto":
+        return kind
+    return "sa" if rigid_elastic else "gamg"
 
 
 def check_solver_type(kind: str) -> None:

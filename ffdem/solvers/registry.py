@@ -101,8 +101,11 @@ class PetscOptions:
 
     Attributes
     ----------
-    solver : {"gamg", "mumps"}
-        CG + GAMG, or the MUMPS direct solver.
+    solver : {"auto", "gamg", "mumps", "sa"}
+        ``"auto"`` (default): ffdem's distributed smoothed aggregation
+        (``"sa"``) for an elastic model of rigid blocks, CG + GAMG otherwise;
+        ``"gamg"``, the MUMPS direct solver, or ``"sa"`` by name
+        (:func:`ffdem.solvers.petsc_options.resolve_solver`).
     petsc_options : dict or str, optional
         Extra PETSc options (:func:`ffdem.solvers.petsc.parse_options`).
     partitioner : {"auto", "ptscotch", "rcb"}
@@ -110,7 +113,7 @@ class PetscOptions:
         Krylov iteration cap of the elastic solve (alias ``max_it``).
     """
 
-    solver: str = "gamg"
+    solver: str = "auto"
     petsc_options: Mapping[str, Any] | str | None = None
     partitioner: str = "auto"
     maxiter: int = 1000
