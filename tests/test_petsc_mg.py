@@ -236,3 +236,25 @@ def test_petsc_solve_judged_against_its_floor(petsc: None, solver: str, distribu
     with pytest.raises(ffdem.SolverError, match="did not converge"):
         ffdem.solve(m, method="petsc", petsc_solver=solver, tol=1e-14, petsc_options=opts,
                     maxiter=1)  # fmt: skip
+
+
+def test_bench_petsc_sa_runs_every_scene(petsc: None, tmp_path) -> None:
+    """The benchmark behind docs/petsc.md's scene table runs at a coarse size on two ranks:
+    both solvers on all four scenes; ffdem's levels solve every one, and where GAMG
+    solves too the answers agree to the solver tolerance (GAMG's Chebyshev smoother
+    failed on a 600-block scene: DIVERGED_INDEFINITE_PC, recorded, not raised)."""
+    import json
+
+    from ffdem.benchmarks import bench_petsc_sa
+    from ffdem.benchmarks.scenes import SCENES
+
+    assert bench_petsc_sa.main(["--blocks", "600", "--ranks", "2", "--dir", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "bench_petsc_sa_600_2.json").read_text())
+    assert [(r["scene"], r["solver"]) for r in rows] == [
+        (s, k) for s in SCENES for k in bench_petsc_sa.SOLVERS
+    ]
+    for r in rows:
+        assert r["ranks"] == 2
+        if r["solver"] == "sa":
+            assert "error" not in r and r["iterations"] >= 1 and r["residual"] <= 1e-7
+            assert r.get("difference", 0.0) < 1e-6

@@ -49,14 +49,18 @@ DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
         "mg_levels_pc_type": "jacobi",
     },
     # ffdem's own distributed smoothed aggregation (solvers/petsc_mg.py) in
-    # PCMG: the smoothers GAMG uses (Chebyshev/Jacobi, its eigenvalue bounds
-    # estimated by 10 CG steps per level) and a redundant LU on the coarsest
-    # level (at most MAX_COARSE block rows).
+    # PCMG: the smoothers GAMG uses (Chebyshev/Jacobi) and a redundant LU on
+    # the coarsest level (at most MAX_COARSE block rows). Chebyshev's bounds
+    # come from 10 steps of CG per level (PETSc's default estimator is GMRES:
+    # on the layered scene at 512 blocks, stiffness contrast 10⁶, it
+    # underestimated the largest eigenvalue and CG stopped with
+    # DIVERGED_INDEFINITE_PC; with CG, 11 iterations).
     "sa": {
         "ksp_type": "cg",
         "mg_levels_ksp_type": "chebyshev",
         "mg_levels_pc_type": "jacobi",
         "mg_levels_ksp_chebyshev_esteig": "0,0.1,0,1.1",
+        "mg_levels_esteig_ksp_type": "cg",
         "mg_coarse_ksp_type": "preonly",
         "mg_coarse_pc_type": "redundant",
         "mg_coarse_redundant_pc_type": "lu",
