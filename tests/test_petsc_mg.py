@@ -258,3 +258,16 @@ def test_bench_petsc_sa_runs_every_scene(petsc: None, tmp_path) -> None:
         if r["solver"] == "sa":
             assert "error" not in r and r["iterations"] >= 1 and r["residual"] <= 1e-7
             assert r.get("difference", 0.0) < 1e-6
+
+
+def test_auto_is_sa_for_rigid_elastic_solves_and_gamg_otherwise() -> None:
+    """``petsc_solver="auto"`` (the default): ffdem's levels where they apply, GAMG for
+    deformable blocks and Newton tangents; a named solver is kept."""
+    from ffdem.solvers.petsc_options import resolve_solver
+    from ffdem.solvers.registry import PetscOptions
+
+    assert PetscOptions().solver == "auto"
+    assert resolve_solver("auto", rigid_elastic=True) == "sa"
+    assert resolve_solver("auto", rigid_elastic=False) == "gamg"
+    for name in ("gamg", "mumps", "sa"):
+        assert resolve_solver(name, rigid_elastic=False) == name

@@ -85,3 +85,17 @@ def test_pair_at_a_million() -> None:
     one, two = sm.pair_at(c, 10**6)
     assert one == pytest.approx(0.1 + 1e10 / GIB, rel=1e-6)
     assert two == pytest.approx(0.1 + 7.5e9 / GIB, rel=1e-6)
+
+
+def test_rows_of_two_solvers_are_refused(tmp_path) -> None:
+    """GAMG's and ffdem's own hierarchy's per-rank costs differ: a mix would be garbage."""
+    import json
+
+    row = {"mode": "distributed", "solver": "gamg"}
+    (tmp_path / "a.json").write_text(json.dumps([row]))
+    (tmp_path / "b.json").write_text(json.dumps([{**row, "solver": "sa"}]))
+    with pytest.raises(ValueError, match="several solvers"):
+        sm.load_rows([tmp_path / "a.json", tmp_path / "b.json"])
+    old = {"mode": "distributed"}  # written before --solver: GAMG's
+    (tmp_path / "c.json").write_text(json.dumps([old]))
+    assert len(sm.load_rows([tmp_path / "a.json", tmp_path / "c.json"])) == 2

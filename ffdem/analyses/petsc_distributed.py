@@ -377,17 +377,20 @@ def _assemble_and_solve(
     scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
     rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
     near = _near(system, nd) if opts.solver == "gamg" else None
-    timings["assemble"] = time.perf_counter() - t
     hierarchy = None
     if opts.solver == "sa":  # ffdem's levels from the same rows, before PETSc copies them
+        # The rows are the assembly; the levels and PETSc's copy of the rows count as set-up.
+        timings["assemble"], peak_assemble = time.perf_counter() - t, _peak_rss_gb()
         t = time.perf_counter()
         hierarchy = hierarchy_for(PETSc, c.comm, (indptr, indices, values), system.offsets,
                                   _near(system, nd), opts.petsc_options)  # fmt: skip
-        timings["sa_setup"] = time.perf_counter() - t
     A = create_baij(PETSc, c.comm, system.n_global, indptr, indices, values, bsize=nd)
     # PETSc holds its own copy now: the NumPy rows would double K during the solve.
     del indptr, indices, values, row, cpos, dg
-    peak_assemble = _peak_rss_gb()
+    if hierarchy is None:
+        timings["assemble"], peak_assemble = time.perf_counter() - t, _peak_rss_gb()
+    else:
+        timings["sa_setup"] = time.perf_counter() - t
     b, x = A.createVecLeft(), A.createVecRight()
     b.setArray(rhs.ravel())
     x.setArray(np.where(~free_own, pres[srt[lo_pos : lo_pos + hi - lo]], 0.0).ravel())

@@ -17,7 +17,7 @@ a measured per-block cost times a block count, under these assumptions:
    That a rank with 26 neighbours has the same parallel overhead per owned
    block as a rank with one is an assumption: the off-rank part grows with
    the halo fraction, which is larger for a small brick.
-2. **Time per rank** of each stage (build, assembly, GAMG set-up, one CG
+2. **Time per rank** of each stage (build, assembly, the preconditioner's set-up, one CG
    iteration) = the P = 2 rank's seconds per owned block times the blocks a
    rank owns, divided by an efficiency e (1 and 0.5). This is weak scaling
    from P = 2: communication at P ≫ 2 is not measured here. Times are those
@@ -29,7 +29,9 @@ a measured per-block cost times a block count, under these assumptions:
    measured trend over.
 
 ``python -m ffdem.benchmarks.scaling_model out/bench_distributed_*.json``
-(defaults: those files, 10⁷ blocks on 128 ranks and 10⁸ on 1024).
+(defaults: the GAMG files ``bench_distributed_<n>.json``, 10⁷ blocks on 128
+ranks and 10⁸ on 1024); ``out/bench_distributed_*_sa.json`` for ffdem's own
+hierarchy. Rows of two solvers are refused.
 """
 
 from __future__ import annotations
@@ -84,10 +86,21 @@ class Costs:
 
 
 def load_rows(paths: list[Path]) -> list[dict[str, Any]]:
-    """The distributed-mode rows of the given benchmark JSON files."""
+    """The distributed-mode rows of the given benchmark JSON files, all of one solver.
+
+    Rows written before ``bench_distributed --solver`` existed are GAMG's.
+
+    Raises
+    ------
+    ValueError
+        Rows of more than one ``petsc_solver`` (their costs must not be mixed).
+    """
     rows: list[dict[str, Any]] = []
     for p in paths:
         rows += [r for r in json.loads(Path(p).read_text()) if r["mode"] == "distributed"]
+    solvers = sorted({r.get("solver", "gamg") for r in rows})
+    if len(solvers) > 1:
+        raise ValueError(f"rows of several solvers {solvers}: pass the files of one")
     return rows
 
 
@@ -231,7 +244,7 @@ def scale_table(c: Costs, fit: tuple[float, float], scales: list[tuple[int, int]
     """Markdown: per-rank memory and times at the target scales."""
     lines = [
         "| blocks | ranks | owned per rank | halo | per rank (GiB) | total (GiB) | CG its "
-        "| build | assembly | GAMG set-up | CG | solve, e = 1 | solve, e = 0.5 |",
+        "| build | assembly | set-up | CG | solve, e = 1 | solve, e = 0.5 |",
         "|" + "---|" * 13,
     ]
     for n, p in scales:
@@ -257,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         "--scale", type=_scale, action="append", help="BLOCKS:RANKS (default 1e7:128, 1e8:1024)"
     )
     args = parser.parse_args(argv)
-    paths = args.json or sorted((ROOT / "out").glob("bench_distributed_*.json"))
+    paths = args.json or sorted((ROOT / "out").glob("bench_distributed_[0-9]*[0-9].json"))
     rows = load_rows(paths)
     if not rows:
         parser.error("no distributed rows in " + ", ".join(map(str, paths)))
