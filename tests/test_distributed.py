@@ -293,7 +293,7 @@ def mpi_report(petsc: None, tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 RUNS = [
     f"{scene}-{solver}"
-    for scene in ("supported", "floating", "arch")
+    for scene in ("supported", "floating", "arch", "lower-half-fixed")
     for solver in ("mumps", "gamg", "sa")
 ] + ["supported-gamg-lean", "supported-sa-lu"]
 
@@ -305,6 +305,8 @@ def test_mpi_distributed_matches_serial(mpi_report: dict, run: str, r: int) -> N
     solve's."""
     got = mpi_report[r][run]
     assert got["floating"] == run.startswith("floating")
+    if run == "lower-half-fixed-sa":  # rank 0 holds fixed blocks only, and no aggregate
+        assert len(got["levels"]) >= 2
     assert got["residual"] <= 1e-10
     bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
     for key in ("dofs", "halo_dofs", "stress", "recovered", "reactions", "contacts"):

@@ -177,7 +177,12 @@ def coarsen(
     lo = int(rows.offsets[rank])
     local = LocalMatrix.of(rows, lo)
     A = local.A
-    T, Bc = tentative_prolongator(agg, B, True)
+    if agg.shape[0]:
+        T, Bc = tentative_prolongator(agg, B, True)
+    else:  # a rank without rows on this level (all its blocks fixed, say)
+        T = sp.bsr_matrix((np.zeros((0, 6, 6)), np.zeros(0, np.int32), np.zeros(1, np.int32)),
+                          shape=(0, 6 * agg.shape[1]))  # fmt: skip
+        Bc = np.zeros((6 * agg.shape[1], 6))
     counts = mpi.allgather(int(agg.shape[1]))
     coffsets = np.r_[0, np.cumsum(counts)].astype(np.int64)
     c0, n_coarse = int(coffsets[rank]), int(coffsets[-1])
@@ -240,16 +245,25 @@ def aggregations(
     depth = int(mpi.allreduce(len(aggs), op=_max()))
     out: tuple[list[sp.csr_matrix], list[sp.csr_matrix]] = ([], [])
     n_local, n_global = fine.n_rows(), int(fine.offsets[-1])
+    kept: np.ndarray | None = None  # the previous level's aggregates that were kept
     for level in range(depth):
         if n_global <= max_coarse:
             break
         pad = level >= len(aggs)
         agg = _identity_aggregation(n_local) if pad else aggs[level]
+        graph = _identity_aggregation(n_local) if pad else strong[level]
+        if kept is not None and not pad:  # this level's nodes are the kept aggregates
+            agg, graph = agg[kept], graph[kept][:, kept]
+        # pyamg gives one empty aggregate when none forms (every node of the rank
+        # isolated: all its blocks fixed); an aggregate without nodes would be a
+        # zero coarse row, so empty columns are dropped.
+        kept = np.diff(agg.tocsc().indptr) > 0
+        agg = agg[:, kept].tocsr()
         n_next = int(_allsum(mpi, int(agg.shape[1])))
         if n_next >= n_global:
             break  # no rank coarsened
         out[0].append(agg)
-        out[1].append(_identity_aggregation(n_local) if pad else strong[level])
+        out[1].append(graph.tocsr())
         n_local, n_global = int(agg.shape[1]), n_next
     return out
 

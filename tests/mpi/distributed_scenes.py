@@ -65,12 +65,26 @@ def arch(system: ffdem.BlockSystem) -> ffdem.Model:
     return m
 
 
+def lower_half_fixed(system: ffdem.BlockSystem) -> ffdem.Model:
+    """The lower half fixed: on two ranks (cut along z) rank 0 owns fixed blocks only, so
+    ffdem's levels have a rank without aggregates (isolated nodes) and then without rows."""
+    m = ffdem.Model(system, ffdem.Elastic.from_continuum(3e9, 0.25, 1.0))
+    z = system.centroids[:, 2]
+    m.fix(z < 0.45 * 8 * SPACING[2] + 1e-9)
+    m.add_gravity(2500.0)
+    m.add_force(z > 6.0, (1e4, -2e3, 0.0))
+    return m
+
+
 #: name: (model builder, this rank's piece, the serial system)
 SCENES = {
     "supported": (supported, lambda comm: distributed_box_grid(SHAPE, SPACING, comm=comm),
                   lambda: ffdem.box_grid(SHAPE, SPACING)),
     "floating": (floating, lambda comm: distributed_box_grid(SHAPE, SPACING, comm=comm),
                  lambda: ffdem.box_grid(SHAPE, SPACING)),
+    "lower-half-fixed": (lower_half_fixed,
+                         lambda comm: distributed_box_grid(SHAPE, SPACING, comm=comm),
+                         lambda: ffdem.box_grid(SHAPE, SPACING)),
     "arch": (arch, lambda comm: distribute_system(ffdem.masonry.arch(24), comm=comm),
              lambda: ffdem.masonry.arch(24)),
 }  # fmt: skip
