@@ -360,6 +360,28 @@ def bsr_rmatvec(pp, pj, px, x, n_cols):
     return y
 
 
+@njit(cache=True, nogil=True, boundscheck=False, inline="always")
+def _ap_row(i, ap, aj, ax, pp, pj, px, acc, mark, touched):
+    """Row i of ``A P`` into ``acc`` (coarse-sized): its columns, sorted, in ``touched[:nt]``.
+
+    ``mark[j] == i`` flags the columns already started in this row (the
+    buffers are reused from row to row, never cleared whole). Returns ``nt``.
+    """
+    nt = 0
+    for a in range(ap[i], ap[i + 1]):
+        k = aj[a]
+        for b in range(pp[k], pp[k + 1]):
+            j = pj[b]
+            if mark[j] != i:
+                mark[j] = i
+                acc[j] = 0.0
+                touched[nt] = j
+                nt += 1
+            _block_madd(acc, j, ax, a, px, b)
+    touched[:nt].sort()
+    return nt
+
+
 @njit_slp(cache=True, nogil=True, boundscheck=False)
 def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
     """Blocks of the symmetric ``A_c = Pᵀ A P`` with only the upper blocks ``J ≥ I`` summed.
@@ -378,19 +400,8 @@ def galerkin_values_sym(ap, aj, ax, pp, pj, px, cp, cj, n_coarse, cx):
     mark = np.full(n_coarse, -1, dtype=np.int64)
     touched = np.empty(n_coarse, dtype=np.int64)
     for i in range(n):
-        nt = 0
-        for a in range(ap[i], ap[i + 1]):
-            k = aj[a]
-            for b in range(pp[k], pp[k + 1]):
-                j = pj[b]
-                if mark[j] != i:
-                    mark[j] = i
-                    acc[j] = 0.0
-                    touched[nt] = j
-                    nt += 1
-                _block_madd(acc, j, ax, a, px, b)
+        nt = _ap_row(i, ap, aj, ax, pp, pj, px, acc, mark, touched)
         tj = touched[:nt]
-        tj.sort()
         for p in range(pp[i], pp[i + 1]):
             c = pj[p]
             q = cp[c]
@@ -430,19 +441,8 @@ def galerkin_values(ap, aj, ax, pp, pj, px, rp, rj, rx, cp, cj, n_coarse, cx):
     mark = np.full(n_coarse, -1, dtype=np.int64)
     touched = np.empty(n_coarse, dtype=np.int64)
     for i in range(n):
-        nt = 0
-        for a in range(ap[i], ap[i + 1]):
-            k = aj[a]
-            for b in range(pp[k], pp[k + 1]):
-                j = pj[b]
-                if mark[j] != i:
-                    mark[j] = i
-                    acc[j] = 0.0
-                    touched[nt] = j
-                    nt += 1
-                _block_madd(acc, j, ax, a, px, b)
+        nt = _ap_row(i, ap, aj, ax, pp, pj, px, acc, mark, touched)
         tj = touched[:nt]
-        tj.sort()
         for p in range(rp[i], rp[i + 1]):
             c = rj[p]
             q = cp[c]
