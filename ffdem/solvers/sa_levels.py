@@ -44,7 +44,7 @@ ANISOTROPIC_MAX_COARSE = int(ANISOTROPIC["max_coarse"])
 
 # ------------------------------------------------------------------ one level
 def _start_vector(lo: int, n: int) -> FloatArray:
-    """A start vector in (0.5, 1.5) from the global DOF numbers: the same for any P."""
+    """A start vector in (0.5, 1.5) from the global DOF numbers: each rank draws its part alone."""
     g = np.arange(6 * lo, 6 * lo + n, dtype=np.int64)
     return 0.5 + ((g * 2654435761) % 4294967296) / 4294967296.0
 
