@@ -307,6 +307,7 @@ def test_mpi_distributed_matches_serial(mpi_report: dict, run: str, r: int) -> N
     assert got["floating"] == run.startswith("floating")
     if run == "lower-half-fixed-sa":  # rank 0 holds fixed blocks only, and no aggregate
         assert len(got["levels"]) >= 2
+        assert mpi_report[0][run]["owned_free"] == 0 < mpi_report[1][run]["owned_free"]
     assert got["residual"] <= 1e-10
     bound = DIRECT_AGREEMENT if "mumps" in run else ITERATIVE_AGREEMENT
     for key in ("dofs", "halo_dofs", "stress", "recovered", "reactions", "contacts"):

@@ -377,7 +377,7 @@ def _assemble_and_solve(
     scale = kind_mean(c.sum(np.where(free_own, dg, 0.0).sum(axis=0)), c.sum(free_own.sum(axis=0)))
     rhs = apply_to_rows(indptr, cpos, values, lo_pos, cons[srt], pres[srt], loads, scale)
     near = _near(system, nd) if opts.solver == "gamg" else None
-    hierarchy = None
+    hierarchy, t_levels = None, 0.0
     if opts.solver == "sa":  # ffdem's levels from the same rows, before PETSc copies them
         # The rows are the assembly; the levels and PETSc's copy of the rows count as set-up.
         timings["assemble"], peak_assemble = time.perf_counter() - t, _peak_rss_gb()
@@ -390,7 +390,7 @@ def _assemble_and_solve(
     if hierarchy is None:
         timings["assemble"], peak_assemble = time.perf_counter() - t, _peak_rss_gb()
     else:
-        timings["sa_setup"] = time.perf_counter() - t
+        t_levels = time.perf_counter() - t  # the levels and PETSc's copy of the rows
     b, x = A.createVecLeft(), A.createVecRight()
     b.setArray(rhs.ravel())
     x.setArray(np.where(~free_own, pres[srt[lo_pos : lo_pos + hi - lo]], 0.0).ravel())
@@ -400,7 +400,7 @@ def _assemble_and_solve(
     t = time.perf_counter()
     ksp = KrylovSolve(A, opts.solver, opts.petsc_options, rtol, max_it=opts.maxiter,
                       near_null=near, hierarchy=hierarchy)  # fmt: skip
-    timings["setup"] = time.perf_counter() - t + timings.pop("sa_setup", 0.0)
+    timings["setup"] = time.perf_counter() - t + t_levels
     peak_setup = _peak_rss_gb()
     t = time.perf_counter()
     its, rel_res, restarts, floor = solve_checked(ksp, A, b, x, rhs, free_own, b_free, c.mpi, tol)

@@ -99,17 +99,17 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values)
     modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
-    levels = None
+    levels, t = None, time.perf_counter()
     if kind == "sa":  # ffdem's own levels from the same rows (docs/petsc.md)
-        t = time.perf_counter()
         rows = (loc.indptr, loc.indices, loc.values)
         near = local_rigid_modes(system, owned_old)
         levels = hierarchy_for(PETSc, comm, rows, layout.offsets, near, opts.petsc_options)
-        timings["sa_setup"] = time.perf_counter() - t
+    t_levels = time.perf_counter() - t
 
     q_new, its, rel_res, info = krylov_solve(
         PETSc, A, loc, lo, hi, opts, tol, modes, timings, hierarchy=levels
     )
+    timings["setup"] += t_levels  # ffdem's levels are part of the preconditioner's set-up
     dofs = np.empty_like(q_new)
     dofs[layout.order] = q_new
     tau = elastic_tractions(system, dofs, D)
@@ -178,7 +178,7 @@ def krylov_solve(
     t = time.perf_counter()
     ksp = KrylovSolve(A, kind, opts.petsc_options, rtol, max_it=opts.maxiter, near_null=modes,
                       hierarchy=hierarchy)  # fmt: skip
-    timings["setup"] = time.perf_counter() - t + timings.pop("sa_setup", 0.0)
+    timings["setup"] = time.perf_counter() - t
     # A -ksp_rtol from the user replaces tol; PETSc measures it against the whole
     # rhs (constrained rows included), so that is what the check holds it to.
     user_rtol = PETSc.Options().getReal("ksp_rtol", 0.0) or float(

@@ -47,13 +47,13 @@ import argparse
 import dataclasses
 import json
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .mpirun import mpiexec
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -184,18 +184,13 @@ def run(
 ) -> list[dict]:
     """Launch one worker; every rank's row."""
     out = tmp / f"distributed_{mode}_{n}_{ranks}_{solver}.json"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x"]
-    cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_distributed"]
-    cmd += ["--worker", str(n), "--mode", mode, "--out", str(out), "--solver", solver]
+    args = ["--worker", str(n), "--mode", mode, "--out", str(out), "--solver", solver]
     if petsc_options:
-        cmd += [f"--petsc-options={petsc_options}"]
-    t = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
+        args += [f"--petsc-options={petsc_options}"]
+    wall = mpiexec("ffdem.benchmarks.bench_distributed", ranks, args)
     rows: list[dict] = json.loads(out.read_text())
     for row in rows:
-        row["wall"] = time.perf_counter() - t
+        row["wall"] = wall
     return rows
 
 

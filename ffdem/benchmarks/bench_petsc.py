@@ -29,15 +29,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from .mpirun import mpiexec
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def worker(n: int, check_max: int, out: Path, petsc_options: str) -> None:
@@ -81,17 +80,12 @@ def worker(n: int, check_max: int, out: Path, petsc_options: str) -> None:
 def run(n: int, ranks: int, check_max: int, petsc_options: str, tmp: Path) -> dict:
     """Launch one worker and return rank 0's row."""
     out = tmp / f"petsc_{n}_{ranks}.json"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x"]
-    cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_petsc", "--worker", str(n)]
-    cmd += ["--out", str(out), "--check-max", str(check_max)]
+    args = ["--worker", str(n), "--out", str(out), "--check-max", str(check_max)]
     if petsc_options:
-        cmd += ["--petsc-options=" + petsc_options]
-    t = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
+        args += ["--petsc-options=" + petsc_options]
+    wall = mpiexec("ffdem.benchmarks.bench_petsc", ranks, args)
     row = json.loads(out.read_text())
-    row["wall"] = time.perf_counter() - t
+    row["wall"] = wall
     return dict(row)
 
 

@@ -21,13 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .mpirun import mpiexec
 from .scenes import SCENES
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -110,13 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     blocks = int(float(args.blocks))
     args.dir.mkdir(exist_ok=True)
     out = args.dir / f"bench_petsc_sa_{args.blocks}_{args.ranks}.json"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(args.ranks), "-x"]
-    cmd += ["PYTHONPATH", sys.executable, "-m", "ffdem.benchmarks.bench_petsc_sa"]
-    cmd += ["--worker", str(blocks), "--out", str(out)]
     print(f"load average at start: {os.getloadavg()[0]:.2f}")
-    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
+    mpiexec(
+        "ffdem.benchmarks.bench_petsc_sa", args.ranks, ["--worker", str(blocks), "--out", str(out)]
+    )
     print(table(json.loads(out.read_text())))
     return 0
 

@@ -80,6 +80,7 @@ def create_baij(
     indices: IntArray,
     values: FloatArray,
     bsize: int = 6,
+    cols: tuple[int, int] | None = None,
 ) -> Any:
     """Distributed BAIJ matrix (block size ``bsize``) from this rank's block rows.
 
@@ -98,10 +99,13 @@ def create_baij(
     bsize : int
         DOFs per block: 6 for rigid blocks, 12 for a model with deformable
         blocks (:mod:`ffdem.assembly.deformable`).
+    cols : (local, global) block columns, optional
+        For a rectangular matrix (a prolongator); marked symmetric otherwise.
     """
     n_local = len(indptr) - 1
+    c_local, c_global = (n_local, n_blocks) if cols is None else cols
     A = PETSc.Mat().createBAIJ(
-        size=((bsize * n_local, bsize * n_blocks), (bsize * n_local, bsize * n_blocks)),
+        size=((bsize * n_local, bsize * n_blocks), (bsize * c_local, bsize * c_global)),
         bsize=bsize,
         csr=(
             np.asarray(indptr, dtype=PETSc.IntType),
@@ -110,7 +114,8 @@ def create_baij(
         ),
         comm=comm,
     )
-    A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+    if cols is None:
+        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
     A.assemble()
     return A
 

@@ -133,21 +133,13 @@ class Hierarchy:
             m.destroy()
 
 
-def _baij(PETSc: Any, comm: Any, rows: Rows, n_cols_local: int) -> Any:
-    """A distributed BAIJ (6 × 6) matrix from this rank's rows with global block columns."""
-    k = rows.n_rows()
-    M = PETSc.Mat().createBAIJ(
-        size=((6 * k, 6 * int(rows.offsets[-1])), (6 * n_cols_local, 6 * rows.n_cols)),
-        bsize=6,
-        csr=(
-            np.asarray(rows.indptr, dtype=PETSc.IntType),
-            np.asarray(rows.cols, dtype=PETSc.IntType),
-            np.ascontiguousarray(rows.values, dtype=PETSc.ScalarType).reshape(-1),
-        ),
-        comm=comm,
-    )
-    M.assemble()
-    return M
+def _baij(PETSc: Any, comm: Any, rows: Rows, n_cols_local: int | None = None) -> Any:
+    """This rank's rows as a distributed BAIJ matrix: square (and symmetric) or a prolongator."""
+    from .petsc import create_baij
+
+    cols = None if n_cols_local is None else (n_cols_local, rows.n_cols)
+    n = int(rows.offsets[-1])
+    return create_baij(PETSc, comm, n, rows.indptr, rows.cols, rows.values, cols=cols)
 
 
 def build_hierarchy(
@@ -189,8 +181,10 @@ def build_hierarchy(
         import numba  # noqa: F401 - the levels are built by ffdem's numba block kernels
     except ImportError:
         raise InputError("petsc_solver='sa' needs numba (pip install 'ffdem[petsc]')") from None
-    if fine.values.shape[1:] != (6, 6) or B.shape != (6 * fine.n_rows(), 6):
-        raise InputError("petsc_solver='sa' needs 6 × 6 blocks and 6 near-null modes per block")
+    if fine.values.shape[1:] != (6, 6):
+        raise InputError(RIGID_ONLY)
+    if B.shape != (6 * fine.n_rows(), 6):
+        raise InputError(f"petsc_solver='sa' needs 6 near-null modes per DOF row, got {B.shape}")
     weak = weak_fraction(mpi, fine, THETA if theta is None else theta)
     anisotropic = weak >= FILTER_WEAK_FRACTION
     # The serial AMG's anisotropic defaults (solvers/amg.py), where the user set none.
@@ -204,8 +198,7 @@ def build_hierarchy(
     for agg, graph in zip(aggs, strong, strict=True):
         level = coarsen(mpi, rows, B, agg, omega, graph if anisotropic else None)
         interp.append(_baij(PETSc, comm, level.P, int(agg.shape[1])))
-        ops.append(_baij(PETSc, comm, level.coarse, int(agg.shape[1])))
-        ops[-1].setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        ops.append(_baij(PETSc, comm, level.coarse))
         rows, B = level.coarse, level.B
         sizes.append(int(rows.offsets[-1]))
         rhos.append(level.rho)
@@ -247,8 +240,6 @@ def hierarchy_for(
     from .petsc_options import parse_options
 
     indptr, indices, values = rows
-    if values.shape[1:] != (6, 6):
-        raise InputError(RIGID_ONLY)
     offsets = np.asarray(offsets, dtype=np.int64)
     fine = Rows(np.asarray(indptr, dtype=np.int64), np.asarray(indices, dtype=np.int64),
                 values, offsets, int(offsets[-1]))  # fmt: skip

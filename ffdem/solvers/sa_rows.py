@@ -59,6 +59,14 @@ def _owners(offsets: IntArray, gids: IntArray) -> IntArray:
     return np.searchsorted(offsets, gids, side="right") - 1
 
 
+def _ask(mpi: Any, offsets: IntArray, want: IntArray) -> list:
+    """Ask each owner for the numbers ``want`` (sorted) it owns; what each rank asks of us."""
+    owner = _owners(offsets, want)
+    bounds = np.searchsorted(owner, np.arange(mpi.Get_size() + 1))
+    asked = mpi.alltoall([want[bounds[r] : bounds[r + 1]] for r in range(mpi.Get_size())])
+    return [np.asarray(ids, dtype=np.int64) for ids in asked]
+
+
 def fetch_rows(
     mpi: Any, rows: Rows, lo: int, want: IntArray
 ) -> tuple[IntArray, IntArray, FloatArray]:
@@ -74,13 +82,9 @@ def fetch_rows(
         Global block columns.
     values : (nnzb, a, b) float
     """
-    size = mpi.Get_size()
-    owner = _owners(rows.offsets, want)
-    bounds = np.searchsorted(owner, np.arange(size + 1))
-    asked = mpi.alltoall([want[bounds[r] : bounds[r + 1]] for r in range(size)])
     replies = []
-    for ids in asked:
-        loc = np.asarray(ids, dtype=np.int64) - lo
+    for ids in _ask(mpi, rows.offsets, want):
+        loc = ids - lo
         start, count = rows.indptr[loc], np.diff(rows.indptr)[loc]
         take = np.repeat(start - np.r_[0, np.cumsum(count)[:-1]], count) + np.arange(count.sum())
         replies.append((count, rows.cols[take], rows.values[take]))
@@ -98,11 +102,7 @@ def fetch_values(
     mpi: Any, offsets: IntArray, lo: int, x_own: FloatArray, want: IntArray
 ) -> FloatArray:
     """Rows ``want`` (sorted global numbers) of a distributed (n, c) array, from their owners."""
-    size = mpi.Get_size()
-    owner = _owners(offsets, want)
-    bounds = np.searchsorted(owner, np.arange(size + 1))
-    asked = mpi.alltoall([want[bounds[r] : bounds[r + 1]] for r in range(size)])
-    got = mpi.alltoall([x_own[np.asarray(ids, dtype=np.int64) - lo] for ids in asked])
+    got = mpi.alltoall([x_own[ids - lo] for ids in _ask(mpi, offsets, want)])
     return np.concatenate([np.asarray(g).reshape(-1, x_own.shape[1]) for g in got])
 
 
@@ -209,7 +209,7 @@ def distribute(mpi: Any, C: sp.bsr_matrix, gids: IntArray, offsets: IntArray, n_
     lo, hi = int(offsets[rank]), int(offsets[rank + 1])
     a, b = first[rank], first[rank + 1]
     if b - a != hi - lo:  # every own aggregate holds a node, so P has its column
-        raise RuntimeError("petsc_mg: a coarse row of this rank is missing from its product")
+        raise RuntimeError("sa_rows.distribute: an aggregate of this rank has no coarse row")
     s, e = C.indptr[a], C.indptr[b]
     shape = (6 * (hi - lo), 6 * n_cols)
     own = sp.bsr_matrix((C.data[s:e], gids[C.indices[s:e]], C.indptr[a : b + 1] - s), shape=shape)
@@ -221,15 +221,12 @@ def distribute(mpi: Any, C: sp.bsr_matrix, gids: IntArray, offsets: IntArray, n_
 
 def _summed(parts: list, lo: int, hi: int, n_cols: int) -> sp.bsr_matrix:
     """The received coarse blocks ``(rows, cols, values)`` summed, as BSR rows ``lo .. hi − 1``."""
-    r_all = np.concatenate([np.asarray(g[0], dtype=np.int64) for g in parts]) - lo
-    c_all = np.concatenate([np.asarray(g[1], dtype=np.int64) for g in parts])
-    v_all = np.concatenate([np.asarray(g[2]).reshape(-1, 6, 6) for g in parts])
-    key = r_all * n_cols + c_all
-    order = np.argsort(key, kind="stable")
-    key = key[order]
-    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]]) if len(key) else np.zeros(0, int)
-    values = np.add.reduceat(v_all[order], start, axis=0) if len(key) else v_all
-    uniq = key[start]
+    rows = np.concatenate([np.asarray(g[0], dtype=np.int64) for g in parts]) - lo
+    order = np.argsort(rows, kind="stable")
+    cols = np.concatenate([np.asarray(g[1], dtype=np.int64) for g in parts])[order]
+    values = np.concatenate([np.asarray(g[2]).reshape(-1, 6, 6) for g in parts])[order]
     indptr = np.zeros(hi - lo + 1, dtype=np.int64)
-    np.cumsum(np.bincount(uniq // n_cols, minlength=hi - lo), out=indptr[1:])
-    return sp.bsr_matrix((values, uniq % n_cols, indptr), shape=(6 * (hi - lo), 6 * n_cols))
+    np.cumsum(np.bincount(rows, minlength=hi - lo), out=indptr[1:])
+    M = sp.bsr_matrix((values, cols, indptr), shape=(6 * (hi - lo), 6 * n_cols))
+    M.sum_duplicates()  # scipy sorts each row and adds the blocks of equal columns
+    return M

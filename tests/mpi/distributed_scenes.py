@@ -151,6 +151,7 @@ def compare(name, solver, comm, out, report) -> None:
         "owned": int(piece.owned.sum()), "model_rows": len(model.loads),
         "n_global": piece.n_global, "halo_nan": _halo_nan(res, piece),
         "levels": (res.info.get("hierarchy") or {}).get("block_rows"),
+        "owned_free": int((~model.constrained[own]).any(axis=1).sum()),
     }  # fmt: skip
     if name == "supported" and solver == "mumps":
         path = ffdem.write_pvtu(out / "supported", model, res)
