@@ -73,9 +73,10 @@ def table(rows: list[dict]) -> str:
     """Markdown table, one row per scene: both solvers side by side and their ratios."""
     head = (
         "| scene | blocks | P | CG its GAMG / sa | set-up GAMG / sa (s) | "
-        "ffdem.solve GAMG / sa (s) | time sa / GAMG | sa levels (block rows) | difference |"
+        "ffdem.solve GAMG / sa (s) | time sa / GAMG | sa levels (block rows) | difference "
+        "| residual GAMG / sa | CG restarts GAMG / sa |"
     )
-    lines = [head, "|---|---:|---:|---|---|---|---:|---|---:|"]
+    lines = [head, "|---|---:|---:|---|---|---|---:|---|---:|---|---|"]
     for scene in dict.fromkeys(r["scene"] for r in rows):
         g, s = (next(r for r in rows if r["scene"] == scene and r["solver"] == k) for k in SOLVERS)
 
@@ -87,7 +88,8 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {scene} | {g['blocks']:,} | {g['ranks']} | {cell('iterations', '{}')} "
             f"| {cell('setup', '{:.2f}')} | {cell('total', '{:.2f}')} | {ratio} "
-            f"| {s.get('levels', '–')} | {diff} |"
+            f"| {s.get('levels', '–')} | {diff} | {cell('residual', '{:.1e}')} "
+            f"| {cell('restarts', '{}')} |"
         )
     for r in rows:
         if "error" in r:

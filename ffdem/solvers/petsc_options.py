@@ -54,7 +54,7 @@ DEFAULT_OPTIONS: dict[str, dict[str, str]] = {
     # come from 10 steps of CG per level (PETSc's default estimator is GMRES:
     # on the layered scene at 512 blocks, stiffness contrast 10⁶, it
     # underestimated the largest eigenvalue and CG stopped with
-    # DIVERGED_INDEFINITE_PC; with CG, 11 iterations).
+    # DIVERGED_INDEFINITE_PC; with CG, 10 iterations: bench_petsc_sa --blocks 600).
     "sa": {
         "ksp_type": "cg",
         "mg_levels_ksp_type": "chebyshev",
