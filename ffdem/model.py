@@ -17,7 +17,11 @@ import numpy as np
 from .errors import InputError
 from .geometry import BlockSystem
 from .geometry.faces import FloatArray, IntArray, ranges
+from .kinds import ConstantStrain, DofLayout, Rigid, check_kind, registered_kinds
+from .kinds.constant_strain import STRAIN_NAMES
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
+from .laws.continuum import bonding_calibration, check_moduli
+from .laws.insitu import InitialState, initial_state
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
 
@@ -25,8 +29,6 @@ DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
 #: solvers square entries and norms (CG inner products, Gershgorin bounds of
 #: the explicit time step), and 1e150² stays well inside float64's range.
 MAX_STIFFNESS_ENTRY = 1e150
-#: Strain DOFs of deformable blocks (Voigt order, engineering shears), for :meth:`Model.fix`.
-STRAIN_NAMES = ("exx", "eyy", "ezz", "gyz", "gxz", "gxy")
 _DOF_GROUPS = {"all": range(6), "translation": range(3), "rotation": range(3, 6)}
 
 
@@ -157,11 +159,12 @@ class Model:
         #: centroids, ``Σ (p − x_f) ⊗ t w`` (N, 3, 3), N·m; the face-traction stress
         #: read-out (``Result.recovered_stress``) removes it.
         self.load_couples = np.zeros((n, 3, 3))
-        #: Deformable (constant-strain) blocks and their (E, ν); see :meth:`set_deformable`.
-        self.deformable = np.zeros(n, dtype=bool)
-        self.block_moduli = np.zeros((n, 2))
-        #: Strain DOFs held at zero, (N, 6), Voigt order of :data:`STRAIN_NAMES`.
-        self.strain_fixed = np.zeros((n, 6), dtype=bool)
+        #: Block kinds in use (:mod:`ffdem.kinds`) and the kind of every block
+        #: (an index into ``kinds``); see :meth:`set_kind`.
+        self.kinds: list[Any] = [Rigid()]
+        self.kind_index = np.zeros(n, dtype=np.int64)
+        #: Fixed DOFs beyond the rigid six, by DOF name (``"exx"`` …): (N,) bool each.
+        self.extra_fixed: dict[str, np.ndarray] = {}
         #: In-situ state from :meth:`set_initial_stress` (``ffdem.laws.insitu.InitialState``).
         self.initial_stress: Any = None
         #: Linear solvers built by :func:`ffdem.solve` for this model, kept so that
@@ -212,10 +215,68 @@ class Model:
         ks = np.array([law.ks for law in self.laws])[self.law_index]
         return kn, ks
 
-    # -- deformable blocks -----------------------------------------------------
+    # -- block kinds ----------------------------------------------------------------
+    def set_kind(self, blocks: Any, kind: Any) -> None:
+        """Give the selected blocks the block kind ``kind`` (:mod:`ffdem.kinds`).
+
+        Parameters
+        ----------
+        blocks : mask (N,) or int indices, or None for every block
+        kind : BlockKind
+            An instance of a registered kind, e.g. ``ffdem.kinds.Rigid()`` or
+            ``ffdem.kinds.ConstantStrain(E, nu)``.
+
+        Raises
+        ------
+        InputError
+            An unregistered kind, a bad selection, or an in-situ stress already set
+            (its state depends on the kinds).
+        """
+        n = self.system.n_blocks
+        idx = np.arange(n) if blocks is None else as_index(blocks, n, "block")
+        kind = check_kind(kind)
+        if self.has_initial_stress:
+            raise InputError("call set_kind (or set_deformable) before set_initial_stress")
+        if kind in self.kinds:
+            k = self.kinds.index(kind)
+        else:
+            self.kinds.append(kind)
+            k = len(self.kinds) - 1
+        self.kind_index[idx] = k
+
+    def kind_of(self, block: int) -> Any:
+        """The block kind of block ``block``."""
+        return self.kinds[int(self.kind_index[block])]
+
+    def layout(self) -> DofLayout:
+        """The DOF layout of the model as it is now (derived, not stored)."""
+        return DofLayout.build(tuple(self.kinds), self.kind_index, wide=self.has_initial_stress)
+
+    @property
+    def deformable(self) -> np.ndarray:
+        """(N,) bool: blocks whose kind has DOFs beyond the rigid six (read-only copy)."""
+        more = np.array([k.n_dofs > 6 for k in self.kinds])
+        return more[self.kind_index]
+
+    @property
+    def block_moduli(self) -> np.ndarray:
+        """(N, 2): (E, ν) of the constant-strain blocks, 0 for the others (read-only copy)."""
+        mod = np.array(
+            [(k.E, k.nu) if isinstance(k, ConstantStrain) else (0.0, 0.0) for k in self.kinds]
+        )
+        return mod[self.kind_index]
+
+    @property
+    def strain_fixed(self) -> np.ndarray:
+        """(N, 6) bool: strain DOFs held at zero, Voigt order of ``STRAIN_NAMES`` (a copy)."""
+        n = self.system.n_blocks
+        return np.stack(
+            [self.extra_fixed.get(d, np.zeros(n, dtype=bool)) for d in STRAIN_NAMES], axis=1
+        )
+
     @property
     def has_deformable(self) -> bool:
-        """True when at least one block is deformable (the 12-DOF path is used)."""
+        """True when at least one block has DOFs beyond the rigid six."""
         return bool(self.deformable.any())
 
     def set_deformable(
@@ -245,8 +306,6 @@ class Model:
         InputError
             Only one of E and nu, invalid moduli, or no continuum law to calibrate from.
         """
-        from .laws.continuum import bonding_calibration, check_moduli
-
         n = self.system.n_blocks
         idx = np.arange(n) if blocks is None else as_index(blocks, n, "block")
         if self.has_initial_stress:
@@ -256,8 +315,7 @@ class Model:
         if E is not None:
             if alpha is not None:
                 raise InputError("alpha applies only to the continuum calibration (E, nu omitted)")
-            self.block_moduli[idx] = check_moduli(E, nu)
-            self.deformable[idx] = True
+            self.set_kind(idx, ConstantStrain(*check_moduli(E, nu)))
             return
         used = np.unique(self.law_index)
         cont = {getattr(self.laws[i], "continuum", None) for i in used}
@@ -268,8 +326,7 @@ class Model:
             )
         E_c, nu_c, h = next(iter(cont))  # type: ignore[misc]
         cal = bonding_calibration(E_c, nu_c, h, alpha)
-        self.deformable[idx] = True
-        self.block_moduli[idx] = (cal.E_b, cal.nu_b)
+        self.set_kind(idx, ConstantStrain(cal.E_b, cal.nu_b))
         pairs = self.system.contacts.pairs
         both = self.deformable[pairs[:, 0]] & self.deformable[pairs[:, 1]]
         if both.any():
@@ -301,8 +358,6 @@ class Model:
             at the solve (the message gives the net unbalanced force and the
             worst block).
         """
-        from .laws.insitu import InitialState, initial_state
-
         tau0, sig0 = initial_state(self.system, sigma)
         self.initial_stress = InitialState(
             tractions=tau0,
@@ -331,11 +386,10 @@ class Model:
         """
         idx = as_index(blocks, self.system.n_blocks, "block")
         names = dof_names(dofs)
-        strain = [d for d in names if d == "strain" or d in STRAIN_NAMES]
-        if strain:
-            cols_e = range(6) if "strain" in strain else [STRAIN_NAMES.index(d) for d in strain]
-            self.strain_fixed[np.ix_(idx, np.array(list(cols_e), dtype=np.int64))] = True
-            dofs = [d for d in names if d not in strain]
+        extra = self._extra_names(names)
+        if extra:
+            self._fix_extra(idx, extra)
+            dofs = [d for d in names if d not in extra and d not in self._groups()]
             if not dofs:
                 return
         cols = np.array(dof_columns(dofs), dtype=np.int64)
@@ -347,6 +401,39 @@ class Model:
                 "it cannot also be fixed"
             )
         self.fixed[np.ix_(idx, cols)] = True
+
+    def _groups(self) -> dict[str, tuple[str, ...]]:
+        """Named DOF groups of the registered kinds (``"strain"`` …)."""
+        out: dict[str, tuple[str, ...]] = {}
+        for cls in registered_kinds().values():
+            out.update(getattr(cls, "dof_groups", {}))
+        return out
+
+    def _extra_names(self, names: list[str]) -> list[str]:
+        """The names in ``names`` (groups expanded) that are not rigid DOFs or rigid groups."""
+        known = {d for cls in registered_kinds().values() for d in cls.dof_names}
+        groups = self._groups()
+        out: list[str] = []
+        for d in names:
+            if d in groups:
+                out += [g for g in groups[d] if g not in out]
+            elif d in known and d not in DOF_NAMES and d not in out:
+                out.append(d)
+        return out
+
+    def _fix_extra(self, idx: IntArray, names: list[str]) -> None:
+        """Fix DOFs beyond the rigid six; each must belong to a selected block's kind."""
+        n = self.system.n_blocks
+        kinds = [self.kinds[k] for k in np.unique(self.kind_index[idx])]
+        for d in names:
+            if len(idx) and not any(d in k.dof_names for k in kinds):
+                raise InputError(
+                    f"DOF {d!r}: none of the selected blocks has it (their kinds: "
+                    f"{', '.join(sorted({repr(k) for k in kinds}))}); give them a kind that does "
+                    "with set_kind or set_deformable first"
+                )
+            mask = self.extra_fixed.setdefault(d, np.zeros(n, dtype=bool))
+            mask[idx] = True
 
     def prescribe(
         self,

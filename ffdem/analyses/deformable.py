@@ -10,7 +10,7 @@ up to :data:`AUTO_DIRECT_BLOCKS` blocks, AMG above: a rule of thumb, not a
 measured crossover), ``"explicit"`` (:mod:`ffdem.analyses.deformable_explicit`)
 and ``"petsc"`` (:mod:`ffdem.analyses.petsc_deformable`: block size 12 over
 MPI ranks, on a model every rank holds whole). Nonlinear joints go to
-:mod:`ffdem.analyses.deformable_newton`, whatever the method.
+:mod:`ffdem.analyses.newton` on the model's DOF layout, as rigid blocks do.
 A model with an in-situ stress (:mod:`ffdem.assembly.insitu`) also solves here,
 rigid blocks included, as ``K Δq = F − F₀`` from that state.
 """

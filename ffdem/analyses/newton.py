@@ -85,13 +85,23 @@ from ..assembly.joints import (
 )
 from ..assembly.nullspace import near_nullspace
 from ..errors import InputError
-from ..laws.constitutive import OPEN, SLIP, History, face_rotations
+from ..laws.constitutive import (
+    OPEN,
+    SLIP,
+    History,
+    evaluate,
+    face_rotations,
+    tangent_to_global,
+    to_global,
+    to_local,
+)
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .common import Setup, elastic_springs, finish, point_law
 from .corrector import LADDER, _Corrector, _StepFailed
+from .dofs import block_solver, engine_dofs, initial_dofs, with_kind_fields
 from .options import TANGENTS, NewtonOptions
 from .progress import StepProgress
 from .result import Result
@@ -133,11 +143,17 @@ class _Problem:
         self.law = point_law(model)
         self.R = face_rotations(self.system)
         self.pattern = stiffness_pattern(self.system)
-        self.red = self.pattern.reduced_blocks(setup.free_mask)
+        #: The DOF arrays on the model's layout (:mod:`.dofs`): 6 DOFs a block for
+        #: rigid blocks, more for other kinds; the driver never asks which.
+        self.dofs = engine_dofs(setup)
+        self.layout = self.dofs.layout
+        self.nd = self.dofs.nd
+        self.free_mask = self.dofs.free_mask
+        self.red = self.pattern.reduced_blocks(self.free_mask)
         self.rows = self.red.dofs
         self.keep = self.red.keep.ravel()
-        self.F = setup.loads.ravel()
-        self.q = setup.prescribed.ravel()
+        self.F = self.dofs.loads.ravel()
+        self.q = self.dofs.prescribed.ravel()
         # A staged solve starts from an earlier state whose loads stay applied:
         # F(λ) = F0 + λ (F − F0), and prescribed DOFs move from their values there.
         self.F0 = np.zeros_like(self.F)
@@ -161,11 +177,34 @@ class _Problem:
         return self.F0 + lam * (self.F - self.F0)
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
-        return joint_response(self.system, self.law, dofs.reshape(-1, 6), history, self.R)
+        if self.layout.rigid:
+            return joint_response(self.system, self.law, dofs.reshape(-1, 6), history, self.R)
+        q = dofs.reshape(-1, self.nd)
+        delta = to_local(self.system, self.layout.relative_displacement(self.system, q), self.R)
+        local = evaluate(self.law, delta, history)
+        tau = to_global(self.system, local.traction, self.R)
+        return JointResponse(tau, local, self.layout.block_force(self.system, q))
+
+    def relative(self, dofs: np.ndarray) -> np.ndarray:
+        """Relative displacement (Q, 3) at the contact points for DOFs (nd N,)."""
+        return self.layout.relative_displacement(self.system, dofs.reshape(-1, self.nd))
+
+    def block_energy(self, dofs: np.ndarray) -> float:
+        """The blocks' own strain energy ½ qᵀ K_b q, J (0 for rigid blocks)."""
+        if self.layout.rigid:
+            return 0.0
+        q = dofs.reshape(-1, self.nd)
+        return 0.5 * float(np.sum(q * self.layout.block_force(self.system, q)))
 
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
         """Free residual (rows of the reduced system) and its force reference."""
-        f_int = gather_point_forces(self.system, resp.tau).ravel()
+        if self.layout.rigid:
+            f_int = gather_point_forces(self.system, resp.tau).ravel()
+        else:
+            f_int = self.layout.gather_point_forces(self.system, resp.tau)
+            if resp.block_force is not None:
+                f_int = f_int + resp.block_force
+            f_int = f_int.ravel()
         f_ext = self.loads(lam)
         r = (f_ext - f_int)[self.rows]
         r[~self.keep] = 0.0
@@ -205,6 +244,9 @@ class _Problem:
             C = local.tangent.copy()
             C[o] = D
             local = replace(local, tangent=C)
+        if not self.layout.rigid:  # the layout's kernels, per-point tangents
+            Ct = tangent_to_global(self.system, local.tangent, self.R)
+            return self.red.matrix(self.layout.assemble(self.system, Ct, per_point=True))
         if self._D is None:  # the elastic springs, kept across tangents
             self._D = elastic_face_D(self.system, self.law)
         if self.K_e is not None:  # K_e plus the change at the inelastic contacts
@@ -279,11 +321,14 @@ def _linear_solvers(
     """
     model = problem.setup.model
     D = elastic_springs(model)
-    K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
-    problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
-    solver = chosen.make(krylov_tol, problem.system, problem.rows)
+    if problem.layout.rigid:
+        K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
+        problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
+    else:
+        K_e = problem.red.matrix(problem.layout.assemble(problem.system, D))
+    solver = block_solver(chosen.make(krylov_tol, problem.system, problem.rows), problem.nd)
     if chosen.block_rows:
-        B = near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
+        B = problem.layout.near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
         solver.factorize(K_e, near_nullspace=B)
     else:
         solver.factorize(K_e.tocsr())
@@ -309,12 +354,14 @@ def solve_nonlinear(
     elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
     # A solver of its own for the nonsymmetric tangent, where the back end has
     # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
-    tangent_solver = chosen.make_tangent(
-        opts.krylov_tol, problem.system, problem.rows, elastic=elastic
+    tangent_solver = (
+        chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows, elastic=elastic)
+        if problem.layout.rigid
+        else None  # SciPy's GMRES on the elastic preconditioner, LU as the fall-back
     )
     timings["factor"] = time.perf_counter() - t
 
-    state = _State(0.0, np.zeros(6 * problem.system.n_blocks), History.initial(n_pts))
+    state = _State(0.0, np.zeros(problem.nd * problem.system.n_blocks), History.initial(n_pts))
     if opts.initial is not None:
         state = _initial_state(problem, opts.initial)
     # The converged state before `state` (λ, DOFs), for the secant predictor; None
@@ -323,7 +370,7 @@ def solve_nonlinear(
     dlam = 1.0 / steps
     step_no = 0
     lowest_certified = np.inf
-    fp = checkpoint.fingerprint(setup.model, setup.loads, (problem.F0, problem.q0))
+    fp = checkpoint.fingerprint(setup.model, problem.dofs.loads, (problem.F0, problem.q0))
     if opts.resume is not None:  # validated against this model (analyses/checkpoint.py)
         cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts)
         state = _State(cp.lam, cp.dofs, History(failed=cp.failed, plastic=cp.plastic))
@@ -385,7 +432,7 @@ def solve_nonlinear(
             kept.append(_result(problem, state, resp, list(history), total_iters, dict(timings),
                                 t0, chosen, True, backend))  # fmt: skip
         if opts.callback is not None:
-            opts.callback(record, new_dofs.reshape(-1, 6).copy(), resp.tau.copy())
+            opts.callback(record, new_dofs.reshape(-1, problem.nd).copy(), resp.tau.copy())
         control.converged(record["iterations"])
         if ck_path is not None:  # after the growth: the Δλ the next step will use
             cp = checkpoint.Checkpoint(state.lam, state.dofs, state.history.failed,
@@ -434,7 +481,7 @@ def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> 
     if not problem.associative:
         return False
     u = state.dofs.copy()
-    pres = ~problem.setup.free_mask
+    pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     length = problem.system.length_scale
     return any(
@@ -455,7 +502,7 @@ def _start(
     once (no iterate could improve on it), and the plain start is not evaluated.
     """
     u = state.dofs.copy()
-    pres = ~problem.setup.free_mask
+    pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     use_pot = problem.associative
     pred = None
@@ -577,7 +624,8 @@ def _result(
     steps: tuple[Result, ...] = (),
 ) -> Result:
     st = resp.local.state
-    applied = problem.loads(state.lam).reshape(-1, 6)
+    nd = problem.nd
+    applied = problem.loads(state.lam).reshape(-1, nd)[:, :6]
     info = {
         "method": chosen.name,
         "solver": "newton",
@@ -589,9 +637,10 @@ def _result(
         **backend,  # the linear solver(s) that ran: "cholmod", "superlu", "amg", "petsc", ...
         **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
-    return finish(
+    dofs = state.dofs.reshape(-1, nd)
+    res = finish(
         problem.setup,
-        state.dofs.reshape(-1, 6),
+        dofs[:, :6],
         resp.tau,
         load_factor=state.lam,
         point_state=info["point_state"],
@@ -607,6 +656,7 @@ def _result(
         applied_dyads=problem.D0 + state.lam * (problem.D - problem.D0),
         applied_couples=problem.C0 + state.lam * (problem.C - problem.C0),
     )
+    return res if problem.layout.rigid else with_kind_fields(problem.setup.model, res, dofs)
 
 
 def _initial_state(problem: _Problem, initial: Any) -> _State:
@@ -618,9 +668,17 @@ def _initial_state(problem: _Problem, initial: Any) -> _State:
         problem.law.n_points
     ):
         raise InputError("initial belongs to a different block system")
-    dofs = initial.dofs.ravel().copy()
+    try:
+        dofs = initial_dofs(problem.layout, initial).ravel()
+    except ValueError as exc:
+        raise InputError(f"initial belongs to a model of other block kinds ({exc})") from None
     assert initial.applied_loads is not None  # set by finish() for every solve
-    problem.F0 = np.asarray(initial.applied_loads, dtype=float).ravel().copy()
+    applied = np.asarray(initial.applied_loads, dtype=float)
+    if not problem.layout.rigid:  # the kinds' part of the loads from the applied dyads
+        dyads = np.zeros((len(applied), 3, 3)) if initial.applied_dyads is None else (
+            np.asarray(initial.applied_dyads, dtype=float))  # fmt: skip
+        applied = problem.layout.load_vector(applied, dyads)
+    problem.F0 = applied.ravel().copy()
     problem.q0 = dofs.copy()
     if initial.applied_dyads is not None:
         problem.D0 = np.asarray(initial.applied_dyads, dtype=float).copy()

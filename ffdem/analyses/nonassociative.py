@@ -111,7 +111,7 @@ def _frozen_problem(problem: _Problem, sigma_bar: np.ndarray) -> _Problem:
 def _predictor(problem: _Problem, state: _State, lam: float, elastic: LinearSolver) -> np.ndarray:
     """σ_n (Q,) of the committed state plus the elastic correction to ``lam`` (true law)."""
     u = state.dofs.copy()
-    pres = ~problem.setup.free_mask
+    pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     resp = problem.respond(u, state.history)
     r, _ = problem.residual(lam, resp)

@@ -24,8 +24,8 @@ The rigid path (:mod:`ffdem.analyses.petsc_solve`) with the 12-DOF layout of
    :class:`~ffdem.analyses.result.Result` with its strains
    (:func:`~ffdem.analyses.deformable.with_strain`).
 
-Nonlinear joints on a deformable model take the serial incremental Newton
-solve on every rank (:mod:`ffdem.analyses.deformable_newton`). A distributed
+Nonlinear joints on a deformable model with ``method="petsc"`` are refused
+(the serial Newton driver takes ``"direct"``, ``"amg"`` or ``"auto"``). A distributed
 model (:func:`ffdem.parallel.distributed_box_grid`) with deformable blocks
 uses :func:`deformable_block_rows` from its piece
 (:mod:`ffdem.analyses.petsc_distributed`).

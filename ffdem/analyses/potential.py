@@ -27,7 +27,6 @@ from typing import Protocol
 
 import numpy as np
 
-from ..assembly import relative_displacement
 from ..assembly.joints import JointResponse
 from ..geometry import BlockSystem
 from ..laws.constitutive import History, PointLaw, to_local
@@ -47,6 +46,8 @@ class StepProblem(Protocol):
     R: np.ndarray
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse: ...
+    def relative(self, dofs: np.ndarray) -> np.ndarray: ...
+    def block_energy(self, dofs: np.ndarray) -> float: ...
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]: ...
     def loads(self, lam: float) -> np.ndarray: ...
 
@@ -76,7 +77,7 @@ def potential(
     """Π(u) (J) and the magnitude of its terms (J) for DOFs ``dofs`` (6N,)."""
     law = problem.law
     sysm = problem.system
-    delta = to_local(sysm, relative_displacement(sysm, dofs.reshape(-1, 6)), problem.R)
+    delta = to_local(sysm, problem.relative(dofs), problem.R)
     eps = delta - history.plastic
     k = np.stack([law.kn, law.ks, law.ks], axis=1)
     trial = k * eps
@@ -85,7 +86,7 @@ def potential(
         comp = np.where(k > 0, excess**2 / k, 0.0)
     phi = 0.5 * np.sum(eps * trial, axis=1) - 0.5 * np.sum(comp, axis=1)
     w = sysm.contacts.qp_weights
-    energy = float(w @ phi)
+    energy = float(w @ phi) + problem.block_energy(dofs)  # + ½ qᵀ K_b q of the blocks
     work = float(problem.loads(lam) @ dofs)
     scale = float(w @ np.abs(phi)) + abs(work)
     return energy - work, scale

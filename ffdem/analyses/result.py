@@ -82,6 +82,12 @@ class Result:
         better estimate of the stress at the block centroid (docs/theory.md §13,
         "Stress recovery"). ``stress`` stays the raw block average (``C : ε`` for
         deformable blocks). NaN on the halo blocks of a distributed model's piece.
+    kind_dofs : (N, nd − 6) float or None
+        The DOFs beyond the rigid six of a model with other block kinds
+        (:mod:`ffdem.kinds`; for constant-strain blocks the Voigt strains with
+        engineering shears), in the columns of the model's layout
+        (``model.layout().names[6:]``); None for a rigid-block model. A staged
+        solve (``initial=``) starts from them.
     applied_dyads, applied_couples : (N, 3, 3) float, N·m, or None
         The load dyads (Σ r ⊗ F of the loads about each centroid) and traction
         couples acting in this state, from which ``stress`` and
@@ -111,6 +117,7 @@ class Result:
     recovered_stress: FloatArray | None = None
     applied_dyads: FloatArray | None = None
     applied_couples: FloatArray | None = None
+    kind_dofs: FloatArray | None = None
 
     @property
     def dofs(self) -> FloatArray:

@@ -171,17 +171,20 @@ def _solve_deformable(
 
         return solve_deformable_explicit(model, tol, rest)
     opts = parse_analysis_options(rest, spec.keywords)
-    if opts.newton.initial is not None:
-        raise InputError(
-            "staged loading (initial=) is not supported for models with deformable blocks or "
-            "an initial stress yet; use set_initial_stress for a stressed starting state"
-        )
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
-    if not model.is_elastic:  # nonlinear joints: incremental Newton, direct tangent solves
-        from .deformable_newton import solve_deformable_newton
-
-        return solve_deformable_newton(setup, steps, tol, opts.newton, t0)
+    if not model.is_elastic:  # nonlinear joints: the one Newton driver, on the model's layout
+        if spec.distributed:
+            raise InputError(
+                "Newton with method='petsc' on a model with deformable blocks is not supported "
+                "yet; use method='direct', 'amg' or 'auto'"
+            )
+        return solve_nonlinear(setup, spec, steps, tol, opts.newton, t0)
+    if opts.newton.initial is not None:
+        raise InputError(
+            "initial= (staged loading) applies to nonlinear solves; an elastic model's answer "
+            "does not depend on the path: solve the final loads, or use set_initial_stress"
+        )
     return solve_deformable(setup, spec, tol, t0)
 
 

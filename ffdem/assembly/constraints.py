@@ -69,19 +69,19 @@ def identity_rows(
 
     Parameters
     ----------
-    data : (nnzb, 6, 6) float
+    data : (nnzb, b, b) float
         Blocks of a block CSR matrix (not modified unless ``overwrite``).
     indptr, indices : block CSR structure, k block rows
     diag : (k,) int
         Position in ``data`` of each row's diagonal block.
-    keep : (k, 6) bool
+    keep : (k, b) bool
         False on constrained DOFs.
     overwrite : bool
         Change ``data`` in place and return it (else a copy is changed).
 
     Returns
     -------
-    (nnzb, 6, 6) float
+    (nnzb, b, b) float
         Constrained rows and columns zeroed, their diagonal :func:`kind_mean` of
         the free DOFs' diagonal.
     """
@@ -94,8 +94,9 @@ def identity_rows(
         w = keep.astype(float)
         out[hit] *= w[rows[hit]][:, :, None] * w[indices[hit]][:, None, :]
         del rows
-    # The diagonals of the diagonal blocks, (k, 6), gathered without a (k, 6, 6) copy.
-    dg = out.reshape(len(out), 36)[diag[:, None], np.arange(0, 36, 7)]
+    # The diagonals of the diagonal blocks, (k, b), gathered without a (k, b, b) copy.
+    b = out.shape[1]
+    dg = out.reshape(len(out), b * b)[diag[:, None], np.arange(0, b * b, b + 1)]
     sums = np.where(keep, dg, 0.0).sum(axis=0)
     scale6 = kind_mean(sums, keep.sum(axis=0))
     i_blk, i_dof = np.nonzero(~keep)

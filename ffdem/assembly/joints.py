@@ -39,10 +39,14 @@ class JointResponse:
         as :func:`~ffdem.assembly.kinematics.gather_point_forces` expects.
     local : Response
         Face-frame tractions, tangents, history and point states.
+    block_force : (N, nd) float or None
+        The blocks' own internal force ``K_b q`` (constant-strain blocks: ``V C e``
+        on the strains); None where the blocks store no energy (rigid blocks).
     """
 
     tau: FloatArray
     local: Response
+    block_force: FloatArray | None = None
 
 
 def joint_response(

@@ -50,12 +50,14 @@ def _is_prefix(take: np.ndarray) -> bool:
 def _bsr_with_structure(
     data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int
 ) -> sp.bsr_matrix:
-    """An n × n BSR matrix (6 × 6 blocks) on ``data`` that shares the given index arrays.
+    """An n × n BSR matrix on ``data`` (nnzb, b, b) that shares the given index arrays.
 
     scipy's constructor copies (and may recast) the indices; every K of a
-    pattern shares one pair instead, and ``data`` is not copied either.
+    pattern shares one pair instead, and ``data`` is not copied either. The
+    block size b is the data's (6 for rigid blocks, 12 for constant-strain ones).
     """
-    K = sp.bsr_matrix((n, n), blocksize=(6, 6))
+    b = data.shape[1] if data.ndim == 3 else 6
+    K = sp.bsr_matrix((n, n), blocksize=(b, b))
     K.data, K.indices, K.indptr = data, indices, indptr
     return K
 
@@ -95,7 +97,11 @@ class ReducedPattern:
 
 @dataclass(frozen=True, eq=False)
 class BlockReducedPattern:
-    """6 × 6 block pattern of K restricted to the blocks that have a free DOF.
+    """Block pattern of K restricted to the blocks that have a free DOF.
+
+    The block size b is that of the free mask it was built from (6 DOFs a
+    block for rigid blocks, more for other kinds, :mod:`ffdem.kinds`); the
+    block graph is the system's either way.
 
     Block structure is kept (AMG aggregates whole blocks, PETSc's BAIJ needs
     it): a constrained DOF of a partly free block keeps its row and column,
@@ -110,7 +116,7 @@ class BlockReducedPattern:
         Positions in the full BSR data of the kept 6 × 6 blocks.
     indptr, indices : int arrays
         The reduced block-CSR structure.
-    keep : (k, 6) bool
+    keep : (k, b) bool
         Free DOFs of the active blocks.
     diag : (k,) int
         Position of each active block's diagonal block in the reduced data.
@@ -124,9 +130,15 @@ class BlockReducedPattern:
     diag: IntArray
 
     @property
+    def block_size(self) -> int:
+        """DOFs per block row, b."""
+        return int(self.keep.shape[1])
+
+    @property
     def dofs(self) -> IntArray:
-        """Global DOF numbers of the rows, (6k,)."""
-        return (6 * self.blocks[:, None] + np.arange(6)).ravel()
+        """Global DOF numbers of the rows, (b k,)."""
+        b = self.block_size
+        return (b * self.blocks[:, None] + np.arange(b)).ravel()
 
     def graph(self) -> sp.csr_matrix:
         """The block graph (k, k) of the active blocks: ones where K has a block."""
@@ -168,11 +180,13 @@ class BlockReducedPattern:
             data = identity_rows(
                 data, self.indptr, self.indices, self.diag, self.keep, overwrite=True
             )
-        return _bsr_with_structure(data, self.indices, self.indptr, 6 * k)
+        return _bsr_with_structure(data, self.indices, self.indptr, self.block_size * k)
 
     def with_data(self, data: np.ndarray) -> sp.bsr_matrix:
-        """The reduced matrix on the blocks ``data`` (len(take), 6, 6), not copied."""
-        return _bsr_with_structure(data, self.indices, self.indptr, 6 * len(self.blocks))
+        """The reduced matrix on the blocks ``data`` (len(take), b, b), not copied."""
+        return _bsr_with_structure(
+            data, self.indices, self.indptr, self.block_size * len(self.blocks)
+        )
 
 
 class StiffnessPattern:
@@ -346,8 +360,11 @@ class StiffnessPattern:
         return csr_with_structure(csr.data, indices, indptr, csr.shape[0])
 
     def reduced_blocks(self, free_mask: NDArray[np.bool_]) -> BlockReducedPattern:
-        """Block pattern of the blocks with a free DOF in ``free_mask`` (6N,) (cached)."""
-        key = np.packbits(free_mask).tobytes()
+        """Block pattern of the blocks with a free DOF in ``free_mask`` (b N,) (cached).
+
+        The block size b is ``len(free_mask) / N``: 6 for rigid blocks.
+        """
+        key = np.packbits(free_mask).tobytes() + bytes([len(free_mask) // max(self.n_blocks, 1)])
         hit = self._reduced_blocks.pop(key, None)
         if hit is None:
             hit = _reduced_blocks(self, free_mask)
@@ -396,7 +413,7 @@ class StiffnessPattern:
 
 
 def _reduced_blocks(pat: StiffnessPattern, free_mask: NDArray[np.bool_]) -> BlockReducedPattern:
-    keep = free_mask.reshape(-1, 6)
+    keep = free_mask.reshape(pat.n_blocks, -1)
     active: NDArray[np.bool_] = np.asarray(keep.any(axis=1))
     blocks = np.flatnonzero(active)
     new_id = np.cumsum(active) - 1
