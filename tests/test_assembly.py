@@ -279,9 +279,10 @@ def test_lean_tangent_equals_dense_tangent(use_numba: bool, rng: np.random.Gener
 
 def test_without_numba_numpy_is_used(monkeypatch) -> None:
     """With numba missing the default is numpy and asking for numba says how to get it."""
-    from ffdem.assembly import lean
+    from ffdem.assembly import _backend, lean
 
-    monkeypatch.setattr(lean, "_numba_kernels", lambda: None)
+    # The loader that every back-end choice asks (lean's names are re-exports of _backend's).
+    monkeypatch.setattr(_backend, "numba_kernels", lambda: None)
     assert not lean.numba_available()
     assert lean.resolve_backend(None) is False
     with pytest.raises(ImportError, match="ffdem\\[fast\\]"):

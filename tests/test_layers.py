@@ -165,3 +165,152 @@ def test_the_check_catches_an_upward_import(
         assert not bad
     else:
         assert len(bad) == 1 and expected in bad[0]
+
+
+# ----------------------------------------------------------------------------- import cycles
+#
+# Why: two modules that import each other (even if one of the imports sits inside a
+# function, where it runs late enough not to fail) cannot be understood, tested or
+# moved one without the other, and the import order decides whether a module-level
+# name exists yet. The layer check above does not see them: both ends of a cycle
+# usually lie in one layer.
+
+#: Import cycles allowed for now, each as its modules sorted by name.
+#: Removed by the engine change; delete from this list when gone.
+KNOWN_CYCLES: frozenset[tuple[str, ...]] = frozenset(
+    {
+        ("ffdem.analyses.deformable", "ffdem.analyses.petsc_deformable"),
+        ("ffdem.analyses.newton", "ffdem.analyses.nonassociative"),
+    }
+)
+
+
+def module_files(root: Path) -> dict[str, Path]:
+    """Every module of the package at ``root`` by dotted name (a package by its own name)."""
+    out = {}
+    for path in sorted(root.rglob("*.py")):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = path
+    return out
+
+
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """Module → the package's modules it imports, at module level or inside functions.
+
+    ``from x import y`` counts as an import of the submodule ``x.y`` where there is
+    one, else of ``x``; a name below a module (``import x.y.z`` of a function z)
+    counts as its module. Imports of a package (its ``__init__``) are left out, as
+    ``../shared/tools/cycles.py`` leaves them: an ``__init__`` is the package's
+    facade, re-exporting its submodules, and following it would tie every module
+    that imports ``from ..pkg import Name`` to all of pkg's submodules.
+    """
+    files = module_files(root)
+    packages = {m for m, p in files.items() if p.name == "__init__.py"}
+
+    def resolve(name: str) -> str | None:
+        while name and name not in files:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {m: set() for m in files}
+    for me, path in files.items():
+        here = me if me in packages else me.rpartition(".")[0]
+        wanted: list[str] = []
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                wanted += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = here.split(".")[: len(here.split(".")) - node.level + 1]
+                    mod = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    mod = node.module or ""
+                wanted += [
+                    f"{mod}.{a.name}" if f"{mod}.{a.name}" in files else mod for a in node.names
+                ]
+        for name in wanted:
+            target = resolve(name)
+            if target is not None and target != me and target not in packages:
+                graph[me].add(target)
+    return graph
+
+
+def import_cycles(root: Path | None = None) -> list[tuple[str, ...]]:
+    """The import cycles of the package at ``root``: its strongly connected components
+    of more than one module, each as its modules sorted by name, sorted.
+
+    Two modules are in one component when each reaches the other; with some 150
+    modules a search from every module is fast enough and plainly right.
+    """
+    graph = import_graph(ROOT if root is None else root)
+
+    def reachable(start: str) -> set[str]:
+        seen: set[str] = set()
+        todo = [start]
+        while todo:
+            for nxt in graph[todo.pop()]:
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        return seen
+
+    reach = {m: reachable(m) for m in graph}
+    components = {
+        tuple(sorted({m} | {n for n in reach[m] if m in reach[n]})) for m in graph if m in reach[m]
+    }
+    return sorted(components)
+
+
+def test_no_import_cycles() -> None:
+    new = [c for c in import_cycles() if c not in KNOWN_CYCLES]
+    assert not new, "import cycles (function-level imports included):\n" + "\n".join(
+        " <-> ".join(c) for c in new
+    )
+
+
+def test_known_cycles_are_still_there() -> None:
+    """An allowed cycle that is gone must leave :data:`KNOWN_CYCLES`, so it cannot come back."""
+    gone = sorted(KNOWN_CYCLES - set(import_cycles()))
+    assert not gone, "no longer cycles, delete them from KNOWN_CYCLES:\n" + "\n".join(
+        " <-> ".join(c) for c in gone
+    )
+
+
+@pytest.mark.parametrize(
+    "a_source, b_source, expected",
+    [
+        # Both at module level, relative.
+        ("from . import b\n", "from .a import f\n", [("ffdem.pkg.a", "ffdem.pkg.b")]),
+        # One end inside a function, as the cycles this test was written against.
+        (
+            "from .b import g\n",
+            "def g():\n    from .a import f\n    return f\n",
+            [("ffdem.pkg.a", "ffdem.pkg.b")],
+        ),
+        # Absolute imports, the submodule named as a name of its package.
+        ("import ffdem.pkg.b\n", "from ffdem.pkg import a\n", [("ffdem.pkg.a", "ffdem.pkg.b")]),
+        # Across packages through a third module: one component of three.
+        (
+            "from ..other import c\n",
+            "from . import a\n",
+            [("ffdem.other.c", "ffdem.pkg.a", "ffdem.pkg.b")],
+        ),
+        # One direction only: no cycle.
+        ("from . import b\n", "import numpy\n", []),
+    ],
+)
+def test_the_check_catches_a_planted_cycle(
+    tmp_path: Path, a_source: str, b_source: str, expected: list[tuple[str, ...]]
+) -> None:
+    """The test must be able to fail: two temporary modules that import each other (one
+    import inside a function too) are reported as a cycle; a one-way import is not."""
+    root = tmp_path / "ffdem"
+    for pkg in (root, root / "pkg", root / "other"):
+        pkg.mkdir(exist_ok=True)
+        (pkg / "__init__.py").touch()
+    (root / "pkg" / "a.py").write_text(a_source)
+    (root / "pkg" / "b.py").write_text(b_source)
+    (root / "other" / "c.py").write_text("from ..pkg.b import x\n")
+    assert import_cycles(root) == expected

@@ -15,10 +15,15 @@ n) acts on block a as +τ and on block b as −τ. The internal force is
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+
+# The back-end choice is in ._backend, not in .lean: .lean imports this module.
+from ._backend import numba_kernels, resolve_backend
 
 
 def skew(r: FloatArray) -> FloatArray:
@@ -50,15 +55,12 @@ def point_B(
     return np.concatenate([-eye, skew(ra), eye, -skew(rb)], axis=2)
 
 
-def _kernels(use_numba: bool | None) -> object | None:
+def _kernels(use_numba: bool | None) -> ModuleType | None:
     """The numba point kernels (:mod:`._numba_kernels`) when in use, else None."""
-    from .lean import resolve_backend
-
     if not resolve_backend(use_numba):
         return None
-    from . import _numba_kernels
-
-    return _numba_kernels
+    # resolve_backend is True only when numba_kernels() imported the module.
+    return numba_kernels()
 
 
 def relative_displacement(
@@ -79,7 +81,7 @@ def relative_displacement(
     nk = _kernels(use_numba)
     if nk is not None:
         loc = system.local
-        return nk.relative_displacement(  # type: ignore[attr-defined]
+        return nk.relative_displacement(
             c.pairs, c.qp_face, loc.contact_qp, loc.centroids, np.ascontiguousarray(q, float)
         )
     pair = c.pairs[c.qp_face]
@@ -142,7 +144,7 @@ def gather_point_forces(
     nk = _kernels(use_numba)
     if nk is not None:
         loc = system.local
-        return nk.gather_point_forces(  # type: ignore[attr-defined]
+        return nk.gather_point_forces(
             c.pairs,
             c.qp_face,
             loc.contact_qp,
@@ -223,8 +225,6 @@ def elastic_tractions(
         :func:`point_chunks`, whole faces at a time: the same values as one
         pass, with temporaries of the size of a chunk.
     """
-    from .lean import resolve_backend
-
     c = system.contacts
     if resolve_backend(use_numba):
         from . import _numba_stress

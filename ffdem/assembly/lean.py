@@ -27,14 +27,17 @@ Both give the same matrix to rounding (``tests/test_assembly.py``).
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable
-from functools import cache
-
 import numpy as np
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+
+# The back-end choice lives in ._backend, below both this module and .kinematics, so
+# that .kinematics need not import this module back. numba_available and
+# resolve_backend stay importable from here (pattern.py, the solvers, the tests).
+from ._backend import numba_available as numba_available
+from ._backend import numba_kernels
+from ._backend import resolve_backend as resolve_backend
 from .kinematics import skew
 
 #: Contacts per numpy chunk; the temporaries are about 2 kB per contact.
@@ -48,22 +51,6 @@ def chunk_size(n_contacts: int) -> int:
     temporaries about 2 kB per contact, so 1/16 keeps them well under the matrix.
     """
     return max(64, min(_CHUNK, n_contacts // 16))
-
-
-def numba_available() -> bool:
-    """Whether the numba kernels can be used (numba importable, ``FFDEM_NO_NUMBA`` unset)."""
-    if os.environ.get("FFDEM_NO_NUMBA", "").strip() not in ("", "0"):
-        return False
-    return _numba_kernels() is not None
-
-
-def resolve_backend(use_numba: bool | None) -> bool:
-    """``use_numba`` or, when None, :func:`numba_available`; True without numba raises."""
-    if use_numba is None:
-        return numba_available()
-    if use_numba and _numba_kernels() is None:
-        raise ImportError("use_numba=True but numba is not installed (pip install ffdem[fast])")
-    return bool(use_numba)
 
 
 # ----------------------------------------------------------------------------- numpy path
@@ -248,16 +235,6 @@ def add_contact_matrices_numpy(
 # ----------------------------------------------------------------------------- numba path
 
 
-@cache
-def _numba_kernels() -> tuple[Callable[..., None], Callable[..., None]] | None:
-    """The two numba kernels (compiled or loaded from numba's cache); None without numba."""
-    try:
-        from . import _numba_kernels as nk
-    except ImportError:
-        return None
-    return nk.add_elastic, nk.add_matrices
-
-
 def add_elastic_numba(
     data: FloatArray,
     slots: IntArray,
@@ -274,12 +251,12 @@ def add_elastic_numba(
     back; a loop over contacts revisits rows far apart and, at 60³ blocks, was
     2-4× slower (memory latency), although it computes each face only once.
     """
-    kernels = _numba_kernels()
-    assert kernels is not None
+    nk = numba_kernels()
+    assert nk is not None
     c = system.contacts
     if skip is None:
         skip = np.zeros(len(slots), dtype=np.bool_)
-    kernels[0](
+    nk.add_elastic(
         data,
         slots,
         incidence[0],
@@ -300,7 +277,7 @@ def add_contact_matrices_numba(
     data: FloatArray, slots: IntArray, K: FloatArray, idx: IntArray | None = None
 ) -> None:
     """The numba twin of :func:`add_contact_matrices_numpy`."""
-    kernels = _numba_kernels()
-    assert kernels is not None
+    nk = numba_kernels()
+    assert nk is not None
     ids = np.arange(len(slots)) if idx is None else np.asarray(idx, dtype=np.int64)
-    kernels[1](data, slots, np.ascontiguousarray(K, dtype=np.float64), ids)
+    nk.add_matrices(data, slots, np.ascontiguousarray(K, dtype=np.float64), ids)

@@ -32,13 +32,12 @@ import numpy as np
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray
+from ._backend import resolve_backend
 from .kinematics import gather_point_forces, point_chunks
 
 
 def _stress_kernels(use_numba: bool | None) -> ModuleType | None:
     """The numba post-processing kernels (:mod:`._numba_stress`) when in use, else None."""
-    from .lean import resolve_backend
-
     if not resolve_backend(use_numba):
         return None
     from . import _numba_stress

@@ -95,7 +95,7 @@ from . import amg_setup
 from .accuracy import attainable, residual_floor
 from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
-from .krylov import SolutionSpace
+from .space import SolutionSpace
 from .vcycle import v_cycle
 
 log = logging.getLogger(__name__)
@@ -352,7 +352,7 @@ class AMGSolver(LinearSolver):
 
         For a sequence of solves with one matrix and nearly parallel right-hand
         sides (the load steps of a Newton solve); the space is emptied when a
-        new matrix is factorised (:class:`~ffdem.solvers.krylov.SolutionSpace`).
+        new matrix is factorised (:class:`~ffdem.solvers.space.SolutionSpace`).
         """
         self._recycle = int(size)
         if self._A is not None and self._ml is not _EMPTY and size > 0:

@@ -29,7 +29,11 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import ConvergenceError, SolverError
+from .amg import AMGSolver
 from .base import LinearSolver
+
+# In .space since .amg needs it too; re-exported here, where it was first defined.
+from .space import SolutionSpace
 
 log = logging.getLogger(__name__)
 
@@ -79,62 +83,6 @@ def forcing_term(ratios: list[float], previous: float | None, tol: float, floor:
             eta = max(eta, safeguard)
         eta = max(eta, need)
     return float(min(max(eta, floor), ETA_MAX))
-
-
-class SolutionSpace:
-    """Earlier solutions of ``K x = b``, K-orthonormalised, for a Galerkin initial guess.
-
-    For a symmetric positive definite K, ``x₀ = V Vᵀ b`` with ``Vᵀ K V = I``
-    minimises the K-norm error over the span of the earlier solutions. The
-    basis keeps the ``size`` latest vectors (the oldest is dropped first);
-    each added vector costs one product with K.
-
-    Parameters
-    ----------
-    K : (n, n) sparse, symmetric positive definite
-    size : int
-        Vectors kept.
-    """
-
-    def __init__(self, K: sp.spmatrix, size: int) -> None:
-        self.K = K
-        self.size = int(size)
-        self.V: list[np.ndarray] = []
-        self.KV: list[np.ndarray] = []  # K v for each v in V: no product to orthogonalise
-
-    def guess(self, b: np.ndarray) -> np.ndarray | None:
-        """``V Vᵀ b``, or None while the space is empty."""
-        if not self.V:
-            return None
-        V = np.column_stack(self.V)
-        return np.asarray(V @ (V.T @ b))
-
-    def add(self, x: np.ndarray) -> None:
-        """K-orthogonalise ``x`` against the basis (twice, for round-off) and keep it.
-
-        One product with K: since ``wᵀ K v = (K w)ᵀ v``, the coefficients come
-        from the stored ``K w`` and ``K v`` is updated along with v.
-        """
-        if self.size < 1 or not np.all(np.isfinite(x)):
-            return
-        v = np.array(x, dtype=float)
-        Kv = np.asarray(self.K @ v)
-        norm0 = np.sqrt(max(float(v @ Kv), 0.0))
-        if norm0 == 0.0:
-            return
-        for _ in range(2):  # classical Gram–Schmidt, repeated once
-            for w, Kw in zip(self.V, self.KV, strict=True):
-                c = float(Kw @ v)
-                v -= c * w
-                Kv -= c * Kw
-        norm = np.sqrt(max(float(v @ Kv), 0.0))
-        if not norm > 1e-6 * norm0:
-            return  # already (numerically) in the span
-        self.V.append(v / norm)
-        self.KV.append(Kv / norm)
-        if len(self.V) > self.size:
-            self.V.pop(0)
-            self.KV.pop(0)
 
 
 #: Largest share of the rows, and largest number of 6-DOF blocks, that the
@@ -397,8 +345,6 @@ class AMGTangent(LinearSolver):
         """Take the tangent A; the hierarchy is kept (or rebuilt when flagged)."""
         self._K = A
         if self._rebuild:
-            from .amg import AMGSolver
-
             own = self._own or AMGSolver(
                 tol=self.tol,
                 maxiter=self.elastic.maxiter,

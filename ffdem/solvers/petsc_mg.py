@@ -48,6 +48,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry.faces import FloatArray, IntArray
 from .amg import FILTER_WEAK_FRACTION
+from .petsc_matrix import create_baij
 from .sa_levels import (
     ANISOTROPIC_MAX_COARSE,
     ANISOTROPIC_THETA,
@@ -135,8 +136,6 @@ class Hierarchy:
 
 def _baij(PETSc: Any, comm: Any, rows: Rows, n_cols_local: int | None = None) -> Any:
     """This rank's rows as a distributed BAIJ matrix: square (and symmetric) or a prolongator."""
-    from .petsc import create_baij
-
     cols = None if n_cols_local is None else (n_cols_local, rows.n_cols)
     n = int(rows.offsets[-1])
     return create_baij(PETSc, comm, n, rows.indptr, rows.cols, rows.values, cols=cols)
