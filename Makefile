@@ -11,8 +11,8 @@ petsc: setup
 	bash scripts/setup_petsc.sh
 
 lint: setup
-	.venv/bin/ruff check ffdem tests
-	.venv/bin/ruff format --check ffdem tests
+	.venv/bin/ruff check ffdem tests experiments
+	.venv/bin/ruff format --check ffdem tests experiments
 
 typecheck: setup
 	.venv/bin/mypy ffdem
@@ -33,8 +33,9 @@ bench: setup
 bench-solvers: setup
 	$(PY) -m ffdem.benchmarks.bench_solvers $(ARGS)
 
+# An experiment, not part of the package (experiments/README.md).
 tune-amg: setup
-	$(PY) -m ffdem.benchmarks.tune_amg
+	$(PY) -m experiments.tune_amg
 
 bench-petsc: petsc
 	$(PY) -m ffdem.benchmarks.bench_petsc

@@ -22,6 +22,14 @@ git -C "$ROOT" ls-files -z --cached --others --exclude-standard \
 "$PY" -m pip wheel -q --no-deps --no-build-isolation -w "$WORK/dist" "$WORK/src" \
     2> >(grep -v -e "Warning" -e "warn(" >&2)
 WHEEL=$(ls "$WORK"/dist/ffdem-*.whl)
+# The experiments stay in the repository (experiments/README.md), out of the wheel.
+"$PY" - "$WHEEL" <<'PYEOF'
+import sys, zipfile
+names = zipfile.ZipFile(sys.argv[1]).namelist()
+stray = [n for n in names if n.startswith("experiments/") or "/experiments/" in n]
+assert not stray, f"check_wheel: experiments in the wheel: {stray[:5]}"
+assert "ffdem/benchmarks/bench_solvers.py" in names, "check_wheel: ffdem bench is missing"
+PYEOF
 # The README points at docs/: the source distribution must carry it.
 (cd "$WORK/src" && "$PY" -c "from setuptools import build_meta as b; b.build_sdist('$WORK/sdist')") \
     > /dev/null 2>&1

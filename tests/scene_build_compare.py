@@ -8,8 +8,9 @@ process's peak)::
 
 ``ref`` swaps the old builder (:func:`grid_ref.box_grid_ref`) into the seed
 scene (:mod:`ffdem.validation.boussinesq`); everything else is the same. The
-sampler is :class:`ffdem.benchmarks.bench_memory.StageSampler`. The old
-builder peaks at about 7.3 GiB at 10⁶ blocks: hold the big-memory lock.
+sampler is :class:`experiments.bench_memory.StageSampler` (``PYTHONPATH=$PWD``
+makes the repository's ``experiments`` importable). The old builder peaks at
+about 7.3 GiB at 10⁶ blocks: hold the big-memory lock.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import ffdem  # noqa: E402
 import ffdem.validation.boussinesq as bq  # noqa: E402
-from ffdem.benchmarks.bench_memory import StageSampler  # noqa: E402
+from experiments.bench_memory import StageSampler  # noqa: E402
 from ffdem.benchmarks.scenes import build_scene  # noqa: E402
 
 

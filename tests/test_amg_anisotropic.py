@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ffdem.benchmarks.bench_solvers import build_scene
-from ffdem.benchmarks.tune_amg import linear_system
+from ffdem.benchmarks.scenes import build_scene, linear_system
 from ffdem.errors import InputError
 from ffdem.solvers import amg_setup
 from ffdem.solvers.amg import ANISOTROPIC, DEFAULTS, AMGSolver

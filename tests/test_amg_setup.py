@@ -20,8 +20,7 @@ import pytest
 import scipy.sparse as sp
 
 import ffdem
-from ffdem.benchmarks.bench_solvers import build_scene
-from ffdem.benchmarks.tune_amg import linear_system
+from ffdem.benchmarks.scenes import build_scene, linear_system
 from ffdem.solvers import amg_setup
 from ffdem.solvers.amg import AMGSolver
 
@@ -320,35 +319,31 @@ def test_auto_hierarchy_dtype_follows_the_size(monkeypatch: pytest.MonkeyPatch) 
         AMGSolver(hierarchy_dtype="float16")
 
 
-def test_bench_amg_setup_case_runs() -> None:
-    """The benchmark's child measurement runs and reports what it measured."""
-    from ffdem.benchmarks import bench_amg_setup as bench
-
-    recs = {p: bench.run_case("seed", 1000, p, repeat=1) for p in ("pyamg", "fast32")}
-    for rec in recs.values():
-        assert rec["residual"] <= rec["tol"] and rec["setup_s"] > 0 and rec["peak_rss_per_dof"] > 0
-    assert recs["fast32"]["iterations"] <= recs["pyamg"]["iterations"] + 1
-    assert recs["fast32"]["hierarchy_bytes"] < recs["pyamg"]["hierarchy_bytes"]
-    table = bench.markdown([])
-    assert table.startswith("| scene |")
-
-
 @numba_or_skip
-def test_bench_amg_levels_reports_every_level() -> None:
-    """The per-level profile runs, and its two Galerkin paths agree to round-off.
+def test_fused_galerkin_equals_scipys_on_every_level(system) -> None:
+    """On every level of a real hierarchy the fused Galerkin pass equals scipy's
+    ``R (A P)``, and the stored coarse operator is that product.
 
-    Why: the profile is how issue 17's superlinear set-up was traced (docs/
-    performance.md); the fused Galerkin pass it times must equal scipy's
-    ``R (A P)`` on every level of a real hierarchy, not only on random blocks.
+    Why: the fused pass is the set-up's largest cost and makes every coarse operator;
+    the random blocks of test_block_kernels_match_their_twins do not have a real
+    level's pattern (a wider P on each coarser level). This was checked through the
+    per-level profile of experiments/bench_amg_levels.py before.
     """
-    from ffdem.benchmarks import bench_amg_levels
-
-    rows = bench_amg_levels.profile("column", 2000)
-    assert len(rows) >= 2 and rows[0]["iterations"] > 0
-    for r in rows[:-1]:
-        assert r["galerkin_rel_diff"] <= 1e-14
-        assert r["galerkin_s"] > 0 and r["rho_s"] > 0 and r["restrict_from_P_ms"] > 0
-    assert bench_amg_levels.markdown(rows).startswith("| level |")
+    _, A, B, _ = system
+    s = AMGSolver(max_coarse=MAX_COARSE, reuse_aggregates=False)
+    s.factorize(A, near_nullspace=B)
+    levels = s._ml.levels
+    assert len(levels) >= 3
+    v = np.random.default_rng(0).random(A.shape[0])
+    for lvl, coarse in zip(levels[:-1], levels[1:], strict=True):
+        P = lvl.P
+        R = amg_setup._transpose(P)
+        G = amg_setup.galerkin(lvl.A, P, None, use_numba=True)
+        G_ref = amg_setup.galerkin(lvl.A, P, R, use_numba=False)
+        assert _rel(G, G_ref) <= 1e-14
+        assert _rel(coarse.A, G_ref) <= 1e-14
+        w = v[: P.shape[0]]
+        np.testing.assert_allclose(lvl.R @ w, R @ w, rtol=1e-13, atol=1e-13 * np.abs(R @ w).max())
 
 
 @numba_or_skip

@@ -21,8 +21,7 @@ import scipy.sparse as sp
 import ffdem
 from ffdem.assembly import kinematics
 from ffdem.assembly.lean import numba_available
-from ffdem.benchmarks.bench_solvers import build_scene
-from ffdem.benchmarks.tune_amg import linear_system
+from ffdem.benchmarks.scenes import build_scene, linear_system
 from ffdem.laws import constitutive
 from ffdem.solvers import krylov
 from ffdem.solvers.amg import AMGSolver

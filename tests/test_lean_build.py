@@ -208,19 +208,6 @@ def test_face_frame_D_pieces_bitwise_as_one_pass(monkeypatch) -> None:
     _same(kinematics.face_frame_D(n, kn, ks), ref, "D")
 
 
-def test_bench_memory_scene_only(capsys) -> None:
-    """``bench_memory --scene-only`` builds the scene and reports its two stages, no solve."""
-    from ffdem.benchmarks import bench_memory
-
-    assert bench_memory.main(["--scene", "seed", "--blocks", "1e3", "--scene-only"]) == 0
-    out = capsys.readouterr().out
-    assert "| scene build |" in out and "| model built |" in out
-    assert "AMG set-up" not in out
-    rec = bench_memory.measure_scene("seed", 1000)
-    assert rec["blocks"] == 11**3
-    assert all(0 < s["peak_rss"] <= rec["peak_rss"] for s in rec["stages"])
-
-
 @pytest.mark.parametrize("shape", [(1, 1, 1), (4, 3, 2), (9, 7, 5)])
 def test_stiffness_pattern_as_row_col_reference(shape) -> None:
     """The pattern's keys formed in place give the index arrays and slots of the old

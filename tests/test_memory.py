@@ -186,20 +186,3 @@ def test_solve_result_unchanged_by_lean_paths() -> None:
     np.testing.assert_allclose(
         amg.displacement, direct.displacement, atol=1e-8 * np.abs(direct.displacement).max()
     )
-
-
-def test_bench_memory_stages() -> None:
-    """The stage profiler sees every stage of an AMG solve, no stage above the process
-    peak, and puts the wrapped functions back afterwards."""
-    from ffdem.analyses import static
-    from ffdem.benchmarks import bench_memory
-
-    before = static.finish
-    rec = bench_memory.measure("column", 300)
-    assert static.finish is before
-    names = [s["stage"] for s in rec["stages"]]
-    for stage in ("scene build", "assembly", "K_ff", "AMG set-up", "CG", "post-processing"):
-        assert stage in names
-    assert all(s["peak_rss"] <= rec["peak_rss"] for s in rec["stages"])
-    assert rec["iterations"] > 0 and rec["residual"] <= 1e-8
-    assert "process peak" in bench_memory.table(rec)

@@ -100,3 +100,21 @@ def test_unknown_scheme_is_refused():
     sc, _ = hardcases.sliding(0.0)
     with pytest.raises(ffdem.InputError, match="non_associative"):
         ffdem.solve(sc.live, steps=2, non_associative="tresca")
+
+
+def test_schemes_reach_one_equilibrium_on_a_small_seed_cube():
+    """On a small Mohr–Coulomb seed cube every step converges, so every scheme must
+    reach the same equilibrium (the comparison experiments/bench_nonassociative.py
+    times at 25³ rests on it)."""
+    from ffdem.analyses.options import NON_ASSOCIATIVE
+    from ffdem.validation import nonlinear
+
+    _, model, _ = nonlinear.seed_mohr_coulomb(7, steps=1, warm_up=False)
+    settle = {}
+    for scheme in NON_ASSOCIATIVE:
+        r = ffdem.solve(model, steps=3, max_step=1.0 / 3, non_associative=scheme)
+        settle[scheme] = float(-r.displacement[:, 2].min())
+    assert set(settle) == {"auto", "frozen", "residual"}
+    ref = settle["auto"]
+    assert ref > 0
+    assert max(settle.values()) - min(settle.values()) <= 1e-10 * ref

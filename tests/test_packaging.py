@@ -131,3 +131,17 @@ def test_every_solve_option_is_in_help() -> None:
     assert not missing, f"options missing from ffdem.solve.__doc__: {missing}"
     for err in ("InputError", "MechanismError", "ConvergenceError", "SolverError"):
         assert err in doc
+
+
+def test_experiments_are_not_packaged() -> None:
+    # Why: the one-off experiments moved out of ffdem/benchmarks/ to experiments/
+    # (repository only); the wheel carries ffdem's packages and the benchmark suite.
+    from setuptools import find_packages
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    include = meta["tool"]["setuptools"]["packages"]["find"]["include"]
+    packages = find_packages(str(ROOT), include=include)
+    assert "ffdem.benchmarks" in packages
+    assert not [p for p in packages if p.split(".")[0] != "ffdem"], packages
+    assert (ROOT / "experiments" / "__init__.py").is_file()
+    assert not (ROOT / "ffdem" / "benchmarks" / "tune_amg.py").exists()

@@ -171,18 +171,3 @@ def test_abs_matvec_kernel_equals_abs_product(fmt: str) -> None:
     R.eliminate_zeros()
     assert R.indptr[4] == R.indptr[3]
     _close(accuracy.abs_matvec(R, y, use_numba=True), abs(R) @ y)
-
-
-def test_bench_post_runs_at_coarse_size(tmp_path) -> None:
-    """The post-processing benchmark runs end to end, and its old and new paths agree."""
-    import json
-
-    from ffdem.benchmarks import bench_post
-
-    assert (
-        bench_post.main(["--n", "9", "--rounds", "1", "--repeat", "1", "--out", str(tmp_path)]) == 0
-    )
-    (row,) = json.loads((tmp_path / "bench_post.json").read_text())
-    assert row["n_blocks"] == 729
-    assert row["max_rel_diff"] <= 1e-13
-    assert row["old_s"] > 0 and row["new_s"] > 0

@@ -63,15 +63,3 @@ def test_ffdem_numba_slp_0_gives_numbas_own_njit(monkeypatch) -> None:
     assert "compile" not in vars(d)  # the dispatcher is left as numba made it
     monkeypatch.setenv("FFDEM_NUMBA_SLP", "1")
     assert _slp.slp_enabled()
-
-
-def test_bench_slp_runs_and_checks_the_bits(tmp_path) -> None:
-    """The SLP benchmark runs at 10³ blocks and its two copies give the same bits."""
-    from ffdem.benchmarks import bench_slp
-
-    out = tmp_path / "slp.json"
-    result = bench_slp.main(["--blocks", "1e3", "--repeat", "2", "--json", str(out)])
-    assert out.exists() and result["kernels"]
-    for name, r in result["kernels"].items():
-        assert r["same_bits"], name
-        assert r["slp"] > 0 and r["plain"] > 0

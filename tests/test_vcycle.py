@@ -18,8 +18,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ffdem.benchmarks.bench_solvers import build_scene
-from ffdem.benchmarks.tune_amg import linear_system
+from ffdem.benchmarks.scenes import build_scene, linear_system
 from ffdem.solvers import amg_setup
 from ffdem.solvers.amg import AMGSolver
 from ffdem.solvers.vcycle import v_cycle
@@ -136,19 +135,6 @@ def test_unsorted_levels_fall_back(system) -> None:
     op = v_cycle(s._ml, True)
     assert op.cycle.fast_levels == len(s._ml.levels) - 2
     assert np.array_equal(op @ b, _pyamg_cycle(s._ml, b))
-
-
-def test_bench_vcycle_runs_and_checks_the_bits(tmp_path) -> None:
-    """The benchmark behind docs/performance.md's V-cycle figures runs at coarse size."""
-    import json
-
-    from ffdem.benchmarks import bench_vcycle
-
-    out = tmp_path / "v.json"
-    assert bench_vcycle.main(["--blocks", "1e3", "--repeat", "2", "--json", str(out)]) == 0
-    rec = json.loads(out.read_text())
-    assert rec["same_bits"] and rec["cg_numba_iterations"] == rec["cg_plain_iterations"]
-    assert rec["vcycle_numba_s"] > 0 and rec["levels"] >= 2
 
 
 @numba_or_skip

@@ -3,7 +3,10 @@
 ``build_scene(scene, blocks)`` builds an elastic block lattice at about
 ``blocks`` blocks; :data:`SIZES` names the sizes of the scaling series. The
 scenes are described in :mod:`ffdem.benchmarks.bench_solvers` and
-docs/performance.md. :mod:`ffdem.benchmarks.tune_amg` uses them too.
+docs/performance.md. :func:`linear_system` gives a scene's reduced system
+``K_ff u = F`` as the AMG path builds it, for benchmarks and tests of the
+linear solvers alone (and for the experiments in the repository's
+``experiments/`` folder).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.sparse as sp
 
 import ffdem
 from ffdem.validation.boussinesq import Case, build_model
@@ -141,6 +145,30 @@ def build_scene(scene: str, blocks: int) -> ffdem.Model:
         _top_pressure(m, 1e6)
         return m
     raise ffdem.InputError(f"unknown scene {scene!r}; use one of {SCENES}")
+
+
+def linear_system(model: ffdem.Model) -> tuple[sp.bsr_matrix, np.ndarray, np.ndarray]:
+    """``(K_ff, B, F)`` exactly as ``ffdem.solve(method="amg")`` builds them.
+
+    Moved here from the ``tune_amg`` experiment (now ``experiments/tune_amg.py``):
+    the tests of the AMG set-up, the V-cycle and the Krylov solvers use it.
+    """
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.static import block_near_nullspace
+    from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
+
+    setup = prepare(model)
+    system = model.system
+    pattern = stiffness_pattern(system)
+    red = pattern.reduced_blocks(setup.free_mask)
+    kn, ks = model.spring_stiffness()
+    K = pattern.fill(contact_stiffness(system, face_frame_D(system.contacts.normals, kn, ks)))
+    A = red.matrix(K)
+    q = setup.prescribed.ravel()
+    rows = red.dofs
+    b = setup.loads.ravel()[rows] - (K @ q)[rows]
+    b[~red.keep.ravel()] = 0.0
+    return A, block_near_nullspace(setup, red), b
 
 
 # ---------------------------------------------------------------------- cases

@@ -18,7 +18,7 @@ options still apply on the 10:1 flat-block scene (``anisotropic off`` turns
 it off; ``--no-anisotropic`` adds ``anisotropic={}`` to every variant that
 does not set it, which measures each variant against the options of before).
 
-Run ``python -m ffdem.benchmarks.tune_amg`` (``--scene seed:35^3 layered:1e4``,
+Run ``python -m experiments.tune_amg`` (``--scene seed:35^3 layered:1e4``,
 ``--variants baseline theta=0.25 ...``, ``--repeat 3``). Prints a markdown
 table per scene and writes ``out/tune_amg.json``.
 """
@@ -36,12 +36,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ffdem.analyses.common import prepare
-from ffdem.analyses.static import block_near_nullspace
-from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
-from ffdem.benchmarks.scenes import SIZES, build_scene
+from ffdem.benchmarks.scenes import SIZES, build_scene, linear_system
 from ffdem.errors import ConvergenceError
-from ffdem.model import Model
 from ffdem.solvers.amg import DEFAULTS, AMGSolver
 
 _BGS = "block_gauss_seidel"
@@ -144,22 +140,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "P-smooth energy": {"smooth": ("energy", {"krylov": "cg", "maxiter": 2, "degree": 1})},
     "P-smooth none": {"smooth": None},
 }
-
-
-def linear_system(model: Model) -> tuple[sp.bsr_matrix, np.ndarray, np.ndarray]:
-    """``(K_ff, B, F)`` exactly as ``ffdem.solve(method="amg")`` builds them."""
-    setup = prepare(model)
-    system = model.system
-    pattern = stiffness_pattern(system)
-    red = pattern.reduced_blocks(setup.free_mask)
-    kn, ks = model.spring_stiffness()
-    K = pattern.fill(contact_stiffness(system, face_frame_D(system.contacts.normals, kn, ks)))
-    A = red.matrix(K)
-    q = setup.prescribed.ravel()
-    rows = red.dofs
-    b = setup.loads.ravel()[rows] - (K @ q)[rows]
-    b[~red.keep.ravel()] = 0.0
-    return A, block_near_nullspace(setup, red), b
 
 
 def run_variant(

@@ -8,7 +8,7 @@ one process (numba warmed up on a 5³ cube first). Printed per scheme: wall
 time, Newton iterations, steps and the largest settlement, so that the schemes
 can be compared as a ratio from one run (docs/nonlinear.md).
 
-Run ``python -m ffdem.benchmarks.bench_nonassociative --n 25``.
+Run ``python -m experiments.bench_nonassociative --n 25``.
 """
 
 from __future__ import annotations

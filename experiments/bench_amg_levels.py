@@ -17,7 +17,7 @@ levels get denser as the lattice grows (blocks per row of A and P), and the
 Galerkin cost of a level grows as ``n |A_i| |P_i| + n |P_i| |(A P)_i|``.
 Times from a loaded machine are only comparable within one run.
 
-Run ``python -m ffdem.benchmarks.bench_amg_levels --scene seed --blocks 1e5``
+Run ``python -m experiments.bench_amg_levels --scene seed --blocks 1e5``
 (``--rounds 1``; ``--no-compare`` skips the per-level comparisons). Prints a
 markdown table.
 """
@@ -75,8 +75,7 @@ def _compare(lvl: Any, rounds: int) -> dict[str, float]:
 
 def profile(scene: str, blocks: int, rounds: int = 1, compare: bool = True) -> list[dict[str, Any]]:
     """Per-level rows of the table (see the module docstring)."""
-    from ffdem.benchmarks.scenes import build_scene
-    from ffdem.benchmarks.tune_amg import linear_system
+    from ffdem.benchmarks.scenes import build_scene, linear_system
     from ffdem.solvers import amg_setup
     from ffdem.solvers.amg import AMGSolver
 

@@ -11,7 +11,7 @@ equal and the times compare like for like. Medians and ratios to pyamg's
 cycle of the same run are printed; the ratios are what to quote on a shared
 machine.
 
-Run ``python -m ffdem.benchmarks.bench_vcycle --blocks 35^3`` (``--dtype
+Run ``python -m experiments.bench_vcycle --blocks 35^3`` (``--dtype
 float32``, ``--repeat 7``, ``--json out.json``).
 """
 
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .scenes import SIZES
+from ffdem.benchmarks.scenes import SIZES
 
 
 def _median_time(f: Callable[[], Any], repeat: int) -> float:
@@ -40,10 +40,9 @@ def _median_time(f: Callable[[], Any], repeat: int) -> float:
 
 def measure(blocks: int, dtype: str = "float64", repeat: int = 5) -> dict[str, Any]:
     """Median seconds of one V-cycle (three ways) and of CG (two ways), one hierarchy."""
-    from ..solvers.amg import AMGSolver
-    from ..solvers.vcycle import v_cycle
-    from .scenes import build_scene
-    from .tune_amg import linear_system
+    from ffdem.benchmarks.scenes import build_scene, linear_system
+    from ffdem.solvers.amg import AMGSolver
+    from ffdem.solvers.vcycle import v_cycle
 
     A, B, b = linear_system(build_scene("seed", blocks))
     solver = AMGSolver(tol=1e-8, hierarchy_dtype=dtype)

@@ -13,7 +13,7 @@ CPU time:
   face-to-face contacts (the target is ≤ 30 s at 10⁵ blocks);
 - ``tags``: the joint-set index of every contact.
 
-Run ``python -m ffdem.benchmarks.bench_cut [--blocks N]``. Prints a markdown
+Run ``python -m experiments.bench_cut [--blocks N]``. Prints a markdown
 table and writes ``out/bench_cut.json``. Timings depend on the machine and its
 load; the script reports, it does not judge.
 """

@@ -13,7 +13,7 @@ same operations in the same order, so the two copies give the same bits
 (vectorised / plain) are printed; the ratios are what to quote on a shared
 machine.
 
-Run ``python -m ffdem.benchmarks.bench_slp --blocks 35^3`` (``--repeat 7``,
+Run ``python -m experiments.bench_slp --blocks 35^3`` (``--repeat 7``,
 ``--json out.json``).
 """
 
@@ -28,16 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from .scenes import SIZES
+from ffdem.benchmarks.scenes import SIZES
 
 
 def _operators(blocks: int) -> tuple[Any, list[tuple[Any, Any]]]:
     """The fine operator and ``(A_l, P_l)`` (float64) of the first two levels."""
+    from ffdem.benchmarks.scenes import build_scene, linear_system
     from ffdem.solvers import amg_setup
     from ffdem.solvers.amg import AMGSolver
-
-    from .bench_solvers import build_scene
-    from .tune_amg import linear_system
 
     A, B, _ = linear_system(build_scene("seed", blocks))
     A = amg_setup.as_bsr6(A)

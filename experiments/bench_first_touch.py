@@ -26,7 +26,7 @@ filled with ones, in one fresh interpreter per repeat:
    same amount again (the host may have taken the freed pages back by then).
 
 Each gives the wall and system seconds per GiB; medians over ``--repeat``
-interpreters are printed. Run ``python -m ffdem.benchmarks.bench_first_touch``
+interpreters are printed. Run ``python -m experiments.bench_first_touch``
 (``--gib 2 --pause 5 --repeat 3 --json out.json``) right before or after a
 benchmark whose system time it is meant to explain: the rate of a virtual
 machine changes with its host's load.

@@ -11,7 +11,7 @@ machine; the medians of wall and of process CPU time are reported. The peak rati
 tracemalloc peak of one call over the bytes of the BSR data it returns (the
 matrix itself counts as 1).
 
-Run ``python -m ffdem.benchmarks.bench_assembly``. Prints a markdown table and
+Run ``python -m experiments.bench_assembly``. Prints a markdown table and
 writes ``out/bench_assembly.json``.
 """
 

@@ -12,7 +12,7 @@ with a profile of the main functions.
 The search is O(N log N) in the number of faces: the table reports seconds
 per 10⁵ blocks so that sizes can be compared.
 
-Run ``python -m ffdem.benchmarks.bench_contacts --blocks 1000 10000 100000``.
+Run ``python -m experiments.bench_contacts --blocks 1000 10000 100000``.
 Prints a markdown table and writes ``out/bench_contacts.json``.
 """
 

@@ -23,7 +23,7 @@ rounding; tests/test_post_kernels.py checks it). Then ``ffdem.solve`` is run
 ``--repeat`` times and ``timings["post"]`` (``finish``) and the time after the
 CG (``total − build − assemble − factor − solve``) are reported.
 
-Run ``python -m ffdem.benchmarks.bench_post`` (``--n 35`` is the seed size).
+Run ``python -m experiments.bench_post`` (``--n 35`` is the seed size).
 Prints a markdown table and writes ``out/bench_post.json``.
 """
 
@@ -46,9 +46,8 @@ from ffdem.analyses.supports import remove_mean_rigid_motion
 from ffdem.assembly import kinematics as kin
 from ffdem.assembly import stiffness_pattern
 from ffdem.assembly import stress as st
+from ffdem.benchmarks.scenes import build_scene
 from ffdem.solvers.accuracy import EPS, abs_matvec
-
-from .scenes import build_scene
 
 
 def _versions(model: ffdem.Model, dofs: np.ndarray) -> dict[str, Callable[[], Any]]:

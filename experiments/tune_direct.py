@@ -19,7 +19,7 @@ achieved rate is flops / numeric time. scikit-sparse 0.4.16 exposes
 no CHOLMOD ``Common`` parameters (supernodal relaxation ``nrelax``/``zrelax``,
 ``supernodal_switch``), so those cannot be tried from Python.
 
-Run ``python -m ffdem.benchmarks.tune_direct [--n 35] [--repeat 3]``; prints a
+Run ``python -m experiments.tune_direct [--n 35] [--repeat 3]``; prints a
 markdown table and writes ``out/tune_direct.json``.
 """
 

@@ -4,7 +4,7 @@ Prints, for the seed cube at n³ blocks, the factor cost that
 :func:`ffdem.solvers.choice.estimate_factor` predicts (flops per DOF) and the
 wall time of one direct and one AMG (tol 1e-8) solve, measured in the same run,
 so that :data:`ffdem.solvers.choice.FLOPS_PER_DOF_LIMIT` can be checked
-against the crossover. Run ``python -m ffdem.benchmarks.auto_crossover``.
+against the crossover. Run ``python -m experiments.auto_crossover``.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ figure is the largest RSS seen while it (and nothing nested in it) ran, so
 the stage with the largest figure is where the peak is, and the step from the
 stage before it is what that stage adds.
 
-Run ``python -m ffdem.benchmarks.bench_memory --scene seed --blocks 1e5``
+Run ``python -m experiments.bench_memory --scene seed --blocks 1e5``
 (``--method amg``, ``--amg '{"hierarchy_dtype": "float32"}'``, ``--json
 out.json``; ``--scene-only`` builds the scene and stops). Run one size per
 process: ``ru_maxrss``, printed last, is this process's peak. RSS does not
@@ -137,8 +137,7 @@ def measure(
 ) -> dict[str, Any]:
     """Build and solve one scene; peak RSS per stage (bytes and bytes per DOF)."""
     import ffdem
-
-    from .scenes import build_scene
+    from ffdem.benchmarks.scenes import build_scene
 
     rss0 = rss_now()
     with StageSampler() as sampler, staged(sampler):
@@ -184,7 +183,7 @@ def measure(
 
 def measure_scene(scene: str, blocks: int) -> dict[str, Any]:
     """Build one scene only: peak RSS of the build and of the built model, and its time."""
-    from .scenes import build_scene
+    from ffdem.benchmarks.scenes import build_scene
 
     with StageSampler() as sampler:
         sampler.enter("scene build")

@@ -12,7 +12,7 @@ The counts come from wrapping ``ffdem.solvers.amg.v_cycle`` (each application
 of the returned operator is one V-cycle) and ``ffdem.assembly.joints.evaluate``
 for the duration of the run; both are restored afterwards.
 
-Run ``python -m ffdem.benchmarks.newton_counts --n 25`` (or 35).
+Run ``python -m experiments.newton_counts --n 25`` (or 35).
 """
 
 from __future__ import annotations

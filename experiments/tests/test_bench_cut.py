@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from ffdem.benchmarks import bench_cut
+from experiments import bench_cut
 
 
 def test_bench_cut_small(tmp_path):

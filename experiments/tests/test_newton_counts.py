@@ -1,4 +1,4 @@
-"""The operation-count benchmark of the Mohr–Coulomb seed cube (ffdem.benchmarks.newton_counts).
+"""The operation-count benchmark of the Mohr–Coulomb seed cube (experiments/newton_counts.py).
 
 Why: docs/nonlinear.md judges the Newton speed-ups by these counts (they do not
 depend on the machine's load), so the counting must see every V-cycle and law
@@ -7,8 +7,8 @@ evaluation, attribute them to the right solve, and leave the library unpatched.
 
 from __future__ import annotations
 
+from experiments import newton_counts
 from ffdem.assembly import joints
-from ffdem.benchmarks import newton_counts
 from ffdem.solvers import amg
 
 

@@ -28,7 +28,7 @@ spectral-radius estimate (seeded here), so they can be measured on a loaded
 machine; times cannot: quote them only as ratios of one run, with the load
 stated (the JSON records the load average).
 
-Run ``python -m ffdem.benchmarks.bench_amg_setup`` (``--scenes seed layered``,
+Run ``python -m experiments.bench_amg_setup`` (``--scenes seed layered``,
 ``--sizes 1e3 1e4``, ``--rounds 3``, ``--repeat 1``). Prints a markdown table
 and writes ``out/bench_amg_setup.json``.
 """
@@ -49,6 +49,9 @@ from typing import Any
 
 import numpy as np
 
+#: The repository root, which holds the ``experiments`` package.
+ROOT = Path(__file__).resolve().parents[1]
+
 #: The set-up paths compared: AMGSolver keyword arguments.
 PATHS: dict[str, dict[str, Any]] = {
     "pyamg": {"setup": "pyamg"},
@@ -65,8 +68,7 @@ SCENE_TOL = {"seed": 1e-8, "layered": 1e-6, "elongated": 1e-8, "column": 1e-8}
 def run_case(scene: str, blocks: int, path: str, repeat: int) -> dict[str, Any]:
     """One child's measurement: set-up times, iterations, hierarchy bytes, peak RSS."""
     from ffdem.benchmarks.runner import _rss_now
-    from ffdem.benchmarks.scenes import build_scene
-    from ffdem.benchmarks.tune_amg import linear_system
+    from ffdem.benchmarks.scenes import build_scene, linear_system
     from ffdem.solvers import amg_setup
     from ffdem.solvers.amg import AMGSolver
 
@@ -119,9 +121,12 @@ def run_case(scene: str, blocks: int, path: str, repeat: int) -> dict[str, Any]:
 
 
 def _child(scene: str, blocks: int, path: str, repeat: int) -> dict[str, Any]:
-    cmd = [sys.executable, "-m", "ffdem.benchmarks.bench_amg_setup", "--case"]
+    cmd = [sys.executable, "-m", "experiments.bench_amg_setup", "--case"]
     cmd += [f"{scene}:{blocks}:{path}", "--repeat", str(repeat)]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=False, env=dict(os.environ))
+    # The child finds ``experiments`` (the repository root) whatever its working directory.
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    out = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     if out.returncode != 0:
         return {"scene": scene, "path": path, "error": out.stderr[-2000:]}
     return dict(json.loads(out.stdout.strip().splitlines()[-1]))

@@ -7,7 +7,7 @@ of the large solves on a virtual machine, so the command must keep working.
 import json
 import math
 
-from ffdem.benchmarks import bench_first_touch
+from experiments import bench_first_touch
 
 
 def test_first_touch_small(tmp_path, capsys):

@@ -15,7 +15,7 @@ block Gauss–Seidel sweeps per V-cycle summed over the smoothed levels,
 weighted by each level's share of the fine nonzeros: the smoothing work of
 one V-cycle in fine-level sweeps).
 
-Run ``python -m ffdem.benchmarks.anisotropy --scene elongated:1e5 seed:1e4 ...``;
+Run ``python -m experiments.anisotropy --scene elongated:1e5 seed:1e4 ...``;
 the table is printed and written to ``out/anisotropy.md``. Timings are not
 reported: the iterations and the operator sizes are what the rule changes.
 """
@@ -28,8 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ffdem.benchmarks.scenes import SIZES, build_scene
-from ffdem.benchmarks.tune_amg import linear_system
+from ffdem.benchmarks.scenes import SIZES, build_scene, linear_system
 from ffdem.solvers.amg import AMGSolver
 
 #: Tolerance per scene: the layered scene's 1e-8 lies below its residual floor.
