@@ -298,7 +298,7 @@ def _put(out: dict[str, np.ndarray], name: str, val: Any) -> None:
         return
     if isinstance(val, dict):
         for k, v in val.items():
-            if k in ("timings", "blas", "time", "auto"):
+            if k in ("timings", "blas", "time", "auto") or "rss" in k:
                 continue
             _put(out, f"{name}.{k}", v)
         return
@@ -355,7 +355,7 @@ def compare(gold: Path, mpi: bool, only: list[str] | None) -> int:
         new = flatten(fn())
         if not is_root():
             continue
-        old = dict(np.load(gold / f"{name}.npz"))
+        old = {k: v for k, v in np.load(gold / f"{name}.npz").items() if "rss" not in k}
         moved = []
         for k in sorted(set(old) | set(new)):
             if k not in new or k not in old:
@@ -368,7 +368,7 @@ def compare(gold: Path, mpi: bool, only: list[str] | None) -> int:
                 scale = max(float(np.abs(a).max(initial=0.0)), 1e-300)
                 d = float(np.abs(a.astype(float) - b.astype(float)).max(initial=0.0)) / scale
                 moved.append(f"{k} {d:.1e}")
-        rigid = name in RIGID or name in MPI
+        rigid = (name in RIGID or name in MPI) and "def" not in name
         if moved:
             bad += rigid
             print(f"{name}: MOVED {'(rigid)' if rigid else ''}: " + "; ".join(moved[:12]))

@@ -148,7 +148,7 @@ def test_rigid_motion_of_mixed_model_is_force_free():
     q[:, 3:6] = w
     kn, ks = m.spring_stiffness()
     D = face_frame_D(s.contacts.normals, kn, ks)
-    from ffdem.analyses.deformable import block_elasticity
+    from ffdem.analyses.dofs import block_elasticity
 
     K = dfm.assemble(s, D, block_elasticity(m))
     Kq = K @ q.ravel()
@@ -169,7 +169,7 @@ def test_deformable_K_restricted_to_rigid_dofs_is_rigid_K():
     s = m.system
     kn, ks = m.spring_stiffness()
     D = face_frame_D(s.contacts.normals, kn, ks)
-    from ffdem.analyses.deformable import block_elasticity
+    from ffdem.analyses.dofs import block_elasticity
 
     K12 = dfm.assemble(s, D, block_elasticity(m)).toarray()
     pat = stiffness_pattern(s)
@@ -444,7 +444,7 @@ def test_assembled_K_matches_matrix_free_tractions():
     q = rng.normal(size=(s.n_blocks, 12))
     kn, ks = m.spring_stiffness()
     D = face_frame_D(s.contacts.normals, kn, ks)
-    from ffdem.analyses.deformable import block_elasticity
+    from ffdem.analyses.dofs import block_elasticity
 
     C = block_elasticity(m)
     Kq = (dfm.assemble(s, D, C) @ q.ravel()).reshape(-1, 12)

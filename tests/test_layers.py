@@ -33,18 +33,19 @@ LAYERS: dict[str, int] = {
     "ffdem.geometry": 1,
     "ffdem.masonry": 1,  # a generator: geometry and errors only (see ONLY)
     "ffdem.laws": 2,
-    "ffdem.model": 3,
-    "ffdem.assembly": 4,
-    "ffdem.parallel": 5,
-    "ffdem.solvers": 6,
-    "ffdem.analyses": 7,
-    "ffdem.io": 8,
-    "ffdem.validation": 9,
-    "ffdem.benchmarks": 9,
-    "ffdem.plot": 9,
-    "ffdem.cli": 9,
-    "ffdem.__main__": 9,
-    "ffdem": 9,  # the package's __init__: the public facade over everything
+    "ffdem.assembly": 3,
+    "ffdem.kinds": 4,  # block kinds: their kernels come from assembly
+    "ffdem.model": 5,
+    "ffdem.parallel": 6,
+    "ffdem.solvers": 7,
+    "ffdem.analyses": 8,
+    "ffdem.io": 9,
+    "ffdem.validation": 10,
+    "ffdem.benchmarks": 10,
+    "ffdem.plot": 10,
+    "ffdem.cli": 10,
+    "ffdem.__main__": 10,
+    "ffdem": 10,  # the package's __init__: the public facade over everything
 }
 #: Modules restricted to a list of what they may import (beyond themselves).
 ONLY: dict[str, set[str]] = {

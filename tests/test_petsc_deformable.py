@@ -20,12 +20,13 @@ import numpy as np
 import pytest
 
 import ffdem
-from ffdem.analyses.deformable import block_elasticity
-from ffdem.analyses.petsc_deformable import deformable_block_rows, deformable_modes
+from ffdem.analyses.dofs import block_elasticity
+from ffdem.analyses.petsc_solve import local_modes
 from ffdem.assembly import deformable as dfm
 from ffdem.assembly import face_frame_D
 from ffdem.parallel import distributed_box_grid
 from ffdem.parallel.partition import contiguous_layout, rcb
+from ffdem.parallel.rows import layout_block_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,7 +77,7 @@ def test_local_rows_match_the_serial_deformable_stiffness(nparts: int) -> None:
     rows = []
     for r in range(nparts):
         lo, hi = layout.owned(r)
-        indptr, indices, values = deformable_block_rows(s, D, C, layout.new_of_old, lo, hi)
+        indptr, indices, values = layout_block_rows(s, D, m.layout(), layout.new_of_old, lo, hi)
         for i in range(hi - lo):
             assert np.all(np.diff(indices[indptr[i] : indptr[i + 1]]) > 0)  # sorted, unique
         shape = (12 * (hi - lo), 12 * s.n_blocks)
@@ -94,7 +95,7 @@ def test_near_nullspace_is_the_rigid_modes_with_zero_strain() -> None:
     s = m.system
     kn, ks = m.spring_stiffness()
     K = dfm.assemble(s, face_frame_D(s.contacts.normals, kn, ks), block_elasticity(m))
-    B = deformable_modes(s, np.arange(s.n_blocks))
+    B = local_modes(s, np.arange(s.n_blocks), 12)
     assert B.shape == (12 * s.n_blocks, 6)
     assert np.all(B.reshape(-1, 12, 6)[:, 6:] == 0.0)
     assert np.linalg.matrix_rank(B) == 6

@@ -13,6 +13,7 @@ setup's own, unchanged: the one constraint treatment of every driver.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -106,16 +107,25 @@ def insitu_forces(setup: Setup, layout: DofLayout, cons: np.ndarray) -> FloatArr
     return F0
 
 
-def block_solver(solver: LinearSolver, nd: int) -> LinearSolver:
+def block_solver(
+    solver: LinearSolver, nd: int, cache: dict[Any, Any] | None = None
+) -> LinearSolver:
     """The solver for block rows of ``nd`` DOFs: ffdem's AMG takes its nd × nd variant.
 
     A rigid-block :class:`~ffdem.solvers.amg.AMGSolver` (made by the registry
     or passed by the user) becomes a :class:`DeformableAMGSolver` with the same
-    options; any other solver is returned as it is.
+    options, kept in ``cache`` (a model's solver cache) so that a later solve
+    reuses its aggregates; any other solver is returned as it is.
     """
     if nd == 6 or not isinstance(solver, AMGSolver) or isinstance(solver, DeformableAMGSolver):
         return solver
-    return DeformableAMGSolver(tol=solver.tol, maxiter=solver.maxiter, **solver.options)
+    key = ("amg", nd, repr(solver.options), solver.tol, solver.maxiter)
+    if cache is not None and key in cache:
+        return cache[key]  # type: ignore[no-any-return]
+    made = DeformableAMGSolver(tol=solver.tol, maxiter=solver.maxiter, **solver.options)
+    if cache is not None:
+        cache[key] = made
+    return made
 
 
 def block_elasticity(model: Model) -> FloatArray:
@@ -136,27 +146,32 @@ def with_strain(model: Model, res: Result, e: FloatArray) -> Result:
     return replace(res, stress=stress, strain=strain)
 
 
-def with_kind_fields(model: Model, res: Result, dofs: FloatArray) -> Result:
+def with_kind_fields(
+    model: Model, res: Result, dofs: FloatArray, layout: DofLayout | None = None
+) -> Result:
     """The result with the kinds' fields of block DOFs ``dofs`` (N, nd): their further
-    DOFs (``kind_dofs``), and for constant-strain blocks the strain and ``C : ε`` stress."""
-    layout = model.layout()
+    DOFs (``kind_dofs``), and for constant-strain blocks the strain and ``C : ε`` stress.
+
+    ``layout`` defaults to the model's (a distributed piece passes the one all ranks share).
+    """
+    layout = model.layout() if layout is None else layout
     if layout.rigid:
         return res
-    res = replace(res, kind_dofs=np.array(dofs[:, 6:]))
+    _, further = layout.split(dofs)
+    res = replace(res, kind_dofs=np.array(further))
     if layout.path == "constant_strain":
-        res = with_strain(model, res, dofs[:, 6:])
+        res = with_strain(model, res, further)
     return res
 
 
 def initial_dofs(layout: DofLayout, initial: Result) -> FloatArray:
     """Block DOFs (N, nd) of an earlier result, as a staged solve on ``layout`` starts from."""
-    out = layout.embed(np.asarray(initial.dofs, dtype=float))
-    if out is initial.dofs:
-        out = out.copy()
+    out = np.array(layout.embed(np.asarray(initial.dofs, dtype=float)))
     if not layout.rigid and initial.kind_dofs is not None:
-        if initial.kind_dofs.shape[1] != layout.n_dofs - 6:
+        _, further = layout.split(out)
+        if initial.kind_dofs.shape != further.shape:
             raise ValueError("initial has another DOF layout")
-        out[:, 6:] = initial.kind_dofs
+        further[:] = initial.kind_dofs
     return out
 
 

@@ -36,16 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import (
-    elastic_tractions,
-    gather_point_forces,
-    stiffness_pattern,
-)
-from ..assembly.joints import joint_response
+from ..assembly import gather_point_forces, stiffness_pattern
 from ..errors import ConvergenceError, InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..geometry.inertia import mass_properties
 from ..keywords import suggestion
+from ..kinds import DofLayout
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..model import Model
 from ..solvers.explicit import (
@@ -59,6 +55,7 @@ from ..solvers.explicit import (
     stable_step,
 )
 from .common import Setup, check_common_args, elastic_springs, finish, point_law, prepare
+from .dofs import engine_dofs, with_kind_fields
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -200,11 +197,17 @@ class _Forces:
     step, committing its history (explicit integration follows the load path).
     """
 
-    def __init__(self, setup: Setup, K: Any, D: FloatArray, internal: str) -> None:
+    def __init__(
+        self, setup: Setup, layout: DofLayout, K: Any, D: FloatArray, internal: str
+    ) -> None:
         model = setup.model
         self.system = model.system
+        self.layout = layout
+        self.nd = layout.n_dofs
         self.elastic = model.is_elastic
         self.D = D
+        #: Tractions of an in-situ state (τ₀ at the contact points), added to D δ.
+        self.tau0 = None if model.initial_stress is None else model.initial_stress.tractions
         csr = K.tocsr()
         self.K = csr if internal == "matrix" else None
         self.K_abs = abs(csr)
@@ -233,28 +236,37 @@ class _Forces:
         return np.where(self.state == OPEN, OPEN, np.where(self.slipped, SLIP, self.state))
 
     def internal(self, q: FloatArray, commit: bool) -> FloatArray:
-        """F_int(q), (N, 6); for nonlinear laws ``commit`` keeps the new history."""
+        """F_int(q), (N, nd); for nonlinear laws ``commit`` keeps the new history."""
         if self.use_matrix:
             assert self.K is not None
-            return np.asarray(self.K @ q.ravel()).reshape(-1, 6)
-        return gather_point_forces(self.system, self.tractions(q, commit))
+            return np.asarray(self.K @ q.ravel()).reshape(-1, self.nd)
+        return self._gathered(q, self.tractions(q, commit))
 
     def check(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(F_int (N, 6), τ (Q, 3))`` at q without committing history (one evaluation)."""
+        """``(F_int (N, nd), τ (Q, 3))`` at q without committing history (one evaluation)."""
         tau = self.tractions(q)
         if self.use_matrix:
             return self.internal(q, commit=False), tau
-        return gather_point_forces(self.system, tau), tau
+        return self._gathered(q, tau), tau
+
+    def _gathered(self, q: FloatArray, tau: FloatArray) -> FloatArray:
+        """``Σ_p w Bᵀ τ`` plus the blocks' own force ``K_b q``, (N, nd)."""
+        if self.layout.rigid:
+            return gather_point_forces(self.system, tau)
+        tau_springs = tau if self.tau0 is None else tau - self.tau0  # F₀ is in the loads
+        f = self.layout.gather_point_forces(self.system, tau_springs)
+        return f + self.layout.block_force(self.system, q)
 
     def elastic_scale(self, q: FloatArray) -> FloatArray:
-        """``|K| |q|`` (N, 6): the force and moment scale of each block's motion."""
-        return np.asarray(self.K_abs @ np.abs(q).ravel()).reshape(-1, 6)
+        """``|K| |q|`` (N, nd): the force and moment scale of each block's motion."""
+        return np.asarray(self.K_abs @ np.abs(q).ravel()).reshape(-1, self.nd)
 
     def tractions(self, q: FloatArray, commit: bool = False) -> FloatArray:
         """Global point tractions τ (Q, 3) at q (acting on ``pairs[:, 0]``)."""
         if self.elastic:
-            return elastic_tractions(self.system, q, self.D)
-        jr = joint_response(self.system, self.law, q, self.history, self.R)
+            tau = self.layout.elastic_tractions(self.system, q, self.D)
+            return tau if self.tau0 is None else tau + self.tau0
+        jr = self.layout.joint_response(self.system, self.law, q, self.history, self.R)
         if commit:
             self.history = jr.local.history
             self.state = jr.local.state
@@ -373,11 +385,12 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     SolverError
         The run diverged (non-finite state); ``.result`` holds the last finite checked state.
     """
-    if model.has_deformable or model.has_initial_stress:  # 12 DOFs, strain masses
-        from .deformable_explicit import solve_deformable_explicit
-
-        check_common_args(steps, tol)
-        return solve_deformable_explicit(model, tol, options)
+    check_common_args(steps, tol)
+    if not model.is_elastic and model.has_initial_stress:
+        raise InputError(
+            "nonlinear joint laws (MohrCoulomb, NoTension) with an initial stress are not "
+            "supported yet; use Elastic laws or no initial stress"
+        )
     opts = parse_options(model, options)
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
@@ -434,10 +447,24 @@ class _Relaxation:
         system = model.system
         self.setup, self.opts, self.tol, self.t0 = setup, opts, tol, t0
         self.timings: dict[str, float] = {}
+        dofs = engine_dofs(setup)  # the model's layout: 6 DOFs a block, or more
+        self.layout, self.nd = dofs.layout, dofs.nd
+        if self.nd % 6:
+            raise InputError(
+                f"method='explicit' steps blocks in rows of 6 DOFs; this model's layout has "
+                f"{self.nd} DOFs a block ({', '.join(self.layout.names)})"
+            )
+        self.loads, self.prescribed = dofs.loads, dofs.prescribed
         D = elastic_springs(model)
         # The same K as the direct solve (assembled straight into the block pattern).
-        K = stiffness_pattern(system).assemble_elastic(system, D)
-        if opts.density_scaling:
+        if self.layout.rigid:
+            K = stiffness_pattern(system).assemble_elastic(system, D)
+        else:
+            K = self.layout.assemble(system, D)
+        # Further DOFs (strains) have no physical mass here: their masses are
+        # density-scaled, as 3DEC's, so the unit step is stable for them too.
+        self.scaled = opts.density_scaling or not self.layout.rigid
+        if self.scaled:
             self.mass = density_scaled_mass(K, opts.damping, opts.safety)
             self.dt, self.omega = 1.0, float("nan")
         else:
@@ -445,9 +472,11 @@ class _Relaxation:
             self.mass = physical_mass(opts.density, system.volumes, props.inertia)
             self.omega = gershgorin_omega_max(K, self.mass)
             self.dt = stable_step(self.omega, opts.damping, opts.safety)
-        self.constrained = setup.plan.constrained
-        self.inv_t, self.inv_r = inverse_mass(self.mass, self.constrained)
-        self.forces = _Forces(setup, K, D, opts.internal)
+        #: Constrained DOFs (N, nd), and as the integrator's rows of 6 (N nd / 6, 6).
+        self.constrained = dofs.constrained
+        self.rows_constrained = self.constrained.reshape(-1, 6)
+        self.inv_t, self.inv_r = inverse_mass(self.mass, self.rows_constrained)
+        self.forces = _Forces(setup, self.layout, K, D, opts.internal)
         self.timings["build"] = time.perf_counter() - t0
         log.info(
             "explicit: %d blocks, dt = %.3e s (omega_max <= %.3e rad/s), alpha = %g, %s masses",
@@ -455,11 +484,11 @@ class _Relaxation:
             self.dt,
             self.omega,
             opts.damping,
-            "density-scaled" if opts.density_scaling else "physical",
+            "density-scaled" if self.scaled else "physical",
         )
         self.t_solve = time.perf_counter()
         self.t_callbacks = 0.0
-        n = system.n_blocks
+        n = system.n_blocks * (self.nd // 6)  # the integrator's rows
         self.state = RelaxState(dofs=np.zeros((n, 6)), velocity=np.zeros((n, 6)))
         self.schedule = _Schedule(opts.ramp_steps, lam_target=1.0 / steps)
         self.lam = 0.0
@@ -468,34 +497,43 @@ class _Relaxation:
         self.last_good = self.state.dofs.copy()
         self.bar = _progress_bar(opts.progress, opts.maxiter)
 
+    def blocks(self, rows: FloatArray) -> FloatArray:
+        """The integrator's rows (N nd / 6, 6) as block DOFs (N, nd) (a view)."""
+        return rows.reshape(-1, self.nd)
+
     def set_constrained(self, q: FloatArray, step: int) -> None:
         c = self.constrained
-        q[c] = self.schedule.load_factor(step) * self.setup.prescribed[c]
+        self.blocks(q)[c] = self.schedule.load_factor(step) * self.prescribed[c]
 
     def unbalanced(self, q: FloatArray, step: int) -> FloatArray:
         lam = self.schedule.load_factor(step)
-        return lam * self.setup.loads - self.forces.internal(q, commit=True)
+        F = lam * self.loads - self.forces.internal(self.blocks(q), commit=True)
+        return F.reshape(-1, 6)
 
     def result(self, converged: bool, dofs: FloatArray, lam_now: float) -> Result:
         """The :class:`Result` of the state ``dofs`` at load factor ``lam_now``."""
         opts = self.opts
         self.timings["solve"] = time.perf_counter() - self.t_solve - self.t_callbacks
-        tau = self.forces.tractions(dofs)
+        q = self.blocks(dofs)
+        tau = self.forces.tractions(q)
         info = {
             "method": "explicit",
             "dt": self.dt,
             "omega_max": self.omega,
             "damping": opts.damping,
-            "density_scaling": opts.density_scaling,
+            "density_scaling": self.scaled,
             "ratio": opts.ratio,
             "ratio_local": self.ratios[0],
             "ratio_mean": self.ratios[1],
             "total_mass": float(self.mass.translational[:, 0].sum()),
             "steps": self.state.step,
         }
-        return finish(
+        if not self.layout.rigid:
+            info["n_dofs"] = self.nd * self.setup.model.system.n_blocks
+        rigid, _ = self.layout.split(q)
+        res = finish(
             self.setup,
-            dofs.copy(),
+            rigid.copy(),
             tau,
             load_factor=lam_now,
             point_state=self.forces.point_state(),
@@ -506,6 +544,7 @@ class _Relaxation:
             info=info,
             t_start=self.t0,
         )
+        return with_kind_fields(self.setup.model, res, q)
 
     def check(self) -> bool:
         """Ratios of the current state (and the callback); True when the stage is done."""
@@ -515,14 +554,15 @@ class _Relaxation:
         at_target = self.schedule.ramped(state.step)
         lam = self.lam = self.schedule.load_factor(state.step)
         self.set_constrained(state.dofs, state.step)
-        F_int, tau = self.forces.check(state.dofs)
-        F = lam * self.setup.loads - F_int
+        q = self.blocks(state.dofs)
+        F_int, tau = self.forces.check(q)
+        F = lam * self.loads - F_int
         F[self.constrained] = 0.0
         if not np.all(np.isfinite(F)):
             raise Diverged
         with np.errstate(over="ignore", invalid="ignore"):
-            scale = self.forces.elastic_scale(state.dofs)
-            self.ratios = unbalanced_ratios(self.setup, F, tau, lam, scale)
+            scale = self.forces.elastic_scale(q)
+            self.ratios = self._ratios(F, tau, lam, scale)
         if np.isnan(self.ratios[0]) or np.isnan(self.ratios[1]):
             raise Diverged
         self.last_good = state.dofs.copy()
@@ -545,6 +585,26 @@ class _Relaxation:
             self.bar.set_postfix(ratio=f"{ratio:.2e}", lam=lam)
         return at_target and ratio <= self.tol
 
+    def _ratios(
+        self, F: FloatArray, tau: FloatArray, lam: float, scale: FloatArray
+    ) -> tuple[float, float]:
+        """Local and mean ratios of the rigid DOFs (module notes); on a layout with
+        further DOFs, both are at least ``‖F_u‖ / max(‖λ F‖, ‖ |K| |q| ‖)`` over those DOFs.
+
+        Strain-conjugate forces have no per-block scale of their own (a block
+        with a free surface carries none), so their ratio is taken over the model.
+        """
+        split = self.layout.split
+        (F_r, F_x), (s_r, s_x) = split(F), split(scale)
+        local, mean = unbalanced_ratios(self.setup, F_r, tau, lam, s_r)
+        if self.layout.rigid:
+            return local, mean
+        _, ext = split(lam * self.loads)
+        u = float(np.linalg.norm(np.maximum(np.abs(F_x) - ROUNDING * s_x, 0.0)))
+        ref = max(float(np.linalg.norm(ext)), float(np.linalg.norm(s_x)))
+        r = u / ref if ref > 0 else (np.inf if u > 0 else 0.0)
+        return max(local, r), max(mean, r)
+
     def run_stage(self, stage: int, steps: int) -> None:
         """Relax to ``tol`` at λ = stage / steps; ConvergenceError at the step cap."""
         opts, state, sched = self.opts, self.state, self.schedule
@@ -563,8 +623,8 @@ class _Relaxation:
                     result=self.result(False, state.dofs, lam),
                 )
             n = min(opts.check_every, opts.maxiter - state.step)
-            relax(state, self.unbalanced, self.inv_t, self.inv_r, self.constrained, self.dt,
-                  opts.damping, n, self.set_constrained)  # fmt: skip
+            relax(state, self.unbalanced, self.inv_t, self.inv_r, self.rows_constrained,
+                  self.dt, opts.damping, n, self.set_constrained)  # fmt: skip
             log.debug("step %d: lambda %.4g, ratio local %.3e mean %.3e",
                       state.step, self.lam, *self.ratios)  # fmt: skip
         self.history.append(

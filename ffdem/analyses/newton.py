@@ -74,27 +74,16 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from ..assembly import gather_point_forces, stiffness_pattern
+from ..assembly import stiffness_pattern
 from ..assembly.constraints import identity_rows
 from ..assembly.joints import (
     JointResponse,
     elastic_face_D,
-    joint_response,
     tangent_stiffness,
     tangent_update,
 )
-from ..assembly.nullspace import near_nullspace
 from ..errors import InputError
-from ..laws.constitutive import (
-    OPEN,
-    SLIP,
-    History,
-    evaluate,
-    face_rotations,
-    tangent_to_global,
-    to_global,
-    to_local,
-)
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
@@ -177,13 +166,8 @@ class _Problem:
         return self.F0 + lam * (self.F - self.F0)
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
-        if self.layout.rigid:
-            return joint_response(self.system, self.law, dofs.reshape(-1, 6), history, self.R)
         q = dofs.reshape(-1, self.nd)
-        delta = to_local(self.system, self.layout.relative_displacement(self.system, q), self.R)
-        local = evaluate(self.law, delta, history)
-        tau = to_global(self.system, local.traction, self.R)
-        return JointResponse(tau, local, self.layout.block_force(self.system, q))
+        return self.layout.joint_response(self.system, self.law, q, history, self.R)
 
     def relative(self, dofs: np.ndarray) -> np.ndarray:
         """Relative displacement (Q, 3) at the contact points for DOFs (nd N,)."""
@@ -198,13 +182,7 @@ class _Problem:
 
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
         """Free residual (rows of the reduced system) and its force reference."""
-        if self.layout.rigid:
-            f_int = gather_point_forces(self.system, resp.tau).ravel()
-        else:
-            f_int = self.layout.gather_point_forces(self.system, resp.tau)
-            if resp.block_force is not None:
-                f_int = f_int + resp.block_force
-            f_int = f_int.ravel()
+        f_int = self.layout.internal_force(self.system, resp).ravel()
         f_ext = self.loads(lam)
         r = (f_ext - f_int)[self.rows]
         r[~self.keep] = 0.0

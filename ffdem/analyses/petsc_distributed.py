@@ -42,25 +42,23 @@ import numpy as np
 from ..assembly import (
     block_stress,
     contact_mean_tractions,
-    elastic_tractions,
     face_traction_stress,
     gather_point_forces,
 )
-from ..assembly import deformable as dfm
 from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
 from ..errors import InputError, MechanismError, SolverError
 from ..geometry.faces import FloatArray, IntArray
+from ..kinds import DofLayout
 from ..model import Model
 from ..parallel.distributed import DistributedBlockSystem
-from ..parallel.rows import block_rows
+from ..parallel.rows import block_rows, layout_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
 from ..solvers.petsc_mg import hierarchy_for
 from ..solvers.petsc_options import resolve_solver
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import elastic_springs
-from .deformable import NDOF, block_elasticity, with_strain
-from .petsc_deformable import deformable_block_rows
+from .dofs import with_kind_fields
 from .petsc_solve import _allsum, _peak_rss_gb, accepted_tol, solve_checked
 from .result import Result
 
@@ -238,11 +236,13 @@ def solve_distributed(
     opts: PetscOptions = spec.options["petsc"]
     timings: dict[str, float] = {}
     peak_before = _peak_rss_gb()
-    deformable = _any_deformable(model)
-    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, not deformable))
-    c = _Comm(system, NDOF if deformable else 6)
+    # One layout on every rank: a piece without deformable blocks takes the 12-DOF one
+    # when another rank's piece has some, or the ranks would build different matrices.
+    kinds = DofLayout.build(tuple(model.kinds), model.kind_index, wide=_any_deformable(model))
+    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, kinds.rigid))
+    c = _Comm(system, kinds.n_dofs)
     try:
-        result = _solve(model, system, opts, tol, equilibrium_tol, c, timings)
+        result = _solve(model, system, kinds, opts, tol, equilibrium_tol, c, timings)
     finally:
         c.destroy()
     timings["total"] = time.perf_counter() - t0
@@ -277,6 +277,7 @@ def _any_deformable(model: Model) -> bool:
 def _solve(
     model: Model,
     system: DistributedBlockSystem,
+    kinds: DofLayout,
     opts: PetscOptions,
     tol: float,
     equilibrium_tol: float,
@@ -300,48 +301,56 @@ def _solve(
         lo = system.owned_range[0]
         if lo <= pin < lo + len(own):
             cons_own[pin - lo] = 1.0
-    C = None
-    if c.nd == NDOF:  # deformable blocks on some rank: 12 DOFs per block (docs/petsc.md)
-        C = block_elasticity(model)
-        cons_own, pres_own, loads = _with_strains(model, own, cons_own, pres_own, loads)
+    if not kinds.rigid:  # further DOFs on some rank (docs/petsc.md)
+        cons_own, pres_own, loads = _on_layout(model, kinds, own, cons_own, pres_own, loads)
     cons = c.ghost(cons_own) > 0.5  # the owners' flags, halo included
     pres = c.ghost(pres_own)
     D = elastic_springs(model)
-    sol = _assemble_and_solve(system, D, cons, pres, loads, opts, tol, c, timings, C)
+    sol = _assemble_and_solve(system, D, kinds, cons, pres, loads, opts, tol, c, timings)
     q = c.ghost(sol["x_owned"])
     t = time.perf_counter()
-    tau = elastic_tractions(system, q, D) if C is None else dfm.elastic_tractions(system, q, D)
+    tau = kinds.elastic_tractions(system, q, D)
+    q_rigid, _ = kinds.split(q)  # a view: the mean rigid motion leaves q itself
     if floating:
-        q[:, :6] = _remove_mean_rigid_motion(system, own, q[:, :6], c)
-    result = _result(model, q[:, :6], tau, cons[:, :6], loads[:, :6], own, sol, floating)
-    if C is not None:  # strains, and C : ε as the stress of the deformable blocks
-        result = with_strain(model, result, q[:, 6:])
+        q_rigid[:] = _remove_mean_rigid_motion(system, own, q_rigid.copy(), c)
+    cons_r, _ = kinds.split(cons)
+    loads_r, _ = kinds.split(loads)
+    result = _result(model, q_rigid, tau, cons_r, loads_r, own, sol, floating)
+    if not kinds.rigid:  # the kinds' fields (strains, C : ε of the deformable blocks)
+        result = with_kind_fields(model, result, q, kinds)
         result.stress[~system.owned] = np.nan
-        result.info["n_dofs"] = NDOF * system.n_global
+        result.info["n_dofs"] = kinds.n_dofs * system.n_global
     timings["post"] = time.perf_counter() - t
     return result
 
 
-def _with_strains(
-    model: Model, own: IntArray, cons: FloatArray, pres: FloatArray, loads: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The owned rows (k, 6) of constraints, prescribed values and loads as (k, 12).
+def _on_layout(
+    model: Model, kinds: DofLayout, own: IntArray, cons: FloatArray, pres: FloatArray,
+    loads: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+    """The owned rows (k, 6) of constraints, prescribed values and loads on the layout (k, nd).
 
-    As the serial deformable path (:func:`ffdem.analyses.deformable._constrained`):
-    the strain DOFs of rigid blocks and the fixed strains are constrained at zero,
-    and the strain loads are those of the load dyads.
+    As the serial engine (:func:`ffdem.analyses.dofs.engine_dofs`): the DOFs a
+    block's kind lacks and the user-fixed further DOFs are constrained at zero,
+    and the further loads are the kinds' (the strain loads of the load dyads).
     """
+    nd = kinds.n_dofs
     k = len(own)
-    cons12, pres12, loads12 = np.zeros((k, NDOF)), np.zeros((k, NDOF)), np.zeros((k, NDOF))
-    cons12[:, :6], pres12[:, :6], loads12[:, :6] = cons, pres, loads
-    cons12[:, 6:] = model.strain_fixed[own] | ~model.deformable[own, None]
-    loads12[:, 6:] = dfm.strain_loads(np.asarray(model.load_dyads)[own])
-    return cons12, pres12, loads12
+    cons_nd, pres_nd = np.zeros((k, nd)), np.zeros((k, nd))
+    cons_nd[:] = ~kinds.has[own]
+    cons_nd[:, :6] = cons
+    pres_nd[:, :6] = pres
+    for name, mask in model.extra_fixed.items():
+        if name in kinds.names:
+            cons_nd[mask[own], kinds.names.index(name)] = 1.0
+    loads_nd = kinds.load_vector(loads, np.asarray(model.load_dyads)[own])
+    return cons_nd, pres_nd, loads_nd
 
 
 def _assemble_and_solve(
     system: DistributedBlockSystem,
     D: FloatArray,
+    kinds: DofLayout,
     cons: np.ndarray,
     pres: FloatArray,
     loads: FloatArray,
@@ -349,22 +358,21 @@ def _assemble_and_solve(
     tol: float,
     c: _Comm,
     timings: dict[str, float],
-    C: FloatArray | None = None,
 ) -> dict[str, Any]:
     """This rank's rows into a BAIJ matrix, the constraints as identity rows, and the KSP.
 
-    With ``C`` (N, 6, 6), the block elasticities of a model with deformable
-    blocks, the rows are 12 × 12 blocks (:func:`deformable_block_rows`).
+    The rows are nd × nd blocks of the layout ``kinds`` (:func:`layout_block_rows`
+    where it is not the rigid one).
     """
     PETSc = c.PETSc
     t = time.perf_counter()
     lo, hi = system.owned_range
     nd = c.nd
-    if C is None:
+    if kinds.rigid:
         indptr, indices, values = block_rows(system, D, system.global_ids, lo, hi, system.n_global)
     else:
-        indptr, indices, values = deformable_block_rows(
-            system, D, C, system.global_ids, lo, hi, system.n_global
+        indptr, indices, values = layout_block_rows(
+            system, D, kinds, system.global_ids, lo, hi, system.n_global
         )
     # apply_to_rows indexes constraint arrays by column; in the local blocks sorted by
     # distributed number the owned ones are contiguous from lo_pos.
@@ -425,7 +433,7 @@ def _assemble_and_solve(
 
 
 def _near(system: DistributedBlockSystem, nd: int) -> FloatArray:
-    """(k nd, 6) rigid-mode rows of the owned blocks; zero strain components with 12 DOFs."""
+    """(k nd, 6) rigid-mode rows of the owned blocks; zero on a kind's further DOFs."""
     rows_of = np.zeros((len(system.owned_blocks), nd, 6))
     rows_of[:, :6] = modes(system, system.owned_blocks).reshape(-1, 6, 6)
     return rows_of.reshape(-1, 6)

@@ -30,19 +30,19 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import elastic_tractions
 from ..assembly.constraints import apply_to_rows, kind_mean
 from ..assembly.nullspace import near_nullspace
-from ..errors import SolverError
+from ..errors import InputError, SolverError
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from ..parallel.partition import make_layout
-from ..parallel.rows import local_block_rows
+from ..parallel.rows import layout_block_rows, local_block_rows
 from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
-from ..solvers.petsc_mg import hierarchy_for
+from ..solvers.petsc_mg import RIGID_ONLY, hierarchy_for
 from ..solvers.petsc_options import resolve_solver
 from ..solvers.registry import PetscOptions, SolverSpec
 from .common import Setup, elastic_springs, finish
+from .dofs import EngineDofs, engine_dofs, with_kind_fields
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -67,18 +67,36 @@ def local_rigid_modes(system: BlockSystem, blocks: IntArray) -> FloatArray:
     return near_nullspace(system, blocks, center=system.centroids.mean(axis=0))
 
 
-def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
-    """The elastic :func:`ffdem.solve` with ``method="petsc"`` (collective).
+def local_modes(system: BlockSystem, blocks: IntArray, nd: int = 6) -> FloatArray:
+    """Rows (nd k, 6) of the six global rigid-body modes for ``blocks``, zero on further DOFs.
 
-    One distributed CG + GAMG (or MUMPS) solve. Nonlinear models take the
-    Newton solve instead (:func:`ffdem.analyses.newton.solve_nonlinear`,
-    replicated on every rank), whose linear solves are PETSc's through the
-    solver registry.
+    The rigid rows are :func:`local_rigid_modes` (rotations about the centroid
+    of all blocks, so that every rank's rows belong to the same six vectors);
+    a rigid motion strains nothing, so a kind's further DOFs are 0.
     """
-    opts: PetscOptions = spec.options["petsc"]
-    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, rigid_elastic=True))
-    kind = opts.solver
+    if nd == 6:
+        return local_rigid_modes(system, blocks)
+    B = np.zeros((len(blocks), nd, 6))
+    B[:, :6, :] = local_rigid_modes(system, blocks).reshape(-1, 6, 6)
+    return B.reshape(-1, 6)
+
+
+def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
+    """The elastic :func:`ffdem.solve` with ``method="petsc"`` (collective), any layout.
+
+    One distributed CG + GAMG (or MUMPS) solve, block size nd of the model's
+    layout (:mod:`ffdem.kinds`). Nonlinear models take the Newton solve
+    instead (:func:`ffdem.analyses.newton.solve_nonlinear`, replicated on every
+    rank), whose linear solves are PETSc's through the solver registry.
+    """
     model = setup.model
+    dofs_in = engine_dofs(setup)
+    kinds, nd = dofs_in.layout, dofs_in.nd
+    opts: PetscOptions = spec.options["petsc"]
+    opts = dataclasses.replace(opts, solver=resolve_solver(opts.solver, rigid_elastic=kinds.rigid))
+    kind = opts.solver
+    if kind == "sa" and not kinds.rigid:  # ffdem's levels take 6 × 6 blocks
+        raise InputError(RIGID_ONLY)
     PETSc = import_petsc()
     comm = PETSc.COMM_WORLD
     mpi = comm.tompi4py()
@@ -95,9 +113,9 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
 
     t = time.perf_counter()
     D = elastic_springs(model)
-    loc = _local_system(setup, layout, rank, D, mpi)
-    A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values)
-    modes = local_rigid_modes(system, owned_old) if kind == "gamg" else None
+    loc = _local_system(setup, dofs_in, layout, rank, D, mpi)
+    A = create_baij(PETSc, comm, system.n_blocks, loc.indptr, loc.indices, loc.values, bsize=nd)
+    modes = local_modes(system, owned_old, nd) if kind == "gamg" else None
     timings["assemble"] = time.perf_counter() - t
     levels, t = None, time.perf_counter()
     if kind == "sa":  # ffdem's own levels from the same rows (docs/petsc.md)
@@ -112,12 +130,21 @@ def solve_petsc(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result
     timings["setup"] += t_levels  # ffdem's levels are part of the preconditioner's set-up
     dofs = np.empty_like(q_new)
     dofs[layout.order] = q_new
-    tau = elastic_tractions(system, dofs, D)
+    if not kinds.rigid:  # exact prescribed values, and the in-situ state's tractions
+        cons = dofs_in.constrained
+        dofs[cons] = dofs_in.prescribed[cons]
+    tau = kinds.elastic_tractions(system, dofs, D)
+    if model.initial_stress is not None:
+        tau = tau + model.initial_stress.tractions
     describe_run(info, kind, comm, layout, its, rel_res, timings, peak_before)
+    if not kinds.rigid:
+        info.update(n_dofs=nd * system.n_blocks, n_free=int(dofs_in.free_mask.sum()))
     step = {"step": 1, "load_factor": 1.0, "iterations": its, "residual": rel_res}
-    return finish(
-        setup, dofs, tau, iterations=its, history=[step], timings=timings, info=info, t_start=t0
+    rigid, _ = kinds.split(dofs)
+    res = finish(
+        setup, rigid, tau, iterations=its, history=[step], timings=timings, info=info, t_start=t0
     )
+    return with_kind_fields(model, res, dofs)
 
 
 def describe_run(
@@ -229,14 +256,20 @@ class _Local:
     free: np.ndarray  # (k, d) bool: free DOFs of the owned blocks
 
 
-def _local_system(setup: Setup, layout: Any, rank: int, D: FloatArray, mpi: Any) -> _Local:
+def _local_system(
+    setup: Setup, dofs: EngineDofs, layout: Any, rank: int, D: FloatArray, mpi: Any
+) -> _Local:
     """Local rows of K, constrained DOFs kept as identity rows (:func:`constrained_rows`)."""
     system = setup.model.system
     lo, hi = layout.owned(rank)
-    indptr, indices, values = local_block_rows(system, D, layout, rank)
-    cons = setup.plan.constrained[layout.order]
-    pres = setup.prescribed[layout.order]
-    loads = setup.loads[layout.order[lo:hi]]
+    if dofs.layout.rigid:
+        indptr, indices, values = local_block_rows(system, D, layout, rank)
+    else:
+        indptr, indices, values = layout_block_rows(system, D, dofs.layout, layout.new_of_old,
+                                                    lo, hi)  # fmt: skip
+    cons = dofs.constrained[layout.order]
+    pres = dofs.prescribed[layout.order]
+    loads = dofs.loads[layout.order[lo:hi]]
     return constrained_rows(indptr, indices, values, lo, hi, cons, pres, loads, mpi)
 
 

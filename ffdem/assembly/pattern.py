@@ -241,7 +241,8 @@ class StiffnessPattern:
         )
         self._reduced: dict[bytes, ReducedPattern] = {}
         self._reduced_blocks: dict[bytes, BlockReducedPattern] = {}
-        self._csr_structure: tuple[np.ndarray, np.ndarray] | None = None
+        #: Scalar CSR structure (indptr, indices) of K by block size (6 for rigid blocks).
+        self._csr_structure: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _bsr(self, data: FloatArray) -> sp.bsr_matrix:
         """BSR matrix on ``data`` that shares (does not copy) the pattern's index arrays."""
@@ -352,9 +353,10 @@ class StiffnessPattern:
         analysis can be reused across refills.
         """
         csr = K.tocsr()
-        if self._csr_structure is None:
-            self._csr_structure = (csr.indptr, csr.indices)
-        indptr, indices = self._csr_structure
+        b = K.blocksize[0]
+        if b not in self._csr_structure:
+            self._csr_structure[b] = (csr.indptr, csr.indices)
+        indptr, indices = self._csr_structure[b]
         if csr.indices.shape != indices.shape:
             raise RuntimeError("BSR to CSR conversion dropped entries; the pattern would change")
         return csr_with_structure(csr.data, indices, indptr, csr.shape[0])
@@ -374,20 +376,23 @@ class StiffnessPattern:
         return hit
 
     def reduced(self, free_mask: NDArray[np.bool_]) -> ReducedPattern:
-        """Pattern of K restricted to the DOFs where ``free_mask`` (6N,) is True (cached)."""
-        key = np.packbits(free_mask).tobytes()
+        """Pattern of K restricted to the DOFs where ``free_mask`` (b N,) is True (cached).
+
+        The block size b is ``len(free_mask) / N``: 6 for rigid blocks.
+        """
+        b = len(free_mask) // max(self.n_blocks, 1)
+        key = np.packbits(free_mask).tobytes() + bytes([b])
         hit = self._reduced.pop(key, None)
         if hit is not None:
             self._reduced[key] = hit  # most recently used last
             return hit
-        n6 = 6 * self.n_blocks
-        if self._csr_structure is None:
+        nb = b * self.n_blocks
+        if b not in self._csr_structure:
             dummy = sp.bsr_matrix(
-                (np.zeros((self.nnzb, 6, 6)), self.indices, self.indptr), shape=(n6, n6)
+                (np.zeros((self.nnzb, b, b)), self.indices, self.indptr), shape=(nb, nb)
             )
             self.to_csr(dummy)
-        assert self._csr_structure is not None
-        indptr, indices = self._csr_structure
+        indptr, indices = self._csr_structure[b]
         keep = np.repeat(free_mask, np.diff(indptr))
         keep &= free_mask[indices]
         take = np.flatnonzero(keep)

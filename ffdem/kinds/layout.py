@@ -31,13 +31,20 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..assembly import (
+    contact_stiffness,
+    elastic_tractions,
+    gather_point_forces,
+    relative_displacement,
+)
 from ..assembly import deformable as dfm
-from ..assembly import gather_point_forces, relative_displacement
+from ..assembly.joints import JointResponse, joint_response
 from ..assembly.nullspace import near_nullspace as rigid_near_nullspace
 from ..assembly.nullspace import rigid_modes
 from ..assembly.pattern import stiffness_pattern
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+from ..laws.constitutive import History, PointLaw, evaluate, to_global, to_local
 from .base import RIGID_DOFS, BlockKind
 from .constant_strain import ConstantStrain
 from .rigid import Rigid
@@ -179,8 +186,46 @@ class DofLayout:
             out[:, d] = np.bincount(pair[:, 1], gb[:, d], n) - np.bincount(pair[:, 0], ga[:, d], n)
         return out
 
+    def elastic_tractions(self, system: BlockSystem, q: FloatArray, D: FloatArray) -> FloatArray:
+        """τ = D δ at every contact point (Q, 3), Pa, for springs D (M, 3, 3) and DOFs q (N, nd)."""
+        if self.rigid:
+            return elastic_tractions(system, q, D)
+        if self.path == "constant_strain":
+            return dfm.elastic_tractions(system, q, D)
+        delta = self.relative_displacement(system, q)
+        return np.einsum("qij,qj->qi", D[system.contacts.qp_face], delta)
+
+    def joint_response(
+        self, system: BlockSystem, law: PointLaw, q: FloatArray, history: History, R: FloatArray
+    ) -> JointResponse:
+        """The joints' response to block DOFs q (N, nd) from a committed ``history``.
+
+        The rigid layout is :func:`ffdem.assembly.joints.joint_response`; other
+        layouts take δ from their kinematics and add the blocks' own force.
+        """
+        if self.rigid:
+            return joint_response(system, law, q, history, R)
+        delta = to_local(system, self.relative_displacement(system, q), R)
+        local = evaluate(law, delta, history)
+        return JointResponse(
+            to_global(system, local.traction, R), local, self.block_force(system, q)
+        )
+
+    def internal_force(self, system: BlockSystem, resp: JointResponse) -> FloatArray:
+        """``F_int`` (N, nd): the gathered point tractions plus the blocks' own force."""
+        if self.rigid:
+            return gather_point_forces(system, resp.tau)
+        f = self.gather_point_forces(system, resp.tau)
+        return f if resp.block_force is None else f + resp.block_force
+
+    def split(self, dofs: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(rigid DOFs (N, 6), further DOFs (N, nd − 6)) of block DOFs (N, nd)."""
+        return dofs[:, :6], dofs[:, 6:]
+
     # -- stiffness -------------------------------------------------------------------
-    def assemble(self, system: BlockSystem, D: FloatArray, per_point: bool = False) -> sp.bsr_matrix:
+    def assemble(
+        self, system: BlockSystem, D: FloatArray, per_point: bool = False
+    ) -> sp.bsr_matrix:
         """K (nd N × nd N, BSR with nd × nd blocks) for springs D and the blocks' own stiffness.
 
         ``D`` is (M, 3, 3) per contact, or with ``per_point`` (Q, 3, 3) per
@@ -208,6 +253,24 @@ class DofLayout:
         K = sp.bsr_matrix((n, n), blocksize=(nd, nd))
         K.data, K.indices, K.indptr = data, pat.indices, pat.indptr
         return K
+
+    def contact_matrices(
+        self, system: BlockSystem, D: FloatArray, contacts: IntArray
+    ) -> FloatArray:
+        """Contact stiffness ``Σ_p w Bᵀ D B`` of ``contacts`` (ascending), (k, 2 nd, 2 nd).
+
+        Rows and columns: the nd DOFs of ``pairs[:, 0]``, then those of
+        ``pairs[:, 1]``; ``D`` (M, 3, 3) the springs of all contacts.
+        """
+        if self.path == "constant_strain":
+            return dfm.contact_matrices(system, D, contacts)
+        if self.rigid:
+            return contact_stiffness(system, D)[contacts]
+        c = system.contacts
+        Ba, Bb = contact_B(self, system)
+        B = np.concatenate([-Ba, Bb], axis=2)
+        Kp = np.swapaxes(B, 1, 2) @ (c.qp_weights[:, None, None] * (D[c.qp_face] @ B))
+        return np.add.reduceat(Kp, c.qp_offsets[:-1], axis=0)[contacts]
 
     def block_force(self, system: BlockSystem, q: FloatArray) -> FloatArray:
         """The blocks' own internal force ``K_b q`` (N, nd) (zero for rigid blocks)."""
@@ -251,10 +314,9 @@ def contact_B(layout: DofLayout, system: BlockSystem) -> tuple[FloatArray, Float
         for i, k in enumerate(layout.kinds):
             sel = np.flatnonzero(kind_of == i)
             if len(sel):
-                cols = [layout.names.index(d) for d in k.dof_names]
-                B[sel[:, None, None], np.arange(3)[None, :, None], np.array(cols)[None, None, :]] = (
-                    k.point_map(r[sel])
-                )
+                cols = np.array([layout.names.index(d) for d in k.dof_names])
+                rows3 = np.arange(3)[None, :, None]
+                B[sel[:, None, None], rows3, cols[None, None, :]] = k.point_map(r[sel])
         out.append(B)
     return out[0], out[1]
 

@@ -22,6 +22,7 @@ from ..assembly import contact_stiffness
 from ..assembly.pattern import StiffnessPattern, index_dtype
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+from ..kinds import DofLayout
 from .partition import Layout
 
 
@@ -168,3 +169,75 @@ def lean_block_rows(
     del order
     values = K.data[pos]
     return indptr, cols, values
+
+
+def layout_block_rows(
+    system: BlockSystem,
+    D: FloatArray,
+    layout: DofLayout,
+    numbers: IntArray,
+    lo: int,
+    hi: int,
+    n_cols: int | None = None,
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """Block rows ``lo .. hi - 1`` of the stiffness on a DOF layout, in the numbering ``numbers``.
+
+    As :func:`block_rows` does for rigid blocks (6 DOFs), for the block size
+    nd of ``layout`` (:mod:`ffdem.kinds`; 12 for constant-strain blocks),
+    the blocks' own stiffness on the diagonal: ``system`` is the
+    whole model (``numbers`` a permutation) or a rank's piece of a distributed
+    model (``numbers`` its ``global_ids``; one halo layer gives every owned
+    block all its contacts).
+
+    Parameters
+    ----------
+    system : BlockSystem
+    D : (M, 3, 3) float, Pa/m
+        Spring matrices of all contacts of ``system``.
+    layout : DofLayout
+        The DOF layout of the blocks of ``system``.
+    numbers : (N,) int
+        Global number of each block (``Layout.new_of_old``, or ``global_ids``).
+    lo, hi : int
+        The rows to build (global numbers); each must be the number of a block of ``system``.
+    n_cols : int, optional
+        Global number of blocks (default: the blocks of ``system``).
+
+    Returns
+    -------
+    indptr : (hi − lo + 1,) int
+    indices : (nnzb,) int
+        New block column numbers, sorted within each row.
+    values : (nnzb, nd, nd) float
+        The same blocks as :meth:`DofLayout.assemble` renumbered.
+    """
+    n = max(system.n_blocks, system.n_blocks if n_cols is None else int(n_cols))
+    pairs = system.contacts.pairs
+    na, nb = numbers[pairs[:, 0]], numbers[pairs[:, 1]]
+    own_a = (na >= lo) & (na < hi)
+    own_b = (nb >= lo) & (nb < hi)
+    touch = np.flatnonzero(own_a | own_b)
+    Kc = layout.contact_matrices(system, D, touch)
+    nd = layout.n_dofs  # DOFs per block row
+    sa, sb = own_a[touch], own_b[touch]
+    a, b = na[touch], nb[touch]
+    diag = np.arange(lo, hi)
+    mine = np.flatnonzero((numbers >= lo) & (numbers < hi))
+    local = np.empty(hi - lo, dtype=np.int64)  # the block of system numbered lo + i
+    local[numbers[mine] - lo] = mine
+    own_C = layout.block_stiffness(system)[local]
+    p, q = slice(0, nd), slice(nd, 2 * nd)
+    rows = np.concatenate([diag, a[sa], a[sa], b[sb], b[sb]])
+    cols = np.concatenate([diag, a[sa], b[sa], a[sb], b[sb]])
+    vals = np.concatenate(
+        [own_C, Kc[sa][:, p, p], Kc[sa][:, p, q], Kc[sb][:, q, p], Kc[sb][:, q, q]]
+    ).reshape(-1, nd * nd)
+    key = (rows - lo).astype(np.int64) * n + cols
+    srt = np.argsort(key, kind="stable")
+    key = key[srt]
+    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    summed = np.add.reduceat(vals[srt], start, axis=0).reshape(-1, nd, nd)
+    uniq = key[start]
+    indptr = np.zeros(hi - lo + 1, dtype=np.int64)
+    np.cumsum(np.bincount(uniq // n, minlength=hi - lo), out=indptr[1:])
+    return indptr, uniq % n, summed

@@ -87,13 +87,19 @@ def available_memory() -> float:
     return 8.0 * 2**30  # pragma: no cover
 
 
-def estimate_factor(block_graph: sp.csr_matrix, ordering: str = "nesdis") -> FactorEstimate:
-    """Estimate the scalar factor of a 6-DOF-per-node matrix from its node graph.
+def estimate_factor(
+    block_graph: sp.csr_matrix, ordering: str = "nesdis", block_size: int = 6
+) -> FactorEstimate:
+    """Estimate the scalar factor of a ``block_size``-DOF-per-node matrix from its node graph.
 
     Parameters
     ----------
     block_graph : (k, k) sparse
         Symmetric pattern of the block matrix (values ignored).
+    block_size : int
+        DOFs per node b (6 for rigid blocks, 12 for constant-strain ones): each
+        node column of c entries stands for b scalar columns of about b c
+        entries, so nnz(L) ≈ b² nnz(L_blocks) − b(b − 1)/2 k and flops ≈ b³ Σ c².
     """
     from sksparse import cholmod
 
@@ -107,15 +113,17 @@ def estimate_factor(block_graph: sp.csr_matrix, ordering: str = "nesdis") -> Fac
     f = cholmod.cholesky(S, ordering_method=ordering, mode="supernodal")
     L = f.L().tocsc()
     counts = np.diff(L.indptr).astype(float)
-    nnz = 36.0 * counts.sum() - 15.0 * k
-    flops = 216.0 * float(np.sum(counts**2))
-    return FactorEstimate(n_dofs=6 * k, nnz_L=nnz, flops=flops, memory=12.0 * nnz)
+    b = int(block_size)
+    nnz = float(b * b) * counts.sum() - float(b * (b - 1) // 2) * k
+    flops = float(b**3) * float(np.sum(counts**2))
+    return FactorEstimate(n_dofs=b * k, nnz_L=nnz, flops=flops, memory=12.0 * nnz)
 
 
 def choose_method(
     block_graph: sp.csr_matrix | None,
     n_blocks: int,
     memory: float | None = None,
+    block_size: int = 6,
 ) -> Choice:
     """Pick ``"direct"`` or ``"amg"`` for an elastic solve.
 
@@ -127,6 +135,8 @@ def choose_method(
         Active blocks.
     memory : float, bytes, optional
         Memory the factor may use (default: half of what is available).
+    block_size : int
+        DOFs per block (the model's layout, :mod:`ffdem.kinds`).
     """
     if os.environ.get("FFDEM_AUTO_METHOD") in ("direct", "amg"):
         m = os.environ["FFDEM_AUTO_METHOD"]
@@ -140,7 +150,7 @@ def choose_method(
             f"{n_blocks} blocks > {MAX_ESTIMATE_BLOCKS}: a direct factor would need "
             "well over 2^31 entries (docs/theory.md §12.4)",
         )
-    est = estimate_factor(block_graph)
+    est = estimate_factor(block_graph, block_size=block_size)
     budget = MEMORY_FRACTION * (available_memory() if memory is None else memory)
     per_dof = est.flops / max(est.n_dofs, 1)
     tail = (

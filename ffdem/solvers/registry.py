@@ -435,7 +435,8 @@ class SolverSpec:
         else:
             k = len(reduced.blocks)
             graph = reduced.graph() if k <= choice_module.MAX_ESTIMATE_BLOCKS else None
-            choice = choose_method(graph, k)
+            b = int(getattr(reduced, "block_size", 6))  # DOFs per block of the layout
+            choice = choose_method(graph, k, block_size=b)
             log.info("method='auto' chose %s: %s", choice.method, choice.reason)
         return Chosen(REGISTRY[choice.method], self.options[choice.method], self.instance, choice)
 

@@ -50,17 +50,14 @@ def condition_number(n: int, nu: float = 0.3, alpha: float | None = None) -> flo
     """
     import scipy.linalg as la
 
-    from ffdem.analyses.common import prepare
-    from ffdem.analyses.deformable import _constrained, block_elasticity
-    from ffdem.assembly import deformable as dfm
-    from ffdem.assembly import face_frame_D
+    from ffdem.analyses.common import elastic_springs, prepare
+    from ffdem.analyses.dofs import engine_dofs
 
     model = build_model(Case(n=n, nu=nu, deformable=True, alpha=alpha))
     setup = prepare(model, equilibrium_tol=1.0)  # K only: the loads' balance is irrelevant
-    kn, ks = model.spring_stiffness()
-    D = face_frame_D(model.system.contacts.normals, kn, ks)
-    K = dfm.assemble(model.system, D, block_elasticity(model)).tocsr()
-    free = np.flatnonzero(~_constrained(setup).ravel())
+    dofs = engine_dofs(setup)
+    K = dofs.layout.assemble(model.system, elastic_springs(model)).tocsr()
+    free = np.flatnonzero(dofs.free_mask)
     A = K[free][:, free].toarray()
     d = 1.0 / np.sqrt(np.diag(A))
     w = la.eigvalsh(A * d[:, None] * d[None, :])

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import ffdem
-from ffdem.analyses.deformable import AUTO_DIRECT_BLOCKS
 from ffdem.solvers.base import LinearSolver
 from ffdem.solvers.registry import methods, new_solver
 
@@ -291,9 +290,14 @@ def run_families(plan: Plan, suite: Suite) -> None:
             walls[key] = (n, wall)
 
 
+#: The deformable family is solved by AMG above this many blocks, directly below: the
+#: report names its method, so its rows do not move with ``method="auto"``'s estimate.
+DEFORMABLE_AMG_ABOVE = 8000
+
+
 def _family_method(family: str, n: int) -> str:
     """The linear solver a family's run at n uses: AMG for large deformable models."""
-    if family == "deformable" and n**3 > AUTO_DIRECT_BLOCKS:
+    if family == "deformable" and n**3 > DEFORMABLE_AMG_ABOVE:
         return "amg"
     return "direct"
 

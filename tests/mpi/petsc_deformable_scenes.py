@@ -99,18 +99,16 @@ RUNS = [
 
 def serial_residual(model: ffdem.Model, r: ffdem.Result) -> float:
     """‖K_ff q_f − (F − K_fc q_c)_f‖ / ‖(F − K_fc q_c)_f‖ of a result, in the serial 12-DOF K."""
-    from ffdem.analyses.common import prepare
-    from ffdem.analyses.deformable import _constrained, _load_vector, block_elasticity
-    from ffdem.assembly import deformable as dfm
-    from ffdem.assembly import face_frame_D
+    from ffdem.analyses.common import elastic_springs, prepare
+    from ffdem.analyses.dofs import engine_dofs
     from ffdem.io.fields import block_dofs
 
     setup = prepare(model)
     system = model.system
-    kn, ks = model.spring_stiffness()
-    K = dfm.assemble(system, face_frame_D(system.contacts.normals, kn, ks), block_elasticity(model))
-    cons = _constrained(setup)
-    qc, F = _load_vector(setup, cons)
+    dofs = engine_dofs(setup)
+    K = dofs.layout.assemble(system, elastic_springs(model))
+    cons = dofs.constrained
+    F = dofs.loads.ravel()
     q = block_dofs(r).ravel().copy()
     if setup.plan.floating:  # compare in the gauge of the solve: subtract the pinned motion
         from ffdem.analyses.supports import rigid_modes
