@@ -41,13 +41,13 @@ STAGES: tuple[tuple[str, str | None, str, str], ...] = (
     ("ffdem.assembly.pattern", None, "_reduced_blocks", "reduced pattern"),
     ("ffdem.assembly.pattern", "StiffnessPattern", "assemble_elastic", "assembly"),
     ("ffdem.assembly.pattern", "BlockReducedPattern", "matrix", "K_ff"),
-    ("ffdem.analyses.static", None, "condensed_rhs", "rhs"),
-    ("ffdem.analyses.static", None, "block_near_nullspace", "near-null space"),
+    ("ffdem.analyses.linear", None, "condensed_rhs", "rhs"),
+    ("ffdem.analyses.linear", None, "block_near_nullspace", "near-null space"),
     ("ffdem.solvers.amg", "AMGSolver", "factorize", "AMG set-up"),
     ("ffdem.solvers.amg", "AMGSolver", "solve", "CG"),
     ("ffdem.solvers.amg", None, "residual_floor", "residual floor"),
-    ("ffdem.analyses.static", None, "elastic_tractions", "tractions"),
-    ("ffdem.analyses.static", None, "finish", "post-processing"),
+    ("ffdem.kinds.layout", "DofLayout", "elastic_tractions", "tractions"),
+    ("ffdem.analyses.linear", None, "finish", "post-processing"),
 )
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")

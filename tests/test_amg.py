@@ -12,7 +12,7 @@ import pytest
 
 import ffdem
 from ffdem.analyses.common import prepare
-from ffdem.analyses.static import block_near_nullspace
+from ffdem.analyses.linear import block_near_nullspace
 from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
 from ffdem.solvers import choice
 from ffdem.solvers.amg import AMGSolver

@@ -260,7 +260,9 @@ def test_calibration_formulas():
 
 
 def test_nonlinear_deformable_raises_and_bad_inputs():
-    """Nonlinear joints solve by Newton (not by relaxation yet); half-given moduli: InputError."""
+    """Nonlinear joints on deformable blocks solve by Newton and by dynamic relaxation (the
+    one explicit driver, on the 12-DOF layout), to the same state; half-given moduli:
+    InputError."""
     s = ffdem.box_grid((2, 2, 2), 1.0)
     m = ffdem.Model(s, ffdem.MohrCoulomb(1e9, 1e9, 30.0))
     m.set_deformable(E=1e9, nu=0.2)
@@ -268,8 +270,10 @@ def test_nonlinear_deformable_raises_and_bad_inputs():
     m.add_gravity(2000.0)
     r = ffdem.solve(m)  # Mohr–Coulomb joints on deformable blocks: the Newton path
     assert r.converged and r.strain is not None
-    with pytest.raises(ffdem.InputError, match="nonlinear"):
-        ffdem.solve(m, method="explicit")
+    ex = ffdem.solve(m, method="explicit", tol=1e-7)
+    assert ex.strain is not None
+    scale = np.abs(r.displacement).max()
+    np.testing.assert_allclose(ex.displacement, r.displacement, atol=1e-4 * scale)
     with pytest.raises(ffdem.InputError, match="both E and nu"):
         m.set_deformable(E=1e9)
     with pytest.raises(ffdem.InputError, match="from_continuum"):

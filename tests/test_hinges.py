@@ -261,7 +261,7 @@ def test_potential_gradient_is_minus_the_residual() -> None:
     earlier state (so that plastic displacements are non-zero)."""
     from ffdem.analyses import potential
     from ffdem.analyses.common import prepare
-    from ffdem.analyses.newton import _Problem
+    from ffdem.analyses.step import _Problem
 
     s = ffdem.box_grid((2, 1, 2), 1.0)
     law = ffdem.MohrCoulomb(kn=1e9, ks=5e8, friction_angle=30, dilation_angle=30, cohesion=1e3)
@@ -304,7 +304,7 @@ def test_line_search_never_accepts_a_rise() -> None:
     and along an ascent direction it must return nothing (the step then fails honestly)."""
     from ffdem.analyses import potential
     from ffdem.analyses.common import prepare
-    from ffdem.analyses.newton import _Problem
+    from ffdem.analyses.step import _Problem
 
     s = ffdem.box_grid((1, 1, 2), 1.0)
     m = ffdem.Model(s, ffdem.NoTension(kn=1e9, ks=1e9))
@@ -323,7 +323,7 @@ def test_steps_below_a_certified_collapse_end() -> None:
     """Why: after a certified collapse at λ_c, converged steps bisected towards λ_c
     without end (λ_n → λ_c geometrically; a hard-case wedge ran a million steps).
     The step control must stop once the bracket is narrower than min_step."""
-    from ffdem.analyses.newton import _StepControl
+    from ffdem.analyses.step_control import _StepControl
 
     control = _StepControl(dlam=0.2, max_step=0.8, min_step=1e-4)
     control.lowest_certified = 0.5

@@ -176,14 +176,8 @@ def test_the_check_catches_an_upward_import(
 # name exists yet. The layer check above does not see them: both ends of a cycle
 # usually lie in one layer.
 
-#: Import cycles allowed for now, each as its modules sorted by name.
-#: Removed by the engine change; delete from this list when gone.
-KNOWN_CYCLES: frozenset[tuple[str, ...]] = frozenset(
-    {
-        ("ffdem.analyses.deformable", "ffdem.analyses.petsc_deformable"),
-        ("ffdem.analyses.newton", "ffdem.analyses.nonassociative"),
-    }
-)
+#: Import cycles allowed: none. (The engine change removed the last two; keep it empty.)
+KNOWN_CYCLES: frozenset[tuple[str, ...]] = frozenset()
 
 
 def module_files(root: Path) -> dict[str, Path]:
@@ -268,14 +262,6 @@ def test_no_import_cycles() -> None:
     new = [c for c in import_cycles() if c not in KNOWN_CYCLES]
     assert not new, "import cycles (function-level imports included):\n" + "\n".join(
         " <-> ".join(c) for c in new
-    )
-
-
-def test_known_cycles_are_still_there() -> None:
-    """An allowed cycle that is gone must leave :data:`KNOWN_CYCLES`, so it cannot come back."""
-    gone = sorted(KNOWN_CYCLES - set(import_cycles()))
-    assert not gone, "no longer cycles, delete them from KNOWN_CYCLES:\n" + "\n".join(
-        " <-> ".join(c) for c in gone
     )
 
 

@@ -188,7 +188,8 @@ def test_tangent_from_the_elastic_matrix_equals_the_assembled_one() -> None:
     (identity rows kept), for the consistent tangent, the damped one (μ) and the
     regularised one."""
     from ffdem.analyses.common import prepare
-    from ffdem.analyses.newton import _linear_solvers, _Problem
+    from ffdem.analyses.newton import _linear_solvers
+    from ffdem.analyses.step import _Problem
     from ffdem.assembly.joints import tangent_stiffness
     from ffdem.laws.constitutive import OPEN, SLIP, History
     from ffdem.solvers.registry import parse_method

@@ -11,7 +11,7 @@ def test_bench_memory_stages() -> None:
     """The stage profiler sees every stage of an AMG solve, no stage above the process
     peak, and puts the wrapped functions back afterwards."""
     from experiments import bench_memory
-    from ffdem.analyses import static
+    from ffdem.analyses import linear as static
 
     before = static.finish
     rec = bench_memory.measure("column", 300)

@@ -1,6 +1,6 @@
 """The corrections of a Newton load step: tangent solves, line search, damped ladder.
 
-One iteration of :func:`ffdem.analyses.newton._newton_step` asks
+One iteration of :func:`ffdem.analyses.step._newton_step` asks
 :class:`_Corrector` for the next iterate. It solves the tangent at the current
 iterate (:func:`_solve_tangent`: the back end's own tangent solver, GMRES
 preconditioned by the elastic factor or V-cycle, or an LU of the tangent),
@@ -30,7 +30,7 @@ log = logging.getLogger("ffdem.analyses.newton")  # one logger for the Newton so
 
 
 class TangentProblem(potential.StepProblem, Protocol):
-    """What the corrector needs from the Newton problem (:class:`~.newton._Problem`)."""
+    """What the corrector needs from the Newton problem (:class:`~.step._Problem`)."""
 
     keep: np.ndarray
     associative: bool

@@ -13,7 +13,6 @@ setup's own, unchanged: the one constraint treatment of every driver.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
@@ -22,9 +21,6 @@ from ..geometry.faces import FloatArray
 from ..kinds import DofLayout
 from ..laws.continuum import voigt_to_tensor
 from ..model import Model
-from ..solvers.amg import AMGSolver
-from ..solvers.amg_deformable import DeformableAMGSolver
-from ..solvers.base import LinearSolver
 from .common import Setup
 from .result import Result
 
@@ -107,27 +103,6 @@ def insitu_forces(setup: Setup, layout: DofLayout, cons: np.ndarray) -> FloatArr
     return F0
 
 
-def block_solver(
-    solver: LinearSolver, nd: int, cache: dict[Any, Any] | None = None
-) -> LinearSolver:
-    """The solver for block rows of ``nd`` DOFs: ffdem's AMG takes its nd × nd variant.
-
-    A rigid-block :class:`~ffdem.solvers.amg.AMGSolver` (made by the registry
-    or passed by the user) becomes a :class:`DeformableAMGSolver` with the same
-    options, kept in ``cache`` (a model's solver cache) so that a later solve
-    reuses its aggregates; any other solver is returned as it is.
-    """
-    if nd == 6 or not isinstance(solver, AMGSolver) or isinstance(solver, DeformableAMGSolver):
-        return solver
-    key = ("amg", nd, repr(solver.options), solver.tol, solver.maxiter)
-    if cache is not None and key in cache:
-        return cache[key]  # type: ignore[no-any-return]
-    made = DeformableAMGSolver(tol=solver.tol, maxiter=solver.maxiter, **solver.options)
-    if cache is not None:
-        cache[key] = made
-    return made
-
-
 def block_elasticity(model: Model) -> FloatArray:
     """Elasticity matrices (N, 6, 6), Pa: isotropic C of constant-strain blocks, 0 elsewhere."""
     return model.layout().strain_C(model.system)
@@ -178,7 +153,6 @@ def initial_dofs(layout: DofLayout, initial: Result) -> FloatArray:
 __all__ = [
     "EngineDofs",
     "block_elasticity",
-    "block_solver",
     "engine_dofs",
     "initial_dofs",
     "insitu_forces",

@@ -28,7 +28,7 @@ from ..solvers.amg import AMGSolver
 from ..solvers.amg_setup import DisposableModes
 from ..solvers.registry import SolverSpec
 from .common import Setup, elastic_springs, finish
-from .dofs import EngineDofs, block_solver, engine_dofs, with_kind_fields
+from .dofs import EngineDofs, engine_dofs, with_kind_fields
 from .linear_checks import checked_solve
 from .result import Result
 
@@ -108,8 +108,7 @@ def solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resul
     q = dofs.prescribed.ravel()
     rhs = ls.rhs
 
-    solver = block_solver(chosen.make(tol, model.system, cache=model.solver_cache), nd,
-                          model.solver_cache)  # fmt: skip
+    solver = chosen.make(tol, model.system, cache=model.solver_cache)
     B: Any = block_near_nullspace(setup, blocks_red) if chosen.block_rows else None
     if isinstance(solver, AMGSolver) and chosen.instance is None:
         B = DisposableModes(B)  # ffdem's own AMG may drop them after the fine level

@@ -50,12 +50,12 @@ import numpy as np
 from ..errors import ConvergenceError
 from ..laws.constitutive import PointLaw
 from .options import NON_ASSOCIATIVE
+from .step import _newton_step, _Problem, _State, _StepFailed
 
-if TYPE_CHECKING:  # pragma: no cover - types only (newton imports this module lazily)
+if TYPE_CHECKING:  # pragma: no cover - types only
     import scipy.sparse.linalg as spla
 
     from ..solvers.base import LinearSolver
-    from .newton import _Problem, _State
     from .options import NewtonOptions
 
 #: Frozen-bound solves per load step before the step is cut.
@@ -157,7 +157,7 @@ def frozen_step(
 ) -> tuple[np.ndarray, Any, dict[str, Any]]:
     """One load step of a non-associative model by frozen-bound associative solves.
 
-    Same arguments and return value as :func:`ffdem.analyses.newton._newton_step`:
+    Same arguments and return value as :func:`ffdem.analyses.step._newton_step`:
     the new DOFs (6N,), the true law's response there (its history is the one
     to commit) and the step's record, with ``fixed_point_iterations`` and
     ``true_residual`` (force ratio of the true law) added.
@@ -171,8 +171,6 @@ def frozen_step(
         Both failed. ``.problem`` is the frozen problem where a frozen solve
         failed with self-consistent bounds (the certificate's potential).
     """
-    from .newton import _newton_step, _StepFailed
-
     args = (tol, energy_tol, opts, M, elastic, tangent_solver)
     out, iters = _fixed_point(problem, state, lam, args)
     if isinstance(out, tuple):
@@ -213,8 +211,6 @@ def true_first_step(
     Same arguments, return value and exceptions as :func:`frozen_step`;
     ``record["fallback"] = "frozen"`` marks a step that the frozen sequence solved.
     """
-    from .newton import _newton_step, _StepFailed
-
     args = (tol, energy_tol, opts, M, elastic, tangent_solver)
     try:
         return _newton_step(problem, state, lam, *args)
@@ -235,8 +231,6 @@ def _fixed_point(
     """The frozen-bound iteration of one step: ``((dofs, response, record), iterations)``
     on convergence, else ``(_StepFailed, iterations)``, with ``.problem`` set where a
     frozen problem failed with self-consistent bounds (the certificate's potential)."""
-    from .newton import _newton_step, _State, _StepFailed
-
     sigma = _predictor(problem, state, lam, args[4])
     na = non_associative_points(problem.law)
     xs: list[np.ndarray] = []  # frozen bounds tried (non-associative points)

@@ -154,7 +154,7 @@ def linear_system(model: ffdem.Model) -> tuple[sp.bsr_matrix, np.ndarray, np.nda
     the tests of the AMG set-up, the V-cycle and the Krylov solvers use it.
     """
     from ffdem.analyses.common import prepare
-    from ffdem.analyses.static import block_near_nullspace
+    from ffdem.analyses.linear import block_near_nullspace
     from ffdem.assembly import contact_stiffness, face_frame_D, stiffness_pattern
 
     setup = prepare(model)

@@ -82,6 +82,7 @@ true residual after CG stops, not only on CG's recurrence.
 from __future__ import annotations
 
 import logging
+import warnings
 import weakref
 from collections.abc import Mapping
 from typing import Any
@@ -412,6 +413,9 @@ class AMGSolver(LinearSolver):
             self._ml, self._A, self.space = _EMPTY, A, None
             self.info = {"setup": "none", "levels": 0, "coarse_size": 0}
             return
+        if sp.isspmatrix_bsr(A) and A.blocksize != (6, 6):  # blocks of other kinds
+            self._factorize_blocks(A, near_nullspace)
+            return
         if not sp.isspmatrix_bsr(A):
             A = A.tobsr(blocksize=(6, 6)) if A.shape[0] % 6 == 0 else A.tocsr()
         if sp.isspmatrix_bsr(A) and not A.has_sorted_indices:
@@ -483,6 +487,59 @@ class AMGSolver(LinearSolver):
             "weak_fraction": float(self._weak),
             "hierarchy_dtype": str(ml.levels[-1].A.dtype),
             "hierarchy_bytes": amg_setup.hierarchy_bytes(ml),
+        }
+
+    def _factorize_blocks(self, A: sp.bsr_matrix, near_nullspace: Any) -> None:
+        """The hierarchy for b × b block rows (b ≠ 6: blocks with further DOFs, :mod:`ffdem.kinds`).
+
+        Aggregates are built exactly as for rigid blocks (:func:`stiffness_aggregates`
+        on the block graph weighted by the translational trace ``|tr A_ab[:3, :3]|``),
+        so whole blocks are aggregated, and the near-nullspace is the six rigid-body
+        modes with zero further components: a rigid motion strains nothing. The
+        operators are pyamg's (the fast set-up takes 6 × 6 blocks).
+        """
+        import pyamg
+
+        opts: dict[str, Any] = dict(self.options)
+        strength = opts.pop("strength")
+        opts.pop("filter_weak_fraction")
+        opts.pop("anisotropic")
+        theta = float(strength[1].get("theta", 0.05)) if isinstance(strength, tuple) else 0.05
+        aggs, strong = stiffness_aggregates(
+            amg_setup.trace_weights(A), theta, int(opts["max_coarse"]), int(opts["max_levels"])
+        )
+        if aggs:
+            opts["strength"] = [("predefined", {"C": C}) for C in strong]
+            opts["aggregate"] = [("predefined", {"AggOp": agg}) for agg in aggs]
+            opts["max_levels"] = len(aggs) + 1
+            opts["max_coarse"] = 1
+        else:
+            opts["max_levels"] = 1
+        if isinstance(near_nullspace, amg_setup.DisposableModes):
+            near_nullspace = near_nullspace.take()
+        B = np.ones((A.shape[0], 1)) if near_nullspace is None else near_nullspace
+        # pyamg starts its spectral-radius estimate from numpy's legacy global
+        # generator: seeded here (and the caller's state put back) so that a
+        # model's hierarchy, and so its answer, is the same from run to run.
+        state = np.random.get_state()  # noqa: NPY002 - pyamg reads the legacy global state
+        np.random.seed(0)  # noqa: NPY002
+        try:
+            with warnings.catch_warnings():
+                # 6 candidates for b-DOF blocks is deliberate: the rigid modes are the
+                # near-nullspace, further DOFs cost energy (pyamg warns about fewer B
+                # than blocksize).
+                warnings.filterwarnings("ignore", message="Having less target vectors")
+                ml = pyamg.smoothed_aggregation_solver(A, B=B, **opts)
+        finally:
+            np.random.set_state(state)  # noqa: NPY002
+        self._ml, self._A, self.space = ml, A, None
+        self.info = {
+            "levels": len(ml.levels),
+            "operator_complexity": float(ml.operator_complexity()),
+            "grid_complexity": float(ml.grid_complexity()),
+            "coarse_size": int(ml.levels[-1].A.shape[0]),
+            "aggregates_reused": False,
+            "filtered_smoothing": False,
         }
 
     def release(self) -> None:

@@ -1,0 +1,340 @@
+"""One Newton load step: the problem on the free DOFs, its state and the iterations.
+
+:class:`_Problem` is the residual and tangent of a model on its block-reduced
+free DOFs, for every block kind (the model's :class:`~ffdem.kinds.DofLayout`);
+:func:`_newton_step` iterates from a converged :class:`_State` to a load
+factor, with the corrections of :mod:`.corrector` and the merit of
+:mod:`.potential`, and raises :class:`_StepFailed` with where its iterates went
+(the collapse certificate's directions). The incremental driver
+(:mod:`.newton`) and the non-associative schemes (:mod:`.nonassociative`)
+both run steps through here, so neither imports the other's internals.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import connected_components
+
+from ..assembly import stiffness_pattern
+from ..assembly.constraints import identity_rows
+from ..assembly.joints import JointResponse, elastic_face_D, tangent_stiffness, tangent_update
+from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
+from ..solvers.base import LinearSolver
+from ..solvers.krylov import forcing_term
+from . import potential
+from .common import Setup, point_law
+from .corrector import _Corrector, _StepFailed
+from .dofs import engine_dofs
+from .options import NewtonOptions
+
+log = logging.getLogger("ffdem.analyses.newton")  # one logger for the Newton solve
+
+
+#: Largest number of free DOFs for which a failed step factors the regularised
+#: tangent (twice) to look for a collapse mechanism; above it only the step's
+#: own directions are tested (docs/nonlinear.md, "Known limits").
+MAX_CANDIDATE_DOFS = 60_000
+
+
+@dataclass
+class _State:
+    lam: float
+    dofs: np.ndarray
+    history: History
+    #: Predicted DOFs (6N,) at the step's λ to start Newton from, or None: the
+    #: start is ``dofs`` with the prescribed DOFs moved (see :func:`_secant`).
+    guess: np.ndarray | None = None
+
+
+class _Problem:
+    """Residual and tangent of one model on its block-reduced free DOFs."""
+
+    def __init__(self, setup: Setup) -> None:
+        model = setup.model
+        self.setup = setup
+        self.system = model.system
+        self.law = point_law(model)
+        self.R = face_rotations(self.system)
+        self.pattern = stiffness_pattern(self.system)
+        #: The DOF arrays on the model's layout (:mod:`.dofs`): 6 DOFs a block for
+        #: rigid blocks, more for other kinds; the driver never asks which.
+        self.dofs = engine_dofs(setup)
+        self.layout = self.dofs.layout
+        self.nd = self.dofs.nd
+        self.free_mask = self.dofs.free_mask
+        self.red = self.pattern.reduced_blocks(self.free_mask)
+        self.rows = self.red.dofs
+        self.keep = self.red.keep.ravel()
+        self.F = self.dofs.loads.ravel()
+        self.q = self.dofs.prescribed.ravel()
+        # A staged solve starts from an earlier state whose loads stay applied:
+        # F(λ) = F0 + λ (F − F0), and prescribed DOFs move from their values there.
+        self.F0 = np.zeros_like(self.F)
+        self.q0 = np.zeros_like(self.q)
+        # ... and so do its load dyads and traction couples (the stress read-outs).
+        self.D = model.load_dyads
+        self.C = model.load_couples
+        self.D0 = np.zeros_like(self.D)
+        self.C0 = np.zeros_like(self.C)
+        # ψ = φ everywhere: the step has a convex potential to search on.
+        self.associative = potential.is_associative(self.law)
+        # No-tension points: unlimited friction while closed, none once open.
+        self.shear_restarts = self.law.tension_limited & ~self.law.shear_limited
+        self._D: np.ndarray | None = None
+        #: The reduced elastic K of the linear solvers (set by :func:`_linear_solvers`):
+        #: tangents are formed from it (:meth:`_updated`); None: assembled in full.
+        self.K_e: sp.bsr_matrix | None = None
+        self._slot_map: np.ndarray | None = None
+
+    def loads(self, lam: float) -> np.ndarray:
+        return self.F0 + lam * (self.F - self.F0)
+
+    def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
+        q = dofs.reshape(-1, self.nd)
+        return self.layout.joint_response(self.system, self.law, q, history, self.R)
+
+    def relative(self, dofs: np.ndarray) -> np.ndarray:
+        """Relative displacement (Q, 3) at the contact points for DOFs (nd N,)."""
+        return self.layout.relative_displacement(self.system, dofs.reshape(-1, self.nd))
+
+    def block_energy(self, dofs: np.ndarray) -> float:
+        """The blocks' own strain energy ½ qᵀ K_b q, J (0 for rigid blocks)."""
+        if self.layout.rigid:
+            return 0.0
+        q = dofs.reshape(-1, self.nd)
+        return 0.5 * float(np.sum(q * self.layout.block_force(self.system, q)))
+
+    def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
+        """Free residual (rows of the reduced system) and its force reference."""
+        f_int = self.layout.internal_force(self.system, resp).ravel()
+        f_ext = self.loads(lam)
+        r = (f_ext - f_int)[self.rows]
+        r[~self.keep] = 0.0
+        ref = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(f_int)), 1e-300)
+        return r, ref
+
+    def tangent(
+        self, resp: JointResponse, mu: float = 0.0, regularise: float = 0.0
+    ) -> sp.bsr_matrix:
+        """Consistent tangent, optionally with elastic stiffness put back.
+
+        Parameters
+        ----------
+        resp : JointResponse
+        mu : float
+            Share of their elastic stiffness given to the open points, which
+            have none in the consistent tangent (``0``: the consistent tangent;
+            see :class:`~.corrector._Corrector`).
+        regularise : float
+            When positive, every point gets this share of its elastic stiffness
+            added instead (for :meth:`mechanism_candidate`).
+
+        Only the tangent changes; the residual stays the true one, so the
+        converged state does not depend on these choices.
+        """
+        local = resp.local
+        k = np.stack([self.law.kn, self.law.ks, self.law.ks], axis=1)
+        diag = (slice(None), [0, 1, 2], [0, 1, 2])
+        if regularise > 0.0:
+            C = local.tangent.copy()
+            C[diag] += regularise * k
+            local = replace(local, tangent=C)
+        elif mu > 0.0 and np.any(local.state == OPEN):
+            o = local.state == OPEN
+            D = np.zeros((int(o.sum()), 3, 3))
+            D[diag] = mu * k[o]
+            C = local.tangent.copy()
+            C[o] = D
+            local = replace(local, tangent=C)
+        if not self.layout.rigid:  # the layout's kernels, per-point tangents
+            Ct = tangent_to_global(self.system, local.tangent, self.R)
+            return self.red.matrix(self.layout.assemble(self.system, Ct, per_point=True))
+        if self._D is None:  # the elastic springs, kept across tangents
+            self._D = elastic_face_D(self.system, self.law)
+        if self.K_e is not None:  # K_e plus the change at the inelastic contacts
+            return self._updated(*tangent_update(self.system, self.law, local, self.R, self._D))
+        K = tangent_stiffness(self.system, self.law, local, self.R, D=self._D)
+        return self.red.matrix(K)
+
+    def _updated(self, idx: np.ndarray, dK: np.ndarray) -> sp.bsr_matrix:
+        """The reduced elastic K with the contact matrices ``dK`` (k, 12, 12) added.
+
+        Equals ``red.matrix`` of the assembled tangent to rounding: the sticking
+        contacts' blocks are K_e's, and the rows and columns of constrained DOFs
+        are made identity rows again, as ``red.matrix`` does. Assembling every
+        contact again cost about a V-cycle per tangent on the seed cube at 35³.
+        """
+        assert self.K_e is not None
+        data = self.K_e.data.copy()
+        if len(idx):
+            red = self.red
+            if self._slot_map is None:  # full-pattern block → reduced block (−1: dropped)
+                self._slot_map = np.full(self.pattern.nnzb, -1, dtype=np.int64)
+                self._slot_map[red.take] = np.arange(len(red.take))
+            slots = self.pattern.slots[idx]
+            for x in range(2):
+                for y in range(2):
+                    at = self._slot_map[slots[:, 2 * x + y]]
+                    ok = at >= 0
+                    np.add.at(data, at[ok], dK[ok, 6 * x : 6 * x + 6, 6 * y : 6 * y + 6])
+            if not red.keep.all():  # constrained DOFs: identity rows, as red.matrix makes
+                data = identity_rows(data, red.indptr, red.indices, red.diag, red.keep,
+                                     overwrite=True)  # fmt: skip
+        return self.red.with_data(data)
+
+    def detached(self, resp: JointResponse) -> np.ndarray:
+        """Blocks of groups held by no closed point and no support (fully open)."""
+        c = self.system.contacts
+        n = self.system.n_blocks
+        closed = np.bincount(c.qp_face, resp.local.state != OPEN, c.n_contacts) > 0
+        pairs = c.pairs[closed]
+        g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        n_comp, labels = connected_components(g, directed=False)
+        held = np.zeros(n_comp, dtype=bool)
+        held[labels[self.setup.plan.constrained.any(axis=1)]] = True
+        if not held.any():  # a floating model: its largest group is the reference
+            held[np.bincount(labels).argmax()] = True
+        return np.flatnonzero(~held[labels])
+
+    def mechanism_candidate(self, resp: JointResponse, r: np.ndarray) -> np.ndarray | None:
+        """A direction dominated by the null space of the consistent tangent.
+
+        Every point gets 10⁻⁸ of its elastic stiffness added, so the correction
+        ``(K_t + ε K_e)⁻¹ r`` is large along any motion the closed and sliding
+        points do not resist (a hinge rotation, a dilating slip): the collapse
+        mechanism, when the step failed because the load exceeds collapse.
+        """
+        try:
+            lu = spla.splu(self.tangent(resp, regularise=1e-8).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            with np.errstate(all="ignore"):
+                d = lu.solve(r)
+        except RuntimeError:
+            return None
+        return d if np.all(np.isfinite(d)) else None
+
+
+def _start(
+    problem: _Problem, state: _State, lam: float, tol: float
+) -> tuple[potential.Trial, potential.Trial]:
+    """(plain start, start): the committed DOFs with the prescribed ones at ``lam``,
+    and the secant prediction ``state.guess`` instead where its merit is lower.
+
+    A prediction whose force ratio is already within ``tol`` ends the step at
+    once (no iterate could improve on it), and the plain start is not evaluated.
+    """
+    u = state.dofs.copy()
+    pres = ~problem.free_mask
+    u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
+    use_pot = problem.associative
+    pred = None
+    if state.guess is not None:
+        g = state.guess.copy()
+        g[pres] = u[pres]
+        pred = potential.evaluate(problem, g, state.history, lam, 1.0, use_pot)
+        if float(np.linalg.norm(pred.r)) <= tol * pred.ref:
+            log.debug("  secant predictor taken (force ratio within tol)")
+            return pred, pred
+    plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
+    if pred is None:
+        return plain, plain
+    better = np.isfinite(pred.merit) and pred.merit < plain.merit
+    log.debug("  secant predictor %s (merit %.3e vs %.3e)", "taken" if better else "refused",
+              pred.merit, plain.merit)  # fmt: skip
+    return plain, (pred if better else plain)
+
+
+def _newton_step(
+    problem: _Problem,
+    state: _State,
+    lam: float,
+    tol: float,
+    energy_tol: float,
+    opts: NewtonOptions,
+    M: spla.LinearOperator,
+    elastic: LinearSolver,
+    tangent_solver: LinearSolver | None = None,
+) -> tuple[np.ndarray, JointResponse, dict[str, Any]]:
+    """Newton iterations from ``state`` to load factor ``lam`` (see the module docstring)."""
+    use_pot = problem.associative
+    start, cur = _start(problem, state, lam, tol)
+    residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
+    # The divergence test below measures from the plain start (a predicted start's
+    # residual may be orders of magnitude lower than what the step has to remove).
+    r_plain = float(np.linalg.norm(start.r)) / start.ref
+    energies: list[float] = []
+    e0 = None
+    corr = _Corrector(problem, state.history, lam, opts, M, elastic, tangent_solver)
+    if cur is not start:
+        corr.reopen(cur)  # the predicted start is an accepted iterate too
+
+    def record(it: int) -> dict[str, Any]:
+        st = cur.resp.local.state
+        return {
+            "iterations": it,
+            "residuals": residuals,
+            "energies": energies,
+            "tangent": corr.mode,
+            "krylov_iterations": corr.krylov_iterations,
+            "n_slip": int(np.sum(st == SLIP)),
+            "n_open": int(np.sum(st == OPEN)),
+            "stabilised": corr.rescued,
+        }
+
+    def failure(why: str, du: np.ndarray | None = None) -> _StepFailed:
+        # Where the step went, for the collapse certificate: the last correction
+        # and the step's whole motion (iterates running away along a mechanism
+        # are dominated by it), and the regularised-tangent directions at the
+        # last iterate and at the step's start (see mechanism_candidate).
+        # Non-associative joints have no potential to certify with, and on large
+        # models two sparse LUs per failed step cost more than the solve: skip them.
+        tests = problem.associative and len(problem.rows) <= MAX_CANDIDATE_DOFS
+        return _StepFailed(
+            why,
+            blocks=problem.detached(cur.resp),
+            directions=(
+                du,
+                cur.dofs[problem.rows] - start.dofs[problem.rows],
+                problem.mechanism_candidate(cur.resp, cur.r) if tests else None,
+                problem.mechanism_candidate(start.resp, start.r) if tests else None,
+            ),
+        )
+
+    if residuals[0] <= tol:  # the increment changes nothing the free DOFs feel
+        return cur.dofs, cur.resp, record(0)
+    du: np.ndarray | None = None
+    for it in range(1, opts.maxiter + 1):
+        corr.rtol = forcing_term(residuals, corr.rtol, tol, opts.krylov_tol)
+        du, nxt, why = corr.next(cur)
+        if nxt is None:
+            raise failure(why, du)
+        assert du is not None  # a trial always comes with its correction
+        with np.errstate(all="ignore"):  # a near-singular tangent's correction may be huge
+            if e0 is None:
+                # Floor: the energy of this correction against a residual at tol.
+                e0 = max(abs(float(du @ cur.r)), tol * cur.ref * float(np.linalg.norm(du)))
+            # Out-of-balance work left along the correction just taken.
+            energies.append(abs(float(nxt.eta * du @ nxt.r)) / max(e0, 1e-300))
+        cur = nxt
+        corr.reopen(cur)
+        residuals.append(float(np.linalg.norm(cur.r)) / cur.ref)
+        if not np.isfinite(residuals[-1]):
+            raise _StepFailed("non-finite residual")
+        log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
+                  it, residuals[-1], energies[-1], cur.eta)  # fmt: skip
+        if residuals[-1] <= tol and energies[-1] <= energy_tol:
+            return cur.dofs, cur.resp, record(it)
+        if not use_pot and it >= 4 and residuals[-1] > 1e3 * max(residuals[0], r_plain):
+            break
+    raise failure(
+        f"no convergence in {opts.maxiter} iterations (force ratio {residuals[-1]:.2e})",
+        du,
+    )
+
+
+__all__ = ["MAX_CANDIDATE_DOFS", "_Problem", "_State", "_StepFailed", "_newton_step", "_start"]
