@@ -9,6 +9,7 @@ block forces and moments about the centroids, plus the Love–Weber dyads
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -24,6 +25,9 @@ from .laws.continuum import bonding_calibration, check_moduli
 from .laws.insitu import InitialState, initial_state
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
+
+#: The solvers of each live model (:attr:`Model.solver_cache`), dropped with the model.
+_SOLVER_CACHES: weakref.WeakKeyDictionary[Model, dict[Any, Any]] = weakref.WeakKeyDictionary()
 
 #: Largest estimated stiffness entry ``k · A · L²`` a law may produce: the
 #: solvers square entries and norms (CG inner products, Gershgorin bounds of
@@ -167,10 +171,18 @@ class Model:
         self.extra_fixed: dict[str, np.ndarray] = {}
         #: In-situ state from :meth:`set_initial_stress` (``ffdem.laws.insitu.InitialState``).
         self.initial_stress: Any = None
-        #: Linear solvers built by :func:`ffdem.solve` for this model, kept so that
-        #: a later solve reuses the symbolic factor or the AMG aggregates; keyed by
-        #: (method, options, tol) (:meth:`ffdem.solvers.registry.Chosen.make`).
-        self.solver_cache: dict[Any, Any] = {}
+
+    @property
+    def solver_cache(self) -> dict[Any, Any]:
+        """Linear solvers built by :func:`ffdem.solve` for this model (derived state).
+
+        Kept so that a later solve reuses the symbolic factor or the AMG
+        aggregates; keyed by (method, options, tol)
+        (:meth:`ffdem.solvers.registry.Chosen.make`). It lives beside the model,
+        not in it: a model is the problem's definition, and it pickles and saves
+        without its solvers.
+        """
+        return _SOLVER_CACHES.setdefault(self, {})
 
     @property
     def blocks(self) -> BlockSystem:
@@ -411,7 +423,7 @@ class Model:
 
     def _extra_names(self, names: list[str]) -> list[str]:
         """The names in ``names`` (groups expanded) that are not rigid DOFs or rigid groups."""
-        known = {d for cls in registered_kinds().values() for d in cls.dof_names}
+        known = {d for cls in registered_kinds().values() for d in getattr(cls, "dof_names", ())}
         groups = self._groups()
         out: list[str] = []
         for d in names:

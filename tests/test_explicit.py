@@ -10,6 +10,7 @@ from conftest import global_K, hex_to_tets
 
 import ffdem
 import ffdem.analyses.explicit as explicit_mod
+from ffdem.assembly import relative_displacement
 from ffdem.geometry.inertia import mass_properties
 from ffdem.solvers.explicit import gershgorin_omega_max, physical_mass
 
@@ -244,7 +245,22 @@ def test_nonlinear_explicit_matches_newton(law, tol):
     newton = ffdem.solve(m, steps=10)
     res = ffdem.solve(m, method="explicit", tol=1e-9)
     assert rel(res.displacement, newton.displacement) < tol
-    assert np.array_equal(res.contact_state > 0, newton.contact_state > 0)
+    # States are compared only where Newton's state is not on its threshold: a contact
+    # whose largest opening is 0 to rounding (a no-tension joint that just touches) may
+    # read open on one CPU and closed on another (it did: contact 22 on an AMD EPYC).
+    c = s.contacts
+    d_n = np.einsum("qi,qi->q", relative_displacement(s, newton.dofs), c.normals[c.qp_face])
+    opening = np.maximum.reduceat(d_n, c.qp_offsets[:-1])  # > 0: open, < 0: pressed
+    band = 1e-9 * np.abs(newton.displacement).max()
+    both_fixed = bottom[c.pairs].all(axis=1)  # never move: closed on any CPU
+    decided = (np.abs(opening) > band) | both_fixed
+    # Six are on it: the top layer's y-contacts carry no normal stress at all (nothing
+    # confines the layer along y), so they are open with zero gap. There both solves
+    # must agree that the joint carries nothing; elsewhere the states must agree.
+    assert decided.sum() >= c.n_contacts - 6
+    np.testing.assert_array_equal(res.contact_state[decided] > 0, newton.contact_state[decided] > 0)
+    for r in (res, newton):
+        assert np.abs(r.contact_normal_stress[~decided]).max(initial=0.0) < 1e-6 * 1e5
 
 
 def test_no_tension_column_under_eccentric_load():

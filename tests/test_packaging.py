@@ -107,7 +107,7 @@ def test_every_solve_option_is_documented() -> None:
 
     text = (ROOT / "docs" / "solving.md").read_text()
     table = text[text.index("## Every option, by method") : text.index("## The `Result`")]
-    names = set(COMMON_KEYWORDS) | set(NEWTON_KEYWORDS) | set(explicit.DEFAULTS)
+    names = set(COMMON_KEYWORDS) | set(NEWTON_KEYWORDS) | explicit.Options.keywords()
     for entry in REGISTRY.values():
         names |= set(entry.keywords)
     missing = sorted(n for n in names if f"`{n}`" not in table and f"`{n}(" not in table)
@@ -123,7 +123,7 @@ def test_every_solve_option_is_in_help() -> None:
     from ffdem.solvers.registry import REGISTRY
 
     doc = ffdem.solve.__doc__ or ""
-    names = set(COMMON_KEYWORDS) | set(NEWTON_KEYWORDS) | set(explicit.DEFAULTS)
+    names = set(COMMON_KEYWORDS) | set(NEWTON_KEYWORDS) | explicit.Options.keywords()
     names |= set(explicit.ALIASES)
     for entry in REGISTRY.values():
         names |= set(entry.keywords)

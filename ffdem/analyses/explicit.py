@@ -31,7 +31,7 @@ import logging
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -60,21 +60,6 @@ from .result import Result
 
 log = logging.getLogger(__name__)
 
-#: Options of the explicit method and their defaults.
-DEFAULTS: dict[str, Any] = {
-    "density": 2500.0,
-    "density_scaling": False,
-    "damping": 0.8,
-    "safety": 0.9,
-    "maxiter": 100_000,
-    "check_every": 10,
-    "ratio": "local",
-    "ramp_steps": None,
-    "internal": "matrix",
-    "progress": None,
-    "callback": None,
-    "equilibrium_tol": 1e-6,
-}
 #: Keyword aliases: ``max_steps`` is the step cap's spelling in docs/explicit.md.
 ALIASES = {"max_steps": "maxiter"}
 RATIOS = ("local", "mean")
@@ -85,20 +70,34 @@ NONLINEAR_RAMP = 2000
 
 @dataclass(frozen=True)
 class Options:
-    """Checked options of an explicit solve (see :func:`solve_explicit`)."""
+    """Options of an explicit solve, with their defaults (see :func:`solve_explicit`).
 
-    density: FloatArray
-    density_scaling: bool
-    damping: float
-    safety: float
-    maxiter: int
-    check_every: int
-    ratio: str
-    ramp_steps: int
-    internal: str
-    progress: bool
-    callback: Callable[[dict[str, Any]], Any] | None
-    equilibrium_tol: float
+    :meth:`from_keywords` checks the keywords of ``ffdem.solve`` and fills the
+    model-dependent ones (``density`` per block, ``ramp_steps``, ``progress``).
+    """
+
+    density: Any = 2500.0
+    density_scaling: bool = False
+    damping: float = 0.8
+    safety: float = 0.9
+    maxiter: int = 100_000
+    check_every: int = 10
+    ratio: str = "local"
+    ramp_steps: Any = None
+    internal: str = "matrix"
+    progress: Any = None
+    callback: Callable[[dict[str, Any]], Any] | None = None
+    equilibrium_tol: float = 1e-6
+
+    @classmethod
+    def keywords(cls) -> set[str]:
+        """The keyword names of ``method="explicit"`` (aliases included)."""
+        return {f.name for f in fields(cls)} | set(ALIASES)
+
+    @classmethod
+    def from_keywords(cls, model: Model, options: dict[str, Any]) -> Options:
+        """Checked options from keywords; raises :class:`InputError` naming a bad one."""
+        return parse_options(model, options)
 
 
 def _number(name: str, value: Any, lo: float, hi: float, lo_open: bool, hi_open: bool) -> float:
@@ -126,14 +125,14 @@ def parse_options(model: Model, options: dict[str, Any]) -> Options:
             if name in options:
                 raise InputError(f"give {name} or its alias {alias}, not both")
             options[name] = options.pop(alias)
-    valid = set(DEFAULTS) | set(ALIASES)
+    valid = Options.keywords()
     unknown = sorted(set(options) - valid)
     if unknown:
         raise InputError(
             f"unknown options {unknown} for method='explicit'{suggestion(unknown[0], valid)}"
             f"; known: {sorted(valid)}"
         )
-    o = {**DEFAULTS, **options}
+    o = {f.name: f.default for f in fields(Options)} | options
     n = model.system.n_blocks
     rho = np.asarray(o["density"], dtype=np.float64) if _numeric(o["density"]) else None
     if rho is None or rho.shape not in ((), (n,)):
@@ -390,6 +389,11 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
         raise InputError(
             "nonlinear joint laws (MohrCoulomb, NoTension) with an initial stress are not "
             "supported yet; use Elastic laws or no initial stress"
+        )
+    if not model.layout().rigid and ("density" in options or "density_scaling" in options):
+        raise InputError(
+            "density and density_scaling do not apply to a model with deformable blocks: "
+            "its DOFs get density-scaled masses (the static answer does not depend on them)"
         )
     opts = parse_options(model, options)
     t0 = time.perf_counter()

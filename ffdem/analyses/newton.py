@@ -10,7 +10,7 @@ with F_int and the consistent tangent K_t from the joint constitutive
 function (:mod:`ffdem.laws.constitutive`) evaluated from the history of the
 last converged step, so a step can be retried from a clean state.
 
-Convergence needs both (defaults in :data:`DEFAULTS`):
+Convergence needs both (defaults in :class:`~ffdem.analyses.options.NewtonOptions`):
 
 - the force-residual ratio ``‖r‖ / max(‖λ F_ext‖, ‖F_int‖) ≤ tol`` (F_int over
   all DOFs, so reactions count when the load is a prescribed displacement);
@@ -66,7 +66,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import fields, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -90,13 +90,6 @@ from .step import _newton_step, _Problem, _State, _StepFailed
 from .step_control import _StepControl
 
 log = logging.getLogger(__name__)
-
-#: Newton keywords of :func:`ffdem.solve` and their defaults (the fields of
-#: :class:`~ffdem.analyses.options.NewtonOptions`; ``max_iterations`` is the
-#: keyword alias of ``maxiter``).
-DEFAULTS: dict[str, Any] = {
-    ("max_iterations" if f.name == "maxiter" else f.name): f.default for f in fields(NewtonOptions)
-}
 
 
 def _linear_solvers(
@@ -355,4 +348,4 @@ def _initial_state(problem: _Problem, initial: Any) -> _State:
     return _State(0.0, dofs, hist)
 
 
-__all__ = ["DEFAULTS", "LADDER", "TANGENTS", "NewtonOptions", "solve_nonlinear"]
+__all__ = ["LADDER", "TANGENTS", "NewtonOptions", "solve_nonlinear"]

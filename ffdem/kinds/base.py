@@ -118,7 +118,7 @@ def check_kind(kind: Any) -> BlockKind:
             f"kind must be an instance of a registered block kind "
             f"({', '.join(sorted(_REGISTRY))}), got {kind!r}"
         )
-    return kind  # type: ignore[no-any-return]
+    return kind
 
 
 def rigid_point_map(r: FloatArray) -> FloatArray:

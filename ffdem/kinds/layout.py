@@ -104,18 +104,21 @@ class DofLayout:
             path = "generic"
         has = np.zeros((len(kind_index), len(names)), dtype=bool)
         for i, k in enumerate(kinds):
-            cols = [names.index(d) for d in k.dof_names]
-            has[np.ix_(kind_index == i, cols)] = True
+            sel = np.asarray(kind_index) == i
+            if sel.any():  # a kind the model lists but no block has adds no columns
+                cols = np.array([names.index(d) for d in k.dof_names], dtype=np.int64)
+                has[np.ix_(sel, cols)] = True
         return cls(tuple(kinds), np.asarray(kind_index), tuple(names), has, path)
 
     # -- per-block data --------------------------------------------------------------
-    def _blocks_of(self) -> list[tuple[BlockKind, IntArray, list[int]]]:
+    def _blocks_of(self) -> list[tuple[BlockKind, IntArray, IntArray]]:
         """(kind, its blocks, its columns) for every kind in use."""
         out = []
         for i, k in enumerate(self.kinds):
             idx = np.flatnonzero(self.kind_index == i)
             if len(idx):
-                out.append((k, idx, [self.names.index(d) for d in k.dof_names]))
+                cols = np.array([self.names.index(d) for d in k.dof_names], dtype=np.int64)
+                out.append((k, idx, cols))
         return out
 
     def block_stiffness(self, system: BlockSystem) -> FloatArray:
@@ -218,8 +221,8 @@ class DofLayout:
         f = self.gather_point_forces(system, resp.tau)
         return f if resp.block_force is None else f + resp.block_force
 
-    def split(self, dofs: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(rigid DOFs (N, 6), further DOFs (N, nd − 6)) of block DOFs (N, nd)."""
+    def split(self, dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rigid DOFs (N, 6), further DOFs (N, nd − 6)) of block DOFs (N, nd), as views."""
         return dofs[:, :6], dofs[:, 6:]
 
     # -- stiffness -------------------------------------------------------------------

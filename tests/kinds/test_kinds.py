@@ -134,6 +134,18 @@ def test_layout_paths_and_lacking_dofs() -> None:
     assert isinstance(lay, DofLayout)
 
 
+def test_a_kind_no_block_has_adds_no_columns() -> None:
+    """A kind listed by the model but given to no block (a rank's piece of a distributed
+    model whose deformable blocks are all elsewhere) must not break the layout: it
+    raised deep in the MPI solve on one rank while the others waited."""
+    s = ffdem.box_grid((2, 1, 1), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    m.set_deformable(np.zeros(2, dtype=bool), E=1e9, nu=0.2)
+    assert m.layout().rigid
+    wide = DofLayout.build(tuple(m.kinds), m.kind_index, wide=True)
+    assert wide.path == "constant_strain" and not wide.has[:, 6:].any()
+
+
 def test_fix_names_the_kind_that_lacks_a_dof() -> None:
     """``fix(blocks, "exx")`` on blocks that have no such DOF used to be a silent no-op."""
     s = ffdem.box_grid((2, 1, 1), 1.0)
