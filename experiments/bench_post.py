@@ -19,7 +19,7 @@ shared machine):
 
 Both include one ``K x`` (the checked solve's residual) and the rigid-motion
 removal of a floating model. The results are compared (they agree to
-rounding; tests/test_post_kernels.py checks it). Then ``ffdem.solve`` is run
+rounding; tests/assembly/test_post_kernels.py checks it). Then ``ffdem.solve`` is run
 ``--repeat`` times and ``timings["post"]`` (``finish``) and the time after the
 CG (``total − build − assemble − factor − solve``) are reported.
 

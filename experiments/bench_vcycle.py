@@ -6,7 +6,7 @@ one V-cycle applied to the right-hand side by pyamg's own cycle
 (``MultilevelSolver.__solve``), by :func:`ffdem.solvers.vcycle.v_cycle` without
 numba (pyamg's smoothers, scipy's products) and with numba (the default),
 and a whole CG solve with each of ffdem's two. All three cycles give the same
-bits (checked here, and in tests/test_vcycle.py), so the CG iterations are
+bits (checked here, and in tests/solvers/test_vcycle.py), so the CG iterations are
 equal and the times compare like for like. Medians and ratios to pyamg's
 cycle of the same run are printed; the ratios are what to quote on a shared
 machine.

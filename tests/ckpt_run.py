@@ -1,4 +1,4 @@
-"""Subprocess of tests/test_checkpoint.py: a path-dependent Newton run that checkpoints.
+"""Subprocess of tests/analyses/test_checkpoint.py: a path-dependent Newton run that checkpoints.
 
 ``python ckpt_run.py OUT.npy CHECKPOINT [RESUME]`` solves :func:`layer` with
 ``checkpoint=CHECKPOINT`` (and ``resume=RESUME``) and saves the final DOFs and

@@ -4,7 +4,7 @@
 lean build (one ``build_faces`` call on every contact at once, the block
 system assembled by copying), kept verbatim with the ``make_block_system``,
 ``translate_faces`` and quadrilateral rule (``_gauss_quad_rule``, three
-einsums) of that time. ``tests/test_lean_build.py`` checks that
+einsums) of that time. ``tests/assembly/test_lean_build.py`` checks that
 the lean builder gives the same geometry bit for bit.
 """
 

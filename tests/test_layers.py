@@ -2,7 +2,7 @@
 
 Why: the layers are what lets a law, a solver or an analysis be added in one
 place. An upward import (a solver reaching into an analysis, say) is how the
-``solvers/petsc.py → analyses/petsc_solve.py → analyses/newton.py →
+``solvers/petsc.py → analyses/petsc/replicated.py → analyses/newton.py →
 solvers/petsc.py`` cycle came about; function-level imports hid it from the
 linters. This test reads every module's syntax tree, so it sees imports inside
 functions and under ``TYPE_CHECKING`` too, and fails on any import of a higher

@@ -1,6 +1,6 @@
 """The AMG set-up experiments (experiments/bench_amg_setup.py, bench_amg_levels.py) run.
 
-Moved from tests/test_amg_setup.py, which keeps the library's checks (the fused
+Moved from tests/solvers/test_amg_setup.py, which keeps the library's checks (the fused
 Galerkin pass on every level of real hierarchies among them).
 """
 

@@ -1,6 +1,6 @@
 """The memory profiler experiment (experiments/bench_memory.py) sees every stage.
 
-Moved from tests/test_memory.py and tests/test_lean_build.py, which keep the
+Moved from tests/assembly/test_memory.py and tests/assembly/test_lean_build.py, which keep the
 memory checks of the library itself.
 """
 

@@ -1,7 +1,7 @@
 """The non-associative scheme benchmark runs and prints one row per scheme.
 
 That the schemes reach the same equilibrium where nothing collapses is a
-library promise, tested in tests/test_nonassociative.py; this test only keeps
+library promise, tested in tests/analyses/test_nonassociative.py; this test only keeps
 the command of docs/nonlinear.md working.
 """
 

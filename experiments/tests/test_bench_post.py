@@ -1,6 +1,6 @@
 """The post-processing experiment (experiments/bench_post.py) runs at a coarse size.
 
-Moved from tests/test_post_kernels.py, which checks every post-processing kernel
+Moved from tests/assembly/test_post_kernels.py, which checks every post-processing kernel
 against its numpy reference itself.
 """
 

@@ -1,6 +1,6 @@
 """The SLP experiment (experiments/bench_slp.py) runs and its two compilations agree.
 
-Moved from tests/test_slp.py, which keeps the tests of ffdem.solvers._slp itself.
+Moved from tests/solvers/test_slp.py, which keeps the tests of ffdem.solvers._slp itself.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The V-cycle experiment (experiments/bench_vcycle.py) runs at a coarse size.
 
-Moved from tests/test_vcycle.py, which checks that ffdem's cycle gives pyamg's
+Moved from tests/solvers/test_vcycle.py, which checks that ffdem's cycle gives pyamg's
 bits itself.
 """
 

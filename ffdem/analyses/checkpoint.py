@@ -10,7 +10,7 @@ A checkpoint is a ``.npz`` file written after every converged load step
 - **the run goes on as if never interrupted**: it holds the converged state
   (λ, DOFs, point history) and the step control as the *next* step will use
   it (Δλ after its growth, the certified-collapse bound), so a resumed run
-  takes the same steps as the uninterrupted one (tests/test_checkpoint.py);
+  takes the same steps as the uninterrupted one (tests/analyses/test_checkpoint.py);
 - **it belongs to its model**: it carries :data:`FORMAT_VERSION` and a
   fingerprint of the model in four parts (geometry, laws, supports, loads);
   reading it checks the version, each part, every shape, that the DOFs and

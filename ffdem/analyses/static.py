@@ -22,8 +22,8 @@ from .explicit import solve_explicit
 from .linear import solve_linear
 from .newton import solve_nonlinear
 from .options import parse_analysis_options
-from .petsc_distributed import check_distributed, solve_distributed
-from .petsc_solve import solve_petsc
+from .petsc.distributed import check_distributed, solve_distributed
+from .petsc.replicated import solve_petsc
 from .result import Result
 
 log = logging.getLogger(__name__)

@@ -4,7 +4,7 @@ Fused twins of the numpy functions in :mod:`ffdem.assembly.stress` and
 :func:`ffdem.assembly.kinematics.elastic_tractions`: one loop over the contact
 points (or contacts) each, with no (Q, 3) or (Q, 9) temporary. Every sum is
 taken in the order of its numpy reference, so the results agree with it to
-the last bits or to rounding (tests/test_post_kernels.py):
+the last bits or to rounding (tests/assembly/test_post_kernels.py):
 
 - ``np.bincount`` adds its weights to each bin in index order; the loops
   below add in the same point order, into separate accumulators for the

@@ -75,7 +75,7 @@ def relative_displacement(
     use_numba : bool or None
         One fused loop over the points in numba (None: when available; the
         Newton residual calls this at every trial) or the numpy expression
-        below, its reference (tests/test_assembly.py).
+        below, its reference (tests/assembly/test_assembly.py).
     """
     c = system.contacts
     nk = _kernels(use_numba)

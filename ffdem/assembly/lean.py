@@ -22,7 +22,7 @@ BSR data of a :class:`~ffdem.assembly.pattern.StiffnessPattern`:
   read in place) and writes it once, with no temporary at all. Set
   ``FFDEM_NO_NUMBA=1`` (or pass ``use_numba=False``) to force the numpy path.
 
-Both give the same matrix to rounding (``tests/test_assembly.py``).
+Both give the same matrix to rounding (``tests/assembly/test_assembly.py``).
 """
 
 from __future__ import annotations

@@ -119,7 +119,7 @@ def floor_gb() -> float:
     What every rank costs before it holds any part of a model; the benchmark
     reports it so that ratios can be quoted with and without it.
     """
-    import ffdem.analyses.petsc_distributed  # noqa: F401  (the modules a solve loads)
+    import ffdem.analyses.petsc.distributed  # noqa: F401  (the modules a solve loads)
     import ffdem.parallel  # noqa: F401
     from ffdem.solvers.petsc import import_petsc
 

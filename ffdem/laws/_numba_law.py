@@ -3,7 +3,7 @@
 The numpy function is the reference (the formulas and their reasons are in
 :mod:`ffdem.laws.constitutive`); this loop does the same arithmetic point by
 point, in the same order, so that the two agree to the last bits
-(tests/test_constitutive.py compares them on random points of every state).
+(tests/laws/test_constitutive.py compares them on random points of every state).
 The numpy version builds some twenty (Q,)- and (Q, 3, 3)-sized temporaries per
 call; a Newton step evaluates the law at every trial of its line search, and on
 the Mohr–Coulomb seed cube the numpy law was the largest cost after the linear

@@ -3,15 +3,15 @@
 Each rank evaluates only the contacts that touch the blocks it owns (in the
 numbering of a :class:`~ffdem.parallel.partition.Layout`) and builds its
 block rows of K as 6 × 6 blocks (block CSR), ready for a distributed PETSc
-BAIJ matrix (:mod:`ffdem.analyses.petsc_solve`). :func:`block_rows` does the
+BAIJ matrix (:mod:`ffdem.analyses.petsc.replicated`). :func:`block_rows` does the
 same for a rank's piece of a distributed model (its own blocks plus one halo
-layer; :mod:`ffdem.analyses.petsc_distributed`). It takes one of two routes:
+layer; :mod:`ffdem.analyses.petsc.distributed`). It takes one of two routes:
 :func:`touching_block_rows` forms every touching contact's 12 × 12 matrix and
 sorts all of their sub-blocks (about 4–5 times the memory of the rows it
 returns; the gold reference), :func:`lean_block_rows` assembles the whole
 system with the lean serial assembly (:mod:`ffdem.assembly.lean`) and keeps
-the rows, the smaller route where the rows are most of the system. ``tests/test_parallel_rows.py``
-and ``tests/test_distributed.py`` check them against the serial K without MPI.
+the rows, the smaller route where the rows are most of the system. ``tests/parallel/test_parallel_rows.py``
+and ``tests/parallel/test_distributed.py`` check them against the serial K without MPI.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 no slices. Each row is summed in scipy's own order (``csr_matvec``: the
 entries of the row in storage order; ``bsr_matvec``: block by block, the
 columns of a block in order), so the result equals ``abs(A) @ y`` bit for
-bit (tests/test_post_kernels.py). At module level for numba's on-disk cache.
+bit (tests/assembly/test_post_kernels.py). At module level for numba's on-disk cache.
 """
 
 # mypy: ignore-errors

@@ -17,8 +17,8 @@ numba reads the switch (``numba.core.config.SLP_VECTORIZE``) when it
 optimises a module, so :func:`njit_slp` sets it only around the compilation
 of the functions it decorates; everything else numba compiles in the process
 keeps numba's default. Each kernel compiled this way has a bit-for-bit or
-round-off gold test against its numpy/scipy twin (tests/test_amg_setup.py,
-tests/test_vcycle.py), which is the guard against a miscompilation. Set the
+round-off gold test against its numpy/scipy twin (tests/solvers/test_amg_setup.py,
+tests/solvers/test_vcycle.py), which is the guard against a miscompilation. Set the
 environment variable ``FFDEM_NUMBA_SLP=0`` (before ffdem is imported) to
 compile them without it; they are then not cached, since numba's cache key
 does not tell the two compilations apart.

@@ -1,14 +1,14 @@
 """numba kernels of the V-cycle (imported only when numba is installed).
 
 :mod:`ffdem.solvers.vcycle` describes the cycle; each kernel here reproduces
-its pyamg or scipy twin bit for bit (tests/test_vcycle.py).
+its pyamg or scipy twin bit for bit (tests/solvers/test_vcycle.py).
 
 Smoother: one sweep of :func:`pyamg.relaxation.relaxation.block_gauss_seidel` on a BSR
 matrix with 6 × 6 blocks, in the same arithmetic order as pyamg's C++
 ``amg_core.block_gauss_seidel`` (each off-diagonal block product summed from
 zero over the columns in order, added to the row sum block by block, then
 ``x_i = D_i⁻¹ (b_i − Σ)`` summed the same way), so that the two agree bit for
-bit (tests/test_vcycle.py). What differs is only the code: the 6 × 6
+bit (tests/solvers/test_vcycle.py). What differs is only the code: the 6 × 6
 products are unrolled with the six entries of ``x_j`` held in registers,
 where the generic C++ loop re-reads them through a blocksize-generic
 ``gemm`` (docs/performance.md, "The V-cycle").

@@ -64,7 +64,7 @@ Galerkin products as pyamg's ``smoothed_aggregation_solver``
 (``setup="pyamg"``, kept as the reference), computed on 6 × 6 blocks by numba
 loops without CSR conversions or a stored ``D⁻¹ A`` or ``A P``; the two give
 the same operators to round-off and the same CG iterations on the benchmark
-scenes (tests/test_amg_setup.py, ``python -m ffdem.benchmarks.bench_amg_setup``).
+scenes (tests/solvers/test_amg_setup.py, ``python -m ffdem.benchmarks.bench_amg_setup``).
 ``hierarchy_dtype="float32"`` stores the coarse levels in single precision:
 it cut the hierarchy's bytes by 40–45 % with the same iterations on the seed,
 flat-block and column scenes at 10³ and 10⁴ blocks, on the seed, layered and

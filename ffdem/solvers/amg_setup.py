@@ -25,7 +25,7 @@ Galerkin product is one symmetric fused pass that stores neither ``A P``
 nor R (:func:`galerkin`), and the V-cycle applies ``Pᵀ`` from P's blocks
 (:class:`Restriction`) instead of a stored transpose. Each fast kernel has
 its twin here (``use_numba=False``) and is tested against it and against
-the pyamg path (tests/test_amg_setup.py).
+the pyamg path (tests/solvers/test_amg_setup.py).
 """
 
 from __future__ import annotations

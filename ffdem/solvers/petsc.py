@@ -7,7 +7,7 @@ Install with ``make petsc`` (Debian's PETSc 3.18 plus ``petsc4py==3.18.5`` and
 
 Two entry points use this module:
 
-- ``ffdem.solve(model, method="petsc")`` (:mod:`ffdem.analyses.petsc_solve`),
+- ``ffdem.solve(model, method="petsc")`` (:mod:`ffdem.analyses.petsc.replicated`),
   where every rank assembles only the block rows it owns;
 - :class:`PetscSolver`, a :class:`~ffdem.solvers.base.LinearSolver` for an
   already assembled SciPy matrix (the Newton loop's tangent), which keeps its

@@ -164,7 +164,7 @@ class SolverEntry:
         the scalar matrix of the free DOFs.
     distributed : bool
         An elastic solve assembles its matrix across MPI ranks itself
-        (:mod:`ffdem.analyses.petsc_solve`) instead of taking a SciPy matrix.
+        (:mod:`ffdem.analyses.petsc.replicated`) instead of taking a SciPy matrix.
     uses_tol : bool
         The solver's result depends on ``tol`` (an iterative solver); a direct
         factor is cached and reused whatever ``tol``.
@@ -414,7 +414,7 @@ class SolverSpec:
 
     @property
     def distributed(self) -> bool:
-        """True when an elastic solve runs distributed (:mod:`ffdem.analyses.petsc_solve`)."""
+        """True when an elastic solve runs distributed (:mod:`ffdem.analyses.petsc.replicated`)."""
         return self.name in REGISTRY and REGISTRY[self.name].distributed
 
     def entry_options(self, name: str) -> Any:

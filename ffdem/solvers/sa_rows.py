@@ -175,7 +175,7 @@ def local_galerkin(A: sp.bsr_matrix, P: sp.bsr_matrix, R: sp.bsr_matrix) -> sp.b
 
     ``A`` (6k, 6n): a rank's rows with its halo columns; ``P`` (6n, 6m): the
     prolongator's rows at A's columns; ``R`` (6k, 6m): its rows at A's rows.
-    The scipy product ``R.T @ (A @ P)`` is the reference (``tests/test_petsc_mg.py``).
+    The scipy product ``R.T @ (A @ P)`` is the reference (``tests/solvers/test_petsc_mg.py``).
     """
     k = _kernels()
     nc = P.shape[1] // 6

@@ -15,7 +15,7 @@ pyamg's symmetric block Gauss–Seidel (ffdem's default), its smoothing, its
 residual and its ``x += P e`` run in the numba kernels of
 :mod:`ffdem.solvers._vcycle_kernels`, which reproduce pyamg's and scipy's
 arithmetic order and so give the same bits as pyamg's cycle
-(tests/test_vcycle.py). What they save (docs/performance.md, "The V-cycle"):
+(tests/solvers/test_vcycle.py). What they save (docs/performance.md, "The V-cycle"):
 
 - the 6 × 6 products are unrolled, with the six entries of ``x_j`` in
   registers, where pyamg's C++ loop is blocksize-generic;

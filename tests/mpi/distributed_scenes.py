@@ -1,7 +1,7 @@
 """Run under ``mpiexec -n P``: solve scenes on a distributed model (each rank its piece)
 and write what rank r found to ``<out>/rank<r>.json``.
 
-Used by tests/test_distributed.py. The script defines each model by position only
+Used by tests/parallel/test_distributed.py. The script defines each model by position only
 (masks of centroids and boundary faces), so the same lines build the serial model
 on rank 0 for the reference; every rank compares its own blocks and contacts with
 that reference after a broadcast, and rank 0 reads back the ``.pvtu`` with VTK.
@@ -183,7 +183,7 @@ def sa_products(comm, report) -> None:
     from scipy.sparse.linalg import eigsh
 
     from ffdem.analyses.common import elastic_springs
-    from ffdem.analyses.petsc_distributed import modes
+    from ffdem.analyses.petsc.distributed import modes
     from ffdem.parallel.rows import block_rows
     from ffdem.solvers.amg_setup import tentative_prolongator
     from ffdem.solvers.petsc_mg import Rows, aggregations, coarsen

@@ -1,7 +1,7 @@
 """Run under ``mpiexec -n P``: deformable-block scenes solved with method="petsc" and with
 the serial direct solver on every rank; what rank r found goes to ``<out>/rank<r>.json``.
 
-Used by tests/test_petsc_deformable.py. Every rank checks its own (gathered)
+Used by tests/parallel/test_petsc_deformable.py. Every rank checks its own (gathered)
 Result against its own serial direct solve, and the residual of the PETSc
 solution in the serial 12-DOF matrix.
 """

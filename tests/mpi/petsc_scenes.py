@@ -1,7 +1,7 @@
 """Run under ``mpiexec -n P``: solve small scenes with method="petsc" and with the
 serial direct solver on every rank, and write what rank r found to ``<out>/rank<r>.json``.
 
-Used by tests/test_petsc.py; every rank checks its own (gathered) Result against
+Used by tests/solvers/test_petsc.py; every rank checks its own (gathered) Result against
 its own serial solve, so a rank with an incomplete result fails the test.
 """
 

@@ -135,7 +135,7 @@ def test_slope_incremental_matches_lp(report) -> None:
 def test_arch_just_above_minimum_thickness_stands_incrementally(report) -> None:
     """The LP arch (40 voussoirs) stands at t/R = 1.01 × 0.1075, and so must the
     incremental solve (it failed at its first step before the damped corrections of
-    docs/nonlinear.md; more counts and thicknesses in tests/test_arches.py)."""
+    docs/nonlinear.md; more counts and thicknesses in tests/validation/test_arches.py)."""
     _, metrics = report
     assert metrics["arch_bracket"]["above"]["incremental_stands"]
 

@@ -39,28 +39,28 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import (
+from ...assembly import (
     block_stress,
     contact_mean_tractions,
     face_traction_stress,
     gather_point_forces,
 )
-from ..assembly.constraints import apply_to_rows, kind_mean
-from ..assembly.nullspace import near_nullspace
-from ..errors import InputError, MechanismError, SolverError
-from ..geometry.faces import FloatArray, IntArray
-from ..kinds import DofLayout
-from ..model import Model
-from ..parallel.distributed import DistributedBlockSystem
-from ..parallel.rows import block_rows, layout_block_rows
-from ..solvers.petsc import KrylovSolve, create_baij, import_petsc
-from ..solvers.petsc_mg import hierarchy_for
-from ..solvers.petsc_options import resolve_solver
-from ..solvers.registry import PetscOptions, SolverSpec
-from .common import elastic_springs
-from .dofs import with_kind_fields
-from .petsc_solve import _allsum, _peak_rss_gb, accepted_tol, solve_checked
-from .result import Result
+from ...assembly.constraints import apply_to_rows, kind_mean
+from ...assembly.nullspace import near_nullspace
+from ...errors import InputError, MechanismError, SolverError
+from ...geometry.faces import FloatArray, IntArray
+from ...kinds import DofLayout
+from ...model import Model
+from ...parallel.distributed import DistributedBlockSystem
+from ...parallel.rows import block_rows, layout_block_rows
+from ...solvers.petsc import KrylovSolve, create_baij, import_petsc
+from ...solvers.petsc_mg import hierarchy_for
+from ...solvers.petsc_options import resolve_solver
+from ...solvers.registry import PetscOptions, SolverSpec
+from ..common import elastic_springs
+from ..dofs import with_kind_fields
+from ..result import Result
+from .replicated import _allsum, _peak_rss_gb, accepted_tol, solve_checked
 
 
 def check_distributed(model: Model, spec: SolverSpec) -> bool:

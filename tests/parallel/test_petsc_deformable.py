@@ -4,7 +4,7 @@ The gold reference is the serial direct solve of the same 12-DOF system
 (ffdem/analyses/deformable.py). The MPI checks run ``mpiexec -n 1`` and
 ``-n 2`` on tests/mpi/petsc_deformable_scenes.py in a subprocess (skipped
 without petsc4py or mpiexec, failed under ``FFDEM_REQUIRE_PETSC=1``, as in
-tests/test_petsc.py). The local 12 × 12 block rows are checked against the
+tests/solvers/test_petsc.py). The local 12 × 12 block rows are checked against the
 serial matrix without MPI, for several "ranks" in one process.
 """
 
@@ -21,14 +21,14 @@ import pytest
 
 import ffdem
 from ffdem.analyses.dofs import block_elasticity
-from ffdem.analyses.petsc_solve import local_modes
+from ffdem.analyses.petsc.replicated import local_modes
 from ffdem.assembly import deformable as dfm
 from ffdem.assembly import face_frame_D
 from ffdem.parallel import distributed_box_grid
 from ffdem.parallel.partition import contiguous_layout, rcb
 from ffdem.parallel.rows import layout_block_rows
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 #: MUMPS is a direct solve: the two results agree to rounding.
 DIRECT_AGREEMENT = 1e-12

@@ -395,7 +395,7 @@ def test_unbalanced_initial_stress_raises_with_net_force():
 def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
     """Rigid blocks take the in-situ joint tractions too; explicit/Newton refuse it.
 
-    (PETSc solves it: tests/test_petsc_deformable.py.)
+    (PETSc solves it: tests/parallel/test_petsc_deformable.py.)
     """
     m, sigma, _ = _insitu_column(deform=False)
     m.set_initial_stress(sigma)

@@ -22,7 +22,7 @@ import ffdem
 from ffdem.parallel import contiguous_layout, is_root, rank, rcb
 from ffdem.solvers.petsc import PETSC_SOLVERS, parse_options
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _model(shape=(5, 4, 3)) -> ffdem.Model:

@@ -6,7 +6,7 @@ numba keeps it off by default, so ffdem switches it on around the
 compilation of its own kernels only, and must put numba's switch back.
 The kernels' results under it are checked against their twins (bit for
 bit, or to round-off where a twin sums in another order) in
-tests/test_amg_setup.py and tests/test_vcycle.py.
+tests/solvers/test_amg_setup.py and tests/solvers/test_vcycle.py.
 """
 
 from __future__ import annotations

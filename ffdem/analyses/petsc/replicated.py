@@ -30,20 +30,20 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly.constraints import apply_to_rows, kind_mean
-from ..assembly.nullspace import near_nullspace
-from ..errors import InputError, SolverError
-from ..geometry import BlockSystem
-from ..geometry.faces import FloatArray, IntArray
-from ..parallel.partition import make_layout
-from ..parallel.rows import layout_block_rows, local_block_rows
-from ..solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
-from ..solvers.petsc_mg import RIGID_ONLY, hierarchy_for
-from ..solvers.petsc_options import resolve_solver
-from ..solvers.registry import PetscOptions, SolverSpec
-from .common import Setup, elastic_springs, finish
-from .dofs import EngineDofs, engine_dofs, with_kind_fields
-from .result import Result
+from ...assembly.constraints import apply_to_rows, kind_mean
+from ...assembly.nullspace import near_nullspace
+from ...errors import InputError, SolverError
+from ...geometry import BlockSystem
+from ...geometry.faces import FloatArray, IntArray
+from ...parallel.partition import make_layout
+from ...parallel.rows import layout_block_rows, local_block_rows
+from ...solvers.petsc import KrylovSolve, create_baij, import_petsc, parse_options
+from ...solvers.petsc_mg import RIGID_ONLY, hierarchy_for
+from ...solvers.petsc_options import resolve_solver
+from ...solvers.registry import PetscOptions, SolverSpec
+from ..common import Setup, elastic_springs, finish
+from ..dofs import EngineDofs, engine_dofs, with_kind_fields
+from ..result import Result
 
 log = logging.getLogger(__name__)
 

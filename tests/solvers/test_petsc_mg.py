@@ -215,7 +215,7 @@ def test_sa_refuses_deformable_blocks_and_newton_tangents(petsc: None) -> None:
 @pytest.mark.parametrize("distributed", [True, False])
 def test_petsc_solve_judged_against_its_floor(petsc: None, solver: str, distributed: bool) -> None:
     """The 200-block chain at tol = 1e-14, below its residual floor ε‖|K||u|‖/‖F‖ ≈ 1e-12
-    (tests/test_solve_accuracy.py): the PETSc paths restart CG, then accept the answer
+    (tests/solvers/test_solve_accuracy.py): the PETSc paths restart CG, then accept the answer
     within FLOOR_FACTOR × the floor (they refused it before, as they refused the layered
     benchmark scene at 1e-8), and it meets the closed form; one iteration is still
     refused, by name."""

@@ -24,7 +24,7 @@ Why these must hold (docs/nonlinear.md, docs/theory.md §2 and §9):
 - A block sliding on a φ = 20° base under a lateral body force slides at
   λ = tan 20° = 0.36397, with ψ = φ (certified) and ψ = 0 (not certifiable).
 
-Run ``python tests/test_hinges.py`` to print the table of docs/nonlinear.md.
+Run ``python tests/analyses/test_hinges.py`` to print the table of docs/nonlinear.md.
 """
 
 from __future__ import annotations

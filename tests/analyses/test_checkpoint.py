@@ -23,10 +23,10 @@ import ffdem
 from ffdem import InputError
 from ffdem.analyses import checkpoint
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import ckpt_run  # noqa: E402  (the subprocess script doubles as the model definition)
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parents[1]  # tests/, where the helper scripts are
 
 
 class _Stop(Exception):

@@ -28,14 +28,14 @@ from ffdem.parallel import distribute_system, distributed_box_grid
 from ffdem.parallel.distributed import GridPartition, rank_grid
 from ffdem.parallel.rows import block_rows, lean_block_rows, touching_block_rows
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LAW = ffdem.Elastic.from_continuum(3e9, 0.3, 1.0)
 SHAPE, SPACING = (5, 4, 7), (1.0, 1.2, 0.9)
 
 #: Both sides direct (MUMPS against SuperLU): only rounding separates them.
 DIRECT_AGREEMENT = 1e-10
 #: GAMG solved to a relative residual of 1e-10: the error is bounded by κ · 1e-10
-#: (κ of these small scenes is < 1e3), as in tests/test_petsc.py.
+#: (κ of these small scenes is < 1e3), as in tests/solvers/test_petsc.py.
 ITERATIVE_AGREEMENT = 1e-7
 
 
