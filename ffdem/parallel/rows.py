@@ -10,8 +10,9 @@ layer; :mod:`ffdem.analyses.petsc.distributed`). It takes one of two routes:
 sorts all of their sub-blocks (about 4–5 times the memory of the rows it
 returns; the gold reference), :func:`lean_block_rows` assembles the whole
 system with the lean serial assembly (:mod:`ffdem.assembly.lean`) and keeps
-the rows, the smaller route where the rows are most of the system. ``tests/parallel/test_parallel_rows.py``
-and ``tests/parallel/test_distributed.py`` check them against the serial K without MPI.
+the rows, the smaller route where the rows are most of the system.
+``tests/parallel/test_parallel_rows.py`` and ``tests/parallel/test_distributed.py``
+check them against the serial K without MPI.
 """
 
 from __future__ import annotations

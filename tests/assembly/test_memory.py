@@ -103,7 +103,8 @@ def test_abs_matvec_equals_abs_product(monkeypatch) -> None:
     y = np.random.default_rng(0).normal(size=K.shape[0])
     for A in (K, K.tocsr()):
         ref = abs(A) @ y
-        got = accuracy.abs_matvec(A, y, use_numba=False)  # numba: tests/assembly/test_post_kernels.py
+        # numba: tests/assembly/test_post_kernels.py
+        got = accuracy.abs_matvec(A, y, use_numba=False)
         np.testing.assert_allclose(got, ref, rtol=1e-14, atol=0)
     tracemalloc.start()
     try:
