@@ -1,11 +1,11 @@
-"""Quasi-static solve of a block model: ``K u = F`` with constraints condensed.
+"""``ffdem.solve``: the front door that sends a model to its analysis.
 
-An elastic model needs one linear solve (no Newton): assemble K in the
-system's fixed pattern, condense the constrained DOFs (fixed, prescribed, or
-the pinned block of a floating model), factorise or build the AMG hierarchy,
-solve, and recover block stresses and contact tractions from the same
-kinematics. ``method="auto"`` estimates the direct factor's cost and picks
-direct or AMG (:mod:`ffdem.solvers.choice`).
+It reads ``method`` once (:mod:`ffdem.solvers.registry`), checks the common
+arguments, and picks the analysis, never the block kind: the linear solve
+(:mod:`.linear`), the incremental Newton solve (:mod:`.newton`) or dynamic
+relaxation (:mod:`.explicit`), each on the model's DOF layout
+(:mod:`ffdem.kinds`), with the serial or the PETSc back end
+(:mod:`.petsc`) plugged in by the method.
 """
 
 from __future__ import annotations

@@ -10,8 +10,7 @@ each lane does the same multiply and add in the same order (no reassociation,
 no fused multiply-add: the kernels are not compiled with fast-math), so the
 results are the same bits. With it the Galerkin products take 0.6–0.7 of
 the time, from 35³ to 10⁶ blocks, measured against a plain copy in the same
-run by ``python -m ffdem.benchmarks.bench_slp`` (docs/performance.md, "SLP
-vectorisation and leaner set-up kernels").
+run (docs/performance.md, "SLP vectorisation and leaner set-up kernels").
 
 numba reads the switch (``numba.core.config.SLP_VECTORIZE``) when it
 optimises a module, so :func:`njit_slp` sets it only around the compilation

@@ -153,7 +153,7 @@ def stiffness_aggregates(
     weights between aggregates (``Aggᵀ W Agg``), so every level compares
     spring stiffnesses, never 6 × 6 blocks of mixed translation and rotation
     units (whose Frobenius norms made ``'symmetric'`` strength drop good
-    connections on coarse levels; ffdem.benchmarks.tune_amg).
+    connections on coarse levels; docs/performance.md, "AMG tuning").
 
     Parameters
     ----------

@@ -18,9 +18,9 @@ so AMG is chosen without it.
 
 The thresholds compare the factor with what AMG costs for the same system:
 AMG-CG is linear in the DOFs, a factor grows as n² in flops. The crossover
-in :data:`FLOPS_PER_DOF_LIMIT` comes from ``python -m ffdem.benchmarks.auto_crossover``
-on the seed geometry (2 cores, quiet): direct was faster at 15³ blocks
-(2.7·10⁵ flops per DOF; 0.28 s against 0.35 s) and AMG at 21³ (1.1·10⁶;
+in :data:`FLOPS_PER_DOF_LIMIT` was measured on the seed geometry (2 cores,
+quiet; docs/performance.md, "Solver benchmark suite"): direct was faster at
+15³ blocks (2.7·10⁵ flops per DOF; 0.28 s against 0.35 s) and AMG at 21³ (1.1·10⁶;
 1.53 s against 0.65 s), so the limit sits between them.
 """
 
