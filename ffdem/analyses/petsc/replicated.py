@@ -339,7 +339,7 @@ def solve_checked(
 
 def accepted_tol(tol: float, floor: float) -> float:
     """The residual a PETSc solve is held to: ``tol``, or ``FLOOR_FACTOR`` × the floor above it."""
-    from ..solvers.accuracy import FLOOR_FACTOR
+    from ...solvers.accuracy import FLOOR_FACTOR
 
     return max(tol, FLOOR_FACTOR * floor)
 
