@@ -124,6 +124,7 @@ def solve_nonlinear(
     ``spec`` names the linear solver (``"auto"`` estimates the factor cost as
     for an elastic model); its elastic factor preconditions the tangent.
     """
+    max_step = _max_step(steps, opts)  # impossible step settings fail before any work
     energy_tol = tol if opts.energy_tol is None else float(opts.energy_tol)
     # A bad checkpoint path fails now, not after the first converged step.
     ck_path = None if opts.checkpoint is None else checkpoint.check_path(opts.checkpoint)
@@ -158,7 +159,6 @@ def solve_nonlinear(
         dlam, step_no, lowest_certified = cp.dlam, cp.step, cp.lowest_certified
         prev = None if cp.prev_dofs is None else (cp.prev_lam, cp.prev_dofs)
         log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
-    max_step = 4.0 / steps if opts.max_step is None else float(opts.max_step)
     history: list[dict[str, Any]] = []
     total_iters = 0
     last_resp: JointResponse | None = None  # that of `state` (evaluated at the end if none)
@@ -231,6 +231,28 @@ def solve_nonlinear(
             err = nonassociative.label(err)
         raise err
     return result
+
+
+def _max_step(steps: int, opts: NewtonOptions) -> float:
+    """The largest load increment: ``1 / steps`` unless ``max_step`` is given.
+
+    ``steps=N`` means at least N steps to λ = 1: the step control cuts a step
+    that fails and grows an easy one, but never past 1/N, so a push-over curve
+    has the points it was asked for.
+
+    Raises
+    ------
+    InputError
+        Before any work, when the increments would lie below ``min_step``
+        (``steps=10**9`` used to hang: every step was cut below it at once).
+    """
+    max_step = 1.0 / steps if opts.max_step is None else float(opts.max_step)
+    if max_step < opts.min_step:
+        raise InputError(
+            f"steps={steps} asks for load increments of {max_step:.3g}, below "
+            f"min_step = {opts.min_step:g}; give fewer steps or a smaller min_step"
+        )
+    return max_step
 
 
 def _secant(

@@ -80,11 +80,15 @@ def potential(
     delta = to_local(sysm, problem.relative(dofs), problem.R)
     eps = delta - history.plastic
     k = np.stack([law.kn, law.ks, law.ks], axis=1)
-    trial = k * eps
-    excess = trial - resp.local.traction
+    t = resp.local.traction
+    # φ = ½ εᵀkε − ½ (kε − t)ᵀk⁻¹(kε − t) = εᵀt − ½ tᵀk⁻¹t: the same function, without
+    # the cancellation of two ½ εᵀkε-sized terms. Far along a mechanism (the collapse
+    # certificate evaluates Π at 10³ model lengths) those terms are ~10¹⁷ J per point
+    # where φ itself is ~10⁹: their rounding alone faked a falling Π (a certified
+    # "collapse" of a stable jointed slope; docs/nonlinear.md).
     with np.errstate(divide="ignore", invalid="ignore"):
-        comp = np.where(k > 0, excess**2 / k, 0.0)
-    phi = 0.5 * np.sum(eps * trial, axis=1) - 0.5 * np.sum(comp, axis=1)
+        comp = np.where(k > 0, t**2 / k, 0.0)
+    phi = np.sum(eps * t, axis=1) - 0.5 * np.sum(comp, axis=1)
     w = sysm.contacts.qp_weights
     energy = float(w @ phi) + problem.block_energy(dofs)  # + ½ qᵀ K_b q of the blocks
     work = float(problem.loads(lam) @ dofs)

@@ -322,7 +322,8 @@ def _newton_step(
             energies.append(abs(float(nxt.eta * du @ nxt.r)) / max(e0, 1e-300))
         cur = nxt
         corr.reopen(cur)
-        residuals.append(float(np.linalg.norm(cur.r)) / cur.ref)
+        with np.errstate(over="ignore", invalid="ignore"):  # a runaway iterate: inf, not a warning
+            residuals.append(float(np.linalg.norm(cur.r)) / cur.ref)
         if not np.isfinite(residuals[-1]):
             raise _StepFailed("non-finite residual")
         log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
