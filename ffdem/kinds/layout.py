@@ -89,7 +89,8 @@ class DofLayout:
     @classmethod
     def build(cls, kinds: tuple[Any, ...], kind_index: IntArray, wide: bool = False) -> DofLayout:
         """The layout of blocks of ``kinds[kind_index]``; ``wide``: at least 12 DOFs."""
-        used = [kinds[i] for i in np.unique(kind_index)]
+        # One kind listed (every model starts with Rigid only): no pass over the blocks.
+        used = list(kinds) if len(kinds) == 1 else [kinds[i] for i in np.unique(kind_index)]
         names: list[str] = list(RIGID_DOFS)
         for k in used:
             names += [d for d in k.dof_names if d not in names]
@@ -102,6 +103,9 @@ class DofLayout:
             path = "constant_strain"
         else:
             path = "generic"
+        if len(kinds) == 1 and len(names) == kinds[0].n_dofs:  # every block has every DOF
+            has = np.ones((len(kind_index), len(names)), dtype=bool)
+            return cls(tuple(kinds), np.asarray(kind_index), tuple(names), has, path)
         has = np.zeros((len(kind_index), len(names)), dtype=bool)
         for i, k in enumerate(kinds):
             sel = np.asarray(kind_index) == i
