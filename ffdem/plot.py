@@ -8,9 +8,11 @@
 
 matplotlib is imported inside the functions, so ``import ffdem`` works
 without it (``pip install 'ffdem[report]'`` installs it). Each function draws
-into ``ax`` when given one, else into a new figure, and returns the axes.
-The numbers behind each figure come from :func:`pushover_curve` and
-:func:`section_segments`, which need no matplotlib.
+into ``ax`` when given one, else into a new figure (constrained layout, so no
+label is clipped; the section's size follows the section's extent), and
+returns the axes. Blocks are named by their centroid, in metres, where the
+model is known. The numbers behind each figure come from :func:`pushover_curve`
+and :func:`section_segments`, which need no matplotlib.
 """
 
 from __future__ import annotations
@@ -30,6 +32,15 @@ from .model import Model
 STATE_COLOURS = ("#2c7bb6", "#fdae61", "#d7191c")
 STATE_NAMES = ("stick", "slip", "open")
 DOFS = ("ux", "uy", "uz", "rx", "ry", "rz")
+#: How the figures name each DOF.
+DOF_NAMES = {
+    "ux": "displacement x",
+    "uy": "displacement y",
+    "uz": "displacement z",
+    "rx": "rotation about x",
+    "ry": "rotation about y",
+    "rz": "rotation about z",
+}
 
 
 def _results(steps: Any) -> list[Result]:
@@ -53,6 +64,7 @@ def pushover_curve(
     point: Sequence[float] | None = None,
     model: Model | None = None,
     origin: bool = True,
+    initial: Result | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """The (displacement, λ) points of a push-over curve.
 
@@ -71,7 +83,12 @@ def pushover_curve(
         deformable block).
     model : Model, optional
     origin : bool
-        Start the curve at (0, 0), the unloaded state.
+        Start the curve at λ = 0: at displacement 0 (the unloaded state), or at
+        ``initial``'s.
+    initial : Result, optional
+        The state the solve started from (its ``initial=``, e.g. the model
+        settled under its self-weight before a lateral load): the curve starts
+        at its displacement, since a staged solve's displacements include it.
 
     Returns
     -------
@@ -84,6 +101,9 @@ def pushover_curve(
     if not isinstance(block, int | np.integer) or not 0 <= int(block) < n:
         raise InputError(f"block must be a block index in [0, {n}), got {block!r}")
     b = int(block)
+    if initial is not None and not isinstance(initial, Result):
+        raise InputError(f"initial must be an ffdem.Result, got {type(initial).__name__}")
+    j = DOFS.index(dof)
     if point is not None:
         if not isinstance(model, Model):
             raise InputError("point needs model= (the block centroids)")
@@ -91,24 +111,51 @@ def pushover_curve(
             raise InputError(f"with point, dof is a displacement component, got {dof!r}")
         p = np.asarray(point, dtype=float).reshape(1, 3)
         idx = np.array([b])
-        value = [
-            block_motion(r, model.system.centroids, idx, p)[0, DOFS.index(dof)] for r in results
-        ]
+
+        def read(r: Result) -> float:
+            return float(block_motion(r, model.system.centroids, idx, p)[0, j])
+
     else:
-        value = [float(r.dofs[b, DOFS.index(dof)]) for r in results]
+
+        def read(r: Result) -> float:
+            return float(r.dofs[b, j])
+
+    value = [read(r) for r in results]
     lam = [float(r.load_factor) for r in results]
     if origin:
-        value, lam = [0.0, *value], [0.0, *lam]
+        value, lam = [0.0 if initial is None else read(initial), *value], [0.0, *lam]
     return np.asarray(value, dtype=float), np.asarray(lam, dtype=float)
 
 
 def _axes(ax: Any, **subplot: Any) -> Any:
+    """``ax``, or the axes of a new figure with constrained layout."""
     if ax is not None:
         return ax
     import matplotlib.pyplot as plt
 
-    _, ax = plt.subplots(**subplot)
+    _, ax = plt.subplots(layout="constrained", **subplot)
     return ax
+
+
+def _model_of(steps: Any, model: Model | None) -> Model | None:
+    """``model``, or the model of a StepRecorder."""
+    if model is not None:
+        return model
+    found = getattr(steps, "model", None)
+    return found if isinstance(found, Model) else None
+
+
+def _fmt(x: float) -> str:
+    """A coordinate in metres, short: 1.2, 0.0575, -3."""
+    return f"{x:.3g}" if x != 0 else "0"
+
+
+def block_name(model: Model | None, block: int) -> str:
+    """A block named by its centroid, ``block at (x, y, z) m``; by index without a model."""
+    if model is None:
+        return f"block {block}"
+    c = model.system.centroids[int(block)]
+    return f"block at ({', '.join(_fmt(float(v)) for v in c)}) m"
 
 
 def pushover(
@@ -119,28 +166,81 @@ def pushover(
     model: Model | None = None,
     ax: Any = None,
     label: str | None = None,
+    initial: Result | None = None,
 ) -> Any:
     """Plot λ against a block DOF or a monitored point (see :func:`pushover_curve`).
+
+    The monitored block is named by its centroid when the model is known
+    (``model=``, or ``steps`` is a StepRecorder). The highest λ reached is
+    marked. A legend is drawn when ``label`` is given (several curves on one
+    ``ax``).
 
     Returns
     -------
     matplotlib.axes.Axes
     """
-    x, lam = pushover_curve(steps, block, dof, point, model)
-    ax = _axes(ax, figsize=(5, 3.5))
-    unit = "rad" if dof[0] == "r" else "mm"
-    scale = 1.0 if dof[0] == "r" else 1e3
-    where = f"point {tuple(point)}" if point is not None else f"block {block}"
-    ax.plot(x * scale, lam, "o-", ms=3, label=label or f"{dof} of {where}")
-    ax.set_xlabel(f"{dof} of {where} [{unit}]")
-    ax.set_ylabel("load factor λ")
+    x, lam = pushover_curve(steps, block, dof, point, model, initial=initial)
+    ax = _axes(ax, figsize=(6, 4))
+    small = float(np.abs(x).max()) < 1e-4  # under 0.1 mm (0.1 mrad): µm (µrad) ticks
+    unit = ("µrad" if small else "mrad") if dof[0] == "r" else ("µm" if small else "mm")
+    scale = 1e6 if small else 1e3
+    named = _model_of(steps, model)
+    if point is not None:
+        at = ", ".join(_fmt(float(v)) for v in point)
+        where = f"point ({at}) m on the {block_name(named, block)}"
+    else:
+        where = block_name(named, block)
+    (line,) = ax.plot(x * scale, lam, "o-", ms=3, label=label)
+    k = int(np.argmax(lam))
+    right = x[k] - x.min() > 0.5 * (x.max() - x.min())  # the label on the inner side
+    ax.annotate(
+        f"λ = {lam[k]:.3g}",
+        (x[k] * scale, lam[k]),
+        textcoords="offset points",
+        xytext=(-6, 6) if right else (6, 6),
+        ha="right" if right else "left",
+        va="bottom",
+        fontsize=9,
+        color=line.get_color(),
+    )
+    ax.set_xlabel(f"{DOF_NAMES[dof]} [{unit}]\nof the {where}")
+    ax.set_ylabel("load factor λ [–]")
+    ax.set_ylim(bottom=min(0.0, float(lam.min())), top=1.08 * float(lam.max()) + 1e-12)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right")
+    if label is not None:
+        ax.legend(loc="lower right")
     return ax
+
+
+def _key_steps(x: np.ndarray, labels: list[str], width: float) -> list[int]:
+    """Steps worth a λ label at positions ``x`` for labels ``width`` wide (same units).
+
+    The first step, then each one whose label differs from the last one kept and
+    that starts a label width after it; the last step always (it replaces the one
+    kept before it when they would overlap), so that no two labels overlap.
+    """
+    if not labels:
+        return []
+    keep = [0]
+    for i in range(1, len(labels)):
+        if labels[i] != labels[keep[-1]] and x[i] - x[keep[-1]] >= width:
+            keep.append(i)
+    last = len(labels) - 1
+    if keep[-1] != last and labels[last] != labels[keep[-1]]:
+        if x[last] - x[keep[-1]] < width:
+            keep[-1] = last  # the final λ matters more than the one before it
+        else:
+            keep.append(last)
+    return keep
 
 
 def convergence(result: Result, ax: Any = None) -> Any:
     """Plot the Newton force-residual ratio of every iteration, step after step.
+
+    Each load step is a separate curve, between faint vertical lines at the
+    step starts; the load factor λ of the key steps (the first, the last, and
+    where λ changes, spaced so that the labels do not overlap) is written along
+    the top of the axes.
 
     Parameters
     ----------
@@ -151,29 +251,41 @@ def convergence(result: Result, ax: Any = None) -> Any:
     -------
     matplotlib.axes.Axes
     """
+    import matplotlib.transforms as mtransforms
+
     if not isinstance(result, Result):
         raise InputError(f"result must be an ffdem.Result, got {type(result).__name__}")
-    steps = [h for h in result.history if "residuals" in h]
+    steps = [h for h in result.history if "residuals" in h and len(h["residuals"])]
     if not steps:
         raise InputError("result.history has no Newton residuals (an elastic or explicit solve?)")
-    ax = _axes(ax, figsize=(6, 3.5))
-    start = 0
-    for h in steps:
+    ax = _axes(ax, figsize=(7, 4))
+    res_all = np.concatenate([np.asarray(h["residuals"], dtype=float) for h in steps])
+    positive = res_all[res_all > 0]
+    floor = float(positive.min()) / 10 if len(positive) else 1e-300
+    starts = np.cumsum([0] + [len(h["residuals"]) for h in steps[:-1]])
+    total = int(starts[-1] + len(steps[-1]["residuals"]))
+    for h, start in zip(steps, starts, strict=True):
         res = np.asarray(h["residuals"], dtype=float)
         it = start + np.arange(len(res))
-        ax.semilogy(it, np.maximum(res, 1e-300), "o-", ms=3, color="C0")
-        ax.annotate(
-            f"λ={h.get('load_factor', float('nan')):.2f}",
-            (it[-1], res[-1]),
-            fontsize=7,
-            textcoords="offset points",
-            xytext=(0, -10),
-            ha="center",
-        )
-        start += len(res)
-    ax.set_xlabel("Newton iteration (all steps; each step starts at its first residual)")
-    ax.set_ylabel("force residual ratio")
-    ax.grid(True, which="both", alpha=0.3)
+        ax.semilogy(it, np.maximum(res, floor), "o-", ms=3, color="C0")
+        if start > 0:
+            ax.axvline(start - 0.5, color="0.85", lw=0.8, zorder=0)
+    labels = [f"λ={h.get('load_factor', float('nan')):.3g}" for h in steps]
+    lo, hi = -0.8, total - 0.2
+    # A label's width in iterations: 0.6 em a character at 8 pt, plus a margin, over
+    # the axes width (that of the figure's subplot before the layout trims it).
+    axes_in = ax.get_position().width * ax.figure.get_figwidth()
+    chars = max(len(s) for s in labels)
+    width = (chars * 0.6 * 8 / 72 + 0.12) / max(axes_in, 1e-3) * (hi - lo)
+    x = np.minimum(starts - 0.3, hi - width)  # the last label stays inside the axes
+    top = mtransforms.blended_transform_factory(ax.transData, ax.transAxes)
+    for i in _key_steps(x, labels, width):
+        ax.text(x[i], 0.98, labels[i], transform=top, fontsize=8, va="top", color="0.25")
+    ax.set_ylim(top=float(res_all.max()) * 300)  # room for the λ labels above the curves
+    ax.set_xlim(lo, hi)
+    ax.set_xlabel(f"Newton iteration, all {len(steps)} load steps in turn")
+    ax.set_ylabel("force-residual ratio [–]")
+    ax.grid(True, which="major", alpha=0.3)
     return ax
 
 
@@ -268,6 +380,40 @@ def section_segments(
     }
 
 
+def _axis_name(e: FloatArray) -> tuple[str, float]:
+    """The name of an in-plane direction and its sign: ``("y", -1.0)`` for −y (drawn as
+    y on a reversed axis, so that the ticks read model coordinates), the vector otherwise."""
+    for k, name in enumerate("xyz"):
+        if abs(abs(e[k]) - 1.0) < 1e-9:
+            return name, float(np.sign(e[k]))
+    return "along (" + ", ".join(f"{v:.3g}" for v in e) + ")", 1.0
+
+
+def _plane_name(o: FloatArray, n: FloatArray) -> str:
+    """``y = 0.0575 m`` for a plane normal to a coordinate axis, else point and normal."""
+    u = n / np.linalg.norm(n)
+    for k, name in enumerate("xyz"):
+        if abs(abs(u[k]) - 1.0) < 1e-9:
+            return f"{name} = {_fmt(float(o[k]))} m"
+    pt = ", ".join(_fmt(float(v)) for v in o)
+    return f"through ({pt}) m, normal ({', '.join(f'{v:.3g}' for v in u)})"
+
+
+def section_figsize(extent: Sequence[float], width: float = 8.0) -> tuple[float, float]:
+    """A figure size (in) for a section of ``extent`` = (width, height) m, equal aspect.
+
+    The axes take the section's shape, at most ``width`` less the labels wide
+    and 5 in high, plus room for the tick and axis labels, the title and the
+    legend: above a wide section (a wall seen from the front), to the right of
+    a tall one.
+    """
+    w, h = (max(float(v), 1e-12) for v in extent)
+    labels_w, labels_h, legend_w = 1.1, 1.1, 1.3  # ticks, axis labels, title, legend (in)
+    side = 0.0 if w >= h else legend_w
+    k = min((width - labels_w - side) / w, 5.0 / h)
+    return max(4.5, k * w + labels_w + side), max(2.2, k * h + labels_h)
+
+
 def section(
     model: Model,
     result: Result | None,
@@ -286,7 +432,16 @@ def section(
         A point of the plane.
     normal : (3,) float
         Its normal; the figure's axes are the in-plane directions (e1, e2)
-        returned in ``section_segments(...)["axes"]``.
+        returned in ``section_segments(...)["axes"]``, in model coordinates
+        (``p · e1``, ``p · e2``: the plane coordinates of
+        :func:`section_segments` shifted by the origin's), so a section normal
+        to y reads x and z.
+
+    Notes
+    -----
+    A new figure is sized from the section's extent (:func:`section_figsize`),
+    with equal aspect, and the legend and the title sit outside the axes: above
+    a wide section, to the right of a tall one.
 
     Returns
     -------
@@ -294,22 +449,64 @@ def section(
     """
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
 
     seg = section_segments(model, result, origin, normal)
-    ax = _axes(ax, figsize=(6, 4))
-    ax.add_collection(LineCollection(seg["boundary"], colors="0.6", linewidths=0.8))
-    colours = [STATE_COLOURS[s] for s in seg["state"]]
-    ax.add_collection(LineCollection(seg["pieces"], colors=colours, linewidths=2.5))
-    allp = np.concatenate([seg["boundary"].reshape(-1, 2), seg["pieces"].reshape(-1, 2)])
-    if len(allp):
-        lo, hi = allp.min(axis=0), allp.max(axis=0)
-        pad = 0.05 * max(float(np.max(hi - lo)), 1e-12)
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-    ax.set_aspect("equal")
+    o = np.asarray(origin, dtype=float).reshape(3)
     e1, e2 = seg["axes"]
-    ax.set_xlabel(f"along {np.round(e1, 3).tolist()} [m]")
-    ax.set_ylabel(f"along {np.round(e2, 3).tolist()} [m]")
+    (name1, sign1), (name2, sign2) = _axis_name(e1), _axis_name(e2)
+    # Model coordinates along ±e1, ±e2; a reversed axis keeps the view of the plane.
+    sign = np.array([sign1, sign2])
+    shift = np.array([o @ e1, o @ e2])
+    bnd, pcs = (seg["boundary"] + shift) * sign, (seg["pieces"] + shift) * sign
+    allp = np.concatenate([bnd.reshape(-1, 2), pcs.reshape(-1, 2)])
+    lo, hi = (allp.min(axis=0), allp.max(axis=0)) if len(allp) else (np.zeros(2), np.ones(2))
+    pad = 0.03 * (hi - lo) + 0.01 * max(float((hi - lo).max()), 1e-12)
+    extent = hi - lo + 2 * pad
+    wide = extent[0] >= extent[1]
+    ax = _axes(ax, figsize=section_figsize((float(extent[0]), float(extent[1]))))
+    ax.add_collection(LineCollection(bnd, colors="0.55", linewidths=0.8))
+    colours = [STATE_COLOURS[s] for s in seg["state"]]
+    ax.add_collection(LineCollection(pcs, colors=colours, linewidths=2.2, capstyle="butt"))
+    ax.set_xlim(*((lo[0] - pad[0], hi[0] + pad[0])[:: int(sign1)]))
+    ax.set_ylim(*((lo[1] - pad[1], hi[1] + pad[1])[:: int(sign2)]))
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"{name1} [m]")
+    ax.set_ylabel(f"{name2} [m]")
+    if extent[1] > 2 * extent[0]:  # a narrow axis: fewer ticks, so that their labels fit
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+    plane = _plane_name(o, np.asarray(normal, dtype=float))
+    sep = ", " if wide else "\n"  # a tall section: a narrow title, on two lines
+    if result is None:
+        title = f"contacts{sep}section {plane}"
+    else:
+        title = f"contact states at λ = {float(result.load_factor):.3g}{sep}section {plane}"
+    ax.set_title(title, loc="left", fontsize=10)
     handles = [Line2D([], [], color=col, lw=2.5) for col in STATE_COLOURS]
-    ax.legend(handles, STATE_NAMES, loc="upper right", fontsize=8)
+    names = list(STATE_NAMES)
+    if result is None:
+        handles, names = handles[:1], ["contact"]
+    if wide:
+        ax.legend(
+            handles,
+            names,
+            loc="lower right",
+            bbox_to_anchor=(1.0, 1.0),
+            ncol=len(names),
+            fontsize=8,
+            frameon=False,
+            borderaxespad=0.2,
+            handlelength=1.5,
+            columnspacing=1.0,
+        )
+    else:
+        ax.legend(
+            handles,
+            names,
+            loc="upper left",
+            bbox_to_anchor=(1.02, 1.0),
+            fontsize=8,
+            frameon=False,
+            borderaxespad=0.0,
+        )
     return ax

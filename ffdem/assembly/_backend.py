@@ -8,9 +8,66 @@ for it: ``lean`` builds on ``kinematics`` (``skew``), and the choice living in
 
 from __future__ import annotations
 
+import logging
 import os
+import sys
 from functools import cache
 from types import ModuleType
+from typing import Any, TextIO
+
+_log = logging.getLogger(__name__)
+
+#: Said once per process when numba's on-disk cache holds no compiled kernels.
+COMPILE_NOTICE = (
+    "ffdem: compiling the numba kernels (first run after an install or upgrade: "
+    "10-30 s; later runs load them from numba's cache)"
+)
+
+
+def _cache_is_warm(module: ModuleType) -> bool:
+    """Whether numba's on-disk cache holds fresh machine code for ``module``'s kernels.
+
+    True when the index file of any ``cache=True`` dispatcher of the module is
+    fresh (numba's own check: same numba version, same source stamp); a kernel
+    that is only ever inlined has none, and one used by a later kind of run
+    compiles in a moment. The cache API is numba's private one: when it cannot
+    be read this says True (nothing is announced), never raises.
+    """
+    seen = False
+    for obj in vars(module).values():
+        index: Any = getattr(getattr(obj, "_cache", None), "_cache_file", None)
+        if index is None or not hasattr(index, "_load_index"):
+            continue
+        seen = True
+        try:
+            if index._load_index():
+                return True
+        except Exception:  # a private API: any failure means "unknown"
+            return True
+    return not seen
+
+
+def announce_compile(module: ModuleType, stream: TextIO | None = None) -> bool:
+    """Say, before the first call compiles them, that the numba kernels are not cached.
+
+    Logs :data:`COMPILE_NOTICE` at INFO on ``ffdem.assembly._backend``, and writes
+    it as one line to ``stream`` (default ``sys.stderr``) when that stream is a
+    terminal and the log record would not be shown anyway. Pipes, files, notebooks
+    and test runs (stderr captured) get only the log record.
+
+    Returns
+    -------
+    bool
+        Whether the kernels are to be compiled (the cache is cold).
+    """
+    if _cache_is_warm(module):
+        return False
+    _log.info(COMPILE_NOTICE)
+    stream = sys.stderr if stream is None else stream
+    isatty = getattr(stream, "isatty", None)
+    if not _log.isEnabledFor(logging.INFO) and callable(isatty) and isatty():
+        print(COMPILE_NOTICE, file=stream, flush=True)
+    return True
 
 
 @cache
@@ -25,12 +82,15 @@ def numba_kernels() -> ModuleType | None:
     Notes
     -----
     Imported on first call, not at module level: numba is optional
-    (``pip install ffdem[fast]``) and importing it takes a while.
+    (``pip install ffdem[fast]``) and importing it takes a while. The first run
+    after an install compiles the kernels (seconds): :func:`announce_compile`
+    says so, once.
     """
     try:
         from . import _numba_kernels
     except ImportError:
         return None
+    announce_compile(_numba_kernels)
     return _numba_kernels
 
 

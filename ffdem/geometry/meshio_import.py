@@ -8,6 +8,7 @@ rule gives the outward normal of a positively oriented cell.
 
 from __future__ import annotations
 
+import logging
 import os
 from typing import Any
 
@@ -16,8 +17,10 @@ import numpy as np
 from ..errors import InputError
 from .assemble import COPLANAR_TOL, FaceList, assemble_blocks
 from .blocksystem import BlockSystem
-from .faces import IntArray
+from .faces import FloatArray, IntArray
 from .polyhedra import polyhedron_cells
+
+_log = logging.getLogger(__name__)
 
 CELL_FACES: dict[str, list[tuple[int, ...]]] = {
     "tetra": [(0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2)],
@@ -34,6 +37,64 @@ CELL_FACES: dict[str, list[tuple[int, ...]]] = {
     "pyramid": [(0, 3, 2, 1), (0, 1, 4), (1, 2, 4), (2, 3, 4), (3, 0, 4)],
 }
 _IGNORED = {"vertex", "line", "line3", "triangle", "quad", "triangle6", "quad8", "quad9", "polygon"}
+#: Columns that put a hexahedron numbered the mirrored way (bottom quad clockwise seen
+#: from the top one, as a mirrored mesh gives it) into VTK's order.
+HEX_MIRROR = [0, 3, 2, 1, 4, 7, 6, 5]
+#: scikit-fem's own node order of ``MeshHex.t`` in VTK's (``skfem.io.meshio``'s mapping).
+SKFEM_HEX_TO_VTK = [0, 3, 6, 2, 1, 5, 7, 4]
+
+
+def _hex_volumes(points: FloatArray, conn: IntArray) -> FloatArray:
+    """Signed volumes (m³) of hexahedra read in VTK's node order.
+
+    Each face is split into four triangles about its vertex mean (so a warped face
+    counts too); positive for the right-handed order, negative for the mirrored one.
+    """
+    x = points[conn]
+    x = x - x.mean(axis=1, keepdims=True)
+    vol = np.zeros(len(conn))
+    for local in CELL_FACES["hexahedron"]:
+        q = x[:, list(local)]
+        c = q.mean(axis=1)
+        for k in range(4):
+            vol += np.einsum("ij,ij->i", c, np.cross(q[:, k], q[:, (k + 1) % 4]))
+    return vol / 6.0
+
+
+def _orient_hexahedra(points: FloatArray, conn: IntArray, bi: int) -> IntArray:
+    """``conn`` renumbered right-handed (VTK's order) when it is mirrored throughout.
+
+    A hexahedron of negative volume is the mirror image of a valid one: reversing
+    its bottom and top quads (:data:`HEX_MIRROR`) makes it positive, with the same
+    faces. A cell block numbered that way throughout (a mesh generator's convention,
+    a mirrored mesh) is renumbered; a block where only some cells are mirrored is
+    left as it is, for the volume check to refuse those cells (a tangled or
+    corrupted mesh). Cells of zero volume are refused there too; when such a cell
+    is valid in scikit-fem's own node order the error says so here.
+    """
+    x = points[conn]
+    size = np.ptp(x, axis=1).max(axis=1)
+    vol = _hex_volumes(points, conn)
+    tiny = 1e-12 * size**3
+    flat = ~(np.abs(vol) > tiny)
+    if np.any(flat):
+        c = int(np.flatnonzero(flat)[0])
+        if _hex_volumes(points, conn[c : c + 1, SKFEM_HEX_TO_VTK])[0] > tiny[c]:
+            raise InputError(
+                f"hexahedron {c} of cell block {bi} is not in VTK's node order (its faces "
+                "cross), but it is valid in scikit-fem's own MeshHex.t order: convert with "
+                "skfem.io.meshio.to_meshio(mesh), or reorder the columns with "
+                f"cells[:, {SKFEM_HEX_TO_VTK}]"
+            )
+    if not np.all(vol < -tiny):
+        return conn
+    _log.info(
+        "from_meshio: the %d hexahedra of cell block %d are numbered the mirrored way "
+        "(negative volume); renumbered to VTK's order",
+        len(conn),
+        bi,
+    )
+    return conn[:, HEX_MIRROR]
 
 
 def _read(mesh_or_path: Any) -> Any:
@@ -143,12 +204,16 @@ def from_meshio(
     -------
     BlockSystem
         With ``cell_data`` (3-D cells only) and ``cell_sets`` carried over as groups.
+        A cell block of hexahedra all numbered the mirrored way (negative volume in
+        VTK's order, e.g. a mirrored mesh) is renumbered, and ``mesh_cells`` hold
+        the VTK order; other inverted cells are refused.
 
     Raises
     ------
     InputError
         For non-finite coordinates, an unsupported 3-D cell type, cells of zero
-        or negative volume (degenerate or inverted), cells with coincident
+        or negative volume (degenerate or inverted; a block of hexahedra mirrored
+        throughout is renumbered instead, see above), cells with coincident
         vertices, non-planar faces, faces shared by more than two cells,
         cells that overlap, a cell block with no cells, an argument that is not
         a mesh, a file that cannot be read, and meshes with no 3-D cells.
@@ -173,6 +238,11 @@ def from_meshio(
         raise InputError(
             "the mesh has no 3-D cells (tetra, hexahedron, wedge, pyramid or polyhedron)"
         )
+    for k, (ctype, conn, bi) in enumerate(blocks_cells):
+        # Bad indices and coordinates are refused below, naming the point.
+        if ctype == "hexahedron" and conn.min() >= 0 and conn.max() < len(points):
+            if np.isfinite(points[conn]).all():
+                blocks_cells[k] = (ctype, _orient_hexahedra(points, conn, bi), bi)
     faces, n_cells, has_poly = _face_list(blocks_cells)
     used = np.unique(faces.nodes)
     if used.min() < 0 or used.max() >= len(points):

@@ -127,3 +127,67 @@ def test_hanging_nodes_two_to_one_hex_refinement() -> None:
     R = np.array([0.01, -0.02, 0.03])
     q = np.hstack([[1.0, 2.0, 3.0] + np.cross(R, s.centroids), np.broadcast_to(R, (s.n_blocks, 3))])
     assert np.abs(internal_force(s, q, D)).max() <= 1e-12 * 1e9 * 0.25 * np.abs(q).max()
+
+
+def test_scikit_fem_hex_mesh_mirrored_or_not_imports_with_positive_volumes(caplog) -> None:
+    """Issue: a scikit-fem hexahedral mesh was refused as inverted instead of reoriented.
+    skfem.MeshHex().refined(1) through skfem.io.meshio, as it is and mirrored (x -> -x: every
+    hexahedron numbered the mirrored way): eight blocks of 1/8 m³ each, summing to the mesh
+    volume, with VTK-ordered mesh_cells; and scikit-fem's own node order is refused by name."""
+    skfem = pytest.importorskip("skfem")
+    from skfem.io.meshio import to_meshio
+
+    from ffdem.geometry.meshio_import import SKFEM_HEX_TO_VTK, _hex_volumes
+
+    base = skfem.MeshHex().refined(1)
+    mirrored = skfem.MeshHex(base.p * np.array([[-1.0], [1.0], [1.0]]), base.t)
+    for mesh, n_mirrored in [(base, 0), (mirrored, 8)]:
+        mio = to_meshio(mesh)
+        caplog.clear()
+        with caplog.at_level("INFO", logger="ffdem.geometry.meshio_import"):
+            s = ffdem.from_meshio(mio)
+        assert ("the 8 hexahedra of cell block 0" in caplog.text) == (n_mirrored == 8)
+        assert np.all(s.volumes > 0)
+        np.testing.assert_allclose(s.volumes, 0.125, rtol=1e-12)
+        np.testing.assert_allclose(s.volumes.sum(), 1.0, rtol=1e-12)  # the unit cube
+        assert s.contacts.n_contacts == 12
+        np.testing.assert_allclose(s.boundary.areas.sum(), 6.0, rtol=1e-12)
+        cells = s.mesh_cells[0][1]
+        assert np.all(_hex_volumes(s.mesh_points, cells) > 0)  # written in VTK's order
+        centre = 0.5 * (mio.points.min(axis=0) + mio.points.max(axis=0))
+        outward = np.einsum("ij,ij->i", s.boundary.normals, s.boundary.centroids - centre)
+        assert np.all(outward > 0)  # boundary normals point out of the cube
+    # scikit-fem's own MeshHex.t order is not VTK's (its faces cross): refused, naming the
+    # permutation, which then imports.
+    raw = meshio.Mesh(base.p.T, [("hexahedron", base.t.T)])
+    with pytest.raises(InputError, match=r"scikit-fem's own MeshHex.t order.*to_meshio"):
+        ffdem.from_meshio(raw)
+    fixed = ffdem.from_meshio(
+        meshio.Mesh(base.p.T, [("hexahedron", base.t.T[:, SKFEM_HEX_TO_VTK])])
+    )
+    np.testing.assert_allclose(fixed.volumes.sum(), 1.0, rtol=1e-12)
+
+
+def test_reoriented_hexahedra_are_still_checked() -> None:
+    """Renumbering mirrored hexahedra must not hide a bad mesh: a mirrored cell among
+    right-handed ones is an inverted cell (refused), so is one cell given twice, once in
+    each order, and a mirrored flat cell is still degenerate. A block mirrored
+    throughout is renumbered back to VTK's order."""
+    from ffdem.geometry.meshio_import import HEX_MIRROR
+
+    g = ffdem.box_grid((2, 1, 1), 1.0)
+    cells = g.mesh_cells[0][1]
+    mixed = np.vstack([cells[:1], cells[1:, HEX_MIRROR]])
+    with pytest.raises(InputError, match="cell 1 has non-positive volume"):
+        ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("hexahedron", mixed)]))
+    twice = np.vstack([cells[:1], cells[:1, HEX_MIRROR]])
+    with pytest.raises(InputError, match="cell 1 has non-positive volume"):
+        ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("hexahedron", twice)]))
+    flat = g.mesh_points.copy()
+    flat[:, 2] = 0.0
+    with pytest.raises(InputError, match="non-positive volume|coincident"):
+        ffdem.from_meshio(meshio.Mesh(flat, [("hexahedron", cells[:, HEX_MIRROR])]))
+    both = ffdem.from_meshio(meshio.Mesh(g.mesh_points, [("hexahedron", cells[:, HEX_MIRROR])]))
+    np.testing.assert_allclose(both.volumes, [1.0, 1.0])
+    assert both.contacts.pairs.tolist() == [[0, 1]]
+    np.testing.assert_array_equal(both.mesh_cells[0][1], cells)  # back to VTK's order
