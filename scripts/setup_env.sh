@@ -25,6 +25,9 @@ fi
 # Reinstall only when the project's dependency list changed since the last install.
 stamp=.venv/.ffdem-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    # The SPDX license field needs setuptools >= 77, in .venv too: the wheel check
+    # (scripts/check_wheel.sh) builds without build isolation.
+    .venv/bin/pip install -q "setuptools>=77"
     .venv/bin/pip install -q -e ".[test]"
     touch "$stamp"
 fi

@@ -38,7 +38,10 @@ def test_version_has_one_source() -> None:
 def test_metadata_license_and_typing_marker() -> None:
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert meta["authors"] == [{"name": "the ffdem developers"}]
-    assert "License :: OSI Approved :: BSD License" in meta["classifiers"]
+    # Why: the license as an SPDX expression (PEP 639); the table form and a license
+    # classifier beside it are deprecated and made every build warn.
+    assert meta["license"] == "BSD-3-Clause" and meta["license-files"] == ["LICENSE"]
+    assert not any(c.startswith("License ::") for c in meta["classifiers"])
     assert meta["keywords"]
     assert "BSD 3-Clause" in (ROOT / "LICENSE").read_text()
     assert "the ffdem developers" in (ROOT / "LICENSE").read_text()
