@@ -9,19 +9,28 @@ block forces and moments about the centroids, plus the Love–Weber dyads
 
 from __future__ import annotations
 
+import dataclasses
+import html
+import json
+import os
+import tempfile
+import warnings
 import weakref
+import zipfile
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import InputError
 from .geometry import BlockSystem
+from .geometry.blocksystem import checked_array, system_arrays, system_from_arrays
 from .geometry.faces import FloatArray, IntArray, ranges
 from .kinds import ConstantStrain, DofLayout, Rigid, check_kind, registered_kinds
 from .kinds.constant_strain import STRAIN_NAMES
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
-from .laws.continuum import bonding_calibration, check_moduli
+from .laws.continuum import BondingCalibration, bonding_calibration, check_moduli
 from .laws.insitu import InitialState, initial_state
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
@@ -44,7 +53,13 @@ def as_index(sel: Any, n: int, what: str) -> IntArray:
     InputError
         For a mask of the wrong length, non-integer indices or indices out of range.
     """
-    arr = np.asarray(sel)
+    try:
+        arr = np.asarray(sel)
+    except (TypeError, ValueError) as exc:  # ragged nested lists: NumPy's inhomogeneous shape
+        raise InputError(
+            f"{what} selection must be a boolean mask of length {n} or a flat list of integer "
+            f"indices, got the ragged sequence {_short(sel)}"
+        ) from exc
     if arr.dtype == bool:
         if arr.shape != (n,):
             raise InputError(
@@ -55,7 +70,9 @@ def as_index(sel: Any, n: int, what: str) -> IntArray:
     if arr.size == 0:
         return np.zeros(0, dtype=np.int64)
     if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
-        raise InputError(f"{what} must be a boolean mask of length {n} or integer indices")
+        raise InputError(
+            f"{what} must be a boolean mask of length {n} or integer indices, got {_short(sel)}"
+        )
     bad = (arr < -n) | (arr >= n)
     if np.any(bad):
         raise InputError(f"{what} index {int(arr[bad][0])} is out of range for {n} {what}s")
@@ -67,6 +84,12 @@ def as_index(sel: Any, n: int, what: str) -> IntArray:
         )
     # Order is kept: per-row values (k, 3) follow the indices as given.
     return np.where(arr < 0, arr + n, arr).astype(np.int64)
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for messages."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def dof_names(dofs: Any) -> list[str]:
@@ -171,6 +194,56 @@ class Model:
         self.extra_fixed: dict[str, np.ndarray] = {}
         #: In-situ state from :meth:`set_initial_stress` (``ffdem.laws.insitu.InitialState``).
         self.initial_stress: Any = None
+
+    # -- display ------------------------------------------------------------
+    def summary(self) -> list[tuple[str, str]]:
+        """What the model holds, as (label, text) rows: the body of its repr and HTML table."""
+        system, c = self.system, self.system.contacts
+        fixed, pres = int(self.fixed.sum()), int(self.prescribed.sum())
+        extra = sum(int(v.sum()) for v in self.extra_fixed.values())
+        held = self.constrained.any(axis=1)
+        for v in self.extra_fixed.values():
+            held = held | v
+        if fixed + pres + extra:
+            supports = f"{int(held.sum())} blocks: {fixed} fixed and {pres} prescribed rigid DOFs"
+            if extra:
+                names = " ".join(k for k, v in self.extra_fixed.items() if v.any())
+                supports += f", {extra} further DOFs fixed ({names})"
+        else:
+            supports = "none (a floating model)"
+        loaded = np.any(self.loads != 0, axis=1) | np.any(self.load_dyads != 0, axis=(1, 2))
+        if loaded.any():
+            total = ", ".join(f"{v:.4g}" for v in self.loads[:, :3].sum(axis=0))
+            loads = f"on {int(loaded.sum())} blocks, total force ({total}) N"
+        else:
+            loads = "none"
+        st = self.initial_stress
+        return [
+            ("blocks", f"{system.n_blocks}"),
+            ("contacts", f"{c.n_contacts}"),
+            ("contact points", f"{len(c.qp_weights)}"),
+            ("boundary faces", f"{system.boundary.n_faces}"),
+            ("kinds", _counted(self.kinds, self.kind_index, repr)),
+            ("laws", _counted(self.laws, self.law_index, law_text) or "none (no contacts)"),
+            ("supports", supports),
+            ("loads", loads),
+            ("in-situ stress", "no" if st is None else f"yes (tol {st.tol:g})"),
+        ]
+
+    def __repr__(self) -> str:
+        # A few lines instead of the object's address: what a session or a
+        # notebook shows for ``model`` (the arrays themselves: model.fixed, .loads ...).
+        rows = dict(self.summary())
+        head = (
+            f"{rows.pop('blocks')} blocks, {rows.pop('contacts')} contacts, "
+            f"{rows.pop('contact points')} contact points, {rows.pop('boundary faces')} "
+            "boundary faces"
+        )
+        return "<Model: " + head + "".join(f"\n  {k}: {v}" for k, v in rows.items()) + ">"
+
+    def _repr_html_(self) -> str:
+        """The :meth:`summary` as a small HTML table, for notebooks."""
+        return html_table("ffdem.Model", self.summary())
 
     @property
     def solver_cache(self) -> dict[Any, Any]:
@@ -506,6 +579,14 @@ class Model:
         force : (3,) or (k, 3), N
         point : (3,) or (k, 3), m, optional
             A point away from the centroid adds the moment ``(point − x_b) × F``.
+
+        Warns
+        -----
+        UserWarning
+            The selection is empty (nothing is added), or every selected block
+            has all its DOFs fixed or prescribed at the time of this call (the
+            force then only loads the supports: a solve moves nothing for it).
+            Supports added later are not checked.
         """
         idx = as_index(blocks, self.system.n_blocks, "block")
         F = _rows(force, len(idx), "force")
@@ -516,6 +597,41 @@ class Model:
         else:
             r = (_rows(point, len(idx), "point") - loc.origin) - loc.centroids[idx]
         self._accumulate(idx, F, r)
+        self._warn_idle_load("add_force", idx)
+
+    def fully_constrained(self) -> np.ndarray:
+        """(N,) bool: blocks whose every DOF, rigid and of their kind, is fixed or prescribed.
+
+        A load on such a block moves nothing; it goes straight to the supports.
+        """
+        held: np.ndarray = np.asarray(self.constrained.all(axis=1))
+        for k, kind in enumerate(self.kinds):
+            mine = self.kind_index == k
+            for d in kind.dof_names[6:]:
+                fixed = self.extra_fixed.get(d)
+                held[mine] &= False if fixed is None else fixed[mine]
+        return held
+
+    def _warn_idle_load(self, what: str, blocks: IntArray) -> None:
+        """Warn at the caller's line when a load just added can move nothing.
+
+        An empty selection, or loads on blocks that are all fully constrained
+        (:meth:`fully_constrained`), give a converged answer of zero
+        displacement without any sign that the load missed; this says so.
+        """
+        if len(blocks) == 0:
+            warnings.warn(
+                f"{what}: the selection is empty; no load was added", UserWarning, stacklevel=3
+            )
+            return
+        on = np.unique(blocks)
+        if self.fully_constrained()[on].all():
+            warnings.warn(
+                f"{what}: every loaded block ({len(on)} block(s), e.g. block {int(on[0])}) has "
+                "all its DOFs fixed or prescribed; the load goes to the supports and moves nothing",
+                UserWarning,
+                stacklevel=3,
+            )
 
     def _accumulate(self, idx: IntArray, F: FloatArray, r: FloatArray) -> None:
         """Add forces F (k, 3), N, with lever arms r (k, 3), m, to blocks ``idx``."""
@@ -537,6 +653,13 @@ class Model:
         traction : (3,) array or callable ``f(points (q, 3)) -> (q, 3)``, Pa
             Integrated with the face quadrature (exact for tractions linear
             in position), giving forces and moments about the block centroids.
+
+        Warns
+        -----
+        UserWarning
+            No face is selected, or every block that owns a selected face has
+            all its DOFs fixed or prescribed at the time of this call (see
+            :meth:`add_force`).
         """
         bnd = self.system.boundary
         idx = as_index(faces, bnd.n_faces, "boundary face")
@@ -554,6 +677,7 @@ class Model:
         xf = np.stack([np.bincount(bnd.qp_face, wp[:, d], nf) for d in range(3)], axis=1)
         off = loc.boundary_qp[q] - xf[bnd.qp_face[q]] / bnd.areas[bnd.qp_face[q], None]
         _add_dyads(self.load_couples, blk, off, F)
+        self._warn_idle_load("add_traction", bnd.blocks[idx])
 
     def add_gravity(self, density: Any, g: Sequence[float] = (0.0, 0.0, -9.81)) -> None:
         """Add the weight of the blocks: ``ρ V g`` at every centroid.
@@ -562,6 +686,12 @@ class Model:
         ----------
         density : float or (N,) array, kg/m³
         g : (3,) float, m/s²
+
+        Warns
+        -----
+        UserWarning
+            Every block has all its DOFs fixed or prescribed at the time of
+            this call (the weight then only loads the supports).
         """
         n = self.system.n_blocks
         rho = real_array(density, "density")
@@ -575,6 +705,7 @@ class Model:
         if gv.shape != (3,) or not np.all(np.isfinite(gv)):
             raise InputError(f"g must be 3 finite numbers, got {g!r}")
         self.loads[:, :3] += (rho * self.system.volumes)[:, None] * gv
+        self._warn_idle_load("add_gravity", np.arange(n))
 
     def clear_loads(self) -> None:
         """Remove every load."""
@@ -615,12 +746,323 @@ class Model:
         for name in LOAD_FIELDS:
             getattr(self, name)[:] += f * getattr(other, name)
 
+    # -- files ------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the model to ``path``, for :meth:`Model.load`: an exact copy.
+
+        The file is a NumPy ``.npz`` archive (whatever the name's suffix) of
+        plain arrays and a JSON header, read back without pickle, so loading
+        a file from elsewhere runs no code from it (docs/models.md, "Saving a
+        model"). It holds every array of the block system as it is (no geometry
+        is computed again on load), the laws, the block kinds, supports
+        (``fixed``, ``prescribed`` and their values, ``extra_fixed``), loads
+        (:data:`LOAD_FIELDS`), the in-situ state and the continuum calibration.
+        The solver cache is not state and is not saved. The file is written
+        to a temporary name beside ``path`` and renamed over it, so a failed
+        write leaves no torn file.
+
+        Raises
+        ------
+        InputError
+            ``path`` is not a path, is a folder or lies in a missing folder; a
+            block kind that is not a dataclass of numbers and strings; a
+            ``cell_data`` array of Python objects.
+
+        Warns
+        -----
+        UserWarning
+            Attributes set on the model by hand (not part of a model's
+            definition) are named and left out.
+        """
+        if not isinstance(path, (str, os.PathLike)):
+            raise InputError(f"Model.save: path must be a file path, got {path!r}")
+        p = Path(path)
+        if p.is_dir():
+            raise InputError(f"Model.save: {p} is a folder")
+        if not p.parent.is_dir():
+            raise InputError(f"Model.save: the folder {p.parent} does not exist")
+        other = sorted(set(vars(self)) - set(_SAVED))
+        if other:
+            warnings.warn(
+                f"Model.save: the attributes {other} are not part of a model and are not saved",
+                UserWarning,
+                stacklevel=2,
+            )
+        header, arrays = self._to_arrays()
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, header=np.str_(json.dumps(header)), **arrays)
+            os.replace(tmp, p)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    def _to_arrays(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The JSON header and the arrays :meth:`save` writes (see :meth:`load`)."""
+        sys_header, sys_arrays = system_arrays(self.system)
+        arrays: dict[str, Any] = {f"system.{k}": v for k, v in sys_arrays.items()}
+        arrays.update({f"model.{k}": getattr(self, k) for k in _STATE})
+        names = list(self.extra_fixed)
+        arrays.update({f"extra_fixed.{i}": self.extra_fixed[d] for i, d in enumerate(names)})
+        st = self.initial_stress
+        if st is not None:
+            arrays.update({f"initial_stress.{k}": getattr(st, k) for k in _INSITU})
+        cal = getattr(self, "calibration", None)
+        header = {
+            "format": SAVE_FORMAT,
+            "version": SAVE_VERSION,
+            "n_blocks": self.system.n_blocks,
+            "n_contacts": self.system.contacts.n_contacts,
+            "laws": [_law_record(law) for law in self.laws],
+            "kinds": [_kind_record(kind) for kind in self.kinds],
+            "extra_fixed": names,
+            "initial_stress": None if st is None else {"tol": st.tol},
+            "calibration": None if cal is None else dataclasses.asdict(cal),
+            "system": sys_header,
+        }
+        return header, arrays
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Model:
+        """The model that :meth:`save` wrote to ``path``, checked as it is read.
+
+        Every array comes back identical (values, dtype and shape), so a
+        solve of the loaded model gives the bits of a solve of the saved one.
+        Block kinds other than ``Rigid`` and ``ConstantStrain`` must be
+        registered (their module imported) before loading.
+
+        Raises
+        ------
+        InputError
+            ``path`` is missing or not a file, or is not a saved model (not an
+            ``.npz`` archive, no ffdem header, another format version), or
+            what it holds is inconsistent: the message names the file and the
+            array, law or kind that is wrong.
+        """
+        if not isinstance(path, (str, os.PathLike)):
+            raise InputError(f"Model.load: path must be a file path, got {path!r}")
+        p = Path(path)
+        where = f"Model.load: {p}"
+        if not p.is_file():
+            raise InputError(f"{where} does not exist or is not a file")
+        try:
+            data = np.load(p, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):  # a bare .npy array
+                raise InputError(f"{where} is not a saved ffdem model (a single array)")
+            with data:
+                arrays = {k: data[k] for k in data.files}
+        except InputError:
+            raise
+        except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            raise InputError(
+                f"{where} is not a saved ffdem model (empty, truncated or another kind of "
+                f"file: {type(exc).__name__}: {exc})"
+            ) from exc
+        header = _read_header(arrays.pop("header", None), where)
+        return cls._from_arrays(header, arrays, where)
+
+    @classmethod
+    def _from_arrays(
+        cls, header: dict[str, Any], arrays: dict[str, np.ndarray], where: str
+    ) -> Model:
+        """The model of a checked header and its arrays (:meth:`load`)."""
+        sys_arrays = {k[7:]: v for k, v in arrays.items() if k.startswith("system.")}
+        system = system_from_arrays(header["system"], sys_arrays, f"{where}: block system")
+        n, m = system.n_blocks, system.contacts.n_contacts
+        if (header.get("n_blocks"), header.get("n_contacts")) != (n, m):
+            raise InputError(f"{where}: the header's block and contact counts do not match")
+        laws = [
+            _law_from(rec, f"{where}: law {i}")
+            for i, rec in enumerate(_list(header, "laws", where))
+        ]
+        kinds = [
+            _kind_from(rec, f"{where}: kind {i}")
+            for i, rec in enumerate(_list(header, "kinds", where))
+        ]
+        if not laws or not kinds:
+            raise InputError(f"{where}: a model has at least one law and one kind")
+        model = cls(system, laws[0])
+        model.laws = [model._check_law(law) for law in laws]
+        model.kinds = kinds
+        shapes = _state_shapes(n, m)
+        for k in _STATE:
+            kind = {"law_index": "iu", "kind_index": "iu", "fixed": "b", "prescribed": "b"}.get(
+                k, "f"
+            )
+            a = checked_array(arrays, f"model.{k}", where, kind, shapes[k])
+            setattr(model, k, np.require(a, requirements=["W"]))
+        for k, count in (("law_index", len(laws)), ("kind_index", len(kinds))):
+            a = getattr(model, k)
+            if a.size and (a.min() < 0 or a.max() >= count):
+                raise InputError(f"{where}: model.{k} refers past the {count} stored entries")
+        both = model.fixed & model.prescribed
+        if both.any():
+            b, d = np.argwhere(both)[0]
+            raise InputError(f"{where}: block {b} DOF {DOF_NAMES[d]} is both fixed and prescribed")
+        names = _list(header, "extra_fixed", where)
+        model.extra_fixed = {
+            str(d): np.require(
+                checked_array(arrays, f"extra_fixed.{i}", where, "b", (n,)), requirements=["W"]
+            )
+            for i, d in enumerate(names)
+        }
+        st = header.get("initial_stress")
+        if st is not None:
+            q = len(system.contacts.qp_weights)
+            ins = {
+                "tractions": (q, 3),
+                "block_stress": (n, 3, 3),
+                "loads": (n, 6),
+                "load_dyads": (n, 3, 3),
+            }
+            try:
+                tol = float(st["tol"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"{where}: malformed in-situ stress header ({exc!r})") from exc
+            model.initial_stress = InitialState(
+                **{
+                    k: checked_array(arrays, f"initial_stress.{k}", where, "f", ins[k])
+                    for k in _INSITU
+                },
+                tol=tol,
+            )
+        cal = header.get("calibration")
+        if cal is not None:
+            try:
+                model.calibration = BondingCalibration(**{k: float(v) for k, v in cal.items()})
+            except (AttributeError, TypeError, ValueError) as exc:
+                raise InputError(f"{where}: malformed calibration ({exc!r})") from exc
+        return model
+
 
 #: The load arrays of a :class:`Model`, (N, 6) forces and moments, (N, 3, 3)
 #: dyads and (N, 3, 3) traction couples; whatever copies or resets loads goes
 #: through this list (``Model.clear_loads``, ``Model.add_loads_from``), so a
 #: new load field cannot be forgotten by one of them.
 LOAD_FIELDS = ("loads", "load_dyads", "load_couples")
+
+
+#: Name and version of the file layout :meth:`Model.save` writes; another is refused.
+SAVE_FORMAT = "ffdem.Model"
+SAVE_VERSION = 1
+#: The array attributes of a :class:`Model` that :meth:`Model.save` stores as they are.
+_STATE = ("law_index", "fixed", "prescribed", "prescribed_values", *LOAD_FIELDS, "kind_index")
+#: The arrays of an :class:`~ffdem.laws.insitu.InitialState` (its ``tol`` goes to the header).
+_INSITU = ("tractions", "block_stress", "loads", "load_dyads")
+#: Every attribute a model's definition has; :meth:`Model.save` warns about others.
+_SAVED = ("system", "laws", "kinds", "extra_fixed", "initial_stress", "calibration", *_STATE)
+_LAWS: dict[str, type] = {"Elastic": Elastic, "NoTension": NoTension, "MohrCoulomb": MohrCoulomb}
+
+
+def _state_shapes(n: int, m: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the :data:`_STATE` arrays of a model of n blocks and m contacts."""
+    return {
+        "law_index": (m,),
+        "fixed": (n, 6),
+        "prescribed": (n, 6),
+        "prescribed_values": (n, 6),
+        "loads": (n, 6),
+        "load_dyads": (n, 3, 3),
+        "load_couples": (n, 3, 3),
+        "kind_index": (n,),
+    }
+
+
+def _read_header(raw: np.ndarray | None, where: str) -> dict[str, Any]:
+    """The JSON header of a saved model, with its format and version checked."""
+    if raw is None or raw.shape != () or raw.dtype.kind != "U":
+        raise InputError(f"{where} is not a saved ffdem model (no ffdem header)")
+    try:
+        header = json.loads(str(raw))
+    except ValueError as exc:
+        raise InputError(f"{where}: the header is not valid JSON ({exc})") from exc
+    if not isinstance(header, dict) or header.get("format") != SAVE_FORMAT:
+        raise InputError(f"{where} is not a saved ffdem model (its header is not ffdem's)")
+    if header.get("version") != SAVE_VERSION:
+        raise InputError(
+            f"{where} has format version {header.get('version')!r}; this ffdem reads "
+            f"version {SAVE_VERSION}"
+        )
+    if not isinstance(header.get("system"), dict):
+        raise InputError(f"{where}: the header has no block system entry")
+    return header
+
+
+def _list(header: dict[str, Any], key: str, where: str) -> list[Any]:
+    """``header[key]`` if it is a list, else an InputError naming it."""
+    value = header.get(key)
+    if not isinstance(value, list):
+        raise InputError(f"{where}: the header's {key!r} must be a list, got {value!r}")
+    return value
+
+
+def _law_record(law: JointLaw) -> dict[str, Any]:
+    """A joint law as JSON: its class name and every field (floats round-trip exactly)."""
+    rec: dict[str, Any] = {"type": type(law).__name__}
+    for f in dataclasses.fields(law):
+        v = getattr(law, f.name)
+        rec[f.name] = list(v) if isinstance(v, tuple) else v
+    return rec
+
+
+def _law_from(rec: Any, where: str) -> JointLaw:
+    """The joint law of a :func:`_law_record`; its own checks run again."""
+    cls = _LAWS.get(str(rec.get("type"))) if isinstance(rec, dict) else None
+    if cls is None:
+        raise InputError(f"{where}: not a joint law record ({_short(rec)})")
+    kw = {k: v for k, v in rec.items() if k != "type"}
+    if kw.get("continuum") is not None:
+        kw["continuum"] = tuple(kw["continuum"])
+    try:
+        with warnings.catch_warnings():
+            # Its warnings (an angle that looks like radians) were given when the law
+            # was made; the saved values are accepted as they were then.
+            warnings.simplefilter("ignore", UserWarning)
+            return cls(**kw)
+    except (TypeError, ValueError) as exc:  # InputError is a ValueError
+        raise InputError(f"{where}: {exc}") from exc
+
+
+def _kind_record(kind: Any) -> dict[str, Any]:
+    """A block kind as JSON: its registry name and constructor fields, checked to round-trip."""
+    if dataclasses.is_dataclass(kind):
+        params = {f.name: getattr(kind, f.name) for f in dataclasses.fields(kind) if f.init}
+    elif not getattr(kind, "__dict__", None):
+        params = {}
+    else:
+        raise InputError(
+            f"Model.save: block kind {kind!r} is not a dataclass; only kinds whose state is "
+            "their dataclass fields can be saved"
+        )
+    for k, v in params.items():
+        if isinstance(v, np.generic):
+            params[k] = v = v.item()
+        if not (v is None or isinstance(v, (bool, int, float, str))):
+            raise InputError(
+                f"Model.save: block kind {kind!r}: field {k!r} = {_short(v)} is not a number "
+                "or a string"
+            )
+    rec = {"name": type(kind).name, "params": params}
+    if _kind_from(rec, "Model.save") != kind:
+        raise InputError(f"Model.save: block kind {kind!r} does not rebuild from its fields")
+    return rec
+
+
+def _kind_from(rec: Any, where: str) -> Any:
+    """The block kind of a :func:`_kind_record`, from the registry."""
+    if not isinstance(rec, dict) or not isinstance(rec.get("params"), dict):
+        raise InputError(f"{where}: not a block kind record ({_short(rec)})")
+    cls = registered_kinds().get(str(rec.get("name")))
+    if cls is None:
+        raise InputError(
+            f"{where}: block kind {rec.get('name')!r} is not registered (registered: "
+            f"{', '.join(sorted(registered_kinds()))}); import the module that registers it first"
+        )
+    try:
+        return check_kind(cls(**rec["params"]))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {exc}") from exc
 
 
 def _add_dyads(target: FloatArray, idx: IntArray, r: FloatArray, F: FloatArray) -> None:
@@ -630,3 +1072,33 @@ def _add_dyads(target: FloatArray, idx: IntArray, r: FloatArray, F: FloatArray) 
     flat = target.reshape(n, 9)  # a view: the sums land in target
     for k in range(9):
         flat[:, k] += np.bincount(idx, dyad[:, k], n)
+
+
+def _counted(items: Sequence[Any], index: np.ndarray, text: Callable[[Any], str]) -> str:
+    """``"12 × Rigid(), 4 × ConstantStrain(...)"``: the items in use, equal ones together."""
+    counts: dict[str, int] = {}
+    for i, n in enumerate(np.bincount(index, minlength=len(items))):
+        if n:
+            key = text(items[i])
+            counts[key] = counts.get(key, 0) + int(n)
+    return ", ".join(f"{n} × {k}" for k, n in counts.items())
+
+
+def law_text(law: Any) -> str:
+    """A short repr of a joint law: its stiffnesses and the parameters off their defaults."""
+    parts = []
+    for f in dataclasses.fields(law):
+        v = getattr(law, f.name)
+        if f.repr and (f.default is dataclasses.MISSING or v != f.default):
+            parts.append(f"{f.name}={v:g}" if isinstance(v, float) else f"{f.name}={v!r}")
+    return f"{type(law).__name__}({', '.join(parts)})"
+
+
+def html_table(title: str, rows: Sequence[tuple[str, str]]) -> str:
+    """A two-column HTML table of (label, text) rows under a caption, escaped."""
+    body = "".join(
+        f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+        f"<td style='text-align:left'>{html.escape(v)}</td></tr>"
+        for k, v in rows
+    )
+    return f"<table><caption>{html.escape(title)}</caption>{body}</table>"

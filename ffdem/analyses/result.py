@@ -15,6 +15,7 @@ import numpy as np
 
 from ..geometry.faces import FloatArray, IntArray
 from ..laws.constitutive import History
+from ..model import html_table
 
 
 @dataclass(frozen=True)
@@ -123,3 +124,61 @@ class Result:
     def dofs(self) -> FloatArray:
         """(N, 6) block DOFs ``(ux, uy, uz, rx, ry, rz)``."""
         return np.hstack([self.displacement, self.rotation])
+
+    def summary(self) -> list[tuple[str, str]]:
+        """The run at a glance, as (label, text) rows: the body of the repr and HTML table."""
+        how = ", ".join(
+            f"{k} {self.info[k]}" for k in ("method", "solver", "backend") if k in self.info
+        )
+        codes = np.asarray(self.contact_state, dtype=np.int64).ravel()
+        states = np.bincount(codes[codes >= 0], minlength=3)  # negative: no state (halo)
+        names = ("stick", "slip", "open")
+        contacts = ", ".join(f"{int(n)} {names[i] if i < 3 else i}" for i, n in enumerate(states))
+        rows = [
+            ("converged", "yes" if self.converged else "no"),
+            ("load factor", f"{self.load_factor:g}"),
+            ("iterations", f"{self.iterations}"),
+            ("method", how or "not recorded"),
+            ("max |displacement|", f"{_max_norm(self.displacement):.4g} m"),
+            ("max |rotation|", f"{_max_abs(self.rotation):.4g} rad"),
+            ("max |stress|", f"{_max_abs(self.stress):.4g} Pa (largest |σ_ij| of a block)"),
+            ("contacts", contacts),
+        ]
+        if self.kind_dofs is not None:
+            rows.append(("kind DOFs", f"{self.kind_dofs.shape[1]} per block beyond the rigid six"))
+        if self.steps:
+            rows.append(("steps kept", f"{len(self.steps)}"))
+        return rows
+
+    def __repr__(self) -> str:
+        # Defined here, so the dataclass keeps it: its generated repr printed every
+        # array (kilobytes for a small model). Equality and replace() are the dataclass's.
+        r = dict(self.summary())
+        state = "converged" if self.converged else "NOT converged"
+        lines = [
+            f"<Result: {state}, load factor {r['load factor']}, {r['iterations']} "
+            f"iteration{'' if self.iterations == 1 else 's'} ({r['method']})",
+            f"  max |u| {r['max |displacement|']}, max |rotation| {r['max |rotation|']}, "
+            f"max |σ_ij| {_max_abs(self.stress):.4g} Pa",
+            f"  contacts: {r['contacts']}",
+        ]
+        extra = [f"{k}: {r[k]}" for k in ("kind DOFs", "steps kept") if k in r]
+        if extra:
+            lines.append("  " + "; ".join(extra))
+        return "\n".join(lines) + ">"
+
+    def _repr_html_(self) -> str:
+        """The :meth:`summary` as a small HTML table, for notebooks."""
+        return html_table("ffdem.Result", self.summary())
+
+
+def _max_abs(a: Any) -> float:
+    """Largest |entry| of ``a`` over its finite entries (NaN marks halo blocks); 0 if none."""
+    v = np.abs(np.asarray(a, dtype=float))
+    v = v[np.isfinite(v)]
+    return float(v.max()) if v.size else 0.0
+
+
+def _max_norm(a: Any) -> float:
+    """Largest row norm of an (N, 3) array over its finite rows; 0 if none."""
+    return _max_abs(np.linalg.norm(np.asarray(a, dtype=float).reshape(-1, 3), axis=1))

@@ -11,7 +11,7 @@ connected components) is computed once and cached.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from types import MappingProxyType
 from typing import Any
@@ -20,6 +20,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from ..errors import InputError
 from .faces import FaceSet, FloatArray, IntArray
 
 
@@ -201,6 +202,18 @@ class BlockSystem:
             f"n_boundary_faces={self.boundary.n_faces})"
         )
 
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickle the fields only, with the read-only mappings as plain dicts.
+
+        ``MappingProxyType`` cannot be pickled, and the cached derived data
+        (``local``, ``length_scale``, ``components``) is rebuilt on demand;
+        :func:`_unpickle` runs ``__post_init__`` again, which restores the views.
+        """
+        state = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in ("cell_data", "cell_sets", "contact_data"):
+            state[name] = dict(state[name])
+        return _unpickle, (state,)
+
 
 def make_block_system(
     centroids: FloatArray,
@@ -325,3 +338,231 @@ def translate_faces(fs: FaceSet, origin: FloatArray, *, in_place: bool = False) 
 
 def _fields(f: FaceSet) -> dict[str, Any]:
     return {k: getattr(f, k) for k in FaceSet.__dataclass_fields__}
+
+
+def _unpickle(state: dict[str, Any]) -> BlockSystem:
+    """A :class:`BlockSystem` from its pickled fields, every array read-only again.
+
+    Unpickled arrays are writable; the face sets and local positions are frozen
+    here as their builders froze them, ``__post_init__`` freezes the rest.
+    """
+    _freeze_parts(state)
+    return BlockSystem(**state)
+
+
+def _freeze_parts(state: dict[str, Any]) -> None:
+    """Make the face, local-geometry and polyhedron arrays of the fields read-only."""
+    for part in ("contacts", "boundary"):
+        for k in FaceSet.__dataclass_fields__:
+            getattr(state[part], k).setflags(write=False)
+    loc = state.get("local_geometry")
+    if loc is not None:
+        for k in LocalGeometry.__dataclass_fields__:
+            getattr(loc, k).setflags(write=False)
+    for _, conn in state["mesh_cells"]:
+        if not isinstance(conn, np.ndarray):
+            for cell in conn:
+                for face in cell:
+                    face.setflags(write=False)
+
+
+#: The named groups of a system (str → array mappings), in the order they are stored.
+GROUPS = ("cell_data", "cell_sets", "contact_data")
+#: Face-set parts and the array each adds to its :class:`FaceSet` fields.
+_PARTS = (("contacts", "pairs"), ("boundary", "blocks"))
+
+
+def system_arrays(system: BlockSystem) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Every array of ``system`` and a JSON-able header that says what they are.
+
+    What ``Model.save`` writes: the arrays are the system's own (values,
+    dtype and shape as they are), so :func:`system_from_arrays` rebuilds the
+    system bit for bit without computing any geometry again. Polyhedron
+    cells (tuples of face arrays) become three flat arrays; the names of the
+    groups go to the header, their arrays are stored by position (a name may
+    hold any character).
+
+    Raises
+    ------
+    InputError
+        An array of Python objects (``cell_data`` from a mesh can hold one),
+        which a file read without pickle cannot hold.
+    """
+    arrays: dict[str, np.ndarray] = {
+        "centroids": system.centroids,
+        "volumes": system.volumes,
+        "mesh_points": system.mesh_points,
+    }
+    for part, extra in _PARTS:
+        fs = getattr(system, part)
+        for k in (*FaceSet.__dataclass_fields__, extra):
+            arrays[f"{part}.{k}"] = getattr(fs, k)
+    cells: list[list[str]] = []
+    for i, (ctype, conn) in enumerate(system.mesh_cells):
+        if isinstance(conn, np.ndarray):
+            cells.append([ctype, "array"])
+            arrays[f"mesh_cells.{i}"] = conn
+            continue
+        cells.append([ctype, "polyhedra"])
+        faces = [np.asarray(f) for cell in conn for f in cell]
+        arrays[f"mesh_cells.{i}.faces_per_cell"] = np.array([len(c) for c in conn], np.int64)
+        arrays[f"mesh_cells.{i}.nodes_per_face"] = np.array([len(f) for f in faces], np.int64)
+        arrays[f"mesh_cells.{i}.nodes"] = (
+            np.concatenate(faces) if faces else np.zeros(0, dtype=np.int64)
+        )
+    header: dict[str, Any] = {"mesh_cells": cells}
+    for group in GROUPS:
+        mapping = getattr(system, group)
+        header[group] = list(mapping)
+        for j, name in enumerate(mapping):
+            arrays[f"{group}.{j}"] = np.asarray(mapping[name])
+    header["local"] = system.local_geometry is not None
+    if system.local_geometry is not None:
+        for k in LocalGeometry.__dataclass_fields__:
+            arrays[f"local.{k}"] = getattr(system.local_geometry, k)
+    for key, a in arrays.items():
+        if a.dtype.hasobject:
+            raise InputError(
+                f"block system array {key} holds Python objects (dtype {a.dtype}); only "
+                "numeric, boolean and string arrays can be saved"
+            )
+    return header, arrays
+
+
+def checked_array(
+    arrays: Mapping[str, np.ndarray], key: str, where: str, kinds: str, shape: tuple[Any, ...]
+) -> np.ndarray:
+    """``arrays[key]`` checked for dtype kind and shape (None: any length), else InputError."""
+    if key not in arrays:
+        raise InputError(f"{where}: the array {key!r} is missing")
+    a = arrays[key]
+    if a.dtype.kind not in kinds:
+        raise InputError(f"{where}: {key} has dtype {a.dtype}, expected kind {kinds!r}")
+    if a.ndim != len(shape) or any(
+        s is not None and s != t for s, t in zip(shape, a.shape, strict=True)
+    ):
+        want = tuple("*" if s is None else s for s in shape)
+        raise InputError(f"{where}: {key} has shape {a.shape}, expected {want}")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        raise InputError(f"{where}: {key} holds non-finite values")
+    return a
+
+
+def _indices(a: np.ndarray, n: int, key: str, where: str) -> None:
+    """Every entry of the index array ``a`` in [0, n), else InputError."""
+    if a.size and (a.min() < 0 or a.max() >= n):
+        raise InputError(f"{where}: {key} holds indices outside [0, {n})")
+
+
+def _offsets(a: np.ndarray, total: int, key: str, where: str) -> None:
+    """``a`` starts at 0, never decreases and ends at ``total``, else InputError."""
+    if a[0] != 0 or a[-1] != total or np.any(np.diff(a) < 0):
+        raise InputError(f"{where}: {key} is not a run of offsets from 0 to {total}")
+
+
+def _face_set(arrays: Mapping[str, np.ndarray], part: str, where: str) -> dict[str, np.ndarray]:
+    """The checked :class:`FaceSet` fields of ``part`` (``"contacts"`` or ``"boundary"``)."""
+    f = checked_array(arrays, f"{part}.areas", where, "f", (None,)).shape[0]
+    out = {"areas": arrays[f"{part}.areas"]}
+    for k in ("centroids", "normals", "tangents", "bitangents"):
+        out[k] = checked_array(arrays, f"{part}.{k}", where, "f", (f, 3))
+    for k, data in (("vertex", "vertex_coords"), ("qp", "qp_points")):
+        n = checked_array(arrays, f"{part}.{data}", where, "f", (None, 3)).shape[0]
+        off = checked_array(arrays, f"{part}.{k}_offsets", where, "iu", (f + 1,))
+        _offsets(off, n, f"{part}.{k}_offsets", where)
+        out[data], out[f"{k}_offsets"] = arrays[f"{part}.{data}"], off
+    q = out["qp_points"].shape[0]
+    out["qp_weights"] = checked_array(arrays, f"{part}.qp_weights", where, "f", (q,))
+    out["qp_face"] = checked_array(arrays, f"{part}.qp_face", where, "iu", (q,))
+    _indices(out["qp_face"], f, f"{part}.qp_face", where)
+    return out
+
+
+def system_from_arrays(
+    header: Mapping[str, Any], arrays: Mapping[str, np.ndarray], where: str
+) -> BlockSystem:
+    """The :class:`BlockSystem` that :func:`system_arrays` stored, checked as it is read.
+
+    Parameters
+    ----------
+    header, arrays
+        What :func:`system_arrays` returned (read back from a file).
+    where : str
+        What to name in an error (the file).
+
+    Raises
+    ------
+    InputError
+        A missing array, a wrong dtype or shape, non-finite positions, indices
+        or offsets out of range, a malformed header.
+    """
+    n = checked_array(arrays, "centroids", where, "f", (None, 3)).shape[0]
+    volumes = checked_array(arrays, "volumes", where, "f", (n,))
+    points = checked_array(arrays, "mesh_points", where, "f", (None, 3))
+    parts: dict[str, Any] = {}
+    for (part, extra), cls in zip(_PARTS, (Contacts, Boundary), strict=True):
+        faces = _face_set(arrays, part, where)
+        nf = faces["areas"].shape[0]
+        own = checked_array(
+            arrays, f"{part}.{extra}", where, "iu", (nf, 2) if extra == "pairs" else (nf,)
+        )
+        _indices(own, n, f"{part}.{extra}", where)
+        parts[part] = cls(**faces, **{extra: own})
+    try:
+        cells_spec = [(str(t), str(form)) for t, form in header["mesh_cells"]]
+        names = {g: [str(k) for k in header[g]] for g in GROUPS}
+        has_local = bool(header["local"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{where}: malformed block system header ({exc!r})") from exc
+    cells: list[tuple[str, Any]] = []
+    for i, (ctype, form) in enumerate(cells_spec):
+        conn: Any
+        if form == "array":
+            conn = nodes = checked_array(arrays, f"mesh_cells.{i}", where, "iu", (None, None))
+        elif form == "polyhedra":
+            per_cell = checked_array(arrays, f"mesh_cells.{i}.faces_per_cell", where, "iu", (None,))
+            per_face = checked_array(arrays, f"mesh_cells.{i}.nodes_per_face", where, "iu", (None,))
+            nodes = checked_array(arrays, f"mesh_cells.{i}.nodes", where, "iu", (None,))
+            if per_cell.sum() != len(per_face) or per_face.sum() != len(nodes):
+                raise InputError(f"{where}: polyhedron cells {i} do not add up")
+            split = np.split(nodes, np.cumsum(per_face)[:-1]) if len(per_face) else []
+            starts = np.r_[0, np.cumsum(per_cell)]
+            conn = tuple(tuple(split[a:b]) for a, b in zip(starts[:-1], starts[1:], strict=True))
+        else:
+            raise InputError(f"{where}: unknown mesh cell form {form!r}")
+        _indices(nodes, len(points), f"mesh_cells.{i}", where)
+        cells.append((ctype, conn))
+    groups = {
+        g: {name: arrays[_present(arrays, f"{g}.{j}", where)] for j, name in enumerate(names[g])}
+        for g in GROUPS
+    }
+    local = None
+    if has_local:
+        shapes = {
+            "origin": (3,),
+            "centroids": (n, 3),
+            "contact_centroids": (parts["contacts"].n_faces, 3),
+            "contact_qp": (len(parts["contacts"].qp_points), 3),
+            "boundary_qp": (len(parts["boundary"].qp_points), 3),
+        }
+        local = LocalGeometry(
+            **{k: checked_array(arrays, f"local.{k}", where, "f", shapes[k]) for k in shapes}
+        )
+    state: dict[str, Any] = {
+        "centroids": arrays["centroids"],
+        "volumes": volumes,
+        "mesh_points": points,
+        "mesh_cells": tuple(cells),
+        "local_geometry": local,
+        **parts,
+        **groups,
+    }
+    _freeze_parts(state)
+    return BlockSystem(**state)
+
+
+def _present(arrays: Mapping[str, np.ndarray], key: str, where: str) -> str:
+    """``key`` if ``arrays`` has it, else an InputError naming it."""
+    if key not in arrays:
+        raise InputError(f"{where}: the array {key!r} is missing")
+    return key

@@ -56,9 +56,9 @@ def evaluate_stress(
     """σ at points (k, 3) as (k, 3, 3), from a (3, 3) tensor or a callable; checked."""
     k = len(points)
     if callable(sigma):
-        val = np.asarray(sigma(points), dtype=np.float64)
+        val = _real(sigma(points), "initial stress (the callable's result)")
     else:
-        arr = np.asarray(sigma, dtype=np.float64)
+        arr = _real(sigma, "initial stress")
         if arr.shape != (3, 3):
             raise InputError(
                 f"initial stress must be a (3, 3) tensor or a callable, got {arr.shape}"
@@ -72,6 +72,29 @@ def evaluate_stress(
     if asym > 1e-9 * max(np.abs(val).max(initial=0.0), 1e-300):
         raise InputError(f"initial stress must be symmetric (max |σ − σᵀ| = {asym:.3g} Pa)")
     return np.array(val)
+
+
+def _real(values: Any, what: str) -> FloatArray:
+    """``values`` as float64, or an InputError naming ``what``.
+
+    A string (``"geostatic"``), ``None``, complex numbers or a ragged nested
+    list are refused here by name; ``np.asarray(..., float)`` would raise a
+    bare ``ValueError`` or drop the imaginary part.
+    """
+    if isinstance(values, (str, bytes)) or values is None:
+        raise InputError(
+            f"{what} must be numbers, got {values!r}: give a (3, 3) tensor (Pa) or a callable "
+            "f(points (q, 3)) -> (q, 3, 3), e.g. a geostatic σ_zz = ρ g (z − z_top), "
+            'σ_xx = σ_yy = K0 σ_zz (docs/models.md, "In-situ stress")'
+        )
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError) as exc:  # ragged nested sequences
+        raise InputError(f"{what} must be a regular array of numbers: {exc}") from exc
+    if arr.dtype.kind not in "biuf":
+        got = "complex values" if arr.dtype.kind == "c" else f"an array of {arr.dtype}"
+        raise InputError(f"{what} must be real numbers, got {got}")
+    return np.asarray(arr, dtype=np.float64)
 
 
 def initial_state(system: BlockSystem, sigma: Any) -> tuple[FloatArray, FloatArray]:
