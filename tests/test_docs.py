@@ -42,29 +42,7 @@ _OTHERS = "the file is being rewritten by its owner; this block is left as it wa
 #: runnable block of that file) -> why. Matching on code, not an index, keeps an entry on
 #: its block when blocks are added before it. Each entry must match exactly one block, and
 #: an entry whose block runs alone without pytest fails its test (remove the entry).
-EXEMPT: dict[tuple[str, str], str] = {
-    ("docs/models.md", 'with pytest.raises(ffdem.InputError, match="dilation_angle"):'): (
-        f"uses pytest.raises; {_OTHERS}"
-    ),
-    ("docs/models.md", 'with pytest.raises(ffdem.InputError, match="already prescribed"):'): (
-        f"uses pytest.raises; {_OTHERS}"
-    ),
-    ("docs/models.md", "m.set_deformable(s.centroids[:, 2] > 2.0, E=1e9, nu=0.3)"): (
-        f"uses np and ffdem imported by an earlier block; {_OTHERS}"
-    ),
-    ("docs/models.md", "m.set_initial_stress(insitu)"): (
-        f"uses pytest.raises, and np and ffdem imported by an earlier block; {_OTHERS}"
-    ),
-    ("docs/models.md", 'with pytest.raises(ffdem.InputError, match="mask has shape"):'): (
-        f"uses pytest.raises; {_OTHERS}"
-    ),
-    ("docs/output.md", 'pvtu = ffdem.write_pvtu("parallel", m, r)'): (
-        f"uses ffdem, np and the model m, r of the block before; {_OTHERS}"
-    ),
-    ("docs/output.md", "x, lam = plot.pushover_curve(steps, block=2"): (
-        f"uses the push-over (column, steps, result) of the block before; {_OTHERS}"
-    ),
-}
+EXEMPT: dict[tuple[str, str], str] = {}
 
 
 @dataclass(frozen=True)
