@@ -37,7 +37,6 @@ ROOT = Path(__file__).resolve().parents[1]
 NO_RUN = "no-run"
 _OPEN = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})(?P<info>.*)$")
 
-_OTHERS = "the file is being rewritten by its owner; this block is left as it was"
 #: Blocks that do not (yet) run alone: (file, a piece of code that occurs in exactly one
 #: runnable block of that file) -> why. Matching on code, not an index, keeps an entry on
 #: its block when blocks are added before it. Each entry must match exactly one block, and
