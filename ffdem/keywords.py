@@ -21,7 +21,9 @@ def suggestion(name: str, valid: Iterable[str]) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
-def check_known(given: Iterable[str], valid: Iterable[str], what: str) -> None:
+def check_known(
+    given: Iterable[str], valid: Iterable[str], what: str, also: Iterable[str] = ()
+) -> None:
     """Raise :class:`InputError` naming the keywords of ``given`` not in ``valid``.
 
     Parameters
@@ -30,11 +32,25 @@ def check_known(given: Iterable[str], valid: Iterable[str], what: str) -> None:
     valid : keyword names accepted
     what : str
         How the message names the options, e.g. ``"solve options"``.
+    also : keyword names
+        Names the caller takes itself before this check (``method``, ``steps``
+        and ``tol`` of :func:`ffdem.solve`): they are suggested and listed with
+        ``valid``, so that a misspelling of one of them gets its right name,
+        but are not accepted here.
     """
     valid = set(valid)
     unknown = sorted(set(given) - valid)
     if unknown:
+        listed = valid | set(also)
         raise InputError(
-            f"unknown {what} {unknown}{suggestion(unknown[0], valid)} "
-            f"(valid: {', '.join(sorted(valid))})"
+            f"unknown {what} {unknown}{_suggestions(unknown, listed)} "
+            f"(valid: {', '.join(sorted(listed))})"
         )
+
+
+def _suggestions(unknown: list[str], valid: set[str]) -> str:
+    """:func:`suggestion` for one unknown name; ``"; 'a': did you mean 'b'?"`` per name for more."""
+    if len(unknown) == 1:
+        return suggestion(unknown[0], valid)
+    hints = {name: suggestion(name, valid) for name in unknown}
+    return "".join(f"; {name!r}: {hint[2:]}" for name, hint in hints.items() if hint)

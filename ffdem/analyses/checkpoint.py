@@ -20,7 +20,8 @@ A checkpoint is a ``.npz`` file written after every converged load step
   random bytes, missing keys) is an InputError too.
 
 :func:`check_path` checks a ``checkpoint=`` path before the first step: an
-existing folder, writable, the path itself not a folder.
+existing folder in which a file can really be created (:func:`check_writable`
+tries it), the path itself not a folder.
 """
 
 from __future__ import annotations
@@ -126,6 +127,26 @@ def fingerprint(
     }
 
 
+def check_writable(folder: Path, what: str) -> None:
+    """:class:`InputError` naming ``what`` unless a file can be created in ``folder``.
+
+    Creates and removes an empty temporary file there: ``os.access`` answers
+    True for root whatever the folder (CI runs as root), and a folder such as
+    ``/proc`` refuses new files although its mode bits do not say so, so only
+    trying tells. The message names the folder and the system's reason.
+    """
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".ffdem-probe-", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise InputError(
+            f"{what}: cannot create a file in the directory {str(folder)!r} ({reason}); "
+            "give a path in a writable directory"
+        ) from exc
+    os.close(fd)
+    Path(probe).unlink(missing_ok=True)
+
+
 def check_path(path: Any) -> Path:
     """The checkpoint path, checked before any step is taken.
 
@@ -133,7 +154,8 @@ def check_path(path: Any) -> Path:
     ------
     InputError
         Not a path, a folder, in a folder that does not exist (or is a file),
-        or in a folder that cannot be written.
+        or in a folder where no file can be created (tried, not read off the
+        mode bits: :func:`check_writable`).
     """
     if not isinstance(path, (str, os.PathLike)):
         raise InputError(f"checkpoint must be a file path, got {path!r}")
@@ -145,8 +167,7 @@ def check_path(path: Any) -> Path:
         raise InputError(f"checkpoint {p}: its parent {parent} is a file, not a directory")
     if not parent.is_dir():
         raise InputError(f"checkpoint {p}: the directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(f"checkpoint {p}: the directory {parent} is not writable")
+    check_writable(parent, f"checkpoint {p}")
     return p
 
 
@@ -179,14 +200,78 @@ def save(path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
         raise
 
 
-def _read(path: Path) -> dict[str, np.ndarray]:
+#: Largest element a checkpoint array may have, bytes: a float is 8, a
+#: fingerprint (64 hexadecimal characters as numpy unicode) 256.
+_MAX_ITEMSIZE = 1024
+
+
+def _headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
+    """Shape and dtype of every array of the ``.npz`` at ``path``, from the headers alone.
+
+    Reads only the few hundred bytes of each member's ``.npy`` header, so a
+    file whose header claims 10^12 entries is refused before numpy allocates
+    them (a bare ``MemoryError`` otherwise).
+    """
+    out: dict[str, tuple[tuple[int, ...], np.dtype[Any]]] = {}
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with z.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+                else:  # ffdem writes 1.0; 3.0 is only for unicode field names
+                    raise ValueError(f"member {info.filename}: .npy format {version}")
+            out[info.filename[: -len(".npy")]] = (tuple(shape), dtype)
+    return out
+
+
+def _check_sizes(
+    path: Path,
+    headers: dict[str, tuple[tuple[int, ...], np.dtype[Any]]],
+    shapes: dict[str, tuple[int, ...]],
+) -> None:
+    """:class:`InputError` unless every array listed in ``shapes`` has that shape in its header."""
+    for k, (shape, dtype) in headers.items():
+        if k not in shapes:
+            continue  # never read
+        if dtype.hasobject or dtype.itemsize > _MAX_ITEMSIZE:
+            raise InputError(f"resume: {path} is not an ffdem checkpoint: {k} has dtype {dtype}")
+        if shape != shapes[k]:
+            raise InputError(
+                f"resume: {path} is not a checkpoint of this model: {k} has shape {shape}, "
+                f"expected {shapes[k]}"
+            )
+
+
+#: Keys read first: a file of another version or model is named as such
+#: before the sizes of its arrays are compared with this model's.
+_HEAD = ("version", *(f"fp_{p}" for p in PARTS))
+
+
+def _read(
+    path: Path, shapes: dict[str, tuple[int, ...]], fp: dict[str, str]
+) -> dict[str, np.ndarray]:
+    """The arrays of the checkpoint at ``path``, checked to be of the model ``fp``.
+
+    The version and fingerprint come first (:func:`_belongs`); then the size
+    of every array, from its header, against ``shapes``; only then is any
+    array read.
+    """
     if not path.is_file():
         raise InputError(f"resume: checkpoint {path} does not exist or is not a file")
     try:
+        headers = _headers(path)
+        missing = [k for k in _KEYS if k not in headers]
+        if missing:
+            raise InputError(f"resume: {path} is not an ffdem checkpoint (missing {missing})")
+        _check_sizes(path, headers, {k: shapes[k] for k in _HEAD})
         with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in _KEYS if k not in data.files]
-            if missing:
-                raise InputError(f"resume: {path} is not an ffdem checkpoint (missing {missing})")
+            _belongs(path, {k: np.asarray(data[k]) for k in _HEAD}, fp)
+            _check_sizes(path, headers, shapes)
             return {k: np.asarray(data[k]) for k in (*_KEYS, *_OPTIONAL) if k in data.files}
     except InputError:
         raise
@@ -197,6 +282,18 @@ def _read(path: Path) -> dict[str, np.ndarray]:
         ) from exc
 
 
+def _belongs(p: Path, head: dict[str, np.ndarray], fp: dict[str, str]) -> None:
+    """:class:`InputError` for a file of another format version or another model."""
+    version = head["version"]
+    if version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
+        raise InputError(f"resume: {p} has format version {version!r}; this ffdem reads "
+                         f"version {FORMAT_VERSION}")  # fmt: skip
+    differ = [k for k in PARTS if str(head[f"fp_{k}"]) != fp[k]]
+    if differ:
+        raise InputError(f"resume: checkpoint {p} belongs to a different model: its "
+                         f"{', '.join(differ)} differ from this model's")  # fmt: skip
+
+
 def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoint:
     """Read and validate a checkpoint for the model whose fingerprint is ``fp``.
 
@@ -204,25 +301,17 @@ def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoin
     ------
     InputError
         The file is unreadable or not a checkpoint, of another format version,
-        of another model (naming the parts that differ), or its values are out
-        of range (naming them).
+        of another model (naming the parts that differ, or the first array
+        whose size, read from its header before any array is read, is not
+        this model's), or its values are out of range (naming them).
     """
     if not isinstance(path, (str, os.PathLike)):
         raise InputError(f"resume must be a file path, got {path!r}")
     p = Path(path)
-    d = _read(p)
-    version = d["version"]
-    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
-        raise InputError(f"resume: {p} has format version {version!r}; this ffdem reads "
-                         f"version {FORMAT_VERSION}")  # fmt: skip
-    differ = [k for k in PARTS if str(d[f"fp_{k}"]) != fp[k]]
-    if differ:
-        raise InputError(f"resume: checkpoint {p} belongs to a different model: its "
-                         f"{', '.join(differ)} differ from this model's")  # fmt: skip
-    shapes = {"dofs": (n_dofs,), "failed": (n_points,), "plastic": (n_points, 3)}
-    for k, shape in shapes.items():
-        if d[k].shape != shape:
-            raise InputError(f"resume: {p}: {k} has shape {d[k].shape}, expected {shape}")
+    shapes: dict[str, tuple[int, ...]] = {k: () for k in (*_KEYS, *_OPTIONAL)}
+    shapes |= {"dofs": (n_dofs,), "failed": (n_points,), "plastic": (n_points, 3),
+               "prev_dofs": (n_dofs,)}  # fmt: skip
+    d = _read(p, shapes, fp)
     for k in ("lam", "dlam", "step", "lowest_certified"):
         if d[k].shape != () or d[k].dtype.kind not in "iuf":
             raise InputError(f"resume: {p}: {k} must be a number, got {d[k]!r}")
@@ -262,4 +351,13 @@ def _previous(
     return float(pl), prev.astype(float)
 
 
-__all__ = ["FORMAT_VERSION", "PARTS", "Checkpoint", "check_path", "fingerprint", "load", "save"]
+__all__ = [
+    "FORMAT_VERSION",
+    "PARTS",
+    "Checkpoint",
+    "check_path",
+    "check_writable",
+    "fingerprint",
+    "load",
+    "save",
+]

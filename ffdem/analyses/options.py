@@ -182,6 +182,9 @@ NEWTON_KEYWORDS: dict[str, str] = {
 }
 #: Keywords every non-explicit solve takes besides the solver's and Newton's.
 COMMON_KEYWORDS = ("equilibrium_tol",)
+#: The named parameters of :func:`ffdem.solve` itself: never left for this
+#: check, but listed and suggested by it (``mehtod=`` → ``method``).
+SOLVE_PARAMETERS = ("method", "steps", "tol")
 
 
 @dataclass(frozen=True)
@@ -212,10 +215,10 @@ def parse_analysis_options(
     ------
     InputError
         An unknown keyword (the message names it and the closest valid one,
-        among ``solver_keywords`` too) or a bad value.
+        among ``solver_keywords`` and :data:`SOLVE_PARAMETERS` too) or a bad value.
     """
     valid = set(NEWTON_KEYWORDS) | set(COMMON_KEYWORDS) | set(solver_keywords)
-    check_known(keywords, valid, "solve options")
+    check_known(keywords, valid, "solve options", also=SOLVE_PARAMETERS)
     newton_kw = {k: v for k, v in keywords.items() if k in NEWTON_KEYWORDS}
     eq = keywords.get("equilibrium_tol", 1e-6)
     _positive("equilibrium_tol", eq)

@@ -357,6 +357,12 @@ def cut_region(region: Any, joint_sets: Sequence[JointSet]) -> tuple[list[_Block
     """The convex blocks of ``region`` cut by ``joint_sets`` and the region's diagonal (m).
 
     Pure geometry (no contacts): see :func:`cut_blocks` for the semantics.
+    The cut is made in coordinates relative to the centre of the region's
+    bounding box and the blocks are moved back at the end: at georeferenced
+    coordinates (1e6 m) ``n·x − d`` loses ~1e-9 m to cancellation, a hundred
+    times the on-plane tolerance, so vertices on a plane would not count as on
+    it and grazing planes would leave blocks uncut that the same scene at the
+    origin cuts.
     """
     V, F = parse_region(region)
     if isinstance(joint_sets, JointSet):
@@ -366,17 +372,23 @@ def cut_region(region: Any, joint_sets: Sequence[JointSet]) -> tuple[list[_Block
         if not isinstance(js, JointSet):
             raise InputError(f"joint_sets[{k}] must be an ffdem.JointSet, got {js!r}")
     size = float(np.linalg.norm(np.ptp(V, axis=0)))
-    blocks: list[_Block] = [(V, F, [-1] * len(F))]
+    centre = 0.5 * (V.min(axis=0) + V.max(axis=0))
+    blocks: list[_Block] = [(V - centre, F, [-1] * len(F))]
     for k, js in enumerate(sets):
-        n, d0, h = js.normal, js.offset(), float(js.spacing)
+        n, h = js.normal, float(js.spacing)
+        # Offset of the set's planes in the local frame, reduced to one spacing
+        # so that the plane numbers k stay small (d0 + k h is then exact enough).
+        d0 = math.remainder(float(n @ (np.asarray(js.origin) - centre)), h)
         nxt: list[_Block] = []
         for b in blocks:
-            if js.extent is not None and not _in_box(volume_centroid(b[0], b[1])[1], js.extent):
-                nxt.append(b)
-                continue
+            if js.extent is not None:
+                c = volume_centroid(b[0], b[1])[1] + centre
+                if not _in_box(c, js.extent):
+                    nxt.append(b)
+                    continue
             nxt.extend(_split_by_set(b, n, d0, h, size, k))
         blocks = nxt
-    return blocks, size
+    return [(b[0] + centre, b[1], b[2]) for b in blocks], size
 
 
 def parse_region(region: Any) -> tuple[FloatArray, list[list[int]]]:
@@ -433,9 +445,13 @@ def _face_planes(blocks: Sequence[_Block]) -> tuple[IntArray, FloatArray, FloatA
     nxt = np.arange(len(idx)) + 1
     nxt[starts + nv - 1] = starts
     P, Q = verts[idx], verts[idx[nxt]]
-    area_vec = np.add.reduceat(np.cross(P, Q), starts, axis=0)
-    normals = area_vec / np.linalg.norm(area_vec, axis=1, keepdims=True)
     mean = np.add.reduceat(P, starts, axis=0) / nv[:, None]
+    # Newell's rule on coordinates relative to each face's mean: on absolute
+    # ones a face of 1e-10 m² at 100 m from the origin has its normal off by
+    # 1e-3 rad (cancellation in P × Q), and its contact then matches no face.
+    corner_mean = np.repeat(mean, nv, axis=0)
+    area_vec = np.add.reduceat(np.cross(P - corner_mean, Q - corner_mean), starts, axis=0)
+    normals = area_vec / np.linalg.norm(area_vec, axis=1, keepdims=True)
     dist = np.einsum("fd,fd->f", normals, mean)
     tags = np.fromiter((t for b in blocks for t in b[2]), dtype=np.int64, count=len(flat))
     return offsets, normals, dist, tags
@@ -519,7 +535,8 @@ def cut_blocks(region: Any, joint_sets: Sequence[JointSet] | JointSet) -> BlockS
     last = np.array([max((t for t in b[2] if t >= 0), default=-1) for b in blocks], dtype=np.int64)
     cell_data["joint_set"] = last
     for k, js in enumerate(sets):
-        rel = (system.centroids @ js.normal - js.offset()) / float(js.spacing)
+        # Differences first: n·c − n·origin would cancel at georeferenced coordinates.
+        rel = ((system.centroids - np.asarray(js.origin)) @ js.normal) / float(js.spacing)
         cell_data[f"slab_{k}"] = np.floor(rel).astype(np.int64)
     contact_data = dict(system.contact_data)
     contact_data["joint_set"] = tags

@@ -29,6 +29,10 @@ from ..laws.constitutive import History, evaluate, face_rotations, point_laws, t
 from ..laws.continuum import tensor_to_voigt
 from ..model import Model
 
+#: Relative agreement (of the largest contact stress) within which re-evaluated
+#: tractions reproduce a result's contact stresses (:func:`point_results`).
+MATCH_TOL = 1e-6
+
 
 def rigid_motion(
     result: Result, centroids: FloatArray, blocks: IntArray, points: FloatArray
@@ -98,6 +102,10 @@ class PointResults:
 
     state: np.ndarray | None
     traction: FloatArray | None
+    #: Largest difference between the face means of the re-evaluated tractions
+    #: and the result's own contact stresses, relative to the largest of those;
+    #: None where the tractions could not be evaluated (no point history).
+    mismatch: float | None = None
 
 
 def _stored_state(result: Result) -> np.ndarray | None:
@@ -113,7 +121,8 @@ def point_results(model: Model, result: Result) -> PointResults:
     stuck. Tractions are re-evaluated from the block DOFs and the committed
     point history (elastic when there is none) and kept only when their
     face means reproduce ``result.contact_normal_stress`` and
-    ``contact_shear_stress`` to 1e-6 of the largest traction: a result whose
+    ``contact_shear_stress`` to 1e-6 (:data:`MATCH_TOL`) of the largest
+    traction (``mismatch`` says by how much they differ): a result whose
     point history is not stored (explicit dynamic relaxation of nonlinear
     joints) gets ``traction=None`` rather than a wrong field. A result with
     strains is evaluated with the deformable-block kinematics, and with the
@@ -138,7 +147,10 @@ def point_results(model: Model, result: Result) -> PointResults:
         float(np.abs(result.contact_shear_stress).max(initial=0.0)),
         1e-300,
     )
-    ok = np.allclose(sn, result.contact_normal_stress, rtol=0, atol=1e-6 * scale) and np.allclose(
-        ss, result.contact_shear_stress, rtol=0, atol=1e-6 * scale
+    mismatch = max(
+        float(np.abs(sn - result.contact_normal_stress).max(initial=0.0)),
+        float(np.abs(ss - result.contact_shear_stress).max(initial=0.0)),
     )
-    return PointResults(state=state, traction=tau if ok else None)
+    mismatch = mismatch / scale if np.isfinite(mismatch) else np.inf
+    ok = mismatch <= MATCH_TOL
+    return PointResults(state=state, traction=tau if ok else None, mismatch=mismatch)

@@ -1,6 +1,6 @@
 """ParaView time series: a ``.pvd`` collection over the steps of a solve (docs/output.md).
 
-:func:`write_pvd` writes every Result with :func:`~ffdem.io.vtu.write_vtu`
+:func:`write_pvd` writes every Result as :func:`~ffdem.io.vtu.write_vtu` does
 into ``<stem>_steps/`` and three collections next to ``path`` that list them
 with their time: ``<stem>.pvd`` (blocks), ``<stem>_contacts.pvd`` and
 ``<stem>_points.pvd``. Opening a ``.pvd`` in ParaView gives one dataset with
@@ -11,16 +11,63 @@ the time slider over the steps; the time is the load factor λ unless
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from ..analyses.checkpoint import check_writable
 from ..analyses.result import Result
 from ..errors import InputError
 from ..model import Model
-from .vtu import check_result, contacts_path, output_path, points_path, write_vtu
+from .vtu import (
+    check_result,
+    check_serial,
+    contacts_path,
+    matching_points,
+    output_path,
+    points_path,
+    write_checked,
+)
+
+#: A step file of a series: ``step_0007.vtu`` and its ``_contacts`` / ``_points``.
+STEP_FILE = re.compile(r"step_(\d{4,})(_contacts|_points)?\.vtu")
+
+
+def step_name(i: int) -> str:
+    """Stem of the files of step ``i`` in the ``<stem>_steps`` folder."""
+    return f"step_{i:04d}"
+
+
+def _steps_folder(out: Path) -> Path:
+    """``<stem>_steps`` beside ``out``, checked (a folder that takes files, or absent)."""
+    folder = out.with_name(out.stem + "_steps")
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"path {str(out)!r}: its step folder {str(folder)!r} is a file")
+    if folder.is_dir():
+        check_writable(folder, f"path {str(out)!r}")
+    return folder
+
+
+def _remove_stale(folder: Path, n: int) -> list[Path]:
+    """Remove the step files of an earlier, longer series (steps ``n`` and above).
+
+    Only names that this module writes are touched (``step_<i>.vtu`` and its
+    companions, ``i`` as :func:`step_name` spells it): other files in the
+    folder are the user's.
+    """
+    removed = []
+    for f in folder.iterdir():
+        m = STEP_FILE.fullmatch(f.name)
+        if m is None or not f.is_file():
+            continue
+        i = int(m.group(1))
+        if i >= n and m.group(1) == step_name(i)[len("step_") :]:
+            f.unlink()
+            removed.append(f)
+    return removed
 
 
 def _times(results: Sequence[Result], times: Sequence[float] | None) -> list[float]:
@@ -84,8 +131,16 @@ def write_pvd(
     Raises
     ------
     InputError
-        A bad path, an empty ``results``, a result of another model, or times
-        that do not increase.
+        A bad path (checked as for :func:`~ffdem.write_vtu`, before any file
+        is written), an empty ``results``, a result of another model, or
+        times that do not increase.
+
+    Notes
+    -----
+    Writing a shorter series to the same ``path`` removes the step files of
+    the longer one that the new collections no longer list (only the
+    ``step_<i>`` files this function names; anything else in
+    ``<stem>_steps/`` is left alone), so the folder holds exactly the series.
     """
     from ..parallel import is_root
 
@@ -94,18 +149,23 @@ def write_pvd(
         raise InputError("results must be a non-empty sequence of ffdem.Result")
     for i, r in enumerate(results):
         check_result(model, r, name=f"results[{i}]")
+    check_serial(model)
     t = _times(results, times)
+    folder = _steps_folder(out)
+    # Every result is checked to be of this model before any file is written.
+    points = [matching_points(model, r, name=f"results[{i}]") for i, r in enumerate(results)]
     if not is_root():
         return out, contacts_path(out)
-    folder = out.with_name(out.stem + "_steps")
     folder.mkdir(exist_ok=True)
-    blocks, contacts, points = [], [], []
+    blocks, contacts, pts = [], [], []
     for i, (r, ti) in enumerate(zip(results, t, strict=True)):
-        b, c = write_vtu(folder / f"step_{i:04d}.vtu", model, r)
+        b = folder / f"{step_name(i)}.vtu"
+        write_checked(b, model, r, points[i])
         blocks.append((ti, b))
-        contacts.append((ti, c))
-        points.append((ti, points_path(b)))
+        contacts.append((ti, contacts_path(b)))
+        pts.append((ti, points_path(b)))
     _collection(out, blocks)
     _collection(contacts_path(out), contacts)
-    _collection(points_path(out), points)
+    _collection(points_path(out), pts)
+    _remove_stale(folder, len(results))
     return out, contacts_path(out)

@@ -25,16 +25,19 @@ and docs/output.md has the same table.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..analyses.checkpoint import check_writable
+from ..analyses.common import contact_states
 from ..analyses.result import Result
 from ..errors import InputError
 from ..model import Model
 from .cells import block_cells
-from .fields import PointResults, block_motion, point_results
+from .fields import MATCH_TOL, PointResults, block_motion, point_results
 
 #: Unit of every field written, by name (point and cell data alike).
 UNITS: dict[str, str] = {
@@ -82,7 +85,10 @@ def points_path(path: str | os.PathLike[str]) -> Path:
 def output_path(path: Any, name: str = "path", suffix: str = ".vtu") -> Path:
     """``path`` as a ``suffix`` file that can be written, or :class:`InputError` naming ``name``.
 
-    ``suffix`` is appended when missing (``.vtu``, ``.pvd``, ``.pvtu``).
+    ``suffix`` is appended when missing (``.vtu``, ``.pvd``, ``.pvtu``). The
+    directory must exist and take a new file: that is tried
+    (:func:`~ffdem.analyses.checkpoint.check_writable`), because the mode bits
+    say nothing for root and nothing about a folder like ``/proc``.
     """
     if not isinstance(path, str | os.PathLike):
         raise InputError(f"{name} must be a str or path-like, got {type(path).__name__}")
@@ -95,6 +101,7 @@ def output_path(path: Any, name: str = "path", suffix: str = ".vtu") -> Path:
     if not parent.is_dir():
         what = "does not exist" if not parent.exists() else "is not a directory"
         raise InputError(f"{name} {str(path)!r}: its directory {str(parent)!r} {what}")
+    check_writable(parent, f"{name} {str(path)!r}")
     return out
 
 
@@ -113,6 +120,79 @@ def check_result(model: Any, result: Any, name: str = "result") -> None:
             f"{name} belongs to another model: it has {got[0]} blocks and {got[1]} contacts, "
             f"the model {n} and {m}"
         )
+
+
+def _check_layout(model: Model, result: Result, name: str) -> None:
+    """:class:`InputError` unless the contact points and strains of ``result`` fit ``model``."""
+    system = model.system
+    q = len(system.contacts.qp_weights)
+    history = result.point_history
+    for what, arr in [
+        ("point_state", result.point_state),
+        ("point_history", None if history is None else history.failed),
+    ]:
+        if arr is not None and len(arr) != q:
+            raise InputError(
+                f"{name} belongs to another model: its {what} has {len(arr)} contact points, "
+                f"the model {q}"
+            )
+    shape = (system.n_blocks, 3, 3)
+    if result.strain is not None and np.shape(result.strain) != shape:
+        raise InputError(
+            f"{name} belongs to another model: its strain has shape "
+            f"{np.shape(result.strain)}, the model {shape}"
+        )
+    # finish() makes every contact's state the worst of its points' (OPEN > SLIP > STICK).
+    if result.point_state is not None and not np.array_equal(
+        contact_states(system, result.point_state), result.contact_state
+    ):
+        raise InputError(
+            f"{name} belongs to another model: its contact states are not the worst of its "
+            "point states on this model's contact faces"
+        )
+
+
+def check_serial(model: Model) -> None:
+    """:class:`InputError` for one rank's piece of a distributed model (no rank has it all)."""
+    if getattr(model.system, "size", 1) > 1:  # a DistributedBlockSystem
+        raise InputError(
+            "this model is distributed: no rank holds all its blocks; write it with "
+            "ffdem.write_pvtu (one piece per rank)"
+        )
+
+
+def matching_points(model: Model, result: Result, name: str = "result") -> PointResults:
+    """The point results of ``result`` on ``model``, once it is checked to be one of its.
+
+    A result of another model with the same block and contact counts is
+    caught where it can be told for sure: its contact points (count, and
+    contact states that are the worst of its point states on this model's
+    faces), its strains, and, for a linear solve of a model that is elastic
+    now, its contact stresses, which its DOFs must give again on this
+    model's joints (:func:`~ffdem.io.fields.point_results`). A nonlinear result whose
+    DOFs give other contact stresses is legal (a stage solved before
+    ``set_law``) but suspicious: a ``UserWarning``, and no point tractions.
+
+    Raises
+    ------
+    InputError
+        ``result`` does not belong to ``model``.
+    """
+    _check_layout(model, result, name)
+    points = point_results(model, result)
+    if result.kind_dofs is not None or points.mismatch is None or points.mismatch <= MATCH_TOL:
+        return points  # other block kinds: their kinematics are not re-evaluated here
+    msg = (
+        f"{name} does not belong to this model: on this model's joints its DOFs give "
+        f"contact stresses {points.mismatch:.3g} (of the largest) away from its own; a "
+        "result of another model with the same block and contact counts (other geometry "
+        "or joint laws)?"
+    )
+    linear = result.point_history is None and result.reactions is not None
+    if model.is_elastic and linear and not model.has_initial_stress:
+        raise InputError(msg + " Write it with the model it was solved on")
+    warnings.warn(msg + " Its point tractions are not written", UserWarning, stacklevel=3)
+    return points
 
 
 def write_vtu(
@@ -139,8 +219,9 @@ def write_vtu(
     ------
     InputError
         ``path`` is not a str or path-like, is a directory or lies in a
-        directory that does not exist; ``model`` is not a Model; ``result`` is
-        not a Result of this model.
+        directory that does not exist or takes no new file (tried before
+        anything is computed); ``model`` is not a Model; ``result`` is not a
+        Result of this model (:func:`matching_points`).
 
     Notes
     -----
@@ -151,18 +232,21 @@ def write_vtu(
 
     out = output_path(path)
     check_result(model, result)
-    if getattr(model.system, "size", 1) > 1:  # a DistributedBlockSystem: one rank's piece
-        raise InputError(
-            "this model is distributed: no rank holds all its blocks; write it with "
-            "ffdem.write_pvtu (one piece per rank)"
-        )
+    check_serial(model)
+    points = None if result is None else matching_points(model, result)
     if not is_root():
         return out, contacts_path(out)
-    points = None if result is None else point_results(model, result)
+    write_checked(out, model, result, points)
+    return out, contacts_path(out)
+
+
+def write_checked(
+    out: Path, model: Model, result: Result | None, points: PointResults | None
+) -> None:
+    """The three files of :func:`write_vtu` for a checked path, model and result."""
     _write(out, _blocks_mesh(model, result))
     _write(contacts_path(out), _contacts_mesh(model, result, points))
     _write(points_path(out), _points_mesh(model, result, points))
-    return out, contacts_path(out)
 
 
 def _split(values: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
