@@ -40,7 +40,7 @@ from ..assembly import gather_point_forces, stiffness_pattern
 from ..errors import ConvergenceError, InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..geometry.inertia import mass_properties
-from ..keywords import suggestion
+from ..keywords import check_known
 from ..kinds import DofLayout
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..model import Model
@@ -56,6 +56,7 @@ from ..solvers.explicit import (
 )
 from .common import Setup, check_common_args, elastic_springs, finish, point_law, prepare
 from .dofs import engine_dofs, with_kind_fields
+from .options import SOLVE_PARAMETERS
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -126,12 +127,8 @@ def parse_options(model: Model, options: dict[str, Any]) -> Options:
                 raise InputError(f"give {name} or its alias {alias}, not both")
             options[name] = options.pop(alias)
     valid = Options.keywords()
-    unknown = sorted(set(options) - valid)
-    if unknown:
-        raise InputError(
-            f"unknown options {unknown} for method='explicit'{suggestion(unknown[0], valid)}"
-            f"; known: {sorted(valid)}"
-        )
+    # method, steps and tol are the solve's own: suggested for a misspelling, not options.
+    check_known(options, valid, "options for method='explicit'", also=SOLVE_PARAMETERS)
     o = {f.name: f.default for f in fields(Options)} | options
     n = model.system.n_blocks
     rho = np.asarray(o["density"], dtype=np.float64) if _numeric(o["density"]) else None
