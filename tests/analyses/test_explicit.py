@@ -176,7 +176,10 @@ def test_no_tension_joint_opens_and_carries_nothing():
 @pytest.mark.parametrize(
     "options, match",
     [
-        ({"densty": 1.0}, "unknown options \\['densty'\\]"),
+        (
+            {"densty": 1.0},
+            "unknown options for method='explicit' \\['densty'\\]; did you mean 'density'",
+        ),
         ({"density": -5.0}, "density of block 0"),
         ({"density": np.ones(3)}, "shape \\(24,\\)"),
         ({"density": "heavy"}, "density"),
