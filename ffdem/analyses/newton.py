@@ -41,7 +41,7 @@ Other options (:class:`~ffdem.analyses.options.NewtonOptions`): ``maxiter``
 ``line_search``, ``min_step`` and ``max_step`` (bounds on Δλ), ``krylov_tol``,
 ``krylov_maxiter`` and ``krylov_restart`` (GMRES), ``checkpoint`` (a ``.npz`` path written
 atomically after every converged step), ``resume`` (a checkpoint to continue
-from), ``callback(step, dofs (N, 6), tau (Q, 3))`` called after every
+from), ``callback(record, dofs (N, nd), tau (Q, 3))`` called after every
 converged step with that step's history dict, and ``initial`` (the Result of
 an earlier nonlinear solve of the same system: its state and loads are kept
 and the model's loads are reached from them, for staged loading such as
@@ -55,7 +55,8 @@ consistent tangent, is replaced for that iteration by corrections with the
 open points at μ = 10⁻⁶, 10⁻⁴, 10⁻², 1 × their elastic stiffness, until one
 is accepted (:class:`~.corrector._Corrector`); a no-tension point open at an accepted
 iterate restarts its shear spring there. A step that fails is cut in half and
-retried; an easy step (≤ 4 iterations) lets the next one grow by 1.5×
+retried; an easy step (≤ 4 iterations) lets the next one grow by 1.5×, never
+past ``max_step`` (default 1/steps, so ``steps=N`` gives at least N steps)
 (:class:`_StepControl`). When Δλ falls below ``min_step`` the solve raises
 :class:`~ffdem.errors.ConvergenceError` holding the last converged state and
 the bracket ``(λ_lo, λ_hi)``; ``collapse`` is True only when a failed step's

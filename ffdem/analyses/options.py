@@ -71,7 +71,8 @@ class NewtonOptions:
         Energy-ratio tolerance (None: the solve's ``tol``).
     line_search : bool
     min_step, max_step : float
-        Bounds on Δλ (``max_step`` None: 4 / steps).
+        Bounds on Δλ (``max_step`` None: 1 / steps, so ``steps=N`` gives at least N
+        steps; increments below ``min_step`` are an InputError before the solve).
     krylov_tol : float
         Tightest relative tolerance of a Newton linear solve, in (0, 1): each
         solve uses the forcing term (ffdem.solvers.krylov), never below this.
@@ -80,7 +81,8 @@ class NewtonOptions:
     checkpoint, resume : path or None
         ``.npz`` written after every converged step / read to continue from.
     callback : callable or None
-        ``callback(step, dofs (N, 6), tau (Q, 3))`` after every converged step.
+        ``callback(record, dofs (N, nd), tau (Q, 3))`` after every converged step;
+        ``record`` is that step's history dict (``step``, ``load_factor``, ...).
     initial : Result or None
         The result of an earlier nonlinear solve of the same system (staged
         loading).
@@ -140,7 +142,7 @@ class NewtonOptions:
         _count("krylov_maxiter", self.krylov_maxiter)
         _count("krylov_restart", self.krylov_restart)
         if self.callback is not None and not callable(self.callback):
-            raise InputError("callback must be callable as callback(step, dofs, tau)")
+            raise InputError("callback must be callable as callback(record, dofs, tau)")
         _fraction("min_step", self.min_step)
         _fraction("krylov_tol", self.krylov_tol)
         if self.energy_tol is not None:

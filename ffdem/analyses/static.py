@@ -77,10 +77,10 @@ def solve(
           (``"auto"``, ``"full"``, ``"modified"``), ``maxiter`` per step (alias
           ``max_iterations``, 30), ``energy_tol`` (default ``tol``),
           ``line_search`` (True), ``min_step`` (1e-4), ``max_step``
-          (4 / ``steps``), ``krylov_tol`` (1e-10), ``krylov_maxiter`` (200),
+          (1 / ``steps``), ``krylov_tol`` (1e-10), ``krylov_maxiter`` (200),
           ``krylov_restart`` (50), ``checkpoint`` and ``resume`` (``.npz``
-          paths), ``callback(step, dofs, tau)``, ``initial`` (a Result: staged
-          loading), ``progress`` (False: a tqdm bar; every converged step is
+          paths), ``callback(record, dofs, tau)`` (record: the step's history
+          dict), ``initial`` (a Result: staged loading), ``progress`` (False: a tqdm bar; every converged step is
           logged at INFO anyway), ``keep_steps`` (False: keep every converged
           step's Result in ``result.steps``), ``non_associative``
           (``"frozen"``: joints with ψ ≠ φ solved as a sequence of associative
