@@ -81,8 +81,9 @@ def solve(
           ``krylov_restart`` (50), ``checkpoint`` and ``resume`` (``.npz``
           paths), ``callback(record, dofs, tau)`` (record: the step's history
           dict), ``initial`` (a Result: staged loading), ``progress`` (False:
-          a tqdm bar; every converged step is logged at INFO anyway), ``keep_steps`` (False: keep every converged
-          step's Result in ``result.steps``), ``non_associative``
+          a tqdm bar; every converged step is logged at INFO anyway),
+          ``keep_steps`` (False: keep every converged step's Result in
+          ``result.steps``), ``non_associative``
           (``"frozen"``: joints with ψ ≠ φ solved as a sequence of associative
           problems with frozen normal bounds; ``"residual"``: Newton on the
           true law, never certified; docs/nonlinear.md), ``predictor``
