@@ -7,7 +7,7 @@ answer comes from one sparse solve (elastic joints) instead of dynamic relaxatio
 
 from . import analytic, masonry, plot
 from .analyses import LimitResult, Result, limit_analysis, solve
-from .errors import ConvergenceError, InputError, MechanismError, SolverError
+from .errors import AccuracyWarning, ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
 from .io import write_pvd, write_pvtu, write_vtu
 from .laws import Elastic, MohrCoulomb, NoTension
@@ -16,6 +16,7 @@ from .model import Model
 __version__ = "0.1.0"
 
 __all__ = [
+    "AccuracyWarning",
     "BlockSystem",
     "ConvergenceError",
     "Elastic",

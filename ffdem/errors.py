@@ -3,7 +3,9 @@
 Bad input is an :class:`InputError` (a :class:`ValueError`) whose message names
 the offending item. Trouble inside a solver is a :class:`SolverError` (a
 :class:`RuntimeError`); where a solve had converged states, ``.result`` keeps
-the last of them so that no converged work is lost.
+the last of them so that no converged work is lost. An answer that is
+returned although it misses the ``tol`` asked for comes with an
+:class:`AccuracyWarning` that says what was achieved.
 """
 
 from __future__ import annotations
@@ -73,3 +75,14 @@ class ConvergenceError(SolverError):
         self.collapse = bool(collapse)
         self.bracket = bracket
         self.blocks = blocks
+
+
+class AccuracyWarning(UserWarning):
+    """A solve returned an answer that does not meet the ``tol`` asked for.
+
+    Double precision could not certify ``tol`` on this model (its residual
+    floor lies above it, docs/reliability.md); the message names the relative
+    residual achieved, the floor, ``tol`` and, where estimated, the relative
+    error of the displacements. ``Result.info`` holds the same numbers
+    (``residual``, ``residual_floor``, ``tol_met``, ``error_estimate``).
+    """

@@ -4,8 +4,20 @@ Two things make a correct answer look wrong in double precision
 (docs/reliability.md):
 
 - **the residual floor** (:mod:`ffdem.solvers.accuracy`): ``K x − F`` cannot
-  be evaluated below about ``ε‖|K||x|‖``; a solve is held to
-  ``max(tol, FLOOR_FACTOR × floor)``, not to a ``tol`` no solver can certify;
+  be evaluated below about ``ε‖|K||x|‖``. A direct solve above
+  ``max(tol, FLOOR_FACTOR × floor)`` is refined (:data:`REFINE_STEPS`); then
+  the answer is judged by
+  :func:`~ffdem.solvers.accuracy.judge`: within ``FLOOR_FACTOR`` × the floor
+  it is the best double precision certifies and is returned with an
+  :class:`~ffdem.errors.AccuracyWarning` that names the residual, the floor,
+  ``tol`` and an estimate of the displacements' error (the size of one
+  refinement correction), unless residual or floor exceed
+  :data:`~ffdem.solvers.accuracy.MAX_RESIDUAL` (1 % of the loads out of
+  balance) or the estimate :data:`~ffdem.solvers.accuracy.MAX_ERROR`: then,
+  as for a residual above the floor, the solve is a
+  :class:`~ffdem.errors.SolverError`. ``solver.info`` (and so
+  ``Result.info``) gets ``tol_met`` and, where ``tol`` was missed,
+  ``error_estimate``;
 - **rounding-level pivots**: once :func:`~ffdem.analyses.supports.plan_supports`
   has found every part supported, the elastic K is positive definite in exact
   arithmetic (every contact joins its blocks in all six relative DOFs with
@@ -17,6 +29,14 @@ Two things make a correct answer look wrong in double precision
   already in K), refined against the true K, and the residual check decides:
   loads that reach the soft modes leave a residual far above the floor and
   the solve fails with :class:`~ffdem.errors.SolverError` saying why.
+
+Equilibrium: the reactions ffdem reports balance the applied loads up to the
+rigid-body projection ``Rᵀ (K x − b)`` of the free rows' residual (a rigid
+motion strains no spring, so ``Rᵀ K = 0`` on the whole system) plus the
+rounding of the spring forces, which is the floor's: the accepted
+``max(residual, floor)`` bounds both, relative to the loads, and no separate
+check on the condensed system could say more without the rigid modes of its
+rows.
 """
 
 from __future__ import annotations
@@ -30,20 +50,34 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import MechanismError, SolverError
-from ..solvers.accuracy import attainable, residual_floor
+from ..solvers.accuracy import (
+    ESTIMATE_RTOL,
+    FLOOR_FACTOR,
+    attainable,
+    error_estimate,
+    judge,
+    residual_floor,
+    tol_met,
+)
 from ..solvers.base import LinearSolver
 
 log = logging.getLogger(__name__)
 
 #: Relative diagonal raise for a factor retried after a rounding-level pivot.
 PIVOT_SHIFT = 1e-12
-#: Iterative-refinement steps tried while the residual exceeds what is attainable.
+#: Iterative-refinement steps tried while the residual exceeds what is attainable (direct).
 REFINE_STEPS = 2
 
 
 @dataclass(frozen=True)
 class Solved:
-    """A checked solution: ``x``, its relative residual, its floor, what was done."""
+    """A checked solution: ``x``, its relative residual, its floor, what was done.
+
+    ``tol_met`` is False for an answer returned with an
+    :class:`~ffdem.errors.AccuracyWarning`; ``error_estimate`` is then the
+    estimated relative error of x (None where ``tol`` was met, or where the
+    estimate's solve failed).
+    """
 
     x: np.ndarray
     residual: float
@@ -52,6 +86,8 @@ class Solved:
     refined: int
     factor_time: float
     solve_time: float
+    tol_met: bool = True
+    error_estimate: float | None = None
 
 
 def _rel(K: Any, x: np.ndarray, b: np.ndarray) -> float:
@@ -86,7 +122,7 @@ def checked_solve(
     B: np.ndarray | None = None,
     block_rows: bool = False,
 ) -> Solved:
-    """Factor K, solve ``K x = rhs``, and check the residual against what is attainable.
+    """Factor K, solve ``K x = rhs``, and judge the answer (module docstring).
 
     Parameters
     ----------
@@ -99,10 +135,17 @@ def checked_solve(
     B : (n, 6) float, optional
         Near-null space (block-reduced solvers).
 
+    Warns
+    -----
+    AccuracyWarning
+        ``tol`` missed (or not certifiable: a floor above it) by an answer at
+        its floor and within the bounds of :func:`~ffdem.solvers.accuracy.judge`.
+
     Raises
     ------
     SolverError
-        Non-finite values, or a residual above ``max(tol, FLOOR_FACTOR × floor)``.
+        Non-finite values, a residual above ``max(tol, FLOOR_FACTOR × floor)``,
+        or one at its floor past ``MAX_RESIDUAL`` / ``MAX_ERROR``.
     MechanismError
         A non-positive pivot that remains after the diagonal shift.
     """
@@ -118,26 +161,67 @@ def checked_solve(
     known = solver.known_residual(x) if block_rows else None
     res, floor = known if known is not None else (_rel(K, x, rhs), residual_floor(K, x, rhs))
     refined = 0
+    estimate: float | None = None  # of the error of the current x
+    # Refinement only below the floor's reach: at the floor the residual is rounding, and
+    # steps chosen by it made the answer worse (contrast 1e12: residual 1.2e-3 → 9.2e-4,
+    # error 1.6e-3 → 4.6e-3 against an 80-digit solution of the same K).
     while res > attainable(tol, floor) and refined < REFINE_STEPS and not block_rows:
-        x_new = x + solver.solve(rhs - K @ x)
+        dx = solver.solve(rhs - K @ x)
+        estimate = error_estimate(dx, x)
+        x_new = x + dx
         res_new = _rel(K, x_new, rhs) if np.all(np.isfinite(x_new)) else np.inf
         refined += 1
         if not res_new < res:
-            break  # keep the best iterate
-        x, res = x_new, res_new
+            break  # keep the best iterate (its error estimate is the one just made)
+        x, res, estimate = x_new, res_new, None
         floor = residual_floor(K, x, rhs)
-    if res > attainable(tol, floor) and np.linalg.norm(rhs) > 0:
+    met = tol_met(res, floor, tol) or not np.linalg.norm(rhs) > 0
+    if not met:
+        if estimate is None and res <= FLOOR_FACTOR * floor:  # it will be returned or judged
+            estimate = _estimate(solver, K, x, rhs, block_rows)
         why = (
             "; the stiffness is singular to double precision (a rounding-level pivot: "
             "spring ratios such as k_s / k_n near 1e-16) and the loads reach its soft modes"
             if shifted
             else "; the stiffness is ill-conditioned"
         )
-        raise SolverError(
-            f"linear solve residual {res:.2e} exceeds tol {tol:g} and the attainable "
-            f"floor {floor:.2e} ({solver.name}){why}"
-        )
-    return Solved(x, res, floor, shifted, refined, t_factor, t_solve)
+        if block_rows and solver.info.get("cg_indefinite") and estimate is None:
+            raise SolverError(
+                f"the linear solve ({solver.name}) missed tol {tol:g} (relative residual "
+                f"{res:.2e}, floor {floor:.2e}) after its CG met a negative curvature, and "
+                "no error estimate could be made: the matrix or its preconditioner is not "
+                "positive definite in double precision; use method='direct'"
+            )
+        judge(res, floor, tol, f"the linear solve ({solver.name})", estimate, why)
+    solver.info["tol_met"] = met
+    if met:
+        solver.info.pop("error_estimate", None)
+        estimate = None
+    else:
+        solver.info["error_estimate"] = estimate
+    return Solved(x, res, floor, shifted, refined, t_factor, t_solve, met, estimate)
+
+
+def _estimate(
+    solver: LinearSolver, K: Any, x: np.ndarray, rhs: np.ndarray, block_rows: bool
+) -> float | None:
+    """Relative error of x from one correction ``K⁻¹ (rhs − K x)`` (None if its solve fails).
+
+    A direct factor solves for it exactly; an iterative solver to
+    :data:`~ffdem.solvers.accuracy.ESTIMATE_RTOL` (a few iterations), with
+    its ``info`` of the solve itself kept.
+    """
+    kept = dict(solver.info)
+    try:
+        r = rhs - K @ x
+        dx = solver.solve_to(r, ESTIMATE_RTOL) if block_rows else solver.solve(r)
+    except SolverError as exc:
+        log.info("no error estimate: its correction solve failed (%s)", exc)
+        return None
+    finally:
+        solver.info.clear()
+        solver.info.update(kept)
+    return error_estimate(dx, x)
 
 
 __all__ = ["PIVOT_SHIFT", "Solved", "checked_solve"]

@@ -93,7 +93,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import ConvergenceError, InputError, SolverError
 from . import amg_setup
-from .accuracy import attainable, residual_floor
+from .accuracy import accepted, attainable, residual_floor
 from .amg_setup import contact_weights, stiffness_aggregates
 from .base import LinearSolver
 from .space import SolutionSpace
@@ -650,25 +650,45 @@ class AMGSolver(LinearSolver):
         # the iterate until the true residual meets what is attainable: tol, or
         # FLOOR_FACTOR × the residual floor ε‖|A||x|‖/‖b‖ when tol lies below it
         # (ffdem.solvers.accuracy). The best iterate is kept: a restart below
-        # the floor may only add rounding, or overflow.
+        # the floor may only add rounding, or overflow. Whether an answer above
+        # tol is returned (with an AccuracyWarning) is the caller's decision
+        # (accuracy.judge, in ffdem.analyses.linear_checks.checked_solve).
         from pyamg.krylov import cg as pyamg_cg
 
         if self._M is None or self._M[0] is not self._ml:  # subclasses set _ml themselves
             self._M = (self._ml, v_cycle(self._ml, self.use_numba))
         M = self._M[1]
         best, best_res, floor = x, np.inf, 0.0
+        indefinite = 0  # CG runs that pyamg aborted on a negative curvature
         for _ in range(4):
             res_k: list[float] = []
-            with np.errstate(all="ignore"):
-                x, _ = pyamg_cg(
-                    self._A,
-                    b,
-                    x0=best if np.isfinite(best_res) else x,
-                    tol=tol,
-                    maxiter=self.maxiter - iterations,
-                    M=M,
-                    residuals=res_k,
-                )
+            # pyamg warns and returns info −1 when p·Ap < 0 or r·Mr < 0: in double
+            # precision the matrix or the V-cycle is not positive definite (a
+            # stiffness contrast near 1/ε). Its warning is replaced by the error below.
+            with np.errstate(all="ignore"), warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                try:
+                    x, cg_info = pyamg_cg(
+                        self._A,
+                        b,
+                        x0=best if np.isfinite(best_res) else x,
+                        tol=tol,
+                        maxiter=self.maxiter - iterations,
+                        M=M,
+                        residuals=res_k,
+                    )
+                except RuntimeError as exc:  # e.g. the coarse LU, factored at its first use
+                    if isinstance(exc, SolverError):
+                        raise
+                    raise ConvergenceError(
+                        f"AMG-CG: applying the AMG preconditioner failed ({exc}); at stiffness "
+                        "contrasts near 1e15 its coarse operator is singular in double "
+                        "precision ('Factor is exactly singular'); use method='direct'"
+                    ) from exc
+            for w in caught:
+                if "Indefinite" not in str(w.message):
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+            indefinite += int(cg_info < 0)
             residuals.extend(res_k if not residuals else res_k[1:])
             iterations += max(len(res_k) - 1, 0)
             finite = bool(np.all(np.isfinite(x)))
@@ -682,11 +702,29 @@ class AMGSolver(LinearSolver):
         x, true_res = best, best_res
         history = [r / normb for r in residuals]
         self.info.update(
-            iterations=iterations, residuals=history, residual=true_res, residual_floor=floor
-        )
+            iterations=iterations, residuals=history, residual=true_res, residual_floor=floor,
+            cg_indefinite=indefinite,
+        )  # fmt: skip
         # For known_residual(): the checked solve of the caller reuses these two.
         self._last = (weakref.ref(x), true_res, floor) if np.all(np.isfinite(x)) else None
         log.debug("AMG-CG: %d iterations, residual %.2e", iterations, true_res)
+        if indefinite and not true_res <= accepted(tol, floor):
+            # Not an abort at the floor, where rounding may give any sign: an
+            # iterate blown up along a direction of negative curvature also
+            # lifts its own floor, so the cap of accepted() decides.
+            raise ConvergenceError(
+                f"AMG-CG stopped at relative residual {true_res:.2e} (tol {tol:g}, floor "
+                f"{floor:.2e}) after {iterations} iterations: in double precision the "
+                "matrix or its AMG preconditioner is not positive definite (pyamg: "
+                "'Indefinite ... detected in CG'), as at stiffness contrasts near 1e15; "
+                "use method='direct'"
+            )
+        if indefinite:
+            log.warning(
+                "AMG-CG met a negative curvature (matrix or preconditioner indefinite in "
+                "double precision); its best iterate has the true residual %.2e (tol %g)",
+                true_res, tol,
+            )  # fmt: skip
         if not np.all(np.isfinite(x)) or not true_res <= attainable(tol, floor):
             raise ConvergenceError(
                 f"AMG-CG did not reach tol {tol:g} in {iterations} iterations "

@@ -32,7 +32,7 @@ import numpy as np
 
 from ...assembly.constraints import apply_to_rows, kind_mean
 from ...assembly.nullspace import near_nullspace
-from ...errors import InputError, SolverError
+from ...errors import AccuracyWarning, InputError, SolverError
 from ...geometry import BlockSystem
 from ...geometry.faces import FloatArray, IntArray
 from ...parallel.partition import make_layout
@@ -312,8 +312,11 @@ def solve_checked(
     ``tol``, CG starts again from x (at most :data:`RESTARTS` times; never a
     direct solve). If it still does, the residual floor ``ε ‖|A| |x|‖ / ‖b‖``
     (docs/reliability.md, as ``ffdem.solvers.accuracy.residual_floor``) is
-    computed: a residual within ``FLOOR_FACTOR`` of it is as good as double
-    precision certifies, and the caller accepts it. Collective.
+    computed: a residual within ``FLOOR_FACTOR`` of it (and within
+    ``MAX_RESIDUAL``, :func:`accepted_tol`) is as good as double precision
+    certifies, and the caller returns it; this warns
+    (:class:`~ffdem.errors.AccuracyWarning`, on rank 0) that ``tol`` was
+    missed and by how much. Collective.
 
     Returns
     -------
@@ -334,14 +337,28 @@ def solve_checked(
         rel_res = _free_residual(A, x, rhs, free, b_free, mpi)
         restarts += 1
     floor = _residual_floor(A, x, rhs.shape, free, b_free, mpi) if rel_res > tol else 0.0
+    if tol < rel_res <= accepted_tol(tol, floor) and mpi.Get_rank() == 0:
+        # Returned by the caller, short of tol: say what was achieved (the serial rule,
+        # ffdem.solvers.accuracy.judge; no error estimate here).
+        from ...solvers.accuracy import accuracy_message, warn_user
+
+        what = f"the PETSc {ksp.ksp.getType()} solve"
+        warn_user(accuracy_message(rel_res, floor, tol, what, in_info=False), AccuracyWarning)
     return its, rel_res, restarts, floor
 
 
 def accepted_tol(tol: float, floor: float) -> float:
-    """The residual a PETSc solve is held to: ``tol``, or ``FLOOR_FACTOR`` × the floor above it."""
-    from ...solvers.accuracy import FLOOR_FACTOR
+    """The residual a PETSc solve is returned at: ``tol``, or up to ``FLOOR_FACTOR`` × the floor.
 
-    return max(tol, FLOOR_FACTOR * floor)
+    The serial rule (:func:`ffdem.solvers.accuracy.accepted`): the floor
+    excuses a residual only up to ``MAX_RESIDUAL`` (1 % of the loads out of
+    balance); past it the caller's check raises a :class:`SolverError`. A
+    residual above ``tol`` within it comes with an ``AccuracyWarning``
+    (:func:`solve_checked`).
+    """
+    from ...solvers.accuracy import accepted
+
+    return accepted(tol, floor)
 
 
 def _residual_floor(
