@@ -5,7 +5,7 @@ their shared faces (Guo & Li 2002, after Dowding et al. 1983). The static
 answer comes from one sparse solve (elastic joints) instead of dynamic relaxation.
 """
 
-from . import analytic, masonry, plot
+from . import analytic, kinds, masonry, plot
 from .analyses import LimitResult, Result, limit_analysis, solve
 from .errors import AccuracyWarning, ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
@@ -32,6 +32,7 @@ __all__ = [
     "analytic",
     "box_grid",
     "cut_blocks",
+    "kinds",
     "from_meshio",
     "from_polyhedra",
     "limit_analysis",
