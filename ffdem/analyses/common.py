@@ -198,6 +198,7 @@ def finish(
         recovered_stress=recovered,
         applied_dyads=dyads,
         applied_couples=couples,
+        system_digest=system.digest,
     )
 
 

@@ -83,6 +83,9 @@ class Result:
         better estimate of the stress at the block centroid (docs/theory.md §13,
         "Stress recovery"). ``stress`` stays the raw block average (``C : ε`` for
         deformable blocks). NaN on the halo blocks of a distributed model's piece.
+    system_digest : str or None
+        :attr:`BlockSystem.digest <ffdem.geometry.BlockSystem.digest>` of the block
+        system the result was solved on (output refuses a result of another system).
     kind_dofs : (N, nd − 6) float or None
         The DOFs beyond the rigid six of a model with other block kinds
         (:mod:`ffdem.kinds`; for constant-strain blocks the Voigt strains with
@@ -119,6 +122,7 @@ class Result:
     applied_dyads: FloatArray | None = None
     applied_couples: FloatArray | None = None
     kind_dofs: FloatArray | None = None
+    system_digest: str | None = None
 
     @property
     def dofs(self) -> FloatArray:

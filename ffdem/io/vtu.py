@@ -179,6 +179,12 @@ def matching_points(model: Model, result: Result, name: str = "result") -> Point
         ``result`` does not belong to ``model``.
     """
     _check_layout(model, result, name)
+    digest = getattr(result, "system_digest", None)
+    if digest is not None and digest != model.system.digest:
+        raise InputError(
+            f"{name} does not belong to this model: it was solved on another block system "
+            "(its geometry digest differs); write it with the model it was solved on"
+        )
     points = point_results(model, result)
     if result.kind_dofs is not None or points.mismatch is None or points.mismatch <= MATCH_TOL:
         return points  # other block kinds: their kinematics are not re-evaluated here

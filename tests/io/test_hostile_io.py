@@ -12,6 +12,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import ffdem
@@ -112,13 +113,20 @@ def test_result_with_another_count_of_contact_points_is_refused(tmp_path) -> Non
         ffdem.write_vtu(tmp_path / "x", _model(COULOMB), r)
 
 
-def test_nonlinear_result_of_another_geometry_warns(tmp_path) -> None:
-    """Would fail before the fix (no warning): a nonlinear result may legally meet other
-    laws (a stage solved before set_law), so another geometry is a UserWarning, and the
-    point tractions, which its DOFs do not give on this model, are not written."""
+def test_nonlinear_result_on_other_laws_warns_and_on_other_geometry_is_refused(tmp_path) -> None:
+    """A nonlinear result may legally meet other laws on its own blocks (a stage solved
+    before set_law): a UserWarning, and the point tractions, which its DOFs do not give
+    under the new laws, are not written. On another geometry with the same counts it is
+    refused outright by the block system's digest (it was only a warning before the
+    digest existed)."""
     r = ffdem.solve(_model(COULOMB), steps=2)
+    m = _model(COULOMB)
+    m.set_law(np.ones(m.system.contacts.n_contacts, dtype=bool), ffdem.MohrCoulomb(
+        3e9, 3e9, 30, cohesion=1e5, tensile_strength=1e5))  # fmt: skip
     with pytest.warns(UserWarning, match="result does not belong to this model"):
-        ffdem.write_vtu(tmp_path / "x", _model(COULOMB, spacing=1.1), r)
+        ffdem.write_vtu(tmp_path / "x", m, r)
+    with pytest.raises(ffdem.InputError, match="another block system"):
+        ffdem.write_vtu(tmp_path / "y", _model(COULOMB, spacing=1.1), r)
 
 
 def test_shorter_series_removes_the_stale_step_files(solved, tmp_path) -> None:
@@ -136,3 +144,32 @@ def test_shorter_series_removes_the_stale_step_files(solved, tmp_path) -> None:
     assert sorted(p.name for p in folder.iterdir()) == sorted(steps + keep)
     listed = (tmp_path / "s.pvd").read_text()
     assert "step_0001.vtu" in listed and "step_0002" not in listed
+
+
+def test_result_carries_the_digest_of_its_block_system(tmp_path) -> None:
+    """A result of another block system with the same counts is refused by its geometry
+    digest even where its contact stresses cannot be re-evaluated (deformable blocks),
+    which the other checks let through."""
+    import numpy as np
+
+    import ffdem
+
+    def model(h: float) -> ffdem.Model:
+        s = ffdem.box_grid((2, 1, 2), h)
+        m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+        m.set_deformable(E=1e9, nu=0.2)
+        m.fix(s.centroids[:, 2] < h)
+        m.add_gravity(2000.0)
+        return m
+
+    a, b = model(1.0), model(1.1)
+    r = ffdem.solve(a, method="direct")
+    assert r.system_digest == a.system.digest != b.system.digest
+    ffdem.write_vtu(tmp_path / "ok.vtu", a, r)
+    try:
+        ffdem.write_vtu(tmp_path / "bad.vtu", b, r)
+    except ffdem.InputError as err:
+        assert "another block system" in str(err)
+    else:
+        raise AssertionError("a result of another block system was written")
+    assert np.all(np.isfinite(r.displacement))
