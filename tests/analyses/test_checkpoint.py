@@ -186,7 +186,7 @@ def test_checkpoint_write_is_atomic_and_leaves_no_temporary(tmp_path) -> None:
     zeros = np.zeros(72)  # the starting loads and DOFs of a solve that is not staged
     fp = checkpoint.fingerprint(m, m.loads, (zeros, zeros))
     cp = checkpoint.load(ck, fp, 72, len(m.system.contacts.qp_weights))
-    assert cp.lam == 1.0 and cp.step == 6
+    assert cp.lam == 1.0 and cp.step == ckpt_run.STEPS  # steps=N: N steps where none fails
 
 
 def test_sigkill_at_random_points_then_resume_matches_uninterrupted(tmp_path, whole) -> None:
