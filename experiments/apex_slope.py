@@ -1,0 +1,80 @@
+"""A near-critical jointed slope loaded from zero: does Newton leave the cone apex?
+
+A 10 m high, 2 m wide slope prism (face at ~40°) is cut by three joint sets
+(dip 80° into the slope every 2 m, bedding 10° out of it every 1 m, vertical
+joints every 1 m), Mohr–Coulomb φ = ψ = 40°, c = 0, base row fixed. Its weight
+and a lateral k·g are applied together from an unstressed state (every joint at
+the apex of its cone). The associative limit analysis gives the collapse k.
+With c = 0 and proportional loads the problem is homogeneous in λ: a smaller
+load step is the same problem scaled, so step halving cannot help where the
+first step fails.
+
+    python -m experiments.apex_slope --k 0.04 0.3 0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import ffdem
+
+RHO, G = 2500.0, 9.81
+
+
+def slope_system() -> ffdem.BlockSystem:
+    """The cut slope prism (92 blocks, 200 contacts)."""
+    section = np.array([(0, 0), (10, 0), (10, 3), (4, 8), (0, 8)], float)
+    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
+    n = len(section)
+    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
+    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    sets = [ffdem.JointSet(80, 270, 2.0), ffdem.JointSet(10, 90, 1.0), ffdem.JointSet(90, 0, 1.0)]
+    return ffdem.cut_blocks((verts, faces), sets)
+
+
+def law() -> ffdem.MohrCoulomb:
+    return ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=40.0)
+
+
+def model(s: ffdem.BlockSystem, k: float) -> ffdem.Model:
+    """Weight and a lateral k·g towards the face, one load vector (scaled by λ)."""
+    m = ffdem.Model(s, law())
+    m.fix(s.centroids[:, 2] < 1.0)
+    m.add_gravity(RHO, g=(k * G, 0.0, -G))
+    return m
+
+
+def collapse_k(s: ffdem.BlockSystem) -> float:
+    """The lateral k at collapse with the weight held (associative lower-bound LP)."""
+    live = ffdem.Model(s, law())
+    live.fix(s.centroids[:, 2] < 1.0)
+    live.add_gravity(RHO, g=(G, 0.0, 0.0))
+    dead = ffdem.Model(s, law())
+    dead.add_gravity(RHO)
+    return float(ffdem.limit_analysis(live, dead).load_factor)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--k", type=float, nargs="+", default=[0.04, 0.5])
+    p.add_argument("--steps", type=int, default=10)
+    a = p.parse_args(argv)
+    s = slope_system()
+    print(f"{s.n_blocks} blocks, {s.contacts.n_contacts} contacts; LP collapse k = "
+          f"{collapse_k(s):.4f}")  # fmt: skip
+    for k in a.k:
+        t = time.perf_counter()
+        try:
+            r = ffdem.solve(model(s, k), steps=a.steps)
+            out = f"carried λ = {r.load_factor:g} in {len(r.history)} steps"
+        except ffdem.ConvergenceError as err:
+            out = f"stopped: collapse={err.collapse}, bracket={err.bracket}"
+        print(f"k = {k:g}: {out} ({time.perf_counter() - t:.1f} s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
