@@ -320,10 +320,16 @@ def limit_analysis(
         to friction. ``"non-associative"`` is an **approximate** iteration for
         Mohr–Coulomb joints with dilation ψ < φ: each LP uses the cone
         ``‖t‖ ≤ tan ψ n + (tan φ − tan ψ) n̄ + c w`` with ``n̄`` the normal
-        force of the previous LP (under-relaxed), repeated to a fixed point.
-        It is a standard heuristic (a sequence of associative problems with a
-        frozen friction bound), not a bound theorem; the result has
-        ``approximate=True``.
+        force of the previous LP, repeated to a fixed point, starting from the
+        normal forces of the associative LP (so dead loads that need friction
+        are carried from the first LP). It is a standard heuristic (a sequence
+        of associative problems with a frozen friction bound), not a bound
+        theorem; the result has ``approximate=True``, and its λ never exceeds
+        the associative one (``info["associative_load_factor"]``, an upper
+        bound for any ψ ≤ φ; ``info["capped_by_associative"]`` says when the
+        iteration overshot it). Where one sliding plane carries the load its
+        normal force is fixed by equilibrium and the answer is the associative
+        one (Coulomb sliding on an incline: λ = cos β tan φ − sin β).
     facets : int
         Facets of the starting pyramid (≥ 4).
     cone_tol : float
@@ -382,24 +388,37 @@ def limit_analysis(
     cid = prog["cid"]
     build = time.perf_counter() - t0
     approx = flow == "non-associative" and bool(np.any(st.cone & (st.mu_dil < st.mu_full)))
-    if approx:
-        st_s.mu = np.where(st.cone, st.mu_dil, 0.0)
     frozen = np.zeros(len(cid))
     directions = [
         (int(k), 2 * np.pi * j / int(facets))
         for k in np.flatnonzero(st.cone)
         for j in range(int(facets))
     ]
+
+    def solve_once(frozen: FloatArray, directions: list[Any]) -> dict[str, Any]:
+        conic = _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol) if use == "clarabel" else None
+        if conic is not None:
+            return conic
+        return _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
+
     n_lp = 0
+    assoc: dict[str, Any] | None = None
+    if approx:
+        # The fixed point starts from the associative LP's normal forces, not from zero:
+        # frozen at zero, joints with ψ = 0 have no friction at all, and dead loads that
+        # need friction were reported as "the assembly collapses under its dead loads".
+        # The associative λ also bounds the answer: dilation ψ < φ never strengthens.
+        assoc = solve_once(frozen, directions)
+        n_lp += assoc["rounds"]
+        if not assoc["unbounded"]:
+            frozen = assoc["x"][0:-1:3].copy()
+        directions = assoc["directions"] or directions
+        st_s.mu = np.where(st.cone, st.mu_dil, 0.0)
     lam_prev = np.nan
     converged = not approx
     sol: dict[str, Any] = {}
     for _ in range(max_flow_iterations if approx else 1):
-        conic = _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol) if use == "clarabel" else None
-        if conic is not None:
-            sol = conic
-        else:
-            sol = _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
+        sol = solve_once(frozen, directions)
         n_lp += sol["rounds"]
         if sol["unbounded"] or not approx:
             converged = True
@@ -412,8 +431,18 @@ def limit_analysis(
             converged = True
             break
         lam_prev = sol["lam"]
+    capped = False
+    if (
+        assoc is not None
+        and not assoc["unbounded"]
+        and (sol.get("unbounded") or sol["lam"] > assoc["lam"])
+    ):
+        sol, capped = assoc, True  # the frozen iteration overshot its upper bound
     out = _package(model, sol, prog, approx, n_lp, t0, build)
     out.info["flow_converged"] = converged
+    if assoc is not None:
+        out.info["associative_load_factor"] = np.inf if assoc["unbounded"] else float(assoc["lam"])
+        out.info["capped_by_associative"] = capped
     return out
 
 
