@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from . import npz
 from .errors import InputError
 from .geometry import BlockSystem
 from .geometry.blocksystem import checked_array, system_arrays, system_from_arrays
@@ -847,6 +848,9 @@ class Model:
         if not p.is_file():
             raise InputError(f"{where} does not exist or is not a file")
         try:
+            # Header sizes first: a crafted header would make numpy allocate 10¹² entries.
+            if zipfile.is_zipfile(p):
+                npz.check_claimed_sizes(p, npz.headers(p), "Model.load")
             data = np.load(p, allow_pickle=False)
             if not isinstance(data, np.lib.npyio.NpzFile):  # a bare .npy array
                 raise InputError(f"{where} is not a saved ffdem model (a single array)")

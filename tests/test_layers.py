@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent / "ffdem"
 LAYERS: dict[str, int] = {
     "ffdem.errors": 0,
     "ffdem.keywords": 0,
+    "ffdem.npz": 0,  # .npz header checks: errors only
     "ffdem.analytic": 0,  # standalone closed forms: errors only (see ONLY)
     "ffdem.geometry": 1,
     "ffdem.masonry": 1,  # a generator: geometry and errors only (see ONLY)
@@ -54,6 +55,7 @@ ONLY: dict[str, set[str]] = {
     # The bottom layer: errors.py imports nothing of ffdem, keywords.py only errors.
     "ffdem.errors": set(),
     "ffdem.keywords": {"ffdem.errors"},
+    "ffdem.npz": {"ffdem.errors"},
 }
 #: Same-layer pairs that must not import each other (importer, imported).
 FORBIDDEN = {("ffdem.geometry", "ffdem.masonry")}

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import npz
 from ..errors import InputError
 from ..model import Model
 
@@ -206,27 +207,9 @@ _MAX_ITEMSIZE = 1024
 
 
 def _headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
-    """Shape and dtype of every array of the ``.npz`` at ``path``, from the headers alone.
-
-    Reads only the few hundred bytes of each member's ``.npy`` header, so a
-    file whose header claims 10^12 entries is refused before numpy allocates
-    them (a bare ``MemoryError`` otherwise).
-    """
-    out: dict[str, tuple[tuple[int, ...], np.dtype[Any]]] = {}
-    with zipfile.ZipFile(path) as z:
-        for info in z.infolist():
-            if not info.filename.endswith(".npy"):
-                continue
-            with z.open(info) as f:
-                version = np.lib.format.read_magic(f)
-                if version == (1, 0):
-                    shape, _, dtype = np.lib.format.read_array_header_1_0(f)
-                elif version == (2, 0):
-                    shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-                else:  # ffdem writes 1.0; 3.0 is only for unicode field names
-                    raise ValueError(f"member {info.filename}: .npy format {version}")
-            out[info.filename[: -len(".npy")]] = (tuple(shape), dtype)
-    return out
+    """Shape and dtype of every array of the ``.npz`` at ``path``, from the headers alone
+    (:func:`ffdem.npz.headers`: no array is allocated before its size is checked)."""
+    return {k: (shape, dtype) for k, (shape, dtype, _) in npz.headers(path).items()}
 
 
 def _check_sizes(

@@ -392,7 +392,7 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
             "density and density_scaling do not apply to a model with deformable blocks: "
             "its DOFs get density-scaled masses (the static answer does not depend on them)"
         )
-    opts = parse_options(model, options)
+    opts = Options.from_keywords(model, options)
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
     run = _Relaxation(setup, opts, tol, steps, t0)

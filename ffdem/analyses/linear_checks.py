@@ -164,7 +164,8 @@ def checked_solve(
     estimate: float | None = None  # of the error of the current x
     # Refinement only below the floor's reach: at the floor the residual is rounding, and
     # steps chosen by it made the answer worse (contrast 1e12: residual 1.2e-3 → 9.2e-4,
-    # error 1.6e-3 → 4.6e-3 against an 80-digit solution of the same K).
+    # error 1.6e-3 → 4.6e-3 against an 80-digit solution of the same K; a session
+    # measurement, 2026-12-25).
     while res > attainable(tol, floor) and refined < REFINE_STEPS and not block_rows:
         dx = solver.solve(rhs - K @ x)
         estimate = error_estimate(dx, x)

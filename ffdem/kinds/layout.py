@@ -25,7 +25,7 @@ that path is the one the in-situ checks were validated on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -75,6 +75,11 @@ class DofLayout:
     names: tuple[str, ...]
     has: np.ndarray
     path: str
+    #: Per-system arrays computed once (the blocks' stiffness): the Newton residual asks
+    #: for them at every evaluation. Keyed by name, holding (system, read-only array).
+    _memo: dict[str, tuple[Any, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @property
     def n_dofs(self) -> int:
@@ -125,8 +130,21 @@ class DofLayout:
                 out.append((k, idx, cols))
         return out
 
+    def _kept(self, name: str, system: BlockSystem, make: Any) -> np.ndarray:
+        """``make()`` for ``system``, computed once per layout and system (read-only)."""
+        hit = self._memo.get(name)
+        if hit is not None and hit[0] is system:
+            return hit[1]
+        arr = make()
+        arr.setflags(write=False)
+        self._memo[name] = (system, arr)
+        return arr
+
     def block_stiffness(self, system: BlockSystem) -> FloatArray:
-        """Internal stiffness of every block (N, nd, nd) (zero for rigid blocks)."""
+        """Internal stiffness of every block (N, nd, nd) (zero for rigid blocks; read-only)."""
+        return self._kept("K_b", system, lambda: self._block_stiffness(system))
+
+    def _block_stiffness(self, system: BlockSystem) -> FloatArray:
         nd = self.n_dofs
         out = np.zeros((system.n_blocks, nd, nd))
         if self.rigid:
@@ -136,7 +154,10 @@ class DofLayout:
         return out
 
     def strain_C(self, system: BlockSystem) -> FloatArray:
-        """Elasticity (N, 6, 6), Pa, of the constant-strain blocks (0 for the others)."""
+        """Elasticity (N, 6, 6), Pa, of the constant-strain blocks (0 for the others; read-only)."""
+        return self._kept("C", system, lambda: self._strain_C(system))
+
+    def _strain_C(self, system: BlockSystem) -> FloatArray:
         C = np.zeros((system.n_blocks, 6, 6))
         for k, idx, _ in self._blocks_of():
             if isinstance(k, ConstantStrain):
@@ -285,7 +306,9 @@ class DofLayout:
             return np.zeros_like(q)
         if self.path == "constant_strain":
             out = np.zeros_like(q)
-            Cv = system.volumes[:, None, None] * self.strain_C(system)
+            Cv = self._kept(
+                "VC", system, lambda: system.volumes[:, None, None] * self.strain_C(system)
+            )
             out[:, 6:] = np.einsum("nij,nj->ni", Cv, q[:, 6:])
             return out
         return np.einsum("nij,nj->ni", self.block_stiffness(system), q)

@@ -63,8 +63,10 @@ FLOOR_FACTOR = 4.0
 #: default equilibrium ratio (1e-5) and of the order of the uncertainty of the
 #: loads and joint stiffnesses a model is built from: past it the numerical
 #: error is as large as the data's and the reactions, tractions and stresses
-#: are no equilibrium state of the model. The measured cases on either side
-#: (tol 1e-10): a 1000-block cantilever under a tip shear (residual 1.4e-5,
+#: are no equilibrium state of the model. The cases on either side, as measured
+#: in the session that set the bound (2026-12-25; the 80-digit references were a
+#: session script, not in the repository; tol 1e-10): a 1000-block cantilever
+#: under a tip shear (residual 1.4e-5,
 #: floor 5.6e-5, displacement error 5.7e-6, estimated 3.1e-6) and a 2 × 2 × 6
 #: column with k_n 10¹² times stiffer in its upper half under a vertical load
 #: (residual 1.2e-3, floor 3.3e-3, error 1.6e-3 direct and 6.1e-3 AMG
@@ -182,7 +184,7 @@ def error_estimate(dx: np.ndarray, x: np.ndarray) -> float:
     the accuracy that the residual ``b − K x`` is known: its order of
     magnitude at the floor, where that residual is mostly rounding (on the
     column and cantilever cases of :data:`MAX_RESIDUAL` it was within 0.3–4
-    times the error against an 80-digit solution). ∞ for a non-finite
+    times the error against an 80-digit solution, in a session measurement). ∞ for a non-finite
     correction, 0 for x = 0 = dx.
     """
     if not np.all(np.isfinite(dx)):

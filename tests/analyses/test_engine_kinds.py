@@ -84,10 +84,9 @@ def test_deformable_newton_honours_method(method: str) -> None:
                                atol=1e-9 * np.abs(ref.displacement).max())  # fmt: skip
 
 
-def test_initial_from_another_layout_is_refused() -> None:
-    """A rigid model's result cannot start a deformable stage of the same blocks
-    unnoticed: its state has no strains to start from... it starts them at zero,
-    which is exact (a rigid state strains nothing), so it is accepted."""
+def test_a_rigid_stage_starts_a_deformable_one() -> None:
+    """A rigid model's result starts a deformable stage of the same blocks: it has no
+    strains, so they start at zero, which is exact (a rigid state strains nothing)."""
     dead = ffdem.solve(_block_on_base(False), steps=1)
     r = ffdem.solve(_block_on_base(True, lateral=0.2), steps=2, initial=dead)
     assert r.converged and r.kind_dofs is not None

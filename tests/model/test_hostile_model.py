@@ -236,3 +236,45 @@ def test_save_refuses_bad_paths_and_names_what_it_leaves_out(tmp_path) -> None:
     with pytest.raises(InputError, match="cell_data.0 holds Python objects"):
         objects.save(tmp_path / "o.npz")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]  # no temporary left
+
+
+def test_load_refuses_a_crafted_header_before_allocating(tmp_path) -> None:
+    """A saved model whose array header claims 10¹² entries must be an InputError read
+    from the headers, not numpy's MemoryError (the hostile class the checkpoint loader
+    already guarded against; both now share ffdem.npz)."""
+    import zipfile
+
+    import ffdem
+
+    s = ffdem.box_grid((2, 1, 1), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(1e9, 1e9))
+    good = tmp_path / "m.npz"
+    m.save(good)
+    bad = tmp_path / "bad.npz"
+    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "model.loads.npy":  # claims 10¹² × 6 float64
+                head = {"descr": "<f8", "fortran_order": False, "shape": (10**12, 6)}
+                data = _npy_with_header(head, data)
+            zout.writestr(info, data)
+    try:
+        ffdem.Model.load(bad)
+    except ffdem.InputError as err:
+        assert "claims shape" in str(err) and "model.loads" in str(err)
+    else:
+        raise AssertionError("a crafted header was loaded")
+
+
+def _npy_with_header(head: dict, data: bytes) -> bytes:
+    """``data`` (a whole .npy member) with its header replaced by ``head``."""
+    import io
+
+    import numpy as np
+
+    old = io.BytesIO(data)
+    np.lib.format.read_magic(old)
+    np.lib.format.read_array_header_1_0(old)
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, head)
+    return buf.getvalue() + old.read()
