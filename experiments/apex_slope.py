@@ -2,14 +2,15 @@
 
 A 10 m high, 2 m wide slope prism (face at ~40°) is cut by three joint sets
 (dip 80° into the slope every 2 m, bedding 10° out of it every 1 m, vertical
-joints every 1 m), Mohr–Coulomb φ = ψ = 40°, c = 0, base row fixed. Its weight
+joints every 1 m), Mohr–Coulomb φ = 40°, ψ = 40° (``--psi`` to change), c = 0,
+base row fixed. Its weight
 and a lateral k·g are applied together from an unstressed state (every joint at
 the apex of its cone). The associative limit analysis gives the collapse k.
 With c = 0 and proportional loads the problem is homogeneous in λ: a smaller
 load step is the same problem scaled, so step halving cannot help where the
 first step fails.
 
-    python -m experiments.apex_slope --k 0.04 0.3 0.5
+    python -m experiments.apex_slope --k 0.04 0.3 0.5 [--psi 0]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 import ffdem
 
 RHO, G = 2500.0, 9.81
+PSI = 40.0  # dilation, degrees (the law default would be 0)
 
 
 def slope_system() -> ffdem.BlockSystem:
@@ -36,7 +38,7 @@ def slope_system() -> ffdem.BlockSystem:
 
 
 def law() -> ffdem.MohrCoulomb:
-    return ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=40.0)
+    return ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=40.0, dilation_angle=PSI)
 
 
 def model(s: ffdem.BlockSystem, k: float) -> ffdem.Model:
@@ -61,7 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--k", type=float, nargs="+", default=[0.04, 0.5])
     p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--psi", type=float, default=40.0, help="dilation angle, degrees")
     a = p.parse_args(argv)
+    global PSI
+    PSI = a.psi
     s = slope_system()
     print(f"{s.n_blocks} blocks, {s.contacts.n_contacts} contacts; LP collapse k = "
           f"{collapse_k(s):.4f}")  # fmt: skip
@@ -71,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
             r = ffdem.solve(model(s, k), steps=a.steps)
             out = f"carried λ = {r.load_factor:g} in {len(r.history)} steps"
         except ffdem.ConvergenceError as err:
-            out = f"stopped: collapse={err.collapse}, bracket={err.bracket}"
+            out = f"stopped: collapse={err.collapse}, bracket={err.bracket}, {str(err)[:120]}"
         print(f"k = {k:g}: {out} ({time.perf_counter() - t:.1f} s)", flush=True)
     return 0
 

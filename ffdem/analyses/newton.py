@@ -80,7 +80,7 @@ from ..errors import InputError
 from ..laws.constitutive import History
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
-from . import checkpoint, nonassociative, potential
+from . import checkpoint, collapse_bound, nonassociative, potential
 from .common import Setup, elastic_springs, finish
 from .corrector import LADDER
 from .dofs import initial_dofs, with_kind_fields
@@ -169,7 +169,7 @@ def solve_nonlinear(
     control.lowest_certified = lowest_certified
     progress = StepProgress(log, opts.progress, state.lam)
     kept: list[Result] = []  # keep_steps=True: the Result of every converged step
-    backend = {"backend": elastic.name}
+    backend: dict[str, Any] = {"backend": elastic.name}
     if tangent_solver is not None:
         backend["tangent_backend"] = tangent_solver.name
     step_fn = _newton_step
@@ -179,6 +179,13 @@ def solve_nonlinear(
             if opts.non_associative == "frozen"
             else nonassociative.true_first_step
         )
+    failed: list[dict[str, Any]] = []  # every failed step: λ, time, certified, why
+    bound: collapse_bound.Bound | str | None = None  # the LP's, once a search begins
+    if opts.collapse_bound == "limit" or (
+        opts.collapse_bound == "auto"
+        and setup.model.system.n_blocks <= collapse_bound.START_MAX_BLOCKS
+    ):
+        bound = _collapse_bound(problem, opts, control, state.lam, timings)
     while state.lam < 1.0 - 1e-12:
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
@@ -191,12 +198,19 @@ def solve_nonlinear(
                 lam, tol, energy_tol, opts, M, elastic, tangent_solver,
             )  # fmt: skip
         except _StepFailed as exc:
-            timings["solve"] += time.perf_counter() - ts  # failed attempts cost time too
             # A frozen-bound step fails on its own (associative) problem: certify that one.
             certified = _certify(getattr(exc, "problem", problem), state, lam, exc)
+            spent = time.perf_counter() - ts
+            timings["solve"] += spent  # failed attempts cost time too
+            failed.append({"load_factor": lam, "time": spent, "certified": certified,
+                           "why": str(exc)})  # fmt: skip
             log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
-            if not control.failed(state.lam, lam, exc, certified):
+            going_on = control.failed(state.lam, lam, exc, certified)
+            if bound is None:  # the first failure: a collapse search begins
+                bound = _collapse_bound(problem, opts, control, state.lam, timings)
+            if not going_on:
                 break
+            log.info("searching the collapse bracket [%.6g, %.6g]", state.lam, control.upper)
             prev = None  # the retry starts plainly: the secant led to a failure
             continue
         timings["solve"] += time.perf_counter() - ts
@@ -224,10 +238,17 @@ def solve_nonlinear(
     done = state.lam >= 1.0 - 1e-12
     if last_resp is None:  # no step converged: the response of the starting state
         last_resp = problem.respond(state.dofs, state.history)
+    backend["failed_steps"] = failed
+    backend["failed_step_time"] = float(sum(f["time"] for f in failed))
+    backend["collapse_bound"] = (
+        bound.load_factor if isinstance(bound, collapse_bound.Bound) else None
+    )
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
                      backend, tuple(kept))  # fmt: skip
     if not done:
         err = control.error(state.lam, result)
+        if err.collapse and control.last_certified is None:
+            result.info["certificate"] = "limit analysis"
         if step_fn is not _newton_step:
             err = nonassociative.label(err)
         raise err
@@ -254,6 +275,40 @@ def _max_step(steps: int, opts: NewtonOptions) -> float:
             f"min_step = {opts.min_step:g}; give fewer steps or a smaller min_step"
         )
     return max_step
+
+
+def _collapse_bound(
+    problem: _Problem, opts: NewtonOptions, control: _StepControl, lam: float,
+    timings: dict[str, float],
+) -> collapse_bound.Bound | str:  # fmt: skip
+    """The limit analysis's upper bound λ_A, given to the step control (:mod:`.collapse_bound`).
+
+    Returns the bound, or why there is none (a string, so that it is asked once).
+    """
+    model = problem.setup.model
+    nd = problem.nd
+    F, F0 = problem.F.reshape(-1, nd)[:, :6], problem.F0.reshape(-1, nd)[:, :6]
+    pres = ~problem.free_mask
+    moved = bool(np.any(problem.q[pres] != problem.q0[pres]))
+    why = collapse_bound.applicable(model, F, F0, moved, opts.collapse_bound)
+    if why is not None:
+        log.debug("no limit-analysis bound on the collapse: %s", why)
+        return why
+    b = collapse_bound.upper_bound(model, problem.setup.plan.constrained, F - F0, F0)
+    if b is None:
+        return "the LP gave no answer"
+    timings["collapse_bound"] = b.time
+    if not b.load_factor < 1.0:  # equilibrium may exist up to λ = 1: no bound on the solve
+        log.info("limit analysis: equilibrium is possible up to λ = %.6g ≥ 1 (%.2f s)",
+                 b.load_factor, b.time)  # fmt: skip
+        return b
+    if not b.load_factor > lam:
+        log.warning("the limit analysis bounds the collapse at λ = %.6g, below the converged "
+                    "λ = %.6g: its bound is not used", b.load_factor, lam)  # fmt: skip
+        return "below the converged state"
+    log.info("limit analysis: no equilibrium beyond λ = %.6g (%.2f s)", b.load_factor, b.time)
+    control.bound_at(b.load_factor)
+    return b
 
 
 def _secant(
@@ -304,7 +359,7 @@ def _result(
     t0: float,
     chosen: Chosen,
     converged: bool,
-    backend: dict[str, str],
+    backend: dict[str, Any],
     steps: tuple[Result, ...] = (),
 ) -> Result:
     st = resp.local.state

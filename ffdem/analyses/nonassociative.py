@@ -62,6 +62,14 @@ if TYPE_CHECKING:  # pragma: no cover - types only
 MAX_FIXED_POINT = 40
 #: Pairs kept by the Anderson acceleration of the fixed point.
 ANDERSON_DEPTH = 5
+#: Failed frozen solves per load step (each re-frozen at the failed iterate's normal
+#: tractions) before the last one's certificate is taken. Each costs a full Newton
+#: solve to ``maxiter``, and the failed iterates' normal tractions rarely settle to
+#: CONSISTENT (on the ψ = 0 wedge they wandered between 1e-5 and 1e2 of the bounds
+#: for 33 solves): with only MAX_FIXED_POINT as the cap, a failed step of the
+#: 43-block running-bond wall (ψ = 0) took 40 solves, about 14 s, and its collapse
+#: search 130 s (docs/nonlinear.md, "How a collapse search ends").
+MAX_FROZEN_FAILURES = 8
 #: Largest change of the normal bounds (relative to the largest) between a failed
 #: frozen solve's bounds and its last iterate for the failure to count as consistent.
 CONSISTENT = 1e-6
@@ -109,10 +117,21 @@ def _frozen_problem(problem: _Problem, sigma_bar: np.ndarray) -> _Problem:
 
 
 def _predictor(problem: _Problem, state: _State, lam: float, elastic: LinearSolver) -> np.ndarray:
-    """σ_n (Q,) of the committed state plus the elastic correction to ``lam`` (true law)."""
+    """σ_n (Q,) of the committed state plus the elastic correction to ``lam`` (true law).
+
+    Where the step has a secant prediction (``state.guess``: the last two
+    converged states extrapolated to ``lam``) its normal tractions are taken
+    instead: near a collapse the elastic correction spreads the increment over
+    joints that no longer carry it, and the fixed point started from it took
+    13 frozen solves a step on the 43-block running-bond wall (ψ = 0).
+    """
     u = state.dofs.copy()
     pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
+    if state.guess is not None and np.all(np.isfinite(state.guess)):
+        g = state.guess.copy()
+        g[pres] = u[pres]
+        return np.asarray(problem.respond(g, state.history).local.traction[:, 0], dtype=float)
     resp = problem.respond(u, state.history)
     r, _ = problem.residual(lam, resp)
     with np.errstate(all="ignore"):
@@ -212,6 +231,23 @@ def true_first_step(
     ``record["fallback"] = "frozen"`` marks a step that the frozen sequence solved.
     """
     args = (tol, energy_tol, opts, M, elastic, tangent_solver)
+    if problem.prefer_frozen:
+        # The last step needed the frozen sequence: near a collapse the true-law
+        # Newton then fails its whole iteration budget step after step (measured on
+        # the 43-block running-bond wall, ψ = 0: 30 lost iterations a step), so the
+        # frozen sequence goes first, and the true law only where it fails.
+        out, iters = _fixed_point(problem, state, lam, args)
+        if isinstance(out, tuple):
+            dofs, resp, record = out
+            record.update(iterations=iters, fallback="frozen")
+            return dofs, resp, record
+        try:
+            dofs, resp, record = _newton_step(problem, state, lam, *args)
+        except _StepFailed:
+            raise out from None
+        problem.prefer_frozen = False
+        record.update(iterations=iters + record["iterations"])
+        return dofs, resp, record
     try:
         return _newton_step(problem, state, lam, *args)
     except _StepFailed as first:
@@ -219,6 +255,7 @@ def true_first_step(
         if isinstance(out, tuple):
             dofs, resp, record = out
             record.update(iterations=iters, fallback="frozen")
+            problem.prefer_frozen = True
             return dofs, resp, record
         if getattr(out, "problem", None) is None:
             raise first from None  # no self-consistent frozen problem to certify
@@ -239,11 +276,13 @@ def _fixed_point(
     iters = 0
     ratio = np.inf
     plain = True  # σ̄ is the predictor or a frozen solution's σ_n (not extrapolated)
+    failures = 0
     for k in range(1, MAX_FIXED_POINT + 1):
         fp = _frozen_problem(problem, sigma)
         try:
             dofs, resp, record = _newton_step(fp, start, lam, *args)
         except _StepFailed as exc:
+            failures += 1
             if not plain and gs:
                 # An extrapolated bound failed: fall back to the plain update, whose
                 # bound is the last frozen solution's.
@@ -257,9 +296,10 @@ def _fixed_point(
             # must then grow to carry what the in-plane shear carried before (measured on
             # the wedge: bounds frozen at the last converged state certified a collapse
             # 12 % below Hoek–Bray). Take the failed iterate's normals and solve again;
-            # certify only once they reproduce the bounds (a self-consistent failure).
+            # certify once they reproduce the bounds (a self-consistent failure), or
+            # after MAX_FROZEN_FAILURES such solves, against the last bounds tried.
             last = getattr(fp, "last_normal", None)
-            if last is not None and k < MAX_FIXED_POINT:
+            if last is not None and k < MAX_FIXED_POINT and failures < MAX_FROZEN_FAILURES:
                 scale = max(float(np.abs(sigma[na]).max(initial=0.0)), 1e-300)
                 if float(np.abs(last[na] - sigma[na]).max(initial=0.0)) > CONSISTENT * scale:
                     sigma = last.copy()
@@ -292,6 +332,8 @@ def _fixed_point(
 
 def label(err: ConvergenceError) -> ConvergenceError:
     """The solve's error, saying what a certified collapse of this scheme means."""
+    if err.result is not None and err.result.info.get("certificate") is not None:
+        return err  # certified by the limit analysis (:mod:`.collapse_bound`), not this scheme
     if err.result is not None:
         err.result.info["certificate"] = CERTIFICATE if err.collapse else None
     if not err.collapse:
@@ -312,6 +354,7 @@ def label(err: ConvergenceError) -> ConvergenceError:
 __all__ = [
     "CERTIFICATE",
     "MAX_FIXED_POINT",
+    "MAX_FROZEN_FAILURES",
     "NON_ASSOCIATIVE",
     "frozen_law",
     "frozen_step",

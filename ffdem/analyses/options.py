@@ -28,6 +28,8 @@ TANGENTS = ("auto", "full", "modified")
 NON_ASSOCIATIVE = ("auto", "frozen", "residual")
 #: Starts of a load step (:func:`ffdem.analyses.newton._secant`).
 PREDICTORS = ("auto", "secant", "none")
+#: Values of ``collapse_bound`` (:class:`NewtonOptions`).
+COLLAPSE_BOUNDS = ("auto", "limit", "none")
 
 
 def _count(name: str, v: Any) -> None:
@@ -86,9 +88,11 @@ class NewtonOptions:
     initial : Result or None
         The result of an earlier nonlinear solve of the same system (staged
         loading).
-    progress : bool
-        Show a tqdm bar over λ (default False). Every converged step is
-        logged at INFO either way (logger ``ffdem.analyses.newton``).
+    progress : bool or None
+        Show a tqdm bar over λ; None (default): when stderr is a terminal
+        (quiet in tests, pipes and batch jobs). Every converged step, every
+        failed one and the collapse bracket being searched are logged at INFO
+        either way (logger ``ffdem.analyses.newton``).
     keep_steps : bool
         Keep the Result of every converged step in ``result.steps`` (default
         False), e.g. for ``ffdem.write_pvd(path, model, result.steps)``.
@@ -100,6 +104,14 @@ class NewtonOptions:
         by that sequence (:mod:`ffdem.analyses.nonassociative`); ``"residual"``
         runs Newton on the true law with ½‖r‖² as merit only (never certifies a
         collapse).
+    collapse_bound : {"auto", "limit", "none"}
+        When a load step first fails, bound the collapse by the limit analysis
+        (:mod:`ffdem.analyses.collapse_bound`): no equilibrium exists beyond
+        its λ_A for any flow rule, so no step is tried past it and the search
+        ends within ``min_step`` below it, a collapse certified by the LP.
+        ``"auto"`` (default): for models of up to
+        :data:`~ffdem.analyses.collapse_bound.AUTO_MAX_BLOCKS` blocks loaded by
+        forces; ``"limit"``: at any size; ``"none"``: never.
     predictor : {"auto", "secant", "none"}
         Start of each load step: ``"secant"`` extrapolates the last two
         converged states to the step's λ (kept only where its merit is lower
@@ -122,10 +134,11 @@ class NewtonOptions:
     resume: Any = None
     callback: Callable[..., Any] | None = None
     initial: Any = None
-    progress: bool = False
+    progress: bool | None = None
     keep_steps: bool = False
     non_associative: str = "auto"
     predictor: str = "auto"
+    collapse_bound: str = "auto"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tangent, str) or self.tangent not in TANGENTS:
@@ -135,6 +148,10 @@ class NewtonOptions:
         ):
             raise InputError(
                 f"unknown non_associative {self.non_associative!r}; use one of {NON_ASSOCIATIVE}"
+            )
+        if not isinstance(self.collapse_bound, str) or self.collapse_bound not in (COLLAPSE_BOUNDS):
+            raise InputError(
+                f"unknown collapse_bound {self.collapse_bound!r}; use one of {COLLAPSE_BOUNDS}"
             )
         if not isinstance(self.predictor, str) or self.predictor not in PREDICTORS:
             raise InputError(f"unknown predictor {self.predictor!r}; use one of {PREDICTORS}")
@@ -159,7 +176,9 @@ class NewtonOptions:
             raise InputError(f"line_search must be True or False, got {self.line_search!r}")
         _path_or_none("checkpoint", self.checkpoint)
         _path_or_none("resume", self.resume)
-        for name in ("progress", "keep_steps"):
+        if self.progress is not None and not isinstance(self.progress, (bool, np.bool_)):
+            raise InputError(f"progress must be True, False or None, got {self.progress!r}")
+        for name in ("keep_steps",):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"{name} must be True or False, got {getattr(self, name)!r}")
 

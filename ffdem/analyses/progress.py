@@ -10,11 +10,18 @@ from its start to 1; tqdm is optional, and without it only the log reports.
 from __future__ import annotations
 
 import logging
+import sys
 from typing import Any
 
 
-def progress_bar(enabled: bool, start: float, desc: str = "newton") -> Any:
-    """A tqdm bar over λ ∈ [start, 1], or None (not asked for, or no tqdm)."""
+def progress_bar(enabled: bool | None, start: float, desc: str = "newton") -> Any:
+    """A tqdm bar over λ ∈ [start, 1], or None (not asked for, or no tqdm).
+
+    ``enabled=None``: when stderr is a terminal, so that an interactive run
+    shows its progress and tests, pipes and batch jobs stay quiet.
+    """
+    if enabled is None:
+        enabled = bool(getattr(sys.stderr, "isatty", lambda: False)())
     if not enabled:
         return None
     try:
@@ -37,7 +44,7 @@ class StepProgress:
         Load factor the solve starts from (a resumed solve starts above 0).
     """
 
-    def __init__(self, logger: logging.Logger, enabled: bool, start: float = 0.0) -> None:
+    def __init__(self, logger: logging.Logger, enabled: bool | None, start: float = 0.0) -> None:
         self.log = logger
         self.bar = progress_bar(enabled, start)
 

@@ -91,6 +91,9 @@ class _Problem:
         #: tangents are formed from it (:meth:`_updated`); None: assembled in full.
         self.K_e: sp.bsr_matrix | None = None
         self._slot_map: np.ndarray | None = None
+        #: Non-associative joints (``non_associative="auto"``): the last step needed
+        #: the frozen-bound sequence, so the next one starts with it.
+        self.prefer_frozen = False
 
     def loads(self, lam: float) -> np.ndarray:
         return self.F0 + lam * (self.F - self.F0)

@@ -24,8 +24,9 @@ class _StepControl:
     A failed step from λ_n to λ is retried with half the increment until the
     increment falls below ``min_step``; an easy step (≤ 4 iterations) lets the
     next one grow by 1.5×, up to ``max_step``. The smallest λ that failed
-    after the last converged one is the upper end of the bracket; a failed
-    step whose potential was found unbounded below certifies a collapse at
+    is the upper end of the bracket, and the steps after it approach it by
+    halving the gap; a failed step whose potential was found unbounded below,
+    or the limit analysis's bound (:meth:`bound_at`), certifies a collapse at
     or below its λ.
     """
 
@@ -37,12 +38,45 @@ class _StepControl:
         self.lowest_certified = np.inf
         self.last: _StepFailed | None = None
         self.last_certified: _StepFailed | None = None
+        #: λ_A of the limit analysis (:mod:`.collapse_bound`): no equilibrium beyond it.
+        self.bound = np.inf
+
+    @property
+    def upper(self) -> float:
+        """The upper end of the collapse bracket: the lowest failed or certified λ."""
+        return float(min(self.lowest_failed, self.lowest_certified))
+
+    def bound_at(self, lam: float) -> None:
+        """No equilibrium exists beyond ``lam`` (the LP's bound): a certified collapse there.
+
+        Steps are then never tried past it, and the search ends within
+        ``min_step`` below it (:meth:`bracketed`).
+        """
+        self.bound = float(lam)
+        if lam < self.lowest_certified:
+            self.lowest_certified = float(lam)
+            self.last_certified = None
 
     def next(self, lam: float) -> float:
         # Above a certified collapse every λ collapses too: bisect below it
         # (:meth:`bracketed` ends the bisection).
         if lam + self.dlam >= self.lowest_certified:
             self.dlam = (self.lowest_certified - lam) / 2
+        # Towards the LP's bound the steps at most halve the gap: the collapse may
+        # lie anywhere below it (ψ < φ), and a step that overshoots a collapse fails
+        # at the cost of its whole iteration budget.
+        self.dlam = min(self.dlam, (self.bound - lam) / 2)
+        # A λ whose step failed is approached by halving the gap, not tried again
+        # at once from the next converged state: near a collapse a failed step
+        # costs its whole iteration budget (with ψ = 0, five Newton solves) and a
+        # converged one a few iterations. Within min_step of it, it may be tried
+        # once more: a failure is not a proof, and a short step may carry it.
+        if np.isfinite(self.lowest_failed):
+            gap = self.lowest_failed - lam
+            if gap < self.min_step:
+                self.lowest_failed = np.inf
+            elif lam + self.dlam >= self.lowest_failed:
+                self.dlam = gap / 2
         self.dlam = min(self.dlam, 1.0 - lam, self.max_step)
         return self.dlam
 
@@ -56,7 +90,8 @@ class _StepControl:
         return bool(self.lowest_certified - lam < self.min_step)
 
     def converged(self, iterations: int) -> None:
-        self.lowest_failed = np.inf  # the bracket is measured from the last converged state
+        # lowest_failed is kept: the steps approach it (:meth:`next`); every failure
+        # lies above the converged states, so it stays the bracket's upper end.
         if iterations <= 4:
             self.dlam *= 1.5
 
@@ -73,6 +108,11 @@ class _StepControl:
     def error(self, lam: float, result: Result) -> ConvergenceError:
         """The exception for a solve stopped at the last converged ``lam``."""
         collapse = bool(np.isfinite(self.lowest_certified))
+        by_lp = collapse and self.last_certified is None  # only the LP's bound certifies
+        if by_lp and not self.bracketed(lam):
+            # Newton stopped on a failure well below the LP's bound: the collapse is
+            # somewhere in between, but the stop itself is a solver failure.
+            collapse = False
         hi = self.lowest_certified if collapse else self.lowest_failed
         bracket = (lam, float(hi))
         exc = self.last_certified if collapse else self.last
@@ -83,7 +123,13 @@ class _StepControl:
         if blocks is not None:
             shown = ", ".join(str(b) for b in blocks[:10]) + (" ..." if len(blocks) > 10 else "")
             detail = f"; opening joints leave {len(blocks)} block(s) without stiffness [{shown}]"
-        if collapse:
+        if collapse and exc is None:  # the limit analysis's bound certified it
+            msg = (
+                f"collapse: the load is carried up to λ = {lam:.6g}, and the limit analysis "
+                f"(lower-bound LP) finds no equilibrium beyond λ = {hi:.6g}; the collapse "
+                f"load factor lies in [{lam:.6g}, {hi:.6g}]"
+            )
+        elif collapse:
             msg = (
                 f"collapse: the load is carried up to λ = {lam:.6g}, and at λ = {hi:.6g} the "
                 f"incremental potential is unbounded below (a mechanism){detail}; the collapse "
@@ -95,6 +141,8 @@ class _StepControl:
                 f"beyond λ = {lam:.6g} (steps to λ = {hi:.6g} failed, step cut below min_step"
                 f" = {self.min_step:g}; last failure: {why}){detail}"
             )
+            if np.isfinite(self.bound):
+                msg += f"; the limit analysis bounds the collapse load factor by {self.bound:.6g}"
         return ConvergenceError(
             msg + ". The last converged state is in .result",
             result=result,

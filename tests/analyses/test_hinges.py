@@ -48,7 +48,13 @@ def _staged(
     g: tuple[float, float, float] = (G, 0.0, 0.0),
     **kw: Any,
 ) -> ffdem.ConvergenceError:
-    """Self-weight first, then a lateral body force λ g on top; the collapse it raises."""
+    """Self-weight first, then a lateral body force λ g on top; the collapse it raises.
+
+    Newton's own search and certificate (``collapse_bound="none"`` unless given):
+    these tests compare it with limit-analysis references, which the default
+    would use to stop the search (tests/analyses/test_collapse_bound.py).
+    """
+    kw.setdefault("collapse_bound", "none")
     dead = ffdem.Model(system, law)
     dead.fix(fixed)
     dead.add_gravity(rho)

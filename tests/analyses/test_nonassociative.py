@@ -70,7 +70,10 @@ def _run(non_associative):
     total.add_loads_from(sc.live, scale)
     total.add_loads_from(sc.dead)
     with pytest.raises(ffdem.ConvergenceError) as err:
-        ffdem.solve(total, steps=10, initial=dead, non_associative=non_associative)
+        # The scheme's own search and certificate: the limit analysis's bound would
+        # end the search and certify it first (tests/analyses/test_collapse_bound.py).
+        ffdem.solve(total, steps=10, initial=dead, non_associative=non_associative,
+                    collapse_bound="none")  # fmt: skip
     return err.value, scale, ref
 
 
