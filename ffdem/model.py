@@ -25,6 +25,7 @@ import numpy as np
 
 from . import npz
 from .errors import InputError
+from .assembly import water as water_loads
 from .geometry import BlockSystem
 from .geometry.blocksystem import checked_array, system_arrays, system_from_arrays
 from .geometry.faces import FloatArray, IntArray, ranges
@@ -33,6 +34,7 @@ from .kinds.constant_strain import STRAIN_NAMES
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
 from .laws.continuum import BondingCalibration, bonding_calibration, check_moduli
 from .laws.insitu import InitialState, initial_state
+from .laws.water import UNIT_WEIGHT, WaterField
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
 
@@ -195,6 +197,8 @@ class Model:
         self.extra_fixed: dict[str, np.ndarray] = {}
         #: In-situ state from :meth:`set_initial_stress` (``ffdem.laws.insitu.InitialState``).
         self.initial_stress: Any = None
+        #: Joint water from :meth:`set_water` (``ffdem.assembly.water.Water``), or None.
+        self.water: water_loads.Water | None = None
 
     # -- display ------------------------------------------------------------
     def summary(self) -> list[tuple[str, str]]:
@@ -229,6 +233,7 @@ class Model:
             ("supports", supports),
             ("loads", loads),
             ("in-situ stress", "no" if st is None else f"yes (tol {st.tol:g})"),
+            ("water", water_loads.summary(self.water, system)),
         ]
 
     def __repr__(self) -> str:
@@ -708,10 +713,73 @@ class Model:
         self.loads[:, :3] += (rho * self.system.volumes)[:, None] * gv
         self._warn_idle_load("add_gravity", np.arange(n))
 
+    # -- water ---------------------------------------------------------------
+    def set_water(
+        self,
+        level: Any = None,
+        pressure: Any = None,
+        unit_weight: Any = UNIT_WEIGHT,
+        *,
+        contacts: Any = None,
+        boundary: Any = None,
+    ) -> None:
+        """Set the pore water pressure on contacts and boundary faces (docs/water.md).
+
+        The water is a dead load: at every contact point it pushes the two
+        blocks apart with ``p n dA``, so the joint springs carry (and the laws
+        see) the effective normal traction ``σ'_n = σ_n + p`` (tension
+        positive); on a boundary face it is the traction ``−p n``. A
+        submerged block feels its buoyancy ``γ_w V`` exactly. The water's
+        block loads are added to :attr:`loads` (and its dyads and couples)
+        and kept apart in :attr:`water`, so that limit analysis keeps them
+        fixed while λ scales the other loads.
+
+        Parameters
+        ----------
+        level : float or callable ``z_w(x (q,), y (q,)) -> (q,)``, m, optional
+            A water table: ``p = unit_weight · max(0, z_w − z)`` (gravity along
+            −z). A face that a planar table crosses is integrated exactly.
+        pressure : callable ``f(points (q, 3)) -> (q,)`` or float, Pa, optional
+            A pore pressure field (≥ 0), e.g. an uplift that drops linearly
+            across a dam's base; ``pressure=0`` removes the water.
+        unit_weight : float
+            γ_w, N/m³ (default 9810).
+        contacts : mask (M,) or int indices, optional
+            The contacts this call sets.
+        boundary : mask (F,) or int indices over ``system.boundary``, optional
+            The boundary faces this call sets.
+
+        With neither ``contacts`` nor ``boundary`` the call sets every contact
+        and boundary face; with one of them, only that selection (the other
+        part is left as it was). Faces not selected keep the water of earlier
+        calls, as :meth:`set_law` keeps the laws of contacts it does not
+        select; a call on every face replaces the water (a stage raising the
+        table: ``set_water(level=z2)``, then ``ffdem.solve(model,
+        initial=earlier)`` ramps the loads from the earlier state's).
+
+        Raises
+        ------
+        InputError
+            Both or neither of ``level`` and ``pressure``; a unit weight that
+            is not positive and finite; a level that is not finite (or a
+            callable whose result is not finite or of the wrong shape); a
+            pressure callable that returns the wrong shape or negative or
+            non-finite values; a bad selection. Nothing changes then.
+        """
+        field = WaterField.make(level, pressure, unit_weight)
+        c, b = self.system.contacts.n_contacts, self.system.boundary.n_faces
+        every = contacts is None and boundary is None
+        ci = np.arange(c) if every else _selection(contacts, c, "contact")
+        bi = np.arange(b) if every else _selection(boundary, b, "boundary face")
+        new = water_loads.updated(self.system, self.water, field, ci, bi)
+        water_loads.swap(self.loads, self.load_dyads, self.load_couples, self.water, new)
+        self.water = new
+
     def clear_loads(self) -> None:
-        """Remove every load."""
+        """Remove every load, the water's too (:attr:`water` becomes None)."""
         for name in LOAD_FIELDS:
             getattr(self, name)[:] = 0.0
+        self.water = None
 
     def add_loads_from(self, other: Model, factor: float = 1.0) -> None:
         """Add ``factor`` times another model's loads to this model's.
@@ -730,11 +798,15 @@ class Model:
         factor : float
             Scale of ``other``'s loads (dimensionless).
 
+        The other model's water (``other.water``) comes too, its pressures
+        scaled by ``factor``: it becomes part of this model's :attr:`water`
+        (a dead load to limit analysis, shown in the output).
+
         Raises
         ------
         InputError
-            ``other`` has a different number of blocks, or ``factor`` is not
-            a finite number.
+            ``other`` has a different number of blocks, ``factor`` is not
+            a finite number, or it is negative and ``other`` has water.
         """
         if other.system.n_blocks != self.system.n_blocks:
             raise InputError(
@@ -744,8 +816,10 @@ class Model:
         f = float(factor)
         if not np.isfinite(f):
             raise InputError(f"add_loads_from: factor must be finite, got {factor!r}")
+        water = water_loads.merged(self.system, self.water, other.water, f)
         for name in LOAD_FIELDS:
             getattr(self, name)[:] += f * getattr(other, name)
+        self.water = water  # the other's water, scaled, is this model's water too
 
     # -- files ------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -757,7 +831,8 @@ class Model:
         model"). It holds every array of the block system as it is (no geometry
         is computed again on load), the laws, the block kinds, supports
         (``fixed``, ``prescribed`` and their values, ``extra_fixed``), loads
-        (:data:`LOAD_FIELDS`), the in-situ state and the continuum calibration.
+        (:data:`LOAD_FIELDS`), the in-situ state, the continuum calibration
+        and the water (:attr:`water`: its face resultants and point pressures).
         The solver cache is not state and is not saved. The file is written
         to a temporary name beside ``path`` and renamed over it, so a failed
         write leaves no torn file.
@@ -810,6 +885,8 @@ class Model:
         if st is not None:
             arrays.update({f"initial_stress.{k}": getattr(st, k) for k in _INSITU})
         cal = getattr(self, "calibration", None)
+        water_header, water_arrays = water_loads.to_arrays(self.water)
+        arrays.update(water_arrays)
         header = {
             "format": SAVE_FORMAT,
             "version": SAVE_VERSION,
@@ -820,6 +897,7 @@ class Model:
             "extra_fixed": names,
             "initial_stress": None if st is None else {"tol": st.tol},
             "calibration": None if cal is None else dataclasses.asdict(cal),
+            "water": water_header,
             "system": sys_header,
         }
         return header, arrays
@@ -937,6 +1015,9 @@ class Model:
                 model.calibration = BondingCalibration(**{k: float(v) for k, v in cal.items()})
             except (AttributeError, TypeError, ValueError) as exc:
                 raise InputError(f"{where}: malformed calibration ({exc!r})") from exc
+        model.water = water_loads.from_arrays(
+            system, header.get("water"), arrays, where, checked_array
+        )
         return model
 
 
@@ -955,7 +1036,9 @@ _STATE = ("law_index", "fixed", "prescribed", "prescribed_values", *LOAD_FIELDS,
 #: The arrays of an :class:`~ffdem.laws.insitu.InitialState` (its ``tol`` goes to the header).
 _INSITU = ("tractions", "block_stress", "loads", "load_dyads")
 #: Every attribute a model's definition has; :meth:`Model.save` warns about others.
-_SAVED = ("system", "laws", "kinds", "extra_fixed", "initial_stress", "calibration", *_STATE)
+_SAVED = (
+    "system", "laws", "kinds", "extra_fixed", "initial_stress", "calibration", "water", *_STATE
+)
 _LAWS: dict[str, type] = {"Elastic": Elastic, "NoTension": NoTension, "MohrCoulomb": MohrCoulomb}
 
 
@@ -1076,6 +1159,11 @@ def _add_dyads(target: FloatArray, idx: IntArray, r: FloatArray, F: FloatArray) 
     flat = target.reshape(n, 9)  # a view: the sums land in target
     for k in range(9):
         flat[:, k] += np.bincount(idx, dyad[:, k], n)
+
+
+def _selection(sel: Any, n: int, what: str) -> IntArray:
+    """``as_index`` of ``sel``, with None for no item (set_water's other part)."""
+    return np.zeros(0, dtype=np.int64) if sel is None else as_index(sel, n, what)
 
 
 def _counted(items: Sequence[Any], index: np.ndarray, text: Callable[[Any], str]) -> str:

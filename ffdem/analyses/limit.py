@@ -309,7 +309,8 @@ def limit_analysis(
     Parameters
     ----------
     model : Model
-        Its loads are the live loads ``F_live`` (scaled by λ); its laws give the
+        Its loads are the live loads ``F_live`` (scaled by λ), except its
+        water (``set_water``), which is a dead load; its laws give the
         strengths: Mohr–Coulomb (φ, c, tensile strength; peak values),
         NoTension (no tension, unlimited shear) and Elastic (unlimited
         strength: the contact is a rigid bond). Stiffnesses play no part.
@@ -454,13 +455,17 @@ def _program(model: Model, dead: Model | None) -> dict[str, Any]:
     w = vertex_areas(model)
     st = _strengths(model, cid, w)
     A, keep = _equilibrium(model, cid)
-    f_live = model.loads.ravel()[keep]
-    f_dead = np.zeros_like(f_live) if dead is None else dead.loads.ravel()[keep]
-    if not np.any(model.loads):
-        raise InputError("the model has no loads: limit analysis scales the model's loads by λ")
+    live, dead_loads = load_split(model, dead)
+    f_live = live.ravel()[keep]
+    f_dead = dead_loads.ravel()[keep]
+    if not np.any(live):
+        what = " other than its water (a dead load)" if model.water is not None else ""
+        raise InputError(
+            f"the model has no loads{what}: limit analysis scales the model's loads by λ"
+        )
     # Unknowns in units of F0 and rows scaled to O(1) (moments by the length
     # scale too), so that the solvers' tolerances are relative.
-    F0 = float(max(np.abs(model.loads).max(), np.abs(f_dead).max(initial=0.0)))
+    F0 = float(max(np.abs(live).max(), np.abs(f_dead).max(initial=0.0)))
     row_scale = np.where(keep % 6 < 3, 1.0 / F0, 1.0 / (F0 * s.length_scale))
     A_eq = sp.hstack([F0 * (sp.diags(row_scale) @ A), sp.csr_matrix((row_scale * f_live)[:, None])])
     lower = np.full(A_eq.shape[1], -np.inf)
@@ -478,8 +483,28 @@ def _program(model: Model, dead: Model | None) -> dict[str, Any]:
         "F0": F0,
         "row_scale": row_scale,
         "f_live": f_live,
+        "live": live,
         "w": w,
     }
+
+
+def load_split(model: Model, dead: Model | None) -> tuple[FloatArray, FloatArray]:
+    """Live loads (N, 6) scaled by λ and dead loads (N, 6) held fixed.
+
+    The model's water (``model.water``, folded into ``model.loads`` by
+    ``set_water``) is a dead load: the pore pressure is what it is while the
+    live loads grow. The ``dead`` model's loads are dead, its water with them.
+    """
+    live = np.array(model.loads, dtype=np.float64)
+    fixed = np.zeros_like(live) if dead is None else np.array(dead.loads, dtype=np.float64)
+    if model.water is not None:
+        w = model.water.loads
+        live -= w
+        # What set_water added and this takes away again leaves rounding where
+        # the water was the only load; that is no live load.
+        live[np.abs(live) <= 64 * np.finfo(float).eps * (np.abs(model.loads) + np.abs(w))] = 0.0
+        fixed += w
+    return live, fixed
 
 
 def _package(
@@ -509,7 +534,7 @@ def _package(
     norm = speed if speed > 0 else np.linalg.norm(mech[:, 3:], axis=1).max(initial=0.0)
     if norm > 0:
         mech /= norm
-        if float(model.loads.ravel() @ mech.ravel()) < 0:
+        if float(prog["live"].ravel() @ mech.ravel()) < 0:
             mech = -mech
     total = time.perf_counter() - t0
     return LimitResult(
