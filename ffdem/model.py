@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from . import npz
-from .errors import InputError
 from .assembly import water as water_loads
+from .errors import InputError
 from .geometry import BlockSystem
 from .geometry.blocksystem import checked_array, system_arrays, system_from_arrays
 from .geometry.faces import FloatArray, IntArray, ranges
@@ -1037,7 +1037,14 @@ _STATE = ("law_index", "fixed", "prescribed", "prescribed_values", *LOAD_FIELDS,
 _INSITU = ("tractions", "block_stress", "loads", "load_dyads")
 #: Every attribute a model's definition has; :meth:`Model.save` warns about others.
 _SAVED = (
-    "system", "laws", "kinds", "extra_fixed", "initial_stress", "calibration", "water", *_STATE
+    "system",
+    "laws",
+    "kinds",
+    "extra_fixed",
+    "initial_stress",
+    "calibration",
+    "water",
+    *_STATE,
 )
 _LAWS: dict[str, type] = {"Elastic": Elastic, "NoTension": NoTension, "MohrCoulomb": MohrCoulomb}
 

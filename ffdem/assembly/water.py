@@ -210,10 +210,15 @@ def _face_loads(
         F = np.concatenate([F, Fc])
         arm = np.concatenate([arm, pts - xf[cf[poly]]])
         at = np.concatenate([at, cf[poly]])
-    R = np.stack([np.bincount(at, F[:, d], k) for d in range(3)], axis=1)
-    dy = (arm[:, :, None] * F[:, None, :]).reshape(-1, 9)
-    S = np.stack([np.bincount(at, dy[:, j], k) for j in range(9)], axis=1).reshape(k, 3, 3)
+    R = _sums(at, F, k)
+    S = _sums(at, (arm[:, :, None] * F[:, None, :]).reshape(-1, 9), k).reshape(k, 3, 3)
     return R, S, q, p
+
+
+def _sums(idx: IntArray, values: FloatArray, n: int) -> FloatArray:
+    """Column sums of ``values`` (k, c) into n rows by ``idx`` (k,): (n, c)."""
+    cols = [np.bincount(idx, values[:, j], n) for j in range(values.shape[1])]
+    return np.asarray(np.stack(cols, axis=1), dtype=np.float64).reshape(n, values.shape[1])
 
 
 def block_loads(
@@ -239,16 +244,9 @@ def block_loads(
     )
     M = np.cross(r, R) + axial
     n = system.n_blocks
-    FM = np.concatenate([R, M], axis=1)
-    loads = np.stack([np.bincount(blk, FM[:, d], n) for d in range(6)], axis=1)
-
-    def per_block(a: FloatArray) -> FloatArray:
-        flat = a.reshape(-1, 9)
-        return np.stack([np.bincount(blk, flat[:, j], n) for j in range(9)], axis=1).reshape(
-            n, 3, 3
-        )
-
-    return loads, per_block(dyad), per_block(S)
+    loads = _sums(blk, np.concatenate([R, M], axis=1), n)
+    dyads = _sums(blk, dyad.reshape(-1, 9), n).reshape(n, 3, 3)
+    return loads, dyads, _sums(blk, S.reshape(-1, 9), n).reshape(n, 3, 3)
 
 
 def _built(system: BlockSystem, arrays: dict[str, FloatArray], specs: tuple[str, ...]) -> Water:
@@ -260,9 +258,7 @@ def _built(system: BlockSystem, arrays: dict[str, FloatArray], specs: tuple[str,
         arrays["boundary_force"],
         arrays["boundary_couple"],
     )
-    return Water(
-        **arrays, specs=tuple(specs), loads=loads, load_dyads=dyads, load_couples=couples
-    )
+    return Water(**arrays, specs=tuple(specs), loads=loads, load_dyads=dyads, load_couples=couples)
 
 
 def dry(system: BlockSystem) -> dict[str, FloatArray]:

@@ -14,6 +14,12 @@ Three VTK XML unstructured-grid files per call:
 - ``<stem>_points.vtu``: the contact quadrature points as vertex cells, with
   the state and traction of every point.
 
+A model with water (``Model.set_water``) adds ``pressure`` and
+``water_table`` to the contacts (face means) and the points, and with a
+result the ``effective_normal_*`` (what the springs carry and the joint law
+sees) and ``total_normal_*`` (effective minus pressure) stresses and
+tractions.
+
 Every motion at a point (vertices, contact vertices, contact points, and the
 jump across a contact) is the same field, :func:`~ffdem.io.fields.block_motion`.
 
@@ -34,6 +40,7 @@ import numpy as np
 from ..analyses.checkpoint import check_writable
 from ..analyses.common import contact_states
 from ..analyses.result import Result
+from ..assembly.water import mean_pressure, water_table
 from ..errors import InputError
 from ..model import Model
 from .cells import block_cells
@@ -67,6 +74,12 @@ UNITS: dict[str, str] = {
     "traction": "Pa (on block_a, global frame)",
     "normal_traction": "Pa (tension positive)",
     "shear_traction": "Pa",
+    "pressure": "Pa (pore water pressure, >= 0)",
+    "water_table": "m (piezometric level z + p / gamma_w; NaN where dry)",
+    "effective_normal_stress": "Pa (tension positive; what the joint law sees)",
+    "total_normal_stress": "Pa (tension positive; effective minus pressure)",
+    "effective_normal_traction": "Pa (tension positive; what the joint law sees)",
+    "total_normal_traction": "Pa (tension positive; effective minus pressure)",
 }
 
 
@@ -340,6 +353,7 @@ def _contacts_mesh(model: Model, result: Result | None, pr: PointResults | None)
         ub = block_motion(result, system.centroids, c.pairs[face, 1], points)
         pdata["displacement"] = 0.5 * (ua + ub)
         pdata["jump"] = ub - ua
+    cdata.update({k: v[perm] for k, v in _water_contacts(model, result).items()})
     return meshio.Mesh(
         points=points,
         cells=cells,
@@ -372,7 +386,37 @@ def _points_mesh(model: Model, result: Result | None, pr: PointResults | None) -
             pdata["traction"] = pr.traction
             pdata["normal_traction"] = sn
             pdata["shear_traction"] = np.linalg.norm(pr.traction - sn[:, None] * n, axis=1)
+    water = model.water
+    if water is not None:
+        p = np.asarray(water.contact_pressure)
+        pdata["pressure"] = p
+        pdata["water_table"] = water_table(p, water.contact_unit_weight, points[:, 2])
+        if "normal_traction" in pdata:
+            pdata["effective_normal_traction"] = pdata["normal_traction"]
+            pdata["total_normal_traction"] = pdata["normal_traction"] - p
     return meshio.Mesh(points=points, cells=[("vertex", np.arange(q)[:, None])], point_data=pdata)
+
+
+def _water_contacts(model: Model, result: Result | None) -> dict[str, np.ndarray]:
+    """Per-contact water fields (M,): mean pressure, mean piezometric level, the stresses."""
+    water = model.water
+    if water is None:
+        return {}
+    c = model.system.contacts
+    p_mean = mean_pressure(water, model.system)
+    head = water_table(water.contact_pressure, water.contact_unit_weight, c.qp_points[:, 2])
+    wet = np.isfinite(head)
+    w = c.qp_weights * wet
+    area = np.bincount(c.qp_face, w, c.n_contacts)
+    level = np.bincount(c.qp_face, np.where(wet, head, 0.0) * w, c.n_contacts)
+    out = {
+        "pressure": p_mean,
+        "water_table": np.where(area > 0, level / np.where(area > 0, area, 1.0), np.nan),
+    }
+    if result is not None:
+        out["effective_normal_stress"] = np.asarray(result.contact_normal_stress)
+        out["total_normal_stress"] = out["effective_normal_stress"] - p_mean
+    return out
 
 
 def _units_comment(names: list[str]) -> str:

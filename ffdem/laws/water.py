@@ -157,7 +157,7 @@ class WaterField:
                 )
             return p
         assert self.pressure is not None
-        return np.full(q, float(self.pressure))  # type: ignore[arg-type]
+        return np.full(q, float(self.pressure))
 
     def describe(self) -> str:
         """A short text, e.g. ``"table at z = 12 m (γ_w 9810 N/m³)"``."""

@@ -94,7 +94,7 @@ def prism(polygons: list[np.ndarray], width: float = 1.0) -> ffdem.BlockSystem:
 def faces_facing(
     system: ffdem.BlockSystem, block: int, normal: Any, where: Callable[..., Any] | None = None
 ) -> np.ndarray:
-    """Boundary faces of ``block`` whose outward normal is ``normal`` (and centroid passes ``where``)."""
+    """Boundary faces of ``block`` with outward normal ``normal`` (centroids passing ``where``)."""
     b = system.boundary
     n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
     ok = (b.blocks == block) & (b.normals @ n > 1.0 - 1e-9)
@@ -330,9 +330,7 @@ class HoekBray:
         crack = faces_facing(s, 1, (1.0, 0.0, 0.0))
         m.set_water(level=zb + self.water, boundary=crack)
         zw = self.water
-        m.set_water(
-            pressure=lambda q: GAMMA_W * zw * np.clip(q[:, 0] / xb, 0.0, 1.0), contacts=[0]
-        )
+        m.set_water(pressure=lambda q: GAMMA_W * zw * np.clip(q[:, 0] / xb, 0.0, 1.0), contacts=[0])
         return m
 
 
@@ -506,30 +504,35 @@ def hoek_bray_factor(hb: HoekBray | None = None) -> dict[str, float]:
 
 
 def cases(quick: bool) -> list[Case]:
-    """The closed-form cases (the quick set is what the tests run)."""
-    out = [
+    """The closed-form cases; ``quick``: one of each kind (what the tests run)."""
+    if quick:
+        return [incline(c=2e3, uplift=0.4), dam(), hoek_bray()]
+    return [
         incline(),
         incline(c=2e3, uplift=0.4),
+        incline(deformable=True),
         dam(),
         dam(Dam(reservoir=8.0, c=1e5)),
+        dam(deformable=True),
         hoek_bray(),
+        hoek_bray(HoekBray(water=5.0)),
     ]
-    if not quick:
-        out += [incline(deformable=True), dam(deformable=True), hoek_bray(HoekBray(water=5.0))]
-    return out
 
 
 def run_all(quick: bool = False) -> dict[str, Any]:
-    """Every check, as the metrics of the report."""
+    """Every check, as the metrics of the report (``quick``: dynamic relaxation on the
+    first case only, the slowest check)."""
     rows = []
-    for case in cases(quick):
+    for i, case in enumerate(cases(quick)):
         row: dict[str, Any] = {"case": case.name, "exact": case.exact, **case.closed}
         row["limit"] = run_limit(case)
         row["newton"] = run_newton(case)
-        row["explicit"] = run_explicit(case)
+        if i == 0 or not quick:
+            row["explicit"] = run_explicit(case)
         rows.append(row)
     return {
         "tolerance": TOL,
+        "quick": quick,
         "buoyancy": buoyancy(),
         "rows": rows,
         "filling": filling(),
