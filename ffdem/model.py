@@ -223,7 +223,7 @@ class Model:
         else:
             loads = "none"
         st = self.initial_stress
-        return [
+        rows = [
             ("blocks", f"{system.n_blocks}"),
             ("contacts", f"{c.n_contacts}"),
             ("contact points", f"{len(c.qp_weights)}"),
@@ -233,8 +233,10 @@ class Model:
             ("supports", supports),
             ("loads", loads),
             ("in-situ stress", "no" if st is None else f"yes (tol {st.tol:g})"),
-            ("water", water_loads.summary(self.water, system)),
         ]
+        if self.water is not None:  # set_water: what set it, its uplift and net force
+            rows.append(("water", water_loads.summary(self.water, system)))
+        return rows
 
     def __repr__(self) -> str:
         # A few lines instead of the object's address: what a session or a

@@ -369,19 +369,14 @@ def from_arrays(
 
 
 def summary(water: Water | None, system: BlockSystem) -> str:
-    """One line for ``Model.summary``: where the water acts and its total force."""
+    """One line for ``Model.summary``: what set the water, its uplift and net force."""
     if water is None:
         return "none"
-    wet_c = int(np.count_nonzero(water.contact_pressure))
-    wet_b = int(np.count_nonzero(water.boundary_pressure))
     total = ", ".join(f"{v:.4g}" for v in water.loads[:, :3].sum(axis=0))
     up = float(uplift(water, system).sum())
     last = water.specs[-1] if water.specs else ""
     more = f" (+{len(water.specs) - 1} earlier)" if len(water.specs) > 1 else ""
-    return (
-        f"{last}{more}; wet points: {wet_c} on contacts, {wet_b} on boundary faces; "
-        f"uplift {up:.4g} N on the contacts, net force ({total}) N"
-    )
+    return f"{last}{more}; uplift {up:.4g} N on the contacts, net force ({total}) N"
 
 
 def uplift(water: Water, system: BlockSystem) -> FloatArray:

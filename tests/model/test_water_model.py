@@ -91,8 +91,8 @@ def test_add_loads_from_brings_the_water(model) -> None:
 
 
 def test_summary_and_repr_mention_the_water(model) -> None:
-    """The repr says whether there is water and what set it."""
-    assert "water: none" in repr(model)
+    """The repr shows the water, when there is some, and what set it."""
+    assert "water" not in repr(model)
     model.set_water(level=3.0)
     text = repr(model)
     assert "water: table at z = 3 m" in text and "uplift" in text
