@@ -792,6 +792,10 @@ class Model:
         the stress read-outs (``Result.stress``, ``Result.recovered_stress``)
         consistent with its loads.
 
+        The other model's water (``other.water``) comes too, its pressures
+        scaled by ``factor``: it becomes part of this model's :attr:`water`
+        (a dead load to limit analysis, shown in the output).
+
         Parameters
         ----------
         other : Model
@@ -800,15 +804,12 @@ class Model:
         factor : float
             Scale of ``other``'s loads (dimensionless).
 
-        The other model's water (``other.water``) comes too, its pressures
-        scaled by ``factor``: it becomes part of this model's :attr:`water`
-        (a dead load to limit analysis, shown in the output).
-
         Raises
         ------
         InputError
             ``other`` has a different number of blocks, ``factor`` is not
-            a finite number, or it is negative and ``other`` has water.
+            a finite number, or ``other`` has water and ``factor`` is
+            negative or its block system is another one.
         """
         if other.system.n_blocks != self.system.n_blocks:
             raise InputError(
@@ -818,7 +819,7 @@ class Model:
         f = float(factor)
         if not np.isfinite(f):
             raise InputError(f"add_loads_from: factor must be finite, got {factor!r}")
-        water = water_loads.merged(self.system, self.water, other.water, f)
+        water = water_loads.merged(self.system, self.water, other.water, f, other.system)
         for name in LOAD_FIELDS:
             getattr(self, name)[:] += f * getattr(other, name)
         self.water = water  # the other's water, scaled, is this model's water too

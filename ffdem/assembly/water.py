@@ -315,16 +315,27 @@ def swap(
             target += getattr(new, name)
 
 
-def merged(system: BlockSystem, a: Water | None, b: Water | None, factor: float) -> Water | None:
+def merged(
+    system: BlockSystem, a: Water | None, b: Water | None, factor: float, b_system: BlockSystem
+) -> Water | None:
     """The water ``a + factor b`` (``Model.add_loads_from``): pressures and loads add.
+
+    ``b`` belongs to a model on ``b_system``, which must be ``system`` (or have its
+    geometry digest): the pressures are per face point.
 
     Raises
     ------
     InputError
-        ``factor < 0`` with water in ``b`` (negative pore pressures).
+        ``factor < 0`` with water in ``b`` (negative pore pressures), or ``b``
+        on faces other than ``system``'s.
     """
     if b is None or factor == 0.0:
         return a
+    if b_system is not system and b_system.digest != system.digest:
+        raise InputError(
+            "add_loads_from: the other model's water lies on another block system's faces; "
+            "set this model's water with set_water instead"
+        )
     if factor < 0.0:
         raise InputError(
             f"add_loads_from: factor {factor!r} < 0 would give the other model's water a "
@@ -362,7 +373,12 @@ def from_arrays(
     c, b = system.contacts, system.boundary
     shapes = shapes_of(c.n_contacts, b.n_faces, len(c.qp_weights), len(b.qp_weights))
     got = {k: np.array(checked(arrays, f"water.{k}", where, "f", shapes[k])) for k in ARRAYS}
-    for k in ("contact_pressure", "boundary_pressure", "contact_unit_weight"):
+    for k in (
+        "contact_pressure",
+        "boundary_pressure",
+        "contact_unit_weight",
+        "boundary_unit_weight",
+    ):
         if np.any(got[k] < 0.0):
             raise InputError(f"{where}: water.{k} has negative values")
     return _built(system, got, tuple(specs))

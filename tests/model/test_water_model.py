@@ -79,7 +79,8 @@ def test_clear_loads_removes_the_water(model) -> None:
 
 def test_add_loads_from_brings_the_water(model) -> None:
     """add_loads_from(other, f) adds f × the other's water to this model's water, so that
-    the loads and model.water stay consistent; a negative factor with water is refused."""
+    the loads and model.water stay consistent; a negative factor with water, or water on
+    another block system's faces, is refused."""
     other = ffdem.Model(model.system, ffdem.Elastic(1e9, 1e9))
     other.set_water(level=3.0)
     model.add_loads_from(other, 0.5)
@@ -88,6 +89,10 @@ def test_add_loads_from_brings_the_water(model) -> None:
     assert np.array_equal(model.water.contact_pressure, 0.5 * other.water.contact_pressure)
     with pytest.raises(InputError, match="negative"):
         model.add_loads_from(other, -1.0)
+    elsewhere = ffdem.Model(ffdem.box_grid((2, 1, 2), 1.1), ffdem.Elastic(1e9, 1e9))
+    elsewhere.set_water(level=3.0)
+    with pytest.raises(InputError, match="another block system"):
+        model.add_loads_from(elsewhere)
 
 
 def test_summary_and_repr_mention_the_water(model) -> None:
