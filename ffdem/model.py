@@ -28,6 +28,7 @@ from .errors import InputError
 from .geometry import BlockSystem
 from .geometry.blocksystem import checked_array, system_arrays, system_from_arrays
 from .geometry.faces import FloatArray, IntArray, ranges
+from .geometry.subset import Subset, severed_loads, subset_system
 from .kinds import ConstantStrain, DofLayout, Rigid, check_kind, registered_kinds
 from .kinds.constant_strain import STRAIN_NAMES
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
@@ -746,6 +747,91 @@ class Model:
             raise InputError(f"add_loads_from: factor must be finite, got {factor!r}")
         for name in LOAD_FIELDS:
             getattr(self, name)[:] += f * getattr(other, name)
+
+    # -- stages ----------------------------------------------------------------
+    #: The model this stage was excavated from (:meth:`excavate`); None for a model
+    #: built from its blocks. With :attr:`stage_subset` it lets ``ffdem.solve(stage,
+    #: initial=earlier)`` carry a state of that model over (ffdem/analyses/stages.py).
+    stage_parent: Model | None = None
+    #: The block, contact and point maps from :attr:`stage_parent`'s system to this one's.
+    stage_subset: Subset | None = None
+
+    def excavate(self, blocks: Any) -> Model:
+        """The next construction stage: this model without the selected blocks.
+
+        Solve it with ``ffdem.solve(stage, initial=earlier)``, ``earlier`` a
+        Result of this model (or of another model on the same blocks): the
+        solve starts from that state on the remaining blocks, releases the
+        tractions the removed blocks exerted on them over its load steps, and
+        reaches the stage's loads (docs/stages.md).
+
+        The stage keeps everything of this model on the remaining blocks:
+        laws of the remaining contacts, kinds, supports, loads (those on the
+        removed blocks go with them), the in-situ state, the continuum
+        calibration. Change any of it on the stage before solving. Its
+        block system (:func:`ffdem.geometry.subset.subset_system`) renumbers
+        the blocks and contacts; the faces the excavation exposes become
+        boundary faces, listed last: ``stage.stage_subset.exposed``.
+
+        Parameters
+        ----------
+        blocks : mask (N,), int indices, or callable ``f(centroids (N, 3)) -> (N,) bool``
+            The blocks to remove (a region: the blocks whose centroids it selects).
+
+        Returns
+        -------
+        Model
+            A new model; this one is left as it is.
+
+        Raises
+        ------
+        InputError
+            A bad selection (out of range, wrong mask length), a selection of
+            no block or of every block.
+        """
+        n = self.system.n_blocks
+        if callable(blocks):
+            sel = np.asarray(blocks(self.system.centroids))
+            if sel.dtype != bool or sel.shape != (n,):
+                raise InputError(
+                    f"excavate: a region callable must return a boolean mask of length {n} "
+                    f"for the block centroids, got {sel.dtype} of shape {sel.shape}"
+                )
+            blocks = sel
+        idx = as_index(blocks, n, "block")
+        if len(idx) == 0:
+            raise InputError("excavate: the selection holds no block")
+        keep = np.ones(n, dtype=bool)
+        keep[idx] = False
+        if not keep.any():
+            raise InputError(f"excavate: the selection removes every block ({n}); keep some")
+        system, sub = subset_system(self.system, keep)
+        kb = sub.blocks
+        stage = Model(system, self.laws[0])
+        stage.laws = list(self.laws)
+        stage.law_index = self.law_index[sub.contacts].copy()
+        stage.kinds = list(self.kinds)
+        stage.kind_index = self.kind_index[kb].copy()
+        for name in ("fixed", "prescribed", "prescribed_values", *LOAD_FIELDS):
+            setattr(stage, name, getattr(self, name)[kb].copy())
+        stage.extra_fixed = {d: v[kb].copy() for d, v in self.extra_fixed.items()}
+        if getattr(self, "calibration", None) is not None:
+            stage.calibration = self.calibration
+        st = self.initial_stress
+        if st is not None:
+            # The state on the remaining blocks is balanced by the loads it was set
+            # against plus what the removed blocks' in-situ tractions did on them.
+            cut = severed_loads(self.system, sub, st.tractions)
+            stage.initial_stress = InitialState(
+                tractions=st.tractions[sub.points].copy(),
+                block_stress=st.block_stress[kb].copy(),
+                loads=st.loads[kb] + cut.loads,
+                load_dyads=st.load_dyads[kb] + cut.dyads,
+                tol=st.tol,
+            )
+        stage.stage_parent = self
+        stage.stage_subset = sub
+        return stage
 
     # -- files ------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:

@@ -43,6 +43,7 @@ from ..geometry.inertia import mass_properties
 from ..keywords import check_known
 from ..kinds import DofLayout
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
+from ..laws.insitu import insitu_history
 from ..model import Model
 from ..solvers.explicit import (
     Diverged,
@@ -212,6 +213,8 @@ class _Forces:
             self.law = point_law(model)
             self.history = History.initial(self.law.n_points)
             self.R = face_rotations(self.system)
+            if self.tau0 is not None:  # in-situ tractions as the joints' eigen-displacement
+                self.history = insitu_history(self.system, self.law, self.tau0, self.R)
         self.state: np.ndarray | None = None
         self.slipped: np.ndarray | None = None
 
@@ -382,11 +385,6 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
         The run diverged (non-finite state); ``.result`` holds the last finite checked state.
     """
     check_common_args(steps, tol)
-    if not model.is_elastic and model.has_initial_stress:
-        raise InputError(
-            "nonlinear joint laws (MohrCoulomb, NoTension) with an initial stress are not "
-            "supported yet; use Elastic laws or no initial stress"
-        )
     if not model.layout().rigid and ("density" in options or "density_scaling" in options):
         raise InputError(
             "density and density_scaling do not apply to a model with deformable blocks: "

@@ -31,6 +31,7 @@ from .common import Setup, elastic_springs, finish
 from .dofs import EngineDofs, engine_dofs, with_kind_fields
 from .linear_checks import checked_solve
 from .result import Result
+from .stages import StageStart
 
 log = logging.getLogger("ffdem.analyses.static")  # the solve's logger, as before the split
 
@@ -84,10 +85,18 @@ def _assemble(setup: Setup, dofs: EngineDofs, block_rows: bool) -> _LinearSystem
     return _LinearSystem(reduced.matrix(K_full), rhs, reduced.free, None)
 
 
-def solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Result:
-    """One linear solve of the condensed elastic system, direct or AMG, any layout."""
+def solve_linear(
+    setup: Setup, spec: SolverSpec, tol: float, t0: float, start: StageStart | None = None
+) -> Result:
+    """One linear solve of the condensed elastic system, direct or AMG, any layout.
+
+    ``start``: an excavation stage's earlier state (:mod:`.stages`); the solve is
+    then the increment from it, ``K Δq = F − F₀``, added to that state.
+    """
     model = setup.model
     dofs = engine_dofs(setup)
+    if start is not None:
+        dofs = start.increment(setup, dofs)
     layout, nd = dofs.layout, dofs.nd
     timings: dict[str, float] = {}
     pattern = stiffness_pattern(model.system)
@@ -129,7 +138,10 @@ def solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resul
         x = np.where(keep, x, q[rows])
     full = expand(x, rows, q).reshape(-1, nd)
     tau = layout.elastic_tractions(model.system, full, elastic_springs(model))
-    if model.initial_stress is not None:  # the state the solve started from
+    history = None
+    if start is not None:  # the earlier state plus the increment (stages.py)
+        full, tau, history = start.add_to(model, layout, full, tau)
+    elif model.initial_stress is not None:  # the state the solve started from
         tau = tau + model.initial_stress.tractions
 
     info.update(method=chosen.name, backend=solver.name, residual=rel_res)
@@ -152,7 +164,7 @@ def solve_linear(setup: Setup, spec: SolverSpec, tol: float, t0: float) -> Resul
     rigid, _ = layout.split(full)
     res = finish(
         setup, rigid, tau, iterations=iterations, history=[step], timings=timings, info=info,
-        t_start=t0,
+        t_start=t0, point_history=history,
     )  # fmt: skip
     return with_kind_fields(model, res, full)
 

@@ -80,7 +80,7 @@ from ..errors import InputError
 from ..laws.constitutive import History
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
-from . import checkpoint, nonassociative, potential
+from . import checkpoint, nonassociative, potential, stages
 from .common import Setup, elastic_springs, finish
 from .corrector import LADDER
 from .dofs import initial_dofs, with_kind_fields
@@ -145,8 +145,11 @@ def solve_nonlinear(
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(problem.nd * problem.system.n_blocks), History.initial(n_pts))
-    if opts.initial is not None:
+    if stages.starts_stage(setup.model, opts.initial):  # an excavation stage (stages.py)
+        state = stages.begin_stage(problem, opts.initial)
+    elif opts.initial is not None:
         state = _initial_state(problem, opts.initial)
+    state = stages.with_insitu(problem, state, fresh=opts.initial is None)
     # The converged state before `state` (λ, DOFs), for the secant predictor; None
     # at the start, after a resume from a checkpoint without it, and after a failure.
     prev: tuple[float, np.ndarray] | None = None
@@ -348,9 +351,10 @@ def _initial_state(problem: _Problem, initial: Any) -> _State:
     if not isinstance(initial, Result) or initial.point_history is None:
         raise InputError("initial must be the Result of an earlier nonlinear solve")
     hist = initial.point_history
+    digest = initial.system_digest  # None: a Result built by hand, checked by its shapes
     if initial.displacement.shape != (problem.system.n_blocks, 3) or len(hist.failed) != (
         problem.law.n_points
-    ):
+    ) or digest not in (None, problem.system.digest):  # fmt: skip
         raise InputError("initial belongs to a different block system")
     try:
         dofs = initial_dofs(problem.layout, initial).ravel()

@@ -24,6 +24,7 @@ from .newton import solve_nonlinear
 from .options import parse_analysis_options
 from .petsc.distributed import check_distributed, solve_distributed
 from .petsc.replicated import solve_petsc
+from . import stages
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -130,11 +131,6 @@ def solve(
     t0 = time.perf_counter()
     if check_distributed(model, spec):  # a rank's piece of a distributed model
         return solve_distributed(model, spec, tol, opts.equilibrium_tol, t0)
-    if not model.is_elastic and model.has_initial_stress:
-        raise InputError(
-            "nonlinear joint laws (MohrCoulomb, NoTension) with an initial stress are not "
-            "supported yet; use Elastic laws or no initial stress"
-        )
     setup = prepare(model, opts.equilibrium_tol)
     rigid = model.layout().rigid
     if not model.is_elastic:  # the one Newton driver, on the model's layout
@@ -144,7 +140,12 @@ def solve(
                 "yet; use method='direct', 'amg' or 'auto'"
             )
         return solve_nonlinear(setup, spec, steps, tol, opts.newton, t0)
-    if opts.newton.initial is not None:
+    start = None
+    if stages.starts_stage(model, opts.newton.initial):  # an elastic stage: analyses/stages.py
+        if spec.distributed:
+            raise InputError("an excavation stage with method='petsc' is not supported yet")
+        start = stages.stage_start(model, opts.newton.initial)
+    elif opts.newton.initial is not None:
         raise InputError(
             "initial= (staged loading) applies to nonlinear solves; an elastic model's answer "
             "does not depend on the path: solve the final loads, or use set_initial_stress"
@@ -154,4 +155,4 @@ def solve(
         log.debug("Newton options %s ignored: the model is elastic", sorted(extra))
     if spec.distributed:  # MPI back end
         return solve_petsc(setup, spec, tol, t0)
-    return solve_linear(setup, spec, tol, t0)
+    return solve_linear(setup, spec, tol, t0, start)

@@ -84,7 +84,9 @@ def _point_tractions(model: Model, result: Result, history: History) -> FloatArr
     delta = dfm.relative_displacement(system, block_dofs(result))
     tau = to_global(system, evaluate(law, to_local(system, delta, R), history).traction, R)
     st = model.initial_stress
-    return tau if st is None else tau + st.tractions
+    # A stored history carries the in-situ tractions itself (its eigen-displacement
+    # g₀ = −τ₀/k, ffdem/laws/insitu.py); an elastic solve's result has none.
+    return tau if st is None or result.point_history is not None else tau + st.tractions
 
 
 @dataclass(frozen=True)

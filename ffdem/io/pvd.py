@@ -87,6 +87,17 @@ def _times(results: Sequence[Result], times: Sequence[float] | None) -> list[flo
     return t
 
 
+def _models(model: Model | Sequence[Model], n: int) -> list[Model]:
+    """``model`` for each of ``n`` results: one model for all, or one per result (stages)."""
+    if isinstance(model, Model):
+        return [model] * n
+    if isinstance(model, Sequence) and not isinstance(model, (str, bytes)):
+        if len(model) != n:
+            raise InputError(f"model is a sequence of {len(model)} models for {n} results")
+        return list(model)
+    return [model] * n  # check_result names what it is
+
+
 def _collection(path: Path, entries: list[tuple[float, Path]]) -> None:
     lines = [
         '<?xml version="1.0"?>',
@@ -102,7 +113,7 @@ def _collection(path: Path, entries: list[tuple[float, Path]]) -> None:
 
 def write_pvd(
     path: str | os.PathLike[str],
-    model: Model,
+    model: Model | Sequence[Model],
     results: Sequence[Result],
     times: Sequence[float] | None = None,
 ) -> tuple[Path, Path]:
@@ -115,11 +126,16 @@ def write_pvd(
         files go to ``<stem>_steps/step_0000.vtu`` … (with their ``_contacts``
         and ``_points`` companions); the contacts and points collections to
         ``<stem>_contacts.pvd`` and ``<stem>_points.pvd``.
-    model : Model
+    model : Model or sequence of Model
+        The model of the results, or one model per result: a construction
+        sequence (``model.excavate``) shows each stage's results with the
+        stage's model, so excavated blocks leave the series (their
+        ``original_block_id`` cell field follows the blocks across stages).
     results : sequence of Result
-        The states to show, in order, all of ``model``: for example the
+        The states to show, in order, each of its model: for example the
         ``results`` of a :class:`~ffdem.io.StepRecorder` passed as the Newton
-        ``callback``, or the results of staged solves.
+        ``callback``, the results of staged solves, or the ``steps`` of the
+        stages of an excavation one after the other.
     times : sequence of float, optional
         The time of each result (default: its ``load_factor``); must increase.
 
@@ -147,20 +163,21 @@ def write_pvd(
     out = output_path(path, suffix=".pvd")
     if isinstance(results, Result) or not isinstance(results, Sequence) or not results:
         raise InputError("results must be a non-empty sequence of ffdem.Result")
+    models = _models(model, len(results))
     for i, r in enumerate(results):
-        check_result(model, r, name=f"results[{i}]")
-    check_serial(model)
+        check_result(models[i], r, name=f"results[{i}]")
+        check_serial(models[i])
     t = _times(results, times)
     folder = _steps_folder(out)
-    # Every result is checked to be of this model before any file is written.
-    points = [matching_points(model, r, name=f"results[{i}]") for i, r in enumerate(results)]
+    # Every result is checked to be of its model before any file is written.
+    points = [matching_points(models[i], r, name=f"results[{i}]") for i, r in enumerate(results)]
     if not is_root():
         return out, contacts_path(out)
     folder.mkdir(exist_ok=True)
     blocks, contacts, pts = [], [], []
     for i, (r, ti) in enumerate(zip(results, t, strict=True)):
         b = folder / f"{step_name(i)}.vtu"
-        write_checked(b, model, r, points[i])
+        write_checked(b, models[i], r, points[i])
         blocks.append((ti, b))
         contacts.append((ti, contacts_path(b)))
         pts.append((ti, points_path(b)))

@@ -393,7 +393,7 @@ def test_unbalanced_initial_stress_raises_with_net_force():
 
 
 def test_initial_stress_on_rigid_blocks_and_unsupported_paths():
-    """Rigid blocks take the in-situ joint tractions too; explicit/Newton refuse it.
+    """Rigid blocks take the in-situ joint tractions too (elastic joints here).
 
     (PETSc solves it: tests/parallel/test_petsc_deformable.py.)
     """
@@ -542,14 +542,29 @@ def test_newton_deformable_block_on_incline():
     np.testing.assert_allclose(rn.displacement, rl.displacement, rtol=1e-8, atol=1e-15)
 
 
-def test_nonlinear_with_initial_stress_refused():
-    """Nonlinear joints with an in-situ stress are refused (the yield check would miss τ₀)."""
+def test_nonlinear_with_initial_stress_sees_the_total_traction():
+    """Nonlinear joints with an in-situ stress: the yield check sees τ₀ (it was refused before).
+
+    A uniform tension of 1 kPa across a no-tension joint cannot be held: the
+    solve refuses it by name instead of missing τ₀ in the law. The same state
+    in compression is held and moves nothing. (In-situ stress with nonlinear
+    joints is tested in full in tests/analyses/test_insitu_nonlinear.py.)
+    """
     s = ffdem.box_grid((1, 1, 2), 1.0)
-    m = ffdem.Model(s, ffdem.MohrCoulomb(1e9, 1e9, 30.0))
-    m.fix([0])
-    m.set_initial_stress(np.zeros((3, 3)))
-    with pytest.raises(ffdem.InputError, match="initial stress"):
-        ffdem.solve(m)
+    for sign in (1.0, -1.0):
+        m = ffdem.Model(s, ffdem.NoTension(1e9, 1e9))
+        m.fix([0])
+        m.fix([1], ["ux", "uy", "rx", "ry", "rz"])
+        sigma = np.zeros((3, 3))
+        sigma[2, 2] = sign * 1e3
+        m.add_force([1], (0.0, 0.0, sign * 1e3))  # what balances σ_zz on the top block
+        m.set_initial_stress(sigma)
+        if sign > 0:
+            with pytest.raises(ffdem.InputError, match="in-situ stress exceeds"):
+                ffdem.solve(m)
+        else:
+            r = ffdem.solve(m)
+            assert np.abs(r.displacement).max() < 1e-15
 
 
 def test_amg_hierarchy_is_reproducible_and_leaves_the_global_rng():
