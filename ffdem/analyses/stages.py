@@ -224,7 +224,9 @@ def begin_stage(problem: Any, initial: Result) -> _State:
     history = start.history
     if history is None:
         history = carrying_history(law, to_local(system, start.tau, problem.R), delta)
-    check_held(system, law, delta, history, start.was_open, "the earlier state carried onto the stage")
+    check_held(
+        system, law, delta, history, start.was_open, "the earlier state carried onto the stage"
+    )
     problem.F0 = start.loads.ravel().copy()
     problem.q0 = q.copy()
     problem.D0 = start.dyads

@@ -17,6 +17,7 @@ from typing import Any
 from ..errors import InputError
 from ..model import Model
 from ..solvers.registry import methods, parse_method
+from . import stages
 from .common import check_common_args, prepare
 from .explicit import solve_explicit
 from .linear import solve_linear
@@ -24,7 +25,6 @@ from .newton import solve_nonlinear
 from .options import parse_analysis_options
 from .petsc.distributed import check_distributed, solve_distributed
 from .petsc.replicated import solve_petsc
-from . import stages
 from .result import Result
 
 log = logging.getLogger(__name__)

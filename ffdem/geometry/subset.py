@@ -183,7 +183,9 @@ def subset_system(system: BlockSystem, keep: Any) -> tuple[BlockSystem, Subset]:
     keep = np.asarray(keep)
     n = system.n_blocks
     if keep.dtype != bool or keep.shape != (n,):
-        raise InputError(f"keep must be a boolean mask of length {n}, got {keep.dtype} {keep.shape}")
+        raise InputError(
+            f"keep must be a boolean mask of length {n}, got {keep.dtype} {keep.shape}"
+        )
     if not keep.any():
         raise InputError("a subset of blocks must keep at least one block")
     blocks = np.flatnonzero(keep)
@@ -318,7 +320,10 @@ def severed_loads(system: BlockSystem, sub: Subset, tau: FloatArray) -> SeveredL
 def _dyads(blk: IntArray, r: FloatArray, F: FloatArray, n: int) -> FloatArray:
     """``Σ r ⊗ F`` per block (n, 3, 3) over rows of block ``blk``."""
     d = (r[:, :, None] * F[:, None, :]).reshape(-1, 9)
-    return np.stack([np.bincount(blk, d[:, k], n) for k in range(9)], axis=1).reshape(n, 3, 3)
+    out = np.zeros((n, 9))
+    for k in range(9):
+        out[:, k] = np.bincount(blk, d[:, k], n)
+    return out.reshape(n, 3, 3)
 
 
 __all__ = ["ORIGINAL_ID", "SeveredLoads", "Subset", "severed_loads", "subset_system"]

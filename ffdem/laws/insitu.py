@@ -217,6 +217,11 @@ def carrying_history(
     return History(failed=flags, plastic=g)
 
 
+#: Excess over a joint's strength, relative to the largest traction of the start
+#: state, that :func:`check_held` takes for rounding rather than a violation.
+HELD_TOL = 1e-9
+
+
 def check_held(
     system: BlockSystem,
     law: PointLaw,
@@ -254,6 +259,12 @@ def check_held(
         shear - (c_now - tau[:, 0] * law.tan_phi),
         tau[:, 0] - np.where(history.failed, law.res_tensile, law.tensile),
     )
+    # A converged state carried over sits on its yield surfaces to the rounding of
+    # k (δ − g), two large numbers that cancel: an excess below HELD_TOL of the largest
+    # traction is that rounding (the law's next evaluation returns it), not a violation.
+    bad &= excess > HELD_TOL * float(np.abs(tau).max(initial=0.0))
+    if not bad.any():
+        return
     p = int(np.flatnonzero(bad)[np.argmax(excess[bad])])
     f = int(c.qp_face[p])
     a, b = (int(x) for x in c.pairs[f])
