@@ -10,6 +10,14 @@ model carries before any displacement (3DEC's ``insitu``). It enters as
   block average for a field linear in position), added to ``C : ε``.
 
 Its internal force and equilibrium check are in :mod:`ffdem.assembly.insitu`.
+
+Nonlinear joints (Mohr–Coulomb, no-tension) carry τ₀ in their history: the
+spring is ``τ = k (δ − g)``, so a traction τ₀ held at δ = 0 is the
+eigen-displacement ``g₀ = −τ₀ / k`` (:func:`carrying_history`,
+:func:`insitu_history`), and the return mapping, unchanged, sees the total
+traction. :func:`check_held` refuses a start state outside the joints'
+strength. :func:`geostatic` gives the usual field ``σ_v = −ρ g d``,
+``σ_h = K0 σ_v`` (docs/stages.md).
 """
 
 from __future__ import annotations

@@ -146,6 +146,36 @@ def test_weak_joints_yield_during_the_excavation():
     assert gap > 0.05 * np.abs(el[2].displacement).max()
 
 
+def test_staged_push_from_an_insitu_result_follows_the_push_from_the_state():
+    """``initial=`` an in-situ result of the same blocks, then a push ramped over 2 steps.
+
+    Strong joints stay elastic, so the state at λ = 1/2 must be the in-situ
+    state plus half the push, solved in one go from the state, and λ = 1 the
+    whole push; so too for the same ramp started from the in-situ state itself
+    (no ``initial=``). With deformable blocks the ramp's start must leave their
+    constant in-situ force ``V σ₀`` out (else λ = 1/2 carries half of it).
+    """
+
+    def pushed(f):
+        m = _rock(STRONG, True)
+        x = m.system.centroids
+        top = np.flatnonzero((x[:, 2] > 4.0) & (x[:, 0] > 1.0) & (x[:, 0] < 5.0))
+        m.add_force(top, (0.4 * f, 0.0, -f), point=x[top] + 0.3)
+        return m
+
+    r0 = ffdem.solve(_rock(STRONG, True), steps=1, tol=1e-12)
+    staged = ffdem.solve(pushed(5e4), steps=2, tol=1e-12, initial=r0, keep_steps=True)
+    fresh = ffdem.solve(pushed(5e4), steps=2, tol=1e-12, keep_steps=True)
+    assert [r.load_factor for r in staged.steps] == [0.5, 1.0]
+    for res, f in ((staged.steps[0], 2.5e4), (staged, 5e4), (fresh.steps[0], 2.5e4)):
+        direct = ffdem.solve(pushed(f), steps=1, tol=1e-12)
+        scale = np.abs(direct.displacement).max()
+        assert scale > 1e-7
+        np.testing.assert_allclose(res.displacement, direct.displacement, rtol=0, atol=1e-8 * scale)
+        e = np.abs(direct.strain).max()
+        np.testing.assert_allclose(res.strain, direct.strain, rtol=0, atol=1e-8 * e)
+
+
 def test_push_from_the_insitu_state_newton_matches_dynamic_relaxation():
     """A push on the surface of a K0 state with weak joints: Newton and the explicit solver agree.
 
