@@ -17,6 +17,7 @@ the block velocities of the collapse mechanism.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,6 +38,8 @@ from .limit_solvers import (
     _Strength,
 )
 from .result import Result
+
+log = logging.getLogger(__name__)
 
 __all__ = ["FLOWS", "SOLVERS", "LimitInfeasibleError", "LimitResult", "limit_analysis"]
 
@@ -73,7 +76,8 @@ class LimitResult:
         ``build``, ``lp`` and ``total``.
     info : dict
         Sizes, the cone route (``cone``) and its largest violation, the flow rule
-        and, for the non-associative iteration, ``flow_converged`` (fixed point reached).
+        and, for the non-associative iteration, ``flow_converged`` (fixed point reached)
+        and, where it was not, ``flow_band`` (the range of λ over its last LPs).
     """
 
     load_factor: float
@@ -416,6 +420,7 @@ def limit_analysis(
         directions = assoc["directions"] or directions
         st_s.mu = np.where(st.cone, st.mu_dil, 0.0)
     lam_prev = np.nan
+    lams: list[float] = []  # λ of every frozen LP, for the stagnation test
     converged = not approx
     sol: dict[str, Any] = {}
     for _ in range(max_flow_iterations if approx else 1):
@@ -432,6 +437,9 @@ def limit_analysis(
             converged = True
             break
         lam_prev = sol["lam"]
+        lams.append(float(sol["lam"]))
+        if _stagnated(lams):
+            break
     capped = False
     if (
         assoc is not None
@@ -441,10 +449,38 @@ def limit_analysis(
         sol, capped = assoc, True  # the frozen iteration overshot its upper bound
     out = _package(model, sol, prog, approx, n_lp, t0, build)
     out.info["flow_converged"] = converged
+    if approx and not converged and lams:
+        # No fixed point: the λ the iteration wandered over at its end (the vertex
+        # normal forces of an LP optimum need not be unique, and the frozen bounds
+        # can alternate between optima), reported beside the last λ.
+        out.info["flow_band"] = (min(lams[-STAGNATION:]), max(lams[-STAGNATION:]))
+        log.warning(
+            "limit_analysis(flow='non-associative'): no fixed point in %d LPs; λ wandered "
+            "over [%.6g, %.6g] in the last %d (result.info['flow_band'])",
+            len(lams), *out.info["flow_band"], min(len(lams), STAGNATION),
+        )  # fmt: skip
     if assoc is not None:
         out.info["associative_load_factor"] = np.inf if assoc["unbounded"] else float(assoc["lam"])
         out.info["capped_by_associative"] = capped
     return out
+
+
+#: Frozen-bound LPs compared by the stagnation test of the non-associative iteration.
+STAGNATION = 20
+
+
+def _stagnated(lams: list[float]) -> bool:
+    """True when the last :data:`STAGNATION` λ span no less than the ones before them.
+
+    A plain fixed point that converges shrinks its oscillation; one that
+    alternates between LP optima (measured on a 92-block jointed slope with
+    ψ = 0: λ between 0.491 and 0.496 for 200 LPs, 24 s) does not, and going on
+    only costs LPs.
+    """
+    if len(lams) < 2 * STAGNATION:
+        return False
+    recent, before = lams[-STAGNATION:], lams[-2 * STAGNATION : -STAGNATION]
+    return bool(max(recent) - min(recent) >= 0.9 * (max(before) - min(before)))
 
 
 def _program(model: Model, dead: Model | None) -> dict[str, Any]:

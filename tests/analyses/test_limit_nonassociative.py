@@ -49,3 +49,54 @@ def test_sliding_on_an_incline_with_psi_zero_is_coulomb(n_blocks: int) -> None:
     assert abs(na.load_factor / exact - 1.0) < 1e-6
     assert na.load_factor <= assoc.load_factor * (1.0 + 1e-9)
     assert na.info["associative_load_factor"] == pytest.approx(assoc.load_factor, rel=1e-9)
+
+
+def _davis(phi: float, psi: float) -> float:
+    """Davis's reduced friction angle (degrees): tan φ* = sin φ cos ψ / (1 − sin φ sin ψ)."""
+    f, p = np.radians(phi), np.radians(psi)
+    return float(np.degrees(np.arctan(np.sin(f) * np.cos(p) / (1 - np.sin(f) * np.sin(p)))))
+
+
+def test_hoek_bray_wedge_with_psi_zero() -> None:
+    """The tetrahedral wedge of the hard cases (φ = 20°, c = 2 kPa, ψ = 0) slides along the
+    line of intersection; statics fix the two normal forces, so the frozen-bound fixed
+    point is Hoek and Bray's closed form (computed independently from the geometry in
+    ``wedge_closed_forms``), below the associative value, which it never exceeds."""
+    from ffdem.validation.hardcases import wedge, wedge_closed_forms
+
+    assoc_exact, hb = wedge_closed_forms(20.0, 2e3)
+    sc, _ = wedge(True)
+    na = ffdem.limit_analysis(sc.live, sc.dead, flow="non-associative", solver="clarabel")
+    assert na.approximate and na.info["flow_converged"]
+    assert abs(na.load_factor / hb - 1.0) < 1e-5
+    assert na.info["associative_load_factor"] == pytest.approx(assoc_exact, rel=1e-6)
+    assert na.load_factor < na.info["associative_load_factor"]
+
+
+def test_davis_reduction_is_a_lower_estimate_here() -> None:
+    """On the incline with ψ = 0 an associative LP with Davis's friction (tan φ* = sin φ)
+    gives cos β sin φ − sin β, below the Coulomb value the joint really has: the
+    non-associative iteration sits at Coulomb, above Davis, below nothing it should not."""
+    beta, phi = 10.0, 30.0
+    b = np.radians(beta)
+    live0, dead0 = _incline(beta, phi, 0.0)
+    na = ffdem.limit_analysis(live0, dead0, flow="non-associative")
+    star = _davis(phi, 0.0)
+    assert star == pytest.approx(np.degrees(np.arctan(np.sin(np.radians(phi)))))
+    live_d, dead_d = _incline(beta, star, star)
+    davis = ffdem.limit_analysis(live_d, dead_d)
+    assert davis.load_factor == pytest.approx(np.cos(b) * np.sin(np.radians(phi)) - np.sin(b),
+                                              rel=1e-6)  # fmt: skip
+    assert davis.load_factor < na.load_factor
+
+
+def test_stagnation_test_stops_an_alternating_iteration_only() -> None:
+    """An iteration alternating between two optima (a band that does not shrink) is
+    stopped; one that converges geometrically, or is still short, is not."""
+    from ffdem.analyses.limit import STAGNATION, _stagnated
+
+    alternating = [0.49 + 0.004 * (k % 2) for k in range(2 * STAGNATION)]
+    converging = [0.49 + 0.004 * (k % 2) * 0.8**k for k in range(2 * STAGNATION)]
+    assert _stagnated(alternating)
+    assert not _stagnated(converging)
+    assert not _stagnated(alternating[: 2 * STAGNATION - 1])
