@@ -68,6 +68,13 @@ class Bound:
     mechanism: np.ndarray
     time: float
 
+    def moving_blocks(self, rel: float = 1e-6) -> np.ndarray:
+        """Blocks whose centroid speed in the mechanism exceeds ``rel`` of the largest."""
+        v = np.linalg.norm(np.asarray(self.mechanism)[:, :3], axis=1)
+        if not v.size or not np.isfinite(v).all() or v.max(initial=0.0) <= 0.0:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(v > rel * v.max())
+
 
 def applicable(model: Model, F: np.ndarray, F0: np.ndarray, moved: bool,
                mode: str) -> str | None:  # fmt: skip

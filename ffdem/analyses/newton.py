@@ -211,6 +211,16 @@ def solve_nonlinear(
             going_on = control.failed(state.lam, lam, exc, certified)
             if bound is None:  # the first failure: a collapse search begins
                 bound = _collapse_bound(problem, opts, control, state.lam, timings)
+            if going_on and _homogeneous(problem, state):
+                # No cohesion, no tension, loads from an unstressed state: the step to
+                # λ/2 is the step to λ scaled, and fails the same way; cutting it only
+                # repeats the failure (measured: 10 cuts, 600 s, on a jointed slope).
+                control.note = (
+                    "; the problem is homogeneous in λ (no cohesion or tensile strength, "
+                    "loads applied from an unstressed state), so a shorter step is the "
+                    "same problem scaled and was not tried"
+                )
+                break
             if not going_on:
                 break
             log.info("searching the collapse bracket [%.6g, %.6g]", state.lam, control.upper)
@@ -280,6 +290,29 @@ def _max_step(steps: int, opts: NewtonOptions) -> float:
     return max_step
 
 
+def _homogeneous(problem: _Problem, state: _State) -> bool:
+    """True when the step from ``state`` is the same problem at every load factor.
+
+    With no cohesion or tensile strength anywhere, no in-situ stress, no
+    prescribed motion, and loads applied from an unstressed, unloaded state
+    (λ = 0, zero DOFs and history, F0 = 0), every traction scales with λ and
+    the solution of a step to λ is λ times that of a step to 1.
+    """
+    law = problem.law
+    strengths = (law.cohesion, law.tensile, law.res_cohesion, law.res_tensile)
+    return bool(
+        state.lam == 0.0
+        and not np.any(state.dofs)
+        and not np.any(state.history.plastic)
+        and not np.any(state.history.failed)
+        and not np.any(problem.F0)
+        and not np.any(problem.q)
+        and not np.any(problem.q0)
+        and problem.setup.model.initial_stress is None
+        and not any(np.any(a) for a in strengths)
+    )
+
+
 def _collapse_bound(
     problem: _Problem, opts: NewtonOptions, control: _StepControl, lam: float,
     timings: dict[str, float],
@@ -305,12 +338,18 @@ def _collapse_bound(
         log.info("limit analysis: equilibrium is possible up to λ = %.6g ≥ 1 (%.2f s)",
                  b.load_factor, b.time)  # fmt: skip
         return b
+    if lam == 0.0 and b.load_factor <= 1e-9:
+        # Loaded from λ = 0 beyond what statics allow at any λ > 0 (a homogeneous
+        # problem past its collapse): certified at once.
+        log.info("limit analysis: no equilibrium for any λ > 0 (%.2f s)", b.time)
+        control.bound_at(0.0, b.moving_blocks())
+        return b
     if not b.load_factor > lam:
         log.warning("the limit analysis bounds the collapse at λ = %.6g, below the converged "
                     "λ = %.6g: its bound is not used", b.load_factor, lam)  # fmt: skip
         return "below the converged state"
     log.info("limit analysis: no equilibrium beyond λ = %.6g (%.2f s)", b.load_factor, b.time)
-    control.bound_at(b.load_factor)
+    control.bound_at(b.load_factor, b.moving_blocks())
     return b
 
 

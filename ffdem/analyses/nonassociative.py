@@ -277,6 +277,7 @@ def _fixed_point(
     ratio = np.inf
     plain = True  # σ̄ is the predictor or a frozen solution's σ_n (not extrapolated)
     failures = 0
+    ratios: list[float] = []  # true-law force ratio after each converged frozen solve
     for k in range(1, MAX_FIXED_POINT + 1):
         fp = _frozen_problem(problem, sigma)
         try:
@@ -315,6 +316,12 @@ def _fixed_point(
             record.update(iterations=iters, fixed_point_iterations=k, true_residual=ratio)
             return (dofs, true, record), iters
         new = np.asarray(resp.local.traction[:, 0], dtype=float)
+        ratios.append(ratio)
+        if _stagnant(ratios):
+            return _StepFailed(
+                f"the frozen-normal-bound iteration stagnated after {k} associative solves "
+                f"(true-law force ratio {min(ratios):.2e} at best)"
+            ), iters
         xs.append(sigma[na].copy())
         gs.append(new[na] - sigma[na])
         sigma = new.copy()
@@ -328,6 +335,25 @@ def _fixed_point(
         f"associative solves (true-law force ratio {ratio:.2e})"
     )
     return fail, iters
+
+
+#: Converged frozen solves compared by :func:`_stagnant`.
+STAGNANT = 6
+
+
+def _stagnant(ratios: list[float]) -> bool:
+    """True when the last :data:`STAGNANT` frozen solves did not halve the best true-law
+    force ratio of the ones before them.
+
+    Anderson-accelerated fixed points that converge do so by decades within a
+    few solves (8–13 a step near the collapse of the running-bond wall); where
+    the bounds only wander (a 92-block jointed slope with ψ = 0 loaded from zero
+    beyond its collapse) the cap of MAX_FIXED_POINT solves cost 20 s a failed
+    step.
+    """
+    if len(ratios) <= STAGNANT:
+        return False
+    return min(ratios[-STAGNANT:]) > 0.5 * min(ratios[:-STAGNANT])
 
 
 def label(err: ConvergenceError) -> ConvergenceError:

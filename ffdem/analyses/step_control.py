@@ -40,19 +40,24 @@ class _StepControl:
         self.last_certified: _StepFailed | None = None
         #: λ_A of the limit analysis (:mod:`.collapse_bound`): no equilibrium beyond it.
         self.bound = np.inf
+        #: Blocks that the LP's mechanism moves (named in a collapse the LP certifies).
+        self.bound_blocks: np.ndarray | None = None
+        #: Said at the end of a solver-failure message (why the search stopped early).
+        self.note = ""
 
     @property
     def upper(self) -> float:
         """The upper end of the collapse bracket: the lowest failed or certified λ."""
         return float(min(self.lowest_failed, self.lowest_certified))
 
-    def bound_at(self, lam: float) -> None:
+    def bound_at(self, lam: float, blocks: np.ndarray | None = None) -> None:
         """No equilibrium exists beyond ``lam`` (the LP's bound): a certified collapse there.
 
         Steps are then never tried past it, and the search ends within
         ``min_step`` below it (:meth:`bracketed`).
         """
         self.bound = float(lam)
+        self.bound_blocks = blocks
         if lam < self.lowest_certified:
             self.lowest_certified = float(lam)
             self.last_certified = None
@@ -124,10 +129,15 @@ class _StepControl:
             shown = ", ".join(str(b) for b in blocks[:10]) + (" ..." if len(blocks) > 10 else "")
             detail = f"; opening joints leave {len(blocks)} block(s) without stiffness [{shown}]"
         if collapse and exc is None:  # the limit analysis's bound certified it
+            blocks = self.bound_blocks if self.bound_blocks is not None else None
+            moved = ""
+            if blocks is not None and len(blocks):
+                shown = ", ".join(str(b) for b in blocks[:10]) + (" ..." * (len(blocks) > 10))
+                moved = f"; its mechanism moves {len(blocks)} block(s) [{shown}]"
             msg = (
                 f"collapse: the load is carried up to λ = {lam:.6g}, and the limit analysis "
-                f"(lower-bound LP) finds no equilibrium beyond λ = {hi:.6g}; the collapse "
-                f"load factor lies in [{lam:.6g}, {hi:.6g}]"
+                f"(lower-bound LP) finds no equilibrium beyond λ = {hi:.6g}{moved}; the "
+                f"collapse load factor lies in [{lam:.6g}, {hi:.6g}]"
             )
         elif collapse:
             msg = (
@@ -136,10 +146,11 @@ class _StepControl:
                 f"load factor lies in [{lam:.6g}, {hi:.6g}]"
             )
         else:
+            cut = "" if self.note else f", step cut below min_step = {self.min_step:g}"
             msg = (
                 f"solver failure, not a confirmed collapse: the load could not be carried "
-                f"beyond λ = {lam:.6g} (steps to λ = {hi:.6g} failed, step cut below min_step"
-                f" = {self.min_step:g}; last failure: {why}){detail}"
+                f"beyond λ = {lam:.6g} (steps to λ = {hi:.6g} failed{cut}; last failure: "
+                f"{why}){detail}{self.note}"
             )
             if np.isfinite(self.bound):
                 msg += f"; the limit analysis bounds the collapse load factor by {self.bound:.6g}"

@@ -142,10 +142,16 @@ def test_detached_block_is_named() -> None:
     m.fix([0])
     m.add_force([2], (0.0, 0.0, 1e4))  # pulls the top block off
     with pytest.raises(ffdem.ConvergenceError, match="without stiffness") as err:
-        ffdem.solve(m, steps=2)
+        ffdem.solve(m, steps=2, collapse_bound="none")  # Newton's own certificate
     assert err.value.collapse is True
     assert 2 in err.value.blocks
     assert err.value.result is not None
+    # By default the limit analysis finds no equilibrium for any λ > 0 first, and
+    # names the blocks its mechanism moves (the top one, maybe the middle with it).
+    with pytest.raises(ffdem.ConvergenceError, match="mechanism moves") as err:
+        ffdem.solve(m, steps=2)
+    assert err.value.collapse is True and 2 in err.value.blocks and 0 not in err.value.blocks
+    assert err.value.result.info["certificate"] == "limit analysis"
 
 
 def test_checkpoint_resume_gives_the_same_answer(tmp_path) -> None:
