@@ -55,8 +55,15 @@ Physics of each case:
     carry P (λ = 1) and the LP gives the collapse multiplier of P, which must
     exceed 1.
 
+12. **The hard set** of :mod:`ffdem.validation.hardset` (its docstring gives the
+    physics): stable scenes loaded from zero and staged, certified collapses
+    against the LP, ψ = 0 and deformable variants; a section of its own in the
+    report (``--hardset quick`` runs three small cases, ``none`` skips it).
+
 Run ``python -m ffdem.validation.hardcases --out validation/report/hardcases``;
-it writes ``report.md``, ``metrics.json`` and the push-over figures.
+it writes ``report.md``, ``metrics.json`` and the push-over figures. The scenes'
+shared machinery (:class:`Scene`, :func:`incremental`, :func:`limit`) lives in
+:mod:`ffdem.validation.scenes`.
 """
 
 from __future__ import annotations
@@ -66,147 +73,32 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import ffdem
-from ffdem.analyses.limit import LimitInfeasibleError, limit_analysis
+from ffdem.analyses.limit import limit_analysis
 from ffdem.masonry import arch
 from ffdem.masonry import wall as masonry_wall
 
+from . import hardset
+from .scenes import NT as NT
+from .scenes import RHO as RHO
+from .scenes import G as G
+from .scenes import Scene as Scene
+from .scenes import _json as _json
+from .scenes import _mc as _mc
+from .scenes import _rel as _rel
+from .scenes import _scene as _scene
+from .scenes import _twin as _twin
+from .scenes import incremental as incremental
+from .scenes import limit as limit
+
 log = logging.getLogger(__name__)
-G = 9.81
-RHO = 2500.0
 #: Minimum thickness ratio of the semicircular arch (Milankovitch).
 ARCH_MIN_TR = 0.1075
-
-
-@dataclass
-class Scene:
-    """A case: live model (supports, laws, live loads) and its dead loads (or None)."""
-
-    live: ffdem.Model
-    dead: ffdem.Model | None
-    monitor: tuple[int, int]  # (block, DOF column) of the push-over curve
-
-
-def _twin(m: ffdem.Model) -> ffdem.Model:
-    """A model with the same blocks, laws and supports, and no loads."""
-    t = ffdem.Model(m.system, m.laws[0])
-    t.laws = list(m.laws)
-    t.law_index = m.law_index.copy()
-    t.fixed = m.fixed.copy()
-    t.prescribed = m.prescribed.copy()
-    t.prescribed_values = m.prescribed_values.copy()
-    return t
-
-
-def _scene(
-    s: ffdem.BlockSystem,
-    law: Any,
-    fixed: Any,
-    live: Callable[[ffdem.Model], None],
-    dead: Callable[[ffdem.Model], None] | None,
-    monitor: tuple[int, int],
-) -> Scene:
-    m = ffdem.Model(s, law)
-    m.fix(fixed)
-    live(m)
-    d = None
-    if dead is not None:
-        d = _twin(m)
-        dead(d)
-    return Scene(m, d, monitor)
-
-
-def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
-    """Dead loads, then ``F_dead + λ scale F_live`` by ``ffdem.solve`` (Newton)."""
-    t0 = time.perf_counter()
-    b, d = sc.monitor
-    curve: list[tuple[float, float]] = []
-    out: dict[str, Any] = {"scale": scale}
-    initial = None
-    iters = 0
-    if sc.dead is not None:
-        try:
-            initial = ffdem.solve(sc.dead, steps=4)
-            iters += initial.iterations
-        except ffdem.SolverError as exc:
-            r = exc.result
-            out.update(
-                load_factor=0.0,
-                status=f"dead load not carried: {type(exc).__name__}",
-                collapse=getattr(exc, "collapse", None),
-                steps=len(r.history) if r is not None else 0,
-                iterations=iters + (r.iterations if r is not None else 0),
-                time=time.perf_counter() - t0,
-                curve=[],
-            )
-            return out
-    total = _twin(sc.live)
-    total.add_loads_from(sc.live, scale)
-    if sc.dead is not None:
-        total.add_loads_from(sc.dead)
-
-    def record(step: dict[str, Any], dofs: np.ndarray, tau: np.ndarray) -> None:
-        curve.append((step["load_factor"] * scale, float(dofs[b, d])))
-
-    try:
-        r = ffdem.solve(total, steps=steps, callback=record, initial=initial)
-        lam, status, collapse = 1.0, "reached λ = 1", None
-    except ffdem.SolverError as exc:
-        r = exc.result
-        lam = 0.0 if r is None else r.load_factor
-        status, collapse = type(exc).__name__, getattr(exc, "collapse", None)
-        br = getattr(exc, "bracket", None)
-        if br is not None:  # in the units of the reference, like the load factor
-            out["bracket"] = [float(br[0]) * scale, float(br[1]) * scale]
-    out.update(
-        load_factor=lam * scale,
-        status=status,
-        collapse=collapse,
-        steps=len(r.history) if r is not None else 0,
-        iterations=iters + (r.iterations if r is not None else 0),
-        time=time.perf_counter() - t0,
-        curve=[(0.0, 0.0 if initial is None else float(initial.dofs[b, d])), *curve],
-    )
-    return out
-
-
-def limit(sc: Scene, **kw: Any) -> dict[str, Any]:
-    """The LP answer of a scene."""
-    try:
-        r = limit_analysis(sc.live, sc.dead, **kw)
-    except LimitInfeasibleError:
-        return {"load_factor": 0.0, "unbounded": False, "infeasible": True, "time": 0.0}
-    return {
-        "load_factor": r.load_factor,
-        "unbounded": r.unbounded,
-        "infeasible": False,
-        "approximate": r.approximate,
-        "lp_solves": r.iterations,
-        "cone": r.info["cone"],
-        "time": r.timings["total"],
-    }
-
-
-def _mc(phi: float, c: float = 0.0, psi: float | None = None, t: float = 0.0) -> ffdem.MohrCoulomb:
-    return ffdem.MohrCoulomb(
-        kn=1e9,
-        ks=1e9,
-        friction_angle=phi,
-        cohesion=c,
-        tensile_strength=t,
-        dilation_angle=phi if psi is None else psi,
-        residual_cohesion=c,
-        residual_tensile_strength=t,
-    )
-
-
-NT = ffdem.NoTension(kn=1e9, ks=1e9)
 
 
 def toppling(n_stack: int = 1) -> tuple[Scene, float]:
@@ -446,8 +338,15 @@ def run_all(
     steps: int = 10,
     wall_courses: int = 10,
     wall_bricks: int = 2,
+    hard_set: str = "none",
+    case_timeout: float | None = 300.0,
 ) -> dict[str, Any]:
-    """Run every case; returns the metrics (rows, curves, arch bracket)."""
+    """Run every case; returns the metrics (rows, curves, arch bracket).
+
+    ``hard_set``: ``"full"`` or ``"quick"`` adds the rows of
+    :func:`ffdem.validation.hardset.run_set` under ``"hardset"`` (each
+    incremental solve limited to ``case_timeout`` s); ``"none"`` leaves it out.
+    """
     t0 = time.perf_counter()
     cases: list[tuple[str, str, Callable[[], tuple[Scene, float]], dict[str, Any]]] = [
         ("toppling block, b/h = 1/3", "closed form b/h", lambda: toppling(1), {}),
@@ -514,19 +413,11 @@ def run_all(
             }
         )
     bracket = arch_bracket(arch_n, steps)
-    return {
-        "rows": rows,
-        "arch_bracket": bracket,
-        "la_timing": la_timing(),
-        "wall_time": time.perf_counter() - t0,
-    }
-
-
-def _rel(x: float, ref: float) -> float:
-    """Relative error, 0 when both are infinite (no collapse either way)."""
-    if np.isinf(ref) and np.isinf(x):
-        return 0.0
-    return float(x / ref - 1.0)
+    out: dict[str, Any] = {"rows": rows, "arch_bracket": bracket, "la_timing": la_timing()}
+    if hard_set != "none":
+        out["hardset"] = hardset.run_set(hard_set == "quick", case_timeout)
+    out["wall_time"] = time.perf_counter() - t0
+    return out
 
 
 def la_timing(nx: int = 10, nz: int = 9) -> dict[str, Any]:
@@ -657,6 +548,8 @@ def report_markdown(metrics: dict[str, Any]) -> str:
         f"Total wall time {metrics['wall_time']:.1f} s.",
         "",
     ]
+    if "hardset" in metrics:
+        lines += hardset.section_markdown(metrics["hardset"])
     return "\n".join(lines)
 
 
@@ -675,6 +568,18 @@ def main(argv: list[str] | None = None) -> int:
         metavar=("COURSES", "BRICKS"),
         help="size of the running-bond wall",
     )
+    p.add_argument(
+        "--hardset",
+        choices=("full", "quick", "none"),
+        default="full",
+        help="the hard set of ffdem.validation.hardset: all of it, three small cases, or none",
+    )
+    p.add_argument(
+        "--case-timeout",
+        type=float,
+        default=300.0,
+        help="seconds per incremental solve of the hard set (0: no limit)",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -683,7 +588,15 @@ def main(argv: list[str] | None = None) -> int:
     level = quiet.level
     quiet.setLevel(logging.WARNING)
     try:
-        metrics = run_all(args.arch_n, args.seed_n, args.steps, *args.wall)
+        metrics = run_all(
+            args.arch_n,
+            args.seed_n,
+            args.steps,
+            args.wall[0],
+            args.wall[1],
+            hard_set=args.hardset,
+            case_timeout=args.case_timeout or None,
+        )
     finally:
         quiet.setLevel(level)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json))
@@ -691,14 +604,6 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "report.md").write_text(report_markdown(metrics))
     print(report_markdown(metrics))
     return 0
-
-
-def _json(x: Any) -> Any:
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.bool_):
-        return bool(x)
-    raise TypeError(type(x).__name__)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,685 @@
+"""The hard set: stable scenes loaded from zero and staged, and certified collapses.
+
+Every scene is a *family* of blocks, joint laws and supports with two loads:
+its weight (gravity) and a lateral load (a body force ``k g`` along +x, in
+units of the weight). Its collapse factor ``k_c`` (the weight held, the
+lateral load growing) comes from a closed form or from the lower-bound LP
+:func:`ffdem.limit_analysis`. Each case solves the family in one of four
+ways, by :func:`ffdem.validation.scenes.incremental` with default settings:
+
+- **from zero** (stable): weight and ``f k_c`` lateral in *one* load vector,
+  ramped from the unstressed state (every c = 0 joint starts at the apex of
+  its Mohr–Coulomb cone). With c = 0 every load is proportional, so the LP of
+  that vector stands for every multiple (unbounded) and the solve must carry
+  it, λ = 1. ``f = 0``: the weight alone;
+- **staged** (stable): the weight first (dead), then ``f k_c`` lateral (live)
+  to λ = 1; the LP of the live load is ``1 / f``;
+- **push-over** (collapse): the weight, then the lateral load scaled to
+  ``1.25 k_c``, so that the collapse lies inside the ramp; the solve must stop
+  with a *certified* collapse (``ConvergenceError.collapse``) whose bracket
+  contains the LP value within 1e-3 (ψ = φ) or lies inside the LP bracket
+  ``[non-associative LP, associative LP]`` within 1e-3 (ψ = 0);
+- **step end** (collapse): the same with the live load at ``2 k_c`` in 10
+  steps, so that the collapse falls on the end of step 5 (λ = 0.5).
+
+Families (c = 0 and no tension throughout):
+
+1. **Jointed slope**: a 10 m high, 2 m deep prism whose face rises at about
+   40° (section (0, 0), (10, 0), (10, 3), (4, 8), (0, 8) m), cut by
+   ``ffdem.cut_blocks`` into 92 blocks by three joint sets (dip 80° into the
+   slope every 2 m, bedding 10° out of it every 1 m, vertical joints every
+   1 m); Mohr–Coulomb φ = 40° (ψ = φ or 0), blocks with centroids below 1 m
+   fixed, lateral load towards the face. ``k_c`` by the LP (0.511).
+2. **Running-bond wall with a window**: ``ffdem.masonry.wall`` of 10 courses
+   of four 0.4 × 0.2 × 0.1 m bricks (1.6 × 1.0 m) on a fixed base block,
+   φ = 35° (ψ = φ or 0), with a 0.3 × 0.4 m window (x 0.45–0.75 m, z 0.3–0.7 m,
+   off the half-brick grid: 48 blocks, slivers 5 cm long beside the window).
+   In-plane push-over; ``k_c`` by the LP (0.689; non-associative LP 0.602).
+   With a 0.4 m window on the grid (x 0.6–1.0 m) one brick of the course above
+   spans the window and rests on nothing, held by the shear of its two head
+   joints alone. With ψ = φ slip there dilates against the neighbours and the
+   associative LP carries the weight; with ψ = 0 slip makes no normal force,
+   and the non-associative LP carries none of it: a collapse at λ = 0.
+3. **Column of ten 1 × 1 × 0.1 m slabs on a 10° incline** (gravity tilted by
+   β = 10°, the base slab fixed), φ = 30°. Every joint carries the same
+   shear-to-normal ratio, and the column is as wide as it is high, so it
+   slides before it topples: Coulomb's ``k_c = cos β tan φ − sin β`` (0.395)
+   for ψ = φ and ψ = 0 alike (one sliding plane: equilibrium fixes its normal
+   force). Under its weight alone it stands by friction (tan β < tan φ).
+4. **Slender column**: four 0.3 m cubes (b/H = 1/4) on the 10° incline,
+   φ = 40°. It topples about the downhill edge of its base before any joint
+   slides: ``k_c = (b/H) cos β − sin β`` (0.0726; sliding would need 0.653).
+5. **Semicircular arch of 24 voussoirs** (R = 1 m, depth 0.5 m, abutments
+   fixed), φ = 35°, at 1.01 and 0.99 times its minimum thickness ``t_min``
+   (the LP bisection of this arch and law, :func:`arch_min_thickness`).
+   Above, the thrust line of the self-weight fits and the arch stands for
+   every multiple of its weight; below, it carries none of it (LP λ = 0).
+   Lateral ``k_c`` of the thick arch by the LP.
+6. **The 43-block running-bond wall** ``ffdem.masonry.wall(4, 10)`` (default
+   0.24 × 0.115 × 0.07 m bricks, ρ = 2000 kg/m³, kn = 10¹⁰, ks = 4·10⁹ Pa/m,
+   φ = 35°, ψ = φ or 0) in an in-plane push-over; ``k_c`` by the LP.
+
+*Deformable* variants make every free block a constant-strain block
+(``Model.set_deformable(E=20 GPa, ν=0.25)``); the supports stay rigid. The LP
+is that of the rigid blocks: with associative joints the collapse load of
+elastic–perfectly plastic joints does not depend on the elastic stiffnesses.
+
+Run ``python -m ffdem.validation.hardset --out DIR`` (``--quick``: a few cases
+at coarse size), or the whole report with ``python -m
+ffdem.validation.hardcases``, which adds this set as a section.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import ffdem
+from ffdem.analyses.limit import limit_analysis
+from ffdem.masonry import arch
+from ffdem.masonry import wall as masonry_wall
+
+from .scenes import RHO, G, Scene, _json, _mc, _rel, _twin, incremental, limit
+
+log = logging.getLogger(__name__)
+#: Moduli of the deformable variants (a strong rock or concrete), Pa and 1.
+E_BLOCK, NU_BLOCK = 20e9, 0.25
+#: Incline of the column families, degrees.
+BETA = 10.0
+#: Accuracy of a certified bracket against the LP (relative).
+BRACKET_TOL = 1e-3
+#: Stable cases carry this fraction of the collapse lateral load.
+STABLE_FRACTION = 0.5
+#: Push-overs ramp the live load to this multiple of its collapse value.
+PUSHOVER = 1.25
+
+
+@dataclass(frozen=True, eq=False)  # compared (and cached) by identity
+class Family:
+    """Blocks, a joint law, supports, the weight and a lateral load of one scene.
+
+    ``weight(m)`` adds the weight (N); ``lateral(m, k)`` adds ``k`` times the
+    lateral load (a body force ``k g`` along +x for the body-force families).
+    ``k_c`` is the collapse factor of the lateral load with the weight held:
+    the closed form where one exists, else NaN (taken from the LP).
+    """
+
+    name: str
+    system: ffdem.BlockSystem
+    law: Any
+    fixed: np.ndarray
+    weight: Callable[[ffdem.Model], None]
+    lateral: Callable[[ffdem.Model, float], None]
+    monitor: tuple[int, int]
+    closed_form: float = np.nan
+    deformable: bool = False
+    psi_zero: bool = False
+
+    def model(self) -> ffdem.Model:
+        """The model without loads (supports, law, kinds)."""
+        m = ffdem.Model(self.system, self.law)
+        m.fix(self.fixed)
+        if self.deformable:
+            free = np.flatnonzero(~np.isin(np.arange(self.system.n_blocks), self.fixed))
+            m.set_deformable(free, E=E_BLOCK, nu=NU_BLOCK)
+        return m
+
+    def scene(self, mode: str, k: float) -> Scene:
+        """``"zero"``: weight and ``k`` lateral in one vector; ``"staged"``: the weight
+        dead, ``k`` lateral live."""
+        m = self.model()
+        if mode == "zero":
+            self.weight(m)
+            if k:
+                self.lateral(m, k)
+            return Scene(m, None, self.monitor)
+        self.lateral(m, k)
+        dead = _twin(m)
+        self.weight(dead)
+        return Scene(m, dead, self.monitor)
+
+
+def _body(rho: Any, g: tuple[float, float, float]) -> Callable[[ffdem.Model], None]:
+    return lambda m: m.add_gravity(rho, g=g)
+
+
+def _lateral(rho: Any) -> Callable[[ffdem.Model, float], None]:
+    return lambda m, k: m.add_gravity(rho, g=(k * G, 0.0, 0.0))
+
+
+def slope_system() -> ffdem.BlockSystem:
+    """The 92-block jointed slope prism of family 1 (200 contacts)."""
+    section = np.array([(0, 0), (10, 0), (10, 3), (4, 8), (0, 8)], float)
+    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
+    n = len(section)
+    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
+    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    sets = [ffdem.JointSet(80, 270, 2.0), ffdem.JointSet(10, 90, 1.0), ffdem.JointSet(90, 0, 1.0)]
+    return ffdem.cut_blocks((verts, faces), sets)
+
+
+@cache
+def jointed_slope(psi: float = 40.0, deformable: bool = False) -> Family:
+    """Family 1: the jointed slope, φ = 40°, dilation ``psi``; k_c by the LP (0.511)."""
+    s = slope_system()
+    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=40.0, dilation_angle=psi)
+    x = s.centroids
+    crest = int(np.argmax(x[:, 0] + x[:, 2]))  # the block at the top of the face
+    return Family(
+        f"jointed slope ({s.n_blocks} blocks)",
+        s,
+        law,
+        np.flatnonzero(x[:, 2] < 1.0),
+        _body(RHO, (0.0, 0.0, -G)),
+        _lateral(RHO),
+        (crest, 0),
+        deformable=deformable,
+        psi_zero=psi == 0.0,
+    )
+
+
+@cache
+def window_wall(
+    psi: float = 35.0, deformable: bool = False, window: tuple[float, float] = (0.45, 0.75)
+) -> Family:
+    """Family 2: the 10-course running-bond wall with a window, φ = 35°; k_c by the LP.
+
+    ``window``: its x range, m (z 0.3–0.7 m). The default 0.3 m window lies off the
+    half-brick grid, so every brick of the lintel course rests on the courses below
+    over its centroid. On the grid, (0.6, 1.0), one lintel brick spans the window
+    exactly and rests on nothing: only the shear of its head joints holds it.
+    """
+    x0, x1 = window
+    s = masonry_wall(10, 4, (0.4, 0.2, 0.1), bond="running", openings=[(x0, 0.3, x1, 0.7)])
+    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
+    rho = np.zeros(s.n_blocks)
+    rho[bricks] = RHO
+    return Family(
+        f"running-bond wall with a {x1 - x0:.2g} m window",
+        s,
+        _mc(35.0, psi=psi),
+        s.cell_sets["base"],
+        _body(rho, (0.0, 0.0, -G)),
+        _lateral(rho),
+        (int(top[np.argmax(s.centroids[top, 0])]), 0),
+        deformable=deformable,
+        psi_zero=psi == 0.0,
+    )
+
+
+def _incline(
+    name: str, n: int, size: tuple[float, float], phi: float, psi: float, deformable: bool
+) -> Family:
+    """A column of ``n`` blocks (``size`` = (width, height) m) on the fixed 10° incline."""
+    b, h = size
+    s = ffdem.box_grid((1, 1, n + 1), (b, b, h), origin=(0.0, 0.0, -h))
+    rho = np.full(s.n_blocks, RHO)
+    rho[0] = 0.0
+    beta = np.radians(BETA)
+    mu = np.tan(np.radians(phi))
+    slide = np.cos(beta) * mu - np.sin(beta)
+    topple = b / (n * h) * np.cos(beta) - np.sin(beta)
+    return Family(
+        name,
+        s,
+        _mc(phi, psi=psi),
+        np.array([0]),
+        _body(rho, (G * np.sin(beta), 0.0, -G * np.cos(beta))),
+        _lateral(rho),
+        (n, 0),
+        closed_form=float(min(slide, topple)),
+        deformable=deformable,
+        psi_zero=psi == 0.0,
+    )
+
+
+@cache
+def sliding_column(psi: float = 30.0, n: int = 10) -> Family:
+    """Family 3: ``n`` slabs 1 × 1 × (1/n) m on the incline, φ = 30°: it slides,
+    ``k_c = cos β tan φ − sin β`` (0.395)."""
+    return _incline(f"{n}-slab column on a 10° incline", n, (1.0, 1.0 / n), 30.0, psi, False)
+
+
+@cache
+def slender_column(deformable: bool = False) -> Family:
+    """Family 4: four 0.3 m cubes on the incline, φ = 40°: it topples,
+    ``k_c = (b/H) cos β − sin β`` (0.0726)."""
+    return _incline("slender column on a 10° incline", 4, (0.3, 0.3), 40.0, 40.0, deformable)
+
+
+def _arch_system(n: int, tr: float) -> ffdem.BlockSystem:
+    return arch(n, 1.0, tr, 0.5, abutment_height=0.2)
+
+
+ARCH_LAW = _mc(35.0)
+
+
+def _arch_stands(n: int, tr: float) -> bool:
+    """True when the LP arch carries every multiple of its self-weight."""
+    s = _arch_system(n, tr)
+    m = ffdem.Model(s, ARCH_LAW)
+    m.fix(s.cell_sets["abutments"])
+    rho = np.zeros(s.n_blocks)
+    rho[s.cell_sets["voussoirs"]] = RHO
+    m.add_gravity(rho)
+    return bool(limit_analysis(m).unbounded)
+
+
+@cache
+def arch_min_thickness(n: int = 24, lo: float = 0.08, hi: float = 0.14, tol: float = 1e-5) -> float:
+    """Smallest t/R at which the LP arch (φ = 35°) stands under its weight (bisection).
+
+    Raises
+    ------
+    ValueError
+        When the bracket ``[lo, hi]`` does not hold the minimum.
+    """
+    if _arch_stands(n, lo) or not _arch_stands(n, hi):
+        raise ValueError(f"t_min of the {n}-voussoir arch is not in [{lo}, {hi}]")
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if _arch_stands(n, mid) else (mid, hi)
+    return 0.5 * (lo + hi)
+
+
+@cache
+def near_min_arch(ratio: float, n: int = 24, deformable: bool = False) -> Family:
+    """Family 5: the ``n``-voussoir arch at ``ratio`` × its minimum thickness, φ = 35°."""
+    tr = ratio * arch_min_thickness(n)
+    s = _arch_system(n, tr)
+    vous = s.cell_sets["voussoirs"]
+    rho = np.zeros(s.n_blocks)
+    rho[vous] = RHO
+    return Family(
+        f"arch of {n} voussoirs, t/R = {ratio:g} t_min = {tr:.5f}",
+        s,
+        ARCH_LAW,
+        s.cell_sets["abutments"],
+        _body(rho, (0.0, 0.0, -G)),
+        _lateral(rho),
+        (int(vous[n // 2]), 0),
+        deformable=deformable,
+    )
+
+
+@cache
+def wall_4_10(psi: float = 35.0) -> Family:
+    """Family 6: ``ffdem.masonry.wall(4, 10)``, φ = 35°, kn = 10¹⁰, ks = 4·10⁹ Pa/m."""
+    s = masonry_wall(4, 10)
+    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
+    rho = np.zeros(s.n_blocks)
+    rho[bricks] = 2000.0
+    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=35.0, dilation_angle=psi)
+    return Family(
+        "running-bond wall(4, 10)",
+        s,
+        law,
+        s.cell_sets["base"],
+        _body(rho, (0.0, 0.0, -G)),
+        _lateral(rho),
+        (int(top[np.argmax(s.centroids[top, 0])]), 0),
+        psi_zero=psi == 0.0,
+    )
+
+
+@dataclass(frozen=True)
+class Case:
+    """One solve of a family.
+
+    ``mode``: ``"zero"`` (weight and ``fraction × k_c`` lateral from zero),
+    ``"staged"`` (the weight, then ``fraction × k_c`` lateral), ``"pushover"``
+    (the weight, then the lateral load to 1.25 k_c) or ``"step-end"`` (to
+    2 k_c in 10 steps: the collapse at λ = 0.5). ``expect`` is ``"stable"``
+    (the solve must reach λ = 1) or ``"collapse"`` (a certified collapse at
+    the reference); by default stable for the first two modes.
+    """
+
+    name: str
+    family: Callable[[], Family]
+    mode: str
+    fraction: float = STABLE_FRACTION
+    expect: str = ""
+    steps: int = 10
+    tags: tuple[str, ...] = field(default=())
+
+    @property
+    def expected(self) -> str:
+        return self.expect or ("stable" if self.mode in ("zero", "staged") else "collapse")
+
+
+def cases(quick: bool = False) -> list[Case]:
+    """The hard set (``quick``: three small cases that today's Newton solves)."""
+    if quick:
+        return [
+            Case("slender column, toppling push-over", slender_column, "pushover"),
+            Case(
+                "3-slab column, sliding push-over, ψ = 0",
+                lambda: sliding_column(0.0, 3),
+                "pushover",
+            ),  # fmt: skip
+            Case("3-slab column, weight from zero", lambda: sliding_column(30.0, 3), "zero", 0.0),
+        ]
+    slope, slope0 = jointed_slope, lambda: jointed_slope(0.0)
+    slope_def = lambda: jointed_slope(40.0, True)  # noqa: E731
+    ww, ww0, ww_def = window_wall, lambda: window_wall(0.0), lambda: window_wall(35.0, True)
+    grid0 = lambda: window_wall(0.0, window=(0.6, 1.0))  # noqa: E731
+    col, col0 = sliding_column, lambda: sliding_column(0.0)
+    thin, thin_def = slender_column, lambda: slender_column(True)
+    above, below = lambda: near_min_arch(1.01), lambda: near_min_arch(0.99)
+    above_def = lambda: near_min_arch(1.01, deformable=True)  # noqa: E731
+    return [
+        Case("jointed slope, k = ½ k_c, from zero", slope, "zero"),
+        Case("jointed slope, k = ½ k_c, staged", slope, "staged"),
+        Case("jointed slope, push-over, ψ = φ = 40°", slope, "pushover"),
+        Case("jointed slope, push-over, ψ = 0", slope0, "pushover"),
+        Case("jointed slope, collapse on a step end (live 2 k_c)", slope, "step-end"),
+        Case("jointed slope, deformable, k = ½ k_c, from zero", slope_def, "zero"),
+        Case("window wall, weight from zero", ww, "zero", 0.0),
+        Case("window wall, k = ½ k_c, from zero", ww, "zero"),
+        Case("window wall, k = ½ k_c, staged", ww, "staged"),
+        Case("window wall, push-over, ψ = φ = 35°", ww, "pushover"),
+        Case("window wall, push-over, ψ = 0", ww0, "pushover"),
+        Case(
+            "wall with an on-grid 0.4 m window, ψ = 0, weight from zero",
+            grid0,
+            "zero",
+            0.0,
+            expect="collapse",
+        ),  # fmt: skip
+        Case("window wall, deformable, push-over", ww_def, "pushover"),
+        Case("10-slab column on 10°, weight from zero", col, "zero", 0.0),
+        Case("10-slab column on 10°, k = ½ k_c, from zero", col, "zero"),
+        Case("10-slab column on 10°, k = ½ k_c, staged", col, "staged"),
+        Case("10-slab column on 10°, sliding push-over, ψ = φ", col, "pushover"),
+        Case("10-slab column on 10°, sliding push-over, ψ = 0", col0, "pushover"),
+        Case("10-slab column on 10°, ψ = 0, weight from zero", col0, "zero", 0.0),
+        Case("slender column on 10°, weight from zero", thin, "zero", 0.0),
+        Case("slender column on 10°, k = ½ k_c, from zero", thin, "zero"),
+        Case("slender column on 10°, k = ½ k_c, staged", thin, "staged"),
+        Case("slender column on 10°, toppling push-over", thin, "pushover"),
+        Case("slender column on 10°, toppling on a step end (live 2 k_c)", thin, "step-end"),
+        Case("slender column on 10°, deformable, toppling push-over", thin_def, "pushover"),
+        Case("arch 24, 1.01 t_min, weight from zero", above, "zero", 0.0),
+        Case("arch 24, 1.01 t_min, k = ½ k_c, from zero", above, "zero"),
+        Case("arch 24, 1.01 t_min, k = ½ k_c, staged", above, "staged"),
+        Case("arch 24, 1.01 t_min, lateral push-over", above, "pushover"),
+        Case("arch 24, 0.99 t_min, weight from zero", below, "zero", 0.0, expect="collapse"),
+        Case("arch 24, 1.01 t_min, deformable, weight from zero", above_def, "zero", 0.0),
+        Case("wall(4, 10), push-over, ψ = φ = 35°", wall_4_10, "pushover"),
+        Case("wall(4, 10), push-over, ψ = 0", lambda: wall_4_10(0.0), "pushover"),
+    ]
+
+
+class CaseTimeout(BaseException):
+    """A case ran past its time limit (a BaseException: no solver may swallow it)."""
+
+
+@contextmanager
+def _time_limit(seconds: float | None) -> Iterator[None]:
+    """Raise :class:`CaseTimeout` after ``seconds`` (main thread with SIGALRM only)."""
+    usable = hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    if not seconds or not usable:
+        yield
+        return
+
+    def expire(signum: int, frame: Any) -> None:
+        raise CaseTimeout
+
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, old)
+
+
+@cache
+def unit_lp(fam: Family, flow: str = "associative") -> dict[str, Any]:
+    """The LP (:func:`ffdem.validation.scenes.limit`) of the weight, then ``k`` lateral:
+    its λ is ``k_c`` (cached: the ψ = 0 slope's iteration takes some 20 s)."""
+    return limit(fam.scene("staged", 1.0), flow=flow)
+
+
+def collapse_factor(fam: Family) -> dict[str, Any]:
+    """``k_c`` of a family: the closed form, else the LP.
+
+    ``k_c`` is what a stable case scales by (for ψ = 0 the non-associative LP,
+    NaN where that refuses the weight), ``k_hi`` what a push-over ramps past
+    (the associative LP: an upper bound for every ψ ≤ φ).
+    """
+    if np.isfinite(fam.closed_form):
+        return {"k_c": fam.closed_form, "k_hi": fam.closed_form, "kind": "closed form"}
+    a = unit_lp(fam)["load_factor"]
+    if not fam.psi_zero:
+        return {"k_c": a, "k_hi": a, "kind": "LP"}
+    na = unit_lp(fam, "non-associative")
+    if na["infeasible"]:  # the iteration refused the dead loads: no lower end to check
+        return {"k_c": np.nan, "k_hi": a, "kind": "LP bracket; non-assoc. LP refuses the weight"}
+    return {"k_c": na["load_factor"], "k_hi": a, "kind": "LP bracket"}
+
+
+def _reference(case: Case, fam: Family) -> dict[str, Any]:
+    """What the solve must give: λ = 1 (stable), or k_c (for ψ = 0 the LP bracket)."""
+    if case.expected == "stable":
+        return {"kind": "stable: λ = 1", "value": 1.0}
+    if case.mode == "zero":  # a scene that carries none of its weight (thin arch, ψ = 0 lintel)
+        return {"kind": "LP carries none", "value": 0.0}
+    kc = collapse_factor(fam)
+    return {"kind": kc["kind"], "value": kc["k_c"], "hi": kc["k_hi"]}
+
+
+def _scene_and_scale(case: Case, fam: Family) -> tuple[Scene, float]:
+    """The case's scene and the scale of its live load in the ramp."""
+    if case.mode in ("zero", "staged"):
+        k = case.fraction * collapse_factor(fam)["k_c"] if case.fraction else 0.0
+        return fam.scene(case.mode, k), 1.0
+    mult = 2.0 if case.mode == "step-end" else PUSHOVER
+    return fam.scene("staged", 1.0), mult * collapse_factor(fam)["k_hi"]
+
+
+def case_lps(case: Case, fam: Family, sc: Scene) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The associative and non-associative LP of a case's scene (a failure is recorded)."""
+    if case.mode in ("pushover", "step-end"):  # the scene is the family's unit push-over
+        run: Callable[[str], dict[str, Any]] = lambda flow: unit_lp(fam, flow)  # noqa: E731
+    else:
+        run = lambda flow: limit(sc, flow=flow)  # noqa: E731
+    out = []
+    for flow in ("associative", "non-associative"):
+        try:
+            out.append(run(flow))
+        except ffdem.SolverError as exc:  # the requirement is that it solves: record it if not
+            out.append({"load_factor": np.nan, "error": f"{type(exc).__name__}: {exc}"})
+    return out[0], out[1]
+
+
+def _verdict(
+    case: Case,
+    fam: Family,
+    ref: dict[str, Any],
+    lp_a: dict[str, Any],
+    lp_n: dict[str, Any],
+    inc: dict[str, Any],
+) -> dict[str, Any]:
+    """certified, bracket ok and ok of one row (see the module docstring)."""
+    if case.expected == "stable":
+        return {"certified": None, "bracket_ok": None, "ok": inc["status"] == "reached λ = 1"}
+    certified = inc.get("collapse") is True
+    br = inc.get("bracket")
+    if br is None:
+        return {"certified": certified, "bracket_ok": False, "ok": False}
+    lo, hi = br
+    if ref["value"] == 0.0:  # no relative accuracy about zero: λ in units of the weight
+        ok = lo <= BRACKET_TOL
+    elif fam.psi_zero:
+        na, a = lp_n["load_factor"], lp_a["load_factor"]
+        # An infeasible non-associative LP has no lower end: not checkable, so not ok.
+        ok = not lp_n.get("infeasible") and lo >= na * (1 - BRACKET_TOL)
+        ok = ok and hi <= a * (1 + BRACKET_TOL)
+    else:
+        lam, tol = lp_a["load_factor"], BRACKET_TOL * abs(lp_a["load_factor"])
+        ok = lo <= lam + tol and hi >= lam - tol
+    return {"certified": certified, "bracket_ok": bool(ok), "ok": bool(certified and ok)}
+
+
+def run_case(case: Case, timeout: float | None = None) -> dict[str, Any]:
+    """The LPs (both flow rules) and the incremental solve of one case; its row."""
+    t0 = time.perf_counter()
+    fam = case.family()
+    sc, scale = _scene_and_scale(case, fam)
+    ref = _reference(case, fam)
+    lp_a, lp_n = case_lps(case, fam, sc)
+    t_lp = time.perf_counter() - t0
+    try:
+        with _time_limit(timeout):
+            inc = incremental(sc, scale, case.steps)
+    except CaseTimeout:
+        inc = {"scale": scale, "load_factor": np.nan, "status": "timed out",
+               "message": f"no answer within the case limit of {timeout:g} s", "collapse": None,
+               "steps": None, "iterations": None, "time": float(timeout or 0.0), "curve": [],
+               "solve_time": None, "failed_step_time": None, "failed_steps": None}  # fmt: skip
+    target = 0.0 if ref["value"] == 0.0 else ref["value"]
+    return {
+        "case": case.name,
+        "family": fam.name,
+        "mode": case.mode,
+        "expect": case.expected,
+        "psi_zero": fam.psi_zero,
+        "deformable": fam.deformable,
+        "blocks": int(fam.system.n_blocks),
+        "reference": ref,
+        "lp_associative": lp_a,
+        "lp_non_associative": lp_n,
+        "incremental": inc,
+        "incremental_error": _rel(inc["load_factor"], target) if target else inc["load_factor"],
+        "lp_time": t_lp,
+        **_verdict(case, fam, ref, lp_a, lp_n, inc),
+    }
+
+
+def run_set(quick: bool = False, timeout: float | None = 300.0) -> dict[str, Any]:
+    """Run every case (or the quick ones); the rows and the wall time."""
+    t0 = time.perf_counter()
+    rows = []
+    for case in cases(quick):
+        log.info("hard set: %s", case.name)
+        rows.append(run_case(case, timeout))
+        r = rows[-1]
+        log.info("  %s, %.1f s", r["incremental"]["status"], r["incremental"]["time"])
+    return {"rows": rows, "quick": quick, "timeout": timeout,
+            "wall_time": time.perf_counter() - t0}  # fmt: skip
+
+
+def _num(x: Any) -> str:
+    if x is None:
+        return "—"
+    x = float(x)
+    return "∞" if x == np.inf else ("nan" if np.isnan(x) else f"{x:.6g}")
+
+
+def _lp_cell(lp: dict[str, Any]) -> str:
+    if "error" in lp:
+        return f"fails ({lp['error'][:60]})"
+    if lp.get("infeasible"):
+        return "infeasible (LimitInfeasibleError)"
+    cell = _num(lp["load_factor"])
+    if lp.get("flow_converged") is False:
+        cell += " (fixed point not reached)"
+    return cell
+
+
+def _ref_cell(ref: dict[str, Any]) -> str:
+    hi = ref.get("hi", ref["value"])
+    if hi == ref["value"]:
+        return f"{_num(ref['value'])} ({ref['kind']})"
+    return f"[{_num(ref['value'])}, {_num(hi)}] ({ref['kind']})"
+
+
+def _yes(x: Any) -> str:
+    return "—" if x is None else ("yes" if x else "**no**")
+
+
+def section_markdown(metrics: dict[str, Any], title: str = "##") -> list[str]:
+    """The hard set's section of a report: the table, then every failure's message."""
+    rows = metrics["rows"]
+    n_ok = sum(bool(r["ok"]) for r in rows)
+    lines = [
+        f"{title} Hard set: stable scenes from zero and staged, certified collapses",
+        "",
+        "Generated by `python -m ffdem.validation.hardset` (or as part of `python -m "
+        "ffdem.validation.hardcases`); the physics of every scene is in that module's "
+        "docstring. *Stable* rows must reach λ = 1 with default settings; *collapse* rows "
+        "must stop with a certified collapse whose bracket holds the associative LP λ "
+        f"within {BRACKET_TOL:g} (ψ = φ), or lies inside [non-associative LP, associative "
+        f"LP] within {BRACKET_TOL:g} (ψ = 0). λ in units of the lateral load (k, × g) for "
+        "push-overs and step ends, of the case's own load vector for stable rows. "
+        "*Failed-step time*: solve time not spent in converged steps (`timings['solve']` "
+        "less the converged steps' `time`, both stages), unless the solver reports it. "
+        f"{n_ok} of {len(rows)} rows pass; wall time {metrics['wall_time']:.1f} s.",
+        "",
+        "| case | expect | reference | LP assoc. | LP non-assoc. | incremental λ | outcome "
+        "| certified | bracket | bracket ok | steps | iterations | time (s) "
+        "| failed-step time (s) | pass |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        inc, ref = r["incremental"], r["reference"]
+        br = inc.get("bracket")
+        bracket = "—" if br is None else f"[{br[0]:.6g}, {br[1]:.6g}]"
+        t = inc.get("time")
+        lines.append(
+            f"| {r['case']} | {r['expect']} | {_ref_cell(ref)} | "
+            f"{_lp_cell(r['lp_associative'])} | {_lp_cell(r['lp_non_associative'])} | "
+            f"{_num(inc['load_factor'])} | {inc['status']} | {_yes(r['certified'])} | "
+            f"{bracket} | {_yes(r['bracket_ok'])} | {_num(inc.get('steps'))} | "
+            f"{_num(inc.get('iterations'))} | {'—' if t is None else f'{t:.2f}'} | "
+            f"{_num(inc.get('failed_step_time'))} | {'yes' if r['ok'] else '**no**'} |"
+        )
+    failed = [r for r in rows if not r["ok"]]
+    if failed:
+        lines += ["", "Rows that do not pass, with the solver's message:", ""]
+        for r in failed:
+            msg = r["incremental"].get("message") or r["incremental"]["status"]
+            lines.append(f"- **{r['case']}**: {msg}")
+    lines.append("")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the hard set and write ``report.md`` and ``metrics.json`` to ``--out``."""
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("validation/report/hardset"))
+    p.add_argument("--quick", action="store_true", help="three small cases only")
+    p.add_argument("--case-timeout", type=float, default=300.0,
+                   help="seconds per incremental solve (0: no limit)")  # fmt: skip
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    args.out.mkdir(parents=True, exist_ok=True)
+    quiet = logging.getLogger("ffdem.analyses")  # the step logs would drown the case list
+    level = quiet.level
+    quiet.setLevel(logging.WARNING)
+    try:
+        metrics = run_set(args.quick, args.case_timeout or None)
+    finally:
+        quiet.setLevel(level)
+    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json))
+    text = "\n".join(["# Hard set", "", *section_markdown(metrics)[2:]])
+    (args.out / "report.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
