@@ -487,7 +487,8 @@ def _scene_and_scale(case: Case, fam: Family) -> tuple[Scene, float]:
         k = case.fraction * collapse_factor(fam)["k_c"] if case.fraction else 0.0
         return fam.scene(case.mode, k), 1.0
     mult = 2.0 if case.mode == "step-end" else PUSHOVER
-    return fam.scene("staged", 1.0), mult * collapse_factor(fam)["k_hi"]
+    k_hi = fam.closed_form if np.isfinite(fam.closed_form) else unit_lp(fam)["load_factor"]
+    return fam.scene("staged", 1.0), mult * k_hi
 
 
 def case_lps(case: Case, fam: Family, sc: Scene) -> tuple[dict[str, Any], dict[str, Any]]:

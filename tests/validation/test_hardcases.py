@@ -21,7 +21,10 @@ from ffdem.validation import hardcases
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("hardcases")
     assert (
-        hardcases.main(["--out", str(out), "--seed-n", "3", "--steps", "5", "--wall", "10", "2"])
+        hardcases.main(
+            ["--out", str(out), "--seed-n", "3", "--steps", "5", "--wall", "10", "2"]
+            + ["--hardset", "quick"]  # its three small cases: the section's wiring
+        )
         == 0
     )
     return out, json.loads((out / "metrics.json").read_text())
@@ -38,6 +41,9 @@ def test_files_are_written(report) -> None:
     for r in metrics["rows"]:
         assert r["case"] in text  # every row of the metrics is in the report
     assert f"{metrics['arch_bracket']['tr_min_lp']:.5f}" in text
+    assert "## Hard set" in text  # the hard set's section (tests/validation/test_hardset.py)
+    for r in metrics["hardset"]["rows"]:
+        assert r["case"] in text
 
 
 def test_limit_analysis_matches_closed_forms(report) -> None:
