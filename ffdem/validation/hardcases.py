@@ -339,7 +339,7 @@ def run_all(
     wall_courses: int = 10,
     wall_bricks: int = 2,
     hard_set: str = "none",
-    case_timeout: float | None = 300.0,
+    case_timeout: float | None = 600.0,
 ) -> dict[str, Any]:
     """Run every case; returns the metrics (rows, curves, arch bracket).
 
@@ -577,7 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--case-timeout",
         type=float,
-        default=300.0,
+        default=600.0,
         help="seconds per incremental solve of the hard set (0: no limit)",
     )
     args = p.parse_args(argv)

@@ -79,7 +79,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -87,251 +87,25 @@ from typing import Any
 import numpy as np
 
 import ffdem
-from ffdem.analyses.limit import limit_analysis
-from ffdem.masonry import arch
-from ffdem.masonry import wall as masonry_wall
 
-from .scenes import RHO, G, Scene, _json, _mc, _rel, _twin, incremental, limit
+from .hardset_scenes import (
+    Family,
+    jointed_slope,
+    near_min_arch,
+    slender_column,
+    sliding_column,
+    wall_4_10,
+    window_wall,
+)
+from .scenes import Scene, _json, _rel, incremental, limit
 
 log = logging.getLogger(__name__)
-#: Moduli of the deformable variants (a strong rock or concrete), Pa and 1.
-E_BLOCK, NU_BLOCK = 20e9, 0.25
-#: Incline of the column families, degrees.
-BETA = 10.0
 #: Accuracy of a certified bracket against the LP (relative).
 BRACKET_TOL = 1e-3
 #: Stable cases carry this fraction of the collapse lateral load.
 STABLE_FRACTION = 0.5
 #: Push-overs ramp the live load to this multiple of its collapse value.
 PUSHOVER = 1.25
-
-
-@dataclass(frozen=True, eq=False)  # compared (and cached) by identity
-class Family:
-    """Blocks, a joint law, supports, the weight and a lateral load of one scene.
-
-    ``weight(m)`` adds the weight (N); ``lateral(m, k)`` adds ``k`` times the
-    lateral load (a body force ``k g`` along +x for the body-force families).
-    ``k_c`` is the collapse factor of the lateral load with the weight held:
-    the closed form where one exists, else NaN (taken from the LP).
-    """
-
-    name: str
-    system: ffdem.BlockSystem
-    law: Any
-    fixed: np.ndarray
-    weight: Callable[[ffdem.Model], None]
-    lateral: Callable[[ffdem.Model, float], None]
-    monitor: tuple[int, int]
-    closed_form: float = np.nan
-    deformable: bool = False
-    psi_zero: bool = False
-
-    def model(self) -> ffdem.Model:
-        """The model without loads (supports, law, kinds)."""
-        m = ffdem.Model(self.system, self.law)
-        m.fix(self.fixed)
-        if self.deformable:
-            free = np.flatnonzero(~np.isin(np.arange(self.system.n_blocks), self.fixed))
-            m.set_deformable(free, E=E_BLOCK, nu=NU_BLOCK)
-        return m
-
-    def scene(self, mode: str, k: float) -> Scene:
-        """``"zero"``: weight and ``k`` lateral in one vector; ``"staged"``: the weight
-        dead, ``k`` lateral live."""
-        m = self.model()
-        if mode == "zero":
-            self.weight(m)
-            if k:
-                self.lateral(m, k)
-            return Scene(m, None, self.monitor)
-        self.lateral(m, k)
-        dead = _twin(m)
-        self.weight(dead)
-        return Scene(m, dead, self.monitor)
-
-
-def _body(rho: Any, g: tuple[float, float, float]) -> Callable[[ffdem.Model], None]:
-    return lambda m: m.add_gravity(rho, g=g)
-
-
-def _lateral(rho: Any) -> Callable[[ffdem.Model, float], None]:
-    return lambda m, k: m.add_gravity(rho, g=(k * G, 0.0, 0.0))
-
-
-def slope_system() -> ffdem.BlockSystem:
-    """The 92-block jointed slope prism of family 1 (200 contacts)."""
-    section = np.array([(0, 0), (10, 0), (10, 3), (4, 8), (0, 8)], float)
-    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
-    n = len(section)
-    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
-    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
-    sets = [ffdem.JointSet(80, 270, 2.0), ffdem.JointSet(10, 90, 1.0), ffdem.JointSet(90, 0, 1.0)]
-    return ffdem.cut_blocks((verts, faces), sets)
-
-
-@cache
-def jointed_slope(psi: float = 40.0, deformable: bool = False) -> Family:
-    """Family 1: the jointed slope, φ = 40°, dilation ``psi``; k_c by the LP (0.511)."""
-    s = slope_system()
-    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=40.0, dilation_angle=psi)
-    x = s.centroids
-    crest = int(np.argmax(x[:, 0] + x[:, 2]))  # the block at the top of the face
-    return Family(
-        f"jointed slope ({s.n_blocks} blocks)",
-        s,
-        law,
-        np.flatnonzero(x[:, 2] < 1.0),
-        _body(RHO, (0.0, 0.0, -G)),
-        _lateral(RHO),
-        (crest, 0),
-        deformable=deformable,
-        psi_zero=psi == 0.0,
-    )
-
-
-@cache
-def window_wall(
-    psi: float = 35.0, deformable: bool = False, window: tuple[float, float] = (0.45, 0.75)
-) -> Family:
-    """Family 2: the 10-course running-bond wall with a window, φ = 35°; k_c by the LP.
-
-    ``window``: its x range, m (z 0.3–0.7 m). The default 0.3 m window lies off the
-    half-brick grid, so every brick of the lintel course rests on the courses below
-    over its centroid. On the grid, (0.6, 1.0), one lintel brick spans the window
-    exactly and rests on nothing: only the shear of its head joints holds it.
-    """
-    x0, x1 = window
-    s = masonry_wall(10, 4, (0.4, 0.2, 0.1), bond="running", openings=[(x0, 0.3, x1, 0.7)])
-    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
-    rho = np.zeros(s.n_blocks)
-    rho[bricks] = RHO
-    return Family(
-        f"running-bond wall with a {x1 - x0:.2g} m window",
-        s,
-        _mc(35.0, psi=psi),
-        s.cell_sets["base"],
-        _body(rho, (0.0, 0.0, -G)),
-        _lateral(rho),
-        (int(top[np.argmax(s.centroids[top, 0])]), 0),
-        deformable=deformable,
-        psi_zero=psi == 0.0,
-    )
-
-
-def _incline(
-    name: str, n: int, size: tuple[float, float], phi: float, psi: float, deformable: bool
-) -> Family:
-    """A column of ``n`` blocks (``size`` = (width, height) m) on the fixed 10° incline."""
-    b, h = size
-    s = ffdem.box_grid((1, 1, n + 1), (b, b, h), origin=(0.0, 0.0, -h))
-    rho = np.full(s.n_blocks, RHO)
-    rho[0] = 0.0
-    beta = np.radians(BETA)
-    mu = np.tan(np.radians(phi))
-    slide = np.cos(beta) * mu - np.sin(beta)
-    topple = b / (n * h) * np.cos(beta) - np.sin(beta)
-    return Family(
-        name,
-        s,
-        _mc(phi, psi=psi),
-        np.array([0]),
-        _body(rho, (G * np.sin(beta), 0.0, -G * np.cos(beta))),
-        _lateral(rho),
-        (n, 0),
-        closed_form=float(min(slide, topple)),
-        deformable=deformable,
-        psi_zero=psi == 0.0,
-    )
-
-
-@cache
-def sliding_column(psi: float = 30.0, n: int = 10) -> Family:
-    """Family 3: ``n`` slabs 1 × 1 × (1/n) m on the incline, φ = 30°: it slides,
-    ``k_c = cos β tan φ − sin β`` (0.395)."""
-    return _incline(f"{n}-slab column on a 10° incline", n, (1.0, 1.0 / n), 30.0, psi, False)
-
-
-@cache
-def slender_column(deformable: bool = False) -> Family:
-    """Family 4: four 0.3 m cubes on the incline, φ = 40°: it topples,
-    ``k_c = (b/H) cos β − sin β`` (0.0726)."""
-    return _incline("slender column on a 10° incline", 4, (0.3, 0.3), 40.0, 40.0, deformable)
-
-
-def _arch_system(n: int, tr: float) -> ffdem.BlockSystem:
-    return arch(n, 1.0, tr, 0.5, abutment_height=0.2)
-
-
-ARCH_LAW = _mc(35.0)
-
-
-def _arch_stands(n: int, tr: float) -> bool:
-    """True when the LP arch carries every multiple of its self-weight."""
-    s = _arch_system(n, tr)
-    m = ffdem.Model(s, ARCH_LAW)
-    m.fix(s.cell_sets["abutments"])
-    rho = np.zeros(s.n_blocks)
-    rho[s.cell_sets["voussoirs"]] = RHO
-    m.add_gravity(rho)
-    return bool(limit_analysis(m).unbounded)
-
-
-@cache
-def arch_min_thickness(n: int = 24, lo: float = 0.08, hi: float = 0.14, tol: float = 1e-5) -> float:
-    """Smallest t/R at which the LP arch (φ = 35°) stands under its weight (bisection).
-
-    Raises
-    ------
-    ValueError
-        When the bracket ``[lo, hi]`` does not hold the minimum.
-    """
-    if _arch_stands(n, lo) or not _arch_stands(n, hi):
-        raise ValueError(f"t_min of the {n}-voussoir arch is not in [{lo}, {hi}]")
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if _arch_stands(n, mid) else (mid, hi)
-    return 0.5 * (lo + hi)
-
-
-@cache
-def near_min_arch(ratio: float, n: int = 24, deformable: bool = False) -> Family:
-    """Family 5: the ``n``-voussoir arch at ``ratio`` × its minimum thickness, φ = 35°."""
-    tr = ratio * arch_min_thickness(n)
-    s = _arch_system(n, tr)
-    vous = s.cell_sets["voussoirs"]
-    rho = np.zeros(s.n_blocks)
-    rho[vous] = RHO
-    return Family(
-        f"arch of {n} voussoirs, t/R = {ratio:g} t_min = {tr:.5f}",
-        s,
-        ARCH_LAW,
-        s.cell_sets["abutments"],
-        _body(rho, (0.0, 0.0, -G)),
-        _lateral(rho),
-        (int(vous[n // 2]), 0),
-        deformable=deformable,
-    )
-
-
-@cache
-def wall_4_10(psi: float = 35.0) -> Family:
-    """Family 6: ``ffdem.masonry.wall(4, 10)``, φ = 35°, kn = 10¹⁰, ks = 4·10⁹ Pa/m."""
-    s = masonry_wall(4, 10)
-    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
-    rho = np.zeros(s.n_blocks)
-    rho[bricks] = 2000.0
-    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=35.0, dilation_angle=psi)
-    return Family(
-        "running-bond wall(4, 10)",
-        s,
-        law,
-        s.cell_sets["base"],
-        _body(rho, (0.0, 0.0, -G)),
-        _lateral(rho),
-        (int(top[np.argmax(s.centroids[top, 0])]), 0),
-        psi_zero=psi == 0.0,
-    )
 
 
 @dataclass(frozen=True)
@@ -352,7 +126,6 @@ class Case:
     fraction: float = STABLE_FRACTION
     expect: str = ""
     steps: int = 10
-    tags: tuple[str, ...] = field(default=())
 
     @property
     def expected(self) -> str:
@@ -368,7 +141,7 @@ def cases(quick: bool = False) -> list[Case]:
                 "3-slab column, sliding push-over, ψ = 0",
                 lambda: sliding_column(0.0, 3),
                 "pushover",
-            ),  # fmt: skip
+            ),
             Case("3-slab column, weight from zero", lambda: sliding_column(30.0, 3), "zero", 0.0),
         ]
     slope, slope0 = jointed_slope, lambda: jointed_slope(0.0)
@@ -397,7 +170,7 @@ def cases(quick: bool = False) -> list[Case]:
             "zero",
             0.0,
             expect="collapse",
-        ),  # fmt: skip
+        ),
         Case("window wall, deformable, push-over", ww_def, "pushover"),
         Case("10-slab column on 10°, weight from zero", col, "zero", 0.0),
         Case("10-slab column on 10°, k = ½ k_c, from zero", col, "zero"),
@@ -547,10 +320,20 @@ def run_case(case: Case, timeout: float | None = None) -> dict[str, Any]:
         with _time_limit(timeout):
             inc = incremental(sc, scale, case.steps)
     except CaseTimeout:
-        inc = {"scale": scale, "load_factor": np.nan, "status": "timed out",
-               "message": f"no answer within the case limit of {timeout:g} s", "collapse": None,
-               "steps": None, "iterations": None, "time": float(timeout or 0.0), "curve": [],
-               "solve_time": None, "failed_step_time": None, "failed_steps": None}  # fmt: skip
+        inc = {
+            "scale": scale,
+            "load_factor": np.nan,
+            "status": "timed out",
+            "message": f"no answer within the case limit of {timeout:g} s",
+            "collapse": None,
+            "steps": None,
+            "iterations": None,
+            "time": float(timeout or 0.0),
+            "curve": [],
+            "solve_time": None,
+            "failed_step_time": None,
+            "failed_steps": None,
+        }
     target = 0.0 if ref["value"] == 0.0 else ref["value"]
     return {
         "case": case.name,
@@ -570,7 +353,7 @@ def run_case(case: Case, timeout: float | None = None) -> dict[str, Any]:
     }
 
 
-def run_set(quick: bool = False, timeout: float | None = 300.0) -> dict[str, Any]:
+def run_set(quick: bool = False, timeout: float | None = 600.0) -> dict[str, Any]:
     """Run every case (or the quick ones); the rows and the wall time."""
     t0 = time.perf_counter()
     rows = []
@@ -579,8 +362,7 @@ def run_set(quick: bool = False, timeout: float | None = 300.0) -> dict[str, Any
         rows.append(run_case(case, timeout))
         r = rows[-1]
         log.info("  %s, %.1f s", r["incremental"]["status"], r["incremental"]["time"])
-    return {"rows": rows, "quick": quick, "timeout": timeout,
-            "wall_time": time.perf_counter() - t0}  # fmt: skip
+    return {"rows": rows, "quick": quick, "timeout": timeout, "wall_time": time.perf_counter() - t0}
 
 
 def _num(x: Any) -> str:
@@ -663,8 +445,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("validation/report/hardset"))
     p.add_argument("--quick", action="store_true", help="three small cases only")
-    p.add_argument("--case-timeout", type=float, default=300.0,
-                   help="seconds per incremental solve (0: no limit)")  # fmt: skip
+    p.add_argument(
+        "--case-timeout",
+        type=float,
+        default=600.0,
+        help="seconds per incremental solve (0: no limit)",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from ffdem.validation import hardset as hs
+from ffdem.validation import hardset_scenes as hsc
 from ffdem.validation.scenes import limit
 
 CASES = hs.cases()
@@ -73,21 +74,23 @@ def test_lp_is_finite_or_unbounded_as_documented(case: hs.Case) -> None:
 def test_closed_forms_of_the_columns() -> None:
     """Coulomb sliding cos β tan φ − sin β for the wide column (it slides before it
     topples) and (b/H) cos β − sin β for the slender one (it topples first)."""
-    b = np.radians(hs.BETA)
-    assert hs.sliding_column().closed_form == pytest.approx(
+    b = np.radians(hsc.BETA)
+    assert hsc.sliding_column().closed_form == pytest.approx(
         np.cos(b) * np.tan(np.radians(30.0)) - np.sin(b), rel=1e-12
     )
-    assert hs.slender_column().closed_form == pytest.approx(0.25 * np.cos(b) - np.sin(b), rel=1e-12)
+    assert hsc.slender_column().closed_form == pytest.approx(
+        0.25 * np.cos(b) - np.sin(b), rel=1e-12
+    )
 
 
 def test_arch_minimum_thickness_brackets_standing() -> None:
     """The bisected t_min: the LP arch stands 1 % above it and not 1 % below."""
-    t = hs.arch_min_thickness(24)
-    assert hs._arch_stands(24, 1.01 * t) and not hs._arch_stands(24, 0.99 * t)
+    t = hsc.arch_min_thickness(24)
+    assert hsc._arch_stands(24, 1.01 * t) and not hsc._arch_stands(24, 0.99 * t)
 
 
 def _row(expect: str, psi_zero: bool, bracket, collapse=True, status="ConvergenceError"):
-    fam = hs.window_wall(0.0) if psi_zero else hs.window_wall()
+    fam = hsc.window_wall(0.0) if psi_zero else hsc.window_wall()
     case = hs.Case("x", lambda: fam, "pushover" if expect == "collapse" else "zero")
     inc = {"status": status, "collapse": collapse}
     if bracket is not None:
