@@ -390,6 +390,13 @@ def _ref_cell(ref: dict[str, Any]) -> str:
     return f"[{_num(ref['value'])}, {_num(hi)}] ({ref['kind']})"
 
 
+def _width(br: list[float]) -> str:
+    """The bracket's relative width, where it is wider than the tolerance."""
+    lo, hi = br
+    w = (hi - lo) / hi if lo > 0 else 0.0  # about λ = 0 no relative width
+    return f" (width {100 * w:.2g} %)" if w > BRACKET_TOL else ""
+
+
 def _yes(x: Any) -> str:
     return "—" if x is None else ("yes" if x else "**no**")
 
@@ -420,7 +427,7 @@ def section_markdown(metrics: dict[str, Any], title: str = "##") -> list[str]:
     for r in rows:
         inc, ref = r["incremental"], r["reference"]
         br = inc.get("bracket")
-        bracket = "—" if br is None else f"[{br[0]:.6g}, {br[1]:.6g}]"
+        bracket = "—" if br is None else f"[{br[0]:.6g}, {br[1]:.6g}]{_width(br)}"
         t = inc.get("time")
         lines.append(
             f"| {r['case']} | {r['expect']} | {_ref_cell(ref)} | "
@@ -454,13 +461,16 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
-    quiet = logging.getLogger("ffdem.analyses")  # the step logs would drown the case list
-    level = quiet.level
-    quiet.setLevel(logging.WARNING)
+    # The step and solver-choice logs would drown the case list; quiet them for this run.
+    quiet = [logging.getLogger(n) for n in ("ffdem.analyses", "ffdem.solvers")]
+    levels = [q.level for q in quiet]
+    for q in quiet:
+        q.setLevel(logging.WARNING)
     try:
         metrics = run_set(args.quick, args.case_timeout or None)
     finally:
-        quiet.setLevel(level)
+        for q, level in zip(quiet, levels, strict=True):
+            q.setLevel(level)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json))
     text = "\n".join(["# Hard set", "", *section_markdown(metrics)[2:]])
     (args.out / "report.md").write_text(text)
