@@ -415,8 +415,20 @@ def limit_analysis(
         # The associative λ also bounds the answer: dilation ψ < φ never strengthens.
         assoc = solve_once(frozen, directions)
         n_lp += assoc["rounds"]
-        if not assoc["unbounded"]:
-            frozen = assoc["x"][0:-1:3].copy()
+        if assoc["unbounded"]:
+            # No finite load level to freeze normal forces at: frozen at zero, joints
+            # with ψ = 0 would have no friction (a 10-slab column that Newton carries
+            # came out at λ = 5e-11). The associative answer, an upper bound, is all
+            # there is; the result says the iteration did not run.
+            out = _package(model, assoc, prog, True, n_lp, t0, build)
+            out.info.update(flow_converged=False, associative_load_factor=np.inf,
+                            capped_by_associative=False, flow_skipped=(
+                                "the associative load factor is unbounded: the "
+                                "frozen-bound iteration needs a finite load level"))  # fmt: skip
+            log.warning("limit_analysis(flow='non-associative'): %s; returning the "
+                        "associative answer", out.info["flow_skipped"])  # fmt: skip
+            return out
+        frozen = assoc["x"][0:-1:3].copy()
         directions = assoc["directions"] or directions
         st_s.mu = np.where(st.cone, st.mu_dil, 0.0)
     lam_prev = np.nan

@@ -100,3 +100,19 @@ def test_stagnation_test_stops_an_alternating_iteration_only() -> None:
     assert _stagnated(alternating)
     assert not _stagnated(converging)
     assert not _stagnated(alternating[: 2 * STAGNATION - 1])
+
+
+def test_unbounded_associative_answer_is_returned_flagged() -> None:
+    """No dead load and c = 0: every multiple of the weight stands on a flat base, the
+    associative λ is unbounded, and the frozen-bound iteration has no normal forces to
+    start from; it is not run (frozen at zero it gave λ ≈ 0 for a column that stands)."""
+    s = ffdem.box_grid((1, 1, 4), (4.0, 4.0, 0.5))
+    law = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=30, dilation_angle=0.0)
+    live = ffdem.Model(s, law)
+    live.fix([0])
+    rho = np.full(s.n_blocks, RHO)
+    rho[0] = 0.0
+    live.add_gravity(rho)
+    na = ffdem.limit_analysis(live, flow="non-associative")
+    assert na.unbounded and na.approximate
+    assert na.info["flow_converged"] is False and "unbounded" in na.info["flow_skipped"]
