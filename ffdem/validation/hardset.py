@@ -415,27 +415,32 @@ def section_markdown(metrics: dict[str, Any], title: str = "##") -> list[str]:
         f"within {BRACKET_TOL:g} (ψ = φ), or lies inside [non-associative LP, associative "
         f"LP] within {BRACKET_TOL:g} (ψ = 0). λ in units of the lateral load (k, × g) for "
         "push-overs and step ends, of the case's own load vector for stable rows. "
-        "*Failed-step time*: solve time not spent in converged steps (`timings['solve']` "
-        "less the converged steps' `time`, both stages), unless the solver reports it. "
+        "*Failed-step time*: the solver's `info['failed_step_time']` (both stages), and its "
+        "share of the solve time. *Certificate*: what proved the collapse (the limit "
+        "analysis's bound, Newton's unbounded potential, or the frozen-normal-bound problem "
+        "for ψ = 0). "
         f"{n_ok} of {len(rows)} rows pass; wall time {metrics['wall_time']:.1f} s.",
         "",
         "| case | expect | reference | LP assoc. | LP non-assoc. | incremental λ | outcome "
-        "| certified | bracket | bracket ok | steps | iterations | time (s) "
-        "| failed-step time (s) | pass |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| certified | certificate | bracket | bracket ok | steps | iterations | time (s) "
+        "| failed-step time (s) | failed share | pass |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         inc, ref = r["incremental"], r["reference"]
         br = inc.get("bracket")
         bracket = "—" if br is None else f"[{br[0]:.6g}, {br[1]:.6g}]{_width(br)}"
         t = inc.get("time")
+        ft, st = inc.get("failed_step_time"), inc.get("solve_time")
+        share = "—" if ft is None or not st else f"{100 * ft / st:.0f} %"
         lines.append(
             f"| {r['case']} | {r['expect']} | {_ref_cell(ref)} | "
             f"{_lp_cell(r['lp_associative'])} | {_lp_cell(r['lp_non_associative'])} | "
             f"{_num(inc['load_factor'])} | {inc['status']} | {_yes(r['certified'])} | "
+            f"{inc.get('certificate') or '—'} | "
             f"{bracket} | {_yes(r['bracket_ok'])} | {_num(inc.get('steps'))} | "
             f"{_num(inc.get('iterations'))} | {'—' if t is None else f'{t:.2f}'} | "
-            f"{_num(inc.get('failed_step_time'))} | {'yes' if r['ok'] else '**no**'} |"
+            f"{_num(ft)} | {share} | {'yes' if r['ok'] else '**no**'} |"
         )
     failed = [r for r in rows if not r["ok"]]
     if failed:

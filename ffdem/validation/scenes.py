@@ -89,8 +89,14 @@ def _run_time(r: Any) -> dict[str, Any]:
     return {
         "solve_time": solve,
         "failed_step_time": max(solve - ok, 0.0) if failed is None else float(failed),
-        "failed_steps": r.info.get("failed_steps"),
+        # A count (the solver reports each failed step; both stages are added up).
+        "failed_steps": _count(r.info.get("failed_steps")),
     }
+
+
+def _count(steps: Any) -> int | None:
+    """How many failed steps a solver's ``info["failed_steps"]`` lists (None: not said)."""
+    return len(steps) if isinstance(steps, list) else steps
 
 
 def _add_times(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
@@ -153,6 +159,8 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
         r = exc.result
         lam = 0.0 if r is None else r.load_factor
         status, collapse = type(exc).__name__, getattr(exc, "collapse", None)
+        if r is not None and collapse:  # what certified it: Newton, frozen bounds or the LP
+            out["certificate"] = r.info.get("certificate") or "Newton (unbounded potential)"
         message = str(exc)
         br = getattr(exc, "bracket", None)
         if br is not None:  # in the units of the reference, like the load factor

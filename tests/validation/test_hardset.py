@@ -60,9 +60,13 @@ def test_lp_is_finite_or_unbounded_as_documented(case: hs.Case) -> None:
     elif case.mode == "staged":
         assert lp["load_factor"] == pytest.approx(1.0 / case.fraction, rel=1e-6)
     elif case.mode == "zero":  # collapses under its weight
-        if fam.psi_zero:  # the ψ = 0 lintel: only the frozen-bound LP refuses the weight
+        if fam.psi_zero:  # the ψ = 0 lintel: the associative LP carries any multiple
             assert lp["unbounded"]
-            assert limit(sc, flow="non-associative")["infeasible"]
+            # ... and with no finite load level the frozen-bound iteration is not run:
+            # its answer is the associative one, flagged (frozen at zero normal forces
+            # it used to call the weight infeasible, for any scene without dead loads).
+            na = limit(sc, flow="non-associative")
+            assert na["unbounded"] and na["flow_converged"] is False
         else:
             assert abs(lp["load_factor"]) < 1e-6, lp
     else:
@@ -160,5 +164,7 @@ def test_quick_report_has_every_row_and_the_run_figures(quick) -> None:
         assert r["case"] in text
         assert inc["steps"] >= 1 and inc["iterations"] >= 1
         assert 0.0 <= inc["failed_step_time"] <= inc["solve_time"] <= inc["time"]
-        if r["expect"] == "collapse":  # the search past the collapse is all failed steps
-            assert inc["failed_step_time"] > 0.0
+        if r["expect"] == "collapse":
+            # A search that Newton ends fails its steps past the collapse; one that the
+            # limit analysis's bound ends may have no failed step at all.
+            assert inc["failed_step_time"] > 0.0 or inc["certificate"] == "limit analysis"
