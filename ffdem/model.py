@@ -25,6 +25,7 @@ import numpy as np
 
 from . import npz
 from .assembly import water as water_loads
+from .assembly.bolts import path_of
 from .errors import InputError
 from .geometry import BlockSystem
 from .geometry.blocksystem import checked_array, system_arrays, system_from_arrays
@@ -33,6 +34,7 @@ from .geometry.subset import Subset, severed_loads, subset_system
 from .kinds import ConstantStrain, DofLayout, Rigid, check_kind, registered_kinds
 from .kinds.constant_strain import STRAIN_NAMES
 from .laws import Elastic, JointLaw, MohrCoulomb, NoTension
+from .laws.bolt_law import STEEL_E, Bolt
 from .laws.continuum import BondingCalibration, bonding_calibration, check_moduli
 from .laws.insitu import InitialState, initial_state
 from .laws.water import UNIT_WEIGHT, WaterField
@@ -200,6 +202,8 @@ class Model:
         self.initial_stress: Any = None
         #: Joint water from :meth:`set_water` (``ffdem.assembly.water.Water``), or None.
         self.water: water_loads.Water | None = None
+        #: Rock bolts and cables from :meth:`add_bolt` (``ffdem.laws.bolt_law.Bolt``).
+        self.bolts: tuple[Bolt, ...] = ()
 
     # -- display ------------------------------------------------------------
     def summary(self) -> list[tuple[str, str]]:
@@ -237,6 +241,8 @@ class Model:
         ]
         if self.water is not None:  # set_water: what set it, its uplift and net force
             rows.append(("water", water_loads.summary(self.water, system)))
+        if self.bolts:
+            rows.append(("bolts", self._bolt_summary()))
         return rows
 
     def __repr__(self) -> str:
@@ -299,9 +305,10 @@ class Model:
 
     @property
     def is_elastic(self) -> bool:
-        """True when every contact in use has an elastic law (one linear solve suffices)."""
+        """True when every contact in use has an elastic law and there are no bolts
+        (one linear solve suffices)."""
         used = np.unique(self.law_index)
-        return all(self.laws[i].is_elastic for i in used)
+        return not self.bolts and all(self.laws[i].is_elastic for i in used)  # bolts yield
 
     def spring_stiffness(self) -> tuple[FloatArray, FloatArray]:
         """Per-contact ``(kn, ks)`` arrays (M,), Pa/m, of the elastic (initial) springs."""
@@ -892,6 +899,7 @@ class Model:
         for name in ("fixed", "prescribed", "prescribed_values", *LOAD_FIELDS):
             setattr(stage, name, getattr(self, name)[kb].copy())
         stage.extra_fixed = {d: v[kb].copy() for d, v in self.extra_fixed.items()}
+        stage.bolts = self._bolts_kept(keep, system)
         if getattr(self, "calibration", None) is not None:
             stage.calibration = self.calibration
         st = self.initial_stress
@@ -909,6 +917,140 @@ class Model:
         stage.stage_parent = self
         stage.stage_subset = sub
         return stage
+
+    # -- reinforcement -----------------------------------------------------------
+    def add_bolt(
+        self,
+        start: Any,
+        end: Any,
+        *,
+        capacity: Any,
+        kind: str = "grouted",
+        shear_capacity: Any = None,
+        compression_capacity: Any = None,
+        stiffness: Any = None,
+        shear_stiffness: Any = None,
+        area: Any = None,
+        E: Any = STEEL_E,
+        pretension: Any = 0.0,
+    ) -> int:
+        """Add a straight rock bolt or cable from ``start`` to ``end`` (docs/reinforcement.md).
+
+        A ``"grouted"`` bolt (3DEC's local reinforcement) acts at every joint
+        it crosses: a spring at the crossing point between the contact's two
+        blocks, axial (force N along the bolt, tension positive, within
+        ``[−compression_capacity, capacity]``) and in shear (|V| ≤
+        ``shear_capacity``), each elastic–perfectly-plastic. An
+        ``"end_anchored"`` bolt is one axial spring between the block that
+        holds ``start`` and the block that holds ``end``, acting at those
+        points. ``ffdem.solve`` (Newton and explicit) carries the springs'
+        forces and history and reports them (``result.info["bolts"]``);
+        :func:`ffdem.limit_analysis` bounds each spring's forces by its
+        capacities. A bolt added to a stage (a model from :meth:`excavate`)
+        measures its elongation from the state that stage starts from.
+
+        Parameters
+        ----------
+        start, end : (3,) float, m
+            The bolt's ends. Each must lie inside a block or on the model's
+            boundary (a bolt head on a tunnel wall), and the bolt must stay
+            in the rock between them.
+        capacity : float, N
+            T_y, the tensile yield force of the steel (> 0).
+        kind : {"grouted", "end_anchored"}
+        shear_capacity : float, N, optional
+            S_y at each crossing; default ``capacity / √3`` (grouted), 0 (end-anchored).
+        compression_capacity : float, N, optional
+            Default ``capacity`` (grouted: the grout holds the bar), 0 (end-anchored).
+        stiffness : float, N/m, optional
+            k_a of each spring; default ``E · area / L`` with L the length of
+            an end-anchored bolt, 10 bar diameters for a grouted one.
+        shear_stiffness : float, N/m, optional
+            k_s of each grouted spring; default k_a.
+        area : float, m², optional
+            The bar's section (needed when ``stiffness`` is not given).
+        E : float, Pa
+            Young's modulus of the bar (default 200 GPa).
+        pretension : float, N
+            Axial force at installation, 0 ≤ P < capacity: a self-balanced pair
+            on the anchor blocks of an end-anchored bolt, an initial N at every
+            crossing of a grouted one.
+
+        Returns
+        -------
+        int
+            The bolt's index in :attr:`bolts`.
+
+        Raises
+        ------
+        InputError
+            A bad number; a bolt that crosses no joint, has an end on a joint,
+            leaves the model (passes through a boundary face between its
+            ends) or passes through the edge between two joints; an
+            end-anchored bolt whose ends lie in one block; a stiffness too
+            large for the solvers. Nothing is added then.
+        """
+        bolt = Bolt.make(
+            start,
+            end,
+            capacity=capacity,
+            kind=kind,
+            shear_capacity=shear_capacity,
+            compression_capacity=compression_capacity,
+            stiffness=stiffness,
+            shear_stiffness=shear_stiffness,
+            area=area,
+            E=E,
+            pretension=pretension,
+        )
+        self._append_bolt(bolt, "add_bolt")
+        return len(self.bolts) - 1
+
+    def _append_bolt(self, bolt: Bolt, where: str) -> None:
+        """Check ``bolt`` against this model's blocks and append it to :attr:`bolts`."""
+        i = len(self.bolts)
+        name = f"{where}: bolt {i} from {bolt.start} to {bolt.end}"
+        try:
+            path = path_of(self.system, bolt)
+        except InputError as exc:
+            raise InputError(f"{name}: {exc}") from None
+        if bolt.kind == "end_anchored" and path.blocks[0] == path.blocks[-1]:
+            raise InputError(f"{name}: both ends lie in block {int(path.blocks[0])}")
+        entry = max(bolt.axial_stiffness, bolt.shear_stiffness) * self.system.length_scale**2
+        if not entry < MAX_STIFFNESS_ENTRY:
+            raise InputError(
+                f"{name}: a stiffness of {bolt.axial_stiffness:.3g} N/m gives stiffness "
+                f"entries of about {entry:.3g} (limit {MAX_STIFFNESS_ENTRY:.0e})"
+            )
+        self.bolts = (*self.bolts, bolt)
+
+    def _bolts_kept(self, keep: np.ndarray, system: BlockSystem) -> tuple[Bolt, ...]:
+        """The bolts of an excavation stage: all of them, each in the rock that stays.
+
+        A bolt through a removed block is refused (InputError), not dropped:
+        an excavation that cuts a bolt changes the reinforcement, which the
+        model should say rather than the solve find out.
+        """
+        for i, bolt in enumerate(self.bolts):
+            gone = [int(b) for b in path_of(self.system, bolt).blocks if not keep[b]]
+            if gone:
+                raise InputError(
+                    f"excavate: bolt {i} (from {bolt.start} to {bolt.end}) passes through "
+                    f"block {gone[0]}, which the excavation removes; install bolts on the "
+                    "stage they are built in (after the excavation that exposes them)"
+                )
+        stage_bolts = self.bolts
+        for bolt in stage_bolts:
+            path_of(system, bolt)  # the same path in the stage's numbering
+        return stage_bolts
+
+    def _bolt_summary(self) -> str:
+        """``"2 (grouted T_y=… …), 5 springs"``: the bolts for :meth:`summary`."""
+        kinds = _counted(self.bolts, np.arange(len(self.bolts)), Bolt.describe)
+        n = sum(
+            len(path_of(self.system, b).contacts) if b.kind == "grouted" else 1 for b in self.bolts
+        )
+        return f"{len(self.bolts)}: {kinds}; {n} springs"
 
     # -- files ------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -976,6 +1118,7 @@ class Model:
         cal = getattr(self, "calibration", None)
         water_header, water_arrays = water_loads.to_arrays(self.water)
         arrays.update(water_arrays)
+        bolts = [b.record() for b in self.bolts]
         header = {
             "format": SAVE_FORMAT,
             "version": SAVE_VERSION,
@@ -987,6 +1130,7 @@ class Model:
             "initial_stress": None if st is None else {"tol": st.tol},
             "calibration": None if cal is None else dataclasses.asdict(cal),
             "water": water_header,
+            "bolts": bolts,
             "system": sys_header,
         }
         return header, arrays
@@ -1107,6 +1251,11 @@ class Model:
         model.water = water_loads.from_arrays(
             system, header.get("water"), arrays, where, checked_array
         )
+        recs = header.get("bolts", [])  # files written before bolts existed have none
+        if not isinstance(recs, list):
+            raise InputError(f"{where}: the header's 'bolts' must be a list, got {recs!r}")
+        for i, rec in enumerate(recs):
+            model._append_bolt(Bolt.from_record(rec, f"{where}: bolt {i}"), where)
         return model
 
 
@@ -1133,6 +1282,7 @@ _SAVED = (
     "initial_stress",
     "calibration",
     "water",
+    "bolts",
     *_STATE,
 )
 _LAWS: dict[str, type] = {"Elastic": Elastic, "NoTension": NoTension, "MohrCoulomb": MohrCoulomb}

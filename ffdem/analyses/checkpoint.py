@@ -38,6 +38,7 @@ import numpy as np
 
 from .. import npz
 from ..errors import InputError
+from ..laws.bolt_law import BoltHistory
 from ..model import Model
 
 #: Version of the file layout; a file of another version is refused.
@@ -48,6 +49,9 @@ _KEYS = ("version", "lam", "dofs", "failed", "plastic", "dlam", "step", "lowest_
          *(f"fp_{p}" for p in PARTS))  # fmt: skip
 #: Keys a checkpoint may lack (the previous converged state, for the secant predictor).
 _OPTIONAL = ("prev_lam", "prev_dofs")
+#: The bolt springs' history (:class:`~ffdem.laws.bolt_law.BoltHistory`), in a
+#: checkpoint of a model with bolts.
+_BOLTS = ("bolt_axial", "bolt_shear", "bolt_yielded")
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,8 @@ class Checkpoint:
         secant prediction as the uninterrupted run (:func:`~.newton._secant`).
         A file without them (written before they were kept) resumes with a
         plain start.
+    bolts : BoltHistory or None
+        The bolt springs' history, for a model with bolts.
     """
 
     lam: float
@@ -87,6 +93,7 @@ class Checkpoint:
     lowest_certified: float = np.inf
     prev_lam: float = np.nan
     prev_dofs: np.ndarray | None = None
+    bolts: BoltHistory | None = None
 
 
 def _digest(*arrays: Any) -> str:
@@ -118,7 +125,8 @@ def fingerprint(
     c = s.contacts
     geometry = _digest(s.centroids, s.volumes, c.pairs, c.areas, c.normals, c.qp_offsets,
                        c.qp_weights, s.local.contact_qp)  # fmt: skip
-    laws = _digest(model.law_index, repr([repr(law) for law in model.laws]))
+    bolts = [repr(model.bolts)] if model.bolts else []  # no bolts: the digest of before
+    laws = _digest(model.law_index, repr([repr(law) for law in model.laws]), *bolts)
     supports = _digest(model.constrained, model.prescribed, model.prescribed_values)
     return {
         "geometry": geometry,
@@ -177,6 +185,9 @@ def save(path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
     prev: dict[str, Any] = {}
     if cp.prev_dofs is not None:
         prev = {"prev_lam": cp.prev_lam, "prev_dofs": cp.prev_dofs}
+    if cp.bolts is not None:
+        b = cp.bolts
+        prev |= {"bolt_axial": b.axial, "bolt_shear": b.shear, "bolt_yielded": b.yielded}
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -255,7 +266,8 @@ def _read(
         with np.load(path, allow_pickle=False) as data:
             _belongs(path, {k: np.asarray(data[k]) for k in _HEAD}, fp)
             _check_sizes(path, headers, shapes)
-            return {k: np.asarray(data[k]) for k in (*_KEYS, *_OPTIONAL) if k in data.files}
+            keys = (*_KEYS, *_OPTIONAL, *_BOLTS)
+            return {k: np.asarray(data[k]) for k in keys if k in data.files}
     except InputError:
         raise
     except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as exc:
@@ -277,8 +289,12 @@ def _belongs(p: Path, head: dict[str, np.ndarray], fp: dict[str, str]) -> None:
                          f"{', '.join(differ)} differ from this model's")  # fmt: skip
 
 
-def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoint:
+def load(
+    path: Any, fp: dict[str, str], n_dofs: int, n_points: int, n_springs: int = 0
+) -> Checkpoint:
     """Read and validate a checkpoint for the model whose fingerprint is ``fp``.
+
+    ``n_springs``: the model's bolt springs, whose history the file must hold.
 
     Raises
     ------
@@ -293,7 +309,8 @@ def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoin
     p = Path(path)
     shapes: dict[str, tuple[int, ...]] = {k: () for k in (*_KEYS, *_OPTIONAL)}
     shapes |= {"dofs": (n_dofs,), "failed": (n_points,), "plastic": (n_points, 3),
-               "prev_dofs": (n_dofs,)}  # fmt: skip
+               "prev_dofs": (n_dofs,), "bolt_axial": (n_springs,),
+               "bolt_shear": (n_springs, 3), "bolt_yielded": (n_springs,)}  # fmt: skip
     d = _read(p, shapes, fp)
     for k in ("lam", "dlam", "step", "lowest_certified"):
         if d[k].shape != () or d[k].dtype.kind not in "iuf":
@@ -315,7 +332,24 @@ def load(path: Any, fp: dict[str, str], n_dofs: int, n_points: int) -> Checkpoin
         raise InputError(f"resume: {p}: lowest_certified = {low!r} must exceed lam = {lam!r}")
     prev_lam, prev_dofs = _previous(p, d, n_dofs, lam)
     return Checkpoint(lam, d["dofs"].astype(float), d["failed"], d["plastic"], dlam, int(step),
-                      low, prev_lam, prev_dofs)  # fmt: skip
+                      low, prev_lam, prev_dofs, _bolts(p, d, n_springs))  # fmt: skip
+
+
+def _bolts(p: Path, d: dict[str, np.ndarray], n_springs: int) -> BoltHistory | None:
+    """The bolt springs' history of a checkpoint, validated; None for a model without bolts."""
+    if not n_springs:
+        if any(k in d for k in _BOLTS):
+            raise InputError(f"resume: {p} holds bolt springs; this model has none")
+        return None
+    missing = [k for k in _BOLTS if k not in d]
+    if missing:
+        raise InputError(f"resume: {p} lacks the history of this model's bolts ({missing})")
+    ax, sh, yd = (d[k] for k in _BOLTS)
+    if ax.dtype.kind != "f" or sh.dtype.kind != "f" or yd.dtype != bool:
+        raise InputError(f"resume: {p}: the bolt history has the wrong types")
+    if not (np.all(np.isfinite(ax)) and np.all(np.isfinite(sh))):
+        raise InputError(f"resume: {p}: the bolt history holds non-finite values")
+    return BoltHistory(ax.astype(float), sh.astype(float), yd)
 
 
 def _previous(

@@ -127,10 +127,16 @@ def upper_bound(model: Model, constrained: np.ndarray, live: np.ndarray,
 
 
 def _twin(model: Model, constrained: np.ndarray, loads: np.ndarray) -> Model:
-    """The model's blocks and laws with ``loads`` (N, 6) and supports ``constrained``."""
+    """The model's blocks, laws and bolts with ``loads`` (N, 6) and supports ``constrained``.
+
+    The bolts must come along: their capacities are strength that the LP
+    counts, and a twin without them would put λ_A below the collapse of the
+    bolted model and "certify" collapses that are not there.
+    """
     m = Model(model.system, model.laws[0])
     m.laws = list(model.laws)
     m.law_index = model.law_index.copy()
+    m.bolts = model.bolts
     m.fixed = np.array(constrained, dtype=bool)
     m.loads = np.array(loads, dtype=float)
     return m

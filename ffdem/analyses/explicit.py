@@ -42,6 +42,7 @@ from ..geometry.faces import FloatArray
 from ..geometry.inertia import mass_properties
 from ..keywords import check_known
 from ..kinds import DofLayout
+from ..laws.bolt_law import BoltHistory
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations
 from ..laws.insitu import insitu_history
 from ..model import Model
@@ -55,6 +56,7 @@ from ..solvers.explicit import (
     relax,
     stable_step,
 )
+from .bolts import Bolting, bolting_of, report_springs
 from .common import Setup, check_common_args, elastic_springs, finish, point_law, prepare
 from .dofs import engine_dofs, with_kind_fields
 from .options import SOLVE_PARAMETERS
@@ -195,7 +197,13 @@ class _Forces:
     """
 
     def __init__(
-        self, setup: Setup, layout: DofLayout, K: Any, D: FloatArray, internal: str
+        self,
+        setup: Setup,
+        layout: DofLayout,
+        K: Any,
+        D: FloatArray,
+        internal: str,
+        bolts: Bolting | None = None,
     ) -> None:
         model = setup.model
         self.system = model.system
@@ -217,6 +225,13 @@ class _Forces:
                 self.history = insitu_history(self.system, self.law, self.tau0, self.R)
         self.state: np.ndarray | None = None
         self.slipped: np.ndarray | None = None
+        #: Rock bolts (:mod:`.bolts`): installed at the start, their history committed
+        #: with the joints' at every time step.
+        self.bolts = bolts
+        if bolts is not None:
+            self.bolt_history: BoltHistory = bolts.installed(
+                np.zeros((self.system.n_blocks, self.nd))
+            )
 
     def new_stage(self) -> None:
         """Forget which points slipped (contact states are reported per load stage)."""
@@ -239,14 +254,30 @@ class _Forces:
         if self.use_matrix:
             assert self.K is not None
             return np.asarray(self.K @ q.ravel()).reshape(-1, self.nd)
-        return self._gathered(q, self.tractions(q, commit))
+        return self._gathered(q, self.tractions(q, commit)) + self._bolt_force(q, commit)
+
+    def _bolt_force(self, q: FloatArray, commit: bool) -> FloatArray | float:
+        """The bolts' force (N, nd) at q (0 without bolts); ``commit`` keeps their history."""
+        if self.bolts is None:
+            return 0.0
+        br, force = self.bolts.forces(q, self.bolt_history)
+        if commit:
+            self.bolt_history = br.history
+        return force
+
+    def bolt_info(self, q: FloatArray) -> dict[str, Any]:
+        """``result.info`` entries of the bolts at q (:func:`.bolts.report_springs`)."""
+        if self.bolts is None:
+            return {}
+        br, _ = self.bolts.forces(q, self.bolt_history)
+        return report_springs(self.bolts, br, self.bolt_history)
 
     def check(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(F_int (N, nd), τ (Q, 3))`` at q without committing history (one evaluation)."""
         tau = self.tractions(q)
         if self.use_matrix:
             return self.internal(q, commit=False), tau
-        return self._gathered(q, tau), tau
+        return self._gathered(q, tau) + self._bolt_force(q, False), tau
 
     def _gathered(self, q: FloatArray, tau: FloatArray) -> FloatArray:
         """``Σ_p w Bᵀ τ`` plus the blocks' own force ``K_b q``, (N, nd)."""
@@ -460,6 +491,9 @@ class _Relaxation:
             K = stiffness_pattern(system).assemble_elastic(system, D)
         else:
             K = self.layout.assemble(system, D)
+        bolts = bolting_of(model, self.layout)  # their springs set the stable step too
+        if bolts is not None:
+            K = bolts.add(K, bolts.K_elastic)
         # Further DOFs (strains) have no physical mass here: their masses are
         # density-scaled, as 3DEC's, so the unit step is stable for them too.
         self.scaled = opts.density_scaling or not self.layout.rigid
@@ -475,7 +509,7 @@ class _Relaxation:
         self.constrained = dofs.constrained
         self.rows_constrained = self.constrained.reshape(-1, 6)
         self.inv_t, self.inv_r = inverse_mass(self.mass, self.rows_constrained)
-        self.forces = _Forces(setup, self.layout, K, D, opts.internal)
+        self.forces = _Forces(setup, self.layout, K, D, opts.internal, bolts)
         self.timings["build"] = time.perf_counter() - t0
         log.info(
             "explicit: %d blocks, dt = %.3e s (omega_max <= %.3e rad/s), alpha = %g, %s masses",
@@ -529,6 +563,7 @@ class _Relaxation:
         }
         if not self.layout.rigid:
             info["n_dofs"] = self.nd * self.setup.model.system.n_blocks
+        info.update(self.forces.bolt_info(q))
         rigid, _ = self.layout.split(q)
         res = finish(
             self.setup,

@@ -28,6 +28,7 @@ from ..errors import InputError
 from ..geometry.faces import FloatArray, IntArray
 from ..laws import Elastic, MohrCoulomb, NoTension
 from ..model import Model
+from .limit_bolts import bolt_columns, bolt_forces, extended_strength
 from .limit_solvers import (
     SOLVERS,
     LimitInfeasibleError,
@@ -386,21 +387,25 @@ def limit_analysis(
         prog["st"],
         prog["st_s"],
     )
-    cid = prog["cid"]
+    upper = prog["upper"]
     build = time.perf_counter() - t0
     approx = flow == "non-associative" and bool(np.any(st.cone & (st.mu_dil < st.mu_full)))
-    frozen = np.zeros(len(cid))
+    frozen = np.zeros(len(st_s.mu))  # contact vertices and grouted bolt springs
     directions = [
         (int(k), 2 * np.pi * j / int(facets))
-        for k in np.flatnonzero(st.cone)
+        for k in np.flatnonzero(st_s.cone)  # the grouted bolt springs too
         for j in range(int(facets))
     ]
 
     def solve_once(frozen: FloatArray, directions: list[Any]) -> dict[str, Any]:
-        conic = _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol) if use == "clarabel" else None
+        conic = (
+            _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol, upper) if use == "clarabel" else None
+        )
         if conic is not None:
             return conic
-        return _cutting_planes(A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol)
+        return _cutting_planes(
+            A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol, upper
+        )
 
     n_lp = 0
     assoc: dict[str, Any] | None = None
@@ -455,6 +460,9 @@ def _program(model: Model, dead: Model | None) -> dict[str, Any]:
     w = vertex_areas(model)
     st = _strengths(model, cid, w)
     A, keep = _equilibrium(model, cid)
+    bolts = bolt_columns(model)  # bolt forces: further unknowns (limit_bolts.py)
+    if bolts is not None:
+        A = sp.hstack([A, bolts.A[keep]]).tocsr()
     live, dead_loads = load_split(model, dead)
     f_live = live.ravel()[keep]
     f_dead = dead_loads.ravel()[keep]
@@ -471,13 +479,21 @@ def _program(model: Model, dead: Model | None) -> dict[str, Any]:
     lower = np.full(A_eq.shape[1], -np.inf)
     lower[0 : 3 * len(cid) : 3] = st.n_min / F0
     lower[-1] = 0.0
+    upper = None
     st_s = _Strength(st.mu, st.mu_full, st.coh / F0, st.n_min / F0, st.cone, st.mu_dil)
+    if bolts is not None:
+        lower[3 * len(cid) : -1] = bolts.lower / F0
+        upper = np.full(A_eq.shape[1], np.inf)
+        upper[3 * len(cid) : -1] = bolts.upper / F0
+        st_s = extended_strength(st_s, bolts, F0)
     return {
         "A_eq": A_eq.tocsr(),
         "b_eq": -row_scale * f_dead,
         "lower": lower,
         "st": st,
         "st_s": st_s,
+        "upper": upper,
+        "bolts": bolts,
         "cid": cid,
         "keep": keep,
         "F0": F0,
@@ -520,7 +536,7 @@ def _package(
     c = s.contacts
     cid, keep, F0, row_scale = prog["cid"], prog["keep"], prog["F0"], prog["row_scale"]
     f_live, w = prog["f_live"], prog["w"]
-    vf = sol["x"][:-1].reshape(-1, 3) * F0
+    vf = sol["x"][: 3 * len(cid)].reshape(-1, 3) * F0
     frame = np.stack([c.normals[cid], c.tangents[cid], c.bitangents[cid]], axis=1)
     glob = np.einsum("vk,vkd->vd", vf, frame)
     cf = np.stack([np.bincount(cid, glob[:, d], c.n_contacts) for d in range(3)], axis=1).astype(
@@ -556,5 +572,10 @@ def _package(
             "flow": "non-associative (approximate)" if approx else "associative",
             "live_power": float(f_live @ mech.ravel()[keep]) if norm > 0 else 0.0,
             "tributary_area_total": float(w.sum()),
+            **(
+                {}
+                if prog["bolts"] is None
+                else {"bolts": bolt_forces(prog["bolts"], sol["x"][3 * len(cid) : -1] * F0)}
+            ),
         },
     )

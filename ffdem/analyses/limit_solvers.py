@@ -80,12 +80,18 @@ def _cone_rows(
 
 
 def _solve_lp(
-    A_eq: Any, b_eq: FloatArray, lower: FloatArray, G: Any, h: FloatArray, cap: float | None
+    A_eq: Any,
+    b_eq: FloatArray,
+    lower: FloatArray,
+    G: Any,
+    h: FloatArray,
+    cap: float | None,
+    upper_bounds: FloatArray | None = None,
 ) -> Any:
     nvar = A_eq.shape[1]
     cost = np.zeros(nvar)
     cost[-1] = -1.0
-    upper = np.full(nvar, np.inf)
+    upper = np.full(nvar, np.inf) if upper_bounds is None else np.array(upper_bounds, dtype=float)
     if cap is not None:
         upper[-1] = cap
     kw: dict[str, Any] = {
@@ -117,8 +123,11 @@ def _cutting_planes(
     directions: list[tuple[int, float]],
     max_rounds: int,
     tol: float,
+    upper: FloatArray | None = None,
 ) -> dict[str, Any]:
     """Solve the LP, adding cone facets tangent at the violating vertices.
+
+    ``upper``: upper bounds of the unknowns (None: none; the bolts' compression).
 
     Stops when the exact cone holds to ``tol`` everywhere. Where the optimum
     is degenerate (shear forces that λ does not depend on hop between pyramid
@@ -132,7 +141,8 @@ def _cutting_planes(
     lam_hist: list[float] = []
     base = {"rounds": 0, "x": np.zeros(nvar), "duals": np.zeros(A_eq.shape[0])}
     for rnd in range(1, max_rounds + 1):
-        res = _solve_lp(A_eq, b_eq, lower, *_rows_or_empty(directions, st, frozen, nvar), cap)
+        rows = _rows_or_empty(directions, st, frozen, nvar)
+        res = _solve_lp(A_eq, b_eq, lower, *rows, cap, upper)
         if res.status == 2:
             raise LimitInfeasibleError(
                 "limit analysis: no contact forces carry the dead loads alone (the LP is "
@@ -185,7 +195,7 @@ def _cutting_planes(
         stalled = len(lam_hist) >= 3 and abs(lam_hist[-1] - lam_hist[-3]) <= 1e-12 * max(1, lam)
         if stalled or rnd == max_rounds:
             inner = _solve_lp(
-                A_eq, b_eq, lower, *_rows_or_empty(directions, st, frozen, nvar, True), cap
+                A_eq, b_eq, lower, *_rows_or_empty(directions, st, frozen, nvar, True), cap, upper
             )
             if inner.status == 0 and inner.x[-1] >= lam - tol * max(1.0, abs(lam)):
                 _, _, _, v_in, _ = _violations(inner.x, st, frozen, tol)
@@ -211,7 +221,12 @@ def _cutting_planes(
 
 
 def _solve_socp(
-    A_eq: Any, b_eq: FloatArray, lower: FloatArray, st: _Strength, frozen: FloatArray
+    A_eq: Any,
+    b_eq: FloatArray,
+    lower: FloatArray,
+    st: _Strength,
+    frozen: FloatArray,
+    upper: FloatArray | None = None,
 ) -> dict[str, Any]:
     """The exact-cone problem as one second-order cone program (Clarabel)."""
     import clarabel
@@ -220,6 +235,7 @@ def _solve_socp(
     cost = np.zeros(nvar)
     cost[-1] = -1.0
     lb = np.flatnonzero(np.isfinite(lower))
+    ub = np.zeros(0, dtype=np.int64) if upper is None else np.flatnonzero(np.isfinite(upper))
     k = np.flatnonzero(st.cone)
     h = np.maximum(st.coh[k] + (st.mu_full[k] - st.mu[k]) * frozen[k], 0.0)
     # Rows of each cone k: −(μ n, s, t) + slack = (h, 0, 0), slack in the 3-D Lorentz cone.
@@ -230,9 +246,11 @@ def _solve_socp(
     b_soc = np.zeros(3 * len(k))
     b_soc[0::3] = h
     A_lb = sp.csr_matrix((-np.ones(len(lb)), (np.arange(len(lb)), lb)), shape=(len(lb), nvar))
-    A = sp.vstack([A_eq, A_lb, A_soc]).tocsc()
-    b = np.concatenate([b_eq, -lower[lb], b_soc])
-    cones = [clarabel.ZeroConeT(A_eq.shape[0]), clarabel.NonnegativeConeT(len(lb))]
+    A_ub = sp.csr_matrix((np.ones(len(ub)), (np.arange(len(ub)), ub)), shape=(len(ub), nvar))
+    A = sp.vstack([A_eq, A_lb, A_ub, A_soc]).tocsc()
+    b_ub = np.zeros(0) if upper is None else upper[ub]
+    b = np.concatenate([b_eq, -lower[lb], b_ub, b_soc])
+    cones = [clarabel.ZeroConeT(A_eq.shape[0]), clarabel.NonnegativeConeT(len(lb) + len(ub))]
     cones += [clarabel.SecondOrderConeT(3) for _ in range(len(k))]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
@@ -246,10 +264,16 @@ def _solve_socp(
 
 
 def _conic(
-    A_eq: Any, b_eq: FloatArray, lower: FloatArray, st: _Strength, frozen: FloatArray, tol: float
+    A_eq: Any,
+    b_eq: FloatArray,
+    lower: FloatArray,
+    st: _Strength,
+    frozen: FloatArray,
+    tol: float,
+    upper: FloatArray | None = None,
 ) -> dict[str, Any] | None:
     """Exact-cone answer in the format of :func:`_cutting_planes`; None if not definite."""
-    o = _solve_socp(A_eq, b_eq, lower, st, frozen)
+    o = _solve_socp(A_eq, b_eq, lower, st, frozen, upper)
     status = o["status"]
     nvar = A_eq.shape[1]
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):

@@ -81,6 +81,7 @@ from ..laws.constitutive import History
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, collapse_bound, nonassociative, potential, stages
+from .bolts import report, resumed, start_history
 from .common import Setup, elastic_springs, finish
 from .corrector import LADDER
 from .dofs import initial_dofs, with_kind_fields
@@ -104,10 +105,11 @@ def _linear_solvers(
     model = problem.setup.model
     D = elastic_springs(model)
     if problem.layout.rigid:
-        K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
+        K = problem.with_bolts(problem.pattern.assemble_elastic(problem.system, D))
+        K_e = problem.red.matrix(K)
         problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
     else:
-        K_e = problem.red.matrix(problem.layout.assemble(problem.system, D))
+        K_e = problem.red.matrix(problem.with_bolts(problem.layout.assemble(problem.system, D)))
     solver = chosen.make(krylov_tol, problem.system, problem.rows)
     if chosen.block_rows:
         B = problem.layout.near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
@@ -150,6 +152,9 @@ def solve_nonlinear(
     elif opts.initial is not None:
         state = _initial_state(problem, opts.initial)
     state = stages.with_insitu(problem, state, fresh=opts.initial is None)
+    if problem.bolts is not None:  # installed at this state, or carried from initial's
+        q = state.dofs.reshape(-1, problem.nd)
+        state = replace(state, history=start_history(problem.bolts, state.history, q, opts.initial))
     # The converged state before `state` (λ, DOFs), for the secant predictor; None
     # at the start, after a resume from a checkpoint without it, and after a failure.
     prev: tuple[float, np.ndarray] | None = None
@@ -158,8 +163,10 @@ def solve_nonlinear(
     lowest_certified = np.inf
     fp = checkpoint.fingerprint(setup.model, problem.dofs.loads, (problem.F0, problem.q0))
     if opts.resume is not None:  # validated against this model (analyses/checkpoint.py)
-        cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts)
-        state = _State(cp.lam, cp.dofs, History(failed=cp.failed, plastic=cp.plastic))
+        n_sp = 0 if problem.bolts is None else problem.bolts.springs.n_springs
+        cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts, n_sp)
+        hist = resumed(problem.bolts, History(failed=cp.failed, plastic=cp.plastic), cp.bolts)
+        state = _State(cp.lam, cp.dofs, hist)
         dlam, step_no, lowest_certified = cp.dlam, cp.step, cp.lowest_certified
         prev = None if cp.prev_dofs is None else (cp.prev_lam, cp.prev_dofs)
         log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
@@ -234,7 +241,8 @@ def solve_nonlinear(
         if ck_path is not None:  # after the growth: the Δλ the next step will use
             cp = checkpoint.Checkpoint(state.lam, state.dofs, state.history.failed,
                                        state.history.plastic, control.dlam, step_no,
-                                       control.lowest_certified, *prev)  # fmt: skip
+                                       control.lowest_certified, *prev,
+                                       bolts=getattr(state.history, "bolts", None))  # fmt: skip
             checkpoint.save(ck_path, cp, fp)
 
     progress.close()
@@ -376,6 +384,7 @@ def _result(
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
         "applied_loads": applied,
+        **report(problem.bolts, resp, state.history),  # bolt forces and states (bolts.py)
         **backend,  # the linear solver(s) that ran: "cholmod", "superlu", "amg", "petsc", ...
         **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }

@@ -27,6 +27,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ..assembly.bolts import spring_energy
 from ..assembly.joints import JointResponse
 from ..geometry import BlockSystem
 from ..laws.constitutive import History, PointLaw, to_local
@@ -90,9 +91,10 @@ def potential(
         comp = np.where(k > 0, t**2 / k, 0.0)
     phi = np.sum(eps * t, axis=1) - 0.5 * np.sum(comp, axis=1)
     w = sysm.contacts.qp_weights
-    energy = float(w @ phi) + problem.block_energy(dofs)  # + ½ qᵀ K_b q of the blocks
+    bolts = spring_energy(resp)  # the bolt springs' φ (0 without bolts)
+    energy = float(w @ phi) + problem.block_energy(dofs) + bolts  # + ½ qᵀ K_b q of the blocks
     work = float(problem.loads(lam) @ dofs)
-    scale = float(w @ np.abs(phi)) + abs(work)
+    scale = float(w @ np.abs(phi)) + abs(bolts) + abs(work)
     return energy - work, scale
 
 

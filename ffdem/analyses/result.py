@@ -152,6 +152,8 @@ class Result:
             rows.append(("kind DOFs", f"{self.kind_dofs.shape[1]} per block beyond the rigid six"))
         if self.steps:
             rows.append(("steps kept", f"{len(self.steps)}"))
+        if isinstance(self.info.get("bolts"), dict):
+            rows.append(("bolts", _bolt_text(self.info["bolts"])))
         return rows
 
     def __repr__(self) -> str:
@@ -166,7 +168,7 @@ class Result:
             f"max |σ_ij| {_max_abs(self.stress):.4g} Pa",
             f"  contacts: {r['contacts']}",
         ]
-        extra = [f"{k}: {r[k]}" for k in ("kind DOFs", "steps kept") if k in r]
+        extra = [f"{k}: {r[k]}" for k in ("kind DOFs", "steps kept", "bolts") if k in r]
         if extra:
             lines.append("  " + "; ".join(extra))
         return "\n".join(lines) + ">"
@@ -174,6 +176,19 @@ class Result:
     def _repr_html_(self) -> str:
         """The :meth:`summary` as a small HTML table, for notebooks."""
         return html_table("ffdem.Result", self.summary())
+
+
+def _bolt_text(b: dict[str, Any]) -> str:
+    """``"3 springs of 2 bolts, max N 1.2e5 N; 1 at capacity (bolt 0)"``: the bolts at a glance."""
+    state = np.asarray(b.get("state", b.get("at_capacity", ())))
+    bolt = np.asarray(b.get("bolt", ()), dtype=np.int64)
+    axial = np.asarray(b.get("axial_force", ()), dtype=float)
+    at = state != 0
+    text = f"{len(bolt)} springs of {len(np.unique(bolt))} bolts, max N {_max_abs(axial):.4g} N"
+    if at.any():
+        names = ", ".join(str(int(i)) for i in np.unique(bolt[at]))
+        text += f"; {int(at.sum())} AT CAPACITY (bolt {names})"
+    return text
 
 
 def _max_abs(a: Any) -> float:

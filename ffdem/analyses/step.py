@@ -28,6 +28,7 @@ from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
 from . import potential
+from .bolts import bolting_of
 from .common import Setup, point_law
 from .corrector import _Corrector, _StepFailed
 from .dofs import engine_dofs
@@ -66,6 +67,10 @@ class _Problem:
         #: rigid blocks, more for other kinds; the driver never asks which.
         self.dofs = engine_dofs(setup)
         self.layout = self.dofs.layout
+        #: Rock bolts (:mod:`.bolts`), or None; their pattern holds the anchor pairs.
+        self.bolts = bolting_of(model, self.layout)
+        if self.bolts is not None:
+            self.pattern = self.bolts.pattern
         self.nd = self.dofs.nd
         self.free_mask = self.dofs.free_mask
         self.red = self.pattern.reduced_blocks(self.free_mask)
@@ -100,7 +105,8 @@ class _Problem:
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
         q = dofs.reshape(-1, self.nd)
-        return self.layout.joint_response(self.system, self.law, q, history, self.R)
+        resp = self.layout.joint_response(self.system, self.law, q, history, self.R)
+        return resp if self.bolts is None else self.bolts.respond(resp, q, history)
 
     def relative(self, dofs: np.ndarray) -> np.ndarray:
         """Relative displacement (Q, 3) at the contact points for DOFs (nd N,)."""
@@ -116,6 +122,8 @@ class _Problem:
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
         """Free residual (rows of the reduced system) and its force reference."""
         f_int = self.layout.internal_force(self.system, resp).ravel()
+        if self.bolts is not None:
+            f_int = f_int + self.bolts.internal_force(resp).ravel()
         f_ext = self.loads(lam)
         r = (f_ext - f_int)[self.rows]
         r[~self.keep] = 0.0
@@ -157,16 +165,42 @@ class _Problem:
             local = replace(local, tangent=C)
         if not self.layout.rigid:  # the layout's kernels, per-point tangents
             Ct = tangent_to_global(self.system, local.tangent, self.R)
-            return self.red.matrix(self.layout.assemble(self.system, Ct, per_point=True))
+            K = self.layout.assemble(self.system, Ct, per_point=True)
+            return self.red.matrix(self._bolted(K, resp, regularise))
         if self._D is None:  # the elastic springs, kept across tangents
             self._D = elastic_face_D(self.system, self.law)
         if self.K_e is not None:  # K_e plus the change at the inelastic contacts
-            return self._updated(*tangent_update(self.system, self.law, local, self.R, self._D))
+            idx, dK = tangent_update(self.system, self.law, local, self.R, self._D)
+            return self._updated(idx, dK, self._bolt_change(resp, regularise))
         K = tangent_stiffness(self.system, self.law, local, self.R, D=self._D)
-        return self.red.matrix(K)
+        return self.red.matrix(self._bolted(K, resp, regularise))
 
-    def _updated(self, idx: np.ndarray, dK: np.ndarray) -> sp.bsr_matrix:
+    def with_bolts(self, K: sp.bsr_matrix) -> sp.bsr_matrix:
+        """An elastic K (the system's or this problem's pattern) with the bolts' elastic
+        springs added; K itself without bolts."""
+        return K if self.bolts is None else self.bolts.add(K, self.bolts.K_elastic)
+
+    def _bolted(self, K: sp.bsr_matrix, resp: JointResponse, regularise: float) -> sp.bsr_matrix:
+        """K (the system's pattern) with the bolts' tangent added (:mod:`.bolts`)."""
+        if self.bolts is None:
+            return K
+        blocks = self.bolts.tangent_blocks(resp) + regularise * self.bolts.K_elastic
+        return self.bolts.add(K, blocks)
+
+    def _bolt_change(
+        self, resp: JointResponse, regularise: float
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(slots, pair matrices) the bolts' tangent adds to K_e, or None without bolts."""
+        if self.bolts is None:
+            return None
+        return self.bolts.slots, self.bolts.change(resp) + regularise * self.bolts.K_elastic
+
+    def _updated(
+        self, idx: np.ndarray, dK: np.ndarray, extra: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> sp.bsr_matrix:
         """The reduced elastic K with the contact matrices ``dK`` (k, 12, 12) added.
+
+        ``extra``: further (slots (e, 4), matrices (e, 12, 12)) to add, the bolts'.
 
         Equals ``red.matrix`` of the assembled tangent to rounding: the sticking
         contacts' blocks are K_e's, and the rows and columns of constrained DOFs
@@ -175,12 +209,14 @@ class _Problem:
         """
         assert self.K_e is not None
         data = self.K_e.data.copy()
-        if len(idx):
+        slots = self.pattern.slots[idx]
+        if extra is not None:
+            slots, dK = np.concatenate([slots, extra[0]]), np.concatenate([dK, extra[1]])
+        if len(slots):
             red = self.red
             if self._slot_map is None:  # full-pattern block → reduced block (−1: dropped)
                 self._slot_map = np.full(self.pattern.nnzb, -1, dtype=np.int64)
                 self._slot_map[red.take] = np.arange(len(red.take))
-            slots = self.pattern.slots[idx]
             for x in range(2):
                 for y in range(2):
                     at = self._slot_map[slots[:, 2 * x + y]]
