@@ -130,7 +130,9 @@ class LimitResult:
             converged=not self.unbounded,
             iterations=self.iterations,
             timings=dict(self.timings),
-            info={"limit_analysis": dict(self.info)},
+            # The bolt forces also at the top, where write_vtu reads a result's bolts.
+            info={"limit_analysis": dict(self.info), **{k: self.info[k] for k in ("bolts",)
+                                                        if k in self.info}},  # fmt: skip
         )
 
 

@@ -12,7 +12,10 @@ Three VTK XML unstructured-grid files per call:
   mean motion of the two faces (so the contacts warp with the blocks), cell
   data with mean tractions, state and the stick/slip/open fractions;
 - ``<stem>_points.vtu``: the contact quadrature points as vertex cells, with
-  the state and traction of every point.
+  the state and traction of every point;
+- ``<stem>_bolts.vtu``, for a model with bolts (``Model.add_bolt``): a line
+  cell per bolt and a vertex cell per spring, with their forces and states
+  (:mod:`ffdem.io.bolts`).
 
 A model with water (``Model.set_water``) adds ``pressure`` and
 ``water_table`` to the contacts (face means) and the points, and with a
@@ -43,6 +46,8 @@ from ..analyses.result import Result
 from ..assembly.water import mean_pressure, water_table
 from ..errors import InputError
 from ..model import Model
+from .bolts import UNITS as BOLT_UNITS
+from .bolts import bolts_mesh, bolts_path, spring_fields
 from .cells import block_cells
 from .fields import MATCH_TOL, PointResults, block_motion, point_results
 
@@ -80,6 +85,7 @@ UNITS: dict[str, str] = {
     "total_normal_stress": "Pa (tension positive; effective minus pressure)",
     "effective_normal_traction": "Pa (tension positive; what the joint law sees)",
     "total_normal_traction": "Pa (tension positive; effective minus pressure)",
+    **BOLT_UNITS,
 }
 
 
@@ -229,6 +235,10 @@ def write_vtu(
     result : Result, optional
         Adds the fields of a solve of ``model``.
 
+    A model with bolts also gets ``<stem>_bolts.vtu``
+    (:func:`~ffdem.io.bolts.bolts_path`): the bolts as line cells and their
+    springs as vertex cells, with axial and shear forces and states.
+
     Returns
     -------
     (Path, Path)
@@ -253,6 +263,8 @@ def write_vtu(
     check_result(model, result)
     check_serial(model)
     points = None if result is None else matching_points(model, result)
+    if model.bolts:
+        spring_fields(model, result)  # a result of other bolts fails here, before any file
     if not is_root():
         return out, contacts_path(out)
     write_checked(out, model, result, points)
@@ -266,6 +278,8 @@ def write_checked(
     _write(out, _blocks_mesh(model, result))
     _write(contacts_path(out), _contacts_mesh(model, result, points))
     _write(points_path(out), _points_mesh(model, result, points))
+    if model.bolts:
+        _write(bolts_path(out), bolts_mesh(model, result))
 
 
 def _split(values: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
