@@ -122,9 +122,9 @@ def _per_bolt(
 ) -> np.ndarray:
     """A line cell's value: the union of states, else that of its spring of largest |N|."""
     if key in ("state", "yielded", "at_capacity"):
-        out = np.zeros(nb, dtype=np.int64)
-        np.bitwise_or.at(out, bolt, val.astype(np.int64))
-        return out.astype(float) if key != "state" else out
+        flags = np.zeros(nb, dtype=np.int64)
+        np.bitwise_or.at(flags, bolt, val.astype(np.int64))
+        return flags.astype(float) if key != "state" else flags
     ref = np.abs(axial) if axial is not None else np.abs(val)
     out = np.zeros(nb)
     for i in range(nb):
