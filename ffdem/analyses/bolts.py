@@ -282,6 +282,35 @@ def report_springs(bolting: Bolting, br: BoltResponse, hist: BoltHistory | None)
     return {"bolts": out, "bolt_forces": out["axial_force"], "bolt_state": out["state"]}
 
 
+def with_bolt_forces(result: Any, bolting: Bolting | None, br: BoltResponse | None,
+                     constrained: np.ndarray) -> Any:  # fmt: skip
+    """A Result whose reactions and block stresses include the bolts' forces on the blocks.
+
+    :func:`~.common.finish` reads both off the joints' tractions. A bolt also
+    pulls on blocks: the supports balance what it pulls on a supported block
+    (``reactions += `` its generalised force there), and its force ``−f`` on b
+    at p_b and ``f`` on a at p_a (f = N e + V) enter the Love–Weber stress
+    ``sym Σ (p − x) ⊗ F / V`` of those blocks. ``constrained`` (N, 6): the
+    supported rigid DOFs.
+    """
+    if bolting is None or br is None:
+        return result
+    sp_ = bolting.springs
+    f = br.axial[:, None] * sp_.axis + br.shear
+    force = gather(bolting.Ba, bolting.Bb, sp_.a, sp_.b, f, bolting.system.n_blocks)[:, :6]
+    reactions = np.array(result.reactions, dtype=float)
+    reactions[constrained] += force[constrained]
+    system = bolting.system
+    dyads = np.zeros((system.n_blocks, 3, 3))
+    for blk, pt, sign in ((sp_.b, sp_.pb, -1.0), (sp_.a, sp_.pa, 1.0)):
+        arm = pt - system.centroids[blk]
+        np.add.at(dyads, blk, sign * arm[:, :, None] * f[:, None, :])
+    sym = 0.5 * (dyads + np.swapaxes(dyads, 1, 2)) / system.volumes[:, None, None]
+    info = dict(result.info)
+    info["reactions"] = reactions
+    return replace(result, reactions=reactions, stress=result.stress + sym, info=info)
+
+
 def bolting_of(model: Model, layout: DofLayout) -> Bolting | None:
     """The :class:`Bolting` of a model with bolts, else None."""
     return Bolting(model, layout) if model.bolts else None
@@ -298,4 +327,5 @@ __all__ = [
     "resumed",
     "spring_keys",
     "start_history",
+    "with_bolt_forces",
 ]

@@ -56,7 +56,7 @@ from ..solvers.explicit import (
     relax,
     stable_step,
 )
-from .bolts import Bolting, bolting_of, report_springs
+from .bolts import Bolting, bolting_of, report_springs, with_bolt_forces
 from .common import Setup, check_common_args, elastic_springs, finish, point_law, prepare
 from .dofs import engine_dofs, with_kind_fields
 from .options import SOLVE_PARAMETERS
@@ -264,6 +264,13 @@ class _Forces:
         if commit:
             self.bolt_history = br.history
         return force
+
+    def with_bolt_forces(self, res: Result, q: FloatArray, constrained: np.ndarray) -> Result:
+        """``res`` with the bolts' forces in its reactions and stresses (:mod:`.bolts`)."""
+        if self.bolts is None:
+            return res
+        br, _ = self.bolts.forces(q, self.bolt_history)
+        return with_bolt_forces(res, self.bolts, br, constrained)
 
     def bolt_info(self, q: FloatArray) -> dict[str, Any]:
         """``result.info`` entries of the bolts at q (:func:`.bolts.report_springs`)."""
@@ -578,6 +585,7 @@ class _Relaxation:
             info=info,
             t_start=self.t0,
         )
+        res = self.forces.with_bolt_forces(res, q, self.setup.plan.constrained)
         return with_kind_fields(self.setup.model, res, q)
 
     def check(self) -> bool:

@@ -81,7 +81,7 @@ from ..laws.constitutive import History
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, collapse_bound, nonassociative, potential, stages
-from .bolts import report, resumed, start_history
+from .bolts import report, resumed, start_history, with_bolt_forces
 from .common import Setup, elastic_springs, finish
 from .corrector import LADDER
 from .dofs import initial_dofs, with_kind_fields
@@ -407,6 +407,8 @@ def _result(
         applied_dyads=problem.D0 + state.lam * (problem.D - problem.D0),
         applied_couples=problem.C0 + state.lam * (problem.C - problem.C0),
     )
+    res = with_bolt_forces(res, problem.bolts, getattr(resp, "bolts", None),
+                           problem.setup.plan.constrained)  # fmt: skip
     return res if problem.layout.rigid else with_kind_fields(problem.setup.model, res, dofs)
 
 
