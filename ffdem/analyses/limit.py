@@ -131,8 +131,10 @@ class LimitResult:
             iterations=self.iterations,
             timings=dict(self.timings),
             # The bolt forces also at the top, where write_vtu reads a result's bolts.
-            info={"limit_analysis": dict(self.info), **{k: self.info[k] for k in ("bolts",)
-                                                        if k in self.info}},  # fmt: skip
+            info={
+                "limit_analysis": dict(self.info),
+                **{k: self.info[k] for k in ("bolts",) if k in self.info},
+            },  # fmt: skip
         )
 
 
