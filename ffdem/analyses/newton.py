@@ -345,19 +345,24 @@ def _secant(
 
 
 def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> bool:
-    """True when the failed step's potential is unbounded below along its direction."""
+    """True when the failed step's potential is unbounded below along its direction.
+
+    A certified step whose iterate left no block detached gets the blocks that
+    move along the certifying direction as its ``blocks`` (the collapse's).
+    """
     if not problem.associative:
         return False
     u = state.dofs.copy()
     pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     length = problem.system.length_scale
-    return any(
-        potential.unbounded_along(
-            problem, state.history, lam, u, np.where(problem.keep, d, 0.0), length, True
-        )
-        for d in exc.directions
-    )
+    for d in exc.directions:
+        d = np.where(problem.keep, d, 0.0)
+        if potential.unbounded_along(problem, state.history, lam, u, d, length, True):
+            if exc.blocks is None or not len(exc.blocks):  # name the mechanism's blocks
+                exc.blocks = problem.moving_blocks(d)
+            return True
+    return False
 
 
 def _result(

@@ -24,6 +24,7 @@ from scipy.sparse.csgraph import connected_components
 from ..assembly import stiffness_pattern
 from ..assembly.constraints import identity_rows
 from ..assembly.joints import JointResponse, elastic_face_D, tangent_stiffness, tangent_update
+from ..laws.bolt_law import AXIAL_YIELD
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
@@ -228,11 +229,17 @@ class _Problem:
         return self.red.with_data(data)
 
     def detached(self, resp: JointResponse) -> np.ndarray:
-        """Blocks of groups held by no closed point and no support (fully open)."""
+        """Blocks of groups held by no closed point, no bolt below its axial capacity and no
+        support (fully open)."""
         c = self.system.contacts
         n = self.system.n_blocks
         closed = np.bincount(c.qp_face, resp.local.state != OPEN, c.n_contacts) > 0
         pairs = c.pairs[closed]
+        bolts = getattr(resp, "bolts", None)
+        if self.bolts is not None and bolts is not None:  # a bolt below capacity holds too
+            held = (bolts.state & AXIAL_YIELD) == 0
+            sp_ = self.bolts.springs
+            pairs = np.concatenate([pairs, np.stack([sp_.a, sp_.b], axis=1)[held]])
         g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
         n_comp, labels = connected_components(g, directed=False)
         held = np.zeros(n_comp, dtype=bool)
@@ -240,6 +247,17 @@ class _Problem:
         if not held.any():  # a floating model: its largest group is the reference
             held[np.bincount(labels).argmax()] = True
         return np.flatnonzero(~held[labels])
+
+    def moving_blocks(self, d: np.ndarray, share: float = 0.1) -> np.ndarray:
+        """Blocks whose motion along the direction d (free rows) is at least ``share`` of the
+        largest: ``|u| + |ω| V^⅓`` of the rigid DOFs (a certified mechanism's blocks)."""
+        full = np.zeros(self.nd * self.system.n_blocks)
+        full[self.rows] = d
+        q = full.reshape(-1, self.nd)
+        size = np.cbrt(self.system.volumes)
+        motion = np.linalg.norm(q[:, :3], axis=1) + np.linalg.norm(q[:, 3:6], axis=1) * size
+        top = float(motion.max(initial=0.0))
+        return np.flatnonzero(motion >= share * top) if top > 0 else np.zeros(0, dtype=np.int64)
 
     def mechanism_candidate(self, resp: JointResponse, r: np.ndarray) -> np.ndarray | None:
         """A direction dominated by the null space of the consistent tangent.
