@@ -919,6 +919,10 @@ class Model:
         return stage
 
     # -- reinforcement -----------------------------------------------------------
+    #: The model's bolts (:meth:`add_bolt`); also the default of a model pickled before
+    #: bolts existed.
+    bolts: tuple[Bolt, ...] = ()
+
     def add_bolt(
         self,
         start: Any,

@@ -260,6 +260,9 @@ def solve_nonlinear(
         err = control.error(state.lam, result)
         if err.collapse and control.last_certified is None:
             result.info["certificate"] = "limit analysis"
+        elif err.collapse:  # the blocks moving along the certified mechanism
+            result.info["mechanism_blocks"] = getattr(control.last_certified,
+                                                      "mechanism_blocks", None)  # fmt: skip
         if step_fn is not _newton_step:
             err = nonassociative.label(err)
         raise err
@@ -347,8 +350,8 @@ def _secant(
 def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> bool:
     """True when the failed step's potential is unbounded below along its direction.
 
-    A certified step whose iterate left no block detached gets the blocks that
-    move along the certifying direction as its ``blocks`` (the collapse's).
+    A certified step keeps the blocks that move along the certifying direction
+    (``mechanism_blocks``: the collapse's), for ``result.info``.
     """
     if not problem.associative:
         return False
@@ -359,8 +362,7 @@ def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> 
     for d in exc.directions:
         d = np.where(problem.keep, d, 0.0)
         if potential.unbounded_along(problem, state.history, lam, u, d, length, True):
-            if exc.blocks is None or not len(exc.blocks):  # name the mechanism's blocks
-                exc.blocks = problem.moving_blocks(d)
+            exc.mechanism_blocks = problem.moving_blocks(d)  # type: ignore[attr-defined]
             return True
     return False
 

@@ -29,8 +29,8 @@ Checks.
 
 1. Without bolts the heading stage is a certified collapse (the potential
    unbounded below along the mechanism) before the excavation's tractions are
-   fully released, and the blocks of the mechanism are the crown wedge and its
-   keystones.
+   fully released, and the blocks of the mechanism (``result.info
+   ["mechanism_blocks"]``) are the crown wedge and its keystones.
 2. With three grouted bolts (T_y = 200 kN, 5 cm² bars, vertical, from the
    roof 3.5 m into the rock) installed on the heading stage, both stages
    stand; the bolts carry a fraction of their capacity (their forces are
@@ -126,7 +126,8 @@ def _solve_stage(name: str, stage: ffdem.Model, earlier: Any, steps: int,
         rec.update(stands=True, load_factor=r.load_factor)
     except ffdem.ConvergenceError as err:
         r = err.result
-        named = [] if err.blocks is None else sorted(int(b) for b in _ids(stage)[err.blocks])
+        moving = r.info.get("mechanism_blocks")  # of the certified mechanism
+        named = [] if moving is None else sorted(int(b) for b in _ids(stage)[moving])
         bracket = [float(x) for x in (err.bracket or ())]
         rec.update(stands=False, certified=bool(err.collapse), load_factor=r.load_factor,
                    bracket=bracket, collapse_blocks=named)  # fmt: skip

@@ -23,6 +23,7 @@ from ffdem.analyses.common import prepare
 from ffdem.analyses.newton import _linear_solvers
 from ffdem.analyses.step import _Problem
 from ffdem.laws.bolt_law import AXIAL_YIELD, SHEAR_YIELD
+from ffdem.laws.constitutive import History
 from ffdem.solvers.registry import parse_method
 
 G, RHO = 9.81, 2500.0
@@ -126,8 +127,9 @@ def test_newton_tangent_with_bolts_matches_finite_differences() -> None:
     rng = np.random.default_rng(0)
     u = np.zeros(6 * 2)
     u[6:] = 1e-3 * np.array([1.0, 0.2, 0.6, 0.0, 0.0, 0.0]) + 1e-6 * rng.standard_normal(6)
-    hist = p.respond(np.zeros_like(u), p.respond(np.zeros_like(u), _hist(p)).local.history)
-    hist = hist.local.history
+    # The joints' initial history with the bolt's (installed at zero) beside it.
+    hist = p.respond(np.zeros_like(u), History.initial(p.law.n_points)).local.history
+    assert hist.bolts is not None
     resp = p.respond(u, hist)
     assert resp.bolts.state[0] & SHEAR_YIELD
     K_full = p.tangent(resp).toarray()
@@ -146,12 +148,6 @@ def test_newton_tangent_with_bolts_matches_finite_differences() -> None:
     scale = np.abs(K_full).max()
     assert np.allclose(K_full[np.ix_(keep, keep)], Kfd[np.ix_(keep, keep)], atol=1e-6 * scale)
     assert np.allclose(K_upd, K_full, atol=1e-9 * scale)
-
-
-def _hist(p: _Problem):
-    from ffdem.laws.constitutive import History
-
-    return History.initial(p.law.n_points)
 
 
 def _column(pretension: float = 0.0) -> ffdem.Model:
