@@ -56,13 +56,17 @@ def _exact(capacity: float = T_Y, shear: float = S_Y) -> float:
     return (capacity * tp + shear) / (W * (np.sin(t) - np.cos(t) * tp))
 
 
-def test_incline_collapse_newton_matches_closed_form_with_bolt_at_capacity() -> None:
-    """The incremental solve collapses (certified) at the closed-form λ_c within 1e-3, the
-    bolt's shear spring at capacity and its axial force at T_y within 1e-3."""
+@pytest.mark.parametrize("bound", ["auto", "none"])
+def test_incline_collapse_newton_matches_closed_form_with_bolt_at_capacity(bound: str) -> None:
+    """The incremental solve collapses (certified by the LP's bound, or with
+    ``collapse_bound="none"`` by its own potential, which counts the bolt's work) at the
+    closed-form λ_c within 1e-3, the bolt's shear spring at capacity and its axial force
+    at T_y within 1e-3."""
     with pytest.raises(ffdem.ConvergenceError) as exc:
-        ffdem.solve(_incline(), steps=5, tangent="full", min_step=1e-5)
+        ffdem.solve(_incline(), steps=5, tangent="full", min_step=1e-5, collapse_bound=bound)
     err = exc.value
     assert err.collapse
+    assert err.bracket[0] <= _exact() * (1 + 1e-7) and err.bracket[1] >= _exact() * (1 - 1e-7)
     r = err.result
     assert abs(r.load_factor - _exact()) <= 1e-3 * _exact()
     b = r.info["bolts"]
