@@ -81,6 +81,7 @@ from ..laws.constitutive import History
 from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, collapse_bound, nonassociative, potential, stages
+from .bolts import report, resumed, start_history, with_bolt_forces
 from .common import Setup, elastic_springs, finish
 from .corrector import LADDER
 from .dofs import initial_dofs, with_kind_fields
@@ -104,10 +105,11 @@ def _linear_solvers(
     model = problem.setup.model
     D = elastic_springs(model)
     if problem.layout.rigid:
-        K_e = problem.red.matrix(problem.pattern.assemble_elastic(problem.system, D))
+        K = problem.with_bolts(problem.pattern.assemble_elastic(problem.system, D))
+        K_e = problem.red.matrix(K)
         problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
     else:
-        K_e = problem.red.matrix(problem.layout.assemble(problem.system, D))
+        K_e = problem.red.matrix(problem.with_bolts(problem.layout.assemble(problem.system, D)))
     solver = chosen.make(krylov_tol, problem.system, problem.rows)
     if chosen.block_rows:
         B = problem.layout.near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
@@ -150,6 +152,9 @@ def solve_nonlinear(
     elif opts.initial is not None:
         state = _initial_state(problem, opts.initial)
     state = stages.with_insitu(problem, state, fresh=opts.initial is None)
+    if problem.bolts is not None:  # installed at this state, or carried from initial's
+        q = state.dofs.reshape(-1, problem.nd)
+        state = replace(state, history=start_history(problem.bolts, state.history, q, opts.initial))
     # The converged state before `state` (λ, DOFs), for the secant predictor; None
     # at the start, after a resume from a checkpoint without it, and after a failure.
     prev: tuple[float, np.ndarray] | None = None
@@ -158,8 +163,10 @@ def solve_nonlinear(
     lowest_certified = np.inf
     fp = checkpoint.fingerprint(setup.model, problem.dofs.loads, (problem.F0, problem.q0))
     if opts.resume is not None:  # validated against this model (analyses/checkpoint.py)
-        cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts)
-        state = _State(cp.lam, cp.dofs, History(failed=cp.failed, plastic=cp.plastic))
+        n_sp = 0 if problem.bolts is None else problem.bolts.springs.n_springs
+        cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts, n_sp)
+        hist = resumed(problem.bolts, History(failed=cp.failed, plastic=cp.plastic), cp.bolts)
+        state = _State(cp.lam, cp.dofs, hist)
         dlam, step_no, lowest_certified = cp.dlam, cp.step, cp.lowest_certified
         prev = None if cp.prev_dofs is None else (cp.prev_lam, cp.prev_dofs)
         log.info("resumed at λ = %.6g from %s", state.lam, opts.resume)
@@ -244,7 +251,8 @@ def solve_nonlinear(
         if ck_path is not None:  # after the growth: the Δλ the next step will use
             cp = checkpoint.Checkpoint(state.lam, state.dofs, state.history.failed,
                                        state.history.plastic, control.dlam, step_no,
-                                       control.lowest_certified, *prev)  # fmt: skip
+                                       control.lowest_certified, *prev,
+                                       bolts=getattr(state.history, "bolts", None))  # fmt: skip
             checkpoint.save(ck_path, cp, fp)
 
     progress.close()
@@ -262,6 +270,9 @@ def solve_nonlinear(
         err = control.error(state.lam, result)
         if err.collapse and control.last_certified is None:
             result.info["certificate"] = "limit analysis"
+        elif err.collapse:  # the blocks moving along the certified mechanism
+            result.info["mechanism_blocks"] = getattr(control.last_certified,
+                                                      "mechanism_blocks", None)  # fmt: skip
         if step_fn is not _newton_step:
             err = nonassociative.label(err)
         raise err
@@ -376,19 +387,23 @@ def _secant(
 
 
 def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> bool:
-    """True when the failed step's potential is unbounded below along its direction."""
+    """True when the failed step's potential is unbounded below along its direction.
+
+    A certified step keeps the blocks that move along the certifying direction
+    (``mechanism_blocks``: the collapse's), for ``result.info``.
+    """
     if not problem.associative:
         return False
     u = state.dofs.copy()
     pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
     length = problem.system.length_scale
-    return any(
-        potential.unbounded_along(
-            problem, state.history, lam, u, np.where(problem.keep, d, 0.0), length, True
-        )
-        for d in exc.directions
-    )
+    for d in exc.directions:
+        d = np.where(problem.keep, d, 0.0)
+        if potential.unbounded_along(problem, state.history, lam, u, d, length, True):
+            exc.mechanism_blocks = problem.moving_blocks(d)  # type: ignore[attr-defined]
+            return True
+    return False
 
 
 def _result(
@@ -415,6 +430,7 @@ def _result(
         "point_history": state.history,
         "opening": resp.local.opening.copy(),
         "applied_loads": applied,
+        **report(problem.bolts, resp, state.history),  # bolt forces and states (bolts.py)
         **backend,  # the linear solver(s) that ran: "cholmod", "superlu", "amg", "petsc", ...
         **({"auto": chosen.describe()} if chosen.choice is not None else {}),
     }
@@ -437,6 +453,8 @@ def _result(
         applied_dyads=problem.D0 + state.lam * (problem.D - problem.D0),
         applied_couples=problem.C0 + state.lam * (problem.C - problem.C0),
     )
+    res = with_bolt_forces(res, problem.bolts, getattr(resp, "bolts", None),
+                           problem.setup.plan.constrained)  # fmt: skip
     return res if problem.layout.rigid else with_kind_fields(problem.setup.model, res, dofs)
 
 
