@@ -17,6 +17,13 @@ from ..errors import ConvergenceError
 from .corrector import _StepFailed
 from .result import Result
 
+#: A Newton stop on a failure this close (relative) below the limit analysis's
+#: bound still ends in a certified collapse: [λ, λ_A] is a proven bracket either
+#: way (equilibrium at λ, none beyond λ_A), and this narrow it says what a search
+#: to min_step would (measured on a 92-block jointed slope: Newton's last steps
+#: failed 1.2e-4 below λ_A, a solver failure before this rule).
+LP_RTOL = 1e-3
+
 
 class _StepControl:
     """Load-step size control that brackets the collapse load factor.
@@ -114,7 +121,8 @@ class _StepControl:
         """The exception for a solve stopped at the last converged ``lam``."""
         collapse = bool(np.isfinite(self.lowest_certified))
         by_lp = collapse and self.last_certified is None  # only the LP's bound certifies
-        if by_lp and not self.bracketed(lam):
+        near = self.lowest_certified - lam <= LP_RTOL * abs(self.lowest_certified)
+        if by_lp and not (self.bracketed(lam) or near):
             # Newton stopped on a failure well below the LP's bound: the collapse is
             # somewhere in between, but the stop itself is a solver failure.
             collapse = False
