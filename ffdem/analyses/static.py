@@ -81,8 +81,9 @@ def solve(
           (1 / ``steps``), ``krylov_tol`` (1e-10), ``krylov_maxiter`` (200),
           ``krylov_restart`` (50), ``checkpoint`` and ``resume`` (``.npz``
           paths), ``callback(record, dofs, tau)`` (record: the step's history
-          dict), ``initial`` (a Result: staged loading), ``progress`` (False:
-          a tqdm bar; every converged step is logged at INFO anyway),
+          dict), ``initial`` (a Result: staged loading), ``progress`` (None:
+          a tqdm bar when stderr is a terminal; every converged step is logged
+          at INFO anyway),
           ``keep_steps`` (False: keep every converged step's Result in
           ``result.steps``), ``non_associative``
           (``"frozen"``: joints with ψ ≠ φ solved as a sequence of associative
@@ -90,7 +91,10 @@ def solve(
           true law, never certified; docs/nonlinear.md), ``predictor``
           (``"auto"``: each load step starts from the secant extrapolation of
           the last two converged states, except with ``tangent="full"``;
-          ``"secant"``; ``"none"``).
+          ``"secant"``; ``"none"``), ``collapse_bound`` (``"auto"``: the
+          limit analysis's λ bounds and ends a collapse search, as a certified
+          collapse, for models of up to 5,000 blocks; ``"limit"``; ``"none"``;
+          docs/nonlinear.md, "How a collapse search ends").
         - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
           ``density`` (2500 kg/m³), ``density_scaling`` (False), ``damping``
           (0.8), ``safety`` (0.9), ``maxiter`` (alias ``max_steps``, 100000),
