@@ -6,7 +6,7 @@ answer comes from one sparse solve (elastic joints) instead of dynamic relaxatio
 """
 
 from . import analytic, kinds, masonry, plot
-from .analyses import LimitResult, Result, limit_analysis, solve
+from .analyses import LimitResult, Result, SafetyResult, factor_of_safety, limit_analysis, solve
 from .errors import AccuracyWarning, ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
 from .io import write_pvd, write_pvtu, write_vtu
@@ -28,10 +28,12 @@ __all__ = [
     "MohrCoulomb",
     "NoTension",
     "Result",
+    "SafetyResult",
     "SolverError",
     "analytic",
     "box_grid",
     "cut_blocks",
+    "factor_of_safety",
     "kinds",
     "from_meshio",
     "from_polyhedra",

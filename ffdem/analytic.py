@@ -1,7 +1,11 @@
-"""Closed-form elastic reference solutions used to validate the solver.
+"""Closed-form reference solutions used to validate the solver.
 
 :func:`boussinesq` gives the displacement and stress in an isotropic linear
 elastic half-space under a vertical point load on its free surface.
+:func:`incline_factor_of_safety` and :func:`wedge_factor_of_safety` give the
+limit-equilibrium factor of safety of a block sliding on one plane and of a
+wedge sliding on two (Hoek & Bray), for the strength-reduction factor of
+:func:`ffdem.factor_of_safety`.
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 
-__all__ = ["boussinesq"]
+__all__ = ["boussinesq", "incline_factor_of_safety", "wedge_factor_of_safety"]
 
 
 def _finite_scalar(value: object, name: str) -> float:
@@ -152,3 +156,152 @@ def boussinesq(
     sig[:, 0, 2] = sig[:, 2, 0] = shear * x
     sig[:, 1, 2] = sig[:, 2, 1] = shear * y
     return u, sig
+
+
+def _angle_deg(value: object, name: str, upper: float = 90.0) -> float:
+    v = _finite_scalar(value, name)
+    if not 0.0 <= v < upper:
+        raise InputError(f"{name} must lie in [0, {upper:g}) degrees, got {v!r}")
+    return v
+
+
+def incline_factor_of_safety(
+    dip: float, friction_angle: float, cohesion: float = 0.0, area: float = 1.0, weight: float = 1.0
+) -> float:
+    r"""Factor of safety of a block sliding on a plane (limit equilibrium, dry).
+
+    A block of weight ``W`` rests on a plane dipping at α, in contact over the
+    area ``A``; the plane has Coulomb friction φ and cohesion c. Dividing the
+    strengths by F (:math:`\tan φ_F = \tan φ / F`, :math:`c_F = c / F`), the
+    block is at the limit when the shear strength equals the driving force:
+
+    .. math::
+
+        F = \frac{c A + W \cos α \tan φ}{W \sin α},
+
+    which for c = 0 is :math:`\tan φ / \tan α`, whatever the weight.
+
+    Parameters
+    ----------
+    dip : float
+        α in degrees, in (0, 90).
+    friction_angle : float
+        φ in degrees, in [0, 90).
+    cohesion : float
+        c in Pa, >= 0.
+    area : float
+        A in m², > 0.
+    weight : float
+        W in N, > 0.
+
+    Returns
+    -------
+    float
+        F (dimensionless).
+
+    Raises
+    ------
+    InputError
+        Non-finite or out-of-range input.
+    """
+    a = _angle_deg(dip, "dip")
+    if a == 0.0:
+        raise InputError("dip must be > 0: a block on a level plane has no driving force")
+    phi = _angle_deg(friction_angle, "friction_angle")
+    c = _finite_scalar(cohesion, "cohesion")
+    A = _finite_scalar(area, "area")
+    W = _finite_scalar(weight, "weight")
+    if c < 0 or A <= 0 or W <= 0:
+        raise InputError(f"need cohesion >= 0, area > 0 and weight > 0, got {c!r}, {A!r}, {W!r}")
+    ar, pr = np.radians(a), np.radians(phi)
+    return float((c * A + W * np.cos(ar) * np.tan(pr)) / (W * np.sin(ar)))
+
+
+def wedge_factor_of_safety(
+    normals: ArrayLike,
+    areas: ArrayLike,
+    weight: ArrayLike,
+    friction_angles: ArrayLike,
+    cohesions: ArrayLike = (0.0, 0.0),
+) -> float:
+    r"""Factor of safety of a wedge sliding on two planes (Hoek & Bray, dry).
+
+    The wedge slides along the line of intersection of its two planes, in
+    contact with both; the normal forces are then fixed by the equilibrium
+    across that line, and the shear strength of each plane acts against the
+    sliding (Hoek & Bray, *Rock Slope Engineering*, 3rd ed. 1981, ch. 8;
+    Wyllie & Mah 2004, ch. 7). In vector form, with :math:`n_i` the unit normals
+    pointing into the wedge, :math:`e` the unit vector along :math:`n_1 \times
+    n_2` with :math:`W \cdot e > 0` (down the line) and :math:`W_\perp = W -
+    (W \cdot e) e`, the normal forces solve :math:`N_1 n_1 + N_2 n_2 =
+    -W_\perp` and
+
+    .. math::
+
+        F = \frac{c_1 A_1 + c_2 A_2 + N_1 \tan φ_1 + N_2 \tan φ_2}{W \cdot e}.
+
+    Parameters
+    ----------
+    normals : (2, 3) float
+        Unit normals of the two planes, pointing into the wedge (scaled to unit
+        length here).
+    areas : (2,) float
+        Contact areas, m², > 0.
+    weight : (3,) float
+        The weight (or any driving force) of the wedge, N.
+    friction_angles : (2,) float
+        Degrees, in [0, 90).
+    cohesions : (2,) float
+        Pa, >= 0.
+
+    Returns
+    -------
+    float
+        F; ``inf`` when the force has no component down the line.
+
+    Raises
+    ------
+    InputError
+        Bad shapes or values, parallel planes, or a wedge that would leave one
+        plane (a negative normal force: it slides on one plane or lifts off,
+        and this formula does not apply).
+    """
+    try:
+        n = np.array(normals, dtype=np.float64)
+        A = np.asarray(areas, dtype=np.float64)
+        W = np.asarray(weight, dtype=np.float64)
+        phi = np.asarray(friction_angles, dtype=np.float64)
+        c = np.asarray(cohesions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"wedge_factor_of_safety: non-numeric input ({exc})") from exc
+    shapes = {"normals": (n, (2, 3)), "areas": (A, (2,)), "weight": (W, (3,)),
+              "friction_angles": (phi, (2,)), "cohesions": (c, (2,))}  # fmt: skip
+    for name, (arr, shape) in shapes.items():
+        if arr.shape != shape:
+            raise InputError(f"{name} must have shape {shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f"{name} must be finite, got {arr.tolist()}")
+    if np.any(A <= 0) or np.any(c < 0) or np.any(phi < 0) or np.any(phi >= 90):
+        raise InputError("need areas > 0, cohesions >= 0 and friction angles in [0, 90)")
+    length = np.linalg.norm(n, axis=1)
+    if np.any(length == 0):
+        raise InputError("normals must be non-zero vectors")
+    n = n / length[:, None]
+    e = np.cross(n[0], n[1])
+    if np.linalg.norm(e) < 1e-9:
+        raise InputError("the two planes are parallel: no line of intersection")
+    e /= np.linalg.norm(e)
+    if W @ e < 0:
+        e = -e
+    drive = float(W @ e)
+    w_perp = W - drive * e
+    N = np.linalg.lstsq(n.T, -w_perp, rcond=None)[0]
+    if np.any(N < 0):
+        k = int(np.argmin(N))
+        raise InputError(
+            f"the wedge leaves plane {k + 1} (normal force {N[k]:.4g} N < 0): it does not "
+            "slide on both planes"
+        )
+    if drive <= 0:
+        return float("inf")
+    return float((c @ A + N @ np.tan(np.radians(phi))) / drive)

@@ -4,7 +4,8 @@
   monitored point, over the steps of a solve (3DEC's ``history``);
 - :func:`section`: the contacts cut by a plane, coloured by the state of
   their points (stick, slip, open), over the block outlines;
-- :func:`convergence`: the Newton residual of every iteration of every step.
+- :func:`convergence`: the Newton residual of every iteration of every step;
+- :func:`safety`: the trials of a factor-of-safety search and its mechanism.
 
 matplotlib is imported inside the functions, so ``import ffdem`` works
 without it (``pip install 'ffdem[report]'`` installs it). Each function draws
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .analyses.result import Result
+from .analyses.safety import SafetyResult
 from .errors import InputError
 from .geometry.faces import FaceSet, FloatArray
 from .io.fields import block_motion, point_results
@@ -510,3 +512,107 @@ def section(
             borderaxespad=0.0,
         )
     return ax
+
+
+def safety(result: Any, model: Model | None = None, axes: Any = None) -> Any:
+    """Plot the trials of :func:`ffdem.factor_of_safety` and, with the model, its mechanism.
+
+    Left: every trial's load factor λ against its F (LP trials: the collapse
+    factor of the model's loads with the strengths divided by F, drawn at the
+    top edge where unbounded; incremental trials: 1 when the full loads were
+    carried, the collapse load factor when not), marked by outcome (stable,
+    collapse, failed) and route, with λ = 1, the bracket and the factor.
+    Right (with ``model``): the LP mechanism at the collapsed end, block
+    velocities as arrows at the centroids, projected on the vertical plane
+    across which the mechanism moves most.
+
+    Parameters
+    ----------
+    result : SafetyResult
+    model : Model, optional
+        The model the factor was computed for (its centroids place the arrows).
+    axes : sequence of matplotlib Axes, optional
+        One (trials only) or two axes to draw into; default a new figure.
+
+    Returns
+    -------
+    list of matplotlib.axes.Axes
+    """
+    if not isinstance(result, SafetyResult):
+        raise InputError(f"result must be a SafetyResult, got {type(result).__name__}")
+    panels = 1 if model is None else 2
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(1, panels, figsize=(5.5 * panels, 4), layout="constrained")
+        axes = [ax] if panels == 1 else list(ax)
+    axes = list(np.atleast_1d(axes))
+    _safety_trials(result, axes[0])
+    if model is not None and len(axes) > 1:
+        _safety_mechanism(result, model, axes[1])
+    return axes
+
+
+def _safety_trials(result: Any, ax: Any) -> None:
+    """F against λ of every trial, by outcome and route."""
+    lam = np.array([t.load_factor for t in result.trials], dtype=float)
+    finite = lam[np.isfinite(lam)]
+    top = max(2.0, 1.1 * float(finite.max(initial=1.0)))
+    style = {"stable": ("#2c7bb6", "o"), "collapse": ("#d7191c", "X"), "failed": ("0.5", "^")}
+    for outcome, (colour, marker) in style.items():
+        for route, fill in (("limit", colour), ("incremental", "none")):
+            sel = [
+                i for i, t in enumerate(result.trials) if t.outcome == outcome and t.route == route
+            ]
+            if not sel:
+                continue
+            y = np.where(np.isfinite(lam[sel]), lam[sel], top)
+            y = np.where(np.isnan(y), 0.0, y)
+            ax.scatter(
+                [result.trials[i].factor for i in sel], y, marker=marker, s=36,
+                facecolors=fill, edgecolors=colour, label=f"{route}: {outcome}",
+            )  # fmt: skip
+    lo, hi = result.bracket
+    ax.axhline(1.0, color="0.3", lw=0.8, ls="--")
+    if np.isfinite(hi) and lo > 0:
+        ax.axvspan(lo, hi, color="0.85", zorder=0)
+    if np.isfinite(result.factor) and result.factor > 0:
+        ax.axvline(result.factor, color="k", lw=1.0)
+        ax.annotate(f"F = {result.factor:.4g}", (result.factor, top), textcoords="offset points",
+                    xytext=(4, -12), fontsize=9)  # fmt: skip
+    ax.set_ylim(0.0, 1.05 * top)
+    ax.set_xlabel("strength reduction factor F [–]")
+    ax.set_ylabel("load factor λ of the model's loads [–]")
+    ax.set_title(f"factor of safety ({result.method}): "
+                 + ("certified" if result.certified else "not certified"), fontsize=10)  # fmt: skip
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+
+
+def _safety_mechanism(result: Any, model: Model, ax: Any) -> None:
+    """The mechanism's block velocities at the centroids, in the plane where they are largest."""
+    x = model.system.centroids
+    v = np.asarray(result.mechanism)[:, :3]
+    if v.shape[0] != x.shape[0]:
+        raise InputError(
+            f"the mechanism has {v.shape[0]} blocks, the model {x.shape[0]}: not its model"
+        )
+    horizontal = 0 if np.abs(v[:, 0]).sum() >= np.abs(v[:, 1]).sum() else 1
+    axis = (horizontal, 2)
+    names = ("x", "y", "z")
+    ax.scatter(x[:, axis[0]], x[:, axis[1]], s=8, color="0.6")
+    moving = np.linalg.norm(v, axis=1) > 1e-6
+    if moving.any():
+        span = float(np.ptp(x[:, list(axis)], axis=0).max()) or 1.0
+        ax.quiver(
+            x[moving, axis[0]], x[moving, axis[1]], v[moving, axis[0]], v[moving, axis[1]],
+            angles="xy", scale_units="xy", scale=4.0 / span, color="#d7191c", width=0.004,
+        )  # fmt: skip
+    else:
+        ax.text(0.5, 0.5, "no mechanism (no collapsed LP trial)", transform=ax.transAxes,
+                ha="center", va="center", fontsize=9)  # fmt: skip
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(f"{names[axis[0]]} [m]")
+    ax.set_ylabel(f"{names[axis[1]]} [m]")
+    ax.set_title(f"LP mechanism at F = {result.bracket[1]:.4g} (block velocities)", fontsize=10)
+    ax.grid(True, alpha=0.3)

@@ -2,6 +2,7 @@
 
 from .limit import LimitInfeasibleError, LimitResult, limit_analysis
 from .result import Result
+from .safety import SafetyResult, factor_of_safety
 from .static import solve
 from .supports import plan_supports, remove_mean_rigid_motion, rigid_modes
 
@@ -9,6 +10,8 @@ __all__ = [
     "LimitInfeasibleError",
     "LimitResult",
     "Result",
+    "SafetyResult",
+    "factor_of_safety",
     "limit_analysis",
     "plan_supports",
     "remove_mean_rigid_motion",
