@@ -14,8 +14,9 @@ block sliding on one plane and for a wedge on two (the limit-equilibrium
 ratio ``1/λ = (F · driving − friction) / cohesion``), so one secant step is
 exact there. The step is the Illinois variant of regula falsi (the weight of
 an end kept twice in a row is halved), kept a little inside the bracket so
-that each trial shrinks it, and replaced by bisection whenever two steps have
-not halved the bracket, the estimate falls outside it, or the values are
+that each trial shrinks it (an estimate just outside is moved in), and replaced
+by bisection whenever three steps have not halved the bracket, the estimate
+falls far outside it, or the values are
 missing (λ = 0: a homogeneous program of joints without cohesion; a stable
 incremental trial, which only says that λ ≥ 1).
 """
@@ -215,6 +216,7 @@ def _refine(s: Search, run: Run, tol: float, budget: int) -> None:
     widths: list[float] = []
     failures = 0
     failed_at: float | None = None
+    last_kind = ""
     while True:
         assert s.lo is not None and s.hi is not None
         lo, hi = s.lo.factor, s.hi.factor
@@ -225,20 +227,25 @@ def _refine(s: Search, run: Run, tol: float, budget: int) -> None:
             s.reason = "max trials"
             return
         widths.append(hi - lo)
-        slow = len(widths) >= 3 and widths[-1] > 0.5 * widths[-3]
-        est = None if (slow or failed_at is not None) else _estimate(s, weight)
+        slow = len(widths) >= 4 and widths[-1] > 0.5 * widths[-4]
+        est, kind = (None, "") if (slow or failed_at is not None) else _estimate(s, weight)
+        if kind == "one-sided" and last_kind == "one-sided":
+            est = None  # λ ∝ 1/F from one end is rough (friction): never twice in a row
+        margin = 0.0 if kind == "one-sided" else 0.1 * (hi - lo)
         if failed_at is not None:  # bisect the larger piece around the failed point
             f = (
                 0.5 * (lo + failed_at)
                 if failed_at - lo > hi - failed_at
                 else 0.5 * (failed_at + hi)
             )
-        elif est is None or not lo < est < hi:
-            f = 0.5 * (lo + hi)
+        elif est is None or not lo - margin < est < hi + margin:
+            f = 0.5 * (lo + hi)  # no estimate, or one outside the bracket
             widths.clear()
+            kind = "bisection"
         else:
             d = min(0.25 * (hi - lo), 0.4 * tol * hi)
             f = min(max(est, lo + d), hi - d)
+        last_kind = kind
         t, extra = run(f)
         s.add(t, extra)
         if t.outcome == "failed":
@@ -257,16 +264,17 @@ def _refine(s: Search, run: Run, tol: float, budget: int) -> None:
             weight = {"lo": 1.0, "hi": 1.0}
 
 
-def _estimate(s: Search, weight: dict[str, float]) -> float | None:
-    """Root of h: regula falsi between the ends, else the secant of the two informative
-    trials nearest the bracket, else 1/λ ∝ F from the collapsed end."""
+def _estimate(s: Search, weight: dict[str, float]) -> tuple[float | None, str]:
+    """Root of h and how it was found: regula falsi between the ends (``"two-sided"``),
+    else the secant of the two informative trials nearest the bracket (``"secant"``),
+    else 1/λ ∝ F from one end (``"one-sided"``)."""
     assert s.lo is not None and s.hi is not None
     hl, hh = s.lo.h, s.hi.h
     if hl is not None and hh is not None:
         hl, hh = hl * weight["lo"], hh * weight["hi"]
         if not hl <= 0 < hh:
-            return None
-        return s.lo.factor + (s.hi.factor - s.lo.factor) * (-hl) / (hh - hl)
+            return None, ""
+        return s.lo.factor + (s.hi.factor - s.lo.factor) * (-hl) / (hh - hl), "two-sided"
     mid = 0.5 * (s.lo.factor + s.hi.factor)
     known = sorted((t for t in s.trials if t.h is not None), key=lambda t: abs(t.factor - mid))
     if len(known) >= 2 and known[0].factor != known[1].factor:
@@ -274,7 +282,9 @@ def _estimate(s: Search, weight: dict[str, float]) -> float | None:
         ha, hb = a.h, b.h
         assert ha is not None and hb is not None
         if ha != hb:
-            return a.factor - ha * (b.factor - a.factor) / (hb - ha)
+            return a.factor - ha * (b.factor - a.factor) / (hb - ha), "secant"
     if hh is not None:
-        return s.hi.factor / (1.0 + hh)
-    return None
+        return s.hi.factor / (1.0 + hh), "one-sided"
+    if hl is not None and hl > -1.0:
+        return s.lo.factor / (1.0 + hl), "one-sided"
+    return None, ""
