@@ -138,7 +138,7 @@ class SafetyOptions:
         return cls(**keywords)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SafetyResult:
     """The answer of :func:`factor_of_safety`.
 
