@@ -167,7 +167,8 @@ class SafetyResult:
     info : dict
         ``reduced`` (strengths), ``contacts_reduced`` (count), ``flow`` (the
         LP's rule), ``lp_solves``, ``tol_met``, ``reason`` (why each search
-        stopped), and for ``"both"`` ``limit_factor`` and ``agree``.
+        stopped), for ``"both"`` ``limit_factor`` and ``agree``, and for
+        ``"incremental"`` ``mechanism`` (the F of the LP that gave it).
     """
 
     factor: float
@@ -183,13 +184,14 @@ class SafetyResult:
         lo, hi = self.bracket
         counts = {o: sum(t.outcome == o for t in self.trials) for o in ("stable", "collapse")}
         failed = sum(t.outcome == "failed" for t in self.trials)
+        n = int(self.info.get("contacts_reduced", 0))
         lines = [
             f"<SafetyResult: F = {self.factor:.5g} ({self.method}), bracket [{lo:.5g}, {hi:.5g}], "
             + ("certified" if self.certified else "NOT certified"),
             f"  {len(self.trials)} trials: {counts['stable']} stable, {counts['collapse']} "
             f"collapsed, {failed} failed; {self.timings.get('total', 0.0):.3g} s",
-            f"  reduced: {', '.join(self.info.get('reduced', ()))} on "
-            f"{self.info.get('contacts_reduced', 0)} contacts",
+            f"  reduced: {', '.join(self.info.get('reduced', ()))} on {n} contact"
+            + ("" if n == 1 else "s"),
         ]
         if "flow" in self.info:
             lines.append(f"  LP flow: {self.info['flow']}")
@@ -244,6 +246,11 @@ def _check_solve_options(opts: SafetyOptions) -> None:
     kw = dict(opts.solve_options)
     if "steps" in kw:
         raise InputError("solve_options: give the load steps as steps=, not in solve_options")
+    staged = sorted({"initial", "checkpoint", "resume"} & set(kw))
+    if staged:
+        raise InputError(
+            f"solve_options: {staged} do not apply: every trial is its own solve from zero"
+        )
     method, tol = kw.pop("method", "auto"), kw.pop("tol", 1e-8)
     spec, rest = parse_method(method, kw)
     check_common_args(opts.steps, tol)
@@ -297,13 +304,12 @@ def _incremental_runner(red: _Reducer, opts: SafetyOptions) -> Callable[..., Any
             return Trial(f, "incremental", "stable", 1.0, time.perf_counter() - t0), None
         except ConvergenceError as exc:
             dt = time.perf_counter() - t0
-            br = exc.bracket
-            if exc.collapse and br is not None:
-                lam = 0.5 * (br[0] + br[1])
+            br, r = exc.bracket, exc.result
+            last = np.nan if r is None else float(r.load_factor)
+            if exc.collapse:  # certified: the only way a trial collapses
+                lam = last if br is None else 0.5 * (br[0] + br[1])
                 return Trial(f, "incremental", "collapse", lam, dt, str(exc)), None
-            r = exc.result
-            lam = np.nan if r is None else float(r.load_factor)
-            return Trial(f, "incremental", "failed", lam, dt, str(exc)), None
+            return Trial(f, "incremental", "failed", last, dt, str(exc)), None
         except SolverError as exc:  # a mechanism, a failed linear solve: no statement
             dt = time.perf_counter() - t0
             return Trial(
@@ -369,6 +375,11 @@ def factor_of_safety(model: Model, method: str = "limit", **options: Any) -> Saf
         )
     if method != "limit":
         _check_solve_options(opts)
+        if model.has_initial_stress:
+            raise InputError(
+                "the incremental route solves Mohr–Coulomb joints, which ffdem.solve does not "
+                "take with an initial stress yet; use method='limit'"
+            )
     selected = _selection(model, opts)
     red = _Reducer(model, selected, opts.reduce)
     stats: dict[str, Any] = {"lp_solves": 0, "flows": set(), "converged": True}
@@ -394,6 +405,8 @@ def factor_of_safety(model: Model, method: str = "limit", **options: Any) -> Saf
         info["flow"] = "; ".join(sorted(stats["flows"]))
         info["flow_converged"] = stats["converged"]
     info["lp_solves"] = stats["lp_solves"]
+    if "mechanism" in stats:
+        info["mechanism"] = stats["mechanism"]
     n = model.system.n_blocks
     lo = final.lo.factor if final.lo is not None else 0.0
     hi = final.hi.factor if final.hi is not None else np.inf
@@ -442,6 +455,7 @@ def _lp_mechanism(red: _Reducer, opts: SafetyOptions, s: Search, stats: dict[str
     except SolverError:
         return None
     stats["lp_solves"] += t.lp_solves
+    stats["mechanism"] = f"one LP at F = {s.hi.factor:.6g} (λ = {t.load_factor:.4g})"
     return t.result.mechanism
 
 

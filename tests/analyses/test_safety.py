@@ -241,6 +241,11 @@ def _model(law, loads: bool = True) -> ffdem.Model:
         (lambda: incline()[0], {"solve_options": {"maxiterr": 3}, "method": "both"}, "maxiter"),
         (lambda: incline()[0], {"solve_options": {"steps": 3}, "method": "incremental"}, "steps="),
         (
+            lambda: incline()[0],
+            {"solve_options": {"initial": None}, "method": "incremental"},
+            "from zero",
+        ),
+        (
             lambda: _model(ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=30.0), loads=False),
             {},
             "no loads",
