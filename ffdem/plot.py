@@ -586,7 +586,7 @@ def _safety_trials(result: Any, ax: Any) -> None:
     ax.set_title(f"factor of safety ({result.method}): "
                  + ("certified" if result.certified else "not certified"), fontsize=10)  # fmt: skip
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="best")
 
 
 def _safety_mechanism(result: Any, model: Model, ax: Any) -> None:
@@ -602,17 +602,25 @@ def _safety_mechanism(result: Any, model: Model, ax: Any) -> None:
     names = ("x", "y", "z")
     ax.scatter(x[:, axis[0]], x[:, axis[1]], s=8, color="0.6")
     moving = np.linalg.norm(v, axis=1) > 1e-6
+    span = float(np.ptp(x[:, list(axis)], axis=0).max()) or 1.0
+    length = 0.12 * span  # the fastest block's arrow (unit speed), m on the figure
     if moving.any():
-        span = float(np.ptp(x[:, list(axis)], axis=0).max()) or 1.0
+        tips = x[:, list(axis)] + length * v[:, list(axis)]
+        both = np.concatenate([x[:, list(axis)], tips])
+        pad = 0.05 * span
+        ax.set_xlim(both[:, 0].min() - pad, both[:, 0].max() + pad)
+        ax.set_ylim(both[:, 1].min() - pad, both[:, 1].max() + pad)
         ax.quiver(
             x[moving, axis[0]], x[moving, axis[1]], v[moving, axis[0]], v[moving, axis[1]],
-            angles="xy", scale_units="xy", scale=4.0 / span, color="#d7191c", width=0.004,
+            angles="xy", scale_units="xy", scale=1.0 / length, color="#d7191c", width=0.004,
         )  # fmt: skip
     else:
         ax.text(0.5, 0.5, "no mechanism (no collapsed LP trial)", transform=ax.transAxes,
                 ha="center", va="center", fontsize=9)  # fmt: skip
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel(f"{names[axis[0]]} [m]")
     ax.set_ylabel(f"{names[axis[1]]} [m]")
-    ax.set_title(f"LP mechanism at F = {result.bracket[1]:.4g} (block velocities)", fontsize=10)
+    at = result.info.get("mechanism_factor")
+    where = "" if at is None else f" at F = {at:.4g}"
+    ax.set_title(f"LP mechanism{where} (block velocities)", fontsize=10)
     ax.grid(True, alpha=0.3)

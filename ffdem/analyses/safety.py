@@ -167,8 +167,9 @@ class SafetyResult:
     info : dict
         ``reduced`` (strengths), ``contacts_reduced`` (count), ``flow`` (the
         LP's rule), ``lp_solves``, ``tol_met``, ``reason`` (why each search
-        stopped), for ``"both"`` ``limit_factor`` and ``agree``, and for
-        ``"incremental"`` ``mechanism`` (the F of the LP that gave it).
+        stopped), ``mechanism_factor`` (the F of the LP that gave
+        ``mechanism``), for ``"both"`` ``limit_factor`` and ``agree``, and for
+        ``"incremental"`` ``mechanism`` (that LP's λ).
     """
 
     factor: float
@@ -391,10 +392,14 @@ def factor_of_safety(model: Model, method: str = "limit", **options: Any) -> Saf
         s = search(_incremental_runner(red, opts), opts.start, opts.tol, opts.max_trials)
         final = _finish_search(s, "incremental", info)
         mech = _lp_mechanism(red, opts, s, stats)
+        if mech is not None and s.hi is not None:
+            info["mechanism_factor"] = s.hi.factor
     else:
         s = search(_lp_runner(red, opts, stats), opts.start, opts.tol, opts.max_trials)
         final = _finish_search(s, "limit", info)
         mech = s.hi_extra
+        if s.hi is not None:
+            info["mechanism_factor"] = s.hi.factor
         if method == "both":
             final, factor, checked = _check(red, opts, s, info)
     trials = tuple(final.trials)
@@ -424,7 +429,7 @@ def factor_of_safety(model: Model, method: str = "limit", **options: Any) -> Saf
     )
 
 
-def _finish_search(s: Search, route: str, info: dict[str, Any]) -> Search:
+def _finish_search(s: Search, route: str, info: dict[str, Any], stacklevel: int = 3) -> Search:
     """Raise where failures left no bracket; warn where the bracket misses tol."""
     info.setdefault("reason", {})[route] = s.reason
     info["tol_met"] = s.tol_met
@@ -441,7 +446,7 @@ def _finish_search(s: Search, route: str, info: dict[str, Any]) -> Search:
             f"factor_of_safety ({route}): the search stopped ({s.reason}) with the bracket "
             f"[{s.lo.factor:.6g}, {s.hi.factor:.6g}], wider than tol",
             AccuracyWarning,
-            stacklevel=3,
+            stacklevel=stacklevel,
         )
     return s
 
@@ -500,6 +505,6 @@ def _check(
             UserWarning,
             stacklevel=3,
         )
-    _finish_search(inc, "incremental", info)
+    _finish_search(inc, "incremental", info, stacklevel=4)
     inc.trials = lp.trials + inc.trials
     return inc, None, True

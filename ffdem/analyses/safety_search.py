@@ -28,6 +28,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 __all__ = ["F_MAX", "F_MIN", "OUTCOMES", "Search", "Trial", "search"]
 
 #: Outcomes of a trial.
@@ -232,12 +234,8 @@ def _refine(s: Search, run: Run, tol: float, budget: int) -> None:
         if kind == "one-sided" and last_kind == "one-sided":
             est = None  # λ ∝ 1/F from one end is rough (friction): never twice in a row
         margin = 0.0 if kind == "one-sided" else 0.1 * (hi - lo)
-        if failed_at is not None:  # bisect the larger piece around the failed point
-            f = (
-                0.5 * (lo + failed_at)
-                if failed_at - lo > hi - failed_at
-                else 0.5 * (failed_at + hi)
-            )
+        if failed_at is not None:  # moved off the failed point just below
+            f = failed_at
         elif est is None or not lo - margin < est < hi + margin:
             f = 0.5 * (lo + hi)  # no estimate, or one outside the bracket
             widths.clear()
@@ -245,6 +243,9 @@ def _refine(s: Search, run: Run, tol: float, budget: int) -> None:
         else:
             d = min(0.25 * (hi - lo), 0.4 * tol * hi)
             f = min(max(est, lo + d), hi - d)
+        f = _away_from_failures(
+            f, [t.factor for t in s.trials if t.outcome == "failed"], lo, hi, tol
+        )
         last_kind = kind
         t, extra = run(f)
         s.add(t, extra)
@@ -262,6 +263,17 @@ def _refine(s: Search, run: Run, tol: float, budget: int) -> None:
             weight[side] *= 0.5
         else:
             weight = {"lo": 1.0, "hi": 1.0}
+
+
+def _away_from_failures(f: float, failed: list[float], lo: float, hi: float, tol: float) -> float:
+    """``f``, or, where a trial failed within ``tol / 4`` of it, the middle of the largest gap
+    between the bracket's ends and the failed trials inside it (none is tried twice)."""
+    inside = sorted(p for p in failed if lo < p < hi)
+    if not any(abs(p - f) <= 0.25 * tol * hi for p in inside):
+        return f
+    ends = [lo, *inside, hi]
+    k = int(np.argmax(np.diff(ends)))
+    return 0.5 * (ends[k] + ends[k + 1])
 
 
 def _estimate(s: Search, weight: dict[str, float]) -> tuple[float | None, str]:

@@ -106,11 +106,11 @@ def slope_system(width: float = 1.0) -> ffdem.BlockSystem:
     return ffdem.cut_blocks((verts, faces), sets)
 
 
-def jointed_slope(phi: float = 40.0, c: float = 3e4, psi: float | None = None) -> ffdem.Model:
+def jointed_slope(phi: float = 35.0, c: float = 1e4, psi: float | None = None) -> ffdem.Model:
     """Case 3: the jointed slope under its weight, base row fixed."""
     s = slope_system()
     m = ffdem.Model(s, _mc(phi, c, psi, kn=1e10))
-    m.fix(s.centroids[:, 2] < 1.0)
+    m.fix((s.centroids[:, 2] < 1.0) | (s.centroids[:, 0] < 1.0))  # base row and back wall
     m.add_gravity(RHO)
     return m
 

@@ -80,12 +80,14 @@ def test_lp_load_factor_falls_as_F_grows() -> None:
     every stable trial of a search lies below every collapsed one."""
     m = jointed_slope()
     lam = []
-    for F in (0.9, 1.2, 1.5, 1.8, 2.4):
+    for F in (0.9, 1.2, 1.5, 1.6, 1.8, 2.4):
         trial = m.__class__(m.system, reduce_law(m.laws[0], F))
         trial.fix(m.fixed.any(axis=1))
         trial.add_loads_from(m)
         lam.append(lp_trial(trial).load_factor)
-    assert np.all(np.diff(lam) < 0), lam
+    assert all(a >= b for a, b in zip(lam[:-1], lam[1:], strict=True)), lam  # inf: unbounded
+    finite = np.array([x for x in lam if np.isfinite(x)])
+    assert len(finite) >= 3 and np.all(np.diff(finite) < 0), lam
     r = ffdem.factor_of_safety(m, "limit")
     stable = [t.factor for t in r.trials if t.outcome == "stable"]
     collapsed = [t.factor for t in r.trials if t.outcome == "collapse"]
@@ -111,7 +113,8 @@ def test_jointed_slope_lp_and_incremental_agree() -> None:
 
 def test_reducing_one_joint_set_never_lowers_F() -> None:
     """Per joint set: the other set keeps its strength, so F is at least that of both sets
-    reduced; joint_sets=[k] is the contact mask of set k."""
+    reduced; joint_sets=[k] is the contact mask of set k. The slope slides on its bedding
+    (set 0, dipping 30° out of the face): the cross joints (set 1) alone never let it go."""
     m = jointed_slope()
     tags = m.system.contact_data["joint_set"]
     everything = ffdem.factor_of_safety(m, "limit").factor
@@ -121,7 +124,8 @@ def test_reducing_one_joint_set_never_lowers_F() -> None:
         assert by_set.factor == by_mask.factor
         assert by_set.info["contacts_reduced"] == int(np.sum(tags == k))
         assert by_set.factor >= everything * (1 - 1e-3)
-    assert ffdem.factor_of_safety(m, "limit", joint_sets=[0]).factor > 1.5 * everything
+        if k == 1:
+            assert by_set.factor == np.inf and not by_set.certified
 
 
 def test_the_users_model_is_not_changed() -> None:
