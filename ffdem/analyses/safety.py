@@ -41,6 +41,7 @@ from ..laws.reduction import PARTS, check_parts, has_strength, reduced_groups
 from ..model import Model, as_index, law_text
 from ..solvers.registry import parse_method
 from .common import check_common_args
+from .limit_solvers import LimitInfeasibleError
 from .options import parse_analysis_options
 from .safety_lp import lp_trial
 from .safety_search import Search, Trial, search
@@ -284,6 +285,11 @@ def _lp_runner(red: _Reducer, opts: SafetyOptions, stats: dict[str, Any]) -> Cal
         t0 = time.perf_counter()
         try:
             t = lp_trial(red.at(f), flow=opts.flow, solver=opts.solver)
+        except LimitInfeasibleError as exc:
+            # No equilibrium at any λ: the loads held at λ = 1 (water, a dead load,
+            # included) cannot be carried with these strengths, a collapse.
+            dt = time.perf_counter() - t0
+            return Trial(f, "limit", "collapse", 0.0, dt, f"infeasible: {exc}"), None
         except SolverError as exc:  # an LP that failed decides nothing
             dt = time.perf_counter() - t0
             return Trial(f, "limit", "failed", np.nan, dt, f"{type(exc).__name__}: {exc}"), None

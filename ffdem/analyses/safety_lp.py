@@ -34,6 +34,7 @@ factor of safety; both are a standard heuristic, not a bound theorem
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -42,7 +43,7 @@ import numpy as np
 
 from ..errors import SolverError
 from ..model import Model
-from .limit import LimitResult, _package, _program, limit_analysis
+from .limit import LimitResult, _package, _program, limit_analysis, load_split
 from .limit_solvers import _cone_rows, _conic, _cutting_planes, _pick_solver, _solve_lp
 
 __all__ = ["LPTrial", "lp_trial", "non_associative"]
@@ -125,13 +126,47 @@ def lp_trial(
     assoc = limit_analysis(model, solver=solver, cone_tol=cone_tol)
     lam_a = float(assoc.load_factor)
     if flow == "associative" or not non_associative(model):
-        return LPTrial(lam_a, assoc, "associative", assoc.iterations, True, lam_a)
-    if not assoc.unbounded and lam_a < 1.0:
+        trial = LPTrial(lam_a, assoc, "associative", assoc.iterations, True, lam_a)
+    elif not assoc.unbounded and lam_a < 1.0:
         # Collapsed already: dilation below friction never strengthens. The frozen
         # iteration would only refine a value below 1 (and is ill-posed near λ = 0).
         flow_a = "associative (its λ < 1 bounds ψ < φ)"
-        return LPTrial(lam_a, assoc, flow_a, assoc.iterations, True, lam_a)
-    return _frozen(model, assoc, solver, cone_tol, max_flow_iterations)
+        trial = LPTrial(lam_a, assoc, flow_a, assoc.iterations, True, lam_a)
+    else:
+        trial = _frozen(model, assoc, solver, cone_tol, max_flow_iterations)
+    if model.water is None or not trial.load_factor >= 1.0:
+        return trial
+    return _with_water(model, trial, solver, cone_tol)
+
+
+def _with_water(model: Model, trial: LPTrial, solver: str, cone_tol: float) -> LPTrial:
+    """The trial's λ where the held water (a dead load) makes λ = 1 infeasible from below.
+
+    The program scales the loads other than the water by λ. With water held,
+    the λ that can be carried form an interval [λ_lo, λ_hi] (the program is
+    convex in λ), and more weight can be what holds a block down against its
+    uplift: λ_hi ≥ 1 alone does not say that λ = 1 stands (a block on an
+    incline with uplift has λ_hi = ∞ once tan φ_F ≥ tan α, whatever the uplift).
+    λ_lo comes from a second program, all loads held and the others taken away
+    by λ′: λ_lo = 1 − λ′_max. The trial stands when λ_lo ≤ 1 ≤ λ_hi; its margin,
+    for the search on F, is 1 / λ_lo where λ_lo > 1 (a collapse).
+
+    Raises
+    ------
+    LimitInfeasibleError
+        No λ ≤ 1 can be carried (a collapse; the caller counts it so).
+    """
+    live, _ = load_split(model, None)
+    down = copy.copy(model)  # shallow: only loads and water are replaced
+    down.water, down.loads = None, -live
+    held = copy.copy(model)
+    held.water, held.loads = None, np.array(model.loads, dtype=float)
+    res = limit_analysis(down, held, solver=solver, cone_tol=cone_tol)
+    lam_lo = -np.inf if res.unbounded else 1.0 - float(res.load_factor)
+    if lam_lo <= 1.0:
+        return trial
+    return replace(trial, load_factor=1.0 / lam_lo, result=res,
+                   lp_solves=trial.lp_solves + res.iterations)  # fmt: skip
 
 
 def _oscillates(lams: list[float]) -> bool:

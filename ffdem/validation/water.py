@@ -172,7 +172,8 @@ def incline(
         if deformable:
             m.set_deformable([1], E=3e10, nu=0.2)
         m.add_gravity(rho, g=(G * np.sin(a), 0.0, -G * np.cos(a)))
-        m.set_water(pressure=U / A, contacts=[0])  # a uniform uplift on the base only
+        if U > 0:
+            m.set_water(pressure=U / A, contacts=[0])  # a uniform uplift on the base only
         return m
 
     exact = ((W * np.cos(a) - U) * tan + c * A - W * np.sin(a)) / H
@@ -503,6 +504,50 @@ def hoek_bray_factor(hb: HoekBray | None = None) -> dict[str, float]:
     return {"F": float(F), "margin": float(r.load_factor * case.closed["P"] / case.closed["W"])}
 
 
+def safety_cases(quick: bool) -> list[tuple[str, Callable[[], ffdem.Model], float]]:
+    """(name, model, closed-form F) for ``factor_of_safety`` with water held.
+
+    - Block on an incline (α = 25°, φ = 35°) with uplift U on its base:
+      F = ((W cos α − U) tan φ + c A) / (W sin α), with c = 0 and c = 5 kPa.
+    - The gravity dam under a full reservoir with the linear uplift:
+      F = ((W − U) tan φ + c B) / T.
+    - Hoek and Bray's plane failure with water in the tension crack and on the
+      sliding plane (its F from the closed form of :class:`HoekBray`).
+    """
+    out = []
+    for c in (0.0, 5e3):
+        case = incline(alpha=25.0, phi=35.0, c=c, uplift=0.3)
+        W, U, a = case.closed["W"], case.closed["U"], np.radians(25.0)
+        F = ((W * np.cos(a) - U) * np.tan(np.radians(35.0)) + 2.0 * c) / (W * np.sin(a))
+        out.append((f"incline α = 25°, φ = 35°, c = {c:g} Pa, U = 0.3 W", case.dead, float(F)))
+    d = Dam()
+    out.append(("gravity dam, full reservoir, linear uplift", d.dead, float(d.closed()["F"])))
+    if not quick:
+        hb = HoekBray(water=5.0)
+        out.append(("Hoek–Bray plane, z_w = 5 m", hb.dead, float(hb.closed()["F"])))
+    return out
+
+
+def run_safety(quick: bool = False) -> list[dict[str, Any]]:
+    """``factor_of_safety`` by the LP and by Newton against the closed forms."""
+    rows = []
+    for name, make, exact in safety_cases(quick):
+        row: dict[str, Any] = {"case": name, "exact": exact}
+        for method in ("limit", "incremental"):
+            t0 = time.perf_counter()
+            r = ffdem.factor_of_safety(make(), method=method)
+            row[method] = {
+                "factor": float(r.factor),
+                "error": float(r.factor / exact - 1.0),
+                "bracket": [float(b) for b in r.bracket],
+                "certified": bool(r.certified),
+                "trials": len(r.trials),
+                "time": time.perf_counter() - t0,
+            }
+        rows.append(row)
+    return rows
+
+
 def cases(quick: bool) -> list[Case]:
     """The closed-form cases; ``quick``: one of each kind (what the tests run)."""
     if quick:
@@ -537,6 +582,7 @@ def run_all(quick: bool = False) -> dict[str, Any]:
         "rows": rows,
         "filling": filling(),
         "hoek_bray_factor": hoek_bray_factor(),
+        "safety": run_safety(quick),
     }
 
 
@@ -576,7 +622,18 @@ def report(metrics: dict[str, Any]) -> str:
         f"F = {hb['F']:.6g}; with tan φ and c divided by F the LP leaves λ P / W = "
         f"{hb['margin']:+.1e}.",
         "",
+        "## Factor of safety with the water held (`ffdem.factor_of_safety`)",
+        "",
+        "| case | closed-form F | limit (error, trials) | incremental (error, trials) |",
+        "|---|---|---|---|",
     ]
+    for r in metrics.get("safety", []):
+        cells = [
+            f"{r[m]['factor']:.6g} ({r[m]['error']:+.1e}, {r[m]['trials']})"
+            for m in ("limit", "incremental")
+        ]
+        lines.append(f"| {r['case']} | {r['exact']:.6g} | {cells[0]} | {cells[1]} |")
+    lines.append("")
     return "\n".join(lines)
 
 
