@@ -25,6 +25,9 @@ validate: setup
 	$(PY) -m ffdem.validation.nonlinear --n 25 --out validation/report/nonlinear
 	$(PY) -m ffdem.validation.hardcases --out validation/report/hardcases
 	$(PY) -m ffdem.validation.arches --json validation/report/hardcases/arches.json > validation/report/hardcases/arches.txt && cat validation/report/hardcases/arches.txt
+	$(PY) -m ffdem.validation.water --out validation/report/water
+	$(PY) -m ffdem.validation.safety --out validation/report/safety
+	$(PY) -m ffdem.validation.tunnel --out validation/report/tunnel
 
 bench: setup
 	$(PY) -m ffdem.benchmarks.bench_direct

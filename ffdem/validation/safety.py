@@ -115,6 +115,54 @@ def jointed_slope(phi: float = 35.0, c: float = 1e4, psi: float | None = None) -
     return m
 
 
+#: The phreatic surface of the wet slope: from z = 5 m at the back (x = 0) down to
+#: z = 1 m at the toe (x = 8 m), m.
+WATER_BACK, WATER_TOE = 5.0, 1.0
+
+
+def water_table(xy: np.ndarray) -> np.ndarray:
+    """Height (m) of the sloping water table at plan points ``xy`` (k, 2)."""
+    return WATER_BACK + (WATER_TOE - WATER_BACK) * np.asarray(xy)[:, 0] / 8.0
+
+
+def wet_slope() -> ffdem.Model:
+    """Case 4: the jointed slope with the sloping water table of :func:`water_table`
+    (hydrostatic below it, γ_w = 9810 N/m³, in every joint and on the faces)."""
+    m = jointed_slope()
+    m.set_water(level=lambda x, y: water_table(np.column_stack([x, y])))
+    return m
+
+
+def wet_case(quick: bool, out: Path | None = None) -> dict[str, Any]:
+    """The slope dry and with its water table: F by both routes, the trials' figure
+    and the pressures for ParaView (``out``)."""
+    wet = wet_slope()
+    res: dict[str, Any] = {"case": "jointed slope, sloping water table (z = 5 m to 1 m)"}
+    lp = ffdem.factor_of_safety(wet, "limit")
+    res["limit"] = _row(lp)
+    if quick:
+        both = ffdem.factor_of_safety(wet, "both", check=ROUTES_TOL)
+        res["both"], res["agree"] = _row(both), bool(both.info.get("agree"))
+    else:
+        inc = ffdem.factor_of_safety(wet, "incremental")
+        res["incremental"] = _row(inc)
+        res["difference"] = inc.factor / lp.factor - 1.0
+        res["agree"] = abs(res["difference"]) <= ROUTES_TOL
+    if out is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from ffdem import plot
+
+        axes = plot.safety(lp, wet)
+        axes[0].figure.savefig(out / "wet_slope_trials.png", dpi=120, bbox_inches="tight")
+        state = ffdem.solve(wet, steps=5)  # the slope as it stands, F = 1
+        ffdem.write_vtu(out / "wet_slope", wet, state)
+        res["files"] = ["wet_slope_trials.png", "wet_slope.vtu", "wet_slope_contacts.vtu",
+                        "wet_slope_points.vtu"]  # fmt: skip
+    return res
+
+
 def _row(r: ffdem.SafetyResult) -> dict[str, Any]:
     return {
         "factor": r.factor,
@@ -166,8 +214,8 @@ def slope_case(quick: bool) -> dict[str, Any]:
     return out
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    """Every case; the metrics that the report and the targets read."""
+def run(quick: bool = False, out: Path | None = None) -> dict[str, Any]:
+    """Every case; the metrics that the report and the targets read (figures to ``out``)."""
     t0 = time.perf_counter()
     both = ("limit", "incremental")
     if quick:
@@ -187,11 +235,13 @@ def run(quick: bool = False) -> dict[str, Any]:
         ]
     rows = [closed_form_case(name, m, ref, methods) for name, m, ref, methods in cases]
     slope = slope_case(quick)
+    wet = wet_case(quick, out)
     errors = [abs(r[k]["error"]) for r in rows for k in both if k in r]
     lp_trials = [r["limit"]["trials"] for r in rows] + [slope["limit"]["trials"]]
     targets = {
         "closed_forms": max(errors) <= CLOSED_FORM_TOL,
-        "routes_agree": bool(slope["agree"]),
+        "routes_agree": bool(slope["agree"]) and bool(wet["agree"]),
+        "water_lowers_f": wet["limit"]["factor"] < slope["limit"]["factor"],
         "lp_trials": max(lp_trials) <= MAX_LP_TRIALS,
         "sets_not_below_all": all(
             f >= slope["limit"]["factor"] * (1 - 1e-3) for f in slope["sets"].values()
@@ -201,6 +251,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "quick": quick,
         "closed_forms": rows,
         "slope": slope,
+        "wet_slope": wet,
         "worst_closed_form_error": max(errors),
         "most_lp_trials": max(lp_trials),
         "targets": targets,
@@ -235,6 +286,19 @@ def report(d: dict[str, Any]) -> str:
         )
     for k, f in s["sets"].items():
         lines.append(f"  joint set {k} reduced alone: F = {f:.5f}")
+    w = d["wet_slope"]
+    lines += ["", f"{w['case']}:"]
+    lines.append(f"  limit: F = {w['limit']['factor']:.5f} in {w['limit']['trials']} trials "
+                 f"(dry {s['limit']['factor']:.5f})")  # fmt: skip
+    if "incremental" in w:
+        lines.append(
+            f"  incremental: F = {w['incremental']['factor']:.5f} in "
+            f"{w['incremental']['trials']} trials; difference {100 * w['difference']:+.3f} %"
+        )
+    if "both" in w:
+        lines.append(
+            f"  incremental check at F_LP (1 ∓ 0.5 %): {'agrees' if w['agree'] else 'DISAGREES'}"
+        )
     lines += [
         "",
         "targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in d["targets"].items()),
@@ -249,11 +313,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--quick", action="store_true", help="fewer cases; the slope by method='both'")
     args = p.parse_args(argv)
-    d = run(args.quick)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    d = run(args.quick, args.out)
     text = report(d)
     print(text)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "safety.json").write_text(json.dumps(d, indent=1))
         (args.out / "safety.txt").write_text(text + "\n")
     return 0 if all(d["targets"].values()) else 1
