@@ -37,6 +37,7 @@ class TangentProblem(potential.StepProblem, Protocol):
     shear_restarts: np.ndarray
 
     def tangent(self, resp: Any, mu: float = 0.0, regularise: float = 0.0) -> sp.bsr_matrix: ...
+    def all(self, x: np.ndarray) -> bool: ...
 
 
 #: Shares μ of their elastic stiffness given to the open points when the
@@ -126,7 +127,7 @@ class _Corrector:
         """The correction (free rows) of the tangent at ``cur``; raises _StepFailed if singular."""
         problem = self.problem
         rtol = self.opts.krylov_tol if self.rtol is None else self.rtol
-        if np.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
+        if problem.all(cur.resp.local.state == 0):  # every point sticks: K_t = K_e
             du = self.elastic.solve_to(cur.r, rtol)  # a direct factor ignores rtol
             du[~problem.keep] = 0.0
             return du

@@ -71,79 +71,54 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from ..assembly.joints import (
     JointResponse,
 )
 from ..errors import InputError
 from ..laws.constitutive import History
-from ..solvers.base import LinearSolver
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, collapse_bound, nonassociative, potential, stages
 from .bolts import report, resumed, start_history, with_bolt_forces
-from .common import Setup, elastic_springs, finish
+from .common import Setup, finish
 from .corrector import LADDER
 from .dofs import initial_dofs, with_kind_fields
 from .options import TANGENTS, NewtonOptions
 from .progress import StepProgress
 from .result import Result
-from .step import _newton_step, _Problem, _State, _StepFailed
+from .step import (
+    _linear_solvers,  # noqa: F401  (tests build the solvers of a _Problem)
+    _newton_step,
+    _Problem,
+    _State,
+    _StepFailed,
+)
 from .step_control import _StepControl
 
 log = logging.getLogger(__name__)
 
 
-def _linear_solvers(
-    problem: _Problem, chosen: Chosen, krylov_tol: float
-) -> tuple[LinearSolver, spla.LinearOperator]:
-    """The elastic solver (factored once) and the preconditioner built from it.
-
-    While every point sticks the tangent *is* the elastic stiffness, and the
-    elastic solver gives the Newton correction directly.
-    """
-    model = problem.setup.model
-    D = elastic_springs(model)
-    if problem.layout.rigid:
-        K = problem.with_bolts(problem.pattern.assemble_elastic(problem.system, D))
-        K_e = problem.red.matrix(K)
-        problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
-    else:
-        K_e = problem.red.matrix(problem.with_bolts(problem.layout.assemble(problem.system, D)))
-    solver = chosen.make(krylov_tol, problem.system, problem.rows)
-    if chosen.block_rows:
-        B = problem.layout.near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
-        solver.factorize(K_e, near_nullspace=B)
-    else:
-        solver.factorize(K_e.tocsr())
-    return solver, solver.preconditioner(K_e.shape[0])
-
-
 def solve_nonlinear(
-    setup: Setup, spec: SolverSpec, steps: int, tol: float, opts: NewtonOptions, t0: float
-) -> Result:
+    setup: Setup, spec: SolverSpec, steps: int, tol: float, opts: NewtonOptions, t0: float,
+    problem: _Problem | None = None,
+) -> Result:  # fmt: skip
     """Incremental Newton solve of a model with nonlinear joints (see module docstring).
 
     ``spec`` names the linear solver (``"auto"`` estimates the factor cost as
     for an elastic model); its elastic factor preconditions the tangent.
+    ``problem``: the residual, tangent and reductions to iterate on (default:
+    the serial :class:`~.step._Problem` of ``setup``; one rank's rows of a
+    distributed model: :mod:`ffdem.analyses.petsc.newton_distributed`).
     """
     max_step = _max_step(steps, opts)  # impossible step settings fail before any work
     energy_tol = tol if opts.energy_tol is None else float(opts.energy_tol)
     # A bad checkpoint path fails now, not after the first converged step.
     ck_path = None if opts.checkpoint is None else checkpoint.check_path(opts.checkpoint)
-    problem = _Problem(setup)
+    problem = _Problem(setup) if problem is None else problem
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
     t = time.perf_counter()
-    chosen = spec.choose(problem.red)
-    elastic, M = _linear_solvers(problem, chosen, opts.krylov_tol)
-    # A solver of its own for the nonsymmetric tangent, where the back end has
-    # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy below.
-    tangent_solver = (
-        chosen.make_tangent(opts.krylov_tol, problem.system, problem.rows, elastic=elastic)
-        if problem.layout.rigid
-        else None  # SciPy's GMRES on the elastic preconditioner, LU as the fall-back
-    )
+    chosen, elastic, M, tangent_solver = problem.linear_solvers(spec, opts.krylov_tol)
     timings["factor"] = time.perf_counter() - t
 
     state = _State(0.0, np.zeros(problem.nd * problem.system.n_blocks), History.initial(n_pts))
@@ -161,7 +136,11 @@ def solve_nonlinear(
     dlam = 1.0 / steps
     step_no = 0
     lowest_certified = np.inf
-    fp = checkpoint.fingerprint(setup.model, problem.dofs.loads, (problem.F0, problem.q0))
+    fp = (  # what a checkpoint belongs to, only where one is written or read
+        checkpoint.fingerprint(setup.model, problem.dofs.loads, (problem.F0, problem.q0))
+        if ck_path is not None or opts.resume is not None
+        else {}
+    )
     if opts.resume is not None:  # validated against this model (analyses/checkpoint.py)
         n_sp = 0 if problem.bolts is None else problem.bolts.springs.n_springs
         cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts, n_sp)
@@ -190,8 +169,11 @@ def solve_nonlinear(
             else nonassociative.true_first_step
         )
     failed: list[dict[str, Any]] = []  # every failed step: λ, time, certified, why
-    bound: collapse_bound.Bound | str | None = None  # the LP's, once a search begins
-    if opts.collapse_bound == "limit" or (
+    # The LP's, once a search begins; a problem that cannot use it says why at once.
+    bound: collapse_bound.Bound | str | None = problem.bound_why
+    if bound is not None:
+        log.debug("no limit-analysis bound on the collapse: %s", bound)
+    elif opts.collapse_bound == "limit" or (
         opts.collapse_bound == "auto"
         and setup.model.system.n_blocks <= collapse_bound.START_MAX_BLOCKS
     ):
@@ -311,16 +293,12 @@ def _homogeneous(problem: _Problem, state: _State) -> bool:
     """
     law = problem.law
     strengths = (law.cohesion, law.tensile, law.res_cohesion, law.res_tensile)
+    arrays = (state.dofs, state.history.plastic, state.history.failed, problem.F0, problem.q,
+              problem.q0, *strengths)  # fmt: skip
     return bool(
         state.lam == 0.0
-        and not np.any(state.dofs)
-        and not np.any(state.history.plastic)
-        and not np.any(state.history.failed)
-        and not np.any(problem.F0)
-        and not np.any(problem.q)
-        and not np.any(problem.q0)
         and problem.setup.model.initial_stress is None
-        and not any(np.any(a) for a in strengths)
+        and not problem.any(np.array([np.any(a) for a in arrays]))
     )
 
 
@@ -383,7 +361,7 @@ def _secant(
     rows = problem.rows[problem.keep]
     u = state.dofs.copy()
     u[rows] += a * (state.dofs[rows] - prev[1][rows])
-    return u if np.all(np.isfinite(u)) else None
+    return u if problem.all(np.isfinite(u)) else None
 
 
 def _certify(problem: _Problem, state: _State, lam: float, exc: _StepFailed) -> bool:

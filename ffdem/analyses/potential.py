@@ -51,6 +51,12 @@ class StepProblem(Protocol):
     def block_energy(self, dofs: np.ndarray) -> float: ...
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]: ...
     def loads(self, lam: float) -> np.ndarray: ...
+    def norm(self, x: np.ndarray) -> float: ...
+    def dot(self, a: np.ndarray, b: np.ndarray) -> float: ...
+    def sum(self, value: float) -> float: ...
+    def max(self, x: np.ndarray) -> float: ...
+    @property
+    def point_weights(self) -> np.ndarray: ...
 
 
 @dataclass
@@ -90,11 +96,12 @@ def potential(
     with np.errstate(divide="ignore", invalid="ignore"):
         comp = np.where(k > 0, t**2 / k, 0.0)
     phi = np.sum(eps * t, axis=1) - 0.5 * np.sum(comp, axis=1)
-    w = sysm.contacts.qp_weights
+    w = problem.point_weights  # a distributed problem: its own points' (each point once)
     bolts = spring_energy(resp)  # the bolt springs' φ (0 without bolts)
-    energy = float(w @ phi) + problem.block_energy(dofs) + bolts  # + ½ qᵀ K_b q of the blocks
-    work = float(problem.loads(lam) @ dofs)
-    scale = float(w @ np.abs(phi)) + abs(bolts) + abs(work)
+    # + ½ qᵀ K_b q of the blocks
+    energy = problem.sum(float(w @ phi)) + problem.block_energy(dofs) + bolts
+    work = problem.dot(problem.loads(lam), dofs)
+    scale = problem.sum(float(w @ np.abs(phi))) + abs(bolts) + abs(work)
     return energy - work, scale
 
 
@@ -113,7 +120,7 @@ def evaluate(
         if use_potential:
             merit, scale = potential(problem, dofs, resp, history, lam)
         else:
-            merit = 0.5 * float(r @ r)
+            merit = 0.5 * problem.dot(r, r)
             scale = merit
     return Trial(eta, dofs, resp, r, ref, merit, scale)
 
@@ -135,7 +142,7 @@ def line_search(
     """
     with np.errstate(all="ignore"):
         # Predicted change of the merit per unit η: ∇Π·du = −r·du, or −‖r‖² for ½‖r‖².
-        slope = -float(start.r @ du) if use_potential else -2.0 * start.merit
+        slope = -problem.dot(start.r, du) if use_potential else -2.0 * start.merit
     if not np.isfinite(slope) or slope >= 0:
         return None  # not a descent direction
     eta = 1.0
@@ -147,7 +154,7 @@ def line_search(
             noise = 1e-12 * max(start.scale, t.scale)
             if t.merit <= start.merit + ARMIJO * eta * slope:
                 return t
-            small = float(np.linalg.norm(t.r)) < float(np.linalg.norm(start.r))
+            small = problem.norm(t.r) < problem.norm(start.r)
             if small and t.merit <= start.merit + noise:
                 return t
         eta /= 2
@@ -174,7 +181,7 @@ def unbounded_along(
     """
     if not use_potential:
         return False
-    size = float(np.max(np.abs(d))) if d.size else 0.0
+    size = max(problem.max(np.abs(d)), 0.0)
     if not np.isfinite(size) or size == 0.0:
         return False
     s1 = 1e3 * length / size
@@ -189,7 +196,7 @@ def unbounded_along(
     slope = (vals[1] - vals[0]) / s1
     full = np.zeros_like(dofs)
     full[problem.rows] = d
-    rate = abs(float(problem.loads(lam) @ full))
+    rate = abs(problem.dot(problem.loads(lam), full))
     return bool(rate > 0 and slope < -1e-7 * rate)
 
 

@@ -24,6 +24,7 @@ from .linear import solve_linear
 from .newton import solve_nonlinear
 from .options import parse_analysis_options
 from .petsc.distributed import check_distributed, solve_distributed
+from .petsc.newton_distributed import solve_newton_distributed
 from .petsc.replicated import solve_petsc
 from .result import Result
 
@@ -130,6 +131,8 @@ def solve(
     opts = parse_analysis_options(rest, spec.keywords)  # validated before any work
     t0 = time.perf_counter()
     if check_distributed(model, spec):  # a rank's piece of a distributed model
+        if not model.is_elastic:  # the one Newton driver on this rank's rows
+            return solve_newton_distributed(model, spec, steps, tol, opts.newton, t0)
         return solve_distributed(model, spec, tol, opts.equilibrium_tol, t0)
     setup = prepare(model, opts.equilibrium_tol)
     rigid = model.layout().rigid

@@ -28,9 +28,10 @@ from ..laws.bolt_law import AXIAL_YIELD
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
+from ..solvers.registry import Chosen, SolverSpec
 from . import potential
 from .bolts import bolting_of
-from .common import Setup, point_law
+from .common import Setup, elastic_springs, point_law
 from .corrector import _Corrector, _StepFailed
 from .dofs import engine_dofs
 from .options import NewtonOptions
@@ -55,7 +56,22 @@ class _State:
 
 
 class _Problem:
-    """Residual and tangent of one model on its block-reduced free DOFs."""
+    """Residual and tangent of one model on its block-reduced free DOFs.
+
+    The Newton driver sees the vectors only through this object: the residual
+    and corrections are arrays over ``rows`` (the reduced free rows), the
+    states are arrays over every DOF of ``system``, and every reduction of
+    them (norms, dot products, sums over the contact points, any/all) goes
+    through :meth:`norm`, :meth:`dot`, :meth:`sum`, :meth:`max`,
+    :meth:`any`, :meth:`all` and :meth:`count_points`. Here these are the
+    plain NumPy reductions; a distributed problem
+    (:mod:`ffdem.analyses.petsc.newton_distributed`) holds one rank's rows and
+    reduces them over the ranks, so the same driver runs on both.
+    """
+
+    #: Why the limit-analysis bound on the collapse cannot be used with this
+    #: problem (None: it can; :mod:`.collapse_bound`).
+    bound_why: str | None = None
 
     def __init__(self, setup: Setup) -> None:
         model = setup.model
@@ -100,6 +116,53 @@ class _Problem:
         #: Non-associative joints (``non_associative="auto"``): the last step needed
         #: the frozen-bound sequence, so the next one starts with it.
         self.prefer_frozen = False
+
+    # -- reductions (a distributed problem sums them over its ranks) --------------
+    def norm(self, x: np.ndarray) -> float:
+        """Euclidean norm of a vector over the rows (or DOFs) of this problem."""
+        return float(np.linalg.norm(x))
+
+    def dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Dot product of two vectors over the rows (or DOFs) of this problem."""
+        return float(a @ b)
+
+    def sum(self, value: float) -> float:
+        """A sum over this problem's points or blocks, completed (here: itself)."""
+        return value
+
+    def max(self, x: np.ndarray) -> float:
+        """Largest entry of ``x`` (−inf when empty)."""
+        return float(np.max(x)) if x.size else -np.inf
+
+    def any(self, x: np.ndarray) -> bool:
+        return bool(np.any(x))
+
+    def all(self, x: np.ndarray) -> bool:
+        return bool(np.all(x))
+
+    def count_points(self, mask: np.ndarray) -> int:
+        """How many contact points (Q,) ``mask`` selects."""
+        return int(np.sum(mask))
+
+    @property
+    def point_weights(self) -> np.ndarray:
+        """(Q,) quadrature weights (m²) of the points whose energy this problem sums."""
+        return self.system.contacts.qp_weights
+
+    def linear_solvers(
+        self, spec: SolverSpec, krylov_tol: float
+    ) -> tuple[Chosen, LinearSolver, spla.LinearOperator, LinearSolver | None]:
+        """(choice, elastic solver, its preconditioner, the back end's tangent solver or None)."""
+        chosen = spec.choose(self.red)
+        elastic, M = _linear_solvers(self, chosen, krylov_tol)
+        # A solver of its own for the nonsymmetric tangent, where the back end has
+        # one (PETSc: GMRES + GAMG whose interpolation is reused); else SciPy's.
+        tangent_solver = (
+            chosen.make_tangent(krylov_tol, self.system, self.rows, elastic=elastic)
+            if self.layout.rigid
+            else None  # SciPy's GMRES on the elastic preconditioner, LU as the fall-back
+        )
+        return chosen, elastic, M, tangent_solver
 
     def loads(self, lam: float) -> np.ndarray:
         return self.F0 + lam * (self.F - self.F0)
@@ -276,6 +339,31 @@ class _Problem:
         return d if np.all(np.isfinite(d)) else None
 
 
+def _linear_solvers(
+    problem: _Problem, chosen: Chosen, krylov_tol: float
+) -> tuple[LinearSolver, spla.LinearOperator]:
+    """The elastic solver (factored once) and the preconditioner built from it.
+
+    While every point sticks the tangent *is* the elastic stiffness, and the
+    elastic solver gives the Newton correction directly.
+    """
+    model = problem.setup.model
+    D = elastic_springs(model)
+    if problem.layout.rigid:
+        K = problem.with_bolts(problem.pattern.assemble_elastic(problem.system, D))
+        K_e = problem.red.matrix(K)
+        problem.K_e = K_e  # the tangents start from it (an AMG solver keeps it anyway)
+    else:
+        K_e = problem.red.matrix(problem.with_bolts(problem.layout.assemble(problem.system, D)))
+    solver = chosen.make(krylov_tol, problem.system, problem.rows)
+    if chosen.block_rows:
+        B = problem.layout.near_nullspace(problem.system, problem.red.blocks, problem.red.keep)
+        solver.factorize(K_e, near_nullspace=B)
+    else:
+        solver.factorize(K_e.tocsr())
+    return solver, solver.preconditioner(K_e.shape[0])
+
+
 def _start(
     problem: _Problem, state: _State, lam: float, tol: float
 ) -> tuple[potential.Trial, potential.Trial]:
@@ -294,7 +382,7 @@ def _start(
         g = state.guess.copy()
         g[pres] = u[pres]
         pred = potential.evaluate(problem, g, state.history, lam, 1.0, use_pot)
-        if float(np.linalg.norm(pred.r)) <= tol * pred.ref:
+        if problem.norm(pred.r) <= tol * pred.ref:
             log.debug("  secant predictor taken (force ratio within tol)")
             return pred, pred
     plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
@@ -320,10 +408,10 @@ def _newton_step(
     """Newton iterations from ``state`` to load factor ``lam`` (see the module docstring)."""
     use_pot = problem.associative
     start, cur = _start(problem, state, lam, tol)
-    residuals = [float(np.linalg.norm(cur.r)) / cur.ref]
+    residuals = [problem.norm(cur.r) / cur.ref]
     # The divergence test below measures from the plain start (a predicted start's
     # residual may be orders of magnitude lower than what the step has to remove).
-    r_plain = float(np.linalg.norm(start.r)) / start.ref
+    r_plain = problem.norm(start.r) / start.ref
     energies: list[float] = []
     e0 = None
     corr = _Corrector(problem, state.history, lam, opts, M, elastic, tangent_solver)
@@ -338,8 +426,8 @@ def _newton_step(
             "energies": energies,
             "tangent": corr.mode,
             "krylov_iterations": corr.krylov_iterations,
-            "n_slip": int(np.sum(st == SLIP)),
-            "n_open": int(np.sum(st == OPEN)),
+            "n_slip": problem.count_points(st == SLIP),
+            "n_open": problem.count_points(st == OPEN),
             "stabilised": corr.rescued,
         }
 
@@ -350,7 +438,7 @@ def _newton_step(
         # last iterate and at the step's start (see mechanism_candidate).
         # Non-associative joints have no potential to certify with, and on large
         # models two sparse LUs per failed step cost more than the solve: skip them.
-        tests = problem.associative and len(problem.rows) <= MAX_CANDIDATE_DOFS
+        tests = problem.associative and problem.sum(len(problem.rows)) <= MAX_CANDIDATE_DOFS
         return _StepFailed(
             why,
             blocks=problem.detached(cur.resp),
@@ -374,13 +462,13 @@ def _newton_step(
         with np.errstate(all="ignore"):  # a near-singular tangent's correction may be huge
             if e0 is None:
                 # Floor: the energy of this correction against a residual at tol.
-                e0 = max(abs(float(du @ cur.r)), tol * cur.ref * float(np.linalg.norm(du)))
+                e0 = max(abs(problem.dot(du, cur.r)), tol * cur.ref * problem.norm(du))
             # Out-of-balance work left along the correction just taken.
-            energies.append(abs(float(nxt.eta * du @ nxt.r)) / max(e0, 1e-300))
+            energies.append(abs(problem.dot(nxt.eta * du, nxt.r)) / max(e0, 1e-300))
         cur = nxt
         corr.reopen(cur)
         with np.errstate(over="ignore", invalid="ignore"):  # a runaway iterate: inf, not a warning
-            residuals.append(float(np.linalg.norm(cur.r)) / cur.ref)
+            residuals.append(problem.norm(cur.r) / cur.ref)
         if not np.isfinite(residuals[-1]):
             raise _StepFailed("non-finite residual")
         log.debug("  iteration %d: force ratio %.3e, energy ratio %.3e, η = %.3g",
@@ -395,4 +483,12 @@ def _newton_step(
     )
 
 
-__all__ = ["MAX_CANDIDATE_DOFS", "_Problem", "_State", "_StepFailed", "_newton_step", "_start"]
+__all__ = [
+    "MAX_CANDIDATE_DOFS",
+    "_Problem",
+    "_linear_solvers",
+    "_State",
+    "_StepFailed",
+    "_newton_step",
+    "_start",
+]

@@ -71,7 +71,7 @@ def check_distributed(model: Model, spec: SolverSpec) -> bool:
     InputError
         A distributed model cut for several ranks with a method other than
         ``"petsc"`` (a serial solver would solve one rank's piece alone), or
-        with nonlinear joints (the Newton loop is not distributed yet).
+        (nonlinear joints go to :mod:`.newton_distributed`).
     """
     system = model.system
     if not isinstance(system, DistributedBlockSystem):
@@ -82,11 +82,6 @@ def check_distributed(model: Model, spec: SolverSpec) -> bool:
         raise InputError(
             f"this model is distributed over {system.size} ranks; solve it with "
             "method='petsc' (a serial method would solve this rank's piece alone)"
-        )
-    if not model.is_elastic:
-        raise InputError(
-            "nonlinear joints on a distributed model are not supported yet: build the "
-            "model with ffdem.box_grid (replicated) for a Newton solve with method='petsc'"
         )
     return True
 
