@@ -26,7 +26,9 @@ from ffdem.parallel import distributed_box_grid
 
 SHAPE = (4, 2, 3)
 SPACING = 1.0
-LAW = ffdem.MohrCoulomb(kn=1e9, ks=5e8, friction_angle=30.0, cohesion=0.0, tensile_strength=1e3)
+LAW = ffdem.MohrCoulomb(
+    kn=1e9, ks=5e8, friction_angle=30.0, dilation_angle=30.0, cohesion=0.0, tensile_strength=1e3
+)
 OPTS = dict(tol=1e-11, krylov_tol=1e-13, collapse_bound="none", min_step=1e-3)
 PUSH = 2.0e4  # N per upper block at λ = 1: beyond what friction holds
 
