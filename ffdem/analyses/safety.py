@@ -304,10 +304,15 @@ def _lp_runner(red: _Reducer, opts: SafetyOptions, stats: dict[str, Any]) -> Cal
 
 
 def _incremental_runner(red: _Reducer, opts: SafetyOptions) -> Callable[..., Any]:
+    # Newton's own certificate only: with the default collapse_bound the limit
+    # analysis would certify every collapsed trial, and the incremental route
+    # would repeat the LP's answer instead of checking it.
+    kw = {"collapse_bound": "none", **opts.solve_options}
+
     def run(f: float) -> tuple[Trial, Any]:
         t0 = time.perf_counter()
         try:
-            solve(red.at(f), steps=opts.steps, **opts.solve_options)
+            solve(red.at(f), steps=opts.steps, **kw)
             return Trial(f, "incremental", "stable", 1.0, time.perf_counter() - t0), None
         except ConvergenceError as exc:
             dt = time.perf_counter() - t0
