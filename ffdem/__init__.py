@@ -6,7 +6,15 @@ answer comes from one sparse solve (elastic joints) instead of dynamic relaxatio
 """
 
 from . import analytic, kinds, masonry, plot
-from .analyses import LimitResult, Result, SafetyResult, factor_of_safety, limit_analysis, solve
+from .analyses import (
+    LimitResult,
+    Monitor,
+    Result,
+    SafetyResult,
+    factor_of_safety,
+    limit_analysis,
+    solve,
+)
 from .errors import AccuracyWarning, ConvergenceError, InputError, MechanismError, SolverError
 from .geometry import BlockSystem, JointSet, box_grid, cut_blocks, from_meshio, from_polyhedra
 from .io import write_pvd, write_pvtu, write_vtu
@@ -28,6 +36,7 @@ __all__ = [
     "MohrCoulomb",
     "NoTension",
     "Result",
+    "Monitor",
     "SafetyResult",
     "SolverError",
     "analytic",

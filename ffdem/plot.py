@@ -624,3 +624,43 @@ def _safety_mechanism(result: Any, model: Model, ax: Any) -> None:
     where = "" if at is None else f" at F = {at:.4g}"
     ax.set_title(f"LP mechanism{where} (block velocities)", fontsize=10)
     ax.grid(True, alpha=0.3)
+
+
+def history(monitor: Any, names: Sequence[str] | None = None, axes: Any = None) -> Any:
+    """Plot the quantities of a :class:`ffdem.Monitor` against the step count, stages marked.
+
+    Parameters
+    ----------
+    monitor : Monitor
+    names : sequence of str, optional
+        The quantities to draw (default: every one), one panel each.
+    axes : sequence of matplotlib Axes, optional
+
+    Returns
+    -------
+    list of matplotlib.axes.Axes
+    """
+    if not hasattr(monitor, "series") or not hasattr(monitor, "stages"):
+        raise InputError(f"history() takes a Monitor, got {type(monitor).__name__}")
+    names = [q.name for q in monitor.quantities] if names is None else list(names)
+    if not names or not monitor.records:
+        raise InputError("the monitor has no quantity or no recorded step to draw")
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, axes = plt.subplots(len(names), 1, figsize=(7, 2.2 * len(names)), sharex=True,
+                               squeeze=False)  # fmt: skip
+        axes = list(axes[:, 0])
+    steps = np.array([r["step"] for r in monitor.records])
+    for ax, name in zip(axes, names, strict=True):
+        ax.plot(steps, monitor.series(name), marker=".", color="C0")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        for k, (stage, first, last) in enumerate(monitor.stages()):
+            if k % 2:
+                ax.axvspan(first - 0.5, last + 0.5, color="0.92", zorder=0)
+            if ax is axes[0] and stage:
+                ax.annotate(stage, ((first + last) / 2, 1.0), xycoords=("data", "axes fraction"),
+                            ha="center", va="bottom", fontsize=8)  # fmt: skip
+    axes[-1].set_xlabel("converged step (all stages)")
+    return axes

@@ -1,6 +1,7 @@
 """Analyses: the static solve, its result and the treatment of supports."""
 
 from .limit import LimitInfeasibleError, LimitResult, limit_analysis
+from .monitor import Monitor
 from .result import Result
 from .safety import SafetyResult, factor_of_safety
 from .static import solve
@@ -10,6 +11,7 @@ __all__ = [
     "LimitInfeasibleError",
     "LimitResult",
     "Result",
+    "Monitor",
     "SafetyResult",
     "factor_of_safety",
     "limit_analysis",
