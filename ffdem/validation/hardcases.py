@@ -523,6 +523,13 @@ def report_markdown(metrics: dict[str, Any]) -> str:
         "The seed-cube row compares the incremental λ with min(LP λ, 1): the solve must carry "
         "the load, and the LP says how far the load is from collapse.",
         "",
+        "The incremental solves run with the defaults, so the limit analysis's bound ends "
+        "each collapse search (`collapse_bound`, docs/nonlinear.md): the incremental λ is "
+        "the last equilibrium Newton reached on its way to it, within `min_step` (1e-4 of "
+        "the load factor) below. Newton alone (`collapse_bound='none'`), certifying by its "
+        "own potential, is checked against the same references in "
+        "`tests/analyses/test_hinges.py` and `tests/analyses/test_nonassociative.py`.",
+        "",
         f"## Semicircular arch under self-weight ({b['n']} voussoirs, no-tension joints)",
         "",
         f"- Minimum thickness by bisection on the LP: t/R = {b['tr_min_lp']:.5f} "
