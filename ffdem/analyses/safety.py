@@ -322,7 +322,9 @@ def _incremental_runner(red: _Reducer, opts: SafetyOptions) -> Callable[..., Any
                 lam = last if br is None else 0.5 * (br[0] + br[1])
                 return Trial(f, "incremental", "collapse", lam, dt, str(exc)), None
             return Trial(f, "incremental", "failed", last, dt, str(exc)), None
-        except SolverError as exc:  # a mechanism, a failed linear solve: no statement
+        except (SolverError, InputError) as exc:
+            # A mechanism, a failed linear solve, or an in-situ stress that the reduced
+            # joints cannot hold at the start (the solve refuses it): no statement.
             dt = time.perf_counter() - t0
             return Trial(
                 f, "incremental", "failed", np.nan, dt, f"{type(exc).__name__}: {exc}"
@@ -387,11 +389,6 @@ def factor_of_safety(model: Model, method: str = "limit", **options: Any) -> Saf
         )
     if method != "limit":
         _check_solve_options(opts)
-        if model.has_initial_stress:
-            raise InputError(
-                "the incremental route solves Mohr–Coulomb joints, which ffdem.solve does not "
-                "take with an initial stress yet; use method='limit'"
-            )
     selected = _selection(model, opts)
     red = _Reducer(model, selected, opts.reduce)
     stats: dict[str, Any] = {"lp_solves": 0, "flows": set(), "converged": True}
