@@ -163,6 +163,31 @@ def wet_case(quick: bool, out: Path | None = None) -> dict[str, Any]:
     return res
 
 
+def hard_set_slope() -> ffdem.Model:
+    """Case 5: the 92-block slope of the hard set (``ffdem.validation.hardset_scenes``,
+    three joint sets, φ = ψ = 40°, c = 0, base row fixed) under its weight and a
+    pseudo-static lateral 0.25 g towards the face."""
+    from .hardset_scenes import slope_system as hard_slope
+
+    sys_ = hard_slope()
+    m = ffdem.Model(sys_, ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=40.0,
+                                            dilation_angle=40.0))  # fmt: skip
+    m.fix(sys_.centroids[:, 2] < 1.0)
+    m.add_gravity(RHO, g=(0.25 * 9.81, 0.0, -9.81))
+    return m
+
+
+def hard_set_case() -> dict[str, Any]:
+    """Case 5 by both routes (full runs only: about 7 s)."""
+    m = hard_set_slope()
+    lp = ffdem.factor_of_safety(m, "limit")
+    inc = ffdem.factor_of_safety(m, "incremental")
+    diff = inc.factor / lp.factor - 1.0
+    return {"case": "hard-set slope (92 blocks, c = 0), weight + 0.25 g lateral",
+            "limit": _row(lp), "incremental": _row(inc), "difference": diff,
+            "agree": abs(diff) <= ROUTES_TOL}  # fmt: skip
+
+
 def _row(r: ffdem.SafetyResult) -> dict[str, Any]:
     return {
         "factor": r.factor,
@@ -236,11 +261,14 @@ def run(quick: bool = False, out: Path | None = None) -> dict[str, Any]:
     rows = [closed_form_case(name, m, ref, methods) for name, m, ref, methods in cases]
     slope = slope_case(quick)
     wet = wet_case(quick, out)
+    hard = None if quick else hard_set_case()
     errors = [abs(r[k]["error"]) for r in rows for k in both if k in r]
     lp_trials = [r["limit"]["trials"] for r in rows] + [slope["limit"]["trials"]]
     targets = {
         "closed_forms": max(errors) <= CLOSED_FORM_TOL,
-        "routes_agree": bool(slope["agree"]) and bool(wet["agree"]),
+        "routes_agree": bool(slope["agree"])
+        and bool(wet["agree"])
+        and (hard is None or bool(hard["agree"])),
         "water_lowers_f": wet["limit"]["factor"] < slope["limit"]["factor"],
         "lp_trials": max(lp_trials) <= MAX_LP_TRIALS,
         "sets_not_below_all": all(
@@ -252,6 +280,7 @@ def run(quick: bool = False, out: Path | None = None) -> dict[str, Any]:
         "closed_forms": rows,
         "slope": slope,
         "wet_slope": wet,
+        "hard_set_slope": hard,
         "worst_closed_form_error": max(errors),
         "most_lp_trials": max(lp_trials),
         "targets": targets,
@@ -298,6 +327,14 @@ def report(d: dict[str, Any]) -> str:
     if "both" in w:
         lines.append(
             f"  incremental check at F_LP (1 ∓ 0.5 %): {'agrees' if w['agree'] else 'DISAGREES'}"
+        )
+    h = d.get("hard_set_slope")
+    if h:
+        lines += ["", f"{h['case']}:"]
+        lines.append(
+            f"  limit: F = {h['limit']['factor']:.5f} in {h['limit']['trials']} trials; "
+            f"incremental: F = {h['incremental']['factor']:.5f} in "
+            f"{h['incremental']['trials']} trials; difference {100 * h['difference']:+.3f} %"
         )
     lines += [
         "",
