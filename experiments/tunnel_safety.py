@@ -1,0 +1,54 @@
+"""Does the tunnel's unsupported crown have the same factor of safety by the LP and by Newton?
+
+The heading stage of ``ffdem.validation.tunnel`` (in-situ K0 = 0.5, φ = ψ = 25°,
+c = 0, no bolts) collapses at the design strengths. Its factor of safety is
+below 1, and at F < 1 the reduction ψ_F = min(ψ, φ_F) keeps ψ = 25° while φ_F
+grows, so every trial is non-associative: neither route is a bound there.
+This prints the LP route's F (``factor_of_safety(method="limit")``) and the
+outcome of single incremental trials (the heading stage solved from its
+in-situ start with the strengths divided by F, ``collapse_bound="none"``).
+
+    python -m experiments.tunnel_safety [--factors 0.2 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import ffdem
+from ffdem.laws.reduction import reduce_law
+from ffdem.validation import tunnel as T
+
+
+def heading() -> ffdem.Model:
+    return T._stage(T.rock(), T.HEADING)
+
+
+def trial(factor: float) -> str:
+    h = heading()
+    h.laws = [reduce_law(w, factor) if isinstance(w, ffdem.MohrCoulomb) else w for w in h.laws]
+    try:
+        ffdem.solve(h, steps=10, collapse_bound="none", min_step=1e-2)
+        return "stands"
+    except ffdem.ConvergenceError as err:
+        return f"collapse={err.collapse}, bracket={err.bracket}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--factors", type=float, nargs="+", default=[0.2, 0.5])
+    a = p.parse_args(argv)
+    t = time.perf_counter()
+    lp = ffdem.factor_of_safety(heading(), method="limit")
+    print(f"limit route: F = {lp.factor:.5f}, bracket {lp.bracket}, flow {lp.info.get('flow')} "
+          f"({time.perf_counter() - t:.1f} s)")  # fmt: skip
+    for f in a.factors:
+        t = time.perf_counter()
+        print(f"incremental trial at F = {f:g}: {trial(f)} ({time.perf_counter() - t:.1f} s)",
+              flush=True)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
