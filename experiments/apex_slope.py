@@ -18,23 +18,12 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
 
 import ffdem
+from ffdem.validation.hardset_scenes import slope_system  # the same 92-block prism
 
 RHO, G = 2500.0, 9.81
 PSI = 40.0  # dilation, degrees (the law default would be 0)
-
-
-def slope_system() -> ffdem.BlockSystem:
-    """The cut slope prism (92 blocks, 200 contacts)."""
-    section = np.array([(0, 0), (10, 0), (10, 3), (4, 8), (0, 8)], float)
-    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
-    n = len(section)
-    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
-    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
-    sets = [ffdem.JointSet(80, 270, 2.0), ffdem.JointSet(10, 90, 1.0), ffdem.JointSet(90, 0, 1.0)]
-    return ffdem.cut_blocks((verts, faces), sets)
 
 
 def law() -> ffdem.MohrCoulomb:
@@ -64,12 +53,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--k", type=float, nargs="+", default=[0.04, 0.5])
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--psi", type=float, default=40.0, help="dilation angle, degrees")
+    p.add_argument(
+        "--lp",
+        action="store_true",
+        help="also the non-associative LP of the weight (dead) and a lateral g (live)",
+    )
     a = p.parse_args(argv)
     global PSI
     PSI = a.psi
     s = slope_system()
     print(f"{s.n_blocks} blocks, {s.contacts.n_contacts} contacts; LP collapse k = "
           f"{collapse_k(s):.4f}")  # fmt: skip
+    if a.lp:
+        live = ffdem.Model(s, law())
+        live.fix(s.centroids[:, 2] < 1.0)
+        live.add_gravity(RHO, g=(G, 0.0, 0.0))
+        dead = ffdem.Model(s, law())
+        dead.add_gravity(RHO)
+        t = time.perf_counter()
+        na = ffdem.limit_analysis(live, dead, flow="non-associative")
+        print(f"non-associative LP: k = {na.load_factor:.4f} after {na.iterations} LPs, "
+              f"fixed point "
+              f"{na.info['flow_converged']}, band {na.info.get('flow_band')} "
+              f"({time.perf_counter() - t:.1f} s)")  # fmt: skip
     for k in a.k:
         t = time.perf_counter()
         try:
