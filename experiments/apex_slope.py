@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import time
 
-
 import ffdem
 from ffdem.validation.hardset_scenes import slope_system  # the same 92-block prism
 
