@@ -3,7 +3,8 @@
 The factor of safety F of 3DEC, UDEC and FLAC (Dawson, Roth & Drescher 1999)
 is the largest divisor of the joint strengths for which the model still
 stands under its full loads (:mod:`ffdem.laws.reduction`: ``tan φ / F``,
-``c / F``, ``σ_t / F``, ``ψ_F = min(ψ, φ_F)``). The loads are never ramped
+``c / F``, ``σ_t / F``, ``ψ_F = min(ψ, φ_F)``, with tan ψ scaled like tan φ
+in trials at F < 1 so that associative joints stay associative). The loads are never ramped
 to find it: every trial holds all of them and only the strengths change.
 
 A trial is decided by one of two routes:
@@ -37,7 +38,7 @@ import numpy as np
 from ..errors import AccuracyWarning, ConvergenceError, InputError, SolverError
 from ..geometry.faces import FloatArray
 from ..keywords import check_known
-from ..laws.reduction import PARTS, check_parts, has_strength, reduced_groups
+from ..laws.reduction import PARTS, check_dilation, check_parts, has_strength, reduced_groups
 from ..model import Model, as_index, law_text
 from ..solvers.registry import parse_method
 from .common import check_common_args
@@ -96,6 +97,12 @@ class SafetyOptions:
     check : float
         ``method="both"``: the incremental trials at ``F_LP (1 ∓ check)``
         (default 0.005).
+    dilation : {"auto", "cap"}
+        ψ_F of a trial (:mod:`ffdem.laws.reduction`): ``"auto"`` caps ψ at φ_F
+        for F ≥ 1 and scales tan ψ with tan φ below 1, so that an associative
+        joint stays associative at every F; ``"cap"``: ψ_F = min(ψ, φ_F) at
+        every F (3DEC's rule, which makes an associative joint non-associative
+        in a trial at F < 1).
     solve_options : dict
         Keywords of :func:`ffdem.solve` for the incremental trials (``method``,
         ``tol``, Newton options; not ``steps``).
@@ -111,12 +118,14 @@ class SafetyOptions:
     flow: str = "auto"
     solver: str = "auto"
     check: float = 0.005
+    dilation: str = "auto"
     solve_options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (_real(self.tol) and 0 < self.tol <= 0.1):
             raise InputError(f"tol must be a number in (0, 0.1], got {self.tol!r}")
         object.__setattr__(self, "reduce", check_parts(self.reduce))
+        check_dilation(self.dilation)
         if not (_real(self.start) and np.isfinite(self.start) and self.start > 0):
             raise InputError(f"start must be a finite number > 0, got {self.start!r}")
         for name in ("max_trials", "steps"):
@@ -264,18 +273,23 @@ def _check_solve_options(opts: SafetyOptions) -> None:
 class _Reducer:
     """Reduced copies of a model: its own private copy, laws replaced per trial."""
 
-    def __init__(self, model: Model, selected: np.ndarray, parts: tuple[str, ...]) -> None:
+    def __init__(
+        self, model: Model, selected: np.ndarray, parts: tuple[str, ...], dilation: str = "auto"
+    ) -> None:
         # One deep copy (the block system shared, never copied): the user's model
         # is never touched, whatever a solve does with the arrays of a trial model.
         self.base = copy.deepcopy(model, {id(model.system): model.system})
         self.selected = selected
         self.parts = parts
+        self.dilation = dilation
 
     def at(self, factor: float) -> Model:
         m = copy.copy(self.base)
         m.laws = list(self.base.laws)
         m.law_index = self.base.law_index.copy()
-        for idx, law in reduced_groups(m.laws, m.law_index, self.selected, factor, self.parts):
+        for idx, law in reduced_groups(
+            m.laws, m.law_index, self.selected, factor, self.parts, self.dilation
+        ):
             m.set_law(idx, law)
         return m
 
@@ -390,7 +404,7 @@ def factor_of_safety(model: Model, method: str = "limit", **options: Any) -> Saf
     if method != "limit":
         _check_solve_options(opts)
     selected = _selection(model, opts)
-    red = _Reducer(model, selected, opts.reduce)
+    red = _Reducer(model, selected, opts.reduce, opts.dilation)
     stats: dict[str, Any] = {"lp_solves": 0, "flows": set(), "converged": True}
     info: dict[str, Any] = {"reduced": opts.reduce, "contacts_reduced": int(selected.sum())}
     timings = {"limit": 0.0, "incremental": 0.0}

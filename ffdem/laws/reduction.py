@@ -7,7 +7,23 @@ the model still stands under its full loads:
     tan φ_F = tan φ / F,   c_F = c / F,   σ_t,F = σ_t / F,   ψ_F = min(ψ, φ_F),
 
 with the residual cohesion and tensile strength divided alike, so that a point
-that fails keeps the same proportion of its (reduced) peak strength. Only
+that fails keeps the same proportion of its (reduced) peak strength.
+
+The dilation rule ψ_F = min(ψ, φ_F) is made for F ≥ 1, where it only caps ψ
+so that no joint dilates more than it rubs. A trial at F < 1 *strengthens*
+the joints (the factor of safety of a model that does not stand is below 1),
+and there the cap leaves ψ_F = ψ while φ_F grows: an associative joint
+(ψ = φ) becomes non-associative, so the trial answers another question than
+the design joints pose, and the two routes of :func:`ffdem.factor_of_safety`
+part (the lower-bound program is exact only for associative joints; with ψ_F <
+φ_F the incremental trial depends on the stress path and the in-situ
+clamping). The default rule (``dilation="auto"``) therefore scales the
+dilation with the friction below F = 1,
+
+    tan ψ_F = tan ψ / F   (F < 1),   ψ_F = min(ψ, φ_F)   (F ≥ 1),
+
+which is continuous at F = 1, keeps ψ = 0 at 0 and ψ = φ at φ_F for every F,
+and never exceeds φ_F. ``dilation="cap"`` applies 3DEC's cap at every F. Only
 :class:`~ffdem.laws.joint_laws.MohrCoulomb` has strengths to reduce: an
 :class:`~ffdem.laws.joint_laws.Elastic` bond and the unlimited shear of
 :class:`~ffdem.laws.joint_laws.NoTension` stay as they are. The stiffnesses are
@@ -27,7 +43,20 @@ import numpy as np
 from ..errors import InputError
 from .joint_laws import JointLaw, MohrCoulomb
 
-__all__ = ["PARTS", "check_factor", "check_parts", "has_strength", "reduce_law", "reduced_groups"]
+__all__ = [
+    "DILATION",
+    "PARTS",
+    "check_dilation",
+    "check_factor",
+    "check_parts",
+    "has_strength",
+    "reduce_law",
+    "reduced_groups",
+]
+
+#: Dilation rules: ``"auto"`` (the cap for F ≥ 1, tan ψ scaled with tan φ below 1)
+#: and ``"cap"`` (ψ_F = min(ψ, φ_F) at every F).
+DILATION = ("auto", "cap")
 
 #: The strengths that can be reduced: friction (tan φ, and ψ capped at φ_F),
 #: cohesion (peak and residual), tensile strength (peak and residual).
@@ -66,6 +95,26 @@ def check_factor(factor: Any) -> float:
     return float(factor)
 
 
+def check_dilation(rule: Any) -> str:
+    """``rule`` if it is one of :data:`DILATION`, else an InputError naming it."""
+    if not isinstance(rule, str) or rule not in DILATION:
+        raise InputError(f"dilation must be one of {DILATION}, got {rule!r}")
+    return rule
+
+
+def reduced_dilation(psi: float, phi_f: float, factor: float, rule: str = "auto") -> float:
+    """ψ_F in degrees: the dilation angle ``psi`` (degrees) at the trial factor ``factor``.
+
+    ``phi_f`` is the reduced friction angle φ_F (degrees). ``"cap"``:
+    min(ψ, φ_F); ``"auto"``: the cap for F ≥ 1, ``atan(tan ψ / F)`` for F < 1
+    (module docstring: an associative joint stays associative at every F).
+    """
+    if rule == "auto" and factor < 1.0:
+        scaled = math.degrees(math.atan(math.tan(math.radians(psi)) / factor))
+        return min(scaled, phi_f)  # min: ψ ≤ φ gives ψ_F ≤ φ_F; it only absorbs rounding
+    return min(psi, phi_f)
+
+
 def has_strength(law: JointLaw, parts: Sequence[str] = PARTS) -> bool:
     """True when dividing ``parts`` of ``law`` by F changes it (a Mohr–Coulomb law
     with φ > 0, c > 0 or σ_t > 0 among the strengths named)."""
@@ -78,7 +127,9 @@ def has_strength(law: JointLaw, parts: Sequence[str] = PARTS) -> bool:
     )
 
 
-def reduce_law(law: JointLaw, factor: float, parts: Sequence[str] = PARTS) -> JointLaw:
+def reduce_law(
+    law: JointLaw, factor: float, parts: Sequence[str] = PARTS, dilation: str = "auto"
+) -> JointLaw:
     """The law with the strengths named in ``parts`` divided by ``factor``.
 
     Parameters
@@ -89,8 +140,11 @@ def reduce_law(law: JointLaw, factor: float, parts: Sequence[str] = PARTS) -> Jo
         F > 0 (dimensionless); F < 1 strengthens.
     parts : sequence of str
         Names from :data:`PARTS`. ``"friction"``: ``tan φ_F = tan φ / F`` and
-        ``ψ_F = min(ψ, φ_F)``; ``"cohesion"``: ``c`` and the residual cohesion
-        over F; ``"tension"``: the tensile strength and its residual over F.
+        ψ_F by the ``dilation`` rule; ``"cohesion"``: ``c`` and the residual
+        cohesion over F; ``"tension"``: the tensile strength and its residual
+        over F.
+    dilation : {"auto", "cap"}
+        :func:`reduced_dilation`'s rule (module docstring).
 
     Returns
     -------
@@ -98,6 +152,7 @@ def reduce_law(law: JointLaw, factor: float, parts: Sequence[str] = PARTS) -> Jo
         A new law (the argument is frozen and left alone); angles in degrees.
     """
     f = check_factor(factor)
+    check_dilation(dilation)
     if not isinstance(law, MohrCoulomb):
         return law
     phi, psi = law.friction_angle, law.dilation_angle
@@ -105,7 +160,7 @@ def reduce_law(law: JointLaw, factor: float, parts: Sequence[str] = PARTS) -> Jo
     t, tr = law.tensile_strength, law.residual_tensile_strength
     if "friction" in parts:
         phi = math.degrees(math.atan(math.tan(math.radians(phi)) / f))
-        psi = min(psi, phi)
+        psi = reduced_dilation(psi, phi, f, dilation)
     if "cohesion" in parts:
         c, cr = c / f, min(cr / f, c / f)  # min: cr ≤ c survives the rounding of the division
     if "tension" in parts:
@@ -131,6 +186,7 @@ def reduced_groups(
     selected: np.ndarray,
     factor: float,
     parts: Sequence[str] = PARTS,
+    dilation: str = "auto",
 ) -> list[tuple[np.ndarray, JointLaw]]:
     """The ``(contacts, reduced law)`` pairs that give the selected contacts their reduced laws.
 
@@ -146,6 +202,8 @@ def reduced_groups(
         F > 0.
     parts : sequence of str
         Strengths to reduce (:data:`PARTS`).
+    dilation : {"auto", "cap"}
+        The dilation rule (:func:`reduce_law`).
 
     Returns
     -------
@@ -162,5 +220,5 @@ def reduced_groups(
         if not has_strength(law, parts):
             continue
         idx = np.flatnonzero(selected & (index == li))
-        out.append((idx, reduce_law(law, factor, parts)))
+        out.append((idx, reduce_law(law, factor, parts, dilation)))
     return out

@@ -39,6 +39,22 @@ Checks.
    lower-bound program (``ffdem.limit_analysis``, gravity scaled by λ): the
    unbolted crown has no equilibrium for any λ > 0, the bolted crown carries
    its gravity (λ ≥ 1) with the bolts' capacities in the program.
+4. The factor of safety of the unsupported crown (``ffdem.factor_of_safety``
+   of the unbolted heading stage, from its in-situ start). It is below 1:
+   the strengths must *grow* (tan φ_F = tan φ / F) until the crown stands.
+   With the surrounding rock held, the lower-bound program can clamp the
+   wedge as hard as it needs, so by the inequality above the wedge stands
+   once tan φ_F > tan α: F = tan φ / tan α = tan 25° / tan 30° = 0.80766. The
+   incremental route clamps it with the in-situ stress only (finite N), so
+   its F lies at or a little below that. The trials at F < 1 keep the joints
+   associative (``dilation="auto"`` of :mod:`ffdem.laws.reduction`: tan ψ
+   scaled with tan φ), the problem for which the program is exact; under
+   3DEC's cap ψ_F = min(ψ, φ_F) they would be non-associative and the two
+   routes would answer different questions (``experiments/tunnel_safety.py``).
+   Checked: the LP route's F against the closed form (within its ``tol``),
+   the incremental search's F against the LP's (within 1 %), and
+   ``method="both"``'s check (incremental trials stand at F_LP (1 − 0.005) and
+   collapse at F_LP (1 + 0.005)).
 
 Run ``python -m ffdem.validation.tunnel --out validation/report/tunnel``; it
 writes ``report.md``, ``metrics.json`` and ``tunnel.png``. ``--quick`` runs
@@ -182,6 +198,52 @@ def statics() -> dict[str, Any]:
     }
 
 
+def crown_safety(quick: bool) -> tuple[dict[str, Any], Any, ffdem.Model]:
+    """Check 4: the unsupported crown's factor of safety by both routes and in closed form:
+    the metrics, the last SafetyResult (for the figure) and the heading stage's model."""
+    heading = _stage(rock(), HEADING)
+    closed = float(np.tan(np.radians(PHI)) / np.tan(np.radians(30.0)))
+    lp = ffdem.factor_of_safety(heading, method="limit")
+    t0 = time.perf_counter()
+    both = ffdem.factor_of_safety(heading, method="both")
+    out: dict[str, Any] = {
+        "closed_form": closed,
+        "limit_factor": float(lp.factor),
+        "limit_bracket": [float(x) for x in lp.bracket],
+        "limit_certified": bool(lp.certified),
+        "both_agree": bool(both.info["agree"]),
+        "both_time": time.perf_counter() - t0,
+        "dilation": "auto",
+    }
+    if not quick:  # the incremental route's own search (about a dozen Newton trials)
+        t0 = time.perf_counter()
+        inc = ffdem.factor_of_safety(heading, method="incremental", start=0.5)
+        out.update(incremental_factor=float(inc.factor), incremental_certified=bool(inc.certified),
+                   incremental_bracket=[float(x) for x in inc.bracket],
+                   incremental_trials=len(inc.trials),
+                   incremental_time=time.perf_counter() - t0)  # fmt: skip
+        out["relative_difference"] = abs(out["incremental_factor"] / out["limit_factor"] - 1.0)
+        return out, inc, heading
+    return out, both, heading
+
+
+def safety_figure(result: Any, model: ffdem.Model, out: Path) -> str:
+    """The crown's factor-of-safety trials and the LP mechanism (``ffdem.plot.safety``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ffdem import plot
+
+    axes = plot.safety(result, model)
+    fig = axes[0].figure
+    name = "crown_safety.png"
+    fig.savefig(out / name, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return name
+
+
 def figure(runs: dict[str, dict[str, Any]], out: Path) -> str:
     """Two panels: the unbolted heading at its last converged state, its collapse blocks
     shaded; the bolted section after the bench, the bolts coloured by their force."""
@@ -233,6 +295,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         "bolted": sequence(True, steps, min_step),
     }
     metrics: dict[str, Any] = {"quick": quick, "wedge": list(WEDGE), "statics": statics()}
+    metrics["crown_safety"], *metrics["_safety"] = crown_safety(quick)
     metrics.update(
         {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in runs.items()}
     )
@@ -271,9 +334,44 @@ def report(metrics: dict[str, Any]) -> str:
         "at capacity)",
         "",
     ]
+    lines += _safety_lines(metrics["crown_safety"])
+    if metrics.get("safety_figure"):
+        lines += [f"![crown factor of safety]({metrics['safety_figure']})", ""]
     if "figure" in metrics:
         lines += [f"![tunnel]({metrics['figure']})", ""]
     return "\n".join(lines)
+
+
+def _safety_lines(fs: dict[str, Any]) -> list[str]:
+    """The report's section on the unsupported crown's factor of safety."""
+    lo, hi = fs["limit_bracket"]
+    agree = (
+        "stand and collapse: the routes agree within 0.5 %"
+        if fs["both_agree"]
+        else "do not bracket F_LP"
+    )
+    lines = [
+        "## Factor of safety of the unsupported crown (heading stage, in-situ start)",
+        f"- closed form, wedge clamped without limit: tan φ / tan α = {fs['closed_form']:.5f}",
+        f"- limit route: F = {fs['limit_factor']:.5f}, bracket [{lo:.5f}, {hi:.5f}] "
+        f"(error against the closed form {fs['limit_factor'] / fs['closed_form'] - 1:+.2e})",
+        f"- `method='both'`: the incremental trials at F_LP (1 ∓ 0.005) {agree} "
+        f"({fs['both_time']:.1f} s)",
+    ]
+    if "incremental_factor" in fs:
+        lo, hi = fs["incremental_bracket"]
+        lines.append(
+            f"- incremental route: F = {fs['incremental_factor']:.5f}, bracket [{lo:.5f}, "
+            f"{hi:.5f}], {fs['incremental_trials']} trials, {fs['incremental_time']:.1f} s; "
+            f"{100 * fs['relative_difference']:.2f} % from the limit route"
+        )
+    lines += [
+        "- trials at F < 1 keep the joints associative (tan ψ scaled with tan φ, "
+        '`dilation="auto"`); with 3DEC\'s cap ψ_F = min(ψ, φ_F) they are non-associative '
+        "and the routes part (`python -m experiments.tunnel_safety`)",
+        "",
+    ]
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -284,11 +382,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     metrics = run_all(args.quick)
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = metrics.pop("_runs")
+    runs, (fos, heading) = metrics.pop("_runs"), metrics.pop("_safety")
     try:
         metrics["figure"] = figure(runs, args.out)
+        metrics["safety_figure"] = safety_figure(fos, heading, args.out)
     except ImportError:  # matplotlib is optional
-        metrics["figure"] = None
+        metrics["figure"] = metrics["safety_figure"] = None
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float))
     text = report(metrics)
     (args.out / "report.md").write_text(text)

@@ -1,7 +1,9 @@
 """Strength reduction of joint laws (ffdem.laws.reduction): the definition of 3DEC/UDEC/FLAC.
 
 tan φ_F = tan φ / F, c_F = c / F, σ_t,F = σ_t / F, ψ_F = min(ψ, φ_F), residual
-strengths alike, stiffnesses untouched (Dawson, Roth & Drescher 1999).
+strengths alike, stiffnesses untouched (Dawson, Roth & Drescher 1999); below
+F = 1 (a strengthening trial) the default rule scales tan ψ like tan φ, so that
+associative joints stay associative.
 """
 
 from __future__ import annotations
@@ -53,8 +55,41 @@ def test_dilation_is_capped_at_the_reduced_friction() -> None:
     """ψ_F = min(ψ, φ_F): a strongly reduced joint may not dilate more than it rubs."""
     r = reduce_law(LAW, 5.0)  # φ_F = atan(tan 35° / 5) = 7.98° < ψ = 10°
     assert r.dilation_angle == r.friction_angle < 10.0
-    strong = reduce_law(LAW, 0.5)  # F < 1 strengthens: φ_F = 54.5°, ψ stays 10°
+    strong = reduce_law(LAW, 0.5, dilation="cap")  # F < 1: φ_F = 54.5°, the cap keeps ψ = 10°
     assert strong.friction_angle > 35.0 and strong.dilation_angle == 10.0
+
+
+def test_below_one_the_dilation_grows_with_the_friction() -> None:
+    """dilation="auto" at F < 1: tan ψ_F = tan ψ / F. Reason: the cap alone would make an
+    associative joint (ψ = φ) non-associative in a strengthening trial, where the LP
+    route is no longer exact; scaled, ψ = φ stays ψ_F = φ_F, ψ = 0 stays 0, and the
+    rule is continuous at F = 1 (the cap applies from there on)."""
+    F = 0.5
+    r = reduce_law(LAW, F)
+    assert math.tan(math.radians(r.dilation_angle)) == pytest.approx(
+        math.tan(math.radians(10.0)) / F, rel=1e-13
+    )
+    assert r.dilation_angle < r.friction_angle
+    assoc = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=25.0, dilation_angle=25.0)
+    for f in (0.3, 0.8, 1.0, 1.5):
+        a = reduce_law(assoc, f)
+        assert a.dilation_angle == pytest.approx(a.friction_angle, rel=1e-13)
+    flat = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=25.0, dilation_angle=0.0)
+    assert reduce_law(flat, 0.4).dilation_angle == 0.0
+    below, above = reduce_law(LAW, 1 - 1e-9), reduce_law(LAW, 1 + 1e-9)
+    assert below.dilation_angle == pytest.approx(above.dilation_angle, rel=1e-7)
+
+
+def test_an_unknown_dilation_rule_is_refused() -> None:
+    """The rule is named from DILATION; anything else is an InputError naming it, for
+    reduce_law and for factor_of_safety's option."""
+    with pytest.raises(ffdem.InputError, match="dilation"):
+        reduce_law(LAW, 0.5, dilation="3dec")
+    m = ffdem.Model(ffdem.box_grid((1, 1, 2), 1.0), LAW)
+    m.fix(np.array([True, False]))
+    m.add_gravity(2600.0)
+    with pytest.raises(ffdem.InputError, match="dilation"):
+        ffdem.factor_of_safety(m, dilation="scaled")
 
 
 def test_only_the_named_strengths_change() -> None:

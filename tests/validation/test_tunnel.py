@@ -4,7 +4,9 @@ Why: its claims are the issue's: without bolts the crown wedge of a tunnel in
 rock cut by three joint sets falls out of the heading (a certified collapse,
 the wedge's blocks named); with bolts both excavation stages stand, the
 bolts below their capacity; and the lower-bound program agrees on the statics
-(no equilibrium without the bolts, the bolted crown carries its gravity).
+(no equilibrium without the bolts, the bolted crown carries its gravity); the
+unsupported crown's factor of safety by the LP is the wedge's closed form, and
+the incremental route agrees with it.
 """
 
 from __future__ import annotations
@@ -53,9 +55,23 @@ def test_statics_agree(metrics) -> None:
     assert sta["bolted_load_factor"] >= 1.0
 
 
+def test_crown_factor_of_safety_routes_agree(metrics) -> None:
+    """The unsupported crown's F: the LP route within its tol (1e-3) of the closed form
+    tan φ / tan α of the clamped wedge, and method="both": incremental trials from the
+    in-situ start stand at F_LP (1 − 0.005) and collapse (certified) at F_LP (1 + 0.005),
+    so the incremental F is within 0.5 % of the LP's."""
+    fs = metrics["crown_safety"]
+    assert fs["closed_form"] == pytest.approx(0.8076686, rel=1e-6)
+    assert fs["limit_certified"]
+    assert abs(fs["limit_factor"] / fs["closed_form"] - 1.0) <= 1e-3
+    assert fs["limit_bracket"][0] <= fs["limit_factor"] <= fs["limit_bracket"][1]
+    assert fs["both_agree"]
+
+
 def test_report_and_figure_are_written(metrics) -> None:
     """The report quotes the computed numbers and the figure exists."""
     out = metrics["_out"]
     text = (out / "report.md").read_text()
     assert "certified collapse" in text and "stands" in text
+    assert "Factor of safety of the unsupported crown" in text
     assert (out / metrics["figure"]).stat().st_size > 10_000
