@@ -258,11 +258,13 @@ def ratios(rows: list[dict]) -> list[str]:
     return lines
 
 
-def table(rows: list[dict]) -> str:
-    """Markdown table of the rows."""
-    lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+def table(rows: list[dict], columns: list[tuple[str, str, str]] | None = None) -> str:
+    """Markdown table of the rows; ``columns``: (key, header, format) triples (default
+    :data:`COLUMNS`)."""
+    cols = COLUMNS if columns is None else columns
+    lines = ["| " + " | ".join(c[1] for c in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
-        cells = [fmt.format(r[k]) if r.get(k) is not None else "–" for k, _, fmt in COLUMNS]
+        cells = [fmt.format(r[k]) if r.get(k) is not None else "–" for k, _, fmt in cols]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .bench_distributed import _peak_gb, floor_gb
+from .bench_distributed import _peak_gb, floor_gb, table
 from .mpirun import mpiexec
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,34 +48,13 @@ PHI, COHESION, STEPS, TOL = 30.0, 1e3, 10, 1e-8
 
 def build(n: int, comm: Any) -> tuple[Any, Any, np.ndarray]:
     """The seed cube on this rank: its elastic model, its Mohr–Coulomb law, the loaded blocks."""
-    import ffdem
     from ffdem.parallel import distributed_box_grid
     from ffdem.validation.boussinesq import Case
+    from ffdem.validation.nonlinear import seed_law, seed_scene
 
     case = Case(n=n, nu=0.3)
-    s = distributed_box_grid((n, n, n), case.h, comm=comm)
-    el = ffdem.Elastic.from_continuum(case.E, case.nu, case.h)
-    m = ffdem.Model(s, el)
-    x = s.centroids
-    lo, hi = case.h, case.size - case.h
-    outer = (x[:, 0] < lo) | (x[:, 0] > hi) | (x[:, 1] < lo) | (x[:, 1] > hi) | (x[:, 2] < lo)
-    m.fix(outer)
-    top = np.flatnonzero(
-        np.all(np.abs(x[:, :2] - case.load_point[:2]) < case.h / 2, axis=1) & (x[:, 2] > hi)
-    )
-    if top.size:
-        m.add_force(top, (0.0, 0.0, -case.P), point=case.load_point)
-    law = ffdem.MohrCoulomb(
-        kn=el.kn,
-        ks=el.ks,
-        friction_angle=PHI,
-        dilation_angle=PHI,
-        cohesion=COHESION,
-        tensile_strength=COHESION,
-        residual_cohesion=COHESION,
-        residual_tensile_strength=COHESION,
-    )
-    return m, law, top
+    model, el, top = seed_scene(distributed_box_grid((n, n, n), case.h, comm=comm), case)
+    return model, seed_law(el, PHI, COHESION, dilation=PHI), top
 
 
 def _timed(fn: Any) -> tuple[Any, float, float]:
@@ -159,15 +138,6 @@ COLUMNS = [
 ]
 
 
-def table(rows: list[dict]) -> str:
-    """Markdown table of the rows."""
-    lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    for r in rows:
-        cells = [fmt.format(r[k]) if r.get(k) is not None else "–" for k, _, fmt in COLUMNS]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def ratios(rows: list[dict]) -> list[str]:
     """P > 1 against P = 1: the largest rank's peak RSS, the Newton wall time, the settlement."""
     by_p: dict[int, list[dict]] = {}
@@ -220,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         for row in got:
             row["wall"] = wall
         rows += got
-    print(table(rows))
+    print(table(rows, COLUMNS))
     print("\n".join(["", *ratios(rows)]))
     (args.dir / f"bench_newton_distributed_{args.n}.json").write_text(json.dumps(rows, indent=1))
     return 0

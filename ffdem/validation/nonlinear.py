@@ -203,6 +203,42 @@ def direct_shear(
     }
 
 
+def seed_scene(
+    system: ffdem.BlockSystem, case: Any
+) -> tuple[ffdem.Model, ffdem.Elastic, np.ndarray]:
+    """The seed cube's elastic model on ``system`` (the n³ grid of ``case.h``, whole or one
+    rank's piece): outer blocks (sides, bottom) clamped, ``case.P`` down at the top
+    centre. Returns the model, its elastic law and the loaded blocks (local indices)."""
+    el = ffdem.Elastic.from_continuum(case.E, case.nu, case.h)
+    m = ffdem.Model(system, el)
+    x = system.centroids
+    lo, hi = case.h, case.size - case.h
+    outer = (x[:, 0] < lo) | (x[:, 0] > hi) | (x[:, 1] < lo) | (x[:, 1] > hi) | (x[:, 2] < lo)
+    m.fix(outer)
+    top = np.flatnonzero(
+        np.all(np.abs(x[:, :2] - case.load_point[:2]) < case.h / 2, axis=1) & (x[:, 2] > hi)
+    )
+    if top.size:  # a rank's piece may hold none of the loaded blocks
+        m.add_force(top, (0.0, 0.0, -case.P), point=case.load_point)
+    return m, el, top
+
+
+def seed_law(el: ffdem.Elastic, phi: float, c: float, dilation: float = 0.0) -> ffdem.MohrCoulomb:
+    """The seed cube's Mohr–Coulomb joints: ``el``'s stiffness, friction ``phi`` and
+    dilation ``dilation`` (degrees), cohesion and tensile strength ``c`` (Pa) kept after
+    failure."""
+    return ffdem.MohrCoulomb(
+        kn=el.kn,
+        ks=el.ks,
+        friction_angle=phi,
+        dilation_angle=dilation,
+        cohesion=c,
+        tensile_strength=c,
+        residual_cohesion=c,
+        residual_tensile_strength=c,
+    )
+
+
 def seed_mohr_coulomb(
     n: int = 35,
     phi: float = 30.0,
@@ -232,34 +268,14 @@ def seed_mohr_coulomb(
 
     case = Case(n=n, nu=0.3)
     s = ffdem.box_grid((n, n, n), case.h)
-    el = ffdem.Elastic.from_continuum(case.E, case.nu, case.h)
-    m = ffdem.Model(s, el)
-    x = s.centroids
-    lo, hi = case.h, case.size - case.h
-    outer = (x[:, 0] < lo) | (x[:, 0] > hi) | (x[:, 1] < lo) | (x[:, 1] > hi) | (x[:, 2] < lo)
-    m.fix(outer)
-    top = np.flatnonzero(
-        np.all(np.abs(x[:, :2] - case.load_point[:2]) < case.h / 2, axis=1) & (x[:, 2] > hi)
-    )
-    m.add_force(top, (0.0, 0.0, -case.P), point=case.load_point)
+    m, el, top = seed_scene(s, case)
     t = time.perf_counter()
     elastic = ffdem.solve(m, method=method)
     t_el = time.perf_counter() - t
     t = time.perf_counter()
     ffdem.solve(m, method="amg")
     t_el_amg = time.perf_counter() - t
-    m.set_law(
-        np.arange(s.contacts.n_contacts),
-        ffdem.MohrCoulomb(
-            kn=el.kn,
-            ks=el.ks,
-            friction_angle=phi,
-            cohesion=c,
-            tensile_strength=c,
-            residual_cohesion=c,
-            residual_tensile_strength=c,
-        ),
-    )
+    m.set_law(np.arange(s.contacts.n_contacts), seed_law(el, phi, c))
     t = time.perf_counter()
     # Exactly `steps` equal load steps (no growth), as the benchmark target states.
     r = ffdem.solve(m, method=method, steps=steps, max_step=1.0 / steps)
