@@ -336,6 +336,28 @@ def unbalanced_ratios(
     elastic_scale : (N, 6) float, optional
         ``|K| |q|``; unbalanced forces below :data:`ROUNDING` times it count as zero.
     """
+    uF, SF, uM, SM = ratio_terms(setup, F_u, tau, lam, elastic_scale)
+    local = max(block_ratio(uF, SF).max(initial=0.0), block_ratio(uM, SM).max(initial=0.0))
+    mean = max(
+        float(block_ratio(np.array([uF.sum()]), np.array([SF.sum()]))[0]),
+        float(block_ratio(np.array([uM.sum()]), np.array([SM.sum()]))[0]),
+    )
+    return float(local), mean
+
+
+def ratio_terms(
+    setup: Setup,
+    F_u: FloatArray,
+    tau: FloatArray,
+    lam: float,
+    elastic_scale: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Per-block terms ``(|F_u|, S_F, |M_u|, S_M)``, each (N,), of :func:`unbalanced_ratios`.
+
+    A distributed solve reduces them over the ranks' owned blocks
+    (:mod:`ffdem.analyses.petsc.explicit_distributed`): the local ratio is
+    their largest quotient, the mean ratio the quotient of their sums.
+    """
     system = setup.model.system
     c = system.contacts
     n = system.n_blocks
@@ -353,17 +375,13 @@ def unbalanced_ratios(
     if elastic_scale is not None:
         uF = np.maximum(uF - ROUNDING * np.linalg.norm(elastic_scale[:, :3], axis=1), 0.0)
         uM = np.maximum(uM - ROUNDING * np.linalg.norm(elastic_scale[:, 3:], axis=1), 0.0)
+    return uF, SF, uM, SM
 
-    def ratio(u: FloatArray, s: FloatArray) -> FloatArray:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(s > 0, u / np.where(s > 0, s, 1.0), np.where(u > 0, np.inf, 0.0))
 
-    local = float(max(ratio(uF, SF).max(initial=0.0), ratio(uM, SM).max(initial=0.0)))
-    mean = max(
-        float(ratio(np.array([uF.sum()]), np.array([SF.sum()]))[0]),
-        float(ratio(np.array([uM.sum()]), np.array([SM.sum()]))[0]),
-    )
-    return local, mean
+def block_ratio(u: FloatArray, s: FloatArray) -> FloatArray:
+    """``u / s`` where ``s > 0``; where ``s = 0``, ∞ for ``u > 0`` and 0 for ``u = 0``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(s > 0, u / np.where(s > 0, s, 1.0), np.where(u > 0, np.inf, 0.0))
 
 
 def _progress_bar(enabled: bool, total: int) -> Any:
@@ -431,7 +449,14 @@ def solve_explicit(model: Model, steps: int = 1, tol: float = 1e-8, **options: A
     opts = Options.from_keywords(model, options)
     t0 = time.perf_counter()
     setup = prepare(model, opts.equilibrium_tol)
-    run = _Relaxation(setup, opts, tol, steps, t0)
+    return drive(_Relaxation(setup, opts, tol, steps, t0), steps)
+
+
+def drive(run: _Relaxation, steps: int) -> Result:
+    """Relax ``run`` through its ``steps`` load stages; the :class:`Result` at λ = 1.
+
+    The one loop of every back end (a distributed run is a subclass of the state).
+    """
     try:
         for stage in range(1, steps + 1):
             run.run_stage(stage, steps)
@@ -508,9 +533,8 @@ class _Relaxation:
             self.mass = density_scaled_mass(K, opts.damping, opts.safety)
             self.dt, self.omega = 1.0, float("nan")
         else:
-            props = mass_properties(system)
-            self.mass = physical_mass(opts.density, system.volumes, props.inertia)
-            self.omega = gershgorin_omega_max(K, self.mass)
+            self.mass = physical_mass(opts.density, system.volumes, self._inertia())
+            self.omega = self._omega_max(K, self.mass)
             self.dt = stable_step(self.omega, opts.damping, opts.safety)
         #: Constrained DOFs (N, nd), and as the integrator's rows of 6 (N nd / 6, 6).
         self.constrained = dofs.constrained
@@ -537,6 +561,28 @@ class _Relaxation:
         self.last_good = self.state.dofs.copy()
         self.bar = _progress_bar(opts.progress, opts.maxiter)
 
+    # -- what a distributed run does over the ranks (a subclass; docs/petsc.md) --------
+    def _inertia(self) -> FloatArray:
+        """Unit-density inertia tensors (N, 3, 3), m⁵, of the blocks about their centroids."""
+        return mass_properties(self.setup.model.system).inertia
+
+    def _omega_max(self, K: Any, mass: Any) -> float:
+        """The Gershgorin bound of ω_max (rad/s) of the model."""
+        return gershgorin_omega_max(K, mass)
+
+    def _exchange(self, rows: FloatArray) -> None:
+        """Make ``rows`` (the integrator's state) one state of the whole model (in place)."""
+
+    def _finite(self, *arrays: FloatArray) -> bool:
+        """True when every array is finite (on every rank)."""
+        return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+    def _advance(self, n: int) -> None:
+        """``n`` time steps of :func:`~ffdem.solvers.explicit.relax`."""
+        opts = self.opts
+        relax(self.state, self.unbalanced, self.inv_t, self.inv_r, self.rows_constrained,
+              self.dt, opts.damping, n, self.set_constrained)  # fmt: skip
+
     def blocks(self, rows: FloatArray) -> FloatArray:
         """The integrator's rows (N nd / 6, 6) as block DOFs (N, nd) (a view)."""
         return rows.reshape(-1, self.nd)
@@ -546,6 +592,7 @@ class _Relaxation:
         self.blocks(q)[c] = self.schedule.load_factor(step) * self.prescribed[c]
 
     def unbalanced(self, q: FloatArray, step: int) -> FloatArray:
+        self._exchange(q)
         lam = self.schedule.load_factor(step)
         F = lam * self.loads - self.forces.internal(self.blocks(q), commit=True)
         return F.reshape(-1, 6)
@@ -591,16 +638,17 @@ class _Relaxation:
     def check(self) -> bool:
         """Ratios of the current state (and the callback); True when the stage is done."""
         opts, state = self.opts, self.state
-        if not np.all(np.isfinite(state.dofs)):
+        if not self._finite(state.dofs):
             raise Diverged
         at_target = self.schedule.ramped(state.step)
         lam = self.lam = self.schedule.load_factor(state.step)
         self.set_constrained(state.dofs, state.step)
+        self._exchange(state.dofs)
         q = self.blocks(state.dofs)
         F_int, tau = self.forces.check(q)
         F = lam * self.loads - F_int
         F[self.constrained] = 0.0
-        if not np.all(np.isfinite(F)):
+        if not self._finite(F):
             raise Diverged
         with np.errstate(over="ignore", invalid="ignore"):
             scale = self.forces.elastic_scale(q)
@@ -664,9 +712,7 @@ class _Relaxation:
                     "loosen tol or try density_scaling=True",
                     result=self.result(False, state.dofs, lam),
                 )
-            n = min(opts.check_every, opts.maxiter - state.step)
-            relax(state, self.unbalanced, self.inv_t, self.inv_r, self.rows_constrained,
-                  self.dt, opts.damping, n, self.set_constrained)  # fmt: skip
+            self._advance(min(opts.check_every, opts.maxiter - state.step))
             log.debug("step %d: lambda %.4g, ratio local %.3e mean %.3e",
                       state.step, self.lam, *self.ratios)  # fmt: skip
         self.history.append(

@@ -16,6 +16,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..model import Model
+from ..parallel.distributed import is_distributed
 from ..solvers.registry import methods, parse_method
 from . import stages
 from .common import check_common_args, prepare
@@ -24,6 +25,7 @@ from .linear import solve_linear
 from .newton import solve_nonlinear
 from .options import parse_analysis_options
 from .petsc.distributed import check_distributed, solve_distributed
+from .petsc.explicit_distributed import solve_explicit_distributed
 from .petsc.newton_distributed import solve_newton_distributed
 from .petsc.replicated import solve_petsc
 from .result import Result
@@ -102,7 +104,9 @@ def solve(
           ``check_every`` (10), ``ratio`` (``"local"``, ``"mean"``),
           ``ramp_steps``, ``internal`` (``"matrix"``, ``"points"``),
           ``progress`` (default: when stderr is a terminal),
-          ``callback(dict)``, ``equilibrium_tol``.
+          ``callback(dict)``, ``equilibrium_tol``. On a distributed model
+          (:func:`ffdem.parallel.distributed_box_grid`) every rank steps its own
+          blocks (:mod:`~ffdem.analyses.petsc.explicit_distributed`).
 
         Unknown keywords raise :class:`~ffdem.errors.InputError` naming the
         closest valid one.
@@ -130,7 +134,8 @@ def solve(
     spec, rest = parse_method(method, options)
     check_common_args(steps, tol)
     if spec.relaxation:  # dynamic relaxation; options of its own
-        check_distributed(model, spec)  # refuses one rank's piece of a distributed model
+        if is_distributed(model.system):  # each rank steps its own blocks
+            return solve_explicit_distributed(model, steps=steps, tol=tol, **rest)
         return solve_explicit(model, steps=steps, tol=tol, **rest)
     opts = parse_analysis_options(rest, spec.keywords)  # validated before any work
     t0 = time.perf_counter()

@@ -95,7 +95,7 @@ def _accumulate(
     )
 
 
-def mass_properties(system: BlockSystem) -> MassProperties:
+def mass_properties(system: BlockSystem, blocks: np.ndarray | None = None) -> MassProperties:
     """Volume, centroid and inertia tensor of every block, from its faces.
 
     The surface of block b is the union of the contact faces it takes part in
@@ -105,6 +105,11 @@ def mass_properties(system: BlockSystem) -> MassProperties:
     Parameters
     ----------
     system : BlockSystem
+    blocks : (N,) bool, optional
+        The blocks whose properties are wanted (default all); only their
+        surfaces are checked. A rank's piece of a distributed model asks for
+        its owned blocks: a halo block lacks the faces it shares with blocks
+        beyond the halo, so its entries are those of an open surface.
 
     Returns
     -------
@@ -114,8 +119,8 @@ def mass_properties(system: BlockSystem) -> MassProperties:
     Raises
     ------
     InputError
-        When the faces of a block do not enclose its volume (a block whose
-        surface is incomplete or wrongly oriented).
+        When the faces of a (wanted) block do not enclose its volume (a block
+        whose surface is incomplete or wrongly oriented).
     """
     n = system.n_blocks
     c, bnd = system.contacts, system.boundary
@@ -132,6 +137,9 @@ def mass_properties(system: BlockSystem) -> MassProperties:
     vol, first, second = _accumulate(n, owner, sign, p0, p1, p2, origin)
     given = np.asarray(system.volumes)
     bad = ~(vol > 0) | (np.abs(vol - given) > 1e-9 * np.maximum(np.abs(given), 1e-300))
+    if blocks is not None:
+        bad &= blocks
+        vol = np.where(blocks, vol, given)  # an open surface's volume may be 0
     if np.any(bad):
         b = int(np.flatnonzero(bad)[0])
         raise InputError(

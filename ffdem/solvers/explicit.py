@@ -81,7 +81,9 @@ def physical_mass(density: FloatArray, volumes: FloatArray, inertia: FloatArray)
     )
 
 
-def gershgorin_omega_max(K: sp.bsr_matrix, mass: BlockMass) -> float:
+def gershgorin_omega_max(
+    K: sp.bsr_matrix, mass: BlockMass, blocks: np.ndarray | None = None
+) -> float:
     """Upper bound of the highest natural frequency ω_max (rad/s) of ``K x = ω² M x``.
 
     Block Gershgorin (Feingold & Varga 1962) on ``A = M^{-1/2} K M^{-1/2}``
@@ -94,6 +96,10 @@ def gershgorin_omega_max(K: sp.bsr_matrix, mass: BlockMass) -> float:
     K : scipy.sparse.bsr_matrix, (6N, 6N), blocksize (6, 6)
         Stiffness in the system's block pattern (symmetric).
     mass : BlockMass
+    blocks : (N,) bool, optional
+        Block rows whose bound counts (default all): a rank of a distributed
+        model counts its owned blocks, whose rows are complete, and takes the
+        largest bound over the ranks.
     """
     n = mass.n_blocks
     S = mass.inverse_sqrt()
@@ -109,6 +115,8 @@ def gershgorin_omega_max(K: sp.bsr_matrix, mass: BlockMass) -> float:
     if np.any(off):
         norms = np.linalg.norm(A[off], ord=2, axis=(1, 2))
         bound += np.bincount(rows[off], norms, n)
+    if blocks is not None:
+        bound = bound[blocks]
     return float(np.sqrt(max(bound.max(initial=0.0), 0.0)))
 
 

@@ -192,9 +192,13 @@ def test_distributed_input_errors(tmp_path: Path) -> None:
     model = ffdem.Model(piece, LAW)
     model.fix(piece.centroids[:, 2] < 0.5)
     # A serial method would solve rank 0's piece alone: refused, by name.
-    for method in ("direct", "amg", "explicit"):
+    for method in ("direct", "amg"):
         with pytest.raises(ffdem.InputError, match="method='petsc'"):
             ffdem.solve(model, method=method)
+    # The explicit solve is distributed itself: refused here because this process is
+    # one rank (or, without petsc4py, because it cannot exchange the halo).
+    with pytest.raises(ffdem.InputError, match="cut for"):
+        ffdem.solve(model, method="explicit")
     with pytest.raises(ffdem.InputError, match="write_pvtu"):
         ffdem.write_vtu(tmp_path / "x", model)
     with pytest.raises(ffdem.InputError, match="cut for 2 ranks"):

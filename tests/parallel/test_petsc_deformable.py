@@ -109,9 +109,11 @@ def test_distributed_piece_with_deformable_blocks_needs_petsc() -> None:
     model = ffdem.Model(piece, ffdem.Elastic.from_continuum(1e9, 0.25, 1.0))
     model.fix(piece.centroids[:, 2] < 0.5)
     model.set_deformable()
-    for method in ("direct", "amg", "explicit"):
+    for method in ("direct", "amg"):
         with pytest.raises(ffdem.InputError, match="method='petsc'"):
             ffdem.solve(model, method=method)
+    with pytest.raises(ffdem.InputError, match="cut for"):  # a distributed solve, one rank
+        ffdem.solve(model, method="explicit")
 
 
 def test_distributed_piece_with_initial_stress_is_refused(petsc: None) -> None:
