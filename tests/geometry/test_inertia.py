@@ -77,3 +77,19 @@ def test_incomplete_surface_is_rejected():
     )
     with pytest.raises(ffdem.InputError, match="block 0"):
         mass_properties(broken)
+
+
+def test_mass_properties_of_wanted_blocks_only() -> None:
+    """A halo block of a distributed piece lacks the faces it shares with blocks beyond
+    the halo: its surface check fails, and ``blocks=`` (the owned ones) skips it while
+    the owned blocks' tensors stay those of the whole model (all their faces are local)."""
+    from ffdem.parallel import distribute_system
+
+    serial = ffdem.box_grid((4, 2, 2), (1.0, 0.8, 1.2))
+    piece = distribute_system(serial, rank=0, size=2)
+    with pytest.raises(ffdem.InputError, match="incomplete"):
+        mass_properties(piece)
+    own = np.asarray(piece.owned)
+    got = mass_properties(piece, own).inertia[own]
+    ref = mass_properties(serial).inertia[piece.serial_ids[own]]
+    assert np.allclose(got, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())

@@ -13,6 +13,8 @@ serially on :func:`ffdem.box_grid` (rank 0) with the same options, in four scene
   strength), gravity then a lateral push in two load stages, so that joints
   slip and open on the load path;
 - ``gravity``: Mohr–Coulomb joints, two stages of gravity alone (stick);
+- ``capped``: the ``mohr`` scene stopped by ``max_steps`` during its ramp
+  (a ConvergenceError on every rank, its ``.result`` compared);
 - ``mohr_rcb``: the ``mohr`` scene on :func:`ffdem.parallel.distribute_system`
   of the serial grid (recursive coordinate bisection: other cuts, local blocks
   in the serial order).
@@ -48,7 +50,7 @@ PUSH = 1.2e4  # N per top block at λ = 1: points slip and joints open, the stac
 
 
 def model_of(system: ffdem.BlockSystem, scene: str) -> ffdem.Model:
-    scene = scene.removesuffix("_rcb")
+    scene = "mohr" if scene == "capped" else scene.removesuffix("_rcb")
     law = ELASTIC if scene in ("elastic", "scaled") else MOHR
     m = ffdem.Model(system, law)
     z = system.centroids[:, 2]
@@ -70,12 +72,18 @@ SOLVES: dict[str, dict[str, Any]] = {
     "mohr": dict(steps=2, tol=1e-7, ramp_steps=400),
     "gravity": dict(steps=2, tol=1e-7, ramp_steps=200, damping=0.7),
 }
+SOLVES["capped"] = dict(SOLVES["mohr"], max_steps=250)
 SOLVES["mohr_rcb"] = SOLVES["mohr"]
 
 
 def solve(system: ffdem.BlockSystem, scene: str) -> dict[str, Any]:
-    r = ffdem.solve(model_of(system, scene), method="explicit", **SOLVES[scene])
+    try:
+        r = ffdem.solve(model_of(system, scene), method="explicit", **SOLVES[scene])
+        stopped = False
+    except ffdem.ConvergenceError as exc:  # max_steps: raised on every rank alike
+        r, stopped = exc.result, True
     return {
+        "stopped": stopped,
         "u": r.displacement,
         "rot": r.rotation,
         "sn": r.contact_normal_stress,
@@ -112,6 +120,7 @@ def compare(piece: Any, got: dict[str, Any], ref: dict[str, Any]) -> dict[str, A
         sn=rel(got["sn"], ref["sn"][serial_c]),
         ss=rel(got["ss"], ref["ss"][serial_c]),
         steps=[got["steps"], ref["steps"]],
+        stopped=[got["stopped"], ref["stopped"]],
         stages=[got["stages"], ref["stages"]],
         n_free=[got["n_free"], ref["n_free"]],
         slip_or_open=[int(np.sum(got["state"] > 0)), int(np.sum(ref["state"][serial_c] > 0))],

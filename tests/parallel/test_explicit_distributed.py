@@ -3,7 +3,8 @@
 ``mpiexec -n P`` (P = 1, 2, 3) runs tests/mpi/explicit_distributed_scenes.py: a box
 grid on elastic and Mohr–Coulomb joints (physical and density-scaled masses, local and
 mean ratios, ``K q`` and gathered point forces, a prescribed displacement, two load
-stages with slip and opening, a brick and an RCB partition), relaxed on the distributed
+stages with slip and opening, a run stopped by ``max_steps``, a brick and an RCB
+partition), relaxed on the distributed
 model and serially with the same options. Reason: every owned row's arithmetic is the
 serial one (the same terms, summed in the piece's contact order), ``dt`` and the stopping
 ratios are reduced over the ranks, so the runs take the same steps and agree to
@@ -26,7 +27,7 @@ import ffdem
 from ffdem.parallel import distributed_box_grid
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENES = ("elastic", "scaled", "mohr", "gravity", "mohr_rcb")
+SCENES = ("elastic", "scaled", "mohr", "gravity", "capped", "mohr_rcb")
 FIELDS = ("u", "rot", "sn", "ss", "dt", "ratio_local", "ratio_mean", "lam", "mass")
 
 
@@ -52,6 +53,7 @@ def test_distributed_explicit_matches_serial(petsc: None, tmp_path: Path, ranks:
                 assert got[key] <= 1e-10, (r, scene, key, got[key])
             assert got["stages"][0] == got["stages"][1], (r, scene)
             assert got["n_free"][0] == got["n_free"][1], (r, scene)
+            assert got["stopped"] == [scene == "capped"] * 2, (r, scene)
         # The nonlinear scenes do leave the elastic range (else they would test little).
         assert rep["mohr"]["slip_or_open"][1] > 0
 
