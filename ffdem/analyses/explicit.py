@@ -23,6 +23,12 @@ carries no force at all; its unbalanced force is rounding error and its
 ratio would be rounding error over rounding error. An unbalanced force is
 therefore counted as zero up to ``64 ε (|K| |q|)_b`` (ε the machine epsilon),
 the rounding error of its own evaluation; elsewhere that margin is negligible.
+
+Distributed models. :func:`drive` is the one loop; a rank's piece of a
+distributed model runs it on a subclass of :class:`_Relaxation`
+(:mod:`ffdem.analyses.petsc.explicit_distributed`) whose hooks (``_inertia``,
+``_omega_max``, ``_exchange``, ``_finite``, ``_advance``, ``_ratios``) do the
+halo exchange and the reductions over the ranks; serially they are plain NumPy.
 """
 
 from __future__ import annotations
