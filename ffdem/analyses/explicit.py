@@ -200,6 +200,9 @@ class _Forces:
     and the spring tractions ``D δ`` where the stopping ratio needs them;
     nonlinear models evaluate the constitutive function at every point and
     step, committing its history (explicit integration follows the load path).
+    ``elastic`` overrides ``model.is_elastic``: a rank's piece with only
+    elastic joints of a nonlinear distributed model evaluates them as the
+    serial run of the whole model does.
     """
 
     def __init__(
@@ -210,12 +213,13 @@ class _Forces:
         D: FloatArray,
         internal: str,
         bolts: Bolting | None = None,
+        elastic: bool | None = None,
     ) -> None:
         model = setup.model
         self.system = model.system
         self.layout = layout
         self.nd = layout.n_dofs
-        self.elastic = model.is_elastic
+        self.elastic = model.is_elastic if elastic is None else elastic
         self.D = D
         #: Tractions of an in-situ state (τ₀ at the contact points), added to D δ.
         self.tau0 = None if model.initial_stress is None else model.initial_stress.tractions
@@ -546,7 +550,8 @@ class _Relaxation:
         self.constrained = dofs.constrained
         self.rows_constrained = self.constrained.reshape(-1, 6)
         self.inv_t, self.inv_r = inverse_mass(self.mass, self.rows_constrained)
-        self.forces = _Forces(setup, self.layout, K, D, opts.internal, bolts)
+        self.forces = _Forces(setup, self.layout, K, D, opts.internal, bolts,
+                              self._joints_elastic())  # fmt: skip
         self.timings["build"] = time.perf_counter() - t0
         log.info(
             "explicit: %d blocks, dt = %.3e s (omega_max <= %.3e rad/s), alpha = %g, %s masses",
@@ -568,6 +573,10 @@ class _Relaxation:
         self.bar = _progress_bar(opts.progress, opts.maxiter)
 
     # -- what a distributed run does over the ranks (a subclass; docs/petsc.md) --------
+    def _joints_elastic(self) -> bool:
+        """True when every joint of the model is elastic (``K q`` may stand for them)."""
+        return self.setup.model.is_elastic
+
     def _inertia(self) -> FloatArray:
         """Unit-density inertia tensors (N, 3, 3), m⁵, of the blocks about their centroids."""
         return mass_properties(self.setup.model.system).inertia

@@ -13,6 +13,9 @@ serially on :func:`ffdem.box_grid` (rank 0) with the same options, in four scene
   strength), gravity then a lateral push in two load stages, so that joints
   slip and open on the load path;
 - ``gravity``: Mohr–Coulomb joints, two stages of gravity alone (stick);
+- ``mixed``: elastic joints, Mohr–Coulomb on the contacts between blocks of
+  the grid's last two columns (x > 2): on three ranks one rank's piece has
+  only elastic joints while the model is nonlinear;
 - ``capped``: the ``mohr`` scene stopped by ``max_steps`` during its ramp
   (a ConvergenceError on every rank, its ``.result`` compared);
 - ``mohr_rcb``: the ``mohr`` scene on :func:`ffdem.parallel.distribute_system`
@@ -51,8 +54,11 @@ PUSH = 1.2e4  # N per top block at λ = 1: points slip and joints open, the stac
 
 def model_of(system: ffdem.BlockSystem, scene: str) -> ffdem.Model:
     scene = "mohr" if scene == "capped" else scene.removesuffix("_rcb")
-    law = ELASTIC if scene in ("elastic", "scaled") else MOHR
+    law = ELASTIC if scene in ("elastic", "scaled", "mixed") else MOHR
     m = ffdem.Model(system, law)
+    if scene == "mixed":
+        x_pairs = system.centroids[system.contacts.pairs, 0]
+        m.set_law(x_pairs.min(axis=1) > 2.0, MOHR)
     z = system.centroids[:, 2]
     m.fix(z < 1.0)
     m.add_gravity(2500.0)
@@ -72,6 +78,7 @@ SOLVES: dict[str, dict[str, Any]] = {
     "mohr": dict(steps=2, tol=1e-7, ramp_steps=400),
     "gravity": dict(steps=2, tol=1e-7, ramp_steps=200, damping=0.7),
 }
+SOLVES["mixed"] = dict(steps=1, tol=1e-7, ramp_steps=300)
 SOLVES["capped"] = dict(SOLVES["mohr"], max_steps=250)
 SOLVES["mohr_rcb"] = SOLVES["mohr"]
 

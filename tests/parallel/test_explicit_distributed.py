@@ -3,7 +3,8 @@
 ``mpiexec -n P`` (P = 1, 2, 3) runs tests/mpi/explicit_distributed_scenes.py: a box
 grid on elastic and Mohr–Coulomb joints (physical and density-scaled masses, local and
 mean ratios, ``K q`` and gathered point forces, a prescribed displacement, two load
-stages with slip and opening, a run stopped by ``max_steps``, a brick and an RCB
+stages with slip and opening, a piece with only elastic joints in a nonlinear model,
+a run stopped by ``max_steps``, a brick and an RCB
 partition), relaxed on the distributed
 model and serially with the same options. Reason: every owned row's arithmetic is the
 serial one (the same terms, summed in the piece's contact order), ``dt`` and the stopping
@@ -27,7 +28,7 @@ import ffdem
 from ffdem.parallel import distributed_box_grid
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENES = ("elastic", "scaled", "mohr", "gravity", "capped", "mohr_rcb")
+SCENES = ("elastic", "scaled", "mohr", "gravity", "mixed", "capped", "mohr_rcb")
 FIELDS = ("u", "rot", "sn", "ss", "dt", "ratio_local", "ratio_mean", "lam", "mass")
 
 

@@ -97,16 +97,19 @@ class DistributedRelaxation(_Relaxation):
         assert isinstance(system, DistributedBlockSystem)
         self.c, self.piece = c, system
         self.own = system.owned_blocks
+        self.elastic = elastic
         super().__init__(setup, opts, tol, steps, t0)
-        if not elastic:
-            # Another rank's joints are nonlinear: this rank's elastic ones are gathered
-            # from their point tractions too, as the serial run of the whole model does.
-            self.forces.use_matrix = False
         if system.rank != 0 and self.bar is not None:
             self.bar.close()
             self.bar = None
 
     # -- the reductions and the halo (hooks of _Relaxation) -----------------------------
+    def _joints_elastic(self) -> bool:
+        """Whether the joints of every rank are elastic: where another rank's are not,
+        this rank's elastic joints go through the constitutive function too, as in the
+        serial run of the whole model (the same arithmetic)."""
+        return self.elastic
+
     def _inertia(self) -> FloatArray:
         """Inertia tensors (n, 3, 3) of the owned blocks, and of the halo from their owners.
 
