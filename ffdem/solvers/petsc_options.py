@@ -208,8 +208,10 @@ def resolve_solver(kind: str, rigid_elastic: bool) -> str:
     model of rigid blocks, where it took fewer CG iterations and less time
     than GAMG on every benchmark scene, and less memory per rank on two ranks
     (docs/petsc.md, "ffdem's own distributed hierarchy"); ``"gamg"``
-    otherwise (deformable blocks, the Newton loop's tangents). Other names
-    are returned as they are.
+    otherwise (deformable blocks, the tangents of a replicated model's Newton
+    loop; Newton on a distributed model resolves "auto" itself, to "sa":
+    :func:`ffdem.analyses.petsc.newton_distributed.newton_solver`). Other
+    names are returned as they are.
     """
     if kind != "auto":
         return kind

@@ -177,18 +177,32 @@ class DistributedProblem(_Problem):
         return self._rows_of(super().tangent(resp, mu, regularise))
 
     def _rows_of(self, K: sp.spmatrix) -> sp.csr_matrix:
-        """Owned rows of a local K, constrained rows and columns as scaled identity rows."""
+        """Owned rows of a local K, constrained rows and columns as scaled identity rows.
+
+        One copy of the owned rows, masked, given their diagonal and renumbered in
+        place: a tangent per Newton iteration, so the 4–5 temporaries of sparse
+        products (each the size of the rows) would set the solve's peak memory.
+        """
         M = K.tocsr()[self.rows]
-        M = sp.diags(self.keep.astype(float)) @ M @ sp.diags(self.free_mask.astype(float))
+        M.sum_duplicates()
+        row_of = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+        M.data *= self.keep[row_of] & self.free_mask[M.indices]
         fixed = np.flatnonzero(~self.keep)
-        M = M + sp.csr_matrix((self._scale[fixed % 6], (fixed, self.rows[fixed])), shape=M.shape)
-        coo = M.tocoo()
+        diag = np.flatnonzero(M.indices == self.rows[row_of])
+        if np.array_equal(row_of[diag], np.arange(M.shape[0])):  # every row has its diagonal
+            M.data[diag[fixed]] = self._scale[fixed % 6]
+            # In place: the masked entries would otherwise stay as explicit zeros, which
+            # the smoothed aggregation reads as connections.
+            M.eliminate_zeros()
+        else:  # a row without a diagonal entry (a block without contacts): add them
+            eye = sp.csr_matrix((self._scale[fixed % 6], (fixed, self.rows[fixed])), shape=M.shape)
+            M = (M + eye).tocsr()
+            M.eliminate_zeros()
         system = self.system
         assert isinstance(system, DistributedBlockSystem)
-        cols = 6 * system.global_ids[coo.col // 6] + coo.col % 6
-        n = 6 * system.n_global
-        out = sp.csr_matrix((coo.data, (coo.row, cols)), shape=(M.shape[0], n))
-        out.sum_duplicates()
+        cols = 6 * system.global_ids[M.indices // 6] + M.indices % 6
+        out = sp.csr_matrix((M.data, cols, M.indptr), shape=(M.shape[0], 6 * system.n_global))
+        out.has_sorted_indices = False
         out.sort_indices()
         return out
 
@@ -211,8 +225,11 @@ class DistributedProblem(_Problem):
     def linear_solvers(
         self, spec: SolverSpec, krylov_tol: float
     ) -> tuple[Chosen, LinearSolver, spla.LinearOperator, LinearSolver | None]:
-        """CG + GAMG on the elastic rows (factored once) and GMRES + GAMG for the tangents."""
+        """CG on the elastic rows (factored once) and GMRES for the tangents, both
+        preconditioned by ffdem's smoothed aggregation of K_e (``petsc_solver`` "auto" or
+        "sa": one hierarchy, built once) or by GAMG (``"gamg"``: set up per tangent)."""
         opts = spec.options["petsc"]
+        kind = newton_solver(opts.solver)
         D = elastic_springs(self.setup.model)
         K = self.pattern.assemble_elastic(self.system, D).tocsr()[self.rows]
         dg = K[np.arange(len(self.rows)), self.rows].A1
@@ -222,30 +239,66 @@ class DistributedProblem(_Problem):
         self._scale = kind_mean(sums, counts)
         K_e = self._rows_of(self.pattern.assemble_elastic(self.system, D))
         petsc_options = getattr(opts, "petsc_options", None)
-        elastic = RowsSolver(self.c, self._near, krylov_tol, petsc_options, symmetric=True)
+        system = self.system
+        assert isinstance(system, DistributedBlockSystem)
+        elastic = RowsSolver(self.c, self._near, krylov_tol, petsc_options, True, kind,
+                             offsets=system.offsets)  # fmt: skip
         elastic.factorize(K_e)
-        tangent = RowsSolver(self.c, self._near, krylov_tol, petsc_options, symmetric=False)
+        tangent = RowsSolver(self.c, self._near, krylov_tol, petsc_options, False, kind,
+                             levels_of=elastic)  # fmt: skip
         chosen = Chosen(REGISTRY["petsc"], opts)
         n = len(self.rows)
         M = spla.LinearOperator((n, n), matvec=lambda x: x)  # unused: the tangent solver is own
         return chosen, elastic, M, tangent
 
 
-class RowsSolver(LinearSolver):
-    """PETSc KSP on one rank's rows (6k, 6N) of a distributed matrix (GAMG, block size 6).
+def newton_solver(kind: str) -> str:
+    """The preconditioner of the distributed Newton's solves for ``petsc_solver=kind``.
 
-    ``symmetric``: CG (the elastic K) or GMRES (a consistent tangent). A new
-    matrix of the same pattern keeps the KSP and GAMG's interpolation.
+    ``"auto"`` and ``"sa"``: ffdem's smoothed aggregation of K_e, built once
+    and kept for every tangent (a tangent differs from K_e at the inelastic
+    contacts only, so K_e's coarse levels serve it; its finest level, smoothed
+    on the tangent itself, is the KSP's own matrix). ``"gamg"``: PETSc's GAMG,
+    set up on every tangent. ``"mumps"`` is refused: a direct factor of each
+    tangent is not what a distributed model is for.
+    """
+    if kind in ("auto", "sa"):
+        return "sa"
+    if kind == "gamg":
+        return "gamg"
+    raise InputError(
+        f"Newton on a distributed model takes petsc_solver 'auto', 'sa' or 'gamg', not {kind!r}"
+    )
+
+
+class RowsSolver(LinearSolver):
+    """PETSc KSP on one rank's rows (6k, 6N) of a distributed matrix (block size 6).
+
+    ``symmetric``: CG (the elastic K) or GMRES (a consistent tangent).
+    ``kind``: ``"gamg"`` (a new matrix of the same pattern keeps the KSP and
+    GAMG's interpolation) or ``"sa"`` (PCMG over ffdem's smoothed aggregation:
+    built from the first matrix factored, or borrowed from ``levels_of``, the
+    elastic solver whose hierarchy the tangents share).
     """
 
     name = "petsc"
 
     def __init__(
-        self, c: _Comm, near: np.ndarray, tol: float, petsc_options: Any, symmetric: bool
+        self,
+        c: _Comm,
+        near: np.ndarray,
+        tol: float,
+        petsc_options: Any,
+        symmetric: bool,
+        kind: str = "gamg",
+        levels_of: RowsSolver | None = None,
+        offsets: np.ndarray | None = None,
     ) -> None:
         super().__init__()
         self.c, self.near, self.tol = c, near, tol
         self.petsc_options, self.symmetric = petsc_options, symmetric
+        self.kind, self.levels_of, self.offsets = kind, levels_of, offsets
+        self.hierarchy: Any = None
         self._mat: Any = None
         self._ksp: KrylovSolve | None = None
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
@@ -277,12 +330,33 @@ class RowsSolver(LinearSolver):
         )
         self._mat.setOption(PETSc.Mat.Option.SYMMETRIC, self.symmetric)
         self._mat.assemble()
-        extra = {"pc_gamg_reuse_interpolation": "true"}
+        extra = {"pc_gamg_reuse_interpolation": "true"} if self.kind == "gamg" else {}
         if not self.symmetric:
             extra["ksp_type"] = "gmres"
-        self._ksp = KrylovSolve(self._mat, "gamg", self.petsc_options, self.tol,
-                                extra_defaults=extra, near_null=self.near)  # fmt: skip
+        near = self.near if self.kind == "gamg" else None
+        self._ksp = KrylovSolve(self._mat, self.kind, self.petsc_options, self.tol,
+                                extra_defaults=extra, near_null=near,
+                                hierarchy=self._levels(A))  # fmt: skip
         self._pattern = (A.indptr.copy(), A.indices.copy())
+
+    def _levels(self, A: sp.csr_matrix) -> Any:
+        """ffdem's hierarchy for ``kind="sa"`` (None for GAMG): the elastic solver's, or
+        built here from the rows of ``A`` (6 × 6 blocks, global block columns)."""
+        if self.kind != "sa":
+            return None
+        if self.levels_of is not None:
+            return self.levels_of.hierarchy
+        if self.hierarchy is None:
+            from ...solvers.petsc_mg import hierarchy_for
+
+            B = sp.bsr_matrix(A, blocksize=(6, 6))
+            B.sort_indices()
+            rows = (B.indptr, B.indices, np.ascontiguousarray(B.data))
+            if self.offsets is None:
+                raise SolverError("RowsSolver(kind='sa') needs the ranks' row offsets")
+            self.hierarchy = hierarchy_for(self.c.PETSc, self.c.comm, rows, self.offsets,
+                                           self.near, self.petsc_options)  # fmt: skip
+        return self.hierarchy
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         return self.solve_to(b, self.tol)
@@ -304,10 +378,13 @@ class RowsSolver(LinearSolver):
 
     def destroy(self) -> None:
         if self._ksp is not None:
+            self._ksp.hierarchy = None  # the levels are freed below, by their owner
             self._ksp.destroy()
         if self._mat is not None:
             self._mat.destroy()
-        self._ksp, self._mat, self._pattern = None, None, None
+        if self.hierarchy is not None and self.levels_of is None:
+            self.hierarchy.destroy()
+        self._ksp, self._mat, self._pattern, self.hierarchy = None, None, None, None
 
 
 def _land() -> Any:
