@@ -15,6 +15,7 @@ tests/parallel/test_newton_distributed.py.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -43,12 +44,15 @@ def model_of(system: ffdem.BlockSystem) -> ffdem.Model:
 
 def solve_staged(system: ffdem.BlockSystem, method: str) -> dict:
     m = model_of(system)
-    r1 = ffdem.solve(m, method=method, steps=2, **OPTS)
+    opts = dict(OPTS)
+    if method == "petsc":  # the preconditioner under test (default "auto": smoothed aggregation)
+        opts["petsc_solver"] = os.environ.get("FFDEM_TEST_PETSC_SOLVER", "auto")
+    r1 = ffdem.solve(m, method=method, steps=2, **opts)
     z = system.centroids[:, 2]
     m.add_force(z > 1.0, (PUSH, 0.0, 0.0))
     out: dict = {}
     try:
-        r = ffdem.solve(m, method=method, steps=8, initial=r1, **OPTS)
+        r = ffdem.solve(m, method=method, steps=8, initial=r1, **opts)
         out.update(collapse=False, bracket=None, failed=False)
     except ffdem.ConvergenceError as exc:
         r = exc.result

@@ -22,18 +22,25 @@ from pathlib import Path
 
 import pytest
 
+import ffdem
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("ranks", [1, 2, 3])
-def test_distributed_newton_matches_serial(petsc: None, tmp_path: Path, ranks: int) -> None:
+@pytest.mark.parametrize(("ranks", "solver"), [(1, "auto"), (2, "auto"), (3, "auto"), (2, "gamg")])
+def test_distributed_newton_matches_serial(
+    petsc: None, tmp_path: Path, ranks: int, solver: str
+) -> None:
     """Displacements, rotations, tractions, plastic history, λ and the collapse flag of the
-    distributed Newton solve equal the serial ones to 1e-8 relative on every rank."""
+    distributed Newton solve equal the serial ones to 1e-8 relative on every rank, with
+    the default preconditioner (smoothed aggregation of K_e) and with GAMG."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+    env["FFDEM_TEST_PETSC_SOLVER"] = solver
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     script = ROOT / "tests" / "mpi" / "newton_distributed_scenes.py"
     cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x",
-           "PYTHONPATH", sys.executable, str(script), str(tmp_path)]  # fmt: skip
+           "PYTHONPATH", "-x", "FFDEM_TEST_PETSC_SOLVER", sys.executable, str(script),
+           str(tmp_path)]  # fmt: skip
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"mpiexec failed:\n{proc.stdout}\n{proc.stderr}"
     for r in range(ranks):
@@ -44,3 +51,14 @@ def test_distributed_newton_matches_serial(petsc: None, tmp_path: Path, ranks: i
         assert rep["failed"] == [True, True]  # the ramp ends in a collapse on both
         assert rep["collapse"] == [True, True]
         assert rep["steps"][0] == rep["steps"][1]
+
+
+def test_a_direct_solver_is_refused_for_the_distributed_newton(petsc: None) -> None:
+    """petsc_solver='mumps' would factor every tangent: refused by name; 'auto' and 'sa'
+    pick the smoothed aggregation, 'gamg' stays GAMG."""
+    from ffdem.analyses.petsc.newton_distributed import newton_solver
+
+    assert newton_solver("auto") == newton_solver("sa") == "sa"
+    assert newton_solver("gamg") == "gamg"
+    with pytest.raises(ffdem.InputError, match="mumps"):
+        newton_solver("mumps")
