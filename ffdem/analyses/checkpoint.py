@@ -123,16 +123,37 @@ def fingerprint(
     """
     s = model.system
     c = s.contacts
-    geometry = _digest(s.centroids, s.volumes, c.pairs, c.areas, c.normals, c.qp_offsets,
-                       c.qp_weights, s.local.contact_qp)  # fmt: skip
+    geometry = (s.centroids, s.volumes, c.pairs, c.areas, c.normals, c.qp_offsets,
+                c.qp_weights, s.local.contact_qp)  # fmt: skip
+    supports = (model.constrained, model.prescribed, model.prescribed_values)
+    return digests(geometry, (model.law_index, *laws_of(model)), supports,
+                   (loads, model.load_dyads, model.load_couples, *extra))  # fmt: skip
+
+
+def laws_of(model: Model) -> tuple[Any, ...]:
+    """What the ``laws`` part of the fingerprint hashes after the per-contact law index:
+    the laws' text, and the bolts' where there are any."""
     bolts = [repr(model.bolts)] if model.bolts else []  # no bolts: the digest of before
-    laws = _digest(model.law_index, repr([repr(law) for law in model.laws]), *bolts)
-    supports = _digest(model.constrained, model.prescribed, model.prescribed_values)
+    return (repr([repr(law) for law in model.laws]), *bolts)
+
+
+def digests(
+    geometry: tuple[Any, ...],
+    laws: tuple[Any, ...],
+    supports: tuple[Any, ...],
+    loads: tuple[Any, ...],
+) -> dict[str, str]:
+    """The four parts of a fingerprint from the arrays (and strings) each one hashes.
+
+    A distributed model (:mod:`ffdem.analyses.petsc.checkpoint_distributed`)
+    gathers the same arrays in the serial numbering and hashes them here, so
+    that it fingerprints as the serial model does.
+    """
     return {
-        "geometry": geometry,
-        "laws": laws,
-        "supports": supports,
-        "loads": _digest(loads, model.load_dyads, model.load_couples, *extra),
+        "geometry": _digest(*geometry),
+        "laws": _digest(*laws),
+        "supports": _digest(*supports),
+        "loads": _digest(*loads),
     }
 
 
@@ -374,7 +395,9 @@ __all__ = [
     "Checkpoint",
     "check_path",
     "check_writable",
+    "digests",
     "fingerprint",
+    "laws_of",
     "load",
     "save",
 ]

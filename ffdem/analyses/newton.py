@@ -112,9 +112,9 @@ def solve_nonlinear(
     """
     max_step = _max_step(steps, opts)  # impossible step settings fail before any work
     energy_tol = tol if opts.energy_tol is None else float(opts.energy_tol)
-    # A bad checkpoint path fails now, not after the first converged step.
-    ck_path = None if opts.checkpoint is None else checkpoint.check_path(opts.checkpoint)
     problem = _Problem(setup) if problem is None else problem
+    # A bad checkpoint path fails now, not after the first converged step.
+    ck_path = None if opts.checkpoint is None else problem.checkpoint_path(opts.checkpoint)
     n_pts = problem.law.n_points
     timings: dict[str, float] = {"build": time.perf_counter() - t0}
     t = time.perf_counter()
@@ -136,14 +136,11 @@ def solve_nonlinear(
     dlam = 1.0 / steps
     step_no = 0
     lowest_certified = np.inf
-    fp = (  # what a checkpoint belongs to, only where one is written or read
-        checkpoint.fingerprint(setup.model, problem.dofs.loads, (problem.F0, problem.q0))
-        if ck_path is not None or opts.resume is not None
-        else {}
-    )
+    # What a checkpoint belongs to, only where one is written or read.
+    fp = problem.fingerprint() if ck_path is not None or opts.resume is not None else {}
     if opts.resume is not None:  # validated against this model (analyses/checkpoint.py)
         n_sp = 0 if problem.bolts is None else problem.bolts.springs.n_springs
-        cp = checkpoint.load(opts.resume, fp, state.dofs.size, n_pts, n_sp)
+        cp = problem.load_checkpoint(opts.resume, fp, n_sp)
         hist = resumed(problem.bolts, History(failed=cp.failed, plastic=cp.plastic), cp.bolts)
         state = _State(cp.lam, cp.dofs, hist)
         dlam, step_no, lowest_certified = cp.dlam, cp.step, cp.lowest_certified
@@ -235,7 +232,7 @@ def solve_nonlinear(
                                        state.history.plastic, control.dlam, step_no,
                                        control.lowest_certified, *prev,
                                        bolts=getattr(state.history, "bolts", None))  # fmt: skip
-            checkpoint.save(ck_path, cp, fp)
+            problem.save_checkpoint(ck_path, cp, fp)
 
     progress.close()
     done = state.lam >= 1.0 - 1e-12

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,7 @@ from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
-from . import potential
+from . import checkpoint, potential
 from .bolts import bolting_of
 from .common import Setup, elastic_springs, point_law
 from .corrector import _Corrector, _StepFailed
@@ -148,6 +149,26 @@ class _Problem:
     def point_weights(self) -> np.ndarray:
         """(Q,) quadrature weights (m²) of the points whose energy this problem sums."""
         return self.system.contacts.qp_weights
+
+    # -- checkpoints (a distributed problem gathers them on its rank 0) -----------
+    def checkpoint_path(self, path: Any) -> Path:
+        """The ``checkpoint=`` path, checked before any step (:func:`.checkpoint.check_path`)."""
+        return checkpoint.check_path(path)
+
+    def fingerprint(self) -> dict[str, str]:
+        """What a checkpoint of this solve belongs to (:func:`.checkpoint.fingerprint`)."""
+        return checkpoint.fingerprint(self.setup.model, self.dofs.loads, (self.F0, self.q0))
+
+    def save_checkpoint(self, path: Path, cp: checkpoint.Checkpoint, fp: dict[str, str]) -> None:
+        """Write the converged state ``cp`` (arrays over this problem's DOFs and points)."""
+        checkpoint.save(path, cp, fp)
+
+    def load_checkpoint(
+        self, path: Any, fp: dict[str, str], n_springs: int
+    ) -> checkpoint.Checkpoint:
+        """The checkpoint at ``path``, validated against ``fp`` and this problem's sizes."""
+        n_dofs = self.nd * self.system.n_blocks
+        return checkpoint.load(path, fp, n_dofs, self.law.n_points, n_springs)
 
     def linear_solvers(
         self, spec: SolverSpec, krylov_tol: float

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import BlockSystem, box_grid
-from ..geometry.faces import FloatArray, IntArray
+from ..geometry.faces import FloatArray, IntArray, ranges
 
 
 def _prime_factors(n: int) -> list[int]:
@@ -167,6 +167,14 @@ class DistributedBlockSystem(BlockSystem):
         The bricks, for :func:`distributed_box_grid`.
     partitioner : str
         What cut the model: ``"bricks (px, py, pz)"`` or ``"rcb"``.
+    serial_contacts : (m,) int
+        Index of each local contact in the serial system (same orientation:
+        local pair ``(a, b)`` is serial pair ``(serial_ids[a], serial_ids[b])``).
+    serial_points : (q,) int
+        Index of each local contact point in the serial system's points (the
+        points of a contact keep their order).
+    n_serial_points : int
+        Contact points of the whole (serial) model.
     """
 
     serial_ids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -181,10 +189,14 @@ class DistributedBlockSystem(BlockSystem):
     n_components: int = 1
     partition: GridPartition | None = None
     partitioner: str = "bricks"
+    serial_contacts: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    serial_points: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    n_serial_points: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for a in (self.serial_ids, self.global_ids, self.owned, self.offsets, self.component):
+        for a in (self.serial_ids, self.global_ids, self.owned, self.offsets, self.component,
+                  self.serial_contacts, self.serial_points):  # fmt: skip
             a.setflags(write=False)
 
     @property
@@ -294,6 +306,7 @@ def distributed_box_grid(
         sets[f"boundary+{'xyz'[a]}"] = np.flatnonzero(ijk[:, a] == n[a] - 1)
     base = {f.name: getattr(sub, f.name) for f in dataclasses.fields(BlockSystem)}
     base["cell_sets"] = sets
+    contacts, points, n_points = _grid_serial_contacts(sub, ijk, n)
     if not np.any(o):
         # A grid at the zero origin forms its lever arms from global positions, as the
         # serial box_grid does: no second (model-local) copy of the piece's positions.
@@ -312,7 +325,33 @@ def distributed_box_grid(
         n_components=1,
         partition=part,
         partitioner=f"bricks {part.ranks}",
+        serial_contacts=contacts,
+        serial_points=points,
+        n_serial_points=n_points,
     )
+
+
+def _grid_serial_contacts(
+    sub: BlockSystem, ijk: IntArray, n: IntArray
+) -> tuple[IntArray, IntArray, int]:
+    """Serial contact and point numbers of a box-grid piece's contacts, by formula.
+
+    :func:`ffdem.box_grid` numbers the faces normal to x first, then y, then z,
+    each set in the x-fastest order of its lower block; every face has the
+    same number of points, in the same order in the piece as in the grid.
+    """
+    c = sub.contacts
+    lower = ijk[c.pairs[:, 0]]
+    axis = np.argmax(ijk[c.pairs[:, 1]] - lower, axis=1)
+    counts = [int(np.prod(n)) // int(n[a]) * (int(n[a]) - 1) for a in range(3)]
+    start = np.cumsum([0, *counts])
+    d = np.broadcast_to(n, (len(axis), 3)).copy()
+    d[np.arange(len(axis)), axis] -= 1
+    contacts = start[axis] + lower[:, 0] + d[:, 0] * (lower[:, 1] + d[:, 1] * lower[:, 2])
+    per_face = int(c.qp_offsets[1] - c.qp_offsets[0]) if c.n_contacts else 0
+    face = np.asarray(c.qp_face, dtype=np.int64)
+    points = per_face * contacts[face] + (np.arange(len(face)) - c.qp_offsets[face])
+    return contacts.astype(np.int64), points.astype(np.int64), per_face * int(start[-1])
 
 
 def distribute_system(
@@ -365,6 +404,10 @@ def distribute_system(
     from .subsystem import subsystem_fields
 
     count, labels = system.components
+    c = system.contacts
+    kept = np.zeros(n, dtype=bool)
+    kept[keep] = True
+    ci = np.flatnonzero(kept[p[:, 0]] & kept[p[:, 1]])  # the contacts subsystem_fields keeps
     return DistributedBlockSystem(
         **subsystem_fields(system, keep),
         serial_ids=keep,
@@ -378,6 +421,9 @@ def distribute_system(
         component=labels[keep],
         n_components=count,
         partitioner="rcb",
+        serial_contacts=ci,
+        serial_points=ranges(c.qp_offsets, ci),
+        n_serial_points=int(c.qp_offsets[-1]),
     )
 
 

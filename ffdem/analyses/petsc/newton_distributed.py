@@ -18,7 +18,8 @@ a :class:`DistributedProblem` instead of the serial
 - **Tangent**: the rank's rows of the consistent tangent (constrained DOFs as
   scaled identity rows) into a PETSc AIJ matrix of block size 6, solved by
   GMRES + GAMG with the whole model's rigid-body modes as near-null space
-  (the elastic K: CG + GAMG).
+  (the elastic K: CG + GAMG), or factored by MUMPS (LU; the elastic K:
+  Cholesky) with ``petsc_solver="mumps"``.
 - **Collapse**: the limit-analysis bound (an LP) and the mechanism candidate
   (a sparse LU) are serial and are skipped; a failed step is certified by the
   potential's unboundedness along the step's own directions only.
@@ -30,6 +31,7 @@ models, checkpoints and ``collapse_bound="limit"``.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,10 +48,12 @@ from ...solvers.base import LinearSolver
 from ...solvers.petsc import KrylovSolve
 from ...solvers.registry import REGISTRY, Chosen, SolverSpec
 from .. import potential
+from ..checkpoint import Checkpoint
 from ..common import Setup, elastic_springs, point_law
 from ..options import NewtonOptions
 from ..step import _Problem
 from ..supports import SupportPlan
+from . import checkpoint_distributed
 from .distributed import _Comm, _supports, modes
 
 #: Why the collapse bound is not used on a distributed model (result.info, logs).
@@ -156,6 +160,19 @@ class DistributedProblem(_Problem):
     def point_weights(self) -> np.ndarray:
         return self._weights
 
+    # -- checkpoints in the serial numbering (.checkpoint_distributed) ----------------
+    def checkpoint_path(self, path: Any) -> Path:
+        return checkpoint_distributed.check_path(self.c.mpi, path)
+
+    def fingerprint(self) -> dict[str, str]:
+        return checkpoint_distributed.fingerprint(self)
+
+    def save_checkpoint(self, path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
+        checkpoint_distributed.save(self, path, cp, fp)
+
+    def load_checkpoint(self, path: Any, fp: dict[str, str], n_springs: int) -> Checkpoint:
+        return checkpoint_distributed.load(self, path, fp)
+
     # -- the problem -----------------------------------------------------------------
     def respond(self, dofs: np.ndarray, history: Any) -> Any:
         """The joints' response; first sets the halo DOFs of ``dofs`` (in place) from their
@@ -222,9 +239,11 @@ class DistributedProblem(_Problem):
         self._scale = kind_mean(sums, counts)
         K_e = self._rows_of(self.pattern.assemble_elastic(self.system, D))
         petsc_options = getattr(opts, "petsc_options", None)
-        elastic = RowsSolver(self.c, self._near, krylov_tol, petsc_options, symmetric=True)
+        # petsc_solver="mumps": exact factorisations (LU for the tangents); else GAMG.
+        kind = "mumps" if getattr(opts, "solver", "auto") == "mumps" else "gamg"
+        elastic = RowsSolver(self.c, self._near, krylov_tol, petsc_options, True, kind)
         elastic.factorize(K_e)
-        tangent = RowsSolver(self.c, self._near, krylov_tol, petsc_options, symmetric=False)
+        tangent = RowsSolver(self.c, self._near, krylov_tol, petsc_options, False, kind)
         chosen = Chosen(REGISTRY["petsc"], opts)
         n = len(self.rows)
         M = spla.LinearOperator((n, n), matvec=lambda x: x)  # unused: the tangent solver is own
@@ -232,18 +251,22 @@ class DistributedProblem(_Problem):
 
 
 class RowsSolver(LinearSolver):
-    """PETSc KSP on one rank's rows (6k, 6N) of a distributed matrix (GAMG, block size 6).
+    """PETSc KSP on one rank's rows (6k, 6N) of a distributed matrix (block size 6).
 
-    ``symmetric``: CG (the elastic K) or GMRES (a consistent tangent). A new
-    matrix of the same pattern keeps the KSP and GAMG's interpolation.
+    ``symmetric``: CG (the elastic K) or GMRES (a consistent tangent), each
+    preconditioned by GAMG; with ``kind="mumps"`` MUMPS factors the matrix
+    instead (Cholesky, or LU for a tangent). A new matrix of the same pattern
+    keeps the KSP and GAMG's interpolation.
     """
 
     name = "petsc"
 
     def __init__(
-        self, c: _Comm, near: np.ndarray, tol: float, petsc_options: Any, symmetric: bool
-    ) -> None:
+        self, c: _Comm, near: np.ndarray, tol: float, petsc_options: Any, symmetric: bool,
+        kind: str = "gamg",
+    ) -> None:  # fmt: skip
         super().__init__()
+        self.kind = kind
         self.c, self.near, self.tol = c, near, tol
         self.petsc_options, self.symmetric = petsc_options, symmetric
         self._mat: Any = None
@@ -277,10 +300,10 @@ class RowsSolver(LinearSolver):
         )
         self._mat.setOption(PETSc.Mat.Option.SYMMETRIC, self.symmetric)
         self._mat.assemble()
-        extra = {"pc_gamg_reuse_interpolation": "true"}
+        extra = {"pc_gamg_reuse_interpolation": "true"} if self.kind == "gamg" else {}
         if not self.symmetric:
-            extra["ksp_type"] = "gmres"
-        self._ksp = KrylovSolve(self._mat, "gamg", self.petsc_options, self.tol,
+            extra.update({"ksp_type": "gmres"} if self.kind == "gamg" else {"pc_type": "lu"})
+        self._ksp = KrylovSolve(self._mat, self.kind, self.petsc_options, self.tol,
                                 extra_defaults=extra, near_null=self.near)  # fmt: skip
         self._pattern = (A.indptr.copy(), A.indices.copy())
 
@@ -329,7 +352,6 @@ def check_newton(model: Model, opts: NewtonOptions) -> None:
         (bool(model.has_deformable), "deformable blocks"),
         (bool(getattr(model, "bolts", None)), "rock bolts"),
         (non_assoc, "non-associative joints (ψ ≠ φ)"),
-        (opts.checkpoint is not None or opts.resume is not None, "checkpoint/resume"),
         (opts.collapse_bound == "limit", "collapse_bound='limit' (a serial LP)"),
     ]
     for flag, what in flags:
