@@ -157,7 +157,17 @@ class _Problem:
 
     def fingerprint(self) -> dict[str, str]:
         """What a checkpoint of this solve belongs to (:func:`.checkpoint.fingerprint`)."""
-        return checkpoint.fingerprint(self.setup.model, self.dofs.loads, (self.F0, self.q0))
+        return checkpoint.fingerprint(self.setup.model, self.dofs.loads, (self.F0, self.start_q0))
+
+    @property
+    def start_q0(self) -> np.ndarray:
+        """The starting DOFs of a staged solve on its constrained DOFs (zero elsewhere).
+
+        Only these are read from ``q0`` (prescribed DOFs move from them); the free
+        ones are a solver's output, equal between partitions only to rounding, and
+        the checkpoint holds the state itself. So a checkpoint fingerprints them alone.
+        """
+        return np.where(self.free_mask, 0.0, self.q0)
 
     def save_checkpoint(self, path: Path, cp: checkpoint.Checkpoint, fp: dict[str, str]) -> None:
         """Write the converged state ``cp`` (arrays over this problem's DOFs and points)."""

@@ -158,7 +158,7 @@ def fingerprint(problem: Any) -> dict[str, str]:
     supports = (g.blocks(model.constrained), g.blocks(model.prescribed),
                 g.blocks(model.prescribed_values))  # fmt: skip
     loads = (g.dofs(problem.F), g.blocks(model.load_dyads), g.blocks(model.load_couples),
-             g.dofs(problem.F0), g.dofs(problem.q0))  # fmt: skip
+             g.dofs(problem.F0), g.dofs(problem.start_q0))  # fmt: skip
 
     def digest() -> dict[str, str]:
         geo = [_at0(a).array() for a in geometry]
