@@ -16,9 +16,18 @@ parallel unstructured-grid format splits the output instead:
   https://vtk.org/Wiki/VTK_XML_Formats). ParaView and ``vtkXMLPUnstructuredGridReader``
   open it as one grid.
 
+- ``<stem>_contacts.pvtu`` and ``<stem>_points.pvtu`` with pieces
+  ``<stem>_contacts_<r>.vtu`` and ``<stem>_points_<r>.vtu``: the contact faces
+  and the contact quadrature points of the contacts rank r counts (each
+  contact of the whole model on exactly one rank: the owner of the lower
+  distributed number of its pair, ``counted_contacts``), with the fields of
+  :func:`ffdem.write_vtu`'s contacts and points files (mean tractions, states
+  and stick/slip/open fractions per contact; ``state``, ``traction``,
+  ``normal_traction`` and ``shear_traction`` per point, re-evaluated from the
+  piece's DOFs and point history as serially); ``contact_id``, ``block_a``,
+  ``block_b`` and ``point_id`` are the serial model's numbers.
+
 A replicated (serial) model is written as one piece by rank 0.
-Contacts and contact points are not written per piece yet (use
-:func:`ffdem.write_vtu` on a replicated model for those).
 """
 
 from __future__ import annotations
@@ -38,7 +47,17 @@ from ..parallel import size as env_size
 from ..parallel.distributed import DistributedBlockSystem
 from .cells import block_cells
 from .fields import block_motion
-from .vtu import _write, check_result, output_path
+from .vtu import (
+    Selection,
+    _contacts_mesh,
+    _points_mesh,
+    _write,
+    check_result,
+    contacts_path,
+    matching_points,
+    output_path,
+    points_path,
+)
 
 _VTK_TYPES = {"f": "Float64", "i": "Int64", "u": "Int64", "b": "Int64"}
 
@@ -108,16 +127,16 @@ def _array_tags(data: dict[str, Any], split: bool) -> str:
     return "\n".join(lines)
 
 
-def _index(mesh: Any, pieces: list[Path]) -> str:
-    """The ``.pvtu`` XML naming ``pieces``, with the arrays of ``mesh`` (rank 0's piece)."""
+def _index(tags: tuple[str, str], pieces: list[Path]) -> str:
+    """The ``.pvtu`` XML naming ``pieces``, with the (point, cell) array ``tags``."""
     src = "\n".join(f"    <Piece Source={quoteattr(p.name)}/>" for p in pieces)
     return (
         '<?xml version="1.0"?>\n'
         '<VTKFile type="PUnstructuredGrid" version="1.0" byte_order="LittleEndian" '
         'header_type="UInt64">\n'
         '  <PUnstructuredGrid GhostLevel="0">\n'
-        f"    <PPointData>\n{_array_tags(mesh.point_data, False)}\n    </PPointData>\n"
-        f"    <PCellData>\n{_array_tags(mesh.cell_data, True)}\n    </PCellData>\n"
+        f"    <PPointData>\n{tags[0]}\n    </PPointData>\n"
+        f"    <PCellData>\n{tags[1]}\n    </PCellData>\n"
         '    <PPoints>\n      <PDataArray type="Float64" NumberOfComponents="3"/>\n'
         "    </PPoints>\n"
         f"{src}\n  </PUnstructuredGrid>\n</VTKFile>\n"
@@ -141,7 +160,9 @@ def write_pvtu(path: str | os.PathLike[str], model: Model, result: Result | None
     Returns
     -------
     Path
-        The ``.pvtu`` file (on every rank; only rank 0 writes it).
+        The blocks' ``.pvtu`` file (on every rank; only rank 0 writes it). The
+        contacts' and points' indexes lie beside it (:func:`~.vtu.contacts_path`,
+        :func:`~.vtu.points_path` of it).
 
     Raises
     ------
@@ -155,16 +176,41 @@ def write_pvtu(path: str | os.PathLike[str], model: Model, result: Result | None
         r, p = system.rank, system.size
         blocks = np.flatnonzero(system.owned)
         ids = np.asarray(system.serial_ids)[blocks]
+        sel = Selection(np.flatnonzero(system.counted_contacts), system.serial_contacts,
+                        system.serial_ids, system.serial_points)  # fmt: skip
     else:
         r, p = env_rank(), 1
         blocks = np.arange(system.n_blocks)
         ids = blocks
+        whole = Selection.whole(model)
+        sel = Selection(whole.contacts, whole.contact_ids, whole.block_ids,
+                        np.arange(len(system.contacts.qp_weights)))  # fmt: skip
         if r != 0:
             return out
     if p > 1 and env_size() != p:
         raise InputError(f"the model was cut for {p} ranks; run it on {p} (now {env_size()})")
-    mesh = _piece(model, result, blocks, ids)
-    _write(piece_path(out, r), mesh)
-    if r == 0:
-        out.write_text(_index(mesh, [piece_path(out, k) for k in range(p)]))
+    points = None if result is None else matching_points(model, result)
+    meshes = [
+        (out, _piece(model, result, blocks, ids)),
+        (contacts_path(out), _contacts_mesh(model, result, points, sel)),
+        (points_path(out), _points_mesh(model, result, points, sel)),
+    ]
+    for index, mesh in meshes:
+        _write(piece_path(index, r), mesh)
+        # Every piece lists its arrays; a rank with no contacts has none, so the
+        # index takes them from the first piece that has any.
+        tags = _gather_tags(mesh, p)
+        if r == 0:
+            index.write_text(_index(tags, [piece_path(index, k) for k in range(p)]))
     return out
+
+
+def _gather_tags(mesh: Any, size: int) -> tuple[str, str]:
+    """The (point, cell) array tags of the first non-empty piece of all ranks (collective)."""
+    mine = (_array_tags(mesh.point_data, False), _array_tags(mesh.cell_data, True))
+    if size == 1:
+        return mine
+    from mpi4py import MPI
+
+    every = MPI.COMM_WORLD.allgather(mine)
+    return next((t for t in every if t[0] or t[1]), mine)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ from ..analyses.common import contact_states
 from ..analyses.result import Result
 from ..assembly.water import mean_pressure, water_table
 from ..errors import InputError
+from ..geometry.faces import IntArray, ranges
 from ..model import Model
 from .bolts import UNITS as BOLT_UNITS
 from .bolts import bolts_mesh, bolts_path, spring_fields
@@ -323,34 +325,68 @@ def _blocks_mesh(model: Model, result: Result | None) -> Any:
     )
 
 
-def _contacts_mesh(model: Model, result: Result | None, pr: PointResults | None) -> Any:
+@dataclass(frozen=True)
+class Selection:
+    """Which contacts and points to write, and the numbers to write them under.
+
+    The serial writer writes all of them under their own numbers (``None``);
+    a piece of a distributed model (:mod:`.pvtu`) the contacts its rank counts,
+    under the serial model's numbers.
+
+    Attributes
+    ----------
+    contacts : (k,) int
+        Contacts to write (local indices); their points are written too.
+    contact_ids, block_ids, point_ids : (M,), (N,), (Q,) int
+        The number written for every local contact, block and point.
+    """
+
+    contacts: IntArray
+    contact_ids: IntArray
+    block_ids: IntArray
+    point_ids: IntArray | None = None
+
+    @classmethod
+    def whole(cls, model: Model) -> Selection:
+        s = model.system
+        m = s.contacts.n_contacts
+        return cls(np.arange(m), np.arange(m), np.arange(s.n_blocks))
+
+
+def _contacts_mesh(
+    model: Model, result: Result | None, pr: PointResults | None, sel: Selection | None = None
+) -> Any:
     import meshio
 
     system = model.system
     c = system.contacts
-    points = np.asarray(c.vertex_coords)
-    if c.n_contacts == 0:  # a valid, empty file: nothing to colour, nothing to fail on
+    sel = Selection.whole(model) if sel is None else sel
+    g_all = np.asarray(sel.contacts, dtype=np.int64)
+    if len(g_all) == 0:  # a valid, empty file: nothing to colour, nothing to fail on
         return meshio.Mesh(points=np.zeros((0, 3)), cells=[])
-    counts = np.diff(c.vertex_offsets)
+    counts = np.diff(c.vertex_offsets)[g_all]
+    points = np.asarray(c.vertex_coords)[ranges(c.vertex_offsets, g_all)]
+    offsets = np.r_[0, np.cumsum(counts)]
     cells = []
     order = []
     for nv in np.unique(counts):
         ids = np.flatnonzero(counts == nv)
-        conn = c.vertex_offsets[ids][:, None] + np.arange(nv)
+        conn = offsets[ids][:, None] + np.arange(nv)
         ctype = {3: "triangle", 4: "quad"}.get(int(nv), "polygon")
         cells.append((ctype, conn))
         order.append(ids)
-    perm = np.concatenate(order)
+    perm = g_all[np.concatenate(order)]  # the written contacts, cell by cell
     csizes = [len(o) for o in order]
     cdata: dict[str, Any] = {
-        "contact_id": perm,
-        "block_a": c.pairs[perm, 0],
-        "block_b": c.pairs[perm, 1],
+        "contact_id": sel.contact_ids[perm],
+        "block_a": sel.block_ids[c.pairs[perm, 0]],
+        "block_b": sel.block_ids[c.pairs[perm, 1]],
         "area": c.areas[perm],
         "normal": c.normals[perm],
         "law": model.law_index[perm],
     }
-    pdata: dict[str, Any] = {"contact_id": np.repeat(np.arange(c.n_contacts), counts)}
+    face = np.repeat(g_all, counts)  # the contact of every written vertex
+    pdata: dict[str, Any] = {"contact_id": sel.contact_ids[face]}
     if result is not None:
         cdata["normal_stress"] = result.contact_normal_stress[perm]
         cdata["shear_stress"] = result.contact_shear_stress[perm]
@@ -362,7 +398,6 @@ def _contacts_mesh(model: Model, result: Result | None, pr: PointResults | None)
             for value, label in enumerate(("stick", "slip", "open")):
                 area = np.bincount(c.qp_face, w * (state == value), c.n_contacts)
                 cdata[f"{label}_fraction"] = (area / face_w)[perm]
-        face = pdata["contact_id"]
         ua = block_motion(result, system.centroids, c.pairs[face, 0], points)
         ub = block_motion(result, system.centroids, c.pairs[face, 1], points)
         pdata["displacement"] = 0.5 * (ua + ub)
@@ -376,35 +411,44 @@ def _contacts_mesh(model: Model, result: Result | None, pr: PointResults | None)
     )
 
 
-def _points_mesh(model: Model, result: Result | None, pr: PointResults | None) -> Any:
+def _points_mesh(
+    model: Model, result: Result | None, pr: PointResults | None, sel: Selection | None = None
+) -> Any:
     import meshio
 
     system = model.system
     c = system.contacts
-    q = len(c.qp_weights)
+    sel = Selection.whole(model) if sel is None else sel
+    idx = ranges(c.qp_offsets, np.asarray(sel.contacts, dtype=np.int64))  # the points written
+    q = len(idx)
     if q == 0:
         return meshio.Mesh(points=np.zeros((0, 3)), cells=[])
-    points = np.asarray(c.qp_points)
-    face = np.asarray(c.qp_face)
-    pdata: dict[str, Any] = {"contact_id": face, "weight": np.asarray(c.qp_weights)}
+    points = np.asarray(c.qp_points)[idx]
+    face = np.asarray(c.qp_face)[idx]
+    pdata: dict[str, Any] = {"contact_id": sel.contact_ids[face],
+                             "weight": np.asarray(c.qp_weights)[idx]}  # fmt: skip
+    if sel.point_ids is not None:
+        pdata["point_id"] = sel.point_ids[idx]
     if result is not None:
         ua = block_motion(result, system.centroids, c.pairs[face, 0], points)
         ub = block_motion(result, system.centroids, c.pairs[face, 1], points)
         pdata["displacement"] = 0.5 * (ua + ub)
         pdata["jump"] = ub - ua
         if pr is not None and pr.state is not None:
-            pdata["state"] = pr.state
+            pdata["state"] = pr.state[idx]
         if pr is not None and pr.traction is not None:
             n = c.normals[face]
-            sn = np.einsum("qd,qd->q", pr.traction, n)
-            pdata["traction"] = pr.traction
+            t = pr.traction[idx]
+            sn = np.einsum("qd,qd->q", t, n)
+            pdata["traction"] = t
             pdata["normal_traction"] = sn
-            pdata["shear_traction"] = np.linalg.norm(pr.traction - sn[:, None] * n, axis=1)
+            pdata["shear_traction"] = np.linalg.norm(t - sn[:, None] * n, axis=1)
     water = model.water
     if water is not None:
-        p = np.asarray(water.contact_pressure)
+        p = np.asarray(water.contact_pressure)[idx]
         pdata["pressure"] = p
-        pdata["water_table"] = water_table(p, water.contact_unit_weight, points[:, 2])
+        pdata["water_table"] = water_table(p, np.asarray(water.contact_unit_weight)[idx],
+                                           points[:, 2])  # fmt: skip
         if "normal_traction" in pdata:
             pdata["effective_normal_traction"] = pdata["normal_traction"]
             pdata["total_normal_traction"] = pdata["normal_traction"] - p

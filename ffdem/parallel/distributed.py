@@ -216,6 +216,16 @@ class DistributedBlockSystem(BlockSystem):
         return idx[np.argsort(self.global_ids[idx], kind="stable")]
 
     @property
+    def counted_contacts(self) -> np.ndarray:
+        """(m,) bool: the local contacts this rank counts, each contact of the whole model
+        on exactly one rank: the owner of the lower distributed number of its pair (the
+        potential's sum, the checkpoints' and the output's pieces)."""
+        pairs = self.contacts.pairs
+        g = self.global_ids[pairs]
+        first = np.where(g[:, 0] <= g[:, 1], pairs[:, 0], pairs[:, 1])
+        return np.asarray(self.owned[first], dtype=bool)
+
+    @property
     def global_center(self) -> FloatArray:
         """Centroid of all blocks of the whole model (m)."""
         return self.center

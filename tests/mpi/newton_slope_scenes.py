@@ -21,6 +21,8 @@ Comparisons (one JSON report per rank, ``<out>/<mode>_rank<r>.json``):
   (mode ``resume``: the file written on 2 ranks, and the serial one, resumed
   on P ranks; on rank 0 the file written on 2 ranks also resumed serially);
   each resumed run is compared with the serial uninterrupted one.
+- output: the ``write`` run writes its uninterrupted result with
+  :func:`ffdem.write_pvtu` (``<out>/slope2.pvtu`` and its contacts and points).
 
 The serial solves certify a failed step along the step's own directions only
 (``MAX_CANDIDATE_DOFS = 0``: as a serial solve of a model above that size
@@ -92,8 +94,10 @@ def ramp(
     checkpoint: Any = None,
     resume: Any = None,
     stop: bool = False,
+    pvtu: Any = None,
 ) -> dict[str, Any]:
-    """Stage 2 and what is compared of it (None when the callback stopped it)."""
+    """Stage 2 and what is compared of it (empty when the callback stopped it); its
+    final state written by :func:`ffdem.write_pvtu` to ``pvtu`` when given."""
     extra = PETSC if method == "petsc" else {}
 
     def callback(record: dict[str, Any], dofs: Any, tau: Any) -> None:
@@ -121,6 +125,8 @@ def ramp(
         r = exc.result
         out.update(collapse=bool(exc.collapse), bracket=list(exc.bracket), failed=True)
     tau = ffdem.io.fields.point_results(m, r).traction
+    if pvtu is not None:
+        ffdem.write_pvtu(pvtu, m, r)
     out.update(
         lam=float(r.load_factor),
         u=r.displacement,
@@ -209,6 +215,8 @@ def reference(out: Path, comm: Any) -> dict[str, Any]:
         m, r1 = gravity_stage(system, "direct")
         ref = ramp(m, r1, "direct")
         ramp(m, r1, "direct", checkpoint=out / "serial.npz", stop=True)
+        ref["n_blocks"] = system.n_blocks
+        ref["contacts"] = np.arange(system.contacts.n_contacts)
         ref["robust"] = robust_states(m, np.hstack([ref["u"], ref["rot"]]), ref["prev"])
         ref["counts"] = {
             name: int(np.sum(ref["robust"] & (ref["state"] == v)))
@@ -229,7 +237,9 @@ def main(out_dir: str, mode: str) -> None:
     ids, own, pts = piece.serial_ids, piece.owned, piece.serial_points
     m, r1 = gravity_stage(piece, "petsc")
     report: dict[str, Any] = {"rank": rank, "size": size, "counts": ref["counts"]}
-    report["direct"] = compare(ramp(m, r1, "petsc"), ref, ids, own, pts, ref["robust"])
+    pvtu = out / f"slope{size}.pvtu" if mode == "write" else None
+    got = ramp(m, r1, "petsc", pvtu=pvtu)
+    report["direct"] = compare(got, ref, ids, own, pts, ref["robust"])
     if mode == "write":
         stopped = ramp(m, r1, "petsc", checkpoint=out / "dist2.npz", stop=True)
         report["stopped"] = not stopped

@@ -123,3 +123,44 @@ def test_bad_checkpoints_are_refused_on_every_rank(
         for got, text in zip(rep["refused"], want, strict=True):
             assert text in got, (rep["rank"], got)
         assert rep["refused"] == reports[ranks][0]["refused"]
+
+
+def _pieces(out: Path, stem: str, ranks: int) -> dict[str, np.ndarray]:
+    """Point data of the pieces ``<stem>_<r>.vtu``, concatenated over the ranks."""
+    import meshio
+
+    meshes = [meshio.read(out / f"{stem}_{r}.vtu") for r in range(ranks)]
+    return {k: np.concatenate([m.point_data[k] for m in meshes]) for k in meshes[0].point_data}
+
+
+def test_pvtu_pieces_carry_point_states_and_tractions(reports: dict[int, list[Any]]) -> None:
+    """The 2-rank result written by write_pvtu: the points pieces hold every serial contact
+    point once, with the serial point's traction (to 1e-8 of the largest) and state (where
+    it is away from its threshold); the contacts pieces every serial contact once; and VTK
+    reads each .pvtu index as one grid."""
+    import pickle
+
+    import vtk
+
+    out = reports[0][0]
+    ref = pickle.loads((out / "reference.pkl").read_bytes())
+    pts = _pieces(out, "slope2_points", 2)
+    ids = pts["point_id"]
+    q = len(ref["state"])
+    assert np.array_equal(np.sort(ids), np.arange(q))
+    tau = ref["tau"][ids]
+    assert np.max(np.abs(pts["traction"] - tau)) <= 1e-8 * np.max(np.abs(ref["tau"]))
+    robust = ref["robust"][ids]
+    assert np.array_equal(pts["state"][robust], ref["state"][ids][robust])
+    assert set(np.unique(pts["state"][robust])) == {0, 1, 2}
+    contacts = _pieces(out, "slope2_contacts", 2)["contact_id"]
+    assert len(np.unique(contacts)) == len(np.unique(ref["contacts"]))
+    for name, count in (("slope2_points.pvtu", q), ("slope2.pvtu", ref["n_blocks"])):
+        reader = vtk.vtkXMLPUnstructuredGridReader()
+        reader.SetFileName(str(out / name))
+        reader.Update()
+        assert reader.GetOutput().GetNumberOfCells() == count, name
+    reader = vtk.vtkXMLPUnstructuredGridReader()
+    reader.SetFileName(str(out / "slope2_points.pvtu"))
+    reader.Update()
+    assert reader.GetOutput().GetPointData().GetArray("traction") is not None

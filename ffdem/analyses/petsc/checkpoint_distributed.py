@@ -47,15 +47,8 @@ from ..checkpoint import Checkpoint
 
 
 def _owner_points(system: DistributedBlockSystem) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) bool: the local contacts this rank counts; (Q,) bool: their points.
-
-    A contact is counted on the rank owning the lower distributed number of its
-    two blocks (the rule of the distributed potential).
-    """
-    pairs = system.contacts.pairs
-    g = system.global_ids[pairs]
-    first = np.where(g[:, 0] <= g[:, 1], pairs[:, 0], pairs[:, 1])
-    contacts = system.owned[first]
+    """(M,) bool: the local contacts this rank counts (``counted_contacts``); (Q,): their points."""
+    contacts = system.counted_contacts
     return contacts, contacts[system.contacts.qp_face]
 
 

@@ -120,10 +120,7 @@ class DistributedProblem(_Problem):
         self.prefer_frozen = False
         self.bound_why = NO_BOUND
         # Each point counted once: on the rank owning its contact's lower-numbered block.
-        pairs = system.contacts.pairs
-        g = system.global_ids[pairs]
-        first = np.where(g[:, 0] <= g[:, 1], pairs[:, 0], pairs[:, 1])
-        self._pt_owned = system.owned[first][system.contacts.qp_face]
+        self._pt_owned = system.counted_contacts[system.contacts.qp_face]
         self._weights = np.where(self._pt_owned, system.contacts.qp_weights, 0.0)
         self._scale = np.ones(6)
         self._near = modes(system, own)
