@@ -9,6 +9,7 @@ ValueError; a bad checkpoint path gave a bare OSError after the first step.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -260,3 +261,35 @@ def test_resume_with_the_secant_predictor_takes_the_uninterrupted_steps(tmp_path
         np.savez(t, **{**data, "prev_lam": 0.0, "prev_dofs": whole.dofs.ravel() * 0, **bad})
         with pytest.raises(InputError, match=match):
             ffdem.solve(ckpt_run.layer(), resume=t, **kw)
+
+
+def test_staged_checkpoint_ignores_rounding_of_the_free_starting_dofs(tmp_path) -> None:
+    """A staged solve's fingerprint covers its starting DOFs on the constrained DOFs only:
+    a resume whose ``initial`` differs in the free DOFs by rounding (as the same stage
+    solved on another partition does) is accepted and finishes as the uninterrupted run,
+    while a start that moves a prescribed DOF is another model (its loads differ)."""
+    m = ckpt_run.layer()
+    s = m.system
+    first = ffdem.solve(m, steps=2, tangent="full")
+    m.add_force(s.cell_sets["boundary+z"], (2e3, 0.0, 0.0))
+    whole = ffdem.solve(m, steps=4, tangent="full", initial=first)
+    ck = tmp_path / "staged.npz"
+
+    def stop(record: dict, *_: object) -> None:
+        if record["step"] == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        ffdem.solve(m, steps=4, tangent="full", initial=first, checkpoint=ck, callback=stop)
+    rounded = dataclasses.replace(first, displacement=first.displacement * (1 + 2**-50))
+    assert not np.array_equal(rounded.displacement, first.displacement)
+    again = ffdem.solve(m, steps=4, tangent="full", initial=rounded, resume=ck)
+    assert again.history[0]["step"] == 3
+    scale = np.abs(whole.dofs).max()
+    assert np.abs(again.dofs - whole.dofs).max() <= 1e-10 * scale
+    fixed = np.flatnonzero(m.constrained.any(axis=1))[0]
+    moved = first.displacement.copy()
+    moved[fixed, 0] = 1e-6
+    other = dataclasses.replace(first, displacement=moved)
+    with pytest.raises(InputError, match="loads differ"):
+        ffdem.solve(m, steps=4, tangent="full", initial=other, resume=ck)

@@ -399,3 +399,26 @@ def test_bench_distributed_ratios() -> None:
     # With a floor of 0.5 GB per process: (1.3 − 0.5) / (2.0 − 0.5) = 0.53 above it.
     (line,) = bd.ratios([{**r, "rss_floor_gb": 0.5} for r in rows])
     assert "peak RSS 0.65× raw, 0.53× above the per-process floor" in line
+
+
+@pytest.mark.parametrize("build", ["grid", "rcb"])
+@pytest.mark.parametrize("size", [1, 2, 3])
+def test_pieces_know_their_serial_contacts_and_points(build: str, size: int) -> None:
+    """Every local contact and point of a piece names its serial one (same pair, same
+    point positions), and over the ranks ``counted_contacts`` takes each serial contact
+    exactly once: what checkpoints and the per-rank output rely on."""
+    serial = ffdem.box_grid((4, 3, 2), 0.5)
+    sc = serial.contacts
+    seen = np.zeros(sc.n_contacts, dtype=np.int64)
+    for r in range(size):
+        piece = (
+            distributed_box_grid((4, 3, 2), 0.5, rank=r, size=size)
+            if build == "grid"
+            else distribute_system(serial, rank=r, size=size)
+        )
+        c = piece.contacts
+        assert np.array_equal(piece.serial_ids[c.pairs], sc.pairs[piece.serial_contacts])
+        assert np.allclose(c.qp_points, sc.qp_points[piece.serial_points], rtol=0, atol=1e-12)
+        assert piece.n_serial_points == len(sc.qp_weights)
+        np.add.at(seen, piece.serial_contacts[piece.counted_contacts], 1)
+    assert np.all(seen == 1)

@@ -7,9 +7,12 @@ the distributed problem is the serial one cut into rows, so its converged states
 the serial ones to the solves' accuracy (tol 1e-11). Skipped without petsc4py/mpiexec,
 except with ``FFDEM_REQUIRE_PETSC=1``.
 
-Not asserted yet (known differences, see docs/petsc.md): the collapse bracket (the
-serial solve also certifies along the mechanism candidate of a sparse LU, so it cuts
-the failed step differently) and contact states at points on their threshold.
+Not asserted here (see docs/petsc.md): the collapse bracket (this serial solve also
+certifies along the mechanism candidate of a sparse LU, and the distributed GAMG
+iterates of a failed step follow the serial ones only to the Krylov tolerance, so the
+bisection may cut differently) and the point states. Both are asserted on the jointed
+slope of tests/parallel/test_newton_slope.py, where the serial solve certifies along
+the step's own directions and the distributed one factors by MUMPS.
 """
 
 from __future__ import annotations

@@ -22,11 +22,16 @@ a :class:`DistributedProblem` instead of the serial
   Cholesky) with ``petsc_solver="mumps"``.
 - **Collapse**: the limit-analysis bound (an LP) and the mechanism candidate
   (a sparse LU) are serial and are skipped; a failed step is certified by the
-  potential's unboundedness along the step's own directions only.
+  potential's unboundedness along the step's own directions only (as a serial
+  solve above ``step.MAX_CANDIDATE_DOFS`` free DOFs does: with that limit at
+  0 the two take the same collapse bracket).
+- **Checkpoints**: written and read in the serial numbering through rank 0
+  (:mod:`.checkpoint_distributed`), so a file moves between rank counts and
+  to and from serial solves.
 
 Not yet distributed (each refused with an :class:`~ffdem.errors.InputError`
 on every rank): deformable blocks, bolts, non-associative joints, floating
-models, checkpoints and ``collapse_bound="limit"``.
+models and ``collapse_bound="limit"``.
 """
 
 from __future__ import annotations
