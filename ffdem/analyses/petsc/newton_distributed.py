@@ -18,18 +18,25 @@ a :class:`DistributedProblem` instead of the serial
 - **Tangent**: the rank's rows of the consistent tangent (constrained DOFs as
   scaled identity rows) into a PETSc AIJ matrix of block size 6, solved by
   GMRES + GAMG with the whole model's rigid-body modes as near-null space
-  (the elastic K: CG + GAMG).
+  (the elastic K: CG + GAMG), or factored by MUMPS (LU; the elastic K:
+  Cholesky) with ``petsc_solver="mumps"``.
 - **Collapse**: the limit-analysis bound (an LP) and the mechanism candidate
   (a sparse LU) are serial and are skipped; a failed step is certified by the
-  potential's unboundedness along the step's own directions only.
+  potential's unboundedness along the step's own directions only (as a serial
+  solve above ``step.MAX_CANDIDATE_DOFS`` free DOFs does: with that limit at
+  0 the two take the same collapse bracket).
+- **Checkpoints**: written and read in the serial numbering through rank 0
+  (:mod:`.checkpoint_distributed`), so a file moves between rank counts and
+  to and from serial solves.
 
 Not yet distributed (each refused with an :class:`~ffdem.errors.InputError`
 on every rank): deformable blocks, bolts, non-associative joints, floating
-models, checkpoints and ``collapse_bound="limit"``.
+models and ``collapse_bound="limit"``.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,10 +53,12 @@ from ...solvers.base import LinearSolver
 from ...solvers.petsc import KrylovSolve
 from ...solvers.registry import REGISTRY, Chosen, SolverSpec
 from .. import potential
+from ..checkpoint import Checkpoint
 from ..common import Setup, elastic_springs, point_law
 from ..options import NewtonOptions
 from ..step import _Problem
 from ..supports import SupportPlan
+from . import checkpoint_distributed
 from .distributed import _Comm, _supports, modes
 
 #: Why the collapse bound is not used on a distributed model (result.info, logs).
@@ -116,10 +125,7 @@ class DistributedProblem(_Problem):
         self.prefer_frozen = False
         self.bound_why = NO_BOUND
         # Each point counted once: on the rank owning its contact's lower-numbered block.
-        pairs = system.contacts.pairs
-        g = system.global_ids[pairs]
-        first = np.where(g[:, 0] <= g[:, 1], pairs[:, 0], pairs[:, 1])
-        self._pt_owned = system.owned[first][system.contacts.qp_face]
+        self._pt_owned = system.counted_contacts[system.contacts.qp_face]
         self._weights = np.where(self._pt_owned, system.contacts.qp_weights, 0.0)
         self._scale = np.ones(6)
         self._near = modes(system, own)
@@ -155,6 +161,19 @@ class DistributedProblem(_Problem):
     @property
     def point_weights(self) -> np.ndarray:
         return self._weights
+
+    # -- checkpoints in the serial numbering (.checkpoint_distributed) ----------------
+    def checkpoint_path(self, path: Any) -> Path:
+        return checkpoint_distributed.check_path(self.c.mpi, path)
+
+    def fingerprint(self) -> dict[str, str]:
+        return checkpoint_distributed.fingerprint(self)
+
+    def save_checkpoint(self, path: Path, cp: Checkpoint, fp: dict[str, str]) -> None:
+        checkpoint_distributed.save(self, path, cp, fp)
+
+    def load_checkpoint(self, path: Any, fp: dict[str, str], n_springs: int) -> Checkpoint:
+        return checkpoint_distributed.load(self, path, fp)
 
     # -- the problem -----------------------------------------------------------------
     def respond(self, dofs: np.ndarray, history: Any) -> Any:
@@ -259,15 +278,17 @@ def newton_solver(kind: str) -> str:
     and kept for every tangent (a tangent differs from K_e at the inelastic
     contacts only, so K_e's coarse levels serve it; its finest level, smoothed
     on the tangent itself, is the KSP's own matrix). ``"gamg"``: PETSc's GAMG,
-    set up on every tangent. ``"mumps"`` is refused: a direct factor of each
-    tangent is not what a distributed model is for.
+    set up on every tangent. ``"mumps"``: MUMPS factors K_e (Cholesky) and each
+    tangent (LU): exact solves, for small and mid-sized models and comparisons
+    with serial.
     """
     if kind in ("auto", "sa"):
         return "sa"
-    if kind == "gamg":
-        return "gamg"
+    if kind in ("gamg", "mumps"):
+        return kind
     raise InputError(
-        f"Newton on a distributed model takes petsc_solver 'auto', 'sa' or 'gamg', not {kind!r}"
+        f"Newton on a distributed model takes petsc_solver 'auto', 'sa', 'gamg' or 'mumps', "
+        f"not {kind!r}"
     )
 
 
@@ -276,9 +297,10 @@ class RowsSolver(LinearSolver):
 
     ``symmetric``: CG (the elastic K) or GMRES (a consistent tangent).
     ``kind``: ``"gamg"`` (a new matrix of the same pattern keeps the KSP and
-    GAMG's interpolation) or ``"sa"`` (PCMG over ffdem's smoothed aggregation:
+    GAMG's interpolation), ``"sa"`` (PCMG over ffdem's smoothed aggregation:
     built from the first matrix factored, or borrowed from ``levels_of``, the
-    elastic solver whose hierarchy the tangents share).
+    elastic solver whose hierarchy the tangents share) or ``"mumps"`` (MUMPS
+    factors the matrix: Cholesky, or LU for a tangent).
     """
 
     name = "petsc"
@@ -332,7 +354,7 @@ class RowsSolver(LinearSolver):
         self._mat.assemble()
         extra = {"pc_gamg_reuse_interpolation": "true"} if self.kind == "gamg" else {}
         if not self.symmetric:
-            extra["ksp_type"] = "gmres"
+            extra.update({"ksp_type": "gmres"} if self.kind != "mumps" else {"pc_type": "lu"})
         near = self.near if self.kind == "gamg" else None
         self._ksp = KrylovSolve(self._mat, self.kind, self.petsc_options, self.tol,
                                 extra_defaults=extra, near_null=near,
@@ -406,7 +428,6 @@ def check_newton(model: Model, opts: NewtonOptions) -> None:
         (bool(model.has_deformable), "deformable blocks"),
         (bool(getattr(model, "bolts", None)), "rock bolts"),
         (non_assoc, "non-associative joints (ψ ≠ φ)"),
-        (opts.checkpoint is not None or opts.resume is not None, "checkpoint/resume"),
         (opts.collapse_bound == "limit", "collapse_bound='limit' (a serial LP)"),
     ]
     for flag, what in flags:
