@@ -17,8 +17,11 @@ ways, by :func:`ffdem.validation.scenes.incremental` with default settings:
 - **push-over** (collapse): the weight, then the lateral load scaled to
   ``1.25 k_c``, so that the collapse lies inside the ramp; the solve must stop
   with a *certified* collapse (``ConvergenceError.collapse``) whose bracket
-  contains the LP value within 1e-3 (ψ = φ) or lies inside the LP bracket
-  ``[non-associative LP, associative LP]`` within 1e-3 (ψ = 0);
+  contains the LP value within 1e-3 (ψ = φ). For ψ = 0 the reference is the
+  collapse bracket measured by dynamic relaxation where there is one (the
+  jointed slope and the window wall, see "ψ = 0 references" below), and
+  Newton's bracket must overlap it within 1e-3; elsewhere it must lie inside
+  the LP bracket ``[non-associative LP, associative LP]`` within 1e-3;
 - **step end** (collapse): the same with the live load at ``2 k_c`` in 10
   steps, so that the collapse falls on the end of step 5 (λ = 0.5).
 
@@ -29,12 +32,14 @@ Families (c = 0 and no tension throughout):
    ``ffdem.cut_blocks`` into 92 blocks by three joint sets (dip 80° into the
    slope every 2 m, bedding 10° out of it every 1 m, vertical joints every
    1 m); Mohr–Coulomb φ = 40° (ψ = φ or 0), blocks with centroids below 1 m
-   fixed, lateral load towards the face. ``k_c`` by the LP (0.511).
+   fixed, lateral load towards the face. ``k_c`` by the LP (0.511); with
+   ψ = 0 measured by dynamic relaxation in [0.475, 0.4825].
 2. **Running-bond wall with a window**: ``ffdem.masonry.wall`` of 10 courses
    of four 0.4 × 0.2 × 0.1 m bricks (1.6 × 1.0 m) on a fixed base block,
    φ = 35° (ψ = φ or 0), with a 0.3 × 0.4 m window (x 0.45–0.75 m, z 0.3–0.7 m,
    off the half-brick grid: 48 blocks, slivers 5 cm long beside the window).
-   In-plane push-over; ``k_c`` by the LP (0.689; non-associative LP 0.602).
+   In-plane push-over; ``k_c`` by the LP (0.689; non-associative LP 0.602; with
+   ψ = 0 measured by dynamic relaxation in [0.634, 0.636]).
    With a 0.4 m window on the grid (x 0.6–1.0 m) one brick of the course above
    spans the window and rests on nothing, held by the shear of its two head
    joints alone. With ψ = φ slip there dilates against the neighbours and the
@@ -58,6 +63,27 @@ Families (c = 0 and no tension throughout):
 6. **The 43-block running-bond wall** ``ffdem.masonry.wall(4, 10)`` (default
    0.24 × 0.115 × 0.07 m bricks, ρ = 2000 kg/m³, kn = 10¹⁰, ks = 4·10⁹ Pa/m,
    φ = 35°, ψ = φ or 0) in an in-plane push-over; ``k_c`` by the LP.
+
+**ψ = 0 references.** The associative LP bounds every collapse from above, for
+any ψ ≤ φ. The non-associative LP (the frozen-normal-bound iteration of
+:func:`ffdem.limit_analysis`) is no bound: it is exact where statics fix the
+normal forces (one sliding plane, the columns here), elsewhere an estimate
+on either side (docs/limit_analysis.md). For the slope and the window wall the
+collapse was therefore measured by a method that shares none of Newton's
+code: dynamic relaxation (``experiments/psi0_explicit.py``; the explicit
+driver's integrator and the same joint law) along the hard set's load path,
+the weight relaxed, the lateral load raised in relaxed stages, then held at
+trial values. A trial *stood* when it relaxed to equilibrium (or its creep
+decayed), and *ran away* when its displacement grew on without decaying. The
+slope stood at k = 0.475 and ran away at 0.4825 (at 0.48 it crept on, ever
+more slowly, for the 100 s simulated: undecided); the non-associative LP, 0.492,
+and its whole band 0.491–0.496 lie above loads that ran away. The wall stood
+at 0.634 and ran away at 0.636 (the non-associative LP, 0.602, lies below loads
+that stood). These brackets are the rows' references, and Newton's certified
+bracket passes when it overlaps one within 1e-3: its lower end is an
+equilibrium (the scene stood there), its upper end the frozen-bound problem's
+certificate, which is not a proof for the true joints (docs/nonlinear.md). The
+LP columns are still shown.
 
 *Deformable* variants make every free block a constant-strain block
 (``Model.set_deformable(E=20 GPa, ν=0.25)``); the supports stay rigid. The LP
@@ -106,6 +132,8 @@ BRACKET_TOL = 1e-3
 STABLE_FRACTION = 0.5
 #: Push-overs ramp the live load to this multiple of its collapse value.
 PUSHOVER = 1.25
+#: The reference kind of a ψ = 0 push-over whose collapse was measured (hardset_scenes).
+MEASURED = "dynamic relaxation: stood, ran away"
 
 
 @dataclass(frozen=True)
@@ -245,11 +273,15 @@ def collapse_factor(fam: Family) -> dict[str, Any]:
 
 
 def _reference(case: Case, fam: Family) -> dict[str, Any]:
-    """What the solve must give: λ = 1 (stable), or k_c (for ψ = 0 the LP bracket)."""
+    """What the solve must give: λ = 1 (stable), or k_c (for ψ = 0 the measured bracket
+    where there is one, else the LP bracket)."""
     if case.expected == "stable":
         return {"kind": "stable: λ = 1", "value": 1.0}
     if case.mode == "zero":  # a scene that carries none of its weight (thin arch, ψ = 0 lintel)
         return {"kind": "LP carries none", "value": 0.0}
+    if fam.measured is not None and case.mode == "pushover":
+        lo, hi = fam.measured
+        return {"kind": MEASURED, "value": lo, "hi": hi}
     kc = collapse_factor(fam)
     return {"kind": kc["kind"], "value": kc["k_c"], "hi": kc["k_hi"]}
 
@@ -297,6 +329,11 @@ def _verdict(
     lo, hi = br
     if ref["value"] == 0.0:  # no relative accuracy about zero: λ in units of the weight
         ok = lo <= BRACKET_TOL
+    elif ref["kind"] == MEASURED:
+        # Newton's lower end is an equilibrium (the scene stood there), its upper end the
+        # frozen-bound certificate: consistent with the measured stands / runs-away
+        # bracket when some k lies in both, i.e. the two brackets overlap.
+        ok = lo <= ref["hi"] * (1 + BRACKET_TOL) and hi >= ref["value"] * (1 - BRACKET_TOL)
     elif fam.psi_zero:
         na, a = lp_n["load_factor"], lp_a["load_factor"]
         # An infeasible non-associative LP has no lower end: not checkable, so not ok.
@@ -412,8 +449,12 @@ def section_markdown(metrics: dict[str, Any], title: str = "##") -> list[str]:
         "ffdem.validation.hardcases`); the physics of every scene is in that module's "
         "docstring. *Stable* rows must reach λ = 1 with default settings; *collapse* rows "
         "must stop with a certified collapse whose bracket holds the associative LP λ "
-        f"within {BRACKET_TOL:g} (ψ = φ), or lies inside [non-associative LP, associative "
-        f"LP] within {BRACKET_TOL:g} (ψ = 0). λ in units of the lateral load (k, × g) for "
+        f"within {BRACKET_TOL:g} (ψ = φ). For ψ = 0 the non-associative LP is no bound; "
+        "where the collapse was measured by dynamic relaxation (the jointed slope and the "
+        "window wall: the load at which the scene stood and the one at which it ran away, "
+        "`experiments/psi0_explicit.py`) Newton's bracket must overlap that bracket within "
+        f"{BRACKET_TOL:g}, elsewhere lie inside [non-associative LP, associative LP] within "
+        f"{BRACKET_TOL:g}. λ in units of the lateral load (k, × g) for "
         "push-overs and step ends, of the case's own load vector for stable rows. "
         "*Failed-step time*: the solver's `info['failed_step_time']` (both stages), and its "
         "share of the solve time. *Certificate*: what proved the collapse (the limit "

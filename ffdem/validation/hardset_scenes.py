@@ -28,6 +28,13 @@ from .scenes import RHO, G, Scene, _mc, _twin
 E_BLOCK, NU_BLOCK = 20e9, 0.25
 #: Incline of the column families, degrees.
 BETA = 10.0
+#: Collapse brackets (k at which the scene stood, k at which it ran away) of the ψ = 0
+#: push-overs measured by dynamic relaxation (``experiments/psi0_explicit.py``, the
+#: commands and traces in docs/nonlinear.md, "ψ = 0 push-overs by dynamic relaxation"):
+#: the weight relaxed, the lateral load raised in relaxed stages and held at trial
+#: values. They replace the non-associative LP, which is no bound, as the reference.
+SLOPE_PSI0_MEASURED = (0.475, 0.4825)
+WALL_PSI0_MEASURED = (0.634, 0.636)
 
 
 @dataclass(frozen=True, eq=False)  # compared (and cached) by identity
@@ -37,7 +44,9 @@ class Family:
     ``weight(m)`` adds the weight (N); ``lateral(m, k)`` adds ``k`` times the
     lateral load (a body force ``k g`` along +x for the body-force families).
     ``k_c`` is the collapse factor of the lateral load with the weight held:
-    the closed form where one exists, else NaN (taken from the LP).
+    the closed form where one exists, else NaN (taken from the LP). ``measured``:
+    for a ψ = 0 family whose collapse was measured by dynamic relaxation, the
+    bracket ``(k stood, k ran away)`` (:data:`SLOPE_PSI0_MEASURED`), else None.
     """
 
     name: str
@@ -50,6 +59,7 @@ class Family:
     closed_form: float = np.nan
     deformable: bool = False
     psi_zero: bool = False
+    measured: tuple[float, float] | None = None
 
     def model(self) -> ffdem.Model:
         """The model without loads (supports, law, kinds)."""
@@ -111,6 +121,7 @@ def jointed_slope(psi: float = 40.0, deformable: bool = False) -> Family:
         (crest, 0),
         deformable=deformable,
         psi_zero=psi == 0.0,
+        measured=SLOPE_PSI0_MEASURED if psi == 0.0 and not deformable else None,
     )
 
 
@@ -140,6 +151,9 @@ def window_wall(
         (int(top[np.argmax(s.centroids[top, 0])]), 0),
         deformable=deformable,
         psi_zero=psi == 0.0,
+        measured=WALL_PSI0_MEASURED
+        if (psi, deformable, window) == (0.0, False, (0.45, 0.75))
+        else None,
     )
 
 

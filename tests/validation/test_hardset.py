@@ -75,6 +75,22 @@ def test_lp_is_finite_or_unbounded_as_documented(case: hs.Case) -> None:
             assert lp["load_factor"] == pytest.approx(fam.closed_form, rel=1e-6)
 
 
+def test_measured_references_are_the_psi_zero_pushovers_only() -> None:
+    """The dynamic-relaxation brackets replace the LP bracket of the ψ = 0 slope and
+    window-wall push-overs only; each lies below the associative LP (a proven upper
+    bound for every ψ ≤ φ), and the other families keep their LP or closed form."""
+    by_name = {c.name: c for c in CASES}
+    for name in ("jointed slope, push-over, ψ = 0", "window wall, push-over, ψ = 0"):
+        case = by_name[name]
+        fam = case.family()
+        ref = hs._reference(case, fam)
+        assert ref["kind"] == hs.MEASURED and ref["value"] < ref["hi"]
+        assert ref["hi"] < hs.unit_lp(fam)["load_factor"]
+    for fam in (hsc.jointed_slope(), hsc.window_wall(), hsc.wall_4_10(0.0),
+                hsc.window_wall(0.0, window=(0.6, 1.0)), hsc.sliding_column(0.0)):  # fmt: skip
+        assert fam.measured is None
+
+
 def test_closed_forms_of_the_columns() -> None:
     """Coulomb sliding cos β tan φ − sin β for the wide column (it slides before it
     topples) and (b/H) cos β − sin β for the slender one (it topples first)."""
@@ -94,18 +110,27 @@ def test_arch_minimum_thickness_brackets_standing() -> None:
 
 
 def _row(expect: str, psi_zero: bool, bracket, collapse=True, status="ConvergenceError"):
-    fam = hsc.window_wall(0.0) if psi_zero else hsc.window_wall()
+    fam = hsc.wall_4_10(0.0) if psi_zero else hsc.window_wall()
     case = hs.Case("x", lambda: fam, "pushover" if expect == "collapse" else "zero")
     inc = {"status": status, "collapse": collapse}
     if bracket is not None:
         inc["bracket"] = list(bracket)
-    ref = {"value": 0.5}
+    ref = {"kind": "LP", "value": 0.5}
     return hs._verdict(case, fam, ref, {"load_factor": 0.5}, {"load_factor": 0.4}, inc)
+
+
+def _measured_row(bracket, collapse=True):
+    fam = hsc.window_wall(0.0)  # measured by dynamic relaxation: (0.634, 0.636)
+    case = hs.Case("x", lambda: fam, "pushover")
+    ref = hs._reference(case, fam)
+    inc = {"status": "ConvergenceError", "collapse": collapse, "bracket": list(bracket)}
+    return hs._verdict(case, fam, ref, {"load_factor": 0.689}, {"load_factor": 0.602}, inc)
 
 
 def test_verdict_rules_can_fail() -> None:
     """ψ = φ: the bracket must hold the LP within 1e-3; ψ = 0: it must lie inside
-    [non-associative, associative] within 1e-3; an uncertified stop never passes."""
+    [non-associative, associative] within 1e-3, or overlap the bracket measured by
+    dynamic relaxation within 1e-3 where there is one; an uncertified stop never passes."""
     assert _row("collapse", False, (0.4999, 0.5001))["ok"]
     assert _row("collapse", False, (0.50049, 0.6))["ok"]  # within 1e-3 above
     assert not _row("collapse", False, (0.501, 0.6))["bracket_ok"]
@@ -115,6 +140,12 @@ def test_verdict_rules_can_fail() -> None:
     assert _row("collapse", True, (0.45, 0.46))["ok"]
     assert not _row("collapse", True, (0.39, 0.46))["bracket_ok"]
     assert not _row("collapse", True, (0.45, 0.51))["bracket_ok"]
+    # ψ = 0 with a measured bracket [0.634, 0.636]: Newton's bracket must overlap it.
+    assert _measured_row((0.6357, 0.66))["ok"]
+    assert _measured_row((0.62, 0.6341))["ok"]
+    assert not _measured_row((0.6375, 0.66))["bracket_ok"]  # starts above a runaway
+    assert not _measured_row((0.60, 0.633))["bracket_ok"]  # ends below a load that stood
+    assert not _measured_row((0.6357, 0.66), collapse=False)["ok"]
     assert _row("stable", False, None, None, "reached λ = 1")["ok"]
     assert not _row("stable", False, None, None, "ConvergenceError")["ok"]
 
