@@ -182,6 +182,9 @@ def solve_nonlinear(
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
         lam = state.lam + control.next(state.lam)
+        # Below a collapse that a failed step certified, the frozen-bound sequence of a
+        # step gives up sooner where it stagnates (nonassociative._fixed_point).
+        problem.in_certified_bracket = control.last_certified is not None  # type: ignore[attr-defined]
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = step_fn(

@@ -68,8 +68,12 @@ ANDERSON_DEPTH = 5
 #: CONSISTENT (on the ψ = 0 wedge they wandered between 1e-5 and 1e2 of the bounds
 #: for 33 solves): with only MAX_FIXED_POINT as the cap, a failed step of the
 #: 43-block running-bond wall (ψ = 0) took 40 solves, about 14 s, and its collapse
-#: search 130 s (docs/nonlinear.md, "How a collapse search ends").
-MAX_FROZEN_FAILURES = 8
+#: search 130 s (docs/nonlinear.md, "How a collapse search ends"). 8 became 3: on the
+#: hard set's 92-block jointed slope (ψ = 0) a failed step took 8 frozen failures,
+#: some 10 s; with 3 the search certified at a lower λ (a bracket of 0.8 % instead of
+#: 1.6 %) in two thirds of the time, and the ψ = 0 sliding block, wedge, columns and
+#: walls kept their answers (docs/nonlinear.md, "ψ = 0 push-overs by dynamic relaxation").
+MAX_FROZEN_FAILURES = 3
 #: Largest change of the normal bounds (relative to the largest) between a failed
 #: frozen solve's bounds and its last iterate for the failure to count as consistent.
 CONSISTENT = 1e-6
@@ -317,7 +321,11 @@ def _fixed_point(
             return (dofs, true, record), iters
         new = np.asarray(resp.local.traction[:, 0], dtype=float)
         ratios.append(ratio)
-        if _stagnant(ratios):
+        # Below a certified collapse a stagnating sequence is given up sooner: there it
+        # can only raise the bracket's lower end, and on the hard set's jointed slope
+        # (ψ = 0) every such step stagnated, costing a third of its failed-step time.
+        window = STAGNANT_BRACKETED if getattr(problem, "in_certified_bracket", False) else STAGNANT
+        if _stagnant(ratios, window):
             return _StepFailed(
                 f"the frozen-normal-bound iteration stagnated after {k} associative solves "
                 f"(true-law force ratio {min(ratios):.2e} at best)"
@@ -339,10 +347,12 @@ def _fixed_point(
 
 #: Converged frozen solves compared by :func:`_stagnant`.
 STAGNANT = 6
+#: The same below a collapse that a failed step certified (``in_certified_bracket``).
+STAGNANT_BRACKETED = 2
 
 
-def _stagnant(ratios: list[float]) -> bool:
-    """True when the last :data:`STAGNANT` frozen solves did not halve the best true-law
+def _stagnant(ratios: list[float], window: int = STAGNANT) -> bool:
+    """True when the last ``window`` frozen solves did not halve the best true-law
     force ratio of the ones before them.
 
     Anderson-accelerated fixed points that converge do so by decades within a
@@ -351,9 +361,9 @@ def _stagnant(ratios: list[float]) -> bool:
     beyond its collapse) the cap of MAX_FIXED_POINT solves cost 20 s a failed
     step.
     """
-    if len(ratios) <= STAGNANT:
+    if len(ratios) <= window:
         return False
-    return min(ratios[-STAGNANT:]) > 0.5 * min(ratios[:-STAGNANT])
+    return min(ratios[-window:]) > 0.5 * min(ratios[:-window])
 
 
 def label(err: ConvergenceError) -> ConvergenceError:
