@@ -20,12 +20,20 @@ shows what a collapse looks like in this integrator: with Cundall's local
 damping α = 0.8 the jointed slope's collapse is a steady creep of some
 10⁻⁷ m a step, not an accelerating run.
 
-What it decided (2026-12-25, ``python -m experiments.psi0_explicit``; the
-numbers are in docs/nonlinear.md, "ψ = 0 push-overs by dynamic relaxation"):
-see that section.
+What it decided (2026-12-25; docs/nonlinear.md, "ψ = 0 push-overs by dynamic
+relaxation"): the window wall stands at k = 0.634 and runs away at 0.636, where
+Newton's last converged state is 0.635661 (the non-associative LP, 0.602, lies
+below loads that stood); the jointed slope stands at 0.475, creeps ever more
+slowly at 0.48 (undecided after 100 s simulated) and runs away from 0.4825 on,
+inside Newton's frozen-bound bracket [0.4795, 0.4874] and below the
+non-associative LP 0.492 (its band 0.491–0.496 too). The hard set's ψ = 0
+references of these two scenes became those brackets
+(``ffdem.validation.hardset_scenes.SLOPE_PSI0_MEASURED``, ``WALL_PSI0_MEASURED``).
 
-    python -m experiments.psi0_explicit --scene slope --k 0.47 0.48 0.49 0.50
-    python -m experiments.psi0_explicit --scene wall --k 0.60 0.62 0.64 0.66 0.68
+    python -m experiments.psi0_explicit --scene wall --k 0.60 0.62 0.63 0.634 0.636 0.64 0.66 0.70
+    python -m experiments.psi0_explicit --scene slope --k 0.47 0.48 0.4825 0.485 0.49 0.52 \
+        --hold 250000
+    python -m experiments.psi0_explicit --scene slope --k 0.475 0.48 --hold 1000000
 """
 
 from __future__ import annotations
