@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 import ffdem
-from ffdem.analyses.nonassociative import CERTIFICATE, frozen_law, non_associative_points
+from ffdem.analyses.nonassociative import (
+    CERTIFICATE,
+    STAGNANT,
+    STAGNANT_BRACKETED,
+    _stagnant,
+    frozen_law,
+    non_associative_points,
+)
 from ffdem.laws.constitutive import OPEN, SLIP, STICK, History, evaluate, point_laws
 from ffdem.validation import hardcases
 
@@ -121,3 +128,18 @@ def test_schemes_reach_one_equilibrium_on_a_small_seed_cube():
     ref = settle["auto"]
     assert ref > 0
     assert max(settle.values()) - min(settle.values()) <= 1e-10 * ref
+
+
+def test_stagnation_window_is_shorter_below_a_certified_collapse():
+    """A frozen sequence whose true-law force ratio stops halving is given up after
+    STAGNANT further solves, and after STAGNANT_BRACKETED (2) below a certified
+    collapse (docs/nonlinear.md, "How a collapse search ends"); a sequence still
+    converging by decades is never called stagnant."""
+    assert STAGNANT_BRACKETED < STAGNANT
+    flat = [1e-3] + [8e-4] * 6
+    assert _stagnant(flat[:3], STAGNANT_BRACKETED)
+    assert not _stagnant(flat[:3])
+    assert not _stagnant(flat[:STAGNANT])
+    assert _stagnant(flat[: STAGNANT + 1])
+    converging = [10.0**-k for k in range(1, 9)]
+    assert not any(_stagnant(converging[:n], STAGNANT_BRACKETED) for n in range(1, 9))
