@@ -181,6 +181,8 @@ def solve_nonlinear(
     while state.lam < 1.0 - 1e-12:
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
+        if control.stalled(state.lam):
+            break  # a failed step within min_step above: the stop is bracketed to min_step
         lam = state.lam + control.next(state.lam)
         # Below a collapse that a failed step certified, the frozen-bound sequence of a
         # step gives up sooner where it stagnates (nonassociative._fixed_point).

@@ -81,16 +81,23 @@ class _StepControl:
         # A λ whose step failed is approached by halving the gap, not tried again
         # at once from the next converged state: near a collapse a failed step
         # costs its whole iteration budget (with ψ = 0, five Newton solves) and a
-        # converged one a few iterations. Within min_step of it, it may be tried
-        # once more: a failure is not a proof, and a short step may carry it.
+        # converged one a few iterations. Within min_step of it the search has
+        # bracketed the stop to min_step (:meth:`stalled`) and ends.
         if np.isfinite(self.lowest_failed):
             gap = self.lowest_failed - lam
-            if gap < self.min_step:
-                self.lowest_failed = np.inf
-            elif lam + self.dlam >= self.lowest_failed:
+            if gap >= self.min_step and lam + self.dlam >= self.lowest_failed:
                 self.dlam = gap / 2
         self.dlam = min(self.dlam, 1.0 - lam, self.max_step)
         return self.dlam
+
+    def stalled(self, lam: float) -> bool:
+        """True when a failed λ lies less than ``min_step`` above ``lam``.
+
+        A step to it, or to between, is shorter than ``min_step``: the search ends
+        there rather than try the failed λ again (with ψ = 0 the retry cost the
+        window wall of the hard set one more failed step, and failed again).
+        """
+        return bool(self.lowest_failed - lam < self.min_step)
 
     def bracketed(self, lam: float) -> bool:
         """True when a certified collapse lies less than ``min_step`` above ``lam``.
