@@ -178,7 +178,12 @@ def solve_nonlinear(
     while state.lam < 1.0 - 1e-12:
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
+        if control.stalled(state.lam):
+            break  # a failed step within min_step above: the stop is bracketed to min_step
         lam = state.lam + control.next(state.lam)
+        # Below a collapse that a failed step certified, the frozen-bound sequence of a
+        # step gives up sooner where it stagnates (nonassociative._fixed_point).
+        problem.in_certified_bracket = control.last_certified is not None  # type: ignore[attr-defined]
         ts = time.perf_counter()
         try:
             new_dofs, resp, record = step_fn(
