@@ -16,7 +16,7 @@ solves the elastic problem of the same model (``method="petsc"``, CG with
 The driver (run it without mpiexec) launches one ``mpiexec -n P`` worker per
 P and prints one row per rank: blocks held and owned, the elastic and Newton
 times (wall and the process's CPU time), Newton iterations and Krylov
-iterations, slipping and open points, and the rank's peak resident memory
+iterations, slipping and open contacts, and the rank's peak resident memory
 (``ru_maxrss``, GiB, including the per-process floor of Python, NumPy, PETSc)
 after the elastic solve and at the end. After the table, the ratios of P = 2
 to P = 1: the largest rank's peak and the wall time (issue 30's targets at
@@ -103,8 +103,8 @@ def worker(n: int, out: Path, solver: str) -> None:
         "steps": len(r.history),
         "newton_iterations": int(r.iterations),
         "krylov_iterations": int(sum(h.get("krylov_iterations", 0) for h in r.history)),
-        "slipping_points_local": int(np.sum(st == 1)),
-        "open_points_local": int(np.sum(st == 2)),
+        "slipping_contacts_local": int(np.sum(st == 1)),
+        "open_contacts_local": int(np.sum(st == 2)),
         "settlement": settle,
         "rss_floor_gb": rss_floor,
         "rss_elastic_gb": rss_elastic,
@@ -129,8 +129,8 @@ COLUMNS = [
     ("steps", "steps", "{}"),
     ("newton_iterations", "Newton its", "{}"),
     ("krylov_iterations", "Krylov its", "{}"),
-    ("slipping_points_local", "slipping (local)", "{}"),
-    ("open_points_local", "open (local)", "{}"),
+    ("slipping_contacts_local", "slipping contacts (local)", "{}"),
+    ("open_contacts_local", "open contacts (local)", "{}"),
     ("rss_floor_gb", "RSS floor (GiB)", "{:.3f}"),
     ("rss_elastic_gb", "RSS elastic (GiB)", "{:.3f}"),
     ("rss_end_gb", "RSS end (GiB)", "{:.3f}"),
