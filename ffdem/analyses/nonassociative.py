@@ -132,7 +132,7 @@ def _predictor(problem: _Problem, state: _State, lam: float, elastic: LinearSolv
     u = state.dofs.copy()
     pres = ~problem.free_mask
     u[pres] = problem.q0[pres] + lam * (problem.q[pres] - problem.q0[pres])
-    if state.guess is not None and np.all(np.isfinite(state.guess)):
+    if state.guess is not None and problem.all(np.isfinite(state.guess)):
         g = state.guess.copy()
         g[pres] = u[pres]
         return np.asarray(problem.respond(g, state.history).local.traction[:, 0], dtype=float)
@@ -141,20 +141,24 @@ def _predictor(problem: _Problem, state: _State, lam: float, elastic: LinearSolv
     with np.errstate(all="ignore"):
         du = elastic.solve(r)
     du[~problem.keep] = 0.0
-    if np.all(np.isfinite(du)):
+    if problem.all(np.isfinite(du)):
         u[problem.rows] += du
         resp = problem.respond(u, state.history)
     return np.asarray(resp.local.traction[:, 0], dtype=float).copy()
 
 
-def _anderson(xs: list[np.ndarray], gs: list[np.ndarray]) -> np.ndarray:
+def _anderson(
+    xs: list[np.ndarray], gs: list[np.ndarray], problem: _Problem, na: np.ndarray
+) -> np.ndarray:
     """Next frozen bound by Anderson mixing of the last :data:`ANDERSON_DEPTH` updates.
 
     The plain update σ̄ ← σ_n(σ̄) converges linearly, and slowly where sliding
     redistributes the normal tractions within a face (measured on the wedge:
     about 40 solves per step to a force ratio of 1e-8). Anderson's
     extrapolation from the last few (σ̄, σ_n(σ̄) − σ̄) pairs is the standard
-    accelerator of such fixed points.
+    accelerator of such fixed points. The least squares run over the whole
+    model's non-associative points ``na`` (:meth:`_Problem.point_lstsq`: on a
+    distributed model every rank must take the same mixing).
     """
     x, g = xs[-1], gs[-1]
     if len(gs) < 2:
@@ -162,9 +166,9 @@ def _anderson(xs: list[np.ndarray], gs: list[np.ndarray]) -> np.ndarray:
     X = np.array(xs[-ANDERSON_DEPTH - 1 :])
     G = np.array(gs[-ANDERSON_DEPTH - 1 :])
     dX, dG = np.diff(X, axis=0).T, np.diff(G, axis=0).T
-    gamma = np.linalg.lstsq(dG, g, rcond=None)[0]
+    gamma = problem.point_lstsq(dG, g, na)
     out = x + g - (dX + dG) @ gamma
-    return out if np.all(np.isfinite(out)) else x + g
+    return out if problem.all(np.isfinite(out)) else x + g
 
 
 def frozen_step(
@@ -305,8 +309,8 @@ def _fixed_point(
             # after MAX_FROZEN_FAILURES such solves, against the last bounds tried.
             last = getattr(fp, "last_normal", None)
             if last is not None and k < MAX_FIXED_POINT and failures < MAX_FROZEN_FAILURES:
-                scale = max(float(np.abs(sigma[na]).max(initial=0.0)), 1e-300)
-                if float(np.abs(last[na] - sigma[na]).max(initial=0.0)) > CONSISTENT * scale:
+                scale = max(problem.max(np.abs(sigma[na])), 1e-300)
+                if problem.max(np.abs(last[na] - sigma[na])) > CONSISTENT * scale:
                     sigma = last.copy()
                     xs, gs, plain = [], [], True
                     continue
@@ -315,7 +319,7 @@ def _fixed_point(
         iters += record["iterations"]
         true = problem.respond(dofs, state.history)
         r, ref = problem.residual(lam, true)
-        ratio = float(np.linalg.norm(r)) / ref
+        ratio = problem.norm(r) / ref
         if ratio <= args[0]:
             record.update(iterations=iters, fixed_point_iterations=k, true_residual=ratio)
             return (dofs, true, record), iters
@@ -333,7 +337,7 @@ def _fixed_point(
         xs.append(sigma[na].copy())
         gs.append(new[na] - sigma[na])
         sigma = new.copy()
-        sigma[na] = _anderson(xs, gs)
+        sigma[na] = _anderson(xs, gs, problem, na)
         plain = len(gs) < 2
         # Warm start: the frozen law is path-independent within the step (the
         # history is the committed one), so the last solution is a fine iterate.

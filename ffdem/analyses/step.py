@@ -150,6 +150,12 @@ class _Problem:
         """(Q,) quadrature weights (m²) of the points whose energy this problem sums."""
         return self.system.contacts.qp_weights
 
+    def point_lstsq(self, A: np.ndarray, b: np.ndarray, subset: np.ndarray) -> np.ndarray:
+        """γ (m,) minimising ‖A γ − b‖ over the points: ``A`` (k, m) and ``b`` (k,) hold
+        the values of the k points that the (Q,) mask ``subset`` selects (each point
+        counted once over the whole model)."""
+        return np.asarray(np.linalg.lstsq(A, b, rcond=None)[0])
+
     # -- checkpoints (a distributed problem gathers them on its rank 0) -----------
     def checkpoint_path(self, path: Any) -> Path:
         """The ``checkpoint=`` path, checked before any step (:func:`.checkpoint.check_path`)."""

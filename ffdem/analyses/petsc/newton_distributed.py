@@ -162,6 +162,17 @@ class DistributedProblem(_Problem):
     def point_weights(self) -> np.ndarray:
         return self._weights
 
+    def point_lstsq(self, A: np.ndarray, b: np.ndarray, subset: np.ndarray) -> np.ndarray:
+        """The least-squares γ over the whole model's points by its normal equations,
+        summed over the ranks (each point on the rank that counts it), so that every
+        rank takes the same γ; a tiny m × m solve, identical on every rank."""
+        own = self._pt_owned[subset]
+        Ao, bo = A[own], b[own]
+        n = A.shape[1]
+        M = np.asarray(self.c.sum(Ao.T @ Ao)).reshape(n, n)
+        rhs = np.asarray(self.c.sum(Ao.T @ bo)).reshape(n)
+        return np.asarray(np.linalg.lstsq(M, rhs, rcond=None)[0])
+
     # -- checkpoints in the serial numbering (.checkpoint_distributed) ----------------
     def checkpoint_path(self, path: Any) -> Path:
         return checkpoint_distributed.check_path(self.c.mpi, path)
@@ -422,12 +433,11 @@ def check_newton(model: Model, opts: NewtonOptions) -> None:
     from ...solvers.petsc import import_petsc
 
     mpi = import_petsc().COMM_WORLD.tompi4py()
-    law = point_law(model)
-    non_assoc = not potential.is_associative(law)
+    non_assoc = not potential.is_associative(point_law(model))
     flags = [
+        (non_assoc, "non-associative joints (ψ ≠ φ)"),
         (bool(model.has_deformable), "deformable blocks"),
         (bool(getattr(model, "bolts", None)), "rock bolts"),
-        (non_assoc, "non-associative joints (ψ ≠ φ)"),
         (opts.collapse_bound == "limit", "collapse_bound='limit' (a serial LP)"),
     ]
     for flag, what in flags:
