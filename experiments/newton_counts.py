@@ -8,17 +8,26 @@ every contact point) each of the three solves of
 with ``method="auto"``, the elastic AMG solve, the Newton solve), and the
 Newton and Krylov iterations of the last.
 
-The counts come from wrapping ``ffdem.solvers.amg.v_cycle`` (each application
-of the returned operator is one V-cycle) and ``ffdem.assembly.joints.evaluate``
-for the duration of the run; both are restored afterwards.
+The counts come from wrapping, for the duration of the run (all restored
+afterwards): ``ffdem.solvers.amg.v_cycle`` (each application of the returned
+operator is one V-cycle), ``ffdem.assembly.joints.evaluate`` (one law
+evaluation: the return mapping at every point), ``_Problem.tangent`` (one
+tangent formed), ``LocalPatch.__init__`` (one sparse LU of the patch around the
+V-cycle), ``AMGSolver.factorize`` (one AMG set-up) and
+``ffdem.solvers.choice.estimate_factor`` (one factor-cost estimate of
+``method="auto"``).
 
-Run ``python -m experiments.newton_counts --n 25`` (or 35).
+Run ``python -m experiments.newton_counts --n 25`` (or 35); ``--cpu`` adds the
+CPU time (``time.process_time``) of each solve and the ratio of the Newton
+solve's to the elastic AMG solve's (the issue's ``time_ratio_amg`` without the
+load of other processes; set ``OPENBLAS_NUM_THREADS=1``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -28,12 +37,28 @@ import scipy.sparse.linalg as spla
 
 @contextmanager
 def _counting() -> Iterator[dict[str, int]]:
-    """Count V-cycle applications and law evaluations while the block runs."""
+    """Count the operations named in the module docstring while the block runs."""
+    from ffdem.analyses import step
     from ffdem.assembly import joints
-    from ffdem.solvers import amg
+    from ffdem.solvers import amg, choice, krylov
 
-    count = {"v_cycles": 0, "law_evaluations": 0}
-    v_cycle, evaluate = amg.v_cycle, joints.evaluate
+    count = {
+        "v_cycles": 0,
+        "law_evaluations": 0,
+        "tangents": 0,
+        "patch_factors": 0,
+        "amg_setups": 0,
+        "factor_estimates": 0,
+    }
+    saved = (
+        amg.v_cycle,
+        joints.evaluate,
+        step._Problem.tangent,
+        krylov.LocalPatch.__init__,
+        amg.AMGSolver.factorize,
+        choice.estimate_factor,
+    )
+    v_cycle, evaluate, tangent, patch_init, factorize, estimate = saved
 
     def counted_v_cycle(ml: Any, *args: Any, **kwargs: Any) -> spla.LinearOperator:
         op = v_cycle(ml, *args, **kwargs)
@@ -44,26 +69,48 @@ def _counting() -> Iterator[dict[str, int]]:
 
         return spla.LinearOperator(op.shape, matvec=apply, dtype=op.dtype)
 
-    def counted_evaluate(*args: Any, **kwargs: Any) -> Any:
-        count["law_evaluations"] += 1
-        return evaluate(*args, **kwargs)
+    def counting(key: str, f: Callable[..., Any]) -> Callable[..., Any]:
+        def counted(*args: Any, **kwargs: Any) -> Any:
+            count[key] += 1
+            return f(*args, **kwargs)
 
-    amg.v_cycle, joints.evaluate = counted_v_cycle, counted_evaluate
+        return counted
+
+    amg.v_cycle = counted_v_cycle
+    joints.evaluate = counting("law_evaluations", evaluate)
+    step._Problem.tangent = counting("tangents", tangent)  # type: ignore[method-assign]
+    krylov.LocalPatch.__init__ = counting("patch_factors", patch_init)  # type: ignore[method-assign]
+    amg.AMGSolver.factorize = counting("amg_setups", factorize)  # type: ignore[method-assign]
+    choice.estimate_factor = counting("factor_estimates", estimate)
     try:
         yield count
     finally:
         amg.v_cycle, joints.evaluate = v_cycle, evaluate
+        step._Problem.tangent = tangent  # type: ignore[method-assign]
+        krylov.LocalPatch.__init__ = patch_init  # type: ignore[method-assign]
+        amg.AMGSolver.factorize = factorize  # type: ignore[method-assign]
+        choice.estimate_factor = estimate
 
 
-def counts(n: int = 25) -> dict[str, Any]:
+def counts(n: int = 25, cpu: bool = False) -> dict[str, Any]:
     """The counts of the three solves of the n³ Mohr–Coulomb seed case.
+
+    Parameters
+    ----------
+    n : int
+        Blocks per side.
+    cpu : bool
+        Also give each solve's CPU time (s, ``time.process_time``) and
+        ``cpu_ratio_amg``, the Newton solve's over the elastic AMG solve's.
 
     Returns
     -------
     dict
-        ``elastic_auto``, ``elastic_amg``, ``newton``: each ``{"v_cycles",
-        "law_evaluations"}``; ``newton_iterations``, ``krylov_iterations``
-        and ``per_step`` ((iterations, Krylov iterations) per load step).
+        ``elastic_auto``, ``elastic_amg``, ``newton``: each a dict of the
+        counts of the module docstring; ``newton_iterations``,
+        ``krylov_iterations``, ``per_step`` ((iterations, Krylov iterations)
+        per load step), ``start_ratios`` (each step's force ratio at its
+        start), ``max_settlement`` (m).
     """
     import ffdem
     from ffdem.validation import nonlinear
@@ -75,10 +122,12 @@ def counts(n: int = 25) -> dict[str, Any]:
 
         def counted_solve(*args: Any, **kwargs: Any) -> Any:
             start = dict(count)
+            t = time.process_time()
             try:
                 return solve(*args, **kwargs)
             finally:
-                per_solve.append({k: count[k] - start[k] for k in count})
+                spent = {"cpu_s": round(time.process_time() - t, 3)} if cpu else {}
+                per_solve.append({**{k: count[k] - start[k] for k in count}, **spent})
 
         nonlinear.ffdem.solve = counted_solve
         try:
@@ -86,21 +135,29 @@ def counts(n: int = 25) -> dict[str, Any]:
         finally:
             nonlinear.ffdem.solve = solve
     names = ("elastic_auto", "elastic_amg", "newton")
-    return {
+    out = {
         "n": n,
         **dict(zip(names, per_solve[-3:], strict=True)),
         "newton_iterations": key["newton_iterations"],
         "krylov_iterations": key["krylov_iterations"],
         "per_step": [(h["iterations"], h.get("krylov_iterations", 0)) for h in result.history],
+        "start_ratios": [float(f"{h['residuals'][0]:.2e}") for h in result.history],
+        "max_settlement": key["max_settlement"],
     }
+    if cpu:
+        out["cpu_ratio_amg"] = round(out["newton"]["cpu_s"] / out["elastic_amg"]["cpu_s"], 2)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the counts as JSON."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=25, help="blocks per side")
+    p.add_argument("--cpu", action="store_true", help="also the CPU time of each solve")
     args = p.parse_args(argv)
-    print(json.dumps(counts(args.n), indent=1))
+    out = counts(args.n, args.cpu)
+    print(json.dumps({k: v for k, v in out.items() if k != "per_step"}, indent=1))
+    print("per step (iterations, Krylov iterations):", out["per_step"])
     return 0
 
 
