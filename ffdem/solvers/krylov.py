@@ -136,13 +136,12 @@ class LocalPatch:
         None when the patterns differ, nothing differs, the patch is too large
         (:data:`PATCH_SHARE`, :data:`PATCH_MAX_BLOCKS`) or its matrix is singular.
         """
-        if not (sp.isspmatrix_bsr(A) and sp.isspmatrix_bsr(ref)) or A.blocksize != (6, 6):
-            return None
-        if ref.blocksize != (6, 6) or A.shape != ref.shape or A.data.shape != ref.data.shape:
-            return None
-        if not (np.array_equal(A.indptr, ref.indptr) and np.array_equal(A.indices, ref.indices)):
-            return None
-        differ = np.any(A.data != ref.data, axis=(1, 2))
+        differ = differing_blocks(A, ref)
+        return None if differ is None else cls.of_blocks(A, differ)
+
+    @classmethod
+    def of_blocks(cls, A: sp.bsr_matrix, differ: np.ndarray) -> LocalPatch | None:
+        """The patch of the 6 × 6 blocks ``differ`` (bool over ``A.data``) of ``A``, or None."""
         if not differ.any():
             return None
         nb = A.shape[0] // 6
@@ -178,6 +177,29 @@ class LocalPatch:
         return spla.LinearOperator(V.shape, matvec, dtype=float)
 
 
+def differing_blocks(A: sp.spmatrix, ref: Any) -> np.ndarray | None:
+    """Which 6 × 6 blocks of ``A`` differ from those of ``ref`` (bool over ``A.data``).
+
+    None when the two are not BSR matrices of 6 × 6 blocks on the same pattern.
+    """
+    if not (sp.isspmatrix_bsr(A) and sp.isspmatrix_bsr(ref)) or A.blocksize != (6, 6):
+        return None
+    if ref.blocksize != (6, 6) or A.shape != ref.shape or A.data.shape != ref.data.shape:
+        return None
+    if not (np.array_equal(A.indptr, ref.indptr) and np.array_equal(A.indices, ref.indices)):
+        return None
+    return np.asarray(np.any(A.data != ref.data, axis=(1, 2)))
+
+
+def _difference(A: sp.bsr_matrix, ref: sp.bsr_matrix, differ: np.ndarray) -> sp.csr_matrix:
+    """``A − ref`` on the blocks ``differ`` (bool over ``A.data``), as CSR."""
+    nb = A.shape[0] // 6
+    brow = np.repeat(np.arange(nb), np.diff(A.indptr))[differ]
+    d = A.data[differ] - ref.data[differ]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(brow, minlength=nb))])
+    return sp.bsr_matrix((d, A.indices[differ], indptr), shape=A.shape).tocsr()
+
+
 def _dofs(blocks: np.ndarray) -> np.ndarray:
     return (6 * np.asarray(blocks)[:, None] + np.arange(6)).ravel()
 
@@ -202,6 +224,7 @@ def right_gmres(
     rtol: float,
     restart: int,
     maxiter: int,
+    r0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, float]:
     """Restarted right-preconditioned (flexible) GMRES on ``A x = b``.
 
@@ -221,6 +244,8 @@ def right_gmres(
         Stop once ``‖b − A x‖ ≤ rtol ‖b‖``.
     restart, maxiter : int
         Krylov vectors per cycle; total iterations.
+    r0 : (n,) float, optional
+        ``b − A x₀`` where the caller has it already (one product fewer).
 
     Returns
     -------
@@ -235,7 +260,10 @@ def right_gmres(
     n = len(b)
     target = rtol * float(np.linalg.norm(b))
     x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
-    r = np.array(b, dtype=float) if x0 is None else b - A @ x
+    if r0 is not None:
+        r = np.array(r0, dtype=float)
+    else:
+        r = np.array(b, dtype=float) if x0 is None else b - A @ x
     beta = float(np.linalg.norm(r))
     its = 0
     while beta > target and its < maxiter and np.isfinite(beta):
@@ -339,6 +367,7 @@ class AMGTangent(LinearSolver):
         self._per_decade: float | None = None
         self._rebuild = False
         self._patch: LocalPatch | None = None
+        self._dK: sp.csr_matrix | None = None  # K_t − K_e on the blocks that differ
         self.info = {"rebuilds": 0, "iterations": 0, "patch_blocks": 0}
 
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
@@ -366,8 +395,15 @@ class AMGTangent(LinearSolver):
             self.info["rebuilds"] = int(self.info["rebuilds"]) + 1
             log.info("AMG tangent: hierarchy rebuilt from the current tangent")
         src = self._own if self._own is not None else self.elastic
-        self._patch = LocalPatch.build(A, getattr(src, "_A", None))
+        ref = getattr(src, "_A", None)
+        differ = differing_blocks(A, ref)
+        self._patch = None if differ is None else LocalPatch.of_blocks(A, differ)
         self.info["patch_blocks"] = 0 if self._patch is None else len(self._patch.P) // 6
+        # K_t − K_e, for the products K_t V of the recycled space (whose K V are kept).
+        space = getattr(self.elastic, "space", None)
+        self._dK = None
+        if space is not None and differ is not None and space.K is ref:
+            self._dK = _difference(A, ref, differ)
 
     def _preconditioner(self) -> spla.LinearOperator:
         src = self._own if self._own is not None else self.elastic
@@ -379,7 +415,7 @@ class AMGTangent(LinearSolver):
         return self.solve_to(b, self.tol)
 
     def solve_to(self, b: np.ndarray, rtol: float) -> np.ndarray:
-        """GMRES to ``‖b − K_t x‖ ≤ rtol ‖b‖`` from the recycled initial guess."""
+        """GMRES to ``‖b − K_t x‖ ≤ rtol ‖b‖`` from the recycled space's best guess."""
         K = self._K
         if K is None:
             raise SolverError("factorize() must be called before solve()")
@@ -388,14 +424,11 @@ class AMGTangent(LinearSolver):
             self.info.update(iterations=0, residual=0.0)
             return np.zeros_like(b)
         space = getattr(self.elastic, "space", None)
-        x0 = space.guess(b) if space is not None else None
-        if x0 is not None and not np.linalg.norm(b - K @ x0) < normb:
-            x0 = None  # a guess that raises the residual is no help
-        r0 = normb if x0 is None else float(np.linalg.norm(b - K @ x0))
+        x0, res0 = self._guess(space, b)
+        r0 = normb if res0 is None else float(np.linalg.norm(res0))
         with np.errstate(all="ignore"):
-            x, its, res = right_gmres(
-                K, b, self._preconditioner(), x0, rtol, self.restart, self.maxiter
-            )
+            x, its, res = right_gmres(K, b, self._preconditioner(), x0, rtol, self.restart,
+                                      self.maxiter, r0=res0)  # fmt: skip
         res /= normb
         self.info.update(iterations=its, residual=res, rtol=rtol)
         if not res <= rtol:
@@ -407,6 +440,35 @@ class AMGTangent(LinearSolver):
         if space is not None:
             space.add(x)
         return np.asarray(x)
+
+    def _guess(
+        self, space: SolutionSpace | None, b: np.ndarray
+    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(x₀, b − K_t x₀): the least-squares fit of b by K_t V over the recycled space V.
+
+        The space's Galerkin guess is the best in the energy norm of K_e; the
+        tangent's own minimum-residual guess ``x₀ = V y``, ``y = argmin ‖b −
+        K_t V y‖``, is better where joints slide: the residual of a load
+        step's predicted start lies almost in the span of K_t times the
+        previous steps' corrections (on the seed cube at 25³ the fit leaves
+        10⁻⁷–10⁻⁸ of it where the Galerkin guess leaves 10⁻¹–10⁰). The
+        products K_t V cost nothing: K_e V is kept with the space and K_t −
+        K_e lives on the few blocks of the sliding contacts. (None, None)
+        while the space is empty, or where the fit does not lower the residual.
+        """
+        if space is None or not space.V or self._K is None:
+            return None, None
+        V = np.column_stack(space.V)
+        if self._dK is not None:
+            KV = np.column_stack(space.KV) + self._dK @ V
+        else:  # a tangent on another pattern: the products in full
+            KV = np.asarray(self._K @ V)
+        with np.errstate(all="ignore"):
+            y, *_ = np.linalg.lstsq(KV, b, rcond=1e-10)
+            r = b - KV @ y
+        if not (np.all(np.isfinite(y)) and np.linalg.norm(r) < np.linalg.norm(b)):
+            return None, None
+        return V @ y, r
 
     def _watch(self, iterations: int, start: float, end: float) -> None:
         """Flag a rebuild when the iterations per decade grew past the first solve's."""
@@ -420,4 +482,11 @@ class AMGTangent(LinearSolver):
             self._rebuild = True
 
 
-__all__ = ["ETA_MAX", "AMGTangent", "LocalPatch", "SolutionSpace", "forcing_term", "right_gmres"]
+__all__ = [
+    "ETA_MAX",
+    "AMGTangent",
+    "LocalPatch",
+    "SolutionSpace",
+    "forcing_term",
+    "right_gmres",
+]
