@@ -219,7 +219,7 @@ def solve_nonlinear(
         step_no += 1
         total_iters += record["iterations"]
         prev = (state.lam, state.dofs)
-        state = _State(lam, new_dofs, resp.local.history)
+        state = _State(lam, new_dofs, resp.local.history, response=(problem, resp))
         last_resp = resp
         record.update(step=step_no, load_factor=lam, time=time.perf_counter() - ts)
         history.append(record)

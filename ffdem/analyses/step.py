@@ -53,6 +53,9 @@ class _State:
     #: Predicted DOFs (6N,) at the step's λ to start Newton from, or None: the
     #: start is ``dofs`` with the prescribed DOFs moved (see :func:`_secant`).
     guess: np.ndarray | None = None
+    #: (problem, response): the joint response at ``dofs`` that gave ``history``
+    #: (the converged step's), and the problem it belongs to; None where unknown.
+    response: tuple[Any, JointResponse] | None = None
 
 
 class _Problem:
@@ -372,6 +375,10 @@ def _start(
 
     A prediction whose force ratio is already within ``tol`` ends the step at
     once (no iterate could improve on it), and the plain start is not evaluated.
+    Where the plain start is the converged state itself (no prescribed DOF
+    moves) and its response is known (``state.response``), the merit it is
+    compared with comes from that response, without a law evaluation; a
+    refused prediction then starts from a fresh evaluation, as before.
     """
     u = state.dofs.copy()
     pres = ~problem.free_mask
@@ -385,13 +392,46 @@ def _start(
         if problem.norm(pred.r) <= tol * pred.ref:
             log.debug("  secant predictor taken (force ratio within tol)")
             return pred, pred
-    plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
+    known = None if pred is None else _known_start(problem, state, u, lam)
+    plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot) if known is None else (
+        known)  # fmt: skip
     if pred is None:
         return plain, plain
     better = np.isfinite(pred.merit) and pred.merit < plain.merit
     log.debug("  secant predictor %s (merit %.3e vs %.3e)", "taken" if better else "refused",
               pred.merit, plain.merit)  # fmt: skip
+    if not better and known is not None:
+        plain = potential.evaluate(problem, u, state.history, lam, 1.0, use_pot)
     return plain, (pred if better else plain)
+
+
+def _known_start(
+    problem: _Problem, state: _State, u: np.ndarray, lam: float
+) -> potential.Trial | None:
+    """The plain start ``u`` at ``lam`` from the converged response, or None.
+
+    Where ``u`` is the converged state's DOFs (no prescribed DOF moved), the
+    law at ``u`` from the committed history gives back the converged
+    tractions (each returned traction lies on its yield surface, so the
+    trial from the new plastic displacement returns to it), and only the load
+    changed: the residual and merit follow from ``state.response`` without
+    evaluating the law (a point exactly at its threshold may be told
+    otherwise by a new evaluation; the start is only compared by its merit).
+    """
+    if state.response is None:
+        return None
+    owner, resp = state.response
+    if owner is not problem or resp.local.history is not state.history:
+        return None
+    if not np.array_equal(u, state.dofs):
+        return None
+    with np.errstate(all="ignore"):
+        r, ref = problem.residual(lam, resp)
+        if problem.associative:
+            merit, scale = potential.potential(problem, u, resp, state.history, lam)
+        else:
+            merit = scale = 0.5 * problem.dot(r, r)
+    return potential.Trial(1.0, u, resp, r, ref, merit, scale)
 
 
 def _newton_step(
@@ -490,5 +530,6 @@ __all__ = [
     "_State",
     "_StepFailed",
     "_newton_step",
+    "_known_start",
     "_start",
 ]
