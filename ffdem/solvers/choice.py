@@ -16,6 +16,12 @@ a direct solve can do (nnz(L) passes 2³¹ from 125k–216k blocks, docs/theory.
 §12.4),
 so AMG is chosen without it.
 
+The estimate depends on the pattern alone, and a model is often solved more
+than once (an elastic solve, then a nonlinear one; the trials of a strength
+reduction): the last few estimates are kept by a digest of the pattern
+(:func:`cached_estimate`), and the choice against the memory available now is
+made afresh each time.
+
 The thresholds compare the factor with what AMG costs for the same system:
 AMG-CG is linear in the DOFs, a factor grows as n² in flops. The crossover
 in :data:`FLOPS_PER_DOF_LIMIT` was measured on the seed geometry (2 cores,
@@ -26,6 +32,7 @@ quiet; docs/performance.md, "Solver benchmark suite"): direct was faster at
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 from dataclasses import dataclass
@@ -43,6 +50,8 @@ MAX_ESTIMATE_BLOCKS = 150_000
 FLOPS_PER_DOF_LIMIT = 5.0e5
 #: Fraction of the available memory a factor may use.
 MEMORY_FRACTION = 0.5
+#: Factor estimates kept by :func:`cached_estimate` (the latest patterns).
+ESTIMATES_KEPT = 4
 
 
 @dataclass(frozen=True)
@@ -119,6 +128,34 @@ def estimate_factor(
     return FactorEstimate(n_dofs=b * k, nnz_L=nnz, flops=flops, memory=12.0 * nnz)
 
 
+_ESTIMATES: dict[tuple[str, int], FactorEstimate] = {}
+
+
+def cached_estimate(block_graph: sp.csr_matrix, block_size: int = 6) -> FactorEstimate:
+    """:func:`estimate_factor`, kept for the last :data:`ESTIMATES_KEPT` patterns.
+
+    The key is a digest of the pattern (its CSR structure, values ignored), so
+    the same blocks and supports give the same estimate without a second
+    symbolic factorisation (0.2 s at 25³ blocks, 0.9 s at 35³; the seed cube's
+    nonlinear solve came after an elastic one on the same model).
+    """
+    G = sp.csr_matrix(block_graph)
+    if not G.has_sorted_indices:
+        G = G.sorted_indices()  # a copy: the caller's pattern is left as it is
+    h = hashlib.blake2b(digest_size=20)
+    h.update(np.asarray(G.shape, dtype=np.int64).tobytes())
+    h.update(np.ascontiguousarray(G.indptr, dtype=np.int64).tobytes())
+    h.update(np.ascontiguousarray(G.indices, dtype=np.int64).tobytes())
+    key = (h.hexdigest(), int(block_size))
+    est = _ESTIMATES.get(key)
+    if est is None:
+        est = estimate_factor(G, block_size=block_size)
+        _ESTIMATES[key] = est
+        while len(_ESTIMATES) > ESTIMATES_KEPT:
+            _ESTIMATES.pop(next(iter(_ESTIMATES)))
+    return est
+
+
 def choose_method(
     block_graph: sp.csr_matrix | None,
     n_blocks: int,
@@ -150,7 +187,7 @@ def choose_method(
             f"{n_blocks} blocks > {MAX_ESTIMATE_BLOCKS}: a direct factor would need "
             "well over 2^31 entries (docs/theory.md §12.4)",
         )
-    est = estimate_factor(block_graph, block_size=block_size)
+    est = cached_estimate(block_graph, block_size=block_size)
     budget = MEMORY_FRACTION * (available_memory() if memory is None else memory)
     per_dof = est.flops / max(est.n_dofs, 1)
     tail = (
