@@ -31,7 +31,9 @@ def return_mapping(
     """Traction (Q, 3), tangent (Q, 3, 3), plastic (Q, 3), failed, state, opening (Q,)."""
     q = delta.shape[0]
     traction = np.empty((q, 3))
-    tangent = np.zeros((q, 3, 3))
+    # Every entry is written below (zeros included): no separate zeroing pass over
+    # the (Q, 3, 3) array, the largest output (the law is bound by memory traffic).
+    tangent = np.empty((q, 3, 3))
     new_plastic = plastic.copy()
     new_failed = np.empty(q, dtype=np.bool_)
     state = np.zeros(q, dtype=np.int64)
@@ -62,6 +64,9 @@ def return_mapping(
             slide = False
         new_failed[p] = failed[p] or open_ or slide
         if open_:
+            for i in range(3):
+                for j in range(3):
+                    tangent[p, i, j] = 0.0
             _cutoff(p, shear_lim[p], tphi, res_c[p], res_t[p], ksp, ts0, ts1, qn, delta,
                     traction, tangent, new_plastic)  # fmt: skip
             state[p] = _OPEN
@@ -96,7 +101,13 @@ def return_mapping(
             traction[p, 1] = ts0
             traction[p, 2] = ts1
             tangent[p, 0, 0] = knp
+            tangent[p, 0, 1] = 0.0
+            tangent[p, 0, 2] = 0.0
+            tangent[p, 1, 0] = 0.0
             tangent[p, 1, 1] = ksp
+            tangent[p, 1, 2] = 0.0
+            tangent[p, 2, 0] = 0.0
+            tangent[p, 2, 1] = 0.0
             tangent[p, 2, 2] = ksp
     return traction, tangent, new_plastic, new_failed, state, opening
 
@@ -114,7 +125,7 @@ def _cutoff(p, mc, tphi, cr, tr, ksp, ts0, ts1, qn, delta, traction, tangent, ne
     traction[p, 0] = t_star
     traction[p, 1] = 0.0
     traction[p, 2] = 0.0
-    # tangent is zero on entry (np.zeros)
+    # tangent[p] is zero on entry (set by the caller)
     stick = qn <= cap and cap > 0
     if stick:
         traction[p, 1] = ts0
