@@ -9,7 +9,9 @@ on large models (docs/nonlinear.md, "Linear solves inside Newton"):
 - :class:`SolutionSpace`, a K-orthonormal basis of earlier solutions that
   gives each solve the Galerkin initial guess ``x₀ = V (Vᵀ K V)⁻¹ Vᵀ b``
   (Fischer 1998): the load steps of a Newton solve ask for nearly parallel
-  increments, so the guess of a step is close to its answer;
+  increments, so the guess of a step is close to its answer (the AMG tangent
+  fits the right-hand side by the tangent's own products over that space
+  instead, a minimum-residual guess);
 - :class:`AMGTangent`, GMRES on the nonsymmetric Newton tangent preconditioned
   by one V-cycle of an AMG hierarchy that is kept across tangents (that of the
   elastic K, whose tangent differs only at sliding and opening points) and
@@ -334,7 +336,8 @@ class AMGTangent(LinearSolver):
     decade of the first one on the current hierarchy (and at least
     :data:`REBUILD_MIN_ITERATIONS`), the next solve rebuilds it from the
     symmetric part of the current tangent, with the aggregates of K_e.
-    Initial guesses come from the elastic solver's :class:`SolutionSpace`.
+    Initial guesses are the least-squares fit of the right-hand side by K_t V
+    over the elastic solver's :class:`SolutionSpace` V (:meth:`_guess`).
     Around the V-cycle, the blocks where the tangent differs from the
     hierarchy's matrix are solved exactly (:class:`LocalPatch`).
 
@@ -402,8 +405,10 @@ class AMGTangent(LinearSolver):
         # K_t − K_e, for the products K_t V of the recycled space (whose K V are kept).
         space = getattr(self.elastic, "space", None)
         self._dK = None
-        if space is not None and differ is not None and space.K is ref:
-            self._dK = _difference(A, ref, differ)
+        if space is not None:  # (after a rebuild the space's K is still K_e, not ref)
+            base = space.K
+            d = differ if base is ref else differing_blocks(A, base)
+            self._dK = None if d is None else _difference(A, base, d)
 
     def _preconditioner(self) -> spla.LinearOperator:
         src = self._own if self._own is not None else self.elastic

@@ -229,3 +229,55 @@ def test_tangent_from_the_elastic_matrix_equals_the_assembled_one() -> None:
         full = problem.red.matrix(tangent_stiffness(problem.system, problem.law, resp.local))
         if not kw:
             assert np.abs(full.toarray() - ref.toarray()).max() <= 1e-12 * scale
+
+
+@pytest.mark.parametrize("dilation", [10.0, 30.0])
+def test_plain_start_from_the_converged_response_equals_a_fresh_evaluation(dilation) -> None:
+    """A load step compares its secant prediction with the plain start (the converged
+    DOFs); where no prescribed DOF moves, that start's residual and merit are taken from
+    the converged response instead of evaluating the law again (analyses/step.py,
+    _known_start). The gold reference is the law evaluated afresh there from the
+    committed history: residual and merit must agree to rounding at a state with slipping
+    and open points, for non-associative (ψ = 10°) and associative (ψ = φ) joints. A
+    response of another problem is not used, nor one where prescribed DOFs move, and a
+    refused prediction starts from a fresh evaluation."""
+    from dataclasses import replace
+
+    from ffdem.analyses import potential
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.step import _known_start, _Problem, _start, _State
+    from ffdem.laws.constitutive import OPEN, SLIP
+
+    s = ffdem.box_grid((3, 2, 3), 1.0)
+    law = ffdem.MohrCoulomb(kn=2e9, ks=8e8, friction_angle=30, cohesion=1e3,
+                            tensile_strength=1e3, dilation_angle=dilation)  # fmt: skip
+    m = ffdem.Model(s, law)
+    m.fix(s.cell_sets["boundary-z"])
+    m.add_force(s.cell_sets["boundary+z"], (3e4, 1e3, -5e4))
+    problem = _Problem(prepare(m))
+    assert problem.associative == (dilation == 30.0)
+    rng = np.random.default_rng(3)
+    u = rng.normal(scale=3e-6, size=6 * s.n_blocks)
+    u[~problem.setup.free_mask] = 0.0
+    resp = problem.respond(u, History.initial(problem.law.n_points))
+    st = resp.local.state
+    assert np.any(st == SLIP) and np.any(st == OPEN)
+    state = _State(0.3, u, resp.local.history, response=(problem, resp))
+    lam = 0.45
+    known = _known_start(problem, state, u.copy(), lam)
+    fresh = potential.evaluate(problem, u, state.history, lam, 1.0, problem.associative)
+    assert known is not None
+    assert np.abs(known.r - fresh.r).max() <= 1e-10 * fresh.ref
+    assert known.ref == pytest.approx(fresh.ref, rel=1e-12)
+    assert abs(known.merit - fresh.merit) <= 1e-10 * max(fresh.scale, 1e-300)
+    # Not used: another problem's response, or a start whose prescribed DOFs moved.
+    assert _known_start(_Problem(prepare(m)), state, u.copy(), lam) is None
+    moved = u.copy()
+    moved[np.flatnonzero(~problem.free_mask)[0]] += 1e-9
+    assert _known_start(problem, state, moved, lam) is None
+    # A prediction worse than the plain start is refused, and the step starts from a
+    # fresh evaluation of the law, not from the converged response.
+    bad = u + 1e-3 * np.where(problem.free_mask, 1.0, 0.0)
+    plain, cur = _start(problem, replace(state, guess=bad), lam, 1e-8)
+    assert cur is plain and plain.resp is not resp
+    assert np.abs(plain.r - fresh.r).max() <= 1e-10 * fresh.ref

@@ -111,6 +111,30 @@ def test_factor_estimate_tracks_the_real_factor() -> None:
     assert 0.5 < ratio < 2.0, ratio
 
 
+def test_factor_estimate_is_kept_for_the_same_pattern(monkeypatch) -> None:
+    """``method="auto"`` keeps its factor estimates by a digest of the pattern
+    (solvers/choice.py, cached_estimate): the same pattern, in another matrix object,
+    gives the very estimate of ``estimate_factor`` without estimating again, while a
+    different pattern (one more support) is estimated anew."""
+    pytest.importorskip("sksparse.cholmod")
+    s = ffdem.box_grid((6, 6, 6), 1.0)
+    m = ffdem.Model(s, ffdem.Elastic(kn=1e9, ks=1e9))
+    m.fix(s.cell_sets["boundary-z"])
+    pat = stiffness_pattern(s)
+    graph = pat.reduced_blocks(prepare(m).free_mask).graph()
+    ref = choice.estimate_factor(graph)
+    calls = []
+    monkeypatch.setattr(choice, "_ESTIMATES", {})
+    monkeypatch.setattr(choice, "estimate_factor",
+                        lambda g, **kw: calls.append(1) or ref)  # fmt: skip
+    assert choice.cached_estimate(graph) == ref
+    assert choice.cached_estimate(graph.copy()) == ref and len(calls) == 1
+    m.fix(s.cell_sets["boundary+z"])
+    other = pat.reduced_blocks(prepare(m).free_mask).graph()
+    choice.cached_estimate(other)
+    assert len(calls) == 2
+
+
 def test_amg_bad_options() -> None:
     with pytest.raises(ffdem.InputError, match="unknown AMG options"):
         AMGSolver(smoother="x")

@@ -136,6 +136,41 @@ def test_amg_tangent_meets_its_tolerance_and_rebuilds(seed_system, monkeypatch) 
     assert np.linalg.norm(b - K2 @ x2) <= 1e-8 * np.linalg.norm(b)
 
 
+def test_amg_tangent_guess_fits_the_tangent_over_the_recycled_space(seed_system) -> None:
+    """The AMG tangent's initial guess is the least-squares fit of b by K_t V over the
+    recycled space V (solvers/krylov.py, AMGTangent._guess). K_t V is not formed in full
+    but as K_e V (kept by the space) plus (K_t − K_e) V on the blocks that differ; the gold
+    reference is K_t @ V, which it must equal to rounding. A right-hand side in the span
+    of K_t V is then fitted to round-off, so GMRES takes no iteration; and the fit's
+    residual is never above the Galerkin guess's, which lies in the same span."""
+    A, B, b = seed_system
+    el = AMGSolver(tol=1e-10, max_coarse=10)
+    el.factorize(A, near_nullspace=B)
+    el.enable_recycling(4)
+    rng = np.random.default_rng(5)
+    for _ in range(3):  # three earlier solutions in the space
+        el.solve(rng.normal(size=b.shape))
+    assert el.space is not None and len(el.space.V) == 3
+    t = krylov.AMGTangent(el, 1e-10)
+    K = _nonsymmetric_tangent(A, 0.02, 1)
+    t.factorize(K)
+    assert t._dK is not None and t._dK.nnz < K.nnz // 10  # only the blocks that differ
+    V = np.column_stack(el.space.V)
+    KV = np.column_stack(el.space.KV) + t._dK @ V
+    ref = K @ V
+    assert np.abs(KV - ref).max() <= 1e-12 * np.abs(ref).max()
+    in_span = ref @ rng.normal(size=V.shape[1])
+    x = t.solve_to(in_span, 1e-9)
+    assert t.info["iterations"] == 0
+    assert np.linalg.norm(in_span - K @ x) <= 1e-9 * np.linalg.norm(in_span)
+    other = rng.normal(size=b.shape)
+    x0, r0 = t._guess(el.space, other)
+    assert x0 is not None and r0 is not None
+    assert np.linalg.norm(r0 - (other - K @ x0)) <= 1e-10 * np.linalg.norm(other)
+    galerkin = el.space.guess(other)
+    assert np.linalg.norm(r0) <= np.linalg.norm(other - K @ galerkin) * (1 + 1e-12)
+
+
 def test_newton_with_amg_tangents_matches_direct() -> None:
     """The seed cube with Mohr–Coulomb joints: AMG tangents give the direct solve's answer."""
     out = {}
