@@ -23,6 +23,7 @@ import scipy.sparse.linalg as spla
 from ..errors import SolverError
 from ..laws.constitutive import OPEN, History
 from ..solvers.base import LinearSolver
+from ..solvers.krylov import forcing_term
 from . import potential
 from .options import NewtonOptions
 
@@ -95,8 +96,21 @@ class _Corrector:
         self.krylov_iterations = 0
         self.rescued = 0  # iterations that took a damped correction
         #: Relative tolerance of the linear solves of this iteration (the
-        #: forcing term, set by the Newton loop; None: ``krylov_tol``).
+        #: forcing term, set by the Newton loop through :meth:`tolerance`; None:
+        #: ``krylov_tol``).
         self.rtol: float | None = None
+
+    def tolerance(self, ratios: list[float], tol: float) -> float:
+        """Set (and return) the forcing term of the next solve from the step's force ratios.
+
+        Eisenstat–Walker (:func:`~ffdem.solvers.krylov.forcing_term`), except
+        for a tangent solver whose tight solves are cheap (``tight_forcing``,
+        the AMG tangent), which is asked at every iteration for the accuracy
+        that ends the step where the joints keep their states.
+        """
+        adaptive = not getattr(self.tangent_solver, "tight_forcing", False)
+        self.rtol = forcing_term(ratios, self.rtol, tol, self.opts.krylov_tol, adaptive)
+        return self.rtol
 
     def reopen(self, cur: potential.Trial) -> None:
         """Restart the shear spring of the no-tension points open at the iterate ``cur``.

@@ -27,7 +27,6 @@ from ..assembly.joints import JointResponse, elastic_face_D, tangent_stiffness, 
 from ..laws.bolt_law import AXIAL_YIELD
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
 from ..solvers.base import LinearSolver
-from ..solvers.krylov import forcing_term
 from ..solvers.registry import Chosen, SolverSpec
 from . import potential
 from .bolts import bolting_of
@@ -494,7 +493,7 @@ def _newton_step(
         return cur.dofs, cur.resp, record(0)
     du: np.ndarray | None = None
     for it in range(1, opts.maxiter + 1):
-        corr.rtol = forcing_term(residuals, corr.rtol, tol, opts.krylov_tol)
+        corr.tolerance(residuals, tol)
         du, nxt, why = corr.next(cur)
         if nxt is None:
             raise failure(why, du)

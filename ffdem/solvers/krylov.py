@@ -49,7 +49,13 @@ EW_ALPHA = 2.0
 OVERSOLVE = 0.1
 
 
-def forcing_term(ratios: list[float], previous: float | None, tol: float, floor: float) -> float:
+def forcing_term(
+    ratios: list[float],
+    previous: float | None,
+    tol: float,
+    floor: float,
+    adaptive: bool = True,
+) -> float:
     """Relative tolerance of the next Newton linear solve (Eisenstat–Walker, choice 2).
 
     Parameters
@@ -63,6 +69,10 @@ def forcing_term(ratios: list[float], previous: float | None, tol: float, floor:
         Newton's tolerance on the residual ratio.
     floor : float
         The tightest tolerance allowed (``krylov_tol``).
+    adaptive : bool
+        False: the bound ``OVERSOLVE · tol / ρ_k`` at every iteration (the
+        accuracy that ends the step where the joints keep their states), for
+        a solver whose tight solves are cheap (:attr:`AMGTangent.tight_forcing`).
 
     Returns
     -------
@@ -76,7 +86,7 @@ def forcing_term(ratios: list[float], previous: float | None, tol: float, floor:
     """
     rho = ratios[-1]
     need = OVERSOLVE * tol / rho if rho > 0 else 1.0
-    if previous is None or len(ratios) < 2 or ratios[-2] <= 0:
+    if not adaptive or previous is None or len(ratios) < 2 or ratios[-2] <= 0:
         eta = need
     else:
         eta = EW_GAMMA * (rho / ratios[-2]) ** EW_ALPHA
@@ -358,6 +368,14 @@ class AMGTangent(LinearSolver):
     #: this solver fails (``tangent="auto"``), and uses that LU outright with
     #: ``tangent="full"``, as it does for the SciPy GMRES it replaces.
     lu_fallback = True
+    #: Newton asks this solver for the accuracy that would end the load step at
+    #: every iteration, not for the Eisenstat–Walker term (``forcing_term(...,
+    #: adaptive=False)``): its solves start from the minimum-residual fit over the
+    #: recycled space, so the last decades cost few V-cycles, while a loose solve
+    #: on an iteration where the joints keep their states costs a whole further
+    #: Newton iteration (a law evaluation, a tangent). Seed cube at 35³: 20 → 16
+    #: Newton iterations, 66 → 59 V-cycles (docs/nonlinear.md).
+    tight_forcing = True
 
     def __init__(self, elastic: Any, tol: float, maxiter: int = 200, restart: int = 50) -> None:
         super().__init__()

@@ -47,6 +47,34 @@ def test_forcing_term_closed_form() -> None:
     prev = 0.9
     eta = krylov.forcing_term([0.2, 1e-3], prev, tol, 1e-12)
     assert eta == pytest.approx(min(0.9 * prev**2, krylov.ETA_MAX))
+    # Not adaptive (a solver whose tight solves are cheap): the step's accuracy every time.
+    eta = krylov.forcing_term([0.2, 1e-4], 1e-9, tol, 1e-12, adaptive=False)
+    assert eta == pytest.approx(0.1 * tol / 1e-4)
+    eta = krylov.forcing_term([0.2, 0.19], 1e-9, tol, 1e-12, adaptive=False)
+    assert eta == pytest.approx(0.1 * tol / 0.19)
+
+
+def test_newton_asks_the_amg_tangent_for_the_step_accuracy() -> None:
+    """The corrector's forcing term (analyses/corrector.py, _Corrector.tolerance) is
+    Eisenstat–Walker's for a tangent solver without ``tight_forcing`` and the bound
+    that ends the step for the AMG tangent, whose solves start from the recycled fit;
+    the closed forms are those of :func:`forcing_term`."""
+    from ffdem.analyses.corrector import _Corrector
+    from ffdem.analyses.options import NewtonOptions
+
+    assert krylov.AMGTangent.tight_forcing
+    opts = NewtonOptions()
+    ratios, tol = [0.05, 1e-2], 1e-8
+    for solver, adaptive in ((None, True), (krylov.AMGTangent(None, 1e-8), False)):
+        c = _Corrector(None, None, 0.5, opts, None, None, solver)  # type: ignore[arg-type]
+        c.tolerance(ratios[:1], tol)
+        first = krylov.forcing_term(ratios[:1], None, tol, opts.krylov_tol)
+        assert c.rtol == pytest.approx(first)
+        c.tolerance(ratios, tol)
+        assert c.rtol == pytest.approx(
+            krylov.forcing_term(ratios, first, tol, opts.krylov_tol, adaptive)
+        )
+    assert krylov.forcing_term(ratios, first, tol, opts.krylov_tol) > c.rtol
 
 
 def test_solution_space_reproduces_its_solutions(seed_system) -> None:
