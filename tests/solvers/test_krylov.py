@@ -47,6 +47,34 @@ def test_forcing_term_closed_form() -> None:
     prev = 0.9
     eta = krylov.forcing_term([0.2, 1e-3], prev, tol, 1e-12)
     assert eta == pytest.approx(min(0.9 * prev**2, krylov.ETA_MAX))
+    # Not adaptive (a solver whose tight solves are cheap): the step's accuracy every time.
+    eta = krylov.forcing_term([0.2, 1e-4], 1e-9, tol, 1e-12, adaptive=False)
+    assert eta == pytest.approx(0.1 * tol / 1e-4)
+    eta = krylov.forcing_term([0.2, 0.19], 1e-9, tol, 1e-12, adaptive=False)
+    assert eta == pytest.approx(0.1 * tol / 0.19)
+
+
+def test_newton_asks_the_amg_tangent_for_the_step_accuracy() -> None:
+    """The corrector's forcing term (analyses/corrector.py, _Corrector.tolerance) is
+    Eisenstat–Walker's for a tangent solver without ``tight_forcing`` and the bound
+    that ends the step for the AMG tangent, whose solves start from the recycled fit;
+    the closed forms are those of :func:`forcing_term`."""
+    from ffdem.analyses.corrector import _Corrector
+    from ffdem.analyses.options import NewtonOptions
+
+    assert krylov.AMGTangent.tight_forcing
+    opts = NewtonOptions()
+    ratios, tol = [0.05, 1e-2], 1e-8
+    for solver, adaptive in ((None, True), (krylov.AMGTangent(None, 1e-8), False)):
+        c = _Corrector(None, None, 0.5, opts, None, None, solver)  # type: ignore[arg-type]
+        c.tolerance(ratios[:1], tol)
+        first = krylov.forcing_term(ratios[:1], None, tol, opts.krylov_tol)
+        assert c.rtol == pytest.approx(first)
+        c.tolerance(ratios, tol)
+        assert c.rtol == pytest.approx(
+            krylov.forcing_term(ratios, first, tol, opts.krylov_tol, adaptive)
+        )
+    assert krylov.forcing_term(ratios, first, tol, opts.krylov_tol) > c.rtol
 
 
 def test_solution_space_reproduces_its_solutions(seed_system) -> None:
@@ -134,6 +162,41 @@ def test_amg_tangent_meets_its_tolerance_and_rebuilds(seed_system, monkeypatch) 
     assert t.info["rebuilds"] == 1 and t._own is not None
     x2 = t.solve_to(b, 1e-9)
     assert np.linalg.norm(b - K2 @ x2) <= 1e-8 * np.linalg.norm(b)
+
+
+def test_amg_tangent_guess_fits_the_tangent_over_the_recycled_space(seed_system) -> None:
+    """The AMG tangent's initial guess is the least-squares fit of b by K_t V over the
+    recycled space V (solvers/krylov.py, AMGTangent._guess). K_t V is not formed in full
+    but as K_e V (kept by the space) plus (K_t − K_e) V on the blocks that differ; the gold
+    reference is K_t @ V, which it must equal to rounding. A right-hand side in the span
+    of K_t V is then fitted to round-off, so GMRES takes no iteration; and the fit's
+    residual is never above the Galerkin guess's, which lies in the same span."""
+    A, B, b = seed_system
+    el = AMGSolver(tol=1e-10, max_coarse=10)
+    el.factorize(A, near_nullspace=B)
+    el.enable_recycling(4)
+    rng = np.random.default_rng(5)
+    for _ in range(3):  # three earlier solutions in the space
+        el.solve(rng.normal(size=b.shape))
+    assert el.space is not None and len(el.space.V) == 3
+    t = krylov.AMGTangent(el, 1e-10)
+    K = _nonsymmetric_tangent(A, 0.02, 1)
+    t.factorize(K)
+    assert t._dK is not None and t._dK.nnz < K.nnz // 10  # only the blocks that differ
+    V = np.column_stack(el.space.V)
+    KV = np.column_stack(el.space.KV) + t._dK @ V
+    ref = K @ V
+    assert np.abs(KV - ref).max() <= 1e-12 * np.abs(ref).max()
+    in_span = ref @ rng.normal(size=V.shape[1])
+    x = t.solve_to(in_span, 1e-9)
+    assert t.info["iterations"] == 0
+    assert np.linalg.norm(in_span - K @ x) <= 1e-9 * np.linalg.norm(in_span)
+    other = rng.normal(size=b.shape)
+    x0, r0 = t._guess(el.space, other)
+    assert x0 is not None and r0 is not None
+    assert np.linalg.norm(r0 - (other - K @ x0)) <= 1e-10 * np.linalg.norm(other)
+    galerkin = el.space.guess(other)
+    assert np.linalg.norm(r0) <= np.linalg.norm(other - K @ galerkin) * (1 + 1e-12)
 
 
 def test_newton_with_amg_tangents_matches_direct() -> None:
