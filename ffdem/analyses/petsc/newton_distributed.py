@@ -29,9 +29,13 @@ a :class:`DistributedProblem` instead of the serial
   (:mod:`.checkpoint_distributed`), so a file moves between rank counts and
   to and from serial solves.
 
+- **Non-associative joints**: the serial scheme (true-law Newton, the
+  frozen-bound sequence on failure), its reductions over the ranks
+  (:meth:`DistributedProblem.point_lstsq` for the Anderson mixing).
+
 Not yet distributed (each refused with an :class:`~ffdem.errors.InputError`
-on every rank): deformable blocks, bolts, non-associative joints, floating
-models and ``collapse_bound="limit"``.
+on every rank): deformable blocks, bolts, floating models and
+``collapse_bound="limit"``.
 """
 
 from __future__ import annotations
@@ -433,9 +437,7 @@ def check_newton(model: Model, opts: NewtonOptions) -> None:
     from ...solvers.petsc import import_petsc
 
     mpi = import_petsc().COMM_WORLD.tompi4py()
-    non_assoc = not potential.is_associative(point_law(model))
     flags = [
-        (non_assoc, "non-associative joints (ψ ≠ φ)"),
         (bool(model.has_deformable), "deformable blocks"),
         (bool(getattr(model, "bolts", None)), "rock bolts"),
         (opts.collapse_bound == "limit", "collapse_bound='limit' (a serial LP)"),
