@@ -5,8 +5,9 @@ seed_mohr_coulomb``): n × n × n blocks of side h = 70 m / n, the outer blocks
 (sides and bottom) clamped, a point load P = 10⁵ N at the centre of the top
 face, joints of the seed's stiffness (E = 7.8e7 Pa, ν = 0.3 continuum) with
 friction φ = 30°, cohesion and tensile strength 10³ Pa kept after failure.
-One difference from the serial case: the dilation is ψ = φ (associative),
-because Newton on a distributed model refuses ψ < φ (docs/petsc.md). The
+One difference from the serial case: the dilation is ψ = φ (associative) by
+default, the case whose solve is one Newton per step (``--psi 0``: the
+serial case's dilation, solved by the non-associative scheme). The
 load is applied in 10 equal steps (``max_step = 0.1``) to ``tol = 1e-8``,
 ``method="petsc"`` on :func:`ffdem.parallel.distributed_box_grid` (each rank
 builds its brick and one halo layer). Before the Newton solve every rank
@@ -46,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PHI, COHESION, STEPS, TOL = 30.0, 1e3, 10, 1e-8
 
 
-def build(n: int, comm: Any) -> tuple[Any, Any, np.ndarray]:
+def build(n: int, comm: Any, psi: float = PHI) -> tuple[Any, Any, np.ndarray]:
     """The seed cube on this rank: its elastic model, its Mohr–Coulomb law, the loaded blocks."""
     from ffdem.parallel import distributed_box_grid
     from ffdem.validation.boussinesq import Case
@@ -54,7 +55,7 @@ def build(n: int, comm: Any) -> tuple[Any, Any, np.ndarray]:
 
     case = Case(n=n, nu=0.3)
     model, el, top = seed_scene(distributed_box_grid((n, n, n), case.h, comm=comm), case)
-    return model, seed_law(el, PHI, COHESION, dilation=PHI), top
+    return model, seed_law(el, PHI, COHESION, dilation=psi), top
 
 
 def _timed(fn: Any) -> tuple[Any, float, float]:
@@ -64,7 +65,7 @@ def _timed(fn: Any) -> tuple[Any, float, float]:
     return out, time.perf_counter() - w, time.process_time() - c
 
 
-def worker(n: int, out: Path, solver: str) -> None:
+def worker(n: int, out: Path, solver: str, psi: float = PHI) -> None:
     """Run under mpiexec: the elastic and the Newton solve; rank 0 writes every rank's row."""
     from mpi4py import MPI
 
@@ -73,7 +74,7 @@ def worker(n: int, out: Path, solver: str) -> None:
     comm = MPI.COMM_WORLD
     load = os.getloadavg()[0]
     rss_floor = floor_gb()
-    (model, law, top), t_build, _ = _timed(lambda: build(n, comm))
+    (model, law, top), t_build, _ = _timed(lambda: build(n, comm, psi))
     el, t_el, c_el = _timed(lambda: ffdem.solve(model, method="petsc", tol=TOL,
                                                  petsc_solver=solver))  # fmt: skip
     rss_elastic = _peak_gb()
@@ -90,6 +91,7 @@ def worker(n: int, out: Path, solver: str) -> None:
         "ranks": comm.size,
         "rank": comm.rank,
         "solver": solver,
+        "psi": psi,
         "load_avg": load,
         "local": s.n_blocks,
         "owned": int(s.owned.sum()),
@@ -176,15 +178,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--solver", default="gamg", choices=("gamg", "sa", "auto"),
                         help="petsc_solver of the elastic solve (and of Newton's K_e)")  # fmt: skip
     parser.add_argument("--dir", type=Path, default=ROOT / "out", help="output folder")
+    parser.add_argument("--psi", type=float, default=PHI, help="dilation angle, degrees")
     args = parser.parse_args(argv)
     if args.worker:
-        worker(args.worker, args.out, args.solver)
+        worker(args.worker, args.out, args.solver, args.psi)
         return 0
     args.dir.mkdir(exist_ok=True)
     rows: list[dict] = []
     for p in args.ranks:
         out = args.dir / f"newton_distributed_{args.n}_{p}.json"
-        job = ["--worker", str(args.n), "--out", str(out), "--solver", args.solver]
+        job = ["--worker", str(args.n), "--out", str(out), "--solver", args.solver,
+               "--psi", str(args.psi)]  # fmt: skip
         wall = mpiexec("ffdem.benchmarks.bench_newton_distributed", p, job)
         got = json.loads(out.read_text())
         for row in got:
