@@ -390,11 +390,16 @@ def run_case(case: Case, timeout: float | None = None) -> dict[str, Any]:
     }
 
 
-def run_set(quick: bool = False, timeout: float | None = 600.0) -> dict[str, Any]:
-    """Run every case (or the quick ones); the rows and the wall time."""
+def run_set(
+    quick: bool = False, timeout: float | None = 600.0, only: str | None = None
+) -> dict[str, Any]:
+    """Run every case (or the quick ones, or those whose name contains ``only``); the rows
+    and the wall time."""
     t0 = time.perf_counter()
     rows = []
     for case in cases(quick):
+        if only is not None and only not in case.name:
+            continue
         log.info("hard set: %s", case.name)
         rows.append(run_case(case, timeout))
         r = rows[-1]
@@ -504,16 +509,25 @@ def main(argv: list[str] | None = None) -> int:
         default=600.0,
         help="seconds per incremental solve (0: no limit)",
     )
+    p.add_argument("--only", help="run only the cases whose name contains this text")
+    p.add_argument(
+        "--log",
+        action="store_true",
+        help="keep the solver's step log, with milliseconds since the start (where a "
+        "collapse search spends its time)",
+    )
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    fmt = "%(relativeCreated)8.0f ms %(message)s" if args.log else "%(message)s"
+    logging.basicConfig(level=logging.INFO, format=fmt)
     args.out.mkdir(parents=True, exist_ok=True)
     # The step and solver-choice logs would drown the case list; quiet them for this run.
-    quiet = [logging.getLogger(n) for n in ("ffdem.analyses", "ffdem.solvers")]
+    names = () if args.log else ("ffdem.analyses", "ffdem.solvers")
+    quiet = [logging.getLogger(n) for n in names]
     levels = [q.level for q in quiet]
     for q in quiet:
         q.setLevel(logging.WARNING)
     try:
-        metrics = run_set(args.quick, args.case_timeout or None)
+        metrics = run_set(args.quick, args.case_timeout or None, args.only)
     finally:
         for q, level in zip(quiet, levels, strict=True):
             q.setLevel(level)

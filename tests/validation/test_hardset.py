@@ -199,3 +199,12 @@ def test_quick_report_has_every_row_and_the_run_figures(quick) -> None:
             # A search that Newton ends fails its steps past the collapse; one that the
             # limit analysis's bound ends may have no failed step at all.
             assert inc["failed_step_time"] > 0.0 or inc["certificate"] == "limit analysis"
+
+
+def test_only_runs_the_named_cases() -> None:
+    """``--only`` (run_set's ``only``) keeps the cases whose name contains the text, so
+    one row's collapse search can be rerun with its step log (``--log``)."""
+    name = hs.cases(True)[0].name
+    out = hs.run_set(True, None, only=name)
+    assert [r["case"] for r in out["rows"]] == [name]
+    assert hs.run_set(True, None, only="no such case")["rows"] == []
