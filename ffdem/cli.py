@@ -5,7 +5,9 @@ Each subcommand is one function that adds its parser to the subparsers and sets
 subcommand (``ffdem bench``, say) is one more such function in that list.
 
 ``ffdem validate boussinesq`` runs :mod:`ffdem.validation.report` and
-``ffdem bench`` runs :mod:`ffdem.benchmarks.bench_solvers`; both ship in the
+``ffdem bench`` runs :mod:`ffdem.benchmarks.bench_solvers` (``ffdem bench
+distributed`` and ``ffdem bench newton-distributed`` the PETSc benchmarks of a
+distributed model, :data:`BENCHES`); both ship in the
 package, so the command line works after a plain ``pip install``
 (``scripts/check_wheel.sh`` checks that on a wheel installed away from the
 source tree).
@@ -59,6 +61,13 @@ def _validate(sub: Subparsers) -> None:
     bq.set_defaults(func=run)
 
 
+#: ``ffdem bench NAME [options]``: benchmarks other than the solver suite, by name.
+BENCHES = {
+    "distributed": "benchmarks.bench_distributed",
+    "newton-distributed": "benchmarks.bench_newton_distributed",
+}
+
+
 def _bench(sub: Subparsers) -> None:
     """``ffdem bench [options]``: the solver benchmark suite (ffdem/benchmarks/bench_solvers.py).
 
@@ -67,13 +76,16 @@ def _bench(sub: Subparsers) -> None:
     """
     parser = sub.add_parser(
         "bench",
-        help="run the solver benchmark suite (direct, AMG, explicit) and write its tables",
+        help="run the solver benchmark suite (direct, AMG, explicit) and write its tables; "
+        f"'ffdem bench NAME --help' for {', '.join(BENCHES)}",
         add_help=False,  # the suite's own parser prints the options
     )
     del parser
 
 
 def _run_bench(argv: list[str]) -> int:
+    if argv and argv[0] in BENCHES:  # a named benchmark takes the rest of the options
+        return int(_module(BENCHES[argv[0]]).main(argv[1:]))
     bench = _module("benchmarks.bench_solvers")
     return int(bench.main(argv))
 

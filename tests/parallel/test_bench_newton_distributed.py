@@ -40,3 +40,13 @@ def test_ratio_line_takes_the_largest_rank() -> None:
     (line,) = bnd.ratios(rows)
     assert "peak RSS 0.65×" in line and "0.53× above" in line
     assert "Newton wall 0.70×" in line and "mpiexec wall 0.60×" in line
+
+
+def test_ffdem_bench_names_the_distributed_newton_benchmark(petsc: None, tmp_path: Path) -> None:
+    """``ffdem bench newton-distributed ...`` runs this benchmark with its own options."""
+    from ffdem import cli
+
+    assert cli.main(["bench", "newton-distributed", "--n", "5", "--ranks", "1",
+                     "--dir", str(tmp_path)]) == 0  # fmt: skip
+    rows = json.loads((tmp_path / "bench_newton_distributed_5.json").read_text())
+    assert [r["ranks"] for r in rows] == [1] and rows[0]["owned"] == 125
