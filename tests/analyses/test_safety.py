@@ -41,6 +41,19 @@ def test_block_on_an_incline_matches_the_closed_form(
     assert r.bracket[1] - r.bracket[0] <= 1e-3 * r.bracket[1]
 
 
+@pytest.mark.parametrize("method", ["limit", "incremental"])
+@pytest.mark.parametrize("psi", [None, 0.0], ids=["psi=phi", "psi0"])
+def test_a_block_that_slides_has_its_factor_below_one(method: str, psi: float | None) -> None:
+    """A block on a 35° incline with φ = 25°, c = 0 slides: F = tan 25° / tan 35° = 0.666
+    < 1, found by strengthening trials (F < 1) on both routes within 1e-3. With ψ = φ the
+    trials keep ψ_F = φ_F (dilation="auto"); with ψ = 0, ψ_F = 0."""
+    m, ref = incline(35.0, 25.0, 0.0, psi)
+    assert ref == pytest.approx(np.tan(np.radians(25.0)) / np.tan(np.radians(35.0)))
+    r = ffdem.factor_of_safety(m, method)
+    assert abs(r.factor / ref - 1.0) < CLOSED_FORM, (r.factor, ref)
+    assert r.certified and r.factor < 1.0
+
+
 def test_hoek_bray_wedge_by_the_lp() -> None:
     """The non-dilatant wedge (ψ = 0) on two planes: Hoek–Bray's F within 1e-3, c > 0 and c = 0."""
     for kw in ({}, {"phi": 35.0, "c": 0.0}):
