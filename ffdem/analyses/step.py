@@ -459,7 +459,9 @@ def _known_start(
     owner, resp = state.response
     if owner is not problem or resp.local.history is not state.history:
         return None
-    if not np.array_equal(u, state.dofs):
+    # Decided over all ranks: a rank that evaluated the law while another did not
+    # would wait forever in the halo exchange of a distributed problem.
+    if not problem.all(np.array([np.array_equal(u, state.dofs)])):
         return None
     with np.errstate(all="ignore"):
         r, ref = problem.residual(lam, resp)
