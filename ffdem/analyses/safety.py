@@ -178,8 +178,9 @@ class SafetyResult:
         ``reduced`` (strengths), ``contacts_reduced`` (count), ``flow`` (the
         LP's rule), ``lp_solves``, ``tol_met``, ``reason`` (why each search
         stopped), ``mechanism_factor`` (the F of the LP that gave
-        ``mechanism``), for ``"both"`` ``limit_factor`` and ``agree``, and for
-        ``"incremental"`` ``mechanism`` (that LP's λ).
+        ``mechanism``), for ``"both"`` ``limit_factor``, ``limit_bracket``
+        (the LP search's) and ``agree``, and for ``"incremental"``
+        ``mechanism`` (that LP's λ).
     """
 
     factor: float
@@ -498,6 +499,7 @@ def _check(
         return lp, None, True  # no finite LP factor to check
     f_lp = 0.5 * (lp.lo.factor + lp.hi.factor)
     info["limit_factor"] = f_lp
+    info["limit_bracket"] = (lp.lo.factor, lp.hi.factor)
     run = _incremental_runner(red, opts)
     seeds = [run(f_lp * (1.0 - opts.check)), run(f_lp * (1.0 + opts.check))]
     (below, _), (above, _) = seeds

@@ -203,14 +203,13 @@ def crown_safety(quick: bool) -> tuple[dict[str, Any], Any, ffdem.Model]:
     the metrics, the last SafetyResult (for the figure) and the heading stage's model."""
     heading = _stage(rock(), HEADING)
     closed = float(np.tan(np.radians(PHI)) / np.tan(np.radians(30.0)))
-    lp = ffdem.factor_of_safety(heading, method="limit")
     t0 = time.perf_counter()
-    both = ffdem.factor_of_safety(heading, method="both")
+    both = ffdem.factor_of_safety(heading, method="both")  # the LP search, then its check
     out: dict[str, Any] = {
         "closed_form": closed,
-        "limit_factor": float(lp.factor),
-        "limit_bracket": [float(x) for x in lp.bracket],
-        "limit_certified": bool(lp.certified),
+        "limit_factor": float(both.info["limit_factor"]),
+        "limit_bracket": [float(x) for x in both.info["limit_bracket"]],
+        "certified": bool(both.certified),
         "both_agree": bool(both.info["agree"]),
         "both_time": time.perf_counter() - t0,
         "dilation": "auto",

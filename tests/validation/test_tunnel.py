@@ -56,16 +56,17 @@ def test_statics_agree(metrics) -> None:
 
 
 def test_crown_factor_of_safety_routes_agree(metrics) -> None:
-    """The unsupported crown's F: the LP route within its tol (1e-3) of the closed form
-    tan φ / tan α of the clamped wedge, and method="both": incremental trials from the
-    in-situ start stand at F_LP (1 − 0.005) and collapse (certified) at F_LP (1 + 0.005),
-    so the incremental F is within 0.5 % of the LP's."""
+    """The unsupported crown's F: the LP search's bracket (tol 1e-3) holds the closed form
+    tan φ / tan α of the clamped wedge (the program can clamp it without limit), and
+    method="both": incremental trials from the in-situ start stand at F_LP (1 − 0.005)
+    and collapse (certified) at F_LP (1 + 0.005), so the incremental F is within 0.5 %
+    of the LP's."""
     fs = metrics["crown_safety"]
     assert fs["closed_form"] == pytest.approx(0.8076686, rel=1e-6)
-    assert fs["limit_certified"]
+    lo, hi = fs["limit_bracket"]
+    assert lo <= fs["closed_form"] <= hi and hi - lo <= 1e-3 * hi
     assert abs(fs["limit_factor"] / fs["closed_form"] - 1.0) <= 1e-3
-    assert fs["limit_bracket"][0] <= fs["limit_factor"] <= fs["limit_bracket"][1]
-    assert fs["both_agree"]
+    assert fs["both_agree"] and fs["certified"]
 
 
 def test_report_and_figure_are_written(metrics) -> None:
