@@ -12,11 +12,11 @@ off (as on a distributed model). Each rank writes ``<out>/rank<r>.json``:
 - (a) the largest relative differences of the owned blocks' motion, the
   local points' tractions and plastic history, and λ;
 - (b) λ, the collapse flag and the bracket of both solves, and the motion's
-  largest difference (reported, not asserted: near the collapse the last
-  converged state of a ψ = 0 model is not unique where blocks hang by a
-  single closed contact, and the semismooth iterates of MUMPS and SuperLU
-  reach different ones; on the 2-rank run the two blocks that differ have 4
-  of their 5 contacts open).
+  largest difference with the blocks that differ by more than 1e-6 of the
+  largest motion and their contacts' serial states (``differing_blocks``;
+  reported, not asserted: near the collapse the last converged state of a
+  ψ = 0 model is not unique where blocks hang by a single closed contact, and
+  the semismooth iterates of MUMPS and SuperLU reach different ones).
 
 Used by tests/parallel/test_newton_nonassociative.py.
 """
@@ -54,7 +54,22 @@ def run(system: ffdem.BlockSystem, method: str, scale: float) -> dict[str, Any]:
         out.update(failed=True, collapse=bool(exc.collapse), bracket=list(exc.bracket))
     tau = ffdem.io.fields.point_results(m, r).traction
     out.update(lam=float(r.load_factor), u=r.displacement, rot=r.rotation, tau=tau,
-               plastic=r.point_history.plastic)  # fmt: skip
+               plastic=r.point_history.plastic, state=r.contact_state,
+               pairs=system.contacts.pairs)  # fmt: skip
+    return out
+
+
+def differing(got: dict[str, Any], ref: dict[str, Any], ids: Any, own: Any) -> list[dict]:
+    """The owned blocks whose motion differs from serial by more than 1e-6 of the largest
+    motion, each with the serial states of its contacts (what the note on the collapse
+    case says: those blocks hang by one closed contact)."""
+    scale = float(abs(ref["u"]).max())
+    diff = abs(got["u"][own] - ref["u"][ids[own]]).max(axis=1) / scale
+    out = []
+    for b, d in zip(ids[own][diff > 1e-6], diff[diff > 1e-6], strict=True):
+        touching = (ref["pairs"][:, 0] == b) | (ref["pairs"][:, 1] == b)
+        states = [int(x) for x in ref["state"][touching]]
+        out.append({"block": int(b), "difference": float(d), "contact_states": states})
     return out
 
 
@@ -77,6 +92,7 @@ def main(out_dir: str) -> None:
             "failed": [got["failed"], ref["failed"]],
             "collapse": [got["collapse"], ref["collapse"]],
             "bracket": [got["bracket"], ref["bracket"]],
+            "differing_blocks": differing(got, ref, ids, own),
         }
     Path(out_dir, f"rank{comm.rank}.json").write_text(json.dumps(report, indent=1, default=float))
 

@@ -7,8 +7,9 @@ sequence and the true-law Newton take their decisions through the problem's
 reductions, so the distributed solve is the serial one cut into rows: where
 the slope stands, its state equals the serial one to the solves' accuracy;
 where it collapses, λ, the collapse flag and the bracket are the serial ones.
-(The last converged state near the collapse is not compared: it is not unique
-where blocks hang by one closed contact, see the script.) Skipped without
+(The last converged state near the collapse is not compared where it is not
+unique: a block whose motion differs from serial must hang by at most one
+closed contact, see the script.) Skipped without
 petsc4py/mpiexec, except with ``FFDEM_REQUIRE_PETSC=1``.
 """
 
@@ -22,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from ffdem.laws.constitutive import OPEN
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tests" / "mpi" / "newton_nonassociative_scenes.py"
 
@@ -29,7 +32,9 @@ SCRIPT = ROOT / "tests" / "mpi" / "newton_nonassociative_scenes.py"
 @pytest.mark.parametrize("ranks", [2, 3])
 def test_psi_zero_slope_matches_serial(petsc: None, tmp_path: Path, ranks: int) -> None:
     """Carried: motion, tractions, plastic history and λ within 1e-8 of serial.
-    Collapse: the same λ, a certified collapse on both, the same bracket."""
+    Collapse: the same λ, a certified collapse on both, the same bracket, and any block
+    whose last converged motion differs from serial (beyond 1e-6 of the largest) has at
+    most one contact that is not open."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     cmd = ["mpiexec", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), "-x",
@@ -45,3 +50,6 @@ def test_psi_zero_slope_matches_serial(petsc: None, tmp_path: Path, ranks: int) 
         assert b["failed"] == [True, True] and b["collapse"] == [True, True]
         assert abs(b["lam"][0] - b["lam"][1]) <= 1e-12 * abs(b["lam"][1])
         assert b["bracket"][0] == pytest.approx(b["bracket"][1], rel=1e-12)
+        for blk in b["differing_blocks"]:
+            closed = sum(st != OPEN for st in blk["contact_states"])
+            assert closed <= 1, (r, blk)
