@@ -214,6 +214,12 @@ def solve_nonlinear(
                 break
             if not going_on:
                 break
+            if not certified and not problem.associative and control.undecided_at(lam):
+                # Non-associative joints: below a certified collapse an undecided
+                # step (the frozen sequence stagnated) ends the search (step_control).
+                log.info("step to λ = %.6g undecided below the certified collapse at "
+                         "λ = %.6g: the search ends", lam, control.lowest_certified)  # fmt: skip
+                break
             log.info("searching the collapse bracket [%.6g, %.6g]", state.lam, control.upper)
             prev = None  # the retry starts plainly: the secant led to a failure
             continue

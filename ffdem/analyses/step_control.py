@@ -51,6 +51,9 @@ class _StepControl:
         self.bound_blocks: np.ndarray | None = None
         #: Said at the end of a solver-failure message (why the search stopped early).
         self.note = ""
+        #: λ of the undecided step (failed, not certified) that ended a search inside
+        #: a certified bracket (:meth:`undecided_at`), or None.
+        self.undecided: float | None = None
 
     @property
     def upper(self) -> float:
@@ -124,6 +127,20 @@ class _StepControl:
         self.dlam = (lam - lam_n) / 2
         return self.dlam >= self.min_step
 
+    def undecided_at(self, lam: float) -> bool:
+        """End the search at a step to ``lam`` that failed without a certificate, below a
+        collapse that a failed step certified; False (go on) where there is none.
+
+        Such a step says nothing of the collapse, and the bisection below it can
+        only raise the bracket's lower end: on the hard set's jointed slope (ψ = 0)
+        four undecided steps and one converged one raised it by 3 % of the
+        bracket's width, at the cost of more time than the whole converged path.
+        """
+        if self.last_certified is None or not lam < self.lowest_certified:
+            return False
+        self.undecided = float(lam)
+        return True
+
     def error(self, lam: float, result: Result) -> ConvergenceError:
         """The exception for a solve stopped at the last converged ``lam``."""
         collapse = bool(np.isfinite(self.lowest_certified))
@@ -160,6 +177,11 @@ class _StepControl:
                 f"incremental potential is unbounded below (a mechanism){detail}; the collapse "
                 f"load factor lies in [{lam:.6g}, {hi:.6g}]"
             )
+            if self.undecided is not None:
+                msg += (
+                    f" (the search ended at the step to λ = {self.undecided:.6g}, which "
+                    f"failed without deciding)"
+                )
         else:
             cut = "" if self.note else f", step cut below min_step = {self.min_step:g}"
             msg = (

@@ -370,6 +370,7 @@ def run_case(case: Case, timeout: float | None = None) -> dict[str, Any]:
             "solve_time": None,
             "failed_step_time": None,
             "failed_steps": None,
+            "failed_log": [],
         }
     target = 0.0 if ref["value"] == 0.0 else ref["value"]
     return {

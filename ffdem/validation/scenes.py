@@ -176,6 +176,18 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
         curve=[(0.0, 0.0 if initial is None else float(initial.dofs[b, d])), *curve],
         **_add_times(dead_times, _run_time(r)),
     )
+    # The live stage's failed steps (λ in the reference's units): where a search spent
+    # its failed-step time, and what ended each.
+    fails = [] if r is None else r.info.get("failed_steps") or []
+    out["failed_log"] = [
+        {
+            "load_factor": f["load_factor"] * scale,
+            "time": f["time"],
+            "certified": f["certified"],
+            "why": f["why"],
+        }  # fmt: skip
+        for f in fails
+    ]
     return out
 
 
