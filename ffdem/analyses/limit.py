@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -405,7 +406,9 @@ def limit_analysis(
         for j in range(int(facets))
     ]
 
-    def solve_once(frozen: FloatArray, directions: list[Any]) -> dict[str, Any]:
+    def solve_once_bounded(
+        frozen: FloatArray, directions: list[Any], upper: FloatArray | None
+    ) -> dict[str, Any]:
         conic = (
             _conic(A_eq, b_eq, lower, st_s, frozen, cone_tol, upper) if use == "clarabel" else None
         )
@@ -415,6 +418,15 @@ def limit_analysis(
             A_eq, b_eq, lower, st_s, frozen, directions, max_rounds, cone_tol, upper
         )
 
+    def solve_once(frozen: FloatArray, directions: list[Any]) -> dict[str, Any]:
+        return solve_once_bounded(frozen, directions, upper)
+
+    # A dead stage must stand alone, not only propped by the live loads. (Water held
+    # without a dead stage is not one: the weight that λ scales holds its uplift down,
+    # and safety_lp's _with_water asks for the lower end of λ itself.)
+    if dead is not None and np.any(b_eq):
+        full = np.full(A_eq.shape[1], np.inf) if upper is None else upper
+        _dead_loads_stand(lambda up: solve_once_bounded(frozen, directions, up), full)
     n_lp = 0
     assoc: dict[str, Any] | None = None
     if approx:
@@ -488,6 +500,32 @@ def limit_analysis(
 
 #: Frozen-bound LPs compared by the stagnation test of the non-associative iteration.
 STAGNATION = 20
+
+
+def _dead_loads_stand(solve: Callable[[FloatArray], Any], upper: FloatArray) -> None:
+    """Raise :class:`LimitInfeasibleError` where the dead loads alone cannot be carried.
+
+    The program maximises λ ≥ 0 over the (convex) set of λ with equilibrium, an
+    interval ``[λ_min, λ_max]``. Where the live loads prop the assembly up (a
+    lateral load pressing a wedge against the plane it would slide off), λ = 0
+    lies outside it: the assembly collapses under its dead loads before any
+    live load acts, yet the maximum alone would report ``λ_max`` (measured: a
+    92-block jointed slope whose back face lets wedges slide out under their
+    weight gave λ = 0.577 for a lateral push holding them in). ``solve`` runs
+    the program with the upper bounds ``upper`` of the unknowns (λ the last),
+    here with λ fixed at 0.
+    """
+    up = upper.copy()
+    up[-1] = 0.0
+    try:
+        solve(up)
+    except LimitInfeasibleError as exc:
+        raise LimitInfeasibleError(
+            "limit analysis: the dead loads alone cannot be carried (no contact forces "
+            "balance them at λ = 0), so the assembly collapses under them before any live "
+            "load acts; some live load would prop it up, which the maximum λ alone would "
+            "not say"
+        ) from exc
 
 
 def _stagnated(lams: list[float]) -> bool:

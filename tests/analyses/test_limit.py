@@ -187,6 +187,34 @@ def test_dead_load_collapse_raises(solver: str) -> None:
     assert issubclass(LimitInfeasibleError, ffdem.SolverError)
 
 
+@SOLVERS
+def test_dead_loads_propped_by_the_live_ones_raise(solver: str) -> None:
+    """A block pushed down a plane at 40° > φ = 30° by its weight (dead) and pushed
+    back up-slope by a live force: equilibrium needs λ in an interval [λ_min, λ_max]
+    with λ_min = W (sin θ − cos θ tan φ) / P > 0, so the block slides off under its
+    dead load before any live load acts. The maximum alone (λ_max) used to be
+    returned; it must be LimitInfeasibleError. Below φ (θ = 25°) the block stands
+    alone and λ_max is the closed form of sliding up-slope, W (sin θ + cos θ tan φ) / P."""
+    s = ffdem.box_grid((1, 1, 2), (2.0, 2.0, 0.5))
+    P = 1e4
+    for theta in (40.0, 25.0):
+        t = np.radians(theta)
+        dead = ffdem.Model(s, mc(30.0))
+        dead.fix([0])
+        dead.add_gravity(RHO, g=(G * np.sin(t), 0.0, -G * np.cos(t)))
+        live = ffdem.Model(s, mc(30.0))
+        live.fix([0])
+        live.add_force([1], (-P, 0.0, 0.0))
+        W = RHO * s.volumes[1] * G
+        if theta > 30.0:
+            with pytest.raises(LimitInfeasibleError, match="dead loads alone"):
+                ffdem.limit_analysis(live, dead, solver=solver)
+        else:
+            r = ffdem.limit_analysis(live, dead, solver=solver)
+            exact = W * (np.sin(t) + np.cos(t) * np.tan(np.radians(30.0))) / P
+            assert r.load_factor == pytest.approx(exact, rel=1e-6)
+
+
 def test_solvers_agree_on_the_wall_and_auto_picks_clarabel() -> None:
     """The two routes agree to 1e-6 on a 20-brick push-over; "auto" uses Clarabel."""
     sc, _ = hc.wall(4, 4)
