@@ -179,7 +179,12 @@ def solve_nonlinear(
         if control.bracketed(state.lam):
             break  # a certified collapse within min_step above: bisecting on cannot end
         if control.stalled(state.lam):
-            break  # a failed step within min_step above: the stop is bracketed to min_step
+            # A failed step within min_step above: the stop is bracketed to min_step,
+            # unless a bound says the collapse lies well above it (step_control).
+            if not control.probe_beyond(state.lam):
+                break
+            log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond "
+                     "it at λ = %.6g", control.probed_past, state.lam, control.probing)  # fmt: skip
         lam = state.lam + control.next(state.lam)
         # Below a collapse that a failed step certified, the frozen-bound sequence of a
         # step gives up sooner where it stagnates (nonassociative._fixed_point).
@@ -212,13 +217,7 @@ def solve_nonlinear(
                     "same problem scaled and was not tried"
                 )
                 break
-            if not going_on:
-                break
-            if not certified and not problem.associative and control.undecided_at(lam):
-                # Non-associative joints: below a certified collapse an undecided
-                # step (the frozen sequence stagnated) ends the search (step_control).
-                log.info("step to λ = %.6g undecided below the certified collapse at "
-                         "λ = %.6g: the search ends", lam, control.lowest_certified)  # fmt: skip
+            if not _search_goes_on(control, problem, state.lam, lam, certified, going_on):
                 break
             log.info("searching the collapse bracket [%.6g, %.6g]", state.lam, control.upper)
             prev = None  # the retry starts plainly: the secant led to a failure
@@ -267,6 +266,37 @@ def solve_nonlinear(
             err = nonassociative.label(err)
         raise err
     return result
+
+
+def _search_goes_on(
+    control: _StepControl, problem: _Problem, lam_n: float, lam: float, certified: bool,
+    going_on: bool,
+) -> bool:  # fmt: skip
+    """Whether the collapse search goes on after the step from ``lam_n`` to ``lam`` failed.
+
+    ``going_on``: the step control's answer (the halved increment is still above
+    ``min_step``). A failed probe ends the search; so does, with non-associative
+    joints, an undecided step in a narrow certified bracket
+    (:meth:`~.step_control._StepControl.undecided_at`); where the increment fell
+    below ``min_step`` on an undecided failure a probe beyond it may be due
+    (:meth:`~.step_control._StepControl.probe_beyond`).
+    """
+    if control.probe_failed(lam, certified):
+        log.info("the probe to λ = %.6g failed undecided too: the search ends", lam)
+        return False
+    if not going_on:
+        if not control.probe_beyond(lam_n):
+            return False
+        log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond it "
+                 "at λ = %.6g", control.probed_past, lam_n, control.probing)  # fmt: skip
+        return True
+    if not certified and not problem.associative and control.undecided_at(lam_n, lam):
+        # Non-associative joints: below a certified collapse an undecided step (the
+        # frozen sequence stagnated) ends the search (step_control).
+        log.info("step to λ = %.6g undecided below the certified collapse at λ = %.6g: "
+                 "the search ends", lam, control.lowest_certified)  # fmt: skip
+        return False
+    return True
 
 
 def _max_step(steps: int, opts: NewtonOptions) -> float:

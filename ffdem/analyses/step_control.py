@@ -23,6 +23,14 @@ from .result import Result
 #: to min_step would (measured on a 92-block jointed slope: Newton's last steps
 #: failed 1.2e-4 below λ_A, a solver failure before this rule).
 LP_RTOL = 1e-3
+#: Widest certified bracket (relative to its upper end) that an undecided step ends
+#: (:meth:`_StepControl.undecided_at`): on the hard set's ψ = 0 slope the bracket
+#: [0.75, 0.75625] (0.8 %) gained 3 % of its width from five more steps; on a wall
+#: with two windows (ψ = 0, ``experiments/unseen_scenes.py``) ending in a 3.2 %
+#: bracket gave up half its precision.
+UNDECIDED_WIDTH = 1e-2
+#: Probes beyond an undecided stop per search (:meth:`_StepControl.probe_beyond`).
+MAX_PROBES = 1
 
 
 class _StepControl:
@@ -54,6 +62,13 @@ class _StepControl:
         #: λ of the undecided step (failed, not certified) that ended a search inside
         #: a certified bracket (:meth:`undecided_at`), or None.
         self.undecided: float | None = None
+        #: Probes beyond an undecided stop so far, the λ of the one under way (or None),
+        #: and the failed λ that the first one went beyond (said in the error).
+        self.probes = 0
+        self.probing: float | None = None
+        self.probed_past: float | None = None
+        self.probe_failed_at: float | None = None
+        self.probed_why = ""
 
     @property
     def upper(self) -> float:
@@ -102,6 +117,42 @@ class _StepControl:
         """
         return bool(self.lowest_failed - lam < self.min_step)
 
+    def probe_beyond(self, lam: float) -> bool:
+        """Try once beyond a failed step that stalled the search, where a bound says how far.
+
+        The search has stalled (:meth:`stalled`): a step failed within ``min_step``
+        above the converged ``lam``, without a certificate. Where the limit
+        analysis (or a certified step) bounds the collapse well above ``lam``
+        (more than ``min_step`` and :data:`LP_RTOL`), that failure may be the
+        solver's, not the model's: a running-bond wall with a window (ψ = φ) had
+        its Newton iterates stuck at a force ratio of 1.1e-6 for 30 iterations 0.2 %
+        below the LP's λ, where equilibrium exists. The next step then goes halfway
+        to the bound, from ``lam``, and is decided as any other: converged (the
+        search goes on), certified (the collapse lies below it), or undecided (the
+        search ends there, :meth:`probe_failed`). True when such a probe is due.
+        """
+        top = min(self.bound, self.lowest_certified)
+        room = top - lam
+        if self.probes >= MAX_PROBES or not np.isfinite(top) or self.last_certified is not None:
+            return False
+        if room <= max(self.min_step, LP_RTOL * abs(top)):
+            return False
+        self.probes += 1
+        self.probed_past = self.lowest_failed
+        self.probed_why = str(self.last) if self.last is not None else "no progress"
+        self.lowest_failed = np.inf  # every failure lies above the converged states
+        self.dlam = room / 2
+        self.probing = lam + self.dlam
+        return True
+
+    def probe_failed(self, lam: float, certified: bool) -> bool:
+        """True when the step to ``lam`` was the probe and failed undecided: the search ends."""
+        probe, self.probing = self.probing, None
+        if probe is not None and lam == probe and not certified:
+            self.probe_failed_at = lam
+            return True
+        return False
+
     def bracketed(self, lam: float) -> bool:
         """True when a certified collapse lies less than ``min_step`` above ``lam``.
 
@@ -112,6 +163,7 @@ class _StepControl:
         return bool(self.lowest_certified - lam < self.min_step)
 
     def converged(self, iterations: int) -> None:
+        self.probing = None
         # lowest_failed is kept: the steps approach it (:meth:`next`); every failure
         # lies above the converged states, so it stays the bracket's upper end.
         if iterations <= 4:
@@ -127,9 +179,10 @@ class _StepControl:
         self.dlam = (lam - lam_n) / 2
         return self.dlam >= self.min_step
 
-    def undecided_at(self, lam: float) -> bool:
-        """End the search at a step to ``lam`` that failed without a certificate, below a
-        collapse that a failed step certified; False (go on) where there is none.
+    def undecided_at(self, lam_n: float, lam: float) -> bool:
+        """End the search at a step from ``lam_n`` to ``lam`` that failed without a
+        certificate, below a collapse that a failed step certified, once that bracket
+        ``[lam_n, certified λ]`` is within :data:`UNDECIDED_WIDTH`; False: go on.
 
         Such a step says nothing of the collapse, and the bisection below it can
         only raise the bracket's lower end: on the hard set's jointed slope (ψ = 0)
@@ -137,6 +190,8 @@ class _StepControl:
         bracket's width, at the cost of more time than the whole converged path.
         """
         if self.last_certified is None or not lam < self.lowest_certified:
+            return False
+        if self.lowest_certified - lam_n > UNDECIDED_WIDTH * abs(self.lowest_certified):
             return False
         self.undecided = float(lam)
         return True
@@ -150,10 +205,19 @@ class _StepControl:
             # Newton stopped on a failure well below the LP's bound: the collapse is
             # somewhere in between, but the stop itself is a solver failure.
             collapse = False
-        hi = self.lowest_certified if collapse else self.lowest_failed
+        # A probe's failure lies above the failed step it went beyond: that one stays
+        # the lowest failed λ.
+        # (A probe that converged leaves the failure it went beyond below the converged
+        # states: then it is not in the bracket.)
+        past = self.probed_past
+        ended_by_probe = self.probe_failed_at is not None and past is not None
+        failed = min(self.lowest_failed, past) if past is not None and ended_by_probe else (
+            self.lowest_failed)  # fmt: skip
+        hi = self.lowest_certified if collapse else failed
         bracket = (lam, float(hi))
         exc = self.last_certified if collapse else self.last
         why = str(exc) if exc is not None else "no progress"
+        first = self.probed_why if ended_by_probe and not collapse else why
         blocks = exc.blocks if exc is not None and exc.blocks is not None else None
         blocks = blocks if blocks is not None and len(blocks) else None
         detail = ""
@@ -183,12 +247,18 @@ class _StepControl:
                     f"failed without deciding)"
                 )
         else:
-            cut = "" if self.note else f", step cut below min_step = {self.min_step:g}"
+            cut = "" if self.note or ended_by_probe else (
+                f", step cut below min_step = {self.min_step:g}")  # fmt: skip
             msg = (
                 f"solver failure, not a confirmed collapse: the load could not be carried "
                 f"beyond λ = {lam:.6g} (steps to λ = {hi:.6g} failed{cut}; last failure: "
-                f"{why}){detail}{self.note}"
+                f"{first}){detail}{self.note}"
             )
+            if ended_by_probe:
+                msg += (
+                    f"; a probe beyond it, to λ = {self.probe_failed_at:.6g}, failed undecided "
+                    f"too ({why})"
+                )
             if np.isfinite(self.bound):
                 msg += f"; the limit analysis bounds the collapse load factor by {self.bound:.6g}"
         return ConvergenceError(

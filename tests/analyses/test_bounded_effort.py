@@ -53,21 +53,48 @@ def test_a_runaway_ends_only_a_residual_merit_step() -> None:
     assert step._hopeless(res, 0.92, use_pot=False) is None
 
 
-def test_an_undecided_step_ends_the_search_only_below_a_certified_collapse() -> None:
-    """Below a step-certified collapse an undecided failure ends the search, and the
-    error is the certified collapse, saying where it ended; with no certificate (or
-    only the LP's bound) it does not, and the search bisects on."""
+def test_an_undecided_step_ends_the_search_only_below_a_narrow_certified_collapse() -> None:
+    """Below a step-certified collapse an undecided failure ends the search once the
+    certified bracket is within 1 %, and the error is the certified collapse, saying
+    where it ended; with no certificate (or only the LP's bound), above it, or in a
+    wider bracket it does not, and the search bisects on."""
     c = _StepControl(0.05, 0.1, 1e-4)
     c.failed(0.75, 0.775, _StepFailed("no convergence"), certified=False)
-    assert not c.undecided_at(0.7625)  # nothing certified yet
+    assert not c.undecided_at(0.75, 0.7625)  # nothing certified yet
     c.bound_at(0.8)
-    assert not c.undecided_at(0.7625)  # the LP's bound is no step's certificate
+    assert not c.undecided_at(0.75, 0.7625)  # the LP's bound is no step's certificate
     c.failed(0.75, 0.76, _StepFailed("Π unbounded"), certified=True)
-    assert not c.undecided_at(0.77)  # above the certified collapse
-    assert c.undecided_at(0.755)
-    err = c.error(0.75, result=None)  # type: ignore[arg-type]
-    assert err.collapse and err.bracket == (0.75, 0.76)
+    assert not c.undecided_at(0.75, 0.77)  # above the certified collapse
+    assert not c.undecided_at(0.74, 0.755)  # [0.74, 0.76] is 2.6 % wide
+    assert c.undecided_at(0.753, 0.755)
+    err = c.error(0.753, result=None)  # type: ignore[arg-type]
+    assert err.collapse and err.bracket == (0.753, 0.76)
     assert "0.755" in str(err) and "without deciding" in str(err)
+
+
+def test_a_probe_goes_beyond_an_undecided_stop_once_and_only_below_a_bound() -> None:
+    """A search stalled on an undecided failure just above the converged λ probes once
+    halfway to the LP's bound, the failure forgotten (it lies below the converged
+    states once the probe converges); a failed probe ends it, and the error's bracket
+    keeps the first failed λ as its upper end and names the probe. No bound, a bound
+    within 0.1 %, or a step-certified collapse: no probe."""
+    c = _StepControl(0.05, 0.1, 1e-4)
+    c.failed(0.79834, 0.798438, _StepFailed("no convergence"), certified=False)
+    assert not c.probe_beyond(0.79834)  # no bound: no idea how far to go
+    c.bound_at(0.8)
+    assert c.probe_beyond(0.79834)
+    assert c.probing == pytest.approx(0.79917) and c.next(0.79834) == pytest.approx(0.00083)
+    assert not np.isfinite(c.lowest_failed)
+    assert not c.probe_beyond(0.79834)  # once per search
+    c.failed(0.79834, 0.79917, _StepFailed("stagnated"), certified=False)
+    assert c.probe_failed(0.79917, certified=False)
+    err = c.error(0.79834, result=None)  # type: ignore[arg-type]
+    assert not err.collapse and err.bracket == (0.79834, 0.798438)
+    assert "probe beyond it, to λ = 0.79917" in str(err)
+    near = _StepControl(0.05, 0.1, 1e-4)
+    near.bound_at(0.8)
+    near.failed(0.7995, 0.79965, _StepFailed("no convergence"), certified=False)
+    assert not near.probe_beyond(0.7995)  # the LP's bound is within 0.1 %: LP_RTOL's case
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,168 @@
+"""Collapse searches on scenes that no rule of the Newton solve was tuned on.
+
+Question: do the collapse-search rules (the early ends of failed steps, the end
+of a non-associative search at its first undecided step, docs/nonlinear.md
+"Bounded effort in failed steps") hold on scenes that none of them was measured
+on? Each family here differs from the hard set's in its geometry, joint sets or
+friction; each is solved as the hard set solves its own
+(:func:`ffdem.validation.hardset.run_case`: from zero at ½ k_c, staged, a
+push-over to 1.25 k_c, and a collapse on a step end), with the same pass rules:
+a ψ = φ collapse bracket must hold the associative LP within 1e-3; a ψ = 0
+bracket must lie inside [non-associative LP, associative LP] within 1e-3 (the
+non-associative LP is no bound, docs/limit_analysis.md, so a ψ = 0 row that
+fails only its lower end is flagged, not proof of an error; its upper end
+must lie below the associative LP, a proven bound, in any case).
+
+Families: a 12 m jointed slope cut by sets dipping 65° and 12° (φ = 42°); an
+8-course wall of 0.3 m bricks with an off-grid window (φ = 32°), and the same
+with a wider window over which one lintel brick rests on nothing; a 10-course
+wall with two windows (φ = 35°).
+
+    python -m experiments.unseen_scenes [--only TEXT] [--out DIR]
+
+What it decided is in docs/nonlinear.md ("Bounded effort in failed steps").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+import ffdem
+from ffdem.masonry import wall as masonry_wall
+from ffdem.validation import hardset as hs
+from ffdem.validation.hardset_scenes import Family, _body, _lateral
+from ffdem.validation.scenes import RHO, G, _mc
+
+
+@cache
+def slope_b(psi: float) -> Family:
+    """A 12 m × 2 m prism, face at about 35°, cut by sets dipping 65°, 12° and 90°.
+
+    The blocks within 1 m of the base and of the back face are fixed (the rock
+    behind and below). Without the back boundary the wedges on the 65° set slid
+    out of the free back face under their weight, and the LP of the push-over
+    gave λ = 0.577 for a lateral load that held them in (now an error,
+    docs/limit_analysis.md).
+    """
+    section = np.array([(0, 0), (12, 0), (12, 4), (5, 9), (0, 9)], float)
+    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
+    n = len(section)
+    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
+    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    sets = [ffdem.JointSet(65, 270, 2.2), ffdem.JointSet(12, 90, 1.3), ffdem.JointSet(90, 0, 1.5)]
+    s = ffdem.cut_blocks((verts, faces), sets)
+    x = s.centroids
+    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=42.0, dilation_angle=psi)
+    return Family(
+        f"slope B ({s.n_blocks} blocks)",
+        s,
+        law,
+        np.flatnonzero((x[:, 2] < 1.0) | (x[:, 0] < 1.0)),  # base and back boundary
+        _body(RHO, (0.0, 0.0, -G)),
+        _lateral(RHO),
+        (int(np.argmax(x[:, 0] + x[:, 2])), 0),
+        psi_zero=psi == 0.0,
+    )
+
+
+def _wall(name: str, s: ffdem.BlockSystem, phi: float, psi: float) -> Family:
+    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
+    rho = np.zeros(s.n_blocks)
+    rho[bricks] = RHO
+    return Family(
+        f"{name} ({s.n_blocks} blocks)",
+        s,
+        _mc(phi, psi=psi),
+        s.cell_sets["base"],
+        _body(rho, (0.0, 0.0, -G)),
+        _lateral(rho),
+        (int(top[np.argmax(s.centroids[top, 0])]), 0),
+        psi_zero=psi == 0.0,
+    )
+
+
+@cache
+def wall_b(psi: float) -> Family:
+    """8 courses of five 0.3 × 0.15 × 0.1 m bricks, a window at x 0.5–0.8, z 0.2–0.6."""
+    s = masonry_wall(8, 5, (0.3, 0.15, 0.1), bond="running", openings=[(0.5, 0.2, 0.8, 0.6)])
+    return _wall("wall B", s, 32.0, psi)
+
+
+@cache
+def wall_d(psi: float) -> Family:
+    """Wall B with a 0.4 m window at x 0.55–0.95: one lintel brick (x 0.6–0.9) rests
+    on nothing, held by its head joints' shear alone (with ψ = 0, by no normal force)."""
+    s = masonry_wall(8, 5, (0.3, 0.15, 0.1), bond="running", openings=[(0.55, 0.2, 0.95, 0.6)])
+    return _wall("wall D", s, 32.0, psi)
+
+
+@cache
+def wall_c(psi: float) -> Family:
+    """10 courses of six 0.4 × 0.2 × 0.1 m bricks, two 0.3 × 0.4 m windows."""
+    wins = [(0.45, 0.3, 0.75, 0.7), (1.55, 0.3, 1.85, 0.7)]
+    s = masonry_wall(10, 6, (0.4, 0.2, 0.1), bond="running", openings=wins)
+    return _wall("wall C", s, 35.0, psi)
+
+
+def cases() -> list[hs.Case]:
+    out = []
+    for label, fam in (("slope B", slope_b), ("wall B", wall_b), ("wall C", wall_c)):
+        phi = {"slope B": 42.0, "wall B": 32.0, "wall C": 35.0}[label]
+        assoc, zero = (lambda f=fam, p=phi: f(p)), (lambda f=fam: f(0.0))
+        out += [
+            hs.Case(f"{label}, k = ½ k_c, from zero", assoc, "zero"),
+            hs.Case(f"{label}, k = ½ k_c, staged", assoc, "staged"),
+            hs.Case(f"{label}, push-over, ψ = φ", assoc, "pushover"),
+            hs.Case(f"{label}, collapse on a step end", assoc, "step-end"),
+            hs.Case(f"{label}, ψ = 0, k = ½ k_c, from zero", zero, "zero"),
+            hs.Case(f"{label}, push-over, ψ = 0", zero, "pushover"),
+        ]
+    out += [
+        hs.Case("wall D, push-over, ψ = φ", lambda: wall_d(32.0), "pushover"),
+        hs.Case(
+            "wall D, ψ = 0, weight from zero", lambda: wall_d(0.0), "zero", 0.0, expect="collapse"
+        ),  # fmt: skip
+    ]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    p.add_argument("--only", help="run only the cases whose name contains this text")
+    p.add_argument("--out", type=Path, help="write the rows as JSON here")
+    a = p.parse_args(argv)
+    rows = []
+    for case in cases():
+        if a.only and a.only not in case.name:
+            continue
+        r = hs.run_case(case, timeout=600.0)
+        inc = r["incremental"]
+        rows.append(r)
+        share = (
+            inc["failed_step_time"] / inc["solve_time"]
+            if inc.get("solve_time") and inc.get("failed_step_time") is not None
+            else 0.0
+        )
+        print(
+            f"{case.name}: {'PASS' if r['ok'] else 'FAIL'}; "
+            f"LP {r['lp_associative']['load_factor']:.6g}"
+            f" / non-assoc. {r['lp_non_associative']['load_factor']:.6g}; {inc['status']}, "
+            f"bracket {inc.get('bracket')}, certified {r['certified']}, {inc['time']:.2f} s, "
+            f"failed share {share:.0%}",
+            flush=True,
+        )
+        if not r["ok"]:
+            print("   ", inc["message"][:400], flush=True)
+    if a.out is not None:
+        a.out.mkdir(parents=True, exist_ok=True)
+        (a.out / "unseen.json").write_text(json.dumps(rows, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
