@@ -63,6 +63,15 @@ Families (c = 0 and no tension throughout):
 6. **The 43-block running-bond wall** ``ffdem.masonry.wall(4, 10)`` (default
    0.24 × 0.115 × 0.07 m bricks, ρ = 2000 kg/m³, kn = 10¹⁰, ks = 4·10⁹ Pa/m,
    φ = 35°, ψ = φ or 0) in an in-plane push-over; ``k_c`` by the LP.
+7. **A wall of 0.3 m bricks with a lintel brick on nothing**: 8 courses of five
+   0.3 × 0.15 × 0.1 m bricks, φ = 32°, a 0.4 × 0.4 m window (x 0.55–0.95 m)
+   wider than a brick, so the lintel brick at x 0.6–0.9 m hangs by its head
+   joints. Found by ``experiments/unseen_scenes.py`` (a scene none of Newton's
+   rules was tuned on): with ψ = φ the push-over stopped 0.2 % below the LP,
+   a solver failure where equilibrium exists, until the probe beyond an
+   undecided stop (docs/nonlinear.md, "Bounded effort in failed steps"). With
+   ψ = 0 the lintel brick falls under its weight (as the on-grid window of
+   family 2).
 
 **ψ = 0 references.** The associative LP bounds every collapse from above, for
 any ψ ≤ φ. The non-associative LP (the frozen-normal-bound iteration of
@@ -117,6 +126,7 @@ import ffdem
 from .hardset_scenes import (
     Family,
     jointed_slope,
+    lintel_wall,
     near_min_arch,
     slender_column,
     sliding_column,
@@ -220,6 +230,16 @@ def cases(quick: bool = False) -> list[Case]:
         Case("arch 24, 1.01 t_min, deformable, weight from zero", above_def, "zero", 0.0),
         Case("wall(4, 10), push-over, ψ = φ = 35°", wall_4_10, "pushover"),
         Case("wall(4, 10), push-over, ψ = 0", lambda: wall_4_10(0.0), "pushover"),
+        Case("lintel wall, k = ½ k_c, staged", lintel_wall, "staged"),
+        Case("lintel wall, push-over, ψ = φ = 32°", lintel_wall, "pushover"),
+        Case("lintel wall, collapse on a step end (live 2 k_c)", lintel_wall, "step-end"),
+        Case(
+            "lintel wall, ψ = 0, weight from zero",
+            lambda: lintel_wall(0.0),
+            "zero",
+            0.0,
+            expect="collapse",
+        ),
     ]
 
 

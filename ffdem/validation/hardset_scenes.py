@@ -1,4 +1,4 @@
-"""The scenes of the hard set (:mod:`ffdem.validation.hardset`): six families.
+"""The scenes of the hard set (:mod:`ffdem.validation.hardset`): seven families.
 
 A :class:`Family` is a block system with its joint law and supports, and two
 loads: the weight and a lateral load (a body force ``k g`` along +x). The
@@ -264,6 +264,30 @@ def wall_4_10(psi: float = 35.0) -> Family:
         "running-bond wall(4, 10)",
         s,
         law,
+        s.cell_sets["base"],
+        _body(rho, (0.0, 0.0, -G)),
+        _lateral(rho),
+        (int(top[np.argmax(s.centroids[top, 0])]), 0),
+        psi_zero=psi == 0.0,
+    )
+
+
+@cache
+def lintel_wall(psi: float = 32.0) -> Family:
+    """Family 7: 8 courses of five 0.3 × 0.15 × 0.1 m bricks, φ = 32°, a 0.4 m window.
+
+    The window (x 0.55–0.95 m, z 0.2–0.6 m) is wider than a brick, so the lintel
+    course's brick at x 0.6–0.9 m rests on nothing and hangs by the shear of its
+    two head joints; k_c by the LP.
+    """
+    s = masonry_wall(8, 5, (0.3, 0.15, 0.1), bond="running", openings=[(0.55, 0.2, 0.95, 0.6)])
+    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
+    rho = np.zeros(s.n_blocks)
+    rho[bricks] = RHO
+    return Family(
+        f"running-bond wall of 0.3 m bricks with a 0.4 m window ({s.n_blocks} blocks)",
+        s,
+        _mc(32.0, psi=psi),
         s.cell_sets["base"],
         _body(rho, (0.0, 0.0, -G)),
         _lateral(rho),
