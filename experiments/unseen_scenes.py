@@ -16,7 +16,9 @@ must lie below the associative LP, a proven bound, in any case).
 Families: a 12 m jointed slope cut by sets dipping 65° and 12° (φ = 42°); an
 8-course wall of 0.3 m bricks with an off-grid window (φ = 32°), and the same
 with a wider window over which one lintel brick rests on nothing; a 10-course
-wall with two windows (φ = 35°).
+wall with two windows (φ = 35°); a 16-voussoir arch at t/R = 0.16 (φ = 30°,
+a hinge mechanism, ψ = φ and 0); deformable variants of the slope, the
+two-window wall and the arch.
 
     python -m experiments.unseen_scenes [--only TEXT] [--out DIR]
 
@@ -33,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 import ffdem
+from ffdem.masonry import arch
 from ffdem.masonry import wall as masonry_wall
 from ffdem.validation import hardset as hs
 from ffdem.validation.hardset_scenes import Family, _body, _lateral
@@ -40,7 +43,7 @@ from ffdem.validation.scenes import RHO, G, _mc
 
 
 @cache
-def slope_b(psi: float) -> Family:
+def slope_b(psi: float, deformable: bool = False) -> Family:
     """A 12 m × 2 m prism, face at about 35°, cut by sets dipping 65°, 12° and 90°.
 
     The blocks within 1 m of the base and of the back face are fixed (the rock
@@ -66,11 +69,14 @@ def slope_b(psi: float) -> Family:
         _body(RHO, (0.0, 0.0, -G)),
         _lateral(RHO),
         (int(np.argmax(x[:, 0] + x[:, 2])), 0),
+        deformable=deformable,
         psi_zero=psi == 0.0,
     )
 
 
-def _wall(name: str, s: ffdem.BlockSystem, phi: float, psi: float) -> Family:
+def _wall(
+    name: str, s: ffdem.BlockSystem, phi: float, psi: float, deformable: bool = False
+) -> Family:
     bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
     rho = np.zeros(s.n_blocks)
     rho[bricks] = RHO
@@ -82,6 +88,7 @@ def _wall(name: str, s: ffdem.BlockSystem, phi: float, psi: float) -> Family:
         _body(rho, (0.0, 0.0, -G)),
         _lateral(rho),
         (int(top[np.argmax(s.centroids[top, 0])]), 0),
+        deformable=deformable,
         psi_zero=psi == 0.0,
     )
 
@@ -102,11 +109,31 @@ def wall_d(psi: float) -> Family:
 
 
 @cache
-def wall_c(psi: float) -> Family:
+def wall_c(psi: float, deformable: bool = False) -> Family:
     """10 courses of six 0.4 × 0.2 × 0.1 m bricks, two 0.3 × 0.4 m windows."""
     wins = [(0.45, 0.3, 0.75, 0.7), (1.55, 0.3, 1.85, 0.7)]
     s = masonry_wall(10, 6, (0.4, 0.2, 0.1), bond="running", openings=wins)
-    return _wall("wall C", s, 35.0, psi)
+    return _wall("wall C", s, 35.0, psi, deformable)
+
+
+@cache
+def arch_e(psi: float, deformable: bool = False) -> Family:
+    """A 16-voussoir arch (R = 1 m, depth 0.5 m) at t/R = 0.16, φ = 30°: a hinge mechanism."""
+    s = arch(16, 1.0, 0.16, 0.5, abutment_height=0.2)
+    vous = s.cell_sets["voussoirs"]
+    rho = np.zeros(s.n_blocks)
+    rho[vous] = RHO
+    return Family(
+        f"arch E ({s.n_blocks} blocks)",
+        s,
+        _mc(30.0, psi=psi),
+        s.cell_sets["abutments"],
+        _body(rho, (0.0, 0.0, -G)),
+        _lateral(rho),
+        (int(vous[len(vous) // 2]), 0),
+        deformable=deformable,
+        psi_zero=psi == 0.0,
+    )
 
 
 def cases() -> list[hs.Case]:
@@ -123,6 +150,13 @@ def cases() -> list[hs.Case]:
             hs.Case(f"{label}, push-over, ψ = 0", zero, "pushover"),
         ]
     out += [
+        hs.Case("arch E, k = ½ k_c, from zero", lambda: arch_e(30.0), "zero"),
+        hs.Case("arch E, push-over, ψ = φ", lambda: arch_e(30.0), "pushover"),
+        hs.Case("arch E, push-over, ψ = 0", lambda: arch_e(0.0), "pushover"),
+        hs.Case("arch E, collapse on a step end, ψ = 0", lambda: arch_e(0.0), "step-end"),
+        hs.Case("arch E, deformable, push-over", lambda: arch_e(30.0, True), "pushover"),
+        hs.Case("slope B, deformable, push-over", lambda: slope_b(42.0, True), "pushover"),
+        hs.Case("wall C, deformable, push-over", lambda: wall_c(35.0, True), "pushover"),
         hs.Case("wall D, push-over, ψ = φ", lambda: wall_d(32.0), "pushover"),
         hs.Case(
             "wall D, ψ = 0, weight from zero", lambda: wall_d(0.0), "zero", 0.0, expect="collapse"
