@@ -28,6 +28,7 @@ from ..assembly.joints import JointResponse, elastic_face_D, tangent_stiffness, 
 from ..laws.bolt_law import AXIAL_YIELD
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
 from ..solvers.base import LinearSolver
+from ..solvers.krylov import mark_changed
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .bolts import bolting_of
@@ -116,6 +117,10 @@ class _Problem:
         #: tangents are formed from it (:meth:`_updated`); None: assembled in full.
         self.K_e: sp.bsr_matrix | None = None
         self._slot_map: np.ndarray | None = None
+        # The values of the latest tangent (:meth:`_updated`) and the reduced blocks
+        # in which they differ from K_e's.
+        self._buffer: np.ndarray | None = None
+        self._touched = np.zeros(0, dtype=np.int64)
         #: Non-associative joints (``non_associative="auto"``): the last step needed
         #: the frozen-bound sequence, so the next one starts with it.
         self.prefer_frozen = False
@@ -253,16 +258,15 @@ class _Problem:
         converged state does not depend on these choices.
         """
         local = resp.local
-        k = np.stack([self.law.kn, self.law.ks, self.law.ks], axis=1)
         diag = (slice(None), [0, 1, 2], [0, 1, 2])
         if regularise > 0.0:
             C = local.tangent.copy()
-            C[diag] += regularise * k
+            C[diag] += regularise * self._springs()
             local = replace(local, tangent=C)
         elif mu > 0.0 and np.any(local.state == OPEN):
             o = local.state == OPEN
             D = np.zeros((int(o.sum()), 3, 3))
-            D[diag] = mu * k[o]
+            D[diag] = mu * self._springs()[o]
             C = local.tangent.copy()
             C[o] = D
             local = replace(local, tangent=C)
@@ -277,6 +281,10 @@ class _Problem:
             return self._updated(idx, dK, self._bolt_change(resp, regularise))
         K = tangent_stiffness(self.system, self.law, local, self.R, D=self._D)
         return self.red.matrix(self._bolted(K, resp, regularise))
+
+    def _springs(self) -> np.ndarray:
+        """(Q, 3) elastic springs ``(k_n, k_s, k_s)`` of every point, Pa/m."""
+        return np.stack([self.law.kn, self.law.ks, self.law.ks], axis=1)
 
     def with_bolts(self, K: sp.bsr_matrix) -> sp.bsr_matrix:
         """An elastic K (the system's or this problem's pattern) with the bolts' elastic
@@ -309,9 +317,22 @@ class _Problem:
         contacts' blocks are K_e's, and the rows and columns of constrained DOFs
         are made identity rows again, as ``red.matrix`` does. Assembling every
         contact again cost about a V-cycle per tangent on the seed cube at 35³.
+
+        The values live in one buffer kept across tangents: the blocks the last
+        tangent changed are put back to K_e's and this one's are added, instead of
+        copying K_e whole (86 MB at 35³, to fresh pages at every tangent). So the
+        matrix returned is valid until the next call; every caller uses it (solves,
+        factors, copies it) before asking for another tangent. The blocks changed
+        are recorded on it (:func:`~ffdem.solvers.krylov.mark_changed`), so the AMG
+        tangent compares only those with K_e.
         """
         assert self.K_e is not None
-        data = self.K_e.data.copy()
+        base = self.K_e.data
+        if self._buffer is None:
+            self._buffer = base.copy()
+        data = self._buffer
+        data[self._touched] = base[self._touched]  # the last tangent's blocks back to K_e's
+        self._touched = np.zeros(0, dtype=np.int64)
         slots = self.pattern.slots[idx]
         if extra is not None:
             slots, dK = np.concatenate([slots, extra[0]]), np.concatenate([dK, extra[1]])
@@ -320,15 +341,19 @@ class _Problem:
             if self._slot_map is None:  # full-pattern block → reduced block (−1: dropped)
                 self._slot_map = np.full(self.pattern.nnzb, -1, dtype=np.int64)
                 self._slot_map[red.take] = np.arange(len(red.take))
+            touched = []
             for x in range(2):
                 for y in range(2):
                     at = self._slot_map[slots[:, 2 * x + y]]
                     ok = at >= 0
                     np.add.at(data, at[ok], dK[ok, 6 * x : 6 * x + 6, 6 * y : 6 * y + 6])
+                    touched.append(at[ok])
+            self._touched = np.unique(np.concatenate(touched))
             if not red.keep.all():  # constrained DOFs: identity rows, as red.matrix makes
+                # (idempotent on the blocks left as K_e's, which has them already)
                 data = identity_rows(data, red.indptr, red.indices, red.diag, red.keep,
                                      overwrite=True)  # fmt: skip
-        return self.red.with_data(data)
+        return mark_changed(self.red.with_data(data), self.K_e, self._touched)
 
     def detached(self, resp: JointResponse) -> np.ndarray:
         """Blocks of groups held by no closed point, no bolt below its axial capacity and no

@@ -101,8 +101,10 @@ def _inelastic_contacts(
     np.cumsum(n_pts[:-1], out=start[1:])
     pts = np.repeat(c.qp_offsets[idx] - start, n_pts) + np.arange(int(n_pts.sum()))
     Rq = R[c.qp_face[pts]]
-    C = np.empty_like(response.tangent)
-    C[pts] = np.swapaxes(Rq, 1, 2) @ response.tangent[pts] @ Rq
+    # Only the rows `pts` are written and read: the untouched pages of C cost nothing,
+    # and the law's response forms just these points' tangents (Response.tangent_at).
+    C = np.empty((len(response.traction), 3, 3))
+    C[pts] = np.swapaxes(Rq, 1, 2) @ response.tangent_at(pts) @ Rq
     return idx, contact_stiffness_points(system, C, idx)
 
 

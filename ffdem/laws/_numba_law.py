@@ -28,12 +28,20 @@ def return_mapping(
     kn, ks, tan_phi, tan_psi, cohesion, tensile, res_c, res_t, shear_lim, tension_lim,
     delta, plastic, failed,
 ):  # fmt: skip
-    """Traction (Q, 3), tangent (Q, 3, 3), plastic (Q, 3), failed, state, opening (Q,)."""
+    """Traction (Q, 3), the points that slide or open (k,) and their tangents (k, 3, 3),
+    plastic (Q, 3), failed, state, opening (Q,).
+
+    A sticking point's tangent is ``diag(k_n, k_s, k_s)`` and is not written: the
+    (Q, 3, 3) array of every point was the largest output (the law is bound by
+    memory traffic, and each evaluation wrote it to fresh pages).
+    """
     q = delta.shape[0]
     traction = np.empty((q, 3))
-    # Every entry is written below (zeros included): no separate zeroing pass over
-    # the (Q, 3, 3) array, the largest output (the law is bound by memory traffic).
+    # Filled from the front, one row per inelastic point: only the pages written
+    # are touched; the k rows are copied out at the end.
     tangent = np.empty((q, 3, 3))
+    points = np.empty(q, dtype=np.int64)
+    k = 0
     new_plastic = plastic.copy()
     new_failed = np.empty(q, dtype=np.bool_)
     state = np.zeros(q, dtype=np.int64)
@@ -66,9 +74,11 @@ def return_mapping(
         if open_:
             for i in range(3):
                 for j in range(3):
-                    tangent[p, i, j] = 0.0
-            _cutoff(p, shear_lim[p], tphi, res_c[p], res_t[p], ksp, ts0, ts1, qn, delta,
+                    tangent[k, i, j] = 0.0
+            _cutoff(p, k, shear_lim[p], tphi, res_c[p], res_t[p], ksp, ts0, ts1, qn, delta,
                     traction, tangent, new_plastic)  # fmt: skip
+            points[k] = p
+            k += 1
             state[p] = _OPEN
             opening[p] = delta[p, 0] - plastic[p, 0]
         elif slide:
@@ -84,37 +94,31 @@ def return_mapping(
             a = knp * tpsi * ksp / H
             ds0 = -a * m0
             ds1 = -a * m1
-            tangent[p, 0, 0] = dsn_dn
-            tangent[p, 0, 1] = ds0
-            tangent[p, 0, 2] = ds1
+            tangent[k, 0, 0] = dsn_dn
+            tangent[k, 0, 1] = ds0
+            tangent[k, 0, 2] = ds1
             b = -tphi * dsn_dn
-            tangent[p, 1, 0] = m0 * b
-            tangent[p, 2, 0] = m1 * b
+            tangent[k, 1, 0] = m0 * b
+            tangent[k, 2, 0] = m1 * b
             s = tlim_ret * ksp / qn
-            tangent[p, 1, 1] = m0 * (-tphi * ds0) + s * (1.0 - m0 * m0)
-            tangent[p, 1, 2] = m0 * (-tphi * ds1) + s * (0.0 - m0 * m1)
-            tangent[p, 2, 1] = m1 * (-tphi * ds0) + s * (0.0 - m1 * m0)
-            tangent[p, 2, 2] = m1 * (-tphi * ds1) + s * (1.0 - m1 * m1)
+            tangent[k, 1, 1] = m0 * (-tphi * ds0) + s * (1.0 - m0 * m0)
+            tangent[k, 1, 2] = m0 * (-tphi * ds1) + s * (0.0 - m0 * m1)
+            tangent[k, 2, 1] = m1 * (-tphi * ds0) + s * (0.0 - m1 * m0)
+            tangent[k, 2, 2] = m1 * (-tphi * ds1) + s * (1.0 - m1 * m1)
+            points[k] = p
+            k += 1
             state[p] = _SLIP
         else:
             traction[p, 0] = sn_tr
             traction[p, 1] = ts0
             traction[p, 2] = ts1
-            tangent[p, 0, 0] = knp
-            tangent[p, 0, 1] = 0.0
-            tangent[p, 0, 2] = 0.0
-            tangent[p, 1, 0] = 0.0
-            tangent[p, 1, 1] = ksp
-            tangent[p, 1, 2] = 0.0
-            tangent[p, 2, 0] = 0.0
-            tangent[p, 2, 1] = 0.0
-            tangent[p, 2, 2] = ksp
-    return traction, tangent, new_plastic, new_failed, state, opening
+    return traction, points[:k].copy(), tangent[:k].copy(), new_plastic, new_failed, state, opening
 
 
 @njit(cache=True, nogil=True, boundscheck=False, inline="always")
-def _cutoff(p, mc, tphi, cr, tr, ksp, ts0, ts1, qn, delta, traction, tangent, new_plastic):
-    """Return of the open point ``p`` onto the tension cut-off (constitutive._cutoff)."""
+def _cutoff(p, k, mc, tphi, cr, tr, ksp, ts0, ts1, qn, delta, traction, tangent, new_plastic):
+    """Return of the open point ``p`` onto the tension cut-off (constitutive._cutoff);
+    its tangent goes to row ``k`` of ``tangent``."""
     if mc:
         apex = cr / tphi if tphi > 0 else np.inf
         t_star = min(tr, apex)
@@ -125,13 +129,13 @@ def _cutoff(p, mc, tphi, cr, tr, ksp, ts0, ts1, qn, delta, traction, tangent, ne
     traction[p, 0] = t_star
     traction[p, 1] = 0.0
     traction[p, 2] = 0.0
-    # tangent[p] is zero on entry (set by the caller)
+    # tangent[k] is zero on entry (set by the caller)
     stick = qn <= cap and cap > 0
     if stick:
         traction[p, 1] = ts0
         traction[p, 2] = ts1
-        tangent[p, 1, 1] = ksp
-        tangent[p, 2, 2] = ksp
+        tangent[k, 1, 1] = ksp
+        tangent[k, 2, 2] = ksp
     elif cap <= 0:
         new_plastic[p, 1] = delta[p, 1]
         new_plastic[p, 2] = delta[p, 2]
@@ -141,10 +145,10 @@ def _cutoff(p, mc, tphi, cr, tr, ksp, ts0, ts1, qn, delta, traction, tangent, ne
         traction[p, 1] = cap * m0
         traction[p, 2] = cap * m1
         s = cap * ksp / qn
-        tangent[p, 1, 1] = s * (1.0 - m0 * m0)
-        tangent[p, 1, 2] = s * (0.0 - m0 * m1)
-        tangent[p, 2, 1] = s * (0.0 - m1 * m0)
-        tangent[p, 2, 2] = s * (1.0 - m1 * m1)
+        tangent[k, 1, 1] = s * (1.0 - m0 * m0)
+        tangent[k, 1, 2] = s * (0.0 - m0 * m1)
+        tangent[k, 2, 1] = s * (0.0 - m1 * m0)
+        tangent[k, 2, 2] = s * (1.0 - m1 * m1)
         f = (qn - cap) / ksp
         new_plastic[p, 1] += f * m0
         new_plastic[p, 2] += f * m1

@@ -141,6 +141,74 @@ class Response:
     state: np.ndarray
     opening: FloatArray
 
+    def tangent_at(self, points: np.ndarray) -> FloatArray:
+        """``tangent[points]``, (k, 3, 3) Pa/m, for the (k,) int point indices ``points``.
+
+        A response of the numba law (:class:`_InelasticTangents`) forms it without
+        the (Q, 3, 3) array of every point's tangent.
+        """
+        return np.asarray(self.tangent[points])
+
+
+class _InelasticTangents(Response):
+    """A :class:`Response` that keeps the tangent only at its sliding and open points.
+
+    A sticking point's tangent is the elastic ``diag(k_n, k_s, k_s)``; the full
+    (Q, 3, 3) array (72 bytes a point, the largest output of the law, written
+    to fresh memory at every evaluation) is formed on first use of
+    :attr:`tangent`, with the same values. A Newton iteration reads only the
+    points of the contacts that slide or open (:meth:`tangent_at`), and the
+    trials its line search rejects none at all.
+    """
+
+    def __init__(
+        self,
+        traction: FloatArray,
+        tangent: FloatArray | None,
+        history: History,
+        state: np.ndarray,
+        opening: FloatArray,
+        parts: tuple[FloatArray, FloatArray, np.ndarray, FloatArray] | None = None,
+    ) -> None:
+        # The fields as a Response's (so dataclasses.replace works, with the whole
+        # tangent); ``parts``: kn, ks (Q,) of every point, the inelastic points
+        # (ascending) and their tangents (k, 3, 3), for a ``tangent`` of None.
+        super().__init__(traction, tangent, history, state, opening)  # type: ignore[arg-type]
+        self.__dict__["_parts"] = parts
+
+    @property  # type: ignore[override]
+    def tangent(self) -> FloatArray:
+        full = self.__dict__.get("_tangent")
+        if full is None:
+            kn, ks, points, tangents = self.__dict__["_parts"]
+            full = np.zeros((len(kn), 3, 3))
+            full[:, 0, 0] = kn
+            full[:, 1, 1] = ks
+            full[:, 2, 2] = ks
+            full[points] = tangents
+            self.__dict__["_tangent"] = full
+        return np.asarray(full)
+
+    @tangent.setter
+    def tangent(self, value: FloatArray | None) -> None:
+        # The dataclass __init__ sets the field (None: formed on first use).
+        self.__dict__["_tangent"] = value
+
+    def tangent_at(self, points: np.ndarray) -> FloatArray:
+        if self.__dict__.get("_tangent") is not None:
+            return super().tangent_at(points)
+        kn, ks, inelastic, tangents = self.__dict__["_parts"]
+        points = np.asarray(points, dtype=np.int64)
+        out = np.zeros((len(points), 3, 3))
+        out[:, 0, 0] = kn[points]
+        out[:, 1, 1] = ks[points]
+        out[:, 2, 2] = ks[points]
+        if len(inelastic):
+            at = np.minimum(np.searchsorted(inelastic, points), len(inelastic) - 1)
+            hit = inelastic[at] == points
+            out[hit] = tangents[at[hit]]
+        return out
+
 
 def _law_arrays(law: JointLaw) -> tuple[float, ...]:
     if isinstance(law, Elastic):
@@ -294,20 +362,26 @@ def evaluate(
 
 
 def _evaluate_numba(nl: Any, law: PointLaw, delta: FloatArray, history: History) -> Response:
-    """:func:`evaluate` by the numba twin of its return mapping."""
+    """:func:`evaluate` by the numba twin of its return mapping.
+
+    The kernel writes the tangents of the sliding and open points only; the
+    response forms the others (elastic) when asked (:class:`_InelasticTangents`).
+    """
     f = np.ascontiguousarray
-    traction, tangent, plastic, failed, state, opening = nl.return_mapping(
-        f(law.kn, float), f(law.ks, float), f(law.tan_phi, float), f(law.tan_psi, float),
+    kn, ks = f(law.kn, float), f(law.ks, float)
+    traction, points, tangents, plastic, failed, state, opening = nl.return_mapping(
+        kn, ks, f(law.tan_phi, float), f(law.tan_psi, float),
         f(law.cohesion, float), f(law.tensile, float), f(law.res_cohesion, float),
         f(law.res_tensile, float), f(law.shear_limited, bool), f(law.tension_limited, bool),
         f(delta, float), f(history.plastic, float), f(history.failed, bool),
     )  # fmt: skip
-    return Response(
-        traction=traction,
-        tangent=tangent,
-        history=replace(history, failed=failed, plastic=plastic),
-        state=state,
-        opening=opening,
+    return _InelasticTangents(
+        traction,
+        None,
+        replace(history, failed=failed, plastic=plastic),
+        state,
+        opening,
+        parts=(kn, ks, points, tangents),
     )
 
 

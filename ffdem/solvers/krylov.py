@@ -189,15 +189,39 @@ class LocalPatch:
         return spla.LinearOperator(V.shape, matvec, dtype=float)
 
 
+#: Attribute of a BSR matrix that :func:`mark_changed` sets: (base, blocks).
+_CHANGED = "_ffdem_changed_blocks"
+
+
+def mark_changed(A: sp.bsr_matrix, base: sp.bsr_matrix, blocks: np.ndarray) -> sp.bsr_matrix:
+    """Record on ``A`` that it equals ``base`` (same pattern) but for the 6 × 6 blocks
+    ``blocks`` (int positions in ``A.data``); returns ``A``.
+
+    A Newton tangent formed from K_e (:meth:`ffdem.analyses.step._Problem._updated`)
+    changes the few blocks of its sliding and open contacts: :func:`differing_blocks`
+    then compares those alone with K_e instead of all of its values.
+    """
+    setattr(A, _CHANGED, (base, np.asarray(blocks, dtype=np.int64)))
+    return A
+
+
 def differing_blocks(A: sp.spmatrix, ref: Any) -> np.ndarray | None:
     """Which 6 × 6 blocks of ``A`` differ from those of ``ref`` (bool over ``A.data``).
 
     None when the two are not BSR matrices of 6 × 6 blocks on the same pattern.
+    Where ``A`` was marked as ``ref`` but for some blocks (:func:`mark_changed`),
+    only those are compared.
     """
     if not (sp.isspmatrix_bsr(A) and sp.isspmatrix_bsr(ref)) or A.blocksize != (6, 6):
         return None
     if ref.blocksize != (6, 6) or A.shape != ref.shape or A.data.shape != ref.data.shape:
         return None
+    changed = getattr(A, _CHANGED, None)
+    if changed is not None and changed[0] is ref:
+        blocks = changed[1]
+        differ = np.zeros(len(A.data), dtype=bool)
+        differ[blocks] = np.any(A.data[blocks] != ref.data[blocks], axis=(1, 2))
+        return differ
     if not (np.array_equal(A.indptr, ref.indptr) and np.array_equal(A.indices, ref.indices)):
         return None
     return np.asarray(np.any(A.data != ref.data, axis=(1, 2)))
@@ -511,5 +535,6 @@ __all__ = [
     "LocalPatch",
     "SolutionSpace",
     "forcing_term",
+    "mark_changed",
     "right_gmres",
 ]
