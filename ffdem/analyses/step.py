@@ -13,6 +13,7 @@ both run steps through here, so neither imports the other's internals.
 from __future__ import annotations
 
 import logging
+import weakref
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,8 @@ log = logging.getLogger("ffdem.analyses.newton")  # one logger for the Newton so
 #: tangent (twice) to look for a collapse mechanism; above it only the step's
 #: own directions are tested (docs/nonlinear.md, "Known limits").
 MAX_CANDIDATE_DOFS = 60_000
+#: Internal forces kept by :meth:`_Problem.residual` (the latest responses').
+FORCES_KEPT = 3
 
 
 @dataclass
@@ -121,6 +124,8 @@ class _Problem:
         # in which they differ from K_e's.
         self._buffer: np.ndarray | None = None
         self._touched = np.zeros(0, dtype=np.int64)
+        # (response, its F_int) of the latest responses (:meth:`_internal_force`).
+        self._forces: list[tuple[weakref.ref[Any], np.ndarray]] = []
         #: Non-associative joints (``non_associative="auto"``): the last step needed
         #: the frozen-bound sequence, so the next one starts with it.
         self.prefer_frozen = False
@@ -228,15 +233,29 @@ class _Problem:
         return 0.5 * float(np.sum(q * self.layout.block_force(self.system, q)))
 
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
-        """Free residual (rows of the reduced system) and its force reference."""
-        f_int = self.layout.internal_force(self.system, resp).ravel()
-        if self.bolts is not None:
-            f_int = f_int + self.bolts.internal_force(resp).ravel()
+        """Free residual (rows of the reduced system) and its force reference.
+
+        The internal force of the last few responses is kept (a load step's plain
+        start takes the converged response's again, at the new load factor).
+        """
+        f_int = self._internal_force(resp)
         f_ext = self.loads(lam)
         r = (f_ext - f_int)[self.rows]
         r[~self.keep] = 0.0
         ref = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(f_int)), 1e-300)
         return r, ref
+
+    def _internal_force(self, resp: JointResponse) -> np.ndarray:
+        """F_int (nd N,) of ``resp``, the joints' and bolts', from the kept ones where known."""
+        for ref, f in self._forces:
+            if ref() is resp:
+                return f
+        f_int = self.layout.internal_force(self.system, resp).ravel()
+        if self.bolts is not None:
+            f_int = f_int + self.bolts.internal_force(resp).ravel()
+        f_int.flags.writeable = False  # shared by the calls that find it here
+        self._forces = [*self._forces[-(FORCES_KEPT - 1) :], (weakref.ref(resp), f_int)]
+        return f_int
 
     def tangent(
         self, resp: JointResponse, mu: float = 0.0, regularise: float = 0.0

@@ -166,6 +166,37 @@ def relative_displacement(pairs, qp_face, qp, cent, q):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
+def local_relative_displacement(pairs, qp_face, qp, cent, q, R):
+    """``R_f δ`` per point: :func:`relative_displacement` in each point's face frame.
+
+    The rotation is that of ``laws._frame_kernels.rotate`` (the same sums in the
+    same order, so the same bits), without the (Q, 3) global δ in between.
+    """
+    n = qp.shape[0]
+    out = np.empty((n, 3))
+    for p in range(n):
+        f = qp_face[p]
+        a = pairs[f, 0]
+        b = pairs[f, 1]
+        ra0 = qp[p, 0] - cent[a, 0]
+        ra1 = qp[p, 1] - cent[a, 1]
+        ra2 = qp[p, 2] - cent[a, 2]
+        rb0 = qp[p, 0] - cent[b, 0]
+        rb1 = qp[p, 1] - cent[b, 1]
+        rb2 = qp[p, 2] - cent[b, 2]
+        d0 = (q[b, 0] + q[b, 4] * rb2 - q[b, 5] * rb1) - (q[a, 0] + q[a, 4] * ra2 - q[a, 5] * ra1)
+        d1 = (q[b, 1] + q[b, 5] * rb0 - q[b, 3] * rb2) - (q[a, 1] + q[a, 5] * ra0 - q[a, 3] * ra2)
+        d2 = (q[b, 2] + q[b, 3] * rb1 - q[b, 4] * rb0) - (q[a, 2] + q[a, 3] * ra1 - q[a, 4] * ra0)
+        for i in range(3):
+            s = 0.0
+            s += R[f, i, 0] * d0
+            s += R[f, i, 1] * d1
+            s += R[f, i, 2] * d2
+            out[p, i] = s
+    return out
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
 def gather_point_forces(pairs, qp_face, qp, cent, w, tau, n_blocks):
     """Σ_p w_p Bᵀ τ(p): +(f, r_b × f) on b, −(f, r_a × f) on a (kinematics.py)."""
     out = np.zeros((n_blocks, 6))

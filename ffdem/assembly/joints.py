@@ -21,9 +21,8 @@ from ..laws.constitutive import (
     evaluate,
     face_rotations,
     to_global,
-    to_local,
 )
-from .kinematics import face_frame_D, relative_displacement
+from .kinematics import face_frame_D, local_relative_displacement
 from .pattern import stiffness_pattern
 from .stiffness import contact_stiffness, contact_stiffness_points
 
@@ -58,7 +57,7 @@ def joint_response(
 ) -> JointResponse:
     """Evaluate the joints for block DOFs ``dofs`` (N, 6) from a committed ``history``."""
     R = face_rotations(system) if R is None else R
-    delta = to_local(system, relative_displacement(system, dofs), R)
+    delta = local_relative_displacement(system, dofs, R)
     resp = evaluate(law, delta, history)
     return JointResponse(tau=to_global(system, resp.traction, R), local=resp)
 

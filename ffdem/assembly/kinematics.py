@@ -21,6 +21,7 @@ import numpy as np
 
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
+from ..laws.constitutive import to_local
 
 # The back-end choice is in ._backend, not in .lean: .lean imports this module.
 from ._backend import numba_kernels, resolve_backend
@@ -91,6 +92,37 @@ def relative_displacement(
     ua = q[a, :3] + np.cross(q[a, 3:], p - loc.centroids[a])
     ub = q[b, :3] + np.cross(q[b, 3:], p - loc.centroids[b])
     return ub - ua
+
+
+def local_relative_displacement(
+    system: BlockSystem, q: FloatArray, R: FloatArray, use_numba: bool | None = None
+) -> FloatArray:
+    """δ at every contact point in its face frame, ``to_local(relative_displacement(q))``.
+
+    Parameters
+    ----------
+    q : (N, 6) float
+        Block DOFs, m and rad.
+    R : (M, 3, 3) float
+        Face rotations (rows n, s, t; :func:`ffdem.laws.constitutive.face_rotations`).
+    use_numba : bool or None
+        One loop in numba (None: when available), the same bits as the two
+        steps, without the (Q, 3) global δ between them (every Newton trial
+        takes this); False: the two steps.
+
+    Returns
+    -------
+    (Q, 3) float, m
+    """
+    nk = _kernels(use_numba)
+    if nk is not None:
+        c = system.contacts
+        loc = system.local
+        return nk.local_relative_displacement(
+            c.pairs, c.qp_face, loc.contact_qp, loc.centroids, np.ascontiguousarray(q, float),
+            np.ascontiguousarray(R, float),
+        )  # fmt: skip
+    return to_local(system, relative_displacement(system, q, use_numba=False), R, use_numba=False)
 
 
 #: Contacts per step of :func:`face_frame_D` (its temporaries: 3 × 72 B per contact).
