@@ -231,6 +231,52 @@ def test_tangent_from_the_elastic_matrix_equals_the_assembled_one() -> None:
             assert np.abs(full.toarray() - ref.toarray()).max() <= 1e-12 * scale
 
 
+def test_tangents_in_the_kept_buffer_follow_their_states() -> None:
+    """Successive tangents refill one buffer of K_e's values: the blocks the last tangent
+    changed are put back before this one's are added (analyses/step.py, _Problem._updated).
+    The gold reference is the tangent assembled over every contact: each of a sequence of
+    states (inelastic at different contacts, then elastic again) must match it to rounding,
+    so no change of an earlier state is left behind; and the blocks recorded as changed
+    (solvers/krylov.py, mark_changed) must give the same differing blocks as comparing
+    every value with K_e."""
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.newton import _linear_solvers
+    from ffdem.analyses.step import _Problem
+    from ffdem.laws.constitutive import History
+    from ffdem.solvers.krylov import differing_blocks
+    from ffdem.solvers.registry import parse_method
+
+    s = ffdem.box_grid((3, 3, 3), 1.0)
+    law = ffdem.MohrCoulomb(kn=2e9, ks=8e8, friction_angle=30, cohesion=1e3,
+                            tensile_strength=1e3, dilation_angle=10)  # fmt: skip
+    m = ffdem.Model(s, law)
+    m.fix(s.cell_sets["boundary-z"])
+    m.fix([int(s.cell_sets["boundary+z"][0])], ["ux", "rz"])  # a partly constrained block
+    problem = _Problem(prepare(m))
+    _linear_solvers(problem, parse_method("direct", {})[0].choose(problem.red), 1e-10)
+    K_e = problem.K_e
+    assert K_e is not None
+    rng = np.random.default_rng(5)
+    hist = History.initial(problem.law.n_points)
+    seen = []
+    for scale in (3e-6, 1e-6, 3e-6, 1e-9):  # the last: every point sticks
+        u = rng.normal(scale=scale, size=6 * s.n_blocks)
+        u[~problem.setup.free_mask] = 0.0
+        resp = problem.respond(u, hist)
+        fast = problem.tangent(resp)
+        seen.append(int(np.sum(resp.local.state != 0)))
+        problem.K_e = None  # the assembled path
+        ref = problem.tangent(resp)
+        problem.K_e = K_e
+        tol = 1e-12 * np.abs(ref.data).max()
+        assert np.abs(fast.toarray() - ref.toarray()).max() <= tol, scale
+        marked = differing_blocks(fast, K_e)
+        plain = differing_blocks(fast.copy(), K_e)  # a copy carries no record
+        assert marked is not None and plain is not None
+        assert np.array_equal(marked, plain), scale
+    assert min(seen[:3]) > 0 and seen[3] == 0  # inelastic states, then an elastic one
+
+
 @pytest.mark.parametrize("dilation", [10.0, 30.0])
 def test_plain_start_from_the_converged_response_equals_a_fresh_evaluation(dilation) -> None:
     """A load step compares its secant prediction with the plain start (the converged

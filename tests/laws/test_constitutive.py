@@ -6,6 +6,8 @@ explicit solver shares this function, so its yield surface, dilation and
 residual strengths are checked directly here.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -289,6 +291,12 @@ def test_numba_return_mapping_matches_the_numpy_reference():
             (fast.opening, ref.opening),
         ):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-300)
+        # The numba response keeps only the inelastic points' tangents: any subset of
+        # points, and a dataclasses.replace of it, reads the same values.
+        pts = np.sort(rng.choice(q, q // 3, replace=False))
+        np.testing.assert_array_equal(fast.tangent_at(pts), ref.tangent[pts])
+        half = replace(fast, tangent=0.5 * fast.tangent)
+        np.testing.assert_array_equal(half.tangent_at(pts), 0.5 * ref.tangent[pts])
     # The cut-off corner and face are both hit (the MC law with residual strengths).
     two = slice(n_each, 2 * n_each)
     o = ref.state[two] == OPEN

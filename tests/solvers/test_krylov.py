@@ -232,7 +232,8 @@ def test_auto_takes_amg_tangents_where_the_factor_is_large(monkeypatch) -> None:
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
 def test_point_kernels_match_their_numpy_references() -> None:
-    """Relative displacement, force gathering and face rotations: numba = numpy to round-off."""
+    """Relative displacement (global, and in the face frame in one loop), force gathering and
+    face rotations: numba = numpy to round-off."""
     m = build_scene("seed", 300)
     s = m.system
     rng = np.random.default_rng(3)
@@ -249,6 +250,10 @@ def test_point_kernels_match_their_numpy_references() -> None:
             kinematics.gather_point_forces(s, tau, True),
             kinematics.gather_point_forces(s, tau, False),
         ),
+        (
+            kinematics.local_relative_displacement(s, q, R, True),
+            kinematics.local_relative_displacement(s, q, R, False),
+        ),
         (constitutive.to_local(s, tau, R), constitutive.to_local(s, tau, R, use_numba=False)),
         (constitutive.to_global(s, tau, R), constitutive.to_global(s, tau, R, use_numba=False)),
         (
@@ -259,3 +264,6 @@ def test_point_kernels_match_their_numpy_references() -> None:
     for fast, ref in pairs:
         assert fast.shape == ref.shape
         assert np.abs(fast - ref).max() <= 1e-13 * np.abs(ref).max()
+    # The fused face-frame δ is the two numba steps to the last bit (the same sums).
+    two_steps = constitutive.to_local(s, kinematics.relative_displacement(s, q, True), R)
+    assert np.array_equal(kinematics.local_relative_displacement(s, q, R, True), two_steps)
