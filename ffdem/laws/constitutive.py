@@ -176,7 +176,7 @@ class _InelasticTangents(Response):
         super().__init__(traction, tangent, history, state, opening)  # type: ignore[arg-type]
         self.__dict__["_parts"] = parts
 
-    @property  # type: ignore[override]
+    @property
     def tangent(self) -> FloatArray:
         full = self.__dict__.get("_tangent")
         if full is None:
