@@ -28,6 +28,7 @@ from ..assembly.constraints import identity_rows
 from ..assembly.joints import JointResponse, elastic_face_D, tangent_stiffness, tangent_update
 from ..laws.bolt_law import AXIAL_YIELD
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
+from ..laws.pool import ArrayPool
 from ..solvers.base import LinearSolver
 from ..solvers.krylov import mark_changed
 from ..solvers.registry import Chosen, SolverSpec
@@ -126,6 +127,8 @@ class _Problem:
         self._touched = np.zeros(0, dtype=np.int64)
         # (response, its F_int) of the latest responses (:meth:`_internal_force`).
         self._forces: list[tuple[weakref.ref[Any], np.ndarray]] = []
+        #: The point-sized arrays of the joints' responses, reused once dropped.
+        self._pool = ArrayPool()
         #: Non-associative joints (``non_associative="auto"``): the last step needed
         #: the frozen-bound sequence, so the next one starts with it.
         self.prefer_frozen = False
@@ -218,7 +221,7 @@ class _Problem:
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
         q = dofs.reshape(-1, self.nd)
-        resp = self.layout.joint_response(self.system, self.law, q, history, self.R)
+        resp = self.layout.joint_response(self.system, self.law, q, history, self.R, self._pool)
         return resp if self.bolts is None else self.bolts.respond(resp, q, history)
 
     def relative(self, dofs: np.ndarray) -> np.ndarray:

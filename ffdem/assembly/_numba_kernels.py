@@ -166,14 +166,14 @@ def relative_displacement(pairs, qp_face, qp, cent, q):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def local_relative_displacement(pairs, qp_face, qp, cent, q, R):
-    """``R_f δ`` per point: :func:`relative_displacement` in each point's face frame.
+def local_relative_displacement(pairs, qp_face, qp, cent, q, R, out):
+    """``R_f δ`` per point into ``out`` (Q, 3): :func:`relative_displacement` in each
+    point's face frame.
 
     The rotation is that of ``laws._frame_kernels.rotate`` (the same sums in the
     same order, so the same bits), without the (Q, 3) global δ in between.
     """
     n = qp.shape[0]
-    out = np.empty((n, 3))
     for p in range(n):
         f = qp_face[p]
         a = pairs[f, 0]
@@ -193,7 +193,6 @@ def local_relative_displacement(pairs, qp_face, qp, cent, q, R):
             s += R[f, i, 1] * d1
             s += R[f, i, 2] * d2
             out[p, i] = s
-    return out
 
 
 @njit(cache=True, nogil=True, boundscheck=False)

@@ -22,6 +22,7 @@ from ..laws.constitutive import (
     face_rotations,
     to_global,
 )
+from ..laws.pool import ArrayPool
 from .kinematics import face_frame_D, local_relative_displacement
 from .pattern import stiffness_pattern
 from .stiffness import contact_stiffness, contact_stiffness_points
@@ -54,12 +55,17 @@ def joint_response(
     dofs: FloatArray,
     history: History,
     R: FloatArray | None = None,
+    pool: ArrayPool | None = None,
 ) -> JointResponse:
-    """Evaluate the joints for block DOFs ``dofs`` (N, 6) from a committed ``history``."""
+    """Evaluate the joints for block DOFs ``dofs`` (N, 6) from a committed ``history``.
+
+    ``pool``: where the point-sized arrays come from (:mod:`ffdem.laws.pool`).
+    """
     R = face_rotations(system) if R is None else R
-    delta = local_relative_displacement(system, dofs, R)
-    resp = evaluate(law, delta, history)
-    return JointResponse(tau=to_global(system, resp.traction, R), local=resp)
+    delta = local_relative_displacement(system, dofs, R, pool=pool)
+    resp = evaluate(law, delta, history, pool=pool)
+    del delta  # back to the pool for the tractions
+    return JointResponse(tau=to_global(system, resp.traction, R, pool=pool), local=resp)
 
 
 def tangent_contact_stiffness(

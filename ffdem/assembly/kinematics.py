@@ -22,6 +22,7 @@ import numpy as np
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from ..laws.constitutive import to_local
+from ..laws.pool import ArrayPool, empty
 
 # The back-end choice is in ._backend, not in .lean: .lean imports this module.
 from ._backend import numba_kernels, resolve_backend
@@ -95,7 +96,11 @@ def relative_displacement(
 
 
 def local_relative_displacement(
-    system: BlockSystem, q: FloatArray, R: FloatArray, use_numba: bool | None = None
+    system: BlockSystem,
+    q: FloatArray,
+    R: FloatArray,
+    use_numba: bool | None = None,
+    pool: ArrayPool | None = None,
 ) -> FloatArray:
     """δ at every contact point in its face frame, ``to_local(relative_displacement(q))``.
 
@@ -109,6 +114,8 @@ def local_relative_displacement(
         One loop in numba (None: when available), the same bits as the two
         steps, without the (Q, 3) global δ between them (every Newton trial
         takes this); False: the two steps.
+    pool : ArrayPool, optional
+        Where the numba loop takes its output from (:mod:`ffdem.laws.pool`).
 
     Returns
     -------
@@ -118,10 +125,12 @@ def local_relative_displacement(
     if nk is not None:
         c = system.contacts
         loc = system.local
-        return nk.local_relative_displacement(
+        out = empty(pool, (len(c.qp_face), 3))
+        nk.local_relative_displacement(
             c.pairs, c.qp_face, loc.contact_qp, loc.centroids, np.ascontiguousarray(q, float),
-            np.ascontiguousarray(R, float),
+            np.ascontiguousarray(R, float), out,
         )  # fmt: skip
+        return out
     return to_local(system, relative_displacement(system, q, use_numba=False), R, use_numba=False)
 
 

@@ -45,6 +45,7 @@ from ..assembly.pattern import stiffness_pattern
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray, IntArray
 from ..laws.constitutive import History, PointLaw, evaluate, to_global, to_local
+from ..laws.pool import ArrayPool
 from .base import RIGID_DOFS, BlockKind
 from .constant_strain import ConstantStrain
 from .rigid import Rigid
@@ -224,15 +225,22 @@ class DofLayout:
         return np.einsum("qij,qj->qi", D[system.contacts.qp_face], delta)
 
     def joint_response(
-        self, system: BlockSystem, law: PointLaw, q: FloatArray, history: History, R: FloatArray
+        self,
+        system: BlockSystem,
+        law: PointLaw,
+        q: FloatArray,
+        history: History,
+        R: FloatArray,
+        pool: ArrayPool | None = None,
     ) -> JointResponse:
         """The joints' response to block DOFs q (N, nd) from a committed ``history``.
 
-        The rigid layout is :func:`ffdem.assembly.joints.joint_response`; other
-        layouts take δ from their kinematics and add the blocks' own force.
+        The rigid layout is :func:`ffdem.assembly.joints.joint_response` (its
+        point-sized arrays from ``pool``, :mod:`ffdem.laws.pool`); other layouts
+        take δ from their kinematics and add the blocks' own force.
         """
         if self.rigid:
-            return joint_response(system, law, q, history, R)
+            return joint_response(system, law, q, history, R, pool)
         delta = to_local(system, self.relative_displacement(system, q), R)
         local = evaluate(law, delta, history)
         return JointResponse(

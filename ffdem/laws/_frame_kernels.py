@@ -18,8 +18,15 @@ from numba import njit
 @njit(cache=True, nogil=True, boundscheck=False)
 def rotate(R, face, v, transpose):
     """``R_f v`` (or ``R_fᵀ v`` with ``transpose``) per point, f = face[p]."""
+    out = np.empty((v.shape[0], 3))
+    rotate_into(R, face, v, transpose, out)
+    return out
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def rotate_into(R, face, v, transpose, out):
+    """:func:`rotate` written into ``out`` (n, 3), which must not be ``v``."""
     n = v.shape[0]
-    out = np.empty((n, 3))
     for p in range(n):
         f = face[p]
         for i in range(3):
@@ -27,7 +34,6 @@ def rotate(R, face, v, transpose):
             for j in range(3):
                 s += (R[f, j, i] if transpose else R[f, i, j]) * v[p, j]
             out[p, i] = s
-    return out
 
 
 @njit(cache=True, nogil=True, boundscheck=False)

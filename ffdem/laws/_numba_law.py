@@ -26,28 +26,28 @@ _STICK, _SLIP, _OPEN = 0, 1, 2
 @njit(cache=True, nogil=True, boundscheck=False)
 def return_mapping(
     kn, ks, tan_phi, tan_psi, cohesion, tensile, res_c, res_t, shear_lim, tension_lim,
-    delta, plastic, failed,
+    delta, plastic, failed, traction, new_plastic, new_failed, state, opening,
 ):  # fmt: skip
-    """Traction (Q, 3), the points that slide or open (k,) and their tangents (k, 3, 3),
-    plastic (Q, 3), failed, state, opening (Q,).
+    """Fill traction (Q, 3), new_plastic (Q, 3), new_failed, state, opening (Q,) (every
+    entry written); return the points that slide or open (k,) and their tangents (k, 3, 3).
 
-    A sticking point's tangent is ``diag(k_n, k_s, k_s)`` and is not written: the
-    (Q, 3, 3) array of every point was the largest output (the law is bound by
-    memory traffic, and each evaluation wrote it to fresh pages).
+    The outputs are the caller's (fresh arrays of this size cost page faults:
+    :mod:`ffdem.laws.pool`). A sticking point's tangent is ``diag(k_n, k_s, k_s)``
+    and is not written: the (Q, 3, 3) array of every point was the largest output
+    (the law is bound by memory traffic).
     """
     q = delta.shape[0]
-    traction = np.empty((q, 3))
     # Filled from the front, one row per inelastic point: only the pages written
     # are touched; the k rows are copied out at the end.
     tangent = np.empty((q, 3, 3))
     points = np.empty(q, dtype=np.int64)
     k = 0
-    new_plastic = plastic.copy()
-    new_failed = np.empty(q, dtype=np.bool_)
-    state = np.zeros(q, dtype=np.int64)
-    opening = np.zeros(q)
     for p in range(q):
         knp, ksp, tphi, tpsi = kn[p], ks[p], tan_phi[p], tan_psi[p]
+        for i in range(3):
+            new_plastic[p, i] = plastic[p, i]
+        state[p] = _STICK
+        opening[p] = 0.0
         c = res_c[p] if failed[p] else cohesion[p]
         T = res_t[p] if failed[p] else tensile[p]
         sn_tr = knp * (delta[p, 0] - plastic[p, 0])
@@ -112,7 +112,7 @@ def return_mapping(
             traction[p, 0] = sn_tr
             traction[p, 1] = ts0
             traction[p, 2] = ts1
-    return traction, points[:k].copy(), tangent[:k].copy(), new_plastic, new_failed, state, opening
+    return points[:k].copy(), tangent[:k].copy()
 
 
 @njit(cache=True, nogil=True, boundscheck=False, inline="always")

@@ -54,6 +54,7 @@ import numpy as np
 from ..geometry import BlockSystem
 from ..geometry.faces import FloatArray
 from .joint_laws import Elastic, JointLaw, MohrCoulomb, NoTension
+from .pool import ArrayPool, empty
 
 #: Point states reported by :func:`evaluate`.
 STICK, SLIP, OPEN = 0, 1, 2
@@ -250,7 +251,11 @@ def point_laws(laws: list[JointLaw], law_index: np.ndarray, system: BlockSystem)
 
 
 def evaluate(
-    law: PointLaw, delta: FloatArray, history: History, use_numba: bool | None = None
+    law: PointLaw,
+    delta: FloatArray,
+    history: History,
+    use_numba: bool | None = None,
+    pool: ArrayPool | None = None,
 ) -> Response:
     """Tractions, consistent tangent and new history at every point.
 
@@ -264,6 +269,9 @@ def evaluate(
     use_numba : bool or None
         One loop over the points in numba (:mod:`._numba_law`; None: when
         available) or, with False, these numpy expressions, its reference.
+    pool : ArrayPool, optional
+        Where the numba loop takes its (Q,)- and (Q, 3)-sized outputs from
+        (:mod:`.pool`: arrays no one holds any more, instead of fresh pages).
 
     Returns
     -------
@@ -271,7 +279,7 @@ def evaluate(
     """
     nl = _law_kernel() if use_numba is not False else None
     if nl is not None:
-        return _evaluate_numba(nl, law, delta, history)
+        return _evaluate_numba(nl, law, delta, history, pool)
     q = len(delta)
     kn, ks = law.kn, law.ks
     g = history.plastic
@@ -361,7 +369,9 @@ def evaluate(
     )
 
 
-def _evaluate_numba(nl: Any, law: PointLaw, delta: FloatArray, history: History) -> Response:
+def _evaluate_numba(
+    nl: Any, law: PointLaw, delta: FloatArray, history: History, pool: ArrayPool | None = None
+) -> Response:
     """:func:`evaluate` by the numba twin of its return mapping.
 
     The kernel writes the tangents of the sliding and open points only; the
@@ -369,11 +379,15 @@ def _evaluate_numba(nl: Any, law: PointLaw, delta: FloatArray, history: History)
     """
     f = np.ascontiguousarray
     kn, ks = f(law.kn, float), f(law.ks, float)
-    traction, points, tangents, plastic, failed, state, opening = nl.return_mapping(
+    q = len(kn)
+    traction, plastic = empty(pool, (q, 3)), empty(pool, (q, 3))
+    failed, state, opening = empty(pool, (q,), bool), empty(pool, (q,), np.int64), empty(pool, (q,))
+    points, tangents = nl.return_mapping(
         kn, ks, f(law.tan_phi, float), f(law.tan_psi, float),
         f(law.cohesion, float), f(law.tensile, float), f(law.res_cohesion, float),
         f(law.res_tensile, float), f(law.shear_limited, bool), f(law.tension_limited, bool),
         f(delta, float), f(history.plastic, float), f(history.failed, bool),
+        traction, plastic, failed, state, opening,
     )  # fmt: skip
     return _InelasticTangents(
         traction,
@@ -493,12 +507,19 @@ def to_global(
     vectors: FloatArray,
     R: FloatArray | None = None,
     use_numba: bool | None = None,
+    pool: ArrayPool | None = None,
 ) -> FloatArray:
-    """Point vectors (Q, 3) from each point's face frame to the global frame (:func:`to_local`)."""
+    """Point vectors (Q, 3) from each point's face frame to the global frame (:func:`to_local`).
+
+    ``pool``: where the numba loop takes its output from (:mod:`.pool`).
+    """
     R = face_rotations(system) if R is None else R
     fk = _frame_kernels() if use_numba is not False else None
     if fk is not None:
-        return fk.rotate(R, system.contacts.qp_face, np.ascontiguousarray(vectors, float), True)
+        v = np.ascontiguousarray(vectors, float)
+        out = empty(pool, v.shape)
+        fk.rotate_into(R, system.contacts.qp_face, v, True, out)
+        return out
     return np.einsum("qji,qj->qi", R[system.contacts.qp_face], vectors)
 
 
