@@ -95,8 +95,8 @@ def _inelastic_contacts(
 ) -> tuple[IntArray, FloatArray]:
     """Contacts with a slipping or open point and their point-integrated 12 × 12 tangents."""
     c = system.contacts
-    inelastic = np.bincount(c.qp_face, response.state != 0, c.n_contacts) > 0
-    idx = np.flatnonzero(inelastic)
+    # The contacts of the points that do not stick (few): no pass over every contact.
+    idx = np.unique(c.qp_face[np.flatnonzero(response.state)])
     if not len(idx):
         return idx, np.zeros((0, 12, 12))
     # Only the points of these contacts are read: rotate just those (a Newton

@@ -261,6 +261,7 @@ def right_gmres(
     restart: int,
     maxiter: int,
     r0: np.ndarray | None = None,
+    residual_out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, float]:
     """Restarted right-preconditioned (flexible) GMRES on ``A x = b``.
 
@@ -282,6 +283,9 @@ def right_gmres(
         Krylov vectors per cycle; total iterations.
     r0 : (n,) float, optional
         ``b − A x₀`` where the caller has it already (one product fewer).
+    residual_out : (n,) float, optional
+        Receives ``b − A x`` of the returned x (the true residual of the last
+        restart, or r0 where no iteration ran), for a caller that needs ``A x``.
 
     Returns
     -------
@@ -350,6 +354,8 @@ def right_gmres(
             break
         x, r, beta = x_new, r_new, beta_new
     res = beta if np.all(np.isfinite(x)) else np.inf
+    if residual_out is not None:
+        residual_out[:] = r
     return x, its, res
 
 
@@ -473,9 +479,10 @@ class AMGTangent(LinearSolver):
         space = getattr(self.elastic, "space", None)
         x0, res0 = self._guess(space, b)
         r0 = normb if res0 is None else float(np.linalg.norm(res0))
+        r_end = np.empty_like(b)
         with np.errstate(all="ignore"):
             x, its, res = right_gmres(K, b, self._preconditioner(), x0, rtol, self.restart,
-                                      self.maxiter, r0=res0)  # fmt: skip
+                                      self.maxiter, r0=res0, residual_out=r_end)  # fmt: skip
         res /= normb
         self.info.update(iterations=its, residual=res, rtol=rtol)
         if not res <= rtol:
@@ -485,7 +492,9 @@ class AMGTangent(LinearSolver):
             )
         self._watch(its, r0 / normb, res)
         if space is not None:
-            space.add(x)
+            # K_e x for the space without a product: K_t x = b − r, less (K_t − K_e) x.
+            Kx = None if self._dK is None else (b - r_end) - self._dK @ x
+            space.add(x, Kx)
         return np.asarray(x)
 
     def _guess(

@@ -42,16 +42,18 @@ class SolutionSpace:
         V = np.column_stack(self.V)
         return np.asarray(V @ (V.T @ b))
 
-    def add(self, x: np.ndarray) -> None:
+    def add(self, x: np.ndarray, Kx: np.ndarray | None = None) -> None:
         """K-orthogonalise ``x`` against the basis (twice, for round-off) and keep it.
 
-        One product with K: since ``wᵀ K v = (K w)ᵀ v``, the coefficients come
-        from the stored ``K w`` and ``K v`` is updated along with v.
+        One product with K, none where the caller gives ``Kx`` = K x (a Newton
+        tangent solve has it from its final residual): since ``wᵀ K v = (K w)ᵀ
+        v``, the coefficients come from the stored ``K w`` and ``K v`` is updated
+        along with v.
         """
         if self.size < 1 or not np.all(np.isfinite(x)):
             return
         v = np.array(x, dtype=float)
-        Kv = np.asarray(self.K @ v)
+        Kv = np.asarray(self.K @ v) if Kx is None else np.array(Kx, dtype=float)
         norm0 = np.sqrt(max(float(v @ Kv), 0.0))
         if norm0 == 0.0:
             return
