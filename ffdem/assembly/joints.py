@@ -106,11 +106,9 @@ def _inelastic_contacts(
     np.cumsum(n_pts[:-1], out=start[1:])
     pts = np.repeat(c.qp_offsets[idx] - start, n_pts) + np.arange(int(n_pts.sum()))
     Rq = R[c.qp_face[pts]]
-    # Only the rows `pts` are written and read: the untouched pages of C cost nothing,
-    # and the law's response forms just these points' tangents (Response.tangent_at).
-    C = np.empty((len(response.traction), 3, 3))
-    C[pts] = np.swapaxes(Rq, 1, 2) @ response.tangent_at(pts) @ Rq
-    return idx, contact_stiffness_points(system, C, idx)
+    # These points' tangents only (Response.tangent_at), in the order of the contacts.
+    C = np.swapaxes(Rq, 1, 2) @ response.tangent_at(pts) @ Rq
+    return idx, contact_stiffness_points(system, C, idx, compact=True)
 
 
 def elastic_face_D(system: BlockSystem, law: PointLaw) -> FloatArray:

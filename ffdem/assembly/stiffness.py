@@ -92,7 +92,10 @@ def contact_stiffness(
 
 
 def contact_stiffness_points(
-    system: BlockSystem, D_points: FloatArray, contacts: IntArray | None = None
+    system: BlockSystem,
+    D_points: FloatArray,
+    contacts: IntArray | None = None,
+    compact: bool = False,
 ) -> FloatArray:
     """12 × 12 contact stiffnesses by quadrature with a spring matrix per point.
 
@@ -102,6 +105,9 @@ def contact_stiffness_points(
         Spring (tangent) matrix at each contact quadrature point; need not be symmetric.
     contacts : (k,) int, optional
         Only these contacts (ascending); default all.
+    compact : bool
+        ``D_points`` holds only the points of ``contacts``, contact after
+        contact (no (Q, 3, 3) array for a few contacts).
 
     Returns
     -------
@@ -113,6 +119,7 @@ def contact_stiffness_points(
     counts = np.diff(c.qp_offsets)
     per_face = int(counts.max(initial=1))
     step = max(1, _CHUNK // per_face)
+    done = 0  # points of the faces before this chunk (the compact rows)
     for f0 in range(0, len(faces), step):
         sel = faces[f0 : f0 + step]
         n_pts = counts[sel]
@@ -120,7 +127,9 @@ def contact_stiffness_points(
         np.cumsum(n_pts[:-1], out=local_start[1:])
         pts = np.repeat(c.qp_offsets[sel] - local_start, n_pts) + np.arange(n_pts.sum())
         B = point_B(system, points=pts)
-        wDB = c.qp_weights[pts, None, None] * (D_points[pts] @ B)
+        D = D_points[done : done + len(pts)] if compact else D_points[pts]
+        done += len(pts)
+        wDB = c.qp_weights[pts, None, None] * (D @ B)
         contrib = np.swapaxes(B, 1, 2) @ wDB
         out[f0 : f0 + len(sel)] = np.add.reduceat(contrib, local_start, axis=0)
     return out

@@ -175,7 +175,8 @@ def test_numba_and_numpy_paths_agree(kind: str, rng: np.random.Generator) -> Non
 
 @pytest.mark.parametrize("use_numba", BACKENDS)
 def test_override_replaces_contacts(use_numba: bool, rng: np.random.Generator) -> None:
-    """override=(idx, K_idx) equals the dense path with K[idx] replaced (nonsymmetric K_idx)."""
+    """override=(idx, K_idx) equals the dense path with K[idx] replaced (nonsymmetric K_idx);
+    K_idx from the compact spring matrices of those contacts' points is the same."""
     s = _lean_system("mixed")
     p = stiffness_pattern(s)
     m = s.contacts.n_contacts
@@ -183,6 +184,10 @@ def test_override_replaces_contacts(use_numba: bool, rng: np.random.Generator) -
     idx = np.array([0, 3, m - 1])
     Dp = rng.normal(size=(len(s.contacts.qp_weights), 3, 3)) * 1e8  # nonsymmetric tangents
     K_idx = contact_stiffness_points(s, Dp, idx)
+    # The same from the compact spring matrices of these contacts' points only.
+    off = s.contacts.qp_offsets
+    pts = np.concatenate([np.arange(off[i], off[i + 1]) for i in idx])
+    np.testing.assert_array_equal(contact_stiffness_points(s, Dp[pts], idx, compact=True), K_idx)
     K_all = contact_stiffness(s, D)
     K_all[idx] = K_idx
     dense = p.fill(K_all, use_numba=False)
