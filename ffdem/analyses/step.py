@@ -80,6 +80,12 @@ class _Problem:
     #: Why the limit-analysis bound on the collapse cannot be used with this
     #: problem (None: it can; :mod:`.collapse_bound`).
     bound_why: str | None = None
+    # Defaults for a subclass that sets its own attributes (the distributed problem):
+    # no pool (fresh arrays), no kept tangent buffer, no kept internal forces.
+    _pool: ArrayPool | None = None
+    _buffer: np.ndarray | None = None
+    _touched: np.ndarray = np.zeros(0, dtype=np.int64)
+    _forces: list[tuple[weakref.ref[Any], np.ndarray]] = []  # replaced, never appended to
 
     def __init__(self, setup: Setup) -> None:
         model = setup.model
@@ -123,11 +129,11 @@ class _Problem:
         self._slot_map: np.ndarray | None = None
         # The values of the latest tangent (:meth:`_updated`) and the reduced blocks
         # in which they differ from K_e's.
-        self._buffer: np.ndarray | None = None
+        self._buffer = None
         self._touched = np.zeros(0, dtype=np.int64)
         # (response, its F_int) of the latest responses (:meth:`_internal_force`).
-        self._forces: list[tuple[weakref.ref[Any], np.ndarray]] = []
-        #: The point-sized arrays of the joints' responses, reused once dropped.
+        self._forces = []
+        # The point-sized arrays of the joints' responses, reused once dropped.
         self._pool = ArrayPool()
         #: Non-associative joints (``non_associative="auto"``): the last step needed
         #: the frozen-bound sequence, so the next one starts with it.

@@ -51,6 +51,7 @@ from ...assembly import stiffness_pattern
 from ...assembly.constraints import kind_mean
 from ...errors import InputError, SolverError
 from ...laws.constitutive import face_rotations
+from ...laws.pool import ArrayPool
 from ...model import Model
 from ...parallel.distributed import DistributedBlockSystem
 from ...solvers.base import LinearSolver
@@ -116,6 +117,7 @@ class DistributedProblem(_Problem):
         self.K_e = None
         self._D = None
         self._slot_map = None
+        self._pool = ArrayPool()  # this rank's point-sized arrays, reused (laws/pool.py)
         self.F = loads.ravel()
         self.q = pres.ravel()
         self.F0 = np.zeros_like(self.F)
