@@ -262,6 +262,7 @@ def right_gmres(
     maxiter: int,
     r0: np.ndarray | None = None,
     residual_out: np.ndarray | None = None,
+    workspace: GMRESWorkspace | None = None,
 ) -> tuple[np.ndarray, int, float]:
     """Restarted right-preconditioned (flexible) GMRES on ``A x = b``.
 
@@ -286,6 +287,9 @@ def right_gmres(
     residual_out : (n,) float, optional
         Receives ``b − A x`` of the returned x (the true residual of the last
         restart, or r0 where no iteration ran), for a caller that needs ``A x``.
+    workspace : GMRESWorkspace, optional
+        Where the Krylov vectors are kept, across calls (a fresh (restart + 1, n)
+        pair of arrays per call faults in new pages for every vector it uses).
 
     Returns
     -------
@@ -308,8 +312,7 @@ def right_gmres(
     its = 0
     while beta > target and its < maxiter and np.isfinite(beta):
         m = min(restart, maxiter - its)
-        V = np.empty((m + 1, n))
-        Z = np.empty((m, n))
+        V, Z = (workspace or GMRESWorkspace()).take(m, n)
         H = np.zeros((m + 1, m))
         cs, sn = np.zeros(m), np.zeros(m)
         g = np.zeros(m + 1)
@@ -357,6 +360,24 @@ def right_gmres(
     if residual_out is not None:
         residual_out[:] = r
     return x, its, res
+
+
+class GMRESWorkspace:
+    """The Krylov vectors V (m + 1, n) and Z (m, n) of :func:`right_gmres`, kept.
+
+    Every entry :func:`right_gmres` reads it writes first, so the arrays are
+    handed over as they are; they grow to the largest (m, n) asked for.
+    """
+
+    def __init__(self) -> None:
+        self._V = np.empty((0, 0))
+        self._Z = np.empty((0, 0))
+
+    def take(self, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Views (m + 1, n) and (m, n) of the kept arrays."""
+        if self._V.shape[0] < m + 1 or self._V.shape[1] != n:
+            self._V, self._Z = np.empty((m + 1, n)), np.empty((m, n))
+        return self._V[: m + 1], self._Z[:m]
 
 
 #: A tangent solve whose GMRES iterations per decade of residual exceed this
@@ -419,6 +440,7 @@ class AMGTangent(LinearSolver):
         self._rebuild = False
         self._patch: LocalPatch | None = None
         self._dK: sp.csr_matrix | None = None  # K_t − K_e on the blocks that differ
+        self._work = GMRESWorkspace()  # the Krylov vectors, kept across solves
         self.info = {"rebuilds": 0, "iterations": 0, "patch_blocks": 0}
 
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
@@ -482,7 +504,8 @@ class AMGTangent(LinearSolver):
         r_end = np.empty_like(b)
         with np.errstate(all="ignore"):
             x, its, res = right_gmres(K, b, self._preconditioner(), x0, rtol, self.restart,
-                                      self.maxiter, r0=res0, residual_out=r_end)  # fmt: skip
+                                      self.maxiter, r0=res0, residual_out=r_end,
+                                      workspace=self._work)  # fmt: skip
         res /= normb
         self.info.update(iterations=its, residual=res, rtol=rtol)
         if not res <= rtol:
@@ -541,6 +564,7 @@ class AMGTangent(LinearSolver):
 __all__ = [
     "ETA_MAX",
     "AMGTangent",
+    "GMRESWorkspace",
     "LocalPatch",
     "SolutionSpace",
     "forcing_term",
