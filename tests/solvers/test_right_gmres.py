@@ -63,3 +63,22 @@ def test_right_gmres_stops_at_once_on_an_exact_guess_and_never_ends_worse_than_i
     assert np.all(np.isfinite(x))
     assert res == pytest.approx(np.linalg.norm(b1 - S @ x), rel=1e-9)
     assert res <= np.linalg.norm(b1) and its < 100
+
+
+def test_kept_workspace_and_final_residual_change_nothing() -> None:
+    """A GMRESWorkspace kept across solves (the AMG tangent's) holds vectors of earlier
+    solves, which right_gmres must overwrite before reading: two different systems solved
+    one after the other through one workspace (a larger restart first, then a smaller one)
+    must give the bits of solves with fresh arrays; and ``residual_out`` must be the true
+    residual ``b − A x`` of the answer (the recycled space takes ``A x`` from it)."""
+    from ffdem.solvers.krylov import GMRESWorkspace
+
+    work = GMRESWorkspace()
+    for seed, restart in ((3, 20), (5, 7), (3, 20)):
+        A, b, M = _system(seed=seed)
+        fresh = right_gmres(A, b, M, None, 1e-10, restart, 400)
+        r = np.empty_like(b)
+        kept = right_gmres(A, b, M, None, 1e-10, restart, 400, residual_out=r, workspace=work)
+        np.testing.assert_array_equal(kept[0], fresh[0])
+        assert kept[1:] == fresh[1:]
+        assert np.abs(r - (b - A @ kept[0])).max() <= 1e-12 * np.linalg.norm(b)
