@@ -20,13 +20,16 @@ V-cycle), ``AMGSolver.factorize`` (one AMG set-up) and
 Run ``python -m experiments.newton_counts --n 25`` (or 35); ``--cpu`` adds the
 CPU time (``time.process_time``) of each solve and the ratio of the Newton
 solve's to the elastic AMG solve's (the issue's ``time_ratio_amg`` without the
-load of other processes; set ``OPENBLAS_NUM_THREADS=1``).
+load of other processes; set ``OPENBLAS_NUM_THREADS=1``), and each solve's
+system time and minor page faults (``getrusage``: fresh memory, zeroed by the
+kernel on first touch, was a large part of the Newton solve's CPU time).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -123,10 +126,21 @@ def counts(n: int = 25, cpu: bool = False) -> dict[str, Any]:
         def counted_solve(*args: Any, **kwargs: Any) -> Any:
             start = dict(count)
             t = time.process_time()
+            r0 = resource.getrusage(resource.RUSAGE_SELF)
             try:
                 return solve(*args, **kwargs)
             finally:
-                spent = {"cpu_s": round(time.process_time() - t, 3)} if cpu else {}
+                r1 = resource.getrusage(resource.RUSAGE_SELF)
+                spent = (
+                    {
+                        "cpu_s": round(time.process_time() - t, 3),
+                        # of which in the kernel, mostly zeroing fresh pages
+                        "sys_s": round(r1.ru_stime - r0.ru_stime, 3),
+                        "minor_faults": r1.ru_minflt - r0.ru_minflt,
+                    }
+                    if cpu
+                    else {}
+                )
                 per_solve.append({**{k: count[k] - start[k] for k in count}, **spent})
 
         nonlinear.ffdem.solve = counted_solve
