@@ -13,6 +13,7 @@ both run steps through here, so neither imports the other's internals.
 from __future__ import annotations
 
 import logging
+import weakref
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,9 @@ from ..assembly.constraints import identity_rows
 from ..assembly.joints import JointResponse, elastic_face_D, tangent_stiffness, tangent_update
 from ..laws.bolt_law import AXIAL_YIELD
 from ..laws.constitutive import OPEN, SLIP, History, face_rotations, tangent_to_global
+from ..laws.pool import ArrayPool
 from ..solvers.base import LinearSolver
+from ..solvers.krylov import mark_changed
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
 from .bolts import bolting_of
@@ -72,6 +75,8 @@ CYCLE_SPREAD = 2.0
 #: the hard set's ψ = 0 slope, such iterates stayed there (0.9–1.0) to ``maxiter``.
 RUNAWAY_RATIO = 0.5
 RUNAWAY_ITERATIONS = 4
+#: Internal forces kept by :meth:`_Problem.residual` (the latest responses').
+FORCES_KEPT = 3
 
 
 @dataclass
@@ -104,6 +109,12 @@ class _Problem:
     #: Why the limit-analysis bound on the collapse cannot be used with this
     #: problem (None: it can; :mod:`.collapse_bound`).
     bound_why: str | None = None
+    # Defaults for a subclass that sets its own attributes (the distributed problem):
+    # no pool (fresh arrays), no kept tangent buffer, no kept internal forces.
+    _pool: ArrayPool | None = None
+    _buffer: np.ndarray | None = None
+    _touched: np.ndarray = np.zeros(0, dtype=np.int64)
+    _forces: list[tuple[weakref.ref[Any], np.ndarray]] = []  # replaced, never appended to
 
     def __init__(self, setup: Setup) -> None:
         model = setup.model
@@ -145,6 +156,14 @@ class _Problem:
         #: tangents are formed from it (:meth:`_updated`); None: assembled in full.
         self.K_e: sp.bsr_matrix | None = None
         self._slot_map: np.ndarray | None = None
+        # The values of the latest tangent (:meth:`_updated`) and the reduced blocks
+        # in which they differ from K_e's.
+        self._buffer = None
+        self._touched = np.zeros(0, dtype=np.int64)
+        # (response, its F_int) of the latest responses (:meth:`_internal_force`).
+        self._forces = []
+        # The point-sized arrays of the joints' responses, reused once dropped.
+        self._pool = ArrayPool()
         #: Non-associative joints (``non_associative="auto"``): the last step needed
         #: the frozen-bound sequence, so the next one starts with it.
         self.prefer_frozen = False
@@ -237,7 +256,7 @@ class _Problem:
 
     def respond(self, dofs: np.ndarray, history: History) -> JointResponse:
         q = dofs.reshape(-1, self.nd)
-        resp = self.layout.joint_response(self.system, self.law, q, history, self.R)
+        resp = self.layout.joint_response(self.system, self.law, q, history, self.R, self._pool)
         return resp if self.bolts is None else self.bolts.respond(resp, q, history)
 
     def relative(self, dofs: np.ndarray) -> np.ndarray:
@@ -252,15 +271,29 @@ class _Problem:
         return 0.5 * float(np.sum(q * self.layout.block_force(self.system, q)))
 
     def residual(self, lam: float, resp: JointResponse) -> tuple[np.ndarray, float]:
-        """Free residual (rows of the reduced system) and its force reference."""
-        f_int = self.layout.internal_force(self.system, resp).ravel()
-        if self.bolts is not None:
-            f_int = f_int + self.bolts.internal_force(resp).ravel()
+        """Free residual (rows of the reduced system) and its force reference.
+
+        The internal force of the last few responses is kept (a load step's plain
+        start takes the converged response's again, at the new load factor).
+        """
+        f_int = self._internal_force(resp)
         f_ext = self.loads(lam)
         r = (f_ext - f_int)[self.rows]
         r[~self.keep] = 0.0
         ref = max(float(np.linalg.norm(f_ext)), float(np.linalg.norm(f_int)), 1e-300)
         return r, ref
+
+    def _internal_force(self, resp: JointResponse) -> np.ndarray:
+        """F_int (nd N,) of ``resp``, the joints' and bolts', from the kept ones where known."""
+        for ref, f in self._forces:
+            if ref() is resp:
+                return f
+        f_int = self.layout.internal_force(self.system, resp).ravel()
+        if self.bolts is not None:
+            f_int = f_int + self.bolts.internal_force(resp).ravel()
+        f_int.flags.writeable = False  # shared by the calls that find it here
+        self._forces = [*self._forces[-(FORCES_KEPT - 1) :], (weakref.ref(resp), f_int)]
+        return f_int
 
     def tangent(
         self, resp: JointResponse, mu: float = 0.0, regularise: float = 0.0
@@ -282,16 +315,15 @@ class _Problem:
         converged state does not depend on these choices.
         """
         local = resp.local
-        k = np.stack([self.law.kn, self.law.ks, self.law.ks], axis=1)
         diag = (slice(None), [0, 1, 2], [0, 1, 2])
         if regularise > 0.0:
             C = local.tangent.copy()
-            C[diag] += regularise * k
+            C[diag] += regularise * self._springs()
             local = replace(local, tangent=C)
         elif mu > 0.0 and np.any(local.state == OPEN):
             o = local.state == OPEN
             D = np.zeros((int(o.sum()), 3, 3))
-            D[diag] = mu * k[o]
+            D[diag] = mu * self._springs()[o]
             C = local.tangent.copy()
             C[o] = D
             local = replace(local, tangent=C)
@@ -306,6 +338,10 @@ class _Problem:
             return self._updated(idx, dK, self._bolt_change(resp, regularise))
         K = tangent_stiffness(self.system, self.law, local, self.R, D=self._D)
         return self.red.matrix(self._bolted(K, resp, regularise))
+
+    def _springs(self) -> np.ndarray:
+        """(Q, 3) elastic springs ``(k_n, k_s, k_s)`` of every point, Pa/m."""
+        return np.stack([self.law.kn, self.law.ks, self.law.ks], axis=1)
 
     def with_bolts(self, K: sp.bsr_matrix) -> sp.bsr_matrix:
         """An elastic K (the system's or this problem's pattern) with the bolts' elastic
@@ -338,9 +374,22 @@ class _Problem:
         contacts' blocks are K_e's, and the rows and columns of constrained DOFs
         are made identity rows again, as ``red.matrix`` does. Assembling every
         contact again cost about a V-cycle per tangent on the seed cube at 35³.
+
+        The values live in one buffer kept across tangents: the blocks the last
+        tangent changed are put back to K_e's and this one's are added, instead of
+        copying K_e whole (86 MB at 35³, to fresh pages at every tangent). So the
+        matrix returned is valid until the next call; every caller uses it (solves,
+        factors, copies it) before asking for another tangent. The blocks changed
+        are recorded on it (:func:`~ffdem.solvers.krylov.mark_changed`), so the AMG
+        tangent compares only those with K_e.
         """
         assert self.K_e is not None
-        data = self.K_e.data.copy()
+        base = self.K_e.data
+        if self._buffer is None:
+            self._buffer = base.copy()
+        data = self._buffer
+        data[self._touched] = base[self._touched]  # the last tangent's blocks back to K_e's
+        self._touched = np.zeros(0, dtype=np.int64)
         slots = self.pattern.slots[idx]
         if extra is not None:
             slots, dK = np.concatenate([slots, extra[0]]), np.concatenate([dK, extra[1]])
@@ -349,15 +398,19 @@ class _Problem:
             if self._slot_map is None:  # full-pattern block → reduced block (−1: dropped)
                 self._slot_map = np.full(self.pattern.nnzb, -1, dtype=np.int64)
                 self._slot_map[red.take] = np.arange(len(red.take))
+            touched = []
             for x in range(2):
                 for y in range(2):
                     at = self._slot_map[slots[:, 2 * x + y]]
                     ok = at >= 0
                     np.add.at(data, at[ok], dK[ok, 6 * x : 6 * x + 6, 6 * y : 6 * y + 6])
+                    touched.append(at[ok])
+            self._touched = np.unique(np.concatenate(touched))
             if not red.keep.all():  # constrained DOFs: identity rows, as red.matrix makes
+                # (idempotent on the blocks left as K_e's, which has them already)
                 data = identity_rows(data, red.indptr, red.indices, red.diag, red.keep,
                                      overwrite=True)  # fmt: skip
-        return self.red.with_data(data)
+        return mark_changed(self.red.with_data(data), self.K_e, self._touched)
 
     def detached(self, resp: JointResponse) -> np.ndarray:
         """Blocks of groups held by no closed point, no bolt below its axial capacity and no

@@ -21,9 +21,9 @@ from ..laws.constitutive import (
     evaluate,
     face_rotations,
     to_global,
-    to_local,
 )
-from .kinematics import face_frame_D, relative_displacement
+from ..laws.pool import ArrayPool
+from .kinematics import face_frame_D, local_relative_displacement
 from .pattern import stiffness_pattern
 from .stiffness import contact_stiffness, contact_stiffness_points
 
@@ -55,12 +55,17 @@ def joint_response(
     dofs: FloatArray,
     history: History,
     R: FloatArray | None = None,
+    pool: ArrayPool | None = None,
 ) -> JointResponse:
-    """Evaluate the joints for block DOFs ``dofs`` (N, 6) from a committed ``history``."""
+    """Evaluate the joints for block DOFs ``dofs`` (N, 6) from a committed ``history``.
+
+    ``pool``: where the point-sized arrays come from (:mod:`ffdem.laws.pool`).
+    """
     R = face_rotations(system) if R is None else R
-    delta = to_local(system, relative_displacement(system, dofs), R)
-    resp = evaluate(law, delta, history)
-    return JointResponse(tau=to_global(system, resp.traction, R), local=resp)
+    delta = local_relative_displacement(system, dofs, R, pool=pool)
+    resp = evaluate(law, delta, history, pool=pool)
+    del delta  # back to the pool for the tractions
+    return JointResponse(tau=to_global(system, resp.traction, R, pool=pool), local=resp)
 
 
 def tangent_contact_stiffness(
@@ -90,8 +95,8 @@ def _inelastic_contacts(
 ) -> tuple[IntArray, FloatArray]:
     """Contacts with a slipping or open point and their point-integrated 12 × 12 tangents."""
     c = system.contacts
-    inelastic = np.bincount(c.qp_face, response.state != 0, c.n_contacts) > 0
-    idx = np.flatnonzero(inelastic)
+    # The contacts of the points that do not stick (few): no pass over every contact.
+    idx = np.unique(c.qp_face[np.flatnonzero(response.state)])
     if not len(idx):
         return idx, np.zeros((0, 12, 12))
     # Only the points of these contacts are read: rotate just those (a Newton
@@ -101,9 +106,9 @@ def _inelastic_contacts(
     np.cumsum(n_pts[:-1], out=start[1:])
     pts = np.repeat(c.qp_offsets[idx] - start, n_pts) + np.arange(int(n_pts.sum()))
     Rq = R[c.qp_face[pts]]
-    C = np.empty_like(response.tangent)
-    C[pts] = np.swapaxes(Rq, 1, 2) @ response.tangent[pts] @ Rq
-    return idx, contact_stiffness_points(system, C, idx)
+    # These points' tangents only (Response.tangent_at), in the order of the contacts.
+    C = np.swapaxes(Rq, 1, 2) @ response.tangent_at(pts) @ Rq
+    return idx, contact_stiffness_points(system, C, idx, compact=True)
 
 
 def elastic_face_D(system: BlockSystem, law: PointLaw) -> FloatArray:

@@ -189,15 +189,39 @@ class LocalPatch:
         return spla.LinearOperator(V.shape, matvec, dtype=float)
 
 
+#: Attribute of a BSR matrix that :func:`mark_changed` sets: (base, blocks).
+_CHANGED = "_ffdem_changed_blocks"
+
+
+def mark_changed(A: sp.bsr_matrix, base: sp.bsr_matrix, blocks: np.ndarray) -> sp.bsr_matrix:
+    """Record on ``A`` that it equals ``base`` (same pattern) but for the 6 × 6 blocks
+    ``blocks`` (int positions in ``A.data``); returns ``A``.
+
+    A Newton tangent formed from K_e (:meth:`ffdem.analyses.step._Problem._updated`)
+    changes the few blocks of its sliding and open contacts: :func:`differing_blocks`
+    then compares those alone with K_e instead of all of its values.
+    """
+    setattr(A, _CHANGED, (base, np.asarray(blocks, dtype=np.int64)))
+    return A
+
+
 def differing_blocks(A: sp.spmatrix, ref: Any) -> np.ndarray | None:
     """Which 6 × 6 blocks of ``A`` differ from those of ``ref`` (bool over ``A.data``).
 
     None when the two are not BSR matrices of 6 × 6 blocks on the same pattern.
+    Where ``A`` was marked as ``ref`` but for some blocks (:func:`mark_changed`),
+    only those are compared.
     """
     if not (sp.isspmatrix_bsr(A) and sp.isspmatrix_bsr(ref)) or A.blocksize != (6, 6):
         return None
     if ref.blocksize != (6, 6) or A.shape != ref.shape or A.data.shape != ref.data.shape:
         return None
+    changed = getattr(A, _CHANGED, None)
+    if changed is not None and changed[0] is ref:
+        blocks = changed[1]
+        differ = np.zeros(len(A.data), dtype=bool)
+        differ[blocks] = np.any(A.data[blocks] != ref.data[blocks], axis=(1, 2))
+        return differ
     if not (np.array_equal(A.indptr, ref.indptr) and np.array_equal(A.indices, ref.indices)):
         return None
     return np.asarray(np.any(A.data != ref.data, axis=(1, 2)))
@@ -237,6 +261,8 @@ def right_gmres(
     restart: int,
     maxiter: int,
     r0: np.ndarray | None = None,
+    residual_out: np.ndarray | None = None,
+    workspace: GMRESWorkspace | None = None,
 ) -> tuple[np.ndarray, int, float]:
     """Restarted right-preconditioned (flexible) GMRES on ``A x = b``.
 
@@ -258,6 +284,12 @@ def right_gmres(
         Krylov vectors per cycle; total iterations.
     r0 : (n,) float, optional
         ``b − A x₀`` where the caller has it already (one product fewer).
+    residual_out : (n,) float, optional
+        Receives ``b − A x`` of the returned x (the true residual of the last
+        restart, or r0 where no iteration ran), for a caller that needs ``A x``.
+    workspace : GMRESWorkspace, optional
+        Where the Krylov vectors are kept, across calls (a fresh (restart + 1, n)
+        pair of arrays per call faults in new pages for every vector it uses).
 
     Returns
     -------
@@ -280,8 +312,7 @@ def right_gmres(
     its = 0
     while beta > target and its < maxiter and np.isfinite(beta):
         m = min(restart, maxiter - its)
-        V = np.empty((m + 1, n))
-        Z = np.empty((m, n))
+        V, Z = (workspace or GMRESWorkspace()).take(m, n)
         H = np.zeros((m + 1, m))
         cs, sn = np.zeros(m), np.zeros(m)
         g = np.zeros(m + 1)
@@ -326,7 +357,27 @@ def right_gmres(
             break
         x, r, beta = x_new, r_new, beta_new
     res = beta if np.all(np.isfinite(x)) else np.inf
+    if residual_out is not None:
+        residual_out[:] = r
     return x, its, res
+
+
+class GMRESWorkspace:
+    """The Krylov vectors V (m + 1, n) and Z (m, n) of :func:`right_gmres`, kept.
+
+    Every entry :func:`right_gmres` reads it writes first, so the arrays are
+    handed over as they are; they grow to the largest (m, n) asked for.
+    """
+
+    def __init__(self) -> None:
+        self._V = np.empty((0, 0))
+        self._Z = np.empty((0, 0))
+
+    def take(self, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Views (m + 1, n) and (m, n) of the kept arrays."""
+        if self._V.shape[0] < m + 1 or self._V.shape[1] != n:
+            self._V, self._Z = np.empty((m + 1, n)), np.empty((m, n))
+        return self._V[: m + 1], self._Z[:m]
 
 
 #: A tangent solve whose GMRES iterations per decade of residual exceed this
@@ -389,6 +440,7 @@ class AMGTangent(LinearSolver):
         self._rebuild = False
         self._patch: LocalPatch | None = None
         self._dK: sp.csr_matrix | None = None  # K_t − K_e on the blocks that differ
+        self._work = GMRESWorkspace()  # the Krylov vectors, kept across solves
         self.info = {"rebuilds": 0, "iterations": 0, "patch_blocks": 0}
 
     def factorize(self, A: sp.spmatrix, near_nullspace: np.ndarray | None = None) -> None:
@@ -449,9 +501,11 @@ class AMGTangent(LinearSolver):
         space = getattr(self.elastic, "space", None)
         x0, res0 = self._guess(space, b)
         r0 = normb if res0 is None else float(np.linalg.norm(res0))
+        r_end = np.empty_like(b)
         with np.errstate(all="ignore"):
             x, its, res = right_gmres(K, b, self._preconditioner(), x0, rtol, self.restart,
-                                      self.maxiter, r0=res0)  # fmt: skip
+                                      self.maxiter, r0=res0, residual_out=r_end,
+                                      workspace=self._work)  # fmt: skip
         res /= normb
         self.info.update(iterations=its, residual=res, rtol=rtol)
         if not res <= rtol:
@@ -461,7 +515,9 @@ class AMGTangent(LinearSolver):
             )
         self._watch(its, r0 / normb, res)
         if space is not None:
-            space.add(x)
+            # K_e x for the space without a product: K_t x = b − r, less (K_t − K_e) x.
+            Kx = None if self._dK is None else (b - r_end) - self._dK @ x
+            space.add(x, Kx)
         return np.asarray(x)
 
     def _guess(
@@ -508,8 +564,10 @@ class AMGTangent(LinearSolver):
 __all__ = [
     "ETA_MAX",
     "AMGTangent",
+    "GMRESWorkspace",
     "LocalPatch",
     "SolutionSpace",
     "forcing_term",
+    "mark_changed",
     "right_gmres",
 ]
