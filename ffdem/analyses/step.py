@@ -33,6 +33,7 @@ from ..solvers.base import LinearSolver
 from ..solvers.krylov import mark_changed
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, potential
+from . import step_stops as stops
 from .bolts import bolting_of
 from .common import Setup, elastic_springs, point_law
 from .corrector import _Corrector, _StepFailed
@@ -46,35 +47,6 @@ log = logging.getLogger("ffdem.analyses.newton")  # one logger for the Newton so
 #: tangent (twice) to look for a collapse mechanism; above it only the step's
 #: own directions are tested (docs/nonlinear.md, "Known limits").
 MAX_CANDIDATE_DOFS = 60_000
-#: Iterations between tests of a step's own motion for a mechanism (associative
-#: problems): a step beyond a collapse otherwise runs its whole ``maxiter``
-#: before the certificate is tried. On the hard set's 92-block jointed slope
-#: (ψ = 0) the failed frozen-bound solves ran 30 iterations each with the force
-#: ratio at 0.9–1.0 from about the fifth (docs/nonlinear.md, "Bounded effort").
-UNBOUNDED_EVERY = 10
-#: Force ratio below which an iterate is taken to be converging and not tested.
-UNBOUNDED_FROM_RATIO = 1e-3
-#: Longest cycle of force ratios that ends a step: Newton's iterates on a
-#: nonsmooth residual can revisit the same sequence of contact states (measured:
-#: period 3 below the 92-block slope's collapse, ψ = φ, for 25 of the step's 30
-#: iterations; period 6 on the same slope with ψ = 0). A deterministic iteration
-#: that has repeated its last ``p`` ratios to :data:`CYCLE_RTOL` repeats them for ever.
-MAX_CYCLE = 6
-#: Relative agreement of two force ratios that counts as a repeat: the period-3
-#: cycle above repeated to 3e-8 (its linear solves are exact only to round-off).
-#: A period of one (the same ratio again) must repeat to :data:`STILL_RTOL`, and a
-#: longer one must spread its ratios over a factor :data:`CYCLE_SPREAD` or more: a
-#: slowly converging step can hold a ratio to a few digits for several iterations
-#: (3.5e-5 for four iterations before it converged, on that ψ = 0 slope).
-CYCLE_RTOL = 1e-6
-STILL_RTOL = 1e-12
-CYCLE_SPREAD = 2.0
-#: A non-associative step (residual merit) whose force ratio stays at least this
-#: for :data:`RUNAWAY_ITERATIONS` iterations, and at least 100 times the plain
-#: start's, has lost the equilibrium of every joint it started from; measured on
-#: the hard set's ψ = 0 slope, such iterates stayed there (0.9–1.0) to ``maxiter``.
-RUNAWAY_RATIO = 0.5
-RUNAWAY_ITERATIONS = 4
 #: Internal forces kept by :meth:`_Problem.residual` (the latest responses').
 FORCES_KEPT = 3
 
@@ -635,62 +607,17 @@ def _newton_step(
                   it, residuals[-1], energies[-1], cur.eta)  # fmt: skip
         if residuals[-1] <= tol and energies[-1] <= energy_tol:
             return cur.dofs, cur.resp, record(it)
-        if use_pot and it % UNBOUNDED_EVERY == 0 and residuals[-1] > UNBOUNDED_FROM_RATIO:
-            motion = cur.dofs[problem.rows] - start.dofs[problem.rows]
-            if _runs_away(problem, state, lam, start.dofs, motion):
-                # Π is convex: unbounded below along a ray, it has no minimum, so no
-                # equilibrium exists at this λ and no further iteration can find one.
-                raise failure(f"the potential is unbounded below along the step's motion "
-                              f"(tested after {it} iterations)", du)  # fmt: skip
         if not use_pot and it >= 4 and residuals[-1] > 1e3 * max(residuals[0], r_plain):
             break
-        hopeless = _hopeless(residuals, r_plain, use_pot)
+        hopeless = stops.hopeless(residuals, r_plain, use_pot) or (
+            stops.unbounded_so_far(problem, state.history, lam, start.dofs, cur.dofs, it,
+                                   residuals[-1]) if use_pot else None)  # fmt: skip
         if hopeless is not None:
             raise failure(hopeless, du)
     raise failure(
         f"no convergence in {opts.maxiter} iterations (force ratio {residuals[-1]:.2e})",
         du,
     )
-
-
-def _hopeless(residuals: list[float], r_plain: float, use_pot: bool) -> str | None:
-    """Why the step's iterates can no longer converge (a cycle, a runaway), or None.
-
-    ``residuals``: the force ratios so far (the start's first); ``r_plain``: the
-    plain start's. A cycle is the last ``p ≤`` :data:`MAX_CYCLE` ratios equal to
-    the ``p`` before them (to :data:`STILL_RTOL` for ``p = 1``, else to
-    :data:`CYCLE_RTOL` and spread over :data:`CYCLE_SPREAD`); a runaway
-    (non-associative only: an associative step's runaway is told by its
-    potential) is the ratio at :data:`RUNAWAY_RATIO` or more, and 100 times the
-    plain start's, for :data:`RUNAWAY_ITERATIONS` iterations.
-    """
-    r = np.asarray(residuals[1:])
-    for p in range(1, MAX_CYCLE + 1):
-        if len(r) < 2 * p:
-            break
-        last, before = r[-p:], r[-2 * p : -p]
-        rtol = STILL_RTOL if p == 1 else CYCLE_RTOL
-        if (p == 1 or last.max() >= CYCLE_SPREAD * last.min()) and np.allclose(
-            last, before, rtol=rtol, atol=0.0
-        ):
-            return f"the iterates cycle with period {p} (force ratio {r[-1]:.2e})"
-    k = RUNAWAY_ITERATIONS
-    if not use_pot and len(r) >= k and np.all(r[-k:] >= max(RUNAWAY_RATIO, 100.0 * r_plain)):
-        return f"the iterates ran away (force ratio {r[-1]:.2e} for {k} iterations)"
-    return None
-
-
-def _runs_away(
-    problem: _Problem, state: _State, lam: float, start: np.ndarray, motion: np.ndarray
-) -> bool:
-    """True when Π is unbounded below along the step's motion (free rows) from ``start``.
-
-    The same test as the failed step's certificate (:func:`.potential.unbounded_along`),
-    applied to the iterates' direction so far.
-    """
-    d = np.where(problem.keep, motion, 0.0)
-    length = problem.system.length_scale
-    return potential.unbounded_along(problem, state.history, lam, start, d, length, True)
 
 
 __all__ = [

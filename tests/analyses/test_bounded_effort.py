@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ffdem.analyses import step
+from ffdem.analyses import step_stops
 from ffdem.analyses.corrector import _StepFailed
 from ffdem.analyses.step_control import _StepControl
 from ffdem.validation import hardset as hs
@@ -26,10 +26,10 @@ def test_a_cycle_of_force_ratios_ends_the_step() -> None:
     cycle = [3.49598225e-03, 3.06946803e-05, 2.73581359e-04]
     wobble = [1 + 3e-8, 1 - 2e-8, 1 + 1e-8]
     res = [1.1e-2, 7.4e-4] + cycle + [c * w for c, w in zip(cycle, wobble, strict=True)]
-    why = step._hopeless(res, 1.1e-2, use_pot=True)
+    why = step_stops.hopeless(res, 1.1e-2, use_pot=True)
     assert why is not None and "period 3" in why
     moving = [1.1e-2, 7.4e-4] + cycle + [c * 0.9 for c in cycle]
-    assert step._hopeless(moving, 1.1e-2, use_pot=True) is None
+    assert step_stops.hopeless(moving, 1.1e-2, use_pot=True) is None
 
 
 def test_a_slowly_converging_step_is_not_taken_for_a_cycle() -> None:
@@ -37,9 +37,9 @@ def test_a_slowly_converging_step_is_not_taken_for_a_cycle() -> None:
     step converged, on the ψ = 0 slope) is neither a period-1 cycle (that needs the same
     ratio to 1e-12: the same iterate) nor a longer one (no spread)."""
     res = [3.7e-5, 3.6e-5, 3.52e-5, 3.51e-5, 3.505e-5, 3.504e-5, 3.5035e-5, 3.5034e-5]
-    assert step._hopeless(res, 3.7e-5, use_pot=False) is None
+    assert step_stops.hopeless(res, 3.7e-5, use_pot=False) is None
     still = res + [3.5034e-5]
-    assert "period 1" in str(step._hopeless(still, 3.7e-5, use_pot=True))
+    assert "period 1" in str(step_stops.hopeless(still, 3.7e-5, use_pot=True))
 
 
 def test_a_runaway_ends_only_a_residual_merit_step() -> None:
@@ -48,9 +48,9 @@ def test_a_runaway_ends_only_a_residual_merit_step() -> None:
     associative step is left to its potential's test; a start that is itself that far
     out of balance (a first step from zero) is not a runaway."""
     res = [2.3e-3, 2.2e-3, 0.22, 0.95, 0.99, 0.97, 0.999]
-    assert "ran away" in str(step._hopeless(res, 2.3e-3, use_pot=False))
-    assert step._hopeless(res, 2.3e-3, use_pot=True) is None
-    assert step._hopeless(res, 0.92, use_pot=False) is None
+    assert "ran away" in str(step_stops.hopeless(res, 2.3e-3, use_pot=False))
+    assert step_stops.hopeless(res, 2.3e-3, use_pot=True) is None
+    assert step_stops.hopeless(res, 0.92, use_pot=False) is None
 
 
 def test_an_undecided_step_ends_the_search_only_below_a_narrow_certified_collapse() -> None:
