@@ -52,6 +52,23 @@ FORCES_KEPT = 3
 
 
 @dataclass
+class _KeptTangent:
+    """The values (nnzb, 6, 6) of the last tangent formed from K_e, and the reduced
+    blocks it changed from K_e's (:meth:`_Problem._updated`).
+
+    One object, shared by a problem and its shallow copies (the frozen-bound
+    problems of :mod:`.nonassociative`): whichever forms the next tangent puts
+    back the blocks the last one changed, whoever formed it. With the buffer
+    shared but the changed blocks recorded per copy, a true-law tangent kept
+    the frozen problem's changes (the ψ = 0 window wall of the hard set then
+    stopped at λ = 0.603 instead of 0.636).
+    """
+
+    data: np.ndarray
+    touched: np.ndarray
+
+
+@dataclass
 class _State:
     lam: float
     dofs: np.ndarray
@@ -84,8 +101,7 @@ class _Problem:
     # Defaults for a subclass that sets its own attributes (the distributed problem):
     # no pool (fresh arrays), no kept tangent buffer, no kept internal forces.
     _pool: ArrayPool | None = None
-    _buffer: np.ndarray | None = None
-    _touched: np.ndarray = np.zeros(0, dtype=np.int64)
+    _kept: _KeptTangent | None = None
     _forces: list[tuple[weakref.ref[Any], np.ndarray]] = []  # replaced, never appended to
 
     def __init__(self, setup: Setup) -> None:
@@ -130,8 +146,7 @@ class _Problem:
         self._slot_map: np.ndarray | None = None
         # The values of the latest tangent (:meth:`_updated`) and the reduced blocks
         # in which they differ from K_e's.
-        self._buffer = None
-        self._touched = np.zeros(0, dtype=np.int64)
+        self._kept = None
         # (response, its F_int) of the latest responses (:meth:`_internal_force`).
         self._forces = []
         # The point-sized arrays of the joints' responses, reused once dropped.
@@ -357,11 +372,12 @@ class _Problem:
         """
         assert self.K_e is not None
         base = self.K_e.data
-        if self._buffer is None:
-            self._buffer = base.copy()
-        data = self._buffer
-        data[self._touched] = base[self._touched]  # the last tangent's blocks back to K_e's
-        self._touched = np.zeros(0, dtype=np.int64)
+        if self._kept is None:
+            self._kept = _KeptTangent(base.copy(), np.zeros(0, dtype=np.int64))
+        kept = self._kept
+        data = kept.data
+        data[kept.touched] = base[kept.touched]  # the last tangent's blocks back to K_e's
+        kept.touched = np.zeros(0, dtype=np.int64)
         slots = self.pattern.slots[idx]
         if extra is not None:
             slots, dK = np.concatenate([slots, extra[0]]), np.concatenate([dK, extra[1]])
@@ -377,12 +393,12 @@ class _Problem:
                     ok = at >= 0
                     np.add.at(data, at[ok], dK[ok, 6 * x : 6 * x + 6, 6 * y : 6 * y + 6])
                     touched.append(at[ok])
-            self._touched = np.unique(np.concatenate(touched))
+            kept.touched = np.unique(np.concatenate(touched))
             if not red.keep.all():  # constrained DOFs: identity rows, as red.matrix makes
                 # (idempotent on the blocks left as K_e's, which has them already)
                 data = identity_rows(data, red.indptr, red.indices, red.diag, red.keep,
                                      overwrite=True)  # fmt: skip
-        return mark_changed(self.red.with_data(data), self.K_e, self._touched)
+        return mark_changed(self.red.with_data(data), self.K_e, kept.touched)
 
     def detached(self, resp: JointResponse) -> np.ndarray:
         """Blocks of groups held by no closed point, no bolt below its axial capacity and no

@@ -277,6 +277,47 @@ def test_tangents_in_the_kept_buffer_follow_their_states() -> None:
     assert min(seen[:3]) > 0 and seen[3] == 0  # inelastic states, then an elastic one
 
 
+def test_a_shallow_copy_of_the_problem_shares_the_kept_tangent_consistently() -> None:
+    """The frozen-bound problems of non-associative joints are shallow copies of the
+    step's problem (analyses/nonassociative.py, _frozen_problem), and they and the
+    problem form tangents in turn within a step. The kept buffer must then put back
+    whatever the last tangent changed, whoever formed it: with the buffer shared and
+    the changed blocks recorded per copy, the problem's next tangent kept the copy's
+    changes (the ψ = 0 window wall of the hard set stopped at λ = 0.603 instead of
+    0.636). Gold reference: the tangent assembled over every contact."""
+    import copy
+
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.newton import _linear_solvers
+    from ffdem.analyses.step import _Problem
+    from ffdem.laws.constitutive import History
+    from ffdem.solvers.registry import parse_method
+
+    s = ffdem.box_grid((3, 3, 3), 1.0)
+    law = ffdem.MohrCoulomb(kn=2e9, ks=8e8, friction_angle=30, cohesion=1e3,
+                            tensile_strength=1e3, dilation_angle=10)  # fmt: skip
+    m = ffdem.Model(s, law)
+    m.fix(s.cell_sets["boundary-z"])
+    problem = _Problem(prepare(m))
+    _linear_solvers(problem, parse_method("direct", {})[0].choose(problem.red), 1e-10)
+    K_e = problem.K_e
+    assert K_e is not None
+    rng = np.random.default_rng(7)
+    hist = History.initial(problem.law.n_points)
+    problem.tangent(problem.respond(np.zeros(6 * s.n_blocks), hist))  # the buffer exists
+    twin = copy.copy(problem)
+    for who, scale in ((problem, 3e-6), (twin, 2e-6), (problem, 1e-9), (twin, 3e-6),
+                       (problem, 2e-6)):  # fmt: skip
+        u = rng.normal(scale=scale, size=6 * s.n_blocks)
+        u[~problem.setup.free_mask] = 0.0
+        resp = who.respond(u, hist)
+        fast = who.tangent(resp).toarray()
+        who.K_e = None  # the assembled path
+        ref = who.tangent(resp).toarray()
+        who.K_e = K_e
+        assert np.abs(fast - ref).max() <= 1e-12 * np.abs(ref).max(), (who is twin, scale)
+
+
 @pytest.mark.parametrize("dilation", [10.0, 30.0])
 def test_plain_start_from_the_converged_response_equals_a_fresh_evaluation(dilation) -> None:
     """A load step compares its secant prediction with the plain start (the converged
