@@ -34,6 +34,11 @@ references of these two scenes became those brackets
     python -m experiments.psi0_explicit --scene slope --k 0.47 0.48 0.4825 0.485 0.49 0.52 \
         --hold 250000
     python -m experiments.psi0_explicit --scene slope --k 0.475 0.48 --hold 1000000
+
+Fourth session: the ψ = 0 walls B and C of ``experiments/unseen_scenes.py``
+(``--scene wall-b``, ``wall-c``) stand at 0.58 and 0.61 and run away at 0.5825
+and 0.615, where Newton stops uncertified at 0.58105 (wall B) and certifies
+[0.6102, 0.6202] (wall C, whose non-associative LP, 0.6155, is too high).
 """
 
 from __future__ import annotations
@@ -54,9 +59,17 @@ from ffdem.analyses.explicit import Options, _Relaxation, unbalanced_ratios
 from ffdem.solvers.explicit import relax
 from ffdem.validation.hardset_scenes import Family, jointed_slope, window_wall
 
-SCENES = {"slope": lambda: jointed_slope(0.0), "wall": lambda: window_wall(0.0)}
+from . import unseen_scenes
+
+SCENES = {
+    "slope": lambda: jointed_slope(0.0),
+    "wall": lambda: window_wall(0.0),
+    # The ψ = 0 walls of experiments/unseen_scenes.py that Newton cannot decide.
+    "wall-b": lambda: unseen_scenes.wall_b(0.0),
+    "wall-c": lambda: unseen_scenes.wall_c(0.0),
+}
 #: Base lateral factor reached in relaxed stages before the trials, per scene.
-BASE = {"slope": 0.40, "wall": 0.56}
+BASE = {"slope": 0.40, "wall": 0.56, "wall-b": 0.52, "wall-c": 0.56}
 
 
 class Run:

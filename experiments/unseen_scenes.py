@@ -11,7 +11,10 @@ a ψ = φ collapse bracket must hold the associative LP within 1e-3; a ψ = 0
 bracket must lie inside [non-associative LP, associative LP] within 1e-3 (the
 non-associative LP is no bound, docs/limit_analysis.md, so a ψ = 0 row that
 fails only its lower end is flagged, not proof of an error; its upper end
-must lie below the associative LP, a proven bound, in any case).
+must lie below the associative LP, a proven bound, in any case). For the two
+ψ = 0 walls that Newton could not decide that way, the collapse was measured
+by dynamic relaxation (``python -m experiments.psi0_explicit --scene wall-b``
+and ``wall-c``) and Newton's bracket must overlap it, as in the hard set.
 
 Families: a 12 m jointed slope cut by sets dipping 65° and 12° (φ = 42°); an
 8-course wall of 0.3 m bricks with an off-grid window (φ = 32°), and the same
@@ -74,9 +77,17 @@ def slope_b(psi: float, deformable: bool = False) -> Family:
     )
 
 
+#: Collapse brackets (k stood, k ran away) of the ψ = 0 walls measured by dynamic
+#: relaxation (``python -m experiments.psi0_explicit --scene wall-b`` / ``wall-c``):
+#: their non-associative LP is no bound, so these are the rows' references.
+WALL_B_PSI0_MEASURED = (0.58, 0.5825)
+WALL_C_PSI0_MEASURED = (0.61, 0.615)
+
+
 def _wall(
-    name: str, s: ffdem.BlockSystem, phi: float, psi: float, deformable: bool = False
-) -> Family:
+    name: str, s: ffdem.BlockSystem, phi: float, psi: float, deformable: bool = False,
+    measured: tuple[float, float] | None = None,
+) -> Family:  # fmt: skip
     bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
     rho = np.zeros(s.n_blocks)
     rho[bricks] = RHO
@@ -90,6 +101,7 @@ def _wall(
         (int(top[np.argmax(s.centroids[top, 0])]), 0),
         deformable=deformable,
         psi_zero=psi == 0.0,
+        measured=measured if psi == 0.0 and not deformable else None,
     )
 
 
@@ -97,7 +109,7 @@ def _wall(
 def wall_b(psi: float) -> Family:
     """8 courses of five 0.3 × 0.15 × 0.1 m bricks, a window at x 0.5–0.8, z 0.2–0.6."""
     s = masonry_wall(8, 5, (0.3, 0.15, 0.1), bond="running", openings=[(0.5, 0.2, 0.8, 0.6)])
-    return _wall("wall B", s, 32.0, psi)
+    return _wall("wall B", s, 32.0, psi, measured=WALL_B_PSI0_MEASURED)
 
 
 @cache
@@ -113,7 +125,7 @@ def wall_c(psi: float, deformable: bool = False) -> Family:
     """10 courses of six 0.4 × 0.2 × 0.1 m bricks, two 0.3 × 0.4 m windows."""
     wins = [(0.45, 0.3, 0.75, 0.7), (1.55, 0.3, 1.85, 0.7)]
     s = masonry_wall(10, 6, (0.4, 0.2, 0.1), bond="running", openings=wins)
-    return _wall("wall C", s, 35.0, psi, deformable)
+    return _wall("wall C", s, 35.0, psi, deformable, WALL_C_PSI0_MEASURED)
 
 
 @cache
