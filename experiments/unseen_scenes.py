@@ -41,7 +41,7 @@ import ffdem
 from ffdem.masonry import arch
 from ffdem.masonry import wall as masonry_wall
 from ffdem.validation import hardset as hs
-from ffdem.validation.hardset_scenes import Family, _body, _lateral
+from ffdem.validation.hardset_scenes import Family, _body, _lateral, wall_family
 from ffdem.validation.scenes import RHO, G, _mc
 
 
@@ -88,21 +88,9 @@ def _wall(
     name: str, s: ffdem.BlockSystem, phi: float, psi: float, deformable: bool = False,
     measured: tuple[float, float] | None = None,
 ) -> Family:  # fmt: skip
-    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
-    rho = np.zeros(s.n_blocks)
-    rho[bricks] = RHO
-    return Family(
-        f"{name} ({s.n_blocks} blocks)",
-        s,
-        _mc(phi, psi=psi),
-        s.cell_sets["base"],
-        _body(rho, (0.0, 0.0, -G)),
-        _lateral(rho),
-        (int(top[np.argmax(s.centroids[top, 0])]), 0),
-        deformable=deformable,
-        psi_zero=psi == 0.0,
-        measured=measured if psi == 0.0 and not deformable else None,
-    )
+    measured = measured if psi == 0.0 and not deformable else None
+    return wall_family(f"{name} ({s.n_blocks} blocks)", s, _mc(phi, psi=psi), deformable,
+                       measured)  # fmt: skip
 
 
 @cache

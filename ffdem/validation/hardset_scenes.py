@@ -138,22 +138,34 @@ def window_wall(
     """
     x0, x1 = window
     s = masonry_wall(10, 4, (0.4, 0.2, 0.1), bond="running", openings=[(x0, 0.3, x1, 0.7)])
+    measured = (
+        WALL_PSI0_MEASURED if (psi, deformable, window) == (0.0, False, (0.45, 0.75)) else None
+    )
+    return wall_family(f"running-bond wall with a {x1 - x0:.2g} m window", s, _mc(35.0, psi=psi),
+                       deformable, measured)  # fmt: skip
+
+
+def wall_family(
+    name: str, s: ffdem.BlockSystem, law: Any, deformable: bool = False,
+    measured: tuple[float, float] | None = None,
+) -> Family:  # fmt: skip
+    """A ``ffdem.masonry.wall`` system as a family: its bricks weigh (ρ = RHO), its base
+    is fixed, the lateral load acts on the bricks, the top course's last brick is
+    monitored along x; ψ = 0 where the law's dilation is zero."""
     bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
     rho = np.zeros(s.n_blocks)
     rho[bricks] = RHO
     return Family(
-        f"running-bond wall with a {x1 - x0:.2g} m window",
+        name,
         s,
-        _mc(35.0, psi=psi),
+        law,
         s.cell_sets["base"],
         _body(rho, (0.0, 0.0, -G)),
         _lateral(rho),
         (int(top[np.argmax(s.centroids[top, 0])]), 0),
         deformable=deformable,
-        psi_zero=psi == 0.0,
-        measured=WALL_PSI0_MEASURED
-        if (psi, deformable, window) == (0.0, False, (0.45, 0.75))
-        else None,
+        psi_zero=bool(np.all(np.asarray(law.dilation_angle) == 0.0)),
+        measured=measured,
     )
 
 
@@ -281,16 +293,5 @@ def lintel_wall(psi: float = 32.0) -> Family:
     two head joints; k_c by the LP.
     """
     s = masonry_wall(8, 5, (0.3, 0.15, 0.1), bond="running", openings=[(0.55, 0.2, 0.95, 0.6)])
-    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
-    rho = np.zeros(s.n_blocks)
-    rho[bricks] = RHO
-    return Family(
-        f"running-bond wall of 0.3 m bricks with a 0.4 m window ({s.n_blocks} blocks)",
-        s,
-        _mc(32.0, psi=psi),
-        s.cell_sets["base"],
-        _body(rho, (0.0, 0.0, -G)),
-        _lateral(rho),
-        (int(top[np.argmax(s.centroids[top, 0])]), 0),
-        psi_zero=psi == 0.0,
-    )
+    name = f"running-bond wall of 0.3 m bricks with a 0.4 m window ({s.n_blocks} blocks)"
+    return wall_family(name, s, _mc(32.0, psi=psi))
