@@ -138,30 +138,31 @@ def add_elastic(
 
 
 # ------------------------------------------------------------ point kinematics
+@njit(cache=True, nogil=True, inline="always")
+def _delta_at(p, pairs, qp_face, qp, cent, q):
+    """(face, δ_x, δ_y, δ_z) of point p: (u_b + θ_b × (p − x_b)) − (u_a + θ_a × (p − x_a))."""
+    f = qp_face[p]
+    a = pairs[f, 0]
+    b = pairs[f, 1]
+    ra0 = qp[p, 0] - cent[a, 0]
+    ra1 = qp[p, 1] - cent[a, 1]
+    ra2 = qp[p, 2] - cent[a, 2]
+    rb0 = qp[p, 0] - cent[b, 0]
+    rb1 = qp[p, 1] - cent[b, 1]
+    rb2 = qp[p, 2] - cent[b, 2]
+    d0 = (q[b, 0] + q[b, 4] * rb2 - q[b, 5] * rb1) - (q[a, 0] + q[a, 4] * ra2 - q[a, 5] * ra1)
+    d1 = (q[b, 1] + q[b, 5] * rb0 - q[b, 3] * rb2) - (q[a, 1] + q[a, 5] * ra0 - q[a, 3] * ra2)
+    d2 = (q[b, 2] + q[b, 3] * rb1 - q[b, 4] * rb0) - (q[a, 2] + q[a, 3] * ra1 - q[a, 4] * ra0)
+    return f, d0, d1, d2
+
+
 @njit(cache=True, nogil=True, boundscheck=False)
 def relative_displacement(pairs, qp_face, qp, cent, q):
     """δ = (u_b + θ_b × (p − x_b)) − (u_a + θ_a × (p − x_a)) per point (kinematics.py)."""
     n = qp.shape[0]
     out = np.empty((n, 3))
     for p in range(n):
-        f = qp_face[p]
-        a = pairs[f, 0]
-        b = pairs[f, 1]
-        ra0 = qp[p, 0] - cent[a, 0]
-        ra1 = qp[p, 1] - cent[a, 1]
-        ra2 = qp[p, 2] - cent[a, 2]
-        rb0 = qp[p, 0] - cent[b, 0]
-        rb1 = qp[p, 1] - cent[b, 1]
-        rb2 = qp[p, 2] - cent[b, 2]
-        out[p, 0] = (q[b, 0] + q[b, 4] * rb2 - q[b, 5] * rb1) - (
-            q[a, 0] + q[a, 4] * ra2 - q[a, 5] * ra1
-        )
-        out[p, 1] = (q[b, 1] + q[b, 5] * rb0 - q[b, 3] * rb2) - (
-            q[a, 1] + q[a, 5] * ra0 - q[a, 3] * ra2
-        )
-        out[p, 2] = (q[b, 2] + q[b, 3] * rb1 - q[b, 4] * rb0) - (
-            q[a, 2] + q[a, 3] * ra1 - q[a, 4] * ra0
-        )
+        _, out[p, 0], out[p, 1], out[p, 2] = _delta_at(p, pairs, qp_face, qp, cent, q)
     return out
 
 
@@ -175,18 +176,7 @@ def local_relative_displacement(pairs, qp_face, qp, cent, q, R, out):
     """
     n = qp.shape[0]
     for p in range(n):
-        f = qp_face[p]
-        a = pairs[f, 0]
-        b = pairs[f, 1]
-        ra0 = qp[p, 0] - cent[a, 0]
-        ra1 = qp[p, 1] - cent[a, 1]
-        ra2 = qp[p, 2] - cent[a, 2]
-        rb0 = qp[p, 0] - cent[b, 0]
-        rb1 = qp[p, 1] - cent[b, 1]
-        rb2 = qp[p, 2] - cent[b, 2]
-        d0 = (q[b, 0] + q[b, 4] * rb2 - q[b, 5] * rb1) - (q[a, 0] + q[a, 4] * ra2 - q[a, 5] * ra1)
-        d1 = (q[b, 1] + q[b, 5] * rb0 - q[b, 3] * rb2) - (q[a, 1] + q[a, 5] * ra0 - q[a, 3] * ra2)
-        d2 = (q[b, 2] + q[b, 3] * rb1 - q[b, 4] * rb0) - (q[a, 2] + q[a, 3] * ra1 - q[a, 4] * ra0)
+        f, d0, d1, d2 = _delta_at(p, pairs, qp_face, qp, cent, q)
         for i in range(3):
             s = 0.0
             s += R[f, i, 0] * d0
