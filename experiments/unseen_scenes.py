@@ -42,7 +42,7 @@ from ffdem.masonry import arch
 from ffdem.masonry import wall as masonry_wall
 from ffdem.validation import hardset as hs
 from ffdem.validation.hardset_scenes import Family, _body, _lateral, wall_family
-from ffdem.validation.scenes import RHO, G, _mc
+from ffdem.validation.scenes import RHO, G, _mc, section_prism
 
 
 @cache
@@ -55,11 +55,7 @@ def slope_b(psi: float, deformable: bool = False) -> Family:
     gave λ = 0.577 for a lateral load that held them in (now an error,
     docs/limit_analysis.md).
     """
-    section = np.array([(0, 0), (12, 0), (12, 4), (5, 9), (0, 9)], float)
-    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
-    n = len(section)
-    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
-    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    verts, faces = section_prism([(0, 0), (12, 0), (12, 4), (5, 9), (0, 9)], 2.0)
     sets = [ffdem.JointSet(65, 270, 2.2), ffdem.JointSet(12, 90, 1.3), ffdem.JointSet(90, 0, 1.5)]
     s = ffdem.cut_blocks((verts, faces), sets)
     x = s.centroids

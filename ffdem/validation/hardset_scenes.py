@@ -22,7 +22,7 @@ from ffdem.analyses.limit import limit_analysis
 from ffdem.masonry import arch
 from ffdem.masonry import wall as masonry_wall
 
-from .scenes import RHO, G, Scene, _mc, _twin
+from .scenes import RHO, G, Scene, _mc, _twin, section_prism
 
 #: Moduli of the deformable variants (a strong rock or concrete), Pa and 1.
 E_BLOCK, NU_BLOCK = 20e9, 0.25
@@ -95,11 +95,7 @@ def _lateral(rho: Any) -> Callable[[ffdem.Model, float], None]:
 
 def slope_system() -> ffdem.BlockSystem:
     """The 92-block jointed slope prism of family 1 (200 contacts)."""
-    section = np.array([(0, 0), (10, 0), (10, 3), (4, 8), (0, 8)], float)
-    verts = np.array([(x, y, z) for y in (0.0, 2.0) for x, z in section])
-    n = len(section)
-    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
-    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    verts, faces = section_prism([(0, 0), (10, 0), (10, 3), (4, 8), (0, 8)], 2.0)
     sets = [ffdem.JointSet(80, 270, 2.0), ffdem.JointSet(10, 90, 1.0), ffdem.JointSet(90, 0, 1.0)]
     return ffdem.cut_blocks((verts, faces), sets)
 

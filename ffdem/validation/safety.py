@@ -52,6 +52,7 @@ import ffdem
 from ffdem.analytic import incline_factor_of_safety, wedge_factor_of_safety
 
 from .hardcases import wedge_system
+from .scenes import section_prism
 
 RHO, G = 2500.0, 9.81
 #: Targets (fractions).
@@ -97,11 +98,7 @@ def wedge(phi: float = 20.0, c: float = 2e3, psi: float = 0.0) -> tuple[ffdem.Mo
 
 def slope_system(width: float = 1.0) -> ffdem.BlockSystem:
     """Case 3: the 45° slope prism cut by two joint sets (22 blocks, 33 contacts)."""
-    section = np.array([(0, 0), (8, 0), (8, 2), (4, 6), (0, 6)], float)
-    verts = np.array([(x, y, z) for y in (0.0, width) for x, z in section])
-    n = len(section)
-    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
-    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    verts, faces = section_prism([(0, 0), (8, 0), (8, 2), (4, 6), (0, 6)], width)
     sets = [ffdem.JointSet(30, 90, 1.5), ffdem.JointSet(70, 270, 2.0)]
     return ffdem.cut_blocks((verts, faces), sets)
 

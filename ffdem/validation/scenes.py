@@ -218,6 +218,20 @@ def limit(sc: Scene, **kw: Any) -> dict[str, Any]:
     return out
 
 
+def section_prism(section: Any, width: float) -> tuple[np.ndarray, list[list[int]]]:
+    """(vertices, faces) of the prism of the convex x–z ``section`` (n, 2), m, extruded
+    over y ∈ [0, ``width``] m: the body :func:`ffdem.cut_blocks` cuts into a slope's blocks.
+
+    Faces are outward, the section counter-clockwise seen from −y.
+    """
+    sec = np.asarray(section, dtype=float)
+    verts = np.array([(x, y, z) for y in (0.0, float(width)) for x, z in sec])
+    n = len(sec)
+    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
+    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    return verts, faces
+
+
 def _mc(phi: float, c: float = 0.0, psi: float | None = None, t: float = 0.0) -> ffdem.MohrCoulomb:
     return ffdem.MohrCoulomb(
         kn=1e9,

@@ -49,6 +49,7 @@ import ffdem.analyses.step as step
 from ffdem.assembly.kinematics import relative_displacement
 from ffdem.laws.constitutive import OPEN, SLIP, STICK, History, face_rotations, point_laws, to_local
 from ffdem.parallel import distribute_system
+from ffdem.validation.scenes import section_prism
 
 LAW = ffdem.MohrCoulomb(
     kn=1e9, ks=4e8, friction_angle=35.0, dilation_angle=35.0, cohesion=1e4, tensile_strength=1e3
@@ -67,11 +68,7 @@ class Stop(Exception):
 
 
 def slope() -> ffdem.BlockSystem:
-    section = np.array([(0, 0), (8, 0), (8, 2), (4, 6), (0, 6)], float)
-    verts = np.array([(x, y, z) for y in (0.0, 1.0) for x, z in section])
-    n = len(section)
-    faces = [list(range(n)), [n + i for i in range(n)][::-1]]
-    faces += [[i, n + i, n + (i + 1) % n, (i + 1) % n] for i in range(n)]
+    verts, faces = section_prism([(0, 0), (8, 0), (8, 2), (4, 6), (0, 6)], 1.0)
     sets = [ffdem.JointSet(30, 90, 1.5), ffdem.JointSet(70, 270, 2.0), ffdem.JointSet(90, 0, 0.5)]
     return ffdem.cut_blocks((verts, faces), sets)
 
