@@ -181,10 +181,8 @@ def solve_nonlinear(
         if control.stalled(state.lam):
             # A failed step within min_step above: the stop is bracketed to min_step,
             # unless a bound says the collapse lies well above it (step_control).
-            if not control.probe_beyond(state.lam):
+            if not _probe(control, state.lam):
                 break
-            log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond "
-                     "it at λ = %.6g", control.probed_past, state.lam, control.probing)  # fmt: skip
         lam = state.lam + control.next(state.lam)
         # Below a collapse that a failed step certified, the frozen-bound sequence of a
         # step gives up sooner where it stagnates (nonassociative._fixed_point).
@@ -285,17 +283,22 @@ def _search_goes_on(
         log.info("the probe to λ = %.6g failed undecided too: the search ends", lam)
         return False
     if not going_on:
-        if not control.probe_beyond(lam_n):
-            return False
-        log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond it "
-                 "at λ = %.6g", control.probed_past, lam_n, control.probing)  # fmt: skip
-        return True
+        return _probe(control, lam_n)
     if not certified and not problem.associative and control.undecided_at(lam_n, lam):
         # Non-associative joints: below a certified collapse an undecided step (the
         # frozen sequence stagnated) ends the search (step_control).
         log.info("step to λ = %.6g undecided below the certified collapse at λ = %.6g: "
                  "the search ends", lam, control.lowest_certified)  # fmt: skip
         return False
+    return True
+
+
+def _probe(control: _StepControl, lam_n: float) -> bool:
+    """Whether a probe beyond an undecided stop just above ``lam_n`` is due (and say so)."""
+    if not control.probe_beyond(lam_n):
+        return False
+    log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond it, "
+             "halfway to the bound", control.probed_past, lam_n)  # fmt: skip
     return True
 
 

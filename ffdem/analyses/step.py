@@ -623,8 +623,6 @@ def _newton_step(
                   it, residuals[-1], energies[-1], cur.eta)  # fmt: skip
         if residuals[-1] <= tol and energies[-1] <= energy_tol:
             return cur.dofs, cur.resp, record(it)
-        if not use_pot and it >= 4 and residuals[-1] > 1e3 * max(residuals[0], r_plain):
-            break
         hopeless = stops.hopeless(residuals, r_plain, use_pot) or (
             stops.unbounded_so_far(problem, state.history, lam, start.dofs, cur.dofs, it,
                                    residuals[-1]) if use_pot else None)  # fmt: skip

@@ -24,13 +24,11 @@ from .result import Result
 #: failed 1.2e-4 below λ_A, a solver failure before this rule).
 LP_RTOL = 1e-3
 #: Widest certified bracket (relative to its upper end) that an undecided step ends
-#: (:meth:`_StepControl.undecided_at`): on the hard set's ψ = 0 slope the bracket
-#: [0.75, 0.75625] (0.8 %) gained 3 % of its width from five more steps; on a wall
-#: with two windows (ψ = 0, ``experiments/unseen_scenes.py``) ending in a 3.2 %
-#: bracket gave up half its precision.
+#: (:meth:`_StepControl.undecided_at`): on the hard set's ψ = 0 slope (0.8 %) going
+#: on gained 3 % of its width from four more undecided steps; on a wall with two
+#: windows (ψ = 0) ending at a 3.2 % bracket gave up half its precision
+#: (``python -m experiments.trace_collapse_search CASE --undecided-width W``).
 UNDECIDED_WIDTH = 1e-2
-#: Probes beyond an undecided stop per search (:meth:`_StepControl.probe_beyond`).
-MAX_PROBES = 1
 
 
 class _StepControl:
@@ -62,13 +60,13 @@ class _StepControl:
         #: λ of the undecided step (failed, not certified) that ended a search inside
         #: a certified bracket (:meth:`undecided_at`), or None.
         self.undecided: float | None = None
-        #: Probes beyond an undecided stop so far, the λ of the one under way (or None),
-        #: and the failed λ that the first one went beyond (said in the error).
-        self.probes = 0
-        self.probing: float | None = None
+        #: The one probe beyond an undecided stop (:meth:`probe_beyond`): whether the
+        #: next step is it, the failed λ it went beyond and why that failed, and the λ
+        #: of the probe where it failed undecided too (all said in the error).
+        self.probing = False
         self.probed_past: float | None = None
-        self.probe_failed_at: float | None = None
         self.probed_why = ""
+        self.probe_failed_at: float | None = None
 
     @property
     def upper(self) -> float:
@@ -125,33 +123,33 @@ class _StepControl:
         analysis (or a certified step) bounds the collapse well above ``lam``
         (more than ``min_step`` and :data:`LP_RTOL`), that failure may be the
         solver's, not the model's: a running-bond wall with a window (ψ = φ) had
-        its Newton iterates stuck at a force ratio of 1.1e-6 for 30 iterations 0.2 %
+        its Newton iterates stuck at a force ratio of 1.085e-6 for 29 iterations 0.2 %
         below the LP's λ, where equilibrium exists. The next step then goes halfway
         to the bound, from ``lam``, and is decided as any other: converged (the
         search goes on), certified (the collapse lies below it), or undecided (the
-        search ends there, :meth:`probe_failed`). True when such a probe is due.
+        search ends there, :meth:`probe_failed`). One probe per search. True when
+        it is due (the next step is it).
         """
         top = min(self.bound, self.lowest_certified)
         room = top - lam
-        if self.probes >= MAX_PROBES or not np.isfinite(top) or self.last_certified is not None:
+        if self.probed_past is not None or not np.isfinite(top) or self.last_certified is not None:
             return False
         if room <= max(self.min_step, LP_RTOL * abs(top)):
             return False
-        self.probes += 1
         self.probed_past = self.lowest_failed
         self.probed_why = str(self.last) if self.last is not None else "no progress"
         self.lowest_failed = np.inf  # every failure lies above the converged states
         self.dlam = room / 2
-        self.probing = lam + self.dlam
+        self.probing = True
         return True
 
     def probe_failed(self, lam: float, certified: bool) -> bool:
-        """True when the step to ``lam`` was the probe and failed undecided: the search ends."""
-        probe, self.probing = self.probing, None
-        if probe is not None and lam == probe and not certified:
+        """True when the failed step to ``lam`` was the probe and is undecided: the search
+        ends."""
+        was, self.probing = self.probing, False
+        if was and not certified:
             self.probe_failed_at = lam
-            return True
-        return False
+        return was and not certified
 
     def bracketed(self, lam: float) -> bool:
         """True when a certified collapse lies less than ``min_step`` above ``lam``.
@@ -163,7 +161,7 @@ class _StepControl:
         return bool(self.lowest_certified - lam < self.min_step)
 
     def converged(self, iterations: int) -> None:
-        self.probing = None
+        self.probing = False
         # lowest_failed is kept: the steps approach it (:meth:`next`); every failure
         # lies above the converged states, so it stays the bracket's upper end.
         if iterations <= 4:
@@ -205,15 +203,12 @@ class _StepControl:
             # Newton stopped on a failure well below the LP's bound: the collapse is
             # somewhere in between, but the stop itself is a solver failure.
             collapse = False
-        # A probe's failure lies above the failed step it went beyond: that one stays
-        # the lowest failed λ.
-        # (A probe that converged leaves the failure it went beyond below the converged
-        # states: then it is not in the bracket.)
-        past = self.probed_past
-        ended_by_probe = self.probe_failed_at is not None and past is not None
-        failed = min(self.lowest_failed, past) if past is not None and ended_by_probe else (
-            self.lowest_failed)  # fmt: skip
-        hi = self.lowest_certified if collapse else failed
+        # A search ended by a failed probe: the failed step it went beyond stays the
+        # lowest failed λ. (A probe that converged leaves that step below the converged
+        # states, out of the bracket.)
+        past = self.probed_past if self.probe_failed_at is not None else None
+        ended_by_probe = past is not None
+        hi = self.lowest_certified if collapse else min(self.lowest_failed, past or np.inf)
         bracket = (lam, float(hi))
         exc = self.last_certified if collapse else self.last
         why = str(exc) if exc is not None else "no progress"

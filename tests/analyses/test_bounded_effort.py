@@ -42,7 +42,7 @@ def test_a_slowly_converging_step_is_not_taken_for_a_cycle() -> None:
     assert "period 1" in str(step_stops.hopeless(still, 3.7e-5, use_pot=True))
 
 
-def test_a_runaway_ends_only_a_residual_merit_step() -> None:
+def test_a_runaway_or_divergence_ends_only_a_residual_merit_step() -> None:
     """Force ratios at 0.9–1.0 for four iterations, 100 times the plain start's, end a
     non-associative step (measured: such iterates stayed there to maxiter); an
     associative step is left to its potential's test; a start that is itself that far
@@ -51,6 +51,12 @@ def test_a_runaway_ends_only_a_residual_merit_step() -> None:
     assert "ran away" in str(step_stops.hopeless(res, 2.3e-3, use_pot=False))
     assert step_stops.hopeless(res, 2.3e-3, use_pot=True) is None
     assert step_stops.hopeless(res, 0.92, use_pot=False) is None
+    # A ratio 1000 times the start's after four iterations: diverged (a residual merit
+    # only), wherever it started.
+    far = [1e-4, 2e-3, 3e-2, 5e-2, 0.2]
+    assert "diverged" in str(step_stops.hopeless(far, 1e-4, use_pot=False))
+    assert step_stops.hopeless(far, 1e-4, use_pot=True) is None
+    assert step_stops.hopeless(far[:4], 1e-4, use_pot=False) is None  # three iterations
 
 
 def test_an_undecided_step_ends_the_search_only_below_a_narrow_certified_collapse() -> None:
@@ -83,11 +89,12 @@ def test_a_probe_goes_beyond_an_undecided_stop_once_and_only_below_a_bound() -> 
     assert not c.probe_beyond(0.79834)  # no bound: no idea how far to go
     c.bound_at(0.8)
     assert c.probe_beyond(0.79834)
-    assert c.probing == pytest.approx(0.79917) and c.next(0.79834) == pytest.approx(0.00083)
+    assert c.next(0.79834) == pytest.approx(0.00083)  # halfway to the bound
     assert not np.isfinite(c.lowest_failed)
     assert not c.probe_beyond(0.79834)  # once per search
     c.failed(0.79834, 0.79917, _StepFailed("stagnated"), certified=False)
     assert c.probe_failed(0.79917, certified=False)
+    assert not c.probe_failed(0.7992, certified=False)  # only the step right after it
     err = c.error(0.79834, result=None)  # type: ignore[arg-type]
     assert not err.collapse and err.bracket == (0.79834, 0.798438)
     assert "probe beyond it, to λ = 0.79917" in str(err)
