@@ -52,7 +52,7 @@ def slope_b(psi: float, deformable: bool = False) -> Family:
     The blocks within 1 m of the base and of the back face are fixed (the rock
     behind and below). Without the back boundary the wedges on the 65° set slid
     out of the free back face under their weight, and the LP of the push-over
-    gave λ = 0.577 for a lateral load that held them in (now an error,
+    gave a positive λ for a lateral load that held them in (now an error,
     docs/limit_analysis.md).
     """
     verts, faces = section_prism([(0, 0), (12, 0), (12, 4), (5, 9), (0, 9)], 2.0)

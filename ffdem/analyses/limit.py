@@ -511,7 +511,7 @@ def _dead_loads_stand(solve: Callable[[FloatArray], Any], upper: FloatArray) -> 
     lies outside it: the assembly collapses under its dead loads before any
     live load acts, yet the maximum alone would report ``λ_max`` (measured: a
     92-block jointed slope whose back face lets wedges slide out under their
-    weight gave λ = 0.577 for a lateral push holding them in). ``solve`` runs
+    weight gave a positive λ for a lateral push holding them in). ``solve`` runs
     the program with the upper bounds ``upper`` of the unknowns (λ the last),
     here with λ fixed at 0.
     """
