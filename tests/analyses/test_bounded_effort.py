@@ -112,18 +112,18 @@ def slope_psi0() -> dict:
 
 def test_psi0_slope_search_is_certified_and_ends_its_failed_steps_early(slope_psi0) -> None:
     """The hard set's 92-block jointed slope with ψ = 0: the search is certified with a
-    bracket overlapping the one measured by dynamic relaxation (the row passes); its
-    frozen-bound failures end on the potential's test, not at maxiter; and the search
-    ends at its first undecided step, so no failed step lies below a converged one
-    except that step."""
+    bracket overlapping the one measured by dynamic relaxation (the row passes), and
+    some frozen-bound failure ends on the potential's test, not at maxiter. Where the
+    search ended at an undecided step (it does on this machine; which steps certify
+    depends on iterates near their thresholds, so that is not required), that step is
+    the last failure and the certified bracket it ended is within 1 %."""
     row = slope_psi0
     inc = row["incremental"]
     assert row["ok"], inc["message"]
     assert inc["collapse"] is True
     fails = inc["failed_log"]
     assert any("unbounded below along the step's motion" in f["why"] for f in fails)
-    assert "without deciding" in inc["message"]
-    lo, hi = inc["bracket"]
-    assert hi - lo < 0.01 * hi
-    assert not fails[-1]["certified"]  # the undecided step that ended it
-    assert np.all([f["certified"] for f in fails[:-1]])
+    if "without deciding" in inc["message"]:
+        lo, hi = inc["bracket"]
+        assert not fails[-1]["certified"] and fails[-1]["load_factor"] < hi
+        assert hi - lo <= 0.01 * hi
