@@ -78,7 +78,7 @@ from ..assembly.joints import (
 from ..errors import InputError
 from ..laws.constitutive import History
 from ..solvers.registry import Chosen, SolverSpec
-from . import checkpoint, collapse_bound, nonassociative, potential, stages
+from . import checkpoint, collapse_bound, dynamic_check, nonassociative, potential, stages
 from .bolts import report, resumed, start_history, with_bolt_forces
 from .common import Setup, finish
 from .corrector import LADDER
@@ -254,12 +254,23 @@ def solve_nonlinear(
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
                      backend, tuple(kept))  # fmt: skip
     if not done:
+        n_soft = problem.sum(potential.softening_points(problem.law, state.history))
+        if n_soft and control.last_certified is not None:
+            control.caveat = (
+                f" ({n_soft:g} intact points with residual strengths below their peak: "
+                "the certificate proves no equilibrium in which the points that fail in the "
+                "step keep only their residual strength, not that none exists; "
+                "docs/nonlinear.md, 'Softening joints')"
+            )
+            result.info["softening_points"] = int(n_soft)
         err = control.error(state.lam, result)
         if err.collapse and control.last_certified is None:
             result.info["certificate"] = "limit analysis"
         elif err.collapse:  # the blocks moving along the certified mechanism
             result.info["mechanism_blocks"] = getattr(control.last_certified,
                                                       "mechanism_blocks", None)  # fmt: skip
+        else:
+            err = dynamic_check.after_undecided_stop(problem, state, err, opts)
         if step_fn is not _newton_step:
             err = nonassociative.label(err)
         raise err

@@ -30,6 +30,8 @@ NON_ASSOCIATIVE = ("auto", "frozen", "residual")
 PREDICTORS = ("auto", "secant", "none")
 #: Values of ``collapse_bound`` (:class:`NewtonOptions`).
 COLLAPSE_BOUNDS = ("auto", "limit", "none")
+#: Values of ``dynamic_check`` (:class:`NewtonOptions`).
+DYNAMIC_CHECKS = ("auto", "explicit", "none")
 
 
 def _count(name: str, v: Any) -> None:
@@ -102,8 +104,8 @@ class NewtonOptions:
         problems with the normal bound frozen, which solves the step or
         certifies the frozen problem's collapse; ``"frozen"`` solves every step
         by that sequence (:mod:`ffdem.analyses.nonassociative`); ``"residual"``
-        runs Newton on the true law with ½‖r‖² as merit only (never certifies a
-        collapse).
+        runs Newton on the true law with ½‖r‖² as merit only (its iteration never
+        certifies a collapse; ``dynamic_check`` may still decide its stop).
     collapse_bound : {"auto", "limit", "none"}
         When a load step first fails, bound the collapse by the limit analysis
         (:mod:`ffdem.analyses.collapse_bound`): no equilibrium exists beyond
@@ -119,6 +121,14 @@ class NewtonOptions:
         state; ``"auto"`` (default) is ``"secant"`` except with
         ``tangent="full"``, which keeps the textbook Newton iteration from the
         converged state (docs/nonlinear.md, "Linear solves inside Newton").
+    dynamic_check : {"auto", "explicit", "none"}
+        When the search ends on failed steps that nothing certifies, relax the
+        last converged state dynamically with the load raised 1 % above it
+        (:mod:`ffdem.analyses.dynamic_check`): a runaway ends the solve in a
+        collapse indicated by dynamic relaxation, a relaxation that stands says
+        the stop is the solver's. ``"auto"`` (default): models of up to
+        :data:`~ffdem.analyses.dynamic_check.AUTO_MAX_BLOCKS` blocks;
+        ``"explicit"``: at any size; ``"none"``: never.
     """
 
     tangent: str = "auto"
@@ -139,6 +149,7 @@ class NewtonOptions:
     non_associative: str = "auto"
     predictor: str = "auto"
     collapse_bound: str = "auto"
+    dynamic_check: str = "auto"
 
     def __post_init__(self) -> None:
         if not isinstance(self.tangent, str) or self.tangent not in TANGENTS:
@@ -152,6 +163,10 @@ class NewtonOptions:
         if not isinstance(self.collapse_bound, str) or self.collapse_bound not in (COLLAPSE_BOUNDS):
             raise InputError(
                 f"unknown collapse_bound {self.collapse_bound!r}; use one of {COLLAPSE_BOUNDS}"
+            )
+        if not isinstance(self.dynamic_check, str) or self.dynamic_check not in DYNAMIC_CHECKS:
+            raise InputError(
+                f"unknown dynamic_check {self.dynamic_check!r}; use one of {DYNAMIC_CHECKS}"
             )
         if not isinstance(self.predictor, str) or self.predictor not in PREDICTORS:
             raise InputError(f"unknown predictor {self.predictor!r}; use one of {PREDICTORS}")

@@ -78,6 +78,21 @@ def is_associative(law: PointLaw) -> bool:
     return bool(np.all(np.isclose(law.tan_phi[shear], law.tan_psi[shear], rtol=1e-12)))
 
 
+def softening_points(law: PointLaw, history: History) -> int:
+    """How many points (Q,) can still soften: intact in ``history`` with a residual
+    cohesion or tensile strength below the peak.
+
+    A point that first fails within a step drops to its residual strengths, so
+    with such points Π is not convex (docs/theory.md, "Incremental potential"):
+    a potential unbounded below along a step's motion then proves that no
+    equilibrium exists in which those points have failed, not that none exists.
+    """
+    drop = (law.shear_limited & (law.res_cohesion < law.cohesion)) | (
+        law.tension_limited & (law.res_tensile < law.tensile)
+    )
+    return int(np.count_nonzero(drop & ~np.asarray(history.failed, dtype=bool)))
+
+
 def potential(
     problem: StepProblem, dofs: np.ndarray, resp: JointResponse, history: History, lam: float
 ) -> tuple[float, float]:
@@ -200,4 +215,12 @@ def unbounded_along(
     return bool(rate > 0 and slope < -1e-7 * rate)
 
 
-__all__ = ["Trial", "evaluate", "is_associative", "line_search", "potential", "unbounded_along"]
+__all__ = [
+    "Trial",
+    "evaluate",
+    "is_associative",
+    "line_search",
+    "potential",
+    "softening_points",
+    "unbounded_along",
+]

@@ -91,13 +91,18 @@ def solve(
           ``result.steps``), ``non_associative``
           (``"frozen"``: joints with ψ ≠ φ solved as a sequence of associative
           problems with frozen normal bounds; ``"residual"``: Newton on the
-          true law, never certified; docs/nonlinear.md), ``predictor``
+          true law, its iteration never certifies; docs/nonlinear.md), ``predictor``
           (``"auto"``: each load step starts from the secant extrapolation of
           the last two converged states, except with ``tangent="full"``;
           ``"secant"``; ``"none"``), ``collapse_bound`` (``"auto"``: the
           limit analysis's λ bounds and ends a collapse search, as a certified
           collapse, for models of up to 5,000 blocks; ``"limit"``; ``"none"``;
-          docs/nonlinear.md, "How a collapse search ends").
+          docs/nonlinear.md, "How a collapse search ends"), ``dynamic_check``
+          (``"auto"``: a search that ends undecided is relaxed dynamically from
+          its last converged state with the load 1 % above it, a runaway being
+          a collapse indicated by dynamic relaxation, for models of up to 500
+          blocks; ``"explicit"``; ``"none"``; docs/nonlinear.md, "Dynamic check
+          of an undecided stop").
         - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
           ``density`` (2500 kg/m³), ``density_scaling`` (False), ``damping``
           (0.8), ``safety`` (0.9), ``maxiter`` (alias ``max_steps``, 100000),

@@ -57,6 +57,9 @@ class _StepControl:
         self.bound_blocks: np.ndarray | None = None
         #: Said at the end of a solver-failure message (why the search stopped early).
         self.note = ""
+        #: Said after a collapse that Newton's potential certified, where that certificate
+        #: holds only in part (softening joints: set by the driver).
+        self.caveat = ""
         #: λ of the undecided step (failed, not certified) that ended a search inside
         #: a certified bracket (:meth:`undecided_at`), or None.
         self.undecided: float | None = None
@@ -234,7 +237,7 @@ class _StepControl:
             msg = (
                 f"collapse: the load is carried up to λ = {lam:.6g}, and at λ = {hi:.6g} the "
                 f"incremental potential is unbounded below (a mechanism){detail}; the collapse "
-                f"load factor lies in [{lam:.6g}, {hi:.6g}]"
+                f"load factor lies in [{lam:.6g}, {hi:.6g}]{self.caveat}"
             )
             if self.undecided is not None:
                 msg += (

@@ -484,8 +484,9 @@ def section_markdown(metrics: dict[str, Any], title: str = "##") -> list[str]:
         "push-overs and step ends, of the case's own load vector for stable rows. "
         "*Failed-step time*: the solver's `info['failed_step_time']` (both stages), and its "
         "share of the solve time. *Certificate*: what proved the collapse (the limit "
-        "analysis's bound, Newton's unbounded potential, or the frozen-normal-bound problem "
-        "for ψ = 0). "
+        "analysis's bound, Newton's unbounded potential, the frozen-normal-bound problem "
+        "for ψ = 0, or dynamic relaxation from Newton's last converged state where the "
+        "search ended undecided, docs/nonlinear.md). "
         f"{n_ok} of {len(rows)} rows pass; wall time {metrics['wall_time']:.1f} s.",
         "",
         "| case | expect | reference | LP assoc. | LP non-assoc. | incremental λ | outcome "

@@ -217,7 +217,8 @@ def test_sliding_at_tan_phi_associative_and_not() -> None:
     """ψ = φ: certified collapse at tan φ; ψ = 0: the same λ here (no normal coupling on a
     flat base). The default frozen-bound scheme certifies it as the collapse of the
     frozen-normal-bound problem (a proof here: equilibrium fixes the normal tractions)
-    and says so; Newton on the true law's residual cannot certify it and says that."""
+    and says so; Newton on the true law's residual cannot certify it and says that (its
+    undecided stop is left unchecked here: ``dynamic_check="none"``)."""
     exact = np.tan(np.radians(20))
     assoc = _slide(20.0)
     assert abs(assoc.result.load_factor - exact) / exact < 1e-3 and assoc.collapse
@@ -226,7 +227,7 @@ def test_sliding_at_tan_phi_associative_and_not() -> None:
     assert nonassoc.collapse is True and "frozen-normal-bound" in str(nonassoc)
     assert nonassoc.bracket[0] <= exact <= nonassoc.bracket[1]
     assert nonassoc.result.load_factor <= assoc.bracket[1]
-    residual = _slide(0.0, non_associative="residual")
+    residual = _slide(0.0, non_associative="residual", dynamic_check="none")
     assert abs(residual.result.load_factor - exact) / exact < 1e-3
     assert residual.collapse is False and "not a confirmed collapse" in str(residual)
 

@@ -119,12 +119,15 @@ def test_failure_raises_with_last_converged_state() -> None:
     m.add_force(m.system.cell_sets["boundary+z"], (5e5, 0.0, -1e5))
     with pytest.raises(ffdem.ConvergenceError) as frozen:
         ffdem.solve(m, steps=4)
-    if frozen.value.collapse:
-        assert str(frozen.value).startswith("collapse of the frozen-normal-bound problem")
+    if frozen.value.collapse:  # by its frozen bounds, or (undecided) dynamic relaxation
+        assert str(frozen.value).startswith(
+            ("collapse of the frozen-normal-bound problem", "collapse, indicated by dynamic")
+        )
     else:
         assert "not a confirmed collapse" in str(frozen.value)
     with pytest.raises(ffdem.ConvergenceError, match="not a confirmed collapse") as err:
-        ffdem.solve(m, steps=4, non_associative="residual")
+        # The scheme alone: by default its undecided stop would be relaxed dynamically.
+        ffdem.solve(m, steps=4, non_associative="residual", dynamic_check="none")
     assert err.value.collapse is False
     assert frozen.value.result.load_factor == pytest.approx(err.value.result.load_factor, rel=1e-3)
     lo, hi = err.value.bracket
@@ -368,3 +371,38 @@ def test_plain_start_from_the_converged_response_equals_a_fresh_evaluation(dilat
     plain, cur = _start(problem, replace(state, guess=bad), lam, 1e-8)
     assert cur is plain and plain.resp is not resp
     assert np.abs(plain.r - fresh.r).max() <= 1e-10 * fresh.ref
+
+
+def test_a_softening_collapse_says_what_its_certificate_proves() -> None:
+    """A cohesion that drops to 0 at first failure makes the step's potential non-convex:
+    the certified collapse of a block held on a 25° plane by cohesion (φ = 30°) says so
+    and counts the intact softening points; with the residual strength kept at the
+    peak (a perfectly plastic joint) the same collapse carries no such caveat, at the
+    uniform-failure closed form W cos θ tan φ + c A − W sin θ (the LP's, exact there).
+    Which softening collapse the explicit method agrees with: experiments/softening_checks.py."""
+    th = np.radians(25.0)
+    s = ffdem.box_grid((1, 1, 2), (1.0, 1.0, 0.5), origin=(0.0, 0.0, -0.5))
+    w = 2500.0 * 0.5 * 9.81
+    p_c = w * np.cos(th) * np.tan(np.radians(30.0)) + 5e3 - w * np.sin(th)
+    out = {}
+    for residual in (0.0, 5e3):
+        law = ffdem.MohrCoulomb(kn=1e9, ks=1e9, friction_angle=30.0, dilation_angle=30.0,
+                                cohesion=5e3, residual_cohesion=residual)  # fmt: skip
+        dead, total = ffdem.Model(s, law), ffdem.Model(s, law)
+        for m in (dead, total):
+            m.fix([0])
+            m.add_gravity(np.array([0.0, 2500.0]), g=(9.81 * np.sin(th), 0.0, -9.81 * np.cos(th)))
+        total.add_force([1], (2.0 * p_c, 0.0, 0.0))
+        r0 = ffdem.solve(dead, steps=4)
+        with pytest.raises(ffdem.ConvergenceError) as info:
+            ffdem.solve(total, initial=r0, steps=20)
+        out[residual] = info.value
+    brittle, plastic = out[0.0], out[5e3]
+    assert brittle.collapse and plastic.collapse
+    assert "residual strengths below their peak" in str(brittle)
+    assert brittle.result.info["softening_points"] > 0
+    assert "residual strengths below their peak" not in str(plastic)
+    assert "softening_points" not in plastic.result.info
+    lo, hi = 2.0 * np.asarray(plastic.bracket)
+    assert lo - 1e-3 <= 1.0 <= hi + 1e-3
+    assert 2.0 * brittle.bracket[1] < 0.99  # the brittle block goes before the uniform peak

@@ -68,7 +68,7 @@ def test_associative_points_are_left_alone():
     np.testing.assert_array_equal(frozen.tan_phi, law.tan_phi)
 
 
-def _run(non_associative):
+def _run(non_associative, **kw):
     sc, ref = hardcases.sliding(0.0)
     dead = ffdem.solve(sc.dead, steps=4)
     total = hardcases._twin(sc.live)
@@ -80,7 +80,7 @@ def _run(non_associative):
         # The scheme's own search and certificate: the limit analysis's bound would
         # end the search and certify it first (tests/analyses/test_collapse_bound.py).
         ffdem.solve(total, steps=10, initial=dead, non_associative=non_associative,
-                    collapse_bound="none")  # fmt: skip
+                    collapse_bound="none", **kw)  # fmt: skip
     return err.value, scale, ref
 
 
@@ -101,9 +101,17 @@ def test_sliding_block_psi_zero_is_certified_as_frozen_bound_collapse():
 
 
 def test_residual_scheme_stays_available_and_uncertified():
-    err, scale, ref = _run("residual")
+    """Newton on the true law's residual certifies nothing (``dynamic_check="none"``:
+    the scheme alone); by default its undecided stop is then relaxed dynamically, which
+    runs away 1 % above it (ffdem/analyses/dynamic_check.py), a collapse of another
+    kind whose bracket holds the closed form."""
+    err, scale, ref = _run("residual", dynamic_check="none")
     assert abs(err.result.load_factor * scale / ref - 1) < 1e-3
     assert err.collapse is False and "not a confirmed collapse" in str(err)
+    err, scale, ref = _run("residual")
+    assert err.collapse is True and err.result.info["certificate"] == "dynamic relaxation"
+    lo, hi = np.asarray(err.bracket) * scale
+    assert lo <= ref * (1 + 1e-5) and ref <= hi
 
 
 def test_unknown_scheme_is_refused():

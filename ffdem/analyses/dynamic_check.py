@@ -1,0 +1,300 @@
+"""A second opinion on a collapse search that ended undecided: dynamic relaxation.
+
+Newton's load steps can fail without a certificate. The common case is a
+non-associative model (ψ < φ) at a fold of its frozen-bound iteration: the
+frozen problems keep converging, but their normal tractions never reproduce
+the bounds, so neither an equilibrium nor a mechanism is found
+(docs/nonlinear.md, "Dynamic check of an undecided stop"). The search then
+ends as a solver failure with the bracket ``[λ_n, λ_fail]``.
+
+This module asks a method that shares none of Newton's iteration: from Newton's
+last converged state (its DOFs and the joints' committed history), the load
+factor is raised to ``λ_t = max(λ_fail, λ_n (1 + MARGIN))`` in dynamic
+relaxation (the explicit driver's damped central differences, physical masses,
+Cundall's local damping, the same joint law, :mod:`ffdem.solvers.explicit`)
+and held. The verdict is
+
+- **runs away**: some block has moved :data:`RUNAWAY` of the model's size
+  since the trial began. Under small displacements that is a mechanism, some
+  10⁴ times the elastic motion of these scenes; the solve then ends in a
+  collapse *indicated by dynamic relaxation* in ``[λ_n, λ_t]``
+  (``result.info["certificate"] = "dynamic relaxation"``). This is the
+  criterion an explicit-DEM user applies, not a bound theorem: a damped
+  dynamic path can overshoot a static equilibrium, which the slow ramp and the
+  damping make unlikely, not impossible;
+- **stands**: after the ramp the mean unbalanced-force ratio fell below
+  :data:`STANDS_RATIO`; an equilibrium exists at λ_t, so the stop is the
+  solver's, and the message says so;
+- **undecided**: neither within the step budget (:data:`MAX_BLOCK_STEPS`).
+
+The check is skipped (the stop stays a plain solver failure) on models it
+cannot follow: bolts, an in-situ stress, an excavation stage, a distributed
+problem, or more than :data:`AUTO_MAX_BLOCKS` blocks with ``dynamic_check="auto"``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConvergenceError
+from ..solvers.explicit import relax
+from . import stages
+from .explicit import Options, _Relaxation, unbalanced_ratios
+from .options import NewtonOptions
+from .step import _Problem, _State
+
+log = logging.getLogger(__name__)
+
+#: The trial load lies at least this far (relative) above the last converged λ: a
+#: trial just above a fold creeps for a long time before it runs away (the ψ = 0
+#: window wall of the hard set: 14,000 steps at 0.05 % above the fold, 6,500 at 0.7 %;
+#: ``experiments/psi0_explicit.py``).
+MARGIN = 1e-2
+#: Largest block motion since the trial began, relative to the model's size
+#: (``BlockSystem.length_scale``), that counts as a runaway (2 cm on the 1.9 m window
+#: wall, as in ``experiments/psi0_explicit.py``).
+RUNAWAY = 1e-2
+#: Mean unbalanced-force ratio (the explicit driver's) at which a held trial stands.
+STANDS_RATIO = 1e-6
+#: Time steps of the ramp from λ_n to λ_t (a cosine ramp, as the explicit driver's).
+RAMP_STEPS = 4000
+#: Block-steps (blocks × time steps) a check may take, ramp included; the hold ends
+#: there undecided. About 7 µs each on the walls of the hard set (the ψ = 0 window
+#: wall's check: 8,750 steps of 48 blocks, 3 s), so at most some 14 s; a 48-block
+#: model may run 41,000 steps, 4.6 times what that wall's runaway took.
+MAX_BLOCK_STEPS = 2_000_000
+#: Time steps between two measurements of the trial.
+CHUNK = 250
+#: Largest model that ``dynamic_check="auto"`` checks (beyond it the budget would not
+#: cover much more than the ramp).
+AUTO_MAX_BLOCKS = 500
+#: Local damping of the relaxation (Cundall's α, the explicit driver's default).
+DAMPING = 0.8
+
+
+@dataclass(frozen=True)
+class DynamicVerdict:
+    """What the dynamic relaxation from Newton's last converged state found.
+
+    Attributes
+    ----------
+    verdict : {"runs away", "stands", "undecided"}
+    load_factor : float
+        λ_t, the trial load factor.
+    steps : int
+        Time steps taken (ramp included).
+    moved : float, m
+        Largest block translation since the trial began.
+    ratio : float
+        Mean unbalanced-force ratio at the end.
+    time : float, s
+    """
+
+    verdict: str
+    load_factor: float
+    steps: int
+    moved: float
+    ratio: float
+    time: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "verdict": self.verdict,
+            "load_factor": self.load_factor,
+            "steps": self.steps,
+            "moved": self.moved,
+            "ratio": self.ratio,
+            "time": self.time,
+        }
+
+
+def why_not(problem: Any, mode: str, staged_stage: bool) -> str | None:
+    """Why the check does not apply to this solve (None: it does)."""
+    model = problem.setup.model
+    if mode == "none":
+        return "dynamic_check='none'"
+    if type(problem) is not _Problem:
+        return "a distributed problem"
+    if mode == "auto" and model.system.n_blocks > AUTO_MAX_BLOCKS:
+        return f"more than {AUTO_MAX_BLOCKS} blocks (dynamic_check='explicit' forces it)"
+    if problem.bolts is not None:
+        return "bolts"
+    if model.initial_stress is not None:
+        return "an in-situ stress"
+    if staged_stage:
+        return "an excavation stage"
+    if problem.nd % 6:
+        return f"a layout of {problem.nd} DOFs a block"
+    return None
+
+
+class _Trial(_Relaxation):
+    """A relaxation from Newton's state at ``lam_n`` with the load ramped to ``lam_t``."""
+
+    def __init__(self, problem: _Problem, state: _State, lam_t: float) -> None:
+        keywords = {"damping": DAMPING, "progress": False, "ramp_steps": RAMP_STEPS}
+        opts = Options.from_keywords(problem.setup.model, keywords)
+        super().__init__(problem.setup, opts, STANDS_RATIO, 1, time.perf_counter())
+        self.problem = problem
+        self.lam_n, self.lam_t = float(state.lam), float(lam_t)
+        self.state.dofs[...] = state.dofs.reshape(self.state.dofs.shape)
+        self.forces.history = state.history
+        self.start = self.blocks(self.state.dofs)[:, :3].copy()
+
+    def lam_at(self, step: int) -> float:
+        f = min(step / RAMP_STEPS, 1.0)
+        return self.lam_n + (self.lam_t - self.lam_n) * 0.5 * (1.0 - np.cos(np.pi * f))
+
+    def external(self, step: int) -> np.ndarray:
+        return self.problem.loads(self.lam_at(step)).reshape(-1, self.nd)
+
+    def set_constrained(self, q: np.ndarray, step: int) -> None:
+        p, lam = self.problem, self.lam_at(step)
+        presc = (p.q0 + lam * (p.q - p.q0)).reshape(-1, self.nd)
+        c = self.constrained
+        self.blocks(q)[c] = presc[c]
+
+    def unbalanced(self, q: np.ndarray, step: int) -> np.ndarray:
+        F = self.external(step) - self.forces.internal(self.blocks(q), commit=True)
+        return F.reshape(-1, 6)
+
+    def advance(self, n: int) -> None:
+        relax(self.state, self.unbalanced, self.inv_t, self.inv_r, self.rows_constrained,
+              self.dt, self.opts.damping, n, self.set_constrained)  # fmt: skip
+
+    def measure(self) -> tuple[float, float]:
+        """(largest block translation since the start (m), mean unbalanced ratio)."""
+        q = self.blocks(self.state.dofs)
+        if not np.all(np.isfinite(q)):
+            return np.inf, np.inf
+        ext = self.external(self.state.step)
+        F_int, tau = self.forces.check(q)
+        F = ext - F_int
+        F[self.constrained] = 0.0
+        setup = replace(self.setup, loads=ext)
+        _, mean = unbalanced_ratios(setup, F, tau, 1.0, self.forces.elastic_scale(q))
+        moved = float(np.linalg.norm(q[:, :3] - self.start, axis=1).max(initial=0.0))
+        return moved, float(mean)
+
+
+def check(problem: _Problem, state: _State, lam_fail: float) -> DynamicVerdict:
+    """Relax from ``state`` (Newton's last converged one) at λ_t and say what happened.
+
+    ``lam_fail``: the lowest λ whose step failed; λ_t is the larger of it and
+    ``state.lam (1 + MARGIN)``, at most 1.
+    """
+    t0 = time.perf_counter()
+    lam_t = min(max(float(lam_fail), state.lam * (1.0 + MARGIN)), 1.0)
+    run = _Trial(problem, state, lam_t)
+    limit = RUNAWAY * problem.system.length_scale
+    budget = max(MAX_BLOCK_STEPS // max(problem.system.n_blocks, 1), RAMP_STEPS + CHUNK)
+    verdict, moved, ratio = "undecided", 0.0, np.inf
+    with np.errstate(all="ignore"):  # a runaway may overflow before it is measured
+        while run.state.step < budget:
+            run.advance(CHUNK)
+            moved, ratio = run.measure()
+            if not moved <= limit:  # inf/NaN too: the motion blew up
+                verdict = "runs away"
+                break
+            if run.state.step >= RAMP_STEPS and ratio <= STANDS_RATIO:
+                verdict = "stands"
+                break
+    out = DynamicVerdict(verdict, lam_t, int(run.state.step), moved, ratio,
+                         time.perf_counter() - t0)  # fmt: skip
+    log.info("dynamic relaxation at λ = %.6g: %s after %d time steps (%.2f s)", lam_t,
+             verdict, out.steps, out.time)  # fmt: skip
+    return out
+
+
+def second_opinion(
+    problem: _Problem, state: _State, err: ConvergenceError, lam_fail: float
+) -> ConvergenceError:
+    """The solve's error after the check: a collapse where the relaxation ran away,
+    else ``err`` with what the relaxation found said in its message."""
+    v = check(problem, state, lam_fail)
+    result = err.result
+    if result is not None:
+        result.info["dynamic_check"] = v.as_dict()
+    lam = state.lam
+    how = (
+        f"dynamic relaxation from the last converged state (λ = {lam:.6g}) with the load "
+        f"raised to λ = {v.load_factor:.6g}"
+    )
+    if v.verdict == "runs away":
+        if result is not None:
+            result.info["certificate"] = "dynamic relaxation"
+        msg = (
+            f"collapse, indicated by dynamic relaxation: Newton carried the load up to "
+            f"λ = {lam:.6g} and its steps beyond failed without a certificate (last "
+            f"failure: {_last_failure(err)}); {how} ran away (a block moved {v.moved:.3g} m, "
+            f"{100 * RUNAWAY:g} % of the model's size, in {v.steps} time steps); the collapse load "
+            f"factor lies in [{lam:.6g}, {v.load_factor:.6g}] (a dynamic criterion, not a "
+            f"bound: docs/nonlinear.md). The last converged state is in .result"
+        )
+        return ConvergenceError(msg, result=result, collapse=True,
+                                bracket=(lam, v.load_factor), blocks=err.blocks)  # fmt: skip
+    if v.verdict == "stands":
+        note = (
+            f"; {how} stands (mean unbalanced-force ratio {v.ratio:.1e} after {v.steps} "
+            f"time steps): an equilibrium exists there, so this stop is the solver's"
+        )
+    else:
+        note = (
+            f"; {how} neither stood nor ran away in {v.steps} time steps (a block moved "
+            f"{v.moved:.3g} m, mean unbalanced-force ratio {v.ratio:.1e})"
+        )
+    text = str(err).replace(". The last converged state is in .result", "")
+    return ConvergenceError(text + note + ". The last converged state is in .result",
+                            result=result, collapse=False, bracket=err.bracket,
+                            blocks=err.blocks)  # fmt: skip
+
+
+def after_undecided_stop(
+    problem: _Problem, state: _State, err: ConvergenceError, opts: NewtonOptions
+) -> ConvergenceError:
+    """The error of a search that ended undecided (``err``, not a collapse), after the
+    check from Newton's last converged ``state`` where it applies (:func:`why_not`);
+    the check's time counts as failed-step time."""
+    staged = stages.starts_stage(problem.setup.model, opts.initial)
+    why = why_not(problem, opts.dynamic_check, staged)
+    hi = float(err.bracket[1]) if err.bracket is not None else np.nan
+    if why is None and not (np.isfinite(hi) and hi > state.lam):
+        why = "no failed load factor above the last converged one"
+    if why is not None:
+        log.debug("no dynamic check of the undecided stop: %s", why)
+        return err
+    log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
+             state.lam)  # fmt: skip
+    err = second_opinion(problem, state, err, hi)
+    if err.result is not None:
+        spent = err.result.info["dynamic_check"]["time"]
+        err.result.info["failed_step_time"] = err.result.info.get("failed_step_time", 0.0) + spent
+        err.result.timings["solve"] = err.result.timings.get("solve", 0.0) + spent
+    return err
+
+
+def _last_failure(err: ConvergenceError) -> str:
+    """The 'last failure: …' part of a solver-failure message (or the message)."""
+    text = str(err)
+    key = "last failure: "
+    if key not in text:
+        return text
+    tail = text.split(key, 1)[1]
+    depth, out = 0, []
+    for ch in tail:  # up to the parenthesis that closes the one before "last failure"
+        if ch == "(":
+            depth += 1
+        elif ch == ")":
+            if depth == 0:
+                break
+            depth -= 1
+        out.append(ch)
+    return "".join(out)
+
+
+__all__ = ["DynamicVerdict", "after_undecided_stop", "check", "second_opinion", "why_not"]

@@ -1,0 +1,115 @@
+"""The dynamic check of a collapse search that ended undecided (ffdem/analyses/dynamic_check.py).
+
+Why: a ψ = 0 wall with a window ends its search on steps that fail without a
+certificate (a fold of the frozen-bound iteration), a solver failure although
+it collapses there. Dynamic relaxation from Newton's last converged state, the
+load raised 1 % above it, tells the two apart: a runaway is a collapse, a
+relaxation that stands says the stop was the solver's. Both directions are
+checked here on a scene with a closed form (a column of slabs sliding on a 10°
+incline, k_c = cos β tan φ − sin β), with Newton's failures forced where the
+closed form says equilibrium exists or does not, so that nothing but the
+relaxation decides.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+import ffdem
+from ffdem.analyses import dynamic_check, nonassociative
+from ffdem.analyses.corrector import _StepFailed
+from ffdem.validation import hardset_scenes as hs
+from ffdem.validation.scenes import _twin
+
+K_C = np.cos(np.radians(hs.BETA)) * np.tan(np.radians(30.0)) - np.sin(np.radians(hs.BETA))
+
+
+def _push_over(scale: float) -> tuple[ffdem.Model, ffdem.Result]:
+    """The 3-slab column (ψ = 0), its weight solved, and weight + λ scale k_c lateral."""
+    fam = hs.sliding_column(0.0, 3)
+    sc = fam.scene("staged", 1.0)
+    r0 = ffdem.solve(sc.dead, steps=4)
+    total = _twin(sc.live)
+    total.add_loads_from(sc.live, scale * K_C)
+    total.add_loads_from(sc.dead)
+    return total, r0
+
+
+def _failing_above(monkeypatch: pytest.MonkeyPatch, lam_fail: float) -> None:
+    """Every load step beyond ``lam_fail`` fails without a certificate (a solver failure)."""
+    step = nonassociative.true_first_step
+
+    def failing(problem: Any, state: Any, lam: float, *args: Any) -> Any:
+        if lam > lam_fail:
+            raise _StepFailed("forced by the test")
+        return step(problem, state, lam, *args)
+
+    monkeypatch.setattr(nonassociative, "true_first_step", failing)
+
+
+def test_an_undecided_stop_beyond_the_collapse_is_a_collapse_by_relaxation(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Steps fail undecided beyond 0.998 k_c: the relaxation at 1 % above the last
+    converged λ runs away, and the solve ends in a collapse whose bracket holds k_c."""
+    total, r0 = _push_over(1.25)
+    _failing_above(monkeypatch, 0.998 / 1.25)
+    with pytest.raises(ffdem.ConvergenceError) as info:
+        ffdem.solve(total, initial=r0, steps=10, collapse_bound="none")
+    err = info.value
+    assert err.collapse
+    assert err.result.info["certificate"] == "dynamic relaxation"
+    check = err.result.info["dynamic_check"]
+    assert check["verdict"] == "runs away"
+    lo, hi = np.asarray(err.bracket) * 1.25
+    assert lo <= 1.0 <= hi and hi - lo < 0.02
+    assert "indicated by dynamic relaxation" in str(err)
+    assert err.result.info["failed_step_time"] >= check["time"]
+
+
+def test_a_solver_failure_below_the_collapse_is_told_by_the_relaxation_standing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Steps fail undecided beyond 0.6 k_c, where the column stands: the relaxation
+    stands too, the stop stays a solver failure, and the message says it is the
+    solver's."""
+    total, r0 = _push_over(0.9)
+    _failing_above(monkeypatch, 0.6 / 0.9)
+    with pytest.raises(ffdem.ConvergenceError) as info:
+        ffdem.solve(total, initial=r0, steps=10, collapse_bound="none")
+    err = info.value
+    assert not err.collapse
+    assert err.result.info["dynamic_check"]["verdict"] == "stands"
+    assert err.result.info.get("certificate") is None
+    assert "this stop is the solver's" in str(err)
+
+
+def test_dynamic_check_none_leaves_the_solver_failure(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``dynamic_check="none"``: the undecided stop is reported as it was, unchecked."""
+    total, r0 = _push_over(1.25)
+    _failing_above(monkeypatch, 0.998 / 1.25)
+    with pytest.raises(ffdem.ConvergenceError) as info:
+        ffdem.solve(total, initial=r0, steps=10, collapse_bound="none", dynamic_check="none")
+    assert not info.value.collapse
+    assert "dynamic_check" not in info.value.result.info
+
+
+def test_a_bad_dynamic_check_is_an_input_error() -> None:
+    total, r0 = _push_over(0.5)
+    with pytest.raises(ffdem.InputError, match="dynamic_check"):
+        ffdem.solve(total, initial=r0, dynamic_check="always")
+
+
+def test_models_the_check_cannot_follow_are_named() -> None:
+    """Bolts, an in-situ stress and size limits are reasons given, not silently run."""
+    from ffdem.analyses.common import prepare
+    from ffdem.analyses.step import _Problem
+
+    total, _ = _push_over(0.5)
+    problem = _Problem(prepare(total))
+    assert dynamic_check.why_not(problem, "auto", False) is None
+    assert dynamic_check.why_not(problem, "none", False) == "dynamic_check='none'"
+    assert dynamic_check.why_not(problem, "auto", True) == "an excavation stage"
