@@ -52,11 +52,15 @@ class ConvergenceError(SolverError):
     collapse : bool
         True only when the load factor of ``.result`` is a confirmed collapse:
         the solve found a mechanism (its incremental potential unbounded below
-        at the upper end of ``.bracket``). False when the solver failed there
-        for any other reason: the load factor is then no statement about the
-        strength of the model. See ``docs/nonlinear.md``.
+        at the upper end of ``.bracket``, that of the frozen-bound problem, or
+        the limit analysis's bound), or, where the search ended undecided,
+        dynamic relaxation from the last converged state ran away
+        (``.result.info["certificate"]`` says which). False when the solver
+        failed there for any other reason: the load factor is then no
+        statement about the strength of the model. See ``docs/nonlinear.md``.
     bracket : (float, float) or None
-        ``(last converged λ, smallest λ that failed)``; for a collapse, the
+        ``(last converged λ, smallest λ that failed)``, or the relaxation's
+        trial λ as the upper end where it ran away; for a collapse, the
         collapse load factor lies in this interval.
     blocks : array of int or None
         Blocks left without stiffness by opening joints, where found.

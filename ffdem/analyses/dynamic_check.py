@@ -10,26 +10,32 @@ ends as a solver failure with the bracket ``[λ_n, λ_fail]``.
 This module asks a method that shares none of Newton's iteration: from Newton's
 last converged state (its DOFs and the joints' committed history), the load
 factor is raised to ``λ_t = max(λ_fail, λ_n (1 + MARGIN))`` in dynamic
-relaxation (the explicit driver's damped central differences, physical masses,
-Cundall's local damping, the same joint law, :mod:`ffdem.solvers.explicit`)
-and held. The verdict is
+relaxation (the explicit driver's damped central differences with its masses:
+physical ones at the explicit default density for rigid blocks, density-scaled
+ones for deformable blocks; Cundall's local damping; the same joint law;
+:mod:`ffdem.solvers.explicit`) and held. The verdict is
 
-- **runs away**: some block has moved :data:`RUNAWAY` of the model's size
-  since the trial began. Under small displacements that is a mechanism, some
-  10⁴ times the elastic motion of these scenes; the solve then ends in a
-  collapse *indicated by dynamic relaxation* in ``[λ_n, λ_t]``
-  (``result.info["certificate"] = "dynamic relaxation"``). This is the
-  criterion an explicit-DEM user applies, not a bound theorem: a damped
-  dynamic path can overshoot a static equilibrium, which the slow ramp and the
-  damping make unlikely, not impossible;
-- **stands**: after the ramp the mean unbalanced-force ratio fell below
-  :data:`STANDS_RATIO`; an equilibrium exists at λ_t, so the stop is the
-  solver's, and the message says so;
-- **undecided**: neither within the step budget (:data:`MAX_BLOCK_STEPS`).
+- **runs away**: some block that is not fully supported has moved
+  :data:`RUNAWAY` of the model's size since the trial began. Under small
+  displacements that is a mechanism, some 10⁴ times the elastic motion of
+  these scenes; the solve then ends in a collapse *indicated by dynamic
+  relaxation* in ``[λ_n, λ_t]`` (``result.info["certificate"] = "dynamic
+  relaxation"``). This is the criterion an explicit-DEM user applies, not a
+  bound theorem: a damped dynamic path can overshoot a static equilibrium,
+  which the slow ramp and the damping make unlikely, not impossible;
+- **stands**: after the ramp, at two measurements in a row, the local
+  unbalanced-force ratio (the explicit driver's) is at most
+  :data:`STANDS_RATIO` and no block moved more than :data:`STILL` of the
+  model's size since the measurement before; a state in equilibrium to that
+  ratio then exists at λ_t, so the stop is most likely the solver's, and the
+  message says so;
+- **undecided**: neither within the time-step budget (:func:`step_budget`), or
+  the relaxation became non-finite.
 
 The check is skipped (the stop stays a plain solver failure) on models it
 cannot follow: bolts, an in-situ stress, an excavation stage, a distributed
-problem, or more than :data:`AUTO_MAX_BLOCKS` blocks with ``dynamic_check="auto"``.
+problem, or a model whose budget would not cover the ramp and a short hold with
+``dynamic_check="auto"`` (more than :data:`AUTO_MAX_BLOCKS` blocks).
 """
 
 from __future__ import annotations
@@ -42,9 +48,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConvergenceError
-from ..solvers.explicit import relax
+from ..solvers.explicit import Diverged, relax
 from . import stages
-from .explicit import Options, _Relaxation, unbalanced_ratios
+from .explicit import Options, _Relaxation
 from .options import NewtonOptions
 from .step import _Problem, _State
 
@@ -59,20 +65,25 @@ MARGIN = 1e-2
 #: (``BlockSystem.length_scale``), that counts as a runaway (2 cm on the 1.9 m window
 #: wall, as in ``experiments/psi0_explicit.py``).
 RUNAWAY = 1e-2
-#: Mean unbalanced-force ratio (the explicit driver's) at which a held trial stands.
+#: Local unbalanced-force ratio (the explicit driver's) at which a held trial stands.
 STANDS_RATIO = 1e-6
+#: Largest block motion between two measurements (relative to the model's size) of a
+#: trial that stands: 2 µm a chunk on the window wall, where its creep just above the
+#: fold moved some 10⁻⁷ m a time step (25 µm a chunk; docs/nonlinear.md).
+STILL = 1e-6
 #: Time steps of the ramp from λ_n to λ_t (a cosine ramp, as the explicit driver's).
 RAMP_STEPS = 4000
-#: Block-steps (blocks × time steps) a check may take, ramp included; the hold ends
-#: there undecided. About 7 µs each on the walls of the hard set (the ψ = 0 window
-#: wall's check: 8,750 steps of 48 blocks, 3 s), so at most some 14 s; a 48-block
-#: model may run 41,000 steps, 4.6 times what that wall's runaway took.
-MAX_BLOCK_STEPS = 2_000_000
 #: Time steps between two measurements of the trial.
 CHUNK = 250
-#: Largest model that ``dynamic_check="auto"`` checks (beyond it the budget would not
-#: cover much more than the ramp).
-AUTO_MAX_BLOCKS = 500
+#: Shortest run a check is worth: the ramp and a hold of 8 measurements.
+MIN_STEPS = RAMP_STEPS + 8 * CHUNK
+#: Block-steps (blocks × time steps) of a check, ramp included; the hold ends there
+#: undecided. About 7 µs each on the walls of the hard set (the ψ = 0 window wall's
+#: check: 8,750 steps of 48 blocks, 3 s), so some 14 s; a 48-block model may run
+#: 41,000 steps, 4.6 times what that wall's runaway took.
+MAX_BLOCK_STEPS = 2_000_000
+#: Largest model that ``dynamic_check="auto"`` checks: its budget covers MIN_STEPS.
+AUTO_MAX_BLOCKS = MAX_BLOCK_STEPS // MIN_STEPS
 #: Local damping of the relaxation (Cundall's α, the explicit driver's default).
 DAMPING = 0.8
 
@@ -89,9 +100,9 @@ class DynamicVerdict:
     steps : int
         Time steps taken (ramp included).
     moved : float, m
-        Largest block translation since the trial began.
+        Largest translation of a block not fully supported since the trial began.
     ratio : float
-        Mean unbalanced-force ratio at the end.
+        Local unbalanced-force ratio at the end.
     time : float, s
     """
 
@@ -103,6 +114,7 @@ class DynamicVerdict:
     time: float
 
     def as_dict(self) -> dict[str, Any]:
+        """The verdict as a plain dict (``result.info["dynamic_check"]``)."""
         return {
             "verdict": self.verdict,
             "load_factor": self.load_factor,
@@ -113,8 +125,26 @@ class DynamicVerdict:
         }
 
 
+def step_budget(n_blocks: int, mode: str) -> int:
+    """Time steps a check of ``n_blocks`` blocks may take: :data:`MAX_BLOCK_STEPS` over
+    the blocks, and at least :data:`MIN_STEPS` when forced (``mode="explicit"``, whose
+    cost then grows with the model: ``MIN_STEPS`` block-steps a block)."""
+    cap = MAX_BLOCK_STEPS // max(int(n_blocks), 1)
+    return max(cap, MIN_STEPS) if mode == "explicit" else cap
+
+
 def why_not(problem: Any, mode: str, staged_stage: bool) -> str | None:
-    """Why the check does not apply to this solve (None: it does)."""
+    """Why the check does not apply to this solve, or None where it does.
+
+    Parameters
+    ----------
+    problem : _Problem
+        The Newton solve's problem.
+    mode : {"auto", "explicit", "none"}
+        The ``dynamic_check`` option.
+    staged_stage : bool
+        The solve starts an excavation stage (:func:`.stages.starts_stage`).
+    """
     model = problem.setup.model
     if mode == "none":
         return "dynamic_check='none'"
@@ -142,66 +172,100 @@ class _Trial(_Relaxation):
         super().__init__(problem.setup, opts, STANDS_RATIO, 1, time.perf_counter())
         self.problem = problem
         self.lam_n, self.lam_t = float(state.lam), float(lam_t)
+        # The relaxation's own copy of the DOFs; the history is shared, never written
+        # (the joint law returns new arrays).
         self.state.dofs[...] = state.dofs.reshape(self.state.dofs.shape)
         self.forces.history = state.history
+        #: Blocks with a free DOF: a fully supported block's motion is prescribed.
+        self.free = ~self.constrained.all(axis=1)
         self.start = self.blocks(self.state.dofs)[:, :3].copy()
+        self.last = self.start.copy()
 
     def lam_at(self, step: int) -> float:
+        """λ at time step ``step``: a cosine ramp from λ_n to λ_t, then held."""
         f = min(step / RAMP_STEPS, 1.0)
         return self.lam_n + (self.lam_t - self.lam_n) * 0.5 * (1.0 - np.cos(np.pi * f))
 
     def external(self, step: int) -> np.ndarray:
+        """The solve's loads F₀ + λ (F − F₀) at ``step``, (N, nd)."""
         return self.problem.loads(self.lam_at(step)).reshape(-1, self.nd)
 
     def set_constrained(self, q: np.ndarray, step: int) -> None:
+        """Prescribed DOFs at ``step``: q₀ + λ (q − q₀), as Newton's steps move them."""
         p, lam = self.problem, self.lam_at(step)
         presc = (p.q0 + lam * (p.q - p.q0)).reshape(-1, self.nd)
         c = self.constrained
         self.blocks(q)[c] = presc[c]
 
     def unbalanced(self, q: np.ndarray, step: int) -> np.ndarray:
+        """F_ext − F_int at ``step`` in the integrator's rows (the history committed)."""
         F = self.external(step) - self.forces.internal(self.blocks(q), commit=True)
         return F.reshape(-1, 6)
 
     def advance(self, n: int) -> None:
+        """``n`` time steps (raises :class:`~ffdem.solvers.explicit.Diverged`)."""
         relax(self.state, self.unbalanced, self.inv_t, self.inv_r, self.rows_constrained,
               self.dt, self.opts.damping, n, self.set_constrained)  # fmt: skip
 
-    def measure(self) -> tuple[float, float]:
-        """(largest block translation since the start (m), mean unbalanced ratio)."""
+    def measure(self) -> tuple[float, float, float]:
+        """(largest translation of a free block since the start, m; since the last
+        measurement, m; local unbalanced-force ratio)."""
         q = self.blocks(self.state.dofs)
         if not np.all(np.isfinite(q)):
-            return np.inf, np.inf
+            return np.inf, np.inf, np.inf
         ext = self.external(self.state.step)
         F_int, tau = self.forces.check(q)
         F = ext - F_int
         F[self.constrained] = 0.0
-        setup = replace(self.setup, loads=ext)
-        _, mean = unbalanced_ratios(setup, F, tau, 1.0, self.forces.elastic_scale(q))
-        moved = float(np.linalg.norm(q[:, :3] - self.start, axis=1).max(initial=0.0))
-        return moved, float(mean)
+        # The driver's ratios (rigid DOFs per block, further DOFs over the model) of
+        # these loads: they read the loads from the set-up and from ``loads``.
+        self.setup, self.loads = replace(self.setup, loads=ext), ext
+        local, _ = self._ratios(F, tau, 1.0, self.forces.elastic_scale(q))
+        x = q[:, :3]
+        moved = float(np.linalg.norm((x - self.start)[self.free], axis=1).max(initial=0.0))
+        step = float(np.linalg.norm((x - self.last)[self.free], axis=1).max(initial=0.0))
+        self.last = x.copy()
+        return moved, step, float(local)
 
 
-def check(problem: _Problem, state: _State, lam_fail: float) -> DynamicVerdict:
-    """Relax from ``state`` (Newton's last converged one) at λ_t and say what happened.
+def check(problem: _Problem, state: _State, lam_fail: float, mode: str = "auto") -> DynamicVerdict:
+    """Relax from Newton's last converged state at λ_t and say what happened.
 
-    ``lam_fail``: the lowest λ whose step failed; λ_t is the larger of it and
-    ``state.lam (1 + MARGIN)``, at most 1.
+    Parameters
+    ----------
+    problem : _Problem
+    state : _State
+        Newton's last converged state (λ_n, DOFs, committed history); not changed.
+    lam_fail : float
+        The lowest λ whose step failed; λ_t is the larger of it and λ_n (1 +
+        :data:`MARGIN`), at most 1.
+    mode : {"auto", "explicit"}
+        The ``dynamic_check`` option (the step budget, :func:`step_budget`).
+
+    Returns
+    -------
+    DynamicVerdict
     """
     t0 = time.perf_counter()
     lam_t = min(max(float(lam_fail), state.lam * (1.0 + MARGIN)), 1.0)
     run = _Trial(problem, state, lam_t)
-    limit = RUNAWAY * problem.system.length_scale
-    budget = max(MAX_BLOCK_STEPS // max(problem.system.n_blocks, 1), RAMP_STEPS + CHUNK)
-    verdict, moved, ratio = "undecided", 0.0, np.inf
+    size = problem.system.length_scale
+    budget = step_budget(problem.system.n_blocks, mode)
+    verdict, moved, ratio, still = "undecided", 0.0, np.inf, 0
     with np.errstate(all="ignore"):  # a runaway may overflow before it is measured
         while run.state.step < budget:
-            run.advance(CHUNK)
-            moved, ratio = run.measure()
-            if not moved <= limit:  # inf/NaN too: the motion blew up
+            try:
+                run.advance(CHUNK)
+            except Diverged:  # non-finite: no statement either way
+                moved, ratio = np.inf, np.inf
+                break
+            moved, step, ratio = run.measure()
+            if moved > RUNAWAY * size:
                 verdict = "runs away"
                 break
-            if run.state.step >= RAMP_STEPS and ratio <= STANDS_RATIO:
+            held = run.state.step >= RAMP_STEPS
+            still = still + 1 if held and ratio <= STANDS_RATIO and step <= STILL * size else 0
+            if still >= 2:
                 verdict = "stands"
                 break
     out = DynamicVerdict(verdict, lam_t, int(run.state.step), moved, ratio,
@@ -212,11 +276,13 @@ def check(problem: _Problem, state: _State, lam_fail: float) -> DynamicVerdict:
 
 
 def second_opinion(
-    problem: _Problem, state: _State, err: ConvergenceError, lam_fail: float
+    problem: _Problem, state: _State, err: ConvergenceError, lam_fail: float, mode: str = "auto"
 ) -> ConvergenceError:
-    """The solve's error after the check: a collapse where the relaxation ran away,
-    else ``err`` with what the relaxation found said in its message."""
-    v = check(problem, state, lam_fail)
+    """The solve's error after the check (:func:`check`; same parameters, and ``err`` the
+    undecided stop's error): a collapse indicated by dynamic relaxation where the
+    relaxation ran away, else ``err`` with what the relaxation found said in its message.
+    ``err.result.info["dynamic_check"]`` records the verdict."""
+    v = check(problem, state, lam_fail, mode)
     result = err.result
     if result is not None:
         result.info["dynamic_check"] = v.as_dict()
@@ -225,30 +291,33 @@ def second_opinion(
         f"dynamic relaxation from the last converged state (λ = {lam:.6g}) with the load "
         f"raised to λ = {v.load_factor:.6g}"
     )
+    text = str(err).replace(". The last converged state is in .result", "")
     if v.verdict == "runs away":
         if result is not None:
             result.info["certificate"] = "dynamic relaxation"
+        bound = text[text.index("; the limit analysis bounds") :] if (
+            "; the limit analysis bounds" in text) else ""  # fmt: skip
         msg = (
             f"collapse, indicated by dynamic relaxation: Newton carried the load up to "
             f"λ = {lam:.6g} and its steps beyond failed without a certificate (last "
             f"failure: {_last_failure(err)}); {how} ran away (a block moved {v.moved:.3g} m, "
-            f"{100 * RUNAWAY:g} % of the model's size, in {v.steps} time steps); the collapse load "
-            f"factor lies in [{lam:.6g}, {v.load_factor:.6g}] (a dynamic criterion, not a "
-            f"bound: docs/nonlinear.md). The last converged state is in .result"
+            f"{100 * RUNAWAY:g} % of the model's size, in {v.steps} time steps); the collapse "
+            f"load factor lies in [{lam:.6g}, {v.load_factor:.6g}] (a dynamic criterion, not "
+            f"a bound: docs/nonlinear.md){bound}. The last converged state is in .result"
         )
         return ConvergenceError(msg, result=result, collapse=True,
                                 bracket=(lam, v.load_factor), blocks=err.blocks)  # fmt: skip
     if v.verdict == "stands":
         note = (
-            f"; {how} stands (mean unbalanced-force ratio {v.ratio:.1e} after {v.steps} "
-            f"time steps): an equilibrium exists there, so this stop is the solver's"
+            f"; {how} came to rest (local unbalanced-force ratio {v.ratio:.1e} after "
+            f"{v.steps} time steps): a state in equilibrium to that ratio exists there, so "
+            f"this stop is most likely the solver's"
         )
     else:
         note = (
-            f"; {how} neither stood nor ran away in {v.steps} time steps (a block moved "
-            f"{v.moved:.3g} m, mean unbalanced-force ratio {v.ratio:.1e})"
+            f"; {how} neither came to rest nor ran away in {v.steps} time steps (a block "
+            f"moved {v.moved:.3g} m, local unbalanced-force ratio {v.ratio:.1e})"
         )
-    text = str(err).replace(". The last converged state is in .result", "")
     return ConvergenceError(text + note + ". The last converged state is in .result",
                             result=result, collapse=False, bracket=err.bracket,
                             blocks=err.blocks)  # fmt: skip
@@ -257,9 +326,22 @@ def second_opinion(
 def after_undecided_stop(
     problem: _Problem, state: _State, err: ConvergenceError, opts: NewtonOptions
 ) -> ConvergenceError:
-    """The error of a search that ended undecided (``err``, not a collapse), after the
-    check from Newton's last converged ``state`` where it applies (:func:`why_not`);
-    the check's time counts as failed-step time."""
+    """The error of a search that ended undecided, after the check where it applies.
+
+    Parameters
+    ----------
+    problem, state : the Newton solve's problem and last converged state
+    err : ConvergenceError
+        The undecided stop (``collapse`` False).
+    opts : NewtonOptions
+        ``dynamic_check`` and ``initial`` (an excavation stage is not checked).
+
+    Returns
+    -------
+    ConvergenceError
+        ``err`` where the check does not apply (:func:`why_not`, logged at DEBUG),
+        else :func:`second_opinion`'s; the check's time counts as failed-step time.
+    """
     staged = stages.starts_stage(problem.setup.model, opts.initial)
     why = why_not(problem, opts.dynamic_check, staged)
     hi = float(err.bracket[1]) if err.bracket is not None else np.nan
@@ -270,11 +352,14 @@ def after_undecided_stop(
         return err
     log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
              state.lam)  # fmt: skip
-    err = second_opinion(problem, state, err, hi)
+    err = second_opinion(problem, state, err, hi, opts.dynamic_check)
     if err.result is not None:
-        spent = err.result.info["dynamic_check"]["time"]
-        err.result.info["failed_step_time"] = err.result.info.get("failed_step_time", 0.0) + spent
-        err.result.timings["solve"] = err.result.timings.get("solve", 0.0) + spent
+        info, timings = err.result.info, err.result.timings
+        spent = info["dynamic_check"]["time"]
+        info["failed_step_time"] = info.get("failed_step_time", 0.0) + spent
+        for key in ("solve", "total"):
+            if key in timings:
+                timings[key] += spent
     return err
 
 

@@ -254,15 +254,10 @@ def solve_nonlinear(
     result = _result(problem, state, last_resp, history, total_iters, timings, t0, chosen, done,
                      backend, tuple(kept))  # fmt: skip
     if not done:
-        n_soft = problem.sum(potential.softening_points(problem.law, state.history))
-        if n_soft and control.last_certified is not None:
-            control.caveat = (
-                f" ({n_soft:g} intact points with residual strengths below their peak: "
-                "the certificate proves no equilibrium in which the points that fail in the "
-                "step keep only their residual strength, not that none exists; "
-                "docs/nonlinear.md, 'Softening joints')"
-            )
-            result.info["softening_points"] = int(n_soft)
+        if control.last_certified is not None:  # Newton's own certificate: does Π soften?
+            n_soft = problem.count_points(potential.softening_points(problem.law, state.history))
+            if control.soften(n_soft):
+                result.info["softening_points"] = n_soft
         err = control.error(state.lam, result)
         if err.collapse and control.last_certified is None:
             result.info["certificate"] = "limit analysis"

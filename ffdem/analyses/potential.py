@@ -78,9 +78,9 @@ def is_associative(law: PointLaw) -> bool:
     return bool(np.all(np.isclose(law.tan_phi[shear], law.tan_psi[shear], rtol=1e-12)))
 
 
-def softening_points(law: PointLaw, history: History) -> int:
-    """How many points (Q,) can still soften: intact in ``history`` with a residual
-    cohesion or tensile strength below the peak.
+def softening_points(law: PointLaw, history: History) -> np.ndarray:
+    """(Q,) bool: the points that can still soften, intact in ``history`` with a
+    residual cohesion or tensile strength below the peak.
 
     A point that first fails within a step drops to its residual strengths, so
     with such points Π is not convex (docs/theory.md, "Incremental potential"):
@@ -90,7 +90,7 @@ def softening_points(law: PointLaw, history: History) -> int:
     drop = (law.shear_limited & (law.res_cohesion < law.cohesion)) | (
         law.tension_limited & (law.res_tensile < law.tensile)
     )
-    return int(np.count_nonzero(drop & ~np.asarray(history.failed, dtype=bool)))
+    return np.asarray(drop & ~np.asarray(history.failed, dtype=bool))
 
 
 def potential(

@@ -14,7 +14,8 @@ A trial is decided by one of two routes:
   joints this is the exact rigid–plastic answer and is monotone in F;
 - ``"incremental"``: the Newton solve of :func:`ffdem.solve` from zero to the
   full loads in ``steps``; the model has collapsed only where that solve
-  certifies a collapse (``ConvergenceError.collapse``). Any other solver
+  certifies a collapse (``ConvergenceError.collapse``; the dynamic check of an
+  undecided stop is off for these trials). Any other solver
   failure is a trial of its own outcome, ``"failed"``, and never a collapse.
 
 The search (:mod:`.safety_search`) brackets the critical F and shrinks the
@@ -322,7 +323,9 @@ def _incremental_runner(red: _Reducer, opts: SafetyOptions) -> Callable[..., Any
     # Newton's own certificate only: with the default collapse_bound the limit
     # analysis would certify every collapsed trial, and the incremental route
     # would repeat the LP's answer instead of checking it.
-    kw = {"collapse_bound": "none", **opts.solve_options}
+    # Nor the dynamic check of an undecided stop (a dynamic criterion, not a
+    # certificate): such a trial stays "failed".
+    kw = {"collapse_bound": "none", "dynamic_check": "none", **opts.solve_options}
 
     def run(f: float) -> tuple[Trial, Any]:
         t0 = time.perf_counter()

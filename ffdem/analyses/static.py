@@ -100,7 +100,7 @@ def solve(
           docs/nonlinear.md, "How a collapse search ends"), ``dynamic_check``
           (``"auto"``: a search that ends undecided is relaxed dynamically from
           its last converged state with the load 1 % above it, a runaway being
-          a collapse indicated by dynamic relaxation, for models of up to 500
+          a collapse indicated by dynamic relaxation, for models of up to 333
           blocks; ``"explicit"``; ``"none"``; docs/nonlinear.md, "Dynamic check
           of an undecided stop").
         - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
@@ -130,8 +130,10 @@ def solve(
     ConvergenceError
         A nonlinear or explicit solve stopped before λ = 1: ``.result`` holds
         the last converged state, ``.bracket`` the λ interval of the failure,
-        and ``.collapse`` says whether it is a certified collapse (True) or a
-        solver failure (False); docs/nonlinear.md.
+        and ``.collapse`` says whether it is a confirmed collapse (True:
+        certified, or indicated by dynamic relaxation where the search ended
+        undecided; ``.result.info["certificate"]`` says which) or a solver
+        failure (False); docs/nonlinear.md.
     SolverError
         A solve whose residual exceeds ``tol``, or a diverged explicit solve
         (the base class of the two above).

@@ -163,6 +163,20 @@ class _StepControl:
         """
         return bool(self.lowest_certified - lam < self.min_step)
 
+    def soften(self, n_points: int) -> bool:
+        """Say, after a collapse that Newton's potential certifies, that ``n_points``
+        intact points could still soften (:func:`.potential.softening_points`): the
+        certificate then holds only with their residual strengths. True when said."""
+        if n_points <= 0:
+            return False
+        self.caveat = (
+            f" ({n_points} intact points with residual strengths below their peak: the "
+            "certificate proves no equilibrium in which the points that fail in the step "
+            "keep only their residual strength, not that none exists; docs/nonlinear.md, "
+            "'Softening joints')"
+        )
+        return True
+
     def converged(self, iterations: int) -> None:
         self.probing = False
         # lowest_failed is kept: the steps approach it (:meth:`next`); every failure

@@ -16,7 +16,8 @@ ways, by :func:`ffdem.validation.scenes.incremental` with default settings:
   to λ = 1; the LP of the live load is ``1 / f``;
 - **push-over** (collapse): the weight, then the lateral load scaled to
   ``1.25 k_c``, so that the collapse lies inside the ramp; the solve must stop
-  with a *certified* collapse (``ConvergenceError.collapse``) whose bracket
+  with a *certified* collapse (``ConvergenceError.collapse``, its certificate in
+  the report's column: a runaway of the dynamic check counts) whose bracket
   contains the LP value within 1e-3 (ψ = φ). For ψ = 0 the reference is the
   collapse bracket measured by dynamic relaxation where there is one (the
   jointed slope and the window wall, see "ψ = 0 references" below), and

@@ -82,9 +82,11 @@ def test_a_solver_failure_below_the_collapse_is_told_by_the_relaxation_standing(
         ffdem.solve(total, initial=r0, steps=10, collapse_bound="none")
     err = info.value
     assert not err.collapse
-    assert err.result.info["dynamic_check"]["verdict"] == "stands"
+    check = err.result.info["dynamic_check"]
+    assert check["verdict"] == "stands"
     assert err.result.info.get("certificate") is None
-    assert "this stop is the solver's" in str(err)
+    assert "this stop is most likely the solver's" in str(err)
+    assert check["moved"] < 1e-3 * dynamic_check.RUNAWAY * total.system.length_scale
 
 
 def test_dynamic_check_none_leaves_the_solver_failure(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -103,13 +105,73 @@ def test_a_bad_dynamic_check_is_an_input_error() -> None:
         ffdem.solve(total, initial=r0, dynamic_check="always")
 
 
-def test_models_the_check_cannot_follow_are_named() -> None:
-    """Bolts, an in-situ stress and size limits are reasons given, not silently run."""
+def _problem(model: ffdem.Model) -> Any:
     from ffdem.analyses.common import prepare
     from ffdem.analyses.step import _Problem
 
+    return _Problem(prepare(model))
+
+
+def test_models_the_check_cannot_follow_are_named(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bolts, an in-situ stress, an excavation stage and the size limit are reasons
+    given, not silently run; ``"explicit"`` lifts the size limit."""
     total, _ = _push_over(0.5)
-    problem = _Problem(prepare(total))
-    assert dynamic_check.why_not(problem, "auto", False) is None
-    assert dynamic_check.why_not(problem, "none", False) == "dynamic_check='none'"
-    assert dynamic_check.why_not(problem, "auto", True) == "an excavation stage"
+    assert dynamic_check.why_not(_problem(total), "auto", False) is None
+    assert dynamic_check.why_not(_problem(total), "none", False) == "dynamic_check='none'"
+    assert dynamic_check.why_not(_problem(total), "auto", True) == "an excavation stage"
+    bolted = _twin(total)
+    bolted.add_loads_from(total)
+    x = total.system.centroids
+    bolted.add_bolt(x[1] + (0.0, 0.0, 0.04), x[0], stiffness=1e7, capacity=1e5)
+    assert dynamic_check.why_not(_problem(bolted), "auto", False) == "bolts"
+    stressed = _twin(total)
+    stressed.set_initial_stress(np.zeros((3, 3)))  # balanced: no loads recorded
+    assert dynamic_check.why_not(_problem(stressed), "auto", False) == "an in-situ stress"
+    monkeypatch.setattr(dynamic_check, "AUTO_MAX_BLOCKS", 2)
+    assert "more than 2 blocks" in str(dynamic_check.why_not(_problem(total), "auto", False))
+    assert dynamic_check.why_not(_problem(total), "explicit", False) is None
+
+
+def test_the_relaxation_starts_from_newtons_state_and_leaves_it() -> None:
+    """The trial's first measurement is Newton's converged state itself (no motion, an
+    unbalanced ratio at Newton's tolerance), and the check changes neither that state
+    nor its history: a relaxation from zero DOFs or a fresh history would not start in
+    balance."""
+    from ffdem.analyses.step import _State
+
+    # The hard set's jointed slope (ψ = 0), its weight, then 0.3 g laterally: joints
+    # have slipped, so a fresh history would not balance either.
+    fam = hs.jointed_slope(0.0)
+    sc = fam.scene("staged", 1.0)
+    r0 = ffdem.solve(sc.dead, steps=4)
+    total = _twin(sc.live)
+    total.add_loads_from(sc.live, 0.3)
+    total.add_loads_from(sc.dead)
+    r = ffdem.solve(total, initial=r0, steps=4)
+    problem = _problem(total)
+    dofs, hist = r.dofs.ravel().copy(), r.point_history
+    assert np.abs(hist.plastic).max() > 0
+    state = _State(1.0, dofs.copy(), hist)
+    trial = dynamic_check._Trial(problem, state, 1.0)
+    moved, step, ratio = trial.measure()
+    assert moved == 0.0 and step == 0.0 and ratio < 1e-6
+    v = dynamic_check.check(problem, state, 1.0)
+    assert v.verdict == "stands" and v.moved < 1e-9 * total.system.length_scale
+    assert np.array_equal(state.dofs, dofs)
+    assert np.array_equal(state.history.plastic, hist.plastic)
+    assert np.array_equal(state.history.failed, hist.failed)
+
+
+def test_a_check_out_of_time_steps_is_undecided(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a budget shorter than the ramp the relaxation can neither stand nor (1 %
+    above the collapse, still creeping) run away: the stop stays a solver failure and
+    says what the relaxation did."""
+    total, r0 = _push_over(1.25)
+    _failing_above(monkeypatch, 0.998 / 1.25)
+    monkeypatch.setattr(dynamic_check, "MAX_BLOCK_STEPS", 500 * total.system.n_blocks)
+    with pytest.raises(ffdem.ConvergenceError) as info:
+        ffdem.solve(total, initial=r0, steps=10, collapse_bound="none")
+    err = info.value
+    assert not err.collapse and err.result.info["dynamic_check"]["verdict"] == "undecided"
+    assert "neither came to rest nor ran away in 500 time steps" in str(err)
+    assert "last failure: forced by the test" in str(err)
