@@ -11,6 +11,15 @@ load step is the same problem scaled, so step halving cannot help where the
 first step fails.
 
     python -m experiments.apex_slope --k 0.04 0.3 0.5 [--psi 0]
+
+Fifth session (``--dynamic-check``, the solve's ``dynamic_check`` option): with
+ψ = 0 at k = 0.4428 (0.9 of the non-associative LP) Newton alone fails its first
+step from the apex, a solver failure at λ = 0; by default the relaxation of that
+undecided stop comes to rest at λ = 0.1 and the solve goes on from there to
+λ = 1 (docs/nonlinear.md, "Dynamic check of an undecided stop"):
+
+    python -m experiments.apex_slope --psi 0 --k 0.4428 --dynamic-check none
+    python -m experiments.apex_slope --psi 0 --k 0.4428
 """
 
 from __future__ import annotations
@@ -52,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--k", type=float, nargs="+", default=[0.04, 0.5])
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--psi", type=float, default=40.0, help="dilation angle, degrees")
+    p.add_argument("--dynamic-check", default="auto", choices=["auto", "explicit", "none"])
     p.add_argument(
         "--lp",
         action="store_true",
@@ -78,8 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     for k in a.k:
         t = time.perf_counter()
         try:
-            r = ffdem.solve(model(s, k), steps=a.steps)
+            r = ffdem.solve(model(s, k), steps=a.steps, dynamic_check=a.dynamic_check)
             out = f"carried λ = {r.load_factor:g} in {len(r.history)} steps"
+            for rest in r.info.get("dynamic_resumes", []):
+                out += (f"; went on from dynamic relaxation at rest at λ = "
+                        f"{rest['load_factor']:g} ({rest['steps']} time steps, "
+                        f"{rest['time']:.1f} s)")  # fmt: skip
         except ffdem.ConvergenceError as err:
             out = f"stopped: collapse={err.collapse}, bracket={err.bracket}, {str(err)[:120]}"
         print(f"k = {k:g}: {out} ({time.perf_counter() - t:.1f} s)", flush=True)

@@ -86,6 +86,8 @@ MAX_BLOCK_STEPS = 2_000_000
 AUTO_MAX_BLOCKS = MAX_BLOCK_STEPS // MIN_STEPS
 #: Local damping of the relaxation (Cundall's α, the explicit driver's default).
 DAMPING = 0.8
+#: Rests that one solve goes on from (:func:`resume`); each costs a relaxation.
+MAX_RESUMES = 2
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,11 @@ class DynamicVerdict:
     ratio : float
         Local unbalanced-force ratio at the end.
     time : float, s
+    dofs : (N nd,) float or None
+        Where it came to rest, that state's DOFs (the next step's start,
+        :func:`resume`); else None.
+    history : History or None
+        Where it came to rest, the joint history its path committed; else None.
     """
 
     verdict: str
@@ -112,6 +119,8 @@ class DynamicVerdict:
     moved: float
     ratio: float
     time: float
+    dofs: np.ndarray | None = None
+    history: Any = None
 
     def as_dict(self) -> dict[str, Any]:
         """The verdict as a plain dict (``result.info["dynamic_check"]``)."""
@@ -268,21 +277,25 @@ def check(problem: _Problem, state: _State, lam_fail: float, mode: str = "auto")
             if still >= 2:
                 verdict = "stands"
                 break
+    rest = run.state.dofs.ravel().copy() if verdict == "stands" else None
     out = DynamicVerdict(verdict, lam_t, int(run.state.step), moved, ratio,
-                         time.perf_counter() - t0)  # fmt: skip
+                         time.perf_counter() - t0, rest,
+                         run.forces.history if rest is not None else None)  # fmt: skip
     log.info("dynamic relaxation at λ = %.6g: %s after %d time steps (%.2f s)", lam_t,
              verdict, out.steps, out.time)  # fmt: skip
     return out
 
 
 def second_opinion(
-    problem: _Problem, state: _State, err: ConvergenceError, lam_fail: float, mode: str = "auto"
-) -> ConvergenceError:
-    """The solve's error after the check (:func:`check`; same parameters, and ``err`` the
-    undecided stop's error): a collapse indicated by dynamic relaxation where the
-    relaxation ran away, else ``err`` with what the relaxation found said in its message.
-    ``err.result.info["dynamic_check"]`` records the verdict."""
-    v = check(problem, state, lam_fail, mode)
+    problem: _Problem, state: _State, err: ConvergenceError, lam_fail: float, mode: str = "auto",
+    verdict: DynamicVerdict | None = None,
+) -> ConvergenceError:  # fmt: skip
+    """The solve's error after the check (:func:`check`, unless its ``verdict`` is given;
+    same parameters, and ``err`` the undecided stop's error): a collapse indicated by
+    dynamic relaxation where the relaxation ran away, else ``err`` with what the
+    relaxation found said in its message. ``err.result.info["dynamic_check"]`` records
+    the verdict."""
+    v = check(problem, state, lam_fail, mode) if verdict is None else verdict
     result = err.result
     if result is not None:
         result.info["dynamic_check"] = v.as_dict()
@@ -323,9 +336,58 @@ def second_opinion(
                             blocks=err.blocks)  # fmt: skip
 
 
+def _checked_stop(problem: _Problem, state: _State, hi: float, opts: NewtonOptions) -> str | None:
+    """Why an undecided stop below ``hi`` (the lowest failed λ) is not checked, or None."""
+    staged = stages.starts_stage(problem.setup.model, opts.initial)
+    why = why_not(problem, opts.dynamic_check, staged)
+    if why is None and not (np.isfinite(hi) and hi > state.lam):
+        why = "no failed load factor above the last converged one"
+    if why is not None:
+        log.debug("no dynamic check of the undecided stop: %s", why)
+    return why
+
+
+def resume(
+    problem: _Problem, state: _State, control: Any, opts: NewtonOptions, resumed: int
+) -> tuple[DynamicVerdict | None, tuple[float, np.ndarray, Any] | None]:
+    """At the end of a collapse search: the check's verdict, and where the relaxation came
+    to rest the state ``(λ_t, DOFs, history)`` that the solve goes on from (brought to
+    its tolerance by a Newton step at λ_t).
+
+    Parameters
+    ----------
+    problem, state : the Newton solve's problem and last converged state
+    control : _StepControl
+        The search's step control; told to go on to λ_t (:meth:`resume`) on a rest.
+    opts : NewtonOptions
+    resumed : int
+        Rests already gone on from in this solve; at :data:`MAX_RESUMES` the verdict
+        is only reported.
+
+    Returns
+    -------
+    (DynamicVerdict or None, (float, (N nd,) array, History) or None)
+        (None, None) where the stop is no undecided one or is not checked.
+    """
+    err = control.error(state.lam, None)
+    hi = float(err.bracket[1]) if err.bracket is not None else np.nan
+    if err.collapse or _checked_stop(problem, state, hi, opts) is not None:
+        return None, None
+    log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
+             state.lam)  # fmt: skip
+    v = check(problem, state, hi, opts.dynamic_check)
+    if v.verdict != "stands" or v.dofs is None or resumed >= MAX_RESUMES:
+        return v, None
+    log.info("dynamic relaxation came to rest at λ = %.6g: the solve goes on from there",
+             v.load_factor)  # fmt: skip
+    control.resume(state.lam, v.load_factor)
+    return v, (v.load_factor, v.dofs, v.history)
+
+
 def after_undecided_stop(
-    problem: _Problem, state: _State, err: ConvergenceError, opts: NewtonOptions
-) -> ConvergenceError:
+    problem: _Problem, state: _State, err: ConvergenceError, opts: NewtonOptions,
+    verdict: DynamicVerdict | None = None,
+) -> ConvergenceError:  # fmt: skip
     """The error of a search that ended undecided, after the check where it applies.
 
     Parameters
@@ -335,6 +397,8 @@ def after_undecided_stop(
         The undecided stop (``collapse`` False).
     opts : NewtonOptions
         ``dynamic_check`` and ``initial`` (an excavation stage is not checked).
+    verdict : DynamicVerdict, optional
+        The check of this stop already made (:func:`resume`): not repeated.
 
     Returns
     -------
@@ -342,17 +406,13 @@ def after_undecided_stop(
         ``err`` where the check does not apply (:func:`why_not`, logged at DEBUG),
         else :func:`second_opinion`'s; the check's time counts as failed-step time.
     """
-    staged = stages.starts_stage(problem.setup.model, opts.initial)
-    why = why_not(problem, opts.dynamic_check, staged)
     hi = float(err.bracket[1]) if err.bracket is not None else np.nan
-    if why is None and not (np.isfinite(hi) and hi > state.lam):
-        why = "no failed load factor above the last converged one"
-    if why is not None:
-        log.debug("no dynamic check of the undecided stop: %s", why)
+    if verdict is None and _checked_stop(problem, state, hi, opts) is not None:
         return err
-    log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
-             state.lam)  # fmt: skip
-    err = second_opinion(problem, state, err, hi, opts.dynamic_check)
+    if verdict is None:
+        log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
+                 state.lam)  # fmt: skip
+    err = second_opinion(problem, state, err, hi, opts.dynamic_check, verdict)
     if err.result is not None:
         info, timings = err.result.info, err.result.timings
         spent = info["dynamic_check"]["time"]
@@ -382,4 +442,12 @@ def _last_failure(err: ConvergenceError) -> str:
     return "".join(out)
 
 
-__all__ = ["DynamicVerdict", "after_undecided_stop", "check", "second_opinion", "why_not"]
+__all__ = [
+    "DynamicVerdict",
+    "after_undecided_stop",
+    "check",
+    "resume",
+    "second_opinion",
+    "step_budget",
+    "why_not",
+]

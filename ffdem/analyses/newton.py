@@ -79,6 +79,7 @@ from ..errors import InputError
 from ..laws.constitutive import History
 from ..solvers.registry import Chosen, SolverSpec
 from . import checkpoint, collapse_bound, dynamic_check, nonassociative, potential, stages
+from . import step_control as search
 from .bolts import report, resumed, start_history, with_bolt_forces
 from .common import Setup, finish
 from .corrector import LADDER
@@ -175,51 +176,13 @@ def solve_nonlinear(
         and setup.model.system.n_blocks <= collapse_bound.START_MAX_BLOCKS
     ):
         bound = _collapse_bound(problem, opts, control, state.lam, timings)
-    while state.lam < 1.0 - 1e-12:
-        if control.bracketed(state.lam):
-            break  # a certified collapse within min_step above: bisecting on cannot end
-        if control.stalled(state.lam):
-            # A failed step within min_step above: the stop is bracketed to min_step,
-            # unless a bound says the collapse lies well above it (step_control).
-            if not _probe(control, state.lam):
-                break
-        lam = state.lam + control.next(state.lam)
-        # Below a collapse that a failed step certified, the frozen-bound sequence of a
-        # step gives up sooner where it stagnates (nonassociative._fixed_point).
-        problem.in_certified_bracket = control.last_certified is not None  # type: ignore[attr-defined]
-        ts = time.perf_counter()
-        try:
-            new_dofs, resp, record = step_fn(
-                problem,
-                replace(state, guess=_secant(problem, prev, state, lam) if opts.secant else None),
-                lam, tol, energy_tol, opts, M, elastic, tangent_solver,
-            )  # fmt: skip
-        except _StepFailed as exc:
-            # A frozen-bound step fails on its own (associative) problem: certify that one.
-            certified = _certify(getattr(exc, "problem", problem), state, lam, exc)
-            spent = time.perf_counter() - ts
-            timings["solve"] += spent  # failed attempts cost time too
-            failed.append({"load_factor": lam, "time": spent, "certified": certified,
-                           "why": str(exc)})  # fmt: skip
-            log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
-            going_on = control.failed(state.lam, lam, exc, certified)
-            if bound is None:  # the first failure: a collapse search begins
-                bound = _collapse_bound(problem, opts, control, state.lam, timings)
-            if going_on and _homogeneous(problem, state):
-                # No cohesion, no tension, loads from an unstressed state: the step to
-                # λ/2 is the step to λ scaled, and fails the same way; cutting it only
-                # repeats the failure (measured: 10 cuts, 600 s, on a jointed slope).
-                control.note = (
-                    "; the problem is homogeneous in λ (no cohesion or tensile strength, "
-                    "loads applied from an unstressed state), so a shorter step is the "
-                    "same problem scaled and was not tried"
-                )
-                break
-            if not _search_goes_on(control, problem, state.lam, lam, certified, going_on):
-                break
-            log.info("searching the collapse bracket [%.6g, %.6g]", state.lam, control.upper)
-            prev = None  # the retry starts plainly: the secant led to a failure
-            continue
+
+    def accept(
+        lam: float, new_dofs: np.ndarray, resp: Any, record: dict[str, Any], ts: float
+    ) -> None:
+        """Commit a converged step to ``lam`` (started at ``ts``): the state, its record,
+        progress, kept steps, callback, step growth and checkpoint."""
+        nonlocal step_no, total_iters, prev, state, last_resp
         timings["solve"] += time.perf_counter() - ts
         step_no += 1
         total_iters += record["iterations"]
@@ -242,11 +205,93 @@ def solve_nonlinear(
                                        bolts=getattr(state.history, "bolts", None))  # fmt: skip
             problem.save_checkpoint(ck_path, cp, fp)
 
+    # Where a search ends undecided, dynamic relaxation may find the assembly at rest
+    # beyond it: the next step starts from that state (dynamic_check.resume).
+    resumes: list[Any] = []
+    verdict: Any = None
+    rest: tuple[float, np.ndarray, History] | None = None
+    while True:
+        while state.lam < 1.0 - 1e-12:
+            if control.bracketed(state.lam):
+                break  # a certified collapse within min_step above: bisecting on cannot end
+            if control.stalled(state.lam):
+                # A failed step within min_step above: the stop is bracketed to min_step,
+                # unless a bound says the collapse lies well above it (step_control).
+                if not search.probe(control, state.lam):
+                    break
+            lam = state.lam + control.next(state.lam)
+            # Below a collapse that a failed step certified, the frozen-bound sequence of a
+            # step gives up sooner where it stagnates (nonassociative._fixed_point).
+            problem.in_certified_bracket = control.last_certified is not None  # type: ignore[attr-defined]
+            ts = time.perf_counter()
+            try:
+                guess = _secant(problem, prev, state, lam) if opts.secant else None
+                new_dofs, resp, record = step_fn(
+                    problem, replace(state, guess=guess), lam, tol, energy_tol, opts, M,
+                    elastic, tangent_solver,
+                )  # fmt: skip
+            except _StepFailed as exc:
+                # A frozen-bound step fails on its own (associative) problem: certify that one.
+                certified = _certify(getattr(exc, "problem", problem), state, lam, exc)
+                spent = time.perf_counter() - ts
+                timings["solve"] += spent  # failed attempts cost time too
+                failed.append({"load_factor": lam, "time": spent, "certified": certified,
+                               "why": str(exc)})  # fmt: skip
+                log.info("step to λ = %.6g failed (%s%s)", lam, exc, "; Π unbounded" * certified)
+                going_on = control.failed(state.lam, lam, exc, certified)
+                if bound is None:  # the first failure: a collapse search begins
+                    bound = _collapse_bound(problem, opts, control, state.lam, timings)
+                if going_on and _homogeneous(problem, state):
+                    # No cohesion, no tension, loads from an unstressed state: the step to
+                    # λ/2 is the step to λ scaled, and fails the same way; cutting it only
+                    # repeats the failure (measured: 10 cuts, 600 s, on a jointed slope).
+                    control.note = (
+                        "; the problem is homogeneous in λ (no cohesion or tensile strength, "
+                        "loads applied from an unstressed state), so a shorter step is the "
+                        "same problem scaled and was not tried"
+                    )
+                    break
+                if not search.goes_on(control, problem.associative, state.lam, lam, certified,
+                                        going_on):  # fmt: skip
+                    break
+                log.info("searching the collapse bracket [%.6g, %.6g]", state.lam, control.upper)
+                prev = None  # the retry starts plainly: the secant led to a failure
+                continue
+            accept(lam, new_dofs, resp, record, ts)
+        if state.lam >= 1.0 - 1e-12:
+            break
+        verdict, rest = dynamic_check.resume(problem, state, control, opts, len(resumes))
+        if rest is None:
+            break
+        resumes.append(verdict.as_dict())
+        timings["solve"] += verdict.time
+        # The relaxation's state at λ_t (its DOFs and the history its path committed),
+        # brought to the solve's tolerance by a Newton step at λ_t, is a converged step.
+        ts = time.perf_counter()
+        try:
+            new_dofs, resp, record = step_fn(
+                problem, _State(rest[0], rest[1], rest[2]), rest[0], tol, energy_tol, opts, M,
+                elastic, tangent_solver,
+            )  # fmt: skip
+        except _StepFailed as exc:  # a failed step at λ_t like any other: the search ends
+            log.info("the state at rest did not converge to tol (%s): the search ends", exc)
+            spent = time.perf_counter() - ts
+            timings["solve"] += spent
+            failed.append({"load_factor": rest[0], "time": spent, "certified": False,
+                           "why": f"from the relaxation's state at rest: {exc}"})  # fmt: skip
+            control.failed(state.lam, rest[0], exc, False)
+            break
+        record["dynamic_relaxation"] = verdict.as_dict()
+        accept(rest[0], new_dofs, resp, record, ts)
+        prev = None
+
     progress.close()
     done = state.lam >= 1.0 - 1e-12
     if last_resp is None:  # no step converged: the response of the starting state
         last_resp = problem.respond(state.dofs, state.history)
     backend["failed_steps"] = failed
+    if resumes:
+        backend["dynamic_resumes"] = resumes
     backend["failed_step_time"] = float(sum(f["time"] for f in failed))
     backend["collapse_bound"] = (
         bound.load_factor if isinstance(bound, collapse_bound.Bound) else None
@@ -265,47 +310,11 @@ def solve_nonlinear(
             result.info["mechanism_blocks"] = getattr(control.last_certified,
                                                       "mechanism_blocks", None)  # fmt: skip
         else:
-            err = dynamic_check.after_undecided_stop(problem, state, err, opts)
+            err = dynamic_check.after_undecided_stop(problem, state, err, opts, verdict)
         if step_fn is not _newton_step:
             err = nonassociative.label(err)
         raise err
     return result
-
-
-def _search_goes_on(
-    control: _StepControl, problem: _Problem, lam_n: float, lam: float, certified: bool,
-    going_on: bool,
-) -> bool:  # fmt: skip
-    """Whether the collapse search goes on after the step from ``lam_n`` to ``lam`` failed.
-
-    ``going_on``: the step control's answer (the halved increment is still above
-    ``min_step``). A failed probe ends the search; so does, with non-associative
-    joints, an undecided step in a narrow certified bracket
-    (:meth:`~.step_control._StepControl.undecided_at`); where the increment fell
-    below ``min_step`` on an undecided failure a probe beyond it may be due
-    (:meth:`~.step_control._StepControl.probe_beyond`).
-    """
-    if control.probe_failed(lam, certified):
-        log.info("the probe to λ = %.6g failed undecided too: the search ends", lam)
-        return False
-    if not going_on:
-        return _probe(control, lam_n)
-    if not certified and not problem.associative and control.undecided_at(lam_n, lam):
-        # Non-associative joints: below a certified collapse an undecided step (the
-        # frozen sequence stagnated) ends the search (step_control).
-        log.info("step to λ = %.6g undecided below the certified collapse at λ = %.6g: "
-                 "the search ends", lam, control.lowest_certified)  # fmt: skip
-        return False
-    return True
-
-
-def _probe(control: _StepControl, lam_n: float) -> bool:
-    """Whether a probe beyond an undecided stop just above ``lam_n`` is due (and say so)."""
-    if not control.probe_beyond(lam_n):
-        return False
-    log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond it, "
-             "halfway to the bound", control.probed_past, lam_n)  # fmt: skip
-    return True
 
 
 def _max_step(steps: int, opts: NewtonOptions) -> float:

@@ -125,9 +125,9 @@ class NewtonOptions:
         When the search ends on failed steps that nothing certifies, relax the
         last converged state dynamically with the load raised 1 % above it
         (:mod:`ffdem.analyses.dynamic_check`): a runaway ends the solve in a
-        collapse indicated by dynamic relaxation, a relaxation that stands says
-        the stop is the solver's. ``"auto"`` (default): models of up to
-        :data:`~ffdem.analyses.dynamic_check.AUTO_MAX_BLOCKS` blocks;
+        collapse indicated by dynamic relaxation; where it comes to rest the
+        solve goes on from that state (up to twice). ``"auto"`` (default):
+        models of up to :data:`~ffdem.analyses.dynamic_check.AUTO_MAX_BLOCKS` blocks;
         ``"explicit"``: at any size; ``"none"``: never.
     """
 

@@ -100,9 +100,9 @@ def solve(
           docs/nonlinear.md, "How a collapse search ends"), ``dynamic_check``
           (``"auto"``: a search that ends undecided is relaxed dynamically from
           its last converged state with the load 1 % above it, a runaway being
-          a collapse indicated by dynamic relaxation, for models of up to 333
-          blocks; ``"explicit"``; ``"none"``; docs/nonlinear.md, "Dynamic check
-          of an undecided stop").
+          a collapse indicated by dynamic relaxation and a state at rest where
+          the solve goes on, for models of up to 333 blocks; ``"explicit"``;
+          ``"none"``; docs/nonlinear.md, "Dynamic check of an undecided stop").
         - ``"explicit"`` (:func:`~ffdem.analyses.explicit.solve_explicit`):
           ``density`` (2500 kg/m³), ``density_scaling`` (False), ``damping``
           (0.8), ``safety`` (0.9), ``maxiter`` (alias ``max_steps``, 100000),

@@ -11,11 +11,15 @@ a solver failure").
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..errors import ConvergenceError
 from .corrector import _StepFailed
 from .result import Result
+
+log = logging.getLogger(__name__)
 
 #: A Newton stop on a failure this close (relative) below the limit analysis's
 #: bound still ends in a certified collapse: [λ, λ_A] is a proven bracket either
@@ -163,6 +167,19 @@ class _StepControl:
         """
         return bool(self.lowest_certified - lam < self.min_step)
 
+    def resume(self, lam: float, lam_t: float) -> None:
+        """Go on from ``lam_t``, where dynamic relaxation from ``lam`` came to rest
+        (:func:`.dynamic_check.resume`): the failures in between were the solver's, so
+        they no longer bound the collapse; certified ones and the LP's bound stay, and
+        the next increment is ``lam_t − lam`` again."""
+        self.lowest_failed = np.inf
+        self.last = None
+        self.note = ""
+        self.undecided = None
+        self.probing, self.probed_past, self.probed_why = False, None, ""
+        self.probe_failed_at = None
+        self.dlam = float(lam_t - lam)
+
     def soften(self, n_points: int) -> bool:
         """Say, after a collapse that Newton's potential certifies, that ``n_points``
         intact points could still soften (:func:`.potential.softening_points`): the
@@ -282,4 +299,40 @@ class _StepControl:
         )
 
 
-__all__ = ["_StepControl"]
+def goes_on(
+    control: _StepControl, associative: bool, lam_n: float, lam: float, certified: bool,
+    going_on: bool,
+) -> bool:  # fmt: skip
+    """Whether the collapse search goes on after the step from ``lam_n`` to ``lam`` failed.
+
+    ``going_on``: the step control's answer (the halved increment is still above
+    ``min_step``). A failed probe ends the search; so does, with non-associative
+    joints, an undecided step in a narrow certified bracket
+    (:meth:`~.step_control._StepControl.undecided_at`); where the increment fell
+    below ``min_step`` on an undecided failure a probe beyond it may be due
+    (:meth:`~.step_control._StepControl.probe_beyond`).
+    """
+    if control.probe_failed(lam, certified):
+        log.info("the probe to λ = %.6g failed undecided too: the search ends", lam)
+        return False
+    if not going_on:
+        return probe(control, lam_n)
+    if not certified and not associative and control.undecided_at(lam_n, lam):
+        # Non-associative joints: below a certified collapse an undecided step (the
+        # frozen sequence stagnated) ends the search (step_control).
+        log.info("step to λ = %.6g undecided below the certified collapse at λ = %.6g: "
+                 "the search ends", lam, control.lowest_certified)  # fmt: skip
+        return False
+    return True
+
+
+def probe(control: _StepControl, lam_n: float) -> bool:
+    """Whether a probe beyond an undecided stop just above ``lam_n`` is due (and say so)."""
+    if not control.probe_beyond(lam_n):
+        return False
+    log.info("step to λ = %.6g failed undecided just above λ = %.6g: probing beyond it, "
+             "halfway to the bound", control.probed_past, lam_n)  # fmt: skip
+    return True
+
+
+__all__ = ["_StepControl", "goes_on", "probe"]

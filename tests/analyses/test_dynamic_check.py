@@ -175,3 +175,41 @@ def test_a_check_out_of_time_steps_is_undecided(monkeypatch: pytest.MonkeyPatch)
     assert not err.collapse and err.result.info["dynamic_check"]["verdict"] == "undecided"
     assert "neither came to rest nor ran away in 500 time steps" in str(err)
     assert "last failure: forced by the test" in str(err)
+
+
+def test_a_relaxation_at_rest_is_where_the_solve_goes_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every step from the solve's starting state fails (as Newton's first step from the
+    apex of every joint's cone can): the relaxation comes to rest at the failed λ, that
+    state brought to tolerance by a Newton step is a converged step, and the solve
+    carries its load (0.5 k_c) to λ = 1, saying where it went on."""
+    total, r0 = _push_over(0.5)
+    step = nonassociative.true_first_step
+
+    def failing_from_the_start(problem: Any, state: Any, lam: float, *args: Any) -> Any:
+        if state.lam == 0.0 and lam > 0.0:
+            raise _StepFailed("forced by the test")
+        return step(problem, state, lam, *args)
+
+    monkeypatch.setattr(nonassociative, "true_first_step", failing_from_the_start)
+    r = ffdem.solve(total, initial=r0, steps=10, collapse_bound="none")
+    assert r.load_factor == pytest.approx(1.0, abs=1e-12) and r.converged
+    (resume,) = r.info["dynamic_resumes"]
+    assert resume["verdict"] == "stands" and 0.0 < resume["load_factor"] <= 0.1
+    first = r.history[0]
+    assert first["load_factor"] == resume["load_factor"] and "dynamic_relaxation" in first
+    assert first["residuals"][-1] <= 1e-8
+
+
+def test_the_psi_zero_slope_from_zero_near_its_collapse_is_carried() -> None:
+    """The hard set's jointed slope (ψ = 0) loaded from zero, weight and 0.443 g
+    laterally together (0.9 of its non-associative LP, 0.492; below the 0.475 g at which
+    dynamic relaxation saw it stand when staged): it stands, and the solve must carry
+    it to λ = 1. Newton alone failed its first step from the unstressed state here
+    (docs/nonlinear.md, "Dynamic check of an undecided stop"); where it does, the solve
+    goes on from the relaxation's state at rest."""
+    fam = hs.jointed_slope(0.0)
+    sc = fam.scene("zero", 0.9 * 0.49203643611642384)
+    r = ffdem.solve(sc.live, steps=10)
+    assert r.load_factor == pytest.approx(1.0, abs=1e-12) and r.converged
+    for resume in r.info.get("dynamic_resumes", []):
+        assert resume["verdict"] == "stands"
