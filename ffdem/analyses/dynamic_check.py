@@ -27,8 +27,9 @@ ones for deformable blocks; Cundall's local damping; the same joint law;
   unbalanced-force ratio (the explicit driver's) is at most
   :data:`STANDS_RATIO` and no block moved more than :data:`STILL` of the
   model's size since the measurement before; a state in equilibrium to that
-  ratio then exists at λ_t, so the stop is most likely the solver's, and the
-  message says so;
+  ratio then exists at λ_t, so the stop was most likely the solver's: the solve
+  goes on from that state (:func:`resume`, :func:`polish`; at most
+  :data:`MAX_RESUMES` times), or, where it cannot, the message says so;
 - **undecided**: neither within the time-step budget (:func:`step_budget`), or
   the relaxation became non-finite.
 
@@ -52,7 +53,7 @@ from ..solvers.explicit import Diverged, relax
 from . import stages
 from .explicit import Options, _Relaxation
 from .options import NewtonOptions
-from .step import _Problem, _State
+from .step import _Problem, _State, _StepFailed
 
 log = logging.getLogger(__name__)
 
@@ -376,12 +377,57 @@ def resume(
     log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
              state.lam)  # fmt: skip
     v = check(problem, state, hi, opts.dynamic_check)
+    top = min(control.bound, control.lowest_certified)  # no equilibrium beyond it
     if v.verdict != "stands" or v.dofs is None or resumed >= MAX_RESUMES:
+        return v, None
+    if not v.load_factor < top:
         return v, None
     log.info("dynamic relaxation came to rest at λ = %.6g: the solve goes on from there",
              v.load_factor)  # fmt: skip
-    control.resume(state.lam, v.load_factor)
     return v, (v.load_factor, v.dofs, v.history)
+
+
+def polish(
+    problem: _Problem, control: Any, state: _State, rest: tuple[float, np.ndarray, Any],
+    verdict: DynamicVerdict, failed: list[dict[str, Any]], step_fn: Any, args: tuple[Any, ...],
+) -> tuple[np.ndarray, Any, dict[str, Any]] | None:  # fmt: skip
+    """The Newton step at λ_t from the relaxation's state at rest (:func:`resume`).
+
+    Parameters
+    ----------
+    problem, control, state : the solve's problem, step control and last converged state
+    rest : (λ_t, DOFs (N nd,), History)
+        Where the relaxation came to rest, and the history its path committed.
+    verdict : DynamicVerdict
+        Recorded in the step's record (``"dynamic_relaxation"``).
+    failed : list of dict
+        The solve's failed steps; a failed polish is appended.
+    step_fn, args : the solve's step function and its trailing arguments
+
+    Returns
+    -------
+    (DOFs, JointResponse, record) or None
+        The converged step (the step control then goes on from λ_t,
+        :meth:`~.step_control._StepControl.resume`), or None where it failed: that
+        failure is recorded and said in the stop's message, and the search's bracket
+        is left as it was.
+    """
+    lam_t, dofs, hist = rest
+    ts = time.perf_counter()
+    try:
+        new_dofs, resp, record = step_fn(problem, _State(lam_t, dofs, hist), lam_t, *args)
+    except _StepFailed as exc:
+        log.info("the state at rest did not converge to tol (%s): the search ends", exc)
+        failed.append({"load_factor": lam_t, "time": time.perf_counter() - ts,
+                       "certified": False, "why": f"from the state at rest: {exc}"})  # fmt: skip
+        control.note += (
+            f"; the Newton step at λ = {lam_t:.6g} from where dynamic relaxation came to rest "
+            f"failed too ({exc})"
+        )
+        return None
+    control.resume(state.lam, lam_t)
+    record["dynamic_relaxation"] = verdict.as_dict()
+    return new_dofs, resp, record
 
 
 def after_undecided_stop(
@@ -412,13 +458,14 @@ def after_undecided_stop(
     if verdict is None:
         log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
                  state.lam)  # fmt: skip
+    given = verdict is not None  # made (and timed) by the solve before its result
     err = second_opinion(problem, state, err, hi, opts.dynamic_check, verdict)
     if err.result is not None:
         info, timings = err.result.info, err.result.timings
         spent = info["dynamic_check"]["time"]
         info["failed_step_time"] = info.get("failed_step_time", 0.0) + spent
         for key in ("solve", "total"):
-            if key in timings:
+            if key in timings and not given:
                 timings[key] += spent
     return err
 
@@ -446,6 +493,7 @@ __all__ = [
     "DynamicVerdict",
     "after_undecided_stop",
     "check",
+    "polish",
     "resume",
     "second_opinion",
     "step_budget",

@@ -178,15 +178,17 @@ def solve_nonlinear(
         bound = _collapse_bound(problem, opts, control, state.lam, timings)
 
     def accept(
-        lam: float, new_dofs: np.ndarray, resp: Any, record: dict[str, Any], ts: float
-    ) -> None:
+        lam: float, new_dofs: np.ndarray, resp: Any, record: dict[str, Any], ts: float,
+        secant: bool = True,
+    ) -> None:  # fmt: skip
         """Commit a converged step to ``lam`` (started at ``ts``): the state, its record,
-        progress, kept steps, callback, step growth and checkpoint."""
+        progress, kept steps, callback, step growth and checkpoint; ``secant=False``:
+        the next step starts plainly (no secant through the state before)."""
         nonlocal step_no, total_iters, prev, state, last_resp
         timings["solve"] += time.perf_counter() - ts
         step_no += 1
         total_iters += record["iterations"]
-        prev = (state.lam, state.dofs)
+        prev = (state.lam, state.dofs) if secant else None
         state = _State(lam, new_dofs, resp.local.history, response=(problem, resp))
         last_resp = resp
         record.update(step=step_no, load_factor=lam, time=time.perf_counter() - ts)
@@ -199,9 +201,10 @@ def solve_nonlinear(
             opts.callback(record, new_dofs.reshape(-1, problem.nd).copy(), resp.tau.copy())
         control.converged(record["iterations"])
         if ck_path is not None:  # after the growth: the Δλ the next step will use
+            p_lam, p_dofs = prev if prev is not None else (np.nan, None)
             cp = checkpoint.Checkpoint(state.lam, state.dofs, state.history.failed,
                                        state.history.plastic, control.dlam, step_no,
-                                       control.lowest_certified, *prev,
+                                       control.lowest_certified, p_lam, p_dofs,
                                        bolts=getattr(state.history, "bolts", None))  # fmt: skip
             problem.save_checkpoint(ck_path, cp, fp)
 
@@ -261,29 +264,21 @@ def solve_nonlinear(
         if state.lam >= 1.0 - 1e-12:
             break
         verdict, rest = dynamic_check.resume(problem, state, control, opts, len(resumes))
+        if verdict is not None:
+            timings["solve"] += verdict.time
         if rest is None:
             break
-        resumes.append(verdict.as_dict())
-        timings["solve"] += verdict.time
-        # The relaxation's state at λ_t (its DOFs and the history its path committed),
-        # brought to the solve's tolerance by a Newton step at λ_t, is a converged step.
+        # The relaxation's state at rest, brought to tol by a Newton step at λ_t, is a
+        # converged step (dynamic_check.polish); the next step starts plainly from it.
         ts = time.perf_counter()
-        try:
-            new_dofs, resp, record = step_fn(
-                problem, _State(rest[0], rest[1], rest[2]), rest[0], tol, energy_tol, opts, M,
-                elastic, tangent_solver,
-            )  # fmt: skip
-        except _StepFailed as exc:  # a failed step at λ_t like any other: the search ends
-            log.info("the state at rest did not converge to tol (%s): the search ends", exc)
-            spent = time.perf_counter() - ts
-            timings["solve"] += spent
-            failed.append({"load_factor": rest[0], "time": spent, "certified": False,
-                           "why": f"from the relaxation's state at rest: {exc}"})  # fmt: skip
-            control.failed(state.lam, rest[0], exc, False)
+        args = (tol, energy_tol, opts, M, elastic, tangent_solver)
+        polished = dynamic_check.polish(problem, control, state, rest, verdict, failed,
+                                        step_fn, args)  # fmt: skip
+        if polished is None:
+            timings["solve"] += time.perf_counter() - ts
             break
-        record["dynamic_relaxation"] = verdict.as_dict()
-        accept(rest[0], new_dofs, resp, record, ts)
-        prev = None
+        resumes.append(verdict.as_dict())
+        accept(rest[0], *polished, ts, secant=False)
 
     progress.close()
     done = state.lam >= 1.0 - 1e-12

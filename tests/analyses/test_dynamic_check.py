@@ -74,8 +74,10 @@ def test_a_solver_failure_below_the_collapse_is_told_by_the_relaxation_standing(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Steps fail undecided beyond 0.6 k_c, where the column stands: the relaxation
-    stands too, the stop stays a solver failure, and the message says it is the
-    solver's."""
+    comes to rest, but the Newton step from that state fails too (forced), so the stop
+    stays a solver failure with the search's own bracket, and the message says that
+    the stop is most likely the solver's and that the step from the state at rest
+    failed."""
     total, r0 = _push_over(0.9)
     _failing_above(monkeypatch, 0.6 / 0.9)
     with pytest.raises(ffdem.ConvergenceError) as info:
@@ -86,6 +88,9 @@ def test_a_solver_failure_below_the_collapse_is_told_by_the_relaxation_standing(
     assert check["verdict"] == "stands"
     assert err.result.info.get("certificate") is None
     assert "this stop is most likely the solver's" in str(err)
+    assert "from where dynamic relaxation came to rest failed too" in str(err)
+    assert err.bracket[1] * 0.9 < 0.6 + 1e-3  # the search's failure, not λ_t
+    assert "dynamic_resumes" not in err.result.info
     assert check["moved"] < 1e-3 * dynamic_check.RUNAWAY * total.system.length_scale
 
 
