@@ -20,6 +20,9 @@ undecided stop comes to rest at λ = 0.1 and the solve goes on from there to
 
     python -m experiments.apex_slope --psi 0 --k 0.4428 --dynamic-check none
     python -m experiments.apex_slope --psi 0 --k 0.4428
+
+A sweep (``--psi 0 --k 0.2 0.3 0.35 0.4 0.42 0.44 0.45 0.46 0.47``) carried every
+load to λ = 1; k = 0.35 went on from a relaxation at rest too.
 """
 
 from __future__ import annotations
