@@ -13,7 +13,8 @@ ways, by :func:`ffdem.validation.scenes.incremental` with default settings:
   that vector stands for every multiple (unbounded) and the solve must carry
   it, λ = 1. ``f = 0``: the weight alone;
 - **staged** (stable): the weight first (dead), then ``f k_c`` lateral (live)
-  to λ = 1; the LP of the live load is ``1 / f``;
+  to λ = 1; the LP of the live load is ``1 / f`` (``k_A / (f k_c)`` for the ψ = 0
+  slope's rows, whose k_c is the non-associative LP's and k_A the associative one);
 - **push-over** (collapse): the weight, then the lateral load scaled to
   ``1.25 k_c``, so that the collapse lies inside the ramp; the solve must stop
   with a *certified* collapse (``ConvergenceError.collapse``, its certificate in
@@ -34,7 +35,9 @@ Families (c = 0 and no tension throughout):
    slope every 2 m, bedding 10° out of it every 1 m, vertical joints every
    1 m); Mohr–Coulomb φ = 40° (ψ = φ or 0), blocks with centroids below 1 m
    fixed, lateral load towards the face. ``k_c`` by the LP (0.511); with
-   ψ = 0 measured by dynamic relaxation in [0.475, 0.4825].
+   ψ = 0 measured by dynamic relaxation in [0.475, 0.4825], and its stable rows
+   at ``f k_c`` with k_c the non-associative LP's 0.492 (0.9 of it, 0.443, lies
+   below the 0.475 at which the staged slope stood).
 2. **Running-bond wall with a window**: ``ffdem.masonry.wall`` of 10 courses
    of four 0.4 × 0.2 × 0.1 m bricks (1.6 × 1.0 m) on a fixed base block,
    φ = 35° (ψ = φ or 0), with a 0.3 × 0.4 m window (x 0.45–0.75 m, z 0.3–0.7 m,
@@ -196,6 +199,10 @@ def cases(quick: bool = False) -> list[Case]:
         Case("jointed slope, k = ½ k_c, staged", slope, "staged"),
         Case("jointed slope, push-over, ψ = φ = 40°", slope, "pushover"),
         Case("jointed slope, push-over, ψ = 0", slope0, "pushover"),
+        # Near the ψ = 0 collapse from the apex: Newton alone failed its first step
+        # here (docs/nonlinear.md, "Dynamic check of an undecided stop").
+        Case("jointed slope, ψ = 0, k = 0.9 k_c, from zero", slope0, "zero", 0.9),
+        Case("jointed slope, ψ = 0, k = 0.9 k_c, staged", slope0, "staged", 0.9),
         Case("jointed slope, collapse on a step end (live 2 k_c)", slope, "step-end"),
         Case("jointed slope, deformable, k = ½ k_c, from zero", slope_def, "zero"),
         Case("window wall, weight from zero", ww, "zero", 0.0),

@@ -49,7 +49,9 @@ def test_builder_makes_a_valid_scene(case: hs.Case) -> None:
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.name)
 def test_lp_is_finite_or_unbounded_as_documented(case: hs.Case) -> None:
     """From zero with c = 0 the loads are proportional, so a stable scene's LP is
-    unbounded; staged at a fraction f of k_c it is 1 / f; a push-over's LP is k_c,
+    unbounded; staged at a fraction f of k_c it is k_A / (f k_c), k_A the associative
+    LP's collapse factor (1 / f where k_c is k_A; more for the ψ = 0 slope's stable
+    rows, whose k_c is the non-associative LP's); a push-over's LP is k_c,
     equal to the closed form where the docstring gives one (Coulomb sliding,
     toppling on the incline); the thin arch carries none of its weight."""
     fam = case.family()
@@ -58,7 +60,8 @@ def test_lp_is_finite_or_unbounded_as_documented(case: hs.Case) -> None:
     if case.expected == "stable" and case.mode == "zero":
         assert lp["unbounded"], lp
     elif case.mode == "staged":
-        assert lp["load_factor"] == pytest.approx(1.0 / case.fraction, rel=1e-6)
+        k_a, k_c = hs.unit_lp(fam)["load_factor"], hs.collapse_factor(fam)["k_c"]
+        assert lp["load_factor"] == pytest.approx(k_a / (case.fraction * k_c), rel=1e-6)
     elif case.mode == "zero":  # collapses under its weight
         if fam.psi_zero:  # the ψ = 0 lintel: the associative LP carries any multiple
             assert lp["unbounded"]
