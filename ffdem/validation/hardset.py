@@ -76,6 +76,9 @@ Families (c = 0 and no tension throughout):
    undecided stop (docs/nonlinear.md, "Bounded effort in failed steps"). With
    ψ = 0 the lintel brick falls under its weight (as the on-grid window of
    family 2).
+8. **Family 6's wall pushed out of its plane** (+y): it rocks as one about the
+   far edge of its bed joint on the base, ``k_c = b / H`` = 0.115 / 0.28 =
+   0.410714 (closed form; the LP gives it to 2e-10), for ψ = φ and ψ = 0.
 
 **ψ = 0 references.** The associative LP bounds every collapse from above, for
 any ψ ≤ φ. The non-associative LP (the frozen-normal-bound iteration of
@@ -132,6 +135,7 @@ from .hardset_scenes import (
     jointed_slope,
     lintel_wall,
     near_min_arch,
+    out_of_plane_wall,
     slender_column,
     sliding_column,
     wall_4_10,
@@ -248,6 +252,18 @@ def cases(quick: bool = False) -> list[Case]:
             0.0,
             expect="collapse",
         ),
+        Case("wall(4, 10) out of plane, k = ½ k_c, from zero", out_of_plane_wall, "zero"),
+        Case("wall(4, 10) out of plane, rocking push-over, ψ = φ", out_of_plane_wall, "pushover"),
+        Case(
+            "wall(4, 10) out of plane, rocking push-over, ψ = 0",
+            lambda: out_of_plane_wall(0.0),
+            "pushover",
+        ),  # fmt: skip
+        Case(
+            "wall(4, 10) out of plane, rocking on a step end (live 2 k_c)",
+            out_of_plane_wall,
+            "step-end",
+        ),  # fmt: skip
     ]
 
 

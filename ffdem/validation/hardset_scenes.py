@@ -291,3 +291,30 @@ def lintel_wall(psi: float = 32.0) -> Family:
     s = masonry_wall(8, 5, (0.3, 0.15, 0.1), bond="running", openings=[(0.55, 0.2, 0.95, 0.6)])
     name = f"running-bond wall of 0.3 m bricks with a 0.4 m window ({s.n_blocks} blocks)"
     return wall_family(name, s, _mc(32.0, psi=psi))
+
+
+@cache
+def out_of_plane_wall(psi: float = 35.0) -> Family:
+    """Family 8: family 6's ``wall(4, 10)`` pushed out of its plane (a body force along
+    +y): the whole wall rocks about the far edge of its bed joint on the base, where
+    the overturning moment of the lateral load, k W H / 2, meets the restoring one of
+    the weight, W b / 2: ``k_c = b / H`` = 0.115 / 0.28 (closed form; friction
+    tan 35° = 0.70 keeps it from sliding first). The one family loaded across the
+    plane the others are loaded in."""
+    s = masonry_wall(4, 10)
+    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
+    rho = np.zeros(s.n_blocks)
+    rho[bricks] = 2000.0
+    thickness, height = 0.115, 0.07  # of masonry.wall's default brick, (0.24, 0.115, 0.07) m
+    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=35.0, dilation_angle=psi)
+    return Family(
+        "wall(4, 10) out of its plane",
+        s,
+        law,
+        s.cell_sets["base"],
+        _body(rho, (0.0, 0.0, -G)),
+        lambda m, k: m.add_gravity(rho, g=(0.0, k * G, 0.0)),
+        (int(top[0]), 1),
+        closed_form=thickness / (4 * height),
+        psi_zero=psi == 0.0,
+    )
