@@ -41,7 +41,7 @@ import ffdem
 from ffdem.masonry import arch
 from ffdem.masonry import wall as masonry_wall
 from ffdem.validation import hardset as hs
-from ffdem.validation.hardset_scenes import Family, _body, _lateral, wall_family
+from ffdem.validation.hardset_scenes import Family, _body, _lateral, wall_family, window_wall
 from ffdem.validation.scenes import RHO, G, _mc, section_prism
 
 
@@ -153,6 +153,11 @@ def cases() -> list[hs.Case]:
         hs.Case("arch E, deformable, push-over", lambda: arch_e(30.0, True), "pushover"),
         hs.Case("slope B, deformable, push-over", lambda: slope_b(42.0, True), "pushover"),
         hs.Case("wall C, deformable, push-over", lambda: wall_c(35.0, True), "pushover"),
+        # The hard set's ψ = 0 window wall with deformable blocks: its undecided stop is
+        # relaxed with density-scaled masses (ffdem/analyses/dynamic_check.py).
+        hs.Case(
+            "window wall, deformable, push-over, ψ = 0", lambda: window_wall(0.0, True), "pushover"
+        ),  # fmt: skip
         hs.Case("wall D, push-over, ψ = φ", lambda: wall_d(32.0), "pushover"),
         hs.Case(
             "wall D, ψ = 0, weight from zero", lambda: wall_d(0.0), "zero", 0.0, expect="collapse"
@@ -186,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
             f"failed share {share:.0%}",
             flush=True,
         )
+        for v in [inc.get("dynamic_check"), *inc.get("dynamic_resumes", [])]:
+            if v is not None:  # the relaxation of an undecided stop (dynamic_check.py)
+                print(f"    dynamic relaxation at λ = {v['load_factor']:.6g}: {v['verdict']} "
+                      f"after {v['steps']} time steps ({v['time']:.1f} s)", flush=True)  # fmt: skip
         if not r["ok"]:
             print("   ", inc["message"][:400], flush=True)
     if a.out is not None:

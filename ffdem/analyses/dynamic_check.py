@@ -79,9 +79,10 @@ CHUNK = 250
 #: Shortest run a check is worth: the ramp and a hold of 8 measurements.
 MIN_STEPS = RAMP_STEPS + 8 * CHUNK
 #: Block-steps (blocks × time steps) of a check, ramp included; the hold ends there
-#: undecided. About 7 µs each on the walls of the hard set (the ψ = 0 window wall's
-#: check: 8,750 steps of 48 blocks, 3 s), so some 14 s; a 48-block model may run
-#: 41,000 steps, 4.6 times what that wall's runaway took.
+#: undecided. About 2 µs each on the hard set's ψ = 0 window wall (8,750 steps of 48
+#: blocks, 0.9 s, rigid) and 17 µs with its blocks deformable (6,750 steps, 5.5 s): some
+#: 4 s or 34 s at most. A 48-block model may run 41,000 steps, 4.6 times what that
+#: wall's runaway took (``python -m experiments.unseen_scenes --only "window wall"``).
 MAX_BLOCK_STEPS = 2_000_000
 #: Largest model that ``dynamic_check="auto"`` checks: its budget covers MIN_STEPS.
 AUTO_MAX_BLOCKS = MAX_BLOCK_STEPS // MIN_STEPS
@@ -288,15 +289,13 @@ def check(problem: _Problem, state: _State, lam_fail: float, mode: str = "auto")
 
 
 def second_opinion(
-    problem: _Problem, state: _State, err: ConvergenceError, lam_fail: float, mode: str = "auto",
-    verdict: DynamicVerdict | None = None,
-) -> ConvergenceError:  # fmt: skip
-    """The solve's error after the check (:func:`check`, unless its ``verdict`` is given;
-    same parameters, and ``err`` the undecided stop's error): a collapse indicated by
-    dynamic relaxation where the relaxation ran away, else ``err`` with what the
-    relaxation found said in its message. ``err.result.info["dynamic_check"]`` records
-    the verdict."""
-    v = check(problem, state, lam_fail, mode) if verdict is None else verdict
+    state: _State, err: ConvergenceError, control: Any, v: DynamicVerdict
+) -> ConvergenceError:
+    """The solve's error after the check ``v`` of its undecided stop ``err`` (Newton's
+    last converged ``state``; ``control`` the search's step control, whose last failure
+    and bound the messages name): a collapse indicated by dynamic relaxation where the
+    relaxation ran away, else ``err`` with what the relaxation found said in its
+    message. ``err.result.info["dynamic_check"]`` records the verdict."""
     result = err.result
     if result is not None:
         result.info["dynamic_check"] = v.as_dict()
@@ -305,19 +304,17 @@ def second_opinion(
         f"dynamic relaxation from the last converged state (λ = {lam:.6g}) with the load "
         f"raised to λ = {v.load_factor:.6g}"
     )
-    text = str(err).replace(". The last converged state is in .result", "")
     if v.verdict == "runs away":
         if result is not None:
             result.info["certificate"] = "dynamic relaxation"
-        bound = text[text.index("; the limit analysis bounds") :] if (
-            "; the limit analysis bounds" in text) else ""  # fmt: skip
         msg = (
             f"collapse, indicated by dynamic relaxation: Newton carried the load up to "
             f"λ = {lam:.6g} and its steps beyond failed without a certificate (last "
-            f"failure: {_last_failure(err)}); {how} ran away (a block moved {v.moved:.3g} m, "
-            f"{100 * RUNAWAY:g} % of the model's size, in {v.steps} time steps); the collapse "
-            f"load factor lies in [{lam:.6g}, {v.load_factor:.6g}] (a dynamic criterion, not "
-            f"a bound: docs/nonlinear.md){bound}. The last converged state is in .result"
+            f"failure: {control.last_failure}); {how} ran away (a block moved {v.moved:.3g} "
+            f"m, {100 * RUNAWAY:g} % of the model's size, in {v.steps} time steps); the "
+            f"collapse load factor lies in [{lam:.6g}, {v.load_factor:.6g}] (a dynamic "
+            f"criterion, not a bound: docs/nonlinear.md){control.bound_text}. The last "
+            f"converged state is in .result"
         )
         return ConvergenceError(msg, result=result, collapse=True,
                                 bracket=(lam, v.load_factor), blocks=err.blocks)  # fmt: skip
@@ -332,6 +329,7 @@ def second_opinion(
             f"; {how} neither came to rest nor ran away in {v.steps} time steps (a block "
             f"moved {v.moved:.3g} m, local unbalanced-force ratio {v.ratio:.1e})"
         )
+    text = str(err).replace(". The last converged state is in .result", "")
     return ConvergenceError(text + note + ". The last converged state is in .result",
                             result=result, collapse=False, bracket=err.bracket,
                             blocks=err.blocks)  # fmt: skip
@@ -431,62 +429,19 @@ def polish(
 
 
 def after_undecided_stop(
-    problem: _Problem, state: _State, err: ConvergenceError, opts: NewtonOptions,
-    verdict: DynamicVerdict | None = None,
-) -> ConvergenceError:  # fmt: skip
-    """The error of a search that ended undecided, after the check where it applies.
-
-    Parameters
-    ----------
-    problem, state : the Newton solve's problem and last converged state
-    err : ConvergenceError
-        The undecided stop (``collapse`` False).
-    opts : NewtonOptions
-        ``dynamic_check`` and ``initial`` (an excavation stage is not checked).
-    verdict : DynamicVerdict, optional
-        The check of this stop already made (:func:`resume`): not repeated.
-
-    Returns
-    -------
-    ConvergenceError
-        ``err`` where the check does not apply (:func:`why_not`, logged at DEBUG),
-        else :func:`second_opinion`'s; the check's time counts as failed-step time.
-    """
-    hi = float(err.bracket[1]) if err.bracket is not None else np.nan
-    if verdict is None and _checked_stop(problem, state, hi, opts) is not None:
-        return err
+    state: _State, err: ConvergenceError, control: Any, verdict: DynamicVerdict | None
+) -> ConvergenceError:
+    """The error of a search that ended undecided (``err``, not a collapse) after the
+    check :func:`resume` made of it (``verdict``; None where it did not apply: ``err``
+    as it is); the check's time counts as failed-step time (the solve's timings hold it
+    already)."""
     if verdict is None:
-        log.info("the search ended undecided above λ = %.6g: dynamic relaxation from there",
-                 state.lam)  # fmt: skip
-    given = verdict is not None  # made (and timed) by the solve before its result
-    err = second_opinion(problem, state, err, hi, opts.dynamic_check, verdict)
+        return err
+    err = second_opinion(state, err, control, verdict)
     if err.result is not None:
-        info, timings = err.result.info, err.result.timings
-        spent = info["dynamic_check"]["time"]
-        info["failed_step_time"] = info.get("failed_step_time", 0.0) + spent
-        for key in ("solve", "total"):
-            if key in timings and not given:
-                timings[key] += spent
+        info = err.result.info
+        info["failed_step_time"] = info.get("failed_step_time", 0.0) + verdict.time
     return err
-
-
-def _last_failure(err: ConvergenceError) -> str:
-    """The 'last failure: …' part of a solver-failure message (or the message)."""
-    text = str(err)
-    key = "last failure: "
-    if key not in text:
-        return text
-    tail = text.split(key, 1)[1]
-    depth, out = 0, []
-    for ch in tail:  # up to the parenthesis that closes the one before "last failure"
-        if ch == "(":
-            depth += 1
-        elif ch == ")":
-            if depth == 0:
-                break
-            depth -= 1
-        out.append(ch)
-    return "".join(out)
 
 
 __all__ = [

@@ -305,7 +305,7 @@ def solve_nonlinear(
             result.info["mechanism_blocks"] = getattr(control.last_certified,
                                                       "mechanism_blocks", None)  # fmt: skip
         else:
-            err = dynamic_check.after_undecided_stop(problem, state, err, opts, verdict)
+            err = dynamic_check.after_undecided_stop(state, err, control, verdict)
         if step_fn is not _newton_step:
             err = nonassociative.label(err)
         raise err

@@ -76,6 +76,21 @@ class _StepControl:
         self.probe_failed_at: float | None = None
 
     @property
+    def last_failure(self) -> str:
+        """Why the search's last undecided failure failed (that of the step a failed
+        probe went beyond, where one did)."""
+        if self.probe_failed_at is not None:
+            return self.probed_why
+        return str(self.last) if self.last is not None else "no progress"
+
+    @property
+    def bound_text(self) -> str:
+        """The limit analysis's bound as a solver-failure message says it ("" without one)."""
+        if not np.isfinite(self.bound):
+            return ""
+        return f"; the limit analysis bounds the collapse load factor by {self.bound:.6g}"
+
+    @property
     def upper(self) -> float:
         """The upper end of the collapse bracket: the lowest failed or certified λ."""
         return float(min(self.lowest_failed, self.lowest_certified))
@@ -246,7 +261,7 @@ class _StepControl:
         bracket = (lam, float(hi))
         exc = self.last_certified if collapse else self.last
         why = str(exc) if exc is not None else "no progress"
-        first = self.probed_why if ended_by_probe and not collapse else why
+        first = self.last_failure if not collapse else why
         blocks = exc.blocks if exc is not None and exc.blocks is not None else None
         blocks = blocks if blocks is not None and len(blocks) else None
         detail = ""
@@ -288,8 +303,7 @@ class _StepControl:
                     f"; a probe beyond it, to λ = {self.probe_failed_at:.6g}, failed undecided "
                     f"too ({why})"
                 )
-            if np.isfinite(self.bound):
-                msg += f"; the limit analysis bounds the collapse load factor by {self.bound:.6g}"
+            msg += self.bound_text
         return ConvergenceError(
             msg + ". The last converged state is in .result",
             result=result,

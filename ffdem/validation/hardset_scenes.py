@@ -11,7 +11,7 @@ and its LP answers are cached on it by identity.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from typing import Any
 
@@ -89,8 +89,11 @@ def _body(rho: Any, g: tuple[float, float, float]) -> Callable[[ffdem.Model], No
     return lambda m: m.add_gravity(rho, g=g)
 
 
-def _lateral(rho: Any) -> Callable[[ffdem.Model, float], None]:
-    return lambda m, k: m.add_gravity(rho, g=(k * G, 0.0, 0.0))
+def _lateral(rho: Any, axis: int = 0) -> Callable[[ffdem.Model, float], None]:
+    """``k g`` along ``axis`` (0: +x, in the walls' plane; 1: +y, across it)."""
+    g = np.zeros(3)
+    g[axis] = G
+    return lambda m, k: m.add_gravity(rho, g=tuple(k * g))
 
 
 def slope_system() -> ffdem.BlockSystem:
@@ -260,13 +263,17 @@ def near_min_arch(ratio: float, n: int = 24, deformable: bool = False) -> Family
     )
 
 
+#: Brick density of family 6 (kg/m³).
+WALL_4_10_RHO = 2000.0
+
+
 @cache
 def wall_4_10(psi: float = 35.0) -> Family:
     """Family 6: ``ffdem.masonry.wall(4, 10)``, φ = 35°, kn = 10¹⁰, ks = 4·10⁹ Pa/m."""
     s = masonry_wall(4, 10)
     bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
     rho = np.zeros(s.n_blocks)
-    rho[bricks] = 2000.0
+    rho[bricks] = WALL_4_10_RHO
     law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=35.0, dilation_angle=psi)
     return Family(
         "running-bond wall(4, 10)",
@@ -301,20 +308,14 @@ def out_of_plane_wall(psi: float = 35.0) -> Family:
     the weight, W b / 2: ``k_c = b / H`` = 0.115 / 0.28 (closed form; friction
     tan 35° = 0.70 keeps it from sliding first). The one family loaded across the
     plane the others are loaded in."""
-    s = masonry_wall(4, 10)
-    bricks, top = s.cell_sets["bricks"], s.cell_sets["top"]
-    rho = np.zeros(s.n_blocks)
-    rho[bricks] = 2000.0
+    fam = wall_4_10(psi)
+    s = fam.system
+    rho = np.where(np.isin(np.arange(s.n_blocks), s.cell_sets["bricks"]), WALL_4_10_RHO, 0.0)
     thickness, height = 0.115, 0.07  # of masonry.wall's default brick, (0.24, 0.115, 0.07) m
-    law = ffdem.MohrCoulomb(kn=1e10, ks=4e9, friction_angle=35.0, dilation_angle=psi)
-    return Family(
-        "wall(4, 10) out of its plane",
-        s,
-        law,
-        s.cell_sets["base"],
-        _body(rho, (0.0, 0.0, -G)),
-        lambda m, k: m.add_gravity(rho, g=(0.0, k * G, 0.0)),
-        (int(top[0]), 1),
+    return replace(
+        fam,
+        name="wall(4, 10) out of its plane",
+        lateral=_lateral(rho, axis=1),
+        monitor=(int(s.cell_sets["top"][0]), 1),
         closed_form=thickness / (4 * height),
-        psi_zero=psi == 0.0,
     )

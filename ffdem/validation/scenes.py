@@ -161,6 +161,8 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
         status, collapse = type(exc).__name__, getattr(exc, "collapse", None)
         if r is not None and collapse:  # what certified it: Newton, frozen bounds or the LP
             out["certificate"] = r.info.get("certificate") or "Newton (unbounded potential)"
+        if r is not None and "dynamic_check" in r.info:  # the relaxation of an undecided stop
+            out["dynamic_check"] = r.info["dynamic_check"]
         message = str(exc)
         br = getattr(exc, "bracket", None)
         if br is not None:  # in the units of the reference, like the load factor
@@ -176,6 +178,8 @@ def incremental(sc: Scene, scale: float, steps: int = 10) -> dict[str, Any]:
         curve=[(0.0, 0.0 if initial is None else float(initial.dofs[b, d])), *curve],
         **_add_times(dead_times, _run_time(r)),
     )
+    if r is not None and r.info.get("dynamic_resumes"):  # relaxations the solve went on from
+        out["dynamic_resumes"] = r.info["dynamic_resumes"]
     # The live stage's failed steps (λ in the reference's units): where a search spent
     # its failed-step time, and what ended each.
     fails = [] if r is None else r.info.get("failed_steps") or []
